@@ -1,0 +1,143 @@
+"""Build real FMI 2.0 Co-Simulation FMUs from ``models/<name>/``.
+
+For each model: run its optional generator (casadi code generation), write
+``modelDescription.xml``, ``variables.h`` and ``variables.c`` from the variable table, compile the
+shared glue with the model sources using the system's gcc against fmpy's FMI headers, and zip
+``modelDescription.xml``, ``binaries/linux64/<Name>.so`` and ``sources/`` into
+``fmus/<Name>.fmu``. A model whose inputs (all source texts and flags) did not change is not
+rebuilt.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import os
+import shutil
+import subprocess
+import tempfile
+import zipfile
+from pathlib import Path
+
+import fmpy
+
+from .model_table import ModelTable, load_model_table, model_description_xml, variables_header, variables_source
+
+GLUE_DIR = Path(__file__).parent / "fmi_c"
+FMI_HEADERS = Path(fmpy.__file__).parent / "c-code"
+REPO_ROOT = Path(__file__).resolve().parent.parent
+MODELS_DIR = REPO_ROOT / "models"
+FMUS_DIR = REPO_ROOT / "fmus"
+CFLAGS = ["-O2", "-std=gnu99", "-fPIC", "-shared", "-Wall", "-Wno-unused-function", "-fno-math-errno"]
+LIBS = ["-lm"]
+FMI_HEADER_FILES = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
+
+
+class BuildError(RuntimeError):
+    """A model that could not be built; the message starts with the model's name."""
+
+
+def generate_casadi_c(functions, file_name: str, out_dir: Path) -> Path:
+    """Write the C code of casadi ``functions`` (with header) into ``out_dir/file_name``.
+
+    Each casadi ``Function`` becomes a C function of the same name, callable from a model as
+    ``name(arg, res, iw, w, mem)``; ``name_work`` gives its work-array sizes.
+    """
+    import casadi
+
+    generator = casadi.CodeGenerator(file_name, {"with_header": True, "casadi_real": "double"})
+    for function in functions:
+        generator.add(function)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    generator.generate(str(out_dir) + os.sep)
+    return out_dir / file_name
+
+
+def model_dirs(models_dir: Path = MODELS_DIR) -> list[Path]:
+    """Every folder under ``models_dir`` that holds a ``model.toml``."""
+    return sorted(p.parent for p in models_dir.glob("*/model.toml"))
+
+
+def _run_generator(table: ModelTable, model_dir: Path, out_dir: Path) -> list[str]:
+    if not table.generator:
+        return []
+    script = model_dir / table.generator
+    spec = importlib.util.spec_from_file_location(f"plumecosim_generator_{table.name}", script)
+    if spec is None or spec.loader is None:
+        raise BuildError(f"{table.name}: generator {script} cannot be loaded")
+    module = importlib.util.module_from_spec(spec)
+    try:
+        spec.loader.exec_module(module)
+        files = module.generate(out_dir)
+    except Exception as error:  # a generator's failure is a build error of this model
+        raise BuildError(f"{table.name}: generator {script.name} failed: {error}") from error
+    return [Path(f).name for f in files]
+
+
+def build_model(model_dir: Path, fmus_dir: Path = FMUS_DIR, force: bool = False) -> tuple[Path, bool]:
+    """Build one model; return ``(fmu_path, rebuilt)``."""
+    model_dir = Path(model_dir)
+    table = load_model_table(model_dir / "model.toml")
+    fmus_dir.mkdir(parents=True, exist_ok=True)
+    fmu_path = fmus_dir / f"{table.name}.fmu"
+    with tempfile.TemporaryDirectory(prefix=f"plumecosim-{table.name}-") as tmp:
+        src = Path(tmp) / "sources"
+        src.mkdir()
+        generated = _run_generator(table, model_dir, src)
+        for name in table.sources:
+            path = model_dir / name
+            if not path.exists():
+                raise BuildError(f"{table.name}: source '{name}' listed in model.toml does not exist")
+            shutil.copy(path, src / path.name)
+        for header in model_dir.glob("*.h"):
+            shutil.copy(header, src / header.name)
+        for name in ("fmi2_glue.c", "model.h"):
+            shutil.copy(GLUE_DIR / name, src / name)
+        for name in FMI_HEADER_FILES:
+            shutil.copy(FMI_HEADERS / name, src / name)
+        (src / "variables.h").write_text(variables_header(table))
+        (src / "variables.c").write_text(variables_source(table))
+        c_files = ["fmi2_glue.c", "variables.c", *[Path(s).name for s in table.sources],
+                   *[g for g in generated if g.endswith(".c")]]
+        description = model_description_xml(table, c_files)
+        digest = hashlib.sha256()
+        for path in sorted(src.iterdir()):
+            digest.update(path.name.encode() + path.read_bytes())
+        digest.update(description.encode() + " ".join(CFLAGS + LIBS).encode())
+        stamp = fmus_dir / ".build" / f"{table.name}.sha256"
+        if not force and fmu_path.exists() and stamp.exists() and stamp.read_text() == digest.hexdigest():
+            return fmu_path, False
+        binary = Path(tmp) / f"{table.name}.so"
+        _compile(table.name, [src / f for f in c_files], src, binary)
+        partial = fmus_dir / f".{table.name}.fmu.partial"
+        with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as fmu:
+            fmu.writestr("modelDescription.xml", description)
+            fmu.write(binary, f"binaries/linux64/{table.name}.so")
+            for path in sorted(src.iterdir()):
+                fmu.write(path, f"sources/{path.name}")
+        os.replace(partial, fmu_path)
+        stamp.parent.mkdir(exist_ok=True)
+        stamp.write_text(digest.hexdigest())
+    return fmu_path, True
+
+
+def _compile(name: str, c_files: list[Path], include_dir: Path, binary: Path) -> None:
+    gcc = shutil.which(os.environ.get("CC", "gcc"))
+    if gcc is None:
+        raise BuildError(f"{name}: C compiler '{os.environ.get('CC', 'gcc')}' not found on PATH; install gcc")
+    command = [gcc, *CFLAGS, f"-I{include_dir}", *map(str, c_files), "-o", str(binary), *LIBS]
+    result = subprocess.run(command, capture_output=True, text=True)
+    if result.returncode != 0:
+        errors = [line for line in result.stderr.splitlines() if "error" in line] or result.stderr.splitlines()
+        raise BuildError(f"{name}: compile failed: " + " | ".join(errors[:5]))
+
+
+def build_all(models_dir: Path = MODELS_DIR, fmus_dir: Path = FMUS_DIR, force: bool = False,
+              names: list[str] | None = None) -> list[tuple[Path, bool]]:
+    """Build every model (or those named); return ``(fmu_path, rebuilt)`` per model."""
+    results = []
+    for model_dir in model_dirs(models_dir):
+        if names and model_dir.name not in names and load_model_table(model_dir / "model.toml").name not in names:
+            continue
+        results.append(build_model(model_dir, fmus_dir, force))
+    return results

@@ -1,0 +1,59 @@
+/* The FMI-free model interface every plumecosim model fills.
+ *
+ * The shared glue (fmi2_glue.c) implements every fmi2... function, the FMI state machine and
+ * the argument checks. A model only provides the functions declared at the bottom of this file
+ * and reads/writes its variables through the arrays r[], i[], b[], s[] indexed by the R_/I_/B_/S_
+ * macros that `plumecosim build` generates from the model's variable table (model.toml).
+ */
+#ifndef PLUMECOSIM_MODEL_H
+#define PLUMECOSIM_MODEL_H
+
+#include <stddef.h>
+#include <stdbool.h>
+#include "fmi2Functions.h"
+#include "variables.h" /* generated: N_REALS, R_<name>, ..., MODEL_NAME, MODEL_GUID */
+
+typedef enum { MODEL_OK = 0, MODEL_WARNING = 1, MODEL_ERROR = 3 } ModelStatus;
+
+typedef struct ModelInstance {
+    const char *instance_name;
+    const char *resource_location;
+    fmi2CallbackFunctions callbacks;
+    bool logging_on;
+    int fmi_state;            /* glue-internal state machine */
+    double start_time;
+    double stop_time;
+    bool stop_time_defined;
+    double time;              /* current communication point, set by the master's t0 + k*h */
+    bool outputs_dirty;       /* an input changed since model_update_outputs last ran */
+    double r[N_REALS + 1];
+    int i[N_INTEGERS + 1];
+    int b[N_BOOLEANS + 1];    /* fmi2Boolean */
+    char *s[N_STRINGS + 1];
+    void *data;               /* owned by the model */
+} ModelInstance;
+
+/* Log through the FMI logger callback (printf-style). */
+void model_log(ModelInstance *m, ModelStatus status, const char *fmt, ...);
+
+/* --- to be provided by each model --------------------------------------------------------- */
+
+/* Called at fmi2ExitInitializationMode: check parameters (log and return MODEL_ERROR on bad
+ * ones), allocate m->data, set the initial state. */
+ModelStatus model_initialize(ModelInstance *m);
+
+/* Advance the model from communication point t to t + h. */
+ModelStatus model_step(ModelInstance *m, double t, double h);
+
+/* Recompute outputs that depend directly on inputs (called lazily before a get). */
+void model_update_outputs(ModelInstance *m);
+
+/* Release m->data (may be NULL). */
+void model_free(ModelInstance *m);
+
+/* Bytes of model-owned state beyond the variable arrays, for fmi2Get/SetFMUstate. */
+size_t model_state_size(const ModelInstance *m);
+void model_state_save(const ModelInstance *m, void *buffer);
+void model_state_restore(ModelInstance *m, const void *buffer);
+
+#endif
