@@ -1,0 +1,37 @@
+# Front door: `make run` (the paper's Case 1) and `make test` (the test suite).
+# Each target does its own set-up on a fresh machine: virtual environment, install, FMU build.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: setup fmus run test lint bench clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+fmus: $(STAMP)
+	$(BIN)/plumecosim build
+
+run: fmus
+	$(BIN)/plumecosim run $(ARGS)
+
+lint: $(STAMP)
+	$(BIN)/ruff check plumecosim tests bench models
+	$(BIN)/ruff format --check plumecosim tests bench models
+
+test: fmus lint
+	-bash scripts/setup_hil.sh
+	$(BIN)/python -m pytest $(PYTEST_ARGS)
+
+bench: fmus
+	$(BIN)/pip install --quiet -e '.[bench]'
+	for b in bench/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+
+clean:
+	rm -rf fmus build out

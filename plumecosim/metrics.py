@@ -1,0 +1,141 @@
+"""Mission metrics of a plume-tracking run, computed from the recorded signals and the plume field.
+
+Signals are looked up by their recorded names (``component.variable``); the component names of
+the paper scenarios are ``plume``, ``usv``, ``sensor`` and ``controller``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import contourpy
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Field:
+    """Concentration snapshots ``c[time, y, x]`` (ppb) on a regular grid (m)."""
+
+    time: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    c: np.ndarray
+
+    @classmethod
+    def from_dataset(cls, dataset) -> Field:
+        """From an xarray Dataset with a ``c`` variable over (time, y, x)."""
+        c = dataset["c"].transpose("time", "y", "x")
+        return cls(c["time"].values, c["x"].values, c["y"].values, c.values)
+
+    def level_curves(self, frame: int, level: float) -> list[np.ndarray]:
+        """The ``level`` contour lines of one snapshot, as (n, 2) arrays of points."""
+        generator = contourpy.contour_generator(self.x, self.y, self.c[frame])
+        return [line for line in generator.lines(level) if len(line) > 1]
+
+    def sample(self, frame: int, px: np.ndarray, py: np.ndarray) -> np.ndarray:
+        """Bilinear value of one snapshot at the points (px, py)."""
+        dx, dy = self.x[1] - self.x[0], self.y[1] - self.y[0]
+        fx = np.clip((np.asarray(px) - self.x[0]) / dx, 0, len(self.x) - 1.000001)
+        fy = np.clip((np.asarray(py) - self.y[0]) / dy, 0, len(self.y) - 1.000001)
+        i, j = fx.astype(int), fy.astype(int)
+        ax, ay = fx - i, fy - j
+        c = self.c[frame]
+        return (
+            (1 - ax) * (1 - ay) * c[j, i]
+            + ax * (1 - ay) * c[j, i + 1]
+            + (1 - ax) * ay * c[j + 1, i]
+            + ax * ay * c[j + 1, i + 1]
+        )
+
+
+def _polyline_distance(points: np.ndarray, px: float, py: float) -> float:
+    """Shortest distance from (px, py) to a polyline."""
+    a, b = points[:-1], points[1:]
+    ab = b - a
+    length2 = np.maximum((ab**2).sum(axis=1), 1e-300)
+    s = np.clip(((px - a[:, 0]) * ab[:, 0] + (py - a[:, 1]) * ab[:, 1]) / length2, 0.0, 1.0)
+    nearest = a + s[:, None] * ab
+    return float(np.sqrt(((nearest - (px, py)) ** 2).sum(axis=1)).min())
+
+
+def distance_to_level_curve(
+    field: Field, level: float, time: np.ndarray, x: np.ndarray, y: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Distance of the vessel to the true ``level`` curve at each snapshot time.
+
+    Returns ``(snapshot_times, distances)``; a snapshot without that level gives NaN.
+    """
+    distances = np.full(len(field.time), np.nan)
+    for frame, t in enumerate(field.time):
+        px, py = np.interp(t, time, x), np.interp(t, time, y)
+        lines = field.level_curves(frame, level)
+        if lines:
+            distances[frame] = min(_polyline_distance(line, px, py) for line in lines)
+    return field.time, distances
+
+
+def winding(
+    field: Field, level: float, time: np.ndarray, x: np.ndarray, y: np.ndarray, after: float
+) -> float:
+    """Signed number of laps around the centroid of the tracked curve (+ = counter-clockwise).
+
+    The centroid is that of the level curve nearest to the vessel at each snapshot, interpolated
+    in time, so a drifting plume does not count as turning.
+    """
+    centroid = np.full((len(field.time), 2), np.nan)
+    for frame, t in enumerate(field.time):
+        lines = field.level_curves(frame, level)
+        if lines:
+            px, py = np.interp(t, time, x), np.interp(t, time, y)
+            nearest = min(lines, key=lambda line: _polyline_distance(line, px, py))
+            centroid[frame] = nearest.mean(axis=0)
+    valid = ~np.isnan(centroid[:, 0])
+    keep = time >= after
+    if valid.sum() < 2 or keep.sum() < 2:
+        return 0.0
+    cx = np.interp(time[keep], field.time[valid], centroid[valid, 0])
+    cy = np.interp(time[keep], field.time[valid], centroid[valid, 1])
+    angle = np.unwrap(np.arctan2(y[keep] - cy, x[keep] - cx))
+    return float((angle[-1] - angle[0]) / (2 * np.pi))
+
+
+def compute_metrics(
+    signals: Mapping[str, np.ndarray],
+    field: Field | None,
+    c0: float,
+    v_d: float,
+    n_max: float,
+    transient: float,
+    wall_time: float,
+) -> dict[str, float | str]:
+    """The metrics of ``metrics.json`` (see the README's metrics table)."""
+    t = np.asarray(signals["time"])
+    after = t >= t[0] + transient
+    measured = np.mean([np.asarray(signals[f"sensor.c_meas[{i}]"]) for i in range(1, 5)], axis=0)
+    true = np.mean([np.asarray(signals[f"plume.c[{i}]"]) for i in range(1, 5)], axis=0)
+    x, y = np.asarray(signals["usv.x"]), np.asarray(signals["usv.y"])
+    speed = np.hypot(np.gradient(x, t), np.gradient(y, t))
+    commands = np.abs(np.stack([signals["controller.n_port_cmd"], signals["controller.n_stbd_cmd"]]))
+    metrics: dict[str, float | str] = {
+        "rms_mean_reading_error_ppb": float(np.sqrt(np.mean((measured[after] - c0) ** 2))),
+        "rms_true_centroid_error_ppb": float(np.sqrt(np.mean((true[after] - c0) ** 2))),
+        "mean_reading_ppb": float(measured[after].mean()),
+        "mean_speed_over_ground_m_s": float(speed[after].mean()),
+        "desired_speed_m_s": v_d,
+        "thruster_saturation_fraction": float(np.mean(np.any(commands >= n_max * (1 - 1e-6), axis=0))),
+        "transient_s": transient,
+        "simulated_time_s": float(t[-1] - t[0]),
+        "wall_time_s": wall_time,
+        "real_time_factor": float((t[-1] - t[0]) / wall_time) if wall_time > 0 else float("inf"),
+    }
+    if field is not None:
+        times, distance = distance_to_level_curve(field, c0, t, x, y)
+        late = times >= t[0] + transient
+        finite = distance[late][np.isfinite(distance[late])]
+        metrics["mean_distance_to_curve_m"] = float(finite.mean()) if finite.size else float("nan")
+        metrics["max_distance_to_curve_m"] = float(finite.max()) if finite.size else float("nan")
+        laps = winding(field, c0, t, x, y, t[0] + transient)
+        metrics["laps"] = abs(laps)
+        metrics["patrol_direction"] = "counter-clockwise" if laps > 0 else "clockwise"
+    return metrics
