@@ -1,0 +1,530 @@
+"""Co-simulation components the master drives: FMUs (through fmpy) and in-process Python components.
+
+Every component has the same life cycle, driven by :class:`plumecosim.master.FixedStepMaster` in
+this order (the contract is repeated in the master's docstring)::
+
+    setup(start_time, stop_time, start_values)   # instantiate, setup experiment, start values
+    enter_initialization()                         # parameters may still change
+    configure_exchange(get_names, set_names)       # which variables are read and written per step
+    set_values(u) / get_values(y)                  # initial exchange
+    exit_initialization()
+    repeat: set_values(u); step(t, h); get_values(y)
+    extra_datasets()                               # optional result datasets
+    terminate(); free()
+
+Values are exchanged as one batched float64 array per direction: one ``fmi2SetReal`` and one
+``fmi2GetReal`` call per component and step for the reals (integers and booleans only if some are
+exchanged).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import importlib
+import math
+import shutil
+import tempfile
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+FMI_STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
+
+
+class FMIError(RuntimeError):
+    """An FMI call (or a Python component's step) that failed.
+
+    Attributes
+    ----------
+    component : str
+        Instance name of the component.
+    function : str
+        The FMI function (e.g. ``fmi2DoStep``) or component method that failed.
+    time : float
+        Simulation time of the call, s.
+    log : list of str
+        The component's log messages collected up to the failure.
+    """
+
+    def __init__(self, component: str, function: str, time: float, reason: str, log: list[str] | None = None):
+        self.component = component
+        self.function = function
+        self.time = time
+        self.log = list(log or [])
+        detail = f"; log: {' | '.join(self.log[-5:])}" if self.log else ""
+        super().__init__(f"component '{component}': {function} failed at t = {time:.9g} s: {reason}{detail}")
+
+
+@dataclass(frozen=True)
+class VariableInfo:
+    """Declaration of one scalar variable of a component (a subset of an FMI ScalarVariable)."""
+
+    name: str
+    type: str = "Real"  # Real | Integer | Boolean | String
+    causality: str = "local"  # parameter | calculatedParameter | input | output | local | independent
+    variability: str = "continuous"
+    unit: str | None = None
+    start: float | int | bool | str | None = None
+    value_reference: int = 0
+    description: str = ""
+
+
+def fmu_variables(fmu_path: str | Path) -> dict[str, VariableInfo]:
+    """The variable declarations of an FMU, read from its ``modelDescription.xml``."""
+    from fmpy import read_model_description
+
+    description = read_model_description(str(fmu_path))
+    variables = {}
+    for v in description.modelVariables:
+        unit = v.unit if v.unit is not None else (v.declaredType.unit if v.declaredType is not None else None)
+        variables[v.name] = VariableInfo(
+            v.name,
+            v.type,
+            v.causality,
+            v.variability,
+            unit,
+            _parse_start(v.type, v.start),
+            v.valueReference,
+            v.description or "",
+        )
+    return variables
+
+
+def _parse_start(type_: str, start: Any) -> float | int | bool | str | None:
+    if start is None or type_ == "String":
+        return start
+    if type_ == "Real":
+        return float(start)
+    if type_ == "Integer":
+        return int(start)
+    return start in (True, "true", "1", 1)
+
+
+class Component(ABC):
+    """Interface of a co-simulation component (see the module docstring for the call order).
+
+    Parameters
+    ----------
+    name : str
+        Instance name, unique in a system.
+    """
+
+    def __init__(self, name: str):
+        self.name = name
+
+    @property
+    @abstractmethod
+    def variables(self) -> dict[str, VariableInfo]:
+        """Variable declarations by name."""
+
+    @abstractmethod
+    def setup(self, start_time: float, stop_time: float, start_values: dict[str, Any]) -> None:
+        """Instantiate, set up the experiment and apply start values / parameters."""
+
+    @abstractmethod
+    def enter_initialization(self) -> None:
+        """Enter initialization mode."""
+
+    @abstractmethod
+    def exit_initialization(self) -> None:
+        """Exit initialization mode (the model validates its parameters here)."""
+
+    @abstractmethod
+    def configure_exchange(self, get_names: list[str], set_names: list[str]) -> None:
+        """Fix the variables read by :meth:`get_values` and written by :meth:`set_values`, in order."""
+
+    @abstractmethod
+    def get_values(self, out: np.ndarray) -> None:
+        """Write the configured variables' values into ``out`` (float64, length of ``get_names``)."""
+
+    @abstractmethod
+    def set_values(self, values: np.ndarray) -> None:
+        """Set the configured input variables from ``values`` (float64, length of ``set_names``)."""
+
+    @abstractmethod
+    def step(self, t: float, h: float) -> None:
+        """Advance from communication point ``t`` by ``h`` seconds."""
+
+    def extra_datasets(self) -> dict[str, Any]:
+        """Extra result datasets (``name -> xarray.Dataset``) written next to the run's results."""
+        return {}
+
+    @abstractmethod
+    def terminate(self) -> None:
+        """End the simulation of this component."""
+
+    @abstractmethod
+    def free(self) -> None:
+        """Release every resource; safe to call more than once and after a failure."""
+
+
+_DOUBLE_P = ctypes.POINTER(ctypes.c_double)
+_INT_P = ctypes.POINTER(ctypes.c_int)
+_UINT_P = ctypes.POINTER(ctypes.c_uint)
+
+
+class _Batch:
+    """Value references of one FMI type and their positions in the exchanged float64 array."""
+
+    def __init__(self, refs: list[int], positions: list[int], ctype: type):
+        self.n = len(refs)
+        self.refs = np.array(refs, dtype=np.uint32)
+        self.positions = np.array(positions, dtype=np.intp)
+        self.buffer = np.zeros(self.n, dtype=np.float64 if ctype is ctypes.c_double else np.int32)
+        self.refs_p = self.refs.ctypes.data_as(_UINT_P)
+        self.buffer_p = self.buffer.ctypes.data_as(_DOUBLE_P if ctype is ctypes.c_double else _INT_P)
+        self.contiguous = positions == list(range(len(positions)))
+
+
+class FMUComponent(Component):
+    """An FMI 2.0 Co-Simulation FMU driven through fmpy's ``FMU2Slave``.
+
+    The hot calls (``fmi2SetReal``, ``fmi2DoStep``, ``fmi2GetReal``) go straight to the shared
+    library with preallocated arrays; every FMI status is checked in :meth:`_check`, which raises an
+    :class:`FMIError` that includes the FMU's log messages.
+
+    Parameters
+    ----------
+    name : str
+        Instance name.
+    fmu_path : str or Path
+        Path of the ``.fmu`` file.
+    logging_on : bool
+        Ask the FMU to log its debug categories too.
+    """
+
+    def __init__(self, name: str, fmu_path: str | Path, logging_on: bool = False):
+        super().__init__(name)
+        from fmpy import read_model_description
+
+        self.fmu_path = Path(fmu_path)
+        self._description = read_model_description(str(self.fmu_path))
+        self._variables = fmu_variables(self.fmu_path)
+        self._logging_on = logging_on
+        self.log: list[str] = []
+        self.time = 0.0
+        self._slave = None
+        self._unzip_dir: str | None = None
+        self._get: list[_Batch] = []
+        self._set: list[_Batch] = []
+
+    @property
+    def variables(self) -> dict[str, VariableInfo]:
+        return self._variables
+
+    def _logger(self, env, instance_name, status, category, message) -> None:
+        label = FMI_STATUS[status] if 0 <= status < len(FMI_STATUS) else str(status)
+        self.log.append(f"[{label}] {message.decode('utf-8', 'replace')}")
+
+    def _check(self, status: int, function: str) -> None:
+        """Turn an FMI status into an exception: the one place where FMI errors are raised."""
+        if status > 1:
+            label = FMI_STATUS[status] if 0 <= status < len(FMI_STATUS) else "illegal status"
+            raise FMIError(self.name, function, self.time, f"status {status} ({label})", self.log)
+
+    def setup(self, start_time: float, stop_time: float, start_values: dict[str, Any]) -> None:
+        from fmpy import extract
+        from fmpy.fmi2 import (
+            FMU2Slave,
+            defaultCallbacks,
+            fmi2CallbackFunctions,
+            fmi2CallbackLoggerTYPE,
+        )
+        from fmpy.logging import addLoggerProxy
+
+        self.time = start_time
+        self._unzip_dir = extract(str(self.fmu_path), tempfile.mkdtemp(prefix=f"plumecosim-{self.name}-"))
+        cs = self._description.coSimulation
+        if cs is None:
+            raise FMIError(self.name, "setup", start_time, f"{self.fmu_path} is not a Co-Simulation FMU")
+        self._slave = FMU2Slave(
+            guid=self._description.guid,
+            unzipDirectory=self._unzip_dir,
+            modelIdentifier=cs.modelIdentifier,
+            instanceName=self.name,
+        )
+        callbacks = fmi2CallbackFunctions()
+        callbacks.logger = fmi2CallbackLoggerTYPE(self._logger)
+        callbacks.allocateMemory = defaultCallbacks.allocateMemory
+        callbacks.freeMemory = defaultCallbacks.freeMemory
+        addLoggerProxy(ctypes.byref(callbacks))
+        self._callbacks = callbacks  # keep alive while the FMU lives
+        dll = self._slave.dll
+        try:
+            self._slave.instantiate(callbacks=callbacks, loggingOn=self._logging_on)
+        except Exception as error:
+            raise FMIError(self.name, "fmi2Instantiate", start_time, str(error), self.log) from None
+        self._c = self._slave.component
+        self._dll = dll
+        self._fn = {
+            name: getattr(dll, name)
+            for name in (
+                "fmi2SetupExperiment",
+                "fmi2EnterInitializationMode",
+                "fmi2ExitInitializationMode",
+                "fmi2DoStep",
+                "fmi2GetReal",
+                "fmi2SetReal",
+                "fmi2GetInteger",
+                "fmi2SetInteger",
+                "fmi2GetBoolean",
+                "fmi2SetBoolean",
+                "fmi2SetString",
+                "fmi2Terminate",
+                "fmi2FreeInstance",
+            )
+        }
+        self._fn["fmi2DoStep"].argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int]
+        self._fn["fmi2DoStep"].restype = ctypes.c_int
+        for name in (
+            "fmi2GetReal",
+            "fmi2SetReal",
+            "fmi2GetInteger",
+            "fmi2SetInteger",
+            "fmi2GetBoolean",
+            "fmi2SetBoolean",
+        ):
+            self._fn[name].argtypes = [ctypes.c_void_p, _UINT_P, ctypes.c_size_t, ctypes.c_void_p]
+            self._fn[name].restype = ctypes.c_int
+        self._do_step = self._fn["fmi2DoStep"]
+        setup = self._fn["fmi2SetupExperiment"]
+        setup.argtypes = [
+            ctypes.c_void_p,
+            ctypes.c_int,
+            ctypes.c_double,
+            ctypes.c_double,
+            ctypes.c_int,
+            ctypes.c_double,
+        ]
+        setup.restype = ctypes.c_int
+        self._check(setup(self._c, 0, 0.0, start_time, 1, stop_time), "fmi2SetupExperiment")
+        self._apply(start_values)
+
+    def _apply(self, values: dict[str, Any]) -> None:
+        for name, value in values.items():
+            v = self._variables[name]
+            ref = (ctypes.c_uint * 1)(v.value_reference)
+            if v.type == "Real":
+                status = self._fn["fmi2SetReal"](self._c, ref, 1, ctypes.byref(ctypes.c_double(float(value))))
+            elif v.type == "Integer":
+                status = self._fn["fmi2SetInteger"](self._c, ref, 1, ctypes.byref(ctypes.c_int(int(value))))
+            elif v.type == "Boolean":
+                status = self._fn["fmi2SetBoolean"](
+                    self._c, ref, 1, ctypes.byref(ctypes.c_int(int(bool(value))))
+                )
+            else:
+                fn = self._fn["fmi2SetString"]
+                fn.argtypes = [ctypes.c_void_p, _UINT_P, ctypes.c_size_t, ctypes.POINTER(ctypes.c_char_p)]
+                status = fn(self._c, ref, 1, (ctypes.c_char_p * 1)(str(value).encode()))
+            self._check(status, f"fmi2Set{v.type}({name})")
+
+    def enter_initialization(self) -> None:
+        self._check(self._fn["fmi2EnterInitializationMode"](self._c), "fmi2EnterInitializationMode")
+
+    def exit_initialization(self) -> None:
+        self._check(self._fn["fmi2ExitInitializationMode"](self._c), "fmi2ExitInitializationMode")
+
+    def _batches(self, names: list[str]) -> list[_Batch]:
+        batches = []
+        for type_, ctype in (("Real", ctypes.c_double), ("Integer", ctypes.c_int), ("Boolean", ctypes.c_int)):
+            pairs = [
+                (self._variables[n].value_reference, i)
+                for i, n in enumerate(names)
+                if self._variables[n].type == type_
+            ]
+            if pairs:
+                batch = _Batch([r for r, _ in pairs], [i for _, i in pairs], ctype)
+                batch.type = type_
+                batches.append(batch)
+        return batches
+
+    def configure_exchange(self, get_names: list[str], set_names: list[str]) -> None:
+        for n in (*get_names, *set_names):
+            if self._variables[n].type == "String":
+                raise FMIError(
+                    self.name, "configure_exchange", self.time, f"String variable '{n}' cannot be exchanged"
+                )
+        self._get = self._batches(get_names)
+        self._set = self._batches(set_names)
+        self._get_fn = {b.type: self._fn[f"fmi2Get{b.type}"] for b in self._get}
+        self._set_fn = {b.type: self._fn[f"fmi2Set{b.type}"] for b in self._set}
+
+    def get_values(self, out: np.ndarray) -> None:
+        for b in self._get:
+            status = self._get_fn[b.type](self._c, b.refs_p, b.n, b.buffer_p)
+            if status:
+                self._check(status, f"fmi2Get{b.type}")
+            if b.contiguous and b.n == out.shape[0]:
+                out[:] = b.buffer
+            else:
+                out[b.positions] = b.buffer
+
+    def set_values(self, values: np.ndarray) -> None:
+        for b in self._set:
+            if b.contiguous and b.n == values.shape[0]:
+                b.buffer[:] = values
+            else:
+                b.buffer[:] = values[b.positions]
+            status = self._set_fn[b.type](self._c, b.refs_p, b.n, b.buffer_p)
+            if status:
+                self._check(status, f"fmi2Set{b.type}")
+
+    def step(self, t: float, h: float) -> None:
+        self.time = t
+        status = self._do_step(self._c, t, h, 1)
+        if status:
+            self._check(status, "fmi2DoStep")
+
+    def terminate(self) -> None:
+        if self._slave is not None:
+            self._check(self._fn["fmi2Terminate"](self._c), "fmi2Terminate")
+
+    def free(self) -> None:
+        if self._slave is not None:
+            try:
+                self._slave.freeInstance()
+            finally:
+                self._slave = None
+        if self._unzip_dir is not None:
+            shutil.rmtree(self._unzip_dir, ignore_errors=True)
+            self._unzip_dir = None
+
+
+class PythonComponent(Component):
+    """An in-process component with the same interface as an FMU.
+
+    Subclasses declare their variables in the class attribute ``declared_variables`` (a list of
+    :class:`VariableInfo`; value references are assigned in order) and implement
+    :meth:`do_step`, reading and writing ``self.values[name]``; outputs that depend on the state
+    only are set in :meth:`initialize` and :meth:`do_step`. Raise an exception to fail the run; it
+    is turned into an :class:`FMIError`.
+
+    Examples
+    --------
+    >>> src = StepSource("src")
+    >>> src.setup(0.0, 1.0, {"step_time": 0.5, "final": 2.0})
+    >>> src.enter_initialization(); src.exit_initialization()
+    >>> src.configure_exchange(["y"], [])
+    >>> y = np.zeros(1); src.step(0.0, 0.5); src.get_values(y); float(y[0])
+    2.0
+    """
+
+    declared_variables: list[VariableInfo] = []
+
+    def __init__(self, name: str):
+        super().__init__(name)
+        self._variables = {
+            v.name: VariableInfo(
+                v.name, v.type, v.causality, v.variability, v.unit, v.start, i, v.description
+            )
+            for i, v in enumerate(self.declared_variables)
+        }
+        self.values: dict[str, Any] = {n: v.start for n, v in self._variables.items()}
+        self.time = 0.0
+        self._get_names: list[str] = []
+        self._set_names: list[str] = []
+
+    @property
+    def variables(self) -> dict[str, VariableInfo]:
+        return self._variables
+
+    def initialize(self) -> None:
+        """Validate parameters and set the initial outputs (called at :meth:`exit_initialization`)."""
+
+    @abstractmethod
+    def do_step(self, t: float, h: float) -> None:
+        """Advance from ``t`` by ``h``, updating ``self.values``."""
+
+    def _guard(self, function: str, call, *args) -> None:
+        try:
+            call(*args)
+        except FMIError:
+            raise
+        except Exception as error:
+            raise FMIError(self.name, function, self.time, f"{type(error).__name__}: {error}") from error
+
+    def setup(self, start_time: float, stop_time: float, start_values: dict[str, Any]) -> None:
+        self.time = start_time
+        self.values.update(start_values)
+
+    def enter_initialization(self) -> None:
+        """Nothing to do for a Python component."""
+
+    def exit_initialization(self) -> None:
+        self._guard("initialize", self.initialize)
+
+    def configure_exchange(self, get_names: list[str], set_names: list[str]) -> None:
+        self._get_names = list(get_names)
+        self._set_names = list(set_names)
+
+    def get_values(self, out: np.ndarray) -> None:
+        values = self.values
+        for i, name in enumerate(self._get_names):
+            out[i] = values[name]
+
+    def set_values(self, values: np.ndarray) -> None:
+        for name, value in zip(self._set_names, values.tolist(), strict=True):
+            self.values[name] = value
+
+    def step(self, t: float, h: float) -> None:
+        self.time = t
+        self._guard("do_step", self.do_step, t, h)
+
+    def terminate(self) -> None:
+        """Nothing to do for a Python component."""
+
+    def free(self) -> None:
+        """Nothing to release for a Python component."""
+
+
+class StepSource(PythonComponent):
+    """A scenario signal: ``y = initial`` before ``step_time``, ``final`` from then on (ZOH output).
+
+    The output after the step from ``t`` to ``t + h`` is the value at ``t + h``.
+    """
+
+    declared_variables = [
+        VariableInfo("initial", "Real", "parameter", "fixed", "1", 0.0, description="value before step_time"),
+        VariableInfo("final", "Real", "parameter", "fixed", "1", 1.0, description="value from step_time on"),
+        VariableInfo("step_time", "Real", "parameter", "fixed", "s", 0.0, description="time of the step"),
+        VariableInfo("y", "Real", "output", "discrete", "1", 0.0, description="the signal"),
+    ]
+
+    def _value(self, t: float) -> float:
+        return self.values["final"] if t >= self.values["step_time"] - 1e-12 else self.values["initial"]
+
+    def initialize(self) -> None:
+        if not math.isfinite(self.values["step_time"]):
+            raise ValueError(f"parameter step_time = {self.values['step_time']} must be finite")
+        self.values["y"] = self._value(self.time)
+
+    def do_step(self, t: float, h: float) -> None:
+        self.values["y"] = self._value(t + h)
+
+
+def load_python_class(spec: str, search_dir: Path | None = None) -> type[PythonComponent]:
+    """Import ``"module:Class"`` (``search_dir`` is tried first for the module) and check its type."""
+    import sys
+
+    module_name, _, class_name = spec.partition(":")
+    if not module_name or not class_name:
+        raise ValueError(f"python = '{spec}' must be 'module:Class'")
+    added = search_dir is not None and str(search_dir) not in sys.path
+    if added:
+        sys.path.insert(0, str(search_dir))
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as error:
+        raise ValueError(f"python = '{spec}': cannot import module '{module_name}': {error}") from None
+    finally:
+        if added:
+            sys.path.remove(str(search_dir))
+    cls = getattr(module, class_name, None)
+    if not (isinstance(cls, type) and issubclass(cls, PythonComponent)):
+        raise ValueError(
+            f"python = '{spec}': '{class_name}' is not a PythonComponent subclass in '{module_name}'"
+        )
+    return cls

@@ -1,0 +1,380 @@
+"""The fixed-step co-simulation master."""
+
+from __future__ import annotations
+
+import math
+import time as wall_clock
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+
+from .components import Component, FMIError
+from .results import Recorder, RunResult, run_metadata
+from .system import System
+
+
+class MasterError(RuntimeError):
+    """A run stopped by the master itself (a NaN/Inf on a connection); names component, variable, time."""
+
+
+class Observer(Protocol):
+    """Watches a run: called at the start, after every base step and at the end (also after a failure)."""
+
+    def on_start(self, master: FixedStepMaster) -> None: ...
+
+    def on_step(self, t: float, k: int, master: FixedStepMaster) -> None: ...
+
+    def on_end(self, master: FixedStepMaster) -> None: ...
+
+
+class Manipulator(Protocol):
+    """Changes a run: called before every base step, may call :meth:`FixedStepMaster.override_input`."""
+
+    def before_step(self, t: float, k: int, master: FixedStepMaster) -> None: ...
+
+
+def gauss_seidel_order(names: list[str], edges: list[tuple[str, str]]) -> list[str]:
+    """A topological order of ``names`` under ``edges`` (source, target); cycles are broken.
+
+    When every remaining component has an unscheduled predecessor (a cycle), the one with the
+    fewest such predecessors is scheduled next (ties: first in ``names``).
+
+    Examples
+    --------
+    >>> gauss_seidel_order(["c", "b", "a"], [("a", "b"), ("b", "c")])
+    ['a', 'b', 'c']
+    >>> gauss_seidel_order(["a", "b"], [("a", "b"), ("b", "a")])
+    ['a', 'b']
+    """
+    remaining = list(names)
+    order: list[str] = []
+    while remaining:
+        waiting = {n: sum(1 for s, t in edges if t == n and s in remaining and s != n) for n in remaining}
+        ready = [n for n in remaining if waiting[n] == 0]
+        pick = ready[0] if ready else min(remaining, key=lambda n: (waiting[n], remaining.index(n)))
+        order.append(pick)
+        remaining.remove(pick)
+    return order
+
+
+class FixedStepMaster:
+    """Fixed-step master: Gauss-Seidel or Jacobi on integer ticks ``t_k = t0 + k*h``.
+
+    Call-order contract (every component sees exactly this sequence):
+
+    1. ``setup(t0, t_stop, parameters)`` for every component, in execution order.
+    2. ``enter_initialization()`` for every component; ``configure_exchange`` fixes, per component,
+       the variables read (connected outputs first, then recorded ones) and the inputs written.
+    3. ``exit_initialization()`` for every component (models validate parameters here).
+    4. Initial exchange: every component's ``get_values``; then, in execution order, ``set_values``
+       of its connected inputs and ``get_values`` again (direct feedthrough propagates in order).
+       Observers' ``on_start`` (the recorder records ``t0``).
+    5. For k = 0 .. N-1, at ``t = t0 + k*h`` (``h`` the base step): manipulators' ``before_step``;
+       then for each component due (``k % decimation == 0``, step ``decimation*h``):
+
+       - Gauss-Seidel (execution order = ``order`` or :func:`gauss_seidel_order`):
+         ``set_values(inputs from the latest outputs)``, ``step(t, d*h)``, ``get_values``;
+       - Jacobi: first ``set_values`` of every due component from the outputs at ``t``, then
+         ``step`` of each, then ``get_values`` of each.
+
+       A component not due keeps its outputs from its last step (held). Every output that feeds a
+       connection is checked for NaN/Inf right after it is read. Observers' ``on_step(t_{k+1}, k+1)``.
+    6. ``terminate()`` of every component (only if the run succeeded), observers' ``on_end``, then
+       ``free()`` of every component — also after a failure, so the recorder flushes what it has.
+
+    Parameters
+    ----------
+    system : System
+        A checked system (:func:`plumecosim.system.load_system`).
+    components : dict of str to Component, optional
+        The component objects; default ``system.make_components()`` (a system file line may be
+        replaced by a hardware-in-the-loop component here).
+    observers : list of Observer
+        Extra observers (progress, pacing), called after the recorder.
+    manipulators : list of Manipulator
+        Scenario events and overrides.
+    """
+
+    def __init__(
+        self,
+        system: System,
+        components: dict[str, Component] | None = None,
+        observers: list[Observer] | None = None,
+        manipulators: list[Manipulator] | None = None,
+    ):
+        self.system = system
+        self.components = components if components is not None else system.make_components()
+        self.observers: list[Observer] = list(observers or [])
+        self.manipulators: list[Manipulator] = list(manipulators or [])
+        names = list(system.components)
+        edges = [(c.source, c.target) for c in system.connections]
+        if system.scheme == "jacobi":
+            self.order = names
+        else:
+            self.order = list(system.order) if system.order else gauss_seidel_order(names, edges)
+        self.status = "not started"
+        self.error: str | None = None
+        self.wall_time = 0.0
+        self.time = system.start
+        self.step_index = 0
+        self._build_maps()
+
+    def _build_maps(self) -> None:
+        """Precompute the value array layout and the per-component gather indices."""
+        system = self.system
+        recorded = system.recorded()
+        self.get_names: dict[str, list[str]] = {}
+        self.n_connected: dict[str, int] = {}
+        position: dict[tuple[str, str], int] = {}
+        n = 0
+        for name in self.order:
+            outs = list(dict.fromkeys(c.output for c in system.connections if c.source == name))
+            extra = [v for comp, v in recorded if comp == name and v not in outs]
+            self.get_names[name] = outs + extra
+            self.n_connected[name] = len(outs)
+            for v in self.get_names[name]:
+                position[(name, v)] = n
+                n += 1
+        self.position = position
+        self.values = np.zeros(n)
+        self.slices = {}
+        for name in self.order:
+            a = position[(name, self.get_names[name][0])] if self.get_names[name] else 0
+            self.slices[name] = slice(a, a + len(self.get_names[name]))
+        self.set_names = {
+            name: [c.input for c in system.connections if c.target == name] for name in self.order
+        }
+        self.sources = {
+            name: np.array(
+                [position[(c.source, c.output)] for c in system.connections if c.target == name],
+                dtype=np.intp,
+            )
+            for name in self.order
+        }
+        self._overrides: dict[str, dict[int, float]] = {name: {} for name in self.order}
+
+    def signal_index(self, signals: list[str]) -> np.ndarray:
+        """Positions of ``"comp.var"`` signals in :attr:`values` (each must be exchanged or recorded)."""
+        return np.array([self.position[tuple(s.split(".", 1))] for s in signals], dtype=np.intp)
+
+    def override_input(self, signal: str, value: float | None) -> None:
+        """Hold input ``"comp.var"`` at ``value`` instead of its connection (None: back to the connection)."""
+        comp, _, var = signal.partition(".")
+        if comp not in self.set_names or var not in self.set_names[comp]:
+            raise KeyError(
+                f"override_input: '{signal}' is not a connected input; expected one of "
+                f"{[f'{c}.{v}' for c, vs in self.set_names.items() for v in vs]}"
+            )
+        slot = self.set_names[comp].index(var)
+        if value is None:
+            self._overrides[comp].pop(slot, None)
+        else:
+            self._overrides[comp][slot] = float(value)
+
+    def _inputs(self, name: str) -> np.ndarray:
+        u = self.values[self.sources[name]]
+        for slot, value in self._overrides[name].items():
+            u[slot] = value
+        return u
+
+    def _read(self, name: str, component: Component, t: float) -> None:
+        block = self.values[self.slices[name]]
+        component.get_values(block)
+        n = self.n_connected[name]
+        if n and not math.isfinite(float(np.add.reduce(block[:n]))):
+            bad = [
+                (v, x)
+                for v, x in zip(self.get_names[name][:n], block[:n].tolist(), strict=True)
+                if not math.isfinite(x)
+            ]
+            if bad:
+                raise MasterError(
+                    f"component '{name}': output {name}.{bad[0][0]} = {bad[0][1]} at t = {t:.9g} s "
+                    "is not finite; the run stops"
+                )
+
+    def run(self, out_dir: str | Path | None = None, seed: int | None = None) -> RunResult:
+        """Run the system from start to stop; results are recorded to ``out_dir`` (if given).
+
+        Returns
+        -------
+        RunResult
+            Status ``"ok"`` or ``"failed"`` (with the one-line error); what was recorded is kept
+            and written either way.
+        """
+        system = self.system
+        t0, h, n_steps = system.start, system.step, system.n_steps
+        recorded = [f"{c}.{v}" for c, v in system.recorded()]
+        units = [system.variables[c][v].unit or "1" for c, v in system.recorded()]
+        parameters = {n: s.parameters for n, s in system.components.items()}
+        recorder = Recorder(
+            recorded,
+            units,
+            n_steps,
+            system.record_decimation,
+            Path(out_dir) if out_dir is not None else None,
+            system.flush_every,
+            run_metadata(system.text, parameters, seed),
+        )
+        observers: list[Observer] = [recorder, *self.observers]
+        comps = [(name, self.components[name], system.components[name].decimation) for name in self.order]
+        started = wall_clock.perf_counter()
+        self.status, self.error, self.time, self.step_index = "running", None, t0, 0
+        observers_started: list[Observer] = []
+        try:
+            for name, comp, _ in comps:
+                comp.setup(t0, system.stop, system.components[name].parameters)
+            for name, comp, _ in comps:
+                comp.enter_initialization()
+                comp.configure_exchange(self.get_names[name], self.set_names[name])
+            for _, comp, _ in comps:
+                comp.exit_initialization()
+            for name, comp, _ in comps:
+                self._read(name, comp, t0)
+            for name, comp, _ in comps:
+                if self.set_names[name]:
+                    comp.set_values(self._inputs(name))
+                    self._read(name, comp, t0)
+            for observer in observers:
+                observer.on_start(self)
+                observers_started.append(observer)
+            if system.scheme == "jacobi":
+                self._loop_jacobi(comps, t0, h, n_steps, observers)
+            else:
+                self._loop_gauss_seidel(comps, t0, h, n_steps, observers)
+            for _, comp, _ in comps:
+                comp.terminate()
+            self.status = "ok"
+        except (FMIError, MasterError) as error:
+            self.status, self.error = "failed", str(error)
+        finally:
+            self.wall_time = wall_clock.perf_counter() - started
+            try:
+                for observer in observers_started:
+                    observer.on_end(self)
+            finally:
+                for _, comp, _ in comps:
+                    comp.free()
+        result = recorder.result(self.status, self.error, self.wall_time, self.step_index)
+        if self.status == "ok" and out_dir is not None:
+            result.extra_paths = self._write_extra(Path(out_dir))
+        return result
+
+    def _loop_gauss_seidel(self, comps, t0: float, h: float, n_steps: int, observers: list[Observer]) -> None:
+        values, slices, sources, overrides = self.values, self.slices, self.sources, self._overrides
+        manipulators = self.manipulators
+        plan = [
+            (
+                name,
+                comp,
+                d,
+                d * h,
+                slices[name],
+                sources[name],
+                self.n_connected[name],
+                bool(self.set_names[name]),
+            )
+            for name, comp, d in comps
+        ]
+        for k in range(n_steps):
+            t = t0 + k * h
+            self.time, self.step_index = t, k
+            for manipulator in manipulators:
+                manipulator.before_step(t, k, self)
+            for name, comp, d, hd, sl, src, n_out, has_inputs in plan:
+                if k % d:
+                    continue
+                if has_inputs:
+                    if overrides[name]:
+                        comp.set_values(self._inputs(name))
+                    else:
+                        comp.set_values(values[src])
+                comp.step(t, hd)
+                block = values[sl]
+                comp.get_values(block)
+                if n_out and not math.isfinite(float(np.add.reduce(block[:n_out]))):
+                    self._read(name, comp, t + hd)
+            t_next = t0 + (k + 1) * h
+            self.time, self.step_index = t_next, k + 1
+            for observer in observers:
+                observer.on_step(t_next, k + 1, self)
+
+    def _loop_jacobi(self, comps, t0: float, h: float, n_steps: int, observers: list[Observer]) -> None:
+        values, slices, sources, overrides = self.values, self.slices, self.sources, self._overrides
+        manipulators = self.manipulators
+        plan = [
+            (
+                name,
+                comp,
+                d,
+                d * h,
+                slices[name],
+                sources[name],
+                self.n_connected[name],
+                bool(self.set_names[name]),
+            )
+            for name, comp, d in comps
+        ]
+        for k in range(n_steps):
+            t = t0 + k * h
+            self.time, self.step_index = t, k
+            for manipulator in manipulators:
+                manipulator.before_step(t, k, self)
+            for name, comp, d, _, _, src, _, has_inputs in plan:
+                if has_inputs and not k % d:
+                    comp.set_values(self._inputs(name) if overrides[name] else values[src])
+            for _, comp, d, hd, _, _, _, _ in plan:
+                if not k % d:
+                    comp.step(t, hd)
+            for name, comp, d, hd, sl, _, n_out, _ in plan:
+                if k % d:
+                    continue
+                block = values[sl]
+                comp.get_values(block)
+                if n_out and not math.isfinite(float(np.add.reduce(block[:n_out]))):
+                    self._read(name, comp, t + hd)
+            t_next = t0 + (k + 1) * h
+            self.time, self.step_index = t_next, k + 1
+            for observer in observers:
+                observer.on_step(t_next, k + 1, self)
+
+    def _write_extra(self, out_dir: Path) -> list[Path]:
+        paths = []
+        for name in self.order:
+            for key, dataset in self.components[name].extra_datasets().items():
+                path = out_dir / f"{name}_{key}.nc"
+                dataset.to_netcdf(path)
+                paths.append(path)
+        return paths
+
+
+class ProgressBar:
+    """Observer that writes a few progress lines to a stream (stderr) on runs longer than a second."""
+
+    def __init__(self, stream, lines: int = 5, min_seconds: float = 1.0):
+        self.stream = stream
+        self.lines = lines
+        self.min_seconds = min_seconds
+
+    def on_start(self, master: FixedStepMaster) -> None:
+        self._started = wall_clock.perf_counter()
+        self._n = max(1, master.system.n_steps)
+        self._next = 1
+
+    def on_step(self, t: float, k: int, master: FixedStepMaster) -> None:
+        if k * self.lines < self._next * self._n:
+            return
+        self._next += 1
+        elapsed = wall_clock.perf_counter() - self._started
+        if elapsed >= self.min_seconds:
+            fraction = k / self._n
+            bar = "#" * round(20 * fraction)
+            self.stream.write(
+                f"plumecosim: [{bar:<20}] {100 * fraction:5.1f} %  t = {t:.6g} s  "
+                f"wall {elapsed:.1f} s, eta {elapsed / fraction - elapsed:.1f} s\n"
+            )
+            self.stream.flush()
+
+    def on_end(self, master: FixedStepMaster) -> None:
+        """Nothing to close."""

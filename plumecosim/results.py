@@ -1,0 +1,243 @@
+"""Recording: preallocated buffers written incrementally to CSV and netCDF, and the run's result.
+
+The :class:`Recorder` is an observer of the master. Every ``decimation``-th step it copies the
+recorded signals (one fancy-index gather from the master's value array) into a preallocated
+buffer; every ``flush_every`` records it appends them to ``results.csv`` (time first, exact FMI
+names ``comp.var`` as headers, as the FMI Cross-Check asks) and to ``results.nc`` (netCDF, an
+unlimited ``time`` dimension, units from the model descriptions, run metadata as attributes) and
+syncs both, so a run killed half-way leaves readable files. The netCDF file uses the classic
+64-bit-offset format, whose record count is rewritten at each sync: a killed run's file opens with
+the records synced so far.
+"""
+
+from __future__ import annotations
+
+import platform
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from .master import FixedStepMaster
+
+CSV_NAME = "results.csv"
+NETCDF_NAME = "results.nc"
+
+
+@dataclass
+class RunResult:
+    """What a run returns.
+
+    Attributes
+    ----------
+    status : str
+        ``"ok"`` or ``"failed"``.
+    error : str or None
+        One-line message of the failure (component, variable, time), or None.
+    time : numpy.ndarray
+        Recorded communication points, s.
+    signals : numpy.ndarray
+        Structured array, one field per recorded signal (``"comp.var"``), one row per time.
+    units : dict
+        Unit of each recorded signal.
+    csv_path, netcdf_path : Path or None
+        The written files (None when the run had no output folder).
+    extra_paths : list of Path
+        Files of the components' extra datasets.
+    wall_time : float
+        Wall-clock duration of the run, s.
+    steps : int
+        Base macro steps completed.
+    """
+
+    status: str
+    error: str | None
+    time: np.ndarray
+    signals: np.ndarray
+    units: dict[str, str]
+    csv_path: Path | None = None
+    netcdf_path: Path | None = None
+    extra_paths: list[Path] = field(default_factory=list)
+    wall_time: float = 0.0
+    steps: int = 0
+
+    @property
+    def ok(self) -> bool:
+        """True if the run reached its stop time."""
+        return self.status == "ok"
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        """The recorded values of signal ``name`` (``"comp.var"``)."""
+        return self.signals[name]
+
+    def to_dataset(self):
+        """The recorded signals as an ``xarray.Dataset`` with a ``time`` coordinate."""
+        import xarray as xr
+
+        data = {
+            n: ("time", self.signals[n], {"units": self.units.get(n, "1")}) for n in self.signals.dtype.names
+        }
+        return xr.Dataset(
+            data,
+            coords={"time": ("time", self.time, {"units": "s"})},
+            attrs={"status": self.status, "error": self.error or ""},
+        )
+
+
+class Recorder:
+    """Observer that records signals into preallocated buffers and writes them incrementally.
+
+    Parameters
+    ----------
+    names : list of str
+        Signal names, ``"comp.var"``.
+    units : list of str
+        Their units.
+    n_steps : int
+        Base steps of the run (sizes the buffer).
+    decimation : int
+        Record every ``decimation``-th base step (and the start).
+    out_dir : Path or None
+        Folder for ``results.csv`` and ``results.nc``; None keeps the results in memory only.
+    flush_every : int
+        Records between writes to the files.
+    metadata : dict
+        Run metadata written as netCDF global attributes (strings or numbers).
+    """
+
+    def __init__(
+        self,
+        names: list[str],
+        units: list[str],
+        n_steps: int,
+        decimation: int = 1,
+        out_dir: Path | None = None,
+        flush_every: int = 1000,
+        metadata: dict[str, Any] | None = None,
+    ):
+        self.names = names
+        self.units = units
+        self.decimation = decimation
+        self.out_dir = Path(out_dir) if out_dir is not None else None
+        self.flush_every = flush_every
+        self.metadata = dict(metadata or {})
+        n_records = n_steps // decimation + 1
+        self.time = np.zeros(n_records)
+        self.data = np.zeros((n_records, len(names)))
+        self.count = 0
+        self.written = 0
+        self.index: np.ndarray | None = None  # positions of the signals in the master's value array
+        self._csv = None
+        self._nc = None
+
+    @property
+    def csv_path(self) -> Path | None:
+        return self.out_dir / CSV_NAME if self.out_dir is not None else None
+
+    @property
+    def netcdf_path(self) -> Path | None:
+        return self.out_dir / NETCDF_NAME if self.out_dir is not None else None
+
+    def on_start(self, master: FixedStepMaster) -> None:
+        """Open the files, write headers and record the initial values."""
+        self.index = master.signal_index(self.names)
+        if self.out_dir is not None:
+            import netCDF4
+
+            self.out_dir.mkdir(parents=True, exist_ok=True)
+            self._csv = open(self.csv_path, "w", newline="")  # noqa: SIM115 (closed in on_end)
+            self._csv.write(",".join(["time", *(f'"{n}"' if "," in n else n for n in self.names)]) + "\n")
+            self._csv.flush()
+            nc = netCDF4.Dataset(self.netcdf_path, "w", format="NETCDF3_64BIT_OFFSET")
+            nc.createDimension("time", None)
+            t = nc.createVariable("time", "f8", ("time",))
+            t.units = "s"
+            for name, unit in zip(self.names, self.units, strict=True):
+                v = nc.createVariable(name, "f8", ("time",))
+                v.units = unit
+            for key, value in self.metadata.items():
+                setattr(nc, key, value)
+            nc.sync()
+            self._nc = nc
+        self.on_step(master.time, 0, master)
+
+    def on_step(self, t: float, k: int, master: FixedStepMaster) -> None:
+        """Record step ``k`` if it is due; flush every ``flush_every`` records."""
+        if k % self.decimation:
+            return
+        i = self.count
+        self.time[i] = t
+        self.data[i] = master.values[self.index]
+        self.count = i + 1
+        if self.count - self.written >= self.flush_every:
+            self.flush()
+
+    def flush(self) -> None:
+        """Append the records not yet written to the files and sync them."""
+        if self.out_dir is None or self._csv is None or self.count == self.written:
+            return
+        a, b = self.written, self.count
+        block = np.column_stack([self.time[a:b], self.data[a:b]])
+        np.savetxt(self._csv, block, delimiter=",", fmt="%.17g")
+        self._csv.flush()
+        self._nc["time"][a:b] = self.time[a:b]
+        for j, name in enumerate(self.names):
+            self._nc[name][a:b] = self.data[a:b, j]
+        self._nc.sync()
+        self.written = b
+
+    def on_end(self, master: FixedStepMaster) -> None:
+        """Flush and close (also called when the run failed)."""
+        self.flush()
+        if self._nc is not None:
+            self._nc.status = master.status
+            self._nc.error = master.error or ""
+            self._nc.wall_time = master.wall_time
+            self._nc.close()
+            self._nc = None
+        if self._csv is not None:
+            self._csv.close()
+            self._csv = None
+
+    def result(self, status: str, error: str | None, wall_time: float, steps: int) -> RunResult:
+        """The :class:`RunResult` of what was recorded."""
+        dtype = np.dtype([(n, "f8") for n in self.names])
+        signals = np.zeros(self.count, dtype=dtype)
+        for j, name in enumerate(self.names):
+            signals[name] = self.data[: self.count, j]
+        return RunResult(
+            status,
+            error,
+            self.time[: self.count].copy(),
+            signals,
+            dict(zip(self.names, self.units, strict=True)),
+            self.csv_path,
+            self.netcdf_path,
+            [],
+            wall_time,
+            steps,
+        )
+
+
+def run_metadata(
+    system_text: str, parameters: dict[str, dict[str, Any]], seed: int | None = None
+) -> dict[str, Any]:
+    """Global attributes describing a run: system file text, parameters, versions, seed."""
+    import fmpy
+    import netCDF4
+
+    from . import __version__
+
+    return {
+        "title": "plumecosim run",
+        "system_file": system_text,
+        "parameters": repr(parameters),
+        "plumecosim_version": __version__,
+        "fmpy_version": fmpy.__version__,
+        "numpy_version": np.__version__,
+        "netcdf4_version": netCDF4.__version__,
+        "python_version": platform.python_version(),
+        "seed": -1 if seed is None else seed,
+    }

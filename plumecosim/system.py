@@ -1,0 +1,484 @@
+"""System files: which components, their parameters, the connections, what to record.
+
+A system file is TOML, written by hand::
+
+    [experiment]
+    start = 0.0
+    stop = 10.0
+    step = 0.01
+    scheme = "gauss-seidel"          # or "jacobi"
+    # order = ["a", "b"]             # Gauss-Seidel order; default: derived from the connections
+
+    [components.a]
+    fmu = "../fmus/Lag.fmu"          # relative to this file
+    parameters = { T = 1.0, x0 = 1.0 }
+
+    [components.b]
+    fmu = "../fmus/Lag.fmu"
+    parameters = { T = 0.5, gain = -1.0 }
+    decimation = 2                   # steps every 2 base steps with step 2*h
+    required_inputs = true           # every input must be connected
+
+    [components.src]
+    python = "plumecosim.components:StepSource"
+
+    connections = ["a.y -> b.u", "b.y -> a.u"]   # at top level, before the tables
+
+    [record]
+    signals = ["a.*", "b.y"]
+    decimation = 1                   # or interval = 0.1 (a multiple of step)
+    flush_every = 1000
+
+Everything is checked against the components' variable declarations before anything runs; each
+problem raises a :class:`SystemFileError` with one line ``file: key: what was wrong; expected ...``.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .components import Component, FMUComponent, VariableInfo, fmu_variables, load_python_class
+
+SCHEMES = ("gauss-seidel", "jacobi")
+SETTABLE_CAUSALITIES = ("parameter", "input")
+_TOP_KEYS = {"experiment", "components", "connections", "record"}
+
+
+class SystemFileError(ValueError):
+    """A system file (or override) that cannot be used: ``file: key: what was wrong; expected ...``."""
+
+
+@dataclass
+class ComponentSpec:
+    """One ``[components.<name>]`` table."""
+
+    name: str
+    fmu: Path | None = None
+    python: str | None = None
+    parameters: dict[str, Any] = field(default_factory=dict)
+    decimation: int = 1
+    required_inputs: bool = False
+
+
+@dataclass(frozen=True)
+class Connection:
+    """``source.output -> target.input``."""
+
+    source: str
+    output: str
+    target: str
+    input: str
+
+    def __str__(self) -> str:
+        return f"{self.source}.{self.output} -> {self.target}.{self.input}"
+
+
+@dataclass
+class System:
+    """A parsed and checked system file."""
+
+    path: Path
+    text: str
+    start: float
+    stop: float
+    step: float
+    scheme: str
+    order: list[str] | None
+    components: dict[str, ComponentSpec]
+    connections: list[Connection]
+    record_signals: list[str]
+    record_decimation: int = 1
+    flush_every: int = 1000
+    variables: dict[str, dict[str, VariableInfo]] = field(default_factory=dict, repr=False)
+
+    @property
+    def n_steps(self) -> int:
+        """Number of base macro steps from start to stop."""
+        return round((self.stop - self.start) / self.step)
+
+    def recorded(self) -> list[tuple[str, str]]:
+        """``(component, variable)`` of every recorded signal, wildcards expanded, in file order."""
+        out: list[tuple[str, str]] = []
+        for signal in self.record_signals:
+            comp, _, var = signal.partition(".")
+            names = (
+                [n for n, v in self.variables[comp].items() if v.type != "String"] if var == "*" else [var]
+            )
+            out.extend((comp, n) for n in names if (comp, n) not in out)
+        return out
+
+    def unconnected_inputs(self) -> list[str]:
+        """``comp.var`` of every input that no connection drives (it keeps its start value)."""
+        driven = {(c.target, c.input) for c in self.connections}
+        return [
+            f"{comp}.{n}"
+            for comp, vs in self.variables.items()
+            for n, v in vs.items()
+            if v.causality == "input" and (comp, n) not in driven
+        ]
+
+    def make_components(self) -> dict[str, Component]:
+        """Instantiate the Python objects of every component (FMUs are loaded, not yet set up)."""
+        made: dict[str, Component] = {}
+        for name, spec in self.components.items():
+            if spec.fmu is not None:
+                made[name] = FMUComponent(name, spec.fmu)
+            else:
+                made[name] = load_python_class(spec.python, self.path.parent)(name)
+        return made
+
+
+def _fail(path: Path | str, key: str, message: str) -> SystemFileError:
+    return SystemFileError(f"{path}: {key}: {message}")
+
+
+def _number(path, key: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise _fail(path, key, f"{value!r} is not a number; expected a real number in seconds")
+    return float(value)
+
+
+def _integer_at_least_one(path, key: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+        raise _fail(path, key, f"{value!r} is not allowed; expected an integer >= 1")
+    return value
+
+
+def load_system(path: str | Path) -> System:
+    """Read and check a system file.
+
+    Parameters
+    ----------
+    path : str or Path
+        The TOML system file.
+
+    Returns
+    -------
+    System
+        The checked system.
+
+    Raises
+    ------
+    SystemFileError
+        On the first problem found, as one line naming the file and the key.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as error:
+        raise SystemFileError(f"{path}: cannot read: {error.strerror}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as error:
+        raise SystemFileError(f"{path}: not valid TOML: {error}") from None
+    return _build(path, text, data)
+
+
+def _build(path: Path, text: str, data: dict[str, Any]) -> System:
+    for key in data:
+        if key not in _TOP_KEYS:
+            raise _fail(path, key, f"unknown key; expected one of {sorted(_TOP_KEYS)}")
+    exp = data.get("experiment")
+    if not isinstance(exp, dict):
+        raise _fail(path, "experiment", "missing table; expected [experiment] with start, stop, step")
+    for key in exp:
+        if key not in ("start", "stop", "step", "scheme", "order"):
+            raise _fail(path, f"experiment.{key}", "unknown key; expected start, stop, step, scheme, order")
+    start = _number(path, "experiment.start", exp.get("start", 0.0))
+    if "stop" not in exp or "step" not in exp:
+        raise _fail(path, "experiment", "stop and step are required; expected e.g. stop = 10.0, step = 0.01")
+    stop = _number(path, "experiment.stop", exp["stop"])
+    step = _number(path, "experiment.step", exp["step"])
+    scheme = exp.get("scheme", "gauss-seidel")
+    if scheme not in SCHEMES:
+        raise _fail(path, "experiment.scheme", f"'{scheme}' is unknown; expected one of {list(SCHEMES)}")
+    order = exp.get("order")
+    comps_data = data.get("components")
+    if not isinstance(comps_data, dict) or not comps_data:
+        raise _fail(path, "components", "no components; expected at least one [components.<name>] table")
+    components: dict[str, ComponentSpec] = {}
+    variables: dict[str, dict[str, VariableInfo]] = {}
+    for name, table in comps_data.items():
+        key = f"components.{name}"
+        if not name.isidentifier():
+            raise _fail(path, key, "component name must be an identifier; expected letters, digits, _")
+        if not isinstance(table, dict):
+            raise _fail(path, key, "expected a table with fmu or python")
+        for k in table:
+            if k not in ("fmu", "python", "parameters", "decimation", "required_inputs"):
+                raise _fail(
+                    path,
+                    f"{key}.{k}",
+                    "unknown key; expected fmu, python, parameters, decimation, required_inputs",
+                )
+        if ("fmu" in table) == ("python" in table):
+            raise _fail(path, key, 'expected exactly one of fmu = "path.fmu" or python = "module:Class"')
+        spec = ComponentSpec(
+            name, decimation=_integer_at_least_one(path, f"{key}.decimation", table.get("decimation", 1))
+        )
+        spec.required_inputs = bool(table.get("required_inputs", False))
+        if "fmu" in table:
+            spec.fmu = (path.parent / table["fmu"]).resolve()
+            if not spec.fmu.is_file():
+                raise _fail(
+                    path,
+                    f"{key}.fmu",
+                    f"file {spec.fmu} does not exist; expected a built .fmu (run `plumecosim build`)",
+                )
+            try:
+                variables[name] = fmu_variables(spec.fmu)
+            except Exception as error:
+                raise _fail(path, f"{key}.fmu", f"cannot read the model description: {error}") from None
+        else:
+            spec.python = table["python"]
+            try:
+                cls = load_python_class(spec.python, path.parent)
+            except ValueError as error:
+                raise _fail(path, f"{key}.python", str(error)) from None
+            variables[name] = cls(name).variables
+        params = table.get("parameters", {})
+        if not isinstance(params, dict):
+            raise _fail(path, f"{key}.parameters", "expected an inline table, e.g. { T = 1.0 }")
+        for pname, value in params.items():
+            spec.parameters[pname] = _check_value(
+                path, f"{key}.parameters.{pname}", variables[name], pname, value
+            )
+        components[name] = spec
+
+    if order is not None:
+        if not isinstance(order, list) or sorted(order) != sorted(components):
+            raise _fail(
+                path,
+                "experiment.order",
+                f"{order!r} is not a permutation of the components; "
+                f"expected each of {sorted(components)} once",
+            )
+    if scheme == "jacobi" and order is not None:
+        raise _fail(
+            path, "experiment.order", "an order is meaningless for the Jacobi scheme; expected no order"
+        )
+
+    connections = _connections(path, data.get("connections", []), variables)
+    for name, spec in components.items():
+        if spec.required_inputs:
+            driven = {c.input for c in connections if c.target == name}
+            open_inputs = [
+                n for n, v in variables[name].items() if v.causality == "input" and n not in driven
+            ]
+            if open_inputs:
+                raise _fail(
+                    path,
+                    f"components.{name}.required_inputs",
+                    f"inputs {open_inputs} are not connected; expected a connection to each input",
+                )
+
+    record = data.get("record", {})
+    for k in record:
+        if k not in ("signals", "decimation", "interval", "flush_every"):
+            raise _fail(
+                path, f"record.{k}", "unknown key; expected signals, decimation, interval, flush_every"
+            )
+    signals = record.get("signals", [f"{c}.*" for c in components])
+    if not isinstance(signals, list) or not all(isinstance(s, str) for s in signals):
+        raise _fail(path, "record.signals", 'expected a list of "comp.var" or "comp.*" strings')
+    for signal in signals:
+        comp, dot, var = signal.partition(".")
+        if not dot or comp not in variables:
+            raise _fail(
+                path,
+                "record.signals",
+                f"'{signal}' names no component; expected one of {sorted(variables)} as comp.var or comp.*",
+            )
+        if var != "*" and var not in variables[comp]:
+            raise _fail(path, "record.signals", f"'{signal}': component '{comp}' has no variable '{var}'")
+        if var != "*" and variables[comp][var].type == "String":
+            raise _fail(path, "record.signals", f"'{signal}' is a String; expected a numeric variable")
+    if "decimation" in record and "interval" in record:
+        raise _fail(path, "record", "both decimation and interval given; expected one of them")
+    record_decimation = _integer_at_least_one(path, "record.decimation", record.get("decimation", 1))
+    flush_every = _integer_at_least_one(path, "record.flush_every", record.get("flush_every", 1000))
+
+    system = System(
+        path,
+        text,
+        start,
+        stop,
+        step,
+        scheme,
+        order,
+        components,
+        connections,
+        signals,
+        record_decimation,
+        flush_every,
+        variables,
+    )
+    _check_timing(system, record.get("interval"))
+    return system
+
+
+def _check_value(path, key: str, variables: dict[str, VariableInfo], name: str, value: Any) -> Any:
+    v = variables.get(name)
+    if v is None:
+        raise _fail(
+            path,
+            key,
+            f"no variable '{name}' in this component; expected one of "
+            f"{sorted(n for n, x in variables.items() if x.causality in SETTABLE_CAUSALITIES)}",
+        )
+    if v.causality not in SETTABLE_CAUSALITIES or v.variability == "constant":
+        raise _fail(path, key, f"'{name}' has causality {v.causality}; expected a parameter or an input")
+    expected = {
+        "Real": "a real number",
+        "Integer": "an integer",
+        "Boolean": "true or false",
+        "String": "a string",
+    }
+    ok = {
+        "Real": isinstance(value, int | float) and not isinstance(value, bool),
+        "Integer": isinstance(value, int) and not isinstance(value, bool),
+        "Boolean": isinstance(value, bool),
+        "String": isinstance(value, str),
+    }[v.type]
+    if not ok:
+        raise _fail(path, key, f"{value!r} has the wrong type; expected {expected[v.type]} ({v.type})")
+    return float(value) if v.type == "Real" else value
+
+
+def _connections(path, items: Any, variables: dict[str, dict[str, VariableInfo]]) -> list[Connection]:
+    if not isinstance(items, list):
+        raise _fail(path, "connections", 'expected a list of "a.y -> b.u" strings')
+    connections: list[Connection] = []
+    driven: dict[tuple[str, str], str] = {}
+    for item in items:
+        key = "connections"
+        parts = item.split("->") if isinstance(item, str) else []
+        if len(parts) != 2:
+            raise _fail(path, key, f'{item!r} is malformed; expected "comp.output -> comp.input"')
+        ends = []
+        for part, causality in zip(parts, ("output", "input"), strict=True):
+            comp, dot, var = part.strip().partition(".")
+            if not dot or not var:
+                raise _fail(path, key, f"'{item}': '{part.strip()}' is malformed; expected comp.variable")
+            if comp not in variables:
+                raise _fail(
+                    path, key, f"'{item}': unknown component '{comp}'; expected one of {sorted(variables)}"
+                )
+            if var not in variables[comp]:
+                raise _fail(path, key, f"'{item}': component '{comp}' has no variable '{var}'")
+            v = variables[comp][var]
+            if v.causality != causality:
+                raise _fail(
+                    path,
+                    key,
+                    f"'{item}': {comp}.{var} has causality {v.causality}; expected "
+                    f"an {causality} on the {'left' if causality == 'output' else 'right'}",
+                )
+            ends.append((comp, var, v))
+        (sc, so, sv), (tc, ti, tv) = ends
+        if sv.type != tv.type or sv.type == "String":
+            raise _fail(
+                path, key, f"'{item}': types {sv.type} -> {tv.type} differ; expected equal numeric types"
+            )
+        if (sv.unit or "1") != (tv.unit or "1"):
+            raise _fail(path, key, f"'{item}': unit '{sv.unit}' -> '{tv.unit}' differ; expected equal units")
+        if (tc, ti) in driven:
+            raise _fail(
+                path,
+                key,
+                f"'{item}': input {tc}.{ti} is already driven by {driven[(tc, ti)]}; "
+                "expected one connection per input",
+            )
+        driven[(tc, ti)] = f"{sc}.{so}"
+        connections.append(Connection(sc, so, tc, ti))
+    return connections
+
+
+def _check_timing(system: System, interval: Any) -> None:
+    path = system.path
+    if not (system.step > 0 and math.isfinite(system.step)):
+        raise _fail(
+            path, "experiment.step", f"{system.step} is not allowed; expected a positive step in seconds"
+        )
+    if not system.stop > system.start:
+        raise _fail(
+            path,
+            "experiment.stop",
+            f"{system.stop} is not after start = {system.start}; expected stop > start",
+        )
+    n = (system.stop - system.start) / system.step
+    if abs(n - round(n)) > 1e-9 * max(1.0, abs(n)):
+        raise _fail(
+            path,
+            "experiment.stop",
+            f"stop - start = {system.stop - system.start} is not a multiple of "
+            f"step = {system.step} within 1e-9; expected an integer number of steps",
+        )
+    if interval is not None:
+        interval = _number(path, "record.interval", interval)
+        m = interval / system.step
+        if interval <= 0 or abs(m - round(m)) > 1e-9 * max(1.0, m):
+            raise _fail(
+                path,
+                "record.interval",
+                f"{interval} is not allowed; expected a positive multiple of step = {system.step}",
+            )
+        system.record_decimation = round(m)
+
+
+def apply_overrides(system: System, overrides: list[str]) -> System:
+    """A copy of ``system`` with command-line overrides applied and re-checked.
+
+    Parameters
+    ----------
+    system : System
+        A loaded system.
+    overrides : list of str
+        ``"comp.parameter=value"`` or ``"experiment.key=value"``; values are parsed as TOML
+        values (``0.5``, ``true``, ``"text"``, bare words as strings).
+
+    Examples
+    --------
+    >>> s = apply_overrides(system, ["a.T=0.5", "experiment.stop=30"])  # doctest: +SKIP
+    """
+    data = tomllib.loads(system.text)
+    for item in overrides:
+        key, eq, raw = item.partition("=")
+        key = key.strip()
+        where = f"--set {item}"
+        if not eq or "." not in key:
+            raise SystemFileError(
+                f"{system.path}: {where}: malformed; expected comp.variable=value or experiment.key=value"
+            )
+        try:
+            value = tomllib.loads(f"v = {raw.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = raw.strip()
+        head, _, tail = key.partition(".")
+        if head == "experiment":
+            data.setdefault("experiment", {})[tail] = value
+        elif head == "record":
+            data.setdefault("record", {})[tail] = value
+        elif head in data.get("components", {}):
+            variables = system.variables[head]
+            _check_value(system.path, where, variables, tail, value)
+            data["components"][head].setdefault("parameters", {})[tail] = value
+        else:
+            raise SystemFileError(
+                f"{system.path}: {where}: unknown component '{head}'; expected experiment or "
+                f"one of {sorted(system.components)}"
+            )
+    new = _build(system.path, system.text, data)
+    new.text = system.text + "\n# command-line overrides: " + " ".join(overrides) + "\n"
+    return new
+
+
+def validate_system(system: System) -> list[str]:
+    """Notes about a checked system that are allowed but worth knowing (unconnected inputs)."""
+    return [
+        f"input {name} is not connected; it keeps its start value" for name in system.unconnected_inputs()
+    ]
