@@ -1,0 +1,93 @@
+/* Controller model: runs the casadi-generated control_tick on its own tick grid t0 + j*T and
+ * holds the commands between ticks (zero-order hold). Outputs at a tick time depend directly on
+ * the inputs at that time (no computational delay); ticks strictly inside a macro step use the
+ * inputs of the step's start. All equations are in plumecosim/symbolic/controller.py. */
+#include <math.h>
+#include "model.h"
+#include "controller_casadi.h"
+#include "controller_parameters.h"
+
+#define POSITIVE(name) \
+    if (!(m->r[R_##name] > 0)) { \
+        model_log(m, MODEL_ERROR, "parameter " #name " = %g must be positive", m->r[R_##name]); \
+        return MODEL_ERROR; \
+    }
+
+ModelStatus model_initialize(ModelInstance *m) {
+    POSITIVE(control_period) POSITIVE(l0) POSITIVE(thrust_coeff) POSITIVE(thrust_coeff_reverse)
+    POSITIVE(hull_half_beam) POSITIVE(n_max) POSITIVE(nu_max) POSITIVE(omega_max) POSITIVE(search_radius)
+    POSITIVE(grad_min) POSITIVE(k1)
+    if (!(m->r[R_k] >= 0) || !(m->r[R_k2] >= 0)) {
+        model_log(m, MODEL_ERROR, "parameters k = %g and k2 = %g must be non-negative", m->r[R_k], m->r[R_k2]);
+        return MODEL_ERROR;
+    }
+    if (m->i[I_law_variant] != 0 && m->i[I_law_variant] != 1) {
+        model_log(m, MODEL_ERROR, "parameter law_variant = %d must be 0 (derived) or 1 (as printed)",
+                  m->i[I_law_variant]);
+        return MODEL_ERROR;
+    }
+    m->r[R_xhat_next_x] = m->r[R_xhat_x0];
+    m->r[R_xhat_next_y] = m->r[R_xhat_y0];
+    m->r[R_xhat_x] = m->r[R_xhat_x0];
+    m->r[R_xhat_y] = m->r[R_xhat_y0];
+    m->r[R_integral_surge] = m->r[R_integral_yaw] = 0;
+    m->i[I_ticks_done] = 0;
+    return MODEL_OK;
+}
+
+/* Evaluate one tick with the current inputs; write the outputs; commit the state if asked. */
+static ModelStatus tick(ModelInstance *m, bool commit) {
+    const double p[N_CONTROLLER_PARAMETERS] = CONTROLLER_PARAMETERS(m);
+    const double pose[3] = {m->r[R_x], m->r[R_y], m->r[R_psi]};
+    const double speed[2] = {m->r[R_u], m->r[R_r]};
+    const double current[2] = {m->r[R_current_u_meas], m->r[R_current_v_meas]};
+    const double xhat[2] = {m->r[R_xhat_next_x], m->r[R_xhat_next_y]};
+    const double integral[2] = {m->r[R_integral_surge], m->r[R_integral_yaw]};
+    const double reset = (m->i[I_ticks_done] == 0 && m->b[B_xhat_start_at_vessel]) ? 1.0 : 0.0;
+    double xhat_used[2], xhat_next[2], integral_next[2], grad[2], ur[2], mode;
+    const double *arg[10] = {&m->r[R_c_meas], &m->r[R_sensor_x], &m->r[R_sensor_y], pose, speed, current,
+                             xhat, integral, &reset, p};
+    double *res[12] = {&m->r[R_n_port_cmd], &m->r[R_n_stbd_cmd], &m->r[R_nu_ref], &m->r[R_omega_ref],
+                       xhat_used, xhat_next, integral_next, &m->r[R_c_hat], grad, &m->r[R_lap], &mode, ur};
+    casadi_int iw[control_tick_SZ_IW > 0 ? control_tick_SZ_IW : 1];
+    casadi_real w[control_tick_SZ_W > 0 ? control_tick_SZ_W : 1];
+    if (control_tick(arg, res, iw, w, 0)) {
+        model_log(m, MODEL_ERROR, "control_tick failed at t = %g", m->time);
+        return MODEL_ERROR;
+    }
+    m->r[R_xhat_x] = xhat_used[0];
+    m->r[R_xhat_y] = xhat_used[1];
+    m->r[R_grad_x] = grad[0];
+    m->r[R_grad_y] = grad[1];
+    m->r[R_ur_x] = ur[0];
+    m->r[R_ur_y] = ur[1];
+    m->i[I_mode] = (int)mode;
+    if (commit) {
+        m->r[R_xhat_next_x] = xhat_next[0];
+        m->r[R_xhat_next_y] = xhat_next[1];
+        m->r[R_integral_surge] = integral_next[0];
+        m->r[R_integral_yaw] = integral_next[1];
+        m->i[I_ticks_done] += 1;
+    }
+    return MODEL_OK;
+}
+
+static double tick_time(const ModelInstance *m, int j) { return m->start_time + j * m->r[R_control_period]; }
+
+ModelStatus model_step(ModelInstance *m, double t, double h) {
+    const double eps = 1e-9 * m->r[R_control_period];
+    while (tick_time(m, m->i[I_ticks_done]) < t + h - eps) {
+        if (tick(m, true) != MODEL_OK) return MODEL_ERROR;
+    }
+    return MODEL_OK;
+}
+
+void model_update_outputs(ModelInstance *m) {
+    /* At a tick time the outputs are those of the coming tick with the present inputs. */
+    if (fabs(tick_time(m, m->i[I_ticks_done]) - m->time) <= 1e-9 * m->r[R_control_period]) tick(m, false);
+}
+
+void model_free(ModelInstance *m) { (void)m; }
+size_t model_state_size(const ModelInstance *m) { (void)m; return 0; }
+void model_state_save(const ModelInstance *m, void *buffer) { (void)m; (void)buffer; }
+void model_state_restore(ModelInstance *m, const void *buffer) { (void)m; (void)buffer; }

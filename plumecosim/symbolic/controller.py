@@ -1,0 +1,324 @@
+"""The level-curve controller, written once as casadi expressions.
+
+The FMU (``models/controller/generate.py``), the analysis (:mod:`plumecosim.verify`) and the tests
+all use the functions below. Equations, sign conventions and what differs from the paper
+(Fahad et al., eqns 5-7 and the gradient estimation) are in ``models/controller/readme.md``.
+
+Pieces
+------
+* :func:`estimator` -- ``c_hat``, ``grad``, ``lap`` at the sensor centroid ``x_r`` from the four
+  readings and sensor world positions (variant 0: minimum-Hessian-norm quadratic fit; variant 1:
+  the paper's ``gamma = B^+ y``).
+* :func:`level_law` -- observer rate of the level-curve point ``xhat`` (eqn 6), tracking law
+  ``u_r`` (eqn 7) and offset-point inversion to ``(nu, omega)``.
+* :func:`observer_step` -- the exact step of the observer over one controller period with the
+  measurements held (the observer is linear in ``xhat`` with a rank-one matrix).
+* :func:`inner_loop` -- thrust-map inverse with steady damping feed-forward and PI feedback.
+* :func:`control_tick` -- one controller tick composed from the above with the guards
+  (``mode`` 0 track, 1 search, 2 invalid input); this is what the FMU runs.
+
+Frames: world ENU, heading ``psi`` counter-clockwise from +x, body y to port.
+
+Examples
+--------
+>>> import numpy as np
+>>> f = estimator()
+>>> sx, sy = np.array([0.9, 0.0, -0.9, 0.0]), np.array([0.0, 0.6, 0.0, -0.6])
+>>> c = 3.0 + 2.0 * sx - 1.0 * sy  # a linear field
+>>> c_hat, grad, lap, centre, ok = f(c, sx, sy, 0)
+>>> np.allclose(np.asarray(grad).ravel(), [2.0, -1.0]), round(float(c_hat), 12)
+(True, 3.0)
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+
+#: Controller parameters: name -> (default, unit, description). The FMU's parameter vector is in
+#: this order; ``models/controller/model.toml`` declares the same names and defaults (tested).
+PARAMETERS: dict[str, tuple[float, str, str]] = {
+    "c0": (50.0, "ppb", "tracked concentration level"),
+    "k": (1.2, "m2/s", "diffusivity used by the feed-forward"),
+    "k1": (5.0, "1", "observer gain (units m2.s^-1.ppb^-2 when the gradient is in ppb/m)"),
+    "k2": (11.0, "1/s", "tracking gain"),
+    "v_d": (1.5, "m/s", "patrol speed along the level curve (positive: counter-clockwise seen from above)"),
+    "l0": (0.5, "m", "offset of the tracked point z ahead of the vessel origin"),
+    "law_variant": (0, "1", "0 = law as derived, 1 = law as printed in the paper"),
+    "control_period": (0.1, "s", "controller tick period"),
+    "grad_min": (0.05, "ppb/m", "below this gradient norm the controller searches (mode 1)"),
+    "nu_max": (2.0, "m/s", "limit on |nu_ref|"),
+    "omega_max": (1.5, "rad/s", "limit on |omega_ref|"),
+    "n_max": (16.541110789016795, "rev/s", "propeller speed command limit"),
+    "thrust_coeff": (0.4374208670562803, "N.s2", "forward thrust map T = thrust_coeff n|n| (N per (rev/s)^2)"),
+    "thrust_coeff_reverse": (0.2544384014600837, "N.s2", "reverse thrust map coefficient (N per (rev/s)^2)"),
+    "hull_half_beam": (0.625, "m", "lateral distance of each propeller from the centreline"),
+    "damping_surge_linear": (85.30987558320373, "N.s/m", "steady surge damping, linear term"),
+    "damping_surge_quadratic": (17.186062208398134, "N.s2/m2", "steady surge damping, quadratic term"),
+    "damping_yaw_linear": (45.9, "N.m.s", "steady yaw damping, linear term"),
+    "damping_yaw_quadratic": (459.0, "N.m.s2", "steady yaw damping, quadratic term"),
+    "kp_surge": (100.0, "N.s/m", "surge speed PI, proportional gain"),
+    "ki_surge": (50.0, "N/m", "surge speed PI, integral gain"),
+    "kp_yaw": (50.0, "N.m.s", "yaw rate PI, proportional gain"),
+    "ki_yaw": (25.0, "N.m", "yaw rate PI, integral gain"),
+    "search_speed": (0.5, "m/s", "surge speed of the search circle (mode 1)"),
+    "search_radius": (5.0, "m", "radius of the search circle (mode 1)"),
+}
+PARAMETER_NAMES: tuple[str, ...] = tuple(PARAMETERS)
+MODE_TRACK, MODE_SEARCH, MODE_INVALID = 0, 1, 2
+
+_LAYOUT_TOL = 1e-6  # dimensionless determinant below which the sensor layout is degenerate
+_FINITE = 1e300
+
+
+def default_parameters() -> dict[str, float]:
+    """Default controller parameters (name -> value, SI units, shaft speed in rev/s)."""
+    return {name: value for name, (value, _, _) in PARAMETERS.items()}
+
+
+def parameter_vector(params: dict[str, float] | None = None) -> list[float]:
+    """Parameters in the order of :data:`PARAMETER_NAMES`; missing names take their default.
+
+    Raises
+    ------
+    KeyError
+        On a name that is not a controller parameter.
+    """
+    values = default_parameters()
+    for name, value in (params or {}).items():
+        if name not in values:
+            raise KeyError(f"controller parameter '{name}' is unknown; known: {list(PARAMETER_NAMES)}")
+        values[name] = float(value)
+    return [values[name] for name in PARAMETER_NAMES]
+
+
+def _estimate_derived(c: ca.SX, dx: ca.SX, dy: ca.SX) -> tuple:
+    """Minimum-Frobenius-norm Hessian quadratic fit; c and grad are exact on linear fields."""
+    scale = ca.sqrt(ca.sum1(dx**2 + dy**2) / 4)
+    ok_scale = scale > 1e-9
+    scale = ca.if_else(ok_scale, scale, 1.0)
+    m1 = ca.horzcat(ca.DM.ones(4, 1), dx / scale, dy / scale)
+    m2 = 0.5 * ca.horzcat(dx**2, ca.sqrt(2) * dx * dy, dy**2) / scale**2
+    gram = m1.T @ m1
+    ok = ca.logic_and(ok_scale, ca.det(gram) > _LAYOUT_TOL)
+    gram = ca.if_else(ok, gram, ca.DM.eye(3))
+    gram_inv = ca.inv(gram)
+    projector = ca.DM.eye(4) - m1 @ gram_inv @ m1.T  # rank one: the curvature-only reading combination
+    seen = ca.trace(m2.T @ projector @ m2)
+    visible = seen > 1e-12
+    h_scaled = ca.if_else(visible, m2.T @ projector @ c / ca.if_else(visible, seen, 1.0), ca.DM.zeros(3, 1))
+    theta = gram_inv @ m1.T @ (c - m2 @ h_scaled)
+    grad = theta[1:3] / scale
+    lap = (h_scaled[0] + h_scaled[2]) / scale**2
+    return theta[0], grad, lap, ok
+
+
+def _estimate_printed(c: ca.SX, dx: ca.SX, dy: ca.SX) -> tuple:
+    """The paper's gamma = B^T (B B^T)^-1 y, y = c - mean(c), h = [H11, H12, H21, H22]."""
+    b = ca.horzcat(dx, dy, 0.5 * dx**2, 0.5 * dx * dy, 0.5 * dx * dy, 0.5 * dy**2)
+    bbt = b @ b.T
+    size = ca.trace(bbt) / 4
+    ok = ca.logic_and(size > 1e-18, ca.det(bbt) > _LAYOUT_TOL * ca.if_else(size > 1e-18, size, 1.0) ** 4)
+    bbt = ca.if_else(ok, bbt, ca.DM.eye(4))
+    c_hat = ca.sum1(c) / 4
+    gamma = b.T @ ca.solve(bbt, c - c_hat)
+    return c_hat, gamma[0:2], gamma[2] + gamma[5], ok
+
+
+def estimator() -> ca.Function:
+    """``(c[4], sensor_x[4], sensor_y[4], variant) -> (c_hat, grad[2], lap, centre[2], layout_ok)``.
+
+    Everything is estimated at the sensor centroid ``centre`` (the paper's ``x_r``). Variant 0
+    (derived): fit ``c_i = c_hat + d_i.grad + d_i^T H d_i / 2`` (``d_i`` = sensor minus centroid)
+    exactly with the Hessian of least Frobenius norm; ``c_hat`` and ``grad`` are unbiased on
+    linear fields. Variant 1 (printed): the paper's ``c_hat = mean(c)``, ``gamma = B^+ y``.
+    ``layout_ok`` is 0 for a degenerate (e.g. collinear) layout; the estimates are then finite
+    but meaningless.
+    """
+    c, sx, sy = ca.SX.sym("c", 4), ca.SX.sym("sensor_x", 4), ca.SX.sym("sensor_y", 4)
+    variant = ca.SX.sym("variant")
+    centre = ca.vertcat(ca.sum1(sx), ca.sum1(sy)) / 4
+    dx, dy = sx - centre[0], sy - centre[1]
+    derived, printed = _estimate_derived(c, dx, dy), _estimate_printed(c, dx, dy)
+    use_printed = variant > 0.5
+    out = [ca.if_else(use_printed, p, d) for d, p in zip(derived, printed, strict=True)]
+    return ca.Function(
+        "estimator",
+        [c, sx, sy, variant],
+        [out[0], out[1], out[2], centre, out[3]],
+        ["c", "sensor_x", "sensor_y", "variant"],
+        ["c_hat", "grad", "lap", "centre", "layout_ok"],
+    )
+
+
+def level_law() -> ca.Function:
+    """Observer rate (eqn 6), tracking law (eqn 7) and offset-point inversion (eqn 5).
+
+    ``(grad[2], lap, c_hat, centre[2], xhat[2], pose[3], current[2], p) ->
+    (xhat_dot[2], u_r[2], nu, omega, feed_forward[2])`` with ``pose = [x, y, psi]`` of the vessel
+    origin, ``p`` the parameter vector (:data:`PARAMETER_NAMES`) and ``feed_forward`` the
+    level-set plus patrol terms. Valid for ``|grad| > 0``; :func:`control_tick` guards the rest.
+
+    Variant 0 (derived): ``ff = (v.g - k lap) g/|g|^2 + v_d A^T g/|g|`` (A^T turns the gradient
+    clockwise, so the patrol is counter-clockwise around a maximum), tracking error ``z - xhat``
+    with ``z`` the offset point, inverse ``C^-1 = [[cos, sin], [-sin/l0, cos/l0]]``.
+    Variant 1 (printed): ``ff = -(v.g + k lap) g/|g|^2 + v_d A g/|g|``, tracking error
+    ``x_r - xhat``, the printed ``D = [[cos, sin], [-sin/l0, -cos/l0]]``.
+    """
+    grad, lap, c_hat = ca.SX.sym("grad", 2), ca.SX.sym("lap"), ca.SX.sym("c_hat")
+    centre, xhat, pose = ca.SX.sym("centre", 2), ca.SX.sym("xhat", 2), ca.SX.sym("pose", 3)
+    current, p = ca.SX.sym("current", 2), ca.SX.sym("p", len(PARAMETER_NAMES))
+    par = dict(zip(PARAMETER_NAMES, ca.vertsplit(p), strict=True))
+    printed = par["law_variant"] > 0.5
+    g2 = ca.sumsqr(grad)
+    gn = ca.sqrt(g2)
+    vg = ca.dot(current, grad)
+    rot_ccw = ca.vertcat(-grad[1], grad[0])  # A g, A = [[0, -1], [1, 0]]
+    ff_derived = (vg - par["k"] * lap) * grad / g2 + par["v_d"] * (-rot_ccw) / gn
+    ff_printed = -(vg + par["k"] * lap) * grad / g2 + par["v_d"] * rot_ccw / gn
+    ff = ca.if_else(printed, ff_printed, ff_derived)
+    level_error = ca.dot(grad, xhat - centre) + c_hat - par["c0"]
+    xhat_dot = ff - par["k1"] * grad * level_error
+    cos, sin, l0 = ca.cos(pose[2]), ca.sin(pose[2]), par["l0"]
+    z = pose[0:2] + l0 * ca.vertcat(cos, sin)
+    tracked = ca.if_else(printed, centre, z)
+    u_r = xhat_dot - par["k2"] * (tracked - xhat)
+    nu = cos * u_r[0] + sin * u_r[1]
+    omega = ca.if_else(printed, -sin * u_r[0] - cos * u_r[1], -sin * u_r[0] + cos * u_r[1]) / l0
+    return ca.Function(
+        "level_law",
+        [grad, lap, c_hat, centre, xhat, pose, current, p],
+        [xhat_dot, u_r, nu, omega, ff],
+        ["grad", "lap", "c_hat", "centre", "xhat", "pose", "current", "p"],
+        ["xhat_dot", "u_r", "nu", "omega", "feed_forward"],
+    )
+
+
+def observer_step() -> ca.Function:
+    """Exact step of ``xhat' = a - k1 g (g.(xhat - x_r) + c_hat - c0)`` over ``h`` with a, g held.
+
+    ``(xhat[2], a[2], grad[2], c_hat, centre[2], h, k1, c0) -> xhat_next[2]``. With
+    ``lam = k1 |g|^2`` and ``e = g/|g|``: ``delta(h) = delta + h b + e((e.b)(phi - h) - lam phi e.delta)``,
+    ``b = a - k1 (c_hat - c0) g``, ``phi = (1 - exp(-lam h))/lam`` (``h`` for ``lam h`` -> 0).
+    """
+    xhat, a, grad = ca.SX.sym("xhat", 2), ca.SX.sym("a", 2), ca.SX.sym("grad", 2)
+    c_hat, centre, h = ca.SX.sym("c_hat"), ca.SX.sym("centre", 2), ca.SX.sym("h")
+    k1, c0 = ca.SX.sym("k1"), ca.SX.sym("c0")
+    g2 = ca.sumsqr(grad)
+    lam = k1 * g2
+    small = lam * h < 1e-8
+    lam_safe = ca.if_else(small, 1.0, lam)
+    phi = ca.if_else(small, h * (1 - 0.5 * lam * h), -ca.expm1(-lam_safe * h) / lam_safe)
+    gn = ca.sqrt(g2)
+    e = ca.if_else(gn > 0, grad / ca.if_else(gn > 0, gn, 1.0), ca.DM.zeros(2, 1))
+    delta = xhat - centre
+    b = a - k1 * (c_hat - c0) * grad
+    delta_next = delta + h * b + e * (ca.dot(e, b) * (phi - h) - lam * phi * ca.dot(e, delta))
+    return ca.Function(
+        "observer_step",
+        [xhat, a, grad, c_hat, centre, h, k1, c0],
+        [centre + delta_next],
+        ["xhat", "a", "grad", "c_hat", "centre", "h", "k1", "c0"],
+        ["xhat_next"],
+    )
+
+
+def _clip(x: ca.SX, limit: ca.SX) -> ca.SX:
+    return ca.fmin(ca.fmax(x, -limit), limit)
+
+
+def inner_loop() -> ca.Function:
+    """``(nu_ref, omega_ref, u, r, integral[2], p) -> (n_port, n_stbd, saturated)``.
+
+    Surge force ``X = d_ul nu + d_uq nu|nu| + kp_u (nu - u) + ki_u I_u`` and yaw moment
+    ``N = d_rl omega + d_rq omega|omega| + kp_r (omega - r) + ki_r I_r``; thrusts
+    ``T_stbd = (X + N/b)/2``, ``T_port = (X - N/b)/2`` (starboard ahead turns counter-clockwise);
+    ``n = sign(T) sqrt(|T|/k)`` with the forward or reverse coefficient, clipped to ``+-n_max``.
+    """
+    nu, omega, u, r = ca.SX.sym("nu_ref"), ca.SX.sym("omega_ref"), ca.SX.sym("u"), ca.SX.sym("r")
+    integral, p = ca.SX.sym("integral", 2), ca.SX.sym("p", len(PARAMETER_NAMES))
+    par = dict(zip(PARAMETER_NAMES, ca.vertsplit(p), strict=True))
+    surge = (par["damping_surge_linear"] * nu + par["damping_surge_quadratic"] * nu * ca.fabs(nu)
+             + par["kp_surge"] * (nu - u) + par["ki_surge"] * integral[0])
+    yaw = (par["damping_yaw_linear"] * omega + par["damping_yaw_quadratic"] * omega * ca.fabs(omega)
+           + par["kp_yaw"] * (omega - r) + par["ki_yaw"] * integral[1])
+    half_beam = par["hull_half_beam"]
+    thrust_stbd = 0.5 * (surge + yaw / half_beam)
+    thrust_port = 0.5 * (surge - yaw / half_beam)
+
+    def shaft_speed(thrust: ca.SX) -> ca.SX:
+        forward = ca.sqrt(ca.fmax(thrust, 0) / par["thrust_coeff"])
+        reverse = ca.sqrt(ca.fmax(-thrust, 0) / par["thrust_coeff_reverse"])
+        return forward - reverse
+
+    n_port, n_stbd = shaft_speed(thrust_port), shaft_speed(thrust_stbd)
+    saturated = ca.logic_or(ca.fabs(n_port) > par["n_max"], ca.fabs(n_stbd) > par["n_max"])
+    return ca.Function(
+        "inner_loop",
+        [nu, omega, u, r, integral, p],
+        [_clip(n_port, par["n_max"]), _clip(n_stbd, par["n_max"]), saturated],
+        ["nu_ref", "omega_ref", "u", "r", "integral", "p"],
+        ["n_port", "n_stbd", "saturated"],
+    )
+
+
+def _finite(x: ca.SX) -> ca.SX:
+    return ca.fabs(x) < _FINITE  # false for NaN and +-Inf
+
+
+def control_tick() -> ca.Function:
+    """One controller tick, the function the FMU runs every ``control_period``.
+
+    Inputs ``(c[4], sensor_x[4], sensor_y[4], pose[3], speed[2] = [u, r], current[2],
+    xhat[2], integral[2], reset_xhat, p)``; outputs ``(n_port, n_stbd, nu_ref, omega_ref,
+    xhat_used[2], xhat_next[2], integral_next[2], c_hat, grad[2], lap, mode, u_r[2])``.
+
+    ``reset_xhat`` > 0.5 starts the observer at the offset point ``z``. Modes: 0 track;
+    1 search (``|grad| < grad_min``): a counter-clockwise circle at ``search_speed`` of radius
+    ``search_radius``, observer held at ``z`` so tracking resumes without a jump; 2 invalid (a
+    NaN/Inf input or a degenerate sensor layout): zero propeller commands, observer and
+    integrators held. Every output is finite whatever the inputs.
+    """
+    c, sx, sy = ca.SX.sym("c", 4), ca.SX.sym("sensor_x", 4), ca.SX.sym("sensor_y", 4)
+    pose, speed, current = ca.SX.sym("pose", 3), ca.SX.sym("speed", 2), ca.SX.sym("current", 2)
+    xhat_in, integral = ca.SX.sym("xhat", 2), ca.SX.sym("integral", 2)
+    reset, p = ca.SX.sym("reset_xhat"), ca.SX.sym("p", len(PARAMETER_NAMES))
+    par = dict(zip(PARAMETER_NAMES, ca.vertsplit(p), strict=True))
+    inputs = ca.vertcat(c, sx, sy, pose, speed, current, xhat_in, integral)
+    finite = ca.DM.ones(1)
+    for i in range(inputs.numel()):
+        finite = ca.logic_and(finite, _finite(inputs[i]))
+    symbols = [c, sx, sy, pose, speed, current, xhat_in, integral, reset, p]
+    c, sx, sy, pose, speed, current, xhat_in, integral = (
+        ca.if_else(_finite(x), x, 0) for x in (c, sx, sy, pose, speed, current, xhat_in, integral)
+    )
+    c_hat, grad, lap, centre, layout_ok = estimator()(c, sx, sy, par["law_variant"])
+    valid = ca.logic_and(finite, layout_ok)
+    gn = ca.norm_2(grad)
+    tracking = ca.logic_and(valid, gn >= par["grad_min"])
+    searching = ca.logic_and(valid, gn < par["grad_min"])
+    mode = ca.if_else(valid, ca.if_else(tracking, MODE_TRACK, MODE_SEARCH), MODE_INVALID)
+    z = pose[0:2] + par["l0"] * ca.vertcat(ca.cos(pose[2]), ca.sin(pose[2]))
+    xhat = ca.if_else(ca.logic_or(reset > 0.5, searching), z, xhat_in)
+    grad_safe = ca.if_else(tracking, grad, ca.vertcat(1.0, 0.0))
+    _, u_r, nu, omega, ff = level_law()(grad_safe, lap, c_hat, centre, xhat, pose, current, p)
+    nu = ca.if_else(tracking, nu, ca.if_else(searching, par["search_speed"], 0))
+    omega = ca.if_else(tracking, omega, ca.if_else(searching, par["search_speed"] / par["search_radius"], 0))
+    u_r = ca.if_else(tracking, u_r, ca.DM.zeros(2, 1))
+    nu, omega = _clip(nu, par["nu_max"]), _clip(omega, par["omega_max"])
+    n_port, n_stbd, saturated = inner_loop()(nu, omega, speed[0], speed[1], integral, p)
+    n_port, n_stbd = ca.if_else(valid, n_port, 0), ca.if_else(valid, n_stbd, 0)
+    integrate = ca.logic_and(valid, ca.logic_not(saturated))
+    errors = ca.vertcat(nu - speed[0], omega - speed[1])
+    integral_next = integral + ca.if_else(integrate, par["control_period"] * errors, ca.DM.zeros(2, 1))
+    stepped = observer_step()(xhat, ff, grad_safe, c_hat, centre, par["control_period"], par["k1"], par["c0"])
+    xhat_next = ca.if_else(tracking, stepped, xhat)
+    return ca.Function(
+        "control_tick",
+        symbols,
+        [n_port, n_stbd, nu, omega, xhat, xhat_next, integral_next,
+         ca.if_else(valid, c_hat, 0), ca.if_else(valid, grad, ca.DM.zeros(2, 1)),
+         ca.if_else(valid, lap, 0), mode, u_r],
+        ["c", "sensor_x", "sensor_y", "pose", "speed", "current", "xhat", "integral", "reset_xhat", "p"],
+        ["n_port", "n_stbd", "nu_ref", "omega_ref", "xhat_used", "xhat_next", "integral_next",
+         "c_hat", "grad", "lap", "mode", "u_r"],
+    )
