@@ -6,6 +6,10 @@ Every figure here comes from the real FMU (``fmus/Sensor.fmu``) except the tests
 
 from __future__ import annotations
 
+import doctest
+import json
+import subprocess
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -128,6 +132,40 @@ def test_fmu_validates_and_simulates(sensor_fmu: Path) -> None:
     )
     # tolerance: one ADC code at gain 10 is 20 ppb/V * 187.5 uV = 3.75e-3 ppb
     np.testing.assert_allclose(result["c_meas[1]"], 50.0, atol=SCALE[10] * LSB_16)
+
+
+LIBCOSIM_SCRIPT = """
+import json, sys
+from libcosimpy.CosimExecution import CosimExecution
+from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+from libcosimpy.CosimObserver import CosimObserver
+from libcosimpy.CosimSlave import CosimLocalSlave
+log_output_level(CosimLogLevel.ERROR)
+execution = CosimExecution.from_step_size(50_000_000)
+index = execution.add_local_slave(CosimLocalSlave(fmu_path=sys.argv[1], instance_name="sensor"))
+refs = {(v.name.decode() if isinstance(v.name, bytes) else v.name): v.reference
+        for v in execution.slave_variables(index)}
+observer = CosimObserver.create_last_value()
+execution.add_observer(observer)
+execution.real_initial_value(index, refs["c_true[1]"], 50.0)
+execution.real_initial_value(index, refs["noise_std"], 0.5)
+execution.integer_initial_value(index, refs["seed"], 3)
+execution.simulate_until(2_000_000_000)
+print(json.dumps(observer.last_real_values(index, [refs["c_meas[1]"]])))
+"""
+
+
+def test_runs_in_libcosim(sensor_fmu: Path, sensor: Path) -> None:
+    """libcosim (in a subprocess: it can segfault) reads at 2 s exactly what fmpy reads."""
+    pytest.importorskip("libcosimpy")
+    result = subprocess.run(
+        [sys.executable, "-c", LIBCOSIM_SCRIPT, str(sensor_fmu)], capture_output=True, text=True, timeout=120
+    )
+    assert result.returncode == 0, result.stderr
+    expected = run_sensor(
+        sensor, {"noise_std": 0.5, "seed": 3}, stop_time=2.0, step=0.05, c_initial=(50.0,) * 4
+    )
+    assert json.loads(result.stdout.strip().splitlines()[-1]) == [expected.c_meas[-1, 0]]
 
 
 def test_same_seed_replays_bit_for_bit(sensor: Path) -> None:
@@ -395,6 +433,7 @@ def test_bad_parameters_are_refused(
 
 
 def test_instrument_equations_from_python() -> None:
+    assert doctest.testmod(instruments).failed == 0
     for gain in (1, 10, 100):
         assert instruments.scale(gain) == SCALE[gain]
         assert instruments.concentration_to_voltage(0.5 * 5 * SCALE[gain], gain, 0.2) == pytest.approx(2.7)
