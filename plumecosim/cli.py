@@ -1,0 +1,168 @@
+"""The ``plumecosim`` command line.
+
+Subcommands are registered in :data:`COMMANDS` as ``(name, command)`` pairs, where ``command`` is
+any object (typically a module) with ``HELP`` (one line), ``add_arguments(parser)`` and
+``main(args) -> int``. To add one, write such a module and append it here, e.g.
+``COMMANDS.append(("verify", plumecosim.verify))``.
+
+Exit codes: 0 ok, 1 run failed, 2 bad input or usage, 3 build error. Known errors print one line
+``plumecosim: error: ...`` on stderr, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+EXIT_OK, EXIT_RUN_FAILED, EXIT_BAD_INPUT, EXIT_BUILD_ERROR = 0, 1, 2, 3
+
+
+class CommandError(Exception):
+    """A known failure: its message is printed as one line and the process exits with ``code``."""
+
+    def __init__(self, message: str, code: int = EXIT_BAD_INPUT):
+        super().__init__(message)
+        self.code = code
+
+
+def _build_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("names", nargs="*", metavar="NAMES", help="models to build (default: all in models/)")
+    parser.add_argument("--force", action="store_true", help="rebuild even if nothing changed")
+
+
+def _build_main(args: argparse.Namespace) -> int:
+    from .build import BuildError, build_all
+    from .model_table import ModelTableError
+
+    try:
+        results = build_all(force=args.force, names=args.names or None)
+    except (BuildError, ModelTableError) as error:
+        raise CommandError(str(error), EXIT_BUILD_ERROR) from None
+    if args.names and not results:
+        raise CommandError(f"no model named {args.names} in models/", EXIT_BAD_INPUT)
+    for path, rebuilt in results:
+        print(f"{path}: {'built' if rebuilt else 'up to date'}")
+    return EXIT_OK
+
+
+def _run_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("system", metavar="SYSTEM", help="system file (TOML)")
+    parser.add_argument(
+        "--out", required=True, metavar="DIR", help="output folder for results.csv/results.nc"
+    )
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a parameter (comp.param=value) or experiment key (experiment.stop=30); repeatable",
+    )
+    parser.add_argument("--seed", type=int, default=None, help="seed recorded in the run metadata")
+    parser.add_argument("--quiet", action="store_true", help="no progress lines")
+
+
+def _load(path: str, overrides: list[str]):
+    from .system import SystemFileError, apply_overrides, load_system
+
+    try:
+        system = load_system(path)
+        return apply_overrides(system, overrides) if overrides else system
+    except SystemFileError as error:
+        raise CommandError(str(error), EXIT_BAD_INPUT) from None
+
+
+def _run_main(args: argparse.Namespace) -> int:
+    from .master import FixedStepMaster, ProgressBar
+
+    system = _load(args.system, args.set)
+    observers = [] if args.quiet else [ProgressBar(sys.stderr)]
+    result = FixedStepMaster(system, observers=observers).run(Path(args.out), seed=args.seed)
+    if not result.ok:
+        raise CommandError(f"run failed: {result.error} (results up to then in {args.out})", EXIT_RUN_FAILED)
+    print(
+        f"ok: {result.steps} steps to t = {result.time[-1]:.6g} s in {result.wall_time:.3g} s; "
+        f"results in {result.csv_path} and {result.netcdf_path}"
+    )
+    return EXIT_OK
+
+
+def _validate_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "system", nargs="?", metavar="SYSTEM", help="system file; default: every FMU in fmus/"
+    )
+
+
+def _validate_main(args: argparse.Namespace) -> int:
+    from fmpy.validation import validate_fmu
+
+    from .build import FMUS_DIR
+    from .system import validate_system
+
+    if args.system:
+        system = _load(args.system, [])
+        fmus = sorted({spec.fmu for spec in system.components.values() if spec.fmu is not None})
+    else:
+        fmus = sorted(FMUS_DIR.glob("*.fmu"))
+        if not fmus:
+            raise CommandError(f"no FMU in {FMUS_DIR}; run `plumecosim build` first", EXIT_BAD_INPUT)
+    problems = 0
+    for fmu in fmus:
+        found = validate_fmu(str(fmu))
+        problems += len(found)
+        print(f"{fmu}: " + ("no problems found" if not found else "; ".join(found)))
+    if args.system:
+        for note in validate_system(system):
+            print(f"{args.system}: note: {note}")
+        print(f"{args.system}: system file is valid")
+    if problems:
+        raise CommandError(f"{problems} problem(s) in the FMUs", EXIT_BAD_INPUT)
+    return EXIT_OK
+
+
+COMMANDS: list[tuple[str, object]] = [
+    (
+        "build",
+        SimpleNamespace(HELP="build the FMUs from models/", add_arguments=_build_arguments, main=_build_main),
+    ),
+    ("run", SimpleNamespace(HELP="run a system file", add_arguments=_run_arguments, main=_run_main)),
+    (
+        "validate",
+        SimpleNamespace(
+            HELP="validate FMUs (fmpy) and a system file",
+            add_arguments=_validate_arguments,
+            main=_validate_main,
+        ),
+    ),
+]
+
+
+def make_parser() -> argparse.ArgumentParser:
+    """The argument parser with every registered subcommand."""
+    parser = argparse.ArgumentParser(
+        prog="plumecosim", description="Co-simulation of ocean plume tracking (FMI 2.0)"
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, command in COMMANDS:
+        p = sub.add_parser(name, help=command.HELP, description=command.HELP)
+        command.add_arguments(p)
+        p.set_defaults(command_main=command.main)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``plumecosim``; returns the exit code (also used by ``sys.exit``)."""
+    args = make_parser().parse_args(argv)
+    try:
+        return int(args.command_main(args))
+    except CommandError as error:
+        print(f"plumecosim: error: {error}", file=sys.stderr)
+        return error.code
+    except KeyboardInterrupt:
+        print("plumecosim: error: interrupted", file=sys.stderr)
+        return EXIT_RUN_FAILED
+
+
+if __name__ == "__main__":
+    sys.exit(main())
