@@ -6,6 +6,7 @@ Every figure here comes from the real FMU (``fmus/Sensor.fmu``) except the tests
 
 from __future__ import annotations
 
+import csv
 import doctest
 import json
 import subprocess
@@ -309,6 +310,25 @@ def test_samples_do_not_depend_on_the_macro_step(sensor: Path) -> None:
             # the lag state at the tick is reached through different exp products: equal to 1e-12
             np.testing.assert_allclose(voltage, reference[j][1], rtol=1e-12)
     assert set(samples[0.01]) == set(reference) and set(samples[0.05]) == set(reference)
+
+
+def test_reference_result(sensor: Path) -> None:
+    """models/sensor/reference_step.csv (steps to 50, 5, 500 ppb at gains 10, 10, 10, 100) replays."""
+    with open(MODELS_DIR / "sensor" / "reference_step.csv", newline="") as file:
+        rows = list(csv.DictReader(file))
+    run = run_sensor(
+        sensor, {"response_time": 0.5, "gain[4]": 100}, stop_time=3.0, c_true=(50.0, 5.0, 500.0, 50.0)
+    )
+    assert len(rows) == len(run.time)
+    for k, row in enumerate(rows):
+        for i in CHANNELS:
+            # the same machine replays exactly; another libm may move a code by one
+            assert abs(int(row[f"adc_code[{i}]"]) - run.adc_code[k, i - 1]) <= 1
+            assert bool(int(row[f"saturated[{i}]"])) == run.saturated[k, i - 1]
+            gain = 100 if i == 4 else 10
+            assert float(row[f"c_meas[{i}]"]) == pytest.approx(
+                run.c_meas[k, i - 1], abs=SCALE[gain] * LSB_16 * 1.01
+            )
 
 
 def test_fmu_state_get_set_replays(sensor: Path) -> None:
