@@ -1,0 +1,551 @@
+/* Plume model: c_t + v.grad(c) = div(k grad c) + sources on a uniform 2-D grid of square cells.
+ *
+ * Finite volume, cell averages c(i, j) at cell centres (x_min + (i + 1/2) dx, y_min + (j + 1/2) dx).
+ * One macro step h is split into n_a advection intervals dt_a (Courant number <= COURANT); each
+ * interval runs the two dimensional advection sweeps (van Leer limited, Lax-Wendroff corrected
+ * upwind fluxes: TVD, so positive and without new extrema) and n_d explicit 5-point diffusion
+ * sub-steps (diffusion number k dt / dx^2 <= DIFFUSION_NUMBER < 1/4: positive), the order of the
+ * two parts alternating from one interval to the next (second order splitting). Every sub-step
+ * time is t + (tick + 1/2) dt with an integer tick. See readme.md for equations and figures.
+ */
+#include <math.h>
+#include <stdio.h>
+#include <string.h>
+#include "model.h"
+
+#pragma GCC optimize("O3")
+
+#define NG 2                   /* ghost layers (the limiter reads two cells upwind) */
+#define COURANT 0.8            /* advective Courant number of one sweep (TVD needs <= 1) */
+#define DIFFUSION_NUMBER 0.245 /* k dt / dx^2 of one diffusion sub-step (positive needs <= 1/4) */
+#define SNAPSHOT_MAGIC "PLUMESN1"
+
+enum { BOUNDARY_OPEN = 0, BOUNDARY_CLOSED = 1, BOUNDARY_PERIODIC = 2 };
+enum { GHOST_ZERO, GHOST_COPY, GHOST_MIRROR, GHOST_WRAP }; /* clean inflow, outflow, wall, periodic */
+
+typedef struct {
+    int nx, ny, stride; /* stride = nx + 2 NG */
+    double dx, xc0, yc0; /* cell size and centre of cell (0, 0) */
+    double *c, *w;       /* padded field and work array, (nx + 2 NG) * (ny + 2 NG) */
+    double *flux;        /* 2 (nx + 1) face fluxes of the sweeps */
+    FILE *snapshot;
+    long next_frame;
+    bool warned_source;
+} Plume;
+
+typedef struct {
+    double mass_out, mass_released; /* accumulated by advance() */
+    int substeps;
+} Tally;
+
+#define AT(p, i, j) ((size_t)((j) + NG) * (size_t)(p)->stride + (size_t)((i) + NG))
+
+static void *allocate(ModelInstance *m, size_t n, size_t size) { return m->callbacks.allocateMemory(n, size); }
+
+static void current_at(const ModelInstance *m, double t, double *u, double *v) {
+    double angle = m->r[R_current_turn_rate] * (t - m->start_time);
+    double ca = cos(angle), sa = sin(angle);
+    *u = ca * m->r[R_current_u0] - sa * m->r[R_current_v0];
+    *v = sa * m->r[R_current_u0] + ca * m->r[R_current_v0];
+}
+
+/* ------------------------------------------------------------------------- ghost cells ---- */
+
+static int side_mode(int boundary, double normal_velocity) {
+    if (boundary == BOUNDARY_PERIODIC) return GHOST_WRAP;
+    if (boundary == BOUNDARY_CLOSED) return GHOST_MIRROR;
+    return normal_velocity > 0 ? GHOST_COPY : GHOST_ZERO; /* outflow: zero gradient; else clean */
+}
+
+/* Fill the NG ghosts before cell 0 and after cell n - 1 of a line whose cells are s apart. */
+static void fill_line(double *line, int n, ptrdiff_t s, int mode_low, int mode_high) {
+    for (int g = 1; g <= NG; g++) {
+        double low, high;
+        switch (mode_low) {
+            case GHOST_ZERO: low = 0; break;
+            case GHOST_COPY: low = line[0]; break;
+            case GHOST_MIRROR: low = line[(g - 1) * s]; break;
+            default: low = line[(n - g) * s]; break;
+        }
+        switch (mode_high) {
+            case GHOST_ZERO: high = 0; break;
+            case GHOST_COPY: high = line[(n - 1) * s]; break;
+            case GHOST_MIRROR: high = line[(n - g) * s]; break;
+            default: high = line[(g - 1) * s]; break;
+        }
+        line[-g * s] = low;
+        line[(n - 1 + g) * s] = high;
+    }
+}
+
+static void fill_ghosts(Plume *p, int boundary, double u, double v) {
+    int west = side_mode(boundary, -u), east = side_mode(boundary, u);
+    int south = side_mode(boundary, -v), north = side_mode(boundary, v);
+    for (int j = 0; j < p->ny; j++) fill_line(p->c + AT(p, 0, j), p->nx, 1, west, east);
+    for (int i = 0; i < p->nx; i++) fill_line(p->c + AT(p, i, 0), p->ny, p->stride, south, north);
+}
+
+/* --------------------------------------------------------------------------- advection ---- */
+
+static inline double van_leer(double a, double b) {
+    double prod = a * b;
+    return prod > 0 ? 2 * prod / (a + b) : 0;
+}
+
+/* Courant-number-scaled flux through the face between cells at line[-s] and line[0]. */
+static inline double face_flux(const double *line, ptrdiff_t s, double nu) {
+    if (nu >= 0) {
+        double up = line[-s];
+        return nu * (up + 0.5 * (1 - nu) * van_leer(up - line[-2 * s], line[0] - up));
+    }
+    double up = line[0];
+    return nu * (up + 0.5 * (1 + nu) * van_leer(up - line[s], line[-s] - up));
+}
+
+static void swap_fields(Plume *p) {
+    double *t = p->c;
+    p->c = p->w;
+    p->w = t;
+}
+
+/* One sweep along x (axis 0) or y (axis 1) with Courant number nu; returns the mass that left. */
+static double advect(Plume *p, int axis, double nu, int boundary) {
+    int n_lines = axis == 0 ? p->ny : p->nx, n = axis == 0 ? p->nx : p->ny;
+    ptrdiff_t along = axis == 0 ? 1 : p->stride, across = axis == 0 ? p->stride : 1;
+    double out = 0;
+    if (axis == 0) {
+        double *f = p->flux;
+        for (int line = 0; line < n_lines; line++) {
+            const double *src = p->c + AT(p, 0, line);
+            double *dst = p->w + AT(p, 0, line);
+            for (int face = 0; face <= n; face++) f[face] = face_flux(src + face, 1, nu);
+            if (boundary == BOUNDARY_CLOSED) f[0] = f[n] = 0;
+            out += f[n] - f[0];
+            for (int i = 0; i < n; i++) dst[i] = src[i] - (f[i + 1] - f[i]);
+        }
+    } else {
+        /* rows of faces: bottom face of row j and top face of row j, for all columns at once */
+        double *bottom = p->flux, *top = p->flux + (p->nx + 1);
+        for (int i = 0; i < n_lines; i++) bottom[i] = face_flux(p->c + AT(p, i, 0), along, nu);
+        if (boundary == BOUNDARY_CLOSED) memset(bottom, 0, sizeof(double) * (size_t)n_lines);
+        for (int i = 0; i < n_lines; i++) out -= bottom[i];
+        for (int j = 0; j < n; j++) {
+            const double *src = p->c + AT(p, 0, j);
+            double *dst = p->w + AT(p, 0, j);
+            for (int i = 0; i < n_lines; i++) top[i] = face_flux(src + i * across + along, along, nu);
+            if (j == n - 1) {
+                if (boundary == BOUNDARY_CLOSED) memset(top, 0, sizeof(double) * (size_t)n_lines);
+                for (int i = 0; i < n_lines; i++) out += top[i];
+            }
+            for (int i = 0; i < n_lines; i++) dst[i] = src[i] - (top[i] - bottom[i]);
+            double *t = bottom;
+            bottom = top;
+            top = t;
+        }
+    }
+    swap_fields(p);
+    return out * p->dx * p->dx;
+}
+
+/* --------------------------------------------------------------------------- diffusion ---- */
+
+/* One explicit 5-point sub-step with diffusion number r into p->w; returns the mass that left. */
+static double diffuse(Plume *p, double r, int boundary) {
+    const ptrdiff_t s = p->stride;
+    for (int j = 0; j < p->ny; j++) {
+        const double *c = p->c + AT(p, 0, j);
+        double *w = p->w + AT(p, 0, j);
+        for (int i = 0; i < p->nx; i++)
+            w[i] = c[i] + r * (c[i - 1] + c[i + 1] + c[i - s] + c[i + s] - 4 * c[i]);
+    }
+    if (boundary != BOUNDARY_OPEN) return 0;
+    double out = 0;
+    for (int j = 0; j < p->ny; j++) {
+        const double *c = p->c + AT(p, 0, j);
+        out += (c[0] - c[-1]) + (c[p->nx - 1] - c[p->nx]);
+    }
+    for (int i = 0; i < p->nx; i++) {
+        const double *c0 = p->c + AT(p, i, 0), *c1 = p->c + AT(p, i, p->ny - 1);
+        out += (c0[0] - c0[-s]) + (c1[0] - c1[s]);
+    }
+    return r * out * p->dx * p->dx;
+}
+
+/* Prop-wash: extra diffusivity k_e exp(-d^2/R^2) on the interior faces near the vessel. */
+static void vessel_mixing(Plume *p, const ModelInstance *m, double dt) {
+    double k_e = m->r[R_vessel_mixing_k] * fabs(m->r[R_usv_thrust]) / m->r[R_vessel_mixing_thrust];
+    double radius = m->r[R_vessel_mixing_radius], xu = m->r[R_usv_x], yu = m->r[R_usv_y];
+    if (!(k_e > 0)) return;
+    double reach = 3 * radius, scale = k_e * dt / (p->dx * p->dx), inv_r2 = 1 / (radius * radius);
+    int i0 = (int)floor((xu - reach - p->xc0) / p->dx), i1 = (int)ceil((xu + reach - p->xc0) / p->dx);
+    int j0 = (int)floor((yu - reach - p->yc0) / p->dx), j1 = (int)ceil((yu + reach - p->yc0) / p->dx);
+    i0 = i0 < 0 ? 0 : i0;
+    j0 = j0 < 0 ? 0 : j0;
+    i1 = i1 > p->nx - 1 ? p->nx - 1 : i1;
+    j1 = j1 > p->ny - 1 ? p->ny - 1 : j1;
+    for (int j = j0; j <= j1; j++) {
+        double y = p->yc0 + j * p->dx;
+        for (int i = i0; i <= i1; i++) {
+            double x = p->xc0 + i * p->dx;
+            size_t here = AT(p, i, j);
+            if (i < i1) { /* face to the east */
+                double dxf = x + 0.5 * p->dx - xu, dyf = y - yu;
+                double f = scale * exp(-(dxf * dxf + dyf * dyf) * inv_r2) * (p->c[here + 1] - p->c[here]);
+                p->w[here] += f;
+                p->w[here + 1] -= f;
+            }
+            if (j < j1) { /* face to the north */
+                double dxf = x - xu, dyf = y + 0.5 * p->dx - yu;
+                size_t north = here + (size_t)p->stride;
+                double f = scale * exp(-(dxf * dxf + dyf * dyf) * inv_r2) * (p->c[north] - p->c[here]);
+                p->w[here] += f;
+                p->w[north] -= f;
+            }
+        }
+    }
+}
+
+/* --------------------------------------------------------------------------- sources ---- */
+
+/* Deposit mass into p->w by area weighting over the four nearest cell centres; false if the
+ * point is not between the first and last cell centres. */
+static bool deposit(Plume *p, double x, double y, double mass) {
+    double fx = (x - p->xc0) / p->dx, fy = (y - p->yc0) / p->dx;
+    if (!(fx >= 0 && fx <= p->nx - 1 && fy >= 0 && fy <= p->ny - 1)) return false;
+    int i = (int)fx, j = (int)fy;
+    if (i > p->nx - 2) i = p->nx - 2;
+    if (j > p->ny - 2) j = p->ny - 2;
+    double wx = fx - i, wy = fy - j, amount = mass / (p->dx * p->dx);
+    size_t k = AT(p, i, j), s = (size_t)p->stride;
+    p->w[k] += amount * (1 - wx) * (1 - wy);
+    p->w[k + 1] += amount * wx * (1 - wy);
+    p->w[k + s] += amount * (1 - wx) * wy;
+    p->w[k + s + 1] += amount * wx * wy;
+    return true;
+}
+
+static void release(ModelInstance *m, Plume *p, double t_mid, double dt, bool spinup, Tally *tally) {
+    double q = m->r[R_release_rate];
+    if (!(q > 0)) return;
+    double x = m->r[R_source_x], y = m->r[R_source_y];
+    if (!spinup) {
+        if (t_mid < m->r[R_source_on_time] || t_mid >= m->r[R_source_off_time]) return;
+        x += m->r[R_source_drift_u] * (t_mid - m->start_time);
+        y += m->r[R_source_drift_v] * (t_mid - m->start_time);
+    }
+    if (deposit(p, x, y, q * dt)) {
+        tally->mass_released += q * dt;
+    } else if (!p->warned_source) {
+        p->warned_source = true;
+        model_log(m, MODEL_WARNING, "source at (%g, %g) m left the grid at t = %g s; it releases nothing "
+                  "while outside", x, y, t_mid);
+    }
+}
+
+/* ------------------------------------------------------------------------- time stepping ---- */
+
+/* Advance the field from t to t + h; spin-up keeps the source on at its initial position. */
+static void advance(ModelInstance *m, Plume *p, double t, double h, bool spinup, Tally *tally) {
+    int boundary = m->i[I_boundary];
+    double speed = hypot(m->r[R_current_u0], m->r[R_current_v0]), dx = p->dx;
+    int n_a = (int)ceil(h * speed / (COURANT * dx));
+    if (n_a < 1) n_a = 1;
+    double dt_a = h / n_a;
+    bool mixing = m->b[B_vessel_mixing] && !spinup;
+    double k_e = mixing ? m->r[R_vessel_mixing_k] * fabs(m->r[R_usv_thrust]) / m->r[R_vessel_mixing_thrust] : 0;
+    double k = m->r[R_k];
+    int n_d = (int)ceil(dt_a * (k + k_e) / (DIFFUSION_NUMBER * dx * dx));
+    if (n_d < 1) n_d = 1;
+    double dt = dt_a / n_d, r = k * dt / (dx * dx);
+    for (int a = 0; a < n_a; a++) {
+        double u, v;
+        current_at(m, t + (a + 0.5) * dt_a, &u, &v);
+        for (int part = 0; part < 2; part++) {
+            bool advect_now = (part == 0) == (a % 2 == 0);
+            if (advect_now) {
+                int first = a % 2 == 0 ? 0 : 1; /* x then y, or y then x */
+                for (int sweep = 0; sweep < 2; sweep++) {
+                    int axis = sweep == 0 ? first : 1 - first;
+                    double nu = (axis == 0 ? u : v) * dt_a / dx;
+                    if (nu == 0) continue;
+                    fill_ghosts(p, boundary, u, v);
+                    tally->mass_out += advect(p, axis, nu, boundary);
+                }
+                continue;
+            }
+            for (int d = 0; d < n_d; d++) {
+                long tick = (long)a * n_d + d;
+                fill_ghosts(p, boundary, u, v);
+                tally->mass_out += diffuse(p, r, boundary);
+                if (mixing) vessel_mixing(p, m, dt);
+                release(m, p, t + (tick + 0.5) * dt, dt, spinup, tally);
+                swap_fields(p);
+                tally->substeps++;
+            }
+        }
+    }
+}
+
+static double field_mass(const Plume *p) {
+    double sum = 0;
+    for (int j = 0; j < p->ny; j++) {
+        const double *c = p->c + AT(p, 0, j);
+        for (int i = 0; i < p->nx; i++) sum += c[i];
+    }
+    return sum * p->dx * p->dx;
+}
+
+/* ------------------------------------------------------------------------- snapshots ---- */
+
+static bool write_frame(Plume *p, double t) {
+    bool ok = fwrite(&t, sizeof t, 1, p->snapshot) == 1;
+    for (int j = 0; ok && j < p->ny; j++)
+        ok = fwrite(p->c + AT(p, 0, j), sizeof(double), (size_t)p->nx, p->snapshot) == (size_t)p->nx;
+    return ok && fflush(p->snapshot) == 0;
+}
+
+static bool open_snapshots(ModelInstance *m, Plume *p) {
+    const char *path = m->s[S_snapshot_file];
+    p->snapshot = fopen(path, "wb");
+    if (!p->snapshot) {
+        model_log(m, MODEL_ERROR, "parameter snapshot_file = '%s' cannot be opened for writing", path);
+        return false;
+    }
+    int sizes[2] = {p->nx, p->ny};
+    double grid[3] = {p->xc0, p->yc0, p->dx};
+    bool ok = fwrite(SNAPSHOT_MAGIC, 1, 8, p->snapshot) == 8 && fwrite(sizes, sizeof(int), 2, p->snapshot) == 2
+              && fwrite(grid, sizeof(double), 3, p->snapshot) == 3 && write_frame(p, m->start_time);
+    if (!ok) model_log(m, MODEL_ERROR, "snapshot_file '%s': write failed", path);
+    return ok;
+}
+
+/* ------------------------------------------------------------------------- parameters ---- */
+
+static const struct { int index; const char *name; } REAL_PARAMETERS[] = {
+    {R_x_min, "x_min"}, {R_x_max, "x_max"}, {R_y_min, "y_min"}, {R_y_max, "y_max"}, {R_dx, "dx"},
+    {R_min_feature_size, "min_feature_size"}, {R_k, "k"}, {R_release_rate, "release_rate"},
+    {R_source_x, "source_x"}, {R_source_y, "source_y"}, {R_source_drift_u, "source_drift_u"},
+    {R_source_drift_v, "source_drift_v"}, {R_source_on_time, "source_on_time"},
+    {R_source_off_time, "source_off_time"}, {R_spinup_time, "spinup_time"}, {R_puff_mass, "puff_mass"},
+    {R_puff_x, "puff_x"}, {R_puff_y, "puff_y"}, {R_puff_width, "puff_width"}, {R_current_u0, "current_u0"},
+    {R_current_v0, "current_v0"}, {R_current_turn_rate, "current_turn_rate"},
+    {R_vessel_mixing_k, "vessel_mixing_k"}, {R_vessel_mixing_thrust, "vessel_mixing_thrust"},
+    {R_vessel_mixing_radius, "vessel_mixing_radius"}, {R_snapshot_interval, "snapshot_interval"},
+};
+
+#define FAIL(...)                                  \
+    do {                                           \
+        model_log(m, MODEL_ERROR, __VA_ARGS__);    \
+        return false;                              \
+    } while (0)
+
+static bool inside(const ModelInstance *m, double x, double y) {
+    return x >= m->r[R_x_min] && x <= m->r[R_x_max] && y >= m->r[R_y_min] && y <= m->r[R_y_max];
+}
+
+/* Where the water at (x, y) at the start time is at time t (uniform, turning current). */
+static void carried(const ModelInstance *m, double t, double *x, double *y) {
+    int n = 1000;
+    double dt = (t - m->start_time) / n;
+    for (int s = 0; s < n; s++) {
+        double u, v;
+        current_at(m, m->start_time + (s + 0.5) * dt, &u, &v);
+        *x += u * dt;
+        *y += v * dt;
+    }
+}
+
+static bool check_parameters(ModelInstance *m, int *nx, int *ny) {
+    for (size_t n = 0; n < sizeof REAL_PARAMETERS / sizeof REAL_PARAMETERS[0]; n++)
+        if (!isfinite(m->r[REAL_PARAMETERS[n].index]))
+            FAIL("parameter %s = %g must be finite", REAL_PARAMETERS[n].name, m->r[REAL_PARAMETERS[n].index]);
+    double dx = m->r[R_dx], width = m->r[R_x_max] - m->r[R_x_min], height = m->r[R_y_max] - m->r[R_y_min];
+    if (!(dx > 0)) FAIL("parameter dx = %g must be positive", dx);
+    if (!(m->r[R_k] > 0)) FAIL("parameter k = %g must be positive", m->r[R_k]);
+    if (!(width > 0)) FAIL("parameters x_min = %g, x_max = %g: x_max must exceed x_min", m->r[R_x_min], m->r[R_x_max]);
+    if (!(height > 0)) FAIL("parameters y_min = %g, y_max = %g: y_max must exceed y_min", m->r[R_y_min], m->r[R_y_max]);
+    double cells_x = round(width / dx), cells_y = round(height / dx);
+    if (fabs(cells_x * dx - width) > 1e-9 * width || fabs(cells_y * dx - height) > 1e-9 * height)
+        FAIL("parameter dx = %g must divide the domain %g m x %g m into whole cells", dx, width, height);
+    if (cells_x < 4 || cells_y < 4 || cells_x * cells_y > 2e8)
+        FAIL("parameter dx = %g gives %g x %g cells; expected at least 4 x 4 and at most 2e8", dx, cells_x, cells_y);
+    if (!(m->r[R_min_feature_size] >= 2 * dx))
+        FAIL("parameter dx = %g is too coarse: min_feature_size = %g must be >= 2*dx", dx, m->r[R_min_feature_size]);
+    if (m->i[I_boundary] < 0 || m->i[I_boundary] > 2)
+        FAIL("parameter boundary = %d must be 0 (open), 1 (closed) or 2 (periodic)", m->i[I_boundary]);
+    if (m->r[R_release_rate] < 0) FAIL("parameter release_rate = %g must be >= 0", m->r[R_release_rate]);
+    if (m->r[R_spinup_time] < 0) FAIL("parameter spinup_time = %g must be >= 0", m->r[R_spinup_time]);
+    if (!(m->r[R_snapshot_interval] > 0))
+        FAIL("parameter snapshot_interval = %g must be positive", m->r[R_snapshot_interval]);
+    if (m->r[R_puff_mass] < 0) FAIL("parameter puff_mass = %g must be >= 0", m->r[R_puff_mass]);
+    if (m->r[R_puff_mass] > 0 && !(m->r[R_puff_width] >= dx))
+        FAIL("parameter puff_width = %g must be >= dx = %g to be resolved", m->r[R_puff_width], dx);
+    if (m->b[B_vessel_mixing]) {
+        if (m->r[R_vessel_mixing_k] < 0) FAIL("parameter vessel_mixing_k = %g must be >= 0", m->r[R_vessel_mixing_k]);
+        if (!(m->r[R_vessel_mixing_thrust] > 0))
+            FAIL("parameter vessel_mixing_thrust = %g must be positive", m->r[R_vessel_mixing_thrust]);
+        if (!(m->r[R_vessel_mixing_radius] >= dx))
+            FAIL("parameter vessel_mixing_radius = %g must be >= dx = %g", m->r[R_vessel_mixing_radius], dx);
+    }
+    double half = 0.5 * dx, xs = m->r[R_source_x], ys = m->r[R_source_y];
+    bool source_inside = xs >= m->r[R_x_min] + half && xs <= m->r[R_x_max] - half && ys >= m->r[R_y_min] + half
+                         && ys <= m->r[R_y_max] - half;
+    if (m->r[R_release_rate] > 0 && !source_inside)
+        FAIL("parameters source_x = %g, source_y = %g: the source must lie inside the domain [%g, %g] x [%g, %g] "
+             "(at least dx/2 from the edges)", xs, ys, m->r[R_x_min], m->r[R_x_max], m->r[R_y_min], m->r[R_y_max]);
+    if (m->r[R_puff_mass] > 0 && !inside(m, m->r[R_puff_x], m->r[R_puff_y]))
+        FAIL("parameters puff_x = %g, puff_y = %g: the puff centre must lie inside the domain", m->r[R_puff_x],
+             m->r[R_puff_y]);
+    if (m->stop_time_defined && m->stop_time > m->start_time) {
+        double t_end = m->stop_time;
+        if (m->r[R_puff_mass] > 0) {
+            double x = m->r[R_puff_x], y = m->r[R_puff_y];
+            carried(m, t_end, &x, &y);
+            if (!inside(m, x, y))
+                FAIL("domain too small for the run: the current carries the puff centre to (%g, %g) m by the stop "
+                     "time %g s, outside [%g, %g] x [%g, %g]", x, y, t_end, m->r[R_x_min], m->r[R_x_max],
+                     m->r[R_y_min], m->r[R_y_max]);
+        }
+        double xe = xs + m->r[R_source_drift_u] * (t_end - m->start_time);
+        double ye = ys + m->r[R_source_drift_v] * (t_end - m->start_time);
+        if (m->r[R_release_rate] > 0 && !inside(m, xe, ye))
+            FAIL("domain too small for the run: the drifting source reaches (%g, %g) m by the stop time %g s",
+                 xe, ye, t_end);
+    }
+    *nx = (int)cells_x;
+    *ny = (int)cells_y;
+    return true;
+}
+
+/* ------------------------------------------------------------------------- interface ---- */
+
+ModelStatus model_initialize(ModelInstance *m) {
+    int nx, ny;
+    if (!check_parameters(m, &nx, &ny)) return MODEL_ERROR;
+    Plume *p = allocate(m, 1, sizeof(Plume));
+    if (!p) {
+        model_log(m, MODEL_ERROR, "out of memory");
+        return MODEL_ERROR;
+    }
+    m->data = p;
+    p->nx = nx;
+    p->ny = ny;
+    p->stride = nx + 2 * NG;
+    p->dx = m->r[R_dx];
+    p->xc0 = m->r[R_x_min] + 0.5 * p->dx;
+    p->yc0 = m->r[R_y_min] + 0.5 * p->dx;
+    size_t cells = (size_t)p->stride * (size_t)(ny + 2 * NG);
+    p->c = allocate(m, cells, sizeof(double));
+    p->w = allocate(m, cells, sizeof(double));
+    p->flux = allocate(m, 2 * (size_t)(nx + ny + 2), sizeof(double));
+    if (!p->c || !p->w || !p->flux) {
+        model_log(m, MODEL_ERROR, "out of memory for a %d x %d grid", nx, ny);
+        return MODEL_ERROR;
+    }
+    m->i[I_nx] = nx;
+    m->i[I_ny] = ny;
+    Tally tally = {0, 0, 0};
+    if (m->r[R_spinup_time] > 0)
+        advance(m, p, m->start_time - m->r[R_spinup_time], m->r[R_spinup_time], true, &tally);
+    double puff = m->r[R_puff_mass];
+    if (puff > 0) {
+        double s2 = m->r[R_puff_width] * m->r[R_puff_width], peak = puff / (2 * M_PI * s2);
+        for (int j = 0; j < ny; j++) {
+            double y = p->yc0 + j * p->dx - m->r[R_puff_y];
+            for (int i = 0; i < nx; i++) {
+                double x = p->xc0 + i * p->dx - m->r[R_puff_x];
+                p->c[AT(p, i, j)] += peak * exp(-(x * x + y * y) / (2 * s2));
+            }
+        }
+    }
+    m->r[R_mass_out] = 0;
+    m->r[R_mass_released] = 0;
+    m->i[I_substeps] = 0;
+    m->r[R_total_mass] = field_mass(p);
+    p->next_frame = 1;
+    if (m->s[S_snapshot_file] && m->s[S_snapshot_file][0] && !open_snapshots(m, p)) return MODEL_ERROR;
+    return MODEL_OK;
+}
+
+ModelStatus model_step(ModelInstance *m, double t, double h) {
+    Plume *p = m->data;
+    if (m->b[B_vessel_mixing]) {
+        double inputs[3] = {m->r[R_usv_x], m->r[R_usv_y], m->r[R_usv_thrust]};
+        const char *names[3] = {"usv_x", "usv_y", "usv_thrust"};
+        for (int n = 0; n < 3; n++) {
+            if (!isfinite(inputs[n])) {
+                model_log(m, MODEL_ERROR, "input %s = %g at t = %g s must be finite", names[n], inputs[n], t);
+                return MODEL_ERROR;
+            }
+        }
+    }
+    Tally tally = {0, 0, 0};
+    advance(m, p, t, h, false, &tally);
+    m->r[R_mass_out] += tally.mass_out;
+    m->r[R_mass_released] += tally.mass_released;
+    m->i[I_substeps] += tally.substeps;
+    m->r[R_total_mass] = field_mass(p);
+    if (!isfinite(m->r[R_total_mass])) {
+        model_log(m, MODEL_ERROR, "the concentration field is not finite at t = %g s", t + h);
+        return MODEL_ERROR;
+    }
+    double interval = m->r[R_snapshot_interval], frames = (t + h - m->start_time) / interval + 1e-9;
+    if (p->snapshot && frames >= (double)p->next_frame) {
+        if (!write_frame(p, t + h)) {
+            model_log(m, MODEL_ERROR, "snapshot_file '%s': write failed at t = %g s", m->s[S_snapshot_file], t + h);
+            return MODEL_ERROR;
+        }
+        p->next_frame = (long)floor(frames) + 1;
+    }
+    return MODEL_OK;
+}
+
+/* Bilinear interpolation between cell centres; constant within dx/2 of an edge, 0 outside. */
+static double sample(const ModelInstance *m, const Plume *p, double x, double y) {
+    if (!isfinite(x) || !isfinite(y)) return NAN;
+    if (!inside(m, x, y)) return 0;
+    double fx = (x - p->xc0) / p->dx, fy = (y - p->yc0) / p->dx;
+    fx = fx < 0 ? 0 : (fx > p->nx - 1 ? p->nx - 1 : fx);
+    fy = fy < 0 ? 0 : (fy > p->ny - 1 ? p->ny - 1 : fy);
+    int i = (int)fx, j = (int)fy;
+    if (i > p->nx - 2) i = p->nx - 2;
+    if (j > p->ny - 2) j = p->ny - 2;
+    double wx = fx - i, wy = fy - j;
+    size_t k = AT(p, i, j), s = (size_t)p->stride;
+    return (1 - wy) * ((1 - wx) * p->c[k] + wx * p->c[k + 1]) + wy * ((1 - wx) * p->c[k + s] + wx * p->c[k + s + 1]);
+}
+
+void model_update_outputs(ModelInstance *m) {
+    const Plume *p = m->data;
+    if (!p) return;
+    for (int n = 0; n < 4; n++) m->r[R_c + n] = sample(m, p, m->r[R_query_x + n], m->r[R_query_y + n]);
+    current_at(m, m->time, &m->r[R_current_u], &m->r[R_current_v]);
+}
+
+void model_free(ModelInstance *m) {
+    Plume *p = m->data;
+    if (!p) return;
+    if (p->snapshot) fclose(p->snapshot);
+    m->callbacks.freeMemory(p->c);
+    m->callbacks.freeMemory(p->w);
+    m->callbacks.freeMemory(p->flux);
+    m->callbacks.freeMemory(p);
+    m->data = NULL;
+}
+
+/* The FMU state is the padded field and the snapshot counter (the snapshot file is not rewound). */
+static size_t field_bytes(const Plume *p) { return (size_t)p->stride * (size_t)(p->ny + 2 * NG) * sizeof(double); }
+
+size_t model_state_size(const ModelInstance *m) { return field_bytes(m->data) + sizeof(long); }
+
+void model_state_save(const ModelInstance *m, void *buffer) {
+    const Plume *p = m->data;
+    memcpy(buffer, p->c, field_bytes(p));
+    memcpy((char *)buffer + field_bytes(p), &p->next_frame, sizeof(long));
+}
+
+void model_state_restore(ModelInstance *m, const void *buffer) {
+    Plume *p = m->data;
+    memcpy(p->c, buffer, field_bytes(p));
+    memcpy(&p->next_frame, (const char *)buffer + field_bytes(p), sizeof(long));
+}
