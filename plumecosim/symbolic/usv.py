@@ -1,9 +1,9 @@
 """The USV's equations, written once as casadi expressions.
 
 A 3-DOF (surge, sway, yaw) maneuvering model of the paper's 2 m twin-hull catamaran, after
-Fossen (2021), *Handbook of Marine Craft Hydrodynamics and Motion Control*, 2nd ed.: eq. (6.112)
-with the relative-velocity formulation of ch. 10.3 (uniform, slowly varying current, so that
-Property 10.1 holds), twin propellers with ``k n|n|`` thrust and a first-order lag on the shaft
+Fossen (2021), *Handbook of Marine Craft Hydrodynamics and Motion Control*, 2nd ed.: the 3-DOF
+maneuvering model of ch. 6 with the relative-velocity formulation of ch. 10 (uniform, slowly
+varying current, so that Property 10.1 holds), twin propellers with ``k n|n|`` thrust and a first-order lag on the shaft
 speed as in Fossen's Otter (Python Vehicle Simulator, ``otter.py``). Every default and its source
 is in ``models/usv/readme.md``.
 
@@ -81,11 +81,11 @@ N_SENSORS = 4
 # --- reference data (sources in models/usv/readme.md) ---------------------------------------
 GRAVITY = 9.81  # m/s2, as in otter.py
 RHO_WATER = 1025.0  # kg/m3, sea water, as in otter.py
-LENGTH = 2.0  # m, paper sec. V
-BEAM = 1.5  # m, paper sec. V
-MASS_HULL = 68.0  # kg, paper: "approximately 150 lbs"
+LENGTH = 2.0  # m, paper sec. IV-A
+BEAM = 1.5  # m, paper sec. IV-A
+MASS_HULL = 68.0  # kg, paper sec. IV-A: "approximately 150 lbs"
 MASS_PAYLOAD = 20.0  # kg, our choice: four Cyclops-7, current meter, battery (paper allows 82 kg)
-TOP_SPEED = 2.0  # m/s, paper sec. V
+TOP_SPEED = 2.0  # m/s, paper sec. IV-A
 OTTER_MASS_TOTAL = 55.0 + 25.0  # kg, otter.py m + mp
 OTTER_TOP_SPEED = 6 * 0.5144  # m/s, otter.py Umax
 OTTER_BOLLARD_KGF = 24.4  # kgf, two propellers, otter.py (Xu and n_max)
@@ -198,7 +198,7 @@ def _rhs_expression(state: ca.SX, inputs: ca.SX, p: ca.SX) -> ca.SX:
     m22 = mass + par["added_mass_y"]
     m33 = par["inertia_z"] + par["added_inertia_z"]
     _, tau = thrust_map()(n, p)
-    # Coriolis-centripetal C_RB(nu_r) nu_r + C_A(nu_r) nu_r (Fossen 2021 eq. 6.43, 6.51, x_g = 0);
+    # Coriolis-centripetal C_RB(nu_r) nu_r + C_A(nu_r) nu_r (Fossen 2021 ch. 6, 3-DOF, x_g = 0);
     # the Munk moment (X_udot - Y_vdot) u_r v_r is left out as in otter.py.
     coriolis_x = -mass * r * v_r - par["added_mass_y"] * v_r * r
     coriolis_y = mass * r * u_r + par["added_mass_x"] * u_r * r
