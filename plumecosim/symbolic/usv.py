@@ -3,9 +3,9 @@
 A 3-DOF (surge, sway, yaw) maneuvering model of the paper's 2 m twin-hull catamaran, after
 Fossen (2021), *Handbook of Marine Craft Hydrodynamics and Motion Control*, 2nd ed.: the 3-DOF
 maneuvering model of ch. 6 with the relative-velocity formulation of ch. 10 (uniform, slowly
-varying current, so that Property 10.1 holds), twin propellers with ``k n|n|`` thrust and a first-order lag on the shaft
-speed as in Fossen's Otter (Python Vehicle Simulator, ``otter.py``). Every default and its source
-is in ``models/usv/readme.md``.
+varying current, so that Property 10.1 holds), twin propellers with ``k n|n|`` thrust and a
+first-order lag on the shaft speed as in Fossen's Otter (Python Vehicle Simulator, ``otter.py``).
+Every default and its source is in ``models/usv/readme.md``.
 
 Frames: world ENU (x east, y north), body x forward, y to port, heading ``psi`` counter-clockwise
 from +x, yaw rate ``r`` positive counter-clockwise. ``u``, ``v`` are body-frame velocities *over
