@@ -130,7 +130,11 @@ def steady_turn(n_port: float, n_stbd: float, params: dict[str, float]) -> np.nd
     state = ca.vertcat(0, 0, 0, w, n_port, n_stbd)
     residual = usv.usv_rhs()(state, ca.vertcat(n_port, n_stbd, 0, 0), usv.parameter_vector(params))[3:6]
     solver = ca.rootfinder("steady_turn", "newton", ca.Function("g", [w], [residual]))
-    guess = [usv.steady_surge_speed(2 * params["thrust_coeff_forward"] * n_stbd**2, params), 0.0, 0.1]
+    guess = [
+        usv.steady_surge_speed(2 * params["thrust_coeff_forward"] * n_stbd**2, params),
+        0.0,
+        0.1,
+    ]
     return np.asarray(solver(guess)).ravel()
 
 
@@ -282,8 +286,57 @@ def test_bad_parameter_is_refused_with_a_message(usv_fmu, name, value):
 
     with pytest.raises(Exception, match="fmi2ExitInitializationMode"):
         fmpy.simulate_fmu(
-            usv_fmu["unzipdir"], stop_time=1.0, start_values={name: value}, logger=logger, validate=False
+            usv_fmu["unzipdir"],
+            stop_time=1.0,
+            start_values={name: value},
+            logger=logger,
+            validate=False,
         )
     assert any(message.startswith(f"parameter {name} = ") and "must be" in message for message in messages), (
         messages
     )
+
+
+def test_fmu_reproduces_the_reference_result(usv_fmu):
+    """models/usv/reference/turn_in_current_*.csv (written by make_reference.py from casadi) is
+    reproduced by the FMU to 1e-10 relative (the CSV holds 17 significant digits)."""
+    reference_dir = MODEL_DIR / "reference"
+    inputs = np.genfromtxt(reference_dir / "turn_in_current_in.csv", delimiter=",", names=True)
+    reference = np.genfromtxt(
+        reference_dir / "turn_in_current_ref.csv", delimiter=",", names=True, deletechars=""
+    )
+    names = [name for name in reference.dtype.names if name != "time"]
+    assert names == [n.replace('"', "") for n in names] and "sensor_x[1]" in names
+    h = float(inputs["time"][1] - inputs["time"][0])
+    values = np.column_stack([inputs[name] for name in usv.INPUT_NAMES])[:-1]
+    start = {"x0": 1.0, "y0": -1.0, "psi0": 0.5, "u0": 0.5, "max_substep": 0.01}
+    result = run(usv_fmu, values, h, start, names)
+    expected = np.column_stack([reference[name] for name in names])
+    np.testing.assert_allclose(result, expected, rtol=1e-10, atol=1e-10)
+
+
+def test_reset_reinitializes(usv_fmu):
+    """fmi2Reset, then a second initialisation, gives the same run as a fresh instance."""
+    description = usv_fmu["description"]
+    vr = {v.name: v.valueReference for v in description.modelVariables}
+    fmu = FMU2Slave(
+        guid=description.guid,
+        unzipDirectory=usv_fmu["unzipdir"],
+        modelIdentifier=description.coSimulation.modelIdentifier,
+        instanceName="usv",
+    )
+    fmu.instantiate()
+    refs = [vr[name] for name in STATE_OUTPUTS]
+    finals = []
+    for _ in range(2):
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        fmu.setReal([vr["n_port_cmd"], vr["n_stbd_cmd"]], [4.0, 11.0])
+        for k in range(20):
+            fmu.doStep(k * 0.5, 0.5)
+        finals.append(fmu.getReal(refs))
+        fmu.reset()
+    fmu.freeInstance()
+    assert finals[0] == finals[1]
+    assert finals[0][5] > 0
