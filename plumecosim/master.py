@@ -73,13 +73,15 @@ class FixedStepMaster:
     5. For k = 0 .. N-1, at ``t = t0 + k*h`` (``h`` the base step): manipulators' ``before_step``;
        then for each component due (``k % decimation == 0``, step ``decimation*h``):
 
-       - Gauss-Seidel (execution order = ``order`` or :func:`gauss_seidel_order`):
+       - Gauss-Seidel (execution order = ``order`` or :func:`gauss_seidel_order`): per component,
          ``set_values(inputs from the latest outputs)``, ``step(t, d*h)``, ``get_values``;
        - Jacobi: first ``set_values`` of every due component from the outputs at ``t``, then
          ``step`` of each, then ``get_values`` of each.
 
-       A component not due keeps its outputs from its last step (held). Every output that feeds a
-       connection is checked for NaN/Inf right after it is read. Observers' ``on_step(t_{k+1}, k+1)``.
+       A decimated component's outputs are read (made visible to the others and the recorder) at
+       the end of its step, ``(k + 1) % d == 0``, and held in between, as libcosim does. Every
+       output that feeds a connection is checked for NaN/Inf right after it is read. Then the
+       observers' ``on_step(t_{k+1}, k+1)``.
     6. ``terminate()`` of every component (only if the run succeeded), observers' ``on_end``, then
        ``free()`` of every component — also after a failure, so the recorder flushes what it has.
 
@@ -261,61 +263,48 @@ class FixedStepMaster:
             result.extra_paths = self._write_extra(Path(out_dir))
         return result
 
-    def _loop_gauss_seidel(self, comps, t0: float, h: float, n_steps: int, observers: list[Observer]) -> None:
-        values, slices, sources, overrides = self.values, self.slices, self.sources, self._overrides
-        manipulators = self.manipulators
-        plan = [
+    def _plan(self, comps, h: float) -> list[tuple]:
+        """Per component: name, object, decimation, step, output slice, gather index, #outputs, inputs?"""
+        return [
             (
                 name,
                 comp,
                 d,
                 d * h,
-                slices[name],
-                sources[name],
+                self.slices[name],
+                self.sources[name],
                 self.n_connected[name],
                 bool(self.set_names[name]),
             )
             for name, comp, d in comps
         ]
+
+    def _loop_gauss_seidel(self, comps, t0: float, h: float, n_steps: int, observers: list[Observer]) -> None:
+        values, overrides, manipulators = self.values, self._overrides, self.manipulators
+        plan = self._plan(comps, h)
         for k in range(n_steps):
             t = t0 + k * h
             self.time, self.step_index = t, k
             for manipulator in manipulators:
                 manipulator.before_step(t, k, self)
-            for name, comp, d, hd, sl, src, n_out, has_inputs in plan:
-                if k % d:
-                    continue
-                if has_inputs:
-                    if overrides[name]:
-                        comp.set_values(self._inputs(name))
-                    else:
-                        comp.set_values(values[src])
-                comp.step(t, hd)
-                block = values[sl]
-                comp.get_values(block)
-                if n_out and not math.isfinite(float(np.add.reduce(block[:n_out]))):
-                    self._read(name, comp, t + hd)
             t_next = t0 + (k + 1) * h
+            for name, comp, d, hd, sl, src, n_out, has_inputs in plan:
+                if not k % d:
+                    if has_inputs:
+                        comp.set_values(self._inputs(name) if overrides[name] else values[src])
+                    comp.step(t, hd)
+                if not (k + 1) % d:
+                    block = values[sl]
+                    comp.get_values(block)
+                    if n_out and not math.isfinite(float(np.add.reduce(block[:n_out]))):
+                        self._read(name, comp, t_next)
             self.time, self.step_index = t_next, k + 1
             for observer in observers:
                 observer.on_step(t_next, k + 1, self)
 
     def _loop_jacobi(self, comps, t0: float, h: float, n_steps: int, observers: list[Observer]) -> None:
-        values, slices, sources, overrides = self.values, self.slices, self.sources, self._overrides
-        manipulators = self.manipulators
-        plan = [
-            (
-                name,
-                comp,
-                d,
-                d * h,
-                slices[name],
-                sources[name],
-                self.n_connected[name],
-                bool(self.set_names[name]),
-            )
-            for name, comp, d in comps
-        ]
+        values, overrides, manipulators = self.values, self._overrides, self.manipulators
+        plan = self._plan(comps, h)
         for k in range(n_steps):
             t = t0 + k * h
             self.time, self.step_index = t, k
@@ -327,14 +316,14 @@ class FixedStepMaster:
             for _, comp, d, hd, _, _, _, _ in plan:
                 if not k % d:
                     comp.step(t, hd)
-            for name, comp, d, hd, sl, _, n_out, _ in plan:
-                if k % d:
+            t_next = t0 + (k + 1) * h
+            for name, comp, d, _, sl, _, n_out, _ in plan:
+                if (k + 1) % d:
                     continue
                 block = values[sl]
                 comp.get_values(block)
                 if n_out and not math.isfinite(float(np.add.reduce(block[:n_out]))):
-                    self._read(name, comp, t + hd)
-            t_next = t0 + (k + 1) * h
+                    self._read(name, comp, t_next)
             self.time, self.step_index = t_next, k + 1
             for observer in observers:
                 observer.on_step(t_next, k + 1, self)

@@ -418,6 +418,13 @@ def _check_timing(system: System, interval: Any) -> None:
             f"stop - start = {system.stop - system.start} is not a multiple of "
             f"step = {system.step} within 1e-9; expected an integer number of steps",
         )
+    for name, spec in system.components.items():
+        if round(n) % spec.decimation:
+            raise _fail(
+                path,
+                f"components.{name}.decimation",
+                f"{spec.decimation} does not divide the {round(n)} steps; expected a divisor of that count",
+            )
     if interval is not None:
         interval = _number(path, "record.interval", interval)
         m = interval / system.step
