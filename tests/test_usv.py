@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 import tomllib
 from pathlib import Path
 
@@ -340,3 +342,40 @@ def test_reset_reinitializes(usv_fmu):
     fmu.freeInstance()
     assert finals[0] == finals[1]
     assert finals[0][5] > 0
+
+
+LIBCOSIM_SCRIPT = """
+import sys
+from libcosimpy.CosimExecution import CosimExecution
+from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+from libcosimpy.CosimManipulator import CosimManipulator
+from libcosimpy.CosimObserver import CosimObserver
+from libcosimpy.CosimSlave import CosimLocalSlave
+
+log_output_level(CosimLogLevel.ERROR)
+execution = CosimExecution.from_step_size(step_size=100_000_000)
+index = execution.add_local_slave(CosimLocalSlave(fmu_path=sys.argv[1], instance_name="usv"))
+refs = {v.name.decode(): v.reference for v in execution.slave_variables(index)}
+override = CosimManipulator.create_override()
+execution.add_manipulator(override)
+observer = CosimObserver.create_last_value()
+execution.add_observer(observer)
+n_max = float(sys.argv[2])
+override.slave_real_values(index, [refs["n_port_cmd"], refs["n_stbd_cmd"]], [n_max, n_max])
+execution.step(400)
+print(observer.last_real_values(index, [refs["u"]])[0])
+"""
+
+
+def test_runs_in_libcosim(usv_fmu):
+    """The FMU runs in an independent master (libcosim, in a subprocess as it can segfault) and
+    reaches the same 2 m/s at full thrust (1e-6 relative after 40 s)."""
+    pytest.importorskip("libcosimpy")
+    done = subprocess.run(
+        [sys.executable, "-c", LIBCOSIM_SCRIPT, str(usv_fmu["path"]), repr(N_MAX)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert done.returncode == 0, done.stderr
+    assert float(done.stdout.split()[-1]) == pytest.approx(usv.TOP_SPEED, rel=1e-6)
