@@ -4,7 +4,8 @@ Run in a subprocess (libcosim segfaults on bad FMUs)::
 
     python run_libcosim.py osp|ssp PATH N_STEPS STEP_SECONDS [--pin] comp.var ...
 
-prints ``{"time": [...], "signals": {"comp.var": [...]}, "wall_time": s}``; ``--pin`` pins the
+prints ``{"time": {"comp.var": [...]}, "signals": {"comp.var": [...]}, "wall_time": s}`` (a
+decimated simulator is sampled at its own steps only); ``--pin`` pins the
 process to one core first (libcosim's thread hand-off is slow otherwise) and records nothing.
 """
 
@@ -43,13 +44,13 @@ def main(argv: list[str]) -> None:
     started = time.perf_counter()
     execution.step(n_steps)
     wall = time.perf_counter() - started
-    out = {"time": [], "signals": {}, "wall_time": wall}
+    out = {"time": {}, "signals": {}, "wall_time": wall}
     for signal, (index, ref) in refs.items():
         # libcosimpy trims its sample lists by counting zero step numbers, which drops a sample when
         # step 0 is included: read step 0 and steps 1..N separately.
         t0, _, v0 = observer.time_series_real_samples(index, ref, 0, 2)
         times, _, values = observer.time_series_real_samples(index, ref, 1, n_steps)
-        out["time"] = [t * 1e-9 for t in [*t0[:1], *times]]
+        out["time"][signal] = [t * 1e-9 for t in [*t0[:1], *times]]
         out["signals"][signal] = [*v0[:1], *values]
     print(json.dumps(out))
 

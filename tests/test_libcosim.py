@@ -1,0 +1,82 @@
+"""The same system in an independent master: libcosim (libcosimpy), from our SSP and OSP exports.
+
+libcosim runs in a subprocess (it segfaults on a bad FMU) through ``tests/systems/run_libcosim.py``.
+libcosim's fixed-step algorithm is a Jacobi scheme (all simulators step, then all outputs are
+transferred), so its results must equal plumecosim's Jacobi results up to rounding.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from plumecosim.master import FixedStepMaster
+from plumecosim.ssp import write_osp, write_ssp
+from plumecosim.system import load_system
+
+pytest.importorskip("libcosimpy")
+RUNNER = Path(__file__).parent / "systems" / "run_libcosim.py"
+SIGNALS = ["a.y", "b.y", "c.y"]
+
+
+def run_libcosim(kind: str, path: Path, n_steps: int, step: float) -> dict:
+    done = subprocess.run(
+        [sys.executable, str(RUNNER), kind, str(path), str(n_steps), repr(step), *SIGNALS],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=path.parent,
+    )
+    assert done.returncode == 0, f"libcosim failed ({done.returncode}): {done.stderr[-2000:]}"
+    return json.loads(done.stdout)
+
+
+def three_lags(tmp_path: Path, fmus: Path, decimation: int) -> Path:
+    """a <-> b in a loop and b -> c, b stepping every ``decimation`` base steps (its outputs held)."""
+    path = tmp_path / f"three_{decimation}.toml"
+    path.write_text(f"""
+connections = ["a.y -> b.u", "b.y -> a.u", "b.y -> c.u"]
+[experiment]
+stop = 3.0
+step = 0.01
+scheme = "jacobi"
+[components.a]
+fmu = "{fmus / "Lag.fmu"}"
+parameters = {{ T = 1.0, gain = 1.0, x0 = 1.0 }}
+[components.b]
+fmu = "{fmus / "Lag.fmu"}"
+parameters = {{ T = 0.5, gain = -1.0, x0 = 0.25 }}
+decimation = {decimation}
+[components.c]
+fmu = "{fmus / "Lag.fmu"}"
+parameters = {{ T = 0.2, gain = 2.0, x0 = -0.5 }}
+""")
+    return path
+
+
+@pytest.mark.parametrize(("kind", "decimation"), [("ssp", 1), ("osp", 1), ("osp", 4)])
+def test_libcosim_matches_plumecosim_jacobi(tmp_path, fmus, kind, decimation):
+    system = load_system(three_lags(tmp_path, fmus, decimation))
+    ours = FixedStepMaster(system).run()
+    assert ours.ok, ours.error
+    if kind == "ssp":
+        exported = write_ssp(system, tmp_path / "system.ssp")
+    else:
+        exported = write_osp(system, tmp_path / "osp")
+    theirs = run_libcosim(kind, exported, system.n_steps, system.step)
+    for signal in SIGNALS:
+        t = np.array(theirs["time"][signal])
+        k = np.round(t / system.step).astype(int)
+        assert len(t) >= system.n_steps // decimation, signal  # b is sampled at its own steps only
+        assert_allclose(t, ours.time[k], rtol=0, atol=1e-12)
+        # Same FMU, same inputs at the same times: equal up to rounding of libcosim's nanosecond
+        # clock in the step sizes passed to fmi2DoStep; 1e-9 as required.
+        assert_allclose(
+            np.array(theirs["signals"][signal]), ours[signal][k], rtol=0, atol=1e-9, err_msg=signal
+        )
