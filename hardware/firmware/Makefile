@@ -8,6 +8,9 @@ F_CPU = 16000000UL
 AVR_CC = avr-gcc
 # simavr's avr_mcu_section.h; never -I/usr/include with avr-gcc
 AVR_CFLAGS = -mmcu=$(MCU) -DF_CPU=$(F_CPU) -Os -std=gnu99 -Wall -Wextra -I/usr/include/simavr/avr
+# keep simavr's .mmcu section out of flash: placed between .text and .data it shifts the .data
+# load address and the start-up code copies garbage into the initialised data
+AVR_LDFLAGS = -Wl,--undefined=_mmcu,--section-start=.mmcu=0x910000
 HOST_CC ?= gcc
 HOST_CFLAGS = -std=c99 -O1 -g -Wall -Wextra -pedantic
 SANITIZE = -fsanitize=address,undefined -fno-omit-frame-pointer
@@ -17,8 +20,8 @@ all: $(BUILD)/pcflu.elf
 $(BUILD):
 	mkdir -p $(BUILD)
 
-$(BUILD)/pcflu.elf: main.c pcflu_core.c pcflu_core.h | $(BUILD)
-	$(AVR_CC) $(AVR_CFLAGS) -o $@ main.c pcflu_core.c
+$(BUILD)/pcflu.elf: main.c pcflu_core.c pcflu_core.h Makefile | $(BUILD)
+	$(AVR_CC) $(AVR_CFLAGS) $(AVR_LDFLAGS) -o $@ main.c pcflu_core.c
 	avr-size $@
 
 host: $(BUILD)/libpcflu_core.so $(BUILD)/test_core

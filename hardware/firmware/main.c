@@ -86,16 +86,18 @@ static void uart_send(const char *s, int n)
     }
 }
 
-/* ---- gain lines: channel -> (x10 pin, x100 pin) ---- */
+/* ---- gain lines: channel -> (x10 pin, x100 pin), see hardware/wiring.md ----
+ * PD2/PD3 (INT0/INT1) are left free: besides being the natural interrupt inputs, driving them as
+ * outputs makes simavr poll the level interrupts every cycle (no sleep, 10x the host CPU). */
 static void drive_gain(uint8_t ch, uint8_t gain_index)
 {
-    uint8_t x10 = gain_index == 1, x100 = gain_index == 2;
-    if (ch < 3) {
-        uint8_t shift = (uint8_t)(2 + 2 * ch); /* PD2/PD3, PD4/PD5, PD6/PD7 */
-        uint8_t mask = (uint8_t)(3u << shift);
-        PORTD = (uint8_t)((PORTD & ~mask) | ((x10 | (x100 << 1)) << shift));
+    uint8_t bits = (uint8_t)((gain_index == 1) | ((gain_index == 2) << 1));
+    if (ch < 2) {
+        uint8_t shift = (uint8_t)(4 + 2 * ch); /* PD4/PD5, PD6/PD7 */
+        PORTD = (uint8_t)((PORTD & ~(3u << shift)) | (bits << shift));
     } else {
-        PORTB = (uint8_t)((PORTB & ~3u) | (x10 | (x100 << 1))); /* PB0/PB1 */
+        uint8_t shift = (uint8_t)(2 * (ch - 2)); /* PB0/PB1, PB2/PB3 */
+        PORTB = (uint8_t)((PORTB & ~(3u << shift)) | (bits << shift));
     }
 }
 
@@ -110,8 +112,8 @@ static uint16_t adc_read(uint8_t ch)
 
 static void hardware_init(void)
 {
-    DDRD |= 0xFC; /* PD2..PD7 gain lines */
-    DDRB |= 0x03; /* PB0..PB1 gain lines */
+    DDRD |= 0xF0; /* PD4..PD7 gain lines */
+    DDRB |= 0x0F; /* PB0..PB3 gain lines */
     UBRR0 = BAUD_UBRR;
     UCSR0A = _BV(U2X0);
     UCSR0B = _BV(RXEN0) | _BV(TXEN0) | _BV(RXCIE0);
