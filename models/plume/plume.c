@@ -144,7 +144,7 @@ static double advect(Plume *p, int axis, double nu, int boundary) {
         }
     }
     swap_fields(p);
-    return out * p->dx * p->dx;
+    return boundary == BOUNDARY_OPEN ? out * p->dx * p->dx : 0;
 }
 
 /* --------------------------------------------------------------------------- diffusion ---- */
@@ -396,7 +396,7 @@ static bool check_parameters(ModelInstance *m, int *nx, int *ny) {
     if (m->r[R_puff_mass] > 0 && !inside(m, m->r[R_puff_x], m->r[R_puff_y]))
         FAIL("parameters puff_x = %g, puff_y = %g: the puff centre must lie inside the domain", m->r[R_puff_x],
              m->r[R_puff_y]);
-    if (m->stop_time_defined && m->stop_time > m->start_time) {
+    if (m->i[I_boundary] == BOUNDARY_OPEN && m->stop_time_defined && m->stop_time > m->start_time) {
         double t_end = m->stop_time;
         if (m->r[R_puff_mass] > 0) {
             double x = m->r[R_puff_x], y = m->r[R_puff_y];

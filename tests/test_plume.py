@@ -1,0 +1,408 @@
+"""The Plume FMU against exact solutions and invariants, run through the real FMU with fmpy."""
+
+from __future__ import annotations
+
+import ctypes
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import read_model_description
+from fmpy.fmi2 import (
+    FMU2Slave,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+)
+from fmpy.logging import addLoggerProxy
+
+from plumecosim.plume_field import gaussian_puff, read_snapshots, steady_point_source
+
+LIBC = ctypes.CDLL(None)
+LIBC.calloc.restype = ctypes.c_void_p
+LIBC.calloc.argtypes = [ctypes.c_size_t, ctypes.c_size_t]
+LIBC.free.argtypes = [ctypes.c_void_p]
+
+
+@dataclass
+class PlumeRun:
+    """What one run of the Plume FMU gave: outputs over time and the log."""
+
+    time: list[float] = field(default_factory=list)
+    outputs: dict[str, list[float]] = field(default_factory=dict)
+    messages: list[str] = field(default_factory=list)
+    error: str | None = None
+
+    def last(self, name: str) -> float:
+        return self.outputs[name][-1]
+
+
+OUTPUTS = [
+    "c[1]",
+    "c[2]",
+    "c[3]",
+    "c[4]",
+    "current_u",
+    "current_v",
+    "total_mass",
+    "mass_out",
+    "mass_released",
+]
+
+
+def run_plume(
+    fmu: Path,
+    parameters: dict[str, float | int | bool | str],
+    stop_time: float,
+    step: float,
+    inputs: dict[str, float] | None = None,
+    start_time: float = 0.0,
+) -> PlumeRun:
+    """Run the Plume FMU from ``start_time`` to ``stop_time`` on a fixed step with fmpy."""
+    description = read_model_description(fmu)
+    variables = {v.name: v for v in description.modelVariables}
+    run = PlumeRun(outputs={name: [] for name in OUTPUTS})
+
+    def log(env, instance, status, category, message):
+        run.messages.append(message.decode())
+
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = fmi2CallbackLoggerTYPE(log)
+    callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(LIBC.calloc)
+    callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(LIBC.free)
+    addLoggerProxy(ctypes.byref(callbacks))
+    slave = FMU2Slave(
+        guid=description.guid,
+        unzipDirectory=_unzipped(fmu),
+        modelIdentifier=description.coSimulation.modelIdentifier,
+        instanceName="plume",
+    )
+    slave.instantiate(callbacks=callbacks)
+    try:
+        slave.setupExperiment(startTime=start_time, stopTime=stop_time)
+        slave.enterInitializationMode()
+        for name, value in {**parameters, **(inputs or {})}.items():
+            _set(slave, variables[name], value)
+        slave.exitInitializationMode()
+        refs = [variables[name].valueReference for name in OUTPUTS]
+        n_steps = round((stop_time - start_time) / step)
+        for n in range(n_steps + 1):
+            t = start_time + n * step
+            for name, value in zip(OUTPUTS, slave.getReal(refs), strict=True):
+                run.outputs[name].append(value)
+            run.time.append(t)
+            if n < n_steps:
+                slave.doStep(t, step)
+        slave.terminate()
+    except Exception as error:  # fmpy raises a bare Exception carrying the FMI status
+        run.error = str(error)
+    finally:
+        slave.freeInstance()
+    return run
+
+
+_UNZIPPED: dict[Path, str] = {}
+
+
+def _unzipped(fmu: Path) -> str:
+    from fmpy import extract
+
+    if fmu not in _UNZIPPED:
+        _UNZIPPED[fmu] = extract(fmu)
+    return _UNZIPPED[fmu]
+
+
+def _set(slave: FMU2Slave, variable, value) -> None:
+    vr = [variable.valueReference]
+    if variable.type == "Real":
+        slave.setReal(vr, [float(value)])
+    elif variable.type == "Integer":
+        slave.setInteger(vr, [int(value)])
+    elif variable.type == "Boolean":
+        slave.setBoolean(vr, [bool(value)])
+    else:
+        slave.setString(vr, [str(value)])
+
+
+@pytest.fixture(scope="module")
+def plume_fmu(fmus: Path) -> Path:
+    return fmus / "Plume.fmu"
+
+
+# ------------------------------------------------------------------------------- exact puff ----
+
+PUFF = {"k": 1.2, "u": 0.1, "v": 0.05, "width": 2.0, "mass": 1.0e4, "x": -3.0, "y": -1.5, "duration": 60.0}
+
+
+def puff_run(
+    fmu: Path, dx: float, tmp_path: Path, side: float = 120.0
+) -> tuple[np.ndarray, np.ndarray, PlumeRun]:
+    """Puff started as the exact puff of age width^2/(2k); return (numerical, exact) fields at the end.
+
+    A 120 m box keeps the mass lost through the edges by t0 + 60 s below 2e-6 (an 80 m box loses
+    0.2 % and its edge error would dominate the discretization error measured here).
+    """
+    snapshots = tmp_path / f"puff_{dx}.bin"
+    parameters = {
+        "x_min": -side / 2, "x_max": side / 2, "y_min": -side / 2, "y_max": side / 2, "dx": dx,
+        "min_feature_size": 2 * dx, "k": PUFF["k"], "release_rate": 0.0, "spinup_time": 0.0,
+        "puff_mass": PUFF["mass"], "puff_x": PUFF["x"], "puff_y": PUFF["y"], "puff_width": PUFF["width"],
+        "current_u0": PUFF["u"], "current_v0": PUFF["v"], "snapshot_file": str(snapshots),
+        "snapshot_interval": PUFF["duration"],
+    }  # fmt: skip
+    run = run_plume(fmu, parameters, PUFF["duration"], 1.0)
+    assert run.error is None, run.messages
+    field_ = read_snapshots(snapshots)
+    age0 = PUFF["width"] ** 2 / (2 * PUFF["k"])
+    x, y = np.meshgrid(field_.x.values, field_.y.values)
+    exact = gaussian_puff(
+        x, y, age0 + PUFF["duration"], PUFF["mass"], PUFF["k"],
+        PUFF["x"] - PUFF["u"] * age0, PUFF["y"] - PUFF["v"] * age0, PUFF["u"], PUFF["v"],
+    )  # fmt: skip
+    assert field_.time.values.tolist() == [0.0, PUFF["duration"]]
+    return field_.c.values[-1], exact, run
+
+
+@pytest.fixture(scope="module")
+def puff_errors(plume_fmu: Path, tmp_path_factory) -> dict[float, tuple[float, float, float]]:
+    """(relative L2 error, relative peak error, min/peak) of the puff at t0 + 60 s per dx."""
+    tmp_path = tmp_path_factory.mktemp("puff")
+    errors = {}
+    for dx in (1.0, 0.5, 0.25):
+        c, exact, _ = puff_run(plume_fmu, dx, tmp_path)
+        errors[dx] = (
+            float(np.linalg.norm(c - exact) / np.linalg.norm(exact)),
+            float(abs(c.max() / exact.max() - 1)),
+            float(c.min() / c.max()),
+        )
+    return errors
+
+
+def test_puff_matches_exact_solution_at_default_resolution(puff_errors):
+    # The task's bounds: relative L2 < 1 %, peak < 2 % (measured 6.5e-5 and 1.0e-4 at dx = 0.25 m).
+    l2, peak, lowest = puff_errors[0.25]
+    assert l2 < 0.01
+    assert peak < 0.02
+    assert lowest >= -1e-12
+
+
+def test_puff_converges_at_second_order(puff_errors):
+    # Measured orders 2.19 (1 -> 0.5 m) and 2.09 (0.5 -> 0.25 m); 1.8 leaves room for round-off
+    # and splitting terms without accepting a first-order scheme (order 1).
+    for coarse, fine in ((1.0, 0.5), (0.5, 0.25)):
+        order = np.log2(puff_errors[coarse][0] / puff_errors[fine][0])
+        assert order > 1.8, f"order {order:.2f} between dx = {coarse} and {fine}"
+    assert all(lowest >= -1e-12 for _, _, lowest in puff_errors.values())
+
+
+# ----------------------------------------------------------------------- steady point source ----
+
+
+def test_steady_point_source_matches_bessel_solution(plume_fmu: Path, tmp_path: Path):
+    k, u, v, rate = 0.5, 0.4, 0.3, 100.0  # Pe = 0.5 /m, current not along a grid axis
+    snapshots = tmp_path / "steady.bin"
+    parameters = {
+        "x_min": -15.0, "x_max": 35.0, "y_min": -15.0, "y_max": 35.0, "k": k, "release_rate": rate,
+        "source_x": 0.0, "source_y": 0.0, "spinup_time": 0.0, "current_u0": u, "current_v0": v,
+        "snapshot_file": str(snapshots), "snapshot_interval": 200.0,
+    }  # fmt: skip
+    # 200 s is 25 times the approach time scale 4k/|v|^2 = 8 s of the transient to the steady state.
+    run = run_plume(plume_fmu, parameters, 200.0, 1.0)
+    assert run.error is None, run.messages
+    field_ = read_snapshots(snapshots)
+    x, y = np.meshgrid(field_.x.values, field_.y.values)
+    c, exact = field_.c.values[-1], steady_point_source(x, y, rate, k, 0.0, 0.0, u, v)
+    r = np.hypot(x, y)
+    ring = (r >= 2.0) & (r <= 10.0)  # from 8 cells off the source to well inside the domain
+    # Relative L2 over the ring: measured 0.6 %; pointwise where c > 1 % of the ring's peak: measured
+    # 4.4 %, worst on the steep upstream side (c ~ exp(-r)) where the limiter's error is largest.
+    assert np.linalg.norm(c[ring] - exact[ring]) / np.linalg.norm(exact[ring]) < 0.01
+    dense = ring & (exact > 0.01 * exact[ring].max())
+    assert np.max(np.abs(c[dense] - exact[dense]) / exact[dense]) < 0.06
+    assert c.min() >= -1e-12 * c.max()
+
+
+# ------------------------------------------------------------------------------------- mass ----
+
+SMALL = {"x_min": -10.0, "x_max": 10.0, "y_min": -10.0, "y_max": 10.0, "spinup_time": 0.0}
+
+
+@pytest.mark.parametrize("boundary", [1, 2], ids=["closed", "periodic"])
+def test_closed_and_periodic_boundaries_conserve_mass(plume_fmu: Path, boundary: int, tmp_path: Path):
+    snapshots = tmp_path / "field.bin"
+    parameters = {
+        **SMALL, "boundary": boundary, "release_rate": 50.0, "source_x": -2.0, "source_y": 1.0,
+        "source_drift_u": 0.05, "source_off_time": 20.0, "puff_mass": 500.0, "puff_x": 3.0, "puff_width": 1.5,
+        "current_u0": 0.3, "current_v0": -0.2, "current_turn_rate": 0.02, "vessel_mixing": True,
+        "snapshot_file": str(snapshots), "snapshot_interval": 5.0,
+    }  # fmt: skip
+    # The vessel sits near the source and pushes hard: the mixing term is exercised too.
+    inputs = {"usv_x": -1.0, "usv_y": 0.5, "usv_thrust": 80.0}
+    run = run_plume(plume_fmu, parameters, 40.0, 0.5, inputs)
+    assert run.error is None, run.messages
+    initial = run.outputs["total_mass"][0]
+    assert initial == pytest.approx(500.0, rel=1e-3)  # sampled Gaussian of width 6 dx
+    expected = initial + np.array(run.outputs["mass_released"])
+    # Round-off only: every update is a difference of shared face fluxes (or a symmetric stencil).
+    np.testing.assert_allclose(run.outputs["total_mass"], expected, rtol=1e-12, atol=0)
+    assert run.last("mass_released") == pytest.approx(50.0 * 20.0, rel=1e-12)
+    assert max(map(abs, run.outputs["mass_out"])) == 0.0
+    c = read_snapshots(snapshots).c.values
+    assert c.min() >= -1e-12 * c.max()
+
+
+def test_open_boundaries_account_for_the_mass_that_leaves(plume_fmu: Path, tmp_path: Path):
+    snapshots = tmp_path / "field.bin"
+    parameters = {
+        **SMALL, "release_rate": 50.0, "source_x": 5.0, "puff_mass": 800.0, "puff_x": -6.0, "puff_y": 2.0,
+        "puff_width": 1.5, "current_u0": 0.3, "current_v0": -0.1, "current_turn_rate": 0.01,
+        "snapshot_file": str(snapshots), "snapshot_interval": 10.0,
+    }  # fmt: skip
+    run = run_plume(plume_fmu, parameters, 40.0, 1.0)
+    assert run.error is None, run.messages
+    total, out, released = (np.array(run.outputs[n]) for n in ("total_mass", "mass_out", "mass_released"))
+    assert out[-1] > 0.3 * (total[0] + released[-1])  # a test of the accounting, so much must leave
+    # mass in + released = mass in domain + mass out, to round-off of the summed boundary fluxes.
+    np.testing.assert_allclose(total + out, total[0] + released, rtol=1e-12)
+    c = read_snapshots(snapshots).c.values
+    assert c.min() >= -1e-12 * c.max()
+
+
+def test_spinup_grows_the_plume_before_the_start(plume_fmu: Path):
+    parameters = {
+        **SMALL, "boundary": 1, "release_rate": 20.0, "source_x": 0.0, "spinup_time": 30.0, "current_u0": 0.1,
+    }  # fmt: skip
+    run = run_plume(plume_fmu, parameters, 2.0, 1.0, {"query_x[1]": 0.0})
+    assert run.error is None, run.messages
+    # Closed box: all that was released during the spin-up is there at t0; accounting restarts at t0.
+    assert run.outputs["total_mass"][0] == pytest.approx(20.0 * 30.0, rel=1e-12)
+    assert run.outputs["mass_released"][0] == 0.0
+    assert run.last("mass_released") == pytest.approx(20.0 * 2.0, rel=1e-12)
+
+
+def test_vessel_mixing_dilutes_the_plume_at_the_vessel(plume_fmu: Path):
+    base = {
+        **SMALL, "boundary": 1, "k": 0.1, "release_rate": 0.0, "puff_mass": 1000.0, "puff_width": 3.0,
+        "current_u0": 0.0, "vessel_mixing_k": 2.0, "vessel_mixing_radius": 1.5,
+    }  # fmt: skip
+    inputs = {"usv_x": 0.0, "usv_y": 0.0, "usv_thrust": 50.0, "query_x[1]": 0.0, "query_x[2]": 6.0}
+    calm = run_plume(plume_fmu, {**base, "vessel_mixing": False}, 10.0, 1.0, inputs)
+    stirred = run_plume(plume_fmu, {**base, "vessel_mixing": True}, 10.0, 1.0, inputs)
+    assert calm.error is None and stirred.error is None
+    # k = 0.1 m2/s plus 2 m2/s at the vessel: the peak under the vessel drops by 20 % in 10 s,
+    # while 4 radii (6 m) away the field changes by less than half as much.
+    assert stirred.last("c[1]") < 0.85 * calm.last("c[1]")
+    assert abs(stirred.last("c[2]") / calm.last("c[2]") - 1) < 0.5 * (
+        1 - stirred.last("c[1]") / calm.last("c[1]")
+    )
+    assert stirred.last("total_mass") == pytest.approx(calm.last("total_mass"), rel=1e-12)
+
+
+# --------------------------------------------------------------------- outputs and FMU state ----
+
+
+def test_current_output_turns_at_the_given_rate(plume_fmu: Path):
+    parameters = {
+        **SMALL,
+        "release_rate": 0.0,
+        "current_u0": 0.3,
+        "current_v0": 0.1,
+        "current_turn_rate": 0.05,
+    }
+    run = run_plume(plume_fmu, parameters, 10.0, 0.5)
+    angle = 0.05 * np.array(run.time)
+    np.testing.assert_allclose(
+        run.outputs["current_u"], 0.3 * np.cos(angle) - 0.1 * np.sin(angle), atol=1e-15
+    )
+    np.testing.assert_allclose(
+        run.outputs["current_v"], 0.3 * np.sin(angle) + 0.1 * np.cos(angle), atol=1e-15
+    )
+
+
+def _instantiate(fmu: Path, parameters: dict, stop_time: float) -> tuple[FMU2Slave, dict]:
+    description = read_model_description(fmu)
+    variables = {v.name: v for v in description.modelVariables}
+    slave = FMU2Slave(
+        guid=description.guid,
+        unzipDirectory=_unzipped(fmu),
+        modelIdentifier=description.coSimulation.modelIdentifier,
+        instanceName="plume",
+    )
+    slave.instantiate()
+    slave.setupExperiment(startTime=0.0, stopTime=stop_time)
+    slave.enterInitializationMode()
+    for name, value in parameters.items():
+        _set(slave, variables[name], value)
+    slave.exitInitializationMode()
+    return slave, {name: v.valueReference for name, v in variables.items()}
+
+
+def test_sampling_is_bilinear_with_direct_feedthrough(plume_fmu: Path, tmp_path: Path):
+    snapshots = tmp_path / "field.bin"
+    parameters = {**SMALL, "release_rate": 30.0, "source_x": -3.0, "snapshot_file": str(snapshots),
+                  "snapshot_interval": 3.0}  # fmt: skip
+    slave, vr = _instantiate(plume_fmu, parameters, 3.0)
+    for n in range(3):
+        slave.doStep(float(n), 1.0)
+    points = [(-2.1, 0.3), (0.05, -0.4), (4.9, 1.7), (25.0, 0.0)]  # the last one is outside
+    refs = [vr[f"c[{i}]"] for i in range(1, 5)]
+    before = slave.getReal(refs)
+    slave.setReal([vr[f"query_x[{i}]"] for i in range(1, 5)], [p[0] for p in points])
+    slave.setReal([vr[f"query_y[{i}]"] for i in range(1, 5)], [p[1] for p in points])
+    after = slave.getReal(refs)  # no doStep in between: the sample follows the inputs at once
+    slave.terminate()
+    slave.freeInstance()
+    field_ = read_snapshots(snapshots).isel(time=-1)
+    expected = [float(field_.c.interp(x=x, y=y)) if abs(x) < 9.875 else 0.0 for x, y in points]
+    assert before != after
+    np.testing.assert_allclose(after, expected, rtol=1e-12, atol=1e-14)
+
+
+def test_fmu_state_restore_repeats_the_run_exactly(plume_fmu: Path):
+    parameters = {**SMALL, "release_rate": 30.0, "source_x": -3.0, "current_turn_rate": 0.03}
+    slave, vr = _instantiate(plume_fmu, parameters, 10.0)
+    refs = [vr[n] for n in ("c[1]", "total_mass", "mass_out", "mass_released")]
+    slave.setReal([vr["query_x[1]"]], [0.0])
+    for n in range(4):
+        slave.doStep(float(n), 1.0)
+    state = slave.getFMUstate()
+    for n in range(4, 8):
+        slave.doStep(float(n), 1.0)
+    first = slave.getReal(refs)
+    slave.setFMUstate(state)
+    for n in range(4, 8):
+        slave.doStep(float(n), 1.0)
+    second = slave.getReal(refs)
+    slave.freeFMUstate(state)
+    slave.terminate()
+    slave.freeInstance()
+    assert first[0] > 0
+    assert first == second  # bit for bit: the whole field and its accounting were restored
+
+
+# --------------------------------------------------------------------------- bad parameters ----
+
+
+@pytest.mark.parametrize(
+    ("parameters", "message"),
+    [
+        ({"dx": 0.0}, "parameter dx = 0 must be positive"),
+        ({"k": -1.0}, "parameter k = -1 must be positive"),
+        ({"x_min": float("nan")}, "parameter x_min = nan must be finite"),
+        ({"source_x": 50.0}, "the source must lie inside the domain"),
+        ({"dx": 0.4}, "min_feature_size = 0.5 must be >= 2*dx"),
+        ({"dx": 0.3, "min_feature_size": 0.6}, "must divide the domain"),
+        ({"boundary": 7}, "parameter boundary = 7 must be 0 (open), 1 (closed) or 2 (periodic)"),
+        ({"puff_mass": 10.0, "current_u0": 1.0}, "domain too small for the run"),
+        (
+            {"snapshot_file": "/nonexistent/dir/x.bin"},
+            "snapshot_file = '/nonexistent/dir/x.bin' cannot be opened",
+        ),
+    ],
+)
+def test_bad_parameters_fail_with_a_message(plume_fmu: Path, parameters: dict, message: str):
+    run = run_plume(plume_fmu, {**SMALL, "source_x": 0.0, **parameters}, 60.0, 1.0)
+    assert run.error is not None
+    assert any(message in text for text in run.messages), run.messages
