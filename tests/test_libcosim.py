@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from plumecosim.build import FMUS_DIR, MODELS_DIR, build_model
 from plumecosim.master import FixedStepMaster
 from plumecosim.ssp import write_osp, write_ssp
 from plumecosim.system import load_system
@@ -23,6 +24,13 @@ from plumecosim.system import load_system
 pytest.importorskip("libcosimpy")
 RUNNER = Path(__file__).parent / "systems" / "run_libcosim.py"
 SIGNALS = ["a.y", "b.y", "c.y"]
+
+
+@pytest.fixture(scope="module")
+def fmus() -> Path:
+    """Only the Lag FMU is needed: build just it, so a broken model elsewhere cannot fail these tests."""
+    build_model(MODELS_DIR / "lag")
+    return FMUS_DIR
 
 
 def run_libcosim(kind: str, path: Path, n_steps: int, step: float) -> dict:

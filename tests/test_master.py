@@ -12,11 +12,19 @@ import scipy.linalg
 import xarray as xr
 from numpy.testing import assert_allclose
 
+from plumecosim.build import FMUS_DIR, MODELS_DIR, build_model
 from plumecosim.components import FMIError, StepSource
 from plumecosim.master import FixedStepMaster, gauss_seidel_order
 from plumecosim.system import load_system
 
 TA, TB, GA, GB, XA0, XB0 = 1.0, 0.5, 1.0, -1.0, 1.0, 0.0
+
+
+@pytest.fixture(scope="module")
+def fmus() -> Path:
+    """Only the Lag FMU is needed: build just it, so a broken model elsewhere cannot fail these tests."""
+    build_model(MODELS_DIR / "lag")
+    return FMUS_DIR
 
 
 def coupled_lags(

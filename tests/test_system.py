@@ -1,0 +1,236 @@
+"""System files: each kind of mistake gives its one-line error; overrides; SSP export; every FMU is valid."""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+import zipfile
+from pathlib import Path
+
+import fmpy
+import pytest
+from fmpy.validation import validate_fmu
+
+from plumecosim.build import FMUS_DIR, MODELS_DIR, build_model, model_dirs
+from plumecosim.model_table import load_model_table
+from plumecosim.ssp import write_ssp
+from plumecosim.system import SystemFileError, apply_overrides, load_system, validate_system
+
+SYSTEMS = Path(__file__).parent / "systems"
+MODEL_DIRS = {load_model_table(d / "model.toml").name: d for d in model_dirs()}
+
+
+@pytest.fixture(scope="module")
+def fmus() -> Path:
+    """Only the Lag FMU is needed: build just it, so a broken model elsewhere cannot fail these tests."""
+    build_model(MODELS_DIR / "lag")
+    return FMUS_DIR
+
+
+@pytest.mark.parametrize("name", sorted(MODEL_DIRS))
+def test_every_fmu_validates_and_simulates(name):
+    fmu, _ = build_model(MODEL_DIRS[name])  # one model at a time: a broken model fails only its case
+    assert validate_fmu(str(fmu)) == []
+    result = fmpy.simulate_fmu(str(fmu), stop_time=0.2, step_size=0.05, output_interval=0.05)
+    assert len(result) >= 4 and result["time"][-1] == pytest.approx(0.2)
+
+
+def write(tmp_path: Path, fmus: Path, body: str, connections: str = '["a.y -> b.u"]') -> Path:
+    path = tmp_path / "system.toml"
+    path.write_text(f"""connections = {connections}
+[experiment]
+stop = 1.0
+step = 0.1
+[components.a]
+fmu = "{fmus / "Lag.fmu"}"
+[components.b]
+fmu = "{fmus / "Lag.fmu"}"
+{body}
+""")
+    return path
+
+
+BAD = {
+    "unknown component": (
+        "",
+        '["a.y -> z.u"]',
+        r"connections: 'a.y -> z.u': unknown component 'z'; expected one of",
+    ),
+    "unknown variable": (
+        "",
+        '["a.q -> b.u"]',
+        r"connections: 'a.q -> b.u': component 'a' has no variable 'q'",
+    ),
+    "input as source": ("", '["a.u -> b.u"]', r"a.u has causality input; expected an output on the left"),
+    "output as target": ("", '["a.y -> b.y"]', r"b.y has causality output; expected an input on the right"),
+    "parameter as target": (
+        "",
+        '["a.y -> b.T"]',
+        r"b.T has causality parameter; expected an input on the right",
+    ),
+    "input connected twice": (
+        "",
+        '["a.y -> b.u", "b.y -> b.u"]',
+        r"input b.u is already driven by a.y; expected one",
+    ),
+    "unit mismatch": (
+        '[components.m]\npython = "meter_source:MeterSource"',
+        '["m.x -> b.u"]',
+        r"'m.x -> b.u': unit 'm' -> '1' differ; expected equal units",
+    ),
+    "required input open": (
+        "required_inputs = true",
+        "[]",
+        r"components.b.required_inputs: inputs \['u'\] are not",
+    ),
+    "output set as parameter": (
+        "parameters = { y = 1.0 }",
+        "[]",
+        r"components.b.parameters.y: 'y' has causality output",
+    ),
+    "unknown parameter": (
+        "parameters = { tau = 1.0 }",
+        "[]",
+        r"components.b.parameters.tau: no variable 'tau'",
+    ),
+    "parameter type": (
+        "parameters = { T = true }",
+        "[]",
+        r"parameters.T: True has the wrong type; expected a real",
+    ),
+    "decimation zero": (
+        "decimation = 0",
+        "[]",
+        r"components.b.decimation: 0 is not allowed; expected an integer >= 1",
+    ),
+    "decimation real": (
+        "decimation = 1.5",
+        "[]",
+        r"components.b.decimation: 1.5 is not allowed; expected an integer",
+    ),
+    "decimation not dividing": (
+        "decimation = 3",
+        "[]",
+        r"components.b.decimation: 3 does not divide the 10 steps",
+    ),
+    "unknown key": ("gian = 2", "[]", r"components.b.gian: unknown key; expected fmu, python"),
+    "missing fmu": (
+        '[components.c]\nfmu = "nope.fmu"',
+        "[]",
+        r"components.c.fmu: file .*nope.fmu does not exist",
+    ),
+    "bad python": (
+        '[components.c]\npython = "nosuchmodule:X"',
+        "[]",
+        r"components.c.python: .*cannot import module",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD))
+def test_bad_system_file_gives_one_line_error(tmp_path, fmus, case):
+    body, connections, message = BAD[case]
+    path = write(tmp_path, fmus, body, connections)
+    # meter_source lives next to the test systems; the file's own folder is searched for modules
+    (tmp_path / "meter_source.py").write_text((SYSTEMS / "meter_source.py").read_text())
+    with pytest.raises(SystemFileError, match=message) as info:
+        load_system(path)
+    text = str(info.value)
+    assert "\n" not in text and text.startswith(f"{path}: ")
+
+
+@pytest.mark.parametrize(
+    ("experiment", "message"),
+    [
+        ("stop = 1.0\nstep = 0.0", r"experiment.step: 0.0 is not allowed; expected a positive step"),
+        ("stop = 1.0\nstep = -0.1", r"experiment.step: -0.1 is not allowed"),
+        (
+            "stop = 1.05\nstep = 0.1",
+            r"experiment.stop: stop - start = 1.05 is not a multiple of step = 0.1 within 1e-9",
+        ),
+        ("stop = 0.0\nstep = 0.1", r"experiment.stop: 0.0 is not after start = 0.0"),
+        ('stop = 1.0\nstep = "fast"', r"experiment.step: 'fast' is not a number"),
+        ('stop = 1.0\nstep = 0.1\nscheme = "newton"', r"experiment.scheme: 'newton' is unknown"),
+        (
+            'stop = 1.0\nstep = 0.1\norder = ["a", "a"]',
+            r"experiment.order: \['a', 'a'\] is not a permutation",
+        ),
+        ("step = 0.1", r"experiment: stop and step are required"),
+    ],
+)
+def test_bad_experiment_gives_one_line_error(tmp_path, fmus, experiment, message):
+    path = tmp_path / "system.toml"
+    path.write_text(f'[experiment]\n{experiment}\n[components.a]\nfmu = "{fmus / "Lag.fmu"}"\n')
+    with pytest.raises(SystemFileError, match=message) as info:
+        load_system(path)
+    assert "\n" not in str(info.value)
+
+
+def test_stop_a_multiple_of_step_within_rounding_is_accepted(tmp_path, fmus):
+    path = tmp_path / "system.toml"
+    path.write_text(f'[experiment]\nstop = 0.3\nstep = 0.1\n[components.a]\nfmu = "{fmus / "Lag.fmu"}"\n')
+    assert load_system(path).n_steps == 3  # 0.3/0.1 = 2.9999999999999996
+
+
+def test_bad_record_section(tmp_path, fmus):
+    path = write(tmp_path, fmus, '[record]\nsignals = ["b.nope"]')
+    with pytest.raises(
+        SystemFileError, match=r"record.signals: 'b.nope': component 'b' has no variable 'nope'"
+    ):
+        load_system(path)
+    path = write(tmp_path, fmus, "[record]\ninterval = 0.15")
+    with pytest.raises(
+        SystemFileError, match=r"record.interval: 0.15 is not allowed; expected a positive multiple"
+    ):
+        load_system(path)
+
+
+def test_not_toml_and_missing_file(tmp_path):
+    path = tmp_path / "broken.toml"
+    path.write_text("[experiment\n")
+    with pytest.raises(SystemFileError, match=r"broken.toml: not valid TOML"):
+        load_system(path)
+    with pytest.raises(SystemFileError, match=r"missing.toml: cannot read"):
+        load_system(tmp_path / "missing.toml")
+
+
+def test_overrides_are_type_checked_and_applied(fmus):
+    system = load_system(SYSTEMS / "coupled_lags.toml")
+    changed = apply_overrides(system, ["a.T=0.5", "experiment.stop=2.0", 'experiment.scheme="jacobi"'])
+    assert (
+        changed.components["a"].parameters["T"] == 0.5 and changed.stop == 2.0 and changed.scheme == "jacobi"
+    )
+    assert system.components["a"].parameters["T"] == 1.0  # the original is untouched
+    assert "command-line overrides: a.T=0.5" in changed.text
+    with pytest.raises(
+        SystemFileError, match=r"--set a.T=fast: 'fast' has the wrong type; expected a real number"
+    ):
+        apply_overrides(system, ["a.T=fast"])
+    with pytest.raises(SystemFileError, match=r"--set a.y=1: 'y' has causality output"):
+        apply_overrides(system, ["a.y=1"])
+    with pytest.raises(SystemFileError, match=r"--set q.T=1: unknown component 'q'"):
+        apply_overrides(system, ["q.T=1"])
+    with pytest.raises(SystemFileError, match=r"--set T: malformed"):
+        apply_overrides(system, ["T"])
+    with pytest.raises(SystemFileError, match=r"experiment.step: -1.0 is not allowed"):
+        apply_overrides(system, ["experiment.step=-1.0"])
+
+
+def test_unconnected_inputs_are_listed(tmp_path, fmus):
+    system = load_system(write(tmp_path, fmus, ""))
+    assert system.unconnected_inputs() == ["a.u"]
+    assert validate_system(system) == ["input a.u is not connected; it keeps its start value"]
+
+
+def test_ssp_export_is_well_formed(tmp_path, fmus):
+    system = load_system(SYSTEMS / "coupled_lags.toml")
+    path = write_ssp(system, tmp_path / "lags.ssp")
+    with zipfile.ZipFile(path) as archive:
+        assert sorted(archive.namelist()) == ["SystemStructure.ssd", "resources/Lag.fmu"]
+        root = ET.fromstring(archive.read("SystemStructure.ssd"))
+    ns = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription"}
+    assert [c.get("name") for c in root.iterfind(".//ssd:Component", ns)] == ["a", "b"]
+    connections = [
+        (c.get("startElement"), c.get("startConnector"), c.get("endElement"), c.get("endConnector"))
+        for c in root.iterfind(".//ssd:Connection", ns)
+    ]
+    assert connections == [("a", "y", "b", "u"), ("b", "y", "a", "u")]
