@@ -272,3 +272,15 @@ interval = 0.2
         assert_allclose(ds["c"].values, [0, 1, 2])
     ds = result.to_dataset()
     assert ds["lag.y"].attrs["units"] == "1" and ds.sizes["time"] == 6
+
+
+def test_progress_bar_writes_a_few_lines(tmp_path, fmus):
+    import io
+
+    from plumecosim.master import ProgressBar
+
+    stream = io.StringIO()
+    system = load_system(coupled_lags(tmp_path, fmus, 0.01, "jacobi", stop=1.0))
+    FixedStepMaster(system, observers=[ProgressBar(stream, lines=4, min_seconds=0.0)]).run()
+    lines = stream.getvalue().splitlines()
+    assert len(lines) == 4 and lines[-1].startswith("plumecosim: [####################] 100.0 %")

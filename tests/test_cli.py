@@ -1,0 +1,104 @@
+"""The command line: help everywhere, meaningful exit codes, one-line errors, no tracebacks."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from plumecosim.build import FMUS_DIR, MODELS_DIR, build_model
+from plumecosim.cli import COMMANDS, main
+
+SYSTEMS = Path(__file__).parent / "systems"
+
+
+@pytest.fixture(scope="module")
+def fmus() -> Path:
+    """Only the Lag FMU is needed: build just it, so a broken model elsewhere cannot fail these tests."""
+    build_model(MODELS_DIR / "lag")
+    return FMUS_DIR
+
+
+@pytest.mark.parametrize("command", [[], *[[name] for name, _ in COMMANDS]])
+def test_help_on_every_command(command, capsys):
+    with pytest.raises(SystemExit) as info:
+        main([*command, "--help"])
+    assert info.value.code == 0
+    assert "usage: plumecosim" in capsys.readouterr().out
+
+
+def test_usage_error_exits_2(capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["run"])
+    assert info.value.code == 2
+    assert "the following arguments are required" in capsys.readouterr().err
+
+
+def test_run_writes_results_and_exits_0(tmp_path, fmus, capsys):
+    out = tmp_path / "out"
+    code = main(
+        ["run", str(SYSTEMS / "coupled_lags.toml"), "--out", str(out), "--set", "experiment.stop=1.0"]
+    )
+    assert code == 0
+    assert "ok: 100 steps to t = 1 s" in capsys.readouterr().out
+    data = np.genfromtxt(out / "results.csv", delimiter=",", names=True)
+    assert data["time"][-1] == pytest.approx(1.0) and len(data) == 101
+
+
+def test_bad_system_file_exits_2_with_one_line(tmp_path, fmus, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text((SYSTEMS / "coupled_lags.toml").read_text().replace("b.y -> a.u", "b.y -> a.T"))
+    bad.write_text(bad.read_text().replace("../../fmus", str(fmus)))
+    code = main(["run", str(bad), "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert (
+        err.startswith("plumecosim: error: ")
+        and err.count("\n") == 1
+        and "a.T has causality parameter" in err
+    )
+
+
+def test_failed_run_exits_1(tmp_path, fmus, capsys):
+    code = main(
+        ["run", str(SYSTEMS / "coupled_lags.toml"), "--out", str(tmp_path / "o"), "--set", "a.T=-2.0"]
+    )
+    err = capsys.readouterr().err
+    assert code == 1
+    assert (
+        "run failed: component 'a': fmi2ExitInitializationMode failed at t = 0 s" in err
+        and err.count("\n") == 1
+    )
+
+
+def test_validate_system_and_fmus(fmus, capsys):
+    assert main(["validate", str(SYSTEMS / "coupled_lags.toml")]) == 0
+    out = capsys.readouterr().out
+    assert "Lag.fmu: no problems found" in out and "system file is valid" in out
+
+
+def test_build_named_model_and_unknown_name(fmus, capsys):
+    assert main(["build", "Lag"]) == 0
+    assert "Lag.fmu" in capsys.readouterr().out
+    assert main(["build", "NoSuchModel"]) == 2
+
+
+def test_entry_point_no_traceback(tmp_path):
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "plumecosim.cli",
+            "run",
+            str(tmp_path / "missing.toml"),
+            "--out",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert done.returncode == 2
+    assert "Traceback" not in done.stderr and done.stderr.startswith("plumecosim: error: ")
