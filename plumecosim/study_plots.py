@@ -1,0 +1,178 @@
+"""Summary plots of a study (matplotlib, PNG): heat maps over two parameters, lines, scatters.
+
+A stability bound can be drawn over a heat map: either a callable ``bound(x) -> y`` (for
+example a sampled-loop stability bound ``k2_max(k1)``) or a sequence of (x, y) points.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+Bound = Callable[[np.ndarray], np.ndarray] | Sequence[Sequence[float]]
+
+
+def _label(dataset, name: str) -> str:
+    units = dataset[name].attrs.get("units")
+    return f"{name} [{units}]" if units else name
+
+
+def _file_name(text: str) -> str:
+    return "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in text)
+
+
+def _draw_bound(ax, bound: Bound, x_limits: tuple[float, float]) -> None:
+    if callable(bound):
+        x = np.linspace(*x_limits, 200)
+        y = np.array([float(bound(value)) for value in x])
+    else:
+        points = np.asarray(bound, dtype=float)
+        if points.ndim != 2 or points.shape[1] != 2:
+            raise ValueError(
+                f"bound: expected a callable or a list of (x, y) points, got shape {points.shape}"
+            )
+        x, y = points[:, 0], points[:, 1]
+    ax.plot(x, y, color="white", lw=2.5)
+    ax.plot(x, y, color="tab:red", lw=1.5, label="stability bound")
+    ax.legend(loc="upper left", fontsize=8)
+
+
+def plot_heatmap(dataset, metric: str, x: str, y: str, path: str | Path, bound: Bound | None = None) -> Path:
+    """Heat map of ``metric`` over the grid parameters ``x`` and ``y`` (mean over other dims).
+
+    Parameters
+    ----------
+    dataset : xarray.Dataset
+        A grid study's summary (:func:`plumecosim.study.summary_dataset`).
+    metric, x, y : str
+        The metric to colour by and the two parameters on the axes.
+    path : str or Path
+        The PNG to write.
+    bound : callable or sequence of (x, y), optional
+        A stability bound drawn on the same axes.
+    """
+    values = dataset[metric]
+    others = [dim for dim in values.dims if dim not in (x, y)]
+    if others:
+        values = values.mean(others, skipna=True)
+    values = values.transpose(y, x)
+    fig, ax = plt.subplots(figsize=(6.4, 4.8), layout="constrained")
+    mesh = ax.pcolormesh(
+        dataset[x].values, dataset[y].values, values.values, shading="nearest", cmap="viridis"
+    )
+    fig.colorbar(mesh, ax=ax, label=_label(dataset, metric))
+    x_limits = _padded(dataset[x].values)
+    if bound is not None:
+        _draw_bound(ax, bound, x_limits)
+    ax.set_xlim(*x_limits)
+    ax.set_ylim(*_padded(dataset[y].values))
+    ax.set_xlabel(_label(dataset, x))
+    ax.set_ylabel(_label(dataset, y))
+    ax.set_title(
+        f"{dataset.attrs.get('study', '')}: {metric}"
+        + (f" (mean over {', '.join(others)})" if others else "")
+    )
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def _padded(values: np.ndarray) -> tuple[float, float]:
+    """Axis limits that enclose the cells of a 'nearest' pcolormesh."""
+    values = np.sort(np.asarray(values, dtype=float))
+    if len(values) == 1:
+        return values[0] - 0.5, values[0] + 0.5
+    return values[0] - (values[1] - values[0]) / 2, values[-1] + (values[-1] - values[-2]) / 2
+
+
+def plot_line(dataset, metric: str, x: str, path: str | Path) -> Path:
+    """``metric`` against one parameter; every replicate as a dot and their mean as a line."""
+    values = dataset[metric]
+    fig, ax = plt.subplots(figsize=(6.4, 4.8), layout="constrained")
+    if "replicate" in values.dims:
+        for replicate in values["replicate"].values:
+            ax.plot(dataset[x].values, values.sel(replicate=replicate).values, ".", color="0.6")
+        values = values.mean("replicate", skipna=True)
+    ax.plot(dataset[x].values, values.values, "o-", color="tab:blue")
+    ax.set_xlabel(_label(dataset, x))
+    ax.set_ylabel(_label(dataset, metric))
+    ax.grid(True, alpha=0.3)
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def plot_scatter(
+    dataset, metric: str, x: str, y: str | None, path: str | Path, bound: Bound | None = None
+) -> Path:
+    """Sampled runs: ``metric`` coloured over (x, y), or against x when there is one parameter."""
+    fig, ax = plt.subplots(figsize=(6.4, 4.8), layout="constrained")
+    if y is None:
+        ax.plot(dataset[x].values, dataset[metric].values, "o", color="tab:blue")
+        ax.set_ylabel(_label(dataset, metric))
+    else:
+        points = ax.scatter(
+            dataset[x].values, dataset[y].values, c=dataset[metric].values, cmap="viridis", s=30
+        )
+        fig.colorbar(points, ax=ax, label=_label(dataset, metric))
+        if bound is not None:
+            x_limits = (float(np.min(dataset[x].values)), float(np.max(dataset[x].values)))
+            _draw_bound(ax, bound, x_limits)
+            ax.set_xlim(*x_limits)
+            ax.set_ylim(float(np.min(dataset[y].values)), float(np.max(dataset[y].values)))
+        ax.set_ylabel(_label(dataset, y))
+    ax.set_xlabel(_label(dataset, x))
+    ax.grid(True, alpha=0.3)
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def plot_study(
+    dataset,
+    out_dir: str | Path,
+    metrics: Sequence[str],
+    x: str | None = None,
+    y: str | None = None,
+    bound: Bound | None = None,
+) -> list[Path]:
+    """One plot per numeric metric of a study summary; returns the PNG paths.
+
+    Grid studies with two or more parameters get heat maps over ``x`` and ``y`` (default: the
+    first two parameters), one parameter a line plot; sample studies get scatter plots.
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if "run" in dataset.dims:
+        parameters = [name for name in dataset.coords if dataset[name].dims == ("run",)]
+        parameters = [name for name in parameters if name not in ("run", "replicate", "seed")]
+    else:
+        parameters = [dim for dim in dataset[metrics[0]].dims if dim != "replicate"]
+    numeric = [name for name in parameters if np.issubdtype(dataset[name].dtype, np.number)]
+    x = x or (numeric[0] if numeric else None)
+    y = y or next((name for name in numeric if name != x), None)
+    paths = []
+    for metric in metrics:
+        if (
+            x is None
+            or not np.issubdtype(dataset[metric].dtype, np.number)
+            or np.all(np.isnan(dataset[metric]))
+        ):
+            continue
+        path = out_dir / f"{_file_name(metric)}.png"
+        if "run" in dataset.dims:
+            paths.append(plot_scatter(dataset, metric, x, y, path, bound))
+        elif y is None:
+            paths.append(plot_line(dataset, metric, x, path))
+        else:
+            paths.append(plot_heatmap(dataset, metric, x, y, path, bound))
+    return paths
