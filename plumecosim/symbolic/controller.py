@@ -49,7 +49,11 @@ PARAMETERS: dict[str, tuple[float, str, str]] = {
     "nu_max": (2.0, "m/s", "limit on |nu_ref|"),
     "omega_max": (1.5, "rad/s", "limit on |omega_ref|"),
     "n_max": (16.541110789016795, "rev/s", "propeller speed command limit"),
-    "thrust_coeff": (0.4374208670562803, "N.s2", "forward thrust map T = thrust_coeff n|n| (N per (rev/s)^2)"),
+    "thrust_coeff": (
+        0.4374208670562803,
+        "N.s2",
+        "forward thrust map T = thrust_coeff n|n| (N per (rev/s)^2)",
+    ),
     "thrust_coeff_reverse": (0.2544384014600837, "N.s2", "reverse thrust map coefficient (N per (rev/s)^2)"),
     "hull_half_beam": (0.625, "m", "lateral distance of each propeller from the centreline"),
     "damping_surge_linear": (85.30987558320373, "N.s/m", "steady surge damping, linear term"),
@@ -150,6 +154,14 @@ def estimator() -> ca.Function:
     )
 
 
+def _offset_inverse(u_r: ca.SX, psi: ca.SX, l0: ca.SX, printed: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """``(nu, omega)`` from ``u_r``: derived ``C^-1 u_r``, printed ``D u_r`` (see :func:`level_law`)."""
+    cos, sin = ca.cos(psi), ca.sin(psi)
+    nu = cos * u_r[0] + sin * u_r[1]
+    omega = ca.if_else(printed, -sin * u_r[0] - cos * u_r[1], -sin * u_r[0] + cos * u_r[1]) / l0
+    return nu, omega
+
+
 def level_law() -> ca.Function:
     """Observer rate (eqn 6), tracking law (eqn 7) and offset-point inversion (eqn 5).
 
@@ -182,8 +194,7 @@ def level_law() -> ca.Function:
     z = pose[0:2] + l0 * ca.vertcat(cos, sin)
     tracked = ca.if_else(printed, centre, z)
     u_r = xhat_dot - par["k2"] * (tracked - xhat)
-    nu = cos * u_r[0] + sin * u_r[1]
-    omega = ca.if_else(printed, -sin * u_r[0] - cos * u_r[1], -sin * u_r[0] + cos * u_r[1]) / l0
+    nu, omega = _offset_inverse(u_r, pose[2], l0, printed)
     return ca.Function(
         "level_law",
         [grad, lap, c_hat, centre, xhat, pose, current, p],
@@ -237,10 +248,18 @@ def inner_loop() -> ca.Function:
     nu, omega, u, r = ca.SX.sym("nu_ref"), ca.SX.sym("omega_ref"), ca.SX.sym("u"), ca.SX.sym("r")
     integral, p = ca.SX.sym("integral", 2), ca.SX.sym("p", len(PARAMETER_NAMES))
     par = dict(zip(PARAMETER_NAMES, ca.vertsplit(p), strict=True))
-    surge = (par["damping_surge_linear"] * nu + par["damping_surge_quadratic"] * nu * ca.fabs(nu)
-             + par["kp_surge"] * (nu - u) + par["ki_surge"] * integral[0])
-    yaw = (par["damping_yaw_linear"] * omega + par["damping_yaw_quadratic"] * omega * ca.fabs(omega)
-           + par["kp_yaw"] * (omega - r) + par["ki_yaw"] * integral[1])
+    surge = (
+        par["damping_surge_linear"] * nu
+        + par["damping_surge_quadratic"] * nu * ca.fabs(nu)
+        + par["kp_surge"] * (nu - u)
+        + par["ki_surge"] * integral[0]
+    )
+    yaw = (
+        par["damping_yaw_linear"] * omega
+        + par["damping_yaw_quadratic"] * omega * ca.fabs(omega)
+        + par["kp_yaw"] * (omega - r)
+        + par["ki_yaw"] * integral[1]
+    )
     half_beam = par["hull_half_beam"]
     thrust_stbd = 0.5 * (surge + yaw / half_beam)
     thrust_port = 0.5 * (surge - yaw / half_beam)
@@ -300,7 +319,13 @@ def control_tick() -> ca.Function:
     z = pose[0:2] + par["l0"] * ca.vertcat(ca.cos(pose[2]), ca.sin(pose[2]))
     xhat = ca.if_else(ca.logic_or(reset > 0.5, searching), z, xhat_in)
     grad_safe = ca.if_else(tracking, grad, ca.vertcat(1.0, 0.0))
-    _, u_r, nu, omega, ff = level_law()(grad_safe, lap, c_hat, centre, xhat, pose, current, p)
+    _, u_r, _, _, ff = level_law()(grad_safe, lap, c_hat, centre, xhat, pose, current, p)
+    period, printed = par["control_period"], par["law_variant"] > 0.5
+    stepped = observer_step()(xhat, ff, grad_safe, c_hat, centre, period, par["k1"], par["c0"])
+    # Derived variant, sampled: the offset point follows the observer's mean velocity over the coming
+    # period, so that z - xhat contracts by (1 - k2 T) per tick; the printed law holds xhat_dot(t_k).
+    u_r = ca.if_else(printed, u_r, (stepped - xhat) / period - par["k2"] * (z - xhat))
+    nu, omega = _offset_inverse(u_r, pose[2], par["l0"], printed)
     nu = ca.if_else(tracking, nu, ca.if_else(searching, par["search_speed"], 0))
     omega = ca.if_else(tracking, omega, ca.if_else(searching, par["search_speed"] / par["search_radius"], 0))
     u_r = ca.if_else(tracking, u_r, ca.DM.zeros(2, 1))
@@ -309,16 +334,38 @@ def control_tick() -> ca.Function:
     n_port, n_stbd = ca.if_else(valid, n_port, 0), ca.if_else(valid, n_stbd, 0)
     integrate = ca.logic_and(valid, ca.logic_not(saturated))
     errors = ca.vertcat(nu - speed[0], omega - speed[1])
-    integral_next = integral + ca.if_else(integrate, par["control_period"] * errors, ca.DM.zeros(2, 1))
-    stepped = observer_step()(xhat, ff, grad_safe, c_hat, centre, par["control_period"], par["k1"], par["c0"])
+    integral_next = integral + ca.if_else(integrate, period * errors, ca.DM.zeros(2, 1))
     xhat_next = ca.if_else(tracking, stepped, xhat)
     return ca.Function(
         "control_tick",
         symbols,
-        [n_port, n_stbd, nu, omega, xhat, xhat_next, integral_next,
-         ca.if_else(valid, c_hat, 0), ca.if_else(valid, grad, ca.DM.zeros(2, 1)),
-         ca.if_else(valid, lap, 0), mode, u_r],
+        [
+            n_port,
+            n_stbd,
+            nu,
+            omega,
+            xhat,
+            xhat_next,
+            integral_next,
+            ca.if_else(valid, c_hat, 0),
+            ca.if_else(valid, grad, ca.DM.zeros(2, 1)),
+            ca.if_else(valid, lap, 0),
+            mode,
+            u_r,
+        ],
         ["c", "sensor_x", "sensor_y", "pose", "speed", "current", "xhat", "integral", "reset_xhat", "p"],
-        ["n_port", "n_stbd", "nu_ref", "omega_ref", "xhat_used", "xhat_next", "integral_next",
-         "c_hat", "grad", "lap", "mode", "u_r"],
+        [
+            "n_port",
+            "n_stbd",
+            "nu_ref",
+            "omega_ref",
+            "xhat_used",
+            "xhat_next",
+            "integral_next",
+            "c_hat",
+            "grad",
+            "lap",
+            "mode",
+            "u_r",
+        ],
     )

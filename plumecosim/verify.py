@@ -1,0 +1,912 @@
+"""``plumecosim verify``: does the level-curve controller converge, before anyone tunes it on the water?
+
+Four checks, each from the casadi expressions of :mod:`plumecosim.symbolic.controller` (the
+same ones the Controller FMU is generated from) and an exact plume solution:
+
+1. ``level_set`` -- d/dt c(xhat(t), t) along each law variant's feed-forward, symbolically (the
+   PDE substituted for ``c_t``; identity tested at random points) and on the plume along the
+   ``c0`` level curve, with the level offset it leaves against the observer gain.
+2. ``closed_loop`` -- Jacobian of the kinematic closed loop (offset point ``z``, observer point
+   ``xhat``, heading ``psi``; unicycle vessel, estimator fed by the four true readings) at points
+   along the level curve; eigenvalues named (tracking error normal/tangential, observer
+   normal/tangential, heading) and judged.
+3. ``sampled_loop`` -- the same loop sampled at the controller period (commands held, observer
+   stepped exactly, vessel stepped exactly): largest stable period versus the configured one.
+4. ``observability`` -- which of c, grad c, the Hessian and the Laplacian the four readings
+   determine, conditioning, bias on quadratic fields, noise gain to gradient and command.
+
+Public API: :class:`VerifyConfig`, :func:`run_verify`, :func:`add_arguments`, :func:`main`, and
+the exact plumes :class:`SteadySource`, :class:`GaussianPuff` with :func:`plume_from_dict`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import tomllib
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import casadi as ca
+import numpy as np
+from scipy import optimize, special
+
+from plumecosim.symbolic import controller as law
+
+MODE_NAMES = (
+    "tracking error (normal)",
+    "tracking error (tangential)",
+    "observer (normal)",
+    "observer (tangential)",
+    "heading",
+)
+VARIANT_NAMES = {0: "derived", 1: "printed"}
+_NEUTRAL = 1e-9  # |Re lambda| (1/s) or ||mu| - 1| within which a mode counts as neutral
+FREE_MODE = "observer (tangential)"  # the position along the curve: free by design, not judged
+_IDENTITY_TOL = 1e-9  # relative size of a symbolic residual that counts as identically zero
+
+
+# --------------------------------------------------------------------------------------- plumes
+@dataclass(frozen=True)
+class SteadySource:
+    """Steady continuous point source in a uniform current, ``c = q/(2 pi k) exp(a.d) K0(|a| r)``.
+
+    ``a = v/(2k)``, ``d = x - x_s``, ``r = |d|``; ``q`` in ppb.m2/s (depth-integrated rate per metre of
+    depth), ``k`` in m2/s, ``current`` in m/s (ENU). Solves ``v.grad c = k lap c`` for ``r > 0``.
+    """
+
+    q: float
+    k: float
+    current: tuple[float, float]
+    x_s: float = 0.0
+    y_s: float = 0.0
+
+    def sample(
+        self, x: np.ndarray, y: np.ndarray, t: float = 0.0
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(c, grad[..., 2], hessian[..., 2, 2])`` at points ``(x, y)``; ``t`` is ignored."""
+        a = np.asarray(self.current, float) / (2 * self.k)
+        kappa = float(np.hypot(*a))
+        d = np.stack([np.asarray(x, float) - self.x_s, np.asarray(y, float) - self.y_s], axis=-1)
+        r = np.linalg.norm(d, axis=-1)
+        amp = self.q / (2 * math.pi * self.k) * np.exp(d @ a)
+        if kappa == 0:
+            raise ValueError("plume.current: a steady source needs a non-zero current (K0 of 0 diverges)")
+        k0, k1 = special.k0(kappa * r), special.k1(kappa * r)
+        f, f1 = k0, -kappa * k1
+        f2 = kappa**2 * (k0 + k1 / (kappa * r))
+        unit = d / r[..., None]
+        grad_f = f1[..., None] * unit
+        outer = unit[..., :, None] * unit[..., None, :]
+        eye = np.eye(2)
+        hess_f = f2[..., None, None] * outer + (f1 / r)[..., None, None] * (eye - outer)
+        c = amp * f
+        grad = amp[..., None] * (a * f[..., None] + grad_f)
+        aa = np.outer(a, a)
+        cross = a[:, None] * grad_f[..., None, :] + grad_f[..., :, None] * a[None, :]
+        hess = amp[..., None, None] * (aa * f[..., None, None] + cross + hess_f)
+        return c, grad, hess
+
+    def time_derivative(self, x: np.ndarray, y: np.ndarray, t: float = 0.0) -> np.ndarray:
+        """``c_t`` (zero: the field is steady)."""
+        return np.zeros(np.shape(x))
+
+    def level_points(self, c0: float, n: int, t: float = 0.0) -> np.ndarray:
+        """``n`` points of the ``c0`` level curve, one per ray from the source, shape ``(n, 2)``."""
+        points = []
+        for theta in np.linspace(0, 2 * math.pi, n, endpoint=False):
+            direction = np.array([math.cos(theta), math.sin(theta)])
+
+            def excess(r: float, direction: np.ndarray = direction) -> float:
+                p = np.array([self.x_s, self.y_s]) + r * direction
+                return float(self.sample(p[0], p[1])[0]) - c0
+
+            r_hi = 1.0
+            while excess(r_hi) > 0:
+                r_hi *= 2
+                if r_hi > 1e6:
+                    raise ValueError(f"plume: level c0 = {c0} ppb not reached within 1e6 m of the source")
+            if excess(1e-6) < 0:
+                raise ValueError(f"plume: level c0 = {c0} ppb is above the field next to the source")
+            r0 = optimize.brentq(excess, 1e-6, r_hi, xtol=1e-13, rtol=1e-14)
+            points.append(np.array([self.x_s, self.y_s]) + r0 * direction)
+        return np.array(points)
+
+
+@dataclass(frozen=True)
+class GaussianPuff:
+    """Instantaneous release of ``mass`` (ppb.m2) at ``t_release`` in a uniform current.
+
+    ``c = M/(4 pi k tau) exp(-|d - v tau|^2 / (4 k tau))``, ``tau = t - t_release``.
+    """
+
+    mass: float
+    k: float
+    current: tuple[float, float]
+    x_s: float = 0.0
+    y_s: float = 0.0
+    t_release: float = 0.0
+
+    def _parts(self, x: np.ndarray, y: np.ndarray, t: float) -> tuple[float, np.ndarray]:
+        tau = t - self.t_release
+        if tau <= 0:
+            raise ValueError(f"plume: puff evaluated at t = {t} s, before its release at {self.t_release} s")
+        v = np.asarray(self.current, float)
+        w = np.stack(
+            [np.asarray(x, float) - self.x_s - v[0] * tau, np.asarray(y, float) - self.y_s - v[1] * tau],
+            axis=-1,
+        )
+        return tau, w
+
+    def sample(self, x: np.ndarray, y: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(c, grad[..., 2], hessian[..., 2, 2])`` at points ``(x, y)`` and time ``t``."""
+        tau, w = self._parts(x, y, t)
+        s = 2 * self.k * tau
+        c = self.mass / (4 * math.pi * self.k * tau) * np.exp(-np.sum(w**2, axis=-1) / (2 * s))
+        grad = -c[..., None] * w / s
+        hess = c[..., None, None] * (w[..., :, None] * w[..., None, :] / s**2 - np.eye(2) / s)
+        return c, grad, hess
+
+    def time_derivative(self, x: np.ndarray, y: np.ndarray, t: float) -> np.ndarray:
+        """``c_t = k lap c - v.grad c`` (the PDE, which the puff solves exactly)."""
+        _, grad, hess = self.sample(x, y, t)
+        return self.k * np.trace(hess, axis1=-2, axis2=-1) - grad @ np.asarray(self.current, float)
+
+    def level_points(self, c0: float, n: int, t: float) -> np.ndarray:
+        """``n`` points of the ``c0`` level circle at time ``t``, shape ``(n, 2)``."""
+        tau = t - self.t_release
+        peak = self.mass / (4 * math.pi * self.k * tau)
+        if not 0 < c0 < peak:
+            raise ValueError(
+                f"plume: level c0 = {c0} ppb must be below the puff's peak {peak:.4g} ppb at t = {t} s"
+            )
+        radius = math.sqrt(4 * self.k * tau * math.log(peak / c0))
+        centre = np.array([self.x_s, self.y_s]) + np.asarray(self.current, float) * tau
+        theta = np.linspace(0, 2 * math.pi, n, endpoint=False)
+        return centre + radius * np.stack([np.cos(theta), np.sin(theta)], axis=-1)
+
+
+def plume_from_dict(data: dict[str, Any]) -> SteadySource | GaussianPuff:
+    """Build an exact plume from ``{"type": "steady_source"|"puff", ...}`` (keys as the class fields).
+
+    Raises
+    ------
+    ValueError
+        On an unknown type or key, naming it.
+    """
+    kinds = {"steady_source": SteadySource, "puff": GaussianPuff}
+    data = dict(data)
+    kind = data.pop("type", None)
+    if kind not in kinds:
+        raise ValueError(f"plume.type '{kind}' is not one of {list(kinds)}")
+    cls = kinds[kind]
+    known = set(cls.__dataclass_fields__)
+    unknown = set(data) - known
+    if unknown:
+        raise ValueError(f"plume: unknown key(s) {sorted(unknown)} for type '{kind}'; known: {sorted(known)}")
+    if "current" in data:
+        data["current"] = tuple(float(v) for v in data["current"])
+    return cls(**data)
+
+
+# --------------------------------------------------------------------------------------- config
+@dataclass
+class VerifyConfig:
+    """What to verify: controller parameters, sensor layout, exact plume, sampling of the curve.
+
+    ``controller`` holds controller parameters by name (:data:`plumecosim.symbolic.controller.PARAMETERS`;
+    the missing ones take their defaults); ``sensor_offset_x``/``_y`` are body-frame offsets (m,
+    x forward, y to port) from the vessel origin; ``time`` (s) is when a time-varying plume is
+    analysed; ``noise_std`` (ppb) the per-sensor noise for the noise gains; ``variants`` the law
+    variants to check (0 derived, 1 printed).
+    """
+
+    controller: dict[str, float] = field(default_factory=dict)
+    sensor_offset_x: tuple[float, ...] = (0.9, 0.0, -0.9, 0.0)
+    sensor_offset_y: tuple[float, ...] = (0.0, 0.6, 0.0, -0.6)
+    plume: dict[str, Any] = field(
+        default_factory=lambda: {"type": "steady_source", "q": 500.0, "k": 1.2, "current": (0.1, 0.05)}
+    )
+    n_points: int = 24
+    time: float = 0.0
+    noise_std: float = 0.1
+    variants: tuple[int, ...] = (0, 1)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> VerifyConfig:
+        """Build and check a config from a plain mapping (e.g. a scenario file's ``[verify]`` table).
+
+        Raises
+        ------
+        ValueError
+            On an unknown key or a bad value, naming the key and what was expected.
+        """
+        known = set(cls.__dataclass_fields__)
+        unknown = set(data) - known
+        if unknown:
+            raise ValueError(f"verify: unknown key(s) {sorted(unknown)}; known: {sorted(known)}")
+        config = cls(**data)
+        config.sensor_offset_x = tuple(float(v) for v in config.sensor_offset_x)
+        config.sensor_offset_y = tuple(float(v) for v in config.sensor_offset_y)
+        config.variants = tuple(int(v) for v in config.variants)
+        if len(config.sensor_offset_x) != 4 or len(config.sensor_offset_y) != 4:
+            raise ValueError("verify.sensor_offset_x / sensor_offset_y: expected 4 values each")
+        if not isinstance(config.n_points, int) or config.n_points < 3:
+            raise ValueError(f"verify.n_points = {config.n_points!r}: expected an integer >= 3")
+        if any(v not in VARIANT_NAMES for v in config.variants):
+            raise ValueError(f"verify.variants = {config.variants}: expected values in {list(VARIANT_NAMES)}")
+        if not config.noise_std >= 0:
+            raise ValueError(f"verify.noise_std = {config.noise_std}: expected a non-negative number (ppb)")
+        law.parameter_vector(config.controller)  # raises on an unknown controller parameter
+        plume_from_dict(config.plume)
+        return config
+
+    def parameters(self, variant: int) -> np.ndarray:
+        """Controller parameter vector with ``law_variant`` set to ``variant``."""
+        return np.array(law.parameter_vector({**self.controller, "law_variant": variant}))
+
+
+def _param(p: np.ndarray, name: str) -> float:
+    return float(p[law.PARAMETER_NAMES.index(name)])
+
+
+# ------------------------------------------------------------------------------ symbolic pieces
+def level_set_residual(variant: int) -> ca.Function:
+    """``(grad[2], lap, current[2], k, v_d) -> c_t + grad.ff`` with ``c_t = k lap - v.grad`` (the PDE).
+
+    Zero for a law whose feed-forward ``ff`` keeps a point on its level curve.
+    """
+    grad, lap, current = ca.SX.sym("grad", 2), ca.SX.sym("lap"), ca.SX.sym("current", 2)
+    k, v_d = ca.SX.sym("k"), ca.SX.sym("v_d")
+    p = ca.SX(law.parameter_vector({"law_variant": variant}))
+    p[law.PARAMETER_NAMES.index("k")] = k
+    p[law.PARAMETER_NAMES.index("v_d")] = v_d
+    zeros = ca.SX.zeros(2, 1)
+    ff = law.level_law()(grad, lap, 0, zeros, zeros, ca.SX.zeros(3, 1), current, p)[4]
+    residual = k * lap - ca.dot(current, grad) + ca.dot(grad, ff)
+    return ca.Function(
+        "level_set_residual",
+        [grad, lap, current, k, v_d],
+        [ca.simplify(residual)],
+        ["grad", "lap", "current", "k", "v_d"],
+        ["residual"],
+    )
+
+
+def closed_loop_functions(offset_x: tuple[float, ...], offset_y: tuple[float, ...]) -> dict[str, ca.Function]:
+    """casadi functions of the kinematic closed loop, state ``s = [z_x, z_y, xhat_x, xhat_y, psi]``.
+
+    ``rhs(s, c[4], current[2], p) -> (s_dot, s_dot_ideal, sensors[8], u_r[2], nu, omega)``:
+    ``s_dot`` with a unicycle vessel driven by the law's ``(nu, omega)``, ``s_dot_ideal`` with
+    ``z_dot = u_r``; ``sensors`` = world x then y of the four sensors. ``jac`` gives the partial
+    Jacobians of ``s_dot`` in ``s`` and ``c`` and of ``sensors`` in ``s``. ``step(s, c, current, p)``
+    is one controller period (``p``'s ``control_period``) of ``control_tick`` with its
+    ``(nu_ref, omega_ref)`` held and the vessel stepped exactly; ``step_jac`` its partial Jacobians.
+    """
+    s, c = ca.SX.sym("s", 5), ca.SX.sym("c", 4)
+    current, p = ca.SX.sym("current", 2), ca.SX.sym("p", len(law.PARAMETER_NAMES))
+    par = dict(zip(law.PARAMETER_NAMES, ca.vertsplit(p), strict=True))
+    z, xhat, psi = s[0:2], s[2:4], s[4]
+    cos, sin, l0 = ca.cos(psi), ca.sin(psi), par["l0"]
+    origin = z - l0 * ca.vertcat(cos, sin)
+    ox, oy = ca.DM(offset_x), ca.DM(offset_y)
+    sx, sy = origin[0] + cos * ox - sin * oy, origin[1] + sin * ox + cos * oy
+    c_hat, grad, lap, centre, _ = law.estimator()(c, sx, sy, par["law_variant"])
+    pose = ca.vertcat(origin, psi)
+    xhat_dot, u_r, nu, omega, ff = law.level_law()(grad, lap, c_hat, centre, xhat, pose, current, p)
+    z_dot = ca.vertcat(cos * nu - l0 * sin * omega, sin * nu + l0 * cos * omega)
+    s_dot, s_dot_ideal = ca.vertcat(z_dot, xhat_dot, omega), ca.vertcat(u_r, xhat_dot, omega)
+    sensors = ca.vertcat(sx, sy)
+    zeros = ca.DM.zeros(2, 1)
+    tick = law.control_tick()(c, sx, sy, pose, zeros, current, xhat, zeros, 0, p)
+    nu_held, omega_held, xhat_next, period = tick[2], tick[3], tick[5], par["control_period"]
+    half = omega_held * period / 2
+    small = ca.fabs(half) < 1e-6
+    sinc = ca.if_else(small, 1 - half**2 / 6, ca.sin(half) / ca.if_else(small, 1, half))
+    origin_next = origin + nu_held * period * sinc * ca.vertcat(ca.cos(psi + half), ca.sin(psi + half))
+    psi_next = psi + omega_held * period
+    z_next = origin_next + l0 * ca.vertcat(ca.cos(psi_next), ca.sin(psi_next))
+    s_next = ca.vertcat(z_next, xhat_next, psi_next)
+    args, names = [s, c, current, p], ["s", "c", "current", "p"]
+    return {
+        "rhs": ca.Function(
+            "rhs",
+            args,
+            [s_dot, s_dot_ideal, sensors, u_r, nu, omega],
+            names,
+            ["s_dot", "s_dot_ideal", "sensors", "u_r", "nu", "omega"],
+        ),
+        "jac": ca.Function(
+            "closed_loop_jac",
+            args,
+            [ca.jacobian(s_dot, s), ca.jacobian(s_dot, c), ca.jacobian(sensors, s)],
+            names,
+            ["ds", "dc", "dsensors"],
+        ),
+        "step": ca.Function("step", args, [s_next], names, ["s_next"]),
+        "step_jac": ca.Function(
+            "step_jac", args, [ca.jacobian(s_next, s), ca.jacobian(s_next, c)], names, ["ds", "dc"]
+        ),
+    }
+
+
+class ClosedLoop:
+    """The kinematic closed loop of one law variant on an exact plume (numeric helper).
+
+    Parameters
+    ----------
+    config
+        The verification config (sensor layout, controller parameters).
+    plume
+        An exact plume with ``sample(x, y, t)``.
+    variant
+        0 derived, 1 printed.
+    """
+
+    def __init__(self, config: VerifyConfig, plume: SteadySource | GaussianPuff, variant: int) -> None:
+        self.plume, self.p = plume, config.parameters(variant)
+        self.current = np.asarray(plume.current, float)
+        self.functions = closed_loop_functions(config.sensor_offset_x, config.sensor_offset_y)
+
+    def readings(self, s: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """The four true readings and the field gradients at the sensors, shapes (4,), (4, 2)."""
+        sensors = np.asarray(self.functions["rhs"](s, np.zeros(4), self.current, self.p)[2]).ravel()
+        c, grad, _ = self.plume.sample(sensors[:4], sensors[4:], t)
+        return c, grad
+
+    def rhs(self, s: np.ndarray, t: float, ideal: bool = False) -> np.ndarray:
+        """``s_dot`` (unicycle vessel) or, with ``ideal``, ``z_dot = u_r``."""
+        c, _ = self.readings(s, t)
+        out = self.functions["rhs"](s, c, self.current, self.p)
+        return np.asarray(out[1] if ideal else out[0]).ravel()
+
+    def jacobian(self, s: np.ndarray, t: float) -> np.ndarray:
+        """Exact Jacobian of :meth:`rhs` (unicycle) in ``s``: casadi partials and the field's chain rule."""
+        c, grad = self.readings(s, t)
+        ds, dc, dsensors = (np.asarray(m) for m in self.functions["jac"](s, c, self.current, self.p))
+        dreadings = grad[:, 0:1] * dsensors[:4] + grad[:, 1:2] * dsensors[4:]
+        return ds + dc @ dreadings
+
+    def step_jacobian(self, s: np.ndarray, t: float, period: float) -> np.ndarray:
+        """Jacobian of one sampled controller period in ``s``."""
+        c, grad = self.readings(s, t)
+        p = self.p.copy()
+        p[law.PARAMETER_NAMES.index("control_period")] = period
+        dsensors = np.asarray(self.functions["jac"](s, c, self.current, p)[2])
+        ds, dc = (np.asarray(m) for m in self.functions["step_jac"](s, c, self.current, p))
+        return ds + dc @ (grad[:, 0:1] * dsensors[:4] + grad[:, 1:2] * dsensors[4:])
+
+    def level_error(self, s: np.ndarray, t: float) -> float:
+        """The observer's level error ``c_hat + grad.(xhat - x_r) - c0`` (ppb) in state ``s``."""
+        c, _ = self.readings(s, t)
+        sensors = np.asarray(self.functions["rhs"](s, c, self.current, self.p)[2]).ravel()
+        c_hat, grad, _, centre, _ = law.estimator()(
+            c, sensors[:4], sensors[4:], _param(self.p, "law_variant")
+        )
+        centre, grad = np.asarray(centre).ravel(), np.asarray(grad).ravel()
+        return float(c_hat) + float(grad @ (s[2:4] - centre)) - _param(self.p, "c0")
+
+    def operating_point(self, point: np.ndarray, t: float) -> np.ndarray:
+        """Where the loop settles near ``point``: ``z = xhat`` on the curve's normal through ``point``
+        with zero observer level error, heading along the commanded ``u_r``.
+        """
+        _, grad, _ = self.plume.sample(point[0], point[1], t)
+        normal = grad / np.linalg.norm(grad)
+        sign = -1.0 if _param(self.p, "law_variant") < 0.5 else 1.0  # derived: A^T g, printed: A g
+        s = np.array([*point, *point, math.atan2(sign * normal[0], -sign * normal[1])])
+        for _ in range(8):
+            c, _ = self.readings(s, t)
+            u_r = np.asarray(self.functions["rhs"](s, c, self.current, self.p)[3]).ravel()
+            s[4] = math.atan2(u_r[1], u_r[0])
+            error = self.level_error(s, t)
+            shift = normal * 1e-6
+            slope = (self.level_error(s + np.r_[shift, shift, 0], t) - error) / 1e-6
+            step = -error / slope * normal
+            s[0:4] += np.r_[step, step]
+        return s
+
+
+def mode_basis(grad: np.ndarray) -> np.ndarray:
+    """Rows map ``s`` to (tracking error n, t; observer n, t; heading); ``n = grad/|grad|``, ``t = A^T n``."""
+    n = grad / np.linalg.norm(grad)
+    t = np.array([n[1], -n[0]])
+    basis = np.zeros((5, 5))
+    basis[0, 0:2], basis[0, 2:4] = n, -n
+    basis[1, 0:2], basis[1, 2:4] = t, -t
+    basis[2, 2:4], basis[3, 2:4], basis[4, 4] = n, t, 1.0
+    return basis
+
+
+def named_modes(matrix: np.ndarray, grad: np.ndarray) -> list[tuple[str, complex]]:
+    """Eigenvalues of ``matrix`` (in ``s`` coordinates), each named after the coordinate of :func:`mode_basis`
+    that participates most in it (participation factors ``|v_ki w_ik|``, one name per mode)."""
+    basis = mode_basis(grad)
+    values, right = np.linalg.eig(basis @ matrix @ np.linalg.inv(basis))
+    participation = np.abs(right * np.linalg.inv(right).T)  # [state, mode], invariant to state scaling
+    names, free = [""] * len(values), set(range(len(MODE_NAMES)))
+    for flat in np.argsort(-participation, axis=None):
+        state, mode = np.unravel_index(flat, participation.shape)
+        if not names[mode] and state in free:
+            names[mode] = MODE_NAMES[state]
+            free.discard(state)
+    return list(zip(names, values, strict=True))
+
+
+# --------------------------------------------------------------------------------------- checks
+def check_level_set(config: VerifyConfig, plume: SteadySource | GaussianPuff) -> dict[str, Any]:
+    """Check 1: level-set consistency of each variant's feed-forward."""
+    rng = np.random.default_rng(1)
+    points = plume.level_points(law.parameter_vector(config.controller)[0], config.n_points, config.time)
+    c, grad, hess = plume.sample(points[:, 0], points[:, 1], config.time)
+    lap = np.trace(hess, axis1=1, axis2=2)
+    current = np.asarray(plume.current, float)
+    result: dict[str, Any] = {"name": "level_set", "variants": {}}
+    for variant in config.variants:
+        p = config.parameters(variant)
+        residual = level_set_residual(variant)
+        samples = rng.normal(size=(200, 7))
+        values = np.array([float(residual(s[0:2], s[2], s[3:5], abs(s[5]), s[6])) for s in samples])
+        scale = np.array([np.abs(s[3:5] @ s[0:2]) + abs(s[5] * s[2]) for s in samples])
+        advection = np.einsum("ij,ij->i", samples[:, 3:5], samples[:, 0:2])
+        identically_zero = bool(np.max(np.abs(values) / scale) < _IDENTITY_TOL)
+        formula = (
+            "0"
+            if identically_zero
+            else (
+                "-2 v.grad c" if np.max(np.abs(values + 2 * advection) / scale) < _IDENTITY_TOL else "other"
+            )
+        )
+        k, v_d, k1, c0 = (_param(p, n) for n in ("k", "v_d", "k1", "c0"))
+        on_curve = np.array(
+            [float(residual(g, lp, current, k, v_d)) for g, lp in zip(grad, lap, strict=True)]
+        )
+        check = c + (
+            plume.time_derivative(points[:, 0], points[:, 1], config.time) - (k * lap - grad @ current)
+        )
+        offset = on_curve / (k1 * np.sum(grad**2, axis=1))
+        result["variants"][VARIANT_NAMES[variant]] = {
+            "symbolic_residual": formula,
+            "max_abs_residual_on_curve_ppb_per_s": float(np.max(np.abs(on_curve))),
+            "max_level_offset_ppb": float(np.max(np.abs(offset))),
+            "max_level_offset_relative": float(np.max(np.abs(offset)) / c0),
+            "pde_consistency_ppb_per_s": float(np.max(np.abs(check - c))),
+            "passed": identically_zero,
+        }
+    result["points"] = points.tolist()
+    result["passed"] = result["variants"].get("derived", {"passed": True})["passed"]
+    return result
+
+
+def _judge(modes: list[tuple[str, complex]], verdict_of: Callable[[complex], str]) -> tuple[bool, list[dict]]:
+    """Judge every mode but the tangential observer mode (the position along the curve is free by design)."""
+    rows, ok = [], True
+    for name, value in modes:
+        verdict = "free (not judged)" if name == FREE_MODE else verdict_of(value)
+        ok &= verdict in ("stable", "free (not judged)")
+        rows.append(
+            {
+                "mode": name,
+                "re": float(value.real),
+                "im": float(value.imag),
+                "abs": float(abs(value)),
+                "verdict": verdict,
+            }
+        )
+    return bool(ok), rows
+
+
+def _continuous_verdict(value: complex) -> str:
+    return "stable" if value.real < -_NEUTRAL else ("neutral" if value.real <= _NEUTRAL else "unstable")
+
+
+def _discrete_verdict(value: complex) -> str:
+    return (
+        "stable" if abs(value) < 1 - _NEUTRAL else ("neutral" if abs(value) <= 1 + _NEUTRAL else "unstable")
+    )
+
+
+def check_closed_loop(config: VerifyConfig, plume: SteadySource | GaussianPuff) -> dict[str, Any]:
+    """Check 2: named eigenvalues of the closed-loop Jacobian along the level curve."""
+    c0 = law.parameter_vector(config.controller)[0]
+    points = plume.level_points(c0, config.n_points, config.time)
+    result: dict[str, Any] = {"name": "closed_loop", "variants": {}}
+    for variant in config.variants:
+        loop = ClosedLoop(config, plume, variant)
+        per_point, all_ok, worst = [], True, -math.inf
+        for point in points:
+            s = loop.operating_point(point, config.time)
+            _, grad, _ = plume.sample(point[0], point[1], config.time)
+            modes = named_modes(loop.jacobian(s, config.time), grad)
+            ok, rows = _judge(modes, _continuous_verdict)
+            all_ok &= ok
+            worst = max(worst, max(r["re"] for r in rows if r["mode"] != FREE_MODE))
+            c, _ = loop.readings(s, config.time)
+            nu = float(loop.functions["rhs"](s, c, loop.current, loop.p)[4])
+            level_bias = float(plume.sample(s[2], s[3], config.time)[0]) - _param(loop.p, "c0")
+            per_point.append(
+                {
+                    "point": point.tolist(),
+                    "state": s.tolist(),
+                    "modes": rows,
+                    "passed": ok,
+                    "nu": nu,
+                    "level_bias_ppb": level_bias,
+                }
+            )
+        nus = [abs(q["nu"]) for q in per_point]
+        result["variants"][VARIANT_NAMES[variant]] = {
+            "points": per_point,
+            "worst_real_part_per_s": worst,
+            "passed": bool(all_ok),
+            "max_nu_m_per_s": max(nus),
+            "nu_saturated": max(nus) > _param(loop.p, "nu_max"),
+            "max_abs_level_bias_ppb": max(abs(q["level_bias_ppb"]) for q in per_point),
+        }
+    result["passed"] = result["variants"].get("derived", {"passed": True})["passed"]
+    return result
+
+
+def _discrete_ok(
+    loop: ClosedLoop, states: list[np.ndarray], grads: list[np.ndarray], period: float, t: float
+) -> tuple[bool, float]:
+    """Whether one sampled period is stable at every state, and the largest judged ``|mu|``."""
+    worst, ok = 0.0, True
+    for s, grad in zip(states, grads, strict=True):
+        point_ok, rows = _judge(named_modes(loop.step_jacobian(s, t, period), grad), _discrete_verdict)
+        ok &= point_ok
+        worst = max([worst] + [r["abs"] for r in rows if r["mode"] != FREE_MODE])
+    return bool(ok), worst
+
+
+def check_sampled_loop(config: VerifyConfig, plume: SteadySource | GaussianPuff) -> dict[str, Any]:
+    """Check 3: largest stable controller period along the level curve versus the configured one."""
+    p0 = config.parameters(0)
+    period, k2 = _param(p0, "control_period"), _param(p0, "k2")
+    points = plume.level_points(_param(p0, "c0"), config.n_points, config.time)
+    result: dict[str, Any] = {
+        "name": "sampled_loop",
+        "control_period_s": period,
+        "variants": {},
+        "tracking_bound_2_over_k2_s": 2 / k2 if k2 > 0 else math.inf,
+    }
+    for variant in config.variants:
+        loop = ClosedLoop(config, plume, variant)
+        states = [loop.operating_point(pt, config.time) for pt in points]
+        grads = [plume.sample(pt[0], pt[1], config.time)[1] for pt in points]
+        ok_cfg, radius = _discrete_ok(loop, states, grads, period, config.time)
+        low, high = 1e-4, 10.0
+        if not _discrete_ok(loop, states, grads, low, config.time)[0]:
+            t_max = 0.0
+        elif _discrete_ok(loop, states, grads, high, config.time)[0]:
+            t_max = high
+        else:
+            for _ in range(25):
+                mid = math.sqrt(low * high)
+                low, high = (
+                    (mid, high) if _discrete_ok(loop, states, grads, mid, config.time)[0] else (low, mid)
+                )
+            t_max = low
+        grid = np.geomspace(period / 20, min(10.0, 20 * period), 25)
+        radii = [_discrete_ok(loop, states, grads, T, config.time)[1] for T in grid]
+        result["variants"][VARIANT_NAMES[variant]] = {
+            "stable_at_control_period": ok_cfg,
+            "spectral_radius_at_control_period": radius,
+            "max_stable_period_s": t_max,
+            "margin": t_max / period,
+            "passed": ok_cfg,
+            "radius_curve": {"period_s": grid.tolist(), "spectral_radius": radii},
+        }
+    result["passed"] = result["variants"].get("derived", {"passed": True})["passed"]
+    return result
+
+
+def estimator_gain(offset_x: tuple[float, ...], offset_y: tuple[float, ...], variant: int) -> np.ndarray:
+    """The estimator's linear map from the readings to ``[c_hat, grad_x, grad_y, lap]`` (4 x 4), heading 0."""
+    c = ca.SX.sym("c", 4)
+    c_hat, grad, lap, _, _ = law.estimator()(c, ca.DM(offset_x), ca.DM(offset_y), variant)
+    out = ca.vertcat(c_hat, grad, lap)
+    return np.asarray(ca.Function("gain", [c], [ca.jacobian(out, c)])(np.zeros(4)))
+
+
+def quadratic_bias(offset_x: tuple[float, ...], offset_y: tuple[float, ...], variant: int) -> np.ndarray:
+    """Estimator error ``[c_hat, grad_x, grad_y, lap]`` per unit ``[H11, H12, H22]`` of a quadratic field.
+
+    The field is ``c = c_r + g.d + d^T H d / 2`` about the sensor centroid (heading 0); the error is
+    linear in ``H`` and independent of ``c_r`` and ``g`` (the estimator is exact on linear fields).
+    """
+    ox, oy = np.asarray(offset_x), np.asarray(offset_y)
+    dx, dy = ox - ox.mean(), oy - oy.mean()
+    readings = 0.5 * np.stack([dx**2, 2 * dx * dy, dy**2], axis=1)  # column j: field of unit H_j
+    bias = estimator_gain(offset_x, offset_y, variant) @ readings
+    bias[3] -= np.array([1.0, 0.0, 1.0])
+    return bias
+
+
+def check_observability(config: VerifyConfig, plume: SteadySource | GaussianPuff) -> dict[str, Any]:
+    """Check 4: what the four readings determine, conditioning, biases and noise gains."""
+    ox, oy = np.asarray(config.sensor_offset_x), np.asarray(config.sensor_offset_y)
+    dx, dy = ox - ox.mean(), oy - oy.mean()
+    scale = math.sqrt(np.mean(dx**2 + dy**2))
+    design = np.stack(
+        [
+            np.ones(4),
+            dx / scale,
+            dy / scale,
+            0.5 * dx**2 / scale**2,
+            dx * dy / scale**2,
+            0.5 * dy**2 / scale**2,
+        ],
+        axis=1,
+    )
+    _, sing, vt = np.linalg.svd(design)
+    rank = int(np.sum(sing > 1e-10 * sing[0]))
+    null = vt[rank:].T
+    functionals = {
+        "c": [1, 0, 0, 0, 0, 0],
+        "grad_x": [0, 1, 0, 0, 0, 0],
+        "grad_y": [0, 0, 1, 0, 0, 0],
+        "H11": [0, 0, 0, 1, 0, 0],
+        "H12": [0, 0, 0, 0, 1, 0],
+        "H22": [0, 0, 0, 0, 0, 1],
+        "lap": [0, 0, 0, 1, 0, 1],
+    }
+    observable = {
+        name: bool(np.linalg.norm(null.T @ np.asarray(f, float)) < 1e-9) for name, f in functionals.items()
+    }
+    affine = design[:, :3]
+    result: dict[str, Any] = {
+        "name": "observability",
+        "rank": rank,
+        "unknowns": 6,
+        "observable": observable,
+        "condition_affine": float(np.linalg.cond(affine)),
+        "layout_scale_m": scale,
+        "variants": {},
+    }
+    c0 = law.parameter_vector(config.controller)[0]
+    points = plume.level_points(c0, config.n_points, config.time)
+    for variant in config.variants:
+        gain = estimator_gain(config.sensor_offset_x, config.sensor_offset_y, variant)
+        bias = quadratic_bias(config.sensor_offset_x, config.sensor_offset_y, variant)
+        noise = config.noise_std * np.linalg.norm(gain, axis=1)
+        loop = ClosedLoop(config, plume, variant)
+        rhs = loop.functions["rhs"]
+        c_sym = ca.SX.sym("c", 4)
+        s_sym = ca.SX.sym("s", 5)
+        ur_jac = ca.Function(
+            "ur_jac", [s_sym, c_sym], [ca.jacobian(rhs(s_sym, c_sym, loop.current, loop.p)[3], c_sym)]
+        )
+        command_gain, grad_error = 0.0, 0.0
+        for point in points:
+            s = loop.operating_point(point, config.time)
+            c, _ = loop.readings(s, config.time)
+            command_gain = max(command_gain, float(np.linalg.norm(np.asarray(ur_jac(s, c)), 2)))
+            sensors = np.asarray(rhs(s, c, loop.current, loop.p)[2]).ravel()
+            centre = np.array([sensors[:4].mean(), sensors[4:].mean()])
+            _, g_true, _ = plume.sample(centre[0], centre[1], config.time)
+            est = law.estimator()(c, sensors[:4], sensors[4:], variant)
+            grad_error = max(
+                grad_error,
+                float(np.linalg.norm(np.asarray(est[1]).ravel() - g_true) / np.linalg.norm(g_true)),
+            )
+        result["variants"][VARIANT_NAMES[variant]] = {
+            "gain": gain.tolist(),
+            "quadratic_bias": {
+                "rows": ["c_hat", "grad_x", "grad_y", "lap"],
+                "columns": ["H11", "H12", "H22"],
+                "matrix": bias.tolist(),
+            },
+            "noise_std": {
+                "c_hat_ppb": noise[0],
+                "grad_ppb_per_m": float(np.hypot(noise[1], noise[2])),
+                "lap_ppb_per_m2": noise[3],
+            },
+            "command_noise_m_per_s": command_gain * config.noise_std,
+            "max_relative_gradient_error_on_curve": grad_error,
+        }
+    result["passed"] = bool(observable["grad_x"] and observable["grad_y"])
+    return result
+
+
+# --------------------------------------------------------------------------------------- report
+def _plot(results: dict[str, Any], out_dir: Path) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    files = []
+    fig, ax = plt.subplots(figsize=(5.5, 5))
+    points = np.array(results["level_set"]["points"])
+    ax.plot(*np.vstack([points, points[:1]]).T, "k-", lw=1, label="c0 level curve")
+    for name, data in results["closed_loop"]["variants"].items():
+        worst = [max(r["re"] for r in p["modes"] if r["mode"] != FREE_MODE) for p in data["points"]]
+        sc = ax.scatter(
+            points[:, 0],
+            points[:, 1],
+            c=worst,
+            cmap="coolwarm",
+            marker="o" if name == "derived" else "x",
+            label=f"{name}: slowest mode Re(lambda)",
+        )
+    fig.colorbar(sc, ax=ax, label="max Re(lambda) excl. tangential (1/s)")
+    ax.set_xlabel("x east (m)")
+    ax.set_ylabel("y north (m)")
+    ax.set_aspect("equal")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out_dir / "closed_loop.png", dpi=110)
+    plt.close(fig)
+    files.append("closed_loop.png")
+    fig, ax = plt.subplots(figsize=(5.5, 3.5))
+    for name, data in results["sampled_loop"]["variants"].items():
+        curve = data["radius_curve"]
+        ax.semilogx(curve["period_s"], curve["spectral_radius"], label=name)
+    ax.axhline(1, color="k", lw=0.8)
+    ax.axvline(results["sampled_loop"]["control_period_s"], color="g", ls="--", label="control_period")
+    ax.set_xlabel("controller period (s)")
+    ax.set_ylabel("spectral radius (excl. tangential)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out_dir / "sampled_loop.png", dpi=110)
+    plt.close(fig)
+    files.append("sampled_loop.png")
+    return files
+
+
+def _markdown(results: dict[str, Any], files: list[str]) -> str:
+    verdict = {True: "PASS", False: "FAIL"}
+    lines = [
+        "# plumecosim verify",
+        "",
+        f"Plume: `{results['plume']}`",
+        "",
+        f"Controller: `{results['controller']}`",
+        "",
+    ]
+    level = results["level_set"]
+    lines += [
+        "## 1. Level-set consistency of the feed-forward",
+        "",
+        "| variant | dc/dt along ff (symbolic) | max on curve (ppb/s) | level offset (ppb) | verdict |",
+        "|---|---|---|---|---|",
+    ]
+    for name, v in level["variants"].items():
+        lines.append(
+            f"| {name} | {v['symbolic_residual']} | {v['max_abs_residual_on_curve_ppb_per_s']:.3g} "
+            f"| {v['max_level_offset_ppb']:.3g} | {verdict[v['passed']]} |"
+        )
+    lines += ["", "## 2. Closed-loop eigenvalues along the level curve", ""]
+    for name, v in results["closed_loop"]["variants"].items():
+        first = v["points"][0]["modes"]
+        modes = ", ".join(f"{m['mode']} {m['re']:.3g}{m['im']:+.3g}j ({m['verdict']})" for m in first)
+        lines += [
+            f"- **{name}**: {verdict[v['passed']]}; worst Re(lambda) excl. tangential "
+            f"{v['worst_real_part_per_s']:.3g} 1/s; surge speed at the operating points up to "
+            f"{v['max_nu_m_per_s']:.3g} m/s (saturated: {v['nu_saturated']}); settled level bias up to "
+            f"{v['max_abs_level_bias_ppb']:.3g} ppb; at the first point: {modes}"
+        ]
+    sampled = results["sampled_loop"]
+    lines += [
+        "",
+        "## 3. Sampled loop",
+        "",
+        f"Configured period {sampled['control_period_s']} s; "
+        f"ZOH tracking bound 2/k2 = {sampled['tracking_bound_2_over_k2_s']:.3g} s.",
+        "",
+    ]
+    for name, v in sampled["variants"].items():
+        lines.append(
+            f"- **{name}**: spectral radius {v['spectral_radius_at_control_period']:.4f} at the configured "
+            f"period, largest stable period {v['max_stable_period_s']:.3g} s "
+            f"(margin x{v['margin']:.3g}): {verdict[v['passed']]}"
+        )
+    obs = results["observability"]
+    lines += [
+        "",
+        "## 4. Estimator observability",
+        "",
+        f"Rank {obs['rank']} of {obs['unknowns']} unknowns [c, grad (2), H11, H12, H22]; "
+        f"condition number of the affine fit {obs['condition_affine']:.3g}.",
+        "",
+        "Determined by the four readings: "
+        + ", ".join(f"{k} {'yes' if v else 'NO'}" for k, v in obs["observable"].items()),
+        "",
+    ]
+    for name, v in obs["variants"].items():
+        bias = np.array(v["quadratic_bias"]["matrix"])
+        lines += [
+            f"- **{name}**: bias per unit [H11, H12, H22]: c_hat {np.round(bias[0], 4).tolist()}, "
+            f"grad_x {np.round(bias[1], 4).tolist()}, grad_y {np.round(bias[2], 4).tolist()}, "
+            f"lap {np.round(bias[3], 4).tolist()}; noise std: grad {v['noise_std']['grad_ppb_per_m']:.3g} "
+            f"ppb/m, lap {v['noise_std']['lap_ppb_per_m2']:.3g} ppb/m2, command "
+            f"{v['command_noise_m_per_s']:.3g} m/s; gradient error on the curve "
+            f"{100 * v['max_relative_gradient_error_on_curve']:.3g} %"
+        ]
+    lines += ["", "## Verdicts", ""] + [
+        f"- {n}: {verdict[results[n]['passed']]}"
+        for n in ("level_set", "closed_loop", "sampled_loop", "observability")
+    ]
+    lines += [""] + [f"![{f}]({f})" for f in files] + [""]
+    return "\n".join(lines)
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, (np.floating, np.integer, np.bool_)):
+        return value.item()
+    return value
+
+
+def run_verify(config: VerifyConfig | dict[str, Any], out_dir: str | Path | None = None) -> dict[str, Any]:
+    """Run the four checks; write ``report.md``, ``verify.json`` and PNGs into ``out_dir`` if given.
+
+    Returns
+    -------
+    dict
+        ``{"level_set", "closed_loop", "sampled_loop", "observability"}``: one entry per check with
+        its figures and ``passed``; plus ``passed`` (all checks) and the inputs.
+    """
+    if not isinstance(config, VerifyConfig):
+        config = VerifyConfig.from_dict(config)
+    plume = plume_from_dict(config.plume)
+    results: dict[str, Any] = {
+        "plume": config.plume,
+        "controller": law.default_parameters() | config.controller,
+        "level_set": check_level_set(config, plume),
+        "closed_loop": check_closed_loop(config, plume),
+        "sampled_loop": check_sampled_loop(config, plume),
+        "observability": check_observability(config, plume),
+    }
+    results["passed"] = all(
+        results[n]["passed"] for n in ("level_set", "closed_loop", "sampled_loop", "observability")
+    )
+    results = _jsonable(results)
+    if out_dir is not None:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        files = _plot(results, out)
+        (out / "report.md").write_text(_markdown(results, files))
+        (out / "verify.json").write_text(json.dumps(results, indent=1))
+    return results
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``plumecosim verify SCENARIO [--json] [--strict] [--out DIR]``."""
+    parser.add_argument(
+        "scenario", type=Path, help="TOML or JSON file; its [verify] table (or the whole file)"
+    )
+    parser.add_argument("--json", action="store_true", help="print the results as JSON on stdout")
+    parser.add_argument("--strict", action="store_true", help="exit with status 1 if any check fails")
+    parser.add_argument(
+        "--out", type=Path, default=Path("verify_out"), help="folder for report.md, JSON, PNGs"
+    )
+
+
+def load_config(path: Path) -> VerifyConfig:
+    """Read a verify config from a TOML or JSON file (its ``verify`` table, else the whole file)."""
+    try:
+        text = Path(path).read_text()
+        data = json.loads(text) if Path(path).suffix == ".json" else tomllib.loads(text)
+    except (OSError, ValueError) as error:
+        raise ValueError(f"{path}: cannot read verify config: {error}") from None
+    try:
+        return VerifyConfig.from_dict(data.get("verify", data))
+    except (ValueError, KeyError, TypeError) as error:
+        raise ValueError(f"{path}: {error}") from None
+
+
+def main(args: argparse.Namespace) -> int:
+    """Run verify for parsed ``args``; return the exit status (1 on failure with ``--strict``)."""
+    results = run_verify(load_config(args.scenario), args.out)
+    if args.json:
+        print(json.dumps(results, indent=1))
+    else:
+        print(f"verify: {'PASS' if results['passed'] else 'FAIL'}; report in {args.out / 'report.md'}")
+    return 1 if args.strict and not results["passed"] else 0
