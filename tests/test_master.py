@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import io
 import math
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import netCDF4
@@ -14,7 +18,7 @@ from numpy.testing import assert_allclose
 
 from plumecosim.build import FMUS_DIR, MODELS_DIR, build_model
 from plumecosim.components import FMIError, StepSource
-from plumecosim.master import FixedStepMaster, gauss_seidel_order
+from plumecosim.master import FixedStepMaster, ProgressBar, gauss_seidel_order
 from plumecosim.system import load_system
 
 TA, TB, GA, GB, XA0, XB0 = 1.0, 0.5, 1.0, -1.0, 1.0, 0.0
@@ -275,12 +279,34 @@ interval = 0.2
 
 
 def test_progress_bar_writes_a_few_lines(tmp_path, fmus):
-    import io
-
-    from plumecosim.master import ProgressBar
-
     stream = io.StringIO()
     system = load_system(coupled_lags(tmp_path, fmus, 0.01, "jacobi", stop=1.0))
     FixedStepMaster(system, observers=[ProgressBar(stream, lines=4, min_seconds=0.0)]).run()
     lines = stream.getvalue().splitlines()
     assert len(lines) == 4 and lines[-1].startswith("plumecosim: [####################] 100.0 %")
+
+
+def test_a_killed_run_leaves_readable_files(tmp_path, fmus):
+    system = coupled_lags(tmp_path, fmus, 0.001, "jacobi", stop=500.0, extra="[record]\nflush_every = 500")
+    out = tmp_path / "out"
+    run = subprocess.Popen(
+        [sys.executable, "-m", "plumecosim.cli", "run", str(system), "--out", str(out), "--quiet"]
+    )
+    try:
+        for _ in range(600):  # until a few flushes happened (at most 60 s)
+            time.sleep(0.1)
+            if (out / "results.csv").exists() and (out / "results.csv").stat().st_size > 200_000:
+                break
+        run.kill()
+        run.wait(10)
+    finally:
+        if run.poll() is None:
+            run.kill()
+    assert run.returncode == -9  # killed, not finished
+    csv = np.genfromtxt(out / "results.csv", delimiter=",", names=True, invalid_raise=False)
+    with netCDF4.Dataset(out / "results.nc") as nc:
+        n = len(nc["time"])
+        assert n >= 500 and n % 500 == 0  # whole flushes only
+        assert_allclose(nc["time"][:], np.arange(n) * 0.001, atol=1e-9)
+        assert_allclose(nc["a.y"][:], csv["ay"][:n], atol=0)  # genfromtxt drops the dot from names
+    assert len(csv) >= n
