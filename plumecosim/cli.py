@@ -1,8 +1,8 @@
 """The ``plumecosim`` command line.
 
 Subcommands are registered in :data:`COMMANDS` as ``(name, command)`` pairs, where ``command`` is
-any object (typically a module) with ``HELP`` (one line), ``add_arguments(parser)`` and
-``main(args) -> int``. To add one, write such a module and append it here, e.g.
+any object (typically a module) with ``add_arguments(parser)``, ``main(args) -> int`` and a one-line
+help: ``HELP``, else the first line of its docstring. To add one, write such a module and append it here, e.g.
 ``COMMANDS.append(("verify", plumecosim.verify))``.
 
 Exit codes: 0 ok, 1 run failed, 2 bad input or usage, 3 build error. Known errors print one line
@@ -145,7 +145,8 @@ def make_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, command in COMMANDS:
-        p = sub.add_parser(name, help=command.HELP, description=command.HELP)
+        text = getattr(command, "HELP", None) or (command.__doc__ or name).strip().splitlines()[0]
+        p = sub.add_parser(name, help=text, description=text)
         command.add_arguments(p)
         p.set_defaults(command_main=command.main)
     return parser

@@ -447,10 +447,6 @@ def apply_overrides(system: System, overrides: list[str]) -> System:
     overrides : list of str
         ``"comp.parameter=value"`` or ``"experiment.key=value"``; values are parsed as TOML
         values (``0.5``, ``true``, ``"text"``, bare words as strings).
-
-    Examples
-    --------
-    >>> s = apply_overrides(system, ["a.T=0.5", "experiment.stop=30"])  # doctest: +SKIP
     """
     data = tomllib.loads(system.text)
     for item in overrides:

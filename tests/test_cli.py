@@ -102,3 +102,17 @@ def test_entry_point_no_traceback(tmp_path):
     )
     assert done.returncode == 2
     assert "Traceback" not in done.stderr and done.stderr.startswith("plumecosim: error: ")
+
+
+def test_a_module_registers_as_a_subcommand(monkeypatch, capsys):
+    import types
+
+    from plumecosim import cli
+
+    module = types.ModuleType("hello", "Say hello.\n\nLonger text.")
+    module.add_arguments = lambda parser: parser.add_argument("--who", default="world")
+    module.main = lambda args: print(f"hello {args.who}") or 0
+    monkeypatch.setattr(cli, "COMMANDS", [*cli.COMMANDS, ("hello", module)])
+    assert main(["hello", "--who", "lead"]) == 0
+    assert capsys.readouterr().out == "hello lead\n"
+    assert "Say hello." in cli.make_parser().format_help()
