@@ -62,7 +62,7 @@ def oscillator(scenario_path: str, out_dir: str, overrides: list[str]) -> dict:
     time.sleep(p["sleep"])
     end = time.process_time() + p["cpu"]
     while time.process_time() < end:
-        pass
+        sum(i * i for i in range(10_000))
     h, steps = p["h"], int(p["steps"])
     rng = np.random.default_rng(int(p["seed"]))
     a = np.array([[1.0, h], [-p["k1"] * h, 1.0 - p["k2"] * h]])
