@@ -1,0 +1,331 @@
+"""Controller: FMU equals its casadi expressions, estimator exactness and bias, level keeping, guards."""
+
+from __future__ import annotations
+
+import math
+import shutil
+import tomllib
+from pathlib import Path
+
+import fmpy
+import numpy as np
+import pytest
+from fmpy.fmi2 import FMU2Slave
+from fmpy.validation import validate_fmu
+
+from plumecosim.symbolic import controller as law
+from plumecosim.verify import GaussianPuff, SteadySource, level_set_residual, quadratic_bias
+
+MODEL_DIR = Path(__file__).resolve().parent.parent / "models" / "controller"
+OFFSET_X, OFFSET_Y = (0.9, 0.0, -0.9, 0.0), (0.0, 0.6, 0.0, -0.6)
+OUTPUTS = [
+    "n_port_cmd",
+    "n_stbd_cmd",
+    "nu_ref",
+    "omega_ref",
+    "xhat_x",
+    "xhat_y",
+    "c_hat",
+    "grad_x",
+    "grad_y",
+    "lap",
+    "ur_x",
+    "ur_y",
+]
+
+
+class ControllerFmu:
+    """The Controller FMU driven through fmpy's FMU2Slave."""
+
+    def __init__(self, fmus: Path, tmp: Path, parameters: dict[str, float]) -> None:
+        path = fmus / "Controller.fmu"
+        self.description = fmpy.read_model_description(path)
+        self.vr = {v.name: v.valueReference for v in self.description.modelVariables}
+        unzipped = fmpy.extract(path, unzipdir=tmp / "controller")
+        self.fmu = FMU2Slave(
+            guid=self.description.guid,
+            unzipDirectory=unzipped,
+            modelIdentifier=self.description.coSimulation.modelIdentifier,
+            instanceName="ctrl",
+        )
+        self.fmu.instantiate()
+        self.fmu.setupExperiment(startTime=0.0)
+        self.fmu.enterInitializationMode()
+        for name, value in parameters.items():
+            if name == "law_variant":
+                self.fmu.setInteger([self.vr[name]], [int(value)])
+            else:
+                self.fmu.setReal([self.vr[name]], [float(value)])
+        self.fmu.exitInitializationMode()
+
+    def set_inputs(self, c, sx, sy, pose, speed, current) -> None:
+        names = [f"c_meas[{i}]" for i in range(1, 5)] + [f"sensor_x[{i}]" for i in range(1, 5)]
+        names += [f"sensor_y[{i}]" for i in range(1, 5)] + [
+            "x",
+            "y",
+            "psi",
+            "u",
+            "r",
+            "current_u_meas",
+            "current_v_meas",
+        ]
+        values = [*c, *sx, *sy, *pose, *speed, *current]
+        self.fmu.setReal([self.vr[n] for n in names], [float(v) for v in values])
+
+    def outputs(self) -> tuple[np.ndarray, int]:
+        return (
+            np.array(self.fmu.getReal([self.vr[n] for n in OUTPUTS])),
+            self.fmu.getInteger([self.vr["mode"]])[0],
+        )
+
+    def close(self) -> None:
+        self.fmu.terminate()
+        self.fmu.freeInstance()
+
+
+def _sensors(pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    cos, sin = math.cos(pose[2]), math.sin(pose[2])
+    ox, oy = np.array(OFFSET_X), np.array(OFFSET_Y)
+    return pose[0] + cos * ox - sin * oy, pose[1] + sin * ox + cos * oy
+
+
+def _random_inputs(rng: np.random.Generator, kind: str) -> tuple:
+    pose = np.array([rng.uniform(-30, 30), rng.uniform(-30, 30), rng.uniform(-math.pi, math.pi)])
+    sx, sy = _sensors(pose)
+    grad = rng.normal(size=2) * (0.01 if kind == "flat" else 3.0)
+    c = 50 + grad[0] * (sx - pose[0]) + grad[1] * (sy - pose[1]) + rng.normal(size=4) * (kind != "flat") * 0.3
+    if kind == "nan":
+        c[rng.integers(4)] = math.nan
+    return c, sx, sy, pose, rng.normal(size=2), rng.normal(size=2) * 0.1
+
+
+@pytest.mark.parametrize("variant", [0, 1])
+def test_fmu_equals_casadi_over_random_inputs(fmus: Path, tmp_path: Path, variant: int) -> None:
+    """Every output of the FMU equals control_tick evaluated in Python, to 1e-12 (same generated
+    expression graph; only the C compiler's rounding can differ)."""
+    parameters = {"law_variant": variant, "control_period": 0.1}
+    fmu = ControllerFmu(fmus, tmp_path, parameters)
+    tick, p = law.control_tick(), law.parameter_vector(parameters)
+    rng = np.random.default_rng(variant)
+    xhat, integral = np.zeros(2), np.zeros(2)
+    modes = set()
+    try:
+        for k in range(60):
+            kind = ("track", "flat", "nan")[k % 3] if k > 0 else "track"
+            c, sx, sy, pose, speed, current = _random_inputs(rng, kind)
+            fmu.set_inputs(c, sx, sy, pose, speed, current)
+            got, mode = fmu.outputs()
+            out = [
+                np.asarray(o).ravel()
+                for o in tick(c, sx, sy, pose, speed, current, xhat, integral, 1.0 if k == 0 else 0.0, p)
+            ]
+            expected = np.concatenate(
+                [out[0], out[1], out[2], out[3], out[4], out[7], out[8], out[9], out[11]]
+            )
+            np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12)
+            assert mode == int(out[10][0])
+            modes.add(mode)
+            assert np.all(np.isfinite(got))
+            fmu.fmu.doStep(currentCommunicationPoint=k * 0.1, communicationStepSize=0.1)
+            xhat, integral = out[5], out[6]
+    finally:
+        fmu.close()
+    assert modes == {law.MODE_TRACK, law.MODE_SEARCH, law.MODE_INVALID}
+
+
+def test_fmu_holds_commands_between_ticks(fmus: Path, tmp_path: Path) -> None:
+    """With macro steps of a quarter period the commands change only at the ticks (zero-order hold)."""
+    fmu = ControllerFmu(fmus, tmp_path, {"control_period": 0.2})
+    rng = np.random.default_rng(5)
+    try:
+        history = []
+        for k in range(12):
+            fmu.set_inputs(*_random_inputs(rng, "track"))
+            history.append(fmu.outputs()[0])
+            fmu.fmu.doStep(currentCommunicationPoint=k * 0.05, communicationStepSize=0.05)
+    finally:
+        fmu.close()
+    for k in range(12):
+        if k % 4:
+            np.testing.assert_array_equal(history[k], history[k - 1])
+        elif k:
+            assert not np.array_equal(history[k], history[k - 1])
+
+
+def test_fmu_validates_and_rejects_bad_parameters(fmus: Path, tmp_path: Path, capsys) -> None:
+    assert validate_fmu(str(fmus / "Controller.fmu")) == []
+    with pytest.raises(Exception, match="ExitInitializationMode"):
+        ControllerFmu(fmus, tmp_path, {"control_period": -0.1})
+    assert "parameter control_period = -0.1 must be positive" in capsys.readouterr().out
+    shutil.rmtree(tmp_path / "controller", ignore_errors=True)
+    with pytest.raises(Exception, match="ExitInitializationMode"):
+        ControllerFmu(fmus, tmp_path, {"law_variant": 3})
+    assert "law_variant = 3 must be 0 (derived) or 1 (as printed)" in capsys.readouterr().out
+
+
+def test_model_table_parameters_match_casadi_defaults() -> None:
+    """model.toml declares every controller parameter with the default of controller.PARAMETERS."""
+    table = tomllib.loads((MODEL_DIR / "model.toml").read_text())
+    declared = {v["name"]: v.get("start") for v in table["variable"] if v["causality"] == "parameter"}
+    for name, (default, _, _) in law.PARAMETERS.items():
+        assert declared[name] == pytest.approx(default, rel=1e-15), name
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_estimator_exact_on_linear_fields(seed: int) -> None:
+    """Derived estimator: c and grad of a linear field exact (to 1e-9 relative: rounding times the condition
+    number of a random layout, up to ~1e3) for any
+    non-collinear layout; the printed one only for centrally symmetric layouts."""
+    rng = np.random.default_rng(seed)
+    sx, sy = rng.uniform(-1, 1, 4) + 10, rng.uniform(-1, 1, 4) - 5
+    grad, c_r = rng.normal(size=2) * 5, 40.0
+    centre = np.array([sx.mean(), sy.mean()])
+    c = c_r + grad[0] * (sx - centre[0]) + grad[1] * (sy - centre[1])
+    c_hat, g, lap, _, ok = law.estimator()(c, sx, sy, 0)
+    assert float(ok) == 1
+    np.testing.assert_allclose(np.asarray(g).ravel(), grad, rtol=1e-9, atol=1e-9 * np.abs(grad).max())
+    assert float(c_hat) == pytest.approx(c_r, rel=1e-9)
+    assert abs(float(lap)) < 1e-8
+    printed_g = np.asarray(law.estimator()(c, sx, sy, 1)[1]).ravel()
+    assert np.linalg.norm(printed_g - grad) > 1e-4 * np.linalg.norm(grad)  # B^+ leaks gradient into h
+    psi = rng.uniform(-math.pi, math.pi)
+    sx, sy = _sensors(np.array([3.0, 4.0, psi]))
+    c = c_r + grad[0] * (sx - 3.0) + grad[1] * (sy - 4.0)
+    printed_g = np.asarray(law.estimator()(c, sx, sy, 1)[1]).ravel()
+    np.testing.assert_allclose(printed_g, grad, rtol=1e-10, atol=1e-10)
+
+
+@pytest.mark.parametrize("variant", [0, 1])
+def test_estimator_bias_on_quadratic_fields_matches_verify(variant: int) -> None:
+    """On c = c_r + g.d + d^T H d/2 the error equals verify's bias matrix times [H11, H12, H22]
+    (to 1e-10: the estimator is linear in the readings)."""
+    rng = np.random.default_rng(10 + variant)
+    bias = quadratic_bias(OFFSET_X, OFFSET_Y, variant)
+    sx, sy = np.array(OFFSET_X) + 7.0, np.array(OFFSET_Y) - 2.0
+    dx, dy = sx - sx.mean(), sy - sy.mean()
+    for _ in range(5):
+        h11, h12, h22 = rng.normal(size=3)
+        grad = rng.normal(size=2)
+        c = 30 + grad[0] * dx + grad[1] * dy + 0.5 * (h11 * dx**2 + 2 * h12 * dx * dy + h22 * dy**2)
+        c_hat, g, lap, _, _ = law.estimator()(c, sx, sy, variant)
+        error = np.array([float(c_hat) - 30, *(np.asarray(g).ravel() - grad), float(lap) - (h11 + h22)])
+        np.testing.assert_allclose(error, bias @ [h11, h12, h22], atol=1e-10)
+
+
+def _simulate_true_field(plume, variant: int, t0: float, t1: float, dt: float) -> dict[str, np.ndarray]:
+    """Ideal kinematics z' = u_r with the true c, grad, lap at the estimation point x_r = z (RK4)."""
+    fn, p = law.level_law(), np.array(law.parameter_vector({"law_variant": variant}))
+    c0 = p[0]
+    start = plume.level_points(c0, 8, t0)[0]
+
+    def rhs(t: float, state: np.ndarray) -> np.ndarray:
+        z, xhat = state[:2], state[2:]
+        c, g, h = plume.sample(z[0], z[1], t)
+        pose = [z[0] - p[law.PARAMETER_NAMES.index("l0")], z[1], 0.0]
+        xhat_dot, u_r, _, _, _ = fn(g, np.trace(h), c, z, xhat, pose, plume.current, p)
+        return np.concatenate([np.asarray(u_r).ravel(), np.asarray(xhat_dot).ravel()])
+
+    state, t, times, states = np.array([*start, *start]), t0, [], []
+    for k in range(round((t1 - t0) / dt)):
+        t = t0 + k * dt
+        times.append(t)
+        states.append(state.copy())
+        k1 = rhs(t, state)
+        k2 = rhs(t + dt / 2, state + dt / 2 * k1)
+        k3 = rhs(t + dt / 2, state + dt / 2 * k2)
+        k4 = rhs(t + dt, state + dt * k3)
+        state = state + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    states = np.array(states)
+    times = np.array(times)
+    level = (
+        np.array([float(plume.sample(s[2], s[3], tt)[0]) for s, tt in zip(states, times, strict=True)]) - c0
+    )
+    return {"t": times, "state": states, "level_error": level, "p": p}
+
+
+PLUMES = {
+    "steady_source": (SteadySource(q=500.0, k=1.2, current=(0.1, 0.05)), 0.0, 20.0, 0.01),
+    "puff": (GaussianPuff(mass=5e4, k=1.2, current=(0.1, 0.05)), 30.0, 45.0, 0.005),
+}
+
+
+@pytest.mark.parametrize("name", list(PLUMES))
+def test_derived_law_keeps_point_on_level_curve(name: str) -> None:
+    """Derived law, true field, z' = u_r: c(xhat(t), t) = c0 to RK4 accuracy (dt with k1|g|^2 dt < 1.5;
+    1e-5 ppb is 2e-7 of c0; on the steady source the error shrinks like dt^4) and the patrol is
+    counter-clockwise."""
+    plume, t0, t1, dt = PLUMES[name]
+    run = _simulate_true_field(plume, 0, t0, t1, dt)
+    error = np.max(np.abs(run["level_error"]))
+    assert error < 1e-5
+    if name == "steady_source":
+        coarse = np.max(np.abs(_simulate_true_field(plume, 0, t0, t1, 2 * dt)["level_error"]))
+        assert coarse / error > 8  # fourth order: 16 in the limit
+    xhat = run["state"][:, 2:]
+    centre = np.array([plume.x_s, plume.y_s]) + (
+        np.asarray(plume.current) * (run["t"] - plume.t_release)[:, None] if name == "puff" else 0.0
+    )
+    arm, velocity = xhat[:-1] - centre[:-1], np.diff(xhat, axis=0)
+    assert np.all(arm[:, 0] * velocity[:, 1] - arm[:, 1] * velocity[:, 0] > 0)
+    travelled = np.sum(np.linalg.norm(velocity, axis=1))
+    assert travelled == pytest.approx(1.5 * (t1 - t0), rel=0.05)  # patrol speed v_d (plus drift)
+
+
+def test_printed_law_level_error_is_what_verify_predicts() -> None:
+    """Printed law on the steady source: dc/dt = -2 v.grad c (verify's residual), so after the transient
+    c(xhat) - c0 = residual / (k1 |grad|^2); quasi-steady to 2 % (relaxation 1/(k1|g|^2) < 0.2 s)."""
+    plume, t0, t1, dt = PLUMES["steady_source"]
+    run = _simulate_true_field(plume, 1, t0, t1, dt)
+    residual = level_set_residual(1)
+    p = run["p"]
+    k, v_d, k1 = (p[law.PARAMETER_NAMES.index(n)] for n in ("k", "v_d", "k1"))
+    late = run["t"] > t0 + 3
+    predicted = []
+    for s in run["state"][late]:
+        _, g, h = plume.sample(s[2], s[3])
+        predicted.append(float(residual(g, np.trace(h), plume.current, k, v_d)) / (k1 * g @ g))
+    predicted = np.array(predicted)
+    np.testing.assert_allclose(
+        run["level_error"][late], predicted, rtol=0.02, atol=0.02 * np.abs(predicted).max()
+    )
+    assert np.abs(predicted).max() > 1e-3  # the printed error is visible, not rounding
+
+
+@pytest.mark.parametrize("variant", [0, 1])
+def test_nan_and_zero_gradient_give_finite_commands(variant: int) -> None:
+    tick, p = law.control_tick(), law.parameter_vector({"law_variant": variant})
+    pose = np.array([1.0, 2.0, 0.3])
+    sx, sy = _sensors(pose)
+    cases = {
+        "uniform field": (np.full(4, 50.0), law.MODE_SEARCH),
+        "zero field": (np.zeros(4), law.MODE_SEARCH),
+        "nan reading": (np.array([50.0, math.nan, 50.0, 51.0]), law.MODE_INVALID),
+        "inf reading": (np.array([50.0, math.inf, 50.0, 51.0]), law.MODE_INVALID),
+    }
+    for name, (c, mode) in cases.items():
+        out = [
+            np.asarray(o).ravel()
+            for o in tick(c, sx, sy, pose, [1.0, 0.1], [0.1, 0.0], [0.0, 0.0], [0.0, 0.0], 0.0, p)
+        ]
+        assert all(np.all(np.isfinite(o)) for o in out), name
+        assert int(out[10][0]) == mode, name
+    out = [
+        np.asarray(o).ravel()
+        for o in tick(
+            np.full(4, 50.0), sx * math.nan, sy, pose, [0, 0], [0, 0], [0.0, 0.0], [0.0, 0.0], 0.0, p
+        )
+    ]
+    assert int(out[10][0]) == law.MODE_INVALID and out[0][0] == 0 and out[1][0] == 0
+    collinear = tick(
+        np.array([50.0, 51, 52, 53]),
+        np.arange(4.0),
+        np.zeros(4),
+        pose,
+        [0, 0],
+        [0, 0],
+        [0, 0],
+        [0, 0],
+        0.0,
+        p,
+    )
+    assert int(collinear[10]) == law.MODE_INVALID
