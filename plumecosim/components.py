@@ -169,7 +169,8 @@ _UINT_P = ctypes.POINTER(ctypes.c_uint)
 class _Batch:
     """Value references of one FMI type and their positions in the exchanged float64 array."""
 
-    def __init__(self, refs: list[int], positions: list[int], ctype: type):
+    def __init__(self, type_: str, refs: list[int], positions: list[int], ctype: type):
+        self.type = type_
         self.n = len(refs)
         self.refs = np.array(refs, dtype=np.uint32)
         self.positions = np.array(positions, dtype=np.intp)
@@ -258,7 +259,6 @@ class FMUComponent(Component):
         except Exception as error:
             raise FMIError(self.name, "fmi2Instantiate", start_time, str(error), self.log) from None
         self._c = self._slave.component
-        self._dll = dll
         self._fn = {
             name: getattr(dll, name)
             for name in (
@@ -336,9 +336,7 @@ class FMUComponent(Component):
                 if self._variables[n].type == type_
             ]
             if pairs:
-                batch = _Batch([r for r, _ in pairs], [i for _, i in pairs], ctype)
-                batch.type = type_
-                batches.append(batch)
+                batches.append(_Batch(type_, [r for r, _ in pairs], [i for _, i in pairs], ctype))
         return batches
 
     def configure_exchange(self, get_names: list[str], set_names: list[str]) -> None:

@@ -310,3 +310,27 @@ def test_a_killed_run_leaves_readable_files(tmp_path, fmus):
         assert_allclose(nc["time"][:], np.arange(n) * 0.001, atol=1e-9)
         assert_allclose(nc["a.y"][:], csv["ay"][:n], atol=0)  # genfromtxt drops the dot from names
     assert len(csv) >= n
+
+
+def test_integers_and_booleans_are_exchanged_in_batches_by_type():
+    from plumecosim.build import BuildError
+    from plumecosim.components import FMUComponent
+
+    try:
+        fmu, _ = build_model(MODELS_DIR / "sensor")
+    except (BuildError, FileNotFoundError) as error:
+        pytest.skip(f"Sensor FMU not buildable here: {error}")
+    comp = FMUComponent("sensor", fmu)
+    names = ["voltage[1]", "gain[2]", "saturated[1]", "adc_bits", "gain[1]"]
+    comp.setup(0.0, 1.0, {"gain[1]": 100, "gain[2]": 1, "adc_bits": 12})
+    try:
+        comp.enter_initialization()
+        comp.configure_exchange(names, [])
+        comp.exit_initialization()
+        out = np.full(len(names), np.nan)
+        comp.get_values(out)
+    finally:
+        comp.free()
+    # Integers and the boolean land at their own positions among the reals (float64 array).
+    assert out[[1, 3, 4]].tolist() == [1.0, 12.0, 100.0]
+    assert out[2] in (0.0, 1.0) and np.isfinite(out[0])
