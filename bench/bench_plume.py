@@ -1,0 +1,178 @@
+"""Cost of the Plume FMU on a paper-scale run, against two baselines measured in the same run.
+
+Problem: an 80 m x 80 m box at dx = 0.25 m (320 x 320 cells), k = 1.2 m^2/s, current (0.1, 0.05)
+m/s, an exact Gaussian puff (width 2 m) advected and diffused for 60 s; open boundaries.
+
+* Plume FMU through fmpy (macro steps of 0.1 s and 1 s): wall time, ns per cell update
+  (wall / (cells * diffusion sub-steps)), error against the exact puff.
+* Bare C: an explicit 5-point diffusion stencil loop (no advection, no limiter, no bookkeeping)
+  compiled here with the same gcc and flags as the FMU, on the same grid with the same diffusion
+  number: the practical floor per cell update.
+* py-pde (optional, ``pip install py-pde``): the same advection-diffusion problem with its explicit
+  Euler solver at a step giving the same accuracy (the stable step dx^2/(4k) scaled by 0.98).
+
+Run ``python bench/bench_plume.py``; it prints the figures and the ratios.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from plumecosim.build import CFLAGS, build_model
+from plumecosim.plume_field import gaussian_puff, read_snapshots
+
+REPO = Path(__file__).resolve().parent.parent
+SIDE, DX, K, U, V, WIDTH, MASS, DURATION = 80.0, 0.25, 1.2, 0.1, 0.05, 2.0, 1.0e4, 60.0
+N = round(SIDE / DX)
+AGE0 = WIDTH**2 / (2 * K)
+
+BARE_STENCIL = r"""
+#include <stdio.h>
+#include <stdlib.h>
+#include <time.h>
+int main(int argc, char **argv) {
+    int n = atoi(argv[1]), steps = atoi(argv[2]);
+    double r = atof(argv[3]);
+    int s = n + 2;
+    double *c = calloc((size_t)s * s, sizeof(double)), *w = calloc((size_t)s * s, sizeof(double));
+    for (int j = 1; j <= n; j++)
+        for (int i = 1; i <= n; i++) c[j * s + i] = abs(i - n / 2) + abs(j - n / 2) < 8;
+    struct timespec t0, t1;
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    for (int k = 0; k < steps; k++) {
+        for (int j = 1; j <= n; j++)
+            for (int i = 1; i <= n; i++) {
+                int q = j * s + i;
+                w[q] = c[q] + r * (c[q - 1] + c[q + 1] + c[q - s] + c[q + s] - 4 * c[q]);
+            }
+        double *t = c; c = w; w = t;
+    }
+    clock_gettime(CLOCK_MONOTONIC, &t1);
+    double sum = 0;
+    for (int q = 0; q < s * s; q++) sum += c[q];
+    printf("%.9f %.6g\n", (t1.tv_sec - t0.tv_sec) + 1e-9 * (t1.tv_nsec - t0.tv_nsec), sum);
+    return 0;
+}
+"""
+
+
+def exact_field(x: np.ndarray, y: np.ndarray, t: float = DURATION) -> np.ndarray:
+    """The exact puff, centred on the origin at t0 = 0, at time ``t``."""
+    return gaussian_puff(x, y, AGE0 + t, MASS, K, -U * AGE0, -V * AGE0, U, V)
+
+
+def errors(c: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    """Relative L2 error against the exact puff over the box and within 20 m of the puff centre.
+
+    Over the whole 80 m box the error is dominated by the mass the edges let out (the exact puff
+    is the one of an infinite domain); the inner disc measures the discretization.
+    """
+    exact = exact_field(x, y)
+    inner = np.hypot(x - U * DURATION, y - V * DURATION) < 20.0
+    whole = np.linalg.norm(c - exact) / np.linalg.norm(exact)
+    return float(whole), float(np.linalg.norm((c - exact)[inner]) / np.linalg.norm(exact[inner]))
+
+
+def run_fmu(step: float, snapshot: Path) -> tuple[float, int, tuple[float, float]]:
+    """(wall s, diffusion sub-steps, errors) of one FMU run with macro step ``step``."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    fmu, _ = build_model(REPO / "models" / "plume")
+    description = read_model_description(fmu)
+    vr = {v.name: v.valueReference for v in description.modelVariables}
+    identifier = description.coSimulation.modelIdentifier
+    slave = FMU2Slave(guid=description.guid, unzipDirectory=extract(fmu), modelIdentifier=identifier)
+    slave.instantiate()
+    slave.setupExperiment(startTime=0.0, stopTime=DURATION)
+    slave.enterInitializationMode()
+    reals = {"x_min": -SIDE / 2, "x_max": SIDE / 2, "y_min": -SIDE / 2, "y_max": SIDE / 2, "dx": DX, "k": K,
+             "release_rate": 0.0, "spinup_time": 0.0, "puff_mass": MASS, "puff_width": WIDTH,
+             "current_u0": U, "current_v0": V, "snapshot_interval": DURATION}  # fmt: skip
+    slave.setReal([vr[n] for n in reals], list(reals.values()))
+    slave.setString([vr["snapshot_file"]], [str(snapshot)])
+    slave.exitInitializationMode()
+    refs = [vr["c[1]"], vr["total_mass"]]
+    n_steps = round(DURATION / step)
+    start = time.perf_counter()
+    for n in range(n_steps):
+        slave.doStep(n * step, step)
+        slave.getReal(refs)
+    wall = time.perf_counter() - start
+    substeps = slave.getInteger([vr["substeps"]])[0]
+    slave.terminate()
+    slave.freeInstance()
+    field = read_snapshots(snapshot)
+    x, y = np.meshgrid(field.x.values, field.y.values)
+    return wall, substeps, errors(field.c.values[-1], x, y)
+
+
+def run_bare_stencil(work: Path, steps: int, r: float, optimization: str) -> float:
+    """Wall time (s) of ``steps`` bare 5-point sweeps on the N x N grid, compiled with ``optimization``.
+
+    The FMU is compiled with the toolchain's flags (-O2) and its model file asks for -O3, so the
+    bare loop is measured at both.
+    """
+    source = work / "stencil.c"
+    source.write_text(BARE_STENCIL)
+    binary = work / f"stencil{optimization}"
+    flags = [f for f in CFLAGS if f not in ("-shared", "-fPIC", "-O2")] + [optimization]
+    subprocess.run(["gcc", *flags, str(source), "-o", str(binary)], check=True)
+    out = subprocess.run(
+        [str(binary), str(N), str(steps), repr(r)], check=True, capture_output=True, text=True
+    )
+    return float(out.stdout.split()[0])
+
+
+def run_py_pde() -> tuple[float, tuple[float, float]] | None:
+    """(wall s, errors) of py-pde's explicit solver on the same problem, None if it is absent."""
+    try:
+        import pde
+    except ImportError:
+        return None
+    grid = pde.CartesianGrid([[-SIDE / 2, SIDE / 2], [-SIDE / 2, SIDE / 2]], [N, N])
+    x, y = grid.cell_coords[..., 0], grid.cell_coords[..., 1]
+    state = pde.ScalarField(grid, exact_field(x, y, 0.0))
+    equation = pde.PDE({"c": f"{K} * laplace(c) - {U} * d_dx(c) - {V} * d_dy(c)"}, bc={"value": 0})
+    dt = 0.98 * DX**2 / (4 * K)
+    equation.solve(state.copy(), t_range=DX, dt=dt, tracker=None)  # compile (numba) outside the timing
+    start = time.perf_counter()
+    result = equation.solve(state, t_range=DURATION, dt=dt, tracker=None)
+    wall = time.perf_counter() - start
+    return wall, errors(result.data, x, y)
+
+
+def main() -> None:
+    cells = N * N
+    with tempfile.TemporaryDirectory(prefix="bench-plume-") as tmp:
+        work = Path(tmp)
+        results = {step: run_fmu(step, work / f"snap_{step}.bin") for step in (0.1, 1.0)}
+        substeps = results[1.0][1]
+        r = K * (DURATION / substeps) / DX**2
+        bare = {opt: run_bare_stencil(work, substeps, r, opt) for opt in ("-O2", "-O3")}
+    print(f"grid {N} x {N} (dx = {DX} m), k = {K} m2/s, current ({U}, {V}) m/s, {DURATION:g} s")
+    bare_ns = {opt: wall / (cells * substeps) * 1e9 for opt, wall in bare.items()}
+    for opt, wall in bare.items():
+        print(f"bare C 5-point stencil {opt}: {wall:7.3f} s {bare_ns[opt]:6.2f} ns/cell-update")
+    floor = min(bare_ns.values())
+    for step, (wall, n, (whole, inner)) in results.items():
+        ns = wall / (cells * n) * 1e9
+        print(f"Plume FMU, step {step:>4} s: {wall:7.3f} s {ns:6.2f} ns/cell-update ({n} sub-steps), "
+              f"L2 error {whole:.2e} (inner {inner:.2e}); {ns / floor:.2f}x bare")  # fmt: skip
+    pypde = run_py_pde()
+    if pypde is None:
+        print("py-pde not installed: skipping that comparison (pip install py-pde)")
+        return
+    wall, (whole, inner) = pypde
+    print(f"py-pde explicit Euler  : {wall:7.3f} s, L2 error {whole:.2e} (inner {inner:.2e})")
+    for step, (fmu_wall, _, _) in results.items():
+        print(f"py-pde / Plume FMU (step {step} s): {wall / fmu_wall:.1f}x wall time")
+
+
+if __name__ == "__main__":
+    main()
