@@ -201,7 +201,8 @@ class VerifyConfig:
     the missing ones take their defaults); ``sensor_offset_x``/``_y`` are body-frame offsets (m,
     x forward, y to port) from the vessel origin; ``time`` (s) is when a time-varying plume is
     analysed; ``noise_std`` (ppb) the per-sensor noise for the noise gains; ``variants`` the law
-    variants to check (0 derived, 1 printed).
+    variants to report (0 derived, 1 printed); each check's ``passed`` is that of the configured
+    ``controller["law_variant"]`` (:attr:`judged_variant`).
     """
 
     controller: dict[str, float] = field(default_factory=dict)
@@ -241,8 +242,18 @@ class VerifyConfig:
         if not config.noise_std >= 0:
             raise ValueError(f"verify.noise_std = {config.noise_std}: expected a non-negative number (ppb)")
         law.parameter_vector(config.controller)  # raises on an unknown controller parameter
+        if config.judged_variant not in VARIANT_NAMES:
+            raise ValueError(f"verify.controller.law_variant = {config.judged_variant}: expected 0 or 1")
+        if config.judged_variant not in config.variants:
+            config.variants = (*config.variants, config.judged_variant)
         plume_from_dict(config.plume)
         return config
+
+    @property
+    def judged_variant(self) -> int:
+        """The variant the configured controller runs (``controller["law_variant"]``, default 0): the
+        verdicts are its; the other variant is reported for comparison."""
+        return int(self.controller.get("law_variant", 0))
 
     def parameters(self, variant: int) -> np.ndarray:
         """Controller parameter vector with ``law_variant`` set to ``variant``."""
@@ -476,7 +487,7 @@ def check_level_set(config: VerifyConfig, plume: SteadySource | GaussianPuff) ->
             "passed": identically_zero,
         }
     result["points"] = points.tolist()
-    result["passed"] = result["variants"].get("derived", {"passed": True})["passed"]
+    result["passed"] = result["variants"][VARIANT_NAMES[config.judged_variant]]["passed"]
     return result
 
 
@@ -545,7 +556,7 @@ def check_closed_loop(config: VerifyConfig, plume: SteadySource | GaussianPuff) 
             "nu_saturated": max(nus) > _param(loop.p, "nu_max"),
             "max_abs_level_bias_ppb": max(abs(q["level_bias_ppb"]) for q in per_point),
         }
-    result["passed"] = result["variants"].get("derived", {"passed": True})["passed"]
+    result["passed"] = result["variants"][VARIANT_NAMES[config.judged_variant]]["passed"]
     return result
 
 
@@ -599,7 +610,7 @@ def check_sampled_loop(config: VerifyConfig, plume: SteadySource | GaussianPuff)
             "passed": ok_cfg,
             "radius_curve": {"period_s": grid.tolist(), "spectral_radius": radii},
         }
-    result["passed"] = result["variants"].get("derived", {"passed": True})["passed"]
+    result["passed"] = result["variants"][VARIANT_NAMES[config.judged_variant]]["passed"]
     return result
 
 

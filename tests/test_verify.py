@@ -1,0 +1,159 @@
+"""plumecosim verify: report files, verdicts, eigenvalues against finite differences, config errors."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from plumecosim import verify
+from plumecosim.symbolic import controller as law
+
+CONFIG = {"n_points": 12}
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, Path]:
+    out = tmp_path_factory.mktemp("verify")
+    return verify.run_verify(CONFIG, out), out
+
+
+def test_report_files_and_json(report: tuple[dict, Path]) -> None:
+    results, out = report
+    for name in ("report.md", "verify.json", "closed_loop.png", "sampled_loop.png"):
+        assert (out / name).stat().st_size > 0, name
+    data = json.loads((out / "verify.json").read_text())
+    assert set(data) >= {"level_set", "closed_loop", "sampled_loop", "observability", "passed"}
+    assert all(isinstance(data[n]["passed"], bool) for n in ("level_set", "closed_loop", "sampled_loop"))
+    assert "## 3. Sampled loop" in (out / "report.md").read_text()
+
+
+def test_derived_passes_printed_fails(report: tuple[dict, Path]) -> None:
+    """The derived law passes every check; the printed one has the advection sign error (dc/dt = -2 v.grad c),
+    an unstable closed loop (printed D is not C^-1, tracking x_r not z) and an unstable sampled loop."""
+    results, _ = report
+    assert results["passed"]
+    level = results["level_set"]["variants"]
+    assert level["derived"]["symbolic_residual"] == "0"
+    assert level["derived"]["max_abs_residual_on_curve_ppb_per_s"] < 1e-12
+    assert level["printed"]["symbolic_residual"] == "-2 v.grad c"
+    assert level["printed"]["max_abs_residual_on_curve_ppb_per_s"] > 0.1
+    assert not results["closed_loop"]["variants"]["printed"]["passed"]
+    assert not results["sampled_loop"]["variants"]["printed"]["passed"]
+    sampled = results["sampled_loop"]["variants"]["derived"]
+    assert sampled["max_stable_period_s"] > results["sampled_loop"]["control_period_s"]
+    assert sampled["max_stable_period_s"] < results["sampled_loop"]["tracking_bound_2_over_k2_s"]
+
+
+def test_derived_tracking_modes_are_minus_k2(report: tuple[dict, Path]) -> None:
+    """Derived law: d(z - xhat)/dt = -k2 (z - xhat) exactly, so both tracking-error modes are -k2 (to 1e-6
+    relative: only the numerical eigen-decomposition of a 5x5 matrix)."""
+    results, _ = report
+    k2 = law.default_parameters()["k2"]
+    for point in results["closed_loop"]["variants"]["derived"]["points"]:
+        tracking = [m for m in point["modes"] if m["mode"].startswith("tracking error")]
+        assert len(tracking) == 2
+        for mode in tracking:
+            assert mode["re"] == pytest.approx(-k2, rel=1e-6) and abs(mode["im"]) < 1e-6
+
+
+@pytest.mark.parametrize("variant", ["derived", "printed"])
+def test_eigenvalues_match_finite_differences(report: tuple[dict, Path], variant: str) -> None:
+    """verify's eigenvalues (casadi Jacobian + field chain rule) equal those of a central finite-difference
+    Jacobian of the closed-loop simulation's right-hand side and of its one-period step, to 1e-5 of the
+    largest |lambda| (FD truncation ~ eps^2 = 1e-10, rounding ~ 1e-16/eps = 1e-10, times derivative size)."""
+    results, _ = report
+    config = verify.VerifyConfig.from_dict(CONFIG)
+    plume = verify.plume_from_dict(config.plume)
+    number = {"derived": 0, "printed": 1}[variant]
+    loop = verify.ClosedLoop(config, plume, number)
+    eps = 1e-5
+    for point in results["closed_loop"]["variants"][variant]["points"][::4]:
+        s = np.array(point["state"])
+        jac = np.column_stack(
+            [(loop.rhs(s + eps * e, 0.0) - loop.rhs(s - eps * e, 0.0)) / (2 * eps) for e in np.eye(5)]
+        )
+        reported = np.sort_complex(np.array([m["re"] + 1j * m["im"] for m in point["modes"]]))
+        fd = np.sort_complex(np.linalg.eigvals(jac))
+        np.testing.assert_allclose(fd, reported, atol=1e-5 * np.abs(reported).max())
+
+        def step(state: np.ndarray) -> np.ndarray:
+            c, _ = loop.readings(state, 0.0)
+            return np.asarray(loop.functions["step"](state, c, loop.current, loop.p)).ravel()
+
+        fd_step = np.column_stack([(step(s + eps * e) - step(s - eps * e)) / (2 * eps) for e in np.eye(5)])
+        exact = loop.step_jacobian(
+            s, 0.0, config.parameters(number)[law.PARAMETER_NAMES.index("control_period")]
+        )
+        np.testing.assert_allclose(
+            np.sort_complex(np.linalg.eigvals(fd_step)), np.sort_complex(np.linalg.eigvals(exact)), atol=1e-5
+        )
+
+
+def test_observability_of_the_diamond_layout(report: tuple[dict, Path]) -> None:
+    """Four sensors, six unknowns: the gradient is determined, the Laplacian and c at the centroid are not;
+    a centrally symmetric layout has no gradient bias on quadratic fields."""
+    obs = report[0]["observability"]
+    assert obs["rank"] == 4
+    assert obs["observable"]["grad_x"] and obs["observable"]["grad_y"]
+    assert not obs["observable"]["lap"] and not obs["observable"]["c"]
+    for variant in ("derived", "printed"):
+        bias = np.array(obs["variants"][variant]["quadratic_bias"]["matrix"])
+        np.testing.assert_allclose(bias[1:3], 0, atol=1e-12)
+        assert np.abs(bias[3]).max() > 0.1  # the Laplacian estimate is biased
+
+
+def test_puff_level_set_and_pde_consistency() -> None:
+    """Time-varying plume: the derived feed-forward is level-consistent with the puff's c_t too."""
+    config = {
+        "n_points": 6,
+        "time": 30.0,
+        "variants": [0],
+        "plume": {"type": "puff", "mass": 5e4, "k": 1.2, "current": [0.1, 0.05]},
+    }
+    level = verify.check_level_set(
+        verify.VerifyConfig.from_dict(config), verify.plume_from_dict(config["plume"])
+    )
+    derived = level["variants"]["derived"]
+    assert derived["passed"] and derived["max_abs_residual_on_curve_ppb_per_s"] < 1e-10
+    assert derived["pde_consistency_ppb_per_s"] < 1e-10
+
+
+def test_steady_source_solves_the_pde() -> None:
+    """The steady source's analytic derivatives satisfy v.grad c = k lap c (to 1e-12 relative)."""
+    plume = verify.SteadySource(q=500.0, k=1.2, current=(0.1, 0.05))
+    x, y = np.array([3.0, -10.0, 20.0]), np.array([4.0, 7.0, -15.0])
+    c, grad, hess = plume.sample(x, y)
+    residual = grad @ np.array(plume.current) - 1.2 * np.trace(hess, axis1=1, axis2=2)
+    assert np.all(np.abs(residual) < 1e-12 * np.abs(grad @ np.array(plume.current)).max())
+    eps = 1e-6
+    fd = (plume.sample(x + eps, y)[0] - plume.sample(x - eps, y)[0]) / (2 * eps)
+    np.testing.assert_allclose(grad[:, 0], fd, rtol=1e-7)
+
+
+def test_config_errors_name_the_key() -> None:
+    with pytest.raises(ValueError, match="unknown key.*'gain'"):
+        verify.VerifyConfig.from_dict({"gain": 1})
+    with pytest.raises(ValueError, match="plume.type 'lake'"):
+        verify.VerifyConfig.from_dict({"plume": {"type": "lake"}})
+    with pytest.raises(KeyError, match="controller parameter 'kk'"):
+        verify.VerifyConfig.from_dict({"controller": {"kk": 1}})
+    with pytest.raises(ValueError, match="sensor_offset_x"):
+        verify.VerifyConfig.from_dict({"sensor_offset_x": [1, 2]})
+
+
+def test_main_strict_exit_status(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """``--strict`` exits 1 when the configured law (here the printed one) fails, 0 for the derived one."""
+    parser = argparse.ArgumentParser()
+    verify.add_arguments(parser)
+    printed = tmp_path / "printed.toml"
+    printed.write_text("[verify]\nn_points = 4\nvariants = [1]\n[verify.controller]\nlaw_variant = 1\n")
+    args = parser.parse_args([str(printed), "--strict", "--json", "--out", str(tmp_path / "p")])
+    assert verify.main(args) == 1
+    assert json.loads(capsys.readouterr().out)["passed"] is False
+    derived = tmp_path / "derived.json"
+    derived.write_text(json.dumps({"n_points": 4, "variants": [0]}))
+    assert verify.main(parser.parse_args([str(derived), "--strict", "--out", str(tmp_path / "d")])) == 0
