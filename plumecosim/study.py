@@ -31,6 +31,7 @@ import math
 import os
 import shlex
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -42,6 +43,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+HELP = "run a parameter sweep or Monte Carlo study of a scenario on Dask"
 DEFAULT_RUNNER = "plumecosim.scenario:run_scenario"
 DEFAULT_SEED_PARAMETER = "sensor.seed"
 STATUSES = ("pending", "done", "failed", "timeout")
@@ -443,10 +445,10 @@ def resolve_callable(text: str) -> Callable:
 
 
 def reproduce_command(study: Study, run: Run, out_dir: str | Path) -> str:
-    """Shell command that reproduces one run alone, outside the study."""
+    """Shell command that reproduces one run alone, outside the study, writing into ``out_dir``."""
     sets = [part for text in run.overrides for part in ("--set", text)]
     if study.runner == DEFAULT_RUNNER:
-        return shlex.join(["plumecosim", "run", str(study.scenario), *sets])
+        return shlex.join(["plumecosim", "run", str(study.scenario), "--out", str(out_dir), *sets])
     return shlex.join(
         ["python", "-m", "plumecosim.study", "_run", study.runner, str(study.scenario), str(out_dir), *sets]
     )
@@ -478,13 +480,15 @@ def execute_run(
     temp.mkdir(parents=True)
     command = [sys.executable, "-m", "plumecosim.study", "_run", runner, scenario, str(temp)]
     command += [part for text in overrides for part in ("--set", text)]
+    command += ["--parent", str(os.getpid())]
     started = time.time()
     with open(temp / "stderr.txt", "wb") as stderr:
-        process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=stderr)
+        # its own process group, so that a timeout kills whatever the runner started too
+        process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=stderr, start_new_session=True)
         try:
             code = process.wait(timeout=time_limit)
         except subprocess.TimeoutExpired:
-            process.kill()
+            os.killpg(process.pid, signal.SIGKILL)
             process.wait()
             code = None
     finished = time.time()
@@ -510,6 +514,16 @@ def execute_run(
     return result
 
 
+def _die_with_parent(parent: int) -> None:
+    """Have the kernel kill this run when the worker that started it dies (Linux ``prctl``)."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # 1 = PR_SET_PDEATHSIG
+    if os.getppid() != parent:  # the worker died before prctl took effect
+        sys.exit(1)
+
+
 def _child_main(argv: Sequence[str]) -> int:
     """``python -m plumecosim.study _run RUNNER SCENARIO OUT_DIR [--set a.b=v ...]``."""
     parser = argparse.ArgumentParser(prog="python -m plumecosim.study _run")
@@ -517,7 +531,10 @@ def _child_main(argv: Sequence[str]) -> int:
     parser.add_argument("scenario")
     parser.add_argument("out_dir")
     parser.add_argument("--set", dest="overrides", action="append", default=[])
+    parser.add_argument("--parent", type=int, help="pid of the Dask worker: die with it")
     args = parser.parse_args(argv)
+    if args.parent is not None:
+        _die_with_parent(args.parent)
     out_dir = Path(args.out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     try:
@@ -574,7 +591,7 @@ def _initial_manifest(study: Study, out_dir: Path) -> dict[str, Any]:
             replicate=run.replicate,
             seed=run.seed,
             overrides=list(run.overrides),
-            command=reproduce_command(study, run, out_dir / "runs" / run.key),
+            command=reproduce_command(study, run, out_dir / "reproduce" / run.key),
         )
         result_file = out_dir / "runs" / run.key / "result.json"
         if entry["status"] == "done" and not result_file.is_file():
@@ -848,10 +865,12 @@ def main(args: argparse.Namespace) -> int:
     try:
         study = load_study(args.study)
     except StudyFileError as error:
-        print(f"error: {error}", file=sys.stderr)
+        print(f"plumecosim: error: {error}", file=sys.stderr)
         return 2
     if args.workers is not None and args.workers < 1:
-        print(f"error: --workers: expected a positive integer, got {args.workers}", file=sys.stderr)
+        print(
+            f"plumecosim: error: --workers: expected a positive integer, got {args.workers}", file=sys.stderr
+        )
         return 2
     outcome = run_study(
         study,

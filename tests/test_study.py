@@ -156,6 +156,17 @@ def test_manifest_command_reproduces_one_run(grid_run, tmp_path: Path) -> None:
     assert alone["rng_seed"] == run.seed
 
 
+def _processes_mentioning(text: str) -> list[int]:
+    found = []
+    for proc in Path("/proc").iterdir():
+        try:
+            if proc.name.isdigit() and text in (proc / "cmdline").read_bytes().decode(errors="replace"):
+                found.append(int(proc.name))
+        except OSError:
+            continue
+    return found
+
+
 def test_killed_study_resumes_only_missing_runs(grid_run, tmp_path: Path) -> None:
     _, uninterrupted = grid_run
     out = tmp_path / "out"
@@ -172,8 +183,13 @@ def test_killed_study_resumes_only_missing_runs(grid_run, tmp_path: Path) -> Non
                 break
             time.sleep(0.05)
     finally:
-        os.killpg(process.pid, signal.SIGKILL)  # the study, its cluster and its runs: one group
+        os.killpg(process.pid, signal.SIGKILL)  # the study and its cluster: one process group
         process.wait()
+    # the runs in flight die with their worker (they run in process groups of their own)
+    deadline = time.monotonic() + 20
+    while _processes_mentioning(str(out)) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert _processes_mentioning(str(out)) == []
     before = read_manifest(out)["runs"]
     finished = {key: entry["started"] for key, entry in before.items() if entry["status"] == "done"}
     assert 6 <= len(finished) < 25
@@ -205,6 +221,7 @@ def test_failures_and_timeouts_are_recorded_and_retried_on_request(tmp_path: Pat
     assert by_k1[3.0]["error"] == "RuntimeError: chosen failure at k1 = 3"
     assert by_k1[5.0]["status"] == "timeout" and "time limit of 3 s" in by_k1[5.0]["error"]
     assert by_k1[5.0]["elapsed"] >= 3.0
+    assert _processes_mentioning(str(tmp_path)) == []  # the hung run was killed, not left behind
     dataset = summary_dataset(study, tmp_path)
     assert list(dataset["status"].values.ravel()) == ["done", "failed", "timeout"]
     assert np.isnan(dataset["rho"].values.ravel()[1:]).all()
