@@ -414,16 +414,21 @@ class PythonComponent(Component):
 
     def __init__(self, name: str):
         super().__init__(name)
-        self._variables = {
-            v.name: VariableInfo(
-                v.name, v.type, v.causality, v.variability, v.unit, v.start, i, v.description
-            )
-            for i, v in enumerate(self.declared_variables)
-        }
+        self._variables = self.declarations()
         self.values: dict[str, Any] = {n: v.start for n, v in self._variables.items()}
         self.time = 0.0
         self._get_names: list[str] = []
         self._set_names: list[str] = []
+
+    @classmethod
+    def declarations(cls) -> dict[str, VariableInfo]:
+        """The declared variables by name, value references assigned in order (no instance needed)."""
+        return {
+            v.name: VariableInfo(
+                v.name, v.type, v.causality, v.variability, v.unit, v.start, i, v.description
+            )
+            for i, v in enumerate(cls.declared_variables)
+        }
 
     @property
     def variables(self) -> dict[str, VariableInfo]:

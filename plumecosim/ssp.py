@@ -1,7 +1,8 @@
 """Write a system as an SSP 1.0 archive (``.ssp``) or as an OSP system structure, so other masters
 (libcosim, fmpy's SSP runner, OMSimulator) can run the same system.
 
-Only FMU components can be exported; a Python component raises a :class:`SystemFileError`.
+Only FMU components can be exported; a Python component raises a :class:`SystemFileError`, and so
+does a decimated component in SSP (SSP 1.0 has no per-component step; the OSP structure keeps it).
 """
 
 from __future__ import annotations
@@ -114,6 +115,12 @@ def write_ssp(system: System, path: str | Path) -> Path:
     """Write ``path`` (``.ssp``): ``SystemStructure.ssd`` and the FMUs under ``resources/``."""
     path = Path(path)
     fmus = _fmu_specs(system)
+    for name, spec in system.components.items():
+        if spec.decimation != 1:
+            raise SystemFileError(
+                f"{system.path}: components.{name}.decimation: {spec.decimation} cannot be written to "
+                "SSP 1.0; expected decimation = 1 (use write_osp, which keeps it as the simulator's stepSize)"
+            )
     sources = {name: f"resources/{fmu.name}" for name, fmu in fmus.items()}
     with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as archive:
         archive.writestr("SystemStructure.ssd", ssd_text(system, sources))

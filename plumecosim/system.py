@@ -239,7 +239,7 @@ def _build(path: Path, text: str, data: dict[str, Any]) -> System:
                 cls = load_python_class(spec.python, path.parent)
             except ValueError as error:
                 raise _fail(path, f"{key}.python", str(error)) from None
-            variables[name] = cls(name).variables
+            variables[name] = cls.declarations()  # no instance: a HIL class may open a port
         params = table.get("parameters", {})
         if not isinstance(params, dict):
             raise _fail(path, f"{key}.parameters", "expected an inline table, e.g. { T = 1.0 }")

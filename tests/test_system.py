@@ -234,3 +234,12 @@ def test_ssp_export_is_well_formed(tmp_path, fmus):
         for c in root.iterfind(".//ssd:Connection", ns)
     ]
     assert connections == [("a", "y", "b", "u"), ("b", "y", "a", "u")]
+
+
+def test_ssp_export_refuses_what_it_cannot_express(tmp_path, fmus):
+    path = write(tmp_path, fmus, "decimation = 2")
+    with pytest.raises(SystemFileError, match=r"components.b.decimation: 2 cannot be written to SSP 1.0"):
+        write_ssp(load_system(path), tmp_path / "x.ssp")
+    path = write(tmp_path, fmus, '[components.s]\npython = "plumecosim.components:StepSource"')
+    with pytest.raises(SystemFileError, match=r"components.s: a Python component cannot be exported"):
+        write_ssp(load_system(path), tmp_path / "x.ssp")
