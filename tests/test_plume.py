@@ -406,3 +406,49 @@ def test_bad_parameters_fail_with_a_message(plume_fmu: Path, parameters: dict, m
     run = run_plume(plume_fmu, {**SMALL, "source_x": 0.0, **parameters}, 60.0, 1.0)
     assert run.error is not None
     assert any(message in text for text in run.messages), run.messages
+
+
+# ------------------------------------------------------------------------- reference result ----
+
+REFERENCE_POINTS = [(0.0, 0.0), (6.0, 3.0), (10.0, 3.0), (6.0, -7.0)]
+REFERENCE_CSV = Path(__file__).resolve().parent.parent / "models" / "plume" / "reference_puff.csv"
+
+
+def reference_puff_run(fmu: Path) -> list[list[float]]:
+    """Rows (time, c[1..4], total_mass, mass_out, c_exact[1..4]) of the reference puff run, every 5 s."""
+    parameters = {
+        "x_min": -60.0, "x_max": 60.0, "y_min": -60.0, "y_max": 60.0, "k": PUFF["k"], "release_rate": 0.0,
+        "spinup_time": 0.0, "puff_mass": PUFF["mass"], "puff_x": 0.0, "puff_y": 0.0,
+        "puff_width": PUFF["width"], "current_u0": PUFF["u"], "current_v0": PUFF["v"],
+    }  # fmt: skip
+    inputs = {}
+    for i, (x, y) in enumerate(REFERENCE_POINTS, start=1):
+        inputs[f"query_x[{i}]"], inputs[f"query_y[{i}]"] = x, y
+    run = run_plume(fmu, parameters, PUFF["duration"], 1.0, inputs)
+    assert run.error is None, run.messages
+    age0 = PUFF["width"] ** 2 / (2 * PUFF["k"])
+    rows = []
+    for n, t in enumerate(run.time):
+        if round(t) % 5:
+            continue
+        exact = [
+            float(gaussian_puff(np.array(x), np.array(y), age0 + t, PUFF["mass"], PUFF["k"],
+                                -PUFF["u"] * age0, -PUFF["v"] * age0, PUFF["u"], PUFF["v"]))
+            for x, y in REFERENCE_POINTS
+        ]  # fmt: skip
+        values = [run.outputs[f"c[{i}]"][n] for i in range(1, 5)]
+        rows.append([t, *values, run.outputs["total_mass"][n], run.outputs["mass_out"][n], *exact])
+    return rows
+
+
+def test_reference_result_is_reproduced_and_exact(plume_fmu: Path):
+    table = np.loadtxt(REFERENCE_CSV, delimiter=",", skiprows=1)
+    rows = np.array(reference_puff_run(plume_fmu))
+    # The CSV keeps 12 significant digits; a change of the scheme shows up far above that.
+    np.testing.assert_allclose(rows[:, :7], table[:, :7], rtol=1e-10, atol=1e-9)
+    # Against the exact puff at the points where c > 1 ppb, from t0 + 5 s: 0.5 % (measured 0.28 %). At t0
+    # the bilinear sampling of the 2 m wide initial puff alone is off by up to 1.8 %, so t0 is left out.
+    model, exact = table[1:, 1:5], table[1:, 7:11]
+    dense = exact > 1.0
+    assert dense.sum() > 20
+    assert np.max(np.abs(model[dense] / exact[dense] - 1)) < 0.005
