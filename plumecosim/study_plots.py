@@ -92,6 +92,13 @@ def _padded(values: np.ndarray) -> tuple[float, float]:
     return values[0] - (values[1] - values[0]) / 2, values[-1] + (values[-1] - values[-2]) / 2
 
 
+def _margin(values: np.ndarray, fraction: float = 0.05) -> tuple[float, float]:
+    """The range of scattered values widened by ``fraction`` of it on each side."""
+    low, high = float(np.min(values)), float(np.max(values))
+    pad = fraction * (high - low) if high > low else 0.5
+    return low - pad, high + pad
+
+
 def plot_line(dataset, metric: str, x: str, path: str | Path) -> Path:
     """``metric`` against one parameter; every replicate as a dot and their mean as a line."""
     values = dataset[metric]
@@ -124,12 +131,13 @@ def plot_scatter(
         )
         fig.colorbar(points, ax=ax, label=_label(dataset, metric))
         if bound is not None:
-            x_limits = (float(np.min(dataset[x].values)), float(np.max(dataset[x].values)))
+            x_limits = _margin(dataset[x].values)
             _draw_bound(ax, bound, x_limits)
             ax.set_xlim(*x_limits)
-            ax.set_ylim(float(np.min(dataset[y].values)), float(np.max(dataset[y].values)))
+            ax.set_ylim(*_margin(dataset[y].values))
         ax.set_ylabel(_label(dataset, y))
     ax.set_xlabel(_label(dataset, x))
+    ax.set_title(f"{dataset.attrs.get('study', '')}: {metric} ({dataset.sizes['run']} runs)")
     ax.grid(True, alpha=0.3)
     path = Path(path)
     fig.savefig(path, dpi=120)

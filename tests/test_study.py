@@ -323,10 +323,14 @@ def test_tiny_study_through_run_scenario(tmp_path: Path) -> None:
     study_file = tmp_path / "tiny.toml"
     study_file.write_text(
         f"[study]\nname = 'tiny'\nscenario = '{scenarios[0]}'\nseed = 1\ntime_limit = 300\n"
-        "metrics = []\noverrides = ['experiment.stop=2']\n[parameters]\nseeds = 2\n"
+        "metrics = ['simulated_time_s', 'rms_mean_reading_error_ppb']\noverrides = ['experiment.stop=2']\n"
+        "[parameters]\nseeds = 2\n"
     )
     study = load_study(study_file)
     outcome = run_study(study, tmp_path / "out", workers=2, progress=False)
     runs = read_manifest(tmp_path / "out")["runs"]
     assert outcome.done == 2, [entry["error"] for entry in runs.values()]
     assert all(entry["command"].startswith("plumecosim run ") for entry in runs.values())
+    dataset = summary_dataset(study, tmp_path / "out")
+    # experiment.stop = 2 s reached by a fixed-step master: within one macro step (assumed <= 0.1 s)
+    np.testing.assert_allclose(dataset["simulated_time_s"].values, 2.0, atol=0.1)
