@@ -337,6 +337,13 @@ def closed_loop_functions(offset_x: tuple[float, ...], offset_y: tuple[float, ..
             names,
             ["ds", "dc", "dsensors"],
         ),
+        "command_jac": ca.Function(
+            "command_jac",
+            args,
+            [ca.jacobian(u_r, c), ca.jacobian(tick[11], c)],
+            names,
+            ["continuous", "sampled"],
+        ),
         "step": ca.Function("step", args, [s_next], names, ["s_next"]),
         "step_jac": ca.Function(
             "step_jac", args, [ca.jacobian(s_next, s), ca.jacobian(s_next, c)], names, ["ds", "dc"]
@@ -685,16 +692,13 @@ def check_observability(config: VerifyConfig, plume: SteadySource | GaussianPuff
         noise = config.noise_std * np.linalg.norm(gain, axis=1)
         loop = ClosedLoop(config, plume, variant)
         rhs = loop.functions["rhs"]
-        c_sym = ca.SX.sym("c", 4)
-        s_sym = ca.SX.sym("s", 5)
-        ur_jac = ca.Function(
-            "ur_jac", [s_sym, c_sym], [ca.jacobian(rhs(s_sym, c_sym, loop.current, loop.p)[3], c_sym)]
-        )
-        command_gain, grad_error = 0.0, 0.0
+        command_gain, sampled_gain, grad_error = 0.0, 0.0, 0.0
         for point in points:
             s = loop.operating_point(point, config.time)
             c, _ = loop.readings(s, config.time)
-            command_gain = max(command_gain, float(np.linalg.norm(np.asarray(ur_jac(s, c)), 2)))
+            continuous, sampled = loop.functions["command_jac"](s, c, loop.current, loop.p)
+            command_gain = max(command_gain, float(np.linalg.norm(np.asarray(continuous), 2)))
+            sampled_gain = max(sampled_gain, float(np.linalg.norm(np.asarray(sampled), 2)))
             sensors = np.asarray(rhs(s, c, loop.current, loop.p)[2]).ravel()
             centre = np.array([sensors[:4].mean(), sensors[4:].mean()])
             _, g_true, _ = plume.sample(centre[0], centre[1], config.time)
@@ -716,6 +720,7 @@ def check_observability(config: VerifyConfig, plume: SteadySource | GaussianPuff
                 "lap_ppb_per_m2": noise[3],
             },
             "command_noise_m_per_s": command_gain * config.noise_std,
+            "command_noise_sampled_m_per_s": sampled_gain * config.noise_std,
             "max_relative_gradient_error_on_curve": grad_error,
         }
     result["passed"] = bool(observable["grad_x"] and observable["grad_y"])
@@ -834,7 +839,9 @@ def _markdown(results: dict[str, Any], files: list[str]) -> str:
             f"grad_x {np.round(bias[1], 4).tolist()}, grad_y {np.round(bias[2], 4).tolist()}, "
             f"lap {np.round(bias[3], 4).tolist()}; noise std: grad {v['noise_std']['grad_ppb_per_m']:.3g} "
             f"ppb/m, lap {v['noise_std']['lap_ppb_per_m2']:.3g} ppb/m2, command "
-            f"{v['command_noise_m_per_s']:.3g} m/s; gradient error on the curve "
+            f"{v['command_noise_m_per_s']:.3g} m/s continuous, "
+            f"{v['command_noise_sampled_m_per_s']:.3g} m/s as sampled "
+            f"in the FMU; gradient error on the curve "
             f"{100 * v['max_relative_gradient_error_on_curve']:.3g} %"
         ]
     lines += ["", "## Verdicts", ""] + [
