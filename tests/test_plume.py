@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import ctypes
+import json
+import subprocess
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -452,3 +455,50 @@ def test_reference_result_is_reproduced_and_exact(plume_fmu: Path):
     dense = exact > 1.0
     assert dense.sum() > 20
     assert np.max(np.abs(model[dense] / exact[dense] - 1)) < 0.005
+
+
+# ------------------------------------------------------------------- an independent master ----
+
+LIBCOSIM_SCRIPT = r"""
+import json, sys
+from libcosimpy.CosimExecution import CosimExecution
+from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+from libcosimpy.CosimObserver import CosimObserver
+from libcosimpy.CosimSlave import CosimLocalSlave
+
+log_output_level(CosimLogLevel.ERROR)
+fmu, reals, integers = sys.argv[1], json.loads(sys.argv[2]), json.loads(sys.argv[3])
+n_steps, step = int(sys.argv[4]), float(sys.argv[5])
+execution = CosimExecution.from_step_size(round(step * 1e9))
+index = execution.add_local_slave(CosimLocalSlave(fmu_path=fmu, instance_name="plume"))
+refs = {v.name.decode(): v.reference for v in execution.slave_variables(index)}
+for name, value in reals.items():
+    execution.real_initial_value(index, refs[name], value)
+for name, value in integers.items():
+    execution.integer_initial_value(index, refs[name], value)
+observer = CosimObserver.create_last_value()
+execution.add_observer(observer)
+execution.step(n_steps)
+names = ["c[1]", "total_mass"]
+print(json.dumps(dict(zip(names, observer.last_real_values(index, [refs[n] for n in names])))))
+"""
+
+
+def test_plume_runs_in_libcosim_like_in_fmpy(plume_fmu: Path):
+    pytest.importorskip("libcosimpy")
+    reals = {**SMALL, "release_rate": 20.0, "source_x": -2.0, "puff_mass": 300.0, "query_x[1]": 1.0}
+    integers = {"boundary": 1}
+    # In a subprocess: libcosim takes the process down on a broken FMU.
+    done = subprocess.run(
+        [sys.executable, "-c", LIBCOSIM_SCRIPT, str(plume_fmu), json.dumps(reals), json.dumps(integers), "20",
+         "0.5"],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-2000:]
+    cosim = json.loads(done.stdout.strip().splitlines()[-1])
+    parameters = {**{k: v for k, v in reals.items() if "query" not in k}, **integers}
+    run = run_plume(plume_fmu, parameters, 10.0, 0.5, {"query_x[1]": 1.0})
+    assert run.error is None, run.messages
+    # Same binary, same call sequence: identical to round-off.
+    assert cosim["c[1]"] == pytest.approx(run.last("c[1]"), rel=1e-12)
+    assert cosim["total_mass"] == pytest.approx(300.0 + 20.0 * 10.0, rel=1e-3)
