@@ -156,7 +156,7 @@ int main(void)
             if (err == PCFLU_E_FRAME || err == PCFLU_E_CHECKSUM) {
                 pending_status |= PCFLU_ST_RX_ERROR; /* not acknowledged: may be line noise */
             } else {
-                const char *name = err == PCFLU_OK ? pcflu_command_name(cmd.kind) : "?";
+                const char *name = err == PCFLU_E_UNKNOWN ? "?" : pcflu_command_name(cmd.kind);
                 if (err == PCFLU_OK) {
                     if (cmd.kind == PCFLU_CMD_GAIN_AUTO) {
                         auto_gain = 1;

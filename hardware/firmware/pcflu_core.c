@@ -183,6 +183,7 @@ int pcflu_parse_command(const char *line, size_t n, pcflu_command *cmd)
     if (nf < 0) return PCFLU_E_FIELDS;
     if (nf < 2 || !field_is(f[0], fl[0], "PCCMD")) return PCFLU_E_UNKNOWN;
     if (field_is(f[1], fl[1], "GAIN")) {
+        cmd->kind = PCFLU_CMD_GAIN_AUTO;
         if (nf == 3 && field_is(f[2], fl[2], "AUTO")) {
             cmd->kind = PCFLU_CMD_GAIN_AUTO;
             return PCFLU_OK;
@@ -200,16 +201,16 @@ int pcflu_parse_command(const char *line, size_t n, pcflu_command *cmd)
         return nf == 3 ? PCFLU_E_VALUE : PCFLU_E_FIELDS;
     }
     if (field_is(f[1], fl[1], "RATE")) {
+        cmd->kind = PCFLU_CMD_RATE;
         if (nf != 3) return PCFLU_E_FIELDS;
         int32_t hz = parse_uint(f[2], fl[2]);
         if (hz != 1 && hz != 2 && hz != 4 && hz != 5 && hz != 10) return PCFLU_E_VALUE;
-        cmd->kind = PCFLU_CMD_RATE;
         cmd->rate_hz = (uint8_t)hz;
         return PCFLU_OK;
     }
     if (field_is(f[1], fl[1], "BLANK")) {
+        cmd->kind = PCFLU_CMD_BLANK_MEASURE;
         if (nf == 2) {
-            cmd->kind = PCFLU_CMD_BLANK_MEASURE;
             return PCFLU_OK;
         }
         if (nf != 2 + PCFLU_CHANNELS) return PCFLU_E_FIELDS;

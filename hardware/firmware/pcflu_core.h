@@ -83,7 +83,10 @@ int pcflu_unframe(const char *line, size_t n, const char **body, size_t *body_le
 /* Format a measurement sentence (framed); return its length or an error code. */
 int pcflu_format_measurement(char *out, size_t cap, const pcflu_measurement *m);
 
-/* Parse a framed command line "$PCCMD,...*HH"; return PCFLU_OK or an error code. */
+/*
+ * Parse a framed command line "$PCCMD,...*HH"; return PCFLU_OK or an error code. On PCFLU_E_FIELDS
+ * and PCFLU_E_VALUE the command word was recognised and cmd->kind names it (for the ERR ack).
+ */
 int pcflu_parse_command(const char *line, size_t n, pcflu_command *cmd);
 
 /* Name of a command kind as used in the acknowledgement ("GAIN", "RATE", "BLANK"). */

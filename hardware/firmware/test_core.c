@@ -71,14 +71,15 @@ static void test_commands(void)
     CHECK(parse(FRAMED("PCCMD,GAIN,FIXED,1,10,100,1x"), &c) == PCFLU_E_VALUE);
     CHECK(parse(FRAMED("PCCMD,GAIN,MAX"), &c) == PCFLU_E_VALUE);
     CHECK(parse(FRAMED("PCCMD,RATE,4"), &c) == PCFLU_OK && c.kind == PCFLU_CMD_RATE && c.rate_hz == 4);
-    CHECK(parse(FRAMED("PCCMD,RATE,3"), &c) == PCFLU_E_VALUE);
+    CHECK(parse(FRAMED("PCCMD,RATE,3"), &c) == PCFLU_E_VALUE && c.kind == PCFLU_CMD_RATE);
     CHECK(parse(FRAMED("PCCMD,RATE,"), &c) == PCFLU_E_VALUE);
     CHECK(parse(FRAMED("PCCMD,RATE,10,1"), &c) == PCFLU_E_FIELDS);
     CHECK(parse(FRAMED("PCCMD,BLANK"), &c) == PCFLU_OK && c.kind == PCFLU_CMD_BLANK_MEASURE);
     CHECK(parse(FRAMED("PCCMD,BLANK,0,25,5000,7"), &c) == PCFLU_OK && c.kind == PCFLU_CMD_BLANK_SET &&
           c.blank_mv[1] == 25 && c.blank_mv[2] == 5000);
     CHECK(parse(FRAMED("PCCMD,BLANK,0,25,5001,7"), &c) == PCFLU_E_VALUE);
-    CHECK(parse(FRAMED("PCCMD,BLANK,0,25,-1,7"), &c) == PCFLU_E_VALUE);
+    CHECK(parse(FRAMED("PCCMD,BLANK,0,25,-1,7"), &c) == PCFLU_E_VALUE &&
+          strcmp(pcflu_command_name(c.kind), "BLANK") == 0);
     CHECK(parse(FRAMED("PCCMD,RESET"), &c) == PCFLU_E_UNKNOWN);
     CHECK(parse(FRAMED("GPGGA,1,2"), &c) == PCFLU_E_UNKNOWN);
     CHECK(parse(FRAMED("PCCMD,GAIN,FIXED,1,1,1,1,1,1"), &c) == PCFLU_E_FIELDS);
