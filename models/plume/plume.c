@@ -367,8 +367,8 @@ static bool check_parameters(ModelInstance *m, int *nx, int *ny) {
     double cells_x = round(width / dx), cells_y = round(height / dx);
     if (fabs(cells_x * dx - width) > 1e-9 * width || fabs(cells_y * dx - height) > 1e-9 * height)
         FAIL("parameter dx = %g must divide the domain %g m x %g m into whole cells", dx, width, height);
-    if (cells_x < 4 || cells_y < 4 || cells_x * cells_y > 2e8)
-        FAIL("parameter dx = %g gives %g x %g cells; expected at least 4 x 4 and at most 2e8", dx, cells_x, cells_y);
+    if (cells_x < 4 || cells_y < 4 || cells_x * cells_y > 4e7)
+        FAIL("parameter dx = %g gives %g x %g cells; expected at least 4 x 4 and at most 4e7", dx, cells_x, cells_y);
     if (!(m->r[R_min_feature_size] >= 2 * dx))
         FAIL("parameter dx = %g is too coarse: min_feature_size = %g must be >= 2*dx", dx, m->r[R_min_feature_size]);
     if (m->i[I_boundary] < 0 || m->i[I_boundary] > 2)
