@@ -47,7 +47,11 @@ PARAMETERS: dict[str, tuple[float, str, str]] = {
     "control_period": (0.1, "s", "controller tick period"),
     "grad_min": (0.05, "ppb/m", "below this gradient norm the controller searches (mode 1)"),
     "nu_max": (2.0, "m/s", "limit on |nu_ref|"),
-    "omega_max": (1.5, "rad/s", "limit on |omega_ref|"),
+    "omega_max": (
+        0.5,
+        "rad/s",
+        "limit on |omega_ref| (full differential thrust of the default vessel: 0.49 rad/s)",
+    ),
     "n_max": (16.541110789016795, "rev/s", "propeller speed command limit"),
     "thrust_coeff": (
         0.4374208670562803,
