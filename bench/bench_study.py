@@ -6,7 +6,7 @@ subprocess). Printed: throughput with 1 and 2 workers and their ratio, and the p
 split into the run's subprocess (Python start-up, imports, result files) and Dask (scheduling,
 result transfer), as fractions of the run's own time.
 
-Usage: ``python bench/bench_study.py [--runs 8] [--cpu 1.0]``
+Usage: ``python bench/bench_study.py [--runs 8] [--cpu 1.0] [--repeat 2]``
 """
 
 from __future__ import annotations
@@ -72,6 +72,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=8)
     parser.add_argument("--cpu", type=float, default=1.0, help="CPU seconds of work per run")
+    parser.add_argument("--repeat", type=int, default=2, help="measurements per worker count (best kept)")
     args = parser.parse_args()
     runner = resolve_callable(f"{RUNNER}:oscillator")
     load = os.getloadavg()[0]
@@ -82,8 +83,13 @@ def main() -> None:
             runner(str(folder), str(folder), [f"osc.k1={k1}", f"osc.cpu={args.cpu}"])
         direct = (time.perf_counter() - start) / 2
         study_file = _study_file(folder, args.runs, args.cpu)
-        one = _measure(study_file, 1, folder / "one")
-        two = _measure(study_file, 2, folder / "two")
+        # best of --repeat, alternating 1 and 2 workers, so load from other processes hurts less
+        trials = [
+            (_measure(study_file, 1, folder / f"one{i}"), _measure(study_file, 2, folder / f"two{i}"))
+            for i in range(args.repeat)
+        ]
+        one = min((trial[0] for trial in trials), key=lambda m: m["span"])
+        two = min((trial[1] for trial in trials), key=lambda m: m["span"])
     print(f"cores: {os.cpu_count()}, load average before: {load:.2f} (other processes skew the ratios)")
     print(
         f"runs: {args.runs} x {args.cpu:g} s CPU; baseline (runner called directly): {direct:.3f} s per run"
