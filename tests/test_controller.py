@@ -329,3 +329,28 @@ def test_nan_and_zero_gradient_give_finite_commands(variant: int) -> None:
         p,
     )
     assert int(collinear[10]) == law.MODE_INVALID
+
+
+def test_fmu_state_round_trip(fmus: Path, tmp_path: Path) -> None:
+    """fmi2Get/SetFMUstate restores the observer, integrators and tick count: replayed steps are identical."""
+    fmu = ControllerFmu(fmus, tmp_path, {})
+    rng = np.random.default_rng(3)
+    inputs = [_random_inputs(rng, "track") for _ in range(6)]
+    try:
+        for k in range(3):
+            fmu.set_inputs(*inputs[k])
+            fmu.fmu.doStep(currentCommunicationPoint=k * 0.1, communicationStepSize=0.1)
+        state = fmu.fmu.getFMUstate()
+        runs = []
+        for _ in range(2):
+            fmu.fmu.setFMUstate(state)
+            history = []
+            for k in range(3, 6):
+                fmu.set_inputs(*inputs[k])
+                history.append(fmu.outputs()[0])
+                fmu.fmu.doStep(currentCommunicationPoint=k * 0.1, communicationStepSize=0.1)
+            runs.append(np.array(history))
+        fmu.fmu.freeFMUstate(state)
+    finally:
+        fmu.close()
+    np.testing.assert_array_equal(runs[0], runs[1])
