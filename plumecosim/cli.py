@@ -48,9 +48,17 @@ def _build_main(args: argparse.Namespace) -> int:
 
 
 def _run_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("system", metavar="SYSTEM", help="system file (TOML)")
     parser.add_argument(
-        "--out", required=True, metavar="DIR", help="output folder for results.csv/results.nc"
+        "system",
+        nargs="?",
+        metavar="SYSTEM_OR_SCENARIO",
+        help="system or scenario file (TOML); default: the paper's Case 1 (scenarios/paper_case1.toml)",
+    )
+    parser.add_argument(
+        "--out",
+        metavar="DIR",
+        help="output folder (results.csv/.nc; for a scenario also figures and metrics.json); "
+        "default: a fresh runs/<scenario>-<date-time>",
     )
     parser.add_argument(
         "--set",
@@ -75,7 +83,14 @@ def _load(path: str, overrides: list[str]):
 
 def _run_main(args: argparse.Namespace) -> int:
     from .master import FixedStepMaster, ProgressBar
+    from .scenario import DEFAULT_SCENARIO, default_out_dir, is_scenario
 
+    args.system = args.system or str(DEFAULT_SCENARIO)
+    if not Path(args.system).is_file():
+        raise CommandError(f"{args.system}: no such file; expected a system or scenario TOML file")
+    args.out = args.out or str(default_out_dir(Path(args.system)))
+    if is_scenario(args.system):
+        return _run_scenario(args)
     system = _load(args.system, args.set)
     observers = [] if args.quiet else [ProgressBar(sys.stderr)]
     result = FixedStepMaster(system, observers=observers).run(Path(args.out), seed=args.seed)
@@ -85,6 +100,28 @@ def _run_main(args: argparse.Namespace) -> int:
         f"ok: {result.steps} steps to t = {result.time[-1]:.6g} s in {result.wall_time:.3g} s; "
         f"results in {result.csv_path} and {result.netcdf_path}"
     )
+    return EXIT_OK
+
+
+def _run_scenario(args: argparse.Namespace) -> int:
+    from .build import BuildError, build_all
+    from .scenario import format_metrics, run_scenario
+    from .system import SystemFileError
+
+    try:
+        build_all()
+    except BuildError as error:
+        raise CommandError(str(error), EXIT_BUILD_ERROR) from None
+    try:
+        metrics = run_scenario(args.system, args.out, args.set, progress=not args.quiet)
+    except SystemFileError as error:
+        raise CommandError(str(error), EXIT_BAD_INPUT) from None
+    print(f"{metrics['title']}: results, figures and metrics.json in {args.out}")
+    print(format_metrics(metrics))
+    if metrics["status"] != "ok":
+        raise CommandError(
+            f"run failed: {metrics['error']} (results up to then in {args.out})", EXIT_RUN_FAILED
+        )
     return EXIT_OK
 
 
@@ -126,7 +163,14 @@ COMMANDS: list[tuple[str, object]] = [
         "build",
         SimpleNamespace(HELP="build the FMUs from models/", add_arguments=_build_arguments, main=_build_main),
     ),
-    ("run", SimpleNamespace(HELP="run a system file", add_arguments=_run_arguments, main=_run_main)),
+    (
+        "run",
+        SimpleNamespace(
+            HELP="run a scenario (default: the paper's Case 1) or a system file",
+            add_arguments=_run_arguments,
+            main=_run_main,
+        ),
+    ),
     (
         "validate",
         SimpleNamespace(
@@ -135,6 +179,25 @@ COMMANDS: list[tuple[str, object]] = [
             main=_validate_main,
         ),
     ),
+]
+
+
+def _lazy(module_name: str, help_text: str) -> SimpleNamespace:
+    """A subcommand whose module is imported only when its arguments are needed."""
+    import importlib
+
+    def add_arguments(parser: argparse.ArgumentParser) -> None:
+        importlib.import_module(module_name).add_arguments(parser)
+
+    def main_(args: argparse.Namespace) -> int:
+        return importlib.import_module(module_name).main(args)
+
+    return SimpleNamespace(HELP=help_text, add_arguments=add_arguments, main=main_)
+
+
+COMMANDS += [
+    ("verify", _lazy("plumecosim.verify", "check symbolically that the controller converges for a scenario")),
+    ("sweep", _lazy("plumecosim.study", "run a parameter sweep or Monte Carlo study on Dask")),
 ]
 
 

@@ -29,6 +29,13 @@ A system file is TOML, written by hand::
     decimation = 1                   # or interval = 0.1 (a multiple of step)
     flush_every = 1000
 
+    [scenario]                       # optional: mission settings read by plumecosim.scenario
+    transient = 20.0
+
+    [variants.b.slow]                # optional: `--set b=slow` replaces [components.b] by this table
+    fmu = "../fmus/Lag.fmu"
+    parameters = { T = 5.0 }
+
 Everything is checked against the components' variable declarations before anything runs; each
 problem raises a :class:`SystemFileError` with one line ``file: key: what was wrong; expected ...``.
 """
@@ -45,7 +52,7 @@ from .components import Component, FMUComponent, VariableInfo, fmu_variables, lo
 
 SCHEMES = ("gauss-seidel", "jacobi")
 SETTABLE_CAUSALITIES = ("parameter", "input")
-_TOP_KEYS = {"experiment", "components", "connections", "record"}
+_TOP_KEYS = {"experiment", "components", "connections", "record", "scenario", "variants"}
 
 
 class SystemFileError(ValueError):
@@ -94,6 +101,8 @@ class System:
     record_decimation: int = 1
     flush_every: int = 1000
     variables: dict[str, dict[str, VariableInfo]] = field(default_factory=dict, repr=False)
+    scenario: dict[str, Any] = field(default_factory=dict)
+    variants: dict[str, dict[str, dict[str, Any]]] = field(default_factory=dict)
 
     @property
     def n_steps(self) -> int:
@@ -302,6 +311,17 @@ def _build(path: Path, text: str, data: dict[str, Any]) -> System:
     record_decimation = _integer_at_least_one(path, "record.decimation", record.get("decimation", 1))
     flush_every = _integer_at_least_one(path, "record.flush_every", record.get("flush_every", 1000))
 
+    scenario = data.get("scenario", {})
+    if not isinstance(scenario, dict):
+        raise _fail(path, "scenario", "expected a table [scenario]")
+    variants = data.get("variants", {})
+    for comp, options in variants.items():
+        if comp not in components or not isinstance(options, dict):
+            raise _fail(
+                path,
+                f"variants.{comp}",
+                f"expected [variants.<component>.<name>] with <component> one of {sorted(components)}",
+            )
     system = System(
         path,
         text,
@@ -316,6 +336,8 @@ def _build(path: Path, text: str, data: dict[str, Any]) -> System:
         record_decimation,
         flush_every,
         variables,
+        scenario,
+        variants,
     )
     _check_timing(system, record.get("interval"))
     return system
@@ -453,6 +475,16 @@ def apply_overrides(system: System, overrides: list[str]) -> System:
         key, eq, raw = item.partition("=")
         key = key.strip()
         where = f"--set {item}"
+        if eq and "." not in key and key in data.get("variants", {}):
+            options = data["variants"][key]
+            choice = raw.strip().strip('"')
+            if choice not in options:
+                raise SystemFileError(
+                    f"{system.path}: {where}: unknown variant '{choice}' of component '{key}'; "
+                    f"expected one of {sorted(options)}"
+                )
+            data["components"][key] = dict(options[choice])
+            continue
         if not eq or "." not in key:
             raise SystemFileError(
                 f"{system.path}: {where}: malformed; expected comp.variable=value or experiment.key=value"
@@ -466,6 +498,8 @@ def apply_overrides(system: System, overrides: list[str]) -> System:
             data.setdefault("experiment", {})[tail] = value
         elif head == "record":
             data.setdefault("record", {})[tail] = value
+        elif head == "scenario":
+            data.setdefault("scenario", {})[tail] = value
         elif head in data.get("components", {}):
             variables = system.variables[head]
             _check_value(system.path, where, variables, tail, value)

@@ -32,9 +32,15 @@ def test_help_on_every_command(command, capsys):
 
 def test_usage_error_exits_2(capsys):
     with pytest.raises(SystemExit) as info:
-        main(["run"])
+        main(["run", "--no-such-option"])
     assert info.value.code == 2
-    assert "the following arguments are required" in capsys.readouterr().err
+    assert "unrecognized arguments" in capsys.readouterr().err
+
+
+def test_missing_file_is_one_line_error(capsys):
+    assert main(["run", "no/such/file.toml"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == "plumecosim: error: no/such/file.toml: no such file; expected a system or scenario TOML file"
 
 
 def test_run_writes_results_and_exits_0(tmp_path, fmus, capsys):

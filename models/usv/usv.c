@@ -118,6 +118,7 @@ void model_update_outputs(ModelInstance *m) {
     usv_outputs(work->arg, work->res, work->iw, work->w, 0);
     m->r[R_thrust_port] = thrust[0];
     m->r[R_thrust_stbd] = thrust[1];
+    m->r[R_thrust_total] = fabs(thrust[0]) + fabs(thrust[1]);
 }
 
 void model_free(ModelInstance *m) {

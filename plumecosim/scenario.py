@@ -1,0 +1,149 @@
+"""Run a mission scenario: a system file with a ``[scenario]`` table, plus its figures and metrics.
+
+A scenario is a system file (see :mod:`plumecosim.system`) whose ``[scenario]`` table sets the
+mission's bookkeeping: ``title``, ``transient`` (s, metrics are taken after it), ``figure_times``
+(s after the start), ``snapshot_interval`` (s between saved plume fields), ``animate`` (bool).
+The tracked level ``c0`` and the patrol speed ``v_d`` are read from the controller's parameters,
+the propeller limit from the vessel's: every number has one home.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time as wall_clock
+from datetime import datetime
+from pathlib import Path
+
+import numpy as np
+
+from .components import fmu_variables
+from .master import FixedStepMaster, ProgressBar
+from .metrics import Field, compute_metrics
+from .plots import animate, plot_actuation, plot_sensors, plot_trajectory
+from .plume_field import read_snapshots
+from .system import System, SystemFileError, apply_overrides, load_system
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_SCENARIO = REPO_ROOT / "scenarios" / "paper_case1.toml"
+FIELD_FILE = "plume_field.bin"
+
+
+class _LoopClock:
+    """Observer timing the stepping loop alone (initialization and plume spin-up excluded)."""
+
+    def on_start(self, master) -> None:
+        self.started = wall_clock.perf_counter()
+
+    def on_step(self, t: float, k: int, master) -> None:
+        pass
+
+    def on_end(self, master) -> None:
+        self.seconds = wall_clock.perf_counter() - self.started
+
+
+def _parameter(system: System, component: str, name: str) -> float:
+    """A parameter's value in the system file, else its start value in the FMU."""
+    spec = system.components[component]
+    if name in spec.parameters:
+        return float(spec.parameters[name])
+    return float(fmu_variables(spec.fmu)[name].start)
+
+
+def default_out_dir(scenario: Path) -> Path:
+    """A fresh folder ``runs/<scenario>-<date-time>`` in the current directory."""
+    return Path("runs") / f"{scenario.stem}-{datetime.now():%Y%m%d-%H%M%S}"
+
+
+def run_scenario(
+    scenario: str | Path, out_dir: str | Path, overrides: list[str] = (), progress: bool = False
+) -> dict:
+    """Run a scenario into ``out_dir``; write results, the plume field, figures and ``metrics.json``.
+
+    Returns the metrics (also when the run failed part-way: ``status`` and ``error`` say so).
+
+    Raises
+    ------
+    SystemFileError
+        If the scenario file or an override is wrong.
+    """
+    scenario, out_dir = Path(scenario), Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    system = load_system(scenario)
+    settings = system.scenario
+    if not settings:
+        raise SystemFileError(
+            f"{scenario}: scenario: missing table; expected [scenario] with transient = ..."
+        )
+    field_file = (out_dir / FIELD_FILE).resolve()
+    field_overrides = [
+        f'plume.snapshot_file="{field_file}"',
+        f"plume.snapshot_interval={settings.get('snapshot_interval', 1.0)}",
+    ]
+    system = apply_overrides(system, [*field_overrides, *overrides])
+    settings = system.scenario
+    clock = _LoopClock()
+    observers = [clock, *([ProgressBar(sys.stderr)] if progress else [])]
+    result = FixedStepMaster(system, observers=observers).run(out_dir)
+    c0 = _parameter(system, "controller", "c0")
+    v_d = _parameter(system, "controller", "v_d")
+    n_max = _parameter(system, "usv", "n_max")
+    signals = {"time": result.time, **{n: result[n] for n in result.signals.dtype.names}}
+    field = None
+    if field_file.exists() and field_file.stat().st_size > 0:
+        dataset = read_snapshots(field_file)
+        dataset.to_netcdf(out_dir / "plume_field.nc")
+        field = Field.from_dataset(dataset)
+        field_file.unlink()
+    metrics: dict = {
+        "scenario": str(scenario),
+        "title": settings.get("title", scenario.stem),
+        "status": result.status,
+        "error": result.error or "",
+        "c0_ppb": c0,
+    }
+    if len(result.time) > 2:
+        metrics.update(
+            compute_metrics(
+                signals, field, c0, v_d, n_max, float(settings.get("transient", 0.0)), result.wall_time
+            )
+        )
+        metrics["loop_wall_time_s"] = getattr(clock, "seconds", float("nan"))
+        metrics["loop_real_time_factor"] = float(metrics["simulated_time_s"] / metrics["loop_wall_time_s"])
+        plot_sensors(signals, c0, out_dir / "sensors.png")
+        plot_actuation(signals, v_d, out_dir / "actuation.png")
+        if field is not None:
+            times = tuple(settings.get("figure_times", (0.0, 20.0, 40.0, 60.0)))
+            plot_trajectory(signals, field, c0, out_dir / "trajectory.png", times)
+            if settings.get("animate", False):
+                animate(signals, field, c0, out_dir / "trajectory.gif")
+    (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    return metrics
+
+
+def format_metrics(metrics: dict) -> str:
+    """A short two-column table of the metrics for the terminal."""
+    rows = []
+    for key, value in metrics.items():
+        if key in ("scenario", "error") and not value:
+            continue
+        text = f"{value:.4g}" if isinstance(value, float) else str(value)
+        rows.append(f"  {key:<32s} {text}")
+    return "\n".join(rows)
+
+
+def is_scenario(path: str | Path) -> bool:
+    """True if the system file has a ``[scenario]`` table."""
+    import tomllib
+
+    try:
+        return "scenario" in tomllib.loads(Path(path).read_text())
+    except (OSError, tomllib.TOMLDecodeError):
+        return False
+
+
+def summary_line(metrics: dict) -> str:
+    """One line for the end of a run."""
+    keys = ("rms_mean_reading_error_ppb", "mean_distance_to_curve_m", "laps", "loop_real_time_factor")
+    parts = [f"{k}={metrics[k]:.3g}" for k in keys if isinstance(metrics.get(k), float)]
+    return ", ".join(parts) if parts else str(np.nan)
