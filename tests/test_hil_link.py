@@ -344,6 +344,12 @@ def test_auto_gain_follows_a_ramp_across_all_ranges_with_continuous_readings(emu
         counters = link.counters()
     ramp = samples[first:]
     assert len(ramp) >= 10 * duration - 2 and counters.sequence_gaps == 0
+    # 10 Hz from the board's timer, exactly; and the emulated clock keeps to the wall clock within
+    # 5 % over the run (allowance for scheduling hiccups on a loaded 2-core machine)
+    board_ms = [s.measurement.board_ms for s in ramp]
+    assert {b - a for a, b in zip(board_ms, board_ms[1:], strict=False)} == {100}
+    host_span = ramp[-1].host_time - ramp[0].host_time
+    assert (board_ms[-1] - board_ms[0]) / 1000 == pytest.approx(host_span, rel=0.05)
     times = [t for t, _ in fluo.history]
     for ch in range(4):
         gains = [s.measurement.gains[ch] for s in ramp]

@@ -16,6 +16,7 @@
  *                                           every change
  * The emulated time is paced to the wall clock: the host runs 1 ms slices of AVR cycles and
  * waits (serving the pty and the socket) until the wall clock catches up.
+ * If stdin is a pipe, the emulator quits when it is closed (so it never outlives its parent).
  */
 #define _GNU_SOURCE /* ppoll, posix_openpt */
 #include <arpa/inet.h>
@@ -29,6 +30,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/socket.h>
+#include <sys/stat.h>
 #include <termios.h>
 #include <time.h>
 #include <unistd.h>
@@ -247,6 +249,8 @@ int main(int argc, char **argv)
     signal(SIGTERM, on_signal);
     signal(SIGINT, on_signal);
 
+    struct stat stdin_stat;
+    int watch_stdin = fstat(STDIN_FILENO, &stdin_stat) == 0 && S_ISFIFO(stdin_stat.st_mode);
     int client = -1, gains[4], sent_gains[4] = {-1, -1, -1, -1};
     char sock_line[256];
     size_t sock_len = 0;
@@ -288,10 +292,19 @@ int main(int argc, char **argv)
         }
         for (;;) {
             int64_t wait = sim_ns - (now_ns() - t0);
-            struct pollfd fds[2] = {{master, POLLIN, 0}, {client >= 0 ? client : listener, POLLIN, 0}};
+            struct pollfd fds[3] = {{master, POLLIN, 0},
+                                    {client >= 0 ? client : listener, POLLIN, 0},
+                                    {watch_stdin ? STDIN_FILENO : -1, POLLIN, 0}};
             wait = wait > 0 ? wait : 0;
             struct timespec ts = {(time_t)(wait / 1000000000LL), (long)(wait % 1000000000LL)};
-            if (ppoll(fds, 2, &ts, NULL) <= 0) break;
+            if (ppoll(fds, 3, &ts, NULL) <= 0) break;
+            if (fds[2].revents & (POLLIN | POLLHUP)) {
+                char discard[64];
+                if (read(STDIN_FILENO, discard, sizeof discard) <= 0) {
+                    quit = 1; /* the parent went away */
+                    break;
+                }
+            }
             if (fds[0].revents & POLLIN) {
                 unsigned char buf[256];
                 ssize_t n = read(master, buf, sizeof buf);

@@ -133,6 +133,7 @@ class EmulatedBoard:
             raise FileNotFoundError(f"emulator {EMULATOR_EXE} not found; run plumecosim.hil.emulator.build()")
         self._process = subprocess.Popen(
             [str(EMULATOR_EXE), str(self.firmware)],
+            stdin=subprocess.PIPE,  # the emulator quits when this pipe closes: it never outlives us
             stdout=subprocess.PIPE,
             stderr=subprocess.DEVNULL,
             text=True,
@@ -211,8 +212,9 @@ class EmulatedBoard:
                 except subprocess.TimeoutExpired:
                     self._process.kill()
                     self._process.wait()
-            if self._process.stdout is not None:
-                self._process.stdout.close()
+            for pipe in (self._process.stdin, self._process.stdout):
+                if pipe is not None:
+                    pipe.close()
             self._process = None
         if self._reader is not None:
             self._reader.join(timeout=2.0)
