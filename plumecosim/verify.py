@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -914,6 +915,10 @@ def load_config(path: Path) -> VerifyConfig:
         data = json.loads(text) if Path(path).suffix == ".json" else tomllib.loads(text)
     except (OSError, ValueError) as error:
         raise ValueError(f"{path}: cannot read verify config: {error}") from None
+    if "verify" not in data and "connections" in data:
+        raise ValueError(
+            f"{path}: no [verify] table; add one (keys: {sorted(VerifyConfig.__dataclass_fields__)})"
+        )
     try:
         return VerifyConfig.from_dict(data.get("verify", data))
     except (ValueError, KeyError, TypeError) as error:
@@ -921,8 +926,13 @@ def load_config(path: Path) -> VerifyConfig:
 
 
 def main(args: argparse.Namespace) -> int:
-    """Run verify for parsed ``args``; return the exit status (1 on failure with ``--strict``)."""
-    results = run_verify(load_config(args.scenario), args.out)
+    """Run verify for parsed ``args``; exit status 1 on a failed check with ``--strict``, 2 on a bad file."""
+    try:
+        config = load_config(args.scenario)
+    except (ValueError, KeyError) as error:
+        print(f"plumecosim verify: {error}", file=sys.stderr)
+        return 2
+    results = run_verify(config, args.out)
     if args.json:
         print(json.dumps(results, indent=1))
     else:

@@ -157,3 +157,12 @@ def test_main_strict_exit_status(tmp_path: Path, capsys: pytest.CaptureFixture) 
     derived = tmp_path / "derived.json"
     derived.write_text(json.dumps({"n_points": 4, "variants": [0]}))
     assert verify.main(parser.parse_args([str(derived), "--strict", "--out", str(tmp_path / "d")])) == 0
+
+
+def test_main_scenario_without_verify_table(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    scenario = tmp_path / "s.toml"
+    scenario.write_text('connections = ["a.x -> b.y"]\n')
+    parser = argparse.ArgumentParser()
+    verify.add_arguments(parser)
+    assert verify.main(parser.parse_args([str(scenario)])) == 2
+    assert "no [verify] table" in capsys.readouterr().err
