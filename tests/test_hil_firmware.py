@@ -178,6 +178,15 @@ def test_c_parser_rejects_truncated_commands(core, line, data):
     assert _parse(core, line[:cut]) != 0
 
 
+def test_firmware_calibration_scale_is_the_sensor_models_scale():
+    """The board's default calibration (pcflu_core.h) is the Sensor model's nominal scale at x1."""
+    from plumecosim.instruments import scale
+
+    header = (FIRMWARE_DIR / "pcflu_core.h").read_text()
+    mppb_per_v = int(re.search(r"#define PCFLU_DEFAULT_SCALE_MPPB_PER_V (\d+)L", header).group(1))
+    assert mppb_per_v / 1000 == scale(1)
+
+
 @settings(max_examples=300, deadline=None)
 @given(
     counts=st.integers(0, 1023),

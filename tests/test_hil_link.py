@@ -7,6 +7,7 @@ talk to it over its pty; they take a few seconds each because the board runs in 
 from __future__ import annotations
 
 import bisect
+import doctest
 import math
 import os
 import threading
@@ -18,10 +19,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from plumecosim.hil import protocol
-from plumecosim.hil.emulator import EmulatedBoard, build, fluorometer_voltage, toolchain_missing
+from plumecosim.hil.emulator import EmulatedBoard, build, toolchain_missing
 from plumecosim.hil.faults import Fault, FaultProxy
 from plumecosim.hil.link import LineDecoder, LinkCounters, ReadingState, SerialLink, replay
 from plumecosim.hil.protocol import Measurement
+from plumecosim.instruments import concentration_to_voltage
 
 # -- protocol: properties ------------------------------------------------------------------------
 
@@ -100,6 +102,10 @@ def test_wrong_field_count_is_rejected(count):
     fields = (GOOD_FIELDS * 2)[:count]
     with pytest.raises(protocol.SentenceError):
         protocol.decode(protocol.frame(",".join(fields)))
+
+
+def test_protocol_docstring_examples_run():
+    assert doctest.testmod(protocol).failed == 0
 
 
 def test_commands_and_acks():
@@ -251,7 +257,7 @@ class Fluorometers:
         self.board = EmulatedBoard(on_gains=lambda gains: self.apply())
 
     def volts(self, gains) -> list[float]:
-        return [fluorometer_voltage(c, g, self.blank_v) for c, g in zip(self.conc, gains, strict=True)]
+        return [concentration_to_voltage(c, g, self.blank_v) for c, g in zip(self.conc, gains, strict=True)]
 
     def apply(self) -> None:
         with self.lock:
@@ -266,7 +272,7 @@ class Fluorometers:
 
 def expected_mppb(conc: float, gain: int, blank_v: float = 0.0, blank_uv: int = 0) -> int:
     """The firmware's integer chain: 1 mV drive, simavr's 10-bit conversion, 4-sample mean, calibration."""
-    mv = min(math.floor(fluorometer_voltage(conc, gain, blank_v) * 1000 + 0.5), 5000)
+    mv = min(math.floor(concentration_to_voltage(conc, gain, blank_v) * 1000 + 0.5), 5000)
     counts = mv * 1023 // 5000  # simavr: floor(mV * 0x3ff / vref)
     uv = (4 * counts * 5_000_000 + 2048) // 4096
     num, den = 200_000 * (uv - blank_uv), 1_000_000 * gain
@@ -314,7 +320,7 @@ def test_emulated_board_reads_back_calibrated_concentrations(emulator_built):
 
 
 def expected_uv(conc: float, gain: int, blank_v: float) -> int:
-    mv = min(math.floor(fluorometer_voltage(conc, gain, blank_v) * 1000 + 0.5), 5000)
+    mv = min(math.floor(concentration_to_voltage(conc, gain, blank_v) * 1000 + 0.5), 5000)
     return (4 * (mv * 1023 // 5000) * 5_000_000 + 2048) // 4096
 
 

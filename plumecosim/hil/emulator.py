@@ -4,7 +4,8 @@ The emulator (``hardware/emulator/pcflu_emu``) exposes the board's UART0 as a ps
 (open it with :class:`~plumecosim.hil.link.SerialLink` or pyserial) and its analog inputs and
 gain lines on a loopback TCP socket: :meth:`EmulatedBoard.set_voltages` drives ADC0..ADC3, and
 the gains the firmware selects are reported back (:attr:`EmulatedBoard.gains`, ``on_gains``), so
-that the caller's fluorometer model can output the voltage for the gain the firmware chose.
+that the caller's fluorometer model (``plumecosim.instruments.concentration_to_voltage``) can
+output the voltage for the gain the firmware chose.
 The emulated time is paced to the wall clock.
 
 Examples
@@ -25,14 +26,13 @@ import threading
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from plumecosim.hil.protocol import CHANNELS, GAINS
+from plumecosim.hil.protocol import CHANNELS
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 HARDWARE_DIR = REPO_ROOT / "hardware"
 FIRMWARE_ELF = HARDWARE_DIR / "firmware" / "build" / "pcflu.elf"
 EMULATOR_EXE = HARDWARE_DIR / "emulator" / "build" / "pcflu_emu"
 SETUP_HINT = "install them with: bash scripts/setup_hil.sh"
-VREF_V = 5.0  # the board's ADC reference (AVCC)
 
 GainCallback = Callable[[tuple[int, int, int, int]], None]
 
@@ -225,17 +225,3 @@ class EmulatedBoard:
 
     def __exit__(self, *exc_info: object) -> None:
         self.stop()
-
-
-def fluorometer_voltage(
-    conc_ppb: float, gain: int, blank_v: float = 0.0, scale_ppb_per_v: float = 200.0
-) -> float:
-    """Ideal fluorometer output: V = V_blank + conc·gain/scale, clipped to 0..5 V.
-
-    The inverse of the firmware's calibration ``conc = scale·(V − V_blank)/gain`` with its default
-    scale (1000 ppb full scale over 5 V at gain ×1). A stand-in for tests; the Sensor component's
-    instrument model (``plumecosim.instruments``) is the one to use in a study.
-    """
-    if gain not in GAINS:
-        raise ValueError(f"gain = {gain!r}: expected one of {GAINS}")
-    return min(max(blank_v + conc_ppb * gain / scale_ppb_per_v, 0.0), VREF_V)
