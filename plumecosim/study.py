@@ -468,6 +468,9 @@ def execute_run(
     The run writes into a temporary folder next to ``run_dir`` that is renamed to ``run_dir``
     when the run ends (done, failed or timed out), so ``run_dir`` is never half written.
 
+    A runner that returns a metric ``status`` other than "ok" or "done" (as ``run_scenario``
+    does when the master stops part-way) makes the run ``failed`` with its ``error`` metric.
+
     Returns
     -------
     dict
@@ -498,7 +501,11 @@ def execute_run(
             status="timeout", error=f"run exceeded the time limit of {time_limit:g} s and was killed"
         )
     elif code == 0 and (temp / "metrics.json").is_file():
-        result.update(status="done", metrics=json.loads((temp / "metrics.json").read_text()))
+        metrics = json.loads((temp / "metrics.json").read_text())
+        result.update(status="done", metrics=metrics)
+        reported = metrics.get("status")  # a runner may report a failed run instead of raising
+        if isinstance(reported, str) and reported not in ("ok", "done"):
+            result.update(status="failed", error=str(metrics.get("error") or f"runner reported {reported!r}"))
     else:
         lines = (temp / "stderr.txt").read_text(errors="replace").strip().splitlines()
         result.update(status="failed", error=lines[-1] if lines else f"runner exited with code {code}")
@@ -612,7 +619,7 @@ def _entry_from_result(study: Study, result: dict[str, Any]) -> dict[str, Any]:
     }
     entry["metrics"] = {name: metrics.get(name) for name in study.metrics}
     if missing:
-        entry["error"] = f"runner returned no metric {', '.join(missing)}"
+        entry.update(status="failed", error=f"runner returned no metric {', '.join(missing)}")
     return entry
 
 
@@ -674,26 +681,20 @@ def run_study(
     if max_runs is not None:
         todo = todo[:max_runs]
     executed: list[str] = []
-
-    def counts() -> dict[str, int]:
-        tally = dict.fromkeys(STATUSES, 0)
-        for run in study.runs:
-            tally[runs_entries[run.key]["status"]] += 1
-        return tally
+    remaining = {run.key for run in todo} | {
+        run.key for run in study.runs if runs_entries[run.key]["status"] == "pending"
+    }
+    shown = {"done": 0, "failed": 0}  # progress counts of the runs not remaining
+    for run in study.runs:
+        status = runs_entries[run.key]["status"]
+        if run.key not in remaining:
+            shown["done" if status == "done" else "failed"] += 1
 
     def report() -> None:
         if progress:
-            remaining = ({run.key for run in todo} - set(executed)) | {
-                run.key for run in study.runs if runs_entries[run.key]["status"] == "pending"
-            }
-            failed = sum(
-                1
-                for run in study.runs
-                if runs_entries[run.key]["status"] in ("failed", "timeout") and run.key not in remaining
-            )
             print(
-                f"study {study.name}: {counts()['done']} done, {failed} failed, {len(remaining)} remaining "
-                f"(of {len(study.runs)} runs)",
+                f"study {study.name}: {shown['done']} done, {shown['failed']} failed, "
+                f"{len(remaining)} remaining (of {len(study.runs)} runs)",
                 file=sys.stderr,
                 flush=True,
             )
@@ -732,13 +733,17 @@ def run_study(
                     error = future.exception()
                     entry.update(status="failed", error=f"task failed: {type(error).__name__}: {error}")
                 executed.append(run.key)
+                remaining.discard(run.key)
+                shown["done" if entry["status"] == "done" else "failed"] += 1
                 _write_json_atomic(_manifest_path(out_dir), manifest)
                 report()
         finally:
             client.close()
             if cluster is not None:
                 cluster.close()
-    tally = counts()
+    tally = dict.fromkeys(STATUSES, 0)
+    for run in study.runs:
+        tally[runs_entries[run.key]["status"]] += 1
     return StudyOutcome(tally["done"], tally["failed"], tally["timeout"], tally["pending"], executed)
 
 

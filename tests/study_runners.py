@@ -6,7 +6,8 @@ The plant ``x'' = u`` under ``u = -k1 x - k2 x'`` is stepped with explicit Euler
 
 Overrides understood (``osc.<name>=value``): ``k1``, ``k2`` (gains), ``h`` (step, s),
 ``steps``, ``seed`` (initial-condition noise), ``sleep`` (s of waiting, to emulate work),
-``cpu`` (s of busy CPU work), ``fail_k1`` (raise when k1 equals it), ``hang_k1`` (sleep forever
+``cpu`` (s of busy CPU work), ``fail_k1`` (raise when k1 equals it), ``report_k1`` (return
+``status = "failed"`` when k1 equals it, as ``run_scenario`` does), ``hang_k1`` (sleep forever
 when k1 equals it).
 """
 
@@ -56,6 +57,8 @@ def oscillator(scenario_path: str, out_dir: str, overrides: list[str]) -> dict:
     p = _parse(overrides)
     if "fail_k1" in p and p["k1"] == p["fail_k1"]:
         raise RuntimeError(f"chosen failure at k1 = {p['k1']:g}")
+    if "report_k1" in p and p["k1"] == p["report_k1"]:
+        return {"status": "failed", "error": f"chosen reported failure at k1 = {p['k1']:g}"}
     if "hang_k1" in p and p["k1"] == p["hang_k1"]:
         while True:
             time.sleep(1.0)

@@ -209,10 +209,33 @@ def test_killed_study_resumes_only_missing_runs(grid_run, tmp_path: Path) -> Non
     assert not [p for p in (out / "runs").iterdir() if p.name.startswith(".")]
 
 
+def test_runs_are_recovered_from_their_folders(grid_run, tmp_path: Path) -> None:
+    out, uninterrupted = grid_run
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    (copy / "manifest.json").unlink()  # as if every run ended after its rename, before the manifest
+    study = load_study(GRID)
+    outcome = run_study(study, copy, max_runs=0, progress=False)
+    assert outcome.executed == [] and outcome.done == 25
+    for name in study.metrics:
+        np.testing.assert_array_equal(summary_dataset(study, copy)[name].values, uninterrupted[name].values)
+    # the same runs (same keys) asking for a metric the runner does not return: failed, named
+    shutil.copy(STUDIES / "oscillator_scenario.toml", tmp_path)
+    text = GRID.read_text().replace('"verdict"]', '"verdict", "absent"]')
+    text = text.replace("../study_runners.py", str(STUDIES.parent / "study_runners.py"))
+    (tmp_path / "grid.toml").write_text(text)
+    (copy / "manifest.json").unlink()
+    strict = load_study(tmp_path / "grid.toml")
+    assert [run.key for run in strict.runs] == [run.key for run in study.runs]
+    outcome = run_study(strict, copy, max_runs=0, progress=False)
+    assert outcome.failed == 25
+    assert {e["error"] for e in read_manifest(copy)["runs"].values()} == {"runner returned no metric absent"}
+
+
 def test_failures_and_timeouts_are_recorded_and_retried_on_request(tmp_path: Path) -> None:
     study = load_study(STUDIES / "failures.toml")
     first = run_study(study, tmp_path, workers=1, max_runs=1, progress=False)
-    assert first.executed == [study.runs[0].key] and (first.done, first.pending) == (1, 2)
+    assert first.executed == [study.runs[0].key] and (first.done, first.pending) == (1, 3)
     assert main(_args(STUDIES / "failures.toml", tmp_path)) == 1  # runs the other two, then stops
     runs = read_manifest(tmp_path)["runs"]
     by_k1 = {entry["parameters"]["osc.k1"]: entry for entry in runs.values()}
@@ -221,20 +244,21 @@ def test_failures_and_timeouts_are_recorded_and_retried_on_request(tmp_path: Pat
     assert by_k1[3.0]["error"] == "RuntimeError: chosen failure at k1 = 3"
     assert by_k1[5.0]["status"] == "timeout" and "time limit of 3 s" in by_k1[5.0]["error"]
     assert by_k1[5.0]["elapsed"] >= 3.0
+    assert by_k1[7.0]["status"] == "failed" and by_k1[7.0]["error"] == "chosen reported failure at k1 = 7"
     assert _processes_mentioning(str(tmp_path)) == []  # the hung run was killed, not left behind
     dataset = summary_dataset(study, tmp_path)
-    assert list(dataset["status"].values.ravel()) == ["done", "failed", "timeout"]
+    assert list(dataset["status"].values.ravel()) == ["done", "failed", "timeout", "failed"]
     assert np.isnan(dataset["rho"].values.ravel()[1:]).all()
     assert "chosen failure" in (tmp_path / "summary.csv").read_text()
     # resume without --retry-failed: nothing to execute
     again = run_study(study, tmp_path, workers=2, progress=False)
-    assert again.executed == [] and (again.done, again.failed, again.timeout) == (1, 1, 1)
-    # with --retry-failed: exactly the failed and the timed-out run again
+    assert again.executed == [] and (again.done, again.failed, again.timeout) == (1, 2, 1)
+    # with --retry-failed: exactly the failed and the timed-out runs again
     retried = run_study(study, tmp_path, workers=2, retry_failed=True, progress=False)
     failed_keys = {key for key, entry in runs.items() if entry["status"] != "done"}
     assert set(retried.executed) == failed_keys
     runs = read_manifest(tmp_path)["runs"]
-    assert [runs[key]["attempts"] for key in sorted(failed_keys)] == [2, 2]
+    assert [runs[key]["attempts"] for key in sorted(failed_keys)] == [2, 2, 2]
     assert all(runs[key]["attempts"] == 1 for key in runs if key not in failed_keys)
 
 
