@@ -736,25 +736,22 @@ def _plot(results: dict[str, Any], out_dir: Path) -> list[str]:
     import matplotlib.pyplot as plt
 
     files = []
-    fig, ax = plt.subplots(figsize=(5.5, 5))
     points = np.array(results["level_set"]["points"])
-    ax.plot(*np.vstack([points, points[:1]]).T, "k-", lw=1, label="c0 level curve")
-    for name, data in results["closed_loop"]["variants"].items():
-        worst = [max(r["re"] for r in p["modes"] if r["mode"] != FREE_MODE) for p in data["points"]]
-        sc = ax.scatter(
-            points[:, 0],
-            points[:, 1],
-            c=worst,
-            cmap="coolwarm",
-            marker="o" if name == "derived" else "x",
-            label=f"{name}: slowest mode Re(lambda)",
-        )
-    fig.colorbar(sc, ax=ax, label="max Re(lambda) excl. tangential (1/s)")
-    ax.set_xlabel("x east (m)")
-    ax.set_ylabel("y north (m)")
-    ax.set_aspect("equal")
-    ax.legend(fontsize=7)
-    fig.tight_layout()
+    worst = {
+        name: [max(r["re"] for r in p["modes"] if r["mode"] != FREE_MODE) for p in data["points"]]
+        for name, data in results["closed_loop"]["variants"].items()
+    }
+    bound = max(abs(v) for values in worst.values() for v in values) or 1.0
+    norm = matplotlib.colors.TwoSlopeNorm(vcenter=0.0, vmin=-bound, vmax=bound)  # blue stable, red unstable
+    fig, axes = plt.subplots(1, len(worst), figsize=(5 * len(worst) + 1, 4.5), squeeze=False)
+    for ax, (name, values) in zip(axes[0], worst.items(), strict=True):
+        ax.plot(*np.vstack([points, points[:1]]).T, "k-", lw=1)
+        sc = ax.scatter(points[:, 0], points[:, 1], c=values, cmap="coolwarm", norm=norm, s=40, zorder=3)
+        ax.set_title(f"{name} law: slowest judged mode", fontsize=9)
+        ax.set_xlabel("x east (m)")
+        ax.set_ylabel("y north (m)")
+        ax.set_aspect("equal")
+    fig.colorbar(sc, ax=axes[0].tolist(), label="max Re(lambda) excl. tangential (1/s)")
     fig.savefig(out_dir / "closed_loop.png", dpi=110)
     plt.close(fig)
     files.append("closed_loop.png")
@@ -763,6 +760,7 @@ def _plot(results: dict[str, Any], out_dir: Path) -> list[str]:
         curve = data["radius_curve"]
         ax.semilogx(curve["period_s"], curve["spectral_radius"], label=name)
     ax.axhline(1, color="k", lw=0.8)
+    ax.set_yscale("log")
     ax.axvline(results["sampled_loop"]["control_period_s"], color="g", ls="--", label="control_period")
     ax.set_xlabel("controller period (s)")
     ax.set_ylabel("spectral radius (excl. tangential)")
