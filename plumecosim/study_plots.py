@@ -110,6 +110,7 @@ def plot_line(dataset, metric: str, x: str, path: str | Path) -> Path:
     ax.plot(dataset[x].values, values.values, "o-", color="tab:blue")
     ax.set_xlabel(_label(dataset, x))
     ax.set_ylabel(_label(dataset, metric))
+    ax.set_title(f"{dataset.attrs.get('study', '')}: {metric}")
     ax.grid(True, alpha=0.3)
     path = Path(path)
     fig.savefig(path, dpi=120)

@@ -355,6 +355,15 @@ def test_tiny_study_through_run_scenario(tmp_path: Path) -> None:
     runs = read_manifest(tmp_path / "out")["runs"]
     assert outcome.done == 2, [entry["error"] for entry in runs.values()]
     assert all(entry["command"].startswith("plumecosim run ") for entry in runs.values())
+    # the manifest's command reproduces a run alone: same metrics but the wall-clock ones
+    key, entry = next(iter(runs.items()))
+    command = entry["command"].split()
+    command[0] = str(Path(PYTHON).parent / "plumecosim")
+    subprocess.run([*command, "--quiet"], check=True, timeout=300, stdout=subprocess.DEVNULL)
+    alone = json.loads((tmp_path / "out" / "reproduce" / key / "metrics.json").read_text())
+    in_study = json.loads((tmp_path / "out" / "runs" / key / "metrics.json").read_text())
+    same = sorted(name for name in in_study if "wall" not in name and "real_time" not in name)
+    np.testing.assert_equal([alone[name] for name in same], [in_study[name] for name in same])
     dataset = summary_dataset(study, tmp_path / "out")
     # experiment.stop = 2 s reached by a fixed-step master: within one macro step (assumed <= 0.1 s)
     np.testing.assert_allclose(dataset["simulated_time_s"].values, 2.0, atol=0.1)
