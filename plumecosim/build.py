@@ -21,7 +21,13 @@ from pathlib import Path
 
 import fmpy
 
-from .model_table import ModelTable, load_model_table, model_description_xml, variables_header, variables_source
+from .model_table import (
+    ModelTable,
+    load_model_table,
+    model_description_xml,
+    variables_header,
+    variables_source,
+)
 
 GLUE_DIR = Path(__file__).parent / "fmi_c"
 FMI_HEADERS = Path(fmpy.__file__).parent / "c-code"
@@ -97,8 +103,12 @@ def build_model(model_dir: Path, fmus_dir: Path = FMUS_DIR, force: bool = False)
             shutil.copy(FMI_HEADERS / name, src / name)
         (src / "variables.h").write_text(variables_header(table))
         (src / "variables.c").write_text(variables_source(table))
-        c_files = ["fmi2_glue.c", "variables.c", *[Path(s).name for s in table.sources],
-                   *[g for g in generated if g.endswith(".c")]]
+        c_files = [
+            "fmi2_glue.c",
+            "variables.c",
+            *[Path(s).name for s in table.sources],
+            *[g for g in generated if g.endswith(".c")],
+        ]
         description = model_description_xml(table, c_files)
         digest = hashlib.sha256()
         for path in sorted(src.iterdir()):
@@ -128,16 +138,26 @@ def _compile(name: str, c_files: list[Path], include_dir: Path, binary: Path) ->
     command = [gcc, *CFLAGS, f"-I{include_dir}", *map(str, c_files), "-o", str(binary), *LIBS]
     result = subprocess.run(command, capture_output=True, text=True)
     if result.returncode != 0:
-        errors = [line for line in result.stderr.splitlines() if "error" in line] or result.stderr.splitlines()
+        errors = [
+            line for line in result.stderr.splitlines() if "error" in line
+        ] or result.stderr.splitlines()
         raise BuildError(f"{name}: compile failed: " + " | ".join(errors[:5]))
 
 
-def build_all(models_dir: Path = MODELS_DIR, fmus_dir: Path = FMUS_DIR, force: bool = False,
-              names: list[str] | None = None) -> list[tuple[Path, bool]]:
+def build_all(
+    models_dir: Path = MODELS_DIR,
+    fmus_dir: Path = FMUS_DIR,
+    force: bool = False,
+    names: list[str] | None = None,
+) -> list[tuple[Path, bool]]:
     """Build every model (or those named); return ``(fmu_path, rebuilt)`` per model."""
     results = []
     for model_dir in model_dirs(models_dir):
-        if names and model_dir.name not in names and load_model_table(model_dir / "model.toml").name not in names:
+        if (
+            names
+            and model_dir.name not in names
+            and load_model_table(model_dir / "model.toml").name not in names
+        ):
             continue
         results.append(build_model(model_dir, fmus_dir, force))
     return results

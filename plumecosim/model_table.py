@@ -156,21 +156,46 @@ def load_model_table(path: str | Path) -> ModelTable:
         variability = entry.get(
             "variability", _default_variability(type_, causality, entry.get("tunable", False))
         )
-        elements = [(base, base, start)] if size is None else [
-            (f"{base}[{i}]", f"{base}_{i}", starts[i - 1] if starts else start)
-            for i in range(1, size + 1)
-        ]
+        elements = (
+            [(base, base, start)]
+            if size is None
+            else [
+                (f"{base}[{i}]", f"{base}_{i}", starts[i - 1] if starts else start)
+                for i in range(1, size + 1)
+            ]
+        )
         for fmi_name, c_name, element_start in elements:
             if fmi_name in seen:
                 raise ModelTableError(f"{path}: {key} is declared twice")
             seen.add(fmi_name)
-            raw.append(Variable(fmi_name, c_name, type_, causality, variability, element_start,
-                                unit, entry.get("description", ""), index=counts[type_]))
+            raw.append(
+                Variable(
+                    fmi_name,
+                    c_name,
+                    type_,
+                    causality,
+                    variability,
+                    element_start,
+                    unit,
+                    entry.get("description", ""),
+                    index=counts[type_],
+                )
+            )
             counts[type_] += 1
     offsets = _offsets(counts)
     table.variables = [
-        Variable(v.name, v.c_name, v.type, v.causality, v.variability, v.start, v.unit,
-                 v.description, value_reference=offsets[v.type] + v.index, index=v.index)
+        Variable(
+            v.name,
+            v.c_name,
+            v.type,
+            v.causality,
+            v.variability,
+            v.start,
+            v.unit,
+            v.description,
+            value_reference=offsets[v.type] + v.index,
+            index=v.index,
+        )
         for v in raw
     ]
     return table
@@ -231,8 +256,10 @@ def model_description_xml(table: ModelTable, source_files: list[str]) -> str:
     ]
     outputs = []
     for n, v in enumerate(table.variables, start=1):
-        attrs = (f"name={quoteattr(v.name)} valueReference=\"{v.value_reference}\""
-                 f" causality=\"{v.causality}\" variability=\"{v.variability}\"")
+        attrs = (
+            f'name={quoteattr(v.name)} valueReference="{v.value_reference}"'
+            f' causality="{v.causality}" variability="{v.variability}"'
+        )
         if v.causality == "parameter":
             attrs += ' initial="exact"'
         if v.description:

@@ -42,6 +42,7 @@ problem raises a :class:`SystemFileError` with one line ``file: key: what was wr
 
 from __future__ import annotations
 
+import copy
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -53,6 +54,40 @@ from .components import Component, FMUComponent, VariableInfo, fmu_variables, lo
 SCHEMES = ("gauss-seidel", "jacobi")
 SETTABLE_CAUSALITIES = ("parameter", "input")
 _TOP_KEYS = {"experiment", "components", "connections", "record", "scenario", "variants"}
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    """``base`` with the tables of ``over`` merged in, key by key (lists and values replaced)."""
+    merged = dict(base)
+    for key, value in over.items():
+        if isinstance(value, dict) and isinstance(merged.get(key), dict):
+            merged[key] = _merge(merged[key], value)
+        else:
+            merged[key] = value
+    return merged
+
+
+def _read_with_base(path: Path, seen: tuple[Path, ...] = ()) -> tuple[str, dict[str, Any]]:
+    """Text and data of a system file; ``base = "other.toml"`` merges this file over another one."""
+    try:
+        text = path.read_text()
+    except OSError as error:
+        raise SystemFileError(f"{path}: cannot read: {error.strerror}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as error:
+        raise SystemFileError(f"{path}: not valid TOML: {error}") from None
+    if "base" not in data:
+        return text, data
+    base = path.parent / str(data.pop("base"))
+    if base.resolve() in seen:
+        raise _fail(path, "base", f"{base} includes itself; expected a chain of distinct files")
+    if not base.is_file():
+        raise _fail(path, "base", f"file {base} does not exist; expected a system file to build on")
+    base_text, base_data = _read_with_base(base, (*seen, path.resolve()))
+    merged = _merge(base_data, data)
+    # paths inside the base are relative to the base; both live side by side in scenarios/
+    return f"# base: {base}\n{base_text}\n# {path}\n{text}", merged
 
 
 class SystemFileError(ValueError):
@@ -103,6 +138,7 @@ class System:
     variables: dict[str, dict[str, VariableInfo]] = field(default_factory=dict, repr=False)
     scenario: dict[str, Any] = field(default_factory=dict)
     variants: dict[str, dict[str, dict[str, Any]]] = field(default_factory=dict)
+    data: dict[str, Any] = field(default_factory=dict, repr=False)  # the parsed file, bases merged
 
     @property
     def n_steps(self) -> int:
@@ -176,14 +212,7 @@ def load_system(path: str | Path) -> System:
         On the first problem found, as one line naming the file and the key.
     """
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as error:
-        raise SystemFileError(f"{path}: cannot read: {error.strerror}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as error:
-        raise SystemFileError(f"{path}: not valid TOML: {error}") from None
+    text, data = _read_with_base(path)
     return _build(path, text, data)
 
 
@@ -339,6 +368,7 @@ def _build(path: Path, text: str, data: dict[str, Any]) -> System:
         scenario,
         variants,
     )
+    system.data = copy.deepcopy(data)
     _check_timing(system, record.get("interval"))
     return system
 
@@ -470,7 +500,7 @@ def apply_overrides(system: System, overrides: list[str]) -> System:
         ``"comp.parameter=value"`` or ``"experiment.key=value"``; values are parsed as TOML
         values (``0.5``, ``true``, ``"text"``, bare words as strings).
     """
-    data = tomllib.loads(system.text)
+    data = copy.deepcopy(system.data)
     for item in overrides:
         key, eq, raw = item.partition("=")
         key = key.strip()

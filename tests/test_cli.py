@@ -40,7 +40,9 @@ def test_usage_error_exits_2(capsys):
 def test_missing_file_is_one_line_error(capsys):
     assert main(["run", "no/such/file.toml"]) == 2
     err = capsys.readouterr().err.strip()
-    assert err == "plumecosim: error: no/such/file.toml: no such file; expected a system or scenario TOML file"
+    assert (
+        err == "plumecosim: error: no/such/file.toml: no such file; expected a system or scenario TOML file"
+    )
 
 
 def test_run_writes_results_and_exits_0(tmp_path, fmus, capsys):

@@ -12,5 +12,4 @@ def lag_step() -> ca.Function:
 
 
 def generate(out_dir):
-    return [generate_casadi_c([lag_step()], "lag_casadi.c", out_dir),
-            out_dir / "lag_casadi.h"]
+    return [generate_casadi_c([lag_step()], "lag_casadi.c", out_dir), out_dir / "lag_casadi.h"]
