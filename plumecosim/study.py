@@ -104,6 +104,8 @@ class Study:
         The study file.
     name, scenario, runner, seed, time_limit, metrics, seed_parameter, overrides, units
         The ``[study]`` table; ``scenario`` is resolved against the study file's folder.
+    scenario_text : str
+        The scenario path as written in the study file (part of every run key).
     layout : {"grid", "sample"}
         ``grid``: the runs are the product of ``[parameters]`` lists (dims are the parameters);
         ``sample``: the runs are ``[sample]`` points (a ``run`` dim with parameter coordinates).
