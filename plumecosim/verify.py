@@ -913,14 +913,50 @@ def load_config(path: Path) -> VerifyConfig:
         data = json.loads(text) if Path(path).suffix == ".json" else tomllib.loads(text)
     except (OSError, ValueError) as error:
         raise ValueError(f"{path}: cannot read verify config: {error}") from None
-    if "verify" not in data and "connections" in data:
-        raise ValueError(
-            f"{path}: no [verify] table; add one (keys: {sorted(VerifyConfig.__dataclass_fields__)})"
-        )
+    if "verify" not in data and "components" in data:  # a scenario: numbers from its components
+        data = scenario_config(Path(path))
     try:
         return VerifyConfig.from_dict(data.get("verify", data))
     except (ValueError, KeyError, TypeError) as error:
         raise ValueError(f"{path}: {error}") from None
+
+
+def scenario_config(path: Path) -> dict[str, Any]:
+    """A verify config from a scenario: the controller's gains, the vessel's sensor layout and the
+    exact steady-source plume with the scenario's release rate, diffusivity, current and source."""
+    from .components import fmu_variables
+    from .system import _read_with_base
+
+    _, data = _read_with_base(Path(path))
+    components = data["components"]
+
+    def parameters(name: str, keys: tuple[str, ...]) -> dict[str, Any]:
+        table = components.get(name, {})
+        given = table.get("parameters", {})
+        defaults = fmu_variables(Path(path).parent / table["fmu"]) if "fmu" in table else {}
+        return {k: given[k] if k in given else defaults[k].start for k in keys if k in given or k in defaults}
+
+    controller = {
+        k: v
+        for k, v in components.get("controller", {}).get("parameters", {}).items()
+        if k in law.PARAMETER_NAMES
+    }
+    offsets = parameters("usv", tuple(f"sensor_offset_{a}[{i}]" for a in "xy" for i in range(1, 5)))
+    plume = parameters("plume", ("release_rate", "k", "current_u0", "current_v0", "source_x", "source_y"))
+    config: dict[str, Any] = {"controller": controller}
+    if len(offsets) == 8:
+        config["sensor_offset_x"] = [float(offsets[f"sensor_offset_x[{i}]"]) for i in range(1, 5)]
+        config["sensor_offset_y"] = [float(offsets[f"sensor_offset_y[{i}]"]) for i in range(1, 5)]
+    if len(plume) == 6:
+        config["plume"] = {
+            "type": "steady_source",
+            "q": float(plume["release_rate"]),
+            "k": float(plume["k"]),
+            "current": (float(plume["current_u0"]), float(plume["current_v0"])),
+            "x_s": float(plume["source_x"]),
+            "y_s": float(plume["source_y"]),
+        }
+    return config
 
 
 def main(args: argparse.Namespace) -> int:

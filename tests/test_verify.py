@@ -159,10 +159,18 @@ def test_main_strict_exit_status(tmp_path: Path, capsys: pytest.CaptureFixture) 
     assert verify.main(parser.parse_args([str(derived), "--strict", "--out", str(tmp_path / "d")])) == 0
 
 
-def test_main_scenario_without_verify_table(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+def test_main_file_that_is_neither_config_nor_scenario(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     scenario = tmp_path / "s.toml"
     scenario.write_text('connections = ["a.x -> b.y"]\n')
     parser = argparse.ArgumentParser()
     verify.add_arguments(parser)
     assert verify.main(parser.parse_args([str(scenario)])) == 2
-    assert "no [verify] table" in capsys.readouterr().err
+    assert "unknown key(s) ['connections']" in capsys.readouterr().err
+
+
+def test_config_from_paper_scenario_takes_its_numbers(fmus: Path) -> None:
+    scenarios = Path(__file__).resolve().parent.parent / "scenarios"
+    config = verify.load_config(scenarios / "paper_case2.toml")
+    assert config.controller["c0"] == 40.0 and config.controller["k2"] == 11.0
+    assert config.plume["current"] == (0.08, -0.06) and config.plume["q"] == 400.0
+    assert config.sensor_offset_x == (0.9, 0.0, -0.9, 0.0)

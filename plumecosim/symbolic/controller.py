@@ -70,6 +70,12 @@ PARAMETERS: dict[str, tuple[float, str, str]] = {
     "ki_yaw": (25.0, "N.m", "yaw rate PI, integral gain"),
     "search_speed": (0.5, "m/s", "surge speed of the search circle (mode 1)"),
     "search_radius": (5.0, "m", "radius of the search circle (mode 1)"),
+    "k_tie": (
+        0.0,
+        "1/s",
+        "derived law only, not in the paper: pulls the observer point along the curve towards the vessel's "
+        "offset point (0 = the paper's free tangential motion)",
+    ),
 }
 PARAMETER_NAMES: tuple[str, ...] = tuple(PARAMETERS)
 MODE_TRACK, MODE_SEARCH, MODE_INVALID = 0, 1, 2
@@ -174,7 +180,8 @@ def level_law() -> ca.Function:
     origin, ``p`` the parameter vector (:data:`PARAMETER_NAMES`) and ``feed_forward`` the
     level-set plus patrol terms. Valid for ``|grad| > 0``; :func:`control_tick` guards the rest.
 
-    Variant 0 (derived): ``ff = (v.g - k lap) g/|g|^2 + v_d A^T g/|g|`` (A^T turns the gradient
+    Variant 0 (derived): ``ff = (v.g - k lap) g/|g|^2 + v_d A^T g/|g| - k_tie ((xhat - z).t) t`` with
+    ``t = A^T g/|g|`` (the last term, ours, ties the observer to the vessel along the curve; A^T turns the gradient
     clockwise, so the patrol is counter-clockwise around a maximum), tracking error ``z - xhat``
     with ``z`` the offset point, inverse ``C^-1 = [[cos, sin], [-sin/l0, cos/l0]]``.
     Variant 1 (printed): ``ff = -(v.g + k lap) g/|g|^2 + v_d A g/|g|``, tracking error
@@ -189,13 +196,15 @@ def level_law() -> ca.Function:
     gn = ca.sqrt(g2)
     vg = ca.dot(current, grad)
     rot_ccw = ca.vertcat(-grad[1], grad[0])  # A g, A = [[0, -1], [1, 0]]
-    ff_derived = (vg - par["k"] * lap) * grad / g2 + par["v_d"] * (-rot_ccw) / gn
+    cos, sin, l0 = ca.cos(pose[2]), ca.sin(pose[2]), par["l0"]
+    z = pose[0:2] + l0 * ca.vertcat(cos, sin)
+    tangent = -rot_ccw / gn  # A^T g/|g|, the counter-clockwise tangent of the level curve
+    tie = -par["k_tie"] * ca.dot(xhat - z, tangent) * tangent  # along the curve: leaves c(xhat) alone
+    ff_derived = (vg - par["k"] * lap) * grad / g2 + par["v_d"] * tangent + tie
     ff_printed = -(vg + par["k"] * lap) * grad / g2 + par["v_d"] * rot_ccw / gn
     ff = ca.if_else(printed, ff_printed, ff_derived)
     level_error = ca.dot(grad, xhat - centre) + c_hat - par["c0"]
     xhat_dot = ff - par["k1"] * grad * level_error
-    cos, sin, l0 = ca.cos(pose[2]), ca.sin(pose[2]), par["l0"]
-    z = pose[0:2] + l0 * ca.vertcat(cos, sin)
     tracked = ca.if_else(printed, centre, z)
     u_r = xhat_dot - par["k2"] * (tracked - xhat)
     nu, omega = _offset_inverse(u_r, pose[2], l0, printed)
