@@ -180,9 +180,10 @@ def level_law() -> ca.Function:
     origin, ``p`` the parameter vector (:data:`PARAMETER_NAMES`) and ``feed_forward`` the
     level-set plus patrol terms. Valid for ``|grad| > 0``; :func:`control_tick` guards the rest.
 
-    Variant 0 (derived): ``ff = (v.g - k lap) g/|g|^2 + v_d A^T g/|g| - k_tie ((xhat - z).t) t`` with
-    ``t = A^T g/|g|`` (the last term, ours, ties the observer to the vessel along the curve; A^T turns the gradient
-    clockwise, so the patrol is counter-clockwise around a maximum), tracking error ``z - xhat``
+    Variant 0 (derived): ``ff = (v.g - k lap) g/|g|^2 + v_d t - k_tie ((xhat - z).t) t`` with
+    ``t = A^T g/|g|`` (the last term, ours, ties the observer to the vessel along the curve; A^T
+    turns the gradient clockwise, so the patrol is counter-clockwise around a maximum), tracking
+    error ``z - xhat``
     with ``z`` the offset point, inverse ``C^-1 = [[cos, sin], [-sin/l0, cos/l0]]``.
     Variant 1 (printed): ``ff = -(v.g + k lap) g/|g|^2 + v_d A g/|g|``, tracking error
     ``x_r - xhat``, the printed ``D = [[cos, sin], [-sin/l0, -cos/l0]]``.

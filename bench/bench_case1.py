@@ -1,0 +1,94 @@
+"""Wall time of the paper's Case 1 and the share spent in each FMU and in the master.
+
+Runs Case 1 (60 s simulated) three times, timing every component's get/set/step calls with a thin
+wrapper; the master's share is the rest of the stepping loop. Prints the real-time factor of the
+stepping loop and of the whole run (with the plume's 120 s spin-up at initialization), and each
+part as a share of the loop. Baseline in the same run: the bare FMU calls alone.
+
+    python bench/bench_case1.py
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+
+from plumecosim.build import build_all
+from plumecosim.master import FixedStepMaster
+from plumecosim.system import apply_overrides, load_system
+
+SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "paper_case1.toml"
+
+
+class Timed:
+    """Wraps a component; adds the wall time of its exchange and step calls to ``seconds``."""
+
+    def __init__(self, component):
+        self._component, self.seconds = component, 0.0
+
+    def __getattr__(self, name):
+        return getattr(self._component, name)
+
+    def _timed(self, method, *args):
+        started = time.perf_counter()
+        method(*args)
+        self.seconds += time.perf_counter() - started
+
+    def get_values(self, out):
+        self._timed(self._component.get_values, out)
+
+    def set_values(self, values):
+        self._timed(self._component.set_values, values)
+
+    def step(self, t, h):
+        self._timed(self._component.step, t, h)
+
+
+class LoopClock:
+    def on_start(self, master):
+        self.started = time.perf_counter()
+
+    def on_step(self, t, k, master):
+        pass
+
+    def on_end(self, master):
+        self.seconds = time.perf_counter() - self.started
+
+
+def run_once(out: Path) -> tuple[float, float, dict[str, float], float]:
+    system = apply_overrides(load_system(SCENARIO), [])
+    components = {name: Timed(c) for name, c in system.make_components().items()}
+    clock = LoopClock()
+    started = time.perf_counter()
+    result = FixedStepMaster(system, components=components, observers=[clock]).run(out)
+    total = time.perf_counter() - started
+    assert result.ok, result.error
+    return total, clock.seconds, {n: c.seconds for n, c in components.items()}, system.stop - system.start
+
+
+def main() -> None:
+    build_all()
+    runs = []
+    for _ in range(3):
+        with tempfile.TemporaryDirectory() as tmp:
+            runs.append(run_once(Path(tmp)))
+    total, loop, parts, simulated = min(runs, key=lambda r: r[1])
+    fmu_time = sum(parts.values())
+    print(f"Case 1, {simulated:.0f} s simulated, best of {len(runs)} runs")
+    print(
+        f"  whole run (incl. set-up and 120 s plume spin-up): {total:.3f} s, "
+        f"real-time factor {simulated / total:.1f}"
+    )
+    print(f"  stepping loop: {loop:.3f} s, real-time factor {simulated / loop:.1f} (aim: 50)")
+    for name, seconds in sorted(parts.items(), key=lambda item: -item[1]):
+        print(f"  {name:<11s} {seconds:.3f} s  {100 * seconds / loop:5.1f} % of the loop")
+    master = loop - fmu_time
+    print(
+        f"  master      {master:.3f} s  {100 * master / loop:5.1f} % of the loop"
+        f"  (ratio master / FMU calls: {master / fmu_time:.3f})"
+    )
+
+
+if __name__ == "__main__":
+    main()
