@@ -135,9 +135,9 @@ class RealtimePacer:
             if not self._warned:
                 warnings.warn(message + "; further overruns are counted", RealtimeWarning, stacklevel=2)
                 self._warned = True
+        if margin > 0:  # also after the last step: the run ends at its stop time's deadline
+            self.sleep(margin)
         if k < len(self.lateness):
-            if margin > 0:
-                self.sleep(margin)
             self.lateness[k] = self.clock() - deadline
 
     def on_end(self, master: FixedStepMaster) -> None:
@@ -180,19 +180,20 @@ class RealtimePacer:
         """p50 / p99 / max of the start lateness, p1 / min of the margin (s), overruns and steps."""
         n = self._steps
         lateness, margin = self.lateness[:n], self.margin[:n]
-        if n == 0:
-            nan = float("nan")
-            return {"steps": 0, "overruns": 0, "lateness_p50_s": nan, "lateness_p99_s": nan}
+
+        def percentile(values: np.ndarray, q: float) -> float:
+            return float(np.percentile(values, q)) if n else float("nan")
+
         return {
             "steps": int(n),
             "overruns": int(self.overruns),
             "factor": self.factor,
-            "lateness_p50_s": float(np.percentile(lateness, 50)),
-            "lateness_p99_s": float(np.percentile(lateness, 99)),
-            "lateness_max_s": float(lateness.max()),
-            "margin_p50_s": float(np.percentile(margin, 50)),
-            "margin_p1_s": float(np.percentile(margin, 1)),
-            "margin_min_s": float(margin.min()),
+            "lateness_p50_s": percentile(lateness, 50),
+            "lateness_p99_s": percentile(lateness, 99),
+            "lateness_max_s": percentile(lateness, 100),
+            "margin_p50_s": percentile(margin, 50),
+            "margin_p1_s": percentile(margin, 1),
+            "margin_min_s": percentile(margin, 0),
         }
 
 
