@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import ctypes
 import importlib
+import itertools
 import math
 import shutil
 import tempfile
@@ -180,6 +181,33 @@ class _Batch:
         self.contiguous = positions == list(range(len(positions)))
 
 
+_LOG_SINKS: dict[int, Any] = {}  # componentEnvironment key -> the FMUComponent's logger
+_LOG_KEYS = itertools.count(1)
+_DISPATCHER: list[Any] = []
+
+
+def _log_dispatcher():
+    """The one logger function every FMU instance of this process reports to.
+
+    fmpy's C logger proxy keeps a single global Python callback (the last one registered), so a
+    per-component callback would dangle once its component is gone and crash whatever FMU logs
+    next. This dispatcher is created once and never freed; messages of FMUs that are not ours
+    (componentEnvironment unknown) go to fmpy's default printer.
+    """
+    if not _DISPATCHER:
+        from fmpy.fmi2 import fmi2CallbackLoggerTYPE, printLogMessage
+
+        def dispatch(env, instance_name, status, category, message) -> None:
+            sink = _LOG_SINKS.get(env or 0)
+            if sink is None:
+                printLogMessage(env, instance_name, status, category, message)
+            else:
+                sink(env, instance_name, status, category, message)
+
+        _DISPATCHER.append(fmi2CallbackLoggerTYPE(dispatch))
+    return _DISPATCHER[0]
+
+
 class FMUComponent(Component):
     """An FMI 2.0 Co-Simulation FMU driven through fmpy's ``FMU2Slave``.
 
@@ -232,7 +260,6 @@ class FMUComponent(Component):
             FMU2Slave,
             defaultCallbacks,
             fmi2CallbackFunctions,
-            fmi2CallbackLoggerTYPE,
         )
         from fmpy.logging import addLoggerProxy
 
@@ -248,9 +275,14 @@ class FMUComponent(Component):
             instanceName=self.name,
         )
         callbacks = fmi2CallbackFunctions()
-        callbacks.logger = fmi2CallbackLoggerTYPE(self._logger)
+        callbacks.logger = _log_dispatcher()
         callbacks.allocateMemory = defaultCallbacks.allocateMemory
         callbacks.freeMemory = defaultCallbacks.freeMemory
+        self._log_key = next(_LOG_KEYS)
+        callbacks.componentEnvironment = self._log_key
+        _LOG_SINKS[self._log_key] = self._logger
+        # fmpy's proxy formats the variadic message, then calls ONE process-wide function: ours,
+        # which lives as long as the process and routes each message by componentEnvironment
         addLoggerProxy(ctypes.byref(callbacks))
         self._callbacks = callbacks  # keep alive while the FMU lives
         dll = self._slave.dll
@@ -389,6 +421,7 @@ class FMUComponent(Component):
         if self._unzip_dir is not None:
             shutil.rmtree(self._unzip_dir, ignore_errors=True)
             self._unzip_dir = None
+        _LOG_SINKS.pop(getattr(self, "_log_key", None), None)
 
 
 class PythonComponent(Component):

@@ -183,8 +183,9 @@ class Recorder:
         np.savetxt(self._csv, block, delimiter=",", fmt="%.17g")
         self._csv.flush()
         self._nc["time"][a:b] = self.time[a:b]
-        for j, name in enumerate(self.names):
-            self._nc[name][a:b] = self.data[a:b, j]
+        columns = np.ascontiguousarray(self.data[a:b].T)  # one contiguous write per variable
+        for name, column in zip(self.names, columns, strict=True):
+            self._nc[name][a:b] = column
         self._nc.sync()
         self.written = b
 
