@@ -80,6 +80,7 @@ def test_hold_logic_flags_stale_values_and_never_drops_them():
         ({"gain[1]": 10}, "gain"),
         ({"blank_voltage[2]": 6.0}, r"blank_voltage\[2\]"),
         ({"faults": "corrupt:0"}, "faults"),
+        ({"max_lead": 0.0}, "max_lead"),
     ],
 )
 def test_bad_parameters_fail_at_initialization_with_the_name(parameters, match):
@@ -218,6 +219,19 @@ def fault_run(fmus, emulator_built, tmp_path_factory):
         tmp_path_factory.mktemp("hil_faults"),
         [f'sensor.faults="{FAULTS}"', f"sensor.fault_seed={FAULT_SEED}"],
     )
+
+
+@hil
+def test_an_unpaced_run_with_the_board_fails_with_a_message(fmus, emulator_built, tmp_path):
+    path = tmp_path / "board.toml"
+    path.write_text(
+        "[experiment]\nstop = 5.0\nstep = 0.05\n"
+        '[components.sensor]\npython = "plumecosim.hil.component:HILSensor"\n'
+    )
+    result = FixedStepMaster(load_system(path)).run()  # no pacing: 5 s would take milliseconds
+    assert result.status == "failed"
+    assert "ahead of the wall clock" in result.error and "realtime_observer" in result.error
+    assert 0.5 <= result.time[-1] < 2.0  # stopped as soon as it led by max_lead = 0.5 s
 
 
 def _channels(result, name: str) -> np.ndarray:

@@ -22,8 +22,11 @@ has a value from the start time on. After each step the outputs are those of the
 (by board time) at the step's host time, classified as :class:`~plumecosim.hil.link.SerialLink`
 does: ``link_state`` 0 FRESH (age <= ``stale_after``), 1 HELD (age <= ``hold_for``), 2 LOST. When
 HELD or LOST the last good value is output and flagged (``stale`` true, ``link_state``); ``c_meas``
-is never NaN. Run it paced to the wall clock (:func:`plumecosim.realtime.realtime_observer`): the
-board runs in real time, and step ``t -> t + h`` reads the board at the wall time of ``t``.
+is never NaN. Run it paced to the wall clock (:func:`plumecosim.realtime.realtime_observer`,
+factor 1): the board runs in real time, and step ``t -> t + h`` drives and reads the board at the
+wall time of ``t``. A run whose simulated time gets ahead of the wall clock by more than
+``max_lead`` (an unpaced run) fails with a message saying so, rather than reading a board frozen
+in simulated time.
 
 The board has no current meter: ``current_u_meas``/``current_v_meas`` pass the true current through.
 
@@ -213,6 +216,7 @@ class HILSensor(PythonComponent):
         _scalar("stale_after", "Real", "parameter", "s", 0.3, "a sample older than this is stale (HELD)"),
         _scalar("hold_for", "Real", "parameter", "s", 2.0, "a sample older than this is LOST"),
         _scalar("startup_timeout", "Real", "parameter", "s", 5.0, "wait for the board's first sample"),
+        _scalar("max_lead", "Real", "parameter", "s", 0.5, "largest lead of simulated over wall time"),
         _scalar("log_file", "String", "parameter", None, "", "raw line log (JSON lines); empty: a temp file"),
         _scalar(
             "faults", "String", "parameter", None, "", "fault schedule kind:start:duration[:fraction];..."
@@ -252,6 +256,8 @@ class HILSensor(PythonComponent):
         self._received = 0
         self._entries: list[str] = []
         self._primed = True
+        self._wall_start: float | None = None
+        self._sim_start = 0.0
 
     # -- parameters ---------------------------------------------------------------------------
 
@@ -265,6 +271,8 @@ class HILSensor(PythonComponent):
                 f"parameters stale_after = {v['stale_after']}, hold_for = {v['hold_for']}: "
                 "expected 0 < stale_after <= hold_for (s)"
             )
+        if not v["max_lead"] > 0:
+            raise ValueError(f"parameter max_lead = {v['max_lead']}: expected a positive time (s)")
         if not v["startup_timeout"] > 0:
             raise ValueError(
                 f"parameter startup_timeout = {v['startup_timeout']}: expected a positive time (s)"
@@ -420,6 +428,16 @@ class HILSensor(PythonComponent):
         v["current_v_meas"] = v["current_v_true"]
 
     def do_step(self, t: float, h: float) -> None:
+        now = time.monotonic()
+        if self._wall_start is None:
+            self._wall_start, self._sim_start = now, t
+        lead = (t - self._sim_start) - (now - self._wall_start)
+        if lead > self.values["max_lead"]:
+            raise RuntimeError(
+                f"simulated time runs {lead:.3g} s ahead of the wall clock (max_lead = "
+                f"{self.values['max_lead']} s): the board runs in real time; pace the run with "
+                "plumecosim.realtime.realtime_observer(factor=1.0)"
+            )
         self._drive()
         self._update_outputs()
 
