@@ -7,6 +7,7 @@ or a tiny system and take well under a second.
 
 from __future__ import annotations
 
+import doctest
 import warnings
 from pathlib import Path
 from types import SimpleNamespace
@@ -15,7 +16,9 @@ import numpy as np
 import pytest
 import xarray as xr
 
+from plumecosim import realtime
 from plumecosim.components import FMIError, StepSource
+from plumecosim.hil import component
 from plumecosim.hil.component import HILSensor, parse_faults, reading_outputs, replay_outputs
 from plumecosim.hil.emulator import build, toolchain_missing
 from plumecosim.hil.link import Sample
@@ -46,6 +49,10 @@ def test_fault_schedule_parses_and_rejects_bad_entries():
     for bad in ("jam:0:1", "corrupt:0", "silence:a:1", "drop:1:0"):
         with pytest.raises(ValueError, match="[Ff]ault"):
             parse_faults(bad)
+
+
+def test_docstring_examples_run():
+    assert doctest.testmod(component).failed == 0 and doctest.testmod(realtime).failed == 0
 
 
 def _sample(conc, gains=(10, 10, 10, 10), status=0, board_time=100.0) -> Sample:
