@@ -7,6 +7,7 @@ import json
 import subprocess
 import sys
 from dataclasses import dataclass, field
+from math import ceil, floor
 from pathlib import Path
 
 import numpy as np
@@ -301,6 +302,77 @@ def test_vessel_mixing_dilutes_the_plume_at_the_vessel(plume_fmu: Path):
         1 - stirred.last("c[1]") / calm.last("c[1]")
     )
     assert stirred.last("total_mass") == pytest.approx(calm.last("total_mass"), rel=1e-12)
+
+
+def global_mixing_reference(
+    c: np.ndarray, x: np.ndarray, y: np.ndarray, k: float, k_e: float, radius: float,
+    vessel: tuple[float, float], duration: float, diffusion_number: float,
+) -> np.ndarray:  # fmt: skip
+    """The prop-wash treatment the Plume FMU had before its windowed sub-cycling, in numpy (closed box).
+
+    One explicit flux-form step for ``div((k + k_v) grad c)`` on the whole grid, its step set by the
+    largest diffusivity ``k + k_e`` (diffusion number ``diffusion_number``), ``k_v`` on the faces of the
+    cells within 3 radii of the vessel (the same faces as the FMU's window). A small diffusion number
+    gives the semi-discrete solution; 0.245 is the old scheme's own step.
+    """
+    dx = x[1] - x[0]
+    (ny, nx), (xu, yu), reach = c.shape, vessel, 3 * radius
+    i0, i1 = max(floor((xu - reach - x[0]) / dx), 0), min(ceil((xu + reach - x[0]) / dx), nx - 1)
+    j0, j1 = max(floor((yu - reach - y[0]) / dx), 0), min(ceil((yu + reach - y[0]) / dx), ny - 1)
+    xx, yy = np.meshgrid(x, y)
+    east, north = np.full((ny, nx - 1), k), np.full((ny - 1, nx), k)
+    k_east = k_e * np.exp(-((xx[:, :-1] + dx / 2 - xu) ** 2 + (yy[:, :-1] - yu) ** 2) / radius**2)
+    k_north = k_e * np.exp(-((xx[:-1] - xu) ** 2 + (yy[:-1] + dx / 2 - yu) ** 2) / radius**2)
+    east[j0 : j1 + 1, i0:i1] += k_east[j0 : j1 + 1, i0:i1]
+    north[j0:j1, i0 : i1 + 1] += k_north[j0:j1, i0 : i1 + 1]
+    n = ceil(duration * (k + k_e) / (diffusion_number * dx * dx))
+    east, north, c = east * (duration / n) / dx**2, north * (duration / n) / dx**2, c.copy()
+    for _ in range(n):
+        f_east, f_north = east * np.diff(c, axis=1), north * np.diff(c, axis=0)
+        c[:, :-1] += f_east
+        c[:, 1:] -= f_east
+        c[:-1] += f_north
+        c[1:] -= f_north
+    return c
+
+
+@pytest.mark.parametrize(
+    ("vessel", "puff"),
+    [((0.4, -0.3), (0.0, 0.0)), ((9.6, -9.9), (8.0, -8.0)), ((30.0, 0.0), (8.0, -8.0))],
+    ids=["inside", "in-a-corner", "off-the-grid"],
+)
+def test_windowed_vessel_mixing_conserves_mass_and_matches_the_global_treatment(
+    plume_fmu: Path, vessel: tuple[float, float], puff: tuple[float, float], tmp_path: Path
+):
+    snapshots = tmp_path / "field.bin"
+    k, k_e, radius, duration, step = 0.1, 2.0, 1.0, 5.0, 0.5
+    parameters = {
+        **SMALL, "boundary": 1, "k": k, "release_rate": 0.0, "puff_mass": 1000.0, "puff_x": puff[0],
+        "puff_y": puff[1], "puff_width": 1.5, "current_u0": 0.0, "vessel_mixing": True,
+        "vessel_mixing_k": k_e, "vessel_mixing_radius": radius, "snapshot_file": str(snapshots),
+        "snapshot_interval": duration,
+    }  # fmt: skip
+    inputs = {"usv_x": vessel[0], "usv_y": vessel[1], "usv_thrust": 50.0}  # k_e = 2 m2/s
+    run = run_plume(plume_fmu, parameters, duration, step, inputs)
+    assert run.error is None, run.messages
+    field_ = read_snapshots(snapshots)
+    start, end = field_.c.values
+    # Every update is a difference of shared face fluxes: the mass is kept to round-off.
+    assert end.sum() == pytest.approx(start.sum(), rel=1e-13)
+    assert end.min() >= 0.0
+    x, y = field_.x.values, field_.y.values
+    semi_discrete = global_mixing_reference(start, x, y, k, k_e, radius, vessel, duration, 0.02)
+    old = global_mixing_reference(start, x, y, k, k_e, radius, vessel, duration, 0.245)
+    change = np.linalg.norm(semi_discrete - start)
+    assert change > 0.05 * np.linalg.norm(start)  # the mixing and the diffusion do change the field
+    # Relative to the change over the run. The windowed treatment (Strang: half of the prop-wash term, the
+    # uniform diffusion in 4 sub-steps of k dt / dx^2 = 0.2 per 0.5 s step, the other half) was measured
+    # 3.8e-3 / 5.0e-3 / 6.5e-3 (inside / corner / off the grid, where it is the explicit uniform step's own
+    # time error) from the semi-discrete solution and 3.6e-3 / 4.7e-3 / 6.1e-3 from the old global
+    # treatment (itself 3e-4 from it: its step was set by k + k_e, 17 times finer). Doubling k_e moves the
+    # semi-discrete solution by 3e-2 (corner) to 1.1e-1 (inside) of the change; no mixing, by 0.17 to 0.39.
+    assert np.linalg.norm(end - semi_discrete) < 1e-2 * change
+    assert np.linalg.norm(end - old) < 1e-2 * change
 
 
 # --------------------------------------------------------------------- outputs and FMU state ----

@@ -1,19 +1,22 @@
-/* Plume model: c_t + v.grad(c) = div(k grad c) + sources on a uniform 2-D grid of square cells.
+/* Plume model: c_t + v.grad(c) = div((k + k_v) grad c) + sources on a uniform 2-D grid of square cells.
  *
  * Finite volume, cell averages c(i, j) at cell centres (x_min + (i + 1/2) dx, y_min + (j + 1/2) dx).
  * One macro step h is split into n_a advection intervals dt_a (Courant number <= COURANT); each
  * interval runs the two dimensional advection sweeps (van Leer limited, Lax-Wendroff corrected
  * upwind fluxes: TVD, so positive and without new extrema) and n_d explicit 5-point diffusion
- * sub-steps (diffusion number k dt / dx^2 <= DIFFUSION_NUMBER < 1/4: positive), the order of the
- * two parts alternating from one interval to the next (second order splitting). Every sub-step
- * time is t + (tick + 1/2) dt with an integer tick. See readme.md for equations and figures.
+ * sub-steps of the uniform k (diffusion number k dt / dx^2 <= DIFFUSION_NUMBER < 1/4: positive), the
+ * order of the two parts alternating from one interval to the next (second order splitting). The
+ * vessel's prop-wash k_v is advanced on a small window around the vessel only, half of dt_a before and
+ * half after the uniform sub-steps, with its own sub-steps. Every sub-step time is t + (tick + 1/2) dt
+ * with an integer tick. The hot loops are branch-free and compiled twice (AVX2 and baseline x86-64,
+ * chosen at load time; the same operations in the same order, so the same bits). See readme.md.
  */
 #include <math.h>
 #include <stdio.h>
 #include <string.h>
 #include "model.h"
 
-#pragma GCC optimize("O3")
+#pragma GCC optimize("O3", "no-trapping-math")
 
 #define NG 2                   /* ghost layers (the limiter reads two cells upwind) */
 #define COURANT 0.8            /* advective Courant number of one sweep (TVD needs <= 1) */
@@ -28,6 +31,9 @@ typedef struct {
     double dx, xc0, yc0; /* cell size and centre of cell (0, 0) */
     double *c, *w;       /* padded field and work array, (nx + 2 NG) * (ny + 2 NG) */
     double *flux;        /* 2 (nx + 1) face fluxes of the sweeps */
+    int window;          /* largest side (cells) of the vessel-mixing window */
+    int mix_i0, mix_j0, mix_nw, mix_mw, mix_n; /* the window's first cell, size and sub-step count */
+    double *mix_old, *mix_east, *mix_north;    /* window values and face coefficients, window^2 each */
     FILE *snapshot;
     long next_frame;
     bool warned_source;
@@ -87,19 +93,29 @@ static void fill_ghosts(Plume *p, int boundary, double u, double v) {
 
 /* --------------------------------------------------------------------------- advection ---- */
 
+/* Branch-free (the division only where it is safe) so the loops below vectorise. */
 static inline double van_leer(double a, double b) {
-    double prod = a * b;
-    return prod > 0 ? 2 * prod / (a + b) : 0;
+    double prod = a * b, sum = a + b;
+    double den = prod > 0 ? sum : 1;
+    double q = 2 * prod / den;
+    return prod > 0 ? q : 0;
 }
 
-/* Courant-number-scaled flux through the face between cells at line[-s] and line[0]. */
-static inline double face_flux(const double *line, ptrdiff_t s, double nu) {
+/* Courant-number-scaled fluxes f[q] through the faces between base[q - s] and base[q], q < count. */
+static inline __attribute__((always_inline)) void face_fluxes(double *restrict f, const double *base, ptrdiff_t s, int count, double nu) {
     if (nu >= 0) {
-        double up = line[-s];
-        return nu * (up + 0.5 * (1 - nu) * van_leer(up - line[-2 * s], line[0] - up));
+        double half = 0.5 * (1 - nu);
+        for (int q = 0; q < count; q++) {
+            double up = base[q - s];
+            f[q] = nu * (up + half * van_leer(up - base[q - 2 * s], base[q] - up));
+        }
+    } else {
+        double half = 0.5 * (1 + nu);
+        for (int q = 0; q < count; q++) {
+            double up = base[q];
+            f[q] = nu * (up + half * van_leer(up - base[q + s], base[q - s] - up));
+        }
     }
-    double up = line[0];
-    return nu * (up + 0.5 * (1 + nu) * van_leer(up - line[s], line[-s] - up));
 }
 
 static void swap_fields(Plume *p) {
@@ -109,16 +125,16 @@ static void swap_fields(Plume *p) {
 }
 
 /* One sweep along x (axis 0) or y (axis 1) with Courant number nu; returns the mass that left. */
-static double advect(Plume *p, int axis, double nu, int boundary) {
+__attribute__((target_clones("avx2", "default"))) static double advect(Plume *p, int axis, double nu, int boundary) {
     int n_lines = axis == 0 ? p->ny : p->nx, n = axis == 0 ? p->nx : p->ny;
-    ptrdiff_t along = axis == 0 ? 1 : p->stride, across = axis == 0 ? p->stride : 1;
+    ptrdiff_t along = axis == 0 ? 1 : p->stride;
     double out = 0;
     if (axis == 0) {
         double *f = p->flux;
         for (int line = 0; line < n_lines; line++) {
             const double *src = p->c + AT(p, 0, line);
             double *dst = p->w + AT(p, 0, line);
-            for (int face = 0; face <= n; face++) f[face] = face_flux(src + face, 1, nu);
+            face_fluxes(f, src, 1, n + 1, nu);
             if (boundary == BOUNDARY_CLOSED) f[0] = f[n] = 0;
             out += f[n] - f[0];
             for (int i = 0; i < n; i++) dst[i] = src[i] - (f[i + 1] - f[i]);
@@ -126,13 +142,13 @@ static double advect(Plume *p, int axis, double nu, int boundary) {
     } else {
         /* rows of faces: bottom face of row j and top face of row j, for all columns at once */
         double *bottom = p->flux, *top = p->flux + (p->nx + 1);
-        for (int i = 0; i < n_lines; i++) bottom[i] = face_flux(p->c + AT(p, i, 0), along, nu);
+        face_fluxes(bottom, p->c + AT(p, 0, 0), along, n_lines, nu);
         if (boundary == BOUNDARY_CLOSED) memset(bottom, 0, sizeof(double) * (size_t)n_lines);
         for (int i = 0; i < n_lines; i++) out -= bottom[i];
         for (int j = 0; j < n; j++) {
             const double *src = p->c + AT(p, 0, j);
             double *dst = p->w + AT(p, 0, j);
-            for (int i = 0; i < n_lines; i++) top[i] = face_flux(src + i * across + along, along, nu);
+            face_fluxes(top, src + along, along, n_lines, nu);
             if (j == n - 1) {
                 if (boundary == BOUNDARY_CLOSED) memset(top, 0, sizeof(double) * (size_t)n_lines);
                 for (int i = 0; i < n_lines; i++) out += top[i];
@@ -150,7 +166,7 @@ static double advect(Plume *p, int axis, double nu, int boundary) {
 /* --------------------------------------------------------------------------- diffusion ---- */
 
 /* One explicit 5-point sub-step with diffusion number r into p->w; returns the mass that left. */
-static double diffuse(Plume *p, double r, int boundary) {
+__attribute__((target_clones("avx2", "default"))) static double diffuse(Plume *p, double r, int boundary) {
     const ptrdiff_t s = p->stride;
     for (int j = 0; j < p->ny; j++) {
         const double *c = p->c + AT(p, 0, j);
@@ -171,35 +187,66 @@ static double diffuse(Plume *p, double r, int boundary) {
     return r * out * p->dx * p->dx;
 }
 
-/* Prop-wash: extra diffusivity k_e exp(-d^2/R^2) on the interior faces near the vessel. */
-static void vessel_mixing(Plume *p, const ModelInstance *m, double dt) {
+/* Prop-wash: the extra term div(k_v grad c), k_v = k_e exp(-d^2/R^2), advanced on its own, on the window of
+ * cells within 3 radii of the vessel only (k_v <= 1.2e-4 k_e beyond), with zero flux across the window's
+ * edge. Explicit flux form with its own sub-steps, k_e dt_v / dx^2 <= DIFFUSION_NUMBER: every face flux
+ * is added to one cell and taken from its neighbour (mass conserved to round-off) and each cell's new
+ * value is a convex combination of old ones (positive). */
+
+static int clamp_index(double index, int n) { return index < 0 ? 0 : (index > n - 1 ? n - 1 : (int)index); }
+
+/* Set the window and its face coefficients k_v dt_v / dx^2 for advancing the term over dt (the vessel's
+ * inputs are constant over a macro step); returns false if the term is zero or the window is empty. */
+static bool prepare_mixing(Plume *p, const ModelInstance *m, double dt) {
     double k_e = m->r[R_vessel_mixing_k] * fabs(m->r[R_usv_thrust]) / m->r[R_vessel_mixing_thrust];
-    double radius = m->r[R_vessel_mixing_radius], xu = m->r[R_usv_x], yu = m->r[R_usv_y];
-    if (!(k_e > 0)) return;
-    double reach = 3 * radius, scale = k_e * dt / (p->dx * p->dx), inv_r2 = 1 / (radius * radius);
-    int i0 = (int)floor((xu - reach - p->xc0) / p->dx), i1 = (int)ceil((xu + reach - p->xc0) / p->dx);
-    int j0 = (int)floor((yu - reach - p->yc0) / p->dx), j1 = (int)ceil((yu + reach - p->yc0) / p->dx);
-    i0 = i0 < 0 ? 0 : i0;
-    j0 = j0 < 0 ? 0 : j0;
-    i1 = i1 > p->nx - 1 ? p->nx - 1 : i1;
-    j1 = j1 > p->ny - 1 ? p->ny - 1 : j1;
-    for (int j = j0; j <= j1; j++) {
-        double y = p->yc0 + j * p->dx;
-        for (int i = i0; i <= i1; i++) {
-            double x = p->xc0 + i * p->dx;
-            size_t here = AT(p, i, j);
-            if (i < i1) { /* face to the east */
-                double dxf = x + 0.5 * p->dx - xu, dyf = y - yu;
-                double f = scale * exp(-(dxf * dxf + dyf * dyf) * inv_r2) * (p->c[here + 1] - p->c[here]);
-                p->w[here] += f;
-                p->w[here + 1] -= f;
+    double radius = m->r[R_vessel_mixing_radius], xu = m->r[R_usv_x], yu = m->r[R_usv_y], dx = p->dx;
+    if (!(k_e > 0)) return false;
+    double reach = 3 * radius;
+    int i0 = clamp_index(floor((xu - reach - p->xc0) / dx), p->nx);
+    int i1 = clamp_index(ceil((xu + reach - p->xc0) / dx), p->nx);
+    int j0 = clamp_index(floor((yu - reach - p->yc0) / dx), p->ny);
+    int j1 = clamp_index(ceil((yu + reach - p->yc0) / dx), p->ny);
+    int nw = i1 - i0 + 1, mw = j1 - j0 + 1;
+    if (nw < 2 && mw < 2) return false; /* one cell (the vessel is off the grid): no face inside */
+    p->mix_i0 = i0;
+    p->mix_j0 = j0;
+    p->mix_nw = nw;
+    p->mix_mw = mw;
+    p->mix_n = (int)ceil(dt * k_e / (DIFFUSION_NUMBER * dx * dx));
+    double scale = k_e * (dt / p->mix_n) / (dx * dx), inv_r2 = 1 / (radius * radius);
+    for (int j = 0; j < mw; j++) { /* 0 on the window's edge */
+        double y = p->yc0 + (j0 + j) * dx - yu, yn = y + 0.5 * dx;
+        for (int i = 0; i < nw; i++) {
+            double x = p->xc0 + (i0 + i) * dx - xu, xe = x + 0.5 * dx;
+            p->mix_east[j * nw + i] = i < nw - 1 ? scale * exp(-(xe * xe + y * y) * inv_r2) : 0;
+            p->mix_north[j * nw + i] = j < mw - 1 ? scale * exp(-(x * x + yn * yn) * inv_r2) : 0;
+        }
+    }
+    return true;
+}
+
+/* Advance the term over the dt given to prepare_mixing, in place on the window. */
+static void vessel_mixing(Plume *p) {
+    int nw = p->mix_nw, mw = p->mix_mw;
+    const double *east = p->mix_east, *north = p->mix_north;
+    double *old = p->mix_old;
+    for (int sub = 0; sub < p->mix_n; sub++) {
+        for (int j = 0; j < mw; j++)
+            memcpy(old + j * nw, p->c + AT(p, p->mix_i0, p->mix_j0 + j), sizeof(double) * (size_t)nw);
+        for (int j = 0; j < mw; j++) {
+            double *c = p->c + AT(p, p->mix_i0, p->mix_j0 + j);
+            const double *o = old + j * nw;
+            for (int i = 0; i < nw - 1; i++) {
+                double f = east[j * nw + i] * (o[i + 1] - o[i]);
+                c[i] += f;
+                c[i + 1] -= f;
             }
-            if (j < j1) { /* face to the north */
-                double dxf = x - xu, dyf = y + 0.5 * p->dx - yu;
-                size_t north = here + (size_t)p->stride;
-                double f = scale * exp(-(dxf * dxf + dyf * dyf) * inv_r2) * (p->c[north] - p->c[here]);
-                p->w[here] += f;
-                p->w[north] -= f;
+            if (j == mw - 1) continue;
+            double *cn = c + p->stride;
+            for (int i = 0; i < nw; i++) {
+                double f = north[j * nw + i] * (o[i + nw] - o[i]);
+                c[i] += f;
+                cn[i] -= f;
             }
         }
     }
@@ -251,10 +298,10 @@ static void advance(ModelInstance *m, Plume *p, double t, double h, bool spinup,
     int n_a = (int)ceil(h * speed / (COURANT * dx));
     if (n_a < 1) n_a = 1;
     double dt_a = h / n_a;
-    bool mixing = m->b[B_vessel_mixing] && !spinup;
-    double k_e = mixing ? m->r[R_vessel_mixing_k] * fabs(m->r[R_usv_thrust]) / m->r[R_vessel_mixing_thrust] : 0;
+    /* prop-wash: half of the interval before the uniform diffusion and half after (Strang) */
+    bool mixing = m->b[B_vessel_mixing] && !spinup && prepare_mixing(p, m, 0.5 * dt_a);
     double k = m->r[R_k];
-    int n_d = (int)ceil(dt_a * (k + k_e) / (DIFFUSION_NUMBER * dx * dx));
+    int n_d = (int)ceil(dt_a * k / (DIFFUSION_NUMBER * dx * dx));
     if (n_d < 1) n_d = 1;
     double dt = dt_a / n_d, r = k * dt / (dx * dx);
     for (int a = 0; a < n_a; a++) {
@@ -273,28 +320,34 @@ static void advance(ModelInstance *m, Plume *p, double t, double h, bool spinup,
                 }
                 continue;
             }
+            if (mixing) vessel_mixing(p);
             for (int d = 0; d < n_d; d++) {
                 long tick = (long)a * n_d + d;
                 fill_ghosts(p, boundary, u, v);
                 tally->mass_out += diffuse(p, r, boundary);
-                if (mixing) vessel_mixing(p, m, dt);
                 release(m, p, t + (tick + 0.5) * dt, dt, spinup, tally);
                 swap_fields(p);
                 tally->substeps++;
             }
+            if (mixing) vessel_mixing(p);
         }
     }
 }
 
-static double field_mass(const Plume *p) {
+/* Eight partial sums per row: independent additions that pipeline and vectorise. */
+__attribute__((target_clones("avx2", "default"))) static double field_mass(const Plume *p) {
     double sum = 0;
     for (int j = 0; j < p->ny; j++) {
         const double *c = p->c + AT(p, 0, j);
-        for (int i = 0; i < p->nx; i++) sum += c[i];
+        double part[8] = {0, 0, 0, 0, 0, 0, 0, 0};
+        int i = 0;
+        for (; i + 8 <= p->nx; i += 8)
+            for (int q = 0; q < 8; q++) part[q] += c[i + q];
+        for (; i < p->nx; i++) part[0] += c[i];
+        sum += ((part[0] + part[4]) + (part[1] + part[5])) + ((part[2] + part[6]) + (part[3] + part[7]));
     }
     return sum * p->dx * p->dx;
 }
-
 /* ------------------------------------------------------------------------- snapshots ---- */
 
 static bool write_frame(Plume *p, double t) {
@@ -438,7 +491,12 @@ ModelStatus model_initialize(ModelInstance *m) {
     p->c = allocate(m, cells, sizeof(double));
     p->w = allocate(m, cells, sizeof(double));
     p->flux = allocate(m, 2 * (size_t)(nx + ny + 2), sizeof(double));
-    if (!p->c || !p->w || !p->flux) {
+    p->window = 2 * (int)ceil(3 * m->r[R_vessel_mixing_radius] / p->dx) + 3;
+    size_t window_cells = m->b[B_vessel_mixing] ? (size_t)p->window * (size_t)p->window : 1;
+    p->mix_old = allocate(m, window_cells, sizeof(double));
+    p->mix_east = allocate(m, window_cells, sizeof(double));
+    p->mix_north = allocate(m, window_cells, sizeof(double));
+    if (!p->c || !p->w || !p->flux || !p->mix_old || !p->mix_east || !p->mix_north) {
         model_log(m, MODEL_ERROR, "out of memory for a %d x %d grid", nx, ny);
         return MODEL_ERROR;
     }
@@ -529,6 +587,9 @@ void model_free(ModelInstance *m) {
     m->callbacks.freeMemory(p->c);
     m->callbacks.freeMemory(p->w);
     m->callbacks.freeMemory(p->flux);
+    m->callbacks.freeMemory(p->mix_old);
+    m->callbacks.freeMemory(p->mix_east);
+    m->callbacks.freeMemory(p->mix_north);
     m->callbacks.freeMemory(p);
     m->data = NULL;
 }
