@@ -20,9 +20,10 @@ from plumecosim import realtime
 from plumecosim.components import FMIError, StepSource
 from plumecosim.hil import component
 from plumecosim.hil.component import HILSensor, parse_faults, reading_outputs, replay_outputs
-from plumecosim.hil.emulator import build, toolchain_missing
+from plumecosim.hil.emulator import EmulatedBoard, build, toolchain_missing
 from plumecosim.hil.link import Sample
 from plumecosim.hil.protocol import Measurement, status_saturated
+from plumecosim.instruments import concentration_to_voltage
 from plumecosim.master import FixedStepMaster, MasterError
 from plumecosim.realtime import RealtimeOverrunError, RealtimePacer, RealtimeWarning, realtime_observer
 from plumecosim.system import apply_overrides, load_system
@@ -239,6 +240,40 @@ def test_an_unpaced_run_with_the_board_fails_with_a_message(fmus, emulator_built
     assert result.status == "failed"
     assert "ahead of the wall clock" in result.error and "realtime_observer" in result.error
     assert 0.5 <= result.time[-1] < 2.0  # stopped as soon as it led by max_lead = 0.5 s
+
+
+@hil
+def test_a_board_on_a_port_is_configured_and_read(emulator_built, tmp_path):
+    """The real-board path (``port`` set): the emulator's pty stands in for /dev/ttyUSB0 here.
+
+    The component sends the fixed gains and the blanks; this test drives the analog inputs as the
+    water would. The reading is within 2.5 ADC steps (reading and blank each quantized, as in
+    test_hil_link) plus 0.2 % (simavr's 1023/1024 scale) of the truth.
+    """
+    truth, blank = [25.0, 50.0, 75.0, 5.0], 0.1
+    with EmulatedBoard() as board:
+        board.set_voltages([concentration_to_voltage(c, 10, blank) for c in truth])
+        path = tmp_path / "port.toml"
+        parameters = ", ".join(
+            [f'port = "{board.pty_path}"', "hold_for = 0.5"]
+            + [f'"gain[{i}]" = 10, "blank_voltage[{i}]" = {blank}' for i in range(1, 5)]
+        )
+        path.write_text(
+            "[experiment]\nstop = 1.0\nstep = 0.05\n"
+            '[components.sensor]\npython = "plumecosim.hil.component:HILSensor"\n'
+            f"parameters = {{ {parameters} }}\n"
+        )
+        assert HILSensor.needs_realtime
+        result = FixedStepMaster(load_system(path), observers=[realtime_observer()]).run()
+    assert result.ok, result.error
+    meas, gains = _channels(result, "sensor.c_meas"), _channels(result, "sensor.board_gain")
+    assert (gains == 10).all() and (_channels(result, "sensor.drive_voltage") == 0).all()
+    for ch, c in enumerate(truth):
+        np.testing.assert_allclose(meas[ch], c, atol=2.5 * 200 * 5 / 1024 / 10 + 0.002 * c)
+    np.testing.assert_allclose(
+        _channels(result, "sensor.voltage")[0], concentration_to_voltage(truth[0], 10, blank), atol=0.01
+    )
+    assert (result["sensor.link_state"] == 0).all()
 
 
 def _channels(result, name: str) -> np.ndarray:

@@ -17,16 +17,17 @@ the link's status. Its concentrations come from the board over the serial line:
 
 At initialization the board is configured (``gain[i]``: 0 = the firmware's auto-gain, else fixed
 gains 1/10/100 for all four; ``blank_voltage[i]`` is sent as the board's blank calibration if any is
-non-zero) and the component waits for the first measurement (``startup_timeout``), so ``c_meas``
-has a value from the start time on. After each step the outputs are those of the newest sample
-(by board time) at the step's host time, classified as :class:`~plumecosim.hil.link.SerialLink`
-does: ``link_state`` 0 FRESH (age <= ``stale_after``), 1 HELD (age <= ``hold_for``), 2 LOST. When
-HELD or LOST the last good value is output and flagged (``stale`` true, ``link_state``); ``c_meas``
-is never NaN. Run it paced to the wall clock (:func:`plumecosim.realtime.realtime_observer`,
-factor 1): the board runs in real time, and step ``t -> t + h`` drives and reads the board at the
-wall time of ``t``. A run whose simulated time gets ahead of the wall clock by more than
-``max_lead`` (an unpaced run) fails with a message saying so, rather than reading a board frozen
-in simulated time.
+non-zero) and the component waits (at most ``startup_timeout``) for a measurement taken after that
+and not settling after a gain switch; with the emulated board it waits again at the initial exchange
+for one of the start values of ``c_true``, so ``c_meas`` at the start time reads them. After each
+step the outputs are those of the newest sample (by board time) at the step's host time, classified
+as :class:`~plumecosim.hil.link.SerialLink` does: ``link_state`` 0 FRESH (age <= ``stale_after``), 1
+HELD (age <= ``hold_for``), 2 LOST. When HELD or LOST the last good value is output and flagged
+(``stale`` true, ``link_state``); ``c_meas`` is never NaN. Run it paced to the wall clock
+(:func:`plumecosim.realtime.realtime_observer`, factor 1): the board runs in real time, and step ``t
+-> t + h`` drives and reads the board at the wall time of ``t``. A run whose simulated time gets
+ahead of the wall clock by more than ``max_lead`` (an unpaced run) fails with a message saying so,
+rather than reading a board frozen in simulated time.
 
 The board has no current meter: ``current_u_meas``/``current_v_meas`` pass the true current through.
 
@@ -79,6 +80,7 @@ COUNTERS = (
 )
 BOARD_SCALE = 200.0  # the board's calibration, ppb/V at gain x1 (hardware/protocol.md)
 COMMAND_ATTEMPTS = 3
+SAMPLE_PERIOD = 0.1  # the board's default sample period, s: the conversion window before board_ms
 
 
 def _channels(name: str, type_: str, causality: str, unit: str | None, start: Any, text: str) -> list:
@@ -203,12 +205,16 @@ class HILSensor(PythonComponent):
 
     Attributes
     ----------
+    needs_realtime : bool
+        Class attribute, True: a run with this component must be paced to the wall clock
+        (a scenario runner can check it on the class, before anything starts).
     log_path : Path
-        The raw line log of the run.
+        The raw line log of the run (removed at :meth:`free` if it was a temporary file).
     injected : dict
         Lines affected per fault kind by the fault proxy (``drop``: number of drops), after the run.
     """
 
+    needs_realtime = True
     declared_variables = [
         _scalar("port", "String", "parameter", None, "", "serial device of the board; empty: emulated board"),
         *_channels("blank_voltage", "Real", "parameter", "V", 0.0, "fluorometer output at zero dye"),
@@ -326,26 +332,35 @@ class HILSensor(PythonComponent):
         blanks = self._vector("blank_voltage")
         if any(blanks):
             self._command(command_blank(blanks))
-        self._drive()
-        if not self._wait_for(lambda sample: True, v["startup_timeout"]):
+        if not self._drive_and_settle():
             raise RuntimeError(
-                f"no measurement from the board within startup_timeout = {v['startup_timeout']} s"
+                f"no settled measurement from the board within startup_timeout = {v['startup_timeout']} s"
             )
-        self._update_outputs()
         self._primed = False
 
-    def _wait_for(self, accept, timeout: float) -> bool:
-        """Wait until a sample arrives (after the call) that ``accept`` takes; True if one did."""
-        with self._lock:
-            seen = self._received
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            with self._lock:
-                sample, received = self._newest, self._received
-            if received > seen and sample is not None and accept(sample):
-                return True
+    def _drive_and_settle(self) -> bool:
+        """Drive the inputs, wait for a sample taken wholly after that and not settling; set the outputs.
+
+        True if one came within ``startup_timeout``; the outputs are set from the newest sample either way.
+        """
+        since = time.time()
+        self._drive()
+        end = time.monotonic() + self.values["startup_timeout"]
+        settled = False
+        while not settled and time.monotonic() < end:
             time.sleep(0.005)
-        return False
+            with self._lock:
+                s = self._newest
+            settled = (
+                s is not None
+                and s.board_time >= since + SAMPLE_PERIOD
+                and not any(s.measurement.settling(i) for i in range(CHANNELS))
+            )
+        with self._lock:
+            if self._newest is None:
+                return False
+        self._update_outputs()
+        return settled
 
     def set_values(self, values: np.ndarray) -> None:
         """Set the inputs; the first time (the master's initial exchange) also take the start sample.
@@ -359,17 +374,8 @@ class HILSensor(PythonComponent):
         if self._primed:
             return
         self._primed = True
-        driven = time.time()
-        self._drive()
-        period = 0.1  # the board's default sample period, s: the conversion window before board_ms
-        self._wait_for(
-            lambda s: (
-                s.board_time >= driven + period
-                and not any(s.measurement.settling(i) for i in range(CHANNELS))
-            ),
-            self.values["startup_timeout"],
-        )
-        self._update_outputs()
+        if self._board is not None:
+            self._drive_and_settle()
 
     def _command(self, command: bytes) -> None:
         assert self._link is not None
