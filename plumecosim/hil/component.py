@@ -24,8 +24,8 @@ step the outputs are those of the newest sample (by board time) at the step's ho
 as :class:`~plumecosim.hil.link.SerialLink` does: ``link_state`` 0 FRESH (age <= ``stale_after``), 1
 HELD (age <= ``hold_for``), 2 LOST. When HELD or LOST the last good value is output and flagged
 (``stale`` true, ``link_state``); ``c_meas`` is never NaN. Run it paced to the wall clock
-(:func:`plumecosim.realtime.realtime_observer`, factor 1): the board runs in real time, and step ``t
--> t + h`` drives and reads the board at the wall time of ``t``. A run whose simulated time gets
+(:func:`plumecosim.realtime.realtime_observer`, factor 1): the board runs in real time, and the
+step ``t -> t + h`` drives and reads the board at the wall time of ``t``. A run whose simulated time gets
 ahead of the wall clock by more than ``max_lead`` (an unpaced run) fails with a message saying so,
 rather than reading a board frozen in simulated time.
 
