@@ -10,12 +10,18 @@ m/s, an exact Gaussian puff (width 2 m) advected and diffused for 60 s; open bou
   number: the practical floor per cell update.
 * py-pde (optional, ``pip install py-pde``): the same advection-diffusion problem with its explicit
   Euler solver at a step giving the same accuracy (the stable step dx^2/(4k) scaled by 0.98).
+* Paper Case 1's plume (``scenarios/paper_case1.toml``: source 400 ppb m^2/s, 120 s spin-up, current
+  (-0.06, 0.08) m/s, prop-wash mixing at 2 m^2/s per 200 N) for 60 s at the 0.05 s macro step, the
+  vessel driven on a 7 m circle at 1.5 m/s pushing 150-200 N: the spin-up (initialization) and the
+  stepping loop, against the bare stencil for the same number of sub-steps, and the sub-steps a
+  global treatment of the prop-wash (the whole grid's step set by k + k_e) would have needed.
 
 Run ``python bench/bench_plume.py``; it prints the figures and the ratios.
 """
 
 from __future__ import annotations
 
+import math
 import subprocess
 import tempfile
 import time
@@ -112,16 +118,64 @@ def run_fmu(step: float, snapshot: Path) -> tuple[float, int, tuple[float, float
     return wall, substeps, errors(field.c.values[-1], x, y)
 
 
+CASE1 = {"source_x": 0.0, "source_y": 0.0, "release_rate": 400.0, "spinup_time": 120.0, "k": K,
+         "current_u0": -0.06, "current_v0": 0.08, "vessel_mixing_thrust": 200.0,
+         "vessel_mixing_k": 2.0}  # fmt: skip
+CASE1_STEP, CASE1_STEPS = 0.05, 1200
+
+
+def case1_vessel(t: float) -> tuple[float, float, float]:
+    """Vessel position (m) and total thrust (N) at time ``t``: a 7 m circle at 1.5 m/s, 150-200 N."""
+    angle = 1.5 * t / 7.0
+    return 7.0 * math.cos(angle), 7.0 * math.sin(angle), 175.0 + 25.0 * math.sin(t)
+
+
+def run_case1_plume() -> tuple[float, float, int, int]:
+    """(spin-up wall s, loop wall s, sub-steps, sub-steps of a global prop-wash treatment), Case 1's plume."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    fmu, _ = build_model(REPO / "models" / "plume")
+    description = read_model_description(fmu)
+    vr = {v.name: v.valueReference for v in description.modelVariables}
+    identifier = description.coSimulation.modelIdentifier
+    slave = FMU2Slave(guid=description.guid, unzipDirectory=extract(fmu), modelIdentifier=identifier)
+    slave.instantiate()
+    slave.setupExperiment(startTime=0.0, stopTime=CASE1_STEP * CASE1_STEPS)
+    slave.enterInitializationMode()
+    slave.setReal([vr[n] for n in CASE1], list(CASE1.values()))
+    slave.setBoolean([vr["vessel_mixing"]], [True])
+    start = time.perf_counter()
+    slave.exitInitializationMode()
+    spinup = time.perf_counter() - start
+    inputs = [vr["usv_x"], vr["usv_y"], vr["usv_thrust"]]
+    outputs = [vr[f"c[{i}]"] for i in range(1, 5)] + [vr["total_mass"]]
+    global_substeps, diffusion_limit = 0, 0.245 * DX**2
+    start = time.perf_counter()
+    for n in range(CASE1_STEPS):
+        x, y, thrust = case1_vessel(n * CASE1_STEP)
+        slave.setReal(inputs, [x, y, thrust])
+        slave.doStep(n * CASE1_STEP, CASE1_STEP)
+        slave.getReal(outputs)
+        k_e = CASE1["vessel_mixing_k"] * thrust / CASE1["vessel_mixing_thrust"]
+        global_substeps += math.ceil(CASE1_STEP * (K + k_e) / diffusion_limit)
+    loop = time.perf_counter() - start
+    substeps = slave.getInteger([vr["substeps"]])[0]
+    slave.terminate()
+    slave.freeInstance()
+    return spinup, loop, substeps, global_substeps
+
+
 def run_bare_stencil(work: Path, steps: int, r: float, optimization: str) -> float:
     """Wall time (s) of ``steps`` bare 5-point sweeps on the N x N grid, compiled with ``optimization``.
 
-    The FMU is compiled with the toolchain's flags (-O2) and its model file asks for -O3, so the
-    bare loop is measured at both.
+    The FMU is compiled with the toolchain's flags (-O2), its model file asks for -O3 and its hot
+    loops have AVX2 clones, so the bare loop is measured at -O2, -O3 and -O3 -mavx2.
     """
     source = work / "stencil.c"
     source.write_text(BARE_STENCIL)
-    binary = work / f"stencil{optimization}"
-    flags = [f for f in CFLAGS if f not in ("-shared", "-fPIC", "-O2")] + [optimization]
+    binary = work / f"stencil{optimization.replace(' ', '')}"
+    flags = [f for f in CFLAGS if f not in ("-shared", "-fPIC", "-O2")] + optimization.split()
     subprocess.run(["gcc", *flags, str(source), "-o", str(binary)], check=True)
     out = subprocess.run(
         [str(binary), str(N), str(steps), repr(r)], check=True, capture_output=True, text=True
@@ -154,16 +208,24 @@ def main() -> None:
         results = {step: run_fmu(step, work / f"snap_{step}.bin") for step in (0.1, 1.0)}
         substeps = results[1.0][1]
         r = K * (DURATION / substeps) / DX**2
-        bare = {opt: run_bare_stencil(work, substeps, r, opt) for opt in ("-O2", "-O3")}
+        bare = {opt: run_bare_stencil(work, substeps, r, opt) for opt in ("-O2", "-O3", "-O3 -mavx2")}
+        spinup, loop, case1_substeps, global_substeps = run_case1_plume()
     print(f"grid {N} x {N} (dx = {DX} m), k = {K} m2/s, current ({U}, {V}) m/s, {DURATION:g} s")
     bare_ns = {opt: wall / (cells * substeps) * 1e9 for opt, wall in bare.items()}
     for opt, wall in bare.items():
-        print(f"bare C 5-point stencil {opt}: {wall:7.3f} s {bare_ns[opt]:6.2f} ns/cell-update")
+        print(f"bare C 5-point stencil {opt:<10s}: {wall:7.3f} s {bare_ns[opt]:6.2f} ns/cell-update")
     floor = min(bare_ns.values())
     for step, (wall, n, (whole, inner)) in results.items():
         ns = wall / (cells * n) * 1e9
         print(f"Plume FMU, step {step:>4} s: {wall:7.3f} s {ns:6.2f} ns/cell-update ({n} sub-steps), "
               f"L2 error {whole:.2e} (inner {inner:.2e}); {ns / floor:.2f}x bare")  # fmt: skip
+    simulated = CASE1_STEP * CASE1_STEPS
+    bare_case1 = floor * 1e-9 * cells * case1_substeps
+    print(f"Case 1 plume, {simulated:g} s at {CASE1_STEP} s steps, prop-wash on: spin-up {spinup:.3f} s; "
+          f"loop {loop:.3f} s (real-time factor {simulated / loop:.0f}), {case1_substeps} sub-steps "
+          f"({global_substeps} with the prop-wash on the whole grid: "
+          f"{global_substeps / case1_substeps:.2f}x); loop / bare stencil for those sub-steps "
+          f"{loop / bare_case1:.2f}x")  # fmt: skip
     pypde = run_py_pde()
     if pypde is None:
         print("py-pde not installed: skipping that comparison (pip install py-pde)")
