@@ -67,7 +67,7 @@ from plumecosim.hil.link import ReadingState, Sample, SerialLink, replay
 from plumecosim.hil.protocol import CHANNELS, GAINS, command_blank, command_gain_fixed
 from plumecosim.instruments import concentration_to_voltage
 
-LINK_STATES = {ReadingState.FRESH: 0, ReadingState.HELD: 1, ReadingState.LOST: 2}
+LINK_STATES = {ReadingState.FRESH: 0, ReadingState.HELD: 1, ReadingState.LOST: 2}  # link_state codes
 COUNTERS = (
     "checksum_errors",
     "frame_errors",
@@ -138,7 +138,10 @@ def reading_outputs(
     """
     m = sample.measurement
     age = now - sample.board_time
-    state = 0 if age <= stale_after else 1 if age <= hold_for else 2
+    if age <= stale_after:
+        state = LINK_STATES[ReadingState.FRESH]
+    else:
+        state = LINK_STATES[ReadingState.HELD if age <= hold_for else ReadingState.LOST]
     out: dict[str, float] = {"link_state": state, "stale": state != 0, "sample_age": age}
     for i in range(CHANNELS):
         out[f"c_meas[{i + 1}]"] = m.conc[i]
@@ -146,9 +149,6 @@ def reading_outputs(
         out[f"saturated[{i + 1}]"] = m.saturated(i)
         out[f"board_gain[{i + 1}]"] = m.gains[i]
     return out
-
-
-REPLAYED = ("c_meas", "voltage", "saturated", "board_gain")
 
 
 def replay_outputs(
