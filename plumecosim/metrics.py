@@ -111,6 +111,7 @@ def compute_metrics(
 ) -> dict[str, float | str]:
     """The metrics of ``metrics.json`` (see the README's metrics table)."""
     t = np.asarray(signals["time"])
+    transient = min(transient, 0.5 * (t[-1] - t[0]))  # a short run keeps its second half
     after = t >= t[0] + transient
     measured = np.mean([np.asarray(signals[f"sensor.c_meas[{i}]"]) for i in range(1, 5)], axis=0)
     true = np.mean([np.asarray(signals[f"plume.c[{i}]"]) for i in range(1, 5)], axis=0)
@@ -129,6 +130,13 @@ def compute_metrics(
         "wall_time_s": wall_time,
         "real_time_factor": float((t[-1] - t[0]) / wall_time) if wall_time > 0 else float("inf"),
     }
+    if "controller.ur_x" in signals:
+        ur = np.hypot(np.asarray(signals["controller.ur_x"]), np.asarray(signals["controller.ur_y"]))[after]
+        change = np.hypot(*(np.diff(np.asarray(signals[f"controller.ur_{a}"])[after]) for a in "xy"))
+        metrics["rms_tracking_command_m_s"] = float(np.sqrt(np.mean(ur**2)))
+        # the commands change only at controller ticks: RMS over the changes that happened
+        moved = change[change > 0]
+        metrics["command_chatter_m_s"] = float(np.sqrt(np.mean(moved**2))) if moved.size else 0.0
     if field is not None:
         times, distance = distance_to_level_curve(field, c0, t, x, y)
         late = times >= t[0] + transient
@@ -137,5 +145,7 @@ def compute_metrics(
         metrics["max_distance_to_curve_m"] = float(finite.max()) if finite.size else float("nan")
         laps = winding(field, c0, t, x, y, t[0] + transient)
         metrics["laps"] = abs(laps)
-        metrics["patrol_direction"] = "counter-clockwise" if laps > 0 else "clockwise"
+        metrics["patrol_direction"] = (
+            "none" if abs(laps) < 0.05 else "counter-clockwise" if laps > 0 else "clockwise"
+        )
     return metrics

@@ -17,11 +17,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .components import fmu_variables
+from .components import fmu_variables, load_python_class
 from .master import FixedStepMaster, ProgressBar
 from .metrics import Field, compute_metrics
 from .plots import animate, plot_actuation, plot_sensors, plot_trajectory
 from .plume_field import read_snapshots
+from .realtime import realtime_observer
 from .system import System, SystemFileError, apply_overrides, load_system
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
@@ -48,6 +49,17 @@ def _parameter(system: System, component: str, name: str) -> float:
     if name in spec.parameters:
         return float(spec.parameters[name])
     return float(fmu_variables(spec.fmu)[name].start)
+
+
+def _needs_realtime(system: System) -> bool:
+    """True if the scenario asks for real time or a component (hardware in the loop) needs it."""
+    if system.scenario.get("realtime", False):
+        return True
+    return any(
+        getattr(load_python_class(spec.python, system.path.parent), "needs_realtime", False)
+        for spec in system.components.values()
+        if spec.python
+    )
 
 
 def default_out_dir(scenario: Path) -> Path:
@@ -83,7 +95,23 @@ def run_scenario(
     system = apply_overrides(system, [*field_overrides, *overrides])
     settings = system.scenario
     clock = _LoopClock()
-    observers = [clock, *([ProgressBar(sys.stderr)] if progress else [])]
+    observers: list = [clock, *([ProgressBar(sys.stderr)] if progress else [])]
+    pacer = None
+    if _needs_realtime(system):
+        # a real board runs on the wall clock; files are written at the end (a flush would stall
+        # the loop for longer than a step) and the board's raw lines go into the run folder
+        hil = [
+            n for n, spec in system.components.items() if spec.python and "log_file" in system.variables[n]
+        ]
+        system = apply_overrides(
+            system,
+            [f"record.flush_every={system.n_steps + 1}"]
+            + [f'{n}.log_file="{(out_dir / f"{n}_raw_log.jsonl").resolve()}"' for n in hil],
+        )
+        pacer = realtime_observer(
+            float(settings.get("realtime_factor", 1.0)), settings.get("on_overrun", "warn"), out_dir
+        )
+        observers.append(pacer)
     result = FixedStepMaster(system, observers=observers).run(out_dir)
     c0 = _parameter(system, "controller", "c0")
     v_d = _parameter(system, "controller", "v_d")
@@ -117,6 +145,8 @@ def run_scenario(
             plot_trajectory(signals, field, c0, out_dir / "trajectory.png", times)
             if settings.get("animate", False):
                 animate(signals, field, c0, out_dir / "trajectory.gif")
+    if pacer is not None:
+        metrics["realtime"] = pacer.summary()
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     return metrics
 
@@ -124,11 +154,17 @@ def run_scenario(
 def format_metrics(metrics: dict) -> str:
     """A short two-column table of the metrics for the terminal."""
     rows = []
+    flat: dict = {}
     for key, value in metrics.items():
+        if isinstance(value, dict):
+            flat.update({f"{key}.{k}": v for k, v in value.items()})
+        else:
+            flat[key] = value
+    for key, value in flat.items():
         if key in ("scenario", "error") and not value:
             continue
         text = f"{value:.4g}" if isinstance(value, float) else str(value)
-        rows.append(f"  {key:<32s} {text}")
+        rows.append(f"  {key:<34s} {text}")
     return "\n".join(rows)
 
 

@@ -500,6 +500,13 @@ def apply_overrides(system: System, overrides: list[str]) -> System:
         ``"comp.parameter=value"`` or ``"experiment.key=value"``; values are parsed as TOML
         values (``0.5``, ``true``, ``"text"``, bare words as strings).
     """
+    swaps = [
+        o
+        for o in overrides
+        if "." not in o.partition("=")[0] and o.partition("=")[0].strip() in system.variants
+    ]
+    if swaps and len(swaps) < len(overrides):  # swap components first: later keys name the new ones
+        return apply_overrides(apply_overrides(system, swaps), [o for o in overrides if o not in swaps])
     data = copy.deepcopy(system.data)
     for item in overrides:
         key, eq, raw = item.partition("=")

@@ -243,3 +243,14 @@ def test_ssp_export_refuses_what_it_cannot_express(tmp_path, fmus):
     path = write(tmp_path, fmus, '[components.s]\npython = "plumecosim.components:StepSource"')
     with pytest.raises(SystemFileError, match=r"components.s: a Python component cannot be exported"):
         write_ssp(load_system(path), tmp_path / "x.ssp")
+
+
+def test_variant_swap_and_its_parameters_in_one_call(tmp_path, fmus):
+    text = (SYSTEMS / "coupled_lags.toml").read_text().replace('"../../fmus/', f'"{fmus}/')
+    text += '\n[variants.b.slow]\nfmu = "' + str(fmus / "Lag.fmu") + '"\nparameters = { T = 5.0 }\n'
+    path = tmp_path / "variants.toml"
+    path.write_text(text)
+    system = apply_overrides(load_system(path), ["b=slow", "b.x0=0.25"])
+    assert system.components["b"].parameters == {"T": 5.0, "x0": 0.25}
+    with pytest.raises(SystemFileError, match="unknown variant 'fast' of component 'b'"):
+        apply_overrides(load_system(path), ["b=fast"])
