@@ -313,7 +313,9 @@ def closed_loop_functions(offset_x: tuple[float, ...], offset_y: tuple[float, ..
     s_dot, s_dot_ideal = ca.vertcat(z_dot, xhat_dot, omega), ca.vertcat(u_r, xhat_dot, omega)
     sensors = ca.vertcat(sx, sy)
     zeros = ca.DM.zeros(2, 1)
-    tick = law.control_tick()(c, sx, sy, pose, zeros, current, xhat, zeros, 0, p)
+    # The law's sampled loop: the inner loop's command filter (a vessel-side state) is left out.
+    unfiltered = ca.vertcat(*[0 if n == "command_filter_time" else par[n] for n in law.PARAMETER_NAMES])
+    tick = law.control_tick()(c, sx, sy, pose, zeros, current, xhat, zeros, 0, unfiltered, ca.DM.zeros(4, 1))
     nu_held, omega_held, xhat_next, period = tick[2], tick[3], tick[5], par["control_period"]
     half = omega_held * period / 2
     small = ca.fabs(half) < 1e-6

@@ -107,7 +107,7 @@ def test_fmu_equals_casadi_over_random_inputs(fmus: Path, tmp_path: Path, varian
     fmu = ControllerFmu(fmus, tmp_path, parameters)
     tick, p = law.control_tick(), law.parameter_vector(parameters)
     rng = np.random.default_rng(variant)
-    xhat, integral = np.zeros(2), np.zeros(2)
+    xhat, integral, shaping = np.zeros(2), np.zeros(2), np.zeros(4)
     modes = set()
     try:
         for k in range(60):
@@ -117,7 +117,9 @@ def test_fmu_equals_casadi_over_random_inputs(fmus: Path, tmp_path: Path, varian
             got, mode = fmu.outputs()
             out = [
                 np.asarray(o).ravel()
-                for o in tick(c, sx, sy, pose, speed, current, xhat, integral, 1.0 if k == 0 else 0.0, p)
+                for o in tick(
+                    c, sx, sy, pose, speed, current, xhat, integral, 1.0 if k == 0 else 0.0, p, shaping
+                )
             ]
             expected = np.concatenate(
                 [out[0], out[1], out[2], out[3], out[4], out[7], out[8], out[9], out[11]]
@@ -127,7 +129,7 @@ def test_fmu_equals_casadi_over_random_inputs(fmus: Path, tmp_path: Path, varian
             modes.add(mode)
             assert np.all(np.isfinite(got))
             fmu.fmu.doStep(currentCommunicationPoint=k * 0.1, communicationStepSize=0.1)
-            xhat, integral = out[5], out[6]
+            xhat, integral, shaping = out[5], out[6], out[12]
     finally:
         fmu.close()
     assert modes == {law.MODE_TRACK, law.MODE_SEARCH, law.MODE_INVALID}
@@ -305,14 +307,26 @@ def test_nan_and_zero_gradient_give_finite_commands(variant: int) -> None:
     for name, (c, mode) in cases.items():
         out = [
             np.asarray(o).ravel()
-            for o in tick(c, sx, sy, pose, [1.0, 0.1], [0.1, 0.0], [0.0, 0.0], [0.0, 0.0], 0.0, p)
+            for o in tick(
+                c, sx, sy, pose, [1.0, 0.1], [0.1, 0.0], [0.0, 0.0], [0.0, 0.0], 0.0, p, np.zeros(4)
+            )
         ]
         assert all(np.all(np.isfinite(o)) for o in out), name
         assert int(out[10][0]) == mode, name
     out = [
         np.asarray(o).ravel()
         for o in tick(
-            np.full(4, 50.0), sx * math.nan, sy, pose, [0, 0], [0, 0], [0.0, 0.0], [0.0, 0.0], 0.0, p
+            np.full(4, 50.0),
+            sx * math.nan,
+            sy,
+            pose,
+            [0, 0],
+            [0, 0],
+            [0.0, 0.0],
+            [0.0, 0.0],
+            0.0,
+            p,
+            np.zeros(4),
         )
     ]
     assert int(out[10][0]) == law.MODE_INVALID and out[0][0] == 0 and out[1][0] == 0
@@ -327,6 +341,7 @@ def test_nan_and_zero_gradient_give_finite_commands(variant: int) -> None:
         [0, 0],
         0.0,
         p,
+        np.zeros(4),
     )
     assert int(collinear[10]) == law.MODE_INVALID
 
@@ -354,3 +369,111 @@ def test_fmu_state_round_trip(fmus: Path, tmp_path: Path) -> None:
     finally:
         fmu.close()
     np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def _p(**overrides: float) -> np.ndarray:
+    return np.array(law.parameter_vector(overrides))
+
+
+def test_command_limit_keeps_direction_of_u_r() -> None:
+    """A u_r far beyond ur_max is scaled to ur_max along its own direction: with the heading close to it
+    (omega within its limit) the offset point moves with z' = C [nu, omega] = ur_max u_r/|u_r| (to 1e-12,
+    rounding); clipping the components separately would turn it."""
+    shape, p = law.shape_command(), _p()
+    ur_max, l0 = p[law.PARAMETER_NAMES.index("ur_max")], p[law.PARAMETER_NAMES.index("l0")]
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        direction = rng.uniform(-math.pi, math.pi)
+        u_r = rng.uniform(5, 100) * np.array([math.cos(direction), math.sin(direction)])
+        psi = direction + rng.uniform(-0.2, 0.2)
+        nu, omega = (float(v) for v in shape(u_r, psi, p))
+        assert abs(omega) < p[law.PARAMETER_NAMES.index("omega_max")]
+        z_dot = np.array(
+            [math.cos(psi) * nu - l0 * math.sin(psi) * omega, math.sin(psi) * nu + l0 * math.cos(psi) * omega]
+        )
+        np.testing.assert_allclose(z_dot, ur_max * u_r / np.linalg.norm(u_r), rtol=0, atol=1e-12)
+    small = np.array([0.3, -0.4])  # inside the limit: unchanged, z' = u_r exactly
+    nu, omega = (float(v) for v in shape(small, 0.1, p))
+    np.testing.assert_allclose(
+        [math.cos(0.1) * nu - l0 * math.sin(0.1) * omega, math.sin(0.1) * nu + l0 * math.cos(0.1) * omega],
+        small,
+        atol=1e-15,
+    )
+
+
+def _thrust(n: float, p: np.ndarray) -> float:
+    k_fwd, k_rev = (p[law.PARAMETER_NAMES.index(k)] for k in ("thrust_coeff", "thrust_coeff_reverse"))
+    return k_fwd * n * n if n >= 0 else -k_rev * n * n
+
+
+def _demanded(nu: float, omega: float, u: float, r: float, integral: np.ndarray, p: np.ndarray):
+    par = dict(zip(law.PARAMETER_NAMES, p, strict=True))
+    surge = (
+        par["damping_surge_linear"] * nu
+        + par["damping_surge_quadratic"] * nu * abs(nu)
+        + par["kp_surge"] * (nu - u)
+        + par["ki_surge"] * integral[0]
+    )
+    yaw = (
+        par["damping_yaw_linear"] * omega
+        + par["damping_yaw_quadratic"] * omega * abs(omega)
+        + par["kp_yaw"] * (omega - r)
+        + par["ki_yaw"] * integral[1]
+    )
+    return surge, yaw
+
+
+@pytest.mark.parametrize("omega", [0.25, -0.25, 0.1])
+def test_allocation_delivers_yaw_moment_when_a_propeller_saturates(omega: float) -> None:
+    """Full-speed surge demand plus a turn: one propeller at +n_max, the yaw moment exactly as demanded
+    (to 1e-9 N.m: square root and square round-trip), the surge force reduced instead; the surge
+    integrator is held (it would wind up), the yaw integrator is not."""
+    p, loop = _p(), law.inner_loop()
+    half_beam, n_max = (p[law.PARAMETER_NAMES.index(k)] for k in ("hull_half_beam", "n_max"))
+    integral = np.array([0.2, 0.0])
+    n_port, n_stbd, hold = (np.asarray(v).ravel() for v in loop(2.0, omega, 1.5, 0.0, integral, p))
+    n_port, n_stbd = float(n_port[0]), float(n_stbd[0])
+    surge, yaw = _demanded(2.0, omega, 1.5, 0.0, integral, p)
+    t_port, t_stbd = _thrust(n_port, p), _thrust(n_stbd, p)
+    assert max(n_port, n_stbd) == pytest.approx(n_max, rel=1e-12)
+    assert (t_stbd - t_port) * half_beam == pytest.approx(yaw, abs=1e-9)
+    assert t_port + t_stbd < surge - 1.0
+    assert hold.tolist() == [1.0, 0.0]
+
+
+def test_allocation_unsaturated_is_exact_and_yaw_is_limited_to_the_vessel() -> None:
+    """Within the limits both the surge force and the yaw moment are delivered (1e-9); a yaw demand beyond
+    full differential thrust gives full forward on one side, full reverse on the other, and holds
+    the yaw integrator."""
+    p, loop = _p(), law.inner_loop()
+    half_beam, n_max = (p[law.PARAMETER_NAMES.index(k)] for k in ("hull_half_beam", "n_max"))
+    n_port, n_stbd, hold = (float(np.asarray(v).ravel()[0]) for v in loop(1.0, 0.1, 1.0, 0.1, [0, 0], p))
+    surge, yaw = _demanded(1.0, 0.1, 1.0, 0.1, [0, 0], p)
+    t_port, t_stbd = _thrust(n_port, p), _thrust(n_stbd, p)
+    assert t_port + t_stbd == pytest.approx(surge, abs=1e-9)
+    assert (t_stbd - t_port) * half_beam == pytest.approx(yaw, abs=1e-9)
+    n_port, n_stbd, hold = (np.asarray(v).ravel() for v in loop(0.5, 3.0, 0.5, 0.0, [0, 0], p))
+    assert float(n_port[0]) == pytest.approx(-n_max) and float(n_stbd[0]) == pytest.approx(n_max)
+    assert hold.tolist() == [0.0, 1.0]
+
+
+def test_lag_compensation_matches_the_vessel_shaft_and_speeds_it_up() -> None:
+    """The controller's shaft model is the USV's first-order lag stepped exactly (1e-12 against the USV's
+    own n' = (n_cmd - n)/tau_n, RK4 with 1 ms steps); unclipped, one period takes the shaft to
+    n0 + (n_w - n0)(1 - exp(-T/tau_c)) (exact algebra, 1e-12)."""
+    from plumecosim.symbolic import usv
+
+    lead, p = law.shaft_lead(), _p()
+    period, tau_c = (p[law.PARAMETER_NAMES.index(k)] for k in ("control_period", "propeller_response_time"))
+    n0, wanted = np.array([5.0, 8.0]), np.array([6.0, 7.5])
+    command, model_next = (np.asarray(v).ravel() for v in lead(wanted, n0, p))
+    np.testing.assert_allclose(model_next, n0 + (wanted - n0) * (1 - math.exp(-period / tau_c)), atol=1e-12)
+    rhs, pu = usv.usv_rhs(), usv.parameter_vector(usv.default_parameters())
+    state, h = np.array([0, 0, 0, 1.0, 0, 0, *n0]), 1e-3
+    for _ in range(round(period / h)):
+        f = lambda s: np.asarray(rhs(s, [*command, 0, 0], pu)).ravel()  # noqa: E731
+        k1 = f(state)
+        k2 = f(state + h / 2 * k1)
+        k3 = f(state + h / 2 * k2)
+        state = state + h / 6 * (k1 + 2 * k2 + 2 * k3 + f(state + h * k3))
+    np.testing.assert_allclose(state[6:8], model_next, atol=1e-12)

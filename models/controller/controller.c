@@ -16,7 +16,12 @@
 ModelStatus model_initialize(ModelInstance *m) {
     POSITIVE(control_period) POSITIVE(l0) POSITIVE(thrust_coeff) POSITIVE(thrust_coeff_reverse)
     POSITIVE(hull_half_beam) POSITIVE(n_max) POSITIVE(nu_max) POSITIVE(omega_max) POSITIVE(search_radius)
-    POSITIVE(grad_min) POSITIVE(k1)
+    POSITIVE(grad_min) POSITIVE(k1) POSITIVE(ur_max)
+    POSITIVE(propeller_time_constant) POSITIVE(propeller_response_time)
+    if (!(m->r[R_command_filter_time] >= 0)) {
+        model_log(m, MODEL_ERROR, "parameter command_filter_time = %g must be non-negative", m->r[R_command_filter_time]);
+        return MODEL_ERROR;
+    }
     if (!(m->r[R_k] >= 0) || !(m->r[R_k2] >= 0)) {
         model_log(m, MODEL_ERROR, "parameters k = %g and k2 = %g must be non-negative", m->r[R_k], m->r[R_k2]);
         return MODEL_ERROR;
@@ -31,6 +36,8 @@ ModelStatus model_initialize(ModelInstance *m) {
     m->r[R_xhat_x] = m->r[R_xhat_x0];
     m->r[R_xhat_y] = m->r[R_xhat_y0];
     m->r[R_integral_surge] = m->r[R_integral_yaw] = 0;
+    m->r[R_shaft_model_port] = m->r[R_shaft_model_stbd] = 0; /* the vessel's shafts start at rest */
+    m->r[R_ur_filtered_x] = m->r[R_ur_filtered_y] = 0;
     m->i[I_ticks_done] = 0;
     return MODEL_OK;
 }
@@ -44,11 +51,14 @@ static ModelStatus tick(ModelInstance *m, bool commit) {
     const double xhat[2] = {m->r[R_xhat_next_x], m->r[R_xhat_next_y]};
     const double integral[2] = {m->r[R_integral_surge], m->r[R_integral_yaw]};
     const double reset = (m->i[I_ticks_done] == 0 && m->b[B_xhat_start_at_vessel]) ? 1.0 : 0.0;
-    double xhat_used[2], xhat_next[2], integral_next[2], grad[2], ur[2], mode;
-    const double *arg[10] = {&m->r[R_c_meas], &m->r[R_sensor_x], &m->r[R_sensor_y], pose, speed, current,
-                             xhat, integral, &reset, p};
-    double *res[12] = {&m->r[R_n_port_cmd], &m->r[R_n_stbd_cmd], &m->r[R_nu_ref], &m->r[R_omega_ref],
-                       xhat_used, xhat_next, integral_next, &m->r[R_c_hat], grad, &m->r[R_lap], &mode, ur};
+    const double shaping[4] = {m->r[R_shaft_model_port], m->r[R_shaft_model_stbd], m->r[R_ur_filtered_x],
+                               m->r[R_ur_filtered_y]};
+    double xhat_used[2], xhat_next[2], integral_next[2], grad[2], ur[2], mode, shaping_next[4];
+    const double *arg[11] = {&m->r[R_c_meas], &m->r[R_sensor_x], &m->r[R_sensor_y], pose, speed, current,
+                             xhat, integral, &reset, p, shaping};
+    double *res[13] = {&m->r[R_n_port_cmd], &m->r[R_n_stbd_cmd], &m->r[R_nu_ref], &m->r[R_omega_ref],
+                       xhat_used, xhat_next, integral_next, &m->r[R_c_hat], grad, &m->r[R_lap], &mode, ur,
+                       shaping_next};
     casadi_int iw[control_tick_SZ_IW > 0 ? control_tick_SZ_IW : 1];
     casadi_real w[control_tick_SZ_W > 0 ? control_tick_SZ_W : 1];
     if (control_tick(arg, res, iw, w, 0)) {
@@ -67,6 +77,10 @@ static ModelStatus tick(ModelInstance *m, bool commit) {
         m->r[R_xhat_next_y] = xhat_next[1];
         m->r[R_integral_surge] = integral_next[0];
         m->r[R_integral_yaw] = integral_next[1];
+        m->r[R_shaft_model_port] = shaping_next[0];
+        m->r[R_shaft_model_stbd] = shaping_next[1];
+        m->r[R_ur_filtered_x] = shaping_next[2];
+        m->r[R_ur_filtered_y] = shaping_next[3];
         m->i[I_ticks_done] += 1;
     }
     return MODEL_OK;

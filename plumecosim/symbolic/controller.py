@@ -42,15 +42,15 @@ PARAMETERS: dict[str, tuple[float, str, str]] = {
     "k1": (5.0, "1", "observer gain (units m2.s^-1.ppb^-2 when the gradient is in ppb/m)"),
     "k2": (11.0, "1/s", "tracking gain"),
     "v_d": (1.5, "m/s", "patrol speed along the level curve (positive: counter-clockwise seen from above)"),
-    "l0": (0.5, "m", "offset of the tracked point z ahead of the vessel origin"),
+    "l0": (1.5, "m", "offset of the tracked point z ahead of the vessel origin"),
     "law_variant": (0, "1", "0 = law as derived, 1 = law as printed in the paper"),
     "control_period": (0.1, "s", "controller tick period"),
     "grad_min": (0.05, "ppb/m", "below this gradient norm the controller searches (mode 1)"),
     "nu_max": (2.0, "m/s", "limit on |nu_ref|"),
     "omega_max": (
-        0.5,
+        0.3,
         "rad/s",
-        "limit on |omega_ref| (full differential thrust of the default vessel: 0.49 rad/s)",
+        "limit on |omega_ref| (a steady turn at 0.3 rad/s leaves the default vessel 1.45 m/s of surge)",
     ),
     "n_max": (16.541110789016795, "rev/s", "propeller speed command limit"),
     "thrust_coeff": (
@@ -70,6 +70,27 @@ PARAMETERS: dict[str, tuple[float, str, str]] = {
     "ki_yaw": (25.0, "N.m", "yaw rate PI, integral gain"),
     "search_speed": (0.5, "m/s", "surge speed of the search circle (mode 1)"),
     "search_radius": (5.0, "m", "radius of the search circle (mode 1)"),
+    "ur_max": (
+        1.65,
+        "m/s",
+        "limit on |u_r|, the speed asked of the offset point (direction kept); below the 2 m/s top speed "
+        "to leave thrust for turning",
+    ),
+    "propeller_time_constant": (
+        1.0,
+        "s",
+        "first-order lag of the shaft speed behind its command (the vessel's)",
+    ),
+    "propeller_response_time": (
+        0.3,
+        "s",
+        "shaft speed time constant given by the lag compensation (= propeller_time_constant: none)",
+    ),
+    "command_filter_time": (
+        0.5,
+        "s",
+        "time constant of the first-order filter on the limited u_r before the inversion (0: none)",
+    ),
     "k_tie": (
         0.0,
         "1/s",
@@ -251,13 +272,46 @@ def _clip(x: ca.SX, limit: ca.SX) -> ca.SX:
     return ca.fmin(ca.fmax(x, -limit), limit)
 
 
+def _limit_norm(v: ca.SX, limit: ca.SX) -> ca.SX:
+    """``v`` scaled down to ``|v| <= limit``, direction kept."""
+    norm = ca.norm_2(v)
+    return v * ca.if_else(norm > limit, limit / ca.fmax(norm, limit), 1.0)
+
+
+def shape_command() -> ca.Function:
+    """``(u_r[2], psi, p) -> (nu, omega)``: the offset-point inversion of a feasible ``u_r``.
+
+    ``u_r`` is limited to ``|u_r| <= ur_max`` keeping its direction (clipping its components, or
+    ``nu`` alone, would turn it), then inverted, ``(nu, omega) = C^-1 u_r`` (derived) or ``D u_r``
+    (printed, see :func:`level_law`), and ``nu``, ``omega`` are clipped to ``nu_max``,
+    ``omega_max``. While ``|omega| < omega_max`` the offset point moves exactly along the limited
+    ``u_r``; beyond it the vessel turns at its rate limit and keeps its surge speed.
+    """
+    u_r, psi, p = ca.SX.sym("u_r", 2), ca.SX.sym("psi"), ca.SX.sym("p", len(PARAMETER_NAMES))
+    par = dict(zip(PARAMETER_NAMES, ca.vertsplit(p), strict=True))
+    nu, omega = _offset_inverse(_limit_norm(u_r, par["ur_max"]), psi, par["l0"], par["law_variant"] > 0.5)
+    return ca.Function(
+        "shape_command",
+        [u_r, psi, p],
+        [_clip(nu, par["nu_max"]), _clip(omega, par["omega_max"])],
+        ["u_r", "psi", "p"],
+        ["nu", "omega"],
+    )
+
+
 def inner_loop() -> ca.Function:
-    """``(nu_ref, omega_ref, u, r, integral[2], p) -> (n_port, n_stbd, saturated)``.
+    """``(nu_ref, omega_ref, u, r, integral[2], p) -> (n_port, n_stbd, hold[2])``.
 
     Surge force ``X = d_ul nu + d_uq nu|nu| + kp_u (nu - u) + ki_u I_u`` and yaw moment
-    ``N = d_rl omega + d_rq omega|omega| + kp_r (omega - r) + ki_r I_r``; thrusts
-    ``T_stbd = (X + N/b)/2``, ``T_port = (X - N/b)/2`` (starboard ahead turns counter-clockwise);
-    ``n = sign(T) sqrt(|T|/k)`` with the forward or reverse coefficient, clipped to ``+-n_max``.
+    ``N = d_rl omega + d_rq omega|omega| + kp_r (omega - r) + ki_r I_r``; per side a common-mode
+    thrust ``m = X/2`` and a differential ``d = N/(2b)``, ``T_stbd = m + d``, ``T_port = m - d``
+    (starboard ahead turns counter-clockwise). Allocation with priority to the yaw moment: ``d``
+    is limited to what the two propellers can give (``(T_fwd + T_rev)/2``, ``T_fwd = k_fwd n_max^2``,
+    ``T_rev = k_rev n_max^2``), then ``m`` to ``[-T_rev + |d|, T_fwd - |d|]`` so that neither
+    propeller saturates: when one would, the common mode (surge) gives way, not the turn.
+    ``n = sign(T) sqrt(|T|/k)`` with the forward or reverse coefficient. ``hold`` (surge, yaw) is 1
+    where that channel was limited and its speed error would push further into the limit: the
+    integrator of that channel is held (conditional-integration anti-windup).
     """
     nu, omega, u, r = ca.SX.sym("nu_ref"), ca.SX.sym("omega_ref"), ca.SX.sym("u"), ca.SX.sym("r")
     integral, p = ca.SX.sym("integral", 2), ca.SX.sym("p", len(PARAMETER_NAMES))
@@ -274,23 +328,58 @@ def inner_loop() -> ca.Function:
         + par["kp_yaw"] * (omega - r)
         + par["ki_yaw"] * integral[1]
     )
-    half_beam = par["hull_half_beam"]
-    thrust_stbd = 0.5 * (surge + yaw / half_beam)
-    thrust_port = 0.5 * (surge - yaw / half_beam)
+    thrust_fwd = par["thrust_coeff"] * par["n_max"] ** 2
+    thrust_rev = par["thrust_coeff_reverse"] * par["n_max"] ** 2
+    d_wanted = yaw / (2 * par["hull_half_beam"])
+    d = _clip(d_wanted, 0.5 * (thrust_fwd + thrust_rev))
+    m_wanted = 0.5 * surge
+    m_low, m_high = -thrust_rev + ca.fabs(d), thrust_fwd - ca.fabs(d)
+    m = ca.fmin(ca.fmax(m_wanted, m_low), m_high)
 
     def shaft_speed(thrust: ca.SX) -> ca.SX:
         forward = ca.sqrt(ca.fmax(thrust, 0) / par["thrust_coeff"])
         reverse = ca.sqrt(ca.fmax(-thrust, 0) / par["thrust_coeff_reverse"])
-        return forward - reverse
+        return _clip(forward - reverse, par["n_max"])  # rounding only: |m| + |d| is within the limits
 
-    n_port, n_stbd = shaft_speed(thrust_port), shaft_speed(thrust_stbd)
-    saturated = ca.logic_or(ca.fabs(n_port) > par["n_max"], ca.fabs(n_stbd) > par["n_max"])
+    error_u, error_r = nu - u, omega - r
+    hold_surge = ca.logic_or(
+        ca.logic_and(m_wanted > m_high, error_u > 0), ca.logic_and(m_wanted < m_low, error_u < 0)
+    )
+    hold_yaw = ca.logic_or(ca.logic_and(d_wanted > d, error_r > 0), ca.logic_and(d_wanted < d, error_r < 0))
     return ca.Function(
         "inner_loop",
         [nu, omega, u, r, integral, p],
-        [_clip(n_port, par["n_max"]), _clip(n_stbd, par["n_max"]), saturated],
+        [shaft_speed(m - d), shaft_speed(m + d), ca.vertcat(hold_surge, hold_yaw)],
         ["nu_ref", "omega_ref", "u", "r", "integral", "p"],
-        ["n_port", "n_stbd", "saturated"],
+        ["n_port", "n_stbd", "hold"],
+    )
+
+
+def shaft_lead() -> ca.Function:
+    """``(n_wanted[2], n_model[2], p) -> (n_cmd[2], n_model_next[2])``: propeller-lag compensation.
+
+    The shaft speed follows its command with a first-order lag ``tau_n`` (``propeller_time_constant``,
+    1 s on the default vessel: too slow for the heading loop, see ``models/controller/readme.md``).
+    The controller runs the same lag as a model driven by its own (held) commands, ``n_model``, and
+    commands ``n_cmd = n_model + g (n_wanted - n_model)``, ``g = (1 - exp(-T/tau_c))/(1 - exp(-T/tau_n))``
+    (``tau_c`` = ``propeller_response_time``), clipped to ``+-n_max``: over one period the modelled
+    shaft speed moves towards ``n_wanted`` as a lag of ``tau_c`` would. ``n_model_next`` is the exact
+    step of the model under ``n_cmd`` held for ``T``.
+    """
+    wanted, model, p = ca.SX.sym("n_wanted", 2), ca.SX.sym("n_model", 2), ca.SX.sym("p", len(PARAMETER_NAMES))
+    par = dict(zip(PARAMETER_NAMES, ca.vertsplit(p), strict=True))
+    period = par["control_period"]
+    decay = ca.exp(-period / par["propeller_time_constant"])
+    gain = -ca.expm1(-period / par["propeller_response_time"]) / -ca.expm1(
+        -period / par["propeller_time_constant"]
+    )
+    command = _clip(model + gain * (wanted - model), par["n_max"])
+    return ca.Function(
+        "shaft_lead",
+        [wanted, model, p],
+        [command, command + (model - command) * decay],
+        ["n_wanted", "n_model", "p"],
+        ["n_cmd", "n_model_next"],
     )
 
 
@@ -315,14 +404,15 @@ def control_tick() -> ca.Function:
     pose, speed, current = ca.SX.sym("pose", 3), ca.SX.sym("speed", 2), ca.SX.sym("current", 2)
     xhat_in, integral = ca.SX.sym("xhat", 2), ca.SX.sym("integral", 2)
     reset, p = ca.SX.sym("reset_xhat"), ca.SX.sym("p", len(PARAMETER_NAMES))
+    shaping = ca.SX.sym("shaping", 4)
     par = dict(zip(PARAMETER_NAMES, ca.vertsplit(p), strict=True))
-    inputs = ca.vertcat(c, sx, sy, pose, speed, current, xhat_in, integral)
+    inputs = ca.vertcat(c, sx, sy, pose, speed, current, xhat_in, integral, shaping)
     finite = ca.DM.ones(1)
     for i in range(inputs.numel()):
         finite = ca.logic_and(finite, _finite(inputs[i]))
-    symbols = [c, sx, sy, pose, speed, current, xhat_in, integral, reset, p]
-    c, sx, sy, pose, speed, current, xhat_in, integral = (
-        ca.if_else(_finite(x), x, 0) for x in (c, sx, sy, pose, speed, current, xhat_in, integral)
+    symbols = [c, sx, sy, pose, speed, current, xhat_in, integral, reset, p, shaping]
+    c, sx, sy, pose, speed, current, xhat_in, integral, shaping = (
+        ca.if_else(_finite(x), x, 0) for x in (c, sx, sy, pose, speed, current, xhat_in, integral, shaping)
     )
     c_hat, grad, lap, centre, layout_ok = estimator()(c, sx, sy, par["law_variant"])
     valid = ca.logic_and(finite, layout_ok)
@@ -339,16 +429,28 @@ def control_tick() -> ca.Function:
     # Derived variant, sampled: the offset point follows the observer's mean velocity over the coming
     # period, so that z - xhat contracts by (1 - k2 T) per tick; the printed law holds xhat_dot(t_k).
     u_r = ca.if_else(printed, u_r, (stepped - xhat) / period - par["k2"] * (z - xhat))
-    nu, omega = _offset_inverse(u_r, pose[2], par["l0"], printed)
+    # Command shaping (ours): |u_r| limited, filtered with command_filter_time, inverted and scaled.
+    filter_gain = -ca.expm1(-period / ca.fmax(par["command_filter_time"], 1e-12))
+    u_limited = _limit_norm(u_r, par["ur_max"])
+    u_filtered = shaping[2:4] + filter_gain * (u_limited - shaping[2:4])
+    nu, omega = shape_command()(u_filtered, pose[2], p)
     nu = ca.if_else(tracking, nu, ca.if_else(searching, par["search_speed"], 0))
     omega = ca.if_else(tracking, omega, ca.if_else(searching, par["search_speed"] / par["search_radius"], 0))
     u_r = ca.if_else(tracking, u_r, ca.DM.zeros(2, 1))
-    nu, omega = _clip(nu, par["nu_max"]), _clip(omega, par["omega_max"])
-    n_port, n_stbd, saturated = inner_loop()(nu, omega, speed[0], speed[1], integral, p)
-    n_port, n_stbd = ca.if_else(valid, n_port, 0), ca.if_else(valid, n_stbd, 0)
-    integrate = ca.logic_and(valid, ca.logic_not(saturated))
+    nu, omega = _clip(nu, par["nu_max"]), _clip(omega, par["omega_max"])  # the search circle's
+    n_port, n_stbd, hold = inner_loop()(nu, omega, speed[0], speed[1], integral, p)
+    wanted = ca.if_else(valid, ca.vertcat(n_port, n_stbd), ca.DM.zeros(2, 1))
+    command, shaft_next = shaft_lead()(wanted, shaping[0:2], p)
+    n_port, n_stbd = ca.if_else(valid, command[0], 0), ca.if_else(valid, command[1], 0)
+    shaft_next = ca.if_else(
+        valid, shaft_next, shaping[0:2] * ca.exp(-period / par["propeller_time_constant"])
+    )
+    filter_next = ca.if_else(tracking, u_filtered, ca.if_else(valid, ca.DM.zeros(2, 1), shaping[2:4]))
     errors = ca.vertcat(nu - speed[0], omega - speed[1])
-    integral_next = integral + ca.if_else(integrate, period * errors, ca.DM.zeros(2, 1))
+    integrate = ca.vertcat(
+        ca.logic_and(valid, ca.logic_not(hold[0])), ca.logic_and(valid, ca.logic_not(hold[1]))
+    )
+    integral_next = integral + period * integrate * errors
     xhat_next = ca.if_else(tracking, stepped, xhat)
     return ca.Function(
         "control_tick",
@@ -366,8 +468,21 @@ def control_tick() -> ca.Function:
             ca.if_else(valid, lap, 0),
             mode,
             u_r,
+            ca.vertcat(shaft_next, filter_next),
         ],
-        ["c", "sensor_x", "sensor_y", "pose", "speed", "current", "xhat", "integral", "reset_xhat", "p"],
+        [
+            "c",
+            "sensor_x",
+            "sensor_y",
+            "pose",
+            "speed",
+            "current",
+            "xhat",
+            "integral",
+            "reset_xhat",
+            "p",
+            "shaft",
+        ],
         [
             "n_port",
             "n_stbd",
@@ -381,5 +496,6 @@ def control_tick() -> ca.Function:
             "lap",
             "mode",
             "u_r",
+            "shaping_next",
         ],
     )
