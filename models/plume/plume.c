@@ -102,7 +102,8 @@ static inline double van_leer(double a, double b) {
 }
 
 /* Courant-number-scaled fluxes f[q] through the faces between base[q - s] and base[q], q < count. */
-static inline __attribute__((always_inline)) void face_fluxes(double *restrict f, const double *base, ptrdiff_t s, int count, double nu) {
+static inline __attribute__((always_inline)) void face_fluxes(double *restrict f, const double *base, ptrdiff_t s,
+                                                              int count, double nu) {
     if (nu >= 0) {
         double half = 0.5 * (1 - nu);
         for (int q = 0; q < count; q++) {
@@ -125,7 +126,8 @@ static void swap_fields(Plume *p) {
 }
 
 /* One sweep along x (axis 0) or y (axis 1) with Courant number nu; returns the mass that left. */
-__attribute__((target_clones("avx2", "default"))) static double advect(Plume *p, int axis, double nu, int boundary) {
+__attribute__((target_clones("avx2", "default")))
+static double advect(Plume *p, int axis, double nu, int boundary) {
     int n_lines = axis == 0 ? p->ny : p->nx, n = axis == 0 ? p->nx : p->ny;
     ptrdiff_t along = axis == 0 ? 1 : p->stride;
     double out = 0;
@@ -166,7 +168,8 @@ __attribute__((target_clones("avx2", "default"))) static double advect(Plume *p,
 /* --------------------------------------------------------------------------- diffusion ---- */
 
 /* One explicit 5-point sub-step with diffusion number r into p->w; returns the mass that left. */
-__attribute__((target_clones("avx2", "default"))) static double diffuse(Plume *p, double r, int boundary) {
+__attribute__((target_clones("avx2", "default")))
+static double diffuse(Plume *p, double r, int boundary) {
     const ptrdiff_t s = p->stride;
     for (int j = 0; j < p->ny; j++) {
         const double *c = p->c + AT(p, 0, j);
@@ -335,7 +338,8 @@ static void advance(ModelInstance *m, Plume *p, double t, double h, bool spinup,
 }
 
 /* Eight partial sums per row: independent additions that pipeline and vectorise. */
-__attribute__((target_clones("avx2", "default"))) static double field_mass(const Plume *p) {
+__attribute__((target_clones("avx2", "default")))
+static double field_mass(const Plume *p) {
     double sum = 0;
     for (int j = 0; j < p->ny; j++) {
         const double *c = p->c + AT(p, 0, j);
@@ -348,6 +352,7 @@ __attribute__((target_clones("avx2", "default"))) static double field_mass(const
     }
     return sum * p->dx * p->dx;
 }
+
 /* ------------------------------------------------------------------------- snapshots ---- */
 
 static bool write_frame(Plume *p, double t) {
@@ -491,8 +496,9 @@ ModelStatus model_initialize(ModelInstance *m) {
     p->c = allocate(m, cells, sizeof(double));
     p->w = allocate(m, cells, sizeof(double));
     p->flux = allocate(m, 2 * (size_t)(nx + ny + 2), sizeof(double));
-    p->window = 2 * (int)ceil(3 * m->r[R_vessel_mixing_radius] / p->dx) + 3;
-    size_t window_cells = m->b[B_vessel_mixing] ? (size_t)p->window * (size_t)p->window : 1;
+    double side = 2 * ceil(3 * m->r[R_vessel_mixing_radius] / p->dx) + 3, longest = nx > ny ? nx : ny;
+    p->window = m->b[B_vessel_mixing] ? (int)(side < longest ? side : longest) : 1; /* at most the grid */
+    size_t window_cells = (size_t)p->window * (size_t)p->window;
     p->mix_old = allocate(m, window_cells, sizeof(double));
     p->mix_east = allocate(m, window_cells, sizeof(double));
     p->mix_north = allocate(m, window_cells, sizeof(double));
