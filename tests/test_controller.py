@@ -477,3 +477,51 @@ def test_lag_compensation_matches_the_vessel_shaft_and_speeds_it_up() -> None:
         k3 = f(state + h / 2 * k2)
         state = state + h / 6 * (k1 + 2 * k2 + 2 * k3 + f(state + h * k3))
     np.testing.assert_allclose(state[6:8], model_next, atol=1e-12)
+
+
+def _usv_rate(rhs, state: np.ndarray, inputs: list[float], pu: np.ndarray) -> np.ndarray:
+    return np.asarray(rhs(state, inputs, pu)).ravel()
+
+
+def test_vessel_patrols_at_v_d_when_the_tracking_gain_is_realisable() -> None:
+    """USV model (casadi, RK4 20 ms) + control_tick on a Gaussian hill (50 ppb circle of radius 7.9 m),
+    noise-free, k2 = 1 1/s (the vessel's yaw bandwidth; the paper's 11 is not), no command filter,
+    k_tie = 1: after 20 s a steady circle (radius std < 1 cm) at v_d within 3 % (z runs at v_d on
+    the curve, the origin slightly off it), no propeller at its limit, mean reading within 3.5 ppb
+    of c0 (the origin sits l0^2/(2R) = 0.14 m inside the curve and the estimate is biased on a
+    curved field)."""
+    from plumecosim.symbolic import usv
+
+    rhs, pu = usv.usv_rhs(), usv.parameter_vector(usv.default_parameters())
+    tick, p = law.control_tick(), _p(k2=1.0, command_filter_time=0.0, k_tie=1.0)
+    n_max = p[law.PARAMETER_NAMES.index("n_max")]
+
+    def field(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        return 120.0 * np.exp(-(x**2 + y**2) / (2 * 6.0**2))
+
+    state = np.array([0.0, -12.0, math.pi / 2, 1.0, 0, 0, 0, 0])
+    xhat, integral, shaping, h = np.zeros(2), np.zeros(2), np.zeros(4), 0.02
+    speeds, radii, readings, commands = [], [], [], []
+    for k in range(400):
+        sx, sy = _sensors(state[:3])
+        c = field(sx, sy)
+        out = [
+            np.asarray(o).ravel()
+            for o in tick(c, sx, sy, state[:3], state[[3, 5]], [0, 0], xhat, integral, k == 0, p, shaping)
+        ]
+        xhat, integral, shaping = out[5], out[6], out[12]
+        if k >= 200:
+            speeds.append(state[3])
+            radii.append(math.hypot(state[0], state[1]))
+            readings.append(c.mean())
+            commands.append(max(out[0][0], out[1][0]))
+        inputs = [out[0][0], out[1][0], 0, 0]
+        for _ in range(5):
+            k1 = _usv_rate(rhs, state, inputs, pu)
+            k2 = _usv_rate(rhs, state + h / 2 * k1, inputs, pu)
+            k3 = _usv_rate(rhs, state + h / 2 * k2, inputs, pu)
+            state = state + h / 6 * (k1 + 2 * k2 + 2 * k3 + _usv_rate(rhs, state + h * k3, inputs, pu))
+    assert np.mean(speeds) == pytest.approx(1.5, rel=0.03)
+    assert np.std(radii) < 0.01
+    assert max(commands) < n_max * 0.99
+    assert abs(np.mean(readings) - 50.0) < 3.5

@@ -13,7 +13,11 @@ Pieces
   ``u_r`` (eqn 7) and offset-point inversion to ``(nu, omega)``.
 * :func:`observer_step` -- the exact step of the observer over one controller period with the
   measurements held (the observer is linear in ``xhat`` with a rank-one matrix).
-* :func:`inner_loop` -- thrust-map inverse with steady damping feed-forward and PI feedback.
+* :func:`shape_command` -- ``|u_r|`` limited along its direction, offset-point inversion, ``nu`` and
+  ``omega`` limits.
+* :func:`inner_loop` -- surge/yaw PI with steady damping feed-forward, thrust allocation with
+  priority to the yaw moment, per-channel anti-windup flags.
+* :func:`shaft_lead` -- compensation of the propeller lag with a model of the shaft speeds.
 * :func:`control_tick` -- one controller tick composed from the above with the guards
   (``mode`` 0 track, 1 search, 2 invalid input); this is what the FMU runs.
 
@@ -71,7 +75,7 @@ PARAMETERS: dict[str, tuple[float, str, str]] = {
     "search_speed": (0.5, "m/s", "surge speed of the search circle (mode 1)"),
     "search_radius": (5.0, "m", "radius of the search circle (mode 1)"),
     "ur_max": (
-        1.65,
+        1.55,
         "m/s",
         "limit on |u_r|, the speed asked of the offset point (direction kept); below the 2 m/s top speed "
         "to leave thrust for turning",
@@ -391,8 +395,11 @@ def control_tick() -> ca.Function:
     """One controller tick, the function the FMU runs every ``control_period``.
 
     Inputs ``(c[4], sensor_x[4], sensor_y[4], pose[3], speed[2] = [u, r], current[2],
-    xhat[2], integral[2], reset_xhat, p)``; outputs ``(n_port, n_stbd, nu_ref, omega_ref,
-    xhat_used[2], xhat_next[2], integral_next[2], c_hat, grad[2], lap, mode, u_r[2])``.
+    xhat[2], integral[2], reset_xhat, p, shaping[4])``; outputs ``(n_port, n_stbd, nu_ref, omega_ref,
+    xhat_used[2], xhat_next[2], integral_next[2], c_hat, grad[2], lap, mode, u_r[2],
+    shaping_next[4])``. ``shaping`` is the inner loop's state: the modelled shaft speeds (port,
+    starboard) of :func:`shaft_lead` and the filtered, limited ``u_r`` (``command_filter_time``);
+    zeros at the start. ``u_r`` is the law's, before limiting and filtering.
 
     ``reset_xhat`` > 0.5 starts the observer at the offset point ``z``. Modes: 0 track;
     1 search (``|grad| < grad_min``): a counter-clockwise circle at ``search_speed`` of radius
@@ -429,7 +436,7 @@ def control_tick() -> ca.Function:
     # Derived variant, sampled: the offset point follows the observer's mean velocity over the coming
     # period, so that z - xhat contracts by (1 - k2 T) per tick; the printed law holds xhat_dot(t_k).
     u_r = ca.if_else(printed, u_r, (stepped - xhat) / period - par["k2"] * (z - xhat))
-    # Command shaping (ours): |u_r| limited, filtered with command_filter_time, inverted and scaled.
+    # Command shaping (ours): |u_r| limited, filtered with command_filter_time, inverted and clipped.
     filter_gain = -ca.expm1(-period / ca.fmax(par["command_filter_time"], 1e-12))
     u_limited = _limit_norm(u_r, par["ur_max"])
     u_filtered = shaping[2:4] + filter_gain * (u_limited - shaping[2:4])
