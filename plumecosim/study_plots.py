@@ -29,8 +29,15 @@ def _file_name(text: str) -> str:
 
 def _draw_bound(ax, bound: Bound, x_limits: tuple[float, float]) -> None:
     if callable(bound):
-        x = np.linspace(*x_limits, 200)
-        y = np.array([float(bound(value)) for value in x])
+        try:  # a region's outline, as (x, y) points
+            outline = np.asarray(bound(), dtype=float)
+        except TypeError:  # a curve y = bound(x)
+            outline = None
+        if outline is not None:
+            x, y = outline[:, 0], outline[:, 1]
+        else:
+            x = np.linspace(*x_limits, 200)
+            y = np.array([float(bound(value)) for value in x])
     else:
         points = np.asarray(bound, dtype=float)
         if points.ndim != 2 or points.shape[1] != 2:
