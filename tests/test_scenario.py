@@ -1,10 +1,11 @@
 """The paper's two cases end to end: `plumecosim run`, figures, metrics, and what they must show."""
 
 import json
-import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
+import xarray as xr
 
 from plumecosim.cli import main
 from plumecosim.hil.emulator import toolchain_missing
@@ -56,10 +57,22 @@ def test_bad_override_is_one_line(fmus, tmp_path, capsys) -> None:
     assert err.startswith("plumecosim: error: ") and "no variable 'mass'" in err and "\n" not in err
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(bool(toolchain_missing()), reason="AVR toolchain missing: bash scripts/setup_hil.sh")
-def test_case1_with_the_emulated_board_in_real_time(fmus, tmp_path) -> None:
-    metrics = run_scenario(SCENARIOS / "paper_case1.toml", tmp_path, ["sensor=hil", "experiment.stop=6.0"])
+def test_case1_in_real_time_on_the_emulated_board_through_line_faults(fmus, tmp_path) -> None:
+    faults = '"corrupt:0:60:0.01;silence:20:2;drop:40:0.5"'  # 1 % bad frames, 2 s silence, a drop
+    metrics = run_scenario(
+        SCENARIOS / "paper_case1.toml", tmp_path, ["sensor=hil", f"sensor.faults={faults}"]
+    )
     assert metrics["status"] == "ok", metrics["error"]
-    assert metrics["realtime"]["steps"] == 120
+    assert metrics["realtime"]["steps"] == 1200
+    # it still tracks the curve
+    assert metrics["rms_mean_reading_error_ppb"] < 4.0 and metrics["mean_distance_to_curve_m"] < 2.0
+    with xr.open_dataset(tmp_path / "results.nc") as results:
+        assert results.sizes["time"] == 1201  # no record lost
+        assert results["sensor.checksum_errors"].values[-1] > 0  # corrupted frames counted
+        assert results["sensor.connects"].values[-1] >= 2  # the drop and the reconnect
+        assert set(np.unique(results["sensor.link_state"].values)) == {0, 1, 2}  # fresh, held, lost
+        for i in range(1, 5):  # what the controller received
+            assert np.isfinite(results[f"controller.c_meas[{i}]"].values).all()
     assert (tmp_path / "sensor_raw_log.nc").exists() or (tmp_path / "sensor_raw_log.jsonl").exists()
-    shutil.rmtree(tmp_path, ignore_errors=True)
