@@ -218,6 +218,7 @@ class FixedStepMaster:
             Path(out_dir) if out_dir is not None else None,
             system.flush_every,
             run_metadata(system.text, parameters, seed),
+            system.parameter_values(),
         )
         observers: list[Observer] = [recorder, *self.observers]
         comps = [(name, self.components[name], system.components[name].decimation) for name in self.order]

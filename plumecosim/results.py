@@ -50,6 +50,8 @@ class RunResult:
         Wall-clock duration of the run, s.
     steps : int
         Base macro steps completed.
+    parameters : dict
+        Value of every numeric parameter of the run (``"comp.param"``).
     """
 
     status: str
@@ -62,6 +64,7 @@ class RunResult:
     extra_paths: list[Path] = field(default_factory=list)
     wall_time: float = 0.0
     steps: int = 0
+    parameters: dict[str, float] = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
@@ -105,6 +108,9 @@ class Recorder:
         Records between writes to the files.
     metadata : dict
         Run metadata written as netCDF global attributes (strings or numbers).
+    parameters : dict
+        ``{"comp.param": (value, unit)}``, written once as scalar netCDF variables and returned in
+        :attr:`RunResult.parameters`.
     """
 
     def __init__(
@@ -116,8 +122,10 @@ class Recorder:
         out_dir: Path | None = None,
         flush_every: int = 1000,
         metadata: dict[str, Any] | None = None,
+        parameters: dict[str, tuple[float, str]] | None = None,
     ):
         self.names = names
+        self.parameters = dict(parameters or {})
         self.units = units
         self.decimation = decimation
         self.out_dir = Path(out_dir) if out_dir is not None else None
@@ -157,6 +165,11 @@ class Recorder:
             for name, unit in zip(self.names, self.units, strict=True):
                 v = nc.createVariable(name, "f8", ("time",))
                 v.units = unit
+            for name, (value, unit) in self.parameters.items():
+                if name not in self.names:
+                    p = nc.createVariable(name, "f8", ())
+                    p.units = unit
+                    p.assignValue(value)
             for key, value in self.metadata.items():
                 setattr(nc, key, value)
             nc.sync()
@@ -219,6 +232,7 @@ class Recorder:
             [],
             wall_time,
             steps,
+            {name: value for name, (value, _) in self.parameters.items()},
         )
 
 

@@ -146,15 +146,37 @@ class System:
         return round((self.stop - self.start) / self.step)
 
     def recorded(self) -> list[tuple[str, str]]:
-        """``(component, variable)`` of every recorded signal, wildcards expanded, in file order."""
-        out: list[tuple[str, str]] = []
+        """``(component, variable)`` of every recorded signal, wildcards expanded, in file order.
+
+        ``comp.*`` stands for the component's numeric inputs, outputs and locals; its parameters
+        do not change during a run and are kept once, in the run's metadata.
+        """
+        out: dict[tuple[str, str], None] = {}
         for signal in self.record_signals:
             comp, _, var = signal.partition(".")
-            names = (
-                [n for n, v in self.variables[comp].items() if v.type != "String"] if var == "*" else [var]
-            )
-            out.extend((comp, n) for n in names if (comp, n) not in out)
-        return out
+            if var == "*":
+                names = [
+                    n
+                    for n, v in self.variables[comp].items()
+                    if v.type != "String" and v.causality != "parameter"
+                ]
+            else:
+                names = [var]
+            out.update(dict.fromkeys((comp, n) for n in names))
+        return list(out)
+
+    def parameter_values(self) -> dict[str, tuple[float, str]]:
+        """``{"comp.param": (value, unit)}`` of every numeric parameter as the run uses it: the
+        system file's value, else the component's start value."""
+        values = {}
+        for comp, variables in self.variables.items():
+            given = self.components[comp].parameters
+            for name, v in variables.items():
+                if v.causality == "parameter" and v.type != "String":
+                    value = given.get(name, v.start)
+                    if value is not None:
+                        values[f"{comp}.{name}"] = (float(value), v.unit or "1")
+        return values
 
     def unconnected_inputs(self) -> list[str]:
         """``comp.var`` of every input that no connection drives (it keeps its start value)."""

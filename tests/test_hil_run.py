@@ -304,7 +304,7 @@ def _replay_matches(run) -> None:
     log = run.out / "replayed.jsonl"
     log.write_text("".join(f"{entry}\n" for entry in dataset["entry"].values.tolist()))
     assert log.read_text() == (run.out / "raw.jsonl").read_text()
-    blank = [float(r[f"sensor.blank_voltage[{i}]"][0]) for i in range(1, 5)]
+    blank = [r.parameters[f"sensor.blank_voltage[{i}]"] for i in range(1, 5)]
     replayed = replay_outputs(log, r["sensor.samples_received"], r["sensor.host_time"], 0.3, 2.0, blank)
     assert len(replayed) == 4 * 4 + 3
     for name, values in replayed.items():

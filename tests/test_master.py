@@ -267,9 +267,10 @@ interval = 0.2
     assert result.ok
     assert_allclose(result.time, [0, 0.2, 0.4, 0.6, 0.8, 1.0], atol=1e-12)
     header = (tmp_path / "out" / "results.csv").read_text().splitlines()[0]
-    assert header == "time,lag.T,lag.gain,lag.x0,lag.u,lag.y,lag.x"
+    assert header == "time,lag.u,lag.y,lag.x"  # lag.* leaves the parameters to the metadata
     with netCDF4.Dataset(tmp_path / "out" / "results.nc") as nc:
         assert nc["lag.T"].units == "s" and nc["time"].units == "s"
+        assert nc["lag.T"].shape == () and float(nc["lag.T"][...]) == result.parameters["lag.T"]
         assert nc.seed == 7 and "[components.lag]" in nc.system_file and nc.status == "ok"
     assert result.extra_paths == [tmp_path / "out" / "src_field.nc"]
     with xr.open_dataset(result.extra_paths[0]) as ds:
