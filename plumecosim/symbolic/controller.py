@@ -38,6 +38,11 @@ from __future__ import annotations
 
 import casadi as ca
 
+from . import usv
+
+#: The controller's model of the vessel defaults to the vessel's own nominal parameters (one source).
+_VESSEL = usv.default_parameters()
+
 #: Controller parameters: name -> (default, unit, description). The FMU's parameter vector is in
 #: this order; ``models/controller/model.toml`` declares the same names and defaults (tested).
 PARAMETERS: dict[str, tuple[float, str, str]] = {
@@ -56,18 +61,30 @@ PARAMETERS: dict[str, tuple[float, str, str]] = {
         "rad/s",
         "limit on |omega_ref| (a steady turn at 0.3 rad/s leaves the default vessel 1.45 m/s of surge)",
     ),
-    "n_max": (16.541110789016795, "rev/s", "propeller speed command limit"),
+    "n_max": (_VESSEL["n_max"], "rev/s", "propeller speed command limit"),
     "thrust_coeff": (
-        0.4374208670562803,
+        _VESSEL["thrust_coeff_forward"],
         "N.s2",
         "forward thrust map T = thrust_coeff n|n| (N per (rev/s)^2)",
     ),
-    "thrust_coeff_reverse": (0.2544384014600837, "N.s2", "reverse thrust map coefficient (N per (rev/s)^2)"),
-    "hull_half_beam": (0.625, "m", "lateral distance of each propeller from the centreline"),
-    "damping_surge_linear": (85.30987558320373, "N.s/m", "steady surge damping, linear term"),
-    "damping_surge_quadratic": (17.186062208398134, "N.s2/m2", "steady surge damping, quadratic term"),
-    "damping_yaw_linear": (45.9, "N.m.s", "steady yaw damping, linear term"),
-    "damping_yaw_quadratic": (459.0, "N.m.s2", "steady yaw damping, quadratic term"),
+    "thrust_coeff_reverse": (
+        _VESSEL["thrust_coeff_reverse"],
+        "N.s2",
+        "reverse thrust map coefficient (N per (rev/s)^2)",
+    ),
+    "hull_half_beam": (
+        _VESSEL["hull_separation"] / 2,
+        "m",
+        "lateral distance of each propeller from the centreline",
+    ),
+    "damping_surge_linear": (_VESSEL["damping_x_linear"], "N.s/m", "steady surge damping, linear term"),
+    "damping_surge_quadratic": (
+        _VESSEL["damping_x_quadratic"],
+        "N.s2/m2",
+        "steady surge damping, quadratic term",
+    ),
+    "damping_yaw_linear": (_VESSEL["damping_z_linear"], "N.m.s", "steady yaw damping, linear term"),
+    "damping_yaw_quadratic": (_VESSEL["damping_z_quadratic"], "N.m.s2", "steady yaw damping, quadratic term"),
     "kp_surge": (100.0, "N.s/m", "surge speed PI, proportional gain"),
     "ki_surge": (50.0, "N/m", "surge speed PI, integral gain"),
     "kp_yaw": (50.0, "N.m.s", "yaw rate PI, proportional gain"),
@@ -81,7 +98,7 @@ PARAMETERS: dict[str, tuple[float, str, str]] = {
         "to leave thrust for turning",
     ),
     "propeller_time_constant": (
-        1.0,
+        _VESSEL["propeller_time_constant"],
         "s",
         "first-order lag of the shaft speed behind its command (the vessel's)",
     ),
