@@ -15,8 +15,6 @@ import time as wall_clock
 from datetime import datetime
 from pathlib import Path
 
-import numpy as np
-
 from .components import fmu_variables, load_python_class
 from .master import FixedStepMaster, ProgressBar
 from .metrics import Field, compute_metrics
@@ -176,10 +174,3 @@ def is_scenario(path: str | Path) -> bool:
         return "scenario" in tomllib.loads(Path(path).read_text())
     except (OSError, tomllib.TOMLDecodeError):
         return False
-
-
-def summary_line(metrics: dict) -> str:
-    """One line for the end of a run."""
-    keys = ("rms_mean_reading_error_ppb", "mean_distance_to_curve_m", "laps", "loop_real_time_factor")
-    parts = [f"{k}={metrics[k]:.3g}" for k in keys if isinstance(metrics.get(k), float)]
-    return ", ".join(parts) if parts else str(np.nan)
