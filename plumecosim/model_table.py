@@ -81,7 +81,8 @@ class ModelTable:
 
     @property
     def guid(self) -> str:
-        text = self.path.read_bytes() if self.path.exists() else self.name.encode()
+        """Changes with anything in the expanded table (also rows generated from Python)."""
+        text = repr((self.name, self.description, self.variables)).encode()
         return "{" + str(uuid.UUID(hashlib.md5(text).hexdigest())) + "}"
 
     def by_type(self, type_: str) -> list[Variable]:
@@ -124,7 +125,8 @@ def load_model_table(path: str | Path) -> ModelTable:
     counts = dict.fromkeys(TYPES, 0)
     raw: list[Variable] = []
     seen: set[str] = set()
-    for n, entry in enumerate(data.get("variable", [])):
+    entries = [*_generated_rows(path, model.get("variables_from", [])), *data.get("variable", [])]
+    for n, entry in enumerate(entries):
         key = f"variable[{n}]"
         try:
             base = entry["name"]
@@ -199,6 +201,24 @@ def load_model_table(path: str | Path) -> ModelTable:
         for v in raw
     ]
     return table
+
+
+def _generated_rows(path: Path, sources: list[str]) -> list[dict]:
+    """Variable rows returned by ``"module:function"`` callables (``[model] variables_from``), so that
+    a model whose parameters are declared with its equations (casadi) lists them only there."""
+    import importlib
+
+    rows: list[dict] = []
+    for source in sources:
+        module_name, _, function_name = source.partition(":")
+        try:
+            rows.extend(getattr(importlib.import_module(module_name), function_name)())
+        except (ImportError, AttributeError, TypeError) as error:
+            raise ModelTableError(
+                f"{path}: model.variables_from '{source}' cannot be used: {error}; "
+                "expected 'module:function' returning a list of variable tables"
+            ) from None
+    return rows
 
 
 def _offsets(counts: dict[str, int]) -> dict[str, int]:

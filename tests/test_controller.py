@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import shutil
-import tomllib
 from pathlib import Path
 
 import fmpy
@@ -165,12 +164,14 @@ def test_fmu_validates_and_rejects_bad_parameters(fmus: Path, tmp_path: Path, ca
     assert "law_variant = 3 must be 0 (derived) or 1 (as printed)" in capsys.readouterr().out
 
 
-def test_model_table_parameters_match_casadi_defaults() -> None:
-    """model.toml declares every controller parameter with the default of controller.PARAMETERS."""
-    table = tomllib.loads((MODEL_DIR / "model.toml").read_text())
-    declared = {v["name"]: v.get("start") for v in table["variable"] if v["causality"] == "parameter"}
-    for name, (default, _, _) in law.PARAMETERS.items():
-        assert declared[name] == pytest.approx(default, rel=1e-15), name
+def test_fmu_declares_every_casadi_parameter_with_its_default_and_unit(fmus: Path) -> None:
+    """The FMU's parameters are generated from controller.PARAMETERS (model.toml variables_from)."""
+    variables = {v.name: v for v in fmpy.read_model_description(fmus / "Controller.fmu").modelVariables}
+    for name, (default, unit, _) in law.PARAMETERS.items():
+        assert variables[name].causality == "parameter", name
+        assert float(variables[name].start) == pytest.approx(default, rel=1e-15), name
+        if name != "law_variant":
+            assert variables[name].unit == unit, name
 
 
 @pytest.mark.parametrize("seed", range(5))

@@ -120,6 +120,24 @@ PARAMETERS: dict[str, tuple[float, str, str]] = {
     ),
 }
 PARAMETER_NAMES: tuple[str, ...] = tuple(PARAMETERS)
+
+
+def parameter_rows() -> list[dict]:
+    """The FMU's parameter rows of ``models/controller/model.toml`` (``variables_from``), from
+    :data:`PARAMETERS`: the one list of the controller's parameters."""
+    return [
+        {
+            "name": name,
+            "causality": "parameter",
+            "type": "Integer" if name == "law_variant" else "Real",
+            "start": value,
+            "unit": None if name == "law_variant" else unit,
+            "description": description,
+        }
+        for name, (value, unit, description) in PARAMETERS.items()
+    ]
+
+
 MODE_TRACK, MODE_SEARCH, MODE_INVALID = 0, 1, 2
 
 _LAYOUT_TOL = 1e-6  # dimensionless determinant below which the sensor layout is degenerate

@@ -1,0 +1,43 @@
+"""The variable table: rows generated from Python (`variables_from`), errors, the GUID."""
+
+from pathlib import Path
+
+import pytest
+
+from plumecosim.model_table import ModelTableError, load_model_table, model_description_xml
+
+MODELS = Path(__file__).resolve().parent.parent / "models"
+
+
+def _table(tmp_path: Path, source: str) -> Path:
+    path = tmp_path / "model.toml"
+    path.write_text(
+        f'[model]\nname = "M"\nvariables_from = ["{source}"]\n\n'
+        '[[variable]]\nname = "y"\ncausality = "output"\nunit = "m"\n'
+    )
+    return path
+
+
+def test_controller_parameters_come_from_the_casadi_source() -> None:
+    from plumecosim.symbolic import controller
+
+    table = load_model_table(MODELS / "controller" / "model.toml")
+    for name, (default, _, _) in controller.PARAMETERS.items():
+        assert table.variable(name).start == default and table.variable(name).causality == "parameter"
+    assert "law_variant" in model_description_xml(table, [])
+
+
+def test_bad_variables_from_is_one_line(tmp_path: Path) -> None:
+    with pytest.raises(
+        ModelTableError, match=r"model.variables_from 'plumecosim.nothing:rows' cannot be used"
+    ):
+        load_model_table(_table(tmp_path, "plumecosim.nothing:rows"))
+
+
+def test_guid_follows_generated_rows(tmp_path: Path, monkeypatch) -> None:
+    from plumecosim.symbolic import controller
+
+    path = _table(tmp_path, "plumecosim.symbolic.controller:parameter_rows")
+    before = load_model_table(path).guid
+    monkeypatch.setitem(controller.PARAMETERS, "k2", (12.0, "1/s", "tracking gain"))
+    assert load_model_table(path).guid != before
