@@ -5,7 +5,6 @@ from __future__ import annotations
 import math
 import subprocess
 import sys
-import tomllib
 from pathlib import Path
 
 import casadi as ca
@@ -82,15 +81,16 @@ def constant_inputs(steps: int, n_port: float, n_stbd: float, current=(0.0, 0.0)
     return np.tile([n_port, n_stbd, *current], (steps, 1))
 
 
-def test_table_defaults_are_the_derived_parameters():
-    """model.toml's start values are exactly usv.default_parameters() and the default sensor layout."""
-    table = tomllib.loads((MODEL_DIR / "model.toml").read_text())
-    starts = {v["name"]: v["start"] for v in table["variable"] if v["causality"] == "parameter"}
+def test_fmu_parameters_are_the_derived_parameters(fmus):
+    """The FMU's parameter rows are generated from usv.py: defaults and sensor layout exactly."""
+    variables = {v.name: v for v in fmpy.read_model_description(fmus / "USV.fmu").modelVariables}
     for name, value in DEFAULTS.items():
-        assert starts[name] == value, name
-    assert tuple(starts["sensor_offset_x"]) == usv.DEFAULT_SENSOR_OFFSET_X
-    assert tuple(starts["sensor_offset_y"]) == usv.DEFAULT_SENSOR_OFFSET_Y
-    assert set(usv.PARAMETER_LIMITS) == set(usv.PARAMETER_NAMES)
+        assert float(variables[name].start) == value, name
+        assert variables[name].unit == usv.PARAMETER_DOCS[name][0], name
+    for i in range(4):
+        assert float(variables[f"sensor_offset_x[{i + 1}]"].start) == usv.DEFAULT_SENSOR_OFFSET_X[i]
+        assert float(variables[f"sensor_offset_y[{i + 1}]"].start) == usv.DEFAULT_SENSOR_OFFSET_Y[i]
+    assert set(usv.PARAMETER_LIMITS) == set(usv.PARAMETER_NAMES) == set(usv.PARAMETER_DOCS)
 
 
 def test_substep_count_is_robust_to_rounding():

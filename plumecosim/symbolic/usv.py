@@ -76,6 +76,45 @@ PARAMETER_LIMITS: dict[str, str] = {
     "n_max": "positive",
     "hull_separation": "nonnegative",
 }
+#: Unit and meaning of each parameter (the FMU"s parameter rows are generated from these and
+#: :func:`default_parameters`; derivations in ``models/usv/readme.md``).
+PARAMETER_DOCS: dict[str, tuple[str, str]] = {
+    "mass_hull": ("kg", "vessel mass without payload (paper: about 150 lb)"),
+    "mass_payload": (
+        "kg",
+        "payload mass: sensors, current meter, battery (our choice; paper allows up to 82 kg)",
+    ),
+    "inertia_z": (
+        "kg.m2",
+        "rigid-body yaw moment of inertia about the centre (hull mass x (L/4)^2, payload at the centre)",
+    ),
+    "added_mass_x": ("kg", "surge added mass -X_udot (Otter: 0.1 x hull mass)"),
+    "added_mass_y": ("kg", "sway added mass -Y_vdot (Otter: 1.5 x hull mass)"),
+    "added_inertia_z": ("kg.m2", "yaw added inertia -N_rdot (Otter: 1.7 x inertia_z)"),
+    "damping_x_linear": ("N.s/m", "linear surge damping -X_u (Otter's, scaled by mass)"),
+    "damping_x_quadratic": ("N.s2/m2", "quadratic surge damping -X_|u|u (full thrust gives exactly 2 m/s)"),
+    "damping_y_linear": ("N.s/m", "linear sway damping -Y_v (sway decay time 1 s)"),
+    "damping_y_quadratic": (
+        "N.s2/m2",
+        "quadratic sway damping -Y_|v|v (cross-flow drag of two pontoons, Cd = 1)",
+    ),
+    "damping_z_linear": ("N.m.s", "linear yaw damping -N_r (Otter: yaw time constant 1 s)"),
+    "damping_z_quadratic": ("N.m.s2", "quadratic yaw damping -N_|r|r (Otter: 10 x linear)"),
+    "thrust_coeff_forward": (
+        "N.s2",
+        "propeller thrust coefficient for n > 0, T = k n|n| (Otter k_pos, per rev/s)",
+    ),
+    "thrust_coeff_reverse": ("N.s2", "propeller thrust coefficient for n < 0 (Otter k_neg, per rev/s)"),
+    "propeller_time_constant": ("s", "first-order lag of the shaft speed toward the command (Otter T_n)"),
+    "n_max": (
+        "rev/s",
+        "shaft speed limit, commands are saturated to +-n_max (Otter: 0.5 x 24.4 kgf bollard pull)",
+    ),
+    "hull_separation": (
+        "m",
+        "lateral distance between the two propellers (beam 1.5 m minus pontoon beam 0.25 m)",
+    ),
+}
 N_SENSORS = 4
 
 # --- reference data (sources in models/usv/readme.md) ---------------------------------------
@@ -329,3 +368,38 @@ def simulate_reference(
             state = np.asarray(step(state, u, p, dt)).ravel()
         states[k + 1] = state
     return states
+
+
+def parameter_rows() -> list[dict]:
+    """The FMU's physical parameter rows of ``models/usv/model.toml`` (``variables_from``): names,
+    defaults, units and meanings from :data:`PARAMETER_NAMES`, :func:`default_parameters` and
+    :data:`PARAMETER_DOCS`, the one place they are written."""
+    defaults = default_parameters()
+    return [
+        {
+            "name": name,
+            "causality": "parameter",
+            "start": defaults[name],
+            "unit": PARAMETER_DOCS[name][0],
+            "description": PARAMETER_DOCS[name][1],
+        }
+        for name in PARAMETER_NAMES
+    ] + [
+        {
+            "name": "sensor_offset_x",
+            "causality": "parameter",
+            "size": N_SENSORS,
+            "unit": "m",
+            "start": list(DEFAULT_SENSOR_OFFSET_X),
+            "description": "body-frame x (forward) offset of sensor i: diamond, S1 bow, S2 port, S3 stern, "
+            "S4 starboard",
+        },
+        {
+            "name": "sensor_offset_y",
+            "causality": "parameter",
+            "size": N_SENSORS,
+            "unit": "m",
+            "start": list(DEFAULT_SENSOR_OFFSET_Y),
+            "description": "body-frame y (to port) offset of sensor i",
+        },
+    ]
