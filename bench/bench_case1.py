@@ -3,7 +3,10 @@
 Runs Case 1 (60 s simulated) three times, timing every component's get/set/step calls with a thin
 wrapper; the master's share is the rest of the stepping loop. Prints the real-time factor of the
 stepping loop and of the whole run (with the plume's 120 s spin-up at initialization), and each
-part as a share of the loop. Baseline in the same run: the bare FMU calls alone.
+part as a share of the loop. Baseline in the same run: the bare FMU calls alone. The recorder's
+part of the master's share is printed too: its calls in the loop (row copies, every
+``flush_every`` records a block's hand-over to its writer thread; the longest call is the loop's
+stall) and its wait at the end for the writer to finish the files.
 
     python bench/bench_case1.py
 """
@@ -14,8 +17,10 @@ import tempfile
 import time
 from pathlib import Path
 
+from plumecosim import master as master_module
 from plumecosim.build import build_all
 from plumecosim.master import FixedStepMaster
+from plumecosim.results import Recorder
 from plumecosim.system import apply_overrides, load_system
 
 SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "paper_case1.toml"
@@ -45,6 +50,24 @@ class Timed:
         self._timed(self._component.step, t, h)
 
 
+class TimedRecorder(Recorder):
+    """The recorder, timing its calls: ``step_seconds`` (sum), ``step_max`` and ``end_seconds``."""
+
+    step_seconds = step_max = end_seconds = 0.0
+
+    def on_step(self, t, k, master):
+        started = time.perf_counter()
+        super().on_step(t, k, master)
+        seconds = time.perf_counter() - started
+        TimedRecorder.step_seconds += seconds
+        TimedRecorder.step_max = max(TimedRecorder.step_max, seconds)
+
+    def on_end(self, master):
+        started = time.perf_counter()
+        super().on_end(master)
+        TimedRecorder.end_seconds += time.perf_counter() - started
+
+
 class LoopClock:
     def on_start(self, master):
         self.started = time.perf_counter()
@@ -56,7 +79,8 @@ class LoopClock:
         self.seconds = time.perf_counter() - self.started
 
 
-def run_once(out: Path) -> tuple[float, float, dict[str, float], float]:
+def run_once(out: Path) -> tuple[float, float, dict[str, float], float, tuple[float, float, float]]:
+    TimedRecorder.step_seconds = TimedRecorder.step_max = TimedRecorder.end_seconds = 0.0
     system = apply_overrides(load_system(SCENARIO), [])
     components = {name: Timed(c) for name, c in system.make_components().items()}
     clock = LoopClock()
@@ -64,16 +88,19 @@ def run_once(out: Path) -> tuple[float, float, dict[str, float], float]:
     result = FixedStepMaster(system, components=components, observers=[clock]).run(out)
     total = time.perf_counter() - started
     assert result.ok, result.error
-    return total, clock.seconds, {n: c.seconds for n, c in components.items()}, system.stop - system.start
+    recorder = (TimedRecorder.step_seconds, TimedRecorder.step_max, TimedRecorder.end_seconds)
+    parts = {n: c.seconds for n, c in components.items()}
+    return total, clock.seconds, parts, system.stop - system.start, recorder
 
 
 def main() -> None:
     build_all()
+    master_module.Recorder = TimedRecorder
     runs = []
     for _ in range(3):
         with tempfile.TemporaryDirectory() as tmp:
             runs.append(run_once(Path(tmp)))
-    total, loop, parts, simulated = min(runs, key=lambda r: r[1])
+    total, loop, parts, simulated, (rec_steps, rec_max, rec_end) = min(runs, key=lambda r: r[1])
     fmu_time = sum(parts.values())
     print(f"Case 1, {simulated:.0f} s simulated, best of {len(runs)} runs")
     print(
@@ -87,6 +114,10 @@ def main() -> None:
     print(
         f"  master      {master:.3f} s  {100 * master / loop:5.1f} % of the loop"
         f"  (ratio master / FMU calls: {master / fmu_time:.3f})"
+    )
+    print(
+        f"    of which recorder: {rec_steps:.4f} s in the loop (longest call {1e3 * rec_max:.2f} ms), "
+        f"{rec_end:.4f} s waiting for its writer at the end"
     )
 
 

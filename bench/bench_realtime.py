@@ -5,9 +5,11 @@ Runs the paper's Case 1 (macro step 0.05 s, controller 10 Hz, board 10 Hz) paced
 (real-time factor 1) with ``--set sensor=hil`` for ``--stop`` seconds, and, as the baseline measured
 in the same run, the same scenario with the Sensor FMU for ``--baseline-stop`` seconds, both with the
 result files written after the loop; then the HIL run again with the recorder's default
-``flush_every`` (files written in the loop). Prints, for each, the start lateness of the steps
-against their absolute deadlines (p50 / p99 / max), the overrun count, the computation per step
-(wall time per step less the margin left), the CPU used by this process, and the ratio HIL / FMU.
+``flush_every`` (blocks handed to the recorder's background writer during the loop). Prints, for
+each, the start lateness of the steps against their absolute deadlines (p50 / p99 / max), the
+overrun count, the computation per step (wall time per step less the margin left), the longest
+in-loop call of the recorder (its stall of the loop: a row copy, or a block's hand-over), the CPU
+used by this process, and the ratio HIL / FMU.
 """
 
 from __future__ import annotations
@@ -24,15 +26,25 @@ from plumecosim.build import build_all
 from plumecosim.hil.emulator import build
 from plumecosim.master import FixedStepMaster
 from plumecosim.realtime import RealtimeWarning, realtime_observer
+from plumecosim.results import Recorder
 from plumecosim.system import apply_overrides, load_system
 
 CASE1 = Path(__file__).resolve().parent.parent / "scenarios" / "paper_case1.toml"
+RECORDER_CALLS: list[float] = []  # wall time of each Recorder.on_step call of the current run, s
+_recorder_on_step = Recorder.on_step
+
+
+def _timed_recorder_on_step(self, t, k, master) -> None:
+    started = time.perf_counter()
+    _recorder_on_step(self, t, k, master)
+    RECORDER_CALLS.append(time.perf_counter() - started)
 
 
 def paced_run(stop: float, overrides: list[str], out_dir: Path) -> dict[str, float]:
     """One real-time run of Case 1; its pacing figures (s) and the process CPU fraction."""
     system = apply_overrides(load_system(CASE1), [f"experiment.stop={stop}", *overrides])
     pacer = realtime_observer(1.0, "warn", out_dir=out_dir)
+    RECORDER_CALLS.clear()
     cpu0, wall0 = time.process_time(), time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RealtimeWarning)  # overruns are counted and printed
@@ -44,6 +56,7 @@ def paced_run(stop: float, overrides: list[str], out_dir: Path) -> dict[str, flo
     figures = dict(pacer.summary())
     figures["compute_mean_s"] = float(np.mean(budget - pacer.margin))
     figures["compute_max_s"] = float(np.max(budget - pacer.margin))
+    figures["recorder_max_s"] = max(RECORDER_CALLS)
     figures["cpu_fraction"] = cpu / wall
     figures["records"] = len(result.time)
     return figures
@@ -56,6 +69,7 @@ def main() -> None:
     args = parser.parse_args()
     build_all()
     build()
+    Recorder.on_step = _timed_recorder_on_step
     at_end = f"record.flush_every={10**9}"  # the recorder writes its files after the loop
     runs = [
         ("Sensor FMU", args.baseline_stop, [at_end]),
@@ -70,7 +84,7 @@ def main() -> None:
     print(
         f"Case 1 paced at real-time factor 1, step 0.05 s; FMU {args.baseline_stop:g} s, HIL {args.stop:g} s"
     )
-    print("(HIL, flush 1000: the recorder's default flush_every, files written in the loop)")
+    print("(HIL, flush 1000: the recorder's default flush_every, its writer thread writes during the loop)")
     header = "".join(f"{name:>17s}" for name, _, _ in runs)
     print(f"{'figure':<22s}{header}{'HIL / FMU':>11s}")
     rows = [
@@ -80,6 +94,7 @@ def main() -> None:
         ("compute mean (ms)", "compute_mean_s", 1e3),
         ("compute max (ms)", "compute_max_s", 1e3),
         ("margin min (ms)", "margin_min_s", 1e3),
+        ("recorder stall (ms)", "recorder_max_s", 1e3),
         ("CPU (core fraction)", "cpu_fraction", 1.0),
         ("overruns", "overruns", 1.0),
         ("steps", "steps", 1.0),

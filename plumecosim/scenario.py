@@ -96,15 +96,14 @@ def run_scenario(
     observers: list = [clock, *([ProgressBar(sys.stderr)] if progress else [])]
     pacer = None
     if _needs_realtime(system):
-        # a real board runs on the wall clock; files are written at the end (a flush would stall
-        # the loop for longer than a step) and the board's raw lines go into the run folder
+        # a real board runs on the wall clock (the recorder writes its files in a background
+        # thread, so its default flush does not stall the loop); the board's raw lines go into
+        # the run folder
         hil = [
             n for n, spec in system.components.items() if spec.python and "log_file" in system.variables[n]
         ]
         system = apply_overrides(
-            system,
-            [f"record.flush_every={system.n_steps + 1}"]
-            + [f'{n}.log_file="{(out_dir / f"{n}_raw_log.jsonl").resolve()}"' for n in hil],
+            system, [f'{n}.log_file="{(out_dir / f"{n}_raw_log.jsonl").resolve()}"' for n in hil]
         )
         pacer = realtime_observer(
             float(settings.get("realtime_factor", 1.0)), settings.get("on_overrun", "warn"), out_dir
