@@ -1,7 +1,8 @@
 """The sampled-loop stability bound on the gains, from :mod:`plumecosim.verify`, for study plots.
 
 ``k2_bound(scenario, k1)`` is the largest tracking gain ``k2`` for which the controller's sampled
-loop (at the scenario's controller period, along its c0 curve of the exact plume) stays stable,
+loop (at the scenario's controller period, along its c0 curve of the exact plume, command filter
+included: :func:`plumecosim.verify.closed_loop_functions`) stays stable,
 for each observer gain ``k1``; ``k1_bound(scenario, k2)`` the largest observer gain.
 :func:`case1_stable_region` outlines the stable region of the paper's Case 1 for ``[plot] bound``
 in a study file.
@@ -78,10 +79,13 @@ def k1_bound(
 def case1_stable_region() -> np.ndarray:
     """Outline of Case 1's sampled-loop stable region in the (k1, k2) plane, as (k1, k2) points.
 
-    The region is a corner: k2 below the tracking-mode bound, k1 below the observer bound
-    (measured at the paper's k2 = 11, and checked to hold along the k2 edge).
+    The loop is the one the Controller FMU runs: with its command filter (0.5 s), the |u_r| limit
+    and the nu/omega clips (inactive at the operating points). The region is a corner: k2 below the
+    tracking-mode bound (about 190 1/s: the filter's pole pair, not the 2/T = 20 1/s of an unfiltered
+    hold), k1 below the observer bound, measured at the paper's k2 = 11 up to 40 (the observer is
+    stepped exactly: no k1 edge was found below that).
     """
     k1_edge = k1_bound(CASE1, 11.0)
     k1 = np.array([0.0, 0.5 * k1_edge, 0.95 * k1_edge])
-    k2 = k2_bound(CASE1, np.maximum(k1, 0.5))
+    k2 = k2_bound(CASE1, np.maximum(k1, 0.5), grid=(1.0, 4.0, 16.0, 64.0, 256.0), iterations=5)
     return np.array([*zip(k1, k2, strict=True), (k1_edge, k2[-1]), (k1_edge, 0.0)])

@@ -7,11 +7,14 @@ same ones the Controller FMU is generated from) and an exact plume solution:
    PDE substituted for ``c_t``; identity tested at random points) and on the plume along the
    ``c0`` level curve, with the level offset it leaves against the observer gain.
 2. ``closed_loop`` -- Jacobian of the kinematic closed loop (offset point ``z``, observer point
-   ``xhat``, heading ``psi``; unicycle vessel, estimator fed by the four true readings) at points
-   along the level curve; eigenvalues named (tracking error normal/tangential, observer
-   normal/tangential, heading) and judged.
-3. ``sampled_loop`` -- the same loop sampled at the controller period (commands held, observer
-   stepped exactly, vessel stepped exactly): largest stable period versus the configured one.
+   ``xhat``, heading ``psi``, the controller's command filter state ``f``; unicycle vessel, estimator
+   fed by the four true readings; the ``|u_r|`` limit and the ``nu``/``omega`` clips in the
+   expressions, with whether they are active at the operating points) at points along the level
+   curve; eigenvalues named (tracking error normal/tangential, observer normal/tangential, heading,
+   command filter normal/tangential) and judged.
+3. ``sampled_loop`` -- the same loop as the Controller FMU runs it, sampled at the controller
+   period (``control_tick`` with its filter, commands held, observer and vessel stepped exactly):
+   largest stable period versus the configured one.
 4. ``observability`` -- which of c, grad c, the Hessian and the Laplacian the four readings
    determine, conditioning, bias on quadratic fields, noise gain to gradient and command.
 
@@ -43,6 +46,8 @@ MODE_NAMES = (
     "observer (normal)",
     "observer (tangential)",
     "heading",
+    "command filter (normal)",
+    "command filter (tangential)",
 )
 VARIANT_NAMES = {0: "derived", 1: "printed"}
 _NEUTRAL = 1e-9  # |Re lambda| (1/s) or ||mu| - 1| within which a mode counts as neutral
@@ -289,41 +294,55 @@ def level_set_residual(variant: int) -> ca.Function:
 
 
 def closed_loop_functions(offset_x: tuple[float, ...], offset_y: tuple[float, ...]) -> dict[str, ca.Function]:
-    """casadi functions of the kinematic closed loop, state ``s = [z_x, z_y, xhat_x, xhat_y, psi]``.
+    """casadi functions of the kinematic closed loop, state ``s = [z_x, z_y, xhat_x, xhat_y, psi, f_x, f_y]``.
+
+    ``f`` is the controller's command filter state (the filtered, ``|u_r|``-limited ``u_r``; it lives in
+    the Controller FMU): ``f_dot = (lim(u_r) - f)/command_filter_time`` and the vessel is driven by
+    ``(nu, omega) = C^-1 f``, so ``z_dot = f``. With ``command_filter_time`` = 0 (no filter) the vessel is
+    driven by ``lim(u_r)`` and ``f`` is a passive copy relaxing at ``1/control_period``.
 
     ``rhs(s, c[4], current[2], p) -> (s_dot, s_dot_ideal, sensors[8], u_r[2], nu, omega)``:
-    ``s_dot`` with a unicycle vessel driven by the law's ``(nu, omega)``, ``s_dot_ideal`` with
-    ``z_dot = u_r``; ``sensors`` = world x then y of the four sensors. ``jac`` gives the partial
-    Jacobians of ``s_dot`` in ``s`` and ``c`` and of ``sensors`` in ``s``. ``step(s, c, current, p)``
-    is one controller period (``p``'s ``control_period``) of ``control_tick`` with its
-    ``(nu_ref, omega_ref)`` held and the vessel stepped exactly; ``step_jac`` its partial Jacobians.
+    ``s_dot`` with a unicycle vessel, ``s_dot_ideal`` with ``z_dot = u_r`` (no limit, no filter);
+    ``sensors`` = world x then y of the four sensors. ``jac`` gives the partial Jacobians of ``s_dot``
+    in ``s`` and ``c`` and of ``sensors`` in ``s``. ``step(s, c, current, p)`` is one controller period
+    (``p``'s ``control_period``) of ``control_tick`` -- limit, filter and ``nu``/``omega`` clips
+    included -- with its ``(nu_ref, omega_ref)`` held and the vessel stepped exactly; ``step_jac`` its
+    partial Jacobians; ``sampled_command(s, c, current, p)`` the tick's ``u_r`` and its limited value
+    (the filter's fixed point).
     """
-    s, c = ca.SX.sym("s", 5), ca.SX.sym("c", 4)
+    s, c = ca.SX.sym("s", 7), ca.SX.sym("c", 4)
     current, p = ca.SX.sym("current", 2), ca.SX.sym("p", len(law.PARAMETER_NAMES))
     par = dict(zip(law.PARAMETER_NAMES, ca.vertsplit(p), strict=True))
-    z, xhat, psi = s[0:2], s[2:4], s[4]
+    z, xhat, psi, filtered = s[0:2], s[2:4], s[4], s[5:7]
     cos, sin, l0 = ca.cos(psi), ca.sin(psi), par["l0"]
     origin = z - l0 * ca.vertcat(cos, sin)
     ox, oy = ca.DM(offset_x), ca.DM(offset_y)
     sx, sy = origin[0] + cos * ox - sin * oy, origin[1] + sin * ox + cos * oy
     c_hat, grad, lap, centre, _ = law.estimator()(c, sx, sy, par["law_variant"])
     pose = ca.vertcat(origin, psi)
-    xhat_dot, u_r, nu, omega, ff = law.level_law()(grad, lap, c_hat, centre, xhat, pose, current, p)
+    xhat_dot, u_r, _, omega_law, _ = law.level_law()(grad, lap, c_hat, centre, xhat, pose, current, p)
+    u_limited = law._limit_norm(u_r, par["ur_max"])
+    tau, period = par["command_filter_time"], par["control_period"]
+    has_filter = tau > 0
+    drive = ca.if_else(has_filter, filtered, u_limited)
+    nu, omega = law.shape_command()(drive, psi, p)
+    f_dot = (u_limited - filtered) / ca.if_else(has_filter, tau, period)
     z_dot = ca.vertcat(cos * nu - l0 * sin * omega, sin * nu + l0 * cos * omega)
-    s_dot, s_dot_ideal = ca.vertcat(z_dot, xhat_dot, omega), ca.vertcat(u_r, xhat_dot, omega)
+    s_dot = ca.vertcat(z_dot, xhat_dot, omega, f_dot)
+    s_dot_ideal = ca.vertcat(u_r, xhat_dot, omega_law, f_dot)
     sensors = ca.vertcat(sx, sy)
     zeros = ca.DM.zeros(2, 1)
-    # The law's sampled loop: the inner loop's command filter (a vessel-side state) is left out.
-    unfiltered = ca.vertcat(*[0 if n == "command_filter_time" else par[n] for n in law.PARAMETER_NAMES])
-    tick = law.control_tick()(c, sx, sy, pose, zeros, current, xhat, zeros, 0, unfiltered, ca.DM.zeros(4, 1))
-    nu_held, omega_held, xhat_next, period = tick[2], tick[3], tick[5], par["control_period"]
+    shaping = ca.vertcat(zeros, filtered)  # shaft models (do not enter nu_ref, omega_ref), filter state
+    tick = law.control_tick()(c, sx, sy, pose, zeros, current, xhat, zeros, 0, p, shaping)
+    nu_held, omega_held, xhat_next, filter_next = tick[2], tick[3], tick[5], tick[12][2:4]
     half = omega_held * period / 2
     small = ca.fabs(half) < 1e-6
     sinc = ca.if_else(small, 1 - half**2 / 6, ca.sin(half) / ca.if_else(small, 1, half))
     origin_next = origin + nu_held * period * sinc * ca.vertcat(ca.cos(psi + half), ca.sin(psi + half))
     psi_next = psi + omega_held * period
     z_next = origin_next + l0 * ca.vertcat(ca.cos(psi_next), ca.sin(psi_next))
-    s_next = ca.vertcat(z_next, xhat_next, psi_next)
+    s_next = ca.vertcat(z_next, xhat_next, psi_next, filter_next)
+    filter_gain = -ca.expm1(-period / ca.fmax(tau, 1e-12))
     args, names = [s, c, current, p], ["s", "c", "current", "p"]
     return {
         "rhs": ca.Function(
@@ -343,9 +362,16 @@ def closed_loop_functions(offset_x: tuple[float, ...], offset_y: tuple[float, ..
         "command_jac": ca.Function(
             "command_jac",
             args,
-            [ca.jacobian(u_r, c), ca.jacobian(tick[11], c)],
+            [ca.jacobian(u_r, c), ca.jacobian(tick[11], c), filter_gain * ca.jacobian(tick[11], c)],
             names,
-            ["continuous", "sampled"],
+            ["continuous", "sampled", "filtered"],
+        ),
+        "sampled_command": ca.Function(
+            "sampled_command",
+            args,
+            [tick[11], law._limit_norm(tick[11], par["ur_max"])],
+            names,
+            ["u_r", "u_limited"],
         ),
         "step": ca.Function("step", args, [s_next], names, ["s_next"]),
         "step_jac": ca.Function(
@@ -371,6 +397,8 @@ class ClosedLoop:
         self.plume, self.p = plume, config.parameters(variant)
         self.current = np.asarray(plume.current, float)
         self.functions = closed_loop_functions(config.sensor_offset_x, config.sensor_offset_y)
+        self.converged = False  # whether the last :meth:`operating_point` converged
+        self.estimator = law.estimator()
 
     def readings(self, s: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
         """The four true readings and the field gradients at the sensors, shapes (4,), (4, 2)."""
@@ -404,40 +432,79 @@ class ClosedLoop:
         """The observer's level error ``c_hat + grad.(xhat - x_r) - c0`` (ppb) in state ``s``."""
         c, _ = self.readings(s, t)
         sensors = np.asarray(self.functions["rhs"](s, c, self.current, self.p)[2]).ravel()
-        c_hat, grad, _, centre, _ = law.estimator()(
-            c, sensors[:4], sensors[4:], _param(self.p, "law_variant")
-        )
+        c_hat, grad, _, centre, _ = self.estimator(c, sensors[:4], sensors[4:], _param(self.p, "law_variant"))
         centre, grad = np.asarray(centre).ravel(), np.asarray(grad).ravel()
         return float(c_hat) + float(grad @ (s[2:4] - centre)) - _param(self.p, "c0")
 
-    def operating_point(self, point: np.ndarray, t: float) -> np.ndarray:
+    def operating_point(
+        self,
+        point: np.ndarray,
+        t: float,
+        period: float | None = None,
+        start: np.ndarray | None = None,
+        iterations: int = 50,
+    ) -> np.ndarray:
         """Where the loop settles near ``point``: ``z = xhat`` on the curve's normal through ``point``
-        with zero observer level error, heading along the commanded ``u_r``.
+        with zero observer level error, heading along the limited ``u_r`` (``omega = 0``) and the command
+        filter at its fixed point ``lim(u_r)``; ``u_r`` of the continuous law, or with ``period`` of the
+        sampled tick. ``start`` (a state) is a first guess; by default the curve's tangent at ``point``.
+
+        The offset is solved first (Newton, heading held), then the heading set along the new
+        ``lim(u_r)``: with the level error zeroed first, ``u_r`` is the feed-forward's, whose direction
+        changes slowly with the heading (updating the heading from ``u_r`` at a non-zero level error
+        instead, a step of gain ``k1 |grad|^2``, does not converge for large ``k1``).
+
+        :attr:`converged` tells whether the point was found to 1e-9 ppb and 1e-10 rad in ``iterations``;
+        if not (the printed law, whose vessel chases a point ``l0`` behind ``z``, has no settled point)
+        the last iterate is returned.
         """
         _, grad, _ = self.plume.sample(point[0], point[1], t)
         normal = grad / np.linalg.norm(grad)
         sign = -1.0 if _param(self.p, "law_variant") < 0.5 else 1.0  # derived: A^T g, printed: A g
-        s = np.array([*point, *point, math.atan2(sign * normal[0], -sign * normal[1])])
-        for _ in range(8):
-            c, _ = self.readings(s, t)
-            u_r = np.asarray(self.functions["rhs"](s, c, self.current, self.p)[3]).ravel()
-            s[4] = math.atan2(u_r[1], u_r[0])
-            error = self.level_error(s, t)
-            shift = normal * 1e-6
-            slope = (self.level_error(s + np.r_[shift, shift, 0], t) - error) / 1e-6
-            step = -error / slope * normal
-            s[0:4] += np.r_[step, step]
+        s = np.array([*point, *point, math.atan2(sign * normal[0], -sign * normal[1]), 0.0, 0.0])
+        if start is not None:
+            s = np.array(start, float)
+        shift = np.r_[normal, normal, 0.0, 0.0, 0.0] * 1e-6
+        for _ in range(iterations):
+            for _ in range(3):
+                error = self.level_error(s, t)
+                slope = (self.level_error(s + shift, t) - error) / 1e-6
+                s[0:4] -= error / slope * np.r_[normal, normal]
+            s[5:7] = self.limited_command(s, t, period)
+            turn = math.remainder(math.atan2(s[6], s[5]) - s[4], 2 * math.pi)
+            s[4] += turn
+            self.converged = abs(turn) < 1e-10 and abs(self.level_error(s, t)) < 1e-9
+            if self.converged:
+                break
+        s[5:7] = self.limited_command(s, t, period)
         return s
+
+    def command(self, s: np.ndarray, t: float, period: float | None = None) -> np.ndarray:
+        """The law's ``u_r`` in state ``s`` (continuous, or with ``period`` as the sampled tick makes it)."""
+        c, _ = self.readings(s, t)
+        if period is None:
+            return np.asarray(self.functions["rhs"](s, c, self.current, self.p)[3]).ravel()
+        p = self.p.copy()
+        p[law.PARAMETER_NAMES.index("control_period")] = period
+        return np.asarray(self.functions["sampled_command"](s, c, self.current, p)[0]).ravel()
+
+    def limited_command(self, s: np.ndarray, t: float, period: float | None = None) -> np.ndarray:
+        """:meth:`command` limited to ``|u_r| <= ur_max`` along its direction (the filter's input)."""
+        u_r = self.command(s, t, period)
+        norm, limit = float(np.linalg.norm(u_r)), _param(self.p, "ur_max")
+        return u_r * min(1.0, limit / norm) if norm > 0 else u_r
 
 
 def mode_basis(grad: np.ndarray) -> np.ndarray:
-    """Rows map ``s`` to (tracking error n, t; observer n, t; heading); ``n = grad/|grad|``, ``t = A^T n``."""
+    """Rows map ``s`` to (tracking error n, t; observer n, t; heading; command filter n, t);
+    ``n = grad/|grad|``, ``t = A^T n``."""
     n = grad / np.linalg.norm(grad)
     t = np.array([n[1], -n[0]])
-    basis = np.zeros((5, 5))
+    basis = np.zeros((7, 7))
     basis[0, 0:2], basis[0, 2:4] = n, -n
     basis[1, 0:2], basis[1, 2:4] = t, -t
     basis[2, 2:4], basis[3, 2:4], basis[4, 4] = n, t, 1.0
+    basis[5, 5:7], basis[6, 5:7] = n, t
     return basis
 
 
@@ -539,6 +606,7 @@ def check_closed_loop(config: VerifyConfig, plume: SteadySource | GaussianPuff) 
         per_point, all_ok, worst = [], True, -math.inf
         for point in points:
             s = loop.operating_point(point, config.time)
+            converged = loop.converged
             _, grad, _ = plume.sample(point[0], point[1], config.time)
             modes = named_modes(loop.jacobian(s, config.time), grad)
             ok, rows = _judge(modes, _continuous_verdict)
@@ -554,6 +622,8 @@ def check_closed_loop(config: VerifyConfig, plume: SteadySource | GaussianPuff) 
                     "modes": rows,
                     "passed": ok,
                     "nu": nu,
+                    "ur": float(np.linalg.norm(loop.command(s, config.time))),
+                    "operating_point_converged": converged,
                     "level_bias_ppb": level_bias,
                 }
             )
@@ -564,6 +634,9 @@ def check_closed_loop(config: VerifyConfig, plume: SteadySource | GaussianPuff) 
             "passed": bool(all_ok),
             "max_nu_m_per_s": max(nus),
             "nu_saturated": max(nus) > _param(loop.p, "nu_max"),
+            "max_ur_m_per_s": max(q["ur"] for q in per_point),
+            "ur_limited": max(q["ur"] for q in per_point) > _param(loop.p, "ur_max"),
+            "operating_points_converged": all(q["operating_point_converged"] for q in per_point),
             "max_abs_level_bias_ppb": max(abs(q["level_bias_ppb"]) for q in per_point),
         }
     result["passed"] = result["variants"][VARIANT_NAMES[config.judged_variant]]["passed"]
@@ -576,6 +649,7 @@ def _discrete_ok(
     """Whether one sampled period is stable at every state, and the largest judged ``|mu|``."""
     worst, ok = 0.0, True
     for s, grad in zip(states, grads, strict=True):
+        s = loop.operating_point(s[0:2], t, period, start=s, iterations=10)  # the sampled law's heading
         point_ok, rows = _judge(named_modes(loop.step_jacobian(s, t, period), grad), _discrete_verdict)
         ok &= point_ok
         worst = max([worst] + [r["abs"] for r in rows if r["mode"] != FREE_MODE])
@@ -695,13 +769,14 @@ def check_observability(config: VerifyConfig, plume: SteadySource | GaussianPuff
         noise = config.noise_std * np.linalg.norm(gain, axis=1)
         loop = ClosedLoop(config, plume, variant)
         rhs = loop.functions["rhs"]
-        command_gain, sampled_gain, grad_error = 0.0, 0.0, 0.0
+        command_gain, sampled_gain, filtered_gain, grad_error = 0.0, 0.0, 0.0, 0.0
         for point in points:
             s = loop.operating_point(point, config.time)
             c, _ = loop.readings(s, config.time)
-            continuous, sampled = loop.functions["command_jac"](s, c, loop.current, loop.p)
+            continuous, sampled, filtered = loop.functions["command_jac"](s, c, loop.current, loop.p)
             command_gain = max(command_gain, float(np.linalg.norm(np.asarray(continuous), 2)))
             sampled_gain = max(sampled_gain, float(np.linalg.norm(np.asarray(sampled), 2)))
+            filtered_gain = max(filtered_gain, float(np.linalg.norm(np.asarray(filtered), 2)))
             sensors = np.asarray(rhs(s, c, loop.current, loop.p)[2]).ravel()
             centre = np.array([sensors[:4].mean(), sensors[4:].mean()])
             _, g_true, _ = plume.sample(centre[0], centre[1], config.time)
@@ -724,6 +799,7 @@ def check_observability(config: VerifyConfig, plume: SteadySource | GaussianPuff
             },
             "command_noise_m_per_s": command_gain * config.noise_std,
             "command_noise_sampled_m_per_s": sampled_gain * config.noise_std,
+            "command_noise_filtered_m_per_s": filtered_gain * config.noise_std,
             "max_relative_gradient_error_on_curve": grad_error,
         }
     result["passed"] = bool(observable["grad_x"] and observable["grad_y"])
@@ -803,7 +879,10 @@ def _markdown(results: dict[str, Any], files: list[str]) -> str:
         lines += [
             f"- **{name}**: {verdict[v['passed']]}; worst Re(lambda) excl. tangential "
             f"{v['worst_real_part_per_s']:.3g} 1/s; surge speed at the operating points up to "
-            f"{v['max_nu_m_per_s']:.3g} m/s (saturated: {v['nu_saturated']}); settled level bias up to "
+            f"{v['max_nu_m_per_s']:.3g} m/s (saturated: {v['nu_saturated']}), |u_r| up to "
+            f"{v['max_ur_m_per_s']:.4g} m/s (limit active: {v['ur_limited']}; where active the "
+            f"linearisation has zero gain along u_r); operating points converged: "
+            f"{v['operating_points_converged']}; settled level bias up to "
             f"{v['max_abs_level_bias_ppb']:.3g} ppb; at the first point: {modes}"
         ]
     sampled = results["sampled_loop"]
@@ -812,7 +891,8 @@ def _markdown(results: dict[str, Any], files: list[str]) -> str:
         "## 3. Sampled loop",
         "",
         f"Configured period {sampled['control_period_s']} s; "
-        f"ZOH tracking bound 2/k2 = {sampled['tracking_bound_2_over_k2_s']:.3g} s.",
+        f"ZOH tracking bound without the command filter 2/k2 = "
+        f"{sampled['tracking_bound_2_over_k2_s']:.3g} s; the loop includes the FMU's command filter.",
         "",
     ]
     for name, v in sampled["variants"].items():
@@ -841,8 +921,9 @@ def _markdown(results: dict[str, Any], files: list[str]) -> str:
             f"lap {np.round(bias[3], 4).tolist()}; noise std: grad {v['noise_std']['grad_ppb_per_m']:.3g} "
             f"ppb/m, lap {v['noise_std']['lap_ppb_per_m2']:.3g} ppb/m2, command "
             f"{v['command_noise_m_per_s']:.3g} m/s continuous, "
-            f"{v['command_noise_sampled_m_per_s']:.3g} m/s as sampled "
-            f"in the FMU; gradient error on the curve "
+            f"{v['command_noise_sampled_m_per_s']:.3g} m/s as sampled in the FMU, "
+            f"{v['command_noise_filtered_m_per_s']:.3g} m/s of it through one tick of the command filter; "
+            f"gradient error on the curve "
             f"{100 * v['max_relative_gradient_error_on_curve']:.3g} %"
         ]
     lines += ["", "## Verdicts", ""] + [

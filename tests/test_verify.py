@@ -45,19 +45,60 @@ def test_derived_passes_printed_fails(report: tuple[dict, Path]) -> None:
     assert not results["sampled_loop"]["variants"]["printed"]["passed"]
     sampled = results["sampled_loop"]["variants"]["derived"]
     assert sampled["max_stable_period_s"] > results["sampled_loop"]["control_period_s"]
-    assert sampled["max_stable_period_s"] < results["sampled_loop"]["tracking_bound_2_over_k2_s"]
+    # with the command filter the loop outlasts the unfiltered hold's 2/k2 bound
+    assert sampled["max_stable_period_s"] > results["sampled_loop"]["tracking_bound_2_over_k2_s"]
 
 
-def test_derived_tracking_modes_are_minus_k2(report: tuple[dict, Path]) -> None:
-    """Derived law: d(z - xhat)/dt = -k2 (z - xhat) exactly, so both tracking-error modes are -k2 (to 1e-6
-    relative: only the numerical eigen-decomposition of a 5x5 matrix)."""
-    results, _ = report
+def test_derived_tracking_modes_are_minus_k2_without_the_command_filter() -> None:
+    """Derived law, no command filter: d(z - xhat)/dt = -k2 (z - xhat) exactly, so both tracking-error
+    modes are -k2 (to 1e-6 relative: only the numerical eigen-decomposition of a 7x7 matrix)."""
+    config = {"n_points": 6, "variants": [0], "controller": {"command_filter_time": 0.0}}
+    results = verify.check_closed_loop(
+        verify.VerifyConfig.from_dict(config), verify.plume_from_dict(verify.VerifyConfig().plume)
+    )
     k2 = law.default_parameters()["k2"]
-    for point in results["closed_loop"]["variants"]["derived"]["points"]:
+    for point in results["variants"]["derived"]["points"]:
+        assert point["operating_point_converged"]
         tracking = [m for m in point["modes"] if m["mode"].startswith("tracking error")]
         assert len(tracking) == 2
         for mode in tracking:
             assert mode["re"] == pytest.approx(-k2, rel=1e-6) and abs(mode["im"]) < 1e-6
+
+
+def test_command_filter_makes_the_tracking_error_a_damped_pair(report: tuple[dict, Path]) -> None:
+    """With the 0.5 s command filter the tracking error and the filter form a damped pair per direction,
+    near the roots of tau s^2 + s + k2 = 0 (-1 +- 4.58j 1/s; within 60 % on the real part, 5 % on the
+    imaginary part: the observer's velocity, which the error equation no longer cancels, shifts them);
+    the |u_r| limit is inactive at every operating point."""
+    variant = report[0]["closed_loop"]["variants"]["derived"]
+    assert not variant["ur_limited"] and variant["operating_points_converged"]
+    tau, k2 = law.default_parameters()["command_filter_time"], law.default_parameters()["k2"]
+    root = np.roots([tau, 1.0, k2])[0]
+    for point in variant["points"]:
+        pair = [m for m in point["modes"] if m["mode"].startswith(("tracking error", "command filter"))]
+        assert len(pair) == 4
+        for mode in pair:
+            assert mode["re"] == pytest.approx(root.real, rel=0.6)
+            assert abs(mode["im"]) == pytest.approx(abs(root.imag), rel=0.05)
+
+
+def test_sampled_loop_with_the_filter_is_stable_far_beyond_2_over_k2() -> None:
+    """The 0.1 s sampled loop with the filter stays stable at k2 = 40 1/s (2/k2 = 0.05 s < T); without
+    the filter it is unstable there (a hold of -k2 T = -4 per tick), and the observer gain k1 = 40
+    (k1 |grad|^2 T up to ~180) does not destabilise it."""
+    base = {"n_points": 6, "variants": [0]}
+    plume = verify.plume_from_dict(verify.VerifyConfig().plume)
+    for controller, stable in (
+        ({"k2": 40.0}, True),
+        ({"k2": 40.0, "command_filter_time": 0.0}, False),
+        ({"k1": 40.0}, True),
+    ):
+        config = verify.VerifyConfig.from_dict({**base, "controller": controller})
+        loop = verify.ClosedLoop(config, plume, 0)
+        points = plume.level_points(50.0, 6, 0.0)
+        states = [loop.operating_point(p, 0.0) for p in points]
+        grads = [plume.sample(p[0], p[1], 0.0)[1] for p in points]
+        assert verify._discrete_ok(loop, states, grads, 0.1, 0.0)[0] is stable, controller
 
 
 @pytest.mark.parametrize("variant", ["derived", "printed"])
@@ -74,7 +115,7 @@ def test_eigenvalues_match_finite_differences(report: tuple[dict, Path], variant
     for point in results["closed_loop"]["variants"][variant]["points"][::4]:
         s = np.array(point["state"])
         jac = np.column_stack(
-            [(loop.rhs(s + eps * e, 0.0) - loop.rhs(s - eps * e, 0.0)) / (2 * eps) for e in np.eye(5)]
+            [(loop.rhs(s + eps * e, 0.0) - loop.rhs(s - eps * e, 0.0)) / (2 * eps) for e in np.eye(7)]
         )
         reported = np.sort_complex(np.array([m["re"] + 1j * m["im"] for m in point["modes"]]))
         fd = np.sort_complex(np.linalg.eigvals(jac))
@@ -84,7 +125,7 @@ def test_eigenvalues_match_finite_differences(report: tuple[dict, Path], variant
             c, _ = loop.readings(state, 0.0)
             return np.asarray(loop.functions["step"](state, c, loop.current, loop.p)).ravel()
 
-        fd_step = np.column_stack([(step(s + eps * e) - step(s - eps * e)) / (2 * eps) for e in np.eye(5)])
+        fd_step = np.column_stack([(step(s + eps * e) - step(s - eps * e)) / (2 * eps) for e in np.eye(7)])
         exact = loop.step_jacobian(
             s, 0.0, config.parameters(number)[law.PARAMETER_NAMES.index("control_period")]
         )
