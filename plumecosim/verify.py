@@ -39,6 +39,7 @@ import numpy as np
 from scipy import optimize, special
 
 from plumecosim.symbolic import controller as law
+from plumecosim.symbolic import usv
 
 MODE_NAMES = (
     "tracking error (normal)",
@@ -212,8 +213,8 @@ class VerifyConfig:
     """
 
     controller: dict[str, float] = field(default_factory=dict)
-    sensor_offset_x: tuple[float, ...] = (0.9, 0.0, -0.9, 0.0)
-    sensor_offset_y: tuple[float, ...] = (0.0, 0.6, 0.0, -0.6)
+    sensor_offset_x: tuple[float, ...] = usv.DEFAULT_SENSOR_OFFSET_X
+    sensor_offset_y: tuple[float, ...] = usv.DEFAULT_SENSOR_OFFSET_Y
     plume: dict[str, Any] = field(
         default_factory=lambda: {"type": "steady_source", "q": 500.0, "k": 1.2, "current": (0.1, 0.05)}
     )
