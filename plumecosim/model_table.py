@@ -48,6 +48,7 @@ UNITS: dict[str, dict[str, float]] = {
     "ppb/V": {"kg": -1, "m": -2, "s": 3, "A": 1, "factor": 1e-9},
     "ppb.m2": {"m": 2, "factor": 1e-9},
     "ppb.m2/s": {"m": 2, "s": -1, "factor": 1e-9},
+    "m2/(s.ppb2)": {"m": 2, "s": -1, "factor": 1e18},
 }
 
 

@@ -322,7 +322,7 @@ def closed_loop_functions(offset_x: tuple[float, ...], offset_y: tuple[float, ..
     c_hat, grad, lap, centre, _ = law.estimator()(c, sx, sy, par["law_variant"])
     pose = ca.vertcat(origin, psi)
     xhat_dot, u_r, _, omega_law, _ = law.level_law()(grad, lap, c_hat, centre, xhat, pose, current, p)
-    u_limited = law._limit_norm(u_r, par["ur_max"])
+    u_limited = law.limit_norm(u_r, par["ur_max"])
     tau, period = par["command_filter_time"], par["control_period"]
     has_filter = tau > 0
     drive = ca.if_else(has_filter, filtered, u_limited)
@@ -370,7 +370,7 @@ def closed_loop_functions(offset_x: tuple[float, ...], offset_y: tuple[float, ..
         "sampled_command": ca.Function(
             "sampled_command",
             args,
-            [tick[11], law._limit_norm(tick[11], par["ur_max"])],
+            [tick[11], law.limit_norm(tick[11], par["ur_max"])],
             names,
             ["u_r", "u_limited"],
         ),

@@ -48,7 +48,7 @@ _VESSEL = usv.default_parameters()
 PARAMETERS: dict[str, tuple[float, str, str]] = {
     "c0": (50.0, "ppb", "tracked concentration level"),
     "k": (1.2, "m2/s", "diffusivity used by the feed-forward"),
-    "k1": (5.0, "1", "observer gain (units m2.s^-1.ppb^-2 when the gradient is in ppb/m)"),
+    "k1": (5.0, "m2/(s.ppb2)", "observer gain (the gradient is in ppb/m)"),
     "k2": (11.0, "1/s", "tracking gain"),
     "v_d": (1.5, "m/s", "patrol speed along the level curve (positive: counter-clockwise seen from above)"),
     "l0": (1.5, "m", "offset of the tracked point z ahead of the vessel origin"),
@@ -311,7 +311,7 @@ def _clip(x: ca.SX, limit: ca.SX) -> ca.SX:
     return ca.fmin(ca.fmax(x, -limit), limit)
 
 
-def _limit_norm(v: ca.SX, limit: ca.SX) -> ca.SX:
+def limit_norm(v: ca.SX, limit: ca.SX) -> ca.SX:
     """``v`` scaled down to ``|v| <= limit``, direction kept."""
     norm = ca.norm_2(v)
     return v * ca.if_else(norm > limit, limit / ca.fmax(norm, limit), 1.0)
@@ -328,7 +328,7 @@ def shape_command() -> ca.Function:
     """
     u_r, psi, p = ca.SX.sym("u_r", 2), ca.SX.sym("psi"), ca.SX.sym("p", len(PARAMETER_NAMES))
     par = dict(zip(PARAMETER_NAMES, ca.vertsplit(p), strict=True))
-    nu, omega = _offset_inverse(_limit_norm(u_r, par["ur_max"]), psi, par["l0"], par["law_variant"] > 0.5)
+    nu, omega = _offset_inverse(limit_norm(u_r, par["ur_max"]), psi, par["l0"], par["law_variant"] > 0.5)
     return ca.Function(
         "shape_command",
         [u_r, psi, p],
@@ -473,7 +473,7 @@ def control_tick() -> ca.Function:
     u_r = ca.if_else(printed, u_r, (stepped - xhat) / period - par["k2"] * (z - xhat))
     # Command shaping (ours): |u_r| limited, filtered with command_filter_time, inverted and clipped.
     filter_gain = -ca.expm1(-period / ca.fmax(par["command_filter_time"], 1e-12))
-    u_limited = _limit_norm(u_r, par["ur_max"])
+    u_limited = limit_norm(u_r, par["ur_max"])
     u_filtered = shaping[2:4] + filter_gain * (u_limited - shaping[2:4])
     nu, omega = shape_command()(u_filtered, pose[2], p)
     nu = ca.if_else(tracking, nu, ca.if_else(searching, par["search_speed"], 0))
