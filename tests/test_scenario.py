@@ -76,3 +76,12 @@ def test_case1_in_real_time_on_the_emulated_board_through_line_faults(fmus, tmp_
         for i in range(1, 5):  # what the controller received
             assert np.isfinite(results[f"controller.c_meas[{i}]"].values).all()
     assert (tmp_path / "sensor_raw_log.nc").exists() or (tmp_path / "sensor_raw_log.jsonl").exists()
+
+
+def test_animation_on_request(fmus, tmp_path) -> None:
+    metrics = run_scenario(
+        SCENARIOS / "paper_case1.toml", tmp_path, ["experiment.stop=4.0", "scenario.animate=true"]
+    )
+    assert metrics["status"] == "ok"
+    gif = tmp_path / "trajectory.gif"
+    assert gif.read_bytes()[:6] in (b"GIF87a", b"GIF89a") and gif.stat().st_size > 10_000
