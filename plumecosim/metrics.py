@@ -100,6 +100,19 @@ def winding(
     return float((angle[-1] - angle[0]) / (2 * np.pi))
 
 
+def yaw_rate_oscillation(t: np.ndarray, r: np.ndarray, after: np.ndarray, window: float = 5.0) -> float:
+    """RMS (rad/s) of the yaw rate about its centred ``window``-second running mean, over ``after``.
+
+    The steady patrol turns slowly (its running mean); what is left is the heading's oscillation, the
+    mode that grows when the sampled loop with the vessel's dynamics is unstable (``verify``, check 5).
+    """
+    step = float(np.median(np.diff(t))) if t.size > 1 else 1.0
+    width = max(1, int(round(window / step)))
+    kernel = np.ones(width) / width
+    mean = np.convolve(r, kernel, mode="same") / np.convolve(np.ones_like(r), kernel, mode="same")
+    return float(np.sqrt(np.mean((r - mean)[after] ** 2)))
+
+
 def compute_metrics(
     signals: Mapping[str, np.ndarray],
     field: Field | None,
@@ -130,6 +143,8 @@ def compute_metrics(
         "wall_time_s": wall_time,
         "real_time_factor": float((t[-1] - t[0]) / wall_time) if wall_time > 0 else float("inf"),
     }
+    if "usv.r" in signals:
+        metrics["yaw_rate_oscillation_rad_s"] = yaw_rate_oscillation(t, np.asarray(signals["usv.r"]), after)
     if "controller.ur_x" in signals:
         ur = np.hypot(np.asarray(signals["controller.ur_x"]), np.asarray(signals["controller.ur_y"]))[after]
         change = np.hypot(*(np.diff(np.asarray(signals[f"controller.ur_{a}"])[after]) for a in "xy"))

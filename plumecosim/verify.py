@@ -1,6 +1,6 @@
 """``plumecosim verify``: does the level-curve controller converge, before anyone tunes it on the water?
 
-Four checks, each from the casadi expressions of :mod:`plumecosim.symbolic.controller` (the
+Five checks, each from the casadi expressions of :mod:`plumecosim.symbolic.controller` (the
 same ones the Controller FMU is generated from) and an exact plume solution:
 
 1. ``level_set`` -- d/dt c(xhat(t), t) along each law variant's feed-forward, symbolically (the
@@ -17,6 +17,9 @@ same ones the Controller FMU is generated from) and an exact plume solution:
    largest stable period versus the configured one.
 4. ``observability`` -- which of c, grad c, the Hessian and the Laplacian the four readings
    determine, conditioning, bias on quadratic fields, noise gain to gradient and command.
+5. ``vessel_loop`` -- the sampled loop of check 3 driving the USV's own equations instead of a
+   unicycle (hull, shaft lag, the controller's PI and shaft lead: :mod:`plumecosim.vessel_loop`),
+   judged at the configured gains, with its largest stable ``k2``.
 
 Public API: :class:`VerifyConfig`, :func:`run_verify`, :func:`add_arguments`, :func:`main`, and
 the exact plumes :class:`SteadySource`, :class:`GaussianPuff` with :func:`plume_from_dict`.
@@ -51,6 +54,7 @@ MODE_NAMES = (
     "command filter (tangential)",
 )
 VARIANT_NAMES = {0: "derived", 1: "printed"}
+CHECKS = ("level_set", "closed_loop", "sampled_loop", "observability", "vessel_loop")
 _NEUTRAL = 1e-9  # |Re lambda| (1/s) or ||mu| - 1| within which a mode counts as neutral
 FREE_MODE = "observer (tangential)"  # the position along the curve: free by design, not judged
 _IDENTITY_TOL = 1e-9  # relative size of a symbolic residual that counts as identically zero
@@ -209,7 +213,8 @@ class VerifyConfig:
     x forward, y to port) from the vessel origin; ``time`` (s) is when a time-varying plume is
     analysed; ``noise_std`` (ppb) the per-sensor noise for the noise gains; ``variants`` the law
     variants to report (0 derived, 1 printed); each check's ``passed`` is that of the configured
-    ``controller["law_variant"]`` (:attr:`judged_variant`).
+    ``controller["law_variant"]`` (:attr:`judged_variant`); ``vessel`` holds USV parameters by name
+    (:data:`plumecosim.symbolic.usv.PARAMETER_NAMES`; the missing ones take their defaults) for check 5.
     """
 
     controller: dict[str, float] = field(default_factory=dict)
@@ -222,6 +227,7 @@ class VerifyConfig:
     time: float = 0.0
     noise_std: float = 0.1
     variants: tuple[int, ...] = (0, 1)
+    vessel: dict[str, float] = field(default_factory=dict)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> VerifyConfig:
@@ -249,6 +255,12 @@ class VerifyConfig:
         if not config.noise_std >= 0:
             raise ValueError(f"verify.noise_std = {config.noise_std}: expected a non-negative number (ppb)")
         law.parameter_vector(config.controller)  # raises on an unknown controller parameter
+        unknown_vessel = set(config.vessel) - set(usv.PARAMETER_NAMES)
+        if unknown_vessel:
+            raise ValueError(
+                f"verify.vessel: unknown USV parameter(s) {sorted(unknown_vessel)}; "
+                f"known: {list(usv.PARAMETER_NAMES)}"
+            )
         if config.judged_variant not in VARIANT_NAMES:
             raise ValueError(f"verify.controller.law_variant = {config.judged_variant}: expected 0 or 1")
         if config.judged_variant not in config.variants:
@@ -509,17 +521,22 @@ def mode_basis(grad: np.ndarray) -> np.ndarray:
     return basis
 
 
-def named_modes(matrix: np.ndarray, grad: np.ndarray) -> list[tuple[str, complex]]:
+def named_modes(
+    matrix: np.ndarray, grad: np.ndarray, extra_names: tuple[str, ...] = ()
+) -> list[tuple[str, complex]]:
     """Eigenvalues of ``matrix`` (in ``s`` coordinates), each named after the coordinate of :func:`mode_basis`
-    that participates most in it (participation factors ``|v_ki w_ik|``, one name per mode)."""
-    basis = mode_basis(grad)
+    that participates most in it (participation factors ``|v_ki w_ik|``, one name per mode). States after
+    the first seven keep their own coordinates, named by ``extra_names``."""
+    names_of_states = MODE_NAMES + tuple(extra_names)
+    basis = np.eye(len(names_of_states))
+    basis[:7, :7] = mode_basis(grad)
     values, right = np.linalg.eig(basis @ matrix @ np.linalg.inv(basis))
     participation = np.abs(right * np.linalg.inv(right).T)  # [state, mode], invariant to state scaling
-    names, free = [""] * len(values), set(range(len(MODE_NAMES)))
+    names, free = [""] * len(values), set(range(len(names_of_states)))
     for flat in np.argsort(-participation, axis=None):
         state, mode = np.unravel_index(flat, participation.shape)
         if not names[mode] and state in free:
-            names[mode] = MODE_NAMES[state]
+            names[mode] = names_of_states[state]
             free.discard(state)
     return list(zip(names, values, strict=True))
 
@@ -927,10 +944,27 @@ def _markdown(results: dict[str, Any], files: list[str]) -> str:
             f"gradient error on the curve "
             f"{100 * v['max_relative_gradient_error_on_curve']:.3g} %"
         ]
-    lines += ["", "## Verdicts", ""] + [
-        f"- {n}: {verdict[results[n]['passed']]}"
-        for n in ("level_set", "closed_loop", "sampled_loop", "observability")
+    lines += [
+        "",
+        "## 5. Sampled loop with the vessel's dynamics",
+        "",
+        "The loop of check 3 driving the USV's equations (hull, shaft lag, the controller's PI and shaft "
+        "lead) instead of a unicycle; one controller period linearised at the steady patrol.",
+        "",
     ]
+    for name, v in results["vessel_loop"]["variants"].items():
+        growing = ", ".join(
+            f"{m['mode']} |mu| {m['abs']:.4f}"
+            for m in v["modes_at_worst_point"]
+            if m["verdict"] == "unstable"
+        )
+        lines.append(
+            f"- **{name}**: spectral radius {v['spectral_radius']:.4f} at the configured gains"
+            + (f" (growing: {growing})" if growing else "")
+            + f"; stable for k2 up to {v['k2_edge_per_s']:.3g} 1/s; operating points converged: "
+            f"{v['operating_points_converged']}: {verdict[v['passed']]}"
+        )
+    lines += ["", "## Verdicts", ""] + [f"- {n}: {verdict[results[n]['passed']]}" for n in CHECKS]
     lines += [""] + [f"![{f}]({f})" for f in files] + [""]
     return "\n".join(lines)
 
@@ -946,13 +980,13 @@ def _jsonable(value: Any) -> Any:
 
 
 def run_verify(config: VerifyConfig | dict[str, Any], out_dir: str | Path | None = None) -> dict[str, Any]:
-    """Run the four checks; write ``report.md``, ``verify.json`` and PNGs into ``out_dir`` if given.
+    """Run the five checks; write ``report.md``, ``verify.json`` and PNGs into ``out_dir`` if given.
 
     Returns
     -------
     dict
-        ``{"level_set", "closed_loop", "sampled_loop", "observability"}``: one entry per check with
-        its figures and ``passed``; plus ``passed`` (all checks) and the inputs.
+        One entry per check of :data:`CHECKS` with its figures and ``passed``; plus ``passed`` (all
+        checks) and the inputs.
     """
     if not isinstance(config, VerifyConfig):
         config = VerifyConfig.from_dict(config)
@@ -965,9 +999,10 @@ def run_verify(config: VerifyConfig | dict[str, Any], out_dir: str | Path | None
         "sampled_loop": check_sampled_loop(config, plume),
         "observability": check_observability(config, plume),
     }
-    results["passed"] = all(
-        results[n]["passed"] for n in ("level_set", "closed_loop", "sampled_loop", "observability")
-    )
+    from .vessel_loop import check_vessel_loop  # it builds on this module's loop
+
+    results["vessel_loop"] = check_vessel_loop(config, plume, config.vessel)
+    results["passed"] = all(results[n]["passed"] for n in CHECKS)
     results = _jsonable(results)
     if out_dir is not None:
         out = Path(out_dir)
@@ -1007,7 +1042,8 @@ def load_config(path: Path) -> VerifyConfig:
 
 def scenario_config(path: Path) -> dict[str, Any]:
     """A verify config from a scenario: the controller's gains, the vessel's sensor layout and the
-    exact steady-source plume with the scenario's release rate, diffusivity, current and source."""
+    exact steady-source plume with the scenario's release rate, diffusivity, current and source, and the
+    USV parameters the scenario sets."""
     from .components import fmu_variables
     from .system import _read_with_base
 
@@ -1027,7 +1063,12 @@ def scenario_config(path: Path) -> dict[str, Any]:
     }
     offsets = parameters("usv", tuple(f"sensor_offset_{a}[{i}]" for a in "xy" for i in range(1, 5)))
     plume = parameters("plume", ("release_rate", "k", "current_u0", "current_v0", "source_x", "source_y"))
-    config: dict[str, Any] = {"controller": controller}
+    vessel = {
+        k: float(v)
+        for k, v in components.get("usv", {}).get("parameters", {}).items()
+        if k in usv.PARAMETER_NAMES
+    }
+    config: dict[str, Any] = {"controller": controller, "vessel": vessel}
     if len(offsets) == 8:
         config["sensor_offset_x"] = [float(offsets[f"sensor_offset_x[{i}]"]) for i in range(1, 5)]
         config["sensor_offset_y"] = [float(offsets[f"sensor_offset_y[{i}]"]) for i in range(1, 5)]

@@ -1,6 +1,6 @@
 """The 5 x 5 (k1, k2) study of the paper's Case 1 on a local Dask cluster, against verify's bound.
 
-Slow (about 2.5 minutes on 2 cores): 25 full 60 s co-simulations plus the sampled-loop bound.
+Slow (about 2 minutes on 2 cores): 25 full 60 s co-simulations plus check 5's k2 edge.
 """
 
 from pathlib import Path
@@ -16,29 +16,28 @@ STUDY = Path(__file__).resolve().parent.parent / "studies" / "case1_gains.toml"
 
 
 @pytest.mark.slow
-def test_case1_gain_study_agrees_with_the_sampled_loop_bound(fmus: Path, tmp_path: Path) -> None:
+def test_case1_gain_study_diverges_where_verify_says(fmus: Path, tmp_path: Path) -> None:
     study = load_study(STUDY)
     outcome = run_study(study, tmp_path, progress=False)
     write_summary(study, tmp_path)
-    summary = xr.open_dataset(tmp_path / "summary.nc").squeeze()
+    summary = xr.open_dataset(tmp_path / "summary.nc").squeeze().transpose("controller.k1", "controller.k2")
     assert (summary["status"].values == "done").all(), outcome
-    assert summary["command_chatter_m_s"].shape == (5, 5)
+    assert summary["yaw_rate_oscillation_rad_s"].shape == (5, 5)
     for name in study.metrics:
         assert (tmp_path / "plots" / f"{name}.png").stat().st_size > 10_000
-    # verify's sampled loop as the FMU runs it (command filter included): k2 up to about 190 1/s (the
-    # filter's pole pair; without the filter 2/T ~ 19), no k1 edge up to the searched 40. The whole
-    # study grid (k1 <= 12, k2 <= 24) is predicted stable.
+    # verify's check 5 (the sampled loop driving the USV's equations): k2 edge 0.91 1/s, the same
+    # for every k1 (measured 0.910-0.916).
     region = case1_stable_region()
-    k2_max, k1_max = region[0, 1], region[-1, 0]
-    assert 100 < k2_max < 256 and k1_max >= 12, region
-    # The co-simulation agrees: nowhere in the grid does the loop diverge. The vessel stays within
-    # 1 m of the curve (0.3-0.5 m measured) and the mean reading within 3 ppb RMS of c0 (1.8-2.4).
-    assert (summary["mean_distance_to_curve_m"].values < 1.0).all(), summary["mean_distance_to_curve_m"]
-    assert (summary["rms_mean_reading_error_ppb"].values < 3.0).all(), summary["rms_mean_reading_error_ppb"]
-    # What grows with k2 is the sensor noise carried by the tracking term k2 (z - xhat): the RMS
-    # tracking command is proportional to k2 (0.67-0.88 m/s per 1/s measured; bounds a factor 1.3
-    # around that), rising with k2 for every k1, not a bounded limit cycle beyond an edge.
+    edge = region[:, 1]
+    assert np.all((edge > 0.75) & (edge < 1.25)), region
+    # The co-simulation diverges from the steady patrol exactly above that edge, for every k1: the
+    # yaw-rate oscillation is 0.002-0.003 rad/s at k2 <= 0.75 and 0.05 / 0.17 rad/s at 1.25 / 2
+    # (measured), and the thrusters saturate (0.09-0.22 of the time below, 0.40 / 0.94 above).
     k2 = summary["controller.k2"].values
-    per_gain = summary["rms_tracking_command_m_s"].values / k2[None, :]
-    assert np.all((per_gain > 0.5) & (per_gain < 1.15)), per_gain
-    assert np.all(np.diff(summary["rms_tracking_command_m_s"].values, axis=1) > 0)
+    below, above = k2 < edge.min(), k2 > edge.max()
+    oscillation = summary["yaw_rate_oscillation_rad_s"].values
+    assert oscillation[:, below].max() < 0.01, oscillation
+    assert oscillation[:, above].min() > 0.03, oscillation
+    assert np.all(np.diff(oscillation[:, above], axis=1) > 0), oscillation
+    saturation = summary["thruster_saturation_fraction"].values
+    assert saturation[:, below].max() < 0.3 < saturation[:, above].min(), saturation

@@ -26,16 +26,21 @@ def test_report_files_and_json(report: tuple[dict, Path]) -> None:
     for name in ("report.md", "verify.json", "closed_loop.png", "sampled_loop.png"):
         assert (out / name).stat().st_size > 0, name
     data = json.loads((out / "verify.json").read_text())
-    assert set(data) >= {"level_set", "closed_loop", "sampled_loop", "observability", "passed"}
-    assert all(isinstance(data[n]["passed"], bool) for n in ("level_set", "closed_loop", "sampled_loop"))
-    assert "## 3. Sampled loop" in (out / "report.md").read_text()
+    assert set(data) >= {*verify.CHECKS, "passed"}
+    assert all(isinstance(data[n]["passed"], bool) for n in verify.CHECKS)
+    text = (out / "report.md").read_text()
+    assert "## 3. Sampled loop" in text and "## 5. Sampled loop with the vessel's dynamics" in text
 
 
 def test_derived_passes_printed_fails(report: tuple[dict, Path]) -> None:
-    """The derived law passes every check; the printed one has the advection sign error (dc/dt = -2 v.grad c),
-    an unstable closed loop (printed D is not C^-1, tracking x_r not z) and an unstable sampled loop."""
+    """The derived law passes checks 1-4; the printed one has the advection sign error (dc/dt = -2 v.grad c),
+    an unstable closed loop (printed D is not C^-1, tracking x_r not z) and an unstable sampled loop.
+    Neither survives the vessel's dynamics at the paper's k2 = 11 (check 5)."""
     results, _ = report
-    assert results["passed"]
+    assert all(results[n]["passed"] for n in verify.CHECKS[:4])
+    vessel = results["vessel_loop"]["variants"]["derived"]
+    assert not results["passed"] and not vessel["passed"] and vessel["spectral_radius"] > 1.05
+    assert 0.5 < vessel["k2_edge_per_s"] < 2.0
     level = results["level_set"]["variants"]
     assert level["derived"]["symbolic_residual"] == "0"
     assert level["derived"]["max_abs_residual_on_curve_ppb_per_s"] < 1e-12
@@ -184,6 +189,8 @@ def test_config_errors_name_the_key() -> None:
         verify.VerifyConfig.from_dict({"controller": {"kk": 1}})
     with pytest.raises(ValueError, match="sensor_offset_x"):
         verify.VerifyConfig.from_dict({"sensor_offset_x": [1, 2]})
+    with pytest.raises(ValueError, match=r"verify.vessel: unknown USV parameter\(s\) \['mass'\]"):
+        verify.VerifyConfig.from_dict({"vessel": {"mass": 90.0}})
 
 
 def test_main_strict_exit_status(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
@@ -195,8 +202,8 @@ def test_main_strict_exit_status(tmp_path: Path, capsys: pytest.CaptureFixture) 
     args = parser.parse_args([str(printed), "--strict", "--json", "--out", str(tmp_path / "p")])
     assert verify.main(args) == 1
     assert json.loads(capsys.readouterr().out)["passed"] is False
-    derived = tmp_path / "derived.json"
-    derived.write_text(json.dumps({"n_points": 4, "variants": [0]}))
+    derived = tmp_path / "derived.json"  # k2 below check 5's edge: every check passes
+    derived.write_text(json.dumps({"n_points": 4, "variants": [0], "controller": {"k2": 0.5}}))
     assert verify.main(parser.parse_args([str(derived), "--strict", "--out", str(tmp_path / "d")])) == 0
 
 
@@ -215,3 +222,4 @@ def test_config_from_paper_scenario_takes_its_numbers(fmus: Path) -> None:
     assert config.controller["c0"] == 40.0 and config.controller["k2"] == 11.0
     assert config.plume["current"] == (0.08, -0.06) and config.plume["q"] == 400.0
     assert config.sensor_offset_x == (0.9, 0.0, -0.9, 0.0)
+    assert config.vessel == {}  # Case 2 sets no USV parameter: check 5 takes the model's defaults

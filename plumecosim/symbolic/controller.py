@@ -376,9 +376,10 @@ def inner_loop() -> ca.Function:
     m = ca.fmin(ca.fmax(m_wanted, m_low), m_high)
 
     def shaft_speed(thrust: ca.SX) -> ca.SX:
-        forward = ca.sqrt(ca.fmax(thrust, 0) / par["thrust_coeff"])
-        reverse = ca.sqrt(ca.fmax(-thrust, 0) / par["thrust_coeff_reverse"])
-        return _clip(forward - reverse, par["n_max"])  # rounding only: |m| + |d| is within the limits
+        # one square root of |T|, not one per direction: differentiable wherever T != 0 (verify)
+        coeff = ca.if_else(thrust >= 0, par["thrust_coeff"], par["thrust_coeff_reverse"])
+        speed = ca.sign(thrust) * ca.sqrt(ca.fabs(thrust) / coeff)
+        return _clip(speed, par["n_max"])  # rounding only: |m| + |d| is within the limits
 
     error_u, error_r = nu - u, omega - r
     hold_surge = ca.logic_or(
