@@ -101,16 +101,18 @@ def winding(
 
 
 def yaw_rate_oscillation(t: np.ndarray, r: np.ndarray, after: np.ndarray, window: float = 5.0) -> float:
-    """RMS (rad/s) of the yaw rate about its centred ``window``-second running mean, over ``after``.
+    """RMS (rad/s) of the yaw rate about its centred ``window``-second running mean, over the samples
+    of ``after`` that have a whole window around them.
 
     The steady patrol turns slowly (its running mean); what is left is the heading's oscillation, the
     mode that grows when the sampled loop with the vessel's dynamics is unstable (``verify``, check 5).
     """
     step = float(np.median(np.diff(t))) if t.size > 1 else 1.0
-    width = max(1, int(round(window / step)))
-    kernel = np.ones(width) / width
-    mean = np.convolve(r, kernel, mode="same") / np.convolve(np.ones_like(r), kernel, mode="same")
-    return float(np.sqrt(np.mean((r - mean)[after] ** 2)))
+    half = max(0, min((r.size - 1) // 2, int(round(window / step / 2))))
+    mean = np.convolve(r, np.ones(2 * half + 1) / (2 * half + 1), mode="valid")
+    centred = slice(half, r.size - half)
+    wobble = (r[centred] - mean)[after[centred]]
+    return float(np.sqrt(np.mean(wobble**2))) if wobble.size else 0.0
 
 
 def compute_metrics(
@@ -122,7 +124,16 @@ def compute_metrics(
     transient: float,
     wall_time: float,
 ) -> dict[str, float | str]:
-    """The metrics of ``metrics.json`` (see the README's metrics table)."""
+    """The metrics of ``metrics.json``, over the time after ``transient``.
+
+    ``rms_mean_reading_error_ppb`` / ``rms_true_centroid_error_ppb``: RMS of the mean of the four
+    measured / true concentrations minus ``c0``; ``mean_speed_over_ground_m_s``;
+    ``thruster_saturation_fraction``: share of samples with a propeller command at ``n_max``;
+    ``yaw_rate_oscillation_rad_s`` (:func:`yaw_rate_oscillation`); ``rms_tracking_command_m_s`` and
+    ``command_chatter_m_s``: RMS of ``|u_r|`` and of its change per controller tick; with the plume
+    ``field``: ``mean``/``max_distance_to_curve_m`` from the true c0 curve, ``laps`` and
+    ``patrol_direction``.
+    """
     t = np.asarray(signals["time"])
     transient = min(transient, 0.5 * (t[-1] - t[0]))  # a short run keeps its second half
     after = t >= t[0] + transient
