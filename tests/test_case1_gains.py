@@ -31,7 +31,7 @@ def test_case1_gain_study_diverges_where_verify_says(fmus: Path, tmp_path: Path)
     edge = region[:, 1]
     assert np.all((edge > 0.75) & (edge < 1.25)), region
     # The co-simulation diverges from the steady patrol exactly above that edge, for every k1: the
-    # yaw-rate oscillation is 0.002-0.003 rad/s at k2 <= 0.75 and 0.05 / 0.17 rad/s at 1.25 / 2
+    # yaw-rate oscillation is 0.002-0.003 rad/s at k2 <= 0.75 and 0.055 / 0.17 rad/s at 1.25 / 2
     # (measured), and the thrusters saturate (0.09-0.22 of the time below, 0.40 / 0.94 above).
     k2 = summary["controller.k2"].values
     below, above = k2 < edge.min(), k2 > edge.max()
