@@ -1,10 +1,14 @@
-"""The stability bound on the gains from ``plumecosim verify``, for study plots.
+"""Stability bounds from ``plumecosim verify`` for a study's heat maps (``[plot] bound``).
 
-The bound is check 5's: the controller's sampled loop driving the USV's own equations
+The bounds are check 5's: the controller's sampled loop driving the USV's own equations
 (:mod:`plumecosim.vessel_loop`), where the co-simulation's runs start to oscillate. (Check 3's loop,
-an ideal unicycle, is stable up to k2 ~ 184 1/s on Case 1: far outside any useful grid.)
-:func:`case1_stable_region` outlines the stable region of the paper's Case 1 for ``[plot] bound``
-in a study file.
+an ideal unicycle, is stable up to k2 ~ 184 1/s on Case 1: far outside any useful grid.) Each takes
+the study (:class:`plumecosim.study.Study`) and analyses its scenario with its fixed ``controller.*``
+and ``usv.*`` overrides; the result is an outline of (x, y) points on the plot's axes.
+
+* :func:`k2_edge` -- over (``controller.k1``, ``controller.k2``): the largest stable k2 at each k1.
+* :func:`period_edge` -- over (anything, ``controller.control_period``): the largest stable period,
+  a horizontal line (it depends on no parameter outside verify's models, e.g. the sensor noise).
 """
 
 from __future__ import annotations
@@ -17,26 +21,46 @@ import numpy as np
 
 from . import verify, vessel_loop
 
-CASE1 = Path(__file__).resolve().parent.parent / "scenarios" / "paper_case1.toml"
 
-
-def k2_edges(scenario: str | Path, k1_values) -> np.ndarray:
-    """The largest stable tracking gain ``k2`` (1/s) of check 5 for each observer gain ``k1``."""
-    config = verify.load_config(Path(scenario))
+def _setting(scenario: Path, overrides: tuple[str, ...]):
+    config = verify.load_config(scenario, overrides)
     plume = verify.plume_from_dict(config.plume)
-    c0 = verify._param(config.parameters(0), "c0")
-    points = plume.level_points(c0, 8, config.time)
+    points = plume.level_points(verify._param(config.parameters(0), "c0"), 8, config.time)
+    return config, plume, points
+
+
+@lru_cache(maxsize=16)
+def _k2_edges(scenario: Path, overrides: tuple[str, ...], k1_values: tuple[float, ...]) -> np.ndarray:
+    config, plume, points = _setting(scenario, overrides)
     edges = []
-    for k1 in np.atleast_1d(np.asarray(k1_values, dtype=float)):
-        trial = dataclasses.replace(config, controller={**config.controller, "k1": float(k1)})
+    for k1 in k1_values:
+        trial = dataclasses.replace(config, controller={**config.controller, "k1": k1})
         edges.append(vessel_loop.k2_edge(trial, plume, trial.judged_variant, trial.vessel, points))
-    return np.array(edges)
+    return np.column_stack([k1_values, edges])
 
 
-@lru_cache(maxsize=1)
-def case1_stable_region() -> np.ndarray:
-    """Outline of Case 1's stable region in the (k1, k2) plane, as (k1, k2) points: below the ``k2``
-    edge of the loop with the vessel's dynamics, at k1 = 0.5 to 12 (0.91 1/s, the same for every
-    k1: the observer is stepped exactly, its normal mode dead-beat)."""
-    k1 = np.array([0.5, 3.0, 6.0, 12.0])
-    return np.column_stack([k1, k2_edges(CASE1, k1)])
+@lru_cache(maxsize=16)
+def _period_edge(scenario: Path, overrides: tuple[str, ...]) -> float:
+    config, plume, points = _setting(scenario, overrides)
+    return vessel_loop.period_edge(config, plume, config.judged_variant, config.vessel, points)
+
+
+def _axis_values(study, name: str) -> tuple[float, ...]:
+    values = study.axes.get(name)
+    if not values:
+        raise ValueError(f"{study.path}: [plot] bound needs '{name}' among the varied parameters")
+    return tuple(sorted(float(v) for v in values))
+
+
+def k2_edge(study) -> np.ndarray:
+    """(k1, largest stable k2) at every ``controller.k1`` of the study (the plot's x axis)."""
+    return _k2_edges(study.scenario, tuple(study.overrides), _axis_values(study, "controller.k1"))
+
+
+def period_edge(study) -> np.ndarray:
+    """A horizontal line at the largest stable ``control_period``, across the plot's x axis (drawn a
+    span beyond the grid on each side: the plot clips it at its edges)."""
+    x = _axis_values(study, study.plot["x"])
+    span = (x[-1] - x[0]) or 1.0
+    edge = _period_edge(study.scenario, tuple(study.overrides))
+    return np.array([[x[0] - span, edge], [x[-1] + span, edge]])

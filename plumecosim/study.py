@@ -22,9 +22,11 @@ strings ``"component.parameter=value"``; see ``docs/studies.md`` for the study-f
 from __future__ import annotations
 
 import argparse
+import functools
 import hashlib
 import importlib
 import importlib.util
+import inspect
 import itertools
 import json
 import math
@@ -816,7 +818,8 @@ def write_summary(study: Study, out_dir: str | Path, bound: Callable | Sequence 
 
     ``bound`` (a callable ``x -> y`` or a list of (x, y) points over the plot's two parameters)
     is drawn on the heat maps; without it the study file's ``[plot] bound`` or ``bound_points``
-    is used when present.
+    is used when present. A ``[plot] bound`` function with a ``study`` parameter is called with the
+    study and returns the outline (:mod:`plumecosim.stability_bound`).
     """
     import csv
 
@@ -846,6 +849,8 @@ def write_summary(study: Study, out_dir: str | Path, bound: Callable | Sequence 
     if bound is None:
         if "bound" in study.plot:
             bound = resolve_callable(study.plot["bound"])
+            if "study" in inspect.signature(bound).parameters:  # a bound computed for this study
+                bound = functools.partial(bound, study=study)
         elif "bound_points" in study.plot:
             bound = study.plot["bound_points"]
     plots = plot_study(

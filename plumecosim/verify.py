@@ -18,8 +18,9 @@ same ones the Controller FMU is generated from) and an exact plume solution:
 4. ``observability`` -- which of c, grad c, the Hessian and the Laplacian the four readings
    determine, conditioning, bias on quadratic fields, noise gain to gradient and command.
 5. ``vessel_loop`` -- the sampled loop of check 3 driving the USV's own equations instead of a
-   unicycle (hull, shaft lag, the controller's PI and shaft lead: :mod:`plumecosim.vessel_loop`),
-   judged at the configured gains, with its largest stable ``k2``.
+   unicycle (hull, shaft lag, the controller's PI and shaft lead) on readings through the
+   fluorometers' lag (:mod:`plumecosim.vessel_loop`), judged at the configured gains, with its
+   largest stable ``k2`` and controller period.
 
 Public API: :class:`VerifyConfig`, :func:`run_verify`, :func:`add_arguments`, :func:`main`, and
 the exact plumes :class:`SteadySource`, :class:`GaussianPuff` with :func:`plume_from_dict`.
@@ -214,7 +215,8 @@ class VerifyConfig:
     analysed; ``noise_std`` (ppb) the per-sensor noise for the noise gains; ``variants`` the law
     variants to report (0 derived, 1 printed); each check's ``passed`` is that of the configured
     ``controller["law_variant"]`` (:attr:`judged_variant`); ``vessel`` holds USV parameters by name
-    (:data:`plumecosim.symbolic.usv.PARAMETER_NAMES`; the missing ones take their defaults) for check 5.
+    (:data:`plumecosim.symbolic.usv.PARAMETER_NAMES`; the missing ones take their defaults) and
+    ``sensor_response_time`` (s) the fluorometers' first-order lag, for check 5.
     """
 
     controller: dict[str, float] = field(default_factory=dict)
@@ -228,6 +230,7 @@ class VerifyConfig:
     noise_std: float = 0.1
     variants: tuple[int, ...] = (0, 1)
     vessel: dict[str, float] = field(default_factory=dict)
+    sensor_response_time: float = 0.1  # s, the Sensor FMU's default (tests check they agree)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> VerifyConfig:
@@ -252,6 +255,10 @@ class VerifyConfig:
             raise ValueError(f"verify.n_points = {config.n_points!r}: expected an integer >= 3")
         if any(v not in VARIANT_NAMES for v in config.variants):
             raise ValueError(f"verify.variants = {config.variants}: expected values in {list(VARIANT_NAMES)}")
+        if not (isinstance(config.sensor_response_time, (int, float)) and config.sensor_response_time >= 0):
+            raise ValueError(
+                f"verify.sensor_response_time = {config.sensor_response_time!r}: expected a number >= 0 (s)"
+            )
         if not config.noise_std >= 0:
             raise ValueError(f"verify.noise_std = {config.noise_std}: expected a non-negative number (ppb)")
         law.parameter_vector(config.controller)  # raises on an unknown controller parameter
@@ -949,7 +956,8 @@ def _markdown(results: dict[str, Any], files: list[str]) -> str:
         "## 5. Sampled loop with the vessel's dynamics",
         "",
         "The loop of check 3 driving the USV's equations (hull, shaft lag, the controller's PI and shaft "
-        "lead) instead of a unicycle; one controller period linearised at the steady patrol.",
+        "lead) instead of a unicycle, on readings through the fluorometers' lag; one controller period "
+        "linearised at the steady patrol.",
         "",
     ]
     for name, v in results["vessel_loop"]["variants"].items():
@@ -961,7 +969,8 @@ def _markdown(results: dict[str, Any], files: list[str]) -> str:
         lines.append(
             f"- **{name}**: spectral radius {v['spectral_radius']:.4f} at the configured gains"
             + (f" (growing: {growing})" if growing else "")
-            + f"; stable for k2 up to {v['k2_edge_per_s']:.3g} 1/s; operating points converged: "
+            + f"; stable for k2 up to {v['k2_edge_per_s']:.3g} 1/s at this period and for periods up "
+            f"to {v['max_stable_period_s']:.3g} s at this k2; operating points converged: "
             f"{v['operating_points_converged']}: {verdict[v['passed']]}"
         )
     lines += ["", "## Verdicts", ""] + [f"- {n}: {verdict[results[n]['passed']]}" for n in CHECKS]
@@ -1014,9 +1023,17 @@ def run_verify(config: VerifyConfig | dict[str, Any], out_dir: str | Path | None
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Arguments of ``plumecosim verify SCENARIO [--json] [--strict] [--out DIR]``."""
+    """Arguments of ``plumecosim verify SCENARIO [--set comp.param=value ...] [--json] [--strict]
+    [--out DIR]``."""
     parser.add_argument(
         "scenario", type=Path, help="TOML or JSON file; its [verify] table (or the whole file)"
+    )
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="COMP.PARAM=VALUE",
+        help="override a controller.* or usv.* parameter (others do not enter verify's models)",
     )
     parser.add_argument("--json", action="store_true", help="print the results as JSON on stdout")
     parser.add_argument("--strict", action="store_true", help="exit with status 1 if any check fails")
@@ -1025,8 +1042,40 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def load_config(path: Path) -> VerifyConfig:
-    """Read a verify config from a TOML or JSON file (its ``verify`` table, else the whole file)."""
+def apply_overrides(data: dict[str, Any], overrides: list[str] | tuple[str, ...]) -> dict[str, Any]:
+    """A copy of a verify config mapping with ``controller.<param>=value`` and ``usv.<param>=value``
+    overrides applied (the ``--set`` of ``plumecosim run``); overrides of other components are left
+    out: nothing else enters verify's models.
+
+    Raises
+    ------
+    ValueError
+        On a malformed override or an unknown controller or USV parameter, naming it.
+    """
+    data = {**data, "controller": dict(data.get("controller", {})), "vessel": dict(data.get("vessel", {}))}
+    known = {"controller": law.PARAMETER_NAMES, "usv": usv.PARAMETER_NAMES}
+    for item in overrides:
+        key, eq, raw = item.partition("=")
+        component, dot, name = key.strip().partition(".")
+        if not (eq and dot and name):
+            raise ValueError(f"--set {item}: expected comp.param=value")
+        if component not in known:
+            continue
+        if name not in known[component]:
+            raise ValueError(
+                f"--set {item}: unknown {component} parameter {name!r}; known: {list(known[component])}"
+            )
+        try:
+            value = float(raw)
+        except ValueError:
+            raise ValueError(f"--set {item}: expected a number, got {raw.strip()!r}") from None
+        data["controller" if component == "controller" else "vessel"][name] = value
+    return data
+
+
+def load_config(path: Path, overrides: list[str] | tuple[str, ...] = ()) -> VerifyConfig:
+    """Read a verify config from a TOML or JSON file (its ``verify`` table, else the whole file), with
+    ``overrides`` (:func:`apply_overrides`)."""
     try:
         text = Path(path).read_text()
         data = json.loads(text) if Path(path).suffix == ".json" else tomllib.loads(text)
@@ -1035,15 +1084,15 @@ def load_config(path: Path) -> VerifyConfig:
     if "verify" not in data and "components" in data:  # a scenario: numbers from its components
         data = scenario_config(Path(path))
     try:
-        return VerifyConfig.from_dict(data.get("verify", data))
+        return VerifyConfig.from_dict(apply_overrides(data.get("verify", data), overrides))
     except (ValueError, KeyError, TypeError) as error:
         raise ValueError(f"{path}: {error}") from None
 
 
 def scenario_config(path: Path) -> dict[str, Any]:
     """A verify config from a scenario: the controller's gains, the vessel's sensor layout and the
-    exact steady-source plume with the scenario's release rate, diffusivity, current and source, and the
-    USV parameters the scenario sets."""
+    exact steady-source plume with the scenario's release rate, diffusivity, current and source, the
+    USV parameters the scenario sets and the fluorometers' response time."""
     from .components import fmu_variables
     from .system import _read_with_base
 
@@ -1063,12 +1112,15 @@ def scenario_config(path: Path) -> dict[str, Any]:
     }
     offsets = parameters("usv", tuple(f"sensor_offset_{a}[{i}]" for a in "xy" for i in range(1, 5)))
     plume = parameters("plume", ("release_rate", "k", "current_u0", "current_v0", "source_x", "source_y"))
+    response = parameters("sensor", ("response_time",))
     vessel = {
         k: float(v)
         for k, v in components.get("usv", {}).get("parameters", {}).items()
         if k in usv.PARAMETER_NAMES
     }
     config: dict[str, Any] = {"controller": controller, "vessel": vessel}
+    if response:
+        config["sensor_response_time"] = float(response["response_time"])
     if len(offsets) == 8:
         config["sensor_offset_x"] = [float(offsets[f"sensor_offset_x[{i}]"]) for i in range(1, 5)]
         config["sensor_offset_y"] = [float(offsets[f"sensor_offset_y[{i}]"]) for i in range(1, 5)]
@@ -1087,7 +1139,7 @@ def scenario_config(path: Path) -> dict[str, Any]:
 def main(args: argparse.Namespace) -> int:
     """Run verify for parsed ``args``; exit status 1 on a failed check with ``--strict``, 2 on a bad file."""
     try:
-        config = load_config(args.scenario)
+        config = load_config(args.scenario, args.set)
     except (ValueError, KeyError) as error:
         print(f"plumecosim verify: {error}", file=sys.stderr)
         return 2

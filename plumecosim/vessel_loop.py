@@ -7,13 +7,15 @@ that loop from the same casadi expressions the FMUs are generated from
 (:func:`plumecosim.symbolic.controller.control_tick` and :func:`plumecosim.symbolic.usv.usv_step`),
 linearises it at the steady patrol along the level curve and judges its modes.
 
-State ``s`` (16): ``[z_x, z_y, xhat_x, xhat_y, psi, f_x, f_y]`` as in
-:func:`plumecosim.verify.closed_loop_functions`, then the vessel's ``[u, v, r, n_port, n_stbd]``
-and the controller's ``[integral_surge, integral_yaw, shaft_model_port, shaft_model_stbd]``.
+State ``s`` (20): ``[z_x, z_y, xhat_x, xhat_y, psi, f_x, f_y]`` as in
+:func:`plumecosim.verify.closed_loop_functions`, then the vessel's ``[u, v, r, n_port, n_stbd]``,
+the controller's ``[integral_surge, integral_yaw, shaft_model_port, shaft_model_stbd]`` and the four
+fluorometer readings (the Sensor FMU's first-order response lag, sampled at the tick).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from functools import lru_cache
 
@@ -34,9 +36,15 @@ VESSEL_MODE_NAMES = (
     "yaw integral",
     "shaft model port",
     "shaft model starboard",
+    "reading 1",
+    "reading 2",
+    "reading 3",
+    "reading 4",
 )
 N_STATES = len(verify.MODE_NAMES) + len(VESSEL_MODE_NAMES)
-_SLOW = slice(5, N_STATES)  # the states that settle with the positions frozen: filter, vessel, controller
+_CORE = slice(0, N_STATES - 4)  # what casadi steps; the readings follow the field (numerically)
+_READINGS = slice(N_STATES - 4, N_STATES)
+_SLOW = slice(5, N_STATES - 4)  # what settles with the positions frozen: filter, vessel, controller
 
 
 @lru_cache(maxsize=8)
@@ -45,41 +53,39 @@ def vessel_loop_functions(
 ) -> dict[str, ca.Function]:
     """casadi functions of one controller period of the loop with the vessel's dynamics.
 
-    ``step(s, c[4], current[2], p, q) -> s_next``: the Controller FMU's tick on the readings ``c``
-    (``p`` its parameter vector), its propeller commands held while the vessel (``q`` the USV's
-    parameter vector) takes ``substeps`` RK4 steps of the USV FMU's equations.
-    ``step_jac`` its partial Jacobians in ``s`` and ``c``; ``sensors(s, p, q)`` the sensors' world x then y
-    and their Jacobian in ``s``.
+    ``step(s, current[2], p, q) -> (core_next[16], n_port, n_stbd)``: the Controller FMU's tick on the
+    readings held in ``s`` (``p`` its parameter vector), its propeller commands held while the vessel
+    (``q`` the USV's parameter vector) takes ``substeps`` RK4 steps of the USV FMU's equations; every
+    state but the readings, which follow the field (:meth:`VesselLoop.step`). ``step_jac`` the
+    Jacobian of ``core_next`` in ``s``; ``sensors(s, p, q)`` the sensors' world x then y and their
+    Jacobian in ``s``.
     """
-    s, c = ca.SX.sym("s", N_STATES), ca.SX.sym("c", 4)
+    s = ca.SX.sym("s", N_STATES)
     current, p = ca.SX.sym("current", 2), ca.SX.sym("p", len(law.PARAMETER_NAMES))
     q = ca.SX.sym("q", len(usv.PARAMETER_NAMES))
     par = dict(zip(law.PARAMETER_NAMES, ca.vertsplit(p), strict=True))
     z, xhat, psi, filtered = s[0:2], s[2:4], s[4], s[5:7]
-    speeds, integral, shaft_model = s[7:12], s[12:14], s[14:16]
+    speeds, integral, shaft_model, readings = s[7:12], s[12:14], s[14:16], s[_READINGS]
     l0, period = par["l0"], par["control_period"]
     origin = z - l0 * ca.vertcat(ca.cos(psi), ca.sin(psi))
     state = ca.vertcat(origin, psi, speeds)
     sx, sy, _, _ = usv.usv_outputs()(state, q, ca.DM(offset_x), ca.DM(offset_y))
     pose, measured_speed = ca.vertcat(origin, psi), ca.vertcat(speeds[0], speeds[2])
-    tick = law.control_tick()(
-        c, sx, sy, pose, measured_speed, current, xhat, integral, 0, p, ca.vertcat(shaft_model, filtered)
-    )
+    shaping = ca.vertcat(shaft_model, filtered)
+    tick = law.control_tick()(readings, sx, sy, pose, measured_speed, current, xhat, integral, 0, p, shaping)
     inputs, h, stepper = ca.vertcat(tick[0], tick[1], current), period / substeps, usv.usv_step()
     for _ in range(substeps):
         state = stepper(state, inputs, q, h)
     z_next = state[0:2] + l0 * ca.vertcat(ca.cos(state[2]), ca.sin(state[2]))
     shaping_next = tick[12]
-    s_next = ca.vertcat(z_next, tick[5], state[2], shaping_next[2:4], state[3:8], tick[6], shaping_next[0:2])
-    args, names = [s, c, current, p, q], ["s", "c", "current", "p", "q"]
+    core = ca.vertcat(z_next, tick[5], state[2], shaping_next[2:4], state[3:8], tick[6], shaping_next[0:2])
+    args, names = [s, current, p, q], ["s", "current", "p", "q"]
     sensors = ca.vertcat(sx, sy)
     return {
         "step": ca.Function(
-            "vessel_step", args, [s_next, tick[0], tick[1]], names, ["s_next", "n_port", "n_stbd"]
+            "vessel_step", args, [core, tick[0], tick[1]], names, ["core_next", "n_port", "n_stbd"]
         ),
-        "step_jac": ca.Function(
-            "vessel_step_jac", args, [ca.jacobian(s_next, s), ca.jacobian(s_next, c)], names, ["ds", "dc"]
-        ),
+        "step_jac": ca.Function("vessel_step_jac", args, [ca.jacobian(core, s)], names, ["ds"]),
         "sensors": ca.Function(
             "vessel_sensors", [s, p, q], [sensors, ca.jacobian(sensors, s)], ["s", "p", "q"], ["xy", "dxy"]
         ),
@@ -90,7 +96,9 @@ class VesselLoop:
     """The sampled loop with the vessel's dynamics of one law variant on an exact plume.
 
     ``vessel`` holds USV parameters by name (the missing ones take :func:`usv.default_parameters`);
-    ``max_substep`` (s) is the USV FMU's sub-step bound.
+    ``max_substep`` (s) is the USV FMU's sub-step bound. The readings lag the field by the
+    config's ``sensor_response_time``, advanced exactly over the period with the concentration at
+    the period's end held (as the Sensor FMU does over each macro step, after the vessel has moved).
     """
 
     def __init__(
@@ -106,56 +114,66 @@ class VesselLoop:
         self.vessel = usv.default_parameters() | dict(vessel or {})
         self.q = usv.parameter_vector(self.vessel)
         self.period = verify._param(self.p, "control_period")
+        self.decay = (
+            math.exp(-self.period / config.sensor_response_time) if config.sensor_response_time > 0 else 0.0
+        )
         substeps = usv.substep_count(self.period, max_substep)
         self.functions = vessel_loop_functions(config.sensor_offset_x, config.sensor_offset_y, substeps)
         self.converged = False  # whether the last :meth:`operating_point` converged
 
-    def readings(self, s: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The four true readings, the field gradients at the sensors (4, 2) and the sensors' Jacobian."""
+    def field(self, s: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """The true concentrations at the sensors in state ``s`` (4,) and their Jacobian in ``s`` (4, 20)."""
         xy, dxy = (np.asarray(m) for m in self.functions["sensors"](s, self.p, self.q))
         c, grad, _ = self.plume.sample(xy[:4, 0], xy[4:, 0], t)
-        return c, grad, dxy
+        return c, grad[:, 0:1] * dxy[:4] + grad[:, 1:2] * dxy[4:]
+
+    def _core(self, s: np.ndarray) -> np.ndarray:
+        out = self.functions["step"](s, self.current, self.p, self.q)
+        return np.r_[np.asarray(out[0]).ravel(), s[_READINGS]]
 
     def step(self, s: np.ndarray, t: float) -> np.ndarray:
         """One controller period from state ``s``."""
-        c, _, _ = self.readings(s, t)
-        return np.asarray(self.functions["step"](s, c, self.current, self.p, self.q)[0]).ravel()
+        nxt = self._core(s)
+        c, _ = self.field(nxt, t)
+        nxt[_READINGS] = c + (s[_READINGS] - c) * self.decay
+        return nxt
 
-    def propeller_commands(self, s: np.ndarray, t: float) -> np.ndarray:
+    def propeller_commands(self, s: np.ndarray) -> np.ndarray:
         """The tick's two shaft speed commands (rev/s) in state ``s``."""
-        c, _, _ = self.readings(s, t)
-        out = self.functions["step"](s, c, self.current, self.p, self.q)
+        out = self.functions["step"](s, self.current, self.p, self.q)
         return np.array([float(out[1]), float(out[2])])
 
     def step_jacobian(self, s: np.ndarray, t: float) -> np.ndarray:
-        """Exact Jacobian of :meth:`step` in ``s``: casadi partials and the field's chain rule."""
-        c, grad, dxy = self.readings(s, t)
-        ds, dc = (np.asarray(m) for m in self.functions["step_jac"](s, c, self.current, self.p, self.q))
-        return ds + dc @ (grad[:, 0:1] * dxy[:4] + grad[:, 1:2] * dxy[4:])
+        """Exact Jacobian of :meth:`step` in ``s``: casadi's, and the field's chain rule for the readings."""
+        jac = np.zeros((N_STATES, N_STATES))
+        jac[_CORE] = np.asarray(self.functions["step_jac"](s, self.current, self.p, self.q))
+        _, dfield = self.field(self._core(s), t)
+        jac[_READINGS] = (1 - self.decay) * dfield @ jac
+        jac[_READINGS, _READINGS] += self.decay * np.eye(4)
+        return jac
 
     def operating_point(self, point: np.ndarray, t: float, iterations: int = 30) -> np.ndarray:
         """The steady patrol near ``point``: positions, heading and filter from the kinematic loop's
-        sampled operating point, then the vessel's speeds, shaft speeds and the controller's
-        integrators and shaft models where one period leaves them unchanged with the positions
-        frozen (Newton on :meth:`step`). :attr:`converged` tells whether the kinematic point converged and
-        this residual fell below 1e-10."""
+        sampled operating point, the readings at the field's values there, then the vessel's speeds,
+        shaft speeds and the controller's integrators and shaft models where one period leaves them
+        unchanged with the positions frozen (Newton on :meth:`step`). :attr:`converged` tells whether
+        the kinematic point converged and this residual fell below 1e-10."""
         kinematic = self.kinematic.operating_point(point, t, self.period)
         kinematic_converged = self.kinematic.converged
         surge = float(np.hypot(kinematic[5], kinematic[6]))
         v = self.vessel
         thrust = (v["damping_x_linear"] + v["damping_x_quadratic"] * surge) * surge
         shaft = math.sqrt(max(thrust, 0.0) / (2 * v["thrust_coeff_forward"]))
-        s = np.r_[kinematic, surge, 0.0, 0.0, shaft, shaft, 0.0, 0.0, shaft, shaft]
-        frozen = s.copy()
+        s = np.r_[kinematic, surge, 0.0, 0.0, shaft, shaft, 0.0, 0.0, shaft, shaft, np.zeros(4)]
+        s[_READINGS] = self.field(s, t)[0]
         self.converged = False
         for _ in range(iterations):
-            residual = self.step(s, t)[_SLOW] - s[_SLOW]
+            residual = self._core(s)[_SLOW] - s[_SLOW]
             if np.max(np.abs(residual)) < 1e-10:
                 self.converged = kinematic_converged
                 break
-            jac = self.step_jacobian(s, t)[_SLOW, _SLOW] - np.eye(N_STATES - 5)
+            jac = self.step_jacobian(s, t)[_SLOW, _SLOW] - np.eye(_SLOW.stop - _SLOW.start)
             s[_SLOW] -= np.linalg.lstsq(jac, residual, rcond=None)[0]
-            s[:5] = frozen[:5]
         return s
 
 
@@ -188,7 +206,6 @@ def k2_edge(
 ) -> float:
     """The largest tracking gain ``k2`` (1/s) up to ``high`` for which the loop stays stable from
     ``k2`` = 0.1 up (bisection, 1 % relative); 0 if 0.1 is already unstable."""
-    import dataclasses
 
     def stable(k2: float) -> bool:
         trial = dataclasses.replace(config, controller={**config.controller, "k2": k2})
@@ -205,8 +222,35 @@ def k2_edge(
     return low
 
 
+def period_edge(
+    config: verify.VerifyConfig,
+    plume,
+    variant: int,
+    vessel: dict | None,
+    points: np.ndarray,
+    low: float = 0.02,
+    high: float = 1.5,
+) -> float:
+    """The largest controller period (s) up to ``high`` for which the loop stays stable from ``low``
+    up (bisection, 1 % relative); 0 if ``low`` is already unstable."""
+
+    def stable(period: float) -> bool:
+        trial = dataclasses.replace(config, controller={**config.controller, "control_period": period})
+        return _stable_everywhere(VesselLoop(trial, plume, variant, vessel), points, config.time)[0]
+
+    if not stable(low):
+        return 0.0
+    if stable(high):
+        return high
+    while high / low > 1.01:
+        mid = math.sqrt(low * high)
+        low, high = (mid, high) if stable(mid) else (low, mid)
+    return low
+
+
 def check_vessel_loop(config: verify.VerifyConfig, plume, vessel: dict | None = None) -> dict:
-    """Check 5: the sampled loop with the vessel's dynamics, at the configured gains, and its ``k2`` edge."""
+    """Check 5: the sampled loop with the vessel's dynamics at the configured gains, its ``k2`` edge at
+    the configured period and its period edge at the configured gains."""
     p0 = config.parameters(0)
     points = plume.level_points(verify._param(p0, "c0"), min(config.n_points, 8), config.time)
     result: dict = {"name": "vessel_loop", "variants": {}}
@@ -219,6 +263,7 @@ def check_vessel_loop(config: verify.VerifyConfig, plume, vessel: dict | None = 
             "modes_at_worst_point": modes,
             "operating_points_converged": converged,
             "k2_edge_per_s": k2_edge(config, plume, variant, vessel, points),
+            "max_stable_period_s": period_edge(config, plume, variant, vessel, points),
             "passed": ok,
         }
     result["passed"] = result["variants"][verify.VARIANT_NAMES[config.judged_variant]]["passed"]

@@ -1,6 +1,6 @@
 """The 5 x 5 (k1, k2) study of the paper's Case 1 on a local Dask cluster, against verify's bound.
 
-Slow (about 2 minutes on 2 cores): 25 full 60 s co-simulations plus check 5's k2 edge.
+Slow (about 100 s on 2 cores): 25 full 60 s co-simulations plus check 5's k2 edge.
 """
 
 from pathlib import Path
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from plumecosim.stability_bound import case1_stable_region
+from plumecosim.stability_bound import k2_edge
 from plumecosim.study import load_study, run_study, write_summary
 
 STUDY = Path(__file__).resolve().parent.parent / "studies" / "case1_gains.toml"
@@ -25,19 +25,20 @@ def test_case1_gain_study_diverges_where_verify_says(fmus: Path, tmp_path: Path)
     assert summary["yaw_rate_oscillation_rad_s"].shape == (5, 5)
     for name in study.metrics:
         assert (tmp_path / "plots" / f"{name}.png").stat().st_size > 10_000
-    # verify's check 5 (the sampled loop driving the USV's equations): k2 edge 0.91 1/s, the same
-    # for every k1 (measured 0.910-0.916).
-    region = case1_stable_region()
+    # verify's check 5 (the sampled loop driving the USV's equations, fluorometer lag included):
+    # k2 edge 0.753 1/s, the same for every k1 (measured 0.753-0.76).
+    region = k2_edge(study)
     edge = region[:, 1]
-    assert np.all((edge > 0.75) & (edge < 1.25)), region
+    assert np.array_equal(region[:, 0], summary["controller.k1"].values)
+    assert np.all((edge > 0.6) & (edge < 0.9)), region
     # The co-simulation diverges from the steady patrol exactly above that edge, for every k1: the
-    # yaw-rate oscillation is 0.002-0.003 rad/s at k2 <= 0.75 and 0.055 / 0.17 rad/s at 1.25 / 2
-    # (measured), and the thrusters saturate (0.09-0.22 of the time below, 0.40 / 0.94 above).
+    # yaw-rate oscillation is 0.0021-0.0023 rad/s at k2 <= 0.6 and 0.021 / 0.05 / 0.08-0.12 rad/s at
+    # 0.9 / 1.2 / 1.5 (measured), growing with k2; the thrusters saturate more (0.09-0.17 of the time
+    # below, 0.28-0.80 above).
     k2 = summary["controller.k2"].values
     below, above = k2 < edge.min(), k2 > edge.max()
     oscillation = summary["yaw_rate_oscillation_rad_s"].values
-    assert oscillation[:, below].max() < 0.01, oscillation
-    assert oscillation[:, above].min() > 0.03, oscillation
+    assert oscillation[:, below].max() < 0.005 < 0.01 < oscillation[:, above].min(), oscillation
     assert np.all(np.diff(oscillation[:, above], axis=1) > 0), oscillation
     saturation = summary["thruster_saturation_fraction"].values
-    assert saturation[:, below].max() < 0.3 < saturation[:, above].min(), saturation
+    assert saturation[:, below].max() < saturation[:, above].min(), saturation

@@ -223,3 +223,31 @@ def test_config_from_paper_scenario_takes_its_numbers(fmus: Path) -> None:
     assert config.plume["current"] == (0.08, -0.06) and config.plume["q"] == 400.0
     assert config.sensor_offset_x == (0.9, 0.0, -0.9, 0.0)
     assert config.vessel == {}  # Case 2 sets no USV parameter: check 5 takes the model's defaults
+
+
+def test_overrides_reach_the_controller_and_vessel_only() -> None:
+    data = verify.apply_overrides(
+        {"controller": {"k1": 3.0}}, ["controller.k2=0.5", "usv.mass_payload=30", "sensor.noise_std=0"]
+    )
+    assert data["controller"] == {"k1": 3.0, "k2": 0.5} and data["vessel"] == {"mass_payload": 30.0}
+    with pytest.raises(ValueError, match=r"--set controller.k3=1: unknown controller parameter 'k3'"):
+        verify.apply_overrides({}, ["controller.k3=1"])
+    with pytest.raises(ValueError, match=r"--set usv.mass_payload=heavy: expected a number, got 'heavy'"):
+        verify.apply_overrides({}, ["usv.mass_payload=heavy"])
+    with pytest.raises(ValueError, match=r"--set k2: expected comp.param=value"):
+        verify.apply_overrides({}, ["k2"])
+
+
+def test_main_set_reaches_check_5(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """``--set controller.k2=0.5`` brings the default config below check 5's edge: verify passes."""
+    config = tmp_path / "v.json"
+    config.write_text(json.dumps({"n_points": 4, "variants": [0]}))
+    parser = argparse.ArgumentParser()
+    verify.add_arguments(parser)
+    args = [str(config), "--strict", "--json", "--out", str(tmp_path / "o")]
+    assert verify.main(parser.parse_args(args)) == 1
+    capsys.readouterr()
+    assert verify.main(parser.parse_args([*args, "--set", "controller.k2=0.5"])) == 0
+    assert json.loads(capsys.readouterr().out)["vessel_loop"]["passed"] is True
+    assert verify.main(parser.parse_args([*args, "--set", "controller.k3=1"])) == 2
+    assert "unknown controller parameter 'k3'" in capsys.readouterr().err

@@ -1,0 +1,46 @@
+"""The Monte Carlo study of sensor noise against controller period on Case 1, against verify's bound.
+
+Slow (about 100 s on 2 cores): 30 co-simulations (15 points x 2 seeds) plus check 5's period edge.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import xarray as xr
+
+from plumecosim.stability_bound import period_edge
+from plumecosim.study import load_study, run_study, write_summary
+
+STUDY = Path(__file__).resolve().parent.parent / "studies" / "case1_noise_period.toml"
+
+
+@pytest.mark.slow
+def test_noise_free_runs_oscillate_beyond_the_period_edge_and_noise_shakes_every_period(
+    fmus: Path, tmp_path: Path
+) -> None:
+    study = load_study(STUDY)
+    outcome = run_study(study, tmp_path, progress=False)
+    write_summary(study, tmp_path)
+    summary = xr.open_dataset(tmp_path / "summary.nc")
+    assert (summary["status"].values == "done").all(), outcome
+    for name in study.metrics:
+        assert (tmp_path / "plots" / f"{name}.png").stat().st_size > 10_000
+    # check 5 at k2 = 0.5: stable for periods up to 0.31 s (measured 0.3125), the same line at every noise
+    line = period_edge(study)
+    edge = line[0, 1]
+    assert 0.3 < edge < 0.4 and line[1, 1] == edge
+    oscillation = summary["yaw_rate_oscillation_rad_s"]
+    period = summary["controller.control_period"].values
+    quiet = oscillation.sel({"sensor.noise_std": 0.0})  # deterministic: both seeds give the same run
+    assert np.allclose(quiet.isel(replicate=0), quiet.isel(replicate=1))
+    quiet = quiet.mean("replicate").values
+    # measured: 0.0021-0.0027 rad/s up to 0.3 s, 0.0074 at 0.4 s (|mu| 1.02: slow growth), 0.117 at 0.6 s
+    assert quiet[period < edge].max() < 0.004 < 0.006 < quiet[period > edge].min(), quiet
+    # noise moves the heading at every period, stable or not: 0.1 ppb gives 0.02-0.06 rad/s, 0.5 ppb
+    # 0.07-0.16 (means over the seeds), well above the noise-free stable runs
+    noisy = oscillation.sel({"sensor.noise_std": 0.5}).mean("replicate").values
+    assert noisy.min() > 10 * quiet[period < edge].max(), noisy
+    # the seeds differ where there is noise (each run's seed derives from the study seed and its point)
+    seeds = summary["seed"].sel({"sensor.noise_std": 0.5}).values
+    assert len(np.unique(seeds)) == seeds.size
