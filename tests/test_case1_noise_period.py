@@ -32,8 +32,9 @@ def test_noise_free_runs_oscillate_beyond_the_period_edge_and_noise_shakes_every
     assert 0.3 < edge < 0.4 and line[1, 1] == edge
     oscillation = summary["yaw_rate_oscillation_rad_s"]
     period = summary["controller.control_period"].values
-    quiet = oscillation.sel({"sensor.noise_std": 0.0})  # deterministic: both seeds give the same run
-    assert np.allclose(quiet.isel(replicate=0), quiet.isel(replicate=1))
+    # noise-free fluorometers: the seeds differ only through the current meter's 0.01 m/s noise
+    quiet = oscillation.sel({"sensor.noise_std": 0.0})
+    assert np.allclose(quiet.isel(replicate=0), quiet.isel(replicate=1), rtol=0.2)
     quiet = quiet.mean("replicate").values
     # measured: 0.0021-0.0027 rad/s up to 0.3 s, 0.0074 at 0.4 s (|mu| 1.02: slow growth), 0.117 at 0.6 s
     assert quiet[period < edge].max() < 0.004 < 0.006 < quiet[period > edge].min(), quiet
