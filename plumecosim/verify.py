@@ -969,8 +969,17 @@ def _markdown(results: dict[str, Any], files: list[str]) -> str:
         lines.append(
             f"- **{name}**: spectral radius {v['spectral_radius']:.4f} at the configured gains"
             + (f" (growing: {growing})" if growing else "")
-            + f"; stable for k2 up to {v['k2_edge_per_s']:.3g} 1/s at this period and for periods up "
-            f"to {v['max_stable_period_s']:.3g} s at this k2; operating points converged: "
+            + (
+                f"; stable for k2 up to {v['k2_edge_per_s']:.3g} 1/s at this period; "
+                + (
+                    f"for periods up to {v['max_stable_period_s']:.3g} s at this k2"
+                    if v["max_stable_period_s"] > 0
+                    else "unstable at every period down to 0.02 s at this k2"
+                )
+                if v["k2_edge_per_s"] is not None
+                else "; edges searched for the judged variant only, where its operating points converge"
+            )
+            + "; operating points converged: "
             f"{v['operating_points_converged']}: {verdict[v['passed']]}"
         )
     lines += ["", "## Verdicts", ""] + [f"- {n}: {verdict[results[n]['passed']]}" for n in CHECKS]

@@ -250,20 +250,22 @@ def period_edge(
 
 def check_vessel_loop(config: verify.VerifyConfig, plume, vessel: dict | None = None) -> dict:
     """Check 5: the sampled loop with the vessel's dynamics at the configured gains, its ``k2`` edge at
-    the configured period and its period edge at the configured gains."""
+    the configured period and its period edge at the configured gains (both ``None`` where the
+    operating points did not converge: the printed law has no settled point to linearise at)."""
     p0 = config.parameters(0)
     points = plume.level_points(verify._param(p0, "c0"), min(config.n_points, 8), config.time)
     result: dict = {"name": "vessel_loop", "variants": {}}
     for variant in config.variants:
         loop = VesselLoop(config, plume, variant, vessel)
         ok, radius, modes, converged = _stable_everywhere(loop, points, config.time)
+        edges = converged and variant == config.judged_variant
         result["variants"][verify.VARIANT_NAMES[variant]] = {
             "stable": ok,
             "spectral_radius": radius,
             "modes_at_worst_point": modes,
             "operating_points_converged": converged,
-            "k2_edge_per_s": k2_edge(config, plume, variant, vessel, points),
-            "max_stable_period_s": period_edge(config, plume, variant, vessel, points),
+            "k2_edge_per_s": k2_edge(config, plume, variant, vessel, points) if edges else None,
+            "max_stable_period_s": period_edge(config, plume, variant, vessel, points) if edges else None,
             "passed": ok,
         }
     result["passed"] = result["variants"][verify.VARIANT_NAMES[config.judged_variant]]["passed"]

@@ -41,6 +41,8 @@ def test_derived_passes_printed_fails(report: tuple[dict, Path]) -> None:
     vessel = results["vessel_loop"]["variants"]["derived"]
     assert not results["passed"] and not vessel["passed"] and vessel["spectral_radius"] > 1.05
     assert 0.5 < vessel["k2_edge_per_s"] < 2.0
+    printed = results["vessel_loop"]["variants"]["printed"]  # no settled point: no edges searched
+    assert not printed["operating_points_converged"] and printed["k2_edge_per_s"] is None
     level = results["level_set"]["variants"]
     assert level["derived"]["symbolic_residual"] == "0"
     assert level["derived"]["max_abs_residual_on_curve_ppb_per_s"] < 1e-12
