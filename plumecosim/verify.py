@@ -872,6 +872,26 @@ def _plot(results: dict[str, Any], out_dir: Path) -> list[str]:
     fig.savefig(out_dir / "sampled_loop.png", dpi=110)
     plt.close(fig)
     files.append("sampled_loop.png")
+    curves = {
+        n: v["radius_curve"]
+        for n, v in results["vessel_loop"]["variants"].items()
+        if v["radius_curve"]["k2_per_s"]
+    }
+    if curves:
+        fig, ax = plt.subplots(figsize=(5.5, 3.5))
+        for name, curve in curves.items():
+            ax.semilogx(curve["k2_per_s"], curve["spectral_radius"], "o-", label=name)
+            edge = results["vessel_loop"]["variants"][name]["k2_edge_per_s"]
+            ax.axvline(edge, color="tab:red", lw=1, label=f"{name}: edge {edge:.3g} 1/s")
+        ax.axhline(1, color="k", lw=0.8)
+        ax.axvline(results["controller"]["k2"], color="g", ls="--", label="configured k2")
+        ax.set_xlabel("k2 (1/s)")
+        ax.set_ylabel("spectral radius with the vessel")
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(out_dir / "vessel_loop.png", dpi=110)
+        plt.close(fig)
+        files.append("vessel_loop.png")
     return files
 
 

@@ -196,6 +196,17 @@ def _stable_everywhere(
     return bool(ok), worst, worst_modes, bool(converged)
 
 
+def radius_curve(
+    config: verify.VerifyConfig, plume, variant: int, vessel: dict | None, points: np.ndarray, k2_values
+) -> list[float]:
+    """The largest judged ``|mu|`` along the curve for each tracking gain of ``k2_values``."""
+    radii = []
+    for k2 in k2_values:
+        trial = dataclasses.replace(config, controller={**config.controller, "k2": float(k2)})
+        radii.append(_stable_everywhere(VesselLoop(trial, plume, variant, vessel), points, config.time)[1])
+    return radii
+
+
 def k2_edge(
     config: verify.VerifyConfig,
     plume,
@@ -259,6 +270,8 @@ def check_vessel_loop(config: verify.VerifyConfig, plume, vessel: dict | None = 
         loop = VesselLoop(config, plume, variant, vessel)
         ok, radius, modes, converged = _stable_everywhere(loop, points, config.time)
         edges = converged and variant == config.judged_variant
+        k2 = verify._param(config.parameters(variant), "k2")
+        k2_grid = np.geomspace(0.1, max(4.0 * k2, 2.0), 13) if edges else np.array([])
         result["variants"][verify.VARIANT_NAMES[variant]] = {
             "stable": ok,
             "spectral_radius": radius,
@@ -266,6 +279,10 @@ def check_vessel_loop(config: verify.VerifyConfig, plume, vessel: dict | None = 
             "operating_points_converged": converged,
             "k2_edge_per_s": k2_edge(config, plume, variant, vessel, points) if edges else None,
             "max_stable_period_s": period_edge(config, plume, variant, vessel, points) if edges else None,
+            "radius_curve": {
+                "k2_per_s": k2_grid.tolist(),
+                "spectral_radius": radius_curve(config, plume, variant, vessel, points, k2_grid),
+            },
             "passed": ok,
         }
     result["passed"] = result["variants"][verify.VARIANT_NAMES[config.judged_variant]]["passed"]

@@ -23,7 +23,7 @@ def report(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, Path]:
 
 def test_report_files_and_json(report: tuple[dict, Path]) -> None:
     results, out = report
-    for name in ("report.md", "verify.json", "closed_loop.png", "sampled_loop.png"):
+    for name in ("report.md", "verify.json", "closed_loop.png", "sampled_loop.png", "vessel_loop.png"):
         assert (out / name).stat().st_size > 0, name
     data = json.loads((out / "verify.json").read_text())
     assert set(data) >= {*verify.CHECKS, "passed"}
