@@ -207,6 +207,33 @@ def radius_curve(
     return radii
 
 
+def parameter_edge(
+    config: verify.VerifyConfig,
+    plume,
+    variant: int,
+    vessel: dict | None,
+    points: np.ndarray,
+    name: str,
+    low: float,
+    high: float,
+) -> float:
+    """The largest value of controller parameter ``name`` up to ``high`` for which the loop stays stable
+    from ``low`` up (bisection, 1 % relative); 0 if ``low`` is already unstable."""
+
+    def stable(value: float) -> bool:
+        trial = dataclasses.replace(config, controller={**config.controller, name: value})
+        return _stable_everywhere(VesselLoop(trial, plume, variant, vessel), points, config.time)[0]
+
+    if not stable(low):
+        return 0.0
+    if stable(high):
+        return high
+    while high / low > 1.01:
+        mid = math.sqrt(low * high)
+        low, high = (mid, high) if stable(mid) else (low, mid)
+    return low
+
+
 def k2_edge(
     config: verify.VerifyConfig,
     plume,
@@ -215,22 +242,8 @@ def k2_edge(
     points: np.ndarray,
     high: float = 64.0,
 ) -> float:
-    """The largest tracking gain ``k2`` (1/s) up to ``high`` for which the loop stays stable from
-    ``k2`` = 0.1 up (bisection, 1 % relative); 0 if 0.1 is already unstable."""
-
-    def stable(k2: float) -> bool:
-        trial = dataclasses.replace(config, controller={**config.controller, "k2": k2})
-        return _stable_everywhere(VesselLoop(trial, plume, variant, vessel), points, config.time)[0]
-
-    low = 0.1
-    if not stable(low):
-        return 0.0
-    if stable(high):
-        return high
-    while high / low > 1.01:
-        mid = math.sqrt(low * high)
-        low, high = (mid, high) if stable(mid) else (low, mid)
-    return low
+    """The largest stable tracking gain ``k2`` (1/s), searched from 0.1 to ``high``."""
+    return parameter_edge(config, plume, variant, vessel, points, "k2", 0.1, high)
 
 
 def period_edge(
@@ -239,24 +252,10 @@ def period_edge(
     variant: int,
     vessel: dict | None,
     points: np.ndarray,
-    low: float = 0.02,
     high: float = 1.5,
 ) -> float:
-    """The largest controller period (s) up to ``high`` for which the loop stays stable from ``low``
-    up (bisection, 1 % relative); 0 if ``low`` is already unstable."""
-
-    def stable(period: float) -> bool:
-        trial = dataclasses.replace(config, controller={**config.controller, "control_period": period})
-        return _stable_everywhere(VesselLoop(trial, plume, variant, vessel), points, config.time)[0]
-
-    if not stable(low):
-        return 0.0
-    if stable(high):
-        return high
-    while high / low > 1.01:
-        mid = math.sqrt(low * high)
-        low, high = (mid, high) if stable(mid) else (low, mid)
-    return low
+    """The largest stable controller period (s), searched from 0.02 s to ``high``."""
+    return parameter_edge(config, plume, variant, vessel, points, "control_period", 0.02, high)
 
 
 def check_vessel_loop(config: verify.VerifyConfig, plume, vessel: dict | None = None) -> dict:
