@@ -17,11 +17,11 @@ import tempfile
 import time
 from pathlib import Path
 
-from plumecosim import master as master_module
-from plumecosim.build import build_all
-from plumecosim.master import FixedStepMaster
-from plumecosim.results import Recorder
-from plumecosim.system import apply_overrides, load_system
+from plumecosim.runtime import master as master_module
+from plumecosim.runtime.master import FixedStepMaster
+from plumecosim.runtime.results import Recorder
+from plumecosim.runtime.system import apply_overrides, load_system
+from plumecosim.toolchain.build import build_all
 
 SCENARIO = Path(__file__).resolve().parent.parent / "scenarios" / "paper_case1.toml"
 

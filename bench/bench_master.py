@@ -26,10 +26,10 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from plumecosim.build import FMUS_DIR, MODELS_DIR, build_model  # noqa: E402
-from plumecosim.master import FixedStepMaster  # noqa: E402
-from plumecosim.ssp import write_osp  # noqa: E402
-from plumecosim.system import apply_overrides, load_system  # noqa: E402
+from plumecosim.runtime.master import FixedStepMaster  # noqa: E402
+from plumecosim.runtime.ssp import write_osp  # noqa: E402
+from plumecosim.runtime.system import apply_overrides, load_system  # noqa: E402
+from plumecosim.toolchain.build import FMUS_DIR, MODELS_DIR, build_model  # noqa: E402
 
 N_COMPONENTS = 4
 STEP = 0.001

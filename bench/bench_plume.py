@@ -29,8 +29,9 @@ from pathlib import Path
 
 import numpy as np
 
-from plumecosim.build import CFLAGS, build_model
-from plumecosim.plume_field import gaussian_puff, read_snapshots
+from plumecosim.mission.plume_field import read_snapshots
+from plumecosim.physics.plume_exact import GaussianPuff
+from plumecosim.toolchain.build import CFLAGS, build_model
 
 REPO = Path(__file__).resolve().parent.parent
 SIDE, DX, K, U, V, WIDTH, MASS, DURATION = 80.0, 0.25, 1.2, 0.1, 0.05, 2.0, 1.0e4, 60.0
@@ -69,7 +70,7 @@ int main(int argc, char **argv) {
 
 def exact_field(x: np.ndarray, y: np.ndarray, t: float = DURATION) -> np.ndarray:
     """The exact puff, centred on the origin at t0 = 0, at time ``t``."""
-    return gaussian_puff(x, y, AGE0 + t, MASS, K, -U * AGE0, -V * AGE0, U, V)
+    return GaussianPuff(MASS, K, (U, V), -U * AGE0, -V * AGE0, t_release=-AGE0).concentration(x, y, t)
 
 
 def errors(c: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple[float, float]:

@@ -22,12 +22,12 @@ from pathlib import Path
 
 import numpy as np
 
-from plumecosim.build import build_all
 from plumecosim.hil.emulator import build
-from plumecosim.master import FixedStepMaster
-from plumecosim.realtime import RealtimeWarning, realtime_observer
-from plumecosim.results import Recorder
-from plumecosim.system import apply_overrides, load_system
+from plumecosim.runtime.master import FixedStepMaster
+from plumecosim.runtime.realtime import RealtimeWarning, realtime_observer
+from plumecosim.runtime.results import Recorder
+from plumecosim.runtime.system import apply_overrides, load_system
+from plumecosim.toolchain.build import build_all
 
 CASE1 = Path(__file__).resolve().parent.parent / "scenarios" / "paper_case1.toml"
 RECORDER_CALLS: list[float] = []  # wall time of each Recorder.on_step call of the current run, s

@@ -19,7 +19,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from plumecosim.study import load_study, read_manifest, resolve_callable, run_study
+from plumecosim.studies.study import load_study, read_manifest, resolve_callable, run_study
 
 RUNNER = Path(__file__).resolve().parents[1] / "tests" / "study_runners.py"
 

@@ -12,8 +12,8 @@ import fmpy
 import numpy as np
 from fmpy.fmi2 import FMU2Slave
 
-from plumecosim.build import FMUS_DIR, MODELS_DIR, build_model
-from plumecosim.symbolic import usv
+from plumecosim.physics import usv
+from plumecosim.toolchain.build import FMUS_DIR, MODELS_DIR, build_model
 
 
 def casadi_substep_seconds(calls: int) -> float:

@@ -5,8 +5,9 @@ any object (typically a module) with ``add_arguments(parser)``, ``main(args) -> 
 help: ``HELP``, else the first line of its docstring. To add one, write such a module and append it here, e.g.
 ``COMMANDS.append(("verify", plumecosim.verify))``.
 
-Exit codes: 0 ok, 1 run failed, 2 bad input or usage, 3 build error. Known errors print one line
-``plumecosim: error: ...`` on stderr, never a traceback.
+Exit codes: 0 ok, 1 run failed, 2 bad input or usage, 3 build error. Every known error is a
+:class:`~plumecosim.errors.PlumecosimError`; :func:`main` prints it as one line
+``plumecosim: error: ...`` on stderr, never a traceback, and exits with its ``exit_code``.
 """
 
 from __future__ import annotations
@@ -16,15 +17,7 @@ import sys
 from pathlib import Path
 from types import SimpleNamespace
 
-EXIT_OK, EXIT_RUN_FAILED, EXIT_BAD_INPUT, EXIT_BUILD_ERROR = 0, 1, 2, 3
-
-
-class CommandError(Exception):
-    """A known failure: its message is printed as one line and the process exits with ``code``."""
-
-    def __init__(self, message: str, code: int = EXIT_BAD_INPUT):
-        super().__init__(message)
-        self.code = code
+from plumecosim.errors import EXIT_BAD_INPUT, EXIT_OK, EXIT_RUN_FAILED, CommandError, PlumecosimError
 
 
 def _build_arguments(parser: argparse.ArgumentParser) -> None:
@@ -33,13 +26,9 @@ def _build_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _build_main(args: argparse.Namespace) -> int:
-    from .build import BuildError, build_all
-    from .model_table import ModelTableError
+    from plumecosim.toolchain.build import build_all
 
-    try:
-        results = build_all(force=args.force, names=args.names or None)
-    except (BuildError, ModelTableError) as error:
-        raise CommandError(str(error), EXIT_BUILD_ERROR) from None
+    results = build_all(force=args.force, names=args.names or None)
     if args.names and not results:
         raise CommandError(f"no model named {args.names} in models/", EXIT_BAD_INPUT)
     for path, rebuilt in results:
@@ -72,18 +61,16 @@ def _run_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _load(path: str, overrides: list[str]):
-    from .system import SystemFileError, apply_overrides, load_system
+    from plumecosim.runtime.system import apply_overrides, load_system
 
-    try:
-        system = load_system(path)
-        return apply_overrides(system, overrides) if overrides else system
-    except SystemFileError as error:
-        raise CommandError(str(error), EXIT_BAD_INPUT) from None
+    system = load_system(path)
+    return apply_overrides(system, overrides) if overrides else system
 
 
 def _run_main(args: argparse.Namespace) -> int:
-    from .master import FixedStepMaster, ProgressBar
-    from .scenario import DEFAULT_SCENARIO, default_out_dir, is_scenario
+    from plumecosim.mission.scenario import default_out_dir, is_scenario
+    from plumecosim.paths import DEFAULT_SCENARIO
+    from plumecosim.runtime.master import FixedStepMaster, ProgressBar
 
     args.system = args.system or str(DEFAULT_SCENARIO)
     if not Path(args.system).is_file():
@@ -104,18 +91,11 @@ def _run_main(args: argparse.Namespace) -> int:
 
 
 def _run_scenario(args: argparse.Namespace) -> int:
-    from .build import BuildError, build_all
-    from .scenario import format_metrics, run_scenario
-    from .system import SystemFileError
+    from plumecosim.mission.scenario import format_metrics, run_scenario
+    from plumecosim.toolchain.build import build_all
 
-    try:
-        build_all()
-    except BuildError as error:
-        raise CommandError(str(error), EXIT_BUILD_ERROR) from None
-    try:
-        metrics = run_scenario(args.system, args.out, args.set, progress=not args.quiet)
-    except SystemFileError as error:
-        raise CommandError(str(error), EXIT_BAD_INPUT) from None
+    build_all()
+    metrics = run_scenario(args.system, args.out, args.set, progress=not args.quiet)
     print(f"{metrics['title']}: results, figures and metrics.json in {args.out}")
     print(format_metrics(metrics))
     if metrics["status"] != "ok":
@@ -134,8 +114,8 @@ def _validate_arguments(parser: argparse.ArgumentParser) -> None:
 def _validate_main(args: argparse.Namespace) -> int:
     from fmpy.validation import validate_fmu
 
-    from .build import FMUS_DIR
-    from .system import validate_system
+    from plumecosim.paths import FMUS_DIR
+    from plumecosim.runtime.system import validate_system
 
     if args.system:
         system = _load(args.system, [])
@@ -196,8 +176,11 @@ def _lazy(module_name: str, help_text: str) -> SimpleNamespace:
 
 
 COMMANDS += [
-    ("verify", _lazy("plumecosim.verify", "check symbolically that the controller converges for a scenario")),
-    ("sweep", _lazy("plumecosim.study", "run a parameter sweep or Monte Carlo study on Dask")),
+    (
+        "verify",
+        _lazy("plumecosim.verify.command", "check symbolically that the controller converges for a scenario"),
+    ),
+    ("sweep", _lazy("plumecosim.studies.command", "run a parameter sweep or Monte Carlo study on Dask")),
 ]
 
 
@@ -220,9 +203,9 @@ def main(argv: list[str] | None = None) -> int:
     args = make_parser().parse_args(argv)
     try:
         return int(args.command_main(args))
-    except CommandError as error:
+    except PlumecosimError as error:
         print(f"plumecosim: error: {error}", file=sys.stderr)
-        return error.code
+        return error.exit_code
     except KeyboardInterrupt:
         print("plumecosim: error: interrupted", file=sys.stderr)
         return EXIT_RUN_FAILED

@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from plumecosim.build import FMUS_DIR, build_all
+from plumecosim.toolchain.build import FMUS_DIR, build_all
 
 
 @pytest.fixture(scope="session")

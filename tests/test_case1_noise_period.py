@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import xarray as xr
+from plumecosim.studies.study import load_study, run_study, write_summary
 
-from plumecosim.stability_bound import period_edge
-from plumecosim.study import load_study, run_study, write_summary
+from plumecosim.verify.bounds import period_edge
 
 STUDY = Path(__file__).resolve().parent.parent / "studies" / "case1_noise_period.toml"
 

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from plumecosim.build import FMUS_DIR, MODELS_DIR, build_model
 from plumecosim.cli import COMMANDS, main
+from plumecosim.toolchain.build import FMUS_DIR, MODELS_DIR, build_model
 
 SYSTEMS = Path(__file__).parent / "systems"
 

@@ -12,8 +12,10 @@ import pytest
 from fmpy.fmi2 import FMU2Slave
 from fmpy.validation import validate_fmu
 
-from plumecosim.symbolic import controller as law
-from plumecosim.verify import GaussianPuff, SteadySource, level_set_residual, quadratic_bias
+from plumecosim.physics import controller as law
+from plumecosim.physics.plume_exact import GaussianPuff, SteadySource
+from plumecosim.verify.loops import level_set_residual
+from plumecosim.verify.observability import quadratic_bias
 
 MODEL_DIR = Path(__file__).resolve().parent.parent / "models" / "controller"
 OFFSET_X, OFFSET_Y = (0.9, 0.0, -0.9, 0.0), (0.0, 0.6, 0.0, -0.6)
@@ -462,7 +464,7 @@ def test_lag_compensation_matches_the_vessel_shaft_and_speeds_it_up() -> None:
     """The controller's shaft model is the USV's first-order lag stepped exactly (1e-12 against the USV's
     own n' = (n_cmd - n)/tau_n, RK4 with 1 ms steps); unclipped, one period takes the shaft to
     n0 + (n_w - n0)(1 - exp(-T/tau_c)) (exact algebra, 1e-12)."""
-    from plumecosim.symbolic import usv
+    from plumecosim.physics import usv
 
     lead, p = law.shaft_lead(), _p()
     period, tau_c = (p[law.PARAMETER_NAMES.index(k)] for k in ("control_period", "propeller_response_time"))
@@ -491,7 +493,7 @@ def test_vessel_patrols_at_v_d_when_the_tracking_gain_is_realisable() -> None:
     the curve, the origin slightly off it), no propeller at its limit, mean reading within 3.5 ppb
     of c0 (the origin sits l0^2/(2R) = 0.14 m inside the curve and the estimate is biased on a
     curved field)."""
-    from plumecosim.symbolic import usv
+    from plumecosim.physics import usv
 
     rhs, pu = usv.usv_rhs(), usv.parameter_vector(usv.default_parameters())
     tick, p = law.control_tick(), _p(k2=1.0, command_filter_time=0.0, k_tie=1.0)

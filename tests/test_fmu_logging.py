@@ -15,7 +15,7 @@ SCRIPT = textwrap.dedent(
     import gc, sys
     import fmpy
     from fmpy.fmi2 import FMU2Slave
-    from plumecosim.components import FMUComponent
+    from plumecosim.runtime.components import FMUComponent
 
     lag = sys.argv[1]
     for _ in range(3):
@@ -49,7 +49,7 @@ def test_log_after_a_component_is_gone_does_not_crash(fmus: Path) -> None:
 
 
 def test_component_keeps_its_own_fmu_messages(fmus: Path) -> None:
-    from plumecosim.components import FMIError, FMUComponent
+    from plumecosim.runtime.components import FMIError, FMUComponent
 
     component = FMUComponent("lag", fmus / "Lag.fmu")
     try:

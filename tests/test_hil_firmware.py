@@ -180,7 +180,7 @@ def test_c_parser_rejects_truncated_commands(core, line, data):
 
 def test_firmware_calibration_scale_is_the_sensor_models_scale():
     """The board's default calibration (pcflu_core.h) is the Sensor model's nominal scale at x1."""
-    from plumecosim.instruments import scale
+    from plumecosim.physics.instruments import scale
 
     header = (FIRMWARE_DIR / "pcflu_core.h").read_text()
     mppb_per_v = int(re.search(r"#define PCFLU_DEFAULT_SCALE_MPPB_PER_V (\d+)L", header).group(1))

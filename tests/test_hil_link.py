@@ -23,7 +23,7 @@ from plumecosim.hil.emulator import EmulatedBoard, build, toolchain_missing
 from plumecosim.hil.faults import Fault, FaultProxy
 from plumecosim.hil.link import LineDecoder, LinkCounters, ReadingState, SerialLink, replay
 from plumecosim.hil.protocol import Measurement
-from plumecosim.instruments import concentration_to_voltage
+from plumecosim.physics.instruments import concentration_to_voltage
 
 # -- protocol: properties ------------------------------------------------------------------------
 

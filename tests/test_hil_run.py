@@ -16,17 +16,22 @@ import numpy as np
 import pytest
 import xarray as xr
 
-from plumecosim import realtime
-from plumecosim.components import FMIError, StepSource
 from plumecosim.hil import component
 from plumecosim.hil.component import HILSensor, parse_faults, reading_outputs, replay_outputs
 from plumecosim.hil.emulator import EmulatedBoard, build, toolchain_missing
 from plumecosim.hil.link import Sample
 from plumecosim.hil.protocol import Measurement, status_saturated
-from plumecosim.instruments import concentration_to_voltage
-from plumecosim.master import FixedStepMaster, MasterError
-from plumecosim.realtime import RealtimeOverrunError, RealtimePacer, RealtimeWarning, realtime_observer
-from plumecosim.system import apply_overrides, load_system
+from plumecosim.physics.instruments import concentration_to_voltage
+from plumecosim.runtime import realtime
+from plumecosim.runtime.components import FMIError, StepSource
+from plumecosim.runtime.master import FixedStepMaster, MasterError
+from plumecosim.runtime.realtime import (
+    RealtimeOverrunError,
+    RealtimePacer,
+    RealtimeWarning,
+    realtime_observer,
+)
+from plumecosim.runtime.system import apply_overrides, load_system
 
 REPO = Path(__file__).resolve().parent.parent
 CASE1 = REPO / "scenarios" / "paper_case1.toml"
@@ -165,7 +170,7 @@ def _tiny_system(tmp_path: Path):
     path = tmp_path / "tiny.toml"
     path.write_text(
         "[experiment]\nstop = 0.08\nstep = 0.01\n"
-        '[components.src]\npython = "plumecosim.components:StepSource"\n'
+        '[components.src]\npython = "plumecosim.runtime.components:StepSource"\n'
     )
     return load_system(path)
 

@@ -16,10 +16,10 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from plumecosim.build import FMUS_DIR, MODELS_DIR, build_model
-from plumecosim.master import FixedStepMaster
-from plumecosim.ssp import write_osp, write_ssp
-from plumecosim.system import load_system
+from plumecosim.runtime.master import FixedStepMaster
+from plumecosim.runtime.ssp import write_osp, write_ssp
+from plumecosim.runtime.system import load_system
+from plumecosim.toolchain.build import FMUS_DIR, MODELS_DIR, build_model
 
 pytest.importorskip("libcosimpy")
 RUNNER = Path(__file__).parent / "systems" / "run_libcosim.py"

@@ -16,10 +16,10 @@ import scipy.linalg
 import xarray as xr
 from numpy.testing import assert_allclose
 
-from plumecosim.build import FMUS_DIR, MODELS_DIR, build_model
-from plumecosim.components import FMIError, StepSource
-from plumecosim.master import FixedStepMaster, ProgressBar, gauss_seidel_order
-from plumecosim.system import load_system
+from plumecosim.runtime.components import FMIError, StepSource
+from plumecosim.runtime.master import FixedStepMaster, ProgressBar, gauss_seidel_order
+from plumecosim.runtime.system import load_system
+from plumecosim.toolchain.build import FMUS_DIR, MODELS_DIR, build_model
 
 TA, TB, GA, GB, XA0, XB0 = 1.0, 0.5, 1.0, -1.0, 1.0, 0.0
 
@@ -165,7 +165,7 @@ connections = ["src.y -> lag.u"]
 stop = 2.0
 step = 0.05
 [components.src]
-python = "plumecosim.components:StepSource"
+python = "plumecosim.runtime.components:StepSource"
 parameters = {{ initial = 0.0, final = 2.0, step_time = 0.0 }}
 [components.lag]
 fmu = "{fmus / "Lag.fmu"}"
@@ -198,7 +198,7 @@ connections = ["src.y -> lag.u"]
 stop = 1.0
 step = 0.01
 [components.src]
-python = "plumecosim.components:StepSource"
+python = "plumecosim.runtime.components:StepSource"
 parameters = {{ initial = 1.0, final = nan, step_time = 0.5 }}
 [components.lag]
 fmu = "{fmus / "Lag.fmu"}"
@@ -253,7 +253,7 @@ connections = ["src.y -> lag.u"]
 stop = 1.0
 step = 0.1
 [components.src]
-python = "plumecosim.components:StepSource"
+python = "plumecosim.runtime.components:StepSource"
 [components.lag]
 fmu = "{fmus / "Lag.fmu"}"
 [record]
@@ -314,8 +314,8 @@ def test_a_killed_run_leaves_readable_files(tmp_path, fmus):
 
 
 def test_integers_and_booleans_are_exchanged_in_batches_by_type():
-    from plumecosim.build import BuildError
-    from plumecosim.components import FMUComponent
+    from plumecosim.runtime.components import FMUComponent
+    from plumecosim.toolchain.build import BuildError
 
     try:
         fmu, _ = build_model(MODELS_DIR / "sensor")

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from plumecosim.metrics import yaw_rate_oscillation
+from plumecosim.mission.metrics import yaw_rate_oscillation
 
 
 def test_yaw_rate_oscillation_is_the_rms_of_the_wobble_about_the_steady_turn() -> None:

@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from plumecosim.model_table import ModelTableError, load_model_table, model_description_xml
+from plumecosim.toolchain.model_table import ModelTableError, load_model_table, model_description_xml
 
 MODELS = Path(__file__).resolve().parent.parent / "models"
 
@@ -19,7 +19,7 @@ def _table(tmp_path: Path, source: str) -> Path:
 
 
 def test_controller_parameters_come_from_the_casadi_source() -> None:
-    from plumecosim.symbolic import controller
+    from plumecosim.physics import controller
 
     table = load_model_table(MODELS / "controller" / "model.toml")
     for name, (default, _, _) in controller.PARAMETERS.items():
@@ -35,9 +35,9 @@ def test_bad_variables_from_is_one_line(tmp_path: Path) -> None:
 
 
 def test_guid_follows_generated_rows(tmp_path: Path, monkeypatch) -> None:
-    from plumecosim.symbolic import controller
+    from plumecosim.physics import controller
 
-    path = _table(tmp_path, "plumecosim.symbolic.controller:parameter_rows")
+    path = _table(tmp_path, "plumecosim.physics.controller:parameter_rows")
     before = load_model_table(path).guid
     monkeypatch.setitem(controller.PARAMETERS, "k2", (12.0, "1/s", "tracking gain"))
     assert load_model_table(path).guid != before

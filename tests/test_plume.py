@@ -22,7 +22,8 @@ from fmpy.fmi2 import (
 )
 from fmpy.logging import addLoggerProxy
 
-from plumecosim.plume_field import gaussian_puff, read_snapshots, steady_point_source
+from plumecosim.mission.plume_field import read_snapshots
+from plumecosim.physics.plume_exact import GaussianPuff, SteadySource
 
 LIBC = ctypes.CDLL(None)
 LIBC.calloc.restype = ctypes.c_void_p
@@ -161,10 +162,11 @@ def puff_run(
     field_ = read_snapshots(snapshots)
     age0 = PUFF["width"] ** 2 / (2 * PUFF["k"])
     x, y = np.meshgrid(field_.x.values, field_.y.values)
-    exact = gaussian_puff(
-        x, y, age0 + PUFF["duration"], PUFF["mass"], PUFF["k"],
-        PUFF["x"] - PUFF["u"] * age0, PUFF["y"] - PUFF["v"] * age0, PUFF["u"], PUFF["v"],
+    puff = GaussianPuff(
+        PUFF["mass"], PUFF["k"], (PUFF["u"], PUFF["v"]),
+        PUFF["x"] - PUFF["u"] * age0, PUFF["y"] - PUFF["v"] * age0, t_release=-age0,
     )  # fmt: skip
+    exact = puff.concentration(x, y, PUFF["duration"])
     assert field_.time.values.tolist() == [0.0, PUFF["duration"]]
     return field_.c.values[-1], exact, run
 
@@ -217,7 +219,7 @@ def test_steady_point_source_matches_bessel_solution(plume_fmu: Path, tmp_path: 
     assert run.error is None, run.messages
     field_ = read_snapshots(snapshots)
     x, y = np.meshgrid(field_.x.values, field_.y.values)
-    c, exact = field_.c.values[-1], steady_point_source(x, y, rate, k, 0.0, 0.0, u, v)
+    c, exact = field_.c.values[-1], SteadySource(rate, k, (u, v)).concentration(x, y)
     r = np.hypot(x, y)
     ring = (r >= 2.0) & (r <= 10.0)  # from 8 cells off the source to well inside the domain
     # Relative L2 over the ring: measured 0.6 %; pointwise where c > 1 % of the ring's peak: measured
@@ -507,8 +509,8 @@ def reference_puff_run(fmu: Path) -> list[list[float]]:
         if round(t) % 5:
             continue
         exact = [
-            float(gaussian_puff(np.array(x), np.array(y), age0 + t, PUFF["mass"], PUFF["k"],
-                                -PUFF["u"] * age0, -PUFF["v"] * age0, PUFF["u"], PUFF["v"]))
+            float(GaussianPuff(PUFF["mass"], PUFF["k"], (PUFF["u"], PUFF["v"]), -PUFF["u"] * age0,
+                               -PUFF["v"] * age0, t_release=-age0).concentration(np.array(x), np.array(y), t))
             for x, y in REFERENCE_POINTS
         ]  # fmt: skip
         values = [run.outputs[f"c[{i}]"][n] for i in range(1, 5)]

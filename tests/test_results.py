@@ -11,10 +11,10 @@ import netCDF4
 import numpy as np
 import pytest
 
-from plumecosim.build import FMUS_DIR, MODELS_DIR, build_model
-from plumecosim.master import FixedStepMaster
-from plumecosim.results import CSV_NAME, NETCDF_NAME, Recorder
-from plumecosim.system import load_system
+from plumecosim.runtime.master import FixedStepMaster
+from plumecosim.runtime.results import CSV_NAME, NETCDF_NAME, Recorder
+from plumecosim.runtime.system import load_system
+from plumecosim.toolchain.build import FMUS_DIR, MODELS_DIR, build_model
 
 N_STEPS = 100  # 101 records: 14 blocks of 7 and a last one of 3 with flush_every = 7
 
@@ -35,7 +35,7 @@ connections = ["src.y -> lag.u"]
 stop = {N_STEPS * 0.01}
 step = 0.01
 [components.src]
-python = "plumecosim.components:StepSource"
+python = "plumecosim.runtime.components:StepSource"
 parameters = {{ initial = 0.5, final = 2.0, step_time = 0.3 }}
 [components.lag]
 fmu = "{fmus / "Lag.fmu"}"

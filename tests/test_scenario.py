@@ -9,7 +9,7 @@ import xarray as xr
 
 from plumecosim.cli import main
 from plumecosim.hil.emulator import toolchain_missing
-from plumecosim.scenario import run_scenario
+from plumecosim.mission.scenario import run_scenario
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 FIGURES = ("trajectory.png", "sensors.png", "actuation.png")

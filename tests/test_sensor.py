@@ -1,7 +1,7 @@
 """Sensor FMU (four Cyclops-7 fluorometers and a current meter), driven through fmpy.
 
 Every figure here comes from the real FMU (``fmus/Sensor.fmu``) except the tests of
-``plumecosim.instruments``, which check the same C equations through ctypes.
+``plumecosim.physics.instruments``, which check the same C equations through ctypes.
 """
 
 from __future__ import annotations
@@ -21,8 +21,8 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 from fmpy.validation import validate_fmu
 
-from plumecosim import instruments
-from plumecosim.build import MODELS_DIR, build_model
+from plumecosim.physics import instruments
+from plumecosim.toolchain.build import MODELS_DIR, build_model
 
 SCALE = {1: 200.0, 10: 20.0, 100: 2.0}  # ppb/V: 1000 / 100 / 10 ppb full scale over 5 V
 LSB_16 = 6.144 / 2**15  # V per code of the default ADC (ADS1115, +-6.144 V, 16 bits)

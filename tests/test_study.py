@@ -16,9 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import xarray as xr
-from study_runners import k2_lower_bound, k2_upper_bound, spectral_radius
-
-from plumecosim.study import (
+from plumecosim.studies.study import (
     StudyFileError,
     load_study,
     main,
@@ -27,6 +25,7 @@ from plumecosim.study import (
     summary_dataset,
     write_summary,
 )
+from study_runners import k2_lower_bound, k2_upper_bound, spectral_radius
 
 STUDIES = Path(__file__).parent / "studies"
 GRID = STUDIES / "grid.toml"
@@ -148,7 +147,7 @@ def test_manifest_command_reproduces_one_run(grid_run, tmp_path: Path) -> None:
     study = load_study(GRID)
     run = study.runs[7]
     command = read_manifest(out)["runs"][run.key]["command"].split()
-    assert command[:4] == ["python", "-m", "plumecosim.study", "_run"]
+    assert command[:4] == ["python", "-m", "plumecosim.studies.study", "_run"]
     command[0], command[6] = PYTHON, str(tmp_path)
     subprocess.run(command, check=True, timeout=60)
     alone = json.loads((tmp_path / "metrics.json").read_text())
@@ -171,7 +170,7 @@ def test_killed_study_resumes_only_missing_runs(grid_run, tmp_path: Path) -> Non
     _, uninterrupted = grid_run
     out = tmp_path / "out"
     process = subprocess.Popen(
-        [PYTHON, "-m", "plumecosim.study", str(GRID), "--out", str(out), "--workers", "2"],
+        [PYTHON, "-m", "plumecosim.studies.study", str(GRID), "--out", str(out), "--workers", "2"],
         stderr=subprocess.DEVNULL,
         start_new_session=True,
     )
@@ -338,7 +337,7 @@ def test_summary_plots_with_bound_points(grid_run, tmp_path: Path) -> None:
 
 @pytest.mark.skipif(
     not (Path(__file__).parents[1] / "plumecosim" / "scenario.py").is_file(),
-    reason="plumecosim.scenario absent",
+    reason="plumecosim.mission.scenario absent",
 )
 def test_tiny_study_through_run_scenario(tmp_path: Path) -> None:
     scenarios = sorted((Path(__file__).parents[1] / "scenarios").glob("*.toml"))

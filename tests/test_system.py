@@ -10,10 +10,10 @@ import fmpy
 import pytest
 from fmpy.validation import validate_fmu
 
-from plumecosim.build import FMUS_DIR, MODELS_DIR, build_model, model_dirs
-from plumecosim.model_table import load_model_table
-from plumecosim.ssp import write_ssp
-from plumecosim.system import SystemFileError, apply_overrides, load_system, validate_system
+from plumecosim.runtime.ssp import write_ssp
+from plumecosim.runtime.system import SystemFileError, apply_overrides, load_system, validate_system
+from plumecosim.toolchain.build import FMUS_DIR, MODELS_DIR, build_model, model_dirs
+from plumecosim.toolchain.model_table import load_model_table
 
 SYSTEMS = Path(__file__).parent / "systems"
 MODEL_DIRS = {load_model_table(d / "model.toml").name: d for d in model_dirs()}
@@ -240,7 +240,7 @@ def test_ssp_export_refuses_what_it_cannot_express(tmp_path, fmus):
     path = write(tmp_path, fmus, "decimation = 2")
     with pytest.raises(SystemFileError, match=r"components.b.decimation: 2 cannot be written to SSP 1.0"):
         write_ssp(load_system(path), tmp_path / "x.ssp")
-    path = write(tmp_path, fmus, '[components.s]\npython = "plumecosim.components:StepSource"')
+    path = write(tmp_path, fmus, '[components.s]\npython = "plumecosim.runtime.components:StepSource"')
     with pytest.raises(SystemFileError, match=r"components.s: a Python component cannot be exported"):
         write_ssp(load_system(path), tmp_path / "x.ssp")
 

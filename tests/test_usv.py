@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from fmpy.fmi2 import FMU2Slave
 
-from plumecosim.build import FMUS_DIR, build_model
-from plumecosim.symbolic import usv
+from plumecosim.physics import usv
+from plumecosim.toolchain.build import FMUS_DIR, build_model
 
 MODEL_DIR = Path(__file__).resolve().parent.parent / "models" / "usv"
 DEFAULTS = usv.default_parameters()

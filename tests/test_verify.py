@@ -2,15 +2,21 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from plumecosim import verify
-from plumecosim.symbolic import controller as law
+from plumecosim.cli import main as cli_main
+from plumecosim.errors import PlumecosimError
+from plumecosim.physics import controller as law
+from plumecosim.physics.plume_exact import SteadySource, plume_from_dict
+from plumecosim.verify.closed_loop import check_closed_loop, discrete_ok
+from plumecosim.verify.config import CHECKS, VerifyConfig, load_config
+from plumecosim.verify.level_set import check_level_set
+from plumecosim.verify.loops import ClosedLoop
+from plumecosim.verify.run import run_verify
 
 CONFIG = {"n_points": 12}
 
@@ -18,7 +24,7 @@ CONFIG = {"n_points": 12}
 @pytest.fixture(scope="module")
 def report(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, Path]:
     out = tmp_path_factory.mktemp("verify")
-    return verify.run_verify(CONFIG, out), out
+    return run_verify(CONFIG, out), out
 
 
 def test_report_files_and_json(report: tuple[dict, Path]) -> None:
@@ -26,8 +32,8 @@ def test_report_files_and_json(report: tuple[dict, Path]) -> None:
     for name in ("report.md", "verify.json", "closed_loop.png", "sampled_loop.png", "vessel_loop.png"):
         assert (out / name).stat().st_size > 0, name
     data = json.loads((out / "verify.json").read_text())
-    assert set(data) >= {*verify.CHECKS, "passed"}
-    assert all(isinstance(data[n]["passed"], bool) for n in verify.CHECKS)
+    assert set(data) >= {*CHECKS, "passed"}
+    assert all(isinstance(data[n]["passed"], bool) for n in CHECKS)
     text = (out / "report.md").read_text()
     assert "## 3. Sampled loop" in text and "## 5. Sampled loop with the vessel's dynamics" in text
 
@@ -37,7 +43,7 @@ def test_derived_passes_printed_fails(report: tuple[dict, Path]) -> None:
     an unstable closed loop (printed D is not C^-1, tracking x_r not z) and an unstable sampled loop.
     Neither survives the vessel's dynamics at the paper's k2 = 11 (check 5)."""
     results, _ = report
-    assert all(results[n]["passed"] for n in verify.CHECKS[:4])
+    assert all(results[n]["passed"] for n in CHECKS[:4])
     vessel = results["vessel_loop"]["variants"]["derived"]
     assert not results["passed"] and not vessel["passed"] and vessel["spectral_radius"] > 1.05
     assert 0.5 < vessel["k2_edge_per_s"] < 2.0
@@ -60,8 +66,8 @@ def test_derived_tracking_modes_are_minus_k2_without_the_command_filter() -> Non
     """Derived law, no command filter: d(z - xhat)/dt = -k2 (z - xhat) exactly, so both tracking-error
     modes are -k2 (to 1e-6 relative: only the numerical eigen-decomposition of a 7x7 matrix)."""
     config = {"n_points": 6, "variants": [0], "controller": {"command_filter_time": 0.0}}
-    results = verify.check_closed_loop(
-        verify.VerifyConfig.from_dict(config), verify.plume_from_dict(verify.VerifyConfig().plume)
+    results = check_closed_loop(
+        VerifyConfig.from_dict(config), plume_from_dict(VerifyConfig().plume)
     )
     k2 = law.default_parameters()["k2"]
     for point in results["variants"]["derived"]["points"]:
@@ -94,18 +100,18 @@ def test_sampled_loop_with_the_filter_is_stable_far_beyond_2_over_k2() -> None:
     the filter it is unstable there (a hold of -k2 T = -4 per tick), and the observer gain k1 = 40
     (k1 |grad|^2 T up to ~180) does not destabilise it."""
     base = {"n_points": 6, "variants": [0]}
-    plume = verify.plume_from_dict(verify.VerifyConfig().plume)
+    plume = plume_from_dict(VerifyConfig().plume)
     for controller, stable in (
         ({"k2": 40.0}, True),
         ({"k2": 40.0, "command_filter_time": 0.0}, False),
         ({"k1": 40.0}, True),
     ):
-        config = verify.VerifyConfig.from_dict({**base, "controller": controller})
-        loop = verify.ClosedLoop(config, plume, 0)
+        config = VerifyConfig.from_dict({**base, "controller": controller})
+        loop = ClosedLoop(config, plume, 0)
         points = plume.level_points(50.0, 6, 0.0)
         states = [loop.operating_point(p, 0.0) for p in points]
         grads = [plume.sample(p[0], p[1], 0.0)[1] for p in points]
-        assert verify._discrete_ok(loop, states, grads, 0.1, 0.0)[0] is stable, controller
+        assert discrete_ok(loop, states, grads, 0.1, 0.0)[0] is stable, controller
 
 
 @pytest.mark.parametrize("variant", ["derived", "printed"])
@@ -114,10 +120,10 @@ def test_eigenvalues_match_finite_differences(report: tuple[dict, Path], variant
     Jacobian of the closed-loop simulation's right-hand side and of its one-period step, to 1e-5 of the
     largest |lambda| (FD truncation ~ eps^2 = 1e-10, rounding ~ 1e-16/eps = 1e-10, times derivative size)."""
     results, _ = report
-    config = verify.VerifyConfig.from_dict(CONFIG)
-    plume = verify.plume_from_dict(config.plume)
+    config = VerifyConfig.from_dict(CONFIG)
+    plume = plume_from_dict(config.plume)
     number = {"derived": 0, "printed": 1}[variant]
-    loop = verify.ClosedLoop(config, plume, number)
+    loop = ClosedLoop(config, plume, number)
     eps = 1e-5
     for point in results["closed_loop"]["variants"][variant]["points"][::4]:
         s = np.array(point["state"])
@@ -162,8 +168,8 @@ def test_puff_level_set_and_pde_consistency() -> None:
         "variants": [0],
         "plume": {"type": "puff", "mass": 5e4, "k": 1.2, "current": [0.1, 0.05]},
     }
-    level = verify.check_level_set(
-        verify.VerifyConfig.from_dict(config), verify.plume_from_dict(config["plume"])
+    level = check_level_set(
+        VerifyConfig.from_dict(config), plume_from_dict(config["plume"])
     )
     derived = level["variants"]["derived"]
     assert derived["passed"] and derived["max_abs_residual_on_curve_ppb_per_s"] < 1e-10
@@ -172,7 +178,7 @@ def test_puff_level_set_and_pde_consistency() -> None:
 
 def test_steady_source_solves_the_pde() -> None:
     """The steady source's analytic derivatives satisfy v.grad c = k lap c (to 1e-12 relative)."""
-    plume = verify.SteadySource(q=500.0, k=1.2, current=(0.1, 0.05))
+    plume = SteadySource(q=500.0, k=1.2, current=(0.1, 0.05))
     x, y = np.array([3.0, -10.0, 20.0]), np.array([4.0, 7.0, -15.0])
     c, grad, hess = plume.sample(x, y)
     residual = grad @ np.array(plume.current) - 1.2 * np.trace(hess, axis1=1, axis2=2)
@@ -184,72 +190,74 @@ def test_steady_source_solves_the_pde() -> None:
 
 def test_config_errors_name_the_key() -> None:
     with pytest.raises(ValueError, match="unknown key.*'gain'"):
-        verify.VerifyConfig.from_dict({"gain": 1})
+        VerifyConfig.from_dict({"gain": 1})
     with pytest.raises(ValueError, match="plume.type 'lake'"):
-        verify.VerifyConfig.from_dict({"plume": {"type": "lake"}})
+        VerifyConfig.from_dict({"plume": {"type": "lake"}})
     with pytest.raises(KeyError, match="controller parameter 'kk'"):
-        verify.VerifyConfig.from_dict({"controller": {"kk": 1}})
+        VerifyConfig.from_dict({"controller": {"kk": 1}})
     with pytest.raises(ValueError, match="sensor_offset_x"):
-        verify.VerifyConfig.from_dict({"sensor_offset_x": [1, 2]})
+        VerifyConfig.from_dict({"sensor_offset_x": [1, 2]})
     with pytest.raises(ValueError, match=r"verify.vessel: unknown USV parameter\(s\) \['mass'\]"):
-        verify.VerifyConfig.from_dict({"vessel": {"mass": 90.0}})
+        VerifyConfig.from_dict({"vessel": {"mass": 90.0}})
 
 
 def test_main_strict_exit_status(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     """``--strict`` exits 1 when the configured law (here the printed one) fails, 0 for the derived one."""
-    parser = argparse.ArgumentParser()
-    verify.add_arguments(parser)
     printed = tmp_path / "printed.toml"
     printed.write_text("[verify]\nn_points = 4\nvariants = [1]\n[verify.controller]\nlaw_variant = 1\n")
-    args = parser.parse_args([str(printed), "--strict", "--json", "--out", str(tmp_path / "p")])
-    assert verify.main(args) == 1
+    assert cli_main(["verify", str(printed), "--strict", "--json", "--out", str(tmp_path / "p")]) == 1
     assert json.loads(capsys.readouterr().out)["passed"] is False
     derived = tmp_path / "derived.json"  # k2 below check 5's edge: every check passes
     derived.write_text(json.dumps({"n_points": 4, "variants": [0], "controller": {"k2": 0.5}}))
-    assert verify.main(parser.parse_args([str(derived), "--strict", "--out", str(tmp_path / "d")])) == 0
+    assert cli_main(["verify", str(derived), "--strict", "--out", str(tmp_path / "d")]) == 0
 
 
 def test_main_file_that_is_neither_config_nor_scenario(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     scenario = tmp_path / "s.toml"
     scenario.write_text('connections = ["a.x -> b.y"]\n')
-    parser = argparse.ArgumentParser()
-    verify.add_arguments(parser)
-    assert verify.main(parser.parse_args([str(scenario)])) == 2
+    assert cli_main(["verify", str(scenario)]) == 2
     assert "unknown key(s) ['connections']" in capsys.readouterr().err
 
 
 def test_config_from_paper_scenario_takes_its_numbers(fmus: Path) -> None:
     scenarios = Path(__file__).resolve().parent.parent / "scenarios"
-    config = verify.load_config(scenarios / "paper_case2.toml")
+    config = load_config(scenarios / "paper_case2.toml")
     assert config.controller["c0"] == 40.0 and config.controller["k2"] == 11.0
     assert config.plume["current"] == (0.08, -0.06) and config.plume["q"] == 400.0
     assert config.sensor_offset_x == (0.9, 0.0, -0.9, 0.0)
     assert config.vessel == {}  # Case 2 sets no USV parameter: check 5 takes the model's defaults
 
 
-def test_overrides_reach_the_controller_and_vessel_only() -> None:
-    data = verify.apply_overrides(
-        {"controller": {"k1": 3.0}}, ["controller.k2=0.5", "usv.mass_payload=30", "sensor.noise_std=0"]
-    )
-    assert data["controller"] == {"k1": 3.0, "k2": 0.5} and data["vessel"] == {"mass_payload": 30.0}
-    with pytest.raises(ValueError, match=r"--set controller.k3=1: unknown controller parameter 'k3'"):
-        verify.apply_overrides({}, ["controller.k3=1"])
-    with pytest.raises(ValueError, match=r"--set usv.mass_payload=heavy: expected a number, got 'heavy'"):
-        verify.apply_overrides({}, ["usv.mass_payload=heavy"])
-    with pytest.raises(ValueError, match=r"--set k2: expected comp.param=value"):
-        verify.apply_overrides({}, ["k2"])
+def test_overrides_follow_the_run_rules(fmus: Path, tmp_path: Path) -> None:
+    """A scenario is read and overridden as ``plumecosim run`` reads it; a plain config takes only
+    controller and usv overrides, and says so for any other component."""
+    scenarios = Path(__file__).resolve().parent.parent / "scenarios"
+    overrides = ["controller.k2=0.5", "usv.mass_payload=30", "sensor.response_time=0.3"]
+    config = load_config(scenarios / "paper_case1.toml", overrides)
+    assert config.controller["k2"] == 0.5 and config.vessel["mass_payload"] == 30.0
+    assert config.sensor_response_time == 0.3
+    with pytest.raises(PlumecosimError, match=r"--set controller.k3=1: .*'k3'"):
+        load_config(scenarios / "paper_case1.toml", ["controller.k3=1"])
+    plain = tmp_path / "v.json"
+    plain.write_text(json.dumps({"controller": {"k1": 3.0}}))
+    assert load_config(plain, ["controller.k2=0.5", "usv.mass_payload=30"]).vessel == {"mass_payload": 30.0}
+    no_sensor = r"--set sensor.noise_std=0: a verify config has no component 'sensor'"
+    with pytest.raises(PlumecosimError, match=no_sensor):
+        load_config(plain, ["sensor.noise_std=0"])
+    with pytest.raises(PlumecosimError, match=r"--set usv.mass_payload=heavy: expected a number, got 'heav"):
+        load_config(plain, ["usv.mass_payload=heavy"])
+    with pytest.raises(PlumecosimError, match=r"--set k2: expected comp.param=value"):
+        load_config(plain, ["k2"])
 
 
 def test_main_set_reaches_check_5(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     """``--set controller.k2=0.5`` brings the default config below check 5's edge: verify passes."""
     config = tmp_path / "v.json"
     config.write_text(json.dumps({"n_points": 4, "variants": [0]}))
-    parser = argparse.ArgumentParser()
-    verify.add_arguments(parser)
     args = [str(config), "--strict", "--json", "--out", str(tmp_path / "o")]
-    assert verify.main(parser.parse_args(args)) == 1
+    assert cli_main(["verify", *args]) == 1
     capsys.readouterr()
-    assert verify.main(parser.parse_args([*args, "--set", "controller.k2=0.5"])) == 0
+    assert cli_main(["verify", *args, "--set", "controller.k2=0.5"]) == 0
     assert json.loads(capsys.readouterr().out)["vessel_loop"]["passed"] is True
-    assert verify.main(parser.parse_args([*args, "--set", "controller.k3=1"])) == 2
+    assert cli_main(["verify", *args, "--set", "controller.k3=1"]) == 2
     assert "unknown controller parameter 'k3'" in capsys.readouterr().err

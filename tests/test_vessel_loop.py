@@ -1,4 +1,4 @@
-"""verify's check 5: the sampled loop driving the USV's equations (plumecosim.vessel_loop)."""
+"""verify's check 5: the sampled loop driving the USV's equations (plumecosim.verify.vessel_loop)."""
 
 from __future__ import annotations
 
@@ -8,17 +8,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from plumecosim import verify, vessel_loop
-from plumecosim.symbolic import controller as law
+from plumecosim.physics import controller as law
+from plumecosim.physics.plume_exact import plume_from_dict
+from plumecosim.verify import vessel_loop
+from plumecosim.verify.config import VerifyConfig, load_config
+from plumecosim.verify.loops import FREE_MODE, named_modes
 
 CASE1 = Path(__file__).resolve().parent.parent / "scenarios" / "paper_case1.toml"
 U, R, INTEGRALS = 7, 9, slice(12, 14)
 
 
 @pytest.fixture(scope="module")
-def case1() -> tuple[verify.VerifyConfig, object, np.ndarray]:
-    config = verify.load_config(CASE1)
-    plume = verify.plume_from_dict(config.plume)
+def case1() -> tuple[VerifyConfig, object, np.ndarray]:
+    config = load_config(CASE1)
+    plume = plume_from_dict(config.plume)
     return config, plume, plume.level_points(50.0, 8, 0.0)
 
 
@@ -66,8 +69,8 @@ def test_nonlinear_loop_grows_as_the_linear_verdict_says(case1, k2: float, grows
     loop = _loop(case1, k2=k2)
     s = loop.operating_point(case1[2][0], 0.0)
     grad = loop.plume.sample(*s[0:2], 0.0)[1]
-    modes = verify.named_modes(loop.step_jacobian(s, 0.0), grad, vessel_loop.VESSEL_MODE_NAMES)
-    judged = [abs(value) for name, value in modes if name != verify.FREE_MODE]
+    modes = named_modes(loop.step_jacobian(s, 0.0), grad, vessel_loop.VESSEL_MODE_NAMES)
+    judged = [abs(value) for name, value in modes if name != FREE_MODE]
     radius = max(judged)
     assert (radius > 1) == grows
     kicked = s.copy()
@@ -107,10 +110,10 @@ def test_a_faster_shaft_raises_the_edge(case1) -> None:
 
 
 def test_default_sensor_lag_is_the_sensor_fmus(fmus: Path) -> None:
-    from plumecosim.components import fmu_variables
+    from plumecosim.runtime.components import fmu_variables
 
     assert (
-        verify.VerifyConfig().sensor_response_time
+        VerifyConfig().sensor_response_time
         == fmu_variables(fmus / "Sensor.fmu")["response_time"].start
     )
-    assert verify.load_config(CASE1).sensor_response_time == 0.1
+    assert load_config(CASE1).sensor_response_time == 0.1

@@ -1,7 +1,7 @@
 /* Controller model: runs the casadi-generated control_tick on its own tick grid t0 + j*T and
  * holds the commands between ticks (zero-order hold). Outputs at a tick time depend directly on
  * the inputs at that time (no computational delay); ticks strictly inside a macro step use the
- * inputs of the step's start. All equations are in plumecosim/symbolic/controller.py. */
+ * inputs of the step's start. All equations are in plumecosim/physics/controller.py. */
 #include <math.h>
 #include "model.h"
 #include "controller_casadi.h"

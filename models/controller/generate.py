@@ -1,9 +1,9 @@
-"""Generate the Controller's C code from the casadi expressions in plumecosim.symbolic.controller."""
+"""Generate the Controller's C code from the casadi expressions in plumecosim.physics.controller."""
 
 from pathlib import Path
 
-from plumecosim.build import generate_casadi_c
-from plumecosim.symbolic.controller import PARAMETERS, control_tick
+from plumecosim.physics.controller import PARAMETERS, control_tick
+from plumecosim.toolchain.build import generate_casadi_c
 
 
 def _parameter_header() -> str:

@@ -2,7 +2,7 @@
 
 import casadi as ca
 
-from plumecosim.build import generate_casadi_c
+from plumecosim.toolchain.build import generate_casadi_c
 
 
 def lag_step() -> ca.Function:

@@ -16,7 +16,7 @@ sys.path.insert(0, str(HERE.parent.parent / "tests"))
 
 from test_plume import REFERENCE_POINTS, reference_puff_run  # noqa: E402
 
-from plumecosim.build import build_model  # noqa: E402
+from plumecosim.toolchain.build import build_model  # noqa: E402
 
 
 def main() -> None:

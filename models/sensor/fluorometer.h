@@ -1,7 +1,7 @@
 /* Fluorometer instrument chain (Turner Designs Cyclops-7, Rhodamine), FMI-free.
  *
  * One source of the instrument equations: the Sensor FMU (sensor.c) and the Python module
- * plumecosim.instruments (through ctypes) both call these functions. Units: concentration in ppb,
+ * plumecosim.physics.instruments (through ctypes) both call these functions. Units: concentration in ppb,
  * voltage in V. See readme.md for the equations and the instrument facts.
  */
 #ifndef PLUMECOSIM_FLUOROMETER_H

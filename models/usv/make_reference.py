@@ -2,7 +2,7 @@
 
 ``python models/usv/make_reference.py`` writes ``reference/turn_in_current_in.csv`` (inputs held
 over each 0.5 s step) and ``reference/turn_in_current_ref.csv`` (outputs at the communication
-points), computed by :func:`plumecosim.symbolic.usv.simulate_reference` with the default
+points), computed by :func:`plumecosim.physics.usv.simulate_reference` with the default
 parameters, start values ``x0 = 1, y0 = -1, psi0 = 0.5, u0 = 0.5`` and ``max_substep = 0.01``.
 """
 
@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from plumecosim.symbolic import usv
+from plumecosim.physics import usv
 
 REFERENCE_DIR = Path(__file__).resolve().parent / "reference"
 STEP = 0.5

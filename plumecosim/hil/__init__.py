@@ -13,4 +13,8 @@ faults
     :class:`~plumecosim.hil.faults.FaultProxy`: a pty proxy that injects line faults on a schedule.
 
 The wire protocol is written down in ``hardware/protocol.md``, the pin map in ``hardware/wiring.md``.
+:mod:`~plumecosim.hil.component` is the HIL Sensor as a co-simulation component.
+
+May import: :mod:`plumecosim.errors`, :mod:`plumecosim.paths`, :mod:`plumecosim.physics`,
+:mod:`plumecosim.toolchain`, :mod:`plumecosim.runtime`.
 """

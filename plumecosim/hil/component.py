@@ -8,7 +8,7 @@ the link's status. Its concentrations come from the board over the serial line:
 - ``port = ""`` (default) starts the emulated board (:class:`~plumecosim.hil.emulator.EmulatedBoard`:
   the real firmware on simavr). On every step, and whenever the firmware switches a gain, the
   component drives the board's four analog inputs with the fluorometers' output voltage for
-  ``c_true`` at the gain the firmware chose (:func:`plumecosim.instruments.concentration_to_voltage`,
+  ``c_true`` at the gain the firmware chose (:func:`plumecosim.physics.instruments.concentration_to_voltage`,
   the Sensor FMU's own equation, with ``blank_voltage[i]``). The stimulus is the ideal instrument
   (no lag, noise or calibration error): what the loop adds is the board's own 10 Hz
   sample-and-hold, 4-conversion mean, 10-bit quantization, auto-gain and the serial link.
@@ -24,7 +24,7 @@ step the outputs are those of the newest sample (by board time) at the step's ho
 as :class:`~plumecosim.hil.link.SerialLink` does: ``link_state`` 0 FRESH (age <= ``stale_after``), 1
 HELD (age <= ``hold_for``), 2 LOST. When HELD or LOST the last good value is output and flagged
 (``stale`` true, ``link_state``); ``c_meas`` is never NaN. Run it paced to the wall clock
-(:func:`plumecosim.realtime.realtime_observer`, factor 1): the board runs in real time, and the
+(:func:`plumecosim.runtime.realtime.realtime_observer`, factor 1): the board runs in real time, and the
 step ``t -> t + h`` drives and reads the board at the wall time of ``t``. A run whose simulated time gets
 ahead of the wall clock by more than ``max_lead`` (an unpaced run) fails with a message saying so,
 rather than reading a board frozen in simulated time.
@@ -60,12 +60,12 @@ from typing import Any
 
 import numpy as np
 
-from plumecosim.components import PythonComponent, VariableInfo
 from plumecosim.hil import emulator
 from plumecosim.hil.faults import FAULT_KINDS, Fault, FaultProxy
 from plumecosim.hil.link import ReadingState, Sample, SerialLink, replay
 from plumecosim.hil.protocol import CHANNELS, GAINS, command_blank, command_gain_fixed
-from plumecosim.instruments import concentration_to_voltage
+from plumecosim.physics.instruments import concentration_to_voltage
+from plumecosim.runtime.components import PythonComponent, VariableInfo
 
 LINK_STATES = {ReadingState.FRESH: 0, ReadingState.HELD: 1, ReadingState.LOST: 2}  # link_state codes
 COUNTERS = (
@@ -442,7 +442,7 @@ class HILSensor(PythonComponent):
             raise RuntimeError(
                 f"simulated time runs {lead:.3g} s ahead of the wall clock (max_lead = "
                 f"{self.values['max_lead']} s): the board runs in real time; pace the run with "
-                "plumecosim.realtime.realtime_observer(factor=1.0)"
+                "plumecosim.runtime.realtime.realtime_observer(factor=1.0)"
             )
         self._drive()
         self._update_outputs()

@@ -4,7 +4,7 @@ The emulator (``hardware/emulator/pcflu_emu``) exposes the board's UART0 as a ps
 (open it with :class:`~plumecosim.hil.link.SerialLink` or pyserial) and its analog inputs and
 gain lines on a loopback TCP socket: :meth:`EmulatedBoard.set_voltages` drives ADC0..ADC3, and
 the gains the firmware selects are reported back (:attr:`EmulatedBoard.gains`, ``on_gains``), so
-that the caller's fluorometer model (``plumecosim.instruments.concentration_to_voltage``) can
+that the caller's fluorometer model (``plumecosim.physics.instruments.concentration_to_voltage``) can
 output the voltage for the gain the firmware chose.
 The emulated time is paced to the wall clock.
 
@@ -27,9 +27,8 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from plumecosim.hil.protocol import CHANNELS
+from plumecosim.paths import HARDWARE_DIR
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
-HARDWARE_DIR = REPO_ROOT / "hardware"
 FIRMWARE_ELF = HARDWARE_DIR / "firmware" / "build" / "pcflu.elf"
 EMULATOR_EXE = HARDWARE_DIR / "emulator" / "build" / "pcflu_emu"
 SETUP_HINT = "install them with: bash scripts/setup_hil.sh"

@@ -20,6 +20,8 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from plumecosim.errors import PlumecosimError
+
 CHANNELS = 4
 MAX_LINE = 95  # longest sentence in bytes, "\r\n" included (the firmware's buffer less its NUL)
 GAINS = (1, 10, 100)
@@ -40,7 +42,7 @@ def status_settling(channel: int) -> int:
     return 1 << (4 + channel)
 
 
-class ProtocolError(ValueError):
+class ProtocolError(PlumecosimError, ValueError):
     """A line that is not a valid sentence; ``reason`` is one of the firmware's reasons."""
 
     def __init__(self, reason: str, message: str) -> None:

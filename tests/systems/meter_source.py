@@ -1,6 +1,6 @@
 """A Python component with a length output (unit m), for the unit-mismatch check of system files."""
 
-from plumecosim.components import PythonComponent, VariableInfo
+from plumecosim.runtime.components import PythonComponent, VariableInfo
 
 
 class MeterSource(PythonComponent):

@@ -1,4 +1,4 @@
-"""Real-time pacing of a run: an observer of :class:`plumecosim.master.FixedStepMaster`.
+"""Real-time pacing of a run: an observer of :class:`plumecosim.runtime.master.FixedStepMaster`.
 
 The master computes as fast as it can; :class:`RealtimePacer` holds it back so that macro step
 ``k`` (from ``t_k = t0 + k*h`` to ``t_{k+1}``) starts no earlier than its absolute wall-clock
@@ -18,7 +18,7 @@ Per step it records
 
 On an overrun (``margin < -tolerance``) it warns (:class:`RealtimeWarning`, the first time and
 a count at the end) or aborts the run (:class:`RealtimeOverrunError`, a
-:class:`~plumecosim.master.MasterError`: the master stops with status ``failed`` and keeps what
+:class:`~plumecosim.runtime.master.MasterError`: the master stops with status ``failed`` and keeps what
 was recorded). At the end it writes ``realtime.csv`` (one row per step) into ``out_dir``, if
 given, and :meth:`RealtimePacer.summary` gives p50 / p99 / max of both figures and the overrun
 count.
@@ -40,10 +40,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .master import MasterError
+from plumecosim.runtime.master import MasterError
 
 if TYPE_CHECKING:
-    from .master import FixedStepMaster
+    from plumecosim.runtime.master import FixedStepMaster
 
 CSV_NAME = "realtime.csv"
 ON_OVERRUN = ("warn", "abort")

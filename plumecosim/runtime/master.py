@@ -9,13 +9,16 @@ from typing import Protocol
 
 import numpy as np
 
-from .components import Component, FMIError
-from .results import Recorder, RunResult, run_metadata
-from .system import System
+from plumecosim.errors import EXIT_RUN_FAILED, PlumecosimError
+from plumecosim.runtime.components import Component, FMIError
+from plumecosim.runtime.results import Recorder, RunResult, run_metadata
+from plumecosim.runtime.system import System
 
 
-class MasterError(RuntimeError):
+class MasterError(PlumecosimError, RuntimeError):
     """A run stopped by the master itself (a NaN/Inf on a connection); names component, variable, time."""
+
+    exit_code = EXIT_RUN_FAILED
 
 
 class Observer(Protocol):
@@ -88,7 +91,7 @@ class FixedStepMaster:
     Parameters
     ----------
     system : System
-        A checked system (:func:`plumecosim.system.load_system`).
+        A checked system (:func:`plumecosim.runtime.system.load_system`).
     components : dict of str to Component, optional
         The component objects; default ``system.make_components()`` (a system file line may be
         replaced by a hardware-in-the-loop component here).

@@ -1,4 +1,4 @@
-"""Helpers for the Plume FMU: read its field snapshots, and the exact solutions it is checked against.
+"""The Plume FMU's field snapshots: read them into an xarray Dataset.
 
 The snapshot file (parameter ``snapshot_file`` of the Plume FMU) is little-endian binary:
 
@@ -14,7 +14,6 @@ from pathlib import Path
 
 import numpy as np
 import xarray as xr
-from scipy.special import k0e
 
 SNAPSHOT_MAGIC = b"PLUMESN1"
 HEADER_DTYPE = np.dtype(
@@ -63,42 +62,3 @@ def read_snapshots(path: str | Path) -> xr.Dataset:
         },
         attrs={"dx": dx, "source": str(path)},
     )
-
-
-def gaussian_puff(
-    x: np.ndarray,
-    y: np.ndarray,
-    age: float,
-    mass: float,
-    k: float,
-    x_s: float,
-    y_s: float,
-    u: float,
-    v: float,
-) -> np.ndarray:
-    """Exact instantaneous point release in a uniform current (ppb).
-
-    ``c = M/(4 pi k t) exp(-|x - x_s - v t|^2 / (4 k t))`` at ``age`` t (s) after the release of
-    ``mass`` M (ppb m^2) at (``x_s``, ``y_s``), diffusivity ``k`` (m^2/s), current (``u``, ``v``) (m/s).
-    """
-    if not age > 0:
-        raise ValueError(f"age = {age} must be positive")
-    r2 = (x - x_s - u * age) ** 2 + (y - y_s - v * age) ** 2
-    return mass / (4 * np.pi * k * age) * np.exp(-r2 / (4 * k * age))
-
-
-def steady_point_source(
-    x: np.ndarray, y: np.ndarray, rate: float, k: float, x_s: float, y_s: float, u: float, v: float
-) -> np.ndarray:
-    """Exact steady continuous point source in a uniform current (ppb).
-
-    ``c = q/(2 pi k) exp(Pe (x' - x_s')) K0(Pe r)``, ``Pe = |v|/(2k)``, with x' along the current,
-    for release ``rate`` q (ppb m^2/s) at (``x_s``, ``y_s``); singular at the source.
-    """
-    speed = np.hypot(u, v)
-    if not speed > 0:
-        raise ValueError("the steady point source needs a non-zero current (u, v)")
-    pe = speed / (2 * k)
-    along = ((x - x_s) * u + (y - y_s) * v) / speed
-    r = np.hypot(x - x_s, y - y_s)
-    return rate / (2 * np.pi * k) * np.exp(pe * (along - r)) * k0e(pe * r)

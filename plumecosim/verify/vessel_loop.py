@@ -4,11 +4,11 @@ Checks 2 and 3 of :mod:`plumecosim.verify` drive an ideal unicycle (``z_dot`` = 
 offset-point velocity). The co-simulation drives the USV FMU: hull inertia and damping, the shaft
 lag, the controller's surge/yaw PI and its shaft lead. This module builds one controller period of
 that loop from the same casadi expressions the FMUs are generated from
-(:func:`plumecosim.symbolic.controller.control_tick` and :func:`plumecosim.symbolic.usv.usv_step`),
+(:func:`plumecosim.physics.controller.control_tick` and :func:`plumecosim.physics.usv.usv_step`),
 linearises it at the steady patrol along the level curve and judges its modes.
 
 State ``s`` (20): ``[z_x, z_y, xhat_x, xhat_y, psi, f_x, f_y]`` as in
-:func:`plumecosim.verify.closed_loop_functions`, then the vessel's ``[u, v, r, n_port, n_stbd]``,
+:func:`plumecosim.closed_loop_functions`, then the vessel's ``[u, v, r, n_port, n_stbd]``,
 the controller's ``[integral_surge, integral_yaw, shaft_model_port, shaft_model_stbd]`` and the four
 fluorometer readings (the Sensor FMU's first-order response lag, sampled at the tick).
 """
@@ -22,9 +22,10 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from . import verify
-from .symbolic import controller as law
-from .symbolic import usv
+from plumecosim.physics import controller as law
+from plumecosim.physics import usv
+from plumecosim.verify.config import VARIANT_NAMES, VerifyConfig, parameter
+from plumecosim.verify.loops import FREE_MODE, MODE_NAMES, ClosedLoop, discrete_verdict, judge, named_modes
 
 VESSEL_MODE_NAMES = (
     "surge speed",
@@ -41,7 +42,7 @@ VESSEL_MODE_NAMES = (
     "reading 3",
     "reading 4",
 )
-N_STATES = len(verify.MODE_NAMES) + len(VESSEL_MODE_NAMES)
+N_STATES = len(MODE_NAMES) + len(VESSEL_MODE_NAMES)
 _CORE = slice(0, N_STATES - 4)  # what casadi steps; the readings follow the field (numerically)
 _READINGS = slice(N_STATES - 4, N_STATES)
 _SLOW = slice(5, N_STATES - 4)  # what settles with the positions frozen: filter, vessel, controller
@@ -103,17 +104,17 @@ class VesselLoop:
 
     def __init__(
         self,
-        config: verify.VerifyConfig,
+        config: VerifyConfig,
         plume,
         variant: int,
         vessel: dict[str, float] | None = None,
         max_substep: float = 0.01,
     ) -> None:
-        self.kinematic = verify.ClosedLoop(config, plume, variant)
+        self.kinematic = ClosedLoop(config, plume, variant)
         self.plume, self.p, self.current = plume, self.kinematic.p, self.kinematic.current
         self.vessel = usv.default_parameters() | dict(vessel or {})
         self.q = usv.parameter_vector(self.vessel)
-        self.period = verify._param(self.p, "control_period")
+        self.period = parameter(self.p, "control_period")
         self.decay = (
             math.exp(-self.period / config.sensor_response_time) if config.sensor_response_time > 0 else 0.0
         )
@@ -187,9 +188,9 @@ def _stable_everywhere(
         s = loop.operating_point(point, t)
         converged &= loop.converged
         grad = loop.plume.sample(point[0], point[1], t)[1]
-        modes = verify.named_modes(loop.step_jacobian(s, t), grad, VESSEL_MODE_NAMES)
-        point_ok, rows = verify._judge(modes, verify._discrete_verdict)
-        radius = max(r["abs"] for r in rows if r["mode"] != verify.FREE_MODE)
+        modes = named_modes(loop.step_jacobian(s, t), grad, VESSEL_MODE_NAMES)
+        point_ok, rows = judge(modes, discrete_verdict)
+        radius = max(r["abs"] for r in rows if r["mode"] != FREE_MODE)
         ok &= point_ok
         if radius >= worst:
             worst, worst_modes = radius, rows
@@ -197,7 +198,7 @@ def _stable_everywhere(
 
 
 def radius_curve(
-    config: verify.VerifyConfig, plume, variant: int, vessel: dict | None, points: np.ndarray, k2_values
+    config: VerifyConfig, plume, variant: int, vessel: dict | None, points: np.ndarray, k2_values
 ) -> list[float]:
     """The largest judged ``|mu|`` along the curve for each tracking gain of ``k2_values``."""
     radii = []
@@ -208,7 +209,7 @@ def radius_curve(
 
 
 def parameter_edge(
-    config: verify.VerifyConfig,
+    config: VerifyConfig,
     plume,
     variant: int,
     vessel: dict | None,
@@ -235,7 +236,7 @@ def parameter_edge(
 
 
 def k2_edge(
-    config: verify.VerifyConfig,
+    config: VerifyConfig,
     plume,
     variant: int,
     vessel: dict | None,
@@ -247,7 +248,7 @@ def k2_edge(
 
 
 def period_edge(
-    config: verify.VerifyConfig,
+    config: VerifyConfig,
     plume,
     variant: int,
     vessel: dict | None,
@@ -258,20 +259,20 @@ def period_edge(
     return parameter_edge(config, plume, variant, vessel, points, "control_period", 0.02, high)
 
 
-def check_vessel_loop(config: verify.VerifyConfig, plume, vessel: dict | None = None) -> dict:
+def check_vessel_loop(config: VerifyConfig, plume, vessel: dict | None = None) -> dict:
     """Check 5: the sampled loop with the vessel's dynamics at the configured gains, its ``k2`` edge at
     the configured period and its period edge at the configured gains (both ``None`` where the
     operating points did not converge: the printed law has no settled point to linearise at)."""
     p0 = config.parameters(0)
-    points = plume.level_points(verify._param(p0, "c0"), min(config.n_points, 8), config.time)
+    points = plume.level_points(parameter(p0, "c0"), min(config.n_points, 8), config.time)
     result: dict = {"name": "vessel_loop", "variants": {}}
     for variant in config.variants:
         loop = VesselLoop(config, plume, variant, vessel)
         ok, radius, modes, converged = _stable_everywhere(loop, points, config.time)
         edges = converged and variant == config.judged_variant
-        k2 = verify._param(config.parameters(variant), "k2")
+        k2 = parameter(config.parameters(variant), "k2")
         k2_grid = np.geomspace(0.1, max(4.0 * k2, 2.0), 13) if edges else np.array([])
-        result["variants"][verify.VARIANT_NAMES[variant]] = {
+        result["variants"][VARIANT_NAMES[variant]] = {
             "stable": ok,
             "spectral_radius": radius,
             "modes_at_worst_point": modes,
@@ -284,5 +285,5 @@ def check_vessel_loop(config: verify.VerifyConfig, plume, vessel: dict | None = 
             },
             "passed": ok,
         }
-    result["passed"] = result["variants"][verify.VARIANT_NAMES[config.judged_variant]]["passed"]
+    result["passed"] = result["variants"][VARIANT_NAMES[config.judged_variant]]["passed"]
     return result

@@ -12,7 +12,7 @@ import zipfile
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
-from .system import System, SystemFileError
+from plumecosim.runtime.system import System, SystemFileError
 
 _SSD_NS = (
     'xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon" '

@@ -21,7 +21,9 @@ from pathlib import Path
 
 import fmpy
 
-from .model_table import (
+from plumecosim.errors import EXIT_BUILD_ERROR, PlumecosimError
+from plumecosim.paths import FMUS_DIR, GLUE_DIR, MODELS_DIR
+from plumecosim.toolchain.model_table import (
     ModelTable,
     load_model_table,
     model_description_xml,
@@ -29,18 +31,16 @@ from .model_table import (
     variables_source,
 )
 
-GLUE_DIR = Path(__file__).parent / "fmi_c"
 FMI_HEADERS = Path(fmpy.__file__).parent / "c-code"
-REPO_ROOT = Path(__file__).resolve().parent.parent
-MODELS_DIR = REPO_ROOT / "models"
-FMUS_DIR = REPO_ROOT / "fmus"
 CFLAGS = ["-O2", "-std=gnu99", "-fPIC", "-shared", "-Wall", "-Wno-unused-function", "-fno-math-errno"]
 LIBS = ["-lm"]
 FMI_HEADER_FILES = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 
 
-class BuildError(RuntimeError):
+class BuildError(PlumecosimError, RuntimeError):
     """A model that could not be built; the message starts with the model's name."""
+
+    exit_code = EXIT_BUILD_ERROR
 
 
 def generate_casadi_c(functions, file_name: str, out_dir: Path) -> Path:

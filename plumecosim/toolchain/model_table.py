@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from xml.sax.saxutils import escape, quoteattr
 
+from plumecosim.errors import EXIT_BUILD_ERROR, PlumecosimError
+
 TYPES = ("Real", "Integer", "Boolean", "String")
 TYPE_PREFIX = {"Real": "R", "Integer": "I", "Boolean": "B", "String": "S"}
 CAUSALITIES = ("parameter", "input", "output", "local")
@@ -52,8 +54,10 @@ UNITS: dict[str, dict[str, float]] = {
 }
 
 
-class ModelTableError(ValueError):
+class ModelTableError(PlumecosimError, ValueError):
     """A model table that cannot be used; the message names the file and the key."""
+
+    exit_code = EXIT_BUILD_ERROR
 
 
 @dataclass(frozen=True)

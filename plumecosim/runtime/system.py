@@ -20,7 +20,7 @@ A system file is TOML, written by hand::
     required_inputs = true           # every input must be connected
 
     [components.src]
-    python = "plumecosim.components:StepSource"
+    python = "plumecosim.runtime.components:StepSource"
 
     connections = ["a.y -> b.u", "b.y -> a.u"]   # at top level, before the tables
 
@@ -29,7 +29,7 @@ A system file is TOML, written by hand::
     decimation = 1                   # or interval = 0.1 (a multiple of step)
     flush_every = 1000
 
-    [scenario]                       # optional: mission settings read by plumecosim.scenario
+    [scenario]                       # optional: mission settings read by plumecosim.mission.scenario
     transient = 20.0
 
     [variants.b.slow]                # optional: `--set b=slow` replaces [components.b] by this table
@@ -49,7 +49,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .components import Component, FMUComponent, VariableInfo, fmu_variables, load_python_class
+from plumecosim.errors import PlumecosimError
+from plumecosim.runtime.components import (
+    Component,
+    FMUComponent,
+    VariableInfo,
+    fmu_variables,
+    load_python_class,
+)
 
 SCHEMES = ("gauss-seidel", "jacobi")
 SETTABLE_CAUSALITIES = ("parameter", "input")
@@ -90,7 +97,7 @@ def _read_with_base(path: Path, seen: tuple[Path, ...] = ()) -> tuple[str, dict[
     return f"# base: {base}\n{base_text}\n# {path}\n{text}", merged
 
 
-class SystemFileError(ValueError):
+class SystemFileError(PlumecosimError, ValueError):
     """A system file (or override) that cannot be used: ``file: key: what was wrong; expected ...``."""
 
 
@@ -165,15 +172,20 @@ class System:
             out.update(dict.fromkeys((comp, n) for n in names))
         return list(out)
 
+    def parameter(self, component: str, name: str) -> Any:
+        """A parameter's value as the run uses it: the system file's value, else the component's
+        start value (``None`` if it declares none)."""
+        given = self.components[component].parameters
+        return given[name] if name in given else self.variables[component][name].start
+
     def parameter_values(self) -> dict[str, tuple[float, str]]:
-        """``{"comp.param": (value, unit)}`` of every numeric parameter as the run uses it: the
-        system file's value, else the component's start value."""
+        """``{"comp.param": (value, unit)}`` of every numeric parameter as the run uses it
+        (:meth:`parameter`)."""
         values = {}
         for comp, variables in self.variables.items():
-            given = self.components[comp].parameters
             for name, v in variables.items():
                 if v.causality == "parameter" and v.type != "String":
-                    value = given.get(name, v.start)
+                    value = self.parameter(comp, name)
                     if value is not None:
                         values[f"{comp}.{name}"] = (float(value), v.unit or "1")
         return values

@@ -1,9 +1,9 @@
 """Stability bounds from ``plumecosim verify`` for a study's heat maps (``[plot] bound``).
 
 The bounds are check 5's: the controller's sampled loop driving the USV's own equations
-(:mod:`plumecosim.vessel_loop`), where the co-simulation's runs start to oscillate. (Check 3's loop,
+(:mod:`plumecosim.verify.vessel_loop`), where the co-simulation's runs start to oscillate. (Check 3's loop,
 an ideal unicycle, is stable up to k2 ~ 184 1/s on Case 1: far outside any useful grid.) Each takes
-the study (:class:`plumecosim.study.Study`) and analyses its scenario with its fixed ``controller.*``
+the study (:class:`plumecosim.studies.study.Study`) and analyses its scenario with its fixed ``controller.*``
 and ``usv.*`` overrides; the result is an outline of (x, y) points on the plot's axes.
 
 * :func:`k2_edge` -- over (``controller.k1``, ``controller.k2``): the largest stable k2 at each k1.
@@ -19,13 +19,15 @@ from pathlib import Path
 
 import numpy as np
 
-from . import verify, vessel_loop
+from plumecosim.physics.plume_exact import plume_from_dict
+from plumecosim.verify import vessel_loop
+from plumecosim.verify.config import load_config, parameter
 
 
 def _setting(scenario: Path, overrides: tuple[str, ...]):
-    config = verify.load_config(scenario, overrides)
-    plume = verify.plume_from_dict(config.plume)
-    points = plume.level_points(verify._param(config.parameters(0), "c0"), 8, config.time)
+    config = load_config(scenario, overrides)
+    plume = plume_from_dict(config.plume)
+    points = plume.level_points(parameter(config.parameters(0), "c0"), 8, config.time)
     return config, plume, points
 
 

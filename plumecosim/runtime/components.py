@@ -1,6 +1,6 @@
 """Co-simulation components the master drives: FMUs (through fmpy) and in-process Python components.
 
-Every component has the same life cycle, driven by :class:`plumecosim.master.FixedStepMaster` in
+Every component has the same life cycle, driven by :class:`plumecosim.runtime.master.FixedStepMaster` in
 this order (the contract is repeated in the master's docstring)::
 
     setup(start_time, stop_time, start_values)   # instantiate, setup experiment, start values
@@ -32,10 +32,12 @@ from typing import Any
 
 import numpy as np
 
+from plumecosim.errors import EXIT_RUN_FAILED, PlumecosimError
+
 FMI_STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
 
 
-class FMIError(RuntimeError):
+class FMIError(PlumecosimError, RuntimeError):
     """An FMI call (or a Python component's step) that failed.
 
     Attributes
@@ -49,6 +51,8 @@ class FMIError(RuntimeError):
     log : list of str
         The component's log messages collected up to the failure.
     """
+
+    exit_code = EXIT_RUN_FAILED
 
     def __init__(self, component: str, function: str, time: float, reason: str, log: list[str] | None = None):
         self.component = component

@@ -1,6 +1,6 @@
 """Run a mission scenario: a system file with a ``[scenario]`` table, plus its figures and metrics.
 
-A scenario is a system file (see :mod:`plumecosim.system`) whose ``[scenario]`` table sets the
+A scenario is a system file (see :mod:`plumecosim.runtime.system`) whose ``[scenario]`` table sets the
 mission's bookkeeping: ``title``, ``transient`` (s, metrics are taken after it), ``figure_times``
 (s after the start), ``snapshot_interval`` (s between saved plume fields), ``animate`` (bool).
 The tracked level ``c0`` and the patrol speed ``v_d`` are read from the controller's parameters,
@@ -15,16 +15,14 @@ import time as wall_clock
 from datetime import datetime
 from pathlib import Path
 
-from .components import fmu_variables, load_python_class
-from .master import FixedStepMaster, ProgressBar
-from .metrics import Field, compute_metrics
-from .plots import animate, plot_actuation, plot_sensors, plot_trajectory
-from .plume_field import read_snapshots
-from .realtime import realtime_observer
-from .system import System, SystemFileError, apply_overrides, load_system
+from plumecosim.mission.metrics import Field, compute_metrics
+from plumecosim.mission.plots import animate, plot_actuation, plot_sensors, plot_trajectory
+from plumecosim.mission.plume_field import read_snapshots
+from plumecosim.runtime.components import load_python_class
+from plumecosim.runtime.master import FixedStepMaster, ProgressBar
+from plumecosim.runtime.realtime import realtime_observer
+from plumecosim.runtime.system import System, SystemFileError, apply_overrides, load_system
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
-DEFAULT_SCENARIO = REPO_ROOT / "scenarios" / "paper_case1.toml"
 FIELD_FILE = "plume_field.bin"
 
 
@@ -39,14 +37,6 @@ class _LoopClock:
 
     def on_end(self, master) -> None:
         self.seconds = wall_clock.perf_counter() - self.started
-
-
-def _parameter(system: System, component: str, name: str) -> float:
-    """A parameter's value in the system file, else its start value in the FMU."""
-    spec = system.components[component]
-    if name in spec.parameters:
-        return float(spec.parameters[name])
-    return float(fmu_variables(spec.fmu)[name].start)
 
 
 def _needs_realtime(system: System) -> bool:
@@ -110,9 +100,9 @@ def run_scenario(
         )
         observers.append(pacer)
     result = FixedStepMaster(system, observers=observers).run(out_dir)
-    c0 = _parameter(system, "controller", "c0")
-    v_d = _parameter(system, "controller", "v_d")
-    n_max = _parameter(system, "usv", "n_max")
+    c0 = float(system.parameter("controller", "c0"))
+    v_d = float(system.parameter("controller", "v_d"))
+    n_max = float(system.parameter("usv", "n_max"))
     signals = {"time": result.time, **{n: result[n] for n in result.signals.dtype.names}}
     field = None
     if field_file.exists() and field_file.stat().st_size > 0:

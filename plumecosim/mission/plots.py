@@ -11,7 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .metrics import Field  # noqa: E402
+from plumecosim.mission.metrics import Field  # noqa: E402
 
 
 def _frame_at(field: Field, t: float) -> int:

@@ -26,7 +26,8 @@ import subprocess
 import tempfile
 from pathlib import Path
 
-from .build import MODELS_DIR
+from plumecosim.errors import EXIT_BUILD_ERROR, PlumecosimError
+from plumecosim.paths import MODELS_DIR
 
 SOURCE_DIR = MODELS_DIR / "sensor"
 V_MAX = 5.0
@@ -34,8 +35,10 @@ V_MAX = 5.0
 GAINS = (1, 10, 100)
 
 
-class InstrumentError(RuntimeError):
+class InstrumentError(PlumecosimError, RuntimeError):
     """The fluorometer library could not be built or loaded."""
+
+    exit_code = EXIT_BUILD_ERROR
 
 
 def _cache_dir() -> Path:
@@ -54,7 +57,9 @@ def _library() -> ctypes.CDLL:
     if not path.exists():
         gcc = shutil.which(os.environ.get("CC", "gcc"))
         if gcc is None:
-            raise InstrumentError("C compiler 'gcc' not found on PATH; plumecosim.instruments needs gcc")
+            raise InstrumentError(
+                "C compiler 'gcc' not found on PATH; plumecosim.physics.instruments needs gcc"
+            )
         path.parent.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory(dir=path.parent) as tmp:
             partial = Path(tmp) / path.name

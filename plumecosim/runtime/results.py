@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 if TYPE_CHECKING:
-    from .master import FixedStepMaster
+    from plumecosim.runtime.master import FixedStepMaster
 
 CSV_NAME = "results.csv"
 NETCDF_NAME = "results.nc"
@@ -329,7 +329,7 @@ def run_metadata(
     import fmpy
     import netCDF4
 
-    from . import __version__
+    from plumecosim import __version__
 
     return {
         "title": "plumecosim run",

@@ -1,0 +1,10 @@
+"""The mission: plume-tracking scenarios, their metrics, the plume field and the figures.
+
+- :mod:`~plumecosim.mission.scenario`: run a scenario (a system file with a ``[scenario]`` table).
+- :mod:`~plumecosim.mission.metrics`: the mission metrics of a run.
+- :mod:`~plumecosim.mission.plume_field`: the Plume FMU's field snapshots.
+- :mod:`~plumecosim.mission.plots`: the figures and the animation.
+
+May import: :mod:`plumecosim.errors`, :mod:`plumecosim.paths`, :mod:`plumecosim.physics`,
+:mod:`plumecosim.toolchain`, :mod:`plumecosim.runtime`.
+"""

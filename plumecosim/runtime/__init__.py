@@ -1,0 +1,14 @@
+"""The co-simulation runtime: components, system files, the master and its observers.
+
+- :mod:`~plumecosim.runtime.components`: the component contract
+(:class:`~plumecosim.runtime.components.Component`,
+  whose docstring is the master's call order), FMU and Python components.
+- :mod:`~plumecosim.runtime.system`: system files (components, parameters, connections, recording).
+- :mod:`~plumecosim.runtime.master`: the fixed-step master (Gauss-Seidel or Jacobi, decimation).
+- :mod:`~plumecosim.runtime.results`: the recorder (CSV, netCDF) and the run's result.
+- :mod:`~plumecosim.runtime.realtime`: real-time pacing.
+- :mod:`~plumecosim.runtime.ssp`: export of a system as SSP or OSP for other masters.
+
+May import: :mod:`plumecosim.errors`, :mod:`plumecosim.paths`, :mod:`plumecosim.physics`,
+:mod:`plumecosim.toolchain`.
+"""

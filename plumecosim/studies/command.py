@@ -1,0 +1,43 @@
+"""``plumecosim sweep STUDY --out DIR``: the command line of studies."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from plumecosim.errors import EXIT_OK, EXIT_RUN_FAILED, CommandError
+
+HELP = "run a parameter sweep or Monte Carlo study of a scenario on Dask"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``plumecosim sweep``."""
+    parser.add_argument("study", type=Path, help="study file (TOML)")
+    parser.add_argument("--out", type=Path, required=True, help="output folder (re-use it to resume)")
+    parser.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://10.0.0.1:8786")
+    parser.add_argument("--workers", type=int, help="worker processes of the local cluster (default: cores)")
+    parser.add_argument("--retry-failed", action="store_true", help="run failed and timed-out runs again")
+    parser.add_argument("--max-runs", type=int, help="execute at most this many runs in this session")
+
+
+def main(args: argparse.Namespace) -> int:
+    """``plumecosim sweep``: run the study, write the summary; 1 if any run failed. A bad study file or
+    argument raises a :class:`~plumecosim.errors.PlumecosimError` naming it."""
+    from plumecosim.studies.execution import run_study
+    from plumecosim.studies.study_file import load_study
+    from plumecosim.studies.summary import write_summary
+
+    study = load_study(args.study)
+    if args.workers is not None and args.workers < 1:
+        raise CommandError(f"--workers: expected a positive integer, got {args.workers}")
+    outcome = run_study(
+        study,
+        args.out,
+        scheduler=args.scheduler,
+        workers=args.workers,
+        retry_failed=args.retry_failed,
+        max_runs=args.max_runs,
+    )
+    for path in write_summary(study, args.out):
+        print(path)
+    return EXIT_RUN_FAILED if outcome.failed or outcome.timeout else EXIT_OK

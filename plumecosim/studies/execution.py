@@ -1,0 +1,338 @@
+"""Executing a study: each run in its own subprocess as a Dask task, resumable through a manifest.
+
+``python -m plumecosim.studies.execution _run RUNNER SCENARIO OUT_DIR [--set ...]`` runs one run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import shlex
+import shutil
+import signal
+import subprocess
+import sys
+import time
+import traceback
+import uuid
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from plumecosim.studies.study_file import DEFAULT_RUNNER, STATUSES, Run, Study, resolve_callable
+
+
+def reproduce_command(study: Study, run: Run, out_dir: str | Path) -> str:
+    """Shell command that reproduces one run alone, outside the study, writing into ``out_dir``."""
+    sets = [part for text in run.overrides for part in ("--set", text)]
+    if study.runner == DEFAULT_RUNNER:
+        return shlex.join(["plumecosim", "run", str(study.scenario), "--out", str(out_dir), *sets])
+    return shlex.join(
+        [
+            "python",
+            "-m",
+            "plumecosim.studies.execution",
+            "_run",
+            study.runner,
+            str(study.scenario),
+            str(out_dir),
+            *sets,
+        ]
+    )
+
+
+def _write_json_atomic(path: Path, data: Any) -> None:
+    temp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
+    temp.write_text(json.dumps(data, indent=1, sort_keys=True, default=str))
+    os.replace(temp, path)
+
+
+def execute_run(
+    runner: str, scenario: str, overrides: Sequence[str], run_dir: str, time_limit: float
+) -> dict[str, Any]:
+    """Execute one run in a subprocess (the Dask task); kill it at ``time_limit`` seconds.
+
+    The run writes into a temporary folder next to ``run_dir`` that is renamed to ``run_dir``
+    when the run ends (done, failed or timed out), so ``run_dir`` is never half written.
+
+    A runner that returns a metric ``status`` other than "ok" or "done" (as ``run_scenario``
+    does when the master stops part-way) makes the run ``failed`` with its ``error`` metric.
+
+    Returns
+    -------
+    dict
+        ``status`` (done/failed/timeout), ``error`` (one line, empty when done), ``metrics``,
+        ``elapsed`` (s, subprocess wall time), ``runner_time`` (s, inside the subprocess),
+        ``started``/``finished`` (Unix time) and ``host``.
+    """
+    final = Path(run_dir)
+    temp = final.with_name(f".tmp-{final.name}-{uuid.uuid4().hex[:8]}")
+    temp.mkdir(parents=True)
+    command = [sys.executable, "-m", "plumecosim.studies.execution", "_run", runner, scenario, str(temp)]
+    command += [part for text in overrides for part in ("--set", text)]
+    command += ["--parent", str(os.getpid())]
+    started = time.time()
+    with open(temp / "stderr.txt", "wb") as stderr:
+        # its own process group, so that a timeout kills whatever the runner started too
+        process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=stderr, start_new_session=True)
+        try:
+            code = process.wait(timeout=time_limit)
+        except subprocess.TimeoutExpired:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait()
+            code = None
+    finished = time.time()
+    result: dict[str, Any] = {"metrics": {}, "runner_time": math.nan, "error": ""}
+    if code is None:
+        result.update(
+            status="timeout", error=f"run exceeded the time limit of {time_limit:g} s and was killed"
+        )
+    elif code == 0 and (temp / "metrics.json").is_file():
+        metrics = json.loads((temp / "metrics.json").read_text())
+        result.update(status="done", metrics=metrics)
+        reported = metrics.get("status")  # a runner may report a failed run instead of raising
+        if isinstance(reported, str) and reported not in ("ok", "done"):
+            result.update(status="failed", error=str(metrics.get("error") or f"runner reported {reported!r}"))
+    else:
+        lines = (temp / "stderr.txt").read_text(errors="replace").strip().splitlines()
+        result.update(status="failed", error=lines[-1] if lines else f"runner exited with code {code}")
+    if (temp / "timing.json").is_file():
+        result["runner_time"] = json.loads((temp / "timing.json").read_text())["runner_time"]
+    result.update(elapsed=finished - started, started=started, finished=finished, host=os.uname().nodename)
+    _write_json_atomic(temp / "result.json", result)
+    if final.exists():
+        trash = final.with_name(f".old-{final.name}-{uuid.uuid4().hex[:8]}")
+        os.replace(final, trash)
+        shutil.rmtree(trash, ignore_errors=True)
+    os.replace(temp, final)
+    return result
+
+
+def _die_with_parent(parent: int) -> None:
+    """Have the kernel kill this run when the worker that started it dies (Linux ``prctl``)."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # 1 = PR_SET_PDEATHSIG
+    if os.getppid() != parent:  # the worker died before prctl took effect
+        sys.exit(1)
+
+
+def _child_main(argv: Sequence[str]) -> int:
+    """``python -m plumecosim.studies.execution _run RUNNER SCENARIO OUT_DIR [--set a.b=v ...]``."""
+    parser = argparse.ArgumentParser(prog="python -m plumecosim.studies.execution _run")
+    parser.add_argument("runner")
+    parser.add_argument("scenario")
+    parser.add_argument("out_dir")
+    parser.add_argument("--set", dest="overrides", action="append", default=[])
+    parser.add_argument("--parent", type=int, help="pid of the Dask worker: die with it")
+    args = parser.parse_args(argv)
+    if args.parent is not None:
+        _die_with_parent(args.parent)
+    out_dir = Path(args.out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        runner = resolve_callable(args.runner)
+        start = time.perf_counter()
+        metrics = runner(args.scenario, str(out_dir), list(args.overrides))
+        runner_time = time.perf_counter() - start
+        if not isinstance(metrics, dict):
+            raise TypeError(
+                f"runner {args.runner} returned {type(metrics).__name__}, expected a dict of metrics"
+            )
+        _write_json_atomic(out_dir / "timing.json", {"runner_time": runner_time})
+        _write_json_atomic(out_dir / "metrics.json", metrics)
+    except Exception as error:  # noqa: BLE001 - every runner error is recorded as the run's failure
+        traceback.print_exc()
+        message = " ".join(str(error).split()) or "no message"
+        print(f"{type(error).__name__}: {message}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _manifest_path(out_dir: Path) -> Path:
+    return out_dir / "manifest.json"
+
+
+def read_manifest(out_dir: str | Path) -> dict[str, Any]:
+    """The manifest of an output folder (``{"study": {...}, "runs": {key: {...}}}``)."""
+    path = _manifest_path(Path(out_dir))
+    if not path.is_file():
+        return {"study": {}, "runs": {}}
+    return json.loads(path.read_text())
+
+
+def _initial_manifest(study: Study, out_dir: Path) -> dict[str, Any]:
+    manifest = read_manifest(out_dir)
+    manifest["study"] = {
+        "name": study.name,
+        "file": str(study.path),
+        "scenario": str(study.scenario),
+        "runner": study.runner,
+        "seed": study.seed,
+        "time_limit": study.time_limit,
+        "layout": study.layout,
+        "n_runs": len(study.runs),
+    }
+    runs = manifest["runs"]
+    for run in study.runs:
+        entry = runs.setdefault(run.key, {"status": "pending", "error": "", "attempts": 0, "metrics": {}})
+        entry.update(
+            parameters=run.parameters,
+            replicate=run.replicate,
+            seed=run.seed,
+            overrides=list(run.overrides),
+            command=reproduce_command(study, run, out_dir / "reproduce" / run.key),
+        )
+        result_file = out_dir / "runs" / run.key / "result.json"
+        if entry["status"] == "done" and not result_file.is_file():
+            entry["status"] = "pending"  # the manifest says done but the run's folder is gone
+        elif entry["status"] == "pending" and result_file.is_file():
+            # the run finished but the study was stopped before the manifest was updated
+            entry.update(_entry_from_result(study, json.loads(result_file.read_text())))
+            entry["attempts"] += 1
+    return manifest
+
+
+def _entry_from_result(study: Study, result: dict[str, Any]) -> dict[str, Any]:
+    metrics = result.get("metrics", {})
+    missing = [name for name in study.metrics if name not in metrics] if result["status"] == "done" else []
+    entry = {
+        key: result[key]
+        for key in ("status", "error", "elapsed", "runner_time", "started", "finished", "host")
+    }
+    entry["metrics"] = {name: metrics.get(name) for name in study.metrics}
+    if missing:
+        entry.update(status="failed", error=f"runner returned no metric {', '.join(missing)}")
+    return entry
+
+
+@dataclass(frozen=True)
+class StudyOutcome:
+    """What :func:`run_study` did: run counts after this session and the keys it executed."""
+
+    done: int
+    failed: int
+    timeout: int
+    pending: int
+    executed: list[str]
+
+
+def run_study(
+    study: Study,
+    out_dir: str | Path,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    retry_failed: bool = False,
+    max_runs: int | None = None,
+    progress: bool = True,
+) -> StudyOutcome:
+    """Execute the study's unfinished runs on Dask and update the manifest as results come back.
+
+    Parameters
+    ----------
+    study : Study
+        From :func:`load_study`.
+    out_dir : str or Path
+        Output folder; a previous session's results there are reused (resume).
+    scheduler : str, optional
+        Address of an existing Dask scheduler (``tcp://host:port``); by default a
+        ``LocalCluster`` of ``workers`` single-threaded worker processes is started.
+    workers : int, optional
+        Worker processes of the local cluster (default: the number of cores).
+    retry_failed : bool
+        Run again the runs recorded as failed or timed out.
+    max_runs : int, optional
+        Execute at most this many runs in this session (the rest stays pending).
+    progress : bool
+        Print a progress line on stderr after each result.
+
+    Returns
+    -------
+    StudyOutcome
+    """
+    from distributed import Client, LocalCluster, as_completed
+
+    out_dir = Path(out_dir).resolve()
+    (out_dir / "runs").mkdir(parents=True, exist_ok=True)
+    for leftover in (out_dir / "runs").glob(".*-*"):  # folders of runs killed with a previous session
+        shutil.rmtree(leftover, ignore_errors=True)
+    manifest = _initial_manifest(study, out_dir)
+    _write_json_atomic(_manifest_path(out_dir), manifest)
+    runs_entries = manifest["runs"]
+    wanted = ("pending", "failed", "timeout") if retry_failed else ("pending",)
+    todo = [run for run in study.runs if runs_entries[run.key]["status"] in wanted]
+    if max_runs is not None:
+        todo = todo[:max_runs]
+    executed: list[str] = []
+    remaining = {run.key for run in todo} | {
+        run.key for run in study.runs if runs_entries[run.key]["status"] == "pending"
+    }
+    shown = {"done": 0, "failed": 0}  # progress counts of the runs not remaining
+    for run in study.runs:
+        status = runs_entries[run.key]["status"]
+        if run.key not in remaining:
+            shown["done" if status == "done" else "failed"] += 1
+
+    def report() -> None:
+        if progress:
+            print(
+                f"study {study.name}: {shown['done']} done, {shown['failed']} failed, "
+                f"{len(remaining)} remaining (of {len(study.runs)} runs)",
+                file=sys.stderr,
+                flush=True,
+            )
+
+    report()
+    if todo:
+        cluster = None
+        if scheduler is None:
+            n_workers = min(workers or os.cpu_count() or 1, len(todo))
+            cluster = LocalCluster(
+                n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None
+            )
+        client = Client(scheduler if cluster is None else cluster)
+        try:
+            futures = {}
+            for run in todo:
+                run_dir = str(out_dir / "runs" / run.key)
+                future = client.submit(
+                    execute_run,
+                    study.runner,
+                    str(study.scenario),
+                    list(run.overrides),
+                    run_dir,
+                    study.time_limit,
+                    key=f"run-{run.key}-{uuid.uuid4().hex[:8]}",
+                    pure=False,
+                )
+                futures[future] = run
+            for future in as_completed(futures):
+                run = futures[future]
+                entry = runs_entries[run.key]
+                entry["attempts"] = entry.get("attempts", 0) + 1
+                if future.status == "finished":
+                    entry.update(_entry_from_result(study, future.result()))
+                else:
+                    error = future.exception()
+                    entry.update(status="failed", error=f"task failed: {type(error).__name__}: {error}")
+                executed.append(run.key)
+                remaining.discard(run.key)
+                shown["done" if entry["status"] == "done" else "failed"] += 1
+                _write_json_atomic(_manifest_path(out_dir), manifest)
+                report()
+        finally:
+            client.close()
+            if cluster is not None:
+                cluster.close()
+    tally = dict.fromkeys(STATUSES, 0)
+    for run in study.runs:
+        tally[runs_entries[run.key]["status"]] += 1
+    return StudyOutcome(tally["done"], tally["failed"], tally["timeout"], tally["pending"], executed)
+
+
+if __name__ == "__main__":
+    sys.exit(_child_main(sys.argv[2:] if sys.argv[1:2] == ["_run"] else sys.argv[1:]))

@@ -1,0 +1,413 @@
+"""Study files: a scenario, a runner and the parameters to vary, expanded into runs (:func:`load_study`)."""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import importlib.util
+import itertools
+import json
+import math
+import tomllib
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from plumecosim.errors import PlumecosimError
+
+HELP = "run a parameter sweep or Monte Carlo study of a scenario on Dask"
+DEFAULT_RUNNER = "plumecosim.mission.scenario:run_scenario"
+DEFAULT_SEED_PARAMETER = "sensor.seed"
+STATUSES = ("pending", "done", "failed", "timeout")
+_STUDY_KEYS = {
+    "name",
+    "scenario",
+    "runner",
+    "seed",
+    "time_limit",
+    "metrics",
+    "seed_parameter",
+    "overrides",
+    "units",
+}
+_SAMPLE_KEYS = {"method", "n", "bounds"}
+_PLOT_KEYS = {"x", "y", "bound", "bound_points"}
+
+
+class StudyFileError(PlumecosimError, ValueError):
+    """A study file that cannot be used; the message names the file and the key."""
+
+
+Value = int | float | str | bool
+
+
+@dataclass(frozen=True)
+class Run:
+    """One run of a study.
+
+    Attributes
+    ----------
+    key : str
+        Hash of the run's sorted overrides and scenario path; names the run's folder.
+    parameters : dict
+        The varied parameters' values (override target -> value).
+    replicate : int
+        Monte Carlo replicate index (0 when the study has no ``seeds``).
+    seed : int
+        The run's seed, derived from the study seed, the parameters and the replicate.
+    overrides : tuple of str
+        Every override passed to the runner: fixed ones, varied ones, the seed.
+    """
+
+    key: str
+    parameters: dict[str, Value]
+    replicate: int
+    seed: int
+    overrides: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Study:
+    """A loaded study file: its settings and its expanded runs.
+
+    Attributes
+    ----------
+    path : Path
+        The study file.
+    name, scenario, runner, seed, time_limit, metrics, seed_parameter, overrides, units
+        The ``[study]`` table; ``scenario`` is resolved against the study file's folder.
+    scenario_text : str
+        The scenario path as written in the study file (part of every run key).
+    layout : {"grid", "sample"}
+        ``grid``: the runs are the product of ``[parameters]`` lists (dims are the parameters);
+        ``sample``: the runs are ``[sample]`` points (a ``run`` dim with parameter coordinates).
+    axes : dict
+        Grid: parameter -> list of values. Sample: parameter -> [low, high] bounds.
+    replicates : int
+        Number of Monte Carlo replicates per parameter point (``seeds``; 1 if absent).
+    runs : list of Run
+        Every run, grid in C order (last parameter fastest, then replicate) or sample order.
+    plot : dict
+        The optional ``[plot]`` table (x, y, bound, bound_points).
+    """
+
+    path: Path
+    name: str
+    scenario: Path
+    scenario_text: str
+    runner: str
+    seed: int
+    time_limit: float
+    metrics: list[str]
+    seed_parameter: str
+    overrides: list[str]
+    units: dict[str, str]
+    layout: str
+    axes: dict[str, list[Value]]
+    replicates: int
+    runs: list[Run] = field(repr=False)
+    plot: dict[str, Any] = field(default_factory=dict)
+
+
+def _format_value(value: Value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+def _flatten(table: dict, prefix: str = "") -> dict[str, Any]:
+    """``{"controller": {"k1": [1, 2]}}`` (TOML dotted keys) -> ``{"controller.k1": [1, 2]}``."""
+    flat: dict[str, Any] = {}
+    for name, value in table.items():
+        full = f"{prefix}{name}"
+        if isinstance(value, dict):
+            flat.update(_flatten(value, full + "."))
+        else:
+            flat[full] = value
+    return flat
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def run_key(scenario: str, overrides: Sequence[str]) -> str:
+    """Stable key of a run: SHA-256 of the JSON of its sorted overrides and its scenario path.
+
+    Examples
+    --------
+    >>> run_key("case1.toml", ["a.k=1", "b.k=2"]) == run_key("case1.toml", ["b.k=2", "a.k=1"])
+    True
+    >>> len(run_key("case1.toml", []))
+    16
+    """
+    text = json.dumps({"overrides": sorted(overrides), "scenario": scenario}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def derive_seed(study_seed: int, parameters: dict[str, Value], replicate: int) -> int:
+    """Seed of one run, from the study seed, the run's parameters and its replicate index.
+
+    Examples
+    --------
+    >>> derive_seed(1, {"k1": 2.0}, 0) == derive_seed(1, {"k1": 2.0}, 0)
+    True
+    >>> derive_seed(1, {"k1": 2.0}, 0) != derive_seed(1, {"k1": 2.0}, 1)
+    True
+    """
+    text = json.dumps(
+        {
+            "seed": study_seed,
+            "parameters": {k: _format_value(v) for k, v in parameters.items()},
+            "r": replicate,
+        },
+        sort_keys=True,
+    )
+    return int(hashlib.sha256(text.encode()).hexdigest()[:8], 16) % 2**31
+
+
+def _sample_points(
+    where: str, method: str, n: int, bounds: dict[str, list[float]], seed: int
+) -> list[dict[str, float]]:
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    names = list(bounds)
+    if method == "lhs":
+        from scipy.stats import qmc
+
+        unit = qmc.LatinHypercube(d=len(names), seed=rng).random(n)
+    elif method == "random":
+        unit = rng.random((n, len(names)))
+    else:
+        raise StudyFileError(f"{where}: [sample] method: expected 'lhs' or 'random', got {method!r}")
+    low = np.array([bounds[name][0] for name in names])
+    high = np.array([bounds[name][1] for name in names])
+    values = low + unit * (high - low)
+    return [{name: float(row[j]) for j, name in enumerate(names)} for row in values]
+
+
+def _check_keys(where: str, table: dict, allowed: set[str], section: str) -> None:
+    for name in table:
+        if name not in allowed:
+            raise StudyFileError(
+                f"{where}: [{section}] {name}: unknown key (expected one of {sorted(allowed)})"
+            )
+
+
+def load_study(path: str | Path) -> Study:
+    """Read a study file and expand it into runs.
+
+    Parameters
+    ----------
+    path : str or Path
+        The TOML study file.
+
+    Returns
+    -------
+    Study
+
+    Raises
+    ------
+    StudyFileError
+        On any bad key or value; the one-line message names the file and the key.
+    """
+    path = Path(path).resolve()
+    where = str(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise StudyFileError(f"{where}: no such study file") from None
+    except tomllib.TOMLDecodeError as error:
+        raise StudyFileError(f"{where}: not valid TOML: {error}") from None
+    for section in data:
+        if section not in ("study", "parameters", "sample", "plot"):
+            raise StudyFileError(
+                f"{where}: [{section}]: unknown table (expected study, parameters, sample, plot)"
+            )
+    study = data.get("study")
+    if not isinstance(study, dict):
+        raise StudyFileError(f"{where}: [study]: missing table")
+    _check_keys(where, study, _STUDY_KEYS, "study")
+
+    def get(key: str, kind: type | tuple, default: Any = None, required: bool = False) -> Any:
+        if key not in study:
+            if required:
+                raise StudyFileError(f"{where}: [study] {key}: missing")
+            return default
+        value = study[key]
+        if not isinstance(value, kind) or (kind is not bool and isinstance(value, bool)):
+            raise StudyFileError(f"{where}: [study] {key}: expected {_kind_name(kind)}, got {value!r}")
+        return value
+
+    name = get("name", str, required=True)
+    scenario_text = get("scenario", str, required=True)
+    scenario = (path.parent / scenario_text).resolve()
+    if not scenario.is_file():
+        raise StudyFileError(f"{where}: [study] scenario: no such file {scenario}")
+    runner = _resolve_callable_text(where, "[study] runner", get("runner", str, DEFAULT_RUNNER), path.parent)
+    seed = get("seed", int, 0)
+    time_limit = float(get("time_limit", (int, float), 3600.0))
+    if not time_limit > 0:
+        raise StudyFileError(f"{where}: [study] time_limit: expected a positive number of seconds")
+    metrics = get("metrics", list, required=True)
+    if not metrics or not all(isinstance(m, str) for m in metrics):
+        raise StudyFileError(f"{where}: [study] metrics: expected a non-empty list of metric names")
+    seed_parameter = get("seed_parameter", str, DEFAULT_SEED_PARAMETER)
+    overrides = get("overrides", list, [])
+    for text in overrides:
+        if not isinstance(text, str) or "=" not in text:
+            raise StudyFileError(
+                f"{where}: [study] overrides: expected 'component.parameter=value', got {text!r}"
+            )
+    units = _flatten(get("units", dict, {}))
+    for key, unit in units.items():
+        if not isinstance(unit, str):
+            raise StudyFileError(f"{where}: [study] units.{key}: expected a string, got {unit!r}")
+
+    parameters = _flatten(data.get("parameters", {}))
+    replicates = parameters.pop("seeds", 1)
+    if not isinstance(replicates, int) or isinstance(replicates, bool) or replicates < 1:
+        raise StudyFileError(f"{where}: [parameters] seeds: expected a positive integer, got {replicates!r}")
+    for key, values in parameters.items():
+        if not isinstance(values, list) or not values:
+            raise StudyFileError(
+                f"{where}: [parameters] {key}: expected a non-empty list of values "
+                "(put fixed values in [study] overrides)"
+            )
+        for value in values:
+            if not (_is_number(value) or isinstance(value, str | bool)):
+                raise StudyFileError(
+                    f"{where}: [parameters] {key}: expected numbers or strings, got {value!r}"
+                )
+        if len(set(map(_format_value, values))) != len(values):
+            raise StudyFileError(f"{where}: [parameters] {key}: values must be distinct, got {values!r}")
+
+    points: list[dict[str, Value]]
+    if "sample" in data:
+        if parameters:
+            raise StudyFileError(
+                f"{where}: [parameters] {next(iter(parameters))}: lists cannot be combined with [sample] "
+                "(only 'seeds' can)"
+            )
+        sample = data["sample"]
+        _check_keys(where, sample, _SAMPLE_KEYS, "sample")
+        method = sample.get("method", "lhs")
+        n = sample.get("n")
+        if not isinstance(n, int) or isinstance(n, bool) or n < 1:
+            raise StudyFileError(f"{where}: [sample] n: expected a positive integer, got {n!r}")
+        bounds = _flatten(sample.get("bounds", {}))
+        if not bounds:
+            raise StudyFileError(f"{where}: [sample] bounds: expected a table parameter = [low, high]")
+        for key, pair in bounds.items():
+            if not (
+                isinstance(pair, list) and len(pair) == 2 and all(map(_is_number, pair)) and pair[0] < pair[1]
+            ):
+                raise StudyFileError(f"{where}: [sample] bounds.{key}: expected [low, high] with low < high")
+        layout = "sample"
+        axes = {key: [float(v) for v in pair] for key, pair in bounds.items()}
+        points = _sample_points(where, method, n, bounds, seed)
+    else:
+        if not parameters and replicates == 1:
+            raise StudyFileError(f"{where}: [parameters]: nothing to vary (give lists, seeds or a [sample])")
+        layout = "grid"
+        axes = dict(parameters)
+        points = [dict(zip(axes, combo, strict=True)) for combo in itertools.product(*axes.values())]
+
+    plot = dict(data.get("plot", {}))
+    _check_keys(where, plot, _PLOT_KEYS, "plot")
+    for key in ("x", "y"):
+        if key in plot and plot[key] not in axes:
+            raise StudyFileError(f"{where}: [plot] {key}: expected one of the varied parameters {list(axes)}")
+    if "bound" in plot:
+        if not isinstance(plot["bound"], str):
+            raise StudyFileError(f"{where}: [plot] bound: expected 'module:function' or 'file.py:function'")
+        plot["bound"] = _resolve_callable_text(where, "[plot] bound", plot["bound"], path.parent)
+    if "bound_points" in plot:
+        pairs = plot["bound_points"]
+        if not (isinstance(pairs, list) and all(isinstance(p, list) and len(p) == 2 for p in pairs)):
+            raise StudyFileError(f"{where}: [plot] bound_points: expected a list of [x, y] pairs")
+
+    reserved = {"run", "replicate", "seed", "status", "elapsed", "key", *axes}
+    for metric in metrics:
+        if metric in reserved:
+            raise StudyFileError(
+                f"{where}: [study] metrics: {metric!r} clashes with a summary name {sorted(reserved)}"
+            )
+    fixed_targets = {text.split("=", 1)[0].strip() for text in overrides}
+    for key in axes:
+        if key in fixed_targets:
+            raise StudyFileError(f"{where}: [parameters] {key}: also set in [study] overrides")
+
+    runs = []
+    for point in points:
+        for replicate in range(replicates):
+            run_seed = derive_seed(seed, point, replicate)
+            run_overrides = list(overrides) + [f"{k}={_format_value(v)}" for k, v in point.items()]
+            if seed_parameter:
+                run_overrides.append(f"{seed_parameter}={run_seed}")
+            runs.append(
+                Run(run_key(scenario_text, run_overrides), point, replicate, run_seed, tuple(run_overrides))
+            )
+    keys = [run.key for run in runs]
+    if len(set(keys)) != len(keys):
+        raise StudyFileError(
+            f"{where}: [parameters]: two runs have the same overrides (seed_parameter empty?)"
+        )
+    return Study(
+        path=path,
+        name=name,
+        scenario=scenario,
+        scenario_text=scenario_text,
+        runner=runner,
+        seed=seed,
+        time_limit=time_limit,
+        metrics=list(metrics),
+        seed_parameter=seed_parameter,
+        overrides=list(overrides),
+        units=units,
+        layout=layout,
+        axes=axes,
+        replicates=replicates,
+        runs=runs,
+        plot=dict(plot),
+    )
+
+
+def _kind_name(kind: type | tuple) -> str:
+    names = {str: "a string", int: "an integer", float: "a number", list: "a list", dict: "a table"}
+    kinds = kind if isinstance(kind, tuple) else (kind,)
+    return " or ".join(names.get(k, k.__name__) for k in kinds)
+
+
+def _resolve_callable_text(where: str, key: str, text: str, base: Path) -> str:
+    """``module:function`` stays; ``file.py:function`` is resolved against the study's folder."""
+    module, sep, attribute = text.partition(":")
+    if not sep or not module or not attribute:
+        raise StudyFileError(
+            f"{where}: {key}: expected 'module:function' or 'file.py:function', got {text!r}"
+        )
+    if module.endswith(".py"):
+        file = (base / module).resolve()
+        if not file.is_file():
+            raise StudyFileError(f"{where}: {key}: no such file {file}")
+        return f"{file}:{attribute}"
+    return text
+
+
+def resolve_callable(text: str) -> Callable:
+    """Import ``module:attribute`` or ``/path/file.py:attribute`` and return the attribute."""
+    module_text, _, attribute = text.rpartition(":")
+    if module_text.endswith(".py"):
+        spec = importlib.util.spec_from_file_location(Path(module_text).stem, module_text)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+    else:
+        module = importlib.import_module(module_text)
+    try:
+        return getattr(module, attribute)
+    except AttributeError:
+        raise ImportError(f"{module_text} has no attribute {attribute!r}") from None

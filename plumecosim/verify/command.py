@@ -1,0 +1,45 @@
+"""``plumecosim verify SCENARIO``: the command line of verify."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from plumecosim.errors import EXIT_OK, EXIT_RUN_FAILED
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``plumecosim verify SCENARIO [--set comp.param=value ...] [--json] [--strict]
+    [--out DIR]``."""
+    parser.add_argument(
+        "scenario",
+        type=Path,
+        help="scenario file, or a TOML/JSON verify config (its [verify] table or the whole file)",
+    )
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="COMP.PARAM=VALUE",
+        help="override a parameter as `plumecosim run --set` does (controller.k2=0.5)",
+    )
+    parser.add_argument("--json", action="store_true", help="print the results as JSON on stdout")
+    parser.add_argument("--strict", action="store_true", help="exit with status 1 if any check fails")
+    parser.add_argument(
+        "--out", type=Path, default=Path("verify_out"), help="folder for report.md, JSON, PNGs"
+    )
+
+
+def main(args: argparse.Namespace) -> int:
+    """Run verify for parsed ``args``; exit status 1 on a failed check with ``--strict``. A bad file or
+    override raises a :class:`~plumecosim.errors.PlumecosimError` naming it."""
+    from plumecosim.verify.config import load_config
+    from plumecosim.verify.run import run_verify
+
+    results = run_verify(load_config(args.scenario, args.set), args.out)
+    if args.json:
+        print(json.dumps(results, indent=1))
+    else:
+        print(f"verify: {'PASS' if results['passed'] else 'FAIL'}; report in {args.out / 'report.md'}")
+    return EXIT_RUN_FAILED if args.strict and not results["passed"] else EXIT_OK

@@ -1,0 +1,204 @@
+"""What verify checks: :class:`VerifyConfig`, read from a scenario through the same System loading
+and ``--set`` rules as ``plumecosim run``."""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from plumecosim.errors import PlumecosimError
+from plumecosim.physics import controller as law
+from plumecosim.physics import usv
+from plumecosim.physics.plume_exact import plume_from_dict
+from plumecosim.runtime.system import System, apply_overrides, load_system
+
+VARIANT_NAMES = {0: "derived", 1: "printed"}
+CHECKS = ("level_set", "closed_loop", "sampled_loop", "observability", "vessel_loop")
+
+
+@dataclass
+class VerifyConfig:
+    """What to verify: controller parameters, sensor layout, exact plume, sampling of the curve.
+
+    ``controller`` holds controller parameters by name (:data:`plumecosim.physics.controller.PARAMETERS`;
+    the missing ones take their defaults); ``sensor_offset_x``/``_y`` are body-frame offsets (m,
+    x forward, y to port) from the vessel origin; ``time`` (s) is when a time-varying plume is
+    analysed; ``noise_std`` (ppb) the per-sensor noise for the noise gains; ``variants`` the law
+    variants to report (0 derived, 1 printed); each check's ``passed`` is that of the configured
+    ``controller["law_variant"]`` (:attr:`judged_variant`); ``vessel`` holds USV parameters by name
+    (:data:`plumecosim.physics.usv.PARAMETER_NAMES`; the missing ones take their defaults) and
+    ``sensor_response_time`` (s) the fluorometers' first-order lag, for check 5.
+    """
+
+    controller: dict[str, float] = field(default_factory=dict)
+    sensor_offset_x: tuple[float, ...] = usv.DEFAULT_SENSOR_OFFSET_X
+    sensor_offset_y: tuple[float, ...] = usv.DEFAULT_SENSOR_OFFSET_Y
+    plume: dict[str, Any] = field(
+        default_factory=lambda: {"type": "steady_source", "q": 500.0, "k": 1.2, "current": (0.1, 0.05)}
+    )
+    n_points: int = 24
+    time: float = 0.0
+    noise_std: float = 0.1
+    variants: tuple[int, ...] = (0, 1)
+    vessel: dict[str, float] = field(default_factory=dict)
+    sensor_response_time: float = 0.1  # s, the Sensor FMU's default (tests check they agree)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> VerifyConfig:
+        """Build and check a config from a plain mapping (e.g. a scenario file's ``[verify]`` table).
+
+        Raises
+        ------
+        ValueError
+            On an unknown key or a bad value, naming the key and what was expected.
+        """
+        known = set(cls.__dataclass_fields__)
+        unknown = set(data) - known
+        if unknown:
+            raise ValueError(f"verify: unknown key(s) {sorted(unknown)}; known: {sorted(known)}")
+        config = cls(**data)
+        config.sensor_offset_x = tuple(float(v) for v in config.sensor_offset_x)
+        config.sensor_offset_y = tuple(float(v) for v in config.sensor_offset_y)
+        config.variants = tuple(int(v) for v in config.variants)
+        if len(config.sensor_offset_x) != 4 or len(config.sensor_offset_y) != 4:
+            raise ValueError("verify.sensor_offset_x / sensor_offset_y: expected 4 values each")
+        if not isinstance(config.n_points, int) or config.n_points < 3:
+            raise ValueError(f"verify.n_points = {config.n_points!r}: expected an integer >= 3")
+        if any(v not in VARIANT_NAMES for v in config.variants):
+            raise ValueError(f"verify.variants = {config.variants}: expected values in {list(VARIANT_NAMES)}")
+        if not (isinstance(config.sensor_response_time, (int, float)) and config.sensor_response_time >= 0):
+            raise ValueError(
+                f"verify.sensor_response_time = {config.sensor_response_time!r}: expected a number >= 0 (s)"
+            )
+        if not config.noise_std >= 0:
+            raise ValueError(f"verify.noise_std = {config.noise_std}: expected a non-negative number (ppb)")
+        law.parameter_vector(config.controller)  # raises on an unknown controller parameter
+        unknown_vessel = set(config.vessel) - set(usv.PARAMETER_NAMES)
+        if unknown_vessel:
+            raise ValueError(
+                f"verify.vessel: unknown USV parameter(s) {sorted(unknown_vessel)}; "
+                f"known: {list(usv.PARAMETER_NAMES)}"
+            )
+        if config.judged_variant not in VARIANT_NAMES:
+            raise ValueError(f"verify.controller.law_variant = {config.judged_variant}: expected 0 or 1")
+        if config.judged_variant not in config.variants:
+            config.variants = (*config.variants, config.judged_variant)
+        plume_from_dict(config.plume)
+        return config
+
+    @property
+    def judged_variant(self) -> int:
+        """The variant the configured controller runs (``controller["law_variant"]``, default 0): the
+        verdicts are its; the other variant is reported for comparison."""
+        return int(self.controller.get("law_variant", 0))
+
+    def parameters(self, variant: int) -> np.ndarray:
+        """Controller parameter vector with ``law_variant`` set to ``variant``."""
+        return np.array(law.parameter_vector({**self.controller, "law_variant": variant}))
+
+
+def parameter(p: np.ndarray, name: str) -> float:
+    """The value of controller parameter ``name`` in the parameter vector ``p``."""
+    return float(p[law.PARAMETER_NAMES.index(name)])
+
+
+class VerifyConfigError(PlumecosimError, ValueError):
+    """A verify config (or override) that cannot be used, naming the file and key."""
+
+
+def _plain_overrides(data: dict[str, Any], overrides: list[str] | tuple[str, ...]) -> dict[str, Any]:
+    """A plain verify config (no components) with ``controller.<param>=v`` / ``usv.<param>=v``
+    applied: these are the only components a plain config has."""
+    data = {**data, "controller": dict(data.get("controller", {})), "vessel": dict(data.get("vessel", {}))}
+    known = {"controller": law.PARAMETER_NAMES, "usv": usv.PARAMETER_NAMES}
+    for item in overrides:
+        key, eq, raw = item.partition("=")
+        component, dot, name = key.strip().partition(".")
+        if not (eq and dot and name):
+            raise VerifyConfigError(f"--set {item}: expected comp.param=value")
+        if component not in known:
+            raise VerifyConfigError(
+                f"--set {item}: a verify config has no component {component!r}; expected controller or usv"
+            )
+        if name not in known[component]:
+            raise VerifyConfigError(
+                f"--set {item}: unknown {component} parameter {name!r}; known: {list(known[component])}"
+            )
+        try:
+            value = float(raw)
+        except ValueError:
+            raise VerifyConfigError(f"--set {item}: expected a number, got {raw.strip()!r}") from None
+        data["controller" if component == "controller" else "vessel"][name] = value
+    return data
+
+
+def load_config(path: Path, overrides: list[str] | tuple[str, ...] = ()) -> VerifyConfig:
+    """Read a verify config from a scenario or system file (:func:`config_from_system`, loaded and
+    overridden as ``plumecosim run`` does), or from a plain TOML/JSON config (its ``verify`` table, else
+    the whole file) with ``controller.*``/``usv.*`` overrides.
+
+    Raises
+    ------
+    PlumecosimError
+        On a file, key or override that cannot be used, naming it.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+        data = json.loads(text) if path.suffix == ".json" else tomllib.loads(text)
+    except (OSError, ValueError) as error:
+        raise VerifyConfigError(f"{path}: cannot read verify config: {error}") from None
+    if "verify" not in data and "components" in data:
+        system = load_system(path)
+        data = config_from_system(apply_overrides(system, list(overrides)) if overrides else system)
+    else:
+        data = _plain_overrides(data.get("verify", data), overrides)
+    try:
+        return VerifyConfig.from_dict(data)
+    except (ValueError, KeyError, TypeError) as error:
+        raise VerifyConfigError(f"{path}: {error}") from None
+
+
+def config_from_system(system: System) -> dict[str, Any]:
+    """A verify config from a scenario: the controller's gains, the vessel's sensor layout and the
+    exact steady-source plume with the scenario's release rate, diffusivity, current and source, the
+    USV parameters the scenario sets and the fluorometers' response time (each as the run uses it,
+    :meth:`~plumecosim.runtime.system.System.parameter`)."""
+
+    def values(component: str, names: tuple[str, ...]) -> dict[str, float] | None:
+        variables = system.variables.get(component, {})
+        if not all(n in variables for n in names):
+            return None
+        return {n: float(system.parameter(component, n)) for n in names}
+
+    def given(component: str, known: tuple[str, ...]) -> dict[str, float]:
+        spec = system.components.get(component)
+        return {k: float(v) for k, v in (spec.parameters if spec else {}).items() if k in known}
+
+    config: dict[str, Any] = {
+        "controller": given("controller", law.PARAMETER_NAMES),
+        "vessel": given("usv", usv.PARAMETER_NAMES),
+    }
+    response = values("sensor", ("response_time",))
+    if response:
+        config["sensor_response_time"] = response["response_time"]
+    offsets = values("usv", tuple(f"sensor_offset_{a}[{i}]" for a in "xy" for i in range(1, 5)))
+    if offsets:
+        config["sensor_offset_x"] = [offsets[f"sensor_offset_x[{i}]"] for i in range(1, 5)]
+        config["sensor_offset_y"] = [offsets[f"sensor_offset_y[{i}]"] for i in range(1, 5)]
+    plume = values("plume", ("release_rate", "k", "current_u0", "current_v0", "source_x", "source_y"))
+    if plume:
+        config["plume"] = {
+            "type": "steady_source",
+            "q": plume["release_rate"],
+            "k": plume["k"],
+            "current": (plume["current_u0"], plume["current_v0"]),
+            "x_s": plume["source_x"],
+            "y_s": plume["source_y"],
+        }
+    return config

@@ -1,0 +1,196 @@
+"""verify's report: plots, markdown and JSON-ready results."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from plumecosim.verify.config import CHECKS
+from plumecosim.verify.loops import FREE_MODE
+
+
+def plot_report(results: dict[str, Any], out_dir: Path) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    files = []
+    points = np.array(results["level_set"]["points"])
+    worst = {
+        name: [max(r["re"] for r in p["modes"] if r["mode"] != FREE_MODE) for p in data["points"]]
+        for name, data in results["closed_loop"]["variants"].items()
+    }
+    bound = max(abs(v) for values in worst.values() for v in values) or 1.0
+    norm = matplotlib.colors.TwoSlopeNorm(vcenter=0.0, vmin=-bound, vmax=bound)  # blue stable, red unstable
+    fig, axes = plt.subplots(1, len(worst), figsize=(5 * len(worst) + 1, 4.5), squeeze=False)
+    for ax, (name, values) in zip(axes[0], worst.items(), strict=True):
+        ax.plot(*np.vstack([points, points[:1]]).T, "k-", lw=1)
+        sc = ax.scatter(points[:, 0], points[:, 1], c=values, cmap="coolwarm", norm=norm, s=40, zorder=3)
+        ax.set_title(f"{name} law: slowest judged mode", fontsize=9)
+        ax.set_xlabel("x east (m)")
+        ax.set_ylabel("y north (m)")
+        ax.set_aspect("equal")
+    fig.colorbar(sc, ax=axes[0].tolist(), label="max Re(lambda) excl. tangential (1/s)")
+    fig.savefig(out_dir / "closed_loop.png", dpi=110)
+    plt.close(fig)
+    files.append("closed_loop.png")
+    fig, ax = plt.subplots(figsize=(5.5, 3.5))
+    for name, data in results["sampled_loop"]["variants"].items():
+        curve = data["radius_curve"]
+        ax.semilogx(curve["period_s"], curve["spectral_radius"], label=name)
+    ax.axhline(1, color="k", lw=0.8)
+    ax.set_yscale("log")
+    ax.axvline(results["sampled_loop"]["control_period_s"], color="g", ls="--", label="control_period")
+    ax.set_xlabel("controller period (s)")
+    ax.set_ylabel("spectral radius (excl. tangential)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out_dir / "sampled_loop.png", dpi=110)
+    plt.close(fig)
+    files.append("sampled_loop.png")
+    curves = {
+        n: v["radius_curve"]
+        for n, v in results["vessel_loop"]["variants"].items()
+        if v["radius_curve"]["k2_per_s"]
+    }
+    if curves:
+        fig, ax = plt.subplots(figsize=(5.5, 3.5))
+        for name, curve in curves.items():
+            ax.semilogx(curve["k2_per_s"], curve["spectral_radius"], "o-", label=name)
+            edge = results["vessel_loop"]["variants"][name]["k2_edge_per_s"]
+            ax.axvline(edge, color="tab:red", lw=1, label=f"{name}: edge {edge:.3g} 1/s")
+        ax.axhline(1, color="k", lw=0.8)
+        ax.axvline(results["controller"]["k2"], color="g", ls="--", label="configured k2")
+        ax.set_xlabel("k2 (1/s)")
+        ax.set_ylabel("spectral radius with the vessel")
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(out_dir / "vessel_loop.png", dpi=110)
+        plt.close(fig)
+        files.append("vessel_loop.png")
+    return files
+
+
+def markdown_report(results: dict[str, Any], files: list[str]) -> str:
+    verdict = {True: "PASS", False: "FAIL"}
+    lines = [
+        "# plumecosim verify",
+        "",
+        f"Plume: `{results['plume']}`",
+        "",
+        f"Controller: `{results['controller']}`",
+        "",
+    ]
+    level = results["level_set"]
+    lines += [
+        "## 1. Level-set consistency of the feed-forward",
+        "",
+        "| variant | dc/dt along ff (symbolic) | max on curve (ppb/s) | level offset (ppb) | verdict |",
+        "|---|---|---|---|---|",
+    ]
+    for name, v in level["variants"].items():
+        lines.append(
+            f"| {name} | {v['symbolic_residual']} | {v['max_abs_residual_on_curve_ppb_per_s']:.3g} "
+            f"| {v['max_level_offset_ppb']:.3g} | {verdict[v['passed']]} |"
+        )
+    lines += ["", "## 2. Closed-loop eigenvalues along the level curve", ""]
+    for name, v in results["closed_loop"]["variants"].items():
+        first = v["points"][0]["modes"]
+        modes = ", ".join(f"{m['mode']} {m['re']:.3g}{m['im']:+.3g}j ({m['verdict']})" for m in first)
+        lines += [
+            f"- **{name}**: {verdict[v['passed']]}; worst Re(lambda) excl. tangential "
+            f"{v['worst_real_part_per_s']:.3g} 1/s; surge speed at the operating points up to "
+            f"{v['max_nu_m_per_s']:.3g} m/s (saturated: {v['nu_saturated']}), |u_r| up to "
+            f"{v['max_ur_m_per_s']:.4g} m/s (limit active: {v['ur_limited']}; where active the "
+            f"linearisation has zero gain along u_r); operating points converged: "
+            f"{v['operating_points_converged']}; settled level bias up to "
+            f"{v['max_abs_level_bias_ppb']:.3g} ppb; at the first point: {modes}"
+        ]
+    sampled = results["sampled_loop"]
+    lines += [
+        "",
+        "## 3. Sampled loop",
+        "",
+        f"Configured period {sampled['control_period_s']} s; "
+        f"ZOH tracking bound without the command filter 2/k2 = "
+        f"{sampled['tracking_bound_2_over_k2_s']:.3g} s; the loop includes the FMU's command filter.",
+        "",
+    ]
+    for name, v in sampled["variants"].items():
+        lines.append(
+            f"- **{name}**: spectral radius {v['spectral_radius_at_control_period']:.4f} at the configured "
+            f"period, largest stable period {v['max_stable_period_s']:.3g} s "
+            f"(margin x{v['margin']:.3g}): {verdict[v['passed']]}"
+        )
+    obs = results["observability"]
+    lines += [
+        "",
+        "## 4. Estimator observability",
+        "",
+        f"Rank {obs['rank']} of {obs['unknowns']} unknowns [c, grad (2), H11, H12, H22]; "
+        f"condition number of the affine fit {obs['condition_affine']:.3g}.",
+        "",
+        "Determined by the four readings: "
+        + ", ".join(f"{k} {'yes' if v else 'NO'}" for k, v in obs["observable"].items()),
+        "",
+    ]
+    for name, v in obs["variants"].items():
+        bias = np.array(v["quadratic_bias"]["matrix"])
+        lines += [
+            f"- **{name}**: bias per unit [H11, H12, H22]: c_hat {np.round(bias[0], 4).tolist()}, "
+            f"grad_x {np.round(bias[1], 4).tolist()}, grad_y {np.round(bias[2], 4).tolist()}, "
+            f"lap {np.round(bias[3], 4).tolist()}; noise std: grad {v['noise_std']['grad_ppb_per_m']:.3g} "
+            f"ppb/m, lap {v['noise_std']['lap_ppb_per_m2']:.3g} ppb/m2, command "
+            f"{v['command_noise_m_per_s']:.3g} m/s continuous, "
+            f"{v['command_noise_sampled_m_per_s']:.3g} m/s as sampled in the FMU, "
+            f"{v['command_noise_filtered_m_per_s']:.3g} m/s of it through one tick of the command filter; "
+            f"gradient error on the curve "
+            f"{100 * v['max_relative_gradient_error_on_curve']:.3g} %"
+        ]
+    lines += [
+        "",
+        "## 5. Sampled loop with the vessel's dynamics",
+        "",
+        "The loop of check 3 driving the USV's equations (hull, shaft lag, the controller's PI and shaft "
+        "lead) instead of a unicycle, on readings through the fluorometers' lag; one controller period "
+        "linearised at the steady patrol.",
+        "",
+    ]
+    for name, v in results["vessel_loop"]["variants"].items():
+        growing = ", ".join(
+            f"{m['mode']} |mu| {m['abs']:.4f}"
+            for m in v["modes_at_worst_point"]
+            if m["verdict"] == "unstable"
+        )
+        lines.append(
+            f"- **{name}**: spectral radius {v['spectral_radius']:.4f} at the configured gains"
+            + (f" (growing: {growing})" if growing else "")
+            + (
+                f"; stable for k2 up to {v['k2_edge_per_s']:.3g} 1/s at this period; "
+                + (
+                    f"for periods up to {v['max_stable_period_s']:.3g} s at this k2"
+                    if v["max_stable_period_s"] > 0
+                    else "unstable at every period down to 0.02 s at this k2"
+                )
+                if v["k2_edge_per_s"] is not None
+                else "; edges searched for the judged variant only, where its operating points converge"
+            )
+            + "; operating points converged: "
+            f"{v['operating_points_converged']}: {verdict[v['passed']]}"
+        )
+    lines += ["", "## Verdicts", ""] + [f"- {n}: {verdict[results[n]['passed']]}" for n in CHECKS]
+    lines += [""] + [f"![{f}]({f})" for f in files] + [""]
+    return "\n".join(lines)
+
+
+def jsonable(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if isinstance(value, (np.floating, np.integer, np.bool_)):
+        return value.item()
+    return value
