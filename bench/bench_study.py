@@ -19,7 +19,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from plumecosim.studies.study import load_study, read_manifest, resolve_callable, run_study
+from plumecosim.studies.execution import read_manifest, run_study
+from plumecosim.studies.study_file import load_study, resolve_callable
 
 RUNNER = Path(__file__).resolve().parents[1] / "tests" / "study_runners.py"
 

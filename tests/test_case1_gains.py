@@ -8,8 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 import xarray as xr
-from plumecosim.studies.study import load_study, run_study, write_summary
 
+from plumecosim.studies.execution import run_study
+from plumecosim.studies.study_file import load_study
+from plumecosim.studies.summary import write_summary
 from plumecosim.verify.bounds import k2_edge
 
 STUDY = Path(__file__).resolve().parent.parent / "studies" / "case1_gains.toml"

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import shutil
 from pathlib import Path
 
 import fmpy
@@ -155,15 +154,31 @@ def test_fmu_holds_commands_between_ticks(fmus: Path, tmp_path: Path) -> None:
             assert not np.array_equal(history[k], history[k - 1])
 
 
-def test_fmu_validates_and_rejects_bad_parameters(fmus: Path, tmp_path: Path, capsys) -> None:
+BAD_PARAMETERS = [
+    ({"control_period": -0.1}, "parameter control_period = -0.1 must be finite and positive"),
+    ({"law_variant": 3}, "parameter law_variant = 3 must be one of 0 (derived), 1 (as printed)"),
+    ({"c0": float("nan")}, "parameter c0 = nan must be finite"),
+    ({"k2": float("inf")}, "parameter k2 = inf must be finite and non-negative"),
+    ({"k_tie": float("-inf")}, "parameter k_tie = -inf must be finite"),
+]
+
+
+def test_fmu_validates(fmus: Path) -> None:
     assert validate_fmu(str(fmus / "Controller.fmu")) == []
+
+
+@pytest.mark.parametrize(("parameters", "message"), BAD_PARAMETERS)
+def test_fmu_rejects_parameters_outside_their_generated_limits(
+    fmus: Path, tmp_path: Path, capsys, parameters: dict, message: str
+) -> None:
+    """The limits are declared once (controller.PARAMETER_LIMITS); the FMU's checks are generated."""
     with pytest.raises(Exception, match="ExitInitializationMode"):
-        ControllerFmu(fmus, tmp_path, {"control_period": -0.1})
-    assert "parameter control_period = -0.1 must be positive" in capsys.readouterr().out
-    shutil.rmtree(tmp_path / "controller", ignore_errors=True)
-    with pytest.raises(Exception, match="ExitInitializationMode"):
-        ControllerFmu(fmus, tmp_path, {"law_variant": 3})
-    assert "law_variant = 3 must be 0 (derived) or 1 (as printed)" in capsys.readouterr().out
+        ControllerFmu(fmus, tmp_path, parameters)
+    assert message in capsys.readouterr().out
+
+
+def test_every_parameter_has_a_limit() -> None:
+    assert set(law.PARAMETER_LIMITS) == set(law.PARAMETER_NAMES)
 
 
 def test_fmu_declares_every_casadi_parameter_with_its_default_and_unit(fmus: Path) -> None:

@@ -16,16 +16,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import xarray as xr
-from plumecosim.studies.study import (
-    StudyFileError,
-    load_study,
-    main,
-    read_manifest,
-    run_study,
-    summary_dataset,
-    write_summary,
-)
 from study_runners import k2_lower_bound, k2_upper_bound, spectral_radius
+
+from plumecosim.cli import main as cli_main
+from plumecosim.studies.command import main
+from plumecosim.studies.execution import read_manifest, run_study
+from plumecosim.studies.study_file import StudyFileError, load_study
+from plumecosim.studies.summary import summary_dataset, write_summary
 
 STUDIES = Path(__file__).parent / "studies"
 GRID = STUDIES / "grid.toml"
@@ -82,7 +79,7 @@ def test_bad_study_file_names_file_and_key(tmp_path: Path, text: str, message: s
 
 
 def test_bad_study_file_is_exit_code_2(tmp_path: Path, capsys) -> None:
-    assert main(_args(tmp_path / "missing.toml", tmp_path / "out")) == 2
+    assert cli_main(["sweep", str(tmp_path / "missing.toml"), "--out", str(tmp_path / "out")]) == 2
     assert "no such study file" in capsys.readouterr().err
 
 
@@ -147,7 +144,7 @@ def test_manifest_command_reproduces_one_run(grid_run, tmp_path: Path) -> None:
     study = load_study(GRID)
     run = study.runs[7]
     command = read_manifest(out)["runs"][run.key]["command"].split()
-    assert command[:4] == ["python", "-m", "plumecosim.studies.study", "_run"]
+    assert command[:4] == ["python", "-m", "plumecosim.studies.execution", "_run"]
     command[0], command[6] = PYTHON, str(tmp_path)
     subprocess.run(command, check=True, timeout=60)
     alone = json.loads((tmp_path / "metrics.json").read_text())
@@ -170,7 +167,7 @@ def test_killed_study_resumes_only_missing_runs(grid_run, tmp_path: Path) -> Non
     _, uninterrupted = grid_run
     out = tmp_path / "out"
     process = subprocess.Popen(
-        [PYTHON, "-m", "plumecosim.studies.study", str(GRID), "--out", str(out), "--workers", "2"],
+        [PYTHON, "-m", "plumecosim", "sweep", str(GRID), "--out", str(out), "--workers", "2"],
         stderr=subprocess.DEVNULL,
         start_new_session=True,
     )
@@ -335,10 +332,6 @@ def test_summary_plots_with_bound_points(grid_run, tmp_path: Path) -> None:
     assert all(p.stat().st_size > 0 for p in written)
 
 
-@pytest.mark.skipif(
-    not (Path(__file__).parents[1] / "plumecosim" / "scenario.py").is_file(),
-    reason="plumecosim.mission.scenario absent",
-)
 def test_tiny_study_through_run_scenario(tmp_path: Path) -> None:
     scenarios = sorted((Path(__file__).parents[1] / "scenarios").glob("*.toml"))
     if not scenarios:

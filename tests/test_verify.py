@@ -66,9 +66,7 @@ def test_derived_tracking_modes_are_minus_k2_without_the_command_filter() -> Non
     """Derived law, no command filter: d(z - xhat)/dt = -k2 (z - xhat) exactly, so both tracking-error
     modes are -k2 (to 1e-6 relative: only the numerical eigen-decomposition of a 7x7 matrix)."""
     config = {"n_points": 6, "variants": [0], "controller": {"command_filter_time": 0.0}}
-    results = check_closed_loop(
-        VerifyConfig.from_dict(config), plume_from_dict(VerifyConfig().plume)
-    )
+    results = check_closed_loop(VerifyConfig.from_dict(config), plume_from_dict(VerifyConfig().plume))
     k2 = law.default_parameters()["k2"]
     for point in results["variants"]["derived"]["points"]:
         assert point["operating_point_converged"]
@@ -168,9 +166,7 @@ def test_puff_level_set_and_pde_consistency() -> None:
         "variants": [0],
         "plume": {"type": "puff", "mass": 5e4, "k": 1.2, "current": [0.1, 0.05]},
     }
-    level = check_level_set(
-        VerifyConfig.from_dict(config), plume_from_dict(config["plume"])
-    )
+    level = check_level_set(VerifyConfig.from_dict(config), plume_from_dict(config["plume"]))
     derived = level["variants"]["derived"]
     assert derived["passed"] and derived["max_abs_residual_on_curve_ppb_per_s"] < 1e-10
     assert derived["pde_consistency_ppb_per_s"] < 1e-10

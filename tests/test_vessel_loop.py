@@ -112,8 +112,5 @@ def test_a_faster_shaft_raises_the_edge(case1) -> None:
 def test_default_sensor_lag_is_the_sensor_fmus(fmus: Path) -> None:
     from plumecosim.runtime.components import fmu_variables
 
-    assert (
-        VerifyConfig().sensor_response_time
-        == fmu_variables(fmus / "Sensor.fmu")["response_time"].start
-    )
+    assert VerifyConfig().sensor_response_time == fmu_variables(fmus / "Sensor.fmu")["response_time"].start
     assert load_config(CASE1).sensor_response_time == 0.1

@@ -7,30 +7,8 @@
 #include "controller_casadi.h"
 #include "controller_parameters.h"
 
-#define POSITIVE(name) \
-    if (!(m->r[R_##name] > 0)) { \
-        model_log(m, MODEL_ERROR, "parameter " #name " = %g must be positive", m->r[R_##name]); \
-        return MODEL_ERROR; \
-    }
-
 ModelStatus model_initialize(ModelInstance *m) {
-    POSITIVE(control_period) POSITIVE(l0) POSITIVE(thrust_coeff) POSITIVE(thrust_coeff_reverse)
-    POSITIVE(hull_half_beam) POSITIVE(n_max) POSITIVE(nu_max) POSITIVE(omega_max) POSITIVE(search_radius)
-    POSITIVE(grad_min) POSITIVE(k1) POSITIVE(ur_max)
-    POSITIVE(propeller_time_constant) POSITIVE(propeller_response_time)
-    if (!(m->r[R_command_filter_time] >= 0)) {
-        model_log(m, MODEL_ERROR, "parameter command_filter_time = %g must be non-negative", m->r[R_command_filter_time]);
-        return MODEL_ERROR;
-    }
-    if (!(m->r[R_k] >= 0) || !(m->r[R_k2] >= 0)) {
-        model_log(m, MODEL_ERROR, "parameters k = %g and k2 = %g must be non-negative", m->r[R_k], m->r[R_k2]);
-        return MODEL_ERROR;
-    }
-    if (m->i[I_law_variant] != 0 && m->i[I_law_variant] != 1) {
-        model_log(m, MODEL_ERROR, "parameter law_variant = %d must be 0 (derived) or 1 (as printed)",
-                  m->i[I_law_variant]);
-        return MODEL_ERROR;
-    }
+    if (controller_check_parameters(m) != MODEL_OK) return MODEL_ERROR;
     m->r[R_xhat_next_x] = m->r[R_xhat_x0];
     m->r[R_xhat_next_y] = m->r[R_xhat_y0];
     m->r[R_xhat_x] = m->r[R_xhat_x0];

@@ -120,6 +120,41 @@ PARAMETERS: dict[str, tuple[float, str, str]] = {
     ),
 }
 PARAMETER_NAMES: tuple[str, ...] = tuple(PARAMETERS)
+#: What each parameter must satisfy, checked by the FMU at initialization (C generated from this):
+#: ``"positive"`` (> 0), ``"nonnegative"`` (>= 0) or ``"finite"``, each also finite; or, for an
+#: integer, the tuple of its allowed values with their meanings.
+PARAMETER_LIMITS: dict[str, str | tuple[tuple[int, str], ...]] = {
+    "c0": "finite",
+    "k": "nonnegative",
+    "k1": "positive",
+    "k2": "nonnegative",
+    "v_d": "finite",
+    "l0": "positive",
+    "law_variant": ((0, "derived"), (1, "as printed")),
+    "control_period": "positive",
+    "grad_min": "positive",
+    "nu_max": "positive",
+    "omega_max": "positive",
+    "n_max": "positive",
+    "thrust_coeff": "positive",
+    "thrust_coeff_reverse": "positive",
+    "hull_half_beam": "positive",
+    "damping_surge_linear": "finite",
+    "damping_surge_quadratic": "finite",
+    "damping_yaw_linear": "finite",
+    "damping_yaw_quadratic": "finite",
+    "kp_surge": "finite",
+    "ki_surge": "finite",
+    "kp_yaw": "finite",
+    "ki_yaw": "finite",
+    "search_speed": "finite",
+    "search_radius": "positive",
+    "ur_max": "positive",
+    "propeller_time_constant": "positive",
+    "propeller_response_time": "positive",
+    "command_filter_time": "nonnegative",
+    "k_tie": "finite",
+}
 
 
 def parameter_rows() -> list[dict]:

@@ -1,16 +1,7 @@
 """Co-simulation components the master drives: FMUs (through fmpy) and in-process Python components.
 
-Every component has the same life cycle, driven by :class:`plumecosim.runtime.master.FixedStepMaster` in
-this order (the contract is repeated in the master's docstring)::
-
-    setup(start_time, stop_time, start_values)   # instantiate, setup experiment, start values
-    enter_initialization()                         # parameters may still change
-    configure_exchange(get_names, set_names)       # which variables are read and written per step
-    set_values(u) / get_values(y)                  # initial exchange
-    exit_initialization()
-    repeat: set_values(u); step(t, h); get_values(y)
-    extra_datasets()                               # optional result datasets
-    terminate(); free()
+Every component has the same life cycle, driven by :class:`plumecosim.runtime.master.FixedStepMaster`
+in the order written once, on :class:`Component`.
 
 Values are exchanged as one batched float64 array per direction: one ``fmi2SetReal`` and one
 ``fmi2GetReal`` call per component and step for the reals (integers and booleans only if some are
@@ -109,7 +100,33 @@ def _parse_start(type_: str, start: Any) -> float | int | bool | str | None:
 
 
 class Component(ABC):
-    """Interface of a co-simulation component (see the module docstring for the call order).
+    """Interface of a co-simulation component, and the master's call order.
+
+    Call-order contract of :class:`~plumecosim.runtime.master.FixedStepMaster` (every component
+    sees exactly this sequence; observers and manipulators are called where it says):
+
+    1. ``setup(t0, t_stop, parameters)`` for every component, in execution order.
+    2. ``enter_initialization()`` for every component; ``configure_exchange`` fixes, per component,
+       the variables read (connected outputs first, then recorded ones) and the inputs written.
+    3. ``exit_initialization()`` for every component (models validate parameters here).
+    4. Initial exchange: every component's ``get_values``; then, in execution order, ``set_values``
+       of its connected inputs and ``get_values`` again (direct feedthrough propagates in order).
+       Observers' ``on_start`` (the recorder records ``t0``).
+    5. For k = 0 .. N-1, at ``t = t0 + k*h`` (``h`` the base step): manipulators' ``before_step``;
+       then for each component due (``k % decimation == 0``, step ``decimation*h``):
+
+       - Gauss-Seidel (execution order = ``order``, else
+         :func:`~plumecosim.runtime.master.gauss_seidel_order`): per component,
+         ``set_values(inputs from the latest outputs)``, ``step(t, d*h)``, ``get_values``;
+       - Jacobi: first ``set_values`` of every due component from the outputs at ``t``, then
+         ``step`` of each, then ``get_values`` of each.
+
+       A decimated component's outputs are read (made visible to the others and the recorder) at
+       the end of its step, ``(k + 1) % d == 0``, and held in between, as libcosim does. Every
+       output that feeds a connection is checked for NaN/Inf right after it is read. Then the
+       observers' ``on_step(t_{k+1}, k+1)``.
+    6. ``terminate()`` of every component (only if the run succeeded), observers' ``on_end``, then
+       ``free()`` of every component — also after a failure, so the recorder flushes what it has.
 
     Parameters
     ----------
@@ -169,6 +186,43 @@ class Component(ABC):
 _DOUBLE_P = ctypes.POINTER(ctypes.c_double)
 _INT_P = ctypes.POINTER(ctypes.c_int)
 _UINT_P = ctypes.POINTER(ctypes.c_uint)
+
+
+_COMPONENT, _VR_ARRAY, _SIZE = ctypes.c_void_p, _UINT_P, ctypes.c_size_t
+#: The FMI 2.0 functions a component calls directly (the batched get/set of the stepping loop and
+#: the life cycle), with their C argument types; each returns an ``fmi2Status`` (int).
+FMI2_FUNCTIONS: dict[str, list] = {
+    "fmi2SetupExperiment": [
+        _COMPONENT,
+        ctypes.c_int,
+        ctypes.c_double,
+        ctypes.c_double,
+        ctypes.c_int,
+        ctypes.c_double,
+    ],
+    "fmi2EnterInitializationMode": [_COMPONENT],
+    "fmi2ExitInitializationMode": [_COMPONENT],
+    "fmi2DoStep": [_COMPONENT, ctypes.c_double, ctypes.c_double, ctypes.c_int],
+    "fmi2GetReal": [_COMPONENT, _VR_ARRAY, _SIZE, ctypes.c_void_p],
+    "fmi2SetReal": [_COMPONENT, _VR_ARRAY, _SIZE, ctypes.c_void_p],
+    "fmi2GetInteger": [_COMPONENT, _VR_ARRAY, _SIZE, ctypes.c_void_p],
+    "fmi2SetInteger": [_COMPONENT, _VR_ARRAY, _SIZE, ctypes.c_void_p],
+    "fmi2GetBoolean": [_COMPONENT, _VR_ARRAY, _SIZE, ctypes.c_void_p],
+    "fmi2SetBoolean": [_COMPONENT, _VR_ARRAY, _SIZE, ctypes.c_void_p],
+    "fmi2SetString": [_COMPONENT, _VR_ARRAY, _SIZE, ctypes.POINTER(ctypes.c_char_p)],
+    "fmi2Terminate": [_COMPONENT],
+}
+
+
+def _bind_fmi_functions(dll: ctypes.CDLL) -> dict[str, Any]:
+    """The functions of :data:`FMI2_FUNCTIONS` from an FMU's library, declared once from the table."""
+    bound = {}
+    for name, argtypes in FMI2_FUNCTIONS.items():
+        function = getattr(dll, name)
+        function.argtypes = argtypes
+        function.restype = ctypes.c_int
+        bound[name] = function
+    return bound
 
 
 class _Batch:
@@ -295,47 +349,9 @@ class FMUComponent(Component):
         except Exception as error:
             raise FMIError(self.name, "fmi2Instantiate", start_time, str(error), self.log) from None
         self._c = self._slave.component
-        self._fn = {
-            name: getattr(dll, name)
-            for name in (
-                "fmi2SetupExperiment",
-                "fmi2EnterInitializationMode",
-                "fmi2ExitInitializationMode",
-                "fmi2DoStep",
-                "fmi2GetReal",
-                "fmi2SetReal",
-                "fmi2GetInteger",
-                "fmi2SetInteger",
-                "fmi2GetBoolean",
-                "fmi2SetBoolean",
-                "fmi2SetString",
-                "fmi2Terminate",
-                "fmi2FreeInstance",
-            )
-        }
-        self._fn["fmi2DoStep"].argtypes = [ctypes.c_void_p, ctypes.c_double, ctypes.c_double, ctypes.c_int]
-        self._fn["fmi2DoStep"].restype = ctypes.c_int
-        for name in (
-            "fmi2GetReal",
-            "fmi2SetReal",
-            "fmi2GetInteger",
-            "fmi2SetInteger",
-            "fmi2GetBoolean",
-            "fmi2SetBoolean",
-        ):
-            self._fn[name].argtypes = [ctypes.c_void_p, _UINT_P, ctypes.c_size_t, ctypes.c_void_p]
-            self._fn[name].restype = ctypes.c_int
+        self._fn = _bind_fmi_functions(dll)
         self._do_step = self._fn["fmi2DoStep"]
         setup = self._fn["fmi2SetupExperiment"]
-        setup.argtypes = [
-            ctypes.c_void_p,
-            ctypes.c_int,
-            ctypes.c_double,
-            ctypes.c_double,
-            ctypes.c_int,
-            ctypes.c_double,
-        ]
-        setup.restype = ctypes.c_int
         self._check(setup(self._c, 0, 0.0, start_time, 1, stop_time), "fmi2SetupExperiment")
         self._apply(start_values)
 
@@ -352,9 +368,9 @@ class FMUComponent(Component):
                     self._c, ref, 1, ctypes.byref(ctypes.c_int(int(bool(value))))
                 )
             else:
-                fn = self._fn["fmi2SetString"]
-                fn.argtypes = [ctypes.c_void_p, _UINT_P, ctypes.c_size_t, ctypes.POINTER(ctypes.c_char_p)]
-                status = fn(self._c, ref, 1, (ctypes.c_char_p * 1)(str(value).encode()))
+                status = self._fn["fmi2SetString"](
+                    self._c, ref, 1, (ctypes.c_char_p * 1)(str(value).encode())
+                )
             self._check(status, f"fmi2Set{v.type}({name})")
 
     def enter_initialization(self) -> None:

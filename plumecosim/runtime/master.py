@@ -5,12 +5,12 @@ from __future__ import annotations
 import math
 import time as wall_clock
 from pathlib import Path
-from typing import Protocol
 
 import numpy as np
 
 from plumecosim.errors import EXIT_RUN_FAILED, PlumecosimError
 from plumecosim.runtime.components import Component, FMIError
+from plumecosim.runtime.observers import Manipulator, Observer
 from plumecosim.runtime.results import Recorder, RunResult, run_metadata
 from plumecosim.runtime.system import System
 
@@ -19,22 +19,6 @@ class MasterError(PlumecosimError, RuntimeError):
     """A run stopped by the master itself (a NaN/Inf on a connection); names component, variable, time."""
 
     exit_code = EXIT_RUN_FAILED
-
-
-class Observer(Protocol):
-    """Watches a run: called at the start, after every base step and at the end (also after a failure)."""
-
-    def on_start(self, master: FixedStepMaster) -> None: ...
-
-    def on_step(self, t: float, k: int, master: FixedStepMaster) -> None: ...
-
-    def on_end(self, master: FixedStepMaster) -> None: ...
-
-
-class Manipulator(Protocol):
-    """Changes a run: called before every base step, may call :meth:`FixedStepMaster.override_input`."""
-
-    def before_step(self, t: float, k: int, master: FixedStepMaster) -> None: ...
 
 
 def gauss_seidel_order(names: list[str], edges: list[tuple[str, str]]) -> list[str]:
@@ -64,29 +48,8 @@ def gauss_seidel_order(names: list[str], edges: list[tuple[str, str]]) -> list[s
 class FixedStepMaster:
     """Fixed-step master: Gauss-Seidel or Jacobi on integer ticks ``t_k = t0 + k*h``.
 
-    Call-order contract (every component sees exactly this sequence):
-
-    1. ``setup(t0, t_stop, parameters)`` for every component, in execution order.
-    2. ``enter_initialization()`` for every component; ``configure_exchange`` fixes, per component,
-       the variables read (connected outputs first, then recorded ones) and the inputs written.
-    3. ``exit_initialization()`` for every component (models validate parameters here).
-    4. Initial exchange: every component's ``get_values``; then, in execution order, ``set_values``
-       of its connected inputs and ``get_values`` again (direct feedthrough propagates in order).
-       Observers' ``on_start`` (the recorder records ``t0``).
-    5. For k = 0 .. N-1, at ``t = t0 + k*h`` (``h`` the base step): manipulators' ``before_step``;
-       then for each component due (``k % decimation == 0``, step ``decimation*h``):
-
-       - Gauss-Seidel (execution order = ``order`` or :func:`gauss_seidel_order`): per component,
-         ``set_values(inputs from the latest outputs)``, ``step(t, d*h)``, ``get_values``;
-       - Jacobi: first ``set_values`` of every due component from the outputs at ``t``, then
-         ``step`` of each, then ``get_values`` of each.
-
-       A decimated component's outputs are read (made visible to the others and the recorder) at
-       the end of its step, ``(k + 1) % d == 0``, and held in between, as libcosim does. Every
-       output that feeds a connection is checked for NaN/Inf right after it is read. Then the
-       observers' ``on_step(t_{k+1}, k+1)``.
-    6. ``terminate()`` of every component (only if the run succeeded), observers' ``on_end``, then
-       ``free()`` of every component — also after a failure, so the recorder flushes what it has.
+    Every component, observer and manipulator is called in the order of the contract written on
+    :class:`~plumecosim.runtime.components.Component`.
 
     Parameters
     ----------

@@ -43,7 +43,7 @@ import numpy as np
 from plumecosim.runtime.master import MasterError
 
 if TYPE_CHECKING:
-    from plumecosim.runtime.master import FixedStepMaster
+    from plumecosim.runtime.observers import MasterView
 
 CSV_NAME = "realtime.csv"
 ON_OVERRUN = ("warn", "abort")
@@ -104,7 +104,7 @@ class RealtimePacer:
     def _deadline(self, k: int) -> float:
         return self._w0 + k * self._h / self.factor
 
-    def on_start(self, master: FixedStepMaster) -> None:
+    def on_start(self, master: MasterView) -> None:
         """Take the wall time of the start; step 0 starts now (its lateness is 0)."""
         n = master.system.n_steps
         self._h = master.system.step
@@ -116,7 +116,7 @@ class RealtimePacer:
         self._warned = False
         self._w0 = self.clock()
 
-    def on_step(self, t: float, k: int, master: FixedStepMaster) -> None:
+    def on_step(self, t: float, k: int, master: MasterView) -> None:
         """Step ``k - 1`` has finished: record its margin, then wait for step ``k``'s deadline."""
         deadline = self._deadline(k)
         now = self.clock()
@@ -140,7 +140,7 @@ class RealtimePacer:
         if k < len(self.lateness):
             self.lateness[k] = self.clock() - deadline
 
-    def on_end(self, master: FixedStepMaster) -> None:
+    def on_end(self, master: MasterView) -> None:
         """Warn with the overrun count and write ``realtime.csv`` (if ``out_dir`` was given)."""
         if self.overruns and self.on_overrun == "warn":
             warnings.warn(

@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 if TYPE_CHECKING:
-    from plumecosim.runtime.master import FixedStepMaster
+    from plumecosim.runtime.observers import MasterView
 
 CSV_NAME = "results.csv"
 NETCDF_NAME = "results.nc"
@@ -164,7 +164,7 @@ class Recorder:
     def netcdf_path(self) -> Path | None:
         return self.out_dir / NETCDF_NAME if self.out_dir is not None else None
 
-    def on_start(self, master: FixedStepMaster) -> None:
+    def on_start(self, master: MasterView) -> None:
         """Open the files, write headers, start the writer and record the initial values."""
         self.index = master.signal_index(self.names)
         if self.out_dir is not None:
@@ -196,7 +196,7 @@ class Recorder:
             self._writer.start()
         self.on_step(master.time, 0, master)
 
-    def on_step(self, t: float, k: int, master: FixedStepMaster) -> None:
+    def on_step(self, t: float, k: int, master: MasterView) -> None:
         """Record step ``k`` if it is due; hand a block to the writer every ``flush_every`` records."""
         if k % self.decimation:
             return
@@ -215,7 +215,7 @@ class Recorder:
         self._blocks.put((a, self.time[a:b].copy(), self.data[a:b].copy()))
         self.queued = b
 
-    def on_end(self, master: FixedStepMaster) -> None:
+    def on_end(self, master: MasterView) -> None:
         """Hand over the rest; wait for the writer to write it, the status attributes, and close (also
         called when the run failed)."""
         if self._writer is None:

@@ -56,7 +56,7 @@ def plot_heatmap(dataset, metric: str, x: str, y: str, path: str | Path, bound: 
     Parameters
     ----------
     dataset : xarray.Dataset
-        A grid study's summary (:func:`plumecosim.studies.study.summary_dataset`).
+        A grid study's summary (:func:`plumecosim.studies.summary.summary_dataset`).
     metric, x, y : str
         The metric to colour by and the two parameters on the axes.
     path : str or Path

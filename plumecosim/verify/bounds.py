@@ -1,10 +1,11 @@
 """Stability bounds from ``plumecosim verify`` for a study's heat maps (``[plot] bound``).
 
 The bounds are check 5's: the controller's sampled loop driving the USV's own equations
-(:mod:`plumecosim.verify.vessel_loop`), where the co-simulation's runs start to oscillate. (Check 3's loop,
-an ideal unicycle, is stable up to k2 ~ 184 1/s on Case 1: far outside any useful grid.) Each takes
-the study (:class:`plumecosim.studies.study.Study`) and analyses its scenario with its fixed ``controller.*``
-and ``usv.*`` overrides; the result is an outline of (x, y) points on the plot's axes.
+(:mod:`plumecosim.verify.vessel_loop`), where the co-simulation's runs start to oscillate. (Check 3's
+loop, an ideal unicycle, is stable up to k2 ~ 184 1/s on Case 1: far outside any useful grid.) Each
+takes the study (:class:`plumecosim.studies.study_file.Study`; only its ``scenario``, ``overrides``,
+``axes`` and ``plot`` are read) and analyses its scenario with its fixed overrides, read as
+``plumecosim verify --set`` reads them; the result is an outline of (x, y) points on the plot's axes.
 
 * :func:`k2_edge` -- over (``controller.k1``, ``controller.k2``): the largest stable k2 at each k1.
 * :func:`period_edge` -- over (anything, ``controller.control_period``): the largest stable period,

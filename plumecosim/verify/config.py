@@ -176,14 +176,12 @@ def config_from_system(system: System) -> dict[str, Any]:
             return None
         return {n: float(system.parameter(component, n)) for n in names}
 
-    def given(component: str, known: tuple[str, ...]) -> dict[str, float]:
+    def given(component: str, known: tuple[str, ...]) -> dict[str, Any]:
         spec = system.components.get(component)
-        return {k: float(v) for k, v in (spec.parameters if spec else {}).items() if k in known}
+        return {k: v for k, v in (spec.parameters if spec else {}).items() if k in known}
 
-    config: dict[str, Any] = {
-        "controller": given("controller", law.PARAMETER_NAMES),
-        "vessel": given("usv", usv.PARAMETER_NAMES),
-    }
+    vessel = {k: float(v) for k, v in given("usv", usv.PARAMETER_NAMES).items()}
+    config: dict[str, Any] = {"controller": given("controller", law.PARAMETER_NAMES), "vessel": vessel}
     response = values("sensor", ("response_time",))
     if response:
         config["sensor_response_time"] = response["response_time"]

@@ -197,109 +197,57 @@ static void refresh(ModelInstance *m) {
 #define GET_STATES (ST_INIT_MODE | ST_STEP_COMPLETE | ST_TERMINATED | ST_ERROR)
 #define SET_STATES (ST_INSTANTIATED | ST_INIT_MODE | ST_STEP_COMPLETE)
 
-fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                       fmi2Real value[]) {
-    ModelInstance *m = c;
-    if (!allowed(m, "fmi2GetReal", GET_STATES)) return fmi2Error;
-    CHECK_ARRAYS("fmi2GetReal");
-    refresh(m);
-    for (size_t k = 0; k < nvr; k++) {
-        if (!vr_in(m, "fmi2GetReal", vr[k], VR_OFFSET_REAL, N_REALS)) return fmi2Error;
-        value[k] = m->r[vr[k] - VR_OFFSET_REAL];
+/* One body per direction, instantiated per type (as Reference-FMUs' GET_VARIABLES(T) does):
+ * TYPE the FMI type, NAME the function suffix, FIELD the model's array, OFFSET/COUNT its value
+ * references. GET_FROM and SET_TO say how one value is read and stored. */
+#define DEFINE_GET(TYPE, NAME, FIELD, OFFSET, COUNT, REFRESH, GET_FROM)                    \
+    fmi2Status fmi2Get##NAME(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,  \
+                             TYPE value[]) {                                              \
+        ModelInstance *m = c;                                                             \
+        if (!allowed(m, "fmi2Get" #NAME, GET_STATES)) return fmi2Error;                   \
+        CHECK_ARRAYS("fmi2Get" #NAME);                                                    \
+        if (REFRESH) refresh(m);                                                          \
+        for (size_t k = 0; k < nvr; k++) {                                                \
+            if (!vr_in(m, "fmi2Get" #NAME, vr[k], OFFSET, COUNT)) return fmi2Error;       \
+            const unsigned idx = vr[k] - (OFFSET);                                        \
+            value[k] = GET_FROM(m->FIELD[idx]);                                           \
+        }                                                                                 \
+        return fmi2OK;                                                                    \
     }
-    return fmi2OK;
-}
 
-fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          fmi2Integer value[]) {
-    ModelInstance *m = c;
-    if (!allowed(m, "fmi2GetInteger", GET_STATES)) return fmi2Error;
-    CHECK_ARRAYS("fmi2GetInteger");
-    refresh(m);
-    for (size_t k = 0; k < nvr; k++) {
-        if (!vr_in(m, "fmi2GetInteger", vr[k], VR_OFFSET_INTEGER, N_INTEGERS)) return fmi2Error;
-        value[k] = m->i[vr[k] - VR_OFFSET_INTEGER];
+#define DEFINE_SET(TYPE, NAME, FIELD, OFFSET, COUNT, DIRTIES, SET_TO)                      \
+    fmi2Status fmi2Set##NAME(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,  \
+                             const TYPE value[]) {                                        \
+        ModelInstance *m = c;                                                             \
+        if (!allowed(m, "fmi2Set" #NAME, SET_STATES)) return fmi2Error;                   \
+        CHECK_ARRAYS("fmi2Set" #NAME);                                                    \
+        for (size_t k = 0; k < nvr; k++) {                                                \
+            if (!vr_in(m, "fmi2Set" #NAME, vr[k], OFFSET, COUNT)) return fmi2Error;       \
+            const unsigned idx = vr[k] - (OFFSET);                                        \
+            SET_TO(m->FIELD[idx], value[k]);                                              \
+        }                                                                                 \
+        if (DIRTIES) m->outputs_dirty = true;                                             \
+        return fmi2OK;                                                                    \
     }
-    return fmi2OK;
-}
 
-fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          fmi2Boolean value[]) {
-    ModelInstance *m = c;
-    if (!allowed(m, "fmi2GetBoolean", GET_STATES)) return fmi2Error;
-    CHECK_ARRAYS("fmi2GetBoolean");
-    refresh(m);
-    for (size_t k = 0; k < nvr; k++) {
-        if (!vr_in(m, "fmi2GetBoolean", vr[k], VR_OFFSET_BOOLEAN, N_BOOLEANS)) return fmi2Error;
-        value[k] = m->b[vr[k] - VR_OFFSET_BOOLEAN];
-    }
-    return fmi2OK;
-}
+#define AS_IS(x) (x)
+#define STRING_OR_EMPTY(x) ((x) ? (x) : "")
+#define STORE(dst, v) ((dst) = (v))
+#define STORE_BOOLEAN(dst, v) ((dst) = (v) ? fmi2True : fmi2False)
+#define STORE_STRING(dst, v)                                   \
+    do {                                                       \
+        m->callbacks.freeMemory(dst);                          \
+        (dst) = copy_string(&m->callbacks, (v) ? (v) : "");    \
+    } while (0)
 
-fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                         fmi2String value[]) {
-    ModelInstance *m = c;
-    if (!allowed(m, "fmi2GetString", GET_STATES)) return fmi2Error;
-    CHECK_ARRAYS("fmi2GetString");
-    for (size_t k = 0; k < nvr; k++) {
-        if (!vr_in(m, "fmi2GetString", vr[k], VR_OFFSET_STRING, N_STRINGS)) return fmi2Error;
-        value[k] = m->s[vr[k] - VR_OFFSET_STRING] ? m->s[vr[k] - VR_OFFSET_STRING] : "";
-    }
-    return fmi2OK;
-}
-
-fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                       const fmi2Real value[]) {
-    ModelInstance *m = c;
-    if (!allowed(m, "fmi2SetReal", SET_STATES)) return fmi2Error;
-    CHECK_ARRAYS("fmi2SetReal");
-    for (size_t k = 0; k < nvr; k++) {
-        if (!vr_in(m, "fmi2SetReal", vr[k], VR_OFFSET_REAL, N_REALS)) return fmi2Error;
-        m->r[vr[k] - VR_OFFSET_REAL] = value[k];
-    }
-    m->outputs_dirty = true;
-    return fmi2OK;
-}
-
-fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          const fmi2Integer value[]) {
-    ModelInstance *m = c;
-    if (!allowed(m, "fmi2SetInteger", SET_STATES)) return fmi2Error;
-    CHECK_ARRAYS("fmi2SetInteger");
-    for (size_t k = 0; k < nvr; k++) {
-        if (!vr_in(m, "fmi2SetInteger", vr[k], VR_OFFSET_INTEGER, N_INTEGERS)) return fmi2Error;
-        m->i[vr[k] - VR_OFFSET_INTEGER] = value[k];
-    }
-    m->outputs_dirty = true;
-    return fmi2OK;
-}
-
-fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          const fmi2Boolean value[]) {
-    ModelInstance *m = c;
-    if (!allowed(m, "fmi2SetBoolean", SET_STATES)) return fmi2Error;
-    CHECK_ARRAYS("fmi2SetBoolean");
-    for (size_t k = 0; k < nvr; k++) {
-        if (!vr_in(m, "fmi2SetBoolean", vr[k], VR_OFFSET_BOOLEAN, N_BOOLEANS)) return fmi2Error;
-        m->b[vr[k] - VR_OFFSET_BOOLEAN] = value[k] ? fmi2True : fmi2False;
-    }
-    m->outputs_dirty = true;
-    return fmi2OK;
-}
-
-fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                         const fmi2String value[]) {
-    ModelInstance *m = c;
-    if (!allowed(m, "fmi2SetString", SET_STATES)) return fmi2Error;
-    CHECK_ARRAYS("fmi2SetString");
-    for (size_t k = 0; k < nvr; k++) {
-        if (!vr_in(m, "fmi2SetString", vr[k], VR_OFFSET_STRING, N_STRINGS)) return fmi2Error;
-        unsigned idx = vr[k] - VR_OFFSET_STRING;
-        m->callbacks.freeMemory(m->s[idx]);
-        m->s[idx] = copy_string(&m->callbacks, value[k] ? value[k] : "");
-    }
-    return fmi2OK;
-}
+DEFINE_GET(fmi2Real, Real, r, VR_OFFSET_REAL, N_REALS, true, AS_IS)
+DEFINE_GET(fmi2Integer, Integer, i, VR_OFFSET_INTEGER, N_INTEGERS, true, AS_IS)
+DEFINE_GET(fmi2Boolean, Boolean, b, VR_OFFSET_BOOLEAN, N_BOOLEANS, true, AS_IS)
+DEFINE_GET(fmi2String, String, s, VR_OFFSET_STRING, N_STRINGS, false, STRING_OR_EMPTY)
+DEFINE_SET(fmi2Real, Real, r, VR_OFFSET_REAL, N_REALS, true, STORE)
+DEFINE_SET(fmi2Integer, Integer, i, VR_OFFSET_INTEGER, N_INTEGERS, true, STORE)
+DEFINE_SET(fmi2Boolean, Boolean, b, VR_OFFSET_BOOLEAN, N_BOOLEANS, true, STORE_BOOLEAN)
+DEFINE_SET(fmi2String, String, s, VR_OFFSET_STRING, N_STRINGS, false, STORE_STRING)
 
 /* ------------------------------------------------------------------------- FMU state ---- */
 
