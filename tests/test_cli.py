@@ -124,3 +124,18 @@ def test_a_module_registers_as_a_subcommand(monkeypatch, capsys):
     assert main(["hello", "--who", "lead"]) == 0
     assert capsys.readouterr().out == "hello lead\n"
     assert "Say hello." in cli.make_parser().format_help()
+
+
+HEAVY = ("casadi", "matplotlib", "xarray", "dask", "netCDF4", "fmpy", "scipy")
+
+
+@pytest.mark.parametrize("argv", [["--help"], ["build"], ["verify", "--help"], ["sweep", "--help"]])
+def test_light_commands_import_nothing_heavy(fmus: Path, argv: list[str]) -> None:
+    """``--help`` and an up-to-date ``build`` load none of the heavy packages (start-up cost)."""
+    result = subprocess.run(
+        [sys.executable, "-X", "importtime", "-m", "plumecosim", *argv], capture_output=True, text=True
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    imported = {line.rsplit("|", 1)[-1].strip().split(".")[0] for line in result.stderr.splitlines()}
+    assert imported & set(HEAVY) == set()
+    assert "plumecosim" in imported

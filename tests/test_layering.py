@@ -151,3 +151,22 @@ def test_the_rule_fails_on_a_bad_import(edge: tuple[str, str], why: str) -> None
 def test_the_cycle_check_finds_a_cycle() -> None:
     graph = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}
     assert import_cycles(graph) == [["a", "b", "c", "a"]]
+
+
+def test_public_api_resolves_and_import_is_light() -> None:
+    """``import plumecosim`` loads no subpackage; each name of ``__all__`` resolves on first use."""
+    import subprocess
+    import sys
+
+    probe = "import sys, plumecosim; print(sorted(m for m in sys.modules if m.startswith('plumecosim.')))"
+    loaded = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout
+    assert loaded.strip() == "[]"
+    import plumecosim
+
+    assert {"load_system", "FixedStepMaster", "RunResult", "run_scenario", "run_verify"} <= set(
+        plumecosim.__all__
+    )
+    for name in plumecosim.__all__:
+        assert getattr(plumecosim, name) is not None
+    with pytest.raises(AttributeError, match="no attribute 'nothing'"):
+        plumecosim.nothing  # noqa: B018

@@ -5,13 +5,10 @@ from __future__ import annotations
 from collections.abc import Mapping
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from plumecosim.mission.metrics import Field  # noqa: E402
+from plumecosim.mission.metrics import Field
 
 
 def _frame_at(field: Field, t: float) -> int:
@@ -38,7 +35,8 @@ def plot_trajectory(
     """Vessel trajectory over the concentration field at the given times, c0 curve drawn."""
     t, x, y = (np.asarray(signals[k]) for k in ("time", "usv.x", "usv.y"))
     vmax = float(np.percentile(field.c, 99.9)) or 1.0
-    fig, axes = plt.subplots(2, 2, figsize=(10, 9), sharex=True, sharey=True, constrained_layout=True)
+    fig = Figure(figsize=(10, 9), constrained_layout=True)
+    axes = fig.subplots(2, 2, sharex=True, sharey=True)
     window = (x.min() - margin, x.max() + margin, y.min() - margin, y.max() + margin)
     for ax, when in zip(axes.flat, times, strict=False):
         frame = _frame_at(field, t[0] + when)
@@ -56,14 +54,14 @@ def plot_trajectory(
     axes.flat[0].legend(loc="upper left", fontsize=8)
     fig.colorbar(image, ax=axes, label="dye concentration [ppb]", shrink=0.8)
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
 
 
 def plot_sensors(signals: Mapping[str, np.ndarray], c0: float, path: Path) -> Path:
     """The four fluorometer readings, their mean and the tracked level c0."""
     t = np.asarray(signals["time"])
-    fig, ax = plt.subplots(figsize=(10, 4.5), constrained_layout=True)
+    fig = Figure(figsize=(10, 4.5), constrained_layout=True)
+    ax = fig.subplots()
     readings = [np.asarray(signals[f"sensor.c_meas[{i}]"]) for i in range(1, 5)]
     for i, reading in enumerate(readings, start=1):
         ax.plot(t, reading, lw=0.9, label=f"sensor {i}")
@@ -74,14 +72,14 @@ def plot_sensors(signals: Mapping[str, np.ndarray], c0: float, path: Path) -> Pa
     ax.legend(ncol=3, fontsize=8)
     ax.grid(alpha=0.3)
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
 
 
 def plot_actuation(signals: Mapping[str, np.ndarray], v_d: float, path: Path) -> Path:
     """Speed over ground against v_d, and the thruster commands."""
     t, x, y = (np.asarray(signals[k]) for k in ("time", "usv.x", "usv.y"))
-    fig, (top, bottom) = plt.subplots(2, 1, figsize=(10, 6), sharex=True, constrained_layout=True)
+    fig = Figure(figsize=(10, 6), constrained_layout=True)
+    (top, bottom) = fig.subplots(2, 1, sharex=True)
     top.plot(t, np.hypot(np.gradient(x, t), np.gradient(y, t)), label="speed over ground")
     top.plot(t, np.asarray(signals["controller.nu_ref"]), ls=":", label="ν reference")
     top.axhline(v_d, color="tab:red", ls="--", label=f"v_d = {v_d:g} m/s")
@@ -95,7 +93,6 @@ def plot_actuation(signals: Mapping[str, np.ndarray], v_d: float, path: Path) ->
     bottom.legend(fontsize=8)
     bottom.grid(alpha=0.3)
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path
 
 
@@ -105,7 +102,8 @@ def animate(signals: Mapping[str, np.ndarray], field: Field, c0: float, path: Pa
 
     t, x, y = (np.asarray(signals[k]) for k in ("time", "usv.x", "usv.y"))
     vmax = float(np.percentile(field.c, 99.9)) or 1.0
-    fig, ax = plt.subplots(figsize=(6, 6))
+    fig = Figure(figsize=(6, 6))
+    ax = fig.subplots()
 
     def draw(frame: int):
         ax.clear()
@@ -119,5 +117,4 @@ def animate(signals: Mapping[str, np.ndarray], field: Field, c0: float, path: Pa
         return []
 
     FuncAnimation(fig, draw, frames=len(field.time)).save(path, writer=PillowWriter(fps=fps))
-    plt.close(fig)
     return path

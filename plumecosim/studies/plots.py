@@ -9,11 +9,8 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import numpy as np
+from matplotlib.figure import Figure
 
 Bound = Callable[[np.ndarray], np.ndarray] | Sequence[Sequence[float]]
 
@@ -69,7 +66,8 @@ def plot_heatmap(dataset, metric: str, x: str, y: str, path: str | Path, bound: 
     if others:
         values = values.mean(others, skipna=True)
     values = values.transpose(y, x)
-    fig, ax = plt.subplots(figsize=(6.4, 4.8), layout="constrained")
+    fig = Figure(figsize=(6.4, 4.8), layout="constrained")
+    ax = fig.subplots()
     mesh = ax.pcolormesh(
         dataset[x].values, dataset[y].values, values.values, shading="nearest", cmap="viridis"
     )
@@ -87,7 +85,6 @@ def plot_heatmap(dataset, metric: str, x: str, y: str, path: str | Path, bound: 
     )
     path = Path(path)
     fig.savefig(path, dpi=120)
-    plt.close(fig)
     return path
 
 
@@ -109,7 +106,8 @@ def _margin(values: np.ndarray, fraction: float = 0.05) -> tuple[float, float]:
 def plot_line(dataset, metric: str, x: str, path: str | Path) -> Path:
     """``metric`` against one parameter; every replicate as a dot and their mean as a line."""
     values = dataset[metric]
-    fig, ax = plt.subplots(figsize=(6.4, 4.8), layout="constrained")
+    fig = Figure(figsize=(6.4, 4.8), layout="constrained")
+    ax = fig.subplots()
     if "replicate" in values.dims:
         for replicate in values["replicate"].values:
             ax.plot(dataset[x].values, values.sel(replicate=replicate).values, ".", color="0.6")
@@ -121,7 +119,6 @@ def plot_line(dataset, metric: str, x: str, path: str | Path) -> Path:
     ax.grid(True, alpha=0.3)
     path = Path(path)
     fig.savefig(path, dpi=120)
-    plt.close(fig)
     return path
 
 
@@ -129,7 +126,8 @@ def plot_scatter(
     dataset, metric: str, x: str, y: str | None, path: str | Path, bound: Bound | None = None
 ) -> Path:
     """Sampled runs: ``metric`` coloured over (x, y), or against x when there is one parameter."""
-    fig, ax = plt.subplots(figsize=(6.4, 4.8), layout="constrained")
+    fig = Figure(figsize=(6.4, 4.8), layout="constrained")
+    ax = fig.subplots()
     if y is None:
         ax.plot(dataset[x].values, dataset[metric].values, "o", color="tab:blue")
         ax.set_ylabel(_label(dataset, metric))
@@ -149,7 +147,6 @@ def plot_scatter(
     ax.grid(True, alpha=0.3)
     path = Path(path)
     fig.savefig(path, dpi=120)
-    plt.close(fig)
     return path
 
 

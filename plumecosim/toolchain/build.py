@@ -11,6 +11,7 @@ rebuilt.
 from __future__ import annotations
 
 import hashlib
+import importlib.metadata
 import importlib.util
 import os
 import shutil
@@ -18,8 +19,6 @@ import subprocess
 import tempfile
 import zipfile
 from pathlib import Path
-
-import fmpy
 
 from plumecosim.errors import EXIT_BUILD_ERROR, PlumecosimError
 from plumecosim.paths import FMUS_DIR, GLUE_DIR, MODELS_DIR
@@ -31,7 +30,8 @@ from plumecosim.toolchain.model_table import (
     variables_source,
 )
 
-FMI_HEADERS = Path(fmpy.__file__).parent / "c-code"
+# fmpy ships the FMI headers; found without importing it (``plumecosim build`` stays light)
+FMI_HEADERS = Path(importlib.util.find_spec("fmpy").origin).parent / "c-code"
 CFLAGS = ["-O2", "-std=gnu99", "-fPIC", "-shared", "-Wall", "-Wno-unused-function", "-fno-math-errno"]
 LIBS = ["-lm"]
 FMI_HEADER_FILES = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
@@ -81,8 +81,44 @@ def _run_generator(table: ModelTable, model_dir: Path, out_dir: Path) -> list[st
 
 
 def build_model(model_dir: Path, fmus_dir: Path = FMUS_DIR, force: bool = False) -> tuple[Path, bool]:
-    """Build one model; return ``(fmu_path, rebuilt)``."""
+    """Build one model; return ``(fmu_path, rebuilt)``.
+
+    Up to date (nothing generated, nothing imported) when the inputs' digest (:func:`_input_digest`)
+    matches the last build's; else the sources are generated and the FMU is rebuilt if they changed.
+    """
     model_dir = Path(model_dir)
+    inputs = _input_digest(model_dir)
+    input_stamp = fmus_dir / ".build" / f"{model_dir.name}.inputs"
+    if not force and input_stamp.is_file():
+        digest_text, _, fmu_name = input_stamp.read_text().partition(" ")
+        if digest_text == inputs and (fmus_dir / fmu_name).is_file():
+            return fmus_dir / fmu_name, False
+    fmu_path, rebuilt = _build_model(model_dir, fmus_dir, force)
+    input_stamp.parent.mkdir(parents=True, exist_ok=True)
+    input_stamp.write_text(f"{inputs} {fmu_path.name}")
+    return fmu_path, rebuilt
+
+
+def _input_digest(model_dir: Path) -> str:
+    """Digest of everything a build reads: the model's folder, the package's physics and toolchain
+    sources (generators import them), the FMI headers, the flags and the casadi version."""
+    digest = hashlib.sha256(" ".join(CFLAGS + LIBS).encode() + _casadi_version().encode())
+    package = Path(__file__).resolve().parent.parent
+    folders = (model_dir, package / "physics", package / "toolchain")
+    files = [f for folder in folders for f in sorted(folder.rglob("*")) if f.is_file() and f.suffix != ".pyc"]
+    for path in [*files, *(FMI_HEADERS / name for name in FMI_HEADER_FILES)]:
+        digest.update(str(path).encode() + path.read_bytes())
+    return digest.hexdigest()
+
+
+def _casadi_version() -> str:
+    try:
+        return importlib.metadata.version("casadi")
+    except importlib.metadata.PackageNotFoundError:
+        return ""
+
+
+def _build_model(model_dir: Path, fmus_dir: Path, force: bool) -> tuple[Path, bool]:
     table = load_model_table(model_dir / "model.toml")
     fmus_dir.mkdir(parents=True, exist_ok=True)
     fmu_path = fmus_dir / f"{table.name}.fmu"

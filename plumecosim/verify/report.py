@@ -12,10 +12,8 @@ from plumecosim.verify.loops import FREE_MODE
 
 
 def plot_report(results: dict[str, Any], out_dir: Path) -> list[str]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.colors import TwoSlopeNorm
+    from matplotlib.figure import Figure
 
     files = []
     points = np.array(results["level_set"]["points"])
@@ -24,8 +22,9 @@ def plot_report(results: dict[str, Any], out_dir: Path) -> list[str]:
         for name, data in results["closed_loop"]["variants"].items()
     }
     bound = max(abs(v) for values in worst.values() for v in values) or 1.0
-    norm = matplotlib.colors.TwoSlopeNorm(vcenter=0.0, vmin=-bound, vmax=bound)  # blue stable, red unstable
-    fig, axes = plt.subplots(1, len(worst), figsize=(5 * len(worst) + 1, 4.5), squeeze=False)
+    norm = TwoSlopeNorm(vcenter=0.0, vmin=-bound, vmax=bound)  # blue stable, red unstable
+    fig = Figure(figsize=(5 * len(worst) + 1, 4.5))
+    axes = fig.subplots(1, len(worst), squeeze=False)
     for ax, (name, values) in zip(axes[0], worst.items(), strict=True):
         ax.plot(*np.vstack([points, points[:1]]).T, "k-", lw=1)
         sc = ax.scatter(points[:, 0], points[:, 1], c=values, cmap="coolwarm", norm=norm, s=40, zorder=3)
@@ -35,9 +34,9 @@ def plot_report(results: dict[str, Any], out_dir: Path) -> list[str]:
         ax.set_aspect("equal")
     fig.colorbar(sc, ax=axes[0].tolist(), label="max Re(lambda) excl. tangential (1/s)")
     fig.savefig(out_dir / "closed_loop.png", dpi=110)
-    plt.close(fig)
     files.append("closed_loop.png")
-    fig, ax = plt.subplots(figsize=(5.5, 3.5))
+    fig = Figure(figsize=(5.5, 3.5))
+    ax = fig.subplots()
     for name, data in results["sampled_loop"]["variants"].items():
         curve = data["radius_curve"]
         ax.semilogx(curve["period_s"], curve["spectral_radius"], label=name)
@@ -49,7 +48,6 @@ def plot_report(results: dict[str, Any], out_dir: Path) -> list[str]:
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(out_dir / "sampled_loop.png", dpi=110)
-    plt.close(fig)
     files.append("sampled_loop.png")
     curves = {
         n: v["radius_curve"]
@@ -57,7 +55,8 @@ def plot_report(results: dict[str, Any], out_dir: Path) -> list[str]:
         if v["radius_curve"]["k2_per_s"]
     }
     if curves:
-        fig, ax = plt.subplots(figsize=(5.5, 3.5))
+        fig = Figure(figsize=(5.5, 3.5))
+        ax = fig.subplots()
         for name, curve in curves.items():
             ax.semilogx(curve["k2_per_s"], curve["spectral_radius"], "o-", label=name)
             edge = results["vessel_loop"]["variants"][name]["k2_edge_per_s"]
@@ -69,7 +68,6 @@ def plot_report(results: dict[str, Any], out_dir: Path) -> list[str]:
         ax.legend(fontsize=7)
         fig.tight_layout()
         fig.savefig(out_dir / "vessel_loop.png", dpi=110)
-        plt.close(fig)
         files.append("vessel_loop.png")
     return files
 
