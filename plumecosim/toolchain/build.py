@@ -21,7 +21,7 @@ import zipfile
 from pathlib import Path
 
 from plumecosim.errors import EXIT_BUILD_ERROR, PlumecosimError
-from plumecosim.paths import FMUS_DIR, GLUE_DIR, MODELS_DIR
+from plumecosim.paths import FMUS_DIR, GLUE_DIR, MODELS_DIR, PACKAGE_DIR
 from plumecosim.toolchain.model_table import (
     ModelTable,
     load_model_table,
@@ -103,8 +103,7 @@ def _input_digest(model_dir: Path) -> str:
     """Digest of everything a build reads: the model's folder, the package's physics and toolchain
     sources (generators import them), the FMI headers, the flags and the casadi version."""
     digest = hashlib.sha256(" ".join(CFLAGS + LIBS).encode() + _casadi_version().encode())
-    package = Path(__file__).resolve().parent.parent
-    folders = (model_dir, package / "physics", package / "toolchain")
+    folders = (model_dir, PACKAGE_DIR / "physics", PACKAGE_DIR / "toolchain")
     files = [f for folder in folders for f in sorted(folder.rglob("*")) if f.is_file() and f.suffix != ".pyc"]
     for path in [*files, *(FMI_HEADERS / name for name in FMI_HEADER_FILES)]:
         digest.update(str(path).encode() + path.read_bytes())
