@@ -84,8 +84,8 @@ def _run_main(args: argparse.Namespace) -> int:
     if not result.ok:
         raise CommandError(f"run failed: {result.error} (results up to then in {args.out})", EXIT_RUN_FAILED)
     print(
-        f"ok: {result.steps} steps to t = {result.time[-1]:.6g} s in {result.wall_time:.3g} s; "
-        f"results in {result.csv_path} and {result.netcdf_path}"
+        f"{result.status}: {result.steps} steps to t = {result.time[-1]:.6g} s in {result.wall_time:.3g} s; "
+        f"results in {result.csv_path} and {result.netcdf_path}" + (f"; {result.note}" if result.note else "")
     )
     return EXIT_OK
 

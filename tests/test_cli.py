@@ -77,7 +77,7 @@ def test_failed_run_exits_1(tmp_path, fmus, capsys):
     err = capsys.readouterr().err
     assert code == 1
     assert (
-        "run failed: component 'a': fmi2ExitInitializationMode failed at t = 0 s" in err
+        "run failed: component 'a': fmi2GetReal in Initialization Mode failed at t = 0 s" in err
         and err.count("\n") == 1
     )
 

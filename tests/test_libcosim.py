@@ -16,10 +16,11 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from plumecosim.paths import SCENARIOS_DIR
 from plumecosim.runtime.master import FixedStepMaster
 from plumecosim.runtime.ssp import write_osp, write_ssp
-from plumecosim.runtime.system import load_system
-from plumecosim.toolchain.build import FMUS_DIR, MODELS_DIR, build_model
+from plumecosim.runtime.system import apply_overrides, load_system
+from plumecosim.toolchain.build import FMUS_DIR, MODELS_DIR, build_all, build_model
 
 pytest.importorskip("libcosimpy")
 RUNNER = Path(__file__).parent / "systems" / "run_libcosim.py"
@@ -33,12 +34,12 @@ def fmus() -> Path:
     return FMUS_DIR
 
 
-def run_libcosim(kind: str, path: Path, n_steps: int, step: float) -> dict:
+def run_libcosim(kind: str, path: Path, n_steps: int, step: float, signals: list[str] = SIGNALS) -> dict:
     done = subprocess.run(
-        [sys.executable, str(RUNNER), kind, str(path), str(n_steps), repr(step), *SIGNALS],
+        [sys.executable, str(RUNNER), kind, str(path), str(n_steps), repr(step), *signals],
         capture_output=True,
         text=True,
-        timeout=120,
+        timeout=300,
         cwd=path.parent,
     )
     assert done.returncode == 0, f"libcosim failed ({done.returncode}): {done.stderr[-2000:]}"
@@ -88,3 +89,29 @@ def test_libcosim_matches_plumecosim_jacobi(tmp_path, fmus, kind, decimation):
         assert_allclose(
             np.array(theirs["signals"][signal]), ours[signal][k], rtol=0, atol=1e-9, err_msg=signal
         )
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", ["ssp", "osp"])
+def test_libcosim_runs_case1_as_plumecosim_jacobi(tmp_path, kind):
+    """Case 1's 60 s in libcosim equal plumecosim's Jacobi run to 1e-9 m on the vessel's path.
+
+    Both masters exchange the values in Initialization Mode before the first step (plumecosim to
+    the fixed point, libcosim one sweep per simulator), so they start from the same values; the
+    stepping is the same Jacobi scheme. 1e-9 m: only libcosim's nanosecond clock differs.
+    """
+    build_all()
+    system = load_system(SCENARIOS_DIR / "paper_case1.toml")
+    system = apply_overrides(system, ["experiment.scheme=jacobi"])
+    ours = FixedStepMaster(system).run()
+    assert ours.ok, ours.error
+    exported = (
+        write_ssp(system, tmp_path / "case1.ssp") if kind == "ssp" else write_osp(system, tmp_path / "osp")
+    )
+    signals = ["usv.x", "usv.y"]
+    theirs = run_libcosim(kind, exported, system.n_steps, system.step, signals)
+    for signal in signals:
+        t = np.array(theirs["time"][signal])
+        assert len(t) == system.n_steps + 1, signal
+        assert_allclose(t, ours.time, rtol=0, atol=1e-9)
+        assert_allclose(np.array(theirs["signals"][signal]), ours[signal], rtol=0, atol=1e-9, err_msg=signal)

@@ -223,7 +223,8 @@ def test_fmu_error_names_component_function_time_and_log(tmp_path, fmus):
     (tmp_path / "bad.toml").write_text(path)
     result = FixedStepMaster(load_system(tmp_path / "bad.toml")).run()
     assert result.status == "failed"
-    assert "component 'b'" in result.error and "fmi2ExitInitializationMode" in result.error
+    # b's outputs are read in Initialization Mode, where the glue initializes the model first
+    assert "component 'b'" in result.error and "fmi2GetReal in Initialization Mode" in result.error
     assert "t = 0 s" in result.error and "parameter T = -1 must be positive" in result.error
 
 
@@ -335,3 +336,52 @@ def test_integers_and_booleans_are_exchanged_in_batches_by_type():
     # Integers and the boolean land at their own positions among the reals (float64 array).
     assert out[[1, 3, 4]].tolist() == [1.0, 12.0, 100.0]
     assert out[2] in (0.0, 1.0) and np.isfinite(out[0])
+
+
+FEEDTHROUGH = '''
+from plumecosim.runtime.components import PythonComponent, VariableInfo
+
+
+class Affine(PythonComponent):
+    """y = k*u + 1, direct feedthrough: y follows every set of u, in Initialization Mode too."""
+
+    declared_variables = [
+        VariableInfo("k", "Real", "parameter", "fixed", "1", 0.5),
+        VariableInfo("u", "Real", "input", "continuous", "1", 0.0),
+        VariableInfo("y", "Real", "output", "continuous", "1", 0.0),
+    ]
+
+    def initialize(self):
+        self.values["y"] = self.values["k"] * self.values["u"] + 1
+
+    def set_values(self, values):
+        super().set_values(values)
+        self.initialize()
+
+    def do_step(self, t, h):
+        pass
+'''
+
+
+@pytest.mark.parametrize(
+    ("connections", "sweeps", "settled"),
+    [
+        ('["a.y -> b.u", "b.y -> c.u"]', 3, True),  # a chain of direct feedthrough through 3 components
+        ('["a.y -> b.u", "b.y -> a.u", "b.y -> c.u"]', 3, False),  # an algebraic loop: 3 sweeps, as libcosim
+        ("[]", 1, True),
+    ],
+)
+def test_initial_exchange_sweeps_to_the_fixed_point(tmp_path, connections, sweeps, settled):
+    (tmp_path / "feedthrough.py").write_text(FEEDTHROUGH)
+    path = tmp_path / "affine.toml"
+    path.write_text(
+        f"connections = {connections}\n[experiment]\nstop = 0.1\nstep = 0.1\nscheme = \"jacobi\"\n"
+        + "".join(f'[components.{n}]\npython = "feedthrough:Affine"\n' for n in "abc")
+        + '[record]\nsignals = ["a.y", "b.y", "c.y"]\n'
+    )
+    master = FixedStepMaster(load_system(path))
+    result = master.run()
+    assert result.ok, result.error
+    assert (master.initialization_sweeps, master.initialization_settled) == (sweeps, settled)
+    if connections.count("->") == 2:  # the chain's fixed point: 1, 1.5, 1.75
+        assert [result[s][0] for s in ("a.y", "b.y", "c.y")] == [1.0, 1.5, 1.75]

@@ -215,6 +215,19 @@ def test_overrides_are_type_checked_and_applied(fmus):
         apply_overrides(system, ["experiment.step=-1.0"])
 
 
+def test_jacobi_override_drops_the_order_and_says_so_and_an_override_removes_a_key(tmp_path, fmus):
+    path = write(tmp_path, fmus, "", '["a.y -> b.u", "b.y -> a.u"]')
+    path.write_text(path.read_text().replace("step = 0.1", 'step = 0.1\norder = ["b", "a"]'))
+    system = load_system(path)
+    jacobi = apply_overrides(system, ["experiment.scheme=jacobi"])
+    assert jacobi.scheme == "jacobi" and jacobi.order is None
+    assert validate_system(jacobi) == ["experiment.order = ['b', 'a'] is unused by the Jacobi scheme"]
+    assert apply_overrides(system, ["experiment.order="]).order is None
+    assert apply_overrides(system, ["a.T=3.0", "a.T="]).components["a"].parameters == {}
+    with pytest.raises(SystemFileError, match=r"--set b.T=: there is no b.T to remove"):
+        apply_overrides(system, ["b.T="])
+
+
 def test_unconnected_inputs_are_listed(tmp_path, fmus):
     system = load_system(write(tmp_path, fmus, ""))
     assert system.unconnected_inputs() == ["a.u"]

@@ -114,10 +114,15 @@ static void advance_lag(ModelInstance *m, double dt) {
     }
 }
 
+/* The state at t0: the lags in equilibrium with the inputs, and sample 0 taken from them. */
+static void start_in_equilibrium(ModelInstance *m) {
+    for (int k = 0; k < N_CHANNELS; k++) m->r[R_lag_state + k] = m->r[R_c_true + k];
+    sample(m, 0);
+}
+
 ModelStatus model_initialize(ModelInstance *m) {
     if (!check_parameters(m)) return MODEL_ERROR;
-    for (int k = 0; k < N_CHANNELS; k++) m->r[R_lag_state + k] = m->r[R_c_true + k]; /* in equilibrium */
-    sample(m, 0);
+    start_in_equilibrium(m);
     m->i[I_next_tick] = 1;
     return MODEL_OK;
 }
@@ -141,7 +146,10 @@ ModelStatus model_step(ModelInstance *m, double t, double h) {
     return MODEL_OK;
 }
 
-void model_update_outputs(ModelInstance *m) { (void)m; /* outputs are held samples, not direct feed-through */ }
+/* Outputs are held samples; only in Initialization Mode does sample 0 follow the inputs. */
+void model_update_outputs(ModelInstance *m) {
+    if (m->initializing) start_in_equilibrium(m);
+}
 void model_free(ModelInstance *m) { (void)m; }
 size_t model_state_size(const ModelInstance *m) { (void)m; return 0; }
 void model_state_save(const ModelInstance *m, void *buffer) { (void)m; (void)buffer; }

@@ -54,6 +54,18 @@ class FMIError(PlumecosimError, RuntimeError):
         super().__init__(f"component '{component}': {function} failed at t = {time:.9g} s: {reason}{detail}")
 
 
+class Terminated(Exception):
+    """A component ended the simulation legally: ``fmi2DoStep`` returned ``fmi2Discard`` with
+    ``fmi2Terminated = true``; ``time`` is its ``fmi2LastSuccessfulTime``, s. Not an error."""
+
+    def __init__(self, component: str, time: float):
+        self.component = component
+        self.time = time
+        super().__init__(
+            f"component '{component}' ended the run at t = {time:.9g} s (fmi2Discard with fmi2Terminated)"
+        )
+
+
 @dataclass(frozen=True)
 class VariableInfo:
     """Declaration of one scalar variable of a component (a subset of an FMI ScalarVariable)."""
@@ -108,10 +120,18 @@ class Component(ABC):
     1. ``setup(t0, t_stop, parameters)`` for every component, in execution order.
     2. ``enter_initialization()`` for every component; ``configure_exchange`` fixes, per component,
        the variables read (connected outputs first, then recorded ones) and the inputs written.
-    3. ``exit_initialization()`` for every component (models validate parameters here).
-    4. Initial exchange: every component's ``get_values``; then, in execution order, ``set_values``
-       of its connected inputs and ``get_values`` again (direct feedthrough propagates in order).
-       Observers' ``on_start`` (the recorder records ``t0``).
+    3. Initial exchange, in Initialization Mode (FMI 2.0 section 4.2.4: inputs may be set and the
+       InitialUnknowns read between ``fmi2EnterInitializationMode`` and
+       ``fmi2ExitInitializationMode``): every component's ``get_values``; then Jacobi sweeps, each
+       ``set_values`` of every component's connected inputs and then ``get_values`` of every
+       component, until a sweep changes no exchanged value or after as many sweeps as there are
+       components. Without an algebraic loop that is the fixed point (a chain of direct
+       feedthrough through n components settles in at most n sweeps); libcosim iterates the same
+       exchange as many times as there are components, so both start from the same values.
+       :attr:`~plumecosim.runtime.master.FixedStepMaster.initialization_sweeps` says how many ran.
+    4. ``exit_initialization()`` for every component (models validate parameters at the latest
+       here); every component's ``get_values``. Observers' ``on_start`` (the recorder records
+       ``t0``).
     5. For k = 0 .. N-1, at ``t = t0 + k*h`` (``h`` the base step): manipulators' ``before_step``;
        then for each component due (``k % decimation == 0``, step ``decimation*h``):
 
@@ -152,7 +172,7 @@ class Component(ABC):
 
     @abstractmethod
     def exit_initialization(self) -> None:
-        """Exit initialization mode (the model validates its parameters here)."""
+        """Exit initialization mode (the model validates its parameters here at the latest)."""
 
     @abstractmethod
     def configure_exchange(self, get_names: list[str], set_names: list[str]) -> None:
@@ -211,7 +231,10 @@ FMI2_FUNCTIONS: dict[str, list] = {
     "fmi2SetBoolean": [_COMPONENT, _VR_ARRAY, _SIZE, ctypes.c_void_p],
     "fmi2SetString": [_COMPONENT, _VR_ARRAY, _SIZE, ctypes.POINTER(ctypes.c_char_p)],
     "fmi2Terminate": [_COMPONENT],
+    "fmi2GetBooleanStatus": [_COMPONENT, ctypes.c_int, ctypes.POINTER(ctypes.c_int)],
+    "fmi2GetRealStatus": [_COMPONENT, ctypes.c_int, ctypes.POINTER(ctypes.c_double)],
 }
+_FMI2_TERMINATED, _FMI2_LAST_SUCCESSFUL_TIME = 3, 2  # fmi2StatusKind
 
 
 def _bind_fmi_functions(dll: ctypes.CDLL) -> dict[str, Any]:
@@ -297,6 +320,7 @@ class FMUComponent(Component):
         self._unzip_dir: str | None = None
         self._get: list[_Batch] = []
         self._set: list[_Batch] = []
+        self._mode = ""  # named in the errors of get/set calls made in Initialization Mode
 
     @property
     def variables(self) -> dict[str, VariableInfo]:
@@ -310,7 +334,22 @@ class FMUComponent(Component):
         """Turn an FMI status into an exception: the one place where FMI errors are raised."""
         if status > 1:
             label = FMI_STATUS[status] if 0 <= status < len(FMI_STATUS) else "illegal status"
-            raise FMIError(self.name, function, self.time, f"status {status} ({label})", self.log)
+            reason = f"status {status} ({label})"
+            if label == "pending":
+                reason += "; asynchronous steps are not supported, expected the step to complete"
+            elif label == "discard" and function == "fmi2DoStep":
+                reason += " without fmi2Terminated; expected fmi2OK or fmi2Discard with fmi2Terminated"
+            raise FMIError(self.name, function, self.time, reason, self.log)
+
+    def _raise_if_terminated(self) -> None:
+        """After a Discarded step: raise :class:`Terminated` if the FMU says ``fmi2Terminated``."""
+        flag, last = ctypes.c_int(0), ctypes.c_double(self.time)
+        status = self._fn["fmi2GetBooleanStatus"](self._c, _FMI2_TERMINATED, ctypes.byref(flag))
+        if status != 0 or not flag.value:
+            return
+        status = self._fn["fmi2GetRealStatus"](self._c, _FMI2_LAST_SUCCESSFUL_TIME, ctypes.byref(last))
+        self._check(status, "fmi2GetRealStatus(fmi2LastSuccessfulTime)")
+        raise Terminated(self.name, last.value)
 
     def setup(self, start_time: float, stop_time: float, start_values: dict[str, Any]) -> None:
         from fmpy import extract
@@ -375,9 +414,11 @@ class FMUComponent(Component):
 
     def enter_initialization(self) -> None:
         self._check(self._fn["fmi2EnterInitializationMode"](self._c), "fmi2EnterInitializationMode")
+        self._mode = " in Initialization Mode"
 
     def exit_initialization(self) -> None:
         self._check(self._fn["fmi2ExitInitializationMode"](self._c), "fmi2ExitInitializationMode")
+        self._mode = ""
 
     def _batches(self, names: list[str]) -> list[_Batch]:
         batches = []
@@ -406,7 +447,7 @@ class FMUComponent(Component):
         for b in self._get:
             status = self._get_fn[b.type](self._c, b.refs_p, b.n, b.buffer_p)
             if status:
-                self._check(status, f"fmi2Get{b.type}")
+                self._check(status, f"fmi2Get{b.type}{self._mode}")
             if b.contiguous and b.n == out.shape[0]:
                 out[:] = b.buffer
             else:
@@ -420,12 +461,14 @@ class FMUComponent(Component):
                 b.buffer[:] = values[b.positions]
             status = self._set_fn[b.type](self._c, b.refs_p, b.n, b.buffer_p)
             if status:
-                self._check(status, f"fmi2Set{b.type}")
+                self._check(status, f"fmi2Set{b.type}{self._mode}")
 
     def step(self, t: float, h: float) -> None:
         self.time = t
         status = self._do_step(self._c, t, h, 1)
         if status:
+            if status == 2:
+                self._raise_if_terminated()
             self._check(status, "fmi2DoStep")
 
     def terminate(self) -> None:
@@ -488,7 +531,7 @@ class PythonComponent(Component):
         return self._variables
 
     def initialize(self) -> None:
-        """Validate parameters and set the initial outputs (called at :meth:`exit_initialization`)."""
+        """Validate parameters and set the initial outputs (called at :meth:`enter_initialization`)."""
 
     @abstractmethod
     def do_step(self, t: float, h: float) -> None:
@@ -507,10 +550,10 @@ class PythonComponent(Component):
         self.values.update(start_values)
 
     def enter_initialization(self) -> None:
-        """Nothing to do for a Python component."""
+        self._guard("initialize", self.initialize)
 
     def exit_initialization(self) -> None:
-        self._guard("initialize", self.initialize)
+        """Nothing to do for a Python component: :meth:`initialize` ran on entering."""
 
     def configure_exchange(self, get_names: list[str], set_names: list[str]) -> None:
         self._get_names = list(get_names)

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from plumecosim.errors import EXIT_RUN_FAILED, PlumecosimError
-from plumecosim.runtime.components import Component, FMIError
+from plumecosim.runtime.components import Component, FMIError, Terminated
 from plumecosim.runtime.observers import Manipulator, Observer
 from plumecosim.runtime.results import Recorder, RunResult, run_metadata
 from plumecosim.runtime.system import System
@@ -83,6 +83,9 @@ class FixedStepMaster:
             self.order = list(system.order) if system.order else gauss_seidel_order(names, edges)
         self.status = "not started"
         self.error: str | None = None
+        self.note: str | None = None
+        self.initialization_sweeps = 0
+        self.initialization_settled = False
         self.wall_time = 0.0
         self.time = system.start
         self.step_index = 0
@@ -192,29 +195,29 @@ class FixedStepMaster:
         self.status, self.error, self.time, self.step_index = "running", None, t0, 0
         observers_started: list[Observer] = []
         try:
-            for name, comp, _ in comps:
-                comp.setup(t0, system.stop, system.components[name].parameters)
-            for name, comp, _ in comps:
-                comp.enter_initialization()
-                comp.configure_exchange(self.get_names[name], self.set_names[name])
-            for _, comp, _ in comps:
-                comp.exit_initialization()
-            for name, comp, _ in comps:
-                self._read(name, comp, t0)
-            for name, comp, _ in comps:
-                if self.set_names[name]:
-                    comp.set_values(self._inputs(name))
+            try:
+                for name, comp, _ in comps:
+                    comp.setup(t0, system.stop, system.components[name].parameters)
+                for name, comp, _ in comps:
+                    comp.enter_initialization()
+                    comp.configure_exchange(self.get_names[name], self.set_names[name])
+                self._initial_exchange(comps, t0)
+                for _, comp, _ in comps:
+                    comp.exit_initialization()
+                for name, comp, _ in comps:
                     self._read(name, comp, t0)
-            for observer in observers:
-                observer.on_start(self)
-                observers_started.append(observer)
-            if system.scheme == "jacobi":
-                self._loop_jacobi(comps, t0, h, n_steps, observers)
-            else:
-                self._loop_gauss_seidel(comps, t0, h, n_steps, observers)
+                for observer in observers:
+                    observer.on_start(self)
+                    observers_started.append(observer)
+                if system.scheme == "jacobi":
+                    self._loop_jacobi(comps, t0, h, n_steps, observers)
+                else:
+                    self._loop_gauss_seidel(comps, t0, h, n_steps, observers)
+            except Terminated as end:
+                self._end_early(comps, end, observers_started)
             for _, comp, _ in comps:
                 comp.terminate()
-            self.status = "ok"
+            self.status = "terminated" if self.note else "ok"
         except (FMIError, MasterError) as error:
             self.status, self.error = "failed", str(error)
         finally:
@@ -226,9 +229,41 @@ class FixedStepMaster:
                 for _, comp, _ in comps:
                     comp.free()
         result = recorder.result(self.status, self.error, self.wall_time, self.step_index)
-        if self.status == "ok" and out_dir is not None:
+        result.note = self.note
+        if result.ok and out_dir is not None:
             result.extra_paths = self._write_extra(Path(out_dir))
         return result
+
+    def _end_early(self, comps, end: Terminated, observers: list[Observer]) -> None:
+        """A component ended the run legally in the step from :attr:`time`: read every component and
+        record the last successful time (if the step got anywhere); :attr:`note` says who and when."""
+        for name, comp, _ in comps:
+            self._read(name, comp, end.time)
+        if end.time > self.time:
+            self.time, self.step_index = end.time, self.step_index + 1
+            for observer in observers:
+                observer.on_step(end.time, self.step_index, self)
+        self.note = str(end)
+
+    def _initial_exchange(self, comps, t0: float) -> None:
+        """Jacobi sweeps in Initialization Mode until the exchanged values settle (at most one per component).
+
+        Sets :attr:`initialization_sweeps` and :attr:`initialization_settled`.
+        """
+        for name, comp, _ in comps:
+            self._read(name, comp, t0)
+        self.initialization_settled = False
+        for sweep in range(1, len(comps) + 1):
+            before = self.values.copy()
+            for name, comp, _ in comps:
+                if self.set_names[name]:
+                    comp.set_values(self._inputs(name))
+            for name, comp, _ in comps:
+                self._read(name, comp, t0)
+            self.initialization_sweeps = sweep
+            if np.array_equal(before, self.values, equal_nan=True):
+                self.initialization_settled = True
+                return
 
     def _plan(self, comps, h: float) -> list[tuple]:
         """Per component: name, object, decimation, step, output slice, gather index, #outputs, inputs?"""

@@ -38,7 +38,8 @@ class RunResult:
     Attributes
     ----------
     status : str
-        ``"ok"`` or ``"failed"``.
+        ``"ok"``, ``"terminated"`` (a component ended the run legally before the stop time) or
+        ``"failed"``.
     error : str or None
         One-line message of the failure (component, variable, time), or None.
     time : numpy.ndarray
@@ -57,6 +58,8 @@ class RunResult:
         Base macro steps completed.
     parameters : dict
         Value of every numeric parameter of the run (``"comp.param"``).
+    note : str or None
+        Which component ended a ``"terminated"`` run, and when.
     """
 
     status: str
@@ -70,11 +73,12 @@ class RunResult:
     wall_time: float = 0.0
     steps: int = 0
     parameters: dict[str, float] = field(default_factory=dict)
+    note: str | None = None
 
     @property
     def ok(self) -> bool:
-        """True if the run reached its stop time."""
-        return self.status == "ok"
+        """True if the run reached its stop time or was ended legally by a component."""
+        return self.status in ("ok", "terminated")
 
     def __getitem__(self, name: str) -> np.ndarray:
         """The recorded values of signal ``name`` (``"comp.var"``)."""

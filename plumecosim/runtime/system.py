@@ -146,6 +146,7 @@ class System:
     scenario: dict[str, Any] = field(default_factory=dict)
     variants: dict[str, dict[str, dict[str, Any]]] = field(default_factory=dict)
     data: dict[str, Any] = field(default_factory=dict, repr=False)  # the parsed file, bases merged
+    notes: list[str] = field(default_factory=list)  # what overrides made unused, for validate_system
 
     @property
     def n_steps(self) -> int:
@@ -532,7 +533,9 @@ def apply_overrides(system: System, overrides: list[str]) -> System:
         A loaded system.
     overrides : list of str
         ``"comp.parameter=value"`` or ``"experiment.key=value"``; values are parsed as TOML
-        values (``0.5``, ``true``, ``"text"``, bare words as strings).
+        values (``0.5``, ``true``, ``"text"``, bare words as strings); an empty value
+        (``"experiment.order="``) removes the key. ``experiment.scheme=jacobi`` drops the file's
+        ``order`` (unused by Jacobi) and says so in :func:`validate_system`.
     """
     swaps = [
         o
@@ -560,11 +563,18 @@ def apply_overrides(system: System, overrides: list[str]) -> System:
             raise SystemFileError(
                 f"{system.path}: {where}: malformed; expected comp.variable=value or experiment.key=value"
             )
+        head, _, tail = key.partition(".")
+        if not raw.strip():  # "key=": remove the key (back to its default)
+            table = data.get("components", {}).get(head, {}).get("parameters", {})
+            table = data.get(head, {}) if head in ("experiment", "record", "scenario") else table
+            if tail not in table:
+                raise SystemFileError(f"{system.path}: {where}: there is no {key} to remove")
+            del table[tail]
+            continue
         try:
             value = tomllib.loads(f"v = {raw.strip()}")["v"]
         except tomllib.TOMLDecodeError:
             value = raw.strip()
-        head, _, tail = key.partition(".")
         if head == "experiment":
             data.setdefault("experiment", {})[tail] = value
         elif head == "record":
@@ -580,13 +590,19 @@ def apply_overrides(system: System, overrides: list[str]) -> System:
                 f"{system.path}: {where}: unknown component '{head}'; expected experiment or "
                 f"one of {sorted(system.components)}"
             )
+    notes = list(system.notes)
+    experiment = data.get("experiment", {})
+    if experiment.get("scheme") == "jacobi" and "order" in experiment:
+        notes.append(f"experiment.order = {experiment.pop('order')!r} is unused by the Jacobi scheme")
     new = _build(system.path, system.text, data)
     new.text = system.text + "\n# command-line overrides: " + " ".join(overrides) + "\n"
+    new.notes = notes
     return new
 
 
 def validate_system(system: System) -> list[str]:
     """Notes about a checked system that are allowed but worth knowing (unconnected inputs)."""
     return [
-        f"input {name} is not connected; it keeps its start value" for name in system.unconnected_inputs()
+        *system.notes,
+        *(f"input {name} is not connected; it keeps its start value" for name in system.unconnected_inputs()),
     ]

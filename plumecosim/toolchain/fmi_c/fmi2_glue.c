@@ -22,7 +22,7 @@ enum {
 #define ST_ANY_LIVE (ST_INSTANTIATED | ST_INIT_MODE | ST_STEP_COMPLETE | ST_TERMINATED | ST_ERROR)
 
 void set_start_values(ModelInstance *m); /* generated in variables.c */
-extern const char *const VARIABLE_NAMES[];
+extern const unsigned char VARIABLE_IS_INPUT[]; /* generated: 1 for an input, by value reference */
 
 static const fmi2Status STATUS_MAP[] = {fmi2OK, fmi2Warning, fmi2Discard, fmi2Error};
 
@@ -137,18 +137,37 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
     ModelInstance *m = c;
     if (!allowed(m, "fmi2EnterInitializationMode", ST_INSTANTIATED)) return fmi2Error;
     m->fmi_state = ST_INIT_MODE;
+    m->initializing = true;
+    m->parameters_dirty = m->outputs_dirty = true;
     return fmi2OK;
+}
+
+/* Bring the outputs up to date with the variables set so far. In Initialization Mode that means
+ * the initial state from the parameters (model_initialize, again only if a parameter changed)
+ * and then the direct feedthrough from the inputs, so that every InitialUnknown reads its value. */
+static bool refresh(ModelInstance *m) {
+    if ((m->fmi_state & ST_INIT_MODE) && m->parameters_dirty) {
+        model_free(m);
+        m->data = NULL;
+        if (model_initialize(m) == MODEL_ERROR) {
+            m->fmi_state = ST_ERROR;
+            return false;
+        }
+        m->parameters_dirty = false;
+        m->outputs_dirty = true;
+    }
+    if (m->outputs_dirty && (m->fmi_state & (ST_STEP_COMPLETE | ST_INIT_MODE))) {
+        model_update_outputs(m);
+        m->outputs_dirty = false;
+    }
+    return true;
 }
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     ModelInstance *m = c;
     if (!allowed(m, "fmi2ExitInitializationMode", ST_INIT_MODE)) return fmi2Error;
-    if (model_initialize(m) == MODEL_ERROR) {
-        m->fmi_state = ST_ERROR;
-        return fmi2Error;
-    }
-    model_update_outputs(m);
-    m->outputs_dirty = false;
+    if (!refresh(m)) return fmi2Error;
+    m->initializing = false;
     m->fmi_state = ST_STEP_COMPLETE;
     return fmi2OK;
 }
@@ -167,6 +186,7 @@ fmi2Status fmi2Reset(fmi2Component c) {
     m->data = NULL;
     free_strings(m);
     set_start_values(m);
+    m->initializing = m->terminated = false;
     m->time = m->start_time = 0;
     m->fmi_state = ST_INSTANTIATED;
     return fmi2OK;
@@ -187,26 +207,19 @@ static bool vr_in(ModelInstance *m, const char *fn, fmi2ValueReference vr, unsig
     return false;
 }
 
-static void refresh(ModelInstance *m) {
-    if (m->outputs_dirty && (m->fmi_state & (ST_STEP_COMPLETE | ST_INIT_MODE))) {
-        if (m->fmi_state & ST_STEP_COMPLETE) model_update_outputs(m);
-        m->outputs_dirty = false;
-    }
-}
-
 #define GET_STATES (ST_INIT_MODE | ST_STEP_COMPLETE | ST_TERMINATED | ST_ERROR)
 #define SET_STATES (ST_INSTANTIATED | ST_INIT_MODE | ST_STEP_COMPLETE)
 
 /* One body per direction, instantiated per type (as Reference-FMUs' GET_VARIABLES(T) does):
  * TYPE the FMI type, NAME the function suffix, FIELD the model's array, OFFSET/COUNT its value
  * references. GET_FROM and SET_TO say how one value is read and stored. */
-#define DEFINE_GET(TYPE, NAME, FIELD, OFFSET, COUNT, REFRESH, GET_FROM)                    \
+#define DEFINE_GET(TYPE, NAME, FIELD, OFFSET, COUNT, GET_FROM)                             \
     fmi2Status fmi2Get##NAME(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,  \
                              TYPE value[]) {                                              \
         ModelInstance *m = c;                                                             \
         if (!allowed(m, "fmi2Get" #NAME, GET_STATES)) return fmi2Error;                   \
         CHECK_ARRAYS("fmi2Get" #NAME);                                                    \
-        if (REFRESH) refresh(m);                                                          \
+        if (!refresh(m)) return fmi2Error;                                                \
         for (size_t k = 0; k < nvr; k++) {                                                \
             if (!vr_in(m, "fmi2Get" #NAME, vr[k], OFFSET, COUNT)) return fmi2Error;       \
             const unsigned idx = vr[k] - (OFFSET);                                        \
@@ -215,7 +228,7 @@ static void refresh(ModelInstance *m) {
         return fmi2OK;                                                                    \
     }
 
-#define DEFINE_SET(TYPE, NAME, FIELD, OFFSET, COUNT, DIRTIES, SET_TO)                      \
+#define DEFINE_SET(TYPE, NAME, FIELD, OFFSET, COUNT, SET_TO)                               \
     fmi2Status fmi2Set##NAME(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,  \
                              const TYPE value[]) {                                        \
         ModelInstance *m = c;                                                             \
@@ -225,8 +238,9 @@ static void refresh(ModelInstance *m) {
             if (!vr_in(m, "fmi2Set" #NAME, vr[k], OFFSET, COUNT)) return fmi2Error;       \
             const unsigned idx = vr[k] - (OFFSET);                                        \
             SET_TO(m->FIELD[idx], value[k]);                                              \
+            if (!VARIABLE_IS_INPUT[vr[k]]) m->parameters_dirty = true;                    \
         }                                                                                 \
-        if (DIRTIES) m->outputs_dirty = true;                                             \
+        m->outputs_dirty = true;                                                          \
         return fmi2OK;                                                                    \
     }
 
@@ -240,14 +254,14 @@ static void refresh(ModelInstance *m) {
         (dst) = copy_string(&m->callbacks, (v) ? (v) : "");    \
     } while (0)
 
-DEFINE_GET(fmi2Real, Real, r, VR_OFFSET_REAL, N_REALS, true, AS_IS)
-DEFINE_GET(fmi2Integer, Integer, i, VR_OFFSET_INTEGER, N_INTEGERS, true, AS_IS)
-DEFINE_GET(fmi2Boolean, Boolean, b, VR_OFFSET_BOOLEAN, N_BOOLEANS, true, AS_IS)
-DEFINE_GET(fmi2String, String, s, VR_OFFSET_STRING, N_STRINGS, false, STRING_OR_EMPTY)
-DEFINE_SET(fmi2Real, Real, r, VR_OFFSET_REAL, N_REALS, true, STORE)
-DEFINE_SET(fmi2Integer, Integer, i, VR_OFFSET_INTEGER, N_INTEGERS, true, STORE)
-DEFINE_SET(fmi2Boolean, Boolean, b, VR_OFFSET_BOOLEAN, N_BOOLEANS, true, STORE_BOOLEAN)
-DEFINE_SET(fmi2String, String, s, VR_OFFSET_STRING, N_STRINGS, false, STORE_STRING)
+DEFINE_GET(fmi2Real, Real, r, VR_OFFSET_REAL, N_REALS, AS_IS)
+DEFINE_GET(fmi2Integer, Integer, i, VR_OFFSET_INTEGER, N_INTEGERS, AS_IS)
+DEFINE_GET(fmi2Boolean, Boolean, b, VR_OFFSET_BOOLEAN, N_BOOLEANS, AS_IS)
+DEFINE_GET(fmi2String, String, s, VR_OFFSET_STRING, N_STRINGS, STRING_OR_EMPTY)
+DEFINE_SET(fmi2Real, Real, r, VR_OFFSET_REAL, N_REALS, STORE)
+DEFINE_SET(fmi2Integer, Integer, i, VR_OFFSET_INTEGER, N_INTEGERS, STORE)
+DEFINE_SET(fmi2Boolean, Boolean, b, VR_OFFSET_BOOLEAN, N_BOOLEANS, STORE_BOOLEAN)
+DEFINE_SET(fmi2String, String, s, VR_OFFSET_STRING, N_STRINGS, STORE_STRING)
 
 /* ------------------------------------------------------------------------- FMU state ---- */
 
@@ -391,12 +405,16 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
                   currentCommunicationPoint, m->time);
         return fmi2Error;
     }
+    if (m->terminated) {
+        model_log(m, MODEL_ERROR, "fmi2DoStep: the model ended the simulation at t = %.17g", m->time);
+        return fmi2Error;
+    }
     ModelStatus status = model_step(m, currentCommunicationPoint, communicationStepSize);
     if (status == MODEL_ERROR) {
         m->fmi_state = ST_ERROR;
         return fmi2Error;
     }
-    m->time = currentCommunicationPoint + communicationStepSize;
+    if (status != MODEL_DISCARD) m->time = currentCommunicationPoint + communicationStepSize;
     model_update_outputs(m);
     m->outputs_dirty = false;
     return STATUS_MAP[status];
@@ -427,7 +445,11 @@ fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Int
 }
 
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
-    (void)c; (void)s; (void)value;
+    ModelInstance *m = c;
+    if (m && s == fmi2Terminated && value) {
+        *value = m->terminated ? fmi2True : fmi2False;
+        return fmi2OK;
+    }
     return fmi2Discard;
 }
 

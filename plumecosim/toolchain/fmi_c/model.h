@@ -13,7 +13,9 @@
 #include "fmi2Functions.h"
 #include "variables.h" /* generated: N_REALS, R_<name>, ..., MODEL_NAME, MODEL_GUID */
 
-typedef enum { MODEL_OK = 0, MODEL_WARNING = 1, MODEL_ERROR = 3 } ModelStatus;
+/* MODEL_DISCARD from model_step: the step was not completed; the model sets m->time to its last
+ * successful time and m->terminated if the simulation cannot go on (fmi2Terminated). */
+typedef enum { MODEL_OK = 0, MODEL_WARNING = 1, MODEL_DISCARD = 2, MODEL_ERROR = 3 } ModelStatus;
 
 typedef struct ModelInstance {
     const char *instance_name;
@@ -25,7 +27,10 @@ typedef struct ModelInstance {
     double stop_time;
     bool stop_time_defined;
     double time;              /* current communication point, set by the master's t0 + k*h */
-    bool outputs_dirty;       /* an input changed since model_update_outputs last ran */
+    bool outputs_dirty;       /* a variable changed since model_update_outputs last ran */
+    bool parameters_dirty;    /* a non-input changed since model_initialize last ran (Init Mode) */
+    bool initializing;        /* between fmi2EnterInitializationMode and fmi2ExitInitializationMode */
+    bool terminated;          /* set by the model: the simulation ends at m->time (fmi2Terminated) */
     double r[N_REALS + 1];
     int i[N_INTEGERS + 1];
     int b[N_BOOLEANS + 1];    /* fmi2Boolean */
@@ -38,14 +43,17 @@ void model_log(ModelInstance *m, ModelStatus status, const char *fmt, ...);
 
 /* --- to be provided by each model --------------------------------------------------------- */
 
-/* Called at fmi2ExitInitializationMode: check parameters (log and return MODEL_ERROR on bad
- * ones), allocate m->data, set the initial state. */
+/* Check parameters (log and return MODEL_ERROR on bad ones), allocate m->data, set the initial
+ * state. Called in Initialization Mode before the first get, again (after model_free) whenever a
+ * parameter was set since, and at fmi2ExitInitializationMode if one was set after the last get:
+ * it must depend only on the parameters and inputs. */
 ModelStatus model_initialize(ModelInstance *m);
 
 /* Advance the model from communication point t to t + h. */
 ModelStatus model_step(ModelInstance *m, double t, double h);
 
-/* Recompute outputs that depend directly on inputs (called lazily before a get). */
+/* Recompute outputs that depend directly on inputs (called lazily before a get, in
+ * Initialization Mode too, after model_initialize; m->initializing says which mode). */
 void model_update_outputs(ModelInstance *m);
 
 /* Release m->data (may be NULL). */
