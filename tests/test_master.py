@@ -375,7 +375,7 @@ def test_initial_exchange_sweeps_to_the_fixed_point(tmp_path, connections, sweep
     (tmp_path / "feedthrough.py").write_text(FEEDTHROUGH)
     path = tmp_path / "affine.toml"
     path.write_text(
-        f"connections = {connections}\n[experiment]\nstop = 0.1\nstep = 0.1\nscheme = \"jacobi\"\n"
+        f'connections = {connections}\n[experiment]\nstop = 0.1\nstep = 0.1\nscheme = "jacobi"\n'
         + "".join(f'[components.{n}]\npython = "feedthrough:Affine"\n' for n in "abc")
         + '[record]\nsignals = ["a.y", "b.y", "c.y"]\n'
     )

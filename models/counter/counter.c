@@ -9,8 +9,7 @@ ModelStatus model_initialize(ModelInstance *m) {
                   m->r[R_stop_at], m->start_time);
         return MODEL_ERROR;
     }
-    m->i[I_steps] = 0;
-    return MODEL_OK;
+    return MODEL_OK; /* steps counts on from its start value (initial="exact") */
 }
 
 ModelStatus model_step(ModelInstance *m, double t, double h) {
@@ -23,7 +22,11 @@ ModelStatus model_step(ModelInstance *m, double t, double h) {
     return MODEL_OK;
 }
 
-void model_update_outputs(ModelInstance *m) { m->r[R_elapsed] = m->time - m->start_time; }
+void model_update_outputs(ModelInstance *m) {
+    m->r[R_elapsed] = m->time - m->start_time;
+    m->i[I_level_out] = m->i[I_level];
+    m->i[I_level_seen] = m->i[I_level_in];
+}
 void model_free(ModelInstance *m) { (void)m; }
 size_t model_state_size(const ModelInstance *m) { (void)m; return 0; }
 void model_state_save(const ModelInstance *m, void *buffer) { (void)m; (void)buffer; }

@@ -71,13 +71,15 @@ class VariableInfo:
     """Declaration of one scalar variable of a component (a subset of an FMI ScalarVariable)."""
 
     name: str
-    type: str = "Real"  # Real | Integer | Boolean | String
+    type: str = "Real"  # Real | Integer | Boolean | String | Enumeration
     causality: str = "local"  # parameter | calculatedParameter | input | output | local | independent
     variability: str = "continuous"
     unit: str | None = None
     start: float | int | bool | str | None = None
     value_reference: int = 0
     description: str = ""
+    initial: str | None = None  # exact | approx | calculated; None: the FMI default
+    items: tuple[tuple[str, int], ...] = ()  # an Enumeration's (item name, value) pairs
 
 
 def fmu_variables(fmu_path: str | Path) -> dict[str, VariableInfo]:
@@ -97,6 +99,8 @@ def fmu_variables(fmu_path: str | Path) -> dict[str, VariableInfo]:
             _parse_start(v.type, v.start),
             v.valueReference,
             v.description or "",
+            v.initial,
+            tuple((i.name, int(i.value)) for i in v.declaredType.items) if v.type == "Enumeration" else (),
         )
     return variables
 
@@ -106,7 +110,7 @@ def _parse_start(type_: str, start: Any) -> float | int | bool | str | None:
         return start
     if type_ == "Real":
         return float(start)
-    if type_ == "Integer":
+    if type_ in ("Integer", "Enumeration"):
         return int(start)
     return start in (True, "true", "1", 1)
 
@@ -400,7 +404,7 @@ class FMUComponent(Component):
             ref = (ctypes.c_uint * 1)(v.value_reference)
             if v.type == "Real":
                 status = self._fn["fmi2SetReal"](self._c, ref, 1, ctypes.byref(ctypes.c_double(float(value))))
-            elif v.type == "Integer":
+            elif v.type in ("Integer", "Enumeration"):
                 status = self._fn["fmi2SetInteger"](self._c, ref, 1, ctypes.byref(ctypes.c_int(int(value))))
             elif v.type == "Boolean":
                 status = self._fn["fmi2SetBoolean"](
@@ -426,7 +430,7 @@ class FMUComponent(Component):
             pairs = [
                 (self._variables[n].value_reference, i)
                 for i, n in enumerate(names)
-                if self._variables[n].type == type_
+                if self._variables[n].type.replace("Enumeration", "Integer") == type_
             ]
             if pairs:
                 batches.append(_Batch(type_, [r for r, _ in pairs], [i for _, i in pairs], ctype))

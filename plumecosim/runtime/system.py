@@ -156,8 +156,9 @@ class System:
     def recorded(self) -> list[tuple[str, str]]:
         """``(component, variable)`` of every recorded signal, wildcards expanded, in file order.
 
-        ``comp.*`` stands for the component's numeric inputs, outputs and locals; its parameters
-        do not change during a run and are kept once, in the run's metadata.
+        ``comp.*`` stands for the component's numeric inputs, outputs and locals that are not
+        constants; its parameters do not change during a run and are kept once, in the run's
+        metadata; the independent variable is the time axis.
         """
         out: dict[tuple[str, str], None] = {}
         for signal in self.record_signals:
@@ -166,7 +167,9 @@ class System:
                 names = [
                     n
                     for n, v in self.variables[comp].items()
-                    if v.type != "String" and v.causality != "parameter"
+                    if v.type != "String"
+                    and v.causality in ("input", "output", "local")
+                    and v.variability != "constant"
                 ]
             else:
                 names = [var]
@@ -417,8 +420,23 @@ def _check_value(path, key: str, variables: dict[str, VariableInfo], name: str, 
             f"no variable '{name}' in this component; expected one of "
             f"{sorted(n for n, x in variables.items() if x.causality in SETTABLE_CAUSALITIES)}",
         )
-    if v.causality not in SETTABLE_CAUSALITIES or v.variability == "constant":
-        raise _fail(path, key, f"'{name}' has causality {v.causality}; expected a parameter or an input")
+    settable = v.causality in SETTABLE_CAUSALITIES or v.initial in ("exact", "approx")
+    if not settable or v.variability == "constant":
+        raise _fail(
+            path,
+            key,
+            f"'{name}' has causality {v.causality}; expected a parameter, an input or a variable with "
+            'initial="exact" or "approx"',
+        )
+    if v.type == "Enumeration":
+        items = dict(v.items)
+        if isinstance(value, str) and value in items:
+            return items[value]
+        if not (isinstance(value, int) and not isinstance(value, bool) and value in items.values()):
+            raise _fail(
+                path, key, f"{value!r} is not an item of {name}; expected one of {items} (name or value)"
+            )
+        return value
     expected = {
         "Real": "a real number",
         "Integer": "an integer",
@@ -467,7 +485,8 @@ def _connections(path, items: Any, variables: dict[str, dict[str, VariableInfo]]
                 )
             ends.append((comp, var, v))
         (sc, so, sv), (tc, ti, tv) = ends
-        if sv.type != tv.type or sv.type == "String":
+        integers = {"Integer", "Enumeration"}
+        if (sv.type != tv.type and {sv.type, tv.type} != integers) or sv.type == "String":
             raise _fail(
                 path, key, f"'{item}': types {sv.type} -> {tv.type} differ; expected equal numeric types"
             )

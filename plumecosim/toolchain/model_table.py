@@ -72,6 +72,8 @@ class Variable:
     description: str
     value_reference: int = -1
     index: int = -1  # index into the C array of its type
+    items: tuple[str, ...] = ()  # an Integer with items is an FMI Enumeration (values 1..n)
+    initial: str | None = None  # "exact" on an output: its start value can be set (a state)
 
 
 @dataclass
@@ -150,6 +152,16 @@ def load_model_table(path: str | Path) -> ModelTable:
         if unit is not None and type_ != "Real":
             raise ModelTableError(f"{path}: {key}.unit is only allowed on Real variables")
         start = entry.get("start")
+        items = tuple(entry.get("items", ()))
+        if items and (type_ != "Integer" or not all(isinstance(i, str) and i for i in items)):
+            raise ModelTableError(f"{path}: {key}.items: expected a list of names on an Integer variable")
+        if items and isinstance(start, str):
+            if start not in items:
+                raise ModelTableError(f"{path}: {key}.start '{start}' is not one of the items {list(items)}")
+            start = items.index(start) + 1
+        initial = entry.get("initial")
+        if initial not in (None, "exact") or (initial and (causality != "output" or start is None)):
+            raise ModelTableError(f'{path}: {key}.initial: expected "exact" on an output with a start')
         if causality in ("parameter", "input") and start is None:
             raise ModelTableError(f"{path}: {key}.start is required for a {causality}")
         size = entry.get("size")
@@ -186,6 +198,8 @@ def load_model_table(path: str | Path) -> ModelTable:
                     unit,
                     entry.get("description", ""),
                     index=counts[type_],
+                    items=items,
+                    initial=initial,
                 )
             )
             counts[type_] += 1
@@ -202,6 +216,8 @@ def load_model_table(path: str | Path) -> ModelTable:
             v.description,
             value_reference=offsets[v.type] + v.index,
             index=v.index,
+            items=v.items,
+            initial=v.initial,
         )
         for v in raw
     ]
@@ -271,6 +287,14 @@ def model_description_xml(table: ModelTable, source_files: list[str]) -> str:
             attrs = " ".join(f'{k}="{v}"' for k, v in base.items())
             lines.append(f"    <Unit name={quoteattr(unit)}><BaseUnit {attrs}/></Unit>")
         lines.append("  </UnitDefinitions>")
+    enumerations = [v for v in table.variables if v.items]
+    if enumerations:
+        lines.append("  <TypeDefinitions>")
+        for v in dict((_declared_type(table, v), v) for v in enumerations).values():
+            lines.append(f"    <SimpleType name={quoteattr(_declared_type(table, v))}><Enumeration>")
+            lines += [f'      <Item name={quoteattr(i)} value="{n}"/>' for n, i in enumerate(v.items, 1)]
+            lines.append("    </Enumeration></SimpleType>")
+        lines.append("  </TypeDefinitions>")
     lines += [
         "  <LogCategories>",
         '    <Category name="logStatusError" description="errors"/>',
@@ -285,30 +309,37 @@ def model_description_xml(table: ModelTable, source_files: list[str]) -> str:
             f'name={quoteattr(v.name)} valueReference="{v.value_reference}"'
             f' causality="{v.causality}" variability="{v.variability}"'
         )
-        if v.causality == "parameter":
+        if v.causality == "parameter" or v.initial:
             attrs += ' initial="exact"'
         if v.description:
             attrs += f" description={quoteattr(v.description)}"
-        inner = f" unit={quoteattr(v.unit)}" if v.unit else ""
-        if v.start is not None and v.causality in ("parameter", "input"):
+        inner = f" declaredType={quoteattr(_declared_type(table, v))}" if v.items else ""
+        inner += f" unit={quoteattr(v.unit)}" if v.unit else ""
+        if v.start is not None and (v.causality in ("parameter", "input") or v.initial):
             inner += f" start={quoteattr(_format_start(v))}"
         if v.causality == "output":
-            outputs.append(n)
+            outputs.append((n, not v.initial))
         lines.append(f"    <ScalarVariable {attrs}>")
-        lines.append(f"      <{v.type}{inner}/>")
+        lines.append(f"      <{'Enumeration' if v.items else v.type}{inner}/>")
         lines.append("    </ScalarVariable>")
     lines.append("  </ModelVariables>")
     lines.append("  <ModelStructure>")
     if outputs:
         lines.append("    <Outputs>")
-        lines += [f'      <Unknown index="{n}"/>' for n in outputs]
+        lines += [f'      <Unknown index="{n}"/>' for n, _ in outputs]
         lines.append("    </Outputs>")
-        lines.append("    <InitialUnknowns>")
-        lines += [f'      <Unknown index="{n}"/>' for n in outputs]
-        lines.append("    </InitialUnknowns>")
+        if any(unknown for _, unknown in outputs):  # an output with initial="exact" is not one
+            lines.append("    <InitialUnknowns>")
+            lines += [f'      <Unknown index="{n}"/>' for n, unknown in outputs if unknown]
+            lines.append("    </InitialUnknowns>")
     lines.append("  </ModelStructure>")
     lines.append("</fmiModelDescription>")
     return "\n".join(lines) + "\n"
+
+
+def _declared_type(table: ModelTable, v: Variable) -> str:
+    """The SimpleType name of an Enumeration variable (array elements share one)."""
+    return f"{table.name}.{v.name.split('[')[0]}"
 
 
 def _c_literal(v: Variable) -> str:
