@@ -79,6 +79,8 @@ def _run_main(args: argparse.Namespace) -> int:
     if is_scenario(args.system):
         return _run_scenario(args)
     system = _load(args.system, args.set)
+    for note in system.notes:
+        print(f"plumecosim: note: {note}", file=sys.stderr)
     observers = [] if args.quiet else [ProgressBar(sys.stderr)]
     result = FixedStepMaster(system, observers=observers).run(Path(args.out), seed=args.seed)
     if not result.ok:

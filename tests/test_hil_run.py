@@ -100,7 +100,7 @@ def test_bad_parameters_fail_at_initialization_with_the_name(parameters, match):
     sensor = HILSensor("sensor")
     sensor.setup(0.0, 1.0, parameters)
     with pytest.raises(FMIError, match=match):
-        sensor.exit_initialization()
+        sensor.enter_initialization()  # a Python component initializes on entering
     sensor.free()
 
 

@@ -75,7 +75,7 @@ BAD = {
     "unit mismatch": (
         '[components.m]\npython = "meter_source:MeterSource"',
         '["m.x -> b.u"]',
-        r"'m.x -> b.u': unit 'm' -> '1' differ; expected equal units",
+        r"'m.x -> b.u': unit 'm' -> '1' differ in their BaseUnit; expected equal units",
     ),
     "required input open": (
         "required_inputs = true",
@@ -267,3 +267,87 @@ def test_variant_swap_and_its_parameters_in_one_call(tmp_path, fmus):
     assert system.components["b"].parameters == {"T": 5.0, "x0": 0.25}
     with pytest.raises(SystemFileError, match="unknown variant 'fast' of component 'b'"):
         apply_overrides(load_system(path), ["b=fast"])
+
+
+UNIT_COMPONENTS = """
+from plumecosim.runtime.components import PythonComponent, VariableInfo
+
+CENTIMETRE = (0, 1, 0, 0, 0, 0, 0, 0, 0.01, 0.0)
+METRE = (0, 1, 0, 0, 0, 0, 0, 0, 1.0, 0.0)
+CELSIUS = (0, 0, 0, 0, 1, 0, 0, 0, 1.0, 273.15)
+KELVIN = (0, 0, 0, 0, 1, 0, 0, 0, 1.0, 0.0)
+
+
+class Source(PythonComponent):
+    declared_variables = [
+        VariableInfo("length", "Real", "output", "discrete", "cm", 0.0, base_unit=CENTIMETRE),
+        VariableInfo("temperature", "Real", "output", "discrete", "degC", 0.0, base_unit=CELSIUS),
+        VariableInfo("plain", "Real", "output", "discrete", None, 0.0),
+    ]
+
+    def initialize(self):
+        self.values.update(length=250.0, temperature=20.0, plain=1.0)
+
+    def do_step(self, t, h):
+        pass
+
+
+class Sink(PythonComponent):
+    declared_variables = [
+        VariableInfo("length", "Real", "input", "discrete", "m", 0.0, base_unit=METRE),
+        VariableInfo("temperature", "Real", "input", "discrete", "K", 0.0, base_unit=KELVIN),
+        VariableInfo("duration", "Real", "input", "discrete", "s", 0.0),
+        VariableInfo("plain", "Real", "input", "discrete", "m", 0.0, base_unit=METRE),
+    ]
+
+    def do_step(self, t, h):
+        pass
+"""
+
+
+def unit_system(tmp_path: Path, connections: str) -> Path:
+    (tmp_path / "unit_components.py").write_text(UNIT_COMPONENTS)
+    path = tmp_path / "units.toml"
+    path.write_text(f"""connections = {connections}
+[experiment]
+stop = 0.2
+step = 0.1
+[components.src]
+python = "unit_components:Source"
+[components.sink]
+python = "unit_components:Sink"
+[record]
+signals = ["sink.length", "sink.temperature", "sink.plain"]
+""")
+    return path
+
+
+def test_units_of_one_base_unit_are_converted_and_one_sided_units_are_a_note(tmp_path):
+    from plumecosim.runtime.master import FixedStepMaster
+
+    path = unit_system(
+        tmp_path,
+        '["src.length -> sink.length", "src.temperature -> sink.temperature", "src.plain -> sink.plain"]',
+    )
+    system = load_system(path)
+    assert validate_system(system) == [
+        "connection 'src.plain -> sink.plain': unit '-' -> 'm' on one side only"
+    ]
+    result = FixedStepMaster(system).run()
+    assert result.ok, result.error
+    # 250 cm = 2.5 m and 20 degC = 293.15 K, by the BaseUnit factors and offsets (exact in binary up to 1 ulp)
+    assert result["sink.length"][0] == pytest.approx(2.5, rel=1e-15)
+    assert result["sink.temperature"][0] == pytest.approx(293.15, rel=1e-15)
+    assert result["sink.plain"][0] == 1.0
+    with pytest.raises(
+        SystemFileError, match=r"'src.length -> sink.duration': unit 'cm' -> 's' differ in their BaseUnit"
+    ):
+        load_system(unit_system(tmp_path, '["src.length -> sink.duration"]'))
+
+
+def test_fmu_units_carry_their_base_unit(fmus):
+    from plumecosim.runtime.components import fmu_variables
+
+    build_model(MODELS_DIR / "controller")
+    n_cmd = fmu_variables(FMUS_DIR / "Controller.fmu")["n_port_cmd"]
+    assert n_cmd.unit == "rev/s" and n_cmd.base_unit == (0, 0, -1, 0, 0, 0, 0, 0, 6.283185307179586, 0.0)

@@ -18,8 +18,9 @@ the link's status. Its concentrations come from the board over the serial line:
 At initialization the board is configured (``gain[i]``: 0 = the firmware's auto-gain, else fixed
 gains 1/10/100 for all four; ``blank_voltage[i]`` is sent as the board's blank calibration if any is
 non-zero) and the component waits (at most ``startup_timeout``) for a measurement taken after that
-and not settling after a gain switch; with the emulated board it waits again at the initial exchange
-for one of the start values of ``c_true``, so ``c_meas`` at the start time reads them. After each
+and not settling after a gain switch; with the emulated board it waits again in the initial exchange
+(Initialization Mode) whenever the ``c_true`` set there change, so ``c_meas`` at the start time
+reads the start concentrations. After each
 step the outputs are those of the newest sample (by board time) at the step's host time, classified
 as :class:`~plumecosim.hil.link.SerialLink` does: ``link_state`` 0 FRESH (age <= ``stale_after``), 1
 HELD (age <= ``hold_for``), 2 LOST. When HELD or LOST the last good value is output and flagged
@@ -262,6 +263,7 @@ class HILSensor(PythonComponent):
         self._received = 0
         self._entries: list[str] = []
         self._primed = True
+        self._driven: np.ndarray | None = None
         self._wall_start: float | None = None
         self._sim_start = 0.0
 
@@ -363,19 +365,23 @@ class HILSensor(PythonComponent):
         return settled
 
     def set_values(self, values: np.ndarray) -> None:
-        """Set the inputs; the first time (the master's initial exchange) also take the start sample.
+        """Set the inputs; in Initialization Mode (the master's initial exchange) also take the start sample.
 
-        The board is driven with the start values of ``c_true`` and the outputs are set from the
-        first sample taken wholly after that (and not settling after a gain switch), so the
-        outputs at the start time read the start concentrations, as the Sensor FMU's tick 0 does.
-        If none comes within ``startup_timeout`` the outputs keep the last sample, flagged by age.
+        Whenever the inputs set there change, the board is driven with them and the outputs are set
+        from the first sample taken wholly after that (and not settling after a gain switch), so
+        the outputs at the start time read the start concentrations, as the Sensor FMU's tick 0
+        does. If none comes within ``startup_timeout`` the outputs keep the last sample, flagged by age.
         """
         super().set_values(values)
-        if self._primed:
+        if self._primed or (self._driven is not None and np.array_equal(values, self._driven)):
             return
-        self._primed = True
+        self._driven = values.copy()
         if self._board is not None:
             self._drive_and_settle()
+
+    def exit_initialization(self) -> None:
+        """The start sample is taken: from now on the steps drive the board."""
+        self._primed = True
 
     def _command(self, command: bytes) -> None:
         assert self._link is not None

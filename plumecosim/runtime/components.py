@@ -11,6 +11,7 @@ exchanged).
 from __future__ import annotations
 
 import ctypes
+import dataclasses
 import importlib
 import itertools
 import math
@@ -80,6 +81,11 @@ class VariableInfo:
     description: str = ""
     initial: str | None = None  # exact | approx | calculated; None: the FMI default
     items: tuple[tuple[str, int], ...] = ()  # an Enumeration's (item name, value) pairs
+    #: The unit's <BaseUnit>: SI exponents (kg, m, s, A, K, mol, cd, rad), factor, offset; None if undefined
+    base_unit: tuple[float, ...] | None = None
+
+
+_BASE_EXPONENTS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
 
 
 def fmu_variables(fmu_path: str | Path) -> dict[str, VariableInfo]:
@@ -87,6 +93,11 @@ def fmu_variables(fmu_path: str | Path) -> dict[str, VariableInfo]:
     from fmpy import read_model_description
 
     description = read_model_description(str(fmu_path))
+    bases = {
+        u.name: (*(getattr(u.baseUnit, k) for k in _BASE_EXPONENTS), u.baseUnit.factor, u.baseUnit.offset)
+        for u in description.unitDefinitions
+        if u.baseUnit is not None
+    }
     variables = {}
     for v in description.modelVariables:
         unit = v.unit if v.unit is not None else (v.declaredType.unit if v.declaredType is not None else None)
@@ -101,6 +112,7 @@ def fmu_variables(fmu_path: str | Path) -> dict[str, VariableInfo]:
             v.description or "",
             v.initial,
             tuple((i.name, int(i.value)) for i in v.declaredType.items) if v.type == "Enumeration" else (),
+            bases.get(unit),
         )
     return variables
 
@@ -524,10 +536,7 @@ class PythonComponent(Component):
     def declarations(cls) -> dict[str, VariableInfo]:
         """The declared variables by name, value references assigned in order (no instance needed)."""
         return {
-            v.name: VariableInfo(
-                v.name, v.type, v.causality, v.variability, v.unit, v.start, i, v.description
-            )
-            for i, v in enumerate(cls.declared_variables)
+            v.name: dataclasses.replace(v, value_reference=i) for i, v in enumerate(cls.declared_variables)
         }
 
     @property

@@ -124,6 +124,12 @@ class FixedStepMaster:
             for name in self.order
         }
         self._overrides: dict[str, dict[int, float]] = {name: {} for name in self.order}
+        self._converted: dict[str, tuple[np.ndarray, np.ndarray] | None] = {}
+        for name in self.order:
+            into = [c for c in system.connections if c.target == name]
+            scale, shift = np.array([c.scale for c in into]), np.array([c.shift for c in into])
+            identity = bool(np.all(scale == 1.0) and np.all(shift == 0.0))
+            self._converted[name] = None if identity else (scale, shift)
 
     def signal_index(self, signals: list[str]) -> np.ndarray:
         """Positions of ``"comp.var"`` signals in :attr:`values` (each must be exchanged or recorded)."""
@@ -145,6 +151,9 @@ class FixedStepMaster:
 
     def _inputs(self, name: str) -> np.ndarray:
         u = self.values[self.sources[name]]
+        if self._converted[name] is not None:  # between units of one base unit
+            scale, shift = self._converted[name]
+            u = u * scale + shift
         for slot, value in self._overrides[name].items():
             u[slot] = value
         return u
@@ -282,7 +291,12 @@ class FixedStepMaster:
         ]
 
     def _loop_gauss_seidel(self, comps, t0: float, h: float, n_steps: int, observers: list[Observer]) -> None:
-        values, overrides, manipulators = self.values, self._overrides, self.manipulators
+        values, overrides, converted, manipulators = (
+            self.values,
+            self._overrides,
+            self._converted,
+            self.manipulators,
+        )
         plan = self._plan(comps, h)
         for k in range(n_steps):
             t = t0 + k * h
@@ -293,7 +307,9 @@ class FixedStepMaster:
             for name, comp, d, hd, sl, src, n_out, has_inputs in plan:
                 if not k % d:
                     if has_inputs:
-                        comp.set_values(self._inputs(name) if overrides[name] else values[src])
+                        comp.set_values(
+                            self._inputs(name) if overrides[name] or converted[name] else values[src]
+                        )
                     comp.step(t, hd)
                 if not (k + 1) % d:
                     block = values[sl]
@@ -305,7 +321,12 @@ class FixedStepMaster:
                 observer.on_step(t_next, k + 1, self)
 
     def _loop_jacobi(self, comps, t0: float, h: float, n_steps: int, observers: list[Observer]) -> None:
-        values, overrides, manipulators = self.values, self._overrides, self.manipulators
+        values, overrides, converted, manipulators = (
+            self.values,
+            self._overrides,
+            self._converted,
+            self.manipulators,
+        )
         plan = self._plan(comps, h)
         for k in range(n_steps):
             t = t0 + k * h
@@ -314,7 +335,7 @@ class FixedStepMaster:
                 manipulator.before_step(t, k, self)
             for name, comp, d, _, _, src, _, has_inputs in plan:
                 if has_inputs and not k % d:
-                    comp.set_values(self._inputs(name) if overrides[name] else values[src])
+                    comp.set_values(self._inputs(name) if overrides[name] or converted[name] else values[src])
             for _, comp, d, hd, _, _, _, _ in plan:
                 if not k % d:
                     comp.step(t, hd)

@@ -121,6 +121,8 @@ class Connection:
     output: str
     target: str
     input: str
+    scale: float = 1.0  # input = scale * output + shift: the units' BaseUnit factors and offsets
+    shift: float = 0.0
 
     def __str__(self) -> str:
         return f"{self.source}.{self.output} -> {self.target}.{self.input}"
@@ -338,7 +340,8 @@ def _build(path: Path, text: str, data: dict[str, Any]) -> System:
             path, "experiment.order", "an order is meaningless for the Jacobi scheme; expected no order"
         )
 
-    connections = _connections(path, data.get("connections", []), variables)
+    notes: list[str] = []
+    connections = _connections(path, data.get("connections", []), variables, notes)
     for name, spec in components.items():
         if spec.required_inputs:
             driven = {c.input for c in connections if c.target == name}
@@ -407,6 +410,7 @@ def _build(path: Path, text: str, data: dict[str, Any]) -> System:
         variants,
     )
     system.data = copy.deepcopy(data)
+    system.notes = notes
     _check_timing(system, record.get("interval"))
     return system
 
@@ -454,7 +458,9 @@ def _check_value(path, key: str, variables: dict[str, VariableInfo], name: str, 
     return float(value) if v.type == "Real" else value
 
 
-def _connections(path, items: Any, variables: dict[str, dict[str, VariableInfo]]) -> list[Connection]:
+def _connections(
+    path, items: Any, variables: dict[str, dict[str, VariableInfo]], notes: list[str]
+) -> list[Connection]:
     if not isinstance(items, list):
         raise _fail(path, "connections", 'expected a list of "a.y -> b.u" strings')
     connections: list[Connection] = []
@@ -490,8 +496,7 @@ def _connections(path, items: Any, variables: dict[str, dict[str, VariableInfo]]
             raise _fail(
                 path, key, f"'{item}': types {sv.type} -> {tv.type} differ; expected equal numeric types"
             )
-        if (sv.unit or "1") != (tv.unit or "1"):
-            raise _fail(path, key, f"'{item}': unit '{sv.unit}' -> '{tv.unit}' differ; expected equal units")
+        scale, shift = _unit_conversion(path, key, item, sv, tv, notes)
         if (tc, ti) in driven:
             raise _fail(
                 path,
@@ -500,8 +505,31 @@ def _connections(path, items: Any, variables: dict[str, dict[str, VariableInfo]]
                 "expected one connection per input",
             )
         driven[(tc, ti)] = f"{sc}.{so}"
-        connections.append(Connection(sc, so, tc, ti))
+        connections.append(Connection(sc, so, tc, ti, scale, shift))
     return connections
+
+
+def _unit_conversion(path, key: str, item: str, sv: VariableInfo, tv: VariableInfo, notes: list[str]):
+    """``(scale, shift)`` from the output's unit to the input's, or an error if they are not alike.
+
+    Units are alike when both declare the same name, or both have a ``<BaseUnit>`` with the same
+    SI exponents (the value is then converted by the factors and offsets). A unit on one side
+    only is a note (a warning), not an error.
+    """
+    if sv.unit == tv.unit:
+        return 1.0, 0.0
+    if sv.unit is None or tv.unit is None:
+        notes.append(f"connection '{item}': unit '{sv.unit or '-'}' -> '{tv.unit or '-'}' on one side only")
+        return 1.0, 0.0
+    if sv.base_unit is None or tv.base_unit is None or sv.base_unit[:8] != tv.base_unit[:8]:
+        raise _fail(
+            path,
+            key,
+            f"'{item}': unit '{sv.unit}' -> '{tv.unit}' differ in their BaseUnit; expected equal units "
+            "or units of the same base unit",
+        )
+    (fs, os_), (ft, ot) = sv.base_unit[8:], tv.base_unit[8:]
+    return fs / ft, (os_ - ot) / ft
 
 
 def _check_timing(system: System, interval: Any) -> None:
@@ -615,7 +643,7 @@ def apply_overrides(system: System, overrides: list[str]) -> System:
         notes.append(f"experiment.order = {experiment.pop('order')!r} is unused by the Jacobi scheme")
     new = _build(system.path, system.text, data)
     new.text = system.text + "\n# command-line overrides: " + " ".join(overrides) + "\n"
-    new.notes = notes
+    new.notes += [n for n in notes if n not in new.notes]
     return new
 
 
