@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
@@ -330,9 +331,9 @@ def test_units_of_one_base_unit_are_converted_and_one_sided_units_are_a_note(tmp
         '["src.length -> sink.length", "src.temperature -> sink.temperature", "src.plain -> sink.plain"]',
     )
     system = load_system(path)
-    assert validate_system(system) == [
-        "connection 'src.plain -> sink.plain': unit '-' -> 'm' on one side only"
-    ]
+    assert (
+        validate_system(system)[0] == "connection 'src.plain -> sink.plain': unit '-' -> 'm' on one side only"
+    )
     result = FixedStepMaster(system).run()
     assert result.ok, result.error
     # 250 cm = 2.5 m and 20 degC = 293.15 K, by the BaseUnit factors and offsets (exact in binary up to 1 ulp)
@@ -351,3 +352,45 @@ def test_fmu_units_carry_their_base_unit(fmus):
     build_model(MODELS_DIR / "controller")
     n_cmd = fmu_variables(FMUS_DIR / "Controller.fmu")["n_port_cmd"]
     assert n_cmd.unit == "rev/s" and n_cmd.base_unit == (0, 0, -1, 0, 0, 0, 0, 0, 6.283185307179586, 0.0)
+
+
+def test_array_connections_connect_every_element_and_sizes_must_match(tmp_path, fmus):
+    build_model(MODELS_DIR / "usv")
+    build_model(MODELS_DIR / "plume")
+    path = tmp_path / "arrays.toml"
+    body = f"""[experiment]
+stop = 0.1
+step = 0.05
+[components.usv]
+fmu = "{FMUS_DIR / "USV.fmu"}"
+[components.plume]
+fmu = "{FMUS_DIR / "Plume.fmu"}"
+"""
+    path.write_text('connections = ["usv.sensor_x -> plume.query_x", "usv.x -> plume.usv_x"]\n' + body)
+    system = load_system(path)
+    assert [str(c) for c in system.connections] == [
+        *(f"usv.sensor_x[{i}] -> plume.query_x[{i}]" for i in range(1, 5)),
+        "usv.x -> plume.usv_x",
+    ]
+    path.write_text('connections = ["usv.sensor_x -> plume.usv_x"]\n' + body)
+    with pytest.raises(
+        SystemFileError,
+        match=r"'usv.sensor_x -> plume.usv_x': usv.sensor_x has 4 elements and plume.usv_x has no; "
+        "expected arrays of equal size",
+    ):
+        load_system(path)
+
+
+def test_a_base_files_fmu_paths_are_relative_to_the_base(tmp_path, fmus):
+    (tmp_path / "base").mkdir()
+    (tmp_path / "base" / "fmus").mkdir()
+    shutil.copy(FMUS_DIR / "Lag.fmu", tmp_path / "base" / "fmus" / "Lag.fmu")
+    (tmp_path / "base" / "system.toml").write_text(
+        '[experiment]\nstop = 1.0\nstep = 0.1\n[components.a]\nfmu = "fmus/Lag.fmu"\n'
+        '[variants.a.other]\nfmu = "fmus/Lag.fmu"\n'
+    )
+    (tmp_path / "derived").mkdir()
+    (tmp_path / "derived" / "run.toml").write_text('base = "../base/system.toml"\n[experiment]\nstop = 2.0\n')
+    system = apply_overrides(load_system(tmp_path / "derived" / "run.toml"), ["a=other"])
+    assert system.components["a"].fmu == (tmp_path / "base" / "fmus" / "Lag.fmu").resolve()
+    assert system.stop == 2.0

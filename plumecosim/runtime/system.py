@@ -23,6 +23,7 @@ A system file is TOML, written by hand::
     python = "plumecosim.runtime.components:StepSource"
 
     connections = ["a.y -> b.u", "b.y -> a.u"]   # at top level, before the tables
+    # "a.x -> b.u", x[1..n] and u[1..n] arrays of equal size: connects x[i] -> u[i] for every i
 
     [record]
     signals = ["a.*", "b.y"]
@@ -75,7 +76,10 @@ def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
 
 
 def _read_with_base(path: Path, seen: tuple[Path, ...] = ()) -> tuple[str, dict[str, Any]]:
-    """Text and data of a system file; ``base = "other.toml"`` merges this file over another one."""
+    """Text and data of a system file; ``base = "other.toml"`` merges this file over another one.
+
+    The base's relative ``fmu`` paths are relative to the base file's own folder.
+    """
     try:
         text = path.read_text()
     except OSError as error:
@@ -92,9 +96,18 @@ def _read_with_base(path: Path, seen: tuple[Path, ...] = ()) -> tuple[str, dict[
     if not base.is_file():
         raise _fail(path, "base", f"file {base} does not exist; expected a system file to build on")
     base_text, base_data = _read_with_base(base, (*seen, path.resolve()))
-    merged = _merge(base_data, data)
-    # paths inside the base are relative to the base; both live side by side in scenarios/
+    merged = _merge(_rebased(base_data, base.parent), data)
     return f"# base: {base}\n{base_text}\n# {path}\n{text}", merged
+
+
+def _rebased(data: dict[str, Any], folder: Path) -> dict[str, Any]:
+    """``data`` with its relative ``fmu`` paths (components and variants) made absolute from ``folder``."""
+    tables = [*data.get("components", {}).values()]
+    tables += [t for options in data.get("variants", {}).values() for t in options.values()]
+    for table in tables:
+        if isinstance(table, dict) and isinstance(table.get("fmu"), str):
+            table["fmu"] = str((folder / table["fmu"]).resolve())
+    return data
 
 
 class SystemFileError(PlumecosimError, ValueError):
@@ -465,11 +478,9 @@ def _connections(
         raise _fail(path, "connections", 'expected a list of "a.y -> b.u" strings')
     connections: list[Connection] = []
     driven: dict[tuple[str, str], str] = {}
-    for item in items:
+    for item in _array_elements(path, items, variables):
         key = "connections"
-        parts = item.split("->") if isinstance(item, str) else []
-        if len(parts) != 2:
-            raise _fail(path, key, f'{item!r} is malformed; expected "comp.output -> comp.input"')
+        parts = item.split("->")
         ends = []
         for part, causality in zip(parts, ("output", "input"), strict=True):
             comp, dot, var = part.strip().partition(".")
@@ -507,6 +518,37 @@ def _connections(
         driven[(tc, ti)] = f"{sc}.{so}"
         connections.append(Connection(sc, so, tc, ti, scale, shift))
     return connections
+
+
+def _array_elements(path, items: list, variables: dict[str, dict[str, VariableInfo]]) -> list[str]:
+    """The connection list with every array connection ``a.x -> b.y`` (``x[1..n]``, ``y[1..n]``)
+    expanded to its element connections ``a.x[i] -> b.y[i]``."""
+    out = []
+    for item in items:
+        parts = item.split("->") if isinstance(item, str) else []
+        if len(parts) != 2:
+            raise _fail(path, "connections", f'{item!r} is malformed; expected "comp.output -> comp.input"')
+        sizes = []
+        for part in parts:
+            comp, _, var = part.strip().partition(".")
+            names = variables.get(comp, {})
+            n = 0
+            while var and var not in names and f"{var}[{n + 1}]" in names:
+                n += 1
+            sizes.append(n)
+        if sizes == [0, 0]:
+            out.append(item)
+            continue
+        (source, target), (m, n) = (p.strip() for p in parts), sizes
+        if m != n:
+            raise _fail(
+                path,
+                "connections",
+                f"'{item}': {source} has {m or 'no'} elements and {target} has {n or 'no'}; "
+                "expected arrays of equal size",
+            )
+        out += [f"{source}[{i}] -> {target}[{i}]" for i in range(1, n + 1)]
+    return out
 
 
 def _unit_conversion(path, key: str, item: str, sv: VariableInfo, tv: VariableInfo, notes: list[str]):
