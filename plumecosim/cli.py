@@ -61,9 +61,10 @@ def _run_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _load(path: str, overrides: list[str]):
+    from plumecosim.runtime.ssp import load_ssp
     from plumecosim.runtime.system import apply_overrides, load_system
 
-    system = load_system(path)
+    system = load_ssp(path) if path.endswith(".ssp") else load_system(path)
     return apply_overrides(system, overrides) if overrides else system
 
 
@@ -76,7 +77,7 @@ def _run_main(args: argparse.Namespace) -> int:
     if not Path(args.system).is_file():
         raise CommandError(f"{args.system}: no such file; expected a system or scenario TOML file")
     args.out = args.out or str(default_out_dir(Path(args.system)))
-    if is_scenario(args.system):
+    if not args.system.endswith(".ssp") and is_scenario(args.system):
         return _run_scenario(args)
     system = _load(args.system, args.set)
     for note in system.notes:
@@ -183,6 +184,14 @@ COMMANDS += [
         _lazy("plumecosim.verify.command", "check symbolically that the controller converges for a scenario"),
     ),
     ("sweep", _lazy("plumecosim.studies.command", "run a parameter sweep or Monte Carlo study on Dask")),
+    (
+        "export",
+        _lazy("plumecosim.runtime.export_command", "write a system as an SSP archive or OSP structure"),
+    ),
+    (
+        "info",
+        _lazy("plumecosim.runtime.info_command", "show an FMU's variables, units, starts, capabilities"),
+    ),
 ]
 
 

@@ -1,18 +1,28 @@
-"""Write a system as an SSP 1.0 archive (``.ssp``) or as an OSP system structure, so other masters
-(libcosim, fmpy's SSP runner, OMSimulator) can run the same system.
+"""SSP 1.0 both ways: write a system as an SSP archive (``.ssp``) or an OSP system structure, so
+other masters (libcosim, fmpy's SSP runner, OMSimulator) run the same system, and read an SSP
+archive made elsewhere (:func:`load_ssp`) into a :class:`~plumecosim.runtime.system.System`.
 
 Only FMU components can be exported; a Python component raises a :class:`SystemFileError`, and so
 does a decimated component in SSP (SSP 1.0 has no per-component step; the OSP structure keeps it).
+The parameter values are written twice: inline in each component's ``ParameterBindings`` (libcosim
+applies them) and, for tools that apply a system-level parameter set (fmpy's ``simulate_ssp`` with
+``parameter_set=read_ssv(...)``), as ``resources/parameters.ssv`` with ``comp.param`` names.
 """
 
 from __future__ import annotations
 
 import shutil
+import tempfile
+import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
+from typing import Any
 from xml.sax.saxutils import quoteattr
 
-from plumecosim.runtime.system import System, SystemFileError
+from plumecosim.runtime.system import System, SystemFileError, system_from_data
+
+#: The system-level parameter set written into every exported archive.
+PARAMETERS_SSV = "resources/parameters.ssv"
 
 _SSD_NS = (
     'xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon" '
@@ -111,6 +121,22 @@ def ssd_text(system: System, fmu_sources: dict[str, str]) -> str:
     return "\n".join(lines)
 
 
+def ssv_text(system: System) -> str:
+    """An SSP parameter set (``.ssv``) of every parameter the system file sets, named ``comp.param``."""
+    lines = [
+        '<?xml version="1.0" encoding="UTF-8"?>',
+        f'<ssv:ParameterSet {_SSD_NS} version="1.0" name="{system.path.stem}">',
+        "  <ssv:Parameters>",
+    ]
+    for name, spec in system.components.items():
+        for pname, value in spec.parameters.items():
+            type_ = system.variables[name][pname].type
+            typed = _typed(type_, value, "ssv")
+            lines.append(f"    <ssv:Parameter name={quoteattr(f'{name}.{pname}')}>{typed}</ssv:Parameter>")
+    lines += ["  </ssv:Parameters>", "</ssv:ParameterSet>", ""]
+    return "\n".join(lines)
+
+
 def write_ssp(system: System, path: str | Path) -> Path:
     """Write ``path`` (``.ssp``): ``SystemStructure.ssd`` and the FMUs under ``resources/``."""
     path = Path(path)
@@ -124,6 +150,7 @@ def write_ssp(system: System, path: str | Path) -> Path:
     sources = {name: f"resources/{fmu.name}" for name, fmu in fmus.items()}
     with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as archive:
         archive.writestr("SystemStructure.ssd", ssd_text(system, sources))
+        archive.writestr(PARAMETERS_SSV, ssv_text(system))
         for fmu in dict.fromkeys(fmus.values()):
             archive.write(fmu, f"resources/{fmu.name}")
     return path
@@ -173,3 +200,131 @@ def write_osp(system: System, folder: str | Path) -> Path:
     out = folder / "OspSystemStructure.xml"
     out.write_text("\n".join(lines))
     return out
+
+
+_NS = {
+    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+    "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
+}
+_VALUE_TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration")
+
+
+def _parameter_values(archive: zipfile.ZipFile, where: str, binding: ET.Element) -> dict[str, Any]:
+    """``name -> value`` of one ParameterBinding: its inline ParameterValues or its ``source`` .ssv."""
+    if binding.get("source"):
+        source = binding.get("source")
+        try:
+            root = ET.fromstring(archive.read(source))
+        except KeyError:
+            raise SystemFileError(
+                f"{where}: ParameterBinding source '{source}' is not in the archive"
+            ) from None
+        sets = [root]
+    else:
+        sets = binding.findall("ssd:ParameterValues/ssv:ParameterSet", _NS)
+    prefix = binding.get("prefix", "")
+    values: dict[str, Any] = {}
+    for parameter_set in sets:
+        for p in parameter_set.findall("ssv:Parameters/ssv:Parameter", _NS):
+            name = p.get("name", "")
+            name = name[len(prefix) :] if prefix and name.startswith(prefix) else name
+            for type_ in _VALUE_TYPES:
+                element = p.find(f"ssv:{type_}", _NS)
+                if element is not None:
+                    values[name] = _value(type_, element.get("value", ""), f"{where}: parameter '{name}'")
+                    break
+    return values
+
+
+def _value(type_: str, text: str, where: str) -> Any:
+    try:
+        if type_ == "Real":
+            return float(text)
+        if type_ == "Integer":
+            return int(text)
+    except ValueError:
+        raise SystemFileError(f"{where}: value '{text}' is not a {type_}") from None
+    if type_ == "Boolean":
+        if text not in ("true", "false", "1", "0"):
+            raise SystemFileError(f"{where}: value '{text}' is not a Boolean; expected true or false")
+        return text in ("true", "1")
+    return text  # String, or an Enumeration item name
+
+
+def load_ssp(path: str | Path) -> System:
+    """Read an SSP 1.0 archive into a checked :class:`System` (the checks of a TOML system file).
+
+    Reads the ``SystemStructure.ssd`` of the archive: its FMU components (extracted to a temporary
+    folder), connections, parameter bindings (inline ``ParameterValues`` or ``.ssv`` files, on a
+    component or on the system with ``comp.param`` names) and ``DefaultExperiment`` start and stop.
+    The step is the OSP ``FixedStepAlgorithm`` ``baseStepSize`` annotation if there is one, else a
+    hundredth of the run, as fmpy's ``simulate_ssp`` does; the scheme is Jacobi (every SSP master's).
+    """
+    path = Path(path)
+    where = str(path)
+    try:
+        archive = zipfile.ZipFile(path)
+    except (OSError, zipfile.BadZipFile) as error:
+        raise SystemFileError(f"{where}: cannot read the SSP archive: {error}") from None
+    with archive:
+        try:
+            text = archive.read("SystemStructure.ssd").decode()
+            root = ET.fromstring(text)
+        except KeyError:
+            raise SystemFileError(
+                f"{where}: no SystemStructure.ssd in the archive; expected an SSP 1.0 file"
+            ) from None
+        except ET.ParseError as error:
+            raise SystemFileError(f"{where}: SystemStructure.ssd is not valid XML: {error}") from None
+        system = root.find("ssd:System", _NS)
+        if system is None:
+            raise SystemFileError(f"{where}: SystemStructure.ssd has no ssd:System")
+        folder = Path(tempfile.mkdtemp(prefix="plumecosim-ssp-"))
+        components: dict[str, dict[str, Any]] = {}
+        for element in system.findall("ssd:Elements/*", _NS):
+            name, source = element.get("name", ""), element.get("source", "")
+            key = f"{where}: component '{name}'"
+            if element.tag != f"{{{_NS['ssd']}}}Component" or not source.endswith(".fmu"):
+                raise SystemFileError(f"{key}: only FMU components are supported; expected source='....fmu'")
+            try:
+                (folder / name).mkdir()
+                fmu = folder / name / Path(source).name
+                fmu.write_bytes(archive.read(source))
+            except KeyError:
+                raise SystemFileError(f"{key}: source '{source}' is not in the archive") from None
+            parameters: dict[str, Any] = {}
+            for binding in element.findall("ssd:ParameterBindings/ssd:ParameterBinding", _NS):
+                parameters.update(_parameter_values(archive, key, binding))
+            components[name] = {"fmu": str(fmu), "parameters": parameters}
+        for binding in system.findall("ssd:ParameterBindings/ssd:ParameterBinding", _NS):
+            for full, value in _parameter_values(archive, f"{where}: system", binding).items():
+                comp, _, pname = full.partition(".")
+                if comp not in components:
+                    raise SystemFileError(
+                        f"{where}: system parameter '{full}': no component '{comp}'; "
+                        f"expected comp.param with comp one of {sorted(components)}"
+                    )
+                components[comp]["parameters"][pname] = value
+    connections = []
+    for c in system.findall("ssd:Connections/ssd:Connection", _NS):
+        ends = [c.get("startElement"), c.get("startConnector"), c.get("endElement"), c.get("endConnector")]
+        if None in ends:
+            raise SystemFileError(
+                f"{where}: connection {c.attrib}: a connector of the system itself is not supported; "
+                "expected startElement and endElement"
+            )
+        connections.append(f"{ends[0]}.{ends[1]} -> {ends[2]}.{ends[3]}")
+    experiment = root.find("ssd:DefaultExperiment", _NS)
+    attrs = experiment.attrib if experiment is not None else {}
+    start = float(attrs.get("startTime", 0.0))
+    stop = float(attrs.get("stopTime", start + 1.0))
+    base_step = root.find(".//osp:FixedStepAlgorithm", _NS)
+    step = float(base_step.get("baseStepSize")) if base_step is not None else (stop - start) / 100
+    data = {
+        "connections": connections,
+        "experiment": {"start": start, "stop": stop, "step": step, "scheme": "jacobi"},
+        "components": components,
+    }
+    return system_from_data(path, text, data)

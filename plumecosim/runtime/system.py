@@ -428,6 +428,12 @@ def _build(path: Path, text: str, data: dict[str, Any]) -> System:
     return system
 
 
+def system_from_data(path: str | Path, text: str, data: dict[str, Any]) -> System:
+    """Check and build a system from the parsed tables of a system file (``data``, as TOML gives
+    them); ``path`` names the source in every error and relative paths resolve from its folder."""
+    return _build(Path(path), text, data)
+
+
 def _check_value(path, key: str, variables: dict[str, VariableInfo], name: str, value: Any) -> Any:
     v = variables.get(name)
     if v is None:

@@ -1,0 +1,32 @@
+"""``plumecosim export SYSTEM --ssp FILE.ssp | --osp DIR``: a system for other masters (SSP 1.0, OSP)."""
+
+from __future__ import annotations
+
+import argparse
+
+from plumecosim.errors import EXIT_OK, CommandError
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The command's arguments."""
+    parser.add_argument("system", metavar="SYSTEM", help="system file (.toml) or SSP archive (.ssp)")
+    parser.add_argument("--ssp", metavar="FILE.ssp", help="write an SSP 1.0 archive")
+    parser.add_argument("--osp", metavar="DIR", help="write an OSP system structure with the FMUs")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a value")
+
+
+def main(args: argparse.Namespace) -> int:
+    """Write the requested exports; returns the exit code."""
+    from plumecosim.runtime.ssp import load_ssp, write_osp, write_ssp
+    from plumecosim.runtime.system import apply_overrides, load_system
+
+    if not (args.ssp or args.osp):
+        raise CommandError("export: nothing to write; expected --ssp FILE.ssp and/or --osp DIR")
+    system = load_ssp(args.system) if str(args.system).endswith(".ssp") else load_system(args.system)
+    if args.set:
+        system = apply_overrides(system, args.set)
+    if args.ssp:
+        print(f"SSP archive: {write_ssp(system, args.ssp)}")
+    if args.osp:
+        print(f"OSP system structure: {write_osp(system, args.osp)}")
+    return EXIT_OK

@@ -1,0 +1,169 @@
+"""SSP 1.0 both ways: our export run by fmpy's SSP runner, and an archive made elsewhere run by us."""
+
+from __future__ import annotations
+
+import zipfile
+from pathlib import Path
+
+import pytest
+from fmpy.ssp.simulation import simulate_ssp
+from fmpy.ssp.ssd import read_ssv
+from numpy.testing import assert_allclose
+
+from plumecosim.cli import main
+from plumecosim.runtime.master import FixedStepMaster
+from plumecosim.runtime.ssp import PARAMETERS_SSV, load_ssp, write_ssp
+from plumecosim.runtime.system import SystemFileError, load_system
+from plumecosim.toolchain.build import FMUS_DIR, MODELS_DIR, build_model
+
+SIGNALS = ["a.y", "b.y"]  # the outputs (fmpy records an input after the transfer that follows a step)
+
+
+@pytest.fixture(scope="module")
+def lag() -> Path:
+    fmu, _ = build_model(MODELS_DIR / "lag")
+    return fmu
+
+
+def chain(tmp_path: Path, lag: Path) -> Path:
+    """a -> b -> c, every state starting at 0 (fmpy's SSP runner starts its connectors at 0)."""
+    path = tmp_path / "chain.toml"
+    path.write_text(
+        f"""
+connections = ["a.y -> b.u", "b.y -> c.u"]
+[experiment]
+stop = 1.0
+step = 0.125
+scheme = "jacobi"
+[components.a]
+fmu = "{lag}"
+parameters = {{ u = 1.0, T = 0.5 }}
+[components.b]
+fmu = "{lag}"
+parameters = {{ T = 0.25, gain = 2.0 }}
+[components.c]
+fmu = "{lag}"
+[record]
+signals = {SIGNALS}
+""".replace("'", '"')
+    )
+    return path
+
+
+def fmpy_rows(ssp: Path, resource: str) -> dict:
+    """fmpy's SSP run: its row at t holds the values after the step from t (so: at t + h)."""
+    rows = simulate_ssp(str(ssp), stop_time=1.0, step_size=0.125, parameter_set=read_ssv(str(ssp), resource))
+    return {name: rows[name] for name in SIGNALS}
+
+
+def test_our_ssp_export_run_by_fmpy_equals_plumecosim_with_the_parameters_applied(tmp_path, lag):
+    system = load_system(chain(tmp_path, lag))
+    ours = FixedStepMaster(system).run()
+    assert ours.ok, ours.error
+    ssp = write_ssp(system, tmp_path / "chain.ssp")
+    theirs = fmpy_rows(ssp, PARAMETERS_SSV)
+    assert ours["b.y"][4] > 0.3  # the parameters matter: with fmpy's defaults b.y would stay 0
+    for name in SIGNALS:
+        # same FMU, same Jacobi exchange, same step: equal up to rounding
+        assert_allclose(theirs[name], ours[name][1:], rtol=0, atol=1e-12, err_msg=name)
+    # and our own reading of our archive runs the same system
+    again = FixedStepMaster(load_ssp(ssp)).run()
+    for name in SIGNALS:
+        assert_allclose(again[name], ours[name], rtol=0, atol=0, err_msg=name)
+
+
+HAND_WRITTEN = """<?xml version="1.0" encoding="UTF-8"?>
+<ssd:SystemStructureDescription xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon"
+    xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription"
+    xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues" version="1.0" name="Chain">
+  <ssd:System name="Chain">
+    <ssd:ParameterBindings>
+      <ssd:ParameterBinding source="resources/values.ssv"/>
+    </ssd:ParameterBindings>
+    <ssd:Elements>
+      <ssd:Component name="a" source="resources/Lag.fmu" type="application/x-fmu-sharedlibrary">
+        <ssd:Connectors>
+          <ssd:Connector name="y" kind="output"><ssc:Real/></ssd:Connector>
+        </ssd:Connectors>
+      </ssd:Component>
+      <ssd:Component name="b" source="resources/Lag.fmu">
+        <ssd:Connectors>
+          <ssd:Connector name="u" kind="input"><ssc:Real/></ssd:Connector>
+          <ssd:Connector name="y" kind="output"><ssc:Real/></ssd:Connector>
+        </ssd:Connectors>
+      </ssd:Component>
+      <ssd:Component name="c" source="resources/Lag.fmu">
+        <ssd:Connectors>
+          <ssd:Connector name="u" kind="input"><ssc:Real/></ssd:Connector>
+        </ssd:Connectors>
+      </ssd:Component>
+    </ssd:Elements>
+    <ssd:Connections>
+      <ssd:Connection startElement="a" startConnector="y" endElement="b" endConnector="u"/>
+      <ssd:Connection startElement="b" startConnector="y" endElement="c" endConnector="u"/>
+    </ssd:Connections>
+  </ssd:System>
+  <ssd:DefaultExperiment startTime="0.0" stopTime="1.0"/>
+</ssd:SystemStructureDescription>
+"""
+
+VALUES = """<?xml version="1.0" encoding="UTF-8"?>
+<ssv:ParameterSet xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues" version="1.0"
+    name="values">
+  <ssv:Parameters>
+    <ssv:Parameter name="a.u"><ssv:Real value="1.0"/></ssv:Parameter>
+    <ssv:Parameter name="a.T"><ssv:Real value="0.5"/></ssv:Parameter>
+    <ssv:Parameter name="b.T"><ssv:Real value="0.25"/></ssv:Parameter>
+    <ssv:Parameter name="b.gain"><ssv:Real value="2.0"/></ssv:Parameter>
+  </ssv:Parameters>
+</ssv:ParameterSet>
+"""
+
+
+def hand_written(tmp_path: Path, lag: Path, values: str = VALUES) -> Path:
+    ssp = tmp_path / "hand.ssp"
+    with zipfile.ZipFile(ssp, "w") as archive:
+        archive.writestr("SystemStructure.ssd", HAND_WRITTEN)
+        archive.writestr("resources/values.ssv", values)
+        archive.write(lag, "resources/Lag.fmu")
+    return ssp
+
+
+def test_an_ssp_written_elsewhere_runs_in_plumecosim_and_equals_fmpy(tmp_path, lag):
+    ssp = hand_written(tmp_path, lag)
+    system = load_ssp(ssp)
+    # step: a hundredth of the DefaultExperiment, as fmpy's simulate_ssp takes by default
+    assert (system.start, system.stop, system.step, system.scheme) == (0.0, 1.0, 0.01, "jacobi")
+    assert system.components["b"].parameters == {"T": 0.25, "gain": 2.0}
+    system.step = 0.125
+    system.record_signals = SIGNALS
+    ours = FixedStepMaster(system).run()
+    assert ours.ok, ours.error
+    theirs = fmpy_rows(ssp, "resources/values.ssv")
+    for name in SIGNALS:
+        assert_allclose(theirs[name], ours[name][1:], rtol=0, atol=1e-12, err_msg=name)
+
+
+def test_an_ssp_gets_the_checks_of_a_system_file(tmp_path, lag):
+    bad = VALUES.replace('name="b.gain"', 'name="b.gian"')
+    with pytest.raises(SystemFileError, match=r"hand.ssp: components.b.parameters.gian: no variable 'gian'"):
+        load_ssp(hand_written(tmp_path, lag, bad))
+    (tmp_path / "empty.ssp").write_bytes(b"")
+    with pytest.raises(SystemFileError, match=r"empty.ssp: cannot read the SSP archive"):
+        load_ssp(tmp_path / "empty.ssp")
+
+
+def test_export_run_and_info_commands(tmp_path, lag, capsys):
+    toml = chain(tmp_path, lag)
+    assert main(["export", str(toml), "--ssp", str(tmp_path / "x.ssp"), "--osp", str(tmp_path / "osp")]) == 0
+    assert (tmp_path / "osp" / "OspSystemStructure.xml").is_file()
+    assert main(["run", str(tmp_path / "x.ssp"), "--out", str(tmp_path / "out"), "--quiet"]) == 0
+    assert capsys.readouterr().out.splitlines()[-1].startswith("ok: 8 steps to t = 1 s")
+    assert main(["export", str(toml)]) == 2
+    assert "nothing to write; expected --ssp" in capsys.readouterr().err
+    assert main(["info", str(FMUS_DIR / "Lag.fmu")]) == 0
+    out = capsys.readouterr().out
+    assert "Co-Simulation (Lag): canHandleVariableCommunicationStepSize" in out
+    assert any(
+        line.split()[:6] == ["T", "parameter", "fixed", "Real", "s", "1.0"] for line in out.splitlines()
+    )
