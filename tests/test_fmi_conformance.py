@@ -12,7 +12,14 @@ from fmpy.fmi2 import FMU2Slave
 from plumecosim.paths import SCENARIOS_DIR
 from plumecosim.runtime.system import load_system
 
-FMUS = {"usv": "USV", "plume": "Plume", "sensor": "Sensor", "controller": "Controller", "lag": "Lag"}
+FMUS = {
+    "usv": "USV",
+    "plume": "Plume",
+    "sensor": "Sensor",
+    "controller": "Controller",
+    "lag": "Lag",
+    "counter": "Counter",
+}
 
 
 def _instance(fmu: Path, name: str, parameters: dict) -> tuple[FMU2Slave, list, str]:
@@ -68,7 +75,8 @@ def test_initialization_mode_values_equal_those_after_exit(fmus, component):
     """
     fmu = fmus / f"{FMUS[component]}.fmu"
     case1 = load_system(SCENARIOS_DIR / "paper_case1.toml")
-    parameters = case1.components[component].parameters if component in case1.components else {"x0": 0.5}
+    parameters = case1.components[component].parameters if component in case1.components else {}
+    parameters = {"lag": {"x0": 0.5}, "counter": {"level": 2}}.get(component, parameters)
     early, variables, dir_early = _instance(fmu, "early", parameters)
     late, _, dir_late = _instance(fmu, "late", parameters)
     try:

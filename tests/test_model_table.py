@@ -41,3 +41,36 @@ def test_guid_follows_generated_rows(tmp_path: Path, monkeypatch) -> None:
     before = load_model_table(path).guid
     monkeypatch.setitem(controller.PARAMETERS, "k2", (12.0, "1/s", "tracking gain"))
     assert load_model_table(path).guid != before
+
+
+@pytest.mark.parametrize(
+    ("row", "message"),
+    [
+        (
+            'type = "Real"\nitems = ["a"]\ncausality = "local"',
+            r"variable 'v'.items: expected a list of names",
+        ),
+        (
+            'type = "Integer"\nitems = ["a", "b"]\ncausality = "parameter"\nstart = "c"',
+            r"start 'c' is not one",
+        ),
+        ('causality = "local"\ninitial = "exact"\nstart = 1.0', r"variable 'v'.initial: expected \"exact\""),
+        (
+            'causality = "output"\ninitial = "approx"\nstart = 1.0',
+            r"variable 'v'.initial: expected \"exact\"",
+        ),
+    ],
+)
+def test_bad_enumeration_or_initial_is_one_line(tmp_path: Path, row: str, message: str) -> None:
+    path = tmp_path / "model.toml"
+    path.write_text(f'[model]\nname = "M"\n\n[[variable]]\nname = "v"\n{row}\n')
+    with pytest.raises(ModelTableError, match=message):
+        load_model_table(path)
+
+
+def test_enumeration_and_exact_output_in_the_model_description() -> None:
+    xml = model_description_xml(load_model_table(MODELS / "counter" / "model.toml"), [])
+    assert '<Enumeration declaredType="Counter.level" start="1"/>' in xml  # start "low" -> 1
+    assert '<Item name="high" value="3"/>' in xml
+    steps = xml.split('name="steps"')[1].split("</ScalarVariable>")[0]
+    assert 'initial="exact"' in steps and '<Integer start="0"/>' in steps

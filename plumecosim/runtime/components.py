@@ -161,6 +161,11 @@ class Component(ABC):
        the end of its step, ``(k + 1) % d == 0``, and held in between, as libcosim does. Every
        output that feeds a connection is checked for NaN/Inf right after it is read. Then the
        observers' ``on_step(t_{k+1}, k+1)``.
+       A ``step`` that raises :class:`Terminated` (an FMU's ``fmi2DoStep`` returned ``fmi2Discard``
+       with ``fmi2Terminated``) ends the loop there: every component's ``get_values``, then, if
+       its last successful time is later than ``t``, the observers' ``on_step`` at that time (the
+       components that stepped before it in this step are at ``t + h``, the others at ``t``); the
+       run's status is ``"terminated"``.
     6. ``terminate()`` of every component (only if the run succeeded), observers' ``on_end``, then
        ``free()`` of every component — also after a failure, so the recorder flushes what it has.
 
