@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import zipfile
 from pathlib import Path
 
@@ -167,3 +168,10 @@ def test_export_run_and_info_commands(tmp_path, lag, capsys):
     assert any(
         line.split()[:6] == ["T", "parameter", "fixed", "Real", "s", "1.0"] for line in out.splitlines()
     )
+
+
+def test_a_unit_converting_connection_is_not_exported(tmp_path, lag):
+    system = load_system(chain(tmp_path, lag))
+    system.connections[0] = dataclasses.replace(system.connections[0], scale=0.01)
+    with pytest.raises(SystemFileError, match=r"'a.y -> b.u' converts between units \(x 0.01 \+ 0\)"):
+        write_ssp(system, tmp_path / "x.ssp")

@@ -3,10 +3,11 @@ other masters (libcosim, fmpy's SSP runner, OMSimulator) run the same system, an
 archive made elsewhere (:func:`load_ssp`) into a :class:`~plumecosim.runtime.system.System`.
 
 Only FMU components can be exported; a Python component raises a :class:`SystemFileError`, and so
-does a decimated component in SSP (SSP 1.0 has no per-component step; the OSP structure keeps it).
-The parameter values are written twice: inline in each component's ``ParameterBindings`` (libcosim
-applies them) and, for tools that apply a system-level parameter set (fmpy's ``simulate_ssp`` with
-``parameter_set=read_ssv(...)``), as ``resources/parameters.ssv`` with ``comp.param`` names.
+does a decimated component in SSP (SSP 1.0 has no per-component step; the OSP structure keeps it),
+and a connection that converts units. The parameter values are written twice: inline in each
+component's ``ParameterBindings`` (libcosim applies them) and, for tools that apply a system-level
+parameter set (fmpy's ``simulate_ssp`` with ``parameter_set=read_ssv(...)``), as
+``resources/parameters.ssv`` with ``comp.param`` names.
 """
 
 from __future__ import annotations
@@ -41,6 +42,12 @@ def _fmu_specs(system: System) -> dict[str, Path]:
                 "expected only fmu components"
             )
         fmus[name] = spec.fmu
+    for c in system.connections:
+        if (c.scale, c.shift) != (1.0, 0.0):
+            raise SystemFileError(
+                f"{system.path}: connections: '{c}' converts between units (x {c.scale:g} + {c.shift:g}), "
+                "which the export cannot express; expected connections of equal units"
+            )
     return fmus
 
 
