@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
@@ -75,7 +76,7 @@ BAD = {
     "unit mismatch": (
         '[components.m]\npython = "meter_source:MeterSource"',
         '["m.x -> b.u"]',
-        r"'m.x -> b.u': unit 'm' -> '1' differ; expected equal units",
+        r"'m.x -> b.u': unit 'm' -> '1' differ in their BaseUnit; expected equal units",
     ),
     "required input open": (
         "required_inputs = true",
@@ -215,6 +216,19 @@ def test_overrides_are_type_checked_and_applied(fmus):
         apply_overrides(system, ["experiment.step=-1.0"])
 
 
+def test_jacobi_override_drops_the_order_and_says_so_and_an_override_removes_a_key(tmp_path, fmus):
+    path = write(tmp_path, fmus, "", '["a.y -> b.u", "b.y -> a.u"]')
+    path.write_text(path.read_text().replace("step = 0.1", 'step = 0.1\norder = ["b", "a"]'))
+    system = load_system(path)
+    jacobi = apply_overrides(system, ["experiment.scheme=jacobi"])
+    assert jacobi.scheme == "jacobi" and jacobi.order is None
+    assert validate_system(jacobi) == ["experiment.order = ['b', 'a'] is unused by the Jacobi scheme"]
+    assert apply_overrides(system, ["experiment.order="]).order is None
+    assert apply_overrides(system, ["a.T=3.0", "a.T="]).components["a"].parameters == {}
+    with pytest.raises(SystemFileError, match=r"--set b.T=: there is no b.T to remove"):
+        apply_overrides(system, ["b.T="])
+
+
 def test_unconnected_inputs_are_listed(tmp_path, fmus):
     system = load_system(write(tmp_path, fmus, ""))
     assert system.unconnected_inputs() == ["a.u"]
@@ -254,3 +268,129 @@ def test_variant_swap_and_its_parameters_in_one_call(tmp_path, fmus):
     assert system.components["b"].parameters == {"T": 5.0, "x0": 0.25}
     with pytest.raises(SystemFileError, match="unknown variant 'fast' of component 'b'"):
         apply_overrides(load_system(path), ["b=fast"])
+
+
+UNIT_COMPONENTS = """
+from plumecosim.runtime.components import PythonComponent, VariableInfo
+
+CENTIMETRE = (0, 1, 0, 0, 0, 0, 0, 0, 0.01, 0.0)
+METRE = (0, 1, 0, 0, 0, 0, 0, 0, 1.0, 0.0)
+CELSIUS = (0, 0, 0, 0, 1, 0, 0, 0, 1.0, 273.15)
+KELVIN = (0, 0, 0, 0, 1, 0, 0, 0, 1.0, 0.0)
+
+
+class Source(PythonComponent):
+    declared_variables = [
+        VariableInfo("length", "Real", "output", "discrete", "cm", 0.0, base_unit=CENTIMETRE),
+        VariableInfo("temperature", "Real", "output", "discrete", "degC", 0.0, base_unit=CELSIUS),
+        VariableInfo("plain", "Real", "output", "discrete", None, 0.0),
+    ]
+
+    def initialize(self):
+        self.values.update(length=250.0, temperature=20.0, plain=1.0)
+
+    def do_step(self, t, h):
+        pass
+
+
+class Sink(PythonComponent):
+    declared_variables = [
+        VariableInfo("length", "Real", "input", "discrete", "m", 0.0, base_unit=METRE),
+        VariableInfo("temperature", "Real", "input", "discrete", "K", 0.0, base_unit=KELVIN),
+        VariableInfo("duration", "Real", "input", "discrete", "s", 0.0),
+        VariableInfo("plain", "Real", "input", "discrete", "m", 0.0, base_unit=METRE),
+    ]
+
+    def do_step(self, t, h):
+        pass
+"""
+
+
+def unit_system(tmp_path: Path, connections: str) -> Path:
+    (tmp_path / "unit_components.py").write_text(UNIT_COMPONENTS)
+    path = tmp_path / "units.toml"
+    path.write_text(f"""connections = {connections}
+[experiment]
+stop = 0.2
+step = 0.1
+[components.src]
+python = "unit_components:Source"
+[components.sink]
+python = "unit_components:Sink"
+[record]
+signals = ["sink.length", "sink.temperature", "sink.plain"]
+""")
+    return path
+
+
+def test_units_of_one_base_unit_are_converted_and_one_sided_units_are_a_note(tmp_path):
+    from plumecosim.runtime.master import FixedStepMaster
+
+    path = unit_system(
+        tmp_path,
+        '["src.length -> sink.length", "src.temperature -> sink.temperature", "src.plain -> sink.plain"]',
+    )
+    system = load_system(path)
+    assert (
+        validate_system(system)[0] == "connection 'src.plain -> sink.plain': unit '-' -> 'm' on one side only"
+    )
+    result = FixedStepMaster(system).run()
+    assert result.ok, result.error
+    # 250 cm = 2.5 m and 20 degC = 293.15 K, by the BaseUnit factors and offsets (exact in binary up to 1 ulp)
+    assert result["sink.length"][0] == pytest.approx(2.5, rel=1e-15)
+    assert result["sink.temperature"][0] == pytest.approx(293.15, rel=1e-15)
+    assert result["sink.plain"][0] == 1.0
+    with pytest.raises(
+        SystemFileError, match=r"'src.length -> sink.duration': unit 'cm' -> 's' differ in their BaseUnit"
+    ):
+        load_system(unit_system(tmp_path, '["src.length -> sink.duration"]'))
+
+
+def test_fmu_units_carry_their_base_unit(fmus):
+    from plumecosim.runtime.components import fmu_variables
+
+    build_model(MODELS_DIR / "controller")
+    n_cmd = fmu_variables(FMUS_DIR / "Controller.fmu")["n_port_cmd"]
+    assert n_cmd.unit == "rev/s" and n_cmd.base_unit == (0, 0, -1, 0, 0, 0, 0, 0, 6.283185307179586, 0.0)
+
+
+def test_array_connections_connect_every_element_and_sizes_must_match(tmp_path, fmus):
+    build_model(MODELS_DIR / "usv")
+    build_model(MODELS_DIR / "plume")
+    path = tmp_path / "arrays.toml"
+    body = f"""[experiment]
+stop = 0.1
+step = 0.05
+[components.usv]
+fmu = "{FMUS_DIR / "USV.fmu"}"
+[components.plume]
+fmu = "{FMUS_DIR / "Plume.fmu"}"
+"""
+    path.write_text('connections = ["usv.sensor_x -> plume.query_x", "usv.x -> plume.usv_x"]\n' + body)
+    system = load_system(path)
+    assert [str(c) for c in system.connections] == [
+        *(f"usv.sensor_x[{i}] -> plume.query_x[{i}]" for i in range(1, 5)),
+        "usv.x -> plume.usv_x",
+    ]
+    path.write_text('connections = ["usv.sensor_x -> plume.usv_x"]\n' + body)
+    with pytest.raises(
+        SystemFileError,
+        match=r"'usv.sensor_x -> plume.usv_x': usv.sensor_x has 4 elements and plume.usv_x has no; "
+        "expected arrays of equal size",
+    ):
+        load_system(path)
+
+
+def test_a_base_files_fmu_paths_are_relative_to_the_base(tmp_path, fmus):
+    (tmp_path / "base").mkdir()
+    (tmp_path / "base" / "fmus").mkdir()
+    shutil.copy(FMUS_DIR / "Lag.fmu", tmp_path / "base" / "fmus" / "Lag.fmu")
+    (tmp_path / "base" / "system.toml").write_text(
+        '[experiment]\nstop = 1.0\nstep = 0.1\n[components.a]\nfmu = "fmus/Lag.fmu"\n'
+        '[variants.a.other]\nfmu = "fmus/Lag.fmu"\n'
+    )
+    (tmp_path / "derived").mkdir()
+    (tmp_path / "derived" / "run.toml").write_text('base = "../base/system.toml"\n[experiment]\nstop = 2.0\n')
+    system = apply_overrides(load_system(tmp_path / "derived" / "run.toml"), ["a=other"])
+    assert system.components["a"].fmu == (tmp_path / "base" / "fmus" / "Lag.fmu").resolve()
+    assert system.stop == 2.0

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from plumecosim.errors import EXIT_RUN_FAILED, PlumecosimError
-from plumecosim.runtime.components import Component, FMIError
+from plumecosim.runtime.components import Component, FMIError, Terminated
 from plumecosim.runtime.observers import Manipulator, Observer
 from plumecosim.runtime.results import Recorder, RunResult, run_metadata
 from plumecosim.runtime.system import System
@@ -83,6 +83,9 @@ class FixedStepMaster:
             self.order = list(system.order) if system.order else gauss_seidel_order(names, edges)
         self.status = "not started"
         self.error: str | None = None
+        self.note: str | None = None
+        self.initialization_sweeps = 0
+        self.initialization_settled = False
         self.wall_time = 0.0
         self.time = system.start
         self.step_index = 0
@@ -121,6 +124,12 @@ class FixedStepMaster:
             for name in self.order
         }
         self._overrides: dict[str, dict[int, float]] = {name: {} for name in self.order}
+        self._converted: dict[str, tuple[np.ndarray, np.ndarray] | None] = {}
+        for name in self.order:
+            into = [c for c in system.connections if c.target == name]
+            scale, shift = np.array([c.scale for c in into]), np.array([c.shift for c in into])
+            identity = bool(np.all(scale == 1.0) and np.all(shift == 0.0))
+            self._converted[name] = None if identity else (scale, shift)
 
     def signal_index(self, signals: list[str]) -> np.ndarray:
         """Positions of ``"comp.var"`` signals in :attr:`values` (each must be exchanged or recorded)."""
@@ -142,6 +151,9 @@ class FixedStepMaster:
 
     def _inputs(self, name: str) -> np.ndarray:
         u = self.values[self.sources[name]]
+        if self._converted[name] is not None:  # between units of one base unit
+            scale, shift = self._converted[name]
+            u = u * scale + shift
         for slot, value in self._overrides[name].items():
             u[slot] = value
         return u
@@ -192,29 +204,29 @@ class FixedStepMaster:
         self.status, self.error, self.time, self.step_index = "running", None, t0, 0
         observers_started: list[Observer] = []
         try:
-            for name, comp, _ in comps:
-                comp.setup(t0, system.stop, system.components[name].parameters)
-            for name, comp, _ in comps:
-                comp.enter_initialization()
-                comp.configure_exchange(self.get_names[name], self.set_names[name])
-            for _, comp, _ in comps:
-                comp.exit_initialization()
-            for name, comp, _ in comps:
-                self._read(name, comp, t0)
-            for name, comp, _ in comps:
-                if self.set_names[name]:
-                    comp.set_values(self._inputs(name))
+            try:
+                for name, comp, _ in comps:
+                    comp.setup(t0, system.stop, system.components[name].parameters)
+                for name, comp, _ in comps:
+                    comp.enter_initialization()
+                    comp.configure_exchange(self.get_names[name], self.set_names[name])
+                self._initial_exchange(comps, t0)
+                for _, comp, _ in comps:
+                    comp.exit_initialization()
+                for name, comp, _ in comps:
                     self._read(name, comp, t0)
-            for observer in observers:
-                observer.on_start(self)
-                observers_started.append(observer)
-            if system.scheme == "jacobi":
-                self._loop_jacobi(comps, t0, h, n_steps, observers)
-            else:
-                self._loop_gauss_seidel(comps, t0, h, n_steps, observers)
+                for observer in observers:
+                    observer.on_start(self)
+                    observers_started.append(observer)
+                if system.scheme == "jacobi":
+                    self._loop_jacobi(comps, t0, h, n_steps, observers)
+                else:
+                    self._loop_gauss_seidel(comps, t0, h, n_steps, observers)
+            except Terminated as end:
+                self._end_early(comps, end, observers_started)
             for _, comp, _ in comps:
                 comp.terminate()
-            self.status = "ok"
+            self.status = "terminated" if self.note else "ok"
         except (FMIError, MasterError) as error:
             self.status, self.error = "failed", str(error)
         finally:
@@ -226,9 +238,41 @@ class FixedStepMaster:
                 for _, comp, _ in comps:
                     comp.free()
         result = recorder.result(self.status, self.error, self.wall_time, self.step_index)
-        if self.status == "ok" and out_dir is not None:
+        result.note = self.note
+        if result.ok and out_dir is not None:
             result.extra_paths = self._write_extra(Path(out_dir))
         return result
+
+    def _end_early(self, comps, end: Terminated, observers: list[Observer]) -> None:
+        """A component ended the run legally in the step from :attr:`time`: read every component and
+        record the last successful time (if the step got anywhere); :attr:`note` says who and when."""
+        for name, comp, _ in comps:
+            self._read(name, comp, end.time)
+        if end.time > self.time:
+            self.time, self.step_index = end.time, self.step_index + 1
+            for observer in observers:
+                observer.on_step(end.time, self.step_index, self)
+        self.note = str(end)
+
+    def _initial_exchange(self, comps, t0: float) -> None:
+        """Jacobi sweeps in Initialization Mode until the exchanged values settle (at most one per component).
+
+        Sets :attr:`initialization_sweeps` and :attr:`initialization_settled`.
+        """
+        for name, comp, _ in comps:
+            self._read(name, comp, t0)
+        self.initialization_settled = False
+        for sweep in range(1, len(comps) + 1):
+            before = self.values.copy()
+            for name, comp, _ in comps:
+                if self.set_names[name]:
+                    comp.set_values(self._inputs(name))
+            for name, comp, _ in comps:
+                self._read(name, comp, t0)
+            self.initialization_sweeps = sweep
+            if np.array_equal(before, self.values, equal_nan=True):
+                self.initialization_settled = True
+                return
 
     def _plan(self, comps, h: float) -> list[tuple]:
         """Per component: name, object, decimation, step, output slice, gather index, #outputs, inputs?"""
@@ -247,7 +291,12 @@ class FixedStepMaster:
         ]
 
     def _loop_gauss_seidel(self, comps, t0: float, h: float, n_steps: int, observers: list[Observer]) -> None:
-        values, overrides, manipulators = self.values, self._overrides, self.manipulators
+        values, overrides, converted, manipulators = (
+            self.values,
+            self._overrides,
+            self._converted,
+            self.manipulators,
+        )
         plan = self._plan(comps, h)
         for k in range(n_steps):
             t = t0 + k * h
@@ -258,7 +307,9 @@ class FixedStepMaster:
             for name, comp, d, hd, sl, src, n_out, has_inputs in plan:
                 if not k % d:
                     if has_inputs:
-                        comp.set_values(self._inputs(name) if overrides[name] else values[src])
+                        comp.set_values(
+                            self._inputs(name) if overrides[name] or converted[name] else values[src]
+                        )
                     comp.step(t, hd)
                 if not (k + 1) % d:
                     block = values[sl]
@@ -270,7 +321,12 @@ class FixedStepMaster:
                 observer.on_step(t_next, k + 1, self)
 
     def _loop_jacobi(self, comps, t0: float, h: float, n_steps: int, observers: list[Observer]) -> None:
-        values, overrides, manipulators = self.values, self._overrides, self.manipulators
+        values, overrides, converted, manipulators = (
+            self.values,
+            self._overrides,
+            self._converted,
+            self.manipulators,
+        )
         plan = self._plan(comps, h)
         for k in range(n_steps):
             t = t0 + k * h
@@ -279,7 +335,7 @@ class FixedStepMaster:
                 manipulator.before_step(t, k, self)
             for name, comp, d, _, _, src, _, has_inputs in plan:
                 if has_inputs and not k % d:
-                    comp.set_values(self._inputs(name) if overrides[name] else values[src])
+                    comp.set_values(self._inputs(name) if overrides[name] or converted[name] else values[src])
             for _, comp, d, hd, _, _, _, _ in plan:
                 if not k % d:
                     comp.step(t, hd)

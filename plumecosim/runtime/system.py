@@ -23,6 +23,7 @@ A system file is TOML, written by hand::
     python = "plumecosim.runtime.components:StepSource"
 
     connections = ["a.y -> b.u", "b.y -> a.u"]   # at top level, before the tables
+    # "a.x -> b.u", x[1..n] and u[1..n] arrays of equal size: connects x[i] -> u[i] for every i
 
     [record]
     signals = ["a.*", "b.y"]
@@ -75,7 +76,10 @@ def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
 
 
 def _read_with_base(path: Path, seen: tuple[Path, ...] = ()) -> tuple[str, dict[str, Any]]:
-    """Text and data of a system file; ``base = "other.toml"`` merges this file over another one."""
+    """Text and data of a system file; ``base = "other.toml"`` merges this file over another one.
+
+    The base's relative ``fmu`` paths are relative to the base file's own folder.
+    """
     try:
         text = path.read_text()
     except OSError as error:
@@ -92,9 +96,18 @@ def _read_with_base(path: Path, seen: tuple[Path, ...] = ()) -> tuple[str, dict[
     if not base.is_file():
         raise _fail(path, "base", f"file {base} does not exist; expected a system file to build on")
     base_text, base_data = _read_with_base(base, (*seen, path.resolve()))
-    merged = _merge(base_data, data)
-    # paths inside the base are relative to the base; both live side by side in scenarios/
+    merged = _merge(_rebased(base_data, base.parent), data)
     return f"# base: {base}\n{base_text}\n# {path}\n{text}", merged
+
+
+def _rebased(data: dict[str, Any], folder: Path) -> dict[str, Any]:
+    """``data`` with its relative ``fmu`` paths (components and variants) made absolute from ``folder``."""
+    tables = [*data.get("components", {}).values()]
+    tables += [t for options in data.get("variants", {}).values() for t in options.values()]
+    for table in tables:
+        if isinstance(table, dict) and isinstance(table.get("fmu"), str):
+            table["fmu"] = str((folder / table["fmu"]).resolve())
+    return data
 
 
 class SystemFileError(PlumecosimError, ValueError):
@@ -121,6 +134,8 @@ class Connection:
     output: str
     target: str
     input: str
+    scale: float = 1.0  # input = scale * output + shift: the units' BaseUnit factors and offsets
+    shift: float = 0.0
 
     def __str__(self) -> str:
         return f"{self.source}.{self.output} -> {self.target}.{self.input}"
@@ -146,6 +161,7 @@ class System:
     scenario: dict[str, Any] = field(default_factory=dict)
     variants: dict[str, dict[str, dict[str, Any]]] = field(default_factory=dict)
     data: dict[str, Any] = field(default_factory=dict, repr=False)  # the parsed file, bases merged
+    notes: list[str] = field(default_factory=list)  # what overrides made unused, for validate_system
 
     @property
     def n_steps(self) -> int:
@@ -155,8 +171,9 @@ class System:
     def recorded(self) -> list[tuple[str, str]]:
         """``(component, variable)`` of every recorded signal, wildcards expanded, in file order.
 
-        ``comp.*`` stands for the component's numeric inputs, outputs and locals; its parameters
-        do not change during a run and are kept once, in the run's metadata.
+        ``comp.*`` stands for the component's numeric inputs, outputs and locals that are not
+        constants; its parameters do not change during a run and are kept once, in the run's
+        metadata; the independent variable is the time axis.
         """
         out: dict[tuple[str, str], None] = {}
         for signal in self.record_signals:
@@ -165,7 +182,9 @@ class System:
                 names = [
                     n
                     for n, v in self.variables[comp].items()
-                    if v.type != "String" and v.causality != "parameter"
+                    if v.type != "String"
+                    and v.causality in ("input", "output", "local")
+                    and v.variability != "constant"
                 ]
             else:
                 names = [var]
@@ -334,7 +353,8 @@ def _build(path: Path, text: str, data: dict[str, Any]) -> System:
             path, "experiment.order", "an order is meaningless for the Jacobi scheme; expected no order"
         )
 
-    connections = _connections(path, data.get("connections", []), variables)
+    notes: list[str] = []
+    connections = _connections(path, data.get("connections", []), variables, notes)
     for name, spec in components.items():
         if spec.required_inputs:
             driven = {c.input for c in connections if c.target == name}
@@ -403,8 +423,15 @@ def _build(path: Path, text: str, data: dict[str, Any]) -> System:
         variants,
     )
     system.data = copy.deepcopy(data)
+    system.notes = notes
     _check_timing(system, record.get("interval"))
     return system
+
+
+def system_from_data(path: str | Path, text: str, data: dict[str, Any]) -> System:
+    """Check and build a system from the parsed tables of a system file (``data``, as TOML gives
+    them); ``path`` names the source in every error and relative paths resolve from its folder."""
+    return _build(Path(path), text, data)
 
 
 def _check_value(path, key: str, variables: dict[str, VariableInfo], name: str, value: Any) -> Any:
@@ -416,8 +443,23 @@ def _check_value(path, key: str, variables: dict[str, VariableInfo], name: str, 
             f"no variable '{name}' in this component; expected one of "
             f"{sorted(n for n, x in variables.items() if x.causality in SETTABLE_CAUSALITIES)}",
         )
-    if v.causality not in SETTABLE_CAUSALITIES or v.variability == "constant":
-        raise _fail(path, key, f"'{name}' has causality {v.causality}; expected a parameter or an input")
+    settable = v.causality in SETTABLE_CAUSALITIES or v.initial in ("exact", "approx")
+    if not settable or v.variability == "constant":
+        raise _fail(
+            path,
+            key,
+            f"'{name}' has causality {v.causality}; expected a parameter, an input or a variable with "
+            'initial="exact" or "approx"',
+        )
+    if v.type == "Enumeration":
+        items = dict(v.items)
+        if isinstance(value, str) and value in items:
+            return items[value]
+        if not (isinstance(value, int) and not isinstance(value, bool) and value in items.values()):
+            raise _fail(
+                path, key, f"{value!r} is not an item of {name}; expected one of {items} (name or value)"
+            )
+        return value
     expected = {
         "Real": "a real number",
         "Integer": "an integer",
@@ -435,16 +477,16 @@ def _check_value(path, key: str, variables: dict[str, VariableInfo], name: str, 
     return float(value) if v.type == "Real" else value
 
 
-def _connections(path, items: Any, variables: dict[str, dict[str, VariableInfo]]) -> list[Connection]:
+def _connections(
+    path, items: Any, variables: dict[str, dict[str, VariableInfo]], notes: list[str]
+) -> list[Connection]:
     if not isinstance(items, list):
         raise _fail(path, "connections", 'expected a list of "a.y -> b.u" strings')
     connections: list[Connection] = []
     driven: dict[tuple[str, str], str] = {}
-    for item in items:
+    for item in _array_elements(path, items, variables):
         key = "connections"
-        parts = item.split("->") if isinstance(item, str) else []
-        if len(parts) != 2:
-            raise _fail(path, key, f'{item!r} is malformed; expected "comp.output -> comp.input"')
+        parts = item.split("->")
         ends = []
         for part, causality in zip(parts, ("output", "input"), strict=True):
             comp, dot, var = part.strip().partition(".")
@@ -466,12 +508,12 @@ def _connections(path, items: Any, variables: dict[str, dict[str, VariableInfo]]
                 )
             ends.append((comp, var, v))
         (sc, so, sv), (tc, ti, tv) = ends
-        if sv.type != tv.type or sv.type == "String":
+        integers = {"Integer", "Enumeration"}
+        if (sv.type != tv.type and {sv.type, tv.type} != integers) or sv.type == "String":
             raise _fail(
                 path, key, f"'{item}': types {sv.type} -> {tv.type} differ; expected equal numeric types"
             )
-        if (sv.unit or "1") != (tv.unit or "1"):
-            raise _fail(path, key, f"'{item}': unit '{sv.unit}' -> '{tv.unit}' differ; expected equal units")
+        scale, shift = _unit_conversion(path, key, item, sv, tv, notes)
         if (tc, ti) in driven:
             raise _fail(
                 path,
@@ -480,8 +522,62 @@ def _connections(path, items: Any, variables: dict[str, dict[str, VariableInfo]]
                 "expected one connection per input",
             )
         driven[(tc, ti)] = f"{sc}.{so}"
-        connections.append(Connection(sc, so, tc, ti))
+        connections.append(Connection(sc, so, tc, ti, scale, shift))
     return connections
+
+
+def _array_elements(path, items: list, variables: dict[str, dict[str, VariableInfo]]) -> list[str]:
+    """The connection list with every array connection ``a.x -> b.y`` (``x[1..n]``, ``y[1..n]``)
+    expanded to its element connections ``a.x[i] -> b.y[i]``."""
+    out = []
+    for item in items:
+        parts = item.split("->") if isinstance(item, str) else []
+        if len(parts) != 2:
+            raise _fail(path, "connections", f'{item!r} is malformed; expected "comp.output -> comp.input"')
+        sizes = []
+        for part in parts:
+            comp, _, var = part.strip().partition(".")
+            names = variables.get(comp, {})
+            n = 0
+            while var and var not in names and f"{var}[{n + 1}]" in names:
+                n += 1
+            sizes.append(n)
+        if sizes == [0, 0]:
+            out.append(item)
+            continue
+        (source, target), (m, n) = (p.strip() for p in parts), sizes
+        if m != n:
+            raise _fail(
+                path,
+                "connections",
+                f"'{item}': {source} has {m or 'no'} elements and {target} has {n or 'no'}; "
+                "expected arrays of equal size",
+            )
+        out += [f"{source}[{i}] -> {target}[{i}]" for i in range(1, n + 1)]
+    return out
+
+
+def _unit_conversion(path, key: str, item: str, sv: VariableInfo, tv: VariableInfo, notes: list[str]):
+    """``(scale, shift)`` from the output's unit to the input's, or an error if they are not alike.
+
+    Units are alike when both declare the same name, or both have a ``<BaseUnit>`` with the same
+    SI exponents (the value is then converted by the factors and offsets). A unit on one side
+    only is a note (a warning), not an error.
+    """
+    if sv.unit == tv.unit:
+        return 1.0, 0.0
+    if sv.unit is None or tv.unit is None:
+        notes.append(f"connection '{item}': unit '{sv.unit or '-'}' -> '{tv.unit or '-'}' on one side only")
+        return 1.0, 0.0
+    if sv.base_unit is None or tv.base_unit is None or sv.base_unit[:8] != tv.base_unit[:8]:
+        raise _fail(
+            path,
+            key,
+            f"'{item}': unit '{sv.unit}' -> '{tv.unit}' differ in their BaseUnit; expected equal units "
+            "or units of the same base unit",
+        )
+    (fs, os_), (ft, ot) = sv.base_unit[8:], tv.base_unit[8:]
+    return fs / ft, (os_ - ot) / ft
 
 
 def _check_timing(system: System, interval: Any) -> None:
@@ -532,7 +628,9 @@ def apply_overrides(system: System, overrides: list[str]) -> System:
         A loaded system.
     overrides : list of str
         ``"comp.parameter=value"`` or ``"experiment.key=value"``; values are parsed as TOML
-        values (``0.5``, ``true``, ``"text"``, bare words as strings).
+        values (``0.5``, ``true``, ``"text"``, bare words as strings); an empty value
+        (``"experiment.order="``) removes the key. ``experiment.scheme=jacobi`` drops the file's
+        ``order`` (unused by Jacobi) and says so in :func:`validate_system`.
     """
     swaps = [
         o
@@ -560,11 +658,18 @@ def apply_overrides(system: System, overrides: list[str]) -> System:
             raise SystemFileError(
                 f"{system.path}: {where}: malformed; expected comp.variable=value or experiment.key=value"
             )
+        head, _, tail = key.partition(".")
+        if not raw.strip():  # "key=": remove the key (back to its default)
+            table = data.get("components", {}).get(head, {}).get("parameters", {})
+            table = data.get(head, {}) if head in ("experiment", "record", "scenario") else table
+            if tail not in table:
+                raise SystemFileError(f"{system.path}: {where}: there is no {key} to remove")
+            del table[tail]
+            continue
         try:
             value = tomllib.loads(f"v = {raw.strip()}")["v"]
         except tomllib.TOMLDecodeError:
             value = raw.strip()
-        head, _, tail = key.partition(".")
         if head == "experiment":
             data.setdefault("experiment", {})[tail] = value
         elif head == "record":
@@ -580,13 +685,19 @@ def apply_overrides(system: System, overrides: list[str]) -> System:
                 f"{system.path}: {where}: unknown component '{head}'; expected experiment or "
                 f"one of {sorted(system.components)}"
             )
+    notes = list(system.notes)
+    experiment = data.get("experiment", {})
+    if experiment.get("scheme") == "jacobi" and "order" in experiment:
+        notes.append(f"experiment.order = {experiment.pop('order')!r} is unused by the Jacobi scheme")
     new = _build(system.path, system.text, data)
     new.text = system.text + "\n# command-line overrides: " + " ".join(overrides) + "\n"
+    new.notes += [n for n in notes if n not in new.notes]
     return new
 
 
 def validate_system(system: System) -> list[str]:
     """Notes about a checked system that are allowed but worth knowing (unconnected inputs)."""
     return [
-        f"input {name} is not connected; it keeps its start value" for name in system.unconnected_inputs()
+        *system.notes,
+        *(f"input {name} is not connected; it keeps its start value" for name in system.unconnected_inputs()),
     ]
