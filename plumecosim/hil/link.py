@@ -206,6 +206,50 @@ class LineDecoder:
             self.counters.connection_errors += 1
 
 
+@dataclass
+class LineSplitter:
+    """Cuts the received byte stream into lines, keeping every sentence whatever noise precedes it.
+
+    The bytes before the first ``$`` are discarded (counted in ``discarded``). A run of more than
+    ``protocol.MAX_LINE`` bytes without a newline is cut before its last ``$`` (the text before it
+    becomes one bad line), so that a sentence starting there, even one split over several reads, is
+    kept whole.
+
+    Examples
+    --------
+    >>> splitter = LineSplitter()
+    >>> [len(line) for line in splitter.feed(b"$" + b"~" * 120 + b"$PCCMD,RA")]
+    [122]
+    >>> splitter.feed(b"TE,5*6E\\r\\n")
+    [b'$PCCMD,RATE,5*6E\\r\\n']
+    """
+
+    discarded: int = 0
+    _synced: bool = False
+    _buffer: bytes = b""
+
+    def feed(self, data: bytes) -> list[bytes]:
+        """The complete lines (``\\n`` included) that ``data`` ends, in order."""
+        buffer = self._buffer + data
+        if not self._synced:
+            start = buffer.find(b"$")
+            if start < 0:
+                self.discarded += len(buffer)
+                self._buffer = b""
+                return []
+            self.discarded += start
+            buffer = buffer[start:]
+            self._synced = True
+        *lines, buffer = buffer.split(b"\n")
+        if len(buffer) > protocol.MAX_LINE:
+            start = buffer.rfind(b"$")
+            cut = start if start >= 0 and len(buffer) - start <= protocol.MAX_LINE else len(buffer)
+            lines.append(buffer[:cut])
+            buffer = buffer[cut:]
+        self._buffer = buffer
+        return [line + b"\n" for line in lines]
+
+
 class SerialLink:
     """Background reader of the PCFLU board over a serial device or pty.
 
@@ -390,8 +434,7 @@ class SerialLink:
     def _read_until_error(self) -> None:
         assert self._serial is not None
         port = self._serial
-        buffer = b""
-        synced = False  # discard bytes before the first '$' after (re)connecting
+        splitter = LineSplitter()  # discards bytes before the first '$' after (re)connecting
         while not self._stop.is_set():
             try:
                 data = port.read(max(1, port.in_waiting))
@@ -400,24 +443,13 @@ class SerialLink:
                 return
             if not data:
                 continue
-            buffer += data
-            if not synced:
-                start = buffer.find(b"$")
-                if start < 0:
-                    with self._lock:
-                        self._decoder.counters.discarded_bytes += len(buffer)
-                    buffer = b""
-                    continue
+            before = splitter.discarded
+            lines = splitter.feed(data)
+            if splitter.discarded != before:
                 with self._lock:
-                    self._decoder.counters.discarded_bytes += start
-                buffer = buffer[start:]
-                synced = True
-            *lines, buffer = buffer.split(b"\n")
-            if len(buffer) > 4 * protocol.MAX_LINE:  # no newline in a long run of bytes: garbage
-                lines.append(buffer)
-                buffer = b""
+                    self._decoder.counters.discarded_bytes += splitter.discarded - before
             for line in lines:
-                self._handle(line + b"\n", time.time())
+                self._handle(line, time.time())
 
     def _handle(self, raw: bytes, host_time: float) -> None:
         self._log_entry({"t": host_time, "line": raw.decode("latin-1")})

@@ -137,7 +137,10 @@ def frame(body: str) -> bytes:
     FrameError
         If ``body`` contains ``$``, ``*`` or a character outside printable ASCII, or is too long.
     """
-    data = body.encode("ascii", errors="replace")
+    try:
+        data = body.encode("ascii")
+    except UnicodeEncodeError:
+        raise FrameError(f"sentence body {body!r}: expected printable ASCII without '$' or '*'") from None
     if b"$" in data or b"*" in data or not _BODY_CHARS.fullmatch(data) or len(data) + 6 > MAX_LINE:
         raise FrameError(f"sentence body {body!r}: expected printable ASCII without '$' or '*'")
     return b"$" + data + b"*%02X\r\n" % checksum(data)
@@ -152,7 +155,10 @@ def unframe(line: bytes | str) -> str:
     ------
     FrameError, ChecksumError
     """
-    data = line.encode("latin-1") if isinstance(line, str) else bytes(line)
+    try:
+        data = line.encode("latin-1") if isinstance(line, str) else bytes(line)
+    except UnicodeEncodeError:
+        raise FrameError(f"line {line[:40]!r}: expected '$<body>*HH' in ASCII") from None
     if data.endswith(b"\n"):
         data = data[:-1]
     if data.endswith(b"\r"):
@@ -228,23 +234,44 @@ def _milli(value: float) -> str:
     return f"{value:.3f}"
 
 
+def _checked(line: bytes) -> bytes:
+    """``line`` if :func:`decode` accepts it, else the decoder's :class:`ProtocolError`."""
+    decode(line)
+    return line
+
+
 def encode_measurement(m: Measurement) -> bytes:
-    """Frame a measurement exactly as the firmware formats it."""
-    fields = [
-        "PCFLU",
-        str(m.seq),
-        str(m.board_ms),
-        *(_milli(c) for c in m.conc),
-        *(str(g) for g in m.gains),
-        f"{m.status:04X}",
-    ]
-    return frame(",".join(fields))
+    """Frame a measurement exactly as the firmware formats it.
+
+    Raises
+    ------
+    ProtocolError
+        If :func:`decode` would reject the line (a field out of range or not finite).
+    """
+    try:
+        fields = [
+            "PCFLU",
+            str(m.seq),
+            str(m.board_ms),
+            *(_milli(c) for c in m.conc),
+            *(str(g) for g in m.gains),
+            f"{m.status:04X}",
+        ]
+    except (TypeError, ValueError) as error:
+        raise SentenceError(f"measurement {m!r}: {error}") from None
+    return _checked(frame(",".join(fields)))
 
 
 def encode_ack(ack: Ack) -> bytes:
-    """Frame an acknowledgement exactly as the firmware formats it."""
+    """Frame an acknowledgement exactly as the firmware formats it.
+
+    Raises
+    ------
+    ProtocolError
+        If :func:`decode` would reject the line (a command or reason that is not 1..8 of A-Z or ?).
+    """
     tail = "OK" if ack.ok else f"ERR,{ack.reason}"
-    return frame(f"PCACK,{ack.command},{tail}")
+    return _checked(frame(f"PCACK,{ack.command},{tail}"))
 
 
 def command_gain_auto() -> bytes:
