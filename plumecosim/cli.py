@@ -71,6 +71,7 @@ def _run_main(args: argparse.Namespace) -> int:
     from plumecosim.mission.scenario import default_out_dir, is_scenario
     from plumecosim.paths import DEFAULT_SCENARIO
     from plumecosim.runtime.master import FixedStepMaster, ProgressBar
+    from plumecosim.runtime.outdir import claim
 
     args.system = args.system or str(DEFAULT_SCENARIO)
     if not Path(args.system).is_file():
@@ -80,7 +81,8 @@ def _run_main(args: argparse.Namespace) -> int:
         return _run_scenario(args)
     system = _load(args.system, args.set)
     observers = [] if args.quiet else [ProgressBar(sys.stderr)]
-    result = FixedStepMaster(system, observers=observers).run(Path(args.out), seed=args.seed)
+    with claim(args.out) as out:
+        result = FixedStepMaster(system, observers=observers).run(out, seed=args.seed)
     if not result.ok:
         raise CommandError(f"run failed: {result.error} (results up to then in {args.out})", EXIT_RUN_FAILED)
     print(
@@ -115,6 +117,7 @@ def _validate_main(args: argparse.Namespace) -> int:
     from fmpy.validation import validate_fmu
 
     from plumecosim.paths import FMUS_DIR
+    from plumecosim.runtime.fmu_vetting import vetting_problems
     from plumecosim.runtime.system import validate_system
 
     if args.system:
@@ -126,7 +129,7 @@ def _validate_main(args: argparse.Namespace) -> int:
             raise CommandError(f"no FMU in {FMUS_DIR}; run `plumecosim build` first", EXIT_BAD_INPUT)
     problems = 0
     for fmu in fmus:
-        found = validate_fmu(str(fmu))
+        found = validate_fmu(str(fmu)) or vetting_problems(fmu)
         problems += len(found)
         print(f"{fmu}: " + ("no problems found" if not found else "; ".join(found)))
     if args.system:

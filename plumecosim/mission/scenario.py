@@ -20,6 +20,7 @@ from plumecosim.mission.plots import animate, plot_actuation, plot_sensors, plot
 from plumecosim.mission.plume_field import read_snapshots
 from plumecosim.runtime.components import load_python_class
 from plumecosim.runtime.master import FixedStepMaster, ProgressBar
+from plumecosim.runtime.outdir import claim
 from plumecosim.runtime.realtime import realtime_observer
 from plumecosim.runtime.system import System, SystemFileError, apply_overrides, load_system
 
@@ -67,8 +68,11 @@ def run_scenario(
     SystemFileError
         If the scenario file or an override is wrong.
     """
-    scenario, out_dir = Path(scenario), Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    with claim(out_dir) as out:
+        return _run_scenario(Path(scenario), out, overrides, progress)
+
+
+def _run_scenario(scenario: Path, out_dir: Path, overrides: list[str], progress: bool) -> dict:
     system = load_system(scenario)
     settings = system.scenario
     if not settings:

@@ -321,17 +321,23 @@ class FMUComponent(Component):
         )
         from fmpy.logging import addLoggerProxy
 
+        from plumecosim.runtime.fmu_vetting import FMUVetError, vet_fmu
+
         self.time = start_time
         self._unzip_dir = extract(str(self.fmu_path), tempfile.mkdtemp(prefix=f"plumecosim-{self.name}-"))
         cs = self._description.coSimulation
         if cs is None:
             raise FMIError(self.name, "setup", start_time, f"{self.fmu_path} is not a Co-Simulation FMU")
-        self._slave = FMU2Slave(
-            guid=self._description.guid,
-            unzipDirectory=self._unzip_dir,
-            modelIdentifier=cs.modelIdentifier,
-            instanceName=self.name,
-        )
+        vet_fmu(self.fmu_path, cs.modelIdentifier)  # a damaged library must not crash the process
+        try:
+            self._slave = FMU2Slave(
+                guid=self._description.guid,
+                unzipDirectory=self._unzip_dir,
+                modelIdentifier=cs.modelIdentifier,
+                instanceName=self.name,
+            )
+        except Exception as error:  # fmpy raises a bare Exception for a library it cannot load
+            raise FMUVetError(f"{self.fmu_path}: its library cannot be loaded: {error}") from None
         callbacks = fmi2CallbackFunctions()
         callbacks.logger = _log_dispatcher()
         callbacks.allocateMemory = defaultCallbacks.allocateMemory

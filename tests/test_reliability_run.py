@@ -1,0 +1,186 @@
+"""Reliability of runs (issue 16): a run owns its output folder, and no FMU can crash plumecosim.
+
+The runs use the two coupled lags of ``tests/systems/coupled_lags.toml`` (fast) through the command
+line in child processes, so that a crash of the old code shows as a signal instead of killing pytest.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+import zipfile
+from pathlib import Path
+
+import netCDF4
+import pytest
+
+from plumecosim.paths import REPO_ROOT
+from plumecosim.runtime.outdir import STATE_FILE, OutDirError, claim, folder_state
+
+LAGS = REPO_ROOT / "tests" / "systems" / "coupled_lags.toml"
+LAG_FMU = REPO_ROOT / "fmus" / "Lag.fmu"
+
+
+def _plumecosim(*args: str, **kwargs) -> subprocess.Popen:
+    return subprocess.Popen(
+        [sys.executable, "-m", "plumecosim", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        **kwargs,
+    )
+
+
+def _run(*args: str) -> tuple[int, str]:
+    process = _plumecosim(*args)
+    out, err = process.communicate(timeout=300)
+    return process.returncode, out + err
+
+
+# -- the output folder ------------------------------------------------------------------------------
+
+
+def test_claim_refuses_a_folder_a_live_run_holds_naming_its_pid(tmp_path):
+    with claim(tmp_path / "out"):
+        assert folder_state(tmp_path / "out") == "running"
+        with pytest.raises(OutDirError, match=f"in use by another plumecosim run \\(PID {os.getpid()}\\)"):
+            with claim(tmp_path / "out"):
+                pass
+    assert folder_state(tmp_path / "out") == "complete"
+
+
+def test_claim_removes_the_previous_runs_files_and_keeps_the_users(tmp_path):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    with claim(out):
+        (out / "results.csv").write_text("run 1")
+        (out / "figure.png").write_text("run 1")
+    with claim(out):
+        assert sorted(p.name for p in out.iterdir() if p.name != STATE_FILE) == ["notes.txt"]
+
+
+def test_an_exception_inside_the_claim_leaves_the_folder_marked_incomplete(tmp_path):
+    with pytest.raises(KeyError), claim(tmp_path):
+        raise KeyError("boom")
+    assert folder_state(tmp_path) == "incomplete"
+
+
+@pytest.mark.parametrize("case", ["file", "under a file", "cannot create"])
+def test_an_unusable_out_is_one_line(tmp_path, case):
+    """Failed on the old code: each ended in a traceback (FileExistsError, NotADirectoryError, ...)."""
+    (tmp_path / "f").write_text("x")
+    out = {
+        "file": tmp_path / "f",
+        "under a file": tmp_path / "f" / "out",
+        "cannot create": "/proc/plumecosim",
+    }
+    code, text = _run("run", str(LAGS), "--quiet", "--out", str(out[case]))
+    assert code == 2 and "Traceback" not in text
+    assert text.strip().splitlines() == [text.strip()] and "output folder" in text
+
+
+def test_two_concurrent_runs_into_one_folder_one_is_refused_or_both_are_correct(tmp_path):
+    """Failed on the old code: both exited 0 and results.nc mixed both runs (non-monotonic time)."""
+    out = tmp_path / "out"
+    runs = [
+        _plumecosim(
+            "run",
+            str(LAGS),
+            "--quiet",
+            "--out",
+            str(out),
+            "--set",
+            f"a.x0={x0}",
+            "--set",
+            "experiment.stop=200",
+        )
+        for x0 in (1.0, 2.0)
+    ]
+    results = [(p.wait(timeout=300), p.stderr.read()) for p in runs]
+    codes = sorted(code for code, _ in results)
+    if codes == [0, 2]:
+        refused = next(err for code, err in results if code == 2)
+        assert "in use by another plumecosim run (PID" in refused
+    else:
+        assert codes == [0, 0]  # did not overlap: the second run replaced the first
+    with netCDF4.Dataset(out / "results.nc") as nc:
+        time_ = nc["time"][:]
+        assert nc.status == "ok" and len(time_) == 20001 and (time_[1:] > time_[:-1]).all()
+    assert folder_state(out) == "complete"
+
+
+@pytest.mark.slow
+def test_kill_9_at_random_moments_leaves_the_folder_complete_or_marked_incomplete(tmp_path):
+    """20 runs into one folder, each killed (SIGKILL) at a random moment: the folder is always
+    either complete (state complete, results.nc status ok with every step) or marked incomplete,
+    and never holds a file older than the run that owns it."""
+    out = tmp_path / "out"
+    rng = random.Random(16)
+    seen = set()
+    for _ in range(20):
+        started = time.time()
+        process = _plumecosim("run", str(LAGS), "--quiet", "--out", str(out), "--set", "experiment.stop=60")
+        time.sleep(rng.uniform(0.0, 4.0))
+        process.send_signal(signal.SIGKILL)
+        process.communicate()
+        state = folder_state(out)
+        seen.add(state)
+        assert state in ("none", "complete", "incomplete")
+        if state == "complete":
+            with netCDF4.Dataset(out / "results.nc") as nc:
+                assert nc.status == "ok" and len(nc["time"]) == 6001
+        if state != "none" and process.returncode == -signal.SIGKILL:
+            owner_started = float(json.loads((out / STATE_FILE).read_text())["started"])
+            if owner_started >= started - 0.05:  # this run had claimed the folder
+                old = [p.name for p in out.iterdir() if p.stat().st_mtime < owner_started - 0.05]
+                assert old in ([], [STATE_FILE])
+    assert "incomplete" in seen  # the random moments did catch runs in progress
+
+
+# -- FMUs that would crash the process ----------------------------------------------------------
+
+
+def _damaged_copy(tmp_path: Path, kind: str) -> Path:
+    """A copy of Lag.fmu with its library truncated, moved to win64, or replaced by junk."""
+    fmu = tmp_path / f"{kind}.fmu"
+    with zipfile.ZipFile(LAG_FMU) as src, zipfile.ZipFile(fmu, "w") as dst:
+        for info in src.infolist():
+            name, data = info.filename, src.read(info)
+            if name.endswith(".so"):
+                if kind == "truncated":
+                    data = data[: len(data) // 2]
+                elif kind == "win64":
+                    name = name.replace("linux64", "win64").replace(".so", ".dll")
+                else:
+                    data = b"\x7fELF" + bytes(200)
+            dst.writestr(name, data)
+    system = tmp_path / f"{kind}.toml"
+    system.write_text(LAGS.read_text().replace("../../fmus/Lag.fmu", fmu.name))
+    return system
+
+
+@pytest.mark.parametrize(
+    "kind, message",
+    [
+        ("truncated", "ends at byte .* but the file has .* bytes \\(truncated or damaged\\)"),
+        ("win64", "no binaries/linux64/Lag.so: it has binaries for win64 only"),
+        ("junk", "ELF class 0"),
+    ],
+)
+def test_a_damaged_fmu_library_is_one_line_for_run_and_validate(tmp_path, kind, message):
+    """Failed on the old code: a truncated library killed the process with SIGBUS (no message) and
+    validate said "no problems found"; win64-only and junk libraries ended in a traceback."""
+    import re
+
+    system = _damaged_copy(tmp_path, kind)
+    code, text = _run("run", str(system), "--quiet", "--out", str(tmp_path / "out"))
+    assert code == 2 and "Traceback" not in text and re.search(message, text), text
+    assert len(text.strip().splitlines()) == 1
+    code, text = _run("validate", str(system))
+    assert code == 2 and "Traceback" not in text and re.search(message, text), text
