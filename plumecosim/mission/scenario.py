@@ -9,7 +9,7 @@ the propeller limit from the vessel's: every number has one home.
 
 from __future__ import annotations
 
-import json
+import math
 import sys
 import time as wall_clock
 from datetime import datetime
@@ -18,6 +18,7 @@ from pathlib import Path
 from plumecosim.mission.metrics import Field, compute_metrics
 from plumecosim.mission.plots import animate, plot_actuation, plot_sensors, plot_trajectory
 from plumecosim.mission.plume_field import read_snapshots
+from plumecosim.runtime import json_output
 from plumecosim.runtime.components import load_python_class
 from plumecosim.runtime.master import FixedStepMaster, ProgressBar
 from plumecosim.runtime.outdir import claim
@@ -68,23 +69,60 @@ def run_scenario(
     SystemFileError
         If the scenario file or an override is wrong.
     """
-    with claim(out_dir) as out:
-        return _run_scenario(Path(scenario), out, overrides, progress)
-
-
-def _run_scenario(scenario: Path, out_dir: Path, overrides: list[str], progress: bool) -> dict:
-    system = load_system(scenario)
-    settings = system.scenario
-    if not settings:
-        raise SystemFileError(
-            f"{scenario}: scenario: missing table; expected [scenario] with transient = ..."
-        )
+    scenario, out_dir = Path(scenario), Path(out_dir)
     field_file = (out_dir / FIELD_FILE).resolve()
+    system = _prepare(scenario, field_file, list(overrides))  # bad input is found before the run
+    with claim(out_dir):
+        return _run_scenario(scenario, system, field_file, out_dir, progress)
+
+
+_SETTINGS = {
+    "title": (lambda v: isinstance(v, str), "a string"),
+    "transient": (lambda v: _is_number(v) and v >= 0, "a number of seconds >= 0"),
+    "figure_times": (lambda v: isinstance(v, list) and all(_is_number(t) for t in v), "a list of times in s"),
+    "snapshot_interval": (lambda v: _is_number(v) and v > 0, "a positive number of seconds"),
+    "animate": (lambda v: isinstance(v, bool), "true or false"),
+    "realtime": (lambda v: isinstance(v, bool), "true or false"),
+    "realtime_factor": (lambda v: _is_number(v) and v > 0, "a positive number"),
+    "on_overrun": (lambda v: isinstance(v, str), "a string"),
+}
+
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def check_settings(path: Path, settings: dict) -> None:
+    """Check the ``[scenario]`` table (with the overrides applied).
+
+    Raises
+    ------
+    SystemFileError
+        Naming the key, its value and what is expected.
+    """
+    if not settings:
+        raise SystemFileError(f"{path}: scenario: missing table; expected [scenario] with transient = ...")
+    for key, value in settings.items():
+        if key not in _SETTINGS:
+            raise SystemFileError(f"{path}: scenario.{key}: unknown key; expected one of {sorted(_SETTINGS)}")
+        valid, expected = _SETTINGS[key]
+        if not valid(value):
+            raise SystemFileError(f"{path}: scenario.{key}: {value!r} is not allowed; expected {expected}")
+
+
+def _prepare(scenario: Path, field_file: Path, overrides: list[str]) -> System:
+    """The scenario's system with its overrides and the plume-field snapshot settings, checked."""
+    system = load_system(scenario)
+    settings = apply_overrides(system, overrides).scenario if overrides else system.scenario
+    check_settings(scenario, settings)
     field_overrides = [
         f'plume.snapshot_file="{field_file}"',
         f"plume.snapshot_interval={settings.get('snapshot_interval', 1.0)}",
     ]
-    system = apply_overrides(system, [*field_overrides, *overrides])
+    return apply_overrides(system, [*field_overrides, *overrides])
+
+
+def _run_scenario(scenario: Path, system: System, field_file: Path, out_dir: Path, progress: bool) -> dict:
     settings = system.scenario
     clock = _LoopClock()
     observers: list = [clock, *([ProgressBar(sys.stderr)] if progress else [])]
@@ -138,7 +176,7 @@ def _run_scenario(scenario: Path, out_dir: Path, overrides: list[str], progress:
                 animate(signals, field, c0, out_dir / "trajectory.gif")
     if pacer is not None:
         metrics["realtime"] = pacer.summary()
-    (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    (out_dir / "metrics.json").write_text(json_output.dumps(metrics, indent=2) + "\n")
     return metrics
 
 
@@ -165,5 +203,5 @@ def is_scenario(path: str | Path) -> bool:
 
     try:
         return "scenario" in tomllib.loads(Path(path).read_text())
-    except (OSError, tomllib.TOMLDecodeError):
-        return False
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+        return False  # load_system reports what is wrong with the file

@@ -8,6 +8,9 @@
 - :mod:`~plumecosim.runtime.results`: the recorder (CSV, netCDF) and the run's result.
 - :mod:`~plumecosim.runtime.realtime`: real-time pacing.
 - :mod:`~plumecosim.runtime.ssp`: export of a system as SSP or OSP for other masters.
+- :mod:`~plumecosim.runtime.outdir`: a run's claim on its output folder.
+- :mod:`~plumecosim.runtime.fmu_vetting`: checks of an FMU's library before it is loaded.
+- :mod:`~plumecosim.runtime.json_output`: JSON with non-finite numbers as flagged nulls.
 
 May import: :mod:`plumecosim.errors`, :mod:`plumecosim.paths`, :mod:`plumecosim.physics`,
 :mod:`plumecosim.toolchain`.

@@ -507,6 +507,8 @@ class PythonComponent(Component):
             raise
         except Exception as error:
             raise FMIError(self.name, function, self.time, f"{type(error).__name__}: {error}") from error
+        except SystemExit as error:  # a component must not end the process (and its records)
+            raise FMIError(self.name, function, self.time, f"called sys.exit({error.code!r})") from None
 
     def setup(self, start_time: float, stop_time: float, start_values: dict[str, Any]) -> None:
         self.time = start_time
@@ -525,7 +527,12 @@ class PythonComponent(Component):
     def get_values(self, out: np.ndarray) -> None:
         values = self.values
         for i, name in enumerate(self._get_names):
-            out[i] = values[name]
+            try:
+                out[i] = values[name]
+            except (TypeError, ValueError):
+                raise FMIError(
+                    self.name, "get", self.time, f"output {name} = {values[name]!r}; expected a number"
+                ) from None
 
     def set_values(self, values: np.ndarray) -> None:
         for name, value in zip(self._set_names, values.tolist(), strict=True):
@@ -579,8 +586,10 @@ def load_python_class(spec: str, search_dir: Path | None = None) -> type[PythonC
         sys.path.insert(0, str(search_dir))
     try:
         module = importlib.import_module(module_name)
-    except ImportError as error:
-        raise ValueError(f"python = '{spec}': cannot import module '{module_name}': {error}") from None
+    except (Exception, SystemExit) as error:  # ImportError, and whatever the module raises as it runs
+        raise ValueError(
+            f"python = '{spec}': cannot import module '{module_name}': {type(error).__name__}: {error}"
+        ) from None
     finally:
         if added:
             sys.path.remove(str(search_dir))

@@ -77,9 +77,14 @@ def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
 def _read_with_base(path: Path, seen: tuple[Path, ...] = ()) -> tuple[str, dict[str, Any]]:
     """Text and data of a system file; ``base = "other.toml"`` merges this file over another one."""
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except OSError as error:
         raise SystemFileError(f"{path}: cannot read: {error.strerror}") from None
+    except UnicodeDecodeError as error:
+        raise SystemFileError(
+            f"{path}: byte {error.object[error.start]:#04x} at offset {error.start} is not UTF-8; "
+            "expected a UTF-8 TOML file"
+        ) from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:
@@ -211,6 +216,9 @@ class System:
         return made
 
 
+MAX_STEPS = 10**8  # more base steps than this would not fit the recorder's memory nor finish in a day
+
+
 def _fail(path: Path | str, key: str, message: str) -> SystemFileError:
     return SystemFileError(f"{path}: {key}: {message}")
 
@@ -218,7 +226,15 @@ def _fail(path: Path | str, key: str, message: str) -> SystemFileError:
 def _number(path, key: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, int | float):
         raise _fail(path, key, f"{value!r} is not a number; expected a real number in seconds")
+    if not math.isfinite(value):
+        raise _fail(path, key, f"{value!r} is not finite; expected a finite real number in seconds")
     return float(value)
+
+
+def _boolean(path, key: str, value: Any) -> bool:
+    if not isinstance(value, bool):
+        raise _fail(path, key, f"{value!r} is not a boolean; expected true or false")
+    return value
 
 
 def _integer_at_least_one(path, key: str, value: Any) -> int:
@@ -292,7 +308,7 @@ def _build(path: Path, text: str, data: dict[str, Any]) -> System:
         spec = ComponentSpec(
             name, decimation=_integer_at_least_one(path, f"{key}.decimation", table.get("decimation", 1))
         )
-        spec.required_inputs = bool(table.get("required_inputs", False))
+        spec.required_inputs = _boolean(path, f"{key}.required_inputs", table.get("required_inputs", False))
         if "fmu" in table:
             spec.fmu = (path.parent / table["fmu"]).resolve()
             if not spec.fmu.is_file():
@@ -497,6 +513,12 @@ def _check_timing(system: System, interval: Any) -> None:
             f"{system.stop} is not after start = {system.start}; expected stop > start",
         )
     n = (system.stop - system.start) / system.step
+    if n > MAX_STEPS:
+        raise _fail(
+            path,
+            "experiment.stop",
+            f"(stop - start) / step = {n:.3g} steps; expected at most {MAX_STEPS:.0e}",
+        )
     if abs(n - round(n)) > 1e-9 * max(1.0, abs(n)):
         raise _fail(
             path,

@@ -30,6 +30,8 @@ def main(args: argparse.Namespace) -> int:
     study = load_study(args.study)
     if args.workers is not None and args.workers < 1:
         raise CommandError(f"--workers: expected a positive integer, got {args.workers}")
+    if args.max_runs is not None and args.max_runs < 1:
+        raise CommandError(f"--max-runs: expected a positive integer, got {args.max_runs}")
     outcome = run_study(
         study,
         args.out,

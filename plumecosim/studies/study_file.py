@@ -32,6 +32,7 @@ _STUDY_KEYS = {
     "units",
 }
 _SAMPLE_KEYS = {"method", "n", "bounds"}
+MAX_RUNS = 100_000  # a study's run count (each run is a process and a folder)
 _PLOT_KEYS = {"x", "y", "bound", "bound_points"}
 
 
@@ -218,9 +219,12 @@ def load_study(path: str | Path) -> Study:
     path = Path(path).resolve()
     where = str(path)
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise StudyFileError(f"{where}: no such study file") from None
+    except (OSError, UnicodeDecodeError) as error:
+        reason = error.strerror if isinstance(error, OSError) else "not UTF-8 text"
+        raise StudyFileError(f"{where}: cannot read the study file ({reason}); expected TOML") from None
     except tomllib.TOMLDecodeError as error:
         raise StudyFileError(f"{where}: not valid TOML: {error}") from None
     for section in data:
@@ -297,8 +301,8 @@ def load_study(path: str | Path) -> Study:
         _check_keys(where, sample, _SAMPLE_KEYS, "sample")
         method = sample.get("method", "lhs")
         n = sample.get("n")
-        if not isinstance(n, int) or isinstance(n, bool) or n < 1:
-            raise StudyFileError(f"{where}: [sample] n: expected a positive integer, got {n!r}")
+        if not isinstance(n, int) or isinstance(n, bool) or not 1 <= n <= MAX_RUNS:
+            raise StudyFileError(f"{where}: [sample] n: expected an integer in 1..{MAX_RUNS}, got {n!r}")
         bounds = _flatten(sample.get("bounds", {}))
         if not bounds:
             raise StudyFileError(f"{where}: [sample] bounds: expected a table parameter = [low, high]")
@@ -315,6 +319,8 @@ def load_study(path: str | Path) -> Study:
             raise StudyFileError(f"{where}: [parameters]: nothing to vary (give lists, seeds or a [sample])")
         layout = "grid"
         axes = dict(parameters)
+        if math.prod(len(v) for v in axes.values()) > MAX_RUNS:
+            raise StudyFileError(f"{where}: [parameters]: expected at most {MAX_RUNS} grid points")
         points = [dict(zip(axes, combo, strict=True)) for combo in itertools.product(*axes.values())]
 
     plot = dict(data.get("plot", {}))
@@ -326,6 +332,14 @@ def load_study(path: str | Path) -> Study:
         if not isinstance(plot["bound"], str):
             raise StudyFileError(f"{where}: [plot] bound: expected 'module:function' or 'file.py:function'")
         plot["bound"] = _resolve_callable_text(where, "[plot] bound", plot["bound"], path.parent)
+        try:
+            bound = resolve_callable(plot["bound"])
+        except (Exception, SystemExit) as error:
+            raise StudyFileError(
+                f"{where}: [plot] bound: cannot load {plot['bound']!r}: {type(error).__name__}: {error}"
+            ) from None
+        if not callable(bound):
+            raise StudyFileError(f"{where}: [plot] bound: {plot['bound']!r} is not a function")
     if "bound_points" in plot:
         pairs = plot["bound_points"]
         if not (isinstance(pairs, list) and all(isinstance(p, list) and len(p) == 2 for p in pairs)):

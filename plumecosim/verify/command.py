@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 from plumecosim.errors import EXIT_OK, EXIT_RUN_FAILED
+from plumecosim.runtime import json_output
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -39,7 +39,7 @@ def main(args: argparse.Namespace) -> int:
 
     results = run_verify(load_config(args.scenario, args.set), args.out)
     if args.json:
-        print(json.dumps(results, indent=1))
+        print(json_output.dumps(results, indent=1))
     else:
         print(f"verify: {'PASS' if results['passed'] else 'FAIL'}; report in {args.out / 'report.md'}")
     return EXIT_RUN_FAILED if args.strict and not results["passed"] else EXIT_OK

@@ -4,6 +4,7 @@ and ``--set`` rules as ``plumecosim run``."""
 from __future__ import annotations
 
 import json
+import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -78,6 +79,7 @@ class VerifyConfig:
         if not config.noise_std >= 0:
             raise ValueError(f"verify.noise_std = {config.noise_std}: expected a non-negative number (ppb)")
         law.parameter_vector(config.controller)  # raises on an unknown controller parameter
+        _check_limits(config.controller)
         unknown_vessel = set(config.vessel) - set(usv.PARAMETER_NAMES)
         if unknown_vessel:
             raise ValueError(
@@ -100,6 +102,25 @@ class VerifyConfig:
     def parameters(self, variant: int) -> np.ndarray:
         """Controller parameter vector with ``law_variant`` set to ``variant``."""
         return np.array(law.parameter_vector({**self.controller, "law_variant": variant}))
+
+
+_LIMITS = {
+    "finite": (lambda v: math.isfinite(v), "a finite number"),
+    "positive": (lambda v: math.isfinite(v) and v > 0, "a finite number > 0"),
+    "nonnegative": (lambda v: math.isfinite(v) and v >= 0, "a finite number >= 0"),
+}
+
+
+def _check_limits(controller: dict[str, float]) -> None:
+    """The limits the Controller FMU applies (:data:`plumecosim.physics.controller.PARAMETER_LIMITS`)."""
+    for name, value in controller.items():
+        limit = law.PARAMETER_LIMITS.get(name)
+        if isinstance(limit, str):
+            test, expected = _LIMITS[limit]
+            if not test(float(value)):
+                raise ValueError(f"controller.{name} = {value!r}: expected {expected}")
+        elif limit is not None and value not in [v for v, _ in limit]:
+            raise ValueError(f"controller.{name} = {value!r}: expected one of {[v for v, _ in limit]}")
 
 
 def parameter(p: np.ndarray, name: str) -> float:
@@ -155,6 +176,11 @@ def load_config(path: Path, overrides: list[str] | tuple[str, ...] = ()) -> Veri
         raise VerifyConfigError(f"{path}: cannot read verify config: {error}") from None
     if "verify" not in data and "components" in data:
         system = load_system(path)
+        if "controller" not in system.components:
+            raise VerifyConfigError(
+                f"{path}: components: no component 'controller'; expected a scenario with a controller "
+                "(verify checks the controller's parameters)"
+            )
         data = config_from_system(apply_overrides(system, list(overrides)) if overrides else system)
     else:
         data = _plain_overrides(data.get("verify", data), overrides)

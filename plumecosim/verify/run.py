@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
 from plumecosim.physics import controller as law
 from plumecosim.physics.plume_exact import plume_from_dict
+from plumecosim.runtime import json_output
 from plumecosim.verify.closed_loop import check_closed_loop, check_sampled_loop
 from plumecosim.verify.config import CHECKS, VerifyConfig
 from plumecosim.verify.level_set import check_level_set
@@ -44,5 +44,5 @@ def run_verify(config: VerifyConfig | dict[str, Any], out_dir: str | Path | None
         out.mkdir(parents=True, exist_ok=True)
         files = plot_report(results, out)
         (out / "report.md").write_text(markdown_report(results, files))
-        (out / "verify.json").write_text(json.dumps(results, indent=1))
+        (out / "verify.json").write_text(json_output.dumps(results, indent=1))
     return results

@@ -1,0 +1,194 @@
+"""Bad input found before the run and reported as one line (issue 16).
+
+Each case goes through ``plumecosim.cli.main`` in-process: an uncaught exception (the old code's
+traceback) fails the test; a one-line ``plumecosim: error: ...`` with exit code 2 passes it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+
+from plumecosim.cli import main
+from plumecosim.mission.scenario import _prepare
+from plumecosim.paths import DEFAULT_SCENARIO, REPO_ROOT
+from plumecosim.runtime.json_output import dumps
+
+LAGS = REPO_ROOT / "tests" / "systems" / "coupled_lags.toml"
+
+
+def _one_line_error(capsys, argv: list[str], code: int = 2) -> str:
+    assert main(argv) == code
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("plumecosim: error: ") and "\n" not in err, err
+    return err
+
+
+@pytest.mark.parametrize(
+    "override, blamed, expected",
+    [
+        ("experiment.stop=inf", "experiment.stop", "finite"),
+        ("experiment.stop=1e12", "experiment.stop", "expected at most 1e+08"),
+        ("experiment.step=1e-300", "experiment.stop", "expected at most 1e+08"),
+        ("experiment.start=nan", "experiment.start", "finite"),
+    ],
+)
+def test_run_lengths_that_cannot_run_are_one_line_naming_the_key(
+    capsys, tmp_path, override, blamed, expected
+):
+    """Failed on the old code: inf raised OverflowError, 1e12 and 1e-300 a numpy memory/dimension
+    error (tracebacks), and start = nan was blamed on experiment.stop."""
+    err = _one_line_error(capsys, ["run", str(LAGS), "--quiet", "--out", str(tmp_path), "--set", override])
+    assert f"{blamed}:" in err and expected in err
+
+
+def _python_system(tmp_path: Path, module: str, source: str) -> Path:
+    (tmp_path / f"{module}.py").write_text(source)
+    system = tmp_path / "system.toml"
+    system.write_text(f'[experiment]\nstop = 1.0\nstep = 0.1\n\n[components.a]\npython = "{module}:C"\n')
+    return system
+
+
+COMPONENT = """import sys
+from plumecosim.runtime.components import PythonComponent, VariableInfo
+class C(PythonComponent):
+    declared_variables = [VariableInfo("x", "Real", "output", "discrete", "1", 0.0)]
+    def do_step(self, t, h):
+        {body}
+"""
+
+
+@pytest.mark.parametrize(
+    "source, code, expected",
+    [
+        ("def f(:\n", 2, "SyntaxError"),
+        ("import no_such_module_for_plumecosim\n", 2, "ModuleNotFoundError"),
+        ("1 / 0\n", 2, "ZeroDivisionError"),
+        (COMPONENT.format(body='self.values["x"] = "abc"'), 1, "output x = 'abc'; expected a number"),
+        (COMPONENT.format(body="sys.exit(3)"), 1, "called sys.exit(3)"),
+    ],
+    ids=["syntax", "import", "raises-at-import", "returns-str", "sys-exit"],
+)
+def test_python_components_that_fail_are_one_line(capsys, tmp_path, source, code, expected):
+    """Failed on the old code: SyntaxError and errors at import were tracebacks, a string output a
+    numpy ValueError traceback, and sys.exit ended the run silently with no record."""
+    system = _python_system(tmp_path, "comp_under_test_" + str(abs(hash(source)) % 10**8), source)
+    err = _one_line_error(capsys, ["run", str(system), "--quiet", "--out", str(tmp_path / "out")], code)
+    assert expected in err
+
+
+def test_a_non_utf8_system_file_is_one_line(capsys, tmp_path):
+    """Failed on the old code: UnicodeDecodeError traceback (run and validate)."""
+    system = tmp_path / "latin1.toml"
+    system.write_bytes(
+        b"# caf\xe9\n" + LAGS.read_bytes().replace(b"../../fmus", str(REPO_ROOT / "fmus").encode())
+    )
+    err = _one_line_error(capsys, ["run", str(system), "--quiet", "--out", str(tmp_path / "out")])
+    assert "byte 0xe9 at offset 5 is not UTF-8" in err
+    assert "is not UTF-8" in _one_line_error(capsys, ["validate", str(system)])
+
+
+def test_required_inputs_must_be_a_boolean(capsys, tmp_path):
+    """Failed on the old code: required_inputs = "no" was taken as true."""
+    system = tmp_path / "system.toml"
+    text = LAGS.read_text().replace("../../fmus", str(REPO_ROOT / "fmus"))
+    system.write_text(text.replace("[components.b]\n", '[components.b]\nrequired_inputs = "no"\n'))
+    err = _one_line_error(capsys, ["run", str(system), "--quiet", "--out", str(tmp_path / "out")])
+    assert "components.b.required_inputs: 'no' is not a boolean; expected true or false" in err
+
+
+@pytest.mark.parametrize(
+    "override, expected",
+    [
+        ("scenario.transient=abc", "scenario.transient: 'abc' is not allowed; expected a number of seconds"),
+        ('scenario.animate="yes"', "scenario.animate: 'yes' is not allowed; expected true or false"),
+        ("scenario.snapshot_interval=-1", "scenario.snapshot_interval: -1 is not allowed"),
+        ("scenario.figure_times=[0, nan]", "scenario.figure_times"),
+    ],
+)
+def test_bad_scenario_settings_are_found_before_the_run(capsys, tmp_path, override, expected):
+    """Failed on the old code: transient = abc raised a traceback after the whole run (no metrics),
+    animate = "yes" was taken as true."""
+    out = tmp_path / "out"
+    err = _one_line_error(
+        capsys, ["run", str(DEFAULT_SCENARIO), "--quiet", "--out", str(out), "--set", override]
+    )
+    assert expected in err
+    assert not out.exists()  # nothing ran
+
+
+def test_snapshot_interval_override_reaches_the_plume(tmp_path):
+    """Failed on the old code: --set scenario.snapshot_interval=... was ignored (the plume kept 1 s)."""
+    system = _prepare(DEFAULT_SCENARIO, tmp_path / "f.bin", ["scenario.snapshot_interval=2.5"])
+    assert system.parameter("plume", "snapshot_interval") == 2.5
+
+
+def test_verify_on_a_system_without_a_controller_is_one_line(capsys):
+    """Failed on the old code: it checked built-in defaults, printed FAIL and exited 0."""
+    assert "no component 'controller'" in _one_line_error(capsys, ["verify", str(LAGS)])
+
+
+@pytest.mark.parametrize("override", ["controller.k1=nan", "controller.k1=-1", "controller.v_d=inf"])
+def test_verify_applies_the_controllers_limits(capsys, override):
+    """Failed on the old code: k1 = nan ended in a numpy LinAlgError traceback."""
+    err = _one_line_error(capsys, ["verify", str(DEFAULT_SCENARIO), "--set", override])
+    assert f"{override.split('=')[0]} = " in err and "expected a finite number" in err
+
+
+def _strict_loads(text: str):
+    def refuse(constant: str):
+        raise ValueError(f"{constant} is not JSON")
+
+    return json.loads(text, parse_constant=refuse)
+
+
+def test_json_output_writes_non_finite_numbers_as_flagged_nulls():
+    """Failed on the old code (json.dumps): NaN and Infinity, which strict JSON parsers refuse."""
+    data = {"a": math.nan, "nested": {"b": [1.0, -math.inf]}, "ok": 2.0}
+    parsed = _strict_loads(dumps(data))
+    assert parsed == {
+        "a": None,
+        "nested": {"b": [1.0, None]},
+        "ok": 2.0,
+        "non_finite": {"a": "nan", "nested.b[1]": "-inf"},
+    }
+
+
+def _study(tmp_path: Path, body: str) -> Path:
+    study = tmp_path / "study.toml"
+    head = f'[study]\nname = "s"\nscenario = "{DEFAULT_SCENARIO}"\nmetrics = ["mean_distance_to_curve_m"]\n'
+    study.write_text(head + body)
+    return study
+
+
+@pytest.mark.parametrize(
+    "body, expected",
+    [
+        (
+            '[sample]\nn = 10000000\nbounds = { "controller.k1" = [1.0, 2.0] }\n',
+            "[sample] n: expected an integer",
+        ),
+        (
+            '[parameters]\n"controller.k1" = [1.0, 2.0]\n[plot]\nbound = "no_such_mod:f"\n',
+            "[plot] bound: cannot load 'no_such_mod:f': ModuleNotFoundError",
+        ),
+    ],
+    ids=["huge-n", "bad-bound"],
+)
+def test_bad_study_files_are_found_before_any_run(capsys, tmp_path, body, expected):
+    """Failed on the old code: a huge n tried to sample and allocate every run; a bad [plot] bound
+    raised a traceback after all the runs."""
+    out = tmp_path / "out"
+    assert expected in _one_line_error(capsys, ["sweep", str(_study(tmp_path, body)), "--out", str(out)])
+    assert not out.exists()
+
+
+def test_sweep_on_a_folder_and_negative_max_runs_are_one_line(capsys, tmp_path):
+    """Failed on the old code: a folder raised IsADirectoryError (traceback); --max-runs -3 was taken."""
+    assert "Is a directory" in _one_line_error(capsys, ["sweep", str(tmp_path), "--out", str(tmp_path / "o")])
+    study = _study(tmp_path, '[parameters]\n"controller.k1" = [1.0, 2.0]\n')
+    err = _one_line_error(capsys, ["sweep", str(study), "--out", str(tmp_path / "o"), "--max-runs", "-3"])
+    assert "--max-runs: expected a positive integer" in err
