@@ -184,3 +184,60 @@ def test_a_damaged_fmu_library_is_one_line_for_run_and_validate(tmp_path, kind, 
     assert len(text.strip().splitlines()) == 1
     code, text = _run("validate", str(system))
     assert code == 2 and "Traceback" not in text and re.search(message, text), text
+
+
+# -- Ctrl-C ---------------------------------------------------------------------------------------------
+
+
+def _interrupt_scenario(out: Path, extra: list[str], ready) -> tuple[subprocess.Popen, str, float]:
+    """Run Case 1 into ``out``, send SIGINT once ``ready()`` holds; the process, its stderr and the
+    seconds from the signal to its exit."""
+    process = _plumecosim("run", "--quiet", "--out", str(out), *extra)
+    end = time.monotonic() + 240
+    while not ready() and process.poll() is None and time.monotonic() < end:
+        time.sleep(0.05)
+    assert process.poll() is None, process.communicate()
+    sent = time.monotonic()
+    process.send_signal(signal.SIGINT)
+    _, err = process.communicate(timeout=60)  # the old code ignored it for over a minute
+    return process, err, time.monotonic() - sent
+
+
+@pytest.mark.slow
+def test_ctrl_c_in_a_fine_grid_spin_up_stops_the_run_with_a_record(tmp_path):
+    """Failed on the old code: the plume's spin-up at dx = 0.05 m ran inside one C call and Ctrl-C
+    was ignored for over a minute."""
+    out = tmp_path / "out"
+    started = []
+
+    def in_spin_up() -> bool:  # the run holds its folder: the FMUs are being set up and initialized
+        if folder_state(out) == "running":
+            started.append(time.monotonic())
+        return bool(started) and time.monotonic() - started[0] > 3.0
+
+    process, err, seconds = _interrupt_scenario(out, ["--set", "plume.dx=0.05"], in_spin_up)
+    print(f"Ctrl-C to exit: {seconds:.2f} s")
+    assert process.returncode == 1 and "Traceback" not in err
+    assert "interrupted (Ctrl-C)" in err and str(out) in err
+    assert json.loads((out / "metrics.json").read_text())["status"] == "interrupted"
+    assert folder_state(out) == "complete"
+
+
+@pytest.mark.slow
+def test_ctrl_c_in_the_loop_leaves_results_metrics_figures_and_the_field(tmp_path):
+    """Failed on the old code: results.nc kept status "running", no metrics.json nor figures were
+    written and the plume field stayed a raw plume_field.bin."""
+    out = tmp_path / "out"
+
+    def stepping() -> bool:
+        csv = out / "results.csv"
+        return csv.exists() and csv.stat().st_size > 20_000
+
+    process, err, _ = _interrupt_scenario(out, [], stepping)
+    assert process.returncode == 1 and "Traceback" not in err and "interrupted (Ctrl-C) at t = " in err
+    with netCDF4.Dataset(out / "results.nc") as nc:
+        assert nc.status == "interrupted" and 2 < len(nc["time"]) < 1201
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["status"] == "interrupted" and metrics["simulated_time_s"] > 0
+    assert (out / "sensors.png").exists() and (out / "plume_field.nc").exists()
+    assert not (out / "plume_field.bin").exists()

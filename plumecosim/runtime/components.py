@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from plumecosim.errors import EXIT_RUN_FAILED, PlumecosimError
+from plumecosim.runtime import interruptible
 
 FMI_STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
 
@@ -294,6 +295,7 @@ class FMUComponent(Component):
         self.log: list[str] = []
         self.time = 0.0
         self._slave = None
+        self._busy = False
         self._unzip_dir: str | None = None
         self._get: list[_Batch] = []
         self._set: list[_Batch] = []
@@ -383,7 +385,13 @@ class FMUComponent(Component):
         self._check(self._fn["fmi2EnterInitializationMode"](self._c), "fmi2EnterInitializationMode")
 
     def exit_initialization(self) -> None:
-        self._check(self._fn["fmi2ExitInitializationMode"](self._c), "fmi2ExitInitializationMode")
+        # the model's initialization may run long (the plume's spin-up): Ctrl-C must stop the run
+        try:
+            status = interruptible.call(self._fn["fmi2ExitInitializationMode"], self._c)
+        except KeyboardInterrupt:
+            self._busy = True  # the call still runs in its thread: the instance must not be freed
+            raise
+        self._check(status, "fmi2ExitInitializationMode")
 
     def _batches(self, names: list[str]) -> list[_Batch]:
         batches = []
@@ -439,6 +447,8 @@ class FMUComponent(Component):
             self._check(self._fn["fmi2Terminate"](self._c), "fmi2Terminate")
 
     def free(self) -> None:
+        if self._busy:
+            return  # interrupted inside a call that is still running: leave its memory and files
         if self._slave is not None:
             try:
                 self._slave.freeInstance()

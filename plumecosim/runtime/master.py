@@ -168,8 +168,8 @@ class FixedStepMaster:
         Returns
         -------
         RunResult
-            Status ``"ok"`` or ``"failed"`` (with the one-line error); what was recorded is kept
-            and written either way.
+            Status ``"ok"``, ``"failed"`` (with the one-line error) or ``"interrupted"`` (Ctrl-C);
+            what was recorded is kept and written in every case.
         """
         system = self.system
         t0, h, n_steps = system.start, system.step, system.n_steps
@@ -217,6 +217,8 @@ class FixedStepMaster:
             self.status = "ok"
         except (FMIError, MasterError) as error:
             self.status, self.error = "failed", str(error)
+        except KeyboardInterrupt:  # what ran is recorded and written, with this status
+            self.status, self.error = "interrupted", f"interrupted (Ctrl-C) at t = {self.time:.9g} s"
         finally:
             self.wall_time = wall_clock.perf_counter() - started
             try:
