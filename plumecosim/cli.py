@@ -7,7 +7,9 @@ help: ``HELP``, else the first line of its docstring. To add one, write such a m
 
 Exit codes: 0 ok, 1 run failed, 2 bad input or usage, 3 build error. Every known error is a
 :class:`~plumecosim.errors.PlumecosimError`; :func:`main` prints it as one line
-``plumecosim: error: ...`` on stderr, never a traceback, and exits with its ``exit_code``.
+``plumecosim: error: ...`` on stderr, never a traceback, and exits with its ``exit_code``; any other
+exception (a bug) is one line ``plumecosim: internal error: ...`` and exit code 1. ``--debug``
+prints the traceback too.
 """
 
 from __future__ import annotations
@@ -192,6 +194,7 @@ def make_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="plumecosim", description="Co-simulation of ocean plume tracking (FMI 2.0)"
     )
+    parser.add_argument("--debug", action="store_true", help="on an error, print its traceback too")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, command in COMMANDS:
         text = getattr(command, "HELP", None) or (command.__doc__ or name).strip().splitlines()[0]
@@ -207,11 +210,27 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.command_main(args))
     except PlumecosimError as error:
+        _traceback_if(args.debug)
         print(f"plumecosim: error: {error}", file=sys.stderr)
         return error.exit_code
     except KeyboardInterrupt:
+        _traceback_if(args.debug)
         print("plumecosim: error: interrupted", file=sys.stderr)
         return EXIT_RUN_FAILED
+    except Exception as error:  # a bug: one line, the traceback with --debug
+        _traceback_if(args.debug)
+        print(
+            f"plumecosim: internal error: {type(error).__name__}: {error} (--debug shows the traceback)",
+            file=sys.stderr,
+        )
+        return EXIT_RUN_FAILED
+
+
+def _traceback_if(debug: bool) -> None:
+    if debug:
+        import traceback
+
+        traceback.print_exc()
 
 
 if __name__ == "__main__":

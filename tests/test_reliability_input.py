@@ -192,3 +192,24 @@ def test_sweep_on_a_folder_and_negative_max_runs_are_one_line(capsys, tmp_path):
     study = _study(tmp_path, '[parameters]\n"controller.k1" = [1.0, 2.0]\n')
     err = _one_line_error(capsys, ["sweep", str(study), "--out", str(tmp_path / "o"), "--max-runs", "-3"])
     assert "--max-runs: expected a positive integer" in err
+
+
+def test_debug_prints_the_traceback_of_an_error(capsys, tmp_path):
+    """Failed on the old code: there was no --debug option (argparse exit 2, no traceback)."""
+    argv = ["run", str(LAGS), "--quiet", "--out", str(tmp_path), "--set", "experiment.stop=inf"]
+    assert main(["--debug", *argv]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback (most recent call last)" in err and err.strip().endswith("in seconds")
+
+
+def test_an_unexpected_exception_is_one_line(capsys, monkeypatch):
+    """Failed on the old code: any exception that is not a PlumecosimError escaped as a traceback."""
+    import plumecosim.runtime.system as system
+
+    def broken(path):
+        raise RuntimeError("a bug")
+
+    monkeypatch.setattr(system, "load_system", broken)
+    assert main(["run", str(LAGS), "--quiet"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err == "plumecosim: internal error: RuntimeError: a bug (--debug shows the traceback)"
