@@ -241,3 +241,25 @@ def test_ctrl_c_in_the_loop_leaves_results_metrics_figures_and_the_field(tmp_pat
     assert metrics["status"] == "interrupted" and metrics["simulated_time_s"] > 0
     assert (out / "sensors.png").exists() and (out / "plume_field.nc").exists()
     assert not (out / "plume_field.bin").exists()
+
+
+def test_a_library_the_loader_refuses_is_one_line_for_run_and_validate(tmp_path):
+    """Failed on the old code: fmpy's "Failed to load shared library" escaped as a traceback, and
+    validate said "no problems found"."""
+    (tmp_path / "empty.c").write_text("int plumecosim_nothing(void) { return 0; }\n")
+    missing = tmp_path / "libplumecosim_missing.so"
+    subprocess.run(["cc", "-shared", "-fPIC", "-o", str(missing), str(tmp_path / "empty.c")], check=True)
+    library = tmp_path / "Lag.so"  # a whole ELF library that needs a library nobody has
+    link = ["cc", "-shared", "-fPIC", "-o", str(library), str(tmp_path / "empty.c")]
+    subprocess.run([*link, "-Wl,--no-as-needed", f"-L{tmp_path}", "-lplumecosim_missing"], check=True)
+    missing.unlink()
+    fmu = tmp_path / "unloadable.fmu"
+    with zipfile.ZipFile(LAG_FMU) as src, zipfile.ZipFile(fmu, "w") as dst:
+        for info in src.infolist():
+            data = library.read_bytes() if info.filename.endswith(".so") else src.read(info)
+            dst.writestr(info.filename, data)
+    system = tmp_path / "unloadable.toml"
+    system.write_text(LAGS.read_text().replace("../../fmus/Lag.fmu", fmu.name))
+    for argv in (["run", str(system), "--quiet", "--out", str(tmp_path / "out")], ["validate", str(system)]):
+        code, text = _run(*argv)
+        assert code == 2 and "Traceback" not in text and "libplumecosim_missing.so" in text, text
