@@ -213,3 +213,17 @@ def test_an_unexpected_exception_is_one_line(capsys, monkeypatch):
     assert main(["run", str(LAGS), "--quiet"]) == 1
     err = capsys.readouterr().err.strip()
     assert err == "plumecosim: internal error: RuntimeError: a bug (--debug shows the traceback)"
+
+
+def test_a_sweep_into_a_study_folder_another_session_holds_is_refused(capsys, tmp_path):
+    """Failed on the old code: two sweeps into one folder both ran and rewrote one manifest."""
+    from plumecosim.runtime.outdir import claim
+
+    study = _study(tmp_path, '[parameters]\n"controller.k1" = [1.0, 2.0]\n')
+    out = tmp_path / "study_out"
+    with claim(out, clean=False):
+        (out / "manifest.json").write_text("{}")
+        err = _one_line_error(capsys, ["sweep", str(study), "--out", str(out)])
+    assert "in use by another plumecosim run" in err
+    with claim(out, clean=False):
+        assert (out / "manifest.json").exists()  # a study folder keeps the last session's files

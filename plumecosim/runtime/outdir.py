@@ -81,8 +81,10 @@ def _files(path: Path) -> list[str]:
 
 
 @contextlib.contextmanager
-def claim(path: str | Path) -> Iterator[Path]:
+def claim(path: str | Path, clean: bool = True) -> Iterator[Path]:
     """Hold the output folder ``path`` for one run (a context manager yielding the folder).
+
+    With ``clean`` False the previous run's files stay (a study folder, which a session resumes).
 
     Raises
     ------
@@ -103,9 +105,10 @@ def claim(path: str | Path) -> Iterator[Path]:
                 f"{path}: output folder is in use by another plumecosim run (PID {pid}); "
                 "expected a folder no live run writes to (choose another --out)"
             ) from None
-        _remove_previous(path, _read_state(fd))
-        before = _files(path)
-        state = {"pid": os.getpid(), "state": "running", "started": time.time(), "before": before}
+        state = {"pid": os.getpid(), "state": "running", "started": time.time()}
+        if clean:
+            _remove_previous(path, _read_state(fd))
+            state["before"] = _files(path)
         _write_state(fd, state)
         yield path
         _write_state(fd, {**state, "state": "complete", "finished": time.time()})

@@ -23,6 +23,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     """``plumecosim sweep``: run the study, write the summary; 1 if any run failed. A bad study file or
     argument raises a :class:`~plumecosim.errors.PlumecosimError` naming it."""
+    from plumecosim.runtime.outdir import claim
     from plumecosim.studies.execution import run_study
     from plumecosim.studies.study_file import load_study
     from plumecosim.studies.summary import write_summary
@@ -32,14 +33,15 @@ def main(args: argparse.Namespace) -> int:
         raise CommandError(f"--workers: expected a positive integer, got {args.workers}")
     if args.max_runs is not None and args.max_runs < 1:
         raise CommandError(f"--max-runs: expected a positive integer, got {args.max_runs}")
-    outcome = run_study(
-        study,
-        args.out,
-        scheduler=args.scheduler,
-        workers=args.workers,
-        retry_failed=args.retry_failed,
-        max_runs=args.max_runs,
-    )
-    for path in write_summary(study, args.out):
-        print(path)
+    with claim(args.out, clean=False):  # one session per study folder (it resumes the last one's)
+        outcome = run_study(
+            study,
+            args.out,
+            scheduler=args.scheduler,
+            workers=args.workers,
+            retry_failed=args.retry_failed,
+            max_runs=args.max_runs,
+        )
+        for path in write_summary(study, args.out):
+            print(path)
     return EXIT_RUN_FAILED if outcome.failed or outcome.timeout else EXIT_OK
