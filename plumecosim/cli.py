@@ -7,7 +7,9 @@ help: ``HELP``, else the first line of its docstring. To add one, write such a m
 
 Exit codes: 0 ok, 1 run failed, 2 bad input or usage, 3 build error. Every known error is a
 :class:`~plumecosim.errors.PlumecosimError`; :func:`main` prints it as one line
-``plumecosim: error: ...`` on stderr, never a traceback, and exits with its ``exit_code``.
+``plumecosim: error: ...`` on stderr, never a traceback, and exits with its ``exit_code``; any other
+exception (a bug) is one line ``plumecosim: internal error: ...`` and exit code 1. ``--debug``
+prints the traceback too.
 """
 
 from __future__ import annotations
@@ -72,6 +74,7 @@ def _run_main(args: argparse.Namespace) -> int:
     from plumecosim.mission.scenario import default_out_dir, is_scenario
     from plumecosim.paths import DEFAULT_SCENARIO
     from plumecosim.runtime.master import FixedStepMaster, ProgressBar
+    from plumecosim.runtime.outdir import claim
 
     args.system = args.system or str(DEFAULT_SCENARIO)
     if not Path(args.system).is_file():
@@ -83,7 +86,8 @@ def _run_main(args: argparse.Namespace) -> int:
     for note in system.notes:
         print(f"plumecosim: note: {note}", file=sys.stderr)
     observers = [] if args.quiet else [ProgressBar(sys.stderr)]
-    result = FixedStepMaster(system, observers=observers).run(Path(args.out), seed=args.seed)
+    with claim(args.out) as out:
+        result = FixedStepMaster(system, observers=observers).run(out, seed=args.seed)
     if not result.ok:
         raise CommandError(f"run failed: {result.error} (results up to then in {args.out})", EXIT_RUN_FAILED)
     print(
@@ -118,6 +122,7 @@ def _validate_main(args: argparse.Namespace) -> int:
     from fmpy.validation import validate_fmu
 
     from plumecosim.paths import FMUS_DIR
+    from plumecosim.runtime.fmu_vetting import vetting_problems
     from plumecosim.runtime.system import validate_system
 
     if args.system:
@@ -129,7 +134,7 @@ def _validate_main(args: argparse.Namespace) -> int:
             raise CommandError(f"no FMU in {FMUS_DIR}; run `plumecosim build` first", EXIT_BAD_INPUT)
     problems = 0
     for fmu in fmus:
-        found = validate_fmu(str(fmu))
+        found = validate_fmu(str(fmu)) or vetting_problems(fmu)
         problems += len(found)
         print(f"{fmu}: " + ("no problems found" if not found else "; ".join(found)))
     if args.system:
@@ -200,6 +205,7 @@ def make_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="plumecosim", description="Co-simulation of ocean plume tracking (FMI 2.0)"
     )
+    parser.add_argument("--debug", action="store_true", help="on an error, print its traceback too")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, command in COMMANDS:
         text = getattr(command, "HELP", None) or (command.__doc__ or name).strip().splitlines()[0]
@@ -215,11 +221,27 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.command_main(args))
     except PlumecosimError as error:
+        _traceback_if(args.debug)
         print(f"plumecosim: error: {error}", file=sys.stderr)
         return error.exit_code
     except KeyboardInterrupt:
+        _traceback_if(args.debug)
         print("plumecosim: error: interrupted", file=sys.stderr)
         return EXIT_RUN_FAILED
+    except Exception as error:  # a bug: one line, the traceback with --debug
+        _traceback_if(args.debug)
+        print(
+            f"plumecosim: internal error: {type(error).__name__}: {error} (--debug shows the traceback)",
+            file=sys.stderr,
+        )
+        return EXIT_RUN_FAILED
+
+
+def _traceback_if(debug: bool) -> None:
+    if debug:
+        import traceback
+
+        traceback.print_exc()
 
 
 if __name__ == "__main__":

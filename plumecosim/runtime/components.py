@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from plumecosim.errors import EXIT_RUN_FAILED, PlumecosimError
+from plumecosim.runtime import interruptible
 
 FMI_STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
 
@@ -338,6 +339,7 @@ class FMUComponent(Component):
         self.log: list[str] = []
         self.time = 0.0
         self._slave = None
+        self._busy = False
         self._unzip_dir: str | None = None
         self._get: list[_Batch] = []
         self._set: list[_Batch] = []
@@ -381,17 +383,23 @@ class FMUComponent(Component):
         )
         from fmpy.logging import addLoggerProxy
 
+        from plumecosim.runtime.fmu_vetting import FMUVetError, vet_fmu
+
         self.time = start_time
         self._unzip_dir = extract(str(self.fmu_path), tempfile.mkdtemp(prefix=f"plumecosim-{self.name}-"))
         cs = self._description.coSimulation
         if cs is None:
             raise FMIError(self.name, "setup", start_time, f"{self.fmu_path} is not a Co-Simulation FMU")
-        self._slave = FMU2Slave(
-            guid=self._description.guid,
-            unzipDirectory=self._unzip_dir,
-            modelIdentifier=cs.modelIdentifier,
-            instanceName=self.name,
-        )
+        vet_fmu(self.fmu_path, cs.modelIdentifier)  # a damaged library must not crash the process
+        try:
+            self._slave = FMU2Slave(
+                guid=self._description.guid,
+                unzipDirectory=self._unzip_dir,
+                modelIdentifier=cs.modelIdentifier,
+                instanceName=self.name,
+            )
+        except Exception as error:  # fmpy raises a bare Exception for a library it cannot load
+            raise FMUVetError(f"{self.fmu_path}: its library cannot be loaded: {error}") from None
         callbacks = fmi2CallbackFunctions()
         callbacks.logger = _log_dispatcher()
         callbacks.allocateMemory = defaultCallbacks.allocateMemory
@@ -438,8 +446,17 @@ class FMUComponent(Component):
         self._mode = " in Initialization Mode"
 
     def exit_initialization(self) -> None:
-        self._check(self._fn["fmi2ExitInitializationMode"](self._c), "fmi2ExitInitializationMode")
+        self._check(self._long_call(self._fn["fmi2ExitInitializationMode"]), "fmi2ExitInitializationMode")
         self._mode = ""
+
+    def _long_call(self, function, *args):
+        """A call that may run long (the model's initialization, e.g. the plume's spin-up, runs at the
+        first get in Initialization Mode or at its exit): Ctrl-C must stop the run."""
+        try:
+            return interruptible.call(function, self._c, *args)
+        except KeyboardInterrupt:
+            self._busy = True  # the call still runs in its thread: the instance must not be freed
+            raise
 
     def _batches(self, names: list[str]) -> list[_Batch]:
         batches = []
@@ -466,7 +483,10 @@ class FMUComponent(Component):
 
     def get_values(self, out: np.ndarray) -> None:
         for b in self._get:
-            status = self._get_fn[b.type](self._c, b.refs_p, b.n, b.buffer_p)
+            if self._mode:  # Initialization Mode: this get may initialize the model
+                status = self._long_call(self._get_fn[b.type], b.refs_p, b.n, b.buffer_p)
+            else:
+                status = self._get_fn[b.type](self._c, b.refs_p, b.n, b.buffer_p)
             if status:
                 self._check(status, f"fmi2Get{b.type}{self._mode}")
             if b.contiguous and b.n == out.shape[0]:
@@ -497,6 +517,8 @@ class FMUComponent(Component):
             self._check(self._fn["fmi2Terminate"](self._c), "fmi2Terminate")
 
     def free(self) -> None:
+        if self._busy:
+            return  # interrupted inside a call that is still running: leave its memory and files
         if self._slave is not None:
             try:
                 self._slave.freeInstance()
@@ -562,6 +584,8 @@ class PythonComponent(Component):
             raise
         except Exception as error:
             raise FMIError(self.name, function, self.time, f"{type(error).__name__}: {error}") from error
+        except SystemExit as error:  # a component must not end the process (and its records)
+            raise FMIError(self.name, function, self.time, f"called sys.exit({error.code!r})") from None
 
     def setup(self, start_time: float, stop_time: float, start_values: dict[str, Any]) -> None:
         self.time = start_time
@@ -580,7 +604,12 @@ class PythonComponent(Component):
     def get_values(self, out: np.ndarray) -> None:
         values = self.values
         for i, name in enumerate(self._get_names):
-            out[i] = values[name]
+            try:
+                out[i] = values[name]
+            except (TypeError, ValueError):
+                raise FMIError(
+                    self.name, "get", self.time, f"output {name} = {values[name]!r}; expected a number"
+                ) from None
 
     def set_values(self, values: np.ndarray) -> None:
         for name, value in zip(self._set_names, values.tolist(), strict=True):
@@ -634,8 +663,10 @@ def load_python_class(spec: str, search_dir: Path | None = None) -> type[PythonC
         sys.path.insert(0, str(search_dir))
     try:
         module = importlib.import_module(module_name)
-    except ImportError as error:
-        raise ValueError(f"python = '{spec}': cannot import module '{module_name}': {error}") from None
+    except (Exception, SystemExit) as error:  # ImportError, and whatever the module raises as it runs
+        raise ValueError(
+            f"python = '{spec}': cannot import module '{module_name}': {type(error).__name__}: {error}"
+        ) from None
     finally:
         if added:
             sys.path.remove(str(search_dir))
