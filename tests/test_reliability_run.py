@@ -115,6 +115,18 @@ def test_two_concurrent_runs_into_one_folder_one_is_refused_or_both_are_correct(
     assert folder_state(out) == "complete"
 
 
+def _wait_for_claim(out: Path, started: float, process, timeout: float = 60.0) -> None:
+    """Until the run started at ``started`` has claimed ``out`` (or has ended)."""
+    deadline = time.time() + timeout
+    while time.time() < deadline and process.poll() is None:
+        try:
+            if float(json.loads((out / STATE_FILE).read_text())["started"]) >= started - 0.05:
+                return
+        except (OSError, ValueError, KeyError):
+            pass
+        time.sleep(0.01)
+
+
 @pytest.mark.slow
 def test_kill_9_at_random_moments_leaves_the_folder_complete_or_marked_incomplete(tmp_path):
     """20 runs into one folder, each killed (SIGKILL) at a random moment: the folder is always
@@ -126,7 +138,8 @@ def test_kill_9_at_random_moments_leaves_the_folder_complete_or_marked_incomplet
     for _ in range(20):
         started = time.time()
         process = _plumecosim("run", str(LAGS), "--quiet", "--out", str(out), "--set", "experiment.stop=60")
-        time.sleep(rng.uniform(0.0, 4.0))
+        _wait_for_claim(out, started, process)  # start-up time varies with the machine's load
+        time.sleep(rng.uniform(0.0, 2.0))
         process.send_signal(signal.SIGKILL)
         process.communicate()
         state = folder_state(out)
