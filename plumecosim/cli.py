@@ -5,6 +5,11 @@ any object (typically a module) with ``add_arguments(parser)``, ``main(args) -> 
 help: ``HELP``, else the first line of its docstring. To add one, write such a module and append it here, e.g.
 ``COMMANDS.append(("verify", plumecosim.verify))``.
 
+Every command takes ``-v/--verbose`` (repeatable: log lines of the package on stderr) and
+``-q/--quiet`` (no progress lines, only results and errors); ``args.verbosity`` is their difference.
+``plumecosim --version`` prints the version, ``plumecosim --print-completion bash`` (or zsh,
+tcsh) a shell completion script; ``python -m plumecosim`` is the same command line.
+
 Exit codes: 0 ok, 1 run failed, 2 bad input or usage, 3 build error. Every known error is a
 :class:`~plumecosim.errors.PlumecosimError`; :func:`main` prints it as one line
 ``plumecosim: error: ...`` on stderr, never a traceback, and exits with its ``exit_code``.
@@ -26,11 +31,15 @@ def _build_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _build_main(args: argparse.Namespace) -> int:
-    from plumecosim.toolchain.build import build_all
+    from plumecosim.paths import MODELS_DIR
+    from plumecosim.toolchain.build import build_all, say_compiling
 
-    results = build_all(force=args.force, names=args.names or None)
-    if args.names and not results:
-        raise CommandError(f"no model named {args.names} in models/", EXIT_BAD_INPUT)
+    results = build_all(
+        force=args.force, names=args.names or None, on_compile=say_compiling if args.verbosity >= 0 else None
+    )
+    if not results:
+        wanted = f"named {args.names}" if args.names else "(no model.toml)"
+        raise CommandError(f"no model {wanted} in {MODELS_DIR}", EXIT_BAD_INPUT)
     for path, rebuilt in results:
         print(f"{path}: {'built' if rebuilt else 'up to date'}")
     return EXIT_OK
@@ -56,8 +65,12 @@ def _run_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="KEY=VALUE",
         help="override a parameter (comp.param=value) or experiment key (experiment.stop=30); repeatable",
     )
-    parser.add_argument("--seed", type=int, default=None, help="seed recorded in the run metadata")
-    parser.add_argument("--quiet", action="store_true", help="no progress lines")
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        help="seed of every stochastic component (see plumecosim.runtime.seeds); recorded in the results",
+    )
 
 
 def _load(path: str, overrides: list[str]):
@@ -78,8 +91,10 @@ def _run_main(args: argparse.Namespace) -> int:
     args.out = args.out or str(default_out_dir(Path(args.system)))
     if is_scenario(args.system):
         return _run_scenario(args)
-    system = _load(args.system, args.set)
-    observers = [] if args.quiet else [ProgressBar(sys.stderr)]
+    from plumecosim.runtime.seeds import apply_seed
+
+    system = apply_seed(_load(args.system, args.set), args.seed)
+    observers = [] if args.verbosity < 0 else [ProgressBar(sys.stderr)]
     result = FixedStepMaster(system, observers=observers).run(Path(args.out), seed=args.seed)
     if not result.ok:
         raise CommandError(f"run failed: {result.error} (results up to then in {args.out})", EXIT_RUN_FAILED)
@@ -92,10 +107,10 @@ def _run_main(args: argparse.Namespace) -> int:
 
 def _run_scenario(args: argparse.Namespace) -> int:
     from plumecosim.mission.scenario import format_metrics, run_scenario
-    from plumecosim.toolchain.build import build_all
+    from plumecosim.toolchain.build import build_all, say_compiling
 
-    build_all()
-    metrics = run_scenario(args.system, args.out, args.set, progress=not args.quiet)
+    build_all(on_compile=say_compiling)
+    metrics = run_scenario(args.system, args.out, args.set, progress=args.verbosity >= 0, seed=args.seed)
     print(f"{metrics['title']}: results, figures and metrics.json in {args.out}")
     print(format_metrics(metrics))
     if metrics["status"] != "ok":
@@ -181,18 +196,36 @@ COMMANDS += [
         _lazy("plumecosim.verify.command", "check symbolically that the controller converges for a scenario"),
     ),
     ("sweep", _lazy("plumecosim.studies.command", "run a parameter sweep or Monte Carlo study on Dask")),
+    ("plot", _lazy("plumecosim.studies.plot_command", "redraw every figure of a run or study folder")),
 ]
+
+
+def _add_completion(parser: argparse.ArgumentParser) -> None:
+    """``--print-completion {bash,zsh,tcsh}``: the shell completion script (shtab), e.g.
+    ``plumecosim --print-completion bash > ~/.local/share/bash-completion/completions/plumecosim``."""
+    import shtab
+
+    shtab.add_argument_to(parser, ["--print-completion"])
 
 
 def make_parser() -> argparse.ArgumentParser:
     """The argument parser with every registered subcommand."""
+    from plumecosim import __version__
+
     parser = argparse.ArgumentParser(
         prog="plumecosim", description="Co-simulation of ocean plume tracking (FMI 2.0)"
     )
+    parser.add_argument("--version", action="version", version=f"plumecosim {__version__}")
+    _add_completion(parser)
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument(
+        "-v", "--verbose", action="count", default=0, help="more output (log lines); repeat for debug"
+    )
+    common.add_argument("-q", "--quiet", action="count", default=0, help="no progress lines")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, command in COMMANDS:
         text = getattr(command, "HELP", None) or (command.__doc__ or name).strip().splitlines()[0]
-        p = sub.add_parser(name, help=text, description=text)
+        p = sub.add_parser(name, help=text, description=text, parents=[common])
         command.add_arguments(p)
         p.set_defaults(command_main=command.main)
     return parser
@@ -200,7 +233,17 @@ def make_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``plumecosim``; returns the exit code (also used by ``sys.exit``)."""
+    import logging
+
     args = make_parser().parse_args(argv)
+    args.verbosity = args.verbose - args.quiet
+    levels = {1: logging.INFO, 2: logging.DEBUG}
+    if args.verbosity >= 1:
+        logging.basicConfig(
+            level=levels[min(args.verbosity, 2)],
+            format="plumecosim: %(name)s: %(message)s",
+            stream=sys.stderr,
+        )
     try:
         return int(args.command_main(args))
     except PlumecosimError as error:

@@ -18,6 +18,7 @@ from numpy.testing import assert_allclose
 
 from plumecosim.runtime.components import FMIError, StepSource
 from plumecosim.runtime.master import FixedStepMaster, ProgressBar, gauss_seidel_order
+from plumecosim.runtime.results import open_results
 from plumecosim.runtime.system import load_system
 from plumecosim.toolchain.build import FMUS_DIR, MODELS_DIR, build_model
 
@@ -105,7 +106,8 @@ def test_time_is_an_integer_tick_and_observers_see_every_step(tmp_path, fmus):
     ticks = [t for t, k in seen[:-1]]
     assert ticks == [0.0 + k * 0.1 for k in range(31)]  # exactly t0 + k*h, no accumulated sum
     assert seen[-1] == (-1.0, -1)
-    assert_allclose(result.time, np.arange(31) * 0.1, rtol=0, atol=0)
+    # the recorded stamps are the decimal ticks k/10 (correctly rounded), not the float product k*0.1
+    assert result.time.tolist() == [k / 10 for k in range(31)]
 
 
 def test_gauss_seidel_order_from_the_graph_and_explicit_order():
@@ -213,9 +215,9 @@ flush_every = 7
     assert result.time[-1] == pytest.approx(0.49, abs=1e-12)
     csv = np.genfromtxt(out / "results.csv", delimiter=",", names=True)
     assert len(csv) == 50 and csv["time"][-1] == pytest.approx(0.49)
-    with xr.open_dataset(out / "results.nc") as ds:
+    with open_results(out / "results.nc") as ds:
         assert ds.sizes["time"] == 50 and ds.attrs["status"] == "failed"
-        assert_allclose(ds["lag.y"].values, result["lag.y"], atol=0)
+        assert_allclose(ds["lag_y"].values, result["lag.y"], atol=0)
 
 
 def test_fmu_error_names_component_function_time_and_log(tmp_path, fmus):
@@ -267,10 +269,11 @@ interval = 0.2
     assert result.ok
     assert_allclose(result.time, [0, 0.2, 0.4, 0.6, 0.8, 1.0], atol=1e-12)
     header = (tmp_path / "out" / "results.csv").read_text().splitlines()[0]
-    assert header == "time,lag.u,lag.y,lag.x"  # lag.* leaves the parameters to the metadata
+    assert header == '"time","lag.u","lag.y","lag.x"'  # lag.* leaves the parameters to the metadata
     with netCDF4.Dataset(tmp_path / "out" / "results.nc") as nc:
-        assert nc["lag.T"].units == "s" and nc["time"].units == "s"
-        assert nc["lag.T"].shape == () and float(nc["lag.T"][...]) == result.parameters["lag.T"]
+        assert nc["lag_T"].units == "s" and nc["time"].units == "seconds since 2000-01-01 00:00:00"
+        assert nc["lag_T"].shape == () and float(nc["lag_T"][...]) == result.parameters["lag.T"]
+        assert nc["lag_T"].fmi_name == "lag.T" and nc["lag_y"].long_name == "gain * x"
         assert nc.seed == 7 and "[components.lag]" in nc.system_file and nc.status == "ok"
     assert result.extra_paths == [tmp_path / "out" / "src_field.nc"]
     with xr.open_dataset(result.extra_paths[0]) as ds:
@@ -309,7 +312,7 @@ def test_a_killed_run_leaves_readable_files(tmp_path, fmus):
         n = len(nc["time"])
         assert n >= 500 and n % 500 == 0  # whole flushes only
         assert_allclose(nc["time"][:], np.arange(n) * 0.001, atol=1e-9)
-        assert_allclose(nc["a.y"][:], csv["ay"][:n], atol=0)  # genfromtxt drops the dot from names
+        assert_allclose(nc["a_y"][:], csv["ay"][:n], atol=0)  # genfromtxt drops the dot from names
     assert len(csv) >= n
 
 

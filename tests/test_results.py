@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from plumecosim.runtime.master import FixedStepMaster
-from plumecosim.runtime.results import CSV_NAME, NETCDF_NAME, Recorder
+from plumecosim.runtime.results import CSV_NAME, NETCDF_NAME, Recorder, cf_name
 from plumecosim.runtime.system import load_system
 from plumecosim.toolchain.build import FMUS_DIR, MODELS_DIR, build_model
 
@@ -56,7 +56,7 @@ def synchronous_csv(header: str, time: np.ndarray, data: np.ndarray) -> str:
 
 def netcdf_columns(path: Path, names: list[str]) -> np.ndarray:
     with netCDF4.Dataset(path) as nc:
-        return np.column_stack([np.asarray(nc[n][:]) for n in ["time", *names]])
+        return np.column_stack([np.asarray(nc[cf_name(n)][:]) for n in ["time", *names]])
 
 
 class FakeMaster:
@@ -86,12 +86,14 @@ def test_writer_output_equals_a_synchronous_write_bit_for_bit(tmp_path):
     master.status = "ok"
     recorder.on_end(master)
     time = 0.01 * np.arange(N_STEPS + 1)
-    assert (tmp_path / CSV_NAME).read_text() == synchronous_csv('time,a.x,"b.y,z",c.w,d.v', time, rows)
+    assert (tmp_path / CSV_NAME).read_text() == synchronous_csv(
+        '"time","a.x","b.y,z","c.w","d.v"', time, rows
+    )
     written = netcdf_columns(tmp_path / NETCDF_NAME, names)
     # bit-for-bit: compare the 64-bit patterns, so NaN and -0 count too
     assert np.array_equal(written.view(np.uint64), np.column_stack([time, rows]).view(np.uint64))
     with netCDF4.Dataset(tmp_path / NETCDF_NAME) as nc:
-        assert nc.status == "ok" and nc.error == "" and nc.wall_time == 1.5 and nc["a.x"].units == "m"
+        assert nc.status == "ok" and nc.error == "" and nc.wall_time == 1.5 and nc["a_x"].units == "m"
     assert not any(t.name == "plumecosim-recorder" for t in threading.enumerate())  # the writer ended
 
 
@@ -107,7 +109,7 @@ def test_a_run_writes_the_same_files_in_blocks_as_in_one_write(tmp_path, fmus):
     csv = (tmp_path / "7" / CSV_NAME).read_text()
     assert csv == (tmp_path / str(10**6) / CSV_NAME).read_text()
     data = np.column_stack([result[n] for n in names])
-    assert csv == synchronous_csv(",".join(["time", *names]), result.time, data)
+    assert csv == synchronous_csv(",".join(f'"{n}"' for n in ["time", *names]), result.time, data)
     blocks, whole = (netcdf_columns(tmp_path / d / NETCDF_NAME, names) for d in ("7", str(10**6)))
     assert np.array_equal(blocks, whole) and np.array_equal(blocks, np.column_stack([result.time, data]))
 

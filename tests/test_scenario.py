@@ -5,11 +5,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import xarray as xr
 
 from plumecosim.cli import main
 from plumecosim.hil.emulator import toolchain_missing
 from plumecosim.mission.scenario import run_scenario
+from plumecosim.runtime.results import open_results
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 FIGURES = ("trajectory.png", "sensors.png", "actuation.png")
@@ -68,13 +68,12 @@ def test_case1_in_real_time_on_the_emulated_board_through_line_faults(fmus, tmp_
     assert metrics["realtime"]["steps"] == 1200
     # it still tracks the curve
     assert metrics["rms_mean_reading_error_ppb"] < 4.0 and metrics["mean_distance_to_curve_m"] < 2.0
-    with xr.open_dataset(tmp_path / "results.nc") as results:
+    with open_results(tmp_path / "results.nc") as results:
         assert results.sizes["time"] == 1201  # no record lost
-        assert results["sensor.checksum_errors"].values[-1] > 0  # corrupted frames counted
-        assert results["sensor.connects"].values[-1] >= 2  # the drop and the reconnect
-        assert set(np.unique(results["sensor.link_state"].values)) == {0, 1, 2}  # fresh, held, lost
-        for i in range(1, 5):  # what the controller received
-            assert np.isfinite(results[f"controller.c_meas[{i}]"].values).all()
+        assert results["sensor_checksum_errors"].values[-1] > 0  # corrupted frames counted
+        assert results["sensor_connects"].values[-1] >= 2  # the drop and the reconnect
+        assert set(np.unique(results["sensor_link_state"].values)) == {0, 1, 2}  # fresh, held, lost
+        assert np.isfinite(results["controller_c_meas"].values).all()  # what the controller received
     assert (tmp_path / "sensor_raw_log.nc").exists() or (tmp_path / "sensor_raw_log.jsonl").exists()
 
 

@@ -198,11 +198,13 @@ def test_config_errors_name_the_key() -> None:
 
 
 def test_main_strict_exit_status(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    """``--strict`` exits 1 when the configured law (here the printed one) fails, 0 for the derived one."""
+    """verify exits 1 when the configured law (here the printed one) fails, with or without ``--strict``,
+    0 for the derived one."""
     printed = tmp_path / "printed.toml"
     printed.write_text("[verify]\nn_points = 4\nvariants = [1]\n[verify.controller]\nlaw_variant = 1\n")
     assert cli_main(["verify", str(printed), "--strict", "--json", "--out", str(tmp_path / "p")]) == 1
     assert json.loads(capsys.readouterr().out)["passed"] is False
+    assert cli_main(["verify", str(printed), "-q", "--out", str(tmp_path / "q")]) == 1
     derived = tmp_path / "derived.json"  # k2 below check 5's edge: every check passes
     derived.write_text(json.dumps({"n_points": 4, "variants": [0], "controller": {"k2": 0.5}}))
     assert cli_main(["verify", str(derived), "--strict", "--out", str(tmp_path / "d")]) == 0

@@ -15,7 +15,11 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
+from plumecosim.runtime.results import TIME_ATTRIBUTES
+
 SNAPSHOT_MAGIC = b"PLUMESN1"
+# the local east-north plane of the scenario, in CF's terms
+PLANE = {a: {"standard_name": f"projection_{a}_coordinate", "axis": a.upper()} for a in "xy"}
 HEADER_DTYPE = np.dtype(
     [("magic", "S8"), ("nx", "<i4"), ("ny", "<i4"), ("x0", "<f8"), ("y0", "<f8"), ("dx", "<f8")]
 )
@@ -56,9 +60,35 @@ def read_snapshots(path: str | Path) -> xr.Dataset:
     return xr.Dataset(
         {"c": (("time", "y", "x"), frames["c"].copy(), {"units": "ppb", "long_name": "dye concentration"})},
         coords={
-            "time": ("time", frames["time"].copy(), {"units": "s"}),
-            "y": ("y", y, {"units": "m", "long_name": "north"}),
-            "x": ("x", x, {"units": "m", "long_name": "east"}),
+            # the FMU's snapshot times, rounded to the nanosecond: on the tick grid, so sel(time=12.0) works
+            "time": ("time", np.round(frames["time"], 9), {"units": "s", "long_name": "simulation time"}),
+            "y": ("y", y, {"units": "m", "long_name": "north of the origin (cell centre)", **PLANE["y"]}),
+            "x": ("x", x, {"units": "m", "long_name": "east of the origin (cell centre)", **PLANE["x"]}),
         },
-        attrs={"dx": dx, "source": str(path)},
+        attrs={"dx": dx},
     )
+
+
+def write_field_netcdf(dataset: xr.Dataset, path: str | Path) -> Path:
+    """Write a field from :func:`read_snapshots` as CF-1.8 netCDF-4, ``c`` zlib-compressed (level 4,
+    one chunk per snapshot), coordinates without ``_FillValue``, ``time`` as in ``results.nc``
+    (:data:`~plumecosim.runtime.results.TIME_ATTRIBUTES`)."""
+    from datetime import UTC, datetime
+
+    from plumecosim import __version__
+
+    now = datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+    dataset = dataset.assign_attrs(
+        Conventions="CF-1.8",
+        title="plumecosim run: dye concentration field of the Plume FMU",
+        source=f"plumecosim {__version__}: Plume FMU (models/plume), finite-volume advection-diffusion",
+        history=f"{now}: plumecosim {__version__} wrote the Plume FMU's snapshots",
+    )
+    dataset["time"].attrs = dict(TIME_ATTRIBUTES)
+    ny, nx = dataset.sizes["y"], dataset.sizes["x"]
+    encoding = {
+        "c": {"zlib": True, "complevel": 4, "chunksizes": (1, ny, nx)},
+        **{name: {"_FillValue": None} for name in ("time", "x", "y")},
+    }
+    dataset.to_netcdf(path, format="NETCDF4", encoding=encoding)
+    return Path(path)

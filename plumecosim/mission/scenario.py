@@ -1,8 +1,9 @@
 """Run a mission scenario: a system file with a ``[scenario]`` table, plus its figures and metrics.
 
-A scenario is a system file (see :mod:`plumecosim.runtime.system`) whose ``[scenario]`` table sets the
-mission's bookkeeping: ``title``, ``transient`` (s, metrics are taken after it), ``figure_times``
-(s after the start), ``snapshot_interval`` (s between saved plume fields), ``animate`` (bool).
+A scenario is a system file (see :mod:`plumecosim.runtime.system`) whose ``[scenario]`` table sets
+the mission's bookkeeping: ``title``, ``transient`` (s, metrics are taken after it),
+``snapshot_interval`` (s between saved plume fields), ``animate`` (bool). The map's four panels
+are at the start, a third, two thirds and the end of the run.
 The tracked level ``c0`` and the patrol speed ``v_d`` are read from the controller's parameters,
 the propeller limit from the vessel's: every number has one home.
 """
@@ -15,15 +16,59 @@ import time as wall_clock
 from datetime import datetime
 from pathlib import Path
 
+import numpy as np
+
 from plumecosim.mission.metrics import Field, compute_metrics
 from plumecosim.mission.plots import animate, plot_actuation, plot_sensors, plot_trajectory
-from plumecosim.mission.plume_field import read_snapshots
+from plumecosim.mission.plume_field import read_snapshots, write_field_netcdf
 from plumecosim.runtime.components import load_python_class
 from plumecosim.runtime.master import FixedStepMaster, ProgressBar
 from plumecosim.runtime.realtime import realtime_observer
+from plumecosim.runtime.results import open_results, signals_from_netcdf
+from plumecosim.runtime.seeds import apply_seed
 from plumecosim.runtime.system import System, SystemFileError, apply_overrides, load_system
 
 FIELD_FILE = "plume_field.bin"
+FIELD_NETCDF = "plume_field.nc"
+
+
+def draw_figures(
+    out_dir: Path,
+    signals: dict,
+    field: Field | None,
+    c0: float,
+    v_d: float,
+    n_max: float,
+    animation: bool = False,
+) -> list[Path]:
+    """Draw every figure of a run into ``out_dir`` (the map, the animation need the plume ``field``)."""
+    paths = [
+        plot_sensors(signals, c0, out_dir / "sensors.png"),
+        plot_actuation(signals, v_d, out_dir / "actuation.png"),
+    ]
+    if field is not None:
+        t = signals["time"]
+        times = tuple(np.linspace(0.0, t[-1] - t[0], 4))  # the panels span the whole run
+        paths.append(plot_trajectory(signals, field, c0, out_dir / "trajectory.png", times))
+        if animation:
+            paths.append(animate(signals, field, c0, out_dir / "trajectory.gif"))
+    return paths
+
+
+def redraw_figures(run_dir: str | Path) -> list[Path]:
+    """Draw every figure of a finished run again from its files (``results.nc``, ``plume_field.nc``)."""
+    import tomllib
+
+    run_dir = Path(run_dir)
+    signals = signals_from_netcdf(run_dir / "results.nc")
+    with open_results(run_dir / "results.nc") as results:
+        c0, v_d, n_max = (float(results[n]) for n in ("controller_c0", "controller_v_d", "usv_n_max"))
+        settings = tomllib.loads(results.attrs["system_file"]).get("scenario", {})
+    field = None
+    if (run_dir / FIELD_NETCDF).is_file():
+        with open_results(run_dir / FIELD_NETCDF) as dataset:
+            field = Field.from_dataset(dataset.load())
+    return draw_figures(run_dir, signals, field, c0, v_d, n_max, bool(settings.get("animate", False)))
 
 
 class _LoopClock:
@@ -56,9 +101,16 @@ def default_out_dir(scenario: Path) -> Path:
 
 
 def run_scenario(
-    scenario: str | Path, out_dir: str | Path, overrides: list[str] = (), progress: bool = False
+    scenario: str | Path,
+    out_dir: str | Path,
+    overrides: list[str] = (),
+    progress: bool = False,
+    seed: int | None = None,
 ) -> dict:
     """Run a scenario into ``out_dir``; write results, the plume field, figures and ``metrics.json``.
+
+    ``seed`` seeds every stochastic component (:mod:`plumecosim.runtime.seeds`); None keeps the
+    scenario's own seeds.
 
     Returns the metrics (also when the run failed part-way: ``status`` and ``error`` say so).
 
@@ -80,7 +132,7 @@ def run_scenario(
         f'plume.snapshot_file="{field_file}"',
         f"plume.snapshot_interval={settings.get('snapshot_interval', 1.0)}",
     ]
-    system = apply_overrides(system, [*field_overrides, *overrides])
+    system = apply_seed(apply_overrides(system, [*field_overrides, *overrides]), seed)
     settings = system.scenario
     clock = _LoopClock()
     observers: list = [clock, *([ProgressBar(sys.stderr)] if progress else [])]
@@ -99,7 +151,7 @@ def run_scenario(
             float(settings.get("realtime_factor", 1.0)), settings.get("on_overrun", "warn"), out_dir
         )
         observers.append(pacer)
-    result = FixedStepMaster(system, observers=observers).run(out_dir)
+    result = FixedStepMaster(system, observers=observers).run(out_dir, seed=seed)
     c0 = float(system.parameter("controller", "c0"))
     v_d = float(system.parameter("controller", "v_d"))
     n_max = float(system.parameter("usv", "n_max"))
@@ -107,7 +159,7 @@ def run_scenario(
     field = None
     if field_file.exists() and field_file.stat().st_size > 0:
         dataset = read_snapshots(field_file)
-        dataset.to_netcdf(out_dir / "plume_field.nc")
+        write_field_netcdf(dataset, out_dir / FIELD_NETCDF)
         field = Field.from_dataset(dataset)
         field_file.unlink()
     metrics: dict = {
@@ -125,13 +177,7 @@ def run_scenario(
         )
         metrics["loop_wall_time_s"] = getattr(clock, "seconds", float("nan"))
         metrics["loop_real_time_factor"] = float(metrics["simulated_time_s"] / metrics["loop_wall_time_s"])
-        plot_sensors(signals, c0, out_dir / "sensors.png")
-        plot_actuation(signals, v_d, out_dir / "actuation.png")
-        if field is not None:
-            times = tuple(settings.get("figure_times", (0.0, 20.0, 40.0, 60.0)))
-            plot_trajectory(signals, field, c0, out_dir / "trajectory.png", times)
-            if settings.get("animate", False):
-                animate(signals, field, c0, out_dir / "trajectory.gif")
+        draw_figures(out_dir, signals, field, c0, v_d, n_max, bool(settings.get("animate", False)))
     if pacer is not None:
         metrics["realtime"] = pacer.summary()
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")

@@ -183,8 +183,11 @@ class FixedStepMaster:
             system.record_decimation,
             Path(out_dir) if out_dir is not None else None,
             system.flush_every,
-            run_metadata(system.text, parameters, seed),
+            run_metadata(system.text, parameters, seed, system.path),
             system.parameter_values(),
+            {f"{c}.{n}": v.description for c, vs in system.variables.items() for n, v in vs.items()},
+            t0,
+            h,
         )
         observers: list[Observer] = [recorder, *self.observers]
         comps = [(name, self.components[name], system.components[name].decimation) for name in self.order]

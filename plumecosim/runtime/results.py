@@ -4,20 +4,38 @@ The :class:`Recorder` is an observer of the master. Every ``decimation``-th step
 recorded signals (one fancy-index gather from the master's value array) into a preallocated
 buffer; every ``flush_every`` records it hands a copy of the new block to a background writer
 thread, so the stepping loop never waits for the disk. The writer appends the blocks to
-``results.csv`` (time first, exact FMI names ``comp.var`` as headers, as the FMI Cross-Check asks)
-and to ``results.nc`` (netCDF, an unlimited ``time`` dimension, units from the model descriptions,
-run metadata as attributes) and syncs both, so a run killed half-way leaves readable files. The
-netCDF file uses the classic 64-bit-offset format, whose record count is rewritten at each sync:
-a killed run's file opens with the records synced so far. The netCDF library is not thread-safe:
-after :meth:`Recorder.on_start` only the writer thread touches the file."""
+``results.csv`` and ``results.nc`` and syncs both, so a run killed half-way leaves readable files.
+
+``results.csv`` follows the CSV rules of the FMI Cross-Check (appendix B): comma separated, time in
+the first column, the header's names quoted with double quotes, numbers as C floating-point
+literals (17 significant digits), no units line. Its names are the FMI names with the component
+in front (``"usv.x"``, ``"plume.c[1]"``), so it is not a Cross-Check file of one FMU, and it may
+be larger than the 1 MB the Cross-Check allows.
+
+``results.nc`` follows CF-1.8 (``Conventions``, ``title``, ``history``, ``source``): a ``time``
+coordinate (:data:`TIME_ATTRIBUTES`) whose values are the exact tick times ``t0 + k*h`` in
+seconds, computed from the integer tick ``k``. CF wants a reference date in a time unit; a
+co-simulation has none, so the date is a nominal one (:data:`NOMINAL_EPOCH`). xarray turns
+such a coordinate into dates: open with ``decode_times=False`` (as :func:`open_results` does)
+to get seconds, and ``ds.sel(time=12.3)`` finds the record at 12.3 s;
+one variable per signal, named by :func:`cf_name` (``usv.x`` -> ``usv_x``) with the FMI name in its
+``fmi_name`` attribute, the model description as ``long_name`` and the unit in UDUNITS spelling
+(:func:`udunits`); an FMI array ``comp.var[1..4]`` (one value per fluorometer) is one variable
+over a ``sensor`` dimension. The numeric parameters are scalar (or ``sensor``) variables, the run
+metadata global attributes. The file uses the classic 64-bit-offset format, whose record count is
+rewritten at each sync: a killed run's file opens with the records synced so far. The netCDF
+library is not thread-safe: after :meth:`Recorder.on_start` only the writer thread touches it."""
 
 from __future__ import annotations
 
 import math
 import platform
 import queue
+import re
 import threading
 from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from fractions import Fraction
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -29,6 +47,116 @@ if TYPE_CHECKING:
 CSV_NAME = "results.csv"
 NETCDF_NAME = "results.nc"
 CSV_CHUNK_ROWS = 32  # rows formatted per call while holding the GIL
+NOMINAL_EPOCH = "2000-01-01 00:00:00"
+#: the time coordinate's attributes in every netCDF file plumecosim writes
+TIME_ATTRIBUTES = {
+    "standard_name": "time",
+    "long_name": f"simulation time (seconds of the co-simulation; the date {NOMINAL_EPOCH} is nominal)",
+    "units": f"seconds since {NOMINAL_EPOCH}",
+    "calendar": "standard",
+    "axis": "T",
+}
+SENSOR_DIMENSION = "sensor"  # an FMI array [1..4]: one value per fluorometer of the vessel
+N_SENSORS = 4
+#: FMI units that UDUNITS does not know: the UDUNITS unit and what the long name adds
+UDUNITS_OF = {"rev/s": ("s-1", "revolutions per second")}
+_ELEMENT = re.compile(r"^(.*)\[(\d+)\]$")
+
+
+def cf_name(fmi_name: str) -> str:
+    """The netCDF (CF) name of a signal: letters, digits and underscores only.
+
+    Examples
+    --------
+    >>> cf_name("usv.x"), cf_name("controller.c_meas")
+    ('usv_x', 'controller_c_meas')
+    """
+    return re.sub(r"[^A-Za-z0-9_]", "_", fmi_name)
+
+
+def udunits(unit: str) -> tuple[str, str]:
+    """``(UDUNITS unit, note for the long name)`` of an FMI unit (the note is "" when unchanged).
+
+    Examples
+    --------
+    >>> udunits("rev/s"), udunits("m/s")
+    (('s-1', 'revolutions per second'), ('m/s', ''))
+    """
+    return UDUNITS_OF.get(unit, (unit, ""))
+
+
+@dataclass(frozen=True)
+class NetcdfVariable:
+    """One variable of ``results.nc``: its CF name, the FMI name, and the signal columns it holds
+    (four, over the ``sensor`` dimension, for an FMI array ``[1..4]``; else one)."""
+
+    name: str
+    fmi_name: str
+    columns: tuple[int, ...]
+
+    @property
+    def dimensions(self) -> tuple[str, ...]:
+        return (SENSOR_DIMENSION,) if len(self.columns) == N_SENSORS else ()
+
+
+def netcdf_layout(names: list[str]) -> list[NetcdfVariable]:
+    """The netCDF variables of the signals ``names``: each complete array ``comp.var[1..4]`` becomes
+    one variable over ``sensor``, any other name one scalar variable.
+
+    Examples
+    --------
+    >>> [(v.name, v.columns) for v in netcdf_layout(["a.x", "a.c[1]", "a.c[2]", "a.c[3]", "a.c[4]"])]
+    [('a_x', (0,)), ('a_c', (1, 2, 3, 4))]
+    >>> [v.name for v in netcdf_layout(["a.c[1]", "a.c[2]"])]  # not one value per sensor
+    ['a_c_1_', 'a_c_2_']
+    """
+    elements: dict[str, dict[int, int]] = {}
+    for j, name in enumerate(names):
+        match = _ELEMENT.match(name)
+        if match:
+            elements.setdefault(match[1], {})[int(match[2])] = j
+    arrays = {base for base, found in elements.items() if sorted(found) == list(range(1, N_SENSORS + 1))}
+    layout, done = [], set()
+    for j, name in enumerate(names):
+        match = _ELEMENT.match(name)
+        if match and match[1] in arrays:
+            if match[1] not in done:
+                done.add(match[1])
+                columns = tuple(elements[match[1]][i] for i in range(1, N_SENSORS + 1))
+                layout.append(NetcdfVariable(cf_name(match[1]), match[1], columns))
+        else:
+            layout.append(NetcdfVariable(cf_name(name), name, (j,)))
+    seen: dict[str, str] = {}
+    for v in layout:
+        if seen.setdefault(v.name, v.fmi_name) != v.fmi_name:
+            raise ValueError(f"signals {seen[v.name]} and {v.fmi_name} have the same netCDF name {v.name}")
+    return layout
+
+
+def open_results(path: str | Path):
+    """``results.nc`` (or ``plume_field.nc``) as an ``xarray.Dataset`` with ``time`` in seconds."""
+    import xarray as xr
+
+    return xr.open_dataset(path, decode_times=False)
+
+
+def signals_from_netcdf(path: str | Path) -> dict[str, np.ndarray]:
+    """Every recorded signal of ``results.nc`` by its FMI name (``"plume.c[1]"``), plus ``"time"``."""
+    import netCDF4
+
+    signals = {}
+    with netCDF4.Dataset(path) as nc:
+        signals["time"] = np.asarray(nc["time"][:])
+        for variable in nc.variables.values():
+            if "time" not in variable.dimensions or variable.name == "time":
+                continue
+            values = np.ma.filled(variable[:].astype("f8"), np.nan)
+            if variable.dimensions == ("time", SENSOR_DIMENSION):
+                for i in range(N_SENSORS):
+                    signals[f"{variable.fmi_name}[{i + 1}]"] = values[:, i]
+            else:
+                signals[variable.fmi_name] = values
+    return signals
 
 
 @dataclass
@@ -124,6 +252,12 @@ class Recorder:
     parameters : dict
         ``{"comp.param": (value, unit)}``, written once as scalar netCDF variables and returned in
         :attr:`RunResult.parameters`.
+    descriptions : dict
+        ``{"comp.var": description}``: the netCDF ``long_name`` of signals and parameters.
+    start, step : float or None
+        The run's start time and base step, s: record ``k`` is stamped with the exact tick time
+        ``start + k*step`` computed in rational arithmetic from the decimal values (correctly
+        rounded); None stamps the time the master passes.
     """
 
     def __init__(
@@ -136,8 +270,13 @@ class Recorder:
         flush_every: int = 1000,
         metadata: dict[str, Any] | None = None,
         parameters: dict[str, tuple[float, str]] | None = None,
+        descriptions: dict[str, str] | None = None,
+        start: float | None = None,
+        step: float | None = None,
     ):
         self.names = names
+        self.descriptions = dict(descriptions or {})
+        self._ticks = None if start is None or step is None else _tick_clock(start, step)
         self.parameters = dict(parameters or {})
         self.units = units
         self.decimation = decimation
@@ -172,24 +311,9 @@ class Recorder:
 
             self.out_dir.mkdir(parents=True, exist_ok=True)
             self._csv = open(self.csv_path, "w", newline="")  # noqa: SIM115 (closed by the writer)
-            self._csv.write(",".join(["time", *(f'"{n}"' if "," in n else n for n in self.names)]) + "\n")
+            self._csv.write(",".join(f'"{n}"' for n in ["time", *self.names]) + "\n")
             self._csv.flush()
-            nc = netCDF4.Dataset(self.netcdf_path, "w", format="NETCDF3_64BIT_OFFSET")
-            nc.createDimension("time", None)
-            t = nc.createVariable("time", "f8", ("time",))
-            t.units = "s"
-            for name, unit in zip(self.names, self.units, strict=True):
-                v = nc.createVariable(name, "f8", ("time",))
-                v.units = unit
-            for name, (value, unit) in self.parameters.items():
-                if name not in self.names:
-                    p = nc.createVariable(name, "f8", ())
-                    p.units = unit
-                    p.assignValue(value)
-            for key, value in self.metadata.items():
-                setattr(nc, key, value)
-            nc.sync()
-            self._nc = nc
+            self._nc = self._create_netcdf(netCDF4)
             self._writer = threading.Thread(
                 target=self._write_blocks, name="plumecosim-recorder", daemon=True
             )
@@ -201,7 +325,7 @@ class Recorder:
         if k % self.decimation:
             return
         i = self.count
-        self.time[i] = t
+        self.time[i] = t if self._ticks is None else self._ticks(k)
         self.data[i] = master.values[self.index]
         self.count = i + 1
         if self.count - self.queued >= self.flush_every:
@@ -271,12 +395,57 @@ class Recorder:
             self._csv.write((row * len(rows)) % tuple(rows.ravel().tolist()))
         self._csv.flush()
 
+    def _create_netcdf(self, netCDF4):
+        """Create ``results.nc`` with its dimensions, variables, parameters and metadata (CF-1.8)."""
+        nc = netCDF4.Dataset(self.netcdf_path, "w", format="NETCDF3_64BIT_OFFSET")
+        nc.createDimension("time", None)
+        t = nc.createVariable("time", "f8", ("time",))
+        t.setncatts(TIME_ATTRIBUTES)
+        units = dict(zip(self.names, self.units, strict=True))
+        parameters = {n: value for n, value in self.parameters.items() if n not in units}
+        self._layout = netcdf_layout(self.names)
+        names = list(parameters)
+        parameter_layout = netcdf_layout(names)
+        if any(v.dimensions for v in [*self._layout, *parameter_layout]):
+            nc.createDimension(SENSOR_DIMENSION, N_SENSORS)
+            s = nc.createVariable(SENSOR_DIMENSION, "i4", (SENSOR_DIMENSION,))
+            s.long_name = "fluorometer number (the index of the FMI array)"
+            s[:] = np.arange(1, N_SENSORS + 1)
+        for variable in self._layout:
+            unit = units[self.names[variable.columns[0]]]
+            self._define(nc, variable, ("time", *variable.dimensions), unit)
+        for variable in parameter_layout:
+            unit = parameters[names[variable.columns[0]]][1]
+            v = self._define(nc, variable, variable.dimensions, unit)
+            values = [parameters[names[j]][0] for j in variable.columns]
+            v[...] = values if variable.dimensions else values[0]
+        nc.setncatts({"Conventions": "CF-1.8", **self.metadata})
+        nc.sync()
+        return nc
+
+    def _define(self, nc, variable: NetcdfVariable, dimensions: tuple[str, ...], unit: str):
+        element = variable.fmi_name + ("[1]" if variable.dimensions else "")
+        unit, note = udunits(unit)
+        long_name = self.descriptions.get(element) or variable.fmi_name
+        v = nc.createVariable(variable.name, "f8", dimensions)
+        v.setncatts(
+            {
+                "long_name": f"{long_name} ({note})" if note else long_name,
+                "units": unit,
+                "fmi_name": variable.fmi_name,
+            }
+        )
+        return v
+
     def _write_netcdf(self, start: int, time: np.ndarray, data: np.ndarray) -> None:
         end = start + len(time)
         self._nc["time"][start:end] = time
-        columns = np.ascontiguousarray(data.T)  # one contiguous write per variable
-        for name, column in zip(self.names, columns, strict=True):
-            self._nc[name][start:end] = column
+        for variable in self._layout:
+            columns = data[:, variable.columns]
+            if variable.dimensions:
+                self._nc[variable.name][start:end, :] = columns
+            else:
+                self._nc[variable.name][start:end] = np.ascontiguousarray(columns[:, 0])
         self._nc.sync()
 
     def _close(self, close: _Close) -> None:
@@ -322,17 +491,32 @@ def _with_write_error(status: str, error: str | None, write_error: str | None) -
     return "failed", write_error if error is None else f"{error}; {write_error}"
 
 
+def _tick_clock(start: float, step: float):
+    """``k -> start + k*step`` exactly: rational arithmetic on the decimal values, rounded once."""
+    t0, h = Fraction(repr(start)), Fraction(repr(step))
+    q = math.lcm(t0.denominator, h.denominator)
+    a, b = int(t0 * q), int(h * q)
+    return lambda k: (a + k * b) / q  # int / int: correctly rounded
+
+
 def run_metadata(
-    system_text: str, parameters: dict[str, dict[str, Any]], seed: int | None = None
+    system_text: str,
+    parameters: dict[str, dict[str, Any]],
+    seed: int | None = None,
+    system_path: Path | None = None,
 ) -> dict[str, Any]:
-    """Global attributes describing a run: system file text, parameters, versions, seed."""
+    """Global attributes describing a run (CF ``title``, ``history``, ``source``): system file
+    text, parameters, versions, seed."""
     import fmpy
     import netCDF4
 
     from plumecosim import __version__
 
+    now = datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
     return {
         "title": "plumecosim run",
+        "history": f"{now}: plumecosim {__version__} run {system_path or '(system in memory)'}",
+        "source": f"plumecosim {__version__}: fixed-step co-simulation of FMI 2.0 Co-Simulation FMUs",
         "system_file": system_text,
         "parameters": repr(parameters),
         "plumecosim_version": __version__,

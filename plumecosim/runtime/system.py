@@ -50,6 +50,7 @@ from pathlib import Path
 from typing import Any
 
 from plumecosim.errors import PlumecosimError
+from plumecosim.paths import FMUS_DIR, fmu_path
 from plumecosim.runtime.components import (
     Component,
     FMUComponent,
@@ -294,7 +295,11 @@ def _build(path: Path, text: str, data: dict[str, Any]) -> System:
         )
         spec.required_inputs = bool(table.get("required_inputs", False))
         if "fmu" in table:
-            spec.fmu = (path.parent / table["fmu"]).resolve()
+            spec.fmu = fmu_path((path.parent / table["fmu"]).resolve())
+            if not spec.fmu.is_file() and spec.fmu.parent == FMUS_DIR:
+                from plumecosim.toolchain.build import build_on_first_use
+
+                build_on_first_use()
             if not spec.fmu.is_file():
                 raise _fail(
                     path,

@@ -4,7 +4,8 @@ For each model: run its optional generator (casadi code generation), write
 ``modelDescription.xml``, ``variables.h`` and ``variables.c`` from the variable table, compile the
 shared glue with the model sources using the system's gcc against fmpy's FMI headers, and zip
 ``modelDescription.xml``, ``binaries/linux64/<Name>.so`` and ``sources/`` into
-``fmus/<Name>.fmu``. A model whose inputs (all source texts and flags) did not change is not
+``<FMUS_DIR>/<Name>.fmu`` (``fmus/`` in a checkout, the user cache in an installed wheel: see
+:mod:`plumecosim.paths`). A model whose inputs (all source texts and flags) did not change is not
 rebuilt.
 """
 
@@ -15,8 +16,10 @@ import importlib.util
 import os
 import shutil
 import subprocess
+import sys
 import tempfile
 import zipfile
+from collections.abc import Callable
 from pathlib import Path
 
 import fmpy
@@ -80,8 +83,13 @@ def _run_generator(table: ModelTable, model_dir: Path, out_dir: Path) -> list[st
     return [Path(f).name for f in files]
 
 
-def build_model(model_dir: Path, fmus_dir: Path = FMUS_DIR, force: bool = False) -> tuple[Path, bool]:
-    """Build one model; return ``(fmu_path, rebuilt)``."""
+def build_model(
+    model_dir: Path,
+    fmus_dir: Path = FMUS_DIR,
+    force: bool = False,
+    on_compile: Callable[[str], None] | None = None,
+) -> tuple[Path, bool]:
+    """Build one model; return ``(fmu_path, rebuilt)``; ``on_compile(name)`` is called before compiling."""
     model_dir = Path(model_dir)
     table = load_model_table(model_dir / "model.toml")
     fmus_dir.mkdir(parents=True, exist_ok=True)
@@ -117,6 +125,8 @@ def build_model(model_dir: Path, fmus_dir: Path = FMUS_DIR, force: bool = False)
         stamp = fmus_dir / ".build" / f"{table.name}.sha256"
         if not force and fmu_path.exists() and stamp.exists() and stamp.read_text() == digest.hexdigest():
             return fmu_path, False
+        if on_compile is not None:
+            on_compile(table.name)
         binary = Path(tmp) / f"{table.name}.so"
         _compile(table.name, [src / f for f in c_files], src, binary)
         partial = fmus_dir / f".{table.name}.fmu.partial"
@@ -149,8 +159,12 @@ def build_all(
     fmus_dir: Path = FMUS_DIR,
     force: bool = False,
     names: list[str] | None = None,
+    on_compile: Callable[[str], None] | None = None,
 ) -> list[tuple[Path, bool]]:
-    """Build every model (or those named); return ``(fmu_path, rebuilt)`` per model."""
+    """Build every model (or those named); return ``(fmu_path, rebuilt)`` per model.
+
+    ``on_compile(name)`` is called before a model is compiled (not for one that is up to date).
+    """
     results = []
     for model_dir in model_dirs(models_dir):
         if (
@@ -159,5 +173,16 @@ def build_all(
             and load_model_table(model_dir / "model.toml").name not in names
         ):
             continue
-        results.append(build_model(model_dir, fmus_dir, force))
+        results.append(build_model(model_dir, fmus_dir, force, on_compile))
     return results
+
+
+def say_compiling(name: str) -> None:
+    """Tell the user on stderr that a model is being compiled (a build takes seconds per model)."""
+    print(f"plumecosim: building {name}.fmu into {FMUS_DIR} ...", file=sys.stderr, flush=True)
+
+
+def build_on_first_use() -> None:
+    """Build the models into :data:`FMUS_DIR` because a system file needs an FMU not built yet."""
+    print(f"plumecosim: first use: building the FMUs from {MODELS_DIR} (about a minute)", file=sys.stderr)
+    build_all(on_compile=say_compiling)

@@ -25,15 +25,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="override a parameter as `plumecosim run --set` does (controller.k2=0.5)",
     )
     parser.add_argument("--json", action="store_true", help="print the results as JSON on stdout")
-    parser.add_argument("--strict", action="store_true", help="exit with status 1 if any check fails")
+    parser.add_argument(
+        "--strict", action="store_true", help="accepted for old scripts: a failed check always exits 1"
+    )
     parser.add_argument(
         "--out", type=Path, default=Path("verify_out"), help="folder for report.md, JSON, PNGs"
     )
 
 
 def main(args: argparse.Namespace) -> int:
-    """Run verify for parsed ``args``; exit status 1 on a failed check with ``--strict``. A bad file or
-    override raises a :class:`~plumecosim.errors.PlumecosimError` naming it."""
+    """Run verify for parsed ``args``; exit status 1 when a check fails. A bad file or override raises a
+    :class:`~plumecosim.errors.PlumecosimError` naming it."""
     from plumecosim.verify.config import load_config
     from plumecosim.verify.run import run_verify
 
@@ -42,4 +44,4 @@ def main(args: argparse.Namespace) -> int:
         print(json.dumps(results, indent=1))
     else:
         print(f"verify: {'PASS' if results['passed'] else 'FAIL'}; report in {args.out / 'report.md'}")
-    return EXIT_RUN_FAILED if args.strict and not results["passed"] else EXIT_OK
+    return EXIT_OK if results["passed"] else EXIT_RUN_FAILED

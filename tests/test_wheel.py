@@ -1,0 +1,61 @@
+"""The package as a user gets it: the wheel built from this checkout, installed into a fresh virtual
+environment, runs Case 1 from a folder outside the repository with the checkout's metrics."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from plumecosim import __version__
+from plumecosim.mission.scenario import run_scenario
+from plumecosim.paths import DEFAULT_SCENARIO
+
+REPO = Path(__file__).resolve().parent.parent
+TIMING = ("wall_time_s", "real_time_factor", "loop_wall_time_s", "loop_real_time_factor")
+
+
+def _run(command: list, **kwargs) -> subprocess.CompletedProcess:
+    done = subprocess.run([str(c) for c in command], capture_output=True, text=True, **kwargs)
+    assert done.returncode == 0, f"{command} exited {done.returncode}: {done.stderr[-2000:]}"
+    return done
+
+
+@pytest.mark.slow
+def test_the_wheel_runs_case1_from_anywhere_with_the_checkouts_metrics(fmus, tmp_path) -> None:
+    dist, venv, cache, elsewhere = (tmp_path / name for name in ("dist", "venv", "cache", "elsewhere"))
+    _run([sys.executable, "-m", "pip", "wheel", REPO, "--no-deps", "--no-build-isolation", "-q", "-w", dist])
+    (wheel,) = dist.glob(f"plumecosim-{__version__}-*.whl")
+    _run([sys.executable, "-m", "venv", venv])
+    _run([venv / "bin" / "python", "-m", "pip", "install", "-q", wheel])
+    elsewhere.mkdir()
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+    env["XDG_CACHE_HOME"] = str(cache)  # the user cache the FMUs are built into
+    plumecosim = venv / "bin" / "plumecosim"
+
+    assert _run([plumecosim, "--version"], cwd=elsewhere, env=env).stdout == f"plumecosim {__version__}\n"
+    assert _run(
+        [venv / "bin" / "python", "-m", "plumecosim", "--version"], cwd=elsewhere, env=env
+    ).stdout == (f"plumecosim {__version__}\n")
+    run = _run([plumecosim, "run", "--out", "case1", "-q"], cwd=elsewhere, env=env)
+    fmus_cache = cache / "plumecosim" / __version__ / "fmus"
+    assert f"building USV.fmu into {fmus_cache}" in run.stderr  # the first use says what it builds
+    assert sorted(p.name for p in fmus_cache.glob("*.fmu")) == [
+        "Controller.fmu",
+        "Lag.fmu",
+        "Plume.fmu",
+        "Sensor.fmu",
+        "USV.fmu",
+    ]
+    assert "no problems found" in _run([plumecosim, "validate"], cwd=elsewhere, env=env).stdout
+    installed = json.loads((elsewhere / "case1" / "metrics.json").read_text())
+    assert "site-packages" in installed["scenario"]  # the packaged scenario, not this checkout's
+
+    checkout = run_scenario(DEFAULT_SCENARIO, tmp_path / "checkout")
+    # the same sources, compiler and flags: the same numbers, to the last bit
+    same = {k: v for k, v in checkout.items() if k not in (*TIMING, "scenario")}
+    assert {k: installed[k] for k in same} == same
