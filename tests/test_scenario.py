@@ -12,7 +12,7 @@ from plumecosim.mission.scenario import run_scenario
 from plumecosim.runtime.results import open_results
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
-FIGURES = ("trajectory.png", "sensors.png", "actuation.png")
+FIGURES = ("trajectory.png", "sensors.png", "actuation.png", "tracking.png", "gradient.png")
 
 
 @pytest.fixture(scope="module")
@@ -34,6 +34,12 @@ def test_case_reaches_and_patrols_its_curve(case_metrics, case) -> None:
     assert abs(metrics["mean_reading_ppb"] - metrics["c0_ppb"]) < 2.0
     assert metrics["mean_distance_to_curve_m"] < 2.0 and metrics["max_distance_to_curve_m"] < 4.0
     assert metrics["patrol_direction"] == "counter-clockwise" and metrics["laps"] > 0.3
+    # the estimated gradient points within a few tens of degrees of the true one, about the right size
+    assert (
+        metrics["gradient_direction_error_median_deg"] < 15.0
+        and metrics["gradient_direction_error_max_deg"] < 45
+    )
+    assert 0.7 < metrics["gradient_magnitude_ratio_median"] < 1.6
     assert json.loads((out / "metrics.json").read_text()) == pytest.approx(metrics, nan_ok=True)
     for figure in FIGURES:
         assert (out / figure).stat().st_size > 20_000

@@ -7,6 +7,7 @@ import json
 import os
 import subprocess
 import sys
+import sysconfig
 from pathlib import Path
 
 import pytest
@@ -30,8 +31,26 @@ def test_the_wheel_runs_case1_from_anywhere_with_the_checkouts_metrics(fmus, tmp
     dist, venv, cache, elsewhere = (tmp_path / name for name in ("dist", "venv", "cache", "elsewhere"))
     _run([sys.executable, "-m", "pip", "wheel", REPO, "--no-deps", "--no-build-isolation", "-q", "-w", dist])
     (wheel,) = dist.glob(f"plumecosim-{__version__}-*.whl")
-    _run([sys.executable, "-m", "venv", venv])
-    _run([venv / "bin" / "python", "-m", "pip", "install", "-q", wheel])
+    _run([sys.executable, "-m", "venv", "--without-pip", venv])
+    # the dependencies are this environment's (a plain path entry: its .pth files, the editable
+    # install's among them, are not run), so the test costs a minute, not the download of a stack
+    site = next((venv / "lib").glob("python3*/site-packages"))
+    (site / "dependencies.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
+    _run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "--python",
+            venv / "bin" / "python",
+            "install",
+            "-q",
+            "--no-deps",
+            wheel,
+        ]
+    )
+    where = [venv / "bin" / "python", "-c", "import plumecosim; print(plumecosim.__file__)"]
+    assert str(site) in _run(where, cwd=tmp_path).stdout  # the wheel's package, not this checkout
     elsewhere.mkdir()
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
     env["XDG_CACHE_HOME"] = str(cache)  # the user cache the FMUs are built into

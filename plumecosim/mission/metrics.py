@@ -35,12 +35,20 @@ class Field:
 
     def sample(self, frame: int, px: np.ndarray, py: np.ndarray) -> np.ndarray:
         """Bilinear value of one snapshot at the points (px, py)."""
+        return self._bilinear(self.c[frame], px, py)
+
+    def gradient(self, frame: int, px: np.ndarray, py: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(dc/dx, dc/dy)`` of one snapshot at the points (px, py), ppb/m: central differences
+        on the grid (one-sided at the edges), sampled bilinearly."""
+        dc_dy, dc_dx = np.gradient(self.c[frame], self.y, self.x)
+        return self._bilinear(dc_dx, px, py), self._bilinear(dc_dy, px, py)
+
+    def _bilinear(self, c: np.ndarray, px: np.ndarray, py: np.ndarray) -> np.ndarray:
         dx, dy = self.x[1] - self.x[0], self.y[1] - self.y[0]
         fx = np.clip((np.asarray(px) - self.x[0]) / dx, 0, len(self.x) - 1.000001)
         fy = np.clip((np.asarray(py) - self.y[0]) / dy, 0, len(self.y) - 1.000001)
         i, j = fx.astype(int), fy.astype(int)
         ax, ay = fx - i, fy - j
-        c = self.c[frame]
         return (
             (1 - ax) * (1 - ay) * c[j, i]
             + ax * (1 - ay) * c[j, i + 1]
@@ -73,6 +81,28 @@ def distance_to_level_curve(
         if lines:
             distances[frame] = min(_polyline_distance(line, px, py) for line in lines)
     return field.time, distances
+
+
+def gradient_comparison(
+    signals: Mapping[str, np.ndarray], field: Field
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The controller's estimated gradient against the true one at the sensor centroid, at each
+    snapshot time: ``(times, direction error in degrees (estimated − true, in [-180, 180]),
+    magnitude ratio |estimated| / |true|)``."""
+    t = np.asarray(signals["time"])
+    px = np.mean([np.asarray(signals[f"usv.sensor_x[{i}]"]) for i in range(1, 5)], axis=0)
+    py = np.mean([np.asarray(signals[f"usv.sensor_y[{i}]"]) for i in range(1, 5)], axis=0)
+    error, ratio = np.full(len(field.time), np.nan), np.full(len(field.time), np.nan)
+    for frame, ft in enumerate(field.time):
+        if not t[0] <= ft <= t[-1]:
+            continue
+        true = np.array(field.gradient(frame, np.interp(ft, t, px), np.interp(ft, t, py)), dtype=float)
+        estimate = np.array([np.interp(ft, t, np.asarray(signals[f"controller.grad_{a}"])) for a in "xy"])
+        if np.hypot(*true) > 0:
+            turn = np.arctan2(estimate[1], estimate[0]) - np.arctan2(true[1], true[0])
+            error[frame] = np.degrees(np.angle(np.exp(1j * turn)))
+            ratio[frame] = np.hypot(*estimate) / np.hypot(*true)
+    return field.time, error, ratio
 
 
 def winding(
@@ -132,7 +162,9 @@ def compute_metrics(
     ``yaw_rate_oscillation_rad_s`` (:func:`yaw_rate_oscillation`); ``rms_tracking_command_m_s`` and
     ``command_chatter_m_s``: RMS of ``|u_r|`` and of its change per controller tick; with the plume
     ``field``: ``mean``/``max_distance_to_curve_m`` from the true c0 curve, ``laps`` and
-    ``patrol_direction``.
+    ``patrol_direction``, and the estimated gradient against the true one at the sensor centroid
+    (:func:`gradient_comparison`): ``gradient_direction_error_median_deg`` / ``_max_deg`` (of the
+    absolute error) and ``gradient_magnitude_ratio_median``.
     """
     t = np.asarray(signals["time"])
     transient = min(transient, 0.5 * (t[-1] - t[0]))  # a short run keeps its second half
@@ -174,4 +206,11 @@ def compute_metrics(
         metrics["patrol_direction"] = (
             "none" if abs(laps) < 0.05 else "counter-clockwise" if laps > 0 else "clockwise"
         )
+        if "controller.grad_x" in signals:
+            times, error, ratio = gradient_comparison(signals, field)
+            late = (times >= t[0] + transient) & np.isfinite(error)
+            if late.any():
+                metrics["gradient_direction_error_median_deg"] = float(np.median(np.abs(error[late])))
+                metrics["gradient_direction_error_max_deg"] = float(np.max(np.abs(error[late])))
+                metrics["gradient_magnitude_ratio_median"] = float(np.median(ratio[late]))
     return metrics

@@ -19,7 +19,14 @@ from pathlib import Path
 import numpy as np
 
 from plumecosim.mission.metrics import Field, compute_metrics
-from plumecosim.mission.plots import animate, plot_actuation, plot_sensors, plot_trajectory
+from plumecosim.mission.plots import (
+    animate,
+    plot_actuation,
+    plot_gradient,
+    plot_sensors,
+    plot_tracking,
+    plot_trajectory,
+)
 from plumecosim.mission.plume_field import read_snapshots, write_field_netcdf
 from plumecosim.runtime.components import load_python_class
 from plumecosim.runtime.master import FixedStepMaster, ProgressBar
@@ -39,17 +46,21 @@ def draw_figures(
     c0: float,
     v_d: float,
     n_max: float,
+    transient: float,
     animation: bool = False,
 ) -> list[Path]:
-    """Draw every figure of a run into ``out_dir`` (the map, the animation need the plume ``field``)."""
+    """Draw every figure of a run into ``out_dir`` (:mod:`plumecosim.mission.plots`; the map, the
+    tracking and gradient figures and the animation need the plume ``field``)."""
     paths = [
         plot_sensors(signals, c0, out_dir / "sensors.png"),
-        plot_actuation(signals, v_d, out_dir / "actuation.png"),
+        plot_actuation(signals, v_d, n_max, out_dir / "actuation.png"),
     ]
     if field is not None:
         t = signals["time"]
         times = tuple(np.linspace(0.0, t[-1] - t[0], 4))  # the panels span the whole run
         paths.append(plot_trajectory(signals, field, c0, out_dir / "trajectory.png", times))
+        paths.append(plot_tracking(signals, field, c0, transient, out_dir / "tracking.png"))
+        paths.append(plot_gradient(signals, field, transient, out_dir / "gradient.png"))
         if animation:
             paths.append(animate(signals, field, c0, out_dir / "trajectory.gif"))
     return paths
@@ -68,7 +79,10 @@ def redraw_figures(run_dir: str | Path) -> list[Path]:
     if (run_dir / FIELD_NETCDF).is_file():
         with open_results(run_dir / FIELD_NETCDF) as dataset:
             field = Field.from_dataset(dataset.load())
-    return draw_figures(run_dir, signals, field, c0, v_d, n_max, bool(settings.get("animate", False)))
+    transient = min(float(settings.get("transient", 0.0)), 0.5 * (signals["time"][-1] - signals["time"][0]))
+    return draw_figures(
+        run_dir, signals, field, c0, v_d, n_max, transient, bool(settings.get("animate", False))
+    )
 
 
 class _LoopClock:
@@ -177,7 +191,16 @@ def run_scenario(
         )
         metrics["loop_wall_time_s"] = getattr(clock, "seconds", float("nan"))
         metrics["loop_real_time_factor"] = float(metrics["simulated_time_s"] / metrics["loop_wall_time_s"])
-        draw_figures(out_dir, signals, field, c0, v_d, n_max, bool(settings.get("animate", False)))
+        draw_figures(
+            out_dir,
+            signals,
+            field,
+            c0,
+            v_d,
+            n_max,
+            metrics["transient_s"],
+            bool(settings.get("animate", False)),
+        )
     if pacer is not None:
         metrics["realtime"] = pacer.summary()
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
@@ -197,7 +220,7 @@ def format_metrics(metrics: dict) -> str:
         if key in ("scenario", "error") and not value:
             continue
         text = f"{value:.4g}" if isinstance(value, float) else str(value)
-        rows.append(f"  {key:<34s} {text}")
+        rows.append(f"  {key:<38s} {text}")
     return "\n".join(rows)
 
 

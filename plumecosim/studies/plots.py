@@ -15,12 +15,14 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from plumecosim.mission.plots import pretty_unit  # noqa: E402
+
 Bound = Callable[[np.ndarray], np.ndarray] | Sequence[Sequence[float]]
 
 
 def _label(dataset, name: str) -> str:
     units = dataset[name].attrs.get("units")
-    return f"{name} [{units}]" if units else name
+    return f"{name} [{pretty_unit(units)}]" if units else name
 
 
 def _file_name(text: str) -> str:
