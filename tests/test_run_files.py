@@ -143,3 +143,25 @@ def test_every_command_takes_verbose_and_quiet_and_the_cli_knows_its_version(cap
         main(["--print-completion", "bash"])
     script = capsys.readouterr().out
     assert all(name in script for name, _ in COMMANDS)
+
+
+def test_the_maps_panels_span_the_run(runs, tmp_path, monkeypatch) -> None:
+    """A 12.5 s run draws its map at 0, a third, two thirds and the end, whatever the scenario says."""
+    import shutil
+
+    from plumecosim.mission import scenario
+
+    seen = []
+    monkeypatch.setattr(scenario, "plot_trajectory", lambda *args: seen.append(args[4]) or args[3])
+    shutil.copytree(runs["7"], tmp_path / "run")
+    scenario.redraw_figures(tmp_path / "run")
+    assert seen == [pytest.approx((0.0, 12.5 / 3, 25 / 3, 12.5), abs=1e-12)]
+
+
+def test_the_hil_fault_injector_is_seeded_by_the_same_rule(fmus) -> None:
+    from plumecosim.runtime.seeds import apply_seed, seed_parameters
+    from plumecosim.runtime.system import apply_overrides, load_system
+
+    hil = apply_overrides(load_system(DEFAULT_SCENARIO), ["sensor=hil"])
+    assert "sensor.fault_seed" in seed_parameters(hil)
+    assert apply_seed(hil, 7).parameter("sensor", "fault_seed") == component_seed(7, "sensor.fault_seed")
