@@ -359,3 +359,15 @@ def test_tiny_study_through_run_scenario(tmp_path: Path) -> None:
     dataset = summary_dataset(study, tmp_path / "out")
     # experiment.stop = 2 s reached by a fixed-step master: within one macro step (assumed <= 0.1 s)
     np.testing.assert_allclose(dataset["simulated_time_s"].values, 2.0, atol=0.1)
+
+
+def test_plot_command_redraws_a_study_folder(grid_run, tmp_path: Path) -> None:
+    out, _ = grid_run
+    shutil.copytree(out, tmp_path / "copy")
+    shutil.rmtree(tmp_path / "copy" / "plots")
+    assert cli_main(["plot", str(tmp_path / "copy")]) == 0
+    assert sorted(p.name for p in (tmp_path / "copy" / "plots").iterdir()) == [
+        "decay.png",
+        "diverged.png",
+        "rho.png",
+    ]

@@ -203,8 +203,14 @@ def test_main_strict_exit_status(tmp_path: Path, capsys: pytest.CaptureFixture) 
     printed = tmp_path / "printed.toml"
     printed.write_text("[verify]\nn_points = 4\nvariants = [1]\n[verify.controller]\nlaw_variant = 1\n")
     assert cli_main(["verify", str(printed), "--strict", "--json", "--out", str(tmp_path / "p")]) == 1
-    assert json.loads(capsys.readouterr().out)["passed"] is False
+    printed_out = capsys.readouterr()
+    assert json.loads(printed_out.out)["passed"] is False
+    # a progress line per check on stderr, none with -q
+    assert [line for line in printed_out.err.splitlines() if "verify: check" in line][-1].endswith(
+        "5/5: vessel_loop"
+    )
     assert cli_main(["verify", str(printed), "-q", "--out", str(tmp_path / "q")]) == 1
+    assert "check" not in capsys.readouterr().err
     derived = tmp_path / "derived.json"  # k2 below check 5's edge: every check passes
     derived.write_text(json.dumps({"n_points": 4, "variants": [0], "controller": {"k2": 0.5}}))
     assert cli_main(["verify", str(derived), "--strict", "--out", str(tmp_path / "d")]) == 0

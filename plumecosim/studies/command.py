@@ -37,6 +37,7 @@ def main(args: argparse.Namespace) -> int:
         workers=args.workers,
         retry_failed=args.retry_failed,
         max_runs=args.max_runs,
+        progress=getattr(args, "verbosity", 0) >= 0,
     )
     for path in write_summary(study, args.out):
         print(path)

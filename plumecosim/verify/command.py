@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 from plumecosim.errors import EXIT_OK, EXIT_RUN_FAILED
@@ -39,7 +40,11 @@ def main(args: argparse.Namespace) -> int:
     from plumecosim.verify.config import load_config
     from plumecosim.verify.run import run_verify
 
-    results = run_verify(load_config(args.scenario, args.set), args.out)
+    def say(line: str) -> None:
+        print(f"plumecosim: verify: {line}", file=sys.stderr, flush=True)
+
+    quiet = getattr(args, "verbosity", 0) < 0
+    results = run_verify(load_config(args.scenario, args.set), args.out, progress=None if quiet else say)
     if args.json:
         print(json.dumps(results, indent=1))
     else:

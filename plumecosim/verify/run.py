@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -16,8 +17,14 @@ from plumecosim.verify.report import jsonable, markdown_report, plot_report
 from plumecosim.verify.vessel_loop import check_vessel_loop
 
 
-def run_verify(config: VerifyConfig | dict[str, Any], out_dir: str | Path | None = None) -> dict[str, Any]:
+def run_verify(
+    config: VerifyConfig | dict[str, Any],
+    out_dir: str | Path | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
     """Run the five checks; write ``report.md``, ``verify.json`` and PNGs into ``out_dir`` if given.
+
+    ``progress(line)`` is called before each check (``"check 2/5: closed_loop"``).
 
     Returns
     -------
@@ -31,12 +38,18 @@ def run_verify(config: VerifyConfig | dict[str, Any], out_dir: str | Path | None
     results: dict[str, Any] = {
         "plume": config.plume,
         "controller": law.default_parameters() | config.controller,
-        "level_set": check_level_set(config, plume),
-        "closed_loop": check_closed_loop(config, plume),
-        "sampled_loop": check_sampled_loop(config, plume),
-        "observability": check_observability(config, plume),
     }
-    results["vessel_loop"] = check_vessel_loop(config, plume, config.vessel)
+    checks = {
+        "level_set": lambda: check_level_set(config, plume),
+        "closed_loop": lambda: check_closed_loop(config, plume),
+        "sampled_loop": lambda: check_sampled_loop(config, plume),
+        "observability": lambda: check_observability(config, plume),
+        "vessel_loop": lambda: check_vessel_loop(config, plume, config.vessel),
+    }
+    for number, (name, check) in enumerate(checks.items(), start=1):
+        if progress is not None:
+            progress(f"check {number}/{len(checks)}: {name}")
+        results[name] = check()
     results["passed"] = all(results[n]["passed"] for n in CHECKS)
     results = jsonable(results)
     if out_dir is not None:
