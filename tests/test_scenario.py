@@ -5,14 +5,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import xarray as xr
 
 from plumecosim.cli import main
 from plumecosim.hil.emulator import toolchain_missing
 from plumecosim.mission.scenario import run_scenario
+from plumecosim.runtime.results import open_results
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
-FIGURES = ("trajectory.png", "sensors.png", "actuation.png")
+FIGURES = ("trajectory.png", "sensors.png", "actuation.png", "tracking.png", "gradient.png")
 
 
 @pytest.fixture(scope="module")
@@ -34,6 +34,12 @@ def test_case_reaches_and_patrols_its_curve(case_metrics, case) -> None:
     assert abs(metrics["mean_reading_ppb"] - metrics["c0_ppb"]) < 2.0
     assert metrics["mean_distance_to_curve_m"] < 2.0 and metrics["max_distance_to_curve_m"] < 4.0
     assert metrics["patrol_direction"] == "counter-clockwise" and metrics["laps"] > 0.3
+    # the estimated gradient points within a few tens of degrees of the true one, about the right size
+    assert (
+        metrics["gradient_direction_error_median_deg"] < 15.0
+        and metrics["gradient_direction_error_max_deg"] < 45
+    )
+    assert 0.7 < metrics["gradient_magnitude_ratio_median"] < 1.6
     assert json.loads((out / "metrics.json").read_text()) == pytest.approx(metrics, nan_ok=True)
     for figure in FIGURES:
         assert (out / figure).stat().st_size > 20_000
@@ -68,13 +74,12 @@ def test_case1_in_real_time_on_the_emulated_board_through_line_faults(fmus, tmp_
     assert metrics["realtime"]["steps"] == 1200
     # it still tracks the curve
     assert metrics["rms_mean_reading_error_ppb"] < 4.0 and metrics["mean_distance_to_curve_m"] < 2.0
-    with xr.open_dataset(tmp_path / "results.nc") as results:
+    with open_results(tmp_path / "results.nc") as results:
         assert results.sizes["time"] == 1201  # no record lost
-        assert results["sensor.checksum_errors"].values[-1] > 0  # corrupted frames counted
-        assert results["sensor.connects"].values[-1] >= 2  # the drop and the reconnect
-        assert set(np.unique(results["sensor.link_state"].values)) == {0, 1, 2}  # fresh, held, lost
-        for i in range(1, 5):  # what the controller received
-            assert np.isfinite(results[f"controller.c_meas[{i}]"].values).all()
+        assert results["sensor_checksum_errors"].values[-1] > 0  # corrupted frames counted
+        assert results["sensor_connects"].values[-1] >= 2  # the drop and the reconnect
+        assert set(np.unique(results["sensor_link_state"].values)) == {0, 1, 2}  # fresh, held, lost
+        assert np.isfinite(results["controller_c_meas"].values).all()  # what the controller received
     assert (tmp_path / "sensor_raw_log.nc").exists() or (tmp_path / "sensor_raw_log.jsonl").exists()
 
 

@@ -1,8 +1,9 @@
 """Run a mission scenario: a system file with a ``[scenario]`` table, plus its figures and metrics.
 
-A scenario is a system file (see :mod:`plumecosim.runtime.system`) whose ``[scenario]`` table sets the
-mission's bookkeeping: ``title``, ``transient`` (s, metrics are taken after it), ``figure_times``
-(s after the start), ``snapshot_interval`` (s between saved plume fields), ``animate`` (bool).
+A scenario is a system file (see :mod:`plumecosim.runtime.system`) whose ``[scenario]`` table sets
+the mission's bookkeeping: ``title``, ``transient`` (s, metrics are taken after it),
+``snapshot_interval`` (s between saved plume fields), ``animate`` (bool). The map's four panels
+are at the start, a third, two thirds and the end of the run.
 The tracked level ``c0`` and the patrol speed ``v_d`` are read from the controller's parameters,
 the propeller limit from the vessel's: every number has one home.
 """
@@ -15,17 +16,77 @@ import time as wall_clock
 from datetime import datetime
 from pathlib import Path
 
+import numpy as np
+
 from plumecosim.mission.metrics import Field, compute_metrics
-from plumecosim.mission.plots import animate, plot_actuation, plot_sensors, plot_trajectory
-from plumecosim.mission.plume_field import read_snapshots
+from plumecosim.mission.plots import (
+    animate,
+    plot_actuation,
+    plot_gradient,
+    plot_sensors,
+    plot_tracking,
+    plot_trajectory,
+)
+from plumecosim.mission.plume_field import read_snapshots, write_field_netcdf
 from plumecosim.runtime import json_output
 from plumecosim.runtime.components import load_python_class
 from plumecosim.runtime.master import FixedStepMaster, ProgressBar
 from plumecosim.runtime.outdir import claim
 from plumecosim.runtime.realtime import realtime_observer
+from plumecosim.runtime.results import open_results, signals_from_netcdf
+from plumecosim.runtime.seeds import apply_seed
 from plumecosim.runtime.system import System, SystemFileError, apply_overrides, load_system
 
 FIELD_FILE = "plume_field.bin"
+FIELD_NETCDF = "plume_field.nc"
+
+
+def draw_figures(
+    out_dir: Path,
+    signals: dict,
+    field: Field | None,
+    c0: float,
+    v_d: float,
+    n_max: float,
+    transient: float,
+    animation: bool = False,
+    times: tuple[float, ...] | None = None,
+) -> list[Path]:
+    """Draw every figure of a run into ``out_dir`` (:mod:`plumecosim.mission.plots`; the map, the
+    tracking and gradient figures and the animation need the plume ``field``). The map's panels are
+    at ``times`` (s after the start; default four spanning the run)."""
+    paths = [
+        plot_sensors(signals, c0, out_dir / "sensors.png"),
+        plot_actuation(signals, v_d, n_max, out_dir / "actuation.png"),
+    ]
+    if field is not None:
+        t = signals["time"]
+        times = times or tuple(np.linspace(0.0, t[-1] - t[0], 4))  # default: the panels span the run
+        paths.append(plot_trajectory(signals, field, c0, out_dir / "trajectory.png", times))
+        paths.append(plot_tracking(signals, field, c0, transient, out_dir / "tracking.png"))
+        paths.append(plot_gradient(signals, field, transient, out_dir / "gradient.png"))
+        if animation:
+            paths.append(animate(signals, field, c0, out_dir / "trajectory.gif"))
+    return paths
+
+
+def redraw_figures(run_dir: str | Path) -> list[Path]:
+    """Draw every figure of a finished run again from its files (``results.nc``, ``plume_field.nc``)."""
+    import tomllib
+
+    run_dir = Path(run_dir)
+    signals = signals_from_netcdf(run_dir / "results.nc")
+    with open_results(run_dir / "results.nc") as results:
+        c0, v_d, n_max = (float(results[n]) for n in ("controller_c0", "controller_v_d", "usv_n_max"))
+        settings = tomllib.loads(results.attrs["system_file"]).get("scenario", {})
+    field = None
+    if (run_dir / FIELD_NETCDF).is_file():
+        with open_results(run_dir / FIELD_NETCDF) as dataset:
+            field = Field.from_dataset(dataset.load())
+    transient = min(float(settings.get("transient", 0.0)), 0.5 * (signals["time"][-1] - signals["time"][0]))
+    return draw_figures(
+        run_dir, signals, field, c0, v_d, n_max, transient, bool(settings.get("animate", False))
+    )
 
 
 class _LoopClock:
@@ -58,9 +119,16 @@ def default_out_dir(scenario: Path) -> Path:
 
 
 def run_scenario(
-    scenario: str | Path, out_dir: str | Path, overrides: list[str] = (), progress: bool = False
+    scenario: str | Path,
+    out_dir: str | Path,
+    overrides: list[str] = (),
+    progress: bool = False,
+    seed: int | None = None,
 ) -> dict:
     """Run a scenario into ``out_dir``; write results, the plume field, figures and ``metrics.json``.
+
+    ``seed`` seeds every stochastic component (:mod:`plumecosim.runtime.seeds`); None keeps the
+    scenario's own seeds.
 
     Returns the metrics (also when the run failed part-way: ``status`` and ``error`` say so).
 
@@ -71,9 +139,9 @@ def run_scenario(
     """
     scenario, out_dir = Path(scenario), Path(out_dir)
     field_file = (out_dir / FIELD_FILE).resolve()
-    system = _prepare(scenario, field_file, list(overrides))  # bad input is found before the run
+    system = _prepare(scenario, field_file, list(overrides), seed)  # bad input is found before the run
     with claim(out_dir):
-        return _run_scenario(scenario, system, field_file, out_dir, progress)
+        return _run_scenario(scenario, system, field_file, out_dir, progress, seed)
 
 
 _SETTINGS = {
@@ -110,7 +178,7 @@ def check_settings(path: Path, settings: dict) -> None:
             raise SystemFileError(f"{path}: scenario.{key}: {value!r} is not allowed; expected {expected}")
 
 
-def _prepare(scenario: Path, field_file: Path, overrides: list[str]) -> System:
+def _prepare(scenario: Path, field_file: Path, overrides: list[str], seed: int | None) -> System:
     """The scenario's system with its overrides and the plume-field snapshot settings, checked."""
     system = load_system(scenario)
     settings = apply_overrides(system, overrides).scenario if overrides else system.scenario
@@ -119,10 +187,12 @@ def _prepare(scenario: Path, field_file: Path, overrides: list[str]) -> System:
         f'plume.snapshot_file="{field_file}"',
         f"plume.snapshot_interval={settings.get('snapshot_interval', 1.0)}",
     ]
-    return apply_overrides(system, [*field_overrides, *overrides])
+    return apply_seed(apply_overrides(system, [*field_overrides, *overrides]), seed)
 
 
-def _run_scenario(scenario: Path, system: System, field_file: Path, out_dir: Path, progress: bool) -> dict:
+def _run_scenario(
+    scenario: Path, system: System, field_file: Path, out_dir: Path, progress: bool, seed: int | None
+) -> dict:
     settings = system.scenario
     clock = _LoopClock()
     observers: list = [clock, *([ProgressBar(sys.stderr)] if progress else [])]
@@ -141,7 +211,7 @@ def _run_scenario(scenario: Path, system: System, field_file: Path, out_dir: Pat
             float(settings.get("realtime_factor", 1.0)), settings.get("on_overrun", "warn"), out_dir
         )
         observers.append(pacer)
-    result = FixedStepMaster(system, observers=observers).run(out_dir)
+    result = FixedStepMaster(system, observers=observers).run(out_dir, seed=seed)
     c0 = float(system.parameter("controller", "c0"))
     v_d = float(system.parameter("controller", "v_d"))
     n_max = float(system.parameter("usv", "n_max"))
@@ -149,7 +219,7 @@ def _run_scenario(scenario: Path, system: System, field_file: Path, out_dir: Pat
     field = None
     if field_file.exists() and field_file.stat().st_size > 0:
         dataset = read_snapshots(field_file)
-        dataset.to_netcdf(out_dir / "plume_field.nc")
+        write_field_netcdf(dataset, out_dir / FIELD_NETCDF)
         field = Field.from_dataset(dataset)
         field_file.unlink()
     metrics: dict = {
@@ -167,13 +237,17 @@ def _run_scenario(scenario: Path, system: System, field_file: Path, out_dir: Pat
         )
         metrics["loop_wall_time_s"] = getattr(clock, "seconds", float("nan"))
         metrics["loop_real_time_factor"] = float(metrics["simulated_time_s"] / metrics["loop_wall_time_s"])
-        plot_sensors(signals, c0, out_dir / "sensors.png")
-        plot_actuation(signals, v_d, out_dir / "actuation.png")
-        if field is not None:
-            times = tuple(settings.get("figure_times", (0.0, 20.0, 40.0, 60.0)))
-            plot_trajectory(signals, field, c0, out_dir / "trajectory.png", times)
-            if settings.get("animate", False):
-                animate(signals, field, c0, out_dir / "trajectory.gif")
+        draw_figures(
+            out_dir,
+            signals,
+            field,
+            c0,
+            v_d,
+            n_max,
+            metrics["transient_s"],
+            bool(settings.get("animate", False)),
+            tuple(settings["figure_times"]) if "figure_times" in settings else None,
+        )
     if pacer is not None:
         metrics["realtime"] = pacer.summary()
     (out_dir / "metrics.json").write_text(json_output.dumps(metrics, indent=2) + "\n")
@@ -193,7 +267,7 @@ def format_metrics(metrics: dict) -> str:
         if key in ("scenario", "error") and not value:
             continue
         text = f"{value:.4g}" if isinstance(value, float) else str(value)
-        rows.append(f"  {key:<34s} {text}")
+        rows.append(f"  {key:<38s} {text}")
     return "\n".join(rows)
 
 

@@ -4,7 +4,8 @@ For each model: run its optional generator (casadi code generation), write
 ``modelDescription.xml``, ``variables.h`` and ``variables.c`` from the variable table, compile the
 shared glue with the model sources using the system's gcc against fmpy's FMI headers, and zip
 ``modelDescription.xml``, ``binaries/linux64/<Name>.so`` and ``sources/`` into
-``fmus/<Name>.fmu``. A model whose inputs (all source texts and flags) did not change is not
+``<FMUS_DIR>/<Name>.fmu`` (``fmus/`` in a checkout, the user cache in an installed wheel: see
+:mod:`plumecosim.paths`). A model whose inputs (all source texts and flags) did not change is not
 rebuilt.
 """
 
@@ -16,8 +17,10 @@ import importlib.util
 import os
 import shutil
 import subprocess
+import sys
 import tempfile
 import zipfile
+from collections.abc import Callable
 from pathlib import Path
 
 from plumecosim.errors import EXIT_BUILD_ERROR, PlumecosimError
@@ -80,8 +83,13 @@ def _run_generator(table: ModelTable, model_dir: Path, out_dir: Path) -> list[st
     return [Path(f).name for f in files]
 
 
-def build_model(model_dir: Path, fmus_dir: Path = FMUS_DIR, force: bool = False) -> tuple[Path, bool]:
-    """Build one model; return ``(fmu_path, rebuilt)``.
+def build_model(
+    model_dir: Path,
+    fmus_dir: Path = FMUS_DIR,
+    force: bool = False,
+    on_compile: Callable[[str], None] | None = None,
+) -> tuple[Path, bool]:
+    """Build one model; return ``(fmu_path, rebuilt)``; ``on_compile(name)`` is called before compiling.
 
     Up to date (nothing generated, nothing imported) when the inputs' digest (:func:`_input_digest`)
     matches the last build's; else the sources are generated and the FMU is rebuilt if they changed.
@@ -93,7 +101,7 @@ def build_model(model_dir: Path, fmus_dir: Path = FMUS_DIR, force: bool = False)
         digest_text, _, fmu_name = input_stamp.read_text().partition(" ")
         if digest_text == inputs and (fmus_dir / fmu_name).is_file():
             return fmus_dir / fmu_name, False
-    fmu_path, rebuilt = _build_model(model_dir, fmus_dir, force)
+    fmu_path, rebuilt = _build_model(model_dir, fmus_dir, force, on_compile)
     input_stamp.parent.mkdir(parents=True, exist_ok=True)
     input_stamp.write_text(f"{inputs} {fmu_path.name}")
     return fmu_path, rebuilt
@@ -117,7 +125,9 @@ def _casadi_version() -> str:
         return ""
 
 
-def _build_model(model_dir: Path, fmus_dir: Path, force: bool) -> tuple[Path, bool]:
+def _build_model(
+    model_dir: Path, fmus_dir: Path, force: bool, on_compile: Callable[[str], None] | None
+) -> tuple[Path, bool]:
     table = load_model_table(model_dir / "model.toml")
     fmus_dir.mkdir(parents=True, exist_ok=True)
     fmu_path = fmus_dir / f"{table.name}.fmu"
@@ -152,6 +162,8 @@ def _build_model(model_dir: Path, fmus_dir: Path, force: bool) -> tuple[Path, bo
         stamp = fmus_dir / ".build" / f"{table.name}.sha256"
         if not force and fmu_path.exists() and stamp.exists() and stamp.read_text() == digest.hexdigest():
             return fmu_path, False
+        if on_compile is not None:
+            on_compile(table.name)
         binary = Path(tmp) / f"{table.name}.so"
         _compile(table.name, [src / f for f in c_files], src, binary)
         partial = fmus_dir / f".{table.name}.fmu.partial"
@@ -184,8 +196,12 @@ def build_all(
     fmus_dir: Path = FMUS_DIR,
     force: bool = False,
     names: list[str] | None = None,
+    on_compile: Callable[[str], None] | None = None,
 ) -> list[tuple[Path, bool]]:
-    """Build every model (or those named); return ``(fmu_path, rebuilt)`` per model."""
+    """Build every model (or those named); return ``(fmu_path, rebuilt)`` per model.
+
+    ``on_compile(name)`` is called before a model is compiled (not for one that is up to date).
+    """
     results = []
     for model_dir in model_dirs(models_dir):
         if (
@@ -194,5 +210,16 @@ def build_all(
             and load_model_table(model_dir / "model.toml").name not in names
         ):
             continue
-        results.append(build_model(model_dir, fmus_dir, force))
+        results.append(build_model(model_dir, fmus_dir, force, on_compile))
     return results
+
+
+def say_compiling(name: str) -> None:
+    """Tell the user on stderr that a model is being compiled (a build takes seconds per model)."""
+    print(f"plumecosim: building {name}.fmu into {FMUS_DIR} ...", file=sys.stderr, flush=True)
+
+
+def build_on_first_use() -> None:
+    """Build the models into :data:`FMUS_DIR` because a system file needs an FMU not built yet."""
+    print(f"plumecosim: first use: building the FMUs from {MODELS_DIR} (about a minute)", file=sys.stderr)
+    build_all(on_compile=say_compiling)
