@@ -14,10 +14,10 @@ import pytest
 
 from plumecosim.cli import main
 from plumecosim.mission.scenario import _prepare
-from plumecosim.paths import DEFAULT_SCENARIO, REPO_ROOT
+from plumecosim.paths import DEFAULT_SCENARIO, FMUS_DIR
 from plumecosim.runtime.json_output import dumps
 
-LAGS = REPO_ROOT / "tests" / "systems" / "coupled_lags.toml"
+LAGS = Path(__file__).parent / "systems" / "coupled_lags.toml"
 
 
 def _one_line_error(capsys, argv: list[str], code: int = 2) -> str:
@@ -84,7 +84,7 @@ def test_a_non_utf8_system_file_is_one_line(capsys, tmp_path):
     """Failed on the old code: UnicodeDecodeError traceback (run and validate)."""
     system = tmp_path / "latin1.toml"
     system.write_bytes(
-        b"# caf\xe9\n" + LAGS.read_bytes().replace(b"../../fmus", str(REPO_ROOT / "fmus").encode())
+        b"# caf\xe9\n" + LAGS.read_bytes().replace(b"../../fmus", str(FMUS_DIR).encode())
     )
     err = _one_line_error(capsys, ["run", str(system), "--quiet", "--out", str(tmp_path / "out")])
     assert "byte 0xe9 at offset 5 is not UTF-8" in err
@@ -94,7 +94,7 @@ def test_a_non_utf8_system_file_is_one_line(capsys, tmp_path):
 def test_required_inputs_must_be_a_boolean(capsys, tmp_path):
     """Failed on the old code: required_inputs = "no" was taken as true."""
     system = tmp_path / "system.toml"
-    text = LAGS.read_text().replace("../../fmus", str(REPO_ROOT / "fmus"))
+    text = LAGS.read_text().replace("../../fmus", str(FMUS_DIR))
     system.write_text(text.replace("[components.b]\n", '[components.b]\nrequired_inputs = "no"\n'))
     err = _one_line_error(capsys, ["run", str(system), "--quiet", "--out", str(tmp_path / "out")])
     assert "components.b.required_inputs: 'no' is not a boolean; expected true or false" in err

@@ -19,11 +19,11 @@ from pathlib import Path
 import netCDF4
 import pytest
 
-from plumecosim.paths import REPO_ROOT
+from plumecosim.paths import FMUS_DIR
 from plumecosim.runtime.outdir import STATE_FILE, OutDirError, claim, folder_state
 
-LAGS = REPO_ROOT / "tests" / "systems" / "coupled_lags.toml"
-LAG_FMU = REPO_ROOT / "fmus" / "Lag.fmu"
+LAGS = Path(__file__).parent / "systems" / "coupled_lags.toml"
+LAG_FMU = FMUS_DIR / "Lag.fmu"
 
 
 def _plumecosim(*args: str, **kwargs) -> subprocess.Popen:
