@@ -239,7 +239,11 @@ def test_ssp_export_is_well_formed(tmp_path, fmus):
     system = load_system(SYSTEMS / "coupled_lags.toml")
     path = write_ssp(system, tmp_path / "lags.ssp")
     with zipfile.ZipFile(path) as archive:
-        assert sorted(archive.namelist()) == ["SystemStructure.ssd", "resources/Lag.fmu"]
+        assert sorted(archive.namelist()) == [
+            "SystemStructure.ssd",
+            "resources/Lag.fmu",
+            "resources/parameters.ssv",
+        ]
         root = ET.fromstring(archive.read("SystemStructure.ssd"))
     ns = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription"}
     assert [c.get("name") for c in root.iterfind(".//ssd:Component", ns)] == ["a", "b"]
