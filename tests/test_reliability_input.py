@@ -83,9 +83,7 @@ def test_python_components_that_fail_are_one_line(capsys, tmp_path, source, code
 def test_a_non_utf8_system_file_is_one_line(capsys, tmp_path):
     """Failed on the old code: UnicodeDecodeError traceback (run and validate)."""
     system = tmp_path / "latin1.toml"
-    system.write_bytes(
-        b"# caf\xe9\n" + LAGS.read_bytes().replace(b"../../fmus", str(FMUS_DIR).encode())
-    )
+    system.write_bytes(b"# caf\xe9\n" + LAGS.read_bytes().replace(b"../../fmus", str(FMUS_DIR).encode()))
     err = _one_line_error(capsys, ["run", str(system), "--quiet", "--out", str(tmp_path / "out")])
     assert "byte 0xe9 at offset 5 is not UTF-8" in err
     assert "is not UTF-8" in _one_line_error(capsys, ["validate", str(system)])
