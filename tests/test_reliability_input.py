@@ -120,7 +120,7 @@ def test_bad_scenario_settings_are_found_before_the_run(capsys, tmp_path, overri
 
 def test_snapshot_interval_override_reaches_the_plume(tmp_path):
     """Failed on the old code: --set scenario.snapshot_interval=... was ignored (the plume kept 1 s)."""
-    system = _prepare(DEFAULT_SCENARIO, tmp_path / "f.bin", ["scenario.snapshot_interval=2.5"])
+    system = _prepare(DEFAULT_SCENARIO, tmp_path / "f.bin", ["scenario.snapshot_interval=2.5"], None)
     assert system.parameter("plume", "snapshot_interval") == 2.5
 
 

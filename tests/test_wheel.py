@@ -14,7 +14,9 @@ import pytest
 
 from plumecosim import __version__
 from plumecosim.mission.scenario import run_scenario
-from plumecosim.paths import DEFAULT_SCENARIO
+from plumecosim.paths import DEFAULT_SCENARIO, MODELS_DIR
+from plumecosim.toolchain.build import model_dirs
+from plumecosim.toolchain.model_table import load_model_table
 
 REPO = Path(__file__).resolve().parent.parent
 TIMING = ("wall_time_s", "real_time_factor", "loop_wall_time_s", "loop_real_time_factor")
@@ -63,13 +65,8 @@ def test_the_wheel_runs_case1_from_anywhere_with_the_checkouts_metrics(fmus, tmp
     run = _run([plumecosim, "run", "--out", "case1", "-q"], cwd=elsewhere, env=env)
     fmus_cache = cache / "plumecosim" / __version__ / "fmus"
     assert f"building USV.fmu into {fmus_cache}" in run.stderr  # the first use says what it builds
-    assert sorted(p.name for p in fmus_cache.glob("*.fmu")) == [
-        "Controller.fmu",
-        "Lag.fmu",
-        "Plume.fmu",
-        "Sensor.fmu",
-        "USV.fmu",
-    ]
+    built = sorted(p.name for p in fmus_cache.glob("*.fmu"))  # every model the wheel ships
+    assert built == sorted(f"{load_model_table(d / 'model.toml').name}.fmu" for d in model_dirs(MODELS_DIR))
     assert "no problems found" in _run([plumecosim, "validate"], cwd=elsewhere, env=env).stdout
     installed = json.loads((elsewhere / "case1" / "metrics.json").read_text())
     assert "site-packages" in installed["scenario"]  # the packaged scenario, not this checkout's

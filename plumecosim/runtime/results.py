@@ -329,7 +329,9 @@ class Recorder:
         if k % self.decimation:
             return
         i = self.count
-        self.time[i] = t if self._ticks is None else self._ticks(k)
+        tick = t if self._ticks is None else self._ticks(k)
+        # the exact decimal tick; a run ended early (fmi2Terminated) records its own last time
+        self.time[i] = tick if abs(tick - t) <= 1e-9 * max(1.0, abs(t)) else t
         self.data[i] = master.values[self.index]
         self.count = i + 1
         if self.count - self.queued >= self.flush_every:
