@@ -13,9 +13,9 @@ from pathlib import Path
 import pytest
 
 from plumecosim.cli import main
-from plumecosim.mission.scenario import _prepare
+from plumecosim.mission.scenario import prepare_scenario
 from plumecosim.paths import DEFAULT_SCENARIO, FMUS_DIR
-from plumecosim.runtime.json_output import dumps
+from plumecosim.runtime.json_output import dumps, loads
 
 LAGS = Path(__file__).parent / "systems" / "coupled_lags.toml"
 
@@ -120,7 +120,7 @@ def test_bad_scenario_settings_are_found_before_the_run(capsys, tmp_path, overri
 
 def test_snapshot_interval_override_reaches_the_plume(tmp_path):
     """Failed on the old code: --set scenario.snapshot_interval=... was ignored (the plume kept 1 s)."""
-    system = _prepare(DEFAULT_SCENARIO, tmp_path / "f.bin", ["scenario.snapshot_interval=2.5"], None)
+    system = prepare_scenario(DEFAULT_SCENARIO, tmp_path / "f.bin", ["scenario.snapshot_interval=2.5"], None)
     assert system.parameter("plume", "snapshot_interval") == 2.5
 
 
@@ -153,6 +153,34 @@ def test_json_output_writes_non_finite_numbers_as_flagged_nulls():
         "ok": 2.0,
         "non_finite": {"a": "nan", "nested.b[1]": "-inf"},
     }
+
+
+def test_json_output_loads_restores_what_dumps_flagged():
+    data = {"a": math.nan, "nested": {"b": [1.0, -math.inf]}, "ok": 2.0}
+    back = loads(dumps(data))
+    assert math.isnan(back["a"]) and back["nested"]["b"] == [1.0, -math.inf] and back["ok"] == 2.0
+    assert loads(dumps([math.inf, 1])) == [math.inf, 1] and loads(dumps({"value": 1})) == {"value": 1}
+
+
+def test_a_study_runs_json_files_are_strict_json_with_nan_metrics_and_runner_time(tmp_path):
+    """Failed on the old code: a study's result.json, metrics.json and manifest held NaN (the
+    runner's NaN metric, and runner_time = NaN of a run that raised), which strict parsers refuse."""
+    from plumecosim.studies.execution import execute_run
+
+    runner = f"{Path(__file__).parent / 'study_runners.py'}:oscillator"
+    scenario = str(Path(__file__).parent / "studies" / "oscillator_scenario.toml")
+    nan_metric = execute_run(runner, scenario, ["osc.steps=0"], str(tmp_path / "nan"), 120)
+    raised = execute_run(runner, scenario, ["osc.fail_k1=1"], str(tmp_path / "raised"), 120)
+    assert math.isnan(nan_metric["metrics"]["decay"]) and nan_metric["status"] == "done"
+    assert raised["status"] == "failed" and math.isnan(raised["runner_time"])
+    files = sorted(tmp_path.rglob("*.json"))
+    assert {f.name for f in files} >= {"result.json", "metrics.json"}
+    for path in files:
+        _strict_loads(path.read_text())
+    assert (
+        loads((tmp_path / "nan" / "result.json").read_text())["metrics"]["rho"]
+        == nan_metric["metrics"]["rho"]
+    )
 
 
 def _study(tmp_path: Path, body: str) -> Path:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import os
 import random
+import re
 import signal
 import subprocess
 import sys
@@ -189,7 +190,6 @@ def _damaged_copy(tmp_path: Path, kind: str) -> Path:
 def test_a_damaged_fmu_library_is_one_line_for_run_and_validate(tmp_path, kind, message):
     """Failed on the old code: a truncated library killed the process with SIGBUS (no message) and
     validate said "no problems found"; win64-only and junk libraries ended in a traceback."""
-    import re
 
     system = _damaged_copy(tmp_path, kind)
     code, text = _run("run", str(system), "--quiet", "--out", str(tmp_path / "out"))
@@ -216,24 +216,114 @@ def _interrupt_scenario(out: Path, extra: list[str], ready) -> tuple[subprocess.
     return process, err, time.monotonic() - sent
 
 
-@pytest.mark.slow
 def test_ctrl_c_in_a_fine_grid_spin_up_stops_the_run_with_a_record(tmp_path):
-    """Failed on the old code: the plume's spin-up at dx = 0.05 m ran inside one C call and Ctrl-C
-    was ignored for over a minute."""
-    out = tmp_path / "out"
-    started = []
-
-    def in_spin_up() -> bool:  # the run holds its folder: the FMUs are being set up and initialized
-        if folder_state(out) == "running":
-            started.append(time.monotonic())
-        return bool(started) and time.monotonic() - started[0] > 3.0
-
-    process, err, seconds = _interrupt_scenario(out, ["--set", "plume.dx=0.05"], in_spin_up)
+    """Failed on the old code: the plume's spin-up at dx = 0.05 m (about 20 min here) ran inside one C
+    call, showed no progress and Ctrl-C was ignored for over a minute; then it was abandoned in a
+    thread (2.8 s to exit, the instance never freed). Now it runs in slices of about 0.1 s, with
+    progress lines, and stops between two slices."""
+    out, log = tmp_path / "out", tmp_path / "stderr.txt"
+    with open(log, "w") as stderr:
+        process = subprocess.Popen(
+            [sys.executable, "-m", "plumecosim", "run", "--out", str(out), "--set", "plume.dx=0.05"],
+            stdout=subprocess.DEVNULL,
+            stderr=stderr,
+            text=True,
+        )
+        end = time.monotonic() + 240
+        while "plume: initializing [" not in log.read_text() and time.monotonic() < end:
+            assert process.poll() is None, log.read_text()
+            time.sleep(0.05)
+        sent = time.monotonic()
+        process.send_signal(signal.SIGINT)
+        process.wait(timeout=60)
+        seconds = time.monotonic() - sent
+    err = log.read_text()
     print(f"Ctrl-C to exit: {seconds:.2f} s")
+    assert seconds < 20  # a functional bound: the spin-up has about 20 min to go (the exit takes < 1 s)
     assert process.returncode == 1 and "Traceback" not in err
+    assert re.search(r"plume: initializing \[#*\s*\] +\d+\.\d %", err), err
     assert "interrupted (Ctrl-C)" in err and str(out) in err
     assert json.loads((out / "metrics.json").read_text())["status"] == "interrupted"
     assert folder_state(out) == "complete"
+
+
+_SPIN_UP = {
+    "dx": 0.5,
+    "min_feature_size": 1.0,
+    "spinup_time": 30.0,
+    "source_x": -2.0,
+}  # the plume reaches the query point (0, 0)
+
+
+def _plume_in_slices(on_slice) -> tuple[list[float], object]:
+    """Initialize the Plume FMU through FMUComponent with slices of 1000 to 2000 cell updates; the
+    values of c[1] and total_mass after initialization and the component (not freed)."""
+    import numpy as np
+
+    from plumecosim.runtime.components import FMUComponent
+
+    plume = FMUComponent("plume", FMUS_DIR / "Plume.fmu")
+    plume.SLICE_SECONDS = 1e-9  # never grow the first budget
+    plume._slice_budget = 2000.0
+    plume.initialization_progress = on_slice
+    plume.setup(0.0, 1.0, _SPIN_UP)
+    plume.enter_initialization()
+    plume.configure_exchange(["c[1]", "total_mass"], [])
+    values = np.zeros(2)
+    plume.get_values(values)
+    plume.exit_initialization()
+    return values.tolist(), plume
+
+
+def test_the_plume_spin_up_in_slices_is_bit_identical_to_fmpys_one_call():
+    """The spin-up run in many slices from plumecosim gives the same bits as fmpy's simulate_fmu,
+    which knows nothing of the slices (the whole spin-up in its first get)."""
+    from fmpy import simulate_fmu
+
+    fractions: list[float] = []
+    values, plume = _plume_in_slices(lambda name, fraction: fractions.append(fraction))
+    plume.free()
+    reference = simulate_fmu(
+        str(FMUS_DIR / "Plume.fmu"),
+        stop_time=1.0,
+        step_size=1.0,
+        output_interval=1.0,
+        start_values=_SPIN_UP,
+        output=["c[1]", "total_mass"],
+    )
+    assert len(fractions) > 50 and fractions == sorted(fractions) and 0 <= fractions[0] < fractions[-1] < 1
+    assert values[0] > 1.0  # the plume has reached the query point
+    assert values == [reference["c[1]"][0], reference["total_mass"][0]]  # exact: same operations, same order
+
+
+def test_ctrl_c_between_spin_up_slices_leaves_the_instance_freeable():
+    """Failed on the old code, which abandoned the call in a thread and never freed the instance: an
+    interrupt between two slices leaves no call running, and free() releases the instance and its files."""
+    calls: list[float] = []
+
+    def interrupt(name: str, fraction: float) -> None:
+        calls.append(fraction)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+
+    from plumecosim.runtime.components import FMUComponent
+
+    plume = FMUComponent("plume", FMUS_DIR / "Plume.fmu")
+    plume.SLICE_SECONDS, plume._slice_budget = 1e-9, 2000.0
+    plume.initialization_progress = interrupt
+    plume.setup(0.0, 1.0, _SPIN_UP)
+    plume.enter_initialization()
+    plume.configure_exchange(["c[1]"], [])
+    import numpy as np
+
+    with pytest.raises(KeyboardInterrupt):
+        plume.get_values(np.zeros(1))
+    folder = Path(plume._unzip_dir)
+    plume.free()
+    assert len(calls) == 3 and not folder.exists() and plume._slave is None
+    values, again = _plume_in_slices(None)  # the process goes on: a new instance initializes fully
+    again.free()
+    assert values[0] > 1.0
 
 
 @pytest.mark.slow

@@ -9,7 +9,8 @@
  * vessel's prop-wash k_v is advanced on a small window around the vessel only, half of dt_a before and
  * half after the uniform sub-steps, with its own sub-steps. Every sub-step time is t + (tick + 1/2) dt
  * with an integer tick. The hot loops are branch-free and compiled twice (AVX2 and baseline x86-64,
- * chosen at load time; the same operations in the same order, so the same bits). See readme.md.
+ * chosen at load time; the same operations in the same order, so the same bits). The spin-up runs in
+ * slices (model_initialize_slice; a slice stops after a sub-step, so slicing changes no bit). See readme.md.
  */
 #include <math.h>
 #include <stdio.h>
@@ -26,6 +27,16 @@
 enum { BOUNDARY_OPEN = 0, BOUNDARY_CLOSED = 1, BOUNDARY_PERIODIC = 2 };
 enum { GHOST_ZERO, GHOST_COPY, GHOST_MIRROR, GHOST_WRAP }; /* clean inflow, outflow, wall, periodic */
 
+/* The advance of the field from t to t + h as a resumable loop: n_a advection intervals of dt_a, each an
+ * advection part and a diffusion part of n_d sub-steps (order alternating); the cursor (a, part, d)
+ * says what comes next, so the work can be done in slices with the same operations in the same order. */
+typedef struct {
+    double t, h, dt_a, dt, r;
+    int n_a, n_d;
+    bool spinup, mixing;
+    int a, part, d; /* cursor: next interval, part of it (0, 1), diffusion sub-step of that part */
+} Advance;
+
 typedef struct {
     int nx, ny, stride; /* stride = nx + 2 NG */
     double dx, xc0, yc0; /* cell size and centre of cell (0, 0) */
@@ -37,10 +48,12 @@ typedef struct {
     FILE *snapshot;
     long next_frame;
     bool warned_source;
+    Advance spinup;      /* the spin-up, run in slices by model_initialize_slice */
+    bool spinning, ready; /* spin-up under way; initial field complete */
 } Plume;
 
 typedef struct {
-    double mass_out, mass_released; /* accumulated by advance() */
+    double mass_out, mass_released; /* accumulated by advance_run() */
     int substeps;
 } Tally;
 
@@ -294,47 +307,75 @@ static void release(ModelInstance *m, Plume *p, double t_mid, double dt, bool sp
 
 /* ------------------------------------------------------------------------- time stepping ---- */
 
-/* Advance the field from t to t + h; spin-up keeps the source on at its initial position. */
-static void advance(ModelInstance *m, Plume *p, double t, double h, bool spinup, Tally *tally) {
-    int boundary = m->i[I_boundary];
+
+/* Plan the advance from t to t + h; spin-up keeps the source on at its initial position. */
+static void advance_begin(ModelInstance *m, Plume *p, double t, double h, bool spinup, Advance *s) {
     double speed = hypot(m->r[R_current_u0], m->r[R_current_v0]), dx = p->dx;
-    int n_a = (int)ceil(h * speed / (COURANT * dx));
-    if (n_a < 1) n_a = 1;
-    double dt_a = h / n_a;
+    memset(s, 0, sizeof *s);
+    s->t = t;
+    s->h = h;
+    s->spinup = spinup;
+    s->n_a = (int)ceil(h * speed / (COURANT * dx));
+    if (s->n_a < 1) s->n_a = 1;
+    s->dt_a = h / s->n_a;
     /* prop-wash: half of the interval before the uniform diffusion and half after (Strang) */
-    bool mixing = m->b[B_vessel_mixing] && !spinup && prepare_mixing(p, m, 0.5 * dt_a);
+    s->mixing = m->b[B_vessel_mixing] && !spinup && prepare_mixing(p, m, 0.5 * s->dt_a);
     double k = m->r[R_k];
-    int n_d = (int)ceil(dt_a * k / (DIFFUSION_NUMBER * dx * dx));
-    if (n_d < 1) n_d = 1;
-    double dt = dt_a / n_d, r = k * dt / (dx * dx);
-    for (int a = 0; a < n_a; a++) {
+    s->n_d = (int)ceil(s->dt_a * k / (DIFFUSION_NUMBER * dx * dx));
+    if (s->n_d < 1) s->n_d = 1;
+    s->dt = s->dt_a / s->n_d;
+    s->r = k * s->dt / (dx * dx);
+}
+
+/* Fraction of the planned advance done, counting an advection part as 2 sub-steps. */
+static double advance_fraction(const Advance *s) {
+    bool even = s->a % 2 == 0; /* advection first */
+    double done = (double)s->a * (s->n_d + 2) + (s->part == 1 ? (even ? 2 : s->n_d) : 0);
+    if (even == (s->part == 1)) done += s->d; /* in the diffusion part */
+    return done / ((double)s->n_a * (s->n_d + 2));
+}
+
+/* Do about `budget` cell updates of the planned advance (at least one sub-step); true when it is done. */
+static bool advance_run(ModelInstance *m, Plume *p, Advance *s, double budget, Tally *tally) {
+    int boundary = m->i[I_boundary];
+    double cells = (double)p->nx * p->ny, spent = 0;
+    while (s->a < s->n_a) {
+        if (spent >= budget) return false;
+        int a = s->a;
         double u, v;
-        current_at(m, t + (a + 0.5) * dt_a, &u, &v);
-        for (int part = 0; part < 2; part++) {
-            bool advect_now = (part == 0) == (a % 2 == 0);
-            if (advect_now) {
-                int first = a % 2 == 0 ? 0 : 1; /* x then y, or y then x */
-                for (int sweep = 0; sweep < 2; sweep++) {
-                    int axis = sweep == 0 ? first : 1 - first;
-                    double nu = (axis == 0 ? u : v) * dt_a / dx;
-                    if (nu == 0) continue;
-                    fill_ghosts(p, boundary, u, v);
-                    tally->mass_out += advect(p, axis, nu, boundary);
-                }
-                continue;
-            }
-            if (mixing) vessel_mixing(p);
-            for (int d = 0; d < n_d; d++) {
-                long tick = (long)a * n_d + d;
+        current_at(m, s->t + (a + 0.5) * s->dt_a, &u, &v);
+        bool advect_now = (s->part == 0) == (a % 2 == 0);
+        if (advect_now) {
+            int first = a % 2 == 0 ? 0 : 1; /* x then y, or y then x */
+            for (int sweep = 0; sweep < 2; sweep++) {
+                int axis = sweep == 0 ? first : 1 - first;
+                double nu = (axis == 0 ? u : v) * s->dt_a / p->dx;
+                if (nu == 0) continue;
                 fill_ghosts(p, boundary, u, v);
-                tally->mass_out += diffuse(p, r, boundary);
-                release(m, p, t + (tick + 0.5) * dt, dt, spinup, tally);
+                tally->mass_out += advect(p, axis, nu, boundary);
+            }
+            spent += 2 * cells;
+        } else {
+            if (s->d == 0 && s->mixing) vessel_mixing(p);
+            for (; s->d < s->n_d && spent < budget; s->d++) {
+                long tick = (long)a * s->n_d + s->d;
+                fill_ghosts(p, boundary, u, v);
+                tally->mass_out += diffuse(p, s->r, boundary);
+                release(m, p, s->t + (tick + 0.5) * s->dt, s->dt, s->spinup, tally);
                 swap_fields(p);
                 tally->substeps++;
+                spent += cells;
             }
-            if (mixing) vessel_mixing(p);
+            if (s->d < s->n_d) return false;
+            if (s->mixing) vessel_mixing(p);
+            s->d = 0;
+        }
+        if (++s->part == 2) {
+            s->part = 0;
+            s->a++;
         }
     }
+    return true;
 }
 
 /* Eight partial sums per row: independent additions that pipeline and vectorise. */
@@ -508,15 +549,31 @@ ModelStatus model_initialize(ModelInstance *m) {
     }
     m->i[I_nx] = nx;
     m->i[I_ny] = ny;
-    Tally tally = {0, 0, 0};
-    if (m->r[R_spinup_time] > 0)
-        advance(m, p, m->start_time - m->r[R_spinup_time], m->r[R_spinup_time], true, &tally);
+    p->spinning = m->r[R_spinup_time] > 0;
+    if (p->spinning) advance_begin(m, p, m->start_time - m->r[R_spinup_time], m->r[R_spinup_time], true, &p->spinup);
+    return MODEL_OK;
+}
+
+/* The spin-up in slices of about `budget` cell updates, then the puff, the masses and the snapshot file. */
+ModelStatus model_initialize_slice(ModelInstance *m, double budget, double *fraction) {
+    Plume *p = m->data;
+    *fraction = 1;
+    if (p->ready) return MODEL_OK;
+    if (p->spinning) {
+        Tally tally = {0, 0, 0};
+        if (!advance_run(m, p, &p->spinup, budget, &tally)) {
+            *fraction = advance_fraction(&p->spinup);
+            return MODEL_OK;
+        }
+        p->spinning = false;
+    }
+    p->ready = true;
     double puff = m->r[R_puff_mass];
     if (puff > 0) {
         double s2 = m->r[R_puff_width] * m->r[R_puff_width], peak = puff / (2 * M_PI * s2);
-        for (int j = 0; j < ny; j++) {
+        for (int j = 0; j < p->ny; j++) {
             double y = p->yc0 + j * p->dx - m->r[R_puff_y];
-            for (int i = 0; i < nx; i++) {
+            for (int i = 0; i < p->nx; i++) {
                 double x = p->xc0 + i * p->dx - m->r[R_puff_x];
                 p->c[AT(p, i, j)] += peak * exp(-(x * x + y * y) / (2 * s2));
             }
@@ -544,7 +601,9 @@ ModelStatus model_step(ModelInstance *m, double t, double h) {
         }
     }
     Tally tally = {0, 0, 0};
-    advance(m, p, t, h, false, &tally);
+    Advance plan;
+    advance_begin(m, p, t, h, false, &plan);
+    advance_run(m, p, &plan, INFINITY, &tally);
     m->r[R_mass_out] += tally.mass_out;
     m->r[R_mass_released] += tally.mass_released;
     m->i[I_substeps] += tally.substeps;

@@ -139,7 +139,7 @@ def run_scenario(
     """
     scenario, out_dir = Path(scenario), Path(out_dir)
     field_file = (out_dir / FIELD_FILE).resolve()
-    system = _prepare(scenario, field_file, list(overrides), seed)  # bad input is found before the run
+    system = prepare_scenario(scenario, field_file, overrides, seed)  # bad input is found before the run
     with claim(out_dir):
         return _run_scenario(scenario, system, field_file, out_dir, progress, seed)
 
@@ -178,8 +178,18 @@ def check_settings(path: Path, settings: dict) -> None:
             raise SystemFileError(f"{path}: scenario.{key}: {value!r} is not allowed; expected {expected}")
 
 
-def _prepare(scenario: Path, field_file: Path, overrides: list[str], seed: int | None) -> System:
-    """The scenario's system with its overrides and the plume-field snapshot settings, checked."""
+def prepare_scenario(
+    scenario: str | Path, field_file: str | Path, overrides: list[str] = (), seed: int | None = None
+) -> System:
+    """The system a scenario run would run: the file with its overrides, its ``[scenario]`` settings
+    checked, the plume's snapshots going to ``field_file`` every ``snapshot_interval`` and the seeds.
+
+    Raises
+    ------
+    SystemFileError
+        If the scenario file, its settings or an override is wrong.
+    """
+    scenario, overrides = Path(scenario), list(overrides)
     system = load_system(scenario)
     settings = apply_overrides(system, overrides).scenario if overrides else system.scenario
     check_settings(scenario, settings)

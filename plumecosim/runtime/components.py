@@ -17,7 +17,9 @@ import itertools
 import math
 import shutil
 import tempfile
+import time as wall_clock
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -25,7 +27,6 @@ from typing import Any
 import numpy as np
 
 from plumecosim.errors import EXIT_RUN_FAILED, PlumecosimError
-from plumecosim.runtime import interruptible
 
 FMI_STATUS = ("ok", "warning", "discard", "error", "fatal", "pending")
 
@@ -259,10 +260,19 @@ FMI2_FUNCTIONS: dict[str, list] = {
 _FMI2_TERMINATED, _FMI2_LAST_SUCCESSFUL_TIME = 3, 2  # fmi2StatusKind
 
 
+#: plumecosim's glue extensions (not FMI functions; an FMU without them runs the same, in one call)
+EXTENSION_FUNCTIONS: dict[str, list] = {
+    "plumecosimInitializeSlice": [_COMPONENT, ctypes.c_double, ctypes.POINTER(ctypes.c_double)],
+}
+
+
 def _bind_fmi_functions(dll: ctypes.CDLL) -> dict[str, Any]:
-    """The functions of :data:`FMI2_FUNCTIONS` from an FMU's library, declared once from the table."""
+    """The functions of :data:`FMI2_FUNCTIONS` (and those of :data:`EXTENSION_FUNCTIONS` the library
+    has) from an FMU's library, declared once from the tables."""
     bound = {}
-    for name, argtypes in FMI2_FUNCTIONS.items():
+    for name, argtypes in (*FMI2_FUNCTIONS.items(), *EXTENSION_FUNCTIONS.items()):
+        if name in EXTENSION_FUNCTIONS and not hasattr(dll, name):
+            continue
         function = getattr(dll, name)
         function.argtypes = argtypes
         function.restype = ctypes.c_int
@@ -328,6 +338,9 @@ class FMUComponent(Component):
         Ask the FMU to log its debug categories too.
     """
 
+    #: Wall-clock length aimed at for one slice of a long initialization, s
+    SLICE_SECONDS = 0.1
+
     def __init__(self, name: str, fmu_path: str | Path, logging_on: bool = False):
         super().__init__(name)
         from fmpy import read_model_description
@@ -339,7 +352,9 @@ class FMUComponent(Component):
         self.log: list[str] = []
         self.time = 0.0
         self._slave = None
-        self._busy = False
+        #: Called ``(name, fraction)`` between the slices of a long initialization (the master sets it)
+        self.initialization_progress: Callable[[str, float], None] | None = None
+        self._slice_budget = 1.0e6  # model work units per slice, adapted to SLICE_SECONDS
         self._unzip_dir: str | None = None
         self._get: list[_Batch] = []
         self._set: list[_Batch] = []
@@ -446,17 +461,31 @@ class FMUComponent(Component):
         self._mode = " in Initialization Mode"
 
     def exit_initialization(self) -> None:
-        self._check(self._long_call(self._fn["fmi2ExitInitializationMode"]), "fmi2ExitInitializationMode")
+        self._initialize_in_slices("fmi2ExitInitializationMode")
+        self._check(self._fn["fmi2ExitInitializationMode"](self._c), "fmi2ExitInitializationMode")
         self._mode = ""
 
-    def _long_call(self, function, *args):
-        """A call that may run long (the model's initialization, e.g. the plume's spin-up, runs at the
-        first get in Initialization Mode or at its exit): Ctrl-C must stop the run."""
-        try:
-            return interruptible.call(function, self._c, *args)
-        except KeyboardInterrupt:
-            self._busy = True  # the call still runs in its thread: the instance must not be freed
-            raise
+    def _initialize_in_slices(self, function: str) -> None:
+        """Do the model's long initialization (the plume's spin-up), which ``function`` would otherwise
+        run in one C call, in slices of about :attr:`SLICE_SECONDS` through the glue's
+        ``plumecosimInitializeSlice``: Ctrl-C is seen between slices (the instance stays freeable) and
+        :attr:`initialization_progress` hears the fraction done. Nothing to do for an FMU without it."""
+        initialize_slice = self._fn.get("plumecosimInitializeSlice")
+        if initialize_slice is None:
+            return
+        fraction, budget = ctypes.c_double(0.0), self._slice_budget
+        while True:
+            started = wall_clock.perf_counter()
+            status = initialize_slice(self._c, budget, ctypes.byref(fraction))
+            if status:
+                self._check(status, f"{function}{self._mode}")
+            if fraction.value >= 1.0:
+                break
+            elapsed = wall_clock.perf_counter() - started
+            budget = max(1000.0, budget * min(4.0, max(0.25, self.SLICE_SECONDS / max(elapsed, 1e-6))))
+            if self.initialization_progress is not None:
+                self.initialization_progress(self.name, fraction.value)
+        self._slice_budget = budget
 
     def _batches(self, names: list[str]) -> list[_Batch]:
         batches = []
@@ -483,10 +512,9 @@ class FMUComponent(Component):
 
     def get_values(self, out: np.ndarray) -> None:
         for b in self._get:
-            if self._mode:  # Initialization Mode: this get may initialize the model
-                status = self._long_call(self._get_fn[b.type], b.refs_p, b.n, b.buffer_p)
-            else:
-                status = self._get_fn[b.type](self._c, b.refs_p, b.n, b.buffer_p)
+            if self._mode:  # Initialization Mode: this get would initialize the model
+                self._initialize_in_slices(f"fmi2Get{b.type}")
+            status = self._get_fn[b.type](self._c, b.refs_p, b.n, b.buffer_p)
             if status:
                 self._check(status, f"fmi2Get{b.type}{self._mode}")
             if b.contiguous and b.n == out.shape[0]:
@@ -517,8 +545,6 @@ class FMUComponent(Component):
             self._check(self._fn["fmi2Terminate"](self._c), "fmi2Terminate")
 
     def free(self) -> None:
-        if self._busy:
-            return  # interrupted inside a call that is still running: leave its memory and files
         if self._slave is not None:
             try:
                 self._slave.freeInstance()

@@ -2,7 +2,8 @@
 
 ``json.dumps`` writes ``NaN`` and ``Infinity``, which JSON does not allow (``jq``, browsers and most
 JSON libraries refuse the file). :func:`dumps` writes ``null`` instead and lists each such value's
-key path and original value under the top-level key ``"non_finite"``.
+key path and original value under the top-level key ``"non_finite"``; :func:`loads` reads such a
+file back with the values restored.
 
 Examples
 --------
@@ -14,6 +15,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from typing import Any
 
 NON_FINITE_KEY = "non_finite"
@@ -42,3 +44,32 @@ def dumps(data: Any, **kwargs: Any) -> str:
         else:
             clean = {"value": clean, NON_FINITE_KEY: found}
     return json.dumps(clean, allow_nan=False, **kwargs)
+
+
+_PATH_PART = re.compile(r"\[(\d+)\]|\.?([^.\[\]]+)")
+
+
+def loads(text: str) -> Any:
+    """Parse JSON written by :func:`dumps`: each flagged ``null`` gets its non-finite value back
+    (and the ``non_finite`` key goes); other JSON is returned as ``json.loads`` reads it.
+
+    Examples
+    --------
+    >>> loads(dumps({"error_ppb": float("nan"), "runs": [1.0, float("inf")]}))
+    {'error_ppb': nan, 'runs': [1.0, inf]}
+    """
+    data = json.loads(text)
+    if not (isinstance(data, dict) and isinstance(data.get(NON_FINITE_KEY), dict)):
+        return data
+    found = data.pop(NON_FINITE_KEY)
+    if set(data) == {"value"} and all(path == "." or path.startswith("[") for path in found):
+        data = data["value"]  # dumps wrapped a value that is not a dict
+    for path, value in found.items():
+        if path == ".":
+            return float(value)
+        parts = [int(index) if index else key for index, key in _PATH_PART.findall(path)]
+        holder = data
+        for part in parts[:-1]:
+            holder = holder[part]
+        holder[parts[-1]] = float(value)
+    return data

@@ -206,6 +206,7 @@ class FixedStepMaster:
         started = wall_clock.perf_counter()
         self.status, self.error, self.time, self.step_index = "running", None, t0, 0
         observers_started: list[Observer] = []
+        self._report_initialization(comps, observers)
         try:
             try:
                 for name, comp, _ in comps:
@@ -247,6 +248,20 @@ class FixedStepMaster:
         if result.ok and out_dir is not None:
             result.extra_paths = self._write_extra(Path(out_dir))
         return result
+
+    def _report_initialization(self, comps, observers: list[Observer]) -> None:
+        """Hand the observers that have ``on_initialization`` the progress of long initializations."""
+        listeners = [o for o in observers if hasattr(o, "on_initialization")]
+        if not listeners:
+            return
+
+        def report(name: str, fraction: float) -> None:
+            for listener in listeners:
+                listener.on_initialization(name, fraction, self)
+
+        for _, comp, _ in comps:
+            if hasattr(comp, "initialization_progress"):
+                comp.initialization_progress = report
 
     def _end_early(self, comps, end: Terminated, observers: list[Observer]) -> None:
         """A component ended the run legally in the step from :attr:`time`: read every component and
@@ -373,6 +388,22 @@ class ProgressBar:
         self.stream = stream
         self.lines = lines
         self.min_seconds = min_seconds
+        self._initializing: dict[str, list[float]] = {}  # name -> [started, last line]
+
+    def on_initialization(self, name: str, fraction: float, master: FixedStepMaster) -> None:
+        """A line every ``min_seconds`` while component ``name`` initializes (e.g. the plume's spin-up)."""
+        now = wall_clock.perf_counter()
+        started, last = self._initializing.setdefault(name, [now, now])
+        if now - last < self.min_seconds:
+            return
+        self._initializing[name][1] = now
+        elapsed = now - started
+        eta = f", eta {elapsed / fraction - elapsed:.0f} s" if fraction > 0 else ""
+        self.stream.write(
+            f"plumecosim: {name}: initializing [{'#' * round(20 * fraction):<20}] {100 * fraction:5.1f} %  "
+            f"wall {elapsed:.1f} s{eta}\n"
+        )
+        self.stream.flush()
 
     def on_start(self, master: FixedStepMaster) -> None:
         self._started = wall_clock.perf_counter()

@@ -24,7 +24,11 @@ class MasterView(Protocol):
 
 
 class Observer(Protocol):
-    """Watches a run: called at the start, after every base step and at the end (also after a failure)."""
+    """Watches a run: called at the start, after every base step and at the end (also after a failure).
+
+    An observer may also define ``on_initialization(name, fraction, master)``: it is then called
+    between the slices of a component's long initialization (before ``on_start``).
+    """
 
     def on_start(self, master: MasterView) -> None: ...
 

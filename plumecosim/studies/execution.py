@@ -6,7 +6,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import shlex
@@ -22,6 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from plumecosim.runtime import json_output
 from plumecosim.studies.study_file import DEFAULT_RUNNER, STATUSES, Run, Study, resolve_callable
 
 
@@ -46,7 +46,7 @@ def reproduce_command(study: Study, run: Run, out_dir: str | Path) -> str:
 
 def _write_json_atomic(path: Path, data: Any) -> None:
     temp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
-    temp.write_text(json.dumps(data, indent=1, sort_keys=True, default=str))
+    temp.write_text(json_output.dumps(data, indent=1, sort_keys=True, default=str))
     os.replace(temp, path)
 
 
@@ -91,7 +91,7 @@ def execute_run(
             status="timeout", error=f"run exceeded the time limit of {time_limit:g} s and was killed"
         )
     elif code == 0 and (temp / "metrics.json").is_file():
-        metrics = json.loads((temp / "metrics.json").read_text())
+        metrics = json_output.loads((temp / "metrics.json").read_text())
         result.update(status="done", metrics=metrics)
         reported = metrics.get("status")  # a runner may report a failed run instead of raising
         if isinstance(reported, str) and reported not in ("ok", "done"):
@@ -100,7 +100,7 @@ def execute_run(
         lines = (temp / "stderr.txt").read_text(errors="replace").strip().splitlines()
         result.update(status="failed", error=lines[-1] if lines else f"runner exited with code {code}")
     if (temp / "timing.json").is_file():
-        result["runner_time"] = json.loads((temp / "timing.json").read_text())["runner_time"]
+        result["runner_time"] = json_output.loads((temp / "timing.json").read_text())["runner_time"]
     result.update(elapsed=finished - started, started=started, finished=finished, host=os.uname().nodename)
     _write_json_atomic(temp / "result.json", result)
     if final.exists():
@@ -162,7 +162,7 @@ def read_manifest(out_dir: str | Path) -> dict[str, Any]:
     path = _manifest_path(Path(out_dir))
     if not path.is_file():
         return {"study": {}, "runs": {}}
-    return json.loads(path.read_text())
+    return json_output.loads(path.read_text())
 
 
 def _initial_manifest(study: Study, out_dir: Path) -> dict[str, Any]:
@@ -192,7 +192,7 @@ def _initial_manifest(study: Study, out_dir: Path) -> dict[str, Any]:
             entry["status"] = "pending"  # the manifest says done but the run's folder is gone
         elif entry["status"] == "pending" and result_file.is_file():
             # the run finished but the study was stopped before the manifest was updated
-            entry.update(_entry_from_result(study, json.loads(result_file.read_text())))
+            entry.update(_entry_from_result(study, json_output.loads(result_file.read_text())))
             entry["attempts"] += 1
     return manifest
 

@@ -20,6 +20,7 @@ enum {
     ST_FATAL = 1 << 5,
 };
 #define ST_ANY_LIVE (ST_INSTANTIATED | ST_INIT_MODE | ST_STEP_COMPLETE | ST_TERMINATED | ST_ERROR)
+#define GET_STATES_FOR_SLICE (ST_INIT_MODE | ST_STEP_COMPLETE | ST_TERMINATED)
 
 void set_start_values(ModelInstance *m); /* generated in variables.c */
 extern const unsigned char VARIABLE_IS_INPUT[]; /* generated: 1 for an input, by value reference */
@@ -145,17 +146,43 @@ fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
 /* Bring the outputs up to date with the variables set so far. In Initialization Mode that means
  * the initial state from the parameters (model_initialize, again only if a parameter changed)
  * and then the direct feedthrough from the inputs, so that every InitialUnknown reads its value. */
-static bool refresh(ModelInstance *m) {
-    if ((m->fmi_state & ST_INIT_MODE) && m->parameters_dirty) {
+__attribute__((weak)) ModelStatus model_initialize_slice(ModelInstance *m, double budget, double *fraction) {
+    (void)m; (void)budget;
+    *fraction = 1;
+    return MODEL_OK;
+}
+
+/* In Initialization Mode: (re)start the initialization if a parameter changed since it started, then
+ * do up to `budget` units of its long part; false after an error (the state is then ST_ERROR). */
+static bool initialize_some(ModelInstance *m, double budget, double *fraction) {
+    *fraction = 1;
+    if (!(m->fmi_state & ST_INIT_MODE)) return true;
+    if (m->parameters_dirty) {
         model_free(m);
         m->data = NULL;
+        m->init_pending = false;
         if (model_initialize(m) == MODEL_ERROR) {
             m->fmi_state = ST_ERROR;
             return false;
         }
         m->parameters_dirty = false;
+        m->init_pending = true;
+    }
+    if (!m->init_pending) return true;
+    if (model_initialize_slice(m, budget, fraction) == MODEL_ERROR) {
+        m->fmi_state = ST_ERROR;
+        return false;
+    }
+    if (*fraction >= 1) {
+        m->init_pending = false;
         m->outputs_dirty = true;
     }
+    return true;
+}
+
+static bool refresh(ModelInstance *m) {
+    double fraction;
+    if (!initialize_some(m, INFINITY, &fraction)) return false;
     if (m->outputs_dirty && (m->fmi_state & (ST_STEP_COMPLETE | ST_INIT_MODE))) {
         model_update_outputs(m);
         m->outputs_dirty = false;
@@ -172,6 +199,22 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     return fmi2OK;
 }
 
+/* plumecosim's extension, not an FMI 2.0 function (other masters never call it and lose nothing): in
+ * Initialization Mode, do at most about `budget` units of the initialization that the next get or
+ * fmi2ExitInitializationMode would otherwise do in one call, and set *fraction to the fraction done
+ * (1: finished, later gets return at once). The result is the same, bit for bit, however it is sliced.
+ * A master calls it until *fraction is 1, seeing signals (Ctrl-C) and reporting progress between
+ * calls. Outside Initialization Mode there is nothing to do (*fraction = 1). */
+fmi2Status plumecosimInitializeSlice(fmi2Component c, fmi2Real budget, fmi2Real *fraction) {
+    ModelInstance *m = c;
+    if (!allowed(m, "plumecosimInitializeSlice", GET_STATES_FOR_SLICE)) return fmi2Error;
+    if (!fraction || !(budget > 0)) {
+        model_log(m, MODEL_ERROR, "plumecosimInitializeSlice: expected a positive budget and a fraction pointer");
+        return fmi2Error;
+    }
+    return initialize_some(m, budget, fraction) ? fmi2OK : fmi2Error;
+}
+
 fmi2Status fmi2Terminate(fmi2Component c) {
     ModelInstance *m = c;
     if (!allowed(m, "fmi2Terminate", ST_STEP_COMPLETE | ST_ERROR)) return fmi2Error;
@@ -186,7 +229,7 @@ fmi2Status fmi2Reset(fmi2Component c) {
     m->data = NULL;
     free_strings(m);
     set_start_values(m);
-    m->initializing = m->terminated = false;
+    m->initializing = m->terminated = m->init_pending = false;
     m->time = m->start_time = 0;
     m->fmi_state = ST_INSTANTIATED;
     return fmi2OK;

@@ -30,6 +30,7 @@ typedef struct ModelInstance {
     bool outputs_dirty;       /* a variable changed since model_update_outputs last ran */
     bool parameters_dirty;    /* a non-input changed since model_initialize last ran (Init Mode) */
     bool initializing;        /* between fmi2EnterInitializationMode and fmi2ExitInitializationMode */
+    bool init_pending;        /* model_initialize ran; model_initialize_slice has work left */
     bool terminated;          /* set by the model: the simulation ends at m->time (fmi2Terminated) */
     double r[N_REALS + 1];
     int i[N_INTEGERS + 1];
@@ -48,6 +49,14 @@ void model_log(ModelInstance *m, ModelStatus status, const char *fmt, ...);
  * parameter was set since, and at fmi2ExitInitializationMode if one was set after the last get:
  * it must depend only on the parameters and inputs. */
 ModelStatus model_initialize(ModelInstance *m);
+
+/* The long part of the initialization (e.g. the plume's spin-up), after model_initialize: do at most
+ * about `budget` units of work (the model's unit, e.g. cell updates; INFINITY: all of it), set
+ * *fraction to the fraction of the whole done so far (1 when finished) and return MODEL_ERROR on a
+ * failure. Optional: the glue's default (a weak symbol) has nothing to do. The glue calls it until
+ * it finishes before the first get and at fmi2ExitInitializationMode, so any master sees a
+ * complete initialization; plumecosimInitializeSlice lets a master that knows it run it in slices. */
+ModelStatus model_initialize_slice(ModelInstance *m, double budget, double *fraction);
 
 /* Advance the model from communication point t to t + h. */
 ModelStatus model_step(ModelInstance *m, double t, double h);
