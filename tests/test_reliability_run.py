@@ -366,3 +366,55 @@ def test_a_library_the_loader_refuses_is_one_line_for_run_and_validate(tmp_path)
     for argv in (["run", str(system), "--quiet", "--out", str(tmp_path / "out")], ["validate", str(system)]):
         code, text = _run(*argv)
         assert code == 2 and "Traceback" not in text and "libplumecosim_missing.so" in text, text
+
+
+# -- a full disk ------------------------------------------------------------------------------------
+
+
+def _run_with_file_size_limit(limit: int, *args: str) -> tuple[int, str]:
+    """``plumecosim *args`` with every file it writes limited to ``limit`` bytes (RLIMIT_FSIZE, SIGXFSZ
+    ignored): a write past the limit fails with EFBIG as one on a full disk fails with ENOSPC."""
+    import resource
+
+    def limit_files() -> None:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+
+    process = _plumecosim(*args, preexec_fn=limit_files)
+    out, err = process.communicate(timeout=300)
+    return process.returncode, err
+
+
+def test_a_full_disk_while_recording_is_one_line_and_keeps_the_results_so_far(tmp_path):
+    """The recorder's write fails part-way: one line naming the file and the OS error, exit 1, and
+    results.nc keeps the records written before, with status failed and the reason."""
+    out = tmp_path / "out"
+    code, err = _run_with_file_size_limit(
+        200_000, "run", str(LAGS), "--quiet", "--out", str(out), "--set", "experiment.stop=400"
+    )
+    assert code == 1 and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert f"writing {out / 'results.csv'} failed" in err and "File too large" in err
+    with netCDF4.Dataset(out / "results.nc") as nc:
+        assert nc.status == "failed" and "File too large" in nc.error
+        assert 100 < len(nc["time"]) < 40_000 and float(nc["time"][-1]) > 1.0
+    assert folder_state(out) == "complete"
+
+
+def test_a_full_disk_when_unpacking_an_fmu_is_one_line(tmp_path):
+    """Failed on the old code: fmpy's extraction of the FMU into the temporary folder raised OSError,
+    an internal error."""
+    code, err = _run_with_file_size_limit(30_000, "run", str(LAGS), "--quiet", "--out", str(tmp_path / "out"))
+    assert code == 1 and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert "component 'a': setup failed" in err and "cannot unpack" in err and "File too large" in err
+
+
+def test_a_full_disk_under_the_plume_field_is_the_plumes_one_line_error(tmp_path):
+    """The plume's snapshot write fails (Case 1): its own message with the OS error, not a traceback
+    that hides it; the metrics, figures and results of what ran are written."""
+    out = tmp_path / "out"
+    code, err = _run_with_file_size_limit(5_000_000, "run", "--quiet", "--out", str(out))
+    assert code == 1 and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert re.search(r"plume_field.bin': write failed at t = [\d.]+ s \(File too large\)", err), err
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["status"] == "failed" and metrics["simulated_time_s"] > 1.0
+    assert (out / "trajectory.png").exists() and (out / "results.nc").exists()

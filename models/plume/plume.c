@@ -12,6 +12,7 @@
  * chosen at load time; the same operations in the same order, so the same bits). The spin-up runs in
  * slices (model_initialize_slice; a slice stops after a sub-step, so slicing changes no bit). See readme.md.
  */
+#include <errno.h>
 #include <math.h>
 #include <stdio.h>
 #include <string.h>
@@ -407,14 +408,15 @@ static bool open_snapshots(ModelInstance *m, Plume *p) {
     const char *path = m->s[S_snapshot_file];
     p->snapshot = fopen(path, "wb");
     if (!p->snapshot) {
-        model_log(m, MODEL_ERROR, "parameter snapshot_file = '%s' cannot be opened for writing", path);
+        model_log(m, MODEL_ERROR, "parameter snapshot_file = '%s' cannot be opened for writing (%s)", path,
+                  strerror(errno));
         return false;
     }
     int sizes[2] = {p->nx, p->ny};
     double grid[3] = {p->xc0, p->yc0, p->dx};
     bool ok = fwrite(SNAPSHOT_MAGIC, 1, 8, p->snapshot) == 8 && fwrite(sizes, sizeof(int), 2, p->snapshot) == 2
               && fwrite(grid, sizeof(double), 3, p->snapshot) == 3 && write_frame(p, m->start_time);
-    if (!ok) model_log(m, MODEL_ERROR, "snapshot_file '%s': write failed", path);
+    if (!ok) model_log(m, MODEL_ERROR, "snapshot_file '%s': write failed (%s)", path, strerror(errno));
     return ok;
 }
 
@@ -615,7 +617,8 @@ ModelStatus model_step(ModelInstance *m, double t, double h) {
     double interval = m->r[R_snapshot_interval], frames = (t + h - m->start_time) / interval + 1e-9;
     if (p->snapshot && frames >= (double)p->next_frame) {
         if (!write_frame(p, t + h)) {
-            model_log(m, MODEL_ERROR, "snapshot_file '%s': write failed at t = %g s", m->s[S_snapshot_file], t + h);
+            model_log(m, MODEL_ERROR, "snapshot_file '%s': write failed at t = %g s (%s)", m->s[S_snapshot_file], t + h,
+                      strerror(errno));
             return MODEL_ERROR;
         }
         p->next_frame = (long)floor(frames) + 1;

@@ -401,7 +401,16 @@ class FMUComponent(Component):
         from plumecosim.runtime.fmu_vetting import FMUVetError, vet_fmu
 
         self.time = start_time
-        self._unzip_dir = extract(str(self.fmu_path), tempfile.mkdtemp(prefix=f"plumecosim-{self.name}-"))
+        try:
+            self._unzip_dir = tempfile.mkdtemp(prefix=f"plumecosim-{self.name}-")
+            extract(str(self.fmu_path), self._unzip_dir)
+        except OSError as error:  # a full disk or a file size limit
+            raise FMIError(
+                self.name,
+                "setup",
+                start_time,
+                f"cannot unpack {self.fmu_path} into {tempfile.gettempdir()}: {error}",
+            ) from None
         cs = self._description.coSimulation
         if cs is None:
             raise FMIError(self.name, "setup", start_time, f"{self.fmu_path} is not a Co-Simulation FMU")
