@@ -27,6 +27,19 @@ LAGS = Path(__file__).parent / "systems" / "coupled_lags.toml"
 LAG_FMU = FMUS_DIR / "Lag.fmu"
 
 
+def _processes_mentioning(text: str) -> list[str]:
+    """Command lines of live processes that contain ``text``."""
+    found = []
+    for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
+        try:
+            line = cmdline.read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:
+            continue
+        if text in line:
+            found.append(line)
+    return found
+
+
 def _plumecosim(*args: str, **kwargs) -> subprocess.Popen:
     return subprocess.Popen(
         [sys.executable, "-m", "plumecosim", *args],
@@ -366,6 +379,43 @@ def test_a_library_the_loader_refuses_is_one_line_for_run_and_validate(tmp_path)
     for argv in (["run", str(system), "--quiet", "--out", str(tmp_path / "out")], ["validate", str(system)]):
         code, text = _run(*argv)
         assert code == 2 and "Traceback" not in text and "libplumecosim_missing.so" in text, text
+
+
+def test_ctrl_c_in_a_sweep_on_a_local_cluster_prints_no_worker_traceback(tmp_path):
+    """Failed on the old code: Ctrl-C (SIGINT to the whole process group, as a terminal sends it)
+    printed a KeyboardInterrupt traceback from every Dask worker process."""
+    tests = Path(__file__).parent
+    study = tmp_path / "slow.toml"
+    text = (tests / "studies" / "grid.toml").read_text().replace("osc.sleep=0.05", "osc.sleep=2.0")
+    text = text.replace("../study_runners.py", str(tests / "study_runners.py"))
+    study.write_text(
+        text.replace('"oscillator_scenario.toml"', f'"{tests / "studies" / "oscillator_scenario.toml"}"')
+    )
+    out, log = tmp_path / "out", tmp_path / "stderr.txt"
+    with open(log, "w") as stderr:
+        command = [
+            sys.executable,
+            "-m",
+            "plumecosim",
+            "sweep",
+            str(study),
+            "--out",
+            str(out),
+            "--workers",
+            "2",
+        ]
+        process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=stderr, start_new_session=True)
+        end = time.monotonic() + 120
+        while ": 2 done" not in log.read_text() and time.monotonic() < end:
+            assert process.poll() is None, log.read_text()
+            time.sleep(0.1)
+        os.killpg(process.pid, signal.SIGINT)
+        process.wait(timeout=60)
+    err = log.read_text()
+    assert process.returncode == 1 and "Traceback" not in err and "KeyboardInterrupt" not in err, err
+    assert re.search(r"interrupted \(Ctrl-C\): \d+ of 25 runs done in .*; the same command resumes", err), err
+    time.sleep(1.0)
+    assert _processes_mentioning(str(out)) == []  # no run is left behind
 
 
 # -- a full disk ------------------------------------------------------------------------------------

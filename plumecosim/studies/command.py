@@ -34,15 +34,26 @@ def main(args: argparse.Namespace) -> int:
     if args.max_runs is not None and args.max_runs < 1:
         raise CommandError(f"--max-runs: expected a positive integer, got {args.max_runs}")
     with claim(args.out, clean=False):  # one session per study folder (it resumes the last one's)
-        outcome = run_study(
-            study,
-            args.out,
-            scheduler=args.scheduler,
-            workers=args.workers,
-            retry_failed=args.retry_failed,
-            max_runs=args.max_runs,
-            progress=getattr(args, "verbosity", 0) >= 0,
-        )
+        try:
+            outcome = run_study(
+                study,
+                args.out,
+                scheduler=args.scheduler,
+                workers=args.workers,
+                retry_failed=args.retry_failed,
+                max_runs=args.max_runs,
+                progress=getattr(args, "verbosity", 0) >= 0,
+            )
+        except KeyboardInterrupt:
+            from plumecosim.studies.execution import read_manifest
+
+            runs = read_manifest(args.out)["runs"].values()
+            done = sum(entry["status"] == "done" for entry in runs)
+            raise CommandError(
+                f"interrupted (Ctrl-C): {done} of {len(runs)} runs done in {args.out}; "
+                "the same command resumes the others",
+                EXIT_RUN_FAILED,
+            ) from None
         for path in write_summary(study, args.out):
             print(path)
     return EXIT_RUN_FAILED if outcome.failed or outcome.timeout else EXIT_OK

@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import os
 import shlex
@@ -13,10 +14,11 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 import traceback
 import uuid
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -221,6 +223,22 @@ class StudyOutcome:
     executed: list[str]
 
 
+@contextlib.contextmanager
+def _workers_ignore_ctrl_c() -> Iterator[None]:
+    """Ignore SIGINT while the local cluster starts its worker processes, which inherit that (Python
+    and asyncio leave an inherited SIG_IGN alone): Ctrl-C, which the terminal sends to the whole
+    process group, then reaches only this process, which closes the cluster, and no worker prints
+    a traceback of its own KeyboardInterrupt."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 def run_study(
     study: Study,
     out_dir: str | Path,
@@ -291,9 +309,10 @@ def run_study(
         cluster = None
         if scheduler is None:
             n_workers = min(workers or os.cpu_count() or 1, len(todo))
-            cluster = LocalCluster(
-                n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None
-            )
+            with _workers_ignore_ctrl_c():
+                cluster = LocalCluster(
+                    n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None
+                )
         client = Client(scheduler if cluster is None else cluster)
         try:
             futures = {}
