@@ -76,11 +76,9 @@ def _run_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _load(path: str, overrides: list[str]):
-    from plumecosim.runtime.ssp import load_ssp
-    from plumecosim.runtime.system import apply_overrides, load_system
+    from plumecosim.runtime.trial import load_with_overrides
 
-    system = load_ssp(path) if path.endswith(".ssp") else load_system(path)
-    return apply_overrides(system, overrides) if overrides else system
+    return load_with_overrides(path, overrides)
 
 
 def _run_main(args: argparse.Namespace) -> int:
@@ -131,6 +129,9 @@ def _validate_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "system", nargs="?", metavar="SYSTEM", help="system file; default: every FMU in fmus/"
     )
+    parser.add_argument(
+        "--set", action="append", default=[], metavar="COMP.NAME=VALUE", help="override, as for run"
+    )
 
 
 def _validate_main(args: argparse.Namespace) -> int:
@@ -141,7 +142,7 @@ def _validate_main(args: argparse.Namespace) -> int:
     from plumecosim.runtime.system import validate_system
 
     if args.system:
-        system = _load(args.system, [])
+        system = _load(args.system, args.set)
         fmus = sorted({spec.fmu for spec in system.components.values() if spec.fmu is not None})
     else:
         fmus = sorted(FMUS_DIR.glob("*.fmu"))
@@ -152,13 +153,50 @@ def _validate_main(args: argparse.Namespace) -> int:
         found = validate_fmu(str(fmu)) or vetting_problems(fmu)
         problems += len(found)
         print(f"{fmu}: " + ("no problems found" if not found else "; ".join(found)))
-    if args.system:
+    if args.system and not problems:
         for note in validate_system(system):
             print(f"{args.system}: note: {note}")
-        print(f"{args.system}: system file is valid")
+        found = _validate_trial(args.system, args.set, system)
+        problems += len(found)
+        print(f"{args.system}: " + ("system file is valid" if not found else "; ".join(found)))
     if problems:
-        raise CommandError(f"{problems} problem(s) in the FMUs", EXIT_BAD_INPUT)
+        raise CommandError(f"{problems} problem(s) found", EXIT_BAD_INPUT)
     return EXIT_OK
+
+
+def _validate_trial(path: str, overrides: list[str], system) -> list[str]:
+    """What ``run`` would hit beyond the file itself: every component initialized with the file's
+    parameters (in a child process), every variant, the step count and the memory."""
+    from plumecosim.runtime.trial import (
+        available_memory_bytes,
+        check_variants,
+        memory_problem,
+        record_bytes,
+        trial_initialize,
+    )
+
+    found = []
+    trials = trial_initialize(path, overrides)
+    for trial in trials:
+        if trial.error:
+            found.append(
+                trial.error if trial.error.startswith("component '") else f"{trial.name}: {trial.error}"
+            )
+            continue
+        part = f" (estimated from {100 * trial.fraction:.2g} % of it)" if trial.fraction < 1 else ""
+        print(
+            f"{path}: component {trial.name}: initializes: {trial.memory_bytes / 2**20:.1f} MB, "
+            f"{trial.seconds:.3g} s{part}"
+        )
+    found += check_variants(system)
+    records = record_bytes(system)
+    print(
+        f"{path}: {system.n_steps} steps of {system.step:g} s; records {records / 2**20:.0f} MB "
+        f"({len(system.recorded())} signals every {system.record_decimation} steps)"
+    )
+    needed = records + sum(trial.memory_bytes for trial in trials)
+    problem = memory_problem(needed, available_memory_bytes())
+    return [*found, problem] if problem else found
 
 
 COMMANDS: list[tuple[str, object]] = [

@@ -470,12 +470,35 @@ class FMUComponent(Component):
         self._mode = " in Initialization Mode"
 
     def exit_initialization(self) -> None:
-        self._initialize_in_slices("fmi2ExitInitializationMode")
+        self._initialize_in_slices("fmi2ExitInitializationMode")  # named in its errors
         self._check(self._fn["fmi2ExitInitializationMode"](self._c), "fmi2ExitInitializationMode")
         self._mode = ""
 
+    def initialize_partly(self, seconds: float = 0.5) -> tuple[float, float]:
+        """In Initialization Mode: start the initialization (the model checks its parameters and
+        allocates its state) and run it for about ``seconds``; return the fraction done and the
+        whole initialization's wall time, s (estimated from the part run when the fraction is < 1).
+        The initialization is finished (``fmi2ExitInitializationMode``) only if that took no longer.
+        """
+        started = wall_clock.perf_counter()
+        initialize_slice = self._fn.get("plumecosimInitializeSlice")
+        fraction, budget = ctypes.c_double(0.0), 1000.0
+        while initialize_slice is not None:
+            status = initialize_slice(self._c, budget, ctypes.byref(fraction))
+            if status:
+                self._check(status, "fmi2ExitInitializationMode")
+            elapsed = wall_clock.perf_counter() - started
+            if fraction.value >= 1.0:
+                break
+            if elapsed > seconds:
+                return fraction.value, elapsed / max(fraction.value, 1e-12)
+            budget *= 4.0
+        self.exit_initialization()
+        return 1.0, wall_clock.perf_counter() - started
+
     def _initialize_in_slices(self, function: str) -> None:
-        """Do the model's long initialization (the plume's spin-up), which ``function`` would otherwise
+        """Do the model's long initialization (the plume's spin-up), which ``function`` (the call named
+        in its errors) would otherwise
         run in one C call, in slices of about :attr:`SLICE_SECONDS` through the glue's
         ``plumecosimInitializeSlice``: Ctrl-C is seen between slices (the instance stays freeable) and
         :attr:`initialization_progress` hears the fraction done. Nothing to do for an FMU without it."""
@@ -487,7 +510,7 @@ class FMUComponent(Component):
             started = wall_clock.perf_counter()
             status = initialize_slice(self._c, budget, ctypes.byref(fraction))
             if status:
-                self._check(status, f"{function}{self._mode}")
+                self._check(status, function)
             if fraction.value >= 1.0:
                 break
             elapsed = wall_clock.perf_counter() - started
@@ -522,7 +545,7 @@ class FMUComponent(Component):
     def get_values(self, out: np.ndarray) -> None:
         for b in self._get:
             if self._mode:  # Initialization Mode: this get would initialize the model
-                self._initialize_in_slices(f"fmi2Get{b.type}")
+                self._initialize_in_slices(f"fmi2Get{b.type}{self._mode}")
             status = self._get_fn[b.type](self._c, b.refs_p, b.n, b.buffer_p)
             if status:
                 self._check(status, f"fmi2Get{b.type}{self._mode}")
