@@ -19,6 +19,7 @@ from fmpy.fmi2 import (
     fmi2CallbackFreeMemoryTYPE,
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
+    printLogMessage,
 )
 from fmpy.logging import addLoggerProxy
 
@@ -105,7 +106,15 @@ def run_plume(
         run.error = str(error)
     finally:
         slave.freeInstance()
+        # fmpy's proxy calls the last logger handed to it, from any FMU: give it back fmpy's own
+        # printer, which outlives this run (``log`` does not)
+        restore = fmi2CallbackFunctions()  # a fresh one: the proxy rewrites the one it is given
+        restore.logger = _FMPY_PRINT
+        addLoggerProxy(ctypes.byref(restore))
     return run
+
+
+_FMPY_PRINT = fmi2CallbackLoggerTYPE(printLogMessage)  # alive as long as the module
 
 
 _UNZIPPED: dict[Path, str] = {}
@@ -465,13 +474,13 @@ def test_fmu_state_restore_repeats_the_run_exactly(plume_fmu: Path):
 @pytest.mark.parametrize(
     ("parameters", "message"),
     [
-        ({"dx": 0.0}, "parameter dx = 0 must be positive"),
-        ({"k": -1.0}, "parameter k = -1 must be positive"),
+        ({"dx": 0.0}, "parameter dx = 0 must be finite and positive"),
+        ({"k": -1.0}, "parameter k = -1 must be finite and positive"),
         ({"x_min": float("nan")}, "parameter x_min = nan must be finite"),
         ({"source_x": 50.0}, "the source must lie inside the domain"),
         ({"dx": 0.4}, "min_feature_size = 0.5 must be >= 2*dx"),
         ({"dx": 0.3, "min_feature_size": 0.6}, "must divide the domain"),
-        ({"boundary": 7}, "parameter boundary = 7 must be 0 (open), 1 (closed) or 2 (periodic)"),
+        ({"boundary": 7}, "parameter boundary = 7 must be one of 0 (open), 1 (closed), 2 (periodic)"),
         ({"puff_mass": 10.0, "current_u0": 1.0}, "domain too small for the run"),
         (
             {"snapshot_file": "/nonexistent/dir/x.bin"},

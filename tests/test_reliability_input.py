@@ -133,7 +133,7 @@ def test_verify_on_a_system_without_a_controller_is_one_line(capsys):
 def test_verify_applies_the_controllers_limits(capsys, override):
     """Failed on the old code: k1 = nan ended in a numpy LinAlgError traceback."""
     err = _one_line_error(capsys, ["verify", str(DEFAULT_SCENARIO), "--set", override])
-    assert f"{override.split('=')[0]} = " in err and "expected a finite number" in err
+    assert f"{override.split('=')[0]} = " in err and "expected finite" in err
 
 
 def _strict_loads(text: str):
@@ -141,6 +141,44 @@ def _strict_loads(text: str):
         raise ValueError(f"{constant} is not JSON")
 
     return json.loads(text, parse_constant=refuse)
+
+
+@pytest.mark.parametrize(
+    "override, message",
+    [
+        ("plume.k=nan", "parameter k = nan must be finite and positive"),
+        ("plume.boundary=5", "parameter boundary = 5 must be one of 0 (open), 1 (closed), 2 (periodic)"),
+        ("usv.mass_hull=-1", "parameter mass_hull = -1 must be finite and positive"),
+        ("usv.x0=inf", "parameter x0 = inf must be finite"),
+        ("sensor.blank_voltage[2]=7", "parameter blank_voltage[2] = 7 must be finite and in [0, 5)"),
+        ("sensor.adc_bits=30", "parameter adc_bits = 30 must be in [8, 24]"),
+        ("controller.k1=inf", "parameter k1 = inf must be finite and positive"),
+    ],
+)
+def test_every_model_refuses_a_parameter_outside_its_declared_limit(tmp_path, capsys, override, message):
+    """Each model's one table (model.toml, or the rows physics/ generates for the USV and the
+    Controller) declares every parameter's limit and the glue's check is generated from it. The old
+    code refused most of these too, with hand-written C checks in each model's own words (the
+    plume said "must be positive" without "finite", the sensor "must be in 8..24")."""
+    err = _one_line_error(
+        capsys, ["run", "--quiet", "--out", str(tmp_path / "out"), "--set", override], code=1
+    )
+    assert message in err and "Initialization Mode" in err
+
+
+def test_every_parameter_of_every_model_has_a_declared_limit_in_the_generated_check():
+    from plumecosim.paths import MODELS_DIR
+    from plumecosim.toolchain.build import model_dirs
+    from plumecosim.toolchain.model_table import load_model_table, variables_source
+
+    for folder in model_dirs(MODELS_DIR):
+        table = load_model_table(folder / "model.toml")
+        generated = variables_source(table)
+        for v in table.variables:
+            if v.causality == "parameter" and v.type == "Real":
+                assert v.limit is not None, (table.name, v.name)
+            if v.limit is not None:
+                assert f'"parameter {v.name} = ' in generated, (table.name, v.name)
 
 
 def test_json_output_writes_non_finite_numbers_as_flagged_nulls():

@@ -428,12 +428,12 @@ def test_detection_limit_clamps_low_readings(sensor: Path) -> None:
 @pytest.mark.parametrize(
     ("name", "value", "message"),
     [
-        ("sample_period", 0.0, "parameter sample_period = 0 must be positive"),
-        ("response_time", -1.0, "parameter response_time = -1 must be positive"),
-        ("gain[3]", 5, "parameter gain[3] = 5 must be 1, 10 or 100"),
-        ("adc_bits", 7, "parameter adc_bits = 7 must be in 8..24"),
-        ("adc_bits", 25, "parameter adc_bits = 25 must be in 8..24"),
-        ("blank_voltage[2]", 5.0, "parameter blank_voltage[2] = 5 V must be in [0, 5)"),
+        ("sample_period", 0.0, "parameter sample_period = 0 must be finite and positive"),
+        ("response_time", -1.0, "parameter response_time = -1 must be finite and positive"),
+        ("gain[3]", 5, "parameter gain[3] = 5 must be one of 1, 10, 100"),
+        ("adc_bits", 7, "parameter adc_bits = 7 must be in [8, 24]"),
+        ("adc_bits", 25, "parameter adc_bits = 25 must be in [8, 24]"),
+        ("blank_voltage[2]", 5.0, "parameter blank_voltage[2] = 5 must be finite and in [0, 5)"),
     ],
 )
 def test_bad_parameters_are_refused(

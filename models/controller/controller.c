@@ -8,7 +8,7 @@
 #include "controller_parameters.h"
 
 ModelStatus model_initialize(ModelInstance *m) {
-    if (controller_check_parameters(m) != MODEL_OK) return MODEL_ERROR;
+    /* every parameter's limit is checked by the glue first (check_parameter_limits, generated) */
     m->r[R_xhat_next_x] = m->r[R_xhat_x0];
     m->r[R_xhat_next_y] = m->r[R_xhat_y0];
     m->r[R_xhat_x] = m->r[R_xhat_x0];

@@ -422,18 +422,6 @@ static bool open_snapshots(ModelInstance *m, Plume *p) {
 
 /* ------------------------------------------------------------------------- parameters ---- */
 
-static const struct { int index; const char *name; } REAL_PARAMETERS[] = {
-    {R_x_min, "x_min"}, {R_x_max, "x_max"}, {R_y_min, "y_min"}, {R_y_max, "y_max"}, {R_dx, "dx"},
-    {R_min_feature_size, "min_feature_size"}, {R_k, "k"}, {R_release_rate, "release_rate"},
-    {R_source_x, "source_x"}, {R_source_y, "source_y"}, {R_source_drift_u, "source_drift_u"},
-    {R_source_drift_v, "source_drift_v"}, {R_source_on_time, "source_on_time"},
-    {R_source_off_time, "source_off_time"}, {R_spinup_time, "spinup_time"}, {R_puff_mass, "puff_mass"},
-    {R_puff_x, "puff_x"}, {R_puff_y, "puff_y"}, {R_puff_width, "puff_width"}, {R_current_u0, "current_u0"},
-    {R_current_v0, "current_v0"}, {R_current_turn_rate, "current_turn_rate"},
-    {R_vessel_mixing_k, "vessel_mixing_k"}, {R_vessel_mixing_thrust, "vessel_mixing_thrust"},
-    {R_vessel_mixing_radius, "vessel_mixing_radius"}, {R_snapshot_interval, "snapshot_interval"},
-};
-
 #define FAIL(...)                                  \
     do {                                           \
         model_log(m, MODEL_ERROR, __VA_ARGS__);    \
@@ -457,12 +445,8 @@ static void carried(const ModelInstance *m, double t, double *x, double *y) {
 }
 
 static bool check_parameters(ModelInstance *m, int *nx, int *ny) {
-    for (size_t n = 0; n < sizeof REAL_PARAMETERS / sizeof REAL_PARAMETERS[0]; n++)
-        if (!isfinite(m->r[REAL_PARAMETERS[n].index]))
-            FAIL("parameter %s = %g must be finite", REAL_PARAMETERS[n].name, m->r[REAL_PARAMETERS[n].index]);
+    /* each parameter's own limit (model.toml) is checked by the glue first: here the relations */
     double dx = m->r[R_dx], width = m->r[R_x_max] - m->r[R_x_min], height = m->r[R_y_max] - m->r[R_y_min];
-    if (!(dx > 0)) FAIL("parameter dx = %g must be positive", dx);
-    if (!(m->r[R_k] > 0)) FAIL("parameter k = %g must be positive", m->r[R_k]);
     if (!(width > 0)) FAIL("parameters x_min = %g, x_max = %g: x_max must exceed x_min", m->r[R_x_min], m->r[R_x_max]);
     if (!(height > 0)) FAIL("parameters y_min = %g, y_max = %g: y_max must exceed y_min", m->r[R_y_min], m->r[R_y_max]);
     double cells_x = round(width / dx), cells_y = round(height / dx);
@@ -472,19 +456,9 @@ static bool check_parameters(ModelInstance *m, int *nx, int *ny) {
         FAIL("parameter dx = %g gives %g x %g cells; expected at least 4 x 4 and at most 4e7", dx, cells_x, cells_y);
     if (!(m->r[R_min_feature_size] >= 2 * dx))
         FAIL("parameter dx = %g is too coarse: min_feature_size = %g must be >= 2*dx", dx, m->r[R_min_feature_size]);
-    if (m->i[I_boundary] < 0 || m->i[I_boundary] > 2)
-        FAIL("parameter boundary = %d must be 0 (open), 1 (closed) or 2 (periodic)", m->i[I_boundary]);
-    if (m->r[R_release_rate] < 0) FAIL("parameter release_rate = %g must be >= 0", m->r[R_release_rate]);
-    if (m->r[R_spinup_time] < 0) FAIL("parameter spinup_time = %g must be >= 0", m->r[R_spinup_time]);
-    if (!(m->r[R_snapshot_interval] > 0))
-        FAIL("parameter snapshot_interval = %g must be positive", m->r[R_snapshot_interval]);
-    if (m->r[R_puff_mass] < 0) FAIL("parameter puff_mass = %g must be >= 0", m->r[R_puff_mass]);
     if (m->r[R_puff_mass] > 0 && !(m->r[R_puff_width] >= dx))
         FAIL("parameter puff_width = %g must be >= dx = %g to be resolved", m->r[R_puff_width], dx);
     if (m->b[B_vessel_mixing]) {
-        if (m->r[R_vessel_mixing_k] < 0) FAIL("parameter vessel_mixing_k = %g must be >= 0", m->r[R_vessel_mixing_k]);
-        if (!(m->r[R_vessel_mixing_thrust] > 0))
-            FAIL("parameter vessel_mixing_thrust = %g must be positive", m->r[R_vessel_mixing_thrust]);
         if (!(m->r[R_vessel_mixing_radius] >= dx))
             FAIL("parameter vessel_mixing_radius = %g must be >= dx = %g", m->r[R_vessel_mixing_radius], dx);
     }

@@ -18,55 +18,6 @@ static uint32_t stream(int channel, int kind) { return 16u * (uint32_t)channel +
 
 static uint64_t seed_of(const ModelInstance *m) { return (uint64_t)(int64_t)m->i[I_seed]; }
 
-static bool check_positive(ModelInstance *m, const char *name, double value) {
-    if (value > 0 && isfinite(value)) return true;
-    model_log(m, MODEL_ERROR, "parameter %s = %g must be positive and finite", name, value);
-    return false;
-}
-
-static bool check_non_negative(ModelInstance *m, const char *name, double value) {
-    if (value >= 0 && isfinite(value)) return true;
-    model_log(m, MODEL_ERROR, "parameter %s = %g must be non-negative and finite", name, value);
-    return false;
-}
-
-static bool check_parameters(ModelInstance *m) {
-    bool ok = check_positive(m, "sample_period", m->r[R_sample_period])
-            & check_positive(m, "response_time", m->r[R_response_time])
-            & check_positive(m, "drift_time", m->r[R_drift_time])
-            & check_positive(m, "adc_range", m->r[R_adc_range])
-            & check_non_negative(m, "noise_std", m->r[R_noise_std])
-            & check_non_negative(m, "drift_std", m->r[R_drift_std])
-            & check_non_negative(m, "detection_limit", m->r[R_detection_limit])
-            & check_non_negative(m, "current_noise_std", m->r[R_current_noise_std]);
-    if (m->i[I_adc_bits] < 8 || m->i[I_adc_bits] > 24) {
-        model_log(m, MODEL_ERROR, "parameter adc_bits = %d must be in 8..24", m->i[I_adc_bits]);
-        ok = false;
-    }
-    for (int k = 0; k < N_CHANNELS; k++) {
-        if (!fluor_gain_valid(m->i[I_gain + k])) {
-            model_log(m, MODEL_ERROR, "parameter gain[%d] = %d must be 1, 10 or 100", k + 1, m->i[I_gain + k]);
-            ok = false;
-        }
-        double blank = m->r[R_blank_voltage + k];
-        if (!(blank >= 0 && blank < FLUOR_V_MAX)) {
-            model_log(m, MODEL_ERROR, "parameter blank_voltage[%d] = %g V must be in [0, 5)", k + 1, blank);
-            ok = false;
-        }
-        if (!(m->r[R_cal_scale_error + k] > -1 && isfinite(m->r[R_cal_scale_error + k]))) {
-            model_log(m, MODEL_ERROR, "parameter cal_scale_error[%d] = %g must be finite and > -1", k + 1,
-                      m->r[R_cal_scale_error + k]);
-            ok = false;
-        }
-        if (!isfinite(m->r[R_cal_offset_error + k])) {
-            model_log(m, MODEL_ERROR, "parameter cal_offset_error[%d] = %g ppb must be finite", k + 1,
-                      m->r[R_cal_offset_error + k]);
-            ok = false;
-        }
-    }
-    return ok;
-}
-
 /* Take instrument sample j from the current lag state and inputs. */
 static void sample(ModelInstance *m, int j) {
     uint64_t seed = seed_of(m);
@@ -121,7 +72,7 @@ static void start_in_equilibrium(ModelInstance *m) {
 }
 
 ModelStatus model_initialize(ModelInstance *m) {
-    if (!check_parameters(m)) return MODEL_ERROR;
+    /* every parameter's limit (model.toml) is checked by the glue first (check_parameter_limits) */
     start_in_equilibrium(m);
     m->i[I_next_tick] = 1;
     return MODEL_OK;

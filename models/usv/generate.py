@@ -1,8 +1,8 @@
 """Generate the USV's C code from the casadi expressions in ``plumecosim.physics.usv``.
 
 Writes ``usv_casadi.c``/``.h`` (the RK4 step and the outputs) and ``usv_vectors.h``: the packing of
-the FMU variables into the casadi vectors and the parameter checks, both in the order and with the
-limits that ``plumecosim.physics.usv`` defines, so the C wrapper never lists them by hand.
+the FMU variables into the casadi vectors, in the order ``plumecosim.physics.usv`` defines, so the C
+wrapper never lists them by hand (the parameters' limits go into the variable table's rows).
 """
 
 from pathlib import Path
@@ -38,21 +38,8 @@ def _vectors_header() -> str:
         *[f"    p[{k}] = m->r[R_{name}];" for k, name in enumerate(usv.PARAMETER_NAMES)],
         "}",
         "",
-        "/* MODEL_ERROR (logged) on the first parameter outside its limits. */",
-        "static ModelStatus usv_check_parameters(ModelInstance *m) {",
     ]
-    for name in usv.PARAMETER_NAMES:
-        limit = usv.PARAMETER_LIMITS[name]
-        test = "> 0" if limit == "positive" else ">= 0"
-        expected = "positive" if limit == "positive" else "non-negative"
-        lines += [
-            f"    if (!(isfinite(m->r[R_{name}]) && m->r[R_{name}] {test})) {{",
-            f'        model_log(m, MODEL_ERROR, "parameter {name} = %g must be finite and {expected}",'
-            f" m->r[R_{name}]);",
-            "        return MODEL_ERROR;",
-            "    }",
-        ]
-    lines += ["    return MODEL_OK;", "}", "#endif", ""]
+    lines += ["#endif", ""]
     return "\n".join(lines)
 
 

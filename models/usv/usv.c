@@ -22,26 +22,7 @@ static void *alloc(ModelInstance *m, size_t n, size_t size) {
 }
 
 ModelStatus model_initialize(ModelInstance *m) {
-    if (usv_check_parameters(m) != MODEL_OK) return MODEL_ERROR;
-    if (!(isfinite(m->r[R_max_substep]) && m->r[R_max_substep] > 0)) {
-        model_log(m, MODEL_ERROR, "parameter max_substep = %g must be finite and positive", m->r[R_max_substep]);
-        return MODEL_ERROR;
-    }
-    for (int k = 0; k < 4; k++) {
-        if (!isfinite(m->r[R_sensor_offset_x + k]) || !isfinite(m->r[R_sensor_offset_y + k])) {
-            model_log(m, MODEL_ERROR, "parameter sensor_offset_x[%d]/sensor_offset_y[%d] must be finite", k + 1,
-                      k + 1);
-            return MODEL_ERROR;
-        }
-    }
-    const double pose[4] = {m->r[R_x0], m->r[R_y0], m->r[R_psi0], m->r[R_u0]};
-    const char *pose_names[4] = {"x0", "y0", "psi0", "u0"};
-    for (int k = 0; k < 4; k++) {
-        if (!isfinite(pose[k])) {
-            model_log(m, MODEL_ERROR, "parameter %s = %g must be finite", pose_names[k], pose[k]);
-            return MODEL_ERROR;
-        }
-    }
+    /* every parameter's limit is checked by the glue first (check_parameter_limits, generated) */
     casadi_int n_arg, n_res, n_iw, n_w, a, r, iw, w;
     usv_step_work(&n_arg, &n_res, &n_iw, &n_w);
     usv_outputs_work(&a, &r, &iw, &w);

@@ -56,7 +56,8 @@ PARAMETER_NAMES: tuple[str, ...] = (
     "n_max",
     "hull_separation",
 )
-#: What each parameter must satisfy: ``"positive"`` (> 0) or ``"nonnegative"`` (>= 0), finite.
+#: What each parameter must satisfy: ``"positive"`` (> 0) or ``"nonnegative"`` (>= 0), finite (the
+#: rows' ``limit``; the FMU's check is generated from it by :mod:`plumecosim.toolchain.limits`).
 PARAMETER_LIMITS: dict[str, str] = {
     "mass_hull": "positive",
     "mass_payload": "nonnegative",
@@ -382,6 +383,7 @@ def parameter_rows() -> list[dict]:
             "start": defaults[name],
             "unit": PARAMETER_DOCS[name][0],
             "description": PARAMETER_DOCS[name][1],
+            "limit": PARAMETER_LIMITS[name],
         }
         for name in PARAMETER_NAMES
     ] + [

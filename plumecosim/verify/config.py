@@ -4,7 +4,6 @@ and ``--set`` rules as ``plumecosim run``."""
 from __future__ import annotations
 
 import json
-import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -17,6 +16,7 @@ from plumecosim.physics import controller as law
 from plumecosim.physics import usv
 from plumecosim.physics.plume_exact import plume_from_dict
 from plumecosim.runtime.system import System, apply_overrides, load_system
+from plumecosim.toolchain.limits import parse_limit
 
 VARIANT_NAMES = {0: "derived", 1: "printed"}
 CHECKS = ("level_set", "closed_loop", "sampled_loop", "observability", "vessel_loop")
@@ -79,13 +79,14 @@ class VerifyConfig:
         if not config.noise_std >= 0:
             raise ValueError(f"verify.noise_std = {config.noise_std}: expected a non-negative number (ppb)")
         law.parameter_vector(config.controller)  # raises on an unknown controller parameter
-        _check_limits(config.controller)
+        _check_limits("controller", config.controller, law.PARAMETER_LIMITS)
         unknown_vessel = set(config.vessel) - set(usv.PARAMETER_NAMES)
         if unknown_vessel:
             raise ValueError(
                 f"verify.vessel: unknown USV parameter(s) {sorted(unknown_vessel)}; "
                 f"known: {list(usv.PARAMETER_NAMES)}"
             )
+        _check_limits("vessel", config.vessel, usv.PARAMETER_LIMITS)
         if config.judged_variant not in VARIANT_NAMES:
             raise ValueError(f"verify.controller.law_variant = {config.judged_variant}: expected 0 or 1")
         if config.judged_variant not in config.variants:
@@ -104,23 +105,15 @@ class VerifyConfig:
         return np.array(law.parameter_vector({**self.controller, "law_variant": variant}))
 
 
-_LIMITS = {
-    "finite": (lambda v: math.isfinite(v), "a finite number"),
-    "positive": (lambda v: math.isfinite(v) and v > 0, "a finite number > 0"),
-    "nonnegative": (lambda v: math.isfinite(v) and v >= 0, "a finite number >= 0"),
-}
-
-
-def _check_limits(controller: dict[str, float]) -> None:
-    """The limits the Controller FMU applies (:data:`plumecosim.physics.controller.PARAMETER_LIMITS`)."""
-    for name, value in controller.items():
-        limit = law.PARAMETER_LIMITS.get(name)
-        if isinstance(limit, str):
-            test, expected = _LIMITS[limit]
-            if not test(float(value)):
-                raise ValueError(f"controller.{name} = {value!r}: expected {expected}")
-        elif limit is not None and value not in [v for v, _ in limit]:
-            raise ValueError(f"controller.{name} = {value!r}: expected one of {[v for v, _ in limit]}")
+def _check_limits(component: str, values: dict[str, float], limits: dict) -> None:
+    """The limits the component's FMU applies (its table: ``PARAMETER_LIMITS`` of
+    :mod:`plumecosim.physics.controller` or :mod:`plumecosim.physics.usv`), read by
+    :mod:`plumecosim.toolchain.limits` as the FMU's build reads them."""
+    for name, value in values.items():
+        if name in limits:
+            limit = parse_limit(limits[name], f"{component}.{name}")
+            if isinstance(value, bool) or not isinstance(value, int | float) or not limit.allows(value):
+                raise ValueError(f"{component}.{name} = {value!r}: expected {limit.expected}")
 
 
 def parameter(p: np.ndarray, name: str) -> float:

@@ -23,6 +23,7 @@ enum {
 #define GET_STATES_FOR_SLICE (ST_INIT_MODE | ST_STEP_COMPLETE | ST_TERMINATED)
 
 void set_start_values(ModelInstance *m); /* generated in variables.c */
+ModelStatus check_parameter_limits(ModelInstance *m); /* generated in variables.c from the declared limits */
 extern const unsigned char VARIABLE_IS_INPUT[]; /* generated: 1 for an input, by value reference */
 
 static const fmi2Status STATUS_MAP[] = {fmi2OK, fmi2Warning, fmi2Discard, fmi2Error};
@@ -161,7 +162,7 @@ static bool initialize_some(ModelInstance *m, double budget, double *fraction) {
         model_free(m);
         m->data = NULL;
         m->init_pending = false;
-        if (model_initialize(m) == MODEL_ERROR) {
+        if (check_parameter_limits(m) == MODEL_ERROR || model_initialize(m) == MODEL_ERROR) {
             m->fmi_state = ST_ERROR;
             return false;
         }

@@ -44,8 +44,9 @@ void model_log(ModelInstance *m, ModelStatus status, const char *fmt, ...);
 
 /* --- to be provided by each model --------------------------------------------------------- */
 
-/* Check parameters (log and return MODEL_ERROR on bad ones), allocate m->data, set the initial
- * state. Called in Initialization Mode before the first get, again (after model_free) whenever a
+/* Check what the declared limits cannot say (relations between parameters; every parameter's own
+ * `limit` of the variable table was checked by the generated check_parameter_limits just before) and
+ * log and return MODEL_ERROR on a bad one; allocate m->data, set the initial state. Called in Initialization Mode before the first get, again (after model_free) whenever a
  * parameter was set since, and at fmi2ExitInitializationMode if one was set after the last get:
  * it must depend only on the parameters and inputs. */
 ModelStatus model_initialize(ModelInstance *m);
