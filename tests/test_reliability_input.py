@@ -181,6 +181,12 @@ def test_every_parameter_of_every_model_has_a_declared_limit_in_the_generated_ch
                 assert f'"parameter {v.name} = ' in generated, (table.name, v.name)
 
 
+def test_verify_applies_the_vessels_limits(capsys):
+    """The vessel's table (physics/usv.py PARAMETER_LIMITS), read as the USV FMU's build reads it."""
+    err = _one_line_error(capsys, ["verify", str(DEFAULT_SCENARIO), "--set", "usv.mass_hull=-1"])
+    assert "vessel.mass_hull = -1.0: expected finite and positive" in err
+
+
 def test_json_output_writes_non_finite_numbers_as_flagged_nulls():
     """Failed on the old code (json.dumps): NaN and Infinity, which strict JSON parsers refuse."""
     data = {"a": math.nan, "nested": {"b": [1.0, -math.inf]}, "ok": 2.0}
