@@ -116,7 +116,10 @@ def _run_scenario(args: argparse.Namespace) -> int:
 
     build_all(on_compile=say_compiling)
     metrics = run_scenario(args.system, args.out, args.set, progress=args.verbosity >= 0, seed=args.seed)
-    print(f"{metrics['title']}: results, figures and metrics.json in {args.out}")
+    out = Path(args.out)
+    written = [n for n in ("results.nc", "results.csv") if (out / n).exists()]
+    written += ["figures"] if any(out.glob("*.png")) else []
+    print(f"{metrics['title']}: {', '.join([*written, 'metrics.json'])} in {args.out}")
     print(format_metrics(metrics))
     if metrics["status"] != "ok":
         raise CommandError(

@@ -255,7 +255,7 @@ def test_ctrl_c_in_a_fine_grid_spin_up_stops_the_run_with_a_record(tmp_path):
     assert seconds < 20  # a functional bound: the spin-up has about 20 min to go (the exit takes < 1 s)
     assert process.returncode == 1 and "Traceback" not in err
     assert re.search(r"plume: initializing \[#*\s*\] +\d+\.\d %", err), err
-    assert "interrupted (Ctrl-C)" in err and str(out) in err
+    assert "interrupted (Ctrl-C) while the components initialized" in err and str(out) in err
     assert json.loads((out / "metrics.json").read_text())["status"] == "interrupted"
     assert folder_state(out) == "complete"
 

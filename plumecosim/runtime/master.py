@@ -234,7 +234,8 @@ class FixedStepMaster:
         except (FMIError, MasterError) as error:
             self.status, self.error = "failed", str(error)
         except KeyboardInterrupt:  # what ran is recorded and written, with this status
-            self.status, self.error = "interrupted", f"interrupted (Ctrl-C) at t = {self.time:.9g} s"
+            when = "" if observers_started else " while the components initialized"
+            self.status, self.error = "interrupted", f"interrupted (Ctrl-C){when} at t = {self.time:.9g} s"
         finally:
             self.wall_time = wall_clock.perf_counter() - started
             try:
