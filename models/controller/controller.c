@@ -1,7 +1,8 @@
-/* Controller model: runs the casadi-generated control_tick on its own tick grid t0 + j*T and
- * holds the commands between ticks (zero-order hold). Outputs at a tick time depend directly on
- * the inputs at that time (no computational delay); ticks strictly inside a macro step use the
- * inputs of the step's start. All equations are in plumecosim/physics/controller.py. */
+/* Controller model: runs the casadi-generated control_tick (law_variant 0, 1) or robust_tick
+ * (law_variant 2) on its own tick grid t0 + j*T and holds the commands between ticks (zero-order
+ * hold). Outputs at a tick time depend directly on the inputs at that time (no computational
+ * delay); ticks strictly inside a macro step use the inputs of the step's start. All equations are
+ * in plumecosim/physics/controller.py and plumecosim/physics/robust.py. */
 #include <math.h>
 #include "model.h"
 #include "controller_casadi.h"
@@ -17,11 +18,46 @@ ModelStatus model_initialize(ModelInstance *m) {
     m->r[R_shaft_model_port] = m->r[R_shaft_model_stbd] = 0; /* the vessel's shafts start at rest */
     m->r[R_ur_filtered_x] = m->r[R_ur_filtered_y] = 0;
     m->i[I_ticks_done] = 0;
+    for (int k = 0; k < ROBUST_STATE_SIZE; k++) m->r[R_robust_state_1 + k] = 0; /* zeros: not started */
+    m->r[R_curve_distance] = 0;
+    return MODEL_OK;
+}
+
+/* One tick of the robust variant (plumecosim.physics.robust.robust_tick); its state is robust_state. */
+static ModelStatus robust(ModelInstance *m, bool commit) {
+    const double p[N_CONTROLLER_PARAMETERS] = CONTROLLER_PARAMETERS(m);
+    const double pose[3] = {m->r[R_x], m->r[R_y], m->r[R_psi]};
+    const double speed[3] = {m->r[R_u], m->r[R_v], m->r[R_r]};
+    const double current[2] = {m->r[R_current_u_meas], m->r[R_current_v_meas]};
+    double reference[2], grad[2], velocity[2], mode, state_next[ROBUST_STATE_SIZE];
+    const double *arg[8] = {&m->r[R_c_meas], &m->r[R_sensor_x], &m->r[R_sensor_y], pose, speed, current,
+                            &m->r[R_robust_state_1], p};
+    double *res[12] = {&m->r[R_n_port_cmd], &m->r[R_n_stbd_cmd], &m->r[R_nu_ref], &m->r[R_omega_ref],
+                       reference, &m->r[R_c_hat], grad, &m->r[R_lap], velocity, &mode,
+                       &m->r[R_curve_distance], state_next};
+    casadi_int iw[robust_tick_SZ_IW > 0 ? robust_tick_SZ_IW : 1];
+    casadi_real w[robust_tick_SZ_W > 0 ? robust_tick_SZ_W : 1];
+    if (robust_tick(arg, res, iw, w, 0)) {
+        model_log(m, MODEL_ERROR, "robust_tick failed at t = %g", m->time);
+        return MODEL_ERROR;
+    }
+    m->r[R_xhat_x] = reference[0];
+    m->r[R_xhat_y] = reference[1];
+    m->r[R_grad_x] = grad[0];
+    m->r[R_grad_y] = grad[1];
+    m->r[R_ur_x] = velocity[0];
+    m->r[R_ur_y] = velocity[1];
+    m->i[I_mode] = (int)mode;
+    if (commit) {
+        for (int k = 0; k < ROBUST_STATE_SIZE; k++) m->r[R_robust_state_1 + k] = state_next[k];
+        m->i[I_ticks_done] += 1;
+    }
     return MODEL_OK;
 }
 
 /* Evaluate one tick with the current inputs; write the outputs; commit the state if asked. */
 static ModelStatus tick(ModelInstance *m, bool commit) {
+    if (m->i[I_law_variant] == 2) return robust(m, commit);
     const double p[N_CONTROLLER_PARAMETERS] = CONTROLLER_PARAMETERS(m);
     const double pose[3] = {m->r[R_x], m->r[R_y], m->r[R_psi]};
     const double speed[2] = {m->r[R_u], m->r[R_r]};

@@ -52,7 +52,11 @@ PARAMETERS: dict[str, tuple[float, str, str]] = {
     "k2": (11.0, "1/s", "tracking gain"),
     "v_d": (1.5, "m/s", "patrol speed along the level curve (positive: counter-clockwise seen from above)"),
     "l0": (1.5, "m", "offset of the tracked point z ahead of the vessel origin"),
-    "law_variant": (0, "1", "0 = law as derived, 1 = law as printed in the paper"),
+    "law_variant": (
+        0,
+        "1",
+        "0 = law as derived, 1 = law as printed in the paper, 2 = robust (vessel-aware, models/controller/readme.md)",
+    ),
     "control_period": (0.1, "s", "controller tick period"),
     "grad_min": (0.05, "ppb/m", "below this gradient norm the controller searches (mode 1)"),
     "nu_max": (2.0, "m/s", "limit on |nu_ref|"),
@@ -118,6 +122,93 @@ PARAMETERS: dict[str, tuple[float, str, str]] = {
         "derived law only, not in the paper: pulls the observer point along the curve towards the vessel's "
         "offset point (0 = the paper's free tangential motion)",
     ),
+    # --- robust variant (law_variant = 2, plumecosim.physics.robust) ---
+    "kf_noise": (0.5, "ppb", "robust: standard deviation of one reading's noise in the field filter"),
+    "kf_walk_c": (0.2, "ppb", "robust: field filter, random walk of the local value over one second"),
+    "kf_walk_grad": (0.1, "ppb/m", "robust: field filter, random walk of the gradient over one second"),
+    "kf_walk_hessian": (0.2, "ppb/m2", "robust: field filter, random walk of the Hessian over one second"),
+    "kf_hessian_time": (
+        5.0,
+        "s",
+        "robust: field filter, the Hessian relaxes towards zero with this time constant where the readings do not hold it",
+    ),
+    "kf_walk_contrast": (
+        0.05,
+        "ppb",
+        "robust: field filter, random walk of each calibration contrast between the sensors over one second",
+    ),
+    "kf_restart": (
+        100.0,
+        "1",
+        "robust: the field filter restarts from its prior when the normalised innovation squared exceeds this",
+    ),
+    "k_course": (0.4, "1/s", "robust: gain of the course error in the wanted yaw rate"),
+    "k_course_integral": (0.1, "1/s2", "robust: gain of the course error's integral in the wanted yaw rate"),
+    "lookahead": (4.0, "m", "robust: guidance turns towards the curve by atan(distance / lookahead)"),
+    "kf_advection": (
+        0.0,
+        "1",
+        "robust: weight of the advection by the measured current in the field filter's process model (1: the PDE's)",
+    ),
+    "kf_diffusion": (
+        0.0,
+        "1",
+        "robust: weight of the diffusion k lap in the field filter's process model (1: the PDE; 0: advection only)",
+    ),
+    "curve_motion_ff": (
+        0.0,
+        "1",
+        "robust: weight of the curve's own normal velocity (v.grad - k lap)/|grad| in the guidance",
+    ),
+    "reference_filter_time": (
+        0.3,
+        "s",
+        "robust: time constant of the filter on the virtual controls (its rate is their feed-forward; 0: none)",
+    ),
+    "surge_gain": (1.0, "1/s", "robust: decay rate of the surge speed error (the design model's inertia times it)"),
+    "surge_integral_gain": (0.2, "1/s2", "robust: integral gain of the surge speed error"),
+    "yaw_rate_gain": (2.0, "1/s", "robust: decay rate of the yaw rate error"),
+    "yaw_rate_integral_gain": (0.5, "1/s2", "robust: integral gain of the yaw rate error"),
+    "turn_rate_max": (0.4, "rad/s", "robust: limit on the wanted yaw rate (the hull turns at up to 0.46 rad/s)"),
+    "speed_min": (0.5, "m/s", "robust: the guidance slows down in tight turns, not below this"),
+    "curvature_filter_time": (5.0, "s", "robust: time constant of the low-pass on the path's curvature"),
+    "thrust_margin": (
+        0.2,
+        "1",
+        "robust: share of the outer propeller's thrust kept free in a steady turn (sets the speed in tight turns)",
+    ),
+    "grad_on": (0.5, "ppb/m", "robust: tracking starts at a gradient of at least this"),
+    "grad_off": (0.25, "ppb/m", "robust: tracking is lost below this gradient"),
+    "grad_rel_on": (0.35, "1", "robust: tracking starts when the gradient's standard deviation is at most this share of it"),
+    "grad_rel_off": (0.7, "1", "robust: tracking is lost when the gradient's standard deviation exceeds this share"),
+    "confirm_time": (1.0, "s", "robust: how long the gradient must be good before tracking starts"),
+    "lost_time": (0.5, "s", "robust: how long the gradient must be bad before tracking is lost"),
+    "hold_time": (10.0, "s", "robust: time on the last curve's arc before searching"),
+    "search_spacing": (8.0, "m", "robust: the search spiral's radius grows by this per turn"),
+    "search_radius_max": (40.0, "m", "robust: largest radius of the search spiral and of an arc"),
+    "design_mass": (
+        _VESSEL["mass_hull"] + _VESSEL["mass_payload"],
+        "kg",
+        "robust: the design model's mass (the vessel's hull and payload)",
+    ),
+    "design_added_mass_surge": (_VESSEL["added_mass_x"], "kg", "robust: the design model's surge added mass"),
+    "design_added_mass_sway": (_VESSEL["added_mass_y"], "kg", "robust: the design model's sway added mass"),
+    "design_inertia_yaw": (_VESSEL["inertia_z"], "kg.m2", "robust: the design model's yaw moment of inertia"),
+    "design_added_inertia_yaw": (
+        _VESSEL["added_inertia_z"],
+        "kg.m2",
+        "robust: the design model's yaw added inertia",
+    ),
+    "design_damping_sway_linear": (
+        _VESSEL["damping_y_linear"],
+        "N.s/m",
+        "robust: the design model's linear sway damping",
+    ),
+    "design_damping_sway_quadratic": (
+        _VESSEL["damping_y_quadratic"],
+        "N.s2/m2",
+        "robust: the design model's quadratic sway damping",
+    ),
 }
 PARAMETER_NAMES: tuple[str, ...] = tuple(PARAMETERS)
 #: What each parameter must satisfy, checked by the FMU at initialization (C generated from this):
@@ -130,7 +221,7 @@ PARAMETER_LIMITS: dict[str, str | tuple[tuple[int, str], ...]] = {
     "k2": "nonnegative",
     "v_d": "finite",
     "l0": "positive",
-    "law_variant": ((0, "derived"), (1, "as printed")),
+    "law_variant": ((0, "derived"), (1, "as printed"), (2, "robust")),
     "control_period": "positive",
     "grad_min": "positive",
     "nu_max": "positive",
@@ -154,6 +245,44 @@ PARAMETER_LIMITS: dict[str, str | tuple[tuple[int, str], ...]] = {
     "propeller_response_time": "positive",
     "command_filter_time": "nonnegative",
     "k_tie": "finite",
+    "kf_noise": "positive",
+    "kf_walk_c": "positive",
+    "kf_walk_grad": "positive",
+    "kf_walk_hessian": "positive",
+    "kf_walk_contrast": "positive",
+    "kf_hessian_time": "positive",
+    "kf_restart": "positive",
+    "k_course": "nonnegative",
+    "k_course_integral": "nonnegative",
+    "lookahead": "positive",
+    "kf_advection": "finite",
+    "kf_diffusion": "finite",
+    "curve_motion_ff": "finite",
+    "reference_filter_time": "nonnegative",
+    "surge_gain": "nonnegative",
+    "surge_integral_gain": "nonnegative",
+    "yaw_rate_gain": "nonnegative",
+    "yaw_rate_integral_gain": "nonnegative",
+    "turn_rate_max": "positive",
+    "speed_min": "nonnegative",
+    "curvature_filter_time": "positive",
+    "thrust_margin": "nonnegative",
+    "grad_on": "positive",
+    "grad_off": "positive",
+    "grad_rel_on": "positive",
+    "grad_rel_off": "positive",
+    "confirm_time": "nonnegative",
+    "lost_time": "nonnegative",
+    "hold_time": "nonnegative",
+    "search_spacing": "nonnegative",
+    "search_radius_max": "positive",
+    "design_mass": "positive",
+    "design_added_mass_surge": "nonnegative",
+    "design_added_mass_sway": "nonnegative",
+    "design_inertia_yaw": "positive",
+    "design_added_inertia_yaw": "nonnegative",
+    "design_damping_sway_linear": "nonnegative",
+    "design_damping_sway_quadratic": "nonnegative",
 }
 
 
@@ -174,6 +303,11 @@ def parameter_rows() -> list[dict]:
 
 
 MODE_TRACK, MODE_SEARCH, MODE_INVALID = 0, 1, 2
+
+
+def is_printed(variant: ca.SX) -> ca.SX:
+    """1 where ``law_variant`` is 1 (the paper's law as printed)."""
+    return ca.fabs(variant - 1) < 0.5
 
 _LAYOUT_TOL = 1e-6  # dimensionless determinant below which the sensor layout is degenerate
 _FINITE = 1e300
@@ -198,6 +332,11 @@ def parameter_vector(params: dict[str, float] | None = None) -> list[float]:
             raise KeyError(f"controller parameter '{name}' is unknown; known: {list(PARAMETER_NAMES)}")
         values[name] = float(value)
     return [values[name] for name in PARAMETER_NAMES]
+
+
+def unpack(p: ca.SX) -> dict[str, ca.SX]:
+    """The parameter vector ``p`` (:data:`PARAMETER_NAMES` order) as name -> element."""
+    return dict(zip(PARAMETER_NAMES, ca.vertsplit(p), strict=True))
 
 
 def _estimate_derived(c: ca.SX, dx: ca.SX, dy: ca.SX) -> tuple:
@@ -248,7 +387,7 @@ def estimator() -> ca.Function:
     centre = ca.vertcat(ca.sum1(sx), ca.sum1(sy)) / 4
     dx, dy = sx - centre[0], sy - centre[1]
     derived, printed = _estimate_derived(c, dx, dy), _estimate_printed(c, dx, dy)
-    use_printed = variant > 0.5
+    use_printed = is_printed(variant)
     out = [ca.if_else(use_printed, p, d) for d, p in zip(derived, printed, strict=True)]
     return ca.Function(
         "estimator",
@@ -286,8 +425,8 @@ def level_law() -> ca.Function:
     grad, lap, c_hat = ca.SX.sym("grad", 2), ca.SX.sym("lap"), ca.SX.sym("c_hat")
     centre, xhat, pose = ca.SX.sym("centre", 2), ca.SX.sym("xhat", 2), ca.SX.sym("pose", 3)
     current, p = ca.SX.sym("current", 2), ca.SX.sym("p", len(PARAMETER_NAMES))
-    par = dict(zip(PARAMETER_NAMES, ca.vertsplit(p), strict=True))
-    printed = par["law_variant"] > 0.5
+    par = unpack(p)
+    printed = is_printed(par["law_variant"])
     g2 = ca.sumsqr(grad)
     gn = ca.sqrt(g2)
     vg = ca.dot(current, grad)
@@ -342,7 +481,8 @@ def observer_step() -> ca.Function:
     )
 
 
-def _clip(x: ca.SX, limit: ca.SX) -> ca.SX:
+def clip(x: ca.SX, limit: ca.SX) -> ca.SX:
+    """``x`` clipped to ``[-limit, limit]``."""
     return ca.fmin(ca.fmax(x, -limit), limit)
 
 
@@ -362,14 +502,50 @@ def shape_command() -> ca.Function:
     ``u_r``; beyond it the vessel turns at its rate limit and keeps its surge speed.
     """
     u_r, psi, p = ca.SX.sym("u_r", 2), ca.SX.sym("psi"), ca.SX.sym("p", len(PARAMETER_NAMES))
-    par = dict(zip(PARAMETER_NAMES, ca.vertsplit(p), strict=True))
-    nu, omega = _offset_inverse(limit_norm(u_r, par["ur_max"]), psi, par["l0"], par["law_variant"] > 0.5)
+    par = unpack(p)
+    nu, omega = _offset_inverse(limit_norm(u_r, par["ur_max"]), psi, par["l0"], is_printed(par["law_variant"]))
     return ca.Function(
         "shape_command",
         [u_r, psi, p],
-        [_clip(nu, par["nu_max"]), _clip(omega, par["omega_max"])],
+        [clip(nu, par["nu_max"]), clip(omega, par["omega_max"])],
         ["u_r", "psi", "p"],
         ["nu", "omega"],
+    )
+
+
+def allocate() -> ca.Function:
+    """``(surge_force, yaw_moment, p) -> (n_port, n_stbd, excess[2])``: thrust allocation with priority
+    to the yaw moment.
+
+    Per side a common-mode thrust ``m = X/2`` and a differential ``d = N/(2b)``, ``T_stbd = m + d``,
+    ``T_port = m - d`` (starboard ahead turns counter-clockwise). ``d`` is limited to what the two
+    propellers can give (``(T_fwd + T_rev)/2``, ``T_fwd = k_fwd n_max^2``, ``T_rev = k_rev n_max^2``),
+    then ``m`` to ``[-T_rev + |d|, T_fwd - |d|]`` so that neither propeller saturates: when one would,
+    the common mode (surge) gives way, not the turn. ``n = sign(T) sqrt(|T|/k)`` with the forward or
+    reverse coefficient. ``excess`` = wanted minus delivered ``(m, d)`` (N): zero where a channel was
+    not limited.
+    """
+    surge, yaw, p = ca.SX.sym("surge_force"), ca.SX.sym("yaw_moment"), ca.SX.sym("p", len(PARAMETER_NAMES))
+    par = unpack(p)
+    thrust_fwd = par["thrust_coeff"] * par["n_max"] ** 2
+    thrust_rev = par["thrust_coeff_reverse"] * par["n_max"] ** 2
+    d_wanted = yaw / (2 * par["hull_half_beam"])
+    d = clip(d_wanted, 0.5 * (thrust_fwd + thrust_rev))
+    m_wanted = 0.5 * surge
+    m = ca.fmin(ca.fmax(m_wanted, -thrust_rev + ca.fabs(d)), thrust_fwd - ca.fabs(d))
+
+    def shaft_speed(thrust: ca.SX) -> ca.SX:
+        # one square root of |T|, not one per direction: differentiable wherever T != 0 (verify)
+        coeff = ca.if_else(thrust >= 0, par["thrust_coeff"], par["thrust_coeff_reverse"])
+        speed = ca.sign(thrust) * ca.sqrt(ca.fabs(thrust) / coeff)
+        return clip(speed, par["n_max"])  # rounding only: |m| + |d| is within the limits
+
+    return ca.Function(
+        "allocate",
+        [surge, yaw, p],
+        [shaft_speed(m - d), shaft_speed(m + d), ca.vertcat(m_wanted - m, d_wanted - d)],
+        ["surge_force", "yaw_moment", "p"],
+        ["n_port", "n_stbd", "excess"],
     )
 
 
@@ -377,19 +553,14 @@ def inner_loop() -> ca.Function:
     """``(nu_ref, omega_ref, u, r, integral[2], p) -> (n_port, n_stbd, hold[2])``.
 
     Surge force ``X = d_ul nu + d_uq nu|nu| + kp_u (nu - u) + ki_u I_u`` and yaw moment
-    ``N = d_rl omega + d_rq omega|omega| + kp_r (omega - r) + ki_r I_r``; per side a common-mode
-    thrust ``m = X/2`` and a differential ``d = N/(2b)``, ``T_stbd = m + d``, ``T_port = m - d``
-    (starboard ahead turns counter-clockwise). Allocation with priority to the yaw moment: ``d``
-    is limited to what the two propellers can give (``(T_fwd + T_rev)/2``, ``T_fwd = k_fwd n_max^2``,
-    ``T_rev = k_rev n_max^2``), then ``m`` to ``[-T_rev + |d|, T_fwd - |d|]`` so that neither
-    propeller saturates: when one would, the common mode (surge) gives way, not the turn.
-    ``n = sign(T) sqrt(|T|/k)`` with the forward or reverse coefficient. ``hold`` (surge, yaw) is 1
-    where that channel was limited and its speed error would push further into the limit: the
-    integrator of that channel is held (conditional-integration anti-windup).
+    ``N = d_rl omega + d_rq omega|omega| + kp_r (omega - r) + ki_r I_r``, allocated by :func:`allocate`
+    (priority to the yaw moment). ``hold`` (surge, yaw) is 1 where that channel was limited and its
+    speed error would push further into the limit: the integrator of that channel is held
+    (conditional-integration anti-windup).
     """
     nu, omega, u, r = ca.SX.sym("nu_ref"), ca.SX.sym("omega_ref"), ca.SX.sym("u"), ca.SX.sym("r")
     integral, p = ca.SX.sym("integral", 2), ca.SX.sym("p", len(PARAMETER_NAMES))
-    par = dict(zip(PARAMETER_NAMES, ca.vertsplit(p), strict=True))
+    par = unpack(p)
     surge = (
         par["damping_surge_linear"] * nu
         + par["damping_surge_quadratic"] * nu * ca.fabs(nu)
@@ -402,29 +573,14 @@ def inner_loop() -> ca.Function:
         + par["kp_yaw"] * (omega - r)
         + par["ki_yaw"] * integral[1]
     )
-    thrust_fwd = par["thrust_coeff"] * par["n_max"] ** 2
-    thrust_rev = par["thrust_coeff_reverse"] * par["n_max"] ** 2
-    d_wanted = yaw / (2 * par["hull_half_beam"])
-    d = _clip(d_wanted, 0.5 * (thrust_fwd + thrust_rev))
-    m_wanted = 0.5 * surge
-    m_low, m_high = -thrust_rev + ca.fabs(d), thrust_fwd - ca.fabs(d)
-    m = ca.fmin(ca.fmax(m_wanted, m_low), m_high)
-
-    def shaft_speed(thrust: ca.SX) -> ca.SX:
-        # one square root of |T|, not one per direction: differentiable wherever T != 0 (verify)
-        coeff = ca.if_else(thrust >= 0, par["thrust_coeff"], par["thrust_coeff_reverse"])
-        speed = ca.sign(thrust) * ca.sqrt(ca.fabs(thrust) / coeff)
-        return _clip(speed, par["n_max"])  # rounding only: |m| + |d| is within the limits
-
+    n_port, n_stbd, excess = allocate()(surge, yaw, p)
     error_u, error_r = nu - u, omega - r
-    hold_surge = ca.logic_or(
-        ca.logic_and(m_wanted > m_high, error_u > 0), ca.logic_and(m_wanted < m_low, error_u < 0)
-    )
-    hold_yaw = ca.logic_or(ca.logic_and(d_wanted > d, error_r > 0), ca.logic_and(d_wanted < d, error_r < 0))
+    hold_surge = ca.logic_or(ca.logic_and(excess[0] > 0, error_u > 0), ca.logic_and(excess[0] < 0, error_u < 0))
+    hold_yaw = ca.logic_or(ca.logic_and(excess[1] > 0, error_r > 0), ca.logic_and(excess[1] < 0, error_r < 0))
     return ca.Function(
         "inner_loop",
         [nu, omega, u, r, integral, p],
-        [shaft_speed(m - d), shaft_speed(m + d), ca.vertcat(hold_surge, hold_yaw)],
+        [n_port, n_stbd, ca.vertcat(hold_surge, hold_yaw)],
         ["nu_ref", "omega_ref", "u", "r", "integral", "p"],
         ["n_port", "n_stbd", "hold"],
     )
@@ -442,13 +598,13 @@ def shaft_lead() -> ca.Function:
     step of the model under ``n_cmd`` held for ``T``.
     """
     wanted, model, p = ca.SX.sym("n_wanted", 2), ca.SX.sym("n_model", 2), ca.SX.sym("p", len(PARAMETER_NAMES))
-    par = dict(zip(PARAMETER_NAMES, ca.vertsplit(p), strict=True))
+    par = unpack(p)
     period = par["control_period"]
     decay = ca.exp(-period / par["propeller_time_constant"])
     gain = -ca.expm1(-period / par["propeller_response_time"]) / -ca.expm1(
         -period / par["propeller_time_constant"]
     )
-    command = _clip(model + gain * (wanted - model), par["n_max"])
+    command = clip(model + gain * (wanted - model), par["n_max"])
     return ca.Function(
         "shaft_lead",
         [wanted, model, p],
@@ -458,8 +614,9 @@ def shaft_lead() -> ca.Function:
     )
 
 
-def _finite(x: ca.SX) -> ca.SX:
-    return ca.fabs(x) < _FINITE  # false for NaN and +-Inf
+def is_finite(x: ca.SX) -> ca.SX:
+    """1 where ``x`` is finite, 0 for NaN and +-Inf."""
+    return ca.fabs(x) < _FINITE
 
 
 def control_tick() -> ca.Function:
@@ -483,14 +640,14 @@ def control_tick() -> ca.Function:
     xhat_in, integral = ca.SX.sym("xhat", 2), ca.SX.sym("integral", 2)
     reset, p = ca.SX.sym("reset_xhat"), ca.SX.sym("p", len(PARAMETER_NAMES))
     shaping = ca.SX.sym("shaping", 4)
-    par = dict(zip(PARAMETER_NAMES, ca.vertsplit(p), strict=True))
+    par = unpack(p)
     inputs = ca.vertcat(c, sx, sy, pose, speed, current, xhat_in, integral, shaping)
     finite = ca.DM.ones(1)
     for i in range(inputs.numel()):
-        finite = ca.logic_and(finite, _finite(inputs[i]))
+        finite = ca.logic_and(finite, is_finite(inputs[i]))
     symbols = [c, sx, sy, pose, speed, current, xhat_in, integral, reset, p, shaping]
     c, sx, sy, pose, speed, current, xhat_in, integral, shaping = (
-        ca.if_else(_finite(x), x, 0) for x in (c, sx, sy, pose, speed, current, xhat_in, integral, shaping)
+        ca.if_else(is_finite(x), x, 0) for x in (c, sx, sy, pose, speed, current, xhat_in, integral, shaping)
     )
     c_hat, grad, lap, centre, layout_ok = estimator()(c, sx, sy, par["law_variant"])
     valid = ca.logic_and(finite, layout_ok)
@@ -502,7 +659,7 @@ def control_tick() -> ca.Function:
     xhat = ca.if_else(ca.logic_or(reset > 0.5, searching), z, xhat_in)
     grad_safe = ca.if_else(tracking, grad, ca.vertcat(1.0, 0.0))
     _, u_r, _, _, ff = level_law()(grad_safe, lap, c_hat, centre, xhat, pose, current, p)
-    period, printed = par["control_period"], par["law_variant"] > 0.5
+    period, printed = par["control_period"], is_printed(par["law_variant"])
     stepped = observer_step()(xhat, ff, grad_safe, c_hat, centre, period, par["k1"], par["c0"])
     # Derived variant, sampled: the offset point follows the observer's mean velocity over the coming
     # period, so that z - xhat contracts by (1 - k2 T) per tick; the printed law holds xhat_dot(t_k).
@@ -515,7 +672,7 @@ def control_tick() -> ca.Function:
     nu = ca.if_else(tracking, nu, ca.if_else(searching, par["search_speed"], 0))
     omega = ca.if_else(tracking, omega, ca.if_else(searching, par["search_speed"] / par["search_radius"], 0))
     u_r = ca.if_else(tracking, u_r, ca.DM.zeros(2, 1))
-    nu, omega = _clip(nu, par["nu_max"]), _clip(omega, par["omega_max"])  # the search circle's
+    nu, omega = clip(nu, par["nu_max"]), clip(omega, par["omega_max"])  # the search circle's
     n_port, n_stbd, hold = inner_loop()(nu, omega, speed[0], speed[1], integral, p)
     wanted = ca.if_else(valid, ca.vertcat(n_port, n_stbd), ca.DM.zeros(2, 1))
     command, shaft_next = shaft_lead()(wanted, shaping[0:2], p)

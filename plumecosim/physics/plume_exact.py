@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -67,24 +68,7 @@ class SteadySource:
 
     def level_points(self, c0: float, n: int, t: float = 0.0) -> np.ndarray:
         """``n`` points of the ``c0`` level curve, one per ray from the source, shape ``(n, 2)``."""
-        points = []
-        for theta in np.linspace(0, 2 * math.pi, n, endpoint=False):
-            direction = np.array([math.cos(theta), math.sin(theta)])
-
-            def excess(r: float, direction: np.ndarray = direction) -> float:
-                p = np.array([self.x_s, self.y_s]) + r * direction
-                return float(self.sample(p[0], p[1])[0]) - c0
-
-            r_hi = 1.0
-            while excess(r_hi) > 0:
-                r_hi *= 2
-                if r_hi > 1e6:
-                    raise ValueError(f"plume: level c0 = {c0} ppb not reached within 1e6 m of the source")
-            if excess(1e-6) < 0:
-                raise ValueError(f"plume: level c0 = {c0} ppb is above the field next to the source")
-            r0 = optimize.brentq(excess, 1e-6, r_hi, xtol=1e-13, rtol=1e-14)
-            points.append(np.array([self.x_s, self.y_s]) + r0 * direction)
-        return np.array(points)
+        return _level_points(lambda px, py: float(self.sample(px, py)[0]), (self.x_s, self.y_s), c0, n)
 
 
 @dataclass(frozen=True)
@@ -144,15 +128,100 @@ class GaussianPuff:
         return centre + radius * np.stack([np.cos(theta), np.sin(theta)], axis=-1)
 
 
-def plume_from_dict(data: dict[str, Any]) -> SteadySource | GaussianPuff:
-    """Build an exact plume from ``{"type": "steady_source"|"puff", ...}`` (keys as the class fields).
+@dataclass(frozen=True)
+class ContinuousSource:
+    """A point source releasing ``q`` (ppb.m2/s) since ``t_on`` in a uniform current: the puffs of every
+    instant summed, ``c = int_0^tau q/(4 pi k s) exp(-|d - v s|^2 / (4 k s)) ds``, ``tau = t - t_on``,
+    ``d = x - x_s``. The Plume FMU's spun-up plume (``spinup_time`` = ``-t_on`` at ``t`` = 0) without
+    boundaries or vessel mixing; it grows towards :class:`SteadySource`.
+
+    The integral is taken over ``log s`` with ``nodes`` Gauss-Legendre points (relative error below
+    1e-9 at the distances the checks use, tested against quadrature).
+    """
+
+    q: float
+    k: float
+    current: tuple[float, float]
+    x_s: float = 0.0
+    y_s: float = 0.0
+    t_on: float = 0.0
+    nodes: int = 400
+
+    def _ages(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        tau = t - self.t_on
+        if tau <= 0:
+            raise ValueError(f"plume: continuous source evaluated at t = {t} s, before it starts at {self.t_on} s")
+        lo, hi = math.log(tau * 1e-9), math.log(tau)
+        u, w = _gauss_legendre(self.nodes)
+        log_s = 0.5 * (hi - lo) * u + 0.5 * (hi + lo)
+        s = np.exp(log_s)
+        return s, 0.5 * (hi - lo) * w * s  # ds = s d(log s)
+
+    def sample(self, x: np.ndarray, y: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(c, grad[..., 2], hessian[..., 2, 2])`` at points ``(x, y)`` and time ``t``."""
+        s, weight = self._ages(t)
+        v = np.asarray(self.current, float)
+        d = np.stack([np.asarray(x, float) - self.x_s, np.asarray(y, float) - self.y_s], axis=-1)
+        w = d[..., None, :] - s[:, None] * v  # (..., nodes, 2)
+        two_ks = 2 * self.k * s[:, None]
+        g = self.q / (4 * math.pi * self.k * s) * np.exp(-np.sum(w**2, axis=-1) / (2 * two_ks[:, 0]))
+        c = np.sum(weight * g, axis=-1)
+        grad = -np.sum((weight * g)[..., None] * w / two_ks, axis=-2)
+        outer = w[..., :, None] * w[..., None, :] / two_ks[..., None] ** 2
+        hess = np.sum((weight * g)[..., None, None] * (outer - np.eye(2) / two_ks[..., None]), axis=-3)
+        return c, grad, hess
+
+    def concentration(self, x: np.ndarray, y: np.ndarray, t: float) -> np.ndarray:
+        """``c`` at points ``(x, y)`` and time ``t`` (ppb)."""
+        return self.sample(x, y, t)[0]
+
+    def time_derivative(self, x: np.ndarray, y: np.ndarray, t: float) -> np.ndarray:
+        """``c_t = k lap c - v.grad c`` (the PDE, which the sum of puffs solves away from the source)."""
+        _, grad, hess = self.sample(x, y, t)
+        return self.k * np.trace(hess, axis1=-2, axis2=-1) - grad @ np.asarray(self.current, float)
+
+    def level_points(self, c0: float, n: int, t: float = 0.0) -> np.ndarray:
+        """``n`` points of the ``c0`` level curve at time ``t``, one per ray from the source, shape ``(n, 2)``."""
+        return _level_points(lambda px, py: float(self.concentration(px, py, t)), (self.x_s, self.y_s), c0, n)
+
+
+@lru_cache(maxsize=8)
+def _gauss_legendre(nodes: int) -> tuple[np.ndarray, np.ndarray]:
+    return np.polynomial.legendre.leggauss(nodes)
+
+
+def _level_points(value, source: tuple[float, float], c0: float, n: int) -> np.ndarray:
+    """``n`` points where ``value(x, y) = c0``, one per ray from ``source`` (bisection in the radius)."""
+    points = []
+    for theta in np.linspace(0, 2 * math.pi, n, endpoint=False):
+        direction = np.array([math.cos(theta), math.sin(theta)])
+
+        def excess(r: float, direction: np.ndarray = direction) -> float:
+            p = np.asarray(source) + r * direction
+            return value(p[0], p[1]) - c0
+
+        r_hi = 1.0
+        while excess(r_hi) > 0:
+            r_hi *= 2
+            if r_hi > 1e6:
+                raise ValueError(f"plume: level c0 = {c0} ppb not reached within 1e6 m of the source")
+        if excess(1e-6) < 0:
+            raise ValueError(f"plume: level c0 = {c0} ppb is above the field next to the source")
+        r0 = optimize.brentq(excess, 1e-6, r_hi, xtol=1e-13, rtol=1e-14)
+        points.append(np.asarray(source) + r0 * direction)
+    return np.array(points)
+
+
+def plume_from_dict(data: dict[str, Any]) -> SteadySource | GaussianPuff | ContinuousSource:
+    """Build an exact plume from ``{"type": "steady_source"|"puff"|"continuous_source", ...}`` (keys as the
+    class fields).
 
     Raises
     ------
     ValueError
         On an unknown type or key, naming it.
     """
-    kinds = {"steady_source": SteadySource, "puff": GaussianPuff}
+    kinds = {"steady_source": SteadySource, "puff": GaussianPuff, "continuous_source": ContinuousSource}
     data = dict(data)
     kind = data.pop("type", None)
     if kind not in kinds:

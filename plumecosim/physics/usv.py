@@ -222,6 +222,29 @@ def thrust_map() -> ca.Function:
     return ca.Function("usv_thrust", [n, p], [thrust, tau], ["n", "p"], ["thrust", "tau"])
 
 
+def hull_inertia(par: Mapping[str, ca.SX]) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """``(m11, m22, m33)``: rigid body plus added mass in surge and sway, and yaw inertia (kg, kg.m2)."""
+    mass = par["mass_hull"] + par["mass_payload"]
+    return mass + par["added_mass_x"], mass + par["added_mass_y"], par["inertia_z"] + par["added_inertia_z"]
+
+
+def hull_forces(u_r: ca.SX, v_r: ca.SX, r: ca.SX, par: Mapping[str, ca.SX]) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """Coriolis-centripetal plus damping forces ``(f_x, f_y, f_z)`` (N, N, N.m) at the velocity relative
+    to the water ``(u_r, v_r)`` and yaw rate ``r``: the hull's equations are
+    ``m11 du_r/dt = X - f_x``, ``m22 dv_r/dt = -f_y``, ``m33 dr/dt = N - f_z`` (``models/usv/readme.md``).
+
+    ``C_RB(nu_r) nu_r + C_A(nu_r) nu_r`` (Fossen 2021 ch. 6, 3-DOF, ``x_g = 0``; the Munk moment
+    ``(X_udot - Y_vdot) u_r v_r`` is left out as in otter.py) and linear plus quadratic damping.
+    """
+    mass = par["mass_hull"] + par["mass_payload"]
+    coriolis_x = -mass * r * v_r - par["added_mass_y"] * v_r * r
+    coriolis_y = mass * r * u_r + par["added_mass_x"] * u_r * r
+    damping_x = (par["damping_x_linear"] + par["damping_x_quadratic"] * ca.fabs(u_r)) * u_r
+    damping_y = (par["damping_y_linear"] + par["damping_y_quadratic"] * ca.fabs(v_r)) * v_r
+    damping_z = (par["damping_z_linear"] + par["damping_z_quadratic"] * ca.fabs(r)) * r
+    return coriolis_x + damping_x, coriolis_y + damping_y, damping_z
+
+
 def _rhs_expression(state: ca.SX, inputs: ca.SX, p: ca.SX) -> ca.SX:
     par = _unpack(p)
     psi, u, v, r = state[2], state[3], state[4], state[5]
@@ -232,21 +255,12 @@ def _rhs_expression(state: ca.SX, inputs: ca.SX, p: ca.SX) -> ca.SX:
     u_c = c * current_x + s * current_y
     v_c = -s * current_x + c * current_y
     u_r, v_r = u - u_c, v - v_c
-    mass = par["mass_hull"] + par["mass_payload"]
-    m11 = mass + par["added_mass_x"]
-    m22 = mass + par["added_mass_y"]
-    m33 = par["inertia_z"] + par["added_inertia_z"]
+    m11, m22, m33 = hull_inertia(par)
     _, tau = thrust_map()(n, p)
-    # Coriolis-centripetal C_RB(nu_r) nu_r + C_A(nu_r) nu_r (Fossen 2021 ch. 6, 3-DOF, x_g = 0);
-    # the Munk moment (X_udot - Y_vdot) u_r v_r is left out as in otter.py.
-    coriolis_x = -mass * r * v_r - par["added_mass_y"] * v_r * r
-    coriolis_y = mass * r * u_r + par["added_mass_x"] * u_r * r
-    damping_x = (par["damping_x_linear"] + par["damping_x_quadratic"] * ca.fabs(u_r)) * u_r
-    damping_y = (par["damping_y_linear"] + par["damping_y_quadratic"] * ca.fabs(v_r)) * v_r
-    damping_z = (par["damping_z_linear"] + par["damping_z_quadratic"] * ca.fabs(r)) * r
-    u_r_dot = (tau[0] - coriolis_x - damping_x) / m11
-    v_r_dot = (-coriolis_y - damping_y) / m22
-    r_dot = (tau[1] - damping_z) / m33
+    f_x, f_y, f_z = hull_forces(u_r, v_r, r, par)
+    u_r_dot = (tau[0] - f_x) / m11
+    v_r_dot = -f_y / m22
+    r_dot = (tau[1] - f_z) / m33
     # nu = nu_r + nu_c with a constant world current: d(nu_c)/dt = [r v_c, -r u_c].
     u_dot = u_r_dot + r * v_c
     v_dot = v_r_dot - r * u_c

@@ -25,6 +25,7 @@ UNITS: dict[str, dict[str, float]] = {
     "m2": {"m": 2},
     "s": {"s": 1},
     "1/s": {"s": -1},
+    "1/s2": {"s": -2},
     "kg": {"kg": 1},
     "kg.m2": {"kg": 1, "m": 2},
     "rad": {"rad": 1},

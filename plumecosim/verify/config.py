@@ -18,7 +18,7 @@ from plumecosim.physics import usv
 from plumecosim.physics.plume_exact import plume_from_dict
 from plumecosim.runtime.system import System, apply_overrides, load_system
 
-VARIANT_NAMES = {0: "derived", 1: "printed"}
+VARIANT_NAMES = {0: "derived", 1: "printed", 2: "robust"}
 CHECKS = ("level_set", "closed_loop", "sampled_loop", "observability", "vessel_loop")
 
 
@@ -87,7 +87,7 @@ class VerifyConfig:
                 f"known: {list(usv.PARAMETER_NAMES)}"
             )
         if config.judged_variant not in VARIANT_NAMES:
-            raise ValueError(f"verify.controller.law_variant = {config.judged_variant}: expected 0 or 1")
+            raise ValueError(f"verify.controller.law_variant = {config.judged_variant}: expected 0, 1 or 2")
         if config.judged_variant not in config.variants:
             config.variants = (*config.variants, config.judged_variant)
         plume_from_dict(config.plume)

@@ -1,0 +1,615 @@
+"""The vessel-aware controller (``law_variant`` 2, "robust"), written once as casadi expressions.
+
+The Controller FMU (``models/controller/generate.py``), :mod:`plumecosim.verify` and the tests use
+the functions below; the design and its argument are in ``models/controller/readme.md`` (section
+"Robust variant"). Pieces, in the order one tick runs them:
+
+* :func:`field_filter` -- a Kalman filter on the local quadratic model of the field at the sensor
+  centroid, ``theta = [c, grad_x, grad_y, H_xx, H_xy, H_yy]``, fusing the four readings of every tick
+  at their world positions; its process model is the plume's advection-diffusion: the quadratic is
+  carried by the measured current, its value changes by ``k lap`` per second, and it is re-expanded
+  about the next centroid as the vessel moves. Covariance ``P`` (6 x 6) in the state.
+* :func:`level_guidance` -- the guidance field at the offset point ``z``: the level curve's tangent at
+  the patrol speed, turned towards the curve by ``atan(e / lookahead)`` (``e`` the estimated distance
+  to the curve), plus the curve's own normal motion; :func:`circle_guidance` the same for a circle
+  (search spiral, re-acquisition arc).
+* :func:`vessel_command` -- dynamic inversion of the offset point through the hull model of
+  :mod:`plumecosim.physics.usv` (imported: surge force and yaw moment from the wanted acceleration of
+  ``z``), then the controller's thrust allocation and shaft-lag lead
+  (:func:`plumecosim.physics.controller.allocate`, :func:`~plumecosim.physics.controller.shaft_lead`).
+* :func:`robust_tick` -- one tick: filter, mode logic with hysteresis (track / search / re-acquire),
+  guidance, vessel command. Its whole memory is one state vector (:data:`STATE`).
+
+Frames: world ENU, heading ``psi`` counter-clockwise from +x, body y to port.
+
+Examples
+--------
+>>> import numpy as np
+>>> from plumecosim.physics import controller as law
+>>> p = law.parameter_vector({"law_variant": 2})
+>>> state = np.zeros(STATE_SIZE)
+>>> sx, sy = np.array([0.9, 0.0, -0.9, 0.0]), np.array([-12.0, -11.4, -12.0, -12.6])
+>>> out = robust_tick()(30 + 2 * (sy + 12), sx, sy, [0, -12, 0], [1, 0, 0], [0, 0], state, p)
+>>> int(out[9]), bool(np.all(np.isfinite(np.asarray(out[11]))))  # the first tick searches
+(1, True)
+"""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+
+from plumecosim.physics import controller as law
+from plumecosim.physics import usv
+
+MODE_TRACK, MODE_SEARCH, MODE_INVALID, MODE_REACQUIRE = law.MODE_TRACK, law.MODE_SEARCH, law.MODE_INVALID, 3
+
+#: The robust tick's state vector: name -> slice. ``started`` is 0 before the first tick.
+_LAYOUT = (
+    ("started", 1),
+    ("theta", 8),  # c, grad_x, grad_y, H_xx, H_xy, H_yy at the previous centroid; 2 sensor contrasts
+    ("covariance", 36),  # P, upper triangle row by row
+    ("centroid", 2),  # sensor centroid of the previous tick
+    ("mode", 1),
+    ("timer", 1),  # s: how long the condition that would change the mode has held
+    ("arc_time", 1),  # s: time on the re-acquisition arc
+    ("circle", 3),  # centre x, y and radius of the search / re-acquisition circle
+    ("integral", 2),  # integrals of the surge speed and yaw rate errors (m, rad)
+    ("shaft_model", 2),  # the shaft-lag model of controller.shaft_lead
+    ("curvature", 1),  # the curve's curvature, low-passed (1/m): sets the speed and the arcs
+    ("reference", 2),  # the filtered virtual controls nu_ref (m/s), omega_ref (rad/s)
+    ("course_integral", 1),  # integral of the course error (rad.s)
+    ("flown_curvature", 1),  # yaw rate over surge speed, low-passed (1/m)
+)
+STATE: dict[str, slice] = {}
+_at = 0
+for _name, _size in _LAYOUT:
+    STATE[_name] = slice(_at, _at + _size)
+    _at += _size
+STATE_SIZE = _at
+#: The prior standard deviations of the field filter at its first tick (c, gradient, Hessian,
+#: sensor contrasts).
+PRIOR_STD = (5.0, 5.0, 2.0, 1.0)  # ppb, ppb/m, ppb/m2, ppb
+#: The calibration contrast the filter estimates: half the offset of unit 1 against unit 3 (for the
+#: default diamond the bow against the stern, which the vessel's forward motion makes observable:
+#: both pass the same water). The other contrasts (port against starboard, the fore-aft pair against
+#: the side pair) cannot be told from the gradient across the track and the curvature in a steady
+#: patrol, and the mean offset not from the field at all (``models/controller/readme.md``).
+CONTRASTS = ((1.0, 1.0), (0.0, -1.0), (-1.0, 1.0), (0.0, -1.0))
+#: The state's entries that are discrete (mode, timers): verify holds them when it linearises.
+DISCRETE = ("started", "mode", "timer", "arc_time")
+
+_N_THETA = 8
+_TRIANGLE = [(i, j) for i in range(_N_THETA) for j in range(i, _N_THETA)]
+
+
+def _unpack_covariance(flat: ca.SX) -> ca.SX:
+    matrix = ca.SX.zeros(_N_THETA, _N_THETA)
+    for k, (i, j) in enumerate(_TRIANGLE):
+        matrix[i, j] = flat[k]
+        matrix[j, i] = flat[k]
+    return matrix
+
+
+def covariance_matrix(flat) -> np.ndarray:
+    """The field filter's covariance (``N x N``) from its packed upper triangle (as in :data:`STATE`)."""
+    matrix = np.zeros((_N_THETA, _N_THETA))
+    for k, (i, j) in enumerate(_TRIANGLE):
+        matrix[i, j] = matrix[j, i] = flat[k]
+    return matrix
+
+
+def _pack_covariance(matrix: ca.SX) -> ca.SX:
+    return ca.vertcat(*[0.5 * (matrix[i, j] + matrix[j, i]) for i, j in _TRIANGLE])
+
+
+def design_vessel(p: ca.SX) -> dict[str, ca.SX]:
+    """The hull model the robust variant is designed on, as :mod:`plumecosim.physics.usv` parameters,
+    from the controller's parameter vector ``p`` (defaults: the vessel's own, one source)."""
+    par = law.unpack(p)
+    return {
+        "mass_hull": par["design_mass"],
+        "mass_payload": 0 * par["design_mass"],
+        "inertia_z": par["design_inertia_yaw"],
+        "added_mass_x": par["design_added_mass_surge"],
+        "added_mass_y": par["design_added_mass_sway"],
+        "added_inertia_z": par["design_added_inertia_yaw"],
+        "damping_x_linear": par["damping_surge_linear"],
+        "damping_x_quadratic": par["damping_surge_quadratic"],
+        "damping_y_linear": par["design_damping_sway_linear"],
+        "damping_y_quadratic": par["design_damping_sway_quadratic"],
+        "damping_z_linear": par["damping_yaw_linear"],
+        "damping_z_quadratic": par["damping_yaw_quadratic"],
+    }
+
+
+def quadratic_rows(dx: ca.SX, dy: ca.SX) -> ca.SX:
+    """Rows ``[1, dx, dy, dx^2/2, dx dy, dy^2/2]``: the local quadratic model's value at offsets (dx, dy)."""
+    ones = ca.DM.ones(dx.numel(), 1)
+    return ca.horzcat(ones, dx, dy, 0.5 * dx**2, dx * dy, 0.5 * dy**2)
+
+
+def transition(delta: ca.SX, period: ca.SX, diffusivity: ca.SX, hessian_time: ca.SX) -> ca.SX:
+    """The field filter's process model ``theta_next = F theta`` (7 x 7).
+
+    ``delta`` = the new expansion point minus the old one minus ``current * period``: the quadratic
+    is carried by the current (advection is a translation), re-expanded about the new point, and its
+    value grows by ``diffusivity * lap * period`` (diffusion of a quadratic changes only its value).
+    The sensor contrast is constant.
+    """
+    dx, dy = delta[0], delta[1]
+    kt = diffusivity * period
+    a = ca.exp(-period / hessian_time)
+    field = ca.vertcat(
+        ca.horzcat(1, dx, dy, 0.5 * dx**2 + kt, dx * dy, 0.5 * dy**2 + kt),
+        ca.horzcat(0, 1, 0, dx, dy, 0),
+        ca.horzcat(0, 0, 1, 0, dx, dy),
+        ca.horzcat(0, 0, 0, a, 0, 0),
+        ca.horzcat(0, 0, 0, 0, a, 0),
+        ca.horzcat(0, 0, 0, 0, 0, a),
+    )
+    return ca.diagcat(field, ca.DM.eye(_N_THETA - 6))
+
+
+def process_noise(period: ca.SX, p: ca.SX) -> ca.SX:
+    """``Q``: random walks of the quadratic's value, gradient and Hessian over one period."""
+    par = law.unpack(p)
+    walk = ca.vertcat(
+        par["kf_walk_c"],
+        par["kf_walk_grad"],
+        par["kf_walk_grad"],
+        *([par["kf_walk_hessian"]] * 3),
+        *([par["kf_walk_contrast"]] * (_N_THETA - 6)),
+    )
+    return ca.diag(walk**2 * period)
+
+
+def field_filter() -> ca.Function:
+    """One tick of the Kalman filter on the local quadratic field model.
+
+    ``(theta[7], covariance[28], centroid_old[2], c[4], sensor_x[4], sensor_y[4], current[2], p, first)
+    -> (theta_next[7], covariance_next[28], centroid[2], consistency)``: predict from the old centroid
+    to the new one over ``control_period`` (:func:`transition`, :func:`process_noise`), then update
+    with the four readings at their positions (noise ``kf_noise`` each; Joseph form, so ``P`` stays
+    symmetric positive definite). ``consistency`` is the normalised innovation squared of the
+    prediction (chi-squared with 4 degrees of freedom when the model holds). The filter restarts from
+    its prior when ``first`` > 0.5 or ``consistency`` exceeds ``kf_restart``: a prediction the readings
+    contradict that much (the sensors' start transient, a fault, a jump of the plume) is dropped
+    rather than averaged in; the prior is ``c`` the mean reading, the gradient of the plane through the
+    four readings, Hessian and contrast zero, standard deviations :data:`PRIOR_STD`.
+    """
+    theta, flat = ca.SX.sym("theta", _N_THETA), ca.SX.sym("covariance", len(_TRIANGLE))
+    centroid_old, c = ca.SX.sym("centroid_old", 2), ca.SX.sym("c", 4)
+    sx, sy, current = ca.SX.sym("sensor_x", 4), ca.SX.sym("sensor_y", 4), ca.SX.sym("current", 2)
+    p, first = ca.SX.sym("p", len(law.PARAMETER_NAMES)), ca.SX.sym("first")
+    par = law.unpack(p)
+    period = par["control_period"]
+    centroid = ca.vertcat(ca.sum1(sx), ca.sum1(sy)) / 4
+    transition_matrix = transition(
+        centroid - centroid_old - par["kf_advection"] * current * period,
+        period,
+        par["kf_diffusion"] * par["k"],
+        par["kf_hessian_time"],
+    )
+    rows = ca.horzcat(quadratic_rows(sx - centroid[0], sy - centroid[1]), ca.DM(CONTRASTS))
+    noise = par["kf_noise"] ** 2 * ca.DM.eye(4)
+    predicted = transition_matrix @ theta
+    covariance = transition_matrix @ _unpack_covariance(flat) @ transition_matrix.T + process_noise(period, p)
+    innovation = c - rows @ predicted
+    consistency = ca.dot(innovation, ca.solve(rows @ covariance @ rows.T + noise, innovation))
+    prior = ca.vertcat(
+        PRIOR_STD[0], PRIOR_STD[1], PRIOR_STD[1], *([PRIOR_STD[2]] * 3), *([PRIOR_STD[3]] * (_N_THETA - 6))
+    )
+    plane = rows[:, 0:3]
+    start = ca.vertcat(ca.solve(plane.T @ plane, plane.T @ c), ca.DM.zeros(_N_THETA - 3, 1))
+    restart = ca.logic_or(first > 0.5, consistency > par["kf_restart"])
+    predicted = ca.if_else(restart, start, predicted)
+    covariance = ca.if_else(restart, ca.diag(prior**2), covariance)
+    innovation = c - rows @ predicted
+    gain = ca.solve(rows @ covariance @ rows.T + noise, rows @ covariance).T
+    theta_next = predicted + gain @ innovation
+    reduce = ca.DM.eye(_N_THETA) - gain @ rows
+    covariance_next = reduce @ covariance @ reduce.T + gain @ noise @ gain.T
+    return ca.Function(
+        "field_filter",
+        [theta, flat, centroid_old, c, sx, sy, current, p, first],
+        [theta_next, _pack_covariance(covariance_next), centroid, consistency],
+        ["theta", "covariance", "centroid_old", "c", "sensor_x", "sensor_y", "current", "p", "first"],
+        ["theta_next", "covariance_next", "centroid", "consistency"],
+    )
+
+
+def local_field(theta: ca.SX, centroid: ca.SX, point: ca.SX) -> tuple[ca.SX, ca.SX, ca.SX]:
+    """``(c, grad, hessian)`` of the local quadratic ``theta`` (about ``centroid``) at ``point``."""
+    hessian = ca.vertcat(ca.horzcat(theta[3], theta[4]), ca.horzcat(theta[4], theta[5]))
+    d = point - centroid
+    grad = theta[1:3] + hessian @ d
+    return theta[0] + ca.dot(theta[1:3], d) + 0.5 * ca.dot(d, hessian @ d), grad, hessian
+
+
+def footprint_mean(hessian: ca.SX, sx: ca.SX, sy: ca.SX) -> ca.SX:
+    """The mean of ``d_i^T H d_i / 2`` over the four sensors at world positions ``(sx, sy)``, ``d_i``
+    from their centroid: what the mean reading exceeds the value at the centroid by on a quadratic
+    field (the same wherever the layout is moved without turning it)."""
+    dx, dy = sx - ca.sum1(sx) / 4, sy - ca.sum1(sy) / 4
+    return ca.sum1(0.5 * (hessian[0, 0] * dx**2 + 2 * hessian[0, 1] * dx * dy + hessian[1, 1] * dy**2)) / 4
+
+
+def curve_distance(point: ca.SX, centroid: ca.SX, distance: ca.SX, normal: ca.SX, curvature: ca.SX) -> ca.SX:
+    """The signed distance (positive on the side of ``normal``) of ``point`` from the local curve model:
+    the circle of ``curvature`` (1/m, positive when it bends towards ``normal``) that passes ``distance``
+    from ``centroid`` along ``-normal``, tangent there to ``normal`` turned clockwise.
+
+    With ``s``, ``h`` the coordinates of ``point`` along the tangent and the normal from the curve's
+    point nearest the centroid, ``e = (2 h - k (s^2 + h^2)) / (1 + sqrt(k^2 s^2 + (1 - k h)^2))``
+    (the distance to the circle, written so that it stays exact and smooth as ``k`` -> 0: ``e = h``)."""
+    w = point - centroid
+    tangent = ca.vertcat(normal[1], -normal[0])
+    s, h = ca.dot(tangent, w), ca.dot(normal, w) + distance
+    k = curvature
+    return (2 * h - k * (s**2 + h**2)) / (1 + ca.sqrt(k**2 * s**2 + (1 - k * h) ** 2))
+
+
+def level_guidance(
+    level_error: ca.SX, grad: ca.SX, lap: ca.SX, current: ca.SX, par: dict[str, ca.SX]
+) -> tuple[ca.SX, ca.SX]:
+    """``(velocity, distance)``: the wanted velocity over ground of a point where the field exceeds the
+    tracked level by ``level_error`` (ppb) with gradient ``grad`` and Laplacian ``lap``.
+
+    ``n = grad/|grad|`` (towards higher concentration), ``t = sign(v_d) A^T n`` (counter-clockwise
+    around a maximum for ``v_d`` > 0), ``e = level_error/|grad|`` the distance to the curve along the
+    normal, ``alpha = atan(e/lookahead)``:
+    ``velocity = |v_d| (cos(alpha) t - sin(alpha) n) + w n``, ``w = curve_motion_ff (v.grad - k lap)/|grad|``
+    the curve's own normal velocity (the PDE's: a point moving with it keeps its level). Along it
+    ``d/dt (c - c0) = -|v_d| |grad| sin(alpha)`` (verify shows it symbolically).
+    """
+    gn = ca.fmax(ca.norm_2(grad), par["grad_off"])
+    normal = grad / gn
+    tangent = ca.sign(par["v_d"]) * ca.vertcat(normal[1], -normal[0])
+    distance = level_error / gn
+    hyp = ca.sqrt(distance**2 + par["lookahead"] ** 2)
+    cos_a, sin_a = par["lookahead"] / hyp, distance / hyp
+    drift = par["curve_motion_ff"] * (ca.dot(current, grad) - par["k"] * lap) / gn
+    velocity = ca.fabs(par["v_d"]) * (cos_a * tangent - sin_a * normal) + drift * normal
+    return velocity, distance
+
+
+def circle_guidance(point: ca.SX, circle: ca.SX, speed: ca.SX, par: dict[str, ca.SX]) -> ca.SX:
+    """The wanted velocity at ``point`` to go round ``circle = [x, y, radius]`` counter-clockwise (for
+    ``v_d`` > 0) at ``speed``, turned towards the circle by ``atan((rho - radius)/lookahead)``."""
+    rel = point - circle[0:2]
+    rho = ca.fmax(ca.norm_2(rel), 1e-6)
+    radial = rel / rho
+    tangent = ca.sign(par["v_d"]) * ca.vertcat(-radial[1], radial[0])
+    error = rho - circle[2]
+    hyp = ca.sqrt(error**2 + par["lookahead"] ** 2)
+    return speed * (par["lookahead"] / hyp * tangent - error / hyp * radial)
+
+
+def feasible_speed(curvature: ca.SX, current_speed: ca.SX, p: ca.SX, iterations: int = 14) -> ca.SX:
+    """The highest speed (m/s, at most 2.5) at which the design model turns steadily on a path of
+    ``curvature`` (1/m) with the outer propeller at ``1 - thrust_margin`` of its thrust, into a
+    current of ``current_speed`` (m/s; negative: with the current).
+
+    The steady turn at speed ``U`` through the water ``U + current_speed`` and ``r = curvature U``:
+    the sway through the water where the hull's sway equation balances (``m22 dv_r/dt = 0``,
+    :func:`plumecosim.physics.usv.hull_forces`), the surge force and yaw moment that hold it, and the
+    outer propeller's thrust ``X/2 + N/(2 b)`` (as :func:`plumecosim.physics.controller.allocate`
+    splits them). The thrust grows with ``U``; bisection, a fixed number of steps (``iterations``).
+    """
+    par = law.unpack(p)
+    hull = design_vessel(p)
+    kappa = ca.fabs(curvature)
+    limit = (1 - par["thrust_margin"]) * par["thrust_coeff"] * par["n_max"] ** 2
+
+    def outer_thrust(speed: ca.SX) -> ca.SX:
+        u_r, r = speed + current_speed, kappa * speed
+        # sway balance: (m + a_x) u_r r + d_v1 v + d_v2 |v| v = 0, v = -sign(u_r r) * the positive root
+        push = (hull["mass_hull"] + hull["mass_payload"] + hull["added_mass_x"]) * u_r * r
+        d1, d2 = hull["damping_y_linear"], hull["damping_y_quadratic"]
+        v_r = -2 * push / (d1 + ca.sqrt(d1**2 + 4 * d2 * ca.fabs(push)))
+        f_x, _, f_z = usv.hull_forces(u_r, v_r, r, hull)
+        return 0.5 * f_x + f_z / (2 * par["hull_half_beam"])
+
+    low, high = ca.DM(0.0), ca.DM(2.5)
+    for _ in range(iterations):
+        mid = 0.5 * (low + high)
+        below = outer_thrust(mid) <= limit
+        low, high = ca.if_else(below, mid, low), ca.if_else(below, high, mid)
+    return low
+
+
+def vessel_command() -> ca.Function:
+    """Command-filtered backstepping of the course through the hull model: virtual controls, their
+    filter, forces, allocation and shaft lead.
+
+    ``(pose[3], speed[2] = [u, r], sway, current[2], velocity[2], course_rate, reference[2],
+    integral[3], shaft_model[2], p) -> (n_cmd[2], surge_force, yaw_moment, reference_next[2],
+    integral_next[3], shaft_model_next[2], excess[2])``; ``integral`` = the surge speed error's, the
+    yaw rate error's and the course error's. ``velocity`` is the guidance field's value at
+    the vessel (its wanted velocity over ground), ``course_rate`` the rate of its direction along the
+    vessel's motion, ``sway`` the vessel's sway over ground.
+
+    1. The course over ground ``chi = psi + atan2(v, u)`` (so the current's drift and the hull's
+       sideslip in a turn are measured, not modelled) should be the field's ``chi_d``: the virtual
+       controls are ``omega = course_rate + k_course e + k_course_integral I_chi``, ``e = wrap(chi_d - chi)``
+       (limited to ``+-turn_rate_max``; the integral takes up what the curvature feed-forward misses) and ``nu = |velocity| max(cos(chi_d - chi), 0)`` (limited to ``nu_max``:
+       a vessel facing away from the wanted course stops and turns rather than backs up).
+    2. They pass a first-order filter (``reference_filter_time``; its state ``reference = [nu_ref,
+       omega_ref]``), whose rate ``(virtual - reference)/reference_filter_time`` is the feed-forward
+       (command-filtered backstepping: the estimate's noise in the virtual controls is not
+       differentiated). With the errors ``e = reference - [u, r]`` and their integrals ``I`` the
+       wanted accelerations are the filter's rates plus ``surge_gain e_u + surge_integral_gain I_u``
+       and ``yaw_rate_gain e_r + yaw_rate_integral_gain I_r``.
+    3. The surge force and yaw moment are the hull model's for those accelerations: its inertia and
+       its Coriolis and damping forces at the references (:func:`plumecosim.physics.usv.hull_forces`,
+       :func:`~plumecosim.physics.usv.hull_inertia`, parameters :func:`design_vessel`), so that a
+       deviation keeps the hull's own damping; allocated with priority to the yaw moment
+       (:func:`plumecosim.physics.controller.allocate`), the shaft lag led
+       (:func:`plumecosim.physics.controller.shaft_lead`). An integral is held while its virtual
+       control is at its limit, or its channel is limited and its error pushes further into it.
+    """
+    pose, speed, sway = ca.SX.sym("pose", 3), ca.SX.sym("speed", 2), ca.SX.sym("sway")
+    current, velocity = ca.SX.sym("current", 2), ca.SX.sym("velocity", 2)
+    course_rate = ca.SX.sym("course_rate")
+    reference, integral = ca.SX.sym("reference", 2), ca.SX.sym("integral", 3)
+    shaft, p = ca.SX.sym("shaft_model", 2), ca.SX.sym("p", len(law.PARAMETER_NAMES))
+    par = law.unpack(p)
+    hull = design_vessel(p)
+    u, r, v = speed[0], speed[1], sway
+    m11, _, m33 = usv.hull_inertia(hull)
+    cos, sin = ca.cos(pose[2]), ca.sin(pose[2])
+    moving = u**2 + v**2 > 0.01
+    course = pose[2] + ca.if_else(moving, ca.atan2(v, ca.if_else(moving, u, 1.0)), 0)
+    turn = ca.atan2(velocity[1], velocity[0]) - course
+    error_course = ca.atan2(ca.sin(turn), ca.cos(turn))
+    omega_free = course_rate + par["k_course"] * error_course + par["k_course_integral"] * integral[2]
+    nu_free = ca.norm_2(velocity) * ca.fmax(ca.cos(error_course), 0)
+    virtual = ca.vertcat(ca.fmin(nu_free, par["nu_max"]), law.clip(omega_free, par["turn_rate_max"]))
+    limited = ca.vertcat(virtual[0] != nu_free, virtual[1] != omega_free)
+    tau, period = par["reference_filter_time"], par["control_period"]
+    filtered = tau > 0
+    rate = ca.if_else(filtered, (virtual - reference) / ca.fmax(tau, 1e-9), ca.DM.zeros(2, 1))
+    wanted = ca.if_else(filtered, reference, virtual)
+    reference_next = ca.if_else(
+        filtered, reference - ca.expm1(-period / ca.fmax(tau, 1e-9)) * (virtual - reference), virtual
+    )
+    error = wanted - ca.vertcat(u, r)
+    u_c, v_c = cos * current[0] + sin * current[1], -sin * current[0] + cos * current[1]
+    # the hull's forces at the references (feed-forward; the damping of a deviation is left to act)
+    f_x, _, f_z = usv.hull_forces(wanted[0] - u_c, v - v_c, wanted[1], hull)
+    accel_u = rate[0] - wanted[1] * v_c + par["surge_gain"] * error[0] + par["surge_integral_gain"] * integral[0]
+    accel_r = rate[1] + par["yaw_rate_gain"] * error[1] + par["yaw_rate_integral_gain"] * integral[1]
+    surge = m11 * accel_u + f_x
+    yaw = m33 * accel_r + f_z
+    n_port, n_stbd, excess = law.allocate()(surge, yaw, p)
+    command, shaft_next = law.shaft_lead()(ca.vertcat(n_port, n_stbd), shaft, p)
+    hold = ca.logic_or(ca.vertcat(excess[0] * error[0] > 0, excess[1] * error[1] > 0), limited)
+    integral_next = integral + period * ca.vertcat((1 - hold) * error, (1 - limited[1]) * error_course)
+    names = ["pose", "speed", "sway", "current", "velocity", "course_rate", "reference", "integral"]
+    return ca.Function(
+        "vessel_command",
+        [pose, speed, sway, current, velocity, course_rate, reference, integral, shaft, p],
+        [command, surge, yaw, reference_next, integral_next, shaft_next, excess],
+        [*names, "shaft_model", "p"],
+        ["n_cmd", "surge_force", "yaw_moment", "reference_next", "integral_next", "shaft_model_next", "excess"],
+    )
+
+
+def _reliability(flat: ca.SX, grad: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """``(|grad|, sigma)``: the gradient's norm and the largest standard deviation of its estimate."""
+    cov = _unpack_covariance(flat)
+    a, b, d = cov[1, 1], cov[1, 2], cov[2, 2]
+    largest = 0.5 * (a + d) + ca.sqrt(0.25 * (a - d) ** 2 + b**2)
+    return ca.norm_2(grad), ca.sqrt(ca.fmax(largest, 0))
+
+
+def robust_tick() -> ca.Function:
+    """One tick of the robust controller, the function the FMU runs every ``control_period`` with
+    ``law_variant`` = 2.
+
+    Inputs ``(c[4], sensor_x[4], sensor_y[4], pose[3], speed[3] = [u, v, r], current[2], state, p)``;
+    outputs ``(n_port, n_stbd, nu_ref, omega_ref, reference[2], c_hat, grad[2], lap, velocity[2],
+    mode, distance, state_next)``: ``reference`` is the point of the estimated level curve nearest the
+    offset point (``z - distance n``), ``velocity`` the guidance field's value at ``z`` (the offset
+    point's wanted velocity), ``distance`` the estimated distance of ``z`` to the curve (m, positive
+    inside). ``state`` is :data:`STATE`, zeros before the first tick.
+
+    Modes (``models/controller/readme.md``): the filter runs in every mode; 0 track (the gradient is
+    reliable: ``|grad| >= grad_on`` and its standard deviation at most ``grad_rel_on |grad|``, for
+    ``confirm_time``); 3 re-acquire (tracking lost: ``|grad| < grad_off`` or the deviation above
+    ``grad_rel_off |grad|`` for ``lost_time``): go on along the arc of the last estimated curvature for
+    ``hold_time``; 1 search: an outward spiral (``search_spacing`` per turn, from ``search_radius``)
+    about the last arc's centre, or about a point on the left at the first tick; 2 invalid (a
+    NaN/Inf input or a degenerate layout): zero commands, the state held. The thresholds' gaps and
+    the confirmation times are the hysteresis that keeps the modes from chattering.
+    """
+    c, sx, sy = ca.SX.sym("c", 4), ca.SX.sym("sensor_x", 4), ca.SX.sym("sensor_y", 4)
+    pose, speed, current = ca.SX.sym("pose", 3), ca.SX.sym("speed", 3), ca.SX.sym("current", 2)
+    state, p = ca.SX.sym("state", STATE_SIZE), ca.SX.sym("p", len(law.PARAMETER_NAMES))
+    symbols = [c, sx, sy, pose, speed, current, state, p]
+    par = law.unpack(p)
+    inputs = ca.vertcat(c, sx, sy, pose, speed, current, state)
+    finite = ca.DM.ones(1)
+    for i in range(inputs.numel()):
+        finite = ca.logic_and(finite, law.is_finite(inputs[i]))
+    c, sx, sy, pose, speed, current, state = (
+        ca.if_else(law.is_finite(x), x, 0) for x in (c, sx, sy, pose, speed, current, state)
+    )
+    old = {name: state[s] for name, s in STATE.items()}
+    period = par["control_period"]
+    first = old["started"] < 0.5
+    _, _, _, _, layout_ok = law.estimator()(c, sx, sy, 0)
+    valid = ca.logic_and(finite, layout_ok)
+
+    # 1. the field filter
+    theta, flat, centroid, _ = field_filter()(
+        old["theta"], old["covariance"], old["centroid"], c, sx, sy, current, p, first
+    )
+    # 2. the estimated curve: the level error at the centroid (of the mean reading, which the
+    # footprint term makes of the centroid's value), the gradient there, its reliability, and the
+    # curve's curvature along the track (low-passed: it sets the speed and the arcs)
+    psi, l0 = pose[2], par["l0"]
+    heading = ca.vertcat(ca.cos(psi), ca.sin(psi))
+    z = pose[0:2] + l0 * heading
+    hessian = ca.vertcat(ca.horzcat(theta[3], theta[4]), ca.horzcat(theta[4], theta[5]))
+    gn, sigma = _reliability(flat, theta[1:3])
+    gsafe = ca.fmax(gn, par["grad_off"])
+    normal0 = theta[1:3] / gsafe
+    tangent0 = ca.vertcat(normal0[1], -normal0[0])
+    centroid_distance = (theta[0] + footprint_mean(hessian, sx, sy) - par["c0"]) / gsafe
+    bend_limit = 1 / par["search_radius"]
+    measured_curvature = law.clip(-ca.dot(tangent0, hessian @ tangent0) / gsafe, bend_limit)
+    smoothing = -ca.expm1(-period / ca.fmax(par["curvature_filter_time"], 1e-9))
+    curvature = ca.if_else(
+        first, measured_curvature, old["curvature"] + smoothing * (measured_curvature - old["curvature"])
+    )
+    good = ca.logic_and(gn >= par["grad_on"], sigma <= par["grad_rel_on"] * gn)
+    bad = ca.logic_or(gn < par["grad_off"], sigma > par["grad_rel_off"] * gn)
+    # 3. modes with hysteresis: the condition that would change the mode must hold for a while
+    mode = ca.if_else(first, MODE_SEARCH, old["mode"])
+    tracking = mode == MODE_TRACK
+    pending = ca.if_else(tracking, bad, good)
+    timer = ca.if_else(ca.logic_and(ca.logic_not(first), pending), old["timer"] + period, 0)
+    arc_time = ca.if_else(mode == MODE_REACQUIRE, old["arc_time"] + period, 0)
+    lose = ca.logic_and(tracking, timer >= par["lost_time"] - 1e-9)
+    lock = ca.logic_and(ca.logic_not(tracking), timer >= par["confirm_time"] - 1e-9)
+    give_up = ca.logic_and(mode == MODE_REACQUIRE, arc_time >= par["hold_time"] - 1e-9)
+    new_mode = ca.if_else(
+        lock, MODE_TRACK, ca.if_else(lose, MODE_REACQUIRE, ca.if_else(give_up, MODE_SEARCH, mode))
+    )
+    changed = new_mode != mode
+    timer = ca.if_else(changed, 0, timer)
+    arc_time = ca.if_else(changed, 0, arc_time)
+    # the re-acquisition arc: the last estimated curve's osculating circle (radius between
+    # search_radius and search_radius_max), round its centre
+    radius = ca.fmin(1 / ca.fmax(curvature, 1 / par["search_radius_max"]), par["search_radius_max"])
+    foot = centroid - centroid_distance * normal0
+    arc = ca.vertcat(foot + radius * normal0, radius)
+    left = ca.sign(par["v_d"]) * ca.vertcat(-heading[1], heading[0])
+    circle = ca.if_else(
+        first, ca.vertcat(z + par["search_radius"] * left, par["search_radius"]), old["circle"]
+    )
+    circle = ca.if_else(lose, arc, circle)
+    searching = new_mode == MODE_SEARCH
+    grown = circle[2] + period * ca.fabs(par["v_d"]) * par["search_spacing"] / (2 * math.pi * circle[2])
+    circle_next = ca.vertcat(
+        circle[0:2], ca.if_else(searching, ca.fmin(grown, par["search_radius_max"]), circle[2])
+    )
+    # 4. guidance at the vessel from the local curve model (value, gradient, curvature: not the
+    # Hessian across the track, which the calibration makes unreliable); its Jacobian in the position
+    # gives the wanted course's rate along the motion (the Lie derivative)
+    xs = ca.SX.sym("x", 2)
+    distance_s = curve_distance(xs, centroid, centroid_distance, normal0, curvature)
+    normal_s = ca.jacobian(distance_s, xs).T
+    normal_s = normal_s / ca.fmax(ca.norm_2(normal_s), 1e-9)
+    track_velocity, _ = level_guidance(gsafe * distance_s, gsafe * normal_s, theta[3] + theta[5], current, par)
+    circle_velocity = circle_guidance(xs, circle, ca.fabs(par["v_d"]), par)
+    field_velocity = ca.if_else(new_mode == MODE_TRACK, track_velocity, circle_velocity)
+    velocity, jacobian, distance, normal = ca.substitute(
+        [field_velocity, ca.jacobian(field_velocity, xs), distance_s, normal_s], [xs], [pose[0:2]]
+    )
+    # slow down where the path turns more tightly than the hull can at full speed: the curvature the
+    # vessel flies (its yaw rate over its speed, low-passed like the curve's) or the circle's
+    flown = old["flown_curvature"] + smoothing * (speed[2] / ca.fmax(ca.fabs(speed[0]), 0.3) - old["flown_curvature"])
+    flown = ca.if_else(first, 0, flown)
+    path_curvature = ca.if_else(
+        new_mode == MODE_TRACK, ca.fmax(ca.fabs(curvature), ca.fabs(flown)), 1 / circle_next[2]
+    )
+    wanted = ca.fmax(ca.norm_2(velocity), 1e-9)
+    feasible = feasible_speed(path_curvature, -ca.dot(current, velocity) / wanted, p)
+    scale = ca.fmin(1, ca.fmax(feasible, par["speed_min"]) / wanted)
+    velocity = scale * velocity
+    # 5. the vessel: its velocity over ground (measured surge and sway) and the wanted course's rate
+    # along it
+    sway = speed[1]
+    ground = speed[0] * heading + sway * ca.vertcat(-heading[1], heading[0])
+    along = jacobian @ ground  # d(field velocity)/dt along the motion, before the speed scaling
+    course_rate = (velocity[0] * along[1] - velocity[1] * along[0]) / (scale * wanted**2)
+    command, _, _, reference_next, integral_next, shaft_next, _ = vessel_command()(
+        pose, ca.vertcat(speed[0], speed[2]), sway, current, velocity, course_rate, old["reference"],
+        ca.vertcat(old["integral"], old["course_integral"]), old["shaft_model"], p,
+    )
+    nu_ref, omega_ref = reference_next[0], reference_next[1]
+    next_state = ca.vertcat(
+        1,
+        theta,
+        flat,
+        centroid,
+        new_mode,
+        timer,
+        arc_time,
+        circle_next,
+        integral_next[0:2],
+        shaft_next,
+        curvature,
+        reference_next,
+        ca.if_else(new_mode == MODE_TRACK, integral_next[2], 0),
+        flown,
+    )
+    held = ca.SX(state)
+    decay = ca.exp(-period / par["propeller_time_constant"])
+    held[STATE["shaft_model"]] = old["shaft_model"] * decay  # the shafts run down on zero commands
+    next_state = ca.if_else(valid, next_state, held)
+    out_mode = ca.if_else(valid, new_mode, MODE_INVALID)
+    reference = pose[0:2] - distance * normal
+    zero2 = ca.DM.zeros(2, 1)
+    return ca.Function(
+        "robust_tick",
+        symbols,
+        [
+            ca.if_else(valid, command[0], 0),
+            ca.if_else(valid, command[1], 0),
+            ca.if_else(valid, nu_ref, 0),
+            ca.if_else(valid, omega_ref, 0),
+            ca.if_else(valid, reference, zero2),
+            ca.if_else(valid, theta[0], 0),
+            ca.if_else(valid, theta[1:3], zero2),
+            ca.if_else(valid, theta[3] + theta[5], 0),
+            ca.if_else(valid, velocity, zero2),
+            out_mode,
+            ca.if_else(valid, distance, 0),
+            next_state,
+
+        ],
+        ["c", "sensor_x", "sensor_y", "pose", "speed", "current", "state", "p"],
+        [
+            "n_port",
+            "n_stbd",
+            "nu_ref",
+            "omega_ref",
+            "reference",
+            "c_hat",
+            "grad",
+            "lap",
+            "velocity",
+            "mode",
+            "distance",
+            "state_next",
+
+        ],
+    )
+
+
+def variable_rows() -> list[dict]:
+    """The Controller FMU's rows for the robust variant (``models/controller/model.toml``,
+    ``variables_from``): its state vector (size :data:`STATE_SIZE`, layout :data:`STATE`) and the
+    estimated distance to the curve."""
+    layout = ", ".join(f"{name} {s.start + 1}-{s.stop}" for name, s in STATE.items())
+    return [
+        {
+            "name": "robust_state",
+            "causality": "local",
+            "size": STATE_SIZE,
+            "description": f"robust variant's state (plumecosim.physics.robust.STATE): {layout}",
+        },
+        {
+            "name": "curve_distance",
+            "causality": "output",
+            "unit": "m",
+            "description": "robust variant: estimated distance of the offset point to the level curve "
+            "(positive inside; 0 for the other variants)",
+        },
+    ]

@@ -1,0 +1,281 @@
+"""The robust variant's loop with the vessel: its steady patrol, Floquet multipliers and region of
+attraction, from the same casadi expressions the FMUs are generated from.
+
+One controller period (:func:`robust_loop_functions`): :func:`plumecosim.physics.robust.robust_tick`
+on the readings held in the state, its propeller commands held while the vessel takes the USV FMU's
+RK4 steps (:func:`plumecosim.physics.usv.usv_step`), then the readings move towards the field at the
+sensors' new positions through the fluorometers' first-order lag (the Sensor FMU's). The field is an
+exact plume (:mod:`plumecosim.physics.plume_exact`) frozen at the config's time, sampled numerically;
+its gradient closes the Jacobian by the chain rule.
+
+State ``s``: the vessel's ``[x, y, psi, u, v, r, n_port, n_stbd]`` (:data:`plumecosim.physics.usv.STATE_NAMES`),
+the four readings, then the controller's state vector (:data:`plumecosim.physics.robust.STATE`).
+
+* :meth:`RobustLoop.patrol` -- the steady patrol: the loop run from a point on the curve until one lap
+  repeats the last; :meth:`RobustLoop.floquet` the monodromy matrix of that lap (the product of the
+  period maps' Jacobians) and its multipliers. On a closed curve the patrol is a periodic orbit: one
+  multiplier is 1 (the phase along the curve, free by design), the estimator's unobservable
+  directions (if any) are 1 too; every other multiplier inside the unit circle means the orbit
+  attracts every nearby state.
+* :meth:`RobustLoop.run` -- the nonlinear loop from any state (the region of attraction samples it).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from plumecosim.physics import controller as law
+from plumecosim.physics import robust, usv
+from plumecosim.verify.config import VerifyConfig, parameter
+
+N_VESSEL, N_READINGS = len(usv.STATE_NAMES), 4
+CONTROLLER = slice(N_VESSEL + N_READINGS, N_VESSEL + N_READINGS + robust.STATE_SIZE)
+READINGS = slice(N_VESSEL, N_VESSEL + N_READINGS)
+N_STATES = CONTROLLER.stop
+_COVARIANCE = range(CONTROLLER.start + robust.STATE["covariance"].start, CONTROLLER.start + robust.STATE["covariance"].stop)
+#: The states the linearisation keeps: all but the field filter's covariance. The covariance follows the
+#: vessel's motion (a Riccati recursion driven by where the sensors are, contracting) and acts on the
+#: rest only through the gain times the innovation, which is zero on a field the filter's quadratic
+#: fits; leaving it out makes each Jacobian ten times cheaper (its effect: ``tests/test_robust_loop.py``).
+KEPT: tuple[int, ...] = tuple(i for i in range(N_STATES) if i not in _COVARIANCE)
+#: States held by design in tracking (the search circle, the mode and its timers): not judged.
+HELD: tuple[str, ...] = ("started", "mode", "timer", "arc_time", "circle")
+#: Names of the state's entries, for the modes' participation.
+STATE_LABELS: tuple[str, ...] = (
+    *usv.STATE_NAMES,
+    *(f"reading {i}" for i in range(1, 5)),
+    *(f"{name}[{i}]" for name, part in robust.STATE.items() for i in range(part.stop - part.start)),
+)
+
+
+@lru_cache(maxsize=8)
+def robust_loop_functions(
+    offset_x: tuple[float, ...], offset_y: tuple[float, ...], substeps: int
+) -> dict[str, ca.Function]:
+    """casadi functions of one controller period of the robust loop with the vessel.
+
+    ``step(s, current[2], p, q) -> (core_next, mode)``: every state but the readings after one period
+    (the readings are left as they were: :meth:`RobustLoop.step` moves them with the field);
+    ``step_jac`` its Jacobian in ``s``; ``sensors(s) -> (xy[8], dxy[8 x N])`` the sensors' world
+    positions (x then y) and their Jacobian.
+    """
+    s = ca.SX.sym("s", N_STATES)
+    current, p = ca.SX.sym("current", 2), ca.SX.sym("p", len(law.PARAMETER_NAMES))
+    q = ca.SX.sym("q", len(usv.PARAMETER_NAMES))
+    par = law.unpack(p)
+    vessel, readings, state = s[0:N_VESSEL], s[READINGS], s[CONTROLLER]
+    ox, oy = ca.DM(offset_x), ca.DM(offset_y)
+
+    def sensors(x: ca.SX) -> ca.SX:
+        sx, sy, _, _ = usv.usv_outputs()(x, q, ox, oy)
+        return ca.vertcat(sx, sy)
+
+    xy = sensors(vessel)
+    out = robust.robust_tick()(
+        readings, xy[0:4], xy[4:8], vessel[0:3], vessel[3:6], current, state, p
+    )
+    inputs, h, stepper = ca.vertcat(out[0], out[1], current), par["control_period"] / substeps, usv.usv_step()
+    for _ in range(substeps):
+        vessel = stepper(vessel, inputs, q, h)
+    core = ca.vertcat(vessel, readings, out[11])
+    args, names = [s, current, p, q], ["s", "current", "p", "q"]
+    kept = list(KEPT)
+    return {
+        "step": ca.Function("robust_step", args, [core, out[9]], names, ["core_next", "mode"]),
+        "step_jac": ca.Function(
+            "robust_step_jac", args, [ca.jacobian(core[kept], s[kept])], names, ["ds"]
+        ),
+        "sensors": ca.Function(
+            "robust_sensors", [s, q], [xy, ca.jacobian(xy, s)], ["s", "q"], ["xy", "dxy"]
+        ),
+    }
+
+
+@dataclass
+class Patrol:
+    """The steady patrol found by :meth:`RobustLoop.patrol`: the states of one lap (ticks ``(n, N)``,
+    the first repeated at the end), the lap's duration, whether it converged and the largest change
+    between the last two laps (state at the same phase, m for positions)."""
+
+    states: np.ndarray
+    lap_time: float
+    converged: bool
+    lap_change: float
+
+
+class RobustLoop:
+    """The robust variant's sampled loop with the vessel on an exact plume frozen at ``config.time``.
+
+    ``vessel`` holds USV parameters by name (the missing ones take :func:`usv.default_parameters`):
+    the vessel the loop drives; the controller designs on its own ``design_*`` parameters.
+    """
+
+    def __init__(self, config: VerifyConfig, plume, vessel: dict[str, float] | None = None) -> None:
+        self.config, self.plume = config, plume
+        self.p = config.parameters(2)
+        self.q = usv.parameter_vector(usv.default_parameters() | dict(vessel or {}))
+        self.current = np.asarray(plume.current, float)
+        self.time = config.time
+        self.period = parameter(self.p, "control_period")
+        self.decay = (
+            math.exp(-self.period / config.sensor_response_time) if config.sensor_response_time > 0 else 0.0
+        )
+        substeps = usv.substep_count(self.period, 0.01)
+        self.functions = robust_loop_functions(config.sensor_offset_x, config.sensor_offset_y, substeps)
+
+    # --- one period -------------------------------------------------------------------------------
+    def field(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The true concentrations at the sensors of state ``s`` (4,) and their Jacobian in ``s``."""
+        xy, dxy = (np.asarray(m) for m in self.functions["sensors"](s, self.q))
+        c, grad, _ = self.plume.sample(xy[:4, 0], xy[4:, 0], self.time)
+        return c, grad[:, 0:1] * dxy[:4] + grad[:, 1:2] * dxy[4:]
+
+    def step(self, s: np.ndarray) -> tuple[np.ndarray, int]:
+        """One controller period from ``s``; also the tick's mode."""
+        core, mode = self.functions["step"](s, self.current, self.p, self.q)
+        nxt = np.asarray(core).ravel()
+        c, _ = self.field(nxt)
+        nxt[READINGS] = c + (s[READINGS] - c) * self.decay
+        return nxt, int(round(float(mode)))
+
+    def step_jacobian(self, s: np.ndarray) -> np.ndarray:
+        """The Jacobian of :meth:`step` in the kept states (:data:`KEPT`): casadi's, the readings'
+        through the field's gradient."""
+        jac = np.asarray(self.functions["step_jac"](s, self.current, self.p, self.q))
+        core = np.asarray(self.functions["step"](s, self.current, self.p, self.q)[0]).ravel()
+        _, dfield = self.field(core)
+        dfield = dfield[:, list(KEPT)]
+        rows = slice(N_VESSEL, N_VESSEL + N_READINGS)  # the readings come right after the vessel in KEPT
+        jac[rows] = (1 - self.decay) * dfield @ jac
+        jac[rows, rows] += self.decay * np.eye(N_READINGS)
+        return jac
+
+    # --- states -----------------------------------------------------------------------------------
+    def initial_state(self, x: float, y: float, psi: float, speed: float) -> np.ndarray:
+        """The vessel at ``(x, y)`` heading ``psi`` at surge ``speed``, shafts at rest, readings at the
+        field's values, the controller not started (its first tick starts it)."""
+        s = np.zeros(N_STATES)
+        s[0:4] = x, y, psi, speed
+        s[READINGS] = self.field(s)[0]
+        return s
+
+    def run(self, s: np.ndarray, seconds: float) -> tuple[np.ndarray, np.ndarray]:
+        """The loop for ``seconds`` from ``s``: states ``(n + 1, N)`` and the modes of the n ticks."""
+        n = int(round(seconds / self.period))
+        states, modes = np.empty((n + 1, N_STATES)), np.empty(n, int)
+        states[0] = s
+        for k in range(n):
+            states[k + 1], modes[k] = self.step(states[k])
+        return states, modes
+
+    def distance_to_curve(self, xy: np.ndarray) -> np.ndarray:
+        """``|c - c0| / |grad c|`` at points ``(n, 2)``: the distance to the tracked curve to first order."""
+        c, grad, _ = self.plume.sample(xy[:, 0], xy[:, 1], self.time)
+        return np.abs(c - parameter(self.p, "c0")) / np.linalg.norm(grad, axis=-1)
+
+    # --- the steady patrol --------------------------------------------------------------------------
+    def _angle(self, s: np.ndarray) -> float:
+        source = np.array([getattr(self.plume, "x_s", 0.0), getattr(self.plume, "y_s", 0.0)])
+        return math.atan2(s[1] - source[1], s[0] - source[0])
+
+    def patrol(self, start: np.ndarray | None = None, laps: int = 8, tolerance: float = 1e-6) -> Patrol:
+        """The steady patrol: run the loop from ``start`` (default: on the curve's first level point,
+        heading along the curve at the patrol speed) and cut it into laps where the vessel's angle
+        about the source passes the starting angle; stop when a lap's end differs from the previous
+        lap's end by less than ``tolerance`` (m, rad, m/s, ...) or after ``laps`` laps."""
+        if start is None:
+            c0 = parameter(self.p, "c0")
+            point = self.plume.level_points(c0, 8, self.time)[6]
+            _, grad, _ = self.plume.sample(point[0], point[1], self.time)
+            tangent = math.atan2(-grad[0], grad[1]) * 1.0
+            heading = tangent if parameter(self.p, "v_d") > 0 else tangent + math.pi
+            start = self.initial_state(point[0], point[1], heading, abs(parameter(self.p, "v_d")))
+        s = start.copy()
+        s, _ = self.run(s, 40.0)[0][-1], None  # settle first
+        ends, lap_states, lap = [], [s.copy()], 0
+        previous_angle = self._angle(s)
+        reference = previous_angle
+        limit = int(600 / self.period)
+        change = math.inf
+        for _ in range(limit):
+            s, _ = self.step(s)
+            lap_states.append(s.copy())
+            angle = self._angle(s)
+            turned = math.remainder(angle - reference, 2 * math.pi)
+            before = math.remainder(previous_angle - reference, 2 * math.pi)
+            previous_angle = angle
+            if before < 0 <= turned and len(lap_states) > 20:
+                ends.append(s.copy())
+                lap += 1
+                if len(ends) >= 2:
+                    diff = ends[-1][:N_VESSEL] - ends[-2][:N_VESSEL]
+                    diff[2] = math.remainder(diff[2], 2 * math.pi)
+                    change = float(np.max(np.abs(diff)))
+                    if change < tolerance or lap >= laps:
+                        states = np.array(lap_states)
+                        return Patrol(states, (len(states) - 1) * self.period, change < tolerance, change)
+                lap_states = [s.copy()]
+        return Patrol(np.array(lap_states), (len(lap_states) - 1) * self.period, False, change)
+
+    def floquet(self, patrol: Patrol) -> FloquetModes:
+        """The monodromy matrix of one lap of ``patrol`` in the kept states (the period maps' Jacobians
+        multiplied along it) and its multipliers, each named by the state that takes most part in it;
+        the phase along the orbit (the multiplier nearest 1 whose mode moves the vessel) and the
+        states held by design in tracking are marked as not judged."""
+        monodromy = np.eye(len(KEPT))
+        for s in patrol.states[:-1]:
+            monodromy = self.step_jacobian(s) @ monodromy
+        values, right = np.linalg.eig(monodromy)
+        participation = np.abs(right * np.linalg.pinv(right).T)
+        labels = [STATE_LABELS[i] for i in KEPT]
+        held = np.array([any(label.startswith(h + "[") for h in HELD) for label in labels])
+        position = np.array([label in ("x", "y", "psi") for label in labels])
+        judged = participation[held].sum(axis=0) < 0.5 * participation.sum(axis=0)
+        phase = int(np.argmin(np.where(judged & (participation[position].sum(axis=0) > 0.1), np.abs(values - 1), np.inf)))
+        judged[phase] = False
+        names = [labels[int(np.argmax(participation[:, k]))] for k in range(len(values))]
+        order = np.argsort(-np.abs(values))
+        return FloquetModes(
+            values[order], [names[k] for k in order], judged[order], patrol.lap_time, int(np.where(order == phase)[0][0])
+        )
+
+
+@dataclass
+class FloquetModes:
+    """Multipliers of one lap (largest first), the state naming each, whether each is judged, the lap's
+    duration and the index of the phase multiplier."""
+
+    values: np.ndarray
+    names: list[str]
+    judged: np.ndarray
+    lap_time: float
+    phase: int
+
+    @property
+    def radius(self) -> float:
+        """The largest judged ``|mu|`` per lap."""
+        return float(np.max(np.abs(self.values[self.judged])))
+
+    @property
+    def rate(self) -> float:
+        """``ln(radius)/lap_time`` (1/s): the slowest judged mode's decay rate (negative: stable)."""
+        return math.log(max(self.radius, 1e-300)) / self.lap_time
+
+    def rows(self, count: int = 8) -> list[dict]:
+        """The ``count`` largest multipliers as rows for the report."""
+        return [
+            {
+                "mode": name,
+                "abs": float(abs(value)),
+                "arg": float(np.angle(value)),
+                "verdict": ("phase (not judged)" if k == self.phase else "held (not judged)")
+                if not self.judged[k]
+                else ("stable" if abs(value) < 1 else "unstable"),
+            }
+            for k, (value, name) in enumerate(zip(self.values[:count], self.names[:count], strict=True))
+        ]
