@@ -28,9 +28,10 @@ static ModelStatus robust(ModelInstance *m, bool commit) {
     const double p[N_CONTROLLER_PARAMETERS] = CONTROLLER_PARAMETERS(m);
     const double pose[3] = {m->r[R_x], m->r[R_y], m->r[R_psi]};
     const double speed[3] = {m->r[R_u], m->r[R_v], m->r[R_r]};
+    const double shaft[2] = {m->r[R_n_port], m->r[R_n_stbd]};
     const double current[2] = {m->r[R_current_u_meas], m->r[R_current_v_meas]};
     double reference[2], grad[2], velocity[2], mode, state_next[ROBUST_STATE_SIZE];
-    const double *arg[8] = {&m->r[R_c_meas], &m->r[R_sensor_x], &m->r[R_sensor_y], pose, speed, current,
+    const double *arg[9] = {&m->r[R_c_meas], &m->r[R_sensor_x], &m->r[R_sensor_y], pose, speed, shaft, current,
                             &m->r[R_robust_state_1], p};
     double *res[12] = {&m->r[R_n_port_cmd], &m->r[R_n_stbd_cmd], &m->r[R_nu_ref], &m->r[R_omega_ref],
                        reference, &m->r[R_c_hat], grad, &m->r[R_lap], velocity, &mode,

@@ -29,7 +29,7 @@ Examples
 >>> p = law.parameter_vector({"law_variant": 2})
 >>> state = np.zeros(STATE_SIZE)
 >>> sx, sy = np.array([0.9, 0.0, -0.9, 0.0]), np.array([-12.0, -11.4, -12.0, -12.6])
->>> out = robust_tick()(30 + 2 * (sy + 12), sx, sy, [0, -12, 0], [1, 0, 0], [0, 0], state, p)
+>>> out = robust_tick()(30 + 2 * (sy + 12), sx, sy, [0, -12, 0], [1, 0, 0], [0, 0], [0, 0], state, p)
 >>> int(out[9]), bool(np.all(np.isfinite(np.asarray(out[11]))))  # the first tick searches
 (1, True)
 """
@@ -57,7 +57,6 @@ _LAYOUT = (
     ("arc_time", 1),  # s: time on the re-acquisition arc
     ("circle", 3),  # centre x, y and radius of the search / re-acquisition circle
     ("integral", 2),  # integrals of the surge speed and yaw rate errors (m, rad)
-    ("shaft_model", 2),  # the shaft-lag model of controller.shaft_lead
     ("curvature", 1),  # the curve's curvature, low-passed (1/m): sets the speed and the arcs
     ("reference", 2),  # the filtered virtual controls nu_ref (m/s), omega_ref (rad/s)
     ("course_integral", 1),  # integral of the course error (rad.s)
@@ -326,9 +325,9 @@ def vessel_command() -> ca.Function:
     filter, forces, allocation and shaft lead.
 
     ``(pose[3], speed[2] = [u, r], sway, current[2], velocity[2], course_rate, reference[2],
-    integral[3], shaft_model[2], p) -> (n_cmd[2], surge_force, yaw_moment, reference_next[2],
-    integral_next[3], shaft_model_next[2], excess[2])``; ``integral`` = the surge speed error's, the
-    yaw rate error's and the course error's. ``velocity`` is the guidance field's value at
+    integral[3], shaft[2], p) -> (n_cmd[2], surge_force, yaw_moment, reference_next[2],
+    integral_next[3], excess[2])``; ``integral`` = the surge speed error's, the yaw rate error's and the
+    course error's; ``shaft`` the measured shaft speeds. ``velocity`` is the guidance field's value at
     the vessel (its wanted velocity over ground), ``course_rate`` the rate of its direction along the
     vessel's motion, ``sway`` the vessel's sway over ground.
 
@@ -347,15 +346,17 @@ def vessel_command() -> ca.Function:
        its Coriolis and damping forces at the references (:func:`plumecosim.physics.usv.hull_forces`,
        :func:`~plumecosim.physics.usv.hull_inertia`, parameters :func:`design_vessel`), so that a
        deviation keeps the hull's own damping; allocated with priority to the yaw moment
-       (:func:`plumecosim.physics.controller.allocate`), the shaft lag led
-       (:func:`plumecosim.physics.controller.shaft_lead`). An integral is held while its virtual
-       control is at its limit, or its channel is limited and its error pushes further into it.
+       (:func:`plumecosim.physics.controller.allocate`), the shaft lag led from the measured shaft
+       speeds (:func:`plumecosim.physics.controller.shaft_lead` with the measurement as its model: a
+       vessel whose shafts are slower than the design's is then led less, never wrongly). An integral
+       is held while its virtual control is at its limit, or its channel is limited and its error
+       pushes further into it.
     """
     pose, speed, sway = ca.SX.sym("pose", 3), ca.SX.sym("speed", 2), ca.SX.sym("sway")
     current, velocity = ca.SX.sym("current", 2), ca.SX.sym("velocity", 2)
     course_rate = ca.SX.sym("course_rate")
     reference, integral = ca.SX.sym("reference", 2), ca.SX.sym("integral", 3)
-    shaft, p = ca.SX.sym("shaft_model", 2), ca.SX.sym("p", len(law.PARAMETER_NAMES))
+    shaft, p = ca.SX.sym("shaft", 2), ca.SX.sym("p", len(law.PARAMETER_NAMES))
     par = law.unpack(p)
     hull = design_vessel(p)
     u, r, v = speed[0], speed[1], sway
@@ -385,16 +386,16 @@ def vessel_command() -> ca.Function:
     surge = m11 * accel_u + f_x
     yaw = m33 * accel_r + f_z
     n_port, n_stbd, excess = law.allocate()(surge, yaw, p)
-    command, shaft_next = law.shaft_lead()(ca.vertcat(n_port, n_stbd), shaft, p)
+    command, _ = law.shaft_lead()(ca.vertcat(n_port, n_stbd), shaft, p)
     hold = ca.logic_or(ca.vertcat(excess[0] * error[0] > 0, excess[1] * error[1] > 0), limited)
     integral_next = integral + period * ca.vertcat((1 - hold) * error, (1 - limited[1]) * error_course)
     names = ["pose", "speed", "sway", "current", "velocity", "course_rate", "reference", "integral"]
     return ca.Function(
         "vessel_command",
         [pose, speed, sway, current, velocity, course_rate, reference, integral, shaft, p],
-        [command, surge, yaw, reference_next, integral_next, shaft_next, excess],
-        [*names, "shaft_model", "p"],
-        ["n_cmd", "surge_force", "yaw_moment", "reference_next", "integral_next", "shaft_model_next", "excess"],
+        [command, surge, yaw, reference_next, integral_next, excess],
+        [*names, "shaft", "p"],
+        ["n_cmd", "surge_force", "yaw_moment", "reference_next", "integral_next", "excess"],
     )
 
 
@@ -410,7 +411,8 @@ def robust_tick() -> ca.Function:
     """One tick of the robust controller, the function the FMU runs every ``control_period`` with
     ``law_variant`` = 2.
 
-    Inputs ``(c[4], sensor_x[4], sensor_y[4], pose[3], speed[3] = [u, v, r], current[2], state, p)``;
+    Inputs ``(c[4], sensor_x[4], sensor_y[4], pose[3], speed[3] = [u, v, r], shaft[2], current[2], state, p)``
+    (``shaft`` the measured shaft speeds, port and starboard);
     outputs ``(n_port, n_stbd, nu_ref, omega_ref, reference[2], c_hat, grad[2], lap, velocity[2],
     mode, distance, state_next)``: ``reference`` is the point of the estimated level curve nearest the
     offset point (``z - distance n``), ``velocity`` the guidance field's value at ``z`` (the offset
@@ -428,15 +430,16 @@ def robust_tick() -> ca.Function:
     """
     c, sx, sy = ca.SX.sym("c", 4), ca.SX.sym("sensor_x", 4), ca.SX.sym("sensor_y", 4)
     pose, speed, current = ca.SX.sym("pose", 3), ca.SX.sym("speed", 3), ca.SX.sym("current", 2)
+    shaft = ca.SX.sym("shaft", 2)
     state, p = ca.SX.sym("state", STATE_SIZE), ca.SX.sym("p", len(law.PARAMETER_NAMES))
-    symbols = [c, sx, sy, pose, speed, current, state, p]
+    symbols = [c, sx, sy, pose, speed, shaft, current, state, p]
     par = law.unpack(p)
-    inputs = ca.vertcat(c, sx, sy, pose, speed, current, state)
+    inputs = ca.vertcat(c, sx, sy, pose, speed, shaft, current, state)
     finite = ca.DM.ones(1)
     for i in range(inputs.numel()):
         finite = ca.logic_and(finite, law.is_finite(inputs[i]))
-    c, sx, sy, pose, speed, current, state = (
-        ca.if_else(law.is_finite(x), x, 0) for x in (c, sx, sy, pose, speed, current, state)
+    c, sx, sy, pose, speed, shaft, current, state = (
+        ca.if_else(law.is_finite(x), x, 0) for x in (c, sx, sy, pose, speed, shaft, current, state)
     )
     old = {name: state[s] for name, s in STATE.items()}
     period = par["control_period"]
@@ -528,9 +531,9 @@ def robust_tick() -> ca.Function:
     ground = speed[0] * heading + sway * ca.vertcat(-heading[1], heading[0])
     along = jacobian @ ground  # d(field velocity)/dt along the motion, before the speed scaling
     course_rate = (velocity[0] * along[1] - velocity[1] * along[0]) / (scale * wanted**2)
-    command, _, _, reference_next, integral_next, shaft_next, _ = vessel_command()(
+    command, _, _, reference_next, integral_next, _ = vessel_command()(
         pose, ca.vertcat(speed[0], speed[2]), sway, current, velocity, course_rate, old["reference"],
-        ca.vertcat(old["integral"], old["course_integral"]), old["shaft_model"], p,
+        ca.vertcat(old["integral"], old["course_integral"]), shaft, p,
     )
     nu_ref, omega_ref = reference_next[0], reference_next[1]
     next_state = ca.vertcat(
@@ -543,16 +546,12 @@ def robust_tick() -> ca.Function:
         arc_time,
         circle_next,
         integral_next[0:2],
-        shaft_next,
         curvature,
         reference_next,
         ca.if_else(new_mode == MODE_TRACK, integral_next[2], 0),
         flown,
     )
-    held = ca.SX(state)
-    decay = ca.exp(-period / par["propeller_time_constant"])
-    held[STATE["shaft_model"]] = old["shaft_model"] * decay  # the shafts run down on zero commands
-    next_state = ca.if_else(valid, next_state, held)
+    next_state = ca.if_else(valid, next_state, state)
     out_mode = ca.if_else(valid, new_mode, MODE_INVALID)
     reference = pose[0:2] - distance * normal
     zero2 = ca.DM.zeros(2, 1)
@@ -574,7 +573,7 @@ def robust_tick() -> ca.Function:
             next_state,
 
         ],
-        ["c", "sensor_x", "sensor_y", "pose", "speed", "current", "state", "p"],
+        ["c", "sensor_x", "sensor_y", "pose", "speed", "shaft", "current", "state", "p"],
         [
             "n_port",
             "n_stbd",

@@ -26,7 +26,7 @@ def check_closed_loop(config: VerifyConfig, plume: SteadySource | GaussianPuff) 
     c0 = law.parameter_vector(config.controller)[0]
     points = plume.level_points(c0, config.n_points, config.time)
     result: dict[str, Any] = {"name": "closed_loop", "variants": {}}
-    for variant in config.variants:
+    for variant in config.law_variants:
         loop = ClosedLoop(config, plume, variant)
         per_point, all_ok, worst = [], True, -math.inf
         for point in points:
@@ -64,7 +64,7 @@ def check_closed_loop(config: VerifyConfig, plume: SteadySource | GaussianPuff) 
             "operating_points_converged": all(q["operating_point_converged"] for q in per_point),
             "max_abs_level_bias_ppb": max(abs(q["level_bias_ppb"]) for q in per_point),
         }
-    result["passed"] = result["variants"][VARIANT_NAMES[config.judged_variant]]["passed"]
+    result["passed"] = result["variants"].get(VARIANT_NAMES[config.judged_variant], {}).get("passed")
     return result
 
 
@@ -92,7 +92,7 @@ def check_sampled_loop(config: VerifyConfig, plume: SteadySource | GaussianPuff)
         "variants": {},
         "tracking_bound_2_over_k2_s": 2 / k2 if k2 > 0 else math.inf,
     }
-    for variant in config.variants:
+    for variant in config.law_variants:
         loop = ClosedLoop(config, plume, variant)
         states = [loop.operating_point(pt, config.time) for pt in points]
         grads = [plume.sample(pt[0], pt[1], config.time)[1] for pt in points]
@@ -119,5 +119,5 @@ def check_sampled_loop(config: VerifyConfig, plume: SteadySource | GaussianPuff)
             "passed": ok_cfg,
             "radius_curve": {"period_s": grid.tolist(), "spectral_radius": radii},
         }
-    result["passed"] = result["variants"][VARIANT_NAMES[config.judged_variant]]["passed"]
+    result["passed"] = result["variants"].get(VARIANT_NAMES[config.judged_variant], {}).get("passed")
     return result

@@ -20,6 +20,8 @@ from plumecosim.runtime.system import System, apply_overrides, load_system
 
 VARIANT_NAMES = {0: "derived", 1: "printed", 2: "robust"}
 CHECKS = ("level_set", "closed_loop", "sampled_loop", "observability", "vessel_loop")
+#: The robust variant's two more checks (only when it is analysed).
+ROBUST_CHECKS = ("convergence", "region_of_attraction")
 
 
 @dataclass
@@ -92,6 +94,13 @@ class VerifyConfig:
             config.variants = (*config.variants, config.judged_variant)
         plume_from_dict(config.plume)
         return config
+
+    @property
+    def law_variants(self) -> tuple[int, ...]:
+        """The variants of the paper's law among :attr:`variants` (0 derived, 1 printed): the checks of
+        :mod:`plumecosim.verify` build their loops from ``control_tick``; the robust variant (2) has its
+        own (:mod:`plumecosim.verify.robust_checks`)."""
+        return tuple(v for v in self.variants if v in (0, 1))
 
     @property
     def judged_variant(self) -> int:

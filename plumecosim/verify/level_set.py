@@ -22,7 +22,7 @@ def check_level_set(config: VerifyConfig, plume: SteadySource | GaussianPuff) ->
     lap = np.trace(hess, axis1=1, axis2=2)
     current = np.asarray(plume.current, float)
     result: dict[str, Any] = {"name": "level_set", "variants": {}}
-    for variant in config.variants:
+    for variant in config.law_variants:
         p = config.parameters(variant)
         residual = level_set_residual(variant)
         samples = rng.normal(size=(200, 7))
@@ -52,5 +52,5 @@ def check_level_set(config: VerifyConfig, plume: SteadySource | GaussianPuff) ->
             "passed": identically_zero,
         }
     result["points"] = points.tolist()
-    result["passed"] = result["variants"][VARIANT_NAMES[config.judged_variant]]["passed"]
+    result["passed"] = result["variants"].get(VARIANT_NAMES[config.judged_variant], {}).get("passed")
     return result

@@ -79,7 +79,7 @@ def check_observability(config: VerifyConfig, plume: SteadySource | GaussianPuff
     }
     c0 = law.parameter_vector(config.controller)[0]
     points = plume.level_points(c0, config.n_points, config.time)
-    for variant in config.variants:
+    for variant in config.law_variants:
         gain = estimator_gain(config.sensor_offset_x, config.sensor_offset_y, variant)
         bias = quadratic_bias(config.sensor_offset_x, config.sensor_offset_y, variant)
         noise = config.noise_std * np.linalg.norm(gain, axis=1)

@@ -7,8 +7,14 @@ from typing import Any
 
 import numpy as np
 
-from plumecosim.verify.config import CHECKS
 from plumecosim.verify.loops import FREE_MODE
+
+ROBUST = "robust"
+
+
+def _law(variants: dict[str, Any]) -> dict[str, Any]:
+    """The paper's law variants of a check's results (the robust variant has its own sections)."""
+    return {name: v for name, v in variants.items() if name != ROBUST}
 
 
 def plot_report(results: dict[str, Any], out_dir: Path) -> list[str]:
@@ -19,7 +25,7 @@ def plot_report(results: dict[str, Any], out_dir: Path) -> list[str]:
     points = np.array(results["level_set"]["points"])
     worst = {
         name: [max(r["re"] for r in p["modes"] if r["mode"] != FREE_MODE) for p in data["points"]]
-        for name, data in results["closed_loop"]["variants"].items()
+        for name, data in _law(results["closed_loop"]["variants"]).items()
     }
     bound = max(abs(v) for values in worst.values() for v in values) or 1.0
     norm = TwoSlopeNorm(vcenter=0.0, vmin=-bound, vmax=bound)  # blue stable, red unstable
@@ -37,7 +43,7 @@ def plot_report(results: dict[str, Any], out_dir: Path) -> list[str]:
     files.append("closed_loop.png")
     fig = Figure(figsize=(5.5, 3.5))
     ax = fig.subplots()
-    for name, data in results["sampled_loop"]["variants"].items():
+    for name, data in _law(results["sampled_loop"]["variants"]).items():
         curve = data["radius_curve"]
         ax.semilogx(curve["period_s"], curve["spectral_radius"], label=name)
     ax.axhline(1, color="k", lw=0.8)
@@ -51,7 +57,7 @@ def plot_report(results: dict[str, Any], out_dir: Path) -> list[str]:
     files.append("sampled_loop.png")
     curves = {
         n: v["radius_curve"]
-        for n, v in results["vessel_loop"]["variants"].items()
+        for n, v in _law(results["vessel_loop"]["variants"]).items()
         if v["radius_curve"]["k2_per_s"]
     }
     if curves:
@@ -69,7 +75,51 @@ def plot_report(results: dict[str, Any], out_dir: Path) -> list[str]:
         fig.tight_layout()
         fig.savefig(out_dir / "vessel_loop.png", dpi=110)
         files.append("vessel_loop.png")
+    if ROBUST in results["vessel_loop"]["variants"]:
+        files += _robust_plots(results, out_dir)
     return files
+
+
+def _robust_plots(results: dict[str, Any], out_dir: Path) -> list[str]:
+    from matplotlib.figure import Figure
+
+    """The robust variant's gains' stable region (spectral radius per lap against the guidance gains'
+    factor, with the edge) and its region of attraction (every start, by outcome)."""
+    v = results["vessel_loop"]["variants"][ROBUST]
+    curve = v["radius_curve"]
+    fig = Figure(figsize=(5.5, 3.5))
+    ax = fig.subplots()
+    radii = [min(r, 1e3) for r in curve["spectral_radius"]]
+    ax.semilogy(curve["gain_factor"], radii, "o-", label="robust: largest judged |mu| per lap")
+    ax.axhline(1, color="k", lw=0.8)
+    if v["gain_factor_edge"] is not None and np.isfinite(v["gain_factor_edge"]):
+        ax.axvline(v["gain_factor_edge"], color="tab:red", lw=1, label=f"edge x{v['gain_factor_edge']:.3g}")
+    ax.axvline(1.0, color="g", ls="--", label="configured gains")
+    ax.set_xscale("log")
+    ax.set_xlabel("factor on k_course, k_course_integral, 1/lookahead")
+    ax.set_ylabel("spectral radius per lap")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out_dir / "robust_loop.png", dpi=110)
+    roa = results["region_of_attraction"]
+    fig = Figure(figsize=(5.5, 3.5))
+    ax = fig.subplots()
+    for ok, marker, colour in ((True, "o", "tab:blue"), (False, "x", "tab:red")):
+        rows = [r for r in roa["rows"] if r["converged"] == ok]
+        if rows:
+            ax.scatter(
+                [r["distance_m"] + 0.15 * r["speed_m_s"] for r in rows],
+                [np.degrees(r["heading_rad"]) for r in rows],
+                marker=marker,
+                color=colour,
+                label="converged" if ok else "not converged",
+            )
+    ax.set_xlabel("start distance from the curve (m, negative outside; offset by speed)")
+    ax.set_ylabel("start heading from the tangent (deg)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out_dir / "region_of_attraction.png", dpi=110)
+    return ["robust_loop.png", "region_of_attraction.png"]
 
 
 def markdown_report(results: dict[str, Any], files: list[str]) -> str:
@@ -89,13 +139,13 @@ def markdown_report(results: dict[str, Any], files: list[str]) -> str:
         "| variant | dc/dt along ff (symbolic) | max on curve (ppb/s) | level offset (ppb) | verdict |",
         "|---|---|---|---|---|",
     ]
-    for name, v in level["variants"].items():
+    for name, v in _law(level["variants"]).items():
         lines.append(
             f"| {name} | {v['symbolic_residual']} | {v['max_abs_residual_on_curve_ppb_per_s']:.3g} "
             f"| {v['max_level_offset_ppb']:.3g} | {verdict[v['passed']]} |"
         )
     lines += ["", "## 2. Closed-loop eigenvalues along the level curve", ""]
-    for name, v in results["closed_loop"]["variants"].items():
+    for name, v in _law(results["closed_loop"]["variants"]).items():
         first = v["points"][0]["modes"]
         modes = ", ".join(f"{m['mode']} {m['re']:.3g}{m['im']:+.3g}j ({m['verdict']})" for m in first)
         lines += [
@@ -117,7 +167,7 @@ def markdown_report(results: dict[str, Any], files: list[str]) -> str:
         f"{sampled['tracking_bound_2_over_k2_s']:.3g} s; the loop includes the FMU's command filter.",
         "",
     ]
-    for name, v in sampled["variants"].items():
+    for name, v in _law(sampled["variants"]).items():
         lines.append(
             f"- **{name}**: spectral radius {v['spectral_radius_at_control_period']:.4f} at the configured "
             f"period, largest stable period {v['max_stable_period_s']:.3g} s "
@@ -135,7 +185,7 @@ def markdown_report(results: dict[str, Any], files: list[str]) -> str:
         + ", ".join(f"{k} {'yes' if v else 'NO'}" for k, v in obs["observable"].items()),
         "",
     ]
-    for name, v in obs["variants"].items():
+    for name, v in _law(obs["variants"]).items():
         bias = np.array(v["quadratic_bias"]["matrix"])
         lines += [
             f"- **{name}**: bias per unit [H11, H12, H22]: c_hat {np.round(bias[0], 4).tolist()}, "
@@ -157,7 +207,7 @@ def markdown_report(results: dict[str, Any], files: list[str]) -> str:
         "linearised at the steady patrol.",
         "",
     ]
-    for name, v in results["vessel_loop"]["variants"].items():
+    for name, v in _law(results["vessel_loop"]["variants"]).items():
         growing = ", ".join(
             f"{m['mode']} |mu| {m['abs']:.4f}"
             for m in v["modes_at_worst_point"]
@@ -179,9 +229,55 @@ def markdown_report(results: dict[str, Any], files: list[str]) -> str:
             + "; operating points converged: "
             f"{v['operating_points_converged']}: {verdict[v['passed']]}"
         )
-    lines += ["", "## Verdicts", ""] + [f"- {n}: {verdict[results[n]['passed']]}" for n in CHECKS]
+    if ROBUST in results["vessel_loop"]["variants"]:
+        lines += _robust_markdown(results, verdict)
+    lines += ["", "## Verdicts", ""] + [f"- {n}: {verdict[results[n]['passed']]}" for n in results["checks"]]
     lines += [""] + [f"![{f}]({f})" for f in files] + [""]
     return "\n".join(lines)
+
+
+def _robust_markdown(results: dict[str, Any], verdict: dict[bool, str]) -> list[str]:
+    """The robust variant's section: its entries of checks 1-5 and checks 6-7."""
+    level = results["level_set"]["variants"][ROBUST]
+    closed = results["closed_loop"]["variants"][ROBUST]
+    sampled = results["sampled_loop"]["variants"][ROBUST]
+    obs = results["observability"]["variants"][ROBUST]
+    vessel = results["vessel_loop"]["variants"][ROBUST]
+    conv, roa = results["convergence"], results["region_of_attraction"]
+    edge = vessel["gain_factor_edge"]
+    edge_text = "no edge up to the grid's largest factor" if edge is None or not np.isfinite(edge) else f"x{edge:.3g}"
+    std = obs["estimate_std"]
+    return [
+        "",
+        "## Robust variant (law_variant 2)",
+        "",
+        f"1. Level set: dE/dt along the guidance on the curve = {level['symbolic_residual']} (symbolic); "
+        f"on the curve up to {level['max_abs_residual_on_curve_ppb_per_s']:.3g} ppb/s, a steady distance "
+        f"of {level['max_steady_distance_m']:.3g} m: {verdict[level['passed']]}",
+        f"2. Ideal loop x_dot = V(x): normal mode up to {closed['worst_normal_rate_per_s']:.3g} 1/s along the "
+        f"curve (|v_d|/lookahead = {-closed['predicted_rate_per_s']:.3g}); tangential free: "
+        f"{verdict[closed['passed']]}",
+        f"3. Sampled at {sampled['control_period_s']} s: multiplier {sampled['spectral_radius_at_control_period']:.4f}, "
+        f"stable up to {sampled['max_stable_period_s']:.3g} s (x{sampled['margin']:.3g}): {verdict[sampled['passed']]}",
+        f"4. Field filter over {obs['window_s']} s of the patrol: rank {obs['rank']} of {obs['unknowns']}; determined: "
+        + ", ".join(f"{k} {'yes' if v else 'NO'}" for k, v in obs["observable"].items())
+        + f"; with {obs['noise_std_ppb']} ppb per reading: c {std['c_ppb']:.3g} ppb, gradient "
+        f"{std['grad_ppb_per_m']:.3g} ppb/m ({std['direction_rad']:.3g} rad of direction), Laplacian "
+        f"{std['lap_ppb_per_m2']:.3g} ppb/m2, course command {obs['course_noise_rad_per_s']:.3g} rad/s: "
+        f"{verdict[obs['passed']]}",
+        f"5. Patrol with the vessel's equations (lap {vessel['lap_s']:.3g} s, {vessel['patrol_speed_m_s']:.3g} m/s, "
+        f"{vessel['patrol_distance_mean_m']:.3g} m mean / {vessel['patrol_distance_max_m']:.3g} m max from the "
+        f"curve): largest judged Floquet multiplier {vessel['spectral_radius_per_lap']:.3g} per lap "
+        f"(slowest rate {vessel['slowest_rate_per_s']:.3g} 1/s); gains' stable region: factor up to {edge_text}: "
+        f"{verdict[vessel['passed']]}",
+        f"6. Convergence: {conv['lyapunov']}, V_dot = {conv['v_dot']} (casadi, relative error "
+        f"{conv['identity_relative_error']:.1e}); rate {conv['rate_near_curve_per_s']:.3g} 1/s near the curve: "
+        f"{verdict[conv['passed']]}",
+        f"7. Region of attraction: {roa['converged']} of {roa['starts']} starts within "
+        f"{roa['inside']['distance_m']} m of the curve, any heading, {roa['inside']['speed_m_s']} m/s converge "
+        f"to within {roa['tolerance_m']} m in {roa['seconds']:.3g} s (worst {roa['worst_final_distance_m']:.3g} m): "
+        f"{verdict[roa['passed']]}",
+    ]
 
 
 def jsonable(value: Any) -> Any:

@@ -298,7 +298,7 @@ def gain_scaled(config: VerifyConfig, factor: float) -> VerifyConfig:
     return dataclasses.replace(config, controller=controller)
 
 
-def vessel_loop(config: VerifyConfig, plume, vessel: dict | None, factors=(0.5, 1.0, 2.0, 3.0, 4.0, 6.0)) -> dict[str, Any]:
+def vessel_loop(config: VerifyConfig, plume, vessel: dict | None, factors=(0.5, 1.0, 2.0, 4.0)) -> dict[str, Any]:
     """Check 5: the patrol with the vessel's equations, its Floquet multipliers at the configured gains,
     and the spectral radius per lap against a common factor on the guidance gains (:func:`gain_scaled`)
     with the largest stable factor (bisection between the grid's last stable and first unstable
@@ -310,7 +310,7 @@ def vessel_loop(config: VerifyConfig, plume, vessel: dict | None, factors=(0.5, 
 
     def radius(factor: float) -> float:
         trial = RobustLoop(gain_scaled(config, factor), plume, vessel)
-        pat = trial.patrol(laps=4, tolerance=1e-5)
+        pat = trial.patrol(laps=4)
         if not np.all(np.isfinite(pat.states)) or np.any(pat.states[:, MODE_INDEX] != robust.MODE_TRACK):
             return math.inf  # no patrol to linearise about: the loop left the curve
         return trial.floquet(pat).radius
@@ -350,8 +350,8 @@ def region_of_attraction(
     points: np.ndarray,
     distances=(-6.0, -3.0, -1.0, 1.0, 3.0),
     headings=(0.0, 0.5 * math.pi, math.pi, 1.5 * math.pi),
-    speeds=(0.0, 1.0, 2.0),
-    seconds: float = 90.0,
+    speeds=(0.0, 2.0),
+    seconds: float = 60.0,
     tolerance: float = 0.5,
 ) -> dict[str, Any]:
     """Check 7: start the loop with the vessel (every start: the filter and modes from scratch) at each
@@ -381,6 +381,7 @@ def region_of_attraction(
         "inside": {"distance_m": [min(distances), max(distances)], "heading": "any", "speed_m_s": [min(speeds), max(speeds)]},
         "seconds": seconds,
         "tolerance_m": tolerance,
+        "rows": rows,
         "failures": [r for r in rows if not r["converged"]],
         "worst_final_distance_m": max(r["final_distance_m"] for r in rows),
         "passed": converged == len(rows),

@@ -77,7 +77,7 @@ def robust_loop_functions(
 
     xy = sensors(vessel)
     out = robust.robust_tick()(
-        readings, xy[0:4], xy[4:8], vessel[0:3], vessel[3:6], current, state, p
+        readings, xy[0:4], xy[4:8], vessel[0:3], vessel[3:6], vessel[6:8], current, state, p
     )
     inputs, h, stepper = ca.vertcat(out[0], out[1], current), par["control_period"] / substeps, usv.usv_step()
     for _ in range(substeps):
@@ -179,48 +179,48 @@ class RobustLoop:
         return np.abs(c - parameter(self.p, "c0")) / np.linalg.norm(grad, axis=-1)
 
     # --- the steady patrol --------------------------------------------------------------------------
-    def _angle(self, s: np.ndarray) -> float:
-        source = np.array([getattr(self.plume, "x_s", 0.0), getattr(self.plume, "y_s", 0.0)])
-        return math.atan2(s[1] - source[1], s[0] - source[0])
-
-    def patrol(self, start: np.ndarray | None = None, laps: int = 8, tolerance: float = 1e-6) -> Patrol:
-        """The steady patrol: run the loop from ``start`` (default: on the curve's first level point,
-        heading along the curve at the patrol speed) and cut it into laps where the vessel's angle
-        about the source passes the starting angle; stop when a lap's end differs from the previous
-        lap's end by less than ``tolerance`` (m, rad, m/s, ...) or after ``laps`` laps."""
+    def patrol(self, start: np.ndarray | None = None, laps: int = 6, tolerance: float = 0.05) -> Patrol:
+        """The steady patrol: run the loop from ``start`` (default: on one of the curve's level points,
+        heading along the curve at the patrol speed), settle for 40 s, then cut laps where the vessel
+        comes back nearest to where the lap began, after at least 80 % of the curve's length; stop when
+        a lap's end differs from the previous lap's end by less than ``tolerance`` (m, rad, m/s, ...)
+        or after ``laps`` laps (the sampled laps close to within a tick: the default tolerance allows
+        that). The lap returned is the last, closed where it comes back nearest."""
+        c0 = parameter(self.p, "c0")
+        curve = self.plume.level_points(c0, 64, self.time)
+        perimeter = float(np.sum(np.hypot(*(np.roll(curve, -1, axis=0) - curve).T)))
         if start is None:
-            c0 = parameter(self.p, "c0")
-            point = self.plume.level_points(c0, 8, self.time)[6]
+            point = curve[48]
             _, grad, _ = self.plume.sample(point[0], point[1], self.time)
-            tangent = math.atan2(-grad[0], grad[1]) * 1.0
+            tangent = math.atan2(-grad[0], grad[1])
             heading = tangent if parameter(self.p, "v_d") > 0 else tangent + math.pi
             start = self.initial_state(point[0], point[1], heading, abs(parameter(self.p, "v_d")))
-        s = start.copy()
-        s, _ = self.run(s, 40.0)[0][-1], None  # settle first
-        ends, lap_states, lap = [], [s.copy()], 0
-        previous_angle = self._angle(s)
-        reference = previous_angle
-        limit = int(600 / self.period)
-        change = math.inf
-        for _ in range(limit):
+        s = self.run(start.copy(), 40.0)[0][-1]  # settle first
+        lap_states, previous_end, change = [s.copy()], None, math.inf
+        travelled, closing, done = 0.0, math.inf, 0
+        for _ in range(int(laps * 2 * perimeter / max(abs(parameter(self.p, "v_d")), 0.1) / self.period)):
             s, _ = self.step(s)
+            travelled += math.hypot(s[0] - lap_states[-1][0], s[1] - lap_states[-1][1])
             lap_states.append(s.copy())
-            angle = self._angle(s)
-            turned = math.remainder(angle - reference, 2 * math.pi)
-            before = math.remainder(previous_angle - reference, 2 * math.pi)
-            previous_angle = angle
-            if before < 0 <= turned and len(lap_states) > 20:
-                ends.append(s.copy())
-                lap += 1
-                if len(ends) >= 2:
-                    diff = ends[-1][:N_VESSEL] - ends[-2][:N_VESSEL]
-                    diff[2] = math.remainder(diff[2], 2 * math.pi)
-                    change = float(np.max(np.abs(diff)))
-                    if change < tolerance or lap >= laps:
-                        states = np.array(lap_states)
-                        return Patrol(states, (len(states) - 1) * self.period, change < tolerance, change)
-                lap_states = [s.copy()]
-        return Patrol(np.array(lap_states), (len(lap_states) - 1) * self.period, False, change)
+            if travelled < 0.8 * perimeter:
+                continue
+            gap = math.hypot(s[0] - lap_states[0][0], s[1] - lap_states[0][1])
+            if gap < closing:
+                closing = gap
+                continue
+            # the gap grows again: the previous state closed the lap
+            lap = np.array(lap_states[:-1])
+            done += 1
+            if previous_end is not None:
+                diff = lap[-1][:N_VESSEL] - previous_end[:N_VESSEL]
+                diff[2] = math.remainder(diff[2], 2 * math.pi)
+                change = float(np.max(np.abs(diff)))
+                if change < tolerance or done >= laps:
+                    return Patrol(lap, (len(lap) - 1) * self.period, change < tolerance, change)
+            previous_end = lap[-1]
+            lap_states, travelled, closing = [lap[-1].copy(), s.copy()], math.hypot(s[0] - lap[-1][0], s[1] - lap[-1][1]), math.inf
+        lap = np.array(lap_states)
+        return Patrol(lap, (len(lap) - 1) * self.period, False, change)
 
     def floquet(self, patrol: Patrol) -> FloquetModes:
         """The monodromy matrix of one lap of ``patrol`` in the kept states (the period maps' Jacobians

@@ -1,4 +1,5 @@
-"""Run the five checks of verify on a config."""
+"""Run the checks of verify on a config: the five of the paper's law variants, and for the robust
+variant the same five from its own loops plus convergence and the region of attraction."""
 
 from __future__ import annotations
 
@@ -10,7 +11,8 @@ from plumecosim.physics import controller as law
 from plumecosim.physics.plume_exact import plume_from_dict
 from plumecosim.runtime import json_output
 from plumecosim.verify.closed_loop import check_closed_loop, check_sampled_loop
-from plumecosim.verify.config import CHECKS, VerifyConfig
+from plumecosim.verify import robust_checks
+from plumecosim.verify.config import CHECKS, ROBUST_CHECKS, VARIANT_NAMES, VerifyConfig
 from plumecosim.verify.level_set import check_level_set
 from plumecosim.verify.observability import check_observability
 from plumecosim.verify.report import jsonable, markdown_report, plot_report
@@ -46,11 +48,21 @@ def run_verify(
         "observability": lambda: check_observability(config, plume),
         "vessel_loop": lambda: check_vessel_loop(config, plume, config.vessel),
     }
+    robust = robust_checks.ROBUST in config.variants
+    total = len(checks) + (len(ROBUST_CHECKS) if robust else 0)
     for number, (name, check) in enumerate(checks.items(), start=1):
         if progress is not None:
-            progress(f"check {number}/{len(checks)}: {name}")
+            progress(f"check {number}/{total}: {name}")
         results[name] = check()
-    results["passed"] = all(results[n]["passed"] for n in CHECKS)
+    names = CHECKS
+    if robust:
+        if progress is not None:
+            progress(f"checks {len(checks) + 1}-{total}/{total}: the robust variant's loops, "
+                     + ", ".join(ROBUST_CHECKS))
+        _add_robust(config, plume, results)
+        names = CHECKS + ROBUST_CHECKS
+    results["checks"] = list(names)
+    results["passed"] = all(results[n]["passed"] for n in names)
     results = jsonable(results)
     if out_dir is not None:
         out = Path(out_dir)
@@ -59,3 +71,28 @@ def run_verify(
         (out / "report.md").write_text(markdown_report(results, files))
         (out / "verify.json").write_text(json_output.dumps(results, indent=1))
     return results
+
+
+def _add_robust(config: VerifyConfig, plume, results: dict[str, Any]) -> None:
+    """The robust variant's entries of the five checks, and its two more checks."""
+    c0 = law.parameter_vector({**config.controller, "law_variant": 2})[law.PARAMETER_NAMES.index("c0")]
+    points = plume.level_points(c0, min(config.n_points, 8), config.time)
+    name = robust_checks.NAME
+    results["level_set"]["variants"][name] = robust_checks.level_set(config, plume, points)
+    results["closed_loop"]["variants"][name] = robust_checks.closed_loop(config, plume, points)
+    results["sampled_loop"]["variants"][name] = robust_checks.sampled_loop(config, plume, points)
+    vessel = robust_checks.vessel_loop(config, plume, config.vessel)
+    loop, patrol = vessel.pop("_loop"), vessel.pop("_patrol")
+    results["vessel_loop"]["variants"][name] = vessel
+    results["observability"]["variants"][name] = robust_checks.observability(
+        config, loop, patrol, config.noise_std
+    )
+    results["convergence"] = robust_checks.convergence(config)
+    results["region_of_attraction"] = robust_checks.region_of_attraction(config, loop, points[::4])
+    judged = VARIANT_NAMES[config.judged_variant]
+    for check in CHECKS:
+        entry = results[check]["variants"].get(judged)
+        if entry is not None and "passed" in entry and check != "observability":
+            results[check]["passed"] = entry["passed"]
+    if config.judged_variant == robust_checks.ROBUST:
+        results["observability"]["passed"] = results["observability"]["variants"][name]["passed"]

@@ -266,7 +266,7 @@ def check_vessel_loop(config: VerifyConfig, plume, vessel: dict | None = None) -
     p0 = config.parameters(0)
     points = plume.level_points(parameter(p0, "c0"), min(config.n_points, 8), config.time)
     result: dict = {"name": "vessel_loop", "variants": {}}
-    for variant in config.variants:
+    for variant in config.law_variants:
         loop = VesselLoop(config, plume, variant, vessel)
         ok, radius, modes, converged = _stable_everywhere(loop, points, config.time)
         edges = converged and variant == config.judged_variant
@@ -285,5 +285,5 @@ def check_vessel_loop(config: VerifyConfig, plume, vessel: dict | None = None) -
             },
             "passed": ok,
         }
-    result["passed"] = result["variants"][VARIANT_NAMES[config.judged_variant]]["passed"]
+    result["passed"] = result["variants"].get(VARIANT_NAMES[config.judged_variant], {}).get("passed")
     return result
