@@ -180,7 +180,9 @@ def compute_metrics(
         "mean_reading_ppb": float(measured[after].mean()),
         "mean_speed_over_ground_m_s": float(speed[after].mean()),
         "desired_speed_m_s": v_d,
-        "thruster_saturation_fraction": float(np.mean(np.any(commands >= n_max * (1 - 1e-6), axis=0))),
+        "thruster_saturation_fraction": float(
+            np.mean(np.any(commands[:, after] >= n_max * (1 - 1e-6), axis=0))
+        ),
         "transient_s": transient,
         "simulated_time_s": float(t[-1] - t[0]),
         "wall_time_s": wall_time,

@@ -55,7 +55,8 @@ PARAMETERS: dict[str, tuple[float, str, str]] = {
     "law_variant": (
         0,
         "1",
-        "0 = law as derived, 1 = law as printed in the paper, 2 = robust (vessel-aware, models/controller/readme.md)",
+        "0 = law as derived, 1 = law as printed in the paper, 2 = robust (vessel-aware, "
+        "models/controller/readme.md)",
     ),
     "control_period": (0.1, "s", "controller tick period"),
     "grad_min": (0.05, "ppb/m", "below this gradient norm the controller searches (mode 1)"),
@@ -130,7 +131,8 @@ PARAMETERS: dict[str, tuple[float, str, str]] = {
     "kf_hessian_time": (
         5.0,
         "s",
-        "robust: field filter, the Hessian relaxes towards zero with this time constant where the readings do not hold it",
+        "robust: field filter, the Hessian relaxes towards zero with this time constant where "
+        "the readings do not hold it",
     ),
     "kf_walk_contrast": (
         0.05,
@@ -140,20 +142,23 @@ PARAMETERS: dict[str, tuple[float, str, str]] = {
     "kf_restart": (
         100.0,
         "1",
-        "robust: the field filter restarts from its prior when the normalised innovation squared exceeds this",
+        "robust: the field filter restarts from its prior when the normalised innovation "
+        "squared exceeds this",
     ),
-    "k_course": (0.4, "1/s", "robust: gain of the course error in the wanted yaw rate"),
-    "k_course_integral": (0.1, "1/s2", "robust: gain of the course error's integral in the wanted yaw rate"),
+    "k_course": (0.5, "1/s", "robust: gain of the course error in the wanted yaw rate"),
+    "k_course_integral": (0.08, "1/s2", "robust: gain of the course error's integral in the wanted yaw rate"),
     "lookahead": (4.0, "m", "robust: guidance turns towards the curve by atan(distance / lookahead)"),
     "kf_advection": (
         0.0,
         "1",
-        "robust: weight of the advection by the measured current in the field filter's process model (1: the PDE's)",
+        "robust: weight of the advection by the measured current in the field filter's "
+        "process model (1: the PDE's)",
     ),
     "kf_diffusion": (
         0.0,
         "1",
-        "robust: weight of the diffusion k lap in the field filter's process model (1: the PDE; 0: advection only)",
+        "robust: weight of the diffusion k lap in the field filter's process model (1: the "
+        "PDE; 0: advection only)",
     ),
     "curve_motion_ff": (
         0.0,
@@ -163,24 +168,42 @@ PARAMETERS: dict[str, tuple[float, str, str]] = {
     "reference_filter_time": (
         0.3,
         "s",
-        "robust: time constant of the filter on the virtual controls (its rate is their feed-forward; 0: none)",
+        "robust: time constant of the filter on the virtual controls (its rate is their "
+        "feed-forward; 0: none)",
     ),
-    "surge_gain": (1.0, "1/s", "robust: decay rate of the surge speed error (the design model's inertia times it)"),
+    "surge_gain": (
+        1.0,
+        "1/s",
+        "robust: decay rate of the surge speed error (the design model's inertia times it)",
+    ),
     "surge_integral_gain": (0.2, "1/s2", "robust: integral gain of the surge speed error"),
     "yaw_rate_gain": (2.0, "1/s", "robust: decay rate of the yaw rate error"),
     "yaw_rate_integral_gain": (0.5, "1/s2", "robust: integral gain of the yaw rate error"),
-    "turn_rate_max": (0.4, "rad/s", "robust: limit on the wanted yaw rate (the hull turns at up to 0.46 rad/s)"),
+    "turn_rate_max": (
+        0.4,
+        "rad/s",
+        "robust: limit on the wanted yaw rate (the hull turns at up to 0.46 rad/s)",
+    ),
     "speed_min": (0.5, "m/s", "robust: the guidance slows down in tight turns, not below this"),
     "curvature_filter_time": (5.0, "s", "robust: time constant of the low-pass on the path's curvature"),
     "thrust_margin": (
         0.2,
         "1",
-        "robust: share of the outer propeller's thrust kept free in a steady turn (sets the speed in tight turns)",
+        "robust: share of the outer propeller's thrust kept free in a steady turn (sets the "
+        "speed in tight turns)",
     ),
     "grad_on": (0.5, "ppb/m", "robust: tracking starts at a gradient of at least this"),
     "grad_off": (0.25, "ppb/m", "robust: tracking is lost below this gradient"),
-    "grad_rel_on": (0.35, "1", "robust: tracking starts when the gradient's standard deviation is at most this share of it"),
-    "grad_rel_off": (0.7, "1", "robust: tracking is lost when the gradient's standard deviation exceeds this share"),
+    "grad_rel_on": (
+        0.35,
+        "1",
+        "robust: tracking starts when the gradient's standard deviation is at most this share of it",
+    ),
+    "grad_rel_off": (
+        0.7,
+        "1",
+        "robust: tracking is lost when the gradient's standard deviation exceeds this share",
+    ),
     "confirm_time": (1.0, "s", "robust: how long the gradient must be good before tracking starts"),
     "lost_time": (0.5, "s", "robust: how long the gradient must be bad before tracking is lost"),
     "hold_time": (10.0, "s", "robust: time on the last curve's arc before searching"),
@@ -308,6 +331,7 @@ MODE_TRACK, MODE_SEARCH, MODE_INVALID = 0, 1, 2
 def is_printed(variant: ca.SX) -> ca.SX:
     """1 where ``law_variant`` is 1 (the paper's law as printed)."""
     return ca.fabs(variant - 1) < 0.5
+
 
 _LAYOUT_TOL = 1e-6  # dimensionless determinant below which the sensor layout is degenerate
 _FINITE = 1e300
@@ -503,7 +527,9 @@ def shape_command() -> ca.Function:
     """
     u_r, psi, p = ca.SX.sym("u_r", 2), ca.SX.sym("psi"), ca.SX.sym("p", len(PARAMETER_NAMES))
     par = unpack(p)
-    nu, omega = _offset_inverse(limit_norm(u_r, par["ur_max"]), psi, par["l0"], is_printed(par["law_variant"]))
+    nu, omega = _offset_inverse(
+        limit_norm(u_r, par["ur_max"]), psi, par["l0"], is_printed(par["law_variant"])
+    )
     return ca.Function(
         "shape_command",
         [u_r, psi, p],
@@ -575,7 +601,9 @@ def inner_loop() -> ca.Function:
     )
     n_port, n_stbd, excess = allocate()(surge, yaw, p)
     error_u, error_r = nu - u, omega - r
-    hold_surge = ca.logic_or(ca.logic_and(excess[0] > 0, error_u > 0), ca.logic_and(excess[0] < 0, error_u < 0))
+    hold_surge = ca.logic_or(
+        ca.logic_and(excess[0] > 0, error_u > 0), ca.logic_and(excess[0] < 0, error_u < 0)
+    )
     hold_yaw = ca.logic_or(ca.logic_and(excess[1] > 0, error_r > 0), ca.logic_and(excess[1] < 0, error_r < 0))
     return ca.Function(
         "inner_loop",

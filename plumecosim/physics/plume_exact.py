@@ -150,7 +150,9 @@ class ContinuousSource:
     def _ages(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         tau = t - self.t_on
         if tau <= 0:
-            raise ValueError(f"plume: continuous source evaluated at t = {t} s, before it starts at {self.t_on} s")
+            raise ValueError(
+                f"plume: continuous source evaluated at t = {t} s, before it starts at {self.t_on} s"
+            )
         lo, hi = math.log(tau * 1e-9), math.log(tau)
         u, w = _gauss_legendre(self.nodes)
         log_s = 0.5 * (hi - lo) * u + 0.5 * (hi + lo)
@@ -181,7 +183,8 @@ class ContinuousSource:
         return self.k * np.trace(hess, axis1=-2, axis2=-1) - grad @ np.asarray(self.current, float)
 
     def level_points(self, c0: float, n: int, t: float = 0.0) -> np.ndarray:
-        """``n`` points of the ``c0`` level curve at time ``t``, one per ray from the source, shape ``(n, 2)``."""
+        """``n`` points of the ``c0`` level curve at time ``t``, one per ray from the source, shape
+        ``(n, 2)``."""
         return _level_points(lambda px, py: float(self.concentration(px, py, t)), (self.x_s, self.y_s), c0, n)
 
 

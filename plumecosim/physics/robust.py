@@ -333,8 +333,9 @@ def vessel_command() -> ca.Function:
 
     1. The course over ground ``chi = psi + atan2(v, u)`` (so the current's drift and the hull's
        sideslip in a turn are measured, not modelled) should be the field's ``chi_d``: the virtual
-       controls are ``omega = course_rate + k_course e + k_course_integral I_chi``, ``e = wrap(chi_d - chi)``
-       (limited to ``+-turn_rate_max``; the integral takes up what the curvature feed-forward misses) and ``nu = |velocity| max(cos(chi_d - chi), 0)`` (limited to ``nu_max``:
+       controls are ``omega = course_rate + k_course e + k_course_integral I_chi``,
+       ``e = wrap(chi_d - chi)`` (limited to ``+-turn_rate_max``; the integral takes up what the
+       curvature feed-forward misses) and ``nu = |velocity| max(cos(chi_d - chi), 0)`` (limited to ``nu_max``:
        a vessel facing away from the wanted course stops and turns rather than backs up).
     2. They pass a first-order filter (``reference_filter_time``; its state ``reference = [nu_ref,
        omega_ref]``), whose rate ``(virtual - reference)/reference_filter_time`` is the feed-forward
@@ -381,7 +382,9 @@ def vessel_command() -> ca.Function:
     u_c, v_c = cos * current[0] + sin * current[1], -sin * current[0] + cos * current[1]
     # the hull's forces at the references (feed-forward; the damping of a deviation is left to act)
     f_x, _, f_z = usv.hull_forces(wanted[0] - u_c, v - v_c, wanted[1], hull)
-    accel_u = rate[0] - wanted[1] * v_c + par["surge_gain"] * error[0] + par["surge_integral_gain"] * integral[0]
+    accel_u = (
+        rate[0] - wanted[1] * v_c + par["surge_gain"] * error[0] + par["surge_integral_gain"] * integral[0]
+    )
     accel_r = rate[1] + par["yaw_rate_gain"] * error[1] + par["yaw_rate_integral_gain"] * integral[1]
     surge = m11 * accel_u + f_x
     yaw = m33 * accel_r + f_z
@@ -508,7 +511,9 @@ def robust_tick() -> ca.Function:
     distance_s = curve_distance(xs, centroid, centroid_distance, normal0, curvature)
     normal_s = ca.jacobian(distance_s, xs).T
     normal_s = normal_s / ca.fmax(ca.norm_2(normal_s), 1e-9)
-    track_velocity, _ = level_guidance(gsafe * distance_s, gsafe * normal_s, theta[3] + theta[5], current, par)
+    track_velocity, _ = level_guidance(
+        gsafe * distance_s, gsafe * normal_s, theta[3] + theta[5], current, par
+    )
     circle_velocity = circle_guidance(xs, circle, ca.fabs(par["v_d"]), par)
     field_velocity = ca.if_else(new_mode == MODE_TRACK, track_velocity, circle_velocity)
     velocity, jacobian, distance, normal = ca.substitute(
@@ -516,7 +521,9 @@ def robust_tick() -> ca.Function:
     )
     # slow down where the path turns more tightly than the hull can at full speed: the curvature the
     # vessel flies (its yaw rate over its speed, low-passed like the curve's) or the circle's
-    flown = old["flown_curvature"] + smoothing * (speed[2] / ca.fmax(ca.fabs(speed[0]), 0.3) - old["flown_curvature"])
+    flown = old["flown_curvature"] + smoothing * (
+        speed[2] / ca.fmax(ca.fabs(speed[0]), 0.3) - old["flown_curvature"]
+    )
     flown = ca.if_else(first, 0, flown)
     path_curvature = ca.if_else(
         new_mode == MODE_TRACK, ca.fmax(ca.fabs(curvature), ca.fabs(flown)), 1 / circle_next[2]
@@ -532,10 +539,25 @@ def robust_tick() -> ca.Function:
     along = jacobian @ ground  # d(field velocity)/dt along the motion, before the speed scaling
     course_rate = (velocity[0] * along[1] - velocity[1] * along[0]) / (scale * wanted**2)
     command, _, _, reference_next, integral_next, _ = vessel_command()(
-        pose, ca.vertcat(speed[0], speed[2]), sway, current, velocity, course_rate, old["reference"],
-        ca.vertcat(old["integral"], old["course_integral"]), shaft, p,
+        pose,
+        ca.vertcat(speed[0], speed[2]),
+        sway,
+        current,
+        velocity,
+        course_rate,
+        old["reference"],
+        ca.vertcat(old["integral"], old["course_integral"]),
+        shaft,
+        p,
     )
     nu_ref, omega_ref = reference_next[0], reference_next[1]
+    # the course error's integral takes up a steady bias of the curvature feed-forward: it runs only
+    # while tracking within a lookahead of the curve (an approach's large course errors would wind it
+    # up), and it is zero in the other modes
+    near = ca.logic_and(new_mode == MODE_TRACK, ca.fabs(distance) < par["lookahead"])
+    course_integral = ca.if_else(
+        new_mode == MODE_TRACK, ca.if_else(near, integral_next[2], old["course_integral"]), 0
+    )
     next_state = ca.vertcat(
         1,
         theta,
@@ -548,7 +570,7 @@ def robust_tick() -> ca.Function:
         integral_next[0:2],
         curvature,
         reference_next,
-        ca.if_else(new_mode == MODE_TRACK, integral_next[2], 0),
+        course_integral,
         flown,
     )
     next_state = ca.if_else(valid, next_state, state)
@@ -571,7 +593,6 @@ def robust_tick() -> ca.Function:
             out_mode,
             ca.if_else(valid, distance, 0),
             next_state,
-
         ],
         ["c", "sensor_x", "sensor_y", "pose", "speed", "shaft", "current", "state", "p"],
         [
@@ -587,7 +608,6 @@ def robust_tick() -> ca.Function:
             "mode",
             "distance",
             "state_next",
-
         ],
     )
 

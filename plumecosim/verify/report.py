@@ -245,7 +245,9 @@ def _robust_markdown(results: dict[str, Any], verdict: dict[bool, str]) -> list[
     vessel = results["vessel_loop"]["variants"][ROBUST]
     conv, roa = results["convergence"], results["region_of_attraction"]
     edge = vessel["gain_factor_edge"]
-    edge_text = "no edge up to the grid's largest factor" if edge is None or not np.isfinite(edge) else f"x{edge:.3g}"
+    edge_text = (
+        "no edge up to the grid's largest factor" if edge is None or not np.isfinite(edge) else f"x{edge:.3g}"
+    )
     std = obs["estimate_std"]
     return [
         "",
@@ -254,28 +256,38 @@ def _robust_markdown(results: dict[str, Any], verdict: dict[bool, str]) -> list[
         f"1. Level set: dE/dt along the guidance on the curve = {level['symbolic_residual']} (symbolic); "
         f"on the curve up to {level['max_abs_residual_on_curve_ppb_per_s']:.3g} ppb/s, a steady distance "
         f"of {level['max_steady_distance_m']:.3g} m: {verdict[level['passed']]}",
-        f"2. Ideal loop x_dot = V(x): normal mode up to {closed['worst_normal_rate_per_s']:.3g} 1/s along the "
+        "2. Ideal loop x_dot = V(x): normal mode up to "
+        f"{closed['worst_normal_rate_per_s']:.3g} 1/s along the "
         f"curve (|v_d|/lookahead = {-closed['predicted_rate_per_s']:.3g}); tangential free: "
         f"{verdict[closed['passed']]}",
-        f"3. Sampled at {sampled['control_period_s']} s: multiplier {sampled['spectral_radius_at_control_period']:.4f}, "
-        f"stable up to {sampled['max_stable_period_s']:.3g} s (x{sampled['margin']:.3g}): {verdict[sampled['passed']]}",
-        f"4. Field filter over {obs['window_s']} s of the patrol: rank {obs['rank']} of {obs['unknowns']}; determined: "
+        f"3. Sampled at {sampled['control_period_s']} s: multiplier "
+        f"{sampled['spectral_radius_at_control_period']:.4f}, "
+        f"stable up to {sampled['max_stable_period_s']:.3g} s (x{sampled['margin']:.3g}): "
+        f"{verdict[sampled['passed']]}",
+        f"4. Field filter over {obs['window_s']} s of the patrol: rank {obs['rank']} of "
+        f"{obs['unknowns']}; determined: "
         + ", ".join(f"{k} {'yes' if v else 'NO'}" for k, v in obs["observable"].items())
         + f"; with {obs['noise_std_ppb']} ppb per reading: c {std['c_ppb']:.3g} ppb, gradient "
         f"{std['grad_ppb_per_m']:.3g} ppb/m ({std['direction_rad']:.3g} rad of direction), Laplacian "
         f"{std['lap_ppb_per_m2']:.3g} ppb/m2, course command {obs['course_noise_rad_per_s']:.3g} rad/s: "
         f"{verdict[obs['passed']]}",
-        f"5. Patrol with the vessel's equations (lap {vessel['lap_s']:.3g} s, {vessel['patrol_speed_m_s']:.3g} m/s, "
-        f"{vessel['patrol_distance_mean_m']:.3g} m mean / {vessel['patrol_distance_max_m']:.3g} m max from the "
+        f"5. Patrol with the vessel's equations (lap {vessel['lap_s']:.3g} s, "
+        f"{vessel['patrol_speed_m_s']:.3g} m/s, "
+        f"{vessel['patrol_distance_mean_m']:.3g} m mean / "
+        f"{vessel['patrol_distance_max_m']:.3g} m max from the "
         f"curve): largest judged Floquet multiplier {vessel['spectral_radius_per_lap']:.3g} per lap "
-        f"(slowest rate {vessel['slowest_rate_per_s']:.3g} 1/s); gains' stable region: factor up to {edge_text}: "
+        f"(slowest rate {vessel['slowest_rate_per_s']:.3g} 1/s); gains' stable region: factor "
+        f"up to {edge_text}: "
         f"{verdict[vessel['passed']]}",
         f"6. Convergence: {conv['lyapunov']}, V_dot = {conv['v_dot']} (casadi, relative error "
-        f"{conv['identity_relative_error']:.1e}); rate {conv['rate_near_curve_per_s']:.3g} 1/s near the curve: "
+        f"{conv['identity_relative_error']:.1e}); rate {conv['rate_near_curve_per_s']:.3g} 1/s "
+        "near the curve: "
         f"{verdict[conv['passed']]}",
         f"7. Region of attraction: {roa['converged']} of {roa['starts']} starts within "
-        f"{roa['inside']['distance_m']} m of the curve, any heading, {roa['inside']['speed_m_s']} m/s converge "
-        f"to within {roa['tolerance_m']} m in {roa['seconds']:.3g} s (worst {roa['worst_final_distance_m']:.3g} m): "
+        f"{roa['inside']['distance_m']} m of the curve, any heading, "
+        f"{roa['inside']['speed_m_s']} m/s converge "
+        f"to within {roa['tolerance_m']} m in {roa['seconds']:.3g} s (worst "
+        f"{roa['worst_final_distance_m']:.3g} m): "
         f"{verdict[roa['passed']]}",
     ]
 

@@ -53,7 +53,11 @@ def guidance_function() -> ca.Function:
     current, p = ca.SX.sym("current", 2), ca.SX.sym("p", len(law.PARAMETER_NAMES))
     velocity, _ = robust.level_guidance(error, grad, lap, current, law.unpack(p))
     return ca.Function(
-        "robust_guidance", [error, grad, lap, current, p], [velocity], ["level_error", "grad", "lap", "current", "p"], ["velocity"]
+        "robust_guidance",
+        [error, grad, lap, current, p],
+        [velocity],
+        ["level_error", "grad", "lap", "current", "p"],
+        ["velocity"],
     )
 
 
@@ -66,7 +70,11 @@ def level_error_rate() -> ca.Function:
     velocity, _ = robust.level_guidance(error, grad, lap, current, par)
     rate = par["k"] * lap - ca.dot(current, grad) + ca.dot(grad, velocity)
     return ca.Function(
-        "level_error_rate", [error, grad, lap, current, p], [rate], ["level_error", "grad", "lap", "current", "p"], ["rate"]
+        "level_error_rate",
+        [error, grad, lap, current, p],
+        [rate],
+        ["level_error", "grad", "lap", "current", "p"],
+        ["rate"],
     )
 
 
@@ -101,8 +109,10 @@ def level_set(config: VerifyConfig, plume, points: np.ndarray) -> dict[str, Any]
     lap = np.trace(hess, axis1=1, axis2=2)
     current = np.asarray(plume.current, float)
     on_curve = np.array([float(rate(0.0, g, lp, current, p)) for g, lp in zip(grad, lap, strict=True)])
-    offset = np.abs(on_curve) * parameter(p, "lookahead") / (
-        abs(parameter(p, "v_d")) * np.linalg.norm(grad, axis=1)
+    offset = (
+        np.abs(on_curve)
+        * parameter(p, "lookahead")
+        / (abs(parameter(p, "v_d")) * np.linalg.norm(grad, axis=1))
     )
     return {
         "symbolic_residual": "0" if identical else ("(1 - curve_motion_ff) c_t" if matches else "other"),
@@ -115,14 +125,17 @@ def level_set(config: VerifyConfig, plume, points: np.ndarray) -> dict[str, Any]
 def _velocity_at(plume, p: np.ndarray, x: np.ndarray, t: float, function: ca.Function) -> np.ndarray:
     c, grad, hess = plume.sample(np.array([x[0]]), np.array([x[1]]), t)
     error = float(c[0]) - parameter(p, "c0")
-    return np.asarray(function(error, grad[0], np.trace(hess[0]), np.asarray(plume.current, float), p)).ravel()
+    return np.asarray(
+        function(error, grad[0], np.trace(hess[0]), np.asarray(plume.current, float), p)
+    ).ravel()
 
 
 def _ideal_jacobian(plume, p: np.ndarray, x: np.ndarray, t: float, function: ca.Function) -> np.ndarray:
     """``dV/dx`` of the ideal loop at ``x`` (central differences of the exact field, 1e-5 m)."""
     h = 1e-5
     columns = [
-        (_velocity_at(plume, p, x + h * e, t, function) - _velocity_at(plume, p, x - h * e, t, function)) / (2 * h)
+        (_velocity_at(plume, p, x + h * e, t, function) - _velocity_at(plume, p, x - h * e, t, function))
+        / (2 * h)
         for e in np.eye(2)
     ]
     return np.column_stack(columns)
@@ -141,9 +154,20 @@ def closed_loop(config: VerifyConfig, plume, points: np.ndarray) -> dict[str, An
         n = grad / np.linalg.norm(grad)
         normal = int(np.argmax(np.abs(n @ vectors)))
         worst = max(worst, float(values[normal].real))
-        rows.append({"point": x.tolist(), "normal_re": float(values[normal].real), "tangential_re": float(values[1 - normal].real)})
+        rows.append(
+            {
+                "point": x.tolist(),
+                "normal_re": float(values[normal].real),
+                "tangential_re": float(values[1 - normal].real),
+            }
+        )
     predicted = -abs(parameter(p, "v_d")) / parameter(p, "lookahead")
-    return {"points": rows, "worst_normal_rate_per_s": worst, "predicted_rate_per_s": predicted, "passed": worst < 0}
+    return {
+        "points": rows,
+        "worst_normal_rate_per_s": worst,
+        "predicted_rate_per_s": predicted,
+        "passed": worst < 0,
+    }
 
 
 def sampled_loop(config: VerifyConfig, plume, points: np.ndarray) -> dict[str, Any]:
@@ -199,7 +223,9 @@ def convergence(config: VerifyConfig) -> dict[str, Any]:
     }
 
 
-def observability(config: VerifyConfig, loop: RobustLoop, patrol, noise_std: float, window_s: float = 3.0) -> dict[str, Any]:
+def observability(
+    config: VerifyConfig, loop: RobustLoop, patrol, noise_std: float, window_s: float = 3.0
+) -> dict[str, Any]:
     """Check 4: the field filter on the steady patrol. Over a window of ``window_s`` the observability
     matrix ``[H_0; H_1 F_0; ...]`` of its linear model (the rows of the four readings at their positions,
     the transitions between the ticks' centroids) has a rank and a null space: each of c, the gradient,
@@ -208,13 +234,18 @@ def observability(config: VerifyConfig, loop: RobustLoop, patrol, noise_std: flo
     propagated along the lap through the filter's own gains (the error recursion
     ``S <- (I - K H) F S F^T (I - K H)^T + K R K^T``, started at zero, after two laps)."""
     p = loop.p
-    par = {n: parameter(p, n) for n in ("control_period", "kf_advection", "kf_diffusion", "k", "kf_hessian_time", "kf_noise")}
+    par = {
+        n: parameter(p, n)
+        for n in ("control_period", "kf_advection", "kf_diffusion", "k", "kf_hessian_time", "kf_noise")
+    }
     period = par["control_period"]
     states = patrol.states
     offsets = (np.asarray(loop.config.sensor_offset_x), np.asarray(loop.config.sensor_offset_y))
     sym_delta = ca.SX.sym("d", 2)
     transition = ca.Function(
-        "F", [sym_delta], [robust.transition(sym_delta, period, par["kf_diffusion"] * par["k"], par["kf_hessian_time"])]
+        "F",
+        [sym_delta],
+        [robust.transition(sym_delta, period, par["kf_diffusion"] * par["k"], par["kf_hessian_time"])],
     )
 
     def rows_at(s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -231,7 +262,9 @@ def observability(config: VerifyConfig, loop: RobustLoop, patrol, noise_std: flo
         rows, centre = rows_at(states[k])
         blocks.append(rows @ product)
         _, centre_next = rows_at(states[k + 1])
-        product = np.asarray(transition(centre_next - centre - par["kf_advection"] * current * period)) @ product
+        product = (
+            np.asarray(transition(centre_next - centre - par["kf_advection"] * current * period)) @ product
+        )
     observability_matrix = np.vstack(blocks)
     _, sing, vt = np.linalg.svd(observability_matrix)
     rank = int(np.sum(sing > 1e-9 * sing[0]))
@@ -247,7 +280,10 @@ def observability(config: VerifyConfig, loop: RobustLoop, patrol, noise_std: flo
         "contrast 1-3": [0, 0, 0, 0, 0, 0, 1, 0],
         "contrast pairs": [0, 0, 0, 0, 0, 0, 0, 1],
     }
-    determined = {n: bool(null.shape[1] == 0 or np.linalg.norm(null.T @ np.asarray(f, float)) < 1e-6) for n, f in functionals.items()}
+    determined = {
+        n: bool(null.shape[1] == 0 or np.linalg.norm(null.T @ np.asarray(f, float)) < 1e-6)
+        for n, f in functionals.items()
+    }
     rows_all = [rows_at(s) for s in states]
     # noise: the error recursion through the filter's own gains along two laps
     cov_slice = slice(
@@ -298,7 +334,9 @@ def gain_scaled(config: VerifyConfig, factor: float) -> VerifyConfig:
     return dataclasses.replace(config, controller=controller)
 
 
-def vessel_loop(config: VerifyConfig, plume, vessel: dict | None, factors=(0.5, 1.0, 2.0, 4.0)) -> dict[str, Any]:
+def vessel_loop(
+    config: VerifyConfig, plume, vessel: dict | None, factors=(0.5, 1.0, 2.0, 4.0)
+) -> dict[str, Any]:
     """Check 5: the patrol with the vessel's equations, its Floquet multipliers at the configured gains,
     and the spectral radius per lap against a common factor on the guidance gains (:func:`gain_scaled`)
     with the largest stable factor (bisection between the grid's last stable and first unstable
@@ -370,15 +408,31 @@ def region_of_attraction(
                 for u in speeds:
                     s0 = loop.initial_state(start[0], start[1], tangent_heading + h, u)
                     states, modes = loop.run(s0, seconds)
-                    tail = states[-max(1, len(states) // 10):]
+                    tail = states[-max(1, len(states) // 10) :]
                     dist = loop.distance_to_curve(tail[:, 0:2])
-                    ok = bool(np.all(np.isfinite(tail)) and dist.max() < tolerance and modes[-1] == robust.MODE_TRACK)
-                    rows.append({"distance_m": d, "heading_rad": h, "speed_m_s": u, "final_distance_m": float(dist.max()), "converged": ok})
+                    ok = bool(
+                        np.all(np.isfinite(tail))
+                        and dist.max() < tolerance
+                        and modes[-1] == robust.MODE_TRACK
+                    )
+                    rows.append(
+                        {
+                            "distance_m": d,
+                            "heading_rad": h,
+                            "speed_m_s": u,
+                            "final_distance_m": float(dist.max()),
+                            "converged": ok,
+                        }
+                    )
     converged = sum(r["converged"] for r in rows)
     return {
         "starts": len(rows),
         "converged": converged,
-        "inside": {"distance_m": [min(distances), max(distances)], "heading": "any", "speed_m_s": [min(speeds), max(speeds)]},
+        "inside": {
+            "distance_m": [min(distances), max(distances)],
+            "heading": "any",
+            "speed_m_s": [min(speeds), max(speeds)],
+        },
         "seconds": seconds,
         "tolerance_m": tolerance,
         "rows": rows,

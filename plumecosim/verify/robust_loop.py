@@ -8,7 +8,8 @@ sensors' new positions through the fluorometers' first-order lag (the Sensor FMU
 exact plume (:mod:`plumecosim.physics.plume_exact`) frozen at the config's time, sampled numerically;
 its gradient closes the Jacobian by the chain rule.
 
-State ``s``: the vessel's ``[x, y, psi, u, v, r, n_port, n_stbd]`` (:data:`plumecosim.physics.usv.STATE_NAMES`),
+State ``s``: the vessel's ``[x, y, psi, u, v, r, n_port, n_stbd]``
+(:data:`plumecosim.physics.usv.STATE_NAMES`),
 the four readings, then the controller's state vector (:data:`plumecosim.physics.robust.STATE`).
 
 * :meth:`RobustLoop.patrol` -- the steady patrol: the loop run from a point on the curve until one lap
@@ -37,7 +38,9 @@ N_VESSEL, N_READINGS = len(usv.STATE_NAMES), 4
 CONTROLLER = slice(N_VESSEL + N_READINGS, N_VESSEL + N_READINGS + robust.STATE_SIZE)
 READINGS = slice(N_VESSEL, N_VESSEL + N_READINGS)
 N_STATES = CONTROLLER.stop
-_COVARIANCE = range(CONTROLLER.start + robust.STATE["covariance"].start, CONTROLLER.start + robust.STATE["covariance"].stop)
+_COVARIANCE = range(
+    CONTROLLER.start + robust.STATE["covariance"].start, CONTROLLER.start + robust.STATE["covariance"].stop
+)
 #: The states the linearisation keeps: all but the field filter's covariance. The covariance follows the
 #: vessel's motion (a Riccati recursion driven by where the sensors are, contracting) and acts on the
 #: rest only through the gain times the innovation, which is zero on a field the filter's quadratic
@@ -87,12 +90,8 @@ def robust_loop_functions(
     kept = list(KEPT)
     return {
         "step": ca.Function("robust_step", args, [core, out[9]], names, ["core_next", "mode"]),
-        "step_jac": ca.Function(
-            "robust_step_jac", args, [ca.jacobian(core[kept], s[kept])], names, ["ds"]
-        ),
-        "sensors": ca.Function(
-            "robust_sensors", [s, q], [xy, ca.jacobian(xy, s)], ["s", "q"], ["xy", "dxy"]
-        ),
+        "step_jac": ca.Function("robust_step_jac", args, [ca.jacobian(core[kept], s[kept])], names, ["ds"]),
+        "sensors": ca.Function("robust_sensors", [s, q], [xy, ca.jacobian(xy, s)], ["s", "q"], ["xy", "dxy"]),
     }
 
 
@@ -218,7 +217,11 @@ class RobustLoop:
                 if change < tolerance or done >= laps:
                     return Patrol(lap, (len(lap) - 1) * self.period, change < tolerance, change)
             previous_end = lap[-1]
-            lap_states, travelled, closing = [lap[-1].copy(), s.copy()], math.hypot(s[0] - lap[-1][0], s[1] - lap[-1][1]), math.inf
+            lap_states, travelled, closing = (
+                [lap[-1].copy(), s.copy()],
+                math.hypot(s[0] - lap[-1][0], s[1] - lap[-1][1]),
+                math.inf,
+            )
         lap = np.array(lap_states)
         return Patrol(lap, (len(lap) - 1) * self.period, False, change)
 
@@ -236,12 +239,20 @@ class RobustLoop:
         held = np.array([any(label.startswith(h + "[") for h in HELD) for label in labels])
         position = np.array([label in ("x", "y", "psi") for label in labels])
         judged = participation[held].sum(axis=0) < 0.5 * participation.sum(axis=0)
-        phase = int(np.argmin(np.where(judged & (participation[position].sum(axis=0) > 0.1), np.abs(values - 1), np.inf)))
+        phase = int(
+            np.argmin(
+                np.where(judged & (participation[position].sum(axis=0) > 0.1), np.abs(values - 1), np.inf)
+            )
+        )
         judged[phase] = False
         names = [labels[int(np.argmax(participation[:, k]))] for k in range(len(values))]
         order = np.argsort(-np.abs(values))
         return FloquetModes(
-            values[order], [names[k] for k in order], judged[order], patrol.lap_time, int(np.where(order == phase)[0][0])
+            values[order],
+            [names[k] for k in order],
+            judged[order],
+            patrol.lap_time,
+            int(np.where(order == phase)[0][0]),
         )
 
 

@@ -10,8 +10,8 @@ from typing import Any
 from plumecosim.physics import controller as law
 from plumecosim.physics.plume_exact import plume_from_dict
 from plumecosim.runtime import json_output
-from plumecosim.verify.closed_loop import check_closed_loop, check_sampled_loop
 from plumecosim.verify import robust_checks
+from plumecosim.verify.closed_loop import check_closed_loop, check_sampled_loop
 from plumecosim.verify.config import CHECKS, ROBUST_CHECKS, VARIANT_NAMES, VerifyConfig
 from plumecosim.verify.level_set import check_level_set
 from plumecosim.verify.observability import check_observability
@@ -57,8 +57,10 @@ def run_verify(
     names = CHECKS
     if robust:
         if progress is not None:
-            progress(f"checks {len(checks) + 1}-{total}/{total}: the robust variant's loops, "
-                     + ", ".join(ROBUST_CHECKS))
+            progress(
+                f"checks {len(checks) + 1}-{total}/{total}: the robust variant's loops, "
+                + ", ".join(ROBUST_CHECKS)
+            )
         _add_robust(config, plume, results)
         names = CHECKS + ROBUST_CHECKS
     results["checks"] = list(names)

@@ -1,0 +1,127 @@
+"""The robust controller (``--set controller=robust``, law_variant 2) in the co-simulation: the paper's
+Case 1 and Case 2 (0.5 ppb noise, calibration errors, metrics after 20 s) and the robustness cases of
+issue 14, each a real run of the five FMUs. The figures quoted are measured on this machine."""
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import xarray as xr
+
+from plumecosim.mission.metrics import Field
+from plumecosim.mission.scenario import run_scenario
+from plumecosim.verify.config import CHECKS, ROBUST_CHECKS, load_config
+from plumecosim.verify.run import run_verify
+
+SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
+
+
+def _run(tmp_path: Path, case: str, *overrides: str) -> dict:
+    metrics = run_scenario(SCENARIOS / f"{case}.toml", tmp_path, ["controller=robust", *overrides])
+    assert metrics["status"] == "ok", metrics
+    return metrics
+
+
+@pytest.mark.parametrize(
+    ("case", "max_distance", "saturation"),
+    # measured: Case 1 0.168 / 0.504 m, 0.78 ppb, 1.43 m/s, 8.4 %, 0.040 rad/s; Case 2 0.170 / 0.79 m,
+    # 0.59 ppb, 1.47 m/s, 10.7 %, 0.047 rad/s. Case 2's maximum is the tail of the acquisition at
+    # 19-20 s (0.42 m at most after 22 s); both exceed issue 14's 0.5 m / 10 % (see its note).
+    [("paper_case1", 0.6, 0.12), ("paper_case2", 0.9, 0.13)],
+)
+def test_robust_tracks_the_paper_cases(
+    tmp_path: Path, fmus: Path, case: str, max_distance, saturation
+) -> None:
+    m = _run(tmp_path, case)
+    assert m["mean_distance_to_curve_m"] <= 0.2
+    assert m["max_distance_to_curve_m"] <= max_distance
+    assert m["rms_mean_reading_error_ppb"] <= 1.0
+    assert abs(m["mean_speed_over_ground_m_s"] - 1.5) <= 0.15
+    assert m["thruster_saturation_fraction"] <= saturation
+    assert m["yaw_rate_oscillation_rad_s"] <= 0.05
+    mode = pd.read_csv(tmp_path / "results.csv")["controller.mode"]
+    assert mode.iloc[-400:].eq(0).all()  # tracking through the last 20 s
+
+
+def test_robust_finds_the_plume_from_30_m_out(tmp_path: Path, fmus: Path) -> None:
+    """Start 30 m south of the source, where the field is 0.72 ppb: the search spiral finds the plume
+    and the vessel tracks the 50 ppb curve from 120 s on (measured 0.185 m mean, 0.42 m max)."""
+    m = _run(tmp_path, "paper_case1", "usv.y0=-30.0", "experiment.stop=150.0", "scenario.transient=120.0")
+    field = Field.from_dataset(xr.open_dataset(tmp_path / "plume_field.nc", decode_times=False))
+    assert field.sample(0, np.array([0.0]), np.array([-30.0]))[0] < 1.0
+    modes = pd.read_csv(tmp_path / "results.csv")["controller.mode"]
+    assert modes.iloc[0] == 1 and (modes == 0).any()  # searched, then tracked
+    assert m["mean_distance_to_curve_m"] <= 0.5
+
+
+def test_robust_tracks_with_four_times_the_noise(tmp_path: Path, fmus: Path) -> None:
+    """2 ppb per reading (4x Case 1), the field filter told so (``kf_noise``): measured 0.26 m mean
+    (0.84 m max, 1.9 ppb RMS). With ``kf_noise`` left at 0.5 ppb the loop saturates (1.04 m mean)."""
+    m = _run(tmp_path, "paper_case1", "sensor.noise_std=2.0", "controller.kf_noise=2.0")
+    assert m["mean_distance_to_curve_m"] <= 0.5
+
+
+def test_robust_tracks_a_heavier_vessel_than_its_design_model(tmp_path: Path, fmus: Path) -> None:
+    """Mass +30 % (payload 20 -> 46.4 kg), the design model unchanged: measured 0.167 m mean, 0.70 m max."""
+    m = _run(tmp_path, "paper_case1", "usv.mass_payload=46.4")
+    assert m["mean_distance_to_curve_m"] <= 0.25
+
+
+@pytest.mark.xfail(strict=True, reason="issue 14 open: a 2 s shaft lag (design 1 s) saturates the loop")
+def test_robust_tracks_with_a_slower_shaft_than_its_design_model(tmp_path: Path, fmus: Path) -> None:
+    """Measured: 0.71 m mean, 99.5 % saturation with ``propeller_time_constant`` 2 s."""
+    m = _run(tmp_path, "paper_case1", "usv.propeller_time_constant=2.0")
+    assert m["mean_distance_to_curve_m"] <= 0.5
+
+
+@pytest.mark.xfail(strict=True, reason="issue 14 open: a 0.3 m/s current (3x Case 1) is not tracked to 0.5 m")
+def test_robust_tracks_in_three_times_the_current(tmp_path: Path, fmus: Path) -> None:
+    """Measured: 0.70 m mean, 2.1 m max, 50 % saturation."""
+    m = _run(tmp_path, "paper_case1", "plume.current_u0=-0.18", "plume.current_v0=0.24")
+    assert m["mean_distance_to_curve_m"] <= 0.5
+
+
+def _distance_to_path(points: np.ndarray, path: np.ndarray) -> np.ndarray:
+    a, b = path[:-1], path[1:]
+    ab = b - a
+    length2 = np.maximum((ab**2).sum(axis=1), 1e-300)
+    out = []
+    for p in points:
+        s = np.clip(((p - a) * ab).sum(axis=1) / length2, 0, 1)
+        out.append(np.sqrt(((a + s[:, None] * ab - p) ** 2).sum(axis=1)).min())
+    return np.array(out)
+
+
+def test_robust_path_is_a_property_of_the_system_not_of_the_master(tmp_path: Path, fmus: Path) -> None:
+    """Case 1 under Gauss-Seidel and under Jacobi: after the 20 s transient every point of one path is
+    within 0.3 m of the other path, compared as curves (measured 0.174 m both ways); along the curve
+    the phase is free (the runs end 1.35 m apart, about 0.95 s of patrol)."""
+    paths = {}
+    for scheme in ("gauss-seidel", "jacobi"):
+        _run(tmp_path / scheme, "paper_case1", f"experiment.scheme={scheme}")
+        data = pd.read_csv(tmp_path / scheme / "results.csv")
+        paths[scheme] = (data["time"].to_numpy(), data[["usv.x", "usv.y"]].to_numpy())
+
+    def arc(scheme: str, t0: float, t1: float) -> np.ndarray:
+        t, xy = paths[scheme]
+        return xy[(t >= t0) & (t <= t1)]
+
+    # each path from 20 s to 2 s before the end, against the other's whole patrol from 15 s on
+    assert _distance_to_path(arc("gauss-seidel", 20, 58), arc("jacobi", 15, 60)).max() < 0.3
+    assert _distance_to_path(arc("jacobi", 20, 58), arc("gauss-seidel", 15, 60)).max() < 0.3
+
+
+def test_verify_passes_every_check_of_the_robust_controller_on_case1(fmus: Path) -> None:
+    """verify on Case 1 with ``controller=robust``, its own checks only (``variants = (2,)``; the
+    paper's variants are checked in test_verify): the five checks from its loops, the symbolic
+    Lyapunov decrease and the region of attraction (80 of 80 starts measured). On Case 2 the region of
+    attraction fails (68 of 80: starts along the tangent do not settle to 0.5 m in 60 s; issue 14)."""
+    config = load_config(SCENARIOS / "paper_case1.toml", ["controller=robust"])
+    config.variants = (2,)
+    results = run_verify(config)
+    assert {name: results[name]["passed"] for name in results["checks"]} == dict.fromkeys(
+        (*CHECKS, *ROBUST_CHECKS), True
+    )
+    assert results["region_of_attraction"]["converged"] == results["region_of_attraction"]["starts"] == 80
+    assert results["vessel_loop"]["variants"]["robust"]["gain_factor_edge"] > 1.0
