@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from plumecosim.mission.metrics import yaw_rate_oscillation
+from plumecosim.mission.metrics import compute_metrics, yaw_rate_oscillation
 
 
 def test_yaw_rate_oscillation_is_the_rms_of_the_wobble_about_the_steady_turn() -> None:
@@ -17,3 +17,16 @@ def test_yaw_rate_oscillation_is_the_rms_of_the_wobble_about_the_steady_turn() -
 def test_yaw_rate_oscillation_of_a_run_shorter_than_the_window() -> None:
     t = np.arange(41) * 0.05
     assert np.isfinite(yaw_rate_oscillation(t, np.sin(t), t > 0.5))
+
+
+def test_saturation_counts_only_the_time_after_the_transient() -> None:
+    """Commands at the limit during the transient only: 0. (Before issue 14 the share was taken over
+    the whole run: this gave 0.5.)"""
+    t = np.linspace(0.0, 40.0, 401)
+    at_limit = np.where(t < 20.0, 10.0, 5.0)
+    signals = {"time": t, "usv.x": t, "usv.y": 0 * t, "controller.n_port_cmd": at_limit}
+    signals |= {"controller.n_stbd_cmd": 0 * t}
+    signals |= {f"sensor.c_meas[{i}]": 0 * t + 50 for i in range(1, 5)}
+    signals |= {f"plume.c[{i}]": 0 * t + 50 for i in range(1, 5)}
+    metrics = compute_metrics(signals, None, 50.0, 1.0, 10.0, 20.0, 1.0)
+    assert metrics["thruster_saturation_fraction"] == 0.0
