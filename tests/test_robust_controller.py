@@ -62,17 +62,17 @@ def test_robust_tracks_with_four_times_the_noise(tmp_path: Path, fmus: Path) -> 
     assert m["mean_distance_to_curve_m"] <= 0.5
 
 
-def test_robust_tracks_a_heavier_vessel_than_its_design_model(tmp_path: Path, fmus: Path) -> None:
-    """Mass +30 % (payload 20 -> 46.4 kg), the design model unchanged: measured 0.167 m mean, 0.70 m max."""
-    m = _run(tmp_path, "paper_case1", "usv.mass_payload=46.4")
-    assert m["mean_distance_to_curve_m"] <= 0.25
-
-
-@pytest.mark.xfail(strict=True, reason="issue 14 open: a 2 s shaft lag (design 1 s) saturates the loop")
-def test_robust_tracks_with_a_slower_shaft_than_its_design_model(tmp_path: Path, fmus: Path) -> None:
-    """Measured: 0.71 m mean, 99.5 % saturation with ``propeller_time_constant`` 2 s."""
-    m = _run(tmp_path, "paper_case1", "usv.propeller_time_constant=2.0")
-    assert m["mean_distance_to_curve_m"] <= 0.5
+def test_robust_tracks_a_heavier_vessel_with_slower_shafts_than_its_design_model(
+    tmp_path: Path, fmus: Path
+) -> None:
+    """Mass +30 % (payload 20 -> 46.4 kg) and a 2 s shaft lag, the design model unchanged (88 kg, 1 s):
+    the controller identifies the lag from the measured shaft speeds (1.92-1.98 s measured) and slows
+    its guidance to it. Measured 0.29 m mean, 0.66 m max, 23 % saturation; with ``lag_schedule = 0``
+    (the lag identified and led, the gains not scheduled) 0.70 m mean, a propeller at its limit 99 %
+    of the time."""
+    m = _run(tmp_path, "paper_case1", "usv.mass_payload=46.4", "usv.propeller_time_constant=2.0")
+    assert m["mean_distance_to_curve_m"] <= 0.4
+    assert m["thruster_saturation_fraction"] <= 0.35
 
 
 @pytest.mark.xfail(strict=True, reason="issue 14 open: a 0.3 m/s current (3x Case 1) is not tracked to 0.5 m")

@@ -192,6 +192,17 @@ PARAMETERS: dict[str, tuple[float, str, str]] = {
         "robust: share of the outer propeller's thrust kept free in a steady turn (sets the "
         "speed in tight turns)",
     ),
+    "shaft_forgetting": (
+        0.99,
+        "1",
+        "robust: forgetting factor per tick of the shaft-lag identification (1: none)",
+    ),
+    "lag_schedule": (
+        0.6,
+        "1",
+        "robust: k_course, k_course_integral and 1/lookahead scale as (identified shaft lag / "
+        "propeller_time_constant)^-lag_schedule (k_course_integral squared; 0: no scheduling)",
+    ),
     "grad_on": (0.5, "ppb/m", "robust: tracking starts at a gradient of at least this"),
     "grad_off": (0.25, "ppb/m", "robust: tracking is lost below this gradient"),
     "grad_rel_on": (
@@ -290,6 +301,8 @@ PARAMETER_LIMITS: dict[str, str | tuple[tuple[int, str], ...]] = {
     "speed_min": "nonnegative",
     "curvature_filter_time": "positive",
     "thrust_margin": "nonnegative",
+    "shaft_forgetting": "positive",
+    "lag_schedule": "nonnegative",
     "grad_on": "positive",
     "grad_off": "positive",
     "grad_rel_on": "positive",

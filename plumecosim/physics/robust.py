@@ -61,6 +61,10 @@ _LAYOUT = (
     ("reference", 2),  # the filtered virtual controls nu_ref (m/s), omega_ref (rad/s)
     ("course_integral", 1),  # integral of the course error (rad.s)
     ("flown_curvature", 1),  # yaw rate over surge speed, low-passed (1/m)
+    ("shaft_previous", 2),  # measured shaft speeds of the previous tick (rev/s)
+    ("command_previous", 2),  # shaft commands of the previous tick (rev/s)
+    ("shaft_gain", 1),  # identified 1 - exp(-T/tau) of the shafts' lag
+    ("shaft_information", 1),  # its recursive least squares' covariance ((rev/s)^-2)
 )
 STATE: dict[str, slice] = {}
 _at = 0
@@ -77,6 +81,8 @@ PRIOR_STD = (5.0, 5.0, 2.0, 1.0)  # ppb, ppb/m, ppb/m2, ppb
 #: the side pair) cannot be told from the gradient across the track and the curvature in a steady
 #: patrol, and the mean offset not from the field at all (``models/controller/readme.md``).
 CONTRASTS = ((1.0, 1.0), (0.0, -1.0), (-1.0, 1.0), (0.0, -1.0))
+#: The prior (and largest) covariance of the identified shaft gain 1 - exp(-T/tau), (rev/s)^-2.
+SHAFT_PRIOR = 1e-3
 #: The state's entries that are discrete (mode, timers): verify holds them when it linearises.
 DISCRETE = ("started", "mode", "timer", "arc_time")
 
@@ -450,6 +456,36 @@ def robust_tick() -> ca.Function:
     _, _, _, _, layout_ok = law.estimator()(c, sx, sy, 0)
     valid = ca.logic_and(finite, layout_ok)
 
+    # 0. the shafts' lag, identified from their measured speeds: scalar recursive least squares on
+    # n_next - n = b (n_cmd - n), b = 1 - exp(-T/tau) (exact for a first-order lag under a held
+    # command), both shafts, with forgetting; the guidance and course gains are scheduled on
+    # rho = tau/propeller_time_constant: a slower shaft gets a slower outer loop
+    b_design = -ca.expm1(-period / par["propeller_time_constant"])
+    phi = old["command_previous"] - old["shaft_previous"]
+    info = ca.if_else(first, SHAFT_PRIOR, old["shaft_information"])
+    b_old = ca.if_else(first, b_design, old["shaft_gain"])
+    lam = par["shaft_forgetting"]
+    denom = lam + info * ca.dot(phi, phi)
+    b_new = b_old + info * ca.dot(phi, shaft - old["shaft_previous"] - b_old * phi) / denom
+    b_low, b_high = (
+        -ca.expm1(-period / (4 * par["propeller_time_constant"])),
+        -ca.expm1(-2 * period / par["propeller_time_constant"]),
+    )
+    shaft_gain = ca.if_else(first, b_design, ca.fmin(ca.fmax(b_new, b_low), b_high))
+    shaft_information = ca.if_else(
+        first, SHAFT_PRIOR, ca.fmin((info - info**2 * ca.dot(phi, phi) / denom) / lam, SHAFT_PRIOR)
+    )
+    tau_shaft = -period / ca.log1p(-shaft_gain)
+    rho = (tau_shaft / par["propeller_time_constant"]) ** par["lag_schedule"]
+    scheduled = {
+        "k_course": par["k_course"] / rho,
+        "k_course_integral": par["k_course_integral"] / rho**2,
+        "lookahead": par["lookahead"] * rho,
+        "propeller_time_constant": tau_shaft,
+    }
+    p = ca.vertcat(*[scheduled.get(name, p[i]) for i, name in enumerate(law.PARAMETER_NAMES)])
+    par = law.unpack(p)
+
     # 1. the field filter
     theta, flat, centroid, _ = field_filter()(
         old["theta"], old["covariance"], old["centroid"], c, sx, sy, current, p, first
@@ -572,6 +608,10 @@ def robust_tick() -> ca.Function:
         reference_next,
         course_integral,
         flown,
+        shaft,
+        command,
+        shaft_gain,
+        shaft_information,
     )
     next_state = ca.if_else(valid, next_state, state)
     out_mode = ca.if_else(valid, new_mode, MODE_INVALID)
