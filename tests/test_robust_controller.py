@@ -25,9 +25,9 @@ def _run(tmp_path: Path, case: str, *overrides: str) -> dict:
 
 @pytest.mark.parametrize(
     ("case", "max_distance", "saturation"),
-    # measured: Case 1 0.168 / 0.504 m, 0.78 ppb, 1.43 m/s, 8.4 %, 0.040 rad/s; Case 2 0.170 / 0.79 m,
-    # 0.59 ppb, 1.47 m/s, 10.7 %, 0.047 rad/s. Case 2's maximum is the tail of the acquisition at
-    # 19-20 s (0.42 m at most after 22 s); both exceed issue 14's 0.5 m / 10 % (see its note).
+    # measured: Case 1 0.169 / 0.507 m, 0.79 ppb, 1.43 m/s, 8.5 %, 0.041 rad/s; Case 2 0.166 / 0.81 m,
+    # 0.59 ppb, 1.47 m/s, 10.4 %, 0.047 rad/s. Case 2's maximum is the tail of the acquisition at
+    # 19-20 s (0.40 m at most after 22 s); both exceed issue 14's 0.5 m / 10 % (see its note).
     [("paper_case1", 0.6, 0.12), ("paper_case2", 0.9, 0.13)],
 )
 def test_robust_tracks_the_paper_cases(
@@ -46,7 +46,7 @@ def test_robust_tracks_the_paper_cases(
 
 def test_robust_finds_the_plume_from_30_m_out(tmp_path: Path, fmus: Path) -> None:
     """Start 30 m south of the source, where the field is 0.72 ppb: the search spiral finds the plume
-    and the vessel tracks the 50 ppb curve from 120 s on (measured 0.185 m mean, 0.42 m max)."""
+    and the vessel tracks the 50 ppb curve from 120 s on (measured 0.188 m mean, 0.42 m max)."""
     m = _run(tmp_path, "paper_case1", "usv.y0=-30.0", "experiment.stop=150.0", "scenario.transient=120.0")
     field = Field.from_dataset(xr.open_dataset(tmp_path / "plume_field.nc", decode_times=False))
     assert field.sample(0, np.array([0.0]), np.array([-30.0]))[0] < 1.0
@@ -57,7 +57,7 @@ def test_robust_finds_the_plume_from_30_m_out(tmp_path: Path, fmus: Path) -> Non
 
 def test_robust_tracks_with_four_times_the_noise(tmp_path: Path, fmus: Path) -> None:
     """2 ppb per reading (4x Case 1), the field filter told so (``kf_noise``): measured 0.26 m mean
-    (0.84 m max, 1.9 ppb RMS). With ``kf_noise`` left at 0.5 ppb the loop saturates (1.04 m mean)."""
+    (0.84 m max, 1.95 ppb RMS)."""
     m = _run(tmp_path, "paper_case1", "sensor.noise_std=2.0", "controller.kf_noise=2.0")
     assert m["mean_distance_to_curve_m"] <= 0.5
 
@@ -95,8 +95,8 @@ def _distance_to_path(points: np.ndarray, path: np.ndarray) -> np.ndarray:
 
 def test_robust_path_is_a_property_of_the_system_not_of_the_master(tmp_path: Path, fmus: Path) -> None:
     """Case 1 under Gauss-Seidel and under Jacobi: after the 20 s transient every point of one path is
-    within 0.3 m of the other path, compared as curves (measured 0.174 m both ways); along the curve
-    the phase is free (the runs end 1.35 m apart, about 0.95 s of patrol)."""
+    within 0.3 m of the other path, compared as curves (measured 0.166 m both ways); along the curve
+    the phase is free (the runs end 1.27 m apart, about 0.9 s of patrol)."""
     paths = {}
     for scheme in ("gauss-seidel", "jacobi"):
         _run(tmp_path / scheme, "paper_case1", f"experiment.scheme={scheme}")

@@ -200,8 +200,8 @@ PARAMETERS: dict[str, tuple[float, str, str]] = {
     "lag_schedule": (
         0.6,
         "1",
-        "robust: k_course, k_course_integral and 1/lookahead scale as (identified shaft lag / "
-        "propeller_time_constant)^-lag_schedule (k_course_integral squared; 0: no scheduling)",
+        "robust: k_course, k_course_integral and 1/lookahead scale as max(identified shaft lag / "
+        "propeller_time_constant, 1)^-lag_schedule (k_course_integral squared; 0: no scheduling)",
     ),
     "grad_on": (0.5, "ppb/m", "robust: tracking starts at a gradient of at least this"),
     "grad_off": (0.25, "ppb/m", "robust: tracking is lost below this gradient"),

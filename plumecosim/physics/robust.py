@@ -459,7 +459,8 @@ def robust_tick() -> ca.Function:
     # 0. the shafts' lag, identified from their measured speeds: scalar recursive least squares on
     # n_next - n = b (n_cmd - n), b = 1 - exp(-T/tau) (exact for a first-order lag under a held
     # command), both shafts, with forgetting; the guidance and course gains are scheduled on
-    # rho = tau/propeller_time_constant: a slower shaft gets a slower outer loop
+    # rho = tau/propeller_time_constant: a slower shaft gets a slower outer loop (a faster one keeps
+    # the design's)
     b_design = -ca.expm1(-period / par["propeller_time_constant"])
     phi = old["command_previous"] - old["shaft_previous"]
     info = ca.if_else(first, SHAFT_PRIOR, old["shaft_information"])
@@ -476,7 +477,7 @@ def robust_tick() -> ca.Function:
         first, SHAFT_PRIOR, ca.fmin((info - info**2 * ca.dot(phi, phi) / denom) / lam, SHAFT_PRIOR)
     )
     tau_shaft = -period / ca.log1p(-shaft_gain)
-    rho = (tau_shaft / par["propeller_time_constant"]) ** par["lag_schedule"]
+    rho = ca.fmax(tau_shaft / par["propeller_time_constant"], 1) ** par["lag_schedule"]
     scheduled = {
         "k_course": par["k_course"] / rho,
         "k_course_integral": par["k_course_integral"] / rho**2,
