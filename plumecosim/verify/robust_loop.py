@@ -46,8 +46,10 @@ _COVARIANCE = range(
 #: rest only through the gain times the innovation, which is zero on a field the filter's quadratic
 #: fits; leaving it out makes each Jacobian ten times cheaper (its effect: ``tests/test_robust_loop.py``).
 KEPT: tuple[int, ...] = tuple(i for i in range(N_STATES) if i not in _COVARIANCE)
-#: States held by design in tracking (the search circle, the mode and its timers): not judged.
-HELD: tuple[str, ...] = ("started", "mode", "timer", "arc_time", "circle")
+#: States held by design in tracking (the search circle, the mode and its timers) and the identified
+#: shaft lag (the estimate of a constant: neutral where the patrol does not excite the shafts):
+#: not judged.
+HELD: tuple[str, ...] = ("started", "mode", "timer", "arc_time", "circle", "shaft_gain", "shaft_information")
 #: Names of the state's entries, for the modes' participation.
 STATE_LABELS: tuple[str, ...] = (
     *usv.STATE_NAMES,
