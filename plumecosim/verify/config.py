@@ -18,8 +18,10 @@ from plumecosim.physics.plume_exact import plume_from_dict
 from plumecosim.runtime.system import System, apply_overrides, load_system
 from plumecosim.toolchain.limits import parse_limit
 
-VARIANT_NAMES = {0: "derived", 1: "printed"}
+VARIANT_NAMES = {0: "derived", 1: "printed", 2: "robust"}
 CHECKS = ("level_set", "closed_loop", "sampled_loop", "observability", "vessel_loop")
+#: The robust variant's two more checks (only when it is analysed).
+ROBUST_CHECKS = ("convergence", "region_of_attraction")
 
 
 @dataclass
@@ -88,11 +90,18 @@ class VerifyConfig:
             )
         _check_limits("vessel", config.vessel, usv.PARAMETER_LIMITS)
         if config.judged_variant not in VARIANT_NAMES:
-            raise ValueError(f"verify.controller.law_variant = {config.judged_variant}: expected 0 or 1")
+            raise ValueError(f"verify.controller.law_variant = {config.judged_variant}: expected 0, 1 or 2")
         if config.judged_variant not in config.variants:
             config.variants = (*config.variants, config.judged_variant)
         plume_from_dict(config.plume)
         return config
+
+    @property
+    def law_variants(self) -> tuple[int, ...]:
+        """The variants of the paper's law among :attr:`variants` (0 derived, 1 printed): the checks of
+        :mod:`plumecosim.verify` build their loops from ``control_tick``; the robust variant (2) has its
+        own (:mod:`plumecosim.verify.robust_checks`)."""
+        return tuple(v for v in self.variants if v in (0, 1))
 
     @property
     def judged_variant(self) -> int:
