@@ -71,8 +71,22 @@ class SteadySource:
         return _level_points(lambda px, py: float(self.sample(px, py)[0]), (self.x_s, self.y_s), c0, n)
 
 
+class _Transient:
+    """What the transient exact plumes derive from their ``sample``: the value and, from the PDE
+    (``c_t = k lap c - v.grad c``, which they solve away from the source), its rate."""
+
+    def concentration(self, x: np.ndarray, y: np.ndarray, t: float) -> np.ndarray:
+        """``c`` at points ``(x, y)`` and time ``t`` (ppb)."""
+        return self.sample(x, y, t)[0]
+
+    def time_derivative(self, x: np.ndarray, y: np.ndarray, t: float) -> np.ndarray:
+        """``c_t = k lap c - v.grad c`` at points ``(x, y)`` and time ``t`` (ppb/s)."""
+        _, grad, hess = self.sample(x, y, t)
+        return self.k * np.trace(hess, axis1=-2, axis2=-1) - grad @ np.asarray(self.current, float)
+
+
 @dataclass(frozen=True)
-class GaussianPuff:
+class GaussianPuff(_Transient):
     """Instantaneous release of ``mass`` (ppb.m2) at ``t_release`` in a uniform current.
 
     ``c = M/(4 pi k tau) exp(-|d - v tau|^2 / (4 k tau))``, ``tau = t - t_release``.
@@ -105,15 +119,6 @@ class GaussianPuff:
         hess = c[..., None, None] * (w[..., :, None] * w[..., None, :] / s**2 - np.eye(2) / s)
         return c, grad, hess
 
-    def concentration(self, x: np.ndarray, y: np.ndarray, t: float) -> np.ndarray:
-        """``c`` at points ``(x, y)`` and time ``t`` (ppb)."""
-        return self.sample(x, y, t)[0]
-
-    def time_derivative(self, x: np.ndarray, y: np.ndarray, t: float) -> np.ndarray:
-        """``c_t = k lap c - v.grad c`` (the PDE, which the puff solves exactly)."""
-        _, grad, hess = self.sample(x, y, t)
-        return self.k * np.trace(hess, axis1=-2, axis2=-1) - grad @ np.asarray(self.current, float)
-
     def level_points(self, c0: float, n: int, t: float) -> np.ndarray:
         """``n`` points of the ``c0`` level circle at time ``t``, shape ``(n, 2)``."""
         tau = t - self.t_release
@@ -129,7 +134,7 @@ class GaussianPuff:
 
 
 @dataclass(frozen=True)
-class ContinuousSource:
+class ContinuousSource(_Transient):
     """A point source releasing ``q`` (ppb.m2/s) since ``t_on`` in a uniform current: the puffs of every
     instant summed, ``c = int_0^tau q/(4 pi k s) exp(-|d - v s|^2 / (4 k s)) ds``, ``tau = t - t_on``,
     ``d = x - x_s``. The Plume FMU's spun-up plume (``spinup_time`` = ``-t_on`` at ``t`` = 0) without
@@ -172,15 +177,6 @@ class ContinuousSource:
         outer = w[..., :, None] * w[..., None, :] / two_ks[..., None] ** 2
         hess = np.sum((weight * g)[..., None, None] * (outer - np.eye(2) / two_ks[..., None]), axis=-3)
         return c, grad, hess
-
-    def concentration(self, x: np.ndarray, y: np.ndarray, t: float) -> np.ndarray:
-        """``c`` at points ``(x, y)`` and time ``t`` (ppb)."""
-        return self.sample(x, y, t)[0]
-
-    def time_derivative(self, x: np.ndarray, y: np.ndarray, t: float) -> np.ndarray:
-        """``c_t = k lap c - v.grad c`` (the PDE, which the sum of puffs solves away from the source)."""
-        _, grad, hess = self.sample(x, y, t)
-        return self.k * np.trace(hess, axis1=-2, axis2=-1) - grad @ np.asarray(self.current, float)
 
     def level_points(self, c0: float, n: int, t: float = 0.0) -> np.ndarray:
         """``n`` points of the ``c0`` level curve at time ``t``, one per ray from the source, shape
