@@ -12,6 +12,7 @@ from __future__ import annotations
 import re
 from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from matplotlib.figure import Figure
@@ -132,6 +133,22 @@ def plot_trajectory(
     return path
 
 
+def _two_panels() -> tuple[Figure, Any, Any]:
+    """A figure of two panels over a shared time axis."""
+    fig = Figure(figsize=(11, 6.5), layout="constrained")
+    top, bottom = fig.subplots(2, 1, sharex=True)
+    return fig, top, bottom
+
+
+def _save_two_panels(fig: Figure, axes, path: Path) -> Path:
+    """Grid and legend on each panel, then the figure written to ``path``."""
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        _legend_right(ax)
+    fig.savefig(path, dpi=DPI)
+    return path
+
+
 def _legend_right(ax) -> None:
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=9, borderaxespad=0)
 
@@ -174,8 +191,7 @@ def plot_tracking(
     times, distance = distance_to_level_curve(
         field, c0, t, np.asarray(signals["usv.x"]), np.asarray(signals["usv.y"])
     )
-    fig = Figure(figsize=(11, 6.5), layout="constrained")
-    (top, bottom) = fig.subplots(2, 1, sharex=True)
+    fig, top, bottom = _two_panels()
     _shade_transient((top, bottom), t[0], transient)
     top.plot(t, measured - c0, lw=0.9, color="k", label="mean of four readings − c0")
     top.plot(field.time, true - c0, "o-", ms=3, color="tab:orange", label="true c at the centroid − c0")
@@ -184,11 +200,7 @@ def plot_tracking(
     bottom.plot(times, distance, "o-", ms=3, color="tab:blue", label=f"distance to the true {c0:g} ppb curve")
     bottom.set_ylabel("distance [m]")
     bottom.set_xlabel("time [s]")
-    for ax in (top, bottom):
-        ax.grid(alpha=0.3)
-        _legend_right(ax)
-    fig.savefig(path, dpi=DPI)
-    return path
+    return _save_two_panels(fig, (top, bottom), path)
 
 
 def plot_gradient(signals: Mapping[str, np.ndarray], field: Field, transient: float, path: Path) -> Path:
@@ -197,8 +209,7 @@ def plot_gradient(signals: Mapping[str, np.ndarray], field: Field, transient: fl
     t = np.asarray(signals["time"])
     times, error, ratio = gradient_comparison(signals, field)
     after = times >= t[0] + transient
-    fig = Figure(figsize=(11, 6.5), layout="constrained")
-    (top, bottom) = fig.subplots(2, 1, sharex=True)
+    fig, top, bottom = _two_panels()
     _shade_transient((top, bottom), t[0], transient)
     top.plot(times, error, "o-", ms=3, color="tab:purple", label="direction error, estimated − true")
     top.axhline(0.0, color="k", lw=0.8)
@@ -213,18 +224,13 @@ def plot_gradient(signals: Mapping[str, np.ndarray], field: Field, transient: fl
     bottom.axhline(1.0, color="k", lw=0.8, label="exact magnitude")
     bottom.set_ylabel("magnitude ratio [1]")
     bottom.set_xlabel("time [s]")
-    for ax in (top, bottom):
-        ax.grid(alpha=0.3)
-        _legend_right(ax)
-    fig.savefig(path, dpi=DPI)
-    return path
+    return _save_two_panels(fig, (top, bottom), path)
 
 
 def plot_actuation(signals: Mapping[str, np.ndarray], v_d: float, n_max: float, path: Path) -> Path:
     """Speed over ground against v_d, and the propeller commands and shaft speeds with ±n_max."""
     t, x, y = (np.asarray(signals[k]) for k in ("time", "usv.x", "usv.y"))
-    fig = Figure(figsize=(11, 6.5), layout="constrained")
-    (top, bottom) = fig.subplots(2, 1, sharex=True)
+    fig, top, bottom = _two_panels()
     top.plot(t, np.hypot(np.gradient(x, t), np.gradient(y, t)), label="speed over ground")
     top.plot(t, np.asarray(signals["controller.nu_ref"]), ls=":", label="surge reference ν_ref")
     top.axhline(v_d, color="tab:red", ls="--", label=f"v_d = {v_d:g} m/s")
@@ -247,11 +253,7 @@ def plot_actuation(signals: Mapping[str, np.ndarray], v_d: float, n_max: float, 
     bottom.set_ylim(-1.15 * n_max, 1.15 * n_max)
     bottom.set_xlabel("time [s]")
     bottom.set_ylabel("propeller speed [rev/s]")
-    for ax in (top, bottom):
-        ax.grid(alpha=0.3)
-        _legend_right(ax)
-    fig.savefig(path, dpi=DPI)
-    return path
+    return _save_two_panels(fig, (top, bottom), path)
 
 
 def animate(signals: Mapping[str, np.ndarray], field: Field, c0: float, path: Path, fps: int = 5) -> Path:
