@@ -110,3 +110,14 @@ def test_random_overrides_of_case1_raise_only_system_file_errors(pairs):
         apply_overrides(system, [f"{k}={v}" for k, v in pairs])
     except SystemFileError:
         pass
+
+
+@pytest.mark.parametrize(
+    ("key", "value"), [("fmu", "nan"), ("fmu", "1"), ("fmu", "[]"), ("fmu", '" "'), ("python", "1")]
+)
+def test_a_component_path_that_is_not_a_string_is_one_line(scenario_dir, key, value) -> None:
+    """``fmu = nan`` (found by the mutation test above) was a TypeError from pathlib."""
+    path = scenario_dir / "bad_path.toml"
+    path.write_text(f"[experiment]\nstop = 1.0\nstep = 0.1\n[components.a]\n{key} = {value}\n")
+    with pytest.raises(SystemFileError, match=rf"components\.a\.{key}: .* expected a string"):
+        load_system(path)

@@ -325,6 +325,11 @@ def _build(path: Path, text: str, data: dict[str, Any]) -> System:
                 )
         if ("fmu" in table) == ("python" in table):
             raise _fail(path, key, 'expected exactly one of fmu = "path.fmu" or python = "module:Class"')
+        for kind, example in (("fmu", '"../fmus/Plume.fmu"'), ("python", '"module:Class"')):
+            if kind in table and not (isinstance(table[kind], str) and table[kind].strip()):
+                raise _fail(
+                    path, f"{key}.{kind}", f"{table[kind]!r} is not a path; expected a string, e.g. {example}"
+                )
         spec = ComponentSpec(
             name, decimation=_integer_at_least_one(path, f"{key}.decimation", table.get("decimation", 1))
         )
