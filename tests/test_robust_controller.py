@@ -25,10 +25,10 @@ def _run(tmp_path: Path, case: str, *overrides: str) -> dict:
 
 @pytest.mark.parametrize(
     ("case", "max_distance", "saturation"),
-    # measured: Case 1 0.169 / 0.507 m, 0.79 ppb, 1.43 m/s, 8.5 %, 0.041 rad/s; Case 2 0.166 / 0.81 m,
-    # 0.59 ppb, 1.47 m/s, 10.4 %, 0.047 rad/s. Case 2's maximum is the tail of the acquisition at
-    # 19-20 s (0.40 m at most after 22 s); both exceed issue 14's 0.5 m / 10 % (see its note).
-    [("paper_case1", 0.6, 0.12), ("paper_case2", 0.9, 0.13)],
+    # measured: Case 1 0.151 / 0.452 m, 0.75 ppb, 1.37 m/s, 8.1 %, 0.045 rad/s; Case 2 0.163 / 0.524 m,
+    # 0.58 ppb, 1.41 m/s, 5.2 %, 0.049 rad/s. Case 2's maximum is the tail of the acquisition at 20 s
+    # (0.47 m at most after 21 s): it exceeds issue 14's 0.5 m (see its note).
+    [("paper_case1", 0.5, 0.10), ("paper_case2", 0.6, 0.10)],
 )
 def test_robust_tracks_the_paper_cases(
     tmp_path: Path, fmus: Path, case: str, max_distance, saturation
@@ -46,7 +46,7 @@ def test_robust_tracks_the_paper_cases(
 
 def test_robust_finds_the_plume_from_30_m_out(tmp_path: Path, fmus: Path) -> None:
     """Start 30 m south of the source, where the field is 0.72 ppb: the search spiral finds the plume
-    and the vessel tracks the 50 ppb curve from 120 s on (measured 0.188 m mean, 0.42 m max)."""
+    and the vessel tracks the 50 ppb curve from 120 s on (measured 0.173 m mean, 0.39 m max)."""
     m = _run(tmp_path, "paper_case1", "usv.y0=-30.0", "experiment.stop=150.0", "scenario.transient=120.0")
     field = Field.from_dataset(xr.open_dataset(tmp_path / "plume_field.nc", decode_times=False))
     assert field.sample(0, np.array([0.0]), np.array([-30.0]))[0] < 1.0
@@ -56,8 +56,8 @@ def test_robust_finds_the_plume_from_30_m_out(tmp_path: Path, fmus: Path) -> Non
 
 
 def test_robust_tracks_with_four_times_the_noise(tmp_path: Path, fmus: Path) -> None:
-    """2 ppb per reading (4x Case 1), the field filter told so (``kf_noise``): measured 0.26 m mean
-    (0.84 m max, 1.95 ppb RMS)."""
+    """2 ppb per reading (4x Case 1), the field filter told so (``kf_noise``): measured 0.27 m mean
+    (0.96 m max, 1.99 ppb RMS)."""
     m = _run(tmp_path, "paper_case1", "sensor.noise_std=2.0", "controller.kf_noise=2.0")
     assert m["mean_distance_to_curve_m"] <= 0.5
 
@@ -67,17 +67,19 @@ def test_robust_tracks_a_heavier_vessel_with_slower_shafts_than_its_design_model
 ) -> None:
     """Mass +30 % (payload 20 -> 46.4 kg) and a 2 s shaft lag, the design model unchanged (88 kg, 1 s):
     the controller identifies the lag from the measured shaft speeds (1.92-1.98 s measured) and slows
-    its guidance to it. Measured 0.29 m mean, 0.66 m max, 23 % saturation; with ``lag_schedule = 0``
-    (the lag identified and led, the gains not scheduled) 0.70 m mean, a propeller at its limit 99 %
+    its guidance to it. Measured 0.27 m mean, 0.71 m max, 15 % saturation; with ``lag_schedule = 0``
+    (the lag identified and led, the gains not scheduled) 0.70 m mean, a propeller at its limit 100 %
     of the time."""
     m = _run(tmp_path, "paper_case1", "usv.mass_payload=46.4", "usv.propeller_time_constant=2.0")
     assert m["mean_distance_to_curve_m"] <= 0.4
-    assert m["thruster_saturation_fraction"] <= 0.35
+    assert m["thruster_saturation_fraction"] <= 0.25
 
 
-@pytest.mark.xfail(strict=True, reason="issue 14 open: a 0.3 m/s current (3x Case 1) is not tracked to 0.5 m")
 def test_robust_tracks_in_three_times_the_current(tmp_path: Path, fmus: Path) -> None:
-    """Measured: 0.70 m mean, 2.1 m max, 50 % saturation."""
+    """0.3 m/s (3x Case 1): the 50 ppb curve then passes 3 m upstream of the source. The course is
+    steered through the water (the crab angle from the measured current): measured 0.49 m mean,
+    1.08 m max, 32 % saturation (steering the course over ground instead: 0.70 m mean, the vessel
+    spinning in place for 15 s where the current outran it)."""
     m = _run(tmp_path, "paper_case1", "plume.current_u0=-0.18", "plume.current_v0=0.24")
     assert m["mean_distance_to_curve_m"] <= 0.5
 
@@ -95,8 +97,8 @@ def _distance_to_path(points: np.ndarray, path: np.ndarray) -> np.ndarray:
 
 def test_robust_path_is_a_property_of_the_system_not_of_the_master(tmp_path: Path, fmus: Path) -> None:
     """Case 1 under Gauss-Seidel and under Jacobi: after the 20 s transient every point of one path is
-    within 0.3 m of the other path, compared as curves (measured 0.166 m both ways); along the curve
-    the phase is free (the runs end 1.27 m apart, about 0.9 s of patrol)."""
+    within 0.3 m of the other path, compared as curves (measured 0.095 m both ways); along the curve
+    the phase is free (the runs end 1.03 m apart, about 0.75 s of patrol)."""
     paths = {}
     for scheme in ("gauss-seidel", "jacobi"):
         _run(tmp_path / scheme, "paper_case1", f"experiment.scheme={scheme}")

@@ -148,6 +148,12 @@ PARAMETERS: dict[str, tuple[float, str, str]] = {
     "k_course": (0.5, "1/s", "robust: gain of the course error in the wanted yaw rate"),
     "k_course_integral": (0.08, "1/s2", "robust: gain of the course error's integral in the wanted yaw rate"),
     "lookahead": (4.0, "m", "robust: guidance turns towards the curve by atan(distance / lookahead)"),
+    "guidance_gain": (
+        1.0,
+        "1",
+        "robust: common factor on k_course, k_course_integral and 1/lookahead (the course and distance "
+        "loops' bandwidths together: verify's gain scan and the gain study vary it)",
+    ),
     "kf_advection": (
         0.0,
         "1",
@@ -187,7 +193,7 @@ PARAMETERS: dict[str, tuple[float, str, str]] = {
     "speed_min": (0.5, "m/s", "robust: the guidance slows down in tight turns, not below this"),
     "curvature_filter_time": (5.0, "s", "robust: time constant of the low-pass on the path's curvature"),
     "thrust_margin": (
-        0.2,
+        0.24,
         "1",
         "robust: share of the outer propeller's thrust kept free in a steady turn (sets the "
         "speed in tight turns)",
@@ -290,6 +296,7 @@ PARAMETER_LIMITS: dict[str, str | tuple[tuple[int, str], ...]] = {
     "k_course": "nonnegative",
     "k_course_integral": "nonnegative",
     "lookahead": "positive",
+    "guidance_gain": "positive",
     "kf_advection": "finite",
     "kf_diffusion": "finite",
     "curve_motion_ff": "finite",

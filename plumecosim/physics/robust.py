@@ -334,15 +334,19 @@ def vessel_command() -> ca.Function:
     integral[3], shaft[2], p) -> (n_cmd[2], surge_force, yaw_moment, reference_next[2],
     integral_next[3], excess[2])``; ``integral`` = the surge speed error's, the yaw rate error's and the
     course error's; ``shaft`` the measured shaft speeds. ``velocity`` is the guidance field's value at
-    the vessel (its wanted velocity over ground), ``course_rate`` the rate of its direction along the
-    vessel's motion, ``sway`` the vessel's sway over ground.
+    the vessel (its wanted velocity over ground), ``course_rate`` the rate of the direction of
+    ``velocity - current`` along the vessel's motion, ``sway`` the vessel's sway over ground.
 
-    1. The course over ground ``chi = psi + atan2(v, u)`` (so the current's drift and the hull's
-       sideslip in a turn are measured, not modelled) should be the field's ``chi_d``: the virtual
-       controls are ``omega = course_rate + k_course e + k_course_integral I_chi``,
-       ``e = wrap(chi_d - chi)`` (limited to ``+-turn_rate_max``; the integral takes up what the
-       curvature feed-forward misses) and ``nu = |velocity| max(cos(chi_d - chi), 0)`` (limited to ``nu_max``:
-       a vessel facing away from the wanted course stops and turns rather than backs up).
+    1. The course through the water ``chi = psi + atan2(v - v_c, u - u_c)`` (``u_c``, ``v_c`` the
+       measured current in the body frame; the hull's sideslip in a turn is measured, not modelled)
+       should be the direction ``chi_d`` of the wanted velocity through the water, ``velocity -
+       current`` (the crab angle that holds the course over ground): the virtual controls are
+       ``omega = course_rate + k_course e + k_course_integral I_chi``, ``e = wrap(chi_d - chi)``
+       (limited to ``+-turn_rate_max``; the integral takes up what the curvature feed-forward misses)
+       and the surge over ground ``nu = u_c + |velocity - current| max(cos e, 0)`` (the part through
+       the water limited to ``nu_max``: a vessel facing away from the wanted course stops and turns
+       rather than backs up). The course over ground would not do: a vessel stopped in a current
+       drifts with it whatever its heading, and turning would not reduce the error.
     2. They pass a first-order filter (``reference_filter_time``; its state ``reference = [nu_ref,
        omega_ref]``), whose rate ``(virtual - reference)/reference_filter_time`` is the feed-forward
        (command-filtered backstepping: the estimate's noise in the virtual controls is not
@@ -369,14 +373,18 @@ def vessel_command() -> ca.Function:
     u, r, v = speed[0], speed[1], sway
     m11, _, m33 = usv.hull_inertia(hull)
     cos, sin = ca.cos(pose[2]), ca.sin(pose[2])
-    moving = u**2 + v**2 > 0.01
-    course = pose[2] + ca.if_else(moving, ca.atan2(v, ca.if_else(moving, u, 1.0)), 0)
-    turn = ca.atan2(velocity[1], velocity[0]) - course
+    u_c, v_c = cos * current[0] + sin * current[1], -sin * current[0] + cos * current[1]
+    u_r, v_r = u - u_c, v - v_c
+    moving = u_r**2 + v_r**2 > 0.01
+    course = pose[2] + ca.if_else(moving, ca.atan2(v_r, ca.if_else(moving, u_r, 1.0)), 0)
+    water = velocity - current
+    turn = ca.atan2(water[1], water[0]) - course
     error_course = ca.atan2(ca.sin(turn), ca.cos(turn))
     omega_free = course_rate + par["k_course"] * error_course + par["k_course_integral"] * integral[2]
-    nu_free = ca.norm_2(velocity) * ca.fmax(ca.cos(error_course), 0)
-    virtual = ca.vertcat(ca.fmin(nu_free, par["nu_max"]), law.clip(omega_free, par["turn_rate_max"]))
-    limited = ca.vertcat(virtual[0] != nu_free, virtual[1] != omega_free)
+    nu_free = ca.norm_2(water) * ca.fmax(ca.cos(error_course), 0)
+    nu_water = ca.fmin(nu_free, par["nu_max"])
+    virtual = ca.vertcat(nu_water + u_c, law.clip(omega_free, par["turn_rate_max"]))
+    limited = ca.vertcat(nu_water != nu_free, virtual[1] != omega_free)
     tau, period = par["reference_filter_time"], par["control_period"]
     filtered = tau > 0
     rate = ca.if_else(filtered, (virtual - reference) / ca.fmax(tau, 1e-9), ca.DM.zeros(2, 1))
@@ -385,7 +393,6 @@ def vessel_command() -> ca.Function:
         filtered, reference - ca.expm1(-period / ca.fmax(tau, 1e-9)) * (virtual - reference), virtual
     )
     error = wanted - ca.vertcat(u, r)
-    u_c, v_c = cos * current[0] + sin * current[1], -sin * current[0] + cos * current[1]
     # the hull's forces at the references (feed-forward; the damping of a deviation is left to act)
     f_x, _, f_z = usv.hull_forces(wanted[0] - u_c, v - v_c, wanted[1], hull)
     accel_u = (
@@ -460,7 +467,7 @@ def robust_tick() -> ca.Function:
     # n_next - n = b (n_cmd - n), b = 1 - exp(-T/tau) (exact for a first-order lag under a held
     # command), both shafts, with forgetting; the guidance and course gains are scheduled on
     # rho = tau/propeller_time_constant: a slower shaft gets a slower outer loop (a faster one keeps
-    # the design's)
+    # the design's); guidance_gain scales the same three gains
     b_design = -ca.expm1(-period / par["propeller_time_constant"])
     phi = old["command_previous"] - old["shaft_previous"]
     info = ca.if_else(first, SHAFT_PRIOR, old["shaft_information"])
@@ -478,10 +485,11 @@ def robust_tick() -> ca.Function:
     )
     tau_shaft = -period / ca.log1p(-shaft_gain)
     rho = ca.fmax(tau_shaft / par["propeller_time_constant"], 1) ** par["lag_schedule"]
+    gain = par["guidance_gain"]
     scheduled = {
-        "k_course": par["k_course"] / rho,
-        "k_course_integral": par["k_course_integral"] / rho**2,
-        "lookahead": par["lookahead"] * rho,
+        "k_course": gain * par["k_course"] / rho,
+        "k_course_integral": gain * par["k_course_integral"] / rho**2,
+        "lookahead": par["lookahead"] * rho / gain,
         "propeller_time_constant": tau_shaft,
     }
     p = ca.vertcat(*[scheduled.get(name, p[i]) for i, name in enumerate(law.PARAMETER_NAMES)])
@@ -543,9 +551,13 @@ def robust_tick() -> ca.Function:
     )
     # 4. guidance at the vessel from the local curve model (value, gradient, curvature: not the
     # Hessian across the track, which the calibration makes unreliable); its Jacobian in the position
-    # gives the wanted course's rate along the motion (the Lie derivative)
+    # gives the wanted course's rate along the motion (the Lie derivative). Far from the curve its
+    # curvature is limited to 0.8/distance: the circle's centre then stays beyond the vessel (a
+    # curve bending away, estimated from afar, would otherwise put the vessel past the centre and
+    # send it to the circle's far side)
     xs = ca.SX.sym("x", 2)
-    distance_s = curve_distance(xs, centroid, centroid_distance, normal0, curvature)
+    model_curvature = law.clip(curvature, 0.8 / ca.fmax(ca.fabs(centroid_distance), 1e-6))
+    distance_s = curve_distance(xs, centroid, centroid_distance, normal0, model_curvature)
     normal_s = ca.jacobian(distance_s, xs).T
     normal_s = normal_s / ca.fmax(ca.norm_2(normal_s), 1e-9)
     track_velocity, _ = level_guidance(
@@ -562,8 +574,13 @@ def robust_tick() -> ca.Function:
         speed[2] / ca.fmax(ca.fabs(speed[0]), 0.3) - old["flown_curvature"]
     )
     flown = ca.if_else(first, 0, flown)
+    # (the flown curvature only within a lookahead of the curve: a vessel turning towards it from
+    # afar flies a tight curve because it is slow, and would be kept slow by it)
+    near = ca.logic_and(new_mode == MODE_TRACK, ca.fabs(distance) < par["lookahead"])
     path_curvature = ca.if_else(
-        new_mode == MODE_TRACK, ca.fmax(ca.fabs(curvature), ca.fabs(flown)), 1 / circle_next[2]
+        new_mode == MODE_TRACK,
+        ca.fmax(ca.fabs(curvature), ca.if_else(near, ca.fabs(flown), 0)),
+        1 / circle_next[2],
     )
     wanted = ca.fmax(ca.norm_2(velocity), 1e-9)
     feasible = feasible_speed(path_curvature, -ca.dot(current, velocity) / wanted, p)
@@ -573,8 +590,11 @@ def robust_tick() -> ca.Function:
     # along it
     sway = speed[1]
     ground = speed[0] * heading + sway * ca.vertcat(-heading[1], heading[0])
-    along = jacobian @ ground  # d(field velocity)/dt along the motion, before the speed scaling
-    course_rate = (velocity[0] * along[1] - velocity[1] * along[0]) / (scale * wanted**2)
+    # d(field velocity)/dt along the motion; the current is constant, so it is also the rate of the
+    # wanted velocity through the water, whose direction the course follows
+    along = scale * (jacobian @ ground)
+    water = velocity - current
+    course_rate = (water[0] * along[1] - water[1] * along[0]) / ca.fmax(ca.dot(water, water), 1e-6)
     command, _, _, reference_next, integral_next, _ = vessel_command()(
         pose,
         ca.vertcat(speed[0], speed[2]),
@@ -591,7 +611,6 @@ def robust_tick() -> ca.Function:
     # the course error's integral takes up a steady bias of the curvature feed-forward: it runs only
     # while tracking within a lookahead of the curve (an approach's large course errors would wind it
     # up), and it is zero in the other modes
-    near = ca.logic_and(new_mode == MODE_TRACK, ca.fabs(distance) < par["lookahead"])
     course_integral = ca.if_else(
         new_mode == MODE_TRACK, ca.if_else(near, integral_next[2], old["course_integral"]), 0
     )

@@ -322,16 +322,10 @@ def observability(
 
 
 def gain_scaled(config: VerifyConfig, factor: float) -> VerifyConfig:
-    """The config with the guidance gains multiplied by ``factor``: ``k_course``, ``k_course_integral``
-    and ``1/lookahead`` (the course loop's and the distance loop's bandwidths together)."""
-    p = config.parameters(ROBUST)
-    controller = {
-        **config.controller,
-        "k_course": parameter(p, "k_course") * factor,
-        "k_course_integral": parameter(p, "k_course_integral") * factor,
-        "lookahead": parameter(p, "lookahead") / factor,
-    }
-    return dataclasses.replace(config, controller=controller)
+    """The config with ``guidance_gain`` multiplied by ``factor``: ``k_course``, ``k_course_integral``
+    and ``1/lookahead`` together (the course loop's and the distance loop's bandwidths)."""
+    gain = parameter(config.parameters(ROBUST), "guidance_gain") * factor
+    return dataclasses.replace(config, controller={**config.controller, "guidance_gain": gain})
 
 
 def vessel_loop(
