@@ -132,7 +132,7 @@ def _set(slave: FMU2Slave, variable, value) -> None:
     vr = [variable.valueReference]
     if variable.type == "Real":
         slave.setReal(vr, [float(value)])
-    elif variable.type == "Integer":
+    elif variable.type in ("Integer", "Enumeration"):
         slave.setInteger(vr, [int(value)])
     elif variable.type == "Boolean":
         slave.setBoolean(vr, [bool(value)])

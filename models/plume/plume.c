@@ -12,8 +12,10 @@
  * chosen at load time; the same operations in the same order, so the same bits). The spin-up runs in
  * slices (model_initialize_slice; a slice stops after a sub-step, so slicing changes no bit). See readme.md.
  */
+#include <dlfcn.h>
 #include <errno.h>
 #include <math.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <string.h>
 #include "model.h"
@@ -27,6 +29,7 @@
 
 enum { BOUNDARY_OPEN = 0, BOUNDARY_CLOSED = 1, BOUNDARY_PERIODIC = 2 };
 enum { GHOST_ZERO, GHOST_COPY, GHOST_MIRROR, GHOST_WRAP }; /* clean inflow, outflow, wall, periodic */
+enum { SCHEME_EXPLICIT = 1, SCHEME_ADI = 2 }; /* the items of the Enumeration parameter `scheme` */
 
 /* The advance of the field from t to t + h as a resumable loop: n_a advection intervals of dt_a, each an
  * advection part and a diffusion part of n_d sub-steps (order alternating); the cursor (a, part, d)
@@ -42,6 +45,10 @@ typedef struct {
     int nx, ny, stride; /* stride = nx + 2 NG */
     double dx, xc0, yc0; /* cell size and centre of cell (0, 0) */
     double *c, *w;       /* padded field and work array, (nx + 2 NG) * (ny + 2 NG) */
+    double *z;           /* second work array (scheme adi) */
+    double *lines;       /* the ADI line factors: 3 nx for x, 3 ny for y */
+    double *scratch;     /* one line per source cell, nx + ny */
+    int threads;
     double *flux;        /* 2 (nx + 1) face fluxes of the sweeps */
     int window;          /* largest side (cells) of the vessel-mixing window */
     int mix_i0, mix_j0, mix_nw, mix_mw, mix_n; /* the window's first cell, size and sub-step count */
@@ -98,11 +105,17 @@ static void fill_line(double *line, int n, ptrdiff_t s, int mode_low, int mode_h
     }
 }
 
+static void fill_x_ghosts(const Plume *p, double *f, int west, int east) {
+    for (int j = 0; j < p->ny; j++) fill_line(f + AT(p, 0, j), p->nx, 1, west, east);
+}
+
+static void fill_y_ghosts(const Plume *p, double *f, int south, int north) {
+    for (int i = 0; i < p->nx; i++) fill_line(f + AT(p, i, 0), p->ny, p->stride, south, north);
+}
+
 static void fill_ghosts(Plume *p, int boundary, double u, double v) {
-    int west = side_mode(boundary, -u), east = side_mode(boundary, u);
-    int south = side_mode(boundary, -v), north = side_mode(boundary, v);
-    for (int j = 0; j < p->ny; j++) fill_line(p->c + AT(p, 0, j), p->nx, 1, west, east);
-    for (int i = 0; i < p->nx; i++) fill_line(p->c + AT(p, i, 0), p->ny, p->stride, south, north);
+    fill_x_ghosts(p, p->c, side_mode(boundary, -u), side_mode(boundary, u));
+    fill_y_ghosts(p, p->c, side_mode(boundary, -v), side_mode(boundary, v));
 }
 
 /* --------------------------------------------------------------------------- advection ---- */
@@ -271,38 +284,295 @@ static void vessel_mixing(Plume *p) {
 
 /* --------------------------------------------------------------------------- sources ---- */
 
-/* Deposit mass into p->w by area weighting over the four nearest cell centres; false if the
- * point is not between the first and last cell centres. */
-static bool deposit(Plume *p, double x, double y, double mass) {
+/* A deposit: the values added to cells (i, j), (i + 1, j), (i, j + 1), (i + 1, j + 1). */
+typedef struct {
+    int i, j;
+    double amount[4];
+} Deposit;
+
+/* Area weighting of mass over the four nearest cell centres; false if the point is not between the
+ * first and last cell centres. */
+static bool locate(const Plume *p, double x, double y, double mass, Deposit *d) {
     double fx = (x - p->xc0) / p->dx, fy = (y - p->yc0) / p->dx;
     if (!(fx >= 0 && fx <= p->nx - 1 && fy >= 0 && fy <= p->ny - 1)) return false;
     int i = (int)fx, j = (int)fy;
     if (i > p->nx - 2) i = p->nx - 2;
     if (j > p->ny - 2) j = p->ny - 2;
     double wx = fx - i, wy = fy - j, amount = mass / (p->dx * p->dx);
-    size_t k = AT(p, i, j), s = (size_t)p->stride;
-    p->w[k] += amount * (1 - wx) * (1 - wy);
-    p->w[k + 1] += amount * wx * (1 - wy);
-    p->w[k + s] += amount * (1 - wx) * wy;
-    p->w[k + s + 1] += amount * wx * wy;
+    d->i = i;
+    d->j = j;
+    d->amount[0] = amount * (1 - wx) * (1 - wy);
+    d->amount[1] = amount * wx * (1 - wy);
+    d->amount[2] = amount * (1 - wx) * wy;
+    d->amount[3] = amount * wx * wy;
     return true;
 }
 
-static void release(ModelInstance *m, Plume *p, double t_mid, double dt, bool spinup, Tally *tally) {
+/* The source's deposit over a sub-step of dt at t_mid into d (mass counted in tally); false if none. */
+static bool release(ModelInstance *m, Plume *p, double t_mid, double dt, bool spinup, Tally *tally, Deposit *d) {
     double q = m->r[R_release_rate];
-    if (!(q > 0)) return;
+    if (!(q > 0)) return false;
     double x = m->r[R_source_x], y = m->r[R_source_y];
     if (!spinup) {
-        if (t_mid < m->r[R_source_on_time] || t_mid >= m->r[R_source_off_time]) return;
+        if (t_mid < m->r[R_source_on_time] || t_mid >= m->r[R_source_off_time]) return false;
         x += m->r[R_source_drift_u] * (t_mid - m->start_time);
         y += m->r[R_source_drift_v] * (t_mid - m->start_time);
     }
-    if (deposit(p, x, y, q * dt)) {
+    if (locate(p, x, y, q * dt, d)) {
         tally->mass_released += q * dt;
-    } else if (!p->warned_source) {
+        return true;
+    }
+    if (!p->warned_source) {
         p->warned_source = true;
         model_log(m, MODEL_WARNING, "source at (%g, %g) m left the grid at t = %g s; it releases nothing "
                   "while outside", x, y, t_mid);
+    }
+    return false;
+}
+
+/* Add a deposit into the padded array f. */
+static void deposit(const Plume *p, double *f, const Deposit *d) {
+    size_t k = AT(p, d->i, d->j), s = (size_t)p->stride;
+    f[k] += d->amount[0];
+    f[k + 1] += d->amount[1];
+    f[k + s] += d->amount[2];
+    f[k + s + 1] += d->amount[3];
+}
+
+/* ------------------------------------------------------------ implicit diffusion (ADI) ---- */
+
+/* Scheme adi: the uniform diffusion over an advection interval by Peaceman-Rachford steps,
+ *   (I - a Dx) c* = (I + a Dy) c + a f,   (I - a Dy) c' = (I + a Dx) c* + a f,   a = k dt / (2 dx^2),
+ * f the source's deposit per unit time (so the source adds dt (I - a Dy)^-1 (I - a Dx)^-1 f, >= 0 at any
+ * a). Second order in time and space, unconditionally stable; positive when a <= 1/2 (every explicit
+ * half is then a convex combination and every implicit one an M-matrix inverse). Above that a step is
+ * kept only if the whole field is >= 0 after it, else the interval is redone in 2, 4, ... steps, down to
+ * a <= 1/2 if need be. The line solves are independent: rows (blocks of BLOCK_ROWS) or chunks of
+ * BLOCK_COLUMNS columns shared among the threads, the same blocks for any thread count (the same bits). */
+
+#define BLOCK_ROWS 8       /* rows solved together along x (independent recurrences in flight) */
+#define BLOCK_COLUMNS 256  /* most columns per chunk of the solves along y */
+#define CHUNK_BYTES 262144 /* a chunk of columns: about this much, so that it stays in cache between sweeps */
+#define THREADED_CELLS 40000 /* grids from this size use the threads */
+
+/* The line system -a x[i-1] + (1 + 2a) x[i] - a x[i+1] = d[i], i < n, factored (Thomas); an end with a
+ * zero-flux ghost (copy, mirror) has 1 + a on the diagonal, one with a clean ghost (0) 1 + 2a; periodic
+ * is cyclic, solved by Sherman-Morrison with the vector cyc. */
+typedef struct {
+    int n;
+    double a, *inv, *gain, *cyc, cyc_low, cyc_high;
+    bool periodic;
+    int mode_low, mode_high;
+} Line;
+
+static void line_setup(Line *l, int n, double a, int mode_low, int mode_high, double *memory) {
+    l->n = n;
+    l->a = a;
+    l->inv = memory;
+    l->gain = memory + n;
+    l->cyc = memory + 2 * n;
+    l->mode_low = mode_low;
+    l->mode_high = mode_high;
+    l->periodic = mode_low == GHOST_WRAP;
+    double diag = 1 + 2 * a;
+    double low = l->periodic ? 2 * diag : (mode_low == GHOST_ZERO ? diag : 1 + a);
+    double high = l->periodic ? diag + a * a / diag : (mode_high == GHOST_ZERO ? diag : 1 + a);
+    double beta = low;
+    for (int i = 0; i < n; i++) {
+        if (i > 0) beta = (i == n - 1 ? high : diag) - a * l->gain[i - 1];
+        l->inv[i] = 1 / beta;
+        l->gain[i] = a / beta;
+    }
+    if (!l->periodic) return;
+    double *z = l->cyc; /* B z = u, u = (-diag, 0, ..., 0, -a) */
+    for (int i = 0; i < n; i++) z[i] = ((i == 0 ? -diag : 0) + (i == n - 1 ? -a : 0) + (i ? a * z[i - 1] : 0)) * l->inv[i];
+    for (int i = n - 2; i >= 0; i--) z[i] += l->gain[i] * z[i + 1];
+    double ratio = a / diag, denominator = 1 + z[0] + ratio * z[n - 1];
+    l->cyc_low = 1 / denominator;
+    l->cyc_high = ratio / denominator;
+}
+
+/* Solve in place on the line x[0], x[s], ..., x[(n - 1) s]. */
+static void line_solve(const Line *l, double *x, ptrdiff_t s) {
+    int n = l->n;
+    x[0] *= l->inv[0];
+    for (int i = 1; i < n; i++) x[i * s] = (x[i * s] + l->a * x[(i - 1) * s]) * l->inv[i];
+    for (int i = n - 2; i >= 0; i--) x[i * s] += l->gain[i] * x[(i + 1) * s];
+    if (!l->periodic) return;
+    double f = l->cyc_low * x[0] + l->cyc_high * x[(n - 1) * s];
+    for (int i = 0; i < n; i++) x[i * s] -= f * l->cyc[i];
+}
+
+/* First half on rows j0 <= j < j1: Y = (I - a Dx)^-1 (I + a Dy) X (X's ghost rows filled). */
+__attribute__((target_clones("avx2", "default")))
+static void half_x(const Plume *p, const Line *l, const double *X, double *Y, int j0, int j1) {
+    const ptrdiff_t s = p->stride;
+    const int n = l->n;
+    const double a = l->a, e = 1 - 2 * a;
+    for (int j = j0; j < j1; j += BLOCK_ROWS) {
+        int rows = j1 - j < BLOCK_ROWS ? j1 - j : BLOCK_ROWS;
+        const double *x[BLOCK_ROWS];
+        double *y[BLOCK_ROWS];
+        for (int b = 0; b < rows; b++) {
+            x[b] = X + AT(p, 0, j + b);
+            y[b] = Y + AT(p, 0, j + b);
+            y[b][0] = (e * x[b][0] + a * (x[b][-s] + x[b][s])) * l->inv[0];
+        }
+        for (int i = 1; i < n; i++) {
+            double inv = l->inv[i];
+            for (int b = 0; b < rows; b++)
+                y[b][i] = (e * x[b][i] + a * (x[b][i - s] + x[b][i + s]) + a * y[b][i - 1]) * inv;
+        }
+        for (int i = n - 2; i >= 0; i--) {
+            double gain = l->gain[i];
+            for (int b = 0; b < rows; b++) y[b][i] += gain * y[b][i + 1];
+        }
+        for (int b = 0; l->periodic && b < rows; b++) {
+            double f = l->cyc_low * y[b][0] + l->cyc_high * y[b][n - 1];
+            for (int i = 0; i < n; i++) y[b][i] -= f * l->cyc[i];
+        }
+    }
+}
+
+/* Second half on columns i0 <= i < i1: Z = (I - a Dy)^-1 (I + a Dx) Y (Y's ghost columns filled);
+ * returns the lowest value of Z there. */
+__attribute__((target_clones("avx2", "default")))
+static double half_y(const Plume *p, const Line *l, const double *Y, double *Z, int i0, int i1) {
+    const ptrdiff_t s = p->stride;
+    const int n = l->n, count = i1 - i0;
+    const double a = l->a, e = 1 - 2 * a;
+    {
+        const double *restrict y = Y + AT(p, i0, 0);
+        double *restrict z = Z + AT(p, i0, 0);
+        for (int q = 0; q < count; q++) z[q] = (e * y[q] + a * (y[q - 1] + y[q + 1])) * l->inv[0];
+    }
+    for (int j = 1; j < n; j++) {
+        const double *restrict y = Y + AT(p, i0, j);
+        double *restrict z = Z + AT(p, i0, j);
+        const double *restrict below = z - s;
+        double inv = l->inv[j];
+        for (int q = 0; q < count; q++) z[q] = (e * y[q] + a * (y[q - 1] + y[q + 1]) + a * below[q]) * inv;
+    }
+    double lowest = INFINITY;
+    for (int j = n - 2; j >= 0; j--) {
+        double *restrict z = Z + AT(p, i0, j);
+        const double *restrict above = z + s;
+        double gain = l->gain[j];
+        for (int q = 0; q < count; q++) {
+            z[q] += gain * above[q];
+            lowest = z[q] < lowest ? z[q] : lowest;
+        }
+    }
+    const double *top = Z + AT(p, i0, n - 1);
+    for (int q = 0; q < count; q++) lowest = top[q] < lowest ? top[q] : lowest;
+    if (l->periodic) {
+        double f[BLOCK_COLUMNS];
+        const double *first = Z + AT(p, i0, 0), *last = Z + AT(p, i0, n - 1);
+        for (int q = 0; q < count; q++) f[q] = l->cyc_low * first[q] + l->cyc_high * last[q];
+        lowest = INFINITY; /* of the corrected values */
+        for (int j = 0; j < n; j++) {
+            double *restrict z = Z + AT(p, i0, j), c = l->cyc[j];
+            for (int q = 0; q < count; q++) {
+                z[q] -= f[q] * c;
+                lowest = z[q] < lowest ? z[q] : lowest;
+            }
+        }
+    }
+    return lowest;
+}
+
+/* Add the solution of the line system for a deposit's two cells on row (axis 0) or column (axis 1)
+ * `line` of f: the source's share of an implicit half (the solves are linear). */
+static void solve_deposit(const Plume *p, const Line *l, int axis, int line, int at, double first, double second,
+                          double *f) {
+    double *x = p->scratch;
+    memset(x, 0, sizeof(double) * (size_t)l->n);
+    x[at] = first;
+    x[at + 1] = second;
+    line_solve(l, x, 1);
+    ptrdiff_t s = axis == 0 ? 1 : p->stride;
+    double *target = f + (axis == 0 ? AT(p, 0, line) : AT(p, line, 0));
+    for (int i = 0; i < l->n; i++) target[i * s] += x[i];
+}
+
+/* Diffusive mass (per dx^2, over a) through the clean-ghost sides of the lines along `axis` of f. */
+static double edge_outflow(const Plume *p, const double *f, int axis, int mode_low, int mode_high) {
+    int n = axis == 0 ? p->nx : p->ny, lines = axis == 0 ? p->ny : p->nx;
+    double out = 0;
+    for (int q = 0; q < lines; q++) {
+        const double *x = f + (axis == 0 ? AT(p, 0, q) : AT(p, q, 0));
+        ptrdiff_t s = axis == 0 ? 1 : p->stride;
+        if (mode_low == GHOST_ZERO) out += x[0];
+        if (mode_high == GHOST_ZERO) out += x[(n - 1) * s];
+    }
+    return out;
+}
+
+/* One Peaceman-Rachford step of dt from X into Z (through W) with the deposit d (NULL: none); returns the
+ * lowest value of Z and adds the diffusive outflow (mass) to *out. */
+static double adi_step(Plume *p, const Line *lx, const Line *ly, double *X, double *W, double *Z,
+                       const Deposit *d, double *out) {
+    int nx = p->nx, ny = p->ny;
+    bool threaded = p->threads > 1 && (double)nx * ny >= THREADED_CELLS;
+    fill_y_ghosts(p, X, ly->mode_low, ly->mode_high);
+    int row_blocks = (ny + BLOCK_ROWS - 1) / BLOCK_ROWS;
+#pragma omp parallel for schedule(static) num_threads(p->threads) if (threaded)
+    for (int b = 0; b < row_blocks; b++)
+        half_x(p, lx, X, W, b * BLOCK_ROWS, (b + 1) * BLOCK_ROWS < ny ? (b + 1) * BLOCK_ROWS : ny);
+    if (d) {
+        solve_deposit(p, lx, 0, d->j, d->i, 0.5 * d->amount[0], 0.5 * d->amount[1], W);
+        solve_deposit(p, lx, 0, d->j + 1, d->i, 0.5 * d->amount[2], 0.5 * d->amount[3], W);
+    }
+    double a = lx->a, flow = edge_outflow(p, X, 1, ly->mode_low, ly->mode_high);
+    flow += 2 * edge_outflow(p, W, 0, lx->mode_low, lx->mode_high); /* implicit in the first half, explicit in the second */
+    fill_x_ghosts(p, W, lx->mode_low, lx->mode_high);
+    int width = CHUNK_BYTES / (int)sizeof(double) / ny / 4 * 4;
+    width = width < 8 ? 8 : (width > BLOCK_COLUMNS ? BLOCK_COLUMNS : width);
+    int chunks = (nx + width - 1) / width;
+    double lowest = INFINITY;
+#pragma omp parallel for schedule(static) num_threads(p->threads) if (threaded) reduction(min : lowest)
+    for (int c = 0; c < chunks; c++) {
+        double low = half_y(p, ly, W, Z, c * width, (c + 1) * width < nx ? (c + 1) * width : nx);
+        lowest = low < lowest ? low : lowest;
+    }
+    if (d) {
+        solve_deposit(p, ly, 1, d->i, d->j, 0.5 * d->amount[0], 0.5 * d->amount[2], Z);
+        solve_deposit(p, ly, 1, d->i + 1, d->j, 0.5 * d->amount[1], 0.5 * d->amount[3], Z);
+    }
+    flow += edge_outflow(p, Z, 1, ly->mode_low, ly->mode_high);
+    *out += a * flow * p->dx * p->dx;
+    return lowest;
+}
+
+/* The uniform diffusion and the source over the interval [t0, t0 + dt] (scheme adi), in place on p->c,
+ * in n steps, n = 1, 2, 4, ... the first that keeps the field >= 0 (or has a <= 1/2); returns n. */
+static int adi_diffuse(ModelInstance *m, Plume *p, double t0, double dt, int boundary, double u, double v,
+                       bool spinup, Tally *tally) {
+    double r = m->r[R_k] * dt / (p->dx * p->dx);
+    int west = side_mode(boundary, -u), east = side_mode(boundary, u);
+    int south = side_mode(boundary, -v), north = side_mode(boundary, v);
+    for (int n = 1;; n *= 2) {
+        Line lx, ly;
+        line_setup(&lx, p->nx, 0.5 * r / n, west, east, p->lines);
+        line_setup(&ly, p->ny, 0.5 * r / n, south, north, p->lines + 3 * p->nx);
+        Tally attempt = {0, 0, 0};
+        double lowest = INFINITY;
+        for (int q = 0; q < n; q++) {
+            Deposit d;
+            bool source = release(m, p, t0 + (q + 0.5) * dt / n, dt / n, spinup, &attempt, &d);
+            double low = adi_step(p, &lx, &ly, q == 0 ? p->c : p->z, p->w, p->z, source ? &d : NULL,
+                                  &attempt.mass_out);
+            lowest = low < lowest ? low : lowest;
+        }
+        if (lowest >= 0 || r / n <= 1) {
+            double *t = p->c;
+            p->c = p->z;
+            p->z = t;
+            tally->mass_out += attempt.mass_out;
+            tally->mass_released += attempt.mass_released;
+            tally->substeps += n;
+            return n;
+        }
     }
 }
 
@@ -322,7 +592,7 @@ static void advance_begin(ModelInstance *m, Plume *p, double t, double h, bool s
     /* prop-wash: half of the interval before the uniform diffusion and half after (Strang) */
     s->mixing = m->b[B_vessel_mixing] && !spinup && prepare_mixing(p, m, 0.5 * s->dt_a);
     double k = m->r[R_k];
-    s->n_d = (int)ceil(s->dt_a * k / (DIFFUSION_NUMBER * dx * dx));
+    s->n_d = m->i[I_scheme] == SCHEME_ADI ? 1 : (int)ceil(s->dt_a * k / (DIFFUSION_NUMBER * dx * dx));
     if (s->n_d < 1) s->n_d = 1;
     s->dt = s->dt_a / s->n_d;
     s->r = k * s->dt / (dx * dx);
@@ -358,11 +628,17 @@ static bool advance_run(ModelInstance *m, Plume *p, Advance *s, double budget, T
             spent += 2 * cells;
         } else {
             if (s->d == 0 && s->mixing) vessel_mixing(p);
+            if (m->i[I_scheme] == SCHEME_ADI) {
+                int steps = adi_diffuse(m, p, s->t + a * s->dt_a, s->dt_a, boundary, u, v, s->spinup, tally);
+                spent += 4.0 * steps * cells; /* four passes a step */
+                s->d = s->n_d;
+            }
             for (; s->d < s->n_d && spent < budget; s->d++) {
                 long tick = (long)a * s->n_d + s->d;
                 fill_ghosts(p, boundary, u, v);
                 tally->mass_out += diffuse(p, s->r, boundary);
-                release(m, p, s->t + (tick + 0.5) * s->dt, s->dt, s->spinup, tally);
+                Deposit d;
+                if (release(m, p, s->t + (tick + 0.5) * s->dt, s->dt, s->spinup, tally, &d)) deposit(p, p->w, &d);
                 swap_fields(p);
                 tally->substeps++;
                 spent += cells;
@@ -458,6 +734,8 @@ static bool check_parameters(ModelInstance *m, int *nx, int *ny) {
         FAIL("parameter dx = %g is too coarse: min_feature_size = %g must be >= 2*dx", dx, m->r[R_min_feature_size]);
     if (m->r[R_puff_mass] > 0 && !(m->r[R_puff_width] >= dx))
         FAIL("parameter puff_width = %g must be >= dx = %g to be resolved", m->r[R_puff_width], dx);
+    if (m->i[I_scheme] != SCHEME_EXPLICIT && m->i[I_scheme] != SCHEME_ADI)
+        FAIL("parameter scheme = %d must be 1 (explicit) or 2 (adi)", m->i[I_scheme]);
     if (m->b[B_vessel_mixing]) {
         if (!(m->r[R_vessel_mixing_radius] >= dx))
             FAIL("parameter vessel_mixing_radius = %g must be >= dx = %g", m->r[R_vessel_mixing_radius], dx);
@@ -494,9 +772,14 @@ static bool check_parameters(ModelInstance *m, int *nx, int *ny) {
 
 /* ------------------------------------------------------------------------- interface ---- */
 
+/* fmpy unloads an FMU's library at freeInstance while OpenMP's worker threads live on in libgomp: keep
+ * libgomp loaded (an unclosed handle) so that unloading the FMU cannot unmap it under them. */
+static void keep_openmp_loaded(void) { (void)dlopen("libgomp.so.1", RTLD_LAZY | RTLD_NOLOAD); }
+
 ModelStatus model_initialize(ModelInstance *m) {
     int nx, ny;
     if (!check_parameters(m, &nx, &ny)) return MODEL_ERROR;
+    if (m->i[I_scheme] == SCHEME_ADI && m->i[I_threads] > 1) keep_openmp_loaded();
     Plume *p = allocate(m, 1, sizeof(Plume));
     if (!p) {
         model_log(m, MODEL_ERROR, "out of memory");
@@ -513,13 +796,19 @@ ModelStatus model_initialize(ModelInstance *m) {
     p->c = allocate(m, cells, sizeof(double));
     p->w = allocate(m, cells, sizeof(double));
     p->flux = allocate(m, 2 * (size_t)(nx + ny + 2), sizeof(double));
+    bool adi = m->i[I_scheme] == SCHEME_ADI;
+    p->threads = m->i[I_threads];
+    p->z = adi ? allocate(m, cells, sizeof(double)) : NULL;
+    p->lines = adi ? allocate(m, 3 * (size_t)(nx + ny), sizeof(double)) : NULL;
+    p->scratch = adi ? allocate(m, (size_t)(nx > ny ? nx : ny), sizeof(double)) : NULL;
     double side = 2 * ceil(3 * m->r[R_vessel_mixing_radius] / p->dx) + 3, longest = nx > ny ? nx : ny;
     p->window = m->b[B_vessel_mixing] ? (int)(side < longest ? side : longest) : 1; /* at most the grid */
     size_t window_cells = (size_t)p->window * (size_t)p->window;
     p->mix_old = allocate(m, window_cells, sizeof(double));
     p->mix_east = allocate(m, window_cells, sizeof(double));
     p->mix_north = allocate(m, window_cells, sizeof(double));
-    if (!p->c || !p->w || !p->flux || !p->mix_old || !p->mix_east || !p->mix_north) {
+    if (!p->c || !p->w || !p->flux || !p->mix_old || !p->mix_east || !p->mix_north
+        || (adi && (!p->z || !p->lines || !p->scratch))) {
         model_log(m, MODEL_ERROR, "out of memory for a %d x %d grid", nx, ny);
         return MODEL_ERROR;
     }
@@ -629,6 +918,9 @@ void model_free(ModelInstance *m) {
     m->callbacks.freeMemory(p->c);
     m->callbacks.freeMemory(p->w);
     m->callbacks.freeMemory(p->flux);
+    m->callbacks.freeMemory(p->z);
+    m->callbacks.freeMemory(p->lines);
+    m->callbacks.freeMemory(p->scratch);
     m->callbacks.freeMemory(p->mix_old);
     m->callbacks.freeMemory(p->mix_east);
     m->callbacks.freeMemory(p->mix_north);

@@ -158,14 +158,14 @@ def _build_model(
         digest = hashlib.sha256()
         for path in sorted(src.iterdir()):
             digest.update(path.name.encode() + path.read_bytes())
-        digest.update(description.encode() + " ".join(CFLAGS + LIBS).encode())
+        digest.update(description.encode() + " ".join(CFLAGS + table.cflags + LIBS).encode())
         stamp = fmus_dir / ".build" / f"{table.name}.sha256"
         if not force and fmu_path.exists() and stamp.exists() and stamp.read_text() == digest.hexdigest():
             return fmu_path, False
         if on_compile is not None:
             on_compile(table.name)
         binary = Path(tmp) / f"{table.name}.so"
-        _compile(table.name, [src / f for f in c_files], src, binary)
+        _compile(table.name, [src / f for f in c_files], src, binary, table.cflags)
         partial = fmus_dir / f".{table.name}.fmu.partial"
         with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as fmu:
             fmu.writestr("modelDescription.xml", description)
@@ -178,11 +178,11 @@ def _build_model(
     return fmu_path, True
 
 
-def _compile(name: str, c_files: list[Path], include_dir: Path, binary: Path) -> None:
+def _compile(name: str, c_files: list[Path], include_dir: Path, binary: Path, flags: list[str]) -> None:
     gcc = shutil.which(os.environ.get("CC", "gcc"))
     if gcc is None:
         raise BuildError(f"{name}: C compiler '{os.environ.get('CC', 'gcc')}' not found on PATH; install gcc")
-    command = [gcc, *CFLAGS, f"-I{include_dir}", *map(str, c_files), "-o", str(binary), *LIBS]
+    command = [gcc, *CFLAGS, *flags, f"-I{include_dir}", *map(str, c_files), "-o", str(binary), *LIBS]
     result = subprocess.run(command, capture_output=True, text=True)
     if result.returncode != 0:
         errors = [

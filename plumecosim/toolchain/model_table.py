@@ -88,6 +88,7 @@ class ModelTable:
     generator: str | None
     can_get_set_state: bool
     variables: list[Variable] = field(default_factory=list)
+    cflags: list[str] = field(default_factory=list)  # the model's own compiler flags, e.g. -fopenmp
 
     @property
     def guid(self) -> str:
@@ -131,6 +132,7 @@ def load_model_table(path: str | Path) -> ModelTable:
         sources=list(model.get("sources", [])),
         generator=model.get("generator"),
         can_get_set_state=bool(model.get("can_get_set_state", True)),
+        cflags=list(model.get("cflags", [])),
     )
     counts = dict.fromkeys(TYPES, 0)
     raw: list[Variable] = []
