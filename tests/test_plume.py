@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ctypes
+import hashlib
 import json
 import subprocess
 import sys
@@ -147,11 +148,13 @@ def plume_fmu(fmus: Path) -> Path:
 
 # ------------------------------------------------------------------------------- exact puff ----
 
+SCHEMES = {"explicit": 1, "adi": 2}  # the items of the Enumeration parameter `scheme`
+
 PUFF = {"k": 1.2, "u": 0.1, "v": 0.05, "width": 2.0, "mass": 1.0e4, "x": -3.0, "y": -1.5, "duration": 60.0}
 
 
 def puff_run(
-    fmu: Path, dx: float, tmp_path: Path, side: float = 120.0
+    fmu: Path, dx: float, tmp_path: Path, side: float = 120.0, scheme: str = "explicit"
 ) -> tuple[np.ndarray, np.ndarray, PlumeRun]:
     """Puff started as the exact puff of age width^2/(2k); return (numerical, exact) fields at the end.
 
@@ -164,7 +167,7 @@ def puff_run(
         "min_feature_size": 2 * dx, "k": PUFF["k"], "release_rate": 0.0, "spinup_time": 0.0,
         "puff_mass": PUFF["mass"], "puff_x": PUFF["x"], "puff_y": PUFF["y"], "puff_width": PUFF["width"],
         "current_u0": PUFF["u"], "current_v0": PUFF["v"], "snapshot_file": str(snapshots),
-        "snapshot_interval": PUFF["duration"],
+        "snapshot_interval": PUFF["duration"], "scheme": SCHEMES[scheme],
     }  # fmt: skip
     run = run_plume(fmu, parameters, PUFF["duration"], 1.0)
     assert run.error is None, run.messages
@@ -180,13 +183,13 @@ def puff_run(
     return field_.c.values[-1], exact, run
 
 
-@pytest.fixture(scope="module")
-def puff_errors(plume_fmu: Path, tmp_path_factory) -> dict[float, tuple[float, float, float]]:
-    """(relative L2 error, relative peak error, min/peak) of the puff at t0 + 60 s per dx."""
+@pytest.fixture(scope="module", params=list(SCHEMES))
+def puff_errors(plume_fmu: Path, tmp_path_factory, request) -> dict[float, tuple[float, float, float]]:
+    """(relative L2 error, relative peak error, min/peak) of the puff at t0 + 60 s per dx, per scheme."""
     tmp_path = tmp_path_factory.mktemp("puff")
     errors = {}
     for dx in (1.0, 0.5, 0.25):
-        c, exact, _ = puff_run(plume_fmu, dx, tmp_path)
+        c, exact, _ = puff_run(plume_fmu, dx, tmp_path, scheme=request.param)
         errors[dx] = (
             float(np.linalg.norm(c - exact) / np.linalg.norm(exact)),
             float(abs(c.max() / exact.max() - 1)),
@@ -215,13 +218,14 @@ def test_puff_converges_at_second_order(puff_errors):
 # ----------------------------------------------------------------------- steady point source ----
 
 
-def test_steady_point_source_matches_bessel_solution(plume_fmu: Path, tmp_path: Path):
+@pytest.mark.parametrize("scheme", list(SCHEMES))
+def test_steady_point_source_matches_bessel_solution(plume_fmu: Path, scheme: str, tmp_path: Path):
     k, u, v, rate = 0.5, 0.4, 0.3, 100.0  # Pe = 0.5 /m, current not along a grid axis
     snapshots = tmp_path / "steady.bin"
     parameters = {
         "x_min": -15.0, "x_max": 35.0, "y_min": -15.0, "y_max": 35.0, "k": k, "release_rate": rate,
         "source_x": 0.0, "source_y": 0.0, "spinup_time": 0.0, "current_u0": u, "current_v0": v,
-        "snapshot_file": str(snapshots), "snapshot_interval": 200.0,
+        "snapshot_file": str(snapshots), "snapshot_interval": 200.0, "scheme": SCHEMES[scheme],
     }  # fmt: skip
     # 200 s is 25 times the approach time scale 4k/|v|^2 = 8 s of the transient to the steady state.
     run = run_plume(plume_fmu, parameters, 200.0, 1.0)
@@ -244,14 +248,15 @@ def test_steady_point_source_matches_bessel_solution(plume_fmu: Path, tmp_path: 
 SMALL = {"x_min": -10.0, "x_max": 10.0, "y_min": -10.0, "y_max": 10.0, "spinup_time": 0.0}
 
 
+@pytest.mark.parametrize("scheme", list(SCHEMES))
 @pytest.mark.parametrize("boundary", [1, 2], ids=["closed", "periodic"])
-def test_closed_and_periodic_boundaries_conserve_mass(plume_fmu: Path, boundary: int, tmp_path: Path):
+def test_closed_and_periodic_boundaries_conserve_mass(plume_fmu: Path, boundary: int, scheme: str, tmp_path: Path):
     snapshots = tmp_path / "field.bin"
     parameters = {
         **SMALL, "boundary": boundary, "release_rate": 50.0, "source_x": -2.0, "source_y": 1.0,
         "source_drift_u": 0.05, "source_off_time": 20.0, "puff_mass": 500.0, "puff_x": 3.0, "puff_width": 1.5,
         "current_u0": 0.3, "current_v0": -0.2, "current_turn_rate": 0.02, "vessel_mixing": True,
-        "snapshot_file": str(snapshots), "snapshot_interval": 5.0,
+        "snapshot_file": str(snapshots), "snapshot_interval": 5.0, "scheme": SCHEMES[scheme],
     }  # fmt: skip
     # The vessel sits near the source and pushes hard: the mixing term is exercised too.
     inputs = {"usv_x": -1.0, "usv_y": 0.5, "usv_thrust": 80.0}
@@ -268,12 +273,13 @@ def test_closed_and_periodic_boundaries_conserve_mass(plume_fmu: Path, boundary:
     assert c.min() >= -1e-12 * c.max()
 
 
-def test_open_boundaries_account_for_the_mass_that_leaves(plume_fmu: Path, tmp_path: Path):
+@pytest.mark.parametrize("scheme", list(SCHEMES))
+def test_open_boundaries_account_for_the_mass_that_leaves(plume_fmu: Path, scheme: str, tmp_path: Path):
     snapshots = tmp_path / "field.bin"
     parameters = {
         **SMALL, "release_rate": 50.0, "source_x": 5.0, "puff_mass": 800.0, "puff_x": -6.0, "puff_y": 2.0,
         "puff_width": 1.5, "current_u0": 0.3, "current_v0": -0.1, "current_turn_rate": 0.01,
-        "snapshot_file": str(snapshots), "snapshot_interval": 10.0,
+        "snapshot_file": str(snapshots), "snapshot_interval": 10.0, "scheme": SCHEMES[scheme],
     }  # fmt: skip
     run = run_plume(plume_fmu, parameters, 40.0, 1.0)
     assert run.error is None, run.messages
@@ -352,8 +358,9 @@ def global_mixing_reference(
     [((0.4, -0.3), (0.0, 0.0)), ((9.6, -9.9), (8.0, -8.0)), ((30.0, 0.0), (8.0, -8.0))],
     ids=["inside", "in-a-corner", "off-the-grid"],
 )
+@pytest.mark.parametrize("scheme", list(SCHEMES))
 def test_windowed_vessel_mixing_conserves_mass_and_matches_the_global_treatment(
-    plume_fmu: Path, vessel: tuple[float, float], puff: tuple[float, float], tmp_path: Path
+    plume_fmu: Path, vessel: tuple[float, float], puff: tuple[float, float], scheme: str, tmp_path: Path
 ):
     snapshots = tmp_path / "field.bin"
     k, k_e, radius, duration, step = 0.1, 2.0, 1.0, 5.0, 0.5
@@ -361,7 +368,7 @@ def test_windowed_vessel_mixing_conserves_mass_and_matches_the_global_treatment(
         **SMALL, "boundary": 1, "k": k, "release_rate": 0.0, "puff_mass": 1000.0, "puff_x": puff[0],
         "puff_y": puff[1], "puff_width": 1.5, "current_u0": 0.0, "vessel_mixing": True,
         "vessel_mixing_k": k_e, "vessel_mixing_radius": radius, "snapshot_file": str(snapshots),
-        "snapshot_interval": duration,
+        "snapshot_interval": duration, "scheme": SCHEMES[scheme],
     }  # fmt: skip
     inputs = {"usv_x": vessel[0], "usv_y": vessel[1], "usv_thrust": 50.0}  # k_e = 2 m2/s
     run = run_plume(plume_fmu, parameters, duration, step, inputs)
@@ -384,6 +391,67 @@ def test_windowed_vessel_mixing_conserves_mass_and_matches_the_global_treatment(
     # semi-discrete solution by 3e-2 (corner) to 1.1e-1 (inside) of the change; no mixing, by 0.17 to 0.39.
     assert np.linalg.norm(end - semi_discrete) < 1e-2 * change
     assert np.linalg.norm(end - old) < 1e-2 * change
+
+
+# --------------------------------------------------------------------------- the adi scheme ----
+
+# Paper Case 1's plume (scenarios/paper_case1.toml) with the vessel held in it, pushing 180 N.
+CASE1_PLUME = {
+    "source_x": 0.0, "source_y": 0.0, "release_rate": 400.0, "spinup_time": 120.0, "k": 1.2, "current_u0": -0.06,
+    "current_v0": 0.08, "vessel_mixing": True, "vessel_mixing_thrust": 200.0, "snapshot_interval": 5.0,
+}  # fmt: skip
+CASE1_VESSEL = {"usv_x": 3.0, "usv_y": -4.0, "usv_thrust": 180.0, "query_x[1]": 3.0, "query_y[1]": -4.0}
+# sha256 of the snapshot file of 10 s of that run at 0.05 s steps with the explicit scheme, recorded with
+# main's Plume.fmu before the adi scheme existed (gcc 12, glibc 2.36, x86-64; libm's exp and cos enter).
+EXPLICIT_CASE1_SHA256 = "c58e55bc1233837e041a5706b7689f1016a5b4bb3a696e0727aa9991897fecea"
+
+
+def test_the_explicit_scheme_gives_the_bits_it_gave_before_the_adi_scheme(plume_fmu: Path, tmp_path: Path):
+    snapshots = tmp_path / "field.bin"
+    parameters = {**CASE1_PLUME, "scheme": SCHEMES["explicit"], "snapshot_file": str(snapshots)}
+    run = run_plume(plume_fmu, parameters, 10.0, 0.05, CASE1_VESSEL)
+    assert run.error is None, run.messages
+    assert hashlib.sha256(snapshots.read_bytes()).hexdigest() == EXPLICIT_CASE1_SHA256
+
+
+def test_adi_results_do_not_depend_on_the_thread_count(plume_fmu: Path, tmp_path: Path):
+    # 1000 x 1000 cells: at the size from which the adi scheme uses its threads
+    parameters = {
+        "x_min": -125.0, "x_max": 125.0, "y_min": -125.0, "y_max": 125.0, "spinup_time": 0.0, "release_rate": 50.0,
+        "source_x": 2.0, "puff_mass": 500.0, "puff_x": -3.0, "puff_width": 1.5, "current_v0": -0.1,
+        "vessel_mixing": True, "scheme": SCHEMES["adi"], "snapshot_interval": 3.0,
+    }  # fmt: skip
+    fields = []
+    for threads in (1, 2, 3):
+        snapshots = tmp_path / f"field_{threads}.bin"
+        run = run_plume(plume_fmu, {**parameters, "threads": threads, "snapshot_file": str(snapshots)}, 3.0, 1.0,
+                        {"usv_x": 1.0, "usv_thrust": 100.0})  # fmt: skip
+        assert run.error is None, run.messages
+        fields.append(snapshots.read_bytes())
+    assert fields[0] == fields[1] == fields[2]
+
+
+@pytest.mark.parametrize(("spinup_time", "step", "redone"), [(120.0, 1.0, False), (0.0, 2.0, True)])
+def test_adi_keeps_the_point_source_field_positive(
+    plume_fmu: Path, spinup_time: float, step: float, redone: bool, tmp_path: Path
+):
+    # The sharpest field the scenarios make: Case 1's point source, after its spin-up at 1 s macro steps
+    # (k dt / dx^2 = 19.2), and from the source's start at 2 s steps (38, the spin-up's own step). A
+    # Peaceman-Rachford step is positive for any field only up to 1; above, an interval whose step leaves a
+    # negative value is redone in 2, 4, ... steps: measured, none at 1 s, 214 steps for 60 intervals of 2 s.
+    snapshots = tmp_path / "field.bin"
+    parameters = {**CASE1_PLUME, "scheme": SCHEMES["adi"], "spinup_time": spinup_time,
+                  "snapshot_file": str(snapshots), "snapshot_interval": step}  # fmt: skip
+    slave, vr = _instantiate(plume_fmu, {**parameters, **CASE1_VESSEL}, 10 * step)
+    for n in range(10):
+        slave.doStep(n * step, step)
+    substeps = slave.getInteger([vr["substeps"]])[0]
+    slave.terminate()
+    slave.freeInstance()
+    c = read_snapshots(snapshots).c.values
+    assert c.min() >= 0.0
+    assert c.max() > 100.0  # at the source
+    assert (substeps > 10) == redone, substeps
 
 
 # --------------------------------------------------------------------- outputs and FMU state ----
@@ -481,6 +549,8 @@ def test_fmu_state_restore_repeats_the_run_exactly(plume_fmu: Path):
         ({"dx": 0.4}, "min_feature_size = 0.5 must be >= 2*dx"),
         ({"dx": 0.3, "min_feature_size": 0.6}, "must divide the domain"),
         ({"boundary": 7}, "parameter boundary = 7 must be one of 0 (open), 1 (closed), 2 (periodic)"),
+        ({"scheme": 3}, "parameter scheme = 3 must be 1 (explicit) or 2 (adi)"),
+        ({"threads": 0}, "parameter threads = 0 must be"),
         ({"puff_mass": 10.0, "current_u0": 1.0}, "domain too small for the run"),
         (
             {"snapshot_file": "/nonexistent/dir/x.bin"},
@@ -506,6 +576,7 @@ def reference_puff_run(fmu: Path) -> list[list[float]]:
         "x_min": -60.0, "x_max": 60.0, "y_min": -60.0, "y_max": 60.0, "k": PUFF["k"], "release_rate": 0.0,
         "spinup_time": 0.0, "puff_mass": PUFF["mass"], "puff_x": 0.0, "puff_y": 0.0,
         "puff_width": PUFF["width"], "current_u0": PUFF["u"], "current_v0": PUFF["v"],
+        "scheme": SCHEMES["explicit"],
     }  # fmt: skip
     inputs = {}
     for i, (x, y) in enumerate(REFERENCE_POINTS, start=1):

@@ -353,7 +353,7 @@ static void deposit(const Plume *p, double *f, const Deposit *d) {
 #define BLOCK_ROWS 8       /* rows solved together along x (independent recurrences in flight) */
 #define BLOCK_COLUMNS 256  /* most columns per chunk of the solves along y */
 #define CHUNK_BYTES 262144 /* a chunk of columns: about this much, so that it stays in cache between sweeps */
-#define THREADED_CELLS 40000 /* grids from this size use the threads */
+#define THREADED_CELLS 1000000 /* grids from this size use the threads (below, a step is too short for them) */
 
 /* The line system -a x[i-1] + (1 + 2a) x[i] - a x[i+1] = d[i], i < n, factored (Thomas); an end with a
  * zero-flux ghost (copy, mirror) has 1 + a on the diagonal, one with a clean ghost (0) 1 + 2a; periodic
