@@ -3,8 +3,12 @@
 Problem: an 80 m x 80 m box at dx = 0.25 m (320 x 320 cells), k = 1.2 m^2/s, current (0.1, 0.05)
 m/s, an exact Gaussian puff (width 2 m) advected and diffused for 60 s; open boundaries.
 
-* Plume FMU through fmpy (macro steps of 0.1 s and 1 s): wall time, ns per cell update
-  (wall / (cells * diffusion sub-steps)), error against the exact puff.
+* Plume FMU through fmpy, ``scheme = explicit`` at macro steps of 0.1 s and 1 s: wall time, ns per
+  cell update (wall / (cells * diffusion sub-steps)), error against the exact puff; ``scheme = adi``
+  at 1 s (one Peaceman-Rachford step a second) on one and two threads, as a ratio of the explicit
+  scheme's and of the bare stencil's wall time.
+* The adi scheme on a 400 m x 400 m domain at dx = 0.25 m (1600 x 1600 = 2.56 M cells), the same
+  puff, 60 s at 1 s steps, on one and on two threads: wall time and the 2-thread speed-up.
 * Bare C: an explicit 5-point diffusion stencil loop (no advection, no limiter, no bookkeeping)
   compiled here with the same gcc and flags as the FMU, on the same grid with the same diffusion
   number: the practical floor per cell update.
@@ -14,7 +18,8 @@ m/s, an exact Gaussian puff (width 2 m) advected and diffused for 60 s; open bou
   (-0.06, 0.08) m/s, prop-wash mixing at 2 m^2/s per 200 N) for 60 s at the 0.05 s macro step, the
   vessel driven on a 7 m circle at 1.5 m/s pushing 150-200 N: the spin-up (initialization) and the
   stepping loop, against the bare stencil for the same number of sub-steps, and the sub-steps a
-  global treatment of the prop-wash (the whole grid's step set by k + k_e) would have needed.
+  global treatment of the prop-wash (the whole grid's step set by k + k_e) would have needed; the
+  same with ``scheme = adi``, and the largest difference at the four sensors between the two.
 
 Run ``python bench/bench_plume.py``; it prints the figures and the ratios.
 """
@@ -35,6 +40,8 @@ from plumecosim.toolchain.build import CFLAGS, build_model
 
 REPO = Path(__file__).resolve().parent.parent
 SIDE, DX, K, U, V, WIDTH, MASS, DURATION = 80.0, 0.25, 1.2, 0.1, 0.05, 2.0, 1.0e4, 60.0
+LARGE_SIDE = 400.0
+SCHEMES = {"explicit": 1, "adi": 2}  # the items of the Plume's Enumeration parameter `scheme`
 N = round(SIDE / DX)
 AGE0 = WIDTH**2 / (2 * K)
 
@@ -85,8 +92,10 @@ def errors(c: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
     return float(whole), float(np.linalg.norm((c - exact)[inner]) / np.linalg.norm(exact[inner]))
 
 
-def run_fmu(step: float, snapshot: Path) -> tuple[float, int, tuple[float, float]]:
-    """(wall s, diffusion sub-steps, errors) of one FMU run with macro step ``step``."""
+def run_fmu(
+    step: float, snapshot: Path, scheme: str = "explicit", threads: int = 1, side: float = SIDE
+) -> tuple[float, int, tuple[float, float]]:
+    """(wall s, diffusion sub-steps, errors) of one FMU run with macro step ``step`` in a box of ``side``."""
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
 
@@ -98,11 +107,12 @@ def run_fmu(step: float, snapshot: Path) -> tuple[float, int, tuple[float, float
     slave.instantiate()
     slave.setupExperiment(startTime=0.0, stopTime=DURATION)
     slave.enterInitializationMode()
-    reals = {"x_min": -SIDE / 2, "x_max": SIDE / 2, "y_min": -SIDE / 2, "y_max": SIDE / 2, "dx": DX, "k": K,
+    reals = {"x_min": -side / 2, "x_max": side / 2, "y_min": -side / 2, "y_max": side / 2, "dx": DX, "k": K,
              "release_rate": 0.0, "spinup_time": 0.0, "puff_mass": MASS, "puff_width": WIDTH,
              "current_u0": U, "current_v0": V, "snapshot_interval": DURATION}  # fmt: skip
     slave.setReal([vr[n] for n in reals], list(reals.values()))
     slave.setString([vr["snapshot_file"]], [str(snapshot)])
+    slave.setInteger([vr["scheme"], vr["threads"]], [SCHEMES[scheme], threads])
     slave.exitInitializationMode()
     refs = [vr["c[1]"], vr["total_mass"]]
     n_steps = round(DURATION / step)
@@ -131,8 +141,9 @@ def case1_vessel(t: float) -> tuple[float, float, float]:
     return 7.0 * math.cos(angle), 7.0 * math.sin(angle), 175.0 + 25.0 * math.sin(t)
 
 
-def run_case1_plume() -> tuple[float, float, int, int]:
-    """(spin-up wall s, loop wall s, sub-steps, sub-steps of a global prop-wash treatment), Case 1's plume."""
+def run_case1_plume(scheme: str) -> tuple[float, float, int, int, np.ndarray]:
+    """(spin-up wall s, loop wall s, sub-steps, sub-steps of a global prop-wash treatment, sensor readings
+    per step) of Case 1's plume with ``scheme``."""
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
 
@@ -146,25 +157,26 @@ def run_case1_plume() -> tuple[float, float, int, int]:
     slave.enterInitializationMode()
     slave.setReal([vr[n] for n in CASE1], list(CASE1.values()))
     slave.setBoolean([vr["vessel_mixing"]], [True])
+    slave.setInteger([vr["scheme"], vr["threads"]], [SCHEMES[scheme], 1])
     start = time.perf_counter()
     slave.exitInitializationMode()
     spinup = time.perf_counter() - start
     inputs = [vr["usv_x"], vr["usv_y"], vr["usv_thrust"]]
     outputs = [vr[f"c[{i}]"] for i in range(1, 5)] + [vr["total_mass"]]
-    global_substeps, diffusion_limit = 0, 0.245 * DX**2
+    global_substeps, diffusion_limit, readings = 0, 0.245 * DX**2, []
     start = time.perf_counter()
     for n in range(CASE1_STEPS):
         x, y, thrust = case1_vessel(n * CASE1_STEP)
         slave.setReal(inputs, [x, y, thrust])
         slave.doStep(n * CASE1_STEP, CASE1_STEP)
-        slave.getReal(outputs)
+        readings.append(slave.getReal(outputs)[:4])
         k_e = CASE1["vessel_mixing_k"] * thrust / CASE1["vessel_mixing_thrust"]
         global_substeps += math.ceil(CASE1_STEP * (K + k_e) / diffusion_limit)
     loop = time.perf_counter() - start
     substeps = slave.getInteger([vr["substeps"]])[0]
     slave.terminate()
     slave.freeInstance()
-    return spinup, loop, substeps, global_substeps
+    return spinup, loop, substeps, global_substeps, np.array(readings)
 
 
 def run_bare_stencil(work: Path, steps: int, r: float, optimization: str) -> float:
@@ -206,35 +218,52 @@ def main() -> None:
     cells = N * N
     with tempfile.TemporaryDirectory(prefix="bench-plume-") as tmp:
         work = Path(tmp)
-        results = {step: run_fmu(step, work / f"snap_{step}.bin") for step in (0.1, 1.0)}
-        substeps = results[1.0][1]
+        runs = [("explicit", 0.1, 1), ("explicit", 1.0, 1), ("adi", 1.0, 1), ("adi", 1.0, 2)]
+        results = {run: run_fmu(run[1], work / f"snap_{n}.bin", run[0], run[2]) for n, run in enumerate(runs)}
+        substeps = results[("explicit", 1.0, 1)][1]
         r = K * (DURATION / substeps) / DX**2
         bare = {opt: run_bare_stencil(work, substeps, r, opt) for opt in ("-O2", "-O3", "-O3 -mavx2")}
-        spinup, loop, case1_substeps, global_substeps = run_case1_plume()
+        large = {
+            threads: run_fmu(1.0, work / f"large_{threads}.bin", "adi", threads, LARGE_SIDE)
+            for threads in (1, 2)
+        }
+        case1 = {scheme: run_case1_plume(scheme) for scheme in SCHEMES}
     print(f"grid {N} x {N} (dx = {DX} m), k = {K} m2/s, current ({U}, {V}) m/s, {DURATION:g} s")
     bare_ns = {opt: wall / (cells * substeps) * 1e9 for opt, wall in bare.items()}
     for opt, wall in bare.items():
         print(f"bare C 5-point stencil {opt:<10s}: {wall:7.3f} s {bare_ns[opt]:6.2f} ns/cell-update")
     floor = min(bare_ns.values())
-    for step, (wall, n, (whole, inner)) in results.items():
+    bare_wall = min(bare.values())
+    explicit_wall = results[("explicit", 1.0, 1)][0]
+    for (scheme, step, threads), (wall, n, (whole, inner)) in results.items():
         ns = wall / (cells * n) * 1e9
-        print(f"Plume FMU, step {step:>4} s: {wall:7.3f} s {ns:6.2f} ns/cell-update ({n} sub-steps), "
-              f"L2 error {whole:.2e} (inner {inner:.2e}); {ns / floor:.2f}x bare")  # fmt: skip
+        print(f"Plume FMU {scheme:>8s}, step {step:>4} s, {threads} thread(s): {wall:7.3f} s "
+              f"{ns:6.2f} ns/cell-update ({n} sub-steps), L2 error {whole:.2e} (inner {inner:.2e}); "
+              f"{wall / explicit_wall:.3f}x explicit at 1 s, {wall / bare_wall:.3f}x bare")  # fmt: skip
+    side_cells = round(LARGE_SIDE / DX)
+    for threads, (wall, _, (whole, inner)) in large.items():
+        print(f"adi, {LARGE_SIDE:g} m x {LARGE_SIDE:g} m ({side_cells} x {side_cells} cells), 60 s at 1 s, "
+              f"{threads} thread(s): {wall:7.3f} s, L2 error {whole:.2e} (inner {inner:.2e})")  # fmt: skip
+    print(f"adi 2-thread speed-up on {side_cells} x {side_cells} cells: {large[1][0] / large[2][0]:.2f}x")
     simulated = CASE1_STEP * CASE1_STEPS
-    bare_case1 = floor * 1e-9 * cells * case1_substeps
-    print(f"Case 1 plume, {simulated:g} s at {CASE1_STEP} s steps, prop-wash on: spin-up {spinup:.3f} s; "
-          f"loop {loop:.3f} s (real-time factor {simulated / loop:.0f}), {case1_substeps} sub-steps "
-          f"({global_substeps} with the prop-wash on the whole grid: "
-          f"{global_substeps / case1_substeps:.2f}x); loop / bare stencil for those sub-steps "
-          f"{loop / bare_case1:.2f}x")  # fmt: skip
+    for scheme, (spinup, loop, case1_substeps, global_substeps, _) in case1.items():
+        bare_case1 = floor * 1e-9 * cells * case1_substeps
+        print(f"Case 1 plume, {scheme}, {simulated:g} s at {CASE1_STEP} s steps, prop-wash on: spin-up "
+              f"{spinup:.3f} s; loop {loop:.3f} s (real-time factor {simulated / loop:.0f}), "
+              f"{case1_substeps} sub-steps ({global_substeps} with the prop-wash on the whole grid); "
+              f"loop / bare stencil for those sub-steps {loop / bare_case1:.2f}x")  # fmt: skip
+    (spinup_e, loop_e, *_, readings_e), (spinup_a, loop_a, *_, readings_a) = case1["explicit"], case1["adi"]
+    print(f"Case 1 plume, adi / explicit: spin-up {spinup_a / spinup_e:.3f}x, loop {loop_a / loop_e:.3f}x; "
+          f"largest difference at the sensors {np.abs(readings_a - readings_e).max():.3g} ppb "
+          f"(peak reading {readings_e.max():.3g} ppb)")  # fmt: skip
     pypde = run_py_pde()
     if pypde is None:
         print("py-pde not installed: skipping that comparison (pip install py-pde)")
         return
     wall, (whole, inner) = pypde
     print(f"py-pde explicit Euler  : {wall:7.3f} s, L2 error {whole:.2e} (inner {inner:.2e})")
-    for step, (fmu_wall, _, _) in results.items():
-        print(f"py-pde / Plume FMU (step {step} s): {wall / fmu_wall:.1f}x wall time")
+    for run, (fmu_wall, _, _) in results.items():
+        print(f"py-pde / Plume FMU {run}: {wall / fmu_wall:.1f}x wall time")
 
 
 if __name__ == "__main__":

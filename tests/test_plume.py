@@ -250,7 +250,9 @@ SMALL = {"x_min": -10.0, "x_max": 10.0, "y_min": -10.0, "y_max": 10.0, "spinup_t
 
 @pytest.mark.parametrize("scheme", list(SCHEMES))
 @pytest.mark.parametrize("boundary", [1, 2], ids=["closed", "periodic"])
-def test_closed_and_periodic_boundaries_conserve_mass(plume_fmu: Path, boundary: int, scheme: str, tmp_path: Path):
+def test_closed_and_periodic_boundaries_conserve_mass(
+    plume_fmu: Path, boundary: int, scheme: str, tmp_path: Path
+):
     snapshots = tmp_path / "field.bin"
     parameters = {
         **SMALL, "boundary": boundary, "release_rate": 50.0, "source_x": -2.0, "source_y": 1.0,
@@ -397,8 +399,9 @@ def test_windowed_vessel_mixing_conserves_mass_and_matches_the_global_treatment(
 
 # Paper Case 1's plume (scenarios/paper_case1.toml) with the vessel held in it, pushing 180 N.
 CASE1_PLUME = {
-    "source_x": 0.0, "source_y": 0.0, "release_rate": 400.0, "spinup_time": 120.0, "k": 1.2, "current_u0": -0.06,
-    "current_v0": 0.08, "vessel_mixing": True, "vessel_mixing_thrust": 200.0, "snapshot_interval": 5.0,
+    "source_x": 0.0, "source_y": 0.0, "release_rate": 400.0, "spinup_time": 120.0, "k": 1.2,
+    "current_u0": -0.06, "current_v0": 0.08, "vessel_mixing": True, "vessel_mixing_thrust": 200.0,
+    "snapshot_interval": 5.0,
 }  # fmt: skip
 CASE1_VESSEL = {"usv_x": 3.0, "usv_y": -4.0, "usv_thrust": 180.0, "query_x[1]": 3.0, "query_y[1]": -4.0}
 # sha256 of the snapshot file of 10 s of that run at 0.05 s steps with the explicit scheme, recorded with
@@ -417,15 +420,15 @@ def test_the_explicit_scheme_gives_the_bits_it_gave_before_the_adi_scheme(plume_
 def test_adi_results_do_not_depend_on_the_thread_count(plume_fmu: Path, tmp_path: Path):
     # 1000 x 1000 cells: at the size from which the adi scheme uses its threads
     parameters = {
-        "x_min": -125.0, "x_max": 125.0, "y_min": -125.0, "y_max": 125.0, "spinup_time": 0.0, "release_rate": 50.0,
-        "source_x": 2.0, "puff_mass": 500.0, "puff_x": -3.0, "puff_width": 1.5, "current_v0": -0.1,
-        "vessel_mixing": True, "scheme": SCHEMES["adi"], "snapshot_interval": 3.0,
+        "x_min": -125.0, "x_max": 125.0, "y_min": -125.0, "y_max": 125.0, "spinup_time": 0.0,
+        "release_rate": 50.0, "source_x": 2.0, "puff_mass": 500.0, "puff_x": -3.0, "puff_width": 1.5,
+        "current_v0": -0.1, "vessel_mixing": True, "scheme": SCHEMES["adi"], "snapshot_interval": 3.0,
     }  # fmt: skip
     fields = []
     for threads in (1, 2, 3):
         snapshots = tmp_path / f"field_{threads}.bin"
-        run = run_plume(plume_fmu, {**parameters, "threads": threads, "snapshot_file": str(snapshots)}, 3.0, 1.0,
-                        {"usv_x": 1.0, "usv_thrust": 100.0})  # fmt: skip
+        parameters_here = {**parameters, "threads": threads, "snapshot_file": str(snapshots)}
+        run = run_plume(plume_fmu, parameters_here, 3.0, 1.0, {"usv_x": 1.0, "usv_thrust": 100.0})
         assert run.error is None, run.messages
         fields.append(snapshots.read_bytes())
     assert fields[0] == fields[1] == fields[2]

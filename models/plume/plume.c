@@ -403,6 +403,25 @@ static void line_solve(const Line *l, double *x, ptrdiff_t s) {
     for (int i = 0; i < n; i++) x[i * s] -= f * l->cyc[i];
 }
 
+/* The forward and back sweeps of line_solve on BLOCK_ROWS rows at once: independent recurrences whose
+ * last values stay in registers. */
+static inline __attribute__((always_inline)) void solve_rows(const Line *l, double *const *y) {
+    const int n = l->n;
+    const double a = l->a;
+    double v[BLOCK_ROWS];
+    for (int b = 0; b < BLOCK_ROWS; b++) v[b] = y[b][0] *= l->inv[0];
+    for (int i = 1; i < n; i++) {
+        double inv = l->inv[i];
+#pragma GCC unroll 8
+        for (int b = 0; b < BLOCK_ROWS; b++) y[b][i] = v[b] = (y[b][i] + a * v[b]) * inv;
+    }
+    for (int i = n - 2; i >= 0; i--) {
+        double gain = l->gain[i];
+#pragma GCC unroll 8
+        for (int b = 0; b < BLOCK_ROWS; b++) y[b][i] = v[b] = y[b][i] + gain * v[b];
+    }
+}
+
 /* First half on rows j0 <= j < j1: Y = (I - a Dx)^-1 (I + a Dy) X (X's ghost rows filled). */
 __attribute__((target_clones("avx2", "default")))
 static void half_x(const Plume *p, const Line *l, const double *X, double *Y, int j0, int j1) {
@@ -411,25 +430,17 @@ static void half_x(const Plume *p, const Line *l, const double *X, double *Y, in
     const double a = l->a, e = 1 - 2 * a;
     for (int j = j0; j < j1; j += BLOCK_ROWS) {
         int rows = j1 - j < BLOCK_ROWS ? j1 - j : BLOCK_ROWS;
-        const double *x[BLOCK_ROWS];
         double *y[BLOCK_ROWS];
         for (int b = 0; b < rows; b++) {
-            x[b] = X + AT(p, 0, j + b);
-            y[b] = Y + AT(p, 0, j + b);
-            y[b][0] = (e * x[b][0] + a * (x[b][-s] + x[b][s])) * l->inv[0];
+            const double *restrict x = X + AT(p, 0, j + b);
+            double *restrict row = Y + AT(p, 0, j + b);
+            for (int i = 0; i < n; i++) row[i] = e * x[i] + a * (x[i - s] + x[i + s]);
+            y[b] = row;
         }
-        for (int i = 1; i < n; i++) {
-            double inv = l->inv[i];
-            for (int b = 0; b < rows; b++)
-                y[b][i] = (e * x[b][i] + a * (x[b][i - s] + x[b][i + s]) + a * y[b][i - 1]) * inv;
-        }
-        for (int i = n - 2; i >= 0; i--) {
-            double gain = l->gain[i];
-            for (int b = 0; b < rows; b++) y[b][i] += gain * y[b][i + 1];
-        }
-        for (int b = 0; l->periodic && b < rows; b++) {
-            double f = l->cyc_low * y[b][0] + l->cyc_high * y[b][n - 1];
-            for (int i = 0; i < n; i++) y[b][i] -= f * l->cyc[i];
+        if (rows < BLOCK_ROWS || l->periodic) {
+            for (int b = 0; b < rows; b++) line_solve(l, y[b], 1);
+        } else {
+            solve_rows(l, y);
         }
     }
 }
