@@ -7,6 +7,7 @@ import hashlib
 import json
 import subprocess
 import sys
+import zipfile
 from dataclasses import dataclass, field
 from math import ceil, floor
 from pathlib import Path
@@ -455,6 +456,12 @@ def test_adi_keeps_the_point_source_field_positive(
     assert c.min() >= 0.0
     assert c.max() > 100.0  # at the source
     assert (substeps > 10) == redone, substeps
+
+
+def test_the_plume_is_compiled_with_openmp(plume_fmu: Path):
+    with zipfile.ZipFile(plume_fmu) as fmu:
+        binary = fmu.read("binaries/linux64/Plume.so")
+    assert b"libgomp.so" in binary  # its NEEDED entry: the model table's cflags reached the compiler
 
 
 # --------------------------------------------------------------------- outputs and FMU state ----

@@ -268,7 +268,7 @@ _SPIN_UP = {
 }  # the plume reaches the query point (0, 0)
 
 
-def _plume_in_slices(on_slice) -> tuple[list[float], object]:
+def _plume_in_slices(on_slice, spin_up: dict = _SPIN_UP) -> tuple[list[float], object]:
     """Initialize the Plume FMU through FMUComponent with slices of 1000 to 2000 cell updates; the
     values of c[1] and total_mass after initialization and the component (not freed)."""
     import numpy as np
@@ -279,7 +279,7 @@ def _plume_in_slices(on_slice) -> tuple[list[float], object]:
     plume.SLICE_SECONDS = 1e-9  # never grow the first budget
     plume._slice_budget = 2000.0
     plume.initialization_progress = on_slice
-    plume.setup(0.0, 1.0, _SPIN_UP)
+    plume.setup(0.0, 1.0, spin_up)
     plume.enter_initialization()
     plume.configure_exchange(["c[1]", "total_mass"], [])
     values = np.zeros(2)
@@ -288,23 +288,27 @@ def _plume_in_slices(on_slice) -> tuple[list[float], object]:
     return values.tolist(), plume
 
 
-def test_the_plume_spin_up_in_slices_is_bit_identical_to_fmpys_one_call():
+@pytest.mark.parametrize(("scheme", "slices"), [(1, 50), (2, 20)], ids=["explicit", "adi"])
+def test_the_plume_spin_up_in_slices_is_bit_identical_to_fmpys_one_call(scheme: int, slices: int):
     """The spin-up run in many slices from plumecosim gives the same bits as fmpy's simulate_fmu,
-    which knows nothing of the slices (the whole spin-up in its first get)."""
+    which knows nothing of the slices (the whole spin-up in its first get). The adi scheme's slices
+    are its steps (8 intervals of 3.75 s, some redone in 2, 4, ... steps to stay positive)."""
     from fmpy import simulate_fmu
 
     fractions: list[float] = []
-    values, plume = _plume_in_slices(lambda name, fraction: fractions.append(fraction))
+    spin_up = {**_SPIN_UP, "scheme": scheme}
+    values, plume = _plume_in_slices(lambda name, fraction: fractions.append(fraction), spin_up)
     plume.free()
     reference = simulate_fmu(
         str(FMUS_DIR / "Plume.fmu"),
         stop_time=1.0,
         step_size=1.0,
         output_interval=1.0,
-        start_values=_SPIN_UP,
+        start_values=spin_up,
         output=["c[1]", "total_mass"],
     )
-    assert len(fractions) > 50 and fractions == sorted(fractions) and 0 <= fractions[0] < fractions[-1] < 1
+    assert len(fractions) > slices and fractions == sorted(fractions)
+    assert 0 <= fractions[0] < fractions[-1] < 1
     assert values[0] > 1.0  # the plume has reached the query point
     assert values == [reference["c[1]"][0], reference["total_mass"][0]]  # exact: same operations, same order
 

@@ -46,6 +46,25 @@ def test_case_reaches_and_patrols_its_curve(case_metrics, case) -> None:
     assert (out / "plume_field.nc").exists() and (out / "results.nc").exists()
 
 
+def test_case1_metrics_with_the_explicit_plume_scheme_differ_by_less_than_the_noise(case_metrics, tmp_path):
+    """The scenarios' plume scheme (adi) against the explicit one. Measured differences: reading error
+    0.007 ppb, mean reading 0.03 ppb, distance to the curve 0.002 m (mean) and 0.17 m (max), speed 0.012
+    m/s, laps 0.009, gradient direction 0.24 deg (median), magnitude ratio 0.011, saturation 0.024; a
+    change of the sensor noise seed (1 to 2, 1 to 3, explicit) moves them by 0.13-0.32 ppb, 0.09-0.32 ppb,
+    0.04-0.09 m, 0.24-0.25 m, 0.008-0.017 m/s, 0.005-0.021, 1.5-3.0 deg, 0.014-0.020 and 0.007-0.016:
+    only the saturation fraction moves more than the seed moves it."""
+    adi, _ = case_metrics["paper_case1"]
+    explicit = run_scenario(SCENARIOS / "paper_case1.toml", tmp_path, ["plume.scheme=explicit"])
+    bounds = {
+        "rms_mean_reading_error_ppb": 0.1, "mean_reading_ppb": 0.1, "mean_distance_to_curve_m": 0.03,
+        "max_distance_to_curve_m": 0.25, "mean_speed_over_ground_m_s": 0.03, "laps": 0.03,
+        "gradient_direction_error_median_deg": 1.0, "gradient_magnitude_ratio_median": 0.03,
+        "thruster_saturation_fraction": 0.04,
+    }  # fmt: skip
+    differences = {name: abs(adi[name] - explicit[name]) for name in bounds}
+    assert all(differences[name] < bound for name, bound in bounds.items()), differences
+
+
 def test_run_without_argument_runs_case1_into_a_fresh_folder(fmus, tmp_path, monkeypatch, capsys) -> None:
     monkeypatch.chdir(tmp_path)
     assert main(["run", "--quiet", "--set", "experiment.stop=2.0"]) == 0

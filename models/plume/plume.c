@@ -3,8 +3,9 @@
  * Finite volume, cell averages c(i, j) at cell centres (x_min + (i + 1/2) dx, y_min + (j + 1/2) dx).
  * One macro step h is split into n_a advection intervals dt_a (Courant number <= COURANT); each
  * interval runs the two dimensional advection sweeps (van Leer limited, Lax-Wendroff corrected
- * upwind fluxes: TVD, so positive and without new extrema) and n_d explicit 5-point diffusion
- * sub-steps of the uniform k (diffusion number k dt / dx^2 <= DIFFUSION_NUMBER < 1/4: positive), the
+ * upwind fluxes: TVD, so positive and without new extrema) and the diffusion of the uniform k: scheme
+ * explicit, n_d 5-point sub-steps (diffusion number k dt / dx^2 <= DIFFUSION_NUMBER < 1/4: positive), or
+ * scheme adi, one Peaceman-Rachford step (more only to stay positive; see adi_diffuse), the
  * order of the two parts alternating from one interval to the next (second order splitting). The
  * vessel's prop-wash k_v is advanced on a small window around the vessel only, half of dt_a before and
  * half after the uniform sub-steps, with its own sub-steps. Every sub-step time is t + (tick + 1/2) dt
@@ -35,10 +36,18 @@ enum { SCHEME_EXPLICIT = 1, SCHEME_ADI = 2 }; /* the items of the Enumeration pa
  * advection part and a diffusion part of n_d sub-steps (order alternating); the cursor (a, part, d)
  * says what comes next, so the work can be done in slices with the same operations in the same order. */
 typedef struct {
+    double mass_out, mass_released; /* accumulated by advance_run() */
+    int substeps;
+} Tally;
+
+typedef struct {
     double t, h, dt_a, dt, r;
     int n_a, n_d;
-    bool spinup, mixing;
+    bool spinup, mixing, adi;
     int a, part, d; /* cursor: next interval, part of it (0, 1), diffusion sub-step of that part */
+    int tries;      /* adi: steps of the interval's attempt under way (0: none), d its next step */
+    double lowest;  /* adi: the attempt's lowest value so far */
+    Tally attempt;  /* adi: the attempt's masses and steps */
 } Advance;
 
 typedef struct {
@@ -59,11 +68,6 @@ typedef struct {
     Advance spinup;      /* the spin-up, run in slices by model_initialize_slice */
     bool spinning, ready; /* spin-up under way; initial field complete */
 } Plume;
-
-typedef struct {
-    double mass_out, mass_released; /* accumulated by advance_run() */
-    int substeps;
-} Tally;
 
 #define AT(p, i, j) ((size_t)((j) + NG) * (size_t)(p)->stride + (size_t)((i) + NG))
 
@@ -555,36 +559,42 @@ static double adi_step(Plume *p, const Line *lx, const Line *ly, double *X, doub
     return lowest;
 }
 
-/* The uniform diffusion and the source over the interval [t0, t0 + dt] (scheme adi), in place on p->c,
- * in n steps, n = 1, 2, 4, ... the first that keeps the field >= 0 (or has a <= 1/2); returns n. */
-static int adi_diffuse(ModelInstance *m, Plume *p, double t0, double dt, int boundary, double u, double v,
-                       bool spinup, Tally *tally) {
-    double r = m->r[R_k] * dt / (p->dx * p->dx);
+/* The uniform diffusion and the source over interval a of the advance (scheme adi), in place on p->c, in
+ * n steps, n = 1, 2, 4, ... the first that keeps the field >= 0 (or has a <= 1/2). Stops after a step once
+ * *spent reaches budget (the attempt resumes from s); true when the interval is done. */
+static bool adi_diffuse(ModelInstance *m, Plume *p, Advance *s, int boundary, double u, double v, double budget,
+                        double *spent, Tally *tally) {
+    double dt = s->dt_a, t0 = s->t + s->a * dt, r = m->r[R_k] * dt / (p->dx * p->dx);
     int west = side_mode(boundary, -u), east = side_mode(boundary, u);
     int south = side_mode(boundary, -v), north = side_mode(boundary, v);
-    for (int n = 1;; n *= 2) {
+    if (s->tries == 0) s->tries = 1, s->d = 0, s->lowest = INFINITY, s->attempt = (Tally){0, 0, 0};
+    for (;;) {
+        int n = s->tries;
         Line lx, ly;
         line_setup(&lx, p->nx, 0.5 * r / n, west, east, p->lines);
         line_setup(&ly, p->ny, 0.5 * r / n, south, north, p->lines + 3 * p->nx);
-        Tally attempt = {0, 0, 0};
-        double lowest = INFINITY;
-        for (int q = 0; q < n; q++) {
+        while (s->d < n) {
+            int q = s->d++;
             Deposit d;
-            bool source = release(m, p, t0 + (q + 0.5) * dt / n, dt / n, spinup, &attempt, &d);
+            bool source = release(m, p, t0 + (q + 0.5) * dt / n, dt / n, s->spinup, &s->attempt, &d);
             double low = adi_step(p, &lx, &ly, q == 0 ? p->c : p->z, p->w, p->z, source ? &d : NULL,
-                                  &attempt.mass_out);
-            lowest = low < lowest ? low : lowest;
+                                  &s->attempt.mass_out);
+            s->lowest = low < s->lowest ? low : s->lowest;
+            *spent += 4.0 * (double)p->nx * p->ny; /* four passes a step */
+            if (s->d < n && *spent >= budget) return false;
         }
-        if (lowest >= 0 || r / n <= 1) {
-            double *t = p->c;
-            p->c = p->z;
-            p->z = t;
-            tally->mass_out += attempt.mass_out;
-            tally->mass_released += attempt.mass_released;
-            tally->substeps += n;
-            return n;
-        }
+        if (s->lowest >= 0 || r / n <= 1) break;
+        s->tries *= 2, s->d = 0, s->lowest = INFINITY, s->attempt = (Tally){0, 0, 0};
     }
+    double *t = p->c;
+    p->c = p->z;
+    p->z = t;
+    tally->mass_out += s->attempt.mass_out;
+    tally->mass_released += s->attempt.mass_released;
+    tally->substeps += s->tries;
+    s->tries = 0;
+    s->d = 0;
+    return true;
 }
 
 /* ------------------------------------------------------------------------- time stepping ---- */
@@ -603,7 +613,8 @@ static void advance_begin(ModelInstance *m, Plume *p, double t, double h, bool s
     /* prop-wash: half of the interval before the uniform diffusion and half after (Strang) */
     s->mixing = m->b[B_vessel_mixing] && !spinup && prepare_mixing(p, m, 0.5 * s->dt_a);
     double k = m->r[R_k];
-    s->n_d = m->i[I_scheme] == SCHEME_ADI ? 1 : (int)ceil(s->dt_a * k / (DIFFUSION_NUMBER * dx * dx));
+    s->adi = m->i[I_scheme] == SCHEME_ADI;
+    s->n_d = s->adi ? 1 : (int)ceil(s->dt_a * k / (DIFFUSION_NUMBER * dx * dx));
     if (s->n_d < 1) s->n_d = 1;
     s->dt = s->dt_a / s->n_d;
     s->r = k * s->dt / (dx * dx);
@@ -613,7 +624,7 @@ static void advance_begin(ModelInstance *m, Plume *p, double t, double h, bool s
 static double advance_fraction(const Advance *s) {
     bool even = s->a % 2 == 0; /* advection first */
     double done = (double)s->a * (s->n_d + 2) + (s->part == 1 ? (even ? 2 : s->n_d) : 0);
-    if (even == (s->part == 1)) done += s->d; /* in the diffusion part */
+    if (even == (s->part == 1) && !s->adi) done += s->d; /* in the diffusion part */
     return done / ((double)s->n_a * (s->n_d + 2));
 }
 
@@ -637,13 +648,12 @@ static bool advance_run(ModelInstance *m, Plume *p, Advance *s, double budget, T
                 tally->mass_out += advect(p, axis, nu, boundary);
             }
             spent += 2 * cells;
+        } else if (s->adi) {
+            if (s->tries == 0 && s->mixing) vessel_mixing(p);
+            if (!adi_diffuse(m, p, s, boundary, u, v, budget, &spent, tally)) return false;
+            if (s->mixing) vessel_mixing(p);
         } else {
             if (s->d == 0 && s->mixing) vessel_mixing(p);
-            if (m->i[I_scheme] == SCHEME_ADI) {
-                int steps = adi_diffuse(m, p, s->t + a * s->dt_a, s->dt_a, boundary, u, v, s->spinup, tally);
-                spent += 4.0 * steps * cells; /* four passes a step */
-                s->d = s->n_d;
-            }
             for (; s->d < s->n_d && spent < budget; s->d++) {
                 long tick = (long)a * s->n_d + s->d;
                 fill_ghosts(p, boundary, u, v);
