@@ -19,6 +19,9 @@
 #include <stdint.h>
 #include <stdio.h>
 #include <string.h>
+#ifdef _OPENMP
+#include <omp.h>
+#endif
 #include "model.h"
 
 #pragma GCC optimize("O3", "no-trapping-math")
@@ -56,7 +59,10 @@ typedef struct {
     double *c, *w;       /* padded field and work array, (nx + 2 NG) * (ny + 2 NG) */
     double *z;           /* second work array (scheme adi) */
     double *lines;       /* the ADI line factors: 3 nx for x, 3 ny for y */
-    double *scratch;     /* one line per source cell, nx + ny */
+    double *scratch;     /* one line for a deposit's solve, max(nx, ny) */
+    double *thread_flux; /* the threads' face fluxes, thread_flux_size each */
+    double *block_out;   /* the outflow of each block of a threaded sweep */
+    size_t thread_flux_size;
     int threads;
     double *flux;        /* 2 (nx + 1) face fluxes of the sweeps */
     int window;          /* largest side (cells) of the vessel-mixing window */
@@ -156,42 +162,88 @@ static void swap_fields(Plume *p) {
     p->w = t;
 }
 
+/* Rows j0 <= j < j1 of a sweep along x from p->c into p->w, with the faces in f (nx + 1); returns the
+ * sum of the outflows (Courant-number scaled). */
+static inline __attribute__((always_inline)) double advect_rows(Plume *p, double nu, int boundary, int j0, int j1,
+                                                                double *f) {
+    int n = p->nx;
+    double out = 0;
+    for (int line = j0; line < j1; line++) {
+        const double *src = p->c + AT(p, 0, line);
+        double *dst = p->w + AT(p, 0, line);
+        face_fluxes(f, src, 1, n + 1, nu);
+        if (boundary == BOUNDARY_CLOSED) f[0] = f[n] = 0;
+        out += f[n] - f[0];
+        for (int i = 0; i < n; i++) dst[i] = src[i] - (f[i + 1] - f[i]);
+    }
+    return out;
+}
+
+/* Columns i0 <= i < i1 of a sweep along y, row after row of faces (bottom and top, i1 - i0 each). */
+static inline __attribute__((always_inline)) double advect_columns(Plume *p, double nu, int boundary, int i0, int i1,
+                                                                   double *bottom, double *top) {
+    int count = i1 - i0, n = p->ny;
+    ptrdiff_t along = p->stride;
+    double out = 0;
+    face_fluxes(bottom, p->c + AT(p, i0, 0), along, count, nu);
+    if (boundary == BOUNDARY_CLOSED) memset(bottom, 0, sizeof(double) * (size_t)count);
+    for (int i = 0; i < count; i++) out -= bottom[i];
+    for (int j = 0; j < n; j++) {
+        const double *src = p->c + AT(p, i0, j);
+        double *dst = p->w + AT(p, i0, j);
+        face_fluxes(top, src + along, along, count, nu);
+        if (j == n - 1) {
+            if (boundary == BOUNDARY_CLOSED) memset(top, 0, sizeof(double) * (size_t)count);
+            for (int i = 0; i < count; i++) out += top[i];
+        }
+        for (int i = 0; i < count; i++) dst[i] = src[i] - (top[i] - bottom[i]);
+        double *t = bottom;
+        bottom = top;
+        top = t;
+    }
+    return out;
+}
+
 /* One sweep along x (axis 0) or y (axis 1) with Courant number nu; returns the mass that left. */
 __attribute__((target_clones("avx2", "default")))
 static double advect(Plume *p, int axis, double nu, int boundary) {
-    int n_lines = axis == 0 ? p->ny : p->nx, n = axis == 0 ? p->nx : p->ny;
-    ptrdiff_t along = axis == 0 ? 1 : p->stride;
-    double out = 0;
+    double out = axis == 0 ? advect_rows(p, nu, boundary, 0, p->ny, p->flux)
+                           : advect_columns(p, nu, boundary, 0, p->nx, p->flux, p->flux + (p->nx + 1));
+    swap_fields(p);
+    return boundary == BOUNDARY_OPEN ? out * p->dx * p->dx : 0;
+}
+
+#define ADVECT_ROWS 16         /* rows per block of a threaded sweep along x */
+#define ADVECT_COLUMNS 256     /* columns per block of a threaded sweep along y */
+#define THREADED_CELLS 1000000 /* grids from this size use the threads (below, a step is too short for them) */
+
+/* Block b of a sweep (scheme adi), faces in f; returns its outflow sum. */
+__attribute__((target_clones("avx2", "default")))
+static double advect_block(Plume *p, int axis, double nu, int boundary, int b, double *f) {
     if (axis == 0) {
-        double *f = p->flux;
-        for (int line = 0; line < n_lines; line++) {
-            const double *src = p->c + AT(p, 0, line);
-            double *dst = p->w + AT(p, 0, line);
-            face_fluxes(f, src, 1, n + 1, nu);
-            if (boundary == BOUNDARY_CLOSED) f[0] = f[n] = 0;
-            out += f[n] - f[0];
-            for (int i = 0; i < n; i++) dst[i] = src[i] - (f[i + 1] - f[i]);
-        }
-    } else {
-        /* rows of faces: bottom face of row j and top face of row j, for all columns at once */
-        double *bottom = p->flux, *top = p->flux + (p->nx + 1);
-        face_fluxes(bottom, p->c + AT(p, 0, 0), along, n_lines, nu);
-        if (boundary == BOUNDARY_CLOSED) memset(bottom, 0, sizeof(double) * (size_t)n_lines);
-        for (int i = 0; i < n_lines; i++) out -= bottom[i];
-        for (int j = 0; j < n; j++) {
-            const double *src = p->c + AT(p, 0, j);
-            double *dst = p->w + AT(p, 0, j);
-            face_fluxes(top, src + along, along, n_lines, nu);
-            if (j == n - 1) {
-                if (boundary == BOUNDARY_CLOSED) memset(top, 0, sizeof(double) * (size_t)n_lines);
-                for (int i = 0; i < n_lines; i++) out += top[i];
-            }
-            for (int i = 0; i < n_lines; i++) dst[i] = src[i] - (top[i] - bottom[i]);
-            double *t = bottom;
-            bottom = top;
-            top = t;
-        }
+        int j1 = (b + 1) * ADVECT_ROWS < p->ny ? (b + 1) * ADVECT_ROWS : p->ny;
+        return advect_rows(p, nu, boundary, b * ADVECT_ROWS, j1, f);
     }
+    int i1 = (b + 1) * ADVECT_COLUMNS < p->nx ? (b + 1) * ADVECT_COLUMNS : p->nx;
+    return advect_columns(p, nu, boundary, b * ADVECT_COLUMNS, i1, f, f + ADVECT_COLUMNS);
+}
+
+/* advect() in blocks shared among the threads (scheme adi): the blocks and the order of the sum of their
+ * outflows do not depend on the thread count, so neither do the results. */
+static double advect_threaded(Plume *p, int axis, double nu, int boundary) {
+    int blocks = axis == 0 ? (p->ny + ADVECT_ROWS - 1) / ADVECT_ROWS : (p->nx + ADVECT_COLUMNS - 1) / ADVECT_COLUMNS;
+    bool threaded = p->threads > 1 && (double)p->nx * p->ny >= THREADED_CELLS;
+#pragma omp parallel for schedule(static) num_threads(p->threads) if (threaded)
+    for (int b = 0; b < blocks; b++) {
+#ifdef _OPENMP
+        double *f = p->thread_flux + (size_t)omp_get_thread_num() * p->thread_flux_size;
+#else
+        double *f = p->thread_flux;
+#endif
+        p->block_out[b] = advect_block(p, axis, nu, boundary, b, f);
+    }
+    double out = 0;
+    for (int b = 0; b < blocks; b++) out += p->block_out[b];
     swap_fields(p);
     return boundary == BOUNDARY_OPEN ? out * p->dx * p->dx : 0;
 }
@@ -346,18 +398,18 @@ static void deposit(const Plume *p, double *f, const Deposit *d) {
 /* ------------------------------------------------------------ implicit diffusion (ADI) ---- */
 
 /* Scheme adi: the uniform diffusion over an advection interval by Peaceman-Rachford steps,
- *   (I - a Dx) c* = (I + a Dy) c + a f,   (I - a Dy) c' = (I + a Dx) c* + a f,   a = k dt / (2 dx^2),
+ *   (I - a Dx) c* = (I + a Dy) c + f dt/2,   (I - a Dy) c' = (I + a Dx) c* + f dt/2,   a = k dt / (2 dx^2),
  * f the source's deposit per unit time (so the source adds dt (I - a Dy)^-1 (I - a Dx)^-1 f, >= 0 at any
  * a). Second order in time and space, unconditionally stable; positive when a <= 1/2 (every explicit
  * half is then a convex combination and every implicit one an M-matrix inverse). Above that a step is
  * kept only if the whole field is >= 0 after it, else the interval is redone in 2, 4, ... steps, down to
  * a <= 1/2 if need be. The line solves are independent: rows (blocks of BLOCK_ROWS) or chunks of
- * BLOCK_COLUMNS columns shared among the threads, the same blocks for any thread count (the same bits). */
+ * columns shared among the threads; each value is computed by the same operations whatever thread
+ * computes it, and the sums are taken serially (the same bits for any thread count). */
 
 #define BLOCK_ROWS 8       /* rows solved together along x (independent recurrences in flight) */
 #define BLOCK_COLUMNS 256  /* most columns per chunk of the solves along y */
 #define CHUNK_BYTES 262144 /* a chunk of columns: about this much, so that it stays in cache between sweeps */
-#define THREADED_CELLS 1000000 /* grids from this size use the threads (below, a step is too short for them) */
 
 /* The line system -a x[i-1] + (1 + 2a) x[i] - a x[i+1] = d[i], i < n, factored (Thomas); an end with a
  * zero-flux ghost (copy, mirror) has 1 + a on the diagonal, one with a clean ghost (0) 1 + 2a; periodic
@@ -645,7 +697,7 @@ static bool advance_run(ModelInstance *m, Plume *p, Advance *s, double budget, T
                 double nu = (axis == 0 ? u : v) * s->dt_a / p->dx;
                 if (nu == 0) continue;
                 fill_ghosts(p, boundary, u, v);
-                tally->mass_out += advect(p, axis, nu, boundary);
+                tally->mass_out += s->adi ? advect_threaded(p, axis, nu, boundary) : advect(p, axis, nu, boundary);
             }
             spent += 2 * cells;
         } else if (s->adi) {
@@ -822,6 +874,9 @@ ModelStatus model_initialize(ModelInstance *m) {
     p->z = adi ? allocate(m, cells, sizeof(double)) : NULL;
     p->lines = adi ? allocate(m, 3 * (size_t)(nx + ny), sizeof(double)) : NULL;
     p->scratch = adi ? allocate(m, (size_t)(nx > ny ? nx : ny), sizeof(double)) : NULL;
+    p->thread_flux_size = (size_t)(nx + 1 > 2 * ADVECT_COLUMNS ? nx + 1 : 2 * ADVECT_COLUMNS);
+    p->thread_flux = adi ? allocate(m, p->thread_flux_size * (size_t)p->threads, sizeof(double)) : NULL;
+    p->block_out = adi ? allocate(m, (size_t)(ny / ADVECT_ROWS + nx / ADVECT_COLUMNS + 2), sizeof(double)) : NULL;
     double side = 2 * ceil(3 * m->r[R_vessel_mixing_radius] / p->dx) + 3, longest = nx > ny ? nx : ny;
     p->window = m->b[B_vessel_mixing] ? (int)(side < longest ? side : longest) : 1; /* at most the grid */
     size_t window_cells = (size_t)p->window * (size_t)p->window;
@@ -829,7 +884,7 @@ ModelStatus model_initialize(ModelInstance *m) {
     p->mix_east = allocate(m, window_cells, sizeof(double));
     p->mix_north = allocate(m, window_cells, sizeof(double));
     if (!p->c || !p->w || !p->flux || !p->mix_old || !p->mix_east || !p->mix_north
-        || (adi && (!p->z || !p->lines || !p->scratch))) {
+        || (adi && (!p->z || !p->lines || !p->scratch || !p->thread_flux || !p->block_out))) {
         model_log(m, MODEL_ERROR, "out of memory for a %d x %d grid", nx, ny);
         return MODEL_ERROR;
     }
@@ -942,6 +997,8 @@ void model_free(ModelInstance *m) {
     m->callbacks.freeMemory(p->z);
     m->callbacks.freeMemory(p->lines);
     m->callbacks.freeMemory(p->scratch);
+    m->callbacks.freeMemory(p->thread_flux);
+    m->callbacks.freeMemory(p->block_out);
     m->callbacks.freeMemory(p->mix_old);
     m->callbacks.freeMemory(p->mix_east);
     m->callbacks.freeMemory(p->mix_north);
