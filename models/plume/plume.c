@@ -520,31 +520,32 @@ static double half_y(const Plume *p, const Line *l, const double *Y, double *Z, 
         double inv = l->inv[j];
         for (int q = 0; q < count; q++) z[q] = (e * y[q] + a * (y[q - 1] + y[q + 1]) + a * below[q]) * inv;
     }
-    double lowest = INFINITY;
+    double low[BLOCK_COLUMNS]; /* the lowest value of each column (an elementwise min vectorises) */
+    const double *top = Z + AT(p, i0, n - 1);
+    for (int q = 0; q < count; q++) low[q] = top[q];
     for (int j = n - 2; j >= 0; j--) {
         double *restrict z = Z + AT(p, i0, j);
         const double *restrict above = z + s;
         double gain = l->gain[j];
         for (int q = 0; q < count; q++) {
             z[q] += gain * above[q];
-            lowest = z[q] < lowest ? z[q] : lowest;
+            low[q] = z[q] < low[q] ? z[q] : low[q];
         }
     }
-    const double *top = Z + AT(p, i0, n - 1);
-    for (int q = 0; q < count; q++) lowest = top[q] < lowest ? top[q] : lowest;
     if (l->periodic) {
         double f[BLOCK_COLUMNS];
         const double *first = Z + AT(p, i0, 0), *last = Z + AT(p, i0, n - 1);
-        for (int q = 0; q < count; q++) f[q] = l->cyc_low * first[q] + l->cyc_high * last[q];
-        lowest = INFINITY; /* of the corrected values */
+        for (int q = 0; q < count; q++) f[q] = l->cyc_low * first[q] + l->cyc_high * last[q], low[q] = INFINITY;
         for (int j = 0; j < n; j++) {
             double *restrict z = Z + AT(p, i0, j), c = l->cyc[j];
             for (int q = 0; q < count; q++) {
                 z[q] -= f[q] * c;
-                lowest = z[q] < lowest ? z[q] : lowest;
+                low[q] = z[q] < low[q] ? z[q] : low[q];
             }
         }
     }
+    double lowest = INFINITY;
+    for (int q = 0; q < count; q++) lowest = low[q] < lowest ? low[q] : lowest;
     return lowest;
 }
 
