@@ -524,8 +524,15 @@ def test_sampling_is_bilinear_with_direct_feedthrough(plume_fmu: Path, tmp_path:
     np.testing.assert_allclose(after, expected, rtol=1e-12, atol=1e-14)
 
 
-def test_fmu_state_restore_repeats_the_run_exactly(plume_fmu: Path):
-    parameters = {**SMALL, "release_rate": 30.0, "source_x": -3.0, "current_turn_rate": 0.03}
+@pytest.mark.parametrize("scheme", list(SCHEMES))
+def test_fmu_state_restore_repeats_the_run_exactly(plume_fmu: Path, scheme: str):
+    parameters = {
+        **SMALL,
+        "release_rate": 30.0,
+        "source_x": -3.0,
+        "current_turn_rate": 0.03,
+        "scheme": SCHEMES[scheme],
+    }
     slave, vr = _instantiate(plume_fmu, parameters, 10.0)
     refs = [vr[n] for n in ("c[1]", "total_mass", "mass_out", "mass_released")]
     slave.setReal([vr["query_x[1]"]], [0.0])
