@@ -41,7 +41,7 @@ from plumecosim.toolchain.build import CFLAGS, build_model
 REPO = Path(__file__).resolve().parent.parent
 SIDE, DX, K, U, V, WIDTH, MASS, DURATION = 80.0, 0.25, 1.2, 0.1, 0.05, 2.0, 1.0e4, 60.0
 LARGE_SIDE = 400.0
-SCHEMES = {"explicit": 1, "adi": 2}  # the items of the Plume's Enumeration parameter `scheme`
+SCHEMES = {"explicit": 0, "adi": 1}  # the values of the Plume's parameter `scheme`
 N = round(SIDE / DX)
 AGE0 = WIDTH**2 / (2 * K)
 

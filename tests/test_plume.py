@@ -134,7 +134,7 @@ def _set(slave: FMU2Slave, variable, value) -> None:
     vr = [variable.valueReference]
     if variable.type == "Real":
         slave.setReal(vr, [float(value)])
-    elif variable.type in ("Integer", "Enumeration"):
+    elif variable.type == "Integer":
         slave.setInteger(vr, [int(value)])
     elif variable.type == "Boolean":
         slave.setBoolean(vr, [bool(value)])
@@ -149,7 +149,7 @@ def plume_fmu(fmus: Path) -> Path:
 
 # ------------------------------------------------------------------------------- exact puff ----
 
-SCHEMES = {"explicit": 1, "adi": 2}  # the items of the Enumeration parameter `scheme`
+SCHEMES = {"explicit": 0, "adi": 1}  # the values of the parameter `scheme`
 
 PUFF = {"k": 1.2, "u": 0.1, "v": 0.05, "width": 2.0, "mass": 1.0e4, "x": -3.0, "y": -1.5, "duration": 60.0}
 
@@ -566,7 +566,7 @@ def test_fmu_state_restore_repeats_the_run_exactly(plume_fmu: Path, scheme: str)
         ({"dx": 0.4}, "min_feature_size = 0.5 must be >= 2*dx"),
         ({"dx": 0.3, "min_feature_size": 0.6}, "must divide the domain"),
         ({"boundary": 7}, "parameter boundary = 7 must be one of 0 (open), 1 (closed), 2 (periodic)"),
-        ({"scheme": 3}, "parameter scheme = 3 must be 1 (explicit) or 2 (adi)"),
+        ({"scheme": 3}, "parameter scheme = 3 must be one of 0 (explicit), 1 (adi)"),
         ({"threads": 0}, "parameter threads = 0 must be"),
         ({"puff_mass": 10.0, "current_u0": 1.0}, "domain too small for the run"),
         (

@@ -288,7 +288,7 @@ def _plume_in_slices(on_slice, spin_up: dict = _SPIN_UP) -> tuple[list[float], o
     return values.tolist(), plume
 
 
-@pytest.mark.parametrize(("scheme", "slices"), [(1, 50), (2, 20)], ids=["explicit", "adi"])
+@pytest.mark.parametrize(("scheme", "slices"), [(0, 50), (1, 20)], ids=["explicit", "adi"])
 def test_the_plume_spin_up_in_slices_is_bit_identical_to_fmpys_one_call(scheme: int, slices: int):
     """The spin-up run in many slices from plumecosim gives the same bits as fmpy's simulate_fmu,
     which knows nothing of the slices (the whole spin-up in its first get). The adi scheme's slices

@@ -54,7 +54,7 @@ def test_case1_metrics_with_the_explicit_plume_scheme_differ_by_less_than_the_no
     0.04-0.09 m, 0.24-0.25 m, 0.008-0.017 m/s, 0.005-0.021, 1.5-3.0 deg, 0.014-0.020 and 0.007-0.016:
     only the saturation fraction moves more than the seed moves it."""
     adi, _ = case_metrics["paper_case1"]
-    explicit = run_scenario(SCENARIOS / "paper_case1.toml", tmp_path, ["plume.scheme=explicit"])
+    explicit = run_scenario(SCENARIOS / "paper_case1.toml", tmp_path, ["plume.scheme=0"])
     bounds = {
         "rms_mean_reading_error_ppb": 0.1, "mean_reading_ppb": 0.1, "mean_distance_to_curve_m": 0.03,
         "max_distance_to_curve_m": 0.25, "mean_speed_over_ground_m_s": 0.03, "laps": 0.03,

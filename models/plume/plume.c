@@ -33,7 +33,7 @@
 
 enum { BOUNDARY_OPEN = 0, BOUNDARY_CLOSED = 1, BOUNDARY_PERIODIC = 2 };
 enum { GHOST_ZERO, GHOST_COPY, GHOST_MIRROR, GHOST_WRAP }; /* clean inflow, outflow, wall, periodic */
-enum { SCHEME_EXPLICIT = 1, SCHEME_ADI = 2 }; /* the items of the Enumeration parameter `scheme` */
+enum { SCHEME_EXPLICIT = 0, SCHEME_ADI = 1 }; /* the values of the parameter `scheme` */
 
 /* The advance of the field from t to t + h as a resumable loop: n_a advection intervals of dt_a, each an
  * advection part and a diffusion part of n_d sub-steps (order alternating); the cursor (a, part, d)
@@ -808,8 +808,6 @@ static bool check_parameters(ModelInstance *m, int *nx, int *ny) {
         FAIL("parameter dx = %g is too coarse: min_feature_size = %g must be >= 2*dx", dx, m->r[R_min_feature_size]);
     if (m->r[R_puff_mass] > 0 && !(m->r[R_puff_width] >= dx))
         FAIL("parameter puff_width = %g must be >= dx = %g to be resolved", m->r[R_puff_width], dx);
-    if (m->i[I_scheme] != SCHEME_EXPLICIT && m->i[I_scheme] != SCHEME_ADI)
-        FAIL("parameter scheme = %d must be 1 (explicit) or 2 (adi)", m->i[I_scheme]);
     if (m->b[B_vessel_mixing]) {
         if (!(m->r[R_vessel_mixing_radius] >= dx))
             FAIL("parameter vessel_mixing_radius = %g must be >= dx = %g", m->r[R_vessel_mixing_radius], dx);
