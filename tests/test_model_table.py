@@ -74,3 +74,11 @@ def test_enumeration_and_exact_output_in_the_model_description() -> None:
     assert '<Item name="high" value="3"/>' in xml
     steps = xml.split('name="steps"')[1].split("</ScalarVariable>")[0]
     assert 'initial="exact"' in steps and '<Integer start="0"/>' in steps
+
+
+def test_model_cflags_are_read_and_checked(tmp_path: Path) -> None:
+    assert load_model_table(MODELS / "plume" / "model.toml").cflags == ["-fopenmp"]
+    path = tmp_path / "model.toml"
+    path.write_text('[model]\nname = "M"\ncflags = "-fopenmp"\n')
+    with pytest.raises(ModelTableError, match=r"model.cflags '-fopenmp': expected a list of compiler flags"):
+        load_model_table(path)

@@ -125,6 +125,9 @@ def load_model_table(path: str | Path) -> ModelTable:
     name = model["name"]
     if not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", name):
         raise ModelTableError(f"{path}: model.name '{name}' must be a C identifier")
+    cflags = model.get("cflags", [])
+    if not isinstance(cflags, list) or not all(isinstance(f, str) for f in cflags):
+        raise ModelTableError(f"{path}: model.cflags {cflags!r}: expected a list of compiler flags (strings)")
     table = ModelTable(
         name=name,
         description=model.get("description", ""),
@@ -132,7 +135,7 @@ def load_model_table(path: str | Path) -> ModelTable:
         sources=list(model.get("sources", [])),
         generator=model.get("generator"),
         can_get_set_state=bool(model.get("can_get_set_state", True)),
-        cflags=list(model.get("cflags", [])),
+        cflags=cflags,
     )
     counts = dict.fromkeys(TYPES, 0)
     raw: list[Variable] = []
