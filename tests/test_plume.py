@@ -419,20 +419,24 @@ def test_the_explicit_scheme_gives_the_bits_it_gave_before_the_adi_scheme(plume_
 
 
 def test_adi_results_do_not_depend_on_the_thread_count(plume_fmu: Path, tmp_path: Path):
-    # 1000 x 1000 cells: at the size from which the adi scheme uses its threads
+    # 1000 x 1000 cells: at the size from which the adi scheme uses its threads; a puff at the east edge
+    # so that mass leaves (the outflow is summed over the blocks the threads share)
     parameters = {
         "x_min": -125.0, "x_max": 125.0, "y_min": -125.0, "y_max": 125.0, "spinup_time": 0.0,
-        "release_rate": 50.0, "source_x": 2.0, "puff_mass": 500.0, "puff_x": -3.0, "puff_width": 1.5,
+        "release_rate": 50.0, "source_x": 2.0, "puff_mass": 500.0, "puff_x": 122.0, "puff_width": 1.5,
         "current_v0": -0.1, "vessel_mixing": True, "scheme": SCHEMES["adi"], "snapshot_interval": 3.0,
     }  # fmt: skip
-    fields = []
+    fields, outputs = [], []
     for threads in (1, 2, 3):
         snapshots = tmp_path / f"field_{threads}.bin"
         parameters_here = {**parameters, "threads": threads, "snapshot_file": str(snapshots)}
         run = run_plume(plume_fmu, parameters_here, 3.0, 1.0, {"usv_x": 1.0, "usv_thrust": 100.0})
         assert run.error is None, run.messages
         fields.append(snapshots.read_bytes())
+        outputs.append(run.outputs)
+    assert outputs[0]["mass_out"][-1] > 1.0
     assert fields[0] == fields[1] == fields[2]
+    assert outputs[0] == outputs[1] == outputs[2]  # the masses too
 
 
 @pytest.mark.parametrize(("spinup_time", "step", "redone"), [(120.0, 1.0, False), (0.0, 2.0, True)])
