@@ -3,8 +3,9 @@
  * Finite volume, cell averages c(i, j) at cell centres (x_min + (i + 1/2) dx, y_min + (j + 1/2) dx).
  * One macro step h is split into n_a advection intervals dt_a (Courant number <= COURANT); each
  * interval runs the two dimensional advection sweeps (van Leer limited, Lax-Wendroff corrected
- * upwind fluxes: TVD, so positive and without new extrema) and n_d explicit 5-point diffusion
- * sub-steps of the uniform k (diffusion number k dt / dx^2 <= DIFFUSION_NUMBER < 1/4: positive), the
+ * upwind fluxes: TVD, so positive and without new extrema) and the diffusion of the uniform k: scheme
+ * explicit, n_d 5-point sub-steps (diffusion number k dt / dx^2 <= DIFFUSION_NUMBER < 1/4: positive), or
+ * scheme adi, one Peaceman-Rachford step (more only to stay positive; see adi_diffuse), the
  * order of the two parts alternating from one interval to the next (second order splitting). The
  * vessel's prop-wash k_v is advanced on a small window around the vessel only, half of dt_a before and
  * half after the uniform sub-steps, with its own sub-steps. Every sub-step time is t + (tick + 1/2) dt
@@ -12,10 +13,15 @@
  * chosen at load time; the same operations in the same order, so the same bits). The spin-up runs in
  * slices (model_initialize_slice; a slice stops after a sub-step, so slicing changes no bit). See readme.md.
  */
+#include <dlfcn.h>
 #include <errno.h>
 #include <math.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <string.h>
+#ifdef _OPENMP
+#include <omp.h>
+#endif
 #include "model.h"
 
 #pragma GCC optimize("O3", "no-trapping-math")
@@ -27,21 +33,37 @@
 
 enum { BOUNDARY_OPEN = 0, BOUNDARY_CLOSED = 1, BOUNDARY_PERIODIC = 2 };
 enum { GHOST_ZERO, GHOST_COPY, GHOST_MIRROR, GHOST_WRAP }; /* clean inflow, outflow, wall, periodic */
+enum { SCHEME_EXPLICIT = 0, SCHEME_ADI = 1 }; /* the values of the parameter `scheme` */
 
 /* The advance of the field from t to t + h as a resumable loop: n_a advection intervals of dt_a, each an
  * advection part and a diffusion part of n_d sub-steps (order alternating); the cursor (a, part, d)
  * says what comes next, so the work can be done in slices with the same operations in the same order. */
 typedef struct {
+    double mass_out, mass_released; /* accumulated by advance_run() */
+    int substeps;
+} Tally;
+
+typedef struct {
     double t, h, dt_a, dt, r;
     int n_a, n_d;
-    bool spinup, mixing;
+    bool spinup, mixing, adi;
     int a, part, d; /* cursor: next interval, part of it (0, 1), diffusion sub-step of that part */
+    int tries;      /* adi: steps of the interval's attempt under way (0: none), d its next step */
+    double lowest;  /* adi: the attempt's lowest value so far */
+    Tally attempt;  /* adi: the attempt's masses and steps */
 } Advance;
 
 typedef struct {
     int nx, ny, stride; /* stride = nx + 2 NG */
     double dx, xc0, yc0; /* cell size and centre of cell (0, 0) */
     double *c, *w;       /* padded field and work array, (nx + 2 NG) * (ny + 2 NG) */
+    double *z;           /* second work array (scheme adi) */
+    double *lines;       /* the ADI line factors: 3 nx for x, 3 ny for y */
+    double *scratch;     /* one line for a deposit's solve, max(nx, ny) */
+    double *thread_flux; /* the threads' face fluxes, thread_flux_size each */
+    double *block_out;   /* the outflow of each block of a threaded sweep */
+    size_t thread_flux_size;
+    int threads;
     double *flux;        /* 2 (nx + 1) face fluxes of the sweeps */
     int window;          /* largest side (cells) of the vessel-mixing window */
     int mix_i0, mix_j0, mix_nw, mix_mw, mix_n; /* the window's first cell, size and sub-step count */
@@ -52,11 +74,6 @@ typedef struct {
     Advance spinup;      /* the spin-up, run in slices by model_initialize_slice */
     bool spinning, ready; /* spin-up under way; initial field complete */
 } Plume;
-
-typedef struct {
-    double mass_out, mass_released; /* accumulated by advance_run() */
-    int substeps;
-} Tally;
 
 #define AT(p, i, j) ((size_t)((j) + NG) * (size_t)(p)->stride + (size_t)((i) + NG))
 
@@ -98,11 +115,17 @@ static void fill_line(double *line, int n, ptrdiff_t s, int mode_low, int mode_h
     }
 }
 
+static void fill_x_ghosts(const Plume *p, double *f, int west, int east) {
+    for (int j = 0; j < p->ny; j++) fill_line(f + AT(p, 0, j), p->nx, 1, west, east);
+}
+
+static void fill_y_ghosts(const Plume *p, double *f, int south, int north) {
+    for (int i = 0; i < p->nx; i++) fill_line(f + AT(p, i, 0), p->ny, p->stride, south, north);
+}
+
 static void fill_ghosts(Plume *p, int boundary, double u, double v) {
-    int west = side_mode(boundary, -u), east = side_mode(boundary, u);
-    int south = side_mode(boundary, -v), north = side_mode(boundary, v);
-    for (int j = 0; j < p->ny; j++) fill_line(p->c + AT(p, 0, j), p->nx, 1, west, east);
-    for (int i = 0; i < p->nx; i++) fill_line(p->c + AT(p, i, 0), p->ny, p->stride, south, north);
+    fill_x_ghosts(p, p->c, side_mode(boundary, -u), side_mode(boundary, u));
+    fill_y_ghosts(p, p->c, side_mode(boundary, -v), side_mode(boundary, v));
 }
 
 /* --------------------------------------------------------------------------- advection ---- */
@@ -139,42 +162,88 @@ static void swap_fields(Plume *p) {
     p->w = t;
 }
 
+/* Rows j0 <= j < j1 of a sweep along x from p->c into p->w, with the faces in f (nx + 1); returns the
+ * sum of the outflows (Courant-number scaled). */
+static inline __attribute__((always_inline)) double advect_rows(Plume *p, double nu, int boundary, int j0, int j1,
+                                                                double *f) {
+    int n = p->nx;
+    double out = 0;
+    for (int line = j0; line < j1; line++) {
+        const double *src = p->c + AT(p, 0, line);
+        double *dst = p->w + AT(p, 0, line);
+        face_fluxes(f, src, 1, n + 1, nu);
+        if (boundary == BOUNDARY_CLOSED) f[0] = f[n] = 0;
+        out += f[n] - f[0];
+        for (int i = 0; i < n; i++) dst[i] = src[i] - (f[i + 1] - f[i]);
+    }
+    return out;
+}
+
+/* Columns i0 <= i < i1 of a sweep along y, row after row of faces (bottom and top, i1 - i0 each). */
+static inline __attribute__((always_inline)) double advect_columns(Plume *p, double nu, int boundary, int i0, int i1,
+                                                                   double *bottom, double *top) {
+    int count = i1 - i0, n = p->ny;
+    ptrdiff_t along = p->stride;
+    double out = 0;
+    face_fluxes(bottom, p->c + AT(p, i0, 0), along, count, nu);
+    if (boundary == BOUNDARY_CLOSED) memset(bottom, 0, sizeof(double) * (size_t)count);
+    for (int i = 0; i < count; i++) out -= bottom[i];
+    for (int j = 0; j < n; j++) {
+        const double *src = p->c + AT(p, i0, j);
+        double *dst = p->w + AT(p, i0, j);
+        face_fluxes(top, src + along, along, count, nu);
+        if (j == n - 1) {
+            if (boundary == BOUNDARY_CLOSED) memset(top, 0, sizeof(double) * (size_t)count);
+            for (int i = 0; i < count; i++) out += top[i];
+        }
+        for (int i = 0; i < count; i++) dst[i] = src[i] - (top[i] - bottom[i]);
+        double *t = bottom;
+        bottom = top;
+        top = t;
+    }
+    return out;
+}
+
 /* One sweep along x (axis 0) or y (axis 1) with Courant number nu; returns the mass that left. */
 __attribute__((target_clones("avx2", "default")))
 static double advect(Plume *p, int axis, double nu, int boundary) {
-    int n_lines = axis == 0 ? p->ny : p->nx, n = axis == 0 ? p->nx : p->ny;
-    ptrdiff_t along = axis == 0 ? 1 : p->stride;
-    double out = 0;
+    double out = axis == 0 ? advect_rows(p, nu, boundary, 0, p->ny, p->flux)
+                           : advect_columns(p, nu, boundary, 0, p->nx, p->flux, p->flux + (p->nx + 1));
+    swap_fields(p);
+    return boundary == BOUNDARY_OPEN ? out * p->dx * p->dx : 0;
+}
+
+#define ADVECT_ROWS 16         /* rows per block of a threaded sweep along x */
+#define ADVECT_COLUMNS 256     /* columns per block of a threaded sweep along y */
+#define THREADED_CELLS 1000000 /* grids from this size use the threads (below, a step is too short for them) */
+
+/* Block b of a sweep (scheme adi), faces in f; returns its outflow sum. */
+__attribute__((target_clones("avx2", "default")))
+static double advect_block(Plume *p, int axis, double nu, int boundary, int b, double *f) {
     if (axis == 0) {
-        double *f = p->flux;
-        for (int line = 0; line < n_lines; line++) {
-            const double *src = p->c + AT(p, 0, line);
-            double *dst = p->w + AT(p, 0, line);
-            face_fluxes(f, src, 1, n + 1, nu);
-            if (boundary == BOUNDARY_CLOSED) f[0] = f[n] = 0;
-            out += f[n] - f[0];
-            for (int i = 0; i < n; i++) dst[i] = src[i] - (f[i + 1] - f[i]);
-        }
-    } else {
-        /* rows of faces: bottom face of row j and top face of row j, for all columns at once */
-        double *bottom = p->flux, *top = p->flux + (p->nx + 1);
-        face_fluxes(bottom, p->c + AT(p, 0, 0), along, n_lines, nu);
-        if (boundary == BOUNDARY_CLOSED) memset(bottom, 0, sizeof(double) * (size_t)n_lines);
-        for (int i = 0; i < n_lines; i++) out -= bottom[i];
-        for (int j = 0; j < n; j++) {
-            const double *src = p->c + AT(p, 0, j);
-            double *dst = p->w + AT(p, 0, j);
-            face_fluxes(top, src + along, along, n_lines, nu);
-            if (j == n - 1) {
-                if (boundary == BOUNDARY_CLOSED) memset(top, 0, sizeof(double) * (size_t)n_lines);
-                for (int i = 0; i < n_lines; i++) out += top[i];
-            }
-            for (int i = 0; i < n_lines; i++) dst[i] = src[i] - (top[i] - bottom[i]);
-            double *t = bottom;
-            bottom = top;
-            top = t;
-        }
+        int j1 = (b + 1) * ADVECT_ROWS < p->ny ? (b + 1) * ADVECT_ROWS : p->ny;
+        return advect_rows(p, nu, boundary, b * ADVECT_ROWS, j1, f);
     }
+    int i1 = (b + 1) * ADVECT_COLUMNS < p->nx ? (b + 1) * ADVECT_COLUMNS : p->nx;
+    return advect_columns(p, nu, boundary, b * ADVECT_COLUMNS, i1, f, f + ADVECT_COLUMNS);
+}
+
+/* advect() in blocks shared among the threads (scheme adi): the blocks and the order of the sum of their
+ * outflows do not depend on the thread count, so neither do the results. */
+static double advect_threaded(Plume *p, int axis, double nu, int boundary) {
+    int blocks = axis == 0 ? (p->ny + ADVECT_ROWS - 1) / ADVECT_ROWS : (p->nx + ADVECT_COLUMNS - 1) / ADVECT_COLUMNS;
+    bool threaded = p->threads > 1 && (double)p->nx * p->ny >= THREADED_CELLS;
+#pragma omp parallel for schedule(static) num_threads(p->threads) if (threaded)
+    for (int b = 0; b < blocks; b++) {
+#ifdef _OPENMP
+        double *f = p->thread_flux + (size_t)omp_get_thread_num() * p->thread_flux_size;
+#else
+        double *f = p->thread_flux;
+#endif
+        p->block_out[b] = advect_block(p, axis, nu, boundary, b, f);
+    }
+    double out = 0;
+    for (int b = 0; b < blocks; b++) out += p->block_out[b];
     swap_fields(p);
     return boundary == BOUNDARY_OPEN ? out * p->dx * p->dx : 0;
 }
@@ -271,39 +340,314 @@ static void vessel_mixing(Plume *p) {
 
 /* --------------------------------------------------------------------------- sources ---- */
 
-/* Deposit mass into p->w by area weighting over the four nearest cell centres; false if the
- * point is not between the first and last cell centres. */
-static bool deposit(Plume *p, double x, double y, double mass) {
+/* A deposit: the values added to cells (i, j), (i + 1, j), (i, j + 1), (i + 1, j + 1). */
+typedef struct {
+    int i, j;
+    double amount[4];
+} Deposit;
+
+/* Area weighting of mass over the four nearest cell centres; false if the point is not between the
+ * first and last cell centres. */
+static bool locate(const Plume *p, double x, double y, double mass, Deposit *d) {
     double fx = (x - p->xc0) / p->dx, fy = (y - p->yc0) / p->dx;
     if (!(fx >= 0 && fx <= p->nx - 1 && fy >= 0 && fy <= p->ny - 1)) return false;
     int i = (int)fx, j = (int)fy;
     if (i > p->nx - 2) i = p->nx - 2;
     if (j > p->ny - 2) j = p->ny - 2;
     double wx = fx - i, wy = fy - j, amount = mass / (p->dx * p->dx);
-    size_t k = AT(p, i, j), s = (size_t)p->stride;
-    p->w[k] += amount * (1 - wx) * (1 - wy);
-    p->w[k + 1] += amount * wx * (1 - wy);
-    p->w[k + s] += amount * (1 - wx) * wy;
-    p->w[k + s + 1] += amount * wx * wy;
+    d->i = i;
+    d->j = j;
+    d->amount[0] = amount * (1 - wx) * (1 - wy);
+    d->amount[1] = amount * wx * (1 - wy);
+    d->amount[2] = amount * (1 - wx) * wy;
+    d->amount[3] = amount * wx * wy;
     return true;
 }
 
-static void release(ModelInstance *m, Plume *p, double t_mid, double dt, bool spinup, Tally *tally) {
+/* The source's deposit over a sub-step of dt at t_mid into d (mass counted in tally); false if none. */
+static bool release(ModelInstance *m, Plume *p, double t_mid, double dt, bool spinup, Tally *tally, Deposit *d) {
     double q = m->r[R_release_rate];
-    if (!(q > 0)) return;
+    if (!(q > 0)) return false;
     double x = m->r[R_source_x], y = m->r[R_source_y];
     if (!spinup) {
-        if (t_mid < m->r[R_source_on_time] || t_mid >= m->r[R_source_off_time]) return;
+        if (t_mid < m->r[R_source_on_time] || t_mid >= m->r[R_source_off_time]) return false;
         x += m->r[R_source_drift_u] * (t_mid - m->start_time);
         y += m->r[R_source_drift_v] * (t_mid - m->start_time);
     }
-    if (deposit(p, x, y, q * dt)) {
+    if (locate(p, x, y, q * dt, d)) {
         tally->mass_released += q * dt;
-    } else if (!p->warned_source) {
+        return true;
+    }
+    if (!p->warned_source) {
         p->warned_source = true;
         model_log(m, MODEL_WARNING, "source at (%g, %g) m left the grid at t = %g s; it releases nothing "
                   "while outside", x, y, t_mid);
     }
+    return false;
+}
+
+/* Add a deposit into the padded array f. */
+static void deposit(const Plume *p, double *f, const Deposit *d) {
+    size_t k = AT(p, d->i, d->j), s = (size_t)p->stride;
+    f[k] += d->amount[0];
+    f[k + 1] += d->amount[1];
+    f[k + s] += d->amount[2];
+    f[k + s + 1] += d->amount[3];
+}
+
+/* ------------------------------------------------------------ implicit diffusion (ADI) ---- */
+
+/* Scheme adi: the uniform diffusion over an advection interval by Peaceman-Rachford steps,
+ *   (I - a Dx) c* = (I + a Dy) c + f dt/2,   (I - a Dy) c' = (I + a Dx) c* + f dt/2,   a = k dt / (2 dx^2),
+ * f the source's deposit per unit time (so the source adds dt (I - a Dy)^-1 (I - a Dx)^-1 f, >= 0 at any
+ * a). Second order in time and space, unconditionally stable; positive when a <= 1/2 (every explicit
+ * half is then a convex combination and every implicit one an M-matrix inverse). Above that a step is
+ * kept only if the whole field is >= 0 after it, else the interval is redone in 2, 4, ... steps, down to
+ * a <= 1/2 if need be. The line solves are independent: rows (blocks of BLOCK_ROWS) or chunks of
+ * columns shared among the threads; each value is computed by the same operations whatever thread
+ * computes it, and the sums are taken serially (the same bits for any thread count). */
+
+#define BLOCK_ROWS 8       /* rows solved together along x (independent recurrences in flight) */
+#define BLOCK_COLUMNS 256  /* most columns per chunk of the solves along y */
+#define CHUNK_BYTES 262144 /* a chunk of columns: about this much, so that it stays in cache between sweeps */
+
+/* The line system -a x[i-1] + (1 + 2a) x[i] - a x[i+1] = d[i], i < n, factored (Thomas); an end with a
+ * zero-flux ghost (copy, mirror) has 1 + a on the diagonal, one with a clean ghost (0) 1 + 2a; periodic
+ * is cyclic, solved by Sherman-Morrison with the vector cyc. */
+typedef struct {
+    int n;
+    double a, *inv, *gain, *cyc, cyc_low, cyc_high;
+    bool periodic;
+    int mode_low, mode_high;
+} Line;
+
+static void line_setup(Line *l, int n, double a, int mode_low, int mode_high, double *memory) {
+    l->n = n;
+    l->a = a;
+    l->inv = memory;
+    l->gain = memory + n;
+    l->cyc = memory + 2 * n;
+    l->mode_low = mode_low;
+    l->mode_high = mode_high;
+    l->periodic = mode_low == GHOST_WRAP;
+    double diag = 1 + 2 * a;
+    double low = l->periodic ? 2 * diag : (mode_low == GHOST_ZERO ? diag : 1 + a);
+    double high = l->periodic ? diag + a * a / diag : (mode_high == GHOST_ZERO ? diag : 1 + a);
+    double beta = low;
+    for (int i = 0; i < n; i++) {
+        if (i > 0) beta = (i == n - 1 ? high : diag) - a * l->gain[i - 1];
+        l->inv[i] = 1 / beta;
+        l->gain[i] = a / beta;
+    }
+    if (!l->periodic) return;
+    double *z = l->cyc; /* B z = u, u = (-diag, 0, ..., 0, -a) */
+    for (int i = 0; i < n; i++) z[i] = ((i == 0 ? -diag : 0) + (i == n - 1 ? -a : 0) + (i ? a * z[i - 1] : 0)) * l->inv[i];
+    for (int i = n - 2; i >= 0; i--) z[i] += l->gain[i] * z[i + 1];
+    double ratio = a / diag, denominator = 1 + z[0] + ratio * z[n - 1];
+    l->cyc_low = 1 / denominator;
+    l->cyc_high = ratio / denominator;
+}
+
+/* Solve in place on the line x[0], x[s], ..., x[(n - 1) s]. */
+static void line_solve(const Line *l, double *x, ptrdiff_t s) {
+    int n = l->n;
+    x[0] *= l->inv[0];
+    for (int i = 1; i < n; i++) x[i * s] = (x[i * s] + l->a * x[(i - 1) * s]) * l->inv[i];
+    for (int i = n - 2; i >= 0; i--) x[i * s] += l->gain[i] * x[(i + 1) * s];
+    if (!l->periodic) return;
+    double f = l->cyc_low * x[0] + l->cyc_high * x[(n - 1) * s];
+    for (int i = 0; i < n; i++) x[i * s] -= f * l->cyc[i];
+}
+
+/* The forward and back sweeps of line_solve on BLOCK_ROWS rows at once: independent recurrences whose
+ * last values stay in registers. */
+static inline __attribute__((always_inline)) void solve_rows(const Line *l, double *const *y) {
+    const int n = l->n;
+    const double a = l->a;
+    double v[BLOCK_ROWS];
+    for (int b = 0; b < BLOCK_ROWS; b++) v[b] = y[b][0] *= l->inv[0];
+    for (int i = 1; i < n; i++) {
+        double inv = l->inv[i];
+#pragma GCC unroll 8
+        for (int b = 0; b < BLOCK_ROWS; b++) y[b][i] = v[b] = (y[b][i] + a * v[b]) * inv;
+    }
+    for (int i = n - 2; i >= 0; i--) {
+        double gain = l->gain[i];
+#pragma GCC unroll 8
+        for (int b = 0; b < BLOCK_ROWS; b++) y[b][i] = v[b] = y[b][i] + gain * v[b];
+    }
+}
+
+/* First half on rows j0 <= j < j1: Y = (I - a Dx)^-1 (I + a Dy) X (X's ghost rows filled). */
+__attribute__((target_clones("avx2", "default")))
+static void half_x(const Plume *p, const Line *l, const double *X, double *Y, int j0, int j1) {
+    const ptrdiff_t s = p->stride;
+    const int n = l->n;
+    const double a = l->a, e = 1 - 2 * a;
+    for (int j = j0; j < j1; j += BLOCK_ROWS) {
+        int rows = j1 - j < BLOCK_ROWS ? j1 - j : BLOCK_ROWS;
+        double *y[BLOCK_ROWS];
+        for (int b = 0; b < rows; b++) {
+            const double *restrict x = X + AT(p, 0, j + b);
+            double *restrict row = Y + AT(p, 0, j + b);
+            for (int i = 0; i < n; i++) row[i] = e * x[i] + a * (x[i - s] + x[i + s]);
+            y[b] = row;
+        }
+        if (rows < BLOCK_ROWS || l->periodic) {
+            for (int b = 0; b < rows; b++) line_solve(l, y[b], 1);
+        } else {
+            solve_rows(l, y);
+        }
+    }
+}
+
+/* Second half on columns i0 <= i < i1: Z = (I - a Dy)^-1 (I + a Dx) Y (Y's ghost columns filled);
+ * returns the lowest value of Z there. */
+__attribute__((target_clones("avx2", "default")))
+static double half_y(const Plume *p, const Line *l, const double *Y, double *Z, int i0, int i1) {
+    const ptrdiff_t s = p->stride;
+    const int n = l->n, count = i1 - i0;
+    const double a = l->a, e = 1 - 2 * a;
+    {
+        const double *restrict y = Y + AT(p, i0, 0);
+        double *restrict z = Z + AT(p, i0, 0);
+        for (int q = 0; q < count; q++) z[q] = (e * y[q] + a * (y[q - 1] + y[q + 1])) * l->inv[0];
+    }
+    for (int j = 1; j < n; j++) {
+        const double *restrict y = Y + AT(p, i0, j);
+        double *restrict z = Z + AT(p, i0, j);
+        const double *restrict below = z - s;
+        double inv = l->inv[j];
+        for (int q = 0; q < count; q++) z[q] = (e * y[q] + a * (y[q - 1] + y[q + 1]) + a * below[q]) * inv;
+    }
+    double low[BLOCK_COLUMNS]; /* the lowest value of each column (an elementwise min vectorises) */
+    const double *top = Z + AT(p, i0, n - 1);
+    for (int q = 0; q < count; q++) low[q] = top[q];
+    for (int j = n - 2; j >= 0; j--) {
+        double *restrict z = Z + AT(p, i0, j);
+        const double *restrict above = z + s;
+        double gain = l->gain[j];
+        for (int q = 0; q < count; q++) {
+            z[q] += gain * above[q];
+            low[q] = z[q] < low[q] ? z[q] : low[q];
+        }
+    }
+    if (l->periodic) {
+        double f[BLOCK_COLUMNS];
+        const double *first = Z + AT(p, i0, 0), *last = Z + AT(p, i0, n - 1);
+        for (int q = 0; q < count; q++) f[q] = l->cyc_low * first[q] + l->cyc_high * last[q], low[q] = INFINITY;
+        for (int j = 0; j < n; j++) {
+            double *restrict z = Z + AT(p, i0, j), c = l->cyc[j];
+            for (int q = 0; q < count; q++) {
+                z[q] -= f[q] * c;
+                low[q] = z[q] < low[q] ? z[q] : low[q];
+            }
+        }
+    }
+    double lowest = INFINITY;
+    for (int q = 0; q < count; q++) lowest = low[q] < lowest ? low[q] : lowest;
+    return lowest;
+}
+
+/* Add the solution of the line system for a deposit's two cells on row (axis 0) or column (axis 1)
+ * `line` of f: the source's share of an implicit half (the solves are linear). */
+static void solve_deposit(const Plume *p, const Line *l, int axis, int line, int at, double first, double second,
+                          double *f) {
+    double *x = p->scratch;
+    memset(x, 0, sizeof(double) * (size_t)l->n);
+    x[at] = first;
+    x[at + 1] = second;
+    line_solve(l, x, 1);
+    ptrdiff_t s = axis == 0 ? 1 : p->stride;
+    double *target = f + (axis == 0 ? AT(p, 0, line) : AT(p, line, 0));
+    for (int i = 0; i < l->n; i++) target[i * s] += x[i];
+}
+
+/* Diffusive mass (per dx^2, over a) through the clean-ghost sides of the lines along `axis` of f. */
+static double edge_outflow(const Plume *p, const double *f, int axis, int mode_low, int mode_high) {
+    int n = axis == 0 ? p->nx : p->ny, lines = axis == 0 ? p->ny : p->nx;
+    double out = 0;
+    for (int q = 0; q < lines; q++) {
+        const double *x = f + (axis == 0 ? AT(p, 0, q) : AT(p, q, 0));
+        ptrdiff_t s = axis == 0 ? 1 : p->stride;
+        if (mode_low == GHOST_ZERO) out += x[0];
+        if (mode_high == GHOST_ZERO) out += x[(n - 1) * s];
+    }
+    return out;
+}
+
+/* One Peaceman-Rachford step of dt from X into Z (through W) with the deposit d (NULL: none); returns the
+ * lowest value of Z and adds the diffusive outflow (mass) to *out. */
+static double adi_step(Plume *p, const Line *lx, const Line *ly, double *X, double *W, double *Z,
+                       const Deposit *d, double *out) {
+    int nx = p->nx, ny = p->ny;
+    bool threaded = p->threads > 1 && (double)nx * ny >= THREADED_CELLS;
+    fill_y_ghosts(p, X, ly->mode_low, ly->mode_high);
+    int row_blocks = (ny + BLOCK_ROWS - 1) / BLOCK_ROWS;
+#pragma omp parallel for schedule(static) num_threads(p->threads) if (threaded)
+    for (int b = 0; b < row_blocks; b++)
+        half_x(p, lx, X, W, b * BLOCK_ROWS, (b + 1) * BLOCK_ROWS < ny ? (b + 1) * BLOCK_ROWS : ny);
+    if (d) {
+        solve_deposit(p, lx, 0, d->j, d->i, 0.5 * d->amount[0], 0.5 * d->amount[1], W);
+        solve_deposit(p, lx, 0, d->j + 1, d->i, 0.5 * d->amount[2], 0.5 * d->amount[3], W);
+    }
+    double a = lx->a, flow = edge_outflow(p, X, 1, ly->mode_low, ly->mode_high);
+    flow += 2 * edge_outflow(p, W, 0, lx->mode_low, lx->mode_high); /* implicit in the first half, explicit in the second */
+    fill_x_ghosts(p, W, lx->mode_low, lx->mode_high);
+    int width = CHUNK_BYTES / (int)sizeof(double) / ny / 4 * 4;
+    width = width < 8 ? 8 : (width > BLOCK_COLUMNS ? BLOCK_COLUMNS : width);
+    int chunks = (nx + width - 1) / width;
+    double lowest = INFINITY;
+#pragma omp parallel for schedule(static) num_threads(p->threads) if (threaded) reduction(min : lowest)
+    for (int c = 0; c < chunks; c++) {
+        double low = half_y(p, ly, W, Z, c * width, (c + 1) * width < nx ? (c + 1) * width : nx);
+        lowest = low < lowest ? low : lowest;
+    }
+    if (d) {
+        solve_deposit(p, ly, 1, d->i, d->j, 0.5 * d->amount[0], 0.5 * d->amount[2], Z);
+        solve_deposit(p, ly, 1, d->i + 1, d->j, 0.5 * d->amount[1], 0.5 * d->amount[3], Z);
+    }
+    flow += edge_outflow(p, Z, 1, ly->mode_low, ly->mode_high);
+    *out += a * flow * p->dx * p->dx;
+    return lowest;
+}
+
+/* The uniform diffusion and the source over interval a of the advance (scheme adi), in place on p->c, in
+ * n steps, n = 1, 2, 4, ... the first that keeps the field >= 0 (or has a <= 1/2). Stops after a step once
+ * *spent reaches budget (the attempt resumes from s); true when the interval is done. */
+static bool adi_diffuse(ModelInstance *m, Plume *p, Advance *s, int boundary, double u, double v, double budget,
+                        double *spent, Tally *tally) {
+    double dt = s->dt_a, t0 = s->t + s->a * dt, r = m->r[R_k] * dt / (p->dx * p->dx);
+    int west = side_mode(boundary, -u), east = side_mode(boundary, u);
+    int south = side_mode(boundary, -v), north = side_mode(boundary, v);
+    if (s->tries == 0) s->tries = 1, s->d = 0, s->lowest = INFINITY, s->attempt = (Tally){0, 0, 0};
+    for (;;) {
+        int n = s->tries;
+        Line lx, ly;
+        line_setup(&lx, p->nx, 0.5 * r / n, west, east, p->lines);
+        line_setup(&ly, p->ny, 0.5 * r / n, south, north, p->lines + 3 * p->nx);
+        while (s->d < n) {
+            int q = s->d++;
+            Deposit d;
+            bool source = release(m, p, t0 + (q + 0.5) * dt / n, dt / n, s->spinup, &s->attempt, &d);
+            double low = adi_step(p, &lx, &ly, q == 0 ? p->c : p->z, p->w, p->z, source ? &d : NULL,
+                                  &s->attempt.mass_out);
+            s->lowest = low < s->lowest ? low : s->lowest;
+            *spent += 4.0 * (double)p->nx * p->ny; /* four passes a step */
+            if (s->d < n && *spent >= budget) return false;
+        }
+        if (s->lowest >= 0 || r / n <= 1) break;
+        s->tries *= 2, s->d = 0, s->lowest = INFINITY, s->attempt = (Tally){0, 0, 0};
+    }
+    double *t = p->c;
+    p->c = p->z;
+    p->z = t;
+    tally->mass_out += s->attempt.mass_out;
+    tally->mass_released += s->attempt.mass_released;
+    tally->substeps += s->tries;
+    s->tries = 0;
+    s->d = 0;
+    return true;
 }
 
 /* ------------------------------------------------------------------------- time stepping ---- */
@@ -322,7 +666,8 @@ static void advance_begin(ModelInstance *m, Plume *p, double t, double h, bool s
     /* prop-wash: half of the interval before the uniform diffusion and half after (Strang) */
     s->mixing = m->b[B_vessel_mixing] && !spinup && prepare_mixing(p, m, 0.5 * s->dt_a);
     double k = m->r[R_k];
-    s->n_d = (int)ceil(s->dt_a * k / (DIFFUSION_NUMBER * dx * dx));
+    s->adi = m->i[I_scheme] == SCHEME_ADI;
+    s->n_d = s->adi ? 1 : (int)ceil(s->dt_a * k / (DIFFUSION_NUMBER * dx * dx));
     if (s->n_d < 1) s->n_d = 1;
     s->dt = s->dt_a / s->n_d;
     s->r = k * s->dt / (dx * dx);
@@ -332,7 +677,7 @@ static void advance_begin(ModelInstance *m, Plume *p, double t, double h, bool s
 static double advance_fraction(const Advance *s) {
     bool even = s->a % 2 == 0; /* advection first */
     double done = (double)s->a * (s->n_d + 2) + (s->part == 1 ? (even ? 2 : s->n_d) : 0);
-    if (even == (s->part == 1)) done += s->d; /* in the diffusion part */
+    if (even == (s->part == 1) && !s->adi) done += s->d; /* in the diffusion part */
     return done / ((double)s->n_a * (s->n_d + 2));
 }
 
@@ -353,16 +698,21 @@ static bool advance_run(ModelInstance *m, Plume *p, Advance *s, double budget, T
                 double nu = (axis == 0 ? u : v) * s->dt_a / p->dx;
                 if (nu == 0) continue;
                 fill_ghosts(p, boundary, u, v);
-                tally->mass_out += advect(p, axis, nu, boundary);
+                tally->mass_out += s->adi ? advect_threaded(p, axis, nu, boundary) : advect(p, axis, nu, boundary);
             }
             spent += 2 * cells;
+        } else if (s->adi) {
+            if (s->tries == 0 && s->mixing) vessel_mixing(p);
+            if (!adi_diffuse(m, p, s, boundary, u, v, budget, &spent, tally)) return false;
+            if (s->mixing) vessel_mixing(p);
         } else {
             if (s->d == 0 && s->mixing) vessel_mixing(p);
             for (; s->d < s->n_d && spent < budget; s->d++) {
                 long tick = (long)a * s->n_d + s->d;
                 fill_ghosts(p, boundary, u, v);
                 tally->mass_out += diffuse(p, s->r, boundary);
-                release(m, p, s->t + (tick + 0.5) * s->dt, s->dt, s->spinup, tally);
+                Deposit d;
+                if (release(m, p, s->t + (tick + 0.5) * s->dt, s->dt, s->spinup, tally, &d)) deposit(p, p->w, &d);
                 swap_fields(p);
                 tally->substeps++;
                 spent += cells;
@@ -494,9 +844,14 @@ static bool check_parameters(ModelInstance *m, int *nx, int *ny) {
 
 /* ------------------------------------------------------------------------- interface ---- */
 
+/* fmpy unloads an FMU's library at freeInstance while OpenMP's worker threads live on in libgomp: keep
+ * libgomp loaded (an unclosed handle) so that unloading the FMU cannot unmap it under them. */
+static void keep_openmp_loaded(void) { (void)dlopen("libgomp.so.1", RTLD_LAZY | RTLD_NOLOAD); }
+
 ModelStatus model_initialize(ModelInstance *m) {
     int nx, ny;
     if (!check_parameters(m, &nx, &ny)) return MODEL_ERROR;
+    if (m->i[I_scheme] == SCHEME_ADI && m->i[I_threads] > 1) keep_openmp_loaded();
     Plume *p = allocate(m, 1, sizeof(Plume));
     if (!p) {
         model_log(m, MODEL_ERROR, "out of memory");
@@ -513,13 +868,22 @@ ModelStatus model_initialize(ModelInstance *m) {
     p->c = allocate(m, cells, sizeof(double));
     p->w = allocate(m, cells, sizeof(double));
     p->flux = allocate(m, 2 * (size_t)(nx + ny + 2), sizeof(double));
+    bool adi = m->i[I_scheme] == SCHEME_ADI;
+    p->threads = m->i[I_threads];
+    p->z = adi ? allocate(m, cells, sizeof(double)) : NULL;
+    p->lines = adi ? allocate(m, 3 * (size_t)(nx + ny), sizeof(double)) : NULL;
+    p->scratch = adi ? allocate(m, (size_t)(nx > ny ? nx : ny), sizeof(double)) : NULL;
+    p->thread_flux_size = (size_t)(nx + 1 > 2 * ADVECT_COLUMNS ? nx + 1 : 2 * ADVECT_COLUMNS);
+    p->thread_flux = adi ? allocate(m, p->thread_flux_size * (size_t)p->threads, sizeof(double)) : NULL;
+    p->block_out = adi ? allocate(m, (size_t)(ny / ADVECT_ROWS + nx / ADVECT_COLUMNS + 2), sizeof(double)) : NULL;
     double side = 2 * ceil(3 * m->r[R_vessel_mixing_radius] / p->dx) + 3, longest = nx > ny ? nx : ny;
     p->window = m->b[B_vessel_mixing] ? (int)(side < longest ? side : longest) : 1; /* at most the grid */
     size_t window_cells = (size_t)p->window * (size_t)p->window;
     p->mix_old = allocate(m, window_cells, sizeof(double));
     p->mix_east = allocate(m, window_cells, sizeof(double));
     p->mix_north = allocate(m, window_cells, sizeof(double));
-    if (!p->c || !p->w || !p->flux || !p->mix_old || !p->mix_east || !p->mix_north) {
+    if (!p->c || !p->w || !p->flux || !p->mix_old || !p->mix_east || !p->mix_north
+        || (adi && (!p->z || !p->lines || !p->scratch || !p->thread_flux || !p->block_out))) {
         model_log(m, MODEL_ERROR, "out of memory for a %d x %d grid", nx, ny);
         return MODEL_ERROR;
     }
@@ -629,6 +993,11 @@ void model_free(ModelInstance *m) {
     m->callbacks.freeMemory(p->c);
     m->callbacks.freeMemory(p->w);
     m->callbacks.freeMemory(p->flux);
+    m->callbacks.freeMemory(p->z);
+    m->callbacks.freeMemory(p->lines);
+    m->callbacks.freeMemory(p->scratch);
+    m->callbacks.freeMemory(p->thread_flux);
+    m->callbacks.freeMemory(p->block_out);
     m->callbacks.freeMemory(p->mix_old);
     m->callbacks.freeMemory(p->mix_east);
     m->callbacks.freeMemory(p->mix_north);

@@ -88,6 +88,7 @@ class ModelTable:
     generator: str | None
     can_get_set_state: bool
     variables: list[Variable] = field(default_factory=list)
+    cflags: list[str] = field(default_factory=list)  # the model's own compiler flags, e.g. -fopenmp
 
     @property
     def guid(self) -> str:
@@ -124,6 +125,9 @@ def load_model_table(path: str | Path) -> ModelTable:
     name = model["name"]
     if not re.fullmatch(r"[A-Za-z][A-Za-z0-9_]*", name):
         raise ModelTableError(f"{path}: model.name '{name}' must be a C identifier")
+    cflags = model.get("cflags", [])
+    if not isinstance(cflags, list) or not all(isinstance(f, str) for f in cflags):
+        raise ModelTableError(f"{path}: model.cflags {cflags!r}: expected a list of compiler flags (strings)")
     table = ModelTable(
         name=name,
         description=model.get("description", ""),
@@ -131,6 +135,7 @@ def load_model_table(path: str | Path) -> ModelTable:
         sources=list(model.get("sources", [])),
         generator=model.get("generator"),
         can_get_set_state=bool(model.get("can_get_set_state", True)),
+        cflags=cflags,
     )
     counts = dict.fromkeys(TYPES, 0)
     raw: list[Variable] = []
