@@ -145,6 +145,18 @@ def yaw_rate_oscillation(t: np.ndarray, r: np.ndarray, after: np.ndarray, window
     return float(np.sqrt(np.mean(wobble**2))) if wobble.size else 0.0
 
 
+def metrics_transient(t: np.ndarray, transient: float) -> float:
+    """The transient the metrics skip, s: ``transient``, but at most half the run (a short run keeps
+    its second half).
+
+    Examples
+    --------
+    >>> metrics_transient(np.array([0.0, 60.0]), 20.0), metrics_transient(np.array([0.0, 10.0]), 20.0)
+    (20.0, 5.0)
+    """
+    return min(transient, 0.5 * float(t[-1] - t[0]))
+
+
 def compute_metrics(
     signals: Mapping[str, np.ndarray],
     field: Field | None,
@@ -167,7 +179,7 @@ def compute_metrics(
     absolute error) and ``gradient_magnitude_ratio_median``.
     """
     t = np.asarray(signals["time"])
-    transient = min(transient, 0.5 * (t[-1] - t[0]))  # a short run keeps its second half
+    transient = metrics_transient(t, transient)
     after = t >= t[0] + transient
     measured = np.mean([np.asarray(signals[f"sensor.c_meas[{i}]"]) for i in range(1, 5)], axis=0)
     true = np.mean([np.asarray(signals[f"plume.c[{i}]"]) for i in range(1, 5)], axis=0)

@@ -22,6 +22,8 @@ from plumecosim.mission.metrics import Field, distance_to_level_curve, gradient_
 from plumecosim.physics.usv import BEAM, LENGTH
 
 DPI = 120
+#: PNG zlib level: 1 encodes several times faster than PIL's default 6, for files about a third larger
+PNG_OPTIONS = {"compress_level": 1}
 ARROW_EVERY = 3.0  # s between estimated-gradient arrows on the map
 WAKE = 10.0  # s of past positions drawn behind the vessel in the animation
 _SUPERSCRIPTS = str.maketrans("0123456789-", "⁰¹²³⁴⁵⁶⁷⁸⁹⁻")
@@ -46,9 +48,12 @@ def _frame_at(field: Field, t: float) -> int:
 
 
 def _draw_field(ax, field: Field, frame: int, c0: float, vmax: float):
-    image = ax.pcolormesh(
-        field.x, field.y, field.c[frame], shading="auto", cmap="magma_r", vmin=0.0, vmax=vmax
-    )
+    half_x, half_y = 0.5 * (field.x[1] - field.x[0]), 0.5 * (field.y[1] - field.y[0])
+    extent = (field.x[0] - half_x, field.x[-1] + half_x, field.y[0] - half_y, field.y[-1] + half_y)
+    image = ax.imshow(  # one cell per pixel block, resampled to the window: cheaper than a mesh
+        field.c[frame], origin="lower", extent=extent, interpolation="nearest", cmap="magma_r", vmin=0.0,
+        vmax=vmax,
+    )  # fmt: skip
     for line in field.level_curves(frame, c0):
         ax.plot(line[:, 0], line[:, 1], color="tab:cyan", lw=1.4)
     return image
@@ -96,8 +101,9 @@ def plot_trajectory(
     vmax = float(np.percentile(field.c, 99.9)) or 1.0
     left, right, bottom, top = _window(signals, field, c0)
     arrow = 0.12 * (right - left)
-    fig = Figure(figsize=(11, 10.5), layout="constrained")
+    fig = Figure(figsize=(11, 10.5))  # fixed margins: a layout engine would cost more than the drawing
     axes = fig.subplots(2, 2, sharex=True, sharey=True)
+    fig.subplots_adjust(left=0.07, right=0.98, bottom=0.11, top=0.97, wspace=0.08, hspace=0.12)
     for ax, when in zip(axes.flat, times, strict=False):
         frame = _frame_at(field, t[0] + when)
         image = _draw_field(ax, field, frame, c0, vmax)
@@ -127,16 +133,17 @@ def plot_trajectory(
         Line2D([], [], color="tab:purple", marker=r"$\rightarrow$", ls="", ms=12,
                    label=f"estimated gradient direction (every {ARROW_EVERY:g} s)"),
     ]  # fmt: skip
-    fig.legend(handles=handles, loc="outside lower center", ncol=2, fontsize=10)
-    fig.colorbar(image, ax=axes, label="dye concentration [ppb]", shrink=0.7)
-    fig.savefig(path, dpi=DPI)
+    fig.legend(handles=handles, loc="lower center", ncol=2, fontsize=10)
+    fig.colorbar(image, ax=axes, label="dye concentration [ppb]", shrink=0.7, pad=0.02)
+    _save(fig, path)
     return path
 
 
 def _two_panels() -> tuple[Figure, Any, Any]:
     """A figure of two panels over a shared time axis."""
-    fig = Figure(figsize=(11, 6.5), layout="constrained")
+    fig = Figure(figsize=(11, 6.5))
     top, bottom = fig.subplots(2, 1, sharex=True)
+    fig.subplots_adjust(left=0.07, right=0.73, bottom=0.09, top=0.97, hspace=0.08)
     return fig, top, bottom
 
 
@@ -145,7 +152,11 @@ def _save_two_panels(fig: Figure, axes, path: Path) -> Path:
     for ax in axes:
         ax.grid(alpha=0.3)
         _legend_right(ax)
-    fig.savefig(path, dpi=DPI)
+    return _save(fig, path)
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    fig.savefig(path, dpi=DPI, pil_kwargs=PNG_OPTIONS)
     return path
 
 
@@ -161,8 +172,9 @@ def _shade_transient(axes, t0: float, transient: float) -> None:
 def plot_sensors(signals: Mapping[str, np.ndarray], c0: float, path: Path) -> Path:
     """The four fluorometer readings, their mean and the tracked level c0."""
     t = np.asarray(signals["time"])
-    fig = Figure(figsize=(11, 4.5), layout="constrained")
+    fig = Figure(figsize=(11, 4.5))
     ax = fig.subplots()
+    fig.subplots_adjust(left=0.07, right=0.84, bottom=0.12, top=0.96)
     readings = [np.asarray(signals[f"sensor.c_meas[{i}]"]) for i in range(1, 5)]
     for i, reading in enumerate(readings, start=1):
         ax.plot(t, reading, lw=0.9, label=f"sensor {i}")
@@ -172,8 +184,7 @@ def plot_sensors(signals: Mapping[str, np.ndarray], c0: float, path: Path) -> Pa
     ax.set_ylabel("measured concentration [ppb]")
     _legend_right(ax)
     ax.grid(alpha=0.3)
-    fig.savefig(path, dpi=DPI)
-    return path
+    return _save(fig, path)
 
 
 def plot_tracking(
@@ -271,7 +282,7 @@ def animate(signals: Mapping[str, np.ndarray], field: Field, c0: float, path: Pa
     fig.colorbar(image, ax=ax, label="dye concentration [ppb]", shrink=0.8)
 
     def draw(frame: int):
-        for artist in [*ax.collections, *ax.lines, *ax.patches]:
+        for artist in [*ax.images, *ax.collections, *ax.lines, *ax.patches]:
             artist.remove()
         _draw_field(ax, field, frame, c0, vmax)
         now = field.time[frame]
@@ -290,3 +301,32 @@ def animate(signals: Mapping[str, np.ndarray], field: Field, c0: float, path: Pa
     ax.set_ylabel("y north [m]")
     FuncAnimation(fig, draw, frames=len(field.time)).save(path, writer=PillowWriter(fps=fps))
     return path
+
+
+def draw_figures(
+    out_dir: Path,
+    signals: dict,
+    field: Field | None,
+    c0: float,
+    v_d: float,
+    n_max: float,
+    transient: float,
+    animation: bool = False,
+    times: tuple[float, ...] | None = None,
+) -> list[Path]:
+    """Draw every figure of a run into ``out_dir`` (the map, the
+    tracking and gradient figures and the animation need the plume ``field``). The map's panels are
+    at ``times`` (s after the start; default four spanning the run)."""
+    paths = [
+        plot_sensors(signals, c0, out_dir / "sensors.png"),
+        plot_actuation(signals, v_d, n_max, out_dir / "actuation.png"),
+    ]
+    if field is not None:
+        t = signals["time"]
+        times = times or tuple(np.linspace(0.0, t[-1] - t[0], 4))  # default: the panels span the run
+        paths.append(plot_trajectory(signals, field, c0, out_dir / "trajectory.png", times))
+        paths.append(plot_tracking(signals, field, c0, transient, out_dir / "tracking.png"))
+        paths.append(plot_gradient(signals, field, transient, out_dir / "gradient.png"))
+        if animation:
+            paths.append(animate(signals, field, c0, out_dir / "trajectory.gif"))
+    return paths

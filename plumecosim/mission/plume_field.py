@@ -1,4 +1,5 @@
-"""The Plume FMU's field snapshots: read them into an xarray Dataset.
+"""The Plume FMU's field snapshots: read them (numpy; an xarray Dataset on request), follow them as a
+run writes them, and write them as ``plume_field.nc``.
 
 The snapshot file (parameter ``snapshot_file`` of the Plume FMU) is little-endian binary:
 
@@ -6,15 +7,19 @@ The snapshot file (parameter ``snapshot_file`` of the Plume FMU) is little-endia
   (float64; ``x0``, ``y0`` are the centre of the south-west cell, all in m);
 * then one frame per snapshot: the time (float64, s) followed by ``ny * nx`` float64 cell values
   (ppb), row by row from south to north, each row west to east (C order ``[y, x]``).
+
+Frame times are the FMU's snapshot times rounded to the nanosecond: on the tick grid, so
+``sel(time=12.0)`` works. A frame cut short by an interrupted run is left out.
 """
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
-import xarray as xr
 
+from plumecosim.mission.metrics import Field
 from plumecosim.runtime.results import TIME_ATTRIBUTES
 
 SNAPSHOT_MAGIC = b"PLUMESN1"
@@ -23,10 +28,92 @@ PLANE = {a: {"standard_name": f"projection_{a}_coordinate", "axis": a.upper()} f
 HEADER_DTYPE = np.dtype(
     [("magic", "S8"), ("nx", "<i4"), ("ny", "<i4"), ("x0", "<f8"), ("y0", "<f8"), ("dx", "<f8")]
 )
+C_ATTRIBUTES = {"units": "ppb", "long_name": "dye concentration"}
+COORDINATE_ATTRIBUTES = {
+    "y": {"units": "m", "long_name": "north of the origin (cell centre)", **PLANE["y"]},
+    "x": {"units": "m", "long_name": "east of the origin (cell centre)", **PLANE["x"]},
+}
 
 
-def read_snapshots(path: str | Path) -> xr.Dataset:
-    """Read a Plume snapshot file into a Dataset with variable ``c`` on ``(time, y, x)``.
+class SnapshotFollower:
+    """Reads a Plume snapshot file, which may still grow: :meth:`new_frames` returns the whole frames
+    written since its last call. ``x``, ``y`` (cell centres, m) and ``dx`` are known once the header
+    is there."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        self.x = self.y = None
+        self.dx = float("nan")
+        self._file = None
+        self._frame: np.dtype | None = None
+        self._offset = 0
+
+    def new_frames(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(times, c[time, y, x])`` of the whole frames not returned before (none: empty arrays).
+
+        Raises
+        ------
+        ValueError
+            If the file is not a Plume snapshot file.
+        """
+        if self._file is None and not self._open():
+            return np.zeros(0), np.zeros((0, 0, 0))
+        n_frames = (os.fstat(self._file.fileno()).st_size - self._offset) // self._frame.itemsize
+        frames = np.fromfile(self._file, self._frame, count=n_frames)
+        self._offset += n_frames * self._frame.itemsize
+        return np.round(frames["time"], 9), frames["c"]
+
+    def _open(self) -> bool:
+        """Open the file and read its header; False while it has no whole header yet."""
+        try:
+            file = open(self.path, "rb")  # noqa: SIM115 (kept open while the file grows; see close)
+        except FileNotFoundError:
+            return False
+        header_bytes = file.read(HEADER_DTYPE.itemsize)
+        if len(header_bytes) < HEADER_DTYPE.itemsize:
+            file.close()
+            return False
+        header = np.frombuffer(header_bytes, HEADER_DTYPE, count=1)[0]
+        if header["magic"] != SNAPSHOT_MAGIC:
+            file.close()
+            raise ValueError(
+                f"{self.path}: magic {header['magic']!r} is not {SNAPSHOT_MAGIC!r}; not a Plume snapshot"
+            )
+        nx, ny, self.dx = int(header["nx"]), int(header["ny"]), float(header["dx"])
+        self.x = float(header["x0"]) + self.dx * np.arange(nx)
+        self.y = float(header["y0"]) + self.dx * np.arange(ny)
+        self._frame = np.dtype([("time", "<f8"), ("c", "<f8", (ny, nx))])
+        self._file, self._offset = file, HEADER_DTYPE.itemsize
+        return True
+
+    def close(self) -> None:
+        if self._file is not None:
+            self._file.close()
+            self._file = None
+
+
+def read_field(path: str | Path) -> tuple[Field, float]:
+    """Read a Plume snapshot file: the :class:`~plumecosim.mission.metrics.Field` and the cell size
+    ``dx`` (m).
+
+    Raises
+    ------
+    ValueError
+        If the file is not a Plume snapshot file (or is too short for its header).
+    """
+    follower = SnapshotFollower(path)
+    try:
+        time, c = follower.new_frames()
+    finally:
+        follower.close()
+    if follower.x is None:
+        size = Path(path).stat().st_size
+        raise ValueError(f"{path}: {size} bytes is too short for a Plume snapshot header")
+    return Field(time, follower.x, follower.y, c), follower.dx
+
+
+def read_snapshots(path: str | Path):
+    """Read a Plume snapshot file into an ``xarray.Dataset`` with variable ``c`` on ``(time, y, x)``.
 
     Parameters
     ----------
@@ -36,59 +123,85 @@ def read_snapshots(path: str | Path) -> xr.Dataset:
     Returns
     -------
     xarray.Dataset
-        ``c`` (ppb) with coordinates ``time`` (s), ``y`` and ``x`` (m, cell centres, ENU).
-        A frame cut short by an interrupted run is dropped.
+        ``c`` (ppb) with coordinates ``time`` (s), ``y`` and ``x`` (m, cell centres, ENU), as
+        :func:`read_field` reads them.
 
     Raises
     ------
     ValueError
         If the file is not a Plume snapshot file.
     """
-    path = Path(path)
-    raw = path.read_bytes()
-    if len(raw) < HEADER_DTYPE.itemsize:
-        raise ValueError(f"{path}: {len(raw)} bytes is too short for a Plume snapshot header")
-    header = np.frombuffer(raw, HEADER_DTYPE, count=1)[0]
-    if header["magic"] != SNAPSHOT_MAGIC:
-        raise ValueError(f"{path}: magic {header['magic']!r} is not {SNAPSHOT_MAGIC!r}; not a Plume snapshot")
-    nx, ny, dx = int(header["nx"]), int(header["ny"]), float(header["dx"])
-    frame_dtype = np.dtype([("time", "<f8"), ("c", "<f8", (ny, nx))])
-    n_frames = (len(raw) - HEADER_DTYPE.itemsize) // frame_dtype.itemsize
-    frames = np.frombuffer(raw, frame_dtype, count=n_frames, offset=HEADER_DTYPE.itemsize)
-    x = float(header["x0"]) + dx * np.arange(nx)
-    y = float(header["y0"]) + dx * np.arange(ny)
+    import xarray as xr
+
+    field, dx = read_field(path)
     return xr.Dataset(
-        {"c": (("time", "y", "x"), frames["c"].copy(), {"units": "ppb", "long_name": "dye concentration"})},
+        {"c": (("time", "y", "x"), field.c.copy(), dict(C_ATTRIBUTES))},
         coords={
-            # the FMU's snapshot times, rounded to the nanosecond: on the tick grid, so sel(time=12.0) works
-            "time": ("time", np.round(frames["time"], 9), {"units": "s", "long_name": "simulation time"}),
-            "y": ("y", y, {"units": "m", "long_name": "north of the origin (cell centre)", **PLANE["y"]}),
-            "x": ("x", x, {"units": "m", "long_name": "east of the origin (cell centre)", **PLANE["x"]}),
+            "time": ("time", field.time, {"units": "s", "long_name": "simulation time"}),
+            "y": ("y", field.y, dict(COORDINATE_ATTRIBUTES["y"])),
+            "x": ("x", field.x, dict(COORDINATE_ATTRIBUTES["x"])),
         },
         attrs={"dx": dx},
     )
 
 
-def write_field_netcdf(dataset: xr.Dataset, path: str | Path) -> Path:
-    """Write a field from :func:`read_snapshots` as CF-1.8 netCDF-4, ``c`` zlib-compressed (level 4,
-    one chunk per snapshot), coordinates without ``_FillValue``, ``time`` as in ``results.nc``
-    (:data:`~plumecosim.runtime.results.TIME_ATTRIBUTES`)."""
-    from datetime import UTC, datetime
+class FieldNetcdf:
+    """``plume_field.nc`` written frame by frame: CF-1.8 netCDF-4, ``c`` zlib-compressed (level 4,
+    shuffled, one chunk per snapshot), coordinates without ``_FillValue``, ``time`` (unlimited) as in
+    ``results.nc`` (:data:`~plumecosim.runtime.results.TIME_ATTRIBUTES`)."""
 
-    from plumecosim import __version__
+    def __init__(self, path: str | Path, x: np.ndarray, y: np.ndarray, dx: float):
+        from datetime import UTC, datetime
 
-    now = datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
-    dataset = dataset.assign_attrs(
-        Conventions="CF-1.8",
-        title="plumecosim run: dye concentration field of the Plume FMU",
-        source=f"plumecosim {__version__}: Plume FMU (models/plume), finite-volume advection-diffusion",
-        history=f"{now}: plumecosim {__version__} wrote the Plume FMU's snapshots",
-    )
-    dataset["time"].attrs = dict(TIME_ATTRIBUTES)
-    ny, nx = dataset.sizes["y"], dataset.sizes["x"]
-    encoding = {
-        "c": {"zlib": True, "complevel": 4, "chunksizes": (1, ny, nx)},
-        **{name: {"_FillValue": None} for name in ("time", "x", "y")},
-    }
-    dataset.to_netcdf(path, format="NETCDF4", encoding=encoding)
+        import netCDF4
+
+        from plumecosim import __version__
+
+        now = datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+        self.path = Path(path)
+        self._nc = nc = netCDF4.Dataset(path, "w", format="NETCDF4")
+        nc.setncatts(
+            {
+                "dx": dx,
+                "Conventions": "CF-1.8",
+                "title": "plumecosim run: dye concentration field of the Plume FMU",
+                "source": f"plumecosim {__version__}: Plume FMU (models/plume), finite-volume "
+                "advection-diffusion",
+                "history": f"{now}: plumecosim {__version__} wrote the Plume FMU's snapshots",
+            }
+        )
+        for name, size in (("time", None), ("y", len(y)), ("x", len(x))):
+            nc.createDimension(name, size)
+        self._c = nc.createVariable(
+            "c", "f8", ("time", "y", "x"), zlib=True, complevel=4, shuffle=True,
+            chunksizes=(1, len(y), len(x)), fill_value=np.nan,
+        )  # fmt: skip
+        self._c.setncatts(C_ATTRIBUTES)
+        self._time = nc.createVariable("time", "f8", ("time",), fill_value=False)
+        self._time.setncatts(TIME_ATTRIBUTES)
+        for name, values in (("y", y), ("x", x)):
+            variable = nc.createVariable(name, "f8", (name,), fill_value=False)
+            variable.setncatts(COORDINATE_ATTRIBUTES[name])
+            variable[:] = values
+        self.frames = 0
+
+    def append(self, time: np.ndarray, c: np.ndarray) -> None:
+        """Append frames: their ``time`` (s) and ``c[time, y, x]`` (ppb)."""
+        a, b = self.frames, self.frames + len(time)
+        if b > a:
+            self._time[a:b] = time
+            self._c[a:b] = c
+            self.frames = b
+
+    def close(self) -> None:
+        self._nc.close()
+
+
+def write_field_netcdf(field: Field, dx: float, path: str | Path) -> Path:
+    """Write a field from :func:`read_field` as ``plume_field.nc`` (:class:`FieldNetcdf`)."""
+    writer = FieldNetcdf(path, field.x, field.y, dx)
+    try:
+        writer.append(field.time, field.c)
+    finally:
+        writer.close()
     return Path(path)

@@ -16,18 +16,9 @@ import time as wall_clock
 from datetime import datetime
 from pathlib import Path
 
-import numpy as np
-
-from plumecosim.mission.metrics import Field, compute_metrics
-from plumecosim.mission.plots import (
-    animate,
-    plot_actuation,
-    plot_gradient,
-    plot_sensors,
-    plot_tracking,
-    plot_trajectory,
-)
-from plumecosim.mission.plume_field import read_snapshots, write_field_netcdf
+from plumecosim.mission.metrics import Field, compute_metrics, metrics_transient
+from plumecosim.mission.plume_field import read_field, write_field_netcdf
+from plumecosim.mission.workers import Worker, convert_field_as_it_grows, draw_figures_when_asked
 from plumecosim.runtime import json_output
 from plumecosim.runtime.components import load_python_class
 from plumecosim.runtime.master import FixedStepMaster, ProgressBar
@@ -39,35 +30,6 @@ from plumecosim.runtime.system import System, SystemFileError, apply_overrides, 
 
 FIELD_FILE = "plume_field.bin"
 FIELD_NETCDF = "plume_field.nc"
-
-
-def draw_figures(
-    out_dir: Path,
-    signals: dict,
-    field: Field | None,
-    c0: float,
-    v_d: float,
-    n_max: float,
-    transient: float,
-    animation: bool = False,
-    times: tuple[float, ...] | None = None,
-) -> list[Path]:
-    """Draw every figure of a run into ``out_dir`` (:mod:`plumecosim.mission.plots`; the map, the
-    tracking and gradient figures and the animation need the plume ``field``). The map's panels are
-    at ``times`` (s after the start; default four spanning the run)."""
-    paths = [
-        plot_sensors(signals, c0, out_dir / "sensors.png"),
-        plot_actuation(signals, v_d, n_max, out_dir / "actuation.png"),
-    ]
-    if field is not None:
-        t = signals["time"]
-        times = times or tuple(np.linspace(0.0, t[-1] - t[0], 4))  # default: the panels span the run
-        paths.append(plot_trajectory(signals, field, c0, out_dir / "trajectory.png", times))
-        paths.append(plot_tracking(signals, field, c0, transient, out_dir / "tracking.png"))
-        paths.append(plot_gradient(signals, field, transient, out_dir / "gradient.png"))
-        if animation:
-            paths.append(animate(signals, field, c0, out_dir / "trajectory.gif"))
-    return paths
 
 
 def redraw_figures(run_dir: str | Path) -> list[Path]:
@@ -83,7 +45,9 @@ def redraw_figures(run_dir: str | Path) -> list[Path]:
     if (run_dir / FIELD_NETCDF).is_file():
         with open_results(run_dir / FIELD_NETCDF) as dataset:
             field = Field.from_dataset(dataset.load())
-    transient = min(float(settings.get("transient", 0.0)), 0.5 * (signals["time"][-1] - signals["time"][0]))
+    transient = metrics_transient(signals["time"], float(settings.get("transient", 0.0)))
+    from plumecosim.mission.plots import draw_figures
+
     return draw_figures(
         run_dir, signals, field, c0, v_d, n_max, transient, bool(settings.get("animate", False))
     )
@@ -203,6 +167,28 @@ def prepare_scenario(
 def _run_scenario(
     scenario: Path, system: System, field_file: Path, out_dir: Path, progress: bool, seed: int | None
 ) -> dict:
+    # on the second core while the run simulates: matplotlib's import, plume_field.nc's compression
+    workers = {
+        "figures": Worker.start("figures", draw_figures_when_asked),
+        "field": Worker.start("plume field", convert_field_as_it_grows(field_file, out_dir / FIELD_NETCDF)),
+    }
+    try:
+        return _run_and_report(scenario, system, field_file, out_dir, progress, seed, workers)
+    finally:
+        for worker in workers.values():
+            if worker is not None:
+                worker.close()
+
+
+def _run_and_report(
+    scenario: Path,
+    system: System,
+    field_file: Path,
+    out_dir: Path,
+    progress: bool,
+    seed: int | None,
+    workers: dict[str, Worker | None],
+) -> dict:
     settings = system.scenario
     clock = _LoopClock()
     observers: list = [clock, *([ProgressBar(sys.stderr)] if progress else [])]
@@ -228,9 +214,30 @@ def _run_scenario(
     signals = {"time": result.time, **{n: result[n] for n in result.signals.dtype.names}}
     field = None
     if field_file.exists() and field_file.stat().st_size > 0:
-        dataset = read_snapshots(field_file)
-        write_field_netcdf(dataset, out_dir / FIELD_NETCDF)
-        field = Field.from_dataset(dataset)
+        field, dx = read_field(field_file)
+        if len(field.time) == 0:
+            field = None
+    figures = None
+    if len(result.time) > 2:
+        figures = (
+            out_dir,
+            signals,
+            field,
+            c0,
+            v_d,
+            n_max,
+            metrics_transient(result.time, float(settings.get("transient", 0.0))),
+            bool(settings.get("animate", False)),
+            tuple(settings["figure_times"]) if "figure_times" in settings else None,
+        )
+        if workers["figures"] is not None:
+            workers["figures"].send(*figures)  # drawn there while this process does the metrics
+    if field is not None:
+        if workers["field"] is not None:
+            workers["field"].send()  # the run has ended: the worker appends the last frames
+            workers["field"].result()
+        else:
+            write_field_netcdf(field, dx, out_dir / FIELD_NETCDF)
         field_file.unlink()
     metrics: dict = {
         "scenario": str(scenario),
@@ -247,17 +254,12 @@ def _run_scenario(
         )
         metrics["loop_wall_time_s"] = getattr(clock, "seconds", float("nan"))
         metrics["loop_real_time_factor"] = float(metrics["simulated_time_s"] / metrics["loop_wall_time_s"])
-        draw_figures(
-            out_dir,
-            signals,
-            field,
-            c0,
-            v_d,
-            n_max,
-            metrics["transient_s"],
-            bool(settings.get("animate", False)),
-            tuple(settings["figure_times"]) if "figure_times" in settings else None,
-        )
+    if figures is not None and workers["figures"] is not None:
+        workers["figures"].result()
+    elif figures is not None:
+        from plumecosim.mission.plots import draw_figures
+
+        draw_figures(*figures)
     if pacer is not None:
         metrics["realtime"] = pacer.summary()
     (out_dir / "metrics.json").write_text(json_output.dumps(metrics, indent=2) + "\n")

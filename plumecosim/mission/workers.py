@@ -1,0 +1,186 @@
+"""Work of a scenario run done in forked child processes, on the second core, while the run goes on.
+
+A :class:`Worker` is a child forked at the start of the run (POSIX; where the platform cannot fork,
+:meth:`Worker.start` returns None and the run does the work itself). It runs a ``serve(inbox)``
+function that may work while it waits (:meth:`Inbox.wait` with a timeout), takes one job from the
+parent (:meth:`Worker.send`, pickled through a pipe; the parent goes on at once) and returns its
+answer, which :meth:`Worker.result` waits for. A failure in the child is raised in the parent by
+:meth:`Worker.result` as a :class:`WorkerError` with the child's one-line reason; a worker that
+gets no job (:meth:`Worker.close`: the run failed before) ends without an answer. Workers ignore
+Ctrl-C: the parent decides what an interrupted run still writes.
+
+Two workers serve a scenario run: :func:`draw_figures_when_asked` imports matplotlib and loads
+its fonts while the run simulates, then draws the figures; :func:`convert_field_as_it_grows` writes
+``plume_field.nc`` from the Plume FMU's snapshot file frame by frame as the run writes it.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import select
+import signal
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+
+class WorkerError(RuntimeError):
+    """A worker's job failed in its child process (the reason is the child's exception)."""
+
+
+class _NoJob(Exception):
+    """The parent closed the job pipe without sending a job."""
+
+
+class Inbox:
+    """The child's end of the job pipe."""
+
+    def __init__(self, fd: int):
+        self._fd = fd
+
+    def wait(self, timeout: float | None) -> bool:
+        """True once the job (or the end of the pipe) is there; False after ``timeout`` s without."""
+        return bool(select.select([self._fd], [], [], timeout)[0])
+
+    def receive(self) -> tuple:
+        """The job's arguments (waits for them).
+
+        Raises
+        ------
+        _NoJob
+            If the parent closed the pipe without a job.
+        """
+        with os.fdopen(self._fd, "rb") as jobs:
+            try:
+                return pickle.load(jobs)
+            except EOFError:
+                raise _NoJob from None
+
+
+class Worker:
+    """A child process serving one job (see the module docstring)."""
+
+    def __init__(self, name: str, pid: int, jobs: int, answers: int):
+        self.name, self.pid, self._jobs, self._answers = name, pid, jobs, answers
+
+    @classmethod
+    def start(cls, name: str, serve: Callable[[Inbox], Any]) -> Worker | None:
+        """Fork a child running ``serve(inbox)``; None where the platform cannot fork."""
+        if not hasattr(os, "fork"):
+            return None
+        job_read, job_write = os.pipe()
+        answer_read, answer_write = os.pipe()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        pid = os.fork()
+        if pid == 0:  # the child: never returns
+            os.close(job_write)
+            os.close(answer_read)
+            _serve(serve, job_read, answer_write)
+        os.close(job_read)
+        os.close(answer_write)
+        return cls(name, pid, job_write, answer_read)
+
+    def send(self, *args) -> None:
+        """Hand the worker its job; returns once the arguments are in the pipe."""
+        with os.fdopen(self._jobs, "wb") as jobs:
+            self._jobs = None
+            pickle.dump(args, jobs, protocol=pickle.HIGHEST_PROTOCOL)
+
+    def result(self) -> Any:
+        """Wait for the worker's answer.
+
+        Raises
+        ------
+        WorkerError
+            If the job failed (or the child died) in the worker.
+        """
+        with os.fdopen(self._answers, "rb") as answers:
+            self._answers = None
+            try:
+                ok, value = pickle.load(answers)
+            except EOFError:
+                ok, value = False, "the process ended without an answer"
+        self._reap()
+        if not ok:
+            raise WorkerError(f"{self.name}: {value}")
+        return value
+
+    def close(self) -> None:
+        """End the worker (after its answer, or without a job); safe to call twice."""
+        for end in ("_jobs", "_answers"):
+            if getattr(self, end) is not None:
+                os.close(getattr(self, end))
+                setattr(self, end, None)
+        self._reap()
+
+    def _reap(self) -> None:
+        if self.pid:
+            os.waitpid(self.pid, 0)
+            self.pid = 0
+
+
+def _serve(serve: Callable[[Inbox], Any], job_read: int, answer_write: int) -> None:
+    """The child: serve, answer, exit (never returns)."""
+    code = 0
+    try:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        with os.fdopen(answer_write, "wb") as answers:
+            try:
+                answer = (True, serve(Inbox(job_read)))
+            except _NoJob:
+                return
+            except BaseException as error:  # noqa: BLE001 (every failure goes back to the parent)
+                answer, code = (False, f"{type(error).__name__}: {error}"), 1
+            pickle.dump(answer, answers)
+    finally:
+        os._exit(code)
+
+
+def draw_figures_when_asked(inbox: Inbox) -> list[Path]:
+    """Import the plotting code and load the fonts, then draw the figures of the job: the arguments
+    of :func:`~plumecosim.mission.plots.draw_figures`."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from plumecosim.mission.plots import draw_figures
+
+    figure = Figure(figsize=(1, 1))
+    axes = figure.subplots()
+    axes.set_xlabel("time [s]")
+    axes.plot([0, 1], [0, 1], marker=r"$\rightarrow$")  # the map legend's arrow: mathtext
+    FigureCanvasAgg(figure).draw()
+    return draw_figures(*inbox.receive())
+
+
+def convert_field_as_it_grows(snapshots: Path, netcdf: Path, poll: float = 0.05) -> Callable[[Inbox], Path]:
+    """A worker's ``serve``: append the whole frames of the snapshot file ``snapshots`` to ``netcdf``
+    (:class:`~plumecosim.mission.plume_field.FieldNetcdf`) as the run writes them; the job (no
+    arguments: the run has ended) makes it append the rest, close the file and answer its path."""
+
+    def serve(inbox: Inbox) -> Path:
+        from plumecosim.mission.plume_field import FieldNetcdf, SnapshotFollower
+
+        follower, writer = SnapshotFollower(snapshots), None
+        try:
+            while True:
+                done = inbox.wait(poll)
+                if done:
+                    inbox.receive()
+                time, c = follower.new_frames()
+                if writer is None and len(time):
+                    writer = FieldNetcdf(netcdf, follower.x, follower.y, follower.dx)
+                if len(time):
+                    writer.append(time, c)
+                if done:
+                    break
+        finally:
+            follower.close()
+        if writer is None:
+            raise ValueError(f"{snapshots}: no whole snapshot frame")
+        writer.close()
+        return netcdf
+
+    return serve
