@@ -160,7 +160,10 @@ class Component(ABC):
          ``step`` of each, then ``get_values`` of each.
 
        A decimated component's outputs are read (made visible to the others and the recorder) at
-       the end of its step, ``(k + 1) % d == 0``, and held in between, as libcosim does. Every
+       the end of its step, ``(k + 1) % d == 0``, and held in between, as libcosim does; one with
+       ``exchange_every_step`` (multirate: the plume's field held between its steps) has its inputs
+       set and its outputs read at every base step, so outputs that depend directly on the inputs
+       (the concentration at the query points) follow them. Every
        output that feeds a connection is checked for NaN/Inf right after it is read. Then the
        observers' ``on_step(t_{k+1}, k+1)``.
        A ``step`` that raises :class:`Terminated` (an FMU's ``fmi2DoStep`` returned ``fmi2Discard``

@@ -296,7 +296,8 @@ class FixedStepMaster:
                 return
 
     def _plan(self, comps, h: float) -> list[tuple]:
-        """Per component: name, object, decimation, step, output slice, gather index, #outputs, inputs?"""
+        """Per component: name, object, decimation, step, output slice, gather index, #outputs, inputs?,
+        exchanged every base step?"""
         return [
             (
                 name,
@@ -307,6 +308,7 @@ class FixedStepMaster:
                 self.sources[name],
                 self.n_connected[name],
                 bool(self.set_names[name]),
+                d > 1 and self.system.components[name].exchange_every_step,
             )
             for name, comp, d in comps
         ]
@@ -325,14 +327,13 @@ class FixedStepMaster:
             for manipulator in manipulators:
                 manipulator.before_step(t, k, self)
             t_next = t0 + (k + 1) * h
-            for name, comp, d, hd, sl, src, n_out, has_inputs in plan:
-                if not k % d:
-                    if has_inputs:
-                        comp.set_values(
-                            self._inputs(name) if overrides[name] or converted[name] else values[src]
-                        )
+            for name, comp, d, hd, sl, src, n_out, has_inputs, every in plan:
+                due = not k % d
+                if has_inputs and (due or every):
+                    comp.set_values(self._inputs(name) if overrides[name] or converted[name] else values[src])
+                if due:
                     comp.step(t, hd)
-                if not (k + 1) % d:
+                if every or not (k + 1) % d:
                     block = values[sl]
                     comp.get_values(block)
                     if n_out and not math.isfinite(float(np.add.reduce(block[:n_out]))):
@@ -354,15 +355,15 @@ class FixedStepMaster:
             self.time, self.step_index = t, k
             for manipulator in manipulators:
                 manipulator.before_step(t, k, self)
-            for name, comp, d, _, _, src, _, has_inputs in plan:
-                if has_inputs and not k % d:
+            for name, comp, d, _, _, src, _, has_inputs, every in plan:
+                if has_inputs and (every or not k % d):
                     comp.set_values(self._inputs(name) if overrides[name] or converted[name] else values[src])
-            for _, comp, d, hd, _, _, _, _ in plan:
+            for _, comp, d, hd, _, _, _, _, _ in plan:
                 if not k % d:
                     comp.step(t, hd)
             t_next = t0 + (k + 1) * h
-            for name, comp, d, _, sl, _, n_out, _ in plan:
-                if (k + 1) % d:
+            for name, comp, d, _, sl, _, n_out, _, every in plan:
+                if (k + 1) % d and not every:
                     continue
                 block = values[sl]
                 comp.get_values(block)

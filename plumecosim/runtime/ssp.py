@@ -169,6 +169,12 @@ def write_osp(system: System, folder: str | Path) -> Path:
     Per-component decimation becomes the simulator's ``stepSize``.
     """
     folder = Path(folder)
+    for name, spec in system.components.items():
+        if spec.exchange_every_step:
+            raise SystemFileError(
+                f"{system.path}: components.{name}.exchange_every_step: cannot be written to an OSP "
+                "structure (libcosim exchanges a simulator's values at its own steps); expected false"
+            )
     folder.mkdir(parents=True, exist_ok=True)
     fmus = _fmu_specs(system)
     for fmu in dict.fromkeys(fmus.values()):

@@ -17,6 +17,7 @@ A system file is TOML, written by hand::
     fmu = "../fmus/Lag.fmu"
     parameters = { T = 0.5, gain = -1.0 }
     decimation = 2                   # steps every 2 base steps with step 2*h
+    # exchange_every_step = true     # but its inputs set and outputs read every base step
     required_inputs = true           # every input must be connected
 
     [components.src]
@@ -116,6 +117,9 @@ def _rebased(data: dict[str, Any], folder: Path) -> dict[str, Any]:
     return data
 
 
+COMPONENT_KEYS = ("fmu", "python", "parameters", "decimation", "exchange_every_step", "required_inputs")
+
+
 class SystemFileError(PlumecosimError, ValueError):
     """A system file (or override) that cannot be used: ``file: key: what was wrong; expected ...``."""
 
@@ -130,6 +134,8 @@ class ComponentSpec:
     parameters: dict[str, Any] = field(default_factory=dict)
     decimation: int = 1
     required_inputs: bool = False
+    #: inputs set and outputs read at every base step, though the component steps every ``decimation``
+    exchange_every_step: bool = False
 
 
 @dataclass(frozen=True)
@@ -317,12 +323,8 @@ def _build(path: Path, text: str, data: dict[str, Any]) -> System:
         if not isinstance(table, dict):
             raise _fail(path, key, "expected a table with fmu or python")
         for k in table:
-            if k not in ("fmu", "python", "parameters", "decimation", "required_inputs"):
-                raise _fail(
-                    path,
-                    f"{key}.{k}",
-                    "unknown key; expected fmu, python, parameters, decimation, required_inputs",
-                )
+            if k not in COMPONENT_KEYS:
+                raise _fail(path, f"{key}.{k}", f"unknown key; expected {', '.join(COMPONENT_KEYS)}")
         if ("fmu" in table) == ("python" in table):
             raise _fail(path, key, 'expected exactly one of fmu = "path.fmu" or python = "module:Class"')
         for kind, example in (("fmu", '"../fmus/Plume.fmu"'), ("python", '"module:Class"')):
@@ -334,6 +336,9 @@ def _build(path: Path, text: str, data: dict[str, Any]) -> System:
             name, decimation=_integer_at_least_one(path, f"{key}.decimation", table.get("decimation", 1))
         )
         spec.required_inputs = _boolean(path, f"{key}.required_inputs", table.get("required_inputs", False))
+        spec.exchange_every_step = _boolean(
+            path, f"{key}.exchange_every_step", table.get("exchange_every_step", False)
+        )
         if "fmu" in table:
             spec.fmu = fmu_path((path.parent / table["fmu"]).resolve())
             if not spec.fmu.is_file() and spec.fmu.parent == FMUS_DIR:

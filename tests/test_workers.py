@@ -1,0 +1,90 @@
+"""Forked workers of a scenario run, and the plume field converted as the run writes its snapshots."""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from pathlib import Path
+
+import netCDF4
+import numpy as np
+import pytest
+
+from plumecosim.mission.plume_field import HEADER_DTYPE, SNAPSHOT_MAGIC, read_field, write_field_netcdf
+from plumecosim.mission.workers import Inbox, Worker, WorkerError, convert_field_as_it_grows
+
+pytestmark = pytest.mark.skipif(not hasattr(os, "fork"), reason="workers fork")
+NX, NY = 7, 5
+
+
+def add(inbox: Inbox) -> int:
+    a, b = inbox.receive()
+    return a + b
+
+
+def fail(inbox: Inbox) -> None:
+    inbox.receive()
+    raise ValueError("no figures today\n(second line)")
+
+
+def test_a_worker_answers_its_job_and_a_failure_is_one_line():
+    worker = Worker.start("adder", add)
+    worker.send(2, 3)
+    assert worker.result() == 5 and worker.pid == 0
+    failing = Worker.start("figures", fail)
+    failing.send()
+    with pytest.raises(WorkerError, match=r"^figures: ValueError: no figures today"):
+        failing.result()
+
+
+def test_a_worker_without_a_job_ends():
+    worker = Worker.start("adder", add)
+    pid = worker.pid
+    worker.close()  # no job: it ends without an answer, and is reaped
+    assert worker.pid == 0
+    with pytest.raises(ChildProcessError):
+        os.waitpid(pid, os.WNOHANG)
+
+
+def frame(t: float) -> bytes:
+    c = np.fromfunction(lambda j, i: t * 100 + j * NX + i, (NY, NX))
+    return np.float64(t).tobytes() + c.astype("<f8").tobytes()
+
+
+def test_the_field_is_converted_as_it_grows_and_equals_the_whole_file_written_at_once(tmp_path):
+    snapshots, grown, whole = tmp_path / "field.bin", tmp_path / "grown.nc", tmp_path / "whole.nc"
+    header = np.array([(SNAPSHOT_MAGIC, NX, NY, -3.0, -2.0, 0.5)], dtype=HEADER_DTYPE).tobytes()
+    worker = Worker.start("plume field", convert_field_as_it_grows(snapshots, grown, poll=0.01))
+    frames = b"".join(frame(t) for t in (0.0, 1.0, 2.0000000001, 3.0))
+
+    def write_in_pieces() -> None:  # as the FMU does, with a header and frames split across writes
+        written = (header + frames)[:-100]
+        with open(snapshots, "wb") as file:
+            for a in range(0, len(written), 333):
+                file.write(written[a : a + 333])
+                file.flush()
+                time.sleep(0.002)
+
+    writer = threading.Thread(target=write_in_pieces)
+    writer.start()
+    writer.join()
+    worker.send()  # the run has ended: the last frame is cut short (100 bytes missing)
+    assert worker.result() == grown
+    field, dx = read_field(snapshots)
+    write_field_netcdf(field, dx, whole)
+    assert field.time.tolist() == [0.0, 1.0, 2.0]  # rounded to the ns; the cut frame left out
+    with netCDF4.Dataset(grown) as a, netCDF4.Dataset(whole) as b:
+        assert a.dx == b.dx == 0.5 and a.Conventions == "CF-1.8"
+        for name in ("time", "x", "y", "c"):
+            assert np.array_equal(a[name][:], b[name][:]), name
+            assert a[name].ncattrs() == b[name].ncattrs(), name
+        assert np.array_equal(b["c"][2], field.c[2]) and b["c"].filters()["zlib"]
+
+
+def test_a_field_without_a_whole_frame_is_the_workers_error(tmp_path):
+    worker = Worker.start("plume field", convert_field_as_it_grows(tmp_path / "none.bin", tmp_path / "f.nc"))
+    worker.send()
+    with pytest.raises(WorkerError, match=r"plume field: ValueError: .*none.bin: no whole snapshot frame"):
+        worker.result()
+    assert not Path(tmp_path / "f.nc").exists()
