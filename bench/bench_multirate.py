@@ -4,8 +4,9 @@ Run as ``python bench/bench_multirate.py [d ...]`` (default 2 4 10 20). For each
 ``d*h`` (h = 0.05 s) the scenario runs with ``decimation = d`` and ``exchange_every_step = true``
 on the plume (the sensors sample the held field at the vessel's current positions), and once with
 ``decimation = d`` alone (libcosim's hold: the concentrations too are held for d steps). Baseline
-in the same run: the default scenario (the plume at every base step). Prints the stepping loop's
-wall time and the change of Case 1's metrics against the baseline.
+in the same run: the default scenario (the plume at every base step), and as the metrics' noise the
+same with two other seeds. Prints the stepping loop's wall time and the change of Case 1's metrics
+against the baseline.
 
 Whether a multirate plume pays depends on the plume's scheme: the explicit scheme's cost is set by
 its stability sub-step, whatever the period; a scheme stepping at its period is cheaper with a
@@ -53,6 +54,13 @@ def main() -> None:
         folder = Path(tmp)
         base = run_scenario(variant(folder, 1, False), folder / "base")
         rows = [("every base step (baseline)", base)]
+        for seed in (2, 3):  # the metrics' noise: other sensor noise, the same scheme
+            rows.append(
+                (
+                    f"every base step, seed {seed}",
+                    run_scenario(variant(folder, 1, False), folder / f"s{seed}", seed=seed),
+                )
+            )
         for d in periods:
             rows.append(
                 (

@@ -24,7 +24,8 @@ one variable per signal, named by :func:`cf_name` (``usv.x`` -> ``usv_x``) with 
 over a ``sensor`` dimension. The numeric parameters are scalar (or ``sensor``) variables, the run
 metadata global attributes. The file uses the classic 64-bit-offset format, whose record count is
 rewritten at each sync: a killed run's file opens with the records synced so far. The netCDF
-library is not thread-safe: after :meth:`Recorder.on_start` only the writer thread touches it."""
+library is not thread-safe: only the writer thread touches it (it creates ``results.nc`` too, while
+the run steps: defining its hundreds of variables takes longer than many steps)."""
 
 from __future__ import annotations
 
@@ -231,8 +232,8 @@ class Recorder:
 
     The stepping loop only copies a row into the buffer (:meth:`on_step`) and, every
     ``flush_every`` records, hands a copy of the new block to a queue (:meth:`flush`). One writer
-    thread, the only user of the files after :meth:`on_start`, appends each block to
-    ``results.csv`` and ``results.nc`` and syncs both; :meth:`on_end` hands over the rest, has the
+    thread, the only user of the files after :meth:`on_start`, creates ``results.nc``, appends each
+    block to ``results.csv`` and ``results.nc`` and syncs both; :meth:`on_end` hands over the rest, has the
     writer write the run's status attributes and close the files, and waits for it. A write that
     fails stops the writing (the records stay in memory) and makes the run ``"failed"``, its error
     naming the file: see :meth:`result`.
@@ -311,13 +312,10 @@ class Recorder:
         """Open the files, write headers, start the writer and record the initial values."""
         self.index = master.signal_index(self.names)
         if self.out_dir is not None:
-            import netCDF4
-
             self.out_dir.mkdir(parents=True, exist_ok=True)
             self._csv = open(self.csv_path, "w", newline="")  # noqa: SIM115 (closed by the writer)
             self._csv.write(",".join(f'"{n}"' for n in ["time", *self.names]) + "\n")
             self._csv.flush()
-            self._nc = self._create_netcdf(netCDF4)
             self._writer = threading.Thread(
                 target=self._write_blocks, name="plumecosim-recorder", daemon=True
             )
@@ -377,7 +375,14 @@ class Recorder:
         )
 
     def _write_blocks(self) -> None:
-        """The writer thread: append every queued block to both files until the close request."""
+        """The writer thread: create ``results.nc``, then append every queued block to both files until
+        the close request."""
+        import netCDF4
+
+        try:
+            self._nc = self._create_netcdf(netCDF4)
+        except Exception as error:  # reported in the run's result, see result()
+            self.write_error = _describe(error, self.netcdf_path, math.nan)
         while True:
             item = self._blocks.get()
             if isinstance(item, _Close):
@@ -459,6 +464,8 @@ class Recorder:
         status, error = _with_write_error(close.status, close.error, self.write_error)
 
         def close_netcdf() -> None:
+            if self._nc is None:  # its creation failed: write_error says so
+                return
             self._nc.status = status
             self._nc.error = error or ""
             self._nc.wall_time = close.wall_time
