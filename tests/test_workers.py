@@ -38,11 +38,17 @@ def test_a_worker_answers_its_job_and_a_failure_is_one_line():
         failing.result()
 
 
-def test_a_worker_without_a_job_ends():
-    worker = Worker.start("adder", add)
-    pid = worker.pid
-    worker.close()  # no job: it ends without an answer, and is reaped
-    assert worker.pid == 0
+def sleep_then_add(inbox: Inbox) -> int:
+    time.sleep(60)
+    return add(inbox)
+
+
+@pytest.mark.parametrize("serve", [add, sleep_then_add])
+def test_a_worker_without_a_job_or_whose_answer_is_not_taken_ends(serve):
+    worker = Worker.start("adder", serve)
+    pid, started = worker.pid, time.monotonic()
+    worker.close()  # no job, or a job still being worked on: the child is ended and reaped
+    assert worker.pid == 0 and time.monotonic() - started < 30
     with pytest.raises(ChildProcessError):
         os.waitpid(pid, os.WNOHANG)
 

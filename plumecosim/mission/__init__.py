@@ -4,6 +4,8 @@
 - :mod:`~plumecosim.mission.metrics`: the mission metrics of a run.
 - :mod:`~plumecosim.mission.plume_field`: the Plume FMU's field snapshots.
 - :mod:`~plumecosim.mission.plots`: the figures and the animation.
+- :mod:`~plumecosim.mission.workers`: a run's figures and ``plume_field.nc`` made in forked child
+  processes while it simulates.
 
 May import: :mod:`plumecosim.errors`, :mod:`plumecosim.paths`, :mod:`plumecosim.physics`,
 :mod:`plumecosim.toolchain`, :mod:`plumecosim.runtime`.

@@ -5,9 +5,9 @@ A :class:`Worker` is a child forked at the start of the run (POSIX; where the pl
 function that may work while it waits (:meth:`Inbox.wait` with a timeout), takes one job from the
 parent (:meth:`Worker.send`, pickled through a pipe; the parent goes on at once) and returns its
 answer, which :meth:`Worker.result` waits for. A failure in the child is raised in the parent by
-:meth:`Worker.result` as a :class:`WorkerError` with the child's one-line reason; a worker that
-gets no job (:meth:`Worker.close`: the run failed before) ends without an answer. Workers ignore
-Ctrl-C: the parent decides what an interrupted run still writes.
+:meth:`Worker.result` as a :class:`WorkerError` with the child's one-line reason;
+:meth:`Worker.close` ends a worker whose answer was not taken. Workers ignore Ctrl-C: the parent
+decides what an interrupted run still writes.
 
 Two workers serve a scenario run: :func:`draw_figures_when_asked` imports matplotlib and loads
 its fonts while the run simulates, then draws the figures; :func:`convert_field_as_it_grows` writes
@@ -109,11 +109,14 @@ class Worker:
         return value
 
     def close(self) -> None:
-        """End the worker (after its answer, or without a job); safe to call twice."""
+        """End the worker: after its answer nothing is left to do; before it (the run failed, or was
+        interrupted while the worker worked) the child is terminated. Safe to call twice."""
         for end in ("_jobs", "_answers"):
             if getattr(self, end) is not None:
                 os.close(getattr(self, end))
                 setattr(self, end, None)
+        if self.pid:
+            os.kill(self.pid, signal.SIGTERM)
         self._reap()
 
     def _reap(self) -> None:
