@@ -9,11 +9,15 @@ Run as ``python bench/bench_front.py [REPEATS]`` (default 3; best of REPEATS eac
 - the same system exported as SSP, run by plumecosim and by libcosim (``tests/systems/run_libcosim.py``,
   which times libcosim's initialization and stepping; once with its threads, once pinned to one
   core): plumecosim's wall time over libcosim's (aim: <= 0.5).
+
+Each line also gives the CPU time (user + system, child processes included; not measured for
+libcosim), steadier than the wall time on a machine shared with other work.
 """
 
 from __future__ import annotations
 
 import json
+import resource
 import subprocess
 import sys
 import tempfile
@@ -31,24 +35,30 @@ RUNNER = REPO / "tests" / "systems" / "run_libcosim.py"
 PLUMECOSIM = [sys.executable, "-m", "plumecosim"]
 
 
-def command_seconds(command: list[str], repeats: int, cwd: Path | None = None) -> float:
-    """Best wall time of a command, s."""
-    best = float("inf")
+def _children_cpu() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def command_seconds(command: list[str], repeats: int) -> tuple[float, float]:
+    """Best wall time of a command and its CPU time (user + system, its child processes too), s."""
+    best = (float("inf"), float("inf"))
     for _ in range(repeats):
-        started = time.perf_counter()
-        subprocess.run(command, check=True, capture_output=True, cwd=cwd)
-        best = min(best, time.perf_counter() - started)
+        cpu, started = _children_cpu(), time.perf_counter()
+        subprocess.run(command, check=True, capture_output=True)
+        best = min(best, (time.perf_counter() - started, _children_cpu() - cpu))
     return best
 
 
-def master_seconds(path: Path, repeats: int, out: Path | None) -> float:
-    """Best wall time of ``FixedStepMaster(system).run(out)`` (set-up, spin-up, stepping, recording)."""
-    best = float("inf")
+def master_seconds(path: Path, repeats: int, out: Path | None) -> tuple[float, float]:
+    """Best wall time of ``FixedStepMaster(system).run(out)`` (set-up, spin-up, stepping, recording)
+    and its CPU time (every thread of this process), s."""
+    best = (float("inf"), float("inf"))
     for _ in range(repeats):
         system = load_with_overrides(path)
-        started = time.perf_counter()
+        cpu, started = time.process_time(), time.perf_counter()
         result = FixedStepMaster(system).run(out)
-        best = min(best, time.perf_counter() - started)
+        best = min(best, (time.perf_counter() - started, time.process_time() - cpu))
         assert result.ok, result.error
     return best
 
@@ -61,7 +71,7 @@ def libcosim_seconds(ssp: Path, n_steps: int, step: float, repeats: int, pin: bo
             command + (["--pin"] if pin else []), check=True, capture_output=True, text=True, cwd=ssp.parent
         )
         best = min(best, json.loads(done.stdout)["wall_time"])
-    return best
+    return best, float("nan")
 
 
 def main() -> None:
@@ -84,21 +94,31 @@ def main() -> None:
         pinned = libcosim_seconds(ssp, system.n_steps, system.step, repeats, pin=True)
     rows = [
         ("python -c pass (baseline)", python, ""),
-        ("plumecosim --help", help_, f"{help_ / python:.2f}x python start-up (aim <= 0.3 s)"),
-        ("plumecosim run, Case 1, figures", run, f"{run / lone:.2f}x the lone simulation (aim <= 2.5 s)"),
-        ("lone simulation (master, no files)", lone, f"real-time factor {simulated / lone:.1f}"),
+        ("plumecosim --help", help_, f"{help_[0] / python[0]:.2f}x python start-up (aim <= 0.3 s)"),
+        (
+            "plumecosim run, Case 1, figures",
+            run,
+            f"{run[0] / lone[0]:.2f}x the lone simulation (aim <= 2.5 s)",
+        ),
+        ("lone simulation (master, no files)", lone, f"real-time factor {simulated / lone[0]:.1f}"),
         (
             "whole run, recording into a folder",
             recorded,
-            f"real-time factor {simulated / recorded:.1f} (aim >= 200)",
+            f"real-time factor {simulated / recorded[0]:.1f} (aim >= 200)",
         ),
         ("SSP export, plumecosim (Jacobi)", ours_ssp, ""),
-        ("SSP export, libcosim", theirs, f"plumecosim / libcosim {ours_ssp / theirs:.2f} (aim <= 0.5)"),
-        ("SSP export, libcosim pinned to a core", pinned, f"plumecosim / libcosim {ours_ssp / pinned:.2f}"),
+        ("SSP export, libcosim", theirs, f"plumecosim / libcosim {ours_ssp[0] / theirs[0]:.2f} (aim <= 0.5)"),
+        (
+            "SSP export, libcosim pinned to a core",
+            pinned,
+            f"plumecosim / libcosim {ours_ssp[0] / pinned[0]:.2f}",
+        ),
     ]
-    print(f"Front door and Case 1 ({simulated:g} s simulated), best of {repeats}")
-    for name, seconds, note in rows:
-        print(f"  {name:38s} {seconds:7.3f} s  {note}")
+    print(
+        f"Front door and Case 1 ({simulated:g} s simulated), best of {repeats}: wall s, CPU s, ratio of walls"
+    )
+    for name, (seconds, cpu), note in rows:
+        print(f"  {name:38s} {seconds:7.3f} s  cpu {cpu:7.3f} s  {note}")
 
 
 if __name__ == "__main__":

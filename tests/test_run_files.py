@@ -149,10 +149,10 @@ def test_the_maps_panels_span_the_run(runs, tmp_path, monkeypatch) -> None:
     """A 12.5 s run draws its map at 0, a third, two thirds and the end, whatever the scenario says."""
     import shutil
 
-    from plumecosim.mission import scenario
+    from plumecosim.mission import plots, scenario
 
     seen = []
-    monkeypatch.setattr(scenario, "plot_trajectory", lambda *args: seen.append(args[4]) or args[3])
+    monkeypatch.setattr(plots, "plot_trajectory", lambda *args: seen.append(args[4]) or args[3])
     shutil.copytree(runs["7"], tmp_path / "run")
     scenario.redraw_figures(tmp_path / "run")
     assert seen == [pytest.approx((0.0, 12.5 / 3, 25 / 3, 12.5), abs=1e-12)]
