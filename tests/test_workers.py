@@ -94,3 +94,26 @@ def test_a_field_without_a_whole_frame_is_the_workers_error(tmp_path):
     with pytest.raises(WorkerError, match=r"plume field: ValueError: .*none.bin: no whole snapshot frame"):
         worker.result()
     assert not Path(tmp_path / "f.nc").exists()
+
+
+def test_a_scenario_run_draws_its_figures_and_writes_its_field_in_the_workers(tmp_path, monkeypatch):
+    from plumecosim.mission import scenario
+    from plumecosim.paths import DEFAULT_SCENARIO
+    from plumecosim.toolchain.build import build_all
+
+    build_all()
+    started, fork = [], Worker.start
+
+    def start(name, serve):
+        worker = fork(name, serve)
+        started.append((name, worker.pid))
+        return worker
+
+    monkeypatch.setattr(scenario.Worker, "start", start)
+    metrics = scenario.run_scenario(DEFAULT_SCENARIO, tmp_path / "run", ["experiment.stop=3"])
+    assert metrics["status"] == "ok" and [name for name, _ in started] == ["figures", "plume field"]
+    assert all(pid != os.getpid() for _, pid in started)
+    assert {p.name for p in (tmp_path / "run").glob("*.png")} >= {"sensors.png", "trajectory.png"}
+    with netCDF4.Dataset(tmp_path / "run" / "plume_field.nc") as nc:
+        assert nc["time"][:].tolist() == [0.0, 1.0, 2.0, 3.0]
+    assert not (tmp_path / "run" / "plume_field.bin").exists()
