@@ -186,11 +186,13 @@ class FieldNetcdf:
         self.frames = 0
 
     def append(self, time: np.ndarray, c: np.ndarray) -> None:
-        """Append frames: their ``time`` (s) and ``c[time, y, x]`` (ppb)."""
+        """Append frames: their ``time`` (s) and ``c[time, y, x]`` (ppb), compressed and written at once
+        (not kept in the library's chunk cache until the file closes)."""
         a, b = self.frames, self.frames + len(time)
         if b > a:
             self._time[a:b] = time
             self._c[a:b] = c
+            self._nc.sync()
             self.frames = b
 
     def close(self) -> None:

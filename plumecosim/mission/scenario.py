@@ -232,13 +232,10 @@ def _run_and_report(
         )
         if workers["figures"] is not None:
             workers["figures"].send(*figures)  # drawn there while this process does the metrics
-    if field is not None:
-        if workers["field"] is not None:
-            workers["field"].send()  # the run has ended: the worker appends the last frames
-            workers["field"].result()
-        else:
-            write_field_netcdf(field, dx, out_dir / FIELD_NETCDF)
-        field_file.unlink()
+    if field is not None and workers["field"] is not None:
+        workers["field"].send()  # the run has ended: the worker appends the last frames
+    elif field is not None:
+        write_field_netcdf(field, dx, out_dir / FIELD_NETCDF)
     metrics: dict = {
         "scenario": str(scenario),
         "title": settings.get("title", scenario.stem),
@@ -254,6 +251,10 @@ def _run_and_report(
         )
         metrics["loop_wall_time_s"] = getattr(clock, "seconds", float("nan"))
         metrics["loop_real_time_factor"] = float(metrics["simulated_time_s"] / metrics["loop_wall_time_s"])
+    if field is not None:
+        if workers["field"] is not None:
+            workers["field"].result()
+        field_file.unlink()
     if figures is not None and workers["figures"] is not None:
         workers["figures"].result()
     elif figures is not None:
