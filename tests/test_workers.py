@@ -111,9 +111,11 @@ def test_a_scenario_run_draws_its_figures_and_writes_its_field_in_the_workers(tm
 
     monkeypatch.setattr(scenario.Worker, "start", start)
     metrics = scenario.run_scenario(DEFAULT_SCENARIO, tmp_path / "run", ["experiment.stop=3"])
-    assert metrics["status"] == "ok" and [name for name, _ in started] == ["figures", "plume field"]
+    assert metrics["status"] == "ok"
+    assert [name for name, _ in started] == ["figures", "figures", "plume field"]
     assert all(pid != os.getpid() for _, pid in started)
-    assert {p.name for p in (tmp_path / "run").glob("*.png")} >= {"sensors.png", "trajectory.png"}
+    figures = {"sensors", "actuation", "trajectory", "tracking", "gradient"}
+    assert {p.name for p in (tmp_path / "run").glob("*.png")} == {f"{name}.png" for name in figures}
     with netCDF4.Dataset(tmp_path / "run" / "plume_field.nc") as nc:
         assert nc["time"][:].tolist() == [0.0, 1.0, 2.0, 3.0]
     assert not (tmp_path / "run" / "plume_field.bin").exists()

@@ -303,6 +303,16 @@ def animate(signals: Mapping[str, np.ndarray], field: Field, c0: float, path: Pa
     return path
 
 
+#: every figure of a run by name; those after "actuation" need the plume field, "animation" is opt-in
+FIGURES = ("sensors", "actuation", "trajectory", "tracking", "gradient", "animation")
+#: the figures of each ``part`` of :func:`draw_figures` (two parts that take about as long to draw)
+PARTS = {
+    "all": FIGURES,
+    "map": ("trajectory", "animation"),
+    "others": ("sensors", "actuation", "tracking", "gradient"),
+}
+
+
 def draw_figures(
     out_dir: Path,
     signals: dict,
@@ -313,20 +323,23 @@ def draw_figures(
     transient: float,
     animation: bool = False,
     times: tuple[float, ...] | None = None,
+    part: str = "all",
 ) -> list[Path]:
-    """Draw every figure of a run into ``out_dir`` (the map, the
-    tracking and gradient figures and the animation need the plume ``field``). The map's panels are
-    at ``times`` (s after the start; default four spanning the run)."""
-    paths = [
-        plot_sensors(signals, c0, out_dir / "sensors.png"),
-        plot_actuation(signals, v_d, n_max, out_dir / "actuation.png"),
-    ]
+    """Draw the figures of a run of ``part`` (:data:`PARTS`) into ``out_dir``: the map, the
+    tracking and gradient figures and the ``animation`` (if asked for) need the plume ``field``. The
+    map's panels are at ``times`` (s after the start; default four spanning the run)."""
+    t = signals["time"]
+    times = times or tuple(np.linspace(0.0, t[-1] - t[0], 4))  # default: the panels span the run
+    draw = {
+        "sensors": lambda: plot_sensors(signals, c0, out_dir / "sensors.png"),
+        "actuation": lambda: plot_actuation(signals, v_d, n_max, out_dir / "actuation.png"),
+        "trajectory": lambda: plot_trajectory(signals, field, c0, out_dir / "trajectory.png", times),
+        "tracking": lambda: plot_tracking(signals, field, c0, transient, out_dir / "tracking.png"),
+        "gradient": lambda: plot_gradient(signals, field, transient, out_dir / "gradient.png"),
+        "animation": lambda: animate(signals, field, c0, out_dir / "trajectory.gif"),
+    }
+    only = PARTS[part]
+    wanted = [n for n in FIGURES[:2] if n in only]
     if field is not None:
-        t = signals["time"]
-        times = times or tuple(np.linspace(0.0, t[-1] - t[0], 4))  # default: the panels span the run
-        paths.append(plot_trajectory(signals, field, c0, out_dir / "trajectory.png", times))
-        paths.append(plot_tracking(signals, field, c0, transient, out_dir / "tracking.png"))
-        paths.append(plot_gradient(signals, field, transient, out_dir / "gradient.png"))
-        if animation:
-            paths.append(animate(signals, field, c0, out_dir / "trajectory.gif"))
-    return paths
+        wanted += [n for n in FIGURES[2:] if n in only and (n != "animation" or animation)]
+    return [draw[name]() for name in wanted]

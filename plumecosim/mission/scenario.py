@@ -169,7 +169,8 @@ def _run_scenario(
 ) -> dict:
     # on the second core while the run simulates: matplotlib's import, plume_field.nc's compression
     workers = {
-        "figures": Worker.start("figures", draw_figures_when_asked),
+        "map": Worker.start("figures", draw_figures_when_asked),  # plots.PARTS: the map, and
+        "figures": Worker.start("figures", draw_figures_when_asked),  # the others, side by side
         "field": Worker.start("plume field", convert_field_as_it_grows(field_file, out_dir / FIELD_NETCDF)),
     }
     try:
@@ -230,8 +231,9 @@ def _run_and_report(
             bool(settings.get("animate", False)),
             tuple(settings["figure_times"]) if "figure_times" in settings else None,
         )
-        if workers["figures"] is not None:
-            workers["figures"].send(*figures)  # drawn there while this process does the metrics
+        if workers["figures"] is not None:  # drawn there while this process does the metrics
+            workers["map"].send(*figures, "map")
+            workers["figures"].send(*figures, "others")
     if field is not None and workers["field"] is not None:
         workers["field"].send()  # the run has ended: the worker appends the last frames
     elif field is not None:
@@ -256,6 +258,7 @@ def _run_and_report(
             workers["field"].result()
         field_file.unlink()
     if figures is not None and workers["figures"] is not None:
+        workers["map"].result()
         workers["figures"].result()
     elif figures is not None:
         from plumecosim.mission.plots import draw_figures

@@ -9,8 +9,9 @@ answer, which :meth:`Worker.result` waits for. A failure in the child is raised 
 :meth:`Worker.close` ends a worker whose answer was not taken. Workers ignore Ctrl-C: the parent
 decides what an interrupted run still writes.
 
-Two workers serve a scenario run: :func:`draw_figures_when_asked` imports matplotlib and loads
-its fonts while the run simulates, then draws the figures; :func:`convert_field_as_it_grows` writes
+Three workers serve a scenario run: two :func:`draw_figures_when_asked` import matplotlib and load
+its fonts while the run simulates, then draw the figures (one the map, the other the rest:
+:data:`~plumecosim.mission.plots.PARTS`); :func:`convert_field_as_it_grows` writes
 ``plume_field.nc`` from the Plume FMU's snapshot file frame by frame as the run writes it.
 """
 
