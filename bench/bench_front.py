@@ -89,7 +89,7 @@ def main() -> None:
         lone = master_seconds(SCENARIO, repeats, None)
         recorded = master_seconds(SCENARIO, repeats, folder / "recorded")
         ssp = write_ssp(system, folder / "case1.ssp")
-        ours_ssp = master_seconds(ssp, repeats, folder / "ssp_run")
+        ours_ssp = master_seconds(ssp, repeats, None)  # records in memory, as libcosim's observer
         theirs = libcosim_seconds(ssp, system.n_steps, system.step, repeats, pin=False)
         pinned = libcosim_seconds(ssp, system.n_steps, system.step, repeats, pin=True)
     rows = [
@@ -106,7 +106,7 @@ def main() -> None:
             recorded,
             f"real-time factor {simulated / recorded[0]:.1f} (aim >= 200)",
         ),
-        ("SSP export, plumecosim (Jacobi)", ours_ssp, ""),
+        ("SSP export, plumecosim (Jacobi, no files)", ours_ssp, ""),
         ("SSP export, libcosim", theirs, f"plumecosim / libcosim {ours_ssp[0] / theirs[0]:.2f} (aim <= 0.5)"),
         (
             "SSP export, libcosim pinned to a core",
