@@ -118,7 +118,7 @@ def main() -> None:
         f"Front door and Case 1 ({simulated:g} s simulated), best of {repeats}: wall s, CPU s, ratio of walls"
     )
     for name, (seconds, cpu), note in rows:
-        print(f"  {name:38s} {seconds:7.3f} s  cpu {cpu:7.3f} s  {note}")
+        print(f"  {name:42s} {seconds:7.3f} s  cpu {cpu:7.3f} s  {note}")
 
 
 if __name__ == "__main__":
