@@ -105,8 +105,9 @@ def _margin(values: np.ndarray, fraction: float = 0.05) -> tuple[float, float]:
     return low - pad, high + pad
 
 
-def plot_line(dataset, metric: str, x: str, path: str | Path) -> Path:
-    """``metric`` against one parameter; every replicate as a dot and their mean as a line."""
+def plot_line(dataset, metric: str, x: str, path: str | Path, bound: Bound | None = None) -> Path:
+    """``metric`` against one parameter; every replicate as a dot and their mean as a line. A bound's
+    points mark edges on the x axis (vertical lines at their x)."""
     values = dataset[metric]
     fig = Figure(figsize=(6.4, 4.8), layout="constrained")
     ax = fig.subplots()
@@ -115,6 +116,11 @@ def plot_line(dataset, metric: str, x: str, path: str | Path) -> Path:
             ax.plot(dataset[x].values, values.sel(replicate=replicate).values, ".", color="0.6")
         values = values.mean("replicate", skipna=True)
     ax.plot(dataset[x].values, values.values, "o-", color="tab:blue")
+    if bound is not None:
+        points = np.asarray(bound() if callable(bound) else bound, dtype=float)
+        for edge in np.unique(points[:, 0]):
+            ax.axvline(edge, color="tab:red", lw=1.5, label=f"stability bound ({edge:.3g})")
+        ax.legend(loc="upper left", fontsize=8)
     ax.set_xlabel(_label(dataset, x))
     ax.set_ylabel(_label(dataset, metric))
     ax.set_title(f"{dataset.attrs.get('study', '')}: {metric}")
@@ -187,7 +193,7 @@ def plot_study(
         if "run" in dataset.dims:
             paths.append(plot_scatter(dataset, metric, x, y, path, bound))
         elif y is None:
-            paths.append(plot_line(dataset, metric, x, path))
+            paths.append(plot_line(dataset, metric, x, path, bound))
         else:
             paths.append(plot_heatmap(dataset, metric, x, y, path, bound))
     return paths

@@ -10,18 +10,21 @@ takes the study (:class:`plumecosim.studies.study_file.Study`; only its ``scenar
 * :func:`k2_edge` -- over (``controller.k1``, ``controller.k2``): the largest stable k2 at each k1.
 * :func:`period_edge` -- over (anything, ``controller.control_period``): the largest stable period,
   a horizontal line (it depends on no parameter outside verify's models, e.g. the sensor noise).
+* :func:`guidance_gain_edge` -- over ``controller.guidance_gain`` (the robust variant): the largest
+  stable gain, check 5's gain-factor edge on the robust loop, as a vertical line.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 
 from plumecosim.physics.plume_exact import plume_from_dict
-from plumecosim.verify import vessel_loop
+from plumecosim.verify import robust_checks, vessel_loop
 from plumecosim.verify.config import load_config, parameter
 
 
@@ -67,3 +70,21 @@ def period_edge(study) -> np.ndarray:
     span = (x[-1] - x[0]) or 1.0
     edge = _period_edge(study.scenario, tuple(study.overrides))
     return np.array([[x[0] - span, edge], [x[-1] + span, edge]])
+
+
+@lru_cache(maxsize=16)
+def _guidance_gain_edge(scenario: Path, overrides: tuple[str, ...]) -> float:
+    config = load_config(scenario, overrides)
+    plume = plume_from_dict(config.plume)
+    factor = robust_checks.vessel_loop(config, plume, config.vessel)["gain_factor_edge"]
+    gain = parameter(config.parameters(robust_checks.ROBUST), "guidance_gain")
+    return math.nan if factor is None else factor * gain
+
+
+def guidance_gain_edge(study) -> np.ndarray:
+    """A vertical line at the largest stable ``controller.guidance_gain`` of the robust variant (check
+    5's gain-factor edge, :func:`plumecosim.verify.robust_checks.vessel_loop`: inf when every factor it
+    tries is stable, nan when none is)."""
+    _axis_values(study, "controller.guidance_gain")
+    edge = _guidance_gain_edge(study.scenario, tuple(study.overrides))
+    return np.array([[edge, 0.0], [edge, 1.0]])

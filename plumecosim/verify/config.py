@@ -193,10 +193,11 @@ def load_config(path: Path, overrides: list[str] | tuple[str, ...] = ()) -> Veri
 
 
 def config_from_system(system: System) -> dict[str, Any]:
-    """A verify config from a scenario: the controller's gains, the vessel's sensor layout and the
-    exact steady-source plume with the scenario's release rate, diffusivity, current and source, the
-    USV parameters the scenario sets and the fluorometers' response time (each as the run uses it,
-    :meth:`~plumecosim.runtime.system.System.parameter`)."""
+    """A verify config from a scenario: the controller's gains, the vessel's sensor layout, the exact
+    plume of the scenario's source (the continuous source with its release rate, diffusivity, current
+    and position, switched on ``spinup_time`` before the run, as the Plume FMU spins up; taken at the
+    middle of the run), the USV parameters the scenario sets and the fluorometers' response time (each
+    as the run uses it, :meth:`~plumecosim.runtime.system.System.parameter`)."""
 
     def values(component: str, names: tuple[str, ...]) -> dict[str, float] | None:
         variables = system.variables.get(component, {})
@@ -217,14 +218,18 @@ def config_from_system(system: System) -> dict[str, Any]:
     if offsets:
         config["sensor_offset_x"] = [offsets[f"sensor_offset_x[{i}]"] for i in range(1, 5)]
         config["sensor_offset_y"] = [offsets[f"sensor_offset_y[{i}]"] for i in range(1, 5)]
-    plume = values("plume", ("release_rate", "k", "current_u0", "current_v0", "source_x", "source_y"))
+    plume = values(
+        "plume", ("release_rate", "k", "current_u0", "current_v0", "source_x", "source_y", "spinup_time")
+    )
     if plume:
         config["plume"] = {
-            "type": "steady_source",
+            "type": "continuous_source",
             "q": plume["release_rate"],
             "k": plume["k"],
             "current": (plume["current_u0"], plume["current_v0"]),
             "x_s": plume["source_x"],
             "y_s": plume["source_y"],
+            "t_on": system.start - plume["spinup_time"],
         }
+        config["time"] = 0.5 * (system.start + system.stop)
     return config

@@ -39,6 +39,9 @@ MODE_INDEX = READINGS.stop + robust.STATE["mode"].start
 
 ROBUST = 2
 NAME = "robust"
+#: m: how far behind its moving curve check 1 lets the guidance follow a growing plume (issue 14's
+#: mean distance to the curve)
+CURVE_LAG_TOL = 0.2
 
 
 def _par(p: np.ndarray | ca.SX) -> dict[str, Any]:
@@ -93,7 +96,8 @@ def level_set(config: VerifyConfig, plume, points: np.ndarray) -> dict[str, Any]
     """Check 1: ``dE/dt`` along the guidance on the curve (``E = 0``): symbolically ``(1 - w) c_t`` with
     ``w = curve_motion_ff`` (zero for every field when ``w = 1``, on a steady plume for any ``w``), and
     its value on the plume's ``c0`` curve with the steady distance it leaves (``|c_t| lookahead /
-    (|v_d| |grad|)``). Passed when the on-curve residual is zero."""
+    (|v_d| |grad|)``: a growing plume's curve moves, and the guidance follows it that far behind).
+    Passed when the residual is that formula and the distance is at most :data:`CURVE_LAG_TOL`."""
     p = config.parameters(ROBUST)
     rate = level_error_rate()
     rng = np.random.default_rng(1)
@@ -118,7 +122,7 @@ def level_set(config: VerifyConfig, plume, points: np.ndarray) -> dict[str, Any]
         "symbolic_residual": "0" if identical else ("(1 - curve_motion_ff) c_t" if matches else "other"),
         "max_abs_residual_on_curve_ppb_per_s": float(np.max(np.abs(on_curve))),
         "max_steady_distance_m": float(np.max(offset)),
-        "passed": bool(np.max(np.abs(on_curve)) < 1e-6 and matches),
+        "passed": bool(matches and np.max(offset) <= CURVE_LAG_TOL),
     }
 
 
