@@ -51,6 +51,7 @@ typedef struct {
     bool warned_source;
     Advance spinup;      /* the spin-up, run in slices by model_initialize_slice */
     bool spinning, ready; /* spin-up under way; initial field complete */
+    bool snapshot_failed; /* the snapshot file could not be opened when a state was restored */
 } Plume;
 
 typedef struct {
@@ -566,6 +567,7 @@ ModelStatus model_initialize_slice(ModelInstance *m, double budget, double *frac
 
 ModelStatus model_step(ModelInstance *m, double t, double h) {
     Plume *p = m->data;
+    if (p->snapshot_failed) return MODEL_ERROR; /* open_snapshots logged why */
     if (m->b[B_vessel_mixing]) {
         double inputs[3] = {m->r[R_usv_x], m->r[R_usv_y], m->r[R_usv_thrust]};
         const char *names[3] = {"usv_x", "usv_y", "usv_thrust"};
@@ -636,19 +638,32 @@ void model_free(ModelInstance *m) {
     m->data = NULL;
 }
 
-/* The FMU state is the padded field and the snapshot counter (the snapshot file is not rewound). */
+/* The FMU state is the padded field, the snapshot counter (the snapshot file is not rewound) and whether
+ * the initial field is complete. Restoring a complete one into an instance still initializing completes
+ * its initialization without the spin-up: the snapshot file (if any) opens with the restored field as its
+ * first frame, as it would have after the spin-up (a failure to open it fails the next step). */
 static size_t field_bytes(const Plume *p) { return (size_t)p->stride * (size_t)(p->ny + 2 * NG) * sizeof(double); }
 
-size_t model_state_size(const ModelInstance *m) { return field_bytes(m->data) + sizeof(long); }
+size_t model_state_size(const ModelInstance *m) { return field_bytes(m->data) + sizeof(long) + sizeof(int); }
 
 void model_state_save(const ModelInstance *m, void *buffer) {
     const Plume *p = m->data;
+    int ready = p->ready;
     memcpy(buffer, p->c, field_bytes(p));
     memcpy((char *)buffer + field_bytes(p), &p->next_frame, sizeof(long));
+    memcpy((char *)buffer + field_bytes(p) + sizeof(long), &ready, sizeof(int));
 }
 
 void model_state_restore(ModelInstance *m, const void *buffer) {
     Plume *p = m->data;
+    int ready;
     memcpy(p->c, buffer, field_bytes(p));
     memcpy(&p->next_frame, (const char *)buffer + field_bytes(p), sizeof(long));
+    memcpy(&ready, (const char *)buffer + field_bytes(p) + sizeof(long), sizeof(int));
+    if (ready && !p->ready) {
+        p->ready = true;
+        p->spinning = false;
+        const char *path = m->s[S_snapshot_file];
+        if (path && path[0] && !p->snapshot && !open_snapshots(m, p)) p->snapshot_failed = true;
+    }
 }

@@ -39,6 +39,9 @@ from plumecosim.runtime.system import System, SystemFileError, apply_overrides, 
 
 FIELD_FILE = "plume_field.bin"
 FIELD_NETCDF = "plume_field.nc"
+#: What a run writes besides ``results.nc`` and ``metrics.json``: ``results.csv``, ``plume_field.nc``, the
+#: figures. ``plumecosim run`` writes them all; a study run those its ``[study] keep`` names.
+OPTIONAL_OUTPUTS = ("csv", "field", "figures")
 
 
 def draw_figures(
@@ -124,11 +127,14 @@ def run_scenario(
     overrides: list[str] = (),
     progress: bool = False,
     seed: int | None = None,
+    keep: tuple[str, ...] = OPTIONAL_OUTPUTS,
+    compress: bool = False,
 ) -> dict:
     """Run a scenario into ``out_dir``; write results, the plume field, figures and ``metrics.json``.
 
     ``seed`` seeds every stochastic component (:mod:`plumecosim.runtime.seeds`); None keeps the
-    scenario's own seeds.
+    scenario's own seeds. ``keep``: which of :data:`OPTIONAL_OUTPUTS` to write (the metrics are the
+    same); ``compress``: a compressed (netCDF-4) ``results.nc``.
 
     Returns the metrics (also when the run failed part-way: ``status`` and ``error`` say so).
 
@@ -141,7 +147,7 @@ def run_scenario(
     field_file = (out_dir / FIELD_FILE).resolve()
     system = prepare_scenario(scenario, field_file, overrides, seed)  # bad input is found before the run
     with claim(out_dir):
-        return _run_scenario(scenario, system, field_file, out_dir, progress, seed)
+        return _run_scenario(scenario, system, field_file, out_dir, progress, seed, tuple(keep), compress)
 
 
 _SETTINGS = {
@@ -201,7 +207,14 @@ def prepare_scenario(
 
 
 def _run_scenario(
-    scenario: Path, system: System, field_file: Path, out_dir: Path, progress: bool, seed: int | None
+    scenario: Path,
+    system: System,
+    field_file: Path,
+    out_dir: Path,
+    progress: bool,
+    seed: int | None,
+    keep: tuple[str, ...] = OPTIONAL_OUTPUTS,
+    compress: bool = False,
 ) -> dict:
     settings = system.scenario
     clock = _LoopClock()
@@ -221,7 +234,9 @@ def _run_scenario(
             float(settings.get("realtime_factor", 1.0)), settings.get("on_overrun", "warn"), out_dir
         )
         observers.append(pacer)
-    result = FixedStepMaster(system, observers=observers).run(out_dir, seed=seed)
+    master = FixedStepMaster(system, observers=observers)
+    master.recorder_options = {"csv": "csv" in keep, "compress": compress}
+    result = master.run(out_dir, seed=seed)
     c0 = float(system.parameter("controller", "c0"))
     v_d = float(system.parameter("controller", "v_d"))
     n_max = float(system.parameter("usv", "n_max"))
@@ -229,7 +244,8 @@ def _run_scenario(
     field = None
     if field_file.exists() and field_file.stat().st_size > 0:
         dataset = read_snapshots(field_file)
-        write_field_netcdf(dataset, out_dir / FIELD_NETCDF)
+        if "field" in keep:
+            write_field_netcdf(dataset, out_dir / FIELD_NETCDF)
         field = Field.from_dataset(dataset)
         field_file.unlink()
     metrics: dict = {
@@ -247,6 +263,7 @@ def _run_scenario(
         )
         metrics["loop_wall_time_s"] = getattr(clock, "seconds", float("nan"))
         metrics["loop_real_time_factor"] = float(metrics["simulated_time_s"] / metrics["loop_wall_time_s"])
+    if len(result.time) > 2 and "figures" in keep:
         draw_figures(
             out_dir,
             signals,

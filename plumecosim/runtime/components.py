@@ -280,6 +280,56 @@ def _bind_fmi_functions(dll: ctypes.CDLL) -> dict[str, Any]:
     return bound
 
 
+_STATE_P = ctypes.POINTER(ctypes.c_void_p)
+#: The FMI 2.0 state functions a warm worker uses to restore a finished initialization
+STATE_FUNCTIONS: dict[str, list] = {
+    "fmi2GetFMUstate": [_COMPONENT, _STATE_P],
+    "fmi2SetFMUstate": [_COMPONENT, ctypes.c_void_p],
+    "fmi2FreeFMUstate": [_COMPONENT, _STATE_P],
+    "fmi2SerializedFMUstateSize": [_COMPONENT, ctypes.c_void_p, ctypes.POINTER(ctypes.c_size_t)],
+    "fmi2SerializeFMUstate": [_COMPONENT, ctypes.c_void_p, ctypes.c_char_p, ctypes.c_size_t],
+    "fmi2DeSerializeFMUstate": [_COMPONENT, ctypes.c_char_p, ctypes.c_size_t, _STATE_P],
+}
+
+
+@dataclass
+class _Unpacked:
+    """An FMU file unpacked once: folder, description, variables, a handle keeping its library loaded."""
+
+    folder: str
+    description: Any
+    variables: dict[str, VariableInfo]
+    library: Any = None
+
+
+class RunReuse:
+    """What the FMU components of one process reuse from one run to the next, once
+    :func:`reuse_between_runs` is called (a study's warm worker does; a lone run does not).
+
+    Each FMU file (by content) is unpacked and its description read once, and its library stays loaded
+    (one extra handle); each run instantiates it again. A component with a long initialization (the
+    glue's ``plumecosimInitializeSlice``: the plume's spin-up) serializes its state when the first
+    initialization ends (``fmi2SerializeFMUstate``), keyed by the FMU's content, its start and stop times
+    and its start values; a later instance with the same key, whose inputs were not set yet, restores
+    it (``fmi2SetFMUstate``) instead of initializing again.
+    """
+
+    def __init__(self):
+        self.unpacked: dict[str, _Unpacked] = {}
+        self.states: dict[tuple, bytes] = {}
+        self.restored = 0  # initializations restored instead of run
+
+
+_REUSE: list[RunReuse] = []
+
+
+def reuse_between_runs() -> RunReuse:
+    """Turn on :class:`RunReuse` for this process (idempotent) and return it."""
+    if not _REUSE:
+        _REUSE.append(RunReuse())
+    return _REUSE[0]
+
+
 class _Batch:
     """Value references of one FMI type and their positions in the exchanged float64 array."""
 
@@ -346,8 +396,15 @@ class FMUComponent(Component):
         from fmpy import read_model_description
 
         self.fmu_path = Path(fmu_path)
-        self._description = read_model_description(str(self.fmu_path))
-        self._variables = fmu_variables(self.fmu_path)
+        self._unpacked: _Unpacked | None = None
+        self._state_key: tuple | None = None
+        self._inputs_set = False
+        if _REUSE:
+            self._unpacked = self._unpack_once(_REUSE[0])
+            self._description, self._variables = self._unpacked.description, self._unpacked.variables
+        else:
+            self._description = read_model_description(str(self.fmu_path))
+            self._variables = fmu_variables(self.fmu_path)
         self._logging_on = logging_on
         self.log: list[str] = []
         self.time = 0.0
@@ -402,8 +459,9 @@ class FMUComponent(Component):
 
         self.time = start_time
         try:
-            self._unzip_dir = tempfile.mkdtemp(prefix=f"plumecosim-{self.name}-")
-            extract(str(self.fmu_path), self._unzip_dir)
+            if self._unpacked is None:
+                self._unzip_dir = tempfile.mkdtemp(prefix=f"plumecosim-{self.name}-")
+                extract(str(self.fmu_path), self._unzip_dir)
         except OSError as error:  # a full disk or a file size limit
             raise FMIError(
                 self.name,
@@ -411,6 +469,7 @@ class FMUComponent(Component):
                 start_time,
                 f"cannot unpack {self.fmu_path} into {tempfile.gettempdir()}: {error}",
             ) from None
+        unzip_dir = self._unzip_dir if self._unpacked is None else self._unpacked.folder
         cs = self._description.coSimulation
         if cs is None:
             raise FMIError(self.name, "setup", start_time, f"{self.fmu_path} is not a Co-Simulation FMU")
@@ -418,7 +477,7 @@ class FMUComponent(Component):
         try:
             self._slave = FMU2Slave(
                 guid=self._description.guid,
-                unzipDirectory=self._unzip_dir,
+                unzipDirectory=unzip_dir,
                 modelIdentifier=cs.modelIdentifier,
                 instanceName=self.name,
             )
@@ -446,6 +505,11 @@ class FMUComponent(Component):
         setup = self._fn["fmi2SetupExperiment"]
         self._check(setup(self._c, 0, 0.0, start_time, 1, stop_time), "fmi2SetupExperiment")
         self._apply(start_values)
+        if self._unpacked is not None:
+            if self._unpacked.library is None:  # one more handle: the library stays loaded between runs
+                self._unpacked.library = ctypes.CDLL(dll._name)
+            values = tuple(sorted((n, repr(v)) for n, v in start_values.items()))
+            self._state_key = (self._unpacked.folder, start_time, stop_time, values)
 
     def _apply(self, values: dict[str, Any]) -> None:
         for name, value in values.items():
@@ -505,6 +569,16 @@ class FMUComponent(Component):
         initialize_slice = self._fn.get("plumecosimInitializeSlice")
         if initialize_slice is None:
             return
+        reuse, key = (_REUSE[0] if _REUSE else None), self._state_key
+        if reuse is not None and key is not None and not self._inputs_set:
+            self._state_key = None  # one attempt per instance, before its first initialization
+            if key in reuse.states:
+                self._restore_state(reuse.states[key], function)
+                reuse.restored += 1
+            else:
+                self._initialize_in_slices(function)
+                reuse.states[key] = self._serialized_state(function)
+                return
         fraction, budget = ctypes.c_double(0.0), self._slice_budget
         while True:
             started = wall_clock.perf_counter()
@@ -518,6 +592,56 @@ class FMUComponent(Component):
             if self.initialization_progress is not None:
                 self.initialization_progress(self.name, fraction.value)
         self._slice_budget = budget
+
+    def _unpack_once(self, reuse: RunReuse) -> _Unpacked:
+        import hashlib
+
+        from fmpy import extract, read_model_description
+
+        digest = hashlib.sha256(self.fmu_path.read_bytes()).hexdigest()
+        if digest not in reuse.unpacked:
+            folder = tempfile.mkdtemp(prefix=f"plumecosim-{self.fmu_path.stem}-")
+            extract(str(self.fmu_path), folder)
+            description = read_model_description(str(self.fmu_path))
+            reuse.unpacked[digest] = _Unpacked(folder, description, fmu_variables(self.fmu_path))
+        return reuse.unpacked[digest]
+
+    def _state_functions(self) -> dict[str, Any]:
+        dll, bound = self._slave.dll, {}
+        for name, argtypes in STATE_FUNCTIONS.items():
+            function = getattr(dll, name)
+            function.argtypes, function.restype = argtypes, ctypes.c_int
+            bound[name] = function
+        return bound
+
+    def _serialized_state(self, function: str) -> bytes:
+        """The instance's FMU state, serialized (``fmi2GetFMUstate``, ``fmi2SerializeFMUstate``)."""
+        fn, state, size = self._state_functions(), ctypes.c_void_p(), ctypes.c_size_t()
+        self._check(fn["fmi2GetFMUstate"](self._c, ctypes.byref(state)), f"fmi2GetFMUstate ({function})")
+        try:
+            self._check(
+                fn["fmi2SerializedFMUstateSize"](self._c, state, ctypes.byref(size)),
+                "fmi2SerializedFMUstateSize",
+            )
+            buffer = ctypes.create_string_buffer(size.value)
+            self._check(fn["fmi2SerializeFMUstate"](self._c, state, buffer, size), "fmi2SerializeFMUstate")
+        finally:
+            fn["fmi2FreeFMUstate"](self._c, ctypes.byref(state))
+        return buffer.raw
+
+    def _restore_state(self, data: bytes, function: str) -> None:
+        """Start the initialization (the model allocates its state) and restore a serialized one over it."""
+        fn, state, fraction = self._state_functions(), ctypes.c_void_p(), ctypes.c_double(0.0)
+        status = self._fn["plumecosimInitializeSlice"](self._c, 1.0, ctypes.byref(fraction))
+        self._check(status, function)
+        self._check(
+            fn["fmi2DeSerializeFMUstate"](self._c, data, len(data), ctypes.byref(state)),
+            "fmi2DeSerializeFMUstate",
+        )
+        try:
+            self._check(fn["fmi2SetFMUstate"](self._c, state), "fmi2SetFMUstate")
+        finally:
+            fn["fmi2FreeFMUstate"](self._c, ctypes.byref(state))
 
     def _batches(self, names: list[str]) -> list[_Batch]:
         batches = []
@@ -555,6 +679,7 @@ class FMUComponent(Component):
                 out[b.positions] = b.buffer
 
     def set_values(self, values: np.ndarray) -> None:
+        self._inputs_set = True
         for b in self._set:
             if b.contiguous and b.n == values.shape[0]:
                 b.buffer[:] = values

@@ -89,6 +89,8 @@ class FixedStepMaster:
         self.wall_time = 0.0
         self.time = system.start
         self.step_index = 0
+        #: Extra keyword arguments of the run's :class:`~plumecosim.runtime.results.Recorder` (csv, compress)
+        self.recorder_options: dict = {}
         self._build_maps()
 
     def _build_maps(self) -> None:
@@ -200,6 +202,7 @@ class FixedStepMaster:
             {f"{c}.{n}": v.description for c, vs in system.variables.items() for n, v in vs.items()},
             t0,
             h,
+            **self.recorder_options,
         )
         observers: list[Observer] = [recorder, *self.observers]
         comps = [(name, self.components[name], system.components[name].decimation) for name in self.order]

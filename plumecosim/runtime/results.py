@@ -262,6 +262,10 @@ class Recorder:
         The run's start time and base step, s: record ``k`` is stamped with the exact tick time
         ``start + k*step`` computed in rational arithmetic from the decimal values (correctly
         rounded); None stamps the time the master passes.
+    csv : bool
+        Write ``results.csv`` too (else ``results.nc`` only).
+    compress : bool
+        Write ``results.nc`` as netCDF-4 with zlib-compressed variables (else netCDF-3).
     """
 
     def __init__(
@@ -277,7 +281,10 @@ class Recorder:
         descriptions: dict[str, str] | None = None,
         start: float | None = None,
         step: float | None = None,
+        csv: bool = True,
+        compress: bool = False,
     ):
+        self.csv, self.compress = csv, compress
         self.names = names
         self.descriptions = dict(descriptions or {})
         self._ticks = None if start is None or step is None else _tick_clock(start, step)
@@ -301,7 +308,7 @@ class Recorder:
 
     @property
     def csv_path(self) -> Path | None:
-        return self.out_dir / CSV_NAME if self.out_dir is not None else None
+        return self.out_dir / CSV_NAME if self.out_dir is not None and self.csv else None
 
     @property
     def netcdf_path(self) -> Path | None:
@@ -314,9 +321,10 @@ class Recorder:
             import netCDF4
 
             self.out_dir.mkdir(parents=True, exist_ok=True)
-            self._csv = open(self.csv_path, "w", newline="")  # noqa: SIM115 (closed by the writer)
-            self._csv.write(",".join(f'"{n}"' for n in ["time", *self.names]) + "\n")
-            self._csv.flush()
+            if self.csv:
+                self._csv = open(self.csv_path, "w", newline="")  # noqa: SIM115 (closed by the writer)
+                self._csv.write(",".join(f'"{n}"' for n in ["time", *self.names]) + "\n")
+                self._csv.flush()
             self._nc = self._create_netcdf(netCDF4)
             self._writer = threading.Thread(
                 target=self._write_blocks, name="plumecosim-recorder", daemon=True
@@ -387,7 +395,8 @@ class Recorder:
             if self.write_error is None:
                 path = self.csv_path
                 try:
-                    self._write_csv(time, data)
+                    if self.csv:
+                        self._write_csv(time, data)
                     path = self.netcdf_path
                     self._write_netcdf(start, time, data)
                 except Exception as error:  # reported in the run's result, see result()
@@ -403,7 +412,9 @@ class Recorder:
 
     def _create_netcdf(self, netCDF4):
         """Create ``results.nc`` with its dimensions, variables, parameters and metadata (CF-1.8)."""
-        nc = netCDF4.Dataset(self.netcdf_path, "w", format="NETCDF3_64BIT_OFFSET")
+        nc = netCDF4.Dataset(
+            self.netcdf_path, "w", format="NETCDF4" if self.compress else "NETCDF3_64BIT_OFFSET"
+        )
         nc.createDimension("time", None)
         t = nc.createVariable("time", "f8", ("time",))
         t.setncatts(TIME_ATTRIBUTES)
@@ -433,7 +444,12 @@ class Recorder:
         element = variable.fmi_name + ("[1]" if variable.dimensions else "")
         unit, note = udunits(unit)
         long_name = self.descriptions.get(element) or variable.fmi_name
-        v = nc.createVariable(variable.name, "f8", dimensions)
+        packing = {}
+        if self.compress and dimensions:  # one chunk along time for the whole run
+            rows = len(self.time) if dimensions[:1] == ("time",) else None
+            chunks = [rows if d == "time" else nc.dimensions[d].size for d in dimensions]
+            packing = {"zlib": True, "complevel": 1, "shuffle": True, "chunksizes": chunks or None}
+        v = nc.createVariable(variable.name, "f8", dimensions, **packing)
         v.setncatts(
             {
                 "long_name": f"{long_name} ({note})" if note else long_name,
@@ -464,7 +480,10 @@ class Recorder:
             self._nc.wall_time = close.wall_time
             self._nc.close()
 
-        for path, finish in ((self.netcdf_path, close_netcdf), (self.csv_path, self._csv.close)):
+        finishing = [(self.netcdf_path, close_netcdf)] + (
+            [(self.csv_path, self._csv.close)] if self.csv else []
+        )
+        for path, finish in finishing:
             try:
                 finish()
             except Exception as failure:  # reported in the run's result, see result()

@@ -1,4 +1,4 @@
-"""Executing a study: each run in its own subprocess as a Dask task, resumable through a manifest.
+"""Executing a study: runs as Dask tasks in warm worker processes, resumable through a manifest.
 
 ``python -m plumecosim.studies.execution _run RUNNER SCENARIO OUT_DIR [--set ...]`` runs one run.
 """
@@ -7,12 +7,10 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import math
 import os
 import shlex
 import shutil
 import signal
-import subprocess
 import sys
 import threading
 import time
@@ -52,58 +50,20 @@ def _write_json_atomic(path: Path, data: Any) -> None:
     os.replace(temp, path)
 
 
-def execute_run(
-    runner: str, scenario: str, overrides: Sequence[str], run_dir: str, time_limit: float
-) -> dict[str, Any]:
-    """Execute one run in a subprocess (the Dask task); kill it at ``time_limit`` seconds.
-
-    The run writes into a temporary folder next to ``run_dir`` that is renamed to ``run_dir``
-    when the run ends (done, failed or timed out), so ``run_dir`` is never half written.
-
-    A runner that returns a metric ``status`` other than "ok" or "done" (as ``run_scenario``
-    does when the master stops part-way) makes the run ``failed`` with its ``error`` metric.
-
-    Returns
-    -------
-    dict
-        ``status`` (done/failed/timeout), ``error`` (one line, empty when done), ``metrics``,
-        ``elapsed`` (s, subprocess wall time), ``runner_time`` (s, inside the subprocess),
-        ``started``/``finished`` (Unix time) and ``host``.
-    """
+def write_run_folder(run_dir: str | Path, result: dict[str, Any]) -> dict[str, Any]:
+    """Write a run's folder from its result (:func:`~plumecosim.studies.warm.run_in_warm_process`): its
+    files, ``metrics.json`` (when done) and ``result.json``, in a temporary folder next to ``run_dir``
+    renamed to ``run_dir`` at the end, so ``run_dir`` is never half written. Returns the result
+    without the files."""
     final = Path(run_dir)
     temp = final.with_name(f".tmp-{final.name}-{uuid.uuid4().hex[:8]}")
     temp.mkdir(parents=True)
-    command = [sys.executable, "-m", "plumecosim.studies.execution", "_run", runner, scenario, str(temp)]
-    command += [part for text in overrides for part in ("--set", text)]
-    command += ["--parent", str(os.getpid())]
-    started = time.time()
-    with open(temp / "stderr.txt", "wb") as stderr:
-        # its own process group, so that a timeout kills whatever the runner started too
-        process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=stderr, start_new_session=True)
-        try:
-            code = process.wait(timeout=time_limit)
-        except subprocess.TimeoutExpired:
-            os.killpg(process.pid, signal.SIGKILL)
-            process.wait()
-            code = None
-    finished = time.time()
-    result: dict[str, Any] = {"metrics": {}, "runner_time": math.nan, "error": ""}
-    if code is None:
-        result.update(
-            status="timeout", error=f"run exceeded the time limit of {time_limit:g} s and was killed"
-        )
-    elif code == 0 and (temp / "metrics.json").is_file():
-        metrics = json_output.loads((temp / "metrics.json").read_text())
-        result.update(status="done", metrics=metrics)
-        reported = metrics.get("status")  # a runner may report a failed run instead of raising
-        if isinstance(reported, str) and reported not in ("ok", "done"):
-            result.update(status="failed", error=str(metrics.get("error") or f"runner reported {reported!r}"))
-    else:
-        lines = (temp / "stderr.txt").read_text(errors="replace").strip().splitlines()
-        result.update(status="failed", error=lines[-1] if lines else f"runner exited with code {code}")
-    if (temp / "timing.json").is_file():
-        result["runner_time"] = json_output.loads((temp / "timing.json").read_text())["runner_time"]
-    result.update(elapsed=finished - started, started=started, finished=finished, host=os.uname().nodename)
+    result = dict(result)
+    for name, data in result.pop("files", {}).items():
+        (temp / name).parent.mkdir(parents=True, exist_ok=True)
+        (temp / name).write_bytes(data)
+    if result["status"] == "done" or result["metrics"]:
+        _write_json_atomic(temp / "metrics.json", result["metrics"])
     _write_json_atomic(temp / "result.json", result)
     if final.exists():
         trash = final.with_name(f".old-{final.name}-{uuid.uuid4().hex[:8]}")
@@ -111,6 +71,33 @@ def execute_run(
         shutil.rmtree(trash, ignore_errors=True)
     os.replace(temp, final)
     return result
+
+
+def execute_run(
+    runner: str,
+    scenario: str,
+    overrides: Sequence[str],
+    run_dir: str,
+    time_limit: float,
+    keep: Sequence[str] = (),
+) -> dict[str, Any]:
+    """Execute one run as a study does, without Dask: in this process's warm process, killed at
+    ``time_limit`` seconds; write its folder (:func:`write_run_folder`).
+
+    A runner that returns a metric ``status`` other than "ok" or "done" (as ``run_scenario`` does
+    when the master stops part-way) makes the run ``failed`` with its ``error`` metric.
+
+    Returns
+    -------
+    dict
+        ``status`` (done/failed/timeout), ``error`` (one line, empty when done), ``metrics``,
+        ``elapsed`` (s, wall time of the run's request), ``runner_time`` (s, inside the warm process),
+        ``started``/``finished`` (Unix time) and ``host``.
+    """
+    from plumecosim.studies.warm import run_in_warm_process, study_bundle
+
+    bundle = study_bundle(scenario, runner)
+    return write_run_folder(run_dir, run_in_warm_process(bundle, overrides, keep, time_limit, str(scenario)))
 
 
 def _die_with_parent(parent: int) -> None:
@@ -274,6 +261,8 @@ def run_study(
     """
     from distributed import Client, LocalCluster, as_completed
 
+    from plumecosim.studies.warm import run_in_warm_process, study_bundle
+
     out_dir = Path(out_dir).resolve()
     (out_dir / "runs").mkdir(parents=True, exist_ok=True)
     for leftover in (out_dir / "runs").glob(".*-*"):  # folders of runs killed with a previous session
@@ -315,26 +304,29 @@ def run_study(
                 )
         client = Client(scheduler if cluster is None else cluster)
         try:
+            # the workers get the scenario and its files once each, and send each run's files back
+            bundle = client.scatter(study_bundle(study.scenario, study.runner), broadcast=True)
             futures = {}
             for run in todo:
-                run_dir = str(out_dir / "runs" / run.key)
                 future = client.submit(
-                    execute_run,
-                    study.runner,
-                    str(study.scenario),
+                    run_in_warm_process,
+                    bundle,
                     list(run.overrides),
-                    run_dir,
+                    list(study.keep),
                     study.time_limit,
+                    str(study.scenario),
                     key=f"run-{run.key}-{uuid.uuid4().hex[:8]}",
                     pure=False,
                 )
                 futures[future] = run
             for future in as_completed(futures):
-                run = futures[future]
+                run = futures.pop(future)
                 entry = runs_entries[run.key]
                 entry["attempts"] = entry.get("attempts", 0) + 1
                 if future.status == "finished":
-                    entry.update(_entry_from_result(study, future.result()))
+                    result = write_run_folder(out_dir / "runs" / run.key, future.result())
+                    future.release()
+                    entry.update(_entry_from_result(study, result))
                 else:
                     error = future.exception()
                     entry.update(status="failed", error=f"task failed: {type(error).__name__}: {error}")

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from plumecosim.errors import PlumecosimError
+from plumecosim.mission.scenario import OPTIONAL_OUTPUTS
 
 HELP = "run a parameter sweep or Monte Carlo study of a scenario on Dask"
 DEFAULT_RUNNER = "plumecosim.mission.scenario:run_scenario"
@@ -30,6 +31,7 @@ _STUDY_KEYS = {
     "seed_parameter",
     "overrides",
     "units",
+    "keep",
 }
 _SAMPLE_KEYS = {"method", "n", "bounds"}
 MAX_RUNS = 100_000  # a study's run count (each run is a process and a folder)
@@ -78,6 +80,9 @@ class Study:
         The study file.
     name, scenario, runner, seed, time_limit, metrics, seed_parameter, overrides, units
         The ``[study]`` table; ``scenario`` is resolved against the study file's folder.
+    keep : tuple of str
+        The runs' optional outputs to keep (:data:`~plumecosim.mission.scenario.OPTIONAL_OUTPUTS`;
+        ``results.nc`` and the metrics are always kept).
     scenario_text : str
         The scenario path as written in the study file (part of every run key).
     layout : {"grid", "sample"}
@@ -104,6 +109,7 @@ class Study:
     seed_parameter: str
     overrides: list[str]
     units: dict[str, str]
+    keep: tuple[str, ...]
     layout: str
     axes: dict[str, list[Value]]
     replicates: int
@@ -267,6 +273,14 @@ def load_study(path: str | Path) -> Study:
             raise StudyFileError(
                 f"{where}: [study] overrides: expected 'component.parameter=value', got {text!r}"
             )
+    keep = get("keep", list, [])
+    for item in keep:
+        if item not in OPTIONAL_OUTPUTS:
+            raise StudyFileError(
+                f"{where}: [study] keep: unknown output {item!r}; expected some of {list(OPTIONAL_OUTPUTS)}"
+            )
+    if keep and runner != DEFAULT_RUNNER:
+        raise StudyFileError(f"{where}: [study] keep: only for the default runner {DEFAULT_RUNNER}")
     units = _flatten(get("units", dict, {}))
     for key, unit in units.items():
         if not isinstance(unit, str):
@@ -383,6 +397,7 @@ def load_study(path: str | Path) -> Study:
         seed_parameter=seed_parameter,
         overrides=list(overrides),
         units=units,
+        keep=tuple(keep),
         layout=layout,
         axes=axes,
         replicates=replicates,

@@ -361,6 +361,7 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate state) {
     memcpy(m->i, h->i, sizeof h->i);
     memcpy(m->b, h->b, sizeof h->b);
     if (model_bytes) model_state_restore(m, (char *)h + sizeof(StateHeader));
+    m->parameters_dirty = false; /* the state holds its parameters' values and what was initialized from them */
     m->outputs_dirty = true;
     return fmi2OK;
 }
