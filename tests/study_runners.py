@@ -8,12 +8,14 @@ Overrides understood (``osc.<name>=value``): ``k1``, ``k2`` (gains), ``h`` (step
 ``steps``, ``seed`` (initial-condition noise), ``sleep`` (s of waiting, to emulate work),
 ``cpu`` (s of busy CPU work), ``fail_k1`` (raise when k1 equals it), ``report_k1`` (return
 ``status = "failed"`` when k1 equals it, as ``run_scenario`` does), ``hang_k1`` (sleep forever
-when k1 equals it).
+when k1 equals it), ``crash_k1`` (kill the process with SIGSEGV when k1 equals it).
 """
 
 from __future__ import annotations
 
 import json
+import os
+import signal
 import time
 from pathlib import Path
 
@@ -59,6 +61,8 @@ def oscillator(scenario_path: str, out_dir: str, overrides: list[str]) -> dict:
         raise RuntimeError(f"chosen failure at k1 = {p['k1']:g}")
     if "report_k1" in p and p["k1"] == p["report_k1"]:
         return {"status": "failed", "error": f"chosen reported failure at k1 = {p['k1']:g}"}
+    if "crash_k1" in p and p["k1"] == p["crash_k1"]:
+        os.kill(os.getpid(), signal.SIGSEGV)
     if "hang_k1" in p and p["k1"] == p["hang_k1"]:
         while True:
             time.sleep(1.0)

@@ -91,7 +91,18 @@ _BASE_EXPONENTS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
 
 
 def fmu_variables(fmu_path: str | Path) -> dict[str, VariableInfo]:
-    """The variable declarations of an FMU, read from its ``modelDescription.xml``."""
+    """The variable declarations of an FMU, read from its ``modelDescription.xml`` (once per file
+    version while :class:`RunReuse` is on)."""
+    if _REUSE:
+        stat = Path(fmu_path).stat()
+        key = (str(Path(fmu_path).resolve()), stat.st_mtime_ns, stat.st_size)
+        if key not in _REUSE[0].variables:
+            _REUSE[0].variables[key] = _read_fmu_variables(fmu_path)
+        return dict(_REUSE[0].variables[key])
+    return _read_fmu_variables(fmu_path)
+
+
+def _read_fmu_variables(fmu_path: str | Path) -> dict[str, VariableInfo]:
     from fmpy import read_model_description
 
     description = read_model_description(str(fmu_path))
@@ -306,16 +317,18 @@ class RunReuse:
     """What the FMU components of one process reuse from one run to the next, once
     :func:`reuse_between_runs` is called (a study's warm worker does; a lone run does not).
 
-    Each FMU file (by content) is unpacked and its description read once, and its library stays loaded
-    (one extra handle); each run instantiates it again. A component with a long initialization (the
-    glue's ``plumecosimInitializeSlice``: the plume's spin-up) serializes its state when the first
-    initialization ends (``fmi2SerializeFMUstate``), keyed by the FMU's content, its start and stop times
-    and its start values; a later instance with the same key, whose inputs were not set yet, restores
-    it (``fmi2SetFMUstate``) instead of initializing again.
+    Each FMU file (by content) is unpacked and its description read once, and its library stays
+    loaded (one extra handle); each run instantiates it again; :func:`fmu_variables` reads each file
+    version once. An FMU with the glue's ``plumecosimInitializeSlice`` (every plumecosim FMU; the long
+    initialization is the plume's spin-up) serializes its state when its first initialization ends
+    (``fmi2SerializeFMUstate``), keyed by the FMU's content, its start and stop times and its start
+    values; a later instance with the same key, whose inputs were not set yet, restores it
+    (``fmi2SetFMUstate``) instead of initializing again.
     """
 
     def __init__(self):
         self.unpacked: dict[str, _Unpacked] = {}
+        self.variables: dict[tuple, dict[str, VariableInfo]] = {}  # by (path, mtime, size)
         self.states: dict[tuple, bytes] = {}
         self.restored = 0  # initializations restored instead of run
 

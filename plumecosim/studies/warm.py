@@ -176,8 +176,9 @@ def run_in_warm_process(
     -------
     dict
         ``status`` (done/failed/timeout), ``error``, ``metrics``, ``runner_time`` (s, inside the warm
-        process), ``elapsed`` (s), ``started``/``finished`` (Unix time), ``host`` and ``files`` (name
-        -> bytes: what the run wrote, ``stderr.txt`` included).
+        process), ``elapsed`` (s), ``started``/``finished`` (Unix time), ``host``, ``files`` (name
+        -> bytes: what the run wrote, ``stderr.txt`` included) and, when done,
+        ``restored_initializations`` (components whose initialization was restored, not run).
     """
     warm = _PROCESSES.setdefault(threading.get_ident(), WarmProcess())
     request = {
@@ -215,10 +216,12 @@ def _materialize(bundle: dict[str, Any]) -> Path:
 def _execute(request: dict[str, Any], bundle: dict[str, Any], root: Path) -> dict[str, Any]:
     """One run in the warm process (its stderr goes to ``stderr.txt`` in the run's folder)."""
     from plumecosim.mission.scenario import run_scenario
+    from plumecosim.runtime.components import reuse_between_runs
 
     out_dir, scenario = Path(request["out_dir"]), str(root / bundle["scenario"])
     module, _, function = bundle["runner"].rpartition(":")
     runner_text = f"{root / module}:{function}" if module.endswith(".py") else bundle["runner"]
+    reuse, restored = reuse_between_runs(), reuse_between_runs().restored
     try:
         start = time.perf_counter()
         if runner_text == DEFAULT_RUNNER:
@@ -238,6 +241,7 @@ def _execute(request: dict[str, Any], bundle: dict[str, Any], root: Path) -> dic
         message = " ".join(str(error).split()) or "no message"
         return {"status": "failed", "error": f"{type(error).__name__}: {message}"}
     result = {"status": "done", "error": "", "metrics": metrics, "runner_time": runner_time}
+    result["restored_initializations"] = reuse.restored - restored
     reported = metrics.get("status")  # a runner may report a failed run instead of raising
     if isinstance(reported, str) and reported not in ("ok", "done"):
         result.update(status="failed", error=str(metrics.get("error") or f"runner reported {reported!r}"))

@@ -1,0 +1,103 @@
+"""Study efficiency on Case 1: a Monte Carlo of the paper's Case 1 on a LocalCluster of warm workers.
+
+Baseline, measured in the same process first: ``--lone`` lone runs of the same scenario, each a
+``plumecosim run`` process (its own simulation time: the master's wall time, spin-up included, and its
+end-to-end time). Then the study: ``--runs`` replicates (sensor seeds) on ``--workers`` workers.
+Printed: efficiency = runs x lone simulation time / (study wall time x workers), the same over the
+span from the first run's start to the last run's end, the 1000-run wall time extrapolated from the
+span (plus the cluster start), the disk per run, and how many runs restored the plume's spin-up.
+
+Usage: ``python bench/bench_study_case1.py [--runs 200] [--workers 2] [--lone 3]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from plumecosim.paths import DEFAULT_SCENARIO
+from plumecosim.studies.execution import read_manifest, run_study
+from plumecosim.studies.study_file import load_study
+
+METRICS = ["mean_distance_to_curve_m", "rms_mean_reading_error_ppb", "mean_speed_over_ground_m_s"]
+
+
+def _lone_runs(folder: Path, count: int) -> tuple[float, float]:
+    """Median simulation time (the master's wall time) and end-to-end time of lone runs, s."""
+    simulation, end_to_end = [], []
+    for seed in range(count):
+        out = folder / f"lone{seed}"
+        start = time.perf_counter()
+        command = [sys.executable, "-m", "plumecosim", "run", str(DEFAULT_SCENARIO), "--out", str(out)]
+        subprocess.run(
+            [*command, "--quiet", "--set", f"sensor.seed={seed + 1}"], check=True, stdout=subprocess.DEVNULL
+        )
+        end_to_end.append(time.perf_counter() - start)
+        simulation.append(json.loads((out / "metrics.json").read_text())["wall_time_s"])
+    return statistics.median(simulation), statistics.median(end_to_end)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=200)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--lone", type=int, default=3, help="lone runs measured for the baseline")
+    args = parser.parse_args()
+    load_before = os.getloadavg()
+    with tempfile.TemporaryDirectory() as temp:
+        folder = Path(temp)
+        lone_simulation, lone_end_to_end = _lone_runs(folder, args.lone)
+        study_file = folder / "case1_monte_carlo.toml"
+        study_file.write_text(
+            f'[study]\nname = "case1_monte_carlo"\nscenario = "{DEFAULT_SCENARIO}"\nseed = 18\n'
+            f"time_limit = 300\nmetrics = {METRICS}\n[parameters]\nseeds = {args.runs}\n"
+        )
+        study = load_study(study_file)
+        start = time.perf_counter()
+        outcome = run_study(study, folder / "study", workers=args.workers, progress=False)
+        wall = time.perf_counter() - start
+        if outcome.done != args.runs:
+            sys.exit(f"bench: {args.runs - outcome.done} runs did not finish")
+        entries = list(read_manifest(folder / "study")["runs"].values())
+        span = max(e["finished"] for e in entries) - min(e["started"] for e in entries)
+        runs_dir = folder / "study" / "runs"
+        disk = sum(p.stat().st_size for p in runs_dir.rglob("*") if p.is_file()) / args.runs
+        restored = sum(
+            json.loads(p.read_text()).get("restored_initializations", 0) > 0
+            for p in runs_dir.glob("*/result.json")
+        )
+        worker_time = statistics.median(e["elapsed"] for e in entries)
+    load_after = os.getloadavg()
+    simulation = args.runs * lone_simulation
+    before, after = (", ".join(f"{x:.2f}" for x in load) for load in (load_before, load_after))
+    print(
+        f"cores: {os.cpu_count()}, load average (1, 5, 15 min) before: {before}, after: {after} "
+        "(other processes skew the figures)"
+    )
+    print(
+        f"lone run of Case 1 (median of {args.lone}): simulation {lone_simulation:.2f} s, "
+        f"plumecosim run end to end {lone_end_to_end:.2f} s"
+    )
+    print(
+        f"study: {args.runs} runs on {args.workers} workers in {wall:.1f} s ({span:.1f} s first start to "
+        f"last finish); median run in a warm worker {worker_time:.2f} s = "
+        f"{worker_time / lone_end_to_end:.2f} x a lone plumecosim run; {restored} runs restored the spin-up"
+    )
+    print(
+        f"efficiency = runs x lone simulation / (wall x workers) = {simulation / (wall * args.workers):.2f}"
+        f" (aim >= 0.75); over the span {simulation / (span * args.workers):.2f}"
+    )
+    extrapolated = (wall - span) + span * 1000 / args.runs
+    print(f"1000 runs extrapolated: {extrapolated / 60:.1f} min (aim <= 10 min)")
+    print(f"disk per run: {disk / 1e6:.2f} MB (aim <= 2 MB)")
+
+
+if __name__ == "__main__":
+    main()
