@@ -8,7 +8,8 @@ Overrides understood (``osc.<name>=value``): ``k1``, ``k2`` (gains), ``h`` (step
 ``steps``, ``seed`` (initial-condition noise), ``sleep`` (s of waiting, to emulate work),
 ``cpu`` (s of busy CPU work), ``fail_k1`` (raise when k1 equals it), ``report_k1`` (return
 ``status = "failed"`` when k1 equals it, as ``run_scenario`` does), ``hang_k1`` (sleep forever
-when k1 equals it), ``crash_k1`` (kill the process with SIGSEGV when k1 equals it).
+when k1 equals it), ``crash_k1`` (kill the process with SIGSEGV when k1 equals it), ``report_pid``
+(1: return the process id as the metric ``pid``).
 """
 
 from __future__ import annotations
@@ -85,5 +86,7 @@ def oscillator(scenario_path: str, out_dir: str, overrides: list[str]) -> dict:
         "rng_seed": int(p["seed"]),
         "verdict": "unstable" if decay > 0.0 else "stable",
     }
+    if p.get("report_pid"):
+        metrics["pid"] = os.getpid()
     Path(out_dir, "metrics.json").write_text(json.dumps(metrics))
     return metrics

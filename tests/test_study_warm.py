@@ -110,6 +110,21 @@ def test_a_run_that_crashes_its_warm_process_fails_alone(tmp_path: Path) -> None
     assert runs[1.0]["status"] == runs[4.0]["status"] == "done"
 
 
+def test_a_runner_exception_keeps_the_warm_process_and_a_crash_replaces_it(tmp_path: Path) -> None:
+    runner = f"{TESTS / 'study_runners.py'}:oscillator"
+    scenario = str(TESTS / "studies" / "oscillator_scenario.toml")
+
+    def run(*overrides: str) -> dict:
+        return execute_run(runner, scenario, ["osc.report_pid=1", *overrides], str(tmp_path / "run"), 60)
+
+    first = run()
+    assert run("osc.fail_k1=1")["status"] == "failed"
+    after_exception = run()
+    assert run("osc.crash_k1=1")["error"] == "the run's warm process died (killed by signal 11)"
+    after_crash = run()
+    assert first["metrics"]["pid"] == after_exception["metrics"]["pid"] != after_crash["metrics"]["pid"]
+
+
 def _free_port() -> int:
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))
@@ -130,7 +145,7 @@ def test_a_worker_in_another_folder_runs_a_study_whose_files_it_cannot_see(
     (study_dir / "s.toml").write_text(
         "[study]\nname = 'remote'\nscenario = 'scenarios/paper_case1.toml'\nseed = 4\n"
         "metrics = ['simulated_time_s', 'mean_distance_to_curve_m']\n"
-        "overrides = ['experiment.stop=2']\nkeep = ['figures']\n[parameters]\nseeds = 2\n"
+        "overrides = ['experiment.stop=2']\nkeep = ['figures', 'csv', 'field']\n[parameters]\nseeds = 2\n"
     )
     study = load_study(study_dir / "s.toml")
     real_bundle = warm.study_bundle
@@ -198,7 +213,7 @@ def test_a_worker_in_another_folder_runs_a_study_whose_files_it_cannot_see(
                 "results.nc",
                 "sensors.png",
             ]
-            + ["stderr.txt", "tracking.png", "trajectory.png"]
+            + ["plume_field.nc", "results.csv", "stderr.txt", "tracking.png", "trajectory.png"]
         )
         metrics = json.loads((folder / "metrics.json").read_text())
         assert metrics["scenario"] == str(study.scenario)

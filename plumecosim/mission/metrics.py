@@ -6,6 +6,7 @@ the paper scenarios are ``plume``, ``usv``, ``sensor`` and ``controller``.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -21,6 +22,8 @@ class Field:
     x: np.ndarray
     y: np.ndarray
     c: np.ndarray
+    #: (frame, level) -> the contour lines (a cache)
+    _curves: dict = dataclasses.field(default_factory=dict, repr=False, compare=False)
 
     @classmethod
     def from_dataset(cls, dataset) -> Field:
@@ -30,8 +33,10 @@ class Field:
 
     def level_curves(self, frame: int, level: float) -> list[np.ndarray]:
         """The ``level`` contour lines of one snapshot, as (n, 2) arrays of points."""
-        generator = contourpy.contour_generator(self.x, self.y, self.c[frame])
-        return [line for line in generator.lines(level) if len(line) > 1]
+        if (frame, level) not in self._curves:
+            generator = contourpy.contour_generator(self.x, self.y, self.c[frame])
+            self._curves[frame, level] = [line for line in generator.lines(level) if len(line) > 1]
+        return list(self._curves[frame, level])
 
     def sample(self, frame: int, px: np.ndarray, py: np.ndarray) -> np.ndarray:
         """Bilinear value of one snapshot at the points (px, py)."""

@@ -13,7 +13,6 @@ import shutil
 import signal
 import sys
 import threading
-import time
 import traceback
 import uuid
 from collections.abc import Iterator, Sequence
@@ -23,6 +22,7 @@ from typing import Any
 
 from plumecosim.runtime import json_output
 from plumecosim.studies.study_file import DEFAULT_RUNNER, STATUSES, Run, Study, resolve_callable
+from plumecosim.studies.warm import run_in_warm_process, study_bundle
 
 
 def reproduce_command(study: Study, run: Run, out_dir: str | Path) -> str:
@@ -94,47 +94,29 @@ def execute_run(
         ``elapsed`` (s, wall time of the run's request), ``runner_time`` (s, inside the warm process),
         ``started``/``finished`` (Unix time) and ``host``.
     """
-    from plumecosim.studies.warm import run_in_warm_process, study_bundle
-
     bundle = study_bundle(scenario, runner)
     return write_run_folder(run_dir, run_in_warm_process(bundle, overrides, keep, time_limit, str(scenario)))
 
 
-def _die_with_parent(parent: int) -> None:
-    """Have the kernel kill this run when the worker that started it dies (Linux ``prctl``)."""
-    if sys.platform.startswith("linux"):
-        import ctypes
-
-        ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # 1 = PR_SET_PDEATHSIG
-    if os.getppid() != parent:  # the worker died before prctl took effect
-        sys.exit(1)
-
-
 def _child_main(argv: Sequence[str]) -> int:
-    """``python -m plumecosim.studies.execution _run RUNNER SCENARIO OUT_DIR [--set a.b=v ...]``."""
+    """``python -m plumecosim.studies.execution _run RUNNER SCENARIO OUT_DIR [--set a.b=v ...]``: one run
+    alone (the manifest's ``command`` of a run of a runner other than the default)."""
     parser = argparse.ArgumentParser(prog="python -m plumecosim.studies.execution _run")
     parser.add_argument("runner")
     parser.add_argument("scenario")
     parser.add_argument("out_dir")
     parser.add_argument("--set", dest="overrides", action="append", default=[])
-    parser.add_argument("--parent", type=int, help="pid of the Dask worker: die with it")
     args = parser.parse_args(argv)
-    if args.parent is not None:
-        _die_with_parent(args.parent)
     out_dir = Path(args.out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     try:
-        runner = resolve_callable(args.runner)
-        start = time.perf_counter()
-        metrics = runner(args.scenario, str(out_dir), list(args.overrides))
-        runner_time = time.perf_counter() - start
+        metrics = resolve_callable(args.runner)(args.scenario, str(out_dir), list(args.overrides))
         if not isinstance(metrics, dict):
             raise TypeError(
                 f"runner {args.runner} returned {type(metrics).__name__}, expected a dict of metrics"
             )
-        _write_json_atomic(out_dir / "timing.json", {"runner_time": runner_time})
         _write_json_atomic(out_dir / "metrics.json", metrics)
-    except Exception as error:  # noqa: BLE001 - every runner error is recorded as the run's failure
+    except Exception as error:  # noqa: BLE001 - every runner error is one line on stderr
         traceback.print_exc()
         message = " ".join(str(error).split()) or "no message"
         print(f"{type(error).__name__}: {message}", file=sys.stderr)
@@ -164,6 +146,7 @@ def _initial_manifest(study: Study, out_dir: Path) -> dict[str, Any]:
         "seed": study.seed,
         "time_limit": study.time_limit,
         "layout": study.layout,
+        "keep": list(study.keep),
         "n_runs": len(study.runs),
     }
     runs = manifest["runs"]
@@ -260,8 +243,6 @@ def run_study(
     StudyOutcome
     """
     from distributed import Client, LocalCluster, as_completed
-
-    from plumecosim.studies.warm import run_in_warm_process, study_bundle
 
     out_dir = Path(out_dir).resolve()
     (out_dir / "runs").mkdir(parents=True, exist_ok=True)

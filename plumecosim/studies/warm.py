@@ -90,6 +90,16 @@ def _scenario_files(scenario: Path) -> list[Path]:
         return found  # the runner or the loader reports what is wrong with the file
 
 
+def die_with_parent(parent: int) -> None:
+    """Have the kernel kill this run when the worker that started it dies (Linux ``prctl``)."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # 1 = PR_SET_PDEATHSIG
+    if os.getppid() != parent:  # the worker died before prctl took effect
+        sys.exit(1)
+
+
 class WarmProcess:
     """The Dask worker's handle on its warm process: start, send a run, wait, kill."""
 
@@ -251,9 +261,8 @@ def _execute(request: dict[str, Any], bundle: dict[str, Any], root: Path) -> dic
 def _serve(fd: int, parent: int) -> int:
     """The warm process: runs requests from the connection until it closes."""
     from plumecosim.runtime.components import reuse_between_runs
-    from plumecosim.studies.execution import _die_with_parent
 
-    _die_with_parent(parent)
+    die_with_parent(parent)
     reuse_between_runs()
     connection = Connection(fd)
     roots: dict[str, tuple[dict, Path]] = {}
