@@ -1,11 +1,12 @@
 """Study efficiency on Case 1: a Monte Carlo of the paper's Case 1 on a LocalCluster of warm workers.
 
-Baseline, measured in the same process first: ``--lone`` lone runs of the same scenario, each a
-``plumecosim run`` process (its own simulation time: the master's wall time, spin-up included, and its
-end-to-end time). Then the study: ``--runs`` replicates (sensor seeds) on ``--workers`` workers.
-Printed: efficiency = runs x lone simulation time / (study wall time x workers), the same over the
-span from the first run's start to the last run's end, the 1000-run wall time extrapolated from the
-span (plus the cluster start), the disk per run, and how many runs restored the plume's spin-up.
+Baseline, measured in the same process, half before and half after the study (the load of other
+processes drifts): ``--lone`` lone runs of the same scenario, each a ``plumecosim run`` process (its
+own simulation time: the master's wall time, spin-up included, and its end-to-end time). Then the
+study: ``--runs`` replicates (sensor seeds) on ``--workers`` workers. Printed: efficiency = runs x
+lone simulation time / (study wall time x workers), the same over the span from the first run's
+start to the last run's end, the 1000-run wall time extrapolated from the span (plus the cluster
+start), the disk per run, and how many runs restored the plume's spin-up.
 
 Usage: ``python bench/bench_study_case1.py [--runs 200] [--workers 2] [--lone 3]``
 """
@@ -29,10 +30,10 @@ from plumecosim.studies.study_file import load_study
 METRICS = ["mean_distance_to_curve_m", "rms_mean_reading_error_ppb", "mean_speed_over_ground_m_s"]
 
 
-def _lone_runs(folder: Path, count: int) -> tuple[float, float]:
-    """Median simulation time (the master's wall time) and end-to-end time of lone runs, s."""
+def _lone_runs(folder: Path, seeds: range) -> tuple[list[float], list[float]]:
+    """Simulation times (the master's wall time) and end-to-end times of lone runs, s."""
     simulation, end_to_end = [], []
-    for seed in range(count):
+    for seed in seeds:
         out = folder / f"lone{seed}"
         start = time.perf_counter()
         command = [sys.executable, "-m", "plumecosim", "run", str(DEFAULT_SCENARIO), "--out", str(out)]
@@ -41,19 +42,19 @@ def _lone_runs(folder: Path, count: int) -> tuple[float, float]:
         )
         end_to_end.append(time.perf_counter() - start)
         simulation.append(json.loads((out / "metrics.json").read_text())["wall_time_s"])
-    return statistics.median(simulation), statistics.median(end_to_end)
+    return simulation, end_to_end
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=200)
     parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--lone", type=int, default=3, help="lone runs measured for the baseline")
+    parser.add_argument("--lone", type=int, default=4, help="lone runs measured for the baseline")
     args = parser.parse_args()
     load_before = os.getloadavg()
     with tempfile.TemporaryDirectory() as temp:
         folder = Path(temp)
-        lone_simulation, lone_end_to_end = _lone_runs(folder, args.lone)
+        lone = _lone_runs(folder, range(args.lone // 2))
         study_file = folder / "case1_monte_carlo.toml"
         study_file.write_text(
             f'[study]\nname = "case1_monte_carlo"\nscenario = "{DEFAULT_SCENARIO}"\nseed = 18\n'
@@ -74,6 +75,9 @@ def main() -> None:
             for p in runs_dir.glob("*/result.json")
         )
         worker_time = statistics.median(e["elapsed"] for e in entries)
+        after = _lone_runs(folder, range(args.lone // 2, args.lone))
+        lone_simulation = statistics.median(lone[0] + after[0])
+        lone_end_to_end = statistics.median(lone[1] + after[1])
     load_after = os.getloadavg()
     simulation = args.runs * lone_simulation
     before, after = (", ".join(f"{x:.2f}" for x in load) for load in (load_before, load_after))
