@@ -8,6 +8,8 @@ import shutil
 import socket
 import subprocess
 import sys
+import tempfile
+import threading
 from pathlib import Path
 
 import netCDF4
@@ -123,6 +125,23 @@ def test_a_runner_exception_keeps_the_warm_process_and_a_crash_replaces_it(tmp_p
     assert run("osc.crash_k1=1")["error"] == "the run's warm process died (killed by signal 11)"
     after_crash = run()
     assert first["metrics"]["pid"] == after_exception["metrics"]["pid"] != after_crash["metrics"]["pid"]
+
+
+def test_a_warm_process_removes_its_files_when_closed() -> None:
+    bundle = warm.study_bundle(
+        TESTS / "studies" / "oscillator_scenario.toml", f"{TESTS / 'study_runners.py'}:oscillator"
+    )
+
+    def bundles() -> set[Path]:
+        return set(Path(tempfile.gettempdir()).glob(f"plumecosim-bundle-{bundle['key']}-*"))
+
+    before = bundles()
+    warm._PROCESSES.pop(threading.get_ident(), None)  # a new warm process for this test
+    assert warm.run_in_warm_process(bundle, [], [], 60, "s.toml")["status"] == "done"
+    process = warm._PROCESSES.pop(threading.get_ident())
+    assert process.folder.is_dir() and len(bundles() - before) == 1
+    process.close()
+    assert not process.folder.exists() and bundles() <= before
 
 
 def _free_port() -> int:

@@ -323,8 +323,11 @@ class RunReuse:
     initialization is the plume's spin-up) serializes its state when its first initialization ends
     (``fmi2SerializeFMUstate``), keyed by the FMU's content, its start and stop times and its start
     values; a later instance with the same key, whose inputs were not set yet, restores it
-    (``fmi2SetFMUstate``) instead of initializing again.
+    (``fmi2SetFMUstate``) instead of initializing again. The :attr:`MAX_STATES` last keys are kept.
     """
+
+    #: Serialized initial states kept (the oldest is dropped first)
+    MAX_STATES = 8
 
     def __init__(self):
         self.unpacked: dict[str, _Unpacked] = {}
@@ -591,6 +594,8 @@ class FMUComponent(Component):
             else:
                 self._initialize_in_slices(function)
                 reuse.states[key] = self._serialized_state(function)
+                while len(reuse.states) > reuse.MAX_STATES:
+                    reuse.states.pop(next(iter(reuse.states)))
                 return
         fraction, budget = ctypes.c_double(0.0), self._slice_budget
         while True:

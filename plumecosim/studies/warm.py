@@ -114,7 +114,14 @@ class WarmProcess:
         ours, theirs = socket.socketpair()
         with open(self.folder / "process.log", "ab") as log:
             self.process = subprocess.Popen(
-                [sys.executable, "-m", "plumecosim.studies.warm", str(theirs.fileno()), str(os.getpid())],
+                [
+                    sys.executable,
+                    "-m",
+                    "plumecosim.studies.warm",
+                    str(theirs.fileno()),
+                    str(os.getpid()),
+                    str(self.folder),
+                ],
                 pass_fds=[theirs.fileno()],
                 stdin=subprocess.DEVNULL,
                 stdout=log,
@@ -131,11 +138,21 @@ class WarmProcess:
         if self.process is not None:
             try:
                 os.killpg(self.process.pid, signal.SIGKILL)
-            except ProcessLookupError:
+            except (ProcessLookupError, PermissionError):
                 pass
             self.process.wait()
             self.connection.close()
         self.process = self.connection = None
+
+    def close(self, timeout: float = 30.0) -> None:
+        """End the process (it removes its files: :func:`_serve`); kill it after ``timeout`` s."""
+        if self.process is not None:
+            self.connection.close()
+            try:
+                self.process.wait(timeout)
+            except subprocess.TimeoutExpired:
+                pass
+        self.kill()
 
     def run(self, request: dict[str, Any], bundle: dict[str, Any], time_limit: float) -> dict[str, Any]:
         """Execute one run; returns ``status``, ``error``, ``metrics``, ``runner_time``."""
@@ -258,18 +275,22 @@ def _execute(request: dict[str, Any], bundle: dict[str, Any], root: Path) -> dic
     return result
 
 
-def _serve(fd: int, parent: int) -> int:
-    """The warm process: runs requests from the connection until it closes."""
+def _serve(fd: int, parent: int, folder: str) -> int:
+    """The warm process: runs requests from the connection until it closes, then removes its files
+    (the bundles, the unpacked FMUs and ``folder``, the worker's run folder)."""
     from plumecosim.runtime.components import reuse_between_runs
 
     die_with_parent(parent)
-    reuse_between_runs()
+    reuse = reuse_between_runs()
     connection = Connection(fd)
     roots: dict[str, tuple[dict, Path]] = {}
     while True:
         try:
             request = connection.recv()
         except EOFError:
+            folders = [root for _, root in roots.values()] + [u.folder for u in reuse.unpacked.values()]
+            for path in [*folders, folder]:
+                shutil.rmtree(path, ignore_errors=True)
             return 0
         if "bundle" in request:
             roots[request["key"]] = (request["bundle"], _materialize(request["bundle"]))
@@ -293,4 +314,4 @@ def _serve(fd: int, parent: int) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(_serve(int(sys.argv[1]), int(sys.argv[2])))
+    sys.exit(_serve(int(sys.argv[1]), int(sys.argv[2]), sys.argv[3]))
