@@ -112,19 +112,51 @@ def test_a_run_that_crashes_its_warm_process_fails_alone(tmp_path: Path) -> None
     assert runs[1.0]["status"] == runs[4.0]["status"] == "done"
 
 
-def test_a_runner_exception_keeps_the_warm_process_and_a_crash_replaces_it(tmp_path: Path) -> None:
+def test_a_runner_exception_keeps_the_warm_process_and_a_crash_or_timeout_replaces_it(tmp_path: Path) -> None:
     runner = f"{TESTS / 'study_runners.py'}:oscillator"
     scenario = str(TESTS / "studies" / "oscillator_scenario.toml")
 
-    def run(*overrides: str) -> dict:
-        return execute_run(runner, scenario, ["osc.report_pid=1", *overrides], str(tmp_path / "run"), 60)
+    def run(*overrides: str, time_limit: float = 60) -> dict:
+        return execute_run(
+            runner, scenario, ["osc.report_pid=1", *overrides], str(tmp_path / "run"), time_limit
+        )
 
     first = run()
     assert run("osc.fail_k1=1")["status"] == "failed"
     after_exception = run()
     assert run("osc.crash_k1=1")["error"] == "the run's warm process died (killed by signal 11)"
     after_crash = run()
-    assert first["metrics"]["pid"] == after_exception["metrics"]["pid"] != after_crash["metrics"]["pid"]
+    assert run("osc.hang_k1=1", time_limit=2)["status"] == "timeout"
+    after_timeout = run()
+    pids = [r["metrics"]["pid"] for r in (first, after_exception, after_crash, after_timeout)]
+    assert pids[0] == pids[1] and len(set(pids[1:])) == 3
+
+
+REUSE_CHILD = """
+import json, sys
+from pathlib import Path
+from plumecosim.runtime.components import reuse_between_runs
+from plumecosim.runtime.master import FixedStepMaster
+from plumecosim.runtime.system import apply_overrides, load_system
+reuse = reuse_between_runs()
+system = apply_overrides(load_system(sys.argv[1]), ["experiment.stop=1"])
+libraries = []
+for _ in range(2):
+    assert FixedStepMaster(system).run(None).ok
+    maps = Path("/proc/self/maps").read_text()
+    libraries.append(sorted({line.split()[-1] for line in maps.splitlines() if "plumecosim-" in line}))
+print(json.dumps({"unpacked": len(reuse.unpacked), "restored": reuse.restored, "libraries": libraries}))
+"""
+
+
+def test_reused_fmus_are_unpacked_and_loaded_once_per_process(fmus: Path) -> None:
+    child = subprocess.run(
+        [PYTHON, "-c", REUSE_CHILD, str(DEFAULT_SCENARIO)], capture_output=True, text=True, check=True
+    )
+    report = json.loads(child.stdout.splitlines()[-1])
+    assert report["unpacked"] == 4 and report["restored"] == 4  # each FMU's initialization, once
+    first, second = report["libraries"]
+    assert len(first) == 4 and first == second  # the same four libraries stay mapped between runs
 
 
 def test_a_warm_process_removes_its_files_when_closed() -> None:

@@ -286,7 +286,7 @@ def run_study(
         client = Client(scheduler if cluster is None else cluster)
         try:
             # the workers get the scenario and its files once each, and send each run's files back
-            bundle = client.scatter(study_bundle(study.scenario, study.runner), broadcast=True)
+            bundle = client.scatter(study_bundle(study.scenario, study.runner))
             futures = {}
             for run in todo:
                 future = client.submit(
