@@ -18,7 +18,7 @@ import pytest
 import xarray as xr
 
 from plumecosim.paths import DEFAULT_SCENARIO
-from plumecosim.studies import warm
+from plumecosim.studies import execution, warm
 from plumecosim.studies.execution import execute_run, read_manifest, run_study
 from plumecosim.studies.study_file import DEFAULT_RUNNER, StudyFileError, load_study
 
@@ -206,7 +206,7 @@ def test_a_worker_in_another_folder_runs_a_study_whose_files_it_cannot_see(
         study_dir.rename(tmp_path / "gone")  # no process can see the study's files from here on
         return bundle
 
-    monkeypatch.setattr(warm, "study_bundle", bundle_then_hide)
+    monkeypatch.setattr(execution, "study_bundle", bundle_then_hide)
     dask = str(Path(PYTHON).parent / "dask")
     address = f"tcp://127.0.0.1:{_free_port()}"
     log = open(tmp_path / "dask.log", "wb")

@@ -100,6 +100,10 @@ def die_with_parent(parent: int) -> None:
         sys.exit(1)
 
 
+#: Time a warm process may take to import the package before it reports ready, s
+STARTUP_SECONDS = 300.0
+
+
 class WarmProcess:
     """The Dask worker's handle on its warm process: start, send a run, wait, kill."""
 
@@ -132,6 +136,9 @@ class WarmProcess:
         theirs.close()
         self.connection = Connection(ours.detach())
         self.bundles = set()
+        # its imports are not part of the first run's time limit
+        if not self.connection.poll(STARTUP_SECONDS) or self.connection.recv() != "ready":
+            raise EOFError("no ready message")
 
     def kill(self) -> None:
         """Kill the process and its group (a hung or crashed run); the next run starts a new one."""
@@ -156,24 +163,24 @@ class WarmProcess:
 
     def run(self, request: dict[str, Any], bundle: dict[str, Any], time_limit: float) -> dict[str, Any]:
         """Execute one run; returns ``status``, ``error``, ``metrics``, ``runner_time``."""
-        if self.process is None or self.process.poll() is not None:
-            self.kill()
-            self._start()
-        if bundle["key"] not in self.bundles:
-            request = {**request, "bundle": bundle}
         shutil.rmtree(self.run_dir, ignore_errors=True)
         self.run_dir.mkdir(parents=True)
         try:
+            if self.process is None or self.process.poll() is not None:
+                self.kill()
+                self._start()
+            if bundle["key"] not in self.bundles:
+                request = {**request, "bundle": bundle}
             self.connection.send(request)
             if self.connection.poll(time_limit):
                 reply = self.connection.recv()
                 self.bundles.add(bundle["key"])
                 return reply
         except (EOFError, OSError):
-            self.process.wait()
-            code = self.process.returncode
+            process = self.process
             self.kill()
-            lines = _last_lines(self.run_dir / "stderr.txt")
+            code = process.returncode if process is not None else None
+            lines = _last_lines(self.run_dir / "stderr.txt") or _last_lines(self.folder / "process.log")
             how = f"killed by signal {-code}" if code is not None and code < 0 else f"exit code {code}"
             return {"status": "failed", "error": lines or f"the run's warm process died ({how})"}
         self.kill()
@@ -278,11 +285,13 @@ def _execute(request: dict[str, Any], bundle: dict[str, Any], root: Path) -> dic
 def _serve(fd: int, parent: int, folder: str) -> int:
     """The warm process: runs requests from the connection until it closes, then removes its files
     (the bundles, the unpacked FMUs and ``folder``, the worker's run folder)."""
+    import plumecosim.mission.scenario  # noqa: F401 - imported once, before the first run's clock starts
     from plumecosim.runtime.components import reuse_between_runs
 
     die_with_parent(parent)
     reuse = reuse_between_runs()
     connection = Connection(fd)
+    connection.send("ready")
     roots: dict[str, tuple[dict, Path]] = {}
     while True:
         try:
