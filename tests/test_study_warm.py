@@ -145,7 +145,11 @@ for _ in range(2):
     assert FixedStepMaster(system).run(None).ok
     maps = Path("/proc/self/maps").read_text()
     libraries.append(sorted({line.split()[-1] for line in maps.splitlines() if "plumecosim-" in line}))
-print(json.dumps({"unpacked": len(reuse.unpacked), "restored": reuse.restored, "libraries": libraries}))
+twice = reuse.restored
+for seed in range(12):  # a new sensor set-up every run: more set-ups than are kept; the others stay
+    assert FixedStepMaster(apply_overrides(system, [f"sensor.seed={seed + 10}"])).run(None).ok
+report = {"unpacked": len(reuse.unpacked), "restored": twice, "libraries": libraries}
+print(json.dumps({**report, "restored_later": reuse.restored - twice}))
 """
 
 
@@ -155,6 +159,7 @@ def test_reused_fmus_are_unpacked_and_loaded_once_per_process(fmus: Path) -> Non
     )
     report = json.loads(child.stdout.splitlines()[-1])
     assert report["unpacked"] == 4 and report["restored"] == 4  # each FMU's initialization, once
+    assert report["restored_later"] == 3 * 12  # the vessel's, the plume's and the controller's
     first, second = report["libraries"]
     assert len(first) == 4 and first == second  # the same four libraries stay mapped between runs
 

@@ -323,10 +323,10 @@ class RunReuse:
     initialization is the plume's spin-up) serializes its state when its first initialization ends
     (``fmi2SerializeFMUstate``), keyed by the FMU's content, its start and stop times and its start
     values; a later instance with the same key, whose inputs were not set yet, restores it
-    (``fmi2SetFMUstate``) instead of initializing again. The :attr:`MAX_STATES` last keys are kept.
+    (``fmi2SetFMUstate``) instead of initializing again. The :attr:`MAX_STATES` last used keys are kept.
     """
 
-    #: Serialized initial states kept (the oldest is dropped first)
+    #: Serialized initial states kept (the least recently used is dropped first)
     MAX_STATES = 8
 
     def __init__(self):
@@ -589,6 +589,7 @@ class FMUComponent(Component):
         if reuse is not None and key is not None and not self._inputs_set:
             self._state_key = None  # one attempt per instance, before its first initialization
             if key in reuse.states:
+                reuse.states[key] = reuse.states.pop(key)  # the last used is dropped last
                 self._restore_state(reuse.states[key], function)
                 reuse.restored += 1
             else:
