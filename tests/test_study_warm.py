@@ -8,7 +8,6 @@ import shutil
 import socket
 import subprocess
 import sys
-import tempfile
 import threading
 from pathlib import Path
 
@@ -92,7 +91,7 @@ def test_keep_entries_are_checked(tmp_path: Path, line: str, message: str) -> No
     assert message in str(error.value) and str(path) in str(error.value)
 
 
-def test_a_run_that_crashes_its_warm_process_fails_alone(tmp_path: Path) -> None:
+def test_a_run_that_crashes_its_warm_process_fails_alone(tmp_path: Path, monkeypatch) -> None:
     shutil.copy(TESTS / "studies" / "oscillator_scenario.toml", tmp_path)
     path = tmp_path / "crash.toml"
     path.write_text(
@@ -102,7 +101,10 @@ def test_a_run_that_crashes_its_warm_process_fails_alone(tmp_path: Path) -> None
         "[parameters]\nosc.k1 = [1.0, 2.0, 3.0, 4.0]\n"
     )
     study = load_study(path)
+    (tmp_path / "tmp").mkdir()
+    monkeypatch.setenv("TMPDIR", str(tmp_path / "tmp"))  # the workers' temporary folder
     outcome = run_study(study, tmp_path / "out", workers=1, progress=False)  # every run on one worker
+    assert list((tmp_path / "tmp").glob("plumecosim-*")) == []  # the workers' files are gone
     runs = {
         entry["parameters"]["osc.k1"]: entry for entry in read_manifest(tmp_path / "out")["runs"].values()
     }
@@ -168,17 +170,12 @@ def test_a_warm_process_removes_its_files_when_closed() -> None:
     bundle = warm.study_bundle(
         TESTS / "studies" / "oscillator_scenario.toml", f"{TESTS / 'study_runners.py'}:oscillator"
     )
-
-    def bundles() -> set[Path]:
-        return set(Path(tempfile.gettempdir()).glob(f"plumecosim-bundle-{bundle['key']}-*"))
-
-    before = bundles()
     warm._PROCESSES.pop(threading.get_ident(), None)  # a new warm process for this test
     assert warm.run_in_warm_process(bundle, [], [], 60, "s.toml")["status"] == "done"
     process = warm._PROCESSES.pop(threading.get_ident())
-    assert process.folder.is_dir() and len(bundles() - before) == 1
+    assert list(process.folder.glob(f"tmp/plumecosim-bundle-{bundle['key']}-*"))  # its copy of the files
     process.close()
-    assert not process.folder.exists() and bundles() <= before
+    assert not process.folder.exists()
 
 
 def _free_port() -> int:

@@ -22,7 +22,7 @@ from typing import Any
 
 from plumecosim.runtime import json_output
 from plumecosim.studies.study_file import DEFAULT_RUNNER, STATUSES, Run, Study, resolve_callable
-from plumecosim.studies.warm import run_in_warm_process, study_bundle
+from plumecosim.studies.warm import close_warm_processes, run_in_warm_process, study_bundle
 
 
 def reproduce_command(study: Study, run: Run, out_dir: str | Path) -> str:
@@ -316,6 +316,7 @@ def run_study(
                 shown["done" if entry["status"] == "done" else "failed"] += 1
                 _write_json_atomic(_manifest_path(out_dir), manifest)
                 report()
+            client.run(close_warm_processes)
         finally:
             client.close()
             if cluster is not None:

@@ -116,21 +116,16 @@ class WarmProcess:
 
     def _start(self) -> None:
         ours, theirs = socket.socketpair()
+        (self.folder / "tmp").mkdir(exist_ok=True)
         with open(self.folder / "process.log", "ab") as log:
             self.process = subprocess.Popen(
-                [
-                    sys.executable,
-                    "-m",
-                    "plumecosim.studies.warm",
-                    str(theirs.fileno()),
-                    str(os.getpid()),
-                    str(self.folder),
-                ],
+                [sys.executable, "-m", "plumecosim.studies.warm", str(theirs.fileno()), str(os.getpid())],
                 pass_fds=[theirs.fileno()],
                 stdin=subprocess.DEVNULL,
                 stdout=log,
                 stderr=log,
                 cwd=self.folder,
+                env={**os.environ, "TMPDIR": str(self.folder / "tmp")},  # its files, removed by close()
                 start_new_session=True,  # its own process group: a timeout kills what the run started
             )
         theirs.close()
@@ -152,7 +147,8 @@ class WarmProcess:
         self.process = self.connection = None
 
     def close(self, timeout: float = 30.0) -> None:
-        """End the process (it removes its files: :func:`_serve`); kill it after ``timeout`` s."""
+        """End the process (killed after ``timeout`` s) and remove its files (the bundles, the unpacked
+        FMUs and the run folder, also those of the processes before it)."""
         if self.process is not None:
             self.connection.close()
             try:
@@ -160,6 +156,7 @@ class WarmProcess:
             except subprocess.TimeoutExpired:
                 pass
         self.kill()
+        shutil.rmtree(self.folder, ignore_errors=True)
 
     def run(self, request: dict[str, Any], bundle: dict[str, Any], time_limit: float) -> dict[str, Any]:
         """Execute one run; returns ``status``, ``error``, ``metrics``, ``runner_time``."""
@@ -201,6 +198,13 @@ def _last_lines(path: Path) -> str:
 _PROCESSES: dict[int, WarmProcess] = {}  # one per worker thread
 
 
+def close_warm_processes() -> None:
+    """Close this worker's warm processes (each removes its files); the study calls it on every
+    worker at its end."""
+    while _PROCESSES:
+        _PROCESSES.popitem()[1].close()
+
+
 def run_in_warm_process(
     bundle: dict[str, Any], overrides: list[str], keep: list[str], time_limit: float, scenario: str
 ) -> dict[str, Any]:
@@ -214,7 +218,9 @@ def run_in_warm_process(
         -> bytes: what the run wrote, ``stderr.txt`` included) and, when done,
         ``restored_initializations`` (components whose initialization was restored, not run).
     """
-    warm = _PROCESSES.setdefault(threading.get_ident(), WarmProcess())
+    warm = _PROCESSES.get(threading.get_ident())
+    if warm is None:
+        warm = _PROCESSES[threading.get_ident()] = WarmProcess()
     request = {
         "key": bundle["key"],
         "overrides": list(overrides),
@@ -282,14 +288,13 @@ def _execute(request: dict[str, Any], bundle: dict[str, Any], root: Path) -> dic
     return result
 
 
-def _serve(fd: int, parent: int, folder: str) -> int:
-    """The warm process: runs requests from the connection until it closes, then removes its files
-    (the bundles, the unpacked FMUs and ``folder``, the worker's run folder)."""
+def _serve(fd: int, parent: int) -> int:
+    """The warm process: runs requests from the connection until it closes."""
     import plumecosim.mission.scenario  # noqa: F401 - imported once, before the first run's clock starts
     from plumecosim.runtime.components import reuse_between_runs
 
     die_with_parent(parent)
-    reuse = reuse_between_runs()
+    reuse_between_runs()
     connection = Connection(fd)
     connection.send("ready")
     roots: dict[str, tuple[dict, Path]] = {}
@@ -297,9 +302,6 @@ def _serve(fd: int, parent: int, folder: str) -> int:
         try:
             request = connection.recv()
         except EOFError:
-            folders = [root for _, root in roots.values()] + [u.folder for u in reuse.unpacked.values()]
-            for path in [*folders, folder]:
-                shutil.rmtree(path, ignore_errors=True)
             return 0
         if "bundle" in request:
             roots[request["key"]] = (request["bundle"], _materialize(request["bundle"]))
@@ -323,4 +325,4 @@ def _serve(fd: int, parent: int, folder: str) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(_serve(int(sys.argv[1]), int(sys.argv[2]), sys.argv[3]))
+    sys.exit(_serve(int(sys.argv[1]), int(sys.argv[2])))
