@@ -6,7 +6,11 @@ own simulation time: the master's wall time, spin-up included, and its end-to-en
 study: ``--runs`` replicates (sensor seeds) on ``--workers`` workers. Printed: efficiency = runs x
 lone simulation time / (study wall time x workers), the same over the span from the first run's
 start to the last run's end, the 1000-run wall time extrapolated from the span (plus the cluster
-start), the disk per run, and how many runs restored the plume's spin-up.
+start), the disk per run, and how many runs restored the plume's spin-up. On a machine other
+processes load, the wall-time efficiency is capped by the share of the cores the study gets; the
+CPU-time efficiency does not depend on it: runs x the CPU time of a lone run's simulation (the
+master's run, in this process) over the CPU time of the whole study (this process, with the
+scheduler and the client, and every process it started: workers and their warm processes).
 
 Usage: ``python bench/bench_study_case1.py [--runs 200] [--workers 2] [--lone 3]``
 """
@@ -16,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -45,6 +50,23 @@ def _lone_runs(folder: Path, seeds: range) -> tuple[list[float], list[float]]:
     return simulation, end_to_end
 
 
+def _simulation_cpu(folder: Path, seed: int) -> float:
+    """CPU time of one lone simulation of Case 1 (the master's run, spin-up included), s."""
+    from plumecosim.mission.scenario import prepare_scenario
+    from plumecosim.runtime.master import FixedStepMaster
+
+    system = prepare_scenario(DEFAULT_SCENARIO, folder / f"cpu{seed}.bin", [f"sensor.seed={seed}"])
+    start = time.process_time()
+    assert FixedStepMaster(system).run(folder / f"cpu{seed}").ok
+    return time.process_time() - start
+
+
+def _cpu_seconds() -> float:
+    """CPU time of this process and of its waited-for children (and theirs), s."""
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=200)
@@ -61,9 +83,10 @@ def main() -> None:
             f"time_limit = 300\nmetrics = {METRICS}\n[parameters]\nseeds = {args.runs}\n"
         )
         study = load_study(study_file)
-        start = time.perf_counter()
+        lone_cpu = statistics.median(_simulation_cpu(folder, seed) for seed in range(1, 4))
+        start, cpu_start = time.perf_counter(), _cpu_seconds()
         outcome = run_study(study, folder / "study", workers=args.workers, progress=False)
-        wall = time.perf_counter() - start
+        wall, study_cpu = time.perf_counter() - start, _cpu_seconds() - cpu_start
         if outcome.done != args.runs:
             sys.exit(f"bench: {args.runs - outcome.done} runs did not finish")
         entries = list(read_manifest(folder / "study")["runs"].values())
@@ -97,6 +120,10 @@ def main() -> None:
     print(
         f"efficiency = runs x lone simulation / (wall x workers) = {simulation / (wall * args.workers):.2f}"
         f" (aim >= 0.75); over the span {simulation / (span * args.workers):.2f}"
+    )
+    print(
+        f"CPU-time efficiency = runs x lone simulation CPU ({lone_cpu:.2f} s) / study CPU ({study_cpu:.0f} s)"
+        f" = {args.runs * lone_cpu / study_cpu:.2f}"
     )
     extrapolated = (wall - span) + span * 1000 / args.runs
     print(f"1000 runs extrapolated: {extrapolated / 60:.1f} min (aim <= 10 min)")
