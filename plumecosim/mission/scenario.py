@@ -30,6 +30,9 @@ from plumecosim.runtime.system import System, SystemFileError, apply_overrides, 
 
 FIELD_FILE = "plume_field.bin"
 FIELD_NETCDF = "plume_field.nc"
+#: What a run writes besides ``results.nc`` and ``metrics.json``: ``results.csv``, ``plume_field.nc``, the
+#: figures. ``plumecosim run`` writes them all; a study run those its ``[study] keep`` names.
+OPTIONAL_OUTPUTS = ("csv", "field", "figures")
 
 
 def redraw_figures(run_dir: str | Path) -> list[Path]:
@@ -88,11 +91,14 @@ def run_scenario(
     overrides: list[str] = (),
     progress: bool = False,
     seed: int | None = None,
+    keep: tuple[str, ...] = OPTIONAL_OUTPUTS,
+    compress: bool = False,
 ) -> dict:
     """Run a scenario into ``out_dir``; write results, the plume field, figures and ``metrics.json``.
 
     ``seed`` seeds every stochastic component (:mod:`plumecosim.runtime.seeds`); None keeps the
-    scenario's own seeds.
+    scenario's own seeds. ``keep``: which of :data:`OPTIONAL_OUTPUTS` to write (the metrics are the
+    same); ``compress``: a compressed (netCDF-4) ``results.nc``.
 
     Returns the metrics (also when the run failed part-way: ``status`` and ``error`` say so).
 
@@ -105,7 +111,7 @@ def run_scenario(
     field_file = (out_dir / FIELD_FILE).resolve()
     system = prepare_scenario(scenario, field_file, overrides, seed)  # bad input is found before the run
     with claim(out_dir):
-        return _run_scenario(scenario, system, field_file, out_dir, progress, seed)
+        return _run_scenario(scenario, system, field_file, out_dir, progress, seed, tuple(keep), compress)
 
 
 _SETTINGS = {
@@ -165,16 +171,26 @@ def prepare_scenario(
 
 
 def _run_scenario(
-    scenario: Path, system: System, field_file: Path, out_dir: Path, progress: bool, seed: int | None
+    scenario: Path,
+    system: System,
+    field_file: Path,
+    out_dir: Path,
+    progress: bool,
+    seed: int | None,
+    keep: tuple[str, ...] = OPTIONAL_OUTPUTS,
+    compress: bool = False,
 ) -> dict:
     # on the second core while the run simulates: matplotlib's import, plume_field.nc's compression
-    workers = {
-        "map": Worker.start("figures", draw_figures_when_asked),  # plots.PARTS: the map, and
-        "figures": Worker.start("figures", draw_figures_when_asked),  # the others, side by side
-        "field": Worker.start("plume field", convert_field_as_it_grows(field_file, out_dir / FIELD_NETCDF)),
-    }
+    workers: dict[str, Worker | None] = dict.fromkeys(("map", "figures", "field"))
+    if "figures" in keep:
+        workers["map"] = Worker.start("figures", draw_figures_when_asked)  # plots.PARTS: the map, and
+        workers["figures"] = Worker.start("figures", draw_figures_when_asked)  # the others, side by side
+    if "field" in keep:
+        workers["field"] = Worker.start(
+            "plume field", convert_field_as_it_grows(field_file, out_dir / FIELD_NETCDF)
+        )
     try:
-        return _run_and_report(scenario, system, field_file, out_dir, progress, seed, workers)
+        return _run_and_report(scenario, system, field_file, out_dir, progress, seed, workers, keep, compress)
     finally:
         for worker in workers.values():
             if worker is not None:
@@ -189,6 +205,8 @@ def _run_and_report(
     progress: bool,
     seed: int | None,
     workers: dict[str, Worker | None],
+    keep: tuple[str, ...],
+    compress: bool,
 ) -> dict:
     settings = system.scenario
     clock = _LoopClock()
@@ -208,7 +226,9 @@ def _run_and_report(
             float(settings.get("realtime_factor", 1.0)), settings.get("on_overrun", "warn"), out_dir
         )
         observers.append(pacer)
-    result = FixedStepMaster(system, observers=observers).run(out_dir, seed=seed)
+    master = FixedStepMaster(system, observers=observers)
+    master.recorder_options = {"csv": "csv" in keep, "compress": compress}
+    result = master.run(out_dir, seed=seed)
     c0 = float(system.parameter("controller", "c0"))
     v_d = float(system.parameter("controller", "v_d"))
     n_max = float(system.parameter("usv", "n_max"))
@@ -219,7 +239,7 @@ def _run_and_report(
         if len(field.time) == 0:
             field = None
     figures = None
-    if len(result.time) > 2:
+    if len(result.time) > 2 and "figures" in keep:
         figures = (
             out_dir,
             signals,
@@ -236,7 +256,7 @@ def _run_and_report(
             workers["figures"].send(*figures, "others")
     if field is not None and workers["field"] is not None:
         workers["field"].send()  # the run has ended: the worker appends the last frames
-    elif field is not None:
+    elif field is not None and "field" in keep:
         write_field_netcdf(field, dx, out_dir / FIELD_NETCDF)
     metrics: dict = {
         "scenario": str(scenario),
@@ -253,9 +273,9 @@ def _run_and_report(
         )
         metrics["loop_wall_time_s"] = getattr(clock, "seconds", float("nan"))
         metrics["loop_real_time_factor"] = float(metrics["simulated_time_s"] / metrics["loop_wall_time_s"])
-    if field is not None:
-        if workers["field"] is not None:
-            workers["field"].result()
+    if field is not None and workers["field"] is not None:
+        workers["field"].result()
+    if field_file.exists():
         field_file.unlink()
     if figures is not None and workers["figures"] is not None:
         workers["map"].result()
