@@ -34,17 +34,26 @@ def test_validate_initializes_every_component_with_the_files_parameters(capsys, 
     assert "problem(s) found" in captured.err
 
 
-def test_validate_measures_a_fine_plume_and_estimates_its_spin_up_without_running_it(capsys):
-    """dx = 0.05 m: the plume maps its two padded fields, (1600 + 4)^2 cells x 8 bytes each (the
-    library and bookkeeping add < 5 %), and its ~1000 s spin-up is timed on a fraction of it."""
-    assert main(["validate", str(DEFAULT_SCENARIO), "--set", "plume.dx=0.05"]) == 0
+@pytest.mark.parametrize(
+    ("overrides", "fields", "threads"),
+    # measured: 39.8 MB explicit, 59.5 MB adi on one thread, 67.5 MB on two
+    [(["plume.scheme=0"], 2, 1), (["plume.threads=1"], 3, 1), (["plume.threads=2"], 3, 2)],
+)
+def test_validate_measures_a_fine_plume_and_estimates_its_spin_up_without_running_it(
+    capsys, overrides, fields, threads
+):
+    """dx = 0.05 m: the plume maps its padded fields, (1600 + 4)^2 cells x 8 bytes each (two for the
+    explicit scheme, three for adi; the library and bookkeeping add < 5 %, and each OpenMP thread
+    beyond the first its 8 MiB stack), and its spin-up is timed on a fraction of it."""
+    sets = [x for o in ["plume.dx=0.05", *overrides] for x in ("--set", o)]
+    assert main(["validate", str(DEFAULT_SCENARIO), *sets]) == 0
     out = capsys.readouterr().out
     found = re.search(
         r"component plume: initializes: ([\d.]+) MB, ([\d.e+]+) s \(estimated from ([\d.e-]+) %", out
     )
     assert found, out
-    fields = 2 * 1604**2 * 8 / 2**20
-    assert fields <= float(found[1]) <= 1.05 * fields
+    expected = fields * 1604**2 * 8 / 2**20 + 8 * (threads - 1)
+    assert expected <= float(found[1]) <= 1.05 * expected
     assert float(found[3]) < 10 and float(found[2]) > 10  # only a small part of a long spin-up ran
     assert "1200 steps of 0.05 s" in out and "system file is valid" in out
 
