@@ -17,37 +17,33 @@ from plumecosim.verify.run import run_verify
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 
 
-def _run(tmp_path: Path, case: str, *overrides: str) -> dict:
-    metrics = run_scenario(SCENARIOS / f"{case}.toml", tmp_path, ["controller=robust", *overrides])
+def _run(tmp_path: Path, case: str, *overrides: str, seed: int | None = None) -> dict:
+    metrics = run_scenario(SCENARIOS / f"{case}.toml", tmp_path, ["controller=robust", *overrides], seed=seed)
     assert metrics["status"] == "ok", metrics
     return metrics
 
 
-@pytest.mark.parametrize(
-    ("case", "max_distance", "oscillation"),
-    # measured (ADI plume): Case 1 0.152 / 0.453 m, 0.75 ppb, 1.37 m/s, 8.0 %, 0.046 rad/s; Case 2
-    # 0.161 / 0.528 m, 0.58 ppb, 1.41 m/s, 5.6 %, 0.0504 rad/s (0.163 / 0.524 m and 0.049 rad/s with the
-    # explicit plume). Case 2's maximum is the tail of the acquisition at 20 s (0.47 m at most after
-    # 21 s): it and the oscillation exceed issue 14's 0.5 m / 0.05 rad/s (see its note).
-    [("paper_case1", 0.5, 0.05), ("paper_case2", 0.6, 0.055)],
-)
-def test_robust_tracks_the_paper_cases(
-    tmp_path: Path, fmus: Path, case: str, max_distance, oscillation
-) -> None:
-    m = _run(tmp_path, case)
+@pytest.mark.parametrize("seed", [None, 11, 12, 13])
+@pytest.mark.parametrize("case", ["paper_case1", "paper_case2"])
+def test_robust_tracks_the_paper_cases(tmp_path: Path, fmus: Path, case: str, seed: int | None) -> None:
+    """Issue 14's targets after 20 s, with the scenario's seeds and three others. Measured (ADI
+    plume, the scenario's seeds): Case 1 0.113 / 0.331 m, 0.62 ppb, 1.37 m/s, 3.9 %, 0.029 rad/s;
+    Case 2 0.126 / 0.435 m, 0.55 ppb, 1.41 m/s, 5.4 %, 0.039 rad/s. The worst over the four seeds:
+    0.380 m max on Case 1; 0.435 m max and 0.048 rad/s on Case 2."""
+    m = _run(tmp_path, case, seed=seed)
     assert m["mean_distance_to_curve_m"] <= 0.2
-    assert m["max_distance_to_curve_m"] <= max_distance
+    assert m["max_distance_to_curve_m"] <= 0.5
     assert m["rms_mean_reading_error_ppb"] <= 1.0
     assert abs(m["mean_speed_over_ground_m_s"] - 1.5) <= 0.15
     assert m["thruster_saturation_fraction"] <= 0.10
-    assert m["yaw_rate_oscillation_rad_s"] <= oscillation
+    assert m["yaw_rate_oscillation_rad_s"] <= 0.05
     mode = pd.read_csv(tmp_path / "results.csv")["controller.mode"]
     assert mode.iloc[-400:].eq(0).all()  # tracking through the last 20 s
 
 
 def test_robust_finds_the_plume_from_30_m_out(tmp_path: Path, fmus: Path) -> None:
     """Start 30 m south of the source, where the field is 0.72 ppb: the search spiral finds the plume
-    and the vessel tracks the 50 ppb curve from 120 s on (measured 0.173 m mean, 0.39 m max)."""
+    and the vessel tracks the 50 ppb curve from 120 s on (measured 0.146 m mean, 0.37 m max)."""
     m = _run(tmp_path, "paper_case1", "usv.y0=-30.0", "experiment.stop=150.0", "scenario.transient=120.0")
     field = Field.from_dataset(xr.open_dataset(tmp_path / "plume_field.nc", decode_times=False))
     assert field.sample(0, np.array([0.0]), np.array([-30.0]))[0] < 1.0
@@ -57,8 +53,8 @@ def test_robust_finds_the_plume_from_30_m_out(tmp_path: Path, fmus: Path) -> Non
 
 
 def test_robust_tracks_with_four_times_the_noise(tmp_path: Path, fmus: Path) -> None:
-    """2 ppb per reading (4x Case 1), the field filter told so (``kf_noise``): measured 0.27 m mean
-    (0.96 m max, 1.99 ppb RMS)."""
+    """2 ppb per reading (4x Case 1), the field filter told so (``kf_noise``): measured 0.26 m mean
+    (0.63 m max, 1.88 ppb RMS)."""
     m = _run(tmp_path, "paper_case1", "sensor.noise_std=2.0", "controller.kf_noise=2.0")
     assert m["mean_distance_to_curve_m"] <= 0.5
 
@@ -68,9 +64,9 @@ def test_robust_tracks_a_heavier_vessel_with_slower_shafts_than_its_design_model
 ) -> None:
     """Mass +30 % (payload 20 -> 46.4 kg) and a 2 s shaft lag, the design model unchanged (88 kg, 1 s):
     the controller identifies the lag from the measured shaft speeds (1.92-1.98 s measured) and slows
-    its guidance to it. Measured 0.27 m mean, 0.71 m max, 15 % saturation; with ``lag_schedule = 0``
-    (the lag identified and led, the gains not scheduled) 0.70 m mean, a propeller at its limit 100 %
-    of the time."""
+    its guidance to it. Measured 0.17 m mean, 0.64 m max, 6 % saturation; with ``lag_schedule = 0``
+    (the lag identified and led, the gains not scheduled) 0.17 m mean, 0.72 m max, a propeller at
+    its limit 31 % of the time."""
     m = _run(tmp_path, "paper_case1", "usv.mass_payload=46.4", "usv.propeller_time_constant=2.0")
     assert m["mean_distance_to_curve_m"] <= 0.4
     assert m["thruster_saturation_fraction"] <= 0.25
@@ -78,9 +74,8 @@ def test_robust_tracks_a_heavier_vessel_with_slower_shafts_than_its_design_model
 
 def test_robust_tracks_in_three_times_the_current(tmp_path: Path, fmus: Path) -> None:
     """0.3 m/s (3x Case 1): the 50 ppb curve then passes 3 m upstream of the source. The course is
-    steered through the water (the crab angle from the measured current): measured 0.49 m mean,
-    1.08 m max, 32 % saturation (steering the course over ground instead: 0.70 m mean, the vessel
-    spinning in place for 15 s where the current outran it)."""
+    steered through the water (the crab angle from the measured current): measured 0.43 m mean,
+    1.01 m max, 23 % saturation."""
     m = _run(tmp_path, "paper_case1", "plume.current_u0=-0.18", "plume.current_v0=0.24")
     assert m["mean_distance_to_curve_m"] <= 0.5
 
@@ -98,8 +93,8 @@ def _distance_to_path(points: np.ndarray, path: np.ndarray) -> np.ndarray:
 
 def test_robust_path_is_a_property_of_the_system_not_of_the_master(tmp_path: Path, fmus: Path) -> None:
     """Case 1 under Gauss-Seidel and under Jacobi: after the 20 s transient every point of one path is
-    within 0.3 m of the other path, compared as curves (measured 0.095 m both ways); along the curve
-    the phase is free (the runs end 1.03 m apart, about 0.75 s of patrol)."""
+    within 0.3 m of the other path, compared as curves (measured 0.057 m both ways); along the curve
+    the phase is free (the runs end 0.48 m apart, about 0.35 s of patrol)."""
     paths = {}
     for scheme in ("gauss-seidel", "jacobi"):
         _run(tmp_path / scheme, "paper_case1", f"experiment.scheme={scheme}")

@@ -24,15 +24,16 @@ def test_robust_gain_study_changes_where_verify_says(fmus: Path, tmp_path: Path)
     assert (summary["status"].values == "done").all(), outcome
     for name in study.metrics:
         assert (tmp_path / "plots" / f"{name}.png").stat().st_size > 10_000
-    # verify's check 5 on the spun-up plume: edge at a guidance gain of 1.61 (measured)
+    # verify's check 5 on the spun-up plume: edge at a guidance gain of 2.38 (measured); the runs
+    # change between 2.5 and 2.75 (measured: 4.5 % / 20 % saturated, 0.034 / 0.078 rad/s)
     edge = guidance_gain_edge(study)[0, 0]
-    assert 1.5 < edge < 1.75, edge
-    # the runs (measured): below it a propeller at its limit 0-17 % of the time, yaw-rate oscillation
-    # 0.008-0.07 rad/s; above it 96-100 % and 0.17-0.19 rad/s
+    assert 2.2 < edge < 2.75, edge
+    # the runs (measured): below it no propeller at its limit, yaw-rate oscillation 0.003-0.008
+    # rad/s; above it 99.9-100 % and 0.19-0.22 rad/s
     gain = summary["controller.guidance_gain"].values
     below, above = gain < edge, gain > edge
     saturation = summary["thruster_saturation_fraction"].values
     oscillation = summary["yaw_rate_oscillation_rad_s"].values
-    assert saturation[below].max() < 0.3 < 0.9 < saturation[above].min(), saturation
-    assert oscillation[below].max() < 0.1 < 0.15 < oscillation[above].min(), oscillation
+    assert saturation[below].max() < 0.05 < 0.9 < saturation[above].min(), saturation
+    assert oscillation[below].max() < 0.05 < 0.15 < oscillation[above].min(), oscillation
     assert np.all(summary["mean_speed_over_ground_m_s"].values[below] > 1.3)

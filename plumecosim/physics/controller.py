@@ -147,6 +147,17 @@ PARAMETERS: dict[str, tuple[float, str, str]] = {
     ),
     "k_course": (0.5, "1/s", "robust: gain of the course error in the wanted yaw rate"),
     "k_course_integral": (0.08, "1/s2", "robust: gain of the course error's integral in the wanted yaw rate"),
+    "course_lead_time": (
+        0.5,
+        "s",
+        "robust: the course error is taken this far ahead at the yaw rate the course does not yet "
+        "follow (the damping of the course loop against the yaw rate's lag)",
+    ),
+    "course_integral_rate_max": (
+        0.03,
+        "rad/s",
+        "robust: the most yaw rate the course error's integral adds",
+    ),
     "lookahead": (4.0, "m", "robust: guidance turns towards the curve by atan(distance / lookahead)"),
     "guidance_gain": (
         1.0,
@@ -191,9 +202,20 @@ PARAMETERS: dict[str, tuple[float, str, str]] = {
         "robust: limit on the wanted yaw rate (the hull turns at up to 0.46 rad/s)",
     ),
     "speed_min": (0.5, "m/s", "robust: the guidance slows down in tight turns, not below this"),
-    "curvature_filter_time": (5.0, "s", "robust: time constant of the low-pass on the path's curvature"),
+    "curvature_filter_time": (
+        5.0,
+        "s",
+        "robust: memory of the curve's curvature estimate and time constant of the low-pass on the "
+        "flown curvature",
+    ),
+    "curvature_prior_weight": (
+        0.05,
+        "m2",
+        "robust: weight of the Hessian's curvature in the curve's curvature estimate, as a squared "
+        "distance moved along the curve",
+    ),
     "thrust_margin": (
-        0.24,
+        0.23,
         "1",
         "robust: share of the outer propeller's thrust kept free in a steady turn (sets the "
         "speed in tight turns)",
@@ -296,6 +318,8 @@ PARAMETER_LIMITS: dict[str, str | tuple[tuple[int, str], ...]] = {
     "k_course": "nonnegative",
     "k_course_integral": "nonnegative",
     "lookahead": "positive",
+    "course_lead_time": "nonnegative",
+    "course_integral_rate_max": "nonnegative",
     "guidance_gain": "positive",
     "kf_advection": "finite",
     "kf_diffusion": "finite",
@@ -308,6 +332,7 @@ PARAMETER_LIMITS: dict[str, str | tuple[tuple[int, str], ...]] = {
     "turn_rate_max": "positive",
     "speed_min": "nonnegative",
     "curvature_filter_time": "positive",
+    "curvature_prior_weight": "positive",
     "thrust_margin": "nonnegative",
     "shaft_forgetting": "positive",
     "lag_schedule": "nonnegative",

@@ -57,7 +57,8 @@ _LAYOUT = (
     ("arc_time", 1),  # s: time on the re-acquisition arc
     ("circle", 3),  # centre x, y and radius of the search / re-acquisition circle
     ("integral", 2),  # integrals of the surge speed and yaw rate errors (m, rad)
-    ("curvature", 1),  # the curve's curvature, low-passed (1/m): sets the speed and the arcs
+    ("turn_moments", 2),  # discounted sums of the normal's turn times the distance along the curve, and
+    # of that distance squared: the curve's curvature (1/m) is their ratio
     ("reference", 2),  # the filtered virtual controls nu_ref (m/s), omega_ref (rad/s)
     ("course_integral", 1),  # integral of the course error (rad.s)
     ("flown_curvature", 1),  # yaw rate over surge speed, low-passed (1/m)
@@ -341,8 +342,12 @@ def vessel_command() -> ca.Function:
        measured current in the body frame; the hull's sideslip in a turn is measured, not modelled)
        should be the direction ``chi_d`` of the wanted velocity through the water, ``velocity -
        current`` (the crab angle that holds the course over ground): the virtual controls are
-       ``omega = course_rate + k_course e + k_course_integral I_chi``, ``e = wrap(chi_d - chi)``
-       (limited to ``+-turn_rate_max``; the integral takes up what the curvature feed-forward misses)
+       ``omega = course_rate + k_course (e - course_lead_time (r - course_rate)) + k_course_integral
+       I_chi``, ``e = wrap(chi_d - chi)`` (limited to ``+-turn_rate_max``). The lead makes ``e`` the course
+       error predicted ``course_lead_time`` ahead at the present yaw rate: the yaw rate follows
+       ``omega`` only after its own lag and the shafts', and a turn held at ``turn_rate_max`` would
+       otherwise overshoot the course. The
+       integral takes up what the curvature feed-forward misses (limited by the caller)
        and the surge over ground ``nu = u_c + |velocity - current| max(cos e, 0)`` (the part through
        the water limited to ``nu_max``: a vessel facing away from the wanted course stops and turns
        rather than backs up). The course over ground would not do: a vessel stopped in a current
@@ -380,7 +385,10 @@ def vessel_command() -> ca.Function:
     water = velocity - current
     turn = ca.atan2(water[1], water[0]) - course
     error_course = ca.atan2(ca.sin(turn), ca.cos(turn))
-    omega_free = course_rate + par["k_course"] * error_course + par["k_course_integral"] * integral[2]
+    lead = par["course_lead_time"] * (r - course_rate)
+    omega_free = (
+        course_rate + par["k_course"] * (error_course - lead) + par["k_course_integral"] * integral[2]
+    )
     nu_free = ca.norm_2(water) * ca.fmax(ca.cos(error_course), 0)
     nu_water = ca.fmin(nu_free, par["nu_max"])
     virtual = ca.vertcat(nu_water + u_c, law.clip(omega_free, par["turn_rate_max"]))
@@ -496,12 +504,12 @@ def robust_tick() -> ca.Function:
     par = law.unpack(p)
 
     # 1. the field filter
-    theta, flat, centroid, _ = field_filter()(
+    theta, flat, centroid, consistency = field_filter()(
         old["theta"], old["covariance"], old["centroid"], c, sx, sy, current, p, first
     )
     # 2. the estimated curve: the level error at the centroid (of the mean reading, which the
     # footprint term makes of the centroid's value), the gradient there, its reliability, and the
-    # curve's curvature along the track (low-passed: it sets the speed and the arcs)
+    # curve's curvature (it sets the speed, the arcs and the course's feed-forward)
     psi, l0 = pose[2], par["l0"]
     heading = ca.vertcat(ca.cos(psi), ca.sin(psi))
     z = pose[0:2] + l0 * heading
@@ -512,11 +520,28 @@ def robust_tick() -> ca.Function:
     tangent0 = ca.vertcat(normal0[1], -normal0[0])
     centroid_distance = (theta[0] + footprint_mean(hessian, sx, sy) - par["c0"]) / gsafe
     bend_limit = 1 / par["search_radius"]
-    measured_curvature = law.clip(-ca.dot(tangent0, hessian @ tangent0) / gsafe, bend_limit)
+    # The curvature is how fast the gradient's direction turns per metre moved along the curve:
+    # discounted least squares of the turn of each tick on the distance along the tangent, with the
+    # Hessian's -t.H.t/|grad| as a weak prior. The Hessian alone would not do: the filter relaxes it
+    # towards zero (kf_hessian_time), which left the curvature 25-30 % low and the course integral
+    # to make up the difference (winding up in every approach); the gradient's direction is well
+    # observed.
+    hessian_curvature = law.clip(-ca.dot(tangent0, hessian @ tangent0) / gsafe, bend_limit)
     smoothing = -ca.expm1(-period / ca.fmax(par["curvature_filter_time"], 1e-9))
-    curvature = ca.if_else(
-        first, measured_curvature, old["curvature"] + smoothing * (measured_curvature - old["curvature"])
+    g_old = old["theta"][1:3]
+    turn = ca.atan2(g_old[0] * theta[2] - g_old[1] * theta[1], ca.dot(g_old, theta[1:3]))
+    moved = ca.dot(tangent0, centroid - old["centroid"])
+    restarted = ca.logic_or(first, consistency > par["kf_restart"])
+    moments = ca.if_else(
+        restarted,
+        ca.DM.zeros(2, 1),
+        (1 - smoothing) * old["turn_moments"] + ca.vertcat(turn * moved, moved**2),
     )
+    weight = par["curvature_prior_weight"]
+    local_curvature = (moments[0] + weight * hessian_curvature) / (moments[1] + weight)
+    # that is the level curve's through the centroid; the tracked curve, centroid_distance along
+    # -normal, is its parallel curve: curvature k / (1 + k distance)
+    curvature = law.clip(local_curvature / ca.fmax(1 + local_curvature * centroid_distance, 0.2), bend_limit)
     good = ca.logic_and(gn >= par["grad_on"], sigma <= par["grad_rel_on"] * gn)
     bad = ca.logic_or(gn < par["grad_off"], sigma > par["grad_rel_off"] * gn)
     # 3. modes with hysteresis: the condition that would change the mode must hold for a while
@@ -610,9 +635,14 @@ def robust_tick() -> ca.Function:
     nu_ref, omega_ref = reference_next[0], reference_next[1]
     # the course error's integral takes up a steady bias of the curvature feed-forward: it runs only
     # while tracking within a lookahead of the curve (an approach's large course errors would wind it
-    # up), and it is zero in the other modes
+    # up), adds at most course_integral_rate_max to the yaw rate, and is zero in the other modes
     course_integral = ca.if_else(
-        new_mode == MODE_TRACK, ca.if_else(near, integral_next[2], old["course_integral"]), 0
+        new_mode == MODE_TRACK,
+        law.clip(
+            ca.if_else(near, integral_next[2], old["course_integral"]),
+            par["course_integral_rate_max"] / ca.fmax(par["k_course_integral"], 1e-9),
+        ),
+        0,
     )
     next_state = ca.vertcat(
         1,
@@ -624,7 +654,7 @@ def robust_tick() -> ca.Function:
         arc_time,
         circle_next,
         integral_next[0:2],
-        curvature,
+        moments,
         reference_next,
         course_integral,
         flown,

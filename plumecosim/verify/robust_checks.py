@@ -29,6 +29,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from plumecosim.mission.metrics import yaw_rate_oscillation
 from plumecosim.physics import controller as law
 from plumecosim.physics import robust
 from plumecosim.verify.config import VerifyConfig, parameter
@@ -338,20 +339,29 @@ def vessel_loop(
     """Check 5: the patrol with the vessel's equations, its Floquet multipliers at the configured gains,
     and the spectral radius per lap against a common factor on the guidance gains (:func:`gain_scaled`)
     with the largest stable factor (bisection between the grid's last stable and first unstable
-    factors, 5 %)."""
+    factors, 5 %). A factor counts as stable when its patrol's multipliers are inside the unit circle
+    and the loop settles into the patrol from each of :data:`SCAN_STARTS` (judged as check 7 judges a
+    start): the multipliers see only the patrol's neighbourhood, and at high gains the loop from an
+    approach can end in a weave with the propellers at their limits while the patrol itself stays
+    stable. ``radius_curve`` reports infinity for a factor that does not settle."""
     loop = RobustLoop(config, plume, vessel)
     patrol = loop.patrol()
     modes = loop.floquet(patrol)
     distance = loop.distance_to_curve(patrol.states[:, 0:2])
+    c0 = parameter(config.parameters(ROBUST), "c0")
 
     def radius(factor: float) -> float:
-        trial = RobustLoop(gain_scaled(config, factor), plume, vessel)
-        pat = trial.patrol(laps=4)
+        trial = RobustLoop(gain_scaled(config, factor), plume, vessel) if factor != 1.0 else loop
+        pat = trial.patrol(laps=4) if factor != 1.0 else patrol
         if not np.all(np.isfinite(pat.states)) or np.any(pat.states[:, MODE_INDEX] != robust.MODE_TRACK):
             return math.inf  # no patrol to linearise about: the loop left the curve
-        return trial.floquet(pat).radius
+        point = plume.level_points(c0, 8, trial.time)[0]
+        for d, h in SCAN_STARTS:
+            if not _settles(trial, _start(trial, point, d, h, 0.0), 60.0, 0.5)["converged"]:
+                return math.inf  # the loop from an approach does not settle into the patrol
+        return trial.floquet(pat).radius if factor != 1.0 else modes.radius
 
-    radii = [radius(f) if f != 1.0 else modes.radius for f in factors]
+    radii = [radius(f) for f in factors]
     stable = [r < 1 for r in radii]
     edge = None
     if stable[0] and not all(stable):
@@ -380,6 +390,43 @@ def vessel_loop(
     }
 
 
+#: Yaw-rate oscillation (rad/s, :func:`plumecosim.mission.metrics.yaw_rate_oscillation`) above which a
+#: settled loop weaves rather than patrols (issue 14's target for the runs).
+WEAVE_TOL = 0.05
+#: The starts of check 5's gain scan beyond the patrol: off the curve by these distances (m,
+#: negative outside), heading along the curve and against it, at rest.
+SCAN_STARTS = ((-6.0, 0.0), (-6.0, math.pi), (3.0, 0.0), (3.0, math.pi))
+
+
+def _settles(loop: RobustLoop, start: np.ndarray, seconds: float, tolerance: float) -> dict[str, Any]:
+    """Run the loop ``seconds`` from ``start``: the largest distance to the curve over the last tenth,
+    and the yaw-rate oscillation after the first third (as the runs' metrics after their transient);
+    ``converged`` when the distance is within ``tolerance``, the loop tracks at the end and does not
+    weave (:data:`WEAVE_TOL`)."""
+    states, modes = loop.run(start, seconds)
+    tail = states[-max(1, len(states) // 10) :]
+    finite = bool(np.all(np.isfinite(tail)))
+    dist = loop.distance_to_curve(tail[:, 0:2]) if finite else np.array([math.inf])
+    t = loop.period * np.arange(len(states))
+    weave = yaw_rate_oscillation(t, states[:, 5], t >= seconds / 3) if finite else math.inf
+    tracking = modes[-1] == robust.MODE_TRACK
+    return {
+        "final_distance_m": float(dist.max()),
+        "yaw_rate_oscillation_rad_s": float(weave),
+        "converged": bool(finite and dist.max() < tolerance and tracking and weave < WEAVE_TOL),
+    }
+
+
+def _start(loop: RobustLoop, point: np.ndarray, distance: float, heading: float, speed: float) -> np.ndarray:
+    """The loop's state ``distance`` off the curve at ``point`` along its normal (negative: outside),
+    heading ``heading`` from the curve's tangent in the patrol's direction, at surge ``speed``."""
+    _, grad, _ = loop.plume.sample(point[0], point[1], loop.time)
+    n = grad / np.linalg.norm(grad)
+    tangent = math.atan2(-n[0], n[1]) if parameter(loop.p, "v_d") > 0 else math.atan2(n[0], -n[1])
+    start = point + distance * n
+    return loop.initial_state(start[0], start[1], tangent + heading, speed)
+
+
 def region_of_attraction(
     config: VerifyConfig,
     loop: RobustLoop,
@@ -393,35 +440,16 @@ def region_of_attraction(
     """Check 7: start the loop with the vessel (every start: the filter and modes from scratch) at each
     of ``points`` moved ``distances`` along the curve's normal (negative: outside), with the heading
     ``headings`` relative to the curve's tangent and surge ``speeds``; "inside" is every such start
-    (within ``max(|distances|)`` of the curve, any heading, 0-2 m/s): passed when every one is within
-    ``tolerance`` of the curve over the last ``tenth`` of ``seconds`` and tracking."""
+    (within ``max(|distances|)`` of the curve, any heading, 0-2 m/s): passed when every one, over the
+    last tenth of ``seconds``, is within ``tolerance`` of the curve and tracking, and does not weave
+    (yaw-rate oscillation after the first third below :data:`WEAVE_TOL`)."""
     rows = []
     for point in points:
-        _, grad, _ = loop.plume.sample(point[0], point[1], loop.time)
-        n = grad / np.linalg.norm(grad)
-        tangent_heading = math.atan2(-n[0], n[1]) if parameter(loop.p, "v_d") > 0 else math.atan2(n[0], -n[1])
         for d in distances:
-            start = point + d * n
             for h in headings:
                 for u in speeds:
-                    s0 = loop.initial_state(start[0], start[1], tangent_heading + h, u)
-                    states, modes = loop.run(s0, seconds)
-                    tail = states[-max(1, len(states) // 10) :]
-                    dist = loop.distance_to_curve(tail[:, 0:2])
-                    ok = bool(
-                        np.all(np.isfinite(tail))
-                        and dist.max() < tolerance
-                        and modes[-1] == robust.MODE_TRACK
-                    )
-                    rows.append(
-                        {
-                            "distance_m": d,
-                            "heading_rad": h,
-                            "speed_m_s": u,
-                            "final_distance_m": float(dist.max()),
-                            "converged": ok,
-                        }
-                    )
+                    outcome = _settles(loop, _start(loop, point, d, h, u), seconds, tolerance)
+                    rows.append({"distance_m": d, "heading_rad": h, "speed_m_s": u, **outcome})
     converged = sum(r["converged"] for r in rows)
     return {
         "starts": len(rows),
