@@ -72,6 +72,23 @@ def test_robust_tracks_a_heavier_vessel_with_slower_shafts_than_its_design_model
     assert m["thruster_saturation_fraction"] <= 0.25
 
 
+def test_verify_states_the_heavier_vessels_margin(fmus: Path) -> None:
+    """verify on the heavier vessel with the slower shafts (as above): every check passes (80 of 80
+    starts) and its scheduled gains can grow by x2.48 before the loop from an approach weaves (x2.38
+    for the design vessel); at half the gains an approach does not settle within 60 s. The runs
+    confirm it (above: 0.17 m mean)."""
+    config = load_config(
+        SCENARIOS / "paper_case1.toml",
+        ["controller=robust", "usv.mass_payload=46.4", "usv.propeller_time_constant=2.0"],
+    )
+    config.variants = (2,)
+    results = run_verify(config)
+    assert all(results[name]["passed"] for name in results["checks"])
+    vessel = results["vessel_loop"]["variants"]["robust"]
+    assert 2.0 < vessel["gain_factor_edge"] < 4.0
+    assert vessel["radius_curve"]["spectral_radius"][0] == float("inf")
+
+
 def test_robust_tracks_in_three_times_the_current(tmp_path: Path, fmus: Path) -> None:
     """0.3 m/s (3x Case 1): the 50 ppb curve then passes 3 m upstream of the source. The course is
     steered through the water (the crab angle from the measured current): measured 0.43 m mean,

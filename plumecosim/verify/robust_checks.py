@@ -338,8 +338,9 @@ def vessel_loop(
 ) -> dict[str, Any]:
     """Check 5: the patrol with the vessel's equations, its Floquet multipliers at the configured gains,
     and the spectral radius per lap against a common factor on the guidance gains (:func:`gain_scaled`)
-    with the largest stable factor (bisection between the grid's last stable and first unstable
-    factors, 5 %). A factor counts as stable when its patrol's multipliers are inside the unit circle
+    with the largest stable factor above the configured gains (bisection between the grid's last
+    stable factor and its first unstable one above 1, 5 %; None when the configured gains are not
+    stable). A factor counts as stable when its patrol's multipliers are inside the unit circle
     and the loop settles into the patrol from each of :data:`SCAN_STARTS` (judged as check 7 judges a
     start): the multipliers see only the patrol's neighbourhood, and at high gains the loop from an
     approach can end in a weave with the propellers at their limits while the patrol itself stays
@@ -363,16 +364,16 @@ def vessel_loop(
 
     radii = [radius(f) for f in factors]
     stable = [r < 1 for r in radii]
-    edge = None
-    if stable[0] and not all(stable):
-        first_bad = stable.index(False)
-        low, high = factors[first_bad - 1], factors[first_bad]
-        while high / low > 1.05:
-            mid = math.sqrt(low * high)
-            low, high = (mid, high) if radius(mid) < 1 else (low, mid)
-        edge = low
-    elif all(stable):
+    edge = None  # the configured gains are not stable
+    if (radii[factors.index(1.0)] if 1.0 in factors else radius(1.0)) < 1:
+        beyond = [k for k, f in enumerate(factors) if f > 1.0 and not stable[k]]
         edge = math.inf
+        if beyond:
+            low, high = max(1.0, factors[beyond[0] - 1]), factors[beyond[0]]
+            while high / low > 1.05:
+                mid = math.sqrt(low * high)
+                low, high = (mid, high) if radius(mid) < 1 else (low, mid)
+            edge = low
     return {
         "lap_s": patrol.lap_time,
         "patrol_converged": patrol.converged,
