@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from plumecosim.mission.metrics import compute_metrics, yaw_rate_oscillation
+from plumecosim.mission.metrics import compute_metrics
+from plumecosim.physics.signals import yaw_rate_oscillation
 
 
 def test_yaw_rate_oscillation_is_the_rms_of_the_wobble_about_the_steady_turn() -> None:

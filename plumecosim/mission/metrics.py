@@ -13,6 +13,8 @@ from dataclasses import dataclass
 import contourpy
 import numpy as np
 
+from plumecosim.physics.signals import yaw_rate_oscillation
+
 
 @dataclass(frozen=True)
 class Field:
@@ -133,21 +135,6 @@ def winding(
     cy = np.interp(time[keep], field.time[valid], centroid[valid, 1])
     angle = np.unwrap(np.arctan2(y[keep] - cy, x[keep] - cx))
     return float((angle[-1] - angle[0]) / (2 * np.pi))
-
-
-def yaw_rate_oscillation(t: np.ndarray, r: np.ndarray, after: np.ndarray, window: float = 5.0) -> float:
-    """RMS (rad/s) of the yaw rate about its centred ``window``-second running mean, over the samples
-    of ``after`` that have a whole window around them.
-
-    The steady patrol turns slowly (its running mean); what is left is the heading's oscillation, the
-    mode that grows when the sampled loop with the vessel's dynamics is unstable (``verify``, check 5).
-    """
-    step = float(np.median(np.diff(t))) if t.size > 1 else 1.0
-    half = max(0, min((r.size - 1) // 2, int(round(window / step / 2))))
-    mean = np.convolve(r, np.ones(2 * half + 1) / (2 * half + 1), mode="valid")
-    centred = slice(half, r.size - half)
-    wobble = (r[centred] - mean)[after[centred]]
-    return float(np.sqrt(np.mean(wobble**2))) if wobble.size else 0.0
 
 
 def metrics_transient(t: np.ndarray, transient: float) -> float:

@@ -29,9 +29,9 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from plumecosim.mission.metrics import yaw_rate_oscillation
 from plumecosim.physics import controller as law
 from plumecosim.physics import robust
+from plumecosim.physics.signals import yaw_rate_oscillation
 from plumecosim.verify.config import VerifyConfig, parameter
 from plumecosim.verify.level_set import IDENTITY_TOL
 from plumecosim.verify.robust_loop import READINGS, RobustLoop
@@ -391,7 +391,7 @@ def vessel_loop(
     }
 
 
-#: Yaw-rate oscillation (rad/s, :func:`plumecosim.mission.metrics.yaw_rate_oscillation`) above which a
+#: Yaw-rate oscillation (rad/s, :func:`plumecosim.physics.signals.yaw_rate_oscillation`) above which a
 #: settled loop weaves rather than patrols (issue 14's target for the runs).
 WEAVE_TOL = 0.05
 #: The starts of check 5's gain scan beyond the patrol: off the curve by these distances (m,

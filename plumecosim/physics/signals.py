@@ -1,0 +1,21 @@
+"""Measures of a recorded signal shared by the runs' metrics (:mod:`plumecosim.mission.metrics`) and
+verify's loops (:mod:`plumecosim.verify.robust_checks`)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def yaw_rate_oscillation(t: np.ndarray, r: np.ndarray, after: np.ndarray, window: float = 5.0) -> float:
+    """RMS (rad/s) of the yaw rate about its centred ``window``-second running mean, over the samples
+    of ``after`` that have a whole window around them.
+
+    The steady patrol turns slowly (its running mean); what is left is the heading's oscillation, the
+    mode that grows when the sampled loop with the vessel's dynamics is unstable (``verify``, check 5).
+    """
+    step = float(np.median(np.diff(t))) if t.size > 1 else 1.0
+    half = max(0, min((r.size - 1) // 2, int(round(window / step / 2))))
+    mean = np.convolve(r, np.ones(2 * half + 1) / (2 * half + 1), mode="valid")
+    centred = slice(half, r.size - half)
+    wobble = (r[centred] - mean)[after[centred]]
+    return float(np.sqrt(np.mean(wobble**2))) if wobble.size else 0.0
