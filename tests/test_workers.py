@@ -12,7 +12,13 @@ import numpy as np
 import pytest
 
 from plumecosim.mission.plume_field import HEADER_DTYPE, SNAPSHOT_MAGIC, read_field, write_field_netcdf
-from plumecosim.mission.workers import Inbox, Worker, WorkerError, convert_field_as_it_grows
+from plumecosim.mission.workers import (
+    Inbox,
+    Worker,
+    WorkerError,
+    convert_field_as_it_grows,
+    draw_figures_when_asked,
+)
 
 pytestmark = pytest.mark.skipif(not hasattr(os, "fork"), reason="workers fork")
 NX, NY = 7, 5
@@ -96,6 +102,24 @@ def test_a_field_without_a_whole_frame_is_the_workers_error(tmp_path):
     assert not Path(tmp_path / "f.nc").exists()
 
 
+def test_the_figure_worker_reads_the_field_file_and_draws_the_map_in_its_own_child(tmp_path, monkeypatch):
+    from plumecosim.mission import plots
+
+    snapshots = tmp_path / "field.bin"
+    header = np.array([(SNAPSHOT_MAGIC, NX, NY, -3.0, -2.0, 0.5)], dtype=HEADER_DTYPE).tobytes()
+    snapshots.write_bytes(header + frame(0.0) + frame(1.0))
+
+    def draw_figures(out_dir, signals, field, *rest, part="all"):
+        return [(part, os.getpid(), field.time.tolist(), float(field.c[1, 0, 0]), rest)]
+
+    monkeypatch.setattr(plots, "draw_figures", draw_figures)  # the forked worker inherits it
+    worker = Worker.start("figures", draw_figures_when_asked)
+    worker.send(tmp_path, {}, snapshots, 50.0, 1.5)
+    (part_a, pid_a, *drawn_a), (part_b, pid_b, *drawn_b) = worker.result()
+    assert (part_a, part_b) == ("map", "others") and len({pid_a, pid_b, os.getpid()}) == 3
+    assert drawn_a == drawn_b == [[0.0, 1.0], 100.0, (50.0, 1.5)]
+
+
 def test_a_scenario_run_draws_its_figures_and_writes_its_field_in_the_workers(tmp_path, monkeypatch):
     from plumecosim.mission import scenario
     from plumecosim.paths import DEFAULT_SCENARIO
@@ -112,7 +136,7 @@ def test_a_scenario_run_draws_its_figures_and_writes_its_field_in_the_workers(tm
     monkeypatch.setattr(scenario.Worker, "start", start)
     metrics = scenario.run_scenario(DEFAULT_SCENARIO, tmp_path / "run", ["experiment.stop=3"])
     assert metrics["status"] == "ok"
-    assert [name for name, _ in started] == ["figures", "figures", "plume field"]
+    assert [name for name, _ in started] == ["figures", "plume field"]
     assert all(pid != os.getpid() for _, pid in started)
     figures = {"sensors", "actuation", "trajectory", "tracking", "gradient"}
     assert {p.name for p in (tmp_path / "run").glob("*.png")} == {f"{name}.png" for name in figures}

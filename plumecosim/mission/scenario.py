@@ -181,10 +181,9 @@ def _run_scenario(
     compress: bool = False,
 ) -> dict:
     # on the second core while the run simulates: matplotlib's import, plume_field.nc's compression
-    workers: dict[str, Worker | None] = dict.fromkeys(("map", "figures", "field"))
+    workers: dict[str, Worker | None] = dict.fromkeys(("figures", "field"))
     if "figures" in keep:
-        workers["map"] = Worker.start("figures", draw_figures_when_asked)  # plots.PARTS: the map, and
-        workers["figures"] = Worker.start("figures", draw_figures_when_asked)  # the others, side by side
+        workers["figures"] = Worker.start("figures", draw_figures_when_asked)
     if "field" in keep:
         workers["field"] = Worker.start(
             "plume field", convert_field_as_it_grows(field_file, out_dir / FIELD_NETCDF)
@@ -252,8 +251,7 @@ def _run_and_report(
             tuple(settings["figure_times"]) if "figure_times" in settings else None,
         )
         if workers["figures"] is not None:  # drawn there while this process does the metrics
-            workers["map"].send(*figures, "map")
-            workers["figures"].send(*figures, "others")
+            workers["figures"].send(out_dir, signals, field_file if field is not None else None, *figures[3:])
     if field is not None and workers["field"] is not None:
         workers["field"].send()  # the run has ended: the worker appends the last frames
     elif field is not None and "field" in keep:
@@ -273,17 +271,18 @@ def _run_and_report(
         )
         metrics["loop_wall_time_s"] = getattr(clock, "seconds", float("nan"))
         metrics["loop_real_time_factor"] = float(metrics["simulated_time_s"] / metrics["loop_wall_time_s"])
-    if field is not None and workers["field"] is not None:
-        workers["field"].result()
-    if field_file.exists():
-        field_file.unlink()
-    if figures is not None and workers["figures"] is not None:
-        workers["map"].result()
-        workers["figures"].result()
-    elif figures is not None:
-        from plumecosim.mission.plots import draw_figures
+    try:
+        if field is not None and workers["field"] is not None:
+            workers["field"].result()
+        if figures is not None and workers["figures"] is not None:
+            workers["figures"].result()
+        elif figures is not None:
+            from plumecosim.mission.plots import draw_figures
 
-        draw_figures(*figures)
+            draw_figures(*figures)
+    finally:
+        if field_file.exists():  # read by the workers up to here
+            field_file.unlink()
     if pacer is not None:
         metrics["realtime"] = pacer.summary()
     (out_dir / "metrics.json").write_text(json_output.dumps(metrics, indent=2) + "\n")

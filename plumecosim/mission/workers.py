@@ -9,10 +9,12 @@ answer, which :meth:`Worker.result` waits for. A failure in the child is raised 
 :meth:`Worker.close` ends a worker whose answer was not taken. Workers ignore Ctrl-C: the parent
 decides what an interrupted run still writes.
 
-Three workers serve a scenario run: two :func:`draw_figures_when_asked` import matplotlib and load
-its fonts while the run simulates, then draw the figures (one the map, the other the rest:
-:data:`~plumecosim.mission.plots.PARTS`); :func:`convert_field_as_it_grows` writes
-``plume_field.nc`` from the Plume FMU's snapshot file frame by frame as the run writes it.
+Two workers serve a scenario run: :func:`draw_figures_when_asked` imports matplotlib and loads its
+fonts while the run simulates, then reads the plume field from the snapshot file and forks once
+more, so that the map and the other figures (:data:`~plumecosim.mission.plots.PARTS`) are drawn
+side by side by two processes that share that one import and that one field;
+:func:`convert_field_as_it_grows` writes ``plume_field.nc`` from the Plume FMU's snapshot file
+frame by frame as the run writes it.
 """
 
 from __future__ import annotations
@@ -145,18 +147,30 @@ def _serve(serve: Callable[[Inbox], Any], job_read: int, answer_write: int) -> N
 
 def draw_figures_when_asked(inbox: Inbox) -> list[Path]:
     """Import the plotting code and load the fonts, then draw the figures of the job: the arguments
-    of :func:`~plumecosim.mission.plots.draw_figures`."""
+    of :func:`~plumecosim.mission.plots.draw_figures` but for the field, given as the path of the
+    Plume's snapshot file (or None). The map is drawn in a forked child, the others here."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     from plumecosim.mission.plots import draw_figures
+    from plumecosim.mission.plume_field import read_field
 
     figure = Figure(figsize=(1, 1))
     axes = figure.subplots()
     axes.set_xlabel("time [s]")
     axes.plot([0, 1], [0, 1], marker=r"$\rightarrow$")  # the map legend's arrow: mathtext
     FigureCanvasAgg(figure).draw()
-    return draw_figures(*inbox.receive())
+    out_dir, signals, field_file, *rest = inbox.receive()
+    field = read_field(field_file)[0] if field_file is not None else None
+    job = (out_dir, signals, field, *rest)
+    map_worker = Worker.start("map", lambda _: draw_figures(*job, part="map"))
+    if map_worker is None:
+        return draw_figures(*job)
+    try:
+        others = draw_figures(*job, part="others")
+        return map_worker.result() + others
+    finally:
+        map_worker.close()
 
 
 def convert_field_as_it_grows(snapshots: Path, netcdf: Path, poll: float = 0.05) -> Callable[[Inbox], Path]:
