@@ -442,6 +442,7 @@ class Recorder:
             values = [parameters[names[j]][0] for j in variable.columns]
             v[...] = values if variable.dimensions else values[0]
         nc.setncatts({"Conventions": "CF-1.8", **self.metadata})
+        nc.set_fill_off()  # each block writes every variable of its records: no fill values to write first
         nc.sync()
         return nc
 
