@@ -32,6 +32,7 @@ METRICS = [
     "max_distance_to_curve_m",
     "laps",
     "gradient_direction_error_median_deg",
+    "thruster_saturation_fraction",
 ]
 
 

@@ -687,8 +687,21 @@ class FMUComponent(Component):
         self._set = self._batches(set_names)
         self._get_fn = {b.type: self._fn[f"fmi2Get{b.type}"] for b in self._get}
         self._set_fn = {b.type: self._fn[f"fmi2Set{b.type}"] for b in self._set}
+        whole = len(self._get) == 1 and self._get[0].type == "Real" and self._get[0].contiguous
+        self._get_whole = self._get[0] if whole else None  # reals only, in order: read into out itself
+        self._out: np.ndarray | None = None  # the last out array read straight into, and its address
+        self._out_address = 0
 
     def get_values(self, out: np.ndarray) -> None:
+        b = self._get_whole
+        if b is not None and not self._mode:
+            if out is not self._out and out.flags.c_contiguous and out.dtype == np.float64:
+                self._out, self._out_address = out, out.ctypes.data  # the master passes the same view
+            if out is self._out:
+                status = self._get_fn["Real"](self._c, b.refs_p, b.n, self._out_address)
+                if status:
+                    self._check(status, "fmi2GetReal")
+                return
         for b in self._get:
             if self._mode:  # Initialization Mode: this get would initialize the model
                 self._initialize_in_slices(f"fmi2Get{b.type}{self._mode}")

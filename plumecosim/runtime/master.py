@@ -299,22 +299,28 @@ class FixedStepMaster:
                 return
 
     def _plan(self, comps, h: float) -> list[tuple]:
-        """Per component: name, object, decimation, step, output slice, gather index, #outputs, inputs?,
-        exchanged every base step?"""
-        return [
-            (
-                name,
-                comp,
-                d,
-                d * h,
-                self.slices[name],
-                self.sources[name],
-                self.n_connected[name],
-                bool(self.set_names[name]),
-                d > 1 and self.system.components[name].exchange_every_step,
+        """Per component: name, object, decimation, step, its block of :attr:`values` and the block's
+        connected outputs (views made once, so that a component may keep a pointer to them), gather
+        index, #connected outputs, inputs?, exchanged every base step?"""
+        plan = []
+        for name, comp, d in comps:
+            block, n_out = self.values[self.slices[name]], self.n_connected[name]
+            every = d > 1 and self.system.components[name].exchange_every_step
+            plan.append(
+                (
+                    name,
+                    comp,
+                    d,
+                    d * h,
+                    block,
+                    block[:n_out],
+                    self.sources[name],
+                    n_out,
+                    bool(self.set_names[name]),
+                    every,
+                )
             )
-            for name, comp, d in comps
-        ]
+        return plan
 
     def _loop_gauss_seidel(self, comps, t0: float, h: float, n_steps: int, observers: list[Observer]) -> None:
         values, overrides, converted, manipulators = (
@@ -323,23 +329,22 @@ class FixedStepMaster:
             self._converted,
             self.manipulators,
         )
-        plan = self._plan(comps, h)
+        plan, add_reduce = self._plan(comps, h), np.add.reduce
         for k in range(n_steps):
             t = t0 + k * h
             self.time, self.step_index = t, k
             for manipulator in manipulators:
                 manipulator.before_step(t, k, self)
             t_next = t0 + (k + 1) * h
-            for name, comp, d, hd, sl, src, n_out, has_inputs, every in plan:
+            for name, comp, d, hd, block, connected, src, n_out, has_inputs, every in plan:
                 due = not k % d
                 if has_inputs and (due or every):
                     comp.set_values(self._inputs(name) if overrides[name] or converted[name] else values[src])
                 if due:
                     comp.step(t, hd)
                 if every or not (k + 1) % d:
-                    block = values[sl]
                     comp.get_values(block)
-                    if n_out and not math.isfinite(float(np.add.reduce(block[:n_out]))):
+                    if n_out and not math.isfinite(add_reduce(connected)):
                         self._read(name, comp, t_next)
             self.time, self.step_index = t_next, k + 1
             for observer in observers:
@@ -352,25 +357,24 @@ class FixedStepMaster:
             self._converted,
             self.manipulators,
         )
-        plan = self._plan(comps, h)
+        plan, add_reduce = self._plan(comps, h), np.add.reduce
         for k in range(n_steps):
             t = t0 + k * h
             self.time, self.step_index = t, k
             for manipulator in manipulators:
                 manipulator.before_step(t, k, self)
-            for name, comp, d, _, _, src, _, has_inputs, every in plan:
+            for name, comp, d, _, _, _, src, _, has_inputs, every in plan:
                 if has_inputs and (every or not k % d):
                     comp.set_values(self._inputs(name) if overrides[name] or converted[name] else values[src])
-            for _, comp, d, hd, _, _, _, _, _ in plan:
+            for _, comp, d, hd, *_ in plan:
                 if not k % d:
                     comp.step(t, hd)
             t_next = t0 + (k + 1) * h
-            for name, comp, d, _, sl, _, n_out, _, every in plan:
+            for name, comp, d, _, block, connected, _, n_out, _, every in plan:
                 if (k + 1) % d and not every:
                     continue
-                block = values[sl]
                 comp.get_values(block)
-                if n_out and not math.isfinite(float(np.add.reduce(block[:n_out]))):
+                if n_out and not math.isfinite(add_reduce(connected)):
                     self._read(name, comp, t_next)
             self.time, self.step_index = t_next, k + 1
             for observer in observers:

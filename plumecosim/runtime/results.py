@@ -338,7 +338,7 @@ class Recorder:
         tick = t if self._ticks is None else self._ticks(k)
         # the exact decimal tick; a run ended early (fmi2Terminated) records its own last time
         self.time[i] = tick if abs(tick - t) <= 1e-9 * max(1.0, abs(t)) else t
-        self.data[i] = master.values[self.index]
+        np.take(master.values, self.index, out=self.data[i])  # one copy, no temporary
         self.count = i + 1
         if self.count - self.queued >= self.flush_every:
             self.flush()
