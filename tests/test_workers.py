@@ -110,17 +110,14 @@ def test_the_figure_worker_reads_the_field_file_and_draws_the_map_in_its_own_chi
     snapshots.write_bytes(header + frame(0.0) + frame(1.0))
 
     def draw_figures(out_dir, signals, field, *rest, part="all"):
-        return [
-            (part, os.getpid(), field.time.tolist(), float(field.c[1, 0, 0]), sorted(field._curves), rest)
-        ]
+        return [(part, os.getpid(), field.time.tolist(), float(field.c[1, 0, 0]), sorted(field.curves), rest)]
 
     monkeypatch.setattr(plots, "draw_figures", draw_figures)  # the forked worker inherits it
     worker = Worker.start("figures", draw_figures_when_asked)
-    worker.send(tmp_path, {}, snapshots, 50.0, 1.5)
+    worker.send(tmp_path, {}, snapshots, {(1, 50.0): []}, 50.0, 1.5)
     (part_a, pid_a, *drawn_a), (part_b, pid_b, *drawn_b) = worker.result()
     assert (part_a, part_b) == ("map", "others") and len({pid_a, pid_b, os.getpid()}) == 3
-    # the c0 curves of every frame were traced before the fork, once for both parts
-    assert drawn_a == drawn_b == [[0.0, 1.0], 100.0, [(0, 50.0), (1, 50.0)], (50.0, 1.5)]
+    assert drawn_a == drawn_b == [[0.0, 1.0], 100.0, [(1, 50.0)], (50.0, 1.5)]  # the curves given
 
 
 def test_a_scenario_run_draws_its_figures_and_writes_its_field_in_the_workers(tmp_path, monkeypatch):

@@ -22,8 +22,8 @@ class Field:
     x: np.ndarray
     y: np.ndarray
     c: np.ndarray
-    #: (frame, level) -> the contour lines (a cache)
-    _curves: dict = dataclasses.field(default_factory=dict, repr=False, compare=False)
+    #: (frame, level) -> the contour lines traced so far (a cache, which may be handed to a copy)
+    curves: dict = dataclasses.field(default_factory=dict, repr=False, compare=False)
 
     @classmethod
     def from_dataset(cls, dataset) -> Field:
@@ -33,10 +33,10 @@ class Field:
 
     def level_curves(self, frame: int, level: float) -> list[np.ndarray]:
         """The ``level`` contour lines of one snapshot, as (n, 2) arrays of points."""
-        if (frame, level) not in self._curves:
+        if (frame, level) not in self.curves:
             generator = contourpy.contour_generator(self.x, self.y, self.c[frame])
-            self._curves[frame, level] = [line for line in generator.lines(level) if len(line) > 1]
-        return list(self._curves[frame, level])
+            self.curves[frame, level] = [line for line in generator.lines(level) if len(line) > 1]
+        return list(self.curves[frame, level])
 
     def sample(self, frame: int, px: np.ndarray, py: np.ndarray) -> np.ndarray:
         """Bilinear value of one snapshot at the points (px, py)."""

@@ -251,7 +251,10 @@ def _run_and_report(
             tuple(settings["figure_times"]) if "figure_times" in settings else None,
         )
         if workers["figures"] is not None:  # drawn there while this process does the metrics
-            workers["figures"].send(out_dir, signals, field_file if field is not None else None, *figures[3:])
+            for frame in range(len(field.time) if field is not None else 0):  # traced once for all
+                field.level_curves(frame, c0)
+            path, curves = (field_file, field.curves) if field is not None else (None, {})
+            workers["figures"].send(out_dir, signals, path, curves, *figures[3:])
     if field is not None and workers["field"] is not None:
         workers["field"].send()  # the run has ended: the worker appends the last frames
     elif field is not None and "field" in keep:

@@ -19,6 +19,7 @@ frame by frame as the run writes it.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import pickle
 import select
@@ -148,8 +149,9 @@ def _serve(serve: Callable[[Inbox], Any], job_read: int, answer_write: int) -> N
 def draw_figures_when_asked(inbox: Inbox) -> list[Path]:
     """Import the plotting code and load the fonts, then draw the figures of the job: the arguments
     of :func:`~plumecosim.mission.plots.draw_figures` but for the field, given as the path of the
-    Plume's snapshot file (or None). The field's c0 curves are traced once, then the map is drawn in
-    a forked child, the others here."""
+    Plume's snapshot file (or None) and the contour lines already traced on it
+    (:attr:`~plumecosim.mission.metrics.Field.curves`). The map is drawn in a forked child, the
+    others here."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -161,11 +163,9 @@ def draw_figures_when_asked(inbox: Inbox) -> list[Path]:
     axes.set_xlabel("time [s]")
     axes.plot([0, 1], [0, 1], marker=r"$\rightarrow$")  # the map legend's arrow: mathtext
     FigureCanvasAgg(figure).draw()
-    out_dir, signals, field_file, c0, *rest = inbox.receive()
-    field = read_field(field_file)[0] if field_file is not None else None
-    for frame in range(len(field.time) if field is not None else 0):  # both parts draw every c0 curve
-        field.level_curves(frame, c0)
-    job = (out_dir, signals, field, c0, *rest)
+    out_dir, signals, field_file, curves, *rest = inbox.receive()
+    field = dataclasses.replace(read_field(field_file)[0], curves=curves) if field_file is not None else None
+    job = (out_dir, signals, field, *rest)
     map_worker = Worker.start("map", lambda _: draw_figures(*job, part="map"))
     if map_worker is None:
         return draw_figures(*job)
