@@ -82,10 +82,8 @@ def _load(path: str, overrides: list[str]):
 
 
 def _run_main(args: argparse.Namespace) -> int:
-    from plumecosim.mission.scenario import default_out_dir, is_scenario
+    from plumecosim.mission.scenario_file import default_out_dir, is_scenario
     from plumecosim.paths import DEFAULT_SCENARIO
-    from plumecosim.runtime.master import FixedStepMaster, ProgressBar
-    from plumecosim.runtime.outdir import claim
 
     args.system = args.system or str(DEFAULT_SCENARIO)
     if not Path(args.system).is_file():
@@ -93,6 +91,8 @@ def _run_main(args: argparse.Namespace) -> int:
     args.out = args.out or str(default_out_dir(Path(args.system)))
     if not args.system.endswith(".ssp") and is_scenario(args.system):
         return _run_scenario(args)
+    from plumecosim.runtime.master import FixedStepMaster, ProgressBar
+    from plumecosim.runtime.outdir import claim
     from plumecosim.runtime.seeds import apply_seed
 
     system = apply_seed(_load(args.system, args.set), args.seed)
@@ -111,11 +111,17 @@ def _run_main(args: argparse.Namespace) -> int:
 
 
 def _run_scenario(args: argparse.Namespace) -> int:
-    from plumecosim.mission.scenario import format_metrics, run_scenario
-    from plumecosim.toolchain.build import build_all, say_compiling
+    from plumecosim.mission import workers
 
-    build_all(on_compile=say_compiling)
-    metrics = run_scenario(args.system, args.out, args.set, progress=args.verbosity >= 0, seed=args.seed)
+    workers.start_early("figures", workers.draw_figures_when_asked)  # matplotlib's import beside ours
+    try:
+        from plumecosim.mission.scenario import format_metrics, run_scenario
+        from plumecosim.toolchain.build import build_all, say_compiling
+
+        build_all(on_compile=say_compiling)
+        metrics = run_scenario(args.system, args.out, args.set, progress=args.verbosity >= 0, seed=args.seed)
+    finally:
+        workers.close_early()
     out = Path(args.out)
     written = [n for n in ("results.nc", "results.csv") if (out / n).exists()]
     written += ["figures"] if any(out.glob("*.png")) else []

@@ -11,13 +11,17 @@ import netCDF4
 import numpy as np
 import pytest
 
+from plumecosim.mission import workers
 from plumecosim.mission.plume_field import HEADER_DTYPE, SNAPSHOT_MAGIC, read_field, write_field_netcdf
 from plumecosim.mission.workers import (
     Inbox,
     Worker,
     WorkerError,
+    close_early,
     convert_field_as_it_grows,
     draw_figures_when_asked,
+    start_early,
+    take_early,
 )
 
 pytestmark = pytest.mark.skipif(not hasattr(os, "fork"), reason="workers fork")
@@ -57,6 +61,38 @@ def test_a_worker_without_a_job_or_whose_answer_is_not_taken_ends(serve):
     assert worker.pid == 0 and time.monotonic() - started < 30
     with pytest.raises(ChildProcessError):
         os.waitpid(pid, os.WNOHANG)
+
+
+def test_a_worker_started_early_is_taken_once_and_one_not_taken_is_closed():
+    start_early("adder", add)
+    worker = take_early("adder")
+    assert take_early("adder") is None
+    worker.send(2, 3)
+    assert worker.result() == 5
+    start_early("adder", sleep_then_add)
+    pid = workers._EARLY["adder"].pid
+    close_early()
+    assert take_early("adder") is None
+    with pytest.raises(ChildProcessError):  # ended and reaped
+        os.waitpid(pid, os.WNOHANG)
+
+
+def test_plumecosim_run_takes_the_figure_worker_it_started_before_its_imports(fmus, tmp_path, monkeypatch):
+    from plumecosim.cli import main
+    from plumecosim.paths import DEFAULT_SCENARIO
+
+    started, fork = [], Worker.start
+
+    def start(name, serve):
+        started.append((name, serve))
+        return fork(name, serve)
+
+    monkeypatch.setattr(Worker, "start", start)
+    out = tmp_path / "run"
+    assert main(["run", str(DEFAULT_SCENARIO), "--out", str(out), "--set", "experiment.stop=3", "-q"]) == 0
+    assert [name for name, _ in started] == ["figures", "plume field"]  # the first one: start_early's
+    assert started[0][1] is draw_figures_when_asked and not workers._EARLY
+    assert (out / "trajectory.png").is_file()
 
 
 def frame(t: float) -> bytes:

@@ -13,12 +13,11 @@ from __future__ import annotations
 import math
 import sys
 import time as wall_clock
-from datetime import datetime
 from pathlib import Path
 
 from plumecosim.mission.metrics import Field, compute_metrics, metrics_transient
 from plumecosim.mission.plume_field import read_field, write_field_netcdf
-from plumecosim.mission.workers import Worker, convert_field_as_it_grows, draw_figures_when_asked
+from plumecosim.mission.workers import Worker, convert_field_as_it_grows, draw_figures_when_asked, take_early
 from plumecosim.runtime import json_output
 from plumecosim.runtime.components import load_python_class
 from plumecosim.runtime.master import FixedStepMaster, ProgressBar
@@ -78,11 +77,6 @@ def _needs_realtime(system: System) -> bool:
         for spec in system.components.values()
         if spec.python
     )
-
-
-def default_out_dir(scenario: Path) -> Path:
-    """A fresh folder ``runs/<scenario>-<date-time>`` in the current directory."""
-    return Path("runs") / f"{scenario.stem}-{datetime.now():%Y%m%d-%H%M%S}"
 
 
 def run_scenario(
@@ -183,7 +177,7 @@ def _run_scenario(
     # on the second core while the run simulates: matplotlib's import, plume_field.nc's compression
     workers: dict[str, Worker | None] = dict.fromkeys(("figures", "field"))
     if "figures" in keep:
-        workers["figures"] = Worker.start("figures", draw_figures_when_asked)
+        workers["figures"] = take_early("figures") or Worker.start("figures", draw_figures_when_asked)
     if "field" in keep:
         workers["field"] = Worker.start(
             "plume field", convert_field_as_it_grows(field_file, out_dir / FIELD_NETCDF)
@@ -307,13 +301,3 @@ def format_metrics(metrics: dict) -> str:
         text = f"{value:.4g}" if isinstance(value, float) else str(value)
         rows.append(f"  {key:<38s} {text}")
     return "\n".join(rows)
-
-
-def is_scenario(path: str | Path) -> bool:
-    """True if the system file has a ``[scenario]`` table."""
-    import tomllib
-
-    try:
-        return "scenario" in tomllib.loads(Path(path).read_text())
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
-        return False  # load_system reports what is wrong with the file

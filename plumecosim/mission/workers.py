@@ -10,11 +10,11 @@ answer, which :meth:`Worker.result` waits for. A failure in the child is raised 
 decides what an interrupted run still writes.
 
 Two workers serve a scenario run: :func:`draw_figures_when_asked` imports matplotlib and loads its
-fonts while the run simulates, then reads the plume field from the snapshot file and forks once
-more, so that the map and the other figures (:data:`~plumecosim.mission.plots.PARTS`) are drawn
-side by side by two processes that share that one import and that one field;
-:func:`convert_field_as_it_grows` writes ``plume_field.nc`` from the Plume FMU's snapshot file
-frame by frame as the run writes it.
+fonts while the run simulates (``plumecosim run`` forks it before its own imports,
+:func:`start_early`), then reads the plume field from the snapshot file and forks once more, so
+that the map and the other figures (:data:`~plumecosim.mission.plots.PARTS`) are drawn side by side
+by two processes that share that one import and that one field; :func:`convert_field_as_it_grows`
+writes ``plume_field.nc`` from the Plume FMU's snapshot file frame by frame as the run writes it.
 """
 
 from __future__ import annotations
@@ -127,6 +127,28 @@ class Worker:
         if self.pid:
             os.waitpid(self.pid, 0)
             self.pid = 0
+
+
+_EARLY: dict[str, Worker] = {}
+
+
+def start_early(name: str, serve: Callable[[Inbox], Any]) -> None:
+    """Fork worker ``name`` now, before the caller's own imports (which its imports then overlap);
+    :func:`take_early` hands it to the run, :func:`close_early` ends it if no run took it."""
+    worker = Worker.start(name, serve)
+    if worker is not None:
+        _EARLY[name] = worker
+
+
+def take_early(name: str) -> Worker | None:
+    """The worker ``name`` forked by :func:`start_early` and not taken yet, else None."""
+    return _EARLY.pop(name, None)
+
+
+def close_early() -> None:
+    """End every worker forked by :func:`start_early` that no run took."""
+    while _EARLY:
+        _EARLY.popitem()[1].close()
 
 
 def _serve(serve: Callable[[Inbox], Any], job_read: int, answer_write: int) -> None:
