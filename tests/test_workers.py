@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -75,6 +77,27 @@ def test_a_worker_started_early_is_taken_once_and_one_not_taken_is_closed():
     assert take_early("adder") is None
     with pytest.raises(ChildProcessError):  # ended and reaped
         os.waitpid(pid, os.WNOHANG)
+
+
+FONT_FILES_OPEN = """
+import os
+from plumecosim.mission.plots import draw_figures
+links = []
+for fd in os.listdir("/proc/self/fd"):
+    try:
+        links.append(os.readlink(f"/proc/self/fd/{fd}"))
+    except OSError:
+        pass
+print([link for link in links if link.endswith((".ttf", ".otf", ".afm"))])
+"""
+
+
+@pytest.mark.skipif(not Path("/proc/self/fd").is_dir(), reason="lists /proc/self/fd")
+def test_the_plotting_import_opens_no_font_file_which_the_map_child_would_share():
+    listed = subprocess.run(
+        [sys.executable, "-c", FONT_FILES_OPEN], capture_output=True, text=True, check=True
+    )
+    assert listed.stdout.strip() == "[]"
 
 
 def test_plumecosim_run_takes_the_figure_worker_it_started_before_its_imports(fmus, tmp_path, monkeypatch):

@@ -9,12 +9,12 @@ answer, which :meth:`Worker.result` waits for. A failure in the child is raised 
 :meth:`Worker.close` ends a worker whose answer was not taken. Workers ignore Ctrl-C: the parent
 decides what an interrupted run still writes.
 
-Two workers serve a scenario run: :func:`draw_figures_when_asked` imports matplotlib and loads its
-fonts while the run simulates (``plumecosim run`` forks it before its own imports,
-:func:`start_early`), then reads the plume field from the snapshot file and forks once more, so
-that the map and the other figures (:data:`~plumecosim.mission.plots.PARTS`) are drawn side by side
-by two processes that share that one import and that one field; :func:`convert_field_as_it_grows`
-writes ``plume_field.nc`` from the Plume FMU's snapshot file frame by frame as the run writes it.
+Two workers serve a scenario run: :func:`draw_figures_when_asked` imports matplotlib while the run
+simulates (``plumecosim run`` forks it before its own imports, :func:`start_early`), then reads the
+plume field from the snapshot file and forks once more, so that the map and the other figures
+(:data:`~plumecosim.mission.plots.PARTS`) are drawn side by side by two processes that share that
+one import and that one field; :func:`convert_field_as_it_grows` writes ``plume_field.nc`` from the
+Plume FMU's snapshot file frame by frame as the run writes it.
 """
 
 from __future__ import annotations
@@ -169,22 +169,15 @@ def _serve(serve: Callable[[Inbox], Any], job_read: int, answer_write: int) -> N
 
 
 def draw_figures_when_asked(inbox: Inbox) -> list[Path]:
-    """Import the plotting code and load the fonts, then draw the figures of the job: the arguments
-    of :func:`~plumecosim.mission.plots.draw_figures` but for the field, given as the path of the
+    """Import the plotting code, then draw the figures of the job: the arguments of
+    :func:`~plumecosim.mission.plots.draw_figures` but for the field, given as the path of the
     Plume's snapshot file (or None) and the contour lines already traced on it
     (:attr:`~plumecosim.mission.metrics.Field.curves`). The map is drawn in a forked child, the
-    others here."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    from plumecosim.mission.plots import draw_figures
+    others here; each loads its fonts after the fork (a font file open before it would be read
+    through one shared file offset by both)."""
+    from plumecosim.mission.plots import draw_figures  # matplotlib's import, no font file opened
     from plumecosim.mission.plume_field import read_field
 
-    figure = Figure(figsize=(1, 1))
-    axes = figure.subplots()
-    axes.set_xlabel("time [s]")
-    axes.plot([0, 1], [0, 1], marker=r"$\rightarrow$")  # the map legend's arrow: mathtext
-    FigureCanvasAgg(figure).draw()
     out_dir, signals, field_file, curves, *rest = inbox.receive()
     field = dataclasses.replace(read_field(field_file)[0], curves=curves) if field_file is not None else None
     job = (out_dir, signals, field, *rest)
