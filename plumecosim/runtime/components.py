@@ -695,7 +695,12 @@ class FMUComponent(Component):
     def get_values(self, out: np.ndarray) -> None:
         b = self._get_whole
         if b is not None and not self._mode:
-            if out is not self._out and out.flags.c_contiguous and out.dtype == np.float64:
+            if (
+                out is not self._out
+                and out.shape == (b.n,)
+                and out.flags.c_contiguous
+                and out.dtype == np.float64
+            ):
                 self._out, self._out_address = out, out.ctypes.data  # the master passes the same view
             if out is self._out:
                 status = self._get_fn["Real"](self._c, b.refs_p, b.n, self._out_address)
