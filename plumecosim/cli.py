@@ -111,6 +111,7 @@ def _run_main(args: argparse.Namespace) -> int:
 
 
 def _run_scenario(args: argparse.Namespace) -> int:
+    import plumecosim.mission.plume_field  # noqa: F401 (numpy and contourpy: shared with the worker)
     from plumecosim.mission import workers
 
     workers.start_early("figures", workers.draw_figures_when_asked)  # matplotlib's import beside ours
