@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import subprocess
+import sys
 import threading
 import time
 from pathlib import Path
@@ -11,8 +13,18 @@ import netCDF4
 import numpy as np
 import pytest
 
+from plumecosim.mission import workers
 from plumecosim.mission.plume_field import HEADER_DTYPE, SNAPSHOT_MAGIC, read_field, write_field_netcdf
-from plumecosim.mission.workers import Inbox, Worker, WorkerError, convert_field_as_it_grows
+from plumecosim.mission.workers import (
+    Inbox,
+    Worker,
+    WorkerError,
+    close_early,
+    convert_field_as_it_grows,
+    draw_figures_when_asked,
+    start_early,
+    take_early,
+)
 
 pytestmark = pytest.mark.skipif(not hasattr(os, "fork"), reason="workers fork")
 NX, NY = 7, 5
@@ -51,6 +63,59 @@ def test_a_worker_without_a_job_or_whose_answer_is_not_taken_ends(serve):
     assert worker.pid == 0 and time.monotonic() - started < 30
     with pytest.raises(ChildProcessError):
         os.waitpid(pid, os.WNOHANG)
+
+
+def test_a_worker_started_early_is_taken_once_and_one_not_taken_is_closed():
+    start_early("adder", add)
+    worker = take_early("adder")
+    assert take_early("adder") is None
+    worker.send(2, 3)
+    assert worker.result() == 5
+    start_early("adder", sleep_then_add)
+    pid = workers._EARLY["adder"].pid
+    close_early()
+    assert take_early("adder") is None
+    with pytest.raises(ChildProcessError):  # ended and reaped
+        os.waitpid(pid, os.WNOHANG)
+
+
+FONT_FILES_OPEN = """
+import os
+from plumecosim.mission.plots import draw_figures
+links = []
+for fd in os.listdir("/proc/self/fd"):
+    try:
+        links.append(os.readlink(f"/proc/self/fd/{fd}"))
+    except OSError:
+        pass
+print([link for link in links if link.endswith((".ttf", ".otf", ".afm"))])
+"""
+
+
+@pytest.mark.skipif(not Path("/proc/self/fd").is_dir(), reason="lists /proc/self/fd")
+def test_the_plotting_import_opens_no_font_file_which_the_map_child_would_share():
+    listed = subprocess.run(
+        [sys.executable, "-c", FONT_FILES_OPEN], capture_output=True, text=True, check=True
+    )
+    assert listed.stdout.strip() == "[]"
+
+
+def test_plumecosim_run_takes_the_figure_worker_it_started_before_its_imports(fmus, tmp_path, monkeypatch):
+    from plumecosim.cli import main
+    from plumecosim.paths import DEFAULT_SCENARIO
+
+    started, fork = [], Worker.start
+
+    def start(name, serve):
+        started.append((name, serve))
+        return fork(name, serve)
+
+    monkeypatch.setattr(Worker, "start", start)
+    out = tmp_path / "run"
+    assert main(["run", str(DEFAULT_SCENARIO), "--out", str(out), "--set", "experiment.stop=3", "-q"]) == 0
+    assert [name for name, _ in started] == ["figures", "plume field"]  # the first one: start_early's
+    assert started[0][1] is draw_figures_when_asked and not workers._EARLY
+    assert (out / "trajectory.png").is_file()
 
 
 def frame(t: float) -> bytes:
@@ -96,6 +161,24 @@ def test_a_field_without_a_whole_frame_is_the_workers_error(tmp_path):
     assert not Path(tmp_path / "f.nc").exists()
 
 
+def test_the_figure_worker_reads_the_field_file_and_draws_the_map_in_its_own_child(tmp_path, monkeypatch):
+    from plumecosim.mission import plots
+
+    snapshots = tmp_path / "field.bin"
+    header = np.array([(SNAPSHOT_MAGIC, NX, NY, -3.0, -2.0, 0.5)], dtype=HEADER_DTYPE).tobytes()
+    snapshots.write_bytes(header + frame(0.0) + frame(1.0))
+
+    def draw_figures(out_dir, signals, field, *rest, part="all"):
+        return [(part, os.getpid(), field.time.tolist(), float(field.c[1, 0, 0]), sorted(field.curves), rest)]
+
+    monkeypatch.setattr(plots, "draw_figures", draw_figures)  # the forked worker inherits it
+    worker = Worker.start("figures", draw_figures_when_asked)
+    worker.send(tmp_path, {}, snapshots, {(1, 50.0): []}, 50.0, 1.5)
+    (part_a, pid_a, *drawn_a), (part_b, pid_b, *drawn_b) = worker.result()
+    assert (part_a, part_b) == ("map", "others") and len({pid_a, pid_b, os.getpid()}) == 3
+    assert drawn_a == drawn_b == [[0.0, 1.0], 100.0, [(1, 50.0)], (50.0, 1.5)]  # the curves given
+
+
 def test_a_scenario_run_draws_its_figures_and_writes_its_field_in_the_workers(tmp_path, monkeypatch):
     from plumecosim.mission import scenario
     from plumecosim.paths import DEFAULT_SCENARIO
@@ -112,7 +195,7 @@ def test_a_scenario_run_draws_its_figures_and_writes_its_field_in_the_workers(tm
     monkeypatch.setattr(scenario.Worker, "start", start)
     metrics = scenario.run_scenario(DEFAULT_SCENARIO, tmp_path / "run", ["experiment.stop=3"])
     assert metrics["status"] == "ok"
-    assert [name for name, _ in started] == ["figures", "figures", "plume field"]
+    assert [name for name, _ in started] == ["figures", "plume field"]
     assert all(pid != os.getpid() for _, pid in started)
     figures = {"sensors", "actuation", "trajectory", "tracking", "gradient"}
     assert {p.name for p in (tmp_path / "run").glob("*.png")} == {f"{name}.png" for name in figures}

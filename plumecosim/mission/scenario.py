@@ -13,12 +13,11 @@ from __future__ import annotations
 import math
 import sys
 import time as wall_clock
-from datetime import datetime
 from pathlib import Path
 
 from plumecosim.mission.metrics import Field, compute_metrics, metrics_transient
 from plumecosim.mission.plume_field import read_field, write_field_netcdf
-from plumecosim.mission.workers import Worker, convert_field_as_it_grows, draw_figures_when_asked
+from plumecosim.mission.workers import Worker, convert_field_as_it_grows, draw_figures_when_asked, take_early
 from plumecosim.runtime import json_output
 from plumecosim.runtime.components import load_python_class
 from plumecosim.runtime.master import FixedStepMaster, ProgressBar
@@ -78,11 +77,6 @@ def _needs_realtime(system: System) -> bool:
         for spec in system.components.values()
         if spec.python
     )
-
-
-def default_out_dir(scenario: Path) -> Path:
-    """A fresh folder ``runs/<scenario>-<date-time>`` in the current directory."""
-    return Path("runs") / f"{scenario.stem}-{datetime.now():%Y%m%d-%H%M%S}"
 
 
 def run_scenario(
@@ -181,11 +175,12 @@ def _run_scenario(
     compress: bool = False,
 ) -> dict:
     # on the second core while the run simulates: matplotlib's import, plume_field.nc's compression
-    workers: dict[str, Worker | None] = dict.fromkeys(("map", "figures", "field"))
+    workers: dict[str, Worker | None] = dict.fromkeys(("figures", "field"))
     if "figures" in keep:
-        workers["map"] = Worker.start("figures", draw_figures_when_asked)  # plots.PARTS: the map, and
-        workers["figures"] = Worker.start("figures", draw_figures_when_asked)  # the others, side by side
+        workers["figures"] = take_early("figures") or Worker.start("figures", draw_figures_when_asked)
     if "field" in keep:
+        import netCDF4  # noqa: F401 (this process writes results.nc with it: the field worker shares it)
+
         workers["field"] = Worker.start(
             "plume field", convert_field_as_it_grows(field_file, out_dir / FIELD_NETCDF)
         )
@@ -252,8 +247,10 @@ def _run_and_report(
             tuple(settings["figure_times"]) if "figure_times" in settings else None,
         )
         if workers["figures"] is not None:  # drawn there while this process does the metrics
-            workers["map"].send(*figures, "map")
-            workers["figures"].send(*figures, "others")
+            for frame in range(len(field.time) if field is not None else 0):  # traced once for all
+                field.level_curves(frame, c0)
+            path, curves = (field_file, field.curves) if field is not None else (None, {})
+            workers["figures"].send(out_dir, signals, path, curves, *figures[3:])
     if field is not None and workers["field"] is not None:
         workers["field"].send()  # the run has ended: the worker appends the last frames
     elif field is not None and "field" in keep:
@@ -273,17 +270,18 @@ def _run_and_report(
         )
         metrics["loop_wall_time_s"] = getattr(clock, "seconds", float("nan"))
         metrics["loop_real_time_factor"] = float(metrics["simulated_time_s"] / metrics["loop_wall_time_s"])
-    if field is not None and workers["field"] is not None:
-        workers["field"].result()
-    if field_file.exists():
-        field_file.unlink()
-    if figures is not None and workers["figures"] is not None:
-        workers["map"].result()
-        workers["figures"].result()
-    elif figures is not None:
-        from plumecosim.mission.plots import draw_figures
+    try:
+        if field is not None and workers["field"] is not None:
+            workers["field"].result()
+        if figures is not None and workers["figures"] is not None:
+            workers["figures"].result()
+        elif figures is not None:
+            from plumecosim.mission.plots import draw_figures
 
-        draw_figures(*figures)
+            draw_figures(*figures)
+    finally:
+        if field_file.exists():  # read by the workers up to here
+            field_file.unlink()
     if pacer is not None:
         metrics["realtime"] = pacer.summary()
     (out_dir / "metrics.json").write_text(json_output.dumps(metrics, indent=2) + "\n")
@@ -305,13 +303,3 @@ def format_metrics(metrics: dict) -> str:
         text = f"{value:.4g}" if isinstance(value, float) else str(value)
         rows.append(f"  {key:<38s} {text}")
     return "\n".join(rows)
-
-
-def is_scenario(path: str | Path) -> bool:
-    """True if the system file has a ``[scenario]`` table."""
-    import tomllib
-
-    try:
-        return "scenario" in tomllib.loads(Path(path).read_text())
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
-        return False  # load_system reports what is wrong with the file

@@ -338,7 +338,7 @@ class Recorder:
         tick = t if self._ticks is None else self._ticks(k)
         # the exact decimal tick; a run ended early (fmi2Terminated) records its own last time
         self.time[i] = tick if abs(tick - t) <= 1e-9 * max(1.0, abs(t)) else t
-        self.data[i] = master.values[self.index]
+        np.take(master.values, self.index, out=self.data[i])  # one copy, no temporary
         self.count = i + 1
         if self.count - self.queued >= self.flush_every:
             self.flush()
@@ -442,6 +442,7 @@ class Recorder:
             values = [parameters[names[j]][0] for j in variable.columns]
             v[...] = values if variable.dimensions else values[0]
         nc.setncatts({"Conventions": "CF-1.8", **self.metadata})
+        nc.set_fill_off()  # each block writes every variable of its records: no fill values to write first
         nc.sync()
         return nc
 
