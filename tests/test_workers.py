@@ -150,7 +150,7 @@ def test_the_field_is_converted_as_it_grows_and_equals_the_whole_file_written_at
         for name in ("time", "x", "y", "c"):
             assert np.array_equal(a[name][:], b[name][:]), name
             assert a[name].ncattrs() == b[name].ncattrs(), name
-        assert np.array_equal(b["c"][2], field.c[2]) and b["c"].filters()["zlib"]
+        assert np.array_equal(b["c"][2], field.c[2])
 
 
 def test_a_field_without_a_whole_frame_is_the_workers_error(tmp_path):

@@ -146,9 +146,10 @@ def read_snapshots(path: str | Path):
 
 
 class FieldNetcdf:
-    """``plume_field.nc`` written frame by frame: CF-1.8 netCDF-4, ``c`` zlib-compressed (level 4,
-    shuffled, one chunk per snapshot), coordinates without ``_FillValue``, ``time`` (unlimited) as in
-    ``results.nc`` (:data:`~plumecosim.runtime.results.TIME_ATTRIBUTES`)."""
+    """``plume_field.nc`` written frame by frame: CF-1.8 netCDF-4, ``c`` one uncompressed chunk per
+    snapshot (zlib took 1.2-1.5 s of CPU per Case 1 run for 22 % of its 50 MB), coordinates without
+    ``_FillValue``, ``time`` (unlimited) as in ``results.nc``
+    (:data:`~plumecosim.runtime.results.TIME_ATTRIBUTES`)."""
 
     def __init__(self, path: str | Path, x: np.ndarray, y: np.ndarray, dx: float):
         from datetime import UTC, datetime
@@ -173,8 +174,7 @@ class FieldNetcdf:
         for name, size in (("time", None), ("y", len(y)), ("x", len(x))):
             nc.createDimension(name, size)
         self._c = nc.createVariable(
-            "c", "f8", ("time", "y", "x"), zlib=True, complevel=4, shuffle=True,
-            chunksizes=(1, len(y), len(x)), fill_value=np.nan,
+            "c", "f8", ("time", "y", "x"), chunksizes=(1, len(y), len(x)), fill_value=np.nan,
         )  # fmt: skip
         self._c.setncatts(C_ATTRIBUTES)
         self._time = nc.createVariable("time", "f8", ("time",), fill_value=False)
@@ -186,7 +186,7 @@ class FieldNetcdf:
         self.frames = 0
 
     def append(self, time: np.ndarray, c: np.ndarray) -> None:
-        """Append frames: their ``time`` (s) and ``c[time, y, x]`` (ppb), compressed and written at once
+        """Append frames: their ``time`` (s) and ``c[time, y, x]`` (ppb), written at once
         (not kept in the library's chunk cache until the file closes)."""
         a, b = self.frames, self.frames + len(time)
         if b > a:
