@@ -174,7 +174,7 @@ def _run_scenario(
     keep: tuple[str, ...] = OPTIONAL_OUTPUTS,
     compress: bool = False,
 ) -> dict:
-    # on the second core while the run simulates: matplotlib's import, plume_field.nc's compression
+    # on the second core while the run simulates: matplotlib's import, plume_field.nc's writing
     workers: dict[str, Worker | None] = dict.fromkeys(("figures", "field"))
     if "figures" in keep:
         workers["figures"] = take_early("figures") or Worker.start("figures", draw_figures_when_asked)
