@@ -176,12 +176,12 @@ def field_filter() -> ca.Function:
     """One tick of the Kalman filter on the local quadratic field model.
 
     ``(theta[7], covariance[28], centroid_old[2], c[4], sensor_x[4], sensor_y[4], current[2], p, first)
-    -> (theta_next[7], covariance_next[28], centroid[2], consistency)``: predict from the old centroid
+    -> (theta_next[7], covariance_next[28], centroid[2], restarted)``: predict from the old centroid
     to the new one over ``control_period`` (:func:`transition`, :func:`process_noise`), then update
     with the four readings at their positions (noise ``kf_noise`` each; Joseph form, so ``P`` stays
-    symmetric positive definite). ``consistency`` is the normalised innovation squared of the
-    prediction (chi-squared with 4 degrees of freedom when the model holds). The filter restarts from
-    its prior when ``first`` > 0.5 or ``consistency`` exceeds ``kf_restart``: a prediction the readings
+    symmetric positive definite). The filter restarts from its prior (``restarted`` = 1) when
+    ``first`` > 0.5 or the normalised innovation squared of the prediction (chi-squared with 4 degrees
+    of freedom when the model holds) exceeds ``kf_restart``: a prediction the readings
     contradict that much (the sensors' start transient, a fault, a jump of the plume) is dropped
     rather than averaged in; the prior is ``c`` the mean reading, the gradient of the plane through the
     four readings, Hessian and contrast zero, standard deviations :data:`PRIOR_STD`.
@@ -221,9 +221,9 @@ def field_filter() -> ca.Function:
     return ca.Function(
         "field_filter",
         [theta, flat, centroid_old, c, sx, sy, current, p, first],
-        [theta_next, _pack_covariance(covariance_next), centroid, consistency],
+        [theta_next, _pack_covariance(covariance_next), centroid, restart],
         ["theta", "covariance", "centroid_old", "c", "sensor_x", "sensor_y", "current", "p", "first"],
-        ["theta_next", "covariance_next", "centroid", "consistency"],
+        ["theta_next", "covariance_next", "centroid", "restarted"],
     )
 
 
@@ -504,7 +504,7 @@ def robust_tick() -> ca.Function:
     par = law.unpack(p)
 
     # 1. the field filter
-    theta, flat, centroid, consistency = field_filter()(
+    theta, flat, centroid, restarted = field_filter()(
         old["theta"], old["covariance"], old["centroid"], c, sx, sy, current, p, first
     )
     # 2. the estimated curve: the level error at the centroid (of the mean reading, which the
@@ -531,9 +531,8 @@ def robust_tick() -> ca.Function:
     g_old = old["theta"][1:3]
     turn = ca.atan2(g_old[0] * theta[2] - g_old[1] * theta[1], ca.dot(g_old, theta[1:3]))
     moved = ca.dot(tangent0, centroid - old["centroid"])
-    restarted = ca.logic_or(first, consistency > par["kf_restart"])
     moments = ca.if_else(
-        restarted,
+        restarted > 0.5,
         ca.DM.zeros(2, 1),
         (1 - smoothing) * old["turn_moments"] + ca.vertcat(turn * moved, moved**2),
     )
