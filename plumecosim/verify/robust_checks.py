@@ -30,7 +30,7 @@ import casadi as ca
 import numpy as np
 
 from plumecosim.physics import controller as law
-from plumecosim.physics import robust
+from plumecosim.physics import robust, usv
 from plumecosim.physics.signals import yaw_rate_oscillation
 from plumecosim.verify.config import VerifyConfig, parameter
 from plumecosim.verify.level_set import IDENTITY_TOL
@@ -409,7 +409,8 @@ def _settles(loop: RobustLoop, start: np.ndarray, seconds: float, tolerance: flo
     finite = bool(np.all(np.isfinite(tail)))
     dist = loop.distance_to_curve(tail[:, 0:2]) if finite else np.array([math.inf])
     t = loop.period * np.arange(len(states))
-    weave = yaw_rate_oscillation(t, states[:, 5], t >= seconds / 3) if finite else math.inf
+    yaw_rate = states[:, usv.STATE_NAMES.index("r")]
+    weave = yaw_rate_oscillation(t, yaw_rate, t >= seconds / 3) if finite else math.inf
     tracking = modes[-1] == robust.MODE_TRACK
     return {
         "final_distance_m": float(dist.max()),
