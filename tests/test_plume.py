@@ -277,6 +277,44 @@ def test_closed_and_periodic_boundaries_conserve_mass(
 
 
 @pytest.mark.parametrize("scheme", list(SCHEMES))
+def test_a_transport_period_gives_at_its_ends_the_field_of_steps_of_that_period(
+    plume_fmu: Path, scheme: str, tmp_path: Path
+):
+    # No prop-wash: each period is the advance a step of that length does, so at the periods' ends
+    # (the snapshots, every 1 s) the two runs have the same bits.
+    parameters = {
+        **SMALL, "boundary": 0, "release_rate": 50.0, "source_x": -2.0, "source_drift_u": 0.05,
+        "puff_mass": 500.0, "puff_x": 3.0, "puff_width": 1.5, "current_u0": 0.3, "current_v0": -0.2,
+        "current_turn_rate": 0.02, "snapshot_interval": 1.0, "scheme": SCHEMES[scheme],
+    }  # fmt: skip
+    files = []
+    for period, step in ((0.0, 1.0), (1.0, 0.25)):
+        files.append(tmp_path / f"field_{period}.bin")
+        run = run_plume(
+            plume_fmu, {**parameters, "transport_period": period, "snapshot_file": str(files[-1])}, 8.0, step
+        )
+        assert run.error is None, run.messages
+    assert files[0].read_bytes() == files[1].read_bytes()
+
+
+def test_a_transport_period_with_the_prop_wash_every_step_conserves_mass(plume_fmu: Path):
+    parameters = {
+        **SMALL, "boundary": 1, "release_rate": 50.0, "source_x": -2.0, "puff_mass": 500.0, "puff_x": 3.0,
+        "puff_width": 1.5, "current_u0": 0.3, "current_v0": -0.2, "vessel_mixing": True,
+        "scheme": SCHEMES["adi"], "transport_period": 1.5,
+    }  # fmt: skip
+    run = run_plume(plume_fmu, parameters, 12.0, 0.25, {"usv_x": -1.0, "usv_y": 0.5, "usv_thrust": 80.0})
+    assert run.error is None, run.messages
+    expected = run.outputs["total_mass"][0] + np.array(run.outputs["mass_released"])
+    np.testing.assert_allclose(run.outputs["total_mass"], expected, rtol=1e-12, atol=0)
+    released = np.array(run.outputs["mass_released"])
+    # the source's mass of a period comes in the step reaching its middle: 0.75 s, 2.25 s, ...
+    assert released[2] == 0 and released[3] == released[8] == pytest.approx(50.0 * 1.5, rel=1e-12)
+    assert released[9] == pytest.approx(50.0 * 3.0, rel=1e-12)
+    assert released[-1] == pytest.approx(50.0 * 12.0, rel=1e-12)
+
+
+@pytest.mark.parametrize("scheme", list(SCHEMES))
 def test_open_boundaries_account_for_the_mass_that_leaves(plume_fmu: Path, scheme: str, tmp_path: Path):
     snapshots = tmp_path / "field.bin"
     parameters = {
@@ -528,14 +566,16 @@ def test_sampling_is_bilinear_with_direct_feedthrough(plume_fmu: Path, tmp_path:
     np.testing.assert_allclose(after, expected, rtol=1e-12, atol=1e-14)
 
 
+@pytest.mark.parametrize("period", [0.0, 3.0])
 @pytest.mark.parametrize("scheme", list(SCHEMES))
-def test_fmu_state_restore_repeats_the_run_exactly(plume_fmu: Path, scheme: str):
+def test_fmu_state_restore_repeats_the_run_exactly(plume_fmu: Path, scheme: str, period: float):
     parameters = {
         **SMALL,
         "release_rate": 30.0,
         "source_x": -3.0,
         "current_turn_rate": 0.03,
         "scheme": SCHEMES[scheme],
+        "transport_period": period,  # 3 s: the state is taken inside a period (its middle at 4.5 s)
     }
     slave, vr = _instantiate(plume_fmu, parameters, 10.0)
     refs = [vr[n] for n in ("c[1]", "total_mass", "mass_out", "mass_released")]

@@ -65,6 +65,26 @@ def test_case1_metrics_with_the_explicit_plume_scheme_differ_by_less_than_the_no
     assert all(differences[name] < bound for name, bound in bounds.items()), differences
 
 
+def test_the_plumes_transport_period_moves_the_metrics_less_than_the_noise(fmus, tmp_path):
+    """The scenarios' transport period (0.25 s) against the plume's whole transport every step, on the
+    robust controller's Case 1 (whose metrics at 0.05 s steps are those of 0.0125 s steps to 0.002 m).
+    Measured: mean distance +0.0032 m, max +0.021 m, RMS 0.000 ppb, speed -0.0001 m/s, saturation
+    +0.0075, yaw-rate oscillation +0.0009 rad/s; the bounds are the spread of four noise seeds (0.015 m,
+    0.05 m, 0.024 ppb, 0.005 m/s, 0.028, 0.013 rad/s)."""
+    case1 = SCENARIOS / "paper_case1.toml"
+    every_step, periodic = (
+        run_scenario(case1, tmp_path / str(p), ["controller=robust", f"plume.transport_period={p}"], keep=())
+        for p in (0.0, 0.25)
+    )
+    bounds = {
+        "mean_distance_to_curve_m": 0.015, "max_distance_to_curve_m": 0.05, "rms_mean_reading_error_ppb": 0.024,
+        "mean_speed_over_ground_m_s": 0.005, "thruster_saturation_fraction": 0.028,
+        "yaw_rate_oscillation_rad_s": 0.013,
+    }  # fmt: skip
+    differences = {name: abs(periodic[name] - every_step[name]) for name in bounds}
+    assert all(differences[name] < bound for name, bound in bounds.items()), differences
+
+
 def test_run_without_argument_runs_case1_into_a_fresh_folder(fmus, tmp_path, monkeypatch, capsys) -> None:
     monkeypatch.chdir(tmp_path)
     assert main(["run", "--quiet", "--set", "experiment.stop=2.0"]) == 0

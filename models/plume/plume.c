@@ -49,6 +49,8 @@ typedef struct {
     bool spinup, mixing, adi;
     int a, part, d; /* cursor: next interval, part of it (0, 1), diffusion sub-step of that part */
     int tries;      /* adi: steps of the interval's attempt under way (0: none), d its next step */
+    int first_tries; /* adi: steps of the interval's first attempt; the next interval's first attempt is
+                        this one's count halved if that attempt was kept, else the count kept (0: 1) */
     double lowest;  /* adi: the attempt's lowest value so far */
     Tally attempt;  /* adi: the attempt's masses and steps */
 } Advance;
@@ -70,6 +72,7 @@ typedef struct {
     double *mix_old, *mix_east, *mix_north;    /* window values and face coefficients, window^2 each */
     FILE *snapshot;
     long next_frame;
+    long next_period;    /* transport_period > 0: the next period of transport to do */
     bool warned_source;
     Advance spinup;      /* the spin-up, run in slices by model_initialize_slice */
     bool spinning, ready; /* spin-up under way; initial field complete */
@@ -614,14 +617,19 @@ static double adi_step(Plume *p, const Line *lx, const Line *ly, double *X, doub
 }
 
 /* The uniform diffusion and the source over interval a of the advance (scheme adi), in place on p->c, in
- * n steps, n = 1, 2, 4, ... the first that keeps the field >= 0 (or has a <= 1/2). Stops after a step once
+ * n steps, n = n0, 2 n0, 4 n0, ... the first that keeps the field >= 0 (or has a <= 1/2); n0 is 1 for the
+ * advance's first interval, then the last interval's n, halved if that n was its first attempt (so an
+ * advance of many intervals, the spin-up, does not redo each from 1). Stops after a step once
  * *spent reaches budget (the attempt resumes from s); true when the interval is done. */
 static bool adi_diffuse(ModelInstance *m, Plume *p, Advance *s, int boundary, double u, double v, double budget,
                         double *spent, Tally *tally) {
     double dt = s->dt_a, t0 = s->t + s->a * dt, r = m->r[R_k] * dt / (p->dx * p->dx);
     int west = side_mode(boundary, -u), east = side_mode(boundary, u);
     int south = side_mode(boundary, -v), north = side_mode(boundary, v);
-    if (s->tries == 0) s->tries = 1, s->d = 0, s->lowest = INFINITY, s->attempt = (Tally){0, 0, 0};
+    if (s->tries == 0) {
+        s->tries = s->first_tries > 0 ? s->first_tries : 1;
+        s->first_tries = s->tries, s->d = 0, s->lowest = INFINITY, s->attempt = (Tally){0, 0, 0};
+    }
     for (;;) {
         int n = s->tries;
         Line lx, ly;
@@ -646,6 +654,7 @@ static bool adi_diffuse(ModelInstance *m, Plume *p, Advance *s, int boundary, do
     tally->mass_out += s->attempt.mass_out;
     tally->mass_released += s->attempt.mass_released;
     tally->substeps += s->tries;
+    s->first_tries = s->tries == s->first_tries ? (s->tries > 1 ? s->tries / 2 : 1) : s->tries;
     s->tries = 0;
     s->d = 0;
     return true;
@@ -654,8 +663,9 @@ static bool adi_diffuse(ModelInstance *m, Plume *p, Advance *s, int boundary, do
 /* ------------------------------------------------------------------------- time stepping ---- */
 
 
-/* Plan the advance from t to t + h; spin-up keeps the source on at its initial position. */
-static void advance_begin(ModelInstance *m, Plume *p, double t, double h, bool spinup, Advance *s) {
+/* Plan the advance from t to t + h; spin-up keeps the source on at its initial position; `mixing`: the
+ * prop-wash inside it (Strang-wise around each interval's diffusion). */
+static void advance_begin(ModelInstance *m, Plume *p, double t, double h, bool spinup, bool mixing, Advance *s) {
     double speed = hypot(m->r[R_current_u0], m->r[R_current_v0]), dx = p->dx;
     memset(s, 0, sizeof *s);
     s->t = t;
@@ -665,7 +675,7 @@ static void advance_begin(ModelInstance *m, Plume *p, double t, double h, bool s
     if (s->n_a < 1) s->n_a = 1;
     s->dt_a = h / s->n_a;
     /* prop-wash: half of the interval before the uniform diffusion and half after (Strang) */
-    s->mixing = m->b[B_vessel_mixing] && !spinup && prepare_mixing(p, m, 0.5 * s->dt_a);
+    s->mixing = mixing && m->b[B_vessel_mixing] && !spinup && prepare_mixing(p, m, 0.5 * s->dt_a);
     double k = m->r[R_k];
     s->adi = m->i[I_scheme] == SCHEME_ADI;
     s->n_d = s->adi ? 1 : (int)ceil(s->dt_a * k / (DIFFUSION_NUMBER * dx * dx));
@@ -891,7 +901,8 @@ ModelStatus model_initialize(ModelInstance *m) {
     m->i[I_nx] = nx;
     m->i[I_ny] = ny;
     p->spinning = m->r[R_spinup_time] > 0;
-    if (p->spinning) advance_begin(m, p, m->start_time - m->r[R_spinup_time], m->r[R_spinup_time], true, &p->spinup);
+    if (p->spinning)
+        advance_begin(m, p, m->start_time - m->r[R_spinup_time], m->r[R_spinup_time], true, false, &p->spinup);
     return MODEL_OK;
 }
 
@@ -925,6 +936,7 @@ ModelStatus model_initialize_slice(ModelInstance *m, double budget, double *frac
     m->i[I_substeps] = 0;
     m->r[R_total_mass] = field_mass(p);
     p->next_frame = 1;
+    p->next_period = 0;
     if (m->s[S_snapshot_file] && m->s[S_snapshot_file][0] && !open_snapshots(m, p)) return MODEL_ERROR;
     return MODEL_OK;
 }
@@ -944,8 +956,21 @@ ModelStatus model_step(ModelInstance *m, double t, double h) {
     }
     Tally tally = {0, 0, 0};
     Advance plan;
-    advance_begin(m, p, t, h, false, &plan);
-    advance_run(m, p, &plan, INFINITY, &tally);
+    double period = m->r[R_transport_period];
+    if (period > 0) {
+        /* the prop-wash over the step, Strang-wise around the transport periods whose middle it reaches */
+        bool mixing = m->b[B_vessel_mixing] && prepare_mixing(p, m, 0.5 * h);
+        if (mixing) vessel_mixing(p);
+        while ((t + h - m->start_time) / period + 1e-9 >= (double)p->next_period + 0.5) {
+            advance_begin(m, p, m->start_time + (double)p->next_period * period, period, false, false, &plan);
+            advance_run(m, p, &plan, INFINITY, &tally);
+            p->next_period++;
+        }
+        if (mixing) vessel_mixing(p);
+    } else {
+        advance_begin(m, p, t, h, false, true, &plan);
+        advance_run(m, p, &plan, INFINITY, &tally);
+    }
     m->r[R_mass_out] += tally.mass_out;
     m->r[R_mass_released] += tally.mass_released;
     m->i[I_substeps] += tally.substeps;
@@ -1007,13 +1032,13 @@ void model_free(ModelInstance *m) {
     m->data = NULL;
 }
 
-/* The FMU state is the padded field, the snapshot counter (the snapshot file is not rewound) and whether
- * the initial field is complete. Restoring a complete one into an instance still initializing completes
+/* The FMU state is the padded field, the snapshot counter (the snapshot file is not rewound), whether
+ * the initial field is complete and the next transport period. Restoring a complete one into an instance still initializing completes
  * its initialization without the spin-up: the snapshot file (if any) opens with the restored field as its
  * first frame, as it would have after the spin-up (a failure to open it fails the next step). */
 static size_t field_bytes(const Plume *p) { return (size_t)p->stride * (size_t)(p->ny + 2 * NG) * sizeof(double); }
 
-size_t model_state_size(const ModelInstance *m) { return field_bytes(m->data) + sizeof(long) + sizeof(int); }
+size_t model_state_size(const ModelInstance *m) { return field_bytes(m->data) + 2 * sizeof(long) + sizeof(int); }
 
 void model_state_save(const ModelInstance *m, void *buffer) {
     const Plume *p = m->data;
@@ -1021,6 +1046,7 @@ void model_state_save(const ModelInstance *m, void *buffer) {
     memcpy(buffer, p->c, field_bytes(p));
     memcpy((char *)buffer + field_bytes(p), &p->next_frame, sizeof(long));
     memcpy((char *)buffer + field_bytes(p) + sizeof(long), &ready, sizeof(int));
+    memcpy((char *)buffer + field_bytes(p) + sizeof(long) + sizeof(int), &p->next_period, sizeof(long));
 }
 
 void model_state_restore(ModelInstance *m, const void *buffer) {
@@ -1029,6 +1055,7 @@ void model_state_restore(ModelInstance *m, const void *buffer) {
     memcpy(p->c, buffer, field_bytes(p));
     memcpy(&p->next_frame, (const char *)buffer + field_bytes(p), sizeof(long));
     memcpy(&ready, (const char *)buffer + field_bytes(p) + sizeof(long), sizeof(int));
+    memcpy(&p->next_period, (const char *)buffer + field_bytes(p) + sizeof(long) + sizeof(int), sizeof(long));
     if (ready && !p->ready) {
         p->ready = true;
         p->spinning = false;

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import ctypes
 import dataclasses
+import functools
 import importlib
 import itertools
 import math
@@ -102,10 +103,21 @@ def fmu_variables(fmu_path: str | Path) -> dict[str, VariableInfo]:
     return _read_fmu_variables(fmu_path)
 
 
-def _read_fmu_variables(fmu_path: str | Path) -> dict[str, VariableInfo]:
+def model_description(fmu_path: str | Path):
+    """fmpy's ``ModelDescription`` of an FMU, parsed once per file version in this process."""
+    stat = Path(fmu_path).stat()
+    return _parsed_description(str(Path(fmu_path).resolve()), stat.st_mtime_ns, stat.st_size)
+
+
+@functools.lru_cache(maxsize=64)
+def _parsed_description(path: str, mtime_ns: int, size: int):
     from fmpy import read_model_description
 
-    description = read_model_description(str(fmu_path))
+    return read_model_description(path)
+
+
+def _read_fmu_variables(fmu_path: str | Path) -> dict[str, VariableInfo]:
+    description = model_description(fmu_path)
     bases = {
         u.name: (*(getattr(u.baseUnit, k) for k in _BASE_EXPONENTS), u.baseUnit.factor, u.baseUnit.offset)
         for u in description.unitDefinitions
@@ -412,8 +424,6 @@ class FMUComponent(Component):
 
     def __init__(self, name: str, fmu_path: str | Path, logging_on: bool = False):
         super().__init__(name)
-        from fmpy import read_model_description
-
         self.fmu_path = Path(fmu_path)
         self._unpacked: _Unpacked | None = None
         self._state_key: tuple | None = None
@@ -422,7 +432,7 @@ class FMUComponent(Component):
             self._unpacked = self._unpack_once(_REUSE[0])
             self._description, self._variables = self._unpacked.description, self._unpacked.variables
         else:
-            self._description = read_model_description(str(self.fmu_path))
+            self._description = model_description(self.fmu_path)
             self._variables = fmu_variables(self.fmu_path)
         self._logging_on = logging_on
         self.log: list[str] = []
@@ -618,13 +628,13 @@ class FMUComponent(Component):
     def _unpack_once(self, reuse: RunReuse) -> _Unpacked:
         import hashlib
 
-        from fmpy import extract, read_model_description
+        from fmpy import extract
 
         digest = hashlib.sha256(self.fmu_path.read_bytes()).hexdigest()
         if digest not in reuse.unpacked:
             folder = tempfile.mkdtemp(prefix=f"plumecosim-{self.fmu_path.stem}-")
             extract(str(self.fmu_path), folder)
-            description = read_model_description(str(self.fmu_path))
+            description = model_description(self.fmu_path)
             reuse.unpacked[digest] = _Unpacked(folder, description, fmu_variables(self.fmu_path))
         return reuse.unpacked[digest]
 
