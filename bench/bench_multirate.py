@@ -55,7 +55,10 @@ def main() -> None:
     converged = ["experiment.step=0.0125", "plume.transport_period=0"]
     runs = [(f"converged, seed {s}", SCENARIO, converged, s) for s in (None, 2, 3)]
     runs.append(("0.05 s, transport every step", SCENARIO, ["plume.transport_period=0"], None))
-    runs += [(f"0.05 s, transport period {p:g} s", SCENARIO, [f"plume.transport_period={p}"], None) for p in periods]
+    runs += [
+        (f"0.05 s, transport period {p:g} s", SCENARIO, [f"plume.transport_period={p}"], None)
+        for p in periods
+    ]
     for seed in (2, 3):
         runs.append((f"0.05 s, transport period 0.25 s, seed {seed}", SCENARIO, [], seed))
     with tempfile.TemporaryDirectory() as tmp:
@@ -72,9 +75,13 @@ def main() -> None:
     print(f"  {'run':44s} {'wall':>6s} " + " ".join(f"{m[:14]:>14s}" for m in METRICS))
     for name, seed, metrics in results:
         ref = reference[seed]
-        cells = [f"{metrics[m]:14.4g}" if metrics is ref else f"{metrics[m] - ref[m]:+14.3g}" for m in METRICS]
+        cells = [
+            f"{metrics[m]:14.4g}" if metrics is ref else f"{metrics[m] - ref[m]:+14.3g}" for m in METRICS
+        ]
         print(f"  {name:44s} {metrics['wall_time_s'] / base_wall:5.2f}x " + " ".join(cells))
-    print("  (wall: the master's run, set-up, spin-up and stepping, over the 0.05 s transport-every-step run's)")
+    print(
+        "  (wall: the master's run, set-up, spin-up and stepping, over the 0.05 s transport-every-step run's)"
+    )
 
 
 if __name__ == "__main__":

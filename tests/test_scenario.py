@@ -77,9 +77,9 @@ def test_the_plumes_transport_period_moves_the_metrics_less_than_the_noise(fmus,
         for p in (0.0, 0.25)
     )
     bounds = {
-        "mean_distance_to_curve_m": 0.015, "max_distance_to_curve_m": 0.05, "rms_mean_reading_error_ppb": 0.024,
-        "mean_speed_over_ground_m_s": 0.005, "thruster_saturation_fraction": 0.028,
-        "yaw_rate_oscillation_rad_s": 0.013,
+        "mean_distance_to_curve_m": 0.015, "max_distance_to_curve_m": 0.05,
+        "rms_mean_reading_error_ppb": 0.024, "mean_speed_over_ground_m_s": 0.005,
+        "thruster_saturation_fraction": 0.028, "yaw_rate_oscillation_rad_s": 0.013,
     }  # fmt: skip
     differences = {name: abs(periodic[name] - every_step[name]) for name in bounds}
     assert all(differences[name] < bound for name, bound in bounds.items()), differences
