@@ -1,6 +1,6 @@
 """Multirate plume on Case 1: the plume's own transport period, and the master's decimation.
 
-Run as ``python bench/bench_multirate.py [P ...]`` (default 0.1 0.25 0.5 1). The reference, measured
+Run as ``python bench/bench_multirate.py [P ...]`` (default 0.1 0.2 0.25 0.5 1). The reference, measured
 in the same run, is the converged run: macro step 0.0125 s with the plume's whole transport every step
 (``transport_period = 0``), with three noise seeds (the metrics' noise). Against it, at the scenarios'
 0.05 s step:
@@ -18,6 +18,7 @@ run's and the changes of Case 1's metrics against the converged run of the same 
 
 from __future__ import annotations
 
+import re
 import sys
 import tempfile
 from pathlib import Path
@@ -41,7 +42,7 @@ METRICS = [
 def decimated(folder: Path, decimation: int, every_step: bool) -> Path:
     """Case 1 with the plume stepping every ``decimation`` base steps (its transport every step)."""
     text = SCENARIO.read_text().replace('"../fmus/', f'"{REPO / "fmus"}/')
-    text = text.replace(", transport_period = 0.25 }", ", transport_period = 0.0 }")
+    text = re.sub(r"transport_period = [0-9.]+", "transport_period = 0.0", text)
     extra = f"decimation = {decimation}\n" + ("exchange_every_step = true\n" if every_step else "")
     plume = f'fmu = "{REPO / "fmus"}/Plume.fmu"\n'
     path = folder / f"case1_plume_{decimation}_{int(every_step)}.toml"
@@ -50,7 +51,7 @@ def decimated(folder: Path, decimation: int, every_step: bool) -> Path:
 
 
 def main() -> None:
-    periods = [float(a) for a in sys.argv[1:]] or [0.1, 0.25, 0.5, 1.0]
+    periods = [float(a) for a in sys.argv[1:]] or [0.1, 0.2, 0.25, 0.5, 1.0]
     build_all()
     converged = ["experiment.step=0.0125", "plume.transport_period=0"]
     runs = [(f"converged, seed {s}", SCENARIO, converged, s) for s in (None, 2, 3)]
@@ -60,7 +61,7 @@ def main() -> None:
         for p in periods
     ]
     for seed in (2, 3):
-        runs.append((f"0.05 s, transport period 0.25 s, seed {seed}", SCENARIO, [], seed))
+        runs.append((f"0.05 s, the scenario's period, seed {seed}", SCENARIO, [], seed))
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         for d in (5, 10):

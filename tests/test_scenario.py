@@ -66,15 +66,15 @@ def test_case1_metrics_with_the_explicit_plume_scheme_differ_by_less_than_the_no
 
 
 def test_the_plumes_transport_period_moves_the_metrics_less_than_the_noise(fmus, tmp_path):
-    """The scenarios' transport period (0.25 s) against the plume's whole transport every step, on the
+    """The scenarios' transport period (0.2 s) against the plume's whole transport every step, on the
     robust controller's Case 1 (whose metrics at 0.05 s steps are those of 0.0125 s steps to 0.002 m).
-    Measured: mean distance +0.0032 m, max +0.021 m, RMS 0.000 ppb, speed -0.0001 m/s, saturation
-    +0.0075, yaw-rate oscillation +0.0009 rad/s; the bounds are the spread of four noise seeds (0.015 m,
+    Measured: mean distance +0.0050 m, max +0.019 m, RMS +0.0007 ppb, speed -0.0001 m/s, saturation
+    +0.0025, yaw-rate oscillation +0.0002 rad/s; the bounds are the spread of four noise seeds (0.015 m,
     0.05 m, 0.024 ppb, 0.005 m/s, 0.028, 0.013 rad/s)."""
     case1 = SCENARIOS / "paper_case1.toml"
     every_step, periodic = (
-        run_scenario(case1, tmp_path / str(p), ["controller=robust", f"plume.transport_period={p}"], keep=())
-        for p in (0.0, 0.25)
+        run_scenario(case1, tmp_path / str(i), ["controller=robust", *overrides], keep=())
+        for i, overrides in enumerate((["plume.transport_period=0"], []))
     )
     bounds = {
         "mean_distance_to_curve_m": 0.015, "max_distance_to_curve_m": 0.05,

@@ -34,10 +34,18 @@ class Field:
         return cls(c["time"].values, c["x"].values, c["y"].values, c.values)
 
     def level_curves(self, frame: int, level: float) -> list[np.ndarray]:
-        """The ``level`` contour lines of one snapshot, as (n, 2) arrays of points."""
+        """The ``level`` contour lines of one snapshot, as (n, 2) arrays of points (traced on the
+        cells within one of those at or above ``level``: the only ones a line crosses)."""
         if (frame, level) not in self.curves:
-            generator = contourpy.contour_generator(self.x, self.y, self.c[frame])
-            self.curves[frame, level] = [line for line in generator.lines(level) if len(line) > 1]
+            c = self.c[frame]
+            rows, columns = np.flatnonzero((c >= level).any(axis=1)), np.flatnonzero((c >= level).any(axis=0))
+            lines = []
+            if len(rows):
+                j0, j1 = max(rows[0] - 1, 0), min(rows[-1] + 2, len(self.y))
+                i0, i1 = max(columns[0] - 1, 0), min(columns[-1] + 2, len(self.x))
+                generator = contourpy.contour_generator(self.x[i0:i1], self.y[j0:j1], c[j0:j1, i0:i1])
+                lines = [line for line in generator.lines(level) if len(line) > 1]
+            self.curves[frame, level] = lines
         return list(self.curves[frame, level])
 
     def sample(self, frame: int, px: np.ndarray, py: np.ndarray) -> np.ndarray:
@@ -46,16 +54,26 @@ class Field:
 
     def gradient(self, frame: int, px: np.ndarray, py: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(dc/dx, dc/dy)`` of one snapshot at the points (px, py), ppb/m: central differences
-        on the grid (one-sided at the edges), sampled bilinearly."""
-        dc_dy, dc_dx = np.gradient(self.c[frame], self.y, self.x)
-        return self._bilinear(dc_dx, px, py), self._bilinear(dc_dy, px, py)
+        on the grid (one-sided at the edges), sampled bilinearly (computed on the cells around the
+        points only)."""
+        (i, _), (j, _) = self._cells(px, self.x), self._cells(py, self.y)
+        i0, j0 = max(int(np.min(i)) - 1, 0), max(int(np.min(j)) - 1, 0)
+        i1, j1 = min(int(np.max(i)) + 3, len(self.x)), min(int(np.max(j)) + 3, len(self.y))
+        dc_dy, dc_dx = np.gradient(self.c[frame][j0:j1, i0:i1], self.y[j0:j1], self.x[i0:i1])
+        return self._bilinear(dc_dx, px, py, i0, j0), self._bilinear(dc_dy, px, py, i0, j0)
 
-    def _bilinear(self, c: np.ndarray, px: np.ndarray, py: np.ndarray) -> np.ndarray:
-        dx, dy = self.x[1] - self.x[0], self.y[1] - self.y[0]
-        fx = np.clip((np.asarray(px) - self.x[0]) / dx, 0, len(self.x) - 1.000001)
-        fy = np.clip((np.asarray(py) - self.y[0]) / dy, 0, len(self.y) - 1.000001)
-        i, j = fx.astype(int), fy.astype(int)
-        ax, ay = fx - i, fy - j
+    @staticmethod
+    def _cells(p: np.ndarray, axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Index of the cell centre at or below each point along ``axis`` and the fraction beyond it."""
+        f = np.clip((np.asarray(p) - axis[0]) / (axis[1] - axis[0]), 0, len(axis) - 1.000001)
+        return f.astype(int), f - f.astype(int)
+
+    def _bilinear(
+        self, c: np.ndarray, px: np.ndarray, py: np.ndarray, i0: int = 0, j0: int = 0
+    ) -> np.ndarray:
+        """Bilinear value at (px, py) of ``c``, the grid's values from cell (i0, j0) on."""
+        (i, ax), (j, ay) = self._cells(px, self.x), self._cells(py, self.y)
+        i, j = i - i0, j - j0
         return (
             (1 - ax) * (1 - ay) * c[j, i]
             + ax * (1 - ay) * c[j, i + 1]

@@ -48,8 +48,9 @@ class SnapshotFollower:
         self._frame: np.dtype | None = None
         self._offset = 0
 
-    def new_frames(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(times, c[time, y, x])`` of the whole frames not returned before (none: empty arrays).
+    def new_frames(self, mapped: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """``(times, c[time, y, x])`` of the whole frames not returned before (none: empty arrays);
+        ``mapped``: ``c`` maps the file (read-only, no copy) instead of being read into memory.
 
         Raises
         ------
@@ -59,7 +60,10 @@ class SnapshotFollower:
         if self._file is None and not self._open():
             return np.zeros(0), np.zeros((0, 0, 0))
         n_frames = (os.fstat(self._file.fileno()).st_size - self._offset) // self._frame.itemsize
-        frames = np.fromfile(self._file, self._frame, count=n_frames)
+        if mapped and n_frames > 0:
+            frames = np.memmap(self._file, self._frame, "r", self._offset, (n_frames,))
+        else:
+            frames = np.fromfile(self._file, self._frame, count=n_frames)
         self._offset += n_frames * self._frame.itemsize
         return np.round(frames["time"], 9), frames["c"]
 
@@ -93,8 +97,8 @@ class SnapshotFollower:
 
 
 def read_field(path: str | Path) -> tuple[Field, float]:
-    """Read a Plume snapshot file: the :class:`~plumecosim.mission.metrics.Field` and the cell size
-    ``dx`` (m).
+    """Read a Plume snapshot file: the :class:`~plumecosim.mission.metrics.Field` (its ``c`` maps the
+    file, read-only) and the cell size ``dx`` (m).
 
     Raises
     ------
@@ -103,7 +107,7 @@ def read_field(path: str | Path) -> tuple[Field, float]:
     """
     follower = SnapshotFollower(path)
     try:
-        time, c = follower.new_frames()
+        time, c = follower.new_frames(mapped=True)
     finally:
         follower.close()
     if follower.x is None:
