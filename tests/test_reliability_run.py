@@ -353,7 +353,8 @@ def test_ctrl_c_in_the_loop_leaves_results_metrics_figures_and_the_field(tmp_pat
         csv = out / "results.csv"
         return csv.exists() and csv.stat().st_size > 20_000
 
-    process, err, _ = _interrupt_scenario(out, [], stepping)
+    # blocks of 20 records: the CSV grows from the loop's start (a run takes well under a second)
+    process, err, _ = _interrupt_scenario(out, ["--set", "record.flush_every=20"], stepping)
     assert process.returncode == 1 and "Traceback" not in err and "interrupted (Ctrl-C) at t = " in err
     with netCDF4.Dataset(out / "results.nc") as nc:
         assert nc.status == "interrupted" and 2 < len(nc["time"]) < 1201
