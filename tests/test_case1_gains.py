@@ -34,7 +34,7 @@ def test_case1_gain_study_diverges_where_verify_says(fmus: Path, tmp_path: Path)
     assert np.array_equal(region[:, 0], summary["controller.k1"].values)
     assert np.all((edge > 0.6) & (edge < 0.9)), region
     # The co-simulation diverges from the steady patrol exactly above that edge, for every k1: the
-    # yaw-rate oscillation is 0.0021-0.0023 rad/s at k2 <= 0.6 and 0.021 / 0.05 / 0.08-0.12 rad/s at
+    # yaw-rate oscillation is 0.0020-0.0023 rad/s at k2 <= 0.6 and 0.022 / 0.05 / 0.08-0.11 rad/s at
     # 0.9 / 1.2 / 1.5 (measured), growing with k2; the thrusters saturate more (never below after the
     # transient, 0.009-0.67 of the time above).
     k2 = summary["controller.k2"].values

@@ -38,11 +38,11 @@ def test_noise_free_runs_oscillate_beyond_the_period_edge_and_noise_shakes_every
     quiet = oscillation.sel({"sensor.noise_std": 0.0})
     assert np.allclose(quiet.isel(replicate=0), quiet.isel(replicate=1), rtol=0.2)
     quiet = quiet.mean("replicate").values
-    # measured: 0.0021-0.0037 rad/s up to 0.3 s, 0.0057 at 0.4 s (|mu| 1.02: slow growth from the
-    # start; 0.0074 when the sensors started from c_true = 0 instead of the plume), 0.114 at 0.6 s
+    # measured: 0.0022-0.0037 rad/s up to 0.3 s, 0.0051 at 0.4 s (|mu| 1.02: slow growth from the
+    # start; 0.0074 when the sensors started from c_true = 0 instead of the plume), 0.123 at 0.6 s
     assert quiet[period < edge].max() < 0.004 < 0.005 < quiet[period > edge].min(), quiet
-    # noise moves the heading at every period, stable or not: 0.1 ppb gives 0.02-0.06 rad/s, 0.5 ppb
-    # 0.07-0.16 (means over the seeds), well above the noise-free stable runs
+    # noise moves the heading at every period, stable or not: 0.1 ppb gives 0.02-0.07 rad/s up to
+    # 0.4 s, 0.5 ppb 0.08-0.16 (means over the seeds), well above the noise-free stable runs
     noisy = oscillation.sel({"sensor.noise_std": 0.5}).mean("replicate").values
     assert noisy.min() > 10 * quiet[period < edge].max(), noisy
     # the seeds differ where there is noise (each run's seed derives from the study seed and its point)

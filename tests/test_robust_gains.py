@@ -25,7 +25,7 @@ def test_robust_gain_study_changes_where_verify_says(fmus: Path, tmp_path: Path)
     for name in study.metrics:
         assert (tmp_path / "plots" / f"{name}.png").stat().st_size > 10_000
     # verify's check 5 on the spun-up plume: edge at a guidance gain of 2.38 (measured); the runs
-    # change between 2.5 and 2.75 (measured: 4.5 % / 20 % saturated, 0.034 / 0.078 rad/s)
+    # change between 2.5 and 2.75 (measured: 0.7 % / 19 % saturated, 0.024 / 0.075 rad/s)
     edge = guidance_gain_edge(study)[0, 0]
     assert 2.2 < edge < 2.75, edge
     # the runs (measured): below it no propeller at its limit, yaw-rate oscillation 0.003-0.008
