@@ -297,6 +297,17 @@ def test_a_transport_period_gives_at_its_ends_the_field_of_steps_of_that_period(
     assert files[0].read_bytes() == files[1].read_bytes()
 
 
+def test_a_transport_period_far_below_the_step_fails_the_step_with_a_message(plume_fmu: Path):
+    parameters = {**SMALL, "source_x": -2.0, "scheme": SCHEMES["adi"], "transport_period": 1e-6}
+    run = run_plume(plume_fmu, parameters, 1.0, 0.5)
+    assert run.error is not None and len(run.time) == 1
+    assert any(
+        "transport_period = 1e-06 s is too short for the step of 0.5 s; expected 0 (every step) or at least"
+        in message
+        for message in run.messages
+    ), run.messages
+
+
 def test_a_transport_period_with_the_prop_wash_every_step_conserves_mass(plume_fmu: Path):
     parameters = {
         **SMALL, "boundary": 1, "release_rate": 50.0, "source_x": -2.0, "puff_mass": 500.0, "puff_x": 3.0,

@@ -28,6 +28,7 @@
 
 #define NG 2                   /* ghost layers (the limiter reads two cells upwind) */
 #define COURANT 0.8            /* advective Courant number of one sweep (TVD needs <= 1) */
+#define MAX_PERIODS_A_STEP 1000 /* transport periods in one step at most (more: a mistyped period) */
 #define DIFFUSION_NUMBER 0.245 /* k dt / dx^2 of one diffusion sub-step (positive needs <= 1/4) */
 #define SNAPSHOT_MAGIC "PLUMESN1"
 
@@ -957,6 +958,11 @@ ModelStatus model_step(ModelInstance *m, double t, double h) {
     Tally tally = {0, 0, 0};
     Advance plan;
     double period = m->r[R_transport_period];
+    if (period > 0 && h > MAX_PERIODS_A_STEP * period) {
+        model_log(m, MODEL_ERROR, "parameter transport_period = %g s is too short for the step of %g s; expected 0 "
+                  "(every step) or at least the step / %d", period, h, MAX_PERIODS_A_STEP);
+        return MODEL_ERROR;
+    }
     if (period > 0) {
         /* the prop-wash over the step, Strang-wise around the transport periods whose middle it reaches */
         bool mixing = m->b[B_vessel_mixing] && prepare_mixing(p, m, 0.5 * h);
