@@ -86,12 +86,13 @@ def run_scenario(
     progress: bool = False,
     seed: int | None = None,
     keep: tuple[str, ...] = OPTIONAL_OUTPUTS,
+    compress: bool = False,
 ) -> dict:
     """Run a scenario into ``out_dir``; write results, the plume field, figures and ``metrics.json``.
 
     ``seed`` seeds every stochastic component (:mod:`plumecosim.runtime.seeds`); None keeps the
     scenario's own seeds. ``keep``: which of :data:`OPTIONAL_OUTPUTS` to write (the metrics are the
-    same).
+    same); ``compress``: a compressed (netCDF-4) ``results.nc``.
 
     Returns the metrics (also when the run failed part-way: ``status`` and ``error`` say so).
 
@@ -104,7 +105,7 @@ def run_scenario(
     field_file = (out_dir / FIELD_FILE).resolve()
     system = prepare_scenario(scenario, field_file, overrides, seed)  # bad input is found before the run
     with claim(out_dir):
-        return _run_scenario(scenario, system, field_file, out_dir, progress, seed, tuple(keep))
+        return _run_scenario(scenario, system, field_file, out_dir, progress, seed, tuple(keep), compress)
 
 
 _SETTINGS = {
@@ -171,6 +172,7 @@ def _run_scenario(
     progress: bool,
     seed: int | None,
     keep: tuple[str, ...] = OPTIONAL_OUTPUTS,
+    compress: bool = False,
 ) -> dict:
     # on the second core while the run simulates: matplotlib's import, plume_field.nc's writing
     workers: dict[str, Worker | None] = dict.fromkeys(("figures", "field"))
@@ -183,7 +185,7 @@ def _run_scenario(
             "plume field", convert_field_as_it_grows(field_file, out_dir / FIELD_NETCDF)
         )
     try:
-        return _run_and_report(scenario, system, field_file, out_dir, progress, seed, workers, keep)
+        return _run_and_report(scenario, system, field_file, out_dir, progress, seed, workers, keep, compress)
     finally:
         for worker in workers.values():
             if worker is not None:
@@ -199,6 +201,7 @@ def _run_and_report(
     seed: int | None,
     workers: dict[str, Worker | None],
     keep: tuple[str, ...],
+    compress: bool,
 ) -> dict:
     settings = system.scenario
     clock = _LoopClock()
@@ -219,7 +222,7 @@ def _run_and_report(
         )
         observers.append(pacer)
     master = FixedStepMaster(system, observers=observers)
-    master.recorder_options = {"csv": "csv" in keep}
+    master.recorder_options = {"csv": "csv" in keep, "compress": compress}
     result = master.run(out_dir, seed=seed)
     c0 = float(system.parameter("controller", "c0"))
     v_d = float(system.parameter("controller", "v_d"))

@@ -265,6 +265,8 @@ class Recorder:
         rounded); None stamps the time the master passes.
     csv : bool
         Write ``results.csv`` too (else ``results.nc`` only).
+    compress : bool
+        Write ``results.nc`` as netCDF-4 with zlib-compressed variables (else netCDF-3).
     """
 
     def __init__(
@@ -281,8 +283,9 @@ class Recorder:
         start: float | None = None,
         step: float | None = None,
         csv: bool = True,
+        compress: bool = False,
     ):
-        self.csv = csv
+        self.csv, self.compress = csv, compress
         self.names = names
         self.descriptions = dict(descriptions or {})
         self._ticks = None if start is None or step is None else _tick_clock(start, step)
@@ -414,7 +417,9 @@ class Recorder:
 
     def _create_netcdf(self, netCDF4):
         """Create ``results.nc`` with its dimensions, variables, parameters and metadata (CF-1.8)."""
-        nc = netCDF4.Dataset(self.netcdf_path, "w", format="NETCDF4")
+        nc = netCDF4.Dataset(
+            self.netcdf_path, "w", format="NETCDF4" if self.compress else "NETCDF3_64BIT_OFFSET"
+        )
         nc.createDimension("time", None)
         t = nc.createVariable("time", "f8", ("time",))
         t.setncatts(TIME_ATTRIBUTES)
@@ -446,10 +451,10 @@ class Recorder:
         unit, note = udunits(unit)
         long_name = self.descriptions.get(element) or variable.fmi_name
         packing = {}
-        if dimensions:  # one zlib-compressed chunk along time for the whole run
+        if self.compress and dimensions:  # one chunk along time for the whole run
             rows = len(self.time) if dimensions[:1] == ("time",) else None
             chunks = [rows if d == "time" else nc.dimensions[d].size for d in dimensions]
-            packing = {"zlib": True, "complevel": 1, "shuffle": True, "chunksizes": chunks}
+            packing = {"zlib": True, "complevel": 1, "shuffle": True, "chunksizes": chunks or None}
         v = nc.createVariable(variable.name, "f8", dimensions, **packing)
         v.setncatts(
             {
