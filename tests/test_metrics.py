@@ -1,9 +1,10 @@
 """Scenario metrics on signals with known answers."""
 
+import contourpy
 import numpy as np
 import pytest
 
-from plumecosim.mission.metrics import compute_metrics
+from plumecosim.mission.metrics import Field, compute_metrics
 from plumecosim.physics.signals import yaw_rate_oscillation
 
 
@@ -31,3 +32,21 @@ def test_saturation_counts_only_the_time_after_the_transient() -> None:
     signals |= {f"plume.c[{i}]": 0 * t + 50 for i in range(1, 5)}
     metrics = compute_metrics(signals, None, 50.0, 1.0, 10.0, 20.0, 1.0)
     assert metrics["thruster_saturation_fraction"] == 0.0
+
+
+def test_curves_and_gradients_taken_near_the_points_equal_those_of_the_whole_frame():
+    x = y = -20.0 + 0.25 * np.arange(161)
+    X, Y = np.meshgrid(x, y)
+    c = np.stack([60 * np.exp(-((X - 3 * k) ** 2 + (Y + 2) ** 2 / 2) / 40) for k in range(3)])
+    field = Field(np.arange(3.0), x, y, c)
+    px, py = np.array([-19.9, 0.3, 7.1, 20.0]), np.array([-20.0, 1.7, -4.4, 19.9])
+    for frame in range(3):
+        whole = [line for line in contourpy.contour_generator(x, y, c[frame]).lines(50.0) if len(line) > 1]
+        near = field.level_curves(frame, 50.0)
+        assert len(near) == len(whole) == 1 and all(
+            np.array_equal(a, b) for a, b in zip(near, whole, strict=True)
+        )
+        dc_dy, dc_dx = np.gradient(c[frame], y, x)
+        expected = (field._bilinear(dc_dx, px, py), field._bilinear(dc_dy, px, py))
+        assert np.array_equal(field.gradient(frame, px, py), expected)
+    assert field.level_curves(0, 100.0) == []  # no cell at the level

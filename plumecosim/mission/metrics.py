@@ -38,7 +38,8 @@ class Field:
         cells within one of those at or above ``level``: the only ones a line crosses)."""
         if (frame, level) not in self.curves:
             c = self.c[frame]
-            rows, columns = np.flatnonzero((c >= level).any(axis=1)), np.flatnonzero((c >= level).any(axis=0))
+            above = c >= level
+            rows, columns = np.flatnonzero(above.any(axis=1)), np.flatnonzero(above.any(axis=0))
             lines = []
             if len(rows):
                 j0, j1 = max(rows[0] - 1, 0), min(rows[-1] + 2, len(self.y))
@@ -66,7 +67,8 @@ class Field:
     def _cells(p: np.ndarray, axis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Index of the cell centre at or below each point along ``axis`` and the fraction beyond it."""
         f = np.clip((np.asarray(p) - axis[0]) / (axis[1] - axis[0]), 0, len(axis) - 1.000001)
-        return f.astype(int), f - f.astype(int)
+        cell = f.astype(int)
+        return cell, f - cell
 
     def _bilinear(
         self, c: np.ndarray, px: np.ndarray, py: np.ndarray, i0: int = 0, j0: int = 0
