@@ -5,7 +5,7 @@ in the same run, is the converged run: macro step 0.0125 s with the plume's whol
 (``transport_period = 0``), with three noise seeds (the metrics' noise). Against it, at the scenarios'
 0.05 s step:
 
-- ``transport_period = 0``: the whole plume every step (the scenarios' default before 0.2);
+- ``transport_period = 0``: the whole plume every step (the scenarios' choice before the transport period);
 - ``transport_period = P``: the plume's advection and uniform diffusion in periods of P, its prop-wash
   every step (models/plume/readme.md);
 - the master's multirate (``decimation = d`` on the plume, P = 0): ``exchange_every_step`` (the sensors
