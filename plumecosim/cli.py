@@ -315,9 +315,9 @@ def main(argv: list[str] | None = None) -> int:
         _traceback_if(args.debug)
         print(f"plumecosim: error: {error}", file=sys.stderr)
         return error.exit_code
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as stop:
         _traceback_if(args.debug)
-        print("plumecosim: error: interrupted", file=sys.stderr)
+        print(f"plumecosim: error: {stop or 'interrupted (Ctrl-C)'}", file=sys.stderr)
         return EXIT_RUN_FAILED
     except Exception as error:  # a bug: one line, the traceback with --debug
         _traceback_if(args.debug)

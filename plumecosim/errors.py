@@ -22,3 +22,8 @@ class CommandError(PlumecosimError):
     def __init__(self, message: str, code: int = EXIT_BAD_INPUT):
         super().__init__(message)
         self.exit_code = code
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C at a known stage: its message says where it came and what was written; still a
+    KeyboardInterrupt, so a study that runs the stage stops as on any Ctrl-C."""

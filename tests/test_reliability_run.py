@@ -353,15 +353,39 @@ def test_ctrl_c_in_the_loop_leaves_results_metrics_figures_and_the_field(tmp_pat
         csv = out / "results.csv"
         return csv.exists() and csv.stat().st_size > 20_000
 
-    # blocks of 20 records: the CSV grows from the loop's start (a run takes well under a second)
-    process, err, _ = _interrupt_scenario(out, ["--set", "record.flush_every=20"], stepping)
+    # blocks of 20 records: the CSV grows from the loop's start; 600 s so that the signal comes in
+    # the loop (Case 1's 60 s take well under a second, and the CSV's writer lags the loop)
+    extra = ["--set", "record.flush_every=20", "--set", "experiment.stop=600"]
+    process, err, _ = _interrupt_scenario(out, extra, stepping)
     assert process.returncode == 1 and "Traceback" not in err and "interrupted (Ctrl-C) at t = " in err
     with netCDF4.Dataset(out / "results.nc") as nc:
-        assert nc.status == "interrupted" and 2 < len(nc["time"]) < 1201
+        assert nc.status == "interrupted" and 2 < len(nc["time"]) < 12001
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["status"] == "interrupted" and metrics["simulated_time_s"] > 0
     assert (out / "sensors.png").exists() and (out / "plume_field.nc").exists()
     assert not (out / "plume_field.bin").exists()
+
+
+def test_ctrl_c_after_the_loop_says_what_was_written(tmp_path, monkeypatch, capsys):
+    """Failed on the old code: Ctrl-C while the metrics were taken printed only "plumecosim: error:
+    interrupted" (CI sent the loop's signal that late once)."""
+    import plumecosim.mission.scenario as scenario
+    from plumecosim.cli import main
+
+    def interrupt(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(scenario, "compute_metrics", interrupt)
+    out = tmp_path / "out"
+    assert main(["run", "--quiet", "--out", str(out), "--set", "experiment.stop=2"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err == (
+        "plumecosim: error: interrupted (Ctrl-C) after the run (ok at t = 2 s), while its field, figures "
+        f"and metrics were written: the results are in {out}, metrics.json is not written"
+    )
+    with netCDF4.Dataset(out / "results.nc") as nc:
+        assert nc.status == "ok" and len(nc["time"]) == 41
+    assert not (out / "metrics.json").exists()
 
 
 def test_a_library_the_loader_refuses_is_one_line_for_run_and_validate(tmp_path):

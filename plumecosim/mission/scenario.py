@@ -15,6 +15,7 @@ import sys
 import time as wall_clock
 from pathlib import Path
 
+from plumecosim.errors import Interrupted
 from plumecosim.mission.metrics import Field, compute_metrics, metrics_transient
 from plumecosim.mission.plume_field import read_field, write_field_netcdf
 from plumecosim.mission.workers import Worker, convert_field_as_it_grows, draw_figures_when_asked, take_early
@@ -23,7 +24,7 @@ from plumecosim.runtime.components import load_python_class
 from plumecosim.runtime.master import FixedStepMaster, ProgressBar
 from plumecosim.runtime.outdir import claim
 from plumecosim.runtime.realtime import realtime_observer
-from plumecosim.runtime.results import open_results, signals_from_netcdf
+from plumecosim.runtime.results import RunResult, open_results, signals_from_netcdf
 from plumecosim.runtime.seeds import apply_seed
 from plumecosim.runtime.system import System, SystemFileError, apply_overrides, load_system
 
@@ -224,6 +225,30 @@ def _run_and_report(
     master = FixedStepMaster(system, observers=observers)
     master.recorder_options = {"csv": "csv" in keep, "compress": compress}
     result = master.run(out_dir, seed=seed)
+    try:
+        return _report(result, system, field_file, out_dir, workers, keep, clock, pacer, scenario)
+    except KeyboardInterrupt:
+        ended = f" at t = {result.time[-1]:.6g} s" if len(result.time) else ""
+        raise Interrupted(
+            f"interrupted (Ctrl-C) after the run ({result.status}{ended}), "
+            f"while its field, figures and metrics were written: the results are in {out_dir}, "
+            "metrics.json is not written"
+        ) from None
+
+
+def _report(
+    result: RunResult,
+    system: System,
+    field_file: Path,
+    out_dir: Path,
+    workers: dict[str, Worker | None],
+    keep: tuple[str, ...],
+    clock: _LoopClock,
+    pacer: object | None,
+    scenario: Path,
+) -> dict:
+    """The metrics, figures and plume field of a finished (or stopped) run; returns the metrics."""
+    settings = system.scenario
     c0 = float(system.parameter("controller", "c0"))
     v_d = float(system.parameter("controller", "v_d"))
     n_max = float(system.parameter("usv", "n_max"))
