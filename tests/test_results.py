@@ -152,3 +152,68 @@ def test_a_write_error_adds_to_the_run_error():
     )
     recorder.write_error = None
     assert recorder.result("ok", None, 0.1, 10).ok
+
+
+def _classic_file(path: Path, format: str = "NETCDF3_64BIT_OFFSET") -> None:
+    """A results-like file: a fixed parameter, a sensor coordinate, a scalar and a sensor record
+    variable, no records."""
+    with netCDF4.Dataset(path, "w", format=format) as nc:
+        nc.createDimension("time", None)
+        nc.createDimension("sensor", 4)
+        nc.createVariable("sensor", "i4", ("sensor",))[:] = np.arange(1, 5)
+        nc.createVariable("k", "f8", ()).assignValue(3.0)
+        nc.createVariable("time", "f8", ("time",)).units = "s"
+        nc.createVariable("x", "f8", ("time",)).long_name = "a scalar signal"
+        nc.createVariable("c", "f8", ("time", "sensor"))
+        nc.title = "records"
+        nc.set_fill_off()
+
+
+def test_appended_records_read_as_the_netcdf_library_writes_them(tmp_path):
+    from plumecosim.runtime.classic_records import RecordAppender
+
+    rng = np.random.default_rng(5)
+    columns = {"time": np.arange(30) * 0.1, "x": rng.standard_normal(30), "c": rng.standard_normal((30, 4))}
+    appended, library = tmp_path / "appended.nc", tmp_path / "library.nc"
+    for path in (appended, library):
+        _classic_file(path)
+    with netCDF4.Dataset(library, "a") as nc:
+        for name, values in columns.items():
+            nc[name][:] = values
+    records = RecordAppender(appended)
+    records.append(0, {n: v[:12] for n, v in columns.items()})
+    with netCDF4.Dataset(appended) as nc:
+        assert len(nc["time"]) == 12
+    records.append(12, {n: v[12:] for n, v in columns.items()})
+    with netCDF4.Dataset(appended, "a") as nc:
+        nc.status = "a long status that makes the library move the records " * 4
+    with netCDF4.Dataset(appended) as ours, netCDF4.Dataset(library) as theirs:
+        for name in ("time", "x", "c", "k", "sensor"):
+            assert np.array_equal(ours[name][:], theirs[name][:]), name
+        assert ours.title == "records" and ours["x"].long_name == "a scalar signal"
+
+
+def test_records_written_but_not_counted_are_not_read(tmp_path):
+    """What a kill between the two writes of a block leaves: the records counted before."""
+    from plumecosim.runtime.classic_records import RecordAppender
+
+    _classic_file(tmp_path / "r.nc")
+    records = RecordAppender(tmp_path / "r.nc")
+    records.append(0, {"time": np.arange(5.0), "x": np.ones(5), "c": np.ones((5, 4))})
+    with open(tmp_path / "r.nc", "ab") as file:  # the next block's records, its count not written
+        file.write(b"\x7f" * 3 * records.record_size)
+    with netCDF4.Dataset(tmp_path / "r.nc") as nc:
+        assert len(nc["time"]) == 5 and np.array_equal(nc["x"][:], np.ones(5))
+
+
+def test_the_appender_refuses_a_file_it_cannot_lay_out(tmp_path):
+    from plumecosim.runtime.classic_records import RecordAppender
+
+    _classic_file(tmp_path / "v4.nc", "NETCDF4")
+    with pytest.raises(ValueError, match="not a netCDF 64-bit offset file"):
+        RecordAppender(tmp_path / "v4.nc")
+    with netCDF4.Dataset(tmp_path / "f4.nc", "w", format="NETCDF3_64BIT_OFFSET") as nc:
+        nc.createDimension("time", None)
+        nc.createVariable("y", "f4", ("time",))
+    with pytest.raises(ValueError, match="record variable y: type 5; expected doubles"):
+        RecordAppender(tmp_path / "f4.nc")

@@ -4,7 +4,7 @@ The :class:`Recorder` is an observer of the master. Every ``decimation``-th step
 recorded signals (one fancy-index gather from the master's value array) into a preallocated
 buffer; every ``flush_every`` records it hands a copy of the new block to a background writer
 thread, so the stepping loop never waits for the disk. The writer appends the blocks to
-``results.csv`` and ``results.nc`` and syncs both, so a run killed half-way leaves readable files.
+``results.csv`` and ``results.nc`` and flushes both, so a run killed half-way leaves readable files.
 
 ``results.csv`` follows the CSV rules of the FMI Cross-Check (appendix B): comma separated, time in
 the first column, the header's names quoted with double quotes, numbers as C floating-point
@@ -22,10 +22,11 @@ one variable per signal, named by :func:`cf_name` (``usv.x`` -> ``usv_x``) with 
 ``fmi_name`` attribute, the model description as ``long_name`` and the unit in UDUNITS spelling
 (:func:`udunits`); an FMI array ``comp.var[1..4]`` (one value per fluorometer) is one variable
 over a ``sensor`` dimension. The numeric parameters are scalar (or ``sensor``) variables, the run
-metadata global attributes. The file uses the classic 64-bit-offset format, whose record count is
-rewritten at each sync: a killed run's file opens with the records synced so far. The netCDF
-library is not thread-safe: only the writer thread touches it (it creates ``results.nc`` too, while
-the run steps: defining its hundreds of variables takes longer than many steps)."""
+metadata global attributes. The file uses the classic 64-bit-offset format; each block is appended
+in one write, then the record count (:mod:`plumecosim.runtime.classic_records`): a killed run's
+file opens with the blocks written so far. The netCDF library is not thread-safe: only the writer
+thread touches it (it creates ``results.nc`` too, while the run steps: defining its hundreds of
+variables takes longer than many steps)."""
 
 from __future__ import annotations
 
@@ -41,6 +42,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+from plumecosim.runtime.classic_records import RecordAppender, Variable, create_classic
 
 if TYPE_CHECKING:
     from plumecosim.runtime.observers import MasterView
@@ -233,7 +236,7 @@ class Recorder:
     The stepping loop only copies a row into the buffer (:meth:`on_step`) and, every
     ``flush_every`` records, hands a copy of the new block to a queue (:meth:`flush`). One writer
     thread, the only user of the files after :meth:`on_start`, creates ``results.nc``, appends each
-    block to ``results.csv`` and ``results.nc`` and syncs both; :meth:`on_end` hands over the rest, has the
+    block to ``results.csv`` and ``results.nc`` and flushes both; :meth:`on_end` hands over the rest, has the
     writer write the run's status attributes and close the files, and waits for it. A write that
     fails stops the writing (the records stay in memory) and makes the run ``"failed"``, its error
     naming the file: see :meth:`result`.
@@ -385,10 +388,8 @@ class Recorder:
     def _write_blocks(self) -> None:
         """The writer thread: create ``results.nc``, then append every queued block to both files until
         the close request."""
-        import netCDF4
-
         try:
-            self._nc = self._create_netcdf(netCDF4)
+            self._nc = self._create_netcdf()
         except Exception as error:  # reported in the run's result, see result()
             self.write_error = _describe(error, self.netcdf_path, math.nan)
         while True:
@@ -415,65 +416,84 @@ class Recorder:
             self._csv.write((row * len(rows)) % tuple(rows.ravel().tolist()))
         self._csv.flush()
 
-    def _create_netcdf(self, netCDF4):
-        """Create ``results.nc`` with its dimensions, variables, parameters and metadata (CF-1.8)."""
-        nc = netCDF4.Dataset(
-            self.netcdf_path, "w", format="NETCDF4" if self.compress else "NETCDF3_64BIT_OFFSET"
-        )
-        nc.createDimension("time", None)
-        t = nc.createVariable("time", "f8", ("time",))
-        t.setncatts(TIME_ATTRIBUTES)
+    def _create_netcdf(self):
+        """Create ``results.nc``: a netCDF-3 file whose records :class:`RecordAppender` appends, or
+        an open netCDF-4 dataset with one compressed chunk along time per variable."""
+        dimensions, attributes, variables = self._netcdf_content()
+        if not self.compress:
+            create_classic(self.netcdf_path, dimensions, attributes, variables)
+            return RecordAppender(self.netcdf_path)
+        import netCDF4
+
+        nc = netCDF4.Dataset(self.netcdf_path, "w", format="NETCDF4")
+        nc.set_fill_off()  # each block writes every variable of its records: no fill values to write first
+        for name, size in dimensions.items():
+            nc.createDimension(name, size)
+        for variable in variables:
+            chunks = [len(self.time) if d == "time" else dimensions[d] for d in variable.dimensions]
+            packing = {"zlib": True, "complevel": 1, "shuffle": True, "chunksizes": chunks} if chunks else {}
+            v = nc.createVariable(variable.name, variable.kind, variable.dimensions, **packing)
+            v.setncatts(variable.attributes)
+            if variable.values is not None:
+                v[...] = variable.values
+        nc.setncatts(attributes)
+        nc.sync()
+        return nc
+
+    def _netcdf_content(self) -> tuple[dict[str, int | None], dict[str, Any], list[Variable]]:
+        """The dimensions, global attributes and variables of ``results.nc`` (CF-1.8): the time, the
+        signals over it, the numeric parameters with their values."""
         units = dict(zip(self.names, self.units, strict=True))
         parameters = {n: value for n, value in self.parameters.items() if n not in units}
         self._layout = netcdf_layout(self.names)
         names = list(parameters)
         parameter_layout = netcdf_layout(names)
+        dimensions: dict[str, int | None] = {"time": None}
+        variables = [Variable("time", ("time",), "f8", TIME_ATTRIBUTES)]
         if any(v.dimensions for v in [*self._layout, *parameter_layout]):
-            nc.createDimension(SENSOR_DIMENSION, N_SENSORS)
-            s = nc.createVariable(SENSOR_DIMENSION, "i4", (SENSOR_DIMENSION,))
-            s.long_name = "fluorometer number (the index of the FMI array)"
-            s[:] = np.arange(1, N_SENSORS + 1)
+            dimensions[SENSOR_DIMENSION] = N_SENSORS
+            coordinate = {"long_name": "fluorometer number (the index of the FMI array)"}
+            variables.append(
+                Variable(SENSOR_DIMENSION, (SENSOR_DIMENSION,), "i4", coordinate, np.arange(1, N_SENSORS + 1))
+            )
         for variable in self._layout:
             unit = units[self.names[variable.columns[0]]]
-            self._define(nc, variable, ("time", *variable.dimensions), unit)
+            variables.append(self._variable(variable, ("time", *variable.dimensions), unit, None))
         for variable in parameter_layout:
             unit = parameters[names[variable.columns[0]]][1]
-            v = self._define(nc, variable, variable.dimensions, unit)
-            values = [parameters[names[j]][0] for j in variable.columns]
-            v[...] = values if variable.dimensions else values[0]
-        nc.setncatts({"Conventions": "CF-1.8", **self.metadata})
-        nc.set_fill_off()  # each block writes every variable of its records: no fill values to write first
-        nc.sync()
-        return nc
+            values = np.array([float(parameters[names[j]][0]) for j in variable.columns])
+            variables.append(
+                self._variable(
+                    variable, variable.dimensions, unit, values if variable.dimensions else values[0]
+                )
+            )
+        return dimensions, {"Conventions": "CF-1.8", **self.metadata}, variables
 
-    def _define(self, nc, variable: NetcdfVariable, dimensions: tuple[str, ...], unit: str):
+    def _variable(
+        self, variable: NetcdfVariable, dimensions: tuple[str, ...], unit: str, values: np.ndarray | None
+    ) -> Variable:
         element = variable.fmi_name + ("[1]" if variable.dimensions else "")
         unit, note = udunits(unit)
         long_name = self.descriptions.get(element) or variable.fmi_name
-        packing = {}
-        if self.compress and dimensions:  # one chunk along time for the whole run
-            rows = len(self.time) if dimensions[:1] == ("time",) else None
-            chunks = [rows if d == "time" else nc.dimensions[d].size for d in dimensions]
-            packing = {"zlib": True, "complevel": 1, "shuffle": True, "chunksizes": chunks or None}
-        v = nc.createVariable(variable.name, "f8", dimensions, **packing)
-        v.setncatts(
-            {
-                "long_name": f"{long_name} ({note})" if note else long_name,
-                "units": unit,
-                "fmi_name": variable.fmi_name,
-            }
-        )
-        return v
+        attributes = {
+            "long_name": f"{long_name} ({note})" if note else long_name,
+            "units": unit,
+            "fmi_name": variable.fmi_name,
+        }
+        return Variable(variable.name, dimensions, "f8", attributes, values)
 
     def _write_netcdf(self, start: int, time: np.ndarray, data: np.ndarray) -> None:
-        end = start + len(time)
-        self._nc["time"][start:end] = time
+        columns = {"time": time}
         for variable in self._layout:
-            columns = data[:, variable.columns]
-            if variable.dimensions:
-                self._nc[variable.name][start:end, :] = columns
-            else:
-                self._nc[variable.name][start:end] = np.ascontiguousarray(columns[:, 0])
+            columns[variable.name] = (
+                data[:, variable.columns] if variable.dimensions else data[:, variable.columns[0]]
+            )
+        if isinstance(self._nc, RecordAppender):
+            self._nc.append(start, columns)
+            return
+        end = start + len(time)
+        for name, values in columns.items():
+            self._nc[name][start:end] = values
         self._nc.sync()
 
     def _close(self, close: _Close) -> None:
@@ -483,6 +503,10 @@ class Recorder:
         def close_netcdf() -> None:
             if self._nc is None:  # its creation failed: write_error says so
                 return
+            if isinstance(self._nc, RecordAppender):
+                import netCDF4
+
+                self._nc = netCDF4.Dataset(self.netcdf_path, "a")
             self._nc.status = status
             self._nc.error = error or ""
             self._nc.wall_time = close.wall_time
