@@ -154,66 +154,80 @@ def test_a_write_error_adds_to_the_run_error():
     assert recorder.result("ok", None, 0.1, 10).ok
 
 
-def _classic_file(path: Path, format: str = "NETCDF3_64BIT_OFFSET") -> None:
-    """A results-like file: a fixed parameter, a sensor coordinate, a scalar and a sensor record
-    variable, no records."""
-    with netCDF4.Dataset(path, "w", format=format) as nc:
-        nc.createDimension("time", None)
-        nc.createDimension("sensor", 4)
-        nc.createVariable("sensor", "i4", ("sensor",))[:] = np.arange(1, 5)
-        nc.createVariable("k", "f8", ()).assignValue(3.0)
-        nc.createVariable("time", "f8", ("time",)).units = "s"
-        nc.createVariable("x", "f8", ("time",)).long_name = "a scalar signal"
-        nc.createVariable("c", "f8", ("time", "sensor"))
-        nc.title = "records"
-        nc.set_fill_off()
+
+def _content(values: bool = True):
+    """A results-like content: a sensor coordinate, a fixed parameter, a scalar and a sensor record
+    variable."""
+    from plumecosim.runtime.classic_records import Variable
+
+    return (
+        {"time": None, "sensor": 4},
+        {"title": "records", "seed": -1, "scale": 2.5, "system_file": "ünïcode\nlines"},
+        [
+            Variable("sensor", ("sensor",), "i4", {"long_name": "fluorometer"}, np.arange(1, 5)),
+            Variable("k", (), "f8", {"units": "m2 s-1"}, 3.0),
+            Variable("time", ("time",), "f8", {"units": "s"}),
+            Variable("x", ("time",), "f8", {"long_name": "a scalar signal"}),
+            Variable("c", ("time", "sensor"), "f8", {}),
+        ],
+    )
 
 
-def test_appended_records_read_as_the_netcdf_library_writes_them(tmp_path):
-    from plumecosim.runtime.classic_records import RecordAppender
+def _library_file(path: Path, columns: dict, attributes: dict) -> None:
+    """The same content written by the netCDF library."""
+    dimensions, globals_, variables = _content()
+    with netCDF4.Dataset(path, "w", format="NETCDF3_64BIT_OFFSET") as nc:
+        for name, size in dimensions.items():
+            nc.createDimension(name, size)
+        for v in variables:
+            var = nc.createVariable(v.name, v.kind, v.dimensions)
+            var.setncatts(v.attributes)
+            var[...] = columns[v.name] if v.values is None else v.values
+        nc.setncatts({**globals_, **attributes})
+
+
+def test_a_classic_file_reads_as_the_netcdf_library_writes_it(tmp_path):
+    from plumecosim.runtime.classic_records import ClassicFile
 
     rng = np.random.default_rng(5)
     columns = {"time": np.arange(30) * 0.1, "x": rng.standard_normal(30), "c": rng.standard_normal((30, 4))}
-    appended, library = tmp_path / "appended.nc", tmp_path / "library.nc"
-    for path in (appended, library):
-        _classic_file(path)
-    with netCDF4.Dataset(library, "a") as nc:
-        for name, values in columns.items():
-            nc[name][:] = values
-    records = RecordAppender(appended)
-    records.append(0, {n: v[:12] for n, v in columns.items()})
-    with netCDF4.Dataset(appended) as nc:
+    ours = ClassicFile(tmp_path / "ours.nc", *_content())
+    with netCDF4.Dataset(ours.path) as nc:
+        assert len(nc["time"]) == 0 and nc["k"][...] == 3.0 and nc.title == "records"
+    ours.append(0, {n: v[:12] for n, v in columns.items()})
+    with netCDF4.Dataset(ours.path) as nc:
         assert len(nc["time"]) == 12
-    records.append(12, {n: v[12:] for n, v in columns.items()})
-    with netCDF4.Dataset(appended, "a") as nc:
-        nc.status = "a long status that makes the library move the records " * 4
-    with netCDF4.Dataset(appended) as ours, netCDF4.Dataset(library) as theirs:
-        for name in ("time", "x", "c", "k", "sensor"):
-            assert np.array_equal(ours[name][:], theirs[name][:]), name
-        assert ours.title == "records" and ours["x"].long_name == "a scalar signal"
+    ours.append(12, {n: v[12:] for n, v in columns.items()})
+    end = {"status": "ok", "error": "a long message " * 40, "wall_time": 1.25, "seed": 7}
+    ours.finish(end)
+    _library_file(tmp_path / "library.nc", columns, end)
+    with netCDF4.Dataset(ours.path) as a, netCDF4.Dataset(tmp_path / "library.nc") as b:
+        assert a.file_format == "NETCDF3_64BIT_OFFSET"
+        assert a.__dict__ == b.__dict__ and list(a.variables) == list(b.variables)
+        for name in a.variables:
+            assert np.array_equal(a[name][:], b[name][:]), name
+            assert a[name].__dict__ == b[name].__dict__ and a[name].dimensions == b[name].dimensions
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["library.nc", "ours.nc"]
 
 
 def test_records_written_but_not_counted_are_not_read(tmp_path):
     """What a kill between the two writes of a block leaves: the records counted before."""
-    from plumecosim.runtime.classic_records import RecordAppender
+    from plumecosim.runtime.classic_records import ClassicFile
 
-    _classic_file(tmp_path / "r.nc")
-    records = RecordAppender(tmp_path / "r.nc")
+    records = ClassicFile(tmp_path / "r.nc", *_content())
     records.append(0, {"time": np.arange(5.0), "x": np.ones(5), "c": np.ones((5, 4))})
-    with open(tmp_path / "r.nc", "ab") as file:  # the next block's records, its count not written
+    with open(records.path, "ab") as file:  # the next block's records, its count not written
         file.write(b"\x7f" * 3 * records.record_size)
-    with netCDF4.Dataset(tmp_path / "r.nc") as nc:
+    with netCDF4.Dataset(records.path) as nc:
         assert len(nc["time"]) == 5 and np.array_equal(nc["x"][:], np.ones(5))
 
 
-def test_the_appender_refuses_a_file_it_cannot_lay_out(tmp_path):
-    from plumecosim.runtime.classic_records import RecordAppender
+def test_a_classic_file_refuses_what_it_cannot_write(tmp_path):
+    from plumecosim.runtime.classic_records import ClassicFile, Variable
 
-    _classic_file(tmp_path / "v4.nc", "NETCDF4")
-    with pytest.raises(ValueError, match="not a netCDF 64-bit offset file"):
-        RecordAppender(tmp_path / "v4.nc")
-    with netCDF4.Dataset(tmp_path / "f4.nc", "w", format="NETCDF3_64BIT_OFFSET") as nc:
-        nc.createDimension("time", None)
-        nc.createVariable("y", "f4", ("time",))
-    with pytest.raises(ValueError, match="record variable y: type 5; expected doubles"):
-        RecordAppender(tmp_path / "f4.nc")
+    dimensions, attributes, variables = _content()
+    with pytest.raises(ValueError, match=r"attribute flag: True; expected a string or a number"):
+        ClassicFile(tmp_path / "a.nc", dimensions, {"flag": True}, variables)
+    wrong = [Variable("sensor", ("sensor",), "i4", {}, np.arange(3))]
+    with pytest.raises(ValueError, match=r"variable sensor: values of shape \(3,\); expected \(4,\)"):
+        ClassicFile(tmp_path / "b.nc", dimensions, attributes, wrong)

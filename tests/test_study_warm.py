@@ -52,7 +52,7 @@ def test_a_run_restored_from_the_spin_up_state_equals_a_fresh_one_bit_for_bit(fm
     assert not np.array_equal(c["sensor_c_meas"].values, a["sensor_c_meas"].values)
 
 
-def test_a_study_run_keeps_a_compressed_results_nc_and_its_metrics_by_default(fmus: Path, tmp_path: Path):
+def test_a_study_run_keeps_results_nc_and_its_metrics_by_default(fmus: Path, tmp_path: Path):
     result = execute_run(
         DEFAULT_RUNNER, str(DEFAULT_SCENARIO), ["experiment.stop=2"], str(tmp_path / "run"), 300
     )
@@ -60,7 +60,7 @@ def test_a_study_run_keeps_a_compressed_results_nc_and_its_metrics_by_default(fm
     names = sorted(p.name for p in (tmp_path / "run").iterdir())
     assert names == [".plumecosim-run", "metrics.json", "result.json", "results.nc", "stderr.txt"]
     with netCDF4.Dataset(tmp_path / "run" / "results.nc") as dataset:
-        assert dataset.data_model == "NETCDF4" and dataset["usv_x"].filters()["zlib"]
+        assert dataset.data_model == "NETCDF3_64BIT_OFFSET" and dataset.status == "ok"
     assert json.loads((tmp_path / "run" / "metrics.json").read_text())["scenario"] == str(DEFAULT_SCENARIO)
     assert "mean_distance_to_curve_m" in result["metrics"]  # the field is read for the metrics, not kept
 

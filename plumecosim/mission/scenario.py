@@ -87,13 +87,12 @@ def run_scenario(
     progress: bool = False,
     seed: int | None = None,
     keep: tuple[str, ...] = OPTIONAL_OUTPUTS,
-    compress: bool = False,
 ) -> dict:
     """Run a scenario into ``out_dir``; write results, the plume field, figures and ``metrics.json``.
 
     ``seed`` seeds every stochastic component (:mod:`plumecosim.runtime.seeds`); None keeps the
     scenario's own seeds. ``keep``: which of :data:`OPTIONAL_OUTPUTS` to write (the metrics are the
-    same); ``compress``: a compressed (netCDF-4) ``results.nc``.
+    same).
 
     Returns the metrics (also when the run failed part-way: ``status`` and ``error`` say so).
 
@@ -106,7 +105,7 @@ def run_scenario(
     field_file = (out_dir / FIELD_FILE).resolve()
     system = prepare_scenario(scenario, field_file, overrides, seed)  # bad input is found before the run
     with claim(out_dir):
-        return _run_scenario(scenario, system, field_file, out_dir, progress, seed, tuple(keep), compress)
+        return _run_scenario(scenario, system, field_file, out_dir, progress, seed, tuple(keep))
 
 
 _SETTINGS = {
@@ -173,7 +172,6 @@ def _run_scenario(
     progress: bool,
     seed: int | None,
     keep: tuple[str, ...] = OPTIONAL_OUTPUTS,
-    compress: bool = False,
 ) -> dict:
     # on the second core while the run simulates: matplotlib's import, plume_field.nc's writing
     workers: dict[str, Worker | None] = dict.fromkeys(("figures", "field"))
@@ -186,7 +184,7 @@ def _run_scenario(
             "plume field", convert_field_as_it_grows(field_file, out_dir / FIELD_NETCDF)
         )
     try:
-        return _run_and_report(scenario, system, field_file, out_dir, progress, seed, workers, keep, compress)
+        return _run_and_report(scenario, system, field_file, out_dir, progress, seed, workers, keep)
     finally:
         for worker in workers.values():
             if worker is not None:
@@ -202,7 +200,6 @@ def _run_and_report(
     seed: int | None,
     workers: dict[str, Worker | None],
     keep: tuple[str, ...],
-    compress: bool,
 ) -> dict:
     settings = system.scenario
     clock = _LoopClock()
@@ -223,7 +220,7 @@ def _run_and_report(
         )
         observers.append(pacer)
     master = FixedStepMaster(system, observers=observers)
-    master.recorder_options = {"csv": "csv" in keep, "compress": compress}
+    master.recorder_options = {"csv": "csv" in keep}
     result = master.run(out_dir, seed=seed)
     try:
         return _report(result, system, field_file, out_dir, workers, keep, clock, pacer, scenario)

@@ -89,7 +89,7 @@ class FixedStepMaster:
         self.wall_time = 0.0
         self.time = system.start
         self.step_index = 0
-        #: Extra keyword arguments of the run's :class:`~plumecosim.runtime.results.Recorder` (csv, compress)
+        #: Extra keyword arguments of the run's :class:`~plumecosim.runtime.results.Recorder` (csv)
         self.recorder_options: dict = {}
         self._build_maps()
 

@@ -22,11 +22,9 @@ one variable per signal, named by :func:`cf_name` (``usv.x`` -> ``usv_x``) with 
 ``fmi_name`` attribute, the model description as ``long_name`` and the unit in UDUNITS spelling
 (:func:`udunits`); an FMI array ``comp.var[1..4]`` (one value per fluorometer) is one variable
 over a ``sensor`` dimension. The numeric parameters are scalar (or ``sensor``) variables, the run
-metadata global attributes. The file uses the classic 64-bit-offset format; each block is appended
-in one write, then the record count (:mod:`plumecosim.runtime.classic_records`): a killed run's
-file opens with the blocks written so far. The netCDF library is not thread-safe: only the writer
-thread touches it (it creates ``results.nc`` too, while the run steps: defining its hundreds of
-variables takes longer than many steps)."""
+metadata global attributes. The file uses the classic 64-bit-offset format, written by
+:mod:`plumecosim.runtime.classic_records`: each block in one write, then the record count, so a
+killed run's file opens with the blocks written so far; the status attributes come at the end."""
 
 from __future__ import annotations
 
@@ -43,7 +41,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from plumecosim.runtime.classic_records import RecordAppender, Variable, create_classic
+from plumecosim.runtime.classic_records import ClassicFile, Variable
 
 if TYPE_CHECKING:
     from plumecosim.runtime.observers import MasterView
@@ -268,8 +266,6 @@ class Recorder:
         rounded); None stamps the time the master passes.
     csv : bool
         Write ``results.csv`` too (else ``results.nc`` only).
-    compress : bool
-        Write ``results.nc`` as netCDF-4 with zlib-compressed variables (else netCDF-3).
     """
 
     def __init__(
@@ -286,9 +282,8 @@ class Recorder:
         start: float | None = None,
         step: float | None = None,
         csv: bool = True,
-        compress: bool = False,
     ):
-        self.csv, self.compress = csv, compress
+        self.csv = csv
         self.names = names
         self.descriptions = dict(descriptions or {})
         self._ticks = None if start is None or step is None else _tick_clock(start, step)
@@ -306,7 +301,7 @@ class Recorder:
         self.write_error: str | None = None  # set by the writer thread when a write fails
         self.index: np.ndarray | None = None  # positions of the signals in the master's value array
         self._csv = None
-        self._nc = None
+        self._nc: ClassicFile | None = None
         self._blocks: queue.SimpleQueue = queue.SimpleQueue()
         self._writer: threading.Thread | None = None
 
@@ -416,29 +411,9 @@ class Recorder:
             self._csv.write((row * len(rows)) % tuple(rows.ravel().tolist()))
         self._csv.flush()
 
-    def _create_netcdf(self):
-        """Create ``results.nc``: a netCDF-3 file whose records :class:`RecordAppender` appends, or
-        an open netCDF-4 dataset with one compressed chunk along time per variable."""
-        dimensions, attributes, variables = self._netcdf_content()
-        if not self.compress:
-            create_classic(self.netcdf_path, dimensions, attributes, variables)
-            return RecordAppender(self.netcdf_path)
-        import netCDF4
-
-        nc = netCDF4.Dataset(self.netcdf_path, "w", format="NETCDF4")
-        nc.set_fill_off()  # each block writes every variable of its records: no fill values to write first
-        for name, size in dimensions.items():
-            nc.createDimension(name, size)
-        for variable in variables:
-            chunks = [len(self.time) if d == "time" else dimensions[d] for d in variable.dimensions]
-            packing = {"zlib": True, "complevel": 1, "shuffle": True, "chunksizes": chunks} if chunks else {}
-            v = nc.createVariable(variable.name, variable.kind, variable.dimensions, **packing)
-            v.setncatts(variable.attributes)
-            if variable.values is not None:
-                v[...] = variable.values
-        nc.setncatts(attributes)
-        nc.sync()
-        return nc
+    def _create_netcdf(self) -> ClassicFile:
+        """Create ``results.nc`` (netCDF-3, no records yet)."""
+        return ClassicFile(self.netcdf_path, *self._netcdf_content())
 
     def _netcdf_content(self) -> tuple[dict[str, int | None], dict[str, Any], list[Variable]]:
         """The dimensions, global attributes and variables of ``results.nc`` (CF-1.8): the time, the
@@ -488,13 +463,7 @@ class Recorder:
             columns[variable.name] = (
                 data[:, variable.columns] if variable.dimensions else data[:, variable.columns[0]]
             )
-        if isinstance(self._nc, RecordAppender):
-            self._nc.append(start, columns)
-            return
-        end = start + len(time)
-        for name, values in columns.items():
-            self._nc[name][start:end] = values
-        self._nc.sync()
+        self._nc.append(start, columns)
 
     def _close(self, close: _Close) -> None:
         """Write the run's status attributes and close both files (in the writer thread)."""
@@ -503,14 +472,7 @@ class Recorder:
         def close_netcdf() -> None:
             if self._nc is None:  # its creation failed: write_error says so
                 return
-            if isinstance(self._nc, RecordAppender):
-                import netCDF4
-
-                self._nc = netCDF4.Dataset(self.netcdf_path, "a")
-            self._nc.status = status
-            self._nc.error = error or ""
-            self._nc.wall_time = close.wall_time
-            self._nc.close()
+            self._nc.finish({"status": status, "error": error or "", "wall_time": close.wall_time})
 
         finishing = [(self.netcdf_path, close_netcdf)] + (
             [(self.csv_path, self._csv.close)] if self.csv else []

@@ -265,9 +265,7 @@ def _execute(request: dict[str, Any], bundle: dict[str, Any], root: Path) -> dic
     try:
         start = time.perf_counter()
         if runner_text == DEFAULT_RUNNER:
-            metrics = run_scenario(
-                scenario, out_dir, request["overrides"], keep=request["keep"], compress=True
-            )
+            metrics = run_scenario(scenario, out_dir, request["overrides"], keep=request["keep"])
             metrics["scenario"] = request["scenario"]  # the study's scenario, not this process's copy
         else:
             metrics = resolve_callable(runner_text)(scenario, str(out_dir), list(request["overrides"]))
