@@ -154,8 +154,7 @@ def test_a_write_error_adds_to_the_run_error():
     assert recorder.result("ok", None, 0.1, 10).ok
 
 
-
-def _content(values: bool = True):
+def _content():
     """A results-like content: a sensor coordinate, a fixed parameter, a scalar and a sensor record
     variable."""
     from plumecosim.runtime.classic_records import Variable
