@@ -97,6 +97,21 @@ def test_writer_output_equals_a_synchronous_write_bit_for_bit(tmp_path):
     assert not any(t.name == "plumecosim-recorder" for t in threading.enumerate())  # the writer ended
 
 
+def test_csv_rows_format_constant_columns_as_the_others():
+    """A column formatted once (its bits the same in every row) reads as each number formatted."""
+    from plumecosim.runtime.results import csv_rows
+
+    rows = np.tile([0.1, -0.0, np.nan, 1e300, 5e-324, np.inf, 7.0], (5, 1))
+    rows[3, 1], rows[2, 6] = 0.0, -np.inf  # -0 then 0: not the same bits, formatted each time
+    text = io.StringIO()
+    np.savetxt(text, rows, delimiter=",", fmt="%.17g")
+    assert csv_rows(rows) == text.getvalue()
+    assert (
+        csv_rows(rows).splitlines()[0]
+        == "0.10000000000000001,-0,nan,1.0000000000000001e+300,4.9406564584124654e-324,inf,7"
+    )
+
+
 def test_a_run_writes_the_same_files_in_blocks_as_in_one_write(tmp_path, fmus):
     results = {}
     for flush_every in (7, 10**6):  # 15 hand-overs during the loop, or one at the end

@@ -135,6 +135,15 @@ def netcdf_layout(names: list[str]) -> list[NetcdfVariable]:
     return layout
 
 
+def csv_rows(rows: np.ndarray) -> str:
+    """The CSV lines of ``rows``, each number as ``%.17g``; a column whose bits are the same in every
+    row (a parameter, a held input: about half of Case 1's) is formatted once."""
+    bits = rows.view(np.uint64)
+    same = (bits == bits[:1]).all(axis=0)
+    cells = [f"{x:.17g}" if constant else "%.17g" for x, constant in zip(rows[0].tolist(), same, strict=True)]
+    return (",".join(cells) + "\n") * len(rows) % tuple(rows[:, ~same].ravel().tolist())
+
+
 def open_results(path: str | Path):
     """``results.nc`` (or ``plume_field.nc``) as an ``xarray.Dataset`` with ``time`` in seconds."""
     import xarray as xr
@@ -405,10 +414,8 @@ class Recorder:
 
     def _write_csv(self, time: np.ndarray, data: np.ndarray) -> None:
         block = np.column_stack([time, data])
-        row = ",".join(["%.17g"] * block.shape[1]) + "\n"
         for a in range(0, len(block), CSV_CHUNK_ROWS):  # the loop thread may take the GIL in between
-            rows = block[a : a + CSV_CHUNK_ROWS]
-            self._csv.write((row * len(rows)) % tuple(rows.ravel().tolist()))
+            self._csv.write(csv_rows(block[a : a + CSV_CHUNK_ROWS]))
         self._csv.flush()
 
     def _create_netcdf(self) -> ClassicFile:
