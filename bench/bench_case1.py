@@ -69,7 +69,15 @@ class TimedRecorder(Recorder):
 
 
 class LoopClock:
+    """The stepping loop's wall time; the components' times restart with it (the plume's spin-up is
+    done in its first get, before the loop)."""
+
+    def __init__(self, components: dict[str, Timed]):
+        self.components = components
+
     def on_start(self, master):
+        for component in self.components.values():
+            component.seconds = 0.0
         self.started = time.perf_counter()
 
     def on_step(self, t, k, master):
@@ -83,7 +91,7 @@ def run_once(out: Path) -> tuple[float, float, dict[str, float], float, tuple[fl
     TimedRecorder.step_seconds = TimedRecorder.step_max = TimedRecorder.end_seconds = 0.0
     system = apply_overrides(load_system(SCENARIO), [])
     components = {name: Timed(c) for name, c in system.make_components().items()}
-    clock = LoopClock()
+    clock = LoopClock(components)
     started = time.perf_counter()
     result = FixedStepMaster(system, components=components, observers=[clock]).run(out)
     total = time.perf_counter() - started
