@@ -8,7 +8,8 @@ Run as ``python bench/bench_front.py [REPEATS]`` (default 3; best of REPEATS eac
 - Case 1's whole run (spin-up, stepping, recording into a folder) as a real-time factor (aim: >= 200);
 - the same system exported as SSP, run by plumecosim and by libcosim (``tests/systems/run_libcosim.py``,
   which times libcosim's initialization and stepping; once with its threads, once pinned to one
-  core): plumecosim's wall time over libcosim's (aim: <= 0.5).
+  core): plumecosim's wall time over libcosim's (aim: <= 0.5); and the wall time of the FMU calls
+  alone in plumecosim's run (spin-up included), which any master running these FMUs spends too.
 
 Each line also gives the CPU time (user + system, child processes included; not measured for
 libcosim), steadier than the wall time on a machine shared with other work.
@@ -23,6 +24,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+from bench_case1 import Timed
 
 from plumecosim.runtime.master import FixedStepMaster
 from plumecosim.runtime.ssp import write_ssp
@@ -63,6 +66,18 @@ def master_seconds(path: Path, repeats: int, out: Path | None) -> tuple[float, f
     return best
 
 
+def fmu_call_seconds(path: Path, repeats: int) -> tuple[float, float]:
+    """Best wall time of the FMU calls alone (exchanges and steps, the first get's spin-up too) in
+    ``FixedStepMaster(system).run()``, s (no CPU time)."""
+    best = float("inf")
+    for _ in range(repeats):
+        system = load_with_overrides(path)
+        components = {name: Timed(c) for name, c in system.make_components().items()}
+        assert FixedStepMaster(system, components=components).run(None).ok
+        best = min(best, sum(c.seconds for c in components.values()))
+    return best, float("nan")
+
+
 def libcosim_seconds(ssp: Path, n_steps: int, step: float, repeats: int, pin: bool) -> float:
     best = float("inf")
     for _ in range(repeats):
@@ -90,6 +105,7 @@ def main() -> None:
         recorded = master_seconds(SCENARIO, repeats, folder / "recorded")
         ssp = write_ssp(system, folder / "case1.ssp")
         ours_ssp = master_seconds(ssp, repeats, None)  # records in memory, as libcosim's observer
+        fmu_calls = fmu_call_seconds(ssp, repeats)
         theirs = libcosim_seconds(ssp, system.n_steps, system.step, repeats, pin=False)
         pinned = libcosim_seconds(ssp, system.n_steps, system.step, repeats, pin=True)
     rows = [
@@ -112,6 +128,11 @@ def main() -> None:
             "SSP export, libcosim pinned to a core",
             pinned,
             f"plumecosim / libcosim {ours_ssp[0] / pinned[0]:.2f}",
+        ),
+        (
+            "SSP export, the FMU calls alone",
+            fmu_calls,
+            f"{fmu_calls[0] / theirs[0]:.2f}x libcosim's wall time (pinned: {fmu_calls[0] / pinned[0]:.2f}x)",
         ),
     ]
     print(

@@ -178,7 +178,7 @@ def _run_scenario(
     if "figures" in keep:
         workers["figures"] = take_early("figures") or Worker.start("figures", draw_figures_when_asked)
     if "field" in keep:
-        import netCDF4  # noqa: F401 (this process writes results.nc with it: the field worker shares it)
+        import netCDF4  # noqa: F401 (imported once, before the field worker forks to write plume_field.nc)
 
         workers["field"] = Worker.start(
             "plume field", convert_field_as_it_grows(field_file, out_dir / FIELD_NETCDF)

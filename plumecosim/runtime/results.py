@@ -534,7 +534,6 @@ def run_metadata(
     """Global attributes describing a run (CF ``title``, ``history``, ``source``): system file
     text, parameters, versions, seed."""
     import fmpy
-    import netCDF4
 
     from plumecosim import __version__
 
@@ -548,7 +547,6 @@ def run_metadata(
         "plumecosim_version": __version__,
         "fmpy_version": fmpy.__version__,
         "numpy_version": np.__version__,
-        "netcdf4_version": netCDF4.__version__,
         "python_version": platform.python_version(),
         "seed": -1 if seed is None else seed,
     }
