@@ -200,8 +200,10 @@ def _library_file(path: Path, columns: dict, attributes: dict) -> None:
         nc.setncatts({**globals_, **attributes})
 
 
-def test_a_classic_file_reads_as_the_netcdf_library_writes_it(tmp_path):
-    from plumecosim.runtime.classic_records import ClassicFile
+@pytest.mark.parametrize("message", [40, 400], ids=["header-in-place", "file-rewritten"])
+def test_a_classic_file_reads_as_the_netcdf_library_writes_it(tmp_path, message):
+    """The error message at the end fits in the room after the header (600 bytes) or does not."""
+    from plumecosim.runtime.classic_records import HEADER_ROOM, ClassicFile
 
     rng = np.random.default_rng(5)
     columns = {"time": np.arange(30) * 0.1, "x": rng.standard_normal(30), "c": rng.standard_normal((30, 4))}
@@ -212,8 +214,10 @@ def test_a_classic_file_reads_as_the_netcdf_library_writes_it(tmp_path):
     with netCDF4.Dataset(ours.path) as nc:
         assert len(nc["time"]) == 12
     ours.append(12, {n: v[12:] for n, v in columns.items()})
-    end = {"status": "ok", "error": "a long message " * 40, "wall_time": 1.25, "seed": 7}
+    end = {"status": "ok", "error": "a long message " * message, "wall_time": 1.25, "seed": 7}
+    size = ours.path.stat().st_size
     ours.finish(end)
+    assert (ours.path.stat().st_size == size) == (len(end["error"]) < HEADER_ROOM)
     _library_file(tmp_path / "library.nc", columns, end)
     with netCDF4.Dataset(ours.path) as a, netCDF4.Dataset(tmp_path / "library.nc") as b:
         assert a.file_format == "NETCDF3_64BIT_OFFSET"

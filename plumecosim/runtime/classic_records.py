@@ -4,13 +4,14 @@ records appended in one write per block then the record count, attributes added 
 The netCDF library, driven from Python, rewrites the header after every variable and attribute it
 defines in a classic file (netCDF4-python leaves define mode after each): 0.24 s for the few
 hundred variables of a Case 1 ``results.nc``. In the classic format a record holds every record
-variable's values at one time, one after the other; the library writes a block variable by
-variable, walking it once per variable through a small page buffer. :class:`ClassicFile` writes
-the header and the fixed-size variables at once, and lays each block out as the file stores it (a
-numpy structured array) to write it at once, then the record count: a process killed between the
-two writes leaves the file with the records counted before. The format is that of the netCDF
-classic specification (docs.unidata.ucar.edu/netcdf-c, "The NetCDF File Format"); the files are
-read by the netCDF library (tests/test_results.py).
+variable's values at one time, one after the other, and the library is handed a block variable by
+variable, each a strided write. :class:`ClassicFile` writes the header and the fixed-size
+variables at once, and lays each block out as the file stores it (a numpy structured array) to
+write it at once, then the record count: a process killed between the two writes leaves the file
+with the records counted before. The header is followed by room for the attributes added at the
+end of a run (its status), so that they rarely move the records. The format is that of the
+netCDF classic specification (docs.unidata.ucar.edu/netcdf-c, "The NetCDF File Format"); the
+files are read by the netCDF library (tests/test_results.py).
 """
 
 from __future__ import annotations
@@ -27,6 +28,8 @@ _NUMRECS = 4  # offset of the big-endian 32-bit record count
 _NC_DIMENSION, _NC_VARIABLE, _NC_ATTRIBUTE = 10, 11, 12
 _NC_CHAR, _NC_INT, _NC_DOUBLE = 2, 4, 6
 _TYPES = {"i4": _NC_INT, "f8": _NC_DOUBLE}
+#: bytes left free after the header, for the attributes :meth:`ClassicFile.finish` adds
+HEADER_ROOM = 4096
 
 
 @dataclass(frozen=True, eq=False)  # compared by identity
@@ -72,10 +75,10 @@ class ClassicFile:
         self._entries = self._variable_entries()
         data = b"".join(_fixed_values(v, self._shape(v)) for v in self.fixed)
         self.data_start = 0
-        self.data_start = len(self._header())  # the fixed variables' values, then the records
+        self.data_start = len(self._header()) + HEADER_ROOM  # the fixed variables' values, then the records
         self.begin = self.data_start + len(data)  # of the records
         with open(self.path, "wb") as file:
-            file.write(self._header() + data)
+            file.write(self._header().ljust(self.data_start, b"\0") + data)
 
     def append(self, start: int, columns: dict[str, np.ndarray]) -> None:
         """Write records ``start, start + 1, ...`` of every record variable (``columns``: name ->
@@ -93,15 +96,28 @@ class ClassicFile:
             os.close(fd)
 
     def finish(self, attributes: dict) -> None:
-        """Add (or replace) global attributes: the file is rewritten beside and renamed over the old
-        one, so a process killed meanwhile leaves the old one."""
-        data = self.path.read_bytes()[self.data_start : self.begin + self.count * self.record_size]
+        """Add (or replace) global attributes. The header is rewritten in place when it fits in the
+        room left after it (:data:`HEADER_ROOM`); else the file is rewritten beside and renamed over
+        the old one, so a process killed meanwhile leaves the old one."""
         self.attributes.update(attributes)
-        moved = len(self._header()) - self.data_start
+        header = self._header()
+        if len(header) <= self.data_start:
+            fd = os.open(self.path, os.O_WRONLY)
+            try:
+                os.pwrite(fd, header, 0)
+            finally:
+                os.close(fd)
+            return
+        data = self.path.read_bytes()[self.data_start : self.begin + self.count * self.record_size]
+        moved = len(header) - self.data_start
         self.data_start, self.begin = self.data_start + moved, self.begin + moved
         partial = self.path.with_name(f".{self.path.name}.finishing")
-        partial.write_bytes(self._header() + data)
-        os.replace(partial, self.path)
+        try:
+            partial.write_bytes(self._header() + data)
+            os.replace(partial, self.path)
+        except OSError:
+            partial.unlink(missing_ok=True)
+            raise
 
     def _shape(self, v: Variable) -> tuple[int, ...]:
         fixed_dimensions = v.dimensions[1:] if v in self.record else v.dimensions
