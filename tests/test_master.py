@@ -388,3 +388,70 @@ def test_initial_exchange_sweeps_to_the_fixed_point(tmp_path, connections, sweep
     assert (master.initialization_sweeps, master.initialization_settled) == (sweeps, settled)
     if connections.count("->") == 2:  # the chain's fixed point: 1, 1.5, 1.75
         assert [result[s][0] for s in ("a.y", "b.y", "c.y")] == [1.0, 1.5, 1.75]
+
+
+_MANY_OUTPUTS = '''
+import math
+from plumecosim.runtime.components import PythonComponent, VariableInfo
+
+N = {n}
+
+
+class Outputs(PythonComponent):
+    """N outputs of 1e308 (their sum overflows); output yN is `last` from t = 0.3 s on."""
+
+    declared_variables = [
+        VariableInfo("last", "Real", "parameter", "fixed", "1", 1e308),
+        *(VariableInfo(f"y{{j}}", "Real", "output", "discrete", "1", 1e308) for j in range(1, N + 1)),
+    ]
+
+    def initialize(self):
+        pass
+
+    def do_step(self, t, h):
+        if t + h >= 0.3 - 1e-12:
+            self.values[f"y{{N}}"] = self.values["last"]
+
+
+class Sink(PythonComponent):
+    declared_variables = [
+        VariableInfo(f"u{{j}}", "Real", "input", "continuous", "1", 0.0) for j in range(1, N + 1)
+    ]
+
+    def initialize(self):
+        pass
+
+    def do_step(self, t, h):
+        pass
+'''
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")  # the old code let numpy warn of the overflow
+@pytest.mark.parametrize("scheme", ["gauss-seidel", "jacobi"])
+@pytest.mark.parametrize("n", [2, 40])  # summed in Python, and by numpy (more than 32 outputs)
+@pytest.mark.parametrize("last", ["1e308", "nan", "-inf"])
+def test_a_connected_output_that_is_not_finite_stops_the_run_naming_it(tmp_path, scheme, n, last):
+    """Every connected output is checked after each get: n outputs of 1e308 sum to inf but are
+    finite, and the run goes on; a NaN or an infinity stops it, naming the output and the time."""
+    (tmp_path / f"many_outputs_{n}.py").write_text(_MANY_OUTPUTS.format(n=n))
+    connections = ", ".join(f'"src.y{j} -> sink.u{j}"' for j in range(1, n + 1))
+    (tmp_path / "system.toml").write_text(f"""
+connections = [{connections}]
+[experiment]
+stop = 0.5
+step = 0.1
+scheme = "{scheme}"
+[components.src]
+python = "many_outputs_{n}:Outputs"
+parameters = {{ last = {last} }}
+[components.sink]
+python = "many_outputs_{n}:Sink"
+""")
+    result = FixedStepMaster(load_system(tmp_path / "system.toml")).run()
+    if last == "1e308":
+        assert result.ok, result.error
+        return
+    assert result.status == "failed"
+    assert result.error == (
+        f"component 'src': output src.y{n} = {float(last)} at t = 0.3 s is not finite; the run stops"
+    )

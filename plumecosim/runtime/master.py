@@ -164,7 +164,7 @@ class FixedStepMaster:
         block = self.values[self.slices[name]]
         component.get_values(block)
         n = self.n_connected[name]
-        if n and not math.isfinite(float(np.add.reduce(block[:n]))):
+        if n and not math.isfinite(sum(block[:n].tolist())):  # a sum that overflows is checked below
             bad = [
                 (v, x)
                 for v, x in zip(self.get_names[name][:n], block[:n].tolist(), strict=True)
@@ -299,9 +299,10 @@ class FixedStepMaster:
                 return
 
     def _plan(self, comps, h: float) -> list[tuple]:
-        """Per component: name, object, decimation, step, its block of :attr:`values` and the block's
-        connected outputs (views made once, so that a component may keep a pointer to them), gather
-        index, #connected outputs, inputs?, exchanged every base step?"""
+        """Per component: name, object, decimation, step, its block of :attr:`values` (a view made
+        once, so that a component may keep a pointer to it), the sum of its connected outputs (a
+        function: not finite if one is not), gather index, #connected outputs, inputs?, exchanged
+        every base step?"""
         plan = []
         for name, comp, d in comps:
             block, n_out = self.values[self.slices[name]], self.n_connected[name]
@@ -313,7 +314,7 @@ class FixedStepMaster:
                     d,
                     d * h,
                     block,
-                    block[:n_out],
+                    _summer(block[:n_out]),
                     self.sources[name],
                     n_out,
                     bool(self.set_names[name]),
@@ -329,14 +330,14 @@ class FixedStepMaster:
             self._converted,
             self.manipulators,
         )
-        plan, add_reduce = self._plan(comps, h), np.add.reduce
+        plan = self._plan(comps, h)
         for k in range(n_steps):
             t = t0 + k * h
             self.time, self.step_index = t, k
             for manipulator in manipulators:
                 manipulator.before_step(t, k, self)
             t_next = t0 + (k + 1) * h
-            for name, comp, d, hd, block, connected, src, n_out, has_inputs, every in plan:
+            for name, comp, d, hd, block, connected_sum, src, n_out, has_inputs, every in plan:
                 due = not k % d
                 if has_inputs and (due or every):
                     comp.set_values(self._inputs(name) if overrides[name] or converted[name] else values[src])
@@ -344,7 +345,7 @@ class FixedStepMaster:
                     comp.step(t, hd)
                 if every or not (k + 1) % d:
                     comp.get_values(block)
-                    if n_out and not math.isfinite(add_reduce(connected)):
+                    if n_out and not math.isfinite(connected_sum()):
                         self._read(name, comp, t_next)
             self.time, self.step_index = t_next, k + 1
             for observer in observers:
@@ -357,7 +358,7 @@ class FixedStepMaster:
             self._converted,
             self.manipulators,
         )
-        plan, add_reduce = self._plan(comps, h), np.add.reduce
+        plan = self._plan(comps, h)
         for k in range(n_steps):
             t = t0 + k * h
             self.time, self.step_index = t, k
@@ -370,11 +371,11 @@ class FixedStepMaster:
                 if not k % d:
                     comp.step(t, hd)
             t_next = t0 + (k + 1) * h
-            for name, comp, d, _, block, connected, _, n_out, _, every in plan:
+            for name, comp, d, _, block, connected_sum, _, n_out, _, every in plan:
                 if (k + 1) % d and not every:
                     continue
                 comp.get_values(block)
-                if n_out and not math.isfinite(add_reduce(connected)):
+                if n_out and not math.isfinite(connected_sum()):
                     self._read(name, comp, t_next)
             self.time, self.step_index = t_next, k + 1
             for observer in observers:
@@ -388,6 +389,20 @@ class FixedStepMaster:
                 dataset.to_netcdf(path)
                 paths.append(path)
         return paths
+
+
+def _summer(outputs: np.ndarray):
+    """A function of no arguments that sums ``outputs`` (a view) as it is then: a Python sum for up
+    to 32 values (numpy's reduction has a fixed cost of about 1 us a call), numpy's for more."""
+    if len(outputs) > 32:
+
+        def total() -> float:
+            with np.errstate(over="ignore", invalid="ignore"):  # finite values whose sum overflows
+                return np.add.reduce(outputs)
+
+        return total
+    values = outputs.tolist
+    return lambda: sum(values())
 
 
 class ProgressBar:
