@@ -249,3 +249,20 @@ def test_a_classic_file_refuses_what_it_cannot_write(tmp_path):
     wrong = [Variable("sensor", ("sensor",), "i4", {}, np.arange(3))]
     with pytest.raises(ValueError, match=r"variable sensor: values of shape \(3,\); expected \(4,\)"):
         ClassicFile(tmp_path / "b.nc", dimensions, attributes, wrong)
+
+
+def test_a_recorded_run_does_not_import_the_netcdf_library(tmp_path, fmus):
+    """Failed on the old code, which wrote results.nc with it (its import alone took 0.1-0.2 s)."""
+    import subprocess
+    import sys
+
+    system = step_into_lag(tmp_path, fmus, 7)
+    code = (
+        "import sys\n"
+        "from plumecosim.runtime.master import FixedStepMaster\n"
+        "from plumecosim.runtime.system import load_system\n"
+        f"assert FixedStepMaster(load_system({str(system)!r})).run({str(tmp_path / 'out')!r}).ok\n"
+        "print('netCDF4' in sys.modules)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.strip() == "False" and (tmp_path / "out" / NETCDF_NAME).exists()
