@@ -72,3 +72,25 @@ def test_case1_results_equal_those_of_the_plain_loop_bit_for_bit(fmus, tmp_path,
     for name in ours.signals.dtype.names:
         assert np.array_equal(ours[name], plain[name], equal_nan=True), name
     assert np.ptp(ours["usv.y"]) > 3.0 and np.ptp(ours["plume.c[1]"]) > 1.0  # it compares a moving run
+
+
+@pytest.mark.parametrize("scheme", ["gauss-seidel", "jacobi"])
+def test_the_master_refills_one_input_array_per_component(fmus, tmp_path, scheme, monkeypatch):
+    """What Component.set_values says: the same array at every call (so an FMU sets its inputs
+    straight from it), refilled with the new inputs."""
+    from plumecosim.runtime.components import FMUComponent
+
+    passed: dict[str, list[np.ndarray]] = {}  # the arrays themselves: their ids are not reused
+    firsts: dict[str, list[float]] = {}
+    original = FMUComponent.set_values
+
+    def spy(self, values):
+        passed.setdefault(self.name, []).append(values)
+        firsts.setdefault(self.name, []).append(float(values[0]))
+        original(self, values)
+
+    monkeypatch.setattr(FMUComponent, "set_values", spy)
+    assert FixedStepMaster(case1(tmp_path, scheme, "")).run().ok
+    assert sorted(passed) == ["controller", "plume", "sensor", "usv"]
+    assert all(all(a is arrays[0] for a in arrays) and len(arrays) > 100 for arrays in passed.values())
+    assert len(set(firsts["controller"])) > 10  # refilled: its first input (a reading) changes

@@ -233,7 +233,8 @@ class Component(ABC):
 
     @abstractmethod
     def set_values(self, values: np.ndarray) -> None:
-        """Set the configured input variables from ``values`` (float64, length of ``set_names``)."""
+        """Set the configured input variables from ``values`` (float64, length of ``set_names``). The
+        master refills the same array for every call: a component copies what it keeps."""
 
     @abstractmethod
     def step(self, t: float, h: float) -> None:
@@ -701,6 +702,10 @@ class FMUComponent(Component):
         self._get_whole = self._get[0] if whole else None  # reals only, in order: read into out itself
         self._out: np.ndarray | None = None  # the last out array read straight into, and its address
         self._out_address = 0
+        whole = len(self._set) == 1 and self._set[0].type == "Real" and self._set[0].contiguous
+        self._set_whole = self._set[0] if whole else None  # reals only, in order: set from values itself
+        self._in: np.ndarray | None = None  # the values array set straight from, and its address
+        self._in_address = 0
 
     def get_values(self, out: np.ndarray) -> None:
         b = self._get_whole
@@ -730,6 +735,20 @@ class FMUComponent(Component):
 
     def set_values(self, values: np.ndarray) -> None:
         self._inputs_set = True
+        b = self._set_whole
+        if b is not None:
+            if (
+                self._in is None
+                and values.shape == (b.n,)
+                and values.flags.c_contiguous
+                and values.dtype == np.float64
+            ):  # the first array; the master passes it at every call (others are copied)
+                self._in, self._in_address = values, values.ctypes.data
+            if values is self._in:
+                status = self._set_fn["Real"](self._c, b.refs_p, b.n, self._in_address)
+                if status:
+                    self._check(status, f"fmi2SetReal{self._mode}")
+                return
         for b in self._set:
             if b.contiguous and b.n == values.shape[0]:
                 b.buffer[:] = values

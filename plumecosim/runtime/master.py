@@ -125,6 +125,8 @@ class FixedStepMaster:
             )
             for name in self.order
         }
+        #: each component's inputs, gathered into the same array at every set (see FMUComponent.set_values)
+        self._input_buffers = {name: np.zeros(len(self.sources[name])) for name in self.order}
         self._overrides: dict[str, dict[int, float]] = {name: {} for name in self.order}
         self._converted: dict[str, tuple[np.ndarray, np.ndarray] | None] = {}
         for name in self.order:
@@ -152,10 +154,11 @@ class FixedStepMaster:
             self._overrides[comp][slot] = float(value)
 
     def _inputs(self, name: str) -> np.ndarray:
-        u = self.values[self.sources[name]]
+        u = self.values.take(self.sources[name], out=self._input_buffers[name], mode="clip")
         if self._converted[name] is not None:  # between units of one base unit
             scale, shift = self._converted[name]
-            u = u * scale + shift
+            u *= scale
+            u += shift
         for slot, value in self._overrides[name].items():
             u[slot] = value
         return u
@@ -301,8 +304,8 @@ class FixedStepMaster:
     def _plan(self, comps, h: float) -> list[tuple]:
         """Per component: name, object, decimation, step, its block of :attr:`values` (a view made
         once, so that a component may keep a pointer to it), the sum of its connected outputs (a
-        function: not finite if one is not), gather index, #connected outputs, inputs?, exchanged
-        every base step?"""
+        function: not finite if one is not), gather index, the array its inputs are gathered into
+        (the same at every set), #connected outputs, inputs?, exchanged every base step?"""
         plan = []
         for name, comp, d in comps:
             block, n_out = self.values[self.slices[name]], self.n_connected[name]
@@ -316,6 +319,7 @@ class FixedStepMaster:
                     block,
                     _summer(block[:n_out]),
                     self.sources[name],
+                    self._input_buffers[name],
                     n_out,
                     bool(self.set_names[name]),
                     every,
@@ -337,10 +341,13 @@ class FixedStepMaster:
             for manipulator in manipulators:
                 manipulator.before_step(t, k, self)
             t_next = t0 + (k + 1) * h
-            for name, comp, d, hd, block, connected_sum, src, n_out, has_inputs, every in plan:
+            for name, comp, d, hd, block, connected_sum, src, inputs, n_out, has_inputs, every in plan:
                 due = not k % d
                 if has_inputs and (due or every):
-                    comp.set_values(self._inputs(name) if overrides[name] or converted[name] else values[src])
+                    if overrides[name] or converted[name]:
+                        comp.set_values(self._inputs(name))
+                    else:
+                        comp.set_values(values.take(src, out=inputs, mode="clip"))
                 if due:
                     comp.step(t, hd)
                 if every or not (k + 1) % d:
@@ -364,14 +371,17 @@ class FixedStepMaster:
             self.time, self.step_index = t, k
             for manipulator in manipulators:
                 manipulator.before_step(t, k, self)
-            for name, comp, d, _, _, _, src, _, has_inputs, every in plan:
+            for name, comp, d, _, _, _, src, inputs, _, has_inputs, every in plan:
                 if has_inputs and (every or not k % d):
-                    comp.set_values(self._inputs(name) if overrides[name] or converted[name] else values[src])
+                    if overrides[name] or converted[name]:
+                        comp.set_values(self._inputs(name))
+                    else:
+                        comp.set_values(values.take(src, out=inputs, mode="clip"))
             for _, comp, d, hd, *_ in plan:
                 if not k % d:
                     comp.step(t, hd)
             t_next = t0 + (k + 1) * h
-            for name, comp, d, _, block, connected_sum, _, n_out, _, every in plan:
+            for name, comp, d, _, block, connected_sum, _, _, n_out, _, every in plan:
                 if (k + 1) % d and not every:
                     continue
                 comp.get_values(block)
