@@ -100,7 +100,7 @@ def _run_main(args: argparse.Namespace) -> int:
         print(f"plumecosim: note: {note}", file=sys.stderr)
     observers = [] if args.verbosity < 0 else [ProgressBar(sys.stderr)]
     with claim(args.out) as out:
-        result = FixedStepMaster(system, observers=observers).run(out, seed=args.seed)
+        result = FixedStepMaster(system, observers=observers, csv=True).run(out, seed=args.seed)
     if not result.ok:
         raise CommandError(f"run failed: {result.error} (results up to then in {args.out})", EXIT_RUN_FAILED)
     print(

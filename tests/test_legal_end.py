@@ -44,7 +44,8 @@ signals = ["c.*"]
 @pytest.mark.parametrize("scheme", ["gauss-seidel", "jacobi"])
 def test_discard_with_terminated_ends_the_run_at_the_last_successful_time(tmp_path, counter, scheme):
     build_model(MODELS_DIR / "lag")
-    result = FixedStepMaster(load_system(counter_system(tmp_path, counter, scheme))).run(tmp_path / "out")
+    system = load_system(counter_system(tmp_path, counter, scheme))
+    result = FixedStepMaster(system, csv=True).run(tmp_path / "out")
     assert result.ok and result.status == "terminated" and result.error is None
     assert result.note == "component 'c' ended the run at t = 0.55 s (fmi2Discard with fmi2Terminated)"
     assert_allclose(result.time, [0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.55], atol=1e-12)

@@ -209,7 +209,7 @@ signals = ["lag.y", "src.y"]
 flush_every = 7
 """)
     out = tmp_path / "out"
-    result = FixedStepMaster(load_system(path)).run(out)
+    result = FixedStepMaster(load_system(path), csv=True).run(out)
     assert result.status == "failed"
     assert "src.y" in result.error and "t = 0.5 s" in result.error and "\n" not in result.error
     assert result.time[-1] == pytest.approx(0.49, abs=1e-12)
@@ -266,7 +266,7 @@ interval = 0.2
     system = load_system(path)
     components = system.make_components()
     components["src"] = WithField("src")
-    result = FixedStepMaster(system, components=components).run(tmp_path / "out", seed=7)
+    result = FixedStepMaster(system, components=components, csv=True).run(tmp_path / "out", seed=7)
     assert result.ok
     assert_allclose(result.time, [0, 0.2, 0.4, 0.6, 0.8, 1.0], atol=1e-12)
     header = (tmp_path / "out" / "results.csv").read_text().splitlines()[0]
@@ -281,6 +281,16 @@ interval = 0.2
         assert_allclose(ds["c"].values, [0, 1, 2])
     ds = result.to_dataset()
     assert ds["lag.y"].attrs["units"] == "1" and ds.sizes["time"] == 6
+
+
+def test_a_run_writes_results_csv_only_when_asked(tmp_path, fmus):
+    path = coupled_lags(tmp_path, fmus, 0.01, "gauss-seidel")
+    plain = FixedStepMaster(load_system(path)).run(tmp_path / "plain")
+    asked = FixedStepMaster(load_system(path), csv=True).run(tmp_path / "asked")
+    assert plain.ok and asked.ok and plain.csv_path is None and asked.csv_path == tmp_path / "asked" / "results.csv"
+    assert sorted(p.name for p in (tmp_path / "plain").iterdir()) == ["results.nc"]
+    csv = np.genfromtxt(asked.csv_path, delimiter=",", names=True)
+    assert np.array_equal(csv["time"], asked.time) and np.array_equal(asked.time, plain.time)
 
 
 def test_progress_bar_writes_a_few_lines(tmp_path, fmus):

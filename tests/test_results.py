@@ -76,7 +76,7 @@ def test_writer_output_equals_a_synchronous_write_bit_for_bit(tmp_path):
     names = ["a.x", "b.y,z", "c.w", "d.v"]
     rows = rng.standard_normal((N_STEPS + 1, len(names))) * 10.0 ** rng.integers(-300, 300, (N_STEPS + 1, 4))
     rows[4, 0], rows[5, 1], rows[6, 2], rows[7, 3], rows[8, 0] = np.nan, np.inf, -np.inf, -0.0, 5e-324
-    recorder = Recorder(names, ["m", "1", "s", "1"], N_STEPS, 1, tmp_path, flush_every=7)
+    recorder = Recorder(names, ["m", "1", "s", "1"], N_STEPS, 1, tmp_path, flush_every=7, csv=True)
     master = FakeMaster(len(names))
     master.values[:] = rows[0]
     recorder.on_start(master)
@@ -116,9 +116,8 @@ def test_a_run_writes_the_same_files_in_blocks_as_in_one_write(tmp_path, fmus):
     results = {}
     for flush_every in (7, 10**6):  # 15 hand-overs during the loop, or one at the end
         out = tmp_path / str(flush_every)
-        results[flush_every] = FixedStepMaster(load_system(step_into_lag(tmp_path, fmus, flush_every))).run(
-            out
-        )
+        system = load_system(step_into_lag(tmp_path, fmus, flush_every))
+        results[flush_every] = FixedStepMaster(system, csv=True).run(out)
         assert results[flush_every].ok, results[flush_every].error
     result, names = results[7], list(results[7].signals.dtype.names)
     csv = (tmp_path / "7" / CSV_NAME).read_text()
@@ -144,7 +143,7 @@ def test_a_failed_write_fails_the_run_naming_the_file_and_keeps_the_records(
 
     monkeypatch.setattr(Recorder, method, full_disk_from_the_second_block)
     out = tmp_path / "out"
-    result = FixedStepMaster(load_system(step_into_lag(tmp_path, fmus, 7))).run(out)
+    result = FixedStepMaster(load_system(step_into_lag(tmp_path, fmus, 7)), csv=True).run(out)
     assert result.status == "failed" and not result.ok
     assert f"writing {out / file_name} failed" in result.error and "No space left on device" in result.error
     assert "t = 0.07 s" in result.error and "\n" not in result.error  # the first record not written

@@ -219,8 +219,7 @@ def _run_and_report(
             float(settings.get("realtime_factor", 1.0)), settings.get("on_overrun", "warn"), out_dir
         )
         observers.append(pacer)
-    master = FixedStepMaster(system, observers=observers)
-    master.recorder_options = {"csv": "csv" in keep}
+    master = FixedStepMaster(system, observers=observers, csv="csv" in keep)
     result = master.run(out_dir, seed=seed)
     try:
         return _report(result, system, field_file, out_dir, workers, keep, clock, pacer, scenario)

@@ -16,7 +16,10 @@ files are read by the netCDF library (tests/test_results.py).
 
 from __future__ import annotations
 
+import itertools
+import math
 import os
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -62,18 +65,25 @@ class ClassicFile:
         self.path, self.dimensions, self.attributes = Path(path), dimensions, dict(attributes)
         self.variables, self.count = variables, 0
         self.record = [v for v in variables if v.dimensions and dimensions[v.dimensions[0]] is None]
-        self.fixed = [v for v in variables if v not in self.record]
-        self.record_size = sum(self._size(v) for v in self.record)
+        record = set(map(id, self.record))
+        self.fixed = [v for v in variables if id(v) not in record]
+        #: each variable's shape (a record variable's: of one record) and its size in bytes, by id
+        self._shapes = {
+            id(v): tuple(dimensions[d] for d in (v.dimensions[1:] if id(v) in record else v.dimensions))
+            for v in variables
+        }
+        self._sizes = {id(v): math.prod(self._shapes[id(v)]) * np.dtype(v.kind).itemsize for v in variables}
+        self.record_size = sum(self._sizes[id(v)] for v in self.record)  # f8 and i4: 4-byte aligned
         self.dtype = np.dtype(
             {
                 "names": [v.name for v in self.record],
-                "formats": [(">f8", self._shape(v)) if self._shape(v) else ">f8" for v in self.record],
-                "offsets": list(np.cumsum([0] + [self._size(v) for v in self.record[:-1]])),
+                "formats": [(">f8", self._shapes[id(v)]) if self._shapes[id(v)] else ">f8" for v in self.record],
+                "offsets": list(itertools.accumulate((self._sizes[id(v)] for v in self.record[:-1]), initial=0)),
                 "itemsize": self.record_size,
             }
         )
         self._entries = self._variable_entries()
-        data = b"".join(_fixed_values(v, self._shape(v)) for v in self.fixed)
+        data = b"".join(_fixed_values(v, self._shapes[id(v)]) for v in self.fixed)
         self.data_start = 0
         self.data_start = len(self._header()) + HEADER_ROOM  # the fixed variables' values, then the records
         self.begin = self.data_start + len(data)  # of the records
@@ -119,19 +129,12 @@ class ClassicFile:
             partial.unlink(missing_ok=True)
             raise
 
-    def _shape(self, v: Variable) -> tuple[int, ...]:
-        fixed_dimensions = v.dimensions[1:] if v in self.record else v.dimensions
-        return tuple(self.dimensions[d] for d in fixed_dimensions)
-
-    def _size(self, v: Variable) -> int:
-        return int(np.prod(self._shape(v))) * np.dtype(v.kind).itemsize  # f8 and i4: 4-byte aligned
-
     def _variable_entries(self) -> list[tuple[bytes, int]]:
         """Each variable's header entry but its offset, and its offset from :attr:`data_start`."""
         ids = {name: i for i, name in enumerate(self.dimensions)}
         offsets, position = {}, 0
         for v in [*self.fixed, *self.record]:
-            offsets[v.name], position = position, position + self._size(v)
+            offsets[v.name], position = position, position + self._sizes[id(v)]
         entries = []
         for v in self.variables:
             described = [
@@ -139,7 +142,7 @@ class ClassicFile:
                 _integer(len(v.dimensions)),
                 *(_integer(ids[d]) for d in v.dimensions),
             ]
-            described += [_attributes(v.attributes), _integer(_TYPES[v.kind]), _integer(self._size(v))]
+            described += [_attributes(v.attributes), _integer(_TYPES[v.kind]), _integer(self._sizes[id(v)])]
             entries.append((b"".join(described), offsets[v.name]))
         return entries
 
@@ -176,9 +179,9 @@ def _attributes(attributes: dict) -> bytes:
         if isinstance(value, str):
             kind, encoded, count = _NC_CHAR, value.encode(), len(value.encode())
         elif isinstance(value, int) and not isinstance(value, bool) and -(2**31) <= value < 2**31:
-            kind, encoded, count = _NC_INT, np.array(value, ">i4").tobytes(), 1
+            kind, encoded, count = _NC_INT, struct.pack(">i", value), 1
         elif isinstance(value, int | float) and not isinstance(value, bool):
-            kind, encoded, count = _NC_DOUBLE, np.array(value, ">f8").tobytes(), 1
+            kind, encoded, count = _NC_DOUBLE, struct.pack(">d", value), 1
         else:
             raise ValueError(f"attribute {name}: {value!r}; expected a string or a number")
         parts += [_name(name), _integer(kind), _integer(count), _padded(encoded)]

@@ -293,6 +293,18 @@ EXTENSION_FUNCTIONS: dict[str, list] = {
 }
 
 
+def _unpack(fmu_path: Path, folder: str) -> None:
+    """Extract what an instance of the FMU uses into ``folder``: its model description, binaries and
+    resources (not its sources or documentation)."""
+    from fmpy import extract
+
+    extract(
+        str(fmu_path),
+        folder,
+        include=lambda name: name == "modelDescription.xml" or name.startswith(("binaries/", "resources/")),
+    )
+
+
 def _bind_fmi_functions(dll: ctypes.CDLL) -> dict[str, Any]:
     """The functions of :data:`FMI2_FUNCTIONS` (and those of :data:`EXTENSION_FUNCTIONS` the library
     has) from an FMU's library, declared once from the tables."""
@@ -477,7 +489,6 @@ class FMUComponent(Component):
         raise Terminated(self.name, last.value)
 
     def setup(self, start_time: float, stop_time: float, start_values: dict[str, Any]) -> None:
-        from fmpy import extract
         from fmpy.fmi2 import (
             FMU2Slave,
             defaultCallbacks,
@@ -491,7 +502,7 @@ class FMUComponent(Component):
         try:
             if self._unpacked is None:
                 self._unzip_dir = tempfile.mkdtemp(prefix=f"plumecosim-{self.name}-")
-                extract(str(self.fmu_path), self._unzip_dir)
+                _unpack(self.fmu_path, self._unzip_dir)
         except OSError as error:  # a full disk or a file size limit
             raise FMIError(
                 self.name,
@@ -629,12 +640,10 @@ class FMUComponent(Component):
     def _unpack_once(self, reuse: RunReuse) -> _Unpacked:
         import hashlib
 
-        from fmpy import extract
-
         digest = hashlib.sha256(self.fmu_path.read_bytes()).hexdigest()
         if digest not in reuse.unpacked:
             folder = tempfile.mkdtemp(prefix=f"plumecosim-{self.fmu_path.stem}-")
-            extract(str(self.fmu_path), folder)
+            _unpack(self.fmu_path, folder)
             description = model_description(self.fmu_path)
             reuse.unpacked[digest] = _Unpacked(folder, description, fmu_variables(self.fmu_path))
         return reuse.unpacked[digest]
@@ -757,6 +766,42 @@ class FMUComponent(Component):
             status = self._set_fn[b.type](self._c, b.refs_p, b.n, b.buffer_p)
             if status:
                 self._check(status, f"fmi2Set{b.type}{self._mode}")
+
+    def native_exchange(self) -> tuple | None:
+        """What the master's C step (:mod:`plumecosim.runtime.stepper`) calls: the instance, the
+        addresses of ``fmi2SetReal`` and ``fmi2DoStep``, the inputs' value references (a uint32 array),
+        and per batch of outputs of one type its ``fmi2Get*`` address, value references, positions
+        (None: reals read in order into the block) and buffer; None unless the inputs are reals in order."""
+        if self._set and self._set_whole is None:
+            return None
+        address = ctypes.cast  # a function's address
+        gets = [
+            (
+                address(self._get_fn[b.type], ctypes.c_void_p).value,
+                b.refs,
+                None if b.type == "Real" and b.contiguous else b.positions.astype(np.int64),
+                b.buffer,
+            )
+            for b in self._get
+        ]
+        return (
+            self._c,
+            address(self._fn["fmi2SetReal"], ctypes.c_void_p).value,
+            address(self._do_step, ctypes.c_void_p).value,
+            self._set_whole.refs if self._set else np.zeros(0, dtype=np.uint32),
+            gets,
+        )
+
+    def native_failed(self, call: str, status: int, t: float, batch: int = 0) -> None:
+        """Raise what :meth:`set_values`, :meth:`step` or :meth:`get_values` (``call``: "set",
+        "step", "get", with the index of its batch of outputs) raises for the FMI ``status`` the C step
+        had at time ``t``."""
+        if call == "step":
+            self.time = t
+            if status == 2:
+                self._raise_if_terminated()
+        function = {"set": "fmi2SetReal", "step": "fmi2DoStep"}.get(call) or f"fmi2Get{self._get[batch].type}"
+        self._check(status, function)
 
     def step(self, t: float, h: float) -> None:
         self.time = t

@@ -62,6 +62,9 @@ class FixedStepMaster:
         Extra observers (progress, pacing), called after the recorder.
     manipulators : list of Manipulator
         Scenario events and overrides.
+    csv : bool
+        Write ``results.csv`` (the FMI Cross-Check CSV) beside ``results.nc`` when the run records
+        into a folder.
     """
 
     def __init__(
@@ -70,11 +73,15 @@ class FixedStepMaster:
         components: dict[str, Component] | None = None,
         observers: list[Observer] | None = None,
         manipulators: list[Manipulator] | None = None,
+        csv: bool = False,
     ):
         self.system = system
+        self.csv = csv
         self.components = components if components is not None else system.make_components()
         self.observers: list[Observer] = list(observers or [])
         self.manipulators: list[Manipulator] = list(manipulators or [])
+        #: take the stepping loop's base step in C when the components allow (see _run_natively)
+        self.native = True
         names = list(system.components)
         edges = [(c.source, c.target) for c in system.connections]
         if system.scheme == "jacobi":
@@ -89,8 +96,6 @@ class FixedStepMaster:
         self.wall_time = 0.0
         self.time = system.start
         self.step_index = 0
-        #: Extra keyword arguments of the run's :class:`~plumecosim.runtime.results.Recorder` (csv)
-        self.recorder_options: dict = {}
         self._build_maps()
 
     def _build_maps(self) -> None:
@@ -205,7 +210,7 @@ class FixedStepMaster:
             {f"{c}.{n}": v.description for c, vs in system.variables.items() for n, v in vs.items()},
             t0,
             h,
-            **self.recorder_options,
+            self.csv,
         )
         observers: list[Observer] = [recorder, *self.observers]
         comps = [(name, self.components[name], system.components[name].decimation) for name in self.order]
@@ -335,6 +340,8 @@ class FixedStepMaster:
             self.manipulators,
         )
         plan = self._plan(comps, h)
+        if self._run_natively(plan, False, t0, h, n_steps, observers):
+            return
         for k in range(n_steps):
             t = t0 + k * h
             self.time, self.step_index = t, k
@@ -366,6 +373,8 @@ class FixedStepMaster:
             self.manipulators,
         )
         plan = self._plan(comps, h)
+        if self._run_natively(plan, True, t0, h, n_steps, observers):
+            return
         for k in range(n_steps):
             t = t0 + k * h
             self.time, self.step_index = t, k
@@ -390,6 +399,43 @@ class FixedStepMaster:
             self.time, self.step_index = t_next, k + 1
             for observer in observers:
                 observer.on_step(t_next, k + 1, self)
+
+    def _run_natively(
+        self, plan: list[tuple], jacobi: bool, t0: float, h: float, n_steps: int, observers: list[Observer]
+    ) -> bool:
+        """Run the stepping loop with its base step in C (:mod:`plumecosim.runtime.stepper`) and return
+        True, or return False at once if it cannot: a component is not an FMU whose inputs are reals
+        in order, a manipulator may change the inputs, or an input is held."""
+        if not self.native or self.manipulators or any(self._overrides.values()):
+            return False
+        from plumecosim.runtime.stepper import NativeStep
+
+        native = NativeStep.for_plan(plan, self.values, self._converted, jacobi)
+        if native is None:
+            return False
+        failure = None
+        try:
+            for k in range(n_steps):
+                t = t0 + k * h
+                self.time, self.step_index = t, k
+                failure = native.step(k, t)
+                if failure is not None:
+                    break
+                t_next = t0 + (k + 1) * h
+                self.time, self.step_index = t_next, k + 1
+                for observer in observers:
+                    observer.on_step(t_next, k + 1, self)
+        finally:
+            native.set_times(t0, h, self.step_index, failure)
+        if failure is not None:
+            at, call, status, batch = failure
+            name, comp = plan[at][0], plan[at][1]
+            if call == "not finite":
+                t_next = t0 + (self.step_index + 1) * h
+                self._read(name, comp, t_next)  # raises, naming the output
+                raise MasterError(f"component '{name}': an output is not finite at t = {t_next:.9g} s")
+            comp.native_failed(call, status, self.time, batch)
+        return True
 
     def _write_extra(self, out_dir: Path) -> list[Path]:
         paths = []

@@ -4,7 +4,8 @@ The :class:`Recorder` is an observer of the master. Every ``decimation``-th step
 recorded signals (one fancy-index gather from the master's value array) into a preallocated
 buffer; every ``flush_every`` records it hands a copy of the new block to a background writer
 thread, so the stepping loop never waits for the disk. The writer appends the blocks to
-``results.csv`` and ``results.nc`` and flushes both, so a run killed half-way leaves readable files.
+``results.nc`` (and to ``results.csv`` when asked) and flushes, so a run killed half-way leaves
+readable files.
 
 ``results.csv`` follows the CSV rules of the FMI Cross-Check (appendix B): comma separated, time in
 the first column, the header's names quoted with double quotes, numbers as C floating-point
@@ -290,7 +291,7 @@ class Recorder:
         descriptions: dict[str, str] | None = None,
         start: float | None = None,
         step: float | None = None,
-        csv: bool = True,
+        csv: bool = False,
     ):
         self.csv = csv
         self.names = names
@@ -345,7 +346,7 @@ class Recorder:
         tick = t if self._ticks is None else self._ticks(k)
         # the exact decimal tick; a run ended early (fmi2Terminated) records its own last time
         self.time[i] = tick if abs(tick - t) <= 1e-9 * max(1.0, abs(t)) else t
-        np.take(master.values, self.index, out=self.data[i])  # one copy, no temporary
+        master.values.take(self.index, out=self.data[i])  # one copy, no temporary
         self.count = i + 1
         if self.count - self.queued >= self.flush_every:
             self.flush()

@@ -1,0 +1,156 @@
+"""The master's base step in C (``stepper.c``) when every component is an FMU whose inputs are reals in order.
+
+:class:`FixedStepMaster` calls :meth:`NativeStep.step` once a base step instead of a gather, an
+``fmi2SetReal``, an ``fmi2DoStep`` and an ``fmi2GetReal`` per component from Python; observers are
+called after each step as in the Python loop. The C code does the loop's operations in its order, so
+a run gives the same bits either way (``tests/test_master.py``). The library is compiled on first
+use into the FMUs' folder (:data:`plumecosim.paths.FMUS_DIR`), named by the digest of its source and
+flags; without a C compiler the master runs its Python loop.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import hashlib
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+SOURCE = Path(__file__).with_name("stepper.c")
+FLAGS = ["-ffp-contract=off"]  # a unit conversion is a product then a sum, as numpy does it
+#: the call a failure came from (stepper.c's CALL_*)
+CALLS = {1: "set", 2: "step", 3: "get", 4: "not finite"}
+
+_I64 = ctypes.c_int64
+_P = ctypes.c_void_p
+
+
+class _Batch(ctypes.Structure):
+    _fields_ = [
+        ("get", _P),
+        ("refs", _P),
+        ("positions", _P),
+        ("buffer", _P),
+        ("n", _I64),
+        ("integer", _I64),
+    ]
+
+
+class _Unit(ctypes.Structure):
+    _fields_ = [
+        ("instance", _P),
+        ("set_real", _P),
+        ("do_step", _P),
+        ("input_refs", _P),
+        ("sources", _P),
+        ("inputs", _P),
+        ("scale", _P),
+        ("shift", _P),
+        ("outputs", _P),
+        ("gets", _Batch * 3),
+        ("n_gets", _I64),
+        ("n_inputs", _I64),
+        ("n_connected", _I64),
+        ("decimation", _I64),
+        ("every", _I64),
+        ("h", ctypes.c_double),
+    ]
+
+
+class _Failure(ctypes.Structure):
+    _fields_ = [("unit", _I64), ("call", _I64), ("batch", _I64), ("status", _I64)]
+
+
+@functools.cache
+def _step_function():
+    """``plumecosim_step`` from the library (compiled here if need be), or None without a compiler."""
+    from plumecosim.paths import FMUS_DIR
+    from plumecosim.toolchain.build import CFLAGS, BuildError, _compile
+
+    digest = hashlib.sha256(SOURCE.read_bytes() + " ".join(CFLAGS + FLAGS).encode()).hexdigest()[:16]
+    library = FMUS_DIR / f"stepper-{digest}.so"
+    if not library.is_file():
+        FMUS_DIR.mkdir(parents=True, exist_ok=True)
+        handle, partial = tempfile.mkstemp(prefix=".stepper-", suffix=".so", dir=FMUS_DIR)
+        os.close(handle)
+        try:
+            _compile("stepper", [SOURCE], SOURCE.parent, Path(partial), FLAGS)
+            os.replace(partial, library)  # whole or not at all, whoever else compiles it meanwhile
+        except (BuildError, OSError):
+            return None
+        finally:
+            Path(partial).unlink(missing_ok=True)
+    function = ctypes.CDLL(str(library)).plumecosim_step
+    function.argtypes = [ctypes.POINTER(_Unit), _I64, _P, _I64, ctypes.c_double, _I64, ctypes.POINTER(_Failure)]
+    function.restype = ctypes.c_int
+    return function
+
+
+class NativeStep:
+    """The base step of a planned loop (``FixedStepMaster._plan``) in C; build with :meth:`for_plan`."""
+
+    def __init__(self, function, units: ctypes.Array, keep: list, values: np.ndarray, jacobi: bool, plan):
+        self._function, self._units, self._keep = function, units, keep  # keep: arrays the units point into
+        self._values, self._jacobi, self._plan = values.ctypes.data, int(jacobi), plan
+        self._failure = _Failure()
+        self._failure_p = ctypes.pointer(self._failure)
+
+    @classmethod
+    def for_plan(cls, plan: list[tuple], values: np.ndarray, converted: dict, jacobi: bool) -> NativeStep | None:
+        """The C step of ``plan`` over ``values``, or None if a component is not an FMU whose inputs
+        are reals in order (or no compiler is at hand)."""
+        from plumecosim.runtime.components import FMUComponent
+
+        exchanges = [comp.native_exchange() if type(comp) is FMUComponent else None for _, comp, *_ in plan]
+        if any(e is None for e in exchanges):
+            return None
+        function = _step_function()
+        if function is None:
+            return None
+        units, keep = (_Unit * len(plan))(), []
+        for unit, entry, exchange in zip(units, plan, exchanges, strict=True):
+            name, _, d, hd, block, _, src, inputs, n_out, _, every = entry
+            instance, set_real, do_step, input_refs, gets = exchange
+            sources = np.ascontiguousarray(src, dtype=np.int64)
+            keep += [sources, input_refs, gets]
+            unit.instance, unit.set_real, unit.do_step = instance, set_real, do_step
+            unit.input_refs, unit.sources, unit.inputs = input_refs.ctypes.data, sources.ctypes.data, inputs.ctypes.data
+            unit.outputs = block.ctypes.data
+            for batch, (get, refs, positions, buffer) in zip(unit.gets, gets, strict=False):
+                batch.get, batch.refs, batch.buffer, batch.n = get, refs.ctypes.data, buffer.ctypes.data, len(refs)
+                batch.positions = None if positions is None else positions.ctypes.data
+                batch.integer = int(buffer.dtype != np.float64)
+            if converted[name] is not None:
+                scale, shift = (np.ascontiguousarray(a, dtype=np.float64) for a in converted[name])
+                keep += [scale, shift]
+                unit.scale, unit.shift = scale.ctypes.data, shift.ctypes.data
+            unit.n_gets, unit.n_inputs, unit.n_connected = len(gets), len(sources), n_out
+            unit.decimation, unit.every, unit.h = d, int(every), hd
+        return cls(function, units, keep, values, jacobi, plan)
+
+    def step(self, k: int, t: float) -> tuple[int, str, int, int] | None:
+        """Base step ``k`` at ``t``; None, or what failed: (the plan's index, the call, the FMI status,
+        the batch of a get: 0 its reals, then its integers, then its booleans, those it has)."""
+        if self._function(self._units, len(self._units), self._values, k, t, self._jacobi, self._failure_p):
+            f = self._failure
+            return f.unit, CALLS[f.call], f.status, f.batch
+        return None
+
+    def set_times(self, t0: float, h: float, k: int, failure: tuple | None = None) -> None:
+        """Give each component the time of its last step, as its own ``step`` would have (base steps
+        ``0 .. k-1`` done, and of step ``k`` what came before ``failure``)."""
+        for q, (_, comp, d, *_) in enumerate(self._plan):
+            last = (k - 1) // d * d if k > 0 else None
+            if failure is not None and not k % d and self._stepped(q, *failure[:2]):
+                last = k
+            if last is not None:
+                comp.time = t0 + last * h
+
+    def _stepped(self, q: int, at: int, call: str) -> bool:
+        """Whether component ``q`` of the plan had its step called when component ``at`` failed in ``call``."""
+        if self._jacobi:  # every set, then every step, then every get
+            return call != "set" and (call != "step" or q <= at)
+        return q < at or (q == at and call != "set")
