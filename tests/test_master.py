@@ -287,7 +287,12 @@ def test_a_run_writes_results_csv_only_when_asked(tmp_path, fmus):
     path = coupled_lags(tmp_path, fmus, 0.01, "gauss-seidel")
     plain = FixedStepMaster(load_system(path)).run(tmp_path / "plain")
     asked = FixedStepMaster(load_system(path), csv=True).run(tmp_path / "asked")
-    assert plain.ok and asked.ok and plain.csv_path is None and asked.csv_path == tmp_path / "asked" / "results.csv"
+    assert (
+        plain.ok
+        and asked.ok
+        and plain.csv_path is None
+        and asked.csv_path == tmp_path / "asked" / "results.csv"
+    )
     assert sorted(p.name for p in (tmp_path / "plain").iterdir()) == ["results.nc"]
     csv = np.genfromtxt(asked.csv_path, delimiter=",", names=True)
     assert np.array_equal(csv["time"], asked.time) and np.array_equal(asked.time, plain.time)

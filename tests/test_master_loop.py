@@ -1,8 +1,10 @@
-"""The master's stepping loop against a plain one written from the call-order contract
-(:class:`~plumecosim.runtime.components.Component`, step 5): Case 1's results are equal bit for bit."""
+"""The master's stepping loops, its base step in C and in Python, against a plain one written from the
+call-order contract (:class:`~plumecosim.runtime.components.Component`, step 5): Case 1's results are
+equal bit for bit; and what the C step does when an FMU fails."""
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 
 import numpy as np
@@ -62,11 +64,17 @@ def case1(tmp_path: Path, scheme: str, plume: str) -> Path:
     return apply_overrides(load_system(path), ["experiment.stop=5", f'experiment.scheme="{scheme}"'])
 
 
+@pytest.mark.parametrize("native", [True, False], ids=["C step", "Python loop"])
 @pytest.mark.parametrize("scheme", ["gauss-seidel", "jacobi"])
 @pytest.mark.parametrize("plume", ["", "decimation = 4\n", "decimation = 4\nexchange_every_step = true\n"])
-def test_case1_results_equal_those_of_the_plain_loop_bit_for_bit(fmus, tmp_path, scheme, plume):
+def test_case1_results_equal_those_of_the_plain_loop_bit_for_bit(fmus, tmp_path, scheme, plume, native):
     system = case1(tmp_path, scheme, plume)
-    ours, plain = FixedStepMaster(system).run(), PlainMaster(system).run()
+    master = FixedStepMaster(system)
+    master.native = native
+    ours, plain = master.run(), PlainMaster(system).run()
+    assert (
+        master.stepped_natively == native
+    )  # Case 1's FMUs take the C step, the sensor's integer outputs too
     assert ours.ok and plain.ok, (ours.error, plain.error)
     assert len(ours.time) == 101 and np.array_equal(ours.time, plain.time)
     for name in ours.signals.dtype.names:
@@ -90,7 +98,135 @@ def test_the_master_refills_one_input_array_per_component(fmus, tmp_path, scheme
         original(self, values)
 
     monkeypatch.setattr(FMUComponent, "set_values", spy)
-    assert FixedStepMaster(case1(tmp_path, scheme, "")).run().ok
+    master = FixedStepMaster(case1(tmp_path, scheme, ""))
+    master.native = False  # the Python loop's calls (the C step sets from the same arrays)
+    assert master.run().ok
     assert sorted(passed) == ["controller", "plume", "sensor", "usv"]
     assert all(all(a is arrays[0] for a in arrays) and len(arrays) > 100 for arrays in passed.values())
     assert len(set(firsts["controller"])) > 10  # refilled: its first input (a reading) changes
+
+
+def run_both_ways(system):
+    """The run with its base step in C and in Python; asserts that the first took the C step."""
+    results = []
+    for native in (True, False):
+        master = FixedStepMaster(system)
+        master.native = native
+        results.append(master.run())
+        assert master.stepped_natively == native
+    return results
+
+
+def assert_same_outcome(a, b):
+    assert (a.status, a.error, a.note, a.steps) == (b.status, b.error, b.note, b.steps)
+    assert np.array_equal(a.time, b.time)
+    for name in a.signals.dtype.names:
+        assert np.array_equal(a[name], b[name], equal_nan=True), name
+
+
+def system_file(tmp_path: Path, text: str):
+    path = tmp_path / "system.toml"
+    path.write_text(text)
+    return load_system(path)
+
+
+@pytest.mark.parametrize("scheme", ["gauss-seidel", "jacobi"])
+def test_the_c_step_stops_at_an_output_that_is_not_finite_as_the_python_loop(fmus, tmp_path, scheme):
+    system = system_file(
+        tmp_path,
+        f"""
+connections = ["a.y -> b.u", "b.y -> a.u"]
+[experiment]
+stop = 5.0
+step = 0.1
+scheme = "{scheme}"
+[components.a]
+fmu = "{fmus / "Lag.fmu"}"
+parameters = {{ T = 0.2, gain = 1e30, x0 = 1.0 }}
+[components.b]
+fmu = "{fmus / "Lag.fmu"}"
+parameters = {{ T = 0.2, gain = 1e30 }}
+""",
+    )
+    native, python = run_both_ways(system)
+    assert native.status == "failed" and "is not finite; the run stops" in native.error
+    assert 1 < native.steps < 50  # it grew for some steps first
+    assert_same_outcome(native, python)
+
+
+@pytest.mark.parametrize("scheme", ["gauss-seidel", "jacobi"])
+def test_the_c_step_ends_a_run_an_fmu_terminates_as_the_python_loop(fmus, tmp_path, scheme):
+    from plumecosim.toolchain.build import MODELS_DIR, build_model
+
+    counter, _ = build_model(MODELS_DIR / "counter")
+    system = system_file(
+        tmp_path,
+        f"""
+[experiment]
+stop = 1.0
+step = 0.1
+scheme = "{scheme}"
+[components.c]
+fmu = "{counter}"
+parameters = {{ stop_at = 0.55 }}
+[components.lag]
+fmu = "{fmus / "Lag.fmu"}"
+[record]
+signals = ["c.*", "lag.y"]
+""",
+    )
+    native, python = run_both_ways(system)
+    assert native.status == "terminated" and "ended the run at t = 0.55 s" in native.note
+    assert native.time[-1] == pytest.approx(0.55) and native["c.steps"][-2] == 5  # integers read back
+    assert_same_outcome(native, python)
+
+
+@pytest.mark.parametrize("decimation", [1, 4])
+def test_the_c_step_fails_a_run_at_an_fmu_error_as_the_python_loop(fmus, tmp_path, decimation):
+    system = system_file(
+        tmp_path,
+        f"""
+[experiment]
+stop = 1.0
+step = 0.05
+[components.plume]
+fmu = "{fmus / "Plume.fmu"}"
+decimation = {decimation}
+[components.plume.parameters]
+x_min = -5.0
+x_max = 5.0
+y_min = -5.0
+y_max = 5.0
+source_x = 0.0
+transport_period = 1e-5
+""",
+    )
+    native, python = run_both_ways(system)
+    assert native.status == "failed" and "fmi2DoStep" in native.error and "transport_period" in native.error
+    assert_same_outcome(native, python)
+
+
+def test_the_c_step_is_compiled_on_first_use_and_without_a_compiler_the_loop_is_python(
+    fmus, tmp_path, monkeypatch
+):
+    from plumecosim.runtime import stepper
+
+    system = case1(tmp_path, "gauss-seidel", "")
+    cache = tmp_path / "cache"
+    monkeypatch.setattr("plumecosim.paths.FMUS_DIR", cache)
+    monkeypatch.setenv("CC", "no-such-compiler")
+    stepper._step_function.cache_clear()
+    try:
+        python = FixedStepMaster(system)
+        first = python.run()
+        assert first.ok and not python.stepped_natively
+        assert list(cache.iterdir()) == []  # no partial library left
+        monkeypatch.delenv("CC")
+        stepper._step_function.cache_clear()
+        native = FixedStepMaster(system)
+        assert_same_outcome(native.run(), first)
+        assert native.stepped_natively and [p.name for p in cache.iterdir()] == [
+            f"stepper-{hashlib.sha256(stepper.SOURCE.read_bytes()).hexdigest()[:16]}.so"
+        ]
+    finally:
+        stepper._step_function.cache_clear()  # the next test finds the library in the FMUs' folder again

@@ -77,8 +77,12 @@ class ClassicFile:
         self.dtype = np.dtype(
             {
                 "names": [v.name for v in self.record],
-                "formats": [(">f8", self._shapes[id(v)]) if self._shapes[id(v)] else ">f8" for v in self.record],
-                "offsets": list(itertools.accumulate((self._sizes[id(v)] for v in self.record[:-1]), initial=0)),
+                "formats": [
+                    (">f8", self._shapes[id(v)]) if self._shapes[id(v)] else ">f8" for v in self.record
+                ],
+                "offsets": list(
+                    itertools.accumulate((self._sizes[id(v)] for v in self.record[:-1]), initial=0)
+                ),
                 "itemsize": self.record_size,
             }
         )

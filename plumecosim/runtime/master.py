@@ -82,6 +82,8 @@ class FixedStepMaster:
         self.manipulators: list[Manipulator] = list(manipulators or [])
         #: take the stepping loop's base step in C when the components allow (see _run_natively)
         self.native = True
+        #: whether the last run did (else its loop was Python's)
+        self.stepped_natively = False
         names = list(system.components)
         edges = [(c.source, c.target) for c in system.connections]
         if system.scheme == "jacobi":
@@ -216,6 +218,7 @@ class FixedStepMaster:
         comps = [(name, self.components[name], system.components[name].decimation) for name in self.order]
         started = wall_clock.perf_counter()
         self.status, self.error, self.time, self.step_index = "running", None, t0, 0
+        self.stepped_natively = False
         observers_started: list[Observer] = []
         self._report_initialization(comps, observers)
         try:
@@ -405,14 +408,20 @@ class FixedStepMaster:
     ) -> bool:
         """Run the stepping loop with its base step in C (:mod:`plumecosim.runtime.stepper`) and return
         True, or return False at once if it cannot: a component is not an FMU whose inputs are reals
-        in order, a manipulator may change the inputs, or an input is held."""
-        if not self.native or self.manipulators or any(self._overrides.values()):
+        in order, a connection converts units, a manipulator may change the inputs or an input is held."""
+        if (
+            not self.native
+            or self.manipulators
+            or any(self._overrides.values())
+            or any(self._converted.values())
+        ):
             return False
         from plumecosim.runtime.stepper import NativeStep
 
-        native = NativeStep.for_plan(plan, self.values, self._converted, jacobi)
+        native = NativeStep.for_plan(plan, self.values, jacobi)
         if native is None:
             return False
+        self.stepped_natively = True
         failure = None
         try:
             for k in range(n_steps):

@@ -1,10 +1,8 @@
 /* One base step of the master's stepping loop in C, for components that are all FMUs exchanging reals
  * in order (plumecosim/runtime/stepper.py): the Python loop makes one call a step instead of three FMI
  * calls and a gather per component. The operations are those of FixedStepMaster's loops, in the same
- * order, so the results are the same bits: each input gathered from the master's value array (then
- * scaled and shifted, when its connection converts units), set, the step, the outputs read back into
- * the value array and the connected ones checked to be finite. Compiled with -ffp-contract=off: a
- * conversion is a product then a sum, as numpy does it. */
+ * order, so the results are the same bits: each input gathered from the master's value array, set, the
+ * step, the outputs read back into the value array and the connected ones checked to be finite. */
 #include <math.h>
 #include <stddef.h>
 #include <stdint.h>
@@ -30,7 +28,6 @@ typedef struct {
     const unsigned int *input_refs;
     const int64_t *sources;      /* each input's position in the value array */
     double *inputs;              /* where the inputs are gathered */
-    const double *scale, *shift; /* per input; NULL: no conversion */
     double *outputs;             /* the component's block of the value array */
     Batch gets[3];
     int64_t n_gets, n_inputs, n_connected, decimation;
@@ -52,11 +49,6 @@ static int fail(Failure *failure, int64_t unit, int64_t call, int64_t batch, int
 
 static int set_inputs(Unit *u, const double *values) {
     for (int64_t i = 0; i < u->n_inputs; i++) u->inputs[i] = values[u->sources[i]];
-    if (u->scale)
-        for (int64_t i = 0; i < u->n_inputs; i++) {
-            u->inputs[i] *= u->scale[i];
-            u->inputs[i] += u->shift[i];
-        }
     return u->set_real(u->instance, u->input_refs, (size_t)u->n_inputs, u->inputs);
 }
 

@@ -4,8 +4,8 @@
 ``fmi2SetReal``, an ``fmi2DoStep`` and an ``fmi2GetReal`` per component from Python; observers are
 called after each step as in the Python loop. The C code does the loop's operations in its order, so
 a run gives the same bits either way (``tests/test_master.py``). The library is compiled on first
-use into the FMUs' folder (:data:`plumecosim.paths.FMUS_DIR`), named by the digest of its source and
-flags; without a C compiler the master runs its Python loop.
+use into the FMUs' folder (:data:`plumecosim.paths.FMUS_DIR`), named by the digest of its source;
+without a C compiler the master runs its Python loop.
 """
 
 from __future__ import annotations
@@ -20,7 +20,6 @@ from pathlib import Path
 import numpy as np
 
 SOURCE = Path(__file__).with_name("stepper.c")
-FLAGS = ["-ffp-contract=off"]  # a unit conversion is a product then a sum, as numpy does it
 #: the call a failure came from (stepper.c's CALL_*)
 CALLS = {1: "set", 2: "step", 3: "get", 4: "not finite"}
 
@@ -47,8 +46,6 @@ class _Unit(ctypes.Structure):
         ("input_refs", _P),
         ("sources", _P),
         ("inputs", _P),
-        ("scale", _P),
-        ("shift", _P),
         ("outputs", _P),
         ("gets", _Batch * 3),
         ("n_gets", _I64),
@@ -68,23 +65,31 @@ class _Failure(ctypes.Structure):
 def _step_function():
     """``plumecosim_step`` from the library (compiled here if need be), or None without a compiler."""
     from plumecosim.paths import FMUS_DIR
-    from plumecosim.toolchain.build import CFLAGS, BuildError, _compile
 
-    digest = hashlib.sha256(SOURCE.read_bytes() + " ".join(CFLAGS + FLAGS).encode()).hexdigest()[:16]
-    library = FMUS_DIR / f"stepper-{digest}.so"
+    library = FMUS_DIR / f"stepper-{hashlib.sha256(SOURCE.read_bytes()).hexdigest()[:16]}.so"
     if not library.is_file():
+        from plumecosim.toolchain.build import BuildError, compile_library  # 0.1 s of imports: only here
+
         FMUS_DIR.mkdir(parents=True, exist_ok=True)
         handle, partial = tempfile.mkstemp(prefix=".stepper-", suffix=".so", dir=FMUS_DIR)
         os.close(handle)
         try:
-            _compile("stepper", [SOURCE], SOURCE.parent, Path(partial), FLAGS)
+            compile_library("stepper", [SOURCE], SOURCE.parent, Path(partial), [])
             os.replace(partial, library)  # whole or not at all, whoever else compiles it meanwhile
         except (BuildError, OSError):
             return None
         finally:
             Path(partial).unlink(missing_ok=True)
     function = ctypes.CDLL(str(library)).plumecosim_step
-    function.argtypes = [ctypes.POINTER(_Unit), _I64, _P, _I64, ctypes.c_double, _I64, ctypes.POINTER(_Failure)]
+    function.argtypes = [
+        ctypes.POINTER(_Unit),
+        _I64,
+        _P,
+        _I64,
+        ctypes.c_double,
+        _I64,
+        ctypes.POINTER(_Failure),
+    ]
     function.restype = ctypes.c_int
     return function
 
@@ -99,7 +104,7 @@ class NativeStep:
         self._failure_p = ctypes.pointer(self._failure)
 
     @classmethod
-    def for_plan(cls, plan: list[tuple], values: np.ndarray, converted: dict, jacobi: bool) -> NativeStep | None:
+    def for_plan(cls, plan: list[tuple], values: np.ndarray, jacobi: bool) -> NativeStep | None:
         """The C step of ``plan`` over ``values``, or None if a component is not an FMU whose inputs
         are reals in order (or no compiler is at hand)."""
         from plumecosim.runtime.components import FMUComponent
@@ -112,21 +117,26 @@ class NativeStep:
             return None
         units, keep = (_Unit * len(plan))(), []
         for unit, entry, exchange in zip(units, plan, exchanges, strict=True):
-            name, _, d, hd, block, _, src, inputs, n_out, _, every = entry
+            _, _, d, hd, block, _, src, inputs, n_out, _, every = entry
             instance, set_real, do_step, input_refs, gets = exchange
             sources = np.ascontiguousarray(src, dtype=np.int64)
             keep += [sources, input_refs, gets]
             unit.instance, unit.set_real, unit.do_step = instance, set_real, do_step
-            unit.input_refs, unit.sources, unit.inputs = input_refs.ctypes.data, sources.ctypes.data, inputs.ctypes.data
+            unit.input_refs, unit.sources, unit.inputs = (
+                input_refs.ctypes.data,
+                sources.ctypes.data,
+                inputs.ctypes.data,
+            )
             unit.outputs = block.ctypes.data
             for batch, (get, refs, positions, buffer) in zip(unit.gets, gets, strict=False):
-                batch.get, batch.refs, batch.buffer, batch.n = get, refs.ctypes.data, buffer.ctypes.data, len(refs)
+                batch.get, batch.refs, batch.buffer, batch.n = (
+                    get,
+                    refs.ctypes.data,
+                    buffer.ctypes.data,
+                    len(refs),
+                )
                 batch.positions = None if positions is None else positions.ctypes.data
                 batch.integer = int(buffer.dtype != np.float64)
-            if converted[name] is not None:
-                scale, shift = (np.ascontiguousarray(a, dtype=np.float64) for a in converted[name])
-                keep += [scale, shift]
-                unit.scale, unit.shift = scale.ctypes.data, shift.ctypes.data
             unit.n_gets, unit.n_inputs, unit.n_connected = len(gets), len(sources), n_out
             unit.decimation, unit.every, unit.h = d, int(every), hd
         return cls(function, units, keep, values, jacobi, plan)
@@ -150,7 +160,7 @@ class NativeStep:
                 comp.time = t0 + last * h
 
     def _stepped(self, q: int, at: int, call: str) -> bool:
-        """Whether component ``q`` of the plan had its step called when component ``at`` failed in ``call``."""
+        """Whether component ``q`` of the plan had its step called when ``at`` failed in ``call``."""
         if self._jacobi:  # every set, then every step, then every get
             return call != "set" and (call != "step" or q <= at)
         return q < at or (q == at and call != "set")

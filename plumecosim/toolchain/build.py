@@ -165,7 +165,7 @@ def _build_model(
         if on_compile is not None:
             on_compile(table.name)
         binary = Path(tmp) / f"{table.name}.so"
-        _compile(table.name, [src / f for f in c_files], src, binary, table.cflags)
+        compile_library(table.name, [src / f for f in c_files], src, binary, table.cflags)
         partial = fmus_dir / f".{table.name}.fmu.partial"
         with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as fmu:
             fmu.writestr("modelDescription.xml", description)
@@ -178,7 +178,16 @@ def _build_model(
     return fmu_path, True
 
 
-def _compile(name: str, c_files: list[Path], include_dir: Path, binary: Path, flags: list[str]) -> None:
+def compile_library(
+    name: str, c_files: list[Path], include_dir: Path, binary: Path, flags: list[str]
+) -> None:
+    """Compile ``c_files`` into the shared library ``binary`` (:data:`CFLAGS` and ``flags``).
+
+    Raises
+    ------
+    BuildError
+        Naming ``name``: no compiler, or the compiler's first errors.
+    """
     gcc = shutil.which(os.environ.get("CC", "gcc"))
     if gcc is None:
         raise BuildError(f"{name}: C compiler '{os.environ.get('CC', 'gcc')}' not found on PATH; install gcc")
