@@ -6,7 +6,9 @@ stepping loop and of the whole run (with the plume's 120 s spin-up at initializa
 part as a share of the loop. Baseline in the same run: the bare FMU calls alone. The recorder's
 part of the master's share is printed too: its calls in the loop (row copies, every
 ``flush_every`` records a block's hand-over to its writer thread; the longest call is the loop's
-stall) and its wait at the end for the writer to finish the files.
+stall) and its wait at the end for the writer to finish the files. The wrapped components do not
+take the master's C step (``plumecosim.runtime.stepper``): the shares are those of its Python loop,
+and the last line gives the same run's loop with the C step, unwrapped.
 
     python bench/bench_case1.py
 """
@@ -101,13 +103,22 @@ def run_once(out: Path) -> tuple[float, float, dict[str, float], float, tuple[fl
     return total, clock.seconds, parts, system.stop - system.start, recorder
 
 
+def native_loop_seconds(out: Path) -> float:
+    """The stepping loop's wall time of the same run with the master's C step (components unwrapped)."""
+    clock = LoopClock({})
+    master = FixedStepMaster(apply_overrides(load_system(SCENARIO), []), observers=[clock])
+    assert master.run(out).ok and master.stepped_natively
+    return clock.seconds
+
+
 def main() -> None:
     build_all()
     master_module.Recorder = TimedRecorder
-    runs = []
+    runs, native = [], []
     for _ in range(3):
         with tempfile.TemporaryDirectory() as tmp:
             runs.append(run_once(Path(tmp)))
+            native.append(native_loop_seconds(Path(tmp) / "native"))
     total, loop, parts, simulated, (rec_steps, rec_max, rec_end) = min(runs, key=lambda r: r[1])
     fmu_time = sum(parts.values())
     print(f"Case 1, {simulated:.0f} s simulated, best of {len(runs)} runs")
@@ -126,6 +137,9 @@ def main() -> None:
     print(
         f"    of which recorder: {rec_steps:.4f} s in the loop (longest call {1e3 * rec_max:.2f} ms), "
         f"{rec_end:.4f} s waiting for its writer at the end"
+    )
+    print(
+        f"  the same loop with the master's C step: {min(native):.3f} s, {min(native) / loop:.2f}x the above"
     )
 
 

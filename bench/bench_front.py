@@ -5,11 +5,14 @@ Run as ``python bench/bench_front.py [REPEATS]`` (default 3; best of REPEATS eac
 - start-up: ``python -c pass`` (baseline) and ``plumecosim --help`` (aim: <= 0.3 s);
 - ``plumecosim run`` of Case 1 end to end, files and figures included (aim: <= 2.5 s), against the
   lone simulation (Case 1 run by the master in this process, no output folder);
-- Case 1's whole run (spin-up, stepping, recording into a folder) as a real-time factor (aim: >= 200);
+- Case 1's whole run (spin-up, stepping, recording ``results.nc`` into a folder) as a real-time factor
+  (aim: >= 200), and the same writing ``results.csv`` too (``FixedStepMaster(..., csv=True)``, as
+  ``plumecosim run`` does);
 - the same system exported as SSP, run by plumecosim and by libcosim (``tests/systems/run_libcosim.py``,
   which times libcosim's initialization and stepping; once with its threads, once pinned to one
   core): plumecosim's wall time over libcosim's (aim: <= 0.5); and the wall time of the FMU calls
-  alone in plumecosim's run (spin-up included), which any master running these FMUs spends too.
+  alone (spin-up included), which any master running these FMUs spends too, timed call by call in a
+  run of plumecosim's Python loop (wrapped components do not take the C step).
 
 Each line also gives the CPU time (user + system, child processes included; not measured for
 libcosim), steadier than the wall time on a machine shared with other work.
@@ -53,14 +56,14 @@ def command_seconds(command: list[str], repeats: int) -> tuple[float, float]:
     return best
 
 
-def master_seconds(path: Path, repeats: int, out: Path | None) -> tuple[float, float]:
-    """Best wall time of ``FixedStepMaster(system).run(out)`` (set-up, spin-up, stepping, recording)
-    and its CPU time (every thread of this process), s."""
+def master_seconds(path: Path, repeats: int, out: Path | None, csv: bool = False) -> tuple[float, float]:
+    """Best wall time of ``FixedStepMaster(system, csv=csv).run(out)`` (set-up, spin-up, stepping,
+    recording) and its CPU time (every thread of this process), s."""
     best = (float("inf"), float("inf"))
     for _ in range(repeats):
         system = load_with_overrides(path)
         cpu, started = time.process_time(), time.perf_counter()
-        result = FixedStepMaster(system).run(out)
+        result = FixedStepMaster(system, csv=csv).run(out)
         best = min(best, (time.perf_counter() - started, time.process_time() - cpu))
         assert result.ok, result.error
     return best
@@ -103,6 +106,7 @@ def main() -> None:
         )
         lone = master_seconds(SCENARIO, repeats, None)
         recorded = master_seconds(SCENARIO, repeats, folder / "recorded")
+        with_csv = master_seconds(SCENARIO, repeats, folder / "with_csv", csv=True)
         ssp = write_ssp(system, folder / "case1.ssp")
         ours_ssp = master_seconds(ssp, repeats, None)  # records in memory, as libcosim's observer
         fmu_calls = fmu_call_seconds(ssp, repeats)
@@ -118,10 +122,11 @@ def main() -> None:
         ),
         ("lone simulation (master, no files)", lone, f"real-time factor {simulated / lone[0]:.1f}"),
         (
-            "whole run, recording into a folder",
+            "whole run, recording results.nc",
             recorded,
             f"real-time factor {simulated / recorded[0]:.1f} (aim >= 200)",
         ),
+        ("the same, results.csv too", with_csv, f"real-time factor {simulated / with_csv[0]:.1f}"),
         ("SSP export, plumecosim (Jacobi, no files)", ours_ssp, ""),
         ("SSP export, libcosim", theirs, f"plumecosim / libcosim {ours_ssp[0] / theirs[0]:.2f} (aim <= 0.5)"),
         (
