@@ -5,11 +5,13 @@ Run as ``python bench/bench_master.py [N_STEPS]``. The system is a ring of four 
 
 - bare: the same ``fmi2SetReal``/``fmi2DoStep``/``fmi2GetReal`` calls per component and step,
   straight through ctypes with preallocated arrays, values passed by hand (the floor of any
-  Python master on these FMUs);
-- plumecosim ``FixedStepMaster`` (Jacobi and Gauss-Seidel), recording one signal and all signals;
+  master making its FMI calls from Python);
+- plumecosim ``FixedStepMaster`` (Jacobi and Gauss-Seidel), recording one signal and all signals,
+  with its C step (``plumecosim.runtime.stepper``, the FMI calls made from C) and with its Python
+  loop (``master.native = False``);
 - libcosim from the exported OSP structure, in a subprocess pinned to one core.
 
-Prints microseconds per component step and the ratios; the master overhead is (master - bare).
+Prints microseconds per component step and the ratios to the bare calls and to libcosim.
 """
 
 from __future__ import annotations
@@ -114,12 +116,13 @@ class LoopClock:
         self.seconds = time.perf_counter() - self.started
 
 
-def master_run(folder: Path, n_steps: int, scheme: str, record: str) -> float:
+def master_run(folder: Path, n_steps: int, scheme: str, record: str, native: bool) -> float:
     clock = LoopClock()
-    result = FixedStepMaster(
-        load_system(ring_system(folder, n_steps, scheme, record)), observers=[clock]
-    ).run()
+    master = FixedStepMaster(load_system(ring_system(folder, n_steps, scheme, record)), observers=[clock])
+    master.native = native
+    result = master.run()
     assert result.ok, result.error
+    assert master.stepped_natively == native
     return clock.seconds
 
 
@@ -147,22 +150,23 @@ def main() -> None:
         bare_loop(1000)  # warm-up
         bare = min(bare_loop(n_steps) for _ in range(3)) / per * 1e6
         all_signals = ", ".join(f'"l{i}.*"' for i in range(N_COMPONENTS))
-        rows = {
-            "master jacobi, 1 signal": min(master_run(folder, n_steps, "jacobi", '"l0.y"') for _ in range(3)),
-            "master gauss-seidel, 1 signal": min(
-                master_run(folder, n_steps, "gauss-seidel", '"l0.y"') for _ in range(3)
-            ),
-            "master jacobi, all 24 signals": min(
-                master_run(folder, n_steps, "jacobi", all_signals) for _ in range(3)
-            ),
-            "libcosim (OSP, pinned)": min(libcosim_run(folder, n_steps) for _ in range(3)),
+        cases = {
+            "jacobi, 1 signal": ("jacobi", '"l0.y"'),
+            "gauss-seidel, 1 signal": ("gauss-seidel", '"l0.y"'),
+            "jacobi, all 24 signals": ("jacobi", all_signals),
         }
+        rows = {
+            f"master {loop}, {case}": min(master_run(folder, n_steps, *args, native) for _ in range(3))
+            for loop, native in (("C step", True), ("Python loop", False))
+            for case, args in cases.items()
+        }
+        libcosim = min(libcosim_run(folder, n_steps) for _ in range(3)) / per * 1e6
     print(f"{N_COMPONENTS} Lag FMUs in a ring, {n_steps} steps, one core; us per component step")
-    print(f"  {'bare FMU calls (baseline)':34s} {bare:7.2f} us   1.00x")
+    print(f"  {'bare FMU calls from Python (baseline)':44s} {bare:7.2f} us   1.00x")
     for name, seconds in rows.items():
         us = seconds / per * 1e6
-        overhead = f"   overhead {us - bare:5.2f} us" if name.startswith("master") else ""
-        print(f"  {name:34s} {us:7.2f} us  {us / bare:5.2f}x{overhead}")
+        print(f"  {name:44s} {us:7.2f} us  {us / bare:5.2f}x   {us / libcosim:5.2f}x libcosim")
+    print(f"  {'libcosim (OSP, pinned)':44s} {libcosim:7.2f} us  {libcosim / bare:5.2f}x")
 
 
 if __name__ == "__main__":
