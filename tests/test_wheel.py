@@ -67,6 +67,7 @@ def test_the_wheel_runs_case1_from_anywhere_with_the_checkouts_metrics(fmus, tmp
     assert f"building USV.fmu into {fmus_cache}" in run.stderr  # the first use says what it builds
     built = sorted(p.name for p in fmus_cache.glob("*.fmu"))  # every model the wheel ships
     assert built == sorted(f"{load_model_table(d / 'model.toml').name}.fmu" for d in model_dirs(MODELS_DIR))
+    assert len(list(fmus_cache.glob("stepper-*.so"))) == 1  # the master's C step, compiled on first use
     assert "no problems found" in _run([plumecosim, "validate"], cwd=elsewhere, env=env).stdout
     installed = json.loads((elsewhere / "case1" / "metrics.json").read_text())
     assert "site-packages" in installed["scenario"]  # the packaged scenario, not this checkout's

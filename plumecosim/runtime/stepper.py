@@ -3,7 +3,7 @@
 :class:`FixedStepMaster` calls :meth:`NativeStep.step` once a base step instead of a gather, an
 ``fmi2SetReal``, an ``fmi2DoStep`` and an ``fmi2GetReal`` per component from Python; observers are
 called after each step as in the Python loop. The C code does the loop's operations in its order, so
-a run gives the same bits either way (``tests/test_master.py``). The library is compiled on first
+a run gives the same bits either way (``tests/test_master_loop.py``). The library is compiled on first
 use into the FMUs' folder (:data:`plumecosim.paths.FMUS_DIR`), named by the digest of its source;
 without a C compiler the master runs its Python loop.
 """
