@@ -8,7 +8,9 @@ m/s, an exact Gaussian puff (width 2 m) advected and diffused for 60 s; open bou
   at 1 s (one Peaceman-Rachford step a second) on one and two threads, as a ratio of the explicit
   scheme's and of the bare stencil's wall time.
 * The adi scheme on a 400 m x 400 m domain at dx = 0.25 m (1600 x 1600 = 2.56 M cells), the same
-  puff, 60 s at 1 s steps, on one and on two threads: wall time and the 2-thread speed-up.
+  puff, 60 s at 1 s steps, on one and on two threads, in LARGE_ROUNDS alternating pairs (the second
+  core is shared with the host's other load): the fastest run of each thread count, their ratio (the
+  2-thread speed-up) and the range of the pairs' ratios.
 * Bare C: an explicit 5-point diffusion stencil loop (no advection, no limiter, no bookkeeping)
   compiled here with the same gcc and flags as the FMU, on the same grid with the same diffusion
   number: the practical floor per cell update.
@@ -41,6 +43,7 @@ from plumecosim.toolchain.build import CFLAGS, build_model
 REPO = Path(__file__).resolve().parent.parent
 SIDE, DX, K, U, V, WIDTH, MASS, DURATION = 80.0, 0.25, 1.2, 0.1, 0.05, 2.0, 1.0e4, 60.0
 LARGE_SIDE = 400.0
+LARGE_ROUNDS = 3
 SCHEMES = {"explicit": 0, "adi": 1}  # the values of the Plume's parameter `scheme`
 N = round(SIDE / DX)
 AGE0 = WIDTH**2 / (2 * K)
@@ -88,8 +91,13 @@ def errors(c: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
     """
     exact = exact_field(x, y)
     inner = np.hypot(x - U * DURATION, y - V * DURATION) < 20.0
-    whole = np.linalg.norm(c - exact) / np.linalg.norm(exact)
-    return float(whole), float(np.linalg.norm((c - exact)[inner]) / np.linalg.norm(exact[inner]))
+    return relative_l2(c - exact, exact), relative_l2((c - exact)[inner], exact[inner])
+
+
+def relative_l2(error: np.ndarray, reference: np.ndarray) -> float:
+    """||error|| / ||reference|| by np.sum: np.linalg.norm calls BLAS, whose threads then spin on the
+    second core into the next timed run."""
+    return math.sqrt(float(np.sum(error**2)) / float(np.sum(reference**2)))
 
 
 def run_fmu(
@@ -223,10 +231,11 @@ def main() -> None:
         substeps = results[("explicit", 1.0, 1)][1]
         r = K * (DURATION / substeps) / DX**2
         bare = {opt: run_bare_stencil(work, substeps, r, opt) for opt in ("-O2", "-O3", "-O3 -mavx2")}
-        large = {
-            threads: run_fmu(1.0, work / f"large_{threads}.bin", "adi", threads, LARGE_SIDE)
-            for threads in (1, 2)
-        }
+        pairs = [
+            {t: run_fmu(1.0, work / f"large_{t}.bin", "adi", t, LARGE_SIDE) for t in (1, 2)}
+            for _ in range(LARGE_ROUNDS)
+        ]
+        large = {t: min((pair[t] for pair in pairs), key=lambda run: run[0]) for t in (1, 2)}
         case1 = {scheme: run_case1_plume(scheme) for scheme in SCHEMES}
     print(f"grid {N} x {N} (dx = {DX} m), k = {K} m2/s, current ({U}, {V}) m/s, {DURATION:g} s")
     bare_ns = {opt: wall / (cells * substeps) * 1e9 for opt, wall in bare.items()}
@@ -244,7 +253,9 @@ def main() -> None:
     for threads, (wall, _, (whole, inner)) in large.items():
         print(f"adi, {LARGE_SIDE:g} m x {LARGE_SIDE:g} m ({side_cells} x {side_cells} cells), 60 s at 1 s, "
               f"{threads} thread(s): {wall:7.3f} s, L2 error {whole:.2e} (inner {inner:.2e})")  # fmt: skip
-    print(f"adi 2-thread speed-up on {side_cells} x {side_cells} cells: {large[1][0] / large[2][0]:.2f}x")
+    ratios = [pair[1][0] / pair[2][0] for pair in pairs]
+    print(f"adi 2-thread speed-up on {side_cells} x {side_cells} cells: {large[1][0] / large[2][0]:.2f}x "
+          f"(fastest runs of {LARGE_ROUNDS}; the pairs: {min(ratios):.2f}-{max(ratios):.2f}x)")  # fmt: skip
     simulated = CASE1_STEP * CASE1_STEPS
     for scheme, (spinup, loop, case1_substeps, global_substeps, _) in case1.items():
         bare_case1 = floor * 1e-9 * cells * case1_substeps

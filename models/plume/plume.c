@@ -62,10 +62,11 @@ typedef struct {
     double *c, *w;       /* padded field and work array, (nx + 2 NG) * (ny + 2 NG) */
     double *z;           /* second work array (scheme adi) */
     double *lines;       /* the ADI line factors: 3 nx for x, 3 ny for y */
-    double *scratch;     /* one line for a deposit's solve, max(nx, ny) */
+    double *scratch;     /* one line for a deposit's solve or the rows' sums, max(nx, ny) */
     double *thread_flux; /* the threads' face fluxes, thread_flux_size each */
     double *block_out;   /* the outflow of each block of a threaded sweep */
     size_t thread_flux_size;
+    int advect_width;    /* columns per block of a threaded sweep along y */
     int threads;
     double *flux;        /* 2 (nx + 1) face fluxes of the sweeps */
     int window;          /* largest side (cells) of the vessel-mixing window */
@@ -219,8 +220,17 @@ static double advect(Plume *p, int axis, double nu, int boundary) {
 }
 
 #define ADVECT_ROWS 16         /* rows per block of a threaded sweep along x */
-#define ADVECT_COLUMNS 256     /* columns per block of a threaded sweep along y */
+#define ADVECT_COLUMNS 256     /* most columns per block of a threaded sweep along y */
 #define THREADED_CELLS 1000000 /* grids from this size use the threads (below, a step is too short for them) */
+
+/* Columns per block of a threaded sweep along y: an even number of blocks of about equal width (two
+ * threads get equal shares), set by the grid alone (the results do not depend on the thread count). */
+static int advect_width(int nx) {
+    int blocks = (nx + ADVECT_COLUMNS - 1) / ADVECT_COLUMNS;
+    if (blocks > 1 && blocks % 2) blocks++;
+    int width = ((nx + blocks - 1) / blocks + 3) / 4 * 4;
+    return width < ADVECT_COLUMNS ? width : ADVECT_COLUMNS;
+}
 
 /* Block b of a sweep (scheme adi), faces in f; returns its outflow sum. */
 __attribute__((target_clones("avx2", "default")))
@@ -229,14 +239,14 @@ static double advect_block(Plume *p, int axis, double nu, int boundary, int b, d
         int j1 = (b + 1) * ADVECT_ROWS < p->ny ? (b + 1) * ADVECT_ROWS : p->ny;
         return advect_rows(p, nu, boundary, b * ADVECT_ROWS, j1, f);
     }
-    int i1 = (b + 1) * ADVECT_COLUMNS < p->nx ? (b + 1) * ADVECT_COLUMNS : p->nx;
-    return advect_columns(p, nu, boundary, b * ADVECT_COLUMNS, i1, f, f + ADVECT_COLUMNS);
+    int w = p->advect_width, i1 = (b + 1) * w < p->nx ? (b + 1) * w : p->nx;
+    return advect_columns(p, nu, boundary, b * w, i1, f, f + ADVECT_COLUMNS);
 }
 
 /* advect() in blocks shared among the threads (scheme adi): the blocks and the order of the sum of their
  * outflows do not depend on the thread count, so neither do the results. */
 static double advect_threaded(Plume *p, int axis, double nu, int boundary) {
-    int blocks = axis == 0 ? (p->ny + ADVECT_ROWS - 1) / ADVECT_ROWS : (p->nx + ADVECT_COLUMNS - 1) / ADVECT_COLUMNS;
+    int blocks = axis == 0 ? (p->ny + ADVECT_ROWS - 1) / ADVECT_ROWS : (p->nx + p->advect_width - 1) / p->advect_width;
     bool threaded = p->threads > 1 && (double)p->nx * p->ny >= THREADED_CELLS;
 #pragma omp parallel for schedule(static) num_threads(p->threads) if (threaded)
     for (int b = 0; b < blocks; b++) {
@@ -741,18 +751,28 @@ static bool advance_run(ModelInstance *m, Plume *p, Advance *s, double budget, T
     return true;
 }
 
-/* Eight partial sums per row: independent additions that pipeline and vectorise. */
+/* The sum of row j in eight partial sums: independent additions that pipeline and vectorise. */
 __attribute__((target_clones("avx2", "default")))
+static double row_sum(const Plume *p, int j) {
+    const double *c = p->c + AT(p, 0, j);
+    double part[8] = {0, 0, 0, 0, 0, 0, 0, 0};
+    int i = 0;
+    for (; i + 8 <= p->nx; i += 8)
+        for (int q = 0; q < 8; q++) part[q] += c[i + q];
+    for (; i < p->nx; i++) part[0] += c[i];
+    return ((part[0] + part[4]) + (part[1] + part[5])) + ((part[2] + part[6]) + (part[3] + part[7]));
+}
+
+/* The rows' sums (shared among the threads on a large adi grid, into p->scratch) added in row order: the
+ * same bits whatever the thread count. */
 static double field_mass(const Plume *p) {
     double sum = 0;
-    for (int j = 0; j < p->ny; j++) {
-        const double *c = p->c + AT(p, 0, j);
-        double part[8] = {0, 0, 0, 0, 0, 0, 0, 0};
-        int i = 0;
-        for (; i + 8 <= p->nx; i += 8)
-            for (int q = 0; q < 8; q++) part[q] += c[i + q];
-        for (; i < p->nx; i++) part[0] += c[i];
-        sum += ((part[0] + part[4]) + (part[1] + part[5])) + ((part[2] + part[6]) + (part[3] + part[7]));
+    if (p->scratch && p->threads > 1 && (double)p->nx * p->ny >= THREADED_CELLS) {
+#pragma omp parallel for schedule(static) num_threads(p->threads)
+        for (int j = 0; j < p->ny; j++) p->scratch[j] = row_sum(p, j);
+        for (int j = 0; j < p->ny; j++) sum += p->scratch[j];
+    } else {
+        for (int j = 0; j < p->ny; j++) sum += row_sum(p, j);
     }
     return sum * p->dx * p->dx;
 }
@@ -886,6 +906,7 @@ ModelStatus model_initialize(ModelInstance *m) {
     p->lines = adi ? allocate(m, 3 * (size_t)(nx + ny), sizeof(double)) : NULL;
     p->scratch = adi ? allocate(m, (size_t)(nx > ny ? nx : ny), sizeof(double)) : NULL;
     p->thread_flux_size = (size_t)(nx + 1 > 2 * ADVECT_COLUMNS ? nx + 1 : 2 * ADVECT_COLUMNS);
+    p->advect_width = advect_width(nx);
     p->thread_flux = adi ? allocate(m, p->thread_flux_size * (size_t)p->threads, sizeof(double)) : NULL;
     p->block_out = adi ? allocate(m, (size_t)(ny / ADVECT_ROWS + nx / ADVECT_COLUMNS + 2), sizeof(double)) : NULL;
     double side = 2 * ceil(3 * m->r[R_vessel_mixing_radius] / p->dx) + 3, longest = nx > ny ? nx : ny;
