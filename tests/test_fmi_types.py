@@ -11,13 +11,6 @@ import pytest
 from plumecosim.runtime.components import VariableInfo
 from plumecosim.runtime.master import FixedStepMaster
 from plumecosim.runtime.system import System, SystemFileError, apply_overrides, load_system
-from plumecosim.toolchain.build import MODELS_DIR, build_model
-
-
-@pytest.fixture(scope="module")
-def counter() -> Path:
-    fmu, _ = build_model(MODELS_DIR / "counter")
-    return fmu
 
 
 def two_counters(tmp_path: Path, counter: Path, parameters: str) -> Path:

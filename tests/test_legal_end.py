@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import fmpy
 import numpy as np
 import pytest
@@ -13,38 +11,13 @@ from plumecosim.cli import main
 from plumecosim.runtime.components import FMIError, FMUComponent
 from plumecosim.runtime.master import FixedStepMaster
 from plumecosim.runtime.system import load_system
-from plumecosim.toolchain.build import FMUS_DIR, MODELS_DIR, build_model
-
-
-@pytest.fixture(scope="module")
-def counter() -> Path:
-    fmu, _ = build_model(MODELS_DIR / "counter")
-    return fmu
-
-
-def counter_system(tmp_path: Path, counter: Path, scheme: str = "gauss-seidel") -> Path:
-    """The Counter (ends at 0.55 s) next to a Lag: the whole run stops at 0.55 s, not 1 s."""
-    path = tmp_path / "counter.toml"
-    path.write_text(f"""
-[experiment]
-stop = 1.0
-step = 0.1
-scheme = "{scheme}"
-[components.c]
-fmu = "{counter}"
-parameters = {{ stop_at = 0.55 }}
-[components.lag]
-fmu = "{FMUS_DIR / "Lag.fmu"}"
-[record]
-signals = ["c.*"]
-""")
-    return path
 
 
 @pytest.mark.parametrize("scheme", ["gauss-seidel", "jacobi"])
-def test_discard_with_terminated_ends_the_run_at_the_last_successful_time(tmp_path, counter, scheme):
-    build_model(MODELS_DIR / "lag")
-    system = load_system(counter_system(tmp_path, counter, scheme))
+def test_discard_with_terminated_ends_the_run_at_the_last_successful_time(
+    tmp_path, counter, counter_system, scheme
+):
+    system = load_system(counter_system(scheme))
     result = FixedStepMaster(system, csv=True).run(tmp_path / "out")
     assert result.ok and result.status == "terminated" and result.error is None
     assert result.note == "component 'c' ended the run at t = 0.55 s (fmi2Discard with fmi2Terminated)"
@@ -60,16 +33,15 @@ def test_discard_with_terminated_ends_the_run_at_the_last_successful_time(tmp_pa
     assert_allclose(csv["time"], result.time, atol=1e-12)
 
 
-def test_terminated_run_exits_0_and_says_who_ended_it(tmp_path, counter, capsys):
-    build_model(MODELS_DIR / "lag")
-    code = main(["run", str(counter_system(tmp_path, counter)), "--out", str(tmp_path / "o"), "--quiet"])
+def test_terminated_run_exits_0_and_says_who_ended_it(tmp_path, counter_system, capsys):
+    code = main(["run", str(counter_system()), "--out", str(tmp_path / "o"), "--quiet"])
     out = capsys.readouterr().out
     assert code == 0
     assert out.startswith("terminated: 6 steps to t = 0.55 s") and "component 'c' ended the run" in out
 
 
-def test_discard_without_terminated_and_pending_are_named_errors():
-    component = FMUComponent("x", FMUS_DIR / "Counter.fmu")
+def test_discard_without_terminated_and_pending_are_named_errors(counter):
+    component = FMUComponent("x", counter)
     with pytest.raises(FMIError, match=r"fmi2DoStep failed .*status 2 \(discard\) without fmi2Terminated"):
         component._check(2, "fmi2DoStep")
     with pytest.raises(FMIError, match=r"status 5 \(pending\); asynchronous steps are not supported"):

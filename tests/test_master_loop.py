@@ -155,26 +155,8 @@ parameters = {{ T = 0.2, gain = 1e30 }}
 
 
 @pytest.mark.parametrize("scheme", ["gauss-seidel", "jacobi"])
-def test_the_c_step_ends_a_run_an_fmu_terminates_as_the_python_loop(fmus, tmp_path, scheme):
-    from plumecosim.toolchain.build import MODELS_DIR, build_model
-
-    counter, _ = build_model(MODELS_DIR / "counter")
-    system = system_file(
-        tmp_path,
-        f"""
-[experiment]
-stop = 1.0
-step = 0.1
-scheme = "{scheme}"
-[components.c]
-fmu = "{counter}"
-parameters = {{ stop_at = 0.55 }}
-[components.lag]
-fmu = "{fmus / "Lag.fmu"}"
-[record]
-signals = ["c.*", "lag.y"]
-""",
-    )
+def test_the_c_step_ends_a_run_an_fmu_terminates_as_the_python_loop(counter_system, scheme):
+    system = load_system(counter_system(scheme, signals='"c.*", "lag.y"'))
     native, python = run_both_ways(system)
     assert native.status == "terminated" and "ended the run at t = 0.55 s" in native.note
     assert native.time[-1] == pytest.approx(0.55) and native["c.steps"][-2] == 5  # integers read back
