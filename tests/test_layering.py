@@ -1,6 +1,6 @@
 """The package's layering rule, checked on its import graph (every import statement, lazy ones too).
 
-Layers, lowest first: errors/paths <- physics <- toolchain <- runtime <- mission | verify | hil <-
+Layers, lowest first: errors/paths <- schema <- physics <- toolchain <- runtime <- mission | verify | hil <-
 studies <- cli. A module may import its own subpackage and any lower layer; the three subpackages
 of one layer do not import each other. No import cycles; no module imports another's private names.
 """
@@ -16,6 +16,7 @@ PACKAGE = Path(__file__).resolve().parent.parent / "plumecosim"
 
 LAYERS: list[tuple[str, ...]] = [
     ("plumecosim", "plumecosim.errors", "plumecosim.paths"),
+    ("plumecosim.schema",),
     ("plumecosim.physics",),
     ("plumecosim.toolchain",),
     ("plumecosim.runtime",),
