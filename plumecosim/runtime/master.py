@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import time as wall_clock
 from pathlib import Path
@@ -10,6 +11,7 @@ import numpy as np
 
 from plumecosim.errors import EXIT_RUN_FAILED, PlumecosimError
 from plumecosim.runtime.components import Component, FMIError, Terminated
+from plumecosim.runtime.events import FLAG_COMPONENT, EventSchedule
 from plumecosim.runtime.observers import Manipulator, Observer
 from plumecosim.runtime.results import Recorder, RunResult, run_metadata
 from plumecosim.runtime.system import System
@@ -50,6 +52,13 @@ class FixedStepMaster:
 
     Every component, observer and manipulator is called in the order of the contract written on
     :class:`~plumecosim.runtime.components.Component`.
+
+    A system's ``[[events]]`` (:mod:`plumecosim.runtime.events`) are applied by the Python loop: a
+    system with events never takes the C base step (:attr:`stepped_natively` is False), whose results
+    equal the Python loop's bit for bit on a system without them (``tests/test_master_loop.py``). An
+    input target is overridden in the values set for the component's steps, an output target in the
+    master's value array right after the output is read (so every connection and the recorder see
+    it); each event's flag is recorded as ``events.active_<i>``.
 
     Parameters
     ----------
@@ -108,26 +117,51 @@ class FixedStepMaster:
         self.n_connected: dict[str, int] = {}
         position: dict[tuple[str, str], int] = {}
         n = 0
+        targets = EventSchedule.targets_of(system.events, system.variables)
+        out_targets = [(c, v) for c, v in targets if system.variables[c][v].causality == "output"]
         for name in self.order:
             outs = list(dict.fromkeys(c.output for c in system.connections if c.source == name))
             extra = [v for comp, v in recorded if comp == name and v not in outs]
+            extra += [v for comp, v in out_targets if comp == name and v not in outs and v not in extra]
             self.get_names[name] = outs + extra
             self.n_connected[name] = len(outs)
             for v in self.get_names[name]:
                 position[(name, v)] = n
                 n += 1
+        # an input an event targets but no connection drives: set from a slot holding its start value
+        unconnected = [
+            (c, v)
+            for c, v in targets
+            if system.variables[c][v].causality == "input"
+            and not any(x.target == c and x.input == v for x in system.connections)
+        ]
+        constants = {}
+        for c, v in unconnected:
+            constants[(c, v)] = n
+            n += 1
+        flags = []
+        for i in range(1, len(system.events) + 1):
+            position[(FLAG_COMPONENT, f"active_{i}")] = n
+            flags.append(n)
+            n += 1
         self.position = position
         self.values = np.zeros(n)
+        for (c, v), at in constants.items():
+            start = system.parameter(c, v)
+            self.values[at] = 0.0 if start is None else float(start)
         self.slices = {}
         for name in self.order:
             a = position[(name, self.get_names[name][0])] if self.get_names[name] else 0
             self.slices[name] = slice(a, a + len(self.get_names[name]))
         self.set_names = {
-            name: [c.input for c in system.connections if c.target == name] for name in self.order
+            name: [c.input for c in system.connections if c.target == name]
+            + [v for c, v in unconnected if c == name]
+            for name in self.order
         }
         self.sources = {
             name: np.array(
-                [position[(c.source, c.output)] for c in system.connections if c.target == name],
+                [position[(c.source, c.output)] for c in system.connections if c.target == name]
+                + [at for (c, _), at in constants.items() if c == name],
                 dtype=np.intp,
             )
             for name in self.order
@@ -138,9 +172,33 @@ class FixedStepMaster:
         self._converted: dict[str, tuple[np.ndarray, np.ndarray] | None] = {}
         for name in self.order:
             into = [c for c in system.connections if c.target == name]
-            scale, shift = np.array([c.scale for c in into]), np.array([c.shift for c in into])
+            scale = np.array([c.scale for c in into] + [1.0] * (len(self.sources[name]) - len(into)))
+            shift = np.array([c.shift for c in into] + [0.0] * (len(self.sources[name]) - len(into)))
             identity = bool(np.all(scale == 1.0) and np.all(shift == 0.0))
             self._converted[name] = None if identity else (scale, shift)
+        #: the events of the run being made (None: the system has none); see _new_schedule
+        self._events: EventSchedule | None = None
+        self._event_inputs = {name: False for name in self.order}
+        self._event_outputs = {name: False for name in self.order}
+        self._flags = flags
+
+    def _new_schedule(self) -> EventSchedule | None:
+        """The events of a run, laid out on :attr:`values` (fresh: a hold freezes anew every run)."""
+        system = self.system
+        if not system.events:
+            return None
+        schedule = EventSchedule(
+            system.events,
+            system.start,
+            system.step,
+            system.variables,
+            lambda c, v: self.set_names[c].index(v),
+            lambda c, v: self.position[(c, v)],
+            self._flags,
+        )
+        self._event_inputs = {name: name in schedule.inputs for name in self.order}
+        self._event_outputs = {name: name in schedule.outputs for name in self.order}
+        return schedule
 
     def signal_index(self, signals: list[str]) -> np.ndarray:
         """Positions of ``"comp.var"`` signals in :attr:`values` (each must be exchanged or recorded)."""
@@ -160,7 +218,8 @@ class FixedStepMaster:
         else:
             self._overrides[comp][slot] = float(value)
 
-    def _inputs(self, name: str) -> np.ndarray:
+    def _inputs(self, name: str, k: int = 0) -> np.ndarray:
+        """``name``'s inputs for its step from tick ``k``: gathered, converted, overridden."""
         u = self.values.take(self.sources[name], out=self._input_buffers[name], mode="clip")
         if self._converted[name] is not None:  # between units of one base unit
             scale, shift = self._converted[name]
@@ -168,9 +227,12 @@ class FixedStepMaster:
             u += shift
         for slot, value in self._overrides[name].items():
             u[slot] = value
+        if self._event_inputs[name]:
+            self._events.apply_inputs(name, u, k)
         return u
 
-    def _read(self, name: str, component: Component, t: float) -> None:
+    def _read(self, name: str, component: Component, t: float, k: int | None = None) -> None:
+        """Read ``name``'s outputs at ``t`` (tick ``k``, default: that of ``t``), check the connected ones."""
         block = self.values[self.slices[name]]
         component.get_values(block)
         n = self.n_connected[name]
@@ -185,6 +247,10 @@ class FixedStepMaster:
                     f"component '{name}': output {name}.{bad[0][0]} = {bad[0][1]} at t = {t:.9g} s "
                     "is not finite; the run stops"
                 )
+        if self._event_outputs[name]:  # the outputs' own values are checked, then overridden
+            self._events.read_outputs(name, self.values)
+            tick = round((t - self.system.start) / self.system.step) if k is None else k
+            self._events.apply_outputs(name, self.values, tick)
 
     def run(self, out_dir: str | Path | None = None, seed: int | None = None) -> RunResult:
         """Run the system from start to stop; results are recorded to ``out_dir`` (if given).
@@ -200,6 +266,20 @@ class FixedStepMaster:
         recorded = [f"{c}.{v}" for c, v in system.recorded()]
         units = [system.variables[c][v].unit or "1" for c, v in system.recorded()]
         parameters = {n: s.parameters for n, s in system.components.items()}
+        metadata = run_metadata(system.text, parameters, seed, system.path)
+        descriptions = {
+            f"{c}.{n}": v.description for c, vs in system.variables.items() for n, v in vs.items()
+        }
+        attributes = {}
+        self._events = self._new_schedule()
+        if self._events is not None:
+            metadata["events"] = json.dumps([e.as_dict() for e in system.events])
+            for i, event in enumerate(system.events, 1):
+                flag = f"{FLAG_COMPONENT}.active_{i}"
+                recorded.append(flag)
+                units.append("1")
+                descriptions[flag] = f"1 while event {i} is in effect, else 0: {event.describe()}"
+                attributes[flag] = {f"event_{k}": v for k, v in event.as_dict().items()}
         recorder = Recorder(
             recorded,
             units,
@@ -207,12 +287,13 @@ class FixedStepMaster:
             system.record_decimation,
             Path(out_dir) if out_dir is not None else None,
             system.flush_every,
-            run_metadata(system.text, parameters, seed, system.path),
+            metadata,
             system.parameter_values(),
-            {f"{c}.{n}": v.description for c, vs in system.variables.items() for n, v in vs.items()},
+            descriptions,
             t0,
             h,
             self.csv,
+            attributes,
         )
         observers: list[Observer] = [recorder, *self.observers]
         comps = [(name, self.components[name], system.components[name].decimation) for name in self.order]
@@ -229,10 +310,13 @@ class FixedStepMaster:
                     comp.enter_initialization()
                     comp.configure_exchange(self.get_names[name], self.set_names[name])
                 self._initial_exchange(comps, t0)
+                if self._events is not None:
+                    self._events.forget_holds()
+                    self._events.set_flags(self.values, 0)
                 for _, comp, _ in comps:
                     comp.exit_initialization()
                 for name, comp, _ in comps:
-                    self._read(name, comp, t0)
+                    self._read(name, comp, t0, 0)
                 for observer in observers:
                     observer.on_start(self)
                     observers_started.append(observer)
@@ -295,15 +379,15 @@ class FixedStepMaster:
         Sets :attr:`initialization_sweeps` and :attr:`initialization_settled`.
         """
         for name, comp, _ in comps:
-            self._read(name, comp, t0)
+            self._read(name, comp, t0, 0)
         self.initialization_settled = False
         for sweep in range(1, len(comps) + 1):
             before = self.values.copy()
             for name, comp, _ in comps:
                 if self.set_names[name]:
-                    comp.set_values(self._inputs(name))
+                    comp.set_values(self._inputs(name, 0))
             for name, comp, _ in comps:
-                self._read(name, comp, t0)
+                self._read(name, comp, t0, 0)
             self.initialization_sweeps = sweep
             if np.array_equal(before, self.values, equal_nan=True):
                 self.initialization_settled = True
@@ -342,6 +426,7 @@ class FixedStepMaster:
             self._converted,
             self.manipulators,
         )
+        events, event_inputs, event_outputs = self._events, self._event_inputs, self._event_outputs
         plan = self._plan(comps, h)
         if self._run_natively(plan, False, t0, h, n_steps, observers):
             return
@@ -354,17 +439,24 @@ class FixedStepMaster:
             for name, comp, d, hd, block, connected_sum, src, inputs, n_out, has_inputs, every in plan:
                 due = not k % d
                 if has_inputs and (due or every):
-                    if overrides[name] or converted[name]:
-                        comp.set_values(self._inputs(name))
+                    if overrides[name] or converted[name] or event_inputs[name]:
+                        comp.set_values(self._inputs(name, k))
                     else:
                         comp.set_values(values.take(src, out=inputs, mode="clip"))
                 if due:
                     comp.step(t, hd)
-                if every or not (k + 1) % d:
+                read = every or not (k + 1) % d
+                if read:
                     comp.get_values(block)
+                    if events is not None and event_outputs[name]:
+                        events.read_outputs(name, values)  # the outputs' own values
                     if n_out and not math.isfinite(connected_sum()):
                         self._read(name, comp, t_next)
+                if events is not None and event_outputs[name]:
+                    events.apply_outputs(name, values, k + 1)
             self.time, self.step_index = t_next, k + 1
+            if events is not None:
+                events.set_flags(values, k + 1)
             for observer in observers:
                 observer.on_step(t_next, k + 1, self)
 
@@ -375,6 +467,7 @@ class FixedStepMaster:
             self._converted,
             self.manipulators,
         )
+        events, event_inputs, event_outputs = self._events, self._event_inputs, self._event_outputs
         plan = self._plan(comps, h)
         if self._run_natively(plan, True, t0, h, n_steps, observers):
             return
@@ -385,8 +478,8 @@ class FixedStepMaster:
                 manipulator.before_step(t, k, self)
             for name, comp, d, _, _, _, src, inputs, _, has_inputs, every in plan:
                 if has_inputs and (every or not k % d):
-                    if overrides[name] or converted[name]:
-                        comp.set_values(self._inputs(name))
+                    if overrides[name] or converted[name] or event_inputs[name]:
+                        comp.set_values(self._inputs(name, k))
                     else:
                         comp.set_values(values.take(src, out=inputs, mode="clip"))
             for _, comp, d, hd, *_ in plan:
@@ -394,12 +487,18 @@ class FixedStepMaster:
                     comp.step(t, hd)
             t_next = t0 + (k + 1) * h
             for name, comp, d, _, block, connected_sum, _, _, n_out, _, every in plan:
-                if (k + 1) % d and not every:
-                    continue
-                comp.get_values(block)
-                if n_out and not math.isfinite(connected_sum()):
-                    self._read(name, comp, t_next)
+                read = every or not (k + 1) % d
+                if read:
+                    comp.get_values(block)
+                    if events is not None and event_outputs[name]:
+                        events.read_outputs(name, values)  # the outputs' own values
+                    if n_out and not math.isfinite(connected_sum()):
+                        self._read(name, comp, t_next)
+                if events is not None and event_outputs[name]:
+                    events.apply_outputs(name, values, k + 1)
             self.time, self.step_index = t_next, k + 1
+            if events is not None:
+                events.set_flags(values, k + 1)
             for observer in observers:
                 observer.on_step(t_next, k + 1, self)
 
@@ -408,10 +507,12 @@ class FixedStepMaster:
     ) -> bool:
         """Run the stepping loop with its base step in C (:mod:`plumecosim.runtime.stepper`) and return
         True, or return False at once if it cannot: a component is not an FMU whose inputs are reals
-        in order, a connection converts units, a manipulator may change the inputs or an input is held."""
+        in order, a connection converts units, a manipulator may change the inputs, an input is held or
+        the system has events."""
         if (
             not self.native
             or self.manipulators
+            or self._events is not None
             or any(self._overrides.values())
             or any(self._converted.values())
         ):

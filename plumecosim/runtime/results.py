@@ -276,6 +276,9 @@ class Recorder:
         rounded); None stamps the time the master passes.
     csv : bool
         Write ``results.csv`` too (else ``results.nc`` only).
+    attributes : dict, optional
+        ``{"comp.var": {name: value}}``: extra netCDF attributes of a signal's variable (an event
+        flag's ``event_time``, ``event_target``, ...).
     """
 
     def __init__(
@@ -292,8 +295,10 @@ class Recorder:
         start: float | None = None,
         step: float | None = None,
         csv: bool = False,
+        attributes: dict[str, dict[str, Any]] | None = None,
     ):
         self.csv = csv
+        self.attributes = dict(attributes or {})
         self.names = names
         self.descriptions = dict(descriptions or {})
         self._ticks = None if start is None or step is None else _tick_clock(start, step)
@@ -462,6 +467,7 @@ class Recorder:
             "long_name": f"{long_name} ({note})" if note else long_name,
             "units": unit,
             "fmi_name": variable.fmi_name,
+            **self.attributes.get(variable.fmi_name, {}),
         }
         return Variable(variable.name, dimensions, "f8", attributes, values)
 

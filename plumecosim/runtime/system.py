@@ -60,10 +60,11 @@ from plumecosim.runtime.components import (
     fmu_variables,
     load_python_class,
 )
+from plumecosim.runtime.events import FLAG_COMPONENT, Event, EventCheckError, check_events, to_toml
 
 SCHEMES = ("gauss-seidel", "jacobi")
 SETTABLE_CAUSALITIES = ("parameter", "input")
-_TOP_KEYS = {"experiment", "components", "connections", "record", "scenario", "variants"}
+_TOP_KEYS = {"experiment", "components", "connections", "record", "scenario", "variants", "events"}
 
 
 def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
@@ -174,6 +175,8 @@ class System:
     variants: dict[str, dict[str, dict[str, Any]]] = field(default_factory=dict)
     data: dict[str, Any] = field(default_factory=dict, repr=False)  # the parsed file, bases merged
     notes: list[str] = field(default_factory=list)  # what overrides made unused, for validate_system
+    #: the ``[[events]]``, checked, in file order (:mod:`plumecosim.runtime.events`)
+    events: tuple[Event, ...] = ()
 
     @property
     def n_steps(self) -> int:
@@ -456,7 +459,48 @@ def _build(path: Path, text: str, data: dict[str, Any]) -> System:
     system.data = copy.deepcopy(data)
     system.notes = notes
     _check_timing(system, record.get("interval"))
+    if "events" in data:
+        system.events = _events(path, data["events"], system)
     return system
+
+
+def _events(where: Path | str, items: Any, system: System) -> tuple[Event, ...]:
+    """``items`` (the ``[[events]]`` tables) checked against ``system``; errors name ``where``."""
+    if items and FLAG_COMPONENT in system.components:
+        raise _fail(
+            where,
+            f"components.{FLAG_COMPONENT}",
+            f"the name '{FLAG_COMPONENT}' is taken by the recorded event flags of [[events]]; "
+            "expected another component name",
+        )
+    try:
+        return check_events(items, system.variables, system.start, system.stop, system.step)
+    except EventCheckError as error:
+        raise _fail(where, error.key, error.message) from None
+
+
+def parse_events(system: System, items: list[dict[str, Any]], source: str | None = None) -> tuple[Event, ...]:
+    """Events from tables as a system file's ``[[events]]`` gives them (a list of dicts), checked
+    against ``system`` with the file's checks and messages; ``source`` names them in errors
+    (default: the system file)."""
+    return _events(source or system.path, items, system)
+
+
+def with_events(system: System, events: list[Event | dict[str, Any]], source: str | None = None) -> System:
+    """A copy of ``system`` with ``events`` (:class:`Event` objects or tables) after its own.
+
+    Pure: ``system`` is unchanged. The events are checked as a file's are (errors name ``source``,
+    default the system file), kept in the copy's data (so :func:`apply_overrides` keeps them) and
+    appended to its text as ``[[events]]`` tables (so a run's ``system_file`` shows them).
+    """
+    added = parse_events(system, [e.as_dict() if isinstance(e, Event) else e for e in events], source)
+    new = copy.copy(system)
+    new.data = copy.deepcopy(system.data)
+    new.data["events"] = [*new.data.get("events", []), *(e.as_dict() for e in added)]
+    new.events = (*system.events, *added)
+    new.notes = list(system.notes)
+    new.text = system.text + "\n# events added by with_events\n" + to_toml(list(added))
+    return new
 
 
 def system_from_data(path: str | Path, text: str, data: dict[str, Any]) -> System:
@@ -733,8 +777,9 @@ def apply_overrides(system: System, overrides: list[str]) -> System:
 
 
 def validate_system(system: System) -> list[str]:
-    """Notes about a checked system that are allowed but worth knowing (unconnected inputs)."""
+    """Notes about a checked system that are allowed but worth knowing (unconnected inputs, events)."""
     return [
         *system.notes,
         *(f"input {name} is not connected; it keeps its start value" for name in system.unconnected_inputs()),
+        *(f"event {i}: {event.describe()}" for i, event in enumerate(system.events, 1)),
     ]
