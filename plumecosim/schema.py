@@ -203,3 +203,56 @@ def parse_toml(path: str | Path, text: str, what: str) -> dict[str, Any]:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:
         raise ConfigError(f"{path}: not valid TOML ({error}); expected {what}") from None
+
+
+def dump_toml(data: dict[str, Any], prefix: str = "") -> str:
+    r"""TOML text of ``data`` (tables of strings, booleans, numbers, lists and tables), as
+    :mod:`tomllib` reads it back: each table's values, then its sub-tables under their full names.
+
+    >>> dump_toml({"a": 1, "t": {"x": 0.5, "p": {"y": [1, 2]}}, "e": [{"k": True}]})
+    'a = 1\n\n[t]\nx = 0.5\n\n[t.p]\ny = [1, 2]\n\n[[e]]\nk = true\n'
+    """
+    lines, tables = [], []
+    for key, value in data.items():
+        is_array = isinstance(value, list) and value and all(isinstance(v, dict) for v in value)
+        if isinstance(value, dict) or is_array:
+            tables.append((key, value))
+        else:
+            lines.append(f"{_key(key)} = {_inline(value)}\n")
+    text = "".join(lines)
+    for key, value in tables:
+        name = f"{prefix}{_key(key)}"
+        for item in value if isinstance(value, list) else [value]:
+            header = f"[[{name}]]" if isinstance(value, list) else f"[{name}]"
+            body = dump_toml(item, name + ".")
+            if (
+                isinstance(value, list)
+                or not body.startswith("\n[")
+                or any(not isinstance(v, dict) for v in item.values())
+            ):
+                text += f"\n{header}\n{body}"
+            else:
+                text += body  # a table of tables only: its sub-tables name it
+    return text
+
+
+def _key(key: str) -> str:
+    return key if re.fullmatch(r"[A-Za-z0-9_-]+", key) else '"' + key.replace('"', '\\"') + '"'
+
+
+def _inline(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float):
+        return (
+            repr(value)
+            if math.isfinite(value)
+            else ("nan" if math.isnan(value) else ("inf" if value > 0 else "-inf"))
+        )
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
+    if isinstance(value, list):
+        return "[" + ", ".join(_inline(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{ " + ", ".join(f"{_key(k)} = {_inline(v)}" for k, v in value.items()) + " }"
+    raise TypeError(f"{value!r} has no TOML form")
