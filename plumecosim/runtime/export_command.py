@@ -17,7 +17,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     """Write the requested exports; returns the exit code."""
-    from plumecosim.runtime.ssp import load_ssp, write_osp, write_ssp
+    import dataclasses
+    import sys
+    from pathlib import Path
+
+    from plumecosim.runtime.ssp import SCENARIO_NAME, load_ssp, scenario_json, write_osp, write_ssp
     from plumecosim.runtime.system import apply_overrides, load_system
 
     if not (args.ssp or args.osp):
@@ -25,8 +29,18 @@ def main(args: argparse.Namespace) -> int:
     system = load_ssp(args.system) if str(args.system).endswith(".ssp") else load_system(args.system)
     if args.set:
         system = apply_overrides(system, args.set)
+    if args.osp:
+        scenario_json(system)  # events the OSP export cannot write are refused before anything is written
     if args.ssp:
-        print(f"SSP archive: {write_ssp(system, args.ssp)}")
+        if system.events:
+            print(
+                f"plumecosim: note: the SSP archive leaves out the {len(system.events)} [[events]] "
+                "(SSP 1.0 has none; --osp writes them as a libcosim scenario)",
+                file=sys.stderr,
+            )
+        print(f"SSP archive: {write_ssp(dataclasses.replace(system, events=()), args.ssp)}")
     if args.osp:
         print(f"OSP system structure: {write_osp(system, args.osp)}")
+        if system.events:
+            print(f"libcosim scenario ({len(system.events)} events): {Path(args.osp) / SCENARIO_NAME}")
     return EXIT_OK

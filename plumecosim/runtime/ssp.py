@@ -8,10 +8,19 @@ and a connection that converts units. The parameter values are written twice: in
 component's ``ParameterBindings`` (libcosim applies them) and, for tools that apply a system-level
 parameter set (fmpy's ``simulate_ssp`` with ``parameter_set=read_ssv(...)``), as
 ``resources/parameters.ssv`` with ``comp.param`` names.
+
+A system's ``[[events]]`` go into the OSP folder as a libcosim scenario file (:func:`scenario_json`,
+``scenario.json``: events with time, model, variable and action override, bias or reset) when they
+map onto it exactly: ``value`` (override), ``offset`` without a rate (bias), ``intermittent`` (an
+override and a reset per cycle), each ended by a reset at ``until``, one event per variable. Any other
+event (``hold``, ``scale``, a drift, two events on one variable) makes :func:`write_osp` refuse it,
+naming the event; SSP 1.0 has no events, so :func:`write_ssp` refuses a system that has any.
 """
 
 from __future__ import annotations
 
+import json
+import math
 import shutil
 import tempfile
 import xml.etree.ElementTree as ET
@@ -20,7 +29,11 @@ from pathlib import Path
 from typing import Any
 from xml.sax.saxutils import quoteattr
 
+from plumecosim.runtime.events import array_elements
 from plumecosim.runtime.system import System, SystemFileError, system_from_data
+
+#: the libcosim scenario file written beside OspSystemStructure.xml when the system has events
+SCENARIO_NAME = "scenario.json"
 
 #: The system-level parameter set written into every exported archive.
 PARAMETERS_SSV = "resources/parameters.ssv"
@@ -147,6 +160,11 @@ def ssv_text(system: System) -> str:
 def write_ssp(system: System, path: str | Path) -> Path:
     """Write ``path`` (``.ssp``): ``SystemStructure.ssd`` and the FMUs under ``resources/``."""
     path = Path(path)
+    if system.events:
+        raise SystemFileError(
+            f"{system.path}: events: SSP 1.0 cannot hold the {len(system.events)} [[events]]; expected a "
+            "system without events (export --osp writes them as a libcosim scenario)"
+        )
     fmus = _fmu_specs(system)
     for name, spec in system.components.items():
         if spec.decimation != 1:
@@ -166,9 +184,11 @@ def write_ssp(system: System, path: str | Path) -> Path:
 def write_osp(system: System, folder: str | Path) -> Path:
     """Write ``folder/OspSystemStructure.xml`` with copies of the FMUs; return the XML's path.
 
-    Per-component decimation becomes the simulator's ``stepSize``.
+    Per-component decimation becomes the simulator's ``stepSize``; the system's events, if any,
+    become ``folder/scenario.json`` (:func:`scenario_json`; it refuses events libcosim cannot express).
     """
     folder = Path(folder)
+    scenario = scenario_json(system)
     for name, spec in system.components.items():
         if spec.exchange_every_step:
             raise SystemFileError(
@@ -212,7 +232,66 @@ def write_osp(system: System, folder: str | Path) -> Path:
     lines += ["  </Connections>", "</OspSystemStructure>", ""]
     out = folder / "OspSystemStructure.xml"
     out.write_text("\n".join(lines))
+    if scenario is not None:
+        (folder / SCENARIO_NAME).write_text(json.dumps(scenario, indent=2) + "\n")
     return out
+
+
+def _time(ticks: int, step: float) -> float:
+    """``ticks * step`` s, rounded to 12 significant digits (the decimal a tick stands for)."""
+    return float(f"{ticks * step:.12g}")
+
+
+def scenario_json(system: System) -> dict[str, Any] | None:
+    """The libcosim scenario (``{"description", "events", "end"}``) of the system's events, times
+    relative to the start (libcosim counts them from the scenario's load at the start); None without
+    events. Raises :class:`SystemFileError` for an event that has no exact libcosim equivalent."""
+    if not system.events:
+        return None
+    h, out, seen = system.step, [], {}
+    n_end = system.n_steps
+    for i, event in enumerate(system.events, 1):
+        key = f"{system.path}: events[{i}]"
+        unsupported = {
+            "hold": "a hold (libcosim's scenario cannot freeze a value it does not know in advance)",
+            "scale": "a scale (libcosim's scenario has override, bias and reset only)",
+        }.get(event.action)
+        if event.action == "offset" and event.rate:
+            unsupported = "an offset with a rate (libcosim's scenario has no ramp, only a constant bias)"
+        if unsupported:
+            raise SystemFileError(
+                f"{key}: {event.describe()} is {unsupported}; expected only value, offset without rate "
+                "and intermittent events in an OSP export"
+            )
+        comp, _, var = event.target.partition(".")
+        k0 = round((event.time - system.start) / h)
+        k1 = n_end if event.until is None else min(n_end, round((event.until - system.start) / h))
+        for name in array_elements(system.variables[comp], var):
+            if (comp, name) in seen:
+                raise SystemFileError(
+                    f"{key}: {comp}.{name} has another event (events[{seen[(comp, name)]}]); expected one "
+                    "event per variable in an OSP export (a libcosim reset ends every change of a variable)"
+                )
+            seen[(comp, name)] = i
+            at = {"model": comp, "variable": name}
+            if event.action == "intermittent":
+                m = round(event.period / h)
+                on = math.ceil(event.duty * m - 1e-12)
+                for a in range(k0, k1, m):
+                    out.append({"time": _time(a, h), **at, "action": "override", "value": event.value})
+                    if on < m and a + on < k1:
+                        out.append({"time": _time(a + on, h), **at, "action": "reset"})
+            else:
+                action = "override" if event.action == "value" else "bias"
+                out.append({"time": _time(k0, h), **at, "action": action, "value": event.value or 0.0})
+            if k1 < n_end:
+                out.append({"time": _time(k1, h), **at, "action": "reset"})
+    out.sort(key=lambda e: e["time"])  # stable: an element's reset and next override keep their order
+    return {
+        "description": f"the [[events]] of {system.path.name} (plumecosim); times from the start",
+        "events": out,
+        "end": _time(n_end, h),
+    }
 
 
 _NS = {
