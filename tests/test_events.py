@@ -504,3 +504,24 @@ def test_the_ssp_export_says_it_leaves_the_events_out(tmp_path, lag):
     )
     assert done.returncode == 0, done.stderr
     assert "the SSP archive leaves out the 1 [[events]]" in done.stderr and (tmp_path / "x.ssp").is_file()
+
+
+def test_a_base_file_s_events_are_replaced_by_the_including_file_s(tmp_path, lag):
+    base = lags(tmp_path, lag, event(0.3, "a.y", "hold"), name="base")
+    (tmp_path / "keeps.toml").write_text('base = "base.toml"\n[experiment]\nstop = 0.8\n')
+    (tmp_path / "replaces.toml").write_text(f'base = "base.toml"\n{event(0.5, "b.u", "value", value=1.0)}')
+    assert load_system(tmp_path / "keeps.toml").events == load_system(base).events
+    assert load_system(tmp_path / "replaces.toml").events == (Event(0.5, "b.u", "value", value=1.0),)
+
+
+def test_an_array_target_holds_each_element_at_its_own_value(fmus, tmp_path, case1_runs):
+    result = FixedStepMaster(
+        with_events(case1(tmp_path, "gauss-seidel"), [Event(30.0, "sensor.c_meas", "hold")])
+    ).run()
+    assert result.ok, result.error
+    after = result.time > 30 - 1e-9
+    clean = case1_runs["gauss-seidel", "none"]
+    at_30 = [clean[f"sensor.c_meas[{i}]"][clean.time == 30.0][0] for i in range(1, 5)]
+    assert len(set(at_30)) == 4  # four different readings
+    for i, value in enumerate(at_30, 1):
+        np.testing.assert_array_equal(result[f"sensor.c_meas[{i}]"][after], value)

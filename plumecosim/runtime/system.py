@@ -38,6 +38,30 @@ A system file is TOML, written by hand::
     fmu = "../fmus/Lag.fmu"
     parameters = { T = 5.0 }
 
+    [[events]]                       # optional, any number: time-triggered overrides (sensor faults)
+    time = 2.0                       # s, on the macro-step grid start + k*step, within [start, stop]
+    target = "a.y"                   # comp.variable: a Real input or output; an array name (b.x for
+                                     # x[1..n]) overrides each element
+    action = "offset"                # value | hold | offset | scale | intermittent
+    value = 0.5                      # value: the constant; offset: the bias; scale: the factor;
+                                     # intermittent: what the variable reads in the on-part
+    rate = 0.1                       # offset only: a drift, adds rate*(t - time)
+    # period = 1.0, duty = 0.2       # intermittent only: the first duty*period of every period
+    until = 3.0                      # optional, s on the grid, > time: the override ends (default:
+                                     # at the end of the run)
+
+An event on an **input** changes the value the component receives for its steps from ``time`` on,
+whatever is connected to it (an unconnected input's base value is its start value); the master reads
+an input back after the step, so the recorded input shows it from ``time + step``. An event on an
+**output** changes the output's value from ``time`` on everywhere it is seen: every connection it
+feeds and the recorder. Several events on one variable compose in file order; ``hold`` freezes the
+value the variable had when the event first acted. Each event is recorded as ``events.active_<i>``
+(1 while in effect, i from 1 in file order; the name ``events`` is then not a component name) and
+described in ``results.nc`` (the global attribute ``events``, JSON; ``event_*`` attributes on the
+flag). A ``base`` file's ``[[events]]`` are replaced by the including file's, as every list is.
+Semantics in :mod:`plumecosim.runtime.events`; from Python, :func:`with_events` adds
+:class:`~plumecosim.runtime.events.Event` objects (or tables, :func:`parse_events`) to a system.
+
 Everything is checked against the components' variable declarations before anything runs; each
 problem raises a :class:`SystemFileError` with one line ``file: key: what was wrong; expected ...``.
 """
