@@ -73,6 +73,9 @@ def _run_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="seed of every stochastic component (see plumecosim.runtime.seeds); recorded in the results",
     )
+    parser.add_argument(
+        "--spec", metavar="FILE", help="a spec file (STL requirements) evaluated on the scenario's run"
+    )
 
 
 def _load(path: str, overrides: list[str]):
@@ -119,15 +122,26 @@ def _run_scenario(args: argparse.Namespace) -> int:
         from plumecosim.mission.scenario import format_metrics, run_scenario
         from plumecosim.toolchain.build import build_all, say_compiling
 
+        spec = None
+        if args.spec:
+            from plumecosim.mission.spec import load_spec
+
+            spec = load_spec(args.spec)
         build_all(on_compile=say_compiling)
-        metrics = run_scenario(args.system, args.out, args.set, progress=args.verbosity >= 0, seed=args.seed)
+        metrics = run_scenario(
+            args.system, args.out, args.set, progress=args.verbosity >= 0, seed=args.seed, spec=spec
+        )
     finally:
         workers.close_early()
     out = Path(args.out)
     written = [n for n in ("results.nc", "results.csv") if (out / n).exists()]
     written += ["figures"] if any(out.glob("*.png")) else []
     print(f"{metrics['title']}: {', '.join([*written, 'metrics.json'])} in {args.out}")
-    print(format_metrics(metrics))
+    print(format_metrics({k: v for k, v in metrics.items() if k != "spec"}))
+    if spec is not None:
+        from plumecosim.mission.spec import format_evaluation
+
+        print(format_evaluation(spec, metrics["spec"]))
     if metrics["status"] != "ok":
         raise CommandError(
             f"run failed: {metrics['error']} (results up to then in {args.out})", EXIT_RUN_FAILED
@@ -233,15 +247,16 @@ COMMANDS: list[tuple[str, object]] = [
 ]
 
 
-def _lazy(module_name: str, help_text: str) -> SimpleNamespace:
-    """A subcommand whose module is imported only when its arguments are needed."""
+def _lazy(module_name: str, help_text: str, prefix: str = "") -> SimpleNamespace:
+    """A subcommand whose module is imported only when its arguments are needed (its functions
+    ``<prefix>add_arguments`` and ``<prefix>main``)."""
     import importlib
 
     def add_arguments(parser: argparse.ArgumentParser) -> None:
-        importlib.import_module(module_name).add_arguments(parser)
+        getattr(importlib.import_module(module_name), f"{prefix}add_arguments")(parser)
 
     def main_(args: argparse.Namespace) -> int:
-        return importlib.import_module(module_name).main(args)
+        return getattr(importlib.import_module(module_name), f"{prefix}main")(args)
 
     return SimpleNamespace(HELP=help_text, add_arguments=add_arguments, main=main_)
 
@@ -261,6 +276,24 @@ COMMANDS += [
         _lazy("plumecosim.runtime.info_command", "show an FMU's variables, units, starts, capabilities"),
     ),
     ("plot", _lazy("plumecosim.studies.plot_command", "redraw every figure of a run or study folder")),
+    (
+        "check",
+        _lazy("plumecosim.studies.search_command", "evaluate a spec's STL requirements on runs", "check_"),
+    ),
+    (
+        "falsify",
+        _lazy(
+            "plumecosim.studies.search_command",
+            "search a scenario space for a spec's counterexamples",
+            "falsify_",
+        ),
+    ),
+    (
+        "certify",
+        _lazy(
+            "plumecosim.studies.search_command", "bound the probability a spec holds over a space", "certify_"
+        ),
+    ),
 ]
 
 

@@ -26,7 +26,7 @@ from plumecosim.runtime.outdir import claim
 from plumecosim.runtime.realtime import realtime_observer
 from plumecosim.runtime.results import RunResult, open_results, signals_from_netcdf
 from plumecosim.runtime.seeds import apply_seed
-from plumecosim.runtime.system import System, SystemFileError, apply_overrides, load_system
+from plumecosim.runtime.system import System, SystemFileError, apply_overrides, load_system, with_events
 
 FIELD_FILE = "plume_field.bin"
 FIELD_NETCDF = "plume_field.nc"
@@ -87,12 +87,16 @@ def run_scenario(
     progress: bool = False,
     seed: int | None = None,
     keep: tuple[str, ...] = OPTIONAL_OUTPUTS,
+    events: tuple = (),
+    spec=None,
 ) -> dict:
     """Run a scenario into ``out_dir``; write results, the plume field, figures and ``metrics.json``.
 
     ``seed`` seeds every stochastic component (:mod:`plumecosim.runtime.seeds`); None keeps the
     scenario's own seeds. ``keep``: which of :data:`OPTIONAL_OUTPUTS` to write (the metrics are the
-    same).
+    same). ``events``: time-triggered overrides added to the scenario's own
+    (:func:`~plumecosim.runtime.system.with_events`). ``spec``: a :class:`~plumecosim.mission.spec.Spec`
+    evaluated on the run; its robustness goes into the metrics as ``spec``.
 
     Returns the metrics (also when the run failed part-way: ``status`` and ``error`` say so).
 
@@ -104,8 +108,16 @@ def run_scenario(
     scenario, out_dir = Path(scenario), Path(out_dir)
     field_file = (out_dir / FIELD_FILE).resolve()
     system = prepare_scenario(scenario, field_file, overrides, seed)  # bad input is found before the run
+    if events:
+        system = with_events(system, list(events))
     with claim(out_dir):
-        return _run_scenario(scenario, system, field_file, out_dir, progress, seed, tuple(keep))
+        metrics = _run_scenario(scenario, system, field_file, out_dir, progress, seed, tuple(keep))
+    if spec is not None:
+        from plumecosim.mission.spec import evaluate_run_folder
+
+        metrics["spec"] = evaluate_run_folder(spec, out_dir)
+        (out_dir / "metrics.json").write_text(json_output.dumps(metrics, indent=2) + "\n")
+    return metrics
 
 
 _SETTINGS = {

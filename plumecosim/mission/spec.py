@@ -20,14 +20,15 @@ A spec file (TOML, checked by :mod:`plumecosim.schema`)::
 Expressions name recorded signals as the results do (``plume.c[1]``; ``sensor.c_meas`` alone is
 the four sensors, which ``mean``/``max``/``min`` reduce), the numeric parameters the same way
 (``usv.n_max``, ``controller.c0``), earlier signals of the table by their name, and ``t`` (s).
-Functions: ``abs``, ``sqrt``, ``hypot``, ``max``, ``min``, ``mean``, ``where(c, a, b)``,
-``moving_mean(x, s)`` and ``moving_rms(x, s)`` (the RMS of ``x`` about its centred ``s``-second
-running mean, over that window). A comparison is 1 where it holds and 0 elsewhere.
+Functions: ``abs``, ``sqrt``, ``hypot``, ``max``, ``min``, ``mean``, ``where(c, a, b)`` and
+``moving_mean(x, s)`` (centred over ``s`` seconds, shorter at the ends). A comparison is 1 where it
+holds and 0 elsewhere.
 
 Each formula is evaluated by rtamt (``StlDiscreteTimeSpecification`` on the uniformly sampled
 trace, intervals in seconds, multiples of the recording interval; a NaN sample counts as -1e300):
 its robustness at the first sample of its window is the requirement's, positive when it holds, in
-the formula's own unit. ``from = "lock"`` starts the window at the first sample where the
+the formula's own unit, its signals computed on the window's samples alone (a running mean does
+not reach back before the window). ``from = "lock"`` starts the window at the first sample where the
 ``[spec] lock`` expression holds; a run that never locks has robustness ``-inf`` on it (it never
 reached what the requirement is about). rtamt rather than hand-written
 robustness: it parses STL text (a spec is data, not code) and gives the quantitative semantics of the
@@ -65,7 +66,7 @@ REQUIREMENT_SCHEMA = {
     "unit": Field(str, "the unit of its robustness", default=""),
     "description": Field(str, "what it says", default=""),
 }
-_FUNCTIONS = {"abs", "sqrt", "hypot", "max", "min", "mean", "where", "moving_mean", "moving_rms"}
+_FUNCTIONS = {"abs", "sqrt", "hypot", "max", "min", "mean", "where", "moving_mean"}
 _STL_WORDS = {
     "always", "eventually", "historically", "once", "until", "since", "and", "or", "not", "implies",
     "iff", "xor", "rise", "fall", "abs", "prev", "next", "true", "false", "unless", "precedes",
@@ -216,7 +217,8 @@ def _check_expression(where: str, expression: str, known: set[str]) -> None:
             continue
         if not isinstance(node, _ALLOWED):
             raise ConfigError(f"{where}: {type(node).__name__} is not allowed in {expression!r}")
-        if isinstance(node, ast.Call) and not (isinstance(node.func, ast.Name) and node.func.id in _FUNCTIONS):
+        named = isinstance(node, ast.Call) and isinstance(node.func, ast.Name)
+        if isinstance(node, ast.Call) and not (named and node.func.id in _FUNCTIONS):
             raise ConfigError(
                 f"{where}: {ast.unparse(node.func)} is no function; expected one of {sorted(_FUNCTIONS)}"
             )
@@ -328,11 +330,7 @@ class _Evaluator:
         if len(args) != 2 or np.ndim(args[1]) != 0:
             raise ConfigError(f"{where}: {name}(x, seconds) takes a signal and a number of seconds")
         x = np.broadcast_to(np.asarray(args[0], dtype=float), self.time.shape)
-        half = max(0, int(round(float(args[1]) / self.step / 2)))
-        mean = _running_mean(x, half)
-        if name == "moving_mean":
-            return mean
-        return np.sqrt(np.maximum(_running_mean((x - mean) ** 2, half), 0.0))
+        return _running_mean(x, max(0, int(round(float(args[1]) / self.step / 2))))
 
 
 def _running_mean(x: np.ndarray, half: int) -> np.ndarray:
@@ -392,12 +390,9 @@ def evaluate_spec(
         first time the lock expression held, or None).
     """
     time = np.asarray(time, dtype=float)
-    evaluator = _Evaluator(time, signals, parameters)
-    for name, expression in spec.signals.items():
-        evaluator.derived[name] = evaluator.value(f"{spec.path}: signals.{name}", expression)
     lock_time = None
     try:
-        locked = evaluator.value(f"{spec.path}: spec.lock", spec.lock) > 0.5
+        locked = _Evaluator(time, signals, parameters).value(f"{spec.path}: spec.lock", spec.lock) > 0.5
         lock_time = float(time[np.argmax(locked)]) if locked.any() else None
     except ConfigError:
         if any(r.start == "lock" for r in spec.requirements):
@@ -414,7 +409,14 @@ def evaluate_spec(
             begin = float(time[0] + float(requirement.start))
         robustness = -math.inf
         if begin is not None and begin <= time[-1]:
-            robustness = _robustness(spec, requirement, time, evaluator.derived, begin)
+            # the signals of the window alone: a running mean does not reach back before it
+            keep = time >= begin - 1e-9
+            evaluator = _Evaluator(
+                time[keep], {n: np.asarray(v)[keep] for n, v in signals.items()}, parameters
+            )
+            for name, expression in spec.signals.items():
+                evaluator.derived[name] = evaluator.value(f"{spec.path}: signals.{name}", expression)
+            robustness = _robustness(spec, requirement, time[keep], evaluator.derived, begin)
         results[requirement.name] = {
             "robustness": robustness,
             "holds": bool(robustness > 0),

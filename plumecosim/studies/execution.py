@@ -209,6 +209,30 @@ def _workers_ignore_ctrl_c() -> Iterator[None]:
         signal.signal(signal.SIGINT, previous)
 
 
+@contextlib.contextmanager
+def dask_client(scheduler: str | None, workers: int | None, tasks: int) -> Iterator[Any]:
+    """A Dask client on ``scheduler`` or, by default, on a ``LocalCluster`` of ``workers``
+    single-threaded processes (default: the number of cores, at most ``tasks``); the warm processes
+    of the workers are closed and the cluster shut down on exit."""
+    from distributed import Client, LocalCluster
+
+    cluster = None
+    if scheduler is None:
+        n_workers = max(1, min(workers or os.cpu_count() or 1, tasks))
+        with _workers_ignore_ctrl_c():
+            cluster = LocalCluster(
+                n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None
+            )
+    client = Client(scheduler if cluster is None else cluster)
+    try:
+        yield client
+        client.run(close_warm_processes)
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
 def run_study(
     study: Study,
     out_dir: str | Path,
@@ -242,7 +266,7 @@ def run_study(
     -------
     StudyOutcome
     """
-    from distributed import Client, LocalCluster, as_completed
+    from distributed import as_completed
 
     out_dir = Path(out_dir).resolve()
     (out_dir / "runs").mkdir(parents=True, exist_ok=True)
@@ -276,15 +300,7 @@ def run_study(
 
     report()
     if todo:
-        cluster = None
-        if scheduler is None:
-            n_workers = min(workers or os.cpu_count() or 1, len(todo))
-            with _workers_ignore_ctrl_c():
-                cluster = LocalCluster(
-                    n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None
-                )
-        client = Client(scheduler if cluster is None else cluster)
-        try:
+        with dask_client(scheduler, workers, len(todo)) as client:
             # the workers get the scenario and its files once each, and send each run's files back
             bundle = client.scatter(study_bundle(study.scenario, study.runner))
             futures = {}
@@ -316,11 +332,6 @@ def run_study(
                 shown["done" if entry["status"] == "done" else "failed"] += 1
                 _write_json_atomic(_manifest_path(out_dir), manifest)
                 report()
-            client.run(close_warm_processes)
-        finally:
-            client.close()
-            if cluster is not None:
-                cluster.close()
     tally = dict.fromkeys(STATUSES, 0)
     for run in study.runs:
         tally[runs_entries[run.key]["status"]] += 1

@@ -93,7 +93,7 @@ VESSEL_SCHEMA = {"mass_scale": _range(0.1, 10.0, "factor on the hull mass, paylo
 FAULT_SCHEMA = {
     "probability": Field(float, "share of the runs with one sensor fault", low=0.0, high=1.0),
     "kinds": Field(list, "fault kinds drawn among", default=list(FAULT_KINDS), items=str,
-                   check=(lambda v: bool(v) and set(v) <= set(FAULT_KINDS), f"a non-empty list of {FAULT_KINDS}")),
+                   check=(lambda v: bool(v) and set(v) <= set(FAULT_KINDS), f"some of {FAULT_KINDS}")),
     "channels": Field(list, "the sensors that may fail", default=[1, 2, 3, 4], items=int, low=1, high=4),
     "start": _range(0.0, 1.0, "when it starts, as a share of the mission", [0.0, 1.0]),
     "stuck_value": _range(0.0, 1e4, "value a stuck sensor reads, ppb", [0.0, 100.0]),

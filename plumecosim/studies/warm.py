@@ -206,9 +206,20 @@ def close_warm_processes() -> None:
 
 
 def run_in_warm_process(
-    bundle: dict[str, Any], overrides: list[str], keep: list[str], time_limit: float, scenario: str
+    bundle: dict[str, Any],
+    overrides: list[str],
+    keep: list[str],
+    time_limit: float,
+    scenario: str,
+    events: list[dict[str, Any]] = (),
+    spec: tuple[str, str] | None = None,
+    files: bool = True,
 ) -> dict[str, Any]:
     """The Dask task of one run: execute it in this worker's warm process; return the run's result.
+
+    ``events`` are added to the scenario's (:func:`~plumecosim.runtime.system.with_events`); ``spec``
+    (its path and text) is evaluated on the run, its robustness in the metrics' ``spec``; ``files``
+    False sends back no files but ``stderr.txt`` (a search needs only the robustness).
 
     Returns
     -------
@@ -227,6 +238,8 @@ def run_in_warm_process(
         "keep": list(keep),
         "out_dir": str(warm.run_dir),
         "scenario": scenario,
+        "events": list(events),
+        "spec": spec,
     }
     started = time.time()
     result = {"metrics": {}, "runner_time": float("nan"), "error": ""}
@@ -235,7 +248,7 @@ def run_in_warm_process(
     files = {
         str(p.relative_to(warm.run_dir)): p.read_bytes()
         for p in sorted(warm.run_dir.rglob("*"))
-        if p.is_file()
+        if p.is_file() and (files or p.name == "stderr.txt")
     }
     result.update(elapsed=finished - started, started=started, finished=finished, host=os.uname().nodename)
     result["files"] = files
@@ -265,7 +278,19 @@ def _execute(request: dict[str, Any], bundle: dict[str, Any], root: Path) -> dic
     try:
         start = time.perf_counter()
         if runner_text == DEFAULT_RUNNER:
-            metrics = run_scenario(scenario, out_dir, request["overrides"], keep=request["keep"])
+            spec = None
+            if request.get("spec"):
+                from plumecosim.mission.spec import load_spec
+
+                spec = load_spec(*request["spec"])
+            metrics = run_scenario(
+                scenario,
+                out_dir,
+                request["overrides"],
+                keep=request["keep"],
+                events=tuple(request.get("events", ())),
+                spec=spec,
+            )
             metrics["scenario"] = request["scenario"]  # the study's scenario, not this process's copy
         else:
             metrics = resolve_callable(runner_text)(scenario, str(out_dir), list(request["overrides"]))
