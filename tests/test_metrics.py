@@ -50,3 +50,34 @@ def test_curves_and_gradients_taken_near_the_points_equal_those_of_the_whole_fra
         expected = (field._bilinear(dc_dx, px, py), field._bilinear(dc_dy, px, py))
         assert np.array_equal(field.gradient(frame, px, py), expected)
     assert field.level_curves(0, 100.0) == []  # no cell at the level
+
+
+def test_the_step_rate_distance_signal_agrees_with_the_snapshots_distance(fmus, tmp_path) -> None:
+    """Case 1 with the robust controller: the Plume FMU's ``level_distance`` (set to c0 by the scenario
+    runner), at each 1 s snapshot, is the distance the metrics' snapshot function finds on that field;
+    its gradient at the vessel is the snapshot's; and the metrics take the signal at every step."""
+    from pathlib import Path
+
+    from plumecosim.mission.metrics import distance_to_level_curve
+    from plumecosim.mission.scenario import run_scenario
+    from plumecosim.runtime.results import open_results, signals_from_netcdf
+
+    scenario = Path(__file__).resolve().parent.parent / "scenarios" / "paper_case1.toml"
+    metrics = run_scenario(scenario, tmp_path, ["controller=robust"], keep=("field",))
+    signals = signals_from_netcdf(tmp_path / "results.nc")
+    with open_results(tmp_path / "plume_field.nc") as dataset:
+        field = Field.from_dataset(dataset.load())
+    t, x, y = signals["time"], signals["usv.x"], signals["usv.y"]
+    times, distance = distance_to_level_curve(field, 50.0, t, x, y)
+    at = np.searchsorted(t, times - 1e-9)
+    assert np.array_equal(t[at], times) and len(times) == 61
+    signal = signals["plume.level_distance"][at]
+    np.testing.assert_allclose(np.abs(signal), distance, rtol=0, atol=1e-9)
+    gradient = np.array([field.gradient(k, x[i], y[i]) for k, i in enumerate(at)])
+    measured = np.column_stack([signals["plume.grad_x_vessel"][at], signals["plume.grad_y_vessel"][at]])
+    np.testing.assert_allclose(measured, gradient, rtol=1e-9, atol=1e-9)
+    late = (t >= 20.0) & signals["plume.level_found"].astype(bool)
+    assert metrics["mean_distance_to_curve_m"] == pytest.approx(
+        np.abs(signals["plume.level_distance"][late]).mean()
+    )
+    assert 0 < metrics["time_to_first_lock_s"] < 20.0

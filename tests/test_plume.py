@@ -25,7 +25,8 @@ from fmpy.fmi2 import (
 )
 from fmpy.logging import addLoggerProxy
 
-from plumecosim.mission.plume_field import read_snapshots
+from plumecosim.mission.metrics import distance_to_level_curve
+from plumecosim.mission.plume_field import read_field, read_snapshots
 from plumecosim.physics.plume_exact import GaussianPuff, SteadySource
 
 LIBC = ctypes.CDLL(None)
@@ -634,6 +635,108 @@ def test_bad_parameters_fail_with_a_message(plume_fmu: Path, parameters: dict, m
     run = run_plume(plume_fmu, {**SMALL, "source_x": 0.0, **parameters}, 60.0, 1.0)
     assert run.error is not None
     assert any(message in text for text in run.messages), run.messages
+
+
+# -------------------------------------------------------------- the vessel's level curve ----
+
+
+def _vessel_run(fmu: Path, parameters: dict, stop_time: float, step: float, path) -> dict[str, np.ndarray]:
+    """Step the Plume FMU with the vessel at ``path(t) = (x, y, thrust)``; the vessel outputs at each
+    communication point (after the inputs of that time are set)."""
+    slave, vr = _instantiate(fmu, parameters, stop_time)
+    names = ("c_vessel", "grad_x_vessel", "grad_y_vessel", "level_distance")
+    out: dict[str, list] = {n: [] for n in ("time", "x", "y", "level_found", *names)}
+    n_steps = round(stop_time / step)
+    for n in range(n_steps + 1):
+        t = n * step
+        x, y, thrust = path(t)
+        slave.setReal([vr["usv_x"], vr["usv_y"], vr["usv_thrust"]], [x, y, thrust])
+        for name, value in zip(names, slave.getReal([vr[m] for m in names]), strict=True):
+            out[name].append(value)
+        out["level_found"].append(slave.getBoolean([vr["level_found"]])[0])
+        out["time"].append(t), out["x"].append(x), out["y"].append(y)
+        if n < n_steps:
+            slave.doStep(t, step)
+    slave.terminate()
+    slave.freeInstance()
+    return {k: np.asarray(v) for k, v in out.items()}
+
+
+#: The exact puff's level curves are circles: the level of the vessel test and the error bounds of its
+#: signed distance (m), of c at the vessel (over the peak) and of its gradient (over the largest
+#: gradient on the path), per scheme, from t = 10 s on
+LEVEL_PUFF = {"level": 5.0, "distance": {"explicit": 1e-2, "adi": 2e-2}, "c": 3e-3, "gradient": 7e-3}
+
+
+@pytest.mark.parametrize("scheme", list(SCHEMES))
+def test_the_distance_to_the_level_curve_c_and_gradient_at_the_vessel_match_the_exact_puff(
+    plume_fmu: Path, scheme: str
+):
+    side, level = 120.0, LEVEL_PUFF["level"]
+    parameters = {
+        "x_min": -side / 2, "x_max": side / 2, "y_min": -side / 2, "y_max": side / 2, "k": PUFF["k"],
+        "release_rate": 0.0, "spinup_time": 0.0, "puff_mass": PUFF["mass"], "puff_x": PUFF["x"],
+        "puff_y": PUFF["y"], "puff_width": PUFF["width"], "current_u0": PUFF["u"], "current_v0": PUFF["v"],
+        "scheme": SCHEMES[scheme], "level": level,
+    }  # fmt: skip
+    # across the puff from the south-west to the north-east: outside, inside, outside
+    out = _vessel_run(plume_fmu, parameters, 60.0, 1.0, lambda t: (-28.0 + 0.9 * t, -20.0 + 0.6 * t, 0.0))
+    age0 = PUFF["width"] ** 2 / (2 * PUFF["k"])
+    puff = GaussianPuff(
+        PUFF["mass"], PUFF["k"], (PUFF["u"], PUFF["v"]),
+        PUFF["x"] - PUFF["u"] * age0, PUFF["y"] - PUFF["v"] * age0, t_release=-age0,
+    )  # fmt: skip
+    late = out["time"] >= 10.0
+    t, x, y = out["time"][late], out["x"][late], out["y"][late]
+    tau = t - puff.t_release
+    peak = PUFF["mass"] / (4 * np.pi * PUFF["k"] * tau)
+    radius = np.sqrt(4 * PUFF["k"] * tau * np.log(peak / level))
+    exact = np.hypot(x - puff.x_s - PUFF["u"] * tau, y - puff.y_s - PUFF["v"] * tau) - radius
+    c, grad = zip(*[puff.sample(px, py, pt)[:2] for px, py, pt in zip(x, y, t, strict=True)], strict=True)
+    c, grad = np.array(c), np.array(grad)
+    measured = np.column_stack([out["grad_x_vessel"][late], out["grad_y_vessel"][late]])
+    assert out["level_found"].all()
+    assert exact.min() < -5 and exact.max() > 5  # the path crosses the curve twice
+    assert np.max(np.abs(out["level_distance"][late] - exact)) < LEVEL_PUFF["distance"][scheme]
+    assert np.max(np.abs(out["c_vessel"][late] - c)) < LEVEL_PUFF["c"] * peak.min()
+    assert np.max(np.abs(measured - grad)) < LEVEL_PUFF["gradient"] * np.hypot(*grad.T).max()
+
+
+def test_the_level_contour_rebuilt_on_the_prop_wash_window_is_the_full_trace_of_each_field(
+    plume_fmu: Path, tmp_path: Path
+):
+    """With the transport in periods and the prop-wash every step, the contour is traced again on the
+    whole grid after a period and on the window's squares after the other steps: at every snapshot
+    (some after a period, some not), the distance is contourpy's on the snapshot's field."""
+    snapshots = tmp_path / "field.bin"
+    parameters = {
+        "x_min": -20.0, "x_max": 20.0, "y_min": -20.0, "y_max": 20.0, "source_x": 0.0, "source_y": 0.0,
+        "release_rate": 400.0, "spinup_time": 120.0, "current_u0": -0.06, "current_v0": 0.08,
+        "vessel_mixing": True, "vessel_mixing_thrust": 200.0, "scheme": 1, "transport_period": 0.2,
+        "level": 50.0, "snapshot_file": str(snapshots), "snapshot_interval": 0.35,
+    }  # fmt: skip
+    out = _vessel_run(
+        plume_fmu, parameters, 10.0, 0.05, lambda t: (7.5 * np.cos(t / 5), 7.5 * np.sin(t / 5), 150.0)
+    )
+    field_, _ = read_field(snapshots)
+    times, distance = distance_to_level_curve(field_, 50.0, out["time"], out["x"], out["y"])
+    at = np.searchsorted(out["time"], times - 1e-9)
+    assert len(times) > 20 and out["level_found"].all()
+    assert out["level_distance"].min() < 0 < out["level_distance"].max()  # the vessel crosses the curve
+    np.testing.assert_allclose(np.abs(out["level_distance"][at]), distance, rtol=0, atol=1e-12)
+
+
+def test_the_level_outputs_without_a_curve_and_when_off(plume_fmu: Path):
+    """No contour (the level above the whole field): level_found false, the distance the domain's
+    diagonal, positive outside; level = 0: off, distance 0."""
+    parameters = {**SMALL, "release_rate": 30.0, "source_x": -3.0}
+    diagonal = float(np.hypot(20.0, 20.0))
+    for level, distance, found in ((1e6, diagonal, False), (0.0, 0.0, False), (0.01, None, True)):
+        out = _vessel_run(plume_fmu, {**parameters, "level": level}, 3.0, 1.0, lambda t: (5.0, 5.0, 0.0))
+        assert (out["level_found"][1:] == found).all()  # at t = 0 the field is still empty
+        if distance is not None:
+            assert np.all(out["level_distance"] == distance)
+        assert np.all(out["c_vessel"] < 1e6)
 
 
 # ------------------------------------------------------------------------- reference result ----

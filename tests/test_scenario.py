@@ -130,3 +130,19 @@ def test_animation_on_request(fmus, tmp_path) -> None:
     assert metrics["status"] == "ok"
     gif = tmp_path / "trajectory.gif"
     assert gif.read_bytes()[:6] in (b"GIF87a", b"GIF89a") and gif.stat().st_size > 10_000
+
+
+@pytest.mark.parametrize(
+    ("case", "overrides", "level"),
+    [
+        ("paper_case1", [], 50.0),
+        ("paper_case2", ["controller=robust"], 40.0),
+        ("paper_case1", ["controller=robust", "controller.c0=72.5"], 72.5),
+        ("paper_case1", ["plume.level=0"], 0.0),  # an override of the plume's level wins
+    ],
+)
+def test_the_plume_level_is_the_controllers_c0(fmus, tmp_path, case, overrides, level) -> None:
+    from plumecosim.mission.scenario import prepare_scenario
+
+    system = prepare_scenario(SCENARIOS / f"{case}.toml", tmp_path / "f.bin", overrides)
+    assert float(system.parameter("plume", "level")) == level

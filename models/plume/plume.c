@@ -56,6 +56,12 @@ typedef struct {
     Tally attempt;  /* adi: the attempt's masses and steps */
 } Advance;
 
+/* A segment of the level contour in the square between the centres (i, j) and (i + 1, j + 1). */
+typedef struct {
+    double x0, y0, x1, y1;
+    int i, j;
+} Segment;
+
 typedef struct {
     int nx, ny, stride; /* stride = nx + 2 NG */
     double dx, xc0, yc0; /* cell size and centre of cell (0, 0) */
@@ -79,9 +85,18 @@ typedef struct {
     Advance spinup;      /* the spin-up, run in slices by model_initialize_slice */
     bool spinning, ready; /* spin-up under way; initial field complete */
     bool snapshot_failed; /* the snapshot file could not be opened when a state was restored */
+    /* the `level` contour (marching squares on the cell centres), rebuilt whenever the field changes */
+    Segment *segments;   /* its segments, each tagged with its square */
+    int n_segments, segment_capacity;
+    unsigned char *flags; /* two rows of c >= level, nx + 8 each */
+    bool contour_stale;   /* the whole field changed since the last build */
+    bool window_stale;    /* only the prop-wash window changed: its squares are rebuilt */
+    int stale_i0, stale_j0, stale_i1, stale_j1; /* those squares (lower-left corners), inclusive */
 } Plume;
 
 #define AT(p, i, j) ((size_t)((j) + NG) * (size_t)(p)->stride + (size_t)((i) + NG))
+
+static void field_changed(Plume *p, bool window);
 
 static void *allocate(ModelInstance *m, size_t n, size_t size) { return m->callbacks.allocateMemory(n, size); }
 
@@ -915,7 +930,10 @@ ModelStatus model_initialize(ModelInstance *m) {
     p->mix_old = allocate(m, window_cells, sizeof(double));
     p->mix_east = allocate(m, window_cells, sizeof(double));
     p->mix_north = allocate(m, window_cells, sizeof(double));
-    if (!p->c || !p->w || !p->flux || !p->mix_old || !p->mix_east || !p->mix_north
+    p->flags = allocate(m, 2 * (size_t)(nx + 8), sizeof(unsigned char));
+    if (p->flags) memset(p->flags, 0, 2 * (size_t)(nx + 8));
+    p->contour_stale = true;
+    if (!p->c || !p->w || !p->flux || !p->mix_old || !p->mix_east || !p->mix_north || !p->flags
         || (adi && (!p->z || !p->lines || !p->scratch || !p->thread_flux || !p->block_out))) {
         model_log(m, MODEL_ERROR, "out of memory for a %d x %d grid", nx, ny);
         return MODEL_ERROR;
@@ -959,6 +977,7 @@ ModelStatus model_initialize_slice(ModelInstance *m, double budget, double *frac
     m->r[R_total_mass] = field_mass(p);
     p->next_frame = 1;
     p->next_period = 0;
+    p->contour_stale = true;
     if (m->s[S_snapshot_file] && m->s[S_snapshot_file][0] && !open_snapshots(m, p)) return MODEL_ERROR;
     return MODEL_OK;
 }
@@ -988,15 +1007,19 @@ ModelStatus model_step(ModelInstance *m, double t, double h) {
         /* the prop-wash over the step, Strang-wise around the transport periods whose middle it reaches */
         bool mixing = m->b[B_vessel_mixing] && prepare_mixing(p, m, 0.5 * h);
         if (mixing) vessel_mixing(p);
+        bool transported = false;
         while ((t + h - m->start_time) / period + 1e-9 >= (double)p->next_period + 0.5) {
             advance_begin(m, p, m->start_time + (double)p->next_period * period, period, false, false, &plan);
             advance_run(m, p, &plan, INFINITY, &tally);
             p->next_period++;
+            transported = true;
         }
         if (mixing) vessel_mixing(p);
+        if (transported || mixing) field_changed(p, !transported);
     } else {
         advance_begin(m, p, t, h, false, true, &plan);
         advance_run(m, p, &plan, INFINITY, &tally);
+        field_changed(p, false);
     }
     m->r[R_mass_out] += tally.mass_out;
     m->r[R_mass_released] += tally.mass_released;
@@ -1018,26 +1041,231 @@ ModelStatus model_step(ModelInstance *m, double t, double h) {
     return MODEL_OK;
 }
 
-/* Bilinear interpolation between cell centres; constant within dx/2 of an edge, 0 outside. */
-static double sample(const ModelInstance *m, const Plume *p, double x, double y) {
-    if (!isfinite(x) || !isfinite(y)) return NAN;
-    if (!inside(m, x, y)) return 0;
+/* The cell (i, j) at or below (x, y) among the centres and the weights beyond it: bilinear between cell
+ * centres, constant within dx/2 of an edge; false outside the domain. */
+static bool locate_sample(const ModelInstance *m, const Plume *p, double x, double y, int *i, int *j, double *wx,
+                          double *wy) {
+    if (!inside(m, x, y)) return false;
     double fx = (x - p->xc0) / p->dx, fy = (y - p->yc0) / p->dx;
     fx = fx < 0 ? 0 : (fx > p->nx - 1 ? p->nx - 1 : fx);
     fy = fy < 0 ? 0 : (fy > p->ny - 1 ? p->ny - 1 : fy);
-    int i = (int)fx, j = (int)fy;
-    if (i > p->nx - 2) i = p->nx - 2;
-    if (j > p->ny - 2) j = p->ny - 2;
-    double wx = fx - i, wy = fy - j;
+    *i = (int)fx, *j = (int)fy;
+    if (*i > p->nx - 2) *i = p->nx - 2;
+    if (*j > p->ny - 2) *j = p->ny - 2;
+    *wx = fx - *i, *wy = fy - *j;
+    return true;
+}
+
+/* Bilinear interpolation between cell centres; constant within dx/2 of an edge, 0 outside. */
+static double sample(const ModelInstance *m, const Plume *p, double x, double y) {
+    if (!isfinite(x) || !isfinite(y)) return NAN;
+    int i, j;
+    double wx, wy;
+    if (!locate_sample(m, p, x, y, &i, &j, &wx, &wy)) return 0;
     size_t k = AT(p, i, j), s = (size_t)p->stride;
     return (1 - wy) * ((1 - wx) * p->c[k] + wx * p->c[k + 1]) + wy * ((1 - wx) * p->c[k + s] + wx * p->c[k + s + 1]);
 }
 
+/* dc/dx (axis 0) or dc/dy (axis 1) at the centre of cell (i, j): central differences, one-sided at the
+ * grid's edges (numpy.gradient's, so the same as plumecosim.mission.metrics.Field.gradient). */
+static double centre_gradient(const Plume *p, int axis, int i, int j) {
+    int n = axis == 0 ? p->nx : p->ny, q = axis == 0 ? i : j;
+    ptrdiff_t s = axis == 0 ? 1 : p->stride;
+    const double *c = p->c + AT(p, i, j);
+    if (q == 0) return (c[s] - c[0]) / p->dx;
+    if (q == n - 1) return (c[0] - c[-s]) / p->dx;
+    return (c[s] - c[-s]) / (2 * p->dx);
+}
+
+/* The gradient at (x, y): the centres' gradients interpolated bilinearly as sample() does (0 outside). */
+static void sample_gradient(const ModelInstance *m, const Plume *p, double x, double y, double *gx, double *gy) {
+    int i, j;
+    double wx, wy;
+    if (!isfinite(x) || !isfinite(y)) {
+        *gx = *gy = NAN;
+        return;
+    }
+    if (!locate_sample(m, p, x, y, &i, &j, &wx, &wy)) {
+        *gx = *gy = 0;
+        return;
+    }
+    double g[2];
+    for (int axis = 0; axis < 2; axis++)
+        g[axis] = (1 - wy) * ((1 - wx) * centre_gradient(p, axis, i, j) + wx * centre_gradient(p, axis, i + 1, j))
+                  + wy * ((1 - wx) * centre_gradient(p, axis, i, j + 1) + wx * centre_gradient(p, axis, i + 1, j + 1));
+    *gx = g[0];
+    *gy = g[1];
+}
+
+/* ----------------------------------------------------------------------- level contour ---- */
+
+/* The `level` contour by marching squares on the squares between cell centres: in each square whose
+ * corners are not all on one side (c >= level is inside), a segment between the crossings of its edges
+ * (linear interpolation along each edge); a saddle (two opposite corners inside) is split by the mean
+ * of the four corners. Rebuilt whenever the field changes: the whole grid after a transport advance,
+ * only the squares of the prop-wash window after a step that changed nothing else. */
+
+static bool add_segment(ModelInstance *m, Plume *p, const Segment *segment) {
+    if (p->n_segments == p->segment_capacity) {
+        int capacity = p->segment_capacity ? 2 * p->segment_capacity : 1024;
+        Segment *grown = allocate(m, (size_t)capacity, sizeof(Segment));
+        if (!grown) return false;
+        if (p->segments) memcpy(grown, p->segments, sizeof(Segment) * (size_t)p->n_segments);
+        m->callbacks.freeMemory(p->segments);
+        p->segments = grown;
+        p->segment_capacity = capacity;
+    }
+    p->segments[p->n_segments++] = *segment;
+    return true;
+}
+
+/* The segments of square (i, j) (corners SW, SE, NE, NW = 0..3; edge e from corner e to e + 1 mod 4). */
+static bool square_segments(ModelInstance *m, Plume *p, double level, int i, int j) {
+    size_t k = AT(p, i, j), s = (size_t)p->stride;
+    double v[4] = {p->c[k], p->c[k + 1], p->c[k + s + 1], p->c[k + s]};
+    double cx[4] = {0, 1, 1, 0}, cy[4] = {0, 0, 1, 1};
+    bool in[4];
+    for (int q = 0; q < 4; q++) in[q] = v[q] >= level;
+    double px[4], py[4]; /* the crossing on edge e */
+    int crossings = 0;
+    for (int e = 0; e < 4; e++) {
+        int a = e, b = (e + 1) % 4;
+        if (in[a] == in[b]) continue;
+        double t = (level - v[a]) / (v[b] - v[a]);
+        px[e] = p->xc0 + (i + cx[a] + t * (cx[b] - cx[a])) * p->dx;
+        py[e] = p->yc0 + (j + cy[a] + t * (cy[b] - cy[a])) * p->dx;
+        crossings++;
+    }
+    int pairs[2][2], n = 0;
+    if (crossings == 2) {
+        int first = -1;
+        for (int e = 0; e < 4; e++) {
+            if (in[e] == in[(e + 1) % 4]) continue;
+            if (first < 0) first = e;
+            else pairs[n][0] = first, pairs[n][1] = e, n++;
+        }
+    } else if (crossings == 4) {
+        /* cut off the two corners on the other side than the centre's mean value */
+        bool centre = 0.25 * (v[0] + v[1] + v[2] + v[3]) >= level;
+        for (int q = 0; q < 4; q++)
+            if (in[q] != centre) pairs[n][0] = (q + 3) % 4, pairs[n][1] = q, n++;
+    }
+    for (int q = 0; q < n; q++) {
+        Segment segment = {px[pairs[q][0]], py[pairs[q][0]], px[pairs[q][1]], py[pairs[q][1]], i, j};
+        if (!add_segment(m, p, &segment)) return false;
+    }
+    return true;
+}
+
+/* Flags c >= level of row j into f (bytes 0/1; the 8 bytes after the row 0). */
+static void row_flags(const Plume *p, double level, int j, unsigned char *f) {
+    const double *c = p->c + AT(p, 0, j);
+    for (int i = 0; i < p->nx; i++) f[i] = c[i] >= level;
+}
+
+/* Every square of the grid: rows of flags, eight squares at a time skipped when none is crossed. */
+static bool contour_all(ModelInstance *m, Plume *p, double level) {
+    int nx = p->nx, stride = nx + 8;
+    unsigned char *rows[2] = {p->flags, p->flags + stride};
+    p->n_segments = 0;
+    row_flags(p, level, 0, rows[0]);
+    for (int j = 0; j < p->ny - 1; j++) {
+        unsigned char *low = rows[j % 2], *high = rows[(j + 1) % 2];
+        row_flags(p, level, j + 1, high);
+        for (int i = 0; i < nx - 1; i += 8) {
+            uint64_t l0, l1, h0, h1;
+            memcpy(&l0, low + i, 8), memcpy(&l1, low + i + 1, 8);
+            memcpy(&h0, high + i, 8), memcpy(&h1, high + i + 1, 8);
+            uint64_t crossed = (l0 | l1 | h0 | h1) & ~(l0 & l1 & h0 & h1);
+            if (!crossed) continue;
+            for (int q = 0; q < 8 && i + q < nx - 1; q++)
+                if ((crossed >> (8 * q)) & 1 && !square_segments(m, p, level, i + q, j)) return false;
+        }
+    }
+    return true;
+}
+
+/* The squares (i0..i1) x (j0..j1) again: their old segments dropped, new ones traced. */
+static bool contour_squares(ModelInstance *m, Plume *p, double level, int i0, int j0, int i1, int j1) {
+    int kept = 0;
+    for (int q = 0; q < p->n_segments; q++) {
+        const Segment *s = &p->segments[q];
+        if (s->i >= i0 && s->i <= i1 && s->j >= j0 && s->j <= j1) continue;
+        p->segments[kept++] = *s;
+    }
+    p->n_segments = kept;
+    for (int j = j0; j <= j1; j++)
+        for (int i = i0; i <= i1; i++)
+            if (!square_segments(m, p, level, i, j)) return false;
+    return true;
+}
+
+/* The field changed: everywhere, or (window) only on the prop-wash window's cells. */
+static void field_changed(Plume *p, bool window) {
+    if (!window) {
+        p->contour_stale = true;
+        return;
+    }
+    if (p->contour_stale) return;
+    int i0 = p->mix_i0 - 1, j0 = p->mix_j0 - 1, i1 = p->mix_i0 + p->mix_nw - 1, j1 = p->mix_j0 + p->mix_mw - 1;
+    i0 = i0 < 0 ? 0 : i0, j0 = j0 < 0 ? 0 : j0;
+    i1 = i1 > p->nx - 2 ? p->nx - 2 : i1, j1 = j1 > p->ny - 2 ? p->ny - 2 : j1;
+    if (p->window_stale) { /* a step without outputs in between: both windows */
+        i0 = i0 < p->stale_i0 ? i0 : p->stale_i0, j0 = j0 < p->stale_j0 ? j0 : p->stale_j0;
+        i1 = i1 > p->stale_i1 ? i1 : p->stale_i1, j1 = j1 > p->stale_j1 ? j1 : p->stale_j1;
+    }
+    p->window_stale = true;
+    p->stale_i0 = i0, p->stale_j0 = j0, p->stale_i1 = i1, p->stale_j1 = j1;
+}
+
+/* Shortest distance from (x, y) to the contour's segments (INFINITY without any). */
+static double contour_distance(const Plume *p, double x, double y) {
+    double best = INFINITY;
+    for (int q = 0; q < p->n_segments; q++) {
+        const Segment *s = &p->segments[q];
+        double ax = s->x1 - s->x0, ay = s->y1 - s->y0, wx = x - s->x0, wy = y - s->y0;
+        double length2 = ax * ax + ay * ay, t = length2 > 0 ? (wx * ax + wy * ay) / length2 : 0;
+        t = t < 0 ? 0 : (t > 1 ? 1 : t);
+        double dx = wx - t * ax, dy = wy - t * ay, d2 = dx * dx + dy * dy;
+        best = d2 < best ? d2 : best;
+    }
+    return sqrt(best);
+}
+
+/* level_distance, level_found: the signed distance of the vessel to the level contour (see readme.md). */
+static void update_level(ModelInstance *m, Plume *p) {
+    double level = m->r[R_level], x = m->r[R_usv_x], y = m->r[R_usv_y];
+    m->r[R_level_distance] = 0;
+    m->b[B_level_found] = false;
+    if (!(level > 0) || !p->ready) return;
+    if (p->contour_stale) {
+        if (!contour_all(m, p, level)) p->n_segments = 0;
+        p->contour_stale = p->window_stale = false;
+    } else if (p->window_stale) {
+        if (!contour_squares(m, p, level, p->stale_i0, p->stale_j0, p->stale_i1, p->stale_j1)) p->contour_stale = true;
+        p->window_stale = false;
+    }
+    double side = m->r[R_c_vessel] < level ? 1 : -1;
+    if (!isfinite(x) || !isfinite(y)) {
+        m->r[R_level_distance] = NAN;
+        return;
+    }
+    if (p->n_segments == 0) {
+        m->r[R_level_distance] = side * hypot(m->r[R_x_max] - m->r[R_x_min], m->r[R_y_max] - m->r[R_y_min]);
+        return;
+    }
+    m->b[B_level_found] = true;
+    m->r[R_level_distance] = side * contour_distance(p, x, y);
+}
+
 void model_update_outputs(ModelInstance *m) {
-    const Plume *p = m->data;
+    Plume *p = m->data;
     if (!p) return;
     for (int n = 0; n < 4; n++) m->r[R_c + n] = sample(m, p, m->r[R_query_x + n], m->r[R_query_y + n]);
     current_at(m, m->time, &m->r[R_current_u], &m->r[R_current_v]);
+    m->r[R_c_vessel] = sample(m, p, m->r[R_usv_x], m->r[R_usv_y]);
+    sample_gradient(m, p, m->r[R_usv_x], m->r[R_usv_y], &m->r[R_grad_x_vessel], &m->r[R_grad_y_vessel]);
+    update_level(m, p);
 }
 
 void model_free(ModelInstance *m) {
@@ -1055,6 +1283,8 @@ void model_free(ModelInstance *m) {
     m->callbacks.freeMemory(p->mix_old);
     m->callbacks.freeMemory(p->mix_east);
     m->callbacks.freeMemory(p->mix_north);
+    m->callbacks.freeMemory(p->segments);
+    m->callbacks.freeMemory(p->flags);
     m->callbacks.freeMemory(p);
     m->data = NULL;
 }
@@ -1083,6 +1313,7 @@ void model_state_restore(ModelInstance *m, const void *buffer) {
     memcpy(&p->next_frame, (const char *)buffer + field_bytes(p), sizeof(long));
     memcpy(&ready, (const char *)buffer + field_bytes(p) + sizeof(long), sizeof(int));
     memcpy(&p->next_period, (const char *)buffer + field_bytes(p) + sizeof(long) + sizeof(int), sizeof(long));
+    p->contour_stale = true;
     if (ready && !p->ready) {
         p->ready = true;
         p->spinning = false;

@@ -157,6 +157,29 @@ def winding(
     return float((angle[-1] - angle[0]) / (2 * np.pi))
 
 
+#: The recorded step-rate signals of the true distance to the tracked curve (the Plume FMU's, with its
+#: ``level`` set to the controller's ``c0``: :func:`plumecosim.mission.scenario.prepare_scenario`)
+LEVEL_DISTANCE, LEVEL_FOUND = "plume.level_distance", "plume.level_found"
+#: m: the distance to the curve within which the vessel counts as locked on it
+LOCK_DISTANCE = 0.5
+
+
+def time_to_first_lock(t: np.ndarray, distance: np.ndarray, found: np.ndarray | None = None) -> float:
+    """Seconds from the run's start to the first sample with ``|distance| <= LOCK_DISTANCE`` (and the
+    curve found); NaN if never.
+
+    Examples
+    --------
+    >>> time_to_first_lock(np.array([0.0, 1.0, 2.0, 3.0]), np.array([4.0, 1.2, -0.4, 0.1]))
+    2.0
+    """
+    t, distance = np.asarray(t, float), np.asarray(distance, float)
+    locked = np.abs(distance) <= LOCK_DISTANCE
+    if found is not None:
+        locked &= np.asarray(found, bool)
+    return float(t[np.argmax(locked)] - t[0]) if locked.any() else float("nan")
+
+
 def metrics_transient(t: np.ndarray, transient: float) -> float:
     """The transient the metrics skip, s: ``transient``, but at most half the run (a short run keeps
     its second half).
@@ -184,8 +207,11 @@ def compute_metrics(
     measured / true concentrations minus ``c0``; ``mean_speed_over_ground_m_s``;
     ``thruster_saturation_fraction``: share of samples with a propeller command at ``n_max``;
     ``yaw_rate_oscillation_rad_s`` (:func:`yaw_rate_oscillation`); ``rms_tracking_command_m_s`` and
-    ``command_chatter_m_s``: RMS of ``|u_r|`` and of its change per controller tick; with the plume
-    ``field``: ``mean``/``max_distance_to_curve_m`` from the true c0 curve, ``laps`` and
+    ``command_chatter_m_s``: RMS of ``|u_r|`` and of its change per controller tick;
+    ``mean``/``max_distance_to_curve_m``: of the true distance to the c0 curve, from the step-rate signal
+    :data:`LEVEL_DISTANCE` where it is recorded (then also ``time_to_first_lock_s``,
+    :func:`time_to_first_lock`), else from the ``field``'s snapshots (:func:`distance_to_level_curve`);
+    with the plume ``field``: ``laps`` and
     ``patrol_direction``, and the estimated gradient against the true one at the sensor centroid
     (:func:`gradient_comparison`): ``gradient_direction_error_median_deg`` / ``_max_deg`` (of the
     absolute error) and ``gradient_magnitude_ratio_median``.
@@ -221,12 +247,20 @@ def compute_metrics(
         # the commands change only at controller ticks: RMS over the changes that happened
         moved = change[change > 0]
         metrics["command_chatter_m_s"] = float(np.sqrt(np.mean(moved**2))) if moved.size else 0.0
-    if field is not None:
-        times, distance = distance_to_level_curve(field, c0, t, x, y)
-        late = times >= t[0] + transient
-        finite = distance[late][np.isfinite(distance[late])]
+    if LEVEL_DISTANCE in signals:
+        distance = np.abs(np.asarray(signals[LEVEL_DISTANCE], float))
+        found = np.asarray(signals.get(LEVEL_FOUND, np.ones(len(t))), bool)
+        finite = distance[after & found]
         metrics["mean_distance_to_curve_m"] = float(finite.mean()) if finite.size else float("nan")
         metrics["max_distance_to_curve_m"] = float(finite.max()) if finite.size else float("nan")
+        metrics["time_to_first_lock_s"] = time_to_first_lock(t, signals[LEVEL_DISTANCE], found)
+    if field is not None:
+        if LEVEL_DISTANCE not in signals:
+            times, distance = distance_to_level_curve(field, c0, t, x, y)
+            late = times >= t[0] + transient
+            finite = distance[late][np.isfinite(distance[late])]
+            metrics["mean_distance_to_curve_m"] = float(finite.mean()) if finite.size else float("nan")
+            metrics["max_distance_to_curve_m"] = float(finite.max()) if finite.size else float("nan")
         laps = winding(field, c0, t, x, y, t[0] + transient)
         metrics["laps"] = abs(laps)
         metrics["patrol_direction"] = (

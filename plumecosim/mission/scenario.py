@@ -16,7 +16,7 @@ import time as wall_clock
 from pathlib import Path
 
 from plumecosim.errors import Interrupted
-from plumecosim.mission.metrics import Field, compute_metrics, metrics_transient
+from plumecosim.mission.metrics import LEVEL_DISTANCE, LEVEL_FOUND, Field, compute_metrics, metrics_transient
 from plumecosim.mission.plume_field import read_field, write_field_netcdf
 from plumecosim.mission.workers import Worker, convert_field_as_it_grows, draw_figures_when_asked, take_early
 from plumecosim.runtime import json_output
@@ -158,7 +158,8 @@ def prepare_scenario(
     scenario: str | Path, field_file: str | Path, overrides: list[str] = (), seed: int | None = None
 ) -> System:
     """The system a scenario run would run: the file with its overrides, its ``[scenario]`` settings
-    checked, the plume's snapshots going to ``field_file`` every ``snapshot_interval`` and the seeds.
+    checked, the plume's snapshots going to ``field_file`` every ``snapshot_interval``, the plume's
+    ``level`` (the curve whose distance it outputs) set to the controller's ``c0``, and the seeds.
 
     Raises
     ------
@@ -167,12 +168,17 @@ def prepare_scenario(
     """
     scenario, overrides = Path(scenario), list(overrides)
     system = load_system(scenario)
-    settings = apply_overrides(system, overrides).scenario if overrides else system.scenario
+    overridden = apply_overrides(system, overrides) if overrides else system
+    settings = overridden.scenario
     check_settings(scenario, settings)
     field_overrides = [
         f'plume.snapshot_file="{field_file}"',
         f"plume.snapshot_interval={settings.get('snapshot_interval', 1.0)}",
     ]
+    variables = overridden.variables
+    if "level" in variables.get("plume", {}) and "c0" in variables.get("controller", {}):
+        # the plume's level curve is the controller's: c0 has one home (an override of plume.level wins)
+        field_overrides.append(f"plume.level={float(overridden.parameter('controller', 'c0'))!r}")
     return apply_seed(apply_overrides(system, [*field_overrides, *overrides]), seed)
 
 
@@ -296,9 +302,13 @@ def _report(
         "c0_ppb": c0,
     }
     if len(result.time) > 2:
+        measured = signals
+        if "level" in system.variables.get("plume", {}) and float(system.parameter("plume", "level")) != c0:
+            # the plume's distance signal is of another curve than the tracked one (plume.level was set)
+            measured = {k: v for k, v in signals.items() if k not in (LEVEL_DISTANCE, LEVEL_FOUND)}
         metrics.update(
             compute_metrics(
-                signals, field, c0, v_d, n_max, float(settings.get("transient", 0.0)), result.wall_time
+                measured, field, c0, v_d, n_max, float(settings.get("transient", 0.0)), result.wall_time
             )
         )
         metrics["loop_wall_time_s"] = getattr(clock, "seconds", float("nan"))
