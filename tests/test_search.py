@@ -1,0 +1,125 @@
+"""Scenario spaces, falsification and statistical certificates (plumecosim.studies.space, .search)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.stats import binom
+
+from plumecosim.mission.scenario import run_scenario
+from plumecosim.mission.spec import load_spec
+from plumecosim.schema import ConfigError
+from plumecosim.studies.search import certify, clopper_pearson, falsify
+from plumecosim.studies.space import load_space
+
+ROOT = Path(__file__).resolve().parent.parent
+HEAD = '[space]\nname = "x"\nscenario = "{s}"\nspec = "{p}"\n'
+WIDE, CASE1 = ROOT / "spaces" / "wide.toml", ROOT / "spaces" / "case1.toml"
+
+
+def test_shipped_spaces_load_and_decode_inside_their_ranges(fmus: Path) -> None:
+    for path in sorted((ROOT / "spaces").glob("*.toml")):
+        space = load_space(path)
+        for u in space.sample(50):
+            point = space.decode(u)
+            for name, spec in space.parameters.items():
+                if isinstance(spec, list):
+                    assert spec[0] <= point.values[name] <= spec[1] + space.base["experiment.step"], name
+            stop = space.stop_of(point.values)
+            for event in point.events:
+                assert space.base["experiment.start"] <= event["time"] < stop
+        assert space.decode(space.sample(1)[0]) == space.decode(space.sample(1)[0])  # seeded
+
+
+def test_the_wide_space_faults_a_share_of_the_worlds_as_its_file_says(fmus: Path) -> None:
+    space = load_space(WIDE)
+    points = [space.decode(u) for u in space.sample(2000, seed=7)]
+    faulted = sum(bool(p.events) for p in points)
+    p = space.tables["fault"]["probability"]
+    low, high = binom.ppf([0.0005, 0.9995], 2000, p)  # a 99.9 % band of the count
+    assert low <= faulted <= high
+    kinds = {p.fault_class() for p in points}
+    assert kinds == {"no fault", "dead", "stuck", "drift", "intermittent"}
+    starts = [math.hypot(p.values["usv.x0"], p.values["usv.y0"]) for p in points]
+    assert max(starts) <= 50.0 + 1e-9 and max(starts) > 45.0
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("[spcae]\n", "spcae: unknown table; did you mean 'space'?"),
+        (
+            '[space]\nname = "x"\nscenario = "{s}"\nspec = "s.toml"\n',
+            "space.spec: ",
+        ),
+        (
+            HEAD + "[current]\nspeed = [0.3, 0.1]\n",
+            "current.speed: [0.3, 0.1] is not allowed; expected a list of numbers in [0, 5]",
+        ),
+        (
+            HEAD + '[parameters]\n"controller.c00" = [1.0, 2.0]\n',
+            "controller.c00",
+        ),
+        (
+            HEAD + '[fault]\nprobability = 0.3\nkinds = ["dead", "melted"]\n',
+            "fault.kinds",
+        ),
+    ],
+)
+def test_bad_space_files_get_one_line_naming_the_key(
+    tmp_path: Path, fmus: Path, text: str, message: str
+) -> None:
+    path = tmp_path / "space.toml"
+    path.write_text(
+        text.format(s=ROOT / "scenarios" / "paper_case1.toml", p=ROOT / "specs" / "wide_tracking.toml")
+    )
+    with pytest.raises(ConfigError) as error:
+        load_space(path)
+    assert message in str(error.value) and "\n" not in str(error.value) and str(path) in str(error.value)
+
+
+def test_clopper_pearson_bounds_hold_their_coverage() -> None:
+    """The one-sided lower bound at 95 % is below the true p in at least 95 % of binomial draws."""
+    rng = np.random.default_rng(3)
+    for p in (0.5, 0.9, 0.97):
+        covered = 0
+        for _ in range(2000):
+            k = int(rng.binomial(40, p))
+            covered += clopper_pearson(k, 40, 0.95)[0] <= p
+        assert covered / 2000 >= 0.95 - 3 * math.sqrt(0.05 * 0.95 / 2000)
+    assert clopper_pearson(0, 10, 0.95)[0] == 0.0 and clopper_pearson(10, 10, 0.95)[1] == 1.0
+
+
+def test_falsify_finds_the_paper_law_off_its_spec_and_the_counterexample_reproduces(
+    tmp_path: Path, fmus: Path
+) -> None:
+    space = load_space(CASE1)
+    report = falsify(space, tmp_path / "f", budget=12, population=6, workers=2)
+    assert report["evaluations"] == 12
+    assert report["first_counterexample"] is not None and report["first_counterexample"] <= 12
+    row = report["counterexamples"][0]
+    path = Path(row["command"].split()[2])
+    assert path.is_file() and (tmp_path / "f" / "robustness.png").is_file()
+    logged = {
+        json.loads(line)["index"]: json.loads(line) for line in (tmp_path / "f" / "evaluations.jsonl").open()
+    }
+    metrics = run_scenario(path, tmp_path / "again", keep=(), spec=load_spec(space.spec))
+    assert metrics["spec"]["robustness"] == logged[row["index"]]["robustness"]  # the same bits
+    # the same folder resumes: a larger budget runs only the new evaluations
+    again = falsify(space, tmp_path / "f", budget=18, population=6, workers=2)
+    lines = (tmp_path / "f" / "evaluations.jsonl").read_text().splitlines()
+    assert again["evaluations"] == 18 and len(lines) == 18
+
+
+def test_certify_states_the_bound_and_stops_once_decided(tmp_path: Path, fmus: Path) -> None:
+    space = load_space(CASE1)
+    report = certify(space, tmp_path / "c", runs=64, batch=8, workers=2)
+    assert report["decision"] == "refuted" and report["runs"] == 8  # the paper law fails at once
+    assert report["upper_bound"] < report["target"] and report["looks"] == 8
+    assert len(list((tmp_path / "c" / "failures").glob("*.toml"))) == report["runs"] - report["holds"]
+    lower, upper = clopper_pearson(report["holds"], report["runs"], 1 - 0.05 / 8)
+    assert (report["lower_bound"], report["upper_bound"]) == (lower, upper)
