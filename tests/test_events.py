@@ -62,12 +62,22 @@ signals = ["a.*", "b.*"]
 
 
 def run(path: Path | object, out: Path | None = None):
+    """The run in the master's C step, checked to equal its Python loop's bit for bit."""
     system = load_system(path) if isinstance(path, Path) else path
-    master = FixedStepMaster(system)
-    result = master.run(out)
-    assert result.ok, result.error
-    assert not master.stepped_natively  # a system with events takes the Python loop
-    return result
+    result, python = FixedStepMaster(system), FixedStepMaster(system)
+    python.native = False
+    ours, theirs = result.run(out), python.run()
+    assert ours.ok and theirs.ok, (ours.error, theirs.error)
+    assert result.stepped_natively and not python.stepped_natively
+    assert_same_bits(ours, theirs)
+    return ours
+
+
+def assert_same_bits(result, other) -> None:
+    assert result.signals.dtype.names == other.signals.dtype.names
+    np.testing.assert_array_equal(result.time, other.time)
+    for name in result.signals.dtype.names:
+        assert result[name].tobytes() == other[name].tobytes(), name
 
 
 def event(time: float, target: str, action: str, **keys) -> str:
@@ -233,11 +243,21 @@ def case1_runs(fmus, tmp_path_factory):
         master = FixedStepMaster(system)
         runs[scheme, "none"] = master.run()
         assert master.stepped_natively
-        runs[scheme, "output"] = FixedStepMaster(with_events(system, faults)).run()
         on_inputs = [dict(f, target=f["target"].replace("sensor", "controller")) for f in faults]
-        runs[scheme, "input"] = FixedStepMaster(with_events(system, on_inputs)).run()
+        for kind, events in (("output", faults), ("input", on_inputs)):
+            faulty = with_events(system, events)
+            native, python = FixedStepMaster(faulty), FixedStepMaster(faulty)
+            python.native = False
+            runs[scheme, kind], runs[scheme, kind, "python"] = native.run(), python.run()
+            assert native.stepped_natively and not python.stepped_natively
     assert all(r.ok for r in runs.values()), [r.error for r in runs.values()]
     return runs
+
+
+@pytest.mark.parametrize("kind", ["output", "input"])
+@pytest.mark.parametrize("scheme", ["gauss-seidel", "jacobi"])
+def test_case1_faults_in_the_c_step_equal_the_python_loop_bit_for_bit(case1_runs, scheme, kind):
+    assert_same_bits(case1_runs[scheme, kind], case1_runs[scheme, kind, "python"])
 
 
 @pytest.mark.parametrize("scheme", ["gauss-seidel", "jacobi"])
@@ -283,9 +303,9 @@ def test_case1_dead_and_stuck_controller_inputs_from_30_s(case1_runs, scheme):
 
 @pytest.mark.parametrize("scheme", ["gauss-seidel", "jacobi"])
 def test_case1_with_an_identity_event_equals_the_c_step_bit_for_bit(fmus, tmp_path, case1_runs, scheme):
-    """The Python loop that applies events gives the C step's bits when the events change nothing
-    (a scale by 1 on every fluorometer reading, and a value at the stop time on the controller's input,
-    which no step reads)."""
+    """Events that change nothing give the event-free run's bits, in the C step and the Python loop
+    (a scale by 1 on every fluorometer reading, and a value at the stop time on the controller's
+    input, which no step reads)."""
     system = with_events(
         case1(tmp_path, scheme),
         [
@@ -294,9 +314,12 @@ def test_case1_with_an_identity_event_equals_the_c_step_bit_for_bit(fmus, tmp_pa
         ],
     )
     result = FixedStepMaster(system).run()
+    python = FixedStepMaster(system)
+    python.native = False
+    assert_same_bits(result, python.run())
     clean = case1_runs[scheme, "none"]
     for name in clean.signals.dtype.names:
-        np.testing.assert_array_equal(result[name], clean[name], err_msg=name)
+        assert result[name].tobytes() == clean[name].tobytes(), name
     np.testing.assert_array_equal(result["events.active_1"], 1.0)
     np.testing.assert_array_equal(result["events.active_2"][-1], 1.0)
 

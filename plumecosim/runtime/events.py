@@ -257,6 +257,11 @@ def _check_target(key: str, target: Any, variables: Mapping[str, Mapping[str, An
     return target
 
 
+#: action codes of the master's C step (stepper.c's ACT_*)
+ACTION_CODES = {"value": 0, "hold": 1, "offset": 2, "scale": 3, "intermittent": 4}
+_NEVER = 2**62  # the end tick of an event without until
+
+
 class _Rule:
     """One event, on ticks: in effect for ``k0 <= k < k1`` (intermittent: in each cycle's first part)."""
 
@@ -264,7 +269,7 @@ class _Rule:
         self.event = event
         self.h = step
         self.k0 = round((event.time - start) / step)
-        self.k1 = math.inf if event.until is None else round((event.until - start) / step)
+        self.k1 = _NEVER if event.until is None else round((event.until - start) / step)
         self.action = event.action
         self.value = 0.0 if event.value is None else event.value
         self.rate = 0.0 if event.rate is None else event.rate
@@ -276,22 +281,10 @@ class _Rule:
             return False
         return self.action != "intermittent" or (k - self.k0) % self.m < self.on
 
-    def apply(self, k: int, x: float, held: list, slot: int) -> float:
-        """``x`` transformed at tick ``k`` (in effect); ``held[slot]``: this rule's frozen value."""
-        action = self.action
-        if action == "value" or action == "intermittent":
-            return self.value
-        if action == "offset":
-            return x + self.value + self.rate * ((k - self.k0) * self.h)
-        if action == "scale":
-            return x * self.value
-        if held[slot] is None:  # hold: the value when the event first acts
-            held[slot] = x
-        return held[slot]
-
 
 class EventSchedule:
-    """The events of a run, laid out on a master's value array.
+    """The events of a run, laid out on a master's value array; the master's C step
+    (:mod:`plumecosim.runtime.stepper`) applies the same layout with the same arithmetic.
 
     Parameters
     ----------
@@ -299,31 +292,34 @@ class EventSchedule:
         The system's events, checked.
     start, step : float
         The run's start time and base step, s.
-    elements : dict of (component, variable) to list of element names
-        Each event target's variables (an array target's elements).
+    variables : dict
+        The system's variable declarations by component.
     input_slot : callable
         ``(component, variable) -> slot`` of an input in the component's set list.
     output_position : callable
         ``(component, variable) -> position`` of an output in the value array.
-    flag_positions : list of int
+    flags : list of int
         Where each event's flag lives in the value array.
     """
 
     def __init__(self, events, start: float, step: float, variables, input_slot, output_position, flags):
         self.events = tuple(events)
         self.rules = [_Rule(e, start, step) for e in self.events]
-        self.flags = np.asarray(flags, dtype=np.intp)
-        #: component -> [(slot, [(rule, held-slot)])] for inputs, [(position, raw index, [...])] for outputs
-        self.inputs: dict[str, list[tuple[int, list[tuple[_Rule, int]]]]] = {}
-        self.outputs: dict[str, list[tuple[int, int, list[tuple[_Rule, int]]]]] = {}
-        targets: dict[tuple[str, str], list[tuple[_Rule, int]]] = {}
+        self.flags = np.asarray(flags, dtype=np.int64)
+        #: component -> [(slot, chain)] of its targeted inputs, [(position, raw index, chain)] of its
+        #: outputs; a chain: [(rule index, hold index)] in file order
+        self.inputs: dict[str, list[tuple[int, list[tuple[int, int]]]]] = {}
+        self.outputs: dict[str, list[tuple[int, int, list[tuple[int, int]]]]] = {}
+        targets: dict[tuple[str, str], list[tuple[int, int]]] = {}
         n_held = 0
-        for rule in self.rules:
+        for i, rule in enumerate(self.rules):
             comp, _, var = rule.event.target.partition(".")
             for name in array_elements(variables[comp], var):
-                targets.setdefault((comp, name), []).append((rule, n_held))
+                targets.setdefault((comp, name), []).append((i, n_held))
                 n_held += 1
-        self.held: list[float | None] = [None] * n_held
+        #: the value each hold froze, per (event, element), and whether it has (shared with the C step)
+        self.held = np.zeros(n_held)
+        self.has_held = np.zeros(n_held, dtype=np.int64)
         n_raw = 0
         for (comp, name), chain in targets.items():
             if variables[comp][name].causality == "input":
@@ -331,8 +327,8 @@ class EventSchedule:
             else:
                 self.outputs.setdefault(comp, []).append((output_position(comp, name), n_raw, chain))
                 n_raw += 1
+        #: each targeted output's own value, as last read from its component
         self.raw = np.zeros(n_raw)
-        self.targets = targets
 
     @staticmethod
     def targets_of(events, variables) -> list[tuple[str, str]]:
@@ -344,10 +340,22 @@ class EventSchedule:
         return list(out)
 
     def _compose(self, chain, k: int, x: float) -> float:
-        held = self.held
-        for rule, slot in chain:
-            if rule.in_effect(k):
-                x = rule.apply(k, x, held, slot)
+        """``x`` transformed at tick ``k`` by the chain's rules in effect, in file order."""
+        for i, slot in chain:
+            rule = self.rules[i]
+            if not rule.in_effect(k):
+                continue
+            action = rule.action
+            if action == "value" or action == "intermittent":
+                x = rule.value
+            elif action == "offset":
+                x = x + rule.value + rule.rate * ((k - rule.k0) * rule.h)
+            elif action == "scale":
+                x = x * rule.value
+            else:  # hold: the value when the event first acts
+                if not self.has_held[slot]:
+                    self.held[slot], self.has_held[slot] = x, 1
+                x = float(self.held[slot])
         return x
 
     def apply_inputs(self, component: str, u: np.ndarray, k: int) -> None:
@@ -375,4 +383,8 @@ class EventSchedule:
     def forget_holds(self) -> None:
         """Forget the frozen values (after the initial exchange: a hold from t0 freezes the value the
         initialization settled on, not that of its first sweep)."""
-        self.held = [None] * len(self.held)
+        self.has_held[:] = 0
+
+    def rule_table(self) -> list[tuple[int, int, int, int, float, float, float, float]]:
+        """Each rule as the C step's ``Rule``: k0, k1, action code, m, on, value, rate, h."""
+        return [(r.k0, r.k1, ACTION_CODES[r.action], r.m, r.on, r.value, r.rate, r.h) for r in self.rules]

@@ -53,12 +53,11 @@ class FixedStepMaster:
     Every component, observer and manipulator is called in the order of the contract written on
     :class:`~plumecosim.runtime.components.Component`.
 
-    A system's ``[[events]]`` (:mod:`plumecosim.runtime.events`) are applied by the Python loop: a
-    system with events never takes the C base step (:attr:`stepped_natively` is False), whose results
-    equal the Python loop's bit for bit on a system without them (``tests/test_master_loop.py``). An
-    input target is overridden in the values set for the component's steps, an output target in the
-    master's value array right after the output is read (so every connection and the recorder see
-    it); each event's flag is recorded as ``events.active_<i>``.
+    A system's ``[[events]]`` (:mod:`plumecosim.runtime.events`) are applied by both loops, the Python
+    one and the C base step, with the same bits (``tests/test_events.py``): an input target is
+    overridden in the values set for the component's steps, an output target in the master's value
+    array right after the output is read (so every connection and the recorder see it); each event's
+    flag is recorded as ``events.active_<i>``.
 
     Parameters
     ----------
@@ -507,19 +506,18 @@ class FixedStepMaster:
     ) -> bool:
         """Run the stepping loop with its base step in C (:mod:`plumecosim.runtime.stepper`) and return
         True, or return False at once if it cannot: a component is not an FMU whose inputs are reals
-        in order, a connection converts units, a manipulator may change the inputs, an input is held or
-        the system has events."""
+        in order, a connection converts units, a manipulator may change the inputs or an input is held.
+        The system's events are applied in the C step too."""
         if (
             not self.native
             or self.manipulators
-            or self._events is not None
             or any(self._overrides.values())
             or any(self._converted.values())
         ):
             return False
         from plumecosim.runtime.stepper import NativeStep
 
-        native = NativeStep.for_plan(plan, self.values, jacobi)
+        native = NativeStep.for_plan(plan, self.values, jacobi, self._events)
         if native is None:
             return False
         self.stepped_natively = True

@@ -2,7 +2,10 @@
  * in order (plumecosim/runtime/stepper.py): the Python loop makes one call a step instead of three FMI
  * calls and a gather per component. The operations are those of FixedStepMaster's loops, in the same
  * order, so the results are the same bits: each input gathered from the master's value array, set, the
- * step, the outputs read back into the value array and the connected ones checked to be finite. */
+ * step, the outputs read back into the value array and the connected ones checked to be finite. A system's
+ * [[events]] (plumecosim/runtime/events.py) are applied here as EventSchedule does in Python, with the
+ * same arithmetic in the same order: an input target's value after its gather, an output target's after
+ * its read (from its own value, kept in Events.raw) at every base step, then each event's flag. */
 #include <math.h>
 #include <stddef.h>
 #include <stdint.h>
@@ -21,6 +24,34 @@ typedef struct {
     int64_t n, integer; /* integer: the buffer holds ints (fmi2Integer, fmi2Boolean) */
 } Batch;
 
+/* An event on ticks: in effect for k0 <= k < k1 (intermittent: while (k - k0) % m < on). */
+typedef struct {
+    int64_t k0, k1, action, m;
+    double on, value, rate, h;
+} Rule;
+
+enum { ACT_VALUE = 0, ACT_HOLD = 1, ACT_OFFSET = 2, ACT_SCALE = 3, ACT_INTERMITTENT = 4 };
+
+/* A variable events act on: an input (where: its slot in the unit's inputs) or an output (where: its
+ * position in the value array; raw: its own value's index in Events.raw); its rules are links[first..+n). */
+typedef struct {
+    int64_t where, raw, first, n;
+} Target;
+
+typedef struct {
+    int64_t rule, held; /* the rule, and the index of the value a hold froze for this variable */
+} Link;
+
+typedef struct {
+    const Rule *rules;
+    int64_t n_rules;
+    const Link *links;
+    double *held;      /* shared with the Python EventSchedule */
+    int64_t *has_held;
+    double *raw;
+    const int64_t *flags; /* each rule's flag in the value array */
+} Events;
+
 typedef struct {
     void *instance;
     SetReal set_real;
@@ -33,6 +64,8 @@ typedef struct {
     int64_t n_gets, n_inputs, n_connected, decimation;
     int64_t every;               /* exchanged at every base step */
     double h;                    /* its step: decimation base steps */
+    const Target *in_targets, *out_targets; /* the unit's inputs and outputs events act on */
+    int64_t n_in_targets, n_out_targets;
 } Unit;
 
 /* What stopped a step: the unit, the call (CALL_*), the batch of a get and the FMI status it returned. */
@@ -47,9 +80,45 @@ static int fail(Failure *failure, int64_t unit, int64_t call, int64_t batch, int
     return 1;
 }
 
-static int set_inputs(Unit *u, const double *values) {
+static int in_effect(const Rule *r, int64_t k) {
+    if (k < r->k0 || k >= r->k1) return 0;
+    return r->action != ACT_INTERMITTENT || (double)((k - r->k0) % r->m) < r->on;
+}
+
+/* x transformed by the target's events in effect at tick k, in file order (events.py: _compose). */
+static double compose(const Events *e, const Target *g, int64_t k, double x) {
+    for (int64_t j = g->first; j < g->first + g->n; j++) {
+        const Link *l = &e->links[j];
+        const Rule *r = &e->rules[l->rule];
+        if (!in_effect(r, k)) continue;
+        if (r->action == ACT_VALUE || r->action == ACT_INTERMITTENT) x = r->value;
+        else if (r->action == ACT_OFFSET) x = x + r->value + r->rate * ((double)(k - r->k0) * r->h);
+        else if (r->action == ACT_SCALE) x = x * r->value;
+        else {
+            if (!e->has_held[l->held]) e->held[l->held] = x, e->has_held[l->held] = 1;
+            x = e->held[l->held];
+        }
+    }
+    return x;
+}
+
+static int set_inputs(Unit *u, const double *values, const Events *events, int64_t k) {
     for (int64_t i = 0; i < u->n_inputs; i++) u->inputs[i] = values[u->sources[i]];
+    for (int64_t i = 0; i < u->n_in_targets; i++) {
+        const Target *g = &u->in_targets[i];
+        u->inputs[g->where] = compose(events, g, k, u->inputs[g->where]);
+    }
     return u->set_real(u->instance, u->input_refs, (size_t)u->n_inputs, u->inputs);
+}
+
+/* After the unit's step from tick k: keep its targeted outputs' own values if they were just read, and
+ * write their values at tick k + 1 (every base step: a held output's offset is not applied twice). */
+static void override_outputs(Unit *u, double *values, const Events *events, int64_t k, int read) {
+    for (int64_t i = 0; i < u->n_out_targets; i++) {
+        const Target *g = &u->out_targets[i];
+        if (read) events->raw[g->raw] = values[g->where];
+        values[g->where] = compose(events, g, k + 1, events->raw[g->raw]);
+    }
 }
 
 /* Read the outputs, batch by batch; 0, or 1 with *failure. */
@@ -69,19 +138,32 @@ static int get_outputs(Unit *u, int64_t q, Failure *failure) {
 
 /* Base step k at time t (Gauss-Seidel: each component's inputs set from the values its predecessors
  * have just read back; jacobi: every input set before any step); returns 0, or 1 with *failure. */
-int plumecosim_step(Unit *units, int64_t n, const double *values, int64_t k, double t, int64_t jacobi,
-                    Failure *failure) {
+/* Each event's flag at tick k: 1 in effect, else 0. */
+static void set_flags(const Events *e, double *values, int64_t k) {
+    for (int64_t i = 0; i < e->n_rules; i++) values[e->flags[i]] = in_effect(&e->rules[i], k) ? 1.0 : 0.0;
+}
+
+/* Base step k at time t (Gauss-Seidel: each component's inputs set from the values its predecessors
+ * have just read back; jacobi: every input set before any step); events may be NULL (none); returns 0,
+ * or 1 with *failure. */
+int plumecosim_step(Unit *units, int64_t n, double *values, int64_t k, double t, int64_t jacobi,
+                    const Events *events, Failure *failure) {
     int status;
     for (int64_t q = 0; q < n; q++) {
         Unit *u = &units[q];
         int due = k % u->decimation == 0;
-        if (u->n_inputs && (due || u->every) && (status = set_inputs(u, values)) > 1)
+        if (u->n_inputs && (due || u->every) && (status = set_inputs(u, values, events, k)) > 1)
             return fail(failure, q, CALL_SET, 0, status);
         if (jacobi) continue;
         if (due && (status = u->do_step(u->instance, t, u->h, 1)) > 1) return fail(failure, q, CALL_STEP, 0, status);
-        if ((u->every || (k + 1) % u->decimation == 0) && get_outputs(u, q, failure)) return 1;
+        int read = u->every || (k + 1) % u->decimation == 0;
+        if (read && get_outputs(u, q, failure)) return 1;
+        if (u->n_out_targets) override_outputs(u, values, events, k, read);
     }
-    if (!jacobi) return 0;
+    if (!jacobi) {
+        if (events) set_flags(events, values, k + 1);
+        return 0;
+    }
     for (int64_t q = 0; q < n; q++) {
         Unit *u = &units[q];
         if (k % u->decimation == 0 && (status = u->do_step(u->instance, t, u->h, 1)) > 1)
@@ -89,7 +171,10 @@ int plumecosim_step(Unit *units, int64_t n, const double *values, int64_t k, dou
     }
     for (int64_t q = 0; q < n; q++) {
         Unit *u = &units[q];
-        if ((u->every || (k + 1) % u->decimation == 0) && get_outputs(u, q, failure)) return 1;
+        int read = u->every || (k + 1) % u->decimation == 0;
+        if (read && get_outputs(u, q, failure)) return 1;
+        if (u->n_out_targets) override_outputs(u, values, events, k, read);
     }
+    if (events) set_flags(events, values, k + 1);
     return 0;
 }

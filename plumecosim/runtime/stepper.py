@@ -4,8 +4,11 @@
 ``fmi2SetReal``, an ``fmi2DoStep`` and an ``fmi2GetReal`` per component from Python; observers are
 called after each step as in the Python loop. The C code does the loop's operations in its order, so
 a run gives the same bits either way (``tests/test_master_loop.py``). The library is compiled on first
-use into the FMUs' folder (:data:`plumecosim.paths.FMUS_DIR`), named by the digest of its source;
-without a C compiler the master runs its Python loop.
+use into the FMUs' folder (:data:`plumecosim.paths.FMUS_DIR`), named by the digest of its source
+(with ``-ffp-contract=off``: no fused multiply-add, so an event's offset has the Python loop's bits);
+without a C compiler the master runs its Python loop. A system's events
+(:class:`~plumecosim.runtime.events.EventSchedule`) are applied in the C step from the schedule's
+layout, its frozen values and the outputs' own values shared with the Python side.
 """
 
 from __future__ import annotations
@@ -54,6 +57,43 @@ class _Unit(ctypes.Structure):
         ("decimation", _I64),
         ("every", _I64),
         ("h", ctypes.c_double),
+        ("in_targets", _P),
+        ("out_targets", _P),
+        ("n_in_targets", _I64),
+        ("n_out_targets", _I64),
+    ]
+
+
+class _Target(ctypes.Structure):
+    _fields_ = [("where", _I64), ("raw", _I64), ("first", _I64), ("n", _I64)]
+
+
+class _Rule(ctypes.Structure):
+    _fields_ = [
+        ("k0", _I64),
+        ("k1", _I64),
+        ("action", _I64),
+        ("m", _I64),
+        ("on", ctypes.c_double),
+        ("value", ctypes.c_double),
+        ("rate", ctypes.c_double),
+        ("h", ctypes.c_double),
+    ]
+
+
+class _Link(ctypes.Structure):
+    _fields_ = [("rule", _I64), ("held", _I64)]
+
+
+class _Events(ctypes.Structure):
+    _fields_ = [
+        ("rules", _P),
+        ("n_rules", _I64),
+        ("links", _P),
+        ("held", _P),
+        ("has_held", _P),
+        ("raw", _P),
+        ("flags", _P),
     ]
 
 
@@ -74,7 +114,7 @@ def _step_function():
         handle, partial = tempfile.mkstemp(prefix=".stepper-", suffix=".so", dir=FMUS_DIR)
         os.close(handle)
         try:
-            compile_library("stepper", [SOURCE], SOURCE.parent, Path(partial), [])
+            compile_library("stepper", [SOURCE], SOURCE.parent, Path(partial), ["-ffp-contract=off"])
             os.replace(partial, library)  # whole or not at all, whoever else compiles it meanwhile
         except (BuildError, OSError):
             return None
@@ -88,6 +128,7 @@ def _step_function():
         _I64,
         ctypes.c_double,
         _I64,
+        ctypes.POINTER(_Events),
         ctypes.POINTER(_Failure),
     ]
     function.restype = ctypes.c_int
@@ -97,16 +138,20 @@ def _step_function():
 class NativeStep:
     """The base step of a planned loop (``FixedStepMaster._plan``) in C; build with :meth:`for_plan`."""
 
-    def __init__(self, function, units: ctypes.Array, keep: list, values: np.ndarray, jacobi: bool, plan):
+    def __init__(
+        self, function, units: ctypes.Array, keep: list, values: np.ndarray, jacobi: bool, plan, events=None
+    ):
         self._function, self._units, self._keep = function, units, keep  # keep: arrays the units point into
         self._values, self._jacobi, self._plan = values.ctypes.data, int(jacobi), plan
+        self._events = None if events is None else ctypes.pointer(events)
         self._failure = _Failure()
         self._failure_p = ctypes.pointer(self._failure)
 
     @classmethod
-    def for_plan(cls, plan: list[tuple], values: np.ndarray, jacobi: bool) -> NativeStep | None:
-        """The C step of ``plan`` over ``values``, or None if a component is not an FMU whose inputs
-        are reals in order (or no compiler is at hand)."""
+    def for_plan(cls, plan: list[tuple], values: np.ndarray, jacobi: bool, events=None) -> NativeStep | None:
+        """The C step of ``plan`` over ``values`` (with ``events``, an
+        :class:`~plumecosim.runtime.events.EventSchedule` on the same values, or None), or None if a
+        component is not an FMU whose inputs are reals in order (or no compiler is at hand)."""
         from plumecosim.runtime.components import FMUComponent
 
         exchanges = [comp.native_exchange() if type(comp) is FMUComponent else None for _, comp, *_ in plan]
@@ -139,12 +184,37 @@ class NativeStep:
                 batch.integer = int(buffer.dtype != np.float64)
             unit.n_gets, unit.n_inputs, unit.n_connected = len(gets), len(sources), n_out
             unit.decimation, unit.every, unit.h = d, int(every), hd
-        return cls(function, units, keep, values, jacobi, plan)
+        table = None
+        if events is not None:
+            table, links = _Events(), []
+            for unit, entry in zip(units, plan, strict=True):
+                name = entry[0]
+                for field, count, targets in (
+                    ("in_targets", "n_in_targets", [(s, 0, c) for s, c in events.inputs.get(name, [])]),
+                    ("out_targets", "n_out_targets", events.outputs.get(name, [])),
+                ):
+                    array = (_Target * max(1, len(targets)))()
+                    for target, (where, raw, chain) in zip(array, targets, strict=False):
+                        target.where, target.raw, target.first, target.n = where, raw, len(links), len(chain)
+                        links += chain
+                    keep.append(array)
+                    setattr(unit, field, ctypes.cast(array, _P))
+                    setattr(unit, count, len(targets))
+            rules = (_Rule * len(events.rules))(*(_Rule(*r) for r in events.rule_table()))
+            link_array = (_Link * max(1, len(links)))(*(_Link(*x) for x in links))
+            keep += [rules, link_array, events]
+            table.rules, table.n_rules = ctypes.cast(rules, _P), len(events.rules)
+            table.links = ctypes.cast(link_array, _P)
+            table.held, table.has_held = events.held.ctypes.data, events.has_held.ctypes.data
+            table.raw, table.flags = events.raw.ctypes.data, events.flags.ctypes.data
+        return cls(function, units, keep, values, jacobi, plan, table)
 
     def step(self, k: int, t: float) -> tuple[int, str, int, int] | None:
         """Base step ``k`` at ``t``; None, or what failed: (the plan's index, the call, the FMI status,
         the batch of a get: 0 its reals, then its integers, then its booleans, those it has)."""
-        if self._function(self._units, len(self._units), self._values, k, t, self._jacobi, self._failure_p):
+        if self._function(
+            self._units, len(self._units), self._values, k, t, self._jacobi, self._events, self._failure_p
+        ):
             f = self._failure
             return f.unit, CALLS[f.call], f.status, f.batch
         return None
