@@ -126,3 +126,34 @@ def test_a_signal_the_run_does_not_record_is_named(tmp_path: Path) -> None:
         match="'plume.level_distanc' is not recorded in this run; did you mean 'plume.level_distance'",
     ):
         evaluate_spec(load_spec(path), TIME, {"plume.level_distance": TIME}, {})
+
+
+def test_check_prints_each_requirements_robustness_of_a_run_folder(
+    tmp_path: Path, fmus: Path, capsys: pytest.CaptureFixture
+) -> None:
+    from plumecosim.cli import main
+    from plumecosim.mission.scenario import run_scenario
+
+    run = tmp_path / "run"
+    metrics = run_scenario(
+        ROOT / "scenarios" / "paper_case1.toml", run, ["controller=robust"], keep=(),
+        spec=load_spec(ROOT / "specs" / "paper_tracking.toml"),
+    )  # fmt: skip
+    code = main(["check", str(run), "--spec", str(ROOT / "specs" / "paper_tracking.toml")])
+    printed = capsys.readouterr().out
+    evaluation = metrics["spec"]
+    assert code == (0 if evaluation["holds"] else 1)
+    for name, entry in evaluation["requirements"].items():
+        assert name in printed and f"{entry['robustness']:.4g}" in printed
+    # the distance requirement reads the step-rate signal: its robustness is 0.5 m minus the largest
+    # distance after the transient
+    from plumecosim.runtime.results import signals_from_netcdf
+
+    signals = signals_from_netcdf(run / "results.nc")
+    late = signals["time"] >= 20.0
+    expected = 0.5 - np.abs(signals["plume.level_distance"][late]).max()
+    assert evaluation["requirements"]["on_curve"]["robustness"] == pytest.approx(expected, abs=1e-9)
+    assert (
+        main(["check", str(tmp_path / "nowhere"), "--spec", str(ROOT / "specs" / "paper_tracking.toml")]) == 2
+    )
+    assert "no results.nc" in capsys.readouterr().err
