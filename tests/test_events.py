@@ -548,3 +548,31 @@ def test_an_array_target_holds_each_element_at_its_own_value(fmus, tmp_path, cas
     assert len(set(at_30)) == 4  # four different readings
     for i, value in enumerate(at_30, 1):
         np.testing.assert_array_equal(result[f"sensor.c_meas[{i}]"][after], value)
+
+
+@pytest.mark.parametrize("native", [True, False], ids=["C step", "Python loop"])
+def test_a_run_ended_early_keeps_its_overridden_records(tmp_path, counter_system, native):
+    """The Counter ends the run at 0.55 s (fmi2Terminated): every row so far is kept, the output
+    override in it to the last, and results.nc has the flag's rows too."""
+    path = counter_system()
+    path.write_text(path.read_text() + event(0.2, "c.elapsed", "offset", value=100.0))
+    master = FixedStepMaster(load_system(path))
+    master.native = native
+    result = master.run(tmp_path / "out")
+    assert result.status == "terminated" and master.stepped_natively == native
+    assert_allclose(result.time, [0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.55], atol=1e-12)
+    assert_allclose(result["c.elapsed"], [0, 0.1, 100.2, 100.3, 100.4, 100.5, 100.55], atol=1e-9)
+    np.testing.assert_array_equal(result["events.active_1"], [0, 0, 1, 1, 1, 1, 1])
+    with netCDF4.Dataset(result.netcdf_path) as nc:
+        np.testing.assert_array_equal(nc["events_active_1"][:], [0, 0, 1, 1, 1, 1, 1])
+        assert_allclose(nc["c_elapsed"][:], result["c.elapsed"], atol=0)
+
+
+def test_the_documented_misspelled_target_error(fmus, tmp_path):
+    system = case1(tmp_path, "gauss-seidel")
+    with pytest.raises(SystemFileError) as error:
+        with_events(system, [{"time": 30.0, "target": "sensor.c_mes[2]", "action": "value", "value": 0.0}])
+    assert str(error.value) == (
+        f"{system.path}: events[1].target: 'sensor.c_mes[2]': component 'sensor' has no variable "
+        "'c_mes[2]' (did you mean 'c_meas[2]'?); expected an input or an output of it"
+    )
