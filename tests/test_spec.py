@@ -157,3 +157,27 @@ def test_check_prints_each_requirements_robustness_of_a_run_folder(
         main(["check", str(tmp_path / "nowhere"), "--spec", str(ROOT / "specs" / "paper_tracking.toml")]) == 2
     )
     assert "no results.nc" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "formula",
+    [
+        "always (abs(d) <= 0.5)",
+        "eventually[0:2.5] (d > 1) and not (m == 0)",
+        "always[1:3] ((m > 0.2) -> (d - 2 * m >= -1))",
+        "eventually (always[0:1] (d < m / 2 + 0.1)) or (d !== m)",
+        "always ((d >= 0.3) implies eventually[0.5:1.5] (m <= d))",
+    ],
+)
+def test_the_vectorised_robustness_equals_rtamts_own_evaluation(formula: str) -> None:
+    from plumecosim.mission.spec import _parse_stl, _robustness_signal
+
+    rng = np.random.default_rng(11)
+    period, n = 0.05, 400
+    traces = {"d": rng.normal(0.5, 1.0, n), "m": np.round(rng.random(n), 1)}
+    stl, words = _parse_stl("test", formula, {"d", "m"}, period)
+    expected = stl.evaluate(
+        {"time": (np.arange(n) * period).tolist()} | {w: traces[w].tolist() for w in words}
+    )
+    ours = _robustness_signal(stl.ast.specs[0], traces, period)
+    assert np.array_equal(ours, np.array([v for _, v in expected]))

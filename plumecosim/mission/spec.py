@@ -38,6 +38,7 @@ bounded and unbounded future and past operators.
 from __future__ import annotations
 
 import ast
+import functools
 import math
 import re
 from collections.abc import Mapping
@@ -346,10 +347,23 @@ def _running_mean(x: np.ndarray, half: int) -> np.ndarray:
 # ------------------------------------------------------------------------------------------- STL
 
 
+@functools.lru_cache(maxsize=256)
+def _parsed(formula: str, words: tuple[str, ...], period_us: int):
+    """rtamt's parse of ``formula`` (kept: parsing takes longer than evaluating a minute of samples)."""
+    import rtamt
+
+    spec = rtamt.StlDiscreteTimeSpecification()
+    for name in words:
+        spec.declare_var(name, "float")
+    spec.set_sampling_period(period_us, "us", 0.1)
+    spec.spec = formula
+    spec.parse()
+    return spec
+
+
 def _parse_stl(where: str, formula: str, signals: set[str], period: float = 1e-3):
     """An rtamt specification of ``formula`` over ``signals`` sampled every ``period`` s (parsed:
     syntax errors raise here), and the signal names it reads."""
-    import rtamt
 
     words = set(re.findall(r"[A-Za-z_]\w*", formula)) - _STL_WORDS
     unknown = sorted(w for w in words if w not in signals)
@@ -358,13 +372,8 @@ def _parse_stl(where: str, formula: str, signals: set[str], period: float = 1e-3
             f"{where}: {unknown[0]!r} is no signal of [signals]; {did_you_mean(unknown[0], signals)}"
             f"expected one of {sorted(signals)}"
         )
-    spec = rtamt.StlDiscreteTimeSpecification()
-    for name in sorted(words):
-        spec.declare_var(name, "float")
-    spec.set_sampling_period(int(round(period * 1e6)), "us", 0.1)
-    spec.spec = formula
     try:
-        spec.parse()
+        spec = _parsed(formula, tuple(sorted(words)), int(round(period * 1e6)))
     except Exception as error:  # noqa: BLE001 - rtamt raises its own parser errors
         reason = " ".join(str(error).split()) or type(error).__name__
         raise ConfigError(
@@ -433,12 +442,73 @@ def _robustness(spec: Spec, requirement: Requirement, time, derived, begin: floa
     period = float(np.median(np.diff(t))) if t.size > 1 else 1.0
     where = f"{spec.path}: requirement {requirement.name!r}"
     stl, words = _parse_stl(where, requirement.formula, set(spec.signals), period)
-    trace = {"time": (np.arange(t.size) * period).tolist()}  # rtamt wants exact multiples
-    trace |= {w: np.nan_to_num(derived[w][keep], nan=-1e300).tolist() for w in words}
     if not words:
         return math.inf
-    result = stl.evaluate(trace)
-    return float(result[0][1]) if len(result) else -math.inf
+    traces = {w: np.nan_to_num(derived[w][keep], nan=-1e300) for w in words}
+    try:
+        return float(_robustness_signal(stl.ast.specs[0], traces, period)[0])
+    except _NotVectorised:
+        trace = {"time": (np.arange(t.size) * period).tolist()}  # rtamt wants exact multiples
+        result = stl.evaluate(trace | {w: v.tolist() for w, v in traces.items()})
+        return float(result[0][1]) if len(result) else -math.inf
+
+
+class _NotVectorised(Exception):
+    """An rtamt node :func:`_robustness_signal` leaves to rtamt's own evaluation."""
+
+
+def _robustness_signal(node, traces: dict[str, np.ndarray], period: float) -> np.ndarray:
+    """The robustness of an rtamt formula node at every sample, computed with numpy by rtamt's
+    discrete-time semantics (``tests/test_spec.py`` checks it against rtamt's evaluation): a bounded
+    operator's window is cut at the trace's end, and empty it gives +inf (always) or -inf
+    (eventually)."""
+    kind = type(node).__name__
+    children = list(node.children)
+    if kind == "Variable":
+        return traces[node.var]
+    if kind == "Constant":
+        size = len(next(iter(traces.values())))
+        return np.full(size, float(node.val))
+    values = [_robustness_signal(c, traces, period) for c in children[: 1 if kind in _UNARY else 2]]
+    if kind in _ARITHMETIC:
+        return _ARITHMETIC[kind](*values)
+    if kind == "Predicate":
+        a, b = values
+        operator = node.operator.name
+        return {"LESS": b - a, "LEQ": b - a, "GREATER": a - b, "GEQ": a - b, "EQUAL": -np.abs(a - b),
+                "NEQ": np.abs(a - b)}[operator]  # fmt: skip
+    if kind in ("Neg", "Not"):
+        return -values[0]
+    if kind == "Conjunction":
+        return np.minimum(*values)
+    if kind == "Disjunction":
+        return np.maximum(*values)
+    if kind == "Implies":
+        return np.maximum(-values[0], values[1])
+    if kind == "Always":
+        return np.minimum.accumulate(values[0][::-1])[::-1]
+    if kind == "Eventually":
+        return np.maximum.accumulate(values[0][::-1])[::-1]
+    if kind in ("TimedAlways", "TimedEventually"):
+        if node.begin_unit or node.end_unit:
+            raise _NotVectorised(f"{kind} with units")
+        x = values[0]
+        first, last = (int(round(float(bound) / period)) for bound in (node.begin, node.end))
+        fill, reduce = (np.inf, np.min) if kind == "TimedAlways" else (-np.inf, np.max)
+        padded = np.concatenate([x, np.full(last + 1, fill)])
+        windows = np.lib.stride_tricks.sliding_window_view(padded[first:], last - first + 1)
+        return reduce(windows[: x.size], axis=1)
+    raise _NotVectorised(kind)
+
+
+_UNARY = {"Abs", "Neg", "Not", "Always", "Eventually", "TimedAlways", "TimedEventually"}
+_ARITHMETIC = {
+    "Abs": np.abs,
+    "Addition": np.add,
+    "Subtraction": np.subtract,
+    "Multiplication": np.multiply,
+    "Division": np.divide,
+}
 
 
 def evaluate_run_folder(spec: Spec, run_dir: str | Path) -> dict[str, Any]:
@@ -460,11 +530,13 @@ def evaluate_run_folder(spec: Spec, run_dir: str | Path) -> dict[str, Any]:
         )
     from plumecosim.runtime.results import signals_from_netcdf
 
-    signals = signals_from_netcdf(path)
+    names = spec.names_used()
+    signals = signals_from_netcdf(path, names)
+    wanted = {n.partition("[")[0] for n in names}
     parameters: dict[str, float] = {}
     with netCDF4.Dataset(path) as nc:
         for variable in nc.variables.values():
-            if "time" in variable.dimensions or not hasattr(variable, "fmi_name"):
+            if "time" in variable.dimensions or getattr(variable, "fmi_name", None) not in wanted:
                 continue
             values = np.ravel(np.ma.filled(variable[:].astype("f8"), np.nan))
             if values.size == 1:

@@ -152,15 +152,20 @@ def open_results(path: str | Path):
     return xr.open_dataset(path, decode_times=False)
 
 
-def signals_from_netcdf(path: str | Path) -> dict[str, np.ndarray]:
-    """Every recorded signal of ``results.nc`` by its FMI name (``"plume.c[1]"``), plus ``"time"``."""
+def signals_from_netcdf(path: str | Path, names: set[str] | None = None) -> dict[str, np.ndarray]:
+    """Every recorded signal of ``results.nc`` by its FMI name (``"plume.c[1]"``), plus ``"time"``;
+    with ``names``, only the signals named there (an array by its name, ``"sensor.c_meas"``, or by
+    an element)."""
     import netCDF4
 
     signals = {}
+    wanted = None if names is None else {n.partition("[")[0] for n in names}
     with netCDF4.Dataset(path) as nc:
         signals["time"] = np.asarray(nc["time"][:])
         for variable in nc.variables.values():
             if "time" not in variable.dimensions or variable.name == "time":
+                continue
+            if wanted is not None and variable.fmi_name not in wanted:
                 continue
             values = np.ma.filled(variable[:].astype("f8"), np.nan)
             if variable.dimensions == ("time", SENSOR_DIMENSION):
