@@ -168,14 +168,17 @@ class ContinuousSource(_Transient):
         """``(c, grad[..., 2], hessian[..., 2, 2])`` at points ``(x, y)`` and time ``t``."""
         s, weight = self._ages(t)
         v = np.asarray(self.current, float)
-        d = np.stack([np.asarray(x, float) - self.x_s, np.asarray(y, float) - self.y_s], axis=-1)
-        w = d[..., None, :] - s[:, None] * v  # (..., nodes, 2)
-        two_ks = 2 * self.k * s[:, None]
-        g = self.q / (4 * math.pi * self.k * s) * np.exp(-np.sum(w**2, axis=-1) / (2 * two_ks[:, 0]))
-        c = np.sum(weight * g, axis=-1)
-        grad = -np.sum((weight * g)[..., None] * w / two_ks, axis=-2)
-        outer = w[..., :, None] * w[..., None, :] / two_ks[..., None] ** 2
-        hess = np.sum((weight * g)[..., None, None] * (outer - np.eye(2) / two_ks[..., None]), axis=-3)
+        wx = (np.asarray(x, float) - self.x_s)[..., None] - s * v[0]  # (..., nodes)
+        wy = (np.asarray(y, float) - self.y_s)[..., None] - s * v[1]
+        two_ks = 2 * self.k * s
+        mass = weight * self.q / (4 * math.pi * self.k * s) * np.exp(-(wx**2 + wy**2) / (2 * two_ks))
+        per_a = mass / two_ks
+        per_a2, diagonal = per_a / two_ks, per_a.sum(axis=-1)
+        c = mass.sum(axis=-1)
+        grad = -np.stack([(per_a * wx).sum(axis=-1), (per_a * wy).sum(axis=-1)], axis=-1)
+        xx, xy = (per_a2 * wx * wx).sum(axis=-1) - diagonal, (per_a2 * wx * wy).sum(axis=-1)
+        yy = (per_a2 * wy * wy).sum(axis=-1) - diagonal
+        hess = np.stack([np.stack([xx, xy], axis=-1), np.stack([xy, yy], axis=-1)], axis=-2)
         return c, grad, hess
 
     def level_points(self, c0: float, n: int, t: float = 0.0) -> np.ndarray:

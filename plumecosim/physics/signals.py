@@ -19,3 +19,16 @@ def yaw_rate_oscillation(t: np.ndarray, r: np.ndarray, after: np.ndarray, window
     centred = slice(half, r.size - half)
     wobble = (r[centred] - mean)[after[centred]]
     return float(np.sqrt(np.mean(wobble**2))) if wobble.size else 0.0
+
+
+#: Yaw-rate oscillation (rad/s, :func:`yaw_rate_oscillation`) above which a loop weaves rather than
+#: patrols (issue 14's target for the runs). The one definition of a weave: verify's loops
+#: (:mod:`plumecosim.verify.robust_checks`) and the runs' verdict (``tests/test_weave_agreement.py``)
+#: both judge by :func:`weaves`.
+WEAVE_TOL = 0.05
+
+
+def weaves(oscillation) -> bool:
+    """Whether a yaw-rate oscillation (rad/s; for several noise seeds of one setting, their mean)
+    is beyond :data:`WEAVE_TOL`: the loop weaves."""
+    return bool(float(np.mean(oscillation)) > WEAVE_TOL)

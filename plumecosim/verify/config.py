@@ -35,7 +35,11 @@ class VerifyConfig:
     variants to report (0 derived, 1 printed); each check's ``passed`` is that of the configured
     ``controller["law_variant"]`` (:attr:`judged_variant`); ``vessel`` holds USV parameters by name
     (:data:`plumecosim.physics.usv.PARAMETER_NAMES`; the missing ones take their defaults) and
-    ``sensor_response_time`` (s) the fluorometers' first-order lag, for check 5.
+    ``sensor_response_time`` (s) the fluorometers' first-order lag, for check 5. ``run`` holds how
+    the scenario runs the loop (:class:`plumecosim.verify.scenario_loop.RunConditions`: macro step,
+    scheme, start pose, noise and its seed, calibration errors, stirring, grid...) and ``features``
+    what the real system has (:func:`plumecosim.verify.coverage.scenario_features`); both empty for a
+    plain config, which describes only verify's own models.
     """
 
     controller: dict[str, float] = field(default_factory=dict)
@@ -50,6 +54,8 @@ class VerifyConfig:
     variants: tuple[int, ...] = (0, 1)
     vessel: dict[str, float] = field(default_factory=dict)
     sensor_response_time: float = 0.1  # s, the Sensor FMU's default (tests check they agree)
+    run: dict[str, Any] = field(default_factory=dict)
+    features: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> VerifyConfig:
@@ -94,6 +100,9 @@ class VerifyConfig:
         if config.judged_variant not in config.variants:
             config.variants = (*config.variants, config.judged_variant)
         plume_from_dict(config.plume)
+        from plumecosim.verify.scenario_loop import RunConditions
+
+        RunConditions.from_dict(config.run)  # raises on an unknown key
         return config
 
     @property
@@ -232,4 +241,8 @@ def config_from_system(system: System) -> dict[str, Any]:
             "t_on": system.start - plume["spinup_time"],
         }
         config["time"] = 0.5 * (system.start + system.stop)
+    from plumecosim.verify.coverage import run_conditions, scenario_features
+
+    config["run"] = run_conditions(system)
+    config["features"] = scenario_features(system)
     return config

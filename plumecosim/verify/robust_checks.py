@@ -30,11 +30,13 @@ import casadi as ca
 import numpy as np
 
 from plumecosim.physics import controller as law
-from plumecosim.physics import robust, usv
-from plumecosim.physics.signals import yaw_rate_oscillation
+from plumecosim.physics import robust
+from plumecosim.physics.plume_exact import plume_from_dict
+from plumecosim.physics.signals import WEAVE_TOL, weaves
 from plumecosim.verify.config import VerifyConfig, parameter
 from plumecosim.verify.level_set import IDENTITY_TOL
 from plumecosim.verify.robust_loop import READINGS, RobustLoop
+from plumecosim.verify.scenario_loop import RunConditions, ScenarioLoop
 
 MODE_INDEX = READINGS.stop + robust.STATE["mode"].start
 
@@ -43,6 +45,9 @@ NAME = "robust"
 #: m: how far behind its moving curve check 1 lets the guidance follow a growing plume (issue 14's
 #: mean distance to the curve)
 CURVE_LAG_TOL = 0.2
+#: Gauss-Legendre nodes of the continuous source in the scenario loop (relative error of the
+#: Hessian 1.3e-10 against 400 nodes on Case 1's curve at mid-run, of c 5e-14)
+FIELD_NODES = 96
 
 
 def _par(p: np.ndarray | ca.SX) -> dict[str, Any]:
@@ -333,47 +338,95 @@ def gain_scaled(config: VerifyConfig, factor: float) -> VerifyConfig:
     return dataclasses.replace(config, controller={**config.controller, "guidance_gain": gain})
 
 
-def vessel_loop(
-    config: VerifyConfig, plume, vessel: dict | None, factors=(0.5, 1.0, 2.0, 4.0)
+#: Gain factors check 5 scans for the weave (each run under the scenario's conditions); the edge is then
+#: refined between the last factor that does not weave and the first that does, by :data:`REFINE`
+#: factors spaced evenly on a log scale.
+SCAN_FACTORS = (0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.0, 2.5, 3.0, 4.0)
+REFINE = 3
+#: Noise seeds per setting when the readings are noisy (the scenario's seed and the next ones): the
+#: weave verdict is on their mean (:func:`plumecosim.physics.signals.weaves`).
+NOISE_SEEDS = 3
+
+
+def scenario_loop(config: VerifyConfig, vessel: dict | None) -> ScenarioLoop:
+    """The robust loop under the scenario's conditions (:mod:`plumecosim.verify.scenario_loop`) on
+    its exact plume (evaluated at the run's own time)."""
+    exact = config.plume
+    if exact.get("type") == "continuous_source":
+        exact = {**exact, "nodes": FIELD_NODES}
+    plume = plume_from_dict(exact)
+    return ScenarioLoop(config, plume, vessel, RunConditions.from_dict(config.run))
+
+
+def noise_seeds(run: RunConditions, count: int = NOISE_SEEDS) -> list[int]:
+    """The seeds a setting is run with: the scenario's, and the next ones when the readings are noisy."""
+    return [run.seed + k for k in range(count if run.noise_std > 0 else 1)]
+
+
+def weave_scan(
+    config: VerifyConfig, vessel: dict | None, factors, seeds: list[int] | None = None
 ) -> dict[str, Any]:
-    """Check 5: the patrol with the vessel's equations, its Floquet multipliers at the configured gains,
-    and the spectral radius per lap against a common factor on the guidance gains (:func:`gain_scaled`)
-    with the largest stable factor above the configured gains (bisection between the grid's last
-    stable factor and its first unstable one above 1, 5 %; None when the configured gains are not
-    stable). A factor counts as stable when its patrol's multipliers are inside the unit circle
-    and the loop settles into the patrol from each of :data:`SCAN_STARTS` (judged as check 7 judges a
-    start): the multipliers see only the patrol's neighbourhood, and at high gains the loop from an
-    approach can end in a weave with the propellers at their limits while the patrol itself stays
-    stable. ``radius_curve`` reports infinity for a factor that does not settle."""
+    """The loop under the scenario's conditions from the scenario's start for its duration, at each
+    gain factor of ``factors`` (:func:`gain_scaled`) and each of ``seeds``: per factor the yaw-rate
+    oscillation after the scenario's transient (as the runs' metric) for each seed, the share of the
+    time a propeller is at its limit, and whether it weaves (:func:`plumecosim.physics.signals.weaves`,
+    on the seeds' mean)."""
+    loop = scenario_loop(config, vessel)
+    seeds = noise_seeds(loop.run) if seeds is None else list(seeds)
+    base = parameter(config.parameters(ROBUST), "guidance_gain")
+    rows = [(f, s) for f in factors for s in seeds]
+    P = np.array(
+        [
+            law.parameter_vector({**config.controller, "law_variant": ROBUST, "guidance_gain": base * f})
+            for f, _ in rows
+        ]
+    )
+    trace = loop.simulate(P, np.array([s for _, s in rows]))
+    yaw = trace.yaw_rate_oscillation(loop.run.transient).reshape(len(factors), len(seeds))
+    saturation = trace.saturation_fraction(loop.run.transient).reshape(len(factors), len(seeds))
+    return {
+        "gain_factor": [float(f) for f in factors],
+        "seeds": seeds,
+        "yaw_rate_oscillation_rad_s": yaw.tolist(),
+        "mean_yaw_rate_oscillation_rad_s": yaw.mean(axis=1).tolist(),
+        "thruster_saturation_fraction": saturation.mean(axis=1).tolist(),
+        "weaves": [weaves(row) for row in yaw],
+    }
+
+
+def _merge_scans(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
+    order = np.argsort(a["gain_factor"] + b["gain_factor"])
+    return {key: ([(a[key] + b[key])[k] for k in order] if key != "seeds" else a[key]) for key in a}
+
+
+def vessel_loop(config: VerifyConfig, plume, vessel: dict | None) -> dict[str, Any]:
+    """Check 5: the noise-free patrol with the vessel's equations (:class:`RobustLoop`) and its Floquet
+    multipliers at the configured gains, and the loop under the scenario's own conditions
+    (:func:`weave_scan`: noise of the scenario's level and seeds, sample-and-hold, calibration errors,
+    the master's coupling delay, the growing plume, the vessel's stirring) at gain factors
+    :data:`SCAN_FACTORS`, refined between the last factor that does not weave and the first that does
+    (:data:`REFINE` more): ``gain_factor_edge`` is the largest factor found not to weave (None when the
+    configured gains weave, inf when none of the scanned factors does). Passed when the patrol's
+    multipliers are inside the unit circle and the configured gains do not weave."""
     loop = RobustLoop(config, plume, vessel)
     patrol = loop.patrol()
     modes = loop.floquet(patrol)
     distance = loop.distance_to_curve(patrol.states[:, 0:2])
-    c0 = parameter(config.parameters(ROBUST), "c0")
-
-    def radius(factor: float) -> float:
-        trial = RobustLoop(gain_scaled(config, factor), plume, vessel) if factor != 1.0 else loop
-        pat = trial.patrol(laps=4) if factor != 1.0 else patrol
-        if not np.all(np.isfinite(pat.states)) or np.any(pat.states[:, MODE_INDEX] != robust.MODE_TRACK):
-            return math.inf  # no patrol to linearise about: the loop left the curve
-        point = plume.level_points(c0, 8, trial.time)[0]
-        for d, h in SCAN_STARTS:
-            if not _settles(trial, _start(trial, point, d, h, 0.0), 60.0, 0.5)["converged"]:
-                return math.inf  # the loop from an approach does not settle into the patrol
-        return trial.floquet(pat).radius if factor != 1.0 else modes.radius
-
-    radii = [radius(f) for f in factors]
-    stable = [r < 1 for r in radii]
-    edge = None  # the configured gains are not stable
-    if (radii[factors.index(1.0)] if 1.0 in factors else radius(1.0)) < 1:
-        beyond = [k for k, f in enumerate(factors) if f > 1.0 and not stable[k]]
+    scan = weave_scan(config, vessel, SCAN_FACTORS)
+    factors, weaving = scan["gain_factor"], scan["weaves"]
+    beyond = [k for k, f in enumerate(factors) if f > 1.0 and weaving[k]]
+    at_one = weaving[factors.index(1.0)]
+    if beyond and beyond[0] > 0 and not weaving[beyond[0] - 1]:
+        low, high = factors[beyond[0] - 1], factors[beyond[0]]
+        between = [low * (high / low) ** ((k + 1) / (REFINE + 1)) for k in range(REFINE)]
+        scan = _merge_scans(scan, weave_scan(config, vessel, between, scan["seeds"]))
+        factors, weaving = scan["gain_factor"], scan["weaves"]
+    edge = None
+    if not at_one:
         edge = math.inf
-        if beyond:
-            low, high = max(1.0, factors[beyond[0] - 1]), factors[beyond[0]]
-            while high / low > 1.05:
-                mid = math.sqrt(low * high)
-                low, high = (mid, high) if radius(mid) < 1 else (low, mid)
-            edge = low
+        first = [k for k, f in enumerate(factors) if f > 1.0 and weaving[k]]
+        if first:
+            edge = factors[first[0] - 1]
     return {
         "lap_s": patrol.lap_time,
         "patrol_converged": patrol.converged,
@@ -383,75 +436,76 @@ def vessel_loop(
         "patrol_distance_mean_m": float(distance.mean()),
         "patrol_distance_max_m": float(distance.max()),
         "patrol_speed_m_s": float(np.mean(np.hypot(patrol.states[:, 3], patrol.states[:, 4]))),
+        "weave_scan": scan,
+        "weave_tolerance_rad_s": WEAVE_TOL,
+        "weaves_at_configured_gains": bool(at_one),
         "gain_factor_edge": edge,
-        "radius_curve": {"gain_factor": list(factors), "spectral_radius": radii},
-        "passed": bool(modes.radius < 1),
+        "passed": bool(modes.radius < 1 and not at_one),
         "_patrol": patrol,
         "_loop": loop,
     }
 
 
-#: Yaw-rate oscillation (rad/s, :func:`plumecosim.physics.signals.yaw_rate_oscillation`) above which a
-#: settled loop weaves rather than patrols (issue 14's target for the runs).
-WEAVE_TOL = 0.05
-#: The starts of check 5's gain scan beyond the patrol: off the curve by these distances (m,
-#: negative outside), heading along the curve and against it, at rest.
-SCAN_STARTS = ((-6.0, 0.0), (-6.0, math.pi), (3.0, 0.0), (3.0, math.pi))
-
-
-def _settles(loop: RobustLoop, start: np.ndarray, seconds: float, tolerance: float) -> dict[str, Any]:
-    """Run the loop ``seconds`` from ``start``: the largest distance to the curve over the last tenth,
-    and the yaw-rate oscillation after the first third (as the runs' metrics after their transient);
-    ``converged`` when the distance is within ``tolerance``, the loop tracks at the end and does not
-    weave (:data:`WEAVE_TOL`)."""
-    states, modes = loop.run(start, seconds)
-    tail = states[-max(1, len(states) // 10) :]
-    finite = bool(np.all(np.isfinite(tail)))
-    dist = loop.distance_to_curve(tail[:, 0:2]) if finite else np.array([math.inf])
-    t = loop.period * np.arange(len(states))
-    yaw_rate = states[:, usv.STATE_NAMES.index("r")]
-    weave = yaw_rate_oscillation(t, yaw_rate, t >= seconds / 3) if finite else math.inf
-    tracking = modes[-1] == robust.MODE_TRACK
-    return {
-        "final_distance_m": float(dist.max()),
-        "yaw_rate_oscillation_rad_s": float(weave),
-        "converged": bool(finite and dist.max() < tolerance and tracking and weave < WEAVE_TOL),
-    }
-
-
-def _start(loop: RobustLoop, point: np.ndarray, distance: float, heading: float, speed: float) -> np.ndarray:
-    """The loop's state ``distance`` off the curve at ``point`` along its normal (negative: outside),
-    heading ``heading`` from the curve's tangent in the patrol's direction, at surge ``speed``."""
-    _, grad, _ = loop.plume.sample(point[0], point[1], loop.time)
-    n = grad / np.linalg.norm(grad)
-    tangent = math.atan2(-n[0], n[1]) if parameter(loop.p, "v_d") > 0 else math.atan2(n[0], -n[1])
-    start = point + distance * n
-    return loop.initial_state(start[0], start[1], tangent + heading, speed)
+def _starts(loop: ScenarioLoop, points: np.ndarray, distances, headings, speeds) -> tuple[np.ndarray, list]:
+    """Vessel states ``distance`` off the curve (at the run's start) at each of ``points`` along its
+    normal (negative: outside), heading ``heading`` from the curve's tangent in the patrol's direction,
+    at surge ``speed``, shafts at rest; and the rows describing them."""
+    t0 = loop.run.start
+    states, rows = [], []
+    for point in points:
+        _, grad, _ = loop.plume.sample(point[0], point[1], t0)
+        n = grad / np.linalg.norm(grad)
+        tangent = math.atan2(-n[0], n[1]) if parameter(loop.p, "v_d") > 0 else math.atan2(n[0], -n[1])
+        for d in distances:
+            for h in headings:
+                for u in speeds:
+                    x, y = point + d * n
+                    states.append([x, y, tangent + h, u, 0.0, 0.0, 0.0, 0.0])
+                    rows.append({"distance_m": d, "heading_rad": h, "speed_m_s": u})
+    return np.array(states), rows
 
 
 def region_of_attraction(
     config: VerifyConfig,
-    loop: RobustLoop,
-    points: np.ndarray,
+    vessel: dict | None = None,
+    points: np.ndarray | None = None,
     distances=(-6.0, -3.0, -1.0, 1.0, 3.0),
     headings=(0.0, 0.5 * math.pi, math.pi, 1.5 * math.pi),
     speeds=(0.0, 2.0),
     seconds: float = 60.0,
     tolerance: float = 0.5,
 ) -> dict[str, Any]:
-    """Check 7: start the loop with the vessel (every start: the filter and modes from scratch) at each
-    of ``points`` moved ``distances`` along the curve's normal (negative: outside), with the heading
-    ``headings`` relative to the curve's tangent and surge ``speeds``; "inside" is every such start
-    (within ``max(|distances|)`` of the curve, any heading, 0-2 m/s): passed when every one, over the
-    last tenth of ``seconds``, is within ``tolerance`` of the curve and tracking, and does not weave
-    (yaw-rate oscillation after the first third below :data:`WEAVE_TOL`)."""
-    rows = []
-    for point in points:
-        for d in distances:
-            for h in headings:
-                for u in speeds:
-                    outcome = _settles(loop, _start(loop, point, d, h, u), seconds, tolerance)
-                    rows.append({"distance_m": d, "heading_rad": h, "speed_m_s": u, **outcome})
+    """Check 7: the loop under the scenario's conditions (:func:`scenario_loop`, the scenario's seed;
+    every start: the filter and modes from scratch) from each of two points of the curve at the run's
+    start (or ``points``) moved ``distances`` along the curve's normal (negative: outside), with the
+    heading ``headings`` relative to the curve's tangent and surge ``speeds``; "inside" is every such
+    start (within ``max(|distances|)`` of the curve, any heading, 0-2 m/s): passed when every one, over
+    the last tenth of ``seconds``, is within ``tolerance`` of the curve (``|c - c0|/|grad c|`` of the
+    exact plume) and tracking, and does not weave after the first third
+    (:func:`plumecosim.physics.signals.weaves`)."""
+    sim = scenario_loop(config, vessel)
+    c0 = parameter(sim.p, "c0")
+    if points is None:
+        points = sim.plume.level_points(c0, 8, sim.run.start)[::4]
+    states, rows = _starts(sim, points, distances, headings, speeds)
+    P = np.tile(sim.p, (len(states), 1))
+    trace = sim.simulate(P, np.full(len(states), sim.run.seed), states, seconds)
+    tail = trace.t >= trace.t[-1] - seconds / 10
+    weave = trace.yaw_rate_oscillation(seconds / 3)
+    for b, row in enumerate(rows):
+        xy = trace.vessel[tail, b, 0:2]
+        finite = bool(np.all(np.isfinite(xy)))
+        if finite:
+            c, grad, _ = sim.plume.sample(xy[:, 0], xy[:, 1], float(trace.t[-1]))
+            dist = float(np.max(np.abs(c - c0) / np.linalg.norm(grad, axis=-1)))
+        else:
+            dist = math.inf
+        tracking = int(round(float(trace.modes[-1, b]))) == robust.MODE_TRACK
+        row.update(
+            final_distance_m=dist,
+            yaw_rate_oscillation_rad_s=float(weave[b]),
+            converged=bool(finite and dist < tolerance and tracking and not weaves(weave[b])),
+        )
     converged = sum(r["converged"] for r in rows)
     return {
         "starts": len(rows),
@@ -463,6 +517,7 @@ def region_of_attraction(
         },
         "seconds": seconds,
         "tolerance_m": tolerance,
+        "seed": sim.run.seed,
         "rows": rows,
         "failures": [r for r in rows if not r["converged"]],
         "worst_final_distance_m": max(r["final_distance_m"] for r in rows),

@@ -1,0 +1,418 @@
+"""The robust variant's loop under the scenario's own conditions: what check 5's weave verdict, its
+gains' edge and check 7 simulate (:mod:`plumecosim.verify.robust_checks`).
+
+:class:`ScenarioLoop` steps many copies of the loop at once (a batch: starts, noise seeds, gain
+factors), each copy the co-simulation's four parts as the scenario runs them, from the same equations:
+
+* the master: the scenario's macro step, its scheme (Gauss--Seidel in the order usv, plume, sensor,
+  controller, or Jacobi) and so its coupling delay: under Gauss--Seidel the vessel steps on the
+  controller's outputs of the previous macro step, the controller ticks on its grid ``t0 + j T``
+  with the inputs set before its step (``models/controller/controller.c``: a tick strictly inside a
+  step uses the step's inputs; at a tick time the outputs are a preview of the coming tick);
+* the vessel: :func:`plumecosim.physics.usv.usv_step`, the FMU's RK4 sub-steps per macro step;
+* the plume: the exact continuous source (:mod:`plumecosim.physics.plume_exact`) at the run's own
+  time (it grows), sampled bilinearly between the centres of the scenario's cells as the Plume FMU
+  samples (``plume.c``), its transport in the scenario's periods (the field moves on at the period
+  whose middle a step reaches), and the vessel's stirring (``vessel_mixing``) as the field's linear
+  response to the prop-wash diffusivity ``k_v = k_e exp(-r^2/R^2)``, ``k_e = vessel_mixing_k
+  |thrust|/vessel_mixing_thrust``, of every past macro step: the source ``div(k_v grad c)`` carried by
+  the current and spread by the plume's ``k`` (Gaussian ``k_v`` convolved with the heat kernel), with
+  the exact field's gradient and Laplacian at the sensor (:func:`wash`);
+* the sensors: the fluorometers' first-order lag advanced to each sample instant ``t0 + j Ts``, the
+  FMU's own noise generator (:func:`plumecosim.physics.instruments.normal`, the same seed gives the
+  same numbers as the run), the analog output, ADC code and each unit's calibration errors, the
+  detection limit, samples held between instants; the current meter's noise and bias;
+* the controller: :func:`plumecosim.physics.robust.robust_tick`.
+
+What it includes, and so what it leaves out, is declared in :data:`plumecosim.verify.coverage.MODELS`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import shutil
+import subprocess
+import tempfile
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from plumecosim.physics import controller as law
+from plumecosim.physics import instruments, robust, usv
+from plumecosim.physics.signals import yaw_rate_oscillation
+
+#: Fluorometer channel streams of the Sensor FMU's generator (``plumecosim.physics.instruments.normal``).
+_CURRENT_STREAMS = (80, 96)
+#: s of past macro steps whose prop-wash still reaches the sensors: a step's response at the sensors
+#: falls as ``R^2/S^2 exp(-U^2 tau^2 / S^2)``, ``S^2 = R^2 + 4 k tau``, as the vessel moves on at ``U``:
+#: 5 s after it, at 1.4 m/s with k = 1.2 m2/s and R = 1 m, to 6e-3 of its value at the vessel.
+WASH_MEMORY = 5.0
+#: Threads the batch's controller ticks and vessel steps are evaluated on (casadi's map).
+THREADS = 2
+
+
+@dataclass(frozen=True)
+class RunConditions:
+    """How the scenario runs the loop (read by :func:`plumecosim.verify.config.config_from_system`).
+
+    Times in s, noise in ppb, positions in m."""
+
+    start: float = 0.0
+    stop: float = 60.0
+    transient: float = 20.0
+    step: float = 0.05
+    scheme: str = "gauss-seidel"
+    order: tuple[str, ...] = ("usv", "plume", "sensor", "controller")
+    pose: tuple[float, float, float, float] = (0.0, -12.0, math.pi / 2, 1.0)
+    max_substep: float = 0.01
+    noise_std: float = 0.0
+    seed: int = 1
+    sample_period: float = 0.1
+    response_time: float = 0.1
+    gain: tuple[int, ...] = (10, 10, 10, 10)
+    blank_voltage: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+    cal_scale_error: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+    cal_offset_error: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+    adc_bits: int = 16
+    adc_range: float = 6.144
+    detection_limit: float = 0.01
+    current_noise_std: float = 0.0
+    current_bias: tuple[float, float] = (0.0, 0.0)
+    vessel_mixing: bool = False
+    vessel_mixing_k: float = 2.0
+    vessel_mixing_thrust: float = 50.0
+    vessel_mixing_radius: float = 1.0
+    dx: float = 0.25
+    grid_origin: tuple[float, float] = (-40.0, -40.0)
+    transport_period: float = 0.0
+
+    @classmethod
+    def from_dict(cls, data: dict) -> RunConditions:
+        known = set(cls.__dataclass_fields__)
+        unknown = set(data) - known
+        if unknown:
+            raise ValueError(f"verify.run: unknown key(s) {sorted(unknown)}; known: {sorted(known)}")
+        values = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
+        return cls(**values)
+
+
+def _cache_dir() -> Path:
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "plumecosim" / "verify"
+
+
+def compiled(function: ca.Function) -> ca.Function:
+    """``function`` as compiled C (casadi's ``CodeGenerator``, gcc ``-O2`` as the FMUs), loaded as a casadi
+    external: the same expressions, evaluated without casadi's virtual machine. Cached in the user
+    cache by the code's digest; without gcc on the PATH the function itself is returned."""
+    generator = ca.CodeGenerator(f"{function.name()}.c", {"with_header": False})
+    generator.add(function)
+    code = generator.dump()
+    flags = ["-O2", "-fno-math-errno", "-fPIC", "-shared"]
+    digest = hashlib.sha256((ca.__version__ + " ".join(flags) + code).encode()).hexdigest()[:16]
+    path = _cache_dir() / f"{function.name()}-{digest}.so"
+    if not path.exists():
+        gcc = shutil.which(os.environ.get("CC", "gcc"))
+        if gcc is None:
+            return function
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(dir=path.parent) as tmp:
+            source, partial = Path(tmp) / f"{function.name()}.c", Path(tmp) / path.name
+            source.write_text(code)
+            command = [gcc, *flags, str(source), "-o", str(partial), "-lm"]
+            if subprocess.run(command, capture_output=True, text=True).returncode != 0:
+                return function
+            os.replace(partial, path)
+    return ca.external(function.name(), str(path))
+
+
+@lru_cache(maxsize=8)
+def _functions(substeps: int) -> dict[str, ca.Function]:
+    """casadi functions of one macro step of the vessel (``substeps`` RK4 steps of ``h/substeps``) and
+    of one controller tick, each to be mapped over a batch."""
+    state, inputs = ca.SX.sym("state", len(usv.STATE_NAMES)), ca.SX.sym("inputs", len(usv.INPUT_NAMES))
+    q, h = ca.SX.sym("q", len(usv.PARAMETER_NAMES)), ca.SX.sym("h")
+    stepper, x = usv.usv_step(), state
+    for _ in range(substeps):
+        x = stepper(x, inputs, q, h / substeps)
+    vessel = ca.Function(f"vessel_macro_step_{substeps}", [state, inputs, q, h], [x])
+    return {"vessel": compiled(vessel), "tick": compiled(robust.robust_tick())}
+
+
+class Wake:
+    """The prop-wash of the last ``size`` macro steps of a batch of ``count`` copies: each step's
+    middle time, the vessel's position, the strength ``k_e`` and ``extra``, the wash of the later
+    steps at that position (``sum h k_e' exp(-|X' - X|^2/R^2)``, m2)."""
+
+    def __init__(self, size: int, count: int, radius: float, step: float) -> None:
+        self.times = np.zeros(size)
+        self.centres = np.zeros((size, count, 2))
+        self.strength = np.zeros((size, count))
+        self.extra = np.zeros((size, count))
+        self.count, self.radius, self.step = 0, radius, step
+
+    def add(self, time: float, centre: np.ndarray, strength: np.ndarray) -> None:
+        m = self.count
+        if m:
+            d2 = np.sum((self.centres[:m] - centre[None]) ** 2, axis=-1)
+            self.extra[:m] += self.step * strength[None] * np.exp(-d2 / self.radius**2)
+        if m == len(self.times):  # drop the oldest
+            for a in (self.times, self.centres, self.strength, self.extra):
+                a[:-1] = a[1:]
+            m -= 1
+        self.times[m], self.centres[m], self.strength[m], self.extra[m] = time, centre, strength, 0.0
+        self.count = m + 1
+
+
+@dataclass
+class Trace:
+    """A batch's run: times (n + 1,), vessel states (n + 1, B, 8), the propeller commands the vessel
+    stepped on (n + 1, B, 2; the last repeated), the controller's mode after each macro step (n + 1, B)."""
+
+    t: np.ndarray
+    vessel: np.ndarray
+    commands: np.ndarray
+    modes: np.ndarray
+    n_max: float = field(default=math.inf)
+
+    def after(self, transient: float) -> np.ndarray:
+        return self.t >= self.t[0] + transient
+
+    def yaw_rate_oscillation(self, transient: float) -> np.ndarray:
+        """Per copy, :func:`plumecosim.physics.signals.yaw_rate_oscillation` after ``transient`` (as the
+        runs' metrics)."""
+        r = self.vessel[:, :, usv.STATE_NAMES.index("r")]
+        after = self.after(transient)
+        return np.array(
+            [
+                yaw_rate_oscillation(self.t, r[:, b], after) if np.all(np.isfinite(r[:, b])) else math.inf
+                for b in range(r.shape[1])
+            ]
+        )
+
+    def saturation_fraction(self, transient: float) -> np.ndarray:
+        """Per copy, the share of samples after ``transient`` with a propeller command at its limit."""
+        at_limit = np.any(np.abs(self.commands) >= self.n_max * (1 - 1e-6), axis=2)
+        return at_limit[self.after(transient)].mean(axis=0)
+
+
+class ScenarioLoop:
+    """The robust loop of ``config`` (:class:`plumecosim.verify.config.VerifyConfig`) under ``run``
+    (:class:`RunConditions`) on ``plume`` (an exact plume whose ``sample(x, y, t)`` takes the run's
+    time), driving the vessel of USV parameters ``vessel``."""
+
+    def __init__(self, config, plume, vessel: dict | None = None, run: RunConditions | None = None) -> None:
+        self.config, self.plume = config, plume
+        self.run = run or RunConditions()
+        self.p = config.parameters(2)
+        self.vessel = usv.default_parameters() | dict(vessel or {})
+        self.q = usv.parameter_vector(self.vessel)
+        self.current = np.asarray(plume.current, float)
+        h = self.run.step
+        self.functions = _functions(usv.substep_count(h, self.run.max_substep))
+        self.offsets = (np.asarray(config.sensor_offset_x), np.asarray(config.sensor_offset_y))
+        self.period = float(self.p[law.PARAMETER_NAMES.index("control_period")])
+        self.n_max = float(self.p[law.PARAMETER_NAMES.index("n_max")])
+        self.scales = np.array([instruments.scale(int(g)) for g in self.run.gain])
+        self.lsb = instruments.adc_lsb(int(self.run.adc_bits), float(self.run.adc_range))
+
+    # --- the parts --------------------------------------------------------------------------------
+    def sensors(self, vessel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World positions (B, 4) of the sensors of vessel states (B, 8)."""
+        c, s = np.cos(vessel[:, 2:3]), np.sin(vessel[:, 2:3])
+        ox, oy = self.offsets
+        return vessel[:, 0:1] + c * ox - s * oy, vessel[:, 1:2] + s * ox + c * oy
+
+    def thrust_total(self, vessel: np.ndarray) -> np.ndarray:
+        """``|T_port| + |T_stbd|`` (N) of vessel states (B, 8): the USV FMU's ``thrust_total``."""
+        n = vessel[:, 6:8]
+        k = np.where(n > 0, self.vessel["thrust_coeff_forward"], self.vessel["thrust_coeff_reverse"])
+        return np.sum(np.abs(k * n * np.abs(n)), axis=1)
+
+    def field_time(self, t: float) -> float:
+        """The time the Plume FMU's transported field stands at after the macro step ending at ``t``:
+        the end of the last transport period whose middle a step has reached (every step without
+        periods)."""
+        period = self.run.transport_period
+        if period <= 0:
+            return t
+        done = math.floor((t - self.run.start) / period + 0.5 + 1e-9)
+        return self.run.start + min(done * period, t - self.run.start + 0.5 * period)
+
+    def sample(self, x: np.ndarray, y: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The field, its gradient and Laplacian at points ``(x, y)`` as the Plume FMU gives them: the
+        exact plume at :meth:`field_time`, interpolated bilinearly between the cells' centres (to second
+        order: bilinear interpolation of a quadratic adds ``dx^2/2 [w_x (1 - w_x) c_xx + w_y (1 - w_y)
+        c_yy]``, ``w`` the point's fractions of a cell from the centre below it)."""
+        dx, (x0, y0) = self.run.dx, self.run.grid_origin
+        fx, fy = (x - x0) / dx - 0.5, (y - y0) / dx - 0.5
+        wx, wy = fx - np.floor(fx), fy - np.floor(fy)
+        c, grad, hess = self.plume.sample(x, y, self.field_time(t))
+        lap = hess[..., 0, 0] + hess[..., 1, 1]
+        c = c + 0.5 * dx**2 * (wx * (1 - wx) * hess[..., 0, 0] + wy * (1 - wy) * hess[..., 1, 1])
+        return c, grad, lap
+
+    def wash(
+        self, x: np.ndarray, y: np.ndarray, grad: np.ndarray, lap: np.ndarray, history: Wake, t: float
+    ) -> np.ndarray:
+        """The stirred part of the field at sensors ``(x, y)`` (B, 4) at time ``t``: the response of the
+        plume to the prop-wash of each past macro step of ``history`` (:class:`Wake`), ``h k_e [grad c .
+        grad A + lap c A]`` with ``A = R^2/S^2 exp(-|x - X_m - v tau|^2 / S^2)``: the Gaussian ``k_v``
+        of step ``m`` (at ``X_m``, strength ``k_e``) spread over its age ``tau`` by the plume's ``k``
+        and by the wash of the later steps at its centre (``S^2 = R^2 + 4 k tau + 4 D_m``, ``D_m`` the
+        sum of those steps' ``h k_v`` there), carried by the current; ``grad c`` and ``lap c`` the
+        exact field's at the sensor."""
+        if history.count == 0:
+            return np.zeros_like(x)
+        m = history.count
+        h, radius, k = self.run.step, self.run.vessel_mixing_radius, float(self.plume.k)
+        tau = t - history.times[:m]  # (M,)
+        spread = radius**2 + 4 * k * tau[:, None] + 4 * history.extra[:m]  # (M, B)
+        cx = history.centres[:m, :, 0] + self.current[0] * tau[:, None]
+        cy = history.centres[:m, :, 1] + self.current[1] * tau[:, None]
+        rx, ry = x[None] - cx[..., None], y[None] - cy[..., None]  # (M, B, 4)
+        spread = spread[..., None]
+        amp = radius**2 / spread * np.exp(-(rx**2 + ry**2) / spread)
+        dot = -2 * (rx * grad[None, ..., 0] + ry * grad[None, ..., 1]) / spread
+        return h * np.sum(history.strength[:m, :, None] * amp * (dot + lap[None]), axis=0)
+
+    def fluorometers(self, lag: np.ndarray, j: int, seeds: np.ndarray) -> np.ndarray:
+        """Sample ``j`` of the four fluorometers (B, 4) from their lag states: the Sensor FMU's noise of
+        each copy's seed, analog output clipped to 0-5 V, ADC code, each unit's calibration, the
+        detection limit (``models/sensor/sensor.c``)."""
+        run = self.run
+        noise = np.zeros_like(lag)
+        if run.noise_std > 0:
+            for b, seed in enumerate(seeds):
+                for k in range(4):
+                    noise[b, k] = instruments.normal(int(seed), 16 * (k + 1), j)
+        sensed = lag + run.noise_std * noise
+        volts = np.clip(np.asarray(run.blank_voltage) + sensed / self.scales, 0.0, instruments.V_MAX)
+        full = 2 ** (int(run.adc_bits) - 1)
+        code = np.clip(np.rint(volts / self.lsb), -full, full - 1)
+        c = (
+            self.scales
+            * (1 + np.asarray(run.cal_scale_error))
+            * (code * self.lsb - np.asarray(run.blank_voltage))
+        )
+        return np.maximum(c + np.asarray(run.cal_offset_error), run.detection_limit)
+
+    def current_meter(self, j: int, seeds: np.ndarray) -> np.ndarray:
+        """The current meter's sample ``j`` (B, 2): the current, its bias and noise."""
+        run = self.run
+        out = np.tile(self.current + np.asarray(run.current_bias), (len(seeds), 1))
+        if run.current_noise_std > 0:
+            for b, seed in enumerate(seeds):
+                for a, stream in enumerate(_CURRENT_STREAMS):
+                    out[b, a] += run.current_noise_std * instruments.normal(int(seed), stream, j)
+        return out
+
+    # --- a batch ----------------------------------------------------------------------------------
+    def initial_vessel(self, count: int) -> np.ndarray:
+        """The scenario's starting vessel state for ``count`` copies (shafts at rest, as the USV FMU)."""
+        x, y, psi, u = self.run.pose
+        return np.tile(np.array([x, y, psi, u, 0.0, 0.0, 0.0, 0.0]), (count, 1))
+
+    def simulate(
+        self,
+        parameters: np.ndarray,
+        seeds: np.ndarray,
+        vessel: np.ndarray | None = None,
+        seconds: float | None = None,
+    ) -> Trace:
+        """Run a batch: controller parameter vectors ``parameters`` (B, P), noise seeds ``seeds`` (B,),
+        vessel states ``vessel`` (B, 8; default the scenario's start) for ``seconds`` (default the
+        scenario's duration), from the scenario's start time."""
+        run = self.run
+        count = len(seeds)
+        seeds = np.asarray(seeds, int)
+        h, t0 = run.step, run.start
+        n = int(round((seconds if seconds is not None else run.stop - run.start) / h))
+        jacobi = run.scheme == "jacobi"
+        threads = min(THREADS, count)
+        tick_map = self.functions["tick"].map(count, "thread", threads)
+        vessel_map = self.functions["vessel"].map(count, "thread", threads)
+        P = np.asarray(parameters, float).T  # (P, B)
+        q = np.tile(self.q[:, None], (1, count))
+        ves = self.initial_vessel(count) if vessel is None else np.array(vessel, float)
+        ctrl = np.zeros((robust.STATE_SIZE, count))
+        history = Wake(int(math.ceil(WASH_MEMORY / h)), count, run.vessel_mixing_radius, h)
+
+        def plume_out(v: np.ndarray, t: float) -> np.ndarray:
+            sx, sy = self.sensors(v)
+            c, grad, lap = self.sample(sx, sy, t)
+            if run.vessel_mixing:
+                c = c + self.wash(sx, sy, grad, lap, history, t)
+            return np.maximum(c, 0.0)
+
+        # initialisation: the lags in equilibrium, sample 0, the controller's preview at t0
+        c_plume = plume_out(ves, t0)
+        lag = c_plume.copy()
+        eps = 1e-9 * self.period
+        meas = self.fluorometers(lag, 0, seeds)
+        cur = self.current_meter(0, seeds)
+        next_sample, ticks_done = 1, 0
+
+        def tick(v: np.ndarray, c: np.ndarray, current: np.ndarray, state: np.ndarray):
+            sx, sy = self.sensors(v)
+            out = tick_map(c.T, sx.T, sy.T, v[:, 0:3].T, v[:, 3:6].T, v[:, 6:8].T, current.T, state, P)
+            return (
+                np.vstack([np.asarray(out[0]), np.asarray(out[1])]).T,
+                np.asarray(out[9]).ravel(),
+                np.asarray(out[11]),
+            )
+
+        command, mode, _ = tick(ves, meas, cur, ctrl)
+        t_series, vessels, commands, modes = [t0], [ves.copy()], [command.copy()], [mode.copy()]
+        inputs_prev = (ves.copy(), meas.copy(), cur.copy())
+        for k in range(n):
+            t, t_end = t0 + k * h, t0 + (k + 1) * h
+            # usv: the controller's outputs of the previous step (both schemes), the plume's current
+            drive = np.hstack([command, np.tile(self.current, (count, 1))])
+            ves_prev = ves
+            ves = np.asarray(vessel_map(ves.T, drive.T, q, h)).T
+            if run.vessel_mixing:
+                half = 0.5 * (ves_prev + ves)
+                strength = run.vessel_mixing_k * self.thrust_total(half) / run.vessel_mixing_thrust
+                history.add(t + 0.5 * h, half[:, 0:2], strength)
+            # plume at the vessel's new pose (Jacobi: at the pose before the step)
+            c_plume_prev, c_plume = c_plume, plume_out(ves_prev if jacobi else ves, t_end)
+            c_true = c_plume_prev if jacobi else c_plume
+            # sensor: samples in (t, t + h], the lag advanced to each with c_true held
+            lag_time = t
+            last = math.floor((t_end - t0) / run.sample_period + 1e-9)
+            while next_sample <= last:
+                instant = t0 + next_sample * run.sample_period
+                lag = self._advance(lag, c_true, instant - lag_time)
+                lag_time = max(lag_time, instant)
+                meas = self.fluorometers(lag, next_sample, seeds)
+                cur = self.current_meter(next_sample, seeds)
+                next_sample += 1
+            lag = self._advance(lag, c_true, t_end - lag_time)
+            # controller: the ticks in [t, t + h) on the inputs set before its step, committed; at a
+            # tick time its outputs are the preview of the coming tick
+            seen = inputs_prev if jacobi else (ves, meas, cur)
+            while t0 + ticks_done * self.period < t_end - eps:
+                command, mode, ctrl = tick(*seen, ctrl)
+                ticks_done += 1
+            if abs(t0 + ticks_done * self.period - t_end) <= eps:
+                command, mode, _ = tick(*seen, ctrl)
+            inputs_prev = (ves.copy(), meas.copy(), cur.copy())
+            t_series.append(t_end)
+            vessels.append(ves.copy())
+            commands.append(command.copy())
+            modes.append(mode.copy())
+        return Trace(np.array(t_series), np.array(vessels), np.array(commands), np.array(modes), self.n_max)
+
+    def _advance(self, lag: np.ndarray, c: np.ndarray, dt: float) -> np.ndarray:
+        if dt <= 0:
+            return lag
+        if self.run.response_time <= 0:
+            return c.copy()
+        decay = math.exp(-dt / self.run.response_time)
+        return c + (lag - c) * decay
