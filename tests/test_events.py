@@ -465,13 +465,14 @@ def test_the_osp_export_writes_the_events_as_a_libcosim_scenario(tmp_path, lag):
     write_osp(load_system(path), tmp_path / "osp")
     scenario = json.loads((tmp_path / "osp" / "scenario.json").read_text())
     assert scenario["end"] == 1.0
+    # inputs at their times; the output a.y one step earlier (libcosim shows it after the step)
     assert scenario["events"] == [
         {"time": 0.1, "model": "a", "variable": "u", "action": "override", "value": 1.0},
+        {"time": 0.2, "model": "a", "variable": "y", "action": "override", "value": 5.0},
         {"time": 0.2, "model": "b", "variable": "u", "action": "bias", "value": 0.5},
-        {"time": 0.3, "model": "a", "variable": "y", "action": "override", "value": 5.0},
         {"time": 0.3, "model": "a", "variable": "u", "action": "reset"},
+        {"time": 0.5, "model": "a", "variable": "y", "action": "reset"},
         {"time": 0.5, "model": "a", "variable": "u", "action": "override", "value": 1.0},
-        {"time": 0.6, "model": "a", "variable": "y", "action": "reset"},
         {"time": 0.7, "model": "a", "variable": "u", "action": "reset"},
         {"time": 0.9, "model": "a", "variable": "u", "action": "reset"},
     ]
@@ -488,6 +489,7 @@ def test_the_osp_export_writes_the_events_as_a_libcosim_scenario(tmp_path, lag):
             event(0.3, "a.y", "value", value=1.0) + event(0.5, "a.y", "offset", value=1.0),
             "a.y has another event",
         ),
+        (event(0.0, "a.y", "value", value=1.0), "overrides an output at the start"),
     ],
 )
 def test_the_export_refuses_events_libcosim_cannot_express(tmp_path, lag, table, message):
@@ -576,3 +578,58 @@ def test_the_documented_misspelled_target_error(fmus, tmp_path):
         f"{system.path}: events[1].target: 'sensor.c_mes[2]': component 'sensor' has no variable "
         "'c_mes[2]' (did you mean 'c_meas[2]'?); expected an input or an output of it"
     )
+
+
+RUNNER = Path(__file__).parent / "systems" / "run_libcosim.py"
+
+
+def libcosim(osp: Path, system, signals: list[str]) -> dict:
+    """``signals`` of the exported ``osp`` structure run in libcosim with its scenario (a subprocess:
+    libcosim can segfault)."""
+    pytest.importorskip("libcosimpy")
+    command = [sys.executable, str(RUNNER), "osp", str(osp), str(system.n_steps), repr(system.step)]
+    command += ["--scenario", str(osp.parent / "scenario.json"), *signals]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=300, cwd=osp.parent)
+    assert done.returncode == 0, done.stderr[-2000:]
+    return json.loads(done.stdout)["signals"]
+
+
+def test_libcosim_runs_the_exported_scenario_as_plumecosim_jacobi(tmp_path, lag):
+    """Output and input overrides, a bias and an intermittent input, with until: libcosim's run of the
+    exported OSP structure and scenario equals our Jacobi run (1e-12: the same FMU and values; only
+    libcosim's nanosecond clock differs)."""
+    path = lags(
+        tmp_path,
+        lag,
+        event(0.3, "a.y", "value", value=5.0, until=0.6)
+        + event(0.2, "b.y", "offset", value=0.5)
+        + event(0.1, "b.u", "intermittent", value=1.0, period=0.4, duty=0.5)
+        + event(0.4, "a.u", "value", value=-2.0, until=0.8),
+        scheme="jacobi",
+    )
+    path.write_text(path.read_text().replace('"a.y -> b.u"]', '"a.y -> b.u", "b.y -> a.u"]'))
+    system = load_system(path)
+    ours = run(system)
+    signals = ["a.y", "a.u", "a.x", "b.u", "b.y", "b.x"]
+    theirs = libcosim(write_osp(system, tmp_path / "osp"), system, signals)
+    for signal in signals:
+        assert_allclose(theirs[signal], ours[signal], rtol=0, atol=1e-12, err_msg=signal)
+    assert not np.allclose(ours["a.x"], np.exp(-ours.time))  # the events did change the run
+
+
+def test_libcosim_runs_case1_with_a_dead_and_a_biased_fluorometer_as_plumecosim(fmus, tmp_path):
+    """Case 1 to 32 s, Jacobi, fluorometer 2 dead from 30 s (the sensor's output) and the controller
+    reading fluorometer 3 with a 5 ppb bias from 30 s: libcosim's path equals ours to 1e-9 m."""
+    system = with_events(
+        case1(tmp_path, "jacobi"),
+        [
+            Event(30.0, "sensor.c_meas[2]", "value", value=0.0),
+            Event(30.0, "controller.c_meas[3]", "offset", value=5.0),
+        ],
+    )
+    ours = run(system)
+    signals = ["usv.x", "usv.y", "controller.c_meas[2]", "controller.c_meas[3]"]
+    theirs = libcosim(write_osp(system, tmp_path / "osp"), system, signals)
+    for signal in signals:
+        assert_allclose(theirs[signal], ours[signal], rtol=0, atol=1e-9, err_msg=signal)
+    np.testing.assert_array_equal(ours["controller.c_meas[2]"][ours.time > 30.05 - 1e-9], 0.0)

@@ -12,9 +12,11 @@ parameter set (fmpy's ``simulate_ssp`` with ``parameter_set=read_ssv(...)``), as
 A system's ``[[events]]`` go into the OSP folder as a libcosim scenario file (:func:`scenario_json`,
 ``scenario.json``: events with time, model, variable and action override, bias or reset) when they
 map onto it exactly: ``value`` (override), ``offset`` without a rate (bias), ``intermittent`` (an
-override and a reset per cycle), each ended by a reset at ``until``, one event per variable. Any other
-event (``hold``, ``scale``, a drift, two events on one variable) makes :func:`write_osp` refuse it,
-naming the event; SSP 1.0 has no events, so :func:`write_ssp` refuses a system that has any.
+override and a reset per cycle), each ended by a reset at ``until``, one event per variable (an
+output's one base step earlier: see :func:`scenario_json`). Any other event (``hold``, ``scale``, a
+drift, two events on one variable, an output at the start or of a decimated component) makes
+:func:`write_osp` refuse it, naming the event; SSP 1.0 has no events, so :func:`write_ssp` refuses a
+system that has any.
 """
 
 from __future__ import annotations
@@ -245,7 +247,14 @@ def _time(ticks: int, step: float) -> float:
 def scenario_json(system: System) -> dict[str, Any] | None:
     """The libcosim scenario (``{"description", "events", "end"}``) of the system's events, times
     relative to the start (libcosim counts them from the scenario's load at the start); None without
-    events. Raises :class:`SystemFileError` for an event that has no exact libcosim equivalent."""
+    events. Raises :class:`SystemFileError` for an event that has no exact libcosim equivalent.
+
+    libcosim acts on an event at the start of the step from its time: an input's new value goes into
+    that step, as ours does, but an output's shows only when the output is next read, after the step.
+    An output event is therefore written one base step earlier, so that libcosim's output equals ours
+    from ``time`` on (``tests/test_events.py`` runs both); an output event at the start, or on a
+    decimated component (libcosim reads its outputs at its own steps only), has no such equivalent.
+    """
     if not system.events:
         return None
     h, out, seen = system.step, [], {}
@@ -267,6 +276,13 @@ def scenario_json(system: System) -> dict[str, Any] | None:
         k0 = round((event.time - system.start) / h)
         k1 = n_end if event.until is None else min(n_end, round((event.until - system.start) / h))
         for name in array_elements(system.variables[comp], var):
+            shift = int(system.variables[comp][name].causality == "output")
+            if shift and (k0 == 0 or system.components[comp].decimation > 1):
+                why = "at the start" if k0 == 0 else f"of the decimated component '{comp}'"
+                raise SystemFileError(
+                    f"{key}: {event.describe()} overrides an output {why}, which a libcosim scenario "
+                    "shows only after a step; expected a later time, an input target or decimation = 1"
+                )
             if (comp, name) in seen:
                 raise SystemFileError(
                     f"{key}: {comp}.{name} has another event (events[{seen[(comp, name)]}]); expected one "
@@ -278,14 +294,17 @@ def scenario_json(system: System) -> dict[str, Any] | None:
                 m = round(event.period / h)
                 on = math.ceil(event.duty * m - 1e-12)
                 for a in range(k0, k1, m):
-                    out.append({"time": _time(a, h), **at, "action": "override", "value": event.value})
+                    out.append(
+                        {"time": _time(a - shift, h), **at, "action": "override", "value": event.value}
+                    )
                     if on < m and a + on < k1:
-                        out.append({"time": _time(a + on, h), **at, "action": "reset"})
+                        out.append({"time": _time(a + on - shift, h), **at, "action": "reset"})
             else:
                 action = "override" if event.action == "value" else "bias"
-                out.append({"time": _time(k0, h), **at, "action": action, "value": event.value or 0.0})
+                value = event.value or 0.0
+                out.append({"time": _time(k0 - shift, h), **at, "action": action, "value": value})
             if k1 < n_end:
-                out.append({"time": _time(k1, h), **at, "action": "reset"})
+                out.append({"time": _time(k1 - shift, h), **at, "action": "reset"})
     out.sort(key=lambda e: e["time"])  # stable: an element's reset and next override keep their order
     return {
         "description": f"the [[events]] of {system.path.name} (plumecosim); times from the start",

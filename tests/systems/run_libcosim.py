@@ -2,11 +2,12 @@
 
 Run in a subprocess (libcosim segfaults on bad FMUs)::
 
-    python run_libcosim.py osp|ssp PATH N_STEPS STEP_SECONDS [--pin] comp.var ...
+    python run_libcosim.py osp|ssp PATH N_STEPS STEP_SECONDS [--pin] [--scenario FILE.json] comp.var ...
 
 prints ``{"time": {"comp.var": [...]}, "signals": {"comp.var": [...]}, "wall_time": s}`` (a
 decimated simulator is sampled at its own steps only); ``--pin`` pins the
-process to one core first (libcosim's thread hand-off is slow otherwise) and records nothing.
+process to one core first (libcosim's thread hand-off is slow otherwise) and records nothing;
+``--scenario`` loads a libcosim scenario file (its scenario manager) before the run.
 """
 
 import json
@@ -18,7 +19,13 @@ import time
 def main(argv: list[str]) -> None:
     kind, path, n_steps, step = argv[0], argv[1], int(argv[2]), float(argv[3])
     pin = "--pin" in argv
-    signals = [a for a in argv[4:] if a != "--pin"]
+    rest = [a for a in argv[4:] if a != "--pin"]
+    scenario = None
+    if "--scenario" in rest:
+        at = rest.index("--scenario")
+        scenario = rest[at + 1]
+        del rest[at : at + 2]
+    signals = rest
     if pin:
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
     from libcosimpy.CosimEnums import CosimVariableType
@@ -32,6 +39,13 @@ def main(argv: list[str]) -> None:
         execution = CosimExecution.from_osp_config_file(path)
     else:
         execution = CosimExecution.from_ssp_file(path, step_ns)
+    if scenario is not None:
+        from libcosimpy.CosimManipulator import CosimManipulator
+
+        manager = CosimManipulator.create_scenario_manager()
+        execution.add_manipulator(manager)
+        if not execution.load_scenario(manager, scenario):
+            sys.exit(f"libcosim could not load the scenario {scenario}")
     observer = CosimObserver.create_time_series(buffer_size=n_steps + 10)
     execution.add_observer(observer)
     refs = {}
