@@ -123,3 +123,18 @@ def test_certify_states_the_bound_and_stops_once_decided(tmp_path: Path, fmus: P
     assert len(list((tmp_path / "c" / "failures").glob("*.toml"))) == report["runs"] - report["holds"]
     lower, upper = clopper_pearson(report["holds"], report["runs"], 1 - 0.05 / 8)
     assert (report["lower_bound"], report["upper_bound"]) == (lower, upper)
+
+
+def test_a_folder_holds_one_search(tmp_path: Path, fmus: Path) -> None:
+    from plumecosim.studies.search import claim_search
+
+    case1 = load_space(CASE1)
+    claim_search(case1, tmp_path, "certify")
+    claim_search(case1, tmp_path, "certify")  # the same search resumes
+    for space, kind in (
+        (case1, "falsify"),
+        (load_space(CASE1, ["controller=robust"]), "certify"),
+        (load_space(WIDE), "certify"),
+    ):
+        with pytest.raises(ConfigError, match="holds the evaluations of another search"):
+            claim_search(space, tmp_path, kind)

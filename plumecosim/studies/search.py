@@ -77,9 +77,12 @@ class Evaluation:
 class Evaluator:
     """Runs worlds of a space on Dask workers and logs each result (``evaluations.jsonl``)."""
 
-    def __init__(self, space: Space, out_dir: Path, client, progress: Callable[[str], None] | None = None):
+    def __init__(
+        self, space: Space, out_dir: Path, client, kind: str, progress: Callable[[str], None] | None = None
+    ):
         from plumecosim.studies.warm import study_bundle
 
+        claim_search(space, out_dir, kind)
         self.space, self.out_dir, self.client, self.progress = space, out_dir, client, progress
         self.bundle = client.scatter(study_bundle(space.scenario, "plumecosim.mission.scenario:run_scenario"))
         self.spec = (str(space.spec), space.spec.read_text())
@@ -136,6 +139,37 @@ class Evaluator:
         """This session's runner time over wall time x workers."""
         wall = time.perf_counter() - self.started
         return self.busy / (wall * workers) if wall > 0 else math.nan
+
+
+def claim_search(space: Space, out_dir: Path, kind: str) -> None:
+    """Mark ``out_dir`` as the folder of this search (``search.json``: the kind, the space's and the
+    spec's text, the overrides), or check that it already is.
+
+    Raises
+    ------
+    ConfigError
+        If the folder holds the evaluations of another search.
+    """
+    import hashlib
+
+    from plumecosim.schema import ConfigError
+
+    identity = {
+        "kind": kind,
+        "space": str(space.path),
+        "overrides": list(space.overrides),
+        "digest": hashlib.sha256(space.path.read_bytes() + space.spec.read_bytes()).hexdigest()[:16],
+    }
+    marker = out_dir / "search.json"
+    if marker.is_file():
+        found = json.loads(marker.read_text())
+        if found != identity:
+            raise ConfigError(
+                f"{out_dir}: holds the evaluations of another search ({found['kind']} of {found['space']} "
+                f"with {found['overrides']}); expected a new folder, or the same command to resume it"
+            )
+    else:
+        marker.write_text(json_output.dumps(identity, indent=1) + "\n")
 
 
 def _from_result(index: int, point: Point, result: dict[str, Any]) -> Evaluation:
@@ -238,7 +272,7 @@ def falsify(
     strategy = cma.CMAEvolutionStrategy([0.5] * dimensions, 0.3, options)
     evaluations: list[Evaluation] = []
     with _clients(scheduler, workers, population) as client:
-        evaluator = Evaluator(space, out_dir, client, progress)
+        evaluator = Evaluator(space, out_dir, client, "falsify", progress)
         while len(evaluations) < budget:
             asked = strategy.ask()
             batch = [space.decode(u) for u in asked[: budget - len(evaluations)]]
@@ -373,7 +407,7 @@ def certify(
         batch = batch or 8 * n_workers
         looks = math.ceil(runs / batch) if early_stop else 1
         per_look = 1.0 - (1.0 - confidence) / looks
-        evaluator = Evaluator(space, out_dir, client, progress)
+        evaluator = Evaluator(space, out_dir, client, "certify", progress)
         while len(evaluations) < runs:
             chunk = [space.decode(u) for u in points[len(evaluations) : len(evaluations) + batch]]
             evaluations += evaluator.evaluate(chunk, len(evaluations))

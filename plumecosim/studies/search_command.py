@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+from collections.abc import Iterator
 from pathlib import Path
 
 from plumecosim.errors import EXIT_OK, EXIT_RUN_FAILED, CommandError
@@ -50,6 +52,20 @@ def _positive(name: str, value: int | None) -> None:
         raise CommandError(f"{name}: expected a positive integer, got {value}")
 
 
+@contextlib.contextmanager
+def _resumable(out: Path) -> Iterator[None]:
+    """Ctrl-C: one line saying how many evaluations are kept and that the same command resumes."""
+    try:
+        yield
+    except KeyboardInterrupt:
+        log = out / "evaluations.jsonl"
+        count = len(log.read_text().splitlines()) if log.is_file() else 0
+        raise CommandError(
+            f"interrupted (Ctrl-C): {count} evaluations kept in {log}; the same command resumes the search",
+            EXIT_RUN_FAILED,
+        ) from None
+
+
 def falsify_add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``plumecosim falsify SPACE --out DIR [--budget N]``."""
     _space_arguments(parser)
@@ -69,7 +85,7 @@ def falsify_main(args: argparse.Namespace) -> int:
     _positive("--population", args.population)
     _positive("--workers", args.workers)
     space = load_space(args.space, args.set)
-    with claim(args.out, clean=False):
+    with claim(args.out, clean=False), _resumable(args.out):
         report = falsify(
             space,
             args.out,
@@ -122,7 +138,7 @@ def certify_main(args: argparse.Namespace) -> int:
         if not 0.0 < getattr(args, name) < 1.0:
             raise CommandError(f"--{name}: expected a probability in (0, 1), got {getattr(args, name)}")
     space = load_space(args.space, args.set)
-    with claim(args.out, clean=False):
+    with claim(args.out, clean=False), _resumable(args.out):
         report = certify(
             space,
             args.out,
