@@ -633,3 +633,24 @@ def test_libcosim_runs_case1_with_a_dead_and_a_biased_fluorometer_as_plumecosim(
     for signal in signals:
         assert_allclose(theirs[signal], ours[signal], rtol=0, atol=1e-9, err_msg=signal)
     np.testing.assert_array_equal(ours["controller.c_meas[2]"][ours.time > 30.05 - 1e-9], 0.0)
+
+
+def test_the_shipped_sensor_faults_scenario(fmus):
+    """scenarios/sensor_faults_case1.toml: Case 1 with a dead (30 s), a drifting (40 s) and an
+    intermittent (45-55 s) fluorometer, as its comment says."""
+    from plumecosim.paths import SCENARIOS_DIR
+
+    system = load_system(SCENARIOS_DIR / "sensor_faults_case1.toml")
+    assert [(e.time, e.target, e.action) for e in system.events] == [
+        (30.0, "sensor.c_meas[2]", "value"),
+        (40.0, "sensor.c_meas[3]", "offset"),
+        (45.0, "sensor.c_meas[4]", "intermittent"),
+    ]
+    result = run(system)
+    t, c = result.time, {i: result[f"sensor.c_meas[{i}]"] for i in (2, 3, 4)}
+    np.testing.assert_array_equal(c[2][t > 30 - 1e-9], 0.0)
+    dropped = (t > 45 - 1e-9) & (t < 55 - 1e-9) & (np.round(t / 0.05) % 20 < 4)
+    np.testing.assert_array_equal(c[4][dropped], 0.0)
+    assert np.all(c[4][(t > 45) & ~dropped] > 10)
+    np.testing.assert_array_equal(result["events.active_3"], dropped.astype(float))
+    assert result["events.active_2"][t > 40 - 1e-9].min() == 1.0

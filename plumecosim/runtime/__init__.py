@@ -4,6 +4,7 @@
 (:class:`~plumecosim.runtime.components.Component`,
   whose docstring is the master's call order), FMU and Python components.
 - :mod:`~plumecosim.runtime.system`: system files (components, parameters, connections, recording).
+- :mod:`~plumecosim.runtime.events`: time-triggered events (overrides of inputs and outputs: sensor faults).
 - :mod:`~plumecosim.runtime.master`: the fixed-step master (Gauss-Seidel or Jacobi, decimation).
 - :mod:`~plumecosim.runtime.results`: the recorder (CSV, netCDF) and the run's result.
 - :mod:`~plumecosim.runtime.realtime`: real-time pacing.
