@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from plumecosim.verify.coverage import markdown_lines
 from plumecosim.verify.loops import FREE_MODE
 
 ROBUST = "robust"
@@ -22,6 +23,8 @@ def plot_report(results: dict[str, Any], out_dir: Path) -> list[str]:
     from matplotlib.figure import Figure
 
     files = []
+    if not _law(results["closed_loop"]["variants"]):  # the robust variant alone
+        return _robust_plots(results, out_dir) if ROBUST in results["vessel_loop"]["variants"] else files
     points = np.array(results["level_set"]["points"])
     worst = {
         name: [max(r["re"] for r in p["modes"] if r["mode"] != FREE_MODE) for p in data["points"]]
@@ -86,18 +89,22 @@ def _robust_plots(results: dict[str, Any], out_dir: Path) -> list[str]:
     """The robust variant's gains' stable region (spectral radius per lap against the guidance gains'
     factor, with the edge) and its region of attraction (every start, by outcome)."""
     v = results["vessel_loop"]["variants"][ROBUST]
-    curve = v["radius_curve"]
+    scan = v["weave_scan"]
     fig = Figure(figsize=(5.5, 3.5))
     ax = fig.subplots()
-    radii = [min(r, 1e3) for r in curve["spectral_radius"]]
-    ax.semilogy(curve["gain_factor"], radii, "o-", label="robust: largest judged |mu| per lap")
-    ax.axhline(1, color="k", lw=0.8)
+    ax.semilogy(
+        scan["gain_factor"],
+        scan["mean_yaw_rate_oscillation_rad_s"],
+        "o-",
+        label=f"robust, the scenario's conditions ({len(scan['seeds'])} seeds' mean)",
+    )
+    ax.axhline(v["weave_tolerance_rad_s"], color="k", lw=0.8, label="weave tolerance")
     if v["gain_factor_edge"] is not None and np.isfinite(v["gain_factor_edge"]):
         ax.axvline(v["gain_factor_edge"], color="tab:red", lw=1, label=f"edge x{v['gain_factor_edge']:.3g}")
     ax.axvline(1.0, color="g", ls="--", label="configured gains")
     ax.set_xscale("log")
     ax.set_xlabel("factor on k_course, k_course_integral, 1/lookahead")
-    ax.set_ylabel("spectral radius per lap")
+    ax.set_ylabel("yaw-rate oscillation (rad/s)")
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(out_dir / "robust_loop.png", dpi=110)
@@ -231,7 +238,7 @@ def markdown_report(results: dict[str, Any], files: list[str]) -> str:
         )
     if ROBUST in results["vessel_loop"]["variants"]:
         lines += _robust_markdown(results, verdict)
-    lines += ["", "## Verdicts", ""] + [f"- {n}: {verdict[results[n]['passed']]}" for n in results["checks"]]
+    lines += ["", "## Verdicts and coverage", ""] + markdown_lines(results)
     lines += [""] + [f"![{f}]({f})" for f in files] + [""]
     return "\n".join(lines)
 
@@ -276,8 +283,10 @@ def _robust_markdown(results: dict[str, Any], verdict: dict[bool, str]) -> list[
         f"{vessel['patrol_distance_mean_m']:.3g} m mean / "
         f"{vessel['patrol_distance_max_m']:.3g} m max from the "
         f"curve): largest judged Floquet multiplier {vessel['spectral_radius_per_lap']:.3g} per lap "
-        f"(slowest rate {vessel['slowest_rate_per_s']:.3g} 1/s); gains' stable region: factor "
-        f"up to {edge_text}: "
+        f"(slowest rate {vessel['slowest_rate_per_s']:.3g} 1/s); under the scenario's conditions "
+        f"({len(vessel['weave_scan']['seeds'])} noise seeds) the yaw-rate oscillation at the configured "
+        f"gains is {_at_one(vessel):.3g} rad/s (weave beyond {vessel['weave_tolerance_rad_s']} rad/s); "
+        f"the gains' factor up to {edge_text} does not weave: "
         f"{verdict[vessel['passed']]}",
         f"6. Convergence: {conv['lyapunov']}, V_dot = {conv['v_dot']} (casadi, relative error "
         f"{conv['identity_relative_error']:.1e}); rate {conv['rate_near_curve_per_s']:.3g} 1/s "
@@ -290,6 +299,11 @@ def _robust_markdown(results: dict[str, Any], verdict: dict[bool, str]) -> list[
         f"{roa['worst_final_distance_m']:.3g} m): "
         f"{verdict[roa['passed']]}",
     ]
+
+
+def _at_one(vessel: dict[str, Any]) -> float:
+    scan = vessel["weave_scan"]
+    return scan["mean_yaw_rate_oscillation_rad_s"][scan["gain_factor"].index(1.0)]
 
 
 def jsonable(value: Any) -> Any:

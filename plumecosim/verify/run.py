@@ -10,7 +10,7 @@ from typing import Any
 from plumecosim.physics import controller as law
 from plumecosim.physics.plume_exact import plume_from_dict
 from plumecosim.runtime import json_output
-from plumecosim.verify import robust_checks
+from plumecosim.verify import coverage, robust_checks
 from plumecosim.verify.closed_loop import check_closed_loop, check_sampled_loop
 from plumecosim.verify.config import CHECKS, ROBUST_CHECKS, VARIANT_NAMES, VerifyConfig
 from plumecosim.verify.level_set import check_level_set
@@ -26,13 +26,16 @@ def run_verify(
 ) -> dict[str, Any]:
     """Run the five checks; write ``report.md``, ``verify.json`` and PNGs into ``out_dir`` if given.
 
-    ``progress(line)`` is called before each check (``"check 2/5: closed_loop"``).
+    ``progress(line)`` is called before each check (``"check 2/5: closed_loop ..."``) and with each
+    check's verdict and what its model omits (:func:`plumecosim.verify.coverage.verdict_line`).
 
     Returns
     -------
     dict
-        One entry per check of :data:`CHECKS` with its figures and ``passed``; plus ``passed`` (all
-        checks) and the inputs.
+        One entry per check of :data:`CHECKS` with its figures, ``passed``, its ``coverage`` and
+        ``verdict`` (PASS, FAIL, NOT COVERED); plus ``passed`` (all checks), the overall ``verdict``,
+        the ``failed`` and ``not_covered`` checks, the scenario's ``features`` and the inputs
+        (:func:`plumecosim.verify.coverage.judge`).
     """
     if not isinstance(config, VerifyConfig):
         config = VerifyConfig.from_dict(config)
@@ -52,19 +55,29 @@ def run_verify(
     total = len(checks) + (len(ROBUST_CHECKS) if robust else 0)
     for number, (name, check) in enumerate(checks.items(), start=1):
         if progress is not None:
-            progress(f"check {number}/{total}: {name}")
+            progress(f"check {number}/{total}: {name} ...")
         results[name] = check()
+        if progress is not None and not robust:
+            progress(
+                f"check {number}/{total}: "
+                + coverage.verdict_line(name, coverage.judged(name, results[name], config))
+            )
     names = CHECKS
     if robust:
         if progress is not None:
             progress(
                 f"checks {len(checks) + 1}-{total}/{total}: the robust variant's loops, "
                 + ", ".join(ROBUST_CHECKS)
+                + " ..."
             )
         _add_robust(config, plume, results)
         names = CHECKS + ROBUST_CHECKS
     results["checks"] = list(names)
     results["passed"] = all(results[n]["passed"] for n in names)
+    coverage.judge(results, config)
+    if progress is not None and robust:
+        for number, name in enumerate(names, start=1):
+            progress(f"check {number}/{total}: " + coverage.verdict_line(name, results[name]))
     results = jsonable(results)
     if out_dir is not None:
         out = Path(out_dir)
