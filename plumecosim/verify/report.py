@@ -288,9 +288,13 @@ def _robust_markdown(results: dict[str, Any], verdict: dict[bool, str]) -> list[
         f"gains is {_at_one(vessel):.3g} rad/s (weave beyond {vessel['weave_tolerance_rad_s']} rad/s); "
         f"the gains' factor up to {edge_text} does not weave: "
         f"{verdict[vessel['passed']]}",
-        f"6. Convergence: {conv['lyapunov']}, V_dot = {conv['v_dot']} (casadi, relative error "
-        f"{conv['identity_relative_error']:.1e}); rate {conv['rate_near_curve_per_s']:.3g} 1/s "
-        "near the curve: "
+        f"6. Convergence (ISS bound, plumecosim/verify/iss.py): {conv['inequality']}, V = "
+        f"{conv['speed_V_m_s']:.3g} m/s, D = {conv['lookahead_D_m']:.3g} m; eta_bar = "
+        f"{conv['eta_bar_m_s']:.3g} m/s ("
+        + ", ".join(f"{k} {v:.3g}" for k, v in conv["eta_bar_terms"].items())
+        + f") gives |e| <= {conv['ultimate_bound_m']:.3g} m at {conv['rate_per_s']:.3g} 1/s (lock "
+        f"{conv['lock_distance_m']} m needs eta_bar <= {conv['eta_bar_for_lock_m_s']:.3g} m/s); "
+        "assumptions: " + "; ".join(conv["assumptions"]) + ": "
         f"{verdict[conv['passed']]}",
         f"7. Region of attraction: {roa['converged']} of {roa['starts']} starts within "
         f"{roa['inside']['distance_m']} m of the curve, any heading, "

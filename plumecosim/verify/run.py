@@ -10,7 +10,7 @@ from typing import Any
 from plumecosim.physics import controller as law
 from plumecosim.physics.plume_exact import plume_from_dict
 from plumecosim.runtime import json_output
-from plumecosim.verify import coverage, robust_checks
+from plumecosim.verify import coverage, iss, robust_checks
 from plumecosim.verify.closed_loop import check_closed_loop, check_sampled_loop
 from plumecosim.verify.config import CHECKS, ROBUST_CHECKS, VARIANT_NAMES, VerifyConfig
 from plumecosim.verify.level_set import check_level_set
@@ -102,7 +102,12 @@ def _add_robust(config: VerifyConfig, plume, results: dict[str, Any]) -> None:
     results["observability"]["variants"][name] = robust_checks.observability(
         config, loop, patrol, config.noise_std
     )
-    results["convergence"] = robust_checks.convergence(config)
+    results["convergence"] = iss.certificate(
+        config,
+        plume,
+        patrol_distance=float(vessel.get("patrol_distance_max_m", 0.0)),
+        direction_std=float(results["observability"]["variants"][name]["estimate_std"]["direction_rad"]),
+    )
     results["region_of_attraction"] = robust_checks.region_of_attraction(config, config.vessel)
     judged = VARIANT_NAMES[config.judged_variant]
     for check in CHECKS:
