@@ -654,3 +654,49 @@ def test_the_shipped_sensor_faults_scenario(fmus):
     assert np.all(c[4][(t > 45) & ~dropped] > 10)
     np.testing.assert_array_equal(result["events.active_3"], dropped.astype(float))
     assert result["events.active_2"][t > 40 - 1e-9].min() == 1.0
+
+
+@pytest.mark.parametrize("scheme", ["gauss-seidel", "jacobi"])
+def test_a_decimated_component_s_held_output_drifts_once(tmp_path, lag, scheme):
+    """b steps every 2 base steps (its output held in between); an offset with a rate on b.y moves at
+    every base step from b's own held value, never adding itself twice."""
+    path = lags(tmp_path, lag, event(0.2, "b.y", "offset", value=1.0, rate=5.0), scheme)
+    path.write_text(
+        path.read_text().replace("parameters = { T = 0.5 }", "parameters = { T = 0.5 }\ndecimation = 2")
+    )
+    result = run(path)  # the C step and the Python loop alike
+    own = result["b.x"]  # gain 1: b.y's own value, read at b's steps and held
+    k = TICKS
+    np.testing.assert_array_equal(result["b.y"], np.where(k >= 2, own + 1.0 + 5.0 * (k - 2) * H, own))
+    assert np.array_equal(own[3], own[2]) and np.array_equal(own[5], own[4])  # held between b's steps
+    assert result["b.y"][3] > result["b.y"][2]  # but the drift goes on
+
+
+def test_events_on_a_python_component_s_output(tmp_path, lag):
+    """A Python component (StepSource) has no C step: the Python loop applies the event."""
+    path = tmp_path / "src.toml"
+    path.write_text(f"""
+connections = ["src.y -> lag.u"]
+[experiment]
+stop = 1.0
+step = {H}
+[components.src]
+python = "plumecosim.runtime.components:StepSource"
+parameters = {{ initial = 0.0, final = 2.0, step_time = 0.0 }}
+[components.lag]
+fmu = "{lag}"
+parameters = {{ T = 0.4 }}
+{event(0.5, "src.y", "scale", value=0.5)}
+""")
+    master = FixedStepMaster(load_system(path))
+    result = master.run()
+    assert result.ok and not master.stepped_natively
+    np.testing.assert_array_equal(result["src.y"], np.where(TICKS >= 5, 1.0, 2.0))
+    np.testing.assert_array_equal(result["lag.u"][1:], np.where(TICKS >= 5, 1.0, 2.0)[1:])
+
+
+def test_an_unconnected_input_s_base_value_is_its_start_value(tmp_path, lag):
+    path = lags(tmp_path, lag, event(0.3, "a.u", "offset", value=1.0))
+    path.write_text(path.read_text().replace("{ T = 1.0, x0 = 1.0 }", "{ T = 1.0, x0 = 1.0, u = 0.5 }"))
+    result = run(path)
+    np.testing.assert_array_equal(result["a.u"], np.where(TICKS >= 4, 1.5, 0.5))  # the start value 0.5, + 1
