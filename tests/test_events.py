@@ -344,8 +344,12 @@ def test_with_events_is_pure_and_survives_overrides(tmp_path, lag):
 
 def test_an_override_that_would_drop_an_event_is_an_error(tmp_path, lag):
     system = load_system(lags(tmp_path, lag, event(0.9, "a.y", "value", value=5.0)))
-    with pytest.raises(SystemFileError, match=r"events\[1\]\.time: 0\.9 is after stop = 0\.5"):
+    with pytest.raises(SystemFileError) as error:
         apply_overrides(system, ["experiment.stop=0.5"])
+    assert str(error.value) == (
+        f"{system.path}: events[1].time: 0.9 is after stop = 0.5; expected a time within [0.0, 0.5] "
+        "(after --set experiment.stop=0.5)"
+    )
     with pytest.raises(SystemFileError, match=r"events\[1\]\.time: 0\.9 is not on the macro-step grid"):
         apply_overrides(system, ["experiment.step=0.2"])
     with pytest.raises(SystemFileError, match="unknown component 'events'"):

@@ -794,7 +794,13 @@ def apply_overrides(system: System, overrides: list[str]) -> System:
     experiment = data.get("experiment", {})
     if experiment.get("scheme") == "jacobi" and "order" in experiment:
         notes.append(f"experiment.order = {experiment.pop('order')!r} is unused by the Jacobi scheme")
-    new = _build(system.path, system.text, data)
+    try:
+        new = _build(system.path, system.text, data)
+    except SystemFileError as error:
+        if f"{system.path}: events" not in str(error):
+            raise
+        # an event the overrides made invalid (a shorter run, another step): never dropped, refused
+        raise SystemFileError(f"{error} (after --set {' '.join(overrides)})") from None
     new.text = system.text + "\n# command-line overrides: " + " ".join(overrides) + "\n"
     new.notes += [n for n in notes if n not in new.notes]
     return new
