@@ -704,3 +704,12 @@ def test_an_unconnected_input_s_base_value_is_its_start_value(tmp_path, lag):
     path.write_text(path.read_text().replace("{ T = 1.0, x0 = 1.0 }", "{ T = 1.0, x0 = 1.0, u = 0.5 }"))
     result = run(path)
     np.testing.assert_array_equal(result["a.u"], np.where(TICKS >= 4, 1.5, 0.5))  # the start value 0.5, + 1
+
+
+def test_a_hold_from_the_start_freezes_the_first_value_after_the_initialization(tmp_path, lag):
+    output = run(lags(tmp_path, lag, event(0.0, "a.y", "hold"), name="output"))
+    np.testing.assert_array_equal(output["a.y"], 1.0)  # x0 = 1, as step 4 reads it
+    inputs = run(lags(tmp_path, lag, event(0.0, "b.u", "hold"), name="input"))
+    # Gauss-Seidel, a before b: b's step from t0 receives a.y(0.1), and keeps it
+    np.testing.assert_array_equal(inputs["b.u"][1:], inputs["a.y"][1])
+    assert inputs["a.y"][1] == output["a.x"][1] != 1.0

@@ -189,6 +189,13 @@ class Component(ABC):
        (the concentration at the query points) follow them. Every
        output that feeds a connection is checked for NaN/Inf right after it is read. Then the
        observers' ``on_step(t_{k+1}, k+1)``.
+       The system's ``[[events]]`` (:mod:`plumecosim.runtime.events`) call nothing more: an event on an
+       input changes the values ``set_values`` passes for the step from ``t_k``; one on an output
+       changes the value read, right after the check (for a decimated component's held output, at
+       every base step, from its own value), before anyone else sees it; the events' flags are
+       set before the observers' ``on_step``. In Initialization Mode (step 3) those in effect at
+       ``t0`` act the same way; a ``hold`` from ``t0`` freezes the value of its first use after
+       them (an output's as step 4 reads it, an input's as its step from ``t0`` receives it).
        A ``step`` that raises :class:`Terminated` (an FMU's ``fmi2DoStep`` returned ``fmi2Discard``
        with ``fmi2Terminated``) ends the loop there: every component's ``get_values``, then, if
        its last successful time is later than ``t``, the observers' ``on_step`` at that time (the
