@@ -333,6 +333,8 @@ def test_with_events_is_pure_and_survives_overrides(tmp_path, lag):
         system, [Event(0.3, "a.y", "value", value=5.0), {"time": 0.5, "target": "b.u", "action": "hold"}]
     )
     assert system.events == () and "events" not in system.data
+    faulty.components["a"].parameters["T"] = 9.0  # the copy's own tables
+    assert system.components["a"].parameters["T"] == 1.0
     assert faulty.events == (Event(0.3, "a.y", "value", value=5.0), Event(0.5, "b.u", "hold"))
     assert "[[events]]" in faulty.text and "[[events]]" not in system.text
     for overrides in (["experiment.scheme=jacobi"], ["a.T=2.0"], ["experiment.stop=0.8"]):

@@ -518,7 +518,10 @@ def with_events(system: System, events: list[Event | dict[str, Any]], source: st
     appended to its text as ``[[events]]`` tables (so a run's ``system_file`` shows them).
     """
     added = parse_events(system, [e.as_dict() if isinstance(e, Event) else e for e in events], source)
-    new = copy.copy(system)
+    new = copy.copy(system)  # the variable declarations are shared (read only); the rest is copied
+    new.components = copy.deepcopy(system.components)
+    new.connections, new.record_signals = list(system.connections), list(system.record_signals)
+    new.scenario, new.variants = copy.deepcopy(system.scenario), copy.deepcopy(system.variants)
     new.data = copy.deepcopy(system.data)
     new.data["events"] = [*new.data.get("events", []), *(e.as_dict() for e in added)]
     new.events = (*system.events, *added)
