@@ -146,8 +146,8 @@ def test_every_run_whose_assumptions_hold_keeps_to_the_bound(certificates) -> No
 
 def test_the_bound_is_within_a_few_times_the_measured_distance_on_case1(fmus, tmp_path) -> None:
     """Case 1 as the scenario is: from the transient on, the bound from the measured disturbance is
-    above the measured largest distance, and the config's a-priori bound (verify's check) is of that
-    size."""
+    above the measured largest distance and within four times it; the config's certificate is the
+    bound of the sum of its terms, passed when that is within the lookahead."""
     from plumecosim.mission.scenario import run_scenario
     from plumecosim.physics.plume_exact import plume_from_dict
     from plumecosim.runtime.results import signals_from_netcdf
@@ -159,5 +159,11 @@ def test_the_bound_is_within_a_few_times_the_measured_distance_on_case1(fmus, tm
     assert result["assumptions_held"] and result["bound_held"]
     assert result["measured_sup_m"] < result["ultimate_bound_m"] < 4 * result["measured_sup_m"]
     config = load_config(SCENARIO, ["controller=robust"])
-    prior = iss.certificate(config, plume_from_dict(config.plume), patrol_distance=0.1, direction_std=0.02)
-    assert prior["passed"] and prior["eta_bar_m_s"] < result["eta_bar_m_s"]
+    for patrol, direction in ((0.05, 0.01), (1.0, 0.2)):
+        prior = iss.certificate(config, plume_from_dict(config.plume), patrol, direction)
+        gains = iss.Gains(prior["speed_V_m_s"], prior["lookahead_D_m"])
+        assert prior["eta_bar_m_s"] == pytest.approx(sum(prior["eta_bar_terms"].values()))
+        assert prior["ultimate_bound_m"] == pytest.approx(gains.ultimate_bound(prior["eta_bar_m_s"]))
+        assert prior["passed"] == (prior["ultimate_bound_m"] <= prior["lookahead_D_m"])
+        assert prior["within_lock"] == (prior["ultimate_bound_m"] <= iss.LOCK_DISTANCE)
+    assert prior["lookahead_D_m"] == 4.0 and not prior["passed"]  # 1 m off the patrol, 11 degrees of noise

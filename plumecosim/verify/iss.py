@@ -17,7 +17,8 @@ linearised rate ``(V^2 - eta_bar^2)^(3/2) / (V^2 D)`` as ``|e(t_a)|`` comes down
 * :func:`certificate` -- the bound for a verify config: ``V``, ``D`` and an a-priori ``eta_bar`` from
   the config's own figures (the patrol through the vessel's equations, the filter's noise gain, the
   exact plume's curve speed), the bound it gives and the largest ``eta_bar`` whose bound is the lock
-  distance. It is verify's check "convergence" of the robust variant.
+  distance. It is verify's check "convergence" of the robust variant (passed: the bound within the
+  lookahead).
 * :func:`evaluate_run` -- the assumptions and the bound on a recorded run's signals: ``eta`` measured
   (its terms: the hull loop's velocity-tracking error along the normal, and the guidance's error from
   its estimates with the curve's own normal speed), whether the assumptions held from some time on,
@@ -139,7 +140,9 @@ def certificate(
     equations, check 5, ``patrol_distance`` from the curve); the gradient estimate's direction error,
     ``V sin(sigmas * direction_std)`` (check 4's noise gain, rad); and the curve's own normal speed,
     ``(1 - curve_motion_ff) max |c_t|/|grad c|`` on the exact plume's c0 curve. Passed when that
-    ``eta_bar`` is below ``V`` and its bound within :data:`LOCK_DISTANCE`.
+    ``eta_bar`` is below ``V / sqrt(2)``, i.e. the bound is within the lookahead (``e* <= D``: the loop
+    stays where the guidance turns towards the curve by at most 45 degrees, its near-proportional
+    range); ``within_lock`` says whether the bound is within :data:`LOCK_DISTANCE` as well.
     """
     p = config.parameters(ROBUST)
     gains = design_gains(config, plume)
@@ -168,7 +171,8 @@ def certificate(
         "eta_bar_for_lock_m_s": gains.tolerable(LOCK_DISTANCE),
         "lock_distance_m": LOCK_DISTANCE,
         "assumptions": list(ASSUMPTIONS),
-        "passed": bool(eta_bar < gains.speed and bound <= LOCK_DISTANCE),
+        "within_lock": bool(bound <= LOCK_DISTANCE),
+        "passed": bool(eta_bar < gains.speed / math.sqrt(2)),
     }
 
 
