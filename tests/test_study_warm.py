@@ -63,6 +63,10 @@ def test_a_study_run_keeps_results_nc_and_its_metrics_by_default(fmus: Path, tmp
         assert dataset.data_model == "NETCDF3_64BIT_OFFSET" and dataset.status == "ok"
     assert json.loads((tmp_path / "run" / "metrics.json").read_text())["scenario"] == str(DEFAULT_SCENARIO)
     assert "mean_distance_to_curve_m" in result["metrics"]  # the field is read for the metrics, not kept
+    # the study's run sets the plume's level to the controller's c0: the distance to the 50 ppb curve
+    with netCDF4.Dataset(tmp_path / "run" / "results.nc") as dataset:
+        distance = dataset["plume_level_distance"][:]
+    assert "time_to_first_lock_s" in result["metrics"] and 3.0 < distance[0] < 8.0
 
 
 @pytest.mark.parametrize(
