@@ -14,8 +14,8 @@ law, asked of its own pieces, and two more.
 5. :func:`vessel_loop` -- the patrol with the vessel's equations (:mod:`plumecosim.verify.robust_loop`):
    Floquet multipliers of one lap, and the gains' stable region (the spectral radius against a common
    factor on the guidance gains).
-6. :func:`convergence` -- a Lyapunov function of the level error on the ideal loop whose decrease casadi
-   shows symbolically, with the rate it gives.
+6. convergence -- the ISS bound on the distance to the curve (:mod:`plumecosim.verify.iss`: the
+   guidance's normal velocity against every disturbance of it, the comparison lemma's ultimate bound).
 7. :func:`region_of_attraction` -- the nonlinear loop with the vessel from many starts (distance to the
    curve, heading, speed): which converge to the curve.
 """
@@ -201,35 +201,6 @@ def sampled_loop(config: VerifyConfig, plume, points: np.ndarray) -> dict[str, A
         "max_stable_period_s": float(2 / fastest),
         "margin": float(2 / fastest / period),
         "passed": bool(radius < 1),
-    }
-
-
-def convergence(config: VerifyConfig) -> dict[str, Any]:
-    """Check 6: ``V = E^2/2`` with ``E = c(x) - c0`` on the ideal loop. casadi's expression of ``V_dot``
-    is shown equal, at random points, to ``-|v_d| E^2 / sqrt(E^2/|grad|^2 + lookahead^2) + (1 - w) c_t E``
-    (``w = curve_motion_ff``): for ``w = 1`` or a steady plume ``V_dot <= -2 |v_d|/sqrt(e_max^2 +
-    lookahead^2) V`` while the distance ``|e| <= e_max``: exponential at ``|v_d|/lookahead`` near the curve,
-    and from any distance the distance shrinks at ``|v_d| |e|/sqrt(e^2 + lookahead^2)``, at most
-    ``|v_d|``. Otherwise ``E`` converges to ``|E| <= |c_t| sqrt(e^2 + lookahead^2)/|v_d|``."""
-    p = config.parameters(ROBUST)
-    rate = level_error_rate()
-    rng = np.random.default_rng(2)
-    worst = 0.0
-    for error, grad, lap, current, q in _samples(rng, p):
-        g = float(np.linalg.norm(grad))
-        v_d, la, w = abs(parameter(q, "v_d")), parameter(q, "lookahead"), parameter(q, "curve_motion_ff")
-        c_t = parameter(q, "k") * lap - float(np.dot(current, grad))
-        v_dot = error * float(rate(error, grad, lap, current, q))
-        claimed = -v_d * error**2 / math.sqrt((error / g) ** 2 + la**2) + (1 - w) * c_t * error
-        worst = max(worst, abs(v_dot - claimed) / (abs(claimed) + abs(error * c_t) + 1e-12))
-    v_d, la = abs(parameter(p, "v_d")), parameter(p, "lookahead")
-    return {
-        "lyapunov": "V = E^2/2",
-        "v_dot": "-|v_d| E^2 / sqrt(E^2/|grad|^2 + lookahead^2) + (1 - curve_motion_ff) c_t E",
-        "identity_relative_error": worst,
-        "rate_near_curve_per_s": v_d / la,
-        "rate_at_1m_per_s": v_d / math.sqrt(1 + la**2),
-        "passed": bool(worst < IDENTITY_TOL),
     }
 
 
