@@ -130,8 +130,8 @@ def test_robust_path_is_a_property_of_the_system_not_of_the_master(tmp_path: Pat
 @pytest.mark.parametrize("case", ["paper_case1", "paper_case2"])
 def test_verify_passes_every_check_of_the_robust_controller(fmus: Path, case: str) -> None:
     """verify on each case with ``controller=robust``, its own checks only (``variants = (2,)``; the
-    paper's variants are checked in test_verify): the five checks from its loops, the symbolic
-    Lyapunov decrease and the region of attraction, on the scenario's spun-up plume at mid-run (80 of
+    paper's variants are checked in test_verify): the five checks from its loops, the ISS
+    bound within the lookahead and the region of attraction, on the scenario's spun-up plume at mid-run (80 of
     80 starts measured on both; the growing plume's curve leaves the guidance 0.12 / 0.15 m behind,
     check 1's tolerance 0.2 m)."""
     config = load_config(SCENARIOS / f"{case}.toml", ["controller=robust"])
