@@ -27,7 +27,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--json", action="store_true", help="print the results as JSON on stdout")
     parser.add_argument(
-        "--strict", action="store_true", help="accepted for old scripts: a failed check always exits 1"
+        "--strict",
+        action="store_true",
+        help="exit 1 also when a check is NOT COVERED (its model omits a feature the scenario has); "
+        "a failed check always exits 1",
     )
     parser.add_argument(
         "--out", type=Path, default=Path("verify_out"), help="folder for report.md, JSON, PNGs"
@@ -35,7 +38,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    """Run verify for parsed ``args``; exit status 1 when a check fails. A bad file or override raises a
+    """Run verify for parsed ``args``; exit status 1 when a check fails, and with ``--strict`` when a
+    check is NOT COVERED (:mod:`plumecosim.verify.coverage`). A bad file or override raises a
     :class:`~plumecosim.errors.PlumecosimError` naming it."""
     from plumecosim.verify.config import load_config
     from plumecosim.verify.run import run_verify
@@ -45,8 +49,11 @@ def main(args: argparse.Namespace) -> int:
 
     quiet = getattr(args, "verbosity", 0) < 0
     results = run_verify(load_config(args.scenario, args.set), args.out, progress=None if quiet else say)
+    from plumecosim.verify.coverage import summary
+
     if args.json:
         print(json_output.dumps(results, indent=1))
     else:
-        print(f"verify: {'PASS' if results['passed'] else 'FAIL'}; report in {args.out / 'report.md'}")
-    return EXIT_OK if results["passed"] else EXIT_RUN_FAILED
+        print(f"verify: {summary(results)}; report in {args.out / 'report.md'}")
+    failed = bool(results["failed"]) or (args.strict and bool(results["not_covered"]))
+    return EXIT_RUN_FAILED if failed else EXIT_OK

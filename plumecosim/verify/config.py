@@ -19,6 +19,9 @@ from plumecosim.runtime.system import System, apply_overrides, load_system
 from plumecosim.toolchain.limits import parse_limit
 
 VARIANT_NAMES = {0: "derived", 1: "printed", 2: "robust"}
+#: Gauss-Legendre nodes of a scenario's continuous source (relative error against 400 nodes within
+#: 2 m of Case 1's curve at mid-run: c 5e-14, its gradient 6e-13, its Hessian 1.3e-10)
+FIELD_NODES = 96
 CHECKS = ("level_set", "closed_loop", "sampled_loop", "observability", "vessel_loop")
 #: The robust variant's two more checks (only when it is analysed).
 ROBUST_CHECKS = ("convergence", "region_of_attraction")
@@ -205,8 +208,11 @@ def config_from_system(system: System) -> dict[str, Any]:
     """A verify config from a scenario: the controller's gains, the vessel's sensor layout, the exact
     plume of the scenario's source (the continuous source with its release rate, diffusivity, current
     and position, switched on ``spinup_time`` before the run, as the Plume FMU spins up; taken at the
-    middle of the run), the USV parameters the scenario sets and the fluorometers' response time (each
-    as the run uses it, :meth:`~plumecosim.runtime.system.System.parameter`)."""
+    middle of the run), the USV parameters the scenario sets, the fluorometers' response time and noise
+    (each as the run uses it, :meth:`~plumecosim.runtime.system.System.parameter`), how the scenario
+    runs the loop (``run``) and the real system's features (``features``,
+    :mod:`plumecosim.verify.coverage`). A scenario whose controller runs the robust variant is verified
+    for that variant alone (``variants``)."""
 
     def values(component: str, names: tuple[str, ...]) -> dict[str, float] | None:
         variables = system.variables.get(component, {})
@@ -239,10 +245,15 @@ def config_from_system(system: System) -> dict[str, Any]:
             "x_s": plume["source_x"],
             "y_s": plume["source_y"],
             "t_on": system.start - plume["spinup_time"],
+            "nodes": FIELD_NODES,
         }
         config["time"] = 0.5 * (system.start + system.stop)
     from plumecosim.verify.coverage import run_conditions, scenario_features
 
+    if "noise_std" in system.variables.get("sensor", {}):
+        config["noise_std"] = float(system.parameter("sensor", "noise_std"))
+    if int(config["controller"].get("law_variant", 0)) == 2:
+        config["variants"] = (2,)  # the robust variant's own checks; the paper's law: its scenario
     config["run"] = run_conditions(system)
     config["features"] = scenario_features(system)
     return config

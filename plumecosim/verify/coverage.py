@@ -216,3 +216,71 @@ def verdict(passed: bool | None, cover: dict[str, Any]) -> str:
     if passed is False:
         return "FAIL"
     return "PASS" if cover["covered"] else "NOT COVERED"
+
+
+def judge(results: dict[str, Any], config) -> None:
+    """Add to each check of ``results`` its ``coverage`` (:func:`coverage` for the judged variant) and
+    its ``verdict`` (:func:`verdict`); to ``results`` the scenario's ``features``, the ``failed`` checks,
+    the ``not_covered`` ones with what each misses, and the overall ``verdict`` (FAIL if a check fails,
+    else NOT COVERED if a check misses a feature, else PASS)."""
+    from plumecosim.verify.config import VARIANT_NAMES
+
+    variant = VARIANT_NAMES[config.judged_variant]
+    features = dict(config.features)
+    for name in results["checks"]:
+        entry = results[name]
+        cover = coverage(name, variant, features)
+        entry["coverage"] = cover
+        entry["verdict"] = verdict(entry.get("passed"), cover)
+    results["features"] = features
+    results["failed"] = [n for n in results["checks"] if results[n]["verdict"] == "FAIL"]
+    results["not_covered"] = {
+        n: results[n]["coverage"]["missing"]
+        for n in results["checks"]
+        if results[n]["verdict"] == "NOT COVERED"
+    }
+    results["verdict"] = (
+        "FAIL" if results["failed"] else ("NOT COVERED" if results["not_covered"] else "PASS")
+    )
+
+
+def verdict_line(name: str, entry: dict[str, Any]) -> str:
+    """``name: VERDICT`` and, when its model misses features, which (the console's and the report's)."""
+    missing = entry["coverage"]["missing"]
+    return f"{name}: {entry['verdict']}" + (f" (model omits: {', '.join(missing)})" if missing else "")
+
+
+def markdown_lines(results: dict[str, Any]) -> list[str]:
+    """The report's verdicts, one line per check with its coverage: what of the scenario's features its
+    model includes and what it omits."""
+    lines = []
+    for name in results["checks"]:
+        entry = results[name]
+        cover = entry["coverage"]
+        includes = ", ".join(cover["includes"]) or "none of them"
+        omits = ", ".join(cover["missing"]) or "nothing"
+        lines.append(f"- {name}: **{entry['verdict']}**; coverage: includes {includes}; omits {omits}")
+    features = ", ".join(results.get("features", {})) or "none (a plain config: verify's own models)"
+    return [*lines, "", f"The scenario's features: {features}.", "", f"Overall: **{results['verdict']}**"]
+
+
+def summary(results: dict[str, Any]) -> str:
+    """The console's last line: the overall verdict, the failed and the not-covered checks named."""
+    parts = [results["verdict"]]
+    if results["failed"]:
+        parts.append("failed: " + ", ".join(results["failed"]))
+    if results["not_covered"]:
+        parts.append(
+            "not covered: "
+            + "; ".join(f"{n} (omits {', '.join(m)})" for n, m in results["not_covered"].items())
+        )
+    return "; ".join(parts)
+
+
+def judged(name: str, entry: dict[str, Any], config) -> dict[str, Any]:
+    """``entry`` of check ``name`` with its coverage and verdict for the judged variant (the console's
+    line as soon as the check is done)."""
+    from plumecosim.verify.config import VARIANT_NAMES
+
+    cover = coverage(name, VARIANT_NAMES[config.judged_variant], dict(config.features))
+    return {**entry, "coverage": cover, "verdict": verdict(entry.get("passed"), cover)}

@@ -45,9 +45,9 @@ NAME = "robust"
 #: m: how far behind its moving curve check 1 lets the guidance follow a growing plume (issue 14's
 #: mean distance to the curve)
 CURVE_LAG_TOL = 0.2
-#: Gauss-Legendre nodes of the continuous source in the scenario loop (relative error of the
-#: Hessian 1.3e-10 against 400 nodes on Case 1's curve at mid-run, of c 5e-14)
-FIELD_NODES = 96
+#: Gauss-Legendre nodes of the continuous source in the scenario loop (relative error against 400
+#: nodes within 2 m of Case 1's curve at mid-run: c 7e-10, its gradient 5e-9, its Hessian 1e-6)
+FIELD_NODES = 64
 
 
 def _par(p: np.ndarray | ca.SX) -> dict[str, Any]:
@@ -310,10 +310,10 @@ def gain_scaled(config: VerifyConfig, factor: float) -> VerifyConfig:
 
 
 #: Gain factors check 5 scans for the weave (each run under the scenario's conditions); the edge is then
-#: refined between the last factor that does not weave and the first that does, by :data:`REFINE`
-#: factors spaced evenly on a log scale.
-SCAN_FACTORS = (0.5, 0.75, 1.0, 1.25, 1.5, 1.75, 2.0, 2.5, 3.0, 4.0)
-REFINE = 3
+#: refined between the last factor that does not weave and the first that does, :data:`REFINE_ROUNDS`
+#: times by :data:`REFINE` factors spaced evenly on a log scale (from a bracket of 1.5: to 4.6 %).
+SCAN_FACTORS = (0.5, 1.0, 1.5, 2.0, 3.0, 4.0)
+REFINE, REFINE_ROUNDS = 2, 2
 #: Noise seeds per setting when the readings are noisy (the scenario's seed and the next ones): the
 #: weave verdict is on their mean (:func:`plumecosim.physics.signals.weaves`).
 NOISE_SEEDS = 3
@@ -376,22 +376,25 @@ def vessel_loop(config: VerifyConfig, plume, vessel: dict | None) -> dict[str, A
     (:func:`weave_scan`: noise of the scenario's level and seeds, sample-and-hold, calibration errors,
     the master's coupling delay, the growing plume, the vessel's stirring) at gain factors
     :data:`SCAN_FACTORS`, refined between the last factor that does not weave and the first that does
-    (:data:`REFINE` more): ``gain_factor_edge`` is the largest factor found not to weave (None when the
-    configured gains weave, inf when none of the scanned factors does). Passed when the patrol's
-    multipliers are inside the unit circle and the configured gains do not weave."""
+    (:data:`REFINE_ROUNDS` rounds of :data:`REFINE`): ``gain_factor_edge`` is the largest factor found
+    not to weave (None when the configured gains weave, inf when none of the scanned factors does).
+    Passed when the patrol's multipliers are inside the unit circle and the configured gains do not
+    weave."""
     loop = RobustLoop(config, plume, vessel)
     patrol = loop.patrol()
     modes = loop.floquet(patrol)
     distance = loop.distance_to_curve(patrol.states[:, 0:2])
     scan = weave_scan(config, vessel, SCAN_FACTORS)
-    factors, weaving = scan["gain_factor"], scan["weaves"]
-    beyond = [k for k, f in enumerate(factors) if f > 1.0 and weaving[k]]
-    at_one = weaving[factors.index(1.0)]
-    if beyond and beyond[0] > 0 and not weaving[beyond[0] - 1]:
+    at_one = scan["weaves"][scan["gain_factor"].index(1.0)]
+    for _ in range(REFINE_ROUNDS):
+        factors, weaving = scan["gain_factor"], scan["weaves"]
+        beyond = [k for k, f in enumerate(factors) if f > 1.0 and weaving[k]]
+        if at_one or not beyond or weaving[beyond[0] - 1]:
+            break
         low, high = factors[beyond[0] - 1], factors[beyond[0]]
         between = [low * (high / low) ** ((k + 1) / (REFINE + 1)) for k in range(REFINE)]
         scan = _merge_scans(scan, weave_scan(config, vessel, between, scan["seeds"]))
-        factors, weaving = scan["gain_factor"], scan["weaves"]
+    factors, weaving = scan["gain_factor"], scan["weaves"]
     edge = None
     if not at_one:
         edge = math.inf

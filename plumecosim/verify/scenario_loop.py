@@ -52,8 +52,9 @@ _CURRENT_STREAMS = (80, 96)
 #: falls as ``R^2/S^2 exp(-U^2 tau^2 / S^2)``, ``S^2 = R^2 + 4 k tau``, as the vessel moves on at ``U``:
 #: 5 s after it, at 1.4 m/s with k = 1.2 m2/s and R = 1 m, to 6e-3 of its value at the vessel.
 WASH_MEMORY = 5.0
-#: Threads the batch's controller ticks and vessel steps are evaluated on (casadi's map).
-THREADS = 2
+#: Threads the batch's controller ticks and vessel steps are evaluated on (casadi's map): one, as
+#: the machines these run on are shared (two threads took 1.2x the CPU time of one, on a loaded host).
+THREADS = 1
 
 
 @dataclass(frozen=True)
@@ -220,6 +221,7 @@ class ScenarioLoop:
         self.n_max = float(self.p[law.PARAMETER_NAMES.index("n_max")])
         self.scales = np.array([instruments.scale(int(g)) for g in self.run.gain])
         self.lsb = instruments.adc_lsb(int(self.run.adc_bits), float(self.run.adc_range))
+        self._noise: dict[tuple[int, int], np.ndarray] = {}
 
     # --- the parts --------------------------------------------------------------------------------
     def sensors(self, vessel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -281,6 +283,16 @@ class ScenarioLoop:
         dot = -2 * (rx * grad[None, ..., 0] + ry * grad[None, ..., 1]) / spread
         return h * np.sum(history.strength[:m, :, None] * amp * (dot + lap[None]), axis=0)
 
+    def _normals(self, seed: int, stream: int, upto: int) -> np.ndarray:
+        """The Sensor FMU's normal numbers ``0..upto`` of ``(seed, stream)``, computed once per seed."""
+        key = (seed, stream)
+        table = self._noise.get(key)
+        if table is None or len(table) <= upto:
+            size = max(upto + 1, 2 * len(table) if table is not None else 1024)
+            table = np.array([instruments.normal(seed, stream, j) for j in range(size)])
+            self._noise[key] = table
+        return table
+
     def fluorometers(self, lag: np.ndarray, j: int, seeds: np.ndarray) -> np.ndarray:
         """Sample ``j`` of the four fluorometers (B, 4) from their lag states: the Sensor FMU's noise of
         each copy's seed, analog output clipped to 0-5 V, ADC code, each unit's calibration, the
@@ -289,8 +301,7 @@ class ScenarioLoop:
         noise = np.zeros_like(lag)
         if run.noise_std > 0:
             for b, seed in enumerate(seeds):
-                for k in range(4):
-                    noise[b, k] = instruments.normal(int(seed), 16 * (k + 1), j)
+                noise[b] = [self._normals(int(seed), 16 * (k + 1), j)[j] for k in range(4)]
         sensed = lag + run.noise_std * noise
         volts = np.clip(np.asarray(run.blank_voltage) + sensed / self.scales, 0.0, instruments.V_MAX)
         full = 2 ** (int(run.adc_bits) - 1)
@@ -309,7 +320,7 @@ class ScenarioLoop:
         if run.current_noise_std > 0:
             for b, seed in enumerate(seeds):
                 for a, stream in enumerate(_CURRENT_STREAMS):
-                    out[b, a] += run.current_noise_std * instruments.normal(int(seed), stream, j)
+                    out[b, a] += run.current_noise_std * self._normals(int(seed), stream, j)[j]
         return out
 
     # --- a batch ----------------------------------------------------------------------------------
@@ -334,9 +345,9 @@ class ScenarioLoop:
         h, t0 = run.step, run.start
         n = int(round((seconds if seconds is not None else run.stop - run.start) / h))
         jacobi = run.scheme == "jacobi"
-        threads = min(THREADS, count)
-        tick_map = self.functions["tick"].map(count, "thread", threads)
-        vessel_map = self.functions["vessel"].map(count, "thread", threads)
+        mode = ("thread", min(THREADS, count)) if THREADS > 1 else ("serial",)
+        tick_map = self.functions["tick"].map(count, *mode)
+        vessel_map = self.functions["vessel"].map(count, *mode)
         P = np.asarray(parameters, float).T  # (P, B)
         q = np.tile(self.q[:, None], (1, count))
         ves = self.initial_vessel(count) if vessel is None else np.array(vessel, float)
