@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import tomllib
 from pathlib import Path
 
 import netCDF4
@@ -337,6 +338,8 @@ def test_with_events_is_pure_and_survives_overrides(tmp_path, lag):
     assert system.components["a"].parameters["T"] == 1.0
     assert faulty.events == (Event(0.3, "a.y", "value", value=5.0), Event(0.5, "b.u", "hold"))
     assert "[[events]]" in faulty.text and "[[events]]" not in system.text
+    added = faulty.text.split("# events added by with_events\n")[1]
+    assert tomllib.loads(added)["events"] == [e.as_dict() for e in faulty.events]  # a file's tables
     for overrides in (["experiment.scheme=jacobi"], ["a.T=2.0"], ["experiment.stop=0.8"]):
         assert apply_overrides(faulty, overrides).events == faulty.events
     more = with_events(faulty, [Event(0.1, "a.u", "offset", rate=1.0)])

@@ -29,6 +29,7 @@ Each event is recorded as the signal ``events.active_<i>`` (1 while in effect, e
 from __future__ import annotations
 
 import difflib
+import json
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, fields
@@ -95,7 +96,7 @@ def to_toml(events: list[Event] | tuple[Event, ...]) -> str:
     for event in events:
         lines.append("[[events]]")
         for key, value in event.as_dict().items():
-            lines.append(f'{key} = "{value}"' if isinstance(value, str) else f"{key} = {value!r}")
+            lines.append(f"{key} = {json.dumps(value) if isinstance(value, str) else repr(value)}")
     return "\n".join(lines) + ("\n" if lines else "")
 
 
