@@ -103,9 +103,14 @@ def main() -> None:
         "| controller | worlds run | the spec holds in | P(holds) lower bound | upper bound | confidence | decision | by class (holds / runs) |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    for label, overrides in CONTROLLERS.items():
+    from plumecosim.runtime.system import load_system
+
+    controllers = dict(CONTROLLERS)
+    if "integrity" in load_system(load_space(wide_path).scenario).variants.get("controller", {}):
+        controllers["integrity (law_variant 3)"] = ["controller=integrity"]
+    for label, overrides in controllers.items():
         space = load_space(wide_path, overrides)
-        name = "certify_wide_" + ("robust" if overrides else "paper")
+        name = "certify_wide_" + (overrides[0].partition("=")[2] if overrides else "paper")
         report = certify(space, out / name, args.runs, progress=print_progress)
         classes = ", ".join(f"{k} {v['holds']}/{v['runs']}" for k, v in sorted(report["by_class"].items()))
         lines.append(

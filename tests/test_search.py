@@ -104,6 +104,8 @@ def test_falsify_finds_the_paper_law_off_its_spec_and_the_counterexample_reprodu
     row = report["counterexamples"][0]
     path = Path(row["command"].split()[2])
     assert path.is_file() and (tmp_path / "f" / "robustness.png").is_file()
+    written = list((tmp_path / "f" / "counterexamples").glob("world_*.toml"))
+    assert len(written) == report["counterexamples_found"] == len(report["counterexamples"])
     logged = {
         json.loads(line)["index"]: json.loads(line) for line in (tmp_path / "f" / "evaluations.jsonl").open()
     }

@@ -234,15 +234,14 @@ def falsify(
     scheduler: str | None = None,
     workers: int | None = None,
     progress: Callable[[str], None] | None = None,
-    keep: int = 10,
     requirement: str | None = None,
 ) -> dict[str, Any]:
     """Search ``space`` for the lowest robustness of its spec (or of one ``requirement`` of it)
     within ``budget`` evaluations.
 
     Writes ``evaluations.jsonl``, ``falsification.json`` (the best found, the counterexamples),
-    ``counterexamples.csv``, ``robustness.png`` and the ``keep`` worst counterexamples as scenario
-    files in ``counterexamples/``.
+    ``counterexamples.csv``, ``robustness.png`` and every counterexample as a scenario file in
+    ``counterexamples/`` (the worst of each class and violated requirements first in the table).
 
     Returns
     -------
@@ -287,7 +286,7 @@ def falsify(
                     f"least robustness {objective(best):.4g} (evaluation {best.index})"
                 )
         efficiency = evaluator.efficiency(_workers_of(client))
-    return _falsification_report(space, out_dir, evaluations, keep, efficiency, objective, requirement)
+    return _falsification_report(space, out_dir, evaluations, efficiency, objective, requirement)
 
 
 def _objective(evaluation: Evaluation) -> float:
@@ -310,7 +309,6 @@ def _falsification_report(
     space: Space,
     out_dir: Path,
     evaluations: list[Evaluation],
-    keep: int,
     efficiency: float,
     objective: Callable[[Evaluation], float],
     requirement: str | None,
@@ -318,7 +316,7 @@ def _falsification_report(
     order = sorted(evaluations, key=objective)
     violating = [e for e in order if not objective(e) > 0]
     first = next((i + 1 for i, e in enumerate(evaluations) if not objective(e) > 0), None)
-    rows = _write_counterexamples(space, out_dir / "counterexamples", _distinct(violating)[:keep])
+    rows = _write_counterexamples(space, out_dir / "counterexamples", _distinct(violating))
     best = order[0]
     report = {
         "space": str(space.path),

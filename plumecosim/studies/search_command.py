@@ -71,7 +71,7 @@ def falsify_add_arguments(parser: argparse.ArgumentParser) -> None:
     _space_arguments(parser)
     parser.add_argument("--budget", type=int, default=200, help="evaluations (default 200)")
     parser.add_argument("--population", type=int, help="CMA-ES population (default 4 + 3 ln(dimensions))")
-    parser.add_argument("--keep", type=int, default=10, help="counterexamples written as scenario files")
+    parser.add_argument("--show", type=int, default=10, help="counterexamples listed (all are written)")
     parser.add_argument("--requirement", help="minimise this requirement's robustness (default: the spec's)")
 
 
@@ -94,7 +94,6 @@ def falsify_main(args: argparse.Namespace) -> int:
             scheduler=args.scheduler,
             workers=args.workers,
             progress=print_progress if args.verbosity >= 0 else None,
-            keep=args.keep,
             requirement=args.requirement,
         )
     first = report["first_counterexample"]
@@ -105,7 +104,7 @@ def falsify_main(args: argparse.Namespace) -> int:
         + (f", the first at evaluation {first}" if first else "")
         + f"; least robustness {report['best']['robustness']:.4g}"
     )
-    for row in report["counterexamples"]:
+    for row in report["counterexamples"][: max(args.show, 0)]:
         print(f"  {row['robustness']:>10.4g}  {row['class']:<13s} {row['violated']:<32s} {row['command']}")
     print(f"results in {args.out}: falsification.json, counterexamples.csv, robustness.png")
     return EXIT_OK
