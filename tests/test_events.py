@@ -5,6 +5,7 @@ stuck fluorometers, the Python API, the file's errors, ``--set``, ``validate`` a
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 import tomllib
@@ -718,3 +719,56 @@ def test_a_hold_from_the_start_freezes_the_first_value_after_the_initialization(
     # Gauss-Seidel, a before b: b's step from t0 receives a.y(0.1), and keeps it
     np.testing.assert_array_equal(inputs["b.u"][1:], inputs["a.y"][1])
     assert inputs["a.y"][1] == output["a.x"][1] != 1.0
+
+
+def counter_events(counter_system, events: str, scheme: str = "gauss-seidel") -> Path:
+    path = counter_system(scheme, '"c.*"')
+    path.write_text(path.read_text() + events)
+    return path
+
+
+def test_integer_and_enumeration_targets(counter_system):
+    """The Counter's Integer output steps held from 0.2 s, its Enumeration input level_in set to "high"
+    (by name) from 0.3 s: level_seen, its direct copy, reads 3 after the step from 0.3 s."""
+    path = counter_events(
+        counter_system, event(0.2, "c.steps", "hold") + event(0.3, "c.level_in", "value", value="high")
+    )
+    master = FixedStepMaster(load_system(path))
+    result = master.run()
+    assert result.status == "terminated" and not master.stepped_natively  # an Enumeration input: Python
+    np.testing.assert_array_equal(result["c.steps"], [0, 1, 2, 2, 2, 2, 2])
+    np.testing.assert_array_equal(result["c.level_seen"], [1, 1, 1, 1, 3, 3, 3])  # low = 1, high = 3
+    assert load_system(path).events[1].value == 3.0  # the item's value
+
+
+@pytest.mark.parametrize(
+    "table, message",
+    [
+        (event(0.2, "c.steps", "offset", value=1.0), "'offset' needs a Real and 'c.steps' is a Integer"),
+        (event(0.2, "c.steps", "value", value=1.5), "1.5 is not an integer"),
+        (
+            event(0.2, "c.level_in", "value", value="hihg"),
+            "'hihg' is not an item of level_in (did you mean 'high'?)",
+        ),
+    ],
+)
+def test_bad_discrete_events(counter_system, table, message):
+    with pytest.raises(SystemFileError, match=re.escape(message)):
+        load_system(counter_events(counter_system, table))
+
+
+def test_the_osp_export_types_discrete_values(counter_system, tmp_path):
+    system = load_system(counter_events(counter_system, event(0.2, "c.level_in", "value", value="medium")))
+    assert scenario_json(system)["events"] == [
+        {"time": 0.2, "model": "c", "variable": "level_in", "action": "override", "value": 2}
+    ]
+
+
+def test_boolean_targets(fmus, tmp_path):
+    system = case1(tmp_path, "gauss-seidel")
+    stuck = {"time": 1.0, "target": "sensor.saturated[1]", "action": "value", "value": True}
+    assert parse_events(system, [stuck])[0].value == 1.0
+    with pytest.raises(SystemFileError, match="2 is not allowed for the Boolean saturated"):
+        parse_events(system, [dict(stuck, value=2)])
+    result = FixedStepMaster(with_events(system, [stuck])).run()
+    assert result.ok and np.array_equal(result["sensor.saturated[1]"], (result.time > 1 - 1e-9).astype(float))

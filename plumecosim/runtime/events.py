@@ -185,7 +185,22 @@ def _check_one(key: str, item: Any, variables, start: float, stop: float, step: 
                 f"{item['until']!r} is not after time = {item['time']!r}; expected until > time",
             )
     target = _check_target(f"{key}.target", item["target"], variables)
-    numbers = {k: _real(f"{key}.{k}", item[k]) for k in ("value", "rate", "period", "duty") if k in item}
+    comp, _, var = target.partition(".")
+    declared = variables[comp][array_elements(variables[comp], var)[0]]
+    if declared.type != "Real" and action not in DISCRETE_ACTIONS:
+        raise EventCheckError(
+            f"{key}.action",
+            f"'{action}' needs a Real and '{target}' is a {declared.type}; "
+            f"expected one of {list(DISCRETE_ACTIONS)}",
+        )
+    numbers = {k: _real(f"{key}.{k}", item[k]) for k in ("rate", "period", "duty") if k in item}
+    if "value" in item:
+        discrete = declared.type != "Real"
+        numbers["value"] = (
+            _discrete_value(f"{key}.value", item["value"], declared)
+            if discrete
+            else _real(f"{key}.value", item["value"])
+        )
     if "period" in numbers:
         m = numbers["period"] / step
         if not numbers["period"] > 0 or abs(m - round(m)) > 1e-9 * max(1.0, m):
@@ -253,9 +268,37 @@ def _check_target(key: str, target: Any, variables: Mapping[str, Mapping[str, An
             raise EventCheckError(
                 key, f"'{comp}.{name}' has causality {v.causality}; only inputs and outputs can be overridden"
             )
-        if v.type != "Real":
-            raise EventCheckError(key, f"'{comp}.{name}' is a {v.type}; expected a Real input or output")
+        if v.type == "String":
+            raise EventCheckError(key, f"'{comp}.{name}' is a String; expected a numeric input or output")
     return target
+
+
+#: the actions a variable that is not a Real takes (offset and scale need a Real)
+DISCRETE_ACTIONS = ("value", "hold", "intermittent")
+
+
+def _discrete_value(key: str, value: Any, v: Any) -> float:
+    """``value`` for the Integer, Boolean or Enumeration variable ``v``, as the master's float."""
+    if v.type == "Boolean":
+        if isinstance(value, bool) or (isinstance(value, int | float) and value in (0, 1)):
+            return float(value)
+        raise EventCheckError(
+            key, f"{value!r} is not allowed for the Boolean {v.name}; expected true or false"
+        )
+    if v.type == "Enumeration":
+        items = dict(v.items)
+        if isinstance(value, str) and value in items:
+            return float(items[value])
+        if not isinstance(value, bool) and isinstance(value, int | float) and value in items.values():
+            return float(value)
+        raise EventCheckError(
+            key,
+            f"{value!r} is not an item of {v.name}{_did_you_mean(str(value), items)}; "
+            f"expected one of {items}",
+        )
+    if not isinstance(value, bool) and isinstance(value, int | float) and float(value).is_integer():
+        return float(value)
+    raise EventCheckError(key, f"{value!r} is not an integer; expected an integer for the Integer {v.name}")
 
 
 #: action codes of the master's C step (stepper.c's ACT_*)

@@ -290,18 +290,19 @@ def scenario_json(system: System) -> dict[str, Any] | None:
                 )
             seen[(comp, name)] = i
             at = {"model": comp, "variable": name}
+            typed = {"Real": float, "Boolean": bool}.get(system.variables[comp][name].type, int)
             if event.action == "intermittent":
                 m = round(event.period / h)
                 on = math.ceil(event.duty * m - 1e-12)
                 for a in range(k0, k1, m):
                     out.append(
-                        {"time": _time(a - shift, h), **at, "action": "override", "value": event.value}
+                        {"time": _time(a - shift, h), **at, "action": "override", "value": typed(event.value)}
                     )
                     if on < m and a + on < k1:
                         out.append({"time": _time(a + on - shift, h), **at, "action": "reset"})
             else:
                 action = "override" if event.action == "value" else "bias"
-                value = event.value or 0.0
+                value = typed(event.value or 0.0)
                 out.append({"time": _time(k0 - shift, h), **at, "action": action, "value": value})
             if k1 < n_end:
                 out.append({"time": _time(k1 - shift, h), **at, "action": "reset"})

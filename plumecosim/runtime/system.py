@@ -40,8 +40,9 @@ A system file is TOML, written by hand::
 
     [[events]]                       # optional, any number: time-triggered overrides (sensor faults)
     time = 2.0                       # s, on the macro-step grid start + k*step, within [start, stop]
-    target = "a.y"                   # comp.variable: a Real input or output; an array name (b.x for
-                                     # x[1..n]) overrides each element
+    target = "a.y"                   # comp.variable: an input or an output; an array name (b.x for
+                                     # x[1..n]) overrides each element; an Integer, Boolean or
+                                     # Enumeration takes value (an item name too), hold, intermittent
     action = "offset"                # value | hold | offset | scale | intermittent
     value = 0.5                      # value: the constant; offset: the bias; scale: the factor;
                                      # intermittent: what the variable reads in the on-part
