@@ -770,5 +770,5 @@ def test_boolean_targets(fmus, tmp_path):
     assert parse_events(system, [stuck])[0].value == 1.0
     with pytest.raises(SystemFileError, match="2 is not allowed for the Boolean saturated"):
         parse_events(system, [dict(stuck, value=2)])
-    result = FixedStepMaster(with_events(system, [stuck])).run()
-    assert result.ok and np.array_equal(result["sensor.saturated[1]"], (result.time > 1 - 1e-9).astype(float))
+    result = run(with_events(system, [stuck]))  # the C step, and the same bits in the Python loop
+    assert np.array_equal(result["sensor.saturated[1]"], (result.time > 1 - 1e-9).astype(float))
