@@ -283,7 +283,7 @@ def falsify(
                 best = min(evaluations, key=objective)
                 progress(
                     f"falsify {space.name}: {len(evaluations)}/{budget} evaluations, "
-                    f"least robustness {objective(best):.4g} (evaluation {best.index})"
+                    f"least robustness {_shown(objective(best))} (evaluation {best.index})"
                 )
         efficiency = evaluator.efficiency(_workers_of(client))
     return _falsification_report(space, out_dir, evaluations, efficiency, objective, requirement)
@@ -291,6 +291,11 @@ def falsify(
 
 def _objective(evaluation: Evaluation) -> float:
     return evaluation.robustness if math.isfinite(evaluation.robustness) else _WORST
+
+
+def _shown(value: float) -> str:
+    """A robustness for the console: the stand-in of a run that never locked or failed as -inf."""
+    return "-inf" if value <= _WORST else f"{value:.4g}"
 
 
 def _objective_of(requirement: str | None) -> Callable[[Evaluation], float]:
