@@ -50,8 +50,7 @@ def weave_agreement(study, out_dir: str | Path) -> dict[str, Any]:
         cover = coverage("vessel_loop", "robust", config.features)
         gains = sorted(g for c, g in groups if c == conditions)
         seeds = sorted(groups[(conditions, gains[0])]["seeds"])
-        noisy = config.run.get("noise_std", 0.0) > 0
-        seeds = seeds if noisy else seeds[:1]  # noise-free, the seed changes nothing
+        seeds = seeds if robust_checks.seeded(config.run) else seeds[:1]  # else the seed changes nothing
         base = parameter(config.parameters(robust_checks.ROBUST), "guidance_gain")
         scan = robust_checks.weave_scan(config, config.vessel, [g / base for g in gains], seeds)
         for k, gain in enumerate(gains):

@@ -68,6 +68,11 @@ def check_closed_loop(config: VerifyConfig, plume: SteadySource | GaussianPuff) 
     return result
 
 
+#: The largest stable period is searched on every ``EDGE_STRIDE``-th point of the curve, by bisection
+#: to ``EDGE_TOL`` relative (the verdict at the configured period takes every point).
+EDGE_STRIDE, EDGE_TOL = 3, 0.01
+
+
 def discrete_ok(
     loop: ClosedLoop, states: list[np.ndarray], grads: list[np.ndarray], period: float, t: float
 ) -> tuple[bool, float]:
@@ -97,19 +102,21 @@ def check_sampled_loop(config: VerifyConfig, plume: SteadySource | GaussianPuff)
         states = [loop.operating_point(pt, config.time) for pt in points]
         grads = [plume.sample(pt[0], pt[1], config.time)[1] for pt in points]
         ok_cfg, radius = discrete_ok(loop, states, grads, period, config.time)
+        # the edge and the curve on every third point of the verdict's (8 of 24 by default)
+        states, grads = states[::EDGE_STRIDE], grads[::EDGE_STRIDE]
         low, high = 1e-4, 10.0
         if not discrete_ok(loop, states, grads, low, config.time)[0]:
             t_max = 0.0
         elif discrete_ok(loop, states, grads, high, config.time)[0]:
             t_max = high
         else:
-            for _ in range(25):
+            while high / low > 1 + EDGE_TOL:
                 mid = math.sqrt(low * high)
                 low, high = (
                     (mid, high) if discrete_ok(loop, states, grads, mid, config.time)[0] else (low, mid)
                 )
             t_max = low
-        grid = np.geomspace(period / 20, min(10.0, 20 * period), 25)
+        grid = np.geomspace(period / 20, min(10.0, 20 * period), 13)
         radii = [discrete_ok(loop, states, grads, T, config.time)[1] for T in grid]
         result["variants"][VARIANT_NAMES[variant]] = {
             "stable_at_control_period": ok_cfg,

@@ -5,12 +5,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from functools import lru_cache
 
 import casadi as ca
 import numpy as np
 
 from plumecosim.physics import controller as law
 from plumecosim.physics.plume_exact import GaussianPuff, SteadySource
+from plumecosim.verify.compiled import compiled
 from plumecosim.verify.config import VerifyConfig, parameter
 
 MODE_NAMES = (
@@ -48,6 +50,7 @@ def level_set_residual(variant: int) -> ca.Function:
     )
 
 
+@lru_cache(maxsize=8)
 def closed_loop_functions(offset_x: tuple[float, ...], offset_y: tuple[float, ...]) -> dict[str, ca.Function]:
     """casadi functions of the kinematic closed loop, state ``s = [z_x, z_y, xhat_x, xhat_y, psi, f_x, f_y]``.
 
@@ -99,7 +102,7 @@ def closed_loop_functions(offset_x: tuple[float, ...], offset_y: tuple[float, ..
     s_next = ca.vertcat(z_next, xhat_next, psi_next, filter_next)
     filter_gain = -ca.expm1(-period / ca.fmax(tau, 1e-12))
     args, names = [s, c, current, p], ["s", "c", "current", "p"]
-    return {
+    functions = {
         "rhs": ca.Function(
             "rhs",
             args,
@@ -133,6 +136,14 @@ def closed_loop_functions(offset_x: tuple[float, ...], offset_y: tuple[float, ..
             "step_jac", args, [ca.jacobian(s_next, s), ca.jacobian(s_next, c)], names, ["ds", "dc"]
         ),
     }
+    return {name: compiled(f) for name, f in functions.items()}
+
+
+@lru_cache(maxsize=1)
+def estimator() -> ca.Function:
+    """:func:`plumecosim.physics.controller.estimator`, compiled
+    (:func:`plumecosim.verify.compiled.compiled`)."""
+    return compiled(law.estimator())
 
 
 class ClosedLoop:
@@ -153,11 +164,20 @@ class ClosedLoop:
         self.current = np.asarray(plume.current, float)
         self.functions = closed_loop_functions(config.sensor_offset_x, config.sensor_offset_y)
         self.converged = False  # whether the last :meth:`operating_point` converged
-        self.estimator = law.estimator()
+        self.estimator = estimator()
+        self.offsets = (np.asarray(config.sensor_offset_x, float), np.asarray(config.sensor_offset_y, float))
+
+    def sensors(self, s: np.ndarray) -> np.ndarray:
+        """The sensors' world x then y (8,) in state ``s``: the ``sensors`` output of :meth:`rhs`'s
+        casadi function, in numpy (the vessel origin ``l0`` behind ``z``, the body offsets rotated)."""
+        cos, sin, l0 = math.cos(s[4]), math.sin(s[4]), parameter(self.p, "l0")
+        x, y = s[0] - l0 * cos, s[1] - l0 * sin
+        ox, oy = self.offsets
+        return np.r_[x + cos * ox - sin * oy, y + sin * ox + cos * oy]
 
     def readings(self, s: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
         """The four true readings and the field gradients at the sensors, shapes (4,), (4, 2)."""
-        sensors = np.asarray(self.functions["rhs"](s, np.zeros(4), self.current, self.p)[2]).ravel()
+        sensors = self.sensors(s)
         c, grad, _ = self.plume.sample(sensors[:4], sensors[4:], t)
         return c, grad
 
@@ -185,8 +205,8 @@ class ClosedLoop:
 
     def level_error(self, s: np.ndarray, t: float) -> float:
         """The observer's level error ``c_hat + grad.(xhat - x_r) - c0`` (ppb) in state ``s``."""
-        c, _ = self.readings(s, t)
-        sensors = np.asarray(self.functions["rhs"](s, c, self.current, self.p)[2]).ravel()
+        sensors = self.sensors(s)
+        c, _, _ = self.plume.sample(sensors[:4], sensors[4:], t)
         c_hat, grad, _, centre, _ = self.estimator(
             c, sensors[:4], sensors[4:], parameter(self.p, "law_variant")
         )

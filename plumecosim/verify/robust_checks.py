@@ -314,8 +314,8 @@ def gain_scaled(config: VerifyConfig, factor: float) -> VerifyConfig:
 #: times by :data:`REFINE` factors spaced evenly on a log scale (from a bracket of 1.5: to 4.6 %).
 SCAN_FACTORS = (0.5, 1.0, 1.5, 2.0, 3.0, 4.0)
 REFINE, REFINE_ROUNDS = 2, 2
-#: Noise seeds per setting when the readings are noisy (the scenario's seed and the next ones): the
-#: weave verdict is on their mean (:func:`plumecosim.physics.signals.weaves`).
+#: Noise seeds per setting when the loop is seeded (the scenario's seed and the next ones): the weave
+#: verdict is on their mean (:func:`plumecosim.physics.signals.weaves`).
 NOISE_SEEDS = 3
 
 
@@ -329,9 +329,16 @@ def scenario_loop(config: VerifyConfig, vessel: dict | None) -> ScenarioLoop:
     return ScenarioLoop(config, plume, vessel, RunConditions.from_dict(config.run))
 
 
+def seeded(run: RunConditions | dict) -> bool:
+    """Whether the scenario's seed changes its loop: noise on the readings or on the measured current."""
+    run = RunConditions.from_dict(run) if isinstance(run, dict) else run
+    return run.noise_std > 0 or run.current_noise_std > 0
+
+
 def noise_seeds(run: RunConditions, count: int = NOISE_SEEDS) -> list[int]:
-    """The seeds a setting is run with: the scenario's, and the next ones when the readings are noisy."""
-    return [run.seed + k for k in range(count if run.noise_std > 0 else 1)]
+    """The seeds a setting is run with: the scenario's, and the next ones when its loop is seeded
+    (:func:`seeded`)."""
+    return [run.seed + k for k in range(count if seeded(run) else 1)]
 
 
 def weave_scan(

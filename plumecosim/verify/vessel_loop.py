@@ -24,6 +24,7 @@ import numpy as np
 
 from plumecosim.physics import controller as law
 from plumecosim.physics import usv
+from plumecosim.verify.compiled import compiled
 from plumecosim.verify.config import VARIANT_NAMES, VerifyConfig, parameter
 from plumecosim.verify.loops import FREE_MODE, MODE_NAMES, ClosedLoop, discrete_verdict, judge, named_modes
 
@@ -43,6 +44,7 @@ VESSEL_MODE_NAMES = (
     "reading 4",
 )
 N_STATES = len(MODE_NAMES) + len(VESSEL_MODE_NAMES)
+COMPILED_SUBSTEPS = 10  # a 0.1 s controller period at the USV FMU's 0.01 s sub-step
 _CORE = slice(0, N_STATES - 4)  # what casadi steps; the readings follow the field (numerically)
 _READINGS = slice(N_STATES - 4, N_STATES)
 _SLOW = slice(5, N_STATES - 4)  # what settles with the positions frozen: filter, vessel, controller
@@ -50,7 +52,7 @@ _SLOW = slice(5, N_STATES - 4)  # what settles with the positions frozen: filter
 
 @lru_cache(maxsize=8)
 def vessel_loop_functions(
-    offset_x: tuple[float, ...], offset_y: tuple[float, ...], substeps: int
+    offset_x: tuple[float, ...], offset_y: tuple[float, ...], substeps: int, compile: bool = True
 ) -> dict[str, ca.Function]:
     """casadi functions of one controller period of the loop with the vessel's dynamics.
 
@@ -82,7 +84,7 @@ def vessel_loop_functions(
     core = ca.vertcat(z_next, tick[5], state[2], shaping_next[2:4], state[3:8], tick[6], shaping_next[0:2])
     args, names = [s, current, p, q], ["s", "current", "p", "q"]
     sensors = ca.vertcat(sx, sy)
-    return {
+    functions = {
         "step": ca.Function(
             "vessel_step", args, [core, tick[0], tick[1]], names, ["core_next", "n_port", "n_stbd"]
         ),
@@ -91,6 +93,7 @@ def vessel_loop_functions(
             "vessel_sensors", [s, p, q], [sensors, ca.jacobian(sensors, s)], ["s", "p", "q"], ["xy", "dxy"]
         ),
     }
+    return {name: compiled(f) if compile else f for name, f in functions.items()}
 
 
 class VesselLoop:
@@ -119,7 +122,11 @@ class VesselLoop:
             math.exp(-self.period / config.sensor_response_time) if config.sensor_response_time > 0 else 0.0
         )
         substeps = usv.substep_count(self.period, max_substep)
-        self.functions = vessel_loop_functions(config.sensor_offset_x, config.sensor_offset_y, substeps)
+        # compiled at the usual sub-step count (a 0.1 s period); other periods (check 5's period edge)
+        # in casadi's virtual machine rather than a compilation each
+        self.functions = vessel_loop_functions(
+            config.sensor_offset_x, config.sensor_offset_y, substeps, substeps == COMPILED_SUBSTEPS
+        )
         self.converged = False  # whether the last :meth:`operating_point` converged
 
     def field(self, s: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
