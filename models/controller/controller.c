@@ -1,5 +1,5 @@
-/* Controller model: runs the casadi-generated control_tick (law_variant 0, 1) or robust_tick
- * (law_variant 2) on its own tick grid t0 + j*T and holds the commands between ticks (zero-order
+/* Controller model: runs the casadi-generated control_tick (law_variant 0, 1), robust_tick
+ * (law_variant 2) or integrity_tick (3) on its own tick grid t0 + j*T and holds the commands between ticks (zero-order
  * hold). Outputs at a tick time depend directly on the inputs at that time (no computational
  * delay); ticks strictly inside a macro step use the inputs of the step's start. All equations are
  * in plumecosim/physics/controller.py and plumecosim/physics/robust.py. */
@@ -19,7 +19,12 @@ ModelStatus model_initialize(ModelInstance *m) {
     m->r[R_ur_filtered_x] = m->r[R_ur_filtered_y] = 0;
     m->i[I_ticks_done] = 0;
     for (int k = 0; k < ROBUST_STATE_SIZE; k++) m->r[R_robust_state_1 + k] = 0; /* zeros: not started */
+    for (int k = 0; k < INTEGRITY_STATE_SIZE; k++) m->r[R_integrity_state_1 + k] = 0;
     m->r[R_curve_distance] = 0;
+    for (int k = 0; k < 4; k++) m->b[B_sensor_ok + k] = fmi2True;
+    m->i[I_isolated_sensor] = 0;
+    m->r[R_consistency] = 0;
+    m->r[R_noise_estimate] = 0;
     return MODEL_OK;
 }
 
@@ -56,9 +61,49 @@ static ModelStatus robust(ModelInstance *m, bool commit) {
     return MODEL_OK;
 }
 
+/* One tick of the integrity variant (plumecosim.physics.robust.integrity_tick): robust_state and
+ * integrity_state. */
+static ModelStatus integrity(ModelInstance *m, bool commit) {
+    const double p[N_CONTROLLER_PARAMETERS] = CONTROLLER_PARAMETERS(m);
+    const double pose[3] = {m->r[R_x], m->r[R_y], m->r[R_psi]};
+    const double speed[3] = {m->r[R_u], m->r[R_v], m->r[R_r]};
+    const double shaft[2] = {m->r[R_n_port], m->r[R_n_stbd]};
+    const double current[2] = {m->r[R_current_u_meas], m->r[R_current_v_meas]};
+    double reference[2], grad[2], velocity[2], mode, state_next[ROBUST_STATE_SIZE];
+    double integrity_next[INTEGRITY_STATE_SIZE], ok[4], isolated;
+    const double *arg[10] = {&m->r[R_c_meas], &m->r[R_sensor_x], &m->r[R_sensor_y], pose, speed, shaft, current,
+                             &m->r[R_robust_state_1], &m->r[R_integrity_state_1], p};
+    double *res[17] = {&m->r[R_n_port_cmd], &m->r[R_n_stbd_cmd], &m->r[R_nu_ref], &m->r[R_omega_ref],
+                       reference, &m->r[R_c_hat], grad, &m->r[R_lap], velocity, &mode,
+                       &m->r[R_curve_distance], state_next, integrity_next, ok, &isolated,
+                       &m->r[R_consistency], &m->r[R_noise_estimate]};
+    casadi_int iw[integrity_tick_SZ_IW > 0 ? integrity_tick_SZ_IW : 1];
+    casadi_real w[integrity_tick_SZ_W > 0 ? integrity_tick_SZ_W : 1];
+    if (integrity_tick(arg, res, iw, w, 0)) {
+        model_log(m, MODEL_ERROR, "integrity_tick failed at t = %g", m->time);
+        return MODEL_ERROR;
+    }
+    m->r[R_xhat_x] = reference[0];
+    m->r[R_xhat_y] = reference[1];
+    m->r[R_grad_x] = grad[0];
+    m->r[R_grad_y] = grad[1];
+    m->r[R_ur_x] = velocity[0];
+    m->r[R_ur_y] = velocity[1];
+    m->i[I_mode] = (int)mode;
+    m->i[I_isolated_sensor] = (int)isolated;
+    for (int k = 0; k < 4; k++) m->b[B_sensor_ok + k] = ok[k] > 0.5 ? fmi2True : fmi2False;
+    if (commit) {
+        for (int k = 0; k < ROBUST_STATE_SIZE; k++) m->r[R_robust_state_1 + k] = state_next[k];
+        for (int k = 0; k < INTEGRITY_STATE_SIZE; k++) m->r[R_integrity_state_1 + k] = integrity_next[k];
+        m->i[I_ticks_done] += 1;
+    }
+    return MODEL_OK;
+}
+
 /* Evaluate one tick with the current inputs; write the outputs; commit the state if asked. */
 static ModelStatus tick(ModelInstance *m, bool commit) {
     if (m->i[I_law_variant] == 2) return robust(m, commit);
+    if (m->i[I_law_variant] == 3) return integrity(m, commit);
     const double p[N_CONTROLLER_PARAMETERS] = CONTROLLER_PARAMETERS(m);
     const double pose[3] = {m->r[R_x], m->r[R_y], m->r[R_psi]};
     const double speed[2] = {m->r[R_u], m->r[R_r]};

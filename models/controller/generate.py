@@ -3,7 +3,7 @@
 from pathlib import Path
 
 from plumecosim.physics.controller import PARAMETERS, control_tick
-from plumecosim.physics.robust import STATE_SIZE, robust_tick
+from plumecosim.physics.robust import INTEGRITY_SIZE, STATE_SIZE, integrity_tick, robust_tick
 from plumecosim.toolchain.build import generate_casadi_c
 
 
@@ -17,6 +17,7 @@ def _parameter_header() -> str:
         '#include "model.h"',
         f"#define N_CONTROLLER_PARAMETERS {len(items)}",
         f"#define ROBUST_STATE_SIZE {STATE_SIZE}",
+        f"#define INTEGRITY_STATE_SIZE {INTEGRITY_SIZE}",
         "#define CONTROLLER_PARAMETERS(m) {" + ", ".join(items) + "}",
         "",
     ]
@@ -28,7 +29,7 @@ def generate(out_dir: Path) -> list[Path]:
     out_dir.mkdir(parents=True, exist_ok=True)
     header.write_text(_parameter_header())
     return [
-        generate_casadi_c([control_tick(), robust_tick()], "controller_casadi.c", out_dir),
+        generate_casadi_c([control_tick(), robust_tick(), integrity_tick()], "controller_casadi.c", out_dir),
         out_dir / "controller_casadi.h",
         header,
     ]

@@ -56,7 +56,7 @@ PARAMETERS: dict[str, tuple[float, str, str]] = {
         0,
         "1",
         "0 = law as derived, 1 = law as printed in the paper, 2 = robust (vessel-aware, "
-        "models/controller/readme.md)",
+        "models/controller/readme.md), 3 = integrity (robust with sensor integrity and honest modes)",
     ),
     "control_period": (0.1, "s", "controller tick period"),
     "grad_min": (0.05, "ppb/m", "below this gradient norm the controller searches (mode 1)"),
@@ -271,6 +271,48 @@ PARAMETERS: dict[str, tuple[float, str, str]] = {
         "N.s2/m2",
         "robust: the design model's quadratic sway damping",
     ),
+    # --- integrity variant (law_variant = 3, plumecosim.physics.robust.integrity_tick) ---
+    "integrity_window": (
+        1.0,
+        "s",
+        "integrity: time constant of the windowed (exponentially weighted) innovation statistics",
+    ),
+    "fault_threshold": (
+        9.0,
+        "1",
+        "integrity: a reading is a fault candidate when its windowed squared residual against the "
+        "filter blind to it, over its variance, exceeds this",
+    ),
+    "consistent_threshold": (
+        3.0,
+        "1",
+        "integrity: a filter is consistent while its windowed normalised innovation squared per degree "
+        "of freedom is at most this",
+    ),
+    "isolate_time": (0.3, "s", "integrity: how long a reading must stay the best fault candidate"),
+    "isolation_ratio": (
+        1.4,
+        "1",
+        "integrity: a reading is a fault candidate when every filter that fuses it disagrees with its "
+        "readings this many times more than the filter blind to it (and more than 1.3)",
+    ),
+    "flat_ratio": (
+        0.05,
+        "1",
+        "integrity: a reading is stuck when its windowed squared change per tick is below this share of "
+        "the least of the other three's",
+    ),
+    "recover_threshold": (
+        3.0,
+        "1",
+        "integrity: an isolated reading is taken back when its windowed residual stays below this ...",
+    ),
+    "recover_time": (3.0, "s", "integrity: ... for this long"),
+    "track_distance": (
+        0.5,
+        "m",
+        "integrity: the mode says track only while the estimated distance to the curve is below this",
+    ),
 }
 PARAMETER_NAMES: tuple[str, ...] = tuple(PARAMETERS)
 #: What each parameter must satisfy, checked by the FMU at initialization (the rows' ``limit``, C
@@ -284,7 +326,7 @@ PARAMETER_LIMITS: dict[str, str | tuple[tuple[int, str], ...]] = {
     "k2": "nonnegative",
     "v_d": "finite",
     "l0": "positive",
-    "law_variant": ((0, "derived"), (1, "as printed"), (2, "robust")),
+    "law_variant": ((0, "derived"), (1, "as printed"), (2, "robust"), (3, "integrity")),
     "control_period": "positive",
     "grad_min": "positive",
     "nu_max": "positive",
@@ -352,6 +394,15 @@ PARAMETER_LIMITS: dict[str, str | tuple[tuple[int, str], ...]] = {
     "design_added_inertia_yaw": "nonnegative",
     "design_damping_sway_linear": "nonnegative",
     "design_damping_sway_quadratic": "nonnegative",
+    "integrity_window": "positive",
+    "fault_threshold": "positive",
+    "consistent_threshold": "positive",
+    "isolate_time": "nonnegative",
+    "isolation_ratio": "positive",
+    "flat_ratio": "nonnegative",
+    "recover_threshold": "positive",
+    "recover_time": "nonnegative",
+    "track_distance": "positive",
 }
 
 

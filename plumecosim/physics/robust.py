@@ -73,6 +73,29 @@ for _name, _size in _LAYOUT:
     STATE[_name] = slice(_at, _at + _size)
     _at += _size
 STATE_SIZE = _at
+#: The integrity tick's own state vector (``law_variant`` 3, :func:`integrity_tick`): name -> slice.
+_INTEGRITY_LAYOUT = (
+    ("bank_theta", 4 * 8),  # the four filters blind to one reading each: theta of filter j at 8 j
+    ("bank_covariance", 4 * 36),  # their covariances, packed as in STATE, filter j at 36 j
+    ("blind", 4),  # windowed squared residual of reading j against filter j, over its variance
+    ("own", 4),  # windowed NIS per degree of freedom of filter j (its three readings)
+    ("consistency", 1),  # windowed NIS per degree of freedom of the main filter
+    ("isolated", 1),  # 0, or the reading 1-4 the main filter leaves out
+    ("candidate", 1),  # the best fault candidate of the last tick (0: none)
+    ("candidate_time", 1),  # s it has been the best
+    ("recover_time", 1),  # s the isolated reading has agreed with its blind filter
+    ("honest_time", 1),  # s the conditions of the reported track have held
+    ("noise", 1),  # ppb: the readings' noise the filters use (0 before the first tick)
+    ("previous", 4),  # the readings of the previous tick (ppb)
+    ("flat", 4),  # windowed squared change of each reading from one tick to the next (ppb^2)
+)
+INTEGRITY: dict[str, slice] = {}
+_at = 0
+for _name, _size in _INTEGRITY_LAYOUT:
+    INTEGRITY[_name] = slice(_at, _at + _size)
+    _at += _size
+INTEGRITY_SIZE = _at
+MODE_APPROACH, MODE_DEGRADED = 4, 5
 #: The prior standard deviations of the field filter at its first tick (c, gradient, Hessian,
 #: sensor contrasts).
 PRIOR_STD = (5.0, 5.0, 2.0, 1.0)  # ppb, ppb/m, ppb/m2, ppb
@@ -172,7 +195,7 @@ def process_noise(period: ca.SX, p: ca.SX) -> ca.SX:
     return ca.diag(walk**2 * period)
 
 
-def field_filter() -> ca.Function:
+def field_filter(masked: bool = False) -> ca.Function:
     """One tick of the Kalman filter on the local quadratic field model.
 
     ``(theta[7], covariance[28], centroid_old[2], c[4], sensor_x[4], sensor_y[4], current[2], p, first)
@@ -185,11 +208,21 @@ def field_filter() -> ca.Function:
     contradict that much (the sensors' start transient, a fault, a jump of the plume) is dropped
     rather than averaged in; the prior is ``c`` the mean reading, the gradient of the plane through the
     four readings, Hessian and contrast zero, standard deviations :data:`PRIOR_STD`.
+
+    ``masked`` (the integrity variant, ``law_variant`` 3): two more inputs, ``use[4]`` (1: the reading
+    is fused, 0: its row is dropped from the update, the restart's plane and mean) and ``noise`` (the
+    readings' standard deviation, in place of ``kf_noise``), and three more outputs: ``nis``, the
+    normalised innovation squared of the used readings against the prediction (chi-squared with
+    ``sum(use)`` degrees of freedom when the model holds; before a restart), ``residual[4]``, each
+    reading's own squared prediction residual over its variance ``(c_i - h_i theta)^2 / (h_i P h_i^T +
+    noise^2)`` (also for a reading not used: what the filter predicts for it), and ``innovation[4]``,
+    the readings minus their prediction.
     """
     theta, flat = ca.SX.sym("theta", _N_THETA), ca.SX.sym("covariance", len(_TRIANGLE))
     centroid_old, c = ca.SX.sym("centroid_old", 2), ca.SX.sym("c", 4)
     sx, sy, current = ca.SX.sym("sensor_x", 4), ca.SX.sym("sensor_y", 4), ca.SX.sym("current", 2)
     p, first = ca.SX.sym("p", len(law.PARAMETER_NAMES)), ca.SX.sym("first")
+    use, noise_std = ca.SX.sym("use", 4), ca.SX.sym("noise")
     par = law.unpack(p)
     period = par["control_period"]
     centroid = ca.vertcat(ca.sum1(sx), ca.sum1(sy)) / 4
@@ -203,7 +236,18 @@ def field_filter() -> ca.Function:
     noise = par["kf_noise"] ** 2 * ca.DM.eye(4)
     predicted = transition_matrix @ theta
     covariance = transition_matrix @ _unpack_covariance(flat) @ transition_matrix.T + process_noise(period, p)
+    if masked:
+        # a dropped reading's row and innovation are zero and its noise 1: S is block-diagonal, the
+        # reading gets no gain, and the update is exactly that of the used readings alone
+        all_rows, all_noise = rows, noise_std**2
+        rows = ca.diag(use) @ rows
+        noise = ca.diag(use * noise_std**2 + (1 - use))
+        raw = c - all_rows @ predicted
+        spread = ca.vertcat(*[all_rows[i, :] @ covariance @ all_rows[i, :].T for i in range(4)])
+        residual = raw**2 / (spread + all_noise)
     innovation = c - rows @ predicted
+    if masked:
+        innovation = use * innovation
     consistency = ca.dot(innovation, ca.solve(rows @ covariance @ rows.T + noise, innovation))
     prior = ca.vertcat(
         PRIOR_STD[0], PRIOR_STD[1], PRIOR_STD[1], *([PRIOR_STD[2]] * 3), *([PRIOR_STD[3]] * (_N_THETA - 6))
@@ -214,16 +258,28 @@ def field_filter() -> ca.Function:
     predicted = ca.if_else(restart, start, predicted)
     covariance = ca.if_else(restart, ca.diag(prior**2), covariance)
     innovation = c - rows @ predicted
+    if masked:
+        innovation = use * innovation
     gain = ca.solve(rows @ covariance @ rows.T + noise, rows @ covariance).T
     theta_next = predicted + gain @ innovation
     reduce = ca.DM.eye(_N_THETA) - gain @ rows
     covariance_next = reduce @ covariance @ reduce.T + gain @ noise @ gain.T
+    names_in = ["theta", "covariance", "centroid_old", "c", "sensor_x", "sensor_y", "current", "p", "first"]
+    names_out = ["theta_next", "covariance_next", "centroid", "restarted"]
+    if masked:
+        return ca.Function(
+            "masked_field_filter",
+            [theta, flat, centroid_old, c, sx, sy, current, p, first, use, noise_std],
+            [theta_next, _pack_covariance(covariance_next), centroid, restart, consistency, residual, raw],
+            [*names_in, "use", "noise"],
+            [*names_out, "nis", "residual", "innovation"],
+        )
     return ca.Function(
         "field_filter",
         [theta, flat, centroid_old, c, sx, sy, current, p, first],
         [theta_next, _pack_covariance(covariance_next), centroid, restart],
-        ["theta", "covariance", "centroid_old", "c", "sensor_x", "sensor_y", "current", "p", "first"],
-        ["theta_next", "covariance_next", "centroid", "restarted"],
+        names_in,
+        names_out,
     )
 
 
@@ -431,9 +487,133 @@ def _reliability(flat: ca.SX, grad: ca.SX) -> tuple[ca.SX, ca.SX]:
     return ca.norm_2(grad), ca.sqrt(ca.fmax(largest, 0))
 
 
+def _select(onehot: ca.SX, values: list[ca.SX]) -> ca.SX:
+    """``values[j]`` where ``onehot[j]`` is 1 (zero where it is all 0)."""
+    return sum(onehot[j] * values[j] for j in range(len(values)))
+
+
+def _integrity_filters(istate: ca.SX, old: dict, c, sx, sy, current, p: ca.SX, first: ca.SX) -> dict:
+    """The integrity tick's filters (:func:`integrity_tick`): the bank blind to one reading each, the
+    isolation logic and the main filter with the isolated reading's row dropped."""
+    par = law.unpack(p)
+    io = {name: istate[s] for name, s in INTEGRITY.items()}
+    period = par["control_period"]
+    smooth = -ca.expm1(-period / ca.fmax(par["integrity_window"], 1e-9))
+    noise = par["kf_noise"]
+    masked = field_filter(masked=True)
+    nt, nc = _N_THETA, len(_TRIANGLE)
+    bank_old, bank_theta, bank_cov, blind, own = [], [], [], [], []
+    for j in range(4):
+        use = ca.DM.ones(4, 1)
+        use[j] = 0
+        theta_j, cov_j = io["bank_theta"][j * nt : (j + 1) * nt], io["bank_covariance"][j * nc : (j + 1) * nc]
+        bank_old.append((theta_j, cov_j))
+        theta_j, cov_j, _, _, nis_j, residual_j, _ = masked(
+            theta_j, cov_j, old["centroid"], c, sx, sy, current, p, first, use, noise
+        )
+        bank_theta.append(theta_j)
+        bank_cov.append(cov_j)
+        blind.append(residual_j[j])
+        own.append(nis_j / 3)
+    blind_w = ca.if_else(first, ca.DM.zeros(4, 1), io["blind"] + smooth * (ca.vertcat(*blind) - io["blind"]))
+    own_w = ca.if_else(first, ca.DM.ones(4, 1), io["own"] + smooth * (ca.vertcat(*own) - io["own"]))
+    # a reading that does not change while the others do is stuck (flat: its windowed squared change
+    # from tick to tick below flat_ratio times the least of the others')
+    change = ca.if_else(first, ca.DM.zeros(4, 1), (c - io["previous"]) ** 2)
+    flat_w = ca.if_else(first, ca.DM.zeros(4, 1), io["flat"] + smooth * (change - io["flat"]))
+    flat = []
+    for j in range(4):
+        others = [flat_w[k] for k in range(4) if k != j]
+        least = ca.fmin(ca.fmin(others[0], others[1]), others[2])
+        flat.append(ca.logic_and(flat_w[j] < par["flat_ratio"] * least, least > 0))
+    flat = ca.vertcat(*flat)
+    # fault candidates: the other three agree with each other and not with reading j (its residual
+    # against the filter blind to it); or every filter that fuses reading j disagrees with the
+    # readings isolation_ratio times more than the one blind to it; or reading j is flat
+    own_others = []
+    for j in range(4):
+        others = [own_w[k] for k in range(4) if k != j]
+        own_others.append(ca.fmin(ca.fmin(others[0], others[1]), others[2]))
+    own_others = ca.vertcat(*own_others)
+    agree = own_w <= par["consistent_threshold"]
+    residual_test = ca.logic_and(blind_w > par["fault_threshold"], agree)
+    bank_test = ca.logic_and(
+        ca.logic_and(agree, own_others > par["isolation_ratio"] * own_w), own_others > 1.3
+    )
+    candidate = ca.logic_or(ca.logic_or(residual_test, bank_test), flat)
+    # the best: a flat one first, then the one whose blind filter agrees best with its readings
+    rank = own_w - 1e6 * flat
+    best, best_rank = ca.DM(0), ca.DM(ca.inf)
+    for j in range(4):
+        better = ca.logic_and(candidate[j], rank[j] < best_rank)
+        best, best_rank = ca.if_else(better, j + 1, best), ca.if_else(better, rank[j], best_rank)
+    isolated = ca.if_else(first, 0, io["isolated"])
+    onehot = ca.vertcat(*[isolated == j + 1 for j in range(4)])
+    isolated_agrees = ca.dot(onehot, candidate)
+    held = ca.logic_and(best > 0.5, best == io["candidate"])
+    candidate_time = ca.if_else(best > 0.5, ca.if_else(held, io["candidate_time"] + period, period), 0)
+    # another reading replaces the isolated one only when the isolated one is no longer a candidate
+    # and the filter blind to the other agrees better with its readings
+    better_than_isolated = ca.logic_or(
+        isolated < 0.5, ca.logic_and(ca.logic_not(isolated_agrees), best_rank < ca.dot(onehot, own_w))
+    )
+    switch = ca.logic_and(
+        ca.logic_and(best > 0.5, best != isolated),
+        ca.logic_and(better_than_isolated, candidate_time >= par["isolate_time"] - 1e-9),
+    )
+    agrees = ca.logic_and(
+        ca.logic_and(isolated > 0.5, ca.dot(onehot, blind_w) < par["recover_threshold"]),
+        ca.dot(onehot, flat) < 0.5,
+    )
+    recover_time = ca.if_else(agrees, io["recover_time"] + period, 0)
+    release = ca.logic_and(ca.logic_not(switch), recover_time >= par["recover_time"] - 1e-9)
+    isolated_next = ca.if_else(switch, best, ca.if_else(release, 0, isolated))
+    recover_time = ca.if_else(ca.logic_or(switch, release), 0, recover_time)
+    onehot_next = ca.vertcat(*[isolated_next == j + 1 for j in range(4)])
+    use = 1 - onehot_next
+    # a newly isolated reading: the main filter goes on from the filter that never saw it
+    chosen = ca.vertcat(*[best == j + 1 for j in range(4)])
+    theta_old = ca.if_else(switch, _select(chosen, [b[0] for b in bank_old]), old["theta"])
+    cov_old = ca.if_else(switch, _select(chosen, [b[1] for b in bank_old]), old["covariance"])
+    theta, flat, centroid, restarted, nis, _, _ = masked(
+        theta_old, cov_old, old["centroid"], c, sx, sy, current, p, first, use, noise
+    )
+    dof = ca.sum1(use)
+    consistency = ca.if_else(
+        first,
+        1,
+        ca.if_else(switch, ca.dot(chosen, own_w), io["consistency"]) * (1 - smooth) + smooth * nis / dof,
+    )
+    return {
+        "theta": theta,
+        "flat": flat,
+        "centroid": centroid,
+        # a switch restarts the curvature's moments: the old gradient they turn from was the other filter's
+        "restarted": ca.logic_or(restarted, switch),
+        "use": use,
+        "isolated": isolated_next,
+        "consistency": consistency,
+        "noise": noise,
+        "next": {
+            "bank_theta": ca.vertcat(*bank_theta),
+            "bank_covariance": ca.vertcat(*bank_cov),
+            "blind": blind_w,
+            "own": own_w,
+            "consistency": consistency,
+            "isolated": isolated_next,
+            "candidate": best,
+            "candidate_time": candidate_time,
+            "recover_time": recover_time,
+            "noise": noise,
+            "previous": c,
+            "flat": flat_w,
+        },
+    }
+
+
 def robust_tick() -> ca.Function:
     """One tick of the robust controller, the function the FMU runs every ``control_period`` with
-    ``law_variant`` = 2.
+    ``law_variant`` = 2 (:func:`integrity_tick` for 3).
 
     Inputs ``(c[4], sensor_x[4], sensor_y[4], pose[3], speed[3] = [u, v, r], shaft[2], current[2], state, p)``
     (``shaft`` the measured shaft speeds, port and starboard);
@@ -452,6 +632,42 @@ def robust_tick() -> ca.Function:
     NaN/Inf input or a degenerate layout): zero commands, the state held. The thresholds' gaps and
     the confirmation times are the hysteresis that keeps the modes from chattering.
     """
+    return _tick(integrity=False)
+
+
+def integrity_tick() -> ca.Function:
+    """One tick of the integrity controller (``law_variant`` = 3), the robust tick's successor: the
+    same filter, guidance and vessel command, with sensor integrity and honest modes
+    (``models/controller/readme.md``, "Integrity variant").
+
+    Inputs those of :func:`robust_tick` with ``integrity`` (:data:`INTEGRITY`, zeros before the first
+    tick) after ``state``; outputs those of :func:`robust_tick`, then ``integrity_next``,
+    ``sensor_ok[4]`` (1: the reading is fused), ``isolated`` (0, or the sensor 1-4 left out),
+    ``consistency`` (the windowed normalised innovation squared of the fused readings, per degree
+    of freedom: about 1 when the filter's model holds) and ``noise`` (the readings' noise the filter
+    uses, ppb).
+
+    * A bank of four more field filters (:func:`field_filter` with ``masked``), filter ``j`` blind to
+      reading ``j`` from the start: ``blind_j``, the windowed (``integrity_window``) squared residual
+      of reading ``j`` against filter ``j``'s prediction over its variance, and ``own_j``, filter
+      ``j``'s windowed normalised innovation squared per degree of freedom (its three readings).
+      Reading ``j`` is a fault candidate when ``blind_j > fault_threshold`` and ``own_j <=
+      consistent_threshold``: the other three agree with each other and not with it. The candidate
+      with the largest ``blind_j / own_j`` that stays the best for ``isolate_time`` is isolated: the
+      main filter takes filter ``j``'s state (which never saw it) and drops its row; it is taken back
+      when ``blind_j < recover_threshold`` for ``recover_time``; a better candidate replaces it when
+      the isolated one's own three no longer agree.
+    * Modes: the guidance's state machine is the robust tick's; the reported mode is 0 track only
+      while it follows the curve, the main filter is consistent (windowed NIS per degree of freedom at
+      most ``consistent_threshold``) and the estimated distance is below ``track_distance``, all for
+      ``confirm_time``; else 4 approach (following the curve, estimated farther than
+      ``track_distance``) or 5 degraded (following the curve, the filter inconsistent), and, as in
+      the robust tick, 3 re-acquire (lost), 1 search, 2 invalid.
+    """
+    return _tick(integrity=True)
+
+
+def _tick(integrity: bool) -> ca.Function:
     c, sx, sy = ca.SX.sym("c", 4), ca.SX.sym("sensor_x", 4), ca.SX.sym("sensor_y", 4)
     pose, speed, current = ca.SX.sym("pose", 3), ca.SX.sym("speed", 3), ca.SX.sym("current", 2)
     shaft = ca.SX.sym("shaft", 2)
@@ -459,6 +675,10 @@ def robust_tick() -> ca.Function:
     symbols = [c, sx, sy, pose, speed, shaft, current, state, p]
     par = law.unpack(p)
     inputs = ca.vertcat(c, sx, sy, pose, speed, shaft, current, state)
+    if integrity:
+        istate = ca.SX.sym("integrity", INTEGRITY_SIZE)
+        symbols = [c, sx, sy, pose, speed, shaft, current, state, istate, p]
+        inputs = ca.vertcat(inputs, istate)
     finite = ca.DM.ones(1)
     for i in range(inputs.numel()):
         finite = ca.logic_and(finite, law.is_finite(inputs[i]))
@@ -504,9 +724,19 @@ def robust_tick() -> ca.Function:
     par = law.unpack(p)
 
     # 1. the field filter
-    theta, flat, centroid, restarted = field_filter()(
-        old["theta"], old["covariance"], old["centroid"], c, sx, sy, current, p, first
-    )
+    if integrity:
+        istate = ca.if_else(law.is_finite(istate), istate, 0)
+        check = _integrity_filters(istate, old, c, sx, sy, current, p, first)
+        theta, flat, centroid, restarted = (
+            check["theta"],
+            check["flat"],
+            check["centroid"],
+            check["restarted"],
+        )
+    else:
+        theta, flat, centroid, restarted = field_filter()(
+            old["theta"], old["covariance"], old["centroid"], c, sx, sy, current, p, first
+        )
     # 2. the estimated curve: the level error at the centroid (of the mean reading, which the
     # footprint term makes of the centroid's value), the gradient there, its reliability, and the
     # curve's curvature (it sets the speed, the arcs and the course's feed-forward)
@@ -666,8 +896,34 @@ def robust_tick() -> ca.Function:
     out_mode = ca.if_else(valid, new_mode, MODE_INVALID)
     reference = pose[0:2] - distance * normal
     zero2 = ca.DM.zeros(2, 1)
+    extra, extra_names = [], []
+    if integrity:
+        # the reported mode: track only while following the curve, consistent and on it
+        following = new_mode == MODE_TRACK
+        consistent = check["consistency"] <= par["consistent_threshold"]
+        on_curve = ca.fabs(distance) < par["track_distance"]
+        honest = ca.logic_and(following, ca.logic_and(consistent, on_curve))
+        honest_time = ca.if_else(honest, ca.if_else(first, 0, istate[INTEGRITY["honest_time"]]) + period, 0)
+        claim = ca.logic_and(honest, honest_time >= par["confirm_time"] - 1e-9)
+        reported = ca.if_else(
+            following,
+            ca.if_else(claim, MODE_TRACK, ca.if_else(consistent, MODE_APPROACH, MODE_DEGRADED)),
+            new_mode,
+        )
+        out_mode = ca.if_else(valid, reported, MODE_INVALID)
+        values = {**check["next"], "honest_time": honest_time}
+        istate_next = ca.vertcat(*[values[name] for name, _ in _INTEGRITY_LAYOUT])
+        istate_next = ca.if_else(valid, istate_next, istate)
+        extra = [
+            istate_next,
+            ca.if_else(valid, check["use"], ca.DM.zeros(4, 1)),
+            ca.if_else(valid, check["isolated"], 0),
+            ca.if_else(valid, check["consistency"], 0),
+            ca.if_else(valid, check["noise"], 0),
+        ]
+        extra_names = ["integrity_next", "sensor_ok", "isolated", "consistency", "noise"]
     return ca.Function(
-        "robust_tick",
+        "integrity_tick" if integrity else "robust_tick",
         symbols,
         [
             ca.if_else(valid, command[0], 0),
@@ -682,8 +938,11 @@ def robust_tick() -> ca.Function:
             out_mode,
             ca.if_else(valid, distance, 0),
             next_state,
+            *extra,
         ],
-        ["c", "sensor_x", "sensor_y", "pose", "speed", "shaft", "current", "state", "p"],
+        ["c", "sensor_x", "sensor_y", "pose", "speed", "shaft", "current", "state"]
+        + (["integrity"] if integrity else [])
+        + ["p"],
         [
             "n_port",
             "n_stbd",
@@ -697,14 +956,15 @@ def robust_tick() -> ca.Function:
             "mode",
             "distance",
             "state_next",
+            *extra_names,
         ],
     )
 
 
 def variable_rows() -> list[dict]:
-    """The Controller FMU's rows for the robust variant (``models/controller/model.toml``,
-    ``variables_from``): its state vector (size :data:`STATE_SIZE`, layout :data:`STATE`) and the
-    estimated distance to the curve."""
+    """The Controller FMU's rows for the robust and integrity variants (``models/controller/model.toml``,
+    ``variables_from``): the state vectors (:data:`STATE`, :data:`INTEGRITY`), the estimated distance
+    to the curve and the integrity outputs."""
     layout = ", ".join(f"{name} {s.start + 1}-{s.stop}" for name, s in STATE.items())
     return [
         {
@@ -719,5 +979,39 @@ def variable_rows() -> list[dict]:
             "unit": "m",
             "description": "robust variant: estimated distance of the offset point to the level curve "
             "(positive inside; 0 for the other variants)",
+        },
+        {
+            "name": "integrity_state",
+            "causality": "local",
+            "size": INTEGRITY_SIZE,
+            "description": "integrity variant's own state (plumecosim.physics.robust.INTEGRITY): "
+            + ", ".join(f"{name} {s.start + 1}-{s.stop}" for name, s in INTEGRITY.items()),
+        },
+        {
+            "name": "sensor_ok",
+            "causality": "output",
+            "type": "Boolean",
+            "size": 4,
+            "description": "integrity variant: true while reading i is fused (false: isolated as failed; "
+            "true for the other variants)",
+        },
+        {
+            "name": "isolated_sensor",
+            "causality": "output",
+            "type": "Integer",
+            "description": "integrity variant: the fluorometer 1-4 isolated as failed, 0 none",
+        },
+        {
+            "name": "consistency",
+            "causality": "output",
+            "unit": "1",
+            "description": "integrity variant: windowed normalised innovation squared of the fused readings "
+            "per degree of freedom (about 1 while the filter's model holds)",
+        },
+        {
+            "name": "noise_estimate",
+            "causality": "output",
+            "unit": "ppb",
+            "description": "integrity variant: the readings' noise standard deviation the filter uses",
         },
     ]
