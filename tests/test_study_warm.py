@@ -25,8 +25,14 @@ TESTS = Path(__file__).parent
 PYTHON = sys.executable
 
 
-def _metrics_without_wall_time(metrics: dict) -> dict:
-    return {k: v for k, v in metrics.items() if "wall" not in k and "real_time" not in k}
+def _metrics_without_wall_time(metrics: dict) -> str:
+    """The metrics but the wall-clock ones, as JSON text (a NaN, e.g. a lock never reached, equals
+    itself there)."""
+    import json
+
+    return json.dumps(
+        {k: v for k, v in metrics.items() if "wall" not in k and "real_time" not in k}, sort_keys=True
+    )
 
 
 def test_a_run_restored_from_the_spin_up_state_equals_a_fresh_one_bit_for_bit(fmus: Path, tmp_path: Path):
