@@ -12,6 +12,7 @@ from scipy.stats import binom
 
 from plumecosim.mission.scenario import run_scenario
 from plumecosim.mission.spec import load_spec
+from plumecosim.runtime.system import apply_overrides, load_system, with_events
 from plumecosim.schema import ConfigError
 from plumecosim.studies.search import certify, clopper_pearson, falsify
 from plumecosim.studies.space import load_space
@@ -32,6 +33,8 @@ def test_shipped_spaces_load_and_decode_inside_their_ranges(fmus: Path) -> None:
             stop = space.stop_of(point.values)
             for event in point.events:
                 assert space.base["experiment.start"] <= event["time"] < stop
+            system = apply_overrides(load_system(space.scenario), list(point.overrides))
+            assert len(with_events(system, list(point.events)).events) == len(point.events)  # it runs
         assert space.decode(space.sample(1)[0]) == space.decode(space.sample(1)[0])  # seeded
 
 
@@ -67,6 +70,10 @@ def test_the_wide_space_faults_a_share_of_the_worlds_as_its_file_says(fmus: Path
         (
             HEAD + '[fault]\nprobability = 0.3\nkinds = ["dead", "melted"]\n',
             "fault.kinds",
+        ),
+        (
+            HEAD + '[fault]\nprobability = 0.3\ntarget = "sensor.c_mea[{{i}}]"\n',
+            "a world of this space cannot run",
         ),
     ],
 )

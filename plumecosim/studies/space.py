@@ -241,7 +241,7 @@ class Space:
             elif kind == "drift":
                 event |= {"action": "offset", "value": 0.0, "rate": draw("fault.size", fault["drift_rate"])}
             else:
-                period = draw("fault.size", fault["period"])
+                period = max(step, round(draw("fault.size", fault["period"]) / step) * step)
                 duty = fault["duty"][0] + coordinate["fault.start"] * (fault["duty"][1] - fault["duty"][0])
                 event |= {"action": "intermittent", "value": 0.0, "period": period, "duty": duty}
             events.append(event)
@@ -338,10 +338,45 @@ def load_space(path: str | Path, overrides: list[str] = ()) -> Space:
     from plumecosim.mission.spec import load_spec
 
     load_spec(spec_path)  # its errors now, not in every run
-    return Space(
+    space = Space(
         path, head["name"], scenario, spec_path, tuple(fixed), head["seed"], head["time_limit"],
         head["description"], parameters, tables, base,
     )  # fmt: skip
+    _check_worlds(space, system)
+    return space
+
+
+def _check_worlds(space: Space, system) -> None:
+    """Decode the cube's corners and centre (every fault kind at each) and check their overrides and
+    events against the scenario, so that a space whose worlds cannot run fails here, not in every run.
+
+    Raises
+    ------
+    ConfigError
+        Naming the space file and what its world got wrong.
+    """
+    from plumecosim.runtime.system import SystemFileError, apply_overrides, with_events
+
+    names = space.dimensions
+    corners = [np.zeros(len(names)), np.full(len(names), 0.5), np.ones(len(names)) - 1e-12]
+    points = []
+    for corner in corners:
+        if "fault.occurs" in names:
+            for k in range(len(space.tables["fault"]["kinds"])):
+                u = corner.copy()
+                u[names.index("fault.occurs")] = 0.0
+                u[names.index("fault.kind")] = (k + 0.5) / len(space.tables["fault"]["kinds"])
+                points.append(u)
+        points.append(corner)
+    for u in points:
+        point = space.decode(u)
+        try:
+            with_events(
+                apply_overrides(system, [o for o in point.overrides if o not in space.overrides]),
+                list(point.events),
+            )
+        except SystemFileError as error:
+            raise ConfigError(f"{space.path}: a world of this space cannot run: {error}") from None
 
 
 def _middle(spec: Any) -> Any:
