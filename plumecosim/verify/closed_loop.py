@@ -29,9 +29,9 @@ def check_closed_loop(config: VerifyConfig, plume: SteadySource | GaussianPuff) 
     for variant in config.law_variants:
         loop = ClosedLoop(config, plume, variant)
         per_point, all_ok, worst = [], True, -math.inf
-        for point in points:
-            s = loop.operating_point(point, config.time)
-            converged = loop.converged
+        states, converged_at = loop.operating_points(points, config.time)
+        for point, s, converged in zip(points, states, converged_at, strict=True):
+            converged = bool(converged)
             _, grad, _ = plume.sample(point[0], point[1], config.time)
             modes = named_modes(loop.jacobian(s, config.time), grad)
             ok, rows = judge(modes, continuous_verdict)
@@ -78,8 +78,9 @@ def discrete_ok(
 ) -> tuple[bool, float]:
     """Whether one sampled period is stable at every state, and the largest judged ``|mu|``."""
     worst, ok = 0.0, True
-    for s, grad in zip(states, grads, strict=True):
-        s = loop.operating_point(s[0:2], t, period, start=s, iterations=10)  # the sampled law's heading
+    starts = np.asarray(states, float)
+    solved, _ = loop.operating_points(starts[:, 0:2], t, period, starts, iterations=10)  # the sampled heading
+    for s, grad in zip(solved, grads, strict=True):
         point_ok, rows = judge(named_modes(loop.step_jacobian(s, t, period), grad), discrete_verdict)
         ok &= point_ok
         worst = max([worst] + [r["abs"] for r in rows if r["mode"] != FREE_MODE])
@@ -99,7 +100,7 @@ def check_sampled_loop(config: VerifyConfig, plume: SteadySource | GaussianPuff)
     }
     for variant in config.law_variants:
         loop = ClosedLoop(config, plume, variant)
-        states = [loop.operating_point(pt, config.time) for pt in points]
+        states = list(loop.operating_points(points, config.time)[0])
         grads = [plume.sample(pt[0], pt[1], config.time)[1] for pt in points]
         ok_cfg, radius = discrete_ok(loop, states, grads, period, config.time)
         # the edge and the curve on every third point of the verdict's (8 of 24 by default)

@@ -235,26 +235,84 @@ class ClosedLoop:
         if not (the printed law, whose vessel chases a point ``l0`` behind ``z``, has no settled point)
         the last iterate is returned.
         """
-        _, grad, _ = self.plume.sample(point[0], point[1], t)
-        normal = grad / np.linalg.norm(grad)
+        states, converged = self.operating_points(
+            np.asarray(point, float)[None],
+            t,
+            period,
+            None if start is None else np.asarray(start)[None],
+            iterations,
+        )
+        self.converged = bool(converged[0])
+        return states[0]
+
+    def level_errors(self, states: np.ndarray, t: float) -> np.ndarray:
+        """:meth:`level_error` of each of ``states`` (n, 7): one sample of the plume and one mapped call of
+        the estimator for all of them."""
+        n = len(states)
+        cos, sin, l0 = np.cos(states[:, 4:5]), np.sin(states[:, 4:5]), parameter(self.p, "l0")
+        ox, oy = self.offsets
+        x = states[:, 0:1] - l0 * cos + cos * ox - sin * oy
+        y = states[:, 1:2] - l0 * sin + sin * ox + cos * oy
+        c, _, _ = self.plume.sample(x, y, t)
+        c_hat, grad, _, centre, _ = self.estimator.map(n)(c.T, x.T, y.T, parameter(self.p, "law_variant"))
+        c_hat, grad, centre = np.asarray(c_hat).ravel(), np.asarray(grad), np.asarray(centre)
+        return c_hat + np.sum(grad * (states[:, 2:4].T - centre), axis=0) - parameter(self.p, "c0")
+
+    def limited_commands(self, states: np.ndarray, t: float, period: float | None = None) -> np.ndarray:
+        """:meth:`limited_command` of each of ``states`` (n, 7), in one mapped call."""
+        n = len(states)
+        sensors = np.array([self.sensors(s) for s in states])
+        c, _, _ = self.plume.sample(sensors[:, :4], sensors[:, 4:], t)
+        if period is None:
+            u_r = np.asarray(self.functions["rhs"].map(n)(states.T, c.T, self.current, self.p)[3]).T
+        else:
+            p = self.p.copy()
+            p[law.PARAMETER_NAMES.index("control_period")] = period
+            u_r = np.asarray(self.functions["sampled_command"].map(n)(states.T, c.T, self.current, p)[0]).T
+        norm, limit = np.linalg.norm(u_r, axis=1), parameter(self.p, "ur_max")
+        scale = np.where(norm > 0, np.minimum(1.0, limit / np.where(norm > 0, norm, 1.0)), 1.0)
+        return u_r * scale[:, None]
+
+    def operating_points(
+        self,
+        points: np.ndarray,
+        t: float,
+        period: float | None = None,
+        starts: np.ndarray | None = None,
+        iterations: int = 50,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`operating_point` at each of ``points`` (n, 2), solved side by side (each point takes
+        the same iterations as alone and stops when it has converged): the states (n, 7) and whether
+        each converged."""
+        points = np.asarray(points, float)
+        _, grad, _ = self.plume.sample(points[:, 0], points[:, 1], t)
+        normal = grad / np.linalg.norm(grad, axis=1, keepdims=True)
         sign = -1.0 if parameter(self.p, "law_variant") < 0.5 else 1.0  # derived: A^T g, printed: A g
-        s = np.array([*point, *point, math.atan2(sign * normal[0], -sign * normal[1]), 0.0, 0.0])
-        if start is not None:
-            s = np.array(start, float)
-        shift = np.r_[normal, normal, 0.0, 0.0, 0.0] * 1e-6
+        if starts is None:
+            heading = np.arctan2(sign * normal[:, 0], -sign * normal[:, 1])
+            s = np.column_stack([points, points, heading, np.zeros(len(points)), np.zeros(len(points))])
+        else:
+            s = np.array(starts, float)
+        direction = np.hstack([normal, normal])
+        shift = np.hstack([direction, np.zeros((len(points), 3))]) * 1e-6
+        active, converged = np.ones(len(points), bool), np.zeros(len(points), bool)
         for _ in range(iterations):
+            idx = np.flatnonzero(active)
             for _ in range(3):
-                error = self.level_error(s, t)
-                slope = (self.level_error(s + shift, t) - error) / 1e-6
-                s[0:4] -= error / slope * np.r_[normal, normal]
-            s[5:7] = self.limited_command(s, t, period)
-            turn = math.remainder(math.atan2(s[6], s[5]) - s[4], 2 * math.pi)
-            s[4] += turn
-            self.converged = abs(turn) < 1e-10 and abs(self.level_error(s, t)) < 1e-9
-            if self.converged:
+                both = self.level_errors(np.vstack([s[idx], s[idx] + shift[idx]]), t)
+                error, shifted = both[: len(idx)], both[len(idx) :]
+                slope = (shifted - error) / 1e-6
+                s[idx, 0:4] -= (error / slope)[:, None] * direction[idx]
+            s[idx, 5:7] = self.limited_commands(s[idx], t, period)
+            turn = np.remainder(np.arctan2(s[idx, 6], s[idx, 5]) - s[idx, 4] + math.pi, 2 * math.pi) - math.pi
+            s[idx, 4] += turn
+            done = (np.abs(turn) < 1e-10) & (np.abs(self.level_errors(s[idx], t)) < 1e-9)
+            converged[idx] = done
+            active[idx[done]] = False
+            if not active.any():
                 break
-        s[5:7] = self.limited_command(s, t, period)
-        return s
+        s[:, 5:7] = self.limited_commands(s, t, period)
+        return s, converged
 
     def command(self, s: np.ndarray, t: float, period: float | None = None) -> np.ndarray:
         """The law's ``u_r`` in state ``s`` (continuous, or with ``period`` as the sampled tick makes it)."""

@@ -86,8 +86,7 @@ def check_observability(config: VerifyConfig, plume: SteadySource | GaussianPuff
         loop = ClosedLoop(config, plume, variant)
         rhs = loop.functions["rhs"]
         command_gain, sampled_gain, filtered_gain, grad_error = 0.0, 0.0, 0.0, 0.0
-        for point in points:
-            s = loop.operating_point(point, config.time)
+        for s in loop.operating_points(points, config.time)[0]:
             c, _ = loop.readings(s, config.time)
             continuous, sampled, filtered = loop.functions["command_jac"](s, c, loop.current, loop.p)
             command_gain = max(command_gain, float(np.linalg.norm(np.asarray(continuous), 2)))

@@ -160,14 +160,18 @@ class VesselLoop:
         jac[_READINGS, _READINGS] += self.decay * np.eye(4)
         return jac
 
-    def operating_point(self, point: np.ndarray, t: float, iterations: int = 30) -> np.ndarray:
+    def operating_point(
+        self, point: np.ndarray, t: float, iterations: int = 30, kinematic: tuple | None = None
+    ) -> np.ndarray:
         """The steady patrol near ``point``: positions, heading and filter from the kinematic loop's
-        sampled operating point, the readings at the field's values there, then the vessel's speeds,
-        shaft speeds and the controller's integrators and shaft models where one period leaves them
-        unchanged with the positions frozen (Newton on :meth:`step`). :attr:`converged` tells whether
-        the kinematic point converged and this residual fell below 1e-10."""
-        kinematic = self.kinematic.operating_point(point, t, self.period)
-        kinematic_converged = self.kinematic.converged
+        sampled operating point (or ``kinematic``, its state and whether it converged, solved before),
+        the readings at the field's values there, then the vessel's speeds, shaft speeds and the
+        controller's integrators and shaft models where one period leaves them unchanged with the
+        positions frozen (Newton on :meth:`step`). :attr:`converged` tells whether the kinematic point
+        converged and this residual fell below 1e-10."""
+        if kinematic is None:
+            kinematic = (self.kinematic.operating_point(point, t, self.period), self.kinematic.converged)
+        kinematic, kinematic_converged = kinematic
         surge = float(np.hypot(kinematic[5], kinematic[6]))
         v = self.vessel
         thrust = (v["damping_x_linear"] + v["damping_x_quadratic"] * surge) * surge
@@ -191,8 +195,9 @@ def _stable_everywhere(
     """Whether every judged mode is inside the unit circle at every point; the largest judged
     ``|mu|``, the modes at the worst point and whether every operating point converged."""
     ok, worst, worst_modes, converged = True, 0.0, [], True
-    for point in points:
-        s = loop.operating_point(point, t)
+    kinematic, kinematic_converged = loop.kinematic.operating_points(points, t, loop.period)
+    for point, start, start_converged in zip(points, kinematic, kinematic_converged, strict=True):
+        s = loop.operating_point(point, t, kinematic=(start, bool(start_converged)))
         converged &= loop.converged
         grad = loop.plume.sample(point[0], point[1], t)[1]
         modes = named_modes(loop.step_jacobian(s, t), grad, VESSEL_MODE_NAMES)
