@@ -296,6 +296,12 @@ PARAMETERS: dict[str, tuple[float, str, str]] = {
         "integrity: a reading is a fault candidate when every filter that fuses it disagrees with its "
         "readings this many times more than the filter blind to it (and more than 1.3)",
     ),
+    "bank_time": (
+        1.0,
+        "s",
+        "integrity: how long a reading must stay the best fault candidate on the bank's agreement alone "
+        "(isolation_ratio; isolate_time on its residual or when flat)",
+    ),
     "flat_ratio": (
         0.05,
         "1",
@@ -308,6 +314,13 @@ PARAMETERS: dict[str, tuple[float, str, str]] = {
         "integrity: an isolated reading is taken back when its windowed residual stays below this ...",
     ),
     "recover_time": (3.0, "s", "integrity: ... for this long"),
+    "noise_window": (
+        10.0,
+        "s",
+        "integrity: the readings' noise is estimated from the main filter's innovations over this time "
+        "(covariance matching; it starts at kf_noise; 0: kf_noise, fixed)",
+    ),
+    "noise_min": (0.05, "ppb", "integrity: the least noise estimate"),
     "track_distance": (
         0.5,
         "m",
@@ -399,9 +412,12 @@ PARAMETER_LIMITS: dict[str, str | tuple[tuple[int, str], ...]] = {
     "consistent_threshold": "positive",
     "isolate_time": "nonnegative",
     "isolation_ratio": "positive",
+    "bank_time": "nonnegative",
     "flat_ratio": "nonnegative",
     "recover_threshold": "positive",
     "recover_time": "nonnegative",
+    "noise_window": "nonnegative",
+    "noise_min": "positive",
     "track_distance": "positive",
 }
 

@@ -270,9 +270,18 @@ def field_filter(masked: bool = False) -> ca.Function:
         return ca.Function(
             "masked_field_filter",
             [theta, flat, centroid_old, c, sx, sy, current, p, first, use, noise_std],
-            [theta_next, _pack_covariance(covariance_next), centroid, restart, consistency, residual, raw],
+            [
+                theta_next,
+                _pack_covariance(covariance_next),
+                centroid,
+                restart,
+                consistency,
+                residual,
+                raw,
+                spread,
+            ],
             [*names_in, "use", "noise"],
-            [*names_out, "nis", "residual", "innovation"],
+            [*names_out, "nis", "residual", "innovation", "spread"],
         )
     return ca.Function(
         "field_filter",
@@ -499,7 +508,7 @@ def _integrity_filters(istate: ca.SX, old: dict, c, sx, sy, current, p: ca.SX, f
     io = {name: istate[s] for name, s in INTEGRITY.items()}
     period = par["control_period"]
     smooth = -ca.expm1(-period / ca.fmax(par["integrity_window"], 1e-9))
-    noise = par["kf_noise"]
+    noise = ca.if_else(ca.logic_or(first, io["noise"] <= 0), par["kf_noise"], io["noise"])
     masked = field_filter(masked=True)
     nt, nc = _N_THETA, len(_TRIANGLE)
     bank_old, bank_theta, bank_cov, blind, own = [], [], [], [], []
@@ -508,7 +517,7 @@ def _integrity_filters(istate: ca.SX, old: dict, c, sx, sy, current, p: ca.SX, f
         use[j] = 0
         theta_j, cov_j = io["bank_theta"][j * nt : (j + 1) * nt], io["bank_covariance"][j * nc : (j + 1) * nc]
         bank_old.append((theta_j, cov_j))
-        theta_j, cov_j, _, _, nis_j, residual_j, _ = masked(
+        theta_j, cov_j, _, _, nis_j, residual_j, _, _ = masked(
             theta_j, cov_j, old["centroid"], c, sx, sy, current, p, first, use, noise
         )
         bank_theta.append(theta_j)
@@ -552,6 +561,9 @@ def _integrity_filters(istate: ca.SX, old: dict, c, sx, sy, current, p: ca.SX, f
     isolated_agrees = ca.dot(onehot, candidate)
     held = ca.logic_and(best > 0.5, best == io["candidate"])
     candidate_time = ca.if_else(best > 0.5, ca.if_else(held, io["candidate_time"] + period, period), 0)
+    # the bank's agreement alone is weaker evidence than a residual or a flat reading: held longer
+    chosen_strong = ca.dot(ca.vertcat(*[best == j + 1 for j in range(4)]), ca.logic_or(residual_test, flat))
+    needed = ca.if_else(chosen_strong, par["isolate_time"], par["bank_time"])
     # another reading replaces the isolated one only when the isolated one is no longer a candidate
     # and the filter blind to the other agrees better with its readings
     better_than_isolated = ca.logic_or(
@@ -559,7 +571,7 @@ def _integrity_filters(istate: ca.SX, old: dict, c, sx, sy, current, p: ca.SX, f
     )
     switch = ca.logic_and(
         ca.logic_and(best > 0.5, best != isolated),
-        ca.logic_and(better_than_isolated, candidate_time >= par["isolate_time"] - 1e-9),
+        ca.logic_and(better_than_isolated, candidate_time >= needed - 1e-9),
     )
     agrees = ca.logic_and(
         ca.logic_and(isolated > 0.5, ca.dot(onehot, blind_w) < par["recover_threshold"]),
@@ -575,10 +587,18 @@ def _integrity_filters(istate: ca.SX, old: dict, c, sx, sy, current, p: ca.SX, f
     chosen = ca.vertcat(*[best == j + 1 for j in range(4)])
     theta_old = ca.if_else(switch, _select(chosen, [b[0] for b in bank_old]), old["theta"])
     cov_old = ca.if_else(switch, _select(chosen, [b[1] for b in bank_old]), old["covariance"])
-    theta, flat, centroid, restarted, nis, _, _ = masked(
+    theta, flat, centroid, restarted, nis, _, raw, spread = masked(
         theta_old, cov_old, old["centroid"], c, sx, sy, current, p, first, use, noise
     )
     dof = ca.sum1(use)
+    # the readings' noise, by covariance matching: E[innovation_i^2] = h_i P h_i^T + noise^2 for a
+    # fused reading; each tick's excess clipped at 9 (noise^2 + h_i P h_i^T) (a fault not yet
+    # isolated moves it little), averaged over noise_window, at least noise_min
+    clipped = ca.fmin(raw**2 - spread, 9 * (noise**2 + spread))
+    excess = ca.dot(use, clipped) / ca.fmax(dof, 1)
+    adapt = ca.if_else(par["noise_window"] > 0, -ca.expm1(-period / ca.fmax(par["noise_window"], 1e-9)), 0)
+    noise_next = ca.sqrt(ca.fmax(noise**2 + adapt * (excess - noise**2), par["noise_min"] ** 2))
+    noise_next = ca.if_else(par["noise_window"] > 0, noise_next, par["kf_noise"])
     consistency = ca.if_else(
         first,
         1,
@@ -593,7 +613,7 @@ def _integrity_filters(istate: ca.SX, old: dict, c, sx, sy, current, p: ca.SX, f
         "use": use,
         "isolated": isolated_next,
         "consistency": consistency,
-        "noise": noise,
+        "noise": noise_next,
         "next": {
             "bank_theta": ca.vertcat(*bank_theta),
             "bank_covariance": ca.vertcat(*bank_cov),
@@ -604,7 +624,7 @@ def _integrity_filters(istate: ca.SX, old: dict, c, sx, sy, current, p: ca.SX, f
             "candidate": best,
             "candidate_time": candidate_time,
             "recover_time": recover_time,
-            "noise": noise,
+            "noise": noise_next,
             "previous": c,
             "flat": flat_w,
         },
