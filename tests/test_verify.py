@@ -205,10 +205,9 @@ def test_main_strict_exit_status(tmp_path: Path, capsys: pytest.CaptureFixture) 
     assert cli_main(["verify", str(printed), "--strict", "--json", "--out", str(tmp_path / "p")]) == 1
     printed_out = capsys.readouterr()
     assert json.loads(printed_out.out)["passed"] is False
-    # a progress line per check on stderr, none with -q
-    assert [line for line in printed_out.err.splitlines() if "verify: check" in line][-1].endswith(
-        "5/5: vessel_loop"
-    )
+    # a progress line per check on stderr, and one with its verdict; none with -q
+    lines = [line for line in printed_out.err.splitlines() if "verify: check" in line]
+    assert lines[-2].endswith("5/5: vessel_loop ...") and lines[-1].endswith("5/5: vessel_loop: FAIL")
     assert cli_main(["verify", str(printed), "-q", "--out", str(tmp_path / "q")]) == 1
     assert "check" not in capsys.readouterr().err
     derived = tmp_path / "derived.json"  # k2 below check 5's edge: every check passes
@@ -265,3 +264,73 @@ def test_main_set_reaches_check_5(tmp_path: Path, capsys: pytest.CaptureFixture)
     assert json.loads(capsys.readouterr().out)["vessel_loop"]["passed"] is True
     assert cli_main(["verify", *args, "--set", "controller.k3=1"]) == 2
     assert "unknown controller parameter 'k3'" in capsys.readouterr().err
+
+
+def test_a_scenario_feature_no_model_has_is_not_covered(fmus: Path) -> None:
+    """A turning current and the vessel's stirring are features of the scenario: the robust variant's
+    check 5 models the stirring and not the turn, checks 2-3 model neither; a scenario without the turn
+    is covered by check 5."""
+    from plumecosim.verify.coverage import coverage
+
+    scenarios = Path(__file__).resolve().parent.parent / "scenarios"
+    config = load_config(
+        scenarios / "paper_case1.toml", ["controller=robust", "plume.current_turn_rate=0.01"]
+    )
+    assert config.features["turning_current"] == {"rate_rad_s": 0.01}
+    assert config.features["sensor_noise"] == {"std_ppb": 0.5, "filter_told_ppb": 0.5}  # kf_noise
+    assert config.noise_std == 0.5  # check 4 at the scenario's noise
+    check5 = coverage("vessel_loop", "robust", config.features)
+    assert not check5["covered"] and check5["missing"] == ["turning_current"]
+    assert "vessel_stirring" in check5["includes"]
+    assert {"vessel_stirring", "turning_current"} <= set(
+        coverage("closed_loop", "robust", config.features)["missing"]
+    )
+    plain = load_config(scenarios / "paper_case1.toml", ["controller=robust"])
+    assert coverage("vessel_loop", "robust", plain.features)["covered"]
+    jacobi = load_config(scenarios / "paper_case1.toml", ["controller=robust", "experiment.scheme=jacobi"])
+    assert coverage("vessel_loop", "robust", jacobi.features)["covered"]
+    reordered = load_config(
+        scenarios / "paper_case1.toml",
+        ["controller=robust", 'experiment.order=["controller", "usv", "plume", "sensor"]'],
+    )
+    assert coverage("vessel_loop", "robust", reordered.features)["missing"] == ["coupling_delay"]
+
+
+def test_not_covered_passes_but_strict_fails(
+    fmus: Path, tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    """Case 1 with the paper's law below check 5's edge (k2 = 0.5): no check fails, but no check's model
+    has the scenario's noise, calibration errors or stirring: every check is NOT COVERED, named on the
+    console, with a coverage line per check in report.md and verify.json; exit 0, and 1 with --strict."""
+    scenario = Path(__file__).resolve().parent.parent / "scenarios" / "paper_case1.toml"
+    args = ["verify", str(scenario), "--set", "controller.k2=0.5", "--out", str(tmp_path / "v")]
+    assert cli_main(args) == 0
+    out = capsys.readouterr()
+    assert out.out.startswith("verify: NOT COVERED; not covered: level_set (omits sensor_noise")
+    assert "check 5/5: vessel_loop: NOT COVERED (model omits: sensor_noise" in out.err
+    data = json.loads((tmp_path / "v" / "verify.json").read_text())
+    assert data["verdict"] == "NOT COVERED" and data["failed"] == [] and data["passed"] is True
+    assert set(data["not_covered"]) == set(CHECKS)
+    assert "vessel_stirring" in data["vessel_loop"]["coverage"]["missing"]
+    report = (tmp_path / "v" / "report.md").read_text()
+    assert "- vessel_loop: **NOT COVERED**; coverage: includes none of them; omits sensor_noise" in report
+    assert cli_main([*args, "--strict", "-q"]) == 1
+
+
+def test_continuous_source_in_a_turning_current_solves_the_pde() -> None:
+    """The continuous source whose current turns (Case 2's 0.005 rad/s, from the run's start, spin-up
+    included): c_t by central differences in time equals k lap c - v(t).grad c to 1e-6 relative at
+    points about its 40 ppb curve, and with a vanishing turn it is the steady current's source (1e-9)."""
+    from plumecosim.physics.plume_exact import ContinuousSource
+
+    turning = ContinuousSource(q=400.0, k=1.2, current=(0.08, -0.06), t_on=-120.0, turn_rate=0.005)
+    points = turning.level_points(40.0, 8, 30.0) * np.array([[1.05], [0.95]]).repeat(4, 0)
+    x, y, dt = points[:, 0], points[:, 1], 1e-3
+    c_t = (turning.concentration(x, y, 30.0 + dt) - turning.concentration(x, y, 30.0 - dt)) / (2 * dt)
+    np.testing.assert_allclose(
+        turning.time_derivative(x, y, 30.0), c_t, rtol=1e-6, atol=1e-6 * np.abs(c_t).max()
+    )
+    assert turning.current_at(0.0) == pytest.approx([0.08, -0.06])
+    steady = ContinuousSource(q=400.0, k=1.2, current=(0.08, -0.06), t_on=-120.0)
+    still = ContinuousSource(q=400.0, k=1.2, current=(0.08, -0.06), t_on=-120.0, turn_rate=1e-12)
+    np.testing.assert_allclose(still.concentration(x, y, 30.0), steady.concentration(x, y, 30.0), rtol=1e-9)

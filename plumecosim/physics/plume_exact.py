@@ -79,10 +79,14 @@ class _Transient:
         """``c`` at points ``(x, y)`` and time ``t`` (ppb)."""
         return self.sample(x, y, t)[0]
 
+    def current_at(self, t: float) -> np.ndarray:
+        """The uniform current (m/s) at time ``t``."""
+        return np.asarray(self.current, float)
+
     def time_derivative(self, x: np.ndarray, y: np.ndarray, t: float) -> np.ndarray:
         """``c_t = k lap c - v.grad c`` at points ``(x, y)`` and time ``t`` (ppb/s)."""
         _, grad, hess = self.sample(x, y, t)
-        return self.k * np.trace(hess, axis1=-2, axis2=-1) - grad @ np.asarray(self.current, float)
+        return self.k * np.trace(hess, axis1=-2, axis2=-1) - grad @ self.current_at(t)
 
 
 @dataclass(frozen=True)
@@ -136,9 +140,12 @@ class GaussianPuff(_Transient):
 @dataclass(frozen=True)
 class ContinuousSource(_Transient):
     """A point source releasing ``q`` (ppb.m2/s) since ``t_on`` in a uniform current: the puffs of every
-    instant summed, ``c = int_0^tau q/(4 pi k s) exp(-|d - v s|^2 / (4 k s)) ds``, ``tau = t - t_on``,
-    ``d = x - x_s``. The Plume FMU's spun-up plume (``spinup_time`` = ``-t_on`` at ``t`` = 0) without
-    boundaries or vessel mixing; it grows towards :class:`SteadySource`.
+    instant summed, ``c = int_0^tau q/(4 pi k s) exp(-|d - D(s)|^2 / (4 k s)) ds``, ``tau = t - t_on``,
+    ``d = x - x_s``, ``D(s)`` how far the current carried the puff released ``s`` ago (``v s`` in a
+    steady current). The Plume FMU's spun-up plume (``spinup_time`` = ``-t_on`` at ``t`` = 0) without
+    boundaries or vessel mixing; it grows towards :class:`SteadySource`. ``turn_rate`` (rad/s) turns
+    the current counter-clockwise at constant speed, ``current`` being its value at ``t_turn`` (the
+    Plume FMU's ``current_turn_rate`` from its start time, spin-up included).
 
     The integral is taken over ``log s`` with ``nodes`` Gauss-Legendre points (relative error below
     1e-9 at the distances the checks use, tested against quadrature).
@@ -151,6 +158,28 @@ class ContinuousSource(_Transient):
     y_s: float = 0.0
     t_on: float = 0.0
     nodes: int = 400
+    turn_rate: float = 0.0
+    t_turn: float = 0.0
+
+    def current_at(self, t: float) -> np.ndarray:
+        """The current (m/s) at time ``t``: ``current`` turned by ``turn_rate (t - t_turn)``."""
+        angle = self.turn_rate * (t - self.t_turn)
+        u, v = self.current
+        return np.array(
+            [math.cos(angle) * u - math.sin(angle) * v, math.sin(angle) * u + math.cos(angle) * v]
+        )
+
+    def displacement(self, s: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """How far (m, x and y) the current carried water between ``t - s`` and ``t``, for ages ``s``."""
+        s = np.asarray(s, float)
+        u, v = self.current
+        if self.turn_rate == 0:
+            return s * u, s * v
+        w = self.turn_rate
+        b = w * (t - self.t_turn)
+        a = b - w * s
+        along, across = (np.sin(b) - np.sin(a)) / w, (np.cos(a) - np.cos(b)) / w
+        return along * u - across * v, across * u + along * v
 
     def _ages(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         tau = t - self.t_on
@@ -167,9 +196,9 @@ class ContinuousSource(_Transient):
     def sample(self, x: np.ndarray, y: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(c, grad[..., 2], hessian[..., 2, 2])`` at points ``(x, y)`` and time ``t``."""
         s, weight = self._ages(t)
-        v = np.asarray(self.current, float)
-        wx = (np.asarray(x, float) - self.x_s)[..., None] - s * v[0]  # (..., nodes)
-        wy = (np.asarray(y, float) - self.y_s)[..., None] - s * v[1]
+        carried_x, carried_y = self.displacement(s, t)
+        wx = (np.asarray(x, float) - self.x_s)[..., None] - carried_x  # (..., nodes)
+        wy = (np.asarray(y, float) - self.y_s)[..., None] - carried_y
         two_ks = 2 * self.k * s
         mass = weight * self.q / (4 * math.pi * self.k * s) * np.exp(-(wx**2 + wy**2) / (2 * two_ks))
         per_a = mass / two_ks

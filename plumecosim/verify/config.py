@@ -247,6 +247,9 @@ def config_from_system(system: System) -> dict[str, Any]:
             "t_on": system.start - plume["spinup_time"],
             "nodes": FIELD_NODES,
         }
+        turn = values("plume", ("current_turn_rate",))
+        if turn and turn["current_turn_rate"] != 0:
+            config["plume"] |= {"turn_rate": turn["current_turn_rate"], "t_turn": system.start}
         config["time"] = 0.5 * (system.start + system.stop)
     from plumecosim.verify.coverage import run_conditions, scenario_features
 

@@ -47,6 +47,7 @@ _SCENARIO_LOOP = frozenset(
         "sample_and_hold",
         "current_meter_noise",
         "vessel_stirring",
+        "turning_current",
         "growing_plume",
         "grid_and_transport",
         "coupling_delay",
@@ -134,7 +135,9 @@ def scenario_features(system) -> dict[str, Any]:
         }
     order = tuple(system.order) if system.order else None
     features["coupling_delay"] = {"step_s": system.step, "scheme": system.scheme, "order": order}
-    events = system.data.get("events") if isinstance(system.data, dict) else None
+    events = getattr(system, "events", None) or (
+        system.data.get("events") if isinstance(system.data, dict) else None
+    )
     if events:
         features["events"] = {"count": len(events)}
     return features

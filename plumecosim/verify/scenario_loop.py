@@ -10,7 +10,8 @@ factors), each copy the co-simulation's four parts as the scenario runs them, fr
   with the inputs set before its step (``models/controller/controller.c``: a tick strictly inside a
   step uses the step's inputs; at a tick time the outputs are a preview of the coming tick);
 * the vessel: :func:`plumecosim.physics.usv.usv_step`, the FMU's RK4 sub-steps per macro step;
-* the plume: the exact continuous source (:mod:`plumecosim.physics.plume_exact`) at the run's own
+* the plume: the exact continuous source (:mod:`plumecosim.physics.plume_exact`) in the scenario's
+  current (turning if it turns), at the run's own
   time (it grows), sampled bilinearly between the centres of the scenario's cells as the Plume FMU
   samples (``plume.c``), its transport in the scenario's periods (the field moves on at the period
   whose middle a step reaches), and the vessel's stirring (``vessel_mixing``) as the field's linear
@@ -201,6 +202,18 @@ class ScenarioLoop:
         k = np.where(n > 0, self.vessel["thrust_coeff_forward"], self.vessel["thrust_coeff_reverse"])
         return np.sum(np.abs(k * n * np.abs(n)), axis=1)
 
+    def current_at(self, t: float) -> np.ndarray:
+        """The plume's uniform current at time ``t`` (it turns with ``turn_rate``)."""
+        at = getattr(self.plume, "current_at", None)
+        return np.asarray(at(t), float) if at is not None else self.current
+
+    def carried(self, ages: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """How far the current carried water between ``t - ages`` and ``t`` (m, x and y)."""
+        displacement = getattr(self.plume, "displacement", None)
+        if displacement is not None:
+            return displacement(ages, t)
+        return ages * self.current[0], ages * self.current[1]
+
     def field_time(self, t: float) -> float:
         """The time the Plume FMU's transported field stands at after the macro step ending at ``t``:
         the end of the last transport period whose middle a step has reached (every step without
@@ -240,8 +253,9 @@ class ScenarioLoop:
         h, radius, k = self.run.step, self.run.vessel_mixing_radius, float(self.plume.k)
         tau = t - history.times[:m]  # (M,)
         spread = radius**2 + 4 * k * tau[:, None] + 4 * history.extra[:m]  # (M, B)
-        cx = history.centres[:m, :, 0] + self.current[0] * tau[:, None]
-        cy = history.centres[:m, :, 1] + self.current[1] * tau[:, None]
+        carried_x, carried_y = self.carried(tau, t)
+        cx = history.centres[:m, :, 0] + carried_x[:, None]
+        cy = history.centres[:m, :, 1] + carried_y[:, None]
         rx, ry = x[None] - cx[..., None], y[None] - cy[..., None]  # (M, B, 4)
         spread = spread[..., None]
         amp = radius**2 / spread * np.exp(-(rx**2 + ry**2) / spread)
@@ -278,10 +292,10 @@ class ScenarioLoop:
         )
         return np.maximum(c + np.asarray(run.cal_offset_error), run.detection_limit)
 
-    def current_meter(self, j: int, seeds: np.ndarray) -> np.ndarray:
-        """The current meter's sample ``j`` (B, 2): the current, its bias and noise."""
+    def current_meter(self, j: int, seeds: np.ndarray, current: np.ndarray) -> np.ndarray:
+        """The current meter's sample ``j`` (B, 2): ``current`` (the true one), its bias and noise."""
         run = self.run
-        out = np.tile(self.current + np.asarray(run.current_bias), (len(seeds), 1))
+        out = np.tile(current + np.asarray(run.current_bias), (len(seeds), 1))
         if run.current_noise_std > 0:
             for b, seed in enumerate(seeds):
                 for a, stream in enumerate(_CURRENT_STREAMS):
@@ -331,7 +345,7 @@ class ScenarioLoop:
         lag = c_plume.copy()
         eps = 1e-9 * self.period
         meas = self.fluorometers(lag, 0, seeds)
-        cur = self.current_meter(0, seeds)
+        cur = self.current_meter(0, seeds, self.current_at(t0))
         next_sample, ticks_done = 1, 0
 
         def tick(v: np.ndarray, c: np.ndarray, current: np.ndarray, state: np.ndarray):
@@ -349,7 +363,7 @@ class ScenarioLoop:
         for k in range(n):
             t, t_end = t0 + k * h, t0 + (k + 1) * h
             # usv: the controller's outputs of the previous step (both schemes), the plume's current
-            drive = np.hstack([command, np.tile(self.current, (count, 1))])
+            drive = np.hstack([command, np.tile(self.current_at(t), (count, 1))])
             ves_prev = ves
             ves = np.asarray(vessel_map(ves.T, drive.T, q, h)).T
             if run.vessel_mixing:
@@ -359,6 +373,7 @@ class ScenarioLoop:
             # plume at the vessel's new pose (Jacobi: at the pose before the step)
             c_plume_prev, c_plume = c_plume, plume_out(ves_prev if jacobi else ves, t_end)
             c_true = c_plume_prev if jacobi else c_plume
+            current_true = self.current_at(t if jacobi else t_end)
             # sensor: samples in (t, t + h], the lag advanced to each with c_true held
             lag_time = t
             last = math.floor((t_end - t0) / run.sample_period + 1e-9)
@@ -367,7 +382,7 @@ class ScenarioLoop:
                 lag = self._advance(lag, c_true, instant - lag_time)
                 lag_time = max(lag_time, instant)
                 meas = self.fluorometers(lag, next_sample, seeds)
-                cur = self.current_meter(next_sample, seeds)
+                cur = self.current_meter(next_sample, seeds, current_true)
                 next_sample += 1
             lag = self._advance(lag, c_true, t_end - lag_time)
             # controller: the ticks in [t, t + h) on the inputs set before its step, committed; at a
