@@ -267,24 +267,23 @@ def test_main_set_reaches_check_5(tmp_path: Path, capsys: pytest.CaptureFixture)
 
 
 def test_a_scenario_feature_no_model_has_is_not_covered(fmus: Path) -> None:
-    """A turning current and the vessel's stirring are features of the scenario: the robust variant's
-    check 5 models the stirring and not the turn, checks 2-3 model neither; a scenario without the turn
-    is covered by check 5."""
+    """The fluorometers' drift is a feature of the scenario no check models: the robust variant's check
+    5 models the stirring and the turning current but not the drift, checks 2-3 none of them; without
+    the drift check 5 is covered, under Jacobi too, and not with the controller stepped first."""
     from plumecosim.verify.coverage import coverage
 
     scenarios = Path(__file__).resolve().parent.parent / "scenarios"
-    config = load_config(
-        scenarios / "paper_case1.toml", ["controller=robust", "plume.current_turn_rate=0.01"]
-    )
+    overrides = ["controller=robust", "plume.current_turn_rate=0.01", "sensor.drift_std=0.2"]
+    config = load_config(scenarios / "paper_case1.toml", overrides)
     assert config.features["turning_current"] == {"rate_rad_s": 0.01}
+    assert config.features["sensor_drift"] == {"std_ppb": 0.2}
     assert config.features["sensor_noise"] == {"std_ppb": 0.5, "filter_told_ppb": 0.5}  # kf_noise
     assert config.noise_std == 0.5  # check 4 at the scenario's noise
     check5 = coverage("vessel_loop", "robust", config.features)
-    assert not check5["covered"] and check5["missing"] == ["turning_current"]
-    assert "vessel_stirring" in check5["includes"]
-    assert {"vessel_stirring", "turning_current"} <= set(
-        coverage("closed_loop", "robust", config.features)["missing"]
-    )
+    assert not check5["covered"] and check5["missing"] == ["sensor_drift"]
+    assert {"vessel_stirring", "turning_current"} <= set(check5["includes"])
+    missing = set(coverage("closed_loop", "robust", config.features)["missing"])
+    assert {"vessel_stirring", "turning_current", "sensor_drift"} <= missing
     plain = load_config(scenarios / "paper_case1.toml", ["controller=robust"])
     assert coverage("vessel_loop", "robust", plain.features)["covered"]
     jacobi = load_config(scenarios / "paper_case1.toml", ["controller=robust", "experiment.scheme=jacobi"])
