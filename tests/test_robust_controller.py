@@ -73,20 +73,21 @@ def test_robust_tracks_a_heavier_vessel_with_slower_shafts_than_its_design_model
 
 
 def test_verify_states_the_heavier_vessels_margin(fmus: Path) -> None:
-    """verify on the heavier vessel with the slower shafts (as above): every check passes (80 of 80
-    starts) and its scheduled gains can grow by x2.48 before the loop from an approach weaves (x2.38
-    for the design vessel); at half the gains an approach does not settle within 60 s. The runs
-    confirm it (above: 0.17 m mean)."""
+    """verify on the heavier vessel with the slower shafts (as above), under Case 1's conditions (noise,
+    calibration errors, stirring; the scenario loop): check 5 passes and covers the scenario, its
+    scheduled gains can grow by x1.5 before the loop weaves (measured: yaw-rate oscillation 0.048 rad/s
+    at x1.5, 0.054 at x1.55; x1.31 for the design vessel); check 7 fails: 78 of 80 starts settle
+    (measured; two starts 6 m outside the curve at rest end 0.52 m off it or weaving at 0.052 rad/s)."""
     config = load_config(
         SCENARIOS / "paper_case1.toml",
         ["controller=robust", "usv.mass_payload=46.4", "usv.propeller_time_constant=2.0"],
     )
-    config.variants = (2,)
     results = run_verify(config)
-    assert all(results[name]["passed"] for name in results["checks"])
-    vessel = results["vessel_loop"]["variants"]["robust"]
-    assert 2.0 < vessel["gain_factor_edge"] < 4.0
-    assert vessel["radius_curve"]["spectral_radius"][0] == float("inf")
+    vessel = results["vessel_loop"]
+    assert vessel["verdict"] == "PASS" and vessel["coverage"]["covered"]
+    assert 1.3 < vessel["variants"]["robust"]["gain_factor_edge"] < 1.8
+    roa = results["region_of_attraction"]
+    assert roa["coverage"]["covered"] and 70 <= roa["converged"] < roa["starts"] == 80
 
 
 def test_robust_tracks_in_three_times_the_current(tmp_path: Path, fmus: Path) -> None:
@@ -127,18 +128,45 @@ def test_robust_path_is_a_property_of_the_system_not_of_the_master(tmp_path: Pat
     assert _distance_to_path(arc("jacobi", 20, 58), arc("gauss-seidel", 15, 60)).max() < 0.3
 
 
-@pytest.mark.parametrize("case", ["paper_case1", "paper_case2"])
-def test_verify_passes_every_check_of_the_robust_controller(fmus: Path, case: str) -> None:
-    """verify on each case with ``controller=robust``, its own checks only (``variants = (2,)``; the
-    paper's variants are checked in test_verify): the five checks from its loops, the ISS
-    bound within the lookahead and the region of attraction, on the scenario's spun-up plume at mid-run (80 of
-    80 starts measured on both; the growing plume's curve leaves the guidance 0.12 / 0.15 m behind,
-    check 1's tolerance 0.2 m)."""
+@pytest.mark.parametrize(("case", "edge", "settled"), [("paper_case1", 1.31, 79), ("paper_case2", 1.09, 80)])
+def test_verify_of_the_robust_controller_under_the_cases_conditions(
+    fmus: Path, case: str, edge: float, settled: int
+) -> None:
+    """verify on each case with ``controller=robust`` (its own checks, ``variants = (2,)``): check 5's
+    and check 7's loop covers the scenario (noise and its seeds, calibration, sample-and-hold, the
+    master's exchange, the growing plume, the stirring, Case 2's turning current); check 5 passes,
+    with the largest gain factor that does not weave measured x1.31 on Case 1 (the runs: between 1.25
+    and 1.5, studies/weave_agreement.toml) and x1.09 on Case 2; check 7 measured 79 of 80 starts on
+    Case 1 (one start 6 m outside, heading away at rest, still weaves after 20 s: the run from it
+    too, test below) and 80 of 80 on Case 2. Checks 1-4 and 6 pass on their idealised models, NOT
+    COVERED."""
     config = load_config(SCENARIOS / f"{case}.toml", ["controller=robust"])
-    config.variants = (2,)
+    assert config.variants == (2,)
     results = run_verify(config)
-    assert {name: results[name]["passed"] for name in results["checks"]} == dict.fromkeys(
-        (*CHECKS, *ROBUST_CHECKS), True
-    )
-    assert results["region_of_attraction"]["converged"] == results["region_of_attraction"]["starts"] == 80
-    assert results["vessel_loop"]["variants"]["robust"]["gain_factor_edge"] > 1.0
+    assert {name: results[name]["passed"] for name in results["checks"]} == {
+        **dict.fromkeys((*CHECKS, *ROBUST_CHECKS), True),
+        "region_of_attraction": settled == 80,
+    }
+    for name in ("vessel_loop", "region_of_attraction"):
+        assert results[name]["coverage"]["covered"], results[name]["coverage"]
+    assert results["vessel_loop"]["variants"]["robust"]["gain_factor_edge"] == pytest.approx(edge, abs=0.1)
+    assert results["region_of_attraction"]["converged"] == settled
+
+
+def test_check_7s_failing_start_weaves_in_the_run_too(tmp_path: Path, fmus: Path) -> None:
+    """Case 1's start that check 7 finds not settling (6 m outside the curve, heading 270 degrees from
+    its tangent, at rest): the co-simulation from it weaves too after 20 s (measured 0.0615 rad/s,
+    verify's loop 0.0597; tolerance 0.05), 1.49 m from the curve at most."""
+    import math
+
+    from plumecosim.verify import robust_checks
+
+    config = load_config(SCENARIOS / "paper_case1.toml", ["controller=robust"])
+    sim = robust_checks.scenario_loop(config, config.vessel)
+    points = sim.plume.level_points(50.0, 8, sim.run.start)[::4]
+    states, _ = robust_checks.start_states(sim, points[1:], (-6.0,), (1.5 * math.pi,), (0.0,))
+    x, y, psi, u = states[0][:4]
+    m = _run(tmp_path, "paper_case1", f"usv.x0={x}", f"usv.y0={y}", f"usv.psi0={psi}", f"usv.u0={u}")
+    assert m["yaw_rate_oscillation_rad_s"] > 0.05
+    trace = sim.simulate(np.array([sim.p]), np.array([sim.run.seed]), states, 60.0)
+    assert trace.yaw_rate_oscillation(20.0)[0] == pytest.approx(m["yaw_rate_oscillation_rad_s"], rel=0.1)

@@ -427,7 +427,9 @@ def vessel_loop(config: VerifyConfig, plume, vessel: dict | None) -> dict[str, A
     }
 
 
-def _starts(loop: ScenarioLoop, points: np.ndarray, distances, headings, speeds) -> tuple[np.ndarray, list]:
+def start_states(
+    loop: ScenarioLoop, points: np.ndarray, distances, headings, speeds
+) -> tuple[np.ndarray, list]:
     """Vessel states ``distance`` off the curve (at the run's start) at each of ``points`` along its
     normal (negative: outside), heading ``heading`` from the curve's tangent in the patrol's direction,
     at surge ``speed``, shafts at rest; and the rows describing them."""
@@ -468,7 +470,7 @@ def region_of_attraction(
     c0 = parameter(sim.p, "c0")
     if points is None:
         points = sim.plume.level_points(c0, 8, sim.run.start)[::4]
-    states, rows = _starts(sim, points, distances, headings, speeds)
+    states, rows = start_states(sim, points, distances, headings, speeds)
     P = np.tile(sim.p, (len(states), 1))
     trace = sim.simulate(P, np.full(len(states), sim.run.seed), states, seconds)
     tail = trace.t >= trace.t[-1] - seconds / 10
