@@ -309,7 +309,7 @@ PARAMETERS: dict[str, tuple[float, str, str]] = {
         "the least of the other three's",
     ),
     "recover_threshold": (
-        3.0,
+        6.0,
         "1",
         "integrity: an isolated reading is taken back when its windowed residual stays below this ...",
     ),
@@ -325,6 +325,24 @@ PARAMETERS: dict[str, tuple[float, str, str]] = {
         0.5,
         "m",
         "integrity: the mode says track only while the estimated distance to the curve is below this",
+    ),
+    "level_uncertainty": (
+        0.05,
+        "1",
+        "integrity: the readings' common calibration error, as a share of c0, counted in the distance's "
+        "bound",
+    ),
+    "claim_distance": (
+        1.0,
+        "m",
+        "integrity: the mode says track only while the distance's bound (estimate, two standard "
+        "deviations of the filter's value, level_uncertainty) is below this",
+    ),
+    "reading_distance": (
+        0.75,
+        "m",
+        "integrity: ... and the median of the fused readings is within this many metres of c0 along "
+        "the estimated gradient",
     ),
 }
 PARAMETER_NAMES: tuple[str, ...] = tuple(PARAMETERS)
@@ -419,6 +437,9 @@ PARAMETER_LIMITS: dict[str, str | tuple[tuple[int, str], ...]] = {
     "noise_window": "nonnegative",
     "noise_min": "positive",
     "track_distance": "positive",
+    "reading_distance": "positive",
+    "level_uncertainty": "nonnegative",
+    "claim_distance": "positive",
 }
 
 

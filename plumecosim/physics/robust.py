@@ -96,6 +96,8 @@ for _name, _size in _INTEGRITY_LAYOUT:
     _at += _size
 INTEGRITY_SIZE = _at
 MODE_APPROACH, MODE_DEGRADED = 4, 5
+#: The most one tick's normalised statistic counts in the integrity tick's windows.
+WINDOW_CLIP = 100.0
 #: The prior standard deviations of the field filter at its first tick (c, gradient, Hessian,
 #: sensor contrasts).
 PRIOR_STD = (5.0, 5.0, 2.0, 1.0)  # ppb, ppb/m, ppb/m2, ppb
@@ -496,6 +498,22 @@ def _reliability(flat: ca.SX, grad: ca.SX) -> tuple[ca.SX, ca.SX]:
     return ca.norm_2(grad), ca.sqrt(ca.fmax(largest, 0))
 
 
+def fused_median(c: ca.SX, use: ca.SX) -> ca.SX:
+    """The median of the readings ``c[4]`` with ``use`` 1 (all four, or the three with ``use`` 1 when one
+    is 0): the mean of the middle two of four, the middle one of three."""
+
+    def middle(values: list) -> ca.SX:
+        low, high = values[0], values[0]
+        for v in values[1:]:
+            low, high = ca.fmin(low, v), ca.fmax(high, v)
+        return (sum(values) - low - high) / (len(values) - 2)
+
+    out = middle([c[j] for j in range(4)])
+    for j in range(4):
+        out = ca.if_else(use[j] < 0.5, middle([c[k] for k in range(4) if k != j]), out)
+    return out
+
+
 def _select(onehot: ca.SX, values: list[ca.SX]) -> ca.SX:
     """``values[j]`` where ``onehot[j]`` is 1 (zero where it is all 0)."""
     return sum(onehot[j] * values[j] for j in range(len(values)))
@@ -524,8 +542,11 @@ def _integrity_filters(istate: ca.SX, old: dict, c, sx, sy, current, p: ca.SX, f
         bank_cov.append(cov_j)
         blind.append(residual_j[j])
         own.append(nis_j / 3)
-    blind_w = ca.if_else(first, ca.DM.zeros(4, 1), io["blind"] + smooth * (ca.vertcat(*blind) - io["blind"]))
-    own_w = ca.if_else(first, ca.DM.ones(4, 1), io["own"] + smooth * (ca.vertcat(*own) - io["own"]))
+    # each tick's statistic counts at most WINDOW_CLIP: a gross fault shows at once (0.1 of it is past
+    # every threshold) and is forgotten a few windows after it ends
+    blind, own = ca.fmin(ca.vertcat(*blind), WINDOW_CLIP), ca.fmin(ca.vertcat(*own), WINDOW_CLIP)
+    blind_w = ca.if_else(first, ca.DM.zeros(4, 1), io["blind"] + smooth * (blind - io["blind"]))
+    own_w = ca.if_else(first, ca.DM.ones(4, 1), io["own"] + smooth * (own - io["own"]))
     # a reading that does not change while the others do is stuck (flat: its windowed squared change
     # from tick to tick below flat_ratio times the least of the others')
     change = ca.if_else(first, ca.DM.zeros(4, 1), (c - io["previous"]) ** 2)
@@ -566,8 +587,12 @@ def _integrity_filters(istate: ca.SX, old: dict, c, sx, sy, current, p: ca.SX, f
     needed = ca.if_else(chosen_strong, par["isolate_time"], par["bank_time"])
     # another reading replaces the isolated one only when the isolated one is no longer a candidate
     # and the filter blind to the other agrees better with its readings
+    # (or, still a candidate, when the filter blind to the other agrees isolation_ratio times better:
+    # a drift the filters that fuse it have taken in makes the others' residuals large too)
+    own_isolated = ca.dot(onehot, own_w)
     better_than_isolated = ca.logic_or(
-        isolated < 0.5, ca.logic_and(ca.logic_not(isolated_agrees), best_rank < ca.dot(onehot, own_w))
+        ca.logic_or(isolated < 0.5, par["isolation_ratio"] * best_rank < own_isolated),
+        ca.logic_and(ca.logic_not(isolated_agrees), best_rank < own_isolated),
     )
     switch = ca.logic_and(
         ca.logic_and(best > 0.5, best != isolated),
@@ -602,7 +627,8 @@ def _integrity_filters(istate: ca.SX, old: dict, c, sx, sy, current, p: ca.SX, f
     consistency = ca.if_else(
         first,
         1,
-        ca.if_else(switch, ca.dot(chosen, own_w), io["consistency"]) * (1 - smooth) + smooth * nis / dof,
+        ca.if_else(switch, ca.dot(chosen, own_w), io["consistency"]) * (1 - smooth)
+        + smooth * ca.fmin(nis / dof, WINDOW_CLIP),
     )
     return {
         "theta": theta,
@@ -922,7 +948,19 @@ def _tick(integrity: bool) -> ca.Function:
         following = new_mode == MODE_TRACK
         consistent = check["consistency"] <= par["consistent_threshold"]
         on_curve = ca.fabs(distance) < par["track_distance"]
-        honest = ca.logic_and(following, ca.logic_and(consistent, on_curve))
+        # and the fused readings themselves: their median's level error over the estimated gradient
+        # (a bias the filter has taken into its field, a drift not yet isolated, moves the estimate
+        # with it; the median of three or four readings is moved by no single one)
+        agree = ca.fabs(fused_median(c, check["use"]) - par["c0"]) / gsafe < par["reading_distance"]
+        # and the distance's bound: the estimate, two standard deviations of the filter's value and the
+        # readings' common calibration error (level_uncertainty c0, which no filter can see), over the
+        # estimated gradient, below claim_distance
+        cov = _unpack_covariance(flat)
+        spread = (2 * ca.sqrt(ca.fmax(cov[0, 0], 0)) + par["level_uncertainty"] * ca.fabs(par["c0"])) / gsafe
+        bounded = ca.fabs(distance) + spread < par["claim_distance"]
+        honest = ca.logic_and(
+            ca.logic_and(following, agree), ca.logic_and(ca.logic_and(consistent, on_curve), bounded)
+        )
         honest_time = ca.if_else(honest, ca.if_else(first, 0, istate[INTEGRITY["honest_time"]]) + period, 0)
         claim = ca.logic_and(honest, honest_time >= par["confirm_time"] - 1e-9)
         reported = ca.if_else(

@@ -1,0 +1,148 @@
+"""The integrity controller (``--set controller=integrity``, law_variant 3) in the co-simulation: the
+paper's cases and Case 1 with one failed fluorometer (dead, stuck, drifting, intermittent; from the
+start and from 30 s), each a real run of the five FMUs with the wide space's spec
+(``specs/wide_tracking.toml``) evaluated on it. What each test asserts is in its docstring; the
+figures measured are in the commit messages and ``models/controller/readme.md``."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from plumecosim.mission.scenario import run_scenario
+from plumecosim.mission.spec import load_spec
+from plumecosim.runtime.events import Event
+from plumecosim.runtime.results import open_results
+
+ROOT = Path(__file__).resolve().parent.parent
+SPEC = load_spec(ROOT / "specs" / "wide_tracking.toml")
+TRACK = 0
+
+
+def _run(tmp_path: Path, case: str, *overrides: str, events: tuple = (), controller: str = "integrity"):
+    metrics = run_scenario(
+        ROOT / "scenarios" / f"{case}.toml",
+        tmp_path,
+        [f"controller={controller}", *overrides],
+        keep=(),
+        events=events,
+        spec=SPEC,
+    )
+    assert metrics["status"] == "ok", metrics
+    with open_results(tmp_path / "results.nc") as results:
+        signals = {
+            name: np.asarray(results[name].values)
+            for name in (
+                "time",
+                "plume_level_distance",
+                "controller_mode",
+                "controller_sensor_ok",
+                "controller_isolated_sensor",
+                "controller_n_port_cmd",
+                "controller_n_stbd_cmd",
+            )
+        }
+        signals["n_max"] = float(results["usv_n_max"])
+    return metrics, signals
+
+
+@pytest.mark.parametrize("case", ["paper_case1", "paper_case2"])
+def test_integrity_tracks_the_paper_cases_and_says_track_only_on_the_curve(
+    tmp_path: Path, fmus: Path, case: str
+) -> None:
+    """The paper's cases: tracking as good as the robust variant's (its test's bounds: mean <= 0.2 m,
+    max <= 0.5 m after 20 s, a propeller at its limit <= 10 %), all four readings fused throughout,
+    and the spec's honest_track holds (the robust variant says track 4.6-5.2 m off the curve in the
+    approach); after lock the distance stays within 1 m."""
+    metrics, s = _run(tmp_path, case)
+    assert metrics["mean_distance_to_curve_m"] <= 0.2
+    assert metrics["max_distance_to_curve_m"] <= 0.5
+    assert metrics["thruster_saturation_fraction"] <= 0.10
+    assert metrics["spec"]["holds"], metrics["spec"]
+    assert s["controller_sensor_ok"].all()
+    late = s["time"] >= 40.0
+    assert (s["controller_mode"][late] == TRACK).all()  # tracking through the last 20 s
+
+
+def _faults() -> dict[str, tuple[int, tuple[Event, ...]]]:
+    """name -> (the failed fluorometer, its events)."""
+    return {
+        "dead_from_start": (2, (Event(0.0, "sensor.c_meas[2]", "value", value=0.0),)),
+        "stuck_50_from_start": (2, (Event(0.0, "sensor.c_meas[2]", "value", value=50.0),)),
+        "dead_from_30s": (2, (Event(30.0, "sensor.c_meas[2]", "value", value=0.0),)),
+        "stuck_50_from_30s": (2, (Event(30.0, "sensor.c_meas[2]", "value", value=50.0),)),
+        "stuck_held_from_30s": (2, (Event(30.0, "sensor.c_meas[2]", "hold"),)),
+        "drift_1_ppb_s_from_30s": (3, (Event(30.0, "sensor.c_meas[3]", "offset", rate=1.0),)),
+        "intermittent_from_30s": (
+            4,
+            (Event(30.0, "sensor.c_meas[4]", "intermittent", value=0.0, period=1.0, duty=0.2),),
+        ),
+    }
+
+
+@pytest.mark.parametrize("name", list(_faults()))
+def test_integrity_isolates_a_failed_fluorometer_and_tracks_on_three(
+    tmp_path: Path, fmus: Path, name: str
+) -> None:
+    """One fluorometer fails (Case 1): it is isolated (``sensor_ok`` false) within 5 s of the fault's
+    start and stays isolated to the end; no other is isolated; from 5 s after the isolation (and after
+    the 20 s transient) the distance to the curve has mean <= 0.3 m and max <= 1.0 m; the spec's
+    honest_track holds (never track while more than 1 m off). The robust variant on the same faults:
+    dead from the start 2.9 / 3.1 m, a propeller at its limit 100 % of the time."""
+    sensor, events = _faults()[name]
+    fault = events[0].time
+    metrics, s = _run(tmp_path, "paper_case1", events=events)
+    time, ok = s["time"], s["controller_sensor_ok"].astype(bool)
+    out = np.nonzero((time >= fault) & ~ok[:, sensor - 1])[0]
+    assert out.size, "never isolated"
+    isolated = time[out[0]]
+    assert isolated - fault <= 5.0
+    assert not ok[time >= isolated, sensor - 1].any()
+    others = [j for j in range(4) if j != sensor - 1]
+    assert ok[:, others].all()
+    after = time >= max(20.0, isolated + 5.0)
+    distance = np.abs(s["plume_level_distance"][after])
+    assert distance.mean() <= 0.3
+    assert distance.max() <= 1.0
+    assert metrics["spec"]["requirements"]["honest_track"]["holds"], metrics["spec"]
+
+
+def test_integrity_isolates_a_slow_drift_later(tmp_path: Path, fmus: Path) -> None:
+    """A drift of 0.5 ppb/s (``scenarios/sensor_faults_case1.toml``'s rate) on fluorometer 3 from 30 s
+    grows past what the bank tells from the noise more slowly: isolated within 8 s (not 5), and the
+    tracking and honest_track hold as for the other faults."""
+    events = (Event(30.0, "sensor.c_meas[3]", "offset", rate=0.5),)
+    metrics, s = _run(tmp_path, "paper_case1", events=events)
+    time, ok = s["time"], s["controller_sensor_ok"].astype(bool)
+    out = np.nonzero((time >= 30.0) & ~ok[:, 2])[0]
+    assert out.size and time[out[0]] - 30.0 <= 8.0
+    distance = np.abs(s["plume_level_distance"][time >= 35.0])
+    assert distance.mean() <= 0.3 and distance.max() <= 1.0
+    assert metrics["spec"]["requirements"]["honest_track"]["holds"], metrics["spec"]
+
+
+def test_integrity_takes_a_sensor_back_when_it_recovers(tmp_path: Path, fmus: Path) -> None:
+    """Fluorometer 2 dead from 30 s to 40 s: isolated in the fault, fused again within 8 s of its end
+    (its windowed residual decays below ``recover_threshold``, then ``recover_time``, 3 s) and from
+    then on, and the spec holds."""
+    events = (Event(30.0, "sensor.c_meas[2]", "value", value=0.0, until=40.0),)
+    metrics, s = _run(tmp_path, "paper_case1", events=events)
+    time, ok = s["time"], s["controller_sensor_ok"].astype(bool)[:, 1]
+    assert not ok[(time >= 31.0) & (time < 40.0)].any()
+    assert ok[time >= 48.0].all()
+    assert metrics["spec"]["holds"], metrics["spec"]
+
+
+def test_integrity_estimates_the_noise_it_is_not_told(tmp_path: Path, fmus: Path) -> None:
+    """3 ppb of noise per reading (6x Case 1's), the filter told 0.5 (``kf_noise``): the noise
+    estimate reaches 2.4-3.6 ppb by 30 s and the vessel stays on the curve (mean <= 0.8 m after 20 s)
+    with honest_track holding; the robust variant, with the fixed 0.5 ppb, loses the curve (mean
+    >= 2 m)."""
+    metrics, _ = _run(tmp_path / "integrity", "paper_case1", "sensor.noise_std=3.0")
+    with open_results(tmp_path / "integrity" / "results.nc") as results:
+        time, noise = results["time"].values, results["controller_noise_estimate"].values
+    assert 2.4 <= noise[time >= 30.0].min() and noise[time >= 30.0].max() <= 3.6
+    assert metrics["mean_distance_to_curve_m"] <= 0.8
+    assert metrics["spec"]["requirements"]["honest_track"]["holds"], metrics["spec"]
+    robust, _ = _run(tmp_path / "robust", "paper_case1", "sensor.noise_std=3.0", controller="robust")
+    assert robust["mean_distance_to_curve_m"] >= 2.0
