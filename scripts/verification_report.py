@@ -96,8 +96,8 @@ def main() -> None:
     lines += [
         "## Certificates over the wide space, `specs/wide_tracking.toml`",
         "",
-        f"`plumecosim certify spaces/wide.toml [--set controller=robust] --runs {args.runs}`: the same draws for both "
-        "controllers (the space's seed); a one-sided Clopper-Pearson bound at 95 % confidence, split over the "
+        f"`plumecosim certify spaces/wide.toml [--set controller=robust] --runs {args.runs}`: the same draws for every "
+        "controller (the space's seed); a one-sided Clopper-Pearson bound at 95 % confidence, split over the "
         "planned looks (Bonferroni); it stops once the bound is decided against the target 0.95.",
         "",
         "| controller | worlds run | the spec holds in | P(holds) lower bound | upper bound | confidence | decision | by class (holds / runs) |",

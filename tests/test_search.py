@@ -138,12 +138,14 @@ def test_a_folder_holds_one_search(tmp_path: Path, fmus: Path) -> None:
     from plumecosim.studies.search import claim_search
 
     case1 = load_space(CASE1)
-    claim_search(case1, tmp_path, "certify")
-    claim_search(case1, tmp_path, "certify")  # the same search resumes
+    claim_search(case1, tmp_path, "certify", "a")
+    claim_search(case1, tmp_path, "certify", "a")  # the same search resumes
+    with pytest.raises(ConfigError, match="its scenario's files or FMUs have changed since"):
+        claim_search(case1, tmp_path, "certify", "b")
     for space, kind in (
         (case1, "falsify"),
         (load_space(CASE1, ["controller=robust"]), "certify"),
         (load_space(WIDE), "certify"),
     ):
         with pytest.raises(ConfigError, match="holds the evaluations of another search"):
-            claim_search(space, tmp_path, kind)
+            claim_search(space, tmp_path, kind, "a")

@@ -82,9 +82,10 @@ class Evaluator:
     ):
         from plumecosim.studies.warm import study_bundle
 
-        claim_search(space, out_dir, kind)
+        bundle = study_bundle(space.scenario, "plumecosim.mission.scenario:run_scenario")
+        claim_search(space, out_dir, kind, bundle["key"])
         self.space, self.out_dir, self.client, self.progress = space, out_dir, client, progress
-        self.bundle = client.scatter(study_bundle(space.scenario, "plumecosim.mission.scenario:run_scenario"))
+        self.bundle = client.scatter(bundle)
         self.spec = (str(space.spec), space.spec.read_text())
         self.logged = _read_log(out_dir / LOG)
         self.started = time.perf_counter()
@@ -141,9 +142,10 @@ class Evaluator:
         return self.busy / (wall * workers) if wall > 0 else math.nan
 
 
-def claim_search(space: Space, out_dir: Path, kind: str) -> None:
+def claim_search(space: Space, out_dir: Path, kind: str, files: str = "") -> None:
     """Mark ``out_dir`` as the folder of this search (``search.json``: the kind, the space's and the
-    spec's text, the overrides), or check that it already is.
+    spec's text, the overrides, ``files`` the digest of the scenario's files and FMUs), or check that
+    it already is: evaluations made with other FMUs are not resumed.
 
     Raises
     ------
@@ -159,14 +161,17 @@ def claim_search(space: Space, out_dir: Path, kind: str) -> None:
         "space": str(space.path),
         "overrides": list(space.overrides),
         "digest": hashlib.sha256(space.path.read_bytes() + space.spec.read_bytes()).hexdigest()[:16],
+        "files": files,
     }
     marker = out_dir / "search.json"
     if marker.is_file():
         found = json.loads(marker.read_text())
         if found != identity:
+            changed = "its scenario's files or FMUs have changed since" if found.get("files") != files else ""
             raise ConfigError(
                 f"{out_dir}: holds the evaluations of another search ({found['kind']} of {found['space']} "
-                f"with {found['overrides']}); expected a new folder, or the same command to resume it"
+                f"with {found['overrides']}{'; ' + changed if changed else ''}); expected a new folder, "
+                "or the same command on the same files to resume it"
             )
     else:
         marker.write_text(json_output.dumps(identity, indent=1) + "\n")
