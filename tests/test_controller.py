@@ -156,7 +156,7 @@ def test_fmu_holds_commands_between_ticks(fmus: Path, tmp_path: Path) -> None:
 
 BAD_PARAMETERS = [
     ({"control_period": -0.1}, "parameter control_period = -0.1 must be finite and positive"),
-    ({"law_variant": 3}, "parameter law_variant = 3 must be one of 0 (derived), 1 (as printed)"),
+    ({"law_variant": 4}, "parameter law_variant = 4 must be one of 0 (derived), 1 (as printed)"),
     ({"c0": float("nan")}, "parameter c0 = nan must be finite"),
     ({"k2": float("inf")}, "parameter k2 = inf must be finite and non-negative"),
     ({"k_tie": float("-inf")}, "parameter k_tie = -inf must be finite"),
