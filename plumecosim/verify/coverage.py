@@ -221,14 +221,17 @@ def verdict(passed: bool | None, cover: dict[str, Any]) -> str:
     return "PASS" if cover["covered"] else "NOT COVERED"
 
 
+def _variant(config) -> str:
+    """The judged variant as :func:`coverage` takes it: "robust" (law_variant 2) or the paper's law."""
+    return "robust" if config.judged_variant == 2 else "law"
+
+
 def judge(results: dict[str, Any], config) -> None:
     """Add to each check of ``results`` its ``coverage`` (:func:`coverage` for the judged variant) and
     its ``verdict`` (:func:`verdict`); to ``results`` the scenario's ``features``, the ``failed`` checks,
     the ``not_covered`` ones with what each misses, and the overall ``verdict`` (FAIL if a check fails,
     else NOT COVERED if a check misses a feature, else PASS)."""
-    from plumecosim.verify.config import VARIANT_NAMES
-
-    variant = VARIANT_NAMES[config.judged_variant]
+    variant = _variant(config)
     features = dict(config.features)
     for name in results["checks"]:
         entry = results[name]
@@ -283,7 +286,5 @@ def summary(results: dict[str, Any]) -> str:
 def judged(name: str, entry: dict[str, Any], config) -> dict[str, Any]:
     """``entry`` of check ``name`` with its coverage and verdict for the judged variant (the console's
     line as soon as the check is done)."""
-    from plumecosim.verify.config import VARIANT_NAMES
-
-    cover = coverage(name, VARIANT_NAMES[config.judged_variant], dict(config.features))
+    cover = coverage(name, _variant(config), dict(config.features))
     return {**entry, "coverage": cover, "verdict": verdict(entry.get("passed"), cover)}
