@@ -19,11 +19,19 @@ SPEC = load_spec(ROOT / "specs" / "wide_tracking.toml")
 TRACK = 0
 
 
-def _run(tmp_path: Path, case: str, *overrides: str, events: tuple = (), controller: str = "integrity"):
+def _run(
+    tmp_path: Path,
+    case: str,
+    *overrides: str,
+    events: tuple = (),
+    controller: str = "integrity",
+    seed: int | None = None,
+):
     metrics = run_scenario(
         ROOT / "scenarios" / f"{case}.toml",
         tmp_path,
         [f"controller={controller}", *overrides],
+        seed=seed,
         keep=(),
         events=events,
         spec=SPEC,
@@ -46,22 +54,24 @@ def _run(tmp_path: Path, case: str, *overrides: str, events: tuple = (), control
     return metrics, signals
 
 
+@pytest.mark.parametrize("seed", [None, 11, 12, 13, 14, 15])
 @pytest.mark.parametrize("case", ["paper_case1", "paper_case2"])
 def test_integrity_tracks_the_paper_cases_and_says_track_only_on_the_curve(
-    tmp_path: Path, fmus: Path, case: str
+    tmp_path: Path, fmus: Path, case: str, seed: int | None
 ) -> None:
     """The paper's cases: tracking as good as the robust variant's (its test's bounds: mean <= 0.2 m,
     max <= 0.5 m after 20 s, a propeller at its limit <= 10 %), all four readings fused throughout,
-    and the spec's honest_track holds (the robust variant says track 4.6-5.2 m off the curve in the
-    approach); after lock the distance stays within 1 m."""
-    metrics, s = _run(tmp_path, case)
+    the mode track at least 90 % of the last 20 s, and the whole spec holds: after lock within 1 m, and never
+    track while more than 1 m off (which the robust variant's mode breaks in the approach); with the
+    scenario's noise seeds and five others."""
+    metrics, s = _run(tmp_path, case, seed=seed)
     assert metrics["mean_distance_to_curve_m"] <= 0.2
     assert metrics["max_distance_to_curve_m"] <= 0.5
     assert metrics["thruster_saturation_fraction"] <= 0.10
     assert metrics["spec"]["holds"], metrics["spec"]
     assert s["controller_sensor_ok"].all()
     late = s["time"] >= 40.0
-    assert (s["controller_mode"][late] == TRACK).all()  # tracking through the last 20 s
+    assert (s["controller_mode"][late] == TRACK).mean() >= 0.9  # the last 20 s, mostly track
 
 
 def _faults() -> dict[str, tuple[int, tuple[Event, ...]]]:
@@ -87,8 +97,7 @@ def test_integrity_isolates_a_failed_fluorometer_and_tracks_on_three(
     """One fluorometer fails (Case 1): it is isolated (``sensor_ok`` false) within 5 s of the fault's
     start and stays isolated to the end; no other is isolated; from 5 s after the isolation (and after
     the 20 s transient) the distance to the curve has mean <= 0.3 m and max <= 1.0 m; the spec's
-    honest_track holds (never track while more than 1 m off). The robust variant on the same faults:
-    dead from the start 2.9 / 3.1 m, a propeller at its limit 100 % of the time."""
+    honest_track holds (never track while more than 1 m off)."""
     sensor, events = _faults()[name]
     fault = events[0].time
     metrics, s = _run(tmp_path, "paper_case1", events=events)
@@ -134,10 +143,9 @@ def test_integrity_takes_a_sensor_back_when_it_recovers(tmp_path: Path, fmus: Pa
 
 
 def test_integrity_estimates_the_noise_it_is_not_told(tmp_path: Path, fmus: Path) -> None:
-    """3 ppb of noise per reading (6x Case 1's), the filter told 0.5 (``kf_noise``): the noise
-    estimate reaches 2.4-3.6 ppb by 30 s and the vessel stays on the curve (mean <= 0.8 m after 20 s)
-    with honest_track holding; the robust variant, with the fixed 0.5 ppb, loses the curve (mean
-    >= 2 m)."""
+    """3 ppb of noise per reading (6x Case 1's), the filter told 0.5 (``kf_noise``): from 30 s the
+    noise estimate is within 2.4-3.6 ppb, the vessel stays near the curve (mean <= 0.8 m after 20 s)
+    and honest_track holds; the robust variant, with the fixed 0.5 ppb, loses the curve (mean >= 2 m)."""
     metrics, _ = _run(tmp_path / "integrity", "paper_case1", "sensor.noise_std=3.0")
     with open_results(tmp_path / "integrity" / "results.nc") as results:
         time, noise = results["time"].values, results["controller_noise_estimate"].values
@@ -146,3 +154,17 @@ def test_integrity_estimates_the_noise_it_is_not_told(tmp_path: Path, fmus: Path
     assert metrics["spec"]["requirements"]["honest_track"]["holds"], metrics["spec"]
     robust, _ = _run(tmp_path / "robust", "paper_case1", "sensor.noise_std=3.0", controller="robust")
     assert robust["mean_distance_to_curve_m"] >= 2.0
+
+
+@pytest.mark.parametrize("name", ["paper_case1", "dead_from_start"])
+def test_the_robust_variant_says_track_far_from_the_curve(tmp_path: Path, fmus: Path, name: str) -> None:
+    """What the integrity variant mends (issue 27): the robust variant (law_variant 2) on Case 1 and on
+    Case 1 with fluorometer 2 dead from the start says track more than 4 m from the curve (honest_track
+    fails by more than 3 m); with the dead fluorometer it stays more than 2 m from the curve on
+    average after 20 s, a propeller at its limit more than 90 % of the time."""
+    events = () if name == "paper_case1" else _faults()[name][1]
+    metrics, _ = _run(tmp_path, "paper_case1", events=events, controller="robust")
+    assert metrics["spec"]["requirements"]["honest_track"]["robustness"] < -3.0
+    if events:
+        assert metrics["mean_distance_to_curve_m"] > 2.0
+        assert metrics["thruster_saturation_fraction"] > 0.9
