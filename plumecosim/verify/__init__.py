@@ -22,6 +22,13 @@ same ones the Controller FMU is generated from) and an exact plume solution:
    fluorometers' lag (:mod:`plumecosim.verify.vessel_loop`), judged at the configured gains, with its
    largest stable ``k2`` and controller period.
 
+Each check's verdict is PASS, FAIL or NOT COVERED: :mod:`~plumecosim.verify.coverage` compares the
+features of the real system a scenario runs (noise, calibration errors, the vessel's stirring, the
+master's exchange, ...) with those each check's model includes (``docs/verify.md``). The robust
+variant's checks 5 and 7 run its loop under the scenario's own conditions
+(:mod:`~plumecosim.verify.scenario_loop`); the loops' casadi functions run compiled
+(:mod:`~plumecosim.verify.compiled`).
+
 Public API: :class:`VerifyConfig`, :func:`run_verify`, :func:`add_arguments`, :func:`main`, and
 the exact plumes :class:`SteadySource`, :class:`GaussianPuff` with :func:`plume_from_dict`.
 
