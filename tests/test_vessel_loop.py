@@ -23,7 +23,8 @@ def case1() -> tuple[VerifyConfig, object, np.ndarray]:
     """Case 1's loop on the steady plume of its source (the figures below are measured on it; verify
     itself takes the spun-up plume at mid-run)."""
     config = load_config(CASE1)
-    steady = {k: v for k, v in config.plume.items() if k != "t_on"} | {"type": "steady_source"}
+    kept = ("q", "k", "current", "x_s", "y_s")  # the continuous source's start and quadrature dropped
+    steady = {k: v for k, v in config.plume.items() if k in kept} | {"type": "steady_source"}
     config = dataclasses.replace(config, plume=steady, time=0.0)
     plume = plume_from_dict(config.plume)
     return config, plume, plume.level_points(50.0, 8, 0.0)
