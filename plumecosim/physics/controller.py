@@ -321,6 +321,12 @@ PARAMETERS: dict[str, tuple[float, str, str]] = {
         "(covariance matching; it starts at kf_noise; 0: kf_noise, fixed)",
     ),
     "noise_min": (0.05, "ppb", "integrity: the least noise estimate"),
+    "noise_max": (
+        4.0,
+        "ppb",
+        "integrity: the largest noise estimate (larger innovations are the field model's misfit: the "
+        "filter is then inconsistent, not noisier)",
+    ),
     "track_distance": (
         0.5,
         "m",
@@ -436,6 +442,7 @@ PARAMETER_LIMITS: dict[str, str | tuple[tuple[int, str], ...]] = {
     "recover_time": "nonnegative",
     "noise_window": "nonnegative",
     "noise_min": "positive",
+    "noise_max": "positive",
     "track_distance": "positive",
     "reading_distance": "positive",
     "level_uncertainty": "nonnegative",

@@ -622,7 +622,11 @@ def _integrity_filters(istate: ca.SX, old: dict, c, sx, sy, current, p: ca.SX, f
     clipped = ca.fmin(raw**2 - spread, 9 * (noise**2 + spread))
     excess = ca.dot(use, clipped) / ca.fmax(dof, 1)
     adapt = ca.if_else(par["noise_window"] > 0, -ca.expm1(-period / ca.fmax(par["noise_window"], 1e-9)), 0)
-    noise_next = ca.sqrt(ca.fmax(noise**2 + adapt * (excess - noise**2), par["noise_min"] ** 2))
+    # (at most noise_max: beyond it the innovations are the field model's misfit, which a larger
+    # noise would only hide from the consistency test)
+    noise_next = ca.sqrt(
+        ca.fmin(ca.fmax(noise**2 + adapt * (excess - noise**2), par["noise_min"] ** 2), par["noise_max"] ** 2)
+    )
     noise_next = ca.if_else(par["noise_window"] > 0, noise_next, par["kf_noise"])
     consistency = ca.if_else(
         first,
@@ -951,13 +955,16 @@ def _tick(integrity: bool) -> ca.Function:
         # and the fused readings themselves: their median's level error over the estimated gradient
         # (a bias the filter has taken into its field, a drift not yet isolated, moves the estimate
         # with it; the median of three or four readings is moved by no single one)
-        agree = ca.fabs(fused_median(c, check["use"]) - par["c0"]) / gsafe < par["reading_distance"]
-        # and the distance's bound: the estimate, two standard deviations of the filter's value and the
-        # readings' common calibration error (level_uncertainty c0, which no filter can see), over the
-        # estimated gradient, below claim_distance
+        # (both over the gradient's lower bound, the estimate less two of its standard deviations: a
+        # gradient overestimated from noisy readings would shrink every distance)
+        g_low = ca.fmax(gn - 2 * sigma, par["grad_off"])
+        agree = ca.fabs(fused_median(c, check["use"]) - par["c0"]) / g_low < par["reading_distance"]
+        # and the distance's bound: the estimated level error, two standard deviations of the
+        # filter's value and the readings' common calibration error (level_uncertainty c0, which no
+        # filter can see), over the gradient's lower bound, below claim_distance
         cov = _unpack_covariance(flat)
-        spread = (2 * ca.sqrt(ca.fmax(cov[0, 0], 0)) + par["level_uncertainty"] * ca.fabs(par["c0"])) / gsafe
-        bounded = ca.fabs(distance) + spread < par["claim_distance"]
+        error = ca.fabs(distance) * gsafe + 2 * ca.sqrt(ca.fmax(cov[0, 0], 0))
+        bounded = (error + par["level_uncertainty"] * ca.fabs(par["c0"])) / g_low < par["claim_distance"]
         honest = ca.logic_and(
             ca.logic_and(following, agree), ca.logic_and(ca.logic_and(consistent, on_curve), bounded)
         )
