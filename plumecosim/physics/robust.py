@@ -955,16 +955,16 @@ def _tick(integrity: bool) -> ca.Function:
         # and the fused readings themselves: their median's level error over the estimated gradient
         # (a bias the filter has taken into its field, a drift not yet isolated, moves the estimate
         # with it; the median of three or four readings is moved by no single one)
-        # (both over the gradient's lower bound, the estimate less two of its standard deviations: a
-        # gradient overestimated from noisy readings would shrink every distance)
-        g_low = ca.fmax(gn - 2 * sigma, par["grad_off"])
-        agree = ca.fabs(fused_median(c, check["use"]) - par["c0"]) / g_low < par["reading_distance"]
-        # and the distance's bound: the estimated level error, two standard deviations of the
-        # filter's value and the readings' common calibration error (level_uncertainty c0, which no
-        # filter can see), over the gradient's lower bound, below claim_distance
+        agree = ca.fabs(fused_median(c, check["use"]) - par["c0"]) / gsafe < par["reading_distance"]
+        # and the distance's bound below claim_distance: the estimated level error E, two standard
+        # deviations of the filter's value and the readings' common calibration error
+        # (level_uncertainty c0, which no filter can see) over the gradient g, and E's share of two of
+        # the gradient's standard deviations, 2 sigma_g |E| / g^2 (the first order of E/g in g)
         cov = _unpack_covariance(flat)
-        error = ca.fabs(distance) * gsafe + 2 * ca.sqrt(ca.fmax(cov[0, 0], 0))
-        bounded = (error + par["level_uncertainty"] * ca.fabs(par["c0"])) / g_low < par["claim_distance"]
+        level = ca.fabs(distance) * gsafe
+        spread = 2 * ca.sqrt(ca.fmax(cov[0, 0], 0)) + par["level_uncertainty"] * ca.fabs(par["c0"])
+        bound = (level + spread) / gsafe + 2 * sigma * level / gsafe**2
+        bounded = bound < par["claim_distance"]
         honest = ca.logic_and(
             ca.logic_and(following, agree), ca.logic_and(ca.logic_and(consistent, on_curve), bounded)
         )
