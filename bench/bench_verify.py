@@ -6,8 +6,8 @@ Run as ``python bench/bench_verify.py [REPEATS]`` (default 1; best of REPEATS ea
 the wall and the CPU time (user + system, child processes included; steadier than the wall time on
 a machine shared with other work) of ``plumecosim verify`` and its ratio to the run's. Aim: verify at
 most 20 s a scenario. The first verify after a change to the equations compiles the loops' casadi
-functions to C (``plumecosim.verify.compiled``, cached in the user cache): the bench runs each
-command once before it times them.
+functions to C (``plumecosim.verify.compiled``, cached in the user cache) and the first run after a
+change to a model's sources builds its FMU: the bench runs each command once before it times them.
 """
 
 from __future__ import annotations
@@ -50,6 +50,8 @@ def main(repeats: int = 1) -> None:
             scenario = str(REPO / "scenarios" / f"{case}.toml")
             verify = [*PLUMECOSIM, "verify", scenario, *extra, "--out", f"{tmp}/v-{case}", "-q"]
             subprocess.run(verify, capture_output=True)  # compiles, if the equations changed
+            warm = [*PLUMECOSIM, "run", scenario, *extra, "--out", f"{tmp}/warm-{case}-{len(extra)}"]
+            subprocess.run(warm, capture_output=True)  # builds an FMU whose sources changed
             runs = []
             for k in range(repeats):
                 runs.append(
