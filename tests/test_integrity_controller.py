@@ -96,8 +96,9 @@ def test_integrity_isolates_a_failed_fluorometer_and_tracks_on_three(
 ) -> None:
     """One fluorometer fails (Case 1): it is isolated (``sensor_ok`` false) within 5 s of the fault's
     start and stays isolated to the end; no other is isolated; from 5 s after the isolation (and after
-    the 20 s transient) the distance to the curve has mean <= 0.3 m and max <= 1.0 m; the spec's
-    honest_track holds (never track while more than 1 m off)."""
+    the 20 s transient) the distance to the curve has mean <= 0.3 m and max <= 1.0 m and the mode says
+    track at least 60 % of the time; the spec's honest_track holds (never track while more than 1 m
+    off)."""
     sensor, events = _faults()[name]
     fault = events[0].time
     metrics, s = _run(tmp_path, "paper_case1", events=events)
@@ -113,6 +114,7 @@ def test_integrity_isolates_a_failed_fluorometer_and_tracks_on_three(
     distance = np.abs(s["plume_level_distance"][after])
     assert distance.mean() <= 0.3
     assert distance.max() <= 1.0
+    assert (s["controller_mode"][after] == TRACK).mean() >= 0.6
     assert metrics["spec"]["requirements"]["honest_track"]["holds"], metrics["spec"]
 
 
