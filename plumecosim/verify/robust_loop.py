@@ -32,6 +32,7 @@ import numpy as np
 
 from plumecosim.physics import controller as law
 from plumecosim.physics import robust, usv
+from plumecosim.verify.compiled import compiled
 from plumecosim.verify.config import VerifyConfig, parameter
 
 N_VESSEL, N_READINGS = len(usv.STATE_NAMES), 4
@@ -90,10 +91,12 @@ def robust_loop_functions(
     core = ca.vertcat(vessel, readings, out[11])
     args, names = [s, current, p, q], ["s", "current", "p", "q"]
     kept = list(KEPT)
-    return {
-        "step": ca.Function("robust_step", args, [core, out[9]], names, ["core_next", "mode"]),
+    return {  # the step compiled (the patrol takes thousands); its Jacobian, a few hundred, is not
+        "step": compiled(ca.Function("robust_step", args, [core, out[9]], names, ["core_next", "mode"])),
         "step_jac": ca.Function("robust_step_jac", args, [ca.jacobian(core[kept], s[kept])], names, ["ds"]),
-        "sensors": ca.Function("robust_sensors", [s, q], [xy, ca.jacobian(xy, s)], ["s", "q"], ["xy", "dxy"]),
+        "sensors": compiled(
+            ca.Function("robust_sensors", [s, q], [xy, ca.jacobian(xy, s)], ["s", "q"], ["xy", "dxy"])
+        ),
     }
 
 

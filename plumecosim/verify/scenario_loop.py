@@ -108,7 +108,12 @@ def _functions(substeps: int) -> dict[str, ca.Function]:
     for _ in range(substeps):
         x = stepper(x, inputs, q, h / substeps)
     vessel = ca.Function(f"vessel_macro_step_{substeps}", [state, inputs, q, h], [x])
-    return {"vessel": compiled(vessel), "tick": compiled(robust.robust_tick())}
+    tick = robust.robust_tick()
+    symbols = [ca.SX.sym(tick.name_in(k), tick.sparsity_in(k)) for k in range(tick.n_in())]
+    out = tick(*symbols)
+    # the outputs the loop reads, in one column: n_port, n_stbd, mode, state_next
+    packed = ca.Function("robust_tick_packed", symbols, [ca.vertcat(out[0], out[1], out[9], out[11])])
+    return {"vessel": compiled(vessel), "tick": compiled(packed)}
 
 
 class Wake:
@@ -350,11 +355,13 @@ class ScenarioLoop:
 
         def tick(v: np.ndarray, c: np.ndarray, current: np.ndarray, state: np.ndarray):
             sx, sy = self.sensors(v)
-            out = tick_map(c.T, sx.T, sy.T, v[:, 0:3].T, v[:, 3:6].T, v[:, 6:8].T, current.T, state, P)
+            out = np.asarray(
+                tick_map(c.T, sx.T, sy.T, v[:, 0:3].T, v[:, 3:6].T, v[:, 6:8].T, current.T, state, P)
+            )
             return (
-                np.vstack([np.asarray(out[0]), np.asarray(out[1])]).T,
-                np.asarray(out[9]).ravel(),
-                np.asarray(out[11]),
+                out[0:2].T,
+                out[2].copy(),
+                out[3:],
             )
 
         command, mode, _ = tick(ves, meas, cur, ctrl)
