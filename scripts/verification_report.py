@@ -9,11 +9,15 @@ same command reuses their evaluations).
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import shutil
 import sys
+from collections.abc import Callable
 from datetime import date
 from pathlib import Path
 
+from plumecosim.schema import ConfigError
 from plumecosim.studies.search import certify, falsify, print_progress
 from plumecosim.studies.space import load_space
 
@@ -37,11 +41,36 @@ def _number(value) -> str:
     return f"{value:.3g}" if isinstance(value, float) else str(value)
 
 
+def _fresh(run: Callable[[], dict], folder: Path) -> dict:
+    """``run()`` in ``folder``; a folder of evaluations made with other files is this script's own:
+    it is emptied and the search made again."""
+    try:
+        return run()
+    except ConfigError:
+        shutil.rmtree(folder)
+        return run()
+
+
+def _falsified(space, folder: Path, budget: int, requirement: str | None, reuse: bool) -> dict:
+    """The falsification in ``folder``: read from its ``falsification.json`` with ``reuse``, else run."""
+    if reuse and (folder / "falsification.json").is_file():
+        report = json.loads((folder / "falsification.json").read_text())
+        for row in [report["best"], *report["counterexamples"]]:
+            row["robustness"] = -math.inf if row["robustness"] is None else row["robustness"]
+        return report
+    return _fresh(
+        lambda: falsify(space, folder, budget, progress=print_progress, requirement=requirement), folder
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=300, help="worlds per certificate at most")
     parser.add_argument("--budget", type=int, default=200, help="evaluations per falsification")
     parser.add_argument("--out", type=Path, default=ROOT / "runs" / "verification")
+    parser.add_argument(
+        "--keep-falsifications", action="store_true", help="the falsifications from their folders; certify again"
+    )
     args = parser.parse_args()
     out, images = args.out, ROOT / "docs" / "img"
     lines = [
@@ -53,7 +82,7 @@ def main() -> None:
         "",
     ]
     case1 = load_space(ROOT / "spaces" / "case1.toml")
-    report = falsify(case1, out / "falsify_case1_paper", 50, progress=print_progress)
+    report = _falsified(case1, out / "falsify_case1_paper", 50, None, args.keep_falsifications)
     shutil.copy(out / "falsify_case1_paper" / "robustness.png", images / "falsify_case1_paper.png")
     lines += [
         "## Case 1, the paper's law, `specs/paper_tracking.toml`",
@@ -74,7 +103,7 @@ def main() -> None:
     for requirement in (None, "holds_after_lock"):
         space = load_space(wide_path, ["controller=robust"])
         name = "falsify_wide_robust" + (f"_{requirement}" if requirement else "")
-        report = falsify(space, out / name, args.budget, progress=print_progress, requirement=requirement)
+        report = _falsified(space, out / name, args.budget, requirement, args.keep_falsifications)
         shutil.copy(out / name / "robustness.png", images / f"{name}.png")
         target = f"requirement `{requirement}`" if requirement else "the whole spec"
         lines += [
@@ -111,6 +140,8 @@ def main() -> None:
     for label, overrides in controllers.items():
         space = load_space(wide_path, overrides)
         name = "certify_wide_" + (overrides[0].partition("=")[2] if overrides else "paper")
+        if (out / name).exists():
+            shutil.rmtree(out / name)  # certified again: the controllers may have changed
         report = certify(space, out / name, args.runs, progress=print_progress)
         classes = ", ".join(f"{k} {v['holds']}/{v['runs']}" for k, v in sorted(report["by_class"].items()))
         lines.append(
