@@ -281,3 +281,12 @@ def test_a_worker_in_another_folder_runs_a_study_whose_files_it_cannot_see(
         metrics = json.loads((folder / "metrics.json").read_text())
         assert metrics["scenario"] == str(study.scenario)
         np.testing.assert_allclose(metrics["simulated_time_s"], 2.0, atol=0.1)
+
+
+def test_the_warm_process_keeps_glibcs_heap_trimming(monkeypatch, tmp_path: Path) -> None:
+    """A Dask nanny's MALLOC_TRIM_THRESHOLD_ is not passed on to the warm process."""
+    from plumecosim.studies.warm import _warm_environment
+
+    monkeypatch.setenv("MALLOC_TRIM_THRESHOLD_", "65536")
+    environment = _warm_environment(tmp_path)
+    assert "MALLOC_TRIM_THRESHOLD_" not in environment and environment["TMPDIR"] == str(tmp_path)

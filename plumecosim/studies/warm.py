@@ -100,6 +100,16 @@ def die_with_parent(parent: int) -> None:
         sys.exit(1)
 
 
+def _warm_environment(tmp: Path) -> dict[str, str]:
+    """The warm process's environment: the worker's, its temporary files in ``tmp`` (removed by
+    :meth:`WarmProcess.close`), and glibc's default heap trimming: a Dask nanny sets
+    ``MALLOC_TRIM_THRESHOLD_=65536`` for its worker, which returns the FMUs' and the recorder's
+    freed memory to the kernel and faults it in again at every run."""
+    environment = {**os.environ, "TMPDIR": str(tmp)}
+    environment.pop("MALLOC_TRIM_THRESHOLD_", None)
+    return environment
+
+
 #: Time a warm process may take to import the package before it reports ready, s
 STARTUP_SECONDS = 300.0
 
@@ -125,7 +135,7 @@ class WarmProcess:
                 stdout=log,
                 stderr=log,
                 cwd=self.folder,
-                env={**os.environ, "TMPDIR": str(self.folder / "tmp")},  # its files, removed by close()
+                env=_warm_environment(self.folder / "tmp"),
                 start_new_session=True,  # its own process group: a timeout kills what the run started
             )
         theirs.close()
