@@ -27,7 +27,7 @@ import math
 import sys
 import time
 import uuid
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -77,14 +77,12 @@ class Evaluation:
 class Evaluator:
     """Runs worlds of a space on Dask workers and logs each result (``evaluations.jsonl``)."""
 
-    def __init__(
-        self, space: Space, out_dir: Path, client, kind: str, progress: Callable[[str], None] | None = None
-    ):
+    def __init__(self, space: Space, out_dir: Path, client, kind: str):
         from plumecosim.studies.warm import study_bundle
 
         bundle = study_bundle(space.scenario, "plumecosim.mission.scenario:run_scenario")
         claim_search(space, out_dir, kind, bundle["key"])
-        self.space, self.out_dir, self.client, self.progress = space, out_dir, client, progress
+        self.space, self.out_dir, self.client = space, out_dir, client
         self.bundle = client.scatter(bundle)
         self.spec = (str(space.spec), space.spec.read_text())
         self.logged = _read_log(out_dir / LOG)
@@ -218,12 +216,6 @@ def _read_log(path: Path) -> dict[int, dict[str, Any]]:
     return logged
 
 
-def _clients(scheduler: str | None, workers: int | None, tasks: int) -> Iterator[Any]:
-    from plumecosim.studies.execution import dask_client
-
-    return dask_client(scheduler, workers, tasks)
-
-
 def _workers_of(client) -> int:
     return max(1, len(client.scheduler_info()["workers"]))
 
@@ -275,8 +267,10 @@ def falsify(
     options = {"bounds": [0.0, 1.0], "popsize": population, "seed": space.seed + 1, "verbose": -9}
     strategy = cma.CMAEvolutionStrategy([0.5] * dimensions, 0.3, options)
     evaluations: list[Evaluation] = []
-    with _clients(scheduler, workers, population) as client:
-        evaluator = Evaluator(space, out_dir, client, "falsify", progress)
+    from plumecosim.studies.execution import dask_client
+
+    with dask_client(scheduler, workers, population) as client:
+        evaluator = Evaluator(space, out_dir, client, "falsify")
         while len(evaluations) < budget:
             asked = strategy.ask()
             batch = [space.decode(u) for u in asked[: budget - len(evaluations)]]
@@ -410,12 +404,14 @@ def certify(
     points = space.sample(runs)
     evaluations: list[Evaluation] = []
     decision = "undecided"
-    with _clients(scheduler, workers, runs) as client:
+    from plumecosim.studies.execution import dask_client
+
+    with dask_client(scheduler, workers, runs) as client:
         n_workers = _workers_of(client)
         batch = batch or 8 * n_workers
         looks = math.ceil(runs / batch) if early_stop else 1
         per_look = 1.0 - (1.0 - confidence) / looks
-        evaluator = Evaluator(space, out_dir, client, "certify", progress)
+        evaluator = Evaluator(space, out_dir, client, "certify")
         while len(evaluations) < runs:
             chunk = [space.decode(u) for u in points[len(evaluations) : len(evaluations) + batch]]
             evaluations += evaluator.evaluate(chunk, len(evaluations))
