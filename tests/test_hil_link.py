@@ -330,7 +330,9 @@ def test_auto_gain_follows_a_ramp_across_all_ranges_with_continuous_readings(emu
 
     Every sample is checked against the truth driven in the 100 ms before its board time (the
     ramp rises 9.6 % per sample period), widened by 1.5 ADC steps and 0.2 % (simavr's scale);
-    samples flagged settling must repeat the channel's previous value.
+    samples flagged settling must repeat the channel's previous value. A sample may read saturated
+    only when a stall of the loaded host stretched one period past the 90 % -> 100 % band (CI saw
+    one: 99.902 ppb at x10); then the very next sample must be at a lower gain.
     """
     start, end, duration = 3.0, 300.0, 5.0
     fluo = Fluorometers([start] * 4)
@@ -362,7 +364,7 @@ def test_auto_gain_follows_a_ramp_across_all_ranges_with_continuous_readings(emu
         switches = [(a, b) for a, b in zip(gains, gains[1:], strict=False) if a != b]
         assert switches == [(100, 10), (10, 1)]  # down through every range, no chatter
         previous = None
-        for s in ramp:
+        for s, after in zip(ramp, ramp[1:] + [None], strict=True):
             m = s.measurement
             c_meas, g = m.conc[ch], m.gains[ch]
             if m.settling(ch):
@@ -373,7 +375,8 @@ def test_auto_gain_follows_a_ramp_across_all_ranges_with_continuous_readings(emu
             window = [c[ch] for _, c in fluo.history[lo:hi]]
             margin = 1.5 * lsb_ppb(g) + 0.002 * max(window)
             assert min(window) - margin <= c_meas <= max(window) + margin, (s, window)
-            assert not m.saturated(ch)
+            if m.saturated(ch):
+                assert after is not None and after.measurement.gains[ch] < g, (s, after)
             previous = c_meas
         settling = [s.measurement.settling(ch) for s in ramp]
         assert sum(settling) == 2 * len(switches)  # two held samples per switch
