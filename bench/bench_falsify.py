@@ -2,10 +2,12 @@
 
 The search is ``plumecosim falsify spaces/case1.toml`` (the paper's law; noise, seed, calibration,
 current and start drawn, so every run spins its plume up) with a population of ``--population`` (one
-generation is one batch for the workers). Baseline, measured in this process before and after the
-search (the load of other processes drifts): lone runs of a world of the same space, the way a
-worker runs it (``run_scenario`` with no optional files, the spec evaluated), their wall time each.
-Printed: the search's wall time, efficiency = evaluations x lone run time / (wall time x workers),
+generation is one batch for the workers). Baselines, measured in this process before and after the
+search (the load of other processes drifts): lone runs of worlds of the same space, (a) the way a
+worker runs them (``run_for_spec``: the spec's robustness alone) and (b) as a full run
+(``run_scenario`` with its metrics, no optional files, the spec evaluated on ``results.nc``: what an
+evaluation was before ``run_for_spec``). Printed: the search's wall time; its efficiency =
+evaluations x lone run time / (wall time x workers) against (a), the same work, and against (b);
 and the runs' own time inside the workers over wall time x workers.
 
 Usage: ``python bench/bench_falsify.py [--budget 1000] [--workers 2] [--population 16]``
@@ -19,7 +21,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from plumecosim.mission.scenario import run_scenario
+from plumecosim.mission.scenario import run_for_spec, run_scenario
 from plumecosim.mission.spec import load_spec
 from plumecosim.studies.search import falsify
 from plumecosim.studies.space import load_space
@@ -27,14 +29,24 @@ from plumecosim.studies.space import load_space
 SPACE = Path(__file__).resolve().parent.parent / "spaces" / "case1.toml"
 
 
-def _lone(space, folder: Path, count: int, first: int) -> list[float]:
-    spec, times = load_spec(space.spec), []
+def _lone(space, folder: Path, count: int, first: int) -> tuple[list[float], list[float]]:
+    """Wall times of lone runs of ``count`` worlds: for the spec alone, and full."""
+    spec, lean, full = load_spec(space.spec), [], []
     for i, u in enumerate(space.sample(count, seed=first)):
         point = space.decode(u)
-        start = time.perf_counter()
-        run_scenario(space.scenario, folder / f"lone{first}-{i}", list(point.overrides), keep=(), spec=spec)
-        times.append(time.perf_counter() - start)
-    return times
+        for runner, times in ((_for_spec, lean), (_full, full)):
+            start = time.perf_counter()
+            runner(space, folder / f"lone{first}-{i}-{len(times)}", point, spec)
+            times.append(time.perf_counter() - start)
+    return lean, full
+
+
+def _for_spec(space, folder: Path, point, spec) -> None:
+    run_for_spec(space.scenario, folder, list(point.overrides), tuple(point.events), spec)
+
+
+def _full(space, folder: Path, point, spec) -> None:
+    run_scenario(space.scenario, folder, list(point.overrides), keep=(), events=tuple(point.events), spec=spec)
 
 
 def main() -> None:
@@ -48,26 +60,29 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as folder:
         folder = Path(folder)
         _lone(space, folder, 1, 99)  # warm the imports and the FMU cache
-        lone = _lone(space, folder, args.lone // 2, 1)
+        lean, full = _lone(space, folder, args.lone // 2, 1)
         start = time.perf_counter()
         report = falsify(
             space, folder / "search", args.budget, population=args.population, workers=args.workers
         )
         wall = time.perf_counter() - start
-        lone += _lone(space, folder, args.lone - args.lone // 2, 2)
-    run = statistics.median(lone)
+        more = _lone(space, folder, args.lone - args.lone // 2, 2)
+    lean, full = lean + more[0], full + more[1]
+    evaluations = report["evaluations"]
+    for name, times in (("for the spec alone (a worker's run)", lean), ("full", full)):
+        print(
+            f"lone run of a world of {SPACE.name}, {name}: median {statistics.median(times):.3f} s "
+            f"(min {min(times):.3f}, max {max(times):.3f})"
+        )
     print(
-        f"lone run of a world of {SPACE.name}: median {run:.3f} s (min {min(lone):.3f}, max {max(lone):.3f})"
-    )
-    print(
-        f"falsify, {report['evaluations']} evaluations on {args.workers} workers "
-        f"(population {args.population}): {wall:.1f} s = {wall / 60:.2f} min; "
-        f"efficiency {report['evaluations'] * run / (wall * args.workers):.2f} "
-        f"(runs' own time in the workers over wall x workers: {report['efficiency']:.2f}); "
+        f"falsify, {evaluations} evaluations on {args.workers} workers (population {args.population}): "
+        f"{wall:.1f} s = {wall / 60:.2f} min; efficiency "
+        f"{evaluations * statistics.median(lean) / (wall * args.workers):.2f} against the lone runs "
+        f"for the spec, {evaluations * statistics.median(full) / (wall * args.workers):.2f} against "
+        f"the full ones (runs' own time in the workers over wall x workers: {report['efficiency']:.2f}); "
         f"first counterexample at evaluation {report['first_counterexample']}, least robustness "
         f"{report['best']['robustness']:.4g}"
     )
-
 
 if __name__ == "__main__":
     main()

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy.stats import binom
 
-from plumecosim.mission.scenario import run_scenario
+from plumecosim.mission.scenario import run_for_spec, run_scenario
 from plumecosim.mission.spec import load_spec
 from plumecosim.runtime.system import apply_overrides, load_system, with_events
 from plumecosim.schema import ConfigError
@@ -99,6 +99,17 @@ def test_clopper_pearson_bounds_hold_their_coverage() -> None:
             covered += clopper_pearson(k, 40, 0.95)[0] <= p
         assert covered / 2000 >= 0.95 - 3 * math.sqrt(0.05 * 0.95 / 2000)
     assert clopper_pearson(0, 10, 0.95)[0] == 0.0 and clopper_pearson(10, 10, 0.95)[1] == 1.0
+
+
+def test_a_run_for_the_spec_alone_has_the_full_runs_robustness(tmp_path: Path, fmus: Path) -> None:
+    """A search's evaluation (no snapshots, no files, no metrics) is the same run: events included."""
+    scenario, spec = ROOT / "scenarios" / "sensor_faults_case1.toml", load_spec(ROOT / "specs" / "paper_tracking.toml")
+    assert load_system(scenario).events  # the scenario's own faults, mid-run
+    extra = [{"time": 20.0, "target": "sensor.c_meas[1]", "action": "hold", "until": 25.0}]
+    full = run_scenario(scenario, tmp_path / "full", keep=(), events=extra, spec=spec)
+    lean = run_for_spec(scenario, tmp_path / "lean", [], tuple(extra), spec)
+    assert lean["spec"] == full["spec"] and lean["status"] == full["status"] == "ok"
+    assert [p.name for p in (tmp_path / "lean").glob("[!.]*")] == ["metrics.json"]  # and the claim
 
 
 def test_falsify_finds_the_paper_law_off_its_spec_and_the_counterexample_reproduces(

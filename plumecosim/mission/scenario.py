@@ -120,6 +120,41 @@ def run_scenario(
     return metrics
 
 
+def run_for_spec(
+    scenario: str | Path, out_dir: str | Path, overrides: list[str] = (), events: tuple = (), spec=None
+) -> dict:
+    """Run a scenario for its spec's robustness alone, the way a search evaluates a world: the same
+    system as :func:`run_scenario` (its robustness is the same), but no plume snapshots, no files
+    and no metrics besides ``status``, ``error`` and ``spec`` (``metrics.json`` in ``out_dir``).
+
+    Raises
+    ------
+    SystemFileError
+        If the scenario file or an override is wrong.
+    """
+    from plumecosim.mission.spec import evaluate_spec
+
+    scenario, out_dir = Path(scenario), Path(out_dir)
+    system = prepare_scenario(scenario, "", overrides)  # no snapshot file: the plume writes none
+    if events:
+        system = with_events(system, list(events))
+    with claim(out_dir):
+        result = FixedStepMaster(system, observers=[], csv=False).run(None)
+        metrics: dict = {"scenario": str(scenario), "status": result.status, "error": result.error or ""}
+        if len(result.time) > 2:
+            wanted = {n.partition("[")[0] for n in spec.names_used()}
+            signals = {n: result[n] for n in result.signals.dtype.names if n.partition("[")[0] in wanted}
+            parameters = {
+                name: value
+                for name, (value, _) in system.parameter_values().items()
+                if name.partition("[")[0] in wanted
+            }
+            transient = float(system.scenario.get("transient", 0.0))
+            metrics["spec"] = evaluate_spec(spec, result.time, signals, parameters, transient)
+        (out_dir / "metrics.json").write_text(json_output.dumps(metrics, indent=2) + "\n")
+    return metrics
+
+
 _SETTINGS = {
     "title": (lambda v: isinstance(v, str), "a string"),
     "transient": (lambda v: _is_number(v) and v >= 0, "a number of seconds >= 0"),

@@ -229,7 +229,8 @@ def run_in_warm_process(
 
     ``events`` are added to the scenario's (:func:`~plumecosim.runtime.system.with_events`); ``spec``
     (its path and text) is evaluated on the run, its robustness in the metrics' ``spec``; ``files``
-    False sends back no files but ``stderr.txt`` (a search needs only the robustness).
+    False sends back no files but ``stderr.txt``, and with a spec the run is one for its robustness
+    alone (:func:`~plumecosim.mission.scenario.run_for_spec`: what a search needs).
 
     Returns
     -------
@@ -250,6 +251,7 @@ def run_in_warm_process(
         "scenario": scenario,
         "events": list(events),
         "spec": spec,
+        "spec_only": spec is not None and not files,
     }
     started = time.time()
     result = {"metrics": {}, "runner_time": float("nan"), "error": ""}
@@ -278,7 +280,7 @@ def _materialize(bundle: dict[str, Any]) -> Path:
 
 def _execute(request: dict[str, Any], bundle: dict[str, Any], root: Path) -> dict[str, Any]:
     """One run in the warm process (its stderr goes to ``stderr.txt`` in the run's folder)."""
-    from plumecosim.mission.scenario import run_scenario
+    from plumecosim.mission.scenario import run_for_spec, run_scenario
     from plumecosim.runtime.components import reuse_between_runs
 
     out_dir, scenario = Path(request["out_dir"]), str(root / bundle["scenario"])
@@ -293,14 +295,13 @@ def _execute(request: dict[str, Any], bundle: dict[str, Any], root: Path) -> dic
                 from plumecosim.mission.spec import load_spec
 
                 spec = load_spec(*request["spec"])
-            metrics = run_scenario(
-                scenario,
-                out_dir,
-                request["overrides"],
-                keep=request["keep"],
-                events=tuple(request.get("events", ())),
-                spec=spec,
-            )
+            events = tuple(request.get("events", ()))
+            if request.get("spec_only"):
+                metrics = run_for_spec(scenario, out_dir, request["overrides"], events, spec)
+            else:
+                metrics = run_scenario(
+                    scenario, out_dir, request["overrides"], keep=request["keep"], events=events, spec=spec
+                )
             metrics["scenario"] = request["scenario"]  # the study's scenario, not this process's copy
         else:
             metrics = resolve_callable(runner_text)(scenario, str(out_dir), list(request["overrides"]))
