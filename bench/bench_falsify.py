@@ -2,15 +2,19 @@
 
 The search is ``plumecosim falsify spaces/case1.toml`` (the paper's law; noise, seed, calibration,
 current and start drawn, so every run spins its plume up) with a population of ``--population`` (one
-generation is one batch for the workers). Baselines, measured in this process before and after the
-search (the load of other processes drifts): lone runs of worlds of the same space, (a) the way a
-worker runs them (``run_for_spec``: the spec's robustness alone) and (b) as a full run
-(``run_scenario`` with its metrics, no optional files, the spec evaluated on ``results.nc``: what an
-evaluation was before ``run_for_spec``). Printed: the search's wall time; its efficiency =
-evaluations x lone run time / (wall time x workers) against (a), the same work, and against (b);
-and the runs' own time inside the workers over wall time x workers.
+generation is one batch for the workers). This machine's speed drifts by a third within minutes (a
+shared host), so the search is made in ``--chunks`` parts of one search (each resumes the last from
+its folder, on a new cluster: its start-up and the warm processes' counted) with lone runs between
+them while the cores are free: worlds of the same space, (a) the way a worker runs them
+(``run_for_spec``: the spec's robustness alone) and (b) as a full run (``run_scenario`` with its
+metrics, no optional files, the spec evaluated on ``results.nc``: an evaluation before
+``run_for_spec``). A part's lone time is the median of the lone runs before and after it.
 
-Usage: ``python bench/bench_falsify.py [--budget 1000] [--workers 2] [--population 16]``
+Printed: the search's wall time; its efficiency = evaluations x lone run time / (wall time x
+workers), summed over the parts, against (a), the same work, and against (b); the least and the
+greatest part's; and the runs' own time inside the workers over wall time x workers.
+
+Usage: ``python bench/bench_falsify.py [--budget 1000] [--workers 2] [--population 16] [--chunks 5]``
 """
 
 from __future__ import annotations
@@ -54,35 +58,46 @@ def main() -> None:
     parser.add_argument("--budget", type=int, default=1000)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--population", type=int, default=16)
-    parser.add_argument("--lone", type=int, default=6)
+    parser.add_argument("--chunks", type=int, default=5)
+    parser.add_argument("--lone", type=int, default=3, help="lone runs of each kind between parts")
     args = parser.parse_args()
     space = load_space(SPACE)
     with tempfile.TemporaryDirectory() as folder:
         folder = Path(folder)
         _lone(space, folder, 1, 99)  # warm the imports and the FMU cache
-        lean, full = _lone(space, folder, args.lone // 2, 1)
-        start = time.perf_counter()
-        report = falsify(
-            space, folder / "search", args.budget, population=args.population, workers=args.workers
-        )
-        wall = time.perf_counter() - start
-        more = _lone(space, folder, args.lone - args.lone // 2, 2)
-    lean, full = lean + more[0], full + more[1]
-    evaluations = report["evaluations"]
-    for name, times in (("for the spec alone (a worker's run)", lean), ("full", full)):
+        blocks = [_lone(space, folder, args.lone, 1)]
+        parts, inner = [], []
+        for chunk in range(1, args.chunks + 1):
+            budget = round(args.budget * chunk / args.chunks)
+            start = time.perf_counter()
+            report = falsify(space, folder / "search", budget, population=args.population, workers=args.workers)
+            parts.append((budget - sum(p[0] for p in parts), time.perf_counter() - start))
+            inner.append(report["efficiency"])
+            blocks.append(_lone(space, folder, args.lone, 1 + chunk))
+    lone = [
+        [statistics.median(before[kind] + after[kind]) for before, after in zip(blocks, blocks[1:])]
+        for kind in (0, 1)
+    ]
+    wall, evaluations = sum(w for _, w in parts), sum(n for n, _ in parts)
+    for name, kind in (("for the spec alone (a worker's run)", 0), ("full", 1)):
+        times = [t for block in blocks for t in block[kind]]
         print(
             f"lone run of a world of {SPACE.name}, {name}: median {statistics.median(times):.3f} s "
-            f"(min {min(times):.3f}, max {max(times):.3f})"
+            f"(min {min(times):.3f}, max {max(times):.3f}, {len(times)} runs in {len(blocks)} blocks)"
         )
+    efficiency = [
+        sum(n * t for (n, _), t in zip(parts, lone[kind])) / (wall * args.workers) for kind in (0, 1)
+    ]
+    per_part = [n * t / (w * args.workers) for (n, w), t in zip(parts, lone[0])]
     print(
-        f"falsify, {evaluations} evaluations on {args.workers} workers (population {args.population}): "
-        f"{wall:.1f} s = {wall / 60:.2f} min; efficiency "
-        f"{evaluations * statistics.median(lean) / (wall * args.workers):.2f} against the lone runs "
-        f"for the spec, {evaluations * statistics.median(full) / (wall * args.workers):.2f} against "
-        f"the full ones (runs' own time in the workers over wall x workers: {report['efficiency']:.2f}); "
-        f"first counterexample at evaluation {report['first_counterexample']}, least robustness "
-        f"{report['best']['robustness']:.4g}"
+        f"falsify, {evaluations} evaluations on {args.workers} workers (population {args.population}, "
+        f"{len(parts)} parts): {wall:.1f} s = {wall / 60:.2f} min; efficiency {efficiency[0]:.2f} against "
+        f"the lone runs for the spec (parts {min(per_part):.2f}-{max(per_part):.2f}), {efficiency[1]:.2f} "
+        f"against the full ones; runs' own time in the workers over wall x workers "
+        f"{min(inner):.2f}-{max(inner):.2f}; least robustness {report['best']['robustness']:.4g}, first "
+        f"counterexample at evaluation {report['first_counterexample']}"
     )
+
 
 if __name__ == "__main__":
     main()

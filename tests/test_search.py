@@ -160,3 +160,15 @@ def test_a_folder_holds_one_search(tmp_path: Path, fmus: Path) -> None:
     ):
         with pytest.raises(ConfigError, match="holds the evaluations of another search"):
             claim_search(space, tmp_path, kind, "a")
+
+
+def test_the_verification_pages_first_counterexample_reproduces_from_a_clone(tmp_path: Path, fmus: Path) -> None:
+    """docs/verification.md's Case 1 table: its first row's command (a file in docs/counterexamples/)
+    gives the robustness the row prints."""
+    rows = [line for line in (ROOT / "docs" / "verification.md").read_text().splitlines() if "`plumecosim run" in line]
+    row = next(r for r in rows if "falsify_case1_paper" in r)
+    printed, command = row.split(" | ")[1], row.split("`")[-2].split()
+    assert command[0:2] == ["plumecosim", "run"] and (ROOT / command[2]).is_file()
+    spec = load_spec(ROOT / command[command.index("--spec") + 1])
+    metrics = run_scenario(ROOT / command[2], tmp_path / "run", keep=(), spec=spec)
+    assert f"{metrics['spec']['robustness']:.3g}" == printed
