@@ -50,7 +50,9 @@ def _for_spec(space, folder: Path, point, spec) -> None:
 
 
 def _full(space, folder: Path, point, spec) -> None:
-    run_scenario(space.scenario, folder, list(point.overrides), keep=(), events=tuple(point.events), spec=spec)
+    run_scenario(
+        space.scenario, folder, list(point.overrides), keep=(), events=tuple(point.events), spec=spec
+    )
 
 
 def main() -> None:
@@ -70,12 +72,17 @@ def main() -> None:
         for chunk in range(1, args.chunks + 1):
             budget = round(args.budget * chunk / args.chunks)
             start = time.perf_counter()
-            report = falsify(space, folder / "search", budget, population=args.population, workers=args.workers)
+            report = falsify(
+                space, folder / "search", budget, population=args.population, workers=args.workers
+            )
             parts.append((budget - sum(p[0] for p in parts), time.perf_counter() - start))
             inner.append(report["efficiency"])
             blocks.append(_lone(space, folder, args.lone, 1 + chunk))
     lone = [
-        [statistics.median(before[kind] + after[kind]) for before, after in zip(blocks, blocks[1:])]
+        [
+            statistics.median(before[kind] + after[kind])
+            for before, after in zip(blocks, blocks[1:], strict=False)
+        ]
         for kind in (0, 1)
     ]
     wall, evaluations = sum(w for _, w in parts), sum(n for n, _ in parts)
@@ -86,9 +93,10 @@ def main() -> None:
             f"(min {min(times):.3f}, max {max(times):.3f}, {len(times)} runs in {len(blocks)} blocks)"
         )
     efficiency = [
-        sum(n * t for (n, _), t in zip(parts, lone[kind])) / (wall * args.workers) for kind in (0, 1)
+        sum(n * t for (n, _), t in zip(parts, lone[kind], strict=True)) / (wall * args.workers)
+        for kind in (0, 1)
     ]
-    per_part = [n * t / (w * args.workers) for (n, w), t in zip(parts, lone[0])]
+    per_part = [n * t / (w * args.workers) for (n, w), t in zip(parts, lone[0], strict=True)]
     print(
         f"falsify, {evaluations} evaluations on {args.workers} workers (population {args.population}, "
         f"{len(parts)} parts): {wall:.1f} s = {wall / 60:.2f} min; efficiency {efficiency[0]:.2f} against "

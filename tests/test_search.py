@@ -103,7 +103,10 @@ def test_clopper_pearson_bounds_hold_their_coverage() -> None:
 
 def test_a_run_for_the_spec_alone_has_the_full_runs_robustness(tmp_path: Path, fmus: Path) -> None:
     """A search's evaluation (no snapshots, no files, no metrics) is the same run: events included."""
-    scenario, spec = ROOT / "scenarios" / "sensor_faults_case1.toml", load_spec(ROOT / "specs" / "paper_tracking.toml")
+    scenario, spec = (
+        ROOT / "scenarios" / "sensor_faults_case1.toml",
+        load_spec(ROOT / "specs" / "paper_tracking.toml"),
+    )
     assert load_system(scenario).events  # the scenario's own faults, mid-run
     extra = [{"time": 20.0, "target": "sensor.c_meas[1]", "action": "hold", "until": 25.0}]
     full = run_scenario(scenario, tmp_path / "full", keep=(), events=extra, spec=spec)
@@ -162,10 +165,16 @@ def test_a_folder_holds_one_search(tmp_path: Path, fmus: Path) -> None:
             claim_search(space, tmp_path, kind, "a")
 
 
-def test_the_verification_pages_first_counterexample_reproduces_from_a_clone(tmp_path: Path, fmus: Path) -> None:
+def test_the_verification_pages_first_counterexample_reproduces_from_a_clone(
+    tmp_path: Path, fmus: Path
+) -> None:
     """docs/verification.md's Case 1 table: its first row's command (a file in docs/counterexamples/)
     gives the robustness the row prints."""
-    rows = [line for line in (ROOT / "docs" / "verification.md").read_text().splitlines() if "`plumecosim run" in line]
+    rows = [
+        line
+        for line in (ROOT / "docs" / "verification.md").read_text().splitlines()
+        if "`plumecosim run" in line
+    ]
     row = next(r for r in rows if "falsify_case1_paper" in r)
     printed, command = row.split(" | ")[1], row.split("`")[-2].split()
     assert command[0:2] == ["plumecosim", "run"] and (ROOT / command[2]).is_file()
