@@ -129,7 +129,7 @@ def main() -> None:
         lines += [
             f"## The wide space, the robust controller, `specs/wide_tracking.toml`: {target}",
             "",
-            f"`plumecosim falsify spaces/wide.toml --set controller=robust --budget {args.budget}"
+            f"`plumecosim falsify spaces/wide.toml --set controller=robust --budget {report['evaluations']}"
             + (f" --requirement {requirement}" if requirement else "")
             + f"`: {report['counterexamples_found']} of {report['evaluations']} evaluations violate it; the first at "
             f"evaluation {report['first_counterexample']}; least robustness {report['best']['robustness']:.3g}; "
