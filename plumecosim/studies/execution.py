@@ -209,17 +209,30 @@ def _workers_ignore_ctrl_c() -> Iterator[None]:
         signal.signal(signal.SIGINT, previous)
 
 
+#: A local cluster's settings: its workers share the cores with the runs, so the worker's statistical
+#: profiler (a thread sampling every 10 ms, for a dashboard a local study does not open) is off and the
+#: event-loop tick and system monitor run every 1 s and 2 s instead of 20 ms and 0.5 s (the CPU an
+#: idle cluster takes, with and without them: bench/bench_falsify.py).
+LOCAL_CLUSTER_CONFIG = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "2s",
+}
+
+
 @contextlib.contextmanager
 def dask_client(scheduler: str | None, workers: int | None, tasks: int) -> Iterator[Any]:
     """A Dask client on ``scheduler`` or, by default, on a ``LocalCluster`` of ``workers``
-    single-threaded processes (default: the number of cores, at most ``tasks``); the warm processes
-    of the workers are closed and the cluster shut down on exit."""
+    single-threaded processes (default: the number of cores, at most ``tasks``) with
+    :data:`LOCAL_CLUSTER_CONFIG`; the warm processes of the workers are closed and the cluster shut
+    down on exit."""
+    import dask
     from distributed import Client, LocalCluster
 
     cluster = None
     if scheduler is None:
         n_workers = max(1, min(workers or os.cpu_count() or 1, tasks))
-        with _workers_ignore_ctrl_c():
+        with _workers_ignore_ctrl_c(), dask.config.set(LOCAL_CLUSTER_CONFIG):
             cluster = LocalCluster(
                 n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None
             )
