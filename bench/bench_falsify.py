@@ -10,9 +10,11 @@ them while the cores are free: worlds of the same space, (a) the way a worker ru
 metrics, no optional files, the spec evaluated on ``results.nc``: an evaluation before
 ``run_for_spec``). A part's lone time is the median of the lone runs before and after it.
 
-Printed: the search's wall time; its efficiency = evaluations x lone run time / (wall time x
-workers), summed over the parts, against (a), the same work, and against (b); the least and the
-greatest part's; and the runs' own time inside the workers over wall time x workers.
+Printed: the CPU an idle local cluster of ``--workers`` takes, with the settings of
+``execution.LOCAL_CLUSTER_CONFIG`` and with Dask's defaults; the search's wall time; its efficiency
+= evaluations x lone run time / (wall time x workers), summed over the parts, against (a), the same
+work, and against (b); the least and the greatest part's; and the runs' own time inside the
+workers over wall time x workers.
 
 Usage: ``python bench/bench_falsify.py [--budget 1000] [--workers 2] [--population 16] [--chunks 5]``
 """
@@ -27,6 +29,7 @@ from pathlib import Path
 
 from plumecosim.mission.scenario import run_for_spec, run_scenario
 from plumecosim.mission.spec import load_spec
+from plumecosim.studies.execution import LOCAL_CLUSTER_CONFIG
 from plumecosim.studies.search import falsify
 from plumecosim.studies.space import load_space
 
@@ -55,6 +58,22 @@ def _full(space, folder: Path, point, spec) -> None:
     )
 
 
+def _idle_cluster_cpu(workers: int, config: dict, seconds: float = 8.0) -> float:
+    """Percent of a core that a local cluster (scheduler and client in this process) takes idle."""
+    import dask
+    import psutil
+    from distributed import Client, LocalCluster
+
+    with dask.config.set(config):
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, dashboard_address=None)
+        with cluster, Client(cluster):
+            time.sleep(2.0)
+            processes = [psutil.Process(), *psutil.Process().children(recursive=True)]
+            before = sum(sum(p.cpu_times()[:2]) for p in processes)
+            time.sleep(seconds)
+            return 100 * (sum(sum(p.cpu_times()[:2]) for p in processes) - before) / seconds
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--budget", type=int, default=1000)
@@ -64,6 +83,11 @@ def main() -> None:
     parser.add_argument("--lone", type=int, default=3, help="lone runs of each kind between parts")
     args = parser.parse_args()
     space = load_space(SPACE)
+    ours, defaults = (_idle_cluster_cpu(args.workers, c) for c in (LOCAL_CLUSTER_CONFIG, {}))
+    print(
+        f"an idle local cluster of {args.workers} workers: {ours:.1f} % of a core "
+        f"(with Dask's default settings {defaults:.1f} %)"
+    )
     with tempfile.TemporaryDirectory() as folder:
         folder = Path(folder)
         _lone(space, folder, 1, 99)  # warm the imports and the FMU cache
