@@ -1,5 +1,6 @@
 """The package as a user gets it: the wheel built from this checkout, installed into a fresh virtual
-environment, runs Case 1 from a folder outside the repository with the checkout's metrics."""
+environment, runs Case 1 from a folder outside the repository with the checkout's metrics, and a
+bundled study and a bundled search space on warm Dask workers."""
 
 from __future__ import annotations
 
@@ -71,6 +72,17 @@ def test_the_wheel_runs_case1_from_anywhere_with_the_checkouts_metrics(fmus, tmp
     assert "no problems found" in _run([plumecosim, "validate"], cwd=elsewhere, env=env).stdout
     installed = json.loads((elsewhere / "case1" / "metrics.json").read_text())
     assert "site-packages" in installed["scenario"]  # the packaged scenario, not this checkout's
+
+    # the studies and searches ship the FMUs the wheel built into the user cache to their workers
+    data = site / "plumecosim" / "_data"
+    study = [plumecosim, "sweep", data / "studies" / "case1_gains.toml", "--out", "sweep", "-q"]
+    _run([*study, "--max-runs", "2", "--workers", "2"], cwd=elsewhere, env=env)
+    runs = json.loads((elsewhere / "sweep" / "manifest.json").read_text())["runs"].values()
+    assert sorted(r["status"] for r in runs if r["status"] != "pending") == ["done", "done"]
+    search = [plumecosim, "falsify", data / "spaces" / "case1.toml", "--out", "falsify", "-q"]
+    _run([*search, "--budget", "4", "--population", "4", "--workers", "2"], cwd=elsewhere, env=env)
+    logged = [json.loads(line) for line in (elsewhere / "falsify" / "evaluations.jsonl").open()]
+    assert [e["status"] for e in logged] == ["done"] * 4
 
     checkout = run_scenario(DEFAULT_SCENARIO, tmp_path / "checkout")
     # the same sources, compiler and flags: the same numbers, to the last bit
