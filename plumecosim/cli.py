@@ -223,6 +223,40 @@ def _validate_trial(path: str, overrides: list[str], system) -> list[str]:
     return [*found, problem] if problem else found
 
 
+def _list_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "kinds", nargs="*", metavar="KIND", help="scenarios, studies, specs or spaces (default: all)"
+    )
+
+
+def _list_main(args: argparse.Namespace) -> int:
+    from plumecosim.schema import BUNDLED_FOLDERS, bundled, did_you_mean
+
+    kinds = {**{k: k for k in BUNDLED_FOLDERS}, **{folder: k for k, folder in BUNDLED_FOLDERS.items()}}
+    for kind in args.kinds:
+        if kind not in kinds:
+            raise CommandError(
+                f"{kind}: no such kind of file; {did_you_mean(kind, kinds)}"
+                f"expected one of {', '.join(BUNDLED_FOLDERS.values())}",
+                EXIT_BAD_INPUT,
+            )
+    wanted = {kinds[k] for k in args.kinds} or set(BUNDLED_FOLDERS)
+    for kind, folder in BUNDLED_FOLDERS.items():
+        if kind in wanted:
+            print(f"{folder}:")
+            for name, path in bundled(kind).items():
+                print(f"  {name:<26} {_first_line(path)}")
+    return EXIT_OK
+
+
+def _first_line(path: Path) -> str:
+    """A bundled file's title: its first comment line."""
+    for line in path.read_text().splitlines():
+        if line.startswith("#"):
+            return line.lstrip("# ").strip()
+    return ""
+
+
 COMMANDS: list[tuple[str, object]] = [
     (
         "build",
@@ -242,6 +276,14 @@ COMMANDS: list[tuple[str, object]] = [
             HELP="validate FMUs (fmpy) and a system file",
             add_arguments=_validate_arguments,
             main=_validate_main,
+        ),
+    ),
+    (
+        "list",
+        SimpleNamespace(
+            HELP="list the bundled scenarios, studies, specs and spaces (any command takes their names)",
+            add_arguments=_list_arguments,
+            main=_list_main,
         ),
     ),
 ]
@@ -343,6 +385,7 @@ def main(argv: list[str] | None = None) -> int:
             stream=sys.stderr,
         )
     try:
+        _bundled_by_name(args)
         return int(args.command_main(args))
     except PlumecosimError as error:
         _traceback_if(args.debug)
@@ -359,6 +402,27 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         return EXIT_RUN_FAILED
+
+
+#: Arguments that name a file, and the kind of bundled file a name there stands for
+_FILE_ARGUMENTS = {
+    "system": "scenario",
+    "scenario": "scenario",
+    "study": "study",
+    "space": "space",
+    "spec": "spec",
+}
+
+
+def _bundled_by_name(args: argparse.Namespace) -> None:
+    """Each file argument that is no file but a bundled file's name (``plumecosim run paper_case2``)
+    replaced by that file's path, of the argument's type."""
+    from plumecosim.schema import file_or_bundled
+
+    for name, kind in _FILE_ARGUMENTS.items():
+        given = getattr(args, name, None)
+        if isinstance(given, str | Path) and not str(given).endswith(".ssp"):
+            setattr(args, name, type(given)(file_or_bundled(given, kind)))
 
 
 def _traceback_if(debug: bool) -> None:

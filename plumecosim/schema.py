@@ -256,3 +256,38 @@ def _inline(value: Any) -> str:
     if isinstance(value, dict):
         return "{ " + ", ".join(f"{_key(k)} = {_inline(v)}" for k, v in value.items()) + " }"
     raise TypeError(f"{value!r} has no TOML form")
+
+
+#: The bundled files' kinds and the folders that hold them (in a checkout and in an installed package)
+BUNDLED_FOLDERS = {"scenario": "scenarios", "study": "studies", "spec": "specs", "space": "spaces"}
+
+
+def bundled(kind: str) -> dict[str, Path]:
+    """The bundled files of a kind (``scenario``, ``study``, ``spec`` or ``space``) by name (the stem)."""
+    from plumecosim.paths import DATA_DIR
+
+    return {p.stem: p for p in sorted((DATA_DIR / BUNDLED_FOLDERS[kind]).glob("*.toml"))}
+
+
+def file_or_bundled(given: str | Path, kind: str) -> Path:
+    """``given`` if it is a file, else the bundled file it names: ``paper_case2``, ``paper_case2.toml``
+    or ``scenarios/paper_case2.toml`` from any folder.
+
+    Raises
+    ------
+    ConfigError
+        If it is neither, with the nearest bundled name.
+    """
+    path = Path(given)
+    if path.is_file():
+        return path
+    if path.exists():
+        raise ConfigError(f"{given}: not a file; expected a {kind} file (TOML)")
+    files = bundled(kind)
+    name = path.stem if path.suffix == ".toml" else path.name
+    if path.parent in (Path("."), Path(BUNDLED_FOLDERS[kind])) and name in files:
+        return files[name]
+    raise ConfigError(
+        f"{given}: no such file, nor a bundled {kind} of that name; {did_you_mean(name, files)}"
+        f"expected a {kind} file (TOML) or one of {', '.join(files)} (`plumecosim list`)"
+    )

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from plumecosim.cli import COMMANDS, main
+from plumecosim.schema import ConfigError
 from plumecosim.toolchain.build import FMUS_DIR, MODELS_DIR, build_model
 
 SYSTEMS = Path(__file__).parent / "systems"
@@ -40,9 +41,37 @@ def test_usage_error_exits_2(capsys):
 def test_missing_file_is_one_line_error(capsys):
     assert main(["run", "no/such/file.toml"]) == 2
     err = capsys.readouterr().err.strip()
-    assert (
-        err == "plumecosim: error: no/such/file.toml: no such file; expected a system or scenario TOML file"
+    assert err == (
+        "plumecosim: error: no/such/file.toml: no such file, nor a bundled scenario of that name; expected "
+        "a scenario file (TOML) or one of paper_case1, paper_case2, sensor_faults_case1 (`plumecosim list`)"
     )
+
+
+def test_bundled_files_by_name_from_any_folder(tmp_path, monkeypatch, capsys):
+    """``plumecosim run paper_case2`` and the like: a name (or scenarios/NAME.toml) that is no file in
+    the working folder is the bundled file; a near miss gets the nearest name."""
+    from plumecosim.paths import DATA_DIR
+    from plumecosim.schema import BUNDLED_FOLDERS, bundled, file_or_bundled
+
+    monkeypatch.chdir(tmp_path)
+    for kind, folder in BUNDLED_FOLDERS.items():
+        files = sorted((DATA_DIR / folder).glob("*.toml"))
+        assert files and bundled(kind) == {p.stem: p for p in files}
+        for path in files:
+            for given in (path.stem, path.name, f"{folder}/{path.name}"):
+                assert file_or_bundled(given, kind) == path
+    (tmp_path / "paper_case2").mkdir()  # a folder of that name: the user's, not the bundled file
+    with pytest.raises(ConfigError, match="paper_case2: not a file; expected a scenario file"):
+        file_or_bundled("paper_case2", "scenario")
+    assert main(["validate", "paper_case1"]) == 0
+    assert "system file is valid" in capsys.readouterr().out
+    assert main(["falsify", "case11", "--out", "f"]) == 2
+    assert "did you mean 'case1'?" in capsys.readouterr().err
+    assert main(["list", "specs"]) == 0
+    listed = capsys.readouterr().out.splitlines()
+    assert listed[0] == "specs:" and [line.split()[0] for line in listed[1:]] == list(bundled("spec"))
+    assert main(["list", "spec", "scenarios"]) == 0 and main(["list", "specz"]) == 2
+    assert "did you mean 'spec" in capsys.readouterr().err
 
 
 def test_run_writes_results_and_exits_0(tmp_path, fmus, capsys):
@@ -129,7 +158,7 @@ def test_a_module_registers_as_a_subcommand(monkeypatch, capsys):
 HEAVY = ("casadi", "matplotlib", "xarray", "dask", "netCDF4", "fmpy", "scipy")
 
 
-@pytest.mark.parametrize("argv", [["--help"], ["build"], ["verify", "--help"], ["sweep", "--help"]])
+@pytest.mark.parametrize("argv", [["--help"], ["build"], ["verify", "--help"], ["sweep", "--help"], ["list"]])
 def test_light_commands_import_nothing_heavy(fmus: Path, argv: list[str]) -> None:
     """``--help`` and an up-to-date ``build`` load none of the heavy packages (start-up cost)."""
     result = subprocess.run(
