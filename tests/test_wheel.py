@@ -73,13 +73,12 @@ def test_the_wheel_runs_case1_from_anywhere_with_the_checkouts_metrics(fmus, tmp
     installed = json.loads((elsewhere / "case1" / "metrics.json").read_text())
     assert "site-packages" in installed["scenario"]  # the packaged scenario, not this checkout's
 
-    # the studies and searches ship the FMUs the wheel built into the user cache to their workers
-    data = site / "plumecosim" / "_data"
-    study = [plumecosim, "sweep", data / "studies" / "case1_gains.toml", "--out", "sweep", "-q"]
+    # bundled files by name; the studies and searches ship the FMUs built into the user cache
+    study = [plumecosim, "sweep", "case1_gains", "--out", "sweep", "-q"]
     _run([*study, "--max-runs", "2", "--workers", "2"], cwd=elsewhere, env=env)
     runs = json.loads((elsewhere / "sweep" / "manifest.json").read_text())["runs"].values()
     assert sorted(r["status"] for r in runs if r["status"] != "pending") == ["done", "done"]
-    search = [plumecosim, "falsify", data / "spaces" / "case1.toml", "--out", "falsify", "-q"]
+    search = [plumecosim, "falsify", "spaces/case1.toml", "--out", "falsify", "-q"]
     _run([*search, "--budget", "4", "--population", "4", "--workers", "2"], cwd=elsewhere, env=env)
     logged = [json.loads(line) for line in (elsewhere / "falsify" / "evaluations.jsonl").open()]
     assert [e["status"] for e in logged] == ["done"] * 4
