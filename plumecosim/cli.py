@@ -310,6 +310,10 @@ COMMANDS += [
     ),
     ("sweep", _lazy("plumecosim.studies.command", "run a parameter sweep or Monte Carlo study on Dask")),
     (
+        "new",
+        _lazy("plumecosim.studies.project", "make a project of one's own: scenario, study, spec and space"),
+    ),
+    (
         "export",
         _lazy("plumecosim.runtime.export_command", "write a system as an SSP archive or OSP structure"),
     ),

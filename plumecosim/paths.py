@@ -55,4 +55,21 @@ def fmu_path(path: Path) -> Path:
     >>> fmu_path(Path("/elsewhere/My.fmu"))
     PosixPath('/elsewhere/My.fmu')
     """
-    return FMUS_DIR / path.name if path.parent == _PACKAGED_FMUS else path
+    return FMUS_DIR / path.name if is_package_fmu(path) else path
+
+
+def is_package_fmu(path: Path) -> bool:
+    """True if ``path`` (resolved) names one of the package's own FMUs (``fmus/X.fmu`` beside the
+    bundled scenarios)."""
+    return path.parent == _PACKAGED_FMUS
+
+
+def fmu_file(folder: Path, given: str) -> Path:
+    """The FMU that ``fmu = given`` in a system file in ``folder`` stands for: the path relative to
+    the folder (:func:`fmu_path`), or, for a bare name (``"USV.fmu"``) with no such file beside the
+    system file, the package's FMU of that name in :data:`FMUS_DIR` (so a user's own scenario finds
+    the built FMUs wherever it lies)."""
+    path = fmu_path((folder / given).resolve())
+    if not path.is_file() and Path(given).name == given:
+        return FMUS_DIR / given
+    return path

@@ -168,3 +168,42 @@ def test_light_commands_import_nothing_heavy(fmus: Path, argv: list[str]) -> Non
     imported = {line.rsplit("|", 1)[-1].strip().split(".")[0] for line in result.stderr.splitlines()}
     assert imported & set(HEAVY) == set()
     assert "plumecosim" in imported
+
+
+def test_a_new_project_loads_runs_and_ships_its_fmus_wherever_it_is_moved(tmp_path, capsys):
+    """``plumecosim new DIR --from paper_case2``: the scenario and its base, a study, a spec and a
+    space naming each other; the package's FMUs by bare name; moved elsewhere, it still loads, its
+    worlds run and a study's bundle carries the FMUs."""
+    import shutil
+
+    from plumecosim.mission.scenario import run_for_spec
+    from plumecosim.mission.spec import load_spec
+    from plumecosim.paths import FMUS_DIR
+    from plumecosim.runtime.system import load_system
+    from plumecosim.studies.space import load_space
+    from plumecosim.studies.study_file import load_study
+    from plumecosim.studies.warm import study_bundle
+
+    assert main(["new", str(tmp_path / "mine"), "--from", "paper_case2"]) == 0
+    assert "next: plumecosim run" in capsys.readouterr().out
+    shutil.move(tmp_path / "mine", tmp_path / "moved")
+    project = tmp_path / "moved"
+    assert sorted(p.name for p in project.iterdir()) == [
+        "paper_case1.toml",
+        "paper_case2.toml",
+        "space.toml",
+        "spec.toml",
+        "study.toml",
+    ]
+    system = load_system(project / "paper_case2.toml")
+    assert {spec.fmu.parent for spec in system.components.values()} == {FMUS_DIR}
+    assert load_study(project / "study.toml").scenario == project / "paper_case2.toml"
+    space = load_space(project / "space.toml")
+    assert (space.scenario, space.spec) == (project / "paper_case2.toml", project / "spec.toml")
+    point = space.decode(space.sample(1)[0])
+    metrics = run_for_spec(space.scenario, tmp_path / "run", list(point.overrides), (), load_spec(space.spec))
+    assert metrics["status"] == "ok" and metrics["spec"]["requirements"]
+    bundle = study_bundle(project / "paper_case2.toml", "plumecosim.mission.scenario:run_scenario")
+    assert bundle["files"]["USV.fmu"] == (FMUS_DIR / "USV.fmu").read_bytes()
+    assert main(["new", str(project)]) == 2  # not onto a project
+    assert "exists and is not an empty folder" in capsys.readouterr().err

@@ -77,7 +77,7 @@ from pathlib import Path
 from typing import Any
 
 from plumecosim.errors import PlumecosimError
-from plumecosim.paths import FMUS_DIR, fmu_path
+from plumecosim.paths import FMUS_DIR, fmu_file
 from plumecosim.runtime.components import (
     Component,
     FMUComponent,
@@ -134,12 +134,13 @@ def _read_with_base(path: Path, seen: tuple[Path, ...] = ()) -> tuple[str, dict[
 
 
 def _rebased(data: dict[str, Any], folder: Path) -> dict[str, Any]:
-    """``data`` with its relative ``fmu`` paths (components and variants) made absolute from ``folder``."""
+    """``data`` with its relative ``fmu`` paths (components and variants) made absolute from ``folder``
+    (a bare name of a package FMU: that FMU, :func:`~plumecosim.paths.fmu_file`)."""
     tables = [*data.get("components", {}).values()]
     tables += [t for options in data.get("variants", {}).values() for t in options.values()]
     for table in tables:
         if isinstance(table, dict) and isinstance(table.get("fmu"), str):
-            table["fmu"] = str((folder / table["fmu"]).resolve())
+            table["fmu"] = str(fmu_file(folder, table["fmu"]))
     return data
 
 
@@ -368,7 +369,7 @@ def _build(path: Path, text: str, data: dict[str, Any]) -> System:
             path, f"{key}.exchange_every_step", table.get("exchange_every_step", False)
         )
         if "fmu" in table:
-            spec.fmu = fmu_path((path.parent / table["fmu"]).resolve())
+            spec.fmu = fmu_file(path.parent, table["fmu"])
             if not spec.fmu.is_file() and spec.fmu.parent == FMUS_DIR:
                 from plumecosim.toolchain.build import build_on_first_use
 

@@ -29,7 +29,7 @@ from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
 
-from plumecosim.paths import fmu_path
+from plumecosim.paths import fmu_file
 from plumecosim.studies.study_file import DEFAULT_RUNNER, resolve_callable
 
 
@@ -49,7 +49,7 @@ def study_bundle(scenario: str | Path, runner: str) -> dict[str, Any]:
     if module.endswith(".py"):
         paths.append(Path(module).resolve())
     root = Path(os.path.commonpath([p.parent for p in paths]))
-    files = {str(p.relative_to(root)): fmu_path(p).read_bytes() for p in dict.fromkeys(paths)}
+    files = {str(p.relative_to(root)): fmu_file(p.parent, p.name).read_bytes() for p in dict.fromkeys(paths)}
     digest = hashlib.sha256()
     for name in sorted(files):
         digest.update(name.encode() + b"\0" + hashlib.sha256(files[name]).digest())
@@ -67,8 +67,8 @@ def study_bundle(scenario: str | Path, runner: str) -> dict[str, Any]:
 def _scenario_files(scenario: Path) -> list[Path]:
     """Files a system file names (base files, FMUs, Python component modules next to it); none for a
     scenario that is not a system file (a custom runner reads it its own way). An FMU is named by the
-    path the file gives (where the bundle puts it), though an installed package's own FMUs are read
-    from the user cache (:func:`~plumecosim.paths.fmu_path`)."""
+    path the file gives (where the bundle puts it), though an installed package's own FMUs and those
+    named by a bare name are read from the user cache (:func:`~plumecosim.paths.fmu_file`)."""
     import tomllib
 
     found: list[Path] = []
@@ -79,9 +79,8 @@ def _scenario_files(scenario: Path) -> list[Path]:
             tables = [*data.get("components", {}).values()]
             tables += [t for options in data.get("variants", {}).values() for t in options.values()]
             for table in tables:
-                fmu = (path.parent / str(table.get("fmu"))).resolve()
-                if isinstance(table.get("fmu"), str) and fmu_path(fmu).is_file():
-                    found.append(fmu)
+                if isinstance(table.get("fmu"), str) and fmu_file(path.parent, table["fmu"]).is_file():
+                    found.append((path.parent / table["fmu"]).resolve())  # where the bundle puts it
                 if isinstance(table.get("python"), str):
                     module_file = path.parent / (table["python"].partition(":")[0].replace(".", "/") + ".py")
                     if module_file.is_file():
