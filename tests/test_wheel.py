@@ -1,6 +1,7 @@
 """The package as a user gets it: the wheel built from this checkout, installed into a fresh virtual
-environment, runs Case 1 from a folder outside the repository with the checkout's metrics, and a
-bundled study and a bundled search space on warm Dask workers."""
+environment, runs Case 1 from a folder outside the repository with the checkout's metrics, makes,
+edits, runs and sweeps a project of one's own (`plumecosim new`), and falsifies a bundled space on
+warm Dask workers."""
 
 from __future__ import annotations
 
@@ -73,8 +74,14 @@ def test_the_wheel_runs_case1_from_anywhere_with_the_checkouts_metrics(fmus, tmp
     installed = json.loads((elsewhere / "case1" / "metrics.json").read_text())
     assert "site-packages" in installed["scenario"]  # the packaged scenario, not this checkout's
 
-    # bundled files by name; the studies and searches ship the FMUs built into the user cache
-    study = [plumecosim, "sweep", "case1_gains", "--out", "sweep", "-q"]
+    # a project of one's own, edited, run and swept; bundled files by name; the studies and searches
+    # ship the FMUs built into the user cache
+    _run([plumecosim, "new", "mine"], cwd=elsewhere, env=env)
+    scenario = elsewhere / "mine" / "paper_case1.toml"
+    scenario.write_text(scenario.read_text().replace("c0 = 50.0", "c0 = 45.0", 1))
+    _run([plumecosim, "run", scenario, "--out", "mine_run", "-q"], cwd=elsewhere, env=env)
+    assert json.loads((elsewhere / "mine_run" / "metrics.json").read_text())["c0_ppb"] == 45.0
+    study = [plumecosim, "sweep", "mine/study.toml", "--out", "sweep", "-q"]
     _run([*study, "--max-runs", "2", "--workers", "2"], cwd=elsewhere, env=env)
     runs = json.loads((elsewhere / "sweep" / "manifest.json").read_text())["runs"].values()
     assert sorted(r["status"] for r in runs if r["status"] != "pending") == ["done", "done"]
