@@ -20,11 +20,20 @@ prints the traceback too.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from pathlib import Path
 from types import SimpleNamespace
 
-from plumecosim.errors import EXIT_BAD_INPUT, EXIT_OK, EXIT_RUN_FAILED, CommandError, PlumecosimError
+from plumecosim.errors import (
+    EXIT_BAD_INPUT,
+    EXIT_OK,
+    EXIT_RUN_FAILED,
+    CommandError,
+    PlumecosimError,
+    Stopped,
+    interruption,
+)
 
 
 def _build_arguments(parser: argparse.ArgumentParser) -> None:
@@ -388,6 +397,7 @@ def main(argv: list[str] | None = None) -> int:
             format="plumecosim: %(name)s: %(message)s",
             stream=sys.stderr,
         )
+    previous = _stop_on_termination_signals()
     try:
         _bundled_by_name(args)
         return int(args.command_main(args))
@@ -397,7 +407,7 @@ def main(argv: list[str] | None = None) -> int:
         return error.exit_code
     except KeyboardInterrupt as stop:
         _traceback_if(args.debug)
-        print(f"plumecosim: error: {stop or 'interrupted (Ctrl-C)'}", file=sys.stderr)
+        print(f"plumecosim: error: {stop or f'interrupted ({interruption(stop)})'}", file=sys.stderr)
         return EXIT_RUN_FAILED
     except Exception as error:  # a bug: one line, the traceback with --debug
         _traceback_if(args.debug)
@@ -406,6 +416,9 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         return EXIT_RUN_FAILED
+    finally:
+        for number, handler in previous.items():
+            signal.signal(number, handler)
 
 
 #: Arguments that name a file, and the kind of bundled file a name there stands for
@@ -427,6 +440,20 @@ def _bundled_by_name(args: argparse.Namespace) -> None:
         given = getattr(args, name, None)
         if isinstance(given, str | Path) and not str(given).endswith(".ssp"):
             setattr(args, name, type(given)(file_or_bundled(given, kind)))
+
+
+#: Signals a command stops on as on Ctrl-C: a batch scheduler's or Dask's SIGTERM, a hang-up
+TERMINATION_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
+
+
+def _stop_on_termination_signals() -> dict:
+    """Have SIGTERM and SIGHUP raise :class:`~plumecosim.errors.Stopped` (a KeyboardInterrupt: every
+    command ends on it as on Ctrl-C); returns the handlers before, for :func:`main` to put back."""
+
+    def stop(number: int, frame) -> None:
+        raise Stopped(signal.Signals(number).name)
+
+    return {number: signal.signal(number, stop) for number in TERMINATION_SIGNALS}
 
 
 def _traceback_if(debug: bool) -> None:

@@ -24,6 +24,21 @@ class CommandError(PlumecosimError):
         self.exit_code = code
 
 
+class Stopped(KeyboardInterrupt):
+    """A termination signal taken as Ctrl-C is (SIGTERM from a batch scheduler's time limit or a Dask
+    nanny, SIGHUP from a closed terminal or ssh connection): the command stops where it is, and what
+    ran is written and marked. ``signal_name`` names it in the messages."""
+
+    def __init__(self, signal_name: str):
+        super().__init__()
+        self.signal_name = signal_name
+
+
+def interruption(error: BaseException) -> str:
+    """What stopped a command, as its messages name it: ``"Ctrl-C"`` or the signal's name."""
+    return getattr(error, "signal_name", "Ctrl-C")
+
+
 class Interrupted(KeyboardInterrupt):
     """Ctrl-C at a known stage: its message says where it came and what was written; still a
     KeyboardInterrupt, so a study that runs the stage stops as on any Ctrl-C."""

@@ -15,7 +15,7 @@ import sys
 import time as wall_clock
 from pathlib import Path
 
-from plumecosim.errors import Interrupted
+from plumecosim.errors import Interrupted, interruption
 from plumecosim.mission.metrics import LEVEL_DISTANCE, LEVEL_FOUND, Field, compute_metrics, metrics_transient
 from plumecosim.mission.plume_field import read_field, write_field_netcdf
 from plumecosim.mission.workers import Worker, convert_field_as_it_grows, draw_figures_when_asked, take_early
@@ -276,10 +276,10 @@ def _run_and_report(
     result = master.run(out_dir, seed=seed)
     try:
         return _report(result, system, field_file, out_dir, workers, keep, clock, pacer, scenario)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as stop:
         ended = f" at t = {result.time[-1]:.6g} s" if len(result.time) else ""
         raise Interrupted(
-            f"interrupted (Ctrl-C) after the run ({result.status}{ended}), "
+            f"interrupted ({interruption(stop)}) after the run ({result.status}{ended}), "
             f"while its field, figures and metrics were written: the results are in {out_dir}, "
             "metrics.json is not written"
         ) from None

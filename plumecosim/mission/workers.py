@@ -156,6 +156,8 @@ def _serve(serve: Callable[[Inbox], Any], job_read: int, answer_write: int) -> N
     code = 0
     try:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
+        for number in (signal.SIGTERM, signal.SIGHUP):  # the parent's Stopped is not the child's
+            signal.signal(number, signal.SIG_DFL)
         with os.fdopen(answer_write, "wb") as answers:
             try:
                 answer = (True, serve(Inbox(job_read)))

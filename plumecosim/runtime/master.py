@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from plumecosim.errors import EXIT_RUN_FAILED, PlumecosimError
+from plumecosim.errors import EXIT_RUN_FAILED, PlumecosimError, interruption
 from plumecosim.runtime.components import Component, FMIError, Terminated
 from plumecosim.runtime.events import FLAG_COMPONENT, EventSchedule
 from plumecosim.runtime.observers import Manipulator, Observer
@@ -330,9 +330,10 @@ class FixedStepMaster:
             self.status = "terminated" if self.note else "ok"
         except (FMIError, MasterError) as error:
             self.status, self.error = "failed", str(error)
-        except KeyboardInterrupt:  # what ran is recorded and written, with this status
+        except KeyboardInterrupt as stop:  # what ran is recorded and written, with this status
             when = "" if observers_started else " while the components initialized"
-            self.status, self.error = "interrupted", f"interrupted (Ctrl-C){when} at t = {self.time:.9g} s"
+            self.status = "interrupted"
+            self.error = f"interrupted ({interruption(stop)}){when} at t = {self.time:.9g} s"
         finally:
             self.wall_time = wall_clock.perf_counter() - started
             try:

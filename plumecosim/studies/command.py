@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from plumecosim.errors import EXIT_OK, EXIT_RUN_FAILED, CommandError
+from plumecosim.errors import EXIT_OK, EXIT_RUN_FAILED, CommandError, interruption
 
 HELP = "run a parameter sweep or Monte Carlo study of a scenario on Dask"
 
@@ -44,13 +44,13 @@ def main(args: argparse.Namespace) -> int:
                 max_runs=args.max_runs,
                 progress=getattr(args, "verbosity", 0) >= 0,
             )
-        except KeyboardInterrupt:
+        except KeyboardInterrupt as stop:
             from plumecosim.studies.execution import read_manifest
 
             runs = read_manifest(args.out)["runs"].values()
             done = sum(entry["status"] == "done" for entry in runs)
             raise CommandError(
-                f"interrupted (Ctrl-C): {done} of {len(runs)} runs done in {args.out}; "
+                f"interrupted ({interruption(stop)}): {done} of {len(runs)} runs done in {args.out}; "
                 "the same command resumes the others",
                 EXIT_RUN_FAILED,
             ) from None

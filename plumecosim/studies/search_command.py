@@ -7,7 +7,7 @@ import contextlib
 from collections.abc import Iterator
 from pathlib import Path
 
-from plumecosim.errors import EXIT_OK, EXIT_RUN_FAILED, CommandError
+from plumecosim.errors import EXIT_OK, EXIT_RUN_FAILED, CommandError, interruption
 
 
 def check_add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -57,11 +57,12 @@ def _resumable(out: Path) -> Iterator[None]:
     """Ctrl-C: one line saying how many evaluations are kept and that the same command resumes."""
     try:
         yield
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as stop:
         log = out / "evaluations.jsonl"
         count = len(log.read_text().splitlines()) if log.is_file() else 0
         raise CommandError(
-            f"interrupted (Ctrl-C): {count} evaluations kept in {log}; the same command resumes the search",
+            f"interrupted ({interruption(stop)}): {count} evaluations kept in {log}; "
+            "the same command resumes the search",
             EXIT_RUN_FAILED,
         ) from None
 

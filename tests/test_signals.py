@@ -1,0 +1,79 @@
+"""SIGTERM and SIGHUP end a command as Ctrl-C does (plumecosim.cli, plumecosim.errors.Stopped): a batch
+scheduler's time limit, a Dask nanny or a closed ssh connection stops the run where it is, and what ran
+is written and marked, with one line naming the signal."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import netCDF4
+import pytest
+
+from plumecosim.cli import TERMINATION_SIGNALS, main
+from plumecosim.runtime.outdir import folder_state
+
+
+def _signalled_run(out: Path, number: int, extra: list[str], ready) -> tuple[int, str]:
+    """``plumecosim run`` of Case 1 into ``out``, sent signal ``number`` once ``ready()`` holds; its
+    exit code and stderr."""
+    log = out.parent / f"{out.name}.stderr"
+    with open(log, "w") as stderr:
+        process = subprocess.Popen(
+            [sys.executable, "-m", "plumecosim", "run", "--out", str(out), *extra],
+            stdout=subprocess.DEVNULL,
+            stderr=stderr,
+        )
+        end = time.monotonic() + 240
+        while not ready(log) and time.monotonic() < end:
+            assert process.poll() is None, log.read_text()
+            time.sleep(0.05)
+        process.send_signal(number)
+        process.wait(timeout=60)
+    return process.returncode, log.read_text()
+
+
+@pytest.mark.parametrize("number", TERMINATION_SIGNALS, ids=lambda n: signal.Signals(n).name)
+def test_a_signal_in_the_loop_leaves_results_metrics_figures_and_the_field(tmp_path, number):
+    """Before: the run died at once, results.nc unmarked, the folder "running", plume_field.bin left."""
+    out = tmp_path / "out"
+
+    def stepping(log: Path) -> bool:  # blocks of 20 records: the CSV grows from the loop's start
+        csv = out / "results.csv"
+        return csv.exists() and csv.stat().st_size > 20_000
+
+    extra = ["--quiet", "--set", "record.flush_every=20", "--set", "experiment.stop=600"]
+    code, err = _signalled_run(out, number, extra, stepping)
+    name = signal.Signals(number).name
+    assert code == 1 and "Traceback" not in err and f"interrupted ({name}) at t = " in err, err
+    assert len(err.strip().splitlines()) == 1
+    with netCDF4.Dataset(out / "results.nc") as nc:
+        assert nc.status == "interrupted" and 2 < len(nc["time"]) < 12001
+    assert json.loads((out / "metrics.json").read_text())["status"] == "interrupted"
+    assert (out / "sensors.png").exists() and (out / "plume_field.nc").exists()
+    assert not (out / "plume_field.bin").exists() and folder_state(out) == "complete"
+
+
+def test_a_signal_in_the_spin_up_stops_between_its_slices(tmp_path):
+    """A hang-up while the plume spins up on a fine grid (minutes of it): the run ends within
+    seconds, recorded as interrupted while the components initialized."""
+    out = tmp_path / "out"
+    code, err = _signalled_run(
+        out, signal.SIGHUP, ["--set", "plume.dx=0.05"], lambda log: "plume: initializing [" in log.read_text()
+    )
+    assert code == 1 and "Traceback" not in err
+    assert "interrupted (SIGHUP) while the components initialized" in err, err
+    assert json.loads((out / "metrics.json").read_text())["status"] == "interrupted"
+    assert folder_state(out) == "complete"
+
+
+def test_a_command_puts_the_signal_handlers_back(capsys):
+    """main() in a process of one's own (a test, a notebook) leaves its SIGTERM/SIGHUP handling as it was."""
+    before = [signal.getsignal(n) for n in TERMINATION_SIGNALS]
+    assert main(["list", "specs"]) == 0
+    assert [signal.getsignal(n) for n in TERMINATION_SIGNALS] == before
+    capsys.readouterr()
