@@ -407,7 +407,8 @@ def main(argv: list[str] | None = None) -> int:
         return error.exit_code
     except KeyboardInterrupt as stop:
         _traceback_if(args.debug)
-        print(f"plumecosim: error: {stop or f'interrupted ({interruption(stop)})'}", file=sys.stderr)
+        said = str(stop) or f"{args.command}: interrupted ({interruption(stop)})"
+        print(f"plumecosim: error: {said}", file=sys.stderr)
         return EXIT_RUN_FAILED
     except Exception as error:  # a bug: one line, the traceback with --debug
         _traceback_if(args.debug)

@@ -15,6 +15,7 @@ import netCDF4
 import pytest
 
 from plumecosim.cli import TERMINATION_SIGNALS, main
+from plumecosim.errors import Stopped
 from plumecosim.runtime.outdir import folder_state
 
 
@@ -77,3 +78,17 @@ def test_a_command_puts_the_signal_handlers_back(capsys):
     assert main(["list", "specs"]) == 0
     assert [signal.getsignal(n) for n in TERMINATION_SIGNALS] == before
     capsys.readouterr()
+
+
+@pytest.mark.parametrize("stop", [KeyboardInterrupt(), Stopped("SIGTERM")], ids=["ctrl-c", "sigterm"])
+def test_an_interruption_without_a_message_is_one_named_line(monkeypatch, capsys, stop):
+    """Before: Ctrl-C in validate or verify printed an empty ``plumecosim: error: ``."""
+    import plumecosim.cli as cli
+
+    def interrupted(args):
+        raise stop
+
+    monkeypatch.setattr(dict(cli.COMMANDS)["validate"], "main", interrupted)
+    assert main(["validate"]) == 1
+    name = "SIGTERM" if isinstance(stop, Stopped) else "Ctrl-C"
+    assert capsys.readouterr().err == f"plumecosim: error: validate: interrupted ({name})\n"
