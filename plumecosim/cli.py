@@ -20,6 +20,7 @@ prints the traceback too.
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 from pathlib import Path
@@ -388,7 +389,10 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of ``plumecosim``; returns the exit code (also used by ``sys.exit``)."""
     import logging
 
-    args = make_parser().parse_args(argv)
+    try:
+        args = make_parser().parse_args(argv)
+    except BrokenPipeError:  # --print-completion into `| head`
+        return _reader_gone()
     args.verbosity = args.verbose - args.quiet
     levels = {1: logging.INFO, 2: logging.DEBUG}
     if args.verbosity >= 1:
@@ -399,12 +403,15 @@ def main(argv: list[str] | None = None) -> int:
         )
     previous = _stop_on_termination_signals()
     try:
+        _check_overrides(args)
         _bundled_by_name(args)
         return int(args.command_main(args))
     except PlumecosimError as error:
         _traceback_if(args.debug)
         print(f"plumecosim: error: {error}", file=sys.stderr)
         return error.exit_code
+    except BrokenPipeError:
+        return _reader_gone()
     except KeyboardInterrupt as stop:
         _traceback_if(args.debug)
         said = str(stop) or f"{args.command}: interrupted ({interruption(stop)})"
@@ -420,6 +427,25 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         for number, handler in previous.items():
             signal.signal(number, handler)
+
+
+def _reader_gone() -> int:
+    """The reader of the output has gone (``plumecosim list | head -1``): the rest of the output is
+    dropped, quietly (Python would print a BrokenPipeError at exit)."""
+    os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    return EXIT_OK
+
+
+def _check_overrides(args: argparse.Namespace) -> None:
+    """Each ``--set`` is KEY=VALUE: ``--set controller.k2 0.5`` (a space for the ``=``) would take
+    0.5 for the command's file argument."""
+    for item in [*(getattr(args, "set", None) or []), *(getattr(args, "overrides", None) or [])]:
+        if "=" not in item:
+            raise CommandError(
+                f"--set {item}: no '=' in it; expected KEY=VALUE, e.g. --set {item}=0.5 "
+                "(a value after a space is read as the next argument)",
+                EXIT_BAD_INPUT,
+            )
 
 
 #: Arguments that name a file, and the kind of bundled file a name there stands for

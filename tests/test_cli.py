@@ -207,3 +207,31 @@ def test_a_new_project_loads_runs_and_ships_its_fmus_wherever_it_is_moved(tmp_pa
     assert bundle["files"]["USV.fmu"] == (FMUS_DIR / "USV.fmu").read_bytes()
     assert main(["new", str(project)]) == 2  # not onto a project
     assert "exists and is not an empty folder" in capsys.readouterr().err
+
+
+def test_overrides_that_cannot_mean_what_they_say_are_one_line_errors(tmp_path, capsys):
+    """Before: ``--set controller.k2 0.5`` said "0.5: no such file"; ``--set controller.x=3`` (an input
+    the vessel drives every step) ran, exit 0; a typo listed ~100 names with no suggestion."""
+    out = str(tmp_path / "out")
+    cases = {
+        ("--set", "controller.k2", "0.5"): "--set controller.k2: no '=' in it; expected KEY=VALUE, e.g. "
+        "--set controller.k2=0.5 (a value after a space is read as the next argument)",
+        ("--set", "controller.x=3"): "--set controller.x=3: an input driven by usv.x -> controller.x, which "
+        "sets it at every step; expected a parameter or an unconnected input",
+        ("--set", "controller.k3=3"): "--set controller.k3=3: no variable 'k3' in this component; did you "
+        "mean 'k'? the nearest of its",
+    }
+    for argv, message in cases.items():
+        assert main(["run", "--out", out, "-q", *argv]) == 2
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1 and len(err) < 300, err
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("argv", [["--print-completion", "bash"], ["list"]])
+def test_a_closed_pipe_ends_quietly(argv):
+    """``plumecosim ... | head -1``: before, a BrokenPipeError traceback or an internal error. The
+    reader here (``true``) has gone before Python has even started."""
+    command = f"{sys.executable} -m plumecosim {' '.join(argv)} | true"
+    done = subprocess.run(["bash", "-c", f"set -o pipefail; {command}"], capture_output=True, text=True)
+    assert done.returncode == 0 and done.stderr == "", done

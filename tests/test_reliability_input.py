@@ -258,7 +258,9 @@ def test_bad_study_files_are_found_before_any_run(capsys, tmp_path, body, expect
 
 def test_sweep_on_a_folder_and_negative_max_runs_are_one_line(capsys, tmp_path):
     """Failed on the old code: a folder raised IsADirectoryError (traceback); --max-runs -3 was taken."""
-    assert "Is a directory" in _one_line_error(capsys, ["sweep", str(tmp_path), "--out", str(tmp_path / "o")])
+    assert "not a file; expected a study file" in _one_line_error(
+        capsys, ["sweep", str(tmp_path), "--out", str(tmp_path / "o")]
+    )
     study = _study(tmp_path, '[parameters]\n"controller.k1" = [1.0, 2.0]\n')
     err = _one_line_error(capsys, ["sweep", str(study), "--out", str(tmp_path / "o"), "--max-runs", "-3"])
     assert "--max-runs: expected a positive integer" in err

@@ -80,7 +80,7 @@ def test_bad_study_file_names_file_and_key(tmp_path: Path, text: str, message: s
 
 def test_bad_study_file_is_exit_code_2(tmp_path: Path, capsys) -> None:
     assert cli_main(["sweep", str(tmp_path / "missing.toml"), "--out", str(tmp_path / "out")]) == 2
-    assert "no such study file" in capsys.readouterr().err
+    assert "no such file, nor a bundled study of that name" in capsys.readouterr().err
 
 
 def test_grid_expansion_keys_and_seeds() -> None:

@@ -70,6 +70,7 @@ problem raises a :class:`SystemFileError` with one line ``file: key: what was wr
 from __future__ import annotations
 
 import copy
+import difflib
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -86,6 +87,7 @@ from plumecosim.runtime.components import (
     load_python_class,
 )
 from plumecosim.runtime.events import FLAG_COMPONENT, Event, EventCheckError, check_events, to_toml
+from plumecosim.schema import did_you_mean
 
 SCHEMES = ("gauss-seidel", "jacobi")
 SETTABLE_CAUSALITIES = ("parameter", "input")
@@ -541,11 +543,13 @@ def system_from_data(path: str | Path, text: str, data: dict[str, Any]) -> Syste
 def _check_value(path, key: str, variables: dict[str, VariableInfo], name: str, value: Any) -> Any:
     v = variables.get(name)
     if v is None:
+        settable = sorted(n for n, x in variables.items() if x.causality in SETTABLE_CAUSALITIES)
+        nearest = difflib.get_close_matches(name, settable, n=3, cutoff=0.0)
         raise _fail(
             path,
             key,
-            f"no variable '{name}' in this component; expected one of "
-            f"{sorted(n for n, x in variables.items() if x.causality in SETTABLE_CAUSALITIES)}",
+            f"no variable '{name}' in this component; {did_you_mean(name, settable)}the nearest of its "
+            f"{len(settable)} settable ones: {', '.join(nearest)} (all: `plumecosim info FMU`)",
         )
     settable = v.causality in SETTABLE_CAUSALITIES or v.initial in ("exact", "approx")
     if not settable or v.variability == "constant":
@@ -789,6 +793,12 @@ def apply_overrides(system: System, overrides: list[str]) -> System:
         elif head in data.get("components", {}):
             variables = system.variables[head]
             _check_value(system.path, where, variables, tail, value)
+            driven = [c for c in system.connections if (c.target, c.input) == (head, tail)]
+            if driven and variables[tail].causality == "input":
+                raise SystemFileError(
+                    f"{system.path}: {where}: an input driven by {driven[0]}, which sets it at every "
+                    "step; expected a parameter or an unconnected input"
+                )
             data["components"][head].setdefault("parameters", {})[tail] = value
         else:
             raise SystemFileError(
