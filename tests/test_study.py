@@ -83,6 +83,21 @@ def test_bad_study_file_is_exit_code_2(tmp_path: Path, capsys) -> None:
     assert "no such file, nor a bundled study of that name" in capsys.readouterr().err
 
 
+def test_a_misspelled_parameter_fails_before_any_run_is_dispatched(tmp_path: Path, fmus, capsys) -> None:
+    """Before: every run failed on the workers, the console said "0 done, 2 failed" and the reason was
+    only in the manifest."""
+    scenario = Path(__file__).resolve().parent.parent / "scenarios" / "paper_case1.toml"
+    study = tmp_path / "typo.toml"
+    study.write_text(
+        f'[study]\nname = "t"\nscenario = "{scenario}"\nmetrics = ["mean_abs_distance_m"]\n'
+        '[parameters]\n"controller.kk1" = [1.0, 2.0]\n'
+    )
+    assert cli_main(["sweep", str(study), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"plumecosim: error: {study}: its first run: ") and "did you mean 'k1'?" in err
+    assert err.count("\n") == 1 and not (tmp_path / "out").exists()
+
+
 def test_grid_expansion_keys_and_seeds() -> None:
     study = load_study(GRID)
     assert study.layout == "grid" and len(study.runs) == 25
@@ -228,11 +243,14 @@ def test_runs_are_recovered_from_their_folders(grid_run, tmp_path: Path) -> None
     assert {e["error"] for e in read_manifest(copy)["runs"].values()} == {"runner returned no metric absent"}
 
 
-def test_failures_and_timeouts_are_recorded_and_retried_on_request(tmp_path: Path) -> None:
+def test_failures_and_timeouts_are_recorded_and_retried_on_request(tmp_path: Path, capsys) -> None:
     study = load_study(STUDIES / "failures.toml")
     first = run_study(study, tmp_path, workers=1, max_runs=1, progress=False)
     assert first.executed == [study.runs[0].key] and (first.done, first.pending) == (1, 3)
     assert main(_args(STUDIES / "failures.toml", tmp_path)) == 1  # runs the other two, then stops
+    said = [line for line in capsys.readouterr().err.splitlines() if "failed or timed out" in line]
+    assert len(said) == 1 and said[0].startswith("plumecosim: 3 run(s) failed or timed out; the first (")
+    assert any(reason in said[0] for reason in ("chosen failure at k1 = 3", "time limit of 3 s", "k1 = 7"))
     runs = read_manifest(tmp_path)["runs"]
     by_k1 = {entry["parameters"]["osc.k1"]: entry for entry in runs.values()}
     assert by_k1[1.0]["status"] == "done" and by_k1[1.0]["error"] == ""

@@ -29,6 +29,7 @@ def main(args: argparse.Namespace) -> int:
     from plumecosim.studies.summary import write_summary
 
     study = load_study(args.study)
+    _check_first_run(study, args.study)
     if args.workers is not None and args.workers < 1:
         raise CommandError(f"--workers: expected a positive integer, got {args.workers}")
     if args.max_runs is not None and args.max_runs < 1:
@@ -56,4 +57,37 @@ def main(args: argparse.Namespace) -> int:
             ) from None
         for path in write_summary(study, args.out):
             print(path)
-    return EXIT_RUN_FAILED if outcome.failed or outcome.timeout else EXIT_OK
+    if outcome.failed or outcome.timeout:
+        _say_first_failure(args.out, outcome.failed + outcome.timeout)
+        return EXIT_RUN_FAILED
+    return EXIT_OK
+
+
+def _check_first_run(study, path: Path) -> None:
+    """The study's first run's overrides applied to its scenario here, before any run is dispatched:
+    a misspelled parameter fails at once, in one line (it failed every run on the workers)."""
+    from plumecosim.runtime.system import SystemFileError, apply_overrides, load_system
+    from plumecosim.studies.study_file import DEFAULT_RUNNER
+
+    if study.runner != DEFAULT_RUNNER or not study.runs:
+        return
+    try:
+        apply_overrides(load_system(study.scenario), list(study.runs[0].overrides))
+    except SystemFileError as error:
+        raise CommandError(f"{path}: its first run: {error}") from None
+
+
+def _say_first_failure(out: Path, count: int) -> None:
+    """One line on stderr: how many runs failed or timed out, and the first one's reason."""
+    import sys
+
+    from plumecosim.studies.execution import read_manifest
+
+    runs = read_manifest(out)["runs"]
+    key, entry = next((k, e) for k, e in runs.items() if e["status"] in ("failed", "timeout"))
+    reason = entry.get("error") or entry["status"]
+    print(
+        f"plumecosim: {count} run(s) failed or timed out; the first ({key}): {reason} "
+        f"(all in {out / 'manifest.json'})",
+        file=sys.stderr,
+    )
