@@ -31,7 +31,38 @@ def runs(fmus, tmp_path_factory) -> dict[str, Path]:
     return out
 
 
-def _cf_findings(path: Path, tmp_path: Path) -> list[str]:
+def _memoized_lookups(monkeypatch: pytest.MonkeyPatch) -> None:
+    """compliance-checker 6.1 recomputes its dataset-wide look-ups (``get_coordinate_variables(nc)``,
+    ``get_auxiliary_coordinate_variables(nc)``, ...) for every variable it classifies, and its own
+    caches never hit: time grows with the square of the variables (results.nc's 513: about 5 min).
+    Each look-up is a function of the open, read-only dataset alone, so it is computed once per
+    dataset here and a copy handed out; the checker runs every check as before, and its report is
+    the same (test below; on a Case 1 results.nc, the whole JSON report, timestamp aside)."""
+    import copy
+    import inspect
+
+    from compliance_checker.cf import util
+
+    cache: dict[tuple[str, int], object] = {}
+
+    def once(name, function):
+        def lookup(nc):
+            if (name, id(nc)) not in cache:
+                cache[name, id(nc)] = function(nc)
+            return copy.copy(cache[name, id(nc)])
+
+        return lookup
+
+    for name, function in list(vars(util).items()):
+        if (
+            name.startswith("get_")
+            and inspect.isfunction(function)
+            and list(inspect.signature(function).parameters) == ["nc"]
+        ):
+            monkeypatch.setattr(util, name, once(name, function))
+
+
+def _cf_report(path: Path, tmp_path: Path) -> dict:
     from compliance_checker.runner import CheckSuite, ComplianceChecker
 
     CheckSuite.load_all_available_checkers()
@@ -40,6 +71,12 @@ def _cf_findings(path: Path, tmp_path: Path) -> list[str]:
         str(path), ["cf:1.8"], 0, "normal", output_filename=str(report), output_format="json"
     )
     found = json.loads(report.read_text())["cf:1.8"]
+    del found["report_timestamp"]
+    return found
+
+
+def _cf_findings(path: Path, tmp_path: Path) -> list[str]:
+    found = _cf_report(path, tmp_path)
     return [
         f"{x['name']}: {x['msgs']}"
         for p in ("high_priorities", "medium_priorities")  # compliance-checker's errors and warnings
@@ -48,10 +85,21 @@ def _cf_findings(path: Path, tmp_path: Path) -> list[str]:
     ]
 
 
-@pytest.mark.slow  # the checker takes about a minute on results.nc's 150 variables
+@pytest.mark.medium
 @pytest.mark.parametrize("file_name", ["results.nc", "plume_field.nc"])
-def test_compliance_checker_finds_no_error_and_no_warning(runs, tmp_path, file_name) -> None:
+def test_compliance_checker_finds_no_error_and_no_warning(runs, tmp_path, monkeypatch, file_name) -> None:
+    _memoized_lookups(monkeypatch)
     assert _cf_findings(runs["7"] / file_name, tmp_path) == []
+
+
+def test_the_memoized_checker_reports_what_the_checker_reports(runs, tmp_path, monkeypatch) -> None:
+    """The speed-up above changes no verdict: on plume_field.nc (few variables: the plain checker is
+    quick there) the whole report, every check's score and message, is the same with and without it."""
+    path = runs["7"] / "plume_field.nc"
+    plain = _cf_report(path, tmp_path)
+    _memoized_lookups(monkeypatch)
+    memoized = _cf_report(path, tmp_path)
+    assert memoized == plain and plain["scored_points"] > 0
 
 
 def test_units_are_udunits(fmus) -> None:
