@@ -271,7 +271,7 @@ def bundled(kind: str) -> dict[str, Path]:
 
 def file_or_bundled(given: str | Path, kind: str) -> Path:
     """``given`` if it is a file, else the bundled file it names: ``paper_case2``, ``paper_case2.toml``
-    or ``scenarios/paper_case2.toml`` from any folder.
+    or ``scenarios/paper_case2.toml`` from any folder (where a folder of that name does not count).
 
     Raises
     ------
@@ -281,12 +281,12 @@ def file_or_bundled(given: str | Path, kind: str) -> Path:
     path = Path(given)
     if path.is_file():
         return path
-    if path.exists():
-        raise ConfigError(f"{given}: not a file; expected a {kind} file (TOML)")
     files = bundled(kind)
     name = path.stem if path.suffix == ".toml" else path.name
     if path.parent in (Path("."), Path(BUNDLED_FOLDERS[kind])) and name in files:
-        return files[name]
+        return files[name]  # also when a folder of that name is here (a run folder named like it)
+    if path.exists():
+        raise ConfigError(f"{given}: not a file; expected a {kind} file (TOML)")
     raise ConfigError(
         f"{given}: no such file, nor a bundled {kind} of that name; {did_you_mean(name, files)}"
         f"expected a {kind} file (TOML) or one of {', '.join(files)} (`plumecosim list`)"

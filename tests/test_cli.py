@@ -47,6 +47,7 @@ def test_missing_file_is_one_line_error(capsys):
     )
 
 
+@pytest.mark.medium
 def test_bundled_files_by_name_from_any_folder(tmp_path, monkeypatch, capsys):
     """``plumecosim run paper_case2`` and the like: a name (or scenarios/NAME.toml) that is no file in
     the working folder is the bundled file; a near miss gets the nearest name."""
@@ -60,9 +61,11 @@ def test_bundled_files_by_name_from_any_folder(tmp_path, monkeypatch, capsys):
         for path in files:
             for given in (path.stem, path.name, f"{folder}/{path.name}"):
                 assert file_or_bundled(given, kind) == path
-    (tmp_path / "paper_case2").mkdir()  # a folder of that name: the user's, not the bundled file
-    with pytest.raises(ConfigError, match="paper_case2: not a file; expected a scenario file"):
-        file_or_bundled("paper_case2", "scenario")
+    (tmp_path / "paper_case2").mkdir()  # a run folder named like it: no file, the name still counts
+    assert file_or_bundled("paper_case2", "scenario") == bundled("scenario")["paper_case2"]
+    (tmp_path / "mine.toml").mkdir()
+    with pytest.raises(ConfigError, match="mine.toml: not a file; expected a scenario file"):
+        file_or_bundled("mine.toml", "scenario")
     assert main(["validate", "paper_case1"]) == 0
     assert "system file is valid" in capsys.readouterr().out
     assert main(["falsify", "case11", "--out", "f"]) == 2

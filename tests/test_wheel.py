@@ -1,7 +1,7 @@
 """The package as a user gets it: the wheel built from this checkout, installed into a fresh virtual
 environment, runs Case 1 from a folder outside the repository with the checkout's metrics, makes,
-edits, runs and sweeps a project of one's own (`plumecosim new`), and falsifies a bundled space on
-warm Dask workers."""
+edits, runs and sweeps a project of one's own (`plumecosim new`), falsifies and certifies a bundled
+space on warm Dask workers, redraws a run's figures and exports the project to SSP."""
 
 from __future__ import annotations
 
@@ -89,6 +89,16 @@ def test_the_wheel_runs_case1_from_anywhere_with_the_checkouts_metrics(fmus, tmp
     _run([*search, "--budget", "4", "--population", "4", "--workers", "2"], cwd=elsewhere, env=env)
     logged = [json.loads(line) for line in (elsewhere / "falsify" / "evaluations.jsonl").open()]
     assert [e["status"] for e in logged] == ["done"] * 4
+    certify = [plumecosim, "certify", "case1", "--out", "certify", "--runs", "4", "--batch", "4", "-q"]
+    refuted = subprocess.run(
+        [str(c) for c in certify], cwd=elsewhere, env=env, capture_output=True, text=True
+    )
+    assert refuted.returncode == 1 and "refuted" in refuted.stdout, refuted.stderr[-2000:]  # the paper law
+    assert json.loads((elsewhere / "certify" / "certificate.json").read_text())["runs"] == 4
+    # the figures redrawn, and the project exported to SSP, from the wheel
+    assert "trajectory.png" in _run([plumecosim, "plot", "mine_run", "-q"], cwd=elsewhere, env=env).stdout
+    _run([plumecosim, "export", scenario, "--ssp", "mine.ssp", "-q"], cwd=elsewhere, env=env)
+    assert (elsewhere / "mine.ssp").stat().st_size > 0
 
     checkout = run_scenario(DEFAULT_SCENARIO, tmp_path / "checkout")
     # the same sources, compiler and flags: the same numbers, to the last bit
