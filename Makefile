@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup fmus run test lint bench clean
+.PHONY: setup fmus run test test-fast lint bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -28,6 +28,10 @@ lint: $(STAMP)
 test: fmus lint
 	-bash scripts/setup_hil.sh
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
+
+# The tier to run after every change (docs/develop.md, Tiers): every test but the slow and the medium ones.
+test-fast: fmus lint
+	$(BIN)/python -m pytest -m "not slow and not medium" $(PYTEST_ARGS)
 
 bench: fmus
 	$(BIN)/pip install --quiet -e '.[bench]'

@@ -1,6 +1,6 @@
 """The 5 x 5 (k1, k2) study of the paper's Case 1 on a local Dask cluster, against verify's bound.
 
-Slow (about 100 s on 2 cores): 25 full 60 s co-simulations plus check 5's k2 edge.
+25 full 60 s co-simulations plus check 5's k2 edge.
 """
 
 from pathlib import Path
@@ -17,7 +17,7 @@ from plumecosim.verify.bounds import k2_edge
 STUDY = Path(__file__).resolve().parent.parent / "studies" / "case1_gains.toml"
 
 
-@pytest.mark.slow
+@pytest.mark.medium
 def test_case1_gain_study_diverges_where_verify_says(fmus: Path, tmp_path: Path) -> None:
     study = load_study(STUDY)
     outcome = run_study(study, tmp_path, progress=False)

@@ -1,6 +1,6 @@
 """The Monte Carlo study of sensor noise against controller period on Case 1, against verify's bound.
 
-Slow (about 100 s on 2 cores): 30 co-simulations (15 points x 2 seeds) plus check 5's period edge.
+30 co-simulations (15 points x 2 seeds) plus check 5's period edge.
 """
 
 from pathlib import Path
@@ -17,7 +17,7 @@ from plumecosim.verify.bounds import period_edge
 STUDY = Path(__file__).resolve().parent.parent / "studies" / "case1_noise_period.toml"
 
 
-@pytest.mark.slow
+@pytest.mark.medium
 def test_noise_free_runs_oscillate_beyond_the_period_edge_and_noise_shakes_every_period(
     fmus: Path, tmp_path: Path
 ) -> None:

@@ -269,6 +269,7 @@ PLUMES = {
 }
 
 
+@pytest.mark.medium
 @pytest.mark.parametrize("name", list(PLUMES))
 def test_derived_law_keeps_point_on_level_curve(name: str) -> None:
     """Derived law, true field, z' = u_r: c(xhat(t), t) = c0 to RK4 accuracy (dt with k1|g|^2 dt < 1.5;
@@ -291,6 +292,7 @@ def test_derived_law_keeps_point_on_level_curve(name: str) -> None:
     assert travelled == pytest.approx(1.5 * (t1 - t0), rel=0.05)  # patrol speed v_d (plus drift)
 
 
+@pytest.mark.medium
 def test_printed_law_level_error_is_what_verify_predicts() -> None:
     """Printed law on the steady source: dc/dt = -2 v.grad c (verify's residual), so after the transient
     c(xhat) - c0 = residual / (k1 |grad|^2); quasi-steady to 2 % (relaxation 1/(k1|g|^2) < 0.2 s)."""

@@ -157,6 +157,7 @@ def test_c_parser_never_crashes_and_rejects_random_bytes(core, data):
         assert result in (-1, -2, -3, -4, -5)
 
 
+@pytest.mark.medium
 @settings(max_examples=1000, deadline=None)
 @given(st.sampled_from(VALID_COMMANDS), st.data())
 def test_c_parser_rejects_every_single_byte_mutation(core, line, data):

@@ -324,6 +324,7 @@ def expected_uv(conc: float, gain: int, blank_v: float) -> int:
     return (4 * (mv * 1023 // 5000) * 5_000_000 + 2048) // 4096
 
 
+@pytest.mark.medium
 @hil
 def test_auto_gain_follows_a_ramp_across_all_ranges_with_continuous_readings(emulator_built):
     """An exponential ramp 3 -> 300 ppb on all four channels takes each from x100 down to x1.
@@ -382,6 +383,7 @@ def test_auto_gain_follows_a_ramp_across_all_ranges_with_continuous_readings(emu
         assert sum(settling) == 2 * len(switches)  # two held samples per switch
 
 
+@pytest.mark.medium
 @hil
 def test_faults_are_flagged_and_the_raw_log_replays_exactly(emulator_built, tmp_path):
     schedule = [

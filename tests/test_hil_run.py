@@ -316,6 +316,7 @@ def _replay_matches(run) -> None:
         np.testing.assert_array_equal(values, r[f"sensor.{name}"], err_msg=name)
 
 
+@pytest.mark.medium
 @hil
 def test_case1_runs_in_real_time_with_the_board_in_the_loop(clean_run):
     _check_complete_and_finite(clean_run)
@@ -348,6 +349,7 @@ def test_case1_runs_in_real_time_with_the_board_in_the_loop(clean_run):
     _replay_matches(clean_run)
 
 
+@pytest.mark.medium
 @hil
 def test_case1_with_line_faults_completes_flags_every_fault_and_replays(fault_run):
     _check_complete_and_finite(fault_run)

@@ -131,6 +131,7 @@ def certificates(fmus, tmp_path_factory) -> list[tuple[dict, dict]]:
     return out
 
 
+@pytest.mark.medium
 def test_every_run_whose_assumptions_hold_keeps_to_the_bound(certificates) -> None:
     met = 0
     for whole, patrol in certificates:

@@ -91,7 +91,6 @@ def test_libcosim_matches_plumecosim_jacobi(tmp_path, fmus, kind, decimation):
         )
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["ssp", "osp"])
 def test_libcosim_runs_case1_as_plumecosim_jacobi(tmp_path, kind):
     """Case 1's 60 s in libcosim equal plumecosim's Jacobi run to 1e-9 m on the vessel's path.

@@ -343,7 +343,6 @@ def test_ctrl_c_between_spin_up_slices_leaves_the_instance_freeable():
     assert values[0] > 1.0
 
 
-@pytest.mark.slow
 def test_ctrl_c_in_the_loop_leaves_results_metrics_figures_and_the_field(tmp_path):
     """Failed on the old code: results.nc kept status "running", no metrics.json nor figures were
     written and the plume field stayed a raw plume_field.bin."""
@@ -410,6 +409,7 @@ def test_a_library_the_loader_refuses_is_one_line_for_run_and_validate(tmp_path)
         assert code == 2 and "Traceback" not in text and "libplumecosim_missing.so" in text, text
 
 
+@pytest.mark.medium
 def test_ctrl_c_in_a_sweep_on_a_local_cluster_prints_no_worker_traceback(tmp_path):
     """Failed on the old code: Ctrl-C (SIGINT to the whole process group, as a terminal sends it)
     printed a KeyboardInterrupt traceback from every Dask worker process."""
@@ -487,6 +487,7 @@ def test_a_full_disk_when_unpacking_an_fmu_is_one_line(tmp_path):
     assert "component 'a': setup failed" in err and "cannot unpack" in err and "File too large" in err
 
 
+@pytest.mark.medium
 def test_a_full_disk_under_the_plume_field_is_the_plumes_one_line_error(tmp_path):
     """The plume's snapshot write fails (Case 1): its own message with the OS error, not a traceback
     that hides it; the metrics, figures and results of what ran are written."""

@@ -17,6 +17,7 @@ from plumecosim.runtime.trial import memory_problem, record_bytes, trial_initial
 LAGS = Path(__file__).parent / "systems" / "coupled_lags.toml"
 
 
+@pytest.mark.medium
 @pytest.mark.parametrize(
     "override, message",
     [
@@ -34,6 +35,7 @@ def test_validate_initializes_every_component_with_the_files_parameters(capsys, 
     assert "problem(s) found" in captured.err
 
 
+@pytest.mark.medium
 @pytest.mark.parametrize(
     ("overrides", "fields", "threads"),
     # measured: 39.8 MB explicit, 59.5 MB adi on one thread, 67.5 MB on two

@@ -23,6 +23,7 @@ def _run(tmp_path: Path, case: str, *overrides: str, seed: int | None = None) ->
     return metrics
 
 
+@pytest.mark.medium
 @pytest.mark.parametrize("seed", [None, 11, 12, 13])
 @pytest.mark.parametrize("case", ["paper_case1", "paper_case2"])
 def test_robust_tracks_the_paper_cases(tmp_path: Path, fmus: Path, case: str, seed: int | None) -> None:
@@ -41,6 +42,7 @@ def test_robust_tracks_the_paper_cases(tmp_path: Path, fmus: Path, case: str, se
     assert mode.iloc[-400:].eq(0).all()  # tracking through the last 20 s
 
 
+@pytest.mark.medium
 def test_robust_finds_the_plume_from_30_m_out(tmp_path: Path, fmus: Path) -> None:
     """Start 30 m south of the source, where the field is 0.72 ppb: the search spiral finds the plume
     and the vessel tracks the 50 ppb curve from 120 s on (measured 0.146 m mean, 0.37 m max)."""
@@ -52,6 +54,7 @@ def test_robust_finds_the_plume_from_30_m_out(tmp_path: Path, fmus: Path) -> Non
     assert m["mean_distance_to_curve_m"] <= 0.5
 
 
+@pytest.mark.medium
 def test_robust_tracks_with_four_times_the_noise(tmp_path: Path, fmus: Path) -> None:
     """2 ppb per reading (4x Case 1), the field filter told so (``kf_noise``): measured 0.26 m mean
     (0.63 m max, 1.88 ppb RMS)."""
@@ -72,6 +75,7 @@ def test_robust_tracks_a_heavier_vessel_with_slower_shafts_than_its_design_model
     assert m["thruster_saturation_fraction"] <= 0.25
 
 
+@pytest.mark.medium
 def test_verify_states_the_heavier_vessels_margin(fmus: Path) -> None:
     """verify on the heavier vessel with the slower shafts (as above), under Case 1's conditions (noise,
     calibration errors, stirring; the scenario loop): check 5 passes and covers the scenario, its
@@ -109,6 +113,7 @@ def _distance_to_path(points: np.ndarray, path: np.ndarray) -> np.ndarray:
     return np.array(out)
 
 
+@pytest.mark.medium
 def test_robust_path_is_a_property_of_the_system_not_of_the_master(tmp_path: Path, fmus: Path) -> None:
     """Case 1 under Gauss-Seidel and under Jacobi: after the 20 s transient every point of one path is
     within 0.3 m of the other path, compared as curves (measured 0.057 m both ways); along the curve
@@ -128,6 +133,7 @@ def test_robust_path_is_a_property_of_the_system_not_of_the_master(tmp_path: Pat
     assert _distance_to_path(arc("jacobi", 20, 58), arc("gauss-seidel", 15, 60)).max() < 0.3
 
 
+@pytest.mark.medium
 @pytest.mark.parametrize(("case", "edge", "settled"), [("paper_case1", 1.31, 79), ("paper_case2", 1.09, 80)])
 def test_verify_of_the_robust_controller_under_the_cases_conditions(
     fmus: Path, case: str, edge: float, settled: int
@@ -153,6 +159,7 @@ def test_verify_of_the_robust_controller_under_the_cases_conditions(
     assert results["region_of_attraction"]["converged"] == settled
 
 
+@pytest.mark.medium
 def test_check_7s_failing_start_weaves_in_the_run_too(tmp_path: Path, fmus: Path) -> None:
     """Case 1's start that check 7 finds not settling (6 m outside the curve, heading 270 degrees from
     its tangent, at rest): the co-simulation from it weaves too after 20 s (measured 0.0615 rad/s,

@@ -1,5 +1,5 @@
 """The robust controller's gain study (``studies/robust_gains.toml``) on a local Dask cluster, against
-verify's bound. Slow: eleven full 60 s co-simulations plus check 5's gain-factor scan."""
+verify's bound: eleven full 60 s co-simulations plus check 5's gain-factor scan."""
 
 from pathlib import Path
 
@@ -16,7 +16,7 @@ from plumecosim.verify.bounds import guidance_gain_edge
 STUDY = Path(__file__).resolve().parent.parent / "studies" / "robust_gains.toml"
 
 
-@pytest.mark.slow
+@pytest.mark.medium
 def test_robust_gain_study_changes_where_verify_says(fmus: Path, tmp_path: Path) -> None:
     study = load_study(STUDY)
     outcome = run_study(study, tmp_path, progress=False)

@@ -24,6 +24,7 @@ def case_metrics(fmus, tmp_path_factory) -> dict[str, tuple[dict, Path]]:
     return runs
 
 
+@pytest.mark.medium
 @pytest.mark.parametrize("case", ["paper_case1", "paper_case2"])
 def test_case_reaches_and_patrols_its_curve(case_metrics, case) -> None:
     metrics, out = case_metrics[case]
@@ -46,6 +47,7 @@ def test_case_reaches_and_patrols_its_curve(case_metrics, case) -> None:
     assert (out / "plume_field.nc").exists() and (out / "results.nc").exists()
 
 
+@pytest.mark.medium
 def test_case1_metrics_with_the_explicit_plume_scheme_differ_by_less_than_the_noise(case_metrics, tmp_path):
     """The scenarios' plume scheme (adi) against the explicit one. Measured differences: reading error
     0.007 ppb, mean reading 0.03 ppb, distance to the curve 0.002 m (mean) and 0.17 m (max), speed 0.012
@@ -103,6 +105,7 @@ def test_bad_override_is_one_line(fmus, tmp_path, capsys) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.hil
 @pytest.mark.skipif(bool(toolchain_missing()), reason="AVR toolchain missing: bash scripts/setup_hil.sh")
 def test_case1_in_real_time_on_the_emulated_board_through_line_faults(fmus, tmp_path) -> None:
     faults = '"corrupt:0:60:0.01;silence:20:2;drop:40:0.5"'  # 1 % bad frames, 2 s silence, a drop
@@ -123,6 +126,7 @@ def test_case1_in_real_time_on_the_emulated_board_through_line_faults(fmus, tmp_
     assert (tmp_path / "sensor_raw_log.nc").exists() or (tmp_path / "sensor_raw_log.jsonl").exists()
 
 
+@pytest.mark.medium
 def test_animation_on_request(fmus, tmp_path) -> None:
     metrics = run_scenario(
         SCENARIOS / "paper_case1.toml", tmp_path, ["experiment.stop=4.0", "scenario.animate=true"]

@@ -178,6 +178,7 @@ def _processes_mentioning(text: str) -> list[int]:
     return found
 
 
+@pytest.mark.medium
 def test_killed_study_resumes_only_missing_runs(grid_run, tmp_path: Path) -> None:
     _, uninterrupted = grid_run
     out = tmp_path / "out"
@@ -243,6 +244,7 @@ def test_runs_are_recovered_from_their_folders(grid_run, tmp_path: Path) -> None
     assert {e["error"] for e in read_manifest(copy)["runs"].values()} == {"runner returned no metric absent"}
 
 
+@pytest.mark.medium
 def test_failures_and_timeouts_are_recorded_and_retried_on_request(tmp_path: Path, capsys) -> None:
     study = load_study(STUDIES / "failures.toml")
     first = run_study(study, tmp_path, workers=1, max_runs=1, progress=False)
@@ -282,6 +284,7 @@ def _free_port() -> int:
         return sock.getsockname()[1]
 
 
+@pytest.mark.medium
 def test_monte_carlo_on_external_scheduler_and_worker(tmp_path: Path) -> None:
     dask = str(Path(PYTHON).parent / "dask")
     port = _free_port()
@@ -350,6 +353,7 @@ def test_summary_plots_with_bound_points(grid_run, tmp_path: Path) -> None:
     assert all(p.stat().st_size > 0 for p in written)
 
 
+@pytest.mark.medium
 def test_tiny_study_through_run_scenario(tmp_path: Path) -> None:
     scenarios = sorted((Path(__file__).parents[1] / "scenarios").glob("*.toml"))
     if not scenarios:

@@ -124,6 +124,7 @@ def test_a_run_that_crashes_its_warm_process_fails_alone(tmp_path: Path, monkeyp
     assert runs[1.0]["status"] == runs[4.0]["status"] == "done"
 
 
+@pytest.mark.medium
 def test_a_runner_exception_keeps_the_warm_process_and_a_crash_or_timeout_replaces_it(tmp_path: Path) -> None:
     runner = f"{TESTS / 'study_runners.py'}:oscillator"
     scenario = str(TESTS / "studies" / "oscillator_scenario.toml")
@@ -194,6 +195,7 @@ def _free_port() -> int:
         return sock.getsockname()[1]
 
 
+@pytest.mark.medium
 def test_a_worker_in_another_folder_runs_a_study_whose_files_it_cannot_see(
     fmus: Path, tmp_path: Path, monkeypatch
 ) -> None:

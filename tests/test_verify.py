@@ -197,6 +197,7 @@ def test_config_errors_name_the_key() -> None:
         VerifyConfig.from_dict({"vessel": {"mass": 90.0}})
 
 
+@pytest.mark.medium
 def test_main_strict_exit_status(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     """verify exits 1 when the configured law (here the printed one) fails, with or without ``--strict``,
     0 for the derived one."""
@@ -253,6 +254,7 @@ def test_overrides_follow_the_run_rules(fmus: Path, tmp_path: Path) -> None:
         load_config(plain, ["k2"])
 
 
+@pytest.mark.medium
 def test_main_set_reaches_check_5(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     """``--set controller.k2=0.5`` brings the default config below check 5's edge: verify passes."""
     config = tmp_path / "v.json"
@@ -295,6 +297,7 @@ def test_a_scenario_feature_no_model_has_is_not_covered(fmus: Path) -> None:
     assert coverage("vessel_loop", "robust", reordered.features)["missing"] == ["coupling_delay"]
 
 
+@pytest.mark.slow
 def test_not_covered_passes_but_strict_fails(
     fmus: Path, tmp_path: Path, capsys: pytest.CaptureFixture
 ) -> None:
