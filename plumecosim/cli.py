@@ -143,11 +143,13 @@ def _run_scenario(args: argparse.Namespace) -> int:
         )
     finally:
         workers.close_early()
+    for note in metrics.get("notes", []):
+        print(f"plumecosim: note: {note}", file=sys.stderr)
     out = Path(args.out)
     written = [n for n in ("results.nc", "results.csv") if (out / n).exists()]
     written += ["figures"] if any(out.glob("*.png")) else []
     print(f"{metrics['title']}: {', '.join([*written, 'metrics.json'])} in {args.out}")
-    print(format_metrics({k: v for k, v in metrics.items() if k != "spec"}))
+    print(format_metrics({k: v for k, v in metrics.items() if k not in ("spec", "notes")}))
     if spec is not None:
         from plumecosim.mission.spec import format_evaluation
 

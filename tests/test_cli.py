@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -238,3 +239,16 @@ def test_a_closed_pipe_ends_quietly(argv):
     command = f"{sys.executable} -m plumecosim {' '.join(argv)} | true"
     done = subprocess.run(["bash", "-c", f"set -o pipefail; {command}"], capture_output=True, text=True)
     assert done.returncode == 0 and done.stderr == "", done
+
+
+def test_a_transient_longer_than_half_the_run_is_a_note(tmp_path, capsys):
+    """Before: a stop shorter than the transient shortened it silently."""
+    assert main(["run", "--out", str(tmp_path / "run"), "-q", "--set", "experiment.stop=10"]) == 0
+    err = capsys.readouterr().err
+    note = "scenario.transient = 20 s is more than half the 10 s run: the metrics skip its first 5 s instead"
+    assert f"plumecosim: note: {note}" in err
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert metrics["notes"] == [note] and metrics["transient_s"] == 5.0
+    assert main(["run", "--out", str(tmp_path / "full"), "-q", "--set", "experiment.stop=40"]) == 0
+    assert "note:" not in capsys.readouterr().err
+    assert "notes" not in json.loads((tmp_path / "full" / "metrics.json").read_text())

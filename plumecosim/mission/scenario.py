@@ -214,7 +214,14 @@ def prepare_scenario(
     if "level" in variables.get("plume", {}) and "c0" in variables.get("controller", {}):
         # the plume's level curve is the controller's: c0 has one home (an override of plume.level wins)
         field_overrides.append(f"plume.level={float(overridden.parameter('controller', 'c0'))!r}")
-    return apply_seed(apply_overrides(system, [*field_overrides, *overrides]), seed)
+    prepared = apply_seed(apply_overrides(system, [*field_overrides, *overrides]), seed)
+    transient, duration = float(settings.get("transient", 0.0)), prepared.stop - prepared.start
+    if transient > 0.5 * duration:
+        prepared.notes.append(
+            f"scenario.transient = {transient:g} s is more than half the {duration:g} s run: the metrics "
+            f"skip its first {0.5 * duration:g} s instead"
+        )
+    return prepared
 
 
 def _run_scenario(
@@ -362,6 +369,8 @@ def _report(
             field_file.unlink()
     if pacer is not None:
         metrics["realtime"] = pacer.summary()
+    if system.notes:
+        metrics["notes"] = list(system.notes)
     (out_dir / "metrics.json").write_text(json_output.dumps(metrics, indent=2) + "\n")
     return metrics
 
