@@ -115,6 +115,7 @@ def test_a_run_for_the_spec_alone_has_the_full_runs_robustness(tmp_path: Path, f
     assert [p.name for p in (tmp_path / "lean").glob("[!.]*")] == ["metrics.json"]  # and the claim
 
 
+@pytest.mark.medium
 def test_falsify_finds_the_paper_law_off_its_spec_and_the_counterexample_reproduces(
     tmp_path: Path, fmus: Path
 ) -> None:
@@ -138,6 +139,7 @@ def test_falsify_finds_the_paper_law_off_its_spec_and_the_counterexample_reprodu
     assert again["evaluations"] == 18 and len(lines) == 18
 
 
+@pytest.mark.medium
 def test_certify_states_the_bound_and_stops_once_decided(tmp_path: Path, fmus: Path) -> None:
     space = load_space(CASE1)
     report = certify(space, tmp_path / "c", runs=64, batch=8, workers=2)
