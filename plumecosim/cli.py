@@ -477,11 +477,15 @@ TERMINATION_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
 
 def _stop_on_termination_signals() -> dict:
     """Have SIGTERM and SIGHUP raise :class:`~plumecosim.errors.Stopped` (a KeyboardInterrupt: every
-    command ends on it as on Ctrl-C); returns the handlers before, for :func:`main` to put back."""
+    command ends on it as on Ctrl-C); returns the handlers before, for :func:`main` to put back.
+    Nothing in a thread other than the main one (Python lets only that one set handlers)."""
+    import threading
 
     def stop(number: int, frame) -> None:
         raise Stopped(signal.Signals(number).name)
 
+    if threading.current_thread() is not threading.main_thread():
+        return {}
     return {number: signal.signal(number, stop) for number in TERMINATION_SIGNALS}
 
 

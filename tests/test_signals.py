@@ -92,3 +92,14 @@ def test_an_interruption_without_a_message_is_one_named_line(monkeypatch, capsys
     assert main(["validate"]) == 1
     name = "SIGTERM" if isinstance(stop, Stopped) else "Ctrl-C"
     assert capsys.readouterr().err == f"plumecosim: error: validate: interrupted ({name})\n"
+
+
+def test_a_command_in_another_thread_leaves_the_signals_alone(capsys):
+    """Python lets only the main thread set handlers: main() in a worker thread runs without them."""
+    import threading
+
+    codes: list[int] = []
+    thread = threading.Thread(target=lambda: codes.append(main(["list", "specs"])))
+    thread.start()
+    thread.join()
+    assert codes == [0] and "specs:" in capsys.readouterr().out
