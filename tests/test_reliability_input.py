@@ -287,6 +287,63 @@ def test_an_unexpected_exception_is_one_line(capsys, monkeypatch):
     assert err == "plumecosim: internal error: RuntimeError: a bug (--debug shows the traceback)"
 
 
+def test_a_study_folder_is_resumed_only_by_the_study_file_that_made_it(capsys, tmp_path):
+    """Failed on the old code: a second study file run into the folder of a first was accepted, and
+    the manifest held the runs of both studies under the second one's header."""
+    study = _study(tmp_path, '[parameters]\n"controller.k1" = [1.0, 2.0]\n')
+    out = tmp_path / "study_out"
+    out.mkdir()
+    manifest = '{"study": {"name": "other", "file": "/elsewhere/other.toml"}, "runs": {}}'
+    (out / "manifest.json").write_text(manifest)
+    err = _one_line_error(capsys, ["sweep", str(study), "--out", str(out)])
+    assert err == (
+        f"plumecosim: error: {out}: the study folder of /elsewhere/other.toml, not of {study}; "
+        "expected that study file (to resume it) or another --out"
+    )
+    assert (out / "manifest.json").read_text() == manifest
+    (out / "manifest.json").write_text("{")
+    err = _one_line_error(capsys, ["sweep", str(study), "--out", str(out)])
+    assert err.startswith(f"plumecosim: error: {out / 'manifest.json'}: cannot be read (")
+
+
+@pytest.mark.medium
+@pytest.mark.parametrize("address", ["tcp://127.0.0.1:9", "garbage"])
+def test_a_sweep_on_a_scheduler_that_does_not_answer_is_one_line_before_any_progress(
+    capsys, tmp_path, address
+):
+    """Failed on the old code: a progress line, 30 s, then an internal OSError (ValueError for a
+    malformed address)."""
+    study = _study(tmp_path, '[parameters]\n"controller.k1" = [1.0]\n')
+    err = _one_line_error(capsys, ["sweep", str(study), "--out", str(tmp_path / "o"), "--scheduler", address])
+    assert err.startswith(f"plumecosim: error: --scheduler {address}: no Dask scheduler answers there (")
+
+
+@pytest.mark.parametrize("value", ["inf", "nan", "-1"])
+def test_a_study_time_limit_must_be_finite_and_positive(capsys, tmp_path, value):
+    """Failed on the old code with inf: each run failed with a Dask traceback (OverflowError)."""
+    study = tmp_path / "study.toml"
+    study.write_text(
+        f'[study]\nname = "s"\nscenario = "{DEFAULT_SCENARIO}"\nmetrics = ["mean_distance_to_curve_m"]\n'
+        f'time_limit = {value}\n[parameters]\n"controller.k1" = [1.0]\n'
+    )
+    err = _one_line_error(capsys, ["sweep", str(study), "--out", str(tmp_path / "o")])
+    assert err.endswith(
+        f"[study] time_limit: {float(value)} is not a positive finite number; "
+        "expected a positive number of seconds"
+    )
+
+
+def test_a_chain_of_base_files_deeper_than_the_limit_is_one_line(capsys, tmp_path):
+    """Failed on the old code: a chain 1500 deep ended in an internal RecursionError."""
+    from plumecosim.runtime.system import MAX_BASE_DEPTH
+
+    (tmp_path / "f0.toml").write_text(Path(DEFAULT_SCENARIO).read_text())
+    for i in range(1, 1500):
+        (tmp_path / f"f{i}.toml").write_text(f'base = "f{i - 1}.toml"\n')
+    err = _one_line_error(capsys, ["validate", str(tmp_path / "f1499.toml")])
+    assert err.endswith(f"is deeper than {MAX_BASE_DEPTH} files; expected at most {MAX_BASE_DEPTH}")
+
+
 def test_a_sweep_into_a_study_folder_another_session_holds_is_refused(capsys, tmp_path):
     """Failed on the old code: two sweeps into one folder both ran and rewrote one manifest."""
     from plumecosim.runtime.outdir import claim
@@ -299,3 +356,53 @@ def test_a_sweep_into_a_study_folder_another_session_holds_is_refused(capsys, tm
     assert "in use by another plumecosim run" in err
     with claim(out, clean=False):
         assert (out / "manifest.json").exists()  # a study folder keeps the last session's files
+
+
+# -- outputs checked before the work -----------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "option, where, expected",
+    [
+        ("--ssp", "a_folder", "a_folder: is a folder; expected the path of a file to write"),
+        ("--ssp", "a_file/x.ssp", "a_file/x.ssp: cannot be written: a_file: output folder is a file; "),
+        ("--osp", "a_file", "a_file: output folder is a file; expected a folder or a path to create one"),
+    ],
+)
+def test_export_checks_where_it_writes_before_it_writes(
+    capsys, tmp_path, monkeypatch, option, where, expected
+):
+    """Failed on the old code: each was an internal error (IsADirectoryError, NotADirectoryError,
+    FileExistsError) after the system was loaded."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "a_folder").mkdir()
+    (tmp_path / "a_file").write_text("mine")
+    err = _one_line_error(capsys, ["export", str(LAGS), option, where])
+    assert err.startswith(f"plumecosim: error: {expected}")
+    assert (tmp_path / "a_file").read_text() == "mine"
+
+
+def test_export_makes_the_missing_folder_of_an_ssp_archive(capsys, tmp_path):
+    """Failed on the old code: FileNotFoundError, an internal error."""
+    assert main(["export", str(LAGS), "--ssp", str(tmp_path / "new" / "deep" / "lags.ssp")]) == 0
+    assert (tmp_path / "new" / "deep" / "lags.ssp").is_file()
+
+
+def test_verify_checks_its_out_before_the_checks(capsys, tmp_path):
+    """Failed on the old code: an internal FileExistsError after all the checks had run (133 s). The
+    error is the only line on stderr: no check ran."""
+    (tmp_path / "a_file").write_text("mine")
+    err = _one_line_error(capsys, ["verify", str(DEFAULT_SCENARIO), "--out", str(tmp_path / "a_file")])
+    expected = "output folder is a file; expected a folder or a path to create one"
+    assert err == f"plumecosim: error: {tmp_path / 'a_file'}: {expected}"
+
+
+@pytest.mark.parametrize("system", [LAGS, DEFAULT_SCENARIO], ids=["system", "scenario"])
+def test_a_symlink_loop_as_out_is_one_line(capsys, tmp_path, system):
+    """Failed on the old code: an internal RuntimeError (Symlink loop) for a scenario."""
+    (tmp_path / "loop1").symlink_to(tmp_path / "loop2")
+    (tmp_path / "loop2").symlink_to(tmp_path / "loop1")
+    for out in (tmp_path / "loop1", tmp_path / "loop1" / "run"):
+        err = _one_line_error(capsys, ["run", str(system), "--quiet", "--out", str(out)])
+        assert err.startswith(f"plumecosim: error: {out}: output folder is a symbolic link")
+        assert "leads nowhere (a loop or a missing target)" in err

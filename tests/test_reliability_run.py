@@ -79,6 +79,27 @@ def test_claim_removes_the_previous_runs_files_and_keeps_the_users(tmp_path):
         assert sorted(p.name for p in out.iterdir() if p.name != STATE_FILE) == ["notes.txt"]
 
 
+@pytest.mark.parametrize("name", ["results.csv", "metrics.json", "trajectory.png", "plume_field.nc"])
+def test_a_run_refuses_to_overwrite_a_users_file_naming_it(tmp_path, name):
+    """Failed on the old code: a user's own results.csv in --out was overwritten without a word."""
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / name).write_text("mine")
+    code, text = _run("run", str(LAGS), "--quiet", "--out", str(out))
+    assert code == 2 and "Traceback" not in text
+    assert text.strip().splitlines() == [text.strip()]
+    assert text.startswith(f"plumecosim: error: {out / name}: a file this run would overwrite")
+    assert (out / name).read_text() == "mine"
+
+
+def test_a_second_run_replaces_the_first_runs_files_it_wrote_itself(tmp_path):
+    out = tmp_path / "out"
+    assert _run("run", str(LAGS), "--quiet", "--out", str(out))[0] == 0
+    first = (out / "results.csv").stat().st_mtime_ns
+    assert _run("run", str(LAGS), "--quiet", "--out", str(out))[0] == 0
+    assert (out / "results.csv").stat().st_mtime_ns != first
+
+
 def test_an_exception_inside_the_claim_leaves_the_folder_marked_incomplete(tmp_path):
     with pytest.raises(KeyError), claim(tmp_path):
         raise KeyError("boom")

@@ -106,7 +106,7 @@ def run_scenario(
         If the scenario file or an override is wrong.
     """
     scenario, out_dir = Path(scenario), Path(out_dir)
-    field_file = (out_dir / FIELD_FILE).resolve()
+    field_file = out_dir.absolute() / FIELD_FILE  # not resolve(): a symlink loop is claim's error
     system = prepare_scenario(scenario, field_file, overrides, seed)  # bad input is found before the run
     if events:
         system = with_events(system, list(events))

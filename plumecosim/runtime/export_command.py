@@ -21,11 +21,16 @@ def main(args: argparse.Namespace) -> int:
     import sys
     from pathlib import Path
 
+    from plumecosim.runtime.outdir import check_out_dir, check_out_file
     from plumecosim.runtime.ssp import SCENARIO_NAME, load_ssp, scenario_json, write_osp, write_ssp
     from plumecosim.runtime.system import apply_overrides, load_system
 
     if not (args.ssp or args.osp):
         raise CommandError("export: nothing to write; expected --ssp FILE.ssp and/or --osp DIR")
+    if args.ssp:
+        check_out_file(args.ssp)
+    if args.osp:
+        check_out_dir(args.osp)
     system = load_ssp(args.system) if str(args.system).endswith(".ssp") else load_system(args.system)
     if args.set:
         system = apply_overrides(system, args.set)

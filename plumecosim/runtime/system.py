@@ -105,6 +105,10 @@ def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     return merged
 
 
+MAX_BASE_DEPTH = 100
+"""The most files a chain of ``base`` files may hold."""
+
+
 def _read_with_base(path: Path, seen: tuple[Path, ...] = ()) -> tuple[str, dict[str, Any]]:
     """Text and data of a system file; ``base = "other.toml"`` merges this file over another one.
 
@@ -128,6 +132,13 @@ def _read_with_base(path: Path, seen: tuple[Path, ...] = ()) -> tuple[str, dict[
     base = path.parent / str(data.pop("base"))
     if base.resolve() in seen:
         raise _fail(path, "base", f"{base} includes itself; expected a chain of distinct files")
+    if len(seen) + 1 >= MAX_BASE_DEPTH:
+        raise _fail(
+            path,
+            "base",
+            f"the chain of base files from {seen[0]} is deeper than {MAX_BASE_DEPTH} files; "
+            f"expected at most {MAX_BASE_DEPTH}",
+        )
     if not base.is_file():
         raise _fail(path, "base", f"file {base} does not exist; expected a system file to build on")
     base_text, base_data = _read_with_base(base, (*seen, path.resolve()))

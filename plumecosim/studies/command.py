@@ -35,6 +35,7 @@ def main(args: argparse.Namespace) -> int:
     if args.max_runs is not None and args.max_runs < 1:
         raise CommandError(f"--max-runs: expected a positive integer, got {args.max_runs}")
     with claim(args.out, clean=False):  # one session per study folder (it resumes the last one's)
+        _check_folder_is_the_studys(study, args.out)
         try:
             outcome = run_study(
                 study,
@@ -61,6 +62,22 @@ def main(args: argparse.Namespace) -> int:
         _say_first_failure(args.out, outcome.failed + outcome.timeout)
         return EXIT_RUN_FAILED
     return EXIT_OK
+
+
+def _check_folder_is_the_studys(study, out: Path) -> None:
+    """A study folder belongs to the study file that made it: only that file resumes it."""
+    from plumecosim.studies.execution import read_manifest
+
+    try:
+        made_by = read_manifest(out)["study"].get("file")
+    except (OSError, ValueError) as error:
+        where = out / "manifest.json"
+        raise CommandError(f"{where}: cannot be read ({error}); expected a study's manifest") from None
+    if made_by and Path(made_by).resolve() != study.path:
+        raise CommandError(
+            f"{out}: the study folder of {made_by}, not of {study.path}; "
+            "expected that study file (to resume it) or another --out"
+        )
 
 
 def _check_first_run(study, path: Path) -> None:

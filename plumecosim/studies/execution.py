@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from plumecosim.errors import CommandError
 from plumecosim.runtime import json_output
 from plumecosim.studies.study_file import DEFAULT_RUNNER, STATUSES, Run, Study, resolve_callable
 from plumecosim.studies.warm import close_warm_processes, run_in_warm_process, study_bundle
@@ -220,6 +221,10 @@ LOCAL_CLUSTER_CONFIG = {
 }
 
 
+SCHEDULER_TIMEOUT = "10s"
+"""How long a study waits for the scheduler to answer before it says so."""
+
+
 @contextlib.contextmanager
 def dask_client(scheduler: str | None, workers: int | None, tasks: int) -> Iterator[Any]:
     """A Dask client on ``scheduler`` or, by default, on a ``LocalCluster`` of ``workers``
@@ -236,7 +241,13 @@ def dask_client(scheduler: str | None, workers: int | None, tasks: int) -> Itera
             cluster = LocalCluster(
                 n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None
             )
-    client = Client(scheduler if cluster is None else cluster)
+    try:
+        client = Client(scheduler if cluster is None else cluster, timeout=SCHEDULER_TIMEOUT)
+    except (OSError, ValueError) as error:  # nothing listens, or not an address
+        raise CommandError(
+            f"--scheduler {scheduler}: no Dask scheduler answers there ({error}); "
+            "expected the address of a running scheduler, e.g. tcp://10.0.0.1:8786"
+        ) from None
     try:
         yield client
         client.run(close_warm_processes)
@@ -311,9 +322,10 @@ def run_study(
                 flush=True,
             )
 
-    report()
-    if todo:
-        with dask_client(scheduler, workers, len(todo)) as client:
+    with contextlib.ExitStack() as stack:
+        client = stack.enter_context(dask_client(scheduler, workers, len(todo))) if todo else None
+        report()  # after the scheduler answered: a wrong address is the first line
+        if client is not None:
             # the workers get the scenario and its files once each, and send each run's files back
             bundle = client.scatter(study_bundle(study.scenario, study.runner))
             futures = {}

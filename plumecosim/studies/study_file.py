@@ -261,8 +261,11 @@ def load_study(path: str | Path) -> Study:
     runner = _resolve_callable_text(where, "[study] runner", get("runner", str, DEFAULT_RUNNER), path.parent)
     seed = get("seed", int, 0)
     time_limit = float(get("time_limit", (int, float), 3600.0))
-    if not time_limit > 0:
-        raise StudyFileError(f"{where}: [study] time_limit: expected a positive number of seconds")
+    if not 0 < time_limit < math.inf:
+        raise StudyFileError(
+            f"{where}: [study] time_limit: {time_limit} is not a positive finite number; "
+            "expected a positive number of seconds"
+        )
     metrics = get("metrics", list, required=True)
     if not metrics or not all(isinstance(m, str) for m in metrics):
         raise StudyFileError(f"{where}: [study] metrics: expected a non-empty list of metric names")

@@ -30,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from plumecosim.paths import fmu_file
+from plumecosim.runtime.system import MAX_BASE_DEPTH
 from plumecosim.studies.study_file import DEFAULT_RUNNER, resolve_callable
 
 
@@ -74,7 +75,7 @@ def _scenario_files(scenario: Path) -> list[Path]:
     found: list[Path] = []
     path = scenario
     try:
-        while True:
+        for _ in range(MAX_BASE_DEPTH):  # a loop of base files is the loader's error to report
             data = tomllib.loads(path.read_text())
             tables = [*data.get("components", {}).values()]
             tables += [t for options in data.get("variants", {}).values() for t in options.values()]
@@ -89,6 +90,7 @@ def _scenario_files(scenario: Path) -> list[Path]:
                 return found
             path = (path.parent / data["base"]).resolve()
             found.append(path)
+        return found
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError, AttributeError):
         return found  # the runner or the loader reports what is wrong with the file
 

@@ -41,6 +41,7 @@ def main(args: argparse.Namespace) -> int:
     """Run verify for parsed ``args``; exit status 1 when a check fails, and with ``--strict`` when a
     check is NOT COVERED (:mod:`plumecosim.verify.coverage`). A bad file or override raises a
     :class:`~plumecosim.errors.PlumecosimError` naming it."""
+    from plumecosim.runtime.outdir import check_out_dir
     from plumecosim.verify.config import load_config
     from plumecosim.verify.run import run_verify
 
@@ -48,7 +49,9 @@ def main(args: argparse.Namespace) -> int:
         print(f"plumecosim: verify: {line}", file=sys.stderr, flush=True)
 
     quiet = getattr(args, "verbosity", 0) < 0
-    results = run_verify(load_config(args.scenario, args.set), args.out, progress=None if quiet else say)
+    config = load_config(args.scenario, args.set)
+    check_out_dir(args.out)  # before the checks, not after them
+    results = run_verify(config, args.out, progress=None if quiet else say)
     from plumecosim.verify.coverage import summary
 
     if args.json:
