@@ -197,10 +197,15 @@ class Component(ABC):
        ``t0`` act the same way; a ``hold`` from ``t0`` freezes the value of its first use after
        them (an output's as step 4 reads it, an input's as its step from ``t0`` receives it).
        A ``step`` that raises :class:`Terminated` (an FMU's ``fmi2DoStep`` returned ``fmi2Discard``
-       with ``fmi2Terminated``) ends the loop there: every component's ``get_values``, then, if
-       its last successful time is later than ``t``, the observers' ``on_step`` at that time (the
-       components that stepped before it in this step are at ``t + h``, the others at ``t``); the
-       run's status is ``"terminated"``.
+       with ``fmi2Terminated``; a Python component may raise it too) ends the loop there, after
+       one last row whose values are all of one communication point, with the relations of the
+       scheme's other rows (``FixedStepMaster._end_early``): if its last successful time ``t_L``
+       is ``t + h``, the base step is completed for the others as above (Gauss-Seidel: those after
+       it ``set_values``, ``step``, ``get_values``; Jacobi: those after it ``step``, then every
+       ``get_values``) and the observers' ``on_step(t + h, k + 1)``; if ``t < t_L < t + h`` and no
+       other component has stepped yet in this base step, the same with steps of ``t_L - t`` and
+       ``on_step(t_L, k + 1)``; otherwise no more calls (the last row is that at ``t``). The run's
+       status is ``"terminated"``.
     6. ``terminate()`` of every component (only if the run succeeded), observers' ``on_end``, then
        ``free()`` of every component — also after a failure, so the recorder flushes what it has.
 
@@ -884,7 +889,7 @@ class PythonComponent(Component):
     def _guard(self, function: str, call, *args) -> None:
         try:
             call(*args)
-        except FMIError:
+        except (FMIError, Terminated):  # Terminated: the component ends the run legally
             raise
         except Exception as error:
             raise FMIError(self.name, function, self.time, f"{type(error).__name__}: {error}") from error

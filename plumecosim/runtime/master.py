@@ -59,6 +59,17 @@ class FixedStepMaster:
     array right after the output is read (so every connection and the recorder see it); each event's
     flag is recorded as ``events.active_<i>``.
 
+    A component that ends the run legally (``fmi2Discard`` with ``fmi2Terminated``, or
+    :class:`~plumecosim.runtime.components.Terminated` from a Python component) in the base step
+    from ``t`` at its ``fmi2LastSuccessfulTime`` ``t_L`` gets, in both schemes and in both loops
+    (the C step hands that end to the same Python code), one last row whose every value is of one
+    communication point: at ``t + h`` when ``t_L = t + h``, the base step completed for the other
+    components (Gauss-Seidel: the inputs of those after the one that ended are its outputs at
+    ``t_L``); at ``t_L`` when ``t < t_L < t + h`` and it was the first component to step in that
+    base step (the others after it step by ``t_L - t``); else no row after ``t`` (see
+    :meth:`_end_early`). So each component's outputs, its inputs read back and the outputs that feed
+    them are in the last row as in every other row of the scheme.
+
     Parameters
     ----------
     system : System
@@ -257,8 +268,9 @@ class FixedStepMaster:
         Returns
         -------
         RunResult
-            Status ``"ok"``, ``"failed"`` (with the one-line error) or ``"interrupted"`` (Ctrl-C);
-            what was recorded is kept and written in every case.
+            Status ``"ok"``, ``"failed"`` (with the one-line error), ``"interrupted"`` (Ctrl-C) or
+            ``"terminated"`` (a component ended the run legally; its last row: the class docstring
+            and :meth:`_end_early`); what was recorded is kept and written in every case.
         """
         system = self.system
         t0, h, n_steps = system.start, system.step, system.n_steps
@@ -363,15 +375,83 @@ class FixedStepMaster:
                 comp.initialization_progress = report
 
     def _end_early(self, comps, end: Terminated, observers: list[Observer]) -> None:
-        """A component ended the run legally in the step from :attr:`time`: read every component and
-        record the last successful time (if the step got anywhere); :attr:`note` says who and when."""
-        for name, comp, _ in comps:
-            self._read(name, comp, end.time)
-        if end.time > self.time:
-            self.time, self.step_index = end.time, self.step_index + 1
-            for observer in observers:
-                observer.on_step(end.time, self.step_index, self)
+        """A component ended the run legally in base step ``k`` from :attr:`time` ``t``, its
+        ``fmi2LastSuccessfulTime`` being ``t_L``: record one last row whose every value is of one
+        communication point, with the relations of every other row of the scheme; :attr:`note`
+        says who ended the run and when.
+
+        - ``t_L = t + h`` (to 1e-9 relative; the usual case: the end falls on the grid): the row at
+          ``t + h``, the base step completed for every other component as the loop would have
+          (Gauss-Seidel: those after the one that ended get their inputs from the latest outputs,
+          its own at ``t_L`` included, step and are read; Jacobi: those after it step, then every
+          component is read), so it holds what a row of a run that went on would hold.
+        - ``t < t_L < t + h``, no other component stepped yet in this base step (the one that ended
+          is the first due in the order): the row at ``t_L``, the base step completed as above by a
+          step of ``t_L - t`` (instead of ``d*h``) for every other due component; components
+          inside a decimated step hold their outputs, as on every row.
+        - otherwise (no progress, ``t_L <= t``, or another component already at ``t + h``): no row
+          after that at ``t``, the last time every component reached; the note says so.
+
+        The one that ended is read at ``t_L`` in every case with a row; the events' outputs and
+        flags are those of tick ``k + 1``. A component that ends in the completion short of the
+        row's time leaves the row out (the last row is that at ``t``)."""
+        system = self.system
+        t, k, h = self.time, self.step_index, system.step
+        t_next = system.start + (k + 1) * h
+        tolerance = 1e-9 * max(1.0, abs(t_next))
         self.note = str(end)
+        last_row = f"; the last row is at t = {t:.9g} s, the last time every component reached"
+        if end.time <= t + tolerance:
+            return
+        plan = self._plan(comps, h)
+        at = next(i for i, entry in enumerate(plan) if entry[0] == end.component)
+        complete = end.time >= t_next - tolerance
+        if not complete and any(not k % entry[2] for entry in plan[:at]):
+            self.note += last_row
+            return
+        until = t_next if complete else end.time
+        events = self._events
+
+        def step(entry) -> bool:
+            """Step a due component of ``plan`` to ``until``; False if it ended short of it."""
+            _, comp, d, hd, *_ = entry
+            if k % d:
+                return True
+            try:
+                comp.step(t, hd if complete else until - t)
+            except Terminated as other:
+                return other.time >= until - tolerance
+            return True
+
+        def read(entry, now: bool = False) -> None:
+            """Read a component (``now``: whatever its decimation) or hold its outputs, as the loop does."""
+            name, comp, d, *_, every = entry
+            if now or every or (not (k + 1) % d if complete else not k % d):
+                self._read(name, comp, until, k + 1)
+            elif events is not None and self._event_outputs[name]:
+                events.apply_outputs(name, self.values, k + 1)
+
+        if self.system.scheme == "jacobi":
+            if not all(step(entry) for entry in plan[at + 1 :]):
+                self.note += last_row
+                return
+            for i, entry in enumerate(plan):
+                read(entry, i == at)
+        else:
+            read(plan[at], True)
+            for entry in plan[at + 1 :]:
+                name, comp, d, *_, has_inputs, every = entry
+                if has_inputs and (every or not k % d):
+                    comp.set_values(self._inputs(name, k))
+                if not step(entry):
+                    self.note += last_row
+                    return
+                read(entry)
+        if events is not None:
+            events.set_flags(self.values, k + 1)
+        self.time, self.step_index = until, k + 1
+        for observer in observers:
+            observer.on_step(until, k + 1, self)
 
     def _initial_exchange(self, comps, t0: float) -> None:
         """Jacobi sweeps in Initialization Mode until the exchanged values settle (at most one per component).
@@ -420,6 +500,12 @@ class FixedStepMaster:
         return plan
 
     def _loop_gauss_seidel(self, comps, t0: float, h: float, n_steps: int, observers: list[Observer]) -> None:
+        """Base steps 0 .. n_steps-1, Gauss-Seidel: per component, inputs from the latest outputs, step, read.
+
+        A :class:`~plumecosim.runtime.components.Terminated` from a step propagates to :meth:`run`,
+        whose :meth:`_end_early` records the last row, every value of it of one communication point:
+        ``t + h`` (the base step completed), ``t_L`` (the others stepped by ``t_L - t``) or none
+        after ``t``."""
         values, overrides, converted, manipulators = (
             self.values,
             self._overrides,
@@ -461,6 +547,12 @@ class FixedStepMaster:
                 observer.on_step(t_next, k + 1, self)
 
     def _loop_jacobi(self, comps, t0: float, h: float, n_steps: int, observers: list[Observer]) -> None:
+        """Base steps 0 .. n_steps-1, Jacobi: every input from the outputs at ``t``, every step, every read.
+
+        A :class:`~plumecosim.runtime.components.Terminated` from a step propagates to :meth:`run`,
+        whose :meth:`_end_early` records the last row, every value of it of one communication point:
+        ``t + h`` (the base step completed), ``t_L`` (the others stepped by ``t_L - t``) or none
+        after ``t``."""
         values, overrides, converted, manipulators = (
             self.values,
             self._overrides,
