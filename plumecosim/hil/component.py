@@ -24,7 +24,11 @@ reads the start concentrations. After each
 step the outputs are those of the newest sample (by board time) at the step's host time, classified
 as :class:`~plumecosim.hil.link.SerialLink` does: ``link_state`` 0 FRESH (age <= ``stale_after``), 1
 HELD (age <= ``hold_for``), 2 LOST. When HELD or LOST the last good value is output and flagged
-(``stale`` true, ``link_state``); ``c_meas`` is never NaN. Run it paced to the wall clock
+(``stale`` true, ``link_state``); ``c_meas`` is never NaN. A scenario run reads these records
+into ``metrics.json``'s ``hardware_health`` block (held and lost fractions, the longest gap,
+reconnects), warns on stderr, notes the metrics computed over held values, and ends
+``degraded`` when they are most of its metrics window
+(:func:`plumecosim.mission.metrics.hardware_health`). Run it paced to the wall clock
 (:func:`plumecosim.runtime.realtime.realtime_observer`, factor 1): the board runs in real time, and the
 step ``t -> t + h`` drives and reads the board at the wall time of ``t``. A run whose simulated time gets
 ahead of the wall clock by more than ``max_lead`` (an unpaced run) fails with a message saying so,
@@ -266,6 +270,11 @@ class HILSensor(PythonComponent):
         self._driven: np.ndarray | None = None
         self._wall_start: float | None = None
         self._sim_start = 0.0
+
+    @property
+    def board(self) -> emulator.EmulatedBoard | None:
+        """The emulated board while the component runs one (``port = ""``), else None."""
+        return self._board
 
     # -- parameters ---------------------------------------------------------------------------
 

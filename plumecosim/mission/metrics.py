@@ -274,3 +274,176 @@ def compute_metrics(
                 metrics["gradient_direction_error_max_deg"] = float(np.max(np.abs(error[late])))
                 metrics["gradient_magnitude_ratio_median"] = float(np.median(ratio[late]))
     return metrics
+
+
+#: ``link_state`` codes of a hardware-in-the-loop component (``plumecosim.hil.component.LINK_STATES``):
+#: 0 a fresh sample, 1 the last good value held (stale), 2 lost (held past ``hold_for``)
+LINK_FRESH, LINK_HELD, LINK_LOST = 0, 1, 2
+#: A run whose metrics window (after the transient) is more than this fraction on held values
+#: ends ``degraded`` (see :func:`hardware_health`)
+DEGRADED_FRACTION = 0.5
+#: The metrics computed from the sensor's readings themselves (a held reading enters them as read)
+READING_METRICS = ("rms_mean_reading_error_ppb", "mean_reading_ppb")
+
+
+def _link_health(t: np.ndarray, state: np.ndarray, held: np.ndarray, after: np.ndarray) -> dict:
+    """The health of one link (a board, or one channel of it) from its per-record state."""
+    interval = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
+    edges = np.diff(np.concatenate([[0], held.astype(np.int8), [0]]))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)  # ends: exclusive
+    longest = int(np.argmax(ends - starts)) if len(starts) else None
+    return {
+        "records": len(t),
+        "held_records": int(held.sum()),
+        "held_fraction": float(held.mean()) if len(t) else 0.0,
+        "lost_fraction": float((state >= LINK_LOST).mean()) if len(t) else 0.0,
+        "held_fraction_in_metrics": float(held[after].mean()) if after.any() else 0.0,
+        "gaps": len(starts),
+        "longest_gap_s": round(float((ends[longest] - starts[longest]) * interval), 9)
+        if longest is not None
+        else 0.0,
+        "longest_gap_from_s": float(t[starts[longest]]) if longest is not None else None,
+    }
+
+
+def hardware_health(signals: Mapping[str, np.ndarray], transient: float = 0.0) -> dict[str, dict]:
+    """How the hardware in the loop fared, per component, from its recorded outputs alone.
+
+    A hardware-in-the-loop component (:class:`plumecosim.hil.component.HILSensor`) is one whose
+    ``<name>.link_state`` is recorded (codes :data:`LINK_FRESH`, :data:`LINK_HELD`,
+    :data:`LINK_LOST`); its ``stale`` (the output is a held value; default ``link_state != 0``),
+    ``sample_age`` and ``connects`` are used when recorded. Only these records are read, so the
+    health of a replayed log (:func:`plumecosim.hil.component.replay_outputs`, its keys prefixed
+    with the component's name) is the run's. The records are on the run's regular grid: a
+    fraction of records is a fraction of the time, and a gap of ``n`` held records lasts ``n``
+    recording intervals.
+
+    Per component (empty dict: no such component):
+
+    - ``records``, ``held_records``, ``held_fraction`` (the outputs were a held value, HELD or
+      LOST), ``lost_fraction`` (LOST), ``held_fraction_in_metrics`` (over the records after the
+      ``transient``, :func:`metrics_transient`: those the metrics are computed over);
+    - ``gaps`` (runs of held records), ``longest_gap_s`` and ``longest_gap_from_s`` (the time
+      of its first held record; None without a gap);
+    - ``max_sample_age_s`` (with ``sample_age``), ``reconnects`` (the link's successful opens
+      after its first, with ``connects``), ``connection_errors`` (failed opens during the run: a
+      board that is gone, with ``connection_errors``);
+    - ``channels``: the same per channel when ``link_state[i]`` is recorded per channel (the
+      component's figures then count a record held when any channel is). The PCFLU board
+      sends the four channels in one sentence: its ``link_state`` is one for all four.
+
+    Examples
+    --------
+    >>> t = np.arange(6.0)
+    >>> h = hardware_health({"time": t, "sensor.link_state": np.array([0, 0, 1, 2, 2, 0])})["sensor"]
+    >>> h["held_fraction"], h["lost_fraction"], h["longest_gap_s"], h["longest_gap_from_s"]
+    (0.5, 0.3333333333333333, 3.0, 2.0)
+    """
+    t = np.asarray(signals["time"], float)
+    after = t >= t[0] + metrics_transient(t, transient) if len(t) else np.zeros(0, bool)
+    channels: dict[str, list[str]] = {}
+    for name in signals:
+        component, _, variable = name.partition(".")
+        if variable == "link_state" or (variable.startswith("link_state[") and variable.endswith("]")):
+            channels.setdefault(component, []).append(variable)
+    health = {}
+    for component, variables in sorted(channels.items()):
+        rows = {}
+        for variable in sorted(variables, key=lambda v: (len(v), v)):
+            state = np.asarray(signals[f"{component}.{variable}"]).astype(int)
+            stale_name = f"{component}.stale{variable[len('link_state') :]}"
+            held = np.asarray(signals[stale_name], bool) if stale_name in signals else state != LINK_FRESH
+            rows[variable] = (state, held)
+        state = np.max([s for s, _ in rows.values()], axis=0)
+        held = np.any([h for _, h in rows.values()], axis=0)
+        block = _link_health(t, state, held, after)
+        if f"{component}.sample_age" in signals:
+            block["max_sample_age_s"] = float(np.max(signals[f"{component}.sample_age"]))
+        for counter, key in (("connects", "reconnects"), ("connection_errors", "connection_errors")):
+            if f"{component}.{counter}" in signals and len(t):
+                counts = np.asarray(signals[f"{component}.{counter}"])
+                block[key] = int(counts[-1] - counts[0])
+        if "link_state" not in rows:
+            block["channels"] = {
+                variable[len("link_state[") : -1]: _link_health(t, s, h, after)
+                for variable, (s, h) in rows.items()
+            }
+        health[component] = block
+    return health
+
+
+def health_warning(component: str, health: dict) -> str | None:
+    """The one-line warning on a component's :func:`hardware_health`, or None when it was healthy
+    (no held record, no reconnect).
+
+    Examples
+    --------
+    >>> w = health_warning("sensor", {"held_fraction": 0.63, "lost_fraction": 0.58, "longest_gap_s": 14.0,
+    ...     "longest_gap_from_s": 6.0, "reconnects": 1})
+    >>> print(*w.split("; "), sep="\\n")
+    sensor board: 63 % of the run on held values, 58 % lost (longest gap 14 s, from t = 6 s)
+    1 reconnect
+    metrics over those records use the held value
+    """
+    reconnects = health.get("reconnects", 0)
+    if health["held_fraction"] == 0 and not reconnects:
+        return None
+    parts = [f"{component} board: {_percent(health['held_fraction'])} of the run on held values"]
+    if health["lost_fraction"] > 0:
+        parts.append(f", {_percent(health['lost_fraction'])} lost")
+    if health["longest_gap_from_s"] is not None:
+        parts.append(
+            f" (longest gap {health['longest_gap_s']:.3g} s, from t = {health['longest_gap_from_s']:.6g} s)"
+        )
+    if reconnects:
+        parts.append(f"; {reconnects} reconnect{'s' if reconnects != 1 else ''}")
+    if health["held_fraction"] > 0:
+        parts.append("; metrics over those records use the held value")
+    return "".join(parts)
+
+
+def held_value_note(component: str, health: dict) -> str | None:
+    """The note for ``metrics["notes"]`` when metrics were computed over held values, else None."""
+    fraction = health["held_fraction_in_metrics"]
+    if fraction == 0:
+        return None
+    which = (
+        f"{' and '.join(READING_METRICS)} average {component}.c_meas, of which"
+        if component == "sensor"
+        else f"the metrics use {component}'s outputs, of which"
+    )
+    return (
+        f"{which} {_percent(fraction)} in the metrics window are held values (the last good sample, "
+        "not a measurement); the other metrics are the loop's response to them"
+    )
+
+
+def degraded_reason(component: str, health: dict) -> str | None:
+    """Why a run whose hardware was lost ends ``degraded``, or None.
+
+    A run ends ``degraded`` when more than :data:`DEGRADED_FRACTION` of the records its metrics are
+    computed over (after the transient) are held values of one component. Its records and metrics
+    are all written, but they describe the value held since the board went silent more than the
+    measurements: a study must not average them with healthy runs' (``status`` other than ``ok``
+    makes a study record the run as failed, its metrics kept in its folder, and rerun it when
+    resumed), and ``plumecosim run`` exits 1 (run failed), as for any other status but ``ok``. Below
+    that fraction a hold is what the link is designed for (a short silence, a reconnect): the run
+    ends ``ok`` with a warning and a note naming the metrics concerned. Half is the point past
+    which a mean or an RMS over the window is more the held value's than the measurements'.
+    """
+    fraction = health["held_fraction_in_metrics"]
+    if fraction <= DEGRADED_FRACTION:
+        return None
+    return (
+        f"{component} board: {_percent(fraction)} of the metrics window on held values, more than "
+        f"{_percent(DEGRADED_FRACTION)}: the metrics describe the held value more than the measurements"
+    )
+
+
+def _percent(fraction: float) -> str:
+    """A fraction as a whole percentage for a message; never 0 % or 100 % unless exactly so."""
+    if 0 < fraction < 0.01:
+        return "< 1 %"
+    if 0.99 < fraction < 1:
+        return "> 99 %"
+    return f"{100 * fraction:.0f} %"

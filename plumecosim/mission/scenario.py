@@ -6,6 +6,9 @@ the mission's bookkeeping: ``title``, ``transient`` (s, metrics are taken after 
 are at the start, a third, two thirds and the end of the run.
 The tracked level ``c0`` and the patrol speed ``v_d`` are read from the controller's parameters,
 the propeller limit from the vessel's: every number has one home.
+A run with hardware in the loop gets a ``hardware_health`` block in ``metrics.json``, a warning on
+stderr when a board held values or reconnected, and status ``degraded`` when held values are most
+of its metrics window (:func:`plumecosim.mission.metrics.degraded_reason` says why).
 """
 
 from __future__ import annotations
@@ -16,7 +19,17 @@ import time as wall_clock
 from pathlib import Path
 
 from plumecosim.errors import Interrupted, interruption
-from plumecosim.mission.metrics import LEVEL_DISTANCE, LEVEL_FOUND, Field, compute_metrics, metrics_transient
+from plumecosim.mission.metrics import (
+    LEVEL_DISTANCE,
+    LEVEL_FOUND,
+    Field,
+    compute_metrics,
+    degraded_reason,
+    hardware_health,
+    health_warning,
+    held_value_note,
+    metrics_transient,
+)
 from plumecosim.mission.plume_field import read_field, write_field_netcdf
 from plumecosim.mission.workers import Worker, convert_field_as_it_grows, draw_figures_when_asked, take_early
 from plumecosim.runtime import json_output
@@ -355,6 +368,7 @@ def _report(
         )
         metrics["loop_wall_time_s"] = getattr(clock, "seconds", float("nan"))
         metrics["loop_real_time_factor"] = float(metrics["simulated_time_s"] / metrics["loop_wall_time_s"])
+    warnings = _hardware_health(metrics, signals, float(settings.get("transient", 0.0)))
     try:
         if field is not None and workers["field"] is not None:
             workers["field"].result()
@@ -369,21 +383,52 @@ def _report(
             field_file.unlink()
     if pacer is not None:
         metrics["realtime"] = pacer.summary()
-    if system.notes:
-        metrics["notes"] = list(system.notes)
+    notes = [*system.notes, *metrics.pop("notes", [])]  # the system's, then the hardware's
+    if notes:
+        metrics["notes"] = notes
     (out_dir / "metrics.json").write_text(json_output.dumps(metrics, indent=2) + "\n")
+    for warning in warnings:
+        print(f"plumecosim: warning: {warning}", file=sys.stderr)
     return metrics
+
+
+def _hardware_health(metrics: dict, signals: dict, transient: float) -> list[str]:
+    """Put the hardware's health into the metrics (:func:`~plumecosim.mission.metrics.hardware_health`):
+    the ``hardware_health`` block per hardware-in-the-loop component, a note in ``notes`` when
+    metrics were computed over held values, and status ``degraded`` (the reason as ``error``) when
+    an ``ok`` run's metrics window was mostly held values
+    (:func:`~plumecosim.mission.metrics.degraded_reason`). Returns the warnings to print."""
+    if len(signals["time"]) <= 2:
+        return []
+    health = hardware_health(signals, transient)
+    if not health:
+        return []
+    metrics["hardware_health"] = health
+    warnings = []
+    for component, block in health.items():
+        warning, note = health_warning(component, block), held_value_note(component, block)
+        warnings += [warning] if warning else []
+        if note:
+            metrics.setdefault("notes", []).append(note)
+        reason = degraded_reason(component, block)
+        if reason and metrics["status"] == "ok":
+            metrics["status"], metrics["error"] = "degraded", reason
+    return warnings
 
 
 def format_metrics(metrics: dict) -> str:
     """A short two-column table of the metrics for the terminal."""
     rows = []
     flat: dict = {}
-    for key, value in metrics.items():
-        if isinstance(value, dict):
-            flat.update({f"{key}.{k}": v for k, v in value.items()})
-        else:
-            flat[key] = value
+
+    def flatten(prefix: str, values: dict) -> None:
+        for key, value in values.items():
+            if isinstance(value, dict):
+                flatten(f"{prefix}{key}.", value)
+            else:
+                flat[f"{prefix}{key}"] = value
+
+    flatten("", metrics)
     for key, value in flat.items():
         if key in ("scenario", "error") and not value:
             continue
