@@ -178,7 +178,7 @@ def _validate_main(args: argparse.Namespace) -> int:
     from plumecosim.runtime.system import validate_system
 
     if args.system:
-        system = _load(args.system, args.set)
+        system = _load_as_run_would(args.system, args.set)
         fmus = sorted({spec.fmu for spec in system.components.values() if spec.fmu is not None})
     else:
         fmus = sorted(FMUS_DIR.glob("*.fmu"))
@@ -198,6 +198,17 @@ def _validate_main(args: argparse.Namespace) -> int:
     if problems:
         raise CommandError(f"{problems} problem(s) found", EXIT_BAD_INPUT)
     return EXIT_OK
+
+
+def _load_as_run_would(path: str, overrides: list[str]):
+    """The system ``run`` would make of the file: a scenario (a mission) with its checks."""
+    from plumecosim.mission.scenario_file import is_scenario
+
+    if path.endswith(".ssp") or not is_scenario(path):
+        return _load(path, overrides)
+    from plumecosim.mission.scenario import prepare_scenario
+
+    return prepare_scenario(path, "", overrides)
 
 
 def _validate_trial(path: str, overrides: list[str], system) -> list[str]:
@@ -439,9 +450,17 @@ def _reader_gone() -> int:
 
 
 def _check_overrides(args: argparse.Namespace) -> None:
-    """Each ``--set`` is KEY=VALUE: ``--set controller.k2 0.5`` (a space for the ``=``) would take
-    0.5 for the command's file argument."""
+    """Each ``--set`` is KEY=VALUE of printable characters (a newline in it would cut the value):
+    ``--set controller.k2 0.5`` (a space for the ``=``) would take 0.5 for the command's file
+    argument."""
     for item in [*(getattr(args, "set", None) or []), *(getattr(args, "overrides", None) or [])]:
+        control = next((c for c in item if ord(c) < 0x20 or ord(c) == 0x7F), None)
+        if control is not None:
+            raise CommandError(
+                f"--set {item!r}: control character U+{ord(control):04X} at position {item.index(control)}; "
+                "expected KEY=VALUE on one line of printable characters",
+                EXIT_BAD_INPUT,
+            )
         if "=" not in item:
             raise CommandError(
                 f"--set {item}: no '=' in it; expected KEY=VALUE, e.g. --set {item}=0.5 "

@@ -100,3 +100,85 @@ def test_memory_beyond_what_is_available_is_a_problem():
     assert "needs about 10 MB" in memory_problem(10 * 2**20, 12 * 2**20)  # more than 80 % of it
     assert memory_problem(9 * 2**20, 12 * 2**20) == ""
     assert memory_problem(10 * 2**20, None) == ""  # no /proc/meminfo: nothing to compare
+
+
+# -- validate = what run will hit (issue 31, item 6) -------------------------------------------------
+
+
+def test_validate_refuses_a_scenario_run_cannot_start(tmp_path, capsys):
+    """Failed on the old code: validate said "system file is valid" for a [scenario] file without a
+    plume, and run then blamed a --set plume.snapshot_file the user never typed."""
+    scenario = tmp_path / "no_plume.toml"
+    scenario.write_text(
+        f'[scenario]\ntitle = "t"\n[experiment]\nstop = 2.0\nstep = 0.05\n'
+        f'[components.usv]\nfmu = "{FMUS_DIR / "USV.fmu"}"\n'
+    )
+    expected = (
+        f"plumecosim: error: {scenario}: [scenario]: a mission needs the components usv, plume, sensor, "
+        "controller; missing plume, sensor, controller (found usv); expected them, or a system file "
+        "without [scenario] (run as a plain system)"
+    )
+    for command in (["validate", str(scenario)], ["run", str(scenario), "--out", str(tmp_path / "o")]):
+        assert main(command) == 2
+        assert capsys.readouterr().err.strip() == expected
+
+
+def _aliased_lag(tmp_path: Path, output_reference: str) -> Path:
+    """Lag.fmu with its output ``y`` given the value reference ``output_reference``."""
+    import zipfile
+
+    fmu = tmp_path / "LagAlias.fmu"
+    with zipfile.ZipFile(FMUS_DIR / "Lag.fmu") as source, zipfile.ZipFile(fmu, "w") as target:
+        for item in source.infolist():
+            data = source.read(item)
+            if item.filename == "modelDescription.xml":
+                old = b'name="y" valueReference="4"'
+                assert old in data
+                data = data.replace(old, f'name="y" valueReference="{output_reference}"'.encode())
+            target.writestr(item, data)
+    system = tmp_path / "lags.toml"
+    system.write_text(LAGS.read_text().replace("../../fmus/Lag.fmu", str(fmu)))
+    return system
+
+
+def test_validate_and_run_refuse_an_output_aliased_with_a_parameter(tmp_path, capsys):
+    """Failed on the old code: an output sharing a parameter's value reference passed validate, and
+    the run reported the parameter's value as the output, status ok."""
+    system = _aliased_lag(tmp_path, "0")
+    problem = (
+        "Real value reference 0 is shared by T (parameter), y (output); expected a parameter or input "
+        "to have a value reference of its own"
+    )
+    assert main(["validate", str(system)]) == 2
+    assert f"LagAlias.fmu: {problem}" in capsys.readouterr().out
+    assert main(["run", str(system), "--quiet", "--out", str(tmp_path / "o")]) == 2
+    assert capsys.readouterr().err.strip() == f"plumecosim: error: {tmp_path / 'LagAlias.fmu'}: {problem}"
+
+
+def test_only_alias_sets_with_a_parameter_or_input_and_another_variable_are_problems():
+    from types import SimpleNamespace as V
+
+    from plumecosim.runtime.fmu_vetting import alias_problems
+
+    def description(*variables):
+        return V(
+            modelVariables=[V(name=n, type=t, valueReference=r, causality=c) for n, t, r, c in variables]
+        )
+
+    assert alias_problems(description(("a", "Real", 1, "output"), ("b", "Real", 1, "output"))) == []
+    assert alias_problems(description(("a", "Real", 1, "input"), ("b", "Integer", 1, "output"))) == []
+    assert alias_problems(description(("a", "Real", 1, "input"), ("b", "Real", 1, "input")))
+    assert alias_problems(description(("a", "Real", 1, "local"), ("b", "Real", 1, "output"))) == []
+    assert alias_problems(description(("a", "Real", 1, "parameter"), ("b", "Real", 1, "local")))
+
+
+@pytest.mark.parametrize("control", ["\n", "\x1b", "\x00", "\t", "\x7f"])
+def test_a_set_with_a_control_character_is_refused(capsys, control):
+    """Failed on the old code: a newline in a --set value kept the first line and dropped the rest."""
+    item = f"controller.k2=0.5{control}3"
+    assert main(["validate", str(DEFAULT_SCENARIO), "--set", item]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (
+        f"plumecosim: error: --set {item!r}: control character U+{ord(control):04X} at position 17; "
+        "expected KEY=VALUE on one line of printable characters"
+    )

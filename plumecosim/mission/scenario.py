@@ -41,6 +41,8 @@ from plumecosim.runtime.results import RunResult, open_results, signals_from_net
 from plumecosim.runtime.seeds import apply_seed
 from plumecosim.runtime.system import System, SystemFileError, apply_overrides, load_system, with_events
 
+MISSION_COMPONENTS = ("usv", "plume", "sensor", "controller")
+"""The components a ``[scenario]`` file (a mission) must have, by name."""
 FIELD_FILE = "plume_field.bin"
 FIELD_NETCDF = "plume_field.nc"
 #: What a run writes besides ``results.nc`` and ``metrics.json``: ``results.csv``, ``plume_field.nc``, the
@@ -216,6 +218,13 @@ def prepare_scenario(
     """
     scenario, overrides = Path(scenario), list(overrides)
     system = load_system(scenario)
+    missing = [name for name in MISSION_COMPONENTS if name not in system.components]
+    if missing:
+        raise SystemFileError(
+            f"{scenario}: [scenario]: a mission needs the components {', '.join(MISSION_COMPONENTS)}; "
+            f"missing {', '.join(missing)} (found {', '.join(system.components) or 'none'}); "
+            "expected them, or a system file without [scenario] (run as a plain system)"
+        )
     overridden = apply_overrides(system, overrides) if overrides else system
     settings = overridden.scenario
     check_settings(scenario, settings)

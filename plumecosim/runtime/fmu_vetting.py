@@ -3,8 +3,10 @@
 :func:`vet_fmu` reads the FMU's ``binaries/<platform>/<modelIdentifier>.so`` from the archive and
 checks its ELF header (class, byte order, machine, type) and that every program segment and section
 lies inside the file: a truncated library would otherwise be mapped and kill the process with
-SIGBUS. :func:`trial_load` loads the library in a child process (a library whose loading crashes
-then fails there, not here); ``plumecosim validate`` uses it.
+SIGBUS. It also checks the model description's value references (:func:`alias_problems`): a
+variable aliased with one of another causality would be read for the other. :func:`trial_load`
+loads the library in a child process (a library whose loading crashes then fails there, not here);
+``plumecosim validate`` uses it.
 """
 
 from __future__ import annotations
@@ -27,6 +29,27 @@ _vetted: dict[tuple[str, int, int], None] = {}
 
 class FMUVetError(PlumecosimError):
     """An FMU whose shared library plumecosim cannot load (missing, another platform, damaged)."""
+
+
+def alias_problems(description) -> list[str]:
+    """Alias sets (variables of an fmpy ``ModelDescription`` that share a value reference and a base
+    type, FMI 2.0) that hold more than one parameter or input, or a parameter or input together with
+    a variable of another causality: the FMU would answer the value set for one as the other's.
+    Outputs, locals and calculated parameters may alias each other, as Modelica tools export them.
+    Returns one line per such set (empty: none)."""
+    sets: dict[tuple[str, int], list] = {}
+    for variable in description.modelVariables:
+        sets.setdefault((variable.type, variable.valueReference), []).append(variable)
+    problems = []
+    for (kind, reference), variables in sorted(sets.items()):
+        settable = [v for v in variables if v.causality in ("parameter", "input")]
+        if len(settable) > 1 or (settable and len({v.causality for v in variables}) > 1):
+            names = ", ".join(f"{v.name} ({v.causality})" for v in variables)
+            problems.append(
+                f"{kind} value reference {reference} is shared by {names}; expected a parameter or "
+                "input to have a value reference of its own"
+            )
+    return problems
 
 
 def _library_member(fmu: Path, archive: zipfile.ZipFile, model_identifier: str) -> str:
@@ -87,7 +110,7 @@ def vet_fmu(fmu_path: str | Path, model_identifier: str) -> None:
     ------
     FMUVetError
         Naming the FMU and what is wrong: no library for this platform, not ELF, wrong machine,
-        truncated.
+        truncated; value references aliased across causalities.
     """
     fmu = Path(fmu_path)
     stat = fmu.stat()
@@ -101,6 +124,11 @@ def vet_fmu(fmu_path: str | Path, model_identifier: str) -> None:
     except (zipfile.BadZipFile, OSError) as error:
         raise FMUVetError(f"{fmu}: cannot read the archive ({error}); expected an FMU (a zip file)") from None
     check_elf(data, f"{fmu}: {member}")
+    from fmpy import read_model_description
+
+    problems = alias_problems(read_model_description(str(fmu)))
+    if problems:
+        raise FMUVetError(f"{fmu}: {problems[0]}")
     _vetted[key] = None
 
 
@@ -136,6 +164,8 @@ def vetting_problems(fmu_path: str | Path) -> list[str]:
         description = read_model_description(str(fmu_path))
         if description.coSimulation is None:
             return [f"{fmu_path}: not a Co-Simulation FMU"]
+        if alias_problems(description):
+            return alias_problems(description)
         trial_load(fmu_path, description.coSimulation.modelIdentifier)
     except FMUVetError as error:
         return [str(error).removeprefix(f"{fmu_path}: ")]
