@@ -245,3 +245,37 @@ signals = ["a.*", "b.*", "c.elapsed", "stair.counter"]
     assert np.array_equal(
         ours["b.u"], a_y if scheme == "gauss-seidel" else np.concatenate([a_y[:1], a_y[:-1]])
     )
+
+
+@pytest.mark.parametrize("scheme", ["gauss-seidel", "jacobi"])
+@pytest.mark.parametrize("step", [0.5, 0.4])
+def test_a_decimated_component_is_at_the_last_rows_time_too(tmp_path, stair, fmus, scheme, step):
+    # b steps every 2 base steps: h = 0.5, its step from 8 s ends at 9 s, where Stair ends (read in the
+    # last row as on any row); h = 0.4 (stop 9.6 s: 2 divides the 24 steps), its step from 8.8 s is cut
+    # to 0.2 s to meet Stair's end at 9 s
+    path = tmp_path / "decimated.toml"
+    path.write_text(f"""
+[experiment]
+stop = {10.0 if step == 0.5 else 9.6}
+step = {step}
+scheme = "{scheme}"
+[components.stair]
+fmu = "{stair}"
+[components.b]
+fmu = "{fmus / "Lag.fmu"}"
+parameters = {{ x0 = 1.0 }}
+decimation = 2
+[record]
+signals = ["b.y", "stair.counter"]
+""")
+    system = load_system(path)
+    runs = []
+    for native in (True, False):
+        master = FixedStepMaster(system)
+        master.native = native
+        runs.append(master.run())
+        assert master.stepped_natively == native
+    ours, reference = runs
+    assert ours.status == "terminated" and np.array_equal(ours.signals, reference.signals)
+    assert_allclose(ours.time[-1], 9.0, rtol=0, atol=1e-12) and ours["stair.counter"][-1] == 10
+    assert_allclose(ours["b.y"][-1], np.exp(-9.0), rtol=1e-12)  # the exact ZOH solution (T = 1, u = 0)
