@@ -154,6 +154,8 @@ def _run_scenario(args: argparse.Namespace) -> int:
         from plumecosim.mission.spec import format_evaluation
 
         print(format_evaluation(spec, metrics["spec"]))
+    if metrics["status"] == "degraded":  # it ran to its end, on held hardware values
+        raise CommandError(f"run degraded: {metrics['error']} (results in {args.out})", EXIT_RUN_FAILED)
     if metrics["status"] != "ok":
         raise CommandError(
             f"run failed: {metrics['error']} (results up to then in {args.out})", EXIT_RUN_FAILED

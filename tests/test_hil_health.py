@@ -242,10 +242,10 @@ def test_a_board_killed_mid_run_is_in_the_metrics_the_warning_and_the_status(kil
     assert h["held_fraction_in_metrics"] == 1.0  # the metrics window: t >= 6 s (half the 12 s run)
     assert STOP - KILL_AT - 0.2 <= h["max_sample_age_s"] <= STOP - KILL_AT + 0.4
     assert h["reconnects"] == 0 and h["connection_errors"] >= 1  # the pty is gone: every reopen fails
-    # most of its metrics window held: degraded, and plumecosim run exits 1 (run failed) naming why
+    # most of its metrics window held: degraded, and plumecosim run exits 1 naming why
     assert m["status"] == "degraded" and "100 % of the metrics window on held values" in m["error"]
     assert run.code == 1
-    assert f"plumecosim: error: run failed: {m['error']} (results up to then in {run.out})" in run.stderr
+    assert f"plumecosim: error: run degraded: {m['error']} (results in {run.out})" in run.stderr
     # one warning line on stderr, with the figures of metrics.json
     found = WARNING.findall(run.stderr)
     assert len(found) == 1 and run.stderr.count("plumecosim: warning:") == 1
