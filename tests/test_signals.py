@@ -103,3 +103,75 @@ def test_a_command_in_another_thread_leaves_the_signals_alone(capsys):
     thread.start()
     thread.join()
     assert codes == [0] and "specs:" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("stop", [KeyboardInterrupt(), Stopped("SIGTERM")], ids=["ctrl-c", "sigterm"])
+def test_verify_interrupted_in_a_check_names_the_check(monkeypatch, capsys, tmp_path, stop):
+    """Before: ``verify: interrupted (...)`` whatever it was doing."""
+    import plumecosim.verify.run as run
+
+    def interrupted(*args):
+        raise stop
+
+    monkeypatch.setattr(run, "check_sampled_loop", interrupted)
+    monkeypatch.setattr(run, "check_level_set", lambda *args: {"passed": True})
+    monkeypatch.setattr(run, "check_closed_loop", lambda *args: {"passed": True})
+    monkeypatch.setattr(run.coverage, "judged", lambda name, result, config: result)
+    monkeypatch.setattr(run.coverage, "verdict_line", lambda name, result: f"{name}: PASS")
+    from plumecosim.paths import DEFAULT_SCENARIO
+
+    assert main(["verify", str(DEFAULT_SCENARIO), "--quiet", "--out", str(tmp_path / "v")]) == 1
+    name = "SIGTERM" if isinstance(stop, Stopped) else "Ctrl-C"
+    assert capsys.readouterr().err == (
+        f"plumecosim: error: verify: interrupted ({name}) in check 3/5: sampled_loop; verify.json is not "
+        "written (a new verify runs every check again)\n"
+    )
+    assert not (tmp_path / "v" / "verify.json").exists()
+
+
+def test_a_sweep_interrupted_while_it_writes_its_summary_says_so_and_leaves_no_partial_file(
+    monkeypatch, capsys, tmp_path
+):
+    """Before: an empty ``plumecosim: error: ``, and summary.csv was left cut after its header."""
+    import plumecosim.studies.execution as execution
+    import plumecosim.studies.summary as summary
+    from plumecosim.paths import DEFAULT_SCENARIO
+
+    study = tmp_path / "study.toml"
+    study.write_text(
+        f'[study]\nname = "s"\nscenario = "{DEFAULT_SCENARIO}"\nmetrics = ["mean_distance_to_curve_m"]\n'
+        '[parameters]\n"controller.k1" = [1.0]\n'
+    )
+    monkeypatch.setattr(execution, "run_study", lambda *a, **k: execution.StudyOutcome(1, 0, 0, 0, []))
+    import csv
+
+    real_writer = csv.writer
+
+    def writer_interrupted_after_the_header(stream):
+        rows = real_writer(stream)
+
+        class Writer:
+            def writerow(self, row):
+                if row[0] != "key":
+                    raise KeyboardInterrupt
+                rows.writerow(row)
+
+        return Writer()
+
+    monkeypatch.setattr(summary, "summary_dataset", lambda *a: FakeDataset())
+    monkeypatch.setattr(csv, "writer", writer_interrupted_after_the_header)
+    (tmp_path / "o").mkdir()
+    (tmp_path / "o" / "summary.csv").write_text("the previous summary\n")
+    assert main(["sweep", str(study), "--quiet", "--out", str(tmp_path / "o")]) == 1
+    assert capsys.readouterr().err == (
+        f"plumecosim: error: interrupted (Ctrl-C) while the summary was written: the runs are in "
+        f"{tmp_path / 'o'}; the same command writes the summary again\n"
+    )
+    assert (tmp_path / "o" / "summary.csv").read_text() == "the previous summary\n"
+
+
+class FakeDataset:
+    """A summary dataset that writes an empty file."""
+
+    def to_netcdf(self, path):
+        Path(path).write_bytes(b"")

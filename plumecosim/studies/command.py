@@ -56,8 +56,15 @@ def main(args: argparse.Namespace) -> int:
                 "the same command resumes the others",
                 EXIT_RUN_FAILED,
             ) from None
-        for path in write_summary(study, args.out):
-            print(path)
+        try:
+            for path in write_summary(study, args.out):
+                print(path)
+        except KeyboardInterrupt as stop:
+            raise CommandError(
+                f"interrupted ({interruption(stop)}) while the summary was written: the runs are in "
+                f"{args.out}; the same command writes the summary again",
+                EXIT_RUN_FAILED,
+            ) from None
     if outcome.failed or outcome.timeout:
         _say_first_failure(args.out, outcome.failed + outcome.timeout)
         return EXIT_RUN_FAILED

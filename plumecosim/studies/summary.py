@@ -92,7 +92,8 @@ def write_summary(study: Study, out_dir: str | Path, bound: Callable | Sequence 
     os.replace(temp, netcdf)
     entries = read_manifest(out_dir)["runs"]
     csv_path = out_dir / "summary.csv"
-    with open(csv_path, "w", newline="") as stream:
+    temp = out_dir / ".summary.csv.tmp"  # renamed over the old one: never a partial summary
+    with open(temp, "w", newline="") as stream:
         writer = csv.writer(stream)
         writer.writerow(
             ["key", *study.axes, "replicate", "seed", "status", "error", "elapsed", *study.metrics]
@@ -105,6 +106,7 @@ def write_summary(study: Study, out_dir: str | Path, bound: Callable | Sequence 
                 + [entry.get("status", "pending"), entry.get("error", ""), entry.get("elapsed", "")]
                 + ["" if metrics.get(name) is None else metrics[name] for name in study.metrics]
             )
+    os.replace(temp, csv_path)
     if bound is None:
         if "bound" in study.plot:
             bound = resolve_callable(study.plot["bound"])

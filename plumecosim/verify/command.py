@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from plumecosim.errors import EXIT_OK, EXIT_RUN_FAILED
+from plumecosim.errors import EXIT_OK, EXIT_RUN_FAILED, Interrupted, interruption
 from plumecosim.runtime import json_output
 
 
@@ -45,13 +45,25 @@ def main(args: argparse.Namespace) -> int:
     from plumecosim.verify.config import load_config
     from plumecosim.verify.run import run_verify
 
+    last = ["before its first check"]  # where an interruption found it
+
     def say(line: str) -> None:
-        print(f"plumecosim: verify: {line}", file=sys.stderr, flush=True)
+        last[0] = (
+            "in " + line.removesuffix(" ...") if line.endswith(" ...") else "after " + line.split(":")[0]
+        )
+        if not quiet:
+            print(f"plumecosim: verify: {line}", file=sys.stderr, flush=True)
 
     quiet = getattr(args, "verbosity", 0) < 0
     config = load_config(args.scenario, args.set)
     check_out_dir(args.out)  # before the checks, not after them
-    results = run_verify(config, args.out, progress=None if quiet else say)
+    try:
+        results = run_verify(config, args.out, progress=say)
+    except KeyboardInterrupt as stop:
+        raise Interrupted(
+            f"verify: interrupted ({interruption(stop)}) {last[0]}; verify.json is not written "
+            "(a new verify runs every check again)"
+        ) from None
     from plumecosim.verify.coverage import summary
 
     if args.json:
