@@ -519,3 +519,113 @@ def test_a_full_disk_under_the_plume_field_is_the_plumes_one_line_error(tmp_path
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["status"] == "failed" and metrics["simulated_time_s"] > 1.0
     assert (out / "trajectory.png").exists() and (out / "results.nc").exists()
+
+
+# -- a full disk, on a real (small) file system -----------------------------------------------------
+# Case 1 (60 s, 1201 records) writes results.nc 3.93 MB, results.csv 3.04 MB, five figures 0.96 MB,
+# metrics.json 1.2 KB, and 0.82 MB a field frame twice while it runs (plume_field.bin, plume_field.nc;
+# 61 frames, 50 MB each). The sizes below are tmpfs sizes (MiB) chosen from these.
+
+
+def _run_on_a_small_disk(tmp_path: Path, size: str, *args: str) -> tuple[int, str, Path]:
+    """``plumecosim run --out DISK/out *args`` on a tmpfs of ``size`` (a user and mount namespace:
+    ``unshare -rm``); the exit code, stderr and a copy of the output folder made before the tmpfs goes."""
+    disk, copy = tmp_path / "disk", tmp_path / "copy"
+    disk.mkdir()
+    mount = f"mount -t tmpfs -o size={size} tmpfs {disk}"
+    try:
+        probe = subprocess.run(
+            ["unshare", "-rm", "sh", "-c", mount], capture_output=True, text=True, timeout=60
+        )
+    except FileNotFoundError as error:
+        pytest.skip(f"cannot mount a tmpfs here: {error}")
+    if probe.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {probe.stderr.strip() or probe.returncode}")
+    command = " ".join(
+        [
+            sys.executable,
+            "-m",
+            "plumecosim",
+            "run",
+            "--quiet",
+            "--out",
+            str(disk / "out"),
+            *args,
+            "2>",
+            str(tmp_path / "err"),
+        ]
+    )
+    script = f"{mount} && {{ {command}; code=$?; cp -a {disk / 'out'} {copy}; exit $code; }}"
+    process = subprocess.run(
+        ["unshare", "-rm", "sh", "-c", script], capture_output=True, text=True, timeout=300
+    )
+    return process.returncode, (tmp_path / "err").read_text(), copy
+
+
+def _whole_pngs(out: Path) -> bool:
+    return all(p.read_bytes().endswith(b"IEND\xaeB`\x82") for p in out.glob("*.png"))
+
+
+@pytest.mark.medium
+def test_a_40_mb_disk_stops_the_field_and_keeps_every_result(tmp_path):
+    """Issue 31: Case 1 on a 40 MB file system. Failed on the old code: plume_field.bin filled it,
+    results.nc ended with 0 records, results.csv was cut mid-number and the message was an internal
+    error (BrokenPipeError: the field's worker had died on the full disk; exit 0 with --quiet). Now
+    the field stops when what is left is what the results, metrics and figures need (a note says
+    when), and the run is complete."""
+    code, err, out = _run_on_a_small_disk(tmp_path, "40m")
+    assert code == 0 and "Traceback" not in err, err
+    assert re.fullmatch(
+        r"plumecosim: note: the plume field stops at t = [\d.]+ s: .* MB are left .*\n", err
+    ), err
+    with netCDF4.Dataset(out / "results.nc") as nc:
+        assert nc.status == "ok" and len(nc["time"]) == 1201
+    lines = (out / "results.csv").read_text().splitlines()
+    assert len(lines) == 1202 and len({line.count(",") for line in lines}) == 1
+    with netCDF4.Dataset(out / "plume_field.nc") as nc:
+        assert 5 < len(nc["time"]) < 61  # stopped part-way, every frame whole
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["status"] == "ok" and "the plume field stops at t = " in metrics["notes"][-1]
+    assert len(list(out.glob("*.png"))) == 5 and _whole_pngs(out)
+    assert not (out / "plume_field.bin").exists() and folder_state(out) == "complete"
+
+
+def test_a_full_disk_under_results_csv_keeps_results_nc_whole_and_the_csv_to_a_whole_row(tmp_path):
+    """A 6 MiB disk: results.nc (3.9 MB) is written first and whole; results.csv meets the full disk
+    (it never takes the room the rest of results.nc needs) and is cut back to its last whole row.
+    Failed on the old code: results.csv was written first, cut mid-number, and results.nc was left
+    with the records before."""
+    code, err, out = _run_on_a_small_disk(tmp_path, "6m")
+    last = err.strip().splitlines()[-1]
+    assert code == 1 and "Traceback" not in err, err
+    assert last.startswith(
+        f"plumecosim: error: run failed: no space left on device ({tmp_path}/disk/out/results.csv): "
+    )
+    assert "results.csv keeps its " in last and "results.nc goes on" in last
+    with netCDF4.Dataset(out / "results.nc") as nc:
+        assert nc.status == "failed" and len(nc["time"]) == 1201 and "results.csv" in nc.error
+    text = (out / "results.csv").read_text()
+    lines = text.splitlines()
+    assert text.endswith("\n") and 2 < len(lines) < 1202 and len({line.count(",") for line in lines}) == 1
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["status"] == "failed" and metrics["error"].startswith("no space left on device (")
+    assert _whole_pngs(out) and folder_state(out) == "complete"
+
+
+def test_a_full_disk_under_the_figures_keeps_the_results_and_writes_the_metrics(tmp_path):
+    """A 9 MiB disk: the results (7 MB) and the field's first frame fit, the figures (0.96 MB) do not.
+    One line, exit 1; the figures cut short are removed, metrics.json (for which room was kept from
+    the start) says failed and why. Failed on the old code: an internal error (WorkerError)."""
+    code, err, out = _run_on_a_small_disk(tmp_path, "9m")
+    last = err.strip().splitlines()[-1]
+    assert code == 1 and "Traceback" not in err, err
+    assert re.match(
+        r"plumecosim: error: run failed: no space left on device \(.*\): the figures are not all drawn", last
+    )
+    with netCDF4.Dataset(out / "results.nc") as nc:
+        assert nc.status == "ok" and len(nc["time"]) == 1201
+    assert len((out / "results.csv").read_text().splitlines()) == 1202
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["status"] == "failed" and "the figures are not all drawn" in metrics["error"]
+    assert metrics["simulated_time_s"] > 59 and len(list(out.glob("*.png"))) < 5 and _whole_pngs(out)
+    assert not (out / ".metrics.json.room").exists() and folder_state(out) == "complete"

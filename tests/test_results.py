@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import errno
 import io
+import os
 import threading
 from pathlib import Path
 
@@ -145,15 +146,46 @@ def test_a_failed_write_fails_the_run_naming_the_file_and_keeps_the_records(
     out = tmp_path / "out"
     result = FixedStepMaster(load_system(step_into_lag(tmp_path, fmus, 7)), csv=True).run(out)
     assert result.status == "failed" and not result.ok
-    assert f"writing {out / file_name} failed" in result.error and "No space left on device" in result.error
+    assert result.error.startswith(f"no space left on device ({out / file_name}): recorder: ")
     assert "t = 0.07 s" in result.error and "\n" not in result.error  # the first record not written
     assert len(result.time) == N_STEPS + 1  # the run went on: every record is in memory
     np.testing.assert_allclose(result.time, 0.01 * np.arange(N_STEPS + 1), rtol=0, atol=1e-12)
     lines = (out / CSV_NAME).read_text().splitlines()
-    assert len(lines) == 1 + 7 * (2 if method == "_write_netcdf" else 1)  # header and the blocks written
+    assert len(lines) == 1 + 7  # header and the first block: results.nc is written first
     with netCDF4.Dataset(out / NETCDF_NAME) as nc:
-        assert len(nc["time"]) == 7  # the first block only; no write after the failure
+        # a failed results.nc stops the writing; a failed results.csv leaves results.nc going
+        assert len(nc["time"]) == (7 if method == "_write_netcdf" else N_STEPS + 1)
         assert nc.status == "failed" and nc.error == result.error
+    kept = (
+        "results.nc keeps its 7 records"
+        if method == "_write_netcdf"
+        else "results.csv keeps its 7 whole rows"
+    )
+    assert kept in result.error
+
+
+def test_a_block_a_full_disk_cuts_short_is_not_counted_and_its_room_is_given_back(tmp_path, monkeypatch):
+    """Failed on the old code: os.pwrite's short write (a disk that fills) was not checked, so the
+    record count could count records not all written."""
+    import plumecosim.runtime.classic_records as classic
+
+    dimensions, variables = {"time": None}, [classic.Variable("time", ("time",), "f8")]
+    nc = classic.ClassicFile(tmp_path / "r.nc", dimensions, {}, variables)
+    nc.append(0, {"time": np.arange(3.0)})
+    pwrite = os.pwrite
+
+    def fills(fd, data, offset):  # half of the block, then ENOSPC
+        if len(data) > 8:
+            return pwrite(fd, bytes(data)[: len(data) // 2], offset)
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(classic.os, "pwrite", fills)
+    with pytest.raises(OSError, match="No space left"):
+        nc.append(3, {"time": np.arange(3.0, 13.0)})
+    monkeypatch.undo()
+    assert nc.count == 3 and (tmp_path / "r.nc").stat().st_size == nc.begin + 3 * 8
+    with netCDF4.Dataset(tmp_path / "r.nc") as data:
+        assert data["time"][:].tolist() == [0.0, 1.0, 2.0]
 
 
 def test_a_write_error_adds_to_the_run_error():

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import os
 import subprocess
 import sys
@@ -48,6 +49,23 @@ def test_a_worker_answers_its_job_and_a_failure_is_one_line():
     failing.send()
     with pytest.raises(WorkerError, match=r"^figures: ValueError: no figures today"):
         failing.result()
+
+
+def full_disk(inbox: Inbox) -> None:
+    raise OSError(errno.ENOSPC, "No space left on device", "/full/plume_field.nc")
+
+
+def test_a_job_for_a_worker_that_has_ended_is_its_error_not_a_broken_pipe():
+    """Failed on the old code: the field's worker had died on a full disk, and send() raised
+    BrokenPipeError, which plumecosim took for a reader gone (exit 0, no message)."""
+    worker = Worker.start("plume field", full_disk)
+    os.waitpid(worker.pid, 0)  # the child has ended: nobody reads the job pipe
+    worker.pid = 0
+    big = bytes(1 << 20)  # more than a pipe holds
+    worker.send(big)
+    with pytest.raises(WorkerError, match=r"^plume field: OSError: .*No space left on device") as failure:
+        worker.result()
+    assert failure.value.errno == errno.ENOSPC and failure.value.filename == "/full/plume_field.nc"
 
 
 def sleep_then_add(inbox: Inbox) -> int:

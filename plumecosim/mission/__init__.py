@@ -6,6 +6,8 @@
 - :mod:`~plumecosim.mission.plots`: the figures and the animation.
 - :mod:`~plumecosim.mission.workers`: a run's figures and ``plume_field.nc`` made in forked child
   processes while it simulates.
+- :mod:`~plumecosim.mission.disk`: a run on a disk that may fill: the field stopped when space runs
+  low, the outputs kept in the order of their value.
 
 May import: :mod:`plumecosim.errors`, :mod:`plumecosim.paths`, :mod:`plumecosim.physics`,
 :mod:`plumecosim.toolchain`, :mod:`plumecosim.runtime`.

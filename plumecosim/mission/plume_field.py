@@ -35,6 +35,16 @@ COORDINATE_ATTRIBUTES = {
 }
 
 
+#: a device with less free space than this is taken as full (a library that says only "HDF error")
+FULL_BELOW = 1 << 20
+
+
+def free_bytes(path: str | Path) -> int:
+    """Bytes free to this user on the file system of ``path`` (``os.statvfs``)."""
+    stat = os.statvfs(path)
+    return stat.f_bavail * stat.f_frsize
+
+
 class SnapshotFollower:
     """Reads a Plume snapshot file, which may still grow: :meth:`new_frames` returns the whole frames
     written since its last call. ``x``, ``y`` (cell centres, m) and ``dx`` are known once the header

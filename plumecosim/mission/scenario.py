@@ -18,7 +18,8 @@ import sys
 import time as wall_clock
 from pathlib import Path
 
-from plumecosim.errors import Interrupted, interruption
+from plumecosim.errors import EXIT_RUN_FAILED, CommandError, Interrupted, interruption
+from plumecosim.mission.disk import FieldGuard, Room, is_no_space, no_space, remove_cut_figures
 from plumecosim.mission.metrics import (
     LEVEL_DISTANCE,
     LEVEL_FOUND,
@@ -31,7 +32,13 @@ from plumecosim.mission.metrics import (
     metrics_transient,
 )
 from plumecosim.mission.plume_field import read_field, write_field_netcdf
-from plumecosim.mission.workers import Worker, convert_field_as_it_grows, draw_figures_when_asked, take_early
+from plumecosim.mission.workers import (
+    Worker,
+    WorkerError,
+    convert_field_as_it_grows,
+    draw_figures_when_asked,
+    take_early,
+)
 from plumecosim.runtime import json_output
 from plumecosim.runtime.components import load_python_class
 from plumecosim.runtime.master import FixedStepMaster, ProgressBar
@@ -301,8 +308,14 @@ def _run_and_report(
             float(settings.get("realtime_factor", 1.0)), settings.get("on_overrun", "warn"), out_dir
         )
         observers.append(pacer)
+    # the field is the first to stop when the disk runs low (plumecosim.mission.disk)
+    guard = FieldGuard(field_file, system, copies=2 if "field" in keep else 1)
+    observers.append(guard)
+    Room(out_dir / _METRICS_ROOM).take()  # metrics.json is written when the disk may be full
     master = FixedStepMaster(system, observers=observers, csv="csv" in keep)
     result = master.run(out_dir, seed=seed)
+    if guard.note:
+        system.notes.append(guard.note)
     try:
         return _report(result, system, field_file, out_dir, workers, keep, clock, pacer, scenario)
     except KeyboardInterrupt as stop:
@@ -378,24 +391,39 @@ def _report(
         metrics["loop_wall_time_s"] = getattr(clock, "seconds", float("nan"))
         metrics["loop_real_time_factor"] = float(metrics["simulated_time_s"] / metrics["loop_wall_time_s"])
     warnings = _hardware_health(metrics, signals, float(settings.get("transient", 0.0)))
+    full: list[str] = []  # the outputs a full disk stopped, one clause each
+    keep_raw_field = False
     try:
         if field is not None and workers["field"] is not None:
-            workers["field"].result()
-        if figures is not None and workers["figures"] is not None:
-            workers["figures"].result()
-        elif figures is not None:
-            from plumecosim.mission.plots import draw_figures
+            try:
+                workers["field"].result()
+            except WorkerError as error:
+                if not is_no_space(error):
+                    raise
+                keep_raw_field = True  # the worker removed the cut plume_field.nc
+                full.append(no_space(error.filename or out_dir / FIELD_NETCDF, _FIELD_KEPT_RAW))
+        try:
+            if figures is not None and workers["figures"] is not None:
+                workers["figures"].result()
+            elif figures is not None:
+                from plumecosim.mission.plots import draw_figures
 
-            draw_figures(*figures)
+                draw_figures(*figures)
+        except (WorkerError, OSError) as error:
+            if not is_no_space(error):
+                raise
+            cut = remove_cut_figures(out_dir)
+            removed = f" ({', '.join(cut)} cut short, removed)" if cut else ""
+            full.append(no_space(error.filename or out_dir, f"the figures are not all drawn{removed}"))
     finally:
-        if field_file.exists():  # read by the workers up to here
+        if field_file.exists() and not keep_raw_field:  # read by the workers up to here
             field_file.unlink()
     if pacer is not None:
         metrics["realtime"] = pacer.summary()
     notes = [*system.notes, *metrics.pop("notes", [])]  # the system's, then the hardware's
     if notes:
         metrics["notes"] = notes
-    (out_dir / "metrics.json").write_text(json_output.dumps(metrics, indent=2) + "\n")
+    _write_metrics(out_dir, metrics, full)
     for warning in warnings:
         print(f"plumecosim: warning: {warning}", file=sys.stderr)
     return metrics
@@ -423,6 +451,40 @@ def _hardware_health(metrics: dict, signals: dict, transient: float) -> list[str
         if reason and metrics["status"] == "ok":
             metrics["status"], metrics["error"] = "degraded", reason
     return warnings
+
+
+_METRICS_ROOM = ".metrics.json.room"
+_FIELD_KEPT_RAW = (
+    f"{FIELD_NETCDF} is not written, the field stays in {FIELD_FILE} "
+    "(plumecosim.mission.plume_field.read_snapshots reads it)"
+)
+
+
+def _write_metrics(out_dir: Path, metrics: dict, full: list[str]) -> None:
+    """Write ``metrics.json``; the outputs a full disk stopped (``full``) make the run ``failed``
+    with their reasons after the run's own error.
+
+    Raises
+    ------
+    CommandError
+        If ``metrics.json`` itself meets a full disk (exit 1; the folder stays marked incomplete).
+    """
+    if full:
+        metrics["status"] = "failed"
+        metrics["error"] = "; ".join([*([metrics["error"]] if metrics.get("error") else []), *full])
+    path = out_dir / "metrics.json"
+    Room(out_dir / _METRICS_ROOM).release()
+    try:
+        path.write_text(json_output.dumps(metrics, indent=2) + "\n")
+    except OSError as error:
+        if not is_no_space(error):
+            raise
+        path.unlink(missing_ok=True)
+        before = f"; before it: {metrics['error']}" if metrics.get("error") else ""
+        raise CommandError(
+            no_space(path, f"metrics.json is not written (the run was {metrics['status']}){before}"),
+            EXIT_RUN_FAILED,
+        ) from None
 
 
 def format_metrics(metrics: dict) -> str:

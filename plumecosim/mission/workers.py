@@ -19,7 +19,9 @@ Plume FMU's snapshot file frame by frame as the run writes it.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import errno
 import os
 import pickle
 import select
@@ -31,7 +33,12 @@ from typing import Any
 
 
 class WorkerError(RuntimeError):
-    """A worker's job failed in its child process (the reason is the child's exception)."""
+    """A worker's job failed in its child process (the reason is the child's exception); ``errno``
+    and ``filename`` are those of the child's OSError (a full disk: ``errno.ENOSPC``), else None."""
+
+    def __init__(self, message: str, errno: int | None = None, filename: str | None = None):
+        super().__init__(message)
+        self.errno, self.filename = errno, filename
 
 
 class _NoJob(Exception):
@@ -88,10 +95,16 @@ class Worker:
         return cls(name, pid, job_write, answer_read)
 
     def send(self, *args) -> None:
-        """Hand the worker its job; returns once the arguments are in the pipe."""
-        with os.fdopen(self._jobs, "wb") as jobs:
-            self._jobs = None
+        """Hand the worker its job; returns once the arguments are in the pipe. A worker that has
+        already ended (its own work failed, e.g. on a full disk) takes none: :meth:`result` says why."""
+        jobs = os.fdopen(self._jobs, "wb")
+        self._jobs = None
+        try:
             pickle.dump(args, jobs, protocol=pickle.HIGHEST_PROTOCOL)
+            jobs.close()
+        except BrokenPipeError:  # the child has gone; its answer is in the answer pipe
+            with contextlib.suppress(OSError):
+                jobs.close()
 
     def result(self) -> Any:
         """Wait for the worker's answer.
@@ -106,10 +119,11 @@ class Worker:
             try:
                 ok, value = pickle.load(answers)
             except EOFError:
-                ok, value = False, "the process ended without an answer"
+                ok, value = False, ("the process ended without an answer", None, None)
         self._reap()
         if not ok:
-            raise WorkerError(f"{self.name}: {value}")
+            text, number, filename = value
+            raise WorkerError(f"{self.name}: {text}", number, filename)
         return value
 
     def close(self) -> None:
@@ -164,7 +178,9 @@ def _serve(serve: Callable[[Inbox], Any], job_read: int, answer_write: int) -> N
             except _NoJob:
                 return
             except BaseException as error:  # noqa: BLE001 (every failure goes back to the parent)
-                answer, code = (False, f"{type(error).__name__}: {error}"), 1
+                number, filename = getattr(error, "errno", None), getattr(error, "filename", None)
+                text = f"{type(error).__name__}: {error}"
+                answer, code = (False, (text, number, None if filename is None else str(filename))), 1
             pickle.dump(answer, answers)
     finally:
         os._exit(code)
@@ -199,7 +215,7 @@ def convert_field_as_it_grows(snapshots: Path, netcdf: Path, poll: float = 0.05)
     arguments: the run has ended) makes it append the rest, close the file and answer its path."""
 
     def serve(inbox: Inbox) -> Path:
-        from plumecosim.mission.plume_field import FieldNetcdf, SnapshotFollower
+        from plumecosim.mission.plume_field import FULL_BELOW, FieldNetcdf, SnapshotFollower, free_bytes
 
         follower, writer = SnapshotFollower(snapshots), None
         try:
@@ -214,11 +230,21 @@ def convert_field_as_it_grows(snapshots: Path, netcdf: Path, poll: float = 0.05)
                     writer.append(time, c)
                 if done:
                     break
+            if writer is None:
+                raise ValueError(f"{snapshots}: no whole snapshot frame")
+            writer.close()
+        except (OSError, RuntimeError) as error:  # a full disk: a cut netCDF-4 file is unreadable
+            with contextlib.suppress(OSError, RuntimeError):
+                if writer is not None:
+                    writer.close()
+            netcdf.unlink(missing_ok=True)  # and the room it took is needed for the rest
+            if isinstance(error, OSError) or free_bytes(netcdf.parent) < FULL_BELOW:
+                # the netCDF library says "HDF error" where the disk is full
+                number = error.errno if isinstance(error, OSError) else errno.ENOSPC
+                raise OSError(number, os.strerror(number), str(netcdf)) from error
+            raise
         finally:
             follower.close()
-        if writer is None:
-            raise ValueError(f"{snapshots}: no whole snapshot frame")
-        writer.close()
         return netcdf
 
     return serve

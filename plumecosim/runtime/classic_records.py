@@ -16,6 +16,7 @@ files are read by the netCDF library (tests/test_results.py).
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import math
 import os
@@ -96,16 +97,22 @@ class ClassicFile:
 
     def append(self, start: int, columns: dict[str, np.ndarray]) -> None:
         """Write records ``start, start + 1, ...`` of every record variable (``columns``: name ->
-        values of shape ``(n, *shape)``), then the record count ``start + n``."""
+        values of shape ``(n, *shape)``), then the record count ``start + n``. A write that fails
+        (a full disk) leaves the count as it was and cuts the file back to the records it counts."""
         n = len(next(iter(columns.values())))
         block = np.zeros(n, self.dtype)
         for name, values in columns.items():
             block[name] = values
         fd = os.open(self.path, os.O_WRONLY)
         try:
-            os.pwrite(fd, block.tobytes(), self.begin + start * self.record_size)
+            try:
+                _write_all(fd, block.tobytes(), self.begin + start * self.record_size)
+            except OSError:  # a full disk: give back the room the records not counted took
+                with contextlib.suppress(OSError):
+                    os.ftruncate(fd, self.begin + self.count * self.record_size)
+                raise
             self.count = max(self.count, start + n)
-            os.pwrite(fd, self.count.to_bytes(4, "big"), _NUMRECS)
+            _write_all(fd, self.count.to_bytes(4, "big"), _NUMRECS)
         finally:
             os.close(fd)
 
@@ -118,7 +125,7 @@ class ClassicFile:
         if len(header) <= self.data_start:
             fd = os.open(self.path, os.O_WRONLY)
             try:
-                os.pwrite(fd, header, 0)
+                _write_all(fd, header, 0)
             finally:
                 os.close(fd)
             return
@@ -158,6 +165,15 @@ class ClassicFile:
         parts += [_attributes(self.attributes), *_list(_NC_VARIABLE, len(self.variables))]
         parts += [entry + (self.data_start + at).to_bytes(8, "big") for entry, at in self._entries]
         return b"".join(parts)
+
+
+def _write_all(fd: int, data: bytes, offset: int) -> None:
+    """Write all of ``data`` at ``offset``: a write cut short (a disk that fills) is continued, so
+    that its error (ENOSPC) is raised before the record count counts a record not all written."""
+    view = memoryview(data)
+    while view:
+        written = os.pwrite(fd, view, offset)
+        view, offset = view[written:], offset + written
 
 
 def _integer(value: int) -> bytes:

@@ -29,7 +29,9 @@ killed run's file opens with the blocks written so far; the status attributes co
 
 from __future__ import annotations
 
+import errno
 import math
+import os
 import platform
 import queue
 import re
@@ -37,6 +39,7 @@ import threading
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from fractions import Fraction
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -50,6 +53,7 @@ if TYPE_CHECKING:
 CSV_NAME = "results.csv"
 NETCDF_NAME = "results.nc"
 CSV_CHUNK_ROWS = 32  # rows formatted per call while holding the GIL
+RETRY_PARTS = 16  # a block a full disk refused is tried again in this many parts (see _in_parts)
 NOMINAL_EPOCH = "2000-01-01 00:00:00"
 #: the time coordinate's attributes in every netCDF file plumecosim writes
 TIME_ATTRIBUTES = {
@@ -249,10 +253,15 @@ class Recorder:
     The stepping loop only copies a row into the buffer (:meth:`on_step`) and, every
     ``flush_every`` records, hands a copy of the new block to a queue (:meth:`flush`). One writer
     thread, the only user of the files after :meth:`on_start`, creates ``results.nc``, appends each
-    block to ``results.csv`` and ``results.nc`` and flushes both; :meth:`on_end` hands over the rest, has the
-    writer write the run's status attributes and close the files, and waits for it. A write that
-    fails stops the writing (the records stay in memory) and makes the run ``"failed"``, its error
-    naming the file: see :meth:`result`.
+    block to ``results.nc``, then to ``results.csv`` (the most valuable first); :meth:`on_end` hands over
+    the rest, has the writer write the run's status attributes and close the files, and waits for it.
+    A write that fails makes the run ``"failed"``, its error naming the file and what it keeps (on a
+    full disk: ``no space left on device (PATH): ...``; see :meth:`result`): a failed ``results.nc``
+    stops the writing and keeps the records counted before, a failed ``results.csv`` is cut back to
+    its last whole row and stops while ``results.nc`` goes on (it never takes the room the rest of
+    ``results.nc`` needs). A block a full disk refused is tried again in :data:`RETRY_PARTS` parts,
+    so that a file keeps what fits. Every record stays in the returned
+    :class:`RunResult`.
 
     Parameters
     ----------
@@ -318,9 +327,11 @@ class Recorder:
         self.data = np.zeros((n_records, len(names)))
         self.count = 0
         self.queued = 0  # records handed to the writer
-        self.write_error: str | None = None  # set by the writer thread when a write fails
+        self.write_error: str | None = None  # set by the writer thread when results.nc cannot be written
+        self.csv_error: str | None = None  # set by the writer thread when results.csv cannot be written
+        self._csv_rows = 0  # whole rows in results.csv
         self.index: np.ndarray | None = None  # positions of the signals in the master's value array
-        self._csv = None
+        self._csv: _CsvFile | None = None
         self._nc: ClassicFile | None = None
         self._blocks: queue.SimpleQueue = queue.SimpleQueue()
         self._writer: threading.Thread | None = None
@@ -339,9 +350,13 @@ class Recorder:
         if self.out_dir is not None:
             self.out_dir.mkdir(parents=True, exist_ok=True)
             if self.csv:
-                self._csv = open(self.csv_path, "w", newline="")  # noqa: SIM115 (closed by the writer)
-                self._csv.write(",".join(f'"{n}"' for n in ["time", *self.names]) + "\n")
-                self._csv.flush()
+                try:
+                    self._csv = _CsvFile(self.csv_path)
+                    self._csv.append(",".join(f'"{n}"' for n in ["time", *self.names]) + "\n")
+                except OSError as error:  # reported in the run's result, see result()
+                    self.csv_error = _describe(error, self.csv_path, math.nan, f"{CSV_NAME} has no header")
+                    if self._csv is not None:
+                        self._csv.cut_to_mark()
             self._writer = threading.Thread(
                 target=self._write_blocks, name="plumecosim-recorder", daemon=True
             )
@@ -381,7 +396,7 @@ class Recorder:
 
     def result(self, status: str, error: str | None, wall_time: float, steps: int) -> RunResult:
         """The :class:`RunResult` of what was recorded; ``"failed"`` if a file could not be written."""
-        status, error = _with_write_error(status, error, self.write_error)
+        status, error = _with_write_error(status, error, self._write_errors())
         dtype = np.dtype([(n, "f8") for n in self.names])
         signals = np.zeros(self.count, dtype=dtype)
         for j, name in enumerate(self.names):
@@ -406,28 +421,68 @@ class Recorder:
         try:
             self._nc = self._create_netcdf()
         except Exception as error:  # reported in the run's result, see result()
-            self.write_error = _describe(error, self.netcdf_path, math.nan)
+            self.write_error = _describe(error, self.netcdf_path, math.nan, f"{NETCDF_NAME} is not created")
         while True:
             item = self._blocks.get()
             if isinstance(item, _Close):
                 self._close(item)
                 return
             start, time, data = item
-            if self.write_error is None:
-                path = self.csv_path
+            # the most valuable first: results.nc, then results.csv (a failed CSV leaves results.nc going)
+            if self._nc is not None and self.write_error is None:
                 try:
-                    if self.csv:
-                        self._write_csv(time, data)
-                    path = self.netcdf_path
-                    self._write_netcdf(start, time, data)
+                    _in_parts(partial(self._write_netcdf_part, start, time, data), len(time))
                 except Exception as error:  # reported in the run's result, see result()
-                    self.write_error = _describe(error, path, float(time[0]))
+                    t = float(self.time[self._nc.count]) if self._nc.count < self.count else float(time[0])
+                    self.write_error = _describe(error, self.netcdf_path, t, self._nc_kept())
+            if self._csv is not None and self.csv_error is None and self.write_error is None:
+                try:
+                    _in_parts(partial(self._write_csv_part, time, data), len(time))
+                except Exception as error:  # reported in the run's result, see result()
+                    t = float(self.time[self._csv_rows]) if self._csv_rows < self.count else float(time[0])
+                    self.csv_error = _describe(error, self.csv_path, t, self._csv_kept())
+
+    def _write_netcdf_part(self, start: int, time: np.ndarray, data: np.ndarray, a: int, b: int) -> None:
+        self._write_netcdf(start + a, time[a:b], data[a:b])
+
+    def _write_csv_part(self, time: np.ndarray, data: np.ndarray, a: int, b: int) -> None:
+        self._write_csv(time[a:b], data[a:b])
 
     def _write_csv(self, time: np.ndarray, data: np.ndarray) -> None:
+        """Append a block of rows; a failed write cuts the file back to its last whole row. The rows
+        never take the room the rest of ``results.nc`` needs: the CSV meets a full disk first."""
         block = np.column_stack([time, data])
-        for a in range(0, len(block), CSV_CHUNK_ROWS):  # the loop thread may take the GIL in between
-            self._csv.write(csv_rows(block[a : a + CSV_CHUNK_ROWS]))
-        self._csv.flush()
+        self._csv.mark()
+        try:
+            for a in range(0, len(block), CSV_CHUNK_ROWS):  # the loop thread may take the GIL in between
+                text = csv_rows(block[a : a + CSV_CHUNK_ROWS])
+                if self._nc is not None and _free_bytes(self.csv_path) - len(text) < self._netcdf_to_come():
+                    raise OSError(errno.ENOSPC, f"{os.strerror(errno.ENOSPC)} (kept for {NETCDF_NAME})")
+                self._csv.append(text)
+        except OSError:
+            self._csv.cut_to_mark()
+            raise
+        self._csv_rows += len(block)
+
+    def _netcdf_to_come(self) -> int:
+        """Bytes the records not yet in ``results.nc`` will take (every record of the run)."""
+        return (len(self.time) - self._nc.count) * self._nc.record_size
+
+    def _nc_kept(self) -> str:
+        """What ``results.nc`` keeps after a failed write."""
+        count = self._nc.count if self._nc is not None else 0
+        if count == 0:
+            return f"{NETCDF_NAME} holds no record"
+        return f"{NETCDF_NAME} keeps its {count} records to t = {self.time[count - 1]:.9g} s"
+
+    def _csv_kept(self) -> str:
+        """What ``results.csv`` keeps after a failed write."""
+        if self._csv_rows == 0:
+            kept = f"{CSV_NAME} holds its header only"
+        else:
+            last = self.time[self._csv_rows - 1]
+            kept = f"{CSV_NAME} keeps its {self._csv_rows} whole rows to t = {last:.9g} s"
+        return f"{kept}; {NETCDF_NAME} goes on"
 
     def _create_netcdf(self) -> ClassicFile:
         """Create ``results.nc`` (netCDF-3, no records yet)."""
@@ -486,22 +541,82 @@ class Recorder:
 
     def _close(self, close: _Close) -> None:
         """Write the run's status attributes and close both files (in the writer thread)."""
-        status, error = _with_write_error(close.status, close.error, self.write_error)
+        status, error = _with_write_error(close.status, close.error, self._write_errors())
 
         def close_netcdf() -> None:
             if self._nc is None:  # its creation failed: write_error says so
                 return
             self._nc.finish({"status": status, "error": error or "", "wall_time": close.wall_time})
 
-        finishing = [(self.netcdf_path, close_netcdf)] + (
-            [(self.csv_path, self._csv.close)] if self.csv else []
-        )
-        for path, finish in finishing:
-            try:
-                finish()
-            except Exception as failure:  # reported in the run's result, see result()
-                if self.write_error is None:
-                    self.write_error = _describe(failure, path, math.nan)
+        try:
+            close_netcdf()
+        except Exception as failure:  # reported in the run's result, see result()
+            if self.write_error is None:
+                self.write_error = _describe(failure, self.netcdf_path, math.nan, "its status is not written")
+        if self._csv is not None:
+            self._csv.close()
+
+    def _write_errors(self) -> str | None:
+        """The writer's errors, results.nc's first; None if every write succeeded."""
+        errors = [e for e in (self.write_error, self.csv_error) if e is not None]
+        return "; ".join(errors) if errors else None
+
+
+class _CsvFile:
+    """``results.csv`` written through its file descriptor, without a buffer, so that a failed write
+    (a full disk) can be cut back to the end of the last whole row (:meth:`cut_to_mark`)."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        self.size = 0
+        self._mark = 0
+
+    def append(self, text: str) -> None:
+        data = memoryview(text.encode())
+        while data:
+            written = os.write(self._fd, data)
+            self.size += written
+            data = data[written:]
+
+    def mark(self) -> None:
+        self._mark = self.size
+
+    def cut_to_mark(self) -> None:
+        """Cut the file back to the size at :meth:`mark` (frees what the failed block took)."""
+        try:
+            os.ftruncate(self._fd, self._mark)
+            os.lseek(self._fd, self._mark, os.SEEK_SET)
+            self.size = self._mark
+        except OSError:
+            pass
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+
+def _free_bytes(path: Path) -> int:
+    """Bytes free on the file system of ``path`` (very many where it cannot be known)."""
+    try:
+        stat = os.statvfs(path)
+    except OSError:
+        return 1 << 62
+    return stat.f_bavail * stat.f_frsize
+
+
+def _in_parts(write, n: int) -> None:
+    """``write(a, b)`` for rows ``[0, n)``: at once, and if that fails with a full disk (the
+    write gave back what it took) in :data:`RETRY_PARTS` parts, so that a file keeps what fits."""
+    try:
+        write(0, n)
+    except OSError as error:
+        if error.errno not in (errno.ENOSPC, errno.EFBIG) or n < 2:
+            raise
+        part = -(-n // RETRY_PARTS)
+        for a in range(0, n, part):
+            write(a, min(n, a + part))
 
 
 @dataclass
@@ -513,13 +628,15 @@ class _Close:
     wall_time: float
 
 
-def _describe(error: Exception, path: Path, t: float) -> str:
-    """One-line message of a failed write of ``path`` (``t``: time of the first record of the block)."""
-    at = f" (records from t = {t:.9g} s on)" if math.isfinite(t) else ""
+def _describe(error: Exception, path: Path, t: float, kept: str) -> str:
+    """One-line message of a failed write of ``path`` (``t``: time of the first record of the block;
+    ``kept``: what the files keep). A full disk reads ``no space left on device (PATH): ...``."""
+    at = f" from t = {t:.9g} s on" if math.isfinite(t) else ""
+    if isinstance(error, OSError) and error.errno == errno.ENOSPC:
+        return f"no space left on device ({path}): recorder: the records{at} are not written; {kept}"
     text = " ".join(str(error).split())
-    return (
-        f"recorder: writing {path} failed{at}: {type(error).__name__}: {text}; the records are kept in memory"
-    )
+    at = f" (records{at})" if at else ""
+    return f"recorder: writing {path} failed{at}: {type(error).__name__}: {text}; {kept}"
 
 
 def _with_write_error(status: str, error: str | None, write_error: str | None) -> tuple[str, str | None]:
