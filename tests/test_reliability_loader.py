@@ -121,3 +121,98 @@ def test_a_component_path_that_is_not_a_string_is_one_line(scenario_dir, key, va
     path.write_text(f"[experiment]\nstop = 1.0\nstep = 0.1\n[components.a]\n{key} = {value}\n")
     with pytest.raises(SystemFileError, match=rf"components\.a\.{key}: .* expected a string"):
         load_system(path)
+
+
+# -- the files of the other commands: specs, spaces, studies (issue 31, Show) ------------------------
+
+ROOT = DEFAULT_SCENARIO.parent.parent
+FILES = {
+    "spec": [ROOT / "specs" / "paper_tracking.toml", ROOT / "specs" / "wide_tracking.toml"],
+    "space": [ROOT / "spaces" / "case1.toml", ROOT / "spaces" / "wide.toml"],
+    "study": [ROOT / "studies" / "case1_gains.toml", ROOT / "studies" / "case1_noise_period.toml"],
+}
+
+
+def _loader(kind: str):
+    """The loader of a kind of file and the one error type it may raise."""
+    if kind == "spec":
+        from plumecosim.mission.spec import load_spec
+        from plumecosim.schema import ConfigError
+
+        return load_spec, ConfigError
+    if kind == "space":
+        from plumecosim.schema import ConfigError
+        from plumecosim.studies.space import load_space
+
+        return load_space, ConfigError
+    from plumecosim.studies.study_file import StudyFileError, load_study
+
+    return load_study, StudyFileError
+
+
+@pytest.fixture(scope="module")
+def command_files_dir(tmp_path_factory):
+    """A folder beside links to the repository's scenarios, specs and fmus, so that the files'
+    relative paths resolve as they do in their own folders."""
+    root = tmp_path_factory.mktemp("command_files")
+    for name in ("fmus", "scenarios", "specs"):
+        os.symlink(ROOT / name, root / name)
+    (root / "files").mkdir()
+    return root / "files"
+
+
+@st.composite
+def mutated_file(draw, kind: str) -> str:
+    """One of the kind's committed files with a few lines deleted, duplicated, given another value,
+    inserted or garbled."""
+    lines = draw(st.sampled_from(FILES[kind])).read_text().splitlines()
+    for _ in range(draw(st.integers(1, 4))):
+        k = draw(st.integers(0, len(lines) - 1))
+        operation = draw(st.sampled_from(["delete", "duplicate", "value", "insert", "garble"]))
+        if operation == "delete":
+            del lines[k]
+        elif operation == "duplicate":
+            lines.insert(k, lines[k])
+        elif operation == "value" and "=" in lines[k]:
+            lines[k] = lines[k].split("=", 1)[0] + "= " + draw(values)
+        elif operation == "insert":
+            lines.insert(k, f"{draw(keys)} = {draw(values)}")
+        elif operation == "garble":
+            lines[k] = draw(st.text(max_size=30))
+    return "\n".join(lines) + "\n"
+
+
+def _load_only_its_error(kind: str, path) -> None:
+    load, error = _loader(kind)
+    try:
+        load(path)
+    except error as raised:
+        assert "\n" not in str(raised), str(raised)
+
+
+@pytest.mark.medium
+@pytest.mark.parametrize("kind", sorted(FILES))
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_mutations_of_spec_space_and_study_files_raise_only_their_one_line_error(
+    command_files_dir, kind, data
+):
+    path = command_files_dir / f"mutated_{kind}.toml"
+    path.write_text(data.draw(mutated_file(kind)))
+    _load_only_its_error(kind, path)
+
+
+@pytest.mark.medium
+@pytest.mark.parametrize("kind", sorted(FILES))
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_random_spec_space_and_study_documents_raise_only_their_one_line_error(command_files_dir, kind, data):
+    tables = {
+        "spec": ["spec", "signals", "requirement", "x"],
+        "space": ["space", "parameters", "current", "start", "calibration", "vessel", "fault", "x"],
+        "study": ["study", "parameters", "sample", "plot", "x"],
+    }[kind]
+    document = data.draw(st.dictionaries(st.sampled_from(tables), toml_values, max_size=5))
+    path = command_files_dir / f"random_{kind}.toml"
+    path.write_text("".join(f"{k} = {_toml(v)}\n" for k, v in document.items()))
+    _load_only_its_error(kind, path)
