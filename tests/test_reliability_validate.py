@@ -182,3 +182,22 @@ def test_a_set_with_a_control_character_is_refused(capsys, control):
         f"plumecosim: error: --set {item!r}: control character U+{ord(control):04X} at position 17; "
         "expected KEY=VALUE on one line of printable characters"
     )
+
+
+@pytest.mark.parametrize("command", ["validate", "run", "verify"])
+def test_a_fifo_as_the_system_is_one_line_and_does_not_block(tmp_path, command):
+    """The issue's case: validate blocked forever reading a FIFO. Run in a child with a timeout, so
+    that a block fails the test instead of hanging it."""
+    import os
+    import subprocess
+    import sys
+
+    fifo = tmp_path / "system.toml"
+    os.mkfifo(fifo)
+    done = subprocess.run(
+        [sys.executable, "-m", "plumecosim", command, str(fifo)], capture_output=True, text=True, timeout=60
+    )
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines() == [
+        f"plumecosim: error: {fifo}: not a file; expected a scenario file (TOML)"
+    ]
