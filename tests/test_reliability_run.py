@@ -629,3 +629,28 @@ def test_a_full_disk_under_the_figures_keeps_the_results_and_writes_the_metrics(
     assert metrics["status"] == "failed" and "the figures are not all drawn" in metrics["error"]
     assert metrics["simulated_time_s"] > 59 and len(list(out.glob("*.png"))) < 5 and _whole_pngs(out)
     assert not (out / ".metrics.json.room").exists() and folder_state(out) == "complete"
+
+
+def test_metrics_json_on_a_full_disk_is_one_line_with_exit_1(tmp_path, monkeypatch):
+    """The last output of a run meeting a full disk: one line naming the file and what came before;
+    the exception leaves the run's claim, so the folder is marked incomplete."""
+    import errno
+
+    from plumecosim.errors import PlumecosimError
+    from plumecosim.mission import scenario
+
+    def full(self, *args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device", str(self))
+
+    monkeypatch.setattr(Path, "write_text", full)
+    metrics = {"status": "ok", "error": ""}
+    figures = f"no space left on device ({tmp_path}): the figures are not all drawn"
+    with pytest.raises(PlumecosimError) as failure, claim(tmp_path / "out") as out:
+        scenario._write_metrics(out, metrics, [figures])
+    monkeypatch.undo()
+    assert failure.value.exit_code == 1 and "\n" not in str(failure.value)
+    assert str(failure.value) == (
+        f"no space left on device ({tmp_path / 'out' / 'metrics.json'}): metrics.json is not written "
+        f"(the run was failed); before it: {figures}"
+    )
+    assert folder_state(tmp_path / "out") == "incomplete"

@@ -33,6 +33,8 @@ END_RESERVE = 2_000_000
 GIF_FRAME = 200_000
 #: the recorder's estimate is the size of a row of the values of the moment, with this margin
 ROW_MARGIN = 1.25
+#: checks of the free space between two new estimates of a row
+ESTIMATE_EVERY = 8
 #: bytes held for metrics.json (Case 1's: 1.2 KB) from the start of a run (:class:`Room`)
 ROOM = 65536
 _PNG_END = b"IEND\xaeB`\x82"
@@ -92,6 +94,10 @@ class FieldGuard:
         self.note: str | None = None
         self.stopped_at: float | None = None
         self._index: np.ndarray | None = None
+        self._checks = 0
+        folder = self.field_file.parent
+        self._folder, self._raw, self._netcdf = str(folder), str(self.field_file), str(folder / FIELD_NETCDF)
+        self._results = (str(folder / NETCDF_NAME), str(folder / CSV_NAME))
 
     def on_start(self, master) -> None:
         self.frame_bytes = _frame_bytes(self.field_file)
@@ -106,16 +112,17 @@ class FieldGuard:
             (t - self.start) / self.interval + 1e-9
         ):
             return  # no frame is due before the next check
-        row = master.values[self._index][np.newaxis]
-        csv = len(csv_rows(np.column_stack([[t], row]))) if len(self._index) else 0
-        self.row_bytes = max(self.row_bytes, ROW_MARGIN * (csv + 8 * (len(self._index) + 1)))
-        on_disk = sum(_size(self.field_file.parent / name) for name in (NETCDF_NAME, CSV_NAME))
+        if self._checks % ESTIMATE_EVERY == 0:  # formatting a row of Case 1 takes about 0.4 ms
+            row = master.values[self._index][np.newaxis]
+            csv = len(csv_rows(np.column_stack([[t], row]))) if len(self._index) else 0
+            self.row_bytes = max(self.row_bytes, ROW_MARGIN * (csv + 8 * (len(self._index) + 1)))
+        self._checks += 1
+        on_disk = _size(self._results[0]) + _size(self._results[1])
         results = max(0.0, (self.n_steps // self.decimation + 1) * self.row_bytes - on_disk)  # to come
         need = results + self.reserve + self.copies * self.frame_bytes
         if self.copies > 1:  # the frames plume_field.nc has yet to take (its writer follows the run)
-            field = self.field_file.parent / FIELD_NETCDF
-            need += max(0, _size(self.field_file) - _size(field))
-        free = free_bytes(self.field_file.parent)
+            need += max(0, _size(self._raw) - _size(self._netcdf))
+        free = free_bytes(self._folder)
         if free < need:
             self._stop(t, free, results)
 
@@ -134,9 +141,9 @@ class FieldGuard:
         )
 
 
-def _size(path: Path) -> int:
+def _size(path: str) -> int:
     try:
-        return path.stat().st_size
+        return os.stat(path).st_size
     except OSError:
         return 0
 
