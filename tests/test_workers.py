@@ -171,6 +171,28 @@ def test_the_field_is_converted_as_it_grows_and_equals_the_whole_file_written_at
         assert np.array_equal(b["c"][2], field.c[2])
 
 
+def test_a_full_disk_under_plume_field_nc_removes_it_and_is_an_enospc_error(tmp_path, monkeypatch):
+    """The netCDF library says only "NetCDF: HDF error" when the disk fills: with less than a MB
+    free it is the full disk's error (errno ENOSPC, the file's name), and the cut file is removed
+    (unreadable, and its room is needed by the outputs after it)."""
+    import plumecosim.mission.plume_field as plume_field
+
+    def hdf_error(self, time, c):
+        raise RuntimeError("NetCDF: HDF error")
+
+    monkeypatch.setattr(plume_field.FieldNetcdf, "append", hdf_error)  # in the forked child too
+    monkeypatch.setattr(plume_field, "free_bytes", lambda path: 4096)
+    snapshots, netcdf = tmp_path / "field.bin", tmp_path / "field.nc"
+    header = np.array([(SNAPSHOT_MAGIC, NX, NY, -3.0, -2.0, 0.5)], dtype=HEADER_DTYPE).tobytes()
+    snapshots.write_bytes(header + frame(0.0))
+    worker = Worker.start("plume field", convert_field_as_it_grows(snapshots, netcdf, poll=0.01))
+    worker.send()
+    with pytest.raises(WorkerError, match=r"^plume field: OSError: .*No space left on device") as failure:
+        worker.result()
+    assert failure.value.errno == errno.ENOSPC and failure.value.filename == str(netcdf)
+    assert not netcdf.exists() and snapshots.exists()
+
+
 def test_a_field_without_a_whole_frame_is_the_workers_error(tmp_path):
     worker = Worker.start("plume field", convert_field_as_it_grows(tmp_path / "none.bin", tmp_path / "f.nc"))
     worker.send()
