@@ -425,23 +425,41 @@ def main(argv: list[str] | None = None) -> int:
         _traceback_if(args.debug)
         print(f"plumecosim: error: {error}", file=sys.stderr)
         return error.exit_code
-    except BrokenPipeError:
-        return _reader_gone()
+    except BrokenPipeError as error:
+        # the reader of stdout left (`| head`), or another pipe broke (a worker's): then a bug
+        return _reader_gone() if _stdout_gone() else _internal_error(error, args.debug)
     except KeyboardInterrupt as stop:
         _traceback_if(args.debug)
         said = str(stop) or f"{args.command}: interrupted ({interruption(stop)})"
         print(f"plumecosim: error: {said}", file=sys.stderr)
         return EXIT_RUN_FAILED
     except Exception as error:  # a bug: one line, the traceback with --debug
-        _traceback_if(args.debug)
-        print(
-            f"plumecosim: internal error: {type(error).__name__}: {error} (--debug shows the traceback)",
-            file=sys.stderr,
-        )
-        return EXIT_RUN_FAILED
+        return _internal_error(error, args.debug)
     finally:
         for number, handler in previous.items():
             signal.signal(number, handler)
+
+
+def _internal_error(error: Exception, debug: bool) -> int:
+    """A bug: one line, the traceback with --debug."""
+    _traceback_if(debug)
+    print(
+        f"plumecosim: internal error: {type(error).__name__}: {error} (--debug shows the traceback)",
+        file=sys.stderr,
+    )
+    return EXIT_RUN_FAILED
+
+
+def _stdout_gone() -> bool:
+    """True if the reader of stdout has closed it (the write end of its pipe polls as an error)."""
+    import select
+
+    try:
+        poller = select.poll()
+        poller.register(sys.stdout.fileno(), select.POLLOUT)
+    except (OSError, ValueError, AttributeError):  # not a file (a captured stream)
+        return False
+    return any(events & (select.POLLERR | select.POLLHUP) for _, events in poller.poll(0))
 
 
 def _reader_gone() -> int:

@@ -241,6 +241,21 @@ def test_a_closed_pipe_ends_quietly(argv):
     assert done.returncode == 0 and done.stderr == "", done
 
 
+def test_a_broken_pipe_that_is_not_stdout_is_an_internal_error(monkeypatch, capsys):
+    """Before: any BrokenPipeError (a dead worker's pipe in a run) was taken for the reader of stdout
+    leaving: exit 0, no message, the run's folder never marked."""
+    import plumecosim.cli as cli
+
+    def broken(args):
+        raise BrokenPipeError(32, "Broken pipe")
+
+    monkeypatch.setattr(dict(cli.COMMANDS)["validate"], "main", broken)
+    assert main(["validate"]) == 1
+    assert capsys.readouterr().err == (
+        "plumecosim: internal error: BrokenPipeError: [Errno 32] Broken pipe (--debug shows the traceback)\n"
+    )
+
+
 def test_a_transient_longer_than_half_the_run_is_a_note(tmp_path, capsys):
     """Before: a stop shorter than the transient shortened it silently."""
     assert main(["run", "--out", str(tmp_path / "run"), "-q", "--set", "experiment.stop=10"]) == 0
