@@ -421,7 +421,7 @@ def test_faults_are_flagged_and_the_raw_log_replays_exactly(emulator_built, tmp_
     assert counters.late_samples >= 3  # the released burst
     # silence: fresh -> held (value kept, flagged) -> lost after hold_for
     assert {ReadingState.FRESH, ReadingState.HELD, ReadingState.LOST} <= states["silence"]
-    assert states["after"] == {ReadingState.FRESH} or ReadingState.FRESH in states["after"]
+    assert states["after"] == {ReadingState.FRESH}  # fresh again once the faults are over, never held
     # no fault ever leaks a wrong value: every accepted sample carries the driven concentrations
     expected = tuple(expected_mppb(c, g) for c, g in zip(truth, (1, 10, 100, 100), strict=True))
     wrong = [s for s in samples if tuple(round(c * 1000) for c in s.measurement.conc) != expected]
