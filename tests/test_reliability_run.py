@@ -388,7 +388,8 @@ def test_ctrl_c_in_the_loop_leaves_results_metrics_figures_and_the_field(tmp_pat
 
 def test_ctrl_c_after_the_loop_says_what_was_written(tmp_path, monkeypatch, capsys):
     """Failed on the old code: Ctrl-C while the metrics were taken printed only "plumecosim: error:
-    interrupted" (CI sent the loop's signal that late once)."""
+    interrupted" (CI sent the loop's signal that late once); then (issue 31, item 1) it left no
+    metrics.json: now the files are finished quickly, the metrics saying what is there."""
     import plumecosim.mission.scenario as scenario
     from plumecosim.cli import main
 
@@ -399,13 +400,16 @@ def test_ctrl_c_after_the_loop_says_what_was_written(tmp_path, monkeypatch, caps
     out = tmp_path / "out"
     assert main(["run", "--quiet", "--out", str(out), "--set", "experiment.stop=2"]) == 1
     err = capsys.readouterr().err.strip()
-    assert err == (
-        "plumecosim: error: interrupted (Ctrl-C) after the run (ok at t = 2 s), while its field, figures "
-        f"and metrics were written: the results are in {out}, metrics.json is not written"
+    assert err.startswith(
+        "plumecosim: error: interrupted (Ctrl-C) while the field, figures and metrics were written, after "
+        f"the run (ok at t = 2 s): the results are in {out}, metrics.json says what is there (no metrics "
+        "computed)"
     )
     with netCDF4.Dataset(out / "results.nc") as nc:
         assert nc.status == "ok" and len(nc["time"]) == 41
-    assert not (out / "metrics.json").exists()
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["status"] == "interrupted" and "the run itself: ok at t = 2 s" in metrics["error"]
+    assert folder_state(out) == "complete"
 
 
 def test_a_library_the_loader_refuses_is_one_line_for_run_and_validate(tmp_path):

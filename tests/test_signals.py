@@ -59,6 +59,100 @@ def test_a_signal_in_the_loop_leaves_results_metrics_figures_and_the_field(tmp_p
     assert not (out / "plume_field.bin").exists() and folder_state(out) == "complete"
 
 
+def _twice_signalled_run(out: Path, signals: list[tuple[int, object]], extra: list[str]) -> tuple[int, str]:
+    """``plumecosim run`` of Case 1 into ``out``, sent each ``(signal, ready)`` in turn once its
+    ``ready()`` holds; its exit code and stderr."""
+    log = out.parent / f"{out.name}.stderr"
+    with open(log, "w") as stderr:
+        process = subprocess.Popen(
+            [sys.executable, "-m", "plumecosim", "run", "--out", str(out), *extra],
+            stdout=subprocess.DEVNULL,
+            stderr=stderr,
+        )
+        for number, ready in signals:
+            end = time.monotonic() + 240
+            while not ready() and time.monotonic() < end:
+                assert process.poll() is None, log.read_text()
+                time.sleep(0.02)
+            process.send_signal(number)
+        process.wait(timeout=60)
+    return process.returncode, log.read_text()
+
+
+def _assert_finished_quickly(out: Path, code: int, err: str, name: str) -> None:
+    """A run stopped while its field, figures and metrics were written: one line, results whole,
+    metrics.json interrupted, no figure cut short, the field converted or in its raw file."""
+    from plumecosim.mission.disk import remove_cut_figures
+
+    assert code == 1 and "Traceback" not in err, err
+    assert len(err.strip().splitlines()) == 1, err
+    assert f"interrupted ({name}) while the field, figures and metrics were written, after the run (" in err
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["status"] == "interrupted" and "while the field, figures and metrics" in metrics["error"]
+    with netCDF4.Dataset(out / "results.nc") as nc:
+        length = len(nc["time"])
+    assert length > 2
+    assert remove_cut_figures(out) == []  # every PNG left is whole
+    assert (out / "plume_field.nc").exists() != (out / "plume_field.bin").exists()
+    assert ((out / "plume_field.bin").exists()) == ("plume_field.bin" in metrics["error"])
+    assert folder_state(out) == "complete"
+
+
+@pytest.mark.medium
+@pytest.mark.parametrize("number", TERMINATION_SIGNALS, ids=lambda n: signal.Signals(n).name)
+def test_a_signal_while_the_files_are_written_finishes_them_quickly(tmp_path, number):
+    """Before: metrics.json was not written and the raw field was removed (or left beside a cut
+    plume_field.nc). The animation makes the writing last ~15 s; the signal comes with the first PNG."""
+    out = tmp_path / "out"
+    started = time.monotonic()
+    extra = ["--quiet", "--set", "scenario.animate=true"]
+    code, err = _twice_signalled_run(out, [(number, lambda: any(out.glob("*.png")))], extra)
+    _assert_finished_quickly(out, code, err, signal.Signals(number).name)
+    assert not (out / "trajectory.gif").exists()
+    with netCDF4.Dataset(out / "results.nc") as nc:
+        assert nc.status == "ok" and len(nc["time"]) == 1201
+    print(f"stopped in {time.monotonic() - started:.1f} s (a full run with the animation: ~18 s)")
+
+
+@pytest.mark.medium
+def test_a_second_ctrl_c_finishes_the_files_quickly(tmp_path):
+    """Ctrl-C in the loop, then again while the figures are drawn: the files are finished, not
+    abandoned (before: metrics.json was not written)."""
+    out = tmp_path / "out"
+
+    def stepping() -> bool:
+        csv = out / "results.csv"
+        return csv.exists() and csv.stat().st_size > 20_000
+
+    extra = [
+        "--quiet",
+        "--set",
+        "record.flush_every=20",
+        "--set",
+        "experiment.stop=600",
+        "--set",
+        "scenario.animate=true",
+    ]
+    signals = [(signal.SIGINT, stepping), (signal.SIGINT, lambda: any(out.glob("*.png")))]
+    code, err = _twice_signalled_run(out, signals, extra)
+    _assert_finished_quickly(out, code, err, "Ctrl-C")
+    assert "the run itself: interrupted at t = " in json.loads((out / "metrics.json").read_text())["error"]
+    with netCDF4.Dataset(out / "results.nc") as nc:
+        assert nc.status == "interrupted"
+
+
+def test_a_signal_at_start_up_is_one_line_and_marks_the_folder(tmp_path):
+    """A signal as soon as the run holds its folder (the components loading and initializing)."""
+    out = tmp_path / "out"
+    code, err = _twice_signalled_run(
+        out, [(signal.SIGTERM, lambda: (out / ".plumecosim-run").exists())], ["--quiet"]
+    )
+    assert code == 1 and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    assert "interrupted (SIGTERM)" in err
+    assert json.loads((out / "metrics.json").read_text())["status"] == "interrupted"
+    assert folder_state(out) == "complete"
+
+
 def test_a_signal_in_the_spin_up_stops_between_its_slices(tmp_path):
     """A hang-up while the plume spins up on a fine grid (minutes of it): the run ends within
     seconds, recorded as interrupted while the components initialized."""

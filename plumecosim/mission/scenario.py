@@ -132,8 +132,14 @@ def run_scenario(
     system = prepare_scenario(scenario, field_file, overrides, seed)  # bad input is found before the run
     if events:
         system = with_events(system, list(events))
+    stopped = None
     with claim(out_dir):
-        metrics = _run_scenario(scenario, system, field_file, out_dir, progress, seed, tuple(keep))
+        try:
+            metrics = _run_scenario(scenario, system, field_file, out_dir, progress, seed, tuple(keep))
+        except Interrupted as finished:  # its files are finished: the folder is marked complete
+            stopped = finished
+    if stopped is not None:
+        raise stopped
     if spec is not None:
         from plumecosim.mission.spec import evaluate_run_folder
 
@@ -264,15 +270,18 @@ def _run_scenario(
 ) -> dict:
     # on the second core while the run simulates: matplotlib's import, plume_field.nc's writing
     workers: dict[str, Worker | None] = dict.fromkeys(("figures", "field"))
-    if "figures" in keep:
-        workers["figures"] = take_early("figures") or Worker.start("figures", draw_figures_when_asked)
-    if "field" in keep:
-        import netCDF4  # noqa: F401 (imported once, before the field worker forks to write plume_field.nc)
-
-        workers["field"] = Worker.start(
-            "plume field", convert_field_as_it_grows(field_file, out_dir / FIELD_NETCDF)
-        )
     try:
+        try:
+            if "figures" in keep:
+                workers["figures"] = take_early("figures") or Worker.start("figures", draw_figures_when_asked)
+            if "field" in keep:
+                import netCDF4  # noqa: F401 (imported once, before the field worker forks to write plume_field.nc)
+
+                workers["field"] = Worker.start(
+                    "plume field", convert_field_as_it_grows(field_file, out_dir / FIELD_NETCDF)
+                )
+        except KeyboardInterrupt as stop:
+            _interrupted_at_start(scenario, system, out_dir, stop)
         return _run_and_report(scenario, system, field_file, out_dir, progress, seed, workers, keep)
     finally:
         for worker in workers.values():
@@ -290,6 +299,24 @@ def _run_and_report(
     workers: dict[str, Worker | None],
     keep: tuple[str, ...],
 ) -> dict:
+    try:
+        system, observers, clock, pacer, guard = _observed(system, field_file, out_dir, progress, keep)
+    except KeyboardInterrupt as stop:
+        _interrupted_at_start(scenario, system, out_dir, stop)
+    master = FixedStepMaster(system, observers=observers, csv="csv" in keep)
+    result = master.run(out_dir, seed=seed)
+    if guard.note:
+        system.notes.append(guard.note)
+    try:
+        return _report(result, system, field_file, out_dir, workers, keep, clock, pacer, scenario)
+    except KeyboardInterrupt as stop:  # a second Ctrl-C (or the first, after the loop): finish quickly
+        _finish_interrupted(result, system, field_file, out_dir, workers, scenario, stop)
+
+
+def _observed(system: System, field_file: Path, out_dir: Path, progress: bool, keep: tuple[str, ...]):
+    """The run's system and observers: the loop's clock, the progress lines, the wall-clock pacer of
+    a run with hardware (its raw log in the run folder) and the field's guard of the disk; returns
+    ``(system, observers, clock, pacer, guard)``."""
     settings = system.scenario
     clock = _LoopClock()
     observers: list = [clock, *([ProgressBar(sys.stderr)] if progress else [])]
@@ -312,19 +339,73 @@ def _run_and_report(
     guard = FieldGuard(field_file, system, copies=2 if "field" in keep else 1)
     observers.append(guard)
     Room(out_dir / _METRICS_ROOM).take()  # metrics.json is written when the disk may be full
-    master = FixedStepMaster(system, observers=observers, csv="csv" in keep)
-    result = master.run(out_dir, seed=seed)
-    if guard.note:
-        system.notes.append(guard.note)
-    try:
-        return _report(result, system, field_file, out_dir, workers, keep, clock, pacer, scenario)
-    except KeyboardInterrupt as stop:
-        ended = f" at t = {result.time[-1]:.6g} s" if len(result.time) else ""
-        raise Interrupted(
-            f"interrupted ({interruption(stop)}) after the run ({result.status}{ended}), "
-            f"while its field, figures and metrics were written: the results are in {out_dir}, "
-            "metrics.json is not written"
-        ) from None
+    return system, observers, clock, pacer, guard
+
+
+def _interrupted_at_start(scenario: Path, system: System, out_dir: Path, stop: KeyboardInterrupt) -> None:
+    """A run stopped before its loop began (its workers starting, its observers made): a
+    ``metrics.json`` of status ``interrupted`` that says nothing ran.
+
+    Raises
+    ------
+    Interrupted
+        Always, saying so.
+    """
+    what = f"interrupted ({interruption(stop)}) while the run started, before its components were made"
+    metrics = {
+        "scenario": str(scenario),
+        "title": system.scenario.get("title", scenario.stem),
+        "status": "interrupted",
+        "error": f"{what}: nothing ran",
+        "simulated_time_s": 0.0,
+    }
+    _write_metrics(out_dir, metrics, [])
+    raise Interrupted(f"{what}: nothing ran ({out_dir / 'metrics.json'} says so)") from None
+
+
+def _finish_interrupted(
+    result: RunResult,
+    system: System,
+    field_file: Path,
+    out_dir: Path,
+    workers: dict[str, Worker | None],
+    scenario: Path,
+    stop: KeyboardInterrupt,
+) -> None:
+    """Finish the files of a run stopped while its field, figures and metrics were written, without
+    the work that was stopped: the workers ended, the figures they cut short removed, a plume field
+    they had not converted left in its raw file (its cut ``plume_field.nc`` removed), and a
+    ``metrics.json`` of status ``interrupted`` that says what is there.
+
+    Raises
+    ------
+    Interrupted
+        Always: one line saying what was written.
+    """
+    for worker in workers.values():
+        if worker is not None:
+            worker.close()
+    ended = f"{result.status} at t = {result.time[-1]:.6g} s" if len(result.time) else result.status
+    cut = remove_cut_figures(out_dir)
+    kept = [f"the figures {', '.join(cut)} cut short, removed"] if cut else []
+    if field_file.exists() and field_file.stat().st_size > 0:
+        (out_dir / FIELD_NETCDF).unlink(missing_ok=True)
+        kept.append(_FIELD_KEPT_RAW)
+    what = f"interrupted ({interruption(stop)}) while the field, figures and metrics were written"
+    metrics = {
+        "scenario": str(scenario),
+        "title": system.scenario.get("title", scenario.stem),
+        "status": "interrupted",
+        "error": f"{what}; the run itself: {ended}" + "".join(f"; {k}" for k in kept),
+        "simulated_time_s": float(result.time[-1] - result.time[0]) if len(result.time) else 0.0,
+    }
+    if system.notes:
+        metrics["notes"] = list(system.notes)
+    _write_metrics(out_dir, metrics, [])
+    raise Interrupted(
+        f"{what}, after the run ({ended}): the results are in {out_dir}, metrics.json says what is "
+        "there (no metrics computed)" + "".join(f"; {k}" for k in kept)
+    ) from None
 
 
 def _report(
@@ -392,15 +473,16 @@ def _report(
         metrics["loop_real_time_factor"] = float(metrics["simulated_time_s"] / metrics["loop_wall_time_s"])
     warnings = _hardware_health(metrics, signals, float(settings.get("transient", 0.0)))
     full: list[str] = []  # the outputs a full disk stopped, one clause each
-    keep_raw_field = False
+    keep_raw_field = converting = field is not None and workers["field"] is not None
     try:
-        if field is not None and workers["field"] is not None:
+        if converting:
             try:
                 workers["field"].result()
+                keep_raw_field = False  # converted: plume_field.nc holds the field
             except WorkerError as error:
                 if not is_no_space(error):
-                    raise
-                keep_raw_field = True  # the worker removed the cut plume_field.nc
+                    raise  # the raw file stays: an interruption or an error left it unconverted
+                # the worker removed the cut plume_field.nc; the raw file stays
                 full.append(no_space(error.filename or out_dir / FIELD_NETCDF, _FIELD_KEPT_RAW))
         try:
             if figures is not None and workers["figures"] is not None:

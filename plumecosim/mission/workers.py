@@ -6,8 +6,10 @@ function that may work while it waits (:meth:`Inbox.wait` with a timeout), takes
 parent (:meth:`Worker.send`, pickled through a pipe; the parent goes on at once) and returns its
 answer, which :meth:`Worker.result` waits for. A failure in the child is raised in the parent by
 :meth:`Worker.result` as a :class:`WorkerError` with the child's one-line reason;
-:meth:`Worker.close` ends a worker whose answer was not taken. Workers ignore Ctrl-C: the parent
-decides what an interrupted run still writes.
+:meth:`Worker.close` ends a worker whose answer was not taken, and the workers that worker started
+before it (none outlives the one that started it: a map still drawn after the run was stopped would
+cut its file after the run removed the cut ones). Workers ignore Ctrl-C: the parent decides what an
+interrupted run still writes.
 
 Two workers serve a scenario run: :func:`draw_figures_when_asked` imports matplotlib while the run
 simulates (``plumecosim run`` forks it before its own imports, :func:`start_early`), then reads the
@@ -89,10 +91,13 @@ class Worker:
         if pid == 0:  # the child: never returns
             os.close(job_write)
             os.close(answer_read)
+            _STARTED.clear()  # the parent's workers are not this child's to end
             _serve(serve, job_read, answer_write)
         os.close(job_read)
         os.close(answer_write)
-        return cls(name, pid, job_write, answer_read)
+        worker = cls(name, pid, job_write, answer_read)
+        _STARTED.append(worker)
+        return worker
 
     def send(self, *args) -> None:
         """Hand the worker its job; returns once the arguments are in the pipe. A worker that has
@@ -141,6 +146,19 @@ class Worker:
         if self.pid:
             os.waitpid(self.pid, 0)
             self.pid = 0
+        if self in _STARTED:
+            _STARTED.remove(self)
+
+
+_STARTED: list[Worker] = []
+"""The workers this process started and has not reaped."""
+
+
+def _end_with_my_workers(number: int, frame) -> None:
+    """A worker's SIGTERM/SIGHUP: end the workers it started, then itself."""
+    for worker in list(_STARTED):
+        worker.close()
+    os._exit(128 + number)
 
 
 _EARLY: dict[str, Worker] = {}
@@ -171,7 +189,7 @@ def _serve(serve: Callable[[Inbox], Any], job_read: int, answer_write: int) -> N
     try:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         for number in (signal.SIGTERM, signal.SIGHUP):  # the parent's Stopped is not the child's
-            signal.signal(number, signal.SIG_DFL)
+            signal.signal(number, _end_with_my_workers)
         with os.fdopen(answer_write, "wb") as answers:
             try:
                 answer = (True, serve(Inbox(job_read)))
