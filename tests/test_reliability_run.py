@@ -393,8 +393,12 @@ def test_ctrl_c_after_the_loop_says_what_was_written(tmp_path, monkeypatch, caps
     import plumecosim.mission.scenario as scenario
     from plumecosim.cli import main
 
-    def interrupt(*args, **kwargs):
-        raise KeyboardInterrupt
+    compute_metrics = scenario.compute_metrics
+
+    def interrupt(signals, field, *args):  # Ctrl-C in the metrics of the field; the quick ones go on
+        if field is not None:
+            raise KeyboardInterrupt
+        return compute_metrics(signals, field, *args)
 
     monkeypatch.setattr(scenario, "compute_metrics", interrupt)
     out = tmp_path / "out"
@@ -402,13 +406,14 @@ def test_ctrl_c_after_the_loop_says_what_was_written(tmp_path, monkeypatch, caps
     err = capsys.readouterr().err.strip()
     assert err.startswith(
         "plumecosim: error: interrupted (Ctrl-C) while the field, figures and metrics were written, after "
-        f"the run (ok at t = 2 s): the results are in {out}, metrics.json says what is there (no metrics "
-        "computed)"
+        f"the run (ok at t = 2 s): the results are in {out}, metrics.json says what is there (the metrics "
+        "of the recorded signals)"
     )
     with netCDF4.Dataset(out / "results.nc") as nc:
         assert nc.status == "ok" and len(nc["time"]) == 41
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["status"] == "interrupted" and "the run itself: ok at t = 2 s" in metrics["error"]
+    assert metrics["simulated_time_s"] == 2.0 and "mean_distance_to_curve_m" in metrics
     assert folder_state(out) == "complete"
 
 

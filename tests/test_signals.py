@@ -89,6 +89,7 @@ def _assert_finished_quickly(out: Path, code: int, err: str, name: str) -> None:
     assert f"interrupted ({name}) while the field, figures and metrics were written, after the run (" in err
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["status"] == "interrupted" and "while the field, figures and metrics" in metrics["error"]
+    assert "mean_distance_to_curve_m" in metrics  # the metrics of the recorded signals
     with netCDF4.Dataset(out / "results.nc") as nc:
         length = len(nc["time"])
     assert length > 2

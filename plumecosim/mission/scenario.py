@@ -375,7 +375,8 @@ def _finish_interrupted(
     """Finish the files of a run stopped while its field, figures and metrics were written, without
     the work that was stopped: the workers ended, the figures they cut short removed, a plume field
     they had not converted left in its raw file (its cut ``plume_field.nc`` removed), and a
-    ``metrics.json`` of status ``interrupted`` that says what is there.
+    ``metrics.json`` of status ``interrupted`` that says what is there, with the metrics of the
+    recorded signals (those of the plume field are left out).
 
     Raises
     ------
@@ -399,12 +400,16 @@ def _finish_interrupted(
         "error": f"{what}; the run itself: {ended}" + "".join(f"; {k}" for k in kept),
         "simulated_time_s": float(result.time[-1] - result.time[0]) if len(result.time) else 0.0,
     }
+    if len(result.time) > 2:  # from the recorded signals alone: the field's are left out
+        signals = {"time": result.time, **{n: result[n] for n in result.signals.dtype.names}}
+        metrics.update(_metrics_of(result, system, signals, None))
+        metrics["status"] = "interrupted"
     if system.notes:
         metrics["notes"] = list(system.notes)
     _write_metrics(out_dir, metrics, [])
     raise Interrupted(
         f"{what}, after the run ({ended}): the results are in {out_dir}, metrics.json says what is "
-        "there (no metrics computed)" + "".join(f"; {k}" for k in kept)
+        "there (the metrics of the recorded signals)" + "".join(f"; {k}" for k in kept)
     ) from None
 
 
@@ -460,15 +465,7 @@ def _report(
         "c0_ppb": c0,
     }
     if len(result.time) > 2:
-        measured = signals
-        if "level" in system.variables.get("plume", {}) and float(system.parameter("plume", "level")) != c0:
-            # the plume's distance signal is of another curve than the tracked one (plume.level was set)
-            measured = {k: v for k, v in signals.items() if k not in (LEVEL_DISTANCE, LEVEL_FOUND)}
-        metrics.update(
-            compute_metrics(
-                measured, field, c0, v_d, n_max, float(settings.get("transient", 0.0)), result.wall_time
-            )
-        )
+        metrics.update(_metrics_of(result, system, signals, field))
         metrics["loop_wall_time_s"] = getattr(clock, "seconds", float("nan"))
         metrics["loop_real_time_factor"] = float(metrics["simulated_time_s"] / metrics["loop_wall_time_s"])
     warnings = _hardware_health(metrics, signals, float(settings.get("transient", 0.0)))
@@ -509,6 +506,19 @@ def _report(
     for warning in warnings:
         print(f"plumecosim: warning: {warning}", file=sys.stderr)
     return metrics
+
+
+def _metrics_of(result: RunResult, system: System, signals: dict, field) -> dict:
+    """:func:`~plumecosim.mission.metrics.compute_metrics` of a run's signals (and of its plume
+    ``field``, or None)."""
+    c0 = float(system.parameter("controller", "c0"))
+    measured = signals
+    if "level" in system.variables.get("plume", {}) and float(system.parameter("plume", "level")) != c0:
+        # the plume's distance signal is of another curve than the tracked one (plume.level was set)
+        measured = {k: v for k, v in signals.items() if k not in (LEVEL_DISTANCE, LEVEL_FOUND)}
+    v_d, n_max = float(system.parameter("controller", "v_d")), float(system.parameter("usv", "n_max"))
+    transient = float(system.scenario.get("transient", 0.0))
+    return compute_metrics(measured, field, c0, v_d, n_max, transient, result.wall_time)
 
 
 def _hardware_health(metrics: dict, signals: dict, transient: float) -> list[str]:
