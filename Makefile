@@ -4,8 +4,12 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+# The wheels of the package's dependencies as pip resolves pyproject.toml's (network here, once):
+# tests/test_wheel.py installs the wheel from them offline into a fresh environment.
+WHEELHOUSE := wheelhouse
+WHEELHOUSE_STAMP := $(WHEELHOUSE)/.complete
 
-.PHONY: setup fmus run test test-fast lint bench clean
+.PHONY: setup fmus run test test-fast lint bench clean wheelhouse
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -14,6 +18,14 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 setup: $(STAMP)
+
+$(WHEELHOUSE_STAMP): pyproject.toml $(STAMP)
+	rm -rf $(WHEELHOUSE)
+	$(BIN)/pip wheel --quiet --no-build-isolation --wheel-dir $(WHEELHOUSE) .
+	rm -f $(WHEELHOUSE)/plumecosim-*.whl
+	touch $@
+
+wheelhouse: $(WHEELHOUSE_STAMP)
 
 fmus: $(STAMP)
 	$(BIN)/plumecosim build
@@ -25,7 +37,7 @@ lint: $(STAMP)
 	$(BIN)/ruff check plumecosim tests bench models
 	$(BIN)/ruff format --check plumecosim tests bench models
 
-test: fmus lint
+test: fmus lint $(WHEELHOUSE_STAMP)
 	-bash scripts/setup_hil.sh
 	$(BIN)/python -m pytest $(PYTEST_ARGS)
 

@@ -1,15 +1,19 @@
 """The package as a user gets it: the wheel built from this checkout, installed into a fresh virtual
 environment, runs Case 1 from a folder outside the repository with the checkout's metrics, makes,
 edits, runs and sweeps a project of one's own (`plumecosim new`), falsifies and certifies a bundled
-space on warm Dask workers, redraws a run's figures and exports the project to SSP."""
+space on warm Dask workers, redraws a run's figures and exports the project to SSP.
+
+The fresh environment holds the wheel and what pip resolves from its declared dependencies, nothing
+else: pip installs them offline (``--no-index``) from the wheelhouse ``make wheelhouse`` fills (``make
+test`` does), so a dependency missing from pyproject.toml, or one pip cannot satisfy, fails the test."""
 
 from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
-import sysconfig
 from pathlib import Path
 
 import pytest
@@ -21,6 +25,7 @@ from plumecosim.toolchain.build import model_dirs
 from plumecosim.toolchain.model_table import load_model_table
 
 REPO = Path(__file__).resolve().parent.parent
+WHEELHOUSE = REPO / "wheelhouse"  # the Makefile's; its stamp says it holds the current dependencies
 TIMING = ("wall_time_s", "real_time_factor", "loop_wall_time_s", "loop_real_time_factor")
 
 
@@ -35,28 +40,29 @@ def test_the_wheel_runs_case1_from_anywhere_with_the_checkouts_metrics(fmus, tmp
     dist, venv, cache, elsewhere = (tmp_path / name for name in ("dist", "venv", "cache", "elsewhere"))
     _run([sys.executable, "-m", "pip", "wheel", REPO, "--no-deps", "--no-build-isolation", "-q", "-w", dist])
     (wheel,) = dist.glob(f"plumecosim-{__version__}-*.whl")
-    _run([sys.executable, "-m", "venv", "--without-pip", venv])
-    # the dependencies are this environment's (a plain path entry: its .pth files, the editable
-    # install's among them, are not run), so the test costs a minute, not the download of a stack
-    site = next((venv / "lib").glob("python3*/site-packages"))
-    (site / "dependencies.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
-    _run(
-        [
-            sys.executable,
-            "-m",
-            "pip",
-            "--python",
-            venv / "bin" / "python",
-            "install",
-            "-q",
-            "--no-deps",
-            wheel,
-        ]
+    stamp = WHEELHOUSE / ".complete"
+    assert stamp.is_file() and stamp.stat().st_mtime >= (REPO / "pyproject.toml").stat().st_mtime, (
+        f"{WHEELHOUSE} is missing or older than pyproject.toml: run make wheelhouse"
     )
+    _run([sys.executable, "-m", "venv", "--without-pip", venv])
+    # pip resolves the wheel's dependencies from the wheelhouse alone: no index, no configuration
+    # file (this machine's adds find-links), so what it installs is what the wheel declares
+    pip_env = {k: v for k, v in os.environ.items() if not k.startswith("PIP_")} | {
+        "PIP_CONFIG_FILE": os.devnull
+    }
+    install = [sys.executable, "-m", "pip", "--python", venv / "bin" / "python", "install", "-q"]
+    # no bytecode compiled at install (most of its time): the runs below compile what they import
+    _run([*install, "--no-compile", "--no-index", "--find-links", WHEELHOUSE, wheel], env=pip_env)
+    site = next((venv / "lib").glob("python3*/site-packages"))
     where = [venv / "bin" / "python", "-c", "import plumecosim; print(plumecosim.__file__)"]
     assert str(site) in _run(where, cwd=tmp_path).stdout  # the wheel's package, not this checkout
     elsewhere.mkdir()
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
+    # PYTHONDONTWRITEBYTECODE left out: the first run compiles the stack it imports, for the others
+    env = {
+        k: v
+        for k, v in os.environ.items()
+        if k not in ("PYTHONPATH", "VIRTUAL_ENV", "PYTHONDONTWRITEBYTECODE")
+    }
     env["XDG_CACHE_HOME"] = str(cache)  # the user cache the FMUs are built into
     plumecosim = venv / "bin" / "plumecosim"
 
@@ -104,3 +110,4 @@ def test_the_wheel_runs_case1_from_anywhere_with_the_checkouts_metrics(fmus, tmp
     # the same sources, compiler and flags: the same numbers, to the last bit
     same = {k: v for k, v in checkout.items() if k not in (*TIMING, "scenario")}
     assert {k: installed[k] for k in same} == same
+    shutil.rmtree(venv)  # the whole stack: pytest keeps the last three sessions' tmp_path
