@@ -63,7 +63,8 @@ def test_the_step_rate_distance_signal_agrees_with_the_snapshots_distance(fmus, 
     from plumecosim.runtime.results import open_results, signals_from_netcdf
 
     scenario = Path(__file__).resolve().parent.parent / "scenarios" / "paper_case1.toml"
-    metrics = run_scenario(scenario, tmp_path, ["controller=robust"], keep=("field",))
+    exact = 'scenario.field_precision="exact"'  # the snapshots as the FMU wrote them: compared to 1e-9
+    metrics = run_scenario(scenario, tmp_path, ["controller=robust", exact], keep=("field",))
     signals = signals_from_netcdf(tmp_path / "results.nc")
     with open_results(tmp_path / "plume_field.nc") as dataset:
         field = Field.from_dataset(dataset.load())

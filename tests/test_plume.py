@@ -831,3 +831,27 @@ def test_plume_runs_in_libcosim_like_in_fmpy(plume_fmu: Path):
     # Same binary, same call sequence: identical to round-off.
     assert cosim["c[1]"] == pytest.approx(run.last("c[1]"), rel=1e-12)
     assert cosim["total_mass"] == pytest.approx(300.0 + 20.0 * 10.0, rel=1e-3)
+
+
+@pytest.mark.parametrize("scale", [1e-3, 1.0, 250.0, 3e5])
+def test_the_compact_field_file_keeps_each_value_within_its_stated_bound(tmp_path, scale):
+    """FieldNetcdf's compact c (multiples of FIELD_STEP as float32, zlib) against the values given:
+    within field_error_bound of them, and the bound in the file; NaN stays NaN."""
+    import netCDF4
+
+    from plumecosim.mission.plume_field import FieldNetcdf, field_error_bound
+
+    rng = np.random.default_rng(1)
+    x, y = np.arange(8.0), np.arange(6.0)
+    c = scale * rng.random((3, 6, 8))
+    c[1, 2, 3] = np.nan
+    writer = FieldNetcdf(tmp_path / "f.nc", x, y, 1.0)
+    writer.append(np.array([0.0, 1.0]), c[:2])
+    writer.append(np.array([2.0]), c[2:])
+    writer.close()
+    with netCDF4.Dataset(tmp_path / "f.nc") as nc:
+        stored = nc["c"][:].filled(np.nan).astype(np.float64)
+        bound = float(nc["c"].error_bound_ppb)
+    assert bound == field_error_bound(np.nanmax(c))
+    assert np.isnan(stored[1, 2, 3]) and np.isnan(stored).sum() == 1
+    assert np.nanmax(np.abs(stored - c)) <= bound

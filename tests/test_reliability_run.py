@@ -622,10 +622,12 @@ def test_a_full_disk_under_results_csv_keeps_results_nc_whole_and_the_csv_to_a_w
 
 
 def test_a_full_disk_under_the_figures_keeps_the_results_and_writes_the_metrics(tmp_path):
-    """A 9 MiB disk: the results (7 MB) and the field's first frame fit, the figures (0.96 MB) do not.
-    One line, exit 1; the figures cut short are removed, metrics.json (for which room was kept from
-    the start) says failed and why. Failed on the old code: an internal error (WorkerError)."""
-    code, err, out = _run_on_a_small_disk(tmp_path, "9m")
+    """A 8.5 MiB disk: the results (7 MB) and the field's first frame fit, the figures (0.96 MB) do not
+    (with the compact plume_field.nc this happens from 8 MiB, the CSV cut at 7.5 MiB, all fits at
+    9 MiB: the disk sits in the middle). One line, exit 1; the figures cut short are removed,
+    metrics.json (for which room was kept from the start) says failed and why. Failed on the old
+    code: an internal error (WorkerError)."""
+    code, err, out = _run_on_a_small_disk(tmp_path, "8500k")
     last = err.strip().splitlines()[-1]
     assert code == 1 and "Traceback" not in err, err
     assert re.match(

@@ -139,9 +139,9 @@ def test_results_nc_has_exact_ticks_arrays_as_dimensions_and_fmi_names(runs) -> 
     assert csv[246, 0] == 12.3 and float(record["plume_c"][0]) == signals["plume.c[1]"][246]
 
 
-def test_plume_field_nc_is_uncompressed_with_exact_times_and_plain_coordinates(runs) -> None:
+def test_plume_field_nc_is_compact_with_exact_times_and_plain_coordinates(runs) -> None:
     with netCDF4.Dataset(runs["7"] / "plume_field.nc") as nc:
-        assert nc["c"].filters()["zlib"] is False
+        assert nc["c"].filters()["zlib"] is True and nc["c"].dtype == np.float32
         assert all("_FillValue" not in nc[name].ncattrs() for name in ("time", "x", "y"))
         assert nc.Conventions == "CF-1.8" and "source" in nc.ncattrs() and "bin" not in nc.source
     with open_results(runs["7"] / "plume_field.nc") as field:

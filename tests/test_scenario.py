@@ -48,6 +48,34 @@ def test_case_reaches_and_patrols_its_curve(case_metrics, case) -> None:
 
 
 @pytest.mark.medium
+def test_case1s_field_file_is_compact_within_its_stated_error(case_metrics, tmp_path) -> None:
+    """Issue 30, item 3: Case 1's 60 s plume_field.nc was 50 MB (float64, uncompressed); the compact
+    one is at most 5 MB, each value within the error its c variable states of the exact field
+    (``scenario.field_precision = "exact"``: the Plume FMU's float64 values, as before)."""
+    import netCDF4
+    import numpy as np
+
+    from plumecosim.mission.plume_field import FIELD_STEP
+
+    _, out = case_metrics["paper_case1"]
+    assert (out / "plume_field.nc").stat().st_size <= 5_000_000
+    run_scenario(
+        SCENARIOS / "paper_case1.toml", tmp_path, ['scenario.field_precision="exact"'], keep=("field",)
+    )
+    with (
+        netCDF4.Dataset(out / "plume_field.nc") as compact,
+        netCDF4.Dataset(tmp_path / "plume_field.nc") as exact,
+    ):
+        assert compact["c"].dtype == np.float32 and compact["c"].filters()["zlib"]
+        assert exact["c"].dtype == np.float64 and not exact["c"].filters()["zlib"]
+        bound = float(compact["c"].error_bound_ppb)
+        assert FIELD_STEP / 2 < bound < FIELD_STEP and f"within {bound:.3g} ppb" in compact["c"].comment
+        assert np.array_equal(compact["time"][:], exact["time"][:])
+        error = np.abs(compact["c"][:].astype(np.float64) - exact["c"][:])
+        assert 0 < error.max() <= bound
+
+
+@pytest.mark.medium
 def test_case1_metrics_with_the_explicit_plume_scheme_differ_by_less_than_the_noise(case_metrics, tmp_path):
     """The scenarios' plume scheme (adi) against the explicit one. Measured differences: reading error
     0.007 ppb, mean reading 0.03 ppb, distance to the curve 0.002 m (mean) and 0.17 m (max), speed 0.012

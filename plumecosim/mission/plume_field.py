@@ -159,13 +159,28 @@ def read_snapshots(path: str | Path):
     )
 
 
-class FieldNetcdf:
-    """``plume_field.nc`` written frame by frame: CF-1.8 netCDF-4, ``c`` one uncompressed chunk per
-    snapshot (zlib took 1.2-1.5 s of CPU per Case 1 run for 22 % of its 50 MB), coordinates without
-    ``_FillValue``, ``time`` (unlimited) as in ``results.nc``
-    (:data:`~plumecosim.runtime.results.TIME_ATTRIBUTES`)."""
+FIELD_STEP = 2.0**-6
+"""ppb: ``plume_field.nc``'s compact ``c`` holds multiples of it (:class:`FieldNetcdf`)."""
+FIELD_PRECISIONS = ("compact", "exact")
 
-    def __init__(self, path: str | Path, x: np.ndarray, y: np.ndarray, dx: float):
+
+def field_error_bound(c_max: float) -> float:
+    """The largest |error| (ppb) of a compact ``c`` whose values are at most ``c_max`` (ppb): half a
+    :data:`FIELD_STEP` (the rounding) plus float32's half unit in the last place at ``c_max``."""
+    return FIELD_STEP / 2 + abs(c_max) * 2.0**-24
+
+
+class FieldNetcdf:
+    """``plume_field.nc`` written frame by frame: CF-1.8 netCDF-4, ``c`` one chunk per snapshot,
+    coordinates without ``_FillValue``, ``time`` (unlimited) as in ``results.nc``
+    (:data:`~plumecosim.runtime.results.TIME_ATTRIBUTES`).
+
+    ``precision`` ``"compact"`` (the default): ``c`` rounded to multiples of :data:`FIELD_STEP` as
+    float32, shuffled and zlib-compressed (level 1): Case 1's 60 s field is at most 5 MB instead of
+    50 MB, each value within :func:`field_error_bound` of the Plume FMU's (the file's ``c`` says it
+    in ``comment`` and ``error_bound_ppb``). ``"exact"``: float64 as the FMU wrote it, uncompressed."""
+
+    def __init__(self, path: str | Path, x: np.ndarray, y: np.ndarray, dx: float, precision: str = "compact"):
         from datetime import UTC, datetime
 
         import netCDF4
@@ -187,10 +202,16 @@ class FieldNetcdf:
         )
         for name, size in (("time", None), ("y", len(y)), ("x", len(x))):
             nc.createDimension(name, size)
+        if precision not in FIELD_PRECISIONS:
+            raise ValueError(f"precision {precision!r}: expected one of {FIELD_PRECISIONS}")
+        self.compact = precision == "compact"
+        compression = {"zlib": True, "complevel": 1, "shuffle": True} if self.compact else {}
         self._c = nc.createVariable(
-            "c", "f8", ("time", "y", "x"), chunksizes=(1, len(y), len(x)), fill_value=np.nan,
+            "c", "f4" if self.compact else "f8", ("time", "y", "x"), chunksizes=(1, len(y), len(x)),
+            fill_value=np.nan, **compression,
         )  # fmt: skip
         self._c.setncatts(C_ATTRIBUTES)
+        self.c_max = 0.0
         self._time = nc.createVariable("time", "f8", ("time",), fill_value=False)
         self._time.setncatts(TIME_ATTRIBUTES)
         for name, values in (("y", y), ("x", x)):
@@ -205,17 +226,30 @@ class FieldNetcdf:
         a, b = self.frames, self.frames + len(time)
         if b > a:
             self._time[a:b] = time
+            if self.compact:
+                self.c_max = max(self.c_max, float(np.nanmax(np.abs(c), initial=0.0)))
+                c = (np.round(np.asarray(c, dtype=np.float64) / FIELD_STEP) * FIELD_STEP).astype(np.float32)
             self._c[a:b] = c
             self._nc.sync()
             self.frames = b
 
     def close(self) -> None:
+        """Close the file; a compact ``c`` gets its error bound first."""
+        if self.compact and self._nc.isopen():
+            bound = field_error_bound(self.c_max)
+            self._c.setncatts(
+                {
+                    "comment": f"rounded to multiples of {FIELD_STEP:g} ppb and stored as float32: each "
+                    f"value is within {bound:.3g} ppb of the Plume FMU's (plumecosim.mission.plume_field)",
+                    "error_bound_ppb": bound,
+                }
+            )
         self._nc.close()
 
 
-def write_field_netcdf(field: Field, dx: float, path: str | Path) -> Path:
+def write_field_netcdf(field: Field, dx: float, path: str | Path, precision: str = "compact") -> Path:
     """Write a field from :func:`read_field` as ``plume_field.nc`` (:class:`FieldNetcdf`)."""
-    writer = FieldNetcdf(path, field.x, field.y, dx)
+    writer = FieldNetcdf(path, field.x, field.y, dx, precision)
     try:
         writer.append(field.time, field.c)
     finally:

@@ -2,7 +2,9 @@
 
 A scenario is a system file (see :mod:`plumecosim.runtime.system`) whose ``[scenario]`` table sets
 the mission's bookkeeping: ``title``, ``transient`` (s, metrics are taken after it),
-``snapshot_interval`` (s between saved plume fields), ``animate`` (bool). The map's four panels
+``snapshot_interval`` (s between saved plume fields), ``field_precision`` (``"compact"``, the
+default, or ``"exact"``: :class:`~plumecosim.mission.plume_field.FieldNetcdf`), ``animate``
+(bool). The map's four panels
 are at the start, a third, two thirds and the end of the run.
 The tracked level ``c0`` and the patrol speed ``v_d`` are read from the controller's parameters,
 the propeller limit from the vessel's: every number has one home.
@@ -31,7 +33,7 @@ from plumecosim.mission.metrics import (
     held_value_note,
     metrics_transient,
 )
-from plumecosim.mission.plume_field import read_field, write_field_netcdf
+from plumecosim.mission.plume_field import FIELD_PRECISIONS, read_field, write_field_netcdf
 from plumecosim.mission.workers import (
     Worker,
     WorkerError,
@@ -188,6 +190,7 @@ _SETTINGS = {
     "transient": (lambda v: _is_number(v) and v >= 0, "a number of seconds >= 0"),
     "figure_times": (lambda v: isinstance(v, list) and all(_is_number(t) for t in v), "a list of times in s"),
     "snapshot_interval": (lambda v: _is_number(v) and v > 0, "a positive number of seconds"),
+    "field_precision": (lambda v: v in FIELD_PRECISIONS, f"one of {', '.join(FIELD_PRECISIONS)}"),
     "animate": (lambda v: isinstance(v, bool), "true or false"),
     "realtime": (lambda v: isinstance(v, bool), "true or false"),
     "realtime_factor": (lambda v: _is_number(v) and v > 0, "a positive number"),
@@ -277,8 +280,10 @@ def _run_scenario(
             if "field" in keep:
                 import netCDF4  # noqa: F401 (imported once, before the field worker forks to write plume_field.nc)
 
+                precision = system.scenario.get("field_precision", "compact")
                 workers["field"] = Worker.start(
-                    "plume field", convert_field_as_it_grows(field_file, out_dir / FIELD_NETCDF)
+                    "plume field",
+                    convert_field_as_it_grows(field_file, out_dir / FIELD_NETCDF, precision=precision),
                 )
         except KeyboardInterrupt as stop:
             _interrupted_at_start(scenario, system, out_dir, stop)
@@ -447,6 +452,8 @@ def _report(
             metrics_transient(result.time, float(settings.get("transient", 0.0))),
             bool(settings.get("animate", False)),
             tuple(settings["figure_times"]) if "figure_times" in settings else None,
+            settings.get("title", scenario.stem),
+            result.parameters,
         )
         if workers["figures"] is not None:  # drawn there while this process does the metrics
             for frame in range(len(field.time) if field is not None else 0):  # traced once for all
@@ -456,7 +463,7 @@ def _report(
     if field is not None and workers["field"] is not None:
         workers["field"].send()  # the run has ended: the worker appends the last frames
     elif field is not None and "field" in keep:
-        write_field_netcdf(field, dx, out_dir / FIELD_NETCDF)
+        write_field_netcdf(field, dx, out_dir / FIELD_NETCDF, settings.get("field_precision", "compact"))
     metrics: dict = {
         "scenario": str(scenario),
         "title": settings.get("title", scenario.stem),

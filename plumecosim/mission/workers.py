@@ -227,10 +227,13 @@ def draw_figures_when_asked(inbox: Inbox) -> list[Path]:
         map_worker.close()
 
 
-def convert_field_as_it_grows(snapshots: Path, netcdf: Path, poll: float = 0.05) -> Callable[[Inbox], Path]:
+def convert_field_as_it_grows(
+    snapshots: Path, netcdf: Path, poll: float = 0.05, precision: str = "compact"
+) -> Callable[[Inbox], Path]:
     """A worker's ``serve``: append the whole frames of the snapshot file ``snapshots`` to ``netcdf``
-    (:class:`~plumecosim.mission.plume_field.FieldNetcdf`) as the run writes them; the job (no
-    arguments: the run has ended) makes it append the rest, close the file and answer its path."""
+    (:class:`~plumecosim.mission.plume_field.FieldNetcdf` of that ``precision``) as the run writes
+    them; the job (no arguments: the run has ended) makes it append the rest, close the file and
+    answer its path."""
 
     def serve(inbox: Inbox) -> Path:
         from plumecosim.mission.plume_field import FULL_BELOW, FieldNetcdf, SnapshotFollower, free_bytes
@@ -243,7 +246,7 @@ def convert_field_as_it_grows(snapshots: Path, netcdf: Path, poll: float = 0.05)
                     inbox.receive()
                 time, c = follower.new_frames()
                 if writer is None and len(time):
-                    writer = FieldNetcdf(netcdf, follower.x, follower.y, follower.dx)
+                    writer = FieldNetcdf(netcdf, follower.x, follower.y, follower.dx, precision)
                 if len(time):
                     writer.append(time, c)
                 if done:
