@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -114,3 +115,19 @@ def test_libcosim_runs_case1_as_plumecosim_jacobi(tmp_path, kind):
         assert len(t) == system.n_steps + 1, signal
         assert_allclose(t, ours.time, rtol=0, atol=1e-9)
         assert_allclose(np.array(theirs["signals"][signal]), ours[signal], rtol=0, atol=1e-9, err_msg=signal)
+
+
+def test_libcosim_runs_a_gauss_seidel_export_as_jacobi(tmp_path, fmus):
+    """Our SSP archive of a Gauss-Seidel system carries the scheme in a plumecosim annotation
+    (``ssp.SCHEME_ANNOTATION``): libcosim reads the archive, ignores it and runs Jacobi (export's
+    note says so), equal to our Jacobi run to 1e-9 and not to our Gauss-Seidel run."""
+    jacobi = load_system(three_lags(tmp_path, fmus, 1))
+    gauss_seidel = apply_overrides(jacobi, ["experiment.scheme=gauss-seidel"])
+    ours = {"jacobi": FixedStepMaster(jacobi).run(), "gauss-seidel": FixedStepMaster(gauss_seidel).run()}
+    exported = write_ssp(gauss_seidel, tmp_path / "gs.ssp")
+    assert b"org.plumecosim.scheme" in zipfile.ZipFile(exported).read("SystemStructure.ssd")
+    theirs = run_libcosim("ssp", exported, jacobi.n_steps, jacobi.step)
+    for signal in SIGNALS:
+        values = np.array(theirs["signals"][signal])
+        assert_allclose(values, ours["jacobi"][signal], rtol=0, atol=1e-9, err_msg=signal)
+        assert np.abs(values - ours["gauss-seidel"][signal]).max() > 1e-3, signal

@@ -13,8 +13,14 @@ from numpy.testing import assert_allclose
 
 from plumecosim.cli import main
 from plumecosim.runtime.master import FixedStepMaster
-from plumecosim.runtime.ssp import PARAMETERS_SSV, load_ssp, write_ssp
-from plumecosim.runtime.system import SystemFileError, load_system
+from plumecosim.runtime.ssp import (
+    CASE1_FMPY_VS_JACOBI_M,
+    CASE1_GAUSS_SEIDEL_VS_JACOBI_M,
+    PARAMETERS_SSV,
+    load_ssp,
+    write_ssp,
+)
+from plumecosim.runtime.system import SystemFileError, apply_overrides, load_system
 from plumecosim.toolchain.build import FMUS_DIR, MODELS_DIR, build_model
 
 SIGNALS = ["a.y", "b.y"]  # the outputs (fmpy records an input after the transfer that follows a step)
@@ -26,7 +32,7 @@ def lag() -> Path:
     return fmu
 
 
-def chain(tmp_path: Path, lag: Path) -> Path:
+def chain(tmp_path: Path, lag: Path, scheme: str = 'scheme = "jacobi"') -> Path:
     """a -> b -> c, every state starting at 0 (fmpy's SSP runner starts its connectors at 0)."""
     path = tmp_path / "chain.toml"
     path.write_text(
@@ -35,7 +41,7 @@ connections = ["a.y -> b.u", "b.y -> c.u"]
 [experiment]
 stop = 1.0
 step = 0.125
-scheme = "jacobi"
+{scheme}
 [components.a]
 fmu = "{lag}"
 parameters = {{ u = 1.0, T = 0.5 }}
@@ -175,3 +181,83 @@ def test_a_unit_converting_connection_is_not_exported(tmp_path, lag):
     system.connections[0] = dataclasses.replace(system.connections[0], scale=0.01)
     with pytest.raises(SystemFileError, match=r"'a.y -> b.u' converts between units \(x 0.01 \+ 0\)"):
         write_ssp(system, tmp_path / "x.ssp")
+
+
+GAUSS_SEIDEL = 'scheme = "gauss-seidel"\norder = ["a", "b", "c"]'
+SCHEME_NOTE_OSP = (
+    "plumecosim: note: libcosim runs the components in parallel (Jacobi); this system's gauss-seidel order "
+    "is not in the export: against `plumecosim run` the paths differ (Case 1: "
+    f"{CASE1_GAUSS_SEIDEL_VS_JACOBI_M:g} m at the end; `--set experiment.scheme=jacobi` runs ours as "
+    "libcosim does)"
+)
+
+
+def export(capsys, *args: str) -> tuple[list[str], list[str]]:
+    """``plumecosim export ARGS``: its stdout and stderr lines."""
+    assert main(["export", *args]) == 0
+    captured = capsys.readouterr()
+    return captured.out.splitlines(), captured.err.splitlines()
+
+
+def test_export_says_in_one_note_what_it_drops_of_the_scheme(tmp_path, lag, capsys):
+    gauss_seidel = str(chain(tmp_path, lag, GAUSS_SEIDEL))
+    _, err = export(capsys, gauss_seidel, "--osp", str(tmp_path / "osp"))
+    assert err == [SCHEME_NOTE_OSP]
+    _, err = export(capsys, gauss_seidel, "--ssp", str(tmp_path / "gs.ssp"), "--osp", str(tmp_path / "osp2"))
+    scheme = [line for line in err if "gauss-seidel" in line]
+    assert scheme == [
+        "plumecosim: note: libcosim and fmpy run the components in parallel (Jacobi); this system's "
+        "gauss-seidel order is in the SSP archive only as a plumecosim annotation (SSP 1.0 has no master "
+        "algorithm; `plumecosim run` of the archive follows it), not in the OSP structure: against "
+        f"`plumecosim run` the paths differ (Case 1: {CASE1_GAUSS_SEIDEL_VS_JACOBI_M:g} m at the end; "
+        "`--set experiment.scheme=jacobi` runs ours as libcosim does)"
+    ]
+    # a Jacobi system loses nothing of its scheme: no scheme note
+    jacobi = str(chain(tmp_path, lag))
+    _, err = export(capsys, jacobi, "--osp", str(tmp_path / "osp3"))
+    assert err == []
+    _, err = export(
+        capsys, jacobi, "--set", "experiment.scheme=gauss-seidel", "--osp", str(tmp_path / "osp4")
+    )
+    assert err == [SCHEME_NOTE_OSP]
+
+
+def test_the_ssp_archive_keeps_the_scheme_for_plumecosim(tmp_path, lag):
+    """Our annotation carries scheme and order; ``plumecosim run x.ssp`` runs as ``run x.toml``."""
+    system = load_system(chain(tmp_path, lag, GAUSS_SEIDEL))
+    ours = FixedStepMaster(system).run()
+    again = load_ssp(write_ssp(system, tmp_path / "gs.ssp"))
+    assert (again.scheme, again.order) == ("gauss-seidel", ["a", "b", "c"])
+    result = FixedStepMaster(again).run()
+    for name in SIGNALS:
+        assert_allclose(result[name], ours[name], rtol=0, atol=0, err_msg=name)
+    # Gauss-Seidel differs from Jacobi here (b sees a's new output within the step)
+    jacobi = FixedStepMaster(load_system(chain(tmp_path, lag))).run()
+    assert abs(jacobi["b.y"][-1] - ours["b.y"][-1]) > 1e-3
+
+
+def test_fmpy_applies_the_parameters_with_the_line_export_prints(tmp_path, lag, capsys):
+    """fmpy's simulate_ssp applies no ParameterBinding of an archive (fmpy 0.3.32 and its main branch:
+    only a ``parameter_set`` argument); the line export prints gives it the system's parameters, start,
+    stop and step, and a parameter changed for the export changes fmpy's result, equal to ours."""
+    toml = str(chain(tmp_path, lag))
+    results = {}
+    for gain in (2.0, 3.0):
+        ssp = tmp_path / f"gain{gain:g}.ssp"
+        out, err = export(capsys, toml, "--set", f"b.gain={gain}", "--ssp", str(ssp))
+        assert out[0] == f"SSP archive: {ssp}"
+        label, _, code = out[1].partition(": ")
+        assert label == "fmpy (it applies no SSP parameter binding itself)"
+        scope: dict = {}
+        exec(code, scope)
+        results[gain] = scope["rows"]
+        assert len(results[gain]) == 8  # stop and step from the system, not fmpy's 1 s / 100
+        ours = FixedStepMaster(apply_overrides(load_system(toml), [f"b.gain={gain}"])).run()
+        for name in SIGNALS:
+            assert_allclose(results[gain][name], ours[name][1:], rtol=0, atol=1e-12, err_msg=name)
+        assert err == [
+            "plumecosim: note: fmpy's simulate_ssp starts every connection at 0 (it exchanges nothing before "
+            f"the first step) and runs Jacobi: against our Jacobi run its path differs (Case 1: "
+            f'{CASE1_FMPY_VS_JACOBI_M:g} m at the end; README, "Other masters on the export")'
+        ]
+    assert results[3.0]["b.y"][-1] == pytest.approx(1.5 * results[2.0]["b.y"][-1], rel=1e-12)

@@ -1,4 +1,7 @@
-"""``plumecosim export SYSTEM --ssp FILE.ssp | --osp DIR``: a system for other masters (SSP 1.0, OSP)."""
+"""``plumecosim export SYSTEM --ssp FILE.ssp | --osp DIR``: a system for other masters (SSP 1.0, OSP).
+
+Prints what it wrote, the fmpy call that runs the SSP archive with its parameters, and on stderr a
+note for each thing the other masters run differently (the scheme, fmpy's master), once written."""
 
 from __future__ import annotations
 
@@ -22,7 +25,16 @@ def main(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from plumecosim.runtime.outdir import check_out_dir, check_out_file
-    from plumecosim.runtime.ssp import SCENARIO_NAME, load_ssp, scenario_json, write_osp, write_ssp
+    from plumecosim.runtime.ssp import (
+        SCENARIO_NAME,
+        fmpy_command,
+        fmpy_notes,
+        load_ssp,
+        scenario_json,
+        scheme_note,
+        write_osp,
+        write_ssp,
+    )
     from plumecosim.runtime.system import apply_overrides, load_system
 
     if not (args.ssp or args.osp):
@@ -44,8 +56,14 @@ def main(args: argparse.Namespace) -> int:
                 file=sys.stderr,
             )
         print(f"SSP archive: {write_ssp(dataclasses.replace(system, events=()), args.ssp)}")
+        print(f"fmpy (it applies no SSP parameter binding itself): {fmpy_command(system, args.ssp)}")
     if args.osp:
         print(f"OSP system structure: {write_osp(system, args.osp)}")
         if system.events:
             print(f"libcosim scenario ({len(system.events)} events): {Path(args.osp) / SCENARIO_NAME}")
+    # what the other masters run differently, once everything is written
+    notes = [scheme_note(system, ssp=bool(args.ssp), osp=bool(args.osp))]
+    notes += fmpy_notes(system) if args.ssp else []
+    for note in filter(None, notes):
+        print(f"plumecosim: note: {note}", file=sys.stderr)
     return EXIT_OK

@@ -5,9 +5,17 @@ archive made elsewhere (:func:`load_ssp`) into a :class:`~plumecosim.runtime.sys
 Only FMU components can be exported; a Python component raises a :class:`SystemFileError`, and so
 does a decimated component in SSP (SSP 1.0 has no per-component step; the OSP structure keeps it),
 and a connection that converts units. The parameter values are written twice: inline in each
-component's ``ParameterBindings`` (libcosim applies them) and, for tools that apply a system-level
-parameter set (fmpy's ``simulate_ssp`` with ``parameter_set=read_ssv(...)``), as
-``resources/parameters.ssv`` with ``comp.param`` names.
+component's ``ParameterBindings`` (the standard's way: libcosim and OMSimulator apply them) and as
+``resources/parameters.ssv`` with ``comp.param`` names, for fmpy: its ``simulate_ssp`` applies no
+ParameterBinding (nor the DefaultExperiment), only a ``parameter_set`` argument, and SSP 1.0 has no
+other place for a value (a Connector has a type and unit, no start), so export prints the call
+(:func:`fmpy_command`) and what fmpy's master runs differently (:func:`fmpy_notes`).
+
+SSP 1.0 has no master algorithm (DefaultExperiment: start and stop; "master algorithm specific
+information can be supplied through the annotation mechanism"): the step goes into OSP's
+``FixedStepAlgorithm`` annotation (libcosim reads it), the scheme and Gauss-Seidel order into ours
+(:data:`SCHEME_ANNOTATION`, read back by :func:`load_ssp`); libcosim and fmpy run Jacobi whatever it
+says, and an OSP structure has no place for it: :func:`scheme_note` is export's note.
 
 A system's ``[[events]]`` go into the OSP folder as a libcosim scenario file (:func:`scenario_json`,
 ``scenario.json``: events with time, model, variable and action override, bias or reset) when they
@@ -40,11 +48,25 @@ SCENARIO_NAME = "scenario.json"
 #: The system-level parameter set written into every exported archive.
 PARAMETERS_SSV = "resources/parameters.ssv"
 
+#: The annotation (SSP 1.0's way to carry "master algorithm specific information", section 5.1) that
+#: keeps the system's scheme and order in an SSP archive: ``plumecosim run x.ssp`` reads it back;
+#: libcosim, fmpy and OMSimulator ignore it and run the components in parallel (Jacobi).
+SCHEME_ANNOTATION = "org.plumecosim.scheme"
+PLUMECOSIM_NS = "urn:plumecosim:ssp:annotations:1"
+
+#: Case 1 (scenarios/paper_case1.toml): the vessel's distance at 60 s between our Gauss-Seidel run and
+#: our Jacobi one (libcosim's, to 1e-9 m), and between fmpy's ``simulate_ssp`` of the export (its
+#: parameters given) and our Jacobi run, m. Measured by ``scripts/interop_table.py`` (the README's
+#: interop block), checked against runs by ``tests/test_interop.py``; quoted by the export's notes.
+CASE1_GAUSS_SEIDEL_VS_JACOBI_M = 3.5
+CASE1_FMPY_VS_JACOBI_M = 0.9
+
 _SSD_NS = (
     'xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon" '
     'xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription" '
     'xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues" '
-    'xmlns:osp="http://opensimulationplatform.com/SSP/OSPAnnotations"'
+    'xmlns:osp="http://opensimulationplatform.com/SSP/OSPAnnotations" '
+    f'xmlns:plumecosim="{PLUMECOSIM_NS}"'
 )
 
 
@@ -133,9 +155,13 @@ def ssd_text(system: System, fmu_sources: dict[str, str]) -> str:
         "    </ssd:Connections>",
         "  </ssd:System>",
         f'  <ssd:DefaultExperiment startTime="{system.start!r}" stopTime="{system.stop!r}">',
-        '    <ssd:Annotations><ssc:Annotation type="com.opensimulationplatform"><osp:Algorithm>'
-        f'<osp:FixedStepAlgorithm baseStepSize="{system.step!r}"/></osp:Algorithm></ssc:Annotation>'
-        "</ssd:Annotations>",
+        "    <ssd:Annotations>",
+        '      <ssc:Annotation type="com.opensimulationplatform"><osp:Algorithm>'
+        f'<osp:FixedStepAlgorithm baseStepSize="{system.step!r}"/></osp:Algorithm></ssc:Annotation>',
+        f'      <ssc:Annotation type="{SCHEME_ANNOTATION}"><plumecosim:Scheme name="{system.scheme}"'
+        + (f" order={quoteattr(' '.join(system.order))}" if system.order else "")
+        + "/></ssc:Annotation>",
+        "    </ssd:Annotations>",
         "  </ssd:DefaultExperiment>",
         "</ssd:SystemStructureDescription>",
         "",
@@ -157,6 +183,68 @@ def ssv_text(system: System) -> str:
             lines.append(f"    <ssv:Parameter name={quoteattr(f'{name}.{pname}')}>{typed}</ssv:Parameter>")
     lines += ["  </ssv:Parameters>", "</ssv:ParameterSet>", ""]
     return "\n".join(lines)
+
+
+def scheme_note(system: System, ssp: bool, osp: bool) -> str | None:
+    """What an export of ``system`` (``ssp``: an SSP archive, ``osp``: an OSP structure) cannot make
+    other masters run of its scheme, in one line; None for a Jacobi system (what they all run).
+
+    SSP 1.0 has no master algorithm (its DefaultExperiment holds start and stop, "additional master
+    algorithm specific information can be supplied through the annotation mechanism"): the archive
+    keeps the scheme in our annotation only. OSP's ``fixedStep`` algorithm is libcosim's Jacobi one.
+    """
+    if system.scheme == "jacobi" or not (ssp or osp):
+        return None
+    difference = (
+        "against `plumecosim run` the paths differ (Case 1: "
+        f"{CASE1_GAUSS_SEIDEL_VS_JACOBI_M:g} m at the end; "
+        "`--set experiment.scheme=jacobi` runs ours as libcosim does)"
+    )
+    if not ssp:
+        return (
+            f"libcosim runs the components in parallel (Jacobi); this system's {system.scheme} order is "
+            f"not in the export: {difference}"
+        )
+    return (
+        f"libcosim and fmpy run the components in parallel (Jacobi); this system's {system.scheme} order "
+        "is in the SSP archive only as a plumecosim annotation (SSP 1.0 has no master algorithm; `plumecosim "
+        f"run` of the archive follows it){', not in the OSP structure' if osp else ''}: {difference}"
+    )
+
+
+def fmpy_command(system: System, path: str | Path) -> str:
+    """Python that runs the SSP archive ``path`` of ``system`` in fmpy's ``simulate_ssp`` with the
+    system's parameters, start, stop and step: fmpy reads none of them from the archive (it never
+    applies a ParameterBinding, nor the DefaultExperiment: stop 1 s, step stop/100 by default), only
+    a ``parameter_set`` argument (``read_ssv`` of :data:`PARAMETERS_SSV`, names ``comp.param``)."""
+    ssp = repr(str(path))
+    start = f"start_time={system.start!r}, " if system.start else ""
+    return (
+        "from fmpy.ssp.simulation import simulate_ssp; from fmpy.ssp.ssd import read_ssv; "
+        f"rows = simulate_ssp({ssp}, {start}stop_time={system.stop!r}, step_size={system.step!r}, "
+        f"parameter_set=read_ssv({ssp}, {PARAMETERS_SSV!r}))"
+    )
+
+
+def fmpy_notes(system: System) -> list[str]:
+    """What fmpy's ``simulate_ssp`` runs differently from ``plumecosim run``, one line each."""
+    notes = [
+        "fmpy's simulate_ssp starts every connection at 0 (it exchanges nothing before the first step) "
+        f"and runs Jacobi: against our Jacobi run its path differs (Case 1: {CASE1_FMPY_VS_JACOBI_M:g} m "
+        'at the end; README, "Other masters on the export")'
+    ]
+    false = [
+        f"{name}.{pname}"
+        for name, spec in system.components.items()
+        for pname, value in spec.parameters.items()
+        if system.variables[name][pname].type == "Boolean" and not value
+    ]
+    if false:
+        notes.append(
+            f"fmpy sets a Boolean parameter of a parameter set to true whatever its value (it compares the "
+            f"text with 0.0): {', '.join(false)} = false runs as true in fmpy"
+        )
+    return notes
 
 
 def write_ssp(system: System, path: str | Path) -> Path:
@@ -319,6 +407,7 @@ _NS = {
     "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
     "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
     "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations",
+    "plumecosim": PLUMECOSIM_NS,
 }
 _VALUE_TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration")
 
@@ -372,7 +461,9 @@ def load_ssp(path: str | Path) -> System:
     folder), connections, parameter bindings (inline ``ParameterValues`` or ``.ssv`` files, on a
     component or on the system with ``comp.param`` names) and ``DefaultExperiment`` start and stop.
     The step is the OSP ``FixedStepAlgorithm`` ``baseStepSize`` annotation if there is one, else a
-    hundredth of the run, as fmpy's ``simulate_ssp`` does; the scheme is Jacobi (every SSP master's).
+    hundredth of the run, as fmpy's ``simulate_ssp`` does; the scheme (and Gauss-Seidel order) is our
+    own annotation's (:data:`SCHEME_ANNOTATION`, written by :func:`write_ssp`) if there is one, else
+    Jacobi (what libcosim and fmpy run).
     """
     path = Path(path)
     where = str(path)
@@ -434,9 +525,14 @@ def load_ssp(path: str | Path) -> System:
     stop = float(attrs.get("stopTime", start + 1.0))
     base_step = root.find(".//osp:FixedStepAlgorithm", _NS)
     step = float(base_step.get("baseStepSize")) if base_step is not None else (stop - start) / 100
-    data = {
-        "connections": connections,
-        "experiment": {"start": start, "stop": stop, "step": step, "scheme": "jacobi"},
-        "components": components,
-    }
+    experiment_data: dict[str, Any] = {"start": start, "stop": stop, "step": step, "scheme": "jacobi"}
+    scheme = root.find(
+        f"ssd:DefaultExperiment/ssd:Annotations/ssc:Annotation[@type='{SCHEME_ANNOTATION}']/plumecosim:Scheme",
+        _NS,
+    )
+    if scheme is not None:
+        experiment_data["scheme"] = scheme.get("name", "jacobi")
+        if scheme.get("order"):
+            experiment_data["order"] = scheme.get("order").split()
+    data = {"connections": connections, "experiment": experiment_data, "components": components}
     return system_from_data(path, text, data)
