@@ -8,8 +8,19 @@ STAMP := $(VENV)/.installed
 # tests/test_wheel.py installs the wheel from them offline into a fresh environment.
 WHEELHOUSE := wheelhouse
 WHEELHOUSE_STAMP := $(WHEELHOUSE)/.complete
+# The hardware-in-the-loop tests are part of `make test`: it fails when scripts/setup_hil.sh cannot
+# install the AVR tools or plumecosim does not find them (what the hil tests' fixtures ask).
+# `make test HIL=off` is the one way to run without them: it deselects them (-m "not hil") and says so.
+HIL ?= on
+ifeq ($(HIL),off)
+HIL_SELECT := -m "not hil"
+else ifneq ($(HIL),on)
+$(error HIL=$(HIL): expected HIL=on (the default) or HIL=off)
+endif
+HIL_CHECK := import sys; from plumecosim.hil.emulator import toolchain_missing as missing; \
+	sys.exit(missing() and f"make test: the HIL tests cannot run: {missing()}; make test HIL=off runs the others")
 
-.PHONY: setup fmus run test test-fast lint bench clean wheelhouse
+.PHONY: setup fmus run test test-fast lint bench clean wheelhouse hil
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -37,9 +48,14 @@ lint: $(STAMP)
 	$(BIN)/ruff check plumecosim tests bench models
 	$(BIN)/ruff format --check plumecosim tests bench models
 
-test: fmus lint $(WHEELHOUSE_STAMP)
-	-bash scripts/setup_hil.sh
-	$(BIN)/python -m pytest $(PYTEST_ARGS)
+# The AVR toolchain and simavr, installed and found, or an error naming what is missing.
+hil: $(STAMP)
+	bash scripts/setup_hil.sh
+	$(BIN)/python -c '$(HIL_CHECK)'
+
+test: fmus lint $(WHEELHOUSE_STAMP) $(if $(HIL_SELECT),,hil)
+	@$(if $(HIL_SELECT),echo 'make test HIL=off: the hil tests are deselected ($(HIL_SELECT)); the AVR tools are neither installed nor checked')
+	$(BIN)/python -m pytest $(HIL_SELECT) $(PYTEST_ARGS)
 
 # The tier to run after every change (docs/develop.md, Tiers): every test but the slow and the medium ones.
 test-fast: fmus lint

@@ -8,7 +8,10 @@ Durations are not asserted here (speed is measured, not tested): which test is `
 from __future__ import annotations
 
 import ast
+import os
 import re
+import shutil
+import subprocess
 import tomllib
 from pathlib import Path
 
@@ -16,6 +19,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parent.parent
 TESTS = REPO / "tests"
+MAKE = shutil.which("make") or "make"
 # a test needs the AVR toolchain when it (or a fixture, helper or class it uses) asks whether the
 # toolchain is there or drives the emulated board
 NEEDS_TOOLCHAIN = {"toolchain_missing", "EmulatedBoard"}
@@ -27,20 +31,18 @@ def _registered_markers() -> dict[str, str]:
     return dict(line.split(": ", 1) for line in options["markers"])
 
 
-def _recipe(target: str) -> list[str]:
-    """The recipe lines of a Makefile target."""
-    lines = (REPO / "Makefile").read_text().splitlines()
-    start = next(i for i, line in enumerate(lines) if re.match(rf"{re.escape(target)}:", line))
-    recipe = []
-    for line in lines[start + 1 :]:
-        if not line.startswith("\t"):
-            break
-        recipe.append(line.strip())
-    return recipe
+def _make_n(*arguments: str, path: str | None = None) -> list[str]:
+    """The commands ``make -n`` prints for ``arguments`` (none is run), one per line."""
+    env = {**os.environ, "PATH": path or os.environ["PATH"]}
+    done = subprocess.run(
+        [MAKE, "-n", "-s", *arguments], cwd=REPO, capture_output=True, text=True, env=env, check=False
+    )
+    assert done.returncode == 0, done.stderr
+    return done.stdout.splitlines()
 
 
-def _pytest_line(target: str) -> str:
-    (line,) = [line for line in _recipe(target) if "-m pytest" in line]
+def _pytest_line(*arguments: str) -> str:
+    (line,) = [line for line in _make_n(*arguments) if "-m pytest" in line]
     return line
 
 
@@ -53,8 +55,8 @@ def _tiers_section() -> str:
 
 def test_the_fast_tier_selects_by_registered_markers_as_documented() -> None:
     """``make test-fast`` runs pytest with one ``-m`` expression over registered markers only, the one
-    docs/develop.md's Tiers section states; ``make test`` selects nothing away; the section describes
-    every registered marker with the words of pyproject.toml."""
+    docs/develop.md's Tiers section states; ``make test`` selects nothing away (``make test HIL=off``:
+    below); the section describes every registered marker with the words of pyproject.toml."""
     markers = _registered_markers()
     fast = _pytest_line("test-fast")
     (expression,) = re.findall(r'-m "([^"]+)"', fast)
@@ -67,6 +69,75 @@ def test_the_fast_tier_selects_by_registered_markers_as_documented() -> None:
     assert " -m " not in everything and " -k " not in everything, everything
     for name, description in markers.items():
         assert f"`{name}`: {description}" in section, name
+
+
+def test_make_test_installs_and_checks_the_hil_tools_unless_told_hil_off() -> None:
+    """``make test`` runs scripts/setup_hil.sh and the toolchain check (the question the hil tests'
+    fixtures ask) before pytest, neither of them with make's ``-`` (a failure ignored); ``make test
+    HIL=off`` runs neither, deselects ``-m "not hil"`` and says so, as the Tiers section states."""
+    commands = _make_n("test")
+    setup, check = "bash scripts/setup_hil.sh", next(c for c in commands if "toolchain_missing" in c)
+    assert commands.index(setup) < commands.index(check) < commands.index(_pytest_line("test"))
+    makefile = (REPO / "Makefile").read_text()
+    ignored = [line for line in makefile.splitlines() if re.match(r"\t@?-", line)]
+    assert not ignored, ignored
+    off = _make_n("test", "HIL=off")
+    assert setup not in off and not any("toolchain_missing" in c for c in off)
+    pytest_off = _pytest_line("test", "HIL=off").split("-m pytest", 1)[1]
+    assert re.findall(r' -m "([^"]+)"', pytest_off) == ["not hil"] and " -k " not in pytest_off
+    assert any("HIL=off" in c and "deselected" in c and '"not hil"' in c for c in off if c.startswith("echo"))
+    section = _tiers_section()
+    assert "`make test HIL=off`" in section and '-m "not hil"' in section
+    done = subprocess.run([MAKE, "-n", "test", "HIL=no"], cwd=REPO, capture_output=True, text=True)
+    assert done.returncode != 0 and "expected HIL=on (the default) or HIL=off" in done.stderr
+
+
+def _fake_bin(folder: Path, scripts: dict[str, str]) -> str:
+    folder.mkdir()
+    for name, body in scripts.items():
+        (folder / name).write_text(f"#!/bin/sh\n{body}\n")
+        (folder / name).chmod(0o755)
+    return f"{folder}{os.pathsep}{os.environ['PATH']}"
+
+
+def test_make_hil_fails_when_the_tools_cannot_be_installed(tmp_path: Path) -> None:
+    """With no AVR package installed (dpkg-query says so) and apt-get failing (no network), ``make
+    hil``, which ``make test`` runs first, fails naming the opt-out: nothing is installed here, sudo
+    too is this fake."""
+    path = _fake_bin(
+        tmp_path / "bin",
+        {"dpkg-query": "exit 1", "apt-get": 'echo "E: no network" >&2; exit 100', "sudo": 'exec "$@"'},
+    )
+    done = subprocess.run(
+        [MAKE, "-o", ".venv/.installed", "hil"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        env={**os.environ, "PATH": path},
+    )
+    assert done.returncode != 0, done.stdout
+    assert "setup_hil: apt-get update failed" in done.stderr and "make test HIL=off" in done.stderr
+    assert "toolchain_missing" not in done.stdout  # make stopped at the failed install
+
+
+def test_make_hil_fails_when_the_tools_are_not_found(tmp_path: Path) -> None:
+    """The packages reported installed but no avr-gcc on the PATH: the check after setup_hil.sh
+    fails with the reason plumecosim gives and the opt-out."""
+    path = _fake_bin(tmp_path / "bin", {"dpkg-query": "echo 'install ok installed'"})
+    no_avr = tmp_path / "no_avr"
+    no_avr.mkdir()
+    for tool in ("bash", "sh", "grep", "dpkg-query"):
+        (no_avr / tool).symlink_to(shutil.which(tool, path=path))
+    done = subprocess.run(
+        [MAKE, "-o", ".venv/.installed", "hil"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        env={**os.environ, "PATH": str(no_avr)},
+    )
+    assert done.returncode != 0, done.stdout
+    assert "setup_hil: nothing to do" in done.stdout
+    assert "the HIL tests cannot run: avr-gcc not found" in done.stderr and "HIL=off" in done.stderr
 
 
 def _marker_name(node: ast.expr, aliases: dict[str, str]) -> str | None:
