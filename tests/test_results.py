@@ -275,8 +275,9 @@ def test_a_classic_file_refuses_what_it_cannot_write(tmp_path):
     from plumecosim.runtime.classic_records import ClassicFile, Variable
 
     dimensions, attributes, variables = _content()
-    with pytest.raises(ValueError, match=r"attribute flag: True; expected a string or a number"):
-        ClassicFile(tmp_path / "a.nc", dimensions, {"flag": True}, variables)
+    for bad in (True, [1.5, 2], [], [True]):
+        with pytest.raises(ValueError, match=r"attribute flag: .*; expected a string, a number or integers"):
+            ClassicFile(tmp_path / "a.nc", dimensions, {"flag": bad}, variables)
     wrong = [Variable("sensor", ("sensor",), "i4", {}, np.arange(3))]
     with pytest.raises(ValueError, match=r"variable sensor: values of shape \(3,\); expected \(4,\)"):
         ClassicFile(tmp_path / "b.nc", dimensions, attributes, wrong)

@@ -213,3 +213,28 @@ def test_the_hil_fault_injector_is_seeded_by_the_same_rule(fmus) -> None:
     hil = apply_overrides(load_system(DEFAULT_SCENARIO), ["sensor=hil"])
     assert "sensor.fault_seed" in seed_parameters(hil)
     assert apply_seed(hil, 7).parameter("sensor", "fault_seed") == component_seed(7, "sensor.fault_seed")
+
+
+def test_results_nc_is_typed_integers_flags_arrays_and_json_parameters(runs) -> None:
+    """Issue 30, item 3: Integer and Boolean signals were float64 with unit "1", controller_mode had
+    no flags, the controller's state vectors were one variable per element, the parameters a repr."""
+    import json
+
+    with netCDF4.Dataset(runs["7"] / "results.nc") as nc:
+        mode = nc["controller_mode"]
+        assert mode.dtype == np.int32 and "units" not in mode.ncattrs()
+        assert list(mode.flag_values) == [0, 1, 2, 3, 4, 5]
+        assert mode.flag_meanings == "track search invalid re-acquire approach degraded"
+        saturated = nc["sensor_saturated"]
+        assert saturated.dtype == np.int32 and saturated.dimensions == ("time", "sensor")
+        assert list(saturated.flag_values) == [0, 1] and saturated.flag_meanings == "false true"
+        assert nc["controller_ticks_done"].dtype == np.int32 and nc["controller_ticks_done"].units == "1"
+        state = nc["controller_robust_state"]
+        assert state.dimensions == ("time", "controller_robust_state_index") and state.dtype == np.float64
+        assert list(nc["controller_robust_state_index"][:]) == list(range(1, state.shape[1] + 1))
+        assert not any(name.startswith("controller_robust_state_1") for name in nc.variables)
+        n_state = state.shape[1]
+        parameters = json.loads(nc.parameters)
+        assert parameters["controller"]["c0"] == 50.0
+    signals = signals_from_netcdf(runs["7"] / "results.nc")
+    assert f"controller.robust_state[{n_state}]" in signals and "controller.mode" in signals

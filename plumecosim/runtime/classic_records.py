@@ -50,8 +50,8 @@ class Variable:
 
 class ClassicFile:
     """A 64-bit offset file at ``path`` with no records yet: ``dimensions`` (size None: the record
-    dimension), global ``attributes`` (strings and numbers), the ``variables`` and the fixed-size
-    ones' values.
+    dimension), global ``attributes`` (strings, numbers, lists of integers), the ``variables`` and
+    the fixed-size ones' values.
 
     Raises
     ------
@@ -79,7 +79,8 @@ class ClassicFile:
             {
                 "names": [v.name for v in self.record],
                 "formats": [
-                    (">f8", self._shapes[id(v)]) if self._shapes[id(v)] else ">f8" for v in self.record
+                    (_big(v.kind), self._shapes[id(v)]) if self._shapes[id(v)] else _big(v.kind)
+                    for v in self.record
                 ],
                 "offsets": list(
                     itertools.accumulate((self._sizes[id(v)] for v in self.record[:-1]), initial=0)
@@ -184,6 +185,11 @@ def _list(tag: int, count: int) -> list[bytes]:
     return [_integer(tag if count else 0), _integer(count)]  # ABSENT: two zeros
 
 
+def _big(kind: str) -> np.dtype:
+    """The big-endian numpy type of a variable's ``kind`` (``"f8"``, ``"i4"``)."""
+    return np.dtype(kind).newbyteorder(">")
+
+
 def _padded(data: bytes) -> bytes:
     return data + b"\0" * (-len(data) % 4)
 
@@ -202,8 +208,10 @@ def _attributes(attributes: dict) -> bytes:
             kind, encoded, count = _NC_INT, struct.pack(">i", value), 1
         elif isinstance(value, int | float) and not isinstance(value, bool):
             kind, encoded, count = _NC_DOUBLE, struct.pack(">d", value), 1
+        elif isinstance(value, tuple | list) and value and all(type(x) is int for x in value):
+            kind, encoded, count = _NC_INT, struct.pack(f">{len(value)}i", *value), len(value)
         else:
-            raise ValueError(f"attribute {name}: {value!r}; expected a string or a number")
+            raise ValueError(f"attribute {name}: {value!r}; expected a string, a number or integers")
         parts += [_name(name), _integer(kind), _integer(count), _padded(encoded)]
     return b"".join(parts)
 

@@ -276,6 +276,7 @@ class FixedStepMaster:
         t0, h, n_steps = system.start, system.step, system.n_steps
         recorded = [f"{c}.{v}" for c, v in system.recorded()]
         units = [system.variables[c][v].unit or "1" for c, v in system.recorded()]
+        types = [system.variables[c][v].type for c, v in system.recorded()]
         parameters = {n: s.parameters for n, s in system.components.items()}
         metadata = run_metadata(system.text, parameters, seed, system.path)
         descriptions = {
@@ -289,6 +290,7 @@ class FixedStepMaster:
                 flag = f"{FLAG_COMPONENT}.active_{i}"
                 recorded.append(flag)
                 units.append("1")
+                types.append("Boolean")
                 descriptions[flag] = f"1 while event {i} is in effect, else 0: {event.describe()}"
                 attributes[flag] = {f"event_{k}": v for k, v in event.as_dict().items()}
         recorder = Recorder(
@@ -305,6 +307,7 @@ class FixedStepMaster:
             h,
             self.csv,
             attributes,
+            types,
         )
         observers: list[Observer] = [recorder, *self.observers]
         comps = [(name, self.components[name], system.components[name].decimation) for name in self.order]

@@ -22,10 +22,14 @@ to get seconds, and ``ds.sel(time=12.3)`` finds the record at 12.3 s;
 one variable per signal, named by :func:`cf_name` (``usv.x`` -> ``usv_x``) with the FMI name in its
 ``fmi_name`` attribute, the model description as ``long_name`` and the unit in UDUNITS spelling
 (:func:`udunits`); an FMI array ``comp.var[1..4]`` (one value per fluorometer) is one variable
-over a ``sensor`` dimension. The numeric parameters are scalar (or ``sensor``) variables, the run
-metadata global attributes. The file uses the classic 64-bit-offset format, written by
-:mod:`plumecosim.runtime.classic_records`: each block in one write, then the record count, so a
-killed run's file opens with the blocks written so far; the status attributes come at the end."""
+over a ``sensor`` dimension, any other array ``comp.var[1..n]`` one over its own dimension
+``comp_var_index``. Integer and Boolean signals are integers (``int``): a Boolean's
+``flag_values`` are 0 1 (``false true``), an Integer described as codes (``"0 track, 1 search,
+..."``) gets them from its description (:func:`flags_of`). The numeric parameters are scalar (or
+array) variables, the run metadata global attributes (the parameters also as JSON). The file uses
+the classic 64-bit-offset format, written by :mod:`plumecosim.runtime.classic_records`: each block
+in one write, then the record count, so a killed run's file opens with the blocks written so far;
+the status attributes come at the end."""
 
 from __future__ import annotations
 
@@ -45,6 +49,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from plumecosim.runtime import json_output
 from plumecosim.runtime.classic_records import ClassicFile, Variable
 
 if TYPE_CHECKING:
@@ -95,42 +100,76 @@ def udunits(unit: str) -> tuple[str, str]:
 @dataclass(frozen=True)
 class NetcdfVariable:
     """One variable of ``results.nc``: its CF name, the FMI name, and the signal columns it holds
-    (four, over the ``sensor`` dimension, for an FMI array ``[1..4]``; else one)."""
+    (over its ``dimension`` for an FMI array: four over ``sensor`` for ``[1..4]``; else one)."""
 
     name: str
     fmi_name: str
     columns: tuple[int, ...]
+    dimension: str | None = None
 
     @property
     def dimensions(self) -> tuple[str, ...]:
-        return (SENSOR_DIMENSION,) if len(self.columns) == N_SENSORS else ()
+        return (self.dimension,) if self.dimension else ()
 
 
-def netcdf_layout(names: list[str]) -> list[NetcdfVariable]:
-    """The netCDF variables of the signals ``names``: each complete array ``comp.var[1..4]`` becomes
-    one variable over ``sensor``, any other name one scalar variable.
+def flags_of(kind: str, description: str) -> dict[str, Any]:
+    """CF flag attributes of a signal: a Boolean's (0 false, 1 true), or an Integer's whose
+    description lists its codes from 0 (``"0 track, 1 search (...), 2 invalid input"``: track,
+    search, invalid); else none.
 
     Examples
     --------
-    >>> [(v.name, v.columns) for v in netcdf_layout(["a.x", "a.c[1]", "a.c[2]", "a.c[3]", "a.c[4]"])]
-    [('a_x', (0,)), ('a_c', (1, 2, 3, 4))]
-    >>> [v.name for v in netcdf_layout(["a.c[1]", "a.c[2]"])]  # not one value per sensor
-    ['a_c_1_', 'a_c_2_']
+    >>> flags_of("Integer", "0 fresh, 1 held (stale), 2 lost")
+    {'flag_values': [0, 1, 2], 'flag_meanings': 'fresh held lost'}
+    >>> flags_of("Integer", "ticks done")
+    {}
+    """
+    if kind == "Boolean":
+        return {"flag_values": [0, 1], "flag_meanings": "false true"}
+    if kind not in ("Integer", "Enumeration"):
+        return {}
+    codes = re.findall(r"(?:^|, )(\d+) ([A-Za-z][\w-]*)", description)
+    values = [int(code) for code, _ in codes]
+    if len(values) < 2 or values != list(range(len(values))):
+        return {}
+    return {"flag_values": values, "flag_meanings": " ".join(word for _, word in codes)}
+
+
+def netcdf_layout(names: list[str]) -> list[NetcdfVariable]:
+    """The netCDF variables of the signals ``names``: each complete array ``comp.var[1..n]`` (n >= 2)
+    becomes one variable, over ``sensor`` for n = 4, else over ``comp_var_index``; any other name
+    one scalar variable.
+
+    Examples
+    --------
+    >>> layout = netcdf_layout(["a.x", "a.c[1]", "a.c[2]", "a.c[3]", "a.c[4]"])
+    >>> [(v.name, v.columns, v.dimension) for v in layout]
+    [('a_x', (0,), None), ('a_c', (1, 2, 3, 4), 'sensor')]
+    >>> [(v.name, v.dimension) for v in netcdf_layout(["a.s[1]", "a.s[2]"])]
+    [('a_s', 'a_s_index')]
+    >>> [v.name for v in netcdf_layout(["a.c[1]", "a.c[3]"])]  # not 1..n
+    ['a_c_1_', 'a_c_3_']
     """
     elements: dict[str, dict[int, int]] = {}
     for j, name in enumerate(names):
         match = _ELEMENT.match(name)
         if match:
             elements.setdefault(match[1], {})[int(match[2])] = j
-    arrays = {base for base, found in elements.items() if sorted(found) == list(range(1, N_SENSORS + 1))}
+    arrays = {
+        base
+        for base, found in elements.items()
+        if len(found) >= 2 and sorted(found) == list(range(1, len(found) + 1))
+    }
     layout, done = [], set()
     for j, name in enumerate(names):
         match = _ELEMENT.match(name)
         if match and match[1] in arrays:
             if match[1] not in done:
                 done.add(match[1])
-                columns = tuple(elements[match[1]][i] for i in range(1, N_SENSORS + 1))
-                layout.append(NetcdfVariable(cf_name(match[1]), match[1], columns))
+                n = len(elements[match[1]])
+                columns = tuple(elements[match[1]][i] for i in range(1, n + 1))
+                dimension = SENSOR_DIMENSION if n == N_SENSORS else f"{cf_name(match[1])}_index"
+                layout.append(NetcdfVariable(cf_name(match[1]), match[1], columns, dimension))
         else:
             layout.append(NetcdfVariable(cf_name(name), name, (j,)))
     seen: dict[str, str] = {}
@@ -172,8 +211,8 @@ def signals_from_netcdf(path: str | Path, names: set[str] | None = None) -> dict
             if wanted is not None and variable.fmi_name not in wanted:
                 continue
             values = np.ma.filled(variable[:].astype("f8"), np.nan)
-            if variable.dimensions == ("time", SENSOR_DIMENSION):
-                for i in range(N_SENSORS):
+            if len(variable.dimensions) == 2:  # an array over its dimension
+                for i in range(values.shape[1]):
                     signals[f"{variable.fmi_name}[{i + 1}]"] = values[:, i]
             else:
                 signals[variable.fmi_name] = values
@@ -293,6 +332,9 @@ class Recorder:
     attributes : dict, optional
         ``{"comp.var": {name: value}}``: extra netCDF attributes of a signal's variable (an event
         flag's ``event_time``, ``event_target``, ...).
+    types : list of str, optional
+        The signals' FMI types (``"Real"``, ``"Integer"``, ``"Boolean"``, ``"Enumeration"``):
+        integers in ``results.nc`` but Real, with :func:`flags_of`; None: all Real.
     """
 
     def __init__(
@@ -310,8 +352,10 @@ class Recorder:
         step: float | None = None,
         csv: bool = False,
         attributes: dict[str, dict[str, Any]] | None = None,
+        types: list[str] | None = None,
     ):
         self.csv = csv
+        self.types = list(types) if types is not None else ["Real"] * len(names)
         self.attributes = dict(attributes or {})
         self.names = names
         self.descriptions = dict(descriptions or {})
@@ -498,15 +542,17 @@ class Recorder:
         parameter_layout = netcdf_layout(names)
         dimensions: dict[str, int | None] = {"time": None}
         variables = [Variable("time", ("time",), "f8", TIME_ATTRIBUTES)]
-        if any(v.dimensions for v in [*self._layout, *parameter_layout]):
-            dimensions[SENSOR_DIMENSION] = N_SENSORS
-            coordinate = {"long_name": "fluorometer number (the index of the FMI array)"}
-            variables.append(
-                Variable(SENSOR_DIMENSION, (SENSOR_DIMENSION,), "i4", coordinate, np.arange(1, N_SENSORS + 1))
-            )
+        for v in [*self._layout, *parameter_layout]:
+            if v.dimension and v.dimension not in dimensions:  # each array's index, a coordinate
+                dimensions[v.dimension] = len(v.columns)
+                what = "fluorometer number" if v.dimension == SENSOR_DIMENSION else f"element of {v.fmi_name}"
+                coordinate = {"long_name": f"{what} (the index of the FMI array)"}
+                index = np.arange(1, len(v.columns) + 1)
+                variables.append(Variable(v.dimension, (v.dimension,), "i4", coordinate, index))
         for variable in self._layout:
             unit = units[self.names[variable.columns[0]]]
-            variables.append(self._variable(variable, ("time", *variable.dimensions), unit, None))
+            kind = self.types[variable.columns[0]]
+            variables.append(self._variable(variable, ("time", *variable.dimensions), unit, None, kind))
         for variable in parameter_layout:
             unit = parameters[names[variable.columns[0]]][1]
             values = np.array([float(parameters[names[j]][0]) for j in variable.columns])
@@ -518,18 +564,28 @@ class Recorder:
         return dimensions, {"Conventions": "CF-1.8", **self.metadata}, variables
 
     def _variable(
-        self, variable: NetcdfVariable, dimensions: tuple[str, ...], unit: str, values: np.ndarray | None
+        self,
+        variable: NetcdfVariable,
+        dimensions: tuple[str, ...],
+        unit: str,
+        values: np.ndarray | None,
+        kind: str = "Real",
     ) -> Variable:
         element = variable.fmi_name + ("[1]" if variable.dimensions else "")
         unit, note = udunits(unit)
-        long_name = self.descriptions.get(element) or variable.fmi_name
+        description = self.descriptions.get(element) or ""
+        long_name = description or variable.fmi_name
+        flags = flags_of(kind, description)
         attributes = {
             "long_name": f"{long_name} ({note})" if note else long_name,
-            "units": unit,
+            **({} if flags else {"units": unit}),  # CF: flags have no units
+            **flags,
             "fmi_name": variable.fmi_name,
+            **({"fmi_type": kind} if kind != "Real" else {}),
             **self.attributes.get(variable.fmi_name, {}),
         }
-        return Variable(variable.name, dimensions, "f8", attributes, values)
+        stored = "f8" if kind == "Real" or values is not None else "i4"
+        return Variable(variable.name, dimensions, stored, attributes, values)
 
     def _write_netcdf(self, start: int, time: np.ndarray, data: np.ndarray) -> None:
         columns = {"time": time}
@@ -672,7 +728,7 @@ def run_metadata(
         "history": f"{now}: plumecosim {__version__} run {system_path or '(system in memory)'}",
         "source": f"plumecosim {__version__}: fixed-step co-simulation of FMI 2.0 Co-Simulation FMUs",
         "system_file": system_text,
-        "parameters": repr(parameters),
+        "parameters": json_output.dumps(parameters),
         "plumecosim_version": __version__,
         "fmpy_version": fmpy.__version__,
         "numpy_version": np.__version__,
