@@ -31,12 +31,19 @@ END = "<!-- interop:end -->"
 #: what a committed figure may differ from a new measurement, m: half the 0.01 m of the table's rounding
 NOISE_M = 0.005
 
+
+def _version(package: str) -> str:
+    from importlib.metadata import version
+
+    return version(package)
+
+
 #: the runs compared, in table order, and what each is
 RUNS = {
     "ours_gs": "`plumecosim run` (Gauss-Seidel, the scenario's scheme)",
     "ours_jacobi": "`plumecosim run --set experiment.scheme=jacobi`",
-    "libcosim": "libcosim (libcosimpy 0.0.6) on the SSP archive",
-    "fmpy": "fmpy's `simulate_ssp` with the `parameter_set` export prints",
+    "libcosim": f"libcosim (libcosimpy {_version('libcosimpy')}) on the SSP archive",
+    "fmpy": f"fmpy {_version('fmpy')}'s `simulate_ssp` with the `parameter_set` export prints",
     "fmpy_defaults": "fmpy's `simulate_ssp` with stop and step but no `parameter_set`",
 }
 REFERENCES = ("ours_gs", "ours_jacobi", "libcosim")
@@ -140,6 +147,9 @@ def block(figures: dict[str, dict[str, tuple[float, float]]]) -> str:
         "  step. fmpy's own master then differs from ours: it starts every connection at 0 (it exchanges",
         "  nothing before the first step) and runs Jacobi; export's note quotes "
         f"{CASE1_FMPY_VS_JACOBI_M:g} m (the second column).",
+        "- Export also notes two things fmpy gets wrong when a system has them: a false Boolean parameter",
+        "  (fmpy sets it true) and a component name that begins another's (fmpy gives both components its",
+        "  parameters and fails).",
         "",
         "Written by `scripts/interop_table.py`; `tests/test_interop.py` fails when a figure here is more",
         f"than {NOISE_M} m from a new run.",

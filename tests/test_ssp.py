@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import tempfile
 import zipfile
 from pathlib import Path
 
@@ -261,3 +262,31 @@ def test_fmpy_applies_the_parameters_with_the_line_export_prints(tmp_path, lag, 
             f'{CASE1_FMPY_VS_JACOBI_M:g} m at the end; README, "Other masters on the export")'
         ]
     assert results[3.0]["b.y"][-1] == pytest.approx(1.5 * results[2.0]["b.y"][-1], rel=1e-12)
+
+
+def test_export_notes_a_component_name_fmpy_cannot_tell_from_another(tmp_path, lag, capsys, monkeypatch):
+    """fmpy's set_parameters takes every parameter whose name starts with the component's name: with
+    components 'a' and 'ab', 'ab.T' goes to 'a' as '.T' and fmpy fails; export says so beforehand."""
+    path = tmp_path / "prefix.toml"
+    path.write_text(
+        f"""
+connections = ["a.y -> ab.u"]
+[experiment]
+stop = 1.0
+step = 0.125
+scheme = "jacobi"
+[components.a]
+fmu = "{lag}"
+[components.ab]
+fmu = "{lag}"
+parameters = {{ T = 0.25 }}
+"""
+    )
+    out, err = export(capsys, str(path), "--ssp", str(tmp_path / "prefix.ssp"))
+    assert err[-1] == (
+        "plumecosim: note: fmpy matches parameters to components by name prefix: it gives ab.T to 'a' too "
+        "(as '.T') and fails with a KeyError; expected no component name that begins another's ('a', 'ab')"
+    )
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))  # fmpy leaves its unzipped FMUs when it fails
+    with pytest.raises(KeyError, match=r"'\.T'"):
+        exec(out[1].partition(": ")[2], {})

@@ -244,6 +244,20 @@ def fmpy_notes(system: System) -> list[str]:
             f"fmpy sets a Boolean parameter of a parameter set to true whatever its value (it compares the "
             f"text with 0.0): {', '.join(false)} = false runs as true in fmpy"
         )
+    clashes = [
+        (short, name)
+        for short in system.components
+        for name, spec in system.components.items()
+        if name != short and name.startswith(short) and spec.parameters
+    ]
+    for short, name in clashes:
+        pname = next(iter(system.components[name].parameters))
+        rest = f"{name}.{pname}"[len(short) + 1 :]
+        notes.append(
+            f"fmpy matches parameters to components by name prefix: it gives {name}.{pname} to '{short}' "
+            f"too (as '{rest}') and fails with a KeyError; expected no component name that begins "
+            f"another's ('{short}', '{name}')"
+        )
     return notes
 
 
