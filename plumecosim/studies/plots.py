@@ -1,11 +1,14 @@
 """Summary plots of a study (matplotlib, PNG): heat maps over two parameters, lines, scatters.
 
 A stability bound can be drawn over a heat map: either a callable ``bound(x) -> y`` (for
-example a sampled-loop stability bound ``k2_max(k1)``) or a sequence of (x, y) points.
+example a sampled-loop stability bound ``k2_max(k1)``) or a sequence of (x, y) points. Axes and
+titles name each quantity once and its unit once (:func:`axis_label`: ``controller.k2 [1/s]``,
+``mean distance to curve [m]``), the unit from the study file's ``units``.
 """
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
@@ -17,9 +20,44 @@ from plumecosim.mission.plots import pretty_unit  # noqa: E402
 Bound = Callable[[np.ndarray], np.ndarray] | Sequence[Sequence[float]]
 
 
+def quantity_name(name: str, units: str | None = None) -> str:
+    """A study quantity's name as a figure says it: a metric's snake_case name as words, without the
+    unit it ends in (its ``units`` say it once, beside); a parameter's ``comp.param`` as it is.
+
+    Examples
+    --------
+    >>> quantity_name("yaw_rate_oscillation_rad_s", "rad/s"), quantity_name("controller.k2", "1/s")
+    ('yaw rate oscillation', 'controller.k2')
+    """
+    if units:
+        spelled = re.sub(r"[^0-9A-Za-z]+", "_", units).strip("_").lower()  # "m2/(s.ppb2)" -> "m2_s_ppb2"
+        for ending in (spelled, spelled.replace("1_", "per_")):
+            if name.lower().endswith(f"_{ending}") and len(name) > len(ending) + 1:
+                name = name[: -len(ending) - 1]
+                break
+    return name if "." in name else name.replace("_", " ")
+
+
+def axis_label(name: str, units: str | None = None) -> str:
+    """An axis's label: the quantity's name once (:func:`quantity_name`) and its unit once.
+
+    Examples
+    --------
+    >>> axis_label("controller.k2", "1/s"), axis_label("mean_distance_to_curve_m", "m")
+    ('controller.k2 [1/s]', 'mean distance to curve [m]')
+    >>> axis_label("laps")
+    'laps'
+    """
+    quantity = quantity_name(name, units)
+    return f"{quantity} [{pretty_unit(units)}]" if units else quantity
+
+
 def _label(dataset, name: str) -> str:
-    units = dataset[name].attrs.get("units")
-    return f"{name} [{pretty_unit(units)}]" if units else name
+    return axis_label(name, dataset[name].attrs.get("units"))
+
+
+def _name(dataset, name: str) -> str:
+    return quantity_name(name, dataset[name].attrs.get("units"))
 
 
 def _file_name(text: str) -> str:
@@ -82,7 +120,7 @@ def plot_heatmap(dataset, metric: str, x: str, y: str, path: str | Path, bound: 
     ax.set_xlabel(_label(dataset, x))
     ax.set_ylabel(_label(dataset, y))
     ax.set_title(
-        f"{dataset.attrs.get('study', '')}: {metric}"
+        f"{dataset.attrs.get('study', '')}: {_name(dataset, metric)}"
         + (f" (mean over {', '.join(others)})" if others else "")
     )
     path = Path(path)
@@ -123,7 +161,7 @@ def plot_line(dataset, metric: str, x: str, path: str | Path, bound: Bound | Non
         ax.legend(loc="upper left", fontsize=8)
     ax.set_xlabel(_label(dataset, x))
     ax.set_ylabel(_label(dataset, metric))
-    ax.set_title(f"{dataset.attrs.get('study', '')}: {metric}")
+    ax.set_title(f"{dataset.attrs.get('study', '')}: {_name(dataset, metric)}")
     ax.grid(True, alpha=0.3)
     path = Path(path)
     fig.savefig(path, dpi=120)
@@ -151,7 +189,7 @@ def plot_scatter(
             ax.set_ylim(*_margin(dataset[y].values))
         ax.set_ylabel(_label(dataset, y))
     ax.set_xlabel(_label(dataset, x))
-    ax.set_title(f"{dataset.attrs.get('study', '')}: {metric} ({dataset.sizes['run']} runs)")
+    ax.set_title(f"{dataset.attrs.get('study', '')}: {_name(dataset, metric)} ({dataset.sizes['run']} runs)")
     ax.grid(True, alpha=0.3)
     path = Path(path)
     fig.savefig(path, dpi=120)
