@@ -328,8 +328,11 @@ def test_a_killed_run_leaves_readable_files(tmp_path, fmus):
         n = len(nc["time"])
         assert n >= 500 and n % 500 == 0  # whole flushes only
         assert_allclose(nc["time"][:], np.arange(n) * 0.001, atol=1e-9)
-        assert_allclose(nc["a_y"][:], csv["ay"][:n], atol=0)  # genfromtxt drops the dot from names
-    assert len(csv) >= n
+        # results.nc is written before results.csv (the most valuable first): the CSV's whole rows
+        # are the netCDF's records up to the block the kill came in
+        m = min(n, len(csv))
+        assert m >= 500 and len(csv) <= n + 500
+        assert_allclose(nc["a_y"][:m], csv["ay"][:m], atol=0)  # genfromtxt drops the dot from names
 
 
 def test_integers_and_booleans_are_exchanged_in_batches_by_type():
