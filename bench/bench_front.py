@@ -32,6 +32,7 @@ from bench_case1 import Timed
 
 from plumecosim.runtime.master import FixedStepMaster
 from plumecosim.runtime.ssp import write_ssp
+from plumecosim.runtime.system import apply_overrides
 from plumecosim.runtime.trial import load_with_overrides
 from plumecosim.toolchain.build import build_all
 
@@ -107,7 +108,8 @@ def main() -> None:
         lone = master_seconds(SCENARIO, repeats, None)
         recorded = master_seconds(SCENARIO, repeats, folder / "recorded")
         with_csv = master_seconds(SCENARIO, repeats, folder / "with_csv", csv=True)
-        ssp = write_ssp(system, folder / "case1.ssp")
+        # the archive carries the scheme (an annotation since e79a893): Jacobi, as libcosim runs it
+        ssp = write_ssp(apply_overrides(system, ["experiment.scheme=jacobi"]), folder / "case1.ssp")
         ours_ssp = master_seconds(ssp, repeats, None)  # records in memory, as libcosim's observer
         fmu_calls = fmu_call_seconds(ssp, repeats)
         theirs = libcosim_seconds(ssp, system.n_steps, system.step, repeats, pin=False)
