@@ -30,7 +30,8 @@ PYTHON = sys.executable
 
 
 def _args(study: Path, out: Path, **options) -> argparse.Namespace:
-    defaults = {"scheduler": None, "workers": 2, "retry_failed": False, "max_runs": None}
+    defaults = {"scheduler": None, "scheduler_file": None, "dashboard": False, "workers": 2}
+    defaults |= {"retry_failed": False, "max_runs": None}
     return argparse.Namespace(study=study, out=out, **(defaults | options))
 
 

@@ -14,17 +14,36 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``plumecosim sweep``."""
     parser.add_argument("study", type=Path, help="study file (TOML)")
     parser.add_argument("--out", type=Path, required=True, help="output folder (re-use it to resume)")
-    parser.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://10.0.0.1:8786")
-    parser.add_argument("--workers", type=int, help="worker processes of the local cluster (default: cores)")
+    add_cluster_arguments(parser)
     parser.add_argument("--retry-failed", action="store_true", help="run failed and timed-out runs again")
     parser.add_argument("--max-runs", type=int, help="execute at most this many runs in this session")
+
+
+def add_cluster_arguments(parser: argparse.ArgumentParser) -> None:
+    """Where the runs go, for ``sweep``, ``falsify`` and ``certify``: a local cluster (default), a
+    scheduler's address or the file it wrote, and the local cluster's dashboard."""
+    parser.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://10.0.0.1:8786")
+    parser.add_argument(
+        "--scheduler-file",
+        type=Path,
+        metavar="FILE",
+        help="the file an existing scheduler wrote (dask-jobqueue, dask-mpi, "
+        "dask scheduler --scheduler-file); instead of --scheduler",
+    )
+    parser.add_argument("--workers", type=int, help="worker processes of the local cluster (default: cores)")
+    parser.add_argument(
+        "--dashboard",
+        action="store_true",
+        help="start the local cluster's dashboard on a free port and print its link "
+        "(needs bokeh; an external scheduler's link is printed if it has one)",
+    )
 
 
 def main(args: argparse.Namespace) -> int:
     """``plumecosim sweep``: run the study, write the summary; 1 if any run failed. A bad study file or
     argument raises a :class:`~plumecosim.errors.PlumecosimError` naming it."""
     from plumecosim.runtime.outdir import claim
-    from plumecosim.studies.execution import run_study
+    from plumecosim.studies.execution import check_cluster_arguments, run_study
     from plumecosim.studies.study_file import load_study
     from plumecosim.studies.summary import write_summary
 
@@ -34,6 +53,7 @@ def main(args: argparse.Namespace) -> int:
         raise CommandError(f"--workers: expected a positive integer, got {args.workers}")
     if args.max_runs is not None and args.max_runs < 1:
         raise CommandError(f"--max-runs: expected a positive integer, got {args.max_runs}")
+    check_cluster_arguments(args.scheduler, args.scheduler_file, args.dashboard)
     with claim(args.out, clean=False):  # one session per study folder (it resumes the last one's)
         _check_folder_is_the_studys(study, args.out)
         try:
@@ -45,6 +65,8 @@ def main(args: argparse.Namespace) -> int:
                 retry_failed=args.retry_failed,
                 max_runs=args.max_runs,
                 progress=getattr(args, "verbosity", 0) >= 0,
+                scheduler_file=args.scheduler_file,
+                dashboard=args.dashboard,
             )
         except KeyboardInterrupt as stop:
             from plumecosim.studies.execution import read_manifest

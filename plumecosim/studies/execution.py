@@ -7,15 +7,17 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import math
 import os
 import shlex
 import shutil
 import signal
 import sys
 import threading
+import time
 import traceback
 import uuid
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -222,39 +224,246 @@ LOCAL_CLUSTER_CONFIG = {
 
 
 SCHEDULER_TIMEOUT = "10s"
-"""How long a study waits for the scheduler to answer before it says so."""
+"""How long a study waits for the scheduler to answer (or for its scheduler file to appear) before it
+says so."""
+
+
+def check_cluster_arguments(scheduler: str | None, scheduler_file: Path | None, dashboard: bool) -> None:
+    """The cluster options of ``sweep``, ``falsify`` and ``certify`` checked before anything runs:
+    ``--scheduler`` and ``--scheduler-file`` exclude each other; ``--dashboard`` on the local cluster
+    needs bokeh.
+
+    Raises
+    ------
+    CommandError
+        One line naming the options and what was expected.
+    """
+    if scheduler is not None and scheduler_file is not None:
+        raise CommandError(
+            f"--scheduler {scheduler} and --scheduler-file {scheduler_file}: both given; "
+            "expected one of them (the scheduler's address, or the file it wrote)"
+        )
+    if dashboard and scheduler is None and scheduler_file is None and (problem := _bokeh_problem()):
+        raise CommandError(
+            f'--dashboard: {problem}; expected it installed (pip install "{_bokeh_requirement()}") '
+            "or no --dashboard"
+        )
+
+
+def _bokeh_requirement() -> str:
+    from distributed.versions import BOKEH_REQUIREMENT
+
+    return str(BOKEH_REQUIREMENT)
+
+
+def _bokeh_problem() -> str:
+    """Why the local cluster cannot show its dashboard ("" if it can): Dask's dashboard needs bokeh."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    from distributed.versions import BOKEH_REQUIREMENT
+
+    try:
+        found = version("bokeh")
+    except PackageNotFoundError:
+        return "the dashboard needs bokeh, which is not installed"
+    if not BOKEH_REQUIREMENT.specifier.contains(found, prereleases=True):
+        return f"the dashboard needs {BOKEH_REQUIREMENT}, not bokeh {found}"
+    return ""
+
+
+def scheduler_address(scheduler_file: str | Path) -> str:
+    """The address in a scheduler file (the JSON a scheduler writes with ``--scheduler-file``, as
+    dask-jobqueue and dask-mpi start them), waiting up to :data:`SCHEDULER_TIMEOUT` for it to appear
+    (a batch job's scheduler writes it as it starts); ``distributed.Client(scheduler_file=...)``
+    would wait for ever for a missing file and fail on a cut one with an internal error.
+
+    Raises
+    ------
+    CommandError
+        One line: no such file (or folder), unreadable, or not a scheduler file.
+    """
+    import json
+
+    from dask.utils import parse_timedelta
+
+    path = Path(scheduler_file)
+    name = f"--scheduler-file {scheduler_file}"
+    if not path.parent.is_dir():
+        raise CommandError(
+            f"{name}: no such folder {path.parent}; expected the file a running scheduler wrote"
+        )
+    patience = parse_timedelta(SCHEDULER_TIMEOUT)
+    deadline = time.monotonic() + patience
+    while not path.exists():
+        if time.monotonic() > deadline:
+            raise CommandError(
+                f"{name}: no such file (waited {patience:g} s for a scheduler to write it); expected the "
+                "file a running scheduler wrote (dask scheduler --scheduler-file FILE)"
+            )
+        time.sleep(0.1)
+    problem = ""
+    for _ in range(5):  # a file being written: read it again a moment later, as Dask does
+        try:
+            with open(path, "rb") as file:
+                found = json.loads(file.read(1 << 20))  # a scheduler file is < 1 kB
+        except FileNotFoundError:
+            problem = "it went away as it was read"
+        except OSError as error:  # a folder, no permission
+            raise CommandError(f"{name}: cannot be read ({error}); expected a scheduler file") from None
+        except ValueError as error:  # not JSON, not UTF-8, or cut
+            problem = f"not JSON: {error}"
+        else:
+            address = found.get("address") if isinstance(found, dict) else None
+            if isinstance(address, str) and address:
+                return address
+            problem = 'no "address" in it'
+        time.sleep(0.1)
+    raise CommandError(
+        f"{name}: not a Dask scheduler file ({problem}); expected the JSON a scheduler writes with "
+        '--scheduler-file, with its "address"'
+    )
+
+
+def _dashboard_link(client: Any, cluster: Any, dashboard: bool) -> str:
+    """The link to the cluster's dashboard, "" if it has none. The local cluster has one when it was
+    started with ``dashboard``. A scheduler's HTTP server always runs (for /health), so an external
+    scheduler's page is asked for: it has a dashboard unless the page is missing (``--no-dashboard``)
+    or is Dask's 'needs bokeh' notice; a page not reachable from here is given as the scheduler
+    states it."""
+    import urllib.error
+    import urllib.request
+
+    if cluster is not None:
+        return cluster.dashboard_link if dashboard else ""
+    if not client.scheduler_info()["services"].get("dashboard"):
+        return ""
+    link = client.dashboard_link
+    direct = urllib.request.build_opener(urllib.request.ProxyHandler({}))
+    try:
+        with direct.open(link, timeout=2) as page:
+            if b"needs bokeh" in page.read(200):
+                return ""
+    except urllib.error.HTTPError:  # 404: the HTTP server runs without the dashboard
+        return ""
+    except (OSError, ValueError):  # not reachable from here: the scheduler's word
+        pass
+    return link
 
 
 @contextlib.contextmanager
-def dask_client(scheduler: str | None, workers: int | None, tasks: int) -> Iterator[Any]:
-    """A Dask client on ``scheduler`` or, by default, on a ``LocalCluster`` of ``workers``
-    single-threaded processes (default: the number of cores, at most ``tasks``) with
-    :data:`LOCAL_CLUSTER_CONFIG`; the warm processes of the workers are closed and the cluster shut
-    down on exit."""
+def dask_client(
+    scheduler: str | None,
+    workers: int | None,
+    tasks: int,
+    scheduler_file: str | Path | None = None,
+    dashboard: bool = False,
+    say: Callable[[str], None] | None = None,
+) -> Iterator[Any]:
+    """A Dask client on ``scheduler``, on the scheduler of ``scheduler_file`` or, by default, on a
+    ``LocalCluster`` of ``workers`` single-threaded processes (default: the number of cores, at most
+    ``tasks``) with :data:`LOCAL_CLUSTER_CONFIG`, and its dashboard (on a free port) if ``dashboard``;
+    the warm processes of the workers are closed and the cluster shut down on exit.
+
+    ``say`` is given one line with the dashboard's link as the client starts, when the cluster has a
+    dashboard (an external scheduler's, or the local one's with ``dashboard``).
+
+    Raises
+    ------
+    CommandError
+        If the scheduler does not answer within :data:`SCHEDULER_TIMEOUT`, or its file is missing or
+        not a scheduler file (:func:`scheduler_address`).
+    """
     import dask
     from distributed import Client, LocalCluster
 
     cluster = None
+    if scheduler_file is not None:
+        named = f"--scheduler-file {scheduler_file}"
+        scheduler = scheduler_address(scheduler_file)
+        named_at = f"{named}: the scheduler it names, at {scheduler}, does not answer"
+        expected = "expected the file of a running scheduler"
+    else:
+        named_at = f"--scheduler {scheduler}: no Dask scheduler answers there"
+        expected = "expected the address of a running scheduler, e.g. tcp://10.0.0.1:8786"
     if scheduler is None:
         n_workers = max(1, min(workers or os.cpu_count() or 1, tasks))
         with _workers_ignore_ctrl_c(), dask.config.set(LOCAL_CLUSTER_CONFIG):
             cluster = LocalCluster(
-                n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None
+                n_workers=n_workers,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=":0" if dashboard else None,
+                # without a dashboard the scheduler's HTTP server (/health) still runs: on a free port
+                # of this host, not on 8787 (a warning when another cluster holds it)
+                scheduler_kwargs=None if dashboard else {"dashboard_address": "127.0.0.1:0"},
             )
     try:
         client = Client(scheduler if cluster is None else cluster, timeout=SCHEDULER_TIMEOUT)
     except (OSError, ValueError) as error:  # nothing listens, or not an address
-        raise CommandError(
-            f"--scheduler {scheduler}: no Dask scheduler answers there ({error}); "
-            "expected the address of a running scheduler, e.g. tcp://10.0.0.1:8786"
-        ) from None
+        raise CommandError(f"{named_at} ({error}); {expected}") from None
     try:
+        if say is not None:
+            link = _dashboard_link(client, cluster, dashboard)
+            if link:
+                say(f"dask dashboard: {link}")
+            elif dashboard and cluster is None:
+                say(f"dask dashboard: the scheduler at {scheduler} has none")
         yield client
         client.run(close_warm_processes)
     finally:
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+class Eta:
+    """The time a session's remaining runs will take, from the runs it has finished: their mean wall
+    time per run over the parallelism actually observed (the sum of their wall times over the wall
+    time since the first of them started). Runs finished by an earlier session and results without
+    a wall time (a task that failed on its worker) are not counted."""
+
+    def __init__(self, clock: Callable[[], float] = time.monotonic):
+        self.clock = clock
+        self.first_start = math.inf  # on ``clock``
+        self.busy = 0.0  # s, the finished runs' wall times
+        self.count = 0
+
+    def finished(self, elapsed: float | None, now: float | None = None) -> None:
+        """A run ended ``now`` (default: the clock) after ``elapsed`` seconds of wall time."""
+        if elapsed is None or not math.isfinite(elapsed) or elapsed < 0:
+            return
+        now = self.clock() if now is None else now
+        self.first_start = min(self.first_start, now - elapsed)
+        self.busy += elapsed
+        self.count += 1
+
+    def seconds(self, remaining: int, now: float | None = None) -> float | None:
+        """Seconds until ``remaining`` more runs are done; None before the first finished run or
+        when none remains."""
+        if self.count == 0 or remaining <= 0:
+            return None
+        span = (self.clock() if now is None else now) - self.first_start
+        if self.busy <= 0 or span <= 0:
+            return 0.0
+        per_run = self.busy / self.count
+        parallelism = self.busy / span
+        return remaining * per_run / parallelism
+
+    def text(self, remaining: int, now: float | None = None, prefix: str = ", eta ") -> str:
+        """``", eta 40 s"`` (:func:`format_duration`), or "" when there is no estimate."""
+        seconds = self.seconds(remaining, now)
+        return "" if seconds is None else prefix + format_duration(seconds)
+
+
+def format_duration(seconds: float) -> str:
+    """A duration for a progress line: "< 1 s", "40 s", "12 min", "2.5 h"."""
+    if seconds < 1:
+        return "< 1 s"
+    if seconds < 99.5:
+        return f"{seconds:.0f} s"
+    if seconds < 99.5 * 60:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"
 
 
 def run_study(
@@ -265,6 +474,8 @@ def run_study(
     retry_failed: bool = False,
     max_runs: int | None = None,
     progress: bool = True,
+    scheduler_file: str | Path | None = None,
+    dashboard: bool = False,
 ) -> StudyOutcome:
     """Execute the study's unfinished runs on Dask and update the manifest as results come back.
 
@@ -277,6 +488,8 @@ def run_study(
     scheduler : str, optional
         Address of an existing Dask scheduler (``tcp://host:port``); by default a
         ``LocalCluster`` of ``workers`` single-threaded worker processes is started.
+    scheduler_file : str or Path, optional
+        The file an existing scheduler wrote (``--scheduler-file``), instead of ``scheduler``.
     workers : int, optional
         Worker processes of the local cluster (default: the number of cores).
     retry_failed : bool
@@ -284,7 +497,10 @@ def run_study(
     max_runs : int, optional
         Execute at most this many runs in this session (the rest stays pending).
     progress : bool
-        Print a progress line on stderr after each result.
+        Print a progress line on stderr after each result, with the time left (:class:`Eta`) once a
+        run of this session has finished, and the dashboard's link first if the cluster has one.
+    dashboard : bool
+        Start the local cluster's dashboard (its link is printed even without ``progress``).
 
     Returns
     -------
@@ -313,17 +529,29 @@ def run_study(
         if run.key not in remaining:
             shown["done" if status == "done" else "failed"] += 1
 
+    eta = Eta()
+
     def report() -> None:
         if progress:
-            print(
+            say(
                 f"study {study.name}: {shown['done']} done, {shown['failed']} failed, "
-                f"{len(remaining)} remaining (of {len(study.runs)} runs)",
-                file=sys.stderr,
-                flush=True,
+                f"{len(remaining)} remaining (of {len(study.runs)} runs)"
+                + eta.text(len(todo) - len(executed))
             )
 
     with contextlib.ExitStack() as stack:
-        client = stack.enter_context(dask_client(scheduler, workers, len(todo))) if todo else None
+        client = None
+        if todo:
+            client = stack.enter_context(
+                dask_client(
+                    scheduler,
+                    workers,
+                    len(todo),
+                    scheduler_file=scheduler_file,
+                    dashboard=dashboard,
+                    say=say if progress or dashboard else None,
+                )
+            )
         report()  # after the scheduler answered: a wrong address is the first line
         if client is not None:
             # the workers get the scenario and its files once each, and send each run's files back
@@ -346,7 +574,9 @@ def run_study(
                 entry = runs_entries[run.key]
                 entry["attempts"] = entry.get("attempts", 0) + 1
                 if future.status == "finished":
-                    result = write_run_folder(out_dir / "runs" / run.key, future.result())
+                    result = future.result()
+                    eta.finished(result.get("elapsed"))  # as it came back, before its files are written
+                    result = write_run_folder(out_dir / "runs" / run.key, result)
                     future.release()
                     entry.update(_entry_from_result(study, result))
                 else:
@@ -361,6 +591,11 @@ def run_study(
     for run in study.runs:
         tally[runs_entries[run.key]["status"]] += 1
     return StudyOutcome(tally["done"], tally["failed"], tally["timeout"], tally["pending"], executed)
+
+
+def say(line: str) -> None:
+    """A line for the console (progress, the dashboard's link): on stderr, flushed."""
+    print(line, file=sys.stderr, flush=True)
 
 
 if __name__ == "__main__":

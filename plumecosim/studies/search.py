@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from plumecosim.runtime import json_output
+from plumecosim.studies.execution import Eta
 from plumecosim.studies.space import Point, Space, write_scenario
 
 LOG = "evaluations.jsonl"
@@ -89,6 +90,7 @@ class Evaluator:
         self.started = time.perf_counter()
         self.busy = 0.0  # runner time of this session's runs, s
         self.count = 0
+        self.eta = Eta()  # the time left, from this session's runs
 
     def evaluate(self, points: list[Point], first_index: int) -> list[Evaluation]:
         """The worlds' evaluations (from the log where there, else run now), in order."""
@@ -121,7 +123,9 @@ class Evaluator:
             for future in as_completed(futures):
                 index, point = futures.pop(future)
                 if future.status == "finished":
-                    evaluation = _from_result(index, point, future.result())
+                    result = future.result()
+                    self.eta.finished(result.get("elapsed"))
+                    evaluation = _from_result(index, point, result)
                 else:
                     error = future.exception()
                     evaluation = Evaluation(index, point, "failed", -math.inf, {}, math.nan, f"{error}")
@@ -133,6 +137,12 @@ class Evaluator:
                 if math.isfinite(evaluation.runner_time):
                     self.busy += evaluation.runner_time
         return [results[first_index + i] for i in range(len(points))]
+
+    def eta_text(self, start: int, stop: int, prefix: str = ", eta ") -> str:
+        """The time left (:class:`~plumecosim.studies.execution.Eta`) for the worlds ``start`` to
+        ``stop - 1`` (those a previous session logged are not run again), or "" before the first
+        run of this session."""
+        return self.eta.text(sum(i not in self.logged for i in range(start, stop)), prefix=prefix)
 
     def efficiency(self, workers: int) -> float:
         """This session's runner time over wall time x workers."""
@@ -232,9 +242,13 @@ def falsify(
     workers: int | None = None,
     progress: Callable[[str], None] | None = None,
     requirement: str | None = None,
+    scheduler_file: str | Path | None = None,
+    dashboard: bool = False,
 ) -> dict[str, Any]:
     """Search ``space`` for the lowest robustness of its spec (or of one ``requirement`` of it)
-    within ``budget`` evaluations.
+    within ``budget`` evaluations. ``scheduler``, ``scheduler_file``, ``workers`` and ``dashboard``
+    say where the runs go (:func:`~plumecosim.studies.execution.dask_client`); ``progress`` is given
+    a line after each generation (with the time left) and the dashboard's link first.
 
     Writes ``evaluations.jsonl``, ``falsification.json`` (the best found, the counterexamples),
     ``counterexamples.csv``, ``robustness.png`` and every counterexample as a scenario file in
@@ -269,7 +283,9 @@ def falsify(
     evaluations: list[Evaluation] = []
     from plumecosim.studies.execution import dask_client
 
-    with dask_client(scheduler, workers, population) as client:
+    with dask_client(
+        scheduler, workers, population, scheduler_file, dashboard, _say(progress, dashboard)
+    ) as client:
         evaluator = Evaluator(space, out_dir, client, "falsify")
         while len(evaluations) < budget:
             asked = strategy.ask()
@@ -283,6 +299,7 @@ def falsify(
                 progress(
                     f"falsify {space.name}: {len(evaluations)}/{budget} evaluations, "
                     f"least robustness {_shown(objective(best))} (evaluation {best.index})"
+                    + evaluator.eta_text(len(evaluations), budget)
                 )
         efficiency = evaluator.efficiency(_workers_of(client))
     return _falsification_report(space, out_dir, evaluations, efficiency, objective, requirement)
@@ -385,12 +402,16 @@ def certify(
     workers: int | None = None,
     progress: Callable[[str], None] | None = None,
     early_stop: bool = True,
+    scheduler_file: str | Path | None = None,
+    dashboard: bool = False,
 ) -> dict[str, Any]:
     """Draw up to ``runs`` independent worlds of ``space`` and bound the probability that its spec
     holds; stop early once the lower bound reaches ``target`` or the upper bound falls below it.
 
     Writes ``evaluations.jsonl``, ``certificate.json`` and each failing world as a scenario file in
-    ``failures/``. A run that fails counts as a world where the spec does not hold.
+    ``failures/``. A run that fails counts as a world where the spec does not hold. The cluster
+    options and ``progress`` are those of :func:`falsify` (the time left is "at most" with
+    ``early_stop``: the bound may be decided sooner).
 
     Returns
     -------
@@ -406,7 +427,9 @@ def certify(
     decision = "undecided"
     from plumecosim.studies.execution import dask_client
 
-    with dask_client(scheduler, workers, runs) as client:
+    with dask_client(
+        scheduler, workers, runs, scheduler_file, dashboard, _say(progress, dashboard)
+    ) as client:
         n_workers = _workers_of(client)
         batch = batch or 8 * n_workers
         looks = math.ceil(runs / batch) if early_stop else 1
@@ -421,6 +444,7 @@ def certify(
                 progress(
                     f"certify {space.name}: {holds} of {len(evaluations)} hold; "
                     f"P(spec) in [{lower:.3f}, {upper:.3f}] at {confidence:g} (target {target:g})"
+                    + evaluator.eta_text(len(evaluations), runs, ", eta at most " if early_stop else ", eta ")
                 )
             if early_stop and (lower >= target or upper < target):
                 break
@@ -534,6 +558,11 @@ def _plot_robustness(path: Path, objectives: list[float], title: str) -> None:
     figure.tight_layout()
     figure.savefig(path, dpi=110)
     plt.close(figure)
+
+
+def _say(progress: Callable[[str], None] | None, dashboard: bool) -> Callable[[str], None] | None:
+    """Where the dashboard's link goes: to ``progress``, or to stderr when it was asked for."""
+    return progress or (print_progress if dashboard else None)
 
 
 def print_progress(line: str) -> None:

@@ -43,8 +43,24 @@ def _space_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="KEY=VALUE",
         help="a fixed override after the space's own, e.g. controller=robust; repeatable",
     )
-    parser.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://10.0.0.1:8786")
-    parser.add_argument("--workers", type=int, help="worker processes of the local cluster (default: cores)")
+    from plumecosim.studies.command import add_cluster_arguments
+
+    add_cluster_arguments(parser)
+
+
+def _cluster(args: argparse.Namespace) -> dict:
+    """The cluster options checked (:func:`~plumecosim.studies.execution.check_cluster_arguments`), as
+    keyword arguments of ``falsify`` and ``certify``."""
+    from plumecosim.studies.execution import check_cluster_arguments
+
+    _positive("--workers", args.workers)
+    check_cluster_arguments(args.scheduler, args.scheduler_file, args.dashboard)
+    return {
+        "scheduler": args.scheduler,
+        "scheduler_file": args.scheduler_file,
+        "workers": args.workers,
+        "dashboard": args.dashboard,
+    }
 
 
 def _positive(name: str, value: int | None) -> None:
@@ -84,7 +100,7 @@ def falsify_main(args: argparse.Namespace) -> int:
 
     _positive("--budget", args.budget)
     _positive("--population", args.population)
-    _positive("--workers", args.workers)
+    cluster = _cluster(args)
     space = load_space(args.space, args.set)
     with claim(args.out, clean=False), _resumable(args.out):
         report = falsify(
@@ -92,8 +108,7 @@ def falsify_main(args: argparse.Namespace) -> int:
             args.out,
             args.budget,
             population=args.population,
-            scheduler=args.scheduler,
-            workers=args.workers,
+            **cluster,
             progress=print_progress if args.verbosity >= 0 else None,
             requirement=args.requirement,
         )
@@ -133,10 +148,10 @@ def certify_main(args: argparse.Namespace) -> int:
 
     _positive("--runs", args.runs)
     _positive("--batch", args.batch)
-    _positive("--workers", args.workers)
     for name in ("confidence", "target"):
         if not 0.0 < getattr(args, name) < 1.0:
             raise CommandError(f"--{name}: expected a probability in (0, 1), got {getattr(args, name)}")
+    cluster = _cluster(args)
     space = load_space(args.space, args.set)
     with claim(args.out, clean=False), _resumable(args.out):
         report = certify(
@@ -146,8 +161,7 @@ def certify_main(args: argparse.Namespace) -> int:
             confidence=args.confidence,
             target=args.target,
             batch=args.batch,
-            scheduler=args.scheduler,
-            workers=args.workers,
+            **cluster,
             progress=print_progress if args.verbosity >= 0 else None,
             early_stop=not args.no_early_stop,
         )
