@@ -142,9 +142,15 @@ def test_case1_in_real_time_on_the_emulated_board_through_line_faults(fmus, tmp_
     )
     assert metrics["status"] == "ok", metrics["error"]
     assert metrics["realtime"]["steps"] == 1200
-    # it still tracks the curve; the board is read on the wall clock, so the readings (and the
-    # level error) follow the machine's load: 5.3 ppb RMS measured on a loaded 2-core machine
-    assert metrics["rms_mean_reading_error_ppb"] < 6.0 and metrics["mean_distance_to_curve_m"] < 2.0
+    # it still tracks the curve (the software sensor's bound, test_case_reaches_and_patrols_its_curve)
+    assert metrics["mean_distance_to_curve_m"] < 2.0
+    # the board is read on the wall clock, so how the loop does (the level error's absolute figure)
+    # follows the host's load: bench/bench_hil_faults.py measures it. The load does not move that
+    # the board reads the level its fluorometers see: the readings' RMS level error over the metrics
+    # window is the true centroid concentration's of the same run, within the 10-bit quantization
+    # and the silence's held value (the bound: the measured spread, issue 29 / git log)
+    ratio = metrics["rms_mean_reading_error_ppb"] / metrics["rms_true_centroid_error_ppb"]
+    assert 0.95 < ratio < 1.10, ratio
     with open_results(tmp_path / "results.nc") as results:
         assert results.sizes["time"] == 1201  # no record lost
         assert results["sensor_checksum_errors"].values[-1] > 0  # corrupted frames counted
