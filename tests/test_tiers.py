@@ -12,6 +12,7 @@ import os
 import re
 import shutil
 import subprocess
+import sys
 import tomllib
 from pathlib import Path
 
@@ -109,7 +110,7 @@ def test_make_hil_fails_when_the_tools_cannot_be_installed(tmp_path: Path) -> No
         {"dpkg-query": "exit 1", "apt-get": 'echo "E: no network" >&2; exit 100', "sudo": 'exec "$@"'},
     )
     done = subprocess.run(
-        [MAKE, "-o", ".venv/.installed", "hil"],
+        [MAKE, "-o", ".venv/.installed", "hil", f"BIN={Path(sys.executable).parent}"],
         cwd=REPO,
         capture_output=True,
         text=True,
@@ -129,7 +130,7 @@ def test_make_hil_fails_when_the_tools_are_not_found(tmp_path: Path) -> None:
     for tool in ("bash", "sh", "grep", "dpkg-query"):
         (no_avr / tool).symlink_to(shutil.which(tool, path=path))
     done = subprocess.run(
-        [MAKE, "-o", ".venv/.installed", "hil"],
+        [MAKE, "-o", ".venv/.installed", "hil", f"BIN={Path(sys.executable).parent}"],
         cwd=REPO,
         capture_output=True,
         text=True,
