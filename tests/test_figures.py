@@ -102,6 +102,27 @@ def test_every_figure_names_the_scenario_the_controller_law_and_the_seed(tmp_pat
     }
 
 
+def test_the_sensors_are_drawn_beside_the_map_unless_the_animation_is(tmp_path, drawn, monkeypatch) -> None:
+    monkeypatch.setattr(plots, "animate", lambda signals, field, c0, path, *rest: path)
+    field = _field()
+    signals = _signals(field)
+    names = {}
+    for animation in (False, True):
+        for part in ("map", "others", "all"):
+            paths = plots.draw_figures(tmp_path, signals, field, 50.0, 1.5, 20.0, 3.0, animation, part=part)
+            names[animation, part] = [path.name for path in paths]
+    assert names[False, "map"] == ["sensors.png", "trajectory.png"]
+    assert names[True, "map"] == ["trajectory.png", "trajectory.gif"]
+    assert names[True, "others"] == ["sensors.png", "actuation.png", "tracking.png", "gradient.png"]
+    for animation in (False, True):
+        both = names[animation, "map"] + names[animation, "others"]
+        assert sorted(both) == sorted(names[animation, "all"]) and len(set(both)) == len(both)
+    # no field: the sensors and the actuation, one a part
+    assert [
+        p.name for p in plots.draw_figures(tmp_path, signals, None, 50.0, 1.5, 20.0, 3.0, True, part="map")
+    ] == ["sensors.png"]
+
+
 def test_the_caption_names_every_seed_and_leaves_out_what_is_not_known() -> None:
     assert plots.run_caption("Case", {"sensor.fault_seed": 3, "plume.seed": 4.0, "sensor.seeds_used": 1}) == (
         "Case · seed: sensor.fault_seed 3, plume.seed 4"
@@ -127,7 +148,7 @@ def test_the_law_variants_and_modes_are_those_of_the_controller() -> None:
 def test_the_map_shows_the_current_the_source_and_the_path_coloured_by_time(tmp_path, drawn) -> None:
     field = _field()
     _draw(tmp_path, _signals(field), field, part="map")
-    (fig,) = drawn
+    (fig,) = [fig for fig in drawn if _map_panels(fig)]
     panels = _map_panels(fig)
     assert len(panels) == 4
     for ax, asked in zip(panels, np.linspace(0.0, T_END, 4), strict=True):
@@ -170,12 +191,13 @@ def test_the_current_comes_from_the_vessel_or_the_plume_parameters_else_is_left_
     }
     for these, parameters in cases.values():
         _draw(tmp_path, these, field, parameters=parameters, part="map")
-    found = [[a for a in _map_panels(fig)[-1].texts if a.get_gid() == "current"] for fig in drawn]
+    maps = [fig for fig in drawn if _map_panels(fig)]
+    found = [[a for a in _map_panels(fig)[-1].texts if a.get_gid() == "current"] for fig in maps]
     assert np.dot(np.subtract(found[0][0].xy, found[0][0].xyann), CURRENT) < 0  # the vessel's, reversed
     assert np.subtract(found[1][0].xy, found[1][0].xyann)[1] == pytest.approx(0)  # 0.3 m/s east
     assert [a.get_text() for a in found[2]] == ["no current"]
     assert found[3] == []
-    assert not any(line.get_gid() == "source" for line in _map_panels(drawn[3])[-1].lines)
+    assert not any(line.get_gid() == "source" for line in _map_panels(maps[3])[-1].lines)
 
 
 def test_the_sensors_figure_puts_each_reading_beside_the_true_concentration(tmp_path, drawn) -> None:

@@ -219,15 +219,15 @@ def plot_trajectory(
     cy = np.mean([np.asarray(signals[f"usv.sensor_y[{i}]"]) for i in range(1, 5)], axis=0)
     current = _current(signals, parameters)
     source = tuple(parameters.get(f"plume.source_{axis}") for axis in "xy")
-    vmax = float(np.percentile(field.c, 99.9)) or 1.0
+    frames = [_frame_at(field, t[0] + when) for when in times]
+    vmax = float(np.percentile(field.c[frames], 99.9)) or 1.0  # of the panels' frames: one scale for them
     window = left, right, bottom, top = _window(signals, field, c0)
     arrow = 0.12 * (right - left)
     norm = Normalize(0.0, max(float(t[-1] - t[0]), 1e-9))
     fig = Figure(figsize=(11.5, 10.8))  # fixed margins: a layout engine would cost more than the drawing
     axes = fig.subplots(2, 2, sharex=True, sharey=True)
     fig.subplots_adjust(left=0.06, right=0.8, bottom=0.11, top=0.93, wspace=0.08, hspace=0.12)
-    for ax, when in zip(axes.flat, times, strict=False):
-        frame = _frame_at(field, t[0] + when)
+    for ax, frame in zip(axes.flat, frames, strict=False):
         image = _draw_field(ax, field, frame, c0, vmax)
         upto = t <= field.time[frame] + 1e-9
         now = int(np.flatnonzero(upto)[-1])
@@ -247,7 +247,7 @@ def plot_trajectory(
         )  # fmt: skip
         if current is not None:
             _draw_current(ax, current[0][now], current[1][now], window)
-        ax.set_title(f"t = {field.time[frame] - t[0]:.0f} s")
+        ax.set_title(f"t = {field.time[frame] - t[0]:.0f} s", y=1.0)  # y: no search for room above
         ax.set_xlim(left, right)
         ax.set_ylim(bottom, top)
         ax.set_aspect("equal")
@@ -321,29 +321,36 @@ def _shade_transient(axes, t0: float, transient: float) -> None:
 def plot_sensors(signals: Mapping[str, np.ndarray], c0: float, path: Path, caption: str = "") -> Path:
     """Each fluorometer's reading (solid) beside the true concentration at it (dashed, same colour;
     ``sensor.c_true[i]``, else ``plume.c[i]``), their mean and the tracked level c0; below, each
-    reading − true: its calibration error and noise, apart from the gradient across the sensors."""
+    reading − true: its calibration error and noise, apart from the gradient across the sensors.
+    Each line is labelled (``sensor 2 true``); the legend says the colours and the styles once."""
     t = np.asarray(signals["time"])
     readings = [np.asarray(signals[f"sensor.c_meas[{i}]"]) for i in range(1, 5)]
     trues = [_signal(signals, f"sensor.c_true[{i}]", f"plume.c[{i}]") for i in range(1, 5)]
     known = all(true is not None for true in trues)
-    fig, top, *bottom = _panels(2, (3, 2), height=7.5) if known else _panels(1, height=4.5)
-    bottom = bottom[0] if known else None
+    fig, *axes = _panels(2, (3, 2), height=6.0) if known else _panels(1, height=4.5)
+    top = axes[0]
     colours = ("tab:blue", "tab:orange", "tab:green", "tab:red")
     for i, (reading, true, colour) in enumerate(zip(readings, trues, colours, strict=True), start=1):
         top.plot(t, reading, lw=0.9, color=colour, label=f"sensor {i} measured")
         if known:
             top.plot(t, true, lw=1.2, ls="--", color=colour, alpha=0.8, label=f"sensor {i} true")
-            bottom.plot(t, reading - true, lw=0.9, color=colour, label=f"sensor {i} measured − true")
+            axes[1].plot(t, reading - true, lw=0.9, color=colour, label=f"sensor {i} measured − true")
     top.plot(t, np.mean(readings, axis=0), color="k", lw=2, label="mean of four measured")
     top.axhline(c0, color="k", ls=":", lw=1.5, label=f"c0 = {c0:g} ppb")
     top.set_ylabel("concentration [ppb]")
-    axes = (top,)
+    handles = [Line2D([], [], color=colour, lw=2, label=f"sensor {i}") for i, colour in enumerate(colours, 1)]
+    handles.append(Line2D([], [], color="0.3", lw=0.9, label="measured"))
     if known:
-        bottom.axhline(0.0, color="k", lw=0.8)
-        bottom.set_ylabel("measured − true [ppb]")
-        axes = (top, bottom)
+        handles.append(Line2D([], [], color="0.3", lw=1.2, ls="--", label="true, at the sensor"))
+        axes[1].axhline(0.0, color="k", lw=0.8)
+        axes[1].set_ylabel("measured − true [ppb]")
+    handles += top.lines[-2:]  # the mean and c0
+    top.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=9, borderaxespad=0)
+    for ax in axes:
+        ax.grid(alpha=0.3)
     axes[-1].set_xlabel("time [s]")
-    return _save_panels(fig, axes, path, caption)
+    _title(fig, caption)
+    return _save(fig, path)
 
 
 def _plot_modes(ax, t: np.ndarray, mode: np.ndarray) -> None:
@@ -381,7 +388,7 @@ def plot_tracking(
     )
     mode = _signal(signals, "controller.mode")
     if mode is not None:
-        fig, top, middle, bottom = _panels(3, (3, 3, 2), height=8.5)
+        fig, top, middle, bottom = _panels(3, (3, 3, 2), height=7.8)
         axes = (top, middle, bottom)
     else:
         fig, top, middle = _panels(2)
@@ -512,12 +519,16 @@ def animate(
 
 #: every figure of a run by name; those after "actuation" need the plume field, "animation" is opt-in
 FIGURES = ("sensors", "actuation", "trajectory", "tracking", "gradient", "animation")
-#: the figures of each ``part`` of :func:`draw_figures` (two parts that take about as long to draw)
+#: the figures of each ``part`` of :func:`draw_figures` (two parts that take about as long to draw),
+#: but for :data:`EITHER_PART`
 PARTS = {
     "all": FIGURES,
     "map": ("trajectory", "animation"),
-    "others": ("sensors", "actuation", "tracking", "gradient"),
+    "others": ("actuation", "tracking", "gradient"),
 }
+#: drawn with the map, or with the others when the map's part has the animation (seconds long): the
+#: parts then end together (Case 1: the map 0.45 s, the sensors 0.2 s, the others 0.6 s)
+EITHER_PART = "sensors"
 
 
 def draw_figures(
@@ -534,8 +545,9 @@ def draw_figures(
     parameters: Mapping[str, float] | None = None,
     part: str = "all",
 ) -> list[Path]:
-    """Draw the figures of a run of ``part`` (:data:`PARTS`) into ``out_dir``: the map, the
-    tracking and gradient figures and the ``animation`` (if asked for) need the plume ``field``. The
+    """Draw the figures of a run of ``part`` (:data:`PARTS`, :data:`EITHER_PART`) into ``out_dir``:
+    the map, the tracking and gradient figures and the ``animation`` (if asked for) need the plume
+    ``field``. The
     map's panels are at ``times`` (s after the start; default four spanning the run). Every figure's
     title names the run (:func:`run_caption` of the scenario's ``title`` and the run's
     ``parameters``, ``"comp.param"``: value, which also place the dye source on the map); without
@@ -557,6 +569,8 @@ def draw_figures(
         "animation": lambda: animate(signals, field, c0, out_dir / "trajectory.gif", 5, caption, parameters),
     }
     only = PARTS[part]
+    if part == ("others" if animation and field is not None else "map"):
+        only = (EITHER_PART, *only)
     wanted = [n for n in FIGURES[:2] if n in only]
     if field is not None:
         wanted += [n for n in FIGURES[2:] if n in only and (n != "animation" or animation)]
