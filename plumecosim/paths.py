@@ -6,7 +6,8 @@ Every other module takes these paths from here. Two layouts are recognised:
   and ``hardware/`` beside the package, FMUs built into ``fmus/`` there;
 - an installed wheel: the same folders shipped as package data in ``plumecosim/_data/``, FMUs
   built on first use into the user's cache, ``<user cache>/plumecosim/<version>/fmus``
-  (platformdirs; ``XDG_CACHE_HOME`` moves it on Linux).
+  (platformdirs; ``XDG_CACHE_HOME`` moves it on Linux), the HIL firmware and emulator beside them
+  in ``.../hardware``.
 
 A system file's FMU path that points into the package's own ``fmus/`` folder (the scenarios'
 ``fmu = "../fmus/USV.fmu"``) means the built FMU in :data:`FMUS_DIR`: see :func:`fmu_path`.
@@ -40,6 +41,9 @@ def _user_cache() -> Path:
 
 
 FMUS_DIR = _PACKAGED_FMUS if IN_CHECKOUT else _user_cache()
+#: where the HIL firmware ELF and the emulator are built: their source folders' ``build/`` in a
+#: checkout, the user cache from a wheel (the package's folder may be read-only)
+HARDWARE_BUILD_DIR = None if IN_CHECKOUT else _user_cache().parent / "hardware"
 
 
 def fmu_path(path: Path) -> Path:

@@ -1,7 +1,9 @@
 """The package as a user gets it: the wheel built from this checkout, installed into a fresh virtual
 environment, runs Case 1 from a folder outside the repository with the checkout's metrics, makes,
 edits, runs and sweeps a project of one's own (`plumecosim new`), falsifies and certifies a bundled
-space on warm Dask workers, redraws a run's figures and exports the project to SSP.
+space on warm Dask workers, redraws a run's figures, exports the project to SSP, verifies Case 1,
+sweeps on an external Dask cluster found through its scheduler file, and runs Case 1 with the
+emulated HIL board built from the shipped sources.
 
 The fresh environment holds the wheel and what pip resolves from its declared dependencies, nothing
 else: pip installs them offline (``--no-index``) from the wheelhouse ``make wheelhouse`` fills (``make
@@ -19,6 +21,7 @@ from pathlib import Path
 import pytest
 
 from plumecosim import __version__
+from plumecosim.hil.emulator import toolchain_missing
 from plumecosim.mission.scenario import run_scenario
 from plumecosim.paths import DEFAULT_SCENARIO, MODELS_DIR
 from plumecosim.toolchain.build import model_dirs
@@ -105,6 +108,54 @@ def test_the_wheel_runs_case1_from_anywhere_with_the_checkouts_metrics(fmus, tmp
     assert "trajectory.png" in _run([plumecosim, "plot", "mine_run", "-q"], cwd=elsewhere, env=env).stdout
     _run([plumecosim, "export", scenario, "--ssp", "mine.ssp", "-q"], cwd=elsewhere, env=env)
     assert (elsewhere / "mine.ssp").stat().st_size > 0
+
+    # verify, and a sweep on an external cluster (a scheduler and a worker of the wheel's own Dask,
+    # found through their scheduler file), from the wheel
+    verify = subprocess.run(
+        [str(plumecosim), "verify", "paper_case1", "--out", "verify", "-q"],
+        cwd=elsewhere,
+        env=env,
+        capture_output=True,
+        text=True,
+    )
+    assert verify.returncode in (0, 1) and "vessel_loop" in verify.stdout, verify.stderr[-2000:]
+    assert json.loads((elsewhere / "verify" / "verify.json").read_text())["checks"]
+    scheduler_file = elsewhere / "scheduler.json"
+    dask = venv / "bin" / "dask"
+    cluster = [
+        subprocess.Popen(
+            [str(dask), *command, "--scheduler-file", str(scheduler_file)],
+            cwd=elsewhere,
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        for command in (
+            ["scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard"],
+            ["worker", "--nworkers", "1", "--nthreads", "1", "--no-dashboard"],
+        )
+    ]
+    try:
+        external = [plumecosim, "sweep", "mine/study.toml", "--out", "sweep_external", "-q"]
+        _run([*external, "--max-runs", "1", "--scheduler-file", scheduler_file], cwd=elsewhere, env=env)
+    finally:
+        for process in cluster:
+            process.terminate()
+            process.wait(30)
+    runs = json.loads((elsewhere / "sweep_external" / "manifest.json").read_text())["runs"].values()
+    assert [r["status"] for r in runs if r["status"] != "pending"] == ["done"]
+    # the HIL board from the wheel: the firmware and the emulator built from the shipped sources into
+    # the user cache (the wheel ships no binaries)
+    shipped = {
+        str(f.relative_to(site / "plumecosim" / "_data")) for f in site.glob("plumecosim/_data/hardware/**/*")
+    }
+    tracked = _run(["git", "ls-files", "hardware"], cwd=REPO).stdout.split()
+    assert {f for f in shipped if (site / "plumecosim" / "_data" / f).is_file()} == set(tracked)
+    if toolchain_missing() is None:  # make test has installed the AVR tools (HIL=off skips this)
+        hil = [plumecosim, "run", "paper_case1", "--set", "sensor=hil", "--set", "experiment.stop=2"]
+        _run([*hil, "--out", "hil", "-q"], cwd=elsewhere, env=env)
+        assert json.loads((elsewhere / "hil" / "metrics.json").read_text())["status"] == "ok"
+        assert (cache / "plumecosim" / __version__ / "hardware" / "pcflu_emu").is_file()
 
     checkout = run_scenario(DEFAULT_SCENARIO, tmp_path / "checkout")
     # the same sources, compiler and flags: the same numbers, to the last bit

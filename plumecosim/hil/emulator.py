@@ -27,10 +27,14 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from plumecosim.hil.protocol import CHANNELS
-from plumecosim.paths import HARDWARE_DIR
+from plumecosim.paths import HARDWARE_BUILD_DIR, HARDWARE_DIR
 
-FIRMWARE_ELF = HARDWARE_DIR / "firmware" / "build" / "pcflu.elf"
-EMULATOR_EXE = HARDWARE_DIR / "emulator" / "build" / "pcflu_emu"
+if HARDWARE_BUILD_DIR is None:  # a checkout: each source folder's build/
+    FIRMWARE_ELF = HARDWARE_DIR / "firmware" / "build" / "pcflu.elf"
+    EMULATOR_EXE = HARDWARE_DIR / "emulator" / "build" / "pcflu_emu"
+else:  # a wheel: both into the user cache (make's BUILD, passed on to the firmware's make)
+    FIRMWARE_ELF = HARDWARE_BUILD_DIR / "pcflu.elf"
+    EMULATOR_EXE = HARDWARE_BUILD_DIR / "pcflu_emu"
 SETUP_HINT = "install them with: bash scripts/setup_hil.sh"
 
 GainCallback = Callable[[tuple[int, int, int, int]], None]
@@ -63,8 +67,12 @@ def build() -> tuple[Path, Path]:
     reason = toolchain_missing()
     if reason:
         raise RuntimeError(reason)
+    build_dir = [] if HARDWARE_BUILD_DIR is None else [f"BUILD={HARDWARE_BUILD_DIR}"]
     result = subprocess.run(
-        ["make", "-s", "-C", str(HARDWARE_DIR / "emulator")], capture_output=True, text=True, check=False
+        ["make", "-s", "-C", str(HARDWARE_DIR / "emulator"), *build_dir],
+        capture_output=True,
+        text=True,
+        check=False,
     )
     if result.returncode != 0:
         raise RuntimeError(f"make -C hardware/emulator failed:\n{result.stdout}{result.stderr}")
