@@ -318,8 +318,10 @@ def test_the_title_of_a_scenario_with_a_base_is_its_own() -> None:
         '# base: a.toml\n[scenario]\ntitle = "Base"\n[experiment]\nstop = 1\n'
         '# b.toml\n[scenario]\ntitle = "Mine"\n'
     )
-    assert plots._scenario_title(text) == "Mine"
-    assert plots._scenario_title("[experiment]\nstop = 1\n") is None
+    from plumecosim.mission.scenario_file import recorded_settings
+
+    assert recorded_settings(text).get("title") == "Mine"
+    assert recorded_settings("[experiment]\nstop = 1\n").get("title") is None
 
 
 def _study(layout: str):
@@ -385,3 +387,18 @@ def test_a_metric_loses_only_the_unit_it_ends_in() -> None:
     assert axis_label("thruster_saturation_fraction", "1") == "thruster saturation fraction [1]"
     assert axis_label("sensor.noise_std", "ppb") == "sensor.noise_std [ppb]"
     assert axis_label("m", "m") == "m [m]"
+
+
+@pytest.mark.medium
+def test_the_figures_of_a_scenario_with_a_base_are_redrawn(tmp_path):
+    """Before: `plumecosim plot` of a run of paper_case2 (built on Case 1) failed reading the system
+    text it records, two TOML documents one after the other."""
+    from plumecosim.cli import main
+    from plumecosim.paths import SCENARIOS_DIR
+
+    out = tmp_path / "case2"
+    scenario = str(SCENARIOS_DIR / "paper_case2.toml")
+    assert main(["run", scenario, "--set", "experiment.stop=3", "--out", str(out), "-q"]) == 0
+    (out / "tracking.png").unlink()
+    assert main(["plot", str(out), "-q"]) == 0
+    assert (out / "tracking.png").stat().st_size > 0

@@ -168,7 +168,8 @@ def test_the_field_is_converted_as_it_grows_and_equals_the_whole_file_written_at
         for name in ("time", "x", "y", "c"):
             assert np.array_equal(a[name][:], b[name][:]), name
             assert a[name].ncattrs() == b[name].ncattrs(), name
-        assert np.array_equal(b["c"][2], field.c[2])
+        # the compact field (plume_field.FieldNetcdf): within its stated bound of the snapshots'
+        assert np.max(np.abs(b["c"][2].astype(np.float64) - field.c[2])) <= b["c"].error_bound_ppb
 
 
 def test_a_full_disk_under_plume_field_nc_removes_it_and_is_an_enospc_error(tmp_path, monkeypatch):

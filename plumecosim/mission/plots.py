@@ -24,6 +24,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 from plumecosim.mission.metrics import Field, distance_to_level_curve, gradient_comparison
+from plumecosim.mission.scenario_file import recorded_settings
 from plumecosim.physics.usv import BEAM, LENGTH
 
 DPI = 120
@@ -76,22 +77,7 @@ def run_label_from_results(path: Path) -> tuple[str | None, dict[str, float]]:
             if variable.dimensions or "fmi_name" not in variable.ncattrs():
                 continue
             parameters[variable.getncattr("fmi_name")] = float(variable[...])
-    return _scenario_title(text), parameters
-
-
-def _scenario_title(text: str) -> str | None:
-    """The ``[scenario] title`` of a system file's text, the last one given: the text of a scenario
-    with a ``base`` holds the base's file and its own, each with a ``[scenario]`` table."""
-    import tomllib
-
-    title = None
-    for table in re.split(r"^(?=\[)", text, flags=re.MULTILINE):
-        if table.startswith("[scenario]"):
-            try:
-                title = tomllib.loads(table)["scenario"].get("title", title)
-            except tomllib.TOMLDecodeError:
-                pass
-    return title
+    return recorded_settings(text).get("title"), parameters
 
 
 def _signal(signals: Mapping[str, np.ndarray], *names: str) -> np.ndarray | None:

@@ -34,6 +34,7 @@ from plumecosim.mission.metrics import (
     metrics_transient,
 )
 from plumecosim.mission.plume_field import FIELD_PRECISIONS, read_field, write_field_netcdf
+from plumecosim.mission.scenario_file import recorded_settings
 from plumecosim.mission.workers import (
     Worker,
     WorkerError,
@@ -61,13 +62,11 @@ OPTIONAL_OUTPUTS = ("csv", "field", "figures")
 
 def redraw_figures(run_dir: str | Path) -> list[Path]:
     """Draw every figure of a finished run again from its files (``results.nc``, ``plume_field.nc``)."""
-    import tomllib
-
     run_dir = Path(run_dir)
     signals = signals_from_netcdf(run_dir / "results.nc")
     with open_results(run_dir / "results.nc") as results:
         c0, v_d, n_max = (float(results[n]) for n in ("controller_c0", "controller_v_d", "usv_n_max"))
-        settings = tomllib.loads(results.attrs["system_file"]).get("scenario", {})
+        settings = recorded_settings(results.attrs["system_file"])
     field = None
     if (run_dir / FIELD_NETCDF).is_file():
         with open_results(run_dir / FIELD_NETCDF) as dataset:

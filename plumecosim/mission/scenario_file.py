@@ -4,6 +4,7 @@ its run go. Imports nothing but the standard library, so that the command can st
 
 from __future__ import annotations
 
+import re
 from datetime import datetime
 from pathlib import Path
 
@@ -21,3 +22,32 @@ def is_scenario(path: str | Path) -> bool:
         return "scenario" in tomllib.loads(Path(path).read_text())
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
         return False  # load_system reports what is wrong with the file
+
+
+def recorded_settings(system_text: str) -> dict:
+    r"""The ``[scenario]`` table of a run's recorded ``system_file`` text. A scenario built on a base
+    file (``base = ...``) records the base's text and its own one after the other, each after a
+    ``# base: PATH`` / ``# PATH`` line (:mod:`plumecosim.runtime.system`), which is not one TOML
+    document: each part is read and their ``[scenario]`` tables merged, the later part's keys first.
+
+    Examples
+    --------
+    >>> text = '# base: a.toml\n[scenario]\ntitle = "A"\nx = 1\n# b.toml\n[scenario]\ntitle = "B"\n'
+    >>> recorded_settings(text)
+    {'title': 'B', 'x': 1}
+    """
+    import tomllib
+
+    if not system_text:
+        return {}
+    try:
+        return tomllib.loads(system_text).get("scenario", {})
+    except tomllib.TOMLDecodeError:
+        pass
+    settings: dict = {}
+    for part in re.split(r"^# (?:base: )?\S+\.toml$", system_text, flags=re.MULTILINE):
+        try:
+            settings.update(tomllib.loads(part).get("scenario", {}))
+        except tomllib.TOMLDecodeError:
+            continue
+    return settings

@@ -48,6 +48,7 @@ from typing import Any
 
 import numpy as np
 
+from plumecosim.mission.scenario_file import recorded_settings
 from plumecosim.schema import ConfigError, Field, check_table, did_you_mean, line_of, parse_toml, read_toml
 
 WHAT = "a spec file ([spec], [signals], [[requirement]] with STL formulas)"
@@ -543,31 +544,9 @@ def evaluate_run_folder(spec: Spec, run_dir: str | Path) -> dict[str, Any]:
             else:
                 parameters.update({f"{variable.fmi_name}[{i + 1}]": float(v) for i, v in enumerate(values)})
         system_text = getattr(nc, "system_file", "")
-    settings = _scenario_settings(system_text)
+    settings = recorded_settings(system_text)
     time = signals.pop("time")
     return evaluate_spec(spec, time, signals, parameters, float(settings.get("transient", 0.0)))
-
-
-def _scenario_settings(system_text: str) -> dict[str, Any]:
-    """The ``[scenario]`` table of a run's ``system_file`` text. A scenario built on a base file
-    (``base = ...``) records the base's text and its own one after the other, each after a
-    ``# base: PATH`` / ``# PATH`` line (:mod:`plumecosim.runtime.system`), which is not one TOML
-    document: each part is read and their ``[scenario]`` tables merged, the later part's keys first."""
-    import tomllib
-
-    if not system_text:
-        return {}
-    try:
-        return tomllib.loads(system_text).get("scenario", {})
-    except tomllib.TOMLDecodeError:
-        pass
-    settings: dict[str, Any] = {}
-    for part in re.split(r"^# (?:base: )?\S+\.toml$", system_text, flags=re.MULTILINE):
-        try:
-            settings.update(tomllib.loads(part).get("scenario", {}))
-        except tomllib.TOMLDecodeError:
-            continue
-    return settings
 
 
 def format_evaluation(spec: Spec, evaluation: dict[str, Any]) -> str:
