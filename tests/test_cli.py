@@ -267,3 +267,25 @@ def test_a_transient_longer_than_half_the_run_is_a_note(tmp_path, capsys):
     assert main(["run", "--out", str(tmp_path / "full"), "-q", "--set", "experiment.stop=40"]) == 0
     assert "note:" not in capsys.readouterr().err
     assert "notes" not in json.loads((tmp_path / "full" / "metrics.json").read_text())
+
+
+@pytest.mark.parametrize(
+    "override, suggestion",
+    [
+        ("controllr.k2=1", "unknown component 'controllr'; did you mean 'controller'? expected experiment"),
+        ("controller=robst", "unknown variant 'robst' of component 'controller'; did you mean 'robust'?"),
+        ("experiment.stpo=3", "experiment.stpo: unknown key; did you mean 'stop'? expected start, stop"),
+        ("scenario.transint=3", "scenario.transint: unknown key; did you mean 'transient'? expected one of"),
+    ],
+)
+def test_a_misspelt_component_variant_or_key_gets_the_nearest_name(capsys, override, suggestion):
+    """Issue 30, item 5: "did you mean" on every name; these listed the names without one."""
+    assert main(["validate", "paper_case1", "--set", override]) == 2
+    err = capsys.readouterr().err.strip()
+    assert suggestion in err and len(err.splitlines()) == 1
+
+
+def test_a_misspelt_table_of_a_system_file_gets_the_nearest_name(tmp_path, capsys):
+    (tmp_path / "bad.toml").write_text("[experimnt]\nstop = 1\n")
+    assert main(["validate", str(tmp_path / "bad.toml")]) == 2
+    assert "experimnt: unknown key; did you mean 'experiment'? expected one of" in capsys.readouterr().err

@@ -50,6 +50,7 @@ from plumecosim.runtime.realtime import realtime_observer
 from plumecosim.runtime.results import RunResult, open_results, signals_from_netcdf
 from plumecosim.runtime.seeds import apply_seed
 from plumecosim.runtime.system import System, SystemFileError, apply_overrides, load_system, with_events
+from plumecosim.schema import did_you_mean
 
 MISSION_COMPONENTS = ("usv", "plume", "sensor", "controller")
 """The components a ``[scenario]`` file (a mission) must have, by name."""
@@ -213,7 +214,10 @@ def check_settings(path: Path, settings: dict) -> None:
         raise SystemFileError(f"{path}: scenario: missing table; expected [scenario] with transient = ...")
     for key, value in settings.items():
         if key not in _SETTINGS:
-            raise SystemFileError(f"{path}: scenario.{key}: unknown key; expected one of {sorted(_SETTINGS)}")
+            raise SystemFileError(
+                f"{path}: scenario.{key}: unknown key; {did_you_mean(key, _SETTINGS)}"
+                f"expected one of {sorted(_SETTINGS)}"
+            )
         valid, expected = _SETTINGS[key]
         if not valid(value):
             raise SystemFileError(f"{path}: scenario.{key}: {value!r} is not allowed; expected {expected}")

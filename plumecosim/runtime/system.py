@@ -337,13 +337,20 @@ def load_system(path: str | Path) -> System:
 def _build(path: Path, text: str, data: dict[str, Any]) -> System:
     for key in data:
         if key not in _TOP_KEYS:
-            raise _fail(path, key, f"unknown key; expected one of {sorted(_TOP_KEYS)}")
+            raise _fail(
+                path, key, f"unknown key; {did_you_mean(key, _TOP_KEYS)}expected one of {sorted(_TOP_KEYS)}"
+            )
     exp = data.get("experiment")
     if not isinstance(exp, dict):
         raise _fail(path, "experiment", "missing table; expected [experiment] with start, stop, step")
     for key in exp:
         if key not in ("start", "stop", "step", "scheme", "order"):
-            raise _fail(path, f"experiment.{key}", "unknown key; expected start, stop, step, scheme, order")
+            known = ("start", "stop", "step", "scheme", "order")
+            raise _fail(
+                path,
+                f"experiment.{key}",
+                f"unknown key; {did_you_mean(key, known)}expected {', '.join(known)}",
+            )
     start = _number(path, "experiment.start", exp.get("start", 0.0))
     if "stop" not in exp or "step" not in exp:
         raise _fail(path, "experiment", "stop and step are required; expected e.g. stop = 10.0, step = 0.01")
@@ -366,7 +373,11 @@ def _build(path: Path, text: str, data: dict[str, Any]) -> System:
             raise _fail(path, key, "expected a table with fmu or python")
         for k in table:
             if k not in COMPONENT_KEYS:
-                raise _fail(path, f"{key}.{k}", f"unknown key; expected {', '.join(COMPONENT_KEYS)}")
+                raise _fail(
+                    path,
+                    f"{key}.{k}",
+                    f"unknown key; {did_you_mean(k, COMPONENT_KEYS)}expected {', '.join(COMPONENT_KEYS)}",
+                )
         if ("fmu" in table) == ("python" in table):
             raise _fail(path, key, 'expected exactly one of fmu = "path.fmu" or python = "module:Class"')
         for kind, example in (("fmu", '"../fmus/Plume.fmu"'), ("python", '"module:Class"')):
@@ -444,8 +455,9 @@ def _build(path: Path, text: str, data: dict[str, Any]) -> System:
     record = data.get("record", {})
     for k in record:
         if k not in ("signals", "decimation", "interval", "flush_every"):
+            known = ("signals", "decimation", "interval", "flush_every")
             raise _fail(
-                path, f"record.{k}", "unknown key; expected signals, decimation, interval, flush_every"
+                path, f"record.{k}", f"unknown key; {did_you_mean(k, known)}expected {', '.join(known)}"
             )
     signals = record.get("signals", [f"{c}.*" for c in components])
     if not isinstance(signals, list) or not all(isinstance(s, str) for s in signals):
@@ -613,7 +625,10 @@ def _connections(
                 raise _fail(path, key, f"'{item}': '{part.strip()}' is malformed; expected comp.variable")
             if comp not in variables:
                 raise _fail(
-                    path, key, f"'{item}': unknown component '{comp}'; expected one of {sorted(variables)}"
+                    path,
+                    key,
+                    f"'{item}': unknown component '{comp}'; {did_you_mean(comp, variables)}"
+                    f"expected one of {sorted(variables)}",
                 )
             if var not in variables[comp]:
                 raise _fail(path, key, f"'{item}': component '{comp}' has no variable '{var}'")
@@ -775,7 +790,7 @@ def apply_overrides(system: System, overrides: list[str]) -> System:
             if choice not in options:
                 raise SystemFileError(
                     f"{system.path}: {where}: unknown variant '{choice}' of component '{key}'; "
-                    f"expected one of {sorted(options)}"
+                    f"{did_you_mean(choice, options)}expected one of {sorted(options)}"
                 )
             data["components"][key] = dict(options[choice])
             continue
@@ -813,7 +828,8 @@ def apply_overrides(system: System, overrides: list[str]) -> System:
             data["components"][head].setdefault("parameters", {})[tail] = value
         else:
             raise SystemFileError(
-                f"{system.path}: {where}: unknown component '{head}'; expected experiment or "
+                f"{system.path}: {where}: unknown component '{head}'; "
+                f"{did_you_mean(head, [*system.components, 'experiment'])}expected experiment or "
                 f"one of {sorted(system.components)}"
             )
     notes = list(system.notes)
