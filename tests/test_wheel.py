@@ -16,12 +16,12 @@ import os
 import shutil
 import subprocess
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
 
 from plumecosim import __version__
-from plumecosim.hil.emulator import toolchain_missing
 from plumecosim.mission.scenario import run_scenario
 from plumecosim.paths import DEFAULT_SCENARIO, MODELS_DIR
 from plumecosim.toolchain.build import model_dirs
@@ -38,8 +38,22 @@ def _run(command: list, **kwargs) -> subprocess.CompletedProcess:
     return done
 
 
-@pytest.mark.slow
-def test_the_wheel_runs_case1_from_anywhere_with_the_checkouts_metrics(fmus, tmp_path) -> None:
+@dataclass
+class Installed:
+    """The wheel installed into a fresh venv (:func:`installed`): its ``plumecosim``, the environment
+    its commands run in, their folder outside the repository and the user cache."""
+
+    venv: Path
+    site: Path
+    plumecosim: Path
+    env: dict
+    elsewhere: Path
+    cache: Path
+
+
+@pytest.fixture(scope="module")
+def installed(fmus, tmp_path_factory) -> Installed:
+    tmp_path = tmp_path_factory.mktemp("wheel")
     dist, venv, cache, elsewhere = (tmp_path / name for name in ("dist", "venv", "cache", "elsewhere"))
     _run([sys.executable, "-m", "pip", "wheel", REPO, "--no-deps", "--no-build-isolation", "-q", "-w", dist])
     (wheel,) = dist.glob(f"plumecosim-{__version__}-*.whl")
@@ -68,6 +82,14 @@ def test_the_wheel_runs_case1_from_anywhere_with_the_checkouts_metrics(fmus, tmp
     }
     env["XDG_CACHE_HOME"] = str(cache)  # the user cache the FMUs are built into
     plumecosim = venv / "bin" / "plumecosim"
+    yield Installed(venv, site, plumecosim, env, elsewhere, cache)
+    shutil.rmtree(venv)  # the whole stack: pytest keeps the last three sessions' tmp_path
+
+
+@pytest.mark.slow
+def test_the_wheel_runs_case1_from_anywhere_with_the_checkouts_metrics(installed, tmp_path) -> None:
+    venv, site, plumecosim = installed.venv, installed.site, installed.plumecosim
+    env, elsewhere, cache = installed.env, installed.elsewhere, installed.cache
 
     assert _run([plumecosim, "--version"], cwd=elsewhere, env=env).stdout == f"plumecosim {__version__}\n"
     assert _run(
@@ -80,8 +102,8 @@ def test_the_wheel_runs_case1_from_anywhere_with_the_checkouts_metrics(fmus, tmp
     assert built == sorted(f"{load_model_table(d / 'model.toml').name}.fmu" for d in model_dirs(MODELS_DIR))
     assert len(list(fmus_cache.glob("stepper-*.so"))) == 1  # the master's C step, compiled on first use
     assert "no problems found" in _run([plumecosim, "validate"], cwd=elsewhere, env=env).stdout
-    installed = json.loads((elsewhere / "case1" / "metrics.json").read_text())
-    assert "site-packages" in installed["scenario"]  # the packaged scenario, not this checkout's
+    from_wheel = json.loads((elsewhere / "case1" / "metrics.json").read_text())
+    assert "site-packages" in from_wheel["scenario"]  # the packaged scenario, not this checkout's
 
     # a project of one's own, edited, run and swept; bundled files by name; the studies and searches
     # ship the FMUs built into the user cache
@@ -144,21 +166,28 @@ def test_the_wheel_runs_case1_from_anywhere_with_the_checkouts_metrics(fmus, tmp
             process.wait(30)
     runs = json.loads((elsewhere / "sweep_external" / "manifest.json").read_text())["runs"].values()
     assert [r["status"] for r in runs if r["status"] != "pending"] == ["done"]
-    # the HIL board from the wheel: the firmware and the emulator built from the shipped sources into
-    # the user cache (the wheel ships no binaries)
+    # the wheel ships the hardware's tracked sources, no binaries
     shipped = {
         str(f.relative_to(site / "plumecosim" / "_data")) for f in site.glob("plumecosim/_data/hardware/**/*")
     }
     tracked = _run(["git", "ls-files", "hardware"], cwd=REPO).stdout.split()
     assert {f for f in shipped if (site / "plumecosim" / "_data" / f).is_file()} == set(tracked)
-    if toolchain_missing() is None:  # make test has installed the AVR tools (HIL=off skips this)
-        hil = [plumecosim, "run", "paper_case1", "--set", "sensor=hil", "--set", "experiment.stop=2"]
-        _run([*hil, "--out", "hil", "-q"], cwd=elsewhere, env=env)
-        assert json.loads((elsewhere / "hil" / "metrics.json").read_text())["status"] == "ok"
-        assert (cache / "plumecosim" / __version__ / "hardware" / "pcflu_emu").is_file()
 
     checkout = run_scenario(DEFAULT_SCENARIO, tmp_path / "checkout")
     # the same sources, compiler and flags: the same numbers, to the last bit
     same = {k: v for k, v in checkout.items() if k not in (*TIMING, "scenario")}
-    assert {k: installed[k] for k in same} == same
-    shutil.rmtree(venv)  # the whole stack: pytest keeps the last three sessions' tmp_path
+    assert {k: from_wheel[k] for k in same} == same
+
+
+@pytest.mark.slow
+@pytest.mark.hil
+def test_the_wheel_runs_case1_with_the_emulated_board_built_from_its_sources(installed) -> None:
+    """The HIL board from the wheel: the firmware and the emulator built from the shipped sources into
+    the user cache (the wheel ships no binaries)."""
+    from plumecosim.hil.emulator import toolchain_missing
+
+    assert toolchain_missing() is None, toolchain_missing()  # make test installs it (HIL=off: not run)
+    hil = [installed.plumecosim, "run", "paper_case1", "--set", "sensor=hil", "--set", "experiment.stop=2"]
+    _run([*hil, "--out", "hil", "-q"], cwd=installed.elsewhere, env=installed.env)
+    assert json.loads((installed.elsewhere / "hil" / "metrics.json").read_text())["status"] == "ok"
+    assert (installed.cache / "plumecosim" / __version__ / "hardware" / "pcflu_emu").is_file()
