@@ -105,6 +105,19 @@ def test_scheduler_and_scheduler_file_together_are_one_line(capsys, tmp_path, co
     assert not (tmp_path / "o").exists()  # refused before anything ran
 
 
+@pytest.mark.parametrize("command", ["sweep", "falsify", "certify"])
+def test_workers_with_an_external_scheduler_is_one_line(capsys, tmp_path, command) -> None:
+    """Before: --workers was ignored without a word when the cluster was an external one."""
+    target = _study(tmp_path) if command == "sweep" else SPACE
+    argv = [command, str(target), "--out", str(tmp_path / "o"), "--scheduler", "tcp://127.0.0.1:9"]
+    err = _one_line_error(capsys, [*argv, "--workers", "3"])
+    assert err == (
+        "plumecosim: error: --workers 3 and --scheduler tcp://127.0.0.1:9: an external cluster has its "
+        "own workers; expected --workers only for the local cluster"
+    )
+    assert not (tmp_path / "o").exists()
+
+
 def test_a_missing_scheduler_file_is_one_line_after_waiting_for_it(capsys, tmp_path, monkeypatch) -> None:
     monkeypatch.setattr(execution, "SCHEDULER_TIMEOUT", "0.3s")
     argv = ["sweep", str(_study(tmp_path)), "--out", str(tmp_path / "o"), "--scheduler-file"]

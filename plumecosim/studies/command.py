@@ -53,7 +53,7 @@ def main(args: argparse.Namespace) -> int:
         raise CommandError(f"--workers: expected a positive integer, got {args.workers}")
     if args.max_runs is not None and args.max_runs < 1:
         raise CommandError(f"--max-runs: expected a positive integer, got {args.max_runs}")
-    check_cluster_arguments(args.scheduler, args.scheduler_file, args.dashboard)
+    check_cluster_arguments(args.scheduler, args.scheduler_file, args.dashboard, args.workers)
     with claim(args.out, clean=False):  # one session per study folder (it resumes the last one's)
         _check_folder_is_the_studys(study, args.out)
         try:

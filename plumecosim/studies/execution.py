@@ -228,10 +228,12 @@ SCHEDULER_TIMEOUT = "10s"
 says so."""
 
 
-def check_cluster_arguments(scheduler: str | None, scheduler_file: Path | None, dashboard: bool) -> None:
+def check_cluster_arguments(
+    scheduler: str | None, scheduler_file: Path | None, dashboard: bool, workers: int | None = None
+) -> None:
     """The cluster options of ``sweep``, ``falsify`` and ``certify`` checked before anything runs:
-    ``--scheduler`` and ``--scheduler-file`` exclude each other; ``--dashboard`` on the local cluster
-    needs bokeh.
+    ``--scheduler`` and ``--scheduler-file`` exclude each other, and ``--workers`` (the local
+    cluster's) either; ``--dashboard`` on the local cluster needs bokeh.
 
     Raises
     ------
@@ -242,6 +244,13 @@ def check_cluster_arguments(scheduler: str | None, scheduler_file: Path | None, 
         raise CommandError(
             f"--scheduler {scheduler} and --scheduler-file {scheduler_file}: both given; "
             "expected one of them (the scheduler's address, or the file it wrote)"
+        )
+    external = scheduler if scheduler is not None else scheduler_file
+    if workers is not None and external is not None:
+        option = "--scheduler" if scheduler is not None else "--scheduler-file"
+        raise CommandError(
+            f"--workers {workers} and {option} {external}: an external cluster has its own workers; "
+            "expected --workers only for the local cluster"
         )
     if dashboard and scheduler is None and scheduler_file is None and (problem := _bokeh_problem()):
         raise CommandError(

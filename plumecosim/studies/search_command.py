@@ -54,7 +54,7 @@ def _cluster(args: argparse.Namespace) -> dict:
     from plumecosim.studies.execution import check_cluster_arguments
 
     _positive("--workers", args.workers)
-    check_cluster_arguments(args.scheduler, args.scheduler_file, args.dashboard)
+    check_cluster_arguments(args.scheduler, args.scheduler_file, args.dashboard, args.workers)
     return {
         "scheduler": args.scheduler,
         "scheduler_file": args.scheduler_file,
