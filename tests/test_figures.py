@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import re
 import tomllib
+import types
 
 import numpy as np
 import pytest
@@ -402,3 +403,20 @@ def test_the_figures_of_a_scenario_with_a_base_are_redrawn(tmp_path):
     (out / "tracking.png").unlink()
     assert main(["plot", str(out), "-q"]) == 0
     assert (out / "tracking.png").stat().st_size > 0
+
+
+def test_the_gradient_figure_of_a_run_without_an_estimate_warns_nothing(tmp_path, monkeypatch):
+    """A run stopped at 0.95 s (the fresh clone's CI, SIGTERM in the loop): every direction error is
+    NaN after the transient, and numpy's All-NaN warning reached stderr, a second line."""
+    import warnings
+
+    from plumecosim.mission import plots
+
+    t = np.linspace(0.0, 1.0, 5)
+    nan = np.full_like(t, np.nan)
+    field = types.SimpleNamespace()
+    monkeypatch.setattr(plots, "gradient_comparison", lambda signals, field: (t, nan, nan))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        plots.plot_gradient({"time": t}, field, 0.5, tmp_path / "gradient.png")
+    assert (tmp_path / "gradient.png").stat().st_size > 0

@@ -405,7 +405,7 @@ def plot_gradient(
     top.plot(times, error, "o-", ms=3, color="tab:purple", label="direction error, estimated − true")
     top.axhline(0.0, color="k", lw=0.8)
     top.set_ylabel("direction error [°]")
-    if after.any():
+    if np.isfinite(error[after]).any():  # none in a run stopped before the gradient was estimated
         median = float(np.nanmedian(np.abs(error[after])))
         top.axhline(
             median, color="tab:purple", ls=":", label=f"median |error| after transient: {median:.1f}°"
