@@ -23,10 +23,9 @@ keys = st.text(string.ascii_letters + "_.", min_size=1, max_size=12)
 values = st.one_of(st.sampled_from(VALUES), st.text(max_size=12).map(repr), st.floats().map(repr))
 
 
-@st.composite
-def mutated_case1(draw) -> str:
-    """Case 1 with a few lines deleted, duplicated, given another value, or inserted."""
-    lines = list(CASE1)
+def _mutate(draw, lines: list[str]) -> str:
+    """``lines`` with a few deleted, duplicated, given another value, inserted or garbled."""
+    lines = list(lines)
     for _ in range(draw(st.integers(1, 4))):
         k = draw(st.integers(0, len(lines) - 1))
         operation = draw(st.sampled_from(["delete", "duplicate", "value", "insert", "garble"]))
@@ -41,6 +40,12 @@ def mutated_case1(draw) -> str:
         elif operation == "garble":
             lines[k] = draw(st.text(max_size=30))
     return "\n".join(lines) + "\n"
+
+
+@st.composite
+def mutated_case1(draw) -> str:
+    """Case 1 with a few lines deleted, duplicated, given another value, or inserted."""
+    return _mutate(draw, CASE1)
 
 
 @pytest.fixture(scope="module")
@@ -163,23 +168,8 @@ def command_files_dir(tmp_path_factory):
 
 @st.composite
 def mutated_file(draw, kind: str) -> str:
-    """One of the kind's committed files with a few lines deleted, duplicated, given another value,
-    inserted or garbled."""
-    lines = draw(st.sampled_from(FILES[kind])).read_text().splitlines()
-    for _ in range(draw(st.integers(1, 4))):
-        k = draw(st.integers(0, len(lines) - 1))
-        operation = draw(st.sampled_from(["delete", "duplicate", "value", "insert", "garble"]))
-        if operation == "delete":
-            del lines[k]
-        elif operation == "duplicate":
-            lines.insert(k, lines[k])
-        elif operation == "value" and "=" in lines[k]:
-            lines[k] = lines[k].split("=", 1)[0] + "= " + draw(values)
-        elif operation == "insert":
-            lines.insert(k, f"{draw(keys)} = {draw(values)}")
-        elif operation == "garble":
-            lines[k] = draw(st.text(max_size=30))
-    return "\n".join(lines) + "\n"
+    """One of the kind's committed files, mutated (:func:`_mutate`)."""
+    return _mutate(draw, draw(st.sampled_from(FILES[kind])).read_text().splitlines())
 
 
 def _load_only_its_error(kind: str, path) -> None:
