@@ -23,6 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import readme_block  # noqa: E402  (scripts/ is no package: the shared block code is found beside this file)
+
 ROOT = Path(__file__).resolve().parent.parent
 README = ROOT / "README.md"
 RUNNER = ROOT / "tests" / "systems" / "run_libcosim.py"
@@ -160,45 +163,20 @@ def block(figures: dict[str, dict[str, tuple[float, float]]]) -> str:
 
 def committed(text: str) -> str:
     """The block in ``text`` (README), markers included; raises ValueError without one."""
-    start, end = text.index(START), text.index(END) + len(END)
-    return text[start:end]
+    return readme_block.committed(text, START, END)
 
 
 def differences(old: str, new: str) -> list[str]:
     """The lines of two blocks whose figures differ by more than :data:`NOISE_M` or whose text differs."""
-    import re
-
-    number = re.compile(r"\d+\.\d+")
-    out = []
-    old_lines, new_lines = old.splitlines(), new.splitlines()
-    if len(old_lines) != len(new_lines):
-        return [f"{len(old_lines)} lines committed, {len(new_lines)} measured"]
-    for a, b in zip(old_lines, new_lines, strict=True):
-        xs, ys = [float(x) for x in number.findall(a)], [float(y) for y in number.findall(b)]
-        same_text = number.sub("#", a) == number.sub("#", b)
-        if (
-            not same_text
-            or len(xs) != len(ys)
-            or any(abs(x - y) > NOISE_M + 1e-12 for x, y in zip(xs, ys, strict=True))
-        ):
-            out.append(f"committed: {a}\n measured: {b}")
-    return out
+    return readme_block.differences(old, new, NOISE_M)
 
 
 def main(argv: list[str]) -> int:
     new = block(measure())
-    text = README.read_text()
-    if "--check" in argv:
-        diff = differences(committed(text), new)
-        print("\n".join(diff) or "README interop block: as measured")
-        return 1 if diff else 0
-    if START in text:
-        text = text.replace(committed(text), new)
-    else:
-        text = text.rstrip("\n") + "\n\n" + new + "\n"
-    README.write_text(text)
-    print(new)
-    return 0
+    status = readme_block.write_or_check(README, [(START, END, new)], NOISE_M, "--check" in argv)
+    if "--check" not in argv:
+        print(new)
+    return status
 
 
 if __name__ == "__main__":
