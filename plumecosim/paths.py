@@ -11,10 +11,20 @@ Every other module takes these paths from here. Two layouts are recognised:
 
 A system file's FMU path that points into the package's own ``fmus/`` folder (the scenarios'
 ``fmu = "../fmus/USV.fmu"``) means the built FMU in :data:`FMUS_DIR`: see :func:`fmu_path`.
+
+Every shared library plumecosim compiles (each FMU's binary, the master's C step, the fluorometer
+library of :mod:`plumecosim.physics.instruments`) comes from :func:`compiled_library`: one gcc line
+(:data:`CFLAGS`), one cache (:data:`LIBRARY_DIR`, keyed by the sources, the flags and the compiler).
 """
 
 from __future__ import annotations
 
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from plumecosim import __version__
@@ -44,6 +54,100 @@ FMUS_DIR = _PACKAGED_FMUS if IN_CHECKOUT else _user_cache()
 #: where the HIL firmware ELF and the emulator are built: their source folders' ``build/`` in a
 #: checkout, the user cache from a wheel (the package's folder may be read-only)
 HARDWARE_BUILD_DIR = None if IN_CHECKOUT else _user_cache().parent / "hardware"
+#: where :func:`compiled_library` keeps the shared libraries it compiled: ``build/libraries`` in a
+#: checkout, ``<user cache>/plumecosim/<version>/libraries`` from a wheel; deleting it is safe
+LIBRARY_DIR = _CHECKOUT / "build" / "libraries" if IN_CHECKOUT else _user_cache().parent / "libraries"
+#: the flags of every shared library compiled (a caller adds its own after them), and the libraries linked
+CFLAGS = ("-O2", "-std=gnu99", "-fPIC", "-shared", "-Wall", "-Wno-unused-function", "-fno-math-errno")
+LIBS = ("-lm",)
+
+
+def compiler() -> Path | None:
+    """The C compiler :func:`compiled_library` runs: ``$CC`` (default ``gcc``) found on the PATH, or None."""
+    found = shutil.which(os.environ.get("CC", "gcc"))
+    return None if found is None else Path(found)
+
+
+def library_key(
+    cc: Path, sources: Sequence[Path], include_dirs: Sequence[Path] = (), flags: Sequence[str] = ()
+) -> str:
+    """The cache key of a library: a digest of the compiler ``cc`` (its file's path, size and time), the
+    flags, and the name and bytes of each source and of each header (``*.h``) beside a source or in an
+    include folder. Folder paths are not in it: the same files compiled from another folder hit the
+    cache."""
+    real = Path(cc).resolve()
+    stat = real.stat()
+    digest = hashlib.sha256()
+    for part in (str(real), str(stat.st_size), str(stat.st_mtime_ns), *CFLAGS, *flags, *LIBS):
+        digest.update(part.encode() + b"\0")
+    folders = dict.fromkeys([*(Path(s).parent for s in sources), *map(Path, include_dirs)])
+    headers = sorted({h.name: h for folder in folders for h in folder.glob("*.h")}.items())
+    for path in [*map(Path, sources), *(h for _, h in headers)]:
+        digest.update(path.name.encode() + b"\0" + path.read_bytes() + b"\0")
+    return digest.hexdigest()[:16]
+
+
+def compiled_library(
+    name: str,
+    sources: Sequence[Path],
+    include_dirs: Sequence[Path] = (),
+    flags: Sequence[str] = (),
+    *,
+    error: Callable[[str], Exception],
+    cache_dir: Path | None = None,
+) -> Path:
+    """The shared library ``<cache_dir>/<name>-<key>.so`` of ``sources``, compiled now if the cache has
+    none: ``$CC`` (:func:`compiler`) with :data:`CFLAGS`, then ``flags``, ``-I`` each of
+    ``include_dirs``, the sources and :data:`LIBS`. The key is :func:`library_key`; ``cache_dir``
+    defaults to :data:`LIBRARY_DIR`. The library is written under a temporary name and renamed into
+    place: a process never sees part of one, and two that compile it at once both get a whole one.
+
+    Raises
+    ------
+    error
+        ``error(message)``, the caller's error class (this layer defines none), with a one-line message
+        that starts with ``name``: no compiler on the PATH, a cache folder that cannot be written, or
+        the source and the first error line of the compiler.
+    """
+    sources = [Path(s) for s in sources]
+    cc = compiler()
+    if cc is None:
+        cc_name = os.environ.get("CC", "gcc")
+        raise error(f"{name}: C compiler '{cc_name}' not found on PATH; install gcc (or set CC)")
+    folder = LIBRARY_DIR if cache_dir is None else Path(cache_dir)
+    library = folder / f"{name}-{library_key(cc, sources, include_dirs, flags)}.so"
+    if library.is_file():
+        return library
+    includes = [f"-I{d}" for d in include_dirs]
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(prefix=f".{name}-", dir=folder) as tmp:
+            partial = Path(tmp) / library.name
+            command = [str(cc), *CFLAGS, *flags, *includes, *map(str, sources), "-o", str(partial), *LIBS]
+            result = subprocess.run(command, capture_output=True, text=True)
+            if result.returncode == 0:
+                os.replace(partial, library)
+    except OSError as failure:
+        raise error(f"{name}: cannot compile into {folder}: {failure}") from None
+    if result.returncode != 0:
+        raise error(f"{name}: {_compile_failure(sources, include_dirs, result)}")
+    return library
+
+
+def _compile_failure(sources: list[Path], include_dirs: Sequence[Path], result) -> str:
+    """``compiling <source> failed: <the compiler's first error line>``, without the folders' paths."""
+    lines = [line.strip() for line in result.stderr.splitlines() if line.strip()]
+    markers = (": error:", ": fatal error:", "undefined reference")
+    errors = [line for line in lines if any(m in line for m in markers)] or [
+        line for line in lines if "error" in line
+    ]
+    first = (errors or lines or [f"exit status {result.returncode}"])[0]
+    for folder in sorted(
+        {str(s.parent) for s in sources} | set(map(str, include_dirs)), key=len, reverse=True
+    ):
+        first = first.replace(folder + os.sep, "")
+    named = [s.name for s in sources if first.startswith(s.name + ":")]
+    return f"compiling {', '.join(named or [s.name for s in sources])} failed: {first}"
 
 
 def fmu_path(path: Path) -> Path:

@@ -11,10 +11,11 @@ import pytest
 from numpy.testing import assert_allclose
 
 from plumecosim.cli import main
+from plumecosim.paths import compiled_library
 from plumecosim.runtime.components import FMIError, FMUComponent
 from plumecosim.runtime.master import FixedStepMaster
 from plumecosim.runtime.system import load_system
-from plumecosim.toolchain.build import compile_library
+from plumecosim.toolchain.build import BuildError
 
 
 @pytest.mark.parametrize("scheme", ["gauss-seidel", "jacobi"])
@@ -64,14 +65,13 @@ REFERENCE = Path(__file__).with_name("reference_fmus")
 def stair(tmp_path_factory) -> Path:
     """Stair.fmu, built with gcc from tests/reference_fmus as the repository builds its own models."""
     folder = tmp_path_factory.mktemp("stair")
-    binary = folder / "Stair.so"
     sources = [REFERENCE / "src" / "fmi2Functions.c", REFERENCE / "src" / "cosimulation.c"]
-    compile_library(
+    binary = compiled_library(
         "Stair",
         [*sources, REFERENCE / "Stair" / "model.c"],
-        REFERENCE / "include",
-        binary,
-        ["-DFMI_VERSION=2", "-DDISABLE_PREFIX", f"-I{REFERENCE / 'Stair'}"],
+        [REFERENCE / "include", REFERENCE / "Stair"],
+        ["-DFMI_VERSION=2", "-DDISABLE_PREFIX"],
+        error=BuildError,
     )
     fmu = folder / "Stair.fmu"
     with zipfile.ZipFile(fmu, "w", zipfile.ZIP_DEFLATED) as archive:

@@ -4,13 +4,12 @@ equal bit for bit; and what the C step does when an FMU fails."""
 
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from plumecosim.paths import DEFAULT_SCENARIO
+from plumecosim.paths import DEFAULT_SCENARIO, compiler, library_key
 from plumecosim.runtime.master import FixedStepMaster
 from plumecosim.runtime.system import apply_overrides, load_system
 
@@ -195,20 +194,19 @@ def test_the_c_step_is_compiled_on_first_use_and_without_a_compiler_the_loop_is_
 
     system = case1(tmp_path, "gauss-seidel", "")
     cache = tmp_path / "cache"
-    monkeypatch.setattr("plumecosim.paths.FMUS_DIR", cache)
+    monkeypatch.setattr("plumecosim.paths.LIBRARY_DIR", cache)
     monkeypatch.setenv("CC", "no-such-compiler")
     stepper._step_function.cache_clear()
     try:
         python = FixedStepMaster(system)
         first = python.run()
         assert first.ok and not python.stepped_natively
-        assert list(cache.iterdir()) == []  # no partial library left
+        assert not cache.exists() or list(cache.iterdir()) == []  # no partial library left
         monkeypatch.delenv("CC")
         stepper._step_function.cache_clear()
         native = FixedStepMaster(system)
         assert_same_outcome(native.run(), first)
-        assert native.stepped_natively and [p.name for p in cache.iterdir()] == [
-            f"stepper-{hashlib.sha256(stepper.SOURCE.read_bytes()).hexdigest()[:16]}.so"
-        ]
+        key = library_key(compiler(), [stepper.SOURCE], flags=["-ffp-contract=off"])
+        assert native.stepped_natively and [p.name for p in cache.iterdir()] == [f"stepper-{key}.so"]
     finally:
-        stepper._step_function.cache_clear()  # the next test finds the library in the FMUs' folder again
+        stepper._step_function.cache_clear()  # the next test finds the library in the cache again

@@ -100,7 +100,9 @@ def test_the_wheel_runs_case1_from_anywhere_with_the_checkouts_metrics(installed
     assert f"building USV.fmu into {fmus_cache}" in run.stderr  # the first use says what it builds
     built = sorted(p.name for p in fmus_cache.glob("*.fmu"))  # every model the wheel ships
     assert built == sorted(f"{load_model_table(d / 'model.toml').name}.fmu" for d in model_dirs(MODELS_DIR))
-    assert len(list(fmus_cache.glob("stepper-*.so"))) == 1  # the master's C step, compiled on first use
+    libraries = cache / "plumecosim" / __version__ / "libraries"  # paths.LIBRARY_DIR from a wheel
+    assert len(list(libraries.glob("stepper-*.so"))) == 1  # the master's C step, compiled on first use
+    assert len(list(libraries.glob("USV-*.so"))) == 1  # and each FMU's binary, by the one mechanism
     assert "no problems found" in _run([plumecosim, "validate"], cwd=elsewhere, env=env).stdout
     from_wheel = json.loads((elsewhere / "case1" / "metrics.json").read_text())
     assert "site-packages" in from_wheel["scenario"]  # the packaged scenario, not this checkout's

@@ -1,9 +1,9 @@
 """The fluorometer equations of the Sensor FMU, callable from Python.
 
 There is one source of these equations, ``models/sensor/fluorometer.c``: this module compiles it
-with gcc into a small shared library (cached under the user cache directory, keyed by the hash of
-the C source) and calls it through ctypes, so a Python component (e.g. hardware in the loop that
-produces the fluorometers' analog voltages) uses exactly what the FMU uses.
+with the FMUs' gcc line into a small shared library (:func:`plumecosim.paths.compiled_library`, cached
+in :data:`plumecosim.paths.LIBRARY_DIR`) and calls it through ctypes, so a Python component (e.g.
+hardware in the loop that produces the fluorometers' analog voltages) uses exactly what the FMU uses.
 
 Examples
 --------
@@ -19,15 +19,9 @@ from __future__ import annotations
 
 import ctypes
 import functools
-import hashlib
-import os
-import shutil
-import subprocess
-import tempfile
-from pathlib import Path
 
 from plumecosim.errors import EXIT_BUILD_ERROR, PlumecosimError
-from plumecosim.paths import MODELS_DIR
+from plumecosim.paths import MODELS_DIR, compiled_library
 
 SOURCE_DIR = MODELS_DIR / "sensor"
 V_MAX = 5.0
@@ -41,44 +35,12 @@ class InstrumentError(PlumecosimError, RuntimeError):
     exit_code = EXIT_BUILD_ERROR
 
 
-def _cache_dir() -> Path:
-    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
-    return Path(base) / "plumecosim"
-
-
 @functools.cache
 def _library() -> ctypes.CDLL:
     source = SOURCE_DIR / "fluorometer.c"
-    header = SOURCE_DIR / "fluorometer.h"
     if not source.exists():
         raise InstrumentError(f"fluorometer source {source} not found (run plumecosim from its checkout)")
-    digest = hashlib.sha256(source.read_bytes() + header.read_bytes()).hexdigest()[:16]
-    path = _cache_dir() / f"fluorometer-{digest}.so"
-    if not path.exists():
-        gcc = shutil.which(os.environ.get("CC", "gcc"))
-        if gcc is None:
-            raise InstrumentError(
-                "C compiler 'gcc' not found on PATH; plumecosim.physics.instruments needs gcc"
-            )
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(dir=path.parent) as tmp:
-            partial = Path(tmp) / path.name
-            command = [
-                gcc,
-                "-O2",
-                "-std=gnu99",
-                "-fPIC",
-                "-shared",
-                "-fno-math-errno",
-                str(source),
-                "-o",
-                str(partial),
-                "-lm",
-            ]
-            result = subprocess.run(command, capture_output=True, text=True)
-            if result.returncode != 0:
-                raise InstrumentError(f"compiling {source.name} failed: {result.stderr.strip()}")
-            os.replace(partial, path)
+    path = compiled_library("fluorometer", [source], error=InstrumentError)
     lib = ctypes.CDLL(str(path))
     d, i, i_p = ctypes.c_double, ctypes.c_int, ctypes.POINTER(ctypes.c_int)
     signatures = {

@@ -4,8 +4,8 @@
 ``fmi2SetReal``, an ``fmi2DoStep`` and an ``fmi2GetReal`` per component from Python; observers are
 called after each step as in the Python loop. The C code does the loop's operations in its order, so
 a run gives the same bits either way (``tests/test_master_loop.py``). The library is compiled on first
-use into the FMUs' folder (:data:`plumecosim.paths.FMUS_DIR`), named by the digest of its source
-(with ``-ffp-contract=off``: no fused multiply-add, so an event's offset has the Python loop's bits);
+use (:func:`plumecosim.paths.compiled_library`, cached in :data:`plumecosim.paths.LIBRARY_DIR`)
+with ``-ffp-contract=off`` (no fused multiply-add, so an event's offset has the Python loop's bits);
 without a C compiler the master runs its Python loop. A system's events
 (:class:`~plumecosim.runtime.events.EventSchedule`) are applied in the C step from the schedule's
 layout, its frozen values and the outputs' own values shared with the Python side.
@@ -15,9 +15,6 @@ from __future__ import annotations
 
 import ctypes
 import functools
-import hashlib
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -104,22 +101,12 @@ class _Failure(ctypes.Structure):
 @functools.cache
 def _step_function():
     """``plumecosim_step`` from the library (compiled here if need be), or None without a compiler."""
-    from plumecosim.paths import FMUS_DIR
+    from plumecosim.paths import compiled_library
 
-    library = FMUS_DIR / f"stepper-{hashlib.sha256(SOURCE.read_bytes()).hexdigest()[:16]}.so"
-    if not library.is_file():
-        from plumecosim.toolchain.build import BuildError, compile_library  # 0.1 s of imports: only here
-
-        FMUS_DIR.mkdir(parents=True, exist_ok=True)
-        handle, partial = tempfile.mkstemp(prefix=".stepper-", suffix=".so", dir=FMUS_DIR)
-        os.close(handle)
-        try:
-            compile_library("stepper", [SOURCE], SOURCE.parent, Path(partial), ["-ffp-contract=off"])
-            os.replace(partial, library)  # whole or not at all, whoever else compiles it meanwhile
-        except (BuildError, OSError):
-            return None
-        finally:
-            Path(partial).unlink(missing_ok=True)
+    try:
+        library = compiled_library("stepper", [SOURCE], flags=["-ffp-contract=off"], error=RuntimeError)
+    except RuntimeError:  # no compiler (or a cache it cannot write): the master runs its Python loop
+        return None
     function = ctypes.CDLL(str(library)).plumecosim_step
     function.argtypes = [
         ctypes.POINTER(_Unit),

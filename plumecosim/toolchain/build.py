@@ -2,8 +2,9 @@
 
 For each model: run its optional generator (casadi code generation), write
 ``modelDescription.xml``, ``variables.h`` and ``variables.c`` from the variable table, compile the
-shared glue with the model sources using the system's gcc against fmpy's FMI headers, and zip
-``modelDescription.xml``, ``binaries/linux64/<Name>.so`` and ``sources/`` into
+shared glue with the model sources against fmpy's FMI headers (:func:`plumecosim.paths.compiled_library`:
+its gcc line and its cache), and zip ``modelDescription.xml``, ``binaries/linux64/<Name>.so`` and
+``sources/`` into
 ``<FMUS_DIR>/<Name>.fmu`` (``fmus/`` in a checkout, the user cache in an installed wheel: see
 :mod:`plumecosim.paths`). A model whose inputs (all source texts and flags) did not change is not
 rebuilt.
@@ -16,7 +17,6 @@ import importlib.metadata
 import importlib.util
 import os
 import shutil
-import subprocess
 import sys
 import tempfile
 import zipfile
@@ -24,7 +24,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from plumecosim.errors import EXIT_BUILD_ERROR, PlumecosimError
-from plumecosim.paths import FMUS_DIR, GLUE_DIR, MODELS_DIR, PACKAGE_DIR
+from plumecosim.paths import CFLAGS, FMUS_DIR, GLUE_DIR, LIBS, MODELS_DIR, PACKAGE_DIR, compiled_library
 from plumecosim.toolchain.model_table import (
     ModelTable,
     load_model_table,
@@ -35,8 +35,6 @@ from plumecosim.toolchain.model_table import (
 
 # fmpy ships the FMI headers; found without importing it (``plumecosim build`` stays light)
 FMI_HEADERS = Path(importlib.util.find_spec("fmpy").origin).parent / "c-code"
-CFLAGS = ["-O2", "-std=gnu99", "-fPIC", "-shared", "-Wall", "-Wno-unused-function", "-fno-math-errno"]
-LIBS = ["-lm"]
 FMI_HEADER_FILES = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 
 
@@ -110,7 +108,7 @@ def build_model(
 def _input_digest(model_dir: Path) -> str:
     """Digest of everything a build reads: the model's folder, the package's physics and toolchain
     sources (generators import them), the FMI headers, the flags and the casadi version."""
-    digest = hashlib.sha256(" ".join(CFLAGS + LIBS).encode() + _casadi_version().encode())
+    digest = hashlib.sha256(" ".join([*CFLAGS, *LIBS]).encode() + _casadi_version().encode())
     folders = (model_dir, PACKAGE_DIR / "physics", PACKAGE_DIR / "toolchain")
     files = [f for folder in folders for f in sorted(folder.rglob("*")) if f.is_file() and f.suffix != ".pyc"]
     for path in [*files, *(FMI_HEADERS / name for name in FMI_HEADER_FILES)]:
@@ -158,14 +156,15 @@ def _build_model(
         digest = hashlib.sha256()
         for path in sorted(src.iterdir()):
             digest.update(path.name.encode() + path.read_bytes())
-        digest.update(description.encode() + " ".join(CFLAGS + table.cflags + LIBS).encode())
+        digest.update(description.encode() + " ".join([*CFLAGS, *table.cflags, *LIBS]).encode())
         stamp = fmus_dir / ".build" / f"{table.name}.sha256"
         if not force and fmu_path.exists() and stamp.exists() and stamp.read_text() == digest.hexdigest():
             return fmu_path, False
         if on_compile is not None:
             on_compile(table.name)
-        binary = Path(tmp) / f"{table.name}.so"
-        compile_library(table.name, [src / f for f in c_files], src, binary, table.cflags)
+        binary = compiled_library(
+            table.name, [src / f for f in c_files], [src], table.cflags, error=BuildError
+        )
         partial = fmus_dir / f".{table.name}.fmu.partial"
         with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as fmu:
             fmu.writestr("modelDescription.xml", description)
@@ -176,28 +175,6 @@ def _build_model(
         stamp.parent.mkdir(exist_ok=True)
         stamp.write_text(digest.hexdigest())
     return fmu_path, True
-
-
-def compile_library(
-    name: str, c_files: list[Path], include_dir: Path, binary: Path, flags: list[str]
-) -> None:
-    """Compile ``c_files`` into the shared library ``binary`` (:data:`CFLAGS` and ``flags``).
-
-    Raises
-    ------
-    BuildError
-        Naming ``name``: no compiler, or the compiler's first errors.
-    """
-    gcc = shutil.which(os.environ.get("CC", "gcc"))
-    if gcc is None:
-        raise BuildError(f"{name}: C compiler '{os.environ.get('CC', 'gcc')}' not found on PATH; install gcc")
-    command = [gcc, *CFLAGS, *flags, f"-I{include_dir}", *map(str, c_files), "-o", str(binary), *LIBS]
-    result = subprocess.run(command, capture_output=True, text=True)
-    if result.returncode != 0:
-        errors = [
-            line for line in result.stderr.splitlines() if "error" in line
-        ] or result.stderr.splitlines()
-        raise BuildError(f"{name}: compile failed: " + " | ".join(errors[:5]))
 
 
 def build_all(
