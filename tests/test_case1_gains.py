@@ -28,15 +28,15 @@ def test_case1_gain_study_diverges_where_verify_says(fmus: Path, tmp_path: Path)
     for name in study.metrics:
         assert (tmp_path / "plots" / f"{name}.png").stat().st_size > 10_000
     # verify's check 5 (the sampled loop driving the USV's equations, fluorometer lag included):
-    # k2 edge 0.753 1/s, the same for every k1 (measured 0.753-0.76).
+    # a k2 edge inside the grid's 0.6-0.9 1/s, the same for every k1 (``plumecosim verify`` prints it).
     region = k2_edge(study)
     edge = region[:, 1]
     assert np.array_equal(region[:, 0], summary["controller.k1"].values)
     assert np.all((edge > 0.6) & (edge < 0.9)), region
     # The co-simulation diverges from the steady patrol exactly above that edge, for every k1: the
-    # yaw-rate oscillation is 0.0020-0.0023 rad/s at k2 <= 0.6 and 0.022 / 0.05 / 0.08-0.11 rad/s at
-    # 0.9 / 1.2 / 1.5 (measured), growing with k2; the thrusters saturate more (never below after the
-    # transient, 0.009-0.67 of the time above).
+    # yaw-rate oscillation (bounds: between the runs below and above the edge when they were set, git
+    # log; the study's summary.nc holds the figures) grows with k2 above it; the thrusters saturate
+    # more above it than below.
     k2 = summary["controller.k2"].values
     below, above = k2 < edge.min(), k2 > edge.max()
     oscillation = summary["yaw_rate_oscillation_rad_s"].values

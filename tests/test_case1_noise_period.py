@@ -28,7 +28,7 @@ def test_noise_free_runs_oscillate_beyond_the_period_edge_and_noise_shakes_every
     assert (summary["status"].values == "done").all(), outcome
     for name in study.metrics:
         assert (tmp_path / "plots" / f"{name}.png").stat().st_size > 10_000
-    # check 5 at k2 = 0.5: stable for periods up to 0.31 s (measured 0.3125), the same line at every noise
+    # check 5 at k2 = 0.5: stable up to a period between 0.3 and 0.4 s, the same line at every noise
     line = period_edge(study)
     edge = line[0, 1]
     assert 0.3 < edge < 0.4 and line[1, 1] == edge
@@ -38,11 +38,11 @@ def test_noise_free_runs_oscillate_beyond_the_period_edge_and_noise_shakes_every
     quiet = oscillation.sel({"sensor.noise_std": 0.0})
     assert np.allclose(quiet.isel(replicate=0), quiet.isel(replicate=1), rtol=0.2)
     quiet = quiet.mean("replicate").values
-    # measured: 0.0022-0.0037 rad/s up to 0.3 s, 0.0051 at 0.4 s (|mu| 1.02: slow growth from the
-    # start; 0.0074 when the sensors started from c_true = 0 instead of the plume), 0.123 at 0.6 s
+    # bounds: between the stable and the unstable runs when they were set (git log; the study's
+    # summary.nc holds the figures): at 0.4 s the loop grows slowly from the start, so the gap is narrow
     assert quiet[period < edge].max() < 0.004 < 0.005 < quiet[period > edge].min(), quiet
-    # noise moves the heading at every period, stable or not: 0.1 ppb gives 0.02-0.07 rad/s up to
-    # 0.4 s, 0.5 ppb 0.08-0.16 (means over the seeds), well above the noise-free stable runs
+    # noise moves the heading at every period, stable or not (means over the seeds), well above the
+    # noise-free stable runs
     noisy = oscillation.sel({"sensor.noise_std": 0.5}).mean("replicate").values
     assert noisy.min() > 10 * quiet[period < edge].max(), noisy
     # the seeds differ where there is noise (each run's seed derives from the study seed and its point)

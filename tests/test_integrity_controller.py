@@ -1,8 +1,9 @@
 """The integrity controller (``--set controller=integrity``, law_variant 3) in the co-simulation: the
 paper's cases and Case 1 with one failed fluorometer (dead, stuck, drifting, intermittent; from the
 start and from 30 s), each a real run of the five FMUs with the wide space's spec
-(``specs/wide_tracking.toml``) evaluated on it. What each test asserts is in its docstring; the
-figures measured are in the commit messages and ``models/controller/readme.md``."""
+(``specs/wide_tracking.toml``) evaluated on it. What each test asserts is in its docstring; what the
+runs give: the README's controllers and sensor-faults tables, written by ``scripts/readme_tables.py``
+and checked by ``tests/test_readme_tables.py``."""
 
 from pathlib import Path
 

@@ -71,8 +71,8 @@ def test_coupled_lags_converge_to_exact_solution_with_order_one(tmp_path, fmus, 
         got = np.column_stack([result["a.y"], result["b.y"] / GB])[:: round(0.04 / h)]
         errors.append(np.abs(got - exact).max())
     orders = np.log2(np.array(errors[:-1]) / np.array(errors[1:]))
-    # ZOH coupling delays each signal by up to one step: first order. Measured 1.000 (Gauss-Seidel)
-    # and 1.006-1.025 (Jacobi, still pre-asymptotic at 40 ms); 0.1 leaves room for neither to drift.
+    # ZOH coupling delays each signal by up to one step: first order. Jacobi is still pre-asymptotic at
+    # 40 ms; the 0.1 tolerance leaves room for that (the orders measured when it was set: git log).
     assert_allclose(orders, 1.0, atol=0.1)
     # The error constant is about one step's worth of the loop's dynamics: at h = 5 ms < 1e-2.
     assert errors[-1] < 1e-2

@@ -201,7 +201,7 @@ def puff_errors(plume_fmu: Path, tmp_path_factory, request) -> dict[float, tuple
 
 
 def test_puff_matches_exact_solution_at_default_resolution(puff_errors):
-    # The task's bounds: relative L2 < 1 %, peak < 2 % (measured 6.5e-5 and 1.0e-4 at dx = 0.25 m).
+    # The task's bounds: relative L2 < 1 %, peak < 2 % (the errors: models/plume/readme.md, Accuracy).
     l2, peak, lowest = puff_errors[0.25]
     assert l2 < 0.01
     assert peak < 0.02
@@ -209,8 +209,8 @@ def test_puff_matches_exact_solution_at_default_resolution(puff_errors):
 
 
 def test_puff_converges_at_second_order(puff_errors):
-    # Measured orders 2.19 (1 -> 0.5 m) and 2.09 (0.5 -> 0.25 m); 1.8 leaves room for round-off
-    # and splitting terms without accepting a first-order scheme (order 1).
+    # Second order; 1.8 leaves room for round-off and splitting terms without accepting a first-order
+    # scheme (order 1).
     for coarse, fine in ((1.0, 0.5), (0.5, 0.25)):
         order = np.log2(puff_errors[coarse][0] / puff_errors[fine][0])
         assert order > 1.8, f"order {order:.2f} between dx = {coarse} and {fine}"
@@ -237,8 +237,9 @@ def test_steady_point_source_matches_bessel_solution(plume_fmu: Path, scheme: st
     c, exact = field_.c.values[-1], SteadySource(rate, k, (u, v)).concentration(x, y)
     r = np.hypot(x, y)
     ring = (r >= 2.0) & (r <= 10.0)  # from 8 cells off the source to well inside the domain
-    # Relative L2 over the ring: measured 0.6 %; pointwise where c > 1 % of the ring's peak: measured
-    # 4.4 %, worst on the steep upstream side (c ~ exp(-r)) where the limiter's error is largest.
+    # Relative L2 over the ring, and pointwise where c > 1 % of the ring's peak (worst on the steep
+    # upstream side, c ~ exp(-r), where the limiter's error is largest); bounds: the errors when they
+    # were set (git log) with a margin.
     assert np.linalg.norm(c[ring] - exact[ring]) / np.linalg.norm(exact[ring]) < 0.01
     dense = ring & (exact > 0.01 * exact[ring].max())
     assert np.max(np.abs(c[dense] - exact[dense]) / exact[dense]) < 0.06
@@ -437,11 +438,10 @@ def test_windowed_vessel_mixing_conserves_mass_and_matches_the_global_treatment(
     change = np.linalg.norm(semi_discrete - start)
     assert change > 0.05 * np.linalg.norm(start)  # the mixing and the diffusion do change the field
     # Relative to the change over the run. The windowed treatment (Strang: half of the prop-wash term, the
-    # uniform diffusion in 4 sub-steps of k dt / dx^2 = 0.2 per 0.5 s step, the other half) was measured
-    # 3.8e-3 / 5.0e-3 / 6.5e-3 (inside / corner / off the grid, where it is the explicit uniform step's own
-    # time error) from the semi-discrete solution and 3.6e-3 / 4.7e-3 / 6.1e-3 from the old global
-    # treatment (itself 3e-4 from it: its step was set by k + k_e, 17 times finer). Doubling k_e moves the
-    # semi-discrete solution by 3e-2 (corner) to 1.1e-1 (inside) of the change; no mixing, by 0.17 to 0.39.
+    # uniform diffusion in 4 sub-steps of k dt / dx^2 = 0.2 per 0.5 s step, the other half) against the
+    # semi-discrete solution (off the grid the error is the explicit uniform step's own time error); the
+    # bound is well below what doubling k_e or no mixing moves the solution by (the figures when it was
+    # set: git log; models/plume/readme.md's table).
     assert np.linalg.norm(end - semi_discrete) < 1e-2 * change
     assert np.linalg.norm(end - old) < 1e-2 * change
 
@@ -496,7 +496,7 @@ def test_adi_keeps_the_point_source_field_positive(
     # The sharpest field the scenarios make: Case 1's point source, after its spin-up at 1 s macro steps
     # (k dt / dx^2 = 19.2), and from the source's start at 2 s steps (38, the spin-up's own step). A
     # Peaceman-Rachford step is positive for any field only up to 1; above, an interval whose step leaves a
-    # negative value is redone in 2, 4, ... steps: measured, none at 1 s, 214 steps for 60 intervals of 2 s.
+    # negative value is redone in 2, 4, ... steps: none is redone at 1 s, some are at 2 s (``redone``).
     snapshots = tmp_path / "field.bin"
     parameters = {**CASE1_PLUME, "scheme": SCHEMES["adi"], "spinup_time": spinup_time,
                   "snapshot_file": str(snapshots), "snapshot_interval": step}  # fmt: skip
@@ -778,7 +778,7 @@ def test_reference_result_is_reproduced_and_exact(plume_fmu: Path):
     rows = np.array(reference_puff_run(plume_fmu))
     # The CSV keeps 12 significant digits; a change of the scheme shows up far above that.
     np.testing.assert_allclose(rows[:, :7], table[:, :7], rtol=1e-10, atol=1e-9)
-    # Against the exact puff at the points where c > 1 ppb, from t0 + 5 s: 0.5 % (measured 0.28 %). At t0
+    # Against the exact puff at the points where c > 1 ppb, from t0 + 5 s: 0.5 % (the task's bound). At t0
     # the bilinear sampling of the 2 m wide initial puff alone is off by up to 1.8 %, so t0 is left out.
     model, exact = table[1:, 1:5], table[1:, 7:11]
     dense = exact > 1.0

@@ -38,7 +38,7 @@ def test_validate_initializes_every_component_with_the_files_parameters(capsys, 
 @pytest.mark.medium
 @pytest.mark.parametrize(
     ("overrides", "fields", "threads"),
-    # measured: 39.8 MB explicit, 59.5 MB adi on one thread, 67.5 MB on two
+    # the explicit scheme keeps 2 fields, adi 3 (validate prints the megabytes)
     [(["plume.scheme=0"], 2, 1), (["plume.threads=1"], 3, 1), (["plume.threads=2"], 3, 2)],
 )
 def test_validate_measures_a_fine_plume_and_estimates_its_spin_up_without_running_it(

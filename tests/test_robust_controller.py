@@ -1,6 +1,8 @@
 """The robust controller (``--set controller=robust``, law_variant 2) in the co-simulation: the paper's
 Case 1 and Case 2 (0.5 ppb noise, calibration errors, metrics after 20 s) and the robustness cases of
-issue 14, each a real run of the five FMUs. The figures quoted are measured on this machine."""
+issue 14, each a real run of the five FMUs. What the runs give: the README's tables written by
+``scripts/readme_tables.py`` (the paper's cases and the harder cases below, checked by
+``tests/test_readme_tables.py``); the docstrings say where each bound comes from."""
 
 from pathlib import Path
 
@@ -27,10 +29,8 @@ def _run(tmp_path: Path, case: str, *overrides: str, seed: int | None = None) ->
 @pytest.mark.parametrize("seed", [None, 11, 12, 13])
 @pytest.mark.parametrize("case", ["paper_case1", "paper_case2"])
 def test_robust_tracks_the_paper_cases(tmp_path: Path, fmus: Path, case: str, seed: int | None) -> None:
-    """Issue 14's targets after 20 s, with the scenario's seeds and three others. Measured (ADI
-    plume, the scenario's seeds): Case 1 0.113 / 0.331 m, 0.62 ppb, 1.37 m/s, 3.9 %, 0.029 rad/s;
-    Case 2 0.126 / 0.435 m, 0.55 ppb, 1.41 m/s, 5.4 %, 0.039 rad/s. The worst over the four seeds:
-    0.380 m max on Case 1; 0.435 m max and 0.048 rad/s on Case 2."""
+    """Issue 14's targets after 20 s (the bounds are the issue's, not measured), with the scenario's
+    seeds (their figures: the README's controllers table) and three others."""
     m = _run(tmp_path, case, seed=seed)
     assert m["mean_distance_to_curve_m"] <= 0.2
     assert m["max_distance_to_curve_m"] <= 0.5
@@ -45,7 +45,8 @@ def test_robust_tracks_the_paper_cases(tmp_path: Path, fmus: Path, case: str, se
 @pytest.mark.medium
 def test_robust_finds_the_plume_from_30_m_out(tmp_path: Path, fmus: Path) -> None:
     """Start 30 m south of the source, where the field is 0.72 ppb: the search spiral finds the plume
-    and the vessel tracks the 50 ppb curve from 120 s on (measured 0.146 m mean, 0.37 m max)."""
+    and the vessel tracks the 50 ppb curve from 120 s on (bound: issue 14's 0.2 m target widened to
+    0.5 m for a start this far out; the figures: the README's robust-cases table)."""
     m = _run(tmp_path, "paper_case1", "usv.y0=-30.0", "experiment.stop=150.0", "scenario.transient=120.0")
     field = Field.from_dataset(xr.open_dataset(tmp_path / "plume_field.nc", decode_times=False))
     assert field.sample(0, np.array([0.0]), np.array([-30.0]))[0] < 1.0
@@ -56,8 +57,8 @@ def test_robust_finds_the_plume_from_30_m_out(tmp_path: Path, fmus: Path) -> Non
 
 @pytest.mark.medium
 def test_robust_tracks_with_four_times_the_noise(tmp_path: Path, fmus: Path) -> None:
-    """2 ppb per reading (4x Case 1), the field filter told so (``kf_noise``): measured 0.26 m mean
-    (0.63 m max, 1.88 ppb RMS)."""
+    """2 ppb per reading (4x Case 1), the field filter told so (``kf_noise``): bound: issue 14's
+    0.2 m mean-distance target widened for the noise (the figures: the README's robust-cases table)."""
     m = _run(tmp_path, "paper_case1", "sensor.noise_std=2.0", "controller.kf_noise=2.0")
     assert m["mean_distance_to_curve_m"] <= 0.5
 
@@ -66,10 +67,10 @@ def test_robust_tracks_a_heavier_vessel_with_slower_shafts_than_its_design_model
     tmp_path: Path, fmus: Path
 ) -> None:
     """Mass +30 % (payload 20 -> 46.4 kg) and a 2 s shaft lag, the design model unchanged (88 kg, 1 s):
-    the controller identifies the lag from the measured shaft speeds (1.92-1.98 s measured) and slows
-    its guidance to it. Measured 0.17 m mean, 0.64 m max, 6 % saturation; with ``lag_schedule = 0``
-    (the lag identified and led, the gains not scheduled) 0.17 m mean, 0.72 m max, a propeller at
-    its limit 31 % of the time."""
+    the controller identifies the lag from the measured shaft speeds and slows its guidance to it
+    (the figures: the README's robust-cases table). The saturation bound sits between this run and
+    one with ``lag_schedule = 0`` (the lag identified and led, the gains not scheduled), which had a
+    propeller at its limit several times as often when the bound was set (git log)."""
     m = _run(tmp_path, "paper_case1", "usv.mass_payload=46.4", "usv.propeller_time_constant=2.0")
     assert m["mean_distance_to_curve_m"] <= 0.4
     assert m["thruster_saturation_fraction"] <= 0.25
@@ -79,9 +80,9 @@ def test_robust_tracks_a_heavier_vessel_with_slower_shafts_than_its_design_model
 def test_verify_states_the_heavier_vessels_margin(fmus: Path) -> None:
     """verify on the heavier vessel with the slower shafts (as above), under Case 1's conditions (noise,
     calibration errors, stirring; the scenario loop): check 5 passes and covers the scenario, its
-    scheduled gains can grow by x1.5 before the loop weaves (measured: yaw-rate oscillation 0.048 rad/s
-    at x1.5, 0.054 at x1.55; x1.31 for the design vessel); check 7 fails: 78 of 80 starts settle
-    (measured; two starts 6 m outside the curve at rest end 0.52 m off it or weaving at 0.052 rad/s)."""
+    scheduled gains can grow by more than for the design vessel before the loop weaves (bounds about
+    what verify printed when they were set, git log; ``plumecosim verify`` prints the figures);
+    check 7 fails: not every one of the 80 starts settles (starts 6 m outside the curve at rest)."""
     config = load_config(
         SCENARIOS / "paper_case1.toml",
         ["controller=robust", "usv.mass_payload=46.4", "usv.propeller_time_constant=2.0"],
@@ -96,8 +97,8 @@ def test_verify_states_the_heavier_vessels_margin(fmus: Path) -> None:
 
 def test_robust_tracks_in_three_times_the_current(tmp_path: Path, fmus: Path) -> None:
     """0.3 m/s (3x Case 1): the 50 ppb curve then passes 3 m upstream of the source. The course is
-    steered through the water (the crab angle from the measured current): measured 0.43 m mean,
-    1.01 m max, 23 % saturation."""
+    steered through the water (the crab angle from the measured current). Bound: the mean-distance
+    target widened for the current (the figures: the README's robust-cases table)."""
     m = _run(tmp_path, "paper_case1", "plume.current_u0=-0.18", "plume.current_v0=0.24")
     assert m["mean_distance_to_curve_m"] <= 0.5
 
@@ -116,8 +117,9 @@ def _distance_to_path(points: np.ndarray, path: np.ndarray) -> np.ndarray:
 @pytest.mark.medium
 def test_robust_path_is_a_property_of_the_system_not_of_the_master(tmp_path: Path, fmus: Path) -> None:
     """Case 1 under Gauss-Seidel and under Jacobi: after the 20 s transient every point of one path is
-    within 0.3 m of the other path, compared as curves (measured 0.057 m both ways); along the curve
-    the phase is free (the runs end 0.48 m apart, about 0.35 s of patrol)."""
+    within 0.3 m of the other path, compared as curves (the figures: below the README's robust-cases
+    table); along the curve the phase is free (the runs end apart by a fraction of a second of
+    patrol)."""
     paths = {}
     for scheme in ("gauss-seidel", "jacobi"):
         _run(tmp_path / scheme, "paper_case1", f"experiment.scheme={scheme}")
@@ -141,11 +143,11 @@ def test_verify_of_the_robust_controller_under_the_cases_conditions(
     """verify on each case with ``controller=robust`` (its own checks, ``variants = (2,)``): check 5's
     and check 7's loop covers the scenario (noise and its seeds, calibration, sample-and-hold, the
     master's exchange, the growing plume, the stirring, Case 2's turning current); check 5 passes,
-    with the largest gain factor that does not weave measured x1.31 on Case 1 (the runs: between 1.25
-    and 1.5, studies/weave_agreement.toml) and x1.09 on Case 2; check 7 measured 79 of 80 starts on
-    Case 1 (one start 6 m outside, heading away at rest, still weaves after 20 s: the run from it
-    too, test below) and 80 of 80 on Case 2. Checks 1-4 and 6 pass on their idealised models, NOT
-    COVERED."""
+    with the largest gain factor that does not weave (the parametrized ``edge``: what verify gives,
+    to 0.1; on Case 1 the runs weave between 1.25 and 1.5, studies/weave_agreement.toml); check 7
+    settles the parametrized count of the 80 starts (on Case 1 one start 6 m outside, heading away
+    at rest, still weaves after 20 s: the run from it too, test below). Checks 1-4 and 6 pass on
+    their idealised models, NOT COVERED."""
     config = load_config(SCENARIOS / f"{case}.toml", ["controller=robust"])
     assert config.variants == (2,)
     results = run_verify(config)
@@ -162,8 +164,8 @@ def test_verify_of_the_robust_controller_under_the_cases_conditions(
 @pytest.mark.medium
 def test_check_7s_failing_start_weaves_in_the_run_too(tmp_path: Path, fmus: Path) -> None:
     """Case 1's start that check 7 finds not settling (6 m outside the curve, heading 270 degrees from
-    its tangent, at rest): the co-simulation from it weaves too after 20 s (measured 0.0615 rad/s,
-    verify's loop 0.0597; tolerance 0.05), 1.49 m from the curve at most."""
+    its tangent, at rest): the co-simulation from it weaves too after 20 s (beyond the weave
+    tolerance, 0.05 rad/s), by as much as verify's loop from the same start (within 10 %)."""
     import math
 
     from plumecosim.verify import robust_checks

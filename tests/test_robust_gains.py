@@ -26,18 +26,17 @@ def test_robust_gain_study_changes_where_verify_says(fmus: Path, tmp_path: Path)
     for name in study.metrics:
         assert (tmp_path / "plots" / f"{name}.png").stat().st_size > 10_000
     # verify's check 5 under the study's conditions (noise-free, no stirring; the scenario loop of
-    # plumecosim.verify.scenario_loop): measured edge x2.62; the runs turn to a weave between 2.5 and
-    # 2.75 (yaw-rate oscillation 0.034 / 0.074 rad/s, a propeller at its limit 4.5 % / 19 %)
+    # plumecosim.verify.scenario_loop): an edge between the grid's 2.5 and 2.75, where the runs turn to
+    # a weave (the study's summary.nc holds the figures)
     edge = guidance_gain_edge(study)[0, 0]
     assert 2.5 < edge < 2.75, edge
     gain = summary["controller.guidance_gain"].values
     below, above = gain < edge, gain > edge
     saturation = summary["thruster_saturation_fraction"].values
     oscillation = summary["yaw_rate_oscillation_rad_s"].values
-    # the one weave verdict (physics.signals.weaves) flips exactly at verify's edge: measured up to
-    # 0.034 rad/s below it, from 0.074 above (tolerance 0.05: margins 0.016 and 0.024)
+    # the one weave verdict (physics.signals.weaves, tolerance 0.05 rad/s) flips exactly at verify's edge
     assert [weaves(o) for o in oscillation] == list(above), oscillation
-    # below it at most 4.5 % of the time at a propeller limit (bound 10 %, issue 14's target), above it
-    # from 19 % (bound 10 %); the speed over ground below it from 1.375 m/s (bound 1.3)
+    # below it a propeller at its limit within issue 14's 10 %, above it beyond; the speed over ground
+    # below it above 1.3 m/s (issue 14's target less a margin)
     assert saturation[below].max() < 0.10 < saturation[above].min(), saturation
     assert np.all(summary["mean_speed_over_ground_m_s"].values[below] > 1.3)

@@ -77,12 +77,10 @@ def test_case1s_field_file_is_compact_within_its_stated_error(case_metrics, tmp_
 
 @pytest.mark.medium
 def test_case1_metrics_with_the_explicit_plume_scheme_differ_by_less_than_the_noise(case_metrics, tmp_path):
-    """The scenarios' plume scheme (adi) against the explicit one. Measured differences: reading error
-    0.007 ppb, mean reading 0.03 ppb, distance to the curve 0.002 m (mean) and 0.17 m (max), speed 0.012
-    m/s, laps 0.009, gradient direction 0.24 deg (median), magnitude ratio 0.011, saturation 0.024; a
-    change of the sensor noise seed (1 to 2, 1 to 3, explicit) moves them by 0.13-0.32 ppb, 0.09-0.32 ppb,
-    0.04-0.09 m, 0.24-0.25 m, 0.008-0.017 m/s, 0.005-0.021, 1.5-3.0 deg, 0.014-0.020 and 0.007-0.016:
-    only the saturation fraction moves more than the seed moves it."""
+    """The scenarios' plume scheme (adi) against the explicit one. Bounds: below what a change of the
+    sensor noise seed (1 to 2, 1 to 3, explicit) moved each metric when they were set (git log), but
+    for the saturation fraction, which the scheme moved more than the seed did; the assertion's
+    message gives the differences."""
     adi, _ = case_metrics["paper_case1"]
     explicit = run_scenario(SCENARIOS / "paper_case1.toml", tmp_path, ["plume.scheme=0"])
     bounds = {
@@ -97,10 +95,9 @@ def test_case1_metrics_with_the_explicit_plume_scheme_differ_by_less_than_the_no
 
 def test_the_plumes_transport_period_moves_the_metrics_less_than_the_noise(fmus, tmp_path):
     """The scenarios' transport period (0.2 s) against the plume's whole transport every step, on the
-    robust controller's Case 1 (whose metrics at 0.05 s steps are those of 0.0125 s steps to 0.002 m).
-    Measured: mean distance +0.0050 m, max +0.019 m, RMS +0.0007 ppb, speed -0.0001 m/s, saturation
-    +0.0025, yaw-rate oscillation +0.0002 rad/s; the bounds are the spread of four noise seeds (0.015 m,
-    0.05 m, 0.024 ppb, 0.005 m/s, 0.028, 0.013 rad/s)."""
+    robust controller's Case 1 (bench/bench_multirate.py measures both against the converged run at
+    0.0125 s steps). The bounds are the spread of four noise seeds when they were set (git log); the
+    assertion's message gives the differences."""
     case1 = SCENARIOS / "paper_case1.toml"
     every_step, periodic = (
         run_scenario(case1, tmp_path / str(i), ["controller=robust", *overrides], keep=())

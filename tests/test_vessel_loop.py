@@ -98,7 +98,7 @@ def test_k2_edge_is_the_same_for_every_observer_gain(case1) -> None:
     for k1 in (1.0, 12.0):
         trial = dataclasses.replace(config, controller={**config.controller, "k1": k1})
         edges.append(vessel_loop.k2_edge(trial, plume, 0, None, points))
-    # measured 0.744 and 0.753 1/s (the 1 % bisection steps)
+    # equal to the 1 % bisection steps
     assert 0.6 < edges[0] < 0.9 and edges[1] == pytest.approx(edges[0], rel=0.03), edges
 
 

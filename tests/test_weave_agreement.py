@@ -16,7 +16,7 @@ STUDY = Path(__file__).resolve().parent.parent / "studies" / "weave_agreement.to
 @pytest.mark.slow
 def test_verify_weave_verdict_agrees_with_the_runs(fmus: Path, tmp_path: Path) -> None:
     """At least 95 % of the 40 points agree, a point not covered by check 5's model counting as a
-    disagreement. Measured: 40 of 40 (docs/verify.md's table, scripts/weave_agreement_table.py)."""
+    disagreement (the agreement: docs/verify_agreement.md, written by scripts/weave_agreement_table.py)."""
     study = load_study(STUDY)
     outcome = run_study(study, tmp_path, progress=False)
     assert outcome.failed == 0 and outcome.timeout == 0, outcome
