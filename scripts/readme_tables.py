@@ -162,6 +162,21 @@ def _pairs(metrics: dict, s: dict[str, np.ndarray]) -> dict:
     return {"pair_rms_ppb": (min(rms), max(rms)), "pair_spacing_m": (min(spacing), max(spacing))}
 
 
+def _iss(folder: Path, scenario: Path, transient: float) -> dict:
+    """verify check 6's bound from the run's own disturbance (:func:`plumecosim.verify.iss.evaluate_run`,
+    from the transient on, the scenario's controller parameters)."""
+    from plumecosim.mission.scenario import prepare_scenario
+    from plumecosim.runtime.results import signals_from_netcdf
+    from plumecosim.verify import iss
+
+    system = prepare_scenario(scenario, folder / "unused.bin", ["controller=robust"])
+    parameters = dict(system.components["controller"].parameters)
+    signals = signals_from_netcdf(folder / "results.nc")
+    result = iss.evaluate_run(signals, parameters, after=transient)
+    assert result["assumptions_held"] and result["bound_held"], result
+    return result
+
+
 def _track_distance(s: dict[str, np.ndarray], window: np.ndarray | None = None) -> float:
     """The largest distance to the curve at which the mode says track (in ``window``), m."""
     track = s["controller_mode"] == TRACK
@@ -193,6 +208,8 @@ def measure() -> dict[str, dict]:
                 metrics.update(_pairs(metrics, s))
             if "controller_mode" in s and "controller=" in " ".join(overrides):
                 metrics["track_off_m"] = _track_distance(s)
+            if name.endswith("/robust") and name.startswith("paper_case"):
+                metrics["iss"] = _iss(folder, SCENARIOS_DIR / f"{case}.toml", metrics["transient_s"])
             metrics["_signals"] = s
             figures[name] = metrics
     for name, (_, sensor, events) in _faults().items():
@@ -382,6 +399,19 @@ def controllers_block(f: dict[str, dict]) -> str:
         row("speed over ground (v_d = 1.5 m/s)", lambda m: f"{m['mean_speed_over_ground_m_s']:.2f} m/s"),
         row("a propeller at its limit", lambda m: _pct(m["thruster_saturation_fraction"])),
         row("yaw-rate oscillation", lambda m: f"{m['yaw_rate_oscillation_rad_s']:.3f} rad/s"),
+        row(
+            "ISS bound from the run's disturbance (`iss.evaluate_run`, after the transient): e* (η̄, V, D)",
+            lambda m: (
+                "{:.2f} m ({:.3f} m/s, {:.2f} m/s, {:.1f} m)".format(
+                    m["iss"]["ultimate_bound_m"],
+                    m["iss"]["eta_bar_m_s"],
+                    m["iss"]["speed_V_m_s"],
+                    m["iss"]["lookahead_D_m"],
+                )
+                if "iss" in m
+                else "—"
+            ),
+        ),
         row(
             "largest distance at which the mode says track (whole run)",
             lambda m: f"{m['track_off_m']:.2f} m" if "track_off_m" in m else "— (no mode)",

@@ -1,4 +1,5 @@
-"""One compile-and-cache mechanism (``plumecosim.paths.compiled_library``) for every shared library.
+"""One compile-and-cache mechanism (``plumecosim.paths.compiled_library``) for every shared library, and
+reuse between runs only through an explicit ``RunReuse`` object.
 
 A fake compiler (``$CC``: a script that logs its arguments and runs gcc) counts what is compiled.
 """
@@ -11,6 +12,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from plumecosim import paths
@@ -156,3 +158,31 @@ def test_the_fmu_build_the_c_step_and_the_instruments_compile_through_the_one_me
     finally:
         stepper._step_function.cache_clear()  # the other tests load them from the real cache again
         instruments._library.cache_clear()
+
+
+def test_an_fmu_component_without_a_reuse_object_never_reuses(fmus: Path) -> None:
+    import dataclasses
+
+    from plumecosim.runtime.components import FMUComponent, RunReuse
+    from plumecosim.runtime.master import FixedStepMaster
+    from plumecosim.runtime.system import apply_overrides, load_system
+
+    system = apply_overrides(load_system(paths.DEFAULT_SCENARIO), ["experiment.stop=0.5"])
+    assert system.reuse is None  # a loaded system shares nothing
+    reuse = RunReuse()
+    shared = dataclasses.replace(system, reuse=reuse)
+    reused = [FixedStepMaster(shared).run(None) for _ in range(2)]
+    assert len(reuse.unpacked) == 4 and reuse.restored == 4  # the second run restored every FMU's state
+    states = dict(reuse.states)
+
+    plain = FixedStepMaster(system)  # the same system without the object: nothing shared
+    result = plain.run(None)
+    assert all(isinstance(c, FMUComponent) and c._reuse is None for c in plain.components.values())
+    assert all(c._unpacked is None for c in plain.components.values())
+    assert reuse.restored == 4 and reuse.states == states and len(reuse.unpacked) == 4
+    lone = FMUComponent("usv", fmus / "USV.fmu")
+    assert lone._reuse is None and lone._unpacked is None
+    for run in reused:  # reused or not, the same bits
+        assert run.ok and result.ok
+        for name in result.signals.dtype.names:
+            np.testing.assert_array_equal(run[name], result[name], err_msg=name)

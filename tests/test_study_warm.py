@@ -148,11 +148,12 @@ def test_a_runner_exception_keeps_the_warm_process_and_a_crash_or_timeout_replac
 REUSE_CHILD = """
 import json, sys
 from pathlib import Path
-from plumecosim.runtime.components import reuse_between_runs
+from plumecosim.runtime.components import RunReuse
 from plumecosim.runtime.master import FixedStepMaster
 from plumecosim.runtime.system import apply_overrides, load_system
-reuse = reuse_between_runs()
+reuse = RunReuse()
 system = apply_overrides(load_system(sys.argv[1]), ["experiment.stop=1"])
+system.reuse = reuse  # the copies apply_overrides makes below keep it
 libraries = []
 for _ in range(2):
     assert FixedStepMaster(system).run(None).ok

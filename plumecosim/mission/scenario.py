@@ -43,7 +43,7 @@ from plumecosim.mission.workers import (
     take_early,
 )
 from plumecosim.runtime import json_output
-from plumecosim.runtime.components import load_python_class
+from plumecosim.runtime.components import RunReuse, load_python_class
 from plumecosim.runtime.master import FixedStepMaster, ProgressBar
 from plumecosim.runtime.outdir import claim
 from plumecosim.runtime.realtime import realtime_observer
@@ -113,6 +113,7 @@ def run_scenario(
     keep: tuple[str, ...] = OPTIONAL_OUTPUTS,
     events: tuple = (),
     spec=None,
+    reuse: RunReuse | None = None,
 ) -> dict:
     """Run a scenario into ``out_dir``; write results, the plume field, figures and ``metrics.json``.
 
@@ -120,7 +121,9 @@ def run_scenario(
     scenario's own seeds. ``keep``: which of :data:`OPTIONAL_OUTPUTS` to write (the metrics are the
     same). ``events``: time-triggered overrides added to the scenario's own
     (:func:`~plumecosim.runtime.system.with_events`). ``spec``: a :class:`~plumecosim.mission.spec.Spec`
-    evaluated on the run; its robustness goes into the metrics as ``spec``.
+    evaluated on the run; its robustness goes into the metrics as ``spec``. ``reuse``: what its FMU
+    components share with the runs before and after it (:class:`~plumecosim.runtime.components.RunReuse`;
+    a study's warm worker passes its process's); None shares nothing.
 
     Returns the metrics (also when the run failed part-way: ``status`` and ``error`` say so).
 
@@ -134,6 +137,7 @@ def run_scenario(
     system = prepare_scenario(scenario, field_file, overrides, seed)  # bad input is found before the run
     if events:
         system = with_events(system, list(events))
+    system.reuse = reuse
     stopped = None
     with claim(out_dir):
         try:
@@ -151,11 +155,17 @@ def run_scenario(
 
 
 def run_for_spec(
-    scenario: str | Path, out_dir: str | Path, overrides: list[str] = (), events: tuple = (), spec=None
+    scenario: str | Path,
+    out_dir: str | Path,
+    overrides: list[str] = (),
+    events: tuple = (),
+    spec=None,
+    reuse: RunReuse | None = None,
 ) -> dict:
     """Run a scenario for its spec's robustness alone, the way a search evaluates a world: the same
     system as :func:`run_scenario` (its robustness is the same), but no plume snapshots, no files
-    and no metrics besides ``status``, ``error`` and ``spec`` (``metrics.json`` in ``out_dir``).
+    and no metrics besides ``status``, ``error`` and ``spec`` (``metrics.json`` in ``out_dir``);
+    ``reuse`` as for :func:`run_scenario`.
 
     Raises
     ------
@@ -168,6 +178,7 @@ def run_for_spec(
     system = prepare_scenario(scenario, "", overrides)  # no snapshot file: the plume writes none
     if events:
         system = with_events(system, list(events))
+    system.reuse = reuse
     with claim(out_dir):
         result = FixedStepMaster(system, observers=[], csv=False).run(None)
         metrics: dict = {"scenario": str(scenario), "status": result.status, "error": result.error or ""}

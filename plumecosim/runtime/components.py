@@ -92,15 +92,10 @@ _BASE_EXPONENTS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
 
 
 def fmu_variables(fmu_path: str | Path) -> dict[str, VariableInfo]:
-    """The variable declarations of an FMU, read from its ``modelDescription.xml`` (once per file
-    version while :class:`RunReuse` is on)."""
-    if _REUSE:
-        stat = Path(fmu_path).stat()
-        key = (str(Path(fmu_path).resolve()), stat.st_mtime_ns, stat.st_size)
-        if key not in _REUSE[0].variables:
-            _REUSE[0].variables[key] = _read_fmu_variables(fmu_path)
-        return dict(_REUSE[0].variables[key])
-    return _read_fmu_variables(fmu_path)
+    """The variable declarations of an FMU, read from its ``modelDescription.xml`` once per file
+    version in this process (as :func:`model_description`); a new dict each call."""
+    stat = Path(fmu_path).stat()
+    return dict(_variables_of(str(Path(fmu_path).resolve()), stat.st_mtime_ns, stat.st_size))
 
 
 def model_description(fmu_path: str | Path):
@@ -116,8 +111,9 @@ def _parsed_description(path: str, mtime_ns: int, size: int):
     return read_model_description(path)
 
 
-def _read_fmu_variables(fmu_path: str | Path) -> dict[str, VariableInfo]:
-    description = model_description(fmu_path)
+@functools.lru_cache(maxsize=64)
+def _variables_of(path: str, mtime_ns: int, size: int) -> dict[str, VariableInfo]:
+    description = _parsed_description(path, mtime_ns, size)
     bases = {
         u.name: (*(getattr(u.baseUnit, k) for k in _BASE_EXPONENTS), u.baseUnit.factor, u.baseUnit.offset)
         for u in description.unitDefinitions
@@ -354,12 +350,13 @@ class _Unpacked:
 
 
 class RunReuse:
-    """What the FMU components of one process reuse from one run to the next, once
-    :func:`reuse_between_runs` is called (a study's warm worker does; a lone run does not).
+    """What FMU components reuse from one run to the next: only the components given this object
+    (``FMUComponent(..., reuse=r)``, ``System.make_components(r)``; a study's warm worker keeps one for
+    its process and passes it to each run); a component without one shares nothing.
 
     Each FMU file (by content) is unpacked and its description read once, and its library stays
-    loaded (one extra handle); each run instantiates it again; :func:`fmu_variables` reads each file
-    version once. An FMU with the glue's ``plumecosimInitializeSlice`` (every plumecosim FMU; the long
+    loaded (one extra handle); each run instantiates it again. An FMU with the glue's
+    ``plumecosimInitializeSlice`` (every plumecosim FMU; the long
     initialization is the plume's spin-up) serializes its state when its first initialization ends
     (``fmi2SerializeFMUstate``), keyed by the FMU's content, its start and stop times and its start
     values; a later instance with the same key, whose inputs were not set yet, restores it
@@ -371,19 +368,8 @@ class RunReuse:
 
     def __init__(self):
         self.unpacked: dict[str, _Unpacked] = {}
-        self.variables: dict[tuple, dict[str, VariableInfo]] = {}  # by (path, mtime, size)
         self.states: dict[tuple, bytes] = {}
         self.restored = 0  # initializations restored instead of run
-
-
-_REUSE: list[RunReuse] = []
-
-
-def reuse_between_runs() -> RunReuse:
-    """Turn on :class:`RunReuse` for this process (idempotent) and return it."""
-    if not _REUSE:
-        _REUSE.append(RunReuse())
-    return _REUSE[0]
 
 
 class _Batch:
@@ -442,19 +428,25 @@ class FMUComponent(Component):
         Path of the ``.fmu`` file.
     logging_on : bool
         Ask the FMU to log its debug categories too.
+    reuse : RunReuse, optional
+        What it may take from and leave to the runs before and after it (:class:`RunReuse`); None
+        (the default): it unpacks, loads and initializes the FMU itself and shares nothing.
     """
 
     #: Wall-clock length aimed at for one slice of a long initialization, s
     SLICE_SECONDS = 0.1
 
-    def __init__(self, name: str, fmu_path: str | Path, logging_on: bool = False):
+    def __init__(
+        self, name: str, fmu_path: str | Path, logging_on: bool = False, reuse: RunReuse | None = None
+    ):
         super().__init__(name)
         self.fmu_path = Path(fmu_path)
+        self._reuse = reuse
         self._unpacked: _Unpacked | None = None
         self._state_key: tuple | None = None
         self._inputs_set = False
-        if _REUSE:
-            self._unpacked = self._unpack_once(_REUSE[0])
+        if reuse is not None:
+            self._unpacked = self._unpack_once(reuse)
             self._description, self._variables = self._unpacked.description, self._unpacked.variables
         else:
             self._description = model_description(self.fmu_path)
@@ -622,7 +614,7 @@ class FMUComponent(Component):
         initialize_slice = self._fn.get("plumecosimInitializeSlice")
         if initialize_slice is None:
             return
-        reuse, key = (_REUSE[0] if _REUSE else None), self._state_key
+        reuse, key = self._reuse, self._state_key
         if reuse is not None and key is not None and not self._inputs_set:
             self._state_key = None  # one attempt per instance, before its first initialization
             if key in reuse.states:

@@ -2,10 +2,12 @@
 
 Each Dask worker keeps a *warm process* (``python -m plumecosim.studies.warm``, started on its first
 run): the package is imported once, each FMU unpacked and loaded once and a long initialization (the
-plume's spin-up) restored from its serialized FMU state in later runs with the same set-up
-(:class:`~plumecosim.runtime.components.RunReuse`). A run that hangs past the time limit or crashes
-the process is recorded (``timeout``, ``failed``) and the process is killed and started again for the
-next run; a runner exception fails that run only.
+plume's spin-up) restored from its serialized FMU state in later runs with the same set-up: the
+process keeps one :class:`~plumecosim.runtime.components.RunReuse` and hands it to each run of the
+default runner (``run_scenario(..., reuse=)``, ``run_for_spec``); a runner of one's own is called
+as ``runner(scenario, out_dir, overrides)`` and shares nothing between runs. A run that hangs past
+the time limit or crashes the process is recorded (``timeout``, ``failed``) and the process is killed
+and started again for the next run; a runner exception fails that run only.
 
 The worker needs no file system shared with the study: the study ships a *bundle* (the scenario, the
 FMUs and Python files it names, a runner file; :func:`study_bundle`) and gets each run's files back as
@@ -30,6 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from plumecosim.paths import fmu_file
+from plumecosim.runtime.components import RunReuse
 from plumecosim.runtime.system import MAX_BASE_DEPTH
 from plumecosim.studies.study_file import DEFAULT_RUNNER, resolve_callable
 
@@ -283,15 +286,15 @@ def _materialize(bundle: dict[str, Any]) -> Path:
     return root
 
 
-def _execute(request: dict[str, Any], bundle: dict[str, Any], root: Path) -> dict[str, Any]:
-    """One run in the warm process (its stderr goes to ``stderr.txt`` in the run's folder)."""
+def _execute(request: dict[str, Any], bundle: dict[str, Any], root: Path, reuse: RunReuse) -> dict[str, Any]:
+    """One run in the warm process (its stderr goes to ``stderr.txt`` in the run's folder); the
+    default runner's FMU components share ``reuse`` with the process's other runs."""
     from plumecosim.mission.scenario import run_for_spec, run_scenario
-    from plumecosim.runtime.components import reuse_between_runs
 
     out_dir, scenario = Path(request["out_dir"]), str(root / bundle["scenario"])
     module, _, function = bundle["runner"].rpartition(":")
     runner_text = f"{root / module}:{function}" if module.endswith(".py") else bundle["runner"]
-    reuse, restored = reuse_between_runs(), reuse_between_runs().restored
+    restored = reuse.restored
     try:
         start = time.perf_counter()
         if runner_text == DEFAULT_RUNNER:
@@ -302,10 +305,16 @@ def _execute(request: dict[str, Any], bundle: dict[str, Any], root: Path) -> dic
                 spec = load_spec(*request["spec"])
             events = tuple(request.get("events", ()))
             if request.get("spec_only"):
-                metrics = run_for_spec(scenario, out_dir, request["overrides"], events, spec)
+                metrics = run_for_spec(scenario, out_dir, request["overrides"], events, spec, reuse=reuse)
             else:
                 metrics = run_scenario(
-                    scenario, out_dir, request["overrides"], keep=request["keep"], events=events, spec=spec
+                    scenario,
+                    out_dir,
+                    request["overrides"],
+                    keep=request["keep"],
+                    events=events,
+                    spec=spec,
+                    reuse=reuse,
                 )
             metrics["scenario"] = request["scenario"]  # the study's scenario, not this process's copy
         else:
@@ -330,10 +339,9 @@ def _execute(request: dict[str, Any], bundle: dict[str, Any], root: Path) -> dic
 def _serve(fd: int, parent: int) -> int:
     """The warm process: runs requests from the connection until it closes."""
     import plumecosim.mission.scenario  # noqa: F401 - imported once, before the first run's clock starts
-    from plumecosim.runtime.components import reuse_between_runs
 
     die_with_parent(parent)
-    reuse_between_runs()
+    reuse = RunReuse()  # this process's: every run of the default runner shares it
     connection = Connection(fd)
     connection.send("ready")
     roots: dict[str, tuple[dict, Path]] = {}
@@ -352,7 +360,7 @@ def _serve(fd: int, parent: int) -> int:
             os.dup2(stderr.fileno(), 1)
             os.dup2(stderr.fileno(), 2)
             try:
-                reply = _execute(request, bundle, root)
+                reply = _execute(request, bundle, root, reuse)
             finally:
                 sys.stdout.flush()
                 sys.stderr.flush()
