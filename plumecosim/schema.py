@@ -3,12 +3,23 @@
 A schema is a mapping ``key -> Field``; :func:`check_table` turns a TOML table into a dict of typed
 values (defaults filled in) or raises :class:`ConfigError` with one line
 ``file:line: section.key: what was wrong; expected ...`` and, for an unknown key, the closest known
-one ("did you mean"). The spec and space files are built on it (:mod:`plumecosim.mission.spec`,
-:mod:`plumecosim.studies.space`).
+one ("did you mean"). Every run-level file is built on it: the system file's ``[experiment]``,
+``[record]`` and component tables (:mod:`plumecosim.runtime.system`), a scenario's ``[scenario]``
+(:mod:`plumecosim.mission.scenario`), the study file (:mod:`plumecosim.studies.study_file`), the
+verify config (:mod:`plumecosim.verify.config`), the spec and space files
+(:mod:`plumecosim.mission.spec`, :mod:`plumecosim.studies.space`).
 
-No schema library is used: ``tomllib`` gives neither positions nor a way to keep them, which is
-what a validation library would need to name a line; finding the key's line in the text
-(:func:`line_of`) and :mod:`difflib` for the suggestion take a few lines.
+An :class:`Override` is one typed change of a loaded system (``key``, a typed ``value``, where it
+came from): the command line parses each ``--set KEY=VALUE`` once (:meth:`Override.parse`), and
+code that changes a system builds them with their values (a path stays a string whatever it holds,
+a seed stays an int); :meth:`Override.to_json` / :meth:`Override.from_json` carry them across a
+process boundary.
+
+No schema library is used, on purpose: ``tomllib`` gives neither positions nor a way to keep them,
+which is what a validation library (pydantic, cerberus, jsonschema) would need to name a line, and
+its messages would have to be rewritten into ours anyway; finding the key's line in the text
+(:func:`line_of`) and :mod:`difflib` for the suggestion take a few lines, and the package keeps no
+dependency for it.
 
 >>> schema = {"n": Field(int, "runs", low=1), "name": Field(str, "a name", default="x")}
 >>> check_table("f.toml", "study", {"n": 3}, schema)
@@ -44,9 +55,11 @@ class ConfigError(PlumecosimError, ValueError):
 class Field:
     """One key of a table: its type, what it means, its default and the values allowed.
 
-    ``kind`` is ``int``, ``float`` (an int is accepted), ``str``, ``bool``, ``list`` or ``dict``;
-    ``items`` the type of a list's elements; ``low``/``high`` an inclusive range of a number (or of
-    each number of a list); ``choices`` the allowed values; ``check`` a last test with its text.
+    ``kind`` is ``int``, ``float`` (an int is accepted), ``str``, ``bool``, ``list`` (a tuple is
+    accepted), ``dict`` or ``object`` (any value: one its own code checks); ``items`` the type of a
+    list's elements; ``low``/``high`` an inclusive range of a number (or of each number of a list);
+    ``choices`` the allowed values; ``check`` a last test with its text; ``unit`` and ``example``
+    complete the expected value's words.
     """
 
     kind: type
@@ -57,12 +70,14 @@ class Field:
     choices: tuple | None = None
     items: type | None = None
     check: tuple[Callable[[Any], bool], str] | None = None
+    unit: str = ""
+    example: str = ""
 
     def expected(self) -> str:
         """The allowed values in words."""
         names = {int: "an integer", float: "a number", str: "a string", bool: "true or false"}
-        names |= {list: "a list", dict: "a table"}
-        text = names[self.kind]
+        names |= {list: "a list", dict: "a table", object: "a value"}
+        text = "a finite number" if self.kind is float else names[self.kind]
         if self.items is not None:
             text += f" of {names[self.items].split(' ', 1)[1]}s"
         if self.choices is not None:
@@ -73,8 +88,12 @@ class Field:
             text += f" >= {self.low:g}"
         elif self.high is not None:
             text += f" <= {self.high:g}"
+        if self.unit:
+            text += f" in {self.unit}"
         if self.check is not None:
             text += f" ({self.check[1]})"
+        if self.example:
+            text += f", e.g. {self.example}"
         return text
 
 
@@ -83,6 +102,8 @@ def _is(kind: type, value: Any) -> bool:
         return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
     if kind is int:
         return isinstance(value, int) and not isinstance(value, bool)
+    if kind is list:
+        return isinstance(value, list | tuple)
     return isinstance(value, kind)
 
 
@@ -103,6 +124,8 @@ def check_value(where: str, field: Field, value: Any) -> Any:
             raise bad
         numbers = [v for v in value if field.items in (int, float)]
         value = [float(v) if field.items is float else v for v in value]
+    elif field.kind is list:
+        value = list(value)
     elif field.kind in (int, float):
         numbers = [value]
         value = float(value) if field.kind is float else value
@@ -112,6 +135,11 @@ def check_value(where: str, field: Field, value: Any) -> Any:
     ):
         raise bad
     if field.choices is not None and value not in field.choices:
+        if isinstance(value, str):
+            words = [c for c in field.choices if isinstance(c, str)]
+            raise ConfigError(
+                f"{where}: {value!r} is not allowed; {did_you_mean(value, words)}expected {field.expected()}"
+            )
         raise bad
     if field.check is not None and not field.check[0](value):
         raise bad
@@ -124,6 +152,94 @@ def did_you_mean(name: str, known: list[str] | tuple[str, ...] | set[str]) -> st
     return f"did you mean {close[0]!r}? " if close else ""
 
 
+#: The value of an :class:`Override` that removes its key (``--set KEY=``)
+REMOVE = None
+
+
+@dataclass(frozen=True)
+class Override:
+    r"""One typed change of a loaded system (:func:`plumecosim.runtime.system.apply_overrides`).
+
+    ``key`` is ``comp.variable``, ``experiment.<key>``, ``record.<key>``, ``scenario.<key>`` or a
+    component's name (``value``: the name of one of its ``[variants]``); ``value`` is the typed
+    value (:data:`REMOVE`, None, removes the key); ``source`` says where it came from (``"--set"``
+    for the command line, else e.g. ``"seed 7"``, ``"study.toml: [study] overrides"``); ``text``
+    is how it is written (``KEY=VALUE``, made from the value when not given): what the run's
+    recorded system text and the study's manifest show.
+
+    >>> Override.parse("a.T=0.5")
+    Override(key='a.T', value=0.5, source='--set', text='a.T=0.5')
+    >>> Override("plume.snapshot_file", 'x="y".bin').text
+    'plume.snapshot_file="x=\\"y\\".bin"'
+    >>> Override.parse(Override("s.seed", 7).text).value
+    7
+    """
+
+    key: str
+    value: Any
+    source: str = "--set"
+    text: str = ""
+
+    def __post_init__(self):
+        if not self.text:
+            shown = "" if self.value is REMOVE else _inline(self.value)
+            object.__setattr__(self, "text", f"{self.key}={shown}")
+
+    @classmethod
+    def parse(cls, text: str, source: str = "--set") -> Override:
+        """``KEY=VALUE`` as typed on a command line: the value read as a TOML value (``0.5``,
+        ``true``, ``"text"``, ``[1, 2]``), a bare word as a string, nothing as :data:`REMOVE`.
+
+        Raises
+        ------
+        ConfigError
+            If there is no ``=``.
+        """
+        key, eq, raw = text.partition("=")
+        if not eq:
+            raise ConfigError(f"{source} {text}: no '=' in it; expected KEY=VALUE")
+        raw = raw.strip()
+        if not raw:
+            return cls(key.strip(), REMOVE, source, text)
+        try:
+            value = tomllib.loads(f"v = {raw}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = raw
+        return cls(key.strip(), value, source, text)
+
+    @property
+    def removes(self) -> bool:
+        """True if it removes its key (back to the default)."""
+        return self.value is REMOVE
+
+    @property
+    def where(self) -> str:
+        """How an error names it: ``--set KEY=VALUE`` (and where it came from, when not the command line)."""
+        return f"--set {self.text}" + ("" if self.source == "--set" else f" (from {self.source})")
+
+    def to_json(self) -> dict[str, Any]:
+        """A JSON-able form that keeps the value's type (:meth:`from_json` reads it back)."""
+        return {"key": self.key, "value": self.value, "source": self.source, "text": self.text}
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> Override:
+        """The override of :meth:`to_json`."""
+        return cls(data["key"], data["value"], data.get("source", "--set"), data.get("text", ""))
+
+
+def as_overrides(items: Any, source: str = "--set") -> list[Override]:
+    """``items`` (overrides, ``KEY=VALUE`` strings, or :meth:`Override.to_json` tables) as overrides."""
+    out = []
+    for item in items:
+        if isinstance(item, Override):
+            out.append(item)
+        elif isinstance(item, Mapping):
+            out.append(Override.from_json(item))
+        else:
+            out.append(Override.parse(str(item), source))
+    return out
+
+
 def check_table(
     path: str | Path,
     section: str,
@@ -133,7 +249,8 @@ def check_table(
 ) -> dict[str, Any]:
     """The table's values checked against ``schema``, with the defaults of the keys it leaves out.
 
-    ``text`` (the file's text) lets the error name the line of the key.
+    ``text`` (the file's text) lets the error name the line of the key (in the table ``[section]``
+    when the text has that header; ``section`` empty: the top level, named by the key alone).
 
     Raises
     ------
@@ -144,7 +261,7 @@ def check_table(
         raise ConfigError(f"{path}: {section}: expected a table, got {table!r}")
     values: dict[str, Any] = {}
     for key, value in table.items():
-        where = f"{_at(path, text, key)}: {section}.{key}"
+        where = f"{_at(path, text, key, section)}: {section + '.' if section else ''}{key}"
         if key not in schema:
             raise ConfigError(
                 f"{where}: unknown key; {did_you_mean(key, schema)}expected one of {', '.join(schema)}"
@@ -154,23 +271,41 @@ def check_table(
         if key not in values:
             if field.default is REQUIRED:
                 raise ConfigError(
-                    f"{path}: {section}.{key}: missing; expected {field.expected()} ({field.doc})"
+                    f"{_at(path, text, None, section)}: {section + '.' if section else ''}{key}: missing; "
+                    f"expected {field.expected()} ({field.doc})"
                 )
             values[key] = field.default
     return values
 
 
-def line_of(text: str | None, key: str) -> int | None:
-    """The 1-based line where ``key`` is first assigned in a TOML text, or None."""
+def line_of(text: str | None, key: str | None, table: str | None = None) -> int | None:
+    r"""The 1-based line where ``key`` is first assigned in a TOML text, or None.
+
+    With ``table`` (``"experiment"``, ``"components.a"``; ``""`` the top level) the key is looked
+    for in that table's part of the text (from its ``[table]`` header to the next header; in the
+    whole text when there is no such header); ``key`` None: the header's own line.
+
+    >>> line_of("a = 1\n[t]\nb = 2\n[u]\nb = 3\n", "b", "u")
+    5
+    """
     if not text:
         return None
-    pattern = re.compile(rf'^\s*(?:"{re.escape(key)}"|{re.escape(key)})\s*=', re.MULTILINE)
-    match = pattern.search(text)
+    start, end, header = 0, len(text), None
+    if table:
+        name = r"\s*\.\s*".join(re.escape(part) for part in table.split("."))
+        header = re.search(rf"^[ \t]*\[[ \t]*{name}[ \t]*\]", text, re.MULTILINE)
+    if header is not None or table == "":
+        following = re.compile(r"^[ \t]*\[", re.MULTILINE).search(text, header.end() if header else 0)
+        start, end = (header.start() if header else 0), (following.start() if following else len(text))
+    if key is None:
+        return text.count("\n", 0, header.start()) + 1 if header else None
+    pattern = re.compile(rf'^[ \t]*(?:"{re.escape(key)}"|{re.escape(key)})[ \t]*=', re.MULTILINE)
+    match = pattern.search(text, start, end)
     return text.count("\n", 0, match.start()) + 1 if match else None
 
 
-def _at(path: str | Path, text: str | None, key: str) -> str:
-    line = line_of(text, key)
+def _at(path: str | Path, text: str | None, key: str | None, table: str | None = None) -> str:
+    line = line_of(text, key, table)
     return f"{path}:{line}" if line else str(path)
 
 

@@ -274,7 +274,10 @@ def test_a_transient_longer_than_half_the_run_is_a_note(tmp_path, capsys):
     [
         ("controllr.k2=1", "unknown component 'controllr'; did you mean 'controller'? expected experiment"),
         ("controller=robst", "unknown variant 'robst' of component 'controller'; did you mean 'robust'?"),
-        ("experiment.stpo=3", "experiment.stpo: unknown key; did you mean 'stop'? expected start, stop"),
+        (
+            "experiment.stpo=3",
+            "experiment.stpo: unknown key; did you mean 'stop'? expected one of start, stop",
+        ),
         ("scenario.transint=3", "scenario.transint: unknown key; did you mean 'transient'? expected one of"),
     ],
 )

@@ -93,7 +93,8 @@ def test_without_it_the_outputs_are_held_between_the_steps(tmp_path, fmus):
 def test_a_non_boolean_is_a_one_line_error_and_osp_refuses_it(tmp_path, fmus):
     path = sampler_system(tmp_path, "gauss-seidel", True)
     path.write_text(path.read_text().replace("exchange_every_step = true", 'exchange_every_step = "yes"'))
-    with pytest.raises(SystemFileError, match=r"components\.s\.exchange_every_step: 'yes' is not a boolean"):
+    expected = r"components\.s\.exchange_every_step: 'yes' is not allowed; expected true or false"
+    with pytest.raises(SystemFileError, match=expected):
         load_system(path)
     lags = tmp_path / "lags.toml"
     lags.write_text(f"""

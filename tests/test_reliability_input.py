@@ -95,13 +95,16 @@ def test_required_inputs_must_be_a_boolean(capsys, tmp_path):
     text = LAGS.read_text().replace("../../fmus", str(FMUS_DIR))
     system.write_text(text.replace("[components.b]\n", '[components.b]\nrequired_inputs = "no"\n'))
     err = _one_line_error(capsys, ["run", str(system), "--quiet", "--out", str(tmp_path / "out")])
-    assert "components.b.required_inputs: 'no' is not a boolean; expected true or false" in err
+    assert "system.toml:16: components.b.required_inputs: 'no' is not allowed; expected true or false" in err
 
 
 @pytest.mark.parametrize(
     "override, expected",
     [
-        ("scenario.transient=abc", "scenario.transient: 'abc' is not allowed; expected a number of seconds"),
+        (
+            "scenario.transient=abc",
+            "scenario.transient: 'abc' is not allowed; expected a finite number >= 0 in seconds",
+        ),
         ('scenario.animate="yes"', "scenario.animate: 'yes' is not allowed; expected true or false"),
         ("scenario.snapshot_interval=-1", "scenario.snapshot_interval: -1 is not allowed"),
         ("scenario.figure_times=[0, nan]", "scenario.figure_times"),

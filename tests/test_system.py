@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import shutil
 import xml.etree.ElementTree as ET
 import zipfile
@@ -113,7 +114,11 @@ BAD = {
         "[]",
         r"components.b.decimation: 3 does not divide the 10 steps",
     ),
-    "unknown key": ("gian = 2", "[]", r"components.b.gian: unknown key; expected fmu, python"),
+    "unknown key": (
+        "gian = 2",
+        "[]",
+        r"system.toml:9: components.b.gian: unknown key; expected one of fmu, python",
+    ),
     "missing fmu": (
         '[components.c]\nfmu = "nope.fmu"',
         "[]",
@@ -136,7 +141,7 @@ def test_bad_system_file_gives_one_line_error(tmp_path, fmus, case):
     with pytest.raises(SystemFileError, match=message) as info:
         load_system(path)
     text = str(info.value)
-    assert "\n" not in text and text.startswith(f"{path}: ")
+    assert "\n" not in text and re.match(rf"{re.escape(str(path))}(:\d+)?: ", text)
 
 
 @pytest.mark.parametrize(
@@ -149,13 +154,23 @@ def test_bad_system_file_gives_one_line_error(tmp_path, fmus, case):
             r"experiment.stop: stop - start = 1.05 is not a multiple of step = 0.1 within 1e-9",
         ),
         ("stop = 0.0\nstep = 0.1", r"experiment.stop: 0.0 is not after start = 0.0"),
-        ('stop = 1.0\nstep = "fast"', r"experiment.step: 'fast' is not a number"),
-        ('stop = 1.0\nstep = 0.1\nscheme = "newton"', r"experiment.scheme: 'newton' is unknown"),
+        (
+            'stop = 1.0\nstep = "fast"',
+            r"system.toml:3: experiment.step: 'fast' is not allowed; expected a finite number in seconds",
+        ),
+        (
+            'stop = 1.0\nstep = 0.1\nscheme = "newton"',
+            r"system.toml:4: experiment.scheme: 'newton' is not allowed; expected one of 'gauss-seidel'",
+        ),
         (
             'stop = 1.0\nstep = 0.1\norder = ["a", "a"]',
             r"experiment.order: \['a', 'a'\] is not a permutation",
         ),
-        ("step = 0.1", r"experiment: stop and step are required"),
+        (
+            "step = 0.1",
+            r"system.toml:1: experiment.stop: missing; expected a finite number in seconds "
+            r"\(the stop time, e.g. stop = 10.0\)",
+        ),
     ],
 )
 def test_bad_experiment_gives_one_line_error(tmp_path, fmus, experiment, message):

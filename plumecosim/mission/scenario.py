@@ -15,9 +15,10 @@ of its metrics window (:func:`plumecosim.mission.metrics.degraded_reason` says w
 
 from __future__ import annotations
 
-import math
+import dataclasses
 import sys
 import time as wall_clock
+from collections.abc import Sequence
 from pathlib import Path
 
 from plumecosim.errors import EXIT_RUN_FAILED, CommandError, Interrupted, interruption
@@ -50,7 +51,8 @@ from plumecosim.runtime.realtime import realtime_observer
 from plumecosim.runtime.results import RunResult, open_results, signals_from_netcdf
 from plumecosim.runtime.seeds import apply_seed
 from plumecosim.runtime.system import System, SystemFileError, apply_overrides, load_system, with_events
-from plumecosim.schema import did_you_mean
+from plumecosim.schema import ConfigError, Override, as_overrides, check_table
+from plumecosim.schema import Field as SchemaField
 
 MISSION_COMPONENTS = ("usv", "plume", "sensor", "controller")
 """The components a ``[scenario]`` file (a mission) must have, by name."""
@@ -107,7 +109,7 @@ def _needs_realtime(system: System) -> bool:
 def run_scenario(
     scenario: str | Path,
     out_dir: str | Path,
-    overrides: list[str] = (),
+    overrides: Sequence[Override | str] = (),
     progress: bool = False,
     seed: int | None = None,
     keep: tuple[str, ...] = OPTIONAL_OUTPUTS,
@@ -141,7 +143,9 @@ def run_scenario(
     stopped = None
     with claim(out_dir):
         try:
-            metrics = _run_scenario(scenario, system, field_file, out_dir, progress, seed, tuple(keep))
+            metrics = _run_scenario(
+                RunContext(scenario, system, field_file, out_dir, progress, seed, tuple(keep))
+            )
         except Interrupted as finished:  # its files are finished: the folder is marked complete
             stopped = finished
     if stopped is not None:
@@ -157,7 +161,7 @@ def run_scenario(
 def run_for_spec(
     scenario: str | Path,
     out_dir: str | Path,
-    overrides: list[str] = (),
+    overrides: Sequence[Override | str] = (),
     events: tuple = (),
     spec=None,
     reuse: RunReuse | None = None,
@@ -196,25 +200,34 @@ def run_for_spec(
     return metrics
 
 
-_SETTINGS = {
-    "title": (lambda v: isinstance(v, str), "a string"),
-    "transient": (lambda v: _is_number(v) and v >= 0, "a number of seconds >= 0"),
-    "figure_times": (lambda v: isinstance(v, list) and all(_is_number(t) for t in v), "a list of times in s"),
-    "snapshot_interval": (lambda v: _is_number(v) and v > 0, "a positive number of seconds"),
-    "field_precision": (lambda v: v in FIELD_PRECISIONS, f"one of {', '.join(FIELD_PRECISIONS)}"),
-    "animate": (lambda v: isinstance(v, bool), "true or false"),
-    "realtime": (lambda v: isinstance(v, bool), "true or false"),
-    "realtime_factor": (lambda v: _is_number(v) and v > 0, "a positive number"),
-    "on_overrun": (lambda v: isinstance(v, str), "a string"),
+def _positive(value: float) -> bool:
+    return value > 0
+
+
+#: The ``[scenario]`` table of a mission (:func:`check_settings`)
+SCENARIO_SCHEMA = {
+    "title": SchemaField(str, "the title of the figures and metrics", default=None),
+    "transient": SchemaField(float, "metrics are taken after it", default=0.0, low=0, unit="seconds"),
+    "figure_times": SchemaField(list, "times of the map's panels", default=None, items=float, unit="s"),
+    "snapshot_interval": SchemaField(
+        float, "time between saved plume fields", default=1.0, check=(_positive, "positive"), unit="seconds"
+    ),
+    "field_precision": SchemaField(
+        str, "plume_field.nc's precision", default="compact", choices=FIELD_PRECISIONS
+    ),
+    "animate": SchemaField(bool, "an animation of the run", default=False),
+    "realtime": SchemaField(bool, "paced by the wall clock", default=False),
+    "realtime_factor": SchemaField(
+        float, "simulated s per wall-clock s", default=1.0, check=(_positive, "positive")
+    ),
+    "on_overrun": SchemaField(str, "what a late step does", default="warn"),
 }
 
 
-def _is_number(value: object) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-
-
-def check_settings(path: Path, settings: dict) -> None:
-    """Check the ``[scenario]`` table (with the overrides applied).
+def check_settings(path: Path, settings: dict, text: str | None = None) -> dict:
+    """Check the ``[scenario]`` table (with the overrides applied) against :data:`SCENARIO_SCHEMA`;
+    ``text`` (the file's) lets an error name the key's line. Returns the typed settings, defaults
+    filled in.
 
     Raises
     ------
@@ -223,19 +236,17 @@ def check_settings(path: Path, settings: dict) -> None:
     """
     if not settings:
         raise SystemFileError(f"{path}: scenario: missing table; expected [scenario] with transient = ...")
-    for key, value in settings.items():
-        if key not in _SETTINGS:
-            raise SystemFileError(
-                f"{path}: scenario.{key}: unknown key; {did_you_mean(key, _SETTINGS)}"
-                f"expected one of {sorted(_SETTINGS)}"
-            )
-        valid, expected = _SETTINGS[key]
-        if not valid(value):
-            raise SystemFileError(f"{path}: scenario.{key}: {value!r} is not allowed; expected {expected}")
+    try:
+        return check_table(path, "scenario", settings, SCENARIO_SCHEMA, text)
+    except ConfigError as error:
+        raise SystemFileError(str(error)) from None
 
 
 def prepare_scenario(
-    scenario: str | Path, field_file: str | Path, overrides: list[str] = (), seed: int | None = None
+    scenario: str | Path,
+    field_file: str | Path,
+    overrides: Sequence[Override | str] = (),
+    seed: int | None = None,
 ) -> System:
     """The system a scenario run would run: the file with its overrides, its ``[scenario]`` settings
     checked, the plume's snapshots going to ``field_file`` every ``snapshot_interval``, the plume's
@@ -246,7 +257,7 @@ def prepare_scenario(
     SystemFileError
         If the scenario file, its settings or an override is wrong.
     """
-    scenario, overrides = Path(scenario), list(overrides)
+    scenario, overrides = Path(scenario), as_overrides(overrides)
     system = load_system(scenario)
     missing = [name for name in MISSION_COMPONENTS if name not in system.components]
     if missing:
@@ -257,15 +268,18 @@ def prepare_scenario(
         )
     overridden = apply_overrides(system, overrides) if overrides else system
     settings = overridden.scenario
-    check_settings(scenario, settings)
+    in_file = not any(o.key.startswith("scenario.") for o in overrides)  # else the file's line misleads
+    check_settings(scenario, settings, system.file_text() if in_file else None)
+    made = "prepare_scenario"
     field_overrides = [
-        f'plume.snapshot_file="{field_file}"',
-        f"plume.snapshot_interval={settings.get('snapshot_interval', 1.0)}",
+        Override("plume.snapshot_file", str(field_file), made),
+        Override("plume.snapshot_interval", settings.get("snapshot_interval", 1.0), made),
     ]
     variables = overridden.variables
     if "level" in variables.get("plume", {}) and "c0" in variables.get("controller", {}):
         # the plume's level curve is the controller's: c0 has one home (an override of plume.level wins)
-        field_overrides.append(f"plume.level={float(overridden.parameter('controller', 'c0'))!r}")
+        c0 = float(overridden.parameter("controller", "c0"))
+        field_overrides.append(Override("plume.level", c0, "prepare_scenario: the controller's c0"))
     prepared = apply_seed(apply_overrides(system, [*field_overrides, *overrides]), seed)
     transient, duration = float(settings.get("transient", 0.0)), prepared.stop - prepared.start
     if transient > 0.5 * duration:
@@ -276,92 +290,108 @@ def prepare_scenario(
     return prepared
 
 
-def _run_scenario(
-    scenario: Path,
-    system: System,
-    field_file: Path,
-    out_dir: Path,
-    progress: bool,
-    seed: int | None,
-    keep: tuple[str, ...] = OPTIONAL_OUTPUTS,
-) -> dict:
+@dataclasses.dataclass
+class RunContext:
+    """One scenario run as it goes, handed from step to step of :func:`run_scenario`: what it runs
+    (``scenario``, its prepared ``system``), where its files go (``field_file``, the plume's raw
+    snapshots; ``out_dir``), how (``progress``, ``seed``, ``keep``: which of
+    :data:`OPTIONAL_OUTPUTS`), and what is made on the way: the ``workers`` on the second core, the
+    loop's ``clock``, the wall-clock ``pacer`` of a run with hardware (or None), the field's disk
+    ``guard``."""
+
+    scenario: Path
+    system: System
+    field_file: Path
+    out_dir: Path
+    progress: bool = False
+    seed: int | None = None
+    keep: tuple[str, ...] = OPTIONAL_OUTPUTS
+    workers: dict[str, Worker | None] = dataclasses.field(
+        default_factory=lambda: dict.fromkeys(("figures", "field"))
+    )
+    clock: _LoopClock | None = None
+    pacer: object | None = None
+    guard: FieldGuard | None = None
+
+    @property
+    def title(self) -> str:
+        """The scenario's title (its file's name without one)."""
+        return self.system.scenario.get("title", self.scenario.stem)
+
+
+def _run_scenario(run: RunContext) -> dict:
     # on the second core while the run simulates: matplotlib's import, plume_field.nc's writing
-    workers: dict[str, Worker | None] = dict.fromkeys(("figures", "field"))
+    workers = run.workers
     try:
         try:
-            if "figures" in keep:
+            if "figures" in run.keep:
                 workers["figures"] = take_early("figures") or Worker.start("figures", draw_figures_when_asked)
-            if "field" in keep:
+            if "field" in run.keep:
                 import netCDF4  # noqa: F401 (imported once, before the field worker forks to write plume_field.nc)
 
-                precision = system.scenario.get("field_precision", "compact")
+                precision = run.system.scenario.get("field_precision", "compact")
                 workers["field"] = Worker.start(
                     "plume field",
-                    convert_field_as_it_grows(field_file, out_dir / FIELD_NETCDF, precision=precision),
+                    convert_field_as_it_grows(
+                        run.field_file, run.out_dir / FIELD_NETCDF, precision=precision
+                    ),
                 )
         except KeyboardInterrupt as stop:
-            _interrupted_at_start(scenario, system, out_dir, stop)
-        return _run_and_report(scenario, system, field_file, out_dir, progress, seed, workers, keep)
+            _interrupted_at_start(run, stop)
+        return _run_and_report(run)
     finally:
         for worker in workers.values():
             if worker is not None:
                 worker.close()
 
 
-def _run_and_report(
-    scenario: Path,
-    system: System,
-    field_file: Path,
-    out_dir: Path,
-    progress: bool,
-    seed: int | None,
-    workers: dict[str, Worker | None],
-    keep: tuple[str, ...],
-) -> dict:
+def _run_and_report(run: RunContext) -> dict:
     try:
-        system, observers, clock, pacer, guard = _observed(system, field_file, out_dir, progress, keep)
+        observers = _observed(run)
     except KeyboardInterrupt as stop:
-        _interrupted_at_start(scenario, system, out_dir, stop)
-    master = FixedStepMaster(system, observers=observers, csv="csv" in keep)
-    result = master.run(out_dir, seed=seed)
-    if guard.note:
-        system.notes.append(guard.note)
+        _interrupted_at_start(run, stop)
+    master = FixedStepMaster(run.system, observers=observers, csv="csv" in run.keep)
+    result = master.run(run.out_dir, seed=run.seed)
+    if run.guard.note:
+        run.system.notes.append(run.guard.note)
     try:
-        return _report(result, system, field_file, out_dir, workers, keep, clock, pacer, scenario)
+        return _report(run, result)
     except KeyboardInterrupt as stop:  # a second Ctrl-C (or the first, after the loop): finish quickly
-        _finish_interrupted(result, system, field_file, out_dir, workers, scenario, stop)
+        _finish_interrupted(run, result, stop)
 
 
-def _observed(system: System, field_file: Path, out_dir: Path, progress: bool, keep: tuple[str, ...]):
-    """The run's system and observers: the loop's clock, the progress lines, the wall-clock pacer of
-    a run with hardware (its raw log in the run folder) and the field's guard of the disk; returns
-    ``(system, observers, clock, pacer, guard)``."""
-    settings = system.scenario
-    clock = _LoopClock()
-    observers: list = [clock, *([ProgressBar(sys.stderr)] if progress else [])]
-    pacer = None
-    if _needs_realtime(system):
+def _observed(run: RunContext) -> list:
+    """The run's observers: the loop's clock, the progress lines, the wall-clock pacer of a run with
+    hardware (its raw log in the run folder: ``run.system`` becomes the system that writes it) and
+    the field's guard of the disk; each kept in ``run`` too."""
+    settings = run.system.scenario
+    run.clock = _LoopClock()
+    observers: list = [run.clock, *([ProgressBar(sys.stderr)] if run.progress else [])]
+    if _needs_realtime(run.system):
         # a real board runs on the wall clock (the recorder writes its files in a background
         # thread, so its default flush does not stall the loop); the board's raw lines go into
         # the run folder
+        system = run.system
         hil = [
             n for n, spec in system.components.items() if spec.python and "log_file" in system.variables[n]
         ]
-        system = apply_overrides(
-            system, [f'{n}.log_file="{(out_dir / f"{n}_raw_log.jsonl").resolve()}"' for n in hil]
+        logs = [
+            Override(f"{n}.log_file", str((run.out_dir / f"{n}_raw_log.jsonl").resolve()), "HIL log")
+            for n in hil
+        ]
+        run.system = apply_overrides(system, logs)
+        run.pacer = realtime_observer(
+            float(settings.get("realtime_factor", 1.0)), settings.get("on_overrun", "warn"), run.out_dir
         )
-        pacer = realtime_observer(
-            float(settings.get("realtime_factor", 1.0)), settings.get("on_overrun", "warn"), out_dir
-        )
-        observers.append(pacer)
+        observers.append(run.pacer)
     # the field is the first to stop when the disk runs low (plumecosim.mission.disk)
-    guard = FieldGuard(field_file, system, copies=2 if "field" in keep else 1)
-    observers.append(guard)
-    Room(out_dir / _METRICS_ROOM).take()  # metrics.json is written when the disk may be full
-    return system, observers, clock, pacer, guard
+    run.guard = FieldGuard(run.field_file, run.system, copies=2 if "field" in run.keep else 1)
+    observers.append(run.guard)
+    Room(run.out_dir / _METRICS_ROOM).take()  # metrics.json is written when the disk may be full
+    return observers
 
 
-def _interrupted_at_start(scenario: Path, system: System, out_dir: Path, stop: KeyboardInterrupt) -> None:
+def _interrupted_at_start(run: RunContext, stop: KeyboardInterrupt) -> None:
     """A run stopped before its loop began (its workers starting, its observers made): a
     ``metrics.json`` of status ``interrupted`` that says nothing ran.
 
@@ -372,25 +402,17 @@ def _interrupted_at_start(scenario: Path, system: System, out_dir: Path, stop: K
     """
     what = f"interrupted ({interruption(stop)}) while the run started, before its components were made"
     metrics = {
-        "scenario": str(scenario),
-        "title": system.scenario.get("title", scenario.stem),
+        "scenario": str(run.scenario),
+        "title": run.title,
         "status": "interrupted",
         "error": f"{what}: nothing ran",
         "simulated_time_s": 0.0,
     }
-    _write_metrics(out_dir, metrics, [])
-    raise Interrupted(f"{what}: nothing ran ({out_dir / 'metrics.json'} says so)") from None
+    _write_metrics(run.out_dir, metrics, [])
+    raise Interrupted(f"{what}: nothing ran ({run.out_dir / 'metrics.json'} says so)") from None
 
 
-def _finish_interrupted(
-    result: RunResult,
-    system: System,
-    field_file: Path,
-    out_dir: Path,
-    workers: dict[str, Worker | None],
-    scenario: Path,
-    stop: KeyboardInterrupt,
-) -> None:
+def _finish_interrupted(run: RunContext, result: RunResult, stop: KeyboardInterrupt) -> None:
     """Finish the files of a run stopped while its field, figures and metrics were written, without
     the work that was stopped: the workers ended, the figures they cut short removed, a plume field
     they had not converted left in its raw file (its cut ``plume_field.nc`` removed), and a
@@ -402,7 +424,8 @@ def _finish_interrupted(
     Interrupted
         Always: one line saying what was written.
     """
-    for worker in workers.values():
+    system, field_file, out_dir = run.system, run.field_file, run.out_dir
+    for worker in run.workers.values():
         if worker is not None:
             worker.close()
     ended = f"{result.status} at t = {result.time[-1]:.6g} s" if len(result.time) else result.status
@@ -413,8 +436,8 @@ def _finish_interrupted(
         kept.append(_FIELD_KEPT_RAW)
     what = f"interrupted ({interruption(stop)}) while the field, figures and metrics were written"
     metrics = {
-        "scenario": str(scenario),
-        "title": system.scenario.get("title", scenario.stem),
+        "scenario": str(run.scenario),
+        "title": run.title,
         "status": "interrupted",
         "error": f"{what}; the run itself: {ended}" + "".join(f"; {k}" for k in kept),
         "simulated_time_s": float(result.time[-1] - result.time[0]) if len(result.time) else 0.0,
@@ -432,18 +455,15 @@ def _finish_interrupted(
     ) from None
 
 
-def _report(
-    result: RunResult,
-    system: System,
-    field_file: Path,
-    out_dir: Path,
-    workers: dict[str, Worker | None],
-    keep: tuple[str, ...],
-    clock: _LoopClock,
-    pacer: object | None,
-    scenario: Path,
-) -> dict:
+def _report(run: RunContext, result: RunResult) -> dict:
     """The metrics, figures and plume field of a finished (or stopped) run; returns the metrics."""
+    system, field_file, out_dir, workers, keep = (
+        run.system,
+        run.field_file,
+        run.out_dir,
+        run.workers,
+        run.keep,
+    )
     settings = system.scenario
     c0 = float(system.parameter("controller", "c0"))
     v_d = float(system.parameter("controller", "v_d"))
@@ -466,7 +486,7 @@ def _report(
             metrics_transient(result.time, float(settings.get("transient", 0.0))),
             bool(settings.get("animate", False)),
             tuple(settings["figure_times"]) if "figure_times" in settings else None,
-            settings.get("title", scenario.stem),
+            run.title,
             result.parameters,
         )
         if workers["figures"] is not None:  # drawn there while this process does the metrics
@@ -479,15 +499,15 @@ def _report(
     elif field is not None and "field" in keep:
         write_field_netcdf(field, dx, out_dir / FIELD_NETCDF, settings.get("field_precision", "compact"))
     metrics: dict = {
-        "scenario": str(scenario),
-        "title": settings.get("title", scenario.stem),
+        "scenario": str(run.scenario),
+        "title": run.title,
         "status": result.status,
         "error": result.error or "",
         "c0_ppb": c0,
     }
     if len(result.time) > 2:
         metrics.update(_metrics_of(result, system, signals, field))
-        metrics["loop_wall_time_s"] = getattr(clock, "seconds", float("nan"))
+        metrics["loop_wall_time_s"] = getattr(run.clock, "seconds", float("nan"))
         metrics["loop_real_time_factor"] = float(metrics["simulated_time_s"] / metrics["loop_wall_time_s"])
     warnings = _hardware_health(metrics, signals, float(settings.get("transient", 0.0)))
     full: list[str] = []  # the outputs a full disk stopped, one clause each
@@ -518,8 +538,8 @@ def _report(
     finally:
         if field_file.exists() and not keep_raw_field:  # read by the workers up to here
             field_file.unlink()
-    if pacer is not None:
-        metrics["realtime"] = pacer.summary()
+    if run.pacer is not None:
+        metrics["realtime"] = run.pacer.summary()
     notes = [*system.notes, *metrics.pop("notes", [])]  # the system's, then the hardware's
     if notes:
         metrics["notes"] = notes

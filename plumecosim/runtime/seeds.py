@@ -13,6 +13,7 @@ from __future__ import annotations
 import zlib
 
 from plumecosim.runtime.system import System, apply_overrides
+from plumecosim.schema import Override
 
 _MULTIPLIER = 2654435761  # Knuth's multiplicative hash constant: spreads consecutive seeds apart
 
@@ -49,5 +50,6 @@ def apply_seed(system: System, seed: int | None) -> System:
     if seed is None:
         return system
     return apply_overrides(
-        system, [f"{name}={component_seed(seed, name)}" for name in seed_parameters(system)]
+        system,
+        [Override(name, component_seed(seed, name), f"seed {seed}") for name in seed_parameters(system)],
     )

@@ -73,6 +73,7 @@ import copy
 import difflib
 import math
 import tomllib
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -82,17 +83,65 @@ from plumecosim.paths import FMUS_DIR, fmu_file
 from plumecosim.runtime.components import (
     Component,
     FMUComponent,
-    RunReuse,
     VariableInfo,
     fmu_variables,
     load_python_class,
 )
 from plumecosim.runtime.events import FLAG_COMPONENT, Event, EventCheckError, check_events, to_toml
-from plumecosim.schema import did_you_mean
+from plumecosim.schema import ConfigError, Field, Override, as_overrides, check_table, did_you_mean
 
 SCHEMES = ("gauss-seidel", "jacobi")
 SETTABLE_CAUSALITIES = ("parameter", "input")
-_TOP_KEYS = {"experiment", "components", "connections", "record", "scenario", "variants", "events"}
+
+#: The system file's top level (the tables' contents are checked by their own schemas)
+TOP_SCHEMA = {
+    "experiment": Field(dict, "the run's times and scheme", default=None),
+    "components": Field(dict, "[components.<name>] tables", default=None),
+    "connections": Field(list, '"a.y -> b.u" strings', default=[]),
+    "record": Field(dict, "what to record", default={}),
+    "scenario": Field(dict, "mission settings (plumecosim.mission.scenario)", default={}),
+    "variants": Field(dict, "[variants.<component>.<name>] tables", default={}),
+    "events": Field(object, "[[events]] tables (plumecosim.runtime.events checks them)", default=None),
+}
+_TOP_KEYS = set(TOP_SCHEMA)
+#: ``[experiment]``
+EXPERIMENT_SCHEMA = {
+    "start": Field(float, "start time", default=0.0, unit="seconds"),
+    "stop": Field(float, "the stop time, e.g. stop = 10.0", unit="seconds"),
+    "step": Field(float, "the base macro step, e.g. step = 0.01", unit="seconds"),
+    "scheme": Field(str, "co-simulation scheme", default="gauss-seidel", choices=SCHEMES),
+    "order": Field(list, "Gauss-Seidel order of the components", default=None, items=str),
+}
+
+
+def _nonblank(value: str) -> bool:
+    return bool(value.strip())
+
+
+#: ``[components.<name>]``, its keys other than the model's parameters (checked against the model)
+COMPONENT_SCHEMA = {
+    "fmu": Field(
+        str,
+        "the FMU, relative to this file",
+        default=None,
+        check=(_nonblank, "a path"),
+        example='"../fmus/Plume.fmu"',
+    ),
+    "python": Field(
+        str, "a Python component", default=None, check=(_nonblank, "module:Class"), example='"module:Class"'
+    ),
+    "parameters": Field(dict, "start values by name", default={}, example="{ T = 1.0 }"),
+    "decimation": Field(int, "base steps per step of the component", default=1, low=1),
+    "exchange_every_step": Field(bool, "inputs set, outputs read every base step", default=False),
+    "required_inputs": Field(bool, "every input must be connected", default=False),
+}
+#: ``[record]``
+RECORD_SCHEMA = {
+    "signals": Field(list, "the recorded signals", default=None, items=str, example='["a.*", "b.y"]'),
+    "decimation": Field(int, "base steps per record", default=1, low=1),
+    "interval": Field(float, "time between records", default=None, unit="seconds"),
+    "flush_every": Field(int, "records per write", default=1000, low=1),
+}
 
 
 def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
@@ -158,7 +207,7 @@ def _rebased(data: dict[str, Any], folder: Path) -> dict[str, Any]:
     return data
 
 
-COMPONENT_KEYS = ("fmu", "python", "parameters", "decimation", "exchange_every_step", "required_inputs")
+COMPONENT_KEYS = tuple(COMPONENT_SCHEMA)
 
 
 class SystemFileError(PlumecosimError, ValueError):
@@ -217,10 +266,11 @@ class System:
     notes: list[str] = field(default_factory=list)  # what overrides made unused, for validate_system
     #: the ``[[events]]``, checked, in file order (:mod:`plumecosim.runtime.events`)
     events: tuple[Event, ...] = ()
-    #: what the FMU components :meth:`make_components` makes reuse from the runs before (None: nothing;
-    #: a study's warm worker sets its process's); the copies :func:`apply_overrides` and
-    #: :func:`with_events` make keep it
-    reuse: RunReuse | None = field(default=None, repr=False, compare=False)
+
+    def file_text(self) -> str:
+        """The system file's own text, without its bases' (:attr:`text` holds them all): where the
+        lines an error names are."""
+        return _own_text(self.path, self.text)
 
     @property
     def n_steps(self) -> int:
@@ -279,12 +329,11 @@ class System:
         ]
 
     def make_components(self) -> dict[str, Component]:
-        """Instantiate the Python objects of every component (FMUs are loaded, not yet set up; they
-        share :attr:`reuse` if it is set)."""
+        """Instantiate the Python objects of every component (FMUs are loaded, not yet set up)."""
         made: dict[str, Component] = {}
         for name, spec in self.components.items():
             if spec.fmu is not None:
-                made[name] = FMUComponent(name, spec.fmu, reuse=self.reuse)
+                made[name] = FMUComponent(name, spec.fmu)
             else:
                 made[name] = load_python_class(spec.python, self.path.parent)(name)
         return made
@@ -297,24 +346,17 @@ def _fail(path: Path | str, key: str, message: str) -> SystemFileError:
     return SystemFileError(f"{path}: {key}: {message}")
 
 
-def _number(path, key: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise _fail(path, key, f"{value!r} is not a number; expected a real number in seconds")
-    if not math.isfinite(value):
-        raise _fail(path, key, f"{value!r} is not finite; expected a finite real number in seconds")
-    return float(value)
+def _checked(path: Path | str, section: str, table: Any, schema: dict[str, Field], lines: str | None):
+    """``table`` checked against ``schema`` (:func:`plumecosim.schema.check_table`), as a SystemFileError."""
+    try:
+        return check_table(path, section, table, schema, lines)
+    except ConfigError as error:
+        raise SystemFileError(str(error)) from None
 
 
-def _boolean(path, key: str, value: Any) -> bool:
-    if not isinstance(value, bool):
-        raise _fail(path, key, f"{value!r} is not a boolean; expected true or false")
-    return value
-
-
-def _integer_at_least_one(path, key: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise _fail(path, key, f"{value!r} is not allowed; expected an integer >= 1")
-    return value
+def _own_text(path: Path, text: str) -> str:
+    """The part of a system's text that is the file's own (after its bases'): where its lines are."""
+    return text.rpartition(f"\n# {path}\n")[2] if text.startswith("# base: ") else text
 
 
 def load_system(path: str | Path) -> System:
@@ -340,32 +382,15 @@ def load_system(path: str | Path) -> System:
     return _build(path, text, data)
 
 
-def _build(path: Path, text: str, data: dict[str, Any]) -> System:
-    for key in data:
-        if key not in _TOP_KEYS:
-            raise _fail(
-                path, key, f"unknown key; {did_you_mean(key, _TOP_KEYS)}expected one of {sorted(_TOP_KEYS)}"
-            )
-    exp = data.get("experiment")
-    if not isinstance(exp, dict):
+def _build(path: Path, text: str, data: dict[str, Any], lines: str | None = "") -> System:
+    """The checked system of a file's data; ``lines`` is the text whose lines errors name (default:
+    the file's own part of ``text``; None: no lines, as after overrides)."""
+    lines = _own_text(path, text) if lines == "" else lines
+    top = _checked(path, "", data, TOP_SCHEMA, lines)
+    if top["experiment"] is None:
         raise _fail(path, "experiment", "missing table; expected [experiment] with start, stop, step")
-    for key in exp:
-        if key not in ("start", "stop", "step", "scheme", "order"):
-            known = ("start", "stop", "step", "scheme", "order")
-            raise _fail(
-                path,
-                f"experiment.{key}",
-                f"unknown key; {did_you_mean(key, known)}expected {', '.join(known)}",
-            )
-    start = _number(path, "experiment.start", exp.get("start", 0.0))
-    if "stop" not in exp or "step" not in exp:
-        raise _fail(path, "experiment", "stop and step are required; expected e.g. stop = 10.0, step = 0.01")
-    stop = _number(path, "experiment.stop", exp["stop"])
-    step = _number(path, "experiment.step", exp["step"])
-    scheme = exp.get("scheme", "gauss-seidel")
-    if scheme not in SCHEMES:
-        raise _fail(path, "experiment.scheme", f"'{scheme}' is unknown; expected one of {list(SCHEMES)}")
-    order = exp.get("order")
+    exp = _checked(path, "experiment", data["experiment"], EXPERIMENT_SCHEMA, lines)
+    start, stop, step, scheme, order = (exp[k] for k in ("start", "stop", "step", "scheme", "order"))
     comps_data = data.get("components")
     if not isinstance(comps_data, dict) or not comps_data:
         raise _fail(path, "components", "no components; expected at least one [components.<name>] table")
@@ -377,28 +402,16 @@ def _build(path: Path, text: str, data: dict[str, Any]) -> System:
             raise _fail(path, key, "component name must be an identifier; expected letters, digits, _")
         if not isinstance(table, dict):
             raise _fail(path, key, "expected a table with fmu or python")
-        for k in table:
-            if k not in COMPONENT_KEYS:
-                raise _fail(
-                    path,
-                    f"{key}.{k}",
-                    f"unknown key; {did_you_mean(k, COMPONENT_KEYS)}expected {', '.join(COMPONENT_KEYS)}",
-                )
-        if ("fmu" in table) == ("python" in table):
+        values = _checked(path, key, table, COMPONENT_SCHEMA, lines)
+        if (values["fmu"] is None) == (values["python"] is None):
             raise _fail(path, key, 'expected exactly one of fmu = "path.fmu" or python = "module:Class"')
-        for kind, example in (("fmu", '"../fmus/Plume.fmu"'), ("python", '"module:Class"')):
-            if kind in table and not (isinstance(table[kind], str) and table[kind].strip()):
-                raise _fail(
-                    path, f"{key}.{kind}", f"{table[kind]!r} is not a path; expected a string, e.g. {example}"
-                )
         spec = ComponentSpec(
-            name, decimation=_integer_at_least_one(path, f"{key}.decimation", table.get("decimation", 1))
+            name,
+            decimation=values["decimation"],
+            required_inputs=values["required_inputs"],
+            exchange_every_step=values["exchange_every_step"],
         )
-        spec.required_inputs = _boolean(path, f"{key}.required_inputs", table.get("required_inputs", False))
-        spec.exchange_every_step = _boolean(
-            path, f"{key}.exchange_every_step", table.get("exchange_every_step", False)
-        )
-        if "fmu" in table:
+        if values["fmu"] is not None:
             spec.fmu = fmu_file(path.parent, table["fmu"])
             if not spec.fmu.is_file() and spec.fmu.parent == FMUS_DIR:
                 from plumecosim.toolchain.build import build_on_first_use
@@ -421,10 +434,7 @@ def _build(path: Path, text: str, data: dict[str, Any]) -> System:
             except ValueError as error:
                 raise _fail(path, f"{key}.python", str(error)) from None
             variables[name] = cls.declarations()  # no instance: a HIL class may open a port
-        params = table.get("parameters", {})
-        if not isinstance(params, dict):
-            raise _fail(path, f"{key}.parameters", "expected an inline table, e.g. { T = 1.0 }")
-        for pname, value in params.items():
+        for pname, value in values["parameters"].items():
             spec.parameters[pname] = _check_value(
                 path, f"{key}.parameters.{pname}", variables[name], pname, value
             )
@@ -444,7 +454,7 @@ def _build(path: Path, text: str, data: dict[str, Any]) -> System:
         )
 
     notes: list[str] = []
-    connections = _connections(path, data.get("connections", []), variables, notes)
+    connections = _connections(path, top["connections"], variables, notes)
     for name, spec in components.items():
         if spec.required_inputs:
             driven = {c.input for c in connections if c.target == name}
@@ -459,15 +469,10 @@ def _build(path: Path, text: str, data: dict[str, Any]) -> System:
                 )
 
     record = data.get("record", {})
-    for k in record:
-        if k not in ("signals", "decimation", "interval", "flush_every"):
-            known = ("signals", "decimation", "interval", "flush_every")
-            raise _fail(
-                path, f"record.{k}", f"unknown key; {did_you_mean(k, known)}expected {', '.join(known)}"
-            )
-    signals = record.get("signals", [f"{c}.*" for c in components])
-    if not isinstance(signals, list) or not all(isinstance(s, str) for s in signals):
-        raise _fail(path, "record.signals", 'expected a list of "comp.var" or "comp.*" strings')
+    if not isinstance(record, dict):
+        raise _fail(path, "record", "expected a table [record]")
+    recorded = _checked(path, "record", record, RECORD_SCHEMA, lines)
+    signals = recorded["signals"] if recorded["signals"] is not None else [f"{c}.*" for c in components]
     for signal in signals:
         comp, dot, var = signal.partition(".")
         if not dot or comp not in variables:
@@ -482,13 +487,8 @@ def _build(path: Path, text: str, data: dict[str, Any]) -> System:
             raise _fail(path, "record.signals", f"'{signal}' is a String; expected a numeric variable")
     if "decimation" in record and "interval" in record:
         raise _fail(path, "record", "both decimation and interval given; expected one of them")
-    record_decimation = _integer_at_least_one(path, "record.decimation", record.get("decimation", 1))
-    flush_every = _integer_at_least_one(path, "record.flush_every", record.get("flush_every", 1000))
-
-    scenario = data.get("scenario", {})
-    if not isinstance(scenario, dict):
-        raise _fail(path, "scenario", "expected a table [scenario]")
-    variants = data.get("variants", {})
+    record_decimation, flush_every = recorded["decimation"], recorded["flush_every"]
+    scenario, variants = top["scenario"], top["variants"]
     for comp, options in variants.items():
         if comp not in components or not isinstance(options, dict):
             raise _fail(
@@ -515,7 +515,7 @@ def _build(path: Path, text: str, data: dict[str, Any]) -> System:
     )
     system.data = copy.deepcopy(data)
     system.notes = notes
-    _check_timing(system, record.get("interval"))
+    _check_timing(system, recorded["interval"])
     if "events" in data:
         system.events = _events(path, data["events"], system)
     return system
@@ -754,7 +754,6 @@ def _check_timing(system: System, interval: Any) -> None:
                 f"{spec.decimation} does not divide the {round(n)} steps; expected a divisor of that count",
             )
     if interval is not None:
-        interval = _number(path, "record.interval", interval)
         m = interval / system.step
         if interval <= 0 or abs(m - round(m)) > 1e-9 * max(1.0, m):
             raise _fail(
@@ -765,34 +764,38 @@ def _check_timing(system: System, interval: Any) -> None:
         system.record_decimation = round(m)
 
 
-def apply_overrides(system: System, overrides: list[str]) -> System:
-    """A copy of ``system`` with command-line overrides applied and re-checked.
+def apply_overrides(system: System, overrides: Sequence[Override | str]) -> System:
+    """A copy of ``system`` with overrides applied and re-checked.
 
     Parameters
     ----------
     system : System
         A loaded system.
-    overrides : list of str
-        ``"comp.parameter=value"`` or ``"experiment.key=value"``; values are parsed as TOML
-        values (``0.5``, ``true``, ``"text"``, bare words as strings); an empty value
-        (``"experiment.order="``) removes the key. ``experiment.scheme=jacobi`` drops the file's
-        ``order`` (unused by Jacobi) and says so in :func:`validate_system`.
+    overrides : list of Override or str
+        :class:`~plumecosim.schema.Override` objects (typed values: what code builds, what the
+        command line's ``--set`` becomes), or ``"comp.parameter=value"`` / ``"experiment.key=value"``
+        strings read as ``--set`` reads them (:meth:`Override.parse`: TOML values, bare words as
+        strings). A value :data:`~plumecosim.schema.REMOVE` (``"experiment.order="``) removes the
+        key; a component's name with one of its ``[variants]`` swaps it;
+        ``experiment.scheme=jacobi`` drops the file's ``order`` (unused by Jacobi) and says so in
+        :func:`validate_system`.
     """
-    swaps = [
-        o
-        for o in overrides
-        if "." not in o.partition("=")[0] and o.partition("=")[0].strip() in system.variants
-    ]
+    for item in overrides:
+        if isinstance(item, str) and "=" not in item:
+            raise SystemFileError(
+                f"{system.path}: --set {item}: malformed; expected comp.variable=value or "
+                "experiment.key=value"
+            )
+    overrides = as_overrides(overrides)
+    swaps = [o for o in overrides if "." not in o.key and o.key in system.variants]
     if swaps and len(swaps) < len(overrides):  # swap components first: later keys name the new ones
         return apply_overrides(apply_overrides(system, swaps), [o for o in overrides if o not in swaps])
     data = copy.deepcopy(system.data)
     for item in overrides:
-        key, eq, raw = item.partition("=")
-        key = key.strip()
-        where = f"--set {item}"
-        if eq and "." not in key and key in data.get("variants", {}):
+        key, where = item.key, item.where
+        if "." not in key and key in data.get("variants", {}):
             options = data["variants"][key]
-            choice = raw.strip().strip('"')
+            choice = item.value if isinstance(item.value, str) else ""
             if choice not in options:
                 raise SystemFileError(
                     f"{system.path}: {where}: unknown variant '{choice}' of component '{key}'; "
@@ -800,28 +803,21 @@ def apply_overrides(system: System, overrides: list[str]) -> System:
                 )
             data["components"][key] = dict(options[choice])
             continue
-        if not eq or "." not in key:
+        if "." not in key:
             raise SystemFileError(
                 f"{system.path}: {where}: malformed; expected comp.variable=value or experiment.key=value"
             )
         head, _, tail = key.partition(".")
-        if not raw.strip():  # "key=": remove the key (back to its default)
+        if item.removes:  # "key=": remove the key (back to its default)
             table = data.get("components", {}).get(head, {}).get("parameters", {})
             table = data.get(head, {}) if head in ("experiment", "record", "scenario") else table
             if tail not in table:
                 raise SystemFileError(f"{system.path}: {where}: there is no {key} to remove")
             del table[tail]
             continue
-        try:
-            value = tomllib.loads(f"v = {raw.strip()}")["v"]
-        except tomllib.TOMLDecodeError:
-            value = raw.strip()
-        if head == "experiment":
-            data.setdefault("experiment", {})[tail] = value
-        elif head == "record":
-            data.setdefault("record", {})[tail] = value
-        elif head == "scenario":
-            data.setdefault("scenario", {})[tail] = value
+        value = copy.deepcopy(item.value)
+        if head in ("experiment", "record", "scenario"):
+            data.setdefault(head, {})[tail] = value
         elif head in data.get("components", {}):
             variables = system.variables[head]
             _check_value(system.path, where, variables, tail, value)
@@ -842,16 +838,16 @@ def apply_overrides(system: System, overrides: list[str]) -> System:
     experiment = data.get("experiment", {})
     if experiment.get("scheme") == "jacobi" and "order" in experiment:
         notes.append(f"experiment.order = {experiment.pop('order')!r} is unused by the Jacobi scheme")
+    written = " ".join(o.text for o in overrides)
     try:
-        new = _build(system.path, system.text, data)
+        new = _build(system.path, system.text, data, lines=None)  # the file's lines hold no override
     except SystemFileError as error:
         if f"{system.path}: events" not in str(error):
             raise
         # an event the overrides made invalid (a shorter run, another step): never dropped, refused
-        raise SystemFileError(f"{error} (after --set {' '.join(overrides)})") from None
-    new.text = system.text + "\n# command-line overrides: " + " ".join(overrides) + "\n"
+        raise SystemFileError(f"{error} (after --set {written})") from None
+    new.text = system.text + "\n# command-line overrides: " + written + "\n"
     new.notes += [n for n in notes if n not in new.notes]
-    new.reuse = system.reuse
     return new
 
 

@@ -16,10 +16,12 @@ import resource
 import subprocess
 import sys
 import time as wall_clock
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 from plumecosim.errors import PlumecosimError
+from plumecosim.schema import Override, as_overrides
 
 #: A run whose estimated memory exceeds this fraction of the available memory is refused
 MEMORY_FRACTION = 0.8
@@ -56,8 +58,9 @@ def _mapped_bytes() -> int:
     return int(Path("/proc/self/statm").read_text().split()[0]) * resource.getpagesize()
 
 
-def load_with_overrides(path: str | Path, overrides: list[str] = ()):
-    """A system file (TOML) or SSP archive, with its ``--set`` overrides applied."""
+def load_with_overrides(path: str | Path, overrides: Sequence[Override | str] = ()):
+    """A system file (TOML) or SSP archive, with its overrides (:class:`~plumecosim.schema.Override`
+    or ``--set`` strings) applied."""
     from plumecosim.runtime.ssp import load_ssp
     from plumecosim.runtime.system import apply_overrides, load_system
 
@@ -87,16 +90,17 @@ def _trial_component(name: str, component, system) -> ComponentTrial:
     return trial
 
 
-def _child_main(path: str, overrides: list[str]) -> int:
-    """In the child: one JSON line per component on stdout."""
-    system = load_with_overrides(path, overrides)
+def _child_main(path: str, overrides: str) -> int:
+    """In the child: one JSON line per component on stdout; ``overrides`` is the JSON list of the
+    overrides' :meth:`~plumecosim.schema.Override.to_json` (their values keep their types)."""
+    system = load_with_overrides(path, as_overrides(json.loads(overrides)))
     for name, component in system.make_components().items():
         print(json.dumps(_trial_component(name, component, system).__dict__), flush=True)
     return 0
 
 
 def trial_initialize(
-    path: str | Path, overrides: list[str] = (), timeout: float = 300.0
+    path: str | Path, overrides: Sequence[Override | str] = (), timeout: float = 300.0
 ) -> list[ComponentTrial]:
     """Set up and initialize every component of the system file in a child process.
 
@@ -106,7 +110,8 @@ def trial_initialize(
         One per component, in the file's order; a component whose trial killed the child (a crash,
         out of memory) has an ``error`` saying so and the later ones are not tried.
     """
-    command = [sys.executable, "-m", "plumecosim.runtime.trial", str(path), *overrides]
+    typed = json.dumps([o.to_json() for o in as_overrides(overrides)])
+    command = [sys.executable, "-m", "plumecosim.runtime.trial", str(path), typed]
     try:
         child = subprocess.run(command, capture_output=True, text=True, timeout=timeout)
     except subprocess.TimeoutExpired:
@@ -134,7 +139,8 @@ def check_variants(system) -> list[str]:
     for component, options in system.variants.items():
         for option in options:
             try:
-                apply_overrides(system, [f"{component}={option}"]).make_components()
+                swap = Override(component, option, "validate: each variant")
+                apply_overrides(system, [swap]).make_components()
             except (PlumecosimError, ValueError) as error:
                 problems.append(f"variant {component}={option}: {error}")
     return problems
@@ -176,4 +182,4 @@ def memory_problem(needed: int, available: int | None) -> str:
 
 
 if __name__ == "__main__":
-    sys.exit(_child_main(sys.argv[1], sys.argv[2:]))
+    sys.exit(_child_main(sys.argv[1], sys.argv[2]))
