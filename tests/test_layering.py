@@ -127,6 +127,16 @@ def test_no_module_imports_another_modules_private_names() -> None:
     assert private == []
 
 
+def test_the_call_order_is_one_module_both_loops_import() -> None:
+    """The schedule (the master's call order as data) imports nothing of the package; the master's
+    Python loop and its C step's driver both take the order from it."""
+    graph, _ = package_imports()
+    assert graph["plumecosim.runtime.schedule"] == set()
+    assert {"plumecosim.runtime.master", "plumecosim.runtime.stepper"} <= {
+        module for module, targets in graph.items() if "plumecosim.runtime.schedule" in targets
+    }
+
+
 @pytest.mark.parametrize(
     ("edge", "why"),
     [

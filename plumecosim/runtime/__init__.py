@@ -6,6 +6,7 @@
 - :mod:`~plumecosim.runtime.system`: system files (components, parameters, connections, recording).
 - :mod:`~plumecosim.runtime.events`: time-triggered events (overrides of inputs and outputs: sensor faults).
 - :mod:`~plumecosim.runtime.master`: the fixed-step master (Gauss-Seidel or Jacobi, decimation).
+- :mod:`~plumecosim.runtime.schedule`: the master's call order as data (the tables its loops walk).
 - :mod:`~plumecosim.runtime.results`: the recorder (CSV, netCDF) and the run's result.
 - :mod:`~plumecosim.runtime.realtime`: real-time pacing.
 - :mod:`~plumecosim.runtime.ssp`: export of a system as SSP or OSP for other masters.

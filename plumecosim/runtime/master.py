@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import math
 import time as wall_clock
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +16,7 @@ from plumecosim.runtime.components import Component, FMIError, Terminated
 from plumecosim.runtime.events import FLAG_COMPONENT, EventSchedule
 from plumecosim.runtime.observers import Manipulator, Observer
 from plumecosim.runtime.results import Recorder, RunResult, run_metadata
+from plumecosim.runtime.schedule import Member, Operation, Schedule, build_schedule
 from plumecosim.runtime.system import System
 
 
@@ -51,7 +54,9 @@ class FixedStepMaster:
     """Fixed-step master: Gauss-Seidel or Jacobi on integer ticks ``t_k = t0 + k*h``.
 
     Every component, observer and manipulator is called in the order of the contract written on
-    :class:`~plumecosim.runtime.components.Component`.
+    :class:`~plumecosim.runtime.components.Component`; the components' calls are the run's schedule
+    (:mod:`plumecosim.runtime.schedule`, made by :meth:`_plan`), whose tables the Python loop and the
+    C base step both walk as they are.
 
     A system's ``[[events]]`` (:mod:`plumecosim.runtime.events`) are applied by both loops, the Python
     one and the C base step, with the same bits (``tests/test_events.py``): an input target is
@@ -241,8 +246,9 @@ class FixedStepMaster:
             self._events.apply_inputs(name, u, k)
         return u
 
-    def _read(self, name: str, component: Component, t: float, k: int | None = None) -> None:
-        """Read ``name``'s outputs at ``t`` (tick ``k``, default: that of ``t``), check the connected ones."""
+    def _get(self, name: str, component: Component, t: float) -> None:
+        """Read ``name``'s outputs at ``t`` and check the connected ones; keep the own values of those
+        events act on (applied by the schedule's ``override_outputs``)."""
         block = self.values[self.slices[name]]
         component.get_values(block)
         n = self.n_connected[name]
@@ -259,8 +265,6 @@ class FixedStepMaster:
                 )
         if self._event_outputs[name]:  # the outputs' own values are checked, then overridden
             self._events.read_outputs(name, self.values)
-            tick = round((t - self.system.start) / self.system.step) if k is None else k
-            self._events.apply_outputs(name, self.values, tick)
 
     def run(self, out_dir: str | Path | None = None, seed: int | None = None) -> RunResult:
         """Run the system from start to stop; results are recorded to ``out_dir`` (if given).
@@ -310,38 +314,23 @@ class FixedStepMaster:
             types,
         )
         observers: list[Observer] = [recorder, *self.observers]
-        comps = [(name, self.components[name], system.components[name].decimation) for name in self.order]
+        plan = self._plan()
         started = wall_clock.perf_counter()
         self.status, self.error, self.time, self.step_index = "running", None, t0, 0
         self.stepped_natively = False
         observers_started: list[Observer] = []
-        self._report_initialization(comps, observers)
+        self._report_initialization(plan, observers)
         try:
             try:
-                for name, comp, _ in comps:
-                    comp.setup(t0, system.stop, system.components[name].parameters)
-                for name, comp, _ in comps:
-                    comp.enter_initialization()
-                    comp.configure_exchange(self.get_names[name], self.set_names[name])
-                self._initial_exchange(comps, t0)
-                if self._events is not None:
-                    self._events.forget_holds()
-                    self._events.set_flags(self.values, 0)
-                for _, comp, _ in comps:
-                    comp.exit_initialization()
-                for name, comp, _ in comps:
-                    self._read(name, comp, t0, 0)
+                self._initialize(plan, t0)
                 for observer in observers:
                     observer.on_start(self)
                     observers_started.append(observer)
-                if system.scheme == "jacobi":
-                    self._loop_jacobi(comps, t0, h, n_steps, observers)
-                else:
-                    self._loop_gauss_seidel(comps, t0, h, n_steps, observers)
+                self._loop(plan, t0, h, n_steps, observers)
             except Terminated as end:
-                self._end_early(comps, end, observers_started)
-            for _, comp, _ in comps:
-                comp.terminate()
+                self._end_early(plan, end, observers_started)
+            for unit in plan.units:
+                unit.component.terminate()
             self.status = "terminated" if self.note else "ok"
         except (FMIError, MasterError) as error:
             self.status, self.error = "failed", str(error)
@@ -355,15 +344,15 @@ class FixedStepMaster:
                 for observer in observers_started:
                     observer.on_end(self)
             finally:
-                for _, comp, _ in comps:
-                    comp.free()
+                for unit in plan.units:
+                    unit.component.free()
         result = recorder.result(self.status, self.error, self.wall_time, self.step_index)
         result.note = self.note
         if result.ok and out_dir is not None:
             result.extra_paths = self._write_extra(Path(out_dir))
         return result
 
-    def _report_initialization(self, comps, observers: list[Observer]) -> None:
+    def _report_initialization(self, plan: Plan, observers: list[Observer]) -> None:
         """Hand the observers that have ``on_initialization`` the progress of long initializations."""
         listeners = [o for o in observers if hasattr(o, "on_initialization")]
         if not listeners:
@@ -373,11 +362,11 @@ class FixedStepMaster:
             for listener in listeners:
                 listener.on_initialization(name, fraction, self)
 
-        for _, comp, _ in comps:
-            if hasattr(comp, "initialization_progress"):
-                comp.initialization_progress = report
+        for unit in plan.units:
+            if hasattr(unit.component, "initialization_progress"):
+                unit.component.initialization_progress = report
 
-    def _end_early(self, comps, end: Terminated, observers: list[Observer]) -> None:
+    def _end_early(self, plan: Plan, end: Terminated, observers: list[Observer]) -> None:
         """A component ended the run legally in base step ``k`` from :attr:`time` ``t``, its
         ``fmi2LastSuccessfulTime`` being ``t_L``: record one last row whose every value is of one
         communication point, with the relations of every other row of the scheme; :attr:`note`
@@ -406,200 +395,162 @@ class FixedStepMaster:
         last_row = f"; the last row is at t = {t:.9g} s, the last time every component reached"
         if end.time <= t + tolerance:
             return
-        plan = self._plan(comps, h)
-        at = next(i for i, entry in enumerate(plan) if entry[0] == end.component)
+        schedule = plan.schedule
+        at = schedule.index(end.component, Operation.DO_STEP)
         complete = end.time >= t_next - tolerance
-        if not complete and any(not k % entry[2] for entry in plan[:at]):
+        if not complete and schedule.stepped_before(at, k):
             self.note += last_row
             return
         until = t_next if complete else end.time
         events = self._events
-
-        def step(entry) -> bool:
-            """Step a due component of ``plan`` to ``until``; False if it ended short of it."""
-            _, comp, d, hd, *_ = entry
-            if k % d:
-                return True
-            try:
-                comp.step(t, hd if complete else until - t)
-            except Terminated as other:
-                return other.time >= until - tolerance
-            return True
-
-        def read(entry, now: bool = False) -> None:
-            """Read a component (``now``: whatever its decimation) or hold its outputs, as the loop does."""
-            name, comp, d, *_, every = entry
-            if now or every or (not (k + 1) % d if complete else not k % d):
-                self._read(name, comp, until, k + 1)
-            elif events is not None and self._event_outputs[name]:
-                events.apply_outputs(name, self.values, k + 1)
-
-        if self.system.scheme == "jacobi":
-            if not all(step(entry) for entry in plan[at + 1 :]):
-                self.note += last_row
-                return
-            for i, entry in enumerate(plan):
-                read(entry, i == at)
-        else:
-            read(plan[at], True)
-            for entry in plan[at + 1 :]:
-                name, comp, d, *_, has_inputs, every = entry
-                if has_inputs and (every or not k % d):
+        for entry in schedule.step[at + 1 :]:  # the rest of the base step, as the loop walks it
+            unit = plan.units[entry.unit]
+            name, comp, operation = unit.name, unit.component, entry.operation
+            if operation is Operation.SET_INPUTS:
+                if entry.due(k):
                     comp.set_values(self._inputs(name, k))
-                if not step(entry):
-                    self.note += last_row
-                    return
-                read(entry)
+            elif operation is Operation.DO_STEP:
+                if entry.due(k):
+                    try:
+                        comp.step(t, unit.step if complete else until - t)
+                    except Terminated as other:
+                        if other.time < until - tolerance:  # it ended short of the row's time
+                            self.note += last_row
+                            return
+            elif operation is Operation.GET_OUTPUTS:
+                # complete: read as the loop reads; short of t + h: those that stepped to t_L
+                read = entry.due(k) if complete else unit.every or not k % unit.decimation
+                if read or name == end.component:
+                    self._get(name, comp, until)
+            else:
+                events.apply_outputs(name, self.values, k + 1)
         if events is not None:
             events.set_flags(self.values, k + 1)
         self.time, self.step_index = until, k + 1
         for observer in observers:
             observer.on_step(until, k + 1, self)
 
-    def _initial_exchange(self, comps, t0: float) -> None:
-        """Jacobi sweeps in Initialization Mode until the exchanged values settle (at most one per component).
-
-        Sets :attr:`initialization_sweeps` and :attr:`initialization_settled`.
-        """
-        for name, comp, _ in comps:
-            self._read(name, comp, t0, 0)
+    def _initialize(self, plan: Plan, t0: float) -> None:
+        """The schedule's initialization: setup, Initialization Mode, the initial exchange (its sweep
+        repeated until the exchanged values settle, at most once per component; sets
+        :attr:`initialization_sweeps` and :attr:`initialization_settled`), the events' flags at
+        ``t0``, then Initialization Mode's end and the first read."""
+        schedule = plan.schedule
+        self._walk(plan, schedule.initialization, t0)
         self.initialization_settled = False
-        for sweep in range(1, len(comps) + 1):
+        for sweep in range(1, len(plan.units) + 1):
             before = self.values.copy()
-            for name, comp, _ in comps:
-                if self.set_names[name]:
-                    comp.set_values(self._inputs(name, 0))
-            for name, comp, _ in comps:
-                self._read(name, comp, t0, 0)
+            self._walk(plan, schedule.sweep, t0)
             self.initialization_sweeps = sweep
             if np.array_equal(before, self.values, equal_nan=True):
                 self.initialization_settled = True
-                return
+                break
+        if self._events is not None:
+            self._events.forget_holds()
+            self._events.set_flags(self.values, 0)
+        self._walk(plan, schedule.start, t0)
 
-    def _plan(self, comps, h: float) -> list[tuple]:
-        """Per component: name, object, decimation, step, its block of :attr:`values` (a view made
-        once, so that a component may keep a pointer to it), the sum of its connected outputs (a
-        function: not finite if one is not), gather index, the array its inputs are gathered into
-        (the same at every set), #connected outputs, inputs?, exchanged every base step?"""
-        plan = []
-        for name, comp, d in comps:
+    def _walk(self, plan: Plan, entries, t0: float) -> None:
+        """Do every one of ``entries`` (initialization's, at ``t0``: tick 0)."""
+        system = self.system
+        for entry in entries:
+            unit = plan.units[entry.unit]
+            name, comp, operation = unit.name, unit.component, entry.operation
+            if operation is Operation.SETUP:
+                comp.setup(t0, system.stop, system.components[name].parameters)
+            elif operation is Operation.ENTER_INITIALIZATION:
+                comp.enter_initialization()
+                comp.configure_exchange(self.get_names[name], self.set_names[name])
+            elif operation is Operation.EXIT_INITIALIZATION:
+                comp.exit_initialization()
+            elif operation is Operation.SET_INPUTS:
+                comp.set_values(self._inputs(name, 0))
+            elif operation is Operation.GET_OUTPUTS:
+                self._get(name, comp, t0)
+            else:
+                self._events.apply_outputs(name, self.values, 0)
+
+    def _plan(self) -> Plan:
+        """The run's :class:`Plan`: its schedule and, per component in the execution order, what its
+        entries use (:class:`ComponentPlan`)."""
+        system, h = self.system, self.system.step
+        units = []
+        for name in self.order:
             block, n_out = self.values[self.slices[name]], self.n_connected[name]
-            every = d > 1 and self.system.components[name].exchange_every_step
-            plan.append(
-                (
-                    name,
-                    comp,
-                    d,
-                    d * h,
-                    block,
-                    _summer(block[:n_out]),
-                    self.sources[name],
-                    self._input_buffers[name],
-                    n_out,
-                    bool(self.set_names[name]),
-                    every,
+            d = system.components[name].decimation
+            units.append(
+                ComponentPlan(
+                    name=name,
+                    component=self.components[name],
+                    decimation=d,
+                    step=d * h,
+                    block=block,
+                    connected_sum=_summer(block[:n_out]),
+                    sources=self.sources[name],
+                    inputs=self._input_buffers[name],
+                    n_connected=n_out,
+                    every=d > 1 and system.components[name].exchange_every_step,
+                    output_events=self._event_outputs[name],
                 )
             )
-        return plan
+        members = [
+            Member(u.name, u.decimation, u.every, bool(self.set_names[u.name]), u.output_events)
+            for u in units
+        ]
+        return Plan(build_schedule(system.scheme, members), tuple(units))
 
-    def _loop_gauss_seidel(self, comps, t0: float, h: float, n_steps: int, observers: list[Observer]) -> None:
-        """Base steps 0 .. n_steps-1, Gauss-Seidel: per component, inputs from the latest outputs, step, read.
+    def _loop(self, plan: Plan, t0: float, h: float, n_steps: int, observers: list[Observer]) -> None:
+        """Base steps 0 .. n_steps-1: each walks the schedule's :attr:`~Schedule.step` table, in C
+        when :meth:`_run_natively` can, else here; the scheme is only the table's order.
 
         A :class:`~plumecosim.runtime.components.Terminated` from a step propagates to :meth:`run`,
         whose :meth:`_end_early` records the last row, every value of it of one communication point:
         ``t + h`` (the base step completed), ``t_L`` (the others stepped by ``t_L - t``) or none
         after ``t``."""
+        if self._run_natively(plan, t0, h, n_steps, observers):
+            return
         values, overrides, converted, manipulators = (
             self.values,
             self._overrides,
             self._converted,
             self.manipulators,
         )
-        events, event_inputs, event_outputs = self._events, self._event_inputs, self._event_outputs
-        plan = self._plan(comps, h)
-        if self._run_natively(plan, False, t0, h, n_steps, observers):
-            return
+        events, event_inputs = self._events, self._event_inputs
+        set_inputs, do_step, get_outputs = Operation.SET_INPUTS, Operation.DO_STEP, Operation.GET_OUTPUTS
+        # the table's entries with the component plans they act on, their fields made local once
+        walk = [(e.offset, e.modulus, e.operation, plan.units[e.unit]) for e in plan.schedule.step]
         for k in range(n_steps):
             t = t0 + k * h
             self.time, self.step_index = t, k
             for manipulator in manipulators:
                 manipulator.before_step(t, k, self)
             t_next = t0 + (k + 1) * h
-            for name, comp, d, hd, block, connected_sum, src, inputs, n_out, has_inputs, every in plan:
-                due = not k % d
-                if has_inputs and (due or every):
+            for offset, modulus, operation, unit in walk:
+                if (k + offset) % modulus:
+                    continue
+                if operation is set_inputs:
+                    name = unit.name
                     if overrides[name] or converted[name] or event_inputs[name]:
-                        comp.set_values(self._inputs(name, k))
+                        unit.component.set_values(self._inputs(name, k))
                     else:
-                        comp.set_values(values.take(src, out=inputs, mode="clip"))
-                if due:
-                    comp.step(t, hd)
-                read = every or not (k + 1) % d
-                if read:
-                    comp.get_values(block)
-                    if events is not None and event_outputs[name]:
-                        events.read_outputs(name, values)  # the outputs' own values
-                    if n_out and not math.isfinite(connected_sum()):
-                        self._read(name, comp, t_next)
-                if events is not None and event_outputs[name]:
-                    events.apply_outputs(name, values, k + 1)
+                        unit.component.set_values(values.take(unit.sources, out=unit.inputs, mode="clip"))
+                elif operation is do_step:
+                    unit.component.step(t, unit.step)
+                elif operation is get_outputs:
+                    unit.component.get_values(unit.block)
+                    if unit.output_events:
+                        events.read_outputs(unit.name, values)  # the outputs' own values
+                    if unit.n_connected and not math.isfinite(unit.connected_sum()):
+                        self._get(unit.name, unit.component, t_next)  # raises, naming the output
+                else:  # override_outputs
+                    events.apply_outputs(unit.name, values, k + 1)
             self.time, self.step_index = t_next, k + 1
             if events is not None:
                 events.set_flags(values, k + 1)
             for observer in observers:
                 observer.on_step(t_next, k + 1, self)
 
-    def _loop_jacobi(self, comps, t0: float, h: float, n_steps: int, observers: list[Observer]) -> None:
-        """Base steps 0 .. n_steps-1, Jacobi: every input from the outputs at ``t``, every step, every read.
-
-        A :class:`~plumecosim.runtime.components.Terminated` from a step propagates to :meth:`run`,
-        whose :meth:`_end_early` records the last row, every value of it of one communication point:
-        ``t + h`` (the base step completed), ``t_L`` (the others stepped by ``t_L - t``) or none
-        after ``t``."""
-        values, overrides, converted, manipulators = (
-            self.values,
-            self._overrides,
-            self._converted,
-            self.manipulators,
-        )
-        events, event_inputs, event_outputs = self._events, self._event_inputs, self._event_outputs
-        plan = self._plan(comps, h)
-        if self._run_natively(plan, True, t0, h, n_steps, observers):
-            return
-        for k in range(n_steps):
-            t = t0 + k * h
-            self.time, self.step_index = t, k
-            for manipulator in manipulators:
-                manipulator.before_step(t, k, self)
-            for name, comp, d, _, _, _, src, inputs, _, has_inputs, every in plan:
-                if has_inputs and (every or not k % d):
-                    if overrides[name] or converted[name] or event_inputs[name]:
-                        comp.set_values(self._inputs(name, k))
-                    else:
-                        comp.set_values(values.take(src, out=inputs, mode="clip"))
-            for _, comp, d, hd, *_ in plan:
-                if not k % d:
-                    comp.step(t, hd)
-            t_next = t0 + (k + 1) * h
-            for name, comp, d, _, block, connected_sum, _, _, n_out, _, every in plan:
-                read = every or not (k + 1) % d
-                if read:
-                    comp.get_values(block)
-                    if events is not None and event_outputs[name]:
-                        events.read_outputs(name, values)  # the outputs' own values
-                    if n_out and not math.isfinite(connected_sum()):
-                        self._read(name, comp, t_next)
-                if events is not None and event_outputs[name]:
-                    events.apply_outputs(name, values, k + 1)
-            self.time, self.step_index = t_next, k + 1
-            if events is not None:
-                events.set_flags(values, k + 1)
-            for observer in observers:
-                observer.on_step(t_next, k + 1, self)
-
-    def _run_natively(
-        self, plan: list[tuple], jacobi: bool, t0: float, h: float, n_steps: int, observers: list[Observer]
-    ) -> bool:
+    def _run_natively(self, plan: Plan, t0: float, h: float, n_steps: int, observers: list[Observer]) -> bool:
         """Run the stepping loop with its base step in C (:mod:`plumecosim.runtime.stepper`) and return
         True, or return False at once if it cannot: a component is not an FMU whose inputs are reals
         in order, a connection converts units, a manipulator may change the inputs or an input is held.
@@ -613,7 +564,7 @@ class FixedStepMaster:
             return False
         from plumecosim.runtime.stepper import NativeStep
 
-        native = NativeStep.for_plan(plan, self.values, jacobi, self._events)
+        native = NativeStep.for_plan(plan, self.values, self._events)
         if native is None:
             return False
         self.stepped_natively = True
@@ -631,14 +582,13 @@ class FixedStepMaster:
                     observer.on_step(t_next, k + 1, self)
         finally:
             native.set_times(t0, h, self.step_index, failure)
-        if failure is not None:
-            at, call, status, batch = failure
-            name, comp = plan[at][0], plan[at][1]
-            if call == "not finite":
+        if failure is not None:  # entry failure.entry of the base step's table, in base step k from t
+            unit = plan.units[plan.schedule.entry(failure.entry).unit]
+            if failure.call == "not finite":
                 t_next = t0 + (self.step_index + 1) * h
-                self._read(name, comp, t_next)  # raises, naming the output
-                raise MasterError(f"component '{name}': an output is not finite at t = {t_next:.9g} s")
-            comp.native_failed(call, status, self.time, batch)
+                self._get(unit.name, unit.component, t_next)  # raises, naming the output
+                raise MasterError(f"component '{unit.name}': an output is not finite at t = {t_next:.9g} s")
+            unit.component.native_failed(failure.call, failure.status, self.time, failure.batch)
         return True
 
     def _write_extra(self, out_dir: Path) -> list[Path]:
@@ -649,6 +599,39 @@ class FixedStepMaster:
                 dataset.to_netcdf(path)
                 paths.append(path)
         return paths
+
+
+@dataclass(slots=True, eq=False)
+class ComponentPlan:
+    """What the schedule's entries of one component use, made once a run."""
+
+    name: str
+    component: Component
+    decimation: int
+    #: its step, ``decimation`` base steps
+    step: float
+    #: its block of the master's values (a view made once, so that a component may keep a pointer to it)
+    block: np.ndarray
+    #: the sum of its connected outputs, as they are then (not finite if one is not)
+    connected_sum: Callable[[], float]
+    #: each input's position in the master's values
+    sources: np.ndarray
+    #: the array its inputs are gathered into (the same at every set)
+    inputs: np.ndarray
+    #: how many of its outputs feed a connection (the first of its block)
+    n_connected: int
+    #: exchanged at every base step (``exchange_every_step`` with ``decimation > 1``)
+    every: bool
+    #: events act on some of its outputs
+    output_events: bool
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A run's schedule and its components' plans, ``units[entry.unit]`` for each entry."""
+
+    schedule: Schedule
+    units: tuple[ComponentPlan, ...]
 
 
 def _summer(outputs: np.ndarray):

@@ -1,8 +1,10 @@
 /* One base step of the master's stepping loop in C, for components that are all FMUs exchanging reals
  * in order (plumecosim/runtime/stepper.py): the Python loop makes one call a step instead of three FMI
- * calls and a gather per component. The operations are those of FixedStepMaster's loops, in the same
- * order, so the results are the same bits: each input gathered from the master's value array, set, the
- * step, the outputs read back into the value array and the connected ones checked to be finite. A system's
+ * calls and a gather per component. It walks the table of entries it is given, the run's schedule
+ * (plumecosim/runtime/schedule.py: the scheme is only the table's order), as FixedStepMaster's Python
+ * loop walks it, doing the same operations, so the results are the same bits: set_inputs (each input
+ * gathered from the master's value array, then set), do_step, get_outputs (read back into the value
+ * array, the connected ones checked to be finite) and override_outputs. A system's
  * [[events]] (plumecosim/runtime/events.py) are applied here as EventSchedule does in Python, with the
  * same arithmetic in the same order: an input target's value after its gather, an output target's after
  * its read (from its own value, kept in Events.raw) at every base step, then each event's flag. */
@@ -61,22 +63,29 @@ typedef struct {
     double *inputs;              /* where the inputs are gathered */
     double *outputs;             /* the component's block of the value array */
     Batch gets[3];
-    int64_t n_gets, n_inputs, n_connected, decimation;
-    int64_t every;               /* exchanged at every base step */
+    int64_t n_gets, n_inputs, n_connected;
     double h;                    /* its step: decimation base steps */
     const Target *in_targets, *out_targets; /* the unit's inputs and outputs events act on */
     int64_t n_in_targets, n_out_targets;
 } Unit;
 
-/* What stopped a step: the unit, the call (CALL_*), the batch of a get and the FMI status it returned. */
+/* An entry of the schedule's table (schedule.py: Entry): operation OP_* on units[unit], done at base
+ * step k when (k + offset) % modulus == 0 (its decimation condition). */
 typedef struct {
-    int64_t unit, call, batch, status;
+    int64_t unit, operation, offset, modulus;
+} Entry;
+
+enum { OP_SET_INPUTS = 1, OP_DO_STEP = 2, OP_GET_OUTPUTS = 3, OP_OVERRIDE_OUTPUTS = 4 };
+
+/* What stopped a step: the entry, the call (CALL_*), the batch of a get and the FMI status it returned. */
+typedef struct {
+    int64_t entry, call, batch, status;
 } Failure;
 
 enum { CALL_SET = 1, CALL_STEP = 2, CALL_GET = 3, CALL_NOT_FINITE = 4 };
 
-static int fail(Failure *failure, int64_t unit, int64_t call, int64_t batch, int64_t status) {
-    failure->unit = unit, failure->call = call, failure->batch = batch, failure->status = status;
+static int fail(Failure *failure, int64_t entry, int64_t call, int64_t batch, int64_t status) {
+    failure->entry = entry, failure->call = call, failure->batch = batch, failure->status = status;
     return 1;
 }
 
@@ -111,69 +120,60 @@ static int set_inputs(Unit *u, const double *values, const Events *events, int64
     return u->set_real(u->instance, u->input_refs, (size_t)u->n_inputs, u->inputs);
 }
 
-/* After the unit's step from tick k: keep its targeted outputs' own values if they were just read, and
- * write their values at tick k + 1 (every base step: a held output's offset is not applied twice). */
-static void override_outputs(Unit *u, double *values, const Events *events, int64_t k, int read) {
+/* After the unit's step from tick k: write its targeted outputs' values at tick k + 1 from their own
+ * values (every base step: a held output's offset is not applied twice). */
+static void override_outputs(Unit *u, double *values, const Events *events, int64_t k) {
     for (int64_t i = 0; i < u->n_out_targets; i++) {
         const Target *g = &u->out_targets[i];
-        if (read) events->raw[g->raw] = values[g->where];
         values[g->where] = compose(events, g, k + 1, events->raw[g->raw]);
     }
 }
 
-/* Read the outputs, batch by batch; 0, or 1 with *failure. */
-static int get_outputs(Unit *u, int64_t q, Failure *failure) {
+/* Read the outputs, batch by batch, and keep the own values of those events act on; 0, or 1 with
+ * *failure (entry: the entry being done). */
+static int get_outputs(Unit *u, const double *values, const Events *events, int64_t entry, Failure *failure) {
     for (int64_t b = 0; b < u->n_gets; b++) {
         Batch *g = &u->gets[b];
         int status = g->get(u->instance, g->refs, (size_t)g->n, g->positions ? g->buffer : u->outputs);
-        if (status > 1) return fail(failure, q, CALL_GET, b, status);
+        if (status > 1) return fail(failure, entry, CALL_GET, b, status);
         if (!g->positions) continue;
         for (int64_t i = 0; i < g->n; i++)
             u->outputs[g->positions[i]] = g->integer ? (double)((const int *)g->buffer)[i] : ((const double *)g->buffer)[i];
     }
     for (int64_t i = 0; i < u->n_connected; i++)
-        if (!isfinite(u->outputs[i])) return fail(failure, q, CALL_NOT_FINITE, 0, 0);
+        if (!isfinite(u->outputs[i])) return fail(failure, entry, CALL_NOT_FINITE, 0, 0);
+    for (int64_t i = 0; i < u->n_out_targets; i++) events->raw[u->out_targets[i].raw] = values[u->out_targets[i].where];
     return 0;
 }
 
-/* Base step k at time t (Gauss-Seidel: each component's inputs set from the values its predecessors
- * have just read back; jacobi: every input set before any step); returns 0, or 1 with *failure. */
 /* Each event's flag at tick k: 1 in effect, else 0. */
 static void set_flags(const Events *e, double *values, int64_t k) {
     for (int64_t i = 0; i < e->n_rules; i++) values[e->flags[i]] = in_effect(&e->rules[i], k) ? 1.0 : 0.0;
 }
 
-/* Base step k at time t (Gauss-Seidel: each component's inputs set from the values its predecessors
- * have just read back; jacobi: every input set before any step); events may be NULL (none); returns 0,
- * or 1 with *failure. */
-int plumecosim_step(Unit *units, int64_t n, double *values, int64_t k, double t, int64_t jacobi,
+/* Base step k at time t: the entries of the table, in its order, each if due; events may be NULL (none);
+ * returns 0, or 1 with *failure. */
+int plumecosim_step(Unit *units, const Entry *entries, int64_t n_entries, double *values, int64_t k, double t,
                     const Events *events, Failure *failure) {
     int status;
-    for (int64_t q = 0; q < n; q++) {
-        Unit *u = &units[q];
-        int due = k % u->decimation == 0;
-        if (u->n_inputs && (due || u->every) && (status = set_inputs(u, values, events, k)) > 1)
-            return fail(failure, q, CALL_SET, 0, status);
-        if (jacobi) continue;
-        if (due && (status = u->do_step(u->instance, t, u->h, 1)) > 1) return fail(failure, q, CALL_STEP, 0, status);
-        int read = u->every || (k + 1) % u->decimation == 0;
-        if (read && get_outputs(u, q, failure)) return 1;
-        if (u->n_out_targets) override_outputs(u, values, events, k, read);
-    }
-    if (!jacobi) {
-        if (events) set_flags(events, values, k + 1);
-        return 0;
-    }
-    for (int64_t q = 0; q < n; q++) {
-        Unit *u = &units[q];
-        if (k % u->decimation == 0 && (status = u->do_step(u->instance, t, u->h, 1)) > 1)
-            return fail(failure, q, CALL_STEP, 0, status);
-    }
-    for (int64_t q = 0; q < n; q++) {
-        Unit *u = &units[q];
-        int read = u->every || (k + 1) % u->decimation == 0;
-        if (read && get_outputs(u, q, failure)) return 1;
-        if (u->n_out_targets) override_outputs(u, values, events, k, read);
+    for (int64_t i = 0; i < n_entries; i++) {
+        const Entry *e = &entries[i];
+        if ((k + e->offset) % e->modulus) continue;
+        Unit *u = &units[e->unit];
+        switch (e->operation) {
+        case OP_SET_INPUTS:
+            if ((status = set_inputs(u, values, events, k)) > 1) return fail(failure, i, CALL_SET, 0, status);
+            break;
+        case OP_DO_STEP:
+            if ((status = u->do_step(u->instance, t, u->h, 1)) > 1) return fail(failure, i, CALL_STEP, 0, status);
+            break;
+        case OP_GET_OUTPUTS:
+            if (get_outputs(u, values, events, i, failure)) return 1;
+            break;
+        case OP_OVERRIDE_OUTPUTS:
+            override_outputs(u, values, events, k);
+            break;
+        }
     }
     if (events) set_flags(events, values, k + 1);
     return 0;
