@@ -160,8 +160,8 @@ def puff_run(
 ) -> tuple[np.ndarray, np.ndarray, PlumeRun]:
     """Puff started as the exact puff of age width^2/(2k); return (numerical, exact) fields at the end.
 
-    A 120 m box keeps the mass lost through the edges by t0 + 60 s below 2e-6 (an 80 m box loses
-    0.2 % and its edge error would dominate the discretization error measured here).
+    A 120 m box keeps the mass lost through the edges by t0 + 60 s far below the discretization error
+    measured here (an 80 m box does not: its edge error would dominate).
     """
     snapshots = tmp_path / f"puff_{dx}.bin"
     parameters = {
