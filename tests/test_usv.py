@@ -193,7 +193,7 @@ def turn_final_state(usv_fmu, max_substep: float) -> np.ndarray:
 def test_integrator_converges_at_fourth_order(usv_fmu):
     """The error of the state after a 10 s turn in a current falls as dt^4 (RK4).
 
-    Reference: max_substep 1e-3 (its own error is ~4e-6 of the finest one's). The order measured
+    Reference: max_substep 1e-3 (4th order: its own error is far below the finest one's). The order measured
     between successive halvings of the sub-step must lie in [3.8, 4.2]. A manoeuvre in which a
     relative velocity or r crosses zero meets the kink of |v| v and shows a lower order; this one
     does not (u_r, v_r, r keep their sign).
