@@ -83,6 +83,7 @@ from plumecosim.paths import FMUS_DIR, fmu_file
 from plumecosim.runtime.components import (
     Component,
     FMUComponent,
+    RunReuse,
     VariableInfo,
     fmu_variables,
     load_python_class,
@@ -266,6 +267,10 @@ class System:
     notes: list[str] = field(default_factory=list)  # what overrides made unused, for validate_system
     #: the ``[[events]]``, checked, in file order (:mod:`plumecosim.runtime.events`)
     events: tuple[Event, ...] = ()
+    #: what the FMU components :meth:`make_components` makes reuse from the runs before (None: nothing;
+    #: a study's warm worker sets its process's); the copies :func:`apply_overrides` and
+    #: :func:`with_events` make keep it
+    reuse: RunReuse | None = field(default=None, repr=False, compare=False)
 
     def file_text(self) -> str:
         """The system file's own text, without its bases' (:attr:`text` holds them all): where the
@@ -329,11 +334,12 @@ class System:
         ]
 
     def make_components(self) -> dict[str, Component]:
-        """Instantiate the Python objects of every component (FMUs are loaded, not yet set up)."""
+        """Instantiate the Python objects of every component (FMUs are loaded, not yet set up; they
+        share :attr:`reuse` if it is set)."""
         made: dict[str, Component] = {}
         for name, spec in self.components.items():
             if spec.fmu is not None:
-                made[name] = FMUComponent(name, spec.fmu)
+                made[name] = FMUComponent(name, spec.fmu, reuse=self.reuse)
             else:
                 made[name] = load_python_class(spec.python, self.path.parent)(name)
         return made
@@ -848,6 +854,7 @@ def apply_overrides(system: System, overrides: Sequence[Override | str]) -> Syst
         raise SystemFileError(f"{error} (after --set {written})") from None
     new.text = system.text + "\n# command-line overrides: " + written + "\n"
     new.notes += [n for n in notes if n not in new.notes]
+    new.reuse = system.reuse
     return new
 
 
