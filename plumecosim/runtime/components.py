@@ -152,25 +152,33 @@ class Component(ABC):
     """Interface of a co-simulation component, and the master's call order.
 
     Call-order contract of :class:`~plumecosim.runtime.master.FixedStepMaster` (every component
-    sees exactly this sequence; observers and manipulators are called where it says):
+    sees exactly this sequence; observers and manipulators are called where it says). The
+    components' calls of steps 1-5 are data: the tables of a
+    :class:`~plumecosim.runtime.schedule.Schedule` (:func:`~plumecosim.runtime.schedule.build_schedule`
+    from the scheme and the components), which the master's Python loop and its C step both walk as
+    they are; the entries' operations are named below in brackets.
 
-    1. ``setup(t0, t_stop, parameters)`` for every component, in execution order.
+    1. ``setup(t0, t_stop, parameters)`` for every component, in execution order [setup].
     2. ``enter_initialization()`` for every component; ``configure_exchange`` fixes, per component,
-       the variables read (connected outputs first, then recorded ones) and the inputs written.
+       the variables read (connected outputs first, then recorded ones) and the inputs written
+       [enter_initialization].
     3. Initial exchange, in Initialization Mode (FMI 2.0 section 4.2.4: inputs may be set and the
        InitialUnknowns read between ``fmi2EnterInitializationMode`` and
-       ``fmi2ExitInitializationMode``): every component's ``get_values``; then Jacobi sweeps, each
-       ``set_values`` of every component's connected inputs and then ``get_values`` of every
+       ``fmi2ExitInitializationMode``): every component's ``get_values`` [get_outputs; steps 1-3:
+       ``Schedule.initialization``]; then Jacobi sweeps (``Schedule.sweep``), each ``set_values``
+       of every component's connected inputs [set_inputs] and then ``get_values`` of every
        component, until a sweep changes no exchanged value or after as many sweeps as there are
        components. Without an algebraic loop that is the fixed point (a chain of direct
        feedthrough through n components settles in at most n sweeps); libcosim iterates the same
        exchange as many times as there are components, so both start from the same values.
        :attr:`~plumecosim.runtime.master.FixedStepMaster.initialization_sweeps` says how many ran.
     4. ``exit_initialization()`` for every component (models validate parameters at the latest
-       here); every component's ``get_values``. Observers' ``on_start`` (the recorder records
-       ``t0``).
+       here) [exit_initialization]; every component's ``get_values`` (``Schedule.start``).
+       Observers' ``on_start`` (the recorder records ``t0``).
     5. For k = 0 .. N-1, at ``t = t0 + k*h`` (``h`` the base step): manipulators' ``before_step``;
-       then for each component due (``k % decimation == 0``, step ``decimation*h``):
+       then the entries of ``Schedule.step`` in order, each when it is due at ``k``; for a
+       component of decimation ``d`` (step ``d*h``) that is when one of its steps starts,
+       ``k % d == 0``, for [set_inputs] and [do_step] ``step(t, d*h)``:
 
        - Gauss-Seidel (execution order = ``order``, else
          :func:`~plumecosim.runtime.master.gauss_seidel_order`): per component,
@@ -178,17 +186,18 @@ class Component(ABC):
        - Jacobi: first ``set_values`` of every due component from the outputs at ``t``, then
          ``step`` of each, then ``get_values`` of each.
 
-       A decimated component's outputs are read (made visible to the others and the recorder) at
-       the end of its step, ``(k + 1) % d == 0``, and held in between, as libcosim does; one with
-       ``exchange_every_step`` (multirate: the plume's field held between its steps) has its inputs
-       set and its outputs read at every base step, so outputs that depend directly on the inputs
-       (the concentration at the query points) follow them. Every
+       A decimated component's outputs are read [get_outputs] (made visible to the others and the
+       recorder) at the end of its step, ``(k + 1) % d == 0``, and held in between, as libcosim
+       does; one with ``exchange_every_step`` (multirate: the plume's field held between its
+       steps) has its inputs set and its outputs read at every base step, so outputs that depend
+       directly on the inputs (the concentration at the query points) follow them. Every
        output that feeds a connection is checked for NaN/Inf right after it is read. Then the
        observers' ``on_step(t_{k+1}, k+1)``.
        The system's ``[[events]]`` (:mod:`plumecosim.runtime.events`) call nothing more: an event on an
        input changes the values ``set_values`` passes for the step from ``t_k``; one on an output
        changes the value read, right after the check (for a decimated component's held output, at
-       every base step, from its own value), before anyone else sees it; the events' flags are
+       every base step, from its own value) [override_outputs, the entry after the component's
+       get_outputs], before anyone else sees it; the events' flags are
        set before the observers' ``on_step``. In Initialization Mode (step 3) those in effect at
        ``t0`` act the same way; a ``hold`` from ``t0`` freezes the value of its first use after
        them (an output's as step 4 reads it, an input's as its step from ``t0`` receives it).
@@ -196,12 +205,12 @@ class Component(ABC):
        with ``fmi2Terminated``; a Python component may raise it too) ends the loop there, after
        one last row whose values are all of one communication point, with the relations of the
        scheme's other rows (``FixedStepMaster._end_early``): if its last successful time ``t_L``
-       is ``t + h``, the base step is completed for the others as above (Gauss-Seidel: those after
-       it ``set_values``, ``step``, ``get_values``; Jacobi: those after it ``step``, then every
-       ``get_values``) and the observers' ``on_step(t + h, k + 1)``; if ``t < t_L < t + h`` and no
-       other component has stepped yet in this base step, the same with steps of ``t_L - t`` and
-       ``on_step(t_L, k + 1)``; otherwise no more calls (the last row is that at ``t``). The run's
-       status is ``"terminated"``.
+       is ``t + h``, the base step is completed for the others as above (the entries after its
+       do_step: Gauss-Seidel: those after it ``set_values``, ``step``, ``get_values``; Jacobi:
+       those after it ``step``, then every ``get_values``) and the observers' ``on_step(t + h,
+       k + 1)``; if ``t < t_L < t + h`` and no other component has stepped yet in this base step,
+       the same with steps of ``t_L - t`` and ``on_step(t_L, k + 1)``; otherwise no more calls
+       (the last row is that at ``t``). The run's status is ``"terminated"``.
     6. ``terminate()`` of every component (only if the run succeeded), observers' ``on_end``, then
        ``free()`` of every component — also after a failure, so the recorder flushes what it has.
 
