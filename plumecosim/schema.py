@@ -58,8 +58,8 @@ class Field:
     ``kind`` is ``int``, ``float`` (an int is accepted), ``str``, ``bool``, ``list`` (a tuple is
     accepted), ``dict`` or ``object`` (any value: one its own code checks); ``items`` the type of a
     list's elements; ``low``/``high`` an inclusive range of a number (or of each number of a list);
-    ``choices`` the allowed values; ``check`` a last test with its text; ``unit`` and ``example``
-    complete the expected value's words.
+    ``choices`` the allowed values (of each element, for a list); ``check`` a last test with its
+    text; ``unit`` and ``example`` complete the expected value's words.
     """
 
     kind: type
@@ -81,7 +81,8 @@ class Field:
         if self.items is not None:
             text += f" of {names[self.items].split(' ', 1)[1]}s"
         if self.choices is not None:
-            text = "one of " + ", ".join(repr(c) for c in self.choices)
+            some = ", ".join(repr(c) for c in self.choices)
+            text = f"{text}, each one of {some}" if self.kind is list else f"one of {some}"
         if self.low is not None and self.high is not None:
             text += f" in [{self.low:g}, {self.high:g}]"
         elif self.low is not None:
@@ -134,7 +135,13 @@ def check_value(where: str, field: Field, value: Any) -> Any:
         for n in numbers
     ):
         raise bad
-    if field.choices is not None and value not in field.choices:
+    if field.choices is not None and field.kind is list:
+        for item in value:
+            if item not in field.choices:
+                words = [c for c in field.choices if isinstance(c, str)]
+                hint = did_you_mean(item, words) if isinstance(item, str) else ""
+                raise ConfigError(f"{where}: {item!r} is not allowed; {hint}expected {field.expected()}")
+    elif field.choices is not None and value not in field.choices:
         if isinstance(value, str):
             words = [c for c in field.choices if isinstance(c, str)]
             raise ConfigError(

@@ -242,11 +242,11 @@ def _study(tmp_path: Path, body: str) -> Path:
     [
         (
             '[sample]\nn = 10000000\nbounds = { "controller.k1" = [1.0, 2.0] }\n',
-            "[sample] n: expected an integer",
+            "sample.n: 10000000 is not allowed; expected an integer in [1, 100000]",
         ),
         (
             '[parameters]\n"controller.k1" = [1.0, 2.0]\n[plot]\nbound = "no_such_mod:f"\n',
-            "[plot] bound: cannot load 'no_such_mod:f': ModuleNotFoundError",
+            "plot.bound: cannot load 'no_such_mod:f': ModuleNotFoundError",
         ),
     ],
     ids=["huge-n", "bad-bound"],
@@ -330,9 +330,9 @@ def test_a_study_time_limit_must_be_finite_and_positive(capsys, tmp_path, value)
         f'time_limit = {value}\n[parameters]\n"controller.k1" = [1.0]\n'
     )
     err = _one_line_error(capsys, ["sweep", str(study), "--out", str(tmp_path / "o")])
+    shown = value if value == "-1" else float(value)
     assert err.endswith(
-        f"[study] time_limit: {float(value)} is not a positive finite number; "
-        "expected a positive number of seconds"
+        f"study.time_limit: {shown} is not allowed; expected a finite number in seconds (positive)"
     )
 
 

@@ -50,19 +50,37 @@ BASE = "[study]\nname = 's'\nscenario = 'oscillator_scenario.toml'\n"
 HEAD = BASE + "metrics = ['rho']\n"
 VARY = "[parameters]\nk = [1]\n"
 BAD_FILES = [
-    ("[study]\nscenario = 'oscillator_scenario.toml'\nmetrics = ['rho']\n", "[study] name: missing"),
-    ("[study]\nname = 's'\nscenario = 'nowhere.toml'\nmetrics = ['rho']\n", "[study] scenario: no such file"),
-    (BASE + "metrics = []\n" + VARY, "[study] metrics"),
-    (HEAD + "colour = 1\n", "[study] colour: unknown key"),
-    (HEAD + "[parameters]\nosc.k1 = 2\n", "[parameters] osc.k1: expected a non-empty list"),
-    (HEAD + "[parameters]\nseeds = 0\n", "[parameters] seeds: expected a positive integer"),
-    (HEAD + "[sample]\nn = 4\nbounds = {k1 = [5, 1]}\n", "[sample] bounds.k1: expected [low, high]"),
-    (HEAD + "[sample]\nmethod = 'sobol'\nn = 4\nbounds = {k1 = [1, 5]}\n", "[sample] method"),
-    (HEAD + "runner = 'nomodule'\n" + VARY, "[study] runner: expected 'module:function'"),
-    (HEAD + "time_limit = 'long'\n" + VARY, "[study] time_limit: expected an integer or a number"),
+    (
+        "[study]\nscenario = 'oscillator_scenario.toml'\nmetrics = ['rho']\n",
+        ":1: study.name: missing; expected a string",
+    ),
+    (
+        "[study]\nname = 's'\nscenario = 'nowhere.toml'\nmetrics = ['rho']\n",
+        ":3: study.scenario: no such file",
+    ),
+    (
+        BASE + "metrics = []\n" + VARY,
+        ":4: study.metrics: [] is not allowed; expected a list of strings (not empty)",
+    ),
+    (HEAD + "colour = 1\n", ":5: study.colour: unknown key; expected one of name, scenario"),
+    (HEAD + "[parameters]\nosc.k1 = 2\n", ":6: parameters.osc.k1: expected a non-empty list"),
+    (HEAD + "[parameters]\nseeds = 0\n", ":6: parameters.seeds: 0 is not allowed; expected an integer >= 1"),
+    (
+        HEAD + "[sample]\nn = 4\nbounds = {k1 = [5, 1]}\n",
+        ":7: sample.bounds.k1: [5, 1]; expected [low, high]",
+    ),
+    (
+        HEAD + "[sample]\nmethod = 'sobol'\nn = 4\nbounds = {k1 = [1, 5]}\n",
+        "sample.method: 'sobol' is not allowed; expected one of 'lhs', 'random'",
+    ),
+    (HEAD + "runner = 'nomodule'\n" + VARY, ":5: study.runner: expected 'module:function'"),
+    (
+        HEAD + "time_limit = 'long'\n" + VARY,
+        ":5: study.time_limit: 'long' is not allowed; expected a finite number",
+    ),
     (HEAD + "overrides = ['osc.k1=1']\n[parameters]\nosc.k1 = [1, 2]\n", "osc.k1: also set"),
-    (BASE + "metrics = ['status']\n" + VARY, "[study] metrics: 'status' clashes"),
-    (HEAD + VARY + "[plot]\nx = 'k9'\n", "[plot] x: expected one of the varied"),
+    (BASE + "metrics = ['status']\n" + VARY, ":4: study.metrics: 'status' clashes"),
+    (HEAD + VARY + "[plot]\nx = 'k9'\n", ":8: plot.x: 'k9'; expected one of the varied"),
     ("[study\n", "not valid TOML"),
 ]
 
@@ -107,7 +125,7 @@ def test_grid_expansion_keys_and_seeds() -> None:
     assert len({run.key for run in study.runs}) == 25
     again = load_study(GRID)
     assert [(r.key, r.seed) for r in again.runs] == [(r.key, r.seed) for r in study.runs]
-    assert study.runs[0].overrides[-1] == f"osc.seed={study.runs[0].seed}"
+    assert study.runs[0].texts[-1] == f"osc.seed={study.runs[0].seed}"
 
 
 def test_latin_hypercube_is_stratified_and_replicated() -> None:

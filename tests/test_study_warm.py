@@ -80,11 +80,12 @@ def test_a_study_run_keeps_results_nc_and_its_metrics_by_default(fmus: Path, tmp
     [
         (
             "keep = ['movie']",
-            "[study] keep: unknown output 'movie'; expected some of ['csv', 'field', 'figures']",
+            "s.toml:5: study.keep: 'movie' is not allowed; expected a list of strings, each one of 'csv', "
+            "'field', 'figures'",
         ),
         (
             "keep = ['csv']\nrunner = '../study_runners.py:oscillator'",
-            "[study] keep: only for the default runner",
+            "study.keep: only for the default runner",
         ),
     ],
 )

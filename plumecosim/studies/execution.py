@@ -24,13 +24,14 @@ from typing import Any
 
 from plumecosim.errors import CommandError
 from plumecosim.runtime import json_output
+from plumecosim.schema import Override
 from plumecosim.studies.study_file import DEFAULT_RUNNER, STATUSES, Run, Study, resolve_callable
 from plumecosim.studies.warm import close_warm_processes, run_in_warm_process, study_bundle
 
 
 def reproduce_command(study: Study, run: Run, out_dir: str | Path) -> str:
     """Shell command that reproduces one run alone, outside the study, writing into ``out_dir``."""
-    sets = [part for text in run.overrides for part in ("--set", text)]
+    sets = [part for text in run.texts for part in ("--set", text)]
     if study.runner == DEFAULT_RUNNER:
         return shlex.join(["plumecosim", "run", str(study.scenario), "--out", str(out_dir), *sets])
     return shlex.join(
@@ -76,10 +77,20 @@ def write_run_folder(run_dir: str | Path, result: dict[str, Any]) -> dict[str, A
     return result
 
 
+def runner_overrides(runner: str, overrides: Sequence[Override | str]) -> list[Override | str]:
+    """The overrides as the runner takes them: the default runner
+    (:func:`~plumecosim.mission.scenario.run_scenario`) the typed :class:`~plumecosim.schema.Override`
+    objects (pickled to the worker and its warm process, their values keep their types), any other
+    runner ``KEY=VALUE`` texts (the runner contract, :mod:`plumecosim.studies`)."""
+    if runner == DEFAULT_RUNNER:
+        return list(overrides)
+    return [o.text if isinstance(o, Override) else o for o in overrides]
+
+
 def execute_run(
     runner: str,
     scenario: str,
-    overrides: Sequence[str],
+    overrides: Sequence[Override | str],
     run_dir: str,
     time_limit: float,
     keep: Sequence[str] = (),
@@ -98,7 +109,8 @@ def execute_run(
         ``started``/``finished`` (Unix time) and ``host``.
     """
     bundle = study_bundle(scenario, runner)
-    return write_run_folder(run_dir, run_in_warm_process(bundle, overrides, keep, time_limit, str(scenario)))
+    sent = runner_overrides(runner, overrides)
+    return write_run_folder(run_dir, run_in_warm_process(bundle, sent, keep, time_limit, str(scenario)))
 
 
 def _child_main(argv: Sequence[str]) -> int:
@@ -159,7 +171,7 @@ def _initial_manifest(study: Study, out_dir: Path) -> dict[str, Any]:
             parameters=run.parameters,
             replicate=run.replicate,
             seed=run.seed,
-            overrides=list(run.overrides),
+            overrides=list(run.texts),
             command=reproduce_command(study, run, out_dir / "reproduce" / run.key),
         )
         result_file = out_dir / "runs" / run.key / "result.json"
@@ -570,7 +582,7 @@ def run_study(
                 future = client.submit(
                     run_in_warm_process,
                     bundle,
-                    list(run.overrides),
+                    runner_overrides(study.runner, run.overrides),
                     list(study.keep),
                     study.time_limit,
                     str(study.scenario),

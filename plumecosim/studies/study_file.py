@@ -16,26 +16,60 @@ from typing import Any
 
 from plumecosim.errors import PlumecosimError
 from plumecosim.mission.scenario import OPTIONAL_OUTPUTS
+from plumecosim.schema import ConfigError, Field, Override, check_table, check_value, line_of
 
 HELP = "run a parameter sweep or Monte Carlo study of a scenario on Dask"
 DEFAULT_RUNNER = "plumecosim.mission.scenario:run_scenario"
 DEFAULT_SEED_PARAMETER = "sensor.seed"
 STATUSES = ("pending", "done", "failed", "timeout")
-_STUDY_KEYS = {
-    "name",
-    "scenario",
-    "runner",
-    "seed",
-    "time_limit",
-    "metrics",
-    "seed_parameter",
-    "overrides",
-    "units",
-    "keep",
-}
-_SAMPLE_KEYS = {"method", "n", "bounds"}
 MAX_RUNS = 100_000  # a study's run count (each run is a process and a folder)
-_PLOT_KEYS = {"x", "y", "bound", "bound_points"}
+
+
+def _positive(value: float) -> bool:
+    return value > 0
+
+
+def _each_set(texts: list[str]) -> bool:
+    return all("=" in text for text in texts)
+
+
+#: A study file's tables
+TOP_SCHEMA = {
+    "study": Field(dict, "the study's settings"),
+    "parameters": Field(dict, "the varied parameters' lists, and seeds", default={}),
+    "sample": Field(dict, "a sampled design instead of [parameters] lists", default=None),
+    "plot": Field(dict, "the summary's plot", default={}),
+}
+#: ``[study]``
+STUDY_SCHEMA = {
+    "name": Field(str, "the study's name"),
+    "scenario": Field(str, "the scenario file, relative to the study file"),
+    "runner": Field(str, "'module:function' or 'file.py:function'", default=DEFAULT_RUNNER),
+    "seed": Field(int, "the study's seed", default=0),
+    "time_limit": Field(
+        float, "each run's limit", default=3600.0, unit="seconds", check=(_positive, "positive")
+    ),
+    "metrics": Field(list, "the summary's metrics", items=str, check=(bool, "not empty")),
+    "seed_parameter": Field(str, "the parameter set to each run's seed", default=DEFAULT_SEED_PARAMETER),
+    "overrides": Field(
+        list, "fixed overrides", default=[], items=str, check=(_each_set, "each 'component.parameter=value'")
+    ),
+    "units": Field(dict, "units of the summary's variables", default={}),
+    "keep": Field(list, "the runs' outputs to keep", default=[], items=str, choices=OPTIONAL_OUTPUTS),
+}
+#: ``[sample]``
+SAMPLE_SCHEMA = {
+    "method": Field(str, "the design", default="lhs", choices=("lhs", "random")),
+    "n": Field(int, "the number of points", low=1, high=MAX_RUNS),
+    "bounds": Field(dict, "parameter = [low, high]", default={}),
+}
+#: ``[plot]``
+PLOT_SCHEMA = {
+    "x": Field(str, "the x axis: a varied parameter", default=None),
+    "y": Field(str, "the y axis: a varied parameter", default=None),
+    "bound": Field(str, "'module:function' or 'file.py:function'", default=None),
+    "bound_points": Field(list, "[x, y] pairs", default=None),
+}
 
 
 class StudyFileError(PlumecosimError, ValueError):
@@ -59,15 +93,20 @@ class Run:
         Monte Carlo replicate index (0 when the study has no ``seeds``).
     seed : int
         The run's seed, derived from the study seed, the parameters and the replicate.
-    overrides : tuple of str
-        Every override passed to the runner: fixed ones, varied ones, the seed.
+    overrides : tuple of Override
+        Every override passed to the runner, typed: fixed ones, varied ones, the seed.
     """
 
     key: str
     parameters: dict[str, Value]
     replicate: int
     seed: int
-    overrides: tuple[str, ...]
+    overrides: tuple[Override, ...]
+
+    @property
+    def texts(self) -> tuple[str, ...]:
+        """The overrides as ``--set`` texts (the manifest's, a runner other than the default's)."""
+        return tuple(o.text for o in self.overrides)
 
 
 @dataclass(frozen=True)
@@ -190,19 +229,23 @@ def _sample_points(
     elif method == "random":
         unit = rng.random((n, len(names)))
     else:
-        raise StudyFileError(f"{where}: [sample] method: expected 'lhs' or 'random', got {method!r}")
+        raise StudyFileError(f"{where}: sample.method: expected 'lhs' or 'random', got {method!r}")
     low = np.array([bounds[name][0] for name in names])
     high = np.array([bounds[name][1] for name in names])
     values = low + unit * (high - low)
     return [{name: float(row[j]) for j, name in enumerate(names)} for row in values]
 
 
-def _check_keys(where: str, table: dict, allowed: set[str], section: str) -> None:
-    for name in table:
-        if name not in allowed:
-            raise StudyFileError(
-                f"{where}: [{section}] {name}: unknown key (expected one of {sorted(allowed)})"
-            )
+def _checked(where: str, section: str, table: Any, schema: dict[str, Field], text: str) -> dict[str, Any]:
+    try:
+        return check_table(where, section, table, schema, text)
+    except ConfigError as error:
+        raise StudyFileError(str(error)) from None
+
+
+def _at(where: str, text: str, key: str, table: str) -> str:
+    line = line_of(text, key, table)
+    return f"{where}:{line}" if line else where
 
 
 def load_study(path: str | Path) -> Study:
@@ -220,12 +263,13 @@ def load_study(path: str | Path) -> Study:
     Raises
     ------
     StudyFileError
-        On any bad key or value; the one-line message names the file and the key.
+        On any bad key or value; the one-line message names the file, the line and the key.
     """
     path = Path(path).resolve()
     where = str(path)
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        text = path.read_text(encoding="utf-8")
+        data = tomllib.loads(text)
     except FileNotFoundError:
         raise StudyFileError(f"{where}: no such study file") from None
     except (OSError, UnicodeDecodeError) as error:
@@ -233,161 +277,146 @@ def load_study(path: str | Path) -> Study:
         raise StudyFileError(f"{where}: cannot read the study file ({reason}); expected TOML") from None
     except tomllib.TOMLDecodeError as error:
         raise StudyFileError(f"{where}: not valid TOML: {error}") from None
-    for section in data:
-        if section not in ("study", "parameters", "sample", "plot"):
-            raise StudyFileError(
-                f"{where}: [{section}]: unknown table (expected study, parameters, sample, plot)"
-            )
-    study = data.get("study")
-    if not isinstance(study, dict):
-        raise StudyFileError(f"{where}: [study]: missing table")
-    _check_keys(where, study, _STUDY_KEYS, "study")
+    tables = _checked(where, "", data, TOP_SCHEMA, text)
+    study = _checked(where, "study", tables["study"], STUDY_SCHEMA, text)
 
-    def get(key: str, kind: type | tuple, default: Any = None, required: bool = False) -> Any:
-        if key not in study:
-            if required:
-                raise StudyFileError(f"{where}: [study] {key}: missing")
-            return default
-        value = study[key]
-        if not isinstance(value, kind) or (kind is not bool and isinstance(value, bool)):
-            raise StudyFileError(f"{where}: [study] {key}: expected {_kind_name(kind)}, got {value!r}")
-        return value
+    def at(key: str) -> str:
+        return f"{_at(where, text, key, 'study')}: study.{key}"
 
-    name = get("name", str, required=True)
-    scenario_text = get("scenario", str, required=True)
+    name, scenario_text, seed, time_limit = (
+        study["name"],
+        study["scenario"],
+        study["seed"],
+        study["time_limit"],
+    )
     scenario = (path.parent / scenario_text).resolve()
     if not scenario.is_file():
-        raise StudyFileError(f"{where}: [study] scenario: no such file {scenario}")
-    runner = _resolve_callable_text(where, "[study] runner", get("runner", str, DEFAULT_RUNNER), path.parent)
-    seed = get("seed", int, 0)
-    time_limit = float(get("time_limit", (int, float), 3600.0))
-    if not 0 < time_limit < math.inf:
-        raise StudyFileError(
-            f"{where}: [study] time_limit: {time_limit} is not a positive finite number; "
-            "expected a positive number of seconds"
-        )
-    metrics = get("metrics", list, required=True)
-    if not metrics or not all(isinstance(m, str) for m in metrics):
-        raise StudyFileError(f"{where}: [study] metrics: expected a non-empty list of metric names")
-    seed_parameter = get("seed_parameter", str, DEFAULT_SEED_PARAMETER)
-    overrides = get("overrides", list, [])
-    for text in overrides:
-        if not isinstance(text, str) or "=" not in text:
-            raise StudyFileError(
-                f"{where}: [study] overrides: expected 'component.parameter=value', got {text!r}"
-            )
-    keep = get("keep", list, [])
-    for item in keep:
-        if item not in OPTIONAL_OUTPUTS:
-            raise StudyFileError(
-                f"{where}: [study] keep: unknown output {item!r}; expected some of {list(OPTIONAL_OUTPUTS)}"
-            )
+        raise StudyFileError(f"{at('scenario')}: no such file {scenario}")
+    runner = _resolve_callable_text(at("runner"), study["runner"], path.parent)
+    metrics, seed_parameter, overrides, keep = (
+        study[k] for k in ("metrics", "seed_parameter", "overrides", "keep")
+    )
     if keep and runner != DEFAULT_RUNNER:
-        raise StudyFileError(f"{where}: [study] keep: only for the default runner {DEFAULT_RUNNER}")
-    units = _flatten(get("units", dict, {}))
+        raise StudyFileError(f"{at('keep')}: only for the default runner {DEFAULT_RUNNER}")
+    units = _flatten(study["units"])
     for key, unit in units.items():
         if not isinstance(unit, str):
-            raise StudyFileError(f"{where}: [study] units.{key}: expected a string, got {unit!r}")
+            raise StudyFileError(f"{at('units')}.{key}: expected a string, got {unit!r}")
 
-    parameters = _flatten(data.get("parameters", {}))
+    parameters = _flatten(tables["parameters"])
+
+    def in_parameters(key: str) -> str:
+        return f"{_at(where, text, key, 'parameters')}: parameters.{key}"
+
     replicates = parameters.pop("seeds", 1)
-    if not isinstance(replicates, int) or isinstance(replicates, bool) or replicates < 1:
-        raise StudyFileError(f"{where}: [parameters] seeds: expected a positive integer, got {replicates!r}")
+    try:
+        check_value(in_parameters("seeds"), Field(int, "the replicates of each point", low=1), replicates)
+    except ConfigError as error:
+        raise StudyFileError(str(error)) from None
     for key, values in parameters.items():
         if not isinstance(values, list) or not values:
             raise StudyFileError(
-                f"{where}: [parameters] {key}: expected a non-empty list of values "
+                f"{in_parameters(key)}: expected a non-empty list of values, got {values!r} "
                 "(put fixed values in [study] overrides)"
             )
         for value in values:
             if not (_is_number(value) or isinstance(value, str | bool)):
-                raise StudyFileError(
-                    f"{where}: [parameters] {key}: expected numbers or strings, got {value!r}"
-                )
+                raise StudyFileError(f"{in_parameters(key)}: expected numbers or strings, got {value!r}")
         if len(set(map(_format_value, values))) != len(values):
-            raise StudyFileError(f"{where}: [parameters] {key}: values must be distinct, got {values!r}")
+            raise StudyFileError(f"{in_parameters(key)}: values must be distinct, got {values!r}")
 
     points: list[dict[str, Value]]
-    if "sample" in data:
+    if tables["sample"] is not None:
         if parameters:
             raise StudyFileError(
-                f"{where}: [parameters] {next(iter(parameters))}: lists cannot be combined with [sample] "
+                f"{in_parameters(next(iter(parameters)))}: lists cannot be combined with [sample] "
                 "(only 'seeds' can)"
             )
-        sample = data["sample"]
-        _check_keys(where, sample, _SAMPLE_KEYS, "sample")
-        method = sample.get("method", "lhs")
-        n = sample.get("n")
-        if not isinstance(n, int) or isinstance(n, bool) or not 1 <= n <= MAX_RUNS:
-            raise StudyFileError(f"{where}: [sample] n: expected an integer in 1..{MAX_RUNS}, got {n!r}")
-        bounds = _flatten(sample.get("bounds", {}))
+        sample = _checked(where, "sample", tables["sample"], SAMPLE_SCHEMA, text)
+        bounds = _flatten(sample["bounds"])
         if not bounds:
-            raise StudyFileError(f"{where}: [sample] bounds: expected a table parameter = [low, high]")
+            raise StudyFileError(
+                f"{_at(where, text, None, 'sample')}: sample.bounds: expected a table parameter = [low, high]"
+            )
         for key, pair in bounds.items():
             if not (
                 isinstance(pair, list) and len(pair) == 2 and all(map(_is_number, pair)) and pair[0] < pair[1]
             ):
-                raise StudyFileError(f"{where}: [sample] bounds.{key}: expected [low, high] with low < high")
+                line = line_of(text, key, "sample.bounds") or line_of(text, "bounds", "sample")
+                raise StudyFileError(
+                    f"{where}{f':{line}' if line else ''}: sample.bounds.{key}: {pair!r}; "
+                    "expected [low, high] with low < high"
+                )
         layout = "sample"
         axes = {key: [float(v) for v in pair] for key, pair in bounds.items()}
-        points = _sample_points(where, method, n, bounds, seed)
+        points = _sample_points(where, sample["method"], sample["n"], bounds, seed)
     else:
         if not parameters and replicates == 1:
-            raise StudyFileError(f"{where}: [parameters]: nothing to vary (give lists, seeds or a [sample])")
+            raise StudyFileError(f"{where}: parameters: nothing to vary (give lists, seeds or a [sample])")
         layout = "grid"
         axes = dict(parameters)
         if math.prod(len(v) for v in axes.values()) > MAX_RUNS:
-            raise StudyFileError(f"{where}: [parameters]: expected at most {MAX_RUNS} grid points")
+            raise StudyFileError(f"{where}: parameters: expected at most {MAX_RUNS} grid points")
         points = [dict(zip(axes, combo, strict=True)) for combo in itertools.product(*axes.values())]
 
-    plot = dict(data.get("plot", {}))
-    _check_keys(where, plot, _PLOT_KEYS, "plot")
+    plot = {
+        k: v for k, v in _checked(where, "plot", tables["plot"], PLOT_SCHEMA, text).items() if v is not None
+    }
+
+    def in_plot(key: str) -> str:
+        return f"{_at(where, text, key, 'plot')}: plot.{key}"
+
     for key in ("x", "y"):
         if key in plot and plot[key] not in axes:
-            raise StudyFileError(f"{where}: [plot] {key}: expected one of the varied parameters {list(axes)}")
+            raise StudyFileError(
+                f"{in_plot(key)}: {plot[key]!r}; expected one of the varied parameters {list(axes)}"
+            )
     if "bound" in plot:
-        if not isinstance(plot["bound"], str):
-            raise StudyFileError(f"{where}: [plot] bound: expected 'module:function' or 'file.py:function'")
-        plot["bound"] = _resolve_callable_text(where, "[plot] bound", plot["bound"], path.parent)
+        plot["bound"] = _resolve_callable_text(in_plot("bound"), plot["bound"], path.parent)
         try:
             bound = resolve_callable(plot["bound"])
         except (Exception, SystemExit) as error:
             raise StudyFileError(
-                f"{where}: [plot] bound: cannot load {plot['bound']!r}: {type(error).__name__}: {error}"
+                f"{in_plot('bound')}: cannot load {plot['bound']!r}: {type(error).__name__}: {error}"
             ) from None
         if not callable(bound):
-            raise StudyFileError(f"{where}: [plot] bound: {plot['bound']!r} is not a function")
+            raise StudyFileError(f"{in_plot('bound')}: {plot['bound']!r} is not a function")
     if "bound_points" in plot:
         pairs = plot["bound_points"]
-        if not (isinstance(pairs, list) and all(isinstance(p, list) and len(p) == 2 for p in pairs)):
-            raise StudyFileError(f"{where}: [plot] bound_points: expected a list of [x, y] pairs")
+        if not all(isinstance(p, list) and len(p) == 2 for p in pairs):
+            raise StudyFileError(f"{in_plot('bound_points')}: expected a list of [x, y] pairs")
 
     reserved = {"run", "replicate", "seed", "status", "elapsed", "key", *axes}
     for metric in metrics:
         if metric in reserved:
             raise StudyFileError(
-                f"{where}: [study] metrics: {metric!r} clashes with a summary name {sorted(reserved)}"
+                f"{at('metrics')}: {metric!r} clashes with a summary name {sorted(reserved)}"
             )
-    fixed_targets = {text.split("=", 1)[0].strip() for text in overrides}
+    fixed = [Override.parse(item, f"{path.name}: [study] overrides") for item in overrides]
+    fixed_targets = {o.key for o in fixed}
     for key in axes:
         if key in fixed_targets:
-            raise StudyFileError(f"{where}: [parameters] {key}: also set in [study] overrides")
+            raise StudyFileError(f"{in_parameters(key)}: also set in [study] overrides")
 
     runs = []
     for point in points:
         for replicate in range(replicates):
             run_seed = derive_seed(seed, point, replicate)
-            run_overrides = list(overrides) + [f"{k}={_format_value(v)}" for k, v in point.items()]
+            run_overrides = [
+                *fixed,
+                *(Override(k, v, f"{path.name}: a point of the study") for k, v in point.items()),
+            ]
+            # the run's key: of the overrides as the study has always written them (its folder's name)
+            key_texts = [*overrides, *(f"{k}={_format_value(v)}" for k, v in point.items())]
             if seed_parameter:
-                run_overrides.append(f"{seed_parameter}={run_seed}")
+                run_overrides.append(Override(seed_parameter, run_seed, f"{path.name}: the run's seed"))
+                key_texts.append(f"{seed_parameter}={run_seed}")
             runs.append(
-                Run(run_key(scenario_text, run_overrides), point, replicate, run_seed, tuple(run_overrides))
+                Run(run_key(scenario_text, key_texts), point, replicate, run_seed, tuple(run_overrides))
             )
     keys = [run.key for run in runs]
     if len(set(keys)) != len(keys):
-        raise StudyFileError(
-            f"{where}: [parameters]: two runs have the same overrides (seed_parameter empty?)"
-        )
+        raise StudyFileError(f"{where}: parameters: two runs have the same overrides (seed_parameter empty?)")
     return Study(
         path=path,
         name=name,
@@ -409,23 +438,16 @@ def load_study(path: str | Path) -> Study:
     )
 
 
-def _kind_name(kind: type | tuple) -> str:
-    names = {str: "a string", int: "an integer", float: "a number", list: "a list", dict: "a table"}
-    kinds = kind if isinstance(kind, tuple) else (kind,)
-    return " or ".join(names.get(k, k.__name__) for k in kinds)
-
-
-def _resolve_callable_text(where: str, key: str, text: str, base: Path) -> str:
-    """``module:function`` stays; ``file.py:function`` is resolved against the study's folder."""
+def _resolve_callable_text(where: str, text: str, base: Path) -> str:
+    """``module:function`` stays; ``file.py:function`` is resolved against the study's folder;
+    ``where`` names the key in errors."""
     module, sep, attribute = text.partition(":")
     if not sep or not module or not attribute:
-        raise StudyFileError(
-            f"{where}: {key}: expected 'module:function' or 'file.py:function', got {text!r}"
-        )
+        raise StudyFileError(f"{where}: expected 'module:function' or 'file.py:function', got {text!r}")
     if module.endswith(".py"):
         file = (base / module).resolve()
         if not file.is_file():
-            raise StudyFileError(f"{where}: {key}: no such file {file}")
+            raise StudyFileError(f"{where}: no such file {file}")
         return f"{file}:{attribute}"
     return text
 
