@@ -13,8 +13,9 @@ A system file's FMU path that points into the package's own ``fmus/`` folder (th
 ``fmu = "../fmus/USV.fmu"``) means the built FMU in :data:`FMUS_DIR`: see :func:`fmu_path`.
 
 Every shared library plumecosim compiles (each FMU's binary, the master's C step, the fluorometer
-library of :mod:`plumecosim.physics.instruments`) comes from :func:`compiled_library`: one gcc line
-(:data:`CFLAGS`), one cache (:data:`LIBRARY_DIR`, keyed by the sources, the flags and the compiler).
+library of :mod:`plumecosim.physics.instruments`, verify's casadi functions as C) comes from
+:func:`compiled_library`: one gcc line (:data:`CFLAGS`), one cache (:data:`LIBRARY_DIR`, keyed by the
+sources, the flags and the compiler).
 """
 
 from __future__ import annotations
