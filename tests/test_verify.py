@@ -185,7 +185,7 @@ def test_steady_source_solves_the_pde() -> None:
 
 
 def test_config_errors_name_the_key() -> None:
-    with pytest.raises(ValueError, match="unknown key.*'gain'"):
+    with pytest.raises(ValueError, match=r"verify.gain: unknown key; expected one of controller, "):
         VerifyConfig.from_dict({"gain": 1})
     with pytest.raises(ValueError, match="plume.type 'lake'"):
         VerifyConfig.from_dict({"plume": {"type": "lake"}})
@@ -220,7 +220,7 @@ def test_main_file_that_is_neither_config_nor_scenario(tmp_path: Path, capsys: p
     scenario = tmp_path / "s.toml"
     scenario.write_text('connections = ["a.x -> b.y"]\n')
     assert cli_main(["verify", str(scenario)]) == 2
-    assert "unknown key(s) ['connections']" in capsys.readouterr().err
+    assert "s.toml:1: connections: unknown key; expected one of controller, " in capsys.readouterr().err
 
 
 def test_config_from_paper_scenario_takes_its_numbers(fmus: Path) -> None:

@@ -16,6 +16,7 @@ from plumecosim.physics import controller as law
 from plumecosim.physics import usv
 from plumecosim.physics.plume_exact import plume_from_dict
 from plumecosim.runtime.system import System, apply_overrides, load_system
+from plumecosim.schema import ConfigError, Field, Override, as_overrides, check_table, did_you_mean
 from plumecosim.toolchain.limits import parse_limit
 
 VARIANT_NAMES = {0: "derived", 1: "printed", 2: "robust"}
@@ -25,6 +26,45 @@ FIELD_NODES = 96
 CHECKS = ("level_set", "closed_loop", "sampled_loop", "observability", "vessel_loop")
 #: The robust variant's two more checks (only when it is analysed).
 ROBUST_CHECKS = ("convergence", "region_of_attraction")
+
+
+def _four(values: list) -> bool:
+    return len(values) == 4
+
+
+#: A verify config's keys (a ``[verify]`` table, or a plain file's top level): what
+#: :meth:`VerifyConfig.from_dict` checks before the controller's, the vessel's and the plume's own
+#: checks (their parameters' names and limits)
+VERIFY_SCHEMA = {
+    "controller": Field(dict, "controller parameters by name", default=None),
+    "sensor_offset_x": Field(
+        list,
+        "the sensors' body-frame x offsets",
+        default=None,
+        items=float,
+        check=(_four, "4 values"),
+        unit="m",
+    ),
+    "sensor_offset_y": Field(
+        list,
+        "the sensors' body-frame y offsets",
+        default=None,
+        items=float,
+        check=(_four, "4 values"),
+        unit="m",
+    ),
+    "plume": Field(dict, "the exact plume (plumecosim.physics.plume_exact.plume_from_dict)", default=None),
+    "n_points": Field(int, "points sampled on the curve", default=None, low=3),
+    "time": Field(float, "when a time-varying plume is analysed", default=None, unit="s"),
+    "noise_std": Field(float, "per-sensor noise", default=None, low=0, unit="ppb"),
+    "variants": Field(
+        list, "the law variants reported", default=None, items=int, choices=tuple(VARIANT_NAMES)
+    ),
+    "vessel": Field(dict, "USV parameters by name", default=None),
+    "sensor_response_time": Field(float, "the fluorometers' first-order lag", default=None, low=0, unit="s"),
+    "run": Field(dict, "how the scenario runs the loop", default=None),
+    "features": Field(dict, "what the real system has", default=None),
+}
 
 
 @dataclass
@@ -61,41 +101,37 @@ class VerifyConfig:
     features: dict[str, Any] = field(default_factory=dict)
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> VerifyConfig:
-        """Build and check a config from a plain mapping (e.g. a scenario file's ``[verify]`` table).
+    def from_dict(
+        cls,
+        data: dict[str, Any],
+        path: str | Path = "verify config",
+        text: str | None = None,
+        section: str = "verify",
+    ) -> VerifyConfig:
+        """Build and check a config from a plain mapping (e.g. a scenario file's ``[verify]`` table)
+        against :data:`VERIFY_SCHEMA`; ``path`` and ``text`` (the file's) let an error name the file
+        and the key's line, ``section`` the table (``""``: the file's top level).
 
         Raises
         ------
         ValueError
             On an unknown key or a bad value, naming the key and what was expected.
         """
-        known = set(cls.__dataclass_fields__)
-        unknown = set(data) - known
-        if unknown:
-            raise ValueError(f"verify: unknown key(s) {sorted(unknown)}; known: {sorted(known)}")
-        config = cls(**data)
+        try:
+            checked = check_table(path, section, data, VERIFY_SCHEMA, text)
+        except ConfigError as error:
+            raise ValueError(str(error)) from None
+        config = cls(**{k: v for k, v in checked.items() if k in data})
         config.sensor_offset_x = tuple(float(v) for v in config.sensor_offset_x)
         config.sensor_offset_y = tuple(float(v) for v in config.sensor_offset_y)
         config.variants = tuple(int(v) for v in config.variants)
-        if len(config.sensor_offset_x) != 4 or len(config.sensor_offset_y) != 4:
-            raise ValueError("verify.sensor_offset_x / sensor_offset_y: expected 4 values each")
-        if not isinstance(config.n_points, int) or config.n_points < 3:
-            raise ValueError(f"verify.n_points = {config.n_points!r}: expected an integer >= 3")
-        if any(v not in VARIANT_NAMES for v in config.variants):
-            raise ValueError(f"verify.variants = {config.variants}: expected values in {list(VARIANT_NAMES)}")
-        if not (isinstance(config.sensor_response_time, (int, float)) and config.sensor_response_time >= 0):
-            raise ValueError(
-                f"verify.sensor_response_time = {config.sensor_response_time!r}: expected a number >= 0 (s)"
-            )
-        if not config.noise_std >= 0:
-            raise ValueError(f"verify.noise_std = {config.noise_std}: expected a non-negative number (ppb)")
         law.parameter_vector(config.controller)  # raises on an unknown controller parameter
         _check_limits("controller", config.controller, law.PARAMETER_LIMITS)
-        unknown_vessel = set(config.vessel) - set(usv.PARAMETER_NAMES)
+        unknown_vessel = sorted(set(config.vessel) - set(usv.PARAMETER_NAMES))
         if unknown_vessel:
             raise ValueError(
-                f"verify.vessel: unknown USV parameter(s) {sorted(unknown_vessel)}; "
-                f"known: {list(usv.PARAMETER_NAMES)}"
+                f"verify.vessel: unknown USV parameter(s) {unknown_vessel}; "
+                f"{did_you_mean(unknown_vessel[0], usv.PARAMETER_NAMES)}known: {list(usv.PARAMETER_NAMES)}"
             )
         _check_limits("vessel", config.vessel, usv.PARAMETER_LIMITS)
         if config.judged_variant not in VARIANT_NAMES:
@@ -146,29 +182,33 @@ class VerifyConfigError(PlumecosimError, ValueError):
     """A verify config (or override) that cannot be used, naming the file and key."""
 
 
-def _plain_overrides(data: dict[str, Any], overrides: list[str] | tuple[str, ...]) -> dict[str, Any]:
+def _plain_overrides(data: dict[str, Any], overrides: list[Override | str] | tuple) -> dict[str, Any]:
     """A plain verify config (no components) with ``controller.<param>=v`` / ``usv.<param>=v``
     applied: these are the only components a plain config has."""
     data = {**data, "controller": dict(data.get("controller", {})), "vessel": dict(data.get("vessel", {}))}
     known = {"controller": law.PARAMETER_NAMES, "usv": usv.PARAMETER_NAMES}
-    for item in overrides:
-        key, eq, raw = item.partition("=")
-        component, dot, name = key.strip().partition(".")
-        if not (eq and dot and name):
-            raise VerifyConfigError(f"--set {item}: expected comp.param=value")
+    malformed = [o for o in overrides if isinstance(o, str) and "=" not in o]
+    if malformed:
+        raise VerifyConfigError(f"--set {malformed[0]}: expected comp.param=value")
+    for item in as_overrides(overrides):
+        component, dot, name = item.key.partition(".")
+        if not (dot and name):
+            raise VerifyConfigError(f"{item.where}: expected comp.param=value")
         if component not in known:
             raise VerifyConfigError(
-                f"--set {item}: a verify config has no component {component!r}; expected controller or usv"
+                f"{item.where}: a verify config has no component {component!r}; "
+                f"{did_you_mean(component, known)}expected controller or usv"
             )
         if name not in known[component]:
             raise VerifyConfigError(
-                f"--set {item}: unknown {component} parameter {name!r}; known: {list(known[component])}"
+                f"{item.where}: unknown {component} parameter {name!r}; "
+                f"{did_you_mean(name, known[component])}known: {list(known[component])}"
             )
-        try:
-            value = float(raw)
-        except ValueError:
-            raise VerifyConfigError(f"--set {item}: expected a number, got {raw.strip()!r}") from None
-        data["controller" if component == "controller" else "vessel"][name] = value
+        value = item.value
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            shown = item.text.partition("=")[2].strip()
+            raise VerifyConfigError(f"{item.where}: expected a number, got {shown!r}")
+        data["controller" if component == "controller" else "vessel"][name] = float(value)
     return data
 
 
@@ -196,12 +236,15 @@ def load_config(path: Path, overrides: list[str] | tuple[str, ...] = ()) -> Veri
                 "(verify checks the controller's parameters)"
             )
         data = config_from_system(apply_overrides(system, list(overrides)) if overrides else system)
+        where, section, lines = f"{path} (the verify config made of it)", "verify", None
     else:
+        where, section, lines = path, ("verify" if "verify" in data else ""), text
         data = _plain_overrides(data.get("verify", data), overrides)
     try:
-        return VerifyConfig.from_dict(data)
+        return VerifyConfig.from_dict(data, where, lines, section)
     except (ValueError, KeyError, TypeError) as error:
-        raise VerifyConfigError(f"{path}: {error}") from None
+        message = str(error)
+        raise VerifyConfigError(message if message.startswith(str(path)) else f"{path}: {message}") from None
 
 
 def config_from_system(system: System) -> dict[str, Any]:
