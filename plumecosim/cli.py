@@ -88,7 +88,7 @@ def _run_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _load(path: str, overrides: list[str]):
+def _load(path: str, overrides: list):
     from plumecosim.runtime.trial import load_with_overrides
 
     return load_with_overrides(path, overrides)
@@ -202,7 +202,7 @@ def _validate_main(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _load_as_run_would(path: str, overrides: list[str]):
+def _load_as_run_would(path: str, overrides: list):
     """The system ``run`` would make of the file: a scenario (a mission) with its checks."""
     from plumecosim.mission.scenario_file import is_scenario
 
@@ -213,7 +213,7 @@ def _load_as_run_would(path: str, overrides: list[str]):
     return prepare_scenario(path, "", overrides)
 
 
-def _validate_trial(path: str, overrides: list[str], system) -> list[str]:
+def _validate_trial(path: str, overrides: list, system) -> list[str]:
     """What ``run`` would hit beyond the file itself: every component initialized with the file's
     parameters (in a child process), every variant, the step count and the memory."""
     from plumecosim.runtime.trial import (
@@ -469,24 +469,40 @@ def _reader_gone() -> int:
     return EXIT_OK
 
 
+#: Commands whose ``--set`` stay texts: a space file keeps its overrides as ``KEY=VALUE`` texts
+#: (:mod:`plumecosim.studies.space`), its points' drawn values after them
+_OVERRIDES_AS_TEXT = ("falsify", "certify")
+
+
 def _check_overrides(args: argparse.Namespace) -> None:
-    """Each ``--set`` is KEY=VALUE of printable characters (a newline in it would cut the value):
+    """Parse each ``--set`` once into a typed :class:`~plumecosim.schema.Override` (``args.set``
+    becomes their list; the commands of :data:`_OVERRIDES_AS_TEXT` keep the texts, checked alike).
+
+    Each is KEY=VALUE of printable characters (a newline in it would cut the value):
     ``--set controller.k2 0.5`` (a space for the ``=``) would take 0.5 for the command's file
     argument."""
-    for item in [*(getattr(args, "set", None) or []), *(getattr(args, "overrides", None) or [])]:
-        control = next((c for c in item if ord(c) < 0x20 or ord(c) == 0x7F), None)
-        if control is not None:
-            raise CommandError(
-                f"--set {item!r}: control character U+{ord(control):04X} at position {item.index(control)}; "
-                "expected KEY=VALUE on one line of printable characters",
-                EXIT_BAD_INPUT,
-            )
-        if "=" not in item:
-            raise CommandError(
-                f"--set {item}: no '=' in it; expected KEY=VALUE, e.g. --set {item}=0.5 "
-                "(a value after a space is read as the next argument)",
-                EXIT_BAD_INPUT,
-            )
+    from plumecosim.schema import Override
+
+    for name in ("set", "overrides"):
+        items = getattr(args, name, None)
+        if not items:
+            continue
+        for item in items:
+            control = next((c for c in item if ord(c) < 0x20 or ord(c) == 0x7F), None)
+            if control is not None:
+                raise CommandError(
+                    f"--set {item!r}: control character U+{ord(control):04X} at position "
+                    f"{item.index(control)}; expected KEY=VALUE on one line of printable characters",
+                    EXIT_BAD_INPUT,
+                )
+            if "=" not in item:
+                raise CommandError(
+                    f"--set {item}: no '=' in it; expected KEY=VALUE, e.g. --set {item}=0.5 "
+                    "(a value after a space is read as the next argument)",
+                    EXIT_BAD_INPUT,
+                )
+        if getattr(args, "command", None) not in _OVERRIDES_AS_TEXT:
+            setattr(args, name, [Override.parse(item) for item in items])
 
 
 #: Arguments that name a file, and the kind of bundled file a name there stands for
