@@ -185,7 +185,9 @@ class VerifyConfigError(PlumecosimError, ValueError):
 def _plain_overrides(data: dict[str, Any], overrides: list[Override | str] | tuple) -> dict[str, Any]:
     """A plain verify config (no components) with ``controller.<param>=v`` / ``usv.<param>=v``
     applied: these are the only components a plain config has."""
-    data = {**data, "controller": dict(data.get("controller", {})), "vessel": dict(data.get("vessel", {}))}
+    data = dict(data)
+    for table in ("controller", "vessel"):  # copied; one that is no table is refused by the schema
+        data[table] = dict(data.get(table, {})) if isinstance(data.get(table, {}), dict) else data[table]
     known = {"controller": law.PARAMETER_NAMES, "usv": usv.PARAMETER_NAMES}
     malformed = [o for o in overrides if isinstance(o, str) and "=" not in o]
     if malformed:
@@ -208,7 +210,9 @@ def _plain_overrides(data: dict[str, Any], overrides: list[Override | str] | tup
         if isinstance(value, bool) or not isinstance(value, int | float):
             shown = item.text.partition("=")[2].strip()
             raise VerifyConfigError(f"{item.where}: expected a number, got {shown!r}")
-        data["controller" if component == "controller" else "vessel"][name] = float(value)
+        table = data["controller" if component == "controller" else "vessel"]
+        if isinstance(table, dict):
+            table[name] = float(value)
     return data
 
 
