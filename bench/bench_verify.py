@@ -6,7 +6,7 @@ Run as ``python bench/bench_verify.py [REPEATS]`` (default 1; best of REPEATS ea
 the wall and the CPU time (user + system, child processes included; steadier than the wall time on
 a machine shared with other work) of ``plumecosim verify`` and its ratio to the run's. Aim: verify at
 most 20 s a scenario. The first verify after a change to the equations compiles the loops' casadi
-functions to C (``plumecosim.verify.compiled``, cached in the user cache) and the first run after a
+functions to C (``plumecosim.verify.compiled``, cached in ``paths.LIBRARY_DIR``) and the first run after a
 change to a model's sources builds its FMU: the bench runs each command once before it times them.
 """
 
