@@ -113,29 +113,40 @@ print(library, ctypes.CDLL(str(library)).value())
 """
 
 
-def test_two_processes_compiling_one_library_at_once_get_one_whole_library(
-    tmp_path: Path, monkeypatch
-) -> None:
-    slow = tmp_path / "slow-cc"  # both processes are compiling while the first renames its library
-    slow.write_text(f'#!/bin/sh\nsleep 1\nexec "{shutil.which("gcc")}" "$@"\n')
-    slow.chmod(0o755)
-    monkeypatch.setenv("CC", str(slow))
+def test_two_processes_compiling_one_library_at_once_get_one_whole_library(tmp_path, monkeypatch) -> None:
+    gate = tmp_path / "gate"  # each compiler call waits until both processes are compiling
+    gate.mkdir()
+    cc = tmp_path / "gated-cc"
+    cc.write_text(
+        f'#!/bin/sh\ntouch "{gate}/started.$$"\ni=0\n'
+        f'while [ "$(ls "{gate}" | wc -l)" -lt 2 ] && [ $i -lt 300 ]; do sleep 0.1; i=$((i+1)); done\n'
+        f'exec "{shutil.which("gcc")}" "$@"\n'
+    )
+    cc.chmod(0o755)
+    monkeypatch.setenv("CC", str(cc))
     source, cache = write_library(tmp_path / "a"), tmp_path / "cache"
     command = [sys.executable, "-c", CONCURRENT, str(source), str(cache)]
     children = [subprocess.Popen(command, stdout=subprocess.PIPE, text=True) for _ in range(2)]
     outputs = [child.communicate(timeout=120)[0].split() for child in children]
     assert [child.returncode for child in children] == [0, 0]
+    assert len(list(gate.iterdir())) == 2  # both compiled, at the same time
     assert outputs[0] == outputs[1] and outputs[0][1] == "8"
     assert [p.name for p in cache.iterdir()] == [Path(outputs[0][0]).name]  # no temporary left
     assert value_of(Path(outputs[0][0])) == 8
 
 
-def test_the_fmu_build_the_c_step_and_the_instruments_compile_through_the_one_mechanism(
+def test_the_fmu_build_the_c_step_the_instruments_and_verify_compile_through_the_one_mechanism(
     tmp_path: Path, logging_cc: Path, monkeypatch
 ) -> None:
+    import casadi as ca
+
     from plumecosim.physics import instruments
     from plumecosim.runtime import stepper
     from plumecosim.toolchain.build import build_model
+    from plumecosim.verify.compiled import compiled
+
+    x = ca.SX.sym("x")
+    twice = ca.Function("twice", [x], [2 * x])
 
     cache = tmp_path / "libraries"
     monkeypatch.setattr(paths, "LIBRARY_DIR", cache)
@@ -146,15 +157,18 @@ def test_the_fmu_build_the_c_step_and_the_instruments_compile_through_the_one_me
         assert instruments.scale(10) == 20.0
         fmu, rebuilt = build_model(paths.MODELS_DIR / "lag", tmp_path / "fmus", force=True)
         assert rebuilt and fmu.is_file()
-        assert sorted(p.name.partition("-")[0] for p in cache.iterdir()) == ["Lag", "fluorometer", "stepper"]
-        compiled = calls(logging_cc)
-        assert len(compiled) == 3 and all(line.startswith(" ".join(CFLAGS)) for line in compiled)
+        assert float(compiled(twice)(3.0)) == 6.0
+        names = sorted(p.name.partition("-")[0] for p in cache.iterdir())
+        assert names == ["Lag", "fluorometer", "stepper", "twice"]
+        lines = calls(logging_cc)
+        assert len(lines) == 4 and all(line.startswith(" ".join(CFLAGS)) for line in lines)
 
         stepper._step_function.cache_clear()  # a new process would find them all in the cache
         instruments._library.cache_clear()
         assert stepper._step_function() is not None and instruments.scale(1) == 200.0
         build_model(paths.MODELS_DIR / "lag", tmp_path / "fmus", force=True)
-        assert len(calls(logging_cc)) == 3
+        assert float(compiled(twice)(4.0)) == 8.0
+        assert len(calls(logging_cc)) == 4
     finally:
         stepper._step_function.cache_clear()  # the other tests load them from the real cache again
         instruments._library.cache_clear()
