@@ -274,7 +274,8 @@ def test_debug_prints_the_traceback_of_an_error(capsys, tmp_path):
     argv = ["run", str(LAGS), "--quiet", "--out", str(tmp_path), "--set", "experiment.stop=inf"]
     assert main(["--debug", *argv]) == 2
     err = capsys.readouterr().err
-    assert "Traceback (most recent call last)" in err and err.strip().endswith("in seconds")
+    assert "Traceback (most recent call last)" in err
+    assert err.strip().endswith("in seconds (from --set experiment.stop=inf)")
 
 
 def test_an_unexpected_exception_is_one_line(capsys, monkeypatch):

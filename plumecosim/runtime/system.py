@@ -848,6 +848,9 @@ def apply_overrides(system: System, overrides: Sequence[Override | str]) -> Syst
     try:
         new = _build(system.path, system.text, data, lines=None)  # the file's lines hold no override
     except SystemFileError as error:
+        culprit = next((o for o in overrides if f": {o.key}:" in str(error)), None)
+        if culprit is not None:  # the value an override gave: say which
+            raise SystemFileError(f"{error} (from {culprit.where})") from None
         if f"{system.path}: events" not in str(error):
             raise
         # an event the overrides made invalid (a shorter run, another step): never dropped, refused
