@@ -290,3 +290,36 @@ def test_a_variant_swap_and_a_removal_are_overrides_too(tmp_path, fmus):
         PlumecosimError, match=r"--set a=\"slw\" \(from a test\): unknown variant 'slw'.*'slow'"
     ):
         apply_overrides(system, [Override("a", "slw", "a test")])
+
+
+HIL_COMPONENT = '''
+from plumecosim.runtime.components import PythonComponent, VariableInfo
+
+
+class Board(PythonComponent):
+    """A stand-in for a board in the loop: it asks for real time and has a raw log file."""
+
+    needs_realtime = True
+    declared_variables = [
+        VariableInfo("log_file", "String", "parameter", "fixed", None, ""),
+        VariableInfo("y", "Real", "output", "discrete", None, 0.0),
+    ]
+
+    def do_step(self, t, h):
+        pass
+'''
+
+
+def test_the_hil_log_file_of_a_folder_with_quotes_and_equals_is_set_as_it_is(tmp_path):
+    """The raw log's path went through ``hil.log_file="{path}"``, TOML-parsed again."""
+    from plumecosim.mission.scenario import RunContext, _observed
+
+    (tmp_path / "board_module.py").write_text(HIL_COMPONENT)
+    path = tmp_path / "system.toml"
+    path.write_text('[experiment]\nstop = 1.0\nstep = 0.5\n[components.hil]\npython = "board_module:Board"\n')
+    out = tmp_path / 'run "a" = b'
+    out.mkdir()
+    run = RunContext(path, load_system(path), out / "plume_field.bin", out)
+    observers = _observed(run)
+    assert run.pacer in observers and run.guard in observers
+    assert run.system.components["hil"].parameters["log_file"] == str((out / "hil_raw_log.jsonl").resolve())
