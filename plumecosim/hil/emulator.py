@@ -19,6 +19,8 @@ Examples
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import shutil
 import socket
 import subprocess
@@ -51,6 +53,17 @@ def toolchain_missing() -> str | None:
     return None
 
 
+@contextlib.contextmanager
+def one_at_a_time(lock_file: Path):
+    """Hold an exclusive lock on ``lock_file`` (made if missing) for the block: one ``make`` at a time
+    when two runs or two test processes start together (make writes its targets in place, so a
+    second make could link or load a half-written file)."""
+    lock_file.parent.mkdir(parents=True, exist_ok=True)
+    with open(lock_file, "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        yield
+
+
 def build() -> tuple[Path, Path]:
     """Build the firmware ELF and the emulator with make (incremental).
 
@@ -68,12 +81,13 @@ def build() -> tuple[Path, Path]:
     if reason:
         raise RuntimeError(reason)
     build_dir = [] if HARDWARE_BUILD_DIR is None else [f"BUILD={HARDWARE_BUILD_DIR}"]
-    result = subprocess.run(
-        ["make", "-s", "-C", str(HARDWARE_DIR / "emulator"), *build_dir],
-        capture_output=True,
-        text=True,
-        check=False,
-    )
+    with one_at_a_time(EMULATOR_EXE.parent / ".build.lock"):
+        result = subprocess.run(
+            ["make", "-s", "-C", str(HARDWARE_DIR / "emulator"), *build_dir],
+            capture_output=True,
+            text=True,
+            check=False,
+        )
     if result.returncode != 0:
         raise RuntimeError(f"make -C hardware/emulator failed:\n{result.stdout}{result.stderr}")
     return FIRMWARE_ELF, EMULATOR_EXE
