@@ -49,3 +49,34 @@ signals = [{signals}]
         return path
 
     return write
+
+
+@pytest.fixture(scope="session")
+def verify_scenario(fmus: Path):
+    """``verify_scenario(case, *overrides)``: verify's results on ``scenarios/<case>.toml`` with the
+    ``--set`` overrides, as ``plumecosim verify`` builds the config (``load_config``); each verify runs
+    once a session (the robust ones take tens of seconds): ``tests/test_robust_controller.py``'s checks
+    and the generated figures of ``tests/test_readme_tables.py`` share them. Read them, never change them."""
+    from plumecosim.paths import SCENARIOS_DIR
+    from plumecosim.verify.config import load_config
+    from plumecosim.verify.run import run_verify
+
+    done: dict[tuple[str, ...], dict] = {}
+
+    def verify(case: str, *overrides: str) -> dict:
+        key = (case, *overrides)
+        if key not in done:
+            done[key] = run_verify(load_config(SCENARIOS_DIR / f"{case}.toml", list(overrides)))
+        return done[key]
+
+    return verify
+
+
+@pytest.fixture(scope="session")
+def verify_report(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, Path]:
+    """verify's default config with 12 points on the curve, its report written: ``(results, folder)``,
+    once a session (``tests/test_verify.py``'s checks and the controller readme's generated figures)."""
+    from plumecosim.verify.run import run_verify
+
+    out = tmp_path_factory.mktemp("verify")
+    return run_verify({"n_points": 12}, out), out

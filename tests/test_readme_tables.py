@@ -1,8 +1,10 @@
 """The README's tables of measured figures (the paper's cases with the paper's law, the robust and the
 integrity controller, the paper law's variants, the robust controller's harder cases, Case 1 with a
 failed fluorometer) are what the code gives: ``scripts/readme_tables.py`` runs them and writes the
-blocks, and the test below runs them again and compares. The runs are deterministic for the
-scenarios' seeds, so the stated noise is the printed rounding: one unit of a figure's last digit."""
+blocks, and the test below runs them again and compares. Likewise verify's figures in README.md and
+models/controller/readme.md (``scripts/verify_tables.py``, compared on the verify results the suite
+computes anyway: ``tests/conftest.py``'s session fixtures). The runs and verify are deterministic for
+the scenarios' seeds, so the stated noise is the printed rounding: one unit of a figure's last digit."""
 
 from __future__ import annotations
 
@@ -84,3 +86,73 @@ def test_what_the_prose_around_the_tables_says(measured) -> None:
         robust, integrity = f[f"fault/{name}/robust"], f[f"fault/{name}/integrity"]
         assert integrity["isolated_to_the_end"] and integrity["track_off_m"] <= 1.0
         assert integrity["after_isolation_m"][0] <= robust["after_isolation_m"][0] + 0.05
+
+
+# ------------------------------------------------------------------------ verify's figures
+
+
+@pytest.fixture(scope="module")
+def verified(verify_scenario, verify_report):
+    """``scripts/verify_tables.py`` and verify's results on each of its configs: the session's verify
+    runs (``tests/conftest.py``), which ``tests/test_robust_controller.py`` and ``tests/test_verify.py``
+    check too; only the plain Case 1 is verified for these figures alone."""
+    script = _script("verify_tables")
+    assert script.DEFAULT_CONFIG == {"n_points": 12}  # verify_report's config
+    results = {
+        name: verify_report[0] if case is None else verify_scenario(case, *overrides)
+        for name, (case, overrides) in script.CONFIGS.items()
+    }
+    return script, results
+
+
+@pytest.mark.medium
+def test_the_verify_figures_are_what_verify_gives(verified) -> None:
+    """The blocks of verify's figures in README.md and models/controller/readme.md against verify's
+    results: one unit of a figure's last digit (verify is deterministic: the rounding)."""
+    script, results = verified
+    stale = []
+    for path, entries in script.blocks(results).items():
+        text = path.read_text()
+        for start, end, block in entries:
+            try:
+                old = script.readme_block.committed(text, start, end)
+            except ValueError:
+                stale.append(f"{path.name} has no block {start}")
+                continue
+            stale += [
+                f"{path.name}: {line}" for line in script.readme_block.differences(old, block, script.NOISE)
+            ]
+    assert not stale, "verify's figures are stale; run scripts/verify_tables.py\n" + "\n".join(stale)
+
+
+@pytest.mark.medium
+def test_what_the_prose_around_the_verify_figures_says(verified) -> None:
+    """The words around the blocks, which carry no figure, hold for verify's results: on Case 1 the
+    derived law passes checks 1-3 and fails check 5 at the paper's k2, its edge far below it (under
+    a quarter); the printed law fails checks 1-3 and is unstable at every sampling period; with the
+    robust controller check 5 passes on both cases, check 7 settles every start on Case 2 and fails
+    on Case 1 (the start 6 m outside the curve, at rest), checks 1-4 and 6 say NOT COVERED; its
+    guidance follows the moving curve within check 1's 0.2 m; the patrol's multipliers are well
+    inside the unit circle."""
+    _, r = verified
+    case1 = r["paper_case1"]
+    derived = {
+        check: case1[check]["variants"]["derived"] for check in ("level_set", "closed_loop", "sampled_loop")
+    }
+    printed = {
+        check: case1[check]["variants"]["printed"] for check in ("level_set", "closed_loop", "sampled_loop")
+    }
+    assert all(v["passed"] for v in derived.values()) and not any(v["passed"] for v in printed.values())
+    assert printed["sampled_loop"]["max_stable_period_s"] == 0.0
+    vessel = case1["vessel_loop"]["variants"]["derived"]
+    assert not vessel["passed"] and vessel["k2_edge_per_s"] < case1["controller"]["k2"] / 4
+    assert case1["vessel_loop"]["verdict"] == "FAIL"
+    for case in ("paper_case1", "paper_case2"):
+        v = r[f"{case}/robust"]
+        assert v["vessel_loop"]["verdict"] == "PASS"
+        assert v["failed"] == ([] if case == "paper_case2" else ["region_of_attraction"])
+        assert all(v[check]["verdict"] == "NOT COVERED" for check in (*v["checks"][:4], "convergence"))
+        assert v["level_set"]["variants"]["robust"]["max_steady_distance_m"] <= 0.2
+        assert v["vessel_loop"]["variants"]["robust"]["spectral_radius_per_lap"] < 0.5
+    (failure,) = r["paper_case1/robust"]["region_of_attraction"]["failures"]
+    assert failure["distance_m"] == -6.0 and failure["speed_m_s"] == 0.0

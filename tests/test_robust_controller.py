@@ -14,7 +14,6 @@ import xarray as xr
 from plumecosim.mission.metrics import Field
 from plumecosim.mission.scenario import run_scenario
 from plumecosim.verify.config import CHECKS, ROBUST_CHECKS, load_config
-from plumecosim.verify.run import run_verify
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 
@@ -77,17 +76,15 @@ def test_robust_tracks_a_heavier_vessel_with_slower_shafts_than_its_design_model
 
 
 @pytest.mark.medium
-def test_verify_states_the_heavier_vessels_margin(fmus: Path) -> None:
+def test_verify_states_the_heavier_vessels_margin(fmus: Path, verify_scenario) -> None:
     """verify on the heavier vessel with the slower shafts (as above), under Case 1's conditions (noise,
     calibration errors, stirring; the scenario loop): check 5 passes and covers the scenario, its
     scheduled gains can grow by more than for the design vessel before the loop weaves (bounds about
     what verify printed when they were set, git log; ``plumecosim verify`` prints the figures);
     check 7 fails: not every one of the 80 starts settles (starts 6 m outside the curve at rest)."""
-    config = load_config(
-        SCENARIOS / "paper_case1.toml",
-        ["controller=robust", "usv.mass_payload=46.4", "usv.propeller_time_constant=2.0"],
+    results = verify_scenario(  # verify on the config plumecosim verify builds, once a session (conftest)
+        "paper_case1", "controller=robust", "usv.mass_payload=46.4", "usv.propeller_time_constant=2.0"
     )
-    results = run_verify(config)
     vessel = results["vessel_loop"]
     assert vessel["verdict"] == "PASS" and vessel["coverage"]["covered"]
     assert 1.3 < vessel["variants"]["robust"]["gain_factor_edge"] < 1.8
@@ -138,7 +135,7 @@ def test_robust_path_is_a_property_of_the_system_not_of_the_master(tmp_path: Pat
 @pytest.mark.medium
 @pytest.mark.parametrize(("case", "edge", "settled"), [("paper_case1", 1.31, 79), ("paper_case2", 1.09, 80)])
 def test_verify_of_the_robust_controller_under_the_cases_conditions(
-    fmus: Path, case: str, edge: float, settled: int
+    fmus: Path, verify_scenario, case: str, edge: float, settled: int
 ) -> None:
     """verify on each case with ``controller=robust`` (its own checks, ``variants = (2,)``): check 5's
     and check 7's loop covers the scenario (noise and its seeds, calibration, sample-and-hold, the
@@ -150,7 +147,7 @@ def test_verify_of_the_robust_controller_under_the_cases_conditions(
     their idealised models, NOT COVERED."""
     config = load_config(SCENARIOS / f"{case}.toml", ["controller=robust"])
     assert config.variants == (2,)
-    results = run_verify(config)
+    results = verify_scenario(case, "controller=robust")  # verify on that config, once a session
     assert {name: results[name]["passed"] for name in results["checks"]} == {
         **dict.fromkeys((*CHECKS, *ROBUST_CHECKS), True),
         "region_of_attraction": settled == 80,

@@ -16,15 +16,16 @@ from plumecosim.verify.closed_loop import check_closed_loop, discrete_ok
 from plumecosim.verify.config import CHECKS, VerifyConfig, load_config
 from plumecosim.verify.level_set import check_level_set
 from plumecosim.verify.loops import ClosedLoop
-from plumecosim.verify.run import run_verify
 
 CONFIG = {"n_points": 12}
 
 
 @pytest.fixture(scope="module")
-def report(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, Path]:
-    out = tmp_path_factory.mktemp("verify")
-    return run_verify(CONFIG, out), out
+def report(verify_report: tuple[dict, Path]) -> tuple[dict, Path]:
+    """verify on :data:`CONFIG`, its report written: ``tests/conftest.py``'s session fixture (the
+    controller readme's generated figures come from the same results)."""
+    assert len(verify_report[0]["level_set"]["points"]) == CONFIG["n_points"]
+    return verify_report
 
 
 def test_report_files_and_json(report: tuple[dict, Path]) -> None:
