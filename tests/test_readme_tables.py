@@ -156,3 +156,96 @@ def test_what_the_prose_around_the_verify_figures_says(verified) -> None:
         assert v["vessel_loop"]["variants"]["robust"]["spectral_radius_per_lap"] < 0.5
     (failure,) = r["paper_case1/robust"]["region_of_attraction"]["failures"]
     assert failure["distance_m"] == -6.0 and failure["speed_m_s"] == 0.0
+
+
+def test_the_benchmark_table_lists_the_benches_and_no_figure() -> None:
+    """README's Benchmarks table names every ``bench/bench_*.py`` once and no other, and carries no
+    measured figure (no number with a decimal point): the benches print their figures, which move
+    with the shared machine's load, so the README says what each measures and against what (fast)."""
+    block = _script("readme_block")
+    text = (ROOT / "README.md").read_text()
+    section = text[text.index("## Benchmarks\n") : text.index("<!-- interop:start")]
+    rows = [line for line in section.splitlines() if line.startswith("| `bench_")]
+    named = [row.split("`")[1] for row in rows]
+    assert sorted(named) == sorted(path.name for path in (ROOT / "bench").glob("bench_*.py"))
+    assert len(set(named)) == len(named)
+    assert [line for line in section.splitlines() if block.FIGURE.search(line)] == []
+
+
+# ------------------------------------------------------------------- figures derived from parameters
+
+
+def test_the_usv_readmes_derived_figures_are_what_the_equations_give() -> None:
+    """models/usv/readme.md's derived figures (full reverse, the nominal shaft speed, the surge time
+    constant, the tightest turn, the Munk moment's sway-yaw eigenvalues) are what
+    ``scripts/model_figures.py`` computes from ``usv.default_parameters()`` and the casadi equations, to
+    one unit of the last digit (fast, no run)."""
+    script = _script("model_figures")
+    text = script.USV_README.read_text()
+    stale = []
+    for start, end, block in script.blocks(script.figures()):
+        stale += script.readme_block.differences(
+            script.readme_block.committed(text, start, end), block, script.NOISE
+        )
+    assert not stale, (
+        "models/usv/readme.md's derived figures are stale; run scripts/model_figures.py\n" + "\n".join(stale)
+    )
+
+
+def test_the_usv_readmes_parameter_table_is_the_default_parameters() -> None:
+    """Each default of the parameter table is ``usv.default_parameters()``'s to its printed digits, and
+    the derivations' figures (Otter's X_u, T_max, n_max in rad/s, the pontoons' draft) are what the
+    constants of ``plumecosim.physics.usv`` give (fast)."""
+    import math
+
+    from plumecosim.physics import usv
+
+    block = _script("readme_block")
+    p = usv.default_parameters()
+    text = (ROOT / "models" / "usv" / "readme.md").read_text()
+    for name, value in p.items():
+        (row,) = [line for line in text.splitlines() if line.startswith(f"| `{name}` |")]
+        printed = row.split("|")[2].strip()
+        assert abs(float(printed) - value) <= block.last_digit(printed) / 2 + 1e-12, (name, printed, value)
+    thrust_max = 0.5 * usv.OTTER_BOLLARD_KGF * usv.GRAVITY
+    mass = usv.MASS_HULL + usv.MASS_PAYLOAD
+    derived = {
+        "X_u = -24.4 g / U_max,Otter = -": usv.OTTER_BOLLARD_KGF * usv.GRAVITY / usv.OTTER_TOP_SPEED,
+        "`T_max = 0.5 · 24.4 kgf` = ": thrust_max,
+        "sqrt(T_max / k_pos)` (": p["n_max"] * 2 * math.pi,
+        "draft `T = m / (rho · 2 C_b B_pont L)` = ": mass
+        / (usv.RHO_WATER * 2 * usv.PONTOON_BLOCK_COEFF * usv.PONTOON_BEAM * usv.LENGTH),
+    }
+    for before, value in derived.items():
+        printed = block.FIGURE.match(text[text.index(before) + len(before) :]).group()
+        assert abs(float(printed) - value) <= block.last_digit(printed) / 2 + 1e-12, (before, printed, value)
+
+
+def test_case1s_comment_states_the_size_of_its_curve() -> None:
+    """scenarios/paper_case1.toml's comment: the 50 ppb curve of the exact continuous source (the
+    config verify builds for Case 1, no stirring) measures about the stated metres across (its largest
+    chord, to the metre) when the vessel starts and at the end of the run (fast, no run)."""
+    import re
+
+    import numpy as np
+
+    from plumecosim.paths import SCENARIOS_DIR
+    from plumecosim.physics.plume_exact import plume_from_dict
+    from plumecosim.runtime.system import load_system
+    from plumecosim.verify.config import load_config
+
+    scenario = SCENARIOS_DIR / "paper_case1.toml"
+    comment = " ".join(
+        line.lstrip("# ") for line in scenario.read_text().splitlines() if line.startswith("#")
+    )
+    start, end = map(
+        int,
+        re.search(r"about (\d+) m across when the vessel starts and (\d+) m\s+at the end", comment).groups(),
+    )
+    plume = plume_from_dict(load_config(scenario).plume)
+    system = load_system(scenario)
+    stop = system.stop - system.start
+    for time, stated in ((0.0, start), (stop, end)):
+        points = np.asarray(plume.level_points(50.0, 48, time))
+        chord = np.hypot(*(points[:, None, :] - points[None, :, :]).transpose(2, 0, 1)).max()
+        assert abs(chord - stated) <= 0.5, (time, chord, stated)
