@@ -65,5 +65,14 @@ bench: fmus
 	$(BIN)/pip install --quiet -e '.[bench]'
 	for b in bench/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
 
+# The measured and derived figures of README.md and the models' readmes, written by the commands that
+# measure them (docs/develop.md, Measured figures); each script's --check only compares.
+.PHONY: tables
+tables: fmus
+	$(BIN)/python scripts/readme_tables.py
+	$(BIN)/python scripts/verify_tables.py
+	$(BIN)/python scripts/model_figures.py
+	$(BIN)/python scripts/interop_table.py
+
 clean:
 	rm -rf fmus build out
