@@ -323,3 +323,10 @@ def test_the_hil_log_file_of_a_folder_with_quotes_and_equals_is_set_as_it_is(tmp
     observers = _observed(run)
     assert run.pacer in observers and run.guard in observers
     assert run.system.components["hil"].parameters["log_file"] == str((out / "hil_raw_log.jsonl").resolve())
+
+
+def test_verify_reads_a_scenario_built_on_a_base_file(fmus):
+    """Failed before: a scenario whose components are in its base file was read as a plain config
+    ('unknown key(s) ['base', 'events', 'scenario']')."""
+    config = load_config(SCENARIOS / "sensor_faults_case1.toml")
+    assert config.controller == load_config(SCENARIOS / "paper_case1.toml").controller

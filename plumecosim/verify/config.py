@@ -232,7 +232,7 @@ def load_config(path: Path, overrides: list[str] | tuple[str, ...] = ()) -> Veri
         data = json.loads(text) if path.suffix == ".json" else tomllib.loads(text)
     except (OSError, ValueError) as error:
         raise VerifyConfigError(f"{path}: cannot read verify config: {error}") from None
-    if "verify" not in data and "components" in data:
+    if "verify" not in data and ("components" in data or "base" in data):  # a system file, or one on a base
         system = load_system(path)
         if "controller" not in system.components:
             raise VerifyConfigError(
