@@ -47,7 +47,7 @@ from plumecosim.runtime import json_output
 from plumecosim.runtime.components import RunReuse, load_python_class
 from plumecosim.runtime.master import FixedStepMaster, ProgressBar
 from plumecosim.runtime.outdir import claim
-from plumecosim.runtime.realtime import realtime_observer
+from plumecosim.runtime.realtime import ON_OVERRUN, realtime_observer
 from plumecosim.runtime.results import RunResult, open_results, signals_from_netcdf
 from plumecosim.runtime.seeds import apply_seed
 from plumecosim.runtime.system import System, SystemFileError, apply_overrides, load_system, with_events
@@ -220,7 +220,7 @@ SCENARIO_SCHEMA = {
     "realtime_factor": SchemaField(
         float, "simulated s per wall-clock s", default=1.0, check=(_positive, "positive")
     ),
-    "on_overrun": SchemaField(str, "what a late step does", default="warn"),
+    "on_overrun": SchemaField(str, "what a late step does", default="warn", choices=ON_OVERRUN),
 }
 
 
