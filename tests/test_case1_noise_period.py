@@ -38,9 +38,10 @@ def test_noise_free_runs_oscillate_beyond_the_period_edge_and_noise_shakes_every
     quiet = oscillation.sel({"sensor.noise_std": 0.0})
     assert np.allclose(quiet.isel(replicate=0), quiet.isel(replicate=1), rtol=0.2)
     quiet = quiet.mean("replicate").values
-    # bounds: between the stable and the unstable runs when they were set (git log; the study's
-    # summary.nc holds the figures): at 0.4 s the loop grows slowly from the start, so the gap is narrow
-    assert quiet[period < edge].max() < 0.004 < 0.005 < quiet[period > edge].min(), quiet
+    # one threshold between the stable and the unstable runs' distributions over seeds (git log; the
+    # study's summary.nc holds this run's figures): at 0.4 s the loop grows slowly from the start, so
+    # the gap is narrow, a few seed standard deviations on each side
+    assert quiet[period < edge].max() < 0.0045 < quiet[period > edge].min(), quiet
     # noise moves the heading at every period, stable or not (means over the seeds), well above the
     # noise-free stable runs
     noisy = oscillation.sel({"sensor.noise_std": 0.5}).mean("replicate").values
