@@ -11,6 +11,10 @@ WHEELHOUSE_STAMP := $(WHEELHOUSE)/.complete
 # The hardware-in-the-loop tests are part of `make test`: it fails when scripts/setup_hil.sh cannot
 # install the AVR tools or plumecosim does not find them (what the hil tests' fixtures ask).
 # `make test HIL=off` is the one way to run without them: it deselects them (-m "not hil") and says so.
+# pytest-xdist: one test process per core, each test file in one process (its module fixtures made
+# once); `make test WORKERS=0` runs in one process (docs/develop.md, Tiers)
+WORKERS ?= auto
+PARALLEL := $(if $(filter 0,$(WORKERS)),,-n $(WORKERS) --dist loadfile)
 HIL ?= on
 ifeq ($(HIL),off)
 HIL_SELECT := -m "not hil"
@@ -55,11 +59,11 @@ hil: $(STAMP)
 
 test: fmus lint $(WHEELHOUSE_STAMP) $(if $(HIL_SELECT),,hil)
 	@$(if $(HIL_SELECT),echo 'make test HIL=off: the hil tests are deselected ($(HIL_SELECT)); the AVR tools are neither installed nor checked')
-	$(BIN)/python -m pytest $(HIL_SELECT) $(PYTEST_ARGS)
+	$(BIN)/python -m pytest $(PARALLEL) $(HIL_SELECT) $(PYTEST_ARGS)
 
 # The tier to run after every change (docs/develop.md, Tiers): every test but the slow and the medium ones.
 test-fast: fmus lint
-	$(BIN)/python -m pytest -m "not slow and not medium" $(PYTEST_ARGS)
+	$(BIN)/python -m pytest $(PARALLEL) -m "not slow and not medium" $(PYTEST_ARGS)
 
 bench: fmus
 	$(BIN)/pip install --quiet -e '.[bench]'
