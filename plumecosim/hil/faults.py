@@ -36,6 +36,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from plumecosim.hil.threads import end_thread, start_thread
+
 FAULT_KINDS = ("corrupt", "truncate", "garble", "silence", "drop", "stale")
 _LINE_FAULTS = ("corrupt", "truncate", "garble")
 
@@ -118,16 +120,13 @@ class FaultProxy:
         termios.tcflush(self._upstream_fd, termios.TCIFLUSH)  # drop lines written before we opened
         self._open_pty()
         self._t0 = time.monotonic()
-        self._thread = threading.Thread(target=self._run, name="pcflu-fault-proxy", daemon=True)
-        self._thread.start()
+        self._thread = start_thread(self._run, "pcflu-fault-proxy")
         return self
 
     def stop(self) -> None:
         """Stop forwarding and close everything."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
-            self._thread = None
+        end_thread(self._stop, self._thread)
+        self._thread = None
         self._close_pty()
         if self._upstream_fd >= 0:
             os.close(self._upstream_fd)

@@ -32,6 +32,7 @@ import serial
 
 from plumecosim.hil import protocol
 from plumecosim.hil.protocol import Ack, Measurement, ProtocolError
+from plumecosim.hil.threads import end_thread, start_thread
 
 BAUDRATE = 115200
 CLOCK_DRIFT = 1e-4  # allowed board/host clock drift for the board-time offset estimate, s/s
@@ -315,16 +316,13 @@ class SerialLink:
         if self.log_path is not None:
             self._log = self.log_path.open("a", encoding="ascii")
         self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name=f"pcflu-link {self.port}", daemon=True)
-        self._thread.start()
+        self._thread = start_thread(self._run, f"pcflu-link {self.port}")
         return self
 
     def stop(self) -> None:
         """Stop the reader thread, close the port and the log."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
-            self._thread = None
+        end_thread(self._stop, self._thread)
+        self._thread = None
         self._close()
         if self._log is not None:
             self._log.close()

@@ -87,6 +87,25 @@ def _draw_bound(ax, bound: Bound, x_limits: tuple[float, float]) -> None:
     ax.legend(loc="upper left", fontsize=8)
 
 
+def _axes() -> tuple[Figure, object]:
+    """A study figure and its axes (one size for every study plot)."""
+    fig = Figure(figsize=(6.4, 4.8), layout="constrained")
+    return fig, fig.subplots()
+
+
+def _finish(
+    fig: Figure, ax, dataset, metric: str, x: str, path: str | Path, title_end: str = "", grid=True
+) -> Path:
+    """Label x, title the figure ``<study>: <metric><title_end>`` and write it to ``path``."""
+    ax.set_xlabel(_label(dataset, x))
+    ax.set_title(f"{dataset.attrs.get('study', '')}: {_name(dataset, metric)}{title_end}")
+    if grid:
+        ax.grid(True, alpha=0.3)
+    path = Path(path)
+    fig.savefig(path, dpi=120)
+    return path
+
+
 def plot_heatmap(dataset, metric: str, x: str, y: str, path: str | Path, bound: Bound | None = None) -> Path:
     """Heat map of ``metric`` over the grid parameters ``x`` and ``y`` (mean over other dims).
 
@@ -106,8 +125,7 @@ def plot_heatmap(dataset, metric: str, x: str, y: str, path: str | Path, bound: 
     if others:
         values = values.mean(others, skipna=True)
     values = values.transpose(y, x)
-    fig = Figure(figsize=(6.4, 4.8), layout="constrained")
-    ax = fig.subplots()
+    fig, ax = _axes()
     mesh = ax.pcolormesh(
         dataset[x].values, dataset[y].values, values.values, shading="nearest", cmap="viridis"
     )
@@ -117,15 +135,9 @@ def plot_heatmap(dataset, metric: str, x: str, y: str, path: str | Path, bound: 
         _draw_bound(ax, bound, x_limits)
     ax.set_xlim(*x_limits)
     ax.set_ylim(*_padded(dataset[y].values))
-    ax.set_xlabel(_label(dataset, x))
     ax.set_ylabel(_label(dataset, y))
-    ax.set_title(
-        f"{dataset.attrs.get('study', '')}: {_name(dataset, metric)}"
-        + (f" (mean over {', '.join(others)})" if others else "")
-    )
-    path = Path(path)
-    fig.savefig(path, dpi=120)
-    return path
+    mean_over = f" (mean over {', '.join(others)})" if others else ""
+    return _finish(fig, ax, dataset, metric, x, path, mean_over, grid=False)
 
 
 def _padded(values: np.ndarray) -> tuple[float, float]:
@@ -147,8 +159,7 @@ def plot_line(dataset, metric: str, x: str, path: str | Path, bound: Bound | Non
     """``metric`` against one parameter; every replicate as a dot and their mean as a line. A bound's
     points mark edges on the x axis (vertical lines at their x)."""
     values = dataset[metric]
-    fig = Figure(figsize=(6.4, 4.8), layout="constrained")
-    ax = fig.subplots()
+    fig, ax = _axes()
     if "replicate" in values.dims:
         for replicate in values["replicate"].values:
             ax.plot(dataset[x].values, values.sel(replicate=replicate).values, ".", color="0.6")
@@ -159,21 +170,15 @@ def plot_line(dataset, metric: str, x: str, path: str | Path, bound: Bound | Non
         for edge in np.unique(points[:, 0]):
             ax.axvline(edge, color="tab:red", lw=1.5, label=f"stability bound ({edge:.3g})")
         ax.legend(loc="upper left", fontsize=8)
-    ax.set_xlabel(_label(dataset, x))
     ax.set_ylabel(_label(dataset, metric))
-    ax.set_title(f"{dataset.attrs.get('study', '')}: {_name(dataset, metric)}")
-    ax.grid(True, alpha=0.3)
-    path = Path(path)
-    fig.savefig(path, dpi=120)
-    return path
+    return _finish(fig, ax, dataset, metric, x, path)
 
 
 def plot_scatter(
     dataset, metric: str, x: str, y: str | None, path: str | Path, bound: Bound | None = None
 ) -> Path:
     """Sampled runs: ``metric`` coloured over (x, y), or against x when there is one parameter."""
-    fig = Figure(figsize=(6.4, 4.8), layout="constrained")
-    ax = fig.subplots()
+    fig, ax = _axes()
     if y is None:
         ax.plot(dataset[x].values, dataset[metric].values, "o", color="tab:blue")
         ax.set_ylabel(_label(dataset, metric))
@@ -188,12 +193,7 @@ def plot_scatter(
             ax.set_xlim(*x_limits)
             ax.set_ylim(*_margin(dataset[y].values))
         ax.set_ylabel(_label(dataset, y))
-    ax.set_xlabel(_label(dataset, x))
-    ax.set_title(f"{dataset.attrs.get('study', '')}: {_name(dataset, metric)} ({dataset.sizes['run']} runs)")
-    ax.grid(True, alpha=0.3)
-    path = Path(path)
-    fig.savefig(path, dpi=120)
-    return path
+    return _finish(fig, ax, dataset, metric, x, path, f" ({dataset.sizes['run']} runs)")
 
 
 def plot_study(
