@@ -56,3 +56,22 @@ def test_the_guides_model_builds_and_runs_its_exact_solution(tmp_path: Path) -> 
     assert data.dtype.names == ("time", "a.x")
     np.testing.assert_allclose(data["a.x"], 1.0 + 0.5 * data["time"], rtol=0, atol=1e-12)
     assert data["time"][-1] == pytest.approx(2.0)
+
+
+def test_every_check_is_run_and_says_what_its_model_includes() -> None:
+    """The guide's steps for a verify check hold for every check: it is in run_verify's table in the
+    order of CHECKS, and coverage.MODELS says what its model includes for each kind it judges."""
+    import inspect
+
+    from plumecosim.verify import coverage, run
+    from plumecosim.verify.config import CHECKS, ROBUST_CHECKS
+
+    table = re.findall(r'^\s+"(\w+)": lambda', inspect.getsource(run.run_verify), flags=re.M)
+    assert tuple(table) == CHECKS
+    for name in CHECKS:
+        assert {(name, "law"), (name, "robust")} <= set(coverage.MODELS), name
+    for name in ROBUST_CHECKS:
+        assert (name, "robust") in coverage.MODELS, name
+    assert set(coverage.MODELS) <= {
+        (name, kind) for name in CHECKS + ROBUST_CHECKS for kind in ("law", "robust")
+    }
