@@ -156,6 +156,8 @@ def _run_scenario(args: argparse.Namespace) -> int:
         print(format_evaluation(spec, metrics["spec"]))
     if metrics["status"] == "degraded":  # it ran to its end, on held hardware values
         raise CommandError(f"run degraded: {metrics['error']} (results in {args.out})", EXIT_RUN_FAILED)
+    if metrics["status"] == "left_domain":  # it ran to its end, partly outside the plume's box
+        raise CommandError(f"run {metrics['error']} (results in {args.out})", EXIT_RUN_FAILED)
     if metrics["status"] != "ok":
         raise CommandError(
             f"run failed: {metrics['error']} (results up to then in {args.out})", EXIT_RUN_FAILED
@@ -195,6 +197,7 @@ def _validate_main(args: argparse.Namespace) -> int:
         for note in validate_system(system):
             print(f"{args.system}: note: {note}")
         found = _validate_trial(args.system, args.set, system)
+        found += _validate_domain(args.system, system)
         problems += len(found)
         print(f"{args.system}: " + ("system file is valid" if not found else "; ".join(found)))
     if problems:
@@ -211,6 +214,18 @@ def _load_as_run_would(path: str, overrides: list):
     from plumecosim.mission.scenario import prepare_scenario
 
     return prepare_scenario(path, "", overrides)
+
+
+def _validate_domain(path: str, system) -> list[str]:
+    """Whether a mission's plume box holds its tracked curve to the stop time
+    (:func:`plumecosim.mission.domain.estimate_domain`): a note when the curve reaches the edge
+    during the run; the problem when the whole mission must be outside the box."""
+    from plumecosim.mission.domain import estimate_domain
+
+    estimate = estimate_domain(system)
+    if estimate is not None and estimate.note:
+        print(f"{path}: note: {estimate.note}")
+    return [estimate.error] if estimate is not None and estimate.error else []
 
 
 def _validate_trial(path: str, overrides: list, system) -> list[str]:

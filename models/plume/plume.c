@@ -82,6 +82,7 @@ typedef struct {
     long next_frame;
     long next_period;    /* transport_period > 0: the next period of transport to do */
     bool warned_source;
+    bool warned_outside;  /* the first point sampled outside the domain was logged */
     Advance spinup;      /* the spin-up, run in slices by model_initialize_slice */
     bool spinning, ready; /* spin-up under way; initial field complete */
     bool snapshot_failed; /* the snapshot file could not be opened when a state was restored */
@@ -1258,10 +1259,36 @@ static void update_level(ModelInstance *m, Plume *p) {
     m->r[R_level_distance] = side * contour_distance(p, x, y);
 }
 
+/* outside_domain: how many of the five sampled points (the query points, the vessel) lie outside the
+ * domain, where c, c_vessel and the gradient read 0; the first time one does, a warning names it. */
+static void update_outside(ModelInstance *m, Plume *p) {
+    int outside = 0, first = -1;
+    for (int n = 0; n < 5; n++) {
+        double x = n < 4 ? m->r[R_query_x + n] : m->r[R_usv_x], y = n < 4 ? m->r[R_query_y + n] : m->r[R_usv_y];
+        if (isfinite(x) && isfinite(y) && !inside(m, x, y)) {
+            outside++;
+            if (first < 0) first = n;
+        }
+    }
+    m->i[I_outside_domain] = outside;
+    if (outside > 0 && !p->warned_outside) {
+        p->warned_outside = true;
+        double x = first < 4 ? m->r[R_query_x + first] : m->r[R_usv_x];
+        double y = first < 4 ? m->r[R_query_y + first] : m->r[R_usv_y];
+        char what[32];
+        if (first < 4) snprintf(what, sizeof what, "query point %d", first + 1);
+        else snprintf(what, sizeof what, "the vessel");
+        model_log(m, MODEL_WARNING, "t = %g s: %s at (%g, %g) m is outside the domain [%g, %g] x [%g, %g] m; "
+                  "the concentration reads 0 there (outside_domain counts the points outside; warned once)",
+                  m->time, what, x, y, m->r[R_x_min], m->r[R_x_max], m->r[R_y_min], m->r[R_y_max]);
+    }
+}
+
 void model_update_outputs(ModelInstance *m) {
     Plume *p = m->data;
     if (!p) return;
     for (int n = 0; n < 4; n++) m->r[R_c + n] = sample(m, p, m->r[R_query_x + n], m->r[R_query_y + n]);
+    update_outside(m, p);
     current_at(m, m->time, &m->r[R_current_u], &m->r[R_current_v]);
     m->r[R_c_vessel] = sample(m, p, m->r[R_usv_x], m->r[R_usv_y]);
     sample_gradient(m, p, m->r[R_usv_x], m->r[R_usv_y], &m->r[R_grad_x_vessel], &m->r[R_grad_y_vessel]);

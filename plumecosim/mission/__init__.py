@@ -2,6 +2,8 @@
 
 - :mod:`~plumecosim.mission.scenario`: run a scenario (a system file with a ``[scenario]`` table).
 - :mod:`~plumecosim.mission.metrics`: the mission metrics of a run.
+- :mod:`~plumecosim.mission.domain`: leaving the plume's box (status ``left_domain``) and whether a
+  scenario's box holds its mission (``plumecosim validate``).
 - :mod:`~plumecosim.mission.plume_field`: the Plume FMU's field snapshots.
 - :mod:`~plumecosim.mission.plots`: the figures and the animation.
 - :mod:`~plumecosim.mission.workers`: a run's figures and ``plume_field.nc`` made in forked child

@@ -162,6 +162,9 @@ def winding(
 LEVEL_DISTANCE, LEVEL_FOUND = "plume.level_distance", "plume.level_found"
 #: m: the distance to the curve within which the vessel counts as locked on it
 LOCK_DISTANCE = 0.5
+#: The recorded count of the points the Plume FMU samples (the four sensors, the vessel) that lie
+#: outside its domain, where it reads 0 (:func:`domain_exit`)
+OUTSIDE_DOMAIN = "plume.outside_domain"
 
 
 def time_to_first_lock(t: np.ndarray, distance: np.ndarray, found: np.ndarray | None = None) -> float:
@@ -178,6 +181,53 @@ def time_to_first_lock(t: np.ndarray, distance: np.ndarray, found: np.ndarray | 
     if found is not None:
         locked &= np.asarray(found, bool)
     return float(t[np.argmax(locked)] - t[0]) if locked.any() else float("nan")
+
+
+def domain_exit(t: np.ndarray, outside: np.ndarray, after: np.ndarray) -> dict[str, float]:
+    """When the run left the plume's modelled water, from the recorded :data:`OUTSIDE_DOMAIN`:
+    ``domain_exit_time_s``, seconds from the run's start to the first record with a sampled point
+    outside the domain (NaN if none ever was), and ``outside_domain_fraction``, the share of the
+    records after the transient (``after``, the metrics window) with one outside.
+
+    Examples
+    --------
+    >>> t = np.arange(5.0)
+    >>> domain_exit(t, np.array([0, 0, 1, 5, 0]), t >= 1)
+    {'domain_exit_time_s': 2.0, 'outside_domain_fraction': 0.5}
+    """
+    t, out = np.asarray(t, float), np.asarray(outside) > 0
+    return {
+        "domain_exit_time_s": float(t[np.argmax(out)] - t[0]) if out.any() else float("nan"),
+        "outside_domain_fraction": float(np.mean(out[after])) if np.any(after) else 0.0,
+    }
+
+
+def left_domain_reason(
+    exit_time: float, fraction: float, position: tuple[float, float], box: tuple[float, float, float, float]
+) -> str:
+    """The one line of a run that left the modelled water (status ``left_domain``): when, where the
+    vessel was then, the domain ``box`` (x_min, x_max, y_min, y_max) and the share of the metrics
+    window outside it.
+
+    A run whose sensors or vessel left the Plume FMU's domain read 0 there, which is no
+    measurement of the sea but the end of the model: its metrics describe a vessel lost in clean
+    water, not tracking. Like ``degraded``, the run's records and metrics are all written, a study
+    records it as failed (its status is not ``ok``) and ``plumecosim run`` exits 1.
+
+    Examples
+    --------
+    >>> reason = left_domain_reason(500.0, 0.25, (-9.5, 39.0), (-40.0, 40.0, -40.0, 40.0))
+    >>> print(*reason.replace(": ", "; ").split("; "), sep="\\n")
+    left the modelled water at t = 500 s, the vessel at (-9.5, 39) m
+    the plume is modelled on [-40, 40] x [-40, 40] m and reads 0 outside it
+    25 % of the metrics window outside
+    """
+    x_min, x_max, y_min, y_max = box
+    return (
+        f"left the modelled water at t = {exit_time:.6g} s, the vessel at ({position[0]:.4g}, "
+        f"{position[1]:.4g}) m: the plume is modelled on [{x_min:g}, {x_max:g}] x [{y_min:g}, {y_max:g}] m "
+        f"and reads 0 outside it; {_percent(fraction)} of the metrics window outside"
+    )
 
 
 def metrics_transient(t: np.ndarray, transient: float) -> float:
@@ -211,7 +261,8 @@ def compute_metrics(
     ``mean``/``max_distance_to_curve_m``: of the true distance to the c0 curve, from the step-rate signal
     :data:`LEVEL_DISTANCE` where it is recorded (then also ``time_to_first_lock_s``,
     :func:`time_to_first_lock`), else from the ``field``'s snapshots (:func:`distance_to_level_curve`);
-    with the plume ``field``: ``laps`` and
+    where :data:`OUTSIDE_DOMAIN` is recorded, ``domain_exit_time_s`` and ``outside_domain_fraction``
+    (:func:`domain_exit`); with the plume ``field``: ``laps`` and
     ``patrol_direction``, and the estimated gradient against the true one at the sensor centroid
     (:func:`gradient_comparison`): ``gradient_direction_error_median_deg`` / ``_max_deg`` (of the
     absolute error) and ``gradient_magnitude_ratio_median``.
@@ -254,6 +305,8 @@ def compute_metrics(
         metrics["mean_distance_to_curve_m"] = float(finite.mean()) if finite.size else float("nan")
         metrics["max_distance_to_curve_m"] = float(finite.max()) if finite.size else float("nan")
         metrics["time_to_first_lock_s"] = time_to_first_lock(t, signals[LEVEL_DISTANCE], found)
+    if OUTSIDE_DOMAIN in signals:
+        metrics.update(domain_exit(t, signals[OUTSIDE_DOMAIN], after))
     if field is not None:
         if LEVEL_DISTANCE not in signals:
             times, distance = distance_to_level_curve(field, c0, t, x, y)

@@ -167,8 +167,23 @@ def _vessel_outline(x: float, y: float, psi: float) -> np.ndarray:
     return body @ rotation.T + (x, y)
 
 
+def _domain_box(field: Field) -> tuple[float, float, float, float]:
+    """The plume's modelled water, ``(x_min, x_max, y_min, y_max)``: the outer edges of the field's cells."""
+    half_x, half_y = 0.5 * (field.x[1] - field.x[0]), 0.5 * (field.y[1] - field.y[0])
+    return field.x[0] - half_x, field.x[-1] + half_x, field.y[0] - half_y, field.y[-1] + half_y
+
+
+def _left_domain(signals: Mapping[str, np.ndarray], field: Field) -> bool:
+    """True when the vessel's path leaves the plume's modelled water."""
+    x_min, x_max, y_min, y_max = _domain_box(field)
+    x, y = np.asarray(signals["usv.x"]), np.asarray(signals["usv.y"])
+    x, y = x[np.isfinite(x) & np.isfinite(y)], y[np.isfinite(x) & np.isfinite(y)]
+    return bool(len(x)) and bool(x.min() < x_min or x.max() > x_max or y.min() < y_min or y.max() > y_max)
+
+
 def _window(signals: Mapping[str, np.ndarray], field: Field, c0: float, margin: float = 4.0) -> tuple:
-    """Square map window around the vessel's path, the observer point and the true curve."""
+    """Square map window around the vessel's path, the observer point and the true curve (within the
+    field, unless the vessel left the modelled water: then around its path)."""
     xs = [np.asarray(signals["usv.x"]), np.asarray(signals["controller.xhat_x"])]
     ys = [np.asarray(signals["usv.y"]), np.asarray(signals["controller.xhat_y"])]
     for frame in range(len(field.time)):
@@ -179,6 +194,8 @@ def _window(signals: Mapping[str, np.ndarray], field: Field, c0: float, margin: 
     x_all, y_all = x_all[np.isfinite(x_all)], y_all[np.isfinite(y_all)]
     cx, cy = 0.5 * (x_all.min() + x_all.max()), 0.5 * (y_all.min() + y_all.max())
     half = 0.5 * max(x_all.max() - x_all.min(), y_all.max() - y_all.min()) + margin
+    if _left_domain(signals, field):
+        return cx - half, cx + half, cy - half, cy + half
     left, right = max(cx - half, field.x[0]), min(cx + half, field.x[-1])
     bottom, top = max(cy - half, field.y[0]), min(cy + half, field.y[-1])
     return left, right, bottom, top
@@ -195,8 +212,9 @@ def plot_trajectory(
 ) -> Path:
     """The map at ``times`` (s after the start): field, true c0 curve, the vessel's path coloured by
     time and its outline, the observer point x̂, the estimated gradient every :data:`ARROW_EVERY` s,
-    the current at that time (an arrow and its speed) and the dye source (``plume.source_x``,
-    ``plume.source_y`` among ``parameters``)."""
+    the current at that time (an arrow and its speed), the dye source (``plume.source_x``,
+    ``plume.source_y`` among ``parameters``) and the edge of the modelled water (the plume's
+    domain, dashed; in the legend when the vessel left it)."""
     parameters = parameters or {}
     t, x, y, psi = (np.asarray(signals[k]) for k in ("time", "usv.x", "usv.y", "usv.psi"))
     xhat_x, xhat_y = np.asarray(signals["controller.xhat_x"]), np.asarray(signals["controller.xhat_y"])
@@ -215,6 +233,9 @@ def plot_trajectory(
     fig.subplots_adjust(left=0.06, right=0.8, bottom=0.11, top=0.93, wspace=0.08, hspace=0.12)
     for ax, frame in zip(axes.flat, frames, strict=False):
         image = _draw_field(ax, field, frame, c0, vmax)
+        x_min, x_max, y_min, y_max = _domain_box(field)
+        ax.plot([x_min, x_max, x_max, x_min, x_min], [y_min, y_min, y_max, y_max, y_min], color="k",
+                ls="--", lw=1.2, zorder=3, gid="domain")  # fmt: skip
         upto = t <= field.time[frame] + 1e-9
         now = int(np.flatnonzero(upto)[-1])
         if None not in source:
@@ -256,6 +277,8 @@ def plot_trajectory(
             Line2D([], [], color="gold", mec="k", marker="*", ls="", ms=13,
                    label=f"dye source ({source[0]:g}, {source[1]:g}) m")
         )  # fmt: skip
+    if _left_domain(signals, field):
+        handles.append(Line2D([], [], color="k", ls="--", lw=1.2, label="edge of the modelled water"))
     fig.legend(handles=handles, loc="lower center", ncol=3, fontsize=10)
     # the colour bars in axes of their own: fig.colorbar(ax=...) would shrink the panels, twice
     fig.colorbar(path_by_time, cax=fig.add_axes((0.835, 0.3, 0.017, 0.5)), label="time since the start [s]")

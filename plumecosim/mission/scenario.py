@@ -23,6 +23,7 @@ from pathlib import Path
 
 from plumecosim.errors import EXIT_RUN_FAILED, CommandError, Interrupted, interruption
 from plumecosim.mission.disk import FieldGuard, Room, is_no_space, no_space, remove_cut_figures
+from plumecosim.mission.domain import domain_record_overrides, report_domain_exit
 from plumecosim.mission.metrics import (
     LEVEL_DISTANCE,
     LEVEL_FOUND,
@@ -280,6 +281,7 @@ def prepare_scenario(
         # the plume's level curve is the controller's: c0 has one home (an override of plume.level wins)
         c0 = float(overridden.parameter("controller", "c0"))
         field_overrides.append(Override("plume.level", c0, "prepare_scenario: the controller's c0"))
+    field_overrides += domain_record_overrides(overridden)  # plume.outside_domain is recorded
     prepared = apply_seed(apply_overrides(system, [*field_overrides, *overrides]), seed)
     transient, duration = float(settings.get("transient", 0.0)), prepared.stop - prepared.start
     if transient > 0.5 * duration:
@@ -510,6 +512,7 @@ def _report(run: RunContext, result: RunResult) -> dict:
         metrics["loop_wall_time_s"] = getattr(run.clock, "seconds", float("nan"))
         metrics["loop_real_time_factor"] = float(metrics["simulated_time_s"] / metrics["loop_wall_time_s"])
     warnings = _hardware_health(metrics, signals, float(settings.get("transient", 0.0)))
+    report_domain_exit(metrics, signals, system)  # status left_domain when it left the plume's box
     full: list[str] = []  # the outputs a full disk stopped, one clause each
     keep_raw_field = converting = field is not None and workers["field"] is not None
     try:
