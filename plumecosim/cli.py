@@ -484,14 +484,9 @@ def _reader_gone() -> int:
     return EXIT_OK
 
 
-#: Commands whose ``--set`` stay texts: a space file keeps its overrides as ``KEY=VALUE`` texts
-#: (:mod:`plumecosim.studies.space`), its points' drawn values after them
-_OVERRIDES_AS_TEXT = ("falsify", "certify")
-
-
 def _check_overrides(args: argparse.Namespace) -> None:
     """Parse each ``--set`` once into a typed :class:`~plumecosim.schema.Override` (``args.set``
-    becomes their list; the commands of :data:`_OVERRIDES_AS_TEXT` keep the texts, checked alike).
+    becomes their list, for every command).
 
     Each is KEY=VALUE of printable characters (a newline in it would cut the value):
     ``--set controller.k2 0.5`` (a space for the ``=``) would take 0.5 for the command's file
@@ -516,8 +511,7 @@ def _check_overrides(args: argparse.Namespace) -> None:
                     "(a value after a space is read as the next argument)",
                     EXIT_BAD_INPUT,
                 )
-        if getattr(args, "command", None) not in _OVERRIDES_AS_TEXT:
-            setattr(args, name, [Override.parse(item) for item in items])
+        setattr(args, name, [Override.parse(item) for item in items])
 
 
 #: Arguments that name a file, and the kind of bundled file a name there stands for

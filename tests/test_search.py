@@ -167,6 +167,126 @@ def test_a_folder_holds_one_search(tmp_path: Path, fmus: Path) -> None:
             claim_search(space, tmp_path, kind, "a")
 
 
+def test_a_drawn_value_keeps_its_type_and_bits_from_the_cube_to_the_run(tmp_path: Path, fmus: Path) -> None:
+    """decode -> Override -> apply_overrides -> the reproducing scenario file: a float keeps its bits,
+    an int stays an int, a string with '=', quotes and a space stays that string (none of them is
+    written as KEY=VALUE and parsed again)."""
+    import pickle
+
+    from plumecosim.runtime import json_output
+    from plumecosim.schema import Override
+    from plumecosim.studies.space import write_scenario
+
+    x = 0.1 + 2**-40
+    odd = 'x="y" =z.bin'
+    path = tmp_path / "space.toml"
+    path.write_text(
+        HEAD.format(s=ROOT / "scenarios" / "paper_case1.toml", p=ROOT / "specs" / "paper_tracking.toml")
+        + "overrides = ['controller.c0 = 50']\n"
+        + f'[parameters]\n"sensor.noise_std" = [{x!r}, {x!r}]\n"sensor.seed" = [3, 9]\n'
+        + f'"plume.snapshot_file" = {{ choice = [{json_output.dumps(odd)}] }}\n'
+    )
+    space = load_space(path, [Override.parse("sensor.response_time=0.25")])
+    assert [(o.key, o.value) for o in space.overrides] == [
+        ("controller.c0", 50),
+        ("sensor.response_time", 0.25),
+    ]
+    point = space.decode(space.sample(1)[0])
+    drawn = {o.key: o.value for o in point.overrides[len(space.overrides) :]}
+    assert drawn["sensor.noise_std"].hex() == x.hex() and type(drawn["sensor.noise_std"]) is float
+    assert type(drawn["sensor.seed"]) is int and 3 <= drawn["sensor.seed"] <= 9
+    assert drawn["plume.snapshot_file"] == odd
+    assert point.values["sensor.noise_std"] == x and point.values["plume.snapshot_file"] == odd
+    # across a process boundary (pickled to a warm worker, or as JSON) and as its text
+    for o in point.overrides:
+        assert pickle.loads(pickle.dumps(o)) == o
+        again = Override.from_json(json_output.loads(json_output.dumps(o.to_json())))
+        assert (again.key, again.value, type(again.value)) == (o.key, o.value, type(o.value))
+        assert Override.parse(o.text).value == o.value
+    system = apply_overrides(load_system(space.scenario), list(point.overrides))
+    for key, value in drawn.items():
+        got = system.parameter(*key.split("."))
+        assert (got, type(got)) == (value, type(value)), key
+    assert system.parameter("sensor", "noise_std").hex() == x.hex()
+    written = write_scenario(with_events(system, list(point.events)), tmp_path / "world.toml", "a world")
+    reread = load_system(written)
+    for key, value in drawn.items():
+        got = reread.parameter(*key.split("."))
+        assert (got, type(got)) == (value, type(value)), key
+    assert (reread.parameter("controller", "c0"), reread.parameter("sensor", "response_time")) == (50, 0.25)
+
+
+def test_searches_of_the_new_folders_resume_and_an_older_folder_is_one_line(
+    tmp_path: Path, fmus: Path
+) -> None:
+    """search.json keeps the fixed overrides as typed tables: the same values resume (however they are
+    written), other values or types do not; a folder that stored them as texts is refused in a line."""
+    from plumecosim.schema import Override
+    from plumecosim.studies.search import claim_search
+
+    robust = load_space(CASE1, [Override.parse("controller=robust"), Override.parse("controller.c0=50.0")])
+    claim_search(robust, tmp_path, "falsify", "a")
+    stored = json.loads((tmp_path / "search.json").read_text())["overrides"]
+    assert [(o["key"], o["value"]) for o in stored] == [("controller", "robust"), ("controller.c0", 50.0)]
+    for same in (
+        ['controller="robust"', "controller.c0=50.0"],
+        [Override("controller", "robust"), "controller.c0=5e1"],
+    ):
+        claim_search(load_space(CASE1, same), tmp_path, "falsify", "a")
+    for other in (["controller=robust", "controller.c0=50"], ["controller.c0=50.0", "controller=robust"]):
+        with pytest.raises(ConfigError, match="holds the evaluations of another search"):
+            claim_search(load_space(CASE1, other), tmp_path, "falsify", "a")
+    older = tmp_path / "older"
+    older.mkdir()
+    (older / "search.json").write_text(
+        json.dumps(
+            {
+                **json.loads((tmp_path / "search.json").read_text()),
+                "overrides": ["controller=robust", "controller.c0=50.0"],
+            }
+        )
+    )
+    with pytest.raises(ConfigError, match="written by an older plumecosim") as error:
+        claim_search(robust, older, "falsify", "a")
+    assert "\n" not in str(error.value) and "new folder" in str(error.value)
+
+
+@pytest.mark.medium
+def test_falsify_and_certify_resume_their_folders_with_typed_set(
+    tmp_path: Path, fmus: Path, capsys: pytest.CaptureFixture
+) -> None:
+    """The commands parse --set into typed overrides, as every command does; the same command on the
+    same folder runs nothing again."""
+    from plumecosim.cli import main
+
+    for command, extra, count in (
+        ("falsify", ["--budget", "4", "--population", "4"], 4),
+        ("certify", ["--runs", "4", "--batch", "4", "--no-early-stop"], 4),
+    ):
+        out = tmp_path / command
+        argv = [
+            command,
+            str(CASE1),
+            "--out",
+            str(out),
+            "--workers",
+            "2",
+            "--set",
+            'controller="robust"',
+            *extra,
+        ]
+        first = main(argv)
+        printed = capsys.readouterr().out
+        assert f'{command} case1 (controller="robust")' in printed, printed
+        stored = json.loads((out / "search.json").read_text())["overrides"]
+        assert [(o["key"], o["value"], o["source"]) for o in stored] == [("controller", "robust", "--set")]
+        log = (out / "evaluations.jsonl").read_text()
+        assert len(log.splitlines()) == count
+        assert main(argv) == first  # resumed: the same result from the log, nothing run again
+        assert (out / "evaluations.jsonl").read_text() == log
+        capsys.readouterr()
+
+
 def test_the_verification_pages_first_counterexample_reproduces_from_a_clone(
     tmp_path: Path, fmus: Path
 ) -> None:

@@ -152,13 +152,18 @@ class Evaluator:
 
 def claim_search(space: Space, out_dir: Path, kind: str, files: str = "") -> None:
     """Mark ``out_dir`` as the folder of this search (``search.json``: the kind, the space's and the
-    spec's text, the overrides, ``files`` the digest of the scenario's files and FMUs), or check that
-    it already is: evaluations made with other FMUs are not resumed.
+    spec's text, the fixed overrides as :meth:`~plumecosim.schema.Override.to_json` tables, ``files``
+    the digest of the scenario's files and FMUs), or check that it already is: evaluations made with
+    other FMUs are not resumed.
+
+    The overrides are the same when their keys and typed values are, in order (``controller=robust``
+    and ``controller="robust"`` are the same; ``a.k=1`` and ``a.k=1.0`` are not: the runs differ).
 
     Raises
     ------
     ConfigError
-        If the folder holds the evaluations of another search.
+        If the folder holds the evaluations of another search, or was written by a version that
+        stored the overrides as texts (it cannot be told whether their values are the same).
     """
     import hashlib
 
@@ -167,22 +172,38 @@ def claim_search(space: Space, out_dir: Path, kind: str, files: str = "") -> Non
     identity = {
         "kind": kind,
         "space": str(space.path),
-        "overrides": list(space.overrides),
+        "overrides": [o.to_json() for o in space.overrides],
         "digest": hashlib.sha256(space.path.read_bytes() + space.spec.read_bytes()).hexdigest()[:16],
         "files": files,
     }
     marker = out_dir / "search.json"
-    if marker.is_file():
-        found = json.loads(marker.read_text())
-        if found != identity:
-            changed = "its scenario's files or FMUs have changed since" if found.get("files") != files else ""
-            raise ConfigError(
-                f"{out_dir}: holds the evaluations of another search ({found['kind']} of {found['space']} "
-                f"with {found['overrides']}{'; ' + changed if changed else ''}); expected a new folder, "
-                "or the same command on the same files to resume it"
-            )
-    else:
+    if not marker.is_file():
         marker.write_text(json_output.dumps(identity, indent=1) + "\n")
+        return
+    found = json_output.loads(marker.read_text())
+    stored = found.get("overrides", [])
+    if not all(isinstance(o, dict) and {"key", "value"} <= set(o) for o in stored):
+        raise ConfigError(
+            f"{marker}: written by an older plumecosim (its overrides are KEY=VALUE texts, not typed "
+            "values), so its evaluations cannot be resumed; expected a new folder for this search"
+        )
+    same = {k: v for k, v in found.items() if k != "overrides"} == {
+        k: v for k, v in identity.items() if k != "overrides"
+    } and _override_values(stored) == _override_values(identity["overrides"])
+    if not same:
+        changed = "its scenario's files or FMUs have changed since" if found.get("files") != files else ""
+        shown = [o.get("text") or f"{o['key']}={o['value']!r}" for o in stored]
+        raise ConfigError(
+            f"{out_dir}: holds the evaluations of another search ({found['kind']} of {found['space']} "
+            f"with {shown}{'; ' + changed if changed else ''}); expected a new folder, "
+            "or the same command on the same files to resume it"
+        )
+
+
+def _override_values(overrides: list[dict[str, Any]]) -> str:
+    """What makes two lists of overrides the same search: their keys and values in order, as JSON (an
+    int and a float of the same number differ, as do their runs; a NaN equals a NaN)."""
+    return json_output.dumps([[o["key"], o["value"]] for o in overrides])
 
 
 def _from_result(index: int, point: Point, result: dict[str, Any]) -> Evaluation:
@@ -342,7 +363,7 @@ def _falsification_report(
     report = {
         "space": str(space.path),
         "spec": str(space.spec),
-        "overrides": list(space.overrides),
+        "overrides": [o.text for o in space.overrides],
         "requirement": requirement or "the whole spec",
         "evaluations": len(evaluations),
         "first_counterexample": first,
@@ -465,7 +486,7 @@ def certify(
     report = {
         "space": str(space.path),
         "spec": str(space.spec),
-        "overrides": list(space.overrides),
+        "overrides": [o.text for o in space.overrides],
         "runs": len(evaluations),
         "planned_runs": runs,
         "holds": holds,

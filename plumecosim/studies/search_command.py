@@ -63,6 +63,11 @@ def _cluster(args: argparse.Namespace) -> dict:
     }
 
 
+def _shown(overrides) -> str:
+    """The fixed overrides of a space as the summary line shows them."""
+    return " ".join(o.text for o in overrides) or "as the scenario is"
+
+
 def _positive(name: str, value: int | None) -> None:
     if value is not None and value < 1:
         raise CommandError(f"{name}: expected a positive integer, got {value}")
@@ -114,7 +119,7 @@ def falsify_main(args: argparse.Namespace) -> int:
         )
     first = report["first_counterexample"]
     print(
-        f"falsify {space.name} ({' '.join(space.overrides) or 'as the scenario is'}): "
+        f"falsify {space.name} ({_shown(space.overrides)}): "
         f"{report['evaluations']} evaluations, {report['counterexamples_found']} violate "
         f"{args.requirement or space.spec.stem}"
         + (f", the first at evaluation {first}" if first else "")
@@ -166,7 +171,7 @@ def certify_main(args: argparse.Namespace) -> int:
             early_stop=not args.no_early_stop,
         )
     print(
-        f"certify {space.name} ({' '.join(space.overrides) or 'as the scenario is'}): the spec "
+        f"certify {space.name} ({_shown(space.overrides)}): the spec "
         f"{space.spec.stem} holds in {report['holds']} of {report['runs']} worlds; "
         f"P(holds) >= {report['lower_bound']:.4f} at {100 * report['confidence']:g} % confidence "
         f"(Clopper-Pearson, {report['looks']} look(s)); target {report['target']:g}: {report['decision']}"

@@ -27,9 +27,12 @@ A space file (TOML, checked by :mod:`plumecosim.schema`)::
     kinds = ["dead", "stuck", "drift", "intermittent"]
 
 Every draw is a point ``u`` of the unit cube, one coordinate per drawn quantity, decoded by
-:meth:`Space.decode` into overrides and events (:class:`Point`): sampling the cube uniformly gives
-the space's distribution (a statistical certificate draws there), and a search over the cube
-(falsification) explores the same set. A fault is a time-triggered event of the master
+:meth:`Space.decode` into overrides and events (:class:`Point`): the overrides are typed
+:class:`~plumecosim.schema.Override` objects (a drawn float stays that float, bit for bit, an int an
+int, a string a string: none is formatted as ``KEY=VALUE`` and parsed again; the file's
+``overrides`` and the command's ``--set`` are parsed once, when the space is loaded). Sampling the
+cube uniformly gives the space's distribution (a statistical certificate draws there), and a search
+over the cube (falsification) explores the same set. A fault is a time-triggered event of the master
 (:mod:`plumecosim.runtime.events`) on the sensor's reading ``sensor.c_meas[i]``: ``dead`` reads 0,
 ``stuck`` holds a drawn value, ``drift`` adds a drawn rate, ``intermittent`` reads 0 in a drawn
 share of each drawn period; it starts at a drawn time of the mission.
@@ -39,13 +42,24 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from plumecosim.schema import REQUIRED, ConfigError, Field, check_table, check_value, did_you_mean, read_toml
+from plumecosim.schema import (
+    REQUIRED,
+    ConfigError,
+    Field,
+    Override,
+    as_overrides,
+    check_table,
+    check_value,
+    did_you_mean,
+    read_toml,
+)
 
 WHAT = (
     "a space file ([space], [parameters], and optional [current], [start], [calibration], [vessel], [fault])"
@@ -115,11 +129,11 @@ TABLES = {
 @dataclass(frozen=True)
 class Point:
     """One world of a space: the cube point, what was drawn (in words and numbers), and the run's
-    overrides and events."""
+    overrides (the space's fixed ones, then the drawn values, typed) and events."""
 
     u: tuple[float, ...]
     values: dict[str, Any]
-    overrides: tuple[str, ...]
+    overrides: tuple[Override, ...]
     events: tuple[dict[str, Any], ...] = ()
 
     def fault_class(self) -> str:
@@ -129,13 +143,14 @@ class Point:
 
 @dataclass(frozen=True)
 class Space:
-    """A loaded space file: the scenario, the spec, the fixed overrides and the drawn quantities."""
+    """A loaded space file: the scenario, the spec, the fixed overrides (the file's, then the
+    command's, typed) and the drawn quantities."""
 
     path: Path
     name: str
     scenario: Path
     spec: Path
-    overrides: tuple[str, ...]
+    overrides: tuple[Override, ...]
     seed: int
     time_limit: float
     description: str
@@ -174,9 +189,12 @@ class Space:
         def draw(name: str, spec: list[float]) -> float:
             return spec[0] + coordinate[name] * (spec[1] - spec[0])
 
+        source = f"{self.path}: drawn"
+
         def put(target: str, value: Any) -> None:
+            value = value.item() if isinstance(value, np.generic) else value  # a Python number
             values[target] = value
-            overrides.append(f"{target}={_toml_value(value)}")
+            overrides.append(Override(target, value, source))
 
         step = self.base["experiment.step"]
         for name, spec in self.parameters.items():
@@ -258,18 +276,9 @@ class Space:
         return rng.random((count, len(self.dimensions)))
 
 
-def _toml_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, float):
-        return repr(value)
-    if isinstance(value, str) and "=" not in value and " " not in value and value:
-        return value if value.replace("_", "").isalnum() and not value[0].isdigit() else f'"{value}"'
-    return repr(value) if not isinstance(value, str) else f'"{value}"'
-
-
-def load_space(path: str | Path, overrides: list[str] = ()) -> Space:
-    """A space file, checked; ``overrides`` (``--set`` of the command) come after its own.
+def load_space(path: str | Path, overrides: Sequence[Override | str] = ()) -> Space:
+    """A space file, checked; ``overrides`` (the command's ``--set``: :class:`~plumecosim.schema.Override`
+    objects, or ``KEY=VALUE`` texts parsed as ``--set`` parses them) come after its own.
 
     Raises
     ------
@@ -315,12 +324,12 @@ def load_space(path: str | Path, overrides: list[str] = ()) -> Space:
     for target, what in ((scenario, "scenario"), (spec_path, "spec")):
         if not target.is_file():
             raise ConfigError(f"{path}: space.{what}: {target} does not exist; expected a {what} file")
-    fixed = [*head["overrides"], *overrides]
+    fixed = [*as_overrides(head["overrides"], f"{path}: [space] overrides"), *as_overrides(overrides)]
     try:
         system = load_system(scenario)
         system = apply_overrides(system, fixed) if fixed else system
         # every drawn target checked against the scenario, with a middle value
-        probe = [f"{n}={_toml_value(_middle(s))}" for n, s in parameters.items()]
+        probe = [Override(n, _middle(s), f"{path}: [parameters]") for n, s in parameters.items()]
         apply_overrides(system, probe)
     except SystemFileError as error:
         raise ConfigError(f"{path}: {error}") from None
@@ -372,7 +381,7 @@ def _check_worlds(space: Space, system) -> None:
         point = space.decode(u)
         try:
             with_events(
-                apply_overrides(system, [o for o in point.overrides if o not in space.overrides]),
+                apply_overrides(system, list(point.overrides[len(space.overrides) :])),  # the drawn ones
                 list(point.events),
             )
         except SystemFileError as error:
