@@ -285,10 +285,41 @@ def default_block(r: dict[str, dict]) -> str:
         f"{noise['command_noise_sampled_m_per_s']:.2f} m/s on u_r as sampled",
         f"  ({noise['command_noise_m_per_s']:.1f} m/s for the continuous law), "
         f"{noise['command_noise_filtered_m_per_s']:.2f} m/s of it into the filtered command in one tick.",
+        *_printed_and_bias(v),
         *_footer("`run_verify({'n_points': 12})` (`tests/test_verify.py`'s config)"),
         end,
     ]
     return "\n".join(lines)
+
+
+def _entry(value: float) -> str:
+    return "0" if abs(value) < 1e-9 else f"{'−' if value < 0 else ''}{abs(value):.3f}"
+
+
+def _printed_and_bias(v: dict) -> list[str]:
+    """The default config's lines on the printed law (checks 1-2) and the estimate's bias (check 4)."""
+    level = v["level_set"]["variants"]["printed"]
+    closed = v["closed_loop"]["variants"]["printed"]
+    worst = closed["worst_real_part_per_s"]
+
+    def bias(name: str) -> dict[str, str]:
+        b = v["observability"]["variants"][name]["quadratic_bias"]
+        rows = dict(zip(b["rows"], b["matrix"], strict=True))
+        assert all(abs(x) < 1e-9 for row in ("grad_x", "grad_y") for x in rows[row]), rows  # exact
+        return {row: "[" + ", ".join(_entry(x) for x in rows[row]) + "]" for row in ("c_hat", "lap")}
+
+    derived, printed = bias("derived"), bias("printed")
+    return [
+        f"* The printed law (variant 1) on the same config: its feed-forward off the level set by up to "
+        f"{level['max_abs_residual_on_curve_ppb_per_s']:.2f} ppb/s",
+        f"  (a level offset of {level['max_level_offset_ppb']:.2f} ppb against k1); the closed loop's "
+        f"least stable mode {_pair(worst, 0.0)} 1/s, the |u_r| limit",
+        f"  {'active' if closed['ur_limited'] else 'inactive'} (|u_r| up to "
+        f"{closed['max_ur_m_per_s']:.1f} m/s).",
+        "* The estimate's bias on quadratic fields per unit [H11, H12, H22] (check 4, the diamond layout):",
+        f"  ĉ {derived['c_hat']} ppb, ∇c 0, ∇²c {derived['lap']} (printed: ĉ {printed['c_hat']} ppb, "
+        f"∇²c {printed['lap']}).",
+    ]
 
 
 def _noise() -> float:
