@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from plumecosim.physics.signals import WEAVE_TOL, weaves
+from plumecosim.schema import Override, as_overrides
 from plumecosim.studies.execution import read_manifest
 from plumecosim.verify import robust_checks
 from plumecosim.verify.config import load_config, parameter
@@ -45,7 +46,10 @@ def weave_agreement(study, out_dir: str | Path) -> dict[str, Any]:
         group["yaw"].append(float(run["metrics"]["yaw_rate_oscillation_rad_s"]))
     rows = []
     for conditions in sorted({c for c, _ in groups}):
-        overrides = [*study.overrides, *(f"{k}={_text(v)}" for k, v in conditions)]
+        overrides = [
+            *as_overrides(study.overrides, f"{study.path}: [study] overrides"),
+            *(Override(k, v, f"{out_dir}: the point's conditions") for k, v in conditions),
+        ]
         config = load_config(study.scenario, overrides)
         cover = coverage("vessel_loop", "robust", config.features)
         gains = sorted(g for c, g in groups if c == conditions)
