@@ -9,7 +9,6 @@ estimate ``plumecosim validate`` makes of whether a scenario's box holds its tra
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import fmpy
@@ -21,6 +20,7 @@ from plumecosim.cli import main
 from plumecosim.mission.domain import (
     LEFT_DOMAIN,
     OpenWaterPlume,
+    box_of,
     domain_record_overrides,
     estimate_domain,
 )
@@ -74,7 +74,7 @@ def test_domain_exit_is_the_first_record_outside_and_the_share_of_the_window():
     assert exit_["domain_exit_time_s"] == 6.0
     assert exit_["outside_domain_fraction"] == pytest.approx(8 / 12)
     never = domain_exit(t, np.zeros_like(t), t >= 4.0)
-    assert math.isnan(never["domain_exit_time_s"]) and never["outside_domain_fraction"] == 0.0
+    assert never["domain_exit_time_s"] is None and never["outside_domain_fraction"] == 0.0
 
 
 def test_a_scenario_records_the_domain_flag_whatever_its_record_list():
@@ -168,3 +168,18 @@ def test_plumecosim_validate_prints_the_note(fmus: Path, capsys):
     out = capsys.readouterr().out
     assert code == 0
     assert "note: the c0 = 40 ppb curve reaches the north edge" in out
+
+
+@pytest.mark.medium
+def test_an_auto_domain_grows_the_box_to_the_one_the_estimate_proposes_and_leaves_case1s_as_it_is():
+    proposed = estimate_domain(prepare_scenario(CASE1, "", LONG_40_PPB)).needed
+    sized = prepare_scenario(CASE1, "", [*LONG_40_PPB, "scenario.domain=auto"])
+    assert box_of(sized) == proposed
+    assert any(
+        n.startswith("scenario.domain = auto: the plume's box [-40, 40] x [-40, 40] m is grown")
+        for n in sized.notes
+    )
+    assert float(sized.parameter("plume", "dx")) == 0.25  # the same cells, more of them
+    assert estimate_domain(sized).note is None
+    case1 = prepare_scenario(CASE1, "", ["scenario.domain=auto"])
+    assert box_of(case1) == (-40.0, 40.0, -40.0, 40.0) and not any("domain" in n for n in case1.notes)

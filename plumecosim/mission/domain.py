@@ -10,6 +10,8 @@ that are outside (``models/plume/readme.md``, "Domain"). Here:
   one-line reason naming the time and the vessel's position (the metrics themselves,
   ``domain_exit_time_s`` and ``outside_domain_fraction``, are
   :func:`plumecosim.mission.metrics.domain_exit`'s);
+- :func:`sized_domain`: with ``[scenario] domain = "auto"``, the box grown (at the same ``dx``) to
+  the one :func:`estimate_domain` says holds the mission;
 - :func:`estimate_domain`: before a run (``plumecosim validate``), whether the tracked level curve
   will reach the box's edge by the stop time, from the plume's exact open-water solution (the
   source, its drift and schedule, the spin-up, a puff, the turning current and the diffusivity of
@@ -29,11 +31,19 @@ from plumecosim.mission.metrics import (
     metrics_transient,
 )
 from plumecosim.physics.usv import DEFAULT_SENSOR_OFFSET_X, DEFAULT_SENSOR_OFFSET_Y
-from plumecosim.runtime.system import System
-from plumecosim.schema import Override
+from plumecosim.runtime.system import System, apply_overrides
+from plumecosim.schema import Field, Override
 
 #: the status of a run whose sensors or vessel left the plume's domain (:func:`report_domain_exit`)
 LEFT_DOMAIN = "left_domain"
+#: ``[scenario] domain``: the plume's box as the file sets it, or ``"auto"``: grown to the box
+#: :func:`estimate_domain` says holds the mission (:func:`sized_domain`)
+DOMAIN_SETTING = Field(
+    str,
+    "the plume's box: as the file sets it, or auto: grown to hold the mission",
+    "file",
+    choices=("file", "auto"),
+)
 
 
 def _has_domain_flag(system: System) -> bool:
@@ -58,9 +68,9 @@ def domain_record_overrides(system: System) -> list[Override]:
 def report_domain_exit(metrics: dict, signals: dict, system: System) -> None:
     """Status ``left_domain``, with :func:`~plumecosim.mission.metrics.left_domain_reason` as
     ``error``, for a run that would otherwise end ``ok`` and whose sensors or vessel left the
-    plume's domain (``metrics["domain_exit_time_s"]`` finite)."""
+    plume's domain (``metrics["domain_exit_time_s"]`` not None)."""
     exit_time = metrics.get("domain_exit_time_s")
-    if metrics.get("status") != "ok" or exit_time is None or not math.isfinite(exit_time):
+    if metrics.get("status") != "ok" or exit_time is None:
         return
     t = np.asarray(signals["time"], float)
     k = int(np.argmax(np.asarray(signals[OUTSIDE_DOMAIN]) > 0))
@@ -299,15 +309,17 @@ def _sensor_reach(system: System) -> float:
     return max(math.hypot(x, y) for x, y in offsets)
 
 
-def _margins(plume: OpenWaterPlume, t: float, reach: float) -> dict[str, float]:
+def _margins(plume: OpenWaterPlume, t: float, reach: float, rises: float = 1.0) -> dict[str, float]:
     """How near each edge of the box the open-water curve may come at ``t`` before the FMU's curve
     (or a sensor on it) reaches the edge: the sensors' ``reach``, and on an edge the current flows
-    out of, also ``k/|v|``: the FMU's outflow edge copies the field into its ghost cells, so no dye
-    diffuses out there and the field within about that length of the edge rises above the open
-    water's (the length over which the current and the diffusivity balance)."""
+    out of, also ``rises`` times ``k/|v|``: the FMU's outflow edge copies the field into its ghost
+    cells, so no dye diffuses out there and the field within about that length of the edge rises
+    above the open water's (the length over which the current and the diffusivity balance); the
+    FMU's curve touches such an edge when the open water's is about that far from it, and stays
+    near the open water's at twice that distance (the box :func:`estimate_domain` proposes)."""
     u, v = (float(a) for a in np.atleast_1d(plume.carried(t - 1.0, t)))  # the mean current over 1 s
     speed = math.hypot(u, v)
-    pile = plume.k / speed if speed > 0 else 0.0
+    pile = rises * plume.k / speed if speed > 0 else 0.0
     return {
         "west": reach + (pile if u < 0 else 0.0),
         "east": reach + (pile if u > 0 else 0.0),
@@ -379,7 +391,7 @@ def estimate_domain(system: System, samples: int | None = None) -> DomainEstimat
     low, high = np.array(vessel, float), np.array(vessel, float)
     for t, extent in zip(times, extents, strict=True):
         if extent is not None:
-            margins = _margins(plume, float(t), reach)
+            margins = _margins(plume, float(t), reach, rises=2.0)  # the FMU's curve near the open water's
             low = np.minimum(low, extent.min(axis=0) - (margins["west"], margins["south"]))
             high = np.maximum(high, extent.max(axis=0) + (margins["east"], margins["north"]))
     unit = dx * math.ceil(1.0 / dx - 1e-9)  # the box grows by whole metres of whole cells
@@ -394,3 +406,32 @@ def estimate_domain(system: System, samples: int | None = None) -> DomainEstimat
         grown(y_max, high[1]) if high[1] > y_max else y_max,
     )
     return DomainEstimate(box, c0, reach, metrics_start, stop, vessel, edge_time, edge, needed, dx)
+
+
+def sized_domain(system: System) -> System:
+    """``system`` with the plume's box grown to :attr:`DomainEstimate.needed` when its ``[scenario]``
+    says ``domain = "auto"`` and the estimate finds the curve reaching an edge (a note says so);
+    else ``system`` itself. The box only grows, by whole metres at the same ``dx``, so the source,
+    the puff and the vessel's start stay inside it."""
+    if system.scenario.get("domain", "file") != "auto":
+        return system
+    estimate = estimate_domain(system)
+    if estimate is None or estimate.needed == estimate.box:
+        return system
+    keys = ("x_min", "x_max", "y_min", "y_max")
+    made = "scenario.domain = auto"
+    sized = apply_overrides(
+        system, [Override(f"plume.{k}", v, made) for k, v in zip(keys, estimate.needed, strict=True)]
+    )
+    x_min, x_max, y_min, y_max = estimate.needed
+    reason = (
+        f"the c0 = {estimate.c0:g} ppb curve reaches its {estimate.edge} edge at about "
+        f"t = {estimate.edge_time:.0f} s"
+        if estimate.edge_time is not None
+        else "the vessel starts outside it"
+    )
+    sized.notes.append(
+        f"scenario.domain = auto: the plume's box {estimate._box_text()} is grown to [{x_min:g}, {x_max:g}] "
+        f"x [{y_min:g}, {y_max:g}] m at dx = {estimate.dx:g} m: in the file's box {reason}"
+    )
+    return sized

@@ -183,21 +183,24 @@ def time_to_first_lock(t: np.ndarray, distance: np.ndarray, found: np.ndarray | 
     return float(t[np.argmax(locked)] - t[0]) if locked.any() else float("nan")
 
 
-def domain_exit(t: np.ndarray, outside: np.ndarray, after: np.ndarray) -> dict[str, float]:
+def domain_exit(t: np.ndarray, outside: np.ndarray, after: np.ndarray) -> dict[str, float | None]:
     """When the run left the plume's modelled water, from the recorded :data:`OUTSIDE_DOMAIN`:
     ``domain_exit_time_s``, seconds from the run's start to the first record with a sampled point
-    outside the domain (NaN if none ever was), and ``outside_domain_fraction``, the share of the
-    records after the transient (``after``, the metrics window) with one outside.
+    outside the domain (None if none ever was: ``null`` in ``metrics.json``), and
+    ``outside_domain_fraction``, the share of the records after the transient (``after``, the
+    metrics window) with one outside.
 
     Examples
     --------
     >>> t = np.arange(5.0)
     >>> domain_exit(t, np.array([0, 0, 1, 5, 0]), t >= 1)
     {'domain_exit_time_s': 2.0, 'outside_domain_fraction': 0.5}
+    >>> domain_exit(t, np.zeros(5), t >= 1)
+    {'domain_exit_time_s': None, 'outside_domain_fraction': 0.0}
     """
     t, out = np.asarray(t, float), np.asarray(outside) > 0
     return {
-        "domain_exit_time_s": float(t[np.argmax(out)] - t[0]) if out.any() else float("nan"),
+        "domain_exit_time_s": float(t[np.argmax(out)] - t[0]) if out.any() else None,
         "outside_domain_fraction": float(np.mean(out[after])) if np.any(after) else 0.0,
     }
 

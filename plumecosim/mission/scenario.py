@@ -23,7 +23,12 @@ from pathlib import Path
 
 from plumecosim.errors import EXIT_RUN_FAILED, CommandError, Interrupted, interruption
 from plumecosim.mission.disk import FieldGuard, Room, is_no_space, no_space, remove_cut_figures
-from plumecosim.mission.domain import domain_record_overrides, report_domain_exit
+from plumecosim.mission.domain import (
+    DOMAIN_SETTING,
+    domain_record_overrides,
+    report_domain_exit,
+    sized_domain,
+)
 from plumecosim.mission.metrics import (
     LEVEL_DISTANCE,
     LEVEL_FOUND,
@@ -222,6 +227,7 @@ SCENARIO_SCHEMA = {
         float, "simulated s per wall-clock s", default=1.0, check=(_positive, "positive")
     ),
     "on_overrun": SchemaField(str, "what a late step does", default="warn", choices=ON_OVERRUN),
+    "domain": DOMAIN_SETTING,  # "auto": the plume's box sized to the mission (mission/domain.py)
 }
 
 
@@ -283,6 +289,7 @@ def prepare_scenario(
         field_overrides.append(Override("plume.level", c0, "prepare_scenario: the controller's c0"))
     field_overrides += domain_record_overrides(overridden)  # plume.outside_domain is recorded
     prepared = apply_seed(apply_overrides(system, [*field_overrides, *overrides]), seed)
+    prepared = sized_domain(prepared)  # [scenario] domain = "auto": the plume's box holds the mission
     transient, duration = float(settings.get("transient", 0.0)), prepared.stop - prepared.start
     if transient > 0.5 * duration:
         prepared.notes.append(
