@@ -345,13 +345,14 @@ def estimate_domain(system: System, samples: int | None = None) -> DomainEstimat
     """Whether the box of a mission (a system with ``plume`` and ``controller`` components and a
     ``[scenario]``) holds the curve it tracks (the controller's ``c0``) until the stop time, from
     the plume's exact open-water solution (:class:`OpenWaterPlume`) at ``samples`` times from the
-    start to the stop (default one each 15 s, 8 to 80), the first time it reaches an edge refined
-    to a second. None for a system that is no such mission or whose plume has no open boundaries
-    (a closed or periodic box holds its dye: the exact plume is not its field).
+    start to the stop (default one each 30 s, 8 to 40 intervals), the first time it comes near an
+    edge (:func:`_margins`) refined to a second. None for a system that is no such mission or
+    whose plume has no open boundaries (a closed or periodic box holds its dye: the exact plume is
+    not its field).
 
-    The estimate leaves out what the FMU's field has and the open water has not (the vessel's
-    stirring, the grid's error, the outflow at the open edges): it says where the curve lies to
-    within a fraction of a metre on the paper's plumes, not where the vessel will be.
+    The estimate leaves out the vessel's stirring and the grid's error, and takes the rise of the
+    FMU's field at an outflow edge as a margin: it says where the curve lies, not where the vessel
+    will be (a vessel that strays from its curve may leave a box that holds the curve).
     """
     if "plume" not in system.components or "controller" not in system.variables or not system.scenario:
         return None
@@ -410,9 +411,9 @@ def estimate_domain(system: System, samples: int | None = None) -> DomainEstimat
 
 def sized_domain(system: System) -> System:
     """``system`` with the plume's box grown to :attr:`DomainEstimate.needed` when its ``[scenario]``
-    says ``domain = "auto"`` and the estimate finds the curve reaching an edge (a note says so);
-    else ``system`` itself. The box only grows, by whole metres at the same ``dx``, so the source,
-    the puff and the vessel's start stay inside it."""
+    says ``domain = "auto"`` and that box is larger (a note says so); else ``system`` itself. The
+    box only grows, by whole metres at the same ``dx``, so the source, the puff and the vessel's
+    start stay inside it."""
     if system.scenario.get("domain", "file") != "auto":
         return system
     estimate = estimate_domain(system)
@@ -429,6 +430,8 @@ def sized_domain(system: System) -> System:
         f"t = {estimate.edge_time:.0f} s"
         if estimate.edge_time is not None
         else "the vessel starts outside it"
+        if estimate.vessel_outside
+        else f"the c0 = {estimate.c0:g} ppb curve comes nearer than twice k/|v| to an outflow edge"
     )
     sized.notes.append(
         f"scenario.domain = auto: the plume's box {estimate._box_text()} is grown to [{x_min:g}, {x_max:g}] "
