@@ -34,6 +34,7 @@ from typing import Any
 from plumecosim.paths import fmu_file
 from plumecosim.runtime.components import RunReuse
 from plumecosim.runtime.system import MAX_BASE_DEPTH
+from plumecosim.schema import Override
 from plumecosim.studies.study_file import DEFAULT_RUNNER, resolve_callable
 
 
@@ -225,7 +226,7 @@ def close_warm_processes() -> None:
 
 def run_in_warm_process(
     bundle: dict[str, Any],
-    overrides: list[str],
+    overrides: list[Override | str],
     keep: list[str],
     time_limit: float,
     scenario: str,
