@@ -20,6 +20,7 @@ import itertools
 import json
 import sys
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -185,33 +186,64 @@ def _track_distance(s: dict[str, np.ndarray], window: np.ndarray | None = None) 
     return float(np.abs(s["plume_level_distance"][track]).max()) if track.any() else 0.0
 
 
-def measure() -> dict[str, dict]:
+#: the spec evaluated on every run (its ``honest_track``: the tables' last columns)
+SPEC = ROOT / "specs" / "wide_tracking.toml"
+
+
+def measure(run: Callable[[str, list[str], tuple], Path] | None = None) -> dict[str, dict]:
     """``run -> figures``: each run's metrics (from its ``metrics.json``), with ``pairs`` for the paper
     law's runs, ``track_off_m`` for the controllers with a mode, and for the fault runs the
-    isolation and the distance after it (:func:`_fault_figures`)."""
-    from plumecosim.mission.scenario import run_scenario
-    from plumecosim.mission.spec import load_spec
-    from plumecosim.paths import SCENARIOS_DIR
+    isolation and the distance after it (:func:`_fault_figures`).
+
+    ``run(case, overrides, events) -> folder`` makes one run of :func:`_runs` (``plumecosim run``'s
+    :func:`~plumecosim.mission.scenario.run_scenario` with the scenario's own seeds and :data:`SPEC`
+    evaluated on it; its ``results.nc`` and ``metrics.json`` are read); by default each into a
+    temporary folder. ``tests/test_readme_tables.py`` hands the test session's runs, which other test
+    files make too."""
     from plumecosim.toolchain.build import build_all
 
     build_all()
-    spec = load_spec(ROOT / "specs" / "wide_tracking.toml")
-    figures: dict[str, dict] = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for i, (name, (case, overrides, events)) in enumerate(_runs().items()):
-            folder = Path(tmp) / str(i)
-            run_scenario(SCENARIOS_DIR / f"{case}.toml", folder, overrides, keep=(), events=events, spec=spec)
-            metrics = json.loads((folder / "metrics.json").read_text())
-            assert metrics["status"] == "ok", (name, metrics["error"])
-            s = _signals(folder)
-            if name.endswith("/paper"):
-                metrics.update(_pairs(metrics, s))
-            if "controller_mode" in s and "controller=" in " ".join(overrides):
-                metrics["track_off_m"] = _track_distance(s)
-            if name.endswith("/robust") and name.startswith("paper_case"):
-                metrics["iss"] = _iss(folder, SCENARIOS_DIR / f"{case}.toml", metrics["transient_s"])
-            metrics["_signals"] = s
-            figures[name] = metrics
+        if run is None:
+            run = _run_into(Path(tmp))
+        return _measure(run)
+
+
+def _run_into(tmp: Path) -> Callable[[str, list[str], tuple], Path]:
+    """A runner for :func:`measure`: each run into a new folder of ``tmp``, no optional outputs."""
+    from plumecosim.mission.scenario import run_scenario
+    from plumecosim.mission.spec import load_spec
+    from plumecosim.paths import SCENARIOS_DIR
+
+    spec = load_spec(SPEC)
+    count = itertools.count()
+
+    def run(case: str, overrides: list[str], events: tuple) -> Path:
+        folder = tmp / str(next(count))
+        run_scenario(SCENARIOS_DIR / f"{case}.toml", folder, overrides, keep=(), events=events, spec=spec)
+        return folder
+
+    return run
+
+
+def _measure(run: Callable[[str, list[str], tuple], Path]) -> dict[str, dict]:
+    """:func:`measure` with its runner."""
+    from plumecosim.paths import SCENARIOS_DIR
+
+    figures: dict[str, dict] = {}
+    for name, (case, overrides, events) in _runs().items():
+        folder = run(case, overrides, events)
+        metrics = json.loads((folder / "metrics.json").read_text())
+        assert metrics["status"] == "ok", (name, metrics["error"])
+        s = _signals(folder)
+        if name.endswith("/paper"):
+            metrics.update(_pairs(metrics, s))
+        if "controller_mode" in s and "controller=" in " ".join(overrides):
+            metrics["track_off_m"] = _track_distance(s)
+        if name.endswith("/robust") and name.startswith("paper_case"):
+            metrics["iss"] = _iss(folder, SCENARIOS_DIR / f"{case}.toml", metrics["transient_s"])
+        metrics["_signals"] = s
+        figures[name] = metrics
     for name, (_, sensor, events) in _faults().items():
         _fault_figures(figures, name, sensor, events[0].time)
     figures["robust/jacobi"].update(_schemes(figures["paper_case1/robust"], figures["robust/jacobi"]))

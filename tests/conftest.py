@@ -80,3 +80,40 @@ def verify_report(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, Path]
 
     out = tmp_path_factory.mktemp("verify")
     return run_verify({"n_points": 12}, out), out
+
+
+@pytest.fixture(scope="session")
+def scenario_run(fmus: Path, tmp_path_factory: pytest.TempPathFactory):
+    """``scenario_run(case, *overrides, events=(), keep=()) -> (metrics, folder)``: ``scenarios/<case>.toml``
+    run by ``run_scenario`` with the overrides, the events and the scenario's own seeds, once a session
+    for each; ``specs/wide_tracking.toml`` is evaluated on it (``metrics["spec"]``) and it writes
+    ``results.nc``, ``metrics.json`` and the optional outputs ``keep`` names (``csv``, ``field``,
+    ``figures``). A call that asks for an output the session's run did not write runs it again with
+    it (the run is the same; only its files differ). The runs that
+    ``tests/test_integrity_controller.py``, ``tests/test_robust_controller.py`` and the README's tables
+    (``tests/test_readme_tables.py``) all make. Read its metrics and folder, never change them."""
+    from plumecosim.mission.scenario import OPTIONAL_OUTPUTS, run_scenario
+    from plumecosim.mission.spec import load_spec
+    from plumecosim.paths import SCENARIOS_DIR
+
+    spec = load_spec(Path(__file__).resolve().parent.parent / "specs" / "wide_tracking.toml")
+    done: dict[tuple, tuple[dict, Path, set[str]]] = {}
+
+    def run(case: str, *overrides: str, events: tuple = (), keep: tuple[str, ...] = ()) -> tuple[dict, Path]:
+        key = (case, overrides, tuple(events))
+        kept = done[key][2] if key in done else set()
+        if key not in done or not set(keep) <= kept:
+            kept = kept | set(keep)
+            folder = tmp_path_factory.mktemp(case)
+            metrics = run_scenario(
+                SCENARIOS_DIR / f"{case}.toml",
+                folder,
+                list(overrides),
+                keep=tuple(name for name in OPTIONAL_OUTPUTS if name in kept),
+                events=tuple(events),
+                spec=spec,
+            )
+            done[key] = (metrics, folder, kept)
+        return done[key][:2]
+
+    return run

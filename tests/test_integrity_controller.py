@@ -21,6 +21,7 @@ TRACK = 0
 
 
 def _run(
+    shared,
     tmp_path: Path,
     case: str,
     *overrides: str,
@@ -28,15 +29,21 @@ def _run(
     controller: str = "integrity",
     seed: int | None = None,
 ):
-    metrics = run_scenario(
-        ROOT / "scenarios" / f"{case}.toml",
-        tmp_path,
-        [f"controller={controller}", *overrides],
-        seed=seed,
-        keep=(),
-        events=events,
-        spec=SPEC,
-    )
+    """The run and its signals; with the scenario's own seeds the session's run (``shared``:
+    ``tests/conftest.py``'s ``scenario_run``, the same run the README's tables read), else one into
+    ``tmp_path``."""
+    if seed is None:
+        metrics, tmp_path = shared(case, f"controller={controller}", *overrides, events=events)
+    else:
+        metrics = run_scenario(
+            ROOT / "scenarios" / f"{case}.toml",
+            tmp_path,
+            [f"controller={controller}", *overrides],
+            seed=seed,
+            keep=(),
+            events=events,
+            spec=SPEC,
+        )
     assert metrics["status"] == "ok", metrics
     with open_results(tmp_path / "results.nc") as results:
         signals = {
@@ -58,14 +65,14 @@ def _run(
 @pytest.mark.parametrize("seed", [None, 11, 12, 13, 14, 15])
 @pytest.mark.parametrize("case", ["paper_case1", "paper_case2"])
 def test_integrity_tracks_the_paper_cases_and_says_track_only_on_the_curve(
-    tmp_path: Path, fmus: Path, case: str, seed: int | None
+    tmp_path: Path, fmus: Path, scenario_run, case: str, seed: int | None
 ) -> None:
     """The paper's cases: tracking as good as the robust variant's (its test's bounds: mean <= 0.2 m,
     max <= 0.5 m after 20 s, a propeller at its limit <= 10 %), all four readings fused throughout,
     the mode track at least 90 % of the last 20 s, and the whole spec holds: after lock within 1 m, and never
     track while more than 1 m off (which the robust variant's mode breaks in the approach); with the
     scenario's noise seeds and five others."""
-    metrics, s = _run(tmp_path, case, seed=seed)
+    metrics, s = _run(scenario_run, tmp_path, case, seed=seed)
     assert metrics["mean_distance_to_curve_m"] <= 0.2
     assert metrics["max_distance_to_curve_m"] <= 0.5
     assert metrics["thruster_saturation_fraction"] <= 0.10
@@ -93,7 +100,7 @@ def _faults() -> dict[str, tuple[int, tuple[Event, ...]]]:
 
 @pytest.mark.parametrize("name", list(_faults()))
 def test_integrity_isolates_a_failed_fluorometer_and_tracks_on_three(
-    tmp_path: Path, fmus: Path, name: str
+    tmp_path: Path, fmus: Path, scenario_run, name: str
 ) -> None:
     """One fluorometer fails (Case 1): it is isolated (``sensor_ok`` false) within 5 s of the fault's
     start and stays isolated to the end; no other is isolated; from 5 s after the isolation (and after
@@ -102,7 +109,7 @@ def test_integrity_isolates_a_failed_fluorometer_and_tracks_on_three(
     off)."""
     sensor, events = _faults()[name]
     fault = events[0].time
-    metrics, s = _run(tmp_path, "paper_case1", events=events)
+    metrics, s = _run(scenario_run, tmp_path, "paper_case1", events=events)
     time, ok = s["time"], s["controller_sensor_ok"].astype(bool)
     out = np.nonzero((time >= fault) & ~ok[:, sensor - 1])[0]
     assert out.size, "never isolated"
@@ -119,12 +126,12 @@ def test_integrity_isolates_a_failed_fluorometer_and_tracks_on_three(
     assert metrics["spec"]["requirements"]["honest_track"]["holds"], metrics["spec"]
 
 
-def test_integrity_isolates_a_slow_drift_later(tmp_path: Path, fmus: Path) -> None:
+def test_integrity_isolates_a_slow_drift_later(tmp_path: Path, fmus: Path, scenario_run) -> None:
     """A drift of 0.5 ppb/s (``scenarios/sensor_faults_case1.toml``'s rate) on fluorometer 3 from 30 s
     grows past what the bank tells from the noise more slowly: isolated within 8 s (not 5), and the
     tracking and honest_track hold as for the other faults."""
     events = (Event(30.0, "sensor.c_meas[3]", "offset", rate=0.5),)
-    metrics, s = _run(tmp_path, "paper_case1", events=events)
+    metrics, s = _run(scenario_run, tmp_path, "paper_case1", events=events)
     time, ok = s["time"], s["controller_sensor_ok"].astype(bool)
     out = np.nonzero((time >= 30.0) & ~ok[:, 2])[0]
     assert out.size and time[out[0]] - 30.0 <= 8.0
@@ -133,40 +140,45 @@ def test_integrity_isolates_a_slow_drift_later(tmp_path: Path, fmus: Path) -> No
     assert metrics["spec"]["requirements"]["honest_track"]["holds"], metrics["spec"]
 
 
-def test_integrity_takes_a_sensor_back_when_it_recovers(tmp_path: Path, fmus: Path) -> None:
+def test_integrity_takes_a_sensor_back_when_it_recovers(tmp_path: Path, fmus: Path, scenario_run) -> None:
     """Fluorometer 2 dead from 30 s to 40 s: isolated in the fault, fused again within 8 s of its end
     (its windowed residual decays below ``recover_threshold``, then ``recover_time``, 3 s) and from
     then on, and the spec holds."""
     events = (Event(30.0, "sensor.c_meas[2]", "value", value=0.0, until=40.0),)
-    metrics, s = _run(tmp_path, "paper_case1", events=events)
+    metrics, s = _run(scenario_run, tmp_path, "paper_case1", events=events)
     time, ok = s["time"], s["controller_sensor_ok"].astype(bool)[:, 1]
     assert not ok[(time >= 31.0) & (time < 40.0)].any()
     assert ok[time >= 48.0].all()
     assert metrics["spec"]["holds"], metrics["spec"]
 
 
-def test_integrity_estimates_the_noise_it_is_not_told(tmp_path: Path, fmus: Path) -> None:
+def test_integrity_estimates_the_noise_it_is_not_told(tmp_path: Path, fmus: Path, scenario_run) -> None:
     """3 ppb of noise per reading (6x Case 1's), the filter told 0.5 (``kf_noise``): from 30 s the
     noise estimate is within 2.4-3.6 ppb, the vessel stays near the curve (mean <= 0.8 m after 20 s)
     and honest_track holds; the robust variant, with the fixed 0.5 ppb, loses the curve (mean >= 2 m)."""
-    metrics, _ = _run(tmp_path / "integrity", "paper_case1", "sensor.noise_std=3.0")
-    with open_results(tmp_path / "integrity" / "results.nc") as results:
+    metrics, _ = _run(scenario_run, tmp_path / "integrity", "paper_case1", "sensor.noise_std=3.0")
+    _, folder = scenario_run("paper_case1", "controller=integrity", "sensor.noise_std=3.0")  # that run
+    with open_results(folder / "results.nc") as results:
         time, noise = results["time"].values, results["controller_noise_estimate"].values
     assert 2.4 <= noise[time >= 30.0].min() and noise[time >= 30.0].max() <= 3.6
     assert metrics["mean_distance_to_curve_m"] <= 0.8
     assert metrics["spec"]["requirements"]["honest_track"]["holds"], metrics["spec"]
-    robust, _ = _run(tmp_path / "robust", "paper_case1", "sensor.noise_std=3.0", controller="robust")
+    robust, _ = _run(
+        scenario_run, tmp_path / "robust", "paper_case1", "sensor.noise_std=3.0", controller="robust"
+    )
     assert robust["mean_distance_to_curve_m"] >= 2.0
 
 
 @pytest.mark.parametrize("name", ["paper_case1", "dead_from_start"])
-def test_the_robust_variant_says_track_far_from_the_curve(tmp_path: Path, fmus: Path, name: str) -> None:
+def test_the_robust_variant_says_track_far_from_the_curve(
+    tmp_path: Path, fmus: Path, scenario_run, name: str
+) -> None:
     """What the integrity variant mends (issue 27): the robust variant (law_variant 2) on Case 1 and on
     Case 1 with fluorometer 2 dead from the start says track more than 4 m from the curve (honest_track
     fails by more than 3 m); with the dead fluorometer it stays more than 2 m from the curve on
     average after 20 s, a propeller at its limit more than 90 % of the time."""
     events = () if name == "paper_case1" else _faults()[name][1]
-    metrics, _ = _run(tmp_path, "paper_case1", events=events, controller="robust")
+    metrics, _ = _run(scenario_run, tmp_path, "paper_case1", events=events, controller="robust")
     assert metrics["spec"]["requirements"]["honest_track"]["robustness"] < -3.0
     if events:
         assert metrics["mean_distance_to_curve_m"] > 2.0

@@ -47,10 +47,14 @@ def test_a_stale_figure_is_told_from_the_rounding() -> None:
 
 
 @pytest.fixture(scope="module")
-def measured():
-    """The script and what its runs give (about 30 runs of Case 1 and Case 2, most of 60 s)."""
+def measured(scenario_run):
+    """The script and what its runs give (about 30 runs of Case 1 and Case 2, most of 60 s): the
+    session's runs (``tests/conftest.py``'s ``scenario_run``), two thirds of which
+    ``tests/test_integrity_controller.py`` and ``tests/test_robust_controller.py`` make and check too."""
     script = _script("readme_tables")
-    return script, script.measure()
+    return script, script.measure(
+        lambda case, overrides, events: scenario_run(case, *overrides, events=events)[1]
+    )
 
 
 @pytest.mark.medium

@@ -18,8 +18,19 @@ from plumecosim.verify.config import CHECKS, ROBUST_CHECKS, load_config
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 
 
-def _run(tmp_path: Path, case: str, *overrides: str, seed: int | None = None) -> dict:
-    metrics = run_scenario(SCENARIOS / f"{case}.toml", tmp_path, ["controller=robust", *overrides], seed=seed)
+def _run(shared, tmp_path: Path, case: str, *overrides: str, seed: int | None = None) -> dict:
+    """The run's metrics, its files in ``tmp_path``; with the scenario's own seeds the session's run
+    (``shared``: ``tests/conftest.py``'s ``scenario_run``, the same run the README's tables read), its
+    files linked into ``tmp_path``."""
+    if seed is None:
+        metrics, folder = shared(case, "controller=robust", *overrides, keep=("csv", "field"))
+        tmp_path.mkdir(parents=True, exist_ok=True)
+        for name in ("results.csv", "results.nc", "plume_field.nc", "metrics.json"):  # what the tests read
+            (tmp_path / name).symlink_to(folder / name)
+    else:
+        metrics = run_scenario(
+            SCENARIOS / f"{case}.toml", tmp_path, ["controller=robust", *overrides], seed=seed
+        )
     assert metrics["status"] == "ok", metrics
     return metrics
 
@@ -27,10 +38,12 @@ def _run(tmp_path: Path, case: str, *overrides: str, seed: int | None = None) ->
 @pytest.mark.medium
 @pytest.mark.parametrize("seed", [None, 11, 12, 13])
 @pytest.mark.parametrize("case", ["paper_case1", "paper_case2"])
-def test_robust_tracks_the_paper_cases(tmp_path: Path, fmus: Path, case: str, seed: int | None) -> None:
+def test_robust_tracks_the_paper_cases(
+    tmp_path: Path, fmus: Path, scenario_run, case: str, seed: int | None
+) -> None:
     """Issue 14's targets after 20 s (the bounds are the issue's, not measured), with the scenario's
     seeds (their figures: the README's controllers table) and three others."""
-    m = _run(tmp_path, case, seed=seed)
+    m = _run(scenario_run, tmp_path, case, seed=seed)
     assert m["mean_distance_to_curve_m"] <= 0.2
     assert m["max_distance_to_curve_m"] <= 0.5
     assert m["rms_mean_reading_error_ppb"] <= 1.0
@@ -42,11 +55,18 @@ def test_robust_tracks_the_paper_cases(tmp_path: Path, fmus: Path, case: str, se
 
 
 @pytest.mark.medium
-def test_robust_finds_the_plume_from_30_m_out(tmp_path: Path, fmus: Path) -> None:
+def test_robust_finds_the_plume_from_30_m_out(tmp_path: Path, fmus: Path, scenario_run) -> None:
     """Start 30 m south of the source, where the field is 0.72 ppb: the search spiral finds the plume
     and the vessel tracks the 50 ppb curve from 120 s on (bound: issue 14's 0.2 m target widened to
     0.5 m for a start this far out; the figures: the README's robust-cases table)."""
-    m = _run(tmp_path, "paper_case1", "usv.y0=-30.0", "experiment.stop=150.0", "scenario.transient=120.0")
+    m = _run(
+        scenario_run,
+        tmp_path,
+        "paper_case1",
+        "usv.y0=-30.0",
+        "experiment.stop=150.0",
+        "scenario.transient=120.0",
+    )
     field = Field.from_dataset(xr.open_dataset(tmp_path / "plume_field.nc", decode_times=False))
     assert field.sample(0, np.array([0.0]), np.array([-30.0]))[0] < 1.0
     modes = pd.read_csv(tmp_path / "results.csv")["controller.mode"]
@@ -55,22 +75,24 @@ def test_robust_finds_the_plume_from_30_m_out(tmp_path: Path, fmus: Path) -> Non
 
 
 @pytest.mark.medium
-def test_robust_tracks_with_four_times_the_noise(tmp_path: Path, fmus: Path) -> None:
+def test_robust_tracks_with_four_times_the_noise(tmp_path: Path, fmus: Path, scenario_run) -> None:
     """2 ppb per reading (4x Case 1), the field filter told so (``kf_noise``): bound: issue 14's
     0.2 m mean-distance target widened for the noise (the figures: the README's robust-cases table)."""
-    m = _run(tmp_path, "paper_case1", "sensor.noise_std=2.0", "controller.kf_noise=2.0")
+    m = _run(scenario_run, tmp_path, "paper_case1", "sensor.noise_std=2.0", "controller.kf_noise=2.0")
     assert m["mean_distance_to_curve_m"] <= 0.5
 
 
 def test_robust_tracks_a_heavier_vessel_with_slower_shafts_than_its_design_model(
-    tmp_path: Path, fmus: Path
+    tmp_path: Path, fmus: Path, scenario_run
 ) -> None:
     """Mass +30 % (payload 20 -> 46.4 kg) and a 2 s shaft lag, the design model unchanged (88 kg, 1 s):
     the controller identifies the lag from the measured shaft speeds and slows its guidance to it
     (the figures: the README's robust-cases table). The saturation bound sits between this run and
     one with ``lag_schedule = 0`` (the lag identified and led, the gains not scheduled), which had a
     propeller at its limit several times as often when the bound was set (git log)."""
-    m = _run(tmp_path, "paper_case1", "usv.mass_payload=46.4", "usv.propeller_time_constant=2.0")
+    m = _run(
+        scenario_run, tmp_path, "paper_case1", "usv.mass_payload=46.4", "usv.propeller_time_constant=2.0"
+    )
     assert m["mean_distance_to_curve_m"] <= 0.4
     assert m["thruster_saturation_fraction"] <= 0.25
 
@@ -92,11 +114,11 @@ def test_verify_states_the_heavier_vessels_margin(fmus: Path, verify_scenario) -
     assert roa["coverage"]["covered"] and 70 <= roa["converged"] < roa["starts"] == 80
 
 
-def test_robust_tracks_in_three_times_the_current(tmp_path: Path, fmus: Path) -> None:
+def test_robust_tracks_in_three_times_the_current(tmp_path: Path, fmus: Path, scenario_run) -> None:
     """0.3 m/s (3x Case 1): the 50 ppb curve then passes 3 m upstream of the source. The course is
     steered through the water (the crab angle from the measured current). Bound: the mean-distance
     target widened for the current (the figures: the README's robust-cases table)."""
-    m = _run(tmp_path, "paper_case1", "plume.current_u0=-0.18", "plume.current_v0=0.24")
+    m = _run(scenario_run, tmp_path, "paper_case1", "plume.current_u0=-0.18", "plume.current_v0=0.24")
     assert m["mean_distance_to_curve_m"] <= 0.5
 
 
@@ -112,14 +134,16 @@ def _distance_to_path(points: np.ndarray, path: np.ndarray) -> np.ndarray:
 
 
 @pytest.mark.medium
-def test_robust_path_is_a_property_of_the_system_not_of_the_master(tmp_path: Path, fmus: Path) -> None:
+def test_robust_path_is_a_property_of_the_system_not_of_the_master(
+    tmp_path: Path, fmus: Path, scenario_run
+) -> None:
     """Case 1 under Gauss-Seidel and under Jacobi: after the 20 s transient every point of one path is
     within 0.3 m of the other path, compared as curves (the figures: below the README's robust-cases
     table); along the curve the phase is free (the runs end apart by a fraction of a second of
     patrol)."""
     paths = {}
     for scheme in ("gauss-seidel", "jacobi"):
-        _run(tmp_path / scheme, "paper_case1", f"experiment.scheme={scheme}")
+        _run(scenario_run, tmp_path / scheme, "paper_case1", f"experiment.scheme={scheme}")
         data = pd.read_csv(tmp_path / scheme / "results.csv")
         paths[scheme] = (data["time"].to_numpy(), data[["usv.x", "usv.y"]].to_numpy())
 
@@ -159,7 +183,7 @@ def test_verify_of_the_robust_controller_under_the_cases_conditions(
 
 
 @pytest.mark.medium
-def test_check_7s_failing_start_weaves_in_the_run_too(tmp_path: Path, fmus: Path) -> None:
+def test_check_7s_failing_start_weaves_in_the_run_too(tmp_path: Path, fmus: Path, scenario_run) -> None:
     """Case 1's start that check 7 finds not settling (6 m outside the curve, heading 270 degrees from
     its tangent, at rest): the co-simulation from it weaves too after 20 s (beyond the weave
     tolerance, 0.05 rad/s), by as much as verify's loop from the same start (within 10 %)."""
@@ -172,7 +196,9 @@ def test_check_7s_failing_start_weaves_in_the_run_too(tmp_path: Path, fmus: Path
     points = sim.plume.level_points(50.0, 8, sim.run.start)[::4]
     states, _ = robust_checks.start_states(sim, points[1:], (-6.0,), (1.5 * math.pi,), (0.0,))
     x, y, psi, u = states[0][:4]
-    m = _run(tmp_path, "paper_case1", f"usv.x0={x}", f"usv.y0={y}", f"usv.psi0={psi}", f"usv.u0={u}")
+    m = _run(
+        scenario_run, tmp_path, "paper_case1", f"usv.x0={x}", f"usv.y0={y}", f"usv.psi0={psi}", f"usv.u0={u}"
+    )
     assert m["yaw_rate_oscillation_rad_s"] > 0.05
     trace = sim.simulate(np.array([sim.p]), np.array([sim.run.seed]), states, 60.0)
     assert trace.yaw_rate_oscillation(20.0)[0] == pytest.approx(m["yaw_rate_oscillation_rad_s"], rel=0.1)
