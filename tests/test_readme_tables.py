@@ -48,9 +48,9 @@ def test_a_stale_figure_is_told_from_the_rounding() -> None:
 
 @pytest.fixture(scope="module")
 def measured(scenario_run):
-    """The script and what its runs give (about 30 runs of Case 1 and Case 2, most of 60 s): the
-    session's runs (``tests/conftest.py``'s ``scenario_run``), two thirds of which
-    ``tests/test_integrity_controller.py`` and ``tests/test_robust_controller.py`` make and check too."""
+    """The script and what its runs give (31 runs of Case 1 and Case 2, most of 60 s): the session's
+    runs (``tests/conftest.py``'s ``scenario_run``), 13 of which ``tests/test_integrity_controller.py``
+    makes and checks too (``tests/test_robust_controller.py`` makes 7 more again, with results.csv)."""
     script = _script("readme_tables")
     return script, script.measure(
         lambda case, overrides, events: scenario_run(case, *overrides, events=events)[1]
