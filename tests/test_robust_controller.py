@@ -87,14 +87,15 @@ def test_robust_tracks_a_heavier_vessel_with_slower_shafts_than_its_design_model
 ) -> None:
     """Mass +30 % (payload 20 -> 46.4 kg) and a 2 s shaft lag, the design model unchanged (88 kg, 1 s):
     the controller identifies the lag from the measured shaft speeds and slows its guidance to it
-    (the figures: the README's robust-cases table). The saturation bound sits between this run and
-    one with ``lag_schedule = 0`` (the lag identified and led, the gains not scheduled), which had a
-    propeller at its limit several times as often when the bound was set (git log)."""
+    (the figures: the README's robust-cases table). Both bounds come from this run's distribution over
+    seeds (git log): the distance's is about a fifth above the largest of twelve seeds; the saturation's
+    lies between this run's seeds and those of ``lag_schedule = 0`` (the lag identified and led, the
+    gains not scheduled), which have a propeller at its limit several times as often."""
     m = _run(
         scenario_run, tmp_path, "paper_case1", "usv.mass_payload=46.4", "usv.propeller_time_constant=2.0"
     )
-    assert m["mean_distance_to_curve_m"] <= 0.4
-    assert m["thruster_saturation_fraction"] <= 0.25
+    assert m["mean_distance_to_curve_m"] <= 0.25
+    assert m["thruster_saturation_fraction"] <= 0.2
 
 
 @pytest.mark.medium
