@@ -51,13 +51,39 @@ signals = [{signals}]
     return write
 
 
+def _made_once(tmp_path_factory: pytest.TempPathFactory, key: str, make) -> Path:
+    """The folder for ``key``, made once for the whole test session: by this process or by another of
+    pytest-xdist's workers (``make test`` runs one per core). The first to ask runs ``make(folder)``
+    under a lock on the key; the others wait for it and read the folder."""
+    import fcntl
+    import hashlib
+    import os
+    import shutil
+
+    base = tmp_path_factory.getbasetemp()
+    shared = (base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base) / "made_once"
+    shared.mkdir(exist_ok=True)
+    name = hashlib.sha1(key.encode()).hexdigest()[:16]
+    folder = shared / name
+    with open(shared / f"{name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes, also if make raises
+        if not (shared / f"{name}.done").exists():
+            shutil.rmtree(folder, ignore_errors=True)  # what a failed make left
+            folder.mkdir()
+            make(folder)
+            (shared / f"{name}.done").write_text(key)
+    return folder
+
+
 @pytest.fixture(scope="session")
-def verify_scenario(fmus: Path):
+def verify_scenario(fmus: Path, tmp_path_factory: pytest.TempPathFactory):
     """``verify_scenario(case, *overrides)``: verify's results on ``scenarios/<case>.toml`` with the
-    ``--set`` overrides, as ``plumecosim verify`` builds the config (``load_config``); each verify runs
-    once a session (the robust ones take tens of seconds): ``tests/test_robust_controller.py``'s checks
-    and the generated figures of ``tests/test_readme_tables.py`` share them. Read them, never change them."""
+    ``--set`` overrides, as ``plumecosim verify`` builds the config (``load_config``), as its
+    ``verify.json`` holds them; each verify runs once a test session, across xdist's workers too (the
+    robust ones take tens of seconds): ``tests/test_robust_controller.py``'s checks and the generated
+    figures of ``tests/test_readme_tables.py`` share them. Read them, never change them."""
     from plumecosim.paths import SCENARIOS_DIR
+    from plumecosim.runtime import json_output
     from plumecosim.verify.config import load_config
     from plumecosim.verify.run import run_verify
 
@@ -66,7 +92,13 @@ def verify_scenario(fmus: Path):
     def verify(case: str, *overrides: str) -> dict:
         key = (case, *overrides)
         if key not in done:
-            done[key] = run_verify(load_config(SCENARIOS_DIR / f"{case}.toml", list(overrides)))
+
+            def make(folder: Path) -> None:
+                results = run_verify(load_config(SCENARIOS_DIR / f"{case}.toml", list(overrides)))
+                (folder / "verify.json").write_text(json_output.dumps(results))
+
+            folder = _made_once(tmp_path_factory, f"verify {key!r}", make)
+            done[key] = json_output.loads((folder / "verify.json").read_text())
         return done[key]
 
     return verify
@@ -75,45 +107,68 @@ def verify_scenario(fmus: Path):
 @pytest.fixture(scope="session")
 def verify_report(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, Path]:
     """verify's default config with 12 points on the curve, its report written: ``(results, folder)``,
-    once a session (``tests/test_verify.py``'s checks and the controller readme's generated figures)."""
+    the results as its ``verify.json`` holds them, once a test session (across xdist's workers too):
+    ``tests/test_verify.py``'s checks and the controller readme's generated figures."""
+    from plumecosim.runtime import json_output
     from plumecosim.verify.run import run_verify
 
-    out = tmp_path_factory.mktemp("verify")
-    return run_verify({"n_points": 12}, out), out
+    folder = _made_once(
+        tmp_path_factory, "verify_report {'n_points': 12}", lambda out: run_verify({"n_points": 12}, out)
+    )
+    return json_output.loads((folder / "verify.json").read_text()), folder
 
 
 @pytest.fixture(scope="session")
 def scenario_run(fmus: Path, tmp_path_factory: pytest.TempPathFactory):
     """``scenario_run(case, *overrides, events=(), keep=()) -> (metrics, folder)``: ``scenarios/<case>.toml``
-    run by ``run_scenario`` with the overrides, the events and the scenario's own seeds, once a session
-    for each; ``specs/wide_tracking.toml`` is evaluated on it (``metrics["spec"]``) and it writes
-    ``results.nc``, ``metrics.json`` and the optional outputs ``keep`` names (``csv``, ``field``,
-    ``figures``). A call that asks for an output the session's run did not write runs it again with
-    it (the run is the same; only its files differ). The runs that
-    ``tests/test_integrity_controller.py``, ``tests/test_robust_controller.py`` and the README's tables
-    (``tests/test_readme_tables.py``) all make. Read its metrics and folder, never change them."""
+    run by ``run_scenario`` with the overrides, the events and the scenario's own seeds, once a test
+    session for each (across xdist's workers too); ``specs/wide_tracking.toml`` is evaluated on it
+    (``metrics["spec"]``) and it writes ``results.nc``, ``metrics.json`` (the metrics returned) and
+    the optional outputs ``keep`` names (``csv``, ``field``, ``figures``). A call that asks for an
+    output no run of the session wrote runs it again with it (the run is the same; only its files
+    differ). The runs that ``tests/test_integrity_controller.py``, ``tests/test_robust_controller.py``
+    and the README's tables (``tests/test_readme_tables.py``) all make. Read its metrics and folder,
+    never change them."""
     from plumecosim.mission.scenario import OPTIONAL_OUTPUTS, run_scenario
     from plumecosim.mission.spec import load_spec
     from plumecosim.paths import SCENARIOS_DIR
+    from plumecosim.runtime import json_output
 
     spec = load_spec(Path(__file__).resolve().parent.parent / "specs" / "wide_tracking.toml")
-    done: dict[tuple, tuple[dict, Path, set[str]]] = {}
+    done: dict[tuple, tuple[dict, Path]] = {}
 
     def run(case: str, *overrides: str, events: tuple = (), keep: tuple[str, ...] = ()) -> tuple[dict, Path]:
         key = (case, overrides, tuple(events))
-        kept = done[key][2] if key in done else set()
-        if key not in done or not set(keep) <= kept:
-            kept = kept | set(keep)
-            folder = tmp_path_factory.mktemp(case)
-            metrics = run_scenario(
+        # the outputs each run of the key writes: all that a test asks for, for one run
+        outputs = tuple(name for name in OPTIONAL_OUTPUTS if name in keep)
+        for kept in (outputs, *(k for k in _supersets(outputs, OPTIONAL_OUTPUTS) if k != outputs)):
+            if (key, kept) in done:
+                return done[(key, kept)]
+
+        def make(folder: Path) -> None:
+            run_scenario(
                 SCENARIOS_DIR / f"{case}.toml",
                 folder,
                 list(overrides),
-                keep=tuple(name for name in OPTIONAL_OUTPUTS if name in kept),
+                keep=outputs,
                 events=tuple(events),
                 spec=spec,
             )
-            done[key] = (metrics, folder, kept)
-        return done[key][:2]
+
+        folder = _made_once(tmp_path_factory, f"run {key!r} {outputs!r}", make)
+        done[(key, outputs)] = (json_output.loads((folder / "metrics.json").read_text()), folder)
+        return done[(key, outputs)]
 
     return run
+
+
+def _supersets(outputs: tuple[str, ...], names: tuple[str, ...]) -> list[tuple[str, ...]]:
+    """Every ordered subset of ``names`` holding ``outputs``."""
+    import itertools
+
+    rest = [name for name in names if name not in outputs]
+    return [
+        tuple(name for name in names if name in outputs or name in extra)
+        for size in range(len(rest) + 1)
+        for extra in itertools.combinations(rest, size)
+    ]
