@@ -183,10 +183,15 @@ def emulator_built() -> None:
 def _cli_run(out: Path, stop: float, kill_at: float | None) -> SimpleNamespace:
     """``plumecosim run paper_case1 --set sensor=hil``; the emulator is killed in the step at ``kill_at``."""
     killed: list[float] = []
+    held_open: list[int] = []
     step = HILSensor.do_step
 
     def do_step(self, t: float, h: float) -> None:
         if kill_at is not None and t >= kill_at and not killed:
+            # the dead board's pty stays open here until the run ends, so its number is not given to a
+            # pty another test process opens meanwhile (pytest-xdist): the link, reopening the path,
+            # would connect to that other board
+            held_open.append(os.open(self.board.pty_path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK))
             os.kill(self.board.pid, signal.SIGKILL)  # the board disappears: its process dies
             killed.append(t)
         step(self, t, h)
@@ -210,6 +215,8 @@ def _cli_run(out: Path, stop: float, kill_at: float | None) -> SimpleNamespace:
                 str(out),
             ]
         )
+    for fd in held_open:
+        os.close(fd)
     metrics = json.loads((out / "metrics.json").read_text())
     return SimpleNamespace(code=code, out=out, metrics=metrics, stderr=stderr.getvalue(), killed=killed)
 
