@@ -320,6 +320,12 @@ def test_a_sweep_on_a_scheduler_that_does_not_answer_is_one_line_before_any_prog
     study = _study(tmp_path, '[parameters]\n"controller.k1" = [1.0]\n')
     err = _one_line_error(capsys, ["sweep", str(study), "--out", str(tmp_path / "o"), "--scheduler", address])
     assert err.startswith(f"plumecosim: error: --scheduler {address}: no Dask scheduler answers there (")
+    # nothing of the failed client is left as this process's default (xarray's next write asked it for
+    # a lock, and test_master failed in the same pytest-xdist worker)
+    import dask
+    from distributed.client import _get_global_client
+
+    assert _get_global_client() is None and dask.config.get("scheduler", None) is None
 
 
 @pytest.mark.parametrize("value", ["inf", "nan", "-1"])

@@ -421,6 +421,7 @@ def dask_client(
     try:
         client = Client(scheduler if cluster is None else cluster, timeout=SCHEDULER_TIMEOUT)
     except (OSError, ValueError) as error:  # nothing listens, or not an address
+        _forget_failed_client()
         raise CommandError(f"{named_at} ({error}); {expected}") from None
     try:
         if say is not None:
@@ -435,6 +436,19 @@ def dask_client(
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+def _forget_failed_client() -> None:
+    """Close the client that failed to connect: it stays this process's default client otherwise, and
+    xarray's next netCDF write in the process asks its dead address for a lock."""
+    from distributed import default_client
+
+    try:
+        client = default_client()
+    except ValueError:  # no default client: nothing to forget
+        return
+    if client.status != "running":  # not a client of the caller's own that works
+        client.close()
 
 
 class Eta:
