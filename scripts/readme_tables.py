@@ -25,6 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+from plumecosim.mission.metrics import distance_to_path
+
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import readme_block  # noqa: E402  (scripts/ is no package: the shared block code is found beside this file)
 
@@ -252,17 +254,6 @@ def _measure(run: Callable[[str, list[str], tuple], Path]) -> dict[str, dict]:
     return figures
 
 
-def _distance_to_path(points: np.ndarray, path: np.ndarray) -> np.ndarray:
-    """Each point's distance to the polyline ``path`` (rows x, y), m."""
-    a, ab = path[:-1], np.diff(path, axis=0)
-    length2 = np.maximum((ab**2).sum(axis=1), 1e-300)
-    out = []
-    for p in points:
-        s = np.clip(((p - a) * ab).sum(axis=1) / length2, 0, 1)
-        out.append(np.sqrt(((a + s[:, None] * ab - p) ** 2).sum(axis=1)).min())
-    return np.array(out)
-
-
 def _schemes(gauss_seidel: dict, jacobi: dict) -> dict:
     """How far the two schemes' paths are apart as curves (each path from 20 s to 2 s before the end
     against the other's from 15 s; the larger way), and the vessels' distance at the end, m: as
@@ -278,7 +269,7 @@ def _schemes(gauss_seidel: dict, jacobi: dict) -> dict:
 
     stop = float(paths["gs"][0][-1])
     apart = max(
-        _distance_to_path(arc(a, 20.0, stop - 2.0), arc(b, 15.0, stop)).max()
+        distance_to_path(arc(a, 20.0, stop - 2.0), arc(b, 15.0, stop)).max()
         for a, b in (("gs", "jacobi"), ("jacobi", "gs"))
     )
     end = float(np.hypot(*(paths["gs"][1][-1] - paths["jacobi"][1][-1])))

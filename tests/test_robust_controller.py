@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 import xarray as xr
 
-from plumecosim.mission.metrics import Field
+from plumecosim.mission.metrics import Field, distance_to_path
 from plumecosim.mission.scenario import run_scenario
 from plumecosim.verify.config import CHECKS, ROBUST_CHECKS, load_config
 
@@ -123,17 +123,6 @@ def test_robust_tracks_in_three_times_the_current(tmp_path: Path, fmus: Path, sc
     assert m["mean_distance_to_curve_m"] <= 0.5
 
 
-def _distance_to_path(points: np.ndarray, path: np.ndarray) -> np.ndarray:
-    a, b = path[:-1], path[1:]
-    ab = b - a
-    length2 = np.maximum((ab**2).sum(axis=1), 1e-300)
-    out = []
-    for p in points:
-        s = np.clip(((p - a) * ab).sum(axis=1) / length2, 0, 1)
-        out.append(np.sqrt(((a + s[:, None] * ab - p) ** 2).sum(axis=1)).min())
-    return np.array(out)
-
-
 @pytest.mark.medium
 def test_robust_path_is_a_property_of_the_system_not_of_the_master(
     tmp_path: Path, fmus: Path, scenario_run
@@ -153,8 +142,8 @@ def test_robust_path_is_a_property_of_the_system_not_of_the_master(
         return xy[(t >= t0) & (t <= t1)]
 
     # each path from 20 s to 2 s before the end, against the other's whole patrol from 15 s on
-    assert _distance_to_path(arc("gauss-seidel", 20, 58), arc("jacobi", 15, 60)).max() < 0.3
-    assert _distance_to_path(arc("jacobi", 20, 58), arc("gauss-seidel", 15, 60)).max() < 0.3
+    assert distance_to_path(arc("gauss-seidel", 20, 58), arc("jacobi", 15, 60)).max() < 0.3
+    assert distance_to_path(arc("jacobi", 20, 58), arc("gauss-seidel", 15, 60)).max() < 0.3
 
 
 @pytest.mark.medium

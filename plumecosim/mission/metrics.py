@@ -94,6 +94,12 @@ def _polyline_distance(points: np.ndarray, px: float, py: float) -> float:
     return float(np.sqrt(((nearest - (px, py)) ** 2).sum(axis=1)).min())
 
 
+def distance_to_path(points: np.ndarray, path: np.ndarray) -> np.ndarray:
+    """Each point's (rows x, y) shortest distance to the polyline ``path`` (rows x, y), m: two runs'
+    paths compared as curves, whatever their phase along them."""
+    return np.array([_polyline_distance(path, px, py) for px, py in points])
+
+
 def distance_to_level_curve(
     field: Field, level: float, time: np.ndarray, x: np.ndarray, y: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
