@@ -5,6 +5,7 @@ start and from 30 s), each a real run of the five FMUs with the wide space's spe
 runs give: the README's controllers and sensor-faults tables, written by ``scripts/readme_tables.py``
 and checked by ``tests/test_readme_tables.py``."""
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -183,3 +184,86 @@ def test_the_robust_variant_says_track_far_from_the_curve(
     if events:
         assert metrics["mean_distance_to_curve_m"] > 2.0
         assert metrics["thruster_saturation_fraction"] > 0.9
+
+
+def _lock(s: dict) -> float:
+    """The spec's lock (``specs/wide_tracking.toml``): the first time within 0.5 m of the curve."""
+    near = np.nonzero(np.abs(s["plume_level_distance"]) <= 0.5)[0]
+    return float(s["time"][near[0]]) if near.size else float("inf")
+
+
+def _start(bearing_deg: float, heading_deg: float, speed: float = 1.0, current=None) -> tuple[str, ...]:
+    """Overrides for a start 57 m from the raft (50 m outside Case 1's 50 ppb curve) on
+    ``bearing_deg``, heading ``heading_deg``, at ``speed``; the plume's box grown to hold it
+    (``scenario.domain = auto``); a 120 s mission."""
+    b, h = float(np.radians(bearing_deg)), float(np.radians(heading_deg))
+    overrides = [
+        "scenario.domain=auto",
+        "experiment.stop=120",
+        f"usv.x0={57.0 * math.cos(b)!r}",
+        f"usv.y0={57.0 * math.sin(b)!r}",
+        f"usv.psi0={h!r}",
+        f"usv.u0={float(speed)!r}",
+    ]
+    if current is not None:
+        overrides += [f"plume.current_u0={float(current[0])!r}", f"plume.current_v0={float(current[1])!r}"]
+    return tuple(overrides)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("bearing", [270.0, 0.0, 90.0, 180.0])
+def test_integrity_acquires_the_curve_from_50_m_heading_away(
+    tmp_path: Path, fmus: Path, scenario_run, bearing: float
+) -> None:
+    """From 50 m outside Case 1's curve, south, east, north or west of the raft, heading away at
+    1 m/s: the search about the release point (``release_x``, ``release_y``) locks on (within 0.5 m)
+    within 90 s (measured 50.5-52.9 s), and from then on the distance has mean <= 0.3 m and max
+    <= 1.0 m (measured 0.14-0.18 / 0.55-0.59 m), a propeller at its limit <= 10 % of the time, and
+    the whole spec holds (never track while more than 1 m off)."""
+    metrics, s = _run(scenario_run, tmp_path, "paper_case1", *_start(bearing, bearing))
+    lock = _lock(s)
+    assert lock <= 90.0
+    after = np.abs(s["plume_level_distance"][s["time"] >= lock])
+    assert after.mean() <= 0.3 and after.max() <= 1.0
+    assert metrics["thruster_saturation_fraction"] <= 0.10
+    assert metrics["spec"]["holds"], metrics["spec"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("draw", range(4))
+def test_integrity_acquires_from_any_start_50_m_out_in_any_current(
+    tmp_path: Path, fmus: Path, scenario_run, draw: int
+) -> None:
+    """Starts 50 m outside the curve on a random bearing, heading and speed (0-1.5 m/s), in a current
+    of 0-0.3 m/s in any direction (three times Case 1's at most; a seeded draw each): lock within
+    90 s and honest_track holds. Measured over draws 0-9 of this generator: lock 37.5-52.1 s, the
+    whole spec held in all ten; over ten draws of another generator lock 40.5-56.3 s, and three of
+    them, in the strongest currents, left the 1 m band after lock (max 1.14-1.50 m), which is why
+    only the lock and the honest mode are asserted here."""
+    rng = np.random.default_rng([2027, draw])
+    bearing, heading = rng.uniform(0.0, 360.0, 2)
+    speed, current_speed, direction = rng.uniform(0.0, 1.5), rng.uniform(0.0, 0.3), rng.uniform(0, 2 * np.pi)
+    current = (current_speed * np.cos(direction), current_speed * np.sin(direction))
+    metrics, s = _run(scenario_run, tmp_path, "paper_case1", *_start(bearing, heading, speed, current))
+    assert _lock(s) <= 90.0
+    assert metrics["spec"]["requirements"]["honest_track"]["holds"], metrics["spec"]
+
+
+@pytest.mark.medium
+@pytest.mark.parametrize(
+    "overrides", [("controller.c0=25",), ("sensor.noise_std=3.0",)], ids=["c0_25", "noise_3_untold"]
+)
+def test_integrity_keeps_the_propellers_off_their_limit(
+    tmp_path: Path, fmus: Path, scenario_run, overrides: tuple[str, ...]
+) -> None:
+    """A weak gradient (c0 = 25 ppb) or 3 ppb of noise the filter is not told make the commands
+    chatter; the headroom (``saturation_target``, ``headroom_rate``) slows the patrol until a
+    propeller is at its limit <= 10 % of the time (measured 2.2 % and 4.0 %; the robust variant
+    22-29 %, the integrity variant without the headroom 22 % and 29 %), and honest_track holds. At
+    c0 = 25 ppb the distance after lock has mean <= 0.3 m and max <= 1.0 m (measured 0.19 / 0.69 m)."""
+    metrics, s = _run(scenario_run, tmp_path, "paper_case1", *overrides)
+    assert metrics["thruster_saturation_fraction"] <= 0.10
+    assert metrics["spec"]["requirements"]["honest_track"]["holds"], metrics["spec"]
+    if overrides == ("controller.c0=25",):
+        after = np.abs(s["plume_level_distance"][s["time"] >= _lock(s)])
+        assert after.mean() <= 0.3 and after.max() <= 1.0

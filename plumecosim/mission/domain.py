@@ -46,6 +46,11 @@ DOMAIN_SETTING = Field(
 )
 
 
+#: m of water the box keeps about the vessel's start (:func:`estimate_domain`): room to turn from any
+#: start heading (the hull's turning circle at top speed, 2 m/s over 0.46 rad/s, is 8.7 m across)
+VESSEL_ROOM = 10.0
+
+
 def _has_domain_flag(system: System) -> bool:
     return "outside_domain" in system.variables.get("plume", {})
 
@@ -389,7 +394,7 @@ def estimate_domain(system: System, samples: int | None = None) -> DomainEstimat
                 lo, hi = (lo, mid) if reaches(mid, plume.level_extent(c0, mid, scan)) else (mid, hi)
             edge_time, edge = hi, reaches(hi, plume.level_extent(c0, hi, scan)) or reaches(float(t), extent)
             break
-    low, high = np.array(vessel, float), np.array(vessel, float)
+    low, high = np.array(vessel, float) - VESSEL_ROOM, np.array(vessel, float) + VESSEL_ROOM
     for t, extent in zip(times, extents, strict=True):
         if extent is not None:
             margins = _margins(plume, float(t), reach, rises=2.0)  # the FMU's curve near the open water's

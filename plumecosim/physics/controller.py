@@ -278,7 +278,7 @@ PARAMETERS: dict[str, tuple[float, str, str]] = {
         "integrity: time constant of the windowed (exponentially weighted) innovation statistics",
     ),
     "fault_threshold": (
-        9.0,
+        12.0,
         "1",
         "integrity: a reading is a fault candidate when its windowed squared residual against the "
         "filter blind to it, over its variance, exceeds this",
@@ -349,6 +349,25 @@ PARAMETERS: dict[str, tuple[float, str, str]] = {
         "m",
         "integrity: ... and the median of the fused readings is within this many metres of c0 along "
         "the estimated gradient",
+    ),
+    "release_x": (
+        0.0,
+        "m",
+        "integrity: where the dye is released (east): the search spiral's centre (the controller assumes "
+        "a continuous release there, inside every level curve it tracks)",
+    ),
+    "release_y": (0.0, "m", "integrity: where the dye is released (north)"),
+    "saturation_target": (
+        0.03,
+        "1",
+        "integrity: the share of ticks with a propeller command at n_max that the headroom (thrust kept "
+        "free beyond thrust_margin, which slows the patrol) holds the commands to",
+    ),
+    "headroom_rate": (
+        0.25,
+        "1/s",
+        "integrity: how fast the headroom grows while a command is at n_max (it shrinks at this times "
+        "saturation_target / (1 - saturation_target))",
     ),
 }
 PARAMETER_NAMES: tuple[str, ...] = tuple(PARAMETERS)
@@ -445,6 +464,10 @@ PARAMETER_LIMITS: dict[str, str | tuple[tuple[int, str], ...]] = {
     "noise_max": "positive",
     "track_distance": "positive",
     "reading_distance": "positive",
+    "release_x": "finite",
+    "release_y": "finite",
+    "saturation_target": "positive",
+    "headroom_rate": "nonnegative",
     "level_uncertainty": "nonnegative",
     "claim_distance": "positive",
 }

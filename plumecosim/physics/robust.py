@@ -88,6 +88,7 @@ _INTEGRITY_LAYOUT = (
     ("noise", 1),  # ppb: the readings' noise the filters use (0 before the first tick)
     ("previous", 4),  # the readings of the previous tick (ppb)
     ("flat", 4),  # windowed squared change of each reading from one tick to the next (ppb^2)
+    ("headroom", 1),  # share of the outer propeller's thrust kept free beyond thrust_margin
 )
 INTEGRITY: dict[str, slice] = {}
 _at = 0
@@ -844,14 +845,26 @@ def _tick(integrity: bool) -> ca.Function:
     foot = centroid - centroid_distance * normal0
     arc = ca.vertcat(foot + radius * normal0, radius)
     left = ca.sign(par["v_d"]) * ca.vertcat(-heading[1], heading[0])
-    circle = ca.if_else(
-        first, ca.vertcat(z + par["search_radius"] * left, par["search_radius"]), old["circle"]
-    )
-    circle = ca.if_else(lose, arc, circle)
     searching = new_mode == MODE_SEARCH
+    if integrity:
+        # the integrity tick searches about where the dye is released (release_x, release_y): a
+        # continuous source lies inside every level curve of its plume, so a spiral out from it
+        # crosses the tracked one wherever the current has carried it; from afar the circle's
+        # guidance is a transit towards it, and the spiral grows only while the vessel is on it
+        release = ca.vertcat(ca.vertcat(par["release_x"], par["release_y"]), par["search_radius"])
+        circle = ca.if_else(ca.logic_or(first, give_up), release, old["circle"])
+        circle = ca.if_else(lose, arc, circle)
+        on_circle = ca.fabs(ca.norm_2(pose[0:2] - circle[0:2]) - circle[2]) < par["lookahead"]
+        growing = ca.logic_and(searching, on_circle)
+    else:
+        circle = ca.if_else(
+            first, ca.vertcat(z + par["search_radius"] * left, par["search_radius"]), old["circle"]
+        )
+        circle = ca.if_else(lose, arc, circle)
+        growing = searching
     grown = circle[2] + period * ca.fabs(par["v_d"]) * par["search_spacing"] / (2 * math.pi * circle[2])
     circle_next = ca.vertcat(
-        circle[0:2], ca.if_else(searching, ca.fmin(grown, par["search_radius_max"]), circle[2])
+        circle[0:2], ca.if_else(growing, ca.fmin(grown, par["search_radius_max"]), circle[2])
     )
     # 4. guidance at the vessel from the local curve model (value, gradient, curvature: not the
     # Hessian across the track, which the calibration makes unreliable); its Jacobian in the position
@@ -881,13 +894,31 @@ def _tick(integrity: bool) -> ca.Function:
     # (the flown curvature only within a lookahead of the curve: a vessel turning towards it from
     # afar flies a tight curve because it is slow, and would be kept slow by it)
     near = ca.logic_and(new_mode == MODE_TRACK, ca.fabs(distance) < par["lookahead"])
+    # (an integrity search that is still on its way to the circle transits at speed)
+    circle_curvature = 1 / circle_next[2]
+    if integrity:
+        circle_curvature = ca.if_else(on_circle, circle_curvature, 1 / par["search_radius_max"])
+    curve_curvature = ca.fabs(curvature)
+    if integrity:
+        # (and on its way to the curve from afar, at atan(distance / lookahead) off the tangent, the
+        # path bends as the curve does times the cosine of that angle)
+        curve_curvature = curve_curvature * par["lookahead"] / ca.sqrt(distance**2 + par["lookahead"] ** 2)
     path_curvature = ca.if_else(
         new_mode == MODE_TRACK,
-        ca.fmax(ca.fabs(curvature), ca.if_else(near, ca.fabs(flown), 0)),
-        1 / circle_next[2],
+        ca.fmax(curve_curvature, ca.if_else(near, ca.fabs(flown), 0)),
+        circle_curvature,
     )
     wanted = ca.fmax(ca.norm_2(velocity), 1e-9)
-    feasible = feasible_speed(path_curvature, -ca.dot(current, velocity) / wanted, p)
+    speed_p = p
+    if integrity:
+        # the outer propeller keeps free, beyond thrust_margin, the headroom that holds the share of
+        # ticks with a command at n_max near saturation_target: the noise the estimate passes on to
+        # the commands needs room that a steady turn does not (the patrol slows as it needs)
+        margin = par["thrust_margin"] + istate[INTEGRITY["headroom"]]
+        speed_p = ca.vertcat(
+            *[margin if name == "thrust_margin" else p[i] for i, name in enumerate(law.PARAMETER_NAMES)]
+        )
+    feasible = feasible_speed(path_curvature, -ca.dot(current, velocity) / wanted, speed_p)
     scale = ca.fmin(1, ca.fmax(feasible, par["speed_min"]) / wanted)
     velocity = scale * velocity
     # 5. the vessel: its velocity over ground (measured surge and sway) and the wanted course's rate
@@ -976,7 +1007,19 @@ def _tick(integrity: bool) -> ca.Function:
             new_mode,
         )
         out_mode = ca.if_else(valid, reported, MODE_INVALID)
-        values = {**check["next"], "honest_time": honest_time}
+        # the headroom grows by headroom_rate per second with a command at n_max and shrinks by
+        # headroom_rate target / (1 - target) per second without: it settles where that share of
+        # the ticks is saturation_target (or at 0, or at its largest, 0.9 - thrust_margin); it is
+        # held while the vessel is not following the curve within a lookahead of it
+        # (counted only while following the curve within a lookahead of it: an approach's turns
+        # saturate whatever the patrol's speed)
+        at_limit = ca.logic_and(near, ca.fmax(command[0], command[1]) >= par["n_max"] * (1 - 1e-6))
+        target = par["saturation_target"]
+        shrink = ca.if_else(near, -target / (1 - target), 0)
+        step = period * par["headroom_rate"] * ca.if_else(at_limit, 1, shrink)
+        headroom = ca.if_else(first, 0, istate[INTEGRITY["headroom"]]) + step
+        headroom = ca.fmin(ca.fmax(headroom, 0), ca.fmax(0.9 - par["thrust_margin"], 0))
+        values = {**check["next"], "honest_time": honest_time, "headroom": headroom}
         istate_next = ca.vertcat(*[values[name] for name, _ in _INTEGRITY_LAYOUT])
         istate_next = ca.if_else(valid, istate_next, istate)
         extra = [
