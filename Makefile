@@ -77,6 +77,7 @@ tables: fmus
 	$(BIN)/python scripts/verify_tables.py
 	$(BIN)/python scripts/model_figures.py
 	$(BIN)/python scripts/interop_table.py
+	$(BIN)/python scripts/readme_figures.py
 
 clean:
 	rm -rf fmus build out
