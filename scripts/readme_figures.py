@@ -29,7 +29,12 @@ FIGURES = {
     ),
     "integrity_20_minutes": (
         "paper_case1",
-        ("controller=integrity", "scenario.domain=auto", "experiment.stop=1200", "scenario.snapshot_interval=10"),
+        (
+            "controller=integrity",
+            "scenario.domain=auto",
+            "experiment.stop=1200",
+            "scenario.snapshot_interval=10",
+        ),
     ),
 }
 
