@@ -62,6 +62,21 @@ typedef struct {
     int i, j;
 } Segment;
 
+/* current_file: u, v (m/s) on a rectilinear grid (x east, y north, m) at times t (s), read by load_field;
+ * bilinear in space and linear in time (held beyond the grid's edges and its first and last times), and
+ * the plume grid's face velocities of the advection interval under way. */
+typedef struct {
+    int nx, ny, nt;
+    double *x, *y, *t, *u, *v; /* axes; u, v of slice k at u[(k ny + j) nx + i] */
+    double *speed, *strain;    /* per slice: the largest |(u, v)| at a node, |du/dx| or |dv/dy| in a cell */
+    double *slice_u[2], *slice_v[2]; /* the plume faces' u (x faces) and v (y faces) of slices k0, k0 + 1 */
+    int k0;                    /* the bracket held in slice_* (-1: none) */
+    double *nu_x, *nu_y;       /* the interval's Courant numbers: x faces (nx + 1) ny, y faces nx (ny + 1) */
+    double nu_t, nu_dt;        /* the time and interval length they are for (NAN: none) */
+    bool moves_x, moves_y;     /* some Courant number of the axis is not 0 */
+    double side_out[4];        /* the sum of the outward normal velocity over each side: W, E, S, N */
+} CurrentField;
+
 typedef struct {
     int nx, ny, stride; /* stride = nx + 2 NG */
     double dx, xc0, yc0; /* cell size and centre of cell (0, 0) */
@@ -93,7 +108,9 @@ typedef struct {
     bool contour_stale;   /* the whole field changed since the last build */
     bool window_stale;    /* only the prop-wash window changed: its squares are rebuilt */
     int stale_i0, stale_j0, stale_i1, stale_j1; /* those squares (lower-left corners), inclusive */
+    CurrentField *field;  /* current_file's field (NULL: the uniform current of current_u0, current_v0) */
 } Plume;
+
 
 #define AT(p, i, j) ((size_t)((j) + NG) * (size_t)(p)->stride + (size_t)((i) + NG))
 
@@ -106,6 +123,116 @@ static void current_at(const ModelInstance *m, double t, double *u, double *v) {
     double ca = cos(angle), sa = sin(angle);
     *u = ca * m->r[R_current_u0] - sa * m->r[R_current_v0];
     *v = sa * m->r[R_current_u0] + ca * m->r[R_current_v0];
+}
+
+/* ------------------------------------------------------------------- current_file ---- */
+
+/* The cell of axis a (n points, increasing) holding q and the weight beyond its first point: i in
+ * [0, n - 2], w in [0, 1] (held at the ends: w = 0 before a[0], 1 after a[n - 1]). */
+static void axis_cell(const double *a, int n, double q, int *i, double *w) {
+    if (n < 2 || !(q > a[0])) {
+        *i = 0, *w = 0;
+        return;
+    }
+    if (q >= a[n - 1]) {
+        *i = n - 2, *w = 1;
+        return;
+    }
+    int lo = 0, hi = n - 1; /* a[lo] < q < a[hi] */
+    while (hi - lo > 1) {
+        int mid = (lo + hi) / 2;
+        if (a[mid] <= q) lo = mid;
+        else hi = mid;
+    }
+    *i = lo, *w = (q - a[lo]) / (a[lo + 1] - a[lo]);
+}
+
+/* Bilinear value of the node values g (one slice) at the cell (i, j) with weights (wx, wy), written as
+ * a + w (b - a) so that equal node values give that value exactly (a uniform field is exact). */
+static double bilinear(const CurrentField *f, const double *g, int i, int j, double wx, double wy) {
+    int nx = f->nx, i1 = f->nx > 1 ? i + 1 : i;
+    const double *row0 = g + (size_t)j * nx, *row1 = f->ny > 1 ? row0 + nx : row0;
+    double low = row0[i] + wx * (row0[i1] - row0[i]), high = row1[i] + wx * (row1[i1] - row1[i]);
+    return low + wy * (high - low);
+}
+
+/* The slice k0 and the weight a of time t: linear between slices k0 and k0 + 1, held outside. */
+static void time_bracket(const CurrentField *f, double t, int *k0, double *a) {
+    axis_cell(f->t, f->nt, t, k0, a);
+    if (f->nt < 2) *k0 = 0, *a = 0;
+}
+
+/* The field's (u, v) at (x, y) and time t (NAN at a point that is not finite). */
+static void field_velocity(const CurrentField *f, double x, double y, double t, double *u, double *v) {
+    if (!isfinite(x) || !isfinite(y)) {
+        *u = *v = NAN;
+        return;
+    }
+    int i, j, k;
+    double wx, wy, a;
+    axis_cell(f->x, f->nx, x, &i, &wx);
+    axis_cell(f->y, f->ny, y, &j, &wy);
+    time_bracket(f, t, &k, &a);
+    size_t slice = (size_t)f->nx * f->ny;
+    int k1 = k + 1 < f->nt ? k + 1 : k;
+    double u0 = bilinear(f, f->u + k * slice, i, j, wx, wy), u1 = bilinear(f, f->u + k1 * slice, i, j, wx, wy);
+    double v0 = bilinear(f, f->v + k * slice, i, j, wx, wy), v1 = bilinear(f, f->v + k1 * slice, i, j, wx, wy);
+    *u = u0 + a * (u1 - u0);
+    *v = v0 + a * (v1 - v0);
+}
+
+/* The current at (x, y) and time t: the file's field, or the uniform turning current. */
+static void current_at_point(const ModelInstance *m, const CurrentField *f, double x, double y, double t, double *u,
+                             double *v) {
+    if (f) field_velocity(f, x, y, t, u, v);
+    else current_at(m, t, u, v);
+}
+
+/* The node values of one slice at the plume's faces: u at the x faces (x_min + i dx, centre row j),
+ * (nx + 1) ny, and v at the y faces (centre column i, y_min + j dx), nx (ny + 1). */
+static void slice_to_faces(const CurrentField *f, int nx, int ny, double x_min, double y_min, double dx, int k,
+                           double *fu, double *fv) {
+    size_t slice = (size_t)f->nx * f->ny;
+    const double *u = f->u + k * slice, *v = f->v + k * slice;
+    for (int j = 0; j < ny; j++) {
+        int jj;
+        double wy;
+        axis_cell(f->y, f->ny, y_min + (j + 0.5) * dx, &jj, &wy);
+        for (int i = 0; i <= nx; i++) {
+            int ii;
+            double wx;
+            axis_cell(f->x, f->nx, x_min + i * dx, &ii, &wx);
+            fu[(size_t)j * (nx + 1) + i] = bilinear(f, u, ii, jj, wx, wy);
+        }
+    }
+    for (int j = 0; j <= ny; j++) {
+        int jj;
+        double wy;
+        axis_cell(f->y, f->ny, y_min + j * dx, &jj, &wy);
+        for (int i = 0; i < nx; i++) {
+            int ii;
+            double wx;
+            axis_cell(f->x, f->nx, x_min + (i + 0.5) * dx, &ii, &wx);
+            fv[(size_t)j * nx + i] = bilinear(f, v, ii, jj, wx, wy);
+        }
+    }
+}
+
+/* The largest node speed and cell strain over the slices that the times [t0, t1] interpolate between:
+ * bilinear and linear interpolation are convex combinations of node values, so no face's |u| or |v|
+ * exceeds the speed, and the difference of u (v) between the two x (y) faces of a plume cell is at
+ * most the strain times dx. */
+static void field_bounds(const CurrentField *f, double t0, double t1, double *speed, double *strain) {
+    int k0, k1;
+    double a;
+    time_bracket(f, t0, &k0, &a);
+    time_bracket(f, t1, &k1, &a);
+    k1 = k1 + 1 < f->nt ? k1 + 1 : k1;
+    *speed = 0, *strain = 0;
+    for (int k = k0; k <= k1; k++) {
+        *speed = f->speed[k] > *speed ? f->speed[k] : *speed;
+        *strain = f->strain[k] > *strain ? f->strain[k] : *strain;
+    }
 }
 
 /* ------------------------------------------------------------------------- ghost cells ---- */
@@ -145,9 +272,59 @@ static void fill_y_ghosts(const Plume *p, double *f, int south, int north) {
     for (int i = 0; i < p->nx; i++) fill_line(f + AT(p, i, 0), p->ny, p->stride, south, north);
 }
 
-static void fill_ghosts(Plume *p, int boundary, double u, double v) {
-    fill_x_ghosts(p, p->c, side_mode(boundary, -u), side_mode(boundary, u));
-    fill_y_ghosts(p, p->c, side_mode(boundary, -v), side_mode(boundary, v));
+/* The ghosts of p->c by the outward normal velocity of each side (west, east, south, north). */
+static void fill_ghosts(Plume *p, int boundary, const double out[4]) {
+    fill_x_ghosts(p, p->c, side_mode(boundary, out[0]), side_mode(boundary, out[1]));
+    fill_y_ghosts(p, p->c, side_mode(boundary, out[2]), side_mode(boundary, out[3]));
+}
+
+/* current_file: the Courant numbers nu = u dt / dx of every face for the interval of length dt around t
+ * (the slices' face values held while t stays in their bracket), whether an axis moves at all, and the
+ * outward flow of each side (its sign sets the side's ghosts for the diffusion, as the uniform current's
+ * sign does). */
+static void field_faces(const ModelInstance *m, Plume *p, double t, double dt) {
+    CurrentField *f = p->field;
+    if (t == f->nu_t && dt == f->nu_dt) return;
+    int nx = p->nx, ny = p->ny, k0;
+    double a;
+    time_bracket(f, t, &k0, &a);
+    if (k0 != f->k0) {
+        int k1 = k0 + 1 < f->nt ? k0 + 1 : k0;
+        slice_to_faces(f, nx, ny, m->r[R_x_min], m->r[R_y_min], p->dx, k0, f->slice_u[0], f->slice_v[0]);
+        slice_to_faces(f, nx, ny, m->r[R_x_min], m->r[R_y_min], p->dx, k1, f->slice_u[1], f->slice_v[1]);
+        f->k0 = k0;
+    }
+    size_t count_x = (size_t)(nx + 1) * ny, count_y = (size_t)nx * (ny + 1);
+    bool moves_x = false, moves_y = false;
+    for (size_t q = 0; q < count_x; q++) {
+        double u0 = f->slice_u[0][q];
+        f->nu_x[q] = (u0 + a * (f->slice_u[1][q] - u0)) * dt / p->dx;
+        moves_x |= f->nu_x[q] != 0;
+    }
+    for (size_t q = 0; q < count_y; q++) {
+        double v0 = f->slice_v[0][q];
+        f->nu_y[q] = (v0 + a * (f->slice_v[1][q] - v0)) * dt / p->dx;
+        moves_y |= f->nu_y[q] != 0;
+    }
+    double out[4] = {0, 0, 0, 0};
+    for (int j = 0; j < ny; j++) out[0] -= f->nu_x[(size_t)j * (nx + 1)], out[1] += f->nu_x[(size_t)j * (nx + 1) + nx];
+    for (int i = 0; i < nx; i++) out[2] -= f->nu_y[i], out[3] += f->nu_y[(size_t)ny * nx + i];
+    memcpy(f->side_out, out, sizeof out);
+    f->moves_x = moves_x, f->moves_y = moves_y;
+    f->nu_t = t, f->nu_dt = dt;
+}
+
+/* The advection's ghosts with a current_file: each line's end by the sign of its own end face. */
+static void fill_ghosts_field(Plume *p, int boundary) {
+    const CurrentField *f = p->field;
+    int nx = p->nx, ny = p->ny;
+    for (int j = 0; j < ny; j++) {
+        const double *nu = f->nu_x + (size_t)j * (nx + 1);
+        fill_line(p->c + AT(p, 0, j), nx, 1, side_mode(boundary, -nu[0]), side_mode(boundary, nu[nx]));
+    }
+    for (int i = 0; i < nx; i++)
+        fill_line(p->c + AT(p, i, 0), ny, p->stride, side_mode(boundary, -f->nu_y[i]),
+                  side_mode(boundary, f->nu_y[(size_t)ny * nx + i]));
 }
 
 /* --------------------------------------------------------------------------- advection ---- */
@@ -178,6 +355,22 @@ static inline __attribute__((always_inline)) void face_fluxes(double *restrict f
     }
 }
 
+/* face_fluxes with a Courant number per face (current_file), nu[q] for the face of f[q]: the same
+ * operations as face_fluxes for each face's sign (1 - |nu| is 1 + nu for nu < 0 to the bit), so a
+ * uniform field gives face_fluxes' bits. */
+static inline __attribute__((always_inline)) void face_fluxes_field(double *restrict f, const double *base,
+                                                                    ptrdiff_t s, int count, const double *nu) {
+    for (int q = 0; q < count; q++) {
+        double n = nu[q];
+        bool forward = n >= 0;
+        double up = forward ? base[q - s] : base[q];
+        double far = forward ? base[q - 2 * s] : base[q + s];
+        double down = forward ? base[q] : base[q - s];
+        double half = 0.5 * (1 - fabs(n));
+        f[q] = n * (up + half * van_leer(up - far, down - up));
+    }
+}
+
 static void swap_fields(Plume *p) {
     double *t = p->c;
     p->c = p->w;
@@ -185,15 +378,17 @@ static void swap_fields(Plume *p) {
 }
 
 /* Rows j0 <= j < j1 of a sweep along x from p->c into p->w, with the faces in f (nx + 1); returns the
- * sum of the outflows (Courant-number scaled). */
-static inline __attribute__((always_inline)) double advect_rows(Plume *p, double nu, int boundary, int j0, int j1,
-                                                                double *f) {
+ * sum of the outflows (Courant-number scaled). `faces`: the Courant number of each face (current_file;
+ * (nx + 1) a row), else nu for all. */
+static inline __attribute__((always_inline)) double advect_rows(Plume *p, double nu, const double *faces,
+                                                                int boundary, int j0, int j1, double *f) {
     int n = p->nx;
     double out = 0;
     for (int line = j0; line < j1; line++) {
         const double *src = p->c + AT(p, 0, line);
         double *dst = p->w + AT(p, 0, line);
-        face_fluxes(f, src, 1, n + 1, nu);
+        if (faces) face_fluxes_field(f, src, 1, n + 1, faces + (size_t)line * (n + 1));
+        else face_fluxes(f, src, 1, n + 1, nu);
         if (boundary == BOUNDARY_CLOSED) f[0] = f[n] = 0;
         out += f[n] - f[0];
         for (int i = 0; i < n; i++) dst[i] = src[i] - (f[i + 1] - f[i]);
@@ -201,19 +396,23 @@ static inline __attribute__((always_inline)) double advect_rows(Plume *p, double
     return out;
 }
 
-/* Columns i0 <= i < i1 of a sweep along y, row after row of faces (bottom and top, i1 - i0 each). */
-static inline __attribute__((always_inline)) double advect_columns(Plume *p, double nu, int boundary, int i0, int i1,
-                                                                   double *bottom, double *top) {
+/* Columns i0 <= i < i1 of a sweep along y, row after row of faces (bottom and top, i1 - i0 each);
+ * `faces` as for advect_rows (nx a row of faces, ny + 1 rows). */
+static inline __attribute__((always_inline)) double advect_columns(Plume *p, double nu, const double *faces,
+                                                                   int boundary, int i0, int i1, double *bottom,
+                                                                   double *top) {
     int count = i1 - i0, n = p->ny;
     ptrdiff_t along = p->stride;
     double out = 0;
-    face_fluxes(bottom, p->c + AT(p, i0, 0), along, count, nu);
+    if (faces) face_fluxes_field(bottom, p->c + AT(p, i0, 0), along, count, faces + i0);
+    else face_fluxes(bottom, p->c + AT(p, i0, 0), along, count, nu);
     if (boundary == BOUNDARY_CLOSED) memset(bottom, 0, sizeof(double) * (size_t)count);
     for (int i = 0; i < count; i++) out -= bottom[i];
     for (int j = 0; j < n; j++) {
         const double *src = p->c + AT(p, i0, j);
         double *dst = p->w + AT(p, i0, j);
-        face_fluxes(top, src + along, along, count, nu);
+        if (faces) face_fluxes_field(top, src + along, along, count, faces + (size_t)(j + 1) * p->nx + i0);
+        else face_fluxes(top, src + along, along, count, nu);
         if (j == n - 1) {
             if (boundary == BOUNDARY_CLOSED) memset(top, 0, sizeof(double) * (size_t)count);
             for (int i = 0; i < count; i++) out += top[i];
@@ -226,11 +425,12 @@ static inline __attribute__((always_inline)) double advect_columns(Plume *p, dou
     return out;
 }
 
-/* One sweep along x (axis 0) or y (axis 1) with Courant number nu; returns the mass that left. */
+/* One sweep along x (axis 0) or y (axis 1) with Courant number nu (or those of `faces`); returns the
+ * mass that left. */
 __attribute__((target_clones("avx2", "default")))
-static double advect(Plume *p, int axis, double nu, int boundary) {
-    double out = axis == 0 ? advect_rows(p, nu, boundary, 0, p->ny, p->flux)
-                           : advect_columns(p, nu, boundary, 0, p->nx, p->flux, p->flux + (p->nx + 1));
+static double advect(Plume *p, int axis, double nu, const double *faces, int boundary) {
+    double out = axis == 0 ? advect_rows(p, nu, faces, boundary, 0, p->ny, p->flux)
+                           : advect_columns(p, nu, faces, boundary, 0, p->nx, p->flux, p->flux + (p->nx + 1));
     swap_fields(p);
     return boundary == BOUNDARY_OPEN ? out * p->dx * p->dx : 0;
 }
@@ -250,18 +450,18 @@ static int advect_width(int nx) {
 
 /* Block b of a sweep (scheme adi), faces in f; returns its outflow sum. */
 __attribute__((target_clones("avx2", "default")))
-static double advect_block(Plume *p, int axis, double nu, int boundary, int b, double *f) {
+static double advect_block(Plume *p, int axis, double nu, const double *faces, int boundary, int b, double *f) {
     if (axis == 0) {
         int j1 = (b + 1) * ADVECT_ROWS < p->ny ? (b + 1) * ADVECT_ROWS : p->ny;
-        return advect_rows(p, nu, boundary, b * ADVECT_ROWS, j1, f);
+        return advect_rows(p, nu, faces, boundary, b * ADVECT_ROWS, j1, f);
     }
     int w = p->advect_width, i1 = (b + 1) * w < p->nx ? (b + 1) * w : p->nx;
-    return advect_columns(p, nu, boundary, b * w, i1, f, f + ADVECT_COLUMNS);
+    return advect_columns(p, nu, faces, boundary, b * w, i1, f, f + ADVECT_COLUMNS);
 }
 
 /* advect() in blocks shared among the threads (scheme adi): the blocks and the order of the sum of their
  * outflows do not depend on the thread count, so neither do the results. */
-static double advect_threaded(Plume *p, int axis, double nu, int boundary) {
+static double advect_threaded(Plume *p, int axis, double nu, const double *faces, int boundary) {
     int blocks = axis == 0 ? (p->ny + ADVECT_ROWS - 1) / ADVECT_ROWS : (p->nx + p->advect_width - 1) / p->advect_width;
     bool threaded = p->threads > 1 && (double)p->nx * p->ny >= THREADED_CELLS;
 #pragma omp parallel for schedule(static) num_threads(p->threads) if (threaded)
@@ -271,7 +471,7 @@ static double advect_threaded(Plume *p, int axis, double nu, int boundary) {
 #else
         double *f = p->thread_flux;
 #endif
-        p->block_out[b] = advect_block(p, axis, nu, boundary, b, f);
+        p->block_out[b] = advect_block(p, axis, nu, faces, boundary, b, f);
     }
     double out = 0;
     for (int b = 0; b < blocks; b++) out += p->block_out[b];
@@ -648,11 +848,11 @@ static double adi_step(Plume *p, const Line *lx, const Line *ly, double *X, doub
  * advance's first interval, then the last interval's n, halved if that n was its first attempt (so an
  * advance of many intervals, the spin-up, does not redo each from 1). Stops after a step once
  * *spent reaches budget (the attempt resumes from s); true when the interval is done. */
-static bool adi_diffuse(ModelInstance *m, Plume *p, Advance *s, int boundary, double u, double v, double budget,
+static bool adi_diffuse(ModelInstance *m, Plume *p, Advance *s, int boundary, const double out[4], double budget,
                         double *spent, Tally *tally) {
     double dt = s->dt_a, t0 = s->t + s->a * dt, r = m->r[R_k] * dt / (p->dx * p->dx);
-    int west = side_mode(boundary, -u), east = side_mode(boundary, u);
-    int south = side_mode(boundary, -v), north = side_mode(boundary, v);
+    int west = side_mode(boundary, out[0]), east = side_mode(boundary, out[1]);
+    int south = side_mode(boundary, out[2]), north = side_mode(boundary, out[3]);
     if (s->tries == 0) {
         s->tries = s->first_tries > 0 ? s->first_tries : 1;
         s->first_tries = s->tries, s->d = 0, s->lowest = INFINITY, s->attempt = (Tally){0, 0, 0};
@@ -693,12 +893,15 @@ static bool adi_diffuse(ModelInstance *m, Plume *p, Advance *s, int boundary, do
 /* Plan the advance from t to t + h; spin-up keeps the source on at its initial position; `mixing`: the
  * prop-wash inside it (Strang-wise around each interval's diffusion). */
 static void advance_begin(ModelInstance *m, Plume *p, double t, double h, bool spinup, bool mixing, Advance *s) {
-    double speed = hypot(m->r[R_current_u0], m->r[R_current_v0]), dx = p->dx;
+    double speed = hypot(m->r[R_current_u0], m->r[R_current_v0]), strain = 0, dx = p->dx;
+    if (p->field) field_bounds(p->field, t, t + h, &speed, &strain);
     memset(s, 0, sizeof *s);
     s->t = t;
     s->h = h;
     s->spinup = spinup;
     s->n_a = (int)ceil(h * speed / (COURANT * dx));
+    int n_strain = (int)ceil(h * strain / COURANT); /* current_file: a cell's two faces differ by <= COURANT */
+    if (s->n_a < n_strain) s->n_a = n_strain;
     if (s->n_a < 1) s->n_a = 1;
     s->dt_a = h / s->n_a;
     /* prop-wash: half of the interval before the uniform diffusion and half after (Strang) */
@@ -726,28 +929,38 @@ static bool advance_run(ModelInstance *m, Plume *p, Advance *s, double budget, T
     while (s->a < s->n_a) {
         if (spent >= budget) return false;
         int a = s->a;
-        double u, v;
-        current_at(m, s->t + (a + 0.5) * s->dt_a, &u, &v);
+        double u = 0, v = 0, t_mid = s->t + (a + 0.5) * s->dt_a, out[4];
+        CurrentField *f = p->field;
+        if (f) {
+            field_faces(m, p, t_mid, s->dt_a);
+            memcpy(out, f->side_out, sizeof out);
+        } else {
+            current_at(m, t_mid, &u, &v);
+            out[0] = -u, out[1] = u, out[2] = -v, out[3] = v;
+        }
         bool advect_now = (s->part == 0) == (a % 2 == 0);
         if (advect_now) {
             int first = a % 2 == 0 ? 0 : 1; /* x then y, or y then x */
             for (int sweep = 0; sweep < 2; sweep++) {
                 int axis = sweep == 0 ? first : 1 - first;
                 double nu = (axis == 0 ? u : v) * s->dt_a / p->dx;
-                if (nu == 0) continue;
-                fill_ghosts(p, boundary, u, v);
-                tally->mass_out += s->adi ? advect_threaded(p, axis, nu, boundary) : advect(p, axis, nu, boundary);
+                const double *faces = f ? (axis == 0 ? f->nu_x : f->nu_y) : NULL;
+                if (f ? !(axis == 0 ? f->moves_x : f->moves_y) : nu == 0) continue;
+                if (f) fill_ghosts_field(p, boundary);
+                else fill_ghosts(p, boundary, out);
+                tally->mass_out += s->adi ? advect_threaded(p, axis, nu, faces, boundary)
+                                          : advect(p, axis, nu, faces, boundary);
             }
             spent += 2 * cells;
         } else if (s->adi) {
             if (s->tries == 0 && s->mixing) vessel_mixing(p);
-            if (!adi_diffuse(m, p, s, boundary, u, v, budget, &spent, tally)) return false;
+            if (!adi_diffuse(m, p, s, boundary, out, budget, &spent, tally)) return false;
             if (s->mixing) vessel_mixing(p);
         } else {
             if (s->d == 0 && s->mixing) vessel_mixing(p);
             for (; s->d < s->n_d && spent < budget; s->d++) {
                 long tick = (long)a * s->n_d + s->d;
-                fill_ghosts(p, boundary, u, v);
+                fill_ghosts(p, boundary, out);
                 tally->mass_out += diffuse(p, s->r, boundary);
                 Deposit d;
                 if (release(m, p, s->t + (tick + 0.5) * s->dt, s->dt, s->spinup, tally, &d)) deposit(p, p->w, &d);
@@ -830,19 +1043,20 @@ static bool inside(const ModelInstance *m, double x, double y) {
     return x >= m->r[R_x_min] && x <= m->r[R_x_max] && y >= m->r[R_y_min] && y <= m->r[R_y_max];
 }
 
-/* Where the water at (x, y) at the start time is at time t (uniform, turning current). */
-static void carried(const ModelInstance *m, double t, double *x, double *y) {
+/* Where the water at (x, y) at the start time is at time t (the uniform, turning current, or the
+ * current_file's field: 1000 steps of the current at the point). */
+static void carried(const ModelInstance *m, const CurrentField *f, double t, double *x, double *y) {
     int n = 1000;
     double dt = (t - m->start_time) / n;
     for (int s = 0; s < n; s++) {
         double u, v;
-        current_at(m, m->start_time + (s + 0.5) * dt, &u, &v);
+        current_at_point(m, f, *x, *y, m->start_time + (s + 0.5) * dt, &u, &v);
         *x += u * dt;
         *y += v * dt;
     }
 }
 
-static bool check_parameters(ModelInstance *m, int *nx, int *ny) {
+static bool check_parameters(ModelInstance *m, const CurrentField *f, int *nx, int *ny) {
     /* each parameter's own limit (model.toml) is checked by the glue first: here the relations */
     double dx = m->r[R_dx], width = m->r[R_x_max] - m->r[R_x_min], height = m->r[R_y_max] - m->r[R_y_min];
     if (!(width > 0)) FAIL("parameters x_min = %g, x_max = %g: x_max must exceed x_min", m->r[R_x_min], m->r[R_x_max]);
@@ -873,7 +1087,7 @@ static bool check_parameters(ModelInstance *m, int *nx, int *ny) {
         double t_end = m->stop_time;
         if (m->r[R_puff_mass] > 0) {
             double x = m->r[R_puff_x], y = m->r[R_puff_y];
-            carried(m, t_end, &x, &y);
+            carried(m, f, t_end, &x, &y);
             if (!inside(m, x, y))
                 FAIL("domain too small for the run: the current carries the puff centre to (%g, %g) m by the stop "
                      "time %g s, outside [%g, %g] x [%g, %g]", x, y, t_end, m->r[R_x_min], m->r[R_x_max],
@@ -890,6 +1104,118 @@ static bool check_parameters(ModelInstance *m, int *nx, int *ny) {
     return true;
 }
 
+/* ------------------------------------------------------------------- current_file ---- */
+
+#define CURRENT_MAGIC "PLUMECU1"
+
+static void free_field(ModelInstance *m, CurrentField *f) {
+    if (!f) return;
+    void *arrays[] = {f->x, f->y, f->t, f->u, f->v, f->speed, f->strain, f->slice_u[0], f->slice_u[1],
+                      f->slice_v[0], f->slice_v[1], f->nu_x, f->nu_y};
+    for (size_t q = 0; q < sizeof arrays / sizeof *arrays; q++) m->callbacks.freeMemory(arrays[q]);
+    m->callbacks.freeMemory(f);
+}
+
+static bool increasing(const double *a, int n) {
+    for (int q = 0; q < n; q++)
+        if (!isfinite(a[q]) || (q > 0 && !(a[q] > a[q - 1]))) return false;
+    return true;
+}
+
+/* Read current_file (format in readme.md) into *field; false with a message naming the file. */
+static bool load_field(ModelInstance *m, CurrentField **field) {
+    const char *path = m->s[S_current_file];
+    *field = NULL;
+    FILE *file = fopen(path, "rb");
+    if (!file) FAIL("parameter current_file = '%s' cannot be opened (%s)", path, strerror(errno));
+    char magic[8];
+    int32_t sizes[3];
+    bool ok = fread(magic, 1, 8, file) == 8 && memcmp(magic, CURRENT_MAGIC, 8) == 0
+              && fread(sizes, sizeof(int32_t), 3, file) == 3;
+    if (!ok || sizes[0] < 2 || sizes[1] < 2 || sizes[2] < 1 || (double)sizes[0] * sizes[1] * sizes[2] > 1e8) {
+        fclose(file);
+        FAIL("parameter current_file = '%s': not a current file (expected the header \"%s\", then nx >= 2, "
+             "ny >= 2, nt >= 1; written by plumecosim.mission.currents)", path, CURRENT_MAGIC);
+    }
+    CurrentField *f = allocate(m, 1, sizeof(CurrentField));
+    if (!f) {
+        fclose(file);
+        FAIL("out of memory for current_file '%s'", path);
+    }
+    *field = f;
+    f->nx = sizes[0], f->ny = sizes[1], f->nt = sizes[2], f->k0 = -1, f->nu_t = f->nu_dt = NAN;
+    size_t slice = (size_t)f->nx * f->ny, values = slice * f->nt;
+    f->x = allocate(m, f->nx, sizeof(double));
+    f->y = allocate(m, f->ny, sizeof(double));
+    f->t = allocate(m, f->nt, sizeof(double));
+    f->u = allocate(m, values, sizeof(double));
+    f->v = allocate(m, values, sizeof(double));
+    f->speed = allocate(m, f->nt, sizeof(double));
+    f->strain = allocate(m, f->nt, sizeof(double));
+    if (!f->x || !f->y || !f->t || !f->u || !f->v || !f->speed || !f->strain) {
+        fclose(file);
+        FAIL("out of memory for current_file '%s' (%d x %d x %d)", path, f->nx, f->ny, f->nt);
+    }
+    ok = fread(f->x, sizeof(double), f->nx, file) == (size_t)f->nx
+         && fread(f->y, sizeof(double), f->ny, file) == (size_t)f->ny
+         && fread(f->t, sizeof(double), f->nt, file) == (size_t)f->nt
+         && fread(f->u, sizeof(double), values, file) == values && fread(f->v, sizeof(double), values, file) == values
+         && fgetc(file) == EOF;
+    fclose(file);
+    if (!ok) FAIL("parameter current_file = '%s': expected %zu values after the header, found a different size",
+                  path, f->nx + f->ny + f->nt + 2 * values);
+    const char *axes[3] = {"x", "y", "time"};
+    const double *axis[3] = {f->x, f->y, f->t};
+    int lengths[3] = {f->nx, f->ny, f->nt};
+    for (int q = 0; q < 3; q++)
+        if (!increasing(axis[q], lengths[q]))
+            FAIL("parameter current_file = '%s': its %s axis is not finite and strictly increasing", path, axes[q]);
+    for (size_t q = 0; q < values; q++)
+        if (!isfinite(f->u[q]) || !isfinite(f->v[q]))
+            FAIL("parameter current_file = '%s': value %zu of u or v is not finite", path, q);
+    for (int k = 0; k < f->nt; k++) {
+        const double *u = f->u + k * slice, *v = f->v + k * slice;
+        double speed = 0, strain = 0;
+        for (int j = 0; j < f->ny; j++)
+            for (int i = 0; i < f->nx; i++) {
+                size_t q = (size_t)j * f->nx + i;
+                double s = hypot(u[q], v[q]);
+                speed = s > speed ? s : speed;
+                if (i + 1 < f->nx) {
+                    double g = fabs(u[q + 1] - u[q]) / (f->x[i + 1] - f->x[i]);
+                    strain = g > strain ? g : strain;
+                }
+                if (j + 1 < f->ny) {
+                    double g = fabs(v[q + f->nx] - v[q]) / (f->y[j + 1] - f->y[j]);
+                    strain = g > strain ? g : strain;
+                }
+            }
+        f->speed[k] = speed, f->strain[k] = strain;
+    }
+    if (!(f->x[0] <= m->r[R_x_min] && f->x[f->nx - 1] >= m->r[R_x_max] && f->y[0] <= m->r[R_y_min]
+          && f->y[f->ny - 1] >= m->r[R_y_max]))
+        FAIL("parameter current_file = '%s' covers [%g, %g] x [%g, %g] m; expected it to cover the domain "
+             "[%g, %g] x [%g, %g] m", path, f->x[0], f->x[f->nx - 1], f->y[0], f->y[f->ny - 1], m->r[R_x_min],
+             m->r[R_x_max], m->r[R_y_min], m->r[R_y_max]);
+    double first = m->start_time - m->r[R_spinup_time], last = m->stop_time_defined ? m->stop_time : m->start_time;
+    if (f->nt > 1 && (first < f->t[0] || last > f->t[f->nt - 1]))
+        FAIL("parameter current_file = '%s' has times [%g, %g] s; expected them to cover the run's [%g, %g] s "
+             "(the spin-up from start - spinup_time to the stop time)", path, f->t[0], f->t[f->nt - 1], first, last);
+    return true;
+}
+
+/* The face arrays of a loaded field for the grid nx x ny. */
+static bool allocate_faces(ModelInstance *m, CurrentField *f, int nx, int ny) {
+    size_t count_x = (size_t)(nx + 1) * ny, count_y = (size_t)nx * (ny + 1);
+    for (int q = 0; q < 2; q++) {
+        f->slice_u[q] = allocate(m, count_x, sizeof(double));
+        f->slice_v[q] = allocate(m, count_y, sizeof(double));
+    }
+    f->nu_x = allocate(m, count_x, sizeof(double));
+    f->nu_y = allocate(m, count_y, sizeof(double));
+    return f->slice_u[0] && f->slice_u[1] && f->slice_v[0] && f->slice_v[1] && f->nu_x && f->nu_y;
+}
+
 /* ------------------------------------------------------------------------- interface ---- */
 
 /* fmpy unloads an FMU's library at freeInstance while OpenMP's worker threads live on in libgomp: keep
@@ -898,14 +1224,26 @@ static void keep_openmp_loaded(void) { (void)dlopen("libgomp.so.1", RTLD_LAZY | 
 
 ModelStatus model_initialize(ModelInstance *m) {
     int nx, ny;
-    if (!check_parameters(m, &nx, &ny)) return MODEL_ERROR;
+    CurrentField *field = NULL;
+    const char *current_file = m->s[S_current_file];
+    bool loaded = !(current_file && current_file[0]) || load_field(m, &field);
+    if (!loaded || !check_parameters(m, field, &nx, &ny)) {
+        free_field(m, field);
+        return MODEL_ERROR;
+    }
     if (m->i[I_scheme] == SCHEME_ADI && m->i[I_threads] > 1) keep_openmp_loaded();
     Plume *p = allocate(m, 1, sizeof(Plume));
     if (!p) {
+        free_field(m, field);
         model_log(m, MODEL_ERROR, "out of memory");
         return MODEL_ERROR;
     }
     m->data = p;
+    p->field = field;
+    if (field && !allocate_faces(m, field, nx, ny)) {
+        model_log(m, MODEL_ERROR, "out of memory for the current_file's faces on a %d x %d grid", nx, ny);
+        return MODEL_ERROR;
+    }
     p->nx = nx;
     p->ny = ny;
     p->stride = nx + 2 * NG;
@@ -1289,7 +1627,7 @@ void model_update_outputs(ModelInstance *m) {
     if (!p) return;
     for (int n = 0; n < 4; n++) m->r[R_c + n] = sample(m, p, m->r[R_query_x + n], m->r[R_query_y + n]);
     update_outside(m, p);
-    current_at(m, m->time, &m->r[R_current_u], &m->r[R_current_v]);
+    current_at_point(m, p->field, m->r[R_usv_x], m->r[R_usv_y], m->time, &m->r[R_current_u], &m->r[R_current_v]);
     m->r[R_c_vessel] = sample(m, p, m->r[R_usv_x], m->r[R_usv_y]);
     sample_gradient(m, p, m->r[R_usv_x], m->r[R_usv_y], &m->r[R_grad_x_vessel], &m->r[R_grad_y_vessel]);
     update_level(m, p);
@@ -1312,6 +1650,7 @@ void model_free(ModelInstance *m) {
     m->callbacks.freeMemory(p->mix_north);
     m->callbacks.freeMemory(p->segments);
     m->callbacks.freeMemory(p->flags);
+    free_field(m, p->field);
     m->callbacks.freeMemory(p);
     m->data = NULL;
 }
