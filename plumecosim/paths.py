@@ -58,6 +58,9 @@ HARDWARE_BUILD_DIR = None if IN_CHECKOUT else _user_cache().parent / "hardware"
 #: where :func:`compiled_library` keeps the shared libraries it compiled: ``build/libraries`` in a
 #: checkout, ``<user cache>/plumecosim/<version>/libraries`` from a wheel; deleting it is safe
 LIBRARY_DIR = _CHECKOUT / "build" / "libraries" if IN_CHECKOUT else _user_cache().parent / "libraries"
+#: the Plume FMU's current files written from a scenario's CF netCDF (plumecosim.mission.currents),
+#: named by their digest
+CURRENTS_DIR = LIBRARY_DIR.parent / "currents"
 #: the flags of every shared library compiled (a caller adds its own after them), and the libraries linked
 CFLAGS = ("-O2", "-std=gnu99", "-fPIC", "-shared", "-Wall", "-Wno-unused-function", "-fno-math-errno")
 LIBS = ("-lm",)

@@ -346,9 +346,10 @@ def estimate_domain(system: System, samples: int | None = None) -> DomainEstimat
     ``[scenario]``) holds the curve it tracks (the controller's ``c0``) until the stop time, from
     the plume's exact open-water solution (:class:`OpenWaterPlume`) at ``samples`` times from the
     start to the stop (default one each 30 s, 8 to 40 intervals), the first time it comes near an
-    edge (:func:`_margins`) refined to a second. None for a system that is no such mission or
-    whose plume has no open boundaries (a closed or periodic box holds its dye: the exact plume is
-    not its field).
+    edge (:func:`_margins`) refined to a second. None for a system that is no such mission, whose
+    plume has no open boundaries (a closed or periodic box holds its dye: the exact plume is not
+    its field) or whose current comes from a file (``plume.current_file``: not the uniform current
+    the exact plume has).
 
     The estimate leaves out the vessel's stirring and the grid's error, and takes the rise of the
     FMU's field at an outflow edge as a margin: it says where the curve lies, not where the vessel
@@ -361,6 +362,8 @@ def estimate_domain(system: System, samples: int | None = None) -> DomainEstimat
         return None
     if int(system.parameter("plume", "boundary")) != 0:
         return None
+    if "current_file" in plume_vars and system.parameter("plume", "current_file"):
+        return None  # a current from a file: the open-water plume of a uniform current is not its field
     c0 = float(system.parameter("controller", "c0"))
     plume = OpenWaterPlume.of(system)
     if not c0 > 0 or (plume.q <= 0 and plume.puff_mass <= 0):

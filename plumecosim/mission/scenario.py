@@ -22,6 +22,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from plumecosim.errors import EXIT_RUN_FAILED, CommandError, Interrupted, interruption
+from plumecosim.mission.currents import CURRENTS_ORIGIN_SETTING, CURRENTS_SETTING, current_file_overrides
 from plumecosim.mission.disk import FieldGuard, Room, is_no_space, no_space, remove_cut_figures
 from plumecosim.mission.domain import (
     DOMAIN_SETTING,
@@ -228,6 +229,8 @@ SCENARIO_SCHEMA = {
     ),
     "on_overrun": SchemaField(str, "what a late step does", default="warn", choices=ON_OVERRUN),
     "domain": DOMAIN_SETTING,  # "auto": the plume's box sized to the mission (mission/domain.py)
+    "currents": CURRENTS_SETTING,  # a CF netCDF of the current (mission/currents.py)
+    "currents_origin": CURRENTS_ORIGIN_SETTING,  # [lat, lon] of a (time, lat, lon) current file
 }
 
 
@@ -289,6 +292,8 @@ def prepare_scenario(
         field_overrides.append(Override("plume.level", c0, "prepare_scenario: the controller's c0"))
     field_overrides += domain_record_overrides(overridden)  # plume.outside_domain is recorded
     prepared = apply_seed(apply_overrides(system, [*field_overrides, *overrides]), seed)
+    currents = current_file_overrides(prepared, scenario)  # [scenario] currents: plume.current_file
+    prepared = apply_overrides(prepared, currents) if currents else prepared
     prepared = sized_domain(prepared)  # [scenario] domain = "auto": the plume's box holds the mission
     transient, duration = float(settings.get("transient", 0.0)), prepared.stop - prepared.start
     if transient > 0.5 * duration:
