@@ -60,7 +60,10 @@ CURRENTS_SETTING = Field(
 #: ``[scenario] currents_origin``: ``[lat, lon]`` (degrees) of the local frame's origin for a
 #: (time, lat, lon) file
 CURRENTS_ORIGIN_SETTING = Field(
-    list, "the local frame's origin [lat, lon] of a (time, lat, lon) current file", None, items=float,
+    list,
+    "the local frame's origin [lat, lon] of a (time, lat, lon) current file",
+    None,
+    items=float,
     unit="degrees",
 )
 
@@ -71,7 +74,14 @@ _SPEED_UNITS |= {"meter/second": 1.0, "meters/second": 1.0, "metre/second": 1.0,
 _SPEED_UNITS |= {"cm/s": 0.01, "cm s-1": 0.01, "cm s^-1": 0.01, "cm.s-1": 0.01, "cm s**-1": 0.01}
 _LENGTH_UNITS = {"m": 1.0, "meter": 1.0, "meters": 1.0, "metre": 1.0, "metres": 1.0, "km": 1000.0}
 _TIME_UNITS = {"s": 1.0, "sec": 1.0, "second": 1.0, "seconds": 1.0, "min": 60.0, "minute": 60.0}
-_TIME_UNITS |= {"minutes": 60.0, "h": 3600.0, "hour": 3600.0, "hours": 3600.0, "day": 86400.0, "days": 86400.0}
+_TIME_UNITS |= {
+    "minutes": 60.0,
+    "h": 3600.0,
+    "hour": 3600.0,
+    "hours": 3600.0,
+    "day": 86400.0,
+    "days": 86400.0,
+}
 _NORTH = ("degrees_north", "degree_north", "degree_n", "degrees_n", "degreen", "degreesn")
 _EAST = ("degrees_east", "degree_east", "degree_e", "degrees_e", "degreee", "degreese")
 
@@ -136,14 +146,14 @@ class CurrentField:
         for name, axis, low, high in (("x", self.x, x_min, x_max), ("y", self.y, y_min, y_max)):
             if axis[0] > low or axis[-1] < high:
                 raise CurrentFileError(
-                    f"{self.source}: {name}: the file covers [{axis[0]:g}, {axis[-1]:g}] m; expected it to cover "
-                    f"the plume's domain [{low:g}, {high:g}] m"
+                    f"{self.source}: {name}: the file covers [{axis[0]:g}, {axis[-1]:g}] m; expected it to "
+                    f"cover the plume's domain [{low:g}, {high:g}] m"
                 )
         if len(self.time) > 1 and (first < self.time[0] or last > self.time[-1]):
             raise CurrentFileError(
-                f"{self.source}: time: the file's times [{self.time[0]:g}, {self.time[-1]:g}] s do not cover the "
-                f"run's [{first:g}, {last:g}] s (from the plume's spin-up to the stop time); expected a file "
-                "whose times cover the run"
+                f"{self.source}: time: the file's times [{self.time[0]:g}, {self.time[-1]:g}] s do not cover "
+                f"the run's [{first:g}, {last:g}] s (from the plume's spin-up to the stop time); expected a "
+                "file whose times cover the run"
             )
 
     def fmu_bytes(self) -> bytes:
@@ -189,7 +199,8 @@ def _axis(path: str, nc, dimension: str, what: str, allow_single: bool) -> tuple
     values = _values(path, dimension, nc.variables[dimension]).ravel()
     if len(values) < (1 if allow_single else 2):
         raise CurrentFileError(
-            f"{path}: {dimension}: {len(values)} value(s); expected at least 2 (the {what}, for the interpolation)"
+            f"{path}: {dimension}: {len(values)} value(s); expected at least 2 (the {what}, for the "
+            "interpolation)"
         )
     if not np.all(np.isfinite(values)):
         raise CurrentFileError(f"{path}: {dimension}: a value is not finite; expected finite {what}")
@@ -200,8 +211,8 @@ def _axis(path: str, nc, dimension: str, what: str, allow_single: bool) -> tuple
         return values[::-1], "flip"
     k = int(np.argmax(steps <= 0)) if steps[0] > 0 else int(np.argmax(steps >= 0))
     raise CurrentFileError(
-        f"{path}: {dimension}: not monotonic ({dimension}[{k + 1}] = {values[k + 1]:g} after {dimension}[{k}] = "
-        f"{values[k]:g}); expected strictly increasing or decreasing {what}"
+        f"{path}: {dimension}: not monotonic ({dimension}[{k + 1}] = {values[k + 1]:g} after "
+        f"{dimension}[{k}] = {values[k]:g}); expected strictly increasing or decreasing {what}"
     )
 
 
@@ -238,7 +249,9 @@ def _space(path: str, nc, dimension: str, north: bool, origin) -> tuple[np.ndarr
         return values * _LENGTH_UNITS[units.lower()], flip, "metric"
     if units.lower().replace(" ", "") in (_NORTH if north else _EAST):
         return values, flip, "degrees"
-    expected = "m or km (y, north), or degrees_north (lat)" if north else "m or km (x, east), or degrees_east (lon)"
+    expected = (
+        "m or km (y, north), or degrees_north (lat)" if north else "m or km (x, east), or degrees_east (lon)"
+    )
     raise CurrentFileError(f"{path}: {dimension}: units {units!r}; expected {expected}")
 
 
@@ -259,7 +272,9 @@ def read_current_file(path: str | Path, origin: tuple[float, float] | None = Non
     try:
         nc = netCDF4.Dataset(path)
     except OSError as error:
-        raise CurrentFileError(f"{path}: cannot be read as netCDF ({error}); expected a CF netCDF of u, v") from None
+        raise CurrentFileError(
+            f"{path}: cannot be read as netCDF ({error}); expected a CF netCDF of u, v"
+        ) from None
     with nc:
         nc.set_auto_mask(True)
         (u_name, u_var), (v_name, v_var) = (
@@ -281,14 +296,14 @@ def read_current_file(path: str | Path, origin: tuple[float, float] | None = Non
         x, flip_x, kind_x = _space(path, nc, dims[2], False, origin)
         if kind_x != kind_y:
             raise CurrentFileError(
-                f"{path}: {dims[2]}, {dims[1]}: one in metres and one in degrees; expected (time, y, x) in m or "
-                "(time, lat, lon) in degrees"
+                f"{path}: {dims[2]}, {dims[1]}: one in metres and one in degrees; expected (time, y, x) in m "
+                "or (time, lat, lon) in degrees"
             )
         if kind_x == "degrees":
             if origin is None:
                 raise CurrentFileError(
-                    f"{path}: {dims[1]}, {dims[2]}: a (time, lat, lon) file needs the local frame's origin; expected "
-                    "[scenario] currents_origin = [lat, lon] (degrees)"
+                    f"{path}: {dims[1]}, {dims[2]}: a (time, lat, lon) file needs the local frame's origin; "
+                    "expected [scenario] currents_origin = [lat, lon] (degrees)"
                 )
             lat0, lon0 = (math.radians(float(a)) for a in origin)
             y = EARTH_RADIUS * (np.radians(y) - lat0)
@@ -305,7 +320,8 @@ def read_current_file(path: str | Path, origin: tuple[float, float] | None = Non
                 k, j, i = (int(q) for q in np.argwhere(bad)[0])
                 raise CurrentFileError(
                     f"{path}: {name}: {int(bad.sum())} value(s) NaN or fill, the first at {dims[0]}[{k}], "
-                    f"{dims[1]}[{j}], {dims[2]}[{i}]; expected finite values everywhere (give land cells a value)"
+                    f"{dims[1]}[{j}], {dims[2]}[{i}]; expected finite values everywhere (give land cells a "
+                    "value)"
                 )
             for axis, flip in ((0, flip_t), (1, flip_y), (2, flip_x)):
                 if flip:
@@ -425,7 +441,9 @@ def current_file_overrides(system, scenario: str | Path) -> list[Override]:
     path = Path(name) if Path(name).is_absolute() else Path(scenario).parent / name
     origin = settings.get("currents_origin")
     if origin is not None and len(origin) != 2:
-        raise CurrentFileError(f"{scenario}: scenario.currents_origin: {origin!r}; expected [lat, lon] in degrees")
+        raise CurrentFileError(
+            f"{scenario}: scenario.currents_origin: {origin!r}; expected [lat, lon] in degrees"
+        )
     field = read_current_file(path, tuple(origin) if origin is not None else None)
 
     def parameter(key: str) -> float:
