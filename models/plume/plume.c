@@ -73,7 +73,13 @@ typedef struct {
     int k0;                    /* the bracket held in slice_* (-1: none) */
     double *nu_x, *nu_y;       /* the interval's Courant numbers: x faces (nx + 1) ny, y faces nx (ny + 1) */
     double nu_t, nu_dt;        /* the time and interval length they are for (NAN: none) */
-    bool moves_x, moves_y;     /* some Courant number of the axis is not 0 */
+    bool moves_x, moves_y;     /* some face of the axis has a velocity in a slice held */
+    bool steady;               /* the two slices held are equal (the Courant numbers depend on dt only) */
+    signed char *sign_x, *sign_y; /* per row of x faces (ny) and row of y faces (ny + 1): 1 all >= 0, -1 all
+                                     < 0, 0 mixed (the interval's Courant numbers) */
+    int *cell_x[2], *cell_y[2];   /* the file's cell of each face column / row: [0] x faces (nx + 1) and
+                                     centres (nx) along x, [1] centres (ny) and y faces (ny + 1) along y */
+    double *weight_x[2], *weight_y[2]; /* and the weights beyond it */
     double side_out[4];        /* the sum of the outward normal velocity over each side: W, E, S, N */
 } CurrentField;
 
@@ -190,31 +196,43 @@ static void current_at_point(const ModelInstance *m, const CurrentField *f, doub
 
 /* The node values of one slice at the plume's faces: u at the x faces (x_min + i dx, centre row j),
  * (nx + 1) ny, and v at the y faces (centre column i, y_min + j dx), nx (ny + 1). */
-static void slice_to_faces(const CurrentField *f, int nx, int ny, double x_min, double y_min, double dx, int k,
-                           double *fu, double *fv) {
+static void slice_to_faces(const CurrentField *f, int nx, int ny, int k, double *fu, double *fv) {
     size_t slice = (size_t)f->nx * f->ny;
     const double *u = f->u + k * slice, *v = f->v + k * slice;
-    for (int j = 0; j < ny; j++) {
-        int jj;
-        double wy;
-        axis_cell(f->y, f->ny, y_min + (j + 0.5) * dx, &jj, &wy);
-        for (int i = 0; i <= nx; i++) {
-            int ii;
-            double wx;
-            axis_cell(f->x, f->nx, x_min + i * dx, &ii, &wx);
-            fu[(size_t)j * (nx + 1) + i] = bilinear(f, u, ii, jj, wx, wy);
-        }
-    }
-    for (int j = 0; j <= ny; j++) {
-        int jj;
-        double wy;
-        axis_cell(f->y, f->ny, y_min + j * dx, &jj, &wy);
-        for (int i = 0; i < nx; i++) {
-            int ii;
-            double wx;
-            axis_cell(f->x, f->nx, x_min + (i + 0.5) * dx, &ii, &wx);
-            fv[(size_t)j * nx + i] = bilinear(f, v, ii, jj, wx, wy);
-        }
+    for (int j = 0; j < ny; j++)
+        for (int i = 0; i <= nx; i++)
+            fu[(size_t)j * (nx + 1) + i] = bilinear(f, u, f->cell_x[0][i], f->cell_y[0][j], f->weight_x[0][i],
+                                                    f->weight_y[0][j]);
+    for (int j = 0; j <= ny; j++)
+        for (int i = 0; i < nx; i++)
+            fv[(size_t)j * nx + i] = bilinear(f, v, f->cell_x[1][i], f->cell_y[1][j], f->weight_x[1][i],
+                                              f->weight_y[1][j]);
+}
+
+/* Whether any value of a slice's faces is not 0. */
+static bool any_nonzero(const double *a, size_t n) {
+    for (size_t q = 0; q < n; q++)
+        if (a[q] != 0) return true;
+    return false;
+}
+
+/* The interval's Courant numbers of n faces: the slices' values blended in time, times dt / dx (in this
+ * order: the uniform current's u * dt / dx to the bit). */
+__attribute__((target_clones("avx2", "default")))
+static void blend_faces(double *restrict nu, const double *restrict s0, const double *restrict s1, size_t n,
+                        double a, double dt, double dx) {
+    for (size_t q = 0; q < n; q++) nu[q] = (s0[q] + a * (s1[q] - s0[q])) * dt / dx;
+}
+
+/* The sign of each of `lines` rows of `n` faces in both slices: 1 all >= 0, -1 all < 0, 0 mixed. A blend
+ * s0 + a (s1 - s0), 0 <= a <= 1, lies between s0 and s1 in floating point too (each rounding is
+ * monotonic and the ends are representable), and so do its Courant numbers: the rows keep the sign. */
+static void line_signs(signed char *sign, const double *s0, const double *s1, int lines, int n) {
+    for (int l = 0; l < lines; l++) {
+        const double *r0 = s0 + (size_t)l * n, *r1 = s1 + (size_t)l * n;
+        int forward = 0;
+        for (int q = 0; q < n; q++) forward += (r0[q] >= 0) + (r1[q] >= 0);
+        sign[l] = forward == 2 * n ? 1 : (forward == 0 ? -1 : 0);
     }
 }
 
@@ -282,35 +300,42 @@ static void fill_ghosts(Plume *p, int boundary, const double out[4]) {
  * (the slices' face values held while t stays in their bracket), whether an axis moves at all, and the
  * outward flow of each side (its sign sets the side's ghosts for the diffusion, as the uniform current's
  * sign does). */
-static void field_faces(const ModelInstance *m, Plume *p, double t, double dt) {
+static void field_faces(Plume *p, double t, double dt) {
     CurrentField *f = p->field;
     if (t == f->nu_t && dt == f->nu_dt) return;
     int nx = p->nx, ny = p->ny, k0;
     double a;
+    size_t count_x = (size_t)(nx + 1) * ny, count_y = (size_t)nx * (ny + 1);
     time_bracket(f, t, &k0, &a);
     if (k0 != f->k0) {
         int k1 = k0 + 1 < f->nt ? k0 + 1 : k0;
-        slice_to_faces(f, nx, ny, m->r[R_x_min], m->r[R_y_min], p->dx, k0, f->slice_u[0], f->slice_v[0]);
-        slice_to_faces(f, nx, ny, m->r[R_x_min], m->r[R_y_min], p->dx, k1, f->slice_u[1], f->slice_v[1]);
+        if (f->k0 >= 0 && k0 == f->k0 + 1) { /* the next bracket: its first slice is the last one's second */
+            double *u = f->slice_u[0], *v = f->slice_v[0];
+            f->slice_u[0] = f->slice_u[1], f->slice_v[0] = f->slice_v[1];
+            f->slice_u[1] = u, f->slice_v[1] = v;
+        } else {
+            slice_to_faces(f, nx, ny, k0, f->slice_u[0], f->slice_v[0]);
+        }
+        slice_to_faces(f, nx, ny, k1, f->slice_u[1], f->slice_v[1]);
         f->k0 = k0;
+        f->moves_x = any_nonzero(f->slice_u[0], count_x) || any_nonzero(f->slice_u[1], count_x);
+        f->moves_y = any_nonzero(f->slice_v[0], count_y) || any_nonzero(f->slice_v[1], count_y);
+        line_signs(f->sign_x, f->slice_u[0], f->slice_u[1], ny, nx + 1);
+        line_signs(f->sign_y, f->slice_v[0], f->slice_v[1], ny + 1, nx);
+        f->steady = !memcmp(f->slice_u[0], f->slice_u[1], count_x * sizeof(double))
+                    && !memcmp(f->slice_v[0], f->slice_v[1], count_y * sizeof(double));
+        f->nu_dt = NAN;
     }
-    size_t count_x = (size_t)(nx + 1) * ny, count_y = (size_t)nx * (ny + 1);
-    bool moves_x = false, moves_y = false;
-    for (size_t q = 0; q < count_x; q++) {
-        double u0 = f->slice_u[0][q];
-        f->nu_x[q] = (u0 + a * (f->slice_u[1][q] - u0)) * dt / p->dx;
-        moves_x |= f->nu_x[q] != 0;
+    if (f->steady && dt == f->nu_dt) { /* equal slices: s0 + a (s1 - s0) is s0 at any a */
+        f->nu_t = t;
+        return;
     }
-    for (size_t q = 0; q < count_y; q++) {
-        double v0 = f->slice_v[0][q];
-        f->nu_y[q] = (v0 + a * (f->slice_v[1][q] - v0)) * dt / p->dx;
-        moves_y |= f->nu_y[q] != 0;
-    }
+    blend_faces(f->nu_x, f->slice_u[0], f->slice_u[1], count_x, a, dt, p->dx);
+    blend_faces(f->nu_y, f->slice_v[0], f->slice_v[1], count_y, a, dt, p->dx);
     double out[4] = {0, 0, 0, 0};
     for (int j = 0; j < ny; j++) out[0] -= f->nu_x[(size_t)j * (nx + 1)], out[1] += f->nu_x[(size_t)j * (nx + 1) + nx];
     for (int i = 0; i < nx; i++) out[2] -= f->nu_y[i], out[3] += f->nu_y[(size_t)ny * nx + i];
     memcpy(f->side_out, out, sizeof out);
-    f->moves_x = moves_x, f->moves_y = moves_y;
     f->nu_t = t, f->nu_dt = dt;
 }
 
@@ -355,11 +380,27 @@ static inline __attribute__((always_inline)) void face_fluxes(double *restrict f
     }
 }
 
-/* face_fluxes with a Courant number per face (current_file), nu[q] for the face of f[q]: the same
- * operations as face_fluxes for each face's sign (1 - |nu| is 1 + nu for nu < 0 to the bit), so a
- * uniform field gives face_fluxes' bits. */
+/* face_fluxes with a Courant number per face (current_file), nu[q] for the face of f[q], on a line whose
+ * faces all have the sign `sign` (1: >= 0, -1: < 0) or not (0): the same operations as face_fluxes for
+ * each face's sign (1 - |nu| is 1 + nu for nu < 0 to the bit), so a uniform field gives face_fluxes'
+ * bits. */
 static inline __attribute__((always_inline)) void face_fluxes_field(double *restrict f, const double *base,
-                                                                    ptrdiff_t s, int count, const double *nu) {
+                                                                    ptrdiff_t s, int count, const double *nu,
+                                                                    int sign) {
+    if (sign > 0) {
+        for (int q = 0; q < count; q++) {
+            double up = base[q - s];
+            f[q] = nu[q] * (up + 0.5 * (1 - nu[q]) * van_leer(up - base[q - 2 * s], base[q] - up));
+        }
+        return;
+    }
+    if (sign < 0) {
+        for (int q = 0; q < count; q++) {
+            double up = base[q];
+            f[q] = nu[q] * (up + 0.5 * (1 + nu[q]) * van_leer(up - base[q + s], base[q - s] - up));
+        }
+        return;
+    }
     for (int q = 0; q < count; q++) {
         double n = nu[q];
         bool forward = n >= 0;
@@ -378,16 +419,16 @@ static void swap_fields(Plume *p) {
 }
 
 /* Rows j0 <= j < j1 of a sweep along x from p->c into p->w, with the faces in f (nx + 1); returns the
- * sum of the outflows (Courant-number scaled). `faces`: the Courant number of each face (current_file;
- * (nx + 1) a row), else nu for all. */
-static inline __attribute__((always_inline)) double advect_rows(Plume *p, double nu, const double *faces,
+ * sum of the outflows (Courant-number scaled). `faces`: a current_file's Courant number of each face
+ * (nu_x, (nx + 1) a row) and each row's sign, else (NULL) nu for all. */
+static inline __attribute__((always_inline)) double advect_rows(Plume *p, double nu, const CurrentField *faces,
                                                                 int boundary, int j0, int j1, double *f) {
     int n = p->nx;
     double out = 0;
     for (int line = j0; line < j1; line++) {
         const double *src = p->c + AT(p, 0, line);
         double *dst = p->w + AT(p, 0, line);
-        if (faces) face_fluxes_field(f, src, 1, n + 1, faces + (size_t)line * (n + 1));
+        if (faces) face_fluxes_field(f, src, 1, n + 1, faces->nu_x + (size_t)line * (n + 1), faces->sign_x[line]);
         else face_fluxes(f, src, 1, n + 1, nu);
         if (boundary == BOUNDARY_CLOSED) f[0] = f[n] = 0;
         out += f[n] - f[0];
@@ -397,21 +438,23 @@ static inline __attribute__((always_inline)) double advect_rows(Plume *p, double
 }
 
 /* Columns i0 <= i < i1 of a sweep along y, row after row of faces (bottom and top, i1 - i0 each);
- * `faces` as for advect_rows (nx a row of faces, ny + 1 rows). */
-static inline __attribute__((always_inline)) double advect_columns(Plume *p, double nu, const double *faces,
+ * `faces` as for advect_rows (nu_y: nx a row of faces, ny + 1 rows). */
+static inline __attribute__((always_inline)) double advect_columns(Plume *p, double nu, const CurrentField *faces,
                                                                    int boundary, int i0, int i1, double *bottom,
                                                                    double *top) {
     int count = i1 - i0, n = p->ny;
     ptrdiff_t along = p->stride;
     double out = 0;
-    if (faces) face_fluxes_field(bottom, p->c + AT(p, i0, 0), along, count, faces + i0);
+    if (faces) face_fluxes_field(bottom, p->c + AT(p, i0, 0), along, count, faces->nu_y + i0, faces->sign_y[0]);
     else face_fluxes(bottom, p->c + AT(p, i0, 0), along, count, nu);
     if (boundary == BOUNDARY_CLOSED) memset(bottom, 0, sizeof(double) * (size_t)count);
     for (int i = 0; i < count; i++) out -= bottom[i];
     for (int j = 0; j < n; j++) {
         const double *src = p->c + AT(p, i0, j);
         double *dst = p->w + AT(p, i0, j);
-        if (faces) face_fluxes_field(top, src + along, along, count, faces + (size_t)(j + 1) * p->nx + i0);
+        if (faces)
+            face_fluxes_field(top, src + along, along, count, faces->nu_y + (size_t)(j + 1) * p->nx + i0,
+                              faces->sign_y[j + 1]);
         else face_fluxes(top, src + along, along, count, nu);
         if (j == n - 1) {
             if (boundary == BOUNDARY_CLOSED) memset(top, 0, sizeof(double) * (size_t)count);
@@ -428,7 +471,7 @@ static inline __attribute__((always_inline)) double advect_columns(Plume *p, dou
 /* One sweep along x (axis 0) or y (axis 1) with Courant number nu (or those of `faces`); returns the
  * mass that left. */
 __attribute__((target_clones("avx2", "default")))
-static double advect(Plume *p, int axis, double nu, const double *faces, int boundary) {
+static double advect(Plume *p, int axis, double nu, const CurrentField *faces, int boundary) {
     double out = axis == 0 ? advect_rows(p, nu, faces, boundary, 0, p->ny, p->flux)
                            : advect_columns(p, nu, faces, boundary, 0, p->nx, p->flux, p->flux + (p->nx + 1));
     swap_fields(p);
@@ -450,7 +493,8 @@ static int advect_width(int nx) {
 
 /* Block b of a sweep (scheme adi), faces in f; returns its outflow sum. */
 __attribute__((target_clones("avx2", "default")))
-static double advect_block(Plume *p, int axis, double nu, const double *faces, int boundary, int b, double *f) {
+static double advect_block(Plume *p, int axis, double nu, const CurrentField *faces, int boundary, int b,
+                           double *f) {
     if (axis == 0) {
         int j1 = (b + 1) * ADVECT_ROWS < p->ny ? (b + 1) * ADVECT_ROWS : p->ny;
         return advect_rows(p, nu, faces, boundary, b * ADVECT_ROWS, j1, f);
@@ -461,7 +505,7 @@ static double advect_block(Plume *p, int axis, double nu, const double *faces, i
 
 /* advect() in blocks shared among the threads (scheme adi): the blocks and the order of the sum of their
  * outflows do not depend on the thread count, so neither do the results. */
-static double advect_threaded(Plume *p, int axis, double nu, const double *faces, int boundary) {
+static double advect_threaded(Plume *p, int axis, double nu, const CurrentField *faces, int boundary) {
     int blocks = axis == 0 ? (p->ny + ADVECT_ROWS - 1) / ADVECT_ROWS : (p->nx + p->advect_width - 1) / p->advect_width;
     bool threaded = p->threads > 1 && (double)p->nx * p->ny >= THREADED_CELLS;
 #pragma omp parallel for schedule(static) num_threads(p->threads) if (threaded)
@@ -932,7 +976,7 @@ static bool advance_run(ModelInstance *m, Plume *p, Advance *s, double budget, T
         double u = 0, v = 0, t_mid = s->t + (a + 0.5) * s->dt_a, out[4];
         CurrentField *f = p->field;
         if (f) {
-            field_faces(m, p, t_mid, s->dt_a);
+            field_faces(p, t_mid, s->dt_a);
             memcpy(out, f->side_out, sizeof out);
         } else {
             current_at(m, t_mid, &u, &v);
@@ -944,12 +988,10 @@ static bool advance_run(ModelInstance *m, Plume *p, Advance *s, double budget, T
             for (int sweep = 0; sweep < 2; sweep++) {
                 int axis = sweep == 0 ? first : 1 - first;
                 double nu = (axis == 0 ? u : v) * s->dt_a / p->dx;
-                const double *faces = f ? (axis == 0 ? f->nu_x : f->nu_y) : NULL;
                 if (f ? !(axis == 0 ? f->moves_x : f->moves_y) : nu == 0) continue;
                 if (f) fill_ghosts_field(p, boundary);
                 else fill_ghosts(p, boundary, out);
-                tally->mass_out += s->adi ? advect_threaded(p, axis, nu, faces, boundary)
-                                          : advect(p, axis, nu, faces, boundary);
+                tally->mass_out += s->adi ? advect_threaded(p, axis, nu, f, boundary) : advect(p, axis, nu, f, boundary);
             }
             spent += 2 * cells;
         } else if (s->adi) {
@@ -1111,7 +1153,9 @@ static bool check_parameters(ModelInstance *m, const CurrentField *f, int *nx, i
 static void free_field(ModelInstance *m, CurrentField *f) {
     if (!f) return;
     void *arrays[] = {f->x, f->y, f->t, f->u, f->v, f->speed, f->strain, f->slice_u[0], f->slice_u[1],
-                      f->slice_v[0], f->slice_v[1], f->nu_x, f->nu_y};
+                      f->slice_v[0], f->slice_v[1], f->nu_x, f->nu_y, f->sign_x, f->sign_y, f->cell_x[0],
+                      f->cell_x[1], f->cell_y[0], f->cell_y[1], f->weight_x[0], f->weight_x[1], f->weight_y[0],
+                      f->weight_y[1]};
     for (size_t q = 0; q < sizeof arrays / sizeof *arrays; q++) m->callbacks.freeMemory(arrays[q]);
     m->callbacks.freeMemory(f);
 }
@@ -1204,16 +1248,35 @@ static bool load_field(ModelInstance *m, CurrentField **field) {
     return true;
 }
 
-/* The face arrays of a loaded field for the grid nx x ny. */
-static bool allocate_faces(ModelInstance *m, CurrentField *f, int nx, int ny) {
+/* The face arrays of a loaded field for the grid nx x ny of cells dx from (x_min, y_min), and the file's
+ * cell of each column and row of faces. */
+static bool allocate_faces(ModelInstance *m, CurrentField *f, int nx, int ny, double dx) {
     size_t count_x = (size_t)(nx + 1) * ny, count_y = (size_t)nx * (ny + 1);
+    bool ok = true;
     for (int q = 0; q < 2; q++) {
         f->slice_u[q] = allocate(m, count_x, sizeof(double));
         f->slice_v[q] = allocate(m, count_y, sizeof(double));
+        f->cell_x[q] = allocate(m, nx + 1, sizeof(int));
+        f->cell_y[q] = allocate(m, ny + 1, sizeof(int));
+        f->weight_x[q] = allocate(m, nx + 1, sizeof(double));
+        f->weight_y[q] = allocate(m, ny + 1, sizeof(double));
+        ok = ok && f->slice_u[q] && f->slice_v[q] && f->cell_x[q] && f->cell_y[q] && f->weight_x[q] && f->weight_y[q];
     }
     f->nu_x = allocate(m, count_x, sizeof(double));
     f->nu_y = allocate(m, count_y, sizeof(double));
-    return f->slice_u[0] && f->slice_u[1] && f->slice_v[0] && f->slice_v[1] && f->nu_x && f->nu_y;
+    f->sign_x = allocate(m, ny + 1, 1);
+    f->sign_y = allocate(m, ny + 1, 1);
+    if (!ok || !f->nu_x || !f->nu_y || !f->sign_x || !f->sign_y) return false;
+    double x_min = m->r[R_x_min], y_min = m->r[R_y_min];
+    for (int i = 0; i <= nx; i++) { /* x faces, then centres (the y faces' columns) */
+        axis_cell(f->x, f->nx, x_min + i * dx, &f->cell_x[0][i], &f->weight_x[0][i]);
+        axis_cell(f->x, f->nx, x_min + (i + 0.5) * dx, &f->cell_x[1][i], &f->weight_x[1][i]);
+    }
+    for (int j = 0; j <= ny; j++) { /* centres (the x faces' rows), then y faces */
+        axis_cell(f->y, f->ny, y_min + (j + 0.5) * dx, &f->cell_y[0][j], &f->weight_y[0][j]);
+        axis_cell(f->y, f->ny, y_min + j * dx, &f->cell_y[1][j], &f->weight_y[1][j]);
+    }
+    return true;
 }
 
 /* ------------------------------------------------------------------------- interface ---- */
@@ -1240,7 +1303,7 @@ ModelStatus model_initialize(ModelInstance *m) {
     }
     m->data = p;
     p->field = field;
-    if (field && !allocate_faces(m, field, nx, ny)) {
+    if (field && !allocate_faces(m, field, nx, ny, m->r[R_dx])) {
         model_log(m, MODEL_ERROR, "out of memory for the current_file's faces on a %d x %d grid", nx, ny);
         return MODEL_ERROR;
     }
