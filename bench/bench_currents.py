@@ -38,10 +38,10 @@ def main() -> None:
     build_all()
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
+        side, times = np.array([-50.0, 50.0]), np.array([-200.0, 100.0])  # Case 1's box and run, covered
         uniform = write_current_netcdf(
-            folder / "uniform.nc", np.array([-50.0, 50.0]), np.array([-50.0, 50.0]), np.array([-200.0, 100.0]),
-            np.full((2, 2, 2), -0.06), np.full((2, 2, 2), 0.08),
-        )  # fmt: skip
+            folder / "uniform.nc", side, side, times, np.full((2, 2, 2), -0.06), np.full((2, 2, 2), 0.08)
+        )
         variants = {
             "built-in current": (SCENARIOS / "paper_case1.toml", []),
             "uniform from a file": (SCENARIOS / "paper_case1.toml", [f"scenario.currents={uniform}"]),

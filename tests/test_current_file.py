@@ -507,3 +507,13 @@ def test_a_uniform_current_from_a_file_gives_case1_bit_for_bit(scenario_run, tmp
     assert {k: v for k, v in built_in.items() if k not in timing} == {
         k: v for k, v in from_file.items() if k not in timing
     }
+
+
+def test_verify_says_no_model_covers_a_current_from_a_file():
+    from plumecosim.runtime.system import load_system
+    from plumecosim.verify.coverage import MODELS, scenario_features
+
+    features = scenario_features(load_system(SCENARIOS_DIR / "tidal_case1.toml"))
+    assert features["current_file"] == {"file": "tidal_m2.nc"}
+    assert "current_file" not in scenario_features(load_system(SCENARIOS_DIR / "paper_case1.toml"))
+    assert not any("current_file" in included for included in MODELS.values())  # every verdict NOT COVERED

@@ -27,6 +27,7 @@ FEATURES: dict[str, str] = {
     "current_meter_noise": "noise and bias of the measured current",
     "vessel_stirring": "the vessel's prop-wash mixing the plume (plume.vessel_mixing)",
     "turning_current": "a current whose direction turns (plume.current_turn_rate)",
+    "current_file": "a current varying in space and time from a file (scenario.currents, plume.current_file)",
     "growing_plume": "the plume growing during the run (continuous source switched on before it)",
     "moving_source": "a drifting or switched source (source_drift_*, source_on/off_time)",
     "puff": "an initial puff (plume.puff_mass)",
@@ -117,6 +118,9 @@ def scenario_features(system) -> dict[str, Any]:
             }
         if float(par("plume", "current_turn_rate", 0.0)) != 0:
             features["turning_current"] = {"rate_rad_s": par("plume", "current_turn_rate")}
+        named = (getattr(system, "scenario", None) or {}).get("currents")
+        if par("plume", "current_file", "") or named:
+            features["current_file"] = {"file": named or par("plume", "current_file")}
         if float(par("plume", "release_rate", 0.0)) > 0:
             features["growing_plume"] = {"spinup_time_s": par("plume", "spinup_time")}
         on, off = (
