@@ -92,12 +92,14 @@ def run_plume(fmu: Path, parameters: dict, stop: float, step: float, inputs: dic
                 slave.setString(vr, [str(value)])
         slave.exitInitializationMode()
         refs = [variables[name].valueReference for name in OUTPUTS]
+        substeps = variables["substeps"].valueReference
         steps = round(stop / step)
         for n in range(steps + 1):
             for name, value in zip(OUTPUTS, slave.getReal(refs), strict=True):
                 outputs[name].append(value)
             if n < steps:
                 slave.doStep(n * step, step)
+        outputs["substeps"] = slave.getInteger([substeps])
         slave.terminate()
     except Exception as failure:  # fmpy raises a bare Exception carrying the FMI status
         error = str(failure)
@@ -246,7 +248,8 @@ def test_a_linear_shear_moves_the_centroid_at_the_current_of_its_latitude(plume_
     np.testing.assert_allclose(run["total_mass"], run["total_mass"][0], rtol=1e-12)
 
 
-def test_the_current_at_the_vessel_is_the_fields_bilinear_value(plume_fmu: Path, tmp_path: Path):
+@pytest.mark.parametrize("vessel", [(3.3, -7.9), (41.0, -33.0)], ids=["inside", "beyond the grid"])
+def test_the_current_at_the_vessel_is_the_fields_bilinear_value(plume_fmu: Path, tmp_path: Path, vessel):
     rng = np.random.default_rng(3)
     x, y, time = np.linspace(-25, 25, 6), np.linspace(-30, 30, 7), np.array([-5.0, 3.0, 10.0])
     u, v = rng.normal(0, 0.1, (3, 7, 6)), rng.normal(0, 0.1, (3, 7, 6))
@@ -257,13 +260,37 @@ def test_the_current_at_the_vessel_is_the_fields_bilinear_value(plume_fmu: Path,
         "release_rate": 0.0,
         "current_file": str(field.fmu_file(tmp_path)),
     }
-    inputs = {"usv_x": 3.3, "usv_y": -7.9}
-    run = run_plume(plume_fmu, parameters, 10.0, 2.5, inputs)
+    run = run_plume(plume_fmu, parameters, 10.0, 2.5, {"usv_x": vessel[0], "usv_y": vessel[1]})
     assert run["error"] is None, run["messages"]
     for n, t in enumerate(np.arange(0.0, 10.1, 2.5)):
-        expected = field.at(3.3, -7.9, t)
+        expected = field.at(*vessel, t)  # beyond the grid: held at the edge's values
         assert run["current_u"][n] == pytest.approx(expected[0], abs=1e-15)
         assert run["current_v"][n] == pytest.approx(expected[1], abs=1e-15)
+    if vessel[0] > x[-1]:
+        assert field.at(*vessel, 3.0) == field.at(x[-1], y[0], 3.0)
+
+
+def test_a_field_finer_than_the_cells_sets_the_intervals_by_its_strain(plume_fmu: Path, tmp_path: Path):
+    # u = 0.2 +- 0.2 m/s alternating every 0.25 m: speed 0.4 (n_a = ceil(1 s * 0.4 / (0.8 * 0.5 m)) = 1),
+    # strain 1.6 1/s (n_a = ceil(1 s * 1.6 / 0.8) = 2); explicit k = 0.3: n_d = ceil(0.5 * 0.3 /
+    # (0.245 * 0.25)) = 3 a half-step interval, so 6 sub-steps a step (5 with one interval).
+    nodes = np.arange(-20.0, 20.01, 0.25)
+    u = 0.2 + 0.2 * (-1.0) ** np.arange(len(nodes))
+    currents = field_file(
+        tmp_path, "fine", nodes, [-20.0, 20.0], [0.0], lambda t, y, x: u[None, None, :], 0.0
+    )
+    snapshots = tmp_path / "fine.bin"
+    parameters = {
+        **SMALL, "boundary": 1, "k": 0.3, "spinup_time": 0.0, "release_rate": 0.0, "puff_mass": 100.0,
+        "puff_width": 1.5, "current_file": str(currents), "snapshot_file": str(snapshots),
+        "snapshot_interval": 10.0,
+    }  # fmt: skip
+    run = run_plume(plume_fmu, parameters, 10.0, 1.0)
+    assert run["error"] is None, run["messages"]
+    assert run["substeps"][0] == 10 * 6
+    np.testing.assert_allclose(run["total_mass"], run["total_mass"][0], rtol=1e-12)
+    c = read_snapshots(snapshots).c.values
+    assert c.min() >= -1e-12 * c.max()
 
 
 @pytest.mark.parametrize(
