@@ -4,7 +4,8 @@ A scenario is a system file (see :mod:`plumecosim.runtime.system`) whose ``[scen
 the mission's bookkeeping: ``title``, ``transient`` (s, metrics are taken after it),
 ``snapshot_interval`` (s between saved plume fields), ``field_precision`` (``"compact"``, the
 default, or ``"exact"``: :class:`~plumecosim.mission.plume_field.FieldNetcdf`), ``animate``
-(bool). The map's four panels
+(bool), ``currents`` (a CF netCDF of the current, relative to the scenario file, and
+``currents_origin`` for a (time, lat, lon) one: :mod:`plumecosim.mission.currents`). The map's four panels
 are at the start, a third, two thirds and the end of the run.
 The tracked level ``c0`` and the patrol speed ``v_d`` are read from the controller's parameters,
 the propeller limit from the vessel's: every number has one home.
