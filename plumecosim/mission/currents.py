@@ -183,9 +183,9 @@ def _units(variable) -> str:
     return " ".join(str(getattr(variable, "units", "")).strip().split())
 
 
-def _values(path: str, name: str, variable) -> np.ndarray:
-    data = variable[:]
-    return np.ma.filled(np.ma.asarray(data, dtype=float), np.nan)
+def _values(variable) -> np.ndarray:
+    """A variable's values as floats, its fill values (masked) NaN."""
+    return np.ma.filled(np.ma.asarray(variable[:], dtype=float), np.nan)
 
 
 def _axis(path: str, nc, dimension: str, what: str, allow_single: bool) -> tuple[np.ndarray, str]:
@@ -196,7 +196,7 @@ def _axis(path: str, nc, dimension: str, what: str, allow_single: bool) -> tuple
             f"{path}: {dimension}: dimension {dimension!r} of u has no coordinate variable; expected "
             f"{dimension}({dimension}) with the {what}"
         )
-    values = _values(path, dimension, nc.variables[dimension]).ravel()
+    values = _values(nc.variables[dimension]).ravel()
     if len(values) < (1 if allow_single else 2):
         raise CurrentFileError(
             f"{path}: {dimension}: {len(values)} value(s); expected at least 2 (the {what}, for the "
@@ -240,7 +240,7 @@ def _time_seconds(path: str, nc, dimension: str) -> tuple[np.ndarray, str]:
     return values * _TIME_UNITS[unit], flip
 
 
-def _space(path: str, nc, dimension: str, north: bool, origin) -> tuple[np.ndarray, str, str]:
+def _space(path: str, nc, dimension: str, north: bool) -> tuple[np.ndarray, str, str]:
     """A horizontal axis in metres of the local frame: ``(values, flip, "metric" | "degrees")``."""
     values, flip = _axis(path, nc, dimension, "positions", allow_single=False)
     variable = nc.variables[dimension]
@@ -292,8 +292,8 @@ def read_current_file(path: str | Path, origin: tuple[float, float] | None = Non
                 f"({', '.join(dims)})"
             )
         time, flip_t = _time_seconds(path, nc, dims[0])
-        y, flip_y, kind_y = _space(path, nc, dims[1], True, origin)
-        x, flip_x, kind_x = _space(path, nc, dims[2], False, origin)
+        y, flip_y, kind_y = _space(path, nc, dims[1], True)
+        x, flip_x, kind_x = _space(path, nc, dims[2], False)
         if kind_x != kind_y:
             raise CurrentFileError(
                 f"{path}: {dims[2]}, {dims[1]}: one in metres and one in degrees; expected (time, y, x) in m "
@@ -314,7 +314,7 @@ def read_current_file(path: str | Path, origin: tuple[float, float] | None = Non
             key = units.lower()
             if key not in _SPEED_UNITS:
                 raise CurrentFileError(f"{path}: {name}: units {units!r}; expected m/s or cm/s (CF: 'm s-1')")
-            values = _values(path, name, variable) * _SPEED_UNITS[key]
+            values = _values(variable) * _SPEED_UNITS[key]
             bad = ~np.isfinite(values)
             if bad.any():
                 k, j, i = (int(q) for q in np.argwhere(bad)[0])
