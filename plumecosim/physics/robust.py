@@ -801,6 +801,11 @@ def _tick(integrity: bool) -> ca.Function:
     tangent0 = ca.vertcat(normal0[1], -normal0[0])
     centroid_distance = (theta[0] + footprint_mean(hessian, sx, sy) - par["c0"]) / gsafe
     bend_limit = 1 / par["search_radius"]
+    if integrity:
+        # (the integrity tick follows curves as tight as the hull turns at its least speed: the
+        # robust tick's limit, the search circle's curvature, bends a 90 ppb curve of 3.4 m radius
+        # as one of 5 m, and the course loop alone leaves the vessel outside it)
+        bend_limit = par["turn_rate_max"] / par["speed_min"]
     # The curvature is how fast the gradient's direction turns per metre moved along the curve:
     # discounted least squares of the turn of each tick on the distance along the tangent, with the
     # Hessian's -t.H.t/|grad| as a weak prior. The Hessian alone would not do: the filter relaxes it
