@@ -156,6 +156,8 @@ def _run_scenario(args: argparse.Namespace) -> int:
         print(format_evaluation(spec, metrics["spec"]))
     if metrics["status"] == "degraded":  # it ran to its end, on held hardware values
         raise CommandError(f"run degraded: {metrics['error']} (results in {args.out})", EXIT_RUN_FAILED)
+    if metrics["status"] == "grounded":  # it touched land; the run ended there (records kept)
+        raise CommandError(f"run {metrics['error']} (results up to then in {args.out})", EXIT_RUN_FAILED)
     if metrics["status"] == "left_domain":  # it ran to its end, partly outside the plume's box
         raise CommandError(f"run {metrics['error']} (results in {args.out})", EXIT_RUN_FAILED)
     if metrics["status"] != "ok":

@@ -115,12 +115,23 @@ typedef struct {
     bool window_stale;    /* only the prop-wash window changed: its squares are rebuilt */
     int stale_i0, stale_j0, stale_i1, stale_j1; /* those squares (lower-left corners), inclusive */
     CurrentField *field;  /* current_file's field (NULL: the uniform current of current_u0, current_v0) */
+    /* land_file: the land cells (1) of the grid, nx ny bytes row after row (NULL: no land), and each face's
+     * openness (1 water on both sides, 0 a side on land; an edge face: its cell's): x faces (nx + 1) ny,
+     * y faces nx (ny + 1) */
+    unsigned char *land;
+    double *open_x, *open_y;
+    double *line_work;    /* land: one line of the masked solves' factors, max(nx, ny) */
+    bool warned_land;     /* the first point sampled on land was logged */
+    bool warned_source_land;
 } Plume;
 
 
 #define AT(p, i, j) ((size_t)((j) + NG) * (size_t)(p)->stride + (size_t)((i) + NG))
+#define LAND(p, i, j) ((p)->land[(size_t)(j) * (size_t)(p)->nx + (size_t)(i)])
 
 static void field_changed(Plume *p, bool window);
+static int first_on_land(const ModelInstance *m, const Plume *p, int *count);
+static void point_name(int n, char *what, size_t size);
 
 static void *allocate(ModelInstance *m, size_t n, size_t size) { return m->callbacks.allocateMemory(n, size); }
 
@@ -412,6 +423,12 @@ static inline __attribute__((always_inline)) void face_fluxes_field(double *rest
     }
 }
 
+/* land_file: no flux through a face with land on a side (f[q] times its openness, 0 or 1). */
+static inline __attribute__((always_inline)) void close_faces(double *restrict f, const double *restrict open,
+                                                              int count) {
+    for (int q = 0; q < count; q++) f[q] *= open[q];
+}
+
 static void swap_fields(Plume *p) {
     double *t = p->c;
     p->c = p->w;
@@ -431,6 +448,7 @@ static inline __attribute__((always_inline)) double advect_rows(Plume *p, double
         if (faces) face_fluxes_field(f, src, 1, n + 1, faces->nu_x + (size_t)line * (n + 1), faces->sign_x[line]);
         else face_fluxes(f, src, 1, n + 1, nu);
         if (boundary == BOUNDARY_CLOSED) f[0] = f[n] = 0;
+        if (p->open_x) close_faces(f, p->open_x + (size_t)line * (n + 1), n + 1);
         out += f[n] - f[0];
         for (int i = 0; i < n; i++) dst[i] = src[i] - (f[i + 1] - f[i]);
     }
@@ -448,6 +466,7 @@ static inline __attribute__((always_inline)) double advect_columns(Plume *p, dou
     if (faces) face_fluxes_field(bottom, p->c + AT(p, i0, 0), along, count, faces->nu_y + i0, faces->sign_y[0]);
     else face_fluxes(bottom, p->c + AT(p, i0, 0), along, count, nu);
     if (boundary == BOUNDARY_CLOSED) memset(bottom, 0, sizeof(double) * (size_t)count);
+    if (p->open_y) close_faces(bottom, p->open_y + i0, count);
     for (int i = 0; i < count; i++) out -= bottom[i];
     for (int j = 0; j < n; j++) {
         const double *src = p->c + AT(p, i0, j);
@@ -456,6 +475,7 @@ static inline __attribute__((always_inline)) double advect_columns(Plume *p, dou
             face_fluxes_field(top, src + along, along, count, faces->nu_y + (size_t)(j + 1) * p->nx + i0,
                               faces->sign_y[j + 1]);
         else face_fluxes(top, src + along, along, count, nu);
+        if (p->open_y) close_faces(top, p->open_y + (size_t)(j + 1) * p->nx + i0, count);
         if (j == n - 1) {
             if (boundary == BOUNDARY_CLOSED) memset(top, 0, sizeof(double) * (size_t)count);
             for (int i = 0; i < count; i++) out += top[i];
@@ -548,6 +568,34 @@ static double diffuse(Plume *p, double r, int boundary) {
     return r * out * p->dx * p->dx;
 }
 
+/* diffuse() with land (land_file): the 5-point flux form, each face's flux r (c_n - c) times its openness, so
+ * no flux crosses a face with land on a side (an edge face by its ghost, as without land); land cells keep
+ * 0. Every interior flux is added to one cell and taken from the other: mass conserved to round-off. */
+__attribute__((target_clones("avx2", "default")))
+static double diffuse_land(Plume *p, double r, int boundary) {
+    const ptrdiff_t s = p->stride;
+    const int nx = p->nx;
+    for (int j = 0; j < p->ny; j++) {
+        const double *c = p->c + AT(p, 0, j);
+        double *w = p->w + AT(p, 0, j);
+        const double *ox = p->open_x + (size_t)j * (nx + 1), *south = p->open_y + (size_t)j * nx, *north = south + nx;
+        for (int i = 0; i < nx; i++)
+            w[i] = c[i] + r * (ox[i] * (c[i - 1] - c[i]) + ox[i + 1] * (c[i + 1] - c[i]) + south[i] * (c[i - s] - c[i])
+                               + north[i] * (c[i + s] - c[i]));
+    }
+    if (boundary != BOUNDARY_OPEN) return 0;
+    double out = 0; /* a land cell on the edge holds 0, as its ghost does */
+    for (int j = 0; j < p->ny; j++) {
+        const double *c = p->c + AT(p, 0, j);
+        out += (c[0] - c[-1]) + (c[nx - 1] - c[nx]);
+    }
+    for (int i = 0; i < nx; i++) {
+        const double *c0 = p->c + AT(p, i, 0), *c1 = p->c + AT(p, i, p->ny - 1);
+        out += (c0[0] - c0[-s]) + (c1[0] - c1[s]);
+    }
+    return r * out * p->dx * p->dx;
+}
+
 /* Prop-wash: the extra term div(k_v grad c), k_v = k_e exp(-d^2/R^2), advanced on its own, on the window of
  * cells within 3 radii of the vessel only (k_v <= 1.2e-4 k_e beyond), with zero flux across the window's
  * edge. Explicit flux form with its own sub-steps, k_e dt_v / dx^2 <= DIFFUSION_NUMBER: every face flux
@@ -581,6 +629,10 @@ static bool prepare_mixing(Plume *p, const ModelInstance *m, double dt) {
             double x = p->xc0 + (i0 + i) * dx - xu, xe = x + 0.5 * dx;
             p->mix_east[j * nw + i] = i < nw - 1 ? scale * exp(-(xe * xe + y * y) * inv_r2) : 0;
             p->mix_north[j * nw + i] = j < mw - 1 ? scale * exp(-(x * x + yn * yn) * inv_r2) : 0;
+            if (p->land) { /* no prop-wash flux into land */
+                if (i < nw - 1) p->mix_east[j * nw + i] *= p->open_x[(size_t)(j0 + j) * (p->nx + 1) + i0 + i + 1];
+                if (j < mw - 1) p->mix_north[j * nw + i] *= p->open_y[(size_t)(j0 + j + 1) * p->nx + i0 + i];
+            }
         }
     }
     return true;
@@ -648,6 +700,15 @@ static bool release(ModelInstance *m, Plume *p, double t_mid, double dt, bool sp
         if (t_mid < m->r[R_source_on_time] || t_mid >= m->r[R_source_off_time]) return false;
         x += m->r[R_source_drift_u] * (t_mid - m->start_time);
         y += m->r[R_source_drift_v] * (t_mid - m->start_time);
+    }
+    if (p->land && locate(p, x, y, q * dt, d)
+        && (LAND(p, d->i, d->j) || LAND(p, d->i + 1, d->j) || LAND(p, d->i, d->j + 1) || LAND(p, d->i + 1, d->j + 1))) {
+        if (!p->warned_source_land) {
+            p->warned_source_land = true;
+            model_log(m, MODEL_WARNING, "source at (%g, %g) m reached land (land_file) at t = %g s; it releases "
+                      "nothing while a cell it would fill is land", x, y, t_mid);
+        }
+        return false;
     }
     if (locate(p, x, y, q * dt, d)) {
         tally->mass_released += q * dt;
@@ -887,6 +948,79 @@ static double adi_step(Plume *p, const Line *lx, const Line *ly, double *X, doub
     return lowest;
 }
 
+/* land_file: the line system of (I - a D) along a line of n cells whose faces (n + 1, `os` apart from o) have
+ * the openness o: -a o[i] x[i-1] + (1 + a (o[i] + o[i+1])) x[i] - a o[i+1] x[i+1] = d[i], an end face on the
+ * diagonal only when its ghost is clean (GHOST_ZERO; a zero-flux ghost adds nothing), as line_setup's ends.
+ * Solved in place on x[0], x[s], ... (Thomas; the diagonal is >= 1, so a land cell, all faces closed,
+ * keeps its 0, and a line cut by land splits into independent pieces). */
+static void land_line_solve(const Plume *p, double a, const double *o, ptrdiff_t os, int n, int mode_low,
+                            int mode_high, double *x, ptrdiff_t s) {
+    double *gain = p->line_work;
+    double low_face = mode_low == GHOST_ZERO ? o[0] : 0, high_face = mode_high == GHOST_ZERO ? o[n * os] : 0;
+    double below = 0;
+    for (int i = 0; i < n; i++) {
+        double lower = i > 0 ? a * o[i * os] : 0, upper = i < n - 1 ? a * o[(i + 1) * os] : 0;
+        double diag = 1 + (i > 0 ? lower : a * low_face) + (i < n - 1 ? upper : a * high_face);
+        double beta = diag - lower * (i > 0 ? gain[i - 1] : 0);
+        below = (x[i * s] + lower * below) / beta;
+        x[i * s] = below;
+        gain[i] = upper / beta;
+    }
+    for (int i = n - 2; i >= 0; i--) x[i * s] += gain[i] * x[(i + 1) * s];
+}
+
+/* adi_step() with land (land_file): the explicit halves in the flux form of diffuse_land, the implicit ones
+ * land_line_solve's, serial. Returns the lowest value of Z and adds the diffusive outflow to *out (the land
+ * cells on an edge hold 0 and add nothing). */
+static double adi_step_land(Plume *p, double a, const int modes[4], double *X, double *W, double *Z,
+                            const Deposit *d, double *out) {
+    const int nx = p->nx, ny = p->ny;
+    const ptrdiff_t s = p->stride;
+    fill_y_ghosts(p, X, modes[2], modes[3]);
+    for (int j = 0; j < ny; j++) {
+        const double *x = X + AT(p, 0, j), *south = p->open_y + (size_t)j * nx, *north = south + nx;
+        double *y = W + AT(p, 0, j);
+        for (int i = 0; i < nx; i++) y[i] = x[i] + a * (south[i] * (x[i - s] - x[i]) + north[i] * (x[i + s] - x[i]));
+        land_line_solve(p, a, p->open_x + (size_t)j * (nx + 1), 1, nx, modes[0], modes[1], y, 1);
+    }
+    double *line = p->scratch;
+    if (d) {
+        for (int q = 0; q < 2; q++) {
+            memset(line, 0, sizeof(double) * (size_t)nx);
+            line[d->i] = 0.5 * d->amount[2 * q], line[d->i + 1] = 0.5 * d->amount[2 * q + 1];
+            land_line_solve(p, a, p->open_x + (size_t)(d->j + q) * (nx + 1), 1, nx, modes[0], modes[1], line, 1);
+            double *target = W + AT(p, 0, d->j + q);
+            for (int i = 0; i < nx; i++) target[i] += line[i];
+        }
+    }
+    double flow = edge_outflow(p, X, 1, modes[2], modes[3]) + 2 * edge_outflow(p, W, 0, modes[0], modes[1]);
+    fill_x_ghosts(p, W, modes[0], modes[1]);
+    for (int j = 0; j < ny; j++) {
+        const double *y = W + AT(p, 0, j), *ox = p->open_x + (size_t)j * (nx + 1);
+        double *z = Z + AT(p, 0, j);
+        for (int i = 0; i < nx; i++) z[i] = y[i] + a * (ox[i] * (y[i - 1] - y[i]) + ox[i + 1] * (y[i + 1] - y[i]));
+    }
+    for (int i = 0; i < nx; i++)
+        land_line_solve(p, a, p->open_y + i, nx, ny, modes[2], modes[3], Z + AT(p, i, 0), s);
+    if (d) {
+        for (int q = 0; q < 2; q++) {
+            memset(line, 0, sizeof(double) * (size_t)ny);
+            line[d->j] = 0.5 * d->amount[q], line[d->j + 1] = 0.5 * d->amount[q + 2];
+            land_line_solve(p, a, p->open_y + d->i + q, nx, ny, modes[2], modes[3], line, 1);
+            double *target = Z + AT(p, d->i + q, 0);
+            for (int j = 0; j < ny; j++) target[j * s] += line[j];
+        }
+    }
+    flow += edge_outflow(p, Z, 1, modes[2], modes[3]);
+    *out += a * flow * p->dx * p->dx;
+    double lowest = INFINITY;
+    for (int j = 0; j < ny; j++) {
+        const double *z = Z + AT(p, 0, j);
+        for (int i = 0; i < nx; i++) lowest = z[i] < lowest ? z[i] : lowest;
+    }
+    return lowest;
+}
+
 /* The uniform diffusion and the source over interval a of the advance (scheme adi), in place on p->c, in
  * n steps, n = n0, 2 n0, 4 n0, ... the first that keeps the field >= 0 (or has a <= 1/2); n0 is 1 for the
  * advance's first interval, then the last interval's n, halved if that n was its first attempt (so an
@@ -910,8 +1044,11 @@ static bool adi_diffuse(ModelInstance *m, Plume *p, Advance *s, int boundary, co
             int q = s->d++;
             Deposit d;
             bool source = release(m, p, t0 + (q + 0.5) * dt / n, dt / n, s->spinup, &s->attempt, &d);
-            double low = adi_step(p, &lx, &ly, q == 0 ? p->c : p->z, p->w, p->z, source ? &d : NULL,
-                                  &s->attempt.mass_out);
+            int modes[4] = {west, east, south, north};
+            double low = p->land ? adi_step_land(p, 0.5 * r / n, modes, q == 0 ? p->c : p->z, p->w, p->z,
+                                                 source ? &d : NULL, &s->attempt.mass_out)
+                                 : adi_step(p, &lx, &ly, q == 0 ? p->c : p->z, p->w, p->z, source ? &d : NULL,
+                                            &s->attempt.mass_out);
             s->lowest = low < s->lowest ? low : s->lowest;
             *spent += 4.0 * (double)p->nx * p->ny; /* four passes a step */
             if (s->d < n && *spent >= budget) return false;
@@ -1003,7 +1140,7 @@ static bool advance_run(ModelInstance *m, Plume *p, Advance *s, double budget, T
             for (; s->d < s->n_d && spent < budget; s->d++) {
                 long tick = (long)a * s->n_d + s->d;
                 fill_ghosts(p, boundary, out);
-                tally->mass_out += diffuse(p, s->r, boundary);
+                tally->mass_out += p->land ? diffuse_land(p, s->r, boundary) : diffuse(p, s->r, boundary);
                 Deposit d;
                 if (release(m, p, s->t + (tick + 0.5) * s->dt, s->dt, s->spinup, tally, &d)) deposit(p, p->w, &d);
                 swap_fields(p);
@@ -1279,6 +1416,80 @@ static bool allocate_faces(ModelInstance *m, CurrentField *f, int nx, int ny, do
     return true;
 }
 
+/* ------------------------------------------------------------------------- land_file ---- */
+
+#define LAND_MAGIC "PLUMELM1"
+
+/* Read land_file (format in readme.md) for the grid nx x ny and set the faces' openness; false with a
+ * message naming the file. */
+static bool load_land(ModelInstance *m, Plume *p) {
+    const char *path = m->s[S_land_file];
+    int nx = p->nx, ny = p->ny;
+    FILE *file = fopen(path, "rb");
+    if (!file) FAIL("parameter land_file = '%s' cannot be opened (%s)", path, strerror(errno));
+    char magic[8];
+    int32_t sizes[2];
+    double grid[3];
+    bool ok = fread(magic, 1, 8, file) == 8 && memcmp(magic, LAND_MAGIC, 8) == 0
+              && fread(sizes, sizeof(int32_t), 2, file) == 2 && fread(grid, sizeof(double), 3, file) == 3;
+    if (!ok) {
+        fclose(file);
+        FAIL("parameter land_file = '%s': not a land file (expected the header \"%s\"; written by "
+             "plumecosim.mission.land)", path, LAND_MAGIC);
+    }
+    if (sizes[0] != nx || sizes[1] != ny || fabs(grid[0] - m->r[R_x_min]) > 1e-9 * p->dx
+        || fabs(grid[1] - m->r[R_y_min]) > 1e-9 * p->dx || fabs(grid[2] - p->dx) > 1e-12 * p->dx) {
+        fclose(file);
+        FAIL("parameter land_file = '%s' is for %d x %d cells of %g m from (%g, %g) m; expected the plume's grid, "
+             "%d x %d cells of %g m from (%g, %g) m", path, sizes[0], sizes[1], grid[2], grid[0], grid[1], nx, ny,
+             p->dx, m->r[R_x_min], m->r[R_y_min]);
+    }
+    size_t cells = (size_t)nx * ny;
+    p->land = allocate(m, cells, 1);
+    p->open_x = allocate(m, (size_t)(nx + 1) * ny, sizeof(double));
+    p->open_y = allocate(m, (size_t)nx * (ny + 1), sizeof(double));
+    p->line_work = allocate(m, (size_t)(nx > ny ? nx : ny), sizeof(double));
+    if (!p->land || !p->open_x || !p->open_y || !p->line_work) {
+        fclose(file);
+        FAIL("out of memory for land_file '%s'", path);
+    }
+    ok = fread(p->land, 1, cells, file) == cells && fgetc(file) == EOF;
+    fclose(file);
+    if (!ok) FAIL("parameter land_file = '%s': expected %zu cells after the header, found a different size", path,
+                  cells);
+    for (size_t q = 0; q < cells; q++)
+        if (p->land[q] > 1) FAIL("parameter land_file = '%s': cell %zu is %d; expected 0 (water) or 1 (land)", path,
+                                 q, p->land[q]);
+    for (int j = 0; j < ny; j++)
+        for (int i = 0; i <= nx; i++) {
+            bool west = i > 0 ? !LAND(p, i - 1, j) : !LAND(p, i, j), east = i < nx ? !LAND(p, i, j) : !LAND(p, i - 1, j);
+            p->open_x[(size_t)j * (nx + 1) + i] = west && east;
+        }
+    for (int j = 0; j <= ny; j++)
+        for (int i = 0; i < nx; i++) {
+            bool south = j > 0 ? !LAND(p, i, j - 1) : !LAND(p, i, j), north = j < ny ? !LAND(p, i, j) : !LAND(p, i, j - 1);
+            p->open_y[(size_t)j * nx + i] = south && north;
+        }
+    if (m->i[I_boundary] == BOUNDARY_PERIODIC)
+        FAIL("parameters land_file = '%s', boundary = 2 (periodic): land needs an open or closed boundary", path);
+    double xs = m->r[R_source_x], ys = m->r[R_source_y];
+    Deposit d;
+    if (m->r[R_release_rate] > 0 && locate(p, xs, ys, 1, &d)
+        && (LAND(p, d.i, d.j) || LAND(p, d.i + 1, d.j) || LAND(p, d.i, d.j + 1) || LAND(p, d.i + 1, d.j + 1)))
+        FAIL("parameters source_x = %g, source_y = %g: the source fills a land cell of land_file '%s'; expected "
+             "the four cells about it to be water", xs, ys, path);
+    return true;
+}
+
+/* Whether (x, y) lies in a land cell (false outside the domain or without land). */
+static bool on_land(const ModelInstance *m, const Plume *p, double x, double y) {
+    if (!p->land || !isfinite(x) || !isfinite(y) || !inside(m, x, y)) return false;
+    int i = (int)floor((x - m->r[R_x_min]) / p->dx), j = (int)floor((y - m->r[R_y_min]) / p->dx);
+    i = i < 0 ? 0 : (i > p->nx - 1 ? p->nx - 1 : i);
+    j = j < 0 ? 0 : (j > p->ny - 1 ? p->ny - 1 : j);
+    return LAND(p, i, j);
+}
+
 /* ------------------------------------------------------------------------- interface ---- */
 
 /* fmpy unloads an FMU's library at freeInstance while OpenMP's worker threads live on in libgomp: keep
@@ -1342,6 +1553,15 @@ ModelStatus model_initialize(ModelInstance *m) {
     }
     m->i[I_nx] = nx;
     m->i[I_ny] = ny;
+    const char *land_file = m->s[S_land_file];
+    if (land_file && land_file[0]) {
+        if (!load_land(m, p)) return MODEL_ERROR;
+        if (!p->scratch) p->scratch = allocate(m, (size_t)(nx > ny ? nx : ny), sizeof(double));
+        if (!p->scratch) {
+            model_log(m, MODEL_ERROR, "out of memory for a %d x %d grid", nx, ny);
+            return MODEL_ERROR;
+        }
+    }
     p->spinning = m->r[R_spinup_time] > 0;
     if (p->spinning)
         advance_begin(m, p, m->start_time - m->r[R_spinup_time], m->r[R_spinup_time], true, false, &p->spinup);
@@ -1372,6 +1592,10 @@ ModelStatus model_initialize_slice(ModelInstance *m, double budget, double *frac
                 p->c[AT(p, i, j)] += peak * exp(-(x * x + y * y) / (2 * s2));
             }
         }
+        if (p->land) /* the puff lies on the water only */
+            for (int j = 0; j < p->ny; j++)
+                for (int i = 0; i < p->nx; i++)
+                    if (LAND(p, i, j)) p->c[AT(p, i, j)] = 0;
     }
     m->r[R_mass_out] = 0;
     m->r[R_mass_released] = 0;
@@ -1395,6 +1619,20 @@ ModelStatus model_step(ModelInstance *m, double t, double h) {
                 model_log(m, MODEL_ERROR, "input %s = %g at t = %g s must be finite", names[n], inputs[n], t);
                 return MODEL_ERROR;
             }
+        }
+    }
+    if (p->land && m->b[B_land_stop]) { /* grounding ends the run (readme.md, "Land") */
+        int count, first = first_on_land(m, p, &count);
+        if (first >= 0) {
+            char what[32];
+            point_name(first, what, sizeof what);
+            double x = first < 4 ? m->r[R_query_x + first] : m->r[R_usv_x];
+            double y = first < 4 ? m->r[R_query_y + first] : m->r[R_usv_y];
+            model_log(m, MODEL_WARNING, "grounded at t = %g s: %s at (%g, %g) m is on land (land_file); the run "
+                      "ends here (land_stop)", t, what, x, y);
+            m->time = t;
+            m->terminated = true;
+            return MODEL_DISCARD;
         }
     }
     Tally tally = {0, 0, 0};
@@ -1458,6 +1696,21 @@ static bool locate_sample(const ModelInstance *m, const Plume *p, double x, doub
     return true;
 }
 
+/* sample() with land: 0 in a land cell; else the bilinear weights of the water corners only, rescaled to sum
+ * to 1 (a land corner holds 0, which is no value of the water). */
+static double sample_land(const ModelInstance *m, const Plume *p, double x, double y, int i, int j, double wx,
+                          double wy) {
+    if (on_land(m, p, x, y)) return 0;
+    double weight[4] = {(1 - wx) * (1 - wy), wx * (1 - wy), (1 - wx) * wy, wx * wy}, sum = 0, value = 0;
+    int di[4] = {0, 1, 0, 1}, dj[4] = {0, 0, 1, 1};
+    for (int q = 0; q < 4; q++) {
+        if (LAND(p, i + di[q], j + dj[q])) continue;
+        sum += weight[q];
+        value += weight[q] * p->c[AT(p, i + di[q], j + dj[q])];
+    }
+    return sum > 0 ? value / sum : 0;
+}
+
 /* Bilinear interpolation between cell centres; constant within dx/2 of an edge, 0 outside. */
 static double sample(const ModelInstance *m, const Plume *p, double x, double y) {
     if (!isfinite(x) || !isfinite(y)) return NAN;
@@ -1465,6 +1718,7 @@ static double sample(const ModelInstance *m, const Plume *p, double x, double y)
     double wx, wy;
     if (!locate_sample(m, p, x, y, &i, &j, &wx, &wy)) return 0;
     size_t k = AT(p, i, j), s = (size_t)p->stride;
+    if (p->land) return sample_land(m, p, x, y, i, j, wx, wy);
     return (1 - wy) * ((1 - wx) * p->c[k] + wx * p->c[k + 1]) + wy * ((1 - wx) * p->c[k + s] + wx * p->c[k + s + 1]);
 }
 
@@ -1474,6 +1728,15 @@ static double centre_gradient(const Plume *p, int axis, int i, int j) {
     int n = axis == 0 ? p->nx : p->ny, q = axis == 0 ? i : j;
     ptrdiff_t s = axis == 0 ? 1 : p->stride;
     const double *c = p->c + AT(p, i, j);
+    if (p->land) { /* differences across water only: one-sided beside land, 0 on land or between two */
+        int di = axis == 0, dj = axis == 1;
+        if (LAND(p, i, j)) return 0;
+        bool low = q > 0 && !LAND(p, i - di, j - dj), high = q < n - 1 && !LAND(p, i + di, j + dj);
+        if (low && high) return (c[s] - c[-s]) / (2 * p->dx);
+        if (high) return (c[s] - c[0]) / p->dx;
+        if (low) return (c[0] - c[-s]) / p->dx;
+        return 0;
+    }
     if (q == 0) return (c[s] - c[0]) / p->dx;
     if (q == n - 1) return (c[0] - c[-s]) / p->dx;
     return (c[s] - c[-s]) / (2 * p->dx);
@@ -1487,7 +1750,7 @@ static void sample_gradient(const ModelInstance *m, const Plume *p, double x, do
         *gx = *gy = NAN;
         return;
     }
-    if (!locate_sample(m, p, x, y, &i, &j, &wx, &wy)) {
+    if (!locate_sample(m, p, x, y, &i, &j, &wx, &wy) || on_land(m, p, x, y)) {
         *gx = *gy = 0;
         return;
     }
@@ -1524,6 +1787,8 @@ static bool add_segment(ModelInstance *m, Plume *p, const Segment *segment) {
 /* The segments of square (i, j) (corners SW, SE, NE, NW = 0..3; edge e from corner e to e + 1 mod 4). */
 static bool square_segments(ModelInstance *m, Plume *p, double level, int i, int j) {
     size_t k = AT(p, i, j), s = (size_t)p->stride;
+    if (p->land && (LAND(p, i, j) || LAND(p, i + 1, j) || LAND(p, i, j + 1) || LAND(p, i + 1, j + 1)))
+        return true; /* the curve ends at the shore: no segment in a square with a land corner */
     double v[4] = {p->c[k], p->c[k + 1], p->c[k + s + 1], p->c[k + s]};
     double cx[4] = {0, 1, 1, 0}, cy[4] = {0, 0, 1, 1};
     bool in[4];
@@ -1685,12 +1950,50 @@ static void update_outside(ModelInstance *m, Plume *p) {
     }
 }
 
+/* The first of the five sampled points (the query points, the vessel: 4) on land, -1 if none; *count how many. */
+static int first_on_land(const ModelInstance *m, const Plume *p, int *count) {
+    int first = -1;
+    *count = 0;
+    for (int n = 0; n < 5; n++) {
+        double x = n < 4 ? m->r[R_query_x + n] : m->r[R_usv_x], y = n < 4 ? m->r[R_query_y + n] : m->r[R_usv_y];
+        if (on_land(m, p, x, y)) {
+            (*count)++;
+            if (first < 0) first = n;
+        }
+    }
+    return first;
+}
+
+/* The words for sampled point n (0-3 the query points, 4 the vessel). */
+static void point_name(int n, char *what, size_t size) {
+    if (n < 4) snprintf(what, size, "query point %d", n + 1);
+    else snprintf(what, size, "the vessel");
+}
+
+/* on_land: how many of the five sampled points lie on land, where c, c_vessel, the gradient and the current read
+ * 0; the first time one does, a warning names it. */
+static void update_land(ModelInstance *m, Plume *p) {
+    int count, first = first_on_land(m, p, &count);
+    m->i[I_on_land] = count;
+    if (on_land(m, p, m->r[R_usv_x], m->r[R_usv_y])) m->r[R_current_u] = m->r[R_current_v] = 0;
+    if (count > 0 && !p->warned_land) {
+        p->warned_land = true;
+        char what[32];
+        point_name(first, what, sizeof what);
+        double x = first < 4 ? m->r[R_query_x + first] : m->r[R_usv_x];
+        double y = first < 4 ? m->r[R_query_y + first] : m->r[R_usv_y];
+        model_log(m, MODEL_WARNING, "t = %g s: %s at (%g, %g) m is on land (land_file); the concentration reads 0 "
+                  "there (on_land counts the points on land; warned once)", m->time, what, x, y);
+    }
+}
+
 void model_update_outputs(ModelInstance *m) {
     Plume *p = m->data;
     if (!p) return;
     for (int n = 0; n < 4; n++) m->r[R_c + n] = sample(m, p, m->r[R_query_x + n], m->r[R_query_y + n]);
     update_outside(m, p);
     current_at_point(m, p->field, m->r[R_usv_x], m->r[R_usv_y], m->time, &m->r[R_current_u], &m->r[R_current_v]);
+    if (p->land) update_land(m, p);
     m->r[R_c_vessel] = sample(m, p, m->r[R_usv_x], m->r[R_usv_y]);
     sample_gradient(m, p, m->r[R_usv_x], m->r[R_usv_y], &m->r[R_grad_x_vessel], &m->r[R_grad_y_vessel]);
     update_level(m, p);
@@ -1713,6 +2016,10 @@ void model_free(ModelInstance *m) {
     m->callbacks.freeMemory(p->mix_north);
     m->callbacks.freeMemory(p->segments);
     m->callbacks.freeMemory(p->flags);
+    m->callbacks.freeMemory(p->land);
+    m->callbacks.freeMemory(p->open_x);
+    m->callbacks.freeMemory(p->open_y);
+    m->callbacks.freeMemory(p->line_work);
     free_field(m, p->field);
     m->callbacks.freeMemory(p);
     m->data = NULL;

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 from matplotlib.collections import LineCollection
-from matplotlib.colors import Normalize
+from matplotlib.colors import ListedColormap, Normalize
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
@@ -159,6 +159,23 @@ def _draw_field(ax, field: Field, frame: int, c0: float, vmax: float):
     return image
 
 
+def _draw_land(ax, parameters: Mapping) -> None:
+    """The land cells of the run's ``plume.land_file`` (a string among ``parameters``; nothing
+    without it), filled in sand colour above the field."""
+    name = parameters.get("plume.land_file")
+    if not isinstance(name, str) or not name or not Path(name).is_file():
+        return
+    from plumecosim.mission.land import read_fmu_land
+
+    cells, (x_min, y_min, dx) = read_fmu_land(name)
+    ny, nx = cells.shape
+    extent = (x_min, x_min + nx * dx, y_min, y_min + ny * dx)
+    ax.imshow(
+        np.ma.masked_where(~cells, np.ones(cells.shape)), origin="lower", extent=extent, interpolation="nearest",
+        cmap=ListedColormap(["tan"]), vmin=0, vmax=1, zorder=2.5, gid="land",
+    )  # fmt: skip
+
+
 def _vessel_outline(x: float, y: float, psi: float) -> np.ndarray:
     """The vessel's outline (a pointed box of its length and beam) at a pose, m."""
     half, side = LENGTH / 2, BEAM / 2
@@ -213,8 +230,8 @@ def plot_trajectory(
     """The map at ``times`` (s after the start): field, true c0 curve, the vessel's path coloured by
     time and its outline, the observer point x̂, the estimated gradient every :data:`ARROW_EVERY` s,
     the current at that time (an arrow and its speed), the dye source (``plume.source_x``,
-    ``plume.source_y`` among ``parameters``) and the edge of the modelled water (the plume's
-    domain, dashed; in the legend when the vessel left it)."""
+    ``plume.source_y`` among ``parameters``), the land of ``plume.land_file`` (sand) and the edge of
+    the modelled water (the plume's domain, dashed; in the legend when the vessel left it)."""
     parameters = parameters or {}
     t, x, y, psi = (np.asarray(signals[k]) for k in ("time", "usv.x", "usv.y", "usv.psi"))
     xhat_x, xhat_y = np.asarray(signals["controller.xhat_x"]), np.asarray(signals["controller.xhat_y"])
@@ -233,6 +250,7 @@ def plot_trajectory(
     fig.subplots_adjust(left=0.06, right=0.8, bottom=0.11, top=0.93, wspace=0.08, hspace=0.12)
     for ax, frame in zip(axes.flat, frames, strict=False):
         image = _draw_field(ax, field, frame, c0, vmax)
+        _draw_land(ax, parameters)
         x_min, x_max, y_min, y_max = _domain_box(field)
         ax.plot([x_min, x_max, x_max, x_min, x_min], [y_min, y_min, y_max, y_max, y_min], color="k",
                 ls="--", lw=1.2, zorder=3, gid="domain")  # fmt: skip

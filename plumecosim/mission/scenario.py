@@ -5,7 +5,9 @@ the mission's bookkeeping: ``title``, ``transient`` (s, metrics are taken after 
 ``snapshot_interval`` (s between saved plume fields), ``field_precision`` (``"compact"``, the
 default, or ``"exact"``: :class:`~plumecosim.mission.plume_field.FieldNetcdf`), ``animate``
 (bool), ``currents`` (a CF netCDF of the current, relative to the scenario file, and
-``currents_origin`` for a (time, lat, lon) one: :mod:`plumecosim.mission.currents`). The map's four panels
+``currents_origin`` for a (time, lat, lon) one: :mod:`plumecosim.mission.currents`), ``land`` (a
+shoreline: polygons or a GeoJSON, CSV or netCDF mask; a grounded vessel ends the run with status
+``grounded``: :mod:`plumecosim.mission.land`). The map's four panels
 are at the start, a third, two thirds and the end of the run.
 The tracked level ``c0`` and the patrol speed ``v_d`` are read from the controller's parameters,
 the propeller limit from the vessel's: every number has one home.
@@ -24,6 +26,7 @@ from pathlib import Path
 
 from plumecosim.errors import EXIT_RUN_FAILED, CommandError, Interrupted, interruption
 from plumecosim.mission.currents import CURRENTS_ORIGIN_SETTING, CURRENTS_SETTING, current_file_overrides
+from plumecosim.mission.land import LAND_SETTING, land_overrides, report_grounding
 from plumecosim.mission.disk import FieldGuard, Room, is_no_space, no_space, remove_cut_figures
 from plumecosim.mission.domain import (
     DOMAIN_SETTING,
@@ -232,6 +235,7 @@ SCENARIO_SCHEMA = {
     "domain": DOMAIN_SETTING,  # "auto": the plume's box sized to the mission (mission/domain.py)
     "currents": CURRENTS_SETTING,  # a CF netCDF of the current (mission/currents.py)
     "currents_origin": CURRENTS_ORIGIN_SETTING,  # [lat, lon] of a (time, lat, lon) current file
+    "land": LAND_SETTING,  # a shoreline: polygons or a mask file (mission/land.py)
 }
 
 
@@ -296,6 +300,8 @@ def prepare_scenario(
     currents = current_file_overrides(prepared, scenario)  # [scenario] currents: plume.current_file
     prepared = apply_overrides(prepared, currents) if currents else prepared
     prepared = sized_domain(prepared)  # [scenario] domain = "auto": the plume's box holds the mission
+    land = land_overrides(prepared, scenario)  # [scenario] land: plume.land_file, on the final grid
+    prepared = apply_overrides(prepared, land) if land else prepared
     transient, duration = float(settings.get("transient", 0.0)), prepared.stop - prepared.start
     if transient > 0.5 * duration:
         prepared.notes.append(
@@ -502,7 +508,7 @@ def _report(run: RunContext, result: RunResult) -> dict:
             bool(settings.get("animate", False)),
             tuple(settings["figure_times"]) if "figure_times" in settings else None,
             run.title,
-            result.parameters,
+            {**result.parameters, **_land_parameter(system)},  # the map draws the land
         )
         if workers["figures"] is not None:  # drawn there while this process does the metrics
             for frame in range(len(field.time) if field is not None else 0):  # traced once for all
@@ -526,6 +532,7 @@ def _report(run: RunContext, result: RunResult) -> dict:
         metrics["loop_real_time_factor"] = float(metrics["simulated_time_s"] / metrics["loop_wall_time_s"])
     warnings = _hardware_health(metrics, signals, float(settings.get("transient", 0.0)))
     report_domain_exit(metrics, signals, system)  # status left_domain when it left the plume's box
+    report_grounding(metrics, signals)  # status grounded, grounding_time_s when it touched land
     full: list[str] = []  # the outputs a full disk stopped, one clause each
     keep_raw_field = converting = field is not None and workers["field"] is not None
     try:
@@ -563,6 +570,14 @@ def _report(run: RunContext, result: RunResult) -> dict:
     for warning in warnings:
         print(f"plumecosim: warning: {warning}", file=sys.stderr)
     return metrics
+
+
+def _land_parameter(system: System) -> dict:
+    """``{"plume.land_file": path}`` of a run with land (the figures draw it), else empty."""
+    if "land_file" not in system.variables.get("plume", {}):
+        return {}
+    name = system.parameter("plume", "land_file")
+    return {"plume.land_file": str(name)} if name else {}
 
 
 def _metrics_of(result: RunResult, system: System, signals: dict, field) -> dict:
