@@ -1002,6 +1002,11 @@ static double adi_step_land(Plume *p, double a, const int modes[4], double *X, d
     }
     for (int i = 0; i < nx; i++)
         land_line_solve(p, a, p->open_y + i, nx, ny, modes[2], modes[3], Z + AT(p, i, 0), s);
+    double lowest = INFINITY; /* before the source's share, as adi_step's (that share is >= 0) */
+    for (int j = 0; j < ny; j++) {
+        const double *z = Z + AT(p, 0, j);
+        for (int i = 0; i < nx; i++) lowest = z[i] < lowest ? z[i] : lowest;
+    }
     if (d) {
         for (int q = 0; q < 2; q++) {
             memset(line, 0, sizeof(double) * (size_t)ny);
@@ -1013,11 +1018,6 @@ static double adi_step_land(Plume *p, double a, const int modes[4], double *X, d
     }
     flow += edge_outflow(p, Z, 1, modes[2], modes[3]);
     *out += a * flow * p->dx * p->dx;
-    double lowest = INFINITY;
-    for (int j = 0; j < ny; j++) {
-        const double *z = Z + AT(p, 0, j);
-        for (int i = 0; i < nx; i++) lowest = z[i] < lowest ? z[i] : lowest;
-    }
     return lowest;
 }
 

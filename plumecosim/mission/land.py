@@ -49,7 +49,7 @@ FMU_MAGIC = b"PLUMELM1"
 #: ``[scenario] land``: a polygon, polygons or a file of them or of a mask
 LAND_SETTING = Field(
     object,
-    "land: a polygon [[x, y], ...], a list of them, or a GeoJSON, CSV or netCDF file (relative to the scenario)",
+    "land: a polygon [[x, y], ...], a list of them, or a GeoJSON, CSV or netCDF file",
     None,
 )
 #: the plume's flag of the sampled points on land
@@ -101,16 +101,15 @@ def check_ring(where: str, ring) -> np.ndarray:
         raise LandFileError(f"{where}: {_short(ring)}; expected a polygon: a list of [x, y] vertices in m")
     if len(points) < 4 or not np.array_equal(points[0], points[-1]):
         raise LandFileError(
-            f"{where}: the polygon is open ({len(points)} vertices, the last {points[-1].tolist()} is not the "
-            f"first {points[0].tolist()}); expected a closed ring: at least 3 distinct vertices and the first "
-            "repeated last"
+            f"{where}: the polygon is open ({len(points)} vertices, the last {points[-1].tolist()} is not "
+            f"the first {points[0].tolist()}); expected a closed ring: at least 3 distinct vertices and "
+            "the first repeated last"
         )
     n = len(points) - 1
     if len({tuple(v) for v in points[:-1]}) < 3:
-        raise LandFileError(f"{where}: the polygon has fewer than 3 distinct vertices; expected a closed ring")
-    x, y = points[:-1, 0], points[:-1, 1]
-    if 0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))) == 0:
-        raise LandFileError(f"{where}: the polygon has no area; expected a closed ring enclosing land")
+        raise LandFileError(
+            f"{where}: the polygon has fewer than 3 distinct vertices; expected a closed ring"
+        )
     for a in range(n):
         for b in range(a + 1, n):
             if b == a + 1 or (a == 0 and b == n - 1):  # neighbours share a vertex
@@ -121,6 +120,9 @@ def check_ring(where: str, ring) -> np.ndarray:
                     f"{points[a + 1].tolist()}) crosses edge {b + 1} ({points[b].tolist()} to "
                     f"{points[b + 1].tolist()}); expected a simple polygon"
                 )
+    x, y = points[:-1, 0], points[:-1, 1]
+    if 0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))) == 0:
+        raise LandFileError(f"{where}: the polygon has no area; expected a closed ring enclosing land")
     return points
 
 
@@ -180,10 +182,14 @@ class LandMask:
         (int32), ``x_min``, ``y_min``, ``dx`` (float64, little-endian), then a byte a cell, 1 land,
         row after row from the south-west."""
         cells = self.cells(x_min, y_min, dx, nx, ny).astype("u1")
-        header = FMU_MAGIC + np.array([nx, ny], "<i4").tobytes() + np.array([x_min, y_min, dx], "<f8").tobytes()
+        header = (
+            FMU_MAGIC + np.array([nx, ny], "<i4").tobytes() + np.array([x_min, y_min, dx], "<f8").tobytes()
+        )
         return header + np.ascontiguousarray(cells).tobytes()
 
-    def fmu_file(self, x_min: float, y_min: float, dx: float, nx: int, ny: int, folder: Path | None = None) -> Path:
+    def fmu_file(
+        self, x_min: float, y_min: float, dx: float, nx: int, ny: int, folder: Path | None = None
+    ) -> Path:
         """:meth:`fmu_bytes` written once into ``folder`` (default :data:`plumecosim.paths.CURRENTS_DIR`,
         the cache of the plume's input files) under its digest, by write-and-rename."""
         data = self.fmu_bytes(x_min, y_min, dx, nx, ny)
@@ -217,7 +223,9 @@ def _read_geojson(path: Path) -> LandMask:
     try:
         data = json.loads(path.read_text())
     except (OSError, ValueError) as error:
-        raise LandFileError(f"{path}: cannot be read as GeoJSON ({error}); expected a Polygon or MultiPolygon") from None
+        raise LandFileError(
+            f"{path}: cannot be read as GeoJSON ({error}); expected a Polygon or MultiPolygon"
+        ) from None
     geometries = []
 
     def collect(item) -> None:
@@ -241,7 +249,10 @@ def _read_geojson(path: Path) -> LandMask:
         parts = [geometry["coordinates"]] if geometry["type"] == "Polygon" else geometry["coordinates"]
         for q, rings in enumerate(parts):
             polygons.append(
-                tuple(check_ring(f"{path}: polygon {g + 1}.{q + 1} ring {r + 1}", ring) for r, ring in enumerate(rings))
+                tuple(
+                    check_ring(f"{path}: polygon {g + 1}.{q + 1} ring {r + 1}", ring)
+                    for r, ring in enumerate(rings)
+                )
             )
     if not polygons:
         raise LandFileError(f"{path}: no polygon; expected a GeoJSON Polygon or MultiPolygon")
@@ -270,7 +281,9 @@ def _read_netcdf(path: Path) -> LandMask:
     try:
         nc = netCDF4.Dataset(path)
     except OSError as error:
-        raise LandFileError(f"{path}: cannot be opened as netCDF ({error}); expected a land mask on (y, x)") from None
+        raise LandFileError(
+            f"{path}: cannot be opened as netCDF ({error}); expected a land mask on (y, x)"
+        ) from None
     with nc:
         found = [v for v in nc.variables.values() if getattr(v, "standard_name", "") == "land_binary_mask"]
         found += [nc.variables[n] for n in _MASK_NAMES if n in nc.variables]
@@ -289,16 +302,22 @@ def _read_netcdf(path: Path) -> LandMask:
             if name not in nc.variables:
                 raise LandFileError(f"{path}: {name}: no coordinate variable; expected {name} in m")
             units = getattr(nc.variables[name], "units", "m")
-            scale = {"m": 1.0, "km": 1000.0, "meter": 1.0, "meters": 1.0, "metre": 1.0, "metres": 1.0}.get(units)
+            scale = {"m": 1.0, "km": 1000.0, "meter": 1.0, "meters": 1.0, "metre": 1.0, "metres": 1.0}.get(
+                units
+            )
             if scale is None:
                 raise LandFileError(f"{path}: {name}: units {units!r}; expected m or km")
             axis = np.asarray(nc.variables[name][:], float) * scale
             if len(axis) < 2 or not np.all(np.isfinite(axis)) or not np.all(np.diff(axis) > 0):
-                raise LandFileError(f"{path}: {name}: not finite and strictly increasing; expected an axis in m")
+                raise LandFileError(
+                    f"{path}: {name}: not finite and strictly increasing; expected an axis in m"
+                )
             axes[name] = axis
         values = np.ma.filled(np.ma.asarray(variable[:]).astype(float), np.nan)
         if not np.all(np.isfinite(values)):
-            raise LandFileError(f"{path}: {variable.name}: a missing or non-finite value; expected 0 (water) or 1 (land)")
+            raise LandFileError(
+                f"{path}: {variable.name}: a missing or non-finite value; expected 0 (water) or 1 (land)"
+            )
     return LandMask(x=axes["x"], y=axes["y"], mask=values != 0, source=str(path))
 
 
@@ -313,7 +332,9 @@ def read_land(value, scenario: str | Path) -> LandMask:
     if isinstance(value, str):
         path = Path(value) if Path(value).is_absolute() else Path(scenario).parent / value
         if not path.is_file():
-            raise LandFileError(f"{scenario}: scenario.land: {path} is no file; expected a GeoJSON, CSV or netCDF file")
+            raise LandFileError(
+                f"{scenario}: scenario.land: {path} is no file; expected a GeoJSON, CSV or netCDF file"
+            )
         suffix = path.suffix.lower()
         if suffix in (".geojson", ".json"):
             return _read_geojson(path)
@@ -322,7 +343,7 @@ def read_land(value, scenario: str | Path) -> LandMask:
         if suffix in (".nc", ".nc4", ".cdf"):
             return _read_netcdf(path)
         raise LandFileError(
-            f"{scenario}: scenario.land: {path.name}: unknown kind of file; expected .geojson, .json, .csv or .nc"
+            f"{scenario}: scenario.land: {path.name}: unknown kind of file; expected .geojson, .csv or .nc"
         )
     return _polygons_of_list(f"{scenario}: scenario.land", value)
 
@@ -341,8 +362,8 @@ def land_overrides(system, scenario: str | Path) -> list[Override]:
         return []
     if "land_file" not in system.variables.get("plume", {}):
         raise LandFileError(
-            f"{scenario}: scenario.land: the plume component has no parameter land_file; expected the Plume FMU "
-            "of this version (plumecosim build)"
+            f"{scenario}: scenario.land: the plume component has no parameter land_file; expected the "
+            "Plume FMU of this version (plumecosim build)"
         )
     land = read_land(value, scenario)
 
@@ -404,7 +425,7 @@ def _sensor_points(system, x0: float, y0: float) -> list[tuple[float, float]]:
 
 
 def read_fmu_land(path: str | Path) -> tuple[np.ndarray, tuple[float, float, float]]:
-    """The land cells ``(ny, nx)`` booleans and ``(x_min, y_min, dx)`` of a file :meth:`LandMask.fmu_file` wrote."""
+    """The land cells ``(ny, nx)`` and ``(x_min, y_min, dx)`` of a file :meth:`LandMask.fmu_file` wrote."""
     data = Path(path).read_bytes()
     if data[:8] != FMU_MAGIC:
         raise LandFileError(f"{path}: not a land file; expected the header {FMU_MAGIC.decode()}")
@@ -437,17 +458,46 @@ def grounding_reason(time: float, position: tuple[float, float]) -> str:
     )
 
 
-def report_grounding(metrics: dict, signals: dict) -> None:
-    """``grounding_time_s`` in ``metrics`` when :data:`ON_LAND` is recorded, and the status
+def _points_on_land(signals: dict, land_file: str) -> np.ndarray:
+    """Per record, how many of the vessel and its four sensors (as recorded) lie in a land cell of
+    ``land_file``: the points the Plume FMU samples, so its ``on_land`` at the step it stopped."""
+    cells, (x_min, y_min, dx) = read_fmu_land(land_file)
+    ny, nx = cells.shape
+    names = [("usv.x", "usv.y"), *((f"usv.sensor_x[{n}]", f"usv.sensor_y[{n}]") for n in range(1, 5))]
+    count = np.zeros(len(np.asarray(signals["time"])), int)
+    for xn, yn in names:
+        if xn not in signals or yn not in signals:
+            continue
+        i = np.floor((np.asarray(signals[xn], float) - x_min) / dx)
+        j = np.floor((np.asarray(signals[yn], float) - y_min) / dx)
+        inside = (i >= 0) & (i < nx) & (j >= 0) & (j < ny)
+        hit = np.zeros(len(count), bool)
+        hit[inside] = cells[j[inside].astype(int), i[inside].astype(int)]
+        count += hit
+    return count
+
+
+def report_grounding(metrics: dict, signals: dict, system, note: str | None = None) -> None:
+    """``grounding_time_s`` in ``metrics`` for a run with land (the first record with
+    :data:`ON_LAND` > 0 or with the recorded vessel or a sensor in a land cell), and the status
     ``grounded`` with :func:`grounding_reason` for a run that touched land and would otherwise end
-    ``ok`` or ``terminated`` (the Plume FMU's ``land_stop`` ends it there)."""
-    if ON_LAND not in signals:
+    ``ok`` or ``terminated`` (the Plume FMU's ``land_stop`` ends it at the step that starts on land:
+    its last record: the plume's ``note`` of the run names it)."""
+    plume = system.variables.get("plume", {})
+    land_file = str(system.parameter("plume", "land_file")) if "land_file" in plume else ""
+    if not land_file:
         return
     t = np.asarray(signals["time"], float)
-    metrics.update(grounding(t, signals[ON_LAND]))
+    hits = _points_on_land(signals, land_file)
+    if ON_LAND in signals:
+        hits = hits + (np.asarray(signals[ON_LAND]) > 0)
+    stopped = metrics.get("status") == "terminated" and "plume" in (note or "")
+    if stopped and not hits.any():  # land_stop: the step after the last record started on land
+        hits[-1] = 1
+    metrics.update(grounding(t, hits))
     if metrics["grounding_time_s"] is None or metrics.get("status") not in ("ok", "terminated"):
         return
-    k = int(np.argmax(np.asarray(signals[ON_LAND]) > 0))
+    k = int(np.argmax(hits > 0))
     position = (float(np.asarray(signals["usv.x"])[k]), float(np.asarray(signals["usv.y"])[k]))
     metrics["status"] = GROUNDED
     metrics["error"] = grounding_reason(float(t[k]), position)

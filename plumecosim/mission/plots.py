@@ -171,8 +171,8 @@ def _draw_land(ax, parameters: Mapping) -> None:
     ny, nx = cells.shape
     extent = (x_min, x_min + nx * dx, y_min, y_min + ny * dx)
     ax.imshow(
-        np.ma.masked_where(~cells, np.ones(cells.shape)), origin="lower", extent=extent, interpolation="nearest",
-        cmap=ListedColormap(["tan"]), vmin=0, vmax=1, zorder=2.5, gid="land",
+        np.ma.masked_where(~cells, np.ones(cells.shape)), origin="lower", extent=extent,
+        interpolation="nearest", cmap=ListedColormap(["tan"]), vmin=0, vmax=1, zorder=2.5, gid="land",
     )  # fmt: skip
 
 

@@ -26,7 +26,6 @@ from pathlib import Path
 
 from plumecosim.errors import EXIT_RUN_FAILED, CommandError, Interrupted, interruption
 from plumecosim.mission.currents import CURRENTS_ORIGIN_SETTING, CURRENTS_SETTING, current_file_overrides
-from plumecosim.mission.land import LAND_SETTING, land_overrides, report_grounding
 from plumecosim.mission.disk import FieldGuard, Room, is_no_space, no_space, remove_cut_figures
 from plumecosim.mission.domain import (
     DOMAIN_SETTING,
@@ -34,6 +33,7 @@ from plumecosim.mission.domain import (
     report_domain_exit,
     sized_domain,
 )
+from plumecosim.mission.land import LAND_SETTING, land_overrides, report_grounding
 from plumecosim.mission.metrics import (
     LEVEL_DISTANCE,
     LEVEL_FOUND,
@@ -532,7 +532,7 @@ def _report(run: RunContext, result: RunResult) -> dict:
         metrics["loop_real_time_factor"] = float(metrics["simulated_time_s"] / metrics["loop_wall_time_s"])
     warnings = _hardware_health(metrics, signals, float(settings.get("transient", 0.0)))
     report_domain_exit(metrics, signals, system)  # status left_domain when it left the plume's box
-    report_grounding(metrics, signals)  # status grounded, grounding_time_s when it touched land
+    report_grounding(metrics, signals, system, result.note)  # status grounded when it touched land
     full: list[str] = []  # the outputs a full disk stopped, one clause each
     keep_raw_field = converting = field is not None and workers["field"] is not None
     try:

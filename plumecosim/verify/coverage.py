@@ -28,6 +28,7 @@ FEATURES: dict[str, str] = {
     "vessel_stirring": "the vessel's prop-wash mixing the plume (plume.vessel_mixing)",
     "turning_current": "a current whose direction turns (plume.current_turn_rate)",
     "current_file": "a current varying in space and time from a file (scenario.currents, plume.current_file)",
+    "land_mask": "a shoreline: land closing the plume, grounding the vessel (scenario.land, plume.land_file)",
     "growing_plume": "the plume growing during the run (continuous source switched on before it)",
     "moving_source": "a drifting or switched source (source_drift_*, source_on/off_time)",
     "puff": "an initial puff (plume.puff_mass)",
@@ -121,6 +122,9 @@ def scenario_features(system) -> dict[str, Any]:
         named = (getattr(system, "scenario", None) or {}).get("currents")
         if par("plume", "current_file", "") or named:
             features["current_file"] = {"file": named or par("plume", "current_file")}
+        land = (getattr(system, "scenario", None) or {}).get("land")
+        if par("plume", "land_file", "") or land is not None:
+            features["land_mask"] = {"file": par("plume", "land_file", "") or str(land)}
         if float(par("plume", "release_rate", 0.0)) > 0:
             features["growing_plume"] = {"spinup_time_s": par("plume", "spinup_time")}
         on, off = (
