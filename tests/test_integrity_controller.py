@@ -217,9 +217,9 @@ def test_integrity_acquires_the_curve_from_50_m_heading_away(
 ) -> None:
     """From 50 m outside Case 1's curve, south, east, north or west of the raft, heading away at
     1 m/s: the search about the release point (``release_x``, ``release_y``) locks on (within 0.5 m)
-    within 90 s (measured 50.5-52.9 s), and from then on the distance has mean <= 0.3 m and max
-    <= 1.0 m (measured 0.14-0.18 / 0.55-0.59 m), a propeller at its limit <= 10 % of the time, and
-    the whole spec holds (never track while more than 1 m off)."""
+    within 90 s (measured 53.9-58.3 s), and from then on the distance has mean <= 0.3 m and max
+    <= 1.0 m (measured 0.14-0.20 / 0.53-0.58 m), a propeller at its limit <= 10 % of the time
+    (measured 2.5-4.6 %), and the whole spec holds (never track while more than 1 m off)."""
     metrics, s = _run(scenario_run, tmp_path, "paper_case1", *_start(bearing, bearing))
     lock = _lock(s)
     assert lock <= 90.0
@@ -236,10 +236,9 @@ def test_integrity_acquires_from_any_start_50_m_out_in_any_current(
 ) -> None:
     """Starts 50 m outside the curve on a random bearing, heading and speed (0-1.5 m/s), in a current
     of 0-0.3 m/s in any direction (three times Case 1's at most; a seeded draw each): lock within
-    90 s and honest_track holds. Measured over draws 0-9 of this generator: lock 37.5-52.1 s, the
-    whole spec held in all ten; over ten draws of another generator lock 40.5-56.3 s, and three of
-    them, in the strongest currents, left the 1 m band after lock (max 1.14-1.50 m), which is why
-    only the lock and the honest mode are asserted here."""
+    90 s and honest_track holds. Measured over draws 0-9 of this generator: lock 45.3-54.9 s,
+    honest_track held in all ten, and one of them (draw 2) left the 1 m band after lock (max
+    1.28 m), which is why only the lock and the honest mode are asserted here."""
     rng = np.random.default_rng([2027, draw])
     bearing, heading = rng.uniform(0.0, 360.0, 2)
     speed, current_speed, direction = rng.uniform(0.0, 1.5), rng.uniform(0.0, 0.3), rng.uniform(0, 2 * np.pi)
@@ -258,9 +257,9 @@ def test_integrity_keeps_the_propellers_off_their_limit(
 ) -> None:
     """A weak gradient (c0 = 25 ppb) or 3 ppb of noise the filter is not told make the commands
     chatter; the headroom (``saturation_target``, ``headroom_rate``) slows the patrol until a
-    propeller is at its limit <= 10 % of the time (measured 2.2 % and 4.0 %; the robust variant
-    22-29 %, the integrity variant without the headroom 22 % and 29 %), and honest_track holds. At
-    c0 = 25 ppb the distance after lock has mean <= 0.3 m and max <= 1.0 m (measured 0.19 / 0.69 m)."""
+    propeller is at its limit <= 10 % of the time (measured 2.7 % and 2.6 %; the integrity variant
+    without the headroom 22 % and 29 %), and honest_track holds. At c0 = 25 ppb the distance after
+    lock has mean <= 0.3 m and max <= 1.0 m (measured 0.20 / 0.76 m)."""
     metrics, s = _run(scenario_run, tmp_path, "paper_case1", *overrides)
     assert metrics["thruster_saturation_fraction"] <= 0.10
     assert metrics["spec"]["requirements"]["honest_track"]["holds"], metrics["spec"]

@@ -1014,16 +1014,17 @@ def _tick(integrity: bool) -> ca.Function:
         out_mode = ca.if_else(valid, reported, MODE_INVALID)
         # the headroom grows by headroom_rate per second with a command at n_max and shrinks by
         # headroom_rate target / (1 - target) per second without: it settles where that share of
-        # the ticks is saturation_target (or at 0, or at its largest, 0.9 - thrust_margin); it is
-        # held while the vessel is not following the curve within a lookahead of it
-        # (counted only while following the curve within a lookahead of it: an approach's turns
-        # saturate whatever the patrol's speed)
-        at_limit = ca.logic_and(near, ca.fmax(command[0], command[1]) >= par["n_max"] * (1 - 1e-6))
+        # the ticks is saturation_target (or at 0, or at its largest, 0.6 - thrust_margin: a larger
+        # one kept 3 ppb of untold noise's patrol at speed_min for a minute). It counts only while
+        # following the curve within a lookahead of it (an approach's turns saturate whatever the
+        # patrol's speed); elsewhere it is held
+        patrol = near
+        at_limit = ca.logic_and(patrol, ca.fmax(command[0], command[1]) >= par["n_max"] * (1 - 1e-6))
         target = par["saturation_target"]
-        shrink = ca.if_else(near, -target / (1 - target), 0)
+        shrink = ca.if_else(patrol, -target / (1 - target), 0)
         step = period * par["headroom_rate"] * ca.if_else(at_limit, 1, shrink)
         headroom = ca.if_else(first, 0, istate[INTEGRITY["headroom"]]) + step
-        headroom = ca.fmin(ca.fmax(headroom, 0), ca.fmax(0.9 - par["thrust_margin"], 0))
+        headroom = ca.fmin(ca.fmax(headroom, 0), ca.fmax(0.6 - par["thrust_margin"], 0))
         values = {**check["next"], "honest_time": honest_time, "headroom": headroom}
         istate_next = ca.vertcat(*[values[name] for name, _ in _INTEGRITY_LAYOUT])
         istate_next = ca.if_else(valid, istate_next, istate)
