@@ -196,6 +196,10 @@ def test_config_errors_name_the_key() -> None:
         VerifyConfig.from_dict({"sensor_offset_x": [1, 2]})
     with pytest.raises(ValueError, match=r"verify.vessel: unknown USV parameter\(s\) \['mass'\]"):
         VerifyConfig.from_dict({"vessel": {"mass": 90.0}})
+    # the integrity variant is refused, naming what verify's models leave out and where its
+    # certificate comes from (no check's model holds its bank of filters and modes)
+    with pytest.raises(ValueError, match=r"law_variant = 3 \(the integrity variant\).*plumecosim certify"):
+        VerifyConfig.from_dict({"controller": {"law_variant": 3}})
 
 
 @pytest.mark.medium

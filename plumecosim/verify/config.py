@@ -20,6 +20,13 @@ from plumecosim.schema import ConfigError, Field, Override, as_overrides, check_
 from plumecosim.toolchain.limits import parse_limit
 
 VARIANT_NAMES = {0: "derived", 1: "printed", 2: "robust"}
+
+
+def law_integrity_variant() -> int:
+    """The integrity variant's ``law_variant`` (``PARAMETER_LIMITS``' entry named "integrity")."""
+    return next(code for code, name in law.PARAMETER_LIMITS["law_variant"] if name == "integrity")
+
+
 #: Gauss-Legendre nodes of a scenario's continuous source (relative error against 400 nodes within
 #: 2 m of Case 1's curve at mid-run: c 5e-14, its gradient 6e-13, its Hessian 1.3e-10)
 FIELD_NODES = 96
@@ -134,6 +141,13 @@ class VerifyConfig:
                 f"{did_you_mean(unknown_vessel[0], usv.PARAMETER_NAMES)}known: {list(usv.PARAMETER_NAMES)}"
             )
         _check_limits("vessel", config.vessel, usv.PARAMETER_LIMITS)
+        if config.judged_variant == law_integrity_variant():
+            raise ValueError(
+                f"verify.controller.law_variant = {config.judged_variant} (the integrity variant): verify's "
+                "checks model variants 0, 1 and 2, not its bank of filters, isolation, honest modes, search "
+                "about the release point or headroom; expected 0, 1 or 2 (its closed-loop certificate is by "
+                "co-simulation: plumecosim certify SPACE --set controller=integrity)"
+            )
         if config.judged_variant not in VARIANT_NAMES:
             raise ValueError(f"verify.controller.law_variant = {config.judged_variant}: expected 0, 1 or 2")
         if config.judged_variant not in config.variants:
