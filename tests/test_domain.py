@@ -183,3 +183,15 @@ def test_an_auto_domain_grows_the_box_to_the_one_the_estimate_proposes_and_leave
     assert estimate_domain(sized).note is None
     case1 = prepare_scenario(CASE1, "", ["scenario.domain=auto"])
     assert box_of(case1) == (-40.0, 40.0, -40.0, 40.0) and not any("domain" in n for n in case1.notes)
+
+
+@pytest.mark.medium
+def test_an_auto_box_in_a_current_too_weak_to_balance_diffusion_stays_within_the_grids_limits():
+    """A current of 0.2 mm/s (the wide space drew one: its world failed to start with a box of
+    114244 x 114244 cells, k/|v| = 7 km of outflow-edge margin): the margin is at most the
+    diffusion length of the plume's age, and the box the estimate proposes is a few hundred
+    metres across, far inside the Plume FMU's 4e7 cells (measured 169 m x 171 m)."""
+    weak = ["plume.current_u0=0.0001", "plume.current_v0=0.0001", "experiment.stop=725", "controller.c0=39.5"]
+    x_min, x_max, y_min, y_max = estimate_domain(prepare_scenario(CASE1, "", weak)).needed
+    assert (x_max - x_min) <= 300.0 and (y_max - y_min) <= 300.0
+    assert (x_max - x_min) * (y_max - y_min) / 0.25**2 < 4e7

@@ -321,10 +321,15 @@ def _margins(plume: OpenWaterPlume, t: float, reach: float, rises: float = 1.0) 
     cells, so no dye diffuses out there and the field within about that length of the edge rises
     above the open water's (the length over which the current and the diffusivity balance); the
     FMU's curve touches such an edge when the open water's is about that far from it, and stays
-    near the open water's at twice that distance (the box :func:`estimate_domain` proposes)."""
+    near the open water's at twice that distance (the box :func:`estimate_domain` proposes), that
+    length at most the diffusion length of the plume's age, sqrt(4 k age)."""
     u, v = (float(a) for a in np.atleast_1d(plume.carried(t - 1.0, t)))  # the mean current over 1 s
     speed = math.hypot(u, v)
-    pile = rises * plume.k / speed if speed > 0 else 0.0
+    # (at most the diffusion length of the plume's age: in a current too weak to balance the
+    # diffusivity, k/|v| grows without bound, 7 km at 0.2 mm/s, while the edge's copy reaches
+    # only as far as the dye has diffused)
+    age = max(t - (plume.t0 - plume.spinup), 0.0)
+    pile = min(rises * plume.k / speed, math.sqrt(4 * plume.k * age)) if speed > 0 else 0.0
     return {
         "west": reach + (pile if u < 0 else 0.0),
         "east": reach + (pile if u > 0 else 0.0),
