@@ -123,6 +123,7 @@ typedef struct {
     double *line_work;    /* land: one line of the masked solves' factors, max(nx, ny) */
     bool warned_land;     /* the first point sampled on land was logged */
     bool warned_source_land;
+    struct Turbulence *turb; /* turbulence: the kinematic-simulation perturbation (NULL: off) */
 } Plume;
 
 
@@ -351,8 +352,7 @@ static void field_faces(Plume *p, double t, double dt) {
 }
 
 /* The advection's ghosts with a current_file: each line's end by the sign of its own end face. */
-static void fill_ghosts_field(Plume *p, int boundary) {
-    const CurrentField *f = p->field;
+static void fill_ghosts_field(Plume *p, const CurrentField *f, int boundary) {
     int nx = p->nx, ny = p->ny;
     for (int j = 0; j < ny; j++) {
         const double *nu = f->nu_x + (size_t)j * (nx + 1);
@@ -541,6 +541,214 @@ static double advect_threaded(Plume *p, int axis, double nu, const CurrentField 
     for (int b = 0; b < blocks; b++) out += p->block_out[b];
     swap_fields(p);
     return boundary == BOUNDARY_OPEN ? out * p->dx * p->dx : 0;
+}
+
+/* ------------------------------------------------------------------------ turbulence ---- */
+
+/* Kinematic simulation (Fung, Hunt et al. 1992) in 2-D: a stream function of N Fourier modes
+ * psi(x, t) = sum_n A_n cos(k_n . (x - D t) + omega_n t + phi_n), D the drift of the eddies' frame, with
+ * the mode energies A_n^2 k_n^2 / 4 = E(k_n) dk_n of a Kolmogorov spectrum E ~ k^-5/3 between k_min and
+ * k_max (geometric spacing, dk_n = k_n ln(k_max / k_min) / N) summing to turbulence_rms^2, and omega_n =
+ * lambda sqrt(k_n^3 E(k_n)). The advection takes its velocity at the faces as differences of psi at the
+ * cell corners, u = (psi_NW... ) / dx (so every cell's discrete divergence cancels), at slice times
+ * n * update and linear in time between (a blend of divergence-free fields is one). The modes come from
+ * splitmix64 of the seed (the same draws in plumecosim.physics.turbulence). */
+typedef struct Turbulence {
+    int n;
+    double *kx, *ky, *amp, *rate; /* per mode: wavevector, amplitude A_n, rate of its phase (omega - k.D) */
+    double *phase;
+    double speed, strain;         /* bounds of |u|, |v| and of |du/dx|, |dv/dy|: sum A k, sum A |kx ky| */
+    double update;
+    double *cos_x, *sin_x;        /* per mode, at the corners' x (nx + 1): cos, sin(kx x) */
+    double *row_c, *row_s;        /* per mode at one corner row: A cos(ky y + theta), A sin(...) */
+    double *psi;                  /* the corners' stream function, (nx + 1)(ny + 1) */
+    double *slice_u[2], *slice_v[2]; /* the faces' u (x faces) and v (y faces) of slices k0, k0 + 1 */
+    long k0;                      /* the slice held in slice_*[0] (LONG_MIN: none) */
+    bool held;
+    CurrentField faces;           /* nu_x, nu_y, sign_x, sign_y, moves_*, side_out of the interval */
+    double divergence;            /* largest |discrete divergence| of the latest slice (1/s) */
+} Turbulence;
+
+static uint64_t splitmix64(uint64_t *state) {
+    uint64_t z = (*state += 0x9E3779B97F4A7C15ULL);
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
+    return z ^ (z >> 31);
+}
+
+/* A uniform draw in [0, 1): the top 53 bits. */
+static double uniform(uint64_t *state) { return (double)(splitmix64(state) >> 11) * 0x1.0p-53; }
+
+/* The modes of the parameters (periodic box: each wavevector rounded to the box's nearest harmonic, a
+ * direction drawn again while it rounds to zero or to a harmonic (or its opposite) already taken, so
+ * that psi is periodic and the modes are distinct). False with a message when it cannot. */
+static bool turbulence_modes(ModelInstance *m, Turbulence *tb) {
+    int n = tb->n;
+    double k_min = 2 * M_PI / m->r[R_turbulence_outer_scale], k_max = 2 * M_PI / m->r[R_turbulence_inner_scale];
+    double span = log(k_max / k_min), rms = m->r[R_turbulence_rms], lambda = m->r[R_turbulence_unsteadiness];
+    double lx = m->r[R_x_max] - m->r[R_x_min], ly = m->r[R_y_max] - m->r[R_y_min];
+    bool periodic = m->i[I_boundary] == BOUNDARY_PERIODIC;
+    uint64_t state = (uint64_t)m->i[I_turbulence_seed];
+    double total = 0;
+    for (int q = 0; q < n; q++) {
+        double k = k_min * exp(span * (q + 0.5) / n);
+        total += pow(k, -5.0 / 3.0) * k * span / n;
+    }
+    double scale = rms * rms / total; /* E(k) = scale k^-5/3 */
+    tb->speed = tb->strain = 0;
+    for (int q = 0; q < n; q++) {
+        double k = k_min * exp(span * (q + 0.5) / n), energy = scale * pow(k, -5.0 / 3.0) * k * span / n;
+        double kx = 0, ky = 0;
+        int tries = 0;
+        for (;;) {
+            double angle = 2 * M_PI * uniform(&state);
+            kx = k * cos(angle), ky = k * sin(angle);
+            if (!periodic) break;
+            kx = 2 * M_PI * round(kx * lx / (2 * M_PI)) / lx;
+            ky = 2 * M_PI * round(ky * ly / (2 * M_PI)) / ly;
+            bool taken = kx == 0 && ky == 0;
+            for (int r = 0; r < q && !taken; r++)
+                taken = (tb->kx[r] == kx && tb->ky[r] == ky) || (tb->kx[r] == -kx && tb->ky[r] == -ky);
+            if (!taken) break;
+            if (++tries == 1000) {
+                model_log(m, MODEL_ERROR, "parameter turbulence_modes = %d: the periodic box has too few distinct "
+                          "harmonics between turbulence_outer_scale and turbulence_inner_scale; expected fewer modes "
+                          "or a wider band", n);
+                return false;
+            }
+        }
+        double kq = hypot(kx, ky), amp = 2 * sqrt(energy) / kq;
+        tb->kx[q] = kx, tb->ky[q] = ky, tb->amp[q] = amp;
+        tb->phase[q] = 2 * M_PI * uniform(&state);
+        double omega = lambda * sqrt(kq * kq * kq * scale * pow(kq, -5.0 / 3.0));
+        tb->rate[q] = omega - kx * m->r[R_turbulence_drift_u] - ky * m->r[R_turbulence_drift_v];
+        tb->speed += amp * kq;
+        tb->strain += amp * fabs(kx * ky);
+    }
+    return true;
+}
+
+/* The perturbation's (u, v) at (x, y) and time t, from the modes (the current at the vessel). */
+static void turbulence_at(const Turbulence *tb, double x, double y, double t, double *u, double *v) {
+    double su = 0, sv = 0;
+    for (int q = 0; q < tb->n; q++) {
+        double s = tb->amp[q] * sin(tb->kx[q] * x + tb->ky[q] * y + tb->phase[q] + tb->rate[q] * t);
+        su -= tb->ky[q] * s; /* u = dpsi/dy, v = -dpsi/dx */
+        sv += tb->kx[q] * s;
+    }
+    *u = su, *v = sv;
+}
+
+/* The corner row j of psi at the slice time t into out (nx + 1): sum over the modes of
+ * A cos(kx x_i) cos(ky y_j + theta) - A sin(kx x_i) sin(ky y_j + theta), in mode order. */
+__attribute__((target_clones("avx2", "default")))
+static void psi_row(const Turbulence *tb, int nx, const double *c, const double *s, double *restrict out) {
+    for (int i = 0; i <= nx; i++) out[i] = 0;
+    for (int q = 0; q < tb->n; q++) {
+        const double *restrict cx = tb->cos_x + (size_t)q * (nx + 1), *restrict sx = tb->sin_x + (size_t)q * (nx + 1);
+        double a = c[q], b = s[q];
+        for (int i = 0; i <= nx; i++) out[i] += cx[i] * a - sx[i] * b;
+    }
+}
+
+/* Slice k (time k * update) of the faces' velocities into u (x faces) and v (y faces): psi at the corners,
+ * then u = (psi(i, j + 1) - psi(i, j)) / dx, v = -(psi(i + 1, j) - psi(i, j)) / dx. The rows are shared
+ * among the threads on large grids; each value is the same operations whatever thread computes it. */
+static void turbulence_slice(const ModelInstance *m, Plume *p, Turbulence *tb, long k, double *u, double *v) {
+    int nx = p->nx, ny = p->ny, n = tb->n;
+    double t = (double)k * tb->update, dx = p->dx, y_min = m->r[R_y_min];
+    bool threaded = p->threads > 1 && (double)nx * ny >= THREADED_CELLS;
+#pragma omp parallel for schedule(static) num_threads(p->threads) if (threaded)
+    for (int j = 0; j <= ny; j++) {
+#ifdef _OPENMP
+        int thread = omp_get_thread_num();
+#else
+        int thread = 0;
+#endif
+        double *c = tb->row_c + (size_t)thread * 2 * n, *s = c + n, y = y_min + j * dx;
+        for (int q = 0; q < n; q++) {
+            double theta = tb->ky[q] * y + tb->phase[q] + tb->rate[q] * t;
+            c[q] = tb->amp[q] * cos(theta), s[q] = tb->amp[q] * sin(theta);
+        }
+        psi_row(tb, nx, c, s, tb->psi + (size_t)j * (nx + 1));
+    }
+    const double *psi = tb->psi;
+    for (int j = 0; j < ny; j++)
+        for (int i = 0; i <= nx; i++)
+            u[(size_t)j * (nx + 1) + i] = (psi[(size_t)(j + 1) * (nx + 1) + i] - psi[(size_t)j * (nx + 1) + i]) / dx;
+    for (int j = 0; j <= ny; j++)
+        for (int i = 0; i < nx; i++)
+            v[(size_t)j * nx + i] = -(psi[(size_t)j * (nx + 1) + i + 1] - psi[(size_t)j * (nx + 1) + i]) / dx;
+    double worst = 0;
+    for (int j = 0; j < ny; j++)
+        for (int i = 0; i < nx; i++) {
+            double div = (u[(size_t)j * (nx + 1) + i + 1] - u[(size_t)j * (nx + 1) + i] + v[(size_t)(j + 1) * nx + i]
+                          - v[(size_t)j * nx + i]) / dx;
+            worst = fabs(div) > worst ? fabs(div) : worst;
+        }
+    tb->divergence = worst;
+}
+
+/* The sign of each of `lines` rows of n Courant numbers: 1 all >= 0, -1 all < 0, 0 mixed. */
+static void nu_signs(signed char *sign, const double *nu, int lines, int n) {
+    for (int l = 0; l < lines; l++) {
+        const double *r = nu + (size_t)l * n;
+        int forward = 0;
+        for (int q = 0; q < n; q++) forward += r[q] >= 0;
+        sign[l] = forward == n ? 1 : (forward == 0 ? -1 : 0);
+    }
+}
+
+/* The interval's Courant numbers (mean current + perturbation) of n faces: (mean + s0 + a (s1 - s0)) dt/dx;
+ * `mean` a current_file's Courant numbers already (then: mean + (s0 + a (s1 - s0)) dt / dx), or NULL and the
+ * uniform velocity w. */
+__attribute__((target_clones("avx2", "default")))
+static void blend_turbulence(double *restrict nu, const double *restrict mean, double w, const double *restrict s0,
+                             const double *restrict s1, size_t n, double a, double dt, double dx) {
+    if (mean)
+        for (size_t q = 0; q < n; q++) nu[q] = mean[q] + (s0[q] + a * (s1[q] - s0[q])) * dt / dx;
+    else
+        for (size_t q = 0; q < n; q++) nu[q] = (w + s0[q] + a * (s1[q] - s0[q])) * dt / dx;
+}
+
+/* The faces of the interval of length dt around t with the perturbation added to the current (the uniform
+ * one or current_file's). */
+static CurrentField *turbulence_faces(ModelInstance *m, Plume *p, double t, double dt) {
+    Turbulence *tb = p->turb;
+    CurrentField *f = &tb->faces;
+    int nx = p->nx, ny = p->ny;
+    size_t count_x = (size_t)(nx + 1) * ny, count_y = (size_t)nx * (ny + 1);
+    long k = (long)floor(t / tb->update);
+    if (!tb->held || k != tb->k0) {
+        if (tb->held && k == tb->k0 + 1) {
+            double *u = tb->slice_u[0], *v = tb->slice_v[0];
+            tb->slice_u[0] = tb->slice_u[1], tb->slice_v[0] = tb->slice_v[1];
+            tb->slice_u[1] = u, tb->slice_v[1] = v;
+        } else {
+            turbulence_slice(m, p, tb, k, tb->slice_u[0], tb->slice_v[0]);
+        }
+        turbulence_slice(m, p, tb, k + 1, tb->slice_u[1], tb->slice_v[1]);
+        tb->k0 = k, tb->held = true;
+        m->r[R_turbulence_divergence] = tb->divergence;
+    }
+    double a = t / tb->update - (double)k, u = 0, v = 0;
+    const double *mean_x = NULL, *mean_y = NULL;
+    if (p->field) {
+        field_faces(p, t, dt);
+        mean_x = p->field->nu_x, mean_y = p->field->nu_y;
+    } else {
+        current_at(m, t, &u, &v);
+    }
+    blend_turbulence(f->nu_x, mean_x, u, tb->slice_u[0], tb->slice_u[1], count_x, a, dt, p->dx);
+    blend_turbulence(f->nu_y, mean_y, v, tb->slice_v[0], tb->slice_v[1], count_y, a, dt, p->dx);
+    nu_signs(f->sign_x, f->nu_x, ny, nx + 1);
+    nu_signs(f->sign_y, f->nu_y, ny + 1, nx);
+    f->moves_x = f->moves_y = true;
+    double out[4] = {0, 0, 0, 0};
+    for (int j = 0; j < ny; j++) out[0] -= f->nu_x[(size_t)j * (nx + 1)], out[1] += f->nu_x[(size_t)j * (nx + 1) + nx];
+    for (int i = 0; i < nx; i++) out[2] -= f->nu_y[i], out[3] += f->nu_y[(size_t)ny * nx + i];
+    memcpy(f->side_out, out, sizeof out);
+    return f;
 }
 
 /* --------------------------------------------------------------------------- diffusion ---- */
@@ -1076,6 +1284,7 @@ static bool adi_diffuse(ModelInstance *m, Plume *p, Advance *s, int boundary, co
 static void advance_begin(ModelInstance *m, Plume *p, double t, double h, bool spinup, bool mixing, Advance *s) {
     double speed = hypot(m->r[R_current_u0], m->r[R_current_v0]), strain = 0, dx = p->dx;
     if (p->field) field_bounds(p->field, t, t + h, &speed, &strain);
+    if (p->turb) speed += p->turb->speed, strain += p->turb->strain; /* |a + b| <= |a| + |b|, per face */
     memset(s, 0, sizeof *s);
     s->t = t;
     s->h = h;
@@ -1112,7 +1321,10 @@ static bool advance_run(ModelInstance *m, Plume *p, Advance *s, double budget, T
         int a = s->a;
         double u = 0, v = 0, t_mid = s->t + (a + 0.5) * s->dt_a, out[4];
         CurrentField *f = p->field;
-        if (f) {
+        if (p->turb) {
+            f = turbulence_faces(m, p, t_mid, s->dt_a);
+            memcpy(out, f->side_out, sizeof out);
+        } else if (f) {
             field_faces(p, t_mid, s->dt_a);
             memcpy(out, f->side_out, sizeof out);
         } else {
@@ -1126,7 +1338,7 @@ static bool advance_run(ModelInstance *m, Plume *p, Advance *s, double budget, T
                 int axis = sweep == 0 ? first : 1 - first;
                 double nu = (axis == 0 ? u : v) * s->dt_a / p->dx;
                 if (f ? !(axis == 0 ? f->moves_x : f->moves_y) : nu == 0) continue;
-                if (f) fill_ghosts_field(p, boundary);
+                if (f) fill_ghosts_field(p, f, boundary);
                 else fill_ghosts(p, boundary, out);
                 tally->mass_out += s->adi ? advect_threaded(p, axis, nu, f, boundary) : advect(p, axis, nu, f, boundary);
             }
@@ -1494,6 +1706,59 @@ static bool on_land(const ModelInstance *m, const Plume *p, double x, double y) 
 
 /* fmpy unloads an FMU's library at freeInstance while OpenMP's worker threads live on in libgomp: keep
  * libgomp loaded (an unclosed handle) so that unloading the FMU cannot unmap it under them. */
+/* ------------------------------------------------------------------------ turbulence ---- */
+
+/* The perturbation's modes and arrays (turbulence true); false with a message. */
+static bool start_turbulence(ModelInstance *m, Plume *p) {
+    double inner = m->r[R_turbulence_inner_scale], outer = m->r[R_turbulence_outer_scale];
+    if (!(inner >= 4 * p->dx))
+        FAIL("parameter turbulence_inner_scale = %g m must be >= 4*dx = %g m (the grid must resolve the smallest "
+             "mode)", inner, 4 * p->dx);
+    if (!(outer > inner))
+        FAIL("parameter turbulence_outer_scale = %g m must exceed turbulence_inner_scale = %g m", outer, inner);
+    Turbulence *tb = allocate(m, 1, sizeof(Turbulence));
+    if (!tb) FAIL("out of memory for the turbulence");
+    p->turb = tb;
+    int n = m->i[I_turbulence_modes], nx = p->nx, ny = p->ny, threads = p->threads > 0 ? p->threads : 1;
+    size_t count_x = (size_t)(nx + 1) * ny, count_y = (size_t)nx * (ny + 1);
+    tb->n = n;
+    tb->update = m->r[R_turbulence_update];
+    tb->kx = allocate(m, (size_t)n * 5, sizeof(double));
+    tb->cos_x = allocate(m, (size_t)n * 2 * (nx + 1), sizeof(double));
+    tb->row_c = allocate(m, (size_t)n * 2 * threads, sizeof(double));
+    tb->psi = allocate(m, (size_t)(nx + 1) * (ny + 1), sizeof(double));
+    for (int q = 0; q < 2; q++) {
+        tb->slice_u[q] = allocate(m, count_x, sizeof(double));
+        tb->slice_v[q] = allocate(m, count_y, sizeof(double));
+    }
+    tb->faces.nu_x = allocate(m, count_x, sizeof(double));
+    tb->faces.nu_y = allocate(m, count_y, sizeof(double));
+    tb->faces.sign_x = allocate(m, ny + 1, 1);
+    tb->faces.sign_y = allocate(m, ny + 1, 1);
+    if (!tb->kx || !tb->cos_x || !tb->row_c || !tb->psi || !tb->slice_u[0] || !tb->slice_u[1] || !tb->slice_v[0]
+        || !tb->slice_v[1] || !tb->faces.nu_x || !tb->faces.nu_y || !tb->faces.sign_x || !tb->faces.sign_y)
+        FAIL("out of memory for the turbulence on a %d x %d grid", nx, ny);
+    tb->ky = tb->kx + n, tb->amp = tb->ky + n, tb->rate = tb->amp + n, tb->phase = tb->rate + n;
+    tb->sin_x = tb->cos_x + (size_t)n * (nx + 1);
+    if (!turbulence_modes(m, tb)) return false;
+    for (int q = 0; q < n; q++)
+        for (int i = 0; i <= nx; i++) {
+            double x = m->r[R_x_min] + i * p->dx;
+            tb->cos_x[(size_t)q * (nx + 1) + i] = cos(tb->kx[q] * x);
+            tb->sin_x[(size_t)q * (nx + 1) + i] = sin(tb->kx[q] * x);
+        }
+    return true;
+}
+
+static void free_turbulence(ModelInstance *m, Turbulence *tb) {
+    if (!tb) return;
+    void *arrays[] = {tb->kx, tb->cos_x, tb->row_c, tb->psi, tb->slice_u[0], tb->slice_u[1], tb->slice_v[0],
+                      tb->slice_v[1], tb->faces.nu_x, tb->faces.nu_y, tb->faces.sign_x, tb->faces.sign_y};
+    for (size_t q = 0; q < sizeof arrays / sizeof arrays[0]; q++)
+        if (arrays[q]) m->callbacks.freeMemory(arrays[q]);
+    m->callbacks.freeMemory(tb);
+}
+
 static void keep_openmp_loaded(void) { (void)dlopen("libgomp.so.1", RTLD_LAZY | RTLD_NOLOAD); }
 
 ModelStatus model_initialize(ModelInstance *m) {
@@ -1562,6 +1827,7 @@ ModelStatus model_initialize(ModelInstance *m) {
             return MODEL_ERROR;
         }
     }
+    if (m->b[B_turbulence] && !start_turbulence(m, p)) return MODEL_ERROR;
     p->spinning = m->r[R_spinup_time] > 0;
     if (p->spinning)
         advance_begin(m, p, m->start_time - m->r[R_spinup_time], m->r[R_spinup_time], true, false, &p->spinup);
@@ -1993,6 +2259,11 @@ void model_update_outputs(ModelInstance *m) {
     for (int n = 0; n < 4; n++) m->r[R_c + n] = sample(m, p, m->r[R_query_x + n], m->r[R_query_y + n]);
     update_outside(m, p);
     current_at_point(m, p->field, m->r[R_usv_x], m->r[R_usv_y], m->time, &m->r[R_current_u], &m->r[R_current_v]);
+    if (p->turb) {
+        double u, v;
+        turbulence_at(p->turb, m->r[R_usv_x], m->r[R_usv_y], m->time, &u, &v);
+        m->r[R_current_u] += u, m->r[R_current_v] += v;
+    }
     if (p->land) update_land(m, p);
     m->r[R_c_vessel] = sample(m, p, m->r[R_usv_x], m->r[R_usv_y]);
     sample_gradient(m, p, m->r[R_usv_x], m->r[R_usv_y], &m->r[R_grad_x_vessel], &m->r[R_grad_y_vessel]);
@@ -2021,6 +2292,7 @@ void model_free(ModelInstance *m) {
     m->callbacks.freeMemory(p->open_y);
     m->callbacks.freeMemory(p->line_work);
     free_field(m, p->field);
+    free_turbulence(m, p->turb);
     m->callbacks.freeMemory(p);
     m->data = NULL;
 }
