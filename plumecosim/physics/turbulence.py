@@ -66,7 +66,7 @@ class KinematicField:
         kx, ky, amp, phase, rate = [], [], [], [], []
         for k in ks:
             energy = scale * math.pow(k, -5.0 / 3.0) * k * span / modes
-            while True:
+            for _ in range(1000):
                 state, draw = splitmix64(state)
                 angle = 2 * math.pi * ((draw >> 11) * 2.0**-53)
                 x, y = k * math.cos(angle), k * math.sin(angle)
@@ -80,6 +80,11 @@ class KinematicField:
                 )
                 if not taken:
                     break
+            else:
+                raise ValueError(
+                    f"turbulence_modes = {modes}: the periodic box has too few distinct harmonics between "
+                    "turbulence_outer_scale and turbulence_inner_scale; expected fewer modes or a wider band"
+                )
             kq = math.hypot(x, y)
             state, draw = splitmix64(state)
             kx.append(x)

@@ -1,0 +1,363 @@
+"""The Plume FMU's turbulent patchiness (issue 28, item 2): the kinematic-simulation perturbation
+(``turbulence``; models/plume/readme.md, "Turbulent patchiness") through the real FMU with fmpy, its
+statistics against the theory it claims (Kolmogorov's k^-5/3 spectrum, the rms it is given,
+Richardson's scale-dependent diffusivity), its discrete divergence and mass, its determinism, and
+the patchy scenarios. The figures the readme quotes are written by scripts/turbulence_figures.py and
+checked here."""
+
+from __future__ import annotations
+
+import ctypes
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import (
+    FMU2Slave,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+    printLogMessage,
+)
+from fmpy.logging import addLoggerProxy
+
+from plumecosim.mission.plume_field import read_snapshots
+from plumecosim.physics.turbulence import KinematicField
+
+SMALL = {"x_min": -20.0, "x_max": 20.0, "y_min": -20.0, "y_max": 20.0, "dx": 0.5, "min_feature_size": 1.0}
+
+
+LIBC = ctypes.CDLL(None)
+LIBC.calloc.restype = ctypes.c_void_p
+LIBC.calloc.argtypes = [ctypes.c_size_t, ctypes.c_size_t]
+LIBC.free.argtypes = [ctypes.c_void_p]
+_FMPY_PRINT = fmi2CallbackLoggerTYPE(printLogMessage)
+
+
+class Plume:
+    """One Plume FMU instance through fmpy: parameters set, initialized from t = 0; its log in
+    ``messages``."""
+
+    def __init__(self, fmu: Path, parameters: dict, stop: float):
+        description = read_model_description(fmu)
+        self.variables = {v.name: v for v in description.modelVariables}
+        self.messages: list[str] = []
+        self.callbacks = fmi2CallbackFunctions()
+        self.callbacks.logger = fmi2CallbackLoggerTYPE(
+            lambda env, name, status, category, text: self.messages.append(text.decode())
+        )
+        self.callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(LIBC.calloc)
+        self.callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(LIBC.free)
+        addLoggerProxy(ctypes.byref(self.callbacks))
+        self.slave = FMU2Slave(
+            guid=description.guid,
+            unzipDirectory=extract(fmu),
+            modelIdentifier=description.coSimulation.modelIdentifier,
+            instanceName="plume",
+        )
+        self.slave.instantiate(callbacks=self.callbacks)
+        self.t = 0.0
+        try:
+            self.slave.setupExperiment(startTime=0.0, stopTime=stop)
+            self.slave.enterInitializationMode()
+            self.set(parameters)
+            self.slave.exitInitializationMode()
+        except Exception:
+            self.close(terminate=False)
+            raise
+
+    def set(self, values: dict) -> None:
+        for name, value in values.items():
+            v = self.variables[name]
+            ref = [v.valueReference]
+            if v.type == "Real":
+                self.slave.setReal(ref, [float(value)])
+            elif v.type == "Integer":
+                self.slave.setInteger(ref, [int(value)])
+            elif v.type == "Boolean":
+                self.slave.setBoolean(ref, [bool(value)])
+            else:
+                self.slave.setString(ref, [str(value)])
+
+    def real(self, name: str) -> float:
+        return self.slave.getReal([self.variables[name].valueReference])[0]
+
+    def run(self, stop: float, step: float) -> None:
+        for _ in range(round((stop - self.t) / step)):
+            self.slave.doStep(self.t, step)
+            self.t = round((self.t + step) / step) * step
+
+    def close(self, terminate: bool = True) -> None:
+        if terminate:
+            self.slave.terminate()
+        self.slave.freeInstance()
+        restore = fmi2CallbackFunctions()
+        restore.logger = _FMPY_PRINT
+        addLoggerProxy(ctypes.byref(restore))
+
+
+def run_plume(fmu: Path, parameters: dict, stop: float, step: float) -> dict:
+    """The outputs at the stop time (masses, divergence) of a run from 0 to ``stop``."""
+    plume = Plume(fmu, parameters, stop)
+    try:
+        mass0 = plume.real("total_mass")
+        plume.run(stop, step)
+        names = ("total_mass", "mass_out", "mass_released", "turbulence_divergence")
+        return {"mass0": mass0, **{name: plume.real(name) for name in names}}
+    finally:
+        plume.close()
+
+
+@pytest.fixture(scope="module")
+def plume_fmu(fmus: Path) -> Path:
+    return fmus / "Plume.fmu"
+
+
+# ------------------------------------------------------------------ the discrete field ----
+
+
+@pytest.mark.parametrize("scheme", [0, 1], ids=["explicit", "adi"])
+def test_a_periodic_box_with_turbulence_conserves_mass_and_its_faces_have_no_divergence(plume_fmu: Path, scheme):
+    # Face velocities are differences of one stream function at the cell corners, so each cell's
+    # divergence cancels up to round-off (|u| ~ 0.1 m/s over dx = 0.5 m: 1e-13 1/s is ~1e3 ulps of
+    # u/dx); the update is a difference of shared face fluxes, so the mass is the initial plus the
+    # released to round-off (1e-12 relative, as for the uniform current).
+    parameters = {
+        **SMALL, "boundary": 2, "scheme": scheme, "spinup_time": 0.0, "release_rate": 20.0, "source_x": 2.0,
+        "puff_mass": 500.0, "turbulence": True, "turbulence_rms": 0.05, "turbulence_outer_scale": 20.0,
+        "current_u0": 0.1, "current_v0": -0.05, "turbulence_update": 0.7,
+    }  # fmt: skip
+    run = run_plume(plume_fmu, parameters, 30.0, 0.5)
+    assert run["mass_out"] == 0.0
+    assert abs(run["total_mass"] - run["mass0"] - run["mass_released"]) <= 1e-12 * run["total_mass"]
+    assert run["mass_released"] == pytest.approx(600.0, rel=1e-12)
+    assert 0 < run["turbulence_divergence"] <= 1e-13
+
+
+@pytest.mark.parametrize("periodic", [True, False], ids=["periodic", "open"])
+def test_the_current_at_the_vessel_is_the_python_twins_field(plume_fmu: Path, periodic: bool):
+    # plumecosim.physics.turbulence draws the same modes from the same splitmix64 stream: the FMU's
+    # current at the vessel (the mean plus the perturbation) is its value to 1e-15 m/s (the sums of 64
+    # modes of 1e-2 m/s in another order of rounding).
+    parameters = {
+        **SMALL, "boundary": 2 if periodic else 0, "spinup_time": 0.0, "release_rate": 0.0, "turbulence": True,
+        "turbulence_seed": 77,
+        "turbulence_drift_u": 0.1, "turbulence_unsteadiness": 0.8, "current_u0": 0.1,
+        "turbulence_outer_scale": 20.0,
+    }  # fmt: skip
+    twin = KinematicField.from_parameters(
+        seed=77, drift=(0.1, 0.0), unsteadiness=0.8, outer_scale=20.0,
+        periodic_box=(40.0, 40.0) if periodic else None,
+    )  # fmt: skip
+    plume = Plume(plume_fmu, parameters, 10.0)
+    try:
+        plume.run(10.0, 1.0)
+        worst = 0.0
+        for x, y in np.random.default_rng(3).uniform(-25.0, 25.0, (40, 2)):
+            plume.set({"usv_x": x, "usv_y": y})
+            u, v = twin.velocity(x, y, 10.0)
+            worst = max(worst, abs(plume.real("current_u") - 0.1 - u), abs(plume.real("current_v") - v))
+    finally:
+        plume.close()
+    assert worst <= 1e-15
+
+
+# ------------------------------------------------------------ statistics against theory ----
+
+
+def sampled_field(seed: int = 1, side: float = 120.0, n: int = 256):
+    """The default field's (u, v) on an n x n grid over a periodic box of the given side."""
+    twin = KinematicField.from_parameters(seed=seed, periodic_box=(side, side))
+    axis = np.arange(n) * side / n
+    x, y = np.meshgrid(axis, axis)
+    u, v = twin.velocity(x, y, 0.0)
+    return twin, u, v
+
+
+def spectrum_slope(u: np.ndarray, v: np.ndarray, side: float, k_min: float, k_max: float, bins: int = 8):
+    """The slope of log E(k) against log k: E(k) the kinetic energy of the grid's Fourier coefficients in
+    logarithmic shells between k_min and k_max, divided by the shells' widths; and the shells' E."""
+    n = u.shape[0]
+    energy = 0.5 * (np.abs(np.fft.fft2(u)) ** 2 + np.abs(np.fft.fft2(v)) ** 2) / n**4
+    k1 = 2 * np.pi * np.fft.fftfreq(n, side / n)
+    k = np.hypot(*np.meshgrid(k1, k1))
+    edges = np.geomspace(k_min, k_max * 1.0001, bins + 1)
+    shell = np.array([energy[(k >= a) & (k < b)].sum() / (b - a) for a, b in zip(edges[:-1], edges[1:], strict=True)])
+    centres = np.sqrt(edges[:-1] * edges[1:])
+    return np.polyfit(np.log(centres), np.log(shell), 1)[0], centres, shell
+
+
+def test_the_sampled_fields_energy_spectrum_falls_as_k_to_the_minus_five_thirds():
+    # The field sampled on a 256 x 256 grid over a 120 m periodic box (its modes on the box's harmonics),
+    # its energy binned in 8 logarithmic shells from 2 pi / 30 m to 2 pi / 2 m: the fitted slope is
+    # Kolmogorov's -5/3 within 0.1 for each of three seeds (the rounding of each wavevector to a harmonic
+    # moves the low shells' |k|, the one source of error; scripts/turbulence_figures.py writes the slopes).
+    for seed in (1, 2, 3):
+        twin, u, v = sampled_field(seed)
+        slope, _, _ = spectrum_slope(u, v, 120.0, twin.k_min, twin.k_max)
+        assert slope == pytest.approx(-5.0 / 3.0, abs=0.1), seed
+
+
+def test_the_sampled_velocitys_rms_is_the_parameter():
+    # Distinct harmonics of a periodic box are orthogonal on a grid that resolves them, so the grid mean
+    # of (u^2 + v^2)/2 is the modes' energy, turbulence_rms^2, to round-off (1e-12 relative); each
+    # component carries its share of the random directions (within 25 % of rms for the default 64 modes).
+    twin, u, v = sampled_field(1)
+    assert math.sqrt(np.mean(u**2 + v**2) / 2) == pytest.approx(0.03, rel=1e-12)
+    for component in (u, v):
+        assert math.sqrt(np.mean(component**2)) == pytest.approx(0.03, rel=0.25)
+    k, energy = twin.spectrum()
+    assert energy.sum() == pytest.approx(0.03**2, rel=1e-12)
+    assert np.all(k >= twin.k_min * 0.8) and np.all(k <= twin.k_max * 1.05)
+
+
+def puff_second_moments(fmu: Path, folder: Path, turbulence: bool, seed: int = 1):
+    """(times, sigma_x^2 + sigma_y^2) of a 1 m puff in a 96 m periodic box, k = 0.01 m2/s, no mean current,
+    over 240 s, from snapshots every 20 s."""
+    snapshots = folder / f"puff-{int(turbulence)}-{seed}.bin"
+    parameters = {
+        "x_min": -48.0, "x_max": 48.0, "y_min": -48.0, "y_max": 48.0, "dx": 0.5, "min_feature_size": 1.0,
+        "boundary": 2, "spinup_time": 0.0, "release_rate": 0.0, "puff_mass": 1000.0, "puff_x": 0.0,
+        "puff_y": 0.0, "puff_width": 1.0, "k": 0.01, "current_u0": 0.0, "snapshot_interval": 20.0,
+        "snapshot_file": str(snapshots), "turbulence": turbulence, "turbulence_seed": seed,
+    }  # fmt: skip
+    plume = Plume(fmu, parameters, 240.0)
+    try:
+        plume.run(240.0, 1.0)
+    finally:
+        plume.close()
+    ds = read_snapshots(snapshots)
+    c, x, y = ds.c.values, ds.x.values, ds.y.values
+    mass = c.sum((1, 2))
+    xc = (c * x).sum((1, 2)) / mass
+    yc = (c * y[:, None]).sum((1, 2)) / mass
+    s2 = (c * ((x - xc[:, None, None]) ** 2 + (y[:, None] - yc[:, None, None]) ** 2)).sum((1, 2)) / mass
+    return ds.time.values, s2
+
+
+SEEDS = (1, 2, 3, 4)
+
+
+def test_a_puff_in_the_turbulence_spreads_faster_than_by_diffusion_and_ever_faster_as_it_grows(
+    plume_fmu: Path, tmp_path: Path
+):
+    # Without turbulence the discrete second moment grows by exactly 4 k t (the 5-point Laplacian's
+    # moment identity on a box the puff does not reach: 1e-6 relative). With it (the default modes,
+    # rms 0.03 m/s, 30 m to 2 m), averaged over four seeds, the turbulent part of the effective
+    # diffusivity, K_t = (1/4) d(sigma^2)/dt - k, grows with the puff at every snapshot, to more than
+    # 4 k and more than 5 times its first value by 240 s (the puff 1 m to about 6 m); the growth's
+    # exponent is measured on pairs below (four seeds of one puff are too few for it).
+    t, smooth = puff_second_moments(plume_fmu, tmp_path, False)
+    np.testing.assert_allclose(smooth, 2.0 + 4 * 0.01 * t, rtol=1e-6)
+    moments = np.mean([puff_second_moments(plume_fmu, tmp_path, True, seed)[1] for seed in SEEDS], axis=0)
+    turbulent = np.diff(moments) / np.diff(t) / 4 - 0.01
+    assert np.all(np.diff(turbulent) > 0)
+    assert turbulent[-1] > 4 * 0.01 and turbulent[-1] > 5 * turbulent[0]
+    assert np.all(moments[1:] > smooth[1:])
+
+
+def pair_separations(seed: int, pairs: int = 400, step: float = 2.0, stop: float = 300.0, rms: float = 0.1):
+    """(times, mean square separation) of particle pairs 0.5 m apart at random places and directions,
+    carried by the FMU's field (the twin; RK4 steps)."""
+    field = KinematicField.from_parameters(seed=seed, rms=rms)
+    rng = np.random.default_rng(seed)
+    start = rng.uniform(-200.0, 200.0, (pairs, 2))
+    angle = rng.uniform(0.0, 2 * np.pi, pairs)
+    points = np.concatenate([start, start + 0.5 * np.c_[np.cos(angle), np.sin(angle)]])
+
+    def velocity(p, t):
+        return np.stack(field.velocity(p[:, 0], p[:, 1], t), 1)
+
+    square = [0.25]
+    for n in range(round(stop / step)):
+        t = n * step
+        k1 = velocity(points, t)
+        k2 = velocity(points + step / 2 * k1, t + step / 2)
+        k3 = velocity(points + step / 2 * k2, t + step / 2)
+        k4 = velocity(points + step * k3, t + step)
+        points = points + step / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        square.append(np.mean(np.sum((points[:pairs] - points[pairs:]) ** 2, 1)))
+    return np.arange(len(square)) * step, np.array(square)
+
+
+def pair_exponent(seeds=(1, 2, 3), smallest: float = 3.0, largest: float = 15.0) -> float:
+    """The exponent p of the pairs' relative diffusivity K = (1/4) d<D^2>/dt against their size
+    sqrt(<D^2>), fitted between ``smallest`` and ``largest`` (m) on the seeds' mean."""
+    t, square = pair_separations(seeds[0])
+    square = np.mean([square] + [pair_separations(seed)[1] for seed in seeds[1:]], axis=0)
+    size, diffusivity = np.sqrt(square), np.gradient(square, t) / 4
+    keep = (size >= smallest) & (size <= largest)
+    return float(np.polyfit(np.log(size[keep]), np.log(diffusivity[keep]), 1)[0])
+
+
+def test_the_pairs_relative_diffusivity_grows_with_scale_between_fickian_and_richardson():
+    # Pairs 0.5 m apart in the FMU's field (rms 0.1 m/s so that they reach 15 m in 300 s; the exponent
+    # does not depend on the rms, which only scales time), three seeds: the relative diffusivity grows
+    # with the separation l as l^p over 3-15 m (within the 2-30 m inertial range). Fickian diffusion is
+    # p = 0, Richardson's law 4/3, Okubo's oceanic diagrams about 1.15; kinematic simulation without
+    # the large eddies' sweeping is known to fall short of Richardson's 4/3 (Thalabard, Krstulovic &
+    # Bec, J. Fluid Mech. 755, 2014), and the range ends at half the outer scale, where K levels off.
+    # The bound: 0.6 <= p <= 1.4 (the measured p: scripts/turbulence_figures.py, the readme's block).
+    assert 0.6 <= pair_exponent() <= 1.4
+
+
+# ------------------------------------------------------------------------ determinism ----
+
+
+def field_bits(fmu: Path, folder: Path, name: str, extra: dict, stop: float = 6.0) -> bytes:
+    snapshots = folder / f"{name}.bin"
+    parameters = {
+        **SMALL, "spinup_time": 0.0, "release_rate": 50.0, "source_x": -5.0, "turbulence": True,
+        "snapshot_file": str(snapshots), "snapshot_interval": 3.0, **extra,
+    }  # fmt: skip
+    plume = Plume(fmu, parameters, stop)
+    try:
+        plume.run(stop, 0.5)
+    finally:
+        plume.close()
+    return snapshots.read_bytes()
+
+
+def test_the_same_seed_gives_the_same_bits_and_another_seed_another_field(plume_fmu: Path, tmp_path: Path):
+    first = field_bits(plume_fmu, tmp_path, "a", {"turbulence_seed": 5})
+    assert field_bits(plume_fmu, tmp_path, "b", {"turbulence_seed": 5}) == first
+    assert field_bits(plume_fmu, tmp_path, "c", {"turbulence_seed": 6}) != first
+    assert field_bits(plume_fmu, tmp_path, "d", {"turbulence": False}) != first
+
+
+def test_the_field_is_the_same_bits_for_any_thread_count(plume_fmu: Path, tmp_path: Path):
+    # 1000 x 1000 cells (the threads start at 1e6 cells): the slices' rows and the advection's blocks
+    # are shared among the threads, each value computed by the same operations.
+    grid = {"x_min": -125.0, "x_max": 125.0, "y_min": -125.0, "y_max": 125.0, "dx": 0.25, "scheme": 1}
+    runs = [
+        field_bits(plume_fmu, tmp_path, f"t{n}", {**grid, "threads": n, "turbulence_seed": 9}, 3.0) for n in (1, 2)
+    ]
+    assert runs[0] == runs[1]
+
+
+# ---------------------------------------------------------------------------- errors ----
+
+
+@pytest.mark.parametrize(
+    "parameters, words",
+    [
+        ({"turbulence_inner_scale": 1.5}, "turbulence_inner_scale = 1.5 m must be >= 4*dx = 2 m"),
+        ({"turbulence_outer_scale": 2.0}, "turbulence_outer_scale = 2 m must exceed turbulence_inner_scale"),
+        ({"boundary": 2, "turbulence_modes": 1000, "turbulence_outer_scale": 10.0}, "too few distinct harmonics"),
+    ],
+    ids=["inner scale", "outer scale", "harmonics"],
+)
+def test_parameters_the_grid_cannot_hold_are_refused_in_one_line(plume_fmu: Path, parameters, words):
+    base = {**SMALL, "spinup_time": 0.0, "release_rate": 0.0, "turbulence": True}
+    messages: list[str] = []
+    with pytest.raises(Exception, match="fmi2ExitInitializationMode"):
+        plume = Plume.__new__(Plume)
+        try:
+            Plume.__init__(plume, plume_fmu, {**base, **parameters}, 1.0)
+        finally:
+            messages = plume.messages
+    errors = [line for line in messages if words in line]
+    assert len(errors) == 1 and "\n" not in errors[0], messages
