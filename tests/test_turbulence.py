@@ -25,7 +25,7 @@ from fmpy.fmi2 import (
 from fmpy.logging import addLoggerProxy
 
 from plumecosim.mission.plume_field import read_snapshots
-from plumecosim.physics.turbulence import KinematicField
+from plumecosim.physics.turbulence import KinematicField, pair_exponent, sampled_field, spectrum_slope
 
 SMALL = {"x_min": -20.0, "x_max": 20.0, "y_min": -20.0, "y_max": 20.0, "dx": 0.5, "min_feature_size": 1.0}
 
@@ -120,7 +120,9 @@ def plume_fmu(fmus: Path) -> Path:
 
 
 @pytest.mark.parametrize("scheme", [0, 1], ids=["explicit", "adi"])
-def test_a_periodic_box_with_turbulence_conserves_mass_and_its_faces_have_no_divergence(plume_fmu: Path, scheme):
+def test_a_periodic_box_with_turbulence_conserves_mass_and_its_faces_have_no_divergence(
+    plume_fmu: Path, scheme
+):
     # Face velocities are differences of one stream function at the cell corners, so each cell's
     # divergence cancels up to round-off (|u| ~ 0.1 m/s over dx = 0.5 m: 1e-13 1/s is ~1e3 ulps of
     # u/dx); the update is a difference of shared face fluxes, so the mass is the initial plus the
@@ -143,9 +145,9 @@ def test_the_current_at_the_vessel_is_the_python_twins_field(plume_fmu: Path, pe
     # current at the vessel (the mean plus the perturbation) is its value to 1e-15 m/s (the sums of 64
     # modes of 1e-2 m/s in another order of rounding).
     parameters = {
-        **SMALL, "boundary": 2 if periodic else 0, "spinup_time": 0.0, "release_rate": 0.0, "turbulence": True,
-        "turbulence_seed": 77,
-        "turbulence_drift_u": 0.1, "turbulence_unsteadiness": 0.8, "current_u0": 0.1,
+        **SMALL, "boundary": 2 if periodic else 0, "spinup_time": 0.0, "release_rate": 0.0,
+        "turbulence": True, "turbulence_seed": 77, "turbulence_drift_u": 0.1, "turbulence_unsteadiness": 0.8,
+        "current_u0": 0.1,
         "turbulence_outer_scale": 20.0,
     }  # fmt: skip
     twin = KinematicField.from_parameters(
@@ -166,28 +168,6 @@ def test_the_current_at_the_vessel_is_the_python_twins_field(plume_fmu: Path, pe
 
 
 # ------------------------------------------------------------ statistics against theory ----
-
-
-def sampled_field(seed: int = 1, side: float = 120.0, n: int = 256):
-    """The default field's (u, v) on an n x n grid over a periodic box of the given side."""
-    twin = KinematicField.from_parameters(seed=seed, periodic_box=(side, side))
-    axis = np.arange(n) * side / n
-    x, y = np.meshgrid(axis, axis)
-    u, v = twin.velocity(x, y, 0.0)
-    return twin, u, v
-
-
-def spectrum_slope(u: np.ndarray, v: np.ndarray, side: float, k_min: float, k_max: float, bins: int = 8):
-    """The slope of log E(k) against log k: E(k) the kinetic energy of the grid's Fourier coefficients in
-    logarithmic shells between k_min and k_max, divided by the shells' widths; and the shells' E."""
-    n = u.shape[0]
-    energy = 0.5 * (np.abs(np.fft.fft2(u)) ** 2 + np.abs(np.fft.fft2(v)) ** 2) / n**4
-    k1 = 2 * np.pi * np.fft.fftfreq(n, side / n)
-    k = np.hypot(*np.meshgrid(k1, k1))
-    edges = np.geomspace(k_min, k_max * 1.0001, bins + 1)
-    shell = np.array([energy[(k >= a) & (k < b)].sum() / (b - a) for a, b in zip(edges[:-1], edges[1:], strict=True)])
-    centres = np.sqrt(edges[:-1] * edges[1:])
-    return np.polyfit(np.log(centres), np.log(shell), 1)[0], centres, shell
 
 
 def test_the_sampled_fields_energy_spectrum_falls_as_k_to_the_minus_five_thirds():
@@ -259,40 +239,6 @@ def test_a_puff_in_the_turbulence_spreads_faster_than_by_diffusion_and_ever_fast
     assert np.all(moments[1:] > smooth[1:])
 
 
-def pair_separations(seed: int, pairs: int = 400, step: float = 2.0, stop: float = 300.0, rms: float = 0.1):
-    """(times, mean square separation) of particle pairs 0.5 m apart at random places and directions,
-    carried by the FMU's field (the twin; RK4 steps)."""
-    field = KinematicField.from_parameters(seed=seed, rms=rms)
-    rng = np.random.default_rng(seed)
-    start = rng.uniform(-200.0, 200.0, (pairs, 2))
-    angle = rng.uniform(0.0, 2 * np.pi, pairs)
-    points = np.concatenate([start, start + 0.5 * np.c_[np.cos(angle), np.sin(angle)]])
-
-    def velocity(p, t):
-        return np.stack(field.velocity(p[:, 0], p[:, 1], t), 1)
-
-    square = [0.25]
-    for n in range(round(stop / step)):
-        t = n * step
-        k1 = velocity(points, t)
-        k2 = velocity(points + step / 2 * k1, t + step / 2)
-        k3 = velocity(points + step / 2 * k2, t + step / 2)
-        k4 = velocity(points + step * k3, t + step)
-        points = points + step / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-        square.append(np.mean(np.sum((points[:pairs] - points[pairs:]) ** 2, 1)))
-    return np.arange(len(square)) * step, np.array(square)
-
-
-def pair_exponent(seeds=(1, 2, 3), smallest: float = 3.0, largest: float = 15.0) -> float:
-    """The exponent p of the pairs' relative diffusivity K = (1/4) d<D^2>/dt against their size
-    sqrt(<D^2>), fitted between ``smallest`` and ``largest`` (m) on the seeds' mean."""
-    t, square = pair_separations(seeds[0])
-    square = np.mean([square] + [pair_separations(seed)[1] for seed in seeds[1:]], axis=0)
-    size, diffusivity = np.sqrt(square), np.gradient(square, t) / 4
-    keep = (size >= smallest) & (size <= largest)
-    return float(np.polyfit(np.log(size[keep]), np.log(diffusivity[keep]), 1)[0])
-
-
 def test_the_pairs_relative_diffusivity_grows_with_scale_between_fickian_and_richardson():
     # Pairs 0.5 m apart in the FMU's field (rms 0.1 m/s so that they reach 15 m in 300 s; the exponent
     # does not depend on the rms, which only scales time), three seeds: the relative diffusivity grows
@@ -333,7 +279,8 @@ def test_the_field_is_the_same_bits_for_any_thread_count(plume_fmu: Path, tmp_pa
     # are shared among the threads, each value computed by the same operations.
     grid = {"x_min": -125.0, "x_max": 125.0, "y_min": -125.0, "y_max": 125.0, "dx": 0.25, "scheme": 1}
     runs = [
-        field_bits(plume_fmu, tmp_path, f"t{n}", {**grid, "threads": n, "turbulence_seed": 9}, 3.0) for n in (1, 2)
+        field_bits(plume_fmu, tmp_path, f"t{n}", {**grid, "threads": n, "turbulence_seed": 9}, 3.0)
+        for n in (1, 2)
     ]
     assert runs[0] == runs[1]
 
@@ -346,7 +293,10 @@ def test_the_field_is_the_same_bits_for_any_thread_count(plume_fmu: Path, tmp_pa
     [
         ({"turbulence_inner_scale": 1.5}, "turbulence_inner_scale = 1.5 m must be >= 4*dx = 2 m"),
         ({"turbulence_outer_scale": 2.0}, "turbulence_outer_scale = 2 m must exceed turbulence_inner_scale"),
-        ({"boundary": 2, "turbulence_modes": 1000, "turbulence_outer_scale": 10.0}, "too few distinct harmonics"),
+        (
+            {"boundary": 2, "turbulence_modes": 1000, "turbulence_outer_scale": 10.0},
+            "too few distinct harmonics",
+        ),
     ],
     ids=["inner scale", "outer scale", "harmonics"],
 )

@@ -117,3 +117,68 @@ class KinematicField:
 def _round_half_away(value: float) -> float:
     """C's ``round``: halves away from zero."""
     return math.copysign(math.floor(abs(value) + 0.5), value)
+
+
+# ----------------------------------------------------------------- statistics of the field ----
+
+
+def sampled_field(seed: int = 1, side: float = 120.0, n: int = 256, **parameters):
+    """``(field, u, v)``: the modes of a periodic box of the given side (the FMU's for ``boundary`` 2)
+    and their velocity on an ``n`` x ``n`` grid over it at t = 0."""
+    field = KinematicField.from_parameters(seed=seed, periodic_box=(side, side), **parameters)
+    axis = np.arange(n) * side / n
+    x, y = np.meshgrid(axis, axis)
+    u, v = field.velocity(x, y, 0.0)
+    return field, u, v
+
+
+def spectrum_slope(u: np.ndarray, v: np.ndarray, side: float, k_min: float, k_max: float, bins: int = 8):
+    """``(slope, centres, E)``: the kinetic energy of the grid's Fourier coefficients in ``bins``
+    logarithmic shells from ``k_min`` to ``k_max``, divided by the shells' widths (``E``), and the
+    slope of a least-squares line of ``log E`` against ``log k`` (the shells' geometric centres)."""
+    n = u.shape[0]
+    energy = 0.5 * (np.abs(np.fft.fft2(u)) ** 2 + np.abs(np.fft.fft2(v)) ** 2) / n**4
+    k1 = 2 * np.pi * np.fft.fftfreq(n, side / n)
+    k = np.hypot(*np.meshgrid(k1, k1))
+    edges = np.geomspace(k_min, k_max * 1.0001, bins + 1)
+    shells = np.array(
+        [energy[(k >= a) & (k < b)].sum() / (b - a) for a, b in zip(edges[:-1], edges[1:], strict=True)]
+    )
+    centres = np.sqrt(edges[:-1] * edges[1:])
+    return float(np.polyfit(np.log(centres), np.log(shells), 1)[0]), centres, shells
+
+
+def pair_separations(seed: int, pairs: int = 400, step: float = 2.0, stop: float = 300.0, rms: float = 0.1):
+    """``(times, <D^2>)``: the mean square separation of particle pairs 0.5 m apart at random places
+    (in a 400 m square) and directions, carried by the field of the default modes (with ``rms``) in
+    RK4 steps."""
+    field = KinematicField.from_parameters(seed=seed, rms=rms)
+    rng = np.random.default_rng(seed)
+    start = rng.uniform(-200.0, 200.0, (pairs, 2))
+    angle = rng.uniform(0.0, 2 * np.pi, pairs)
+    points = np.concatenate([start, start + 0.5 * np.c_[np.cos(angle), np.sin(angle)]])
+
+    def velocity(p, t):
+        return np.stack(field.velocity(p[:, 0], p[:, 1], t), 1)
+
+    square = [0.25]
+    for n in range(round(stop / step)):
+        t = n * step
+        k1 = velocity(points, t)
+        k2 = velocity(points + step / 2 * k1, t + step / 2)
+        k3 = velocity(points + step / 2 * k2, t + step / 2)
+        k4 = velocity(points + step * k3, t + step)
+        points = points + step / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        square.append(np.mean(np.sum((points[:pairs] - points[pairs:]) ** 2, 1)))
+    return np.arange(len(square)) * step, np.array(square)
+
+
+def pair_exponent(seeds=(1, 2, 3), smallest: float = 3.0, largest: float = 15.0) -> float:
+    """The exponent p of the pairs' relative diffusivity ``K = (1/4) d<D^2>/dt`` against their size
+    ``sqrt(<D^2>)`` (least squares in logarithms between ``smallest`` and ``largest``, m) on the
+    seeds' mean of :func:`pair_separations`."""
+    runs = [pair_separations(seed) for seed in seeds]
+    t, square = runs[0][0], np.mean([r[1] for r in runs], axis=0)
+    size, diffusivity = np.sqrt(square), np.gradient(square, t) / 4
+    keep = (size >= smallest) & (size <= largest)
+    return float(np.polyfit(np.log(size[keep]), np.log(diffusivity[keep]), 1)[0])
