@@ -44,8 +44,8 @@ def test_missing_file_is_one_line_error(capsys):
     err = capsys.readouterr().err.strip()
     assert err == (
         "plumecosim: error: no/such/file.toml: no such file, nor a bundled scenario of that name; expected "
-        "a scenario file (TOML) or one of paper_case1, paper_case2, sensor_faults_case1, tidal_case1, "
-        "tidal_shore_case1 (`plumecosim list`)"
+        "a scenario file (TOML) or one of paper_case1, paper_case2, patchy_case1, patchy_case2, "
+        "sensor_faults_case1, tidal_case1, tidal_shore_case1 (`plumecosim list`)"
     )
 
 

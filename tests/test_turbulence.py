@@ -311,3 +311,37 @@ def test_parameters_the_grid_cannot_hold_are_refused_in_one_line(plume_fmu: Path
             messages = plume.messages
     errors = [line for line in messages if words in line]
     assert len(errors) == 1 and "\n" not in errors[0], messages
+
+
+# ------------------------------------------------------------------- the patchy cases ----
+
+
+@pytest.mark.parametrize("case", ["patchy_case1", "patchy_case2"])
+@pytest.mark.parametrize("controller", [(), ("controller=integrity",)], ids=["paper", "integrity"])
+def test_the_patchy_cases_run_with_both_controllers_and_track_the_curve(scenario_run, case, controller):
+    # Each patchy case runs to its stop time with the paper's law and the integrity controller, and the
+    # vessel stays within 2.5 m of the true (patchy) curve after the transient (measured: 1.45-1.98 m
+    # the worst, the commit that added them).
+    metrics, _ = scenario_run(case, *controller)
+    assert metrics["status"] == "ok"
+    assert metrics["max_distance_to_curve_m"] < 2.5
+    assert metrics["outside_domain_fraction"] == 0
+
+
+@pytest.mark.medium
+def test_the_turbulence_figures_in_the_readme_are_what_the_script_measures(scenario_run):
+    # scripts/turbulence_figures.py's block of models/plume/readme.md, measured again on the session's
+    # runs: every figure within one unit of its last digit (the runs and draws are deterministic).
+    import importlib.util
+
+    root = Path(__file__).resolve().parent.parent
+    spec = importlib.util.spec_from_file_location(
+        "turbulence_figures", root / "scripts" / "turbulence_figures.py"
+    )
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    figures = script.measure(lambda case, overrides: scenario_run(case, *overrides)[1])
+    block = script._block_module()
+    text = script.README.read_text()
+    committed = block.committed(text, script.START, script.END)
+    assert block.differences(committed, script.block(figures), block.last_digit) == []
