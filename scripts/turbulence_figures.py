@@ -7,12 +7,12 @@
 What it measures (``plumecosim.physics.turbulence``, the FMU's modes; ``tests/test_turbulence.py``
 checks the FMU gives that field and the bounds): the energy spectrum's slope of the default modes
 sampled over a 120 m periodic box (seeds 1-3), the rms of the sampled velocity, the exponent of the
-pairs' relative diffusivity against their size; and, from three runs of Case 1 with the paper's law
-(Case 1; Case 1 with the patchy variant's sub-grid k = 0.15 m2/s and no eddies; scenarios/
-patchy_case1.toml), the differences of the true concentration between the sensor pairs 1.2-1.8 m
-apart after the 20 s transient. The runs and the draws are deterministic, so the noise of a figure is
-its printed rounding (``readme_block.last_digit``). ``tests/test_turbulence.py`` runs it again with
-``--check``'s comparison.
+pairs' relative diffusivity against their size; and, from four runs of Case 1 with the paper's law
+(Case 1; the patchy Case 1's eddies with Case 1's k = 1.2 m2/s; Case 1 with the patchy variant's
+sub-grid k = 0.15 m2/s and no eddies; scenarios/patchy_case1.toml), the differences of the true
+concentration between the sensor pairs 1.2-1.8 m apart after the 20 s transient. The runs and the
+draws are deterministic, so the noise of a figure is its printed rounding
+(``readme_block.last_digit``); ``tests/test_turbulence.py`` measures it again and compares.
 """
 
 from __future__ import annotations
@@ -34,6 +34,7 @@ END = "<!-- turbulence-statistics:end -->"
 #: the runs of the histogram: (label, scenario, overrides)
 RUNS = (
     ("Case 1 (smooth, k = 1.2 m2/s)", "paper_case1", ()),
+    ("Case 1 + eddies, k = 1.2 m2/s", "patchy_case1", ("plume.k=1.2",)),
     ("Case 1, k = 0.15 m2/s, no eddies", "paper_case1", ("plume.k=0.15",)),
     ("patchy Case 1 (k = 0.15 m2/s + eddies)", "patchy_case1", ()),
 )

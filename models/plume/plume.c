@@ -46,6 +46,7 @@ typedef struct {
 
 typedef struct {
     double t, h, dt_a, dt, r;
+    double end; /* turbulence: the end of the whole advance, done in pieces within the slices' brackets */
     int n_a, n_d;
     bool spinup, mixing, adi;
     int a, part, d; /* cursor: next interval, part of it (0, 1), diffusion sub-step of that part */
@@ -75,6 +76,10 @@ typedef struct {
     double nu_t, nu_dt;        /* the time and interval length they are for (NAN: none) */
     bool moves_x, moves_y;     /* some face of the axis has a velocity in a slice held */
     bool steady;               /* the two slices held are equal (the Courant numbers depend on dt only) */
+    /* turbulence with the uniform current: the Courant numbers made in the sweeps from two slices of the
+     * faces' perturbation, nu = (w + s0 + a (s1 - s0)) dt / dx (blend[axis][0], [1]; NULL: nu_x, nu_y) */
+    const double *blend[2][2];
+    double blend_w[2], blend_a, blend_dt, blend_dx;
     signed char *sign_x, *sign_y; /* per row of x faces (ny) and row of y faces (ny + 1): 1 all >= 0, -1 all
                                      < 0, 0 mixed (the interval's Courant numbers) */
     int *cell_x[2], *cell_y[2];   /* the file's cell of each face column / row: [0] x faces (nx + 1) and
@@ -423,6 +428,47 @@ static inline __attribute__((always_inline)) void face_fluxes_field(double *rest
     }
 }
 
+/* face_fluxes_field with the Courant numbers made from two slices: nu = (w + s0 + a (s1 - s0)) dt / dx (the
+ * formula of blend_turbulence, so the same values as with them stored). */
+static inline __attribute__((always_inline)) void face_fluxes_blend(double *restrict f, const double *base,
+                                                                    ptrdiff_t s, int count, const double *s0,
+                                                                    const double *s1, double w, double a,
+                                                                    double dt, double dx, int sign) {
+    if (sign > 0) {
+        for (int q = 0; q < count; q++) {
+            double nu = (w + (s0[q] + a * (s1[q] - s0[q]))) * dt / dx, up = base[q - s];
+            f[q] = nu * (up + 0.5 * (1 - nu) * van_leer(up - base[q - 2 * s], base[q] - up));
+        }
+        return;
+    }
+    if (sign < 0) {
+        for (int q = 0; q < count; q++) {
+            double nu = (w + (s0[q] + a * (s1[q] - s0[q]))) * dt / dx, up = base[q];
+            f[q] = nu * (up + 0.5 * (1 + nu) * van_leer(up - base[q + s], base[q - s] - up));
+        }
+        return;
+    }
+    for (int q = 0; q < count; q++) {
+        double n = (w + (s0[q] + a * (s1[q] - s0[q]))) * dt / dx;
+        bool forward = n >= 0;
+        double up = forward ? base[q - s] : base[q];
+        double far = forward ? base[q - 2 * s] : base[q + s];
+        double down = forward ? base[q] : base[q - s];
+        double half = 0.5 * (1 - fabs(n));
+        f[q] = n * (up + half * van_leer(up - far, down - up));
+    }
+}
+
+/* The fluxes of `count` faces of an axis from face `offset` on: stored Courant numbers or made from slices. */
+static inline __attribute__((always_inline)) void faces_fluxes(double *restrict f, const double *base, ptrdiff_t s,
+                                                               int count, const CurrentField *faces, int axis,
+                                                               size_t offset, int sign) {
+    if (faces->blend[axis][0])
+        face_fluxes_blend(f, base, s, count, faces->blend[axis][0] + offset, faces->blend[axis][1] + offset,
+                          faces->blend_w[axis], faces->blend_a, faces->blend_dt, faces->blend_dx, sign);
+    else face_fluxes_field(f, base, s, count, (axis == 0 ? faces->nu_x : faces->nu_y) + offset, sign);
+}
+
 /* land_file: no flux through a face with land on a side (f[q] times its openness, 0 or 1). */
 static inline __attribute__((always_inline)) void close_faces(double *restrict f, const double *restrict open,
                                                               int count) {
@@ -445,7 +491,7 @@ static inline __attribute__((always_inline)) double advect_rows(Plume *p, double
     for (int line = j0; line < j1; line++) {
         const double *src = p->c + AT(p, 0, line);
         double *dst = p->w + AT(p, 0, line);
-        if (faces) face_fluxes_field(f, src, 1, n + 1, faces->nu_x + (size_t)line * (n + 1), faces->sign_x[line]);
+        if (faces) faces_fluxes(f, src, 1, n + 1, faces, 0, (size_t)line * (n + 1), faces->sign_x[line]);
         else face_fluxes(f, src, 1, n + 1, nu);
         if (boundary == BOUNDARY_CLOSED) f[0] = f[n] = 0;
         if (p->open_x) close_faces(f, p->open_x + (size_t)line * (n + 1), n + 1);
@@ -463,7 +509,7 @@ static inline __attribute__((always_inline)) double advect_columns(Plume *p, dou
     int count = i1 - i0, n = p->ny;
     ptrdiff_t along = p->stride;
     double out = 0;
-    if (faces) face_fluxes_field(bottom, p->c + AT(p, i0, 0), along, count, faces->nu_y + i0, faces->sign_y[0]);
+    if (faces) faces_fluxes(bottom, p->c + AT(p, i0, 0), along, count, faces, 1, (size_t)i0, faces->sign_y[0]);
     else face_fluxes(bottom, p->c + AT(p, i0, 0), along, count, nu);
     if (boundary == BOUNDARY_CLOSED) memset(bottom, 0, sizeof(double) * (size_t)count);
     if (p->open_y) close_faces(bottom, p->open_y + i0, count);
@@ -472,8 +518,7 @@ static inline __attribute__((always_inline)) double advect_columns(Plume *p, dou
         const double *src = p->c + AT(p, i0, j);
         double *dst = p->w + AT(p, i0, j);
         if (faces)
-            face_fluxes_field(top, src + along, along, count, faces->nu_y + (size_t)(j + 1) * p->nx + i0,
-                              faces->sign_y[j + 1]);
+            faces_fluxes(top, src + along, along, count, faces, 1, (size_t)(j + 1) * p->nx + i0, faces->sign_y[j + 1]);
         else face_fluxes(top, src + along, along, count, nu);
         if (p->open_y) close_faces(top, p->open_y + (size_t)(j + 1) * p->nx + i0, count);
         if (j == n - 1) {
@@ -557,14 +602,19 @@ typedef struct Turbulence {
     int n;
     double *kx, *ky, *amp, *rate; /* per mode: wavevector, amplitude A_n, rate of its phase (omega - k.D) */
     double *phase;
-    double speed, strain;         /* bounds of |u|, |v| and of |du/dx|, |dv/dy|: sum A k, sum A |kx ky| */
     double update;
     double *cos_x, *sin_x;        /* per mode, at the corners' x (nx + 1): cos, sin(kx x) */
+    double *cos_y, *sin_y;        /* per mode, at the corners' y (rows of whole PSI_ROWS blocks): cos, sin(ky y) */
+    int rows;                     /* those rows */
     double *row_c, *row_s;        /* per mode at one corner row: A cos(ky y + theta), A sin(...) */
+    double *time_c;               /* per mode: cos(theta), sin(theta) of the slice's time (2 n) */
     double *psi;                  /* the corners' stream function, (nx + 1)(ny + 1) */
     double *slice_u[2], *slice_v[2]; /* the faces' u (x faces) and v (y faces) of slices k0, k0 + 1 */
     long k0;                      /* the slice held in slice_*[0] (LONG_MIN: none) */
     bool held;
+    double speed_held[2], strain_held[2]; /* the held slices' largest face |u|, |v| and |du|/dx, |dv|/dx */
+    double *low_x, *high_x, *low_y, *high_y; /* per row of x faces (ny) and of y faces (ny + 1): the least and
+                                                the largest value in the two slices held */
     CurrentField faces;           /* nu_x, nu_y, sign_x, sign_y, moves_*, side_out of the interval */
     double divergence;            /* largest |discrete divergence| of the latest slice (1/s) */
 } Turbulence;
@@ -595,7 +645,6 @@ static bool turbulence_modes(ModelInstance *m, Turbulence *tb) {
         total += pow(k, -5.0 / 3.0) * k * span / n;
     }
     double scale = rms * rms / total; /* E(k) = scale k^-5/3 */
-    tb->speed = tb->strain = 0;
     for (int q = 0; q < n; q++) {
         double k = k_min * exp(span * (q + 0.5) / n), energy = scale * pow(k, -5.0 / 3.0) * k * span / n;
         double kx = 0, ky = 0;
@@ -622,8 +671,6 @@ static bool turbulence_modes(ModelInstance *m, Turbulence *tb) {
         tb->phase[q] = 2 * M_PI * uniform(&state);
         double omega = lambda * sqrt(kq * kq * kq * scale * pow(kq, -5.0 / 3.0));
         tb->rate[q] = omega - kx * m->r[R_turbulence_drift_u] - ky * m->r[R_turbulence_drift_v];
-        tb->speed += amp * kq;
-        tb->strain += amp * fabs(kx * ky);
     }
     return true;
 }
@@ -639,54 +686,93 @@ static void turbulence_at(const Turbulence *tb, double x, double y, double t, do
     *u = su, *v = sv;
 }
 
-/* The corner row j of psi at the slice time t into out (nx + 1): sum over the modes of
- * A cos(kx x_i) cos(ky y_j + theta) - A sin(kx x_i) sin(ky y_j + theta), in mode order. */
+/* The faces' velocities from the corners' psi, u = (psi(i, j + 1) - psi(i, j)) / dx at the x faces and
+ * v = -(psi(i + 1, j) - psi(i, j)) / dx at the y faces, and over the cells the largest |divergence|, face
+ * speed and |du|/dx, |dv|/dx (selects, not fmax: the values are finite). */
 __attribute__((target_clones("avx2", "default")))
-static void psi_row(const Turbulence *tb, int nx, const double *c, const double *s, double *restrict out) {
-    for (int i = 0; i <= nx; i++) out[i] = 0;
-    for (int q = 0; q < tb->n; q++) {
-        const double *restrict cx = tb->cos_x + (size_t)q * (nx + 1), *restrict sx = tb->sin_x + (size_t)q * (nx + 1);
-        double a = c[q], b = s[q];
-        for (int i = 0; i <= nx; i++) out[i] += cx[i] * a - sx[i] * b;
+static void slice_faces(const double *restrict psi, int nx, int ny, double dx, double *restrict u,
+                        double *restrict v, double *divergence, double *speed, double *strain) {
+    size_t row = (size_t)nx + 1;
+    for (int j = 0; j <= ny; j++) {
+        const double *p0 = psi + (size_t)j * row, *p1 = p0 + row;
+        double *ur = u + (size_t)j * row, *vr = v + (size_t)j * nx;
+        if (j < ny)
+            for (int i = 0; i <= nx; i++) ur[i] = (p1[i] - p0[i]) / dx;
+        for (int i = 0; i < nx; i++) vr[i] = -(p0[i + 1] - p0[i]) / dx;
+    }
+    double worst = 0, fastest = 0, steepest = 0;
+    for (int j = 0; j < ny; j++) {
+        const double *ur = u + (size_t)j * row, *v0 = v + (size_t)j * nx, *v1 = v0 + nx;
+        for (int i = 0; i < nx; i++) {
+            double du = ur[i + 1] - ur[i], dv = v1[i] - v0[i], div = fabs((du + dv) / dx);
+            double a = fabs(du) > fabs(dv) ? fabs(du) : fabs(dv), s = fabs(ur[i]) > fabs(v0[i]) ? fabs(ur[i]) : fabs(v0[i]);
+            worst = div > worst ? div : worst;
+            steepest = a > steepest ? a : steepest;
+            fastest = s > fastest ? s : fastest;
+        }
+        fastest = fabs(ur[nx]) > fastest ? fabs(ur[nx]) : fastest;
+    }
+    for (int i = 0; i < nx; i++) fastest = fabs(v[(size_t)ny * nx + i]) > fastest ? fabs(v[(size_t)ny * nx + i]) : fastest;
+    *divergence = worst, *speed = fastest, *strain = steepest / dx;
+}
+
+#define PSI_ROWS 4 /* corner rows of psi computed together (each mode's cos, sin(kx x) loaded once for them) */
+
+/* PSI_ROWS corner rows of psi into out (nx + 1 each, rows apart): for each row r the sum over the modes, in
+ * mode order, of cos(kx x_i) c[r][q] - sin(kx x_i) s[r][q], c = A cos(ky y + theta), s = A sin(...). */
+__attribute__((target_clones("avx2", "default")))
+static void psi_rows(const Turbulence *tb, int nx, const double *c, const double *s, double *restrict out) {
+    size_t row = (size_t)nx + 1;
+    double *restrict o0 = out, *restrict o1 = out + row, *restrict o2 = out + 2 * row, *restrict o3 = out + 3 * row;
+    for (int i = 0; i <= nx; i++) o0[i] = o1[i] = o2[i] = o3[i] = 0;
+    int n = tb->n;
+    for (int q = 0; q < n; q++) {
+        const double *restrict cx = tb->cos_x + (size_t)q * row, *restrict sx = tb->sin_x + (size_t)q * row;
+        double a0 = c[q], a1 = c[n + q], a2 = c[2 * n + q], a3 = c[3 * n + q];
+        double b0 = s[q], b1 = s[n + q], b2 = s[2 * n + q], b3 = s[3 * n + q];
+        for (int i = 0; i <= nx; i++) {
+            double x = cx[i], y = sx[i];
+            o0[i] += x * a0 - y * b0;
+            o1[i] += x * a1 - y * b1;
+            o2[i] += x * a2 - y * b2;
+            o3[i] += x * a3 - y * b3;
+        }
     }
 }
 
 /* Slice k (time k * update) of the faces' velocities into u (x faces) and v (y faces): psi at the corners,
- * then u = (psi(i, j + 1) - psi(i, j)) / dx, v = -(psi(i + 1, j) - psi(i, j)) / dx. The rows are shared
- * among the threads on large grids; each value is the same operations whatever thread computes it. */
-static void turbulence_slice(const ModelInstance *m, Plume *p, Turbulence *tb, long k, double *u, double *v) {
-    int nx = p->nx, ny = p->ny, n = tb->n;
-    double t = (double)k * tb->update, dx = p->dx, y_min = m->r[R_y_min];
+ * then u = (psi(i, j + 1) - psi(i, j)) / dx, v = -(psi(i + 1, j) - psi(i, j)) / dx. The blocks of rows are
+ * shared among the threads on large grids; each value is the same operations whatever thread computes it
+ * (psi has rows for whole blocks: the rows beyond ny are computed and not used). */
+static void turbulence_slice(const ModelInstance *m, Plume *p, Turbulence *tb, long k, double *u, double *v,
+                             double *speed, double *strain) {
+    int nx = p->nx, ny = p->ny, n = tb->n, blocks = (ny + 1 + PSI_ROWS - 1) / PSI_ROWS;
+    double t = (double)k * tb->update, dx = p->dx, *time_c = tb->time_c, *time_s = tb->time_c + n;
+    (void)m;
+    for (int q = 0; q < n; q++) { /* the modes' phases at t: theta = phase + rate t */
+        double theta = tb->phase[q] + tb->rate[q] * t;
+        time_c[q] = cos(theta), time_s[q] = sin(theta);
+    }
     bool threaded = p->threads > 1 && (double)nx * ny >= THREADED_CELLS;
 #pragma omp parallel for schedule(static) num_threads(p->threads) if (threaded)
-    for (int j = 0; j <= ny; j++) {
+    for (int b = 0; b < blocks; b++) {
 #ifdef _OPENMP
         int thread = omp_get_thread_num();
 #else
         int thread = 0;
 #endif
-        double *c = tb->row_c + (size_t)thread * 2 * n, *s = c + n, y = y_min + j * dx;
-        for (int q = 0; q < n; q++) {
-            double theta = tb->ky[q] * y + tb->phase[q] + tb->rate[q] * t;
-            c[q] = tb->amp[q] * cos(theta), s[q] = tb->amp[q] * sin(theta);
+        double *c = tb->row_c + (size_t)thread * 2 * PSI_ROWS * n, *s = c + PSI_ROWS * n;
+        for (int r = 0; r < PSI_ROWS; r++) {
+            size_t row = (size_t)b * PSI_ROWS + r;
+            for (int q = 0; q < n; q++) { /* A cos(ky y + theta), A sin(ky y + theta) */
+                double cy = tb->cos_y[(size_t)q * tb->rows + row], sy = tb->sin_y[(size_t)q * tb->rows + row];
+                c[r * n + q] = tb->amp[q] * (cy * time_c[q] - sy * time_s[q]);
+                s[r * n + q] = tb->amp[q] * (sy * time_c[q] + cy * time_s[q]);
+            }
         }
-        psi_row(tb, nx, c, s, tb->psi + (size_t)j * (nx + 1));
+        psi_rows(tb, nx, c, s, tb->psi + (size_t)b * PSI_ROWS * (nx + 1));
     }
-    const double *psi = tb->psi;
-    for (int j = 0; j < ny; j++)
-        for (int i = 0; i <= nx; i++)
-            u[(size_t)j * (nx + 1) + i] = (psi[(size_t)(j + 1) * (nx + 1) + i] - psi[(size_t)j * (nx + 1) + i]) / dx;
-    for (int j = 0; j <= ny; j++)
-        for (int i = 0; i < nx; i++)
-            v[(size_t)j * nx + i] = -(psi[(size_t)j * (nx + 1) + i + 1] - psi[(size_t)j * (nx + 1) + i]) / dx;
-    double worst = 0;
-    for (int j = 0; j < ny; j++)
-        for (int i = 0; i < nx; i++) {
-            double div = (u[(size_t)j * (nx + 1) + i + 1] - u[(size_t)j * (nx + 1) + i] + v[(size_t)(j + 1) * nx + i]
-                          - v[(size_t)j * nx + i]) / dx;
-            worst = fabs(div) > worst ? fabs(div) : worst;
-        }
-    tb->divergence = worst;
+    slice_faces(tb->psi, nx, ny, dx, u, v, &tb->divergence, speed, strain);
 }
 
 /* The sign of each of `lines` rows of n Courant numbers: 1 all >= 0, -1 all < 0, 0 mixed. */
@@ -699,51 +785,102 @@ static void nu_signs(signed char *sign, const double *nu, int lines, int n) {
     }
 }
 
-/* The interval's Courant numbers (mean current + perturbation) of n faces: (mean + s0 + a (s1 - s0)) dt/dx;
- * `mean` a current_file's Courant numbers already (then: mean + (s0 + a (s1 - s0)) dt / dx), or NULL and the
- * uniform velocity w. */
+/* The interval's Courant numbers (mean current + perturbation) of n faces: mean + (s0 + a (s1 - s0)) dt / dx,
+ * `mean` a current_file's Courant numbers. */
 __attribute__((target_clones("avx2", "default")))
-static void blend_turbulence(double *restrict nu, const double *restrict mean, double w, const double *restrict s0,
+static void blend_turbulence(double *restrict nu, const double *restrict mean, const double *restrict s0,
                              const double *restrict s1, size_t n, double a, double dt, double dx) {
-    if (mean)
-        for (size_t q = 0; q < n; q++) nu[q] = mean[q] + (s0[q] + a * (s1[q] - s0[q])) * dt / dx;
-    else
-        for (size_t q = 0; q < n; q++) nu[q] = (w + s0[q] + a * (s1[q] - s0[q])) * dt / dx;
+    for (size_t q = 0; q < n; q++) nu[q] = mean[q] + (s0[q] + a * (s1[q] - s0[q])) * dt / dx;
 }
 
-/* The faces of the interval of length dt around t with the perturbation added to the current (the uniform
- * one or current_file's). */
+/* The least and largest value of each of `lines` rows of n faces over the slices s0 and s1. */
+static void row_ranges(double *low, double *high, const double *s0, const double *s1, int lines, int n) {
+    for (int l = 0; l < lines; l++) {
+        const double *r0 = s0 + (size_t)l * n, *r1 = s1 + (size_t)l * n;
+        double lo = INFINITY, hi = -INFINITY;
+        for (int q = 0; q < n; q++) { /* selects, not fmin/fmax (no NaN here: the values are finite) */
+            double a = r0[q] < r1[q] ? r0[q] : r1[q], b = r0[q] < r1[q] ? r1[q] : r0[q];
+            lo = a < lo ? a : lo;
+            hi = b > hi ? b : hi;
+        }
+        low[l] = lo, high[l] = hi;
+    }
+}
+
+/* The sign of each row of a uniform velocity w plus a perturbation within [low, high]: a blend s0 + a (s1 -
+ * s0) lies between s0 and s1 in floating point too (line_signs), and adding w and scaling by dt / dx are
+ * monotonic roundings, so w + low >= 0 (w + high < 0) gives every face of the row that sign. */
+static void range_signs(signed char *sign, const double *low, const double *high, double w, int lines) {
+    for (int l = 0; l < lines; l++) sign[l] = w + low[l] >= 0 ? 1 : (w + high[l] < 0 ? -1 : 0);
+}
+
+/* Hold the slices k and k + 1 (the bracket [k update, (k + 1) update]): computed, or the next bracket's first
+ * slice the last one's second. */
+static void turbulence_hold(ModelInstance *m, Plume *p, long k) {
+    Turbulence *tb = p->turb;
+    if (tb->held && k == tb->k0) return;
+    int nx = p->nx, ny = p->ny;
+    if (tb->held && k == tb->k0 + 1) {
+        double *u = tb->slice_u[0], *v = tb->slice_v[0];
+        tb->slice_u[0] = tb->slice_u[1], tb->slice_v[0] = tb->slice_v[1];
+        tb->slice_u[1] = u, tb->slice_v[1] = v;
+        tb->speed_held[0] = tb->speed_held[1], tb->strain_held[0] = tb->strain_held[1];
+    } else {
+        turbulence_slice(m, p, tb, k, tb->slice_u[0], tb->slice_v[0], &tb->speed_held[0], &tb->strain_held[0]);
+    }
+    turbulence_slice(m, p, tb, k + 1, tb->slice_u[1], tb->slice_v[1], &tb->speed_held[1], &tb->strain_held[1]);
+    tb->k0 = k, tb->held = true;
+    m->r[R_turbulence_divergence] = tb->divergence;
+    row_ranges(tb->low_x, tb->high_x, tb->slice_u[0], tb->slice_u[1], ny, nx + 1);
+    row_ranges(tb->low_y, tb->high_y, tb->slice_v[0], tb->slice_v[1], ny + 1, nx);
+}
+
+/* The bracket of an advance starting at t: the k with k update <= t < (k + 1) update (a t within 1e-9 of
+ * a bracket's end belongs to the next one, so that no piece is empty). */
+static long turbulence_bracket(const Turbulence *tb, double t) {
+    long k = (long)floor(t / tb->update);
+    if ((double)(k + 1) * tb->update - t <= 1e-9 * tb->update) k++;
+    return k;
+}
+
+/* The faces of the interval of length dt around t with the perturbation added to the current. With the
+ * uniform current the sweeps make each face's Courant number from the slices (faces.blend) and only the
+ * end faces' (the ghosts, the sides' outflow) are stored; with current_file all are stored. */
 static CurrentField *turbulence_faces(ModelInstance *m, Plume *p, double t, double dt) {
     Turbulence *tb = p->turb;
     CurrentField *f = &tb->faces;
     int nx = p->nx, ny = p->ny;
     size_t count_x = (size_t)(nx + 1) * ny, count_y = (size_t)nx * (ny + 1);
     long k = (long)floor(t / tb->update);
-    if (!tb->held || k != tb->k0) {
-        if (tb->held && k == tb->k0 + 1) {
-            double *u = tb->slice_u[0], *v = tb->slice_v[0];
-            tb->slice_u[0] = tb->slice_u[1], tb->slice_v[0] = tb->slice_v[1];
-            tb->slice_u[1] = u, tb->slice_v[1] = v;
-        } else {
-            turbulence_slice(m, p, tb, k, tb->slice_u[0], tb->slice_v[0]);
-        }
-        turbulence_slice(m, p, tb, k + 1, tb->slice_u[1], tb->slice_v[1]);
-        tb->k0 = k, tb->held = true;
-        m->r[R_turbulence_divergence] = tb->divergence;
-    }
-    double a = t / tb->update - (double)k, u = 0, v = 0;
-    const double *mean_x = NULL, *mean_y = NULL;
+    turbulence_hold(m, p, k);
+    double a = t / tb->update - (double)k, dx = p->dx;
+    f->moves_x = f->moves_y = true;
     if (p->field) {
         field_faces(p, t, dt);
-        mean_x = p->field->nu_x, mean_y = p->field->nu_y;
+        blend_turbulence(f->nu_x, p->field->nu_x, tb->slice_u[0], tb->slice_u[1], count_x, a, dt, dx);
+        blend_turbulence(f->nu_y, p->field->nu_y, tb->slice_v[0], tb->slice_v[1], count_y, a, dt, dx);
+        nu_signs(f->sign_x, f->nu_x, ny, nx + 1);
+        nu_signs(f->sign_y, f->nu_y, ny + 1, nx);
+        f->blend[0][0] = f->blend[0][1] = f->blend[1][0] = f->blend[1][1] = NULL;
     } else {
+        double u, v;
         current_at(m, t, &u, &v);
+        const double *u0 = tb->slice_u[0], *u1 = tb->slice_u[1], *v0 = tb->slice_v[0], *v1 = tb->slice_v[1];
+        f->blend[0][0] = u0, f->blend[0][1] = u1, f->blend[1][0] = v0, f->blend[1][1] = v1;
+        f->blend_w[0] = u, f->blend_w[1] = v, f->blend_a = a, f->blend_dt = dt, f->blend_dx = dx;
+        range_signs(f->sign_x, tb->low_x, tb->high_x, u, ny);
+        range_signs(f->sign_y, tb->low_y, tb->high_y, v, ny + 1);
+        for (int j = 0; j < ny; j++) /* the end faces of the rows, for the ghosts and the outflow */
+            for (int e = 0; e < 2; e++) {
+                size_t q = (size_t)j * (nx + 1) + (size_t)(e ? nx : 0);
+                f->nu_x[q] = (u + (u0[q] + a * (u1[q] - u0[q]))) * dt / dx;
+            }
+        for (int e = 0; e < 2; e++)
+            for (int i = 0; i < nx; i++) {
+                size_t q = (size_t)(e ? ny : 0) * nx + (size_t)i;
+                f->nu_y[q] = (v + (v0[q] + a * (v1[q] - v0[q]))) * dt / dx;
+            }
     }
-    blend_turbulence(f->nu_x, mean_x, u, tb->slice_u[0], tb->slice_u[1], count_x, a, dt, p->dx);
-    blend_turbulence(f->nu_y, mean_y, v, tb->slice_v[0], tb->slice_v[1], count_y, a, dt, p->dx);
-    nu_signs(f->sign_x, f->nu_x, ny, nx + 1);
-    nu_signs(f->sign_y, f->nu_y, ny + 1, nx);
-    f->moves_x = f->moves_y = true;
     double out[4] = {0, 0, 0, 0};
     for (int j = 0; j < ny; j++) out[0] -= f->nu_x[(size_t)j * (nx + 1)], out[1] += f->nu_x[(size_t)j * (nx + 1) + nx];
     for (int i = 0; i < nx; i++) out[2] -= f->nu_y[i], out[3] += f->nu_y[(size_t)ny * nx + i];
@@ -1282,12 +1419,23 @@ static bool adi_diffuse(ModelInstance *m, Plume *p, Advance *s, int boundary, co
 /* Plan the advance from t to t + h; spin-up keeps the source on at its initial position; `mixing`: the
  * prop-wash inside it (Strang-wise around each interval's diffusion). */
 static void advance_begin(ModelInstance *m, Plume *p, double t, double h, bool spinup, bool mixing, Advance *s) {
-    double speed = hypot(m->r[R_current_u0], m->r[R_current_v0]), strain = 0, dx = p->dx;
+    double speed = hypot(m->r[R_current_u0], m->r[R_current_v0]), strain = 0, dx = p->dx, end = t + h;
+    if (p->turb) { /* the piece within the bracket of t; its slices' own largest speed and strain */
+        long k = turbulence_bracket(p->turb, t);
+        double piece_end = (double)(k + 1) * p->turb->update;
+        if (piece_end < end) h = piece_end - t;
+        turbulence_hold(m, p, k);
+    }
     if (p->field) field_bounds(p->field, t, t + h, &speed, &strain);
-    if (p->turb) speed += p->turb->speed, strain += p->turb->strain; /* |a + b| <= |a| + |b|, per face */
+    if (p->turb) { /* |a + b| <= |a| + |b| at each face; a blend lies between its slices */
+        Turbulence *tb = p->turb;
+        speed += fmax(tb->speed_held[0], tb->speed_held[1]);
+        strain += fmax(tb->strain_held[0], tb->strain_held[1]);
+    }
     memset(s, 0, sizeof *s);
     s->t = t;
     s->h = h;
+    s->end = end;
     s->spinup = spinup;
     s->n_a = (int)ceil(h * speed / (COURANT * dx));
     int n_strain = (int)ceil(h * strain / COURANT); /* current_file: a cell's two faces differ by <= COURANT */
@@ -1302,6 +1450,15 @@ static void advance_begin(ModelInstance *m, Plume *p, double t, double h, bool s
     if (s->n_d < 1) s->n_d = 1;
     s->dt = s->dt_a / s->n_d;
     s->r = k * s->dt / (dx * dx);
+}
+
+/* turbulence: begin the next piece of an advance whose piece is done; false when the whole advance is. */
+static bool advance_more(ModelInstance *m, Plume *p, Advance *s) {
+    double t = s->t + s->h, end = s->end;
+    if (!p->turb || !(end - t > 1e-9 * p->turb->update)) return false;
+    bool spinup = s->spinup, mixing = s->mixing;
+    advance_begin(m, p, t, end - t, spinup, mixing, s);
+    return true;
 }
 
 /* Fraction of the planned advance done, counting an advection part as 2 sub-steps. */
@@ -1725,8 +1882,8 @@ static bool start_turbulence(ModelInstance *m, Plume *p) {
     tb->update = m->r[R_turbulence_update];
     tb->kx = allocate(m, (size_t)n * 5, sizeof(double));
     tb->cos_x = allocate(m, (size_t)n * 2 * (nx + 1), sizeof(double));
-    tb->row_c = allocate(m, (size_t)n * 2 * threads, sizeof(double));
-    tb->psi = allocate(m, (size_t)(nx + 1) * (ny + 1), sizeof(double));
+    tb->row_c = allocate(m, (size_t)n * 2 * PSI_ROWS * threads, sizeof(double));
+    tb->psi = allocate(m, (size_t)(nx + 1) * (size_t)((ny + PSI_ROWS) / PSI_ROWS * PSI_ROWS), sizeof(double));
     for (int q = 0; q < 2; q++) {
         tb->slice_u[q] = allocate(m, count_x, sizeof(double));
         tb->slice_v[q] = allocate(m, count_y, sizeof(double));
@@ -1735,11 +1892,18 @@ static bool start_turbulence(ModelInstance *m, Plume *p) {
     tb->faces.nu_y = allocate(m, count_y, sizeof(double));
     tb->faces.sign_x = allocate(m, ny + 1, 1);
     tb->faces.sign_y = allocate(m, ny + 1, 1);
-    if (!tb->kx || !tb->cos_x || !tb->row_c || !tb->psi || !tb->slice_u[0] || !tb->slice_u[1] || !tb->slice_v[0]
+    tb->low_x = allocate(m, 2 * (size_t)(2 * ny + 1), sizeof(double));
+    tb->rows = (ny + PSI_ROWS) / PSI_ROWS * PSI_ROWS;
+    tb->cos_y = allocate(m, (size_t)n * 2 * tb->rows, sizeof(double));
+    tb->time_c = allocate(m, (size_t)n * 2, sizeof(double));
+    if (!tb->cos_y || !tb->time_c) FAIL("out of memory for the turbulence on a %d x %d grid", nx, ny);
+    tb->sin_y = tb->cos_y + (size_t)n * tb->rows;
+    if (!tb->low_x || !tb->kx || !tb->cos_x || !tb->row_c || !tb->psi || !tb->slice_u[0] || !tb->slice_u[1] || !tb->slice_v[0]
         || !tb->slice_v[1] || !tb->faces.nu_x || !tb->faces.nu_y || !tb->faces.sign_x || !tb->faces.sign_y)
         FAIL("out of memory for the turbulence on a %d x %d grid", nx, ny);
     tb->ky = tb->kx + n, tb->amp = tb->ky + n, tb->rate = tb->amp + n, tb->phase = tb->rate + n;
     tb->sin_x = tb->cos_x + (size_t)n * (nx + 1);
+    tb->high_x = tb->low_x + ny, tb->low_y = tb->high_x + ny, tb->high_y = tb->low_y + ny + 1;
     if (!turbulence_modes(m, tb)) return false;
     for (int q = 0; q < n; q++)
         for (int i = 0; i <= nx; i++) {
@@ -1747,13 +1911,20 @@ static bool start_turbulence(ModelInstance *m, Plume *p) {
             tb->cos_x[(size_t)q * (nx + 1) + i] = cos(tb->kx[q] * x);
             tb->sin_x[(size_t)q * (nx + 1) + i] = sin(tb->kx[q] * x);
         }
+    for (int q = 0; q < n; q++)
+        for (int j = 0; j < tb->rows; j++) {
+            double y = m->r[R_y_min] + j * p->dx;
+            tb->cos_y[(size_t)q * tb->rows + j] = cos(tb->ky[q] * y);
+            tb->sin_y[(size_t)q * tb->rows + j] = sin(tb->ky[q] * y);
+        }
     return true;
 }
 
 static void free_turbulence(ModelInstance *m, Turbulence *tb) {
     if (!tb) return;
     void *arrays[] = {tb->kx, tb->cos_x, tb->row_c, tb->psi, tb->slice_u[0], tb->slice_u[1], tb->slice_v[0],
-                      tb->slice_v[1], tb->faces.nu_x, tb->faces.nu_y, tb->faces.sign_x, tb->faces.sign_y};
+                      tb->slice_v[1], tb->faces.nu_x, tb->faces.nu_y, tb->faces.sign_x, tb->faces.sign_y,
+                      tb->low_x, tb->cos_y, tb->time_c};
     for (size_t q = 0; q < sizeof arrays / sizeof arrays[0]; q++)
         if (arrays[q]) m->callbacks.freeMemory(arrays[q]);
     m->callbacks.freeMemory(tb);
@@ -1841,8 +2012,13 @@ ModelStatus model_initialize_slice(ModelInstance *m, double budget, double *frac
     if (p->ready) return MODEL_OK;
     if (p->spinning) {
         Tally tally = {0, 0, 0};
-        if (!advance_run(m, p, &p->spinup, budget, &tally)) {
-            *fraction = advance_fraction(&p->spinup);
+        for (;;) { /* turbulence: piece after piece (a finite budget: one a call at most) */
+            bool done = advance_run(m, p, &p->spinup, budget, &tally);
+            if (done && !advance_more(m, p, &p->spinup)) break;
+            if (done && budget == INFINITY) continue;
+            double spin = m->r[R_spinup_time], begun = p->spinup.t - (m->start_time - spin);
+            *fraction = p->turb ? (begun + (done ? 0 : advance_fraction(&p->spinup)) * p->spinup.h) / spin
+                                : advance_fraction(&p->spinup);
             return MODEL_OK;
         }
         p->spinning = false;
@@ -1917,6 +2093,7 @@ ModelStatus model_step(ModelInstance *m, double t, double h) {
         while ((t + h - m->start_time) / period + 1e-9 >= (double)p->next_period + 0.5) {
             advance_begin(m, p, m->start_time + (double)p->next_period * period, period, false, false, &plan);
             advance_run(m, p, &plan, INFINITY, &tally);
+            while (advance_more(m, p, &plan)) advance_run(m, p, &plan, INFINITY, &tally);
             p->next_period++;
             transported = true;
         }
@@ -1925,6 +2102,7 @@ ModelStatus model_step(ModelInstance *m, double t, double h) {
     } else {
         advance_begin(m, p, t, h, false, true, &plan);
         advance_run(m, p, &plan, INFINITY, &tally);
+        while (advance_more(m, p, &plan)) advance_run(m, p, &plan, INFINITY, &tally);
         field_changed(p, false);
     }
     m->r[R_mass_out] += tally.mass_out;
