@@ -139,6 +139,28 @@ def test_a_periodic_box_with_turbulence_conserves_mass_and_its_faces_have_no_div
     assert 0 < run["turbulence_divergence"] <= 1e-13
 
 
+@pytest.mark.parametrize("scheme", [0, 1], ids=["explicit", "adi"])
+def test_turbulence_over_a_current_from_a_file_conserves_mass(plume_fmu: Path, scheme: int, tmp_path: Path):
+    # The perturbation added to a current_file's faces (the stored-blend path): a periodic, divergence-free
+    # shear from a file plus the turbulence keeps the mass to round-off (1e-12 relative), both schemes.
+    from plumecosim.mission.currents import CurrentField
+
+    axis = np.linspace(-20.0, 20.0, 41)
+    time = np.array([0.0, 40.0])
+    t3, y3, x3 = np.meshgrid(time, axis, axis, indexing="ij")
+    u = np.ascontiguousarray(0.1 + 0.05 * np.sin(2 * np.pi * y3 / 40.0))
+    v = np.ascontiguousarray(0.05 * np.cos(2 * np.pi * x3 / 40.0) + 0 * t3)
+    currents = CurrentField(axis, axis, time, u, v, "shear").fmu_file(tmp_path)
+    parameters = {
+        **SMALL, "boundary": 2, "scheme": scheme, "spinup_time": 0.0, "release_rate": 20.0, "source_x": 2.0,
+        "puff_mass": 500.0, "turbulence": True, "turbulence_outer_scale": 20.0, "current_file": str(currents),
+    }  # fmt: skip
+    run = run_plume(plume_fmu, parameters, 30.0, 0.5)
+    assert run["mass_out"] == 0.0
+    assert abs(run["total_mass"] - run["mass0"] - run["mass_released"]) <= 1e-12 * run["total_mass"]
+    assert 0 < run["turbulence_divergence"] <= 1e-13
+
+
 @pytest.mark.parametrize("periodic", [True, False], ids=["periodic", "open"])
 def test_the_current_at_the_vessel_is_the_python_twins_field(plume_fmu: Path, periodic: bool):
     # plumecosim.physics.turbulence draws the same modes from the same splitmix64 stream: the FMU's
@@ -320,8 +342,8 @@ def test_parameters_the_grid_cannot_hold_are_refused_in_one_line(plume_fmu: Path
 @pytest.mark.parametrize("controller", [(), ("controller=integrity",)], ids=["paper", "integrity"])
 def test_the_patchy_cases_run_with_both_controllers_and_track_the_curve(scenario_run, case, controller):
     # Each patchy case runs to its stop time with the paper's law and the integrity controller, and the
-    # vessel stays within 2.5 m of the true (patchy) curve after the transient (measured: 1.45-1.98 m
-    # the worst, the commit that added them).
+    # vessel stays within 2.5 m of the true (patchy) curve after the transient (the figures: run the
+    # scenarios; the bound leaves about half a metre over the worst of the four when it was set).
     metrics, _ = scenario_run(case, *controller)
     assert metrics["status"] == "ok"
     assert metrics["max_distance_to_curve_m"] < 2.5
