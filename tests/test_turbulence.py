@@ -367,3 +367,15 @@ def test_the_turbulence_figures_in_the_readme_are_what_the_script_measures(scena
     text = script.README.read_text()
     committed = block.committed(text, script.START, script.END)
     assert block.differences(committed, script.block(figures), block.last_digit) == []
+
+
+def test_verify_says_no_model_covers_turbulence():
+    # verify's models have no eddies: on a patchy case every verdict is NOT COVERED, never PASS.
+    from plumecosim.paths import SCENARIOS_DIR
+    from plumecosim.runtime.system import load_system
+    from plumecosim.verify.coverage import MODELS, scenario_features
+
+    features = scenario_features(load_system(SCENARIOS_DIR / "patchy_case1.toml"))
+    assert features["turbulence"]["rms"] == 0.05 and features["turbulence"]["seed"] == 1
+    assert "turbulence" not in scenario_features(load_system(SCENARIOS_DIR / "paper_case1.toml"))
+    assert not any("turbulence" in included for included in MODELS.values())

@@ -29,6 +29,7 @@ FEATURES: dict[str, str] = {
     "turning_current": "a current whose direction turns (plume.current_turn_rate)",
     "current_file": "a current varying in space and time from a file (scenario.currents, plume.current_file)",
     "land_mask": "a shoreline: land closing the plume, grounding the vessel (scenario.land, plume.land_file)",
+    "turbulence": "turbulent patchiness: the plume stirred by seeded random eddies (plume.turbulence)",
     "growing_plume": "the plume growing during the run (continuous source switched on before it)",
     "moving_source": "a drifting or switched source (source_drift_*, source_on/off_time)",
     "puff": "an initial puff (plume.puff_mass)",
@@ -125,6 +126,10 @@ def scenario_features(system) -> dict[str, Any]:
         land = (getattr(system, "scenario", None) or {}).get("land")
         if par("plume", "land_file", "") or land is not None:
             features["land_mask"] = {"file": par("plume", "land_file", "") or str(land)}
+        if bool(par("plume", "turbulence", False)):
+            features["turbulence"] = {
+                n: par("plume", f"turbulence_{n}") for n in ("rms", "outer_scale", "inner_scale", "seed")
+            }
         if float(par("plume", "release_rate", 0.0)) > 0:
             features["growing_plume"] = {"spinup_time_s": par("plume", "spinup_time")}
         on, off = (
