@@ -295,9 +295,11 @@ def test_a_scenario_run_names_its_run_on_every_figure(short_run) -> None:
     from plumecosim.runtime.seeds import component_seed
 
     _, captions = short_run
+    # every Integer `*_seed` parameter is set by --seed, the plume's turbulence_seed too (unused there:
+    # Case 1's plume has turbulence off)
     expected = (
-        f"Paper Case 1: track 50 ppb · controller: robust (law_variant 2) · seed: sensor.seed "
-        f"{component_seed(3, 'sensor.seed')}"
+        f"Paper Case 1: track 50 ppb · controller: robust (law_variant 2) · seed: plume.turbulence_seed "
+        f"{component_seed(3, 'plume.turbulence_seed')}, sensor.seed {component_seed(3, 'sensor.seed')}"
     )
     assert captions == [expected] * 5
 
