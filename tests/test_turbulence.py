@@ -243,6 +243,7 @@ def puff_second_moments(fmu: Path, folder: Path, turbulence: bool, seed: int = 1
 SEEDS = (1, 2, 3, 4)
 
 
+@pytest.mark.medium
 def test_a_puff_in_the_turbulence_spreads_faster_than_by_diffusion_and_ever_faster_as_it_grows(
     plume_fmu: Path, tmp_path: Path
 ):
