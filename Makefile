@@ -78,6 +78,7 @@ tables: fmus
 	$(BIN)/python scripts/model_figures.py
 	$(BIN)/python scripts/interop_table.py
 	$(BIN)/python scripts/readme_figures.py
+	$(BIN)/python scripts/turbulence_figures.py
 
 clean:
 	rm -rf fmus build out
