@@ -91,6 +91,22 @@ def library_key(
     return digest.hexdigest()[:16]
 
 
+def content_file(data: bytes, stem: str, folder: Path | None = None) -> Path:
+    """``data`` written once into ``folder`` (default :data:`CURRENTS_DIR`, the cache of the plume's
+    input files) as ``<stem>-<digest>.bin``: a changed content is a new file, never a stale one;
+    written under a temporary name and renamed, so two runs writing it at once both get a whole
+    file."""
+    folder = Path(CURRENTS_DIR if folder is None else folder)
+    path = folder / f"{stem}-{hashlib.sha256(data).hexdigest()[:20]}.bin"
+    if path.is_file() and path.stat().st_size == len(data):
+        return path
+    folder.mkdir(parents=True, exist_ok=True)
+    temporary = folder / f".{path.name}.{os.getpid()}"
+    temporary.write_bytes(data)
+    temporary.replace(path)
+    return path
+
+
 def compiled_library(
     name: str,
     sources: Sequence[Path],

@@ -36,9 +36,7 @@ current and a shear, divergence-free (``scripts/make_tidal_current.py`` writes
 
 from __future__ import annotations
 
-import hashlib
 import math
-import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -164,19 +162,9 @@ class CurrentField:
         return FMU_MAGIC + sizes.tobytes() + b"".join(np.ascontiguousarray(a, "<f8").tobytes() for a in parts)
 
     def fmu_file(self, folder: Path | None = None) -> Path:
-        """:meth:`fmu_bytes` written once into ``folder`` (default :data:`plumecosim.paths.CURRENTS_DIR`)
-        under a name that is its digest (a changed field is a new file, never a stale one; written
-        under a temporary name and renamed, so two runs writing it at once both get a whole file)."""
-        data = self.fmu_bytes()
-        folder = Path(paths.CURRENTS_DIR if folder is None else folder)
-        path = folder / f"currents-{hashlib.sha256(data).hexdigest()[:20]}.bin"
-        if path.is_file() and path.stat().st_size == len(data):
-            return path
-        folder.mkdir(parents=True, exist_ok=True)
-        temporary = folder / f".{path.name}.{os.getpid()}"
-        temporary.write_bytes(data)
-        temporary.replace(path)
-        return path
+        """:meth:`fmu_bytes` written once into ``folder`` under its digest
+        (:func:`plumecosim.paths.content_file`)."""
+        return paths.content_file(self.fmu_bytes(), "currents", folder)
 
 
 def _units(variable) -> str:

@@ -32,9 +32,7 @@ on land, the records up to then kept; :func:`report_grounding` then gives the ru
 from __future__ import annotations
 
 import csv
-import hashlib
 import json
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -190,18 +188,9 @@ class LandMask:
     def fmu_file(
         self, x_min: float, y_min: float, dx: float, nx: int, ny: int, folder: Path | None = None
     ) -> Path:
-        """:meth:`fmu_bytes` written once into ``folder`` (default :data:`plumecosim.paths.CURRENTS_DIR`,
-        the cache of the plume's input files) under its digest, by write-and-rename."""
-        data = self.fmu_bytes(x_min, y_min, dx, nx, ny)
-        folder = Path(paths.CURRENTS_DIR if folder is None else folder)
-        path = folder / f"land-{hashlib.sha256(data).hexdigest()[:20]}.bin"
-        if path.is_file() and path.stat().st_size == len(data):
-            return path
-        folder.mkdir(parents=True, exist_ok=True)
-        temporary = folder / f".{path.name}.{os.getpid()}"
-        temporary.write_bytes(data)
-        temporary.replace(path)
-        return path
+        """:meth:`fmu_bytes` written once into ``folder`` under its digest
+        (:func:`plumecosim.paths.content_file`)."""
+        return paths.content_file(self.fmu_bytes(x_min, y_min, dx, nx, ny), "land", folder)
 
     def outline(self) -> list[np.ndarray]:
         """The polygons' rings (for the figures; a mask has none: draw :meth:`cells`)."""
