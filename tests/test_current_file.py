@@ -4,7 +4,6 @@ in time, a Courant number per face), and the tidal scenario. Through the real FM
 
 from __future__ import annotations
 
-import ctypes
 import math
 import subprocess
 import sys
@@ -12,17 +11,9 @@ from pathlib import Path
 
 import netCDF4
 import numpy as np
+import plume_driver
 import pytest
-from fmpy import read_model_description
-from fmpy.fmi2 import (
-    FMU2Slave,
-    fmi2CallbackAllocateMemoryTYPE,
-    fmi2CallbackFreeMemoryTYPE,
-    fmi2CallbackFunctions,
-    fmi2CallbackLoggerTYPE,
-    printLogMessage,
-)
-from fmpy.logging import addLoggerProxy
+from plume_driver import PlumeRun
 
 from plumecosim.mission.currents import (
     EARTH_RADIUS,
@@ -39,11 +30,6 @@ from plumecosim.physics.plume_exact import GaussianPuff
 from plumecosim.runtime.results import signals_from_netcdf
 
 ROOT = Path(__file__).resolve().parent.parent
-LIBC = ctypes.CDLL(None)
-LIBC.calloc.restype = ctypes.c_void_p
-LIBC.calloc.argtypes = [ctypes.c_size_t, ctypes.c_size_t]
-LIBC.free.argtypes = [ctypes.c_void_p]
-_FMPY_PRINT = fmi2CallbackLoggerTYPE(printLogMessage)
 OUTPUTS = ("total_mass", "mass_out", "mass_released", "current_u", "current_v")
 
 
@@ -52,63 +38,12 @@ def plume_fmu(fmus: Path) -> Path:
     return fmus / "Plume.fmu"
 
 
-def run_plume(fmu: Path, parameters: dict, stop: float, step: float, inputs: dict | None = None) -> dict:
-    """The Plume FMU from 0 to ``stop`` on a fixed step: ``{output: [values]}``, ``error`` and
-    ``messages`` (the log)."""
-    from fmpy import extract
-
-    description = read_model_description(fmu)
-    variables = {v.name: v for v in description.modelVariables}
-    messages: list[str] = []
-    outputs: dict = {name: [] for name in OUTPUTS}
-    callbacks = fmi2CallbackFunctions()
-    callbacks.logger = fmi2CallbackLoggerTYPE(
-        lambda env, name, status, category, text: messages.append(text.decode())
+def run_plume(fmu: Path, parameters: dict, stop: float, step: float, inputs: dict | None = None) -> PlumeRun:
+    """The Plume FMU from 0 to ``stop`` on a fixed step (``plume_driver.run_plume``): this file's
+    outputs over time, the sub-step count at the end, ``error`` and ``messages`` (the log)."""
+    return plume_driver.run_plume(
+        fmu, parameters, stop, step, inputs, reals=OUTPUTS, final_integers=("substeps",)
     )
-    callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(LIBC.calloc)
-    callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(LIBC.free)
-    addLoggerProxy(ctypes.byref(callbacks))
-    slave = FMU2Slave(
-        guid=description.guid,
-        unzipDirectory=extract(fmu),
-        modelIdentifier=description.coSimulation.modelIdentifier,
-        instanceName="plume",
-    )
-    slave.instantiate(callbacks=callbacks)
-    error = None
-    try:
-        slave.setupExperiment(startTime=0.0, stopTime=stop)
-        slave.enterInitializationMode()
-        for name, value in {**parameters, **(inputs or {})}.items():
-            vr = [variables[name].valueReference]
-            kind = variables[name].type
-            if kind == "Real":
-                slave.setReal(vr, [float(value)])
-            elif kind == "Integer":
-                slave.setInteger(vr, [int(value)])
-            elif kind == "Boolean":
-                slave.setBoolean(vr, [bool(value)])
-            else:
-                slave.setString(vr, [str(value)])
-        slave.exitInitializationMode()
-        refs = [variables[name].valueReference for name in OUTPUTS]
-        substeps = variables["substeps"].valueReference
-        steps = round(stop / step)
-        for n in range(steps + 1):
-            for name, value in zip(OUTPUTS, slave.getReal(refs), strict=True):
-                outputs[name].append(value)
-            if n < steps:
-                slave.doStep(n * step, step)
-        outputs["substeps"] = slave.getInteger([substeps])
-        slave.terminate()
-    except Exception as failure:  # fmpy raises a bare Exception carrying the FMI status
-        error = str(failure)
-    finally:
-        slave.freeInstance()
-        restore = fmi2CallbackFunctions()
-        restore.logger = _FMPY_PRINT
-        addLoggerProxy(ctypes.byref(restore))
-    return {**{k: np.array(v) for k, v in outputs.items()}, "error": error, "messages": messages}
 
 
 def field_file(tmp_path: Path, name: str, x, y, time, u, v) -> Path:

@@ -2,145 +2,21 @@
 
 from __future__ import annotations
 
-import ctypes
 import hashlib
 import json
 import subprocess
 import sys
 import zipfile
-from dataclasses import dataclass, field
 from math import ceil, floor
 from pathlib import Path
 
 import numpy as np
 import pytest
-from fmpy import read_model_description
-from fmpy.fmi2 import (
-    FMU2Slave,
-    fmi2CallbackAllocateMemoryTYPE,
-    fmi2CallbackFreeMemoryTYPE,
-    fmi2CallbackFunctions,
-    fmi2CallbackLoggerTYPE,
-    printLogMessage,
-)
-from fmpy.logging import addLoggerProxy
+from plume_driver import PlumeRun, instantiate, run_plume
 
 from plumecosim.mission.metrics import distance_to_level_curve
 from plumecosim.mission.plume_field import read_field, read_snapshots
 from plumecosim.physics.plume_exact import GaussianPuff, SteadySource
-
-LIBC = ctypes.CDLL(None)
-LIBC.calloc.restype = ctypes.c_void_p
-LIBC.calloc.argtypes = [ctypes.c_size_t, ctypes.c_size_t]
-LIBC.free.argtypes = [ctypes.c_void_p]
-
-
-@dataclass
-class PlumeRun:
-    """What one run of the Plume FMU gave: outputs over time and the log."""
-
-    time: list[float] = field(default_factory=list)
-    outputs: dict[str, list[float]] = field(default_factory=dict)
-    messages: list[str] = field(default_factory=list)
-    error: str | None = None
-
-    def last(self, name: str) -> float:
-        return self.outputs[name][-1]
-
-
-OUTPUTS = [
-    "c[1]",
-    "c[2]",
-    "c[3]",
-    "c[4]",
-    "current_u",
-    "current_v",
-    "total_mass",
-    "mass_out",
-    "mass_released",
-]
-
-
-def run_plume(
-    fmu: Path,
-    parameters: dict[str, float | int | bool | str],
-    stop_time: float,
-    step: float,
-    inputs: dict[str, float] | None = None,
-    start_time: float = 0.0,
-) -> PlumeRun:
-    """Run the Plume FMU from ``start_time`` to ``stop_time`` on a fixed step with fmpy."""
-    description = read_model_description(fmu)
-    variables = {v.name: v for v in description.modelVariables}
-    run = PlumeRun(outputs={name: [] for name in OUTPUTS})
-
-    def log(env, instance, status, category, message):
-        run.messages.append(message.decode())
-
-    callbacks = fmi2CallbackFunctions()
-    callbacks.logger = fmi2CallbackLoggerTYPE(log)
-    callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(LIBC.calloc)
-    callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(LIBC.free)
-    addLoggerProxy(ctypes.byref(callbacks))
-    slave = FMU2Slave(
-        guid=description.guid,
-        unzipDirectory=_unzipped(fmu),
-        modelIdentifier=description.coSimulation.modelIdentifier,
-        instanceName="plume",
-    )
-    slave.instantiate(callbacks=callbacks)
-    try:
-        slave.setupExperiment(startTime=start_time, stopTime=stop_time)
-        slave.enterInitializationMode()
-        for name, value in {**parameters, **(inputs or {})}.items():
-            _set(slave, variables[name], value)
-        slave.exitInitializationMode()
-        refs = [variables[name].valueReference for name in OUTPUTS]
-        n_steps = round((stop_time - start_time) / step)
-        for n in range(n_steps + 1):
-            t = start_time + n * step
-            for name, value in zip(OUTPUTS, slave.getReal(refs), strict=True):
-                run.outputs[name].append(value)
-            run.time.append(t)
-            if n < n_steps:
-                slave.doStep(t, step)
-        slave.terminate()
-    except Exception as error:  # fmpy raises a bare Exception carrying the FMI status
-        run.error = str(error)
-    finally:
-        slave.freeInstance()
-        # fmpy's proxy calls the last logger handed to it, from any FMU: give it back fmpy's own
-        # printer, which outlives this run (``log`` does not)
-        restore = fmi2CallbackFunctions()  # a fresh one: the proxy rewrites the one it is given
-        restore.logger = _FMPY_PRINT
-        addLoggerProxy(ctypes.byref(restore))
-    return run
-
-
-_FMPY_PRINT = fmi2CallbackLoggerTYPE(printLogMessage)  # alive as long as the module
-
-
-_UNZIPPED: dict[Path, str] = {}
-
-
-def _unzipped(fmu: Path) -> str:
-    from fmpy import extract
-
-    if fmu not in _UNZIPPED:
-        _UNZIPPED[fmu] = extract(fmu)
-    return _UNZIPPED[fmu]
-
-
-def _set(slave: FMU2Slave, variable, value) -> None:
-    vr = [variable.valueReference]
-    if variable.type == "Real":
-        slave.setReal(vr, [float(value)])
-    elif variable.type == "Integer":
-        slave.setInteger(vr, [int(value)])
-    elif variable.type == "Boolean":
-        slave.setBoolean(vr, [bool(value)])
-    else:
-        slave.setString(vr, [str(value)])
 
 
 @pytest.fixture(scope="module")
@@ -500,7 +376,7 @@ def test_adi_keeps_the_point_source_field_positive(
     snapshots = tmp_path / "field.bin"
     parameters = {**CASE1_PLUME, "scheme": SCHEMES["adi"], "spinup_time": spinup_time,
                   "snapshot_file": str(snapshots), "snapshot_interval": step}  # fmt: skip
-    slave, vr = _instantiate(plume_fmu, {**parameters, **CASE1_VESSEL}, 10 * step)
+    slave, vr = instantiate(plume_fmu, {**parameters, **CASE1_VESSEL}, 10 * step)
     for n in range(10):
         slave.doStep(n * step, step)
     substeps = slave.getInteger([vr["substeps"]])[0]
@@ -539,29 +415,11 @@ def test_current_output_turns_at_the_given_rate(plume_fmu: Path):
     )
 
 
-def _instantiate(fmu: Path, parameters: dict, stop_time: float) -> tuple[FMU2Slave, dict]:
-    description = read_model_description(fmu)
-    variables = {v.name: v for v in description.modelVariables}
-    slave = FMU2Slave(
-        guid=description.guid,
-        unzipDirectory=_unzipped(fmu),
-        modelIdentifier=description.coSimulation.modelIdentifier,
-        instanceName="plume",
-    )
-    slave.instantiate()
-    slave.setupExperiment(startTime=0.0, stopTime=stop_time)
-    slave.enterInitializationMode()
-    for name, value in parameters.items():
-        _set(slave, variables[name], value)
-    slave.exitInitializationMode()
-    return slave, {name: v.valueReference for name, v in variables.items()}
-
-
 def test_sampling_is_bilinear_with_direct_feedthrough(plume_fmu: Path, tmp_path: Path):
     snapshots = tmp_path / "field.bin"
     parameters = {**SMALL, "release_rate": 30.0, "source_x": -3.0, "snapshot_file": str(snapshots),
                   "snapshot_interval": 3.0}  # fmt: skip
-    slave, vr = _instantiate(plume_fmu, parameters, 3.0)
+    slave, vr = instantiate(plume_fmu, parameters, 3.0)
     for n in range(3):
         slave.doStep(float(n), 1.0)
     points = [(-2.1, 0.3), (0.05, -0.4), (4.9, 1.7), (25.0, 0.0)]  # the last one is outside
@@ -589,7 +447,7 @@ def test_fmu_state_restore_repeats_the_run_exactly(plume_fmu: Path, scheme: str,
         "scheme": SCHEMES[scheme],
         "transport_period": period,  # 3 s: the state is taken inside a period (its middle at 4.5 s)
     }
-    slave, vr = _instantiate(plume_fmu, parameters, 10.0)
+    slave, vr = instantiate(plume_fmu, parameters, 10.0)
     refs = [vr[n] for n in ("c[1]", "total_mass", "mass_out", "mass_released")]
     slave.setReal([vr["query_x[1]"]], [0.0])
     for n in range(4):
@@ -643,7 +501,7 @@ def test_bad_parameters_fail_with_a_message(plume_fmu: Path, parameters: dict, m
 def _vessel_run(fmu: Path, parameters: dict, stop_time: float, step: float, path) -> dict[str, np.ndarray]:
     """Step the Plume FMU with the vessel at ``path(t) = (x, y, thrust)``; the vessel outputs at each
     communication point (after the inputs of that time are set)."""
-    slave, vr = _instantiate(fmu, parameters, stop_time)
+    slave, vr = instantiate(fmu, parameters, stop_time)
     names = ("c_vessel", "grad_x_vessel", "grad_y_vessel", "level_distance")
     out: dict[str, list] = {n: [] for n in ("time", "x", "y", "level_found", *names)}
     n_steps = round(stop_time / step)

@@ -4,23 +4,14 @@ grounding as a reported event, and the tidal scenario with a coast. Through the 
 
 from __future__ import annotations
 
-import ctypes
 import json
 from pathlib import Path
 
 import netCDF4
 import numpy as np
+import plume_driver
 import pytest
-from fmpy import extract, read_model_description
-from fmpy.fmi2 import (
-    FMU2Slave,
-    fmi2CallbackAllocateMemoryTYPE,
-    fmi2CallbackFreeMemoryTYPE,
-    fmi2CallbackFunctions,
-    fmi2CallbackLoggerTYPE,
-    printLogMessage,
-)
-from fmpy.logging import addLoggerProxy
+from plume_driver import PlumeRun
 
 from plumecosim.mission.land import LandFileError, LandMask, check_ring, read_land
 from plumecosim.mission.plume_field import read_snapshots
@@ -29,11 +20,6 @@ from plumecosim.paths import SCENARIOS_DIR
 from plumecosim.physics.plume_exact import GaussianPuff
 from plumecosim.schema import Override
 
-LIBC = ctypes.CDLL(None)
-LIBC.calloc.restype = ctypes.c_void_p
-LIBC.calloc.argtypes = [ctypes.c_size_t, ctypes.c_size_t]
-LIBC.free.argtypes = [ctypes.c_void_p]
-_FMPY_PRINT = fmi2CallbackLoggerTYPE(printLogMessage)
 REALS = ("total_mass", "mass_released", "mass_out", "c[1]", "c[2]", "current_u", "current_v")
 SHORE = SCENARIOS_DIR / "tidal_shore_case1.toml"
 
@@ -43,57 +29,10 @@ def plume_fmu(fmus: Path) -> Path:
     return fmus / "Plume.fmu"
 
 
-def run_plume(fmu: Path, parameters: dict, stop: float, step: float, inputs: dict | None = None) -> dict:
-    """The Plume FMU from 0 to ``stop``: ``{output: array}``, ``on_land``, ``error``, ``messages``."""
-    description = read_model_description(fmu)
-    variables = {v.name: v for v in description.modelVariables}
-    messages: list[str] = []
-    out: dict = {name: [] for name in (*REALS, "on_land")}
-    callbacks = fmi2CallbackFunctions()
-    callbacks.logger = fmi2CallbackLoggerTYPE(
-        lambda env, name, status, cat, text: messages.append(text.decode())
-    )
-    callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(LIBC.calloc)
-    callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(LIBC.free)
-    addLoggerProxy(ctypes.byref(callbacks))
-    slave = FMU2Slave(
-        guid=description.guid,
-        unzipDirectory=extract(fmu),
-        modelIdentifier=description.coSimulation.modelIdentifier,
-        instanceName="plume",
-    )
-    slave.instantiate(callbacks=callbacks)
-    error = None
-    try:
-        slave.setupExperiment(startTime=0.0, stopTime=stop)
-        slave.enterInitializationMode()
-        for name, value in {**parameters, **(inputs or {})}.items():
-            vr, kind = [variables[name].valueReference], variables[name].type
-            if kind == "Real":
-                slave.setReal(vr, [float(value)])
-            elif kind == "Integer":
-                slave.setInteger(vr, [int(value)])
-            elif kind == "Boolean":
-                slave.setBoolean(vr, [bool(value)])
-            else:
-                slave.setString(vr, [str(value)])
-        slave.exitInitializationMode()
-        refs = [variables[name].valueReference for name in REALS]
-        for n in range(round(stop / step) + 1):
-            for name, value in zip(REALS, slave.getReal(refs), strict=True):
-                out[name].append(value)
-            out["on_land"].append(slave.getInteger([variables["on_land"].valueReference])[0])
-            if n < round(stop / step):
-                slave.doStep(n * step, step)
-        slave.terminate()
-    except Exception as failure:  # fmpy raises a bare Exception carrying the FMI status
-        error = str(failure)
-    finally:
-        slave.freeInstance()
-        restore = fmi2CallbackFunctions()
-        restore.logger = _FMPY_PRINT
-        addLoggerProxy(ctypes.byref(restore))
-    return {**{k: np.array(v) for k, v in out.items()}, "error": error, "messages": messages}
+def run_plume(fmu: Path, parameters: dict, stop: float, step: float, inputs: dict | None = None) -> PlumeRun:
+    """The Plume FMU from 0 to ``stop`` on a fixed step (``plume_driver.run_plume``): this file's
+    outputs and ``on_land`` over time, ``error`` and ``messages`` (the log)."""
+    return plume_driver.run_plume(fmu, parameters, stop, step, inputs, reals=REALS, integers=("on_land",))
 
 
 def land_file(tmp_path: Path, land: LandMask, box: dict) -> str:
