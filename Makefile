@@ -79,6 +79,7 @@ tables: fmus
 	$(BIN)/python scripts/interop_table.py
 	$(BIN)/python scripts/readme_figures.py
 	$(BIN)/python scripts/turbulence_figures.py
+	$(BIN)/python scripts/wash_figures.py
 
 clean:
 	rm -rf fmus build out

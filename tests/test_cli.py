@@ -45,7 +45,7 @@ def test_missing_file_is_one_line_error(capsys):
     assert err == (
         "plumecosim: error: no/such/file.toml: no such file, nor a bundled scenario of that name; expected "
         "a scenario file (TOML) or one of paper_case1, paper_case2, patchy_case1, patchy_case2, "
-        "sensor_faults_case1, tidal_case1, tidal_shore_case1 (`plumecosim list`)"
+        "sensor_faults_case1, tidal_case1, tidal_shore_case1, wash_case1 (`plumecosim list`)"
     )
 
 

@@ -129,6 +129,11 @@ typedef struct {
     bool warned_land;     /* the first point sampled on land was logged */
     bool warned_source_land;
     struct Turbulence *turb; /* turbulence: the kinematic-simulation perturbation (NULL: off) */
+    struct WashParcel *parcels; /* wash: the jets' parcels, a ring of wash_parcels (NULL: off) */
+    int parcel_head, parcel_count; /* the oldest parcel's slot and how many are alive */
+    double wash_clock;    /* wash: time since the last emission (s) */
+    double *wash_weight;  /* wash: one parcel's footprint weights, (2 reach + 1)^2 at most */
+    int wash_reach;       /* wash: the widest footprint's half side (cells) */
 } Plume;
 
 
@@ -136,6 +141,7 @@ typedef struct {
 #define LAND(p, i, j) ((p)->land[(size_t)(j) * (size_t)(p)->nx + (size_t)(i)])
 
 static void field_changed(Plume *p, bool window);
+static void region_changed(Plume *p, int i0, int j0, int i1, int j1);
 static int first_on_land(const ModelInstance *m, const Plume *p, int *count);
 static void point_name(int n, char *what, size_t size);
 
@@ -1008,6 +1014,129 @@ static void vessel_mixing(Plume *p) {
             }
         }
     }
+}
+
+/* ------------------------------------------------------------------------ wash jets ---- */
+
+/* The propellers' jets (wash; readme.md, "The propellers' wash"). Thrust T of a propeller of diameter D_p
+ * leaves it as a round jet of efflux velocity V0 = 1.59 sqrt(|T| / (rho D_p^2)) (Hamill; Blaauw & van de
+ * Kaa) and diameter D0 = 0.71 D_p (Berger et al.). Beyond the zone of flow establishment, s >= s0 = 6.2 D0,
+ * the centreline excess velocity is u_m = V0 s0 / s and the profile Gaussian of sigma = 0.081 s (Albertson,
+ * Dai, Jensen & Rouse 1950), so the jet's volume flux Q = 2 pi sigma^2 u_m grows at dQ/ds = 2 pi 0.081^2
+ * 6.2 V0 D0 (entrainment). Each thruster emits a parcel of its jet every wash_emit_period (dt_e) at
+ * s = s0 behind it; the parcel moves with the water plus u_m along the jet, ds/dt = u_m (so s^2 grows by
+ * 2 V0 s0 dt exactly), and ends where u_m falls to wash_end_speed. Over a move of ds the clean share beta
+ * of the water it entrains, beta dQ/ds ds dt_e, is spread over the dye layer of depth h with the
+ * parcel's Gaussian footprint G (normalised on the cells): c *= exp(-W ds G), W = beta (dQ/ds) dt_e / h.
+ * The dye taken is counted in mass_mixed_down (mixed beneath the layer). */
+
+#define WASH_EFFLUX_VELOCITY 1.59 /* V0 = 1.59 n D_p sqrt(K_T) = 1.59 sqrt(T / (rho D_p^2)) */
+#define WASH_EFFLUX_DIAMETER 0.71 /* D0 / D_p */
+#define WASH_ESTABLISHED 6.2      /* s0 / D0, and u_m s = 6.2 V0 D0 beyond it */
+#define WASH_SPREAD 0.081         /* sigma / s */
+#define WASH_REACH 3.0            /* a footprint covers +- 3 sigma */
+#define WASH_MAX_SIGMA 8.0        /* m: a wider parcel (an end speed far below the jet's) is cut here */
+#define RHO_WATER 1025.0          /* kg/m^3 */
+
+typedef struct WashParcel {
+    double x, y;   /* centre (m) */
+    double ex, ey; /* the jet's direction (unit) */
+    double s;      /* distance from the jet's origin (m) */
+    double k;      /* u_m s = V0 s0 (m^2/s) */
+    double weight; /* W = beta (dQ/ds) dt_e / h (m) */
+} WashParcel;
+
+static int wash_reach_cells(double dx) { return (int)ceil(WASH_REACH * WASH_MAX_SIGMA / dx) + 1; }
+
+/* Emit each thruster's parcel of a period of dt_e (the thrusts and pose of this step). */
+static void wash_emit(ModelInstance *m, Plume *p, double dt_e) {
+    double psi = m->r[R_usv_psi], cp = cos(psi), sp = sin(psi);
+    double d0 = WASH_EFFLUX_DIAMETER * m->r[R_wash_propeller_diameter], s0 = WASH_ESTABLISHED * d0;
+    double entrain = 2 * M_PI * WASH_SPREAD * WASH_SPREAD * WASH_ESTABLISHED; /* dQ/ds / (V0 D0) */
+    double thrusts[2] = {m->r[R_usv_thrust_port], m->r[R_usv_thrust_stbd]};
+    double side[2] = {m->r[R_wash_thruster_y], -m->r[R_wash_thruster_y]}, bx = m->r[R_wash_thruster_x];
+    for (int n = 0; n < 2; n++) {
+        double thrust = thrusts[n];
+        if (!(fabs(thrust) > 0)) continue;
+        double v0 = WASH_EFFLUX_VELOCITY * sqrt(fabs(thrust) / RHO_WATER) / m->r[R_wash_propeller_diameter];
+        if (!(v0 > m->r[R_wash_end_speed])) continue; /* the jet ends before it is established */
+        int capacity = m->i[I_wash_parcels];
+        if (p->parcel_count == capacity) { /* full: the oldest goes */
+            p->parcel_head = (p->parcel_head + 1) % capacity;
+            p->parcel_count--;
+        }
+        WashParcel *q = &p->parcels[(p->parcel_head + p->parcel_count) % capacity];
+        p->parcel_count++;
+        double sign = thrust > 0 ? -1 : 1; /* ahead thrust: the jet goes astern */
+        q->ex = sign * cp, q->ey = sign * sp;
+        q->x = m->r[R_usv_x] + cp * bx - sp * side[n] + q->ex * s0;
+        q->y = m->r[R_usv_y] + sp * bx + cp * side[n] + q->ey * s0;
+        q->s = s0;
+        q->k = v0 * s0;
+        q->weight = m->r[R_wash_clean_share] * entrain * v0 * d0 * dt_e / m->r[R_wash_layer_depth];
+    }
+}
+
+/* Move the parcels over [t, t + dt] and dilute the field under each; the cells touched widen box. */
+static void wash_advance(ModelInstance *m, Plume *p, double t, double dt, int box[4]) {
+    int capacity = m->i[I_wash_parcels], alive = 0, reach_max = p->wash_reach;
+    double dx = p->dx, end = m->r[R_wash_end_speed], removed = 0;
+    WashParcel *kept = p->parcels;
+    for (int q = 0; q < p->parcel_count; q++) {
+        WashParcel parcel = kept[(p->parcel_head + q) % capacity];
+        double s_end = parcel.k / end, s1 = sqrt(parcel.s * parcel.s + 2 * parcel.k * dt);
+        if (s1 > s_end) s1 = s_end;
+        double ds = s1 - parcel.s, sigma = WASH_SPREAD * 0.5 * (parcel.s + s1), u, v;
+        if (sigma > WASH_MAX_SIGMA) sigma = WASH_MAX_SIGMA;
+        current_at_point(m, p->field, parcel.x, parcel.y, t + 0.5 * dt, &u, &v);
+        parcel.x += u * dt + parcel.ex * ds;
+        parcel.y += v * dt + parcel.ey * ds;
+        parcel.s = s1;
+        if (ds > 0) {
+            int reach = (int)ceil(WASH_REACH * (sigma > dx ? sigma : dx) / dx);
+            if (reach > reach_max) reach = reach_max;
+            int ic = (int)floor((parcel.x - p->xc0) / dx + 0.5), jc = (int)floor((parcel.y - p->yc0) / dx + 0.5);
+            int i0 = ic - reach, i1 = ic + reach, j0 = jc - reach, j1 = jc + reach, width = 2 * reach + 1;
+            double total = 0, inv = 1 / (2 * sigma * sigma);
+            for (int j = j0; j <= j1; j++) { /* the whole footprint, on the grid or not: its normalisation */
+                double y = p->yc0 + j * dx - parcel.y;
+                for (int i = i0; i <= i1; i++) {
+                    double x = p->xc0 + i * dx - parcel.x, g = exp(-(x * x + y * y) * inv);
+                    p->wash_weight[(j - j0) * width + (i - i0)] = g;
+                    total += g;
+                }
+            }
+            double scale = parcel.weight * ds / (total * dx * dx); /* W ds G, G summing to 1 over the cells */
+            int a0 = i0 < 0 ? 0 : i0, b0 = j0 < 0 ? 0 : j0;
+            int a1 = i1 > p->nx - 1 ? p->nx - 1 : i1, b1 = j1 > p->ny - 1 ? p->ny - 1 : j1;
+            for (int j = b0; j <= b1; j++)
+                for (int i = a0; i <= a1; i++) {
+                    double *c = &p->c[AT(p, i, j)], share = exp(-scale * p->wash_weight[(j - j0) * width + (i - i0)]);
+                    removed += *c * (1 - share);
+                    *c *= share;
+                }
+            if (a0 <= a1 && b0 <= b1) {
+                box[0] = a0 < box[0] ? a0 : box[0], box[1] = b0 < box[1] ? b0 : box[1];
+                box[2] = a1 > box[2] ? a1 : box[2], box[3] = b1 > box[3] ? b1 : box[3];
+            }
+        }
+        if (s1 < s_end) kept[(p->parcel_head + alive++) % capacity] = parcel;
+    }
+    p->parcel_count = alive;
+    m->r[R_mass_mixed_down] += removed * dx * dx;
+}
+
+/* The wash over the step [t, t + h]: every wash_emit_period the parcels move and dilute over the time
+ * since the last time, then each thruster emits its next; true if the field changed (box: its cells). */
+static bool wash_step(ModelInstance *m, Plume *p, double t, double h, int box[4]) {
+    p->wash_clock += h;
+    if (p->wash_clock + 1e-9 * h < m->r[R_wash_emit_period]) return false;
+    double dt = p->wash_clock;
+    p->wash_clock = 0;
+    box[0] = p->nx, box[1] = p->ny, box[2] = -1, box[3] = -1;
+    wash_advance(m, p, t + h - dt, dt, box);
+    wash_emit(m, p, dt);
+    return box[2] >= 0;
 }
 
 /* --------------------------------------------------------------------------- sources ---- */
@@ -1999,6 +2128,16 @@ ModelStatus model_initialize(ModelInstance *m) {
         }
     }
     if (m->b[B_turbulence] && !start_turbulence(m, p)) return MODEL_ERROR;
+    if (m->b[B_wash]) {
+        p->wash_reach = wash_reach_cells(p->dx);
+        size_t side = 2 * (size_t)p->wash_reach + 1;
+        p->parcels = allocate(m, (size_t)m->i[I_wash_parcels], sizeof(WashParcel));
+        p->wash_weight = allocate(m, side * side, sizeof(double));
+        if (!p->parcels || !p->wash_weight) {
+            model_log(m, MODEL_ERROR, "out of memory for %d wash parcels", m->i[I_wash_parcels]);
+            return MODEL_ERROR;
+        }
+    }
     p->spinning = m->r[R_spinup_time] > 0;
     if (p->spinning)
         advance_begin(m, p, m->start_time - m->r[R_spinup_time], m->r[R_spinup_time], true, false, &p->spinup);
@@ -2041,6 +2180,7 @@ ModelStatus model_initialize_slice(ModelInstance *m, double budget, double *frac
     }
     m->r[R_mass_out] = 0;
     m->r[R_mass_released] = 0;
+    m->r[R_mass_mixed_down] = 0;
     m->i[I_substeps] = 0;
     m->r[R_total_mass] = field_mass(p);
     p->next_frame = 1;
@@ -2053,10 +2193,11 @@ ModelStatus model_initialize_slice(ModelInstance *m, double budget, double *frac
 ModelStatus model_step(ModelInstance *m, double t, double h) {
     Plume *p = m->data;
     if (p->snapshot_failed) return MODEL_ERROR; /* open_snapshots logged why */
-    if (m->b[B_vessel_mixing]) {
-        double inputs[3] = {m->r[R_usv_x], m->r[R_usv_y], m->r[R_usv_thrust]};
-        const char *names[3] = {"usv_x", "usv_y", "usv_thrust"};
-        for (int n = 0; n < 3; n++) {
+    if (m->b[B_vessel_mixing] || m->b[B_wash]) {
+        double inputs[6] = {m->r[R_usv_x], m->r[R_usv_y], m->r[R_usv_thrust], m->r[R_usv_psi],
+                            m->r[R_usv_thrust_port], m->r[R_usv_thrust_stbd]};
+        const char *names[6] = {"usv_x", "usv_y", "usv_thrust", "usv_psi", "usv_thrust_port", "usv_thrust_stbd"};
+        for (int n = 0; n < (m->b[B_wash] ? 6 : 3); n++) {
             if (!isfinite(inputs[n])) {
                 model_log(m, MODEL_ERROR, "input %s = %g at t = %g s must be finite", names[n], inputs[n], t);
                 return MODEL_ERROR;
@@ -2105,6 +2246,8 @@ ModelStatus model_step(ModelInstance *m, double t, double h) {
         while (advance_more(m, p, &plan)) advance_run(m, p, &plan, INFINITY, &tally);
         field_changed(p, false);
     }
+    int box[4];
+    if (p->parcels && wash_step(m, p, t, h, box)) region_changed(p, box[0], box[1], box[2], box[3]);
     m->r[R_mass_out] += tally.mass_out;
     m->r[R_mass_released] += tally.mass_released;
     m->i[I_substeps] += tally.substeps;
@@ -2317,8 +2460,13 @@ static void field_changed(Plume *p, bool window) {
         p->contour_stale = true;
         return;
     }
+    region_changed(p, p->mix_i0, p->mix_j0, p->mix_i0 + p->mix_nw - 1, p->mix_j0 + p->mix_mw - 1);
+}
+
+/* The field changed only on the cells [i0, i1] x [j0, j1]: the squares with one of them as a corner. */
+static void region_changed(Plume *p, int i0, int j0, int i1, int j1) {
     if (p->contour_stale) return;
-    int i0 = p->mix_i0 - 1, j0 = p->mix_j0 - 1, i1 = p->mix_i0 + p->mix_nw - 1, j1 = p->mix_j0 + p->mix_mw - 1;
+    i0 -= 1, j0 -= 1;
     i0 = i0 < 0 ? 0 : i0, j0 = j0 < 0 ? 0 : j0;
     i1 = i1 > p->nx - 2 ? p->nx - 2 : i1, j1 = j1 > p->ny - 2 ? p->ny - 2 : j1;
     if (p->window_stale) { /* a step without outputs in between: both windows */
@@ -2471,6 +2619,8 @@ void model_free(ModelInstance *m) {
     m->callbacks.freeMemory(p->line_work);
     free_field(m, p->field);
     free_turbulence(m, p->turb);
+    m->callbacks.freeMemory(p->parcels);
+    m->callbacks.freeMemory(p->wash_weight);
     m->callbacks.freeMemory(p);
     m->data = NULL;
 }
@@ -2481,7 +2631,14 @@ void model_free(ModelInstance *m) {
  * first frame, as it would have after the spin-up (a failure to open it fails the next step). */
 static size_t field_bytes(const Plume *p) { return (size_t)p->stride * (size_t)(p->ny + 2 * NG) * sizeof(double); }
 
-size_t model_state_size(const ModelInstance *m) { return field_bytes(m->data) + 2 * sizeof(long) + sizeof(int); }
+static size_t parcel_bytes(const ModelInstance *m) {
+    const Plume *p = m->data;
+    return p->parcels ? (size_t)m->i[I_wash_parcels] * sizeof(WashParcel) + 2 * sizeof(int) + sizeof(double) : 0;
+}
+
+size_t model_state_size(const ModelInstance *m) {
+    return field_bytes(m->data) + 2 * sizeof(long) + sizeof(int) + parcel_bytes(m);
+}
 
 void model_state_save(const ModelInstance *m, void *buffer) {
     const Plume *p = m->data;
@@ -2490,6 +2647,14 @@ void model_state_save(const ModelInstance *m, void *buffer) {
     memcpy((char *)buffer + field_bytes(p), &p->next_frame, sizeof(long));
     memcpy((char *)buffer + field_bytes(p) + sizeof(long), &ready, sizeof(int));
     memcpy((char *)buffer + field_bytes(p) + sizeof(long) + sizeof(int), &p->next_period, sizeof(long));
+    if (p->parcels) { /* the wash: its parcels, ring and clock */
+        char *at = (char *)buffer + field_bytes(p) + 2 * sizeof(long) + sizeof(int);
+        memcpy(at, p->parcels, (size_t)m->i[I_wash_parcels] * sizeof(WashParcel));
+        at += (size_t)m->i[I_wash_parcels] * sizeof(WashParcel);
+        memcpy(at, &p->parcel_head, sizeof(int));
+        memcpy(at + sizeof(int), &p->parcel_count, sizeof(int));
+        memcpy(at + 2 * sizeof(int), &p->wash_clock, sizeof(double));
+    }
 }
 
 void model_state_restore(ModelInstance *m, const void *buffer) {
@@ -2499,6 +2664,14 @@ void model_state_restore(ModelInstance *m, const void *buffer) {
     memcpy(&p->next_frame, (const char *)buffer + field_bytes(p), sizeof(long));
     memcpy(&ready, (const char *)buffer + field_bytes(p) + sizeof(long), sizeof(int));
     memcpy(&p->next_period, (const char *)buffer + field_bytes(p) + sizeof(long) + sizeof(int), sizeof(long));
+    if (p->parcels) {
+        const char *at = (const char *)buffer + field_bytes(p) + 2 * sizeof(long) + sizeof(int);
+        memcpy(p->parcels, at, (size_t)m->i[I_wash_parcels] * sizeof(WashParcel));
+        at += (size_t)m->i[I_wash_parcels] * sizeof(WashParcel);
+        memcpy(&p->parcel_head, at, sizeof(int));
+        memcpy(&p->parcel_count, at + sizeof(int), sizeof(int));
+        memcpy(&p->wash_clock, at + 2 * sizeof(int), sizeof(double));
+    }
     p->contour_stale = true;
     if (ready && !p->ready) {
         p->ready = true;

@@ -295,6 +295,16 @@ def prepare_scenario(
         # the plume's level curve is the controller's: c0 has one home (an override of plume.level wins)
         c0 = float(overridden.parameter("controller", "c0"))
         field_overrides.append(Override("plume.level", c0, "prepare_scenario: the controller's c0"))
+    if (
+        "wash" in variables.get("plume", {})
+        and bool(overridden.parameter("plume", "wash"))
+        and ("hull_separation" in variables.get("usv", {}))
+    ):
+        # the jets leave the hull's propellers: their spacing has one home, the USV's
+        half = 0.5 * float(overridden.parameter("usv", "hull_separation"))
+        field_overrides.append(
+            Override("plume.wash_thruster_y", half, "prepare_scenario: the USV's hull_separation / 2")
+        )
     field_overrides += domain_record_overrides(overridden)  # plume.outside_domain is recorded
     prepared = apply_seed(apply_overrides(system, [*field_overrides, *overrides]), seed)
     currents = current_file_overrides(prepared, scenario)  # [scenario] currents: plume.current_file

@@ -30,6 +30,7 @@ FEATURES: dict[str, str] = {
     "current_file": "a current varying in space and time from a file (scenario.currents, plume.current_file)",
     "land_mask": "a shoreline: land closing the plume, grounding the vessel (scenario.land, plume.land_file)",
     "turbulence": "turbulent patchiness: the plume stirred by seeded random eddies (plume.turbulence)",
+    "propeller_jets": "the propellers' jets mixing clean water into the dye layer (plume.wash)",
     "growing_plume": "the plume growing during the run (continuous source switched on before it)",
     "moving_source": "a drifting or switched source (source_drift_*, source_on/off_time)",
     "puff": "an initial puff (plume.puff_mass)",
@@ -129,6 +130,10 @@ def scenario_features(system) -> dict[str, Any]:
         if bool(par("plume", "turbulence", False)):
             features["turbulence"] = {
                 n: par("plume", f"turbulence_{n}") for n in ("rms", "outer_scale", "inner_scale", "seed")
+            }
+        if bool(par("plume", "wash", False)):
+            features["propeller_jets"] = {
+                n: par("plume", f"wash_{n}") for n in ("propeller_diameter", "layer_depth", "clean_share")
             }
         if float(par("plume", "release_rate", 0.0)) > 0:
             features["growing_plume"] = {"spinup_time_s": par("plume", "spinup_time")}
