@@ -1,4 +1,5 @@
-"""The README's figures of the integrity controller's harder classes (issue 27): each is a
+"""The README's figures of the integrity controller's harder classes (issue 27) and of the 900 s,
+40 ppb mission in a box sized for it (issue 28): each is a
 ``plumecosim run`` of a bundled scenario with overrides, whose ``trajectory.png`` and
 ``tracking.png`` are copied into ``docs/img/`` as ``<name>_trajectory.png`` and
 ``<name>_tracking.png``. Run from the checkout: ``.venv/bin/python scripts/readme_figures.py``."""
@@ -26,6 +27,10 @@ FIGURES = {
             "usv.y0=-57.0",
             "usv.psi0=-1.5707963267948966",
         ),
+    ),
+    "long_mission_40ppb": (
+        "paper_case1",
+        ("controller.c0=40", "experiment.stop=900", "scenario.domain=auto", "scenario.snapshot_interval=10"),
     ),
     "integrity_20_minutes": (
         "paper_case1",

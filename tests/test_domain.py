@@ -148,6 +148,22 @@ def test_validate_notes_when_the_40_ppb_curve_grows_out_of_case1s_box_in_900_s()
     assert estimate_domain(prepare_scenario(CASE1, "", bigger)).note is None
 
 
+@pytest.mark.slow
+def test_the_900_s_40_ppb_mission_leaves_case1s_box_and_stays_in_the_auto_box(scenario_run):
+    """The issue's mission (the README's figure, scripts/readme_figures.py): in the 80 m box the
+    vessel follows the growing curve out of the modelled water and the run says so; with
+    ``scenario.domain = auto`` it stays in the water the whole mission and tracks the curve."""
+    fixed = scenario_run("paper_case1", *LONG_40_PPB)[0]
+    assert fixed["status"] == LEFT_DOMAIN and 60.0 < fixed["domain_exit_time_s"] < 900.0
+    grown, folder = scenario_run("paper_case1", *LONG_40_PPB, "scenario.domain=auto")
+    assert grown["status"] == "ok" and grown["domain_exit_time_s"] is None
+    assert grown["outside_domain_fraction"] == 0
+    assert grown["mean_distance_to_curve_m"] < 1.0  # 0.43 m measured: the paper's law on the curve
+    with xr.open_dataset(folder / "results.nc", decode_times=False) as results:
+        assert results["plume_outside_domain"].values.max() == 0
+        assert results["time"].values[-1] == pytest.approx(900.0)
+
+
 @pytest.mark.parametrize("scenario", [CASE1, CASE2], ids=["case1", "case2"])
 def test_validate_says_nothing_of_the_paper_cases_boxes(scenario: Path):
     estimate = estimate_domain(prepare_scenario(scenario, ""))

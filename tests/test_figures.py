@@ -94,11 +94,11 @@ def test_every_figure_names_the_scenario_the_controller_law_and_the_seed(tmp_pat
         "tracking.png",
         "gradient.png",
     ]
-    captions = {fig._suptitle.get_text() for fig in drawn}
+    captions = {fig._suptitle.get_text().replace("\n", " ") for fig in drawn}
     assert captions == {"Case X · controller: robust (law_variant 2) · seed: sensor.seed 7"}
     drawn.clear()
     _draw(tmp_path, _signals(field), field, parameters={**PARAMETERS, "controller.law_variant": 0.0})
-    assert {fig._suptitle.get_text() for fig in drawn} == {
+    assert {fig._suptitle.get_text().replace("\n", " ") for fig in drawn} == {
         "Case X · controller: paper law (law_variant 0) · seed: sensor.seed 7"
     }
 
@@ -260,7 +260,7 @@ def test_the_animation_names_the_run_and_shows_the_current_and_the_source(tmp_pa
     field = _field()
     plots.animate(_signals(field), field, 50.0, tmp_path / "a.gif", 5, "Case X · caption", PARAMETERS)
     (ax,) = [ax for ax in seen[0].axes if ax.get_title().startswith("t = 5 s")]
-    assert seen[0]._suptitle.get_text() == "Case X · caption"
+    assert seen[0]._suptitle.get_text().replace("\n", " ") == "Case X · caption"
     assert [a.get_gid() for a in ax.texts if a.get_gid()] == ["current"]
     assert any(line.get_marker() == "*" and line.get_xdata()[0] == SOURCE[0] for line in ax.lines)
 
@@ -297,8 +297,10 @@ def test_a_scenario_run_names_its_run_on_every_figure(short_run) -> None:
     _, captions = short_run
     # every Integer `*_seed` parameter is set by --seed, the plume's turbulence_seed too (unused there:
     # Case 1's plume has turbulence off)
+    # the title names the command line's changes: the file's own says "track 50 ppb" whatever c0 is
     expected = (
-        f"Paper Case 1: track 50 ppb · controller: robust (law_variant 2) · seed: plume.turbulence_seed "
+        "Paper Case 1: track 50 ppb (--set experiment.stop=5 controller=robust) · controller: robust "
+        f"(law_variant 2) · seed: plume.turbulence_seed "
         f"{component_seed(3, 'plume.turbulence_seed')}, sensor.seed {component_seed(3, 'sensor.seed')}"
     )
     assert captions == [expected] * 5
@@ -309,9 +311,10 @@ def test_a_run_drawn_again_reads_its_caption_and_source_from_results_nc(short_ru
 
     run, captions = short_run
     title, parameters = plots.run_label_from_results(run / "results.nc")
-    assert title == "Paper Case 1: track 50 ppb" and parameters["controller.law_variant"] == 2
+    assert title == "Paper Case 1: track 50 ppb (--set experiment.stop=5 controller=robust)"
+    assert parameters["controller.law_variant"] == 2
     redraw_figures(run)
-    assert [fig._suptitle.get_text() for fig in drawn] == captions
+    assert [fig._suptitle.get_text().replace("\n", " ") for fig in drawn] == captions
     (fig,) = [fig for fig in drawn if _map_panels(fig)]
     assert any(line.get_gid() == "source" for line in _map_panels(fig)[0].lines)
 

@@ -14,6 +14,7 @@ the true concentration at it, and their difference (calibration error and noise)
 from __future__ import annotations
 
 import re
+import textwrap
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -306,10 +307,16 @@ def plot_trajectory(
     return path
 
 
-def _title(fig: Figure, caption: str) -> None:
-    """The run's caption (:func:`run_caption`) over the figure."""
+def _title(fig: Figure, caption: str, fontsize: float = 11) -> None:
+    """The run's caption (:func:`run_caption`) over the figure, broken into lines at its width."""
     if caption:
-        fig.suptitle(caption, fontsize=11)
+        characters = int(fig.get_figwidth() * 72 / (0.55 * fontsize))  # a character ~0.55 em wide
+        text = textwrap.fill(caption, width=max(characters, 40))
+        fig.suptitle(text, fontsize=fontsize)
+        lines = text.count("\n") + 1
+        if lines > 1 and fig.get_layout_engine() is None:  # room above the panels for every line
+            room = (0.2 + 1.4 * lines * fontsize / 72) / fig.get_figheight()
+            fig.subplots_adjust(top=min(fig.subplotpars.top, 1 - room))
 
 
 def _panels(count: int = 2, heights: tuple[float, ...] | None = None, height: float = 6.5):
@@ -515,8 +522,7 @@ def animate(
     ax = fig.subplots()
     image = _draw_field(ax, field, 0, c0, vmax)
     fig.colorbar(image, ax=ax, label="dye concentration [ppb]", shrink=0.8)
-    if caption:
-        fig.suptitle(caption, fontsize=9)
+    _title(fig, caption, fontsize=9)
 
     def draw(frame: int):
         for artist in [*ax.images, *ax.collections, *ax.lines, *ax.patches, *ax.texts]:

@@ -306,6 +306,7 @@ def prepare_scenario(
             Override("plume.wash_thruster_y", half, "prepare_scenario: the USV's hull_separation / 2")
         )
     field_overrides += domain_record_overrides(overridden)  # plume.outside_domain is recorded
+    field_overrides += _title_overrides(overridden, overrides)
     prepared = apply_seed(apply_overrides(system, [*field_overrides, *overrides]), seed)
     currents = current_file_overrides(prepared, scenario)  # [scenario] currents: plume.current_file
     prepared = apply_overrides(prepared, currents) if currents else prepared
@@ -319,6 +320,17 @@ def prepare_scenario(
             f"skip its first {0.5 * duration:g} s instead"
         )
     return prepared
+
+
+def _title_overrides(system: System, overrides: Sequence[Override]) -> list[Override]:
+    """The title's override naming the command line's changes (``--set``), so that a figure of Case 1
+    run at ``controller.c0=40`` does not say "track 50 ppb" alone; none without any or when the
+    title is itself set."""
+    typed = [o.text for o in overrides if o.source == "--set"]
+    title = system.scenario.get("title")
+    if not typed or not title or any(o.key == "scenario.title" for o in overrides):
+        return []
+    return [Override("scenario.title", f"{title} (--set {' '.join(typed)})", "prepare_scenario: the title")]
 
 
 @dataclasses.dataclass

@@ -30,24 +30,33 @@ def recorded_settings(system_text: str) -> dict:
     ``# base: PATH`` / ``# PATH`` line (:mod:`plumecosim.runtime.system`), which is not one TOML
     document: each part is read and their ``[scenario]`` tables merged, the later part's keys first.
 
+    The ``scenario.<key>`` overrides of its ``# command-line overrides:`` lines come last.
+
     Examples
     --------
     >>> text = '# base: a.toml\n[scenario]\ntitle = "A"\nx = 1\n# b.toml\n[scenario]\ntitle = "B"\n'
     >>> recorded_settings(text)
     {'title': 'B', 'x': 1}
+    >>> recorded_settings('[scenario]\ntitle = "A"\n# command-line overrides: a.b=1 scenario.title="A (x)"\n')
+    {'title': 'A (x)'}
     """
     import tomllib
 
     if not system_text:
         return {}
-    try:
-        return tomllib.loads(system_text).get("scenario", {})
-    except tomllib.TOMLDecodeError:
-        pass
     settings: dict = {}
-    for part in re.split(r"^# (?:base: )?\S+\.toml$", system_text, flags=re.MULTILINE):
-        try:
-            settings.update(tomllib.loads(part).get("scenario", {}))
-        except tomllib.TOMLDecodeError:
-            continue
+    try:
+        settings = tomllib.loads(system_text).get("scenario", {})
+    except tomllib.TOMLDecodeError:
+        for part in re.split(r"^# (?:base: )?\S+\.toml$", system_text, flags=re.MULTILINE):
+            try:
+                settings.update(tomllib.loads(part).get("scenario", {}))
+            except tomllib.TOMLDecodeError:
+                continue
+    for line in re.findall(r"^# command-line overrides: (.*)$", system_text, flags=re.MULTILINE):
+        for key, value in re.findall(r'(?:^| )scenario\.(\w+)=("(?:[^"\\]|\\.)*"|\S+)', line):
+            try:
+                settings[key] = tomllib.loads(f"v = {value}")["v"]
+            except tomllib.TOMLDecodeError:
+                settings[key] = value
     return settings
