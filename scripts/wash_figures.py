@@ -32,6 +32,7 @@ LEVEL = 50.0  # ppb, Case 1's curve
 VISIBLE = 0.2  # the hole the calibration asks for at 60 s: a patch 20 % below its surroundings' plume
 FREE = ("plume.vessel_mixing=false",)  # Case 1 with no effect of the vessel on the plume
 LAYER_DEPTHS = (0.05, 0.1, 0.2, 0.5)  # m, the calibration's other depths
+EMIT_PERIODS = (0.1, 0.5)  # s, the parcels' other emission periods (the default 0.25 s)
 MISSION = 600.0  # s, the long mission
 
 
@@ -77,6 +78,10 @@ def measure(run: Callable[[str, tuple[str, ...]], Path], long: bool = True) -> d
             h: hole(field_of(run("wash_case1", (f"plume.wash_layer_depth={h:g}",)))[1], free60)[2][-1]
             for h in LAYER_DEPTHS
         }
+        figures["periods"] = {
+            e: hole(field_of(run("wash_case1", (f"plume.wash_emit_period={e:g}",)))[1], free60)[2][-1]
+            for e in EMIT_PERIODS
+        }
     return figures
 
 
@@ -109,6 +114,10 @@ def block(figures: dict, long: bool = True) -> str:
         for h in sorted(depths):
             mark = " (the scenario's)" if h == figures["depth"] else ""
             rows.append(f"| {h:.2f} m{mark} | {100 * depths[h]:.1f} % |")
+        rows += ["", "| emission period (the scenario's depth) | hole at 60 s |", "|---|---|"]
+        periods = {**figures["periods"], 0.25: figures["case1"][3][-1]}
+        for e in sorted(periods):
+            rows.append(f"| {e:.2f} s{' (the default)' if e == 0.25 else ''} | {100 * periods[e]:.1f} % |")
     rows += ["", END]
     return "\n".join(rows)
 

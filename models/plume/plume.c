@@ -1036,6 +1036,8 @@ static void vessel_mixing(Plume *p) {
 #define WASH_SPREAD 0.081         /* sigma / s */
 #define WASH_REACH 3.0            /* a footprint covers +- 3 sigma */
 #define WASH_MAX_SIGMA 8.0        /* m: a wider parcel (an end speed far below the jet's) is cut here */
+#define WASH_BATCH 0.5            /* a parcel dilutes once it has moved this share of its sigma */
+#define WASH_PIECES 64            /* a move is laid in this many pieces at most */
 #define RHO_WATER 1025.0          /* kg/m^3 */
 
 typedef struct WashParcel {
@@ -1044,6 +1046,7 @@ typedef struct WashParcel {
     double s;      /* distance from the jet's origin (m) */
     double k;      /* u_m s = V0 s0 (m^2/s) */
     double weight; /* W = beta (dQ/ds) dt_e / h (m) */
+    double s_mixed, x_mixed, y_mixed; /* s and the centre at its last dilution */
 } WashParcel;
 
 static int wash_reach_cells(double dx) { return (int)ceil(WASH_REACH * WASH_MAX_SIGMA / dx) + 1; }
@@ -1071,59 +1074,77 @@ static void wash_emit(ModelInstance *m, Plume *p, double dt_e) {
         q->ex = sign * cp, q->ey = sign * sp;
         q->x = m->r[R_usv_x] + cp * bx - sp * side[n] + q->ex * s0;
         q->y = m->r[R_usv_y] + sp * bx + cp * side[n] + q->ey * s0;
-        q->s = s0;
+        q->s = q->s_mixed = s0;
+        q->x_mixed = q->x, q->y_mixed = q->y;
         q->k = v0 * s0;
         q->weight = m->r[R_wash_clean_share] * entrain * v0 * d0 * dt_e / m->r[R_wash_layer_depth];
     }
 }
 
-/* Move the parcels over [t, t + dt] and dilute the field under each; the cells touched widen box. */
+/* Dilute the field under a parcel that moved ds since its last dilution, centred at (x, y) with sigma;
+ * the footprint's weights are separable, exp(-x^2/2sigma^2) exp(-y^2/2sigma^2). Returns the mass taken. */
+static double wash_dilute(Plume *p, double weight, double ds, double x, double y, double sigma, int box[4]) {
+    double dx = p->dx, inv = 1 / (2 * sigma * sigma), removed = 0;
+    int reach = (int)ceil(WASH_REACH * (sigma > dx ? sigma : dx) / dx);
+    if (reach > p->wash_reach) reach = p->wash_reach;
+    int ic = (int)floor((x - p->xc0) / dx + 0.5), jc = (int)floor((y - p->yc0) / dx + 0.5), width = 2 * reach + 1;
+    double *gx = p->wash_weight, *gy = p->wash_weight + width, sum_x = 0, sum_y = 0;
+    for (int n = 0; n < width; n++) { /* the whole footprint, on the grid or not: its normalisation */
+        double a = p->xc0 + (ic - reach + n) * dx - x, b = p->yc0 + (jc - reach + n) * dx - y;
+        gx[n] = exp(-a * a * inv), gy[n] = exp(-b * b * inv);
+        sum_x += gx[n], sum_y += gy[n];
+    }
+    double scale = weight * ds / (sum_x * sum_y * dx * dx); /* W ds G, G summing to 1 over the cells */
+    int a0 = ic - reach < 0 ? 0 : ic - reach, b0 = jc - reach < 0 ? 0 : jc - reach;
+    int a1 = ic + reach > p->nx - 1 ? p->nx - 1 : ic + reach, b1 = jc + reach > p->ny - 1 ? p->ny - 1 : jc + reach;
+    for (int j = b0; j <= b1; j++) {
+        double row = scale * gy[j - jc + reach], *c = &p->c[AT(p, 0, j)];
+        for (int i = a0; i <= a1; i++) {
+            double share = exp(-row * gx[i - ic + reach]);
+            removed += c[i] * (1 - share);
+            c[i] *= share;
+        }
+    }
+    if (a0 <= a1 && b0 <= b1) {
+        box[0] = a0 < box[0] ? a0 : box[0], box[1] = b0 < box[1] ? b0 : box[1];
+        box[2] = a1 > box[2] ? a1 : box[2], box[3] = b1 > box[3] ? b1 : box[3];
+    }
+    return removed;
+}
+
+/* Move the parcels over [t, t + dt]; a parcel dilutes the field once it has moved WASH_BATCH of its
+ * sigma since its last dilution (or ends), the move's dilution laid at the move's middle. The cells
+ * touched widen box. */
 static void wash_advance(ModelInstance *m, Plume *p, double t, double dt, int box[4]) {
-    int capacity = m->i[I_wash_parcels], alive = 0, reach_max = p->wash_reach;
-    double dx = p->dx, end = m->r[R_wash_end_speed], removed = 0;
+    int capacity = m->i[I_wash_parcels], alive = 0;
+    double end = m->r[R_wash_end_speed], removed = 0;
     WashParcel *kept = p->parcels;
     for (int q = 0; q < p->parcel_count; q++) {
         WashParcel parcel = kept[(p->parcel_head + q) % capacity];
-        double s_end = parcel.k / end, s1 = sqrt(parcel.s * parcel.s + 2 * parcel.k * dt);
+        double s_end = parcel.k / end, s1 = sqrt(parcel.s * parcel.s + 2 * parcel.k * dt), u, v;
         if (s1 > s_end) s1 = s_end;
-        double ds = s1 - parcel.s, sigma = WASH_SPREAD * 0.5 * (parcel.s + s1), u, v;
-        if (sigma > WASH_MAX_SIGMA) sigma = WASH_MAX_SIGMA;
         current_at_point(m, p->field, parcel.x, parcel.y, t + 0.5 * dt, &u, &v);
-        parcel.x += u * dt + parcel.ex * ds;
-        parcel.y += v * dt + parcel.ey * ds;
+        parcel.x += u * dt + parcel.ex * (s1 - parcel.s);
+        parcel.y += v * dt + parcel.ey * (s1 - parcel.s);
         parcel.s = s1;
-        if (ds > 0) {
-            int reach = (int)ceil(WASH_REACH * (sigma > dx ? sigma : dx) / dx);
-            if (reach > reach_max) reach = reach_max;
-            int ic = (int)floor((parcel.x - p->xc0) / dx + 0.5), jc = (int)floor((parcel.y - p->yc0) / dx + 0.5);
-            int i0 = ic - reach, i1 = ic + reach, j0 = jc - reach, j1 = jc + reach, width = 2 * reach + 1;
-            double total = 0, inv = 1 / (2 * sigma * sigma);
-            for (int j = j0; j <= j1; j++) { /* the whole footprint, on the grid or not: its normalisation */
-                double y = p->yc0 + j * dx - parcel.y;
-                for (int i = i0; i <= i1; i++) {
-                    double x = p->xc0 + i * dx - parcel.x, g = exp(-(x * x + y * y) * inv);
-                    p->wash_weight[(j - j0) * width + (i - i0)] = g;
-                    total += g;
-                }
+        double ds = s1 - parcel.s_mixed, sigma = WASH_SPREAD * 0.5 * (parcel.s_mixed + s1);
+        sigma = sigma < p->dx ? p->dx : (sigma > WASH_MAX_SIGMA ? WASH_MAX_SIGMA : sigma); /* the grid's */
+        if (ds > 0 && (ds >= WASH_BATCH * sigma || s1 >= s_end)) {
+            /* the move laid along its path in pieces of at most WASH_BATCH sigma, each at its middle */
+            double moved_x = parcel.x - parcel.x_mixed, moved_y = parcel.y - parcel.y_mixed;
+            int pieces = (int)ceil(hypot(moved_x, moved_y) / (WASH_BATCH * sigma));
+            pieces = pieces < 1 ? 1 : (pieces > WASH_PIECES ? WASH_PIECES : pieces);
+            for (int n = 0; n < pieces; n++) {
+                double f = (n + 0.5) / pieces;
+                removed += wash_dilute(p, parcel.weight, ds / pieces, parcel.x_mixed + f * moved_x,
+                                       parcel.y_mixed + f * moved_y, sigma, box);
             }
-            double scale = parcel.weight * ds / (total * dx * dx); /* W ds G, G summing to 1 over the cells */
-            int a0 = i0 < 0 ? 0 : i0, b0 = j0 < 0 ? 0 : j0;
-            int a1 = i1 > p->nx - 1 ? p->nx - 1 : i1, b1 = j1 > p->ny - 1 ? p->ny - 1 : j1;
-            for (int j = b0; j <= b1; j++)
-                for (int i = a0; i <= a1; i++) {
-                    double *c = &p->c[AT(p, i, j)], share = exp(-scale * p->wash_weight[(j - j0) * width + (i - i0)]);
-                    removed += *c * (1 - share);
-                    *c *= share;
-                }
-            if (a0 <= a1 && b0 <= b1) {
-                box[0] = a0 < box[0] ? a0 : box[0], box[1] = b0 < box[1] ? b0 : box[1];
-                box[2] = a1 > box[2] ? a1 : box[2], box[3] = b1 > box[3] ? b1 : box[3];
-            }
+            parcel.s_mixed = s1, parcel.x_mixed = parcel.x, parcel.y_mixed = parcel.y;
         }
         if (s1 < s_end) kept[(p->parcel_head + alive++) % capacity] = parcel;
     }
     p->parcel_count = alive;
-    m->r[R_mass_mixed_down] += removed * dx * dx;
+    m->r[R_mass_mixed_down] += removed * p->dx * p->dx;
 }
 
 /* The wash over the step [t, t + h]: every wash_emit_period the parcels move and dilute over the time
