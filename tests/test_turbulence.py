@@ -308,6 +308,18 @@ def test_the_field_is_the_same_bits_for_any_thread_count(plume_fmu: Path, tmp_pa
     assert runs[0] == runs[1]
 
 
+def test_the_slices_computed_ahead_are_the_same_bits_as_in_the_step(plume_fmu: Path, tmp_path: Path):
+    # 160 x 160 cells (below the threads' 1e6 cells, a slice of 64 modes above the 1e6 modes x corners
+    # from which the next bracket's slice is computed ahead on a thread of its own, threads >= 2):
+    # the same bytes as with threads = 1, every slice computed in the step.
+    grid = {"dx": 0.25, "scheme": 1}
+    runs = [
+        field_bits(plume_fmu, tmp_path, f"ahead{n}", {**grid, "threads": n, "turbulence_seed": 9}, 6.0)
+        for n in (1, 2)
+    ]
+    assert runs[0] == runs[1]
+
+
 # ---------------------------------------------------------------------------- errors ----
 
 

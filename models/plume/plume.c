@@ -15,10 +15,13 @@
  */
 #include <dlfcn.h>
 #include <errno.h>
+#include <limits.h>
 #include <math.h>
+#include <pthread.h>
 #include <stdint.h>
 #include <stdio.h>
 #include <string.h>
+#include <unistd.h>
 #ifdef _OPENMP
 #include <omp.h>
 #endif
@@ -77,9 +80,10 @@ typedef struct {
     bool moves_x, moves_y;     /* some face of the axis has a velocity in a slice held */
     bool steady;               /* the two slices held are equal (the Courant numbers depend on dt only) */
     /* turbulence with the uniform current: the Courant numbers made in the sweeps from two slices of the
-     * faces' perturbation, nu = (w + s0 + a (s1 - s0)) dt / dx (blend[axis][0], [1]; NULL: nu_x, nu_y) */
+     * faces' perturbation, nu = (w + s0 + a (s1 - s0)) dt / dx (blend[axis][0], [1]; NULL: nu_x, nu_y);
+     * blend_inverse: 1 / dx when it is exact (dx a power of two: then x / dx is x (1 / dx) to the bit), else 0 */
     const double *blend[2][2];
-    double blend_w[2], blend_a, blend_dt, blend_dx;
+    double blend_w[2], blend_a, blend_dt, blend_dx, blend_inverse;
     signed char *sign_x, *sign_y; /* per row of x faces (ny) and row of y faces (ny + 1): 1 all >= 0, -1 all
                                      < 0, 0 mixed (the interval's Courant numbers) */
     int *cell_x[2], *cell_y[2];   /* the file's cell of each face column / row: [0] x faces (nx + 1) and
@@ -88,7 +92,7 @@ typedef struct {
     double side_out[4];        /* the sum of the outward normal velocity over each side: W, E, S, N */
 } CurrentField;
 
-typedef struct {
+typedef struct Plume {
     int nx, ny, stride; /* stride = nx + 2 NG */
     double dx, xc0, yc0; /* cell size and centre of cell (0, 0) */
     double *c, *w;       /* padded field and work array, (nx + 2 NG) * (ny + 2 NG) */
@@ -428,28 +432,36 @@ static inline __attribute__((always_inline)) void face_fluxes_field(double *rest
     }
 }
 
+/* x dt / dx, or with `exact` (a constant where inlined) x dt (1 / dx), `inverse` = 1 / dx exact: the same value
+ * without a division. */
+static inline __attribute__((always_inline)) double courant(double x, double dt, double dx, double inverse,
+                                                            bool exact) {
+    return exact ? x * dt * inverse : x * dt / dx;
+}
+
 /* face_fluxes_field with the Courant numbers made from two slices: nu = (w + s0 + a (s1 - s0)) dt / dx (the
  * formula of blend_turbulence, so the same values as with them stored). */
 static inline __attribute__((always_inline)) void face_fluxes_blend(double *restrict f, const double *base,
                                                                     ptrdiff_t s, int count, const double *s0,
                                                                     const double *s1, double w, double a,
-                                                                    double dt, double dx, int sign) {
+                                                                    double dt, double dx, double inverse,
+                                                                    bool exact, int sign) {
     if (sign > 0) {
         for (int q = 0; q < count; q++) {
-            double nu = (w + (s0[q] + a * (s1[q] - s0[q]))) * dt / dx, up = base[q - s];
+            double nu = courant(w + (s0[q] + a * (s1[q] - s0[q])), dt, dx, inverse, exact), up = base[q - s];
             f[q] = nu * (up + 0.5 * (1 - nu) * van_leer(up - base[q - 2 * s], base[q] - up));
         }
         return;
     }
     if (sign < 0) {
         for (int q = 0; q < count; q++) {
-            double nu = (w + (s0[q] + a * (s1[q] - s0[q]))) * dt / dx, up = base[q];
+            double nu = courant(w + (s0[q] + a * (s1[q] - s0[q])), dt, dx, inverse, exact), up = base[q];
             f[q] = nu * (up + 0.5 * (1 + nu) * van_leer(up - base[q + s], base[q - s] - up));
         }
         return;
     }
     for (int q = 0; q < count; q++) {
-        double n = (w + (s0[q] + a * (s1[q] - s0[q]))) * dt / dx;
+        double n = courant(w + (s0[q] + a * (s1[q] - s0[q])), dt, dx, inverse, exact);
         bool forward = n >= 0;
         double up = forward ? base[q - s] : base[q];
         double far = forward ? base[q - 2 * s] : base[q + s];
@@ -463,9 +475,13 @@ static inline __attribute__((always_inline)) void face_fluxes_blend(double *rest
 static inline __attribute__((always_inline)) void faces_fluxes(double *restrict f, const double *base, ptrdiff_t s,
                                                                int count, const CurrentField *faces, int axis,
                                                                size_t offset, int sign) {
-    if (faces->blend[axis][0])
+    if (faces->blend[axis][0] && faces->blend_inverse != 0) /* the loops compiled with and without the division */
         face_fluxes_blend(f, base, s, count, faces->blend[axis][0] + offset, faces->blend[axis][1] + offset,
-                          faces->blend_w[axis], faces->blend_a, faces->blend_dt, faces->blend_dx, sign);
+                          faces->blend_w[axis], faces->blend_a, faces->blend_dt, faces->blend_dx,
+                          faces->blend_inverse, true, sign);
+    else if (faces->blend[axis][0])
+        face_fluxes_blend(f, base, s, count, faces->blend[axis][0] + offset, faces->blend[axis][1] + offset,
+                          faces->blend_w[axis], faces->blend_a, faces->blend_dt, faces->blend_dx, 0, false, sign);
     else face_fluxes_field(f, base, s, count, (axis == 0 ? faces->nu_x : faces->nu_y) + offset, sign);
 }
 
@@ -590,6 +606,38 @@ static double advect_threaded(Plume *p, int axis, double nu, const CurrentField 
 
 /* ------------------------------------------------------------------------ turbulence ---- */
 
+/* One slice of the perturbation: the faces' u (x faces) and v (y faces), each row's least and largest value
+ * (range: low_x, high_x, ny each; low_y, high_y, ny + 1 each), the largest face |u|, |v| (speed), |du|/dx, |dv|/dx
+ * (strain) and |discrete divergence| (1/s). */
+typedef struct {
+    double *u, *v, *range;
+    double speed, strain, divergence;
+} Slice;
+
+/* The work arrays of computing a slice: psi at the corners ((nx + 1) x rows), per thread of the slice's
+ * OpenMP team the modes' A cos(ky y + theta), A sin(...) at PSI_ROWS rows, the modes' cos, sin(theta) of the
+ * slice's time (2 n) and the largest values per block of cell rows (3 each). */
+typedef struct {
+    double *psi, *row_c, *time_c, *block_max;
+} SliceWork;
+
+/* The slice of the bracket after the one held, computed ahead on a thread of its own (p->threads > 1, below
+ * THREADED_CELLS, the slice at least AHEAD_MODE_CORNERS): the step takes it when it gets there. The thread
+ * sleeps between slices (a condition variable, no spinning); its slice is computed by the same operations as
+ * one computed in the step, so the results do not depend on it. */
+typedef struct {
+    bool running;     /* the thread exists (in process `pid`: a fork's child has not got it) */
+    pid_t pid;
+    pthread_t thread;
+    pthread_mutex_t lock;
+    pthread_cond_t wake, done;
+    bool busy, quit;  /* a slice under way; the thread is to end */
+    long k;           /* the slice in `slice` or under way (LONG_MIN: none) */
+    Slice slice;
+    SliceWork work;
+    const struct Plume *p;
+} Ahead;
+
 /* Kinematic simulation (Fung, Hunt et al. 1992) in 2-D: a stream function of N Fourier modes
  * psi(x, t) = sum_n A_n cos(k_n . (x - D t) + omega_n t + phi_n), D the drift of the eddies' frame, with
  * the mode energies A_n^2 k_n^2 / 4 = E(k_n) dk_n of a Kolmogorov spectrum E ~ k^-5/3 between k_min and
@@ -606,17 +654,14 @@ typedef struct Turbulence {
     double *cos_x, *sin_x;        /* per mode, at the corners' x (nx + 1): cos, sin(kx x) */
     double *cos_y, *sin_y;        /* per mode, at the corners' y (rows of whole PSI_ROWS blocks): cos, sin(ky y) */
     int rows;                     /* those rows */
-    double *row_c, *row_s;        /* per mode at one corner row: A cos(ky y + theta), A sin(...) */
-    double *time_c;               /* per mode: cos(theta), sin(theta) of the slice's time (2 n) */
-    double *psi;                  /* the corners' stream function, (nx + 1)(ny + 1) */
-    double *slice_u[2], *slice_v[2]; /* the faces' u (x faces) and v (y faces) of slices k0, k0 + 1 */
-    long k0;                      /* the slice held in slice_*[0] (LONG_MIN: none) */
+    SliceWork work;               /* the work arrays of a slice computed in the step */
+    Slice held_slice[2];          /* slices k0, k0 + 1 */
+    long k0;                      /* the slice held in held_slice[0] */
     bool held;
-    double speed_held[2], strain_held[2]; /* the held slices' largest face |u|, |v| and |du|/dx, |dv|/dx */
     double *low_x, *high_x, *low_y, *high_y; /* per row of x faces (ny) and of y faces (ny + 1): the least and
                                                 the largest value in the two slices held */
     CurrentField faces;           /* nu_x, nu_y, sign_x, sign_y, moves_*, side_out of the interval */
-    double divergence;            /* largest |discrete divergence| of the latest slice (1/s) */
+    Ahead ahead;                  /* the next bracket's slice computed on a thread of its own */
 } Turbulence;
 
 static uint64_t splitmix64(uint64_t *state) {
@@ -686,25 +731,79 @@ static void turbulence_at(const Turbulence *tb, double x, double y, double t, do
     *u = su, *v = sv;
 }
 
-/* The faces' velocities from the corners' psi, u = (psi(i, j + 1) - psi(i, j)) / dx at the x faces and
- * v = -(psi(i + 1, j) - psi(i, j)) / dx at the y faces, and over the cells the largest |divergence|, face
- * speed and |du|/dx, |dv|/dx (selects, not fmax: the values are finite). */
-__attribute__((target_clones("avx2", "default")))
-static void slice_faces(const double *restrict psi, int nx, int ny, double dx, double *restrict u,
-                        double *restrict v, double *divergence, double *speed, double *strain) {
+#define FACE_ROWS 16 /* rows of faces (and of cells) per block of a slice's faces */
+
+/* The least and the largest of n values (selects, not fmin/fmax: the values are finite), in four lanes that
+ * vectorise (the least of values is one value whatever the order). */
+static inline __attribute__((always_inline)) void least_largest(const double *r, int n, double *low, double *high) {
+    double lo[4] = {INFINITY, INFINITY, INFINITY, INFINITY}, hi[4] = {-INFINITY, -INFINITY, -INFINITY, -INFINITY};
+    int q = 0;
+    for (; q + 4 <= n; q += 4)
+        for (int l = 0; l < 4; l++) {
+            lo[l] = r[q + l] < lo[l] ? r[q + l] : lo[l];
+            hi[l] = r[q + l] > hi[l] ? r[q + l] : hi[l];
+        }
+    for (; q < n; q++) {
+        lo[0] = r[q] < lo[0] ? r[q] : lo[0];
+        hi[0] = r[q] > hi[0] ? r[q] : hi[0];
+    }
+    double a = lo[0] < lo[1] ? lo[0] : lo[1], b = lo[2] < lo[3] ? lo[2] : lo[3];
+    double c = hi[0] > hi[1] ? hi[0] : hi[1], d = hi[2] > hi[3] ? hi[2] : hi[3];
+    *low = a < b ? a : b, *high = c > d ? c : d;
+}
+
+/* x / dx, or with `exact` (a constant where inlined) x (1 / dx), `inverse` = 1 / dx exact (dx a power of two):
+ * the same value without a division. */
+static inline __attribute__((always_inline)) double per_dx(double x, double dx, double inverse, bool exact) {
+    return exact ? x * inverse : x / dx;
+}
+
+/* 1 / dx when it is exact (dx a power of two: x / dx is then x (1 / dx) to the bit), else 0. */
+static double exact_inverse(double dx) {
+    int exponent;
+    return frexp(dx, &exponent) == 0.5 ? 1 / dx : 0;
+}
+
+/* Rows j0 <= j < j1 (<= ny + 1) of the faces' velocities from the corners' psi, u = (psi(i, j + 1) -
+ * psi(i, j)) / dx at the x faces (rows j < ny) and v = -(psi(i + 1, j) - psi(i, j)) / dx at the y faces,
+ * and each row's least and largest value into range (low_x, high_x: ny each; low_y, high_y: ny + 1). */
+static inline __attribute__((always_inline)) void face_rows(const double *restrict psi, int nx, int ny, double dx,
+                                                             double inverse, bool exact, double *restrict u,
+                                                             double *restrict v, double *restrict range, int j0,
+                                                             int j1) {
     size_t row = (size_t)nx + 1;
-    for (int j = 0; j <= ny; j++) {
+    double *low_x = range, *high_x = low_x + ny, *low_y = high_x + ny, *high_y = low_y + ny + 1;
+    for (int j = j0; j < j1; j++) {
         const double *p0 = psi + (size_t)j * row, *p1 = p0 + row;
         double *ur = u + (size_t)j * row, *vr = v + (size_t)j * nx;
-        if (j < ny)
-            for (int i = 0; i <= nx; i++) ur[i] = (p1[i] - p0[i]) / dx;
-        for (int i = 0; i < nx; i++) vr[i] = -(p0[i + 1] - p0[i]) / dx;
+        if (j < ny) {
+            for (int i = 0; i <= nx; i++) ur[i] = per_dx(p1[i] - p0[i], dx, inverse, exact);
+            least_largest(ur, nx + 1, &low_x[j], &high_x[j]);
+        }
+        for (int i = 0; i < nx; i++) vr[i] = per_dx(-(p0[i + 1] - p0[i]), dx, inverse, exact);
+        least_largest(vr, nx, &low_y[j], &high_y[j]);
     }
+}
+
+__attribute__((target_clones("avx2", "default")))
+static void slice_face_rows(const double *restrict psi, int nx, int ny, double dx, double *restrict u,
+                            double *restrict v, double *restrict range, int j0, int j1) {
+    double inverse = exact_inverse(dx);
+    if (inverse != 0) face_rows(psi, nx, ny, dx, inverse, true, u, v, range, j0, j1);
+    else face_rows(psi, nx, ny, dx, 0, false, u, v, range, j0, j1);
+}
+
+/* Over the cells of rows j0 <= j < j1 the largest |divergence| (times dx), face speed and |du|, |dv| (selects,
+ * not fmax: the values are finite) into out[0], [1], [2]; the last block also takes the top row of y faces. */
+static inline __attribute__((always_inline)) void cell_rows(const double *restrict u, const double *restrict v,
+                                                             int nx, int ny, double dx, double inverse, bool exact,
+                                                             int j0, int j1, double *out) {
+    size_t row = (size_t)nx + 1;
     double worst = 0, fastest = 0, steepest = 0;
-    for (int j = 0; j < ny; j++) {
+    for (int j = j0; j < j1; j++) {
         const double *ur = u + (size_t)j * row, *v0 = v + (size_t)j * nx, *v1 = v0 + nx;
         for (int i = 0; i < nx; i++) {
-            double du = ur[i + 1] - ur[i], dv = v1[i] - v0[i], div = fabs((du + dv) / dx);
+            double du = ur[i + 1] - ur[i], dv = v1[i] - v0[i], div = fabs(per_dx(du + dv, dx, inverse, exact));
             double a = fabs(du) > fabs(dv) ? fabs(du) : fabs(dv), s = fabs(ur[i]) > fabs(v0[i]) ? fabs(ur[i]) : fabs(v0[i]);
             worst = div > worst ? div : worst;
             steepest = a > steepest ? a : steepest;
@@ -712,21 +811,46 @@ static void slice_faces(const double *restrict psi, int nx, int ny, double dx, d
         }
         fastest = fabs(ur[nx]) > fastest ? fabs(ur[nx]) : fastest;
     }
-    for (int i = 0; i < nx; i++) fastest = fabs(v[(size_t)ny * nx + i]) > fastest ? fabs(v[(size_t)ny * nx + i]) : fastest;
-    *divergence = worst, *speed = fastest, *strain = steepest / dx;
+    if (j1 == ny)
+        for (int i = 0; i < nx; i++) fastest = fabs(v[(size_t)ny * nx + i]) > fastest ? fabs(v[(size_t)ny * nx + i]) : fastest;
+    out[0] = worst, out[1] = fastest, out[2] = steepest;
+}
+
+__attribute__((target_clones("avx2", "default")))
+static void slice_cell_rows(const double *restrict u, const double *restrict v, int nx, int ny, double dx, int j0,
+                            int j1, double *out) {
+    double inverse = exact_inverse(dx);
+    if (inverse != 0) cell_rows(u, v, nx, ny, dx, inverse, true, j0, j1, out);
+    else cell_rows(u, v, nx, ny, dx, 0, false, j0, j1, out);
 }
 
 #define PSI_ROWS 4 /* corner rows of psi computed together (each mode's cos, sin(kx x) loaded once for them) */
 
 /* PSI_ROWS corner rows of psi into out (nx + 1 each, rows apart): for each row r the sum over the modes, in
- * mode order, of cos(kx x_i) c[r][q] - sin(kx x_i) s[r][q], c = A cos(ky y + theta), s = A sin(...). */
+ * mode order, of cos(kx x_i) c[r][q] - sin(kx x_i) s[r][q], c = A cos(ky y + theta), s = A sin(...). Two modes
+ * a pass (each row's values loaded and stored once for both, the additions in the same order). */
 __attribute__((target_clones("avx2", "default")))
 static void psi_rows(const Turbulence *tb, int nx, const double *c, const double *s, double *restrict out) {
     size_t row = (size_t)nx + 1;
     double *restrict o0 = out, *restrict o1 = out + row, *restrict o2 = out + 2 * row, *restrict o3 = out + 3 * row;
     for (int i = 0; i <= nx; i++) o0[i] = o1[i] = o2[i] = o3[i] = 0;
-    int n = tb->n;
-    for (int q = 0; q < n; q++) {
+    int n = tb->n, q = 0;
+    for (; q + 2 <= n; q += 2) {
+        const double *restrict cx = tb->cos_x + (size_t)q * row, *restrict sx = tb->sin_x + (size_t)q * row;
+        const double *restrict cx1 = cx + row, *restrict sx1 = sx + row;
+        double a0 = c[q], a1 = c[n + q], a2 = c[2 * n + q], a3 = c[3 * n + q];
+        double b0 = s[q], b1 = s[n + q], b2 = s[2 * n + q], b3 = s[3 * n + q];
+        double d0 = c[q + 1], d1 = c[n + q + 1], d2 = c[2 * n + q + 1], d3 = c[3 * n + q + 1];
+        double e0 = s[q + 1], e1 = s[n + q + 1], e2 = s[2 * n + q + 1], e3 = s[3 * n + q + 1];
+        for (int i = 0; i <= nx; i++) {
+            double x = cx[i], y = sx[i], x1 = cx1[i], y1 = sx1[i];
+            o0[i] = (o0[i] + (x * a0 - y * b0)) + (x1 * d0 - y1 * e0);
+            o1[i] = (o1[i] + (x * a1 - y * b1)) + (x1 * d1 - y1 * e1);
+            o2[i] = (o2[i] + (x * a2 - y * b2)) + (x1 * d2 - y1 * e2);
+            o3[i] = (o3[i] + (x * a3 - y * b3)) + (x1 * d3 - y1 * e3);
+        }
+    }
+    for (; q < n; q++) { /* an odd count's last mode */
         const double *restrict cx = tb->cos_x + (size_t)q * row, *restrict sx = tb->sin_x + (size_t)q * row;
         double a0 = c[q], a1 = c[n + q], a2 = c[2 * n + q], a3 = c[3 * n + q];
         double b0 = s[q], b1 = s[n + q], b2 = s[2 * n + q], b3 = s[3 * n + q];
@@ -740,39 +864,114 @@ static void psi_rows(const Turbulence *tb, int nx, const double *c, const double
     }
 }
 
-/* Slice k (time k * update) of the faces' velocities into u (x faces) and v (y faces): psi at the corners,
- * then u = (psi(i, j + 1) - psi(i, j)) / dx, v = -(psi(i + 1, j) - psi(i, j)) / dx. The blocks of rows are
- * shared among the threads on large grids; each value is the same operations whatever thread computes it
- * (psi has rows for whole blocks: the rows beyond ny are computed and not used). */
-static void turbulence_slice(const ModelInstance *m, Plume *p, Turbulence *tb, long k, double *u, double *v,
-                             double *speed, double *strain) {
+/* Slice k (time k * update) of the perturbation into `out` with the work arrays w: psi at the corners, then
+ * u = (psi(i, j + 1) - psi(i, j)) / dx, v = -(psi(i + 1, j) - psi(i, j)) / dx, each row's range of values and
+ * the largest |divergence|, speed and strain. `threaded`: the blocks of rows are shared among the threads
+ * (large grids); each value is the same operations whatever thread computes it (psi has rows for whole
+ * blocks: the rows beyond ny are computed and not used), and a largest value is one whatever the order. */
+static void turbulence_slice(const Plume *p, const Turbulence *tb, const SliceWork *w, bool threaded, long k,
+                             Slice *out) {
     int nx = p->nx, ny = p->ny, n = tb->n, blocks = (ny + 1 + PSI_ROWS - 1) / PSI_ROWS;
-    double t = (double)k * tb->update, dx = p->dx, *time_c = tb->time_c, *time_s = tb->time_c + n;
-    (void)m;
+    int face_blocks = (ny + 1 + FACE_ROWS - 1) / FACE_ROWS, cell_blocks = (ny + FACE_ROWS - 1) / FACE_ROWS;
+    double t = (double)k * tb->update, dx = p->dx, *time_c = w->time_c, *time_s = w->time_c + n;
+    double *u = out->u, *v = out->v, *range = out->range;
     for (int q = 0; q < n; q++) { /* the modes' phases at t: theta = phase + rate t */
         double theta = tb->phase[q] + tb->rate[q] * t;
         time_c[q] = cos(theta), time_s[q] = sin(theta);
     }
-    bool threaded = p->threads > 1 && (double)nx * ny >= THREADED_CELLS;
-#pragma omp parallel for schedule(static) num_threads(p->threads) if (threaded)
-    for (int b = 0; b < blocks; b++) {
+#pragma omp parallel num_threads(p->threads) if (threaded)
+    {
 #ifdef _OPENMP
         int thread = omp_get_thread_num();
 #else
         int thread = 0;
 #endif
-        double *c = tb->row_c + (size_t)thread * 2 * PSI_ROWS * n, *s = c + PSI_ROWS * n;
-        for (int r = 0; r < PSI_ROWS; r++) {
-            size_t row = (size_t)b * PSI_ROWS + r;
-            for (int q = 0; q < n; q++) { /* A cos(ky y + theta), A sin(ky y + theta) */
-                double cy = tb->cos_y[(size_t)q * tb->rows + row], sy = tb->sin_y[(size_t)q * tb->rows + row];
-                c[r * n + q] = tb->amp[q] * (cy * time_c[q] - sy * time_s[q]);
-                s[r * n + q] = tb->amp[q] * (sy * time_c[q] + cy * time_s[q]);
+        double *c = w->row_c + (size_t)thread * 2 * PSI_ROWS * n, *s = c + PSI_ROWS * n;
+#pragma omp for schedule(static)
+        for (int b = 0; b < blocks; b++) {
+            for (int r = 0; r < PSI_ROWS; r++) {
+                size_t row = (size_t)b * PSI_ROWS + r;
+                for (int q = 0; q < n; q++) { /* A cos(ky y + theta), A sin(ky y + theta) */
+                    double cy = tb->cos_y[(size_t)q * tb->rows + row], sy = tb->sin_y[(size_t)q * tb->rows + row];
+                    c[r * n + q] = tb->amp[q] * (cy * time_c[q] - sy * time_s[q]);
+                    s[r * n + q] = tb->amp[q] * (sy * time_c[q] + cy * time_s[q]);
+                }
             }
+            psi_rows(tb, nx, c, s, w->psi + (size_t)b * PSI_ROWS * (nx + 1));
         }
-        psi_rows(tb, nx, c, s, tb->psi + (size_t)b * PSI_ROWS * (nx + 1));
+#pragma omp for schedule(static)
+        for (int b = 0; b < face_blocks; b++) {
+            int j1 = (b + 1) * FACE_ROWS < ny + 1 ? (b + 1) * FACE_ROWS : ny + 1;
+            slice_face_rows(w->psi, nx, ny, dx, u, v, range, b * FACE_ROWS, j1);
+        }
+#pragma omp for schedule(static)
+        for (int b = 0; b < cell_blocks; b++) {
+            int j1 = (b + 1) * FACE_ROWS < ny ? (b + 1) * FACE_ROWS : ny;
+            slice_cell_rows(u, v, nx, ny, dx, b * FACE_ROWS, j1, w->block_max + 3 * (size_t)b);
+        }
     }
-    slice_faces(tb->psi, nx, ny, dx, u, v, &tb->divergence, speed, strain);
+    double worst = 0, fastest = 0, steepest = 0;
+    for (int b = 0; b < cell_blocks; b++) {
+        const double *m = w->block_max + 3 * (size_t)b;
+        worst = m[0] > worst ? m[0] : worst;
+        fastest = m[1] > fastest ? m[1] : fastest;
+        steepest = m[2] > steepest ? m[2] : steepest;
+    }
+    out->divergence = worst, out->speed = fastest, out->strain = steepest / dx;
+}
+
+#define AHEAD_MODE_CORNERS 1000000 /* slices from modes x corners this many are computed ahead (below, a
+                                      slice is too short for a thread to pay) */
+
+/* The thread of the slices computed ahead: sleeps until a slice is asked for, computes it, says so. */
+static void *ahead_thread(void *arg) {
+    Turbulence *tb = arg;
+    Ahead *a = &tb->ahead;
+    pthread_mutex_lock(&a->lock);
+    for (;;) {
+        while (!a->busy && !a->quit) pthread_cond_wait(&a->wake, &a->lock);
+        if (a->quit) break;
+        long k = a->k;
+        pthread_mutex_unlock(&a->lock);
+        turbulence_slice(a->p, tb, &a->work, false, k, &a->slice);
+        pthread_mutex_lock(&a->lock);
+        a->busy = false;
+        pthread_cond_broadcast(&a->done);
+    }
+    pthread_mutex_unlock(&a->lock);
+    return NULL;
+}
+
+/* Ask the thread for slice k (when it is idle and has not got it). */
+static void slice_ahead(Turbulence *tb, long k) {
+    Ahead *a = &tb->ahead;
+    if (!a->running || a->pid != getpid()) return;
+    pthread_mutex_lock(&a->lock);
+    if (!a->busy && a->k != k) {
+        a->k = k, a->busy = true;
+        pthread_cond_signal(&a->wake);
+    }
+    pthread_mutex_unlock(&a->lock);
+}
+
+/* Slice k into held_slice[slot]: the thread's (waiting for it while under way; its arrays and the slot's
+ * exchanged), else computed here. */
+static void slice_take(Plume *p, Turbulence *tb, long k, int slot) {
+    Ahead *a = &tb->ahead;
+    Slice *out = &tb->held_slice[slot];
+    if (a->running && a->pid == getpid()) {
+        pthread_mutex_lock(&a->lock);
+        if (a->k == k) {
+            while (a->busy) pthread_cond_wait(&a->done, &a->lock);
+            Slice t = *out;
+            *out = a->slice, a->slice = t;
+            a->k = LONG_MIN;
+            pthread_mutex_unlock(&a->lock);
+            return;
+        }
+        pthread_mutex_unlock(&a->lock);
+    }
+    turbulence_slice(p, tb, &tb->work, p->threads > 1 && (double)p->nx * p->ny >= THREADED_CELLS, k, out);
 }
 
 /* The sign of each of `lines` rows of n Courant numbers: 1 all >= 0, -1 all < 0, 0 mixed. */
@@ -793,17 +992,12 @@ static void blend_turbulence(double *restrict nu, const double *restrict mean, c
     for (size_t q = 0; q < n; q++) nu[q] = mean[q] + (s0[q] + a * (s1[q] - s0[q])) * dt / dx;
 }
 
-/* The least and largest value of each of `lines` rows of n faces over the slices s0 and s1. */
-static void row_ranges(double *low, double *high, const double *s0, const double *s1, int lines, int n) {
+/* The least and largest value of each of `lines` rows over two slices, from each slice's: r0, r1 hold a
+ * slice's least values of the rows (lines) and then its largest. */
+static void row_ranges(double *low, double *high, const double *r0, const double *r1, int lines) {
     for (int l = 0; l < lines; l++) {
-        const double *r0 = s0 + (size_t)l * n, *r1 = s1 + (size_t)l * n;
-        double lo = INFINITY, hi = -INFINITY;
-        for (int q = 0; q < n; q++) { /* selects, not fmin/fmax (no NaN here: the values are finite) */
-            double a = r0[q] < r1[q] ? r0[q] : r1[q], b = r0[q] < r1[q] ? r1[q] : r0[q];
-            lo = a < lo ? a : lo;
-            hi = b > hi ? b : hi;
-        }
-        low[l] = lo, high[l] = hi;
+        low[l] = r0[l] < r1[l] ? r0[l] : r1[l];
+        high[l] = r0[lines + l] > r1[lines + l] ? r0[lines + l] : r1[lines + l];
     }
 }
 
@@ -819,20 +1013,20 @@ static void range_signs(signed char *sign, const double *low, const double *high
 static void turbulence_hold(ModelInstance *m, Plume *p, long k) {
     Turbulence *tb = p->turb;
     if (tb->held && k == tb->k0) return;
-    int nx = p->nx, ny = p->ny;
+    int ny = p->ny;
+    Slice *held = tb->held_slice;
     if (tb->held && k == tb->k0 + 1) {
-        double *u = tb->slice_u[0], *v = tb->slice_v[0];
-        tb->slice_u[0] = tb->slice_u[1], tb->slice_v[0] = tb->slice_v[1];
-        tb->slice_u[1] = u, tb->slice_v[1] = v;
-        tb->speed_held[0] = tb->speed_held[1], tb->strain_held[0] = tb->strain_held[1];
+        Slice t = held[0];
+        held[0] = held[1], held[1] = t;
     } else {
-        turbulence_slice(m, p, tb, k, tb->slice_u[0], tb->slice_v[0], &tb->speed_held[0], &tb->strain_held[0]);
+        slice_take(p, tb, k, 0);
     }
-    turbulence_slice(m, p, tb, k + 1, tb->slice_u[1], tb->slice_v[1], &tb->speed_held[1], &tb->strain_held[1]);
+    slice_take(p, tb, k + 1, 1);
+    slice_ahead(tb, k + 2);
     tb->k0 = k, tb->held = true;
-    m->r[R_turbulence_divergence] = tb->divergence;
-    row_ranges(tb->low_x, tb->high_x, tb->slice_u[0], tb->slice_u[1], ny, nx + 1);
-    row_ranges(tb->low_y, tb->high_y, tb->slice_v[0], tb->slice_v[1], ny + 1, nx);
+    m->r[R_turbulence_divergence] = held[1].divergence;
+    row_ranges(tb->low_x, tb->high_x, held[0].range, held[1].range, ny);
+    row_ranges(tb->low_y, tb->high_y, held[0].range + 2 * ny, held[1].range + 2 * ny, ny + 1);
 }
 
 /* The bracket of an advance starting at t: the k with k update <= t < (k + 1) update (a t within 1e-9 of
@@ -857,17 +1051,20 @@ static CurrentField *turbulence_faces(ModelInstance *m, Plume *p, double t, doub
     f->moves_x = f->moves_y = true;
     if (p->field) {
         field_faces(p, t, dt);
-        blend_turbulence(f->nu_x, p->field->nu_x, tb->slice_u[0], tb->slice_u[1], count_x, a, dt, dx);
-        blend_turbulence(f->nu_y, p->field->nu_y, tb->slice_v[0], tb->slice_v[1], count_y, a, dt, dx);
+        const Slice *s0 = &tb->held_slice[0], *s1 = &tb->held_slice[1];
+        blend_turbulence(f->nu_x, p->field->nu_x, s0->u, s1->u, count_x, a, dt, dx);
+        blend_turbulence(f->nu_y, p->field->nu_y, s0->v, s1->v, count_y, a, dt, dx);
         nu_signs(f->sign_x, f->nu_x, ny, nx + 1);
         nu_signs(f->sign_y, f->nu_y, ny + 1, nx);
         f->blend[0][0] = f->blend[0][1] = f->blend[1][0] = f->blend[1][1] = NULL;
     } else {
         double u, v;
         current_at(m, t, &u, &v);
-        const double *u0 = tb->slice_u[0], *u1 = tb->slice_u[1], *v0 = tb->slice_v[0], *v1 = tb->slice_v[1];
+        const double *u0 = tb->held_slice[0].u, *u1 = tb->held_slice[1].u;
+        const double *v0 = tb->held_slice[0].v, *v1 = tb->held_slice[1].v;
         f->blend[0][0] = u0, f->blend[0][1] = u1, f->blend[1][0] = v0, f->blend[1][1] = v1;
         f->blend_w[0] = u, f->blend_w[1] = v, f->blend_a = a, f->blend_dt = dt, f->blend_dx = dx;
+        f->blend_inverse = exact_inverse(dx);
         range_signs(f->sign_x, tb->low_x, tb->high_x, u, ny);
         range_signs(f->sign_y, tb->low_y, tb->high_y, v, ny + 1);
         for (int j = 0; j < ny; j++) /* the end faces of the rows, for the ghosts and the outflow */
@@ -1429,8 +1626,8 @@ static void advance_begin(ModelInstance *m, Plume *p, double t, double h, bool s
     if (p->field) field_bounds(p->field, t, t + h, &speed, &strain);
     if (p->turb) { /* |a + b| <= |a| + |b| at each face; a blend lies between its slices */
         Turbulence *tb = p->turb;
-        speed += fmax(tb->speed_held[0], tb->speed_held[1]);
-        strain += fmax(tb->strain_held[0], tb->strain_held[1]);
+        speed += fmax(tb->held_slice[0].speed, tb->held_slice[1].speed);
+        strain += fmax(tb->held_slice[0].strain, tb->held_slice[1].strain);
     }
     memset(s, 0, sizeof *s);
     s->t = t;
@@ -1880,27 +2077,36 @@ static bool start_turbulence(ModelInstance *m, Plume *p) {
     size_t count_x = (size_t)(nx + 1) * ny, count_y = (size_t)nx * (ny + 1);
     tb->n = n;
     tb->update = m->r[R_turbulence_update];
+    tb->rows = (ny + PSI_ROWS) / PSI_ROWS * PSI_ROWS;
     tb->kx = allocate(m, (size_t)n * 5, sizeof(double));
     tb->cos_x = allocate(m, (size_t)n * 2 * (nx + 1), sizeof(double));
-    tb->row_c = allocate(m, (size_t)n * 2 * PSI_ROWS * threads, sizeof(double));
-    tb->psi = allocate(m, (size_t)(nx + 1) * (size_t)((ny + PSI_ROWS) / PSI_ROWS * PSI_ROWS), sizeof(double));
-    for (int q = 0; q < 2; q++) {
-        tb->slice_u[q] = allocate(m, count_x, sizeof(double));
-        tb->slice_v[q] = allocate(m, count_y, sizeof(double));
-    }
+    tb->cos_y = allocate(m, (size_t)n * 2 * tb->rows, sizeof(double));
     tb->faces.nu_x = allocate(m, count_x, sizeof(double));
     tb->faces.nu_y = allocate(m, count_y, sizeof(double));
     tb->faces.sign_x = allocate(m, ny + 1, 1);
     tb->faces.sign_y = allocate(m, ny + 1, 1);
     tb->low_x = allocate(m, 2 * (size_t)(2 * ny + 1), sizeof(double));
-    tb->rows = (ny + PSI_ROWS) / PSI_ROWS * PSI_ROWS;
-    tb->cos_y = allocate(m, (size_t)n * 2 * tb->rows, sizeof(double));
-    tb->time_c = allocate(m, (size_t)n * 2, sizeof(double));
-    if (!tb->cos_y || !tb->time_c) FAIL("out of memory for the turbulence on a %d x %d grid", nx, ny);
+    bool ok = tb->low_x && tb->kx && tb->cos_x && tb->cos_y && tb->faces.nu_x && tb->faces.nu_y && tb->faces.sign_x
+              && tb->faces.sign_y;
+    Ahead *a = &tb->ahead;
+    bool ahead = threads > 1 && (double)nx * ny < THREADED_CELLS && (double)n * (nx + 1) * tb->rows >= AHEAD_MODE_CORNERS;
+    Slice *slices[3] = {&tb->held_slice[0], &tb->held_slice[1], &a->slice};
+    SliceWork *works[2] = {&tb->work, &a->work};
+    for (int q = 0; q < (ahead ? 3 : 2); q++) {
+        slices[q]->u = allocate(m, count_x, sizeof(double));
+        slices[q]->v = allocate(m, count_y, sizeof(double));
+        slices[q]->range = allocate(m, 2 * (size_t)(2 * ny + 1), sizeof(double));
+        ok = ok && slices[q]->u && slices[q]->v && slices[q]->range;
+    }
+    for (int q = 0; q < (ahead ? 2 : 1); q++) { /* the thread ahead computes its slices alone */
+        works[q]->psi = allocate(m, (size_t)(nx + 1) * (size_t)tb->rows, sizeof(double));
+        works[q]->row_c = allocate(m, (size_t)n * 2 * PSI_ROWS * (q ? 1 : threads), sizeof(double));
+        works[q]->time_c = allocate(m, (size_t)n * 2, sizeof(double));
+        works[q]->block_max = allocate(m, 3 * (size_t)((ny + FACE_ROWS - 1) / FACE_ROWS), sizeof(double));
+        ok = ok && works[q]->psi && works[q]->row_c && works[q]->time_c && works[q]->block_max;
+    }
+    if (!ok) FAIL("out of memory for the turbulence on a %d x %d grid", nx, ny);
     tb->sin_y = tb->cos_y + (size_t)n * tb->rows;
-    if (!tb->low_x || !tb->kx || !tb->cos_x || !tb->row_c || !tb->psi || !tb->slice_u[0] || !tb->slice_u[1] || !tb->slice_v[0]
-        || !tb->slice_v[1] || !tb->faces.nu_x || !tb->faces.nu_y || !tb->faces.sign_x || !tb->faces.sign_y)
-        FAIL("out of memory for the turbulence on a %d x %d grid", nx, ny);
     tb->ky = tb->kx + n, tb->amp = tb->ky + n, tb->rate = tb->amp + n, tb->phase = tb->rate + n;
     tb->sin_x = tb->cos_x + (size_t)n * (nx + 1);
     tb->high_x = tb->low_x + ny, tb->low_y = tb->high_x + ny, tb->high_y = tb->low_y + ny + 1;
@@ -1917,14 +2123,41 @@ static bool start_turbulence(ModelInstance *m, Plume *p) {
             tb->cos_y[(size_t)q * tb->rows + j] = cos(tb->ky[q] * y);
             tb->sin_y[(size_t)q * tb->rows + j] = sin(tb->ky[q] * y);
         }
+    if (ahead) { /* without the thread (it cannot start): every slice computed in the step */
+        a->k = LONG_MIN, a->p = p, a->pid = getpid();
+        if (!pthread_mutex_init(&a->lock, NULL)) {
+            if (!pthread_cond_init(&a->wake, NULL)) {
+                if (!pthread_cond_init(&a->done, NULL)) {
+                    a->running = !pthread_create(&a->thread, NULL, ahead_thread, tb);
+                    if (!a->running) pthread_cond_destroy(&a->done);
+                }
+                if (!a->running) pthread_cond_destroy(&a->wake);
+            }
+            if (!a->running) pthread_mutex_destroy(&a->lock);
+        }
+    }
     return true;
 }
 
 static void free_turbulence(ModelInstance *m, Turbulence *tb) {
     if (!tb) return;
-    void *arrays[] = {tb->kx, tb->cos_x, tb->row_c, tb->psi, tb->slice_u[0], tb->slice_u[1], tb->slice_v[0],
-                      tb->slice_v[1], tb->faces.nu_x, tb->faces.nu_y, tb->faces.sign_x, tb->faces.sign_y,
-                      tb->low_x, tb->cos_y, tb->time_c};
+    Ahead *a = &tb->ahead;
+    if (a->running && a->pid == getpid()) { /* the thread ends (after the slice under way) before its arrays go */
+        pthread_mutex_lock(&a->lock);
+        a->quit = true;
+        pthread_cond_signal(&a->wake);
+        pthread_mutex_unlock(&a->lock);
+        pthread_join(a->thread, NULL);
+        pthread_cond_destroy(&a->done);
+        pthread_cond_destroy(&a->wake);
+        pthread_mutex_destroy(&a->lock);
+    }
+    Slice *h = tb->held_slice;
+    SliceWork *w = &tb->work, *aw = &a->work;
+    void *arrays[] = {tb->kx, tb->cos_x, tb->cos_y, tb->faces.nu_x, tb->faces.nu_y, tb->faces.sign_x,
+                      tb->faces.sign_y, tb->low_x, h[0].u, h[0].v, h[0].range, h[1].u, h[1].v, h[1].range,
+                      a->slice.u, a->slice.v, a->slice.range, w->psi, w->row_c, w->time_c, w->block_max,
+                      aw->psi, aw->row_c, aw->time_c, aw->block_max};
     for (size_t q = 0; q < sizeof arrays / sizeof arrays[0]; q++)
         if (arrays[q]) m->callbacks.freeMemory(arrays[q]);
     m->callbacks.freeMemory(tb);
