@@ -465,10 +465,12 @@ def test_a_uniform_current_from_a_file_gives_case1_bit_for_bit(scenario_run, tmp
     assert set(a) == set(b)
     for name in a:
         np.testing.assert_array_equal(a[name], b[name], err_msg=name)
-    timing = {k for k in built_in if "wall_time" in k or "real_time" in k} | {"spec"}
+    # the metrics but the timings and the title, which names the file's override
+    timing = {k for k in built_in if "wall_time" in k or "real_time" in k} | {"spec", "title"}
     assert {k: v for k, v in built_in.items() if k not in timing} == {
         k: v for k, v in from_file.items() if k not in timing
     }
+    assert from_file["title"] == f"{built_in['title']} (--set scenario.currents={uniform})"
 
 
 def test_verify_says_no_model_covers_a_current_from_a_file():

@@ -323,10 +323,10 @@ def prepare_scenario(
 
 
 def _title_overrides(system: System, overrides: Sequence[Override]) -> list[Override]:
-    """The title's override naming the command line's changes (``--set``), so that a figure of Case 1
-    run at ``controller.c0=40`` does not say "track 50 ppb" alone; none without any or when the
-    title is itself set."""
-    typed = [o.text for o in overrides if o.source == "--set"]
+    """The title's override naming the run's changes of its file (``--set`` or a study's), so that a
+    figure of Case 1 run at ``controller.c0=40`` does not say "track 50 ppb" alone; none without any or
+    when the title is itself set."""
+    typed = [o.text for o in overrides]
     title = system.scenario.get("title")
     if not typed or not title or any(o.key == "scenario.title" for o in overrides):
         return []
