@@ -175,3 +175,24 @@ def test_case1s_patrol_digs_the_visible_hole_in_60_s_as_the_readme_says(scenario
         line for line in script.block(figures, long=False).splitlines() if line.startswith("| Case 1,")
     ]
     assert len(rows) == 3 and block.differences("\n".join(rows), "\n".join(measured), block.last_digit) == []
+
+
+def test_verify_says_no_model_covers_the_propellers_jets():
+    # verify's models have no jets: on the wash case every verdict is NOT COVERED, never PASS.
+    from plumecosim.paths import SCENARIOS_DIR
+    from plumecosim.runtime.system import load_system
+    from plumecosim.verify.coverage import MODELS, scenario_features
+
+    features = scenario_features(load_system(SCENARIOS_DIR / "wash_case1.toml"))
+    assert features["propeller_jets"] == {"propeller_diameter": 0.15, "layer_depth": 0.06, "clean_share": 0.5}
+    assert "propeller_jets" not in scenario_features(load_system(SCENARIOS_DIR / "paper_case1.toml"))
+    assert not any("propeller_jets" in included for included in MODELS.values())
+
+
+def test_the_wash_case_records_the_mass_its_jets_mix_down(scenario_run):
+    import xarray as xr
+
+    _, folder = scenario_run("wash_case1")
+    with xr.open_dataset(folder / "results.nc", decode_times=False) as results:
+        mixed, total = results["plume_mass_mixed_down"].values, results["plume_total_mass"].values
+    assert mixed[0] == 0 and np.all(np.diff(mixed) >= 0) and mixed[-1] > 0.05 * total[-1]

@@ -51,6 +51,10 @@ DOMAIN_SETTING = Field(
 VESSEL_ROOM = 10.0
 
 
+#: the dye the propellers' jets mixed beneath the dye layer (ppb m2, models/plume/readme.md)
+MIXED_DOWN = "plume.mass_mixed_down"
+
+
 def _has_domain_flag(system: System) -> bool:
     return "outside_domain" in system.variables.get("plume", {})
 
@@ -61,13 +65,20 @@ def box_of(system: System) -> tuple[float, float, float, float]:
 
 
 def domain_record_overrides(system: System) -> list[Override]:
-    """The override that adds ``plume.outside_domain`` to a scenario's ``[record] signals`` when they
-    are listed and leave it out (an empty list records every signal already); none when the Plume
-    FMU has no such output."""
+    """The override that adds ``plume.outside_domain`` (and, with the propellers' jets on,
+    ``plume.mass_mixed_down``) to a scenario's ``[record] signals`` when they are listed and leave it
+    out (an empty list records every signal already); none when the Plume FMU has no such output."""
     signals = list(system.record_signals)
-    if not _has_domain_flag(system) or not signals or {"plume.*", OUTSIDE_DOMAIN} & set(signals):
+    wanted = [OUTSIDE_DOMAIN] if _has_domain_flag(system) else []
+    plume = system.variables.get("plume", {})
+    if "wash" in plume and bool(system.parameter("plume", "wash")):
+        wanted.append(MIXED_DOWN)
+    missing = [name for name in wanted if name not in signals]
+    if not signals or "plume.*" in signals or not missing:
         return []
-    return [Override("record.signals", [*signals, OUTSIDE_DOMAIN], "the plume's domain flag is recorded")]
+    return [
+        Override("record.signals", [*signals, *missing], "the plume's domain flag (and jets' mass) recorded")
+    ]
 
 
 def report_domain_exit(metrics: dict, signals: dict, system: System) -> None:
