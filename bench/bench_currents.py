@@ -17,20 +17,13 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+from scenario_loop import loop_time
 
 from plumecosim.mission.currents import write_current_netcdf
-from plumecosim.mission.scenario import run_scenario
 from plumecosim.toolchain.build import build_all
 
 REPO = Path(__file__).resolve().parent.parent
 SCENARIOS = REPO / "scenarios"
-
-
-def loop_time(scenario: Path, folder: Path, overrides: list[str]) -> tuple[float, int]:
-    """The stepping loop's wall time (s) of one run (the plume's spin-up excluded) and its steps."""
-    metrics = run_scenario(scenario, folder, overrides, keep=())
-    assert metrics["status"] == "ok", metrics
-    return float(metrics["loop_wall_time_s"]), round(metrics["simulated_time_s"] / 0.05)
 
 
 def main() -> None:

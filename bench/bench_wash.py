@@ -14,7 +14,8 @@ import sys
 import tempfile
 from pathlib import Path
 
-from plumecosim.mission.scenario import run_scenario
+from scenario_loop import loop_time
+
 from plumecosim.toolchain.build import build_all
 
 REPO = Path(__file__).resolve().parent.parent
@@ -24,13 +25,6 @@ VARIANTS = {
     "no vessel effect": (SCENARIOS / "paper_case1.toml", ["plume.vessel_mixing=false"]),
     "the propellers' jets": (SCENARIOS / "wash_case1.toml", []),
 }
-
-
-def loop_time(scenario: Path, folder: Path, overrides: list[str]) -> tuple[float, int]:
-    """The stepping loop's wall time (s) of one run (the plume's spin-up excluded) and its steps."""
-    metrics = run_scenario(scenario, folder, overrides, keep=())
-    assert metrics["status"] == "ok", metrics
-    return float(metrics["loop_wall_time_s"]), round(metrics["simulated_time_s"] / 0.05)
 
 
 def main() -> None:
