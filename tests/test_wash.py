@@ -196,3 +196,14 @@ def test_the_wash_case_records_the_mass_its_jets_mix_down(scenario_run):
     with xr.open_dataset(folder / "results.nc", decode_times=False) as results:
         mixed, total = results["plume_mass_mixed_down"].values, results["plume_total_mass"].values
     assert mixed[0] == 0 and np.all(np.diff(mixed) >= 0) and mixed[-1] > 0.05 * total[-1]
+
+
+def test_a_scenario_puts_the_jets_on_the_hulls_propellers():
+    from plumecosim.mission.scenario import prepare_scenario
+    from plumecosim.paths import SCENARIOS_DIR
+
+    system = prepare_scenario(SCENARIOS_DIR / "wash_case1.toml", "", ["usv.hull_separation=1.1"])
+    assert float(system.parameter("plume", "wash_thruster_y")) == pytest.approx(0.55)
+    fed = {(c.source, c.output, c.input) for c in system.connections if c.target == "plume"}
+    assert {("usv", "psi", "usv_psi"), ("usv", "thrust_port", "usv_thrust_port")} <= fed
+    assert ("usv", "thrust_stbd", "usv_thrust_stbd") in fed
