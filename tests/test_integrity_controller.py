@@ -257,15 +257,16 @@ def test_integrity_keeps_the_propellers_off_their_limit(
 ) -> None:
     """A weak gradient (c0 = 25 ppb) or 3 ppb of noise the filter is not told make the commands
     chatter; the headroom (``saturation_target``, ``headroom_rate``) slows the patrol until a
-    propeller is at its limit <= 10 % of the time (measured 2.7 % and 2.6 %; the integrity variant
-    without the headroom 22 % and 29 %), and honest_track holds. At c0 = 25 ppb the distance after
-    lock has mean <= 0.3 m and max <= 1.0 m (measured 0.20 / 0.76 m)."""
+    propeller is at its limit <= 10 % of the time (measured 2.7 % and 4.6 %; the integrity variant
+    without the headroom 22 % and 29 %), and honest_track holds. The distance after lock has mean
+    <= 0.3 m and max <= 1.0 m, the issue's row: measured 0.20 / 0.76 m at c0 = 25 ppb, and 0.26 / 0.68 m
+    with the noise (0.45 / 0.78 m before the Hessian's memory grew with the noise estimate; seeds
+    11-17: 0.239-0.295 / 0.526-0.858 m, a propeller at its limit 3.1-22.6 %)."""
     metrics, s = _run(scenario_run, tmp_path, "paper_case1", *overrides)
     assert metrics["thruster_saturation_fraction"] <= 0.10
     assert metrics["spec"]["requirements"]["honest_track"]["holds"], metrics["spec"]
-    if overrides == ("controller.c0=25",):
-        after = np.abs(s["plume_level_distance"][s["time"] >= _lock(s)])
-        assert after.mean() <= 0.3 and after.max() <= 1.0
+    after = np.abs(s["plume_level_distance"][s["time"] >= _lock(s)])
+    assert after.mean() <= 0.3 and after.max() <= 1.0
 
 
 @pytest.mark.medium

@@ -528,6 +528,14 @@ def _integrity_filters(istate: ca.SX, old: dict, c, sx, sy, current, p: ca.SX, f
     period = par["control_period"]
     smooth = -ca.expm1(-period / ca.fmax(par["integrity_window"], 1e-9))
     noise = ca.if_else(ca.logic_or(first, io["noise"] <= 0), par["kf_noise"], io["noise"])
+    # the Hessian forgets (decays towards 0 over kf_hessian_time) more slowly as the readings are
+    # noisier than kf_noise, as a steady filter's memory grows with the noise over the walk: with a
+    # fixed time 3 ppb of noise shrank the curvature, the course's feed-forward fell short and the
+    # patrol kept 0.4 m outside the curve (tests/test_integrity_controller.py)
+    memory = par["kf_hessian_time"] * ca.fmax(1, noise / ca.fmax(par["kf_noise"], 1e-9))
+    p = ca.vertcat(
+        *[memory if name == "kf_hessian_time" else p[i] for i, name in enumerate(law.PARAMETER_NAMES)]
+    )
     masked = field_filter(masked=True)
     nt, nc = _N_THETA, len(_TRIANGLE)
     bank_old, bank_theta, bank_cov, blind, own = [], [], [], [], []
