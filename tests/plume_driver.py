@@ -1,6 +1,8 @@
 """The Plume FMU driven directly through fmpy for the plume's tests (``test_plume``,
-``test_current_file``, ``test_shoreline``): one run on a fixed step, its outputs over time and its
-log; and an instance left open for tests that drive it step by step."""
+``test_current_file``, ``test_shoreline``, ``test_turbulence``, ``test_wash``,
+``test_turbulence_fluctuations``): one run on a fixed step, its outputs over time and its log; an
+instance left open for tests that drive it step by step; the logging callbacks and the value setter
+they share."""
 
 from __future__ import annotations
 
@@ -82,6 +84,27 @@ def set_value(slave: FMU2Slave, variable, value) -> None:
         slave.setString(vr, [str(value)])
 
 
+def logging_callbacks(messages: list[str]) -> fmi2CallbackFunctions:
+    """FMI callbacks that append the FMU's log to ``messages`` (keep them alive while the instance
+    is; :func:`restore_fmpy_logger` after freeing it)."""
+    callbacks = fmi2CallbackFunctions()
+    callbacks.logger = fmi2CallbackLoggerTYPE(
+        lambda env, name, status, category, text: messages.append(text.decode())
+    )
+    callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(LIBC.calloc)
+    callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(LIBC.free)
+    addLoggerProxy(ctypes.byref(callbacks))
+    return callbacks
+
+
+def restore_fmpy_logger() -> None:
+    """fmpy's proxy calls the last logger handed to it, from any FMU: give it back fmpy's own printer,
+    which outlives a run (the logger of :func:`logging_callbacks` does not)."""
+    restore = fmi2CallbackFunctions()  # a fresh one: the proxy rewrites the one it is given
+    restore.logger = _FMPY_PRINT
+    addLoggerProxy(ctypes.byref(restore))
+
+
 def run_plume(
     fmu: Path,
     parameters: dict[str, float | int | bool | str],
@@ -99,15 +122,7 @@ def run_plume(
     description = read_model_description(fmu)
     variables = {v.name: v for v in description.modelVariables}
     run = PlumeRun(outputs={name: [] for name in (*reals, *integers, *final_integers)})
-
-    def log(env, instance, status, category, message):
-        run.messages.append(message.decode())
-
-    callbacks = fmi2CallbackFunctions()
-    callbacks.logger = fmi2CallbackLoggerTYPE(log)
-    callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(LIBC.calloc)
-    callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(LIBC.free)
-    addLoggerProxy(ctypes.byref(callbacks))
+    callbacks = logging_callbacks(run.messages)
     slave = FMU2Slave(
         guid=description.guid,
         unzipDirectory=unzipped(fmu),
@@ -141,11 +156,7 @@ def run_plume(
         run.error = str(error)
     finally:
         slave.freeInstance()
-        # fmpy's proxy calls the last logger handed to it, from any FMU: give it back fmpy's own
-        # printer, which outlives this run (``log`` does not)
-        restore = fmi2CallbackFunctions()  # a fresh one: the proxy rewrites the one it is given
-        restore.logger = _FMPY_PRINT
-        addLoggerProxy(ctypes.byref(restore))
+        restore_fmpy_logger()
     return run
 
 

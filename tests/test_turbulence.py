@@ -7,34 +7,19 @@ checked here."""
 
 from __future__ import annotations
 
-import ctypes
 import math
 from pathlib import Path
 
 import numpy as np
 import pytest
-from fmpy import extract, read_model_description
-from fmpy.fmi2 import (
-    FMU2Slave,
-    fmi2CallbackAllocateMemoryTYPE,
-    fmi2CallbackFreeMemoryTYPE,
-    fmi2CallbackFunctions,
-    fmi2CallbackLoggerTYPE,
-    printLogMessage,
-)
-from fmpy.logging import addLoggerProxy
+from fmpy import read_model_description
+from fmpy.fmi2 import FMU2Slave
+from plume_driver import logging_callbacks, restore_fmpy_logger, set_value, unzipped
 
 from plumecosim.mission.plume_field import read_snapshots
 from plumecosim.physics.turbulence import KinematicField, pair_exponent, sampled_field, spectrum_slope
 
 SMALL = {"x_min": -20.0, "x_max": 20.0, "y_min": -20.0, "y_max": 20.0, "dx": 0.5, "min_feature_size": 1.0}
-
-
-LIBC = ctypes.CDLL(None)
-LIBC.calloc.restype = ctypes.c_void_p
-LIBC.calloc.argtypes = [ctypes.c_size_t, ctypes.c_size_t]
-LIBC.free.argtypes = [ctypes.c_void_p]
-_FMPY_PRINT = fmi2CallbackLoggerTYPE(printLogMessage)
 
 
 class Plume:
@@ -45,16 +30,10 @@ class Plume:
         description = read_model_description(fmu)
         self.variables = {v.name: v for v in description.modelVariables}
         self.messages: list[str] = []
-        self.callbacks = fmi2CallbackFunctions()
-        self.callbacks.logger = fmi2CallbackLoggerTYPE(
-            lambda env, name, status, category, text: self.messages.append(text.decode())
-        )
-        self.callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(LIBC.calloc)
-        self.callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(LIBC.free)
-        addLoggerProxy(ctypes.byref(self.callbacks))
+        self.callbacks = logging_callbacks(self.messages)
         self.slave = FMU2Slave(
             guid=description.guid,
-            unzipDirectory=extract(fmu),
+            unzipDirectory=unzipped(fmu),
             modelIdentifier=description.coSimulation.modelIdentifier,
             instanceName="plume",
         )
@@ -71,16 +50,7 @@ class Plume:
 
     def set(self, values: dict) -> None:
         for name, value in values.items():
-            v = self.variables[name]
-            ref = [v.valueReference]
-            if v.type == "Real":
-                self.slave.setReal(ref, [float(value)])
-            elif v.type == "Integer":
-                self.slave.setInteger(ref, [int(value)])
-            elif v.type == "Boolean":
-                self.slave.setBoolean(ref, [bool(value)])
-            else:
-                self.slave.setString(ref, [str(value)])
+            set_value(self.slave, self.variables[name], value)
 
     def real(self, name: str) -> float:
         return self.slave.getReal([self.variables[name].valueReference])[0]
@@ -94,9 +64,7 @@ class Plume:
         if terminate:
             self.slave.terminate()
         self.slave.freeInstance()
-        restore = fmi2CallbackFunctions()
-        restore.logger = _FMPY_PRINT
-        addLoggerProxy(ctypes.byref(restore))
+        restore_fmpy_logger()
 
 
 def run_plume(fmu: Path, parameters: dict, stop: float, step: float) -> dict:
