@@ -39,6 +39,7 @@ CONFIGS: dict[str, tuple[str | None, tuple[str, ...]]] = {
     "paper_case1/robust": ("paper_case1", ("controller=robust",)),
     "paper_case2/robust": ("paper_case2", ("controller=robust",)),
     "paper_case1/robust_heavy": ("paper_case1", ("controller=robust", *HEAVY)),
+    "paper_case1/integrity": ("paper_case1", ("controller=integrity",)),
 }
 
 
@@ -244,6 +245,61 @@ def robust_block(r: dict[str, dict]) -> str:
     return "\n".join(lines)
 
 
+def integrity_block(r: dict[str, dict]) -> str:
+    """verify on Case 1 with ``controller=integrity``: checks 5, 7 and 8 (the sensor faults), each
+    fault kind's worst copy over the four fluorometers."""
+    start, end = _markers("verify-integrity")
+    from plumecosim.runtime.events import Event
+
+    v = r["paper_case1/integrity"]
+    vessel, roa, check = v["vessel_loop"]["variants"]["integrity"], v["region_of_attraction"], v["integrity"]
+
+    def delay(rows: list[dict]) -> str:
+        delays = [row["isolated_after_s"] for row in rows]
+        return "never (one)" if None in delays else f"{max(delays):.2f} s"
+
+    def fluorometers(rows: list[dict], key: str) -> str:
+        return ", ".join(str(row["channel"]) for row in rows if row[key]) or "none"
+
+    lines = [
+        start,
+        f"`plumecosim verify scenarios/paper_case1.toml --set controller=integrity`: "
+        f"{', '.join(v['failed']) or 'no check'} {'fails' if len(v['failed']) == 1 else 'fail'}. "
+        "Check 5: the noise-free patrol's largest judged Floquet multiplier "
+        f"{vessel['spectral_radius_per_lap']:.3f} per lap ({vessel['modes'][0]['mode']}); "
+        "it isolates fluorometer(s) "
+        f"{', '.join(map(str, vessel['patrol_isolated'])) or 'none'} without a fault. Check 7: "
+        f"{roa['converged']} of {roa['starts']} starts settle. Check 8: each fluorometer failing at "
+        f"{check['fault_time_s']:g} s, {check['seconds']:g} s of the loop; without a fault "
+        f"({len([x for x in check['rows'] if x['fault'] == 'none'])} noise seeds) "
+        f"{check['false_isolations']} false isolations:",
+        "",
+        "| fault (check 8) | isolated after, the slowest | a wrong one isolated on | farther than 1 m on "
+        "| the farthest, from 5 s after the fault | track farther than 1 m |",
+        "|---|---|---|---|---|---|",
+    ]
+    for kind, table in check["faults"].items():
+        rows = [row for row in check["rows"] if row["fault"] == kind]
+        what = (
+            Event(**table)
+            .describe()
+            .partition(": ")[2]
+            .replace(" to the end", "")
+            .removeprefix("intermittent: ")
+        )
+        far = [dict(row, far=row["distance_max_m"] > 1.0) for row in rows]
+        lines.append(
+            f"| {kind}: {what} | {delay(rows)} | {fluorometers(rows, 'wrong_isolation')} | "
+            f"{fluorometers(far, 'far')} | {max(row['distance_max_m'] for row in rows):.2f} m | "
+            f"{sum(row['dishonest_track_samples'] for row in rows)} samples |"
+        )
+    lines += [
+        *_footer("`plumecosim verify scenarios/paper_case1.toml --set controller=integrity --json`"),
+        end,
+    ]
+    return "\n".join(lines)
+
+
 def default_block(r: dict[str, dict]) -> str:
     """The controller readme's figures of verify's default config (checks 2, 3 and 4 of the derived law)."""
     start, end = _markers("verify-default")
@@ -399,6 +455,7 @@ def iss_block(r: dict[str, dict]) -> str:
 BLOCKS = {
     "verify-paper-law": (README, paper_law_block),
     "verify-robust": (README, robust_block),
+    "verify-integrity": (README, integrity_block),
     "verify-default": (CONTROLLER_README, default_block),
     "verify-vessel": (CONTROLLER_README, vessel_block),
     "verify-iss": (CONTROLLER_README, iss_block),

@@ -60,18 +60,21 @@ def test_the_guides_model_builds_and_runs_its_exact_solution(tmp_path: Path) -> 
 
 def test_every_check_is_run_and_says_what_its_model_includes() -> None:
     """The guide's steps for a verify check hold for every check: it is in run_verify's table in the
-    order of CHECKS, and coverage.MODELS says what its model includes for each kind it judges."""
+    order of CHECKS, and coverage.MODELS says what its model includes for each kind it judges (the
+    paper's law, the robust and the integrity variants; the integrity variant's own check for it)."""
     import inspect
 
     from plumecosim.verify import coverage, run
-    from plumecosim.verify.config import CHECKS, ROBUST_CHECKS
+    from plumecosim.verify.config import CHECKS, INTEGRITY_CHECKS, ROBUST_CHECKS
 
     table = re.findall(r'^\s+"(\w+)": lambda', inspect.getsource(run.run_verify), flags=re.M)
     assert tuple(table) == CHECKS
     for name in CHECKS:
-        assert {(name, "law"), (name, "robust")} <= set(coverage.MODELS), name
+        assert {(name, "law"), (name, "robust"), (name, "integrity")} <= set(coverage.MODELS), name
     for name in ROBUST_CHECKS:
-        assert (name, "robust") in coverage.MODELS, name
+        assert {(name, "robust"), (name, "integrity")} <= set(coverage.MODELS), name
+    for name in INTEGRITY_CHECKS:
+        assert (name, "integrity") in coverage.MODELS, name
     assert set(coverage.MODELS) <= {
-        (name, kind) for name in CHECKS + ROBUST_CHECKS for kind in ("law", "robust")
-    }
+        (name, kind) for name in CHECKS + ROBUST_CHECKS for kind in ("law", "robust", "integrity")
+    } | {(name, "integrity") for name in INTEGRITY_CHECKS}

@@ -196,10 +196,13 @@ def test_config_errors_name_the_key() -> None:
         VerifyConfig.from_dict({"sensor_offset_x": [1, 2]})
     with pytest.raises(ValueError, match=r"verify.vessel: unknown USV parameter\(s\) \['mass'\]"):
         VerifyConfig.from_dict({"vessel": {"mass": 90.0}})
-    # the integrity variant is refused, naming what verify's models leave out and where its
-    # certificate comes from (no check's model holds its bank of filters and modes)
-    with pytest.raises(ValueError, match=r"law_variant = 3 \(the integrity variant\).*plumecosim certify"):
-        VerifyConfig.from_dict({"controller": {"law_variant": 3}})
+    # one vessel-aware variant at a time: the judged integrity variant replaces a listed robust one,
+    # both listed are refused; an unknown variant names the known ones
+    assert VerifyConfig.from_dict({"controller": {"law_variant": 3}, "variants": [0, 2]}).variants == (0, 3)
+    with pytest.raises(ValueError, match=r"verify.variants = \[2, 3\]: expected at most one of 2 \(robust\)"):
+        VerifyConfig.from_dict({"variants": [2, 3]})
+    with pytest.raises(ValueError, match=r"law_variant = 7: expected one of 0 \(derived\).*3 \(integrity\)"):
+        VerifyConfig.from_dict({"controller": {"law_variant": 7}})
 
 
 @pytest.mark.medium

@@ -306,7 +306,7 @@ ACTION_CODES = {"value": 0, "hold": 1, "offset": 2, "scale": 3, "intermittent": 
 _NEVER = 2**62  # the end tick of an event without until
 
 
-class _Rule:
+class Rule:
     """One event, on ticks: in effect for ``k0 <= k < k1`` (intermittent: in each cycle's first part)."""
 
     def __init__(self, event: Event, start: float, step: float):
@@ -324,6 +324,17 @@ class _Rule:
         if not self.k0 <= k < self.k1:
             return False
         return self.action != "intermittent" or (k - self.k0) % self.m < self.on
+
+    def transformed(self, k: int, x: float, held: float) -> float:
+        """``x`` as this rule makes it at tick ``k``, where it is in effect; ``held``: the value a
+        ``hold`` froze (the value when it first acted)."""
+        if self.action == "value" or self.action == "intermittent":
+            return self.value
+        if self.action == "offset":
+            return x + self.value + self.rate * ((k - self.k0) * self.h)
+        if self.action == "scale":
+            return x * self.value
+        return held
 
 
 class EventSchedule:
@@ -348,7 +359,7 @@ class EventSchedule:
 
     def __init__(self, events, start: float, step: float, variables, input_slot, output_position, flags):
         self.events = tuple(events)
-        self.rules = [_Rule(e, start, step) for e in self.events]
+        self.rules = [Rule(e, start, step) for e in self.events]
         self.flags = np.asarray(flags, dtype=np.int64)
         #: component -> [(slot, chain)] of its targeted inputs, [(position, raw index, chain)] of its
         #: outputs; a chain: [(rule index, hold index)] in file order
@@ -389,17 +400,9 @@ class EventSchedule:
             rule = self.rules[i]
             if not rule.in_effect(k):
                 continue
-            action = rule.action
-            if action == "value" or action == "intermittent":
-                x = rule.value
-            elif action == "offset":
-                x = x + rule.value + rule.rate * ((k - rule.k0) * rule.h)
-            elif action == "scale":
-                x = x * rule.value
-            else:  # hold: the value when the event first acts
-                if not self.has_held[slot]:
-                    self.held[slot], self.has_held[slot] = x, 1
-                x = float(self.held[slot])
+            if rule.action == "hold" and not self.has_held[slot]:
+                self.held[slot], self.has_held[slot] = x, 1
+            x = rule.transformed(k, x, float(self.held[slot]))
         return x
 
     def apply_inputs(self, component: str, u: np.ndarray, k: int) -> None:

@@ -77,7 +77,7 @@ def _guidance_gain_edge(scenario: Path, overrides: tuple[str, ...]) -> float:
     config = load_config(scenario, overrides)
     plume = plume_from_dict(config.plume)
     factor = robust_checks.vessel_loop(config, plume, config.vessel)["gain_factor_edge"]
-    gain = parameter(config.parameters(robust_checks.ROBUST), "guidance_gain")
+    gain = parameter(config.parameters(robust_checks.own_variant(config)), "guidance_gain")
     return math.nan if factor is None else factor * gain
 
 

@@ -19,20 +19,19 @@ from plumecosim.runtime.system import System, apply_overrides, load_system
 from plumecosim.schema import ConfigError, Field, Override, as_overrides, check_table, did_you_mean
 from plumecosim.toolchain.limits import parse_limit
 
-VARIANT_NAMES = {0: "derived", 1: "printed", 2: "robust"}
-
-
-def law_integrity_variant() -> int:
-    """The integrity variant's ``law_variant`` (``PARAMETER_LIMITS``' entry named "integrity")."""
-    return next(code for code, name in law.PARAMETER_LIMITS["law_variant"] if name == "integrity")
+VARIANT_NAMES = {0: "derived", 1: "printed", 2: "robust", 3: "integrity"}
+#: The vessel-aware variants: each has its own loops (:mod:`plumecosim.verify.robust_checks`).
+VESSEL_VARIANTS = (2, 3)
 
 
 #: Gauss-Legendre nodes of a scenario's continuous source (relative error against 400 nodes within
 #: 2 m of Case 1's curve at mid-run: c 5e-14, its gradient 6e-13, its Hessian 1.3e-10)
 FIELD_NODES = 96
 CHECKS = ("level_set", "closed_loop", "sampled_loop", "observability", "vessel_loop")
-#: The robust variant's two more checks (only when it is analysed).
+#: The vessel-aware variants' two more checks (only when one is analysed).
 ROBUST_CHECKS = ("convergence", "region_of_attraction")
+#: The integrity variant's one more check (:mod:`plumecosim.verify.integrity_check`).
+INTEGRITY_CHECKS = ("integrity",)
 
 
 def _four(values: list) -> bool:
@@ -141,15 +140,13 @@ class VerifyConfig:
                 f"{did_you_mean(unknown_vessel[0], usv.PARAMETER_NAMES)}known: {list(usv.PARAMETER_NAMES)}"
             )
         _check_limits("vessel", config.vessel, usv.PARAMETER_LIMITS)
-        if config.judged_variant == law_integrity_variant():
+        if all(v in config.variants for v in VESSEL_VARIANTS):
             raise ValueError(
-                f"verify.controller.law_variant = {config.judged_variant} (the integrity variant): verify's "
-                "checks model variants 0, 1 and 2, not its bank of filters, isolation, honest modes, search "
-                "about the release point or headroom; expected 0, 1 or 2 (its closed-loop certificate is by "
-                "co-simulation: plumecosim certify SPACE --set controller=integrity)"
+                f"verify.variants = {list(config.variants)}: expected at most one of 2 (robust) and 3 "
+                "(integrity): their loops are verify's checks 5-8, run for one of them"
             )
-        if config.judged_variant not in VARIANT_NAMES:
-            raise ValueError(f"verify.controller.law_variant = {config.judged_variant}: expected 0, 1 or 2")
+        if config.judged_variant in VESSEL_VARIANTS:
+            config.variants = tuple(v for v in config.variants if v not in VESSEL_VARIANTS)
         if config.judged_variant not in config.variants:
             config.variants = (*config.variants, config.judged_variant)
         plume_from_dict(config.plume)
@@ -164,6 +161,12 @@ class VerifyConfig:
         :mod:`plumecosim.verify` build their loops from ``control_tick``; the robust variant (2) has its
         own (:mod:`plumecosim.verify.robust_checks`)."""
         return tuple(v for v in self.variants if v in (0, 1))
+
+    @property
+    def vessel_variant(self) -> int | None:
+        """The vessel-aware variant among :attr:`variants` (2 robust or 3 integrity; at most one: the
+        judged one when it is vessel-aware), whose own loops verify runs; None when there is none."""
+        return next((v for v in (3, 2) if v in self.variants), None)
 
     @property
     def judged_variant(self) -> int:
@@ -316,8 +319,9 @@ def config_from_system(system: System) -> dict[str, Any]:
 
     if "noise_std" in system.variables.get("sensor", {}):
         config["noise_std"] = float(system.parameter("sensor", "noise_std"))
-    if int(config["controller"].get("law_variant", 0)) == 2:
-        config["variants"] = (2,)  # the robust variant's own checks; the paper's law: its scenario
+    if int(config["controller"].get("law_variant", 0)) in VESSEL_VARIANTS:
+        # a vessel-aware variant's own checks; the paper's law: its scenario
+        config["variants"] = (int(config["controller"]["law_variant"]),)
     config["run"] = run_conditions(system)
     config["features"] = scenario_features(system)
     return config

@@ -6,7 +6,8 @@ its overrides applied): sensor noise (with its level and the level the robust fi
 calibration errors, drift, the ADC, sample-and-hold, the current meter's noise and bias, the vessel's
 stirring, a turning current, the growing plume, a moving or switched source, a puff, the grid and its
 transport period, the master's scheme, order and macro step (its coupling delay), a sensor in the
-loop and ``[[events]]`` when the system has them. :data:`MODELS` is what each check's model
+loop, fluorometer faults (``[[events]]`` on ``sensor.c_meas``) and other ``[[events]]`` when the
+system has them. :data:`MODELS` is what each check's model
 includes; :func:`coverage` is what a check misses: a check whose model omits a feature the scenario
 has reports NOT COVERED rather than PASS (``plumecosim verify --strict`` makes that fail). A plain
 verify config (no scenario) has no features: it describes verify's own models only.
@@ -16,6 +17,8 @@ from __future__ import annotations
 
 import math
 from typing import Any
+
+from plumecosim.runtime.events import array_elements
 
 #: Every feature :func:`scenario_features` detects, with what it is, for the report.
 FEATURES: dict[str, str] = {
@@ -37,7 +40,8 @@ FEATURES: dict[str, str] = {
     "grid_and_transport": "the plume on cells, its transport in periods (dx, transport_period)",
     "coupling_delay": "the master's macro step, scheme and order (the exchange delay)",
     "sensor_in_the_loop": "a sensor that is not the Sensor FMU (hardware in the loop)",
-    "events": "time-triggered overrides ([[events]], e.g. sensor faults)",
+    "sensor_faults": "fluorometer faults: [[events]] on sensor.c_meas (dead, stuck, drifting, intermittent)",
+    "events": "time-triggered overrides of other variables ([[events]])",
 }
 
 #: The master arrangements the scenario loop reproduces (:mod:`plumecosim.verify.scenario_loop`).
@@ -55,24 +59,33 @@ _SCENARIO_LOOP = frozenset(
         "growing_plume",
         "grid_and_transport",
         "coupling_delay",
+        "sensor_faults",
     }
 )
 
-#: The features each check's model includes, by ``(check, variant)``; variant "robust" or "law"
-#: (the paper's law variants).
+#: The features each check's model includes, by ``(check, variant)``; variant "law" (the paper's law
+#: variants), "robust" or "integrity" (the vessel-aware variants: the same guidance; the integrity
+#: variant's loops run its own tick, with the bank of filters, isolation and honest modes).
 MODELS: dict[tuple[str, str], frozenset[str]] = {
     ("level_set", "law"): frozenset(),
-    ("level_set", "robust"): frozenset({"growing_plume"}),
     ("closed_loop", "law"): frozenset(),
-    ("closed_loop", "robust"): frozenset(),
     ("sampled_loop", "law"): frozenset(),
-    ("sampled_loop", "robust"): frozenset(),
     ("observability", "law"): frozenset({"sensor_noise"}),
-    ("observability", "robust"): frozenset({"sensor_noise"}),
     ("vessel_loop", "law"): frozenset(),
-    ("vessel_loop", "robust"): _SCENARIO_LOOP,
-    ("convergence", "robust"): frozenset(),
-    ("region_of_attraction", "robust"): _SCENARIO_LOOP,
+    **{
+        (check, variant): features
+        for variant in ("robust", "integrity")
+        for check, features in {
+            "level_set": frozenset({"growing_plume"}),
+            "closed_loop": frozenset(),
+            "sampled_loop": frozenset(),
+            "observability": frozenset({"sensor_noise"}),
+            "vessel_loop": _SCENARIO_LOOP,
+            "convergence": frozenset(),
+            "region_of_attraction": _SCENARIO_LOOP,
+        }.items()
+    },
+    ("integrity", "integrity"): _SCENARIO_LOOP,
 }
 
 
@@ -153,12 +166,26 @@ def scenario_features(system) -> dict[str, Any]:
         }
     order = tuple(system.order) if system.order else None
     features["coupling_delay"] = {"step_s": system.step, "scheme": system.scheme, "order": order}
-    events = getattr(system, "events", None) or (
-        system.data.get("events") if isinstance(system.data, dict) else None
-    )
-    if events:
-        features["events"] = {"count": len(events)}
+    faults, others = split_events(system)
+    if faults:
+        features["sensor_faults"] = {"count": len(faults), "targets": sorted({f["target"] for f in faults})}
+    if others:
+        features["events"] = {"count": len(others)}
     return features
+
+
+def split_events(system) -> tuple[list[dict[str, Any]], list[Any]]:
+    """The scenario's ``[[events]]``: those on the fluorometers' outputs (``sensor.c_meas``, one table
+    per element, as :class:`plumecosim.verify.scenario_loop.RunConditions` takes them), and the others."""
+    faults, others = [], []
+    variables = system.variables.get("sensor", {})
+    for event in getattr(system, "events", ()) or ():
+        component, _, name = event.target.partition(".")
+        if component == "sensor" and name.partition("[")[0] == "c_meas":
+            faults += [{**event.as_dict(), "target": f"sensor.{n}"} for n in array_elements(variables, name)]
+        else:
+            others.append(event)
+    return faults, others
 
 
 def run_conditions(system) -> dict[str, Any]:
@@ -210,13 +237,16 @@ def run_conditions(system) -> dict[str, Any]:
             "grid_origin": [float(par("plume", "x_min", -40.0)), float(par("plume", "y_min", -40.0))],
             "transport_period": float(par("plume", "transport_period", 0.0)),
         }
+    faults, _ = split_events(system)
+    if faults:
+        run["faults"] = faults
     return run
 
 
 def coverage(check: str, variant: str, features: dict[str, Any]) -> dict[str, Any]:
-    """What check ``check``'s model (of ``variant``: "robust" or a paper law variant) includes of the
-    scenario's ``features`` and what it misses; ``covered`` when it misses nothing."""
-    kind = "robust" if variant == "robust" else "law"
+    """What check ``check``'s model (of ``variant``: "robust", "integrity" or a paper law variant)
+    includes of the scenario's ``features`` and what it misses; ``covered`` when it misses nothing."""
+    kind = variant if variant in ("robust", "integrity") else "law"
     includes = MODELS.get((check, kind), frozenset())
     missing = [f for f in features if f not in includes]
     if "coupling_delay" in features and "coupling_delay" in includes:
@@ -240,8 +270,9 @@ def verdict(passed: bool | None, cover: dict[str, Any]) -> str:
 
 
 def _variant(config) -> str:
-    """The judged variant as :func:`coverage` takes it: "robust" (law_variant 2) or the paper's law."""
-    return "robust" if config.judged_variant == 2 else "law"
+    """The judged variant as :func:`coverage` takes it: "robust" (law_variant 2), "integrity" (3) or
+    the paper's law."""
+    return {2: "robust", 3: "integrity"}.get(config.judged_variant, "law")
 
 
 def judge(results: dict[str, Any], config) -> None:

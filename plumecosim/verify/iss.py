@@ -113,7 +113,7 @@ def design_gains(config: VerifyConfig, plume=None) -> Gains:
     """``V`` and ``D`` of the config: ``D`` = lookahead / guidance_gain (the shaft lag the design's);
     ``V`` = ``|v_d|``, or with the exact ``plume`` the speed the guidance slows to on the c0 curve's
     tightest bend (:func:`plumecosim.physics.robust.feasible_speed`, at least ``speed_min``)."""
-    p = config.parameters(ROBUST)
+    p = config.parameters(config.vessel_variant or ROBUST)
     speed = abs(parameter(p, "v_d"))
     if plume is not None:
         points = plume.level_points(parameter(p, "c0"), 16, config.time)
@@ -144,7 +144,7 @@ def certificate(
     stays where the guidance turns towards the curve by at most 45 degrees, its near-proportional
     range); ``within_lock`` says whether the bound is within :data:`LOCK_DISTANCE` as well.
     """
-    p = config.parameters(ROBUST)
+    p = config.parameters(config.vessel_variant or ROBUST)
     gains = design_gains(config, plume)
     curve_speed = 0.0
     if plume is not None:

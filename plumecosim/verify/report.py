@@ -10,12 +10,18 @@ import numpy as np
 from plumecosim.verify.coverage import markdown_lines
 from plumecosim.verify.loops import FREE_MODE
 
-ROBUST = "robust"
+#: The vessel-aware variants' names: each has its own section (at most one is in a report).
+VESSEL = ("robust", "integrity")
 
 
 def _law(variants: dict[str, Any]) -> dict[str, Any]:
-    """The paper's law variants of a check's results (the robust variant has its own sections)."""
-    return {name: v for name, v in variants.items() if name != ROBUST}
+    """The paper's law variants of a check's results (a vessel-aware variant has its own sections)."""
+    return {name: v for name, v in variants.items() if name not in VESSEL}
+
+
+def _own(results: dict[str, Any]) -> str | None:
+    """The vessel-aware variant of ``results`` (robust or integrity), if any."""
+    return next((n for n in VESSEL if n in results["vessel_loop"]["variants"]), None)
 
 
 def plot_report(results: dict[str, Any], out_dir: Path) -> list[str]:
@@ -23,8 +29,8 @@ def plot_report(results: dict[str, Any], out_dir: Path) -> list[str]:
     from matplotlib.figure import Figure
 
     files = []
-    if not _law(results["closed_loop"]["variants"]):  # the robust variant alone
-        return _robust_plots(results, out_dir) if ROBUST in results["vessel_loop"]["variants"] else files
+    if not _law(results["closed_loop"]["variants"]):  # a vessel-aware variant alone
+        return _robust_plots(results, out_dir) if _own(results) else files
     points = np.array(results["level_set"]["points"])
     worst = {
         name: [max(r["re"] for r in p["modes"] if r["mode"] != FREE_MODE) for p in data["points"]]
@@ -78,7 +84,7 @@ def plot_report(results: dict[str, Any], out_dir: Path) -> list[str]:
         fig.tight_layout()
         fig.savefig(out_dir / "vessel_loop.png", dpi=110)
         files.append("vessel_loop.png")
-    if ROBUST in results["vessel_loop"]["variants"]:
+    if _own(results):
         files += _robust_plots(results, out_dir)
     return files
 
@@ -86,9 +92,10 @@ def plot_report(results: dict[str, Any], out_dir: Path) -> list[str]:
 def _robust_plots(results: dict[str, Any], out_dir: Path) -> list[str]:
     from matplotlib.figure import Figure
 
-    """The robust variant's gains' stable region (spectral radius per lap against the guidance gains'
-    factor, with the edge) and its region of attraction (every start, by outcome)."""
-    v = results["vessel_loop"]["variants"][ROBUST]
+    """The vessel-aware variant's gains' stable region (spectral radius per lap against the guidance
+    gains' factor, with the edge) and its region of attraction (every start, by outcome)."""
+    name = _own(results)
+    v = results["vessel_loop"]["variants"][name]
     scan = v["weave_scan"]
     fig = Figure(figsize=(5.5, 3.5))
     ax = fig.subplots()
@@ -96,7 +103,7 @@ def _robust_plots(results: dict[str, Any], out_dir: Path) -> list[str]:
         scan["gain_factor"],
         scan["mean_yaw_rate_oscillation_rad_s"],
         "o-",
-        label=f"robust, the scenario's conditions ({len(scan['seeds'])} seeds' mean)",
+        label=f"{name}, the scenario's conditions ({len(scan['seeds'])} seeds' mean)",
     )
     ax.axhline(v["weave_tolerance_rad_s"], color="k", lw=0.8, label="weave tolerance")
     if v["gain_factor_edge"] is not None and np.isfinite(v["gain_factor_edge"]):
@@ -236,7 +243,7 @@ def markdown_report(results: dict[str, Any], files: list[str]) -> str:
             + "; operating points converged: "
             f"{v['operating_points_converged']}: {verdict[v['passed']]}"
         )
-    if ROBUST in results["vessel_loop"]["variants"]:
+    if _own(results):
         lines += _robust_markdown(results, verdict)
     lines += ["", "## Verdicts and coverage", ""] + markdown_lines(results)
     lines += [""] + [f"![{f}]({f})" for f in files] + [""]
@@ -244,12 +251,14 @@ def markdown_report(results: dict[str, Any], files: list[str]) -> str:
 
 
 def _robust_markdown(results: dict[str, Any], verdict: dict[bool, str]) -> list[str]:
-    """The robust variant's section: its entries of checks 1-5 and checks 6-7."""
-    level = results["level_set"]["variants"][ROBUST]
-    closed = results["closed_loop"]["variants"][ROBUST]
-    sampled = results["sampled_loop"]["variants"][ROBUST]
-    obs = results["observability"]["variants"][ROBUST]
-    vessel = results["vessel_loop"]["variants"][ROBUST]
+    """The vessel-aware variant's section: its entries of checks 1-5, checks 6-7 and the integrity
+    variant's check 8."""
+    name = _own(results)
+    level = results["level_set"]["variants"][name]
+    closed = results["closed_loop"]["variants"][name]
+    sampled = results["sampled_loop"]["variants"][name]
+    obs = results["observability"]["variants"][name]
+    vessel = results["vessel_loop"]["variants"][name]
     conv, roa = results["convergence"], results["region_of_attraction"]
     edge = vessel["gain_factor_edge"]
     edge_text = (
@@ -258,7 +267,7 @@ def _robust_markdown(results: dict[str, Any], verdict: dict[bool, str]) -> list[
     std = obs["estimate_std"]
     return [
         "",
-        "## Robust variant (law_variant 2)",
+        f"## {name.capitalize()} variant (law_variant {VESSEL.index(name) + 2})",
         "",
         f"1. Level set: dE/dt along the guidance on the curve = {level['symbolic_residual']} (symbolic); "
         f"on the curve up to {level['max_abs_residual_on_curve_ppb_per_s']:.3g} ppb/s, a steady distance "
@@ -286,8 +295,13 @@ def _robust_markdown(results: dict[str, Any], verdict: dict[bool, str]) -> list[
         f"(slowest rate {vessel['slowest_rate_per_s']:.3g} 1/s); under the scenario's conditions "
         f"({len(vessel['weave_scan']['seeds'])} noise seeds) the yaw-rate oscillation at the configured "
         f"gains is {_at_one(vessel):.3g} rad/s (weave beyond {vessel['weave_tolerance_rad_s']} rad/s); "
-        f"the gains' factor up to {edge_text} does not weave: "
-        f"{verdict[vessel['passed']]}",
+        f"the gains' factor up to {edge_text} does not weave"
+        + (
+            f"; the noise-free patrol isolates fluorometer(s) {vessel['patrol_isolated']} (false isolations)"
+            if vessel.get("patrol_isolated")
+            else ""
+        )
+        + f": {verdict[vessel['passed']]}",
         f"6. Convergence (ISS bound, plumecosim/verify/iss.py): {conv['inequality']}, V = "
         f"{conv['speed_V_m_s']:.3g} m/s, D = {conv['lookahead_D_m']:.3g} m; eta_bar = "
         f"{conv['eta_bar_m_s']:.3g} m/s ("
@@ -302,7 +316,30 @@ def _robust_markdown(results: dict[str, Any], verdict: dict[bool, str]) -> list[
         f"to within {roa['tolerance_m']} m in {roa['seconds']:.3g} s (worst "
         f"{roa['worst_final_distance_m']:.3g} m): "
         f"{verdict[roa['passed']]}",
+        *_integrity_markdown(results.get("integrity"), verdict),
     ]
+
+
+def _integrity_markdown(check: dict[str, Any] | None, verdict: dict[bool, str]) -> list[str]:
+    """Check 8's line and its failures (the integrity variant's; none for the robust variant)."""
+    if check is None:
+        return []
+    worst = check["worst_isolation_s"]
+    lines = [
+        f"8. Sensor integrity: {len(check['rows'])} copies, each fluorometer failing "
+        f"({', '.join(check['faults'])}) at {check['fault_time_s']:.3g} s and none failing; abrupt "
+        f"faults isolated within {'never' if worst is None or not np.isfinite(worst) else f'{worst:.3g} s'} "
+        f"(at most {check['isolate_within_s']:.3g} s), {check['false_isolations']} false isolations, "
+        f"{check['dishonest_track_samples']} samples of track farther than {check['distance_band_m']:.3g} m, "
+        f"the farthest on the curve {check['worst_distance_m']:.3g} m: {verdict[check['passed']]}",
+    ]
+    for row in check["failures"]:
+        lines.append(
+            f"   - {row['fault']} on fluorometer {row['channel']} (seed {row['seed']}): isolated after "
+            f"{row['isolated_after_s']} s, wrong isolation {row['wrong_isolation']}, dishonest samples "
+            f"{row['dishonest_track_samples']}, distance {row['distance_max_m']:.3g} m"
+        )
+    return lines
 
 
 def _at_one(vessel: dict[str, Any]) -> float:

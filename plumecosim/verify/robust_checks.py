@@ -35,7 +35,7 @@ from plumecosim.physics.plume_exact import plume_from_dict
 from plumecosim.physics.signals import WEAVE_TOL, weaves
 from plumecosim.verify.config import VerifyConfig, parameter
 from plumecosim.verify.level_set import IDENTITY_TOL
-from plumecosim.verify.robust_loop import READINGS, RobustLoop
+from plumecosim.verify.robust_loop import INTEGRITY, READINGS, RobustLoop
 from plumecosim.verify.scenario_loop import RunConditions, ScenarioLoop
 
 MODE_INDEX = READINGS.stop + robust.STATE["mode"].start
@@ -48,6 +48,11 @@ CURVE_LAG_TOL = 0.2
 #: Gauss-Legendre nodes of the continuous source in the scenario loop (relative error against 400
 #: nodes within 2 m of Case 1's curve at mid-run: c 7e-10, its gradient 5e-9, its Hessian 1e-6)
 FIELD_NODES = 64
+
+
+def own_variant(config: VerifyConfig) -> int:
+    """The vessel-aware variant these checks analyse: the config's (2 robust, 3 integrity), else 2."""
+    return config.vessel_variant or ROBUST
 
 
 def _par(p: np.ndarray | ca.SX) -> dict[str, Any]:
@@ -104,7 +109,7 @@ def level_set(config: VerifyConfig, plume, points: np.ndarray) -> dict[str, Any]
     its value on the plume's ``c0`` curve with the steady distance it leaves (``|c_t| lookahead /
     (|v_d| |grad|)``: a growing plume's curve moves, and the guidance follows it that far behind).
     Passed when the residual is that formula and the distance is at most :data:`CURVE_LAG_TOL`."""
-    p = config.parameters(ROBUST)
+    p = config.parameters(own_variant(config))
     rate = level_error_rate()
     rng = np.random.default_rng(1)
     identical, matches = True, True
@@ -155,7 +160,7 @@ def closed_loop(config: VerifyConfig, plume, points: np.ndarray) -> dict[str, An
     """Check 2: the ideal loop ``x_dot = V(x)`` linearised at points of the curve: the normal mode (the
     eigenvalue whose eigenvector is nearest the gradient) must decay; the tangential one is the free
     position along the curve. Predicted normal rate ``-|v_d|/lookahead``."""
-    p, function = config.parameters(ROBUST), guidance_function()
+    p, function = config.parameters(own_variant(config)), guidance_function()
     rows, worst = [], -math.inf
     for x in points:
         jac = _ideal_jacobian(plume, p, x, config.time, function)
@@ -184,7 +189,7 @@ def sampled_loop(config: VerifyConfig, plume, points: np.ndarray) -> dict[str, A
     """Check 3: the ideal loop sampled at the controller period, ``x += T V(x)``: the normal multiplier
     ``1 + T lambda_n`` must be inside the unit circle; the largest stable period is ``2/|lambda_n|``
     (at the worst point)."""
-    p, function = config.parameters(ROBUST), guidance_function()
+    p, function = config.parameters(own_variant(config)), guidance_function()
     period = parameter(p, "control_period")
     rates = []
     for x in points:
@@ -305,7 +310,7 @@ def observability(
 def gain_scaled(config: VerifyConfig, factor: float) -> VerifyConfig:
     """The config with ``guidance_gain`` multiplied by ``factor``: ``k_course``, ``k_course_integral``
     and ``1/lookahead`` together (the course loop's and the distance loop's bandwidths)."""
-    gain = parameter(config.parameters(ROBUST), "guidance_gain") * factor
+    gain = parameter(config.parameters(own_variant(config)), "guidance_gain") * factor
     return dataclasses.replace(config, controller={**config.controller, "guidance_gain": gain})
 
 
@@ -351,11 +356,13 @@ def weave_scan(
     on the seeds' mean)."""
     loop = scenario_loop(config, vessel)
     seeds = noise_seeds(loop.run) if seeds is None else list(seeds)
-    base = parameter(config.parameters(ROBUST), "guidance_gain")
+    base = parameter(config.parameters(own_variant(config)), "guidance_gain")
     rows = [(f, s) for f in factors for s in seeds]
     P = np.array(
         [
-            law.parameter_vector({**config.controller, "law_variant": ROBUST, "guidance_gain": base * f})
+            law.parameter_vector(
+                {**config.controller, "law_variant": own_variant(config), "guidance_gain": base * f}
+            )
             for f, _ in rows
         ]
     )
@@ -385,12 +392,14 @@ def vessel_loop(config: VerifyConfig, plume, vessel: dict | None) -> dict[str, A
     :data:`SCAN_FACTORS`, refined between the last factor that does not weave and the first that does
     (:data:`REFINE_ROUNDS` rounds of :data:`REFINE`): ``gain_factor_edge`` is the largest factor found
     not to weave (None when the configured gains weave, inf when none of the scanned factors does).
-    Passed when the patrol's multipliers are inside the unit circle and the configured gains do not
-    weave."""
+    Passed when the patrol's multipliers are inside the unit circle, the configured gains do not
+    weave and (the integrity variant) the noise-free patrol isolates no fluorometer
+    (``patrol_isolated``)."""
     loop = RobustLoop(config, plume, vessel)
     patrol = loop.patrol()
     modes = loop.floquet(patrol)
     distance = loop.distance_to_curve(patrol.states[:, 0:2])
+    isolated = _isolated(patrol.states) if loop.layout.integrity else []
     scan = weave_scan(config, vessel, SCAN_FACTORS)
     at_one = scan["weaves"][scan["gain_factor"].index(1.0)]
     for _ in range(REFINE_ROUNDS):
@@ -421,10 +430,18 @@ def vessel_loop(config: VerifyConfig, plume, vessel: dict | None) -> dict[str, A
         "weave_tolerance_rad_s": WEAVE_TOL,
         "weaves_at_configured_gains": bool(at_one),
         "gain_factor_edge": edge,
-        "passed": bool(modes.radius < 1 and not at_one),
+        "passed": bool(modes.radius < 1 and not at_one and not isolated),
+        **({"patrol_isolated": isolated} if loop.layout.integrity else {}),
         "_patrol": patrol,
         "_loop": loop,
     }
+
+
+def _isolated(states: np.ndarray) -> list[int]:
+    """The fluorometers (1-4) the integrity variant isolates anywhere in the noise-free patrol's lap
+    ``states``: false isolations, as no reading is faulty there."""
+    isolated = np.round(states[:, INTEGRITY.start + robust.INTEGRITY["isolated"].start]).astype(int)
+    return sorted(int(j) for j in set(isolated.tolist()) - {0})
 
 
 def start_states(

@@ -1,5 +1,6 @@
-"""The robust variant's loop with the vessel: its steady patrol, Floquet multipliers and region of
-attraction, from the same casadi expressions the FMUs are generated from.
+"""The vessel-aware variants' loop with the vessel (robust, and integrity with its own state): the
+steady patrol, Floquet multipliers and region of attraction, from the same casadi expressions the
+FMUs are generated from.
 
 One controller period (:func:`robust_loop_functions`): :func:`plumecosim.physics.robust.robust_tick`
 on the readings held in the state, its propeller commands held while the vessel takes the USV FMU's
@@ -10,7 +11,9 @@ its gradient closes the Jacobian by the chain rule.
 
 State ``s``: the vessel's ``[x, y, psi, u, v, r, n_port, n_stbd]``
 (:data:`plumecosim.physics.usv.STATE_NAMES`),
-the four readings, then the controller's state vector (:data:`plumecosim.physics.robust.STATE`).
+the four readings, then the controller's state vector (:data:`plumecosim.physics.robust.STATE`) and,
+for the integrity variant (:func:`plumecosim.physics.robust.integrity_tick`), its own
+(:data:`plumecosim.physics.robust.INTEGRITY`): :class:`Layout`.
 
 * :meth:`RobustLoop.patrol` -- the steady patrol: the loop run from a point on the curve until one lap
   repeats the last; :meth:`RobustLoop.floquet` the monodromy matrix of that lap (the product of the
@@ -38,39 +41,85 @@ from plumecosim.verify.config import VerifyConfig, parameter
 N_VESSEL, N_READINGS = len(usv.STATE_NAMES), 4
 CONTROLLER = slice(N_VESSEL + N_READINGS, N_VESSEL + N_READINGS + robust.STATE_SIZE)
 READINGS = slice(N_VESSEL, N_VESSEL + N_READINGS)
-N_STATES = CONTROLLER.stop
-_COVARIANCE = range(
-    CONTROLLER.start + robust.STATE["covariance"].start, CONTROLLER.start + robust.STATE["covariance"].stop
+#: The integrity variant's own state (:data:`plumecosim.physics.robust.INTEGRITY`) after the controller's.
+INTEGRITY = slice(CONTROLLER.stop, CONTROLLER.stop + robust.INTEGRITY_SIZE)
+#: States held by design in tracking (the search circle, the mode and its timers; the integrity
+#: variant's isolation, its candidates and timers, the noise estimate at its floor and the headroom at
+#: zero in a noise-free patrol) and the identified shaft lag (the estimate of a constant: neutral where
+#: the patrol does not excite the shafts): not judged.
+HELD: tuple[str, ...] = (
+    "started",
+    "mode",
+    "timer",
+    "arc_time",
+    "circle",
+    "shaft_gain",
+    "shaft_information",
+    "isolated",
+    "candidate",
+    "candidate_time",
+    "recover_time",
+    "honest_time",
+    "noise",
+    "headroom",
 )
-#: The states the linearisation keeps: all but the field filter's covariance. The covariance follows the
-#: vessel's motion (a Riccati recursion driven by where the sensors are, contracting) and acts on the
-#: rest only through the gain times the innovation, which is zero on a field the filter's quadratic
-#: fits; leaving it out makes each Jacobian ten times cheaper (its effect: ``tests/test_robust_loop.py``).
-KEPT: tuple[int, ...] = tuple(i for i in range(N_STATES) if i not in _COVARIANCE)
-#: States held by design in tracking (the search circle, the mode and its timers) and the identified
-#: shaft lag (the estimate of a constant: neutral where the patrol does not excite the shafts):
-#: not judged.
-HELD: tuple[str, ...] = ("started", "mode", "timer", "arc_time", "circle", "shaft_gain", "shaft_information")
-#: Names of the state's entries, for the modes' participation.
-STATE_LABELS: tuple[str, ...] = (
-    *usv.STATE_NAMES,
-    *(f"reading {i}" for i in range(1, 5)),
-    *(f"{name}[{i}]" for name, part in robust.STATE.items() for i in range(part.stop - part.start)),
-)
+
+
+@dataclass(frozen=True)
+class Layout:
+    """The loop's state for a variant: the vessel, the four readings, the controller's state
+    (:data:`plumecosim.physics.robust.STATE`) and, for the integrity variant, its own
+    (:data:`plumecosim.physics.robust.INTEGRITY`)."""
+
+    integrity: bool
+
+    @property
+    def size(self) -> int:
+        return (INTEGRITY if self.integrity else CONTROLLER).stop
+
+    @property
+    def labels(self) -> tuple[str, ...]:
+        """Names of the state's entries, for the modes' participation."""
+        parts = [robust.STATE] + ([robust.INTEGRITY] if self.integrity else [])
+        return (
+            *usv.STATE_NAMES,
+            *(f"reading {i}" for i in range(1, 5)),
+            *(f"{name}[{i}]" for part in parts for name, s in part.items() for i in range(s.stop - s.start)),
+        )
+
+    @property
+    def kept(self) -> tuple[int, ...]:
+        """The states the linearisation keeps: all but the field filters' covariances. A covariance
+        follows the vessel's motion (a Riccati recursion driven by where the sensors are, contracting)
+        and acts on the rest only through the gain times the innovation, which is zero on a field the
+        filter's quadratic fits; leaving it out makes each Jacobian ten times cheaper (its effect:
+        ``tests/test_robust_loop.py``)."""
+        dropped = set(
+            range(
+                CONTROLLER.start + robust.STATE["covariance"].start,
+                CONTROLLER.start + robust.STATE["covariance"].stop,
+            )
+        )
+        if self.integrity:
+            bank = robust.INTEGRITY["bank_covariance"]
+            dropped |= set(range(INTEGRITY.start + bank.start, INTEGRITY.start + bank.stop))
+        return tuple(i for i in range(self.size) if i not in dropped)
 
 
 @lru_cache(maxsize=8)
 def robust_loop_functions(
-    offset_x: tuple[float, ...], offset_y: tuple[float, ...], substeps: int
+    offset_x: tuple[float, ...], offset_y: tuple[float, ...], substeps: int, integrity: bool = False
 ) -> dict[str, ca.Function]:
-    """casadi functions of one controller period of the robust loop with the vessel.
+    """casadi functions of one controller period of the robust loop with the vessel (with
+    ``integrity``, of the integrity variant's: :func:`plumecosim.physics.robust.integrity_tick`).
 
     ``step(s, current[2], p, q) -> (core_next, mode)``: every state but the readings after one period
     (the readings are left as they were: :meth:`RobustLoop.step` moves them with the field);
     ``step_jac`` its Jacobian in ``s``; ``sensors(s) -> (xy[8], dxy[8 x N])`` the sensors' world
     positions (x then y) and their Jacobian.
     """
-    s = ca.SX.sym("s", N_STATES)
+    layout = Layout(integrity)
+    s = ca.SX.sym("s", layout.size)
     current, p = ca.SX.sym("current", 2), ca.SX.sym("p", len(law.PARAMETER_NAMES))
     q = ca.SX.sym("q", len(usv.PARAMETER_NAMES))
     par = law.unpack(p)
@@ -82,15 +131,15 @@ def robust_loop_functions(
         return ca.vertcat(sx, sy)
 
     xy = sensors(vessel)
-    out = robust.robust_tick()(
-        readings, xy[0:4], xy[4:8], vessel[0:3], vessel[3:6], vessel[6:8], current, state, p
-    )
+    tick = robust.integrity_tick() if integrity else robust.robust_tick()
+    own = [s[INTEGRITY]] if integrity else []
+    out = tick(readings, xy[0:4], xy[4:8], vessel[0:3], vessel[3:6], vessel[6:8], current, state, *own, p)
     inputs, h, stepper = ca.vertcat(out[0], out[1], current), par["control_period"] / substeps, usv.usv_step()
     for _ in range(substeps):
         vessel = stepper(vessel, inputs, q, h)
-    core = ca.vertcat(vessel, readings, out[11])
+    core = ca.vertcat(vessel, readings, out[11], *out[12:13] if integrity else [])
     args, names = [s, current, p, q], ["s", "current", "p", "q"]
-    kept = list(KEPT)
+    kept = list(layout.kept)
     return {  # the step compiled (the patrol takes thousands); its Jacobian, a few hundred, is not
         "step": compiled(ca.Function("robust_step", args, [core, out[9]], names, ["core_next", "mode"])),
         "step_jac": ca.Function("robust_step_jac", args, [ca.jacobian(core[kept], s[kept])], names, ["ds"]),
@@ -121,7 +170,9 @@ class RobustLoop:
 
     def __init__(self, config: VerifyConfig, plume, vessel: dict[str, float] | None = None) -> None:
         self.config, self.plume = config, plume
-        self.p = config.parameters(2)
+        self.variant = config.vessel_variant or 2
+        self.layout = Layout(self.variant == 3)
+        self.p = config.parameters(self.variant)
         self.q = usv.parameter_vector(usv.default_parameters() | dict(vessel or {}))
         self.current = np.asarray(plume.current, float)
         self.time = config.time
@@ -130,7 +181,9 @@ class RobustLoop:
             math.exp(-self.period / config.sensor_response_time) if config.sensor_response_time > 0 else 0.0
         )
         substeps = usv.substep_count(self.period, 0.01)
-        self.functions = robust_loop_functions(config.sensor_offset_x, config.sensor_offset_y, substeps)
+        self.functions = robust_loop_functions(
+            config.sensor_offset_x, config.sensor_offset_y, substeps, self.layout.integrity
+        )
 
     # --- one period -------------------------------------------------------------------------------
     def field(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -148,13 +201,13 @@ class RobustLoop:
         return nxt, int(round(float(mode)))
 
     def step_jacobian(self, s: np.ndarray) -> np.ndarray:
-        """The Jacobian of :meth:`step` in the kept states (:data:`KEPT`): casadi's, the readings'
+        """The Jacobian of :meth:`step` in the kept states (:attr:`Layout.kept`): casadi's, the readings'
         through the field's gradient."""
         jac = np.asarray(self.functions["step_jac"](s, self.current, self.p, self.q))
         core = np.asarray(self.functions["step"](s, self.current, self.p, self.q)[0]).ravel()
         _, dfield = self.field(core)
-        dfield = dfield[:, list(KEPT)]
-        rows = slice(N_VESSEL, N_VESSEL + N_READINGS)  # the readings come right after the vessel in KEPT
+        dfield = dfield[:, list(self.layout.kept)]
+        rows = slice(N_VESSEL, N_VESSEL + N_READINGS)  # the readings come right after the vessel in kept
         jac[rows] = (1 - self.decay) * dfield @ jac
         jac[rows, rows] += self.decay * np.eye(N_READINGS)
         return jac
@@ -163,7 +216,7 @@ class RobustLoop:
     def initial_state(self, x: float, y: float, psi: float, speed: float) -> np.ndarray:
         """The vessel at ``(x, y)`` heading ``psi`` at surge ``speed``, shafts at rest, readings at the
         field's values, the controller not started (its first tick starts it)."""
-        s = np.zeros(N_STATES)
+        s = np.zeros(self.layout.size)
         s[0:4] = x, y, psi, speed
         s[READINGS] = self.field(s)[0]
         return s
@@ -171,7 +224,7 @@ class RobustLoop:
     def run(self, s: np.ndarray, seconds: float) -> tuple[np.ndarray, np.ndarray]:
         """The loop for ``seconds`` from ``s``: states ``(n + 1, N)`` and the modes of the n ticks."""
         n = int(round(seconds / self.period))
-        states, modes = np.empty((n + 1, N_STATES)), np.empty(n, int)
+        states, modes = np.empty((n + 1, self.layout.size)), np.empty(n, int)
         states[0] = s
         for k in range(n):
             states[k + 1], modes[k] = self.step(states[k])
@@ -235,12 +288,14 @@ class RobustLoop:
         multiplied along it) and its multipliers, each named by the state that takes most part in it;
         the phase along the orbit (the multiplier nearest 1 whose mode moves the vessel) and the
         states held by design in tracking are marked as not judged."""
-        monodromy = np.eye(len(KEPT))
+        kept = self.layout.kept
+        monodromy = np.eye(len(kept))
         for s in patrol.states[:-1]:
             monodromy = self.step_jacobian(s) @ monodromy
         values, right = np.linalg.eig(monodromy)
         participation = np.abs(right * np.linalg.pinv(right).T)
-        labels = [STATE_LABELS[i] for i in KEPT]
+        every = self.layout.labels
+        labels = [every[i] for i in kept]
         held = np.array([any(label.startswith(h + "[") for h in HELD) for label in labels])
         position = np.array([label in ("x", "y", "psi") for label in labels])
         judged = participation[held].sum(axis=0) < 0.5 * participation.sum(axis=0)

@@ -1,5 +1,6 @@
-"""Run the checks of verify on a config: the five of the paper's law variants, and for the robust
-variant the same five from its own loops plus convergence and the region of attraction."""
+"""Run the checks of verify on a config: the five of the paper's law variants, and for a vessel-aware
+variant (robust or integrity) the same five from its own loops plus convergence and the region of
+attraction, and for the integrity variant its sensor integrity."""
 
 from __future__ import annotations
 
@@ -10,9 +11,9 @@ from typing import Any
 from plumecosim.physics import controller as law
 from plumecosim.physics.plume_exact import plume_from_dict
 from plumecosim.runtime import json_output
-from plumecosim.verify import coverage, iss, robust_checks
+from plumecosim.verify import coverage, integrity_check, iss, robust_checks
 from plumecosim.verify.closed_loop import check_closed_loop, check_sampled_loop
-from plumecosim.verify.config import CHECKS, ROBUST_CHECKS, VARIANT_NAMES, VerifyConfig
+from plumecosim.verify.config import CHECKS, INTEGRITY_CHECKS, ROBUST_CHECKS, VARIANT_NAMES, VerifyConfig
 from plumecosim.verify.level_set import check_level_set
 from plumecosim.verify.observability import check_observability
 from plumecosim.verify.report import jsonable, markdown_report, plot_report
@@ -51,8 +52,9 @@ def run_verify(
         "observability": lambda: check_observability(config, plume),
         "vessel_loop": lambda: check_vessel_loop(config, plume, config.vessel),
     }
-    robust = robust_checks.ROBUST in config.variants
-    total = len(checks) + (len(ROBUST_CHECKS) if robust else 0)
+    robust = config.vessel_variant is not None
+    own = ROBUST_CHECKS + (INTEGRITY_CHECKS if config.vessel_variant == 3 else ())
+    total = len(checks) + (len(own) if robust else 0)
     for number, (name, check) in enumerate(checks.items(), start=1):
         if progress is not None:
             progress(f"check {number}/{total}: {name} ...")
@@ -66,12 +68,11 @@ def run_verify(
     if robust:
         if progress is not None:
             progress(
-                f"checks {len(checks) + 1}-{total}/{total}: the robust variant's loops, "
-                + ", ".join(ROBUST_CHECKS)
-                + " ..."
+                f"checks {len(checks) + 1}-{total}/{total}: the {VARIANT_NAMES[config.vessel_variant]} "
+                "variant's loops, " + ", ".join(own) + " ..."
             )
         _add_robust(config, plume, results)
-        names = CHECKS + ROBUST_CHECKS
+        names = CHECKS + own
     results["checks"] = list(names)
     results["passed"] = all(results[n]["passed"] for n in names)
     coverage.judge(results, config)
@@ -89,10 +90,11 @@ def run_verify(
 
 
 def _add_robust(config: VerifyConfig, plume, results: dict[str, Any]) -> None:
-    """The robust variant's entries of the five checks, and its two more checks."""
-    c0 = law.parameter_vector({**config.controller, "law_variant": 2})[law.PARAMETER_NAMES.index("c0")]
+    """The vessel-aware variant's entries of the five checks, and its own checks."""
+    variant = config.vessel_variant
+    c0 = law.parameter_vector({**config.controller, "law_variant": variant})[law.PARAMETER_NAMES.index("c0")]
     points = plume.level_points(c0, min(config.n_points, 8), config.time)
-    name = robust_checks.NAME
+    name = VARIANT_NAMES[variant]
     results["level_set"]["variants"][name] = robust_checks.level_set(config, plume, points)
     results["closed_loop"]["variants"][name] = robust_checks.closed_loop(config, plume, points)
     results["sampled_loop"]["variants"][name] = robust_checks.sampled_loop(config, plume, points)
@@ -109,10 +111,12 @@ def _add_robust(config: VerifyConfig, plume, results: dict[str, Any]) -> None:
         direction_std=float(results["observability"]["variants"][name]["estimate_std"]["direction_rad"]),
     )
     results["region_of_attraction"] = robust_checks.region_of_attraction(config, config.vessel)
+    if variant == 3:
+        results["integrity"] = integrity_check.check(config, config.vessel)
     judged = VARIANT_NAMES[config.judged_variant]
     for check in CHECKS:
         entry = results[check]["variants"].get(judged)
         if entry is not None and "passed" in entry and check != "observability":
             results[check]["passed"] = entry["passed"]
-    if config.judged_variant == robust_checks.ROBUST:
+    if config.judged_variant == variant:
         results["observability"]["passed"] = results["observability"]["variants"][name]["passed"]

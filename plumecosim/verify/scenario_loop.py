@@ -23,7 +23,10 @@ factors), each copy the co-simulation's four parts as the scenario runs them, fr
   FMU's own noise generator (:func:`plumecosim.physics.instruments.normal`, the same seed gives the
   same numbers as the run), the analog output, ADC code and each unit's calibration errors, the
   detection limit, samples held between instants; the current meter's noise and bias;
-* the controller: :func:`plumecosim.physics.robust.robust_tick`.
+* the sensor faults: the scenario's ``[[events]]`` on the fluorometers' outputs (``sensor.c_meas``),
+  with :class:`plumecosim.runtime.events.Rule`'s arithmetic, and any a check adds per copy;
+* the controller: :func:`plumecosim.physics.robust.robust_tick`, or the integrity variant's
+  :func:`plumecosim.physics.robust.integrity_tick` with its own state.
 
 What it includes, and so what it leaves out, is declared in :data:`plumecosim.verify.coverage.MODELS`.
 """
@@ -40,6 +43,7 @@ import numpy as np
 from plumecosim.physics import controller as law
 from plumecosim.physics import instruments, robust, usv
 from plumecosim.physics.signals import yaw_rate_oscillation
+from plumecosim.runtime.events import Event, Rule
 from plumecosim.verify.compiled import compiled
 
 #: Fluorometer channel streams of the Sensor FMU's generator (``plumecosim.physics.instruments.normal``).
@@ -87,6 +91,8 @@ class RunConditions:
     dx: float = 0.25
     grid_origin: tuple[float, float] = (-40.0, -40.0)
     transport_period: float = 0.0
+    #: the scenario's events on the fluorometers' outputs (``sensor.c_meas[j]``), as their tables
+    faults: tuple = ()
 
     @classmethod
     def from_dict(cls, data: dict) -> RunConditions:
@@ -99,21 +105,36 @@ class RunConditions:
 
 
 @lru_cache(maxsize=8)
-def _functions(substeps: int) -> dict[str, ca.Function]:
+def _functions(substeps: int, integrity: bool = False) -> dict[str, ca.Function]:
     """casadi functions of one macro step of the vessel (``substeps`` RK4 steps of ``h/substeps``) and
-    of one controller tick, each to be mapped over a batch."""
+    of one controller tick (the integrity variant's with ``integrity``), each to be mapped over a
+    batch."""
     state, inputs = ca.SX.sym("state", len(usv.STATE_NAMES)), ca.SX.sym("inputs", len(usv.INPUT_NAMES))
     q, h = ca.SX.sym("q", len(usv.PARAMETER_NAMES)), ca.SX.sym("h")
     stepper, x = usv.usv_step(), state
     for _ in range(substeps):
         x = stepper(x, inputs, q, h / substeps)
     vessel = ca.Function(f"vessel_macro_step_{substeps}", [state, inputs, q, h], [x])
-    tick = robust.robust_tick()
+    tick = robust.integrity_tick() if integrity else robust.robust_tick()
     symbols = [ca.SX.sym(tick.name_in(k), tick.sparsity_in(k)) for k in range(tick.n_in())]
     out = tick(*symbols)
-    # the outputs the loop reads, in one column: n_port, n_stbd, mode, state_next
-    packed = ca.Function("robust_tick_packed", symbols, [ca.vertcat(out[0], out[1], out[9], out[11])])
+    # the outputs the loop reads, in one column: n_port, n_stbd, mode, the isolated sensor (0: none),
+    # state_next and the integrity variant's integrity_next
+    isolated, own = (out[14], [out[12]]) if integrity else (ca.DM.zeros(1), [])
+    packed = ca.Function(
+        f"{tick.name()}_packed", symbols, [ca.vertcat(out[0], out[1], out[9], isolated, out[11], *own)]
+    )
     return {"vessel": compiled(vessel), "tick": compiled(packed)}
+
+
+def _channel(target: str) -> int:
+    """The fluorometer (0-3) of an event's target ``sensor.c_meas[j]``."""
+    name, _, index = target.partition("[")
+    if name != "sensor.c_meas" or not index.rstrip("]").isdigit() or not 1 <= int(index.rstrip("]")) <= 4:
+        raise ValueError(
+            f"verify.run.faults: target {target!r}: expected sensor.c_meas[1] to sensor.c_meas[4]"
+        )
+    return int(index.rstrip("]")) - 1
 
 
 class Wake:
@@ -144,12 +165,14 @@ class Wake:
 @dataclass
 class Trace:
     """A batch's run: times (n + 1,), vessel states (n + 1, B, 8), the propeller commands the vessel
-    stepped on (n + 1, B, 2; the last repeated), the controller's mode after each macro step (n + 1, B)."""
+    stepped on (n + 1, B, 2; the last repeated), the controller's mode after each macro step (n + 1, B)
+    and the sensor it has isolated (n + 1, B; 0: none, and always for the robust variant)."""
 
     t: np.ndarray
     vessel: np.ndarray
     commands: np.ndarray
     modes: np.ndarray
+    isolated: np.ndarray
     n_max: float = field(default=math.inf)
 
     def after(self, transient: float) -> np.ndarray:
@@ -174,19 +197,20 @@ class Trace:
 
 
 class ScenarioLoop:
-    """The robust loop of ``config`` (:class:`plumecosim.verify.config.VerifyConfig`) under ``run``
-    (:class:`RunConditions`) on ``plume`` (an exact plume whose ``sample(x, y, t)`` takes the run's
-    time), driving the vessel of USV parameters ``vessel``."""
+    """The loop of ``config``'s vessel-aware variant (:class:`plumecosim.verify.config.VerifyConfig`;
+    robust or integrity) under ``run`` (:class:`RunConditions`) on ``plume`` (an exact plume whose
+    ``sample(x, y, t)`` takes the run's time), driving the vessel of USV parameters ``vessel``."""
 
     def __init__(self, config, plume, vessel: dict | None = None, run: RunConditions | None = None) -> None:
         self.config, self.plume = config, plume
         self.run = run or RunConditions()
-        self.p = config.parameters(2)
+        self.integrity = config.vessel_variant == 3
+        self.p = config.parameters(config.vessel_variant or 2)
         self.vessel = usv.default_parameters() | dict(vessel or {})
         self.q = usv.parameter_vector(self.vessel)
         self.current = np.asarray(plume.current, float)
         h = self.run.step
-        self.functions = _functions(usv.substep_count(h, self.run.max_substep))
+        self.functions = _functions(usv.substep_count(h, self.run.max_substep), self.integrity)
         self.offsets = (np.asarray(config.sensor_offset_x), np.asarray(config.sensor_offset_y))
         self.period = float(self.p[law.PARAMETER_NAMES.index("control_period")])
         self.n_max = float(self.p[law.PARAMETER_NAMES.index("n_max")])
@@ -319,10 +343,12 @@ class ScenarioLoop:
         seeds: np.ndarray,
         vessel: np.ndarray | None = None,
         seconds: float | None = None,
+        faults: list[list[Event]] | None = None,
     ) -> Trace:
         """Run a batch: controller parameter vectors ``parameters`` (B, P), noise seeds ``seeds`` (B,),
         vessel states ``vessel`` (B, 8; default the scenario's start) for ``seconds`` (default the
-        scenario's duration), from the scenario's start time."""
+        scenario's duration), from the scenario's start time; each copy's fluorometers take the
+        scenario's faults and then its own ``faults[b]`` (events on ``sensor.c_meas[j]``)."""
         run = self.run
         count = len(seeds)
         seeds = np.asarray(seeds, int)
@@ -335,7 +361,8 @@ class ScenarioLoop:
         P = np.asarray(parameters, float).T  # (P, B)
         q = np.tile(self.q[:, None], (1, count))
         ves = self.initial_vessel(count) if vessel is None else np.array(vessel, float)
-        ctrl = np.zeros((robust.STATE_SIZE, count))
+        ctrl = np.zeros((robust.STATE_SIZE + (robust.INTEGRITY_SIZE if self.integrity else 0), count))
+        shown = self._faults(count, faults)
         history = Wake(int(math.ceil(WASH_MEMORY / h)), count, run.vessel_mixing_radius, h)
 
         def plume_out(v: np.ndarray, t: float) -> np.ndarray:
@@ -352,21 +379,21 @@ class ScenarioLoop:
         meas = self.fluorometers(lag, 0, seeds)
         cur = self.current_meter(0, seeds, self.current_at(t0))
         next_sample, ticks_done = 1, 0
+        split = [robust.STATE_SIZE] if self.integrity else []
 
         def tick(v: np.ndarray, c: np.ndarray, current: np.ndarray, state: np.ndarray):
             sx, sy = self.sensors(v)
+            own = np.split(state, split)
             out = np.asarray(
-                tick_map(c.T, sx.T, sy.T, v[:, 0:3].T, v[:, 3:6].T, v[:, 6:8].T, current.T, state, P)
+                tick_map(c.T, sx.T, sy.T, v[:, 0:3].T, v[:, 3:6].T, v[:, 6:8].T, current.T, *own, P)
             )
-            return (
-                out[0:2].T,
-                out[2].copy(),
-                out[3:],
-            )
+            return out[0:2].T, out[2].copy(), out[3].copy(), out[4:]
 
-        command, mode, _ = tick(ves, meas, cur, ctrl)
+        seen_meas = shown(meas, 0)
+        command, mode, isolated, _ = tick(ves, seen_meas, cur, ctrl)
         t_series, vessels, commands, modes = [t0], [ves.copy()], [command.copy()], [mode.copy()]
-        inputs_prev = (ves.copy(), meas.copy(), cur.copy())
+        isolations = [isolated.copy()]
+        inputs_prev = (ves.copy(), seen_meas, cur.copy())
         for k in range(n):
             t, t_end = t0 + k * h, t0 + (k + 1) * h
             # usv: the controller's outputs of the previous step (both schemes), the plume's current
@@ -392,20 +419,54 @@ class ScenarioLoop:
                 cur = self.current_meter(next_sample, seeds, current_true)
                 next_sample += 1
             lag = self._advance(lag, c_true, t_end - lag_time)
+            seen_meas = shown(meas, k + 1)  # the fluorometers' outputs at t_end, faults applied
             # controller: the ticks in [t, t + h) on the inputs set before its step, committed; at a
             # tick time its outputs are the preview of the coming tick
-            seen = inputs_prev if jacobi else (ves, meas, cur)
+            seen = inputs_prev if jacobi else (ves, seen_meas, cur)
             while t0 + ticks_done * self.period < t_end - eps:
-                command, mode, ctrl = tick(*seen, ctrl)
+                command, mode, isolated, ctrl = tick(*seen, ctrl)
                 ticks_done += 1
             if abs(t0 + ticks_done * self.period - t_end) <= eps:
-                command, mode, _ = tick(*seen, ctrl)
-            inputs_prev = (ves.copy(), meas.copy(), cur.copy())
+                command, mode, isolated, _ = tick(*seen, ctrl)
+            inputs_prev = (ves.copy(), seen_meas, cur.copy())
             t_series.append(t_end)
             vessels.append(ves.copy())
             commands.append(command.copy())
             modes.append(mode.copy())
-        return Trace(np.array(t_series), np.array(vessels), np.array(commands), np.array(modes), self.n_max)
+            isolations.append(isolated.copy())
+        return Trace(
+            np.array(t_series),
+            np.array(vessels),
+            np.array(commands),
+            np.array(modes),
+            np.array(isolations),
+            self.n_max,
+        )
+
+    def _faults(self, count: int, extra: list[list[Event]] | None):
+        """``shown(meas, k)``: the fluorometers' outputs ``meas`` (B, 4) at tick ``k`` as the
+        controller sees them, each copy's faults (the scenario's, then ``extra[b]``) composed in order
+        (:class:`plumecosim.runtime.events.Rule`; a ``hold`` freezes the value it first acted on)."""
+        scenario = [Event(**table) for table in self.run.faults]
+        chains = []
+        for b in range(count):
+            events = scenario + list(extra[b] if extra is not None else [])
+            chains.append([(_channel(e.target), Rule(e, self.run.start, self.run.step)) for e in events])
+        held: list[dict[int, float]] = [{} for _ in range(count)]
+        if not any(chains):
+            return lambda meas, k: meas.copy()
+
+        def shown(meas: np.ndarray, k: int) -> np.ndarray:
+            out = meas.copy()
+            for b, chain in enumerate(chains):
+                for i, (j, rule) in enumerate(chain):
+                    if rule.in_effect(k):
+                        if rule.action == "hold" and i not in held[b]:
+                            held[b][i] = float(out[b, j])
+                        out[b, j] = rule.transformed(k, float(out[b, j]), held[b].get(i, 0.0))
+            return out
+
+        return shown
 
     def _advance(self, lag: np.ndarray, c: np.ndarray, dt: float) -> np.ndarray:
         if dt <= 0:
