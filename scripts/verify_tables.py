@@ -256,7 +256,10 @@ def integrity_block(r: dict[str, dict]) -> str:
 
     def delay(rows: list[dict]) -> str:
         delays = [row["isolated_after_s"] for row in rows]
-        return "never (one)" if None in delays else f"{max(delays):.2f} s"
+        if None in delays:
+            after = check["start_s"] + check["seconds"] - check["fault_time_s"]
+            return f"{delays.count(None)} of {len(delays)} not in {after:g} s"
+        return f"{max(delays):.2f} s"
 
     def fluorometers(rows: list[dict], key: str) -> str:
         return ", ".join(str(row["channel"]) for row in rows if row[key]) or "none"

@@ -88,9 +88,9 @@ def test_verify_of_the_integrity_variant_and_its_findings_in_the_cosimulation(
     the integrity variant's own tick and check 8, its sensor integrity, covered on Case 1 (the
     scenario loop holds every feature of the case). Check 8 isolates each fluorometer's dead reading
     within 5 s and isolates nothing without a fault. Each copy it fails, the co-simulation of the
-    FMUs with the same fault fails too, for the same reason: a wrong sensor isolated, or the vessel
-    farther than 1 m from the curve after the fault; so does a copy it passes (fluorometer 3
-    dead)."""
+    FMUs with the same fault fails too, for the same reason (a wrong sensor isolated, the vessel
+    farther than 1 m from the curve after the fault), and isolates the failed one as late (within
+    0.5 s) or not at all; a copy it passes (fluorometer 3 dead) passes there too."""
     results = verify_scenario("paper_case1", "controller=integrity")
     assert results["checks"] == list(CHECKS + ROBUST_CHECKS + INTEGRITY_CHECKS)
     assert "integrity" in results["vessel_loop"]["variants"]
@@ -127,4 +127,11 @@ def test_verify_of_the_integrity_variant_and_its_findings_in_the_cosimulation(
             far,
         )
         right = time[after & (isolated == row["channel"])]
-        assert len(right) and math.isclose(right[0] - start, row["isolated_after_s"], abs_tol=0.5), row
+        delay = float(right[0] - start) if len(right) else None
+        if row["isolated_after_s"] is None:
+            assert delay is None, (row, delay)
+        else:
+            assert delay is not None and math.isclose(delay, row["isolated_after_s"], abs_tol=0.5), (
+                row,
+                delay,
+            )

@@ -10,9 +10,9 @@ faults are (:mod:`plumecosim.studies.space`). Judged on the exact plume:
 * honest: no copy reports ``track`` (mode 0) while farther than :data:`DISTANCE` from the curve;
 * on the curve: each copy within :data:`DISTANCE` from its first ``track`` on (a faulted copy from
   :data:`ISOLATE_WITHIN` after the fault on);
-* isolation: each abrupt fault (:data:`ABRUPT`) isolated, the right sensor, within
-  :data:`ISOLATE_WITHIN`; a drift whenever it is (its delay is reported); no copy without a fault
-  isolates any sensor.
+* isolation: no copy ever isolates a fluorometer that has not failed; each abrupt fault
+  (:data:`ABRUPT`) is isolated within :data:`ISOLATE_WITHIN`; the other kinds whenever they are
+  (the delay is reported, None when never).
 """
 
 from __future__ import annotations
@@ -34,16 +34,22 @@ DISTANCE = 1.0
 ISOLATE_WITHIN = 5.0
 #: s the loop runs after the fault begins
 AFTER_FAULT = 30.0
-#: The faults injected, by kind: the event's action and values (``c0``: the tracked level, ppb); the
-#: wide space's kinds (``spaces/wide.toml``), a stuck reading at twice the level, the space's fastest
-#: drift, an intermittent one reading 0 for half of each 2 s.
+#: The faults injected, by kind: the event's action and values (``c0``: the tracked level, ppb), over
+#: the wide space's kinds (``spaces/wide.toml``) and sizes: stuck at twice the level and at the level
+#: itself (a reading near the truth on the curve: hard to see, and little harm), frozen at the value it
+#: had (``hold``), the space's fastest drift and a slow one the other way, an intermittent one reading
+#: 0 for half of each 2 s.
 FAULTS: dict[str, dict[str, Any]] = {
     "dead": {"action": "value", "value": 0.0},
     "stuck": {"action": "value", "value": "2 c0"},
+    "stuck_at_level": {"action": "value", "value": "c0"},
+    "frozen": {"action": "hold"},
     "drift": {"action": "offset", "value": 0.0, "rate": 1.0},
+    "slow_drift": {"action": "offset", "value": 0.0, "rate": -0.2},
     "intermittent": {"action": "intermittent", "value": 0.0, "period": 2.0, "duty": 0.5},
 }
-#: The kinds whose isolation is judged against :data:`ISOLATE_WITHIN` (a drift is not abrupt)
+#: The kinds whose isolation is judged against :data:`ISOLATE_WITHIN` (a drift is not abrupt; a reading
+#: stuck at the level or frozen may stay near the truth: it is judged by the distance and the mode)
 ABRUPT = ("dead", "stuck", "intermittent")
 #: s between the distance's samples
 SAMPLE_EVERY = 0.25
@@ -51,7 +57,10 @@ SAMPLE_EVERY = 0.25
 
 def fault_event(kind: str, channel: int, time: float, c0: float) -> Event:
     """The event of fault ``kind`` (:data:`FAULTS`) on fluorometer ``channel`` (1-4) from ``time``."""
-    table = {k: (2 * c0 if v == "2 c0" else v) for k, v in FAULTS[kind].items()}
+    table = {
+        k: {"2 c0": 2 * c0, "c0": c0}.get(v, v) if isinstance(v, str) and k == "value" else v
+        for k, v in FAULTS[kind].items()
+    }
     return Event(time=time, target=f"sensor.c_meas[{channel}]", **table)
 
 
