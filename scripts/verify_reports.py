@@ -1,6 +1,6 @@
-"""Run `plumecosim verify` on the paper's two cases, with the paper's law and with the robust controller,
-into docs/verify/<case>-<law>/ (report.md, verify.json, figures), and write docs/verify_reports.md:
-each run's verdict per check with what its model omits, and its time.
+"""Run `plumecosim verify` on the paper's two cases, with the paper's law, the robust and the integrity
+controllers, into docs/verify/<case>-<law>/ (report.md, verify.json, figures), and write
+docs/verify_reports.md: each run's verdict per check with what its model omits, and its time.
 
     .venv/bin/python scripts/verify_reports.py
 """
@@ -17,6 +17,8 @@ RUNS = [
     ("paper_case1", "robust", ["--set", "controller=robust"]),
     ("paper_case2", "paper", []),
     ("paper_case2", "robust", ["--set", "controller=robust"]),
+    ("paper_case1", "integrity", ["--set", "controller=integrity"]),
+    ("paper_case2", "integrity", ["--set", "controller=integrity"]),
 ]
 
 
@@ -53,7 +55,8 @@ def main() -> None:
             entry = results[name]
             omits = ", ".join(entry["coverage"]["missing"]) or "nothing"
             lines.append(f"- {name}: **{entry['verdict']}**; its model omits {omits}")
-        vessel = results["vessel_loop"]["variants"].get("robust")
+        variants = results["vessel_loop"]["variants"]
+        vessel = variants.get("robust") or variants.get("integrity")
         if vessel:
             scan = vessel["weave_scan"]
             lines += [
@@ -68,6 +71,27 @@ def main() -> None:
             ]
             roa = results["region_of_attraction"]
             lines.append(f"Check 7: {roa['converged']} of {roa['starts']} starts settle.")
+        check = results.get("integrity")
+        if check:
+            lines.append(
+                f"Check 8: {len(check['rows'])} copies, {len(check['failures'])} fail: "
+                + (
+                    "; ".join(
+                        f"{r['fault']} on fluorometer {r['channel']} ("
+                        + (
+                            "never isolated"
+                            if r["isolated_after_s"] is None
+                            else f"isolated after {r['isolated_after_s']} s"
+                        )
+                        + ", "
+                        f"a wrong one isolated: {'yes' if r['wrong_isolation'] else 'no'}, "
+                        f"{r['distance_max_m']:.2f} m at most)"
+                        for r in check["failures"]
+                    )
+                    or "none"
+                )
+                + "."
+            )
         lines.append("")
     (ROOT / "docs" / "verify_reports.md").write_text("\n".join(lines))
     print(ROOT / "docs" / "verify_reports.md")
