@@ -252,6 +252,20 @@ def test_searches_of_the_new_folders_resume_and_an_older_folder_is_one_line(
 
 
 @pytest.mark.medium
+def test_a_resumed_search_reads_back_a_world_whose_robustness_is_minus_infinity(tmp_path: Path) -> None:
+    """A world that never locks scores -inf (json_output logs it as a flagged null): the log read back
+    on resuming gives the same evaluation, -inf included (it raised a TypeError)."""
+    from plumecosim.runtime import json_output
+    from plumecosim.studies import search
+    from plumecosim.studies.space import Point
+
+    point = Point((0.5,), {"controller.c0": 40.0}, ())
+    evaluation = search.Evaluation(3, point, "done", -math.inf, {"holds_after_lock": -math.inf}, 2.5)
+    log = tmp_path / "evaluations.jsonl"
+    log.write_text(json_output.dumps(evaluation.as_json()) + "\n")
+    assert search._from_log(search._read_log(log)[3], point) == evaluation
+
+
 def test_falsify_and_certify_resume_their_folders_with_typed_set(
     tmp_path: Path, fmus: Path, capsys: pytest.CaptureFixture
 ) -> None:

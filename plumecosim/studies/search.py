@@ -240,7 +240,7 @@ def _read_log(path: Path) -> dict[int, dict[str, Any]]:
     if path.is_file():
         for line in path.read_text().splitlines():
             try:
-                entry = json.loads(line)
+                entry = json_output.loads(line)  # a world that never locked logged -inf
             except json.JSONDecodeError:
                 continue
             logged[int(entry["index"])] = entry
