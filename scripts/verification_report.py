@@ -187,8 +187,6 @@ def _falsified(space, folder: Path, budget: int, requirement: str | None, reuse:
     folder of another search is emptied first, :func:`_fresh`)."""
     if reuse and (folder / "falsification.json").is_file() and _current(space, folder):
         report = json_output.loads((folder / "falsification.json").read_text())
-        for row in [report["best"], *report["counterexamples"]]:
-            row["robustness"] = -math.inf if row["robustness"] is None else row["robustness"]
         report["read_back"] = date.fromtimestamp((folder / "falsification.json").stat().st_mtime)
         return report
     return _fresh(
@@ -269,15 +267,12 @@ def _seed(source: Path, folder: Path) -> None:
     """Start ``folder`` (emptied) with the evaluations of ``source``, a certificate of the same space,
     spec, overrides and files on the same draws: the fixed-sample certificate does not run those
     worlds again (:func:`~plumecosim.studies.search.claim_search` refuses the folder if they differ,
-    and each logged world is reused only where its draw is the same). Only the worlds of finite
-    robustness: the search's log reader takes the ``null`` a -inf is written as for no number and
-    cannot resume it, so a world that never locked is run again."""
+    and each logged world is reused only where its draw is the same)."""
     shutil.rmtree(folder, ignore_errors=True)
     folder.mkdir(parents=True)
     if (source / "search.json").is_file():
         shutil.copy(source / "search.json", folder / "search.json")
-    finite = [e for e in _log(source).values() if math.isfinite(e["robustness"])]
-    (folder / LOG).write_text("".join(json_output.dumps(e) + "\n" for e in finite))
+    (folder / LOG).write_text("".join(json_output.dumps(e) + "\n" for e in _log(source).values()))
 
 
 def _holding(folder: Path, runs: int) -> set[int]:
@@ -395,7 +390,7 @@ def main() -> None:
         "",
         f"`plumecosim certify spaces/wide.toml [--set controller=...] --runs {args.fixed_runs} "
         f"--no-early-stop`: every controller runs the same {args.fixed_runs} worlds (the early-stopping "
-        "certificates' first worlds among them; those of finite robustness are not run again); one look, "
+        "certificates' first worlds among them, not run again); one look, "
         "so the whole 95 % confidence goes to one Clopper-Pearson bound.",
         "",
         "| controller | worlds run | the spec holds in | P(holds) lower bound | upper bound | decision | "
