@@ -99,6 +99,10 @@ INTEGRITY_SIZE = _at
 MODE_APPROACH, MODE_DEGRADED = 4, 5
 #: The most one tick's normalised statistic counts in the integrity tick's windows.
 WINDOW_CLIP = 100.0
+#: An isolated reading whose windowed residual against the filter blind to it is at least this is
+#: grossly wrong: no other candidate replaces it while it is still one (the filters that fuse it fit
+#: their three readings and look consistent, so the bank's agreement cannot tell against it).
+GROSS_RESIDUAL = 0.5 * WINDOW_CLIP
 #: The prior standard deviations of the field filter at its first tick (c, gradient, Hessian,
 #: sensor contrasts).
 PRIOR_STD = (5.0, 5.0, 2.0, 1.0)  # ppb, ppb/m, ppb/m2, ppb
@@ -599,8 +603,12 @@ def _integrity_filters(istate: ca.SX, old: dict, c, sx, sy, current, p: ca.SX, f
     # (or, still a candidate, when the filter blind to the other agrees isolation_ratio times better:
     # a drift the filters that fuse it have taken in makes the others' residuals large too)
     own_isolated = ca.dot(onehot, own_w)
+    gross = ca.dot(onehot, blind_w) >= GROSS_RESIDUAL
     better_than_isolated = ca.logic_or(
-        ca.logic_or(isolated < 0.5, par["isolation_ratio"] * best_rank < own_isolated),
+        ca.logic_or(
+            isolated < 0.5,
+            ca.logic_and(ca.logic_not(gross), par["isolation_ratio"] * best_rank < own_isolated),
+        ),
         ca.logic_and(ca.logic_not(isolated_agrees), best_rank < own_isolated),
     )
     switch = ca.logic_and(
@@ -712,10 +720,12 @@ def integrity_tick() -> ca.Function:
       ``j``'s windowed normalised innovation squared per degree of freedom (its three readings).
       Reading ``j`` is a fault candidate when ``blind_j > fault_threshold`` and ``own_j <=
       consistent_threshold``: the other three agree with each other and not with it. The candidate
-      with the largest ``blind_j / own_j`` that stays the best for ``isolate_time`` is isolated: the
-      main filter takes filter ``j``'s state (which never saw it) and drops its row; it is taken back
-      when ``blind_j < recover_threshold`` for ``recover_time``; a better candidate replaces it when
-      the isolated one's own three no longer agree.
+      whose blind filter agrees best with its readings (the least ``own_j``; a flat reading first)
+      that stays the best for ``isolate_time`` is isolated: the main filter takes filter ``j``'s
+      state (which never saw it) and drops its row; it is taken back when ``blind_j <
+      recover_threshold`` for ``recover_time``; a better candidate replaces it when the isolated one
+      is no longer a candidate, or when its blind filter agrees ``isolation_ratio`` times worse and
+      its residual is not gross (below :data:`GROSS_RESIDUAL`).
     * Modes: the guidance's state machine is the robust tick's; the reported mode is 0 track only
       while it follows the curve, the main filter is consistent (windowed NIS per degree of freedom at
       most ``consistent_threshold``) and the estimated distance is below ``track_distance``, all for
