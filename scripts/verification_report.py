@@ -21,7 +21,7 @@ from pathlib import Path
 
 from plumecosim.runtime import json_output
 from plumecosim.schema import ConfigError
-from plumecosim.studies.search import LOG, certify, falsify, print_progress
+from plumecosim.studies.search import LOG, certify, falsify, print_progress, read_log
 from plumecosim.studies.space import load_space
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -52,7 +52,7 @@ def _rows(report: dict, limit: int, folder: Path, run_folder: Path, space) -> li
     shutil.rmtree(folder, ignore_errors=True)
     folder.mkdir(parents=True)
     requirements = {r.name: r for r in load_spec(report["spec"]).requirements}
-    logged = _log(run_folder)
+    logged = read_log(run_folder / LOG)
     rows = []
     for row in report["counterexamples"][:limit]:
         source = Path(row["command"].split()[2])
@@ -92,21 +92,6 @@ def _same(a, b) -> bool:
     if isinstance(a, float | int) and isinstance(b, float | int) and not isinstance(a, bool):
         return math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12)
     return a == b
-
-
-def _log(folder: Path) -> dict[int, dict]:
-    """A search folder's evaluations by index (none when it has no log)."""
-    path = folder / LOG
-    if not path.is_file():
-        return {}
-    entries = {}
-    for line in path.read_text().splitlines():
-        try:
-            entry = json_output.loads(line)
-        except ValueError:
-            continue  # a line cut by a kill
-        entries[int(entry["index"])] = entry
-    return entries
 
 
 def _says(row: dict, logged: dict, requirements: dict) -> str:
@@ -272,12 +257,16 @@ def _seed(source: Path, folder: Path) -> None:
     folder.mkdir(parents=True)
     if (source / "search.json").is_file():
         shutil.copy(source / "search.json", folder / "search.json")
-    (folder / LOG).write_text("".join(json_output.dumps(e) + "\n" for e in _log(source).values()))
+    (folder / LOG).write_text("".join(json_output.dumps(e) + "\n" for e in read_log(source / LOG).values()))
 
 
 def _holding(folder: Path, runs: int) -> set[int]:
     """The worlds among the first ``runs`` of a certificate's folder where the spec holds."""
-    return {i for i, e in _log(folder).items() if i < runs and e["status"] == "done" and e["robustness"] > 0}
+    return {
+        i
+        for i, e in read_log(folder / LOG).items()
+        if i < runs and e["status"] == "done" and e["robustness"] > 0
+    }
 
 
 def main() -> None:

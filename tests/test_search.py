@@ -263,7 +263,7 @@ def test_a_resumed_search_reads_back_a_world_whose_robustness_is_minus_infinity(
     evaluation = search.Evaluation(3, point, "done", -math.inf, {"holds_after_lock": -math.inf}, 2.5)
     log = tmp_path / "evaluations.jsonl"
     log.write_text(json_output.dumps(evaluation.as_json()) + "\n")
-    assert search._from_log(search._read_log(log)[3], point) == evaluation
+    assert search._from_log(search.read_log(log)[3], point) == evaluation
 
 
 def test_falsify_and_certify_resume_their_folders_with_typed_set(

@@ -86,7 +86,7 @@ class Evaluator:
         self.space, self.out_dir, self.client = space, out_dir, client
         self.bundle = client.scatter(bundle)
         self.spec = (str(space.spec), space.spec.read_text())
-        self.logged = _read_log(out_dir / LOG)
+        self.logged = read_log(out_dir / LOG)
         self.started = time.perf_counter()
         self.busy = 0.0  # runner time of this session's runs, s
         self.count = 0
@@ -234,8 +234,9 @@ def _from_log(entry: dict[str, Any], point: Point) -> Evaluation:
     )
 
 
-def _read_log(path: Path) -> dict[int, dict[str, Any]]:
-    """The evaluations a previous session logged (a line cut by a kill is ignored)."""
+def read_log(path: Path) -> dict[int, dict[str, Any]]:
+    """A search's evaluations by index, as logged in ``path`` (``LOG`` in its folder; none when there
+    is no log; a line cut by a kill is ignored; a world that never locked reads back as -inf)."""
     logged: dict[int, dict[str, Any]] = {}
     if path.is_file():
         for line in path.read_text().splitlines():
