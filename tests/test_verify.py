@@ -307,11 +307,22 @@ def test_a_scenario_feature_no_model_has_is_not_covered(fmus: Path) -> None:
 
 @pytest.mark.slow
 def test_not_covered_passes_but_strict_fails(
-    fmus: Path, tmp_path: Path, capsys: pytest.CaptureFixture
+    fmus: Path, tmp_path: Path, capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """Case 1 with the paper's law below check 5's edge (k2 = 0.5): no check fails, but no check's model
     has the scenario's noise, calibration errors or stirring: every check is NOT COVERED, named on the
-    console, with a coverage line per check in report.md and verify.json; exit 0, and 1 with --strict."""
+    console, with a coverage line per check in report.md and verify.json; exit 0, and 1 with --strict
+    (on the same results: the second command's checks are the first's, not run again)."""
+    import plumecosim.verify.run as verify_run
+
+    real, first = verify_run.run_verify, []
+
+    def once(config, out=None, progress=None):
+        if not first:
+            first.append(real(config, out, progress=progress))
+        return first[0]
+
+    monkeypatch.setattr(verify_run, "run_verify", once)
     scenario = Path(__file__).resolve().parent.parent / "scenarios" / "paper_case1.toml"
     args = ["verify", str(scenario), "--set", "controller.k2=0.5", "--out", str(tmp_path / "v")]
     assert cli_main(args) == 0
