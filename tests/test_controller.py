@@ -545,3 +545,29 @@ def test_vessel_patrols_at_v_d_when_the_tracking_gain_is_realisable() -> None:
     assert np.std(radii) < 0.01
     assert max(commands) < n_max * 0.99
     assert abs(np.mean(readings) - 50.0) < 3.5
+
+
+@pytest.mark.parametrize(("variant", "radius_after"), [(2, 40.0), (3, 5.0)])
+def test_the_integrity_search_spiral_starts_again_at_its_largest_radius(variant: int, radius_after) -> None:
+    """One search tick on the spiral's circle about the raft just below ``search_radius_max`` (40 m):
+    the integrity tick (law_variant 3) starts the spiral again from ``search_radius`` (5 m), so that
+    the transit inwards crosses every curve about the release once more; the robust tick (2) keeps
+    circling at 40 m. No dye (the readings 0): no lock, the mode stays search (1)."""
+    from plumecosim.physics import robust
+
+    layout = robust.STATE
+    state = np.zeros(robust.STATE_SIZE)
+    state[layout["started"]], state[layout["mode"]] = 1, robust.MODE_SEARCH
+    state[layout["circle"]] = [0.0, 0.0, 39.999]
+    sx, sy = 39.999 + np.array([0.0, -0.45, 0.0, 0.45]), np.array([0.9, 0.0, -0.9, 0.0])
+    args = [np.zeros(4), sx, sy, [39.999, 0.0, math.pi / 2], [1.5, 0.0, 0.0375], [10, 10], [0, 0], state]
+    p = law.parameter_vector({"law_variant": variant})
+    if variant == 3:
+        tick = robust.integrity_tick()
+        out = tick(*args, np.zeros(robust.INTEGRITY_SIZE), p)
+    else:
+        tick = robust.robust_tick()
+        out = tick(*args, p)
+    assert int(out[tick.name_out().index("mode")]) == robust.MODE_SEARCH
+    after = np.asarray(out[tick.name_out().index("state_next")]).ravel()[layout["circle"]]
+    assert after.tolist() == [0.0, 0.0, radius_after]

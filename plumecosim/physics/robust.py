@@ -886,6 +886,12 @@ def _tick(integrity: bool) -> ca.Function:
         circle = ca.if_else(lose, arc, circle)
         growing = searching
     grown = circle[2] + period * ca.fabs(par["v_d"]) * par["search_spacing"] / (2 * math.pi * circle[2])
+    if integrity:
+        # a spiral that has grown to search_radius_max starts again from search_radius about the
+        # release: a transit inwards crosses every curve about it once more
+        grown = ca.if_else(
+            ca.logic_and(searching, grown >= par["search_radius_max"]), par["search_radius"], grown
+        )
     circle_next = ca.vertcat(
         circle[0:2], ca.if_else(growing, ca.fmin(grown, par["search_radius_max"]), circle[2])
     )
