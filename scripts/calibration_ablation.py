@@ -1,12 +1,11 @@
 """Writes docs/calibration.md: how much of a space's certificate its calibration errors cost. The
-space's first ``--runs`` worlds (``Space.sample``, the points ``certify --runs N --no-early-stop``
-draws) run three times: as drawn; with the port-starboard contrast taken out (fluorometers 2 and 4
-both given the mean of their two scale errors, so the four units' mean error is unchanged); and with
-every calibration error zero.
+space's first ``--runs`` worlds (the first points of ``Space.sample``) run three times: as drawn;
+with the port-starboard contrast taken out (fluorometers 2 and 4 both given the mean of their two
+scale errors, so the four units' mean error is unchanged); and with every calibration error zero.
 
     python scripts/calibration_ablation.py [--runs 40] [--set controller=integrity]
 
-About 20 minutes on 2 cores for 40 worlds. The run folders stay in ``runs/calibration_ablation/``
+The page says how long it took. The run folders stay in ``runs/calibration_ablation/``
 (resumable: the same command reuses their evaluations).
 """
 
