@@ -5,8 +5,7 @@ scale errors, so the four units' mean error is unchanged); and with every calibr
 
     python scripts/calibration_ablation.py [--runs 40] [--set controller=integrity]
 
-The page says how long it took. The run folders stay in ``runs/calibration_ablation/``
-(resumable: the same command reuses their evaluations).
+The page says how long it took. The run folders stay in ``runs/calibration_ablation/``.
 """
 
 from __future__ import annotations
