@@ -26,14 +26,15 @@ from plumecosim.studies.search import Evaluator, clopper_pearson, print_progress
 from plumecosim.studies.space import Point, load_space
 
 ROOT = Path(__file__).resolve().parent.parent
-UNITS = 4
+#: the drawn values' names of the fluorometers' scale errors
+SCALE_KEYS = [f"sensor.cal_scale_error[{i}]" for i in range(1, usv.N_SENSORS + 1)]
 #: m between the port and starboard fluorometers (2 and 4)
 _SIDE_BASELINE_M = usv.DEFAULT_SENSOR_OFFSET_Y[1] - usv.DEFAULT_SENSOR_OFFSET_Y[3]
 SOURCE = "scripts/calibration_ablation.py"
 
 
 def _scale_errors(point: Point) -> list[float]:
-    return [float(point.values.get(f"sensor.cal_scale_error[{i}]", 0.0)) for i in range(1, UNITS + 1)]
+    return [float(point.values.get(key, 0.0)) for key in SCALE_KEYS]
 
 
 def without_side_contrast(errors: list[float]) -> list[float]:
@@ -60,9 +61,8 @@ def changed(point: Point, change: Callable[[list[float]], list[float]] | None) -
     if change is None:
         return point
     errors = change(_scale_errors(point))
-    keys = [f"sensor.cal_scale_error[{i}]" for i in range(1, UNITS + 1)]
-    values = dict(point.values) | dict(zip(keys, errors, strict=True))
-    extra = tuple(Override(k, v, SOURCE) for k, v in zip(keys, errors, strict=True))
+    values = dict(point.values) | dict(zip(SCALE_KEYS, errors, strict=True))
+    extra = tuple(Override(k, v, SOURCE) for k, v in zip(SCALE_KEYS, errors, strict=True))
     return dataclasses.replace(point, values=values, overrides=point.overrides + extra)
 
 
