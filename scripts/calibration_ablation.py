@@ -1,7 +1,11 @@
 """Writes docs/calibration.md: how much of a space's certificate its calibration errors cost. The
-space's first ``--runs`` worlds (the first points of ``Space.sample``) run three times: as drawn;
+space's first ``--runs`` worlds (the first points of ``Space.sample``) run four times: as drawn;
 with the port-starboard contrast taken out (fluorometers 2 and 4 both given the mean of their two
-scale errors, so the four units' mean error is unchanged); and with every calibration error zero.
+scale errors, so the four units' mean error is unchanged); with the units' common error taken out
+(each given its scale error minus the four's mean: the contrasts stay); and with every scale error
+zero (the variants change the scale errors only). Each world's calibration floor
+(``plumecosim.mission.metrics.calibration_floor``, of the run as drawn) says how far from the curve
+a tracker of its readings would sit.
 
     python scripts/calibration_ablation.py [--runs 40] [--set controller=integrity]
 
@@ -20,6 +24,7 @@ from datetime import date
 from pathlib import Path
 
 from plumecosim.physics import usv
+from plumecosim.runtime.system import load_system
 from plumecosim.schema import ConfigError, Override
 from plumecosim.studies.execution import dask_client
 from plumecosim.studies.search import Evaluator, clopper_pearson, print_progress
@@ -43,6 +48,12 @@ def without_side_contrast(errors: list[float]) -> list[float]:
     return [errors[0], side, errors[2], side]
 
 
+def without_common_error(errors: list[float]) -> list[float]:
+    """Each scale error minus the four's mean: the contrasts between the units stay, their mean goes."""
+    mean = sum(errors) / len(errors)
+    return [e - mean for e in errors]
+
+
 def without_calibration(errors: list[float]) -> list[float]:
     """Every scale error zero."""
     return [0.0] * len(errors)
@@ -52,7 +63,8 @@ def without_calibration(errors: list[float]) -> list[float]:
 VARIANTS: dict[str, Callable[[list[float]], list[float]] | None] = {
     "as drawn": None,
     "port-starboard contrast removed": without_side_contrast,
-    "no calibration error": without_calibration,
+    "common error removed": without_common_error,
+    "no scale error": without_calibration,
 }
 
 
@@ -70,8 +82,25 @@ def _folder_name(variant: str) -> str:
     return variant.replace(" ", "_").replace("-", "_")
 
 
+def _offsets(space) -> str:
+    """The scenario's offset errors of the four units, ppb, as a list in words."""
+    system = load_system(space.scenario)
+    values = [
+        float(system.parameter("sensor", f"cal_offset_error[{i}]") or 0.0)
+        for i in range(1, usv.N_SENSORS + 1)
+    ]
+    return ", ".join(f"{v:g}" for v in values[:-1]) + f" and {values[-1]:g}"
+
+
+def _floor_cell(floor: float) -> str:
+    return f"{floor:.2f}" if math.isfinite(floor) else "-"
+
+
 def _page(space, sets: list[str], runs: int, results: dict[str, list], seconds: float) -> str:
     names = list(results)
+    drawn = results[names[0]]
+    floors = [e.calibration_floor for e in drawn]
+    beyond = [e.index for e in drawn if e.calibration_floor > 1.0]
     lines = [
         "# Calibration errors and the certificate",
         "",
@@ -80,10 +109,11 @@ def _page(space, sets: list[str], runs: int, results: dict[str, list], seconds: 
         + f"` on {date.today().isoformat()} ({seconds / 60:.0f} min); do not edit by hand.",
         "",
         f"Space `{space.path.relative_to(ROOT)}`, spec `{space.spec.relative_to(ROOT)}`, "
-        f"its first {runs} worlds, each run three times: as drawn; with the port-starboard contrast "
-        "taken out (fluorometers 2 and 4 "
-        "both given the mean of their two scale errors, so the units' mean error is unchanged); and with "
-        "every calibration error zero.",
+        f"its first {runs} worlds, each run {len(names)} times: as drawn; with the port-starboard contrast "
+        "taken out (fluorometers 2 and 4 both given the mean of their two scale errors, so the units' mean "
+        "error is unchanged); with the units' common error taken out (each given its scale error minus "
+        "the four's mean: the contrasts between them stay); and with every scale error zero (the "
+        f"scenario's own offset errors, {_offsets(space)} ppb, stay in every variant).",
         "",
         "| worlds | hold | P(spec) lower bound at 0.95 | median robustness (m) | honest_track violated "
         "| never lock |",
@@ -100,19 +130,28 @@ def _page(space, sets: list[str], runs: int, results: dict[str, list], seconds: 
         lines.append(
             f"| {name} | {holds} of {len(robustness)} | {lower:.3f} | {median:.2f} | {honest} | {never} |"
         )
+    known = [f for f in floors if math.isfinite(f)]
     lines += [
+        "",
+        "The calibration floor of a world (`calibration_floor_m` in a run's metrics and a search's "
+        "evaluations): how far from the c0 curve a controller that holds the curve its readings show "
+        "would sit, where the four units' common error puts c0 (no filter can see that error: it moves "
+        "every reading alike); the median, over the run as drawn, of that level shift over the true "
+        f"gradient where the vessel was within 1 m of the curve. {len(beyond)} of the {len(drawn)} worlds "
+        f"have a floor above the spec's 1 m (worlds {', '.join(map(str, beyond)) or 'none'}): there a "
+        "controller that held the curve its readings show would sit more than 1 m from the c0 curve; "
+        f"{len(drawn) - len(known)} never came within 1 m of the curve (no floor).",
         "",
         "Each world: its class, level, noise, the four scale errors, the port-starboard contrast at c0 "
         f"((s2 - s4)/2 c0: the two readings differ by twice it on the {_SIDE_BASELINE_M:.1f} m between "
-        "them, as a gradient across the track would), and the spec's robustness in each variant (m; "
-        "-inf: never locks).",
+        "them, as a gradient across the track would), its calibration floor (m), and the spec's robustness "
+        "in each variant (m; -inf: never locks).",
         "",
         "| world | class | c0 (ppb) | noise (ppb) | scale errors (%) | port-starboard contrast (ppb) | "
-        + " | ".join(names)
-        + " |",
-        "|---|---|---|---|---|---|" + "---|" * len(names),
+        "floor (m) | " + " | ".join(names) + " |",
+        "|---|---|---|---|---|---|---|" + "---|" * len(names),
     ]
-    for i, evaluation in enumerate(results[names[0]]):
+    for i, evaluation in enumerate(drawn):
         point = evaluation.point
         errors = _scale_errors(point)
         c0 = float(point.values.get("controller.c0", math.nan))
@@ -121,7 +160,7 @@ def _page(space, sets: list[str], runs: int, results: dict[str, list], seconds: 
             f"| {evaluation.index} | {point.fault_class()} | {c0:.1f} | "
             f"{float(point.values.get('sensor.noise_std', math.nan)):.2f} | "
             + ", ".join(f"{100 * e:+.1f}" for e in errors)
-            + f" | {(errors[1] - errors[3]) / 2 * c0:+.2f} | "
+            + f" | {(errors[1] - errors[3]) / 2 * c0:+.2f} | {_floor_cell(evaluation.calibration_floor)} | "
             + " | ".join(cells)
             + " |"
         )

@@ -263,7 +263,10 @@ def test_a_resumed_search_reads_back_a_world_whose_robustness_is_minus_infinity(
     evaluation = search.Evaluation(3, point, "done", -math.inf, {"holds_after_lock": -math.inf}, 2.5)
     log = tmp_path / "evaluations.jsonl"
     log.write_text(json_output.dumps(evaluation.as_json()) + "\n")
-    assert search._from_log(search.read_log(log)[3], point) == evaluation
+    read = search._from_log(search.read_log(log)[3], point)
+    assert read.robustness == read.requirements["holds_after_lock"] == -math.inf
+    # (as JSON: its calibration floor is NaN, unknown, and a NaN equals no NaN in a dataclass's ==)
+    assert json_output.dumps(read.as_json()) == json_output.dumps(evaluation.as_json())
 
 
 def test_falsify_and_certify_resume_their_folders_with_typed_set(

@@ -173,6 +173,60 @@ LOCK_DISTANCE = 0.5
 OUTSIDE_DOMAIN = "plume.outside_domain"
 
 
+#: The recorded true gradient of the concentration at the vessel (ppb/m)
+GRADIENT_AT_VESSEL = ("plume.grad_x_vessel", "plume.grad_y_vessel")
+
+
+def common_level_shift(c0: float, scale_errors, offset_errors) -> float:
+    """ppb: how far from ``c0`` the true concentration is where the readings' mean reads ``c0``.
+
+    The units read ``(1 + s_i) c + o_i``; a field filter cannot tell the mean of those errors from the
+    field (only their contrasts), so a tracker of its readings holds the curve where
+    ``(1 + mean s) c + mean o = c0``: the true level there is ``(c0 - mean o) / (1 + mean s)``.
+
+    Examples
+    --------
+    >>> round(common_level_shift(50.0, [0.04] * 4, [0.0] * 4), 4)  # 50 - 50 / 1.04
+    1.9231
+    >>> common_level_shift(50.0, [0.1, -0.1, 0.05, -0.05], [0.0] * 4)  # contrasts only: none
+    0.0
+    """
+    scale, offset = float(np.mean(scale_errors)), float(np.mean(offset_errors))
+    return c0 - (c0 - offset) / (1 + scale)
+
+
+def calibration_floor(
+    t: np.ndarray,
+    distance: np.ndarray,
+    grad_x: np.ndarray,
+    grad_y: np.ndarray,
+    shift: float,
+    transient: float,
+) -> float:
+    """m: how far from the c0 curve a controller that holds the curve its readings show sits, where
+    the readings' common calibration error (:func:`common_level_shift`) puts c0 off the true level:
+    ``|shift| / |grad c|`` with the true gradient at the vessel, the median over the samples after the
+    ``transient`` (:func:`metrics_transient`) within 1 m of the c0 curve (NaN if there are none, 0
+    without a common error). No filter sees that error, so a world whose floor is above a spec's
+    distance bound is out of reach of a reading-based tracker (``tests/test_calibration_floor.py``:
+    Case 1 with its four units 4 % high sits its floor outside the curve, within 0.1 m).
+
+    Examples
+    --------
+    >>> t, near, g = np.arange(3.0), np.array([0.2, -0.4, 3.0]), np.array([2.0, 4.0, 0.1])
+    >>> calibration_floor(t, near, g, np.zeros(3), 1.0, 0.0)  # median of 1/2 and 1/4 (3 m off: out)
+    0.375
+    """
+    t = np.asarray(t, float)
+    after = t >= t[0] + metrics_transient(t, transient)
+    near = after & (np.abs(np.asarray(distance, float)) <= 1.0)
+    if shift == 0:
+        return 0.0
+    gradient = np.hypot(np.asarray(grad_x, float), np.asarray(grad_y, float))[near]
+    gradient = gradient[np.isfinite(gradient) & (gradient > 0)]
+    return float(np.median(abs(shift) / gradient)) if gradient.size else float("nan")
+
+
 def time_to_first_lock(t: np.ndarray, distance: np.ndarray, found: np.ndarray | None = None) -> float:
     """Seconds from the run's start to the first sample with ``|distance| <= LOCK_DISTANCE`` (and the
     curve found); NaN if never.

@@ -35,9 +35,12 @@ from plumecosim.mission.domain import (
 )
 from plumecosim.mission.land import LAND_SETTING, land_overrides, report_grounding
 from plumecosim.mission.metrics import (
+    GRADIENT_AT_VESSEL,
     LEVEL_DISTANCE,
     LEVEL_FOUND,
     Field,
+    calibration_floor,
+    common_level_shift,
     compute_metrics,
     degraded_reason,
     hardware_health,
@@ -198,7 +201,7 @@ def run_for_spec(
         result = FixedStepMaster(system, observers=[], csv=False).run(None)
         metrics: dict = {"scenario": str(scenario), "status": result.status, "error": result.error or ""}
         if len(result.time) > 2:
-            wanted = {n.partition("[")[0] for n in spec.names_used()}
+            wanted = {n.partition("[")[0] for n in spec.names_used()} | {LEVEL_DISTANCE, *GRADIENT_AT_VESSEL}
             signals = {n: result[n] for n in result.signals.dtype.names if n.partition("[")[0] in wanted}
             parameters = {
                 name: value
@@ -207,6 +210,9 @@ def run_for_spec(
             }
             transient = float(system.scenario.get("transient", 0.0))
             metrics["spec"] = evaluate_spec(spec, result.time, signals, parameters, transient)
+            floor = _calibration_floor(system, {"time": result.time, **signals}, transient)
+            if floor is not None:
+                metrics["calibration_floor_m"] = floor
         (out_dir / "metrics.json").write_text(json_output.dumps(metrics, indent=2) + "\n")
     return metrics
 
@@ -612,7 +618,27 @@ def _metrics_of(result: RunResult, system: System, signals: dict, field) -> dict
         measured = {k: v for k, v in signals.items() if k not in (LEVEL_DISTANCE, LEVEL_FOUND)}
     v_d, n_max = float(system.parameter("controller", "v_d")), float(system.parameter("usv", "n_max"))
     transient = float(system.scenario.get("transient", 0.0))
-    return compute_metrics(measured, field, c0, v_d, n_max, transient, result.wall_time)
+    metrics = compute_metrics(measured, field, c0, v_d, n_max, transient, result.wall_time)
+    floor = _calibration_floor(system, measured, transient)
+    if floor is not None:
+        metrics["calibration_floor_m"] = floor
+    return metrics
+
+
+def _calibration_floor(system: System, signals: dict, transient: float) -> float | None:
+    """m: :func:`~plumecosim.mission.metrics.calibration_floor` of a run with the Sensor's four
+    calibration errors, the controller's ``c0`` and the true distance and gradient recorded (else
+    None)."""
+    sensor = system.variables.get("sensor", {})
+    recorded = all(name in signals for name in (LEVEL_DISTANCE, *GRADIENT_AT_VESSEL))
+    if not recorded or "cal_scale_error[1]" not in sensor or "controller" not in system.variables:
+        return None
+    c0 = float(system.parameter("controller", "c0"))
+    scale = [float(system.parameter("sensor", f"cal_scale_error[{i}]") or 0.0) for i in range(1, 5)]
+    offset = [float(system.parameter("sensor", f"cal_offset_error[{i}]") or 0.0) for i in range(1, 5)]
+    grad_x, grad_y = (signals[name] for name in GRADIENT_AT_VESSEL)
+    shift = common_level_shift(c0, scale, offset)
+    return calibration_floor(signals["time"], signals[LEVEL_DISTANCE], grad_x, grad_y, shift, transient)
 
 
 def _hardware_health(metrics: dict, signals: dict, transient: float) -> list[str]:

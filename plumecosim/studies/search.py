@@ -45,7 +45,8 @@ _WORST = -1e9
 
 @dataclass(frozen=True)
 class Evaluation:
-    """One evaluated world: its index, the point, the run's status and the spec's robustness."""
+    """One evaluated world: its index, the point, the run's status, the spec's robustness and the
+    run's calibration floor (m, :func:`~plumecosim.mission.metrics.calibration_floor`; NaN if unknown)."""
 
     index: int
     point: Point
@@ -54,6 +55,7 @@ class Evaluation:
     requirements: dict[str, float]
     runner_time: float
     error: str = ""
+    calibration_floor: float = math.nan
 
     def violated(self) -> list[str]:
         """The requirements that do not hold (all, for a failed run)."""
@@ -72,6 +74,7 @@ class Evaluation:
             "requirements": self.requirements,
             "runner_time": self.runner_time,
             "error": self.error,
+            "calibration_floor_m": self.calibration_floor,
         }
 
 
@@ -219,7 +222,13 @@ def _from_result(index: int, point: Point, result: dict[str, Any]) -> Evaluation
         float(spec["robustness"]),
         requirements,
         float(result.get("runner_time", math.nan)),
+        calibration_floor=_number(result["metrics"].get("calibration_floor_m")),
     )
+
+
+def _number(value: Any) -> float:
+    """``value`` as a float; NaN for a missing one (None: a NaN as logged)."""
+    return math.nan if value is None else float(value)
 
 
 def _from_log(entry: dict[str, Any], point: Point) -> Evaluation:
@@ -229,8 +238,9 @@ def _from_log(entry: dict[str, Any], point: Point) -> Evaluation:
         entry["status"],
         float(entry["robustness"]),
         {k: float(v) for k, v in entry["requirements"].items()},
-        float(entry["runner_time"]) if entry["runner_time"] is not None else math.nan,
+        _number(entry["runner_time"]),
         entry.get("error", ""),
+        _number(entry.get("calibration_floor_m")),
     )
 
 
@@ -537,6 +547,7 @@ def _write_counterexamples(space: Space, folder: Path, evaluations: list[Evaluat
                 "noise_ppb": e.point.values.get("sensor.noise_std", ""),
                 "start_distance_m": e.point.values.get("start_distance_m", ""),
                 "mission_s": e.point.values.get("experiment.stop", ""),
+                "calibration_floor_m": e.calibration_floor,
                 "command": f"plumecosim run {path} --spec {space.spec}",
             }
         )
