@@ -53,9 +53,10 @@ def test_the_page_gives_each_worlds_floor_and_the_worlds_beyond_the_bound(ablati
         ]
         for name in ablation.VARIANTS
     }
-    page = ablation._page(space, ["controller=integrity"], 3, results, 60.0)
+    page = ablation._page(space, ["controller=integrity"], 3, results)
     assert "1 of the 3 worlds have a floor above the spec's 1 m (worlds 1)" in page
-    assert "1 never came within 1 m of the curve" in page
+    assert "1 never came within 1 m of the curve" in page and "in 0 more it takes over half" in page
+    assert f"its {3 * len(ablation.VARIANTS)} runs took 0 min on the workers" in page  # 1 s each
     rows = [line for line in page.splitlines() if line.startswith("| 1 |")]
     assert len(rows) == 1 and "| 1.70 |" in rows[0]
     assert "0.3, -0.2, 0.1 and -0.3 ppb" in page  # Case 1's own offset errors, read from its file
