@@ -1,0 +1,159 @@
+"""How each failing world of a certificate fails: runs the reproducing scenario files that
+``plumecosim certify`` wrote (``failures/``) again and measures, from each run's signals, when it
+locked on, when it first went more than 1 m off after that, how far it went once the approach was
+over, how long the vessel turned in place, how long a healthy fluorometer was isolated, and its
+calibration floor. Writes ``anatomy.md`` into the certificate's folder and prints it.
+
+    python scripts/failure_anatomy.py CERTIFY_DIR [--workers 2]
+
+The runs go to ``CERTIFY_DIR/anatomy/`` (their ``results.nc`` and ``metrics.json``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+from plumecosim.mission.metrics import LOCK_DISTANCE
+
+#: m: the spec's distance bound (specs/wide_tracking.toml)
+BOUND_M = 1.0
+#: s after lock: the approach, over which a crossing of the curve at speed overshoots it
+APPROACH_S = 30.0
+#: turning in place: a yaw rate above this share of the controller's turn_rate_max (0.4 rad/s) ...
+TURNING_SHARE = 0.75
+#: ... at a surge speed below this (m/s)
+TURNING_SURGE_M_S = 0.4
+SIGNALS = ("plume.level_distance", "usv.r", "usv.u", "controller.isolated_sensor")
+
+
+def anatomy(signals: dict[str, np.ndarray], events: list[dict], turn_rate_max: float) -> dict[str, float]:
+    """The measures of one run (see the module's docstring); ``events`` its faults (a unit's
+    ``sensor.c_meas[k]`` from ``time``: isolating unit k from then on is not a false isolation).
+
+    Examples
+    --------
+    >>> t = np.arange(0.0, 100.0, 1.0)
+    >>> d = np.where(t < 10, 5.0, 0.2); d[50:55] = 1.5
+    >>> r, u = np.where(t >= 90, 0.39, 0.05), np.where(t >= 90, 0.1, 1.0)
+    >>> isolated = np.where(t >= 60, 2.0, 0.0)
+    >>> signals = dict(zip(("time", *SIGNALS), (t, d, r, u, isolated)))
+    >>> a = anatomy(signals, [{"time": 70.0, "target": "sensor.c_meas[2]"}], 0.4)
+    >>> names = ("lock_s", "first_over_s", "largest_after_approach_m", "turning_in_place", "healthy_isolated")
+    >>> tuple(a[name] for name in names)
+    (10.0, 40.0, 1.5, 0.1, 0.1)
+    """
+    t = np.asarray(signals["time"], float)
+    distance = np.abs(np.asarray(signals["plume.level_distance"], float))
+    locked = np.flatnonzero(distance <= LOCK_DISTANCE)
+    result = {"lock_s": math.nan, "first_over_s": math.nan, "largest_after_approach_m": math.nan}
+    if locked.size:
+        start = locked[0]
+        result["lock_s"] = float(t[start] - t[0])
+        over = np.flatnonzero(distance[start:] > BOUND_M)
+        if over.size:
+            result["first_over_s"] = float(t[start + over[0]] - t[start])
+        late = t >= t[start] + APPROACH_S
+        if late.any():
+            result["largest_after_approach_m"] = float(distance[late].max())
+    turning = (np.abs(signals["usv.r"]) > TURNING_SHARE * turn_rate_max) & (
+        np.abs(signals["usv.u"]) < TURNING_SURGE_M_S
+    )
+    result["turning_in_place"] = float(turning.mean())
+    isolated = np.asarray(signals["controller.isolated_sensor"], float)
+    healthy = isolated > 0.5
+    for event in events:
+        target = str(event.get("target", ""))
+        if target.startswith("sensor.c_meas["):
+            unit = int(target.partition("[")[2].rstrip("]"))
+            healthy &= ~((isolated == unit) & (t >= float(event["time"])))
+    result["healthy_isolated"] = float(healthy.mean())
+    return result
+
+
+def _run(path: str, out_dir: str) -> dict[str, float]:
+    from plumecosim.mission.scenario import run_scenario
+    from plumecosim.runtime.results import signals_from_netcdf
+    from plumecosim.runtime.system import load_system
+
+    system = load_system(path)
+    metrics = run_scenario(path, out_dir, keep=())
+    signals = signals_from_netcdf(Path(out_dir) / "results.nc", set(SIGNALS))
+    measures = anatomy(signals, list(system.events), float(system.parameter("controller", "turn_rate_max")))
+    return measures | {"calibration_floor_m": float(metrics.get("calibration_floor_m", math.nan))}
+
+
+def _cell(value: float, form: str) -> str:
+    return format(value, form) if math.isfinite(value) else "-"
+
+
+def page(rows: list[dict[str, str]], measures: list[dict[str, float]], folder: Path) -> str:
+    """The markdown table of the failing worlds (``failures.csv``'s rows) and their measures."""
+    lines = [
+        f"# How the failing worlds of `{folder}` fail",
+        "",
+        "Written by `python scripts/failure_anatomy.py`: each world's reproducing scenario run again. "
+        f"Lock: the first time within {LOCK_DISTANCE} m of the c0 curve; then the first time more than "
+        f"{BOUND_M} m off (s after lock) and the farthest after the first {APPROACH_S:.0f} s (m); turning "
+        f"in place: the share of the mission yawing faster than {TURNING_SHARE} turn_rate_max below "
+        f"{TURNING_SURGE_M_S} m/s surge; a healthy unit isolated: the share of the mission with a "
+        "fluorometer isolated that had not failed; the calibration floor (m, `calibration_floor_m`).",
+        "",
+        "| world | class | robustness (m) | lock (s) | first over (s after lock) | farthest after the "
+        "approach (m) | turning in place | healthy unit isolated | calibration floor (m) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for row, m in zip(rows, measures, strict=True):
+        cells = [
+            row["index"],
+            row["class"],
+            f"{float(row['robustness']):.2f}",
+            _cell(m["lock_s"], ".1f"),
+            _cell(m["first_over_s"], ".0f"),
+            _cell(m["largest_after_approach_m"], ".2f"),
+            f"{m['turning_in_place']:.0%}",
+            f"{m['healthy_isolated']:.0%}",
+            _cell(m["calibration_floor_m"], ".2f"),
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("folder", help="a plumecosim certify output folder")
+    parser.add_argument("--workers", type=int, default=2)
+    args = parser.parse_args(argv)
+    folder = Path(args.folder)
+    table = folder / "failures.csv"
+    if not table.is_file():
+        print(
+            f"failure_anatomy: error: {table}: no such file; expected a plumecosim certify folder",
+            file=sys.stderr,
+        )
+        return 2
+    with open(table, newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    runs = folder / "anatomy"
+    with ProcessPoolExecutor(args.workers) as pool:
+        futures = [
+            pool.submit(
+                _run, str(folder / "failures" / f"world_{int(r['index']):05d}.toml"), str(runs / r["index"])
+            )
+            for r in rows
+        ]
+        measures = [f.result() for f in futures]
+    text = page(rows, measures, folder)
+    (folder / "anatomy.md").write_text(text)
+    print(text, end="")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
