@@ -2,9 +2,9 @@
 ``plumecosim certify`` wrote (``failures/``) again and measures, from each run's signals, when it
 locked on, when it first went more than 1 m off after that, how far it went once the approach was
 over, how long the vessel turned in place, how long a healthy fluorometer was isolated, and its
-calibration floor. Writes ``anatomy.md`` into the certificate's folder and prints it.
+calibration floor. Writes ``anatomy.md`` into the certificate's folder (or ``--page``) and prints it.
 
-    python scripts/failure_anatomy.py CERTIFY_DIR [--workers 2]
+    python scripts/failure_anatomy.py CERTIFY_DIR [--workers 2] [--page docs/failure_anatomy.md]
 
 The runs go to ``CERTIFY_DIR/anatomy/`` (their ``results.nc`` and ``metrics.json``).
 """
@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from plumecosim.mission.metrics import LOCK_DISTANCE
+from plumecosim.runtime import json_output
 
 #: m: the spec's distance bound (specs/wide_tracking.toml)
 BOUND_M = 1.0
@@ -93,12 +94,19 @@ def _cell(value: float, form: str) -> str:
     return format(value, form) if math.isfinite(value) else "-"
 
 
-def page(rows: list[dict[str, str]], measures: list[dict[str, float]], folder: Path) -> str:
-    """The markdown table of the failing worlds (``failures.csv``'s rows) and their measures."""
+def page(
+    rows: list[dict[str, str]], measures: list[dict[str, float]], certificate: dict, search: dict
+) -> str:
+    """The markdown table of the failing worlds (``failures.csv``'s rows) and their measures, under
+    the certificate's command (``search.json``: its ``--set`` overrides) and result
+    (``certificate.json``)."""
+    sets = "".join(f" --set {o['text']}" for o in search["overrides"] if o.get("source") == "--set")
     lines = [
-        f"# How the failing worlds of `{folder}` fail",
+        "# How the failing worlds of a certificate fail",
         "",
-        "Written by `python scripts/failure_anatomy.py`: each world's reproducing scenario run again. "
+        f"`plumecosim certify {certificate['space']}{sets}`: the spec held in {certificate['holds']} of "
+        f"{certificate['runs']} worlds. Written by `python scripts/failure_anatomy.py` on that command's "
+        "folder, each failing world's reproducing scenario run again; do not edit by hand. "
         f"Lock: the first time within {LOCK_DISTANCE} m of the c0 curve; then the first time more than "
         f"{BOUND_M} m off (s after lock) and the farthest after the first {APPROACH_S:.0f} s (m); turning "
         f"in place: the share of the mission yawing faster than {TURNING_SHARE} turn_rate_max below "
@@ -129,6 +137,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("folder", help="a plumecosim certify output folder")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--page", default=None, help="where to write the page (default: FOLDER/anatomy.md)")
     args = parser.parse_args(argv)
     folder = Path(args.folder)
     table = folder / "failures.csv"
@@ -149,8 +158,10 @@ def main(argv: list[str] | None = None) -> int:
             for r in rows
         ]
         measures = [f.result() for f in futures]
-    text = page(rows, measures, folder)
-    (folder / "anatomy.md").write_text(text)
+    certificate = json_output.loads((folder / "certificate.json").read_text())
+    search = json_output.loads((folder / "search.json").read_text())
+    text = page(rows, measures, certificate, search)
+    Path(args.page or folder / "anatomy.md").write_text(text)
     print(text, end="")
     return 0
 

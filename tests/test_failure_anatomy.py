@@ -73,6 +73,9 @@ def test_the_page_of_a_certificates_failing_worlds(
     assert anatomy_script.main([str(folder), "--workers", "2"]) == 0
     page = (folder / "anatomy.md").read_text()
     assert capsys.readouterr().out.endswith(page)  # and printed
+    assert page.startswith(
+        f"# How the failing worlds of a certificate fail\n\n`plumecosim certify {space}`: the spec held in"
+    )
     rows = [line for line in page.splitlines() if line.startswith("| ") and line[2].isdigit()]
     assert len(rows) == len(failing)
     assert (folder / "anatomy" / failing[0].split(",")[0] / "results.nc").is_file()
