@@ -22,6 +22,7 @@ import numpy as np
 
 from plumecosim.mission.metrics import LOCK_DISTANCE
 from plumecosim.runtime import json_output
+from plumecosim.runtime.events import Event
 
 #: m: the spec's distance bound (specs/wide_tracking.toml)
 BOUND_M = 1.0
@@ -34,7 +35,7 @@ TURNING_SURGE_M_S = 0.4
 SIGNALS = ("plume.level_distance", "usv.r", "usv.u", "controller.isolated_sensor")
 
 
-def anatomy(signals: dict[str, np.ndarray], events: list[dict], turn_rate_max: float) -> dict[str, float]:
+def anatomy(signals: dict[str, np.ndarray], events: list[Event], turn_rate_max: float) -> dict[str, float]:
     """The measures of one run (see the module's docstring); ``events`` its faults (a unit's
     ``sensor.c_meas[k]`` from ``time``: isolating unit k from then on is not a false isolation).
 
@@ -70,10 +71,9 @@ def anatomy(signals: dict[str, np.ndarray], events: list[dict], turn_rate_max: f
     isolated = np.asarray(signals["controller.isolated_sensor"], float)
     healthy = isolated > 0.5
     for event in events:
-        target = str(event.get("target", ""))
-        if target.startswith("sensor.c_meas["):
-            unit = int(target.partition("[")[2].rstrip("]"))
-            healthy &= ~((isolated == unit) & (t >= float(event["time"])))
+        if event.target.startswith("sensor.c_meas["):
+            unit = int(event.target.partition("[")[2].rstrip("]"))
+            healthy &= ~((isolated == unit) & (t >= event.time))
     result["healthy_isolated"] = float(healthy.mean())
     return result
 

@@ -11,6 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from plumecosim.runtime.events import Event
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -36,7 +38,7 @@ def test_the_measures_of_a_run(anatomy_script) -> None:
         "usv.u": np.where(turning, 0.1, 1.0),
         "controller.isolated_sensor": np.where(t >= 60, 2.0, 0.0),
     }
-    failed_at_70 = [{"time": 70.0, "target": "sensor.c_meas[2]", "action": "value", "value": 0.0}]
+    failed_at_70 = [Event(time=70.0, target="sensor.c_meas[2]", action="value", value=0.0)]
     measures = anatomy_script.anatomy(signals, failed_at_70, 0.4)
     assert (measures["lock_s"], measures["first_over_s"]) == (10.0, 40.0)
     assert measures["largest_after_approach_m"] == 1.5
