@@ -348,14 +348,16 @@ def named_modes(
 ) -> list[tuple[str, complex]]:
     """Eigenvalues of ``matrix`` (in ``s`` coordinates), each named after the coordinate of :func:`mode_basis`
     that participates most in it (participation factors ``|v_ki w_ik|``, one name per mode). States after
-    the first seven keep their own coordinates, named by ``extra_names``."""
+    the first seven keep their own coordinates, named by ``extra_names``. The two modes of a complex pair
+    have equal factors: ties go to the first state, then the first mode (a stable sort; the default one
+    orders equal factors differently from one numpy build to the next)."""
     names_of_states = MODE_NAMES + tuple(extra_names)
     basis = np.eye(len(names_of_states))
     basis[:7, :7] = mode_basis(grad)
     values, right = np.linalg.eig(basis @ matrix @ np.linalg.inv(basis))
     participation = np.abs(right * np.linalg.inv(right).T)  # [state, mode], invariant to state scaling
     names, free = [""] * len(values), set(range(len(names_of_states)))
-    for flat in np.argsort(-participation, axis=None):
+    for flat in np.argsort(-participation, axis=None, kind="stable"):
         state, mode = np.unravel_index(flat, participation.shape)
         if not names[mode] and state in free:
             names[mode] = names_of_states[state]
