@@ -571,3 +571,79 @@ def test_the_integrity_search_spiral_starts_again_at_its_largest_radius(variant:
     assert int(out[tick.name_out().index("mode")]) == robust.MODE_SEARCH
     after = np.asarray(out[tick.name_out().index("state_next")]).ravel()[layout["circle"]]
     assert after.tolist() == [0.0, 0.0, radius_after]
+
+
+def _spin_tick(**entries: float | list[float]) -> dict[str, np.ndarray]:
+    """One integrity tick tracking, on the curve of a linear field of gradient (4, 0) ppb/m, heading
+    east at surge 0.1 m/s and yaw rate 0.4 rad/s, honest for 5 s, with the spin trap's ``entries``."""
+    from plumecosim.physics import robust
+
+    c0, g, z = law.PARAMETERS["c0"][0], np.array([4.0, 0.0]), np.array([10.0, 0.0])
+    layout, layout_integrity = robust.STATE, robust.INTEGRITY
+    state = np.zeros(robust.STATE_SIZE)
+    state[layout["started"]], state[layout["mode"]] = 1, robust.MODE_TRACK
+    state[layout["theta"]] = [c0, *g, 0, 0, 0, 0, 0]
+    state[layout["covariance"]] = [0.01 * (i == j) for i in range(8) for j in range(i, 8)]
+    state[layout["centroid"]] = z
+    sx, sy = z[0] + np.array([0.9, 0.0, -0.9, 0.0]), z[1] + np.array([0.0, 0.6, 0.0, -0.6])
+    integrity = np.zeros(robust.INTEGRITY_SIZE)
+    integrity[layout_integrity["noise"]], integrity[layout_integrity["honest_time"]] = 0.5, 5.0
+    for name, value in entries.items():
+        integrity[layout_integrity[name]] = value
+    tick = robust.integrity_tick()
+    pose = [z[0], z[1], 0.0]  # on the curve (the sensors about it)
+    c = c0 + g[0] * (sx - z[0]) + g[1] * (sy - z[1])
+    p = law.parameter_vector({"law_variant": 3})
+    out = tick(c, sx, sy, pose, [0.1, 0.0, 0.4], [10, 10], [0, 0], state, integrity, p)
+    values = {name: np.asarray(out[k]).ravel() for k, name in enumerate(tick.name_out())}
+    following = values["integrity_next"]
+    values.update(
+        {name: following[s] for name, s in layout_integrity.items() if name.startswith(("spin", "escape"))}
+    )
+    return values
+
+
+def test_the_spin_trap_measures_the_hull_fixed_gradient_of_a_slow_turn() -> None:
+    """Slow and tracking, the hull's turn adds up (0.4 rad/s for one 0.1 s tick). After a full turn
+    (the headings' sum 0) whose estimates were the earth's (4, 0) ppb/m plus 1 ppb/m to port of the
+    hull, the trap springs at spin_turn (2 pi): the port part (1 ppb/m, to 2 %: the one tick more is
+    seen at one heading) is taken off the estimate from then on, spin_hold (10 s) of escape steer by
+    the earth part, and the sums start again. Turning on one heading (its headings do not spread)
+    does not spring it."""
+    counting = _spin_tick(spin_turn=1.0)
+    assert counting["spin_turn"][0] == pytest.approx(1.04) and counting["escape_time"][0] == 0
+    turn_time = 2 * math.pi / 0.4
+    sprung = _spin_tick(
+        spin_turn=2 * math.pi - 0.01,
+        spin_time=turn_time,
+        spin_gradient=[4.0 * turn_time, 0.0],
+        spin_body=[0.0, 1.0 * turn_time],
+    )
+    assert sprung["escape_time"][0] == pytest.approx(law.PARAMETERS["spin_hold"][0])
+    assert sprung["spin_contrast"][0] == pytest.approx(1.0, rel=0.02)
+    assert sprung["escape_gradient"] == pytest.approx([4.0, 0.0], abs=0.05)
+    assert sprung["spin_turn"][0] == 0 and sprung["spin_time"][0] == 0
+    one_way = _spin_tick(spin_turn=2 * math.pi - 0.01, spin_time=turn_time, spin_heading=[turn_time, 0.0])
+    assert one_way["escape_time"][0] == 0 and one_way["spin_contrast"][0] == 0
+
+
+def test_the_measured_hull_fixed_gradient_is_taken_off_the_estimate() -> None:
+    """A port contrast of 4 ppb/m measured by an earlier trap, heading east: the estimate (4, 0) less
+    (0, 4) steers as a gradient to the south-east would, not east's (the wanted velocity turns)."""
+    free, corrected = _spin_tick(), _spin_tick(spin_contrast=4.0)
+    assert free["velocity"][1] < -1.0 and abs(free["velocity"][0]) < 0.5
+    assert corrected["velocity"][0] < -0.5
+
+
+def test_an_escape_steers_along_the_held_gradients_curve_and_does_not_say_track() -> None:
+    """With the held gradient (0, 4) in place of the estimate (4, 0), the wanted velocity runs along
+    the held curve's tangent (east at v_d) instead of the estimate's (south); the escape counts down
+    one tick, and the mode is not track meanwhile (it is without the escape)."""
+    from plumecosim.physics import robust
+
+    free = _spin_tick()
+    escaping = _spin_tick(escape_time=5.0, escape_gradient=[0.0, 4.0])
+    assert free["mode"][0] == robust.MODE_TRACK
+    assert escaping["velocity"] == pytest.approx([law.PARAMETERS["v_d"][0], 0.0], abs=1e-6)
+    assert escaping["escape_time"][0] == pytest.approx(4.9)
+    assert escaping["mode"][0] != robust.MODE_TRACK

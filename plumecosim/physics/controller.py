@@ -36,6 +36,8 @@ Examples
 
 from __future__ import annotations
 
+import math
+
 import casadi as ca
 
 from . import usv
@@ -369,6 +371,20 @@ PARAMETERS: dict[str, tuple[float, str, str]] = {
         "integrity: how fast the headroom grows while a command is at n_max (it shrinks at this times "
         "saturation_target / (1 - saturation_target))",
     ),
+    "spin_speed": (
+        0.4,
+        "m/s",
+        "integrity: below this surge speed the hull's turn counts towards the turning-in-place trap",
+    ),
+    "spin_turn": (
+        2 * math.pi,
+        "rad",
+        "integrity: the turning-in-place trap springs when the hull has turned this far (either way) "
+        "while tracking below spin_speed, on spread headings: the gradient fixed to the hull it saw "
+        "across the hull (the port-starboard calibration contrast) is taken off the estimate, and the "
+        "guidance steers by the part fixed to the earth ...",
+    ),
+    "spin_hold": (10.0, "s", "integrity: ... for this long (the mode does not say track meanwhile)"),
 }
 PARAMETER_NAMES: tuple[str, ...] = tuple(PARAMETERS)
 #: What each parameter must satisfy, checked by the FMU at initialization (the rows' ``limit``, C
@@ -470,6 +486,9 @@ PARAMETER_LIMITS: dict[str, str | tuple[tuple[int, str], ...]] = {
     "headroom_rate": "nonnegative",
     "level_uncertainty": "nonnegative",
     "claim_distance": "positive",
+    "spin_speed": "nonnegative",
+    "spin_turn": "positive",
+    "spin_hold": "nonnegative",
 }
 
 

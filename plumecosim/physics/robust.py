@@ -89,6 +89,14 @@ _INTEGRITY_LAYOUT = (
     ("previous", 4),  # the readings of the previous tick (ppb)
     ("flat", 4),  # windowed squared change of each reading from one tick to the next (ppb^2)
     ("headroom", 1),  # share of the outer propeller's thrust kept free beyond thrust_margin
+    ("spin_turn", 1),  # rad the hull has turned (either way) since its surge fell below spin_speed
+    ("spin_gradient", 2),  # the (corrected) gradient estimate summed over that time (ppb/m.s) ...
+    ("spin_body", 2),  # ... and in the hull's frame (forward, to port)
+    ("spin_heading", 2),  # the sums of cos(psi), sin(psi) over that time (s)
+    ("spin_time", 1),  # s of those sums
+    ("spin_contrast", 1),  # ppb/m: the hull-fixed gradient to port the traps have measured
+    ("escape_time", 1),  # s the guidance still steers by the gradient held at the last trap
+    ("escape_gradient", 2),  # that gradient: the sum's mean over the full turn (ppb/m)
 )
 INTEGRITY: dict[str, slice] = {}
 _at = 0
@@ -112,6 +120,9 @@ PRIOR_STD = (5.0, 5.0, 2.0, 1.0)  # ppb, ppb/m, ppb/m2, ppb
 #: the side pair) cannot be told from the gradient across the track and the curvature in a steady
 #: patrol, and the mean offset not from the field at all (``models/controller/readme.md``).
 CONTRASTS = ((1.0, 1.0), (0.0, -1.0), (-1.0, 1.0), (0.0, -1.0))
+#: The spin trap's hull-fixed gradient is solved for only when the headings it was seen at spread:
+#: the length of their mean unit vector at most this (a uniform half turn gives 2/pi, a full one 0).
+SPIN_SPREAD = 0.7
 #: The prior (and largest) covariance of the identified shaft gain 1 - exp(-T/tau), (rev/s)^-2.
 SHAFT_PRIOR = 1e-3
 #: The state's entries that are discrete (mode, timers): verify holds them when it linearises.
@@ -519,6 +530,77 @@ def fused_median(c: ca.SX, use: ca.SX) -> ca.SX:
     return out
 
 
+def _spin_trap(
+    istate: ca.SX, gradient: ca.SX, pose: ca.SX, speed: ca.SX, tracking: ca.SX, par: dict, first: ca.SX
+) -> dict:
+    """The integrity tick's escape from turning in place. The port-starboard calibration contrast is
+    not in the filter (:data:`CONTRASTS`): it reads as a gradient fixed to the hull, across it; larger
+    than the true one, and slow, it turns the wanted course with the hull, which then turns on the
+    spot. Over a full turn a hull-fixed vector sums to zero in the earth frame, and the estimate's
+    mean in the hull's frame less the earth mean's is that vector: once the hull has turned
+    ``spin_turn`` while slow and tracking, its across-hull part is taken off the estimate from then
+    on (``gradient``; each later trap corrects what is left), and the guidance steers for
+    ``spin_hold`` by the earth mean (``escaping``, ``held``; ``next``: the integrity state's
+    entries)."""
+    period, psi = par["control_period"], pose[2]
+    cos, sin = ca.cos(psi), ca.sin(psi)
+
+    def held(name: str) -> ca.SX:
+        size = INTEGRITY[name].stop - INTEGRITY[name].start
+        return ca.if_else(first, ca.DM.zeros(size, 1), istate[INTEGRITY[name]])
+
+    across = held("spin_contrast")
+    corrected = gradient - across * ca.vertcat(-sin, cos)
+    escape_old = held("escape_time")
+    counting = ca.logic_and(ca.logic_and(tracking, ca.fabs(speed[0]) < par["spin_speed"]), escape_old <= 0)
+
+    def summed(name: str, value: ca.SX) -> ca.SX:
+        return ca.if_else(counting, held(name) + period * value, ca.DM.zeros(value.numel(), 1))
+
+    turned = summed("spin_turn", ca.fabs(speed[2]))
+    total = summed("spin_gradient", corrected)
+    body = summed(
+        "spin_body",
+        ca.vertcat(cos * corrected[0] + sin * corrected[1], -sin * corrected[0] + cos * corrected[1]),
+    )
+    headings = summed("spin_heading", ca.vertcat(cos, sin))
+    time = ca.fmax(summed("spin_time", ca.DM.ones(1)), 1e-9)
+    # least squares of the estimates g = m + R(psi) f on an earth-fixed m and a hull-fixed f: with
+    # S = sum of R(psi) dt (a rotation times |sum of the headings|, rho), f = (sum R^T g - S^T sum g / T)
+    # / (T - rho^2 / T), m = (sum g - S f) / T; the headings must spread (rho / T at most SPIN_SPREAD)
+    rho2 = headings[0] ** 2 + headings[1] ** 2
+    spread = rho2 <= (SPIN_SPREAD * time) ** 2
+    c_sum, s_sum = headings[0], headings[1]
+    hull = (
+        body - ca.vertcat(c_sum * total[0] + s_sum * total[1], -s_sum * total[0] + c_sum * total[1]) / time
+    ) / (time - rho2 / time)
+    mean = (total - ca.vertcat(c_sum * hull[0] - s_sum * hull[1], s_sum * hull[0] + c_sum * hull[1])) / time
+    trapped = ca.logic_and(turned >= par["spin_turn"], spread)
+    escape_gradient = ca.if_else(trapped, mean, held("escape_gradient"))
+    escape_time = ca.if_else(trapped, par["spin_hold"], ca.fmax(escape_old - period, 0))
+    restart = {
+        name: ca.if_else(trapped, 0 * value, value)
+        for name, value in (
+            ("spin_turn", turned),
+            ("spin_gradient", total),
+            ("spin_body", body),
+            ("spin_heading", headings),
+            ("spin_time", time),
+        )
+    }
+    return {
+        "escaping": escape_time > 0,
+        "held": escape_gradient,
+        "gradient": corrected,
+        "next": {
+            **restart,
+            "spin_contrast": across + ca.if_else(trapped, hull[1], 0),
+            "escape_time": escape_time,
+            "escape_gradient": escape_gradient,
+        },
+    }
+
+
 def _select(onehot: ca.SX, values: list[ca.SX]) -> ca.SX:
     """``values[j]`` where ``onehot[j]`` is 1 (zero where it is all 0)."""
     return sum(onehot[j] * values[j] for j in range(len(values)))
@@ -814,8 +896,12 @@ def _tick(integrity: bool) -> ca.Function:
     z = pose[0:2] + l0 * heading
     hessian = ca.vertcat(ca.horzcat(theta[3], theta[4]), ca.horzcat(theta[4], theta[5]))
     gn, sigma = _reliability(flat, theta[1:3])
-    gsafe = ca.fmax(gn, par["grad_off"])
-    normal0 = theta[1:3] / gsafe
+    steer_gradient = theta[1:3]
+    if integrity:
+        spin = _spin_trap(istate, theta[1:3], pose, speed, old["mode"] == MODE_TRACK, par, first)
+        steer_gradient = ca.if_else(spin["escaping"], spin["held"], spin["gradient"])
+    gsafe = ca.fmax(ca.norm_2(steer_gradient), par["grad_off"])
+    normal0 = steer_gradient / gsafe
     tangent0 = ca.vertcat(normal0[1], -normal0[0])
     centroid_distance = (theta[0] + footprint_mean(hessian, sx, sy) - par["c0"]) / gsafe
     bend_limit = 1 / par["search_radius"]
@@ -1026,7 +1112,8 @@ def _tick(integrity: bool) -> ca.Function:
         bound = (level + spread) / gsafe + 2 * sigma * level / gsafe**2
         bounded = bound < par["claim_distance"]
         honest = ca.logic_and(
-            ca.logic_and(following, agree), ca.logic_and(ca.logic_and(consistent, on_curve), bounded)
+            ca.logic_and(ca.logic_and(following, agree), ca.logic_not(spin["escaping"])),
+            ca.logic_and(ca.logic_and(consistent, on_curve), bounded),
         )
         honest_time = ca.if_else(honest, ca.if_else(first, 0, istate[INTEGRITY["honest_time"]]) + period, 0)
         claim = ca.logic_and(honest, honest_time >= par["confirm_time"] - 1e-9)
@@ -1049,7 +1136,7 @@ def _tick(integrity: bool) -> ca.Function:
         step = period * par["headroom_rate"] * ca.if_else(at_limit, 1, shrink)
         headroom = ca.if_else(first, 0, istate[INTEGRITY["headroom"]]) + step
         headroom = ca.fmin(ca.fmax(headroom, 0), ca.fmax(0.6 - par["thrust_margin"], 0))
-        values = {**check["next"], "honest_time": honest_time, "headroom": headroom}
+        values = {**check["next"], **spin["next"], "honest_time": honest_time, "headroom": headroom}
         istate_next = ca.vertcat(*[values[name] for name, _ in _INTEGRITY_LAYOUT])
         istate_next = ca.if_else(valid, istate_next, istate)
         extra = [
