@@ -536,12 +536,11 @@ def _spin_trap(
     """The integrity tick's escape from turning in place. The port-starboard calibration contrast is
     not in the filter (:data:`CONTRASTS`): it reads as a gradient fixed to the hull, across it; larger
     than the true one, and slow, it turns the wanted course with the hull, which then turns on the
-    spot. Over a full turn a hull-fixed vector sums to zero in the earth frame, and the estimate's
-    mean in the hull's frame less the earth mean's is that vector: once the hull has turned
-    ``spin_turn`` while slow and tracking, its across-hull part is taken off the estimate from then
-    on (``gradient``; each later trap corrects what is left), and the guidance steers for
-    ``spin_hold`` by the earth mean (``escaping``, ``held``; ``next``: the integrity state's
-    entries)."""
+    spot. Seen at headings that spread, the estimates split into a gradient fixed to the earth and
+    one fixed to the hull (least squares): once the hull has turned ``spin_turn`` (either way) while
+    slow and tracking, the hull part's across-hull component is taken off the estimate from then on
+    (``gradient``; each later trap corrects what is left), and the guidance steers for ``spin_hold``
+    by the earth part (``escaping``, ``held``; ``next``: the integrity state's entries)."""
     period, psi = par["control_period"], pose[2]
     cos, sin = ca.cos(psi), ca.sin(psi)
 
