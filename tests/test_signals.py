@@ -154,6 +154,30 @@ def test_a_signal_at_start_up_is_one_line_and_marks_the_folder(tmp_path):
     assert folder_state(out) == "complete"
 
 
+@pytest.mark.parametrize("number", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_signal_while_the_run_claims_its_folder_waits_for_the_runs_handling(tmp_path, number):
+    """The signal comes inside the folder's claim, before the run holds it (sent by the claim's own
+    first state write). Before: it cut the claim, and the folder was left with no metrics.json (the
+    start-up test above failed so in one of this session's three CI runs)."""
+    out = tmp_path / "out"
+    script = (
+        "import os, sys\n"
+        "import plumecosim.runtime.outdir as outdir\n"
+        "from plumecosim.cli import main\n"
+        "write = outdir._write_state\n"
+        "def signalled(fd, state):\n"
+        "    write(fd, state)\n"
+        f"    if state.get('state') == 'running': os.kill(os.getpid(), {int(number)})\n"
+        "outdir._write_state = signalled\n"
+        f"sys.exit(main(['run', '--out', {str(out)!r}, '--quiet']))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=240)
+    assert done.returncode == 1 and "Traceback" not in done.stderr, done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1 and "while the run started" in done.stderr
+    assert json.loads((out / "metrics.json").read_text())["status"] == "interrupted"
+    assert folder_state(out) == "complete"
+
+
 def test_a_signal_in_the_spin_up_stops_between_its_slices(tmp_path):
     """A hang-up while the plume spins up on a fine grid (minutes of it): the run ends within
     seconds, recorded as interrupted while the components initialized."""

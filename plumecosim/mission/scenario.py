@@ -19,6 +19,7 @@ of its metrics window (:func:`plumecosim.mission.metrics.degraded_reason` says w
 from __future__ import annotations
 
 import dataclasses
+import signal
 import sys
 import time as wall_clock
 from collections.abc import Sequence
@@ -155,13 +156,19 @@ def run_scenario(
         system = with_events(system, list(events))
     system.reuse = reuse
     stopped = None
-    with claim(out_dir):
-        try:
-            metrics = _run_scenario(
-                RunContext(scenario, system, field_file, out_dir, progress, seed, tuple(keep))
-            )
-        except Interrupted as finished:  # its files are finished: the folder is marked complete
-            stopped = finished
+    # a signal while the run claims its folder waits for the run's own handling (_run_scenario), which
+    # writes metrics.json; cut in the claim, the folder was left with none
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, _STOPPING)
+    try:
+        with claim(out_dir):
+            try:
+                metrics = _run_scenario(
+                    RunContext(scenario, system, field_file, out_dir, progress, seed, tuple(keep), mask)
+                )
+            except Interrupted as finished:  # its files are finished: the folder is marked complete
+                stopped = finished
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
     if stopped is not None:
         raise stopped
     if spec is not None:
@@ -344,7 +351,8 @@ class RunContext:
     """One scenario run as it goes, handed from step to step of :func:`run_scenario`: what it runs
     (``scenario``, its prepared ``system``), where its files go (``field_file``, the plume's raw
     snapshots; ``out_dir``), how (``progress``, ``seed``, ``keep``: which of
-    :data:`OPTIONAL_OUTPUTS`), and what is made on the way: the ``workers`` on the second core, the
+    :data:`OPTIONAL_OUTPUTS`; ``signal_mask``, the caller's, restored once the run handles a
+    signal), and what is made on the way: the ``workers`` on the second core, the
     loop's ``clock``, the wall-clock ``pacer`` of a run with hardware (or None), the field's disk
     ``guard``."""
 
@@ -355,6 +363,7 @@ class RunContext:
     progress: bool = False
     seed: int | None = None
     keep: tuple[str, ...] = OPTIONAL_OUTPUTS
+    signal_mask: set = dataclasses.field(default_factory=set)
     workers: dict[str, Worker | None] = dataclasses.field(
         default_factory=lambda: dict.fromkeys(("figures", "field"))
     )
@@ -368,11 +377,16 @@ class RunContext:
         return self.system.scenario.get("title", self.scenario.stem)
 
 
+#: The signals a run stops on: Ctrl-C, and the CLI's SIGTERM and SIGHUP (``cli.TERMINATION_SIGNALS``).
+_STOPPING = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}
+
+
 def _run_scenario(run: RunContext) -> dict:
     # on the second core while the run simulates: matplotlib's import, plume_field.nc's writing
     workers = run.workers
     try:
         try:
+            signal.pthread_sigmask(signal.SIG_SETMASK, run.signal_mask)  # one held back arrives here
             if "figures" in run.keep:
                 workers["figures"] = take_early("figures") or Worker.start("figures", draw_figures_when_asked)
             if "field" in run.keep:
