@@ -3,11 +3,11 @@ errors they say, and the world each run gets is the drawn one with those errors 
 
 from __future__ import annotations
 
-import importlib.util
 import math
 from pathlib import Path
 
 import pytest
+from scripts_module import load_script
 
 from plumecosim.runtime.system import apply_overrides, load_system
 from plumecosim.studies.search import Evaluation
@@ -18,11 +18,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 @pytest.fixture(scope="module")
 def ablation():
-    path = ROOT / "scripts" / "calibration_ablation.py"
-    spec = importlib.util.spec_from_file_location("calibration_ablation", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("calibration_ablation")
 
 
 def test_the_side_contrast_goes_and_the_units_mean_error_stays(ablation) -> None:

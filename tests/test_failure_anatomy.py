@@ -3,13 +3,12 @@ failing worlds (run again from their reproducing scenario files)."""
 
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from scripts_module import load_script
 
 from plumecosim.runtime.events import Event
 
@@ -18,12 +17,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 @pytest.fixture(scope="module")
 def anatomy_script():
-    path = ROOT / "scripts" / "failure_anatomy.py"
-    spec = importlib.util.spec_from_file_location("failure_anatomy", path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["failure_anatomy"] = module  # its runs go to worker processes, which import it by name
-    spec.loader.exec_module(module)
-    return module
+    return load_script("failure_anatomy")
 
 
 def test_the_measures_of_a_run(anatomy_script) -> None:
