@@ -627,6 +627,49 @@ def test_the_spin_trap_measures_the_hull_fixed_gradient_of_a_slow_turn() -> None
     assert one_way["escape_time"][0] == 0 and one_way["spin_contrast"][0] == 0
 
 
+def _search_speed(distance: float, mode: int) -> float:
+    """The wanted speed over ground of one integrity tick in ``mode`` (search or reacquire), on a wide
+    circle (radius 30 m) ``distance`` m outside the c0 curve of a linear field of 4 ppb/m, heading
+    north, the filter's estimate that field."""
+    from plumecosim.physics import robust
+
+    c0, g = law.PARAMETERS["c0"][0], 4.0
+    z = np.array([-distance, 0.0])  # the curve is x = 0
+    layout = robust.STATE
+    state = np.zeros(robust.STATE_SIZE)
+    state[layout["started"]], state[layout["mode"]] = 1, mode
+    state[layout["theta"]] = [c0 - g * distance, g, 0, 0, 0, 0, 0, 0]
+    state[layout["covariance"]] = [0.01 * (i == j) for i in range(8) for j in range(i, 8)]
+    state[layout["centroid"]] = z
+    state[layout["circle"]] = [z[0] - 30.0, z[1], 30.0]
+    period, lag = law.PARAMETERS["control_period"][0], law.PARAMETERS["propeller_time_constant"][0]
+    state[layout["shaft_gain"]] = -math.expm1(-period / lag)  # the design's shafts
+    sx, sy = z[0] + np.array([0.0, -0.6, 0.0, 0.6]), z[1] + np.array([0.9, 0.0, -0.9, 0.0])
+    integrity = np.zeros(robust.INTEGRITY_SIZE)
+    integrity[robust.INTEGRITY["noise"]] = 0.5
+    tick = robust.integrity_tick()
+    c = c0 + g * sx
+    p = law.parameter_vector({"law_variant": 3})
+    out = tick(c, sx, sy, [z[0], z[1], math.pi / 2], [1.0, 0.0, 0.2], [10, 10], [0, 0], state, integrity, p)
+    velocity = np.asarray(out[tick.name_out().index("velocity")]).ravel()
+    return float(np.hypot(*velocity))
+
+
+@pytest.mark.parametrize("mode", ["search", "reacquire"])
+def test_off_the_curve_the_integrity_tick_slows_as_the_readings_near_c0(mode) -> None:
+    """Searching or re-acquiring, the wanted speed is the patrol's (v_d, 1.5 m/s) while the readings
+    put the curve beyond a lookahead (4 m), v_d times distance over lookahead within it, and speed_min
+    (0.5 m/s) where they put the vessel on it: the crossing tracking takes over at is slow (before,
+    the vessel crossed at 1.1 m/s and ran 2.1 m past the curve while it turned)."""
+    from plumecosim.physics import robust
+
+    number = {"search": robust.MODE_SEARCH, "reacquire": robust.MODE_REACQUIRE}[mode]
+    v_d, lookahead = law.PARAMETERS["v_d"][0], law.PARAMETERS["lookahead"][0]
+    assert _search_speed(20.0, number) == pytest.approx(v_d, rel=0.01)
+    assert _search_speed(3.0, number) == pytest.approx(v_d * 3.0 / lookahead, rel=0.01)
+    assert _search_speed(0.1, number) == pytest.approx(law.PARAMETERS["speed_min"][0], rel=0.01)
+
+
 def test_the_measured_hull_fixed_gradient_is_taken_off_the_estimate() -> None:
     """A port contrast of 4 ppb/m measured by an earlier trap, heading east: the estimate (4, 0) less
     (0, 4) steers as a gradient to the south-east would, not east's (the wanted velocity turns)."""

@@ -994,7 +994,24 @@ def _tick(integrity: bool) -> ca.Function:
     track_velocity, _ = level_guidance(
         gsafe * distance_s, gsafe * normal_s, theta[3] + theta[5], current, par
     )
-    circle_velocity = circle_guidance(xs, circle, ca.fabs(par["v_d"]), par)
+    circle_speed = ca.fabs(par["v_d"])
+    if integrity:
+        # off the curve (searching, re-acquiring) the vessel slows as the median reading nears c0:
+        # the distance it suggests, over the larger of the filter's gradient and the readings' own
+        # spread across the layout (a filter that has lost its gradient would put the curve far
+        # away), within a lookahead brings the speed down towards speed_min, so that the crossing
+        # the tracking mode takes over at is one the hull can turn onto
+        fused = fused_median(c, check["use"])
+        held = [ca.if_else(check["use"][j] > 0.5, c[j], fused) for j in range(4)]
+        width = ca.DM(0.0)
+        for i in range(4):
+            for j in range(i + 1, 4):
+                width = ca.fmax(width, ca.hypot(sx[i] - sx[j], sy[i] - sy[j]))
+        spread_gradient = (ca.mmax(ca.vertcat(*held)) - ca.mmin(ca.vertcat(*held))) / ca.fmax(width, 0.1)
+        near_level = ca.fabs(fused - par["c0"]) / ca.fmax(ca.fmax(gn, spread_gradient), par["grad_off"])
+        floor = ca.fmin(par["speed_min"] / ca.fmax(circle_speed, 1e-9), 1)
+        circle_speed = circle_speed * ca.fmin(ca.fmax(near_level / par["lookahead"], floor), 1)
+    circle_velocity = circle_guidance(xs, circle, circle_speed, par)
     field_velocity = ca.if_else(new_mode == MODE_TRACK, track_velocity, circle_velocity)
     velocity, jacobian, distance, normal = ca.substitute(
         [field_velocity, ca.jacobian(field_velocity, xs), distance_s, normal_s], [xs], [pose[0:2]]
