@@ -1117,7 +1117,7 @@ def _tick(integrity: bool) -> ca.Function:
         # and the fused readings themselves: their median's level error over the estimated gradient
         # (a bias the filter has taken into its field, a drift not yet isolated, moves the estimate
         # with it; the median of three or four readings is moved by no single one)
-        agree = ca.fabs(fused_median(c, check["use"]) - par["c0"]) / gsafe < par["reading_distance"]
+        agree = ca.fabs(fused - par["c0"]) / gsafe < par["reading_distance"]
         # and the distance's bound below claim_distance: the estimated level error E, two standard
         # deviations of the filter's value and the readings' common calibration error
         # (level_uncertainty c0, which no filter can see) over the gradient g, and E's share of two of
