@@ -690,3 +690,88 @@ def test_an_escape_steers_along_the_held_gradients_curve_and_does_not_say_track(
     assert escaping["velocity"] == pytest.approx([law.PARAMETERS["v_d"][0], 0.0], abs=1e-6)
     assert escaping["escape_time"][0] == pytest.approx(4.9)
     assert escaping["mode"][0] != robust.MODE_TRACK
+
+
+def _calibration_turn(
+    scale: tuple[float, ...], stuck: float | None = None, current=(0.0, 0.0), phase: int = 1, ticks: int = 260
+) -> dict[str, np.ndarray]:
+    """The integrity tick with a calibration turn of 2 pi run ``ticks`` times on the spot at (10, 0),
+    tracking, the hull turning at calibration_rate (0.3 rad/s), in the linear field 50 + (3, 1) .
+    (x - 10, y) read by units of scale errors ``scale`` (unit 2 stuck at ``stuck`` if given), the
+    calibration turn in ``phase`` (1: turning, 0: waiting, its wait already calibration_delay), until
+    the turn ends. Returns the last tick's outputs, its integrity entries by name and the modes of all
+    ticks (``modes``)."""
+    from plumecosim.physics import robust
+
+    c0, g, z = 50.0, np.array([3.0, 1.0]), np.array([10.0, 0.0])
+    state = np.zeros(robust.STATE_SIZE)
+    state[robust.STATE["started"]], state[robust.STATE["mode"]] = 1, robust.MODE_TRACK
+    state[robust.STATE["theta"]] = [c0, *g, 0, 0, 0, 0, 0]
+    state[robust.STATE["covariance"]] = [0.01 * (i == j) for i in range(8) for j in range(i, 8)]
+    state[robust.STATE["centroid"]] = z
+    integrity = np.zeros(robust.INTEGRITY_SIZE)
+    integrity[robust.INTEGRITY["noise"]] = 0.5
+    integrity[robust.INTEGRITY["calibration_phase"]] = phase
+    if phase == 0:
+        integrity[robust.INTEGRITY["calibration_time"]] = law.PARAMETERS["calibration_delay"][0]
+    integrity[robust.INTEGRITY["current_filtered"]] = current
+    tick = robust.integrity_tick()
+    p = law.parameter_vector({"law_variant": 3, "c0": c0, "calibration_turn": 2 * math.pi})
+    rate, period = law.PARAMETERS["calibration_rate"][0], law.PARAMETERS["control_period"][0]
+    body_x, body_y = np.array([0.9, 0.0, -0.9, 0.0]), np.array([0.0, 0.6, 0.0, -0.6])
+    modes = []
+    for k in range(ticks):
+        psi = rate * period * k
+        sx = z[0] + math.cos(psi) * body_x - math.sin(psi) * body_y
+        sy = z[1] + math.sin(psi) * body_x + math.cos(psi) * body_y
+        c = (c0 + g[0] * (sx - z[0]) + g[1] * (sy - z[1])) * (1 + np.asarray(scale))
+        if stuck is not None:
+            c[1] = stuck
+        out = tick(c, sx, sy, [*z, psi], [0.0, 0.0, rate], [0, 0], current, state, integrity, p)
+        values = {name: np.asarray(out[i]).ravel() for i, name in enumerate(tick.name_out())}
+        state, integrity = values["state_next"], values["integrity_next"]
+        modes.append(int(values["mode"][0]))
+        if integrity[robust.INTEGRITY["calibration_phase"]][0] == 2:
+            break
+    values.update({name: integrity[s] for name, s in robust.INTEGRITY.items()})
+    values["theta"], values["modes"] = state[robust.STATE["theta"]], np.array(modes)
+    return values
+
+
+def test_the_calibration_turn_measures_the_contrast_of_units_2_and_4() -> None:
+    """A full turn on the spot (2 pi at 0.3 rad/s, 21 s) in a linear field of
+    (3, 1) ppb/m, units 2 and 4 reading 6 % high and 4 % low: the turn ends (phase 2), the contrast it
+    takes off the readings is (s2 - s4) / (1 + (s2 + s4)/2) (the scale that makes the two read alike),
+    the filters' gradient becomes the turn's (the true one times the units' mean scale), and the mode
+    is calibrate (6) throughout the turn, never track."""
+    from plumecosim.physics import robust
+
+    scale = (0.02, 0.06, -0.01, -0.04)
+    turned = _calibration_turn(scale)
+    assert turned["calibration_phase"][0] == 2
+    assert turned["calibration_contrast"][0] == pytest.approx(0.10 / 1.01, abs=1e-4)
+    assert turned["theta"][1:3] == pytest.approx([3.0, 1.0], rel=0.03)
+    assert np.all(turned["modes"] == robust.MODE_CALIBRATE)
+    assert len(turned["modes"]) * 0.1 == pytest.approx(2 * math.pi / 0.3, abs=0.15)
+
+
+def test_a_calibration_turn_on_a_stuck_unit_takes_no_contrast() -> None:
+    """Unit 2 stuck at 52 ppb through the turn: its pair's fit finds a gradient half the other pair's
+    (the stuck unit follows none of it), the turn ends and takes nothing off the readings."""
+    turned = _calibration_turn((0.0, 0.0, 0.0, 0.0), stuck=52.0)
+    assert turned["calibration_phase"][0] == 2 and turned["calibration_contrast"][0] == 0
+
+
+@pytest.mark.parametrize(("current", "starts"), [((0.0, 0.0), True), ((0.1, 0.0), True), ((0.0, 0.1), False)])
+def test_the_calibration_turn_starts_only_where_the_current_carries_the_hull_along_the_curve(
+    current, starts
+) -> None:
+    """Waiting, on the curve for calibration_delay, heading east (the curve's tangent is taken to be
+    the hull's heading, the curve straight: the flown curvature 0): still water or 0.1 m/s of current
+    along it (east) lets the turn start; 0.1 m/s across it (north: 2.6 m over the turn's 26 s) keeps
+    it waiting."""
+    from plumecosim.physics import robust
+
+    waited = _calibration_turn((0.0, 0.0, 0.0, 0.0), current=current, phase=0, ticks=1)
+    assert (waited["calibration_phase"][0] == 1) == starts
+    assert (waited["modes"][0] == robust.MODE_CALIBRATE) == starts

@@ -285,3 +285,41 @@ def test_integrity_follows_a_curve_tighter_than_its_search_circle(
     assert after.mean() <= 0.3 and after.max() <= 1.0
     assert metrics["thruster_saturation_fraction"] <= 0.15
     assert metrics["spec"]["holds"], metrics["spec"]
+
+
+@pytest.mark.medium
+def test_the_calibration_turn_measures_case_1s_port_starboard_contrast(tmp_path: Path, fmus: Path) -> None:
+    """Case 1 for 4 minutes with the calibration turn (``controller.calibration_turn`` 2 pi): one
+    turn on the spot after the minute's delay, 21-27 s long, its mode calibrate (6) throughout and
+    never track, the vessel within 1 m of the curve meanwhile; the contrast it takes off the readings
+    is Case 1's, (s2 - s4) / (1 + (s2 + s4)/2) = 0.02 / 0.97 for the scale errors -2 % and -4 %, to
+    0.01 (the turn measures 0.025); and the filter's gradient is then the true one (median magnitude
+    ratio within 10 % of 1), where without the turn the contrast makes it a third or more too large."""
+    from plumecosim.physics import robust
+
+    def run(name: str, *overrides: str) -> tuple[dict, dict]:
+        out = tmp_path / name
+        metrics = run_scenario(
+            ROOT / "scenarios" / "paper_case1.toml",
+            out,
+            ["controller=integrity", "experiment.stop=240", *overrides],
+            keep=(),
+            spec=SPEC,
+        )
+        assert metrics["status"] == "ok", metrics
+        with open_results(out / "results.nc") as results:
+            names = ("time", "plume_level_distance", "controller_mode", "controller_integrity_state")
+            return metrics, {name: np.asarray(results[name].values) for name in names}
+
+    metrics, s = run("turn", f"controller.calibration_turn={2 * math.pi}")
+    turning = s["controller_mode"] == robust.MODE_CALIBRATE
+    ticks = np.flatnonzero(turning)
+    assert ticks.size and np.all(np.diff(ticks) == 1), "one turn"
+    assert 21.0 <= s["time"][ticks[-1]] - s["time"][ticks[0]] <= 27.0
+    assert s["time"][ticks[0]] >= 60.0
+    assert np.abs(s["plume_level_distance"][turning]).max() <= 1.0
+    contrast = s["controller_integrity_state"][-1, robust.INTEGRITY["calibration_contrast"]][0]
+    assert contrast == pytest.approx(0.02 / 0.97, abs=0.01)
+    assert metrics["gradient_magnitude_ratio_median"] == pytest.approx(1.0, abs=0.1)
+    without, _ = run("none")
+    assert without["gradient_magnitude_ratio_median"] > 1.3

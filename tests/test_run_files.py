@@ -223,8 +223,8 @@ def test_results_nc_is_typed_integers_flags_arrays_and_json_parameters(runs) -> 
     with netCDF4.Dataset(runs["7"] / "results.nc") as nc:
         mode = nc["controller_mode"]
         assert mode.dtype == np.int32 and "units" not in mode.ncattrs()
-        assert list(mode.flag_values) == [0, 1, 2, 3, 4, 5]
-        assert mode.flag_meanings == "track search invalid re-acquire approach degraded"
+        assert list(mode.flag_values) == [0, 1, 2, 3, 4, 5, 6]
+        assert mode.flag_meanings == "track search invalid re-acquire approach degraded calibrate"
         saturated = nc["sensor_saturated"]
         assert saturated.dtype == np.int32 and saturated.dimensions == ("time", "sensor")
         assert list(saturated.flag_values) == [0, 1] and saturated.flag_meanings == "false true"

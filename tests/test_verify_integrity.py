@@ -135,3 +135,24 @@ def test_verify_of_the_integrity_variant_and_its_findings_in_the_cosimulation(
                 row,
                 delay,
             )
+
+
+def test_verify_says_no_model_covers_the_calibration_turn():
+    """The calibration turn is a coverage feature of an integrity scenario that enables it and outlasts
+    its delay (the paper's minute does not); no check's model includes it: verify's loops run the
+    patrol without it (the parameter vector its checks use has it 0)."""
+    from plumecosim.physics import controller as law
+    from plumecosim.runtime.system import apply_overrides, load_system
+    from plumecosim.verify.config import load_config
+    from plumecosim.verify.coverage import MODELS, scenario_features
+
+    case1 = load_system(SCENARIOS / "paper_case1.toml")
+    turning = ["controller=integrity", f"controller.calibration_turn={2 * math.pi}"]
+    long = scenario_features(apply_overrides(case1, [*turning, "experiment.stop=600"]))
+    assert long["calibration_turn"] == {"turn_rad": 2 * math.pi, "after_s": 60.0}
+    assert "calibration_turn" not in scenario_features(apply_overrides(case1, turning))
+    assert "calibration_turn" not in scenario_features(apply_overrides(case1, ["controller=integrity"]))
+    assert not any("calibration_turn" in included for included in MODELS.values())
+    config = load_config(SCENARIOS / "paper_case1.toml", [*turning, "experiment.stop=600"])
+    p = config.parameters(3)
+    assert p[list(law.PARAMETER_NAMES).index("calibration_turn")] == 0

@@ -38,7 +38,7 @@ _SUPERSCRIPTS = str.maketrans("0123456789-", "⁰¹²³⁴⁵⁶⁷⁸⁹⁻")
 #: the scenarios' ``[variants.controller.*]``; not imported: that module needs casadi)
 LAW_VARIANTS = {0: "paper law", 1: "paper law as printed", 2: "robust", 3: "integrity"}
 #: ``controller.mode`` by value (the description of ``mode`` in ``models/controller/model.toml``)
-MODES = ("track", "search", "invalid", "reacquire", "approach", "degraded")
+MODES = ("track", "search", "invalid", "reacquire", "approach", "degraded", "calibrate")
 TIME_COLOURS = "viridis"  # the vessel's path by time on the map
 FIELD_COLOURS = "Greys"  # the dye on the map: grey, under the coloured path, curve and arrows
 

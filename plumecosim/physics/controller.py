@@ -385,6 +385,32 @@ PARAMETERS: dict[str, tuple[float, str, str]] = {
         "guidance steers by the part fixed to the earth ...",
     ),
     "spin_hold": (10.0, "s", "integrity: ... for this long (the mode does not say track meanwhile)"),
+    "calibration_turn": (
+        0.0,
+        "rad",
+        "integrity: once, after the first lock, the hull turns this far on the spot (mode calibrate; "
+        "2 pi: a full turn) and measures the calibration contrast of units 2 and 4 (port and starboard "
+        "on the default diamond), which no patrol can tell from the gradient across the track; 0 (the "
+        "default): never",
+    ),
+    "calibration_rate": (
+        0.3,
+        "rad/s",
+        "integrity: ... at this yaw rate (below turn_rate_max: the propeller turning backwards, the weaker, "
+        "must also hold the hull still), once it has slowed along the curve below spin_speed",
+    ),
+    "calibration_delay": (
+        60.0,
+        "s",
+        "integrity: ... when the guidance has followed the curve, estimated within claim_distance, this "
+        "long, where the current carries a hull turning on the spot less than track_distance across it",
+    ),
+    "calibration_max": (
+        0.25,
+        "1",
+        "integrity: a measured relative contrast beyond this, or one whose gradient the pair of units 1 "
+        "and 3 contradicts, is rejected (a failed unit) and the readings are left as they are",
+    ),
 }
 PARAMETER_NAMES: tuple[str, ...] = tuple(PARAMETERS)
 #: What each parameter must satisfy, checked by the FMU at initialization (the rows' ``limit``, C
@@ -489,6 +515,10 @@ PARAMETER_LIMITS: dict[str, str | tuple[tuple[int, str], ...]] = {
     "spin_speed": "nonnegative",
     "spin_turn": "positive",
     "spin_hold": "nonnegative",
+    "calibration_turn": "nonnegative",
+    "calibration_rate": "positive",
+    "calibration_delay": "nonnegative",
+    "calibration_max": "positive",
 }
 
 

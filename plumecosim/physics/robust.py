@@ -97,6 +97,13 @@ _INTEGRITY_LAYOUT = (
     ("spin_contrast", 1),  # ppb/m: the hull-fixed gradient to port the traps have measured
     ("escape_time", 1),  # s the guidance still steers by the gradient held at the last trap
     ("escape_gradient", 2),  # that gradient: the sum's mean over the full turn (ppb/m)
+    ("calibration_phase", 1),  # 0 waiting for the first lock, 1 turning on the spot, 2 done
+    ("calibration_time", 1),  # s the lock has held (waiting) or the turn has lasted (turning)
+    ("calibration_turned", 1),  # rad the hull has turned in the calibration turn
+    ("calibration_sums", 2 * 9),  # its least squares, pairs (2, 4) then (1, 3): A's upper triangle, b
+    ("calibration_contrast", 1),  # the relative contrast of unit 2 over unit 4 taken off the readings
+    ("current_filtered", 2),  # the measured current low-passed over CURRENT_MEMORY (m/s)
+    ("current_turn", 1),  # its turn rate, low-passed likewise (rad/s)
 )
 INTEGRITY: dict[str, slice] = {}
 _at = 0
@@ -104,7 +111,7 @@ for _name, _size in _INTEGRITY_LAYOUT:
     INTEGRITY[_name] = slice(_at, _at + _size)
     _at += _size
 INTEGRITY_SIZE = _at
-MODE_APPROACH, MODE_DEGRADED = 4, 5
+MODE_APPROACH, MODE_DEGRADED, MODE_CALIBRATE = 4, 5, 6
 #: The most one tick's normalised statistic counts in the integrity tick's windows.
 WINDOW_CLIP = 100.0
 #: An isolated reading whose windowed residual against the filter blind to it is at least this is
@@ -600,6 +607,165 @@ def _spin_trap(
     }
 
 
+#: s: the memory of the calibration turn's low-passed current and of its turn rate.
+CURRENT_MEMORY = 5.0
+#: Steps of the calibration turn's prediction of its drift with the (turning) current.
+DRIFT_STEPS = 8
+#: The sensor pairs of the calibration turn (0-based): the contrast of the first is measured and
+#: taken off the readings, the second's gradient checks the first's (a failed unit fits another one).
+CALIBRATION_PAIRS = ((1, 3), (0, 2))
+
+
+def calibrated(c: ca.SX, contrast: ca.SX) -> ca.SX:
+    """The readings with the relative contrast ``contrast`` of unit 2 over unit 4 taken off: unit 2's
+    scaled by ``1 - contrast/2``, unit 4's by ``1 + contrast/2`` (a scale error's, so the same at any
+    level; their mean is kept to first order)."""
+    return c * ca.vertcat(1, 1 - contrast / 2, 1, 1 + contrast / 2)
+
+
+def _pair_fit(sums: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """``(solution[3], inverse[3 x 3])`` of the normal equations ``A x = b``, ``sums`` = A's upper
+    triangle (6, row by row) then b (3)."""
+    a = ca.vertcat(
+        ca.horzcat(sums[0], sums[1], sums[2]),
+        ca.horzcat(sums[1], sums[3], sums[4]),
+        ca.horzcat(sums[2], sums[4], sums[5]),
+    )
+    a = a + 1e-9 * ca.DM.eye(3)
+    inverse = ca.solve(a, ca.DM.eye(3))
+    return inverse @ sums[6:9], inverse
+
+
+def _calibration_turn(
+    istate: ca.SX,
+    heading: ca.SX,
+    curvature: ca.SX,
+    current: ca.SX,
+    c: ca.SX,
+    sx: ca.SX,
+    sy: ca.SX,
+    speed: ca.SX,
+    tracking: ca.SX,
+    on_curve: ca.SX,
+    noise,
+    par: dict,
+    first,
+) -> dict:
+    """The integrity tick's calibration turn. The port-starboard contrast of the readings reads as a
+    gradient fixed to the hull across it, which no patrol can tell from the true one (the curve's gradient
+    turns with the hull as it goes round). Once, after the guidance has followed the curve, estimated within
+    ``claim_distance``, for ``calibration_delay``, where the water would carry a hull turning on the spot
+    less than ``track_distance`` off the curve (across it, and along it as the curve bends away at the
+    curvature the hull flies), the hull slows along the curve and turns ``calibration_turn`` on the spot at
+    ``calibration_rate`` (``turning``; ``spinning`` once slowed). Each tick, for the pairs of
+    :data:`CALIBRATION_PAIRS`, the difference of the two readings ``d = c_a - c_b`` is regressed on
+    ``[p_a - p_b, (c_a + c_b)/2]`` (``p`` the units' world positions): ``d = grad . (p_a - p_b) + contrast
+    (c_a + c_b)/2`` for scale errors, and the turn spreads ``p_a - p_b`` over every direction. At its end
+    the first pair's contrast is taken off the readings from then on (:func:`calibrated`) unless it exceeds
+    ``calibration_max``, the turn fell short (``2 calibration_turn / calibration_rate`` at most), the
+    readings' level was below a quarter of c0, or the two pairs' gradients differ by more than 30 % of the
+    second's plus three of their standard deviations (a dead or stuck unit fits a contrast of its own).
+    ``next``: the integrity state's entries; ``done``: this tick ends the turn; ``accepted``: its
+    contrast is taken, and ``gradient`` (the mean of the two pairs', ppb/m, world frame: unbiased by
+    the contrast, which the turn told apart) replaces the filters' estimates (which took the
+    contrast for a gradient fixed to the hull, and, as it turned with the hull, in part only)."""
+    period = par["control_period"]
+
+    def held(name: str) -> ca.SX:
+        size = INTEGRITY[name].stop - INTEGRITY[name].start
+        return ca.if_else(first, ca.DM.zeros(size, 1), istate[INTEGRITY[name]])
+
+    phase, time, turned, sums = (
+        held(n) for n in ("calibration_phase", "calibration_time", "calibration_turned", "calibration_sums")
+    )
+    contrast = held("calibration_contrast")
+    enabled = par["calibration_turn"] > 0
+    waiting = ca.logic_and(phase < 0.5, enabled)
+    # (a plume from a steady release in a steady current is steady over ground, and a hull turning on
+    # the spot drifts with the water: the turn starts where that drift, over the turn and a quarter
+    # more to slow down, leaves the curve by less than track_distance: across it, and along it as the
+    # curve bends away at the curvature the hull flies; the curve's direction is the hull's heading,
+    # which the contrast does not bias as it does the gradient's, and the current turns meanwhile as
+    # it has been turning: its measurement low-passed over CURRENT_MEMORY, and that one's turn rate)
+    smooth = -ca.expm1(-period / CURRENT_MEMORY)
+    filtered_old = ca.if_else(first, current, held("current_filtered"))
+    filtered = filtered_old + smooth * (current - filtered_old)
+    turn_now = (filtered_old[0] * filtered[1] - filtered_old[1] * filtered[0]) / ca.fmax(
+        ca.dot(filtered, filtered), 1e-6
+    )
+    current_turn = held("current_turn") + smooth * (turn_now / period - held("current_turn"))
+    tangent = ca.vertcat(ca.cos(heading), ca.sin(heading))
+    duration = 1.25 * par["calibration_turn"] / ca.fmax(par["calibration_rate"], 1e-9)
+    across, along_curve = ca.DM(0), ca.DM(0)
+    for k in range(DRIFT_STEPS):
+        angle = current_turn * duration * (k + 0.5) / DRIFT_STEPS
+        cos, sin = ca.cos(angle), ca.sin(angle)
+        water = ca.vertcat(cos * filtered[0] - sin * filtered[1], sin * filtered[0] + cos * filtered[1])
+        across += ca.dot(water, ca.vertcat(-tangent[1], tangent[0])) * duration / DRIFT_STEPS
+        along_curve += ca.dot(water, tangent) * duration / DRIFT_STEPS
+    along = ca.fabs(across) + 0.5 * ca.fabs(curvature) * along_curve**2 <= par["track_distance"]
+    # (not whether unit 2 or 4 is isolated: the contrast itself gets a healthy one isolated, and the
+    # check against the other pair rejects a failed one's fit)
+    following = ca.logic_and(tracking, on_curve)
+    wait_time = ca.if_else(ca.logic_and(waiting, following), time + period, 0)
+    start = ca.logic_and(ca.logic_and(waiting, wait_time >= par["calibration_delay"] - 1e-9), along)
+    turning = ca.logic_or(start, ca.logic_and(phase > 0.5, phase < 1.5))
+    turn_time = ca.if_else(start, period, time + period)
+    turned = ca.if_else(start, 0, turned)
+    # it slows along the curve first, then turns
+    spinning = ca.logic_and(turning, ca.logic_or(turned > 0, ca.fabs(speed[0]) < par["spin_speed"]))
+    turned_next = turned + ca.if_else(spinning, period * ca.fmax(ca.fabs(speed[2]), 1e-6), 0)
+    rows = []
+    for j, (a, b) in enumerate(CALIBRATION_PAIRS):
+        phi = ca.vertcat(sx[a] - sx[b], sy[a] - sy[b], 0.5 * (c[a] + c[b]))
+        d = c[a] - c[b]
+        upper = ca.vertcat(*[phi[i] * phi[k] for i in range(3) for k in range(i, 3)])
+        old = ca.if_else(start, ca.DM.zeros(9, 1), sums[9 * j : 9 * (j + 1)])
+        rows.append(old + ca.vertcat(upper, phi * d))
+    sums_next = ca.if_else(turning, ca.vertcat(*rows), sums)
+    timeout = 2 * par["calibration_turn"] / ca.fmax(par["calibration_rate"], 1e-9)
+    done = ca.logic_and(
+        turning, ca.logic_or(turned_next >= par["calibration_turn"] - 1e-9, turn_time >= timeout - 1e-9)
+    )
+    (first_fit, first_inverse), (second_fit, second_inverse) = (
+        _pair_fit(sums_next[9 * j : 9 * (j + 1)]) for j in range(2)
+    )
+    ticks = ca.fmax(turn_time / period, 1)
+    level = ca.sqrt(ca.fmax(sums_next[5], 0) / ticks)
+    # the gradients' standard deviation: two readings' noise in each difference
+    deviation = ca.sqrt(
+        2
+        * noise**2
+        * (first_inverse[0, 0] + first_inverse[1, 1] + second_inverse[0, 0] + second_inverse[1, 1])
+    )
+    agree = ca.norm_2(first_fit[0:2] - second_fit[0:2]) <= 0.3 * ca.norm_2(second_fit[0:2]) + 3 * deviation
+    accept = ca.logic_and(
+        ca.logic_and(done, turned_next >= par["calibration_turn"] - 1e-9),
+        ca.logic_and(
+            ca.logic_and(ca.fabs(first_fit[2]) <= par["calibration_max"], level >= 0.25 * ca.fabs(par["c0"])),
+            agree,
+        ),
+    )
+    taken = ca.if_else(accept, first_fit[2], 0)
+    phase_next = ca.if_else(done, 2, ca.if_else(turning, 1, phase))
+    return {
+        "turning": turning,
+        "spinning": spinning,
+        "done": done,
+        "accepted": accept,
+        "gradient": 0.5 * (first_fit[0:2] + second_fit[0:2]),
+        "next": {
+            "calibration_phase": phase_next,
+            "calibration_time": ca.if_else(turning, ca.if_else(done, 0, turn_time), wait_time),
+            "calibration_turned": ca.if_else(turning, ca.if_else(done, 0, turned_next), 0),
+            "calibration_sums": ca.if_else(done, ca.DM.zeros(18, 1), sums_next),
+            "calibration_contrast": contrast + taken,
+            "current_filtered": filtered,
+            "current_turn": current_turn,
+        },
+    }
+
+
 def _select(onehot: ca.SX, values: list[ca.SX]) -> ca.SX:
     """``values[j]`` where ``onehot[j]`` is 1 (zero where it is all 0)."""
     return sum(onehot[j] * values[j] for j in range(len(values)))
@@ -876,6 +1042,8 @@ def _tick(integrity: bool) -> ca.Function:
     # 1. the field filter
     if integrity:
         istate = ca.if_else(law.is_finite(istate), istate, 0)
+        # the readings without the contrast the calibration turn measured (none before it)
+        c = calibrated(c, ca.if_else(first, 0, istate[INTEGRITY["calibration_contrast"]]))
         check = _integrity_filters(istate, old, c, sx, sy, current, p, first)
         theta, flat, centroid, restarted = (
             check["theta"],
@@ -897,7 +1065,34 @@ def _tick(integrity: bool) -> ca.Function:
     gn, sigma = _reliability(flat, theta[1:3])
     steer_gradient = theta[1:3]
     if integrity:
-        spin = _spin_trap(istate, theta[1:3], pose, speed, old["mode"] == MODE_TRACK, par, first)
+        centroid_level = (theta[0] + footprint_mean(hessian, sx, sy) - par["c0"]) / ca.fmax(
+            gn, par["grad_off"]
+        )
+        calibration = _calibration_turn(
+            istate,
+            pose[2],
+            old["flown_curvature"],
+            current,
+            c,
+            sx,
+            sy,
+            speed,
+            ca.logic_and(ca.logic_not(first), old["mode"] == MODE_TRACK),
+            ca.fabs(centroid_level) < par["claim_distance"],
+            check["noise"],
+            par,
+            first,
+        )
+        turning = calibration["turning"]
+        spin = _spin_trap(
+            istate,
+            theta[1:3],
+            pose,
+            speed,
+            ca.logic_and(old["mode"] == MODE_TRACK, ca.logic_not(turning)),
+            par,
+            first,
+        )
         steer_gradient = ca.if_else(spin["escaping"], spin["held"], spin["gradient"])
     gsafe = ca.fmax(ca.norm_2(steer_gradient), par["grad_off"])
     normal0 = steer_gradient / gsafe
@@ -939,6 +1134,10 @@ def _tick(integrity: bool) -> ca.Function:
     timer = ca.if_else(ca.logic_and(ca.logic_not(first), pending), old["timer"] + period, 0)
     arc_time = ca.if_else(mode == MODE_REACQUIRE, old["arc_time"] + period, 0)
     lose = ca.logic_and(tracking, timer >= par["lost_time"] - 1e-9)
+    if integrity:
+        # (the turn on the spot turns the contrast it measures with the hull: the filter's gradient
+        # wanders meanwhile, and the guidance is not following it)
+        lose = ca.logic_and(lose, ca.logic_not(turning))
     lock = ca.logic_and(ca.logic_not(tracking), timer >= par["confirm_time"] - 1e-9)
     give_up = ca.logic_and(mode == MODE_REACQUIRE, arc_time >= par["hold_time"] - 1e-9)
     new_mode = ca.if_else(
@@ -1039,6 +1238,11 @@ def _tick(integrity: bool) -> ca.Function:
         ca.fmax(curve_curvature, ca.if_else(near, ca.fabs(flown), 0)),
         circle_curvature,
     )
+    if integrity:
+        # the calibration turn, once slowed along the curve (below): all but still in the water (5
+        # cm/s ahead, whichever way the hull points) turning at calibration_rate (the course rate's
+        # feed-forward)
+        velocity = ca.if_else(calibration["spinning"], current + 0.05 * heading, velocity)
     wanted = ca.fmax(ca.norm_2(velocity), 1e-9)
     speed_p = p
     if integrity:
@@ -1051,6 +1255,11 @@ def _tick(integrity: bool) -> ca.Function:
         )
     feasible = feasible_speed(path_curvature, -ca.dot(current, velocity) / wanted, speed_p)
     scale = ca.fmin(1, ca.fmax(feasible, par["speed_min"]) / wanted)
+    if integrity:
+        # (slowing for the calibration turn: along the guidance at 5 cm/s over ground)
+        scale = ca.if_else(
+            turning, ca.if_else(calibration["spinning"], 1, ca.fmin(scale, 0.05 / wanted)), scale
+        )
     velocity = scale * velocity
     # 5. the vessel: its velocity over ground (measured surge and sway) and the wanted course's rate
     # along it
@@ -1061,6 +1270,10 @@ def _tick(integrity: bool) -> ca.Function:
     along = scale * (jacobian @ ground)
     water = velocity - current
     course_rate = (water[0] * along[1] - water[1] * along[0]) / ca.fmax(ca.dot(water, water), 1e-6)
+    if integrity:
+        course_rate = ca.if_else(
+            calibration["spinning"], ca.sign(par["v_d"]) * par["calibration_rate"], course_rate
+        )
     command, _, _, reference_next, integral_next, _ = vessel_command()(
         pose,
         ca.vertcat(speed[0], speed[2]),
@@ -1077,14 +1290,24 @@ def _tick(integrity: bool) -> ca.Function:
     # the course error's integral takes up a steady bias of the curvature feed-forward: it runs only
     # while tracking within a lookahead of the curve (an approach's large course errors would wind it
     # up), adds at most course_integral_rate_max to the yaw rate, and is zero in the other modes
+    integrate = near
+    if integrity:
+        integrate = ca.logic_and(near, ca.logic_not(turning))
     course_integral = ca.if_else(
         new_mode == MODE_TRACK,
         law.clip(
-            ca.if_else(near, integral_next[2], old["course_integral"]),
+            ca.if_else(integrate, integral_next[2], old["course_integral"]),
             par["course_integral_rate_max"] / ca.fmax(par["k_course_integral"], 1e-9),
         ),
         0,
     )
+    if integrity:
+        # a turn whose contrast is taken gives the filters its gradient (theirs took the contrast in)
+        def measured(theta_j: ca.SX) -> ca.SX:
+            gradient = ca.if_else(calibration["accepted"], calibration["gradient"], theta_j[1:3])
+            return ca.vertcat(theta_j[0], gradient, theta_j[3:])
+
+        theta = measured(theta)
     next_state = ca.vertcat(
         1,
         theta,
@@ -1128,7 +1351,9 @@ def _tick(integrity: bool) -> ca.Function:
         bound = (level + spread) / gsafe + 2 * sigma * level / gsafe**2
         bounded = bound < par["claim_distance"]
         honest = ca.logic_and(
-            ca.logic_and(ca.logic_and(following, agree), ca.logic_not(spin["escaping"])),
+            ca.logic_and(
+                ca.logic_and(following, agree), ca.logic_not(ca.logic_or(spin["escaping"], turning))
+            ),
             ca.logic_and(ca.logic_and(consistent, on_curve), bounded),
         )
         honest_time = ca.if_else(honest, ca.if_else(first, 0, istate[INTEGRITY["honest_time"]]) + period, 0)
@@ -1138,6 +1363,7 @@ def _tick(integrity: bool) -> ca.Function:
             ca.if_else(claim, MODE_TRACK, ca.if_else(consistent, MODE_APPROACH, MODE_DEGRADED)),
             new_mode,
         )
+        reported = ca.if_else(turning, MODE_CALIBRATE, reported)
         out_mode = ca.if_else(valid, reported, MODE_INVALID)
         # the headroom grows by headroom_rate per second with a command at n_max and shrinks by
         # headroom_rate target / (1 - target) per second without: it settles where that share of
@@ -1145,14 +1371,23 @@ def _tick(integrity: bool) -> ca.Function:
         # one kept 3 ppb of untold noise's patrol at speed_min for a minute). It counts only while
         # following the curve within a lookahead of it (an approach's turns saturate whatever the
         # patrol's speed); elsewhere it is held
-        patrol = near
+        patrol = ca.logic_and(near, ca.logic_not(turning))
         at_limit = ca.logic_and(patrol, ca.fmax(command[0], command[1]) >= par["n_max"] * (1 - 1e-6))
         target = par["saturation_target"]
         shrink = ca.if_else(patrol, -target / (1 - target), 0)
         step = period * par["headroom_rate"] * ca.if_else(at_limit, 1, shrink)
         headroom = ca.if_else(first, 0, istate[INTEGRITY["headroom"]]) + step
         headroom = ca.fmin(ca.fmax(headroom, 0), ca.fmax(0.6 - par["thrust_margin"], 0))
-        values = {**check["next"], **spin["next"], "honest_time": honest_time, "headroom": headroom}
+        bank = check["next"]["bank_theta"]
+        bank = ca.vertcat(*[measured(bank[j * _N_THETA : (j + 1) * _N_THETA]) for j in range(4)])
+        values = {
+            **check["next"],
+            "bank_theta": bank,
+            **spin["next"],
+            **calibration["next"],
+            "honest_time": honest_time,
+            "headroom": headroom,
+        }
         istate_next = ca.vertcat(*[values[name] for name, _ in _INTEGRITY_LAYOUT])
         istate_next = ca.if_else(valid, istate_next, istate)
         extra = [

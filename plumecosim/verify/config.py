@@ -175,8 +175,13 @@ class VerifyConfig:
         return int(self.controller.get("law_variant", 0))
 
     def parameters(self, variant: int) -> np.ndarray:
-        """Controller parameter vector with ``law_variant`` set to ``variant``."""
-        return np.array(law.parameter_vector({**self.controller, "law_variant": variant}))
+        """Controller parameter vector with ``law_variant`` set to ``variant``, without the integrity
+        tick's calibration turn (``calibration_turn`` 0: a one-time manoeuvre, not the patrol verify's
+        loops judge; a scenario whose mission outlasts its delay has the coverage feature
+        ``calibration_turn``, which no check's model includes)."""
+        return np.array(
+            law.parameter_vector({**self.controller, "law_variant": variant, "calibration_turn": 0.0})
+        )
 
 
 def _check_limits(component: str, values: dict[str, float], limits: dict) -> None:

@@ -42,6 +42,8 @@ FEATURES: dict[str, str] = {
     "sensor_in_the_loop": "a sensor that is not the Sensor FMU (hardware in the loop)",
     "sensor_faults": "fluorometer faults: [[events]] on sensor.c_meas (dead, stuck, drifting, intermittent)",
     "events": "time-triggered overrides of other variables ([[events]])",
+    "calibration_turn": "the integrity controller's calibration turn on the spot, once the mission "
+    "outlasts controller.calibration_delay (verify's loops run the patrol without it)",
 }
 
 #: The master arrangements the scenario loop reproduces (:mod:`plumecosim.verify.scenario_loop`).
@@ -171,6 +173,13 @@ def scenario_features(system) -> dict[str, Any]:
         features["sensor_faults"] = {"count": len(faults), "targets": sorted({f["target"] for f in faults})}
     if others:
         features["events"] = {"count": len(others)}
+    if "controller" in system.variables and int(par("controller", "law_variant", 0)) == 3:
+        turn, delay = (
+            float(par("controller", "calibration_turn", 0.0)),
+            par("controller", "calibration_delay"),
+        )
+        if turn > 0 and delay is not None and system.stop - system.start > float(delay):
+            features["calibration_turn"] = {"turn_rad": turn, "after_s": float(delay)}
     return features
 
 

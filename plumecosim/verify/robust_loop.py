@@ -44,9 +44,10 @@ READINGS = slice(N_VESSEL, N_VESSEL + N_READINGS)
 #: The integrity variant's own state (:data:`plumecosim.physics.robust.INTEGRITY`) after the controller's.
 INTEGRITY = slice(CONTROLLER.stop, CONTROLLER.stop + robust.INTEGRITY_SIZE)
 #: States held by design in tracking (the search circle, the mode and its timers; the integrity
-#: variant's isolation, its candidates and timers, the noise estimate at its floor and the headroom at
-#: zero in a noise-free patrol) and the identified shaft lag (the estimate of a constant: neutral where
-#: the patrol does not excite the shafts): not judged.
+#: variant's isolation, its candidates and timers, the noise estimate at its floor, the headroom at
+#: zero in a noise-free patrol, and its calibration turn's phase, timers, sums and measured contrast,
+#: which change only in the turn) and the identified shaft lag (the estimate of a constant: neutral
+#: where the patrol does not excite the shafts): not judged.
 HELD: tuple[str, ...] = (
     "started",
     "mode",
@@ -62,6 +63,11 @@ HELD: tuple[str, ...] = (
     "honest_time",
     "noise",
     "headroom",
+    "calibration_phase",
+    "calibration_time",
+    "calibration_turned",
+    "calibration_sums",
+    "calibration_contrast",
 )
 
 
