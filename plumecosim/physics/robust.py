@@ -1063,11 +1063,9 @@ def _tick(integrity: bool) -> ca.Function:
     z = pose[0:2] + l0 * heading
     hessian = ca.vertcat(ca.horzcat(theta[3], theta[4]), ca.horzcat(theta[4], theta[5]))
     gn, sigma = _reliability(flat, theta[1:3])
+    level_error = theta[0] + footprint_mean(hessian, sx, sy) - par["c0"]
     steer_gradient = theta[1:3]
     if integrity:
-        centroid_level = (theta[0] + footprint_mean(hessian, sx, sy) - par["c0"]) / ca.fmax(
-            gn, par["grad_off"]
-        )
         calibration = _calibration_turn(
             istate,
             pose[2],
@@ -1078,7 +1076,7 @@ def _tick(integrity: bool) -> ca.Function:
             sy,
             speed,
             ca.logic_and(ca.logic_not(first), old["mode"] == MODE_TRACK),
-            ca.fabs(centroid_level) < par["claim_distance"],
+            ca.fabs(level_error) / ca.fmax(gn, par["grad_off"]) < par["claim_distance"],
             check["noise"],
             par,
             first,
@@ -1097,7 +1095,7 @@ def _tick(integrity: bool) -> ca.Function:
     gsafe = ca.fmax(ca.norm_2(steer_gradient), par["grad_off"])
     normal0 = steer_gradient / gsafe
     tangent0 = ca.vertcat(normal0[1], -normal0[0])
-    centroid_distance = (theta[0] + footprint_mean(hessian, sx, sy) - par["c0"]) / gsafe
+    centroid_distance = level_error / gsafe
     bend_limit = 1 / par["search_radius"]
     if integrity:
         # (the integrity tick follows curves as tight as the hull turns at its least speed: the
