@@ -617,10 +617,14 @@ CALIBRATION_PAIRS = ((1, 3), (0, 2))
 
 
 def calibrated(c: ca.SX, contrast: ca.SX) -> ca.SX:
-    """The readings with the relative contrast ``contrast`` of unit 2 over unit 4 taken off: unit 2's
-    scaled by ``1 - contrast/2``, unit 4's by ``1 + contrast/2`` (a scale error's, so the same at any
-    level; their mean is kept to first order)."""
-    return c * ca.vertcat(1, 1 - contrast / 2, 1, 1 + contrast / 2)
+    """The readings with the relative contrast ``contrast`` of the first pair of
+    :data:`CALIBRATION_PAIRS` (unit 2 over unit 4) taken off: the first unit's scaled by
+    ``1 - contrast/2``, the second's by ``1 + contrast/2`` (a scale error's, so the same at any level;
+    their mean is kept to first order)."""
+    a, b = CALIBRATION_PAIRS[0]
+    scale = [1] * 4
+    scale[a], scale[b] = 1 - contrast / 2, 1 + contrast / 2
+    return c * ca.vertcat(*scale)
 
 
 def _pair_fit(sums: ca.SX) -> tuple[ca.SX, ca.SX]:
