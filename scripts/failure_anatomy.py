@@ -1,8 +1,9 @@
 """How each failing world of a certificate fails: runs the reproducing scenario files that
 ``plumecosim certify`` wrote (``failures/``) again and measures, from each run's signals, when it
-locked on, when it first went more than 1 m off after that, how far it went once the approach was
-over, how long the vessel turned in place, how long a healthy fluorometer was isolated, and its
-calibration floor. Writes ``anatomy.md`` into the certificate's folder (or ``--page``) and prints it.
+locked on, when it first went more than 1 m off after that and how steep the true gradient was
+there, how far it went once the approach was over, how long the vessel turned in place, how long a
+healthy fluorometer was isolated, and its calibration floor. Writes ``anatomy.md`` into the
+certificate's folder (or ``--page``) and prints it.
 
     python scripts/failure_anatomy.py CERTIFY_DIR [--workers 2] [--page docs/failure_anatomy.md]
 
@@ -32,7 +33,16 @@ APPROACH_S = 30.0
 TURNING_SHARE = 0.75
 #: ... at a surge speed below this (m/s)
 TURNING_SURGE_M_S = 0.4
-SIGNALS = ("plume.level_distance", "usv.r", "usv.u", "controller.isolated_sensor")
+#: s: the true gradient where the vessel first went over is its median over this long up to then
+GRADIENT_WINDOW_S = 5.0
+SIGNALS = (
+    "plume.level_distance",
+    "usv.r",
+    "usv.u",
+    "controller.isolated_sensor",
+    "plume.grad_x_vessel",
+    "plume.grad_y_vessel",
+)
 
 
 def anatomy(signals: dict[str, np.ndarray], events: list[Event], turn_rate_max: float) -> dict[str, float]:
@@ -45,22 +55,33 @@ def anatomy(signals: dict[str, np.ndarray], events: list[Event], turn_rate_max: 
     >>> d = np.where(t < 10, 5.0, 0.2); d[50:55] = 1.5
     >>> r, u = np.where(t >= 90, 0.39, 0.05), np.where(t >= 90, 0.1, 1.0)
     >>> isolated = np.where(t >= 60, 2.0, 0.0)
-    >>> signals = dict(zip(("time", *SIGNALS), (t, d, r, u, isolated)))
-    >>> a = anatomy(signals, [{"time": 70.0, "target": "sensor.c_meas[2]"}], 0.4)
+    >>> gx, gy = np.full(100, 3.0), np.where(t < 45, 4.0, 0.0)
+    >>> signals = dict(zip(("time", *SIGNALS), (t, d, r, u, isolated, gx, gy)))
+    >>> failed = Event(time=70.0, target="sensor.c_meas[2]", action="value", value=0.0)
+    >>> a = anatomy(signals, [failed], 0.4)
     >>> names = ("lock_s", "first_over_s", "largest_after_approach_m", "turning_in_place", "healthy_isolated")
-    >>> tuple(a[name] for name in names)
-    (10.0, 40.0, 1.5, 0.1, 0.1)
+    >>> tuple(a[name] for name in names), a["gradient_first_over"]
+    ((10.0, 40.0, 1.5, 0.1, 0.1), 3.0)
     """
     t = np.asarray(signals["time"], float)
     distance = np.abs(np.asarray(signals["plume.level_distance"], float))
     locked = np.flatnonzero(distance <= LOCK_DISTANCE)
-    result = {"lock_s": math.nan, "first_over_s": math.nan, "largest_after_approach_m": math.nan}
+    gradient = np.hypot(signals["plume.grad_x_vessel"], signals["plume.grad_y_vessel"])
+    result = {
+        "lock_s": math.nan,
+        "first_over_s": math.nan,
+        "gradient_first_over": math.nan,
+        "largest_after_approach_m": math.nan,
+    }
     if locked.size:
         start = locked[0]
         result["lock_s"] = float(t[start] - t[0])
         over = np.flatnonzero(distance[start:] > BOUND_M)
         if over.size:
-            result["first_over_s"] = float(t[start + over[0]] - t[start])
+            first = start + over[0]
+            result["first_over_s"] = float(t[first] - t[start])
+            window = (t > t[first] - GRADIENT_WINDOW_S) & (t <= t[first])
+            result["gradient_first_over"] = float(np.median(gradient[window]))
         late = t >= t[start] + APPROACH_S
         if late.any():
             result["largest_after_approach_m"] = float(distance[late].max())
@@ -108,14 +129,16 @@ def page(
         f"{certificate['runs']} worlds. Written by `python scripts/failure_anatomy.py` on that command's "
         "folder, each failing world's reproducing scenario run again; do not edit by hand. "
         f"Lock: the first time within {LOCK_DISTANCE} m of the c0 curve; then the first time more than "
-        f"{BOUND_M} m off (s after lock) and the farthest after the first {APPROACH_S:.0f} s (m); turning "
-        f"in place: the share of the mission yawing faster than {TURNING_SHARE} turn_rate_max below "
+        f"{BOUND_M} m off (s after lock), the true gradient there (ppb/m: its median over the "
+        f"{GRADIENT_WINDOW_S:.0f} s up to then) and the farthest after the first {APPROACH_S:.0f} s (m); "
+        f"turning in place: the share of the mission yawing faster than {TURNING_SHARE} turn_rate_max below "
         f"{TURNING_SURGE_M_S} m/s surge; a healthy unit isolated: the share of the mission with a "
         "fluorometer isolated that had not failed; the calibration floor (m, `calibration_floor_m`).",
         "",
-        "| world | class | robustness (m) | lock (s) | first over (s after lock) | farthest after the "
-        "approach (m) | turning in place | healthy unit isolated | calibration floor (m) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| world | class | robustness (m) | lock (s) | first over (s after lock) | gradient there (ppb/m) "
+        "| farthest after the approach (m) | turning in place | healthy unit isolated "
+        "| calibration floor (m) |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row, m in zip(rows, measures, strict=True):
         cells = [
@@ -124,6 +147,7 @@ def page(
             f"{float(row['robustness']):.2f}",
             _cell(m["lock_s"], ".1f"),
             _cell(m["first_over_s"], ".0f"),
+            _cell(m["gradient_first_over"], ".1f"),
             _cell(m["largest_after_approach_m"], ".2f"),
             f"{m['turning_in_place']:.0%}",
             f"{m['healthy_isolated']:.0%}",

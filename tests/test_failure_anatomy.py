@@ -31,16 +31,21 @@ def test_the_measures_of_a_run(anatomy_script) -> None:
         "usv.r": np.where(turning, -0.39, 0.05),
         "usv.u": np.where(turning, 0.1, 1.0),
         "controller.isolated_sensor": np.where(t >= 60, 2.0, 0.0),
+        "plume.grad_x_vessel": np.full(t.size, 3.0),
+        "plume.grad_y_vessel": np.where(t < 49, 4.0, 0.0),
     }
     failed_at_70 = [Event(time=70.0, target="sensor.c_meas[2]", action="value", value=0.0)]
     measures = anatomy_script.anatomy(signals, failed_at_70, 0.4)
     assert (measures["lock_s"], measures["first_over_s"]) == (10.0, 40.0)
     assert measures["largest_after_approach_m"] == 1.5
+    # the true gradient's median over the 5 s up to the first time over (50 s): 5 ppb/m to 49 s, 3 after
+    assert measures["gradient_first_over"] == 5.0
     assert measures["turning_in_place"] == pytest.approx(0.1)
     assert measures["healthy_isolated"] == pytest.approx(0.1)  # unit 2 isolated from 60 s, failed at 70 s
     assert anatomy_script.anatomy(signals, [], 0.4)["healthy_isolated"] == pytest.approx(0.4)
     never = anatomy_script.anatomy(signals | {"plume.level_distance": distance + 10}, [], 0.4)
     assert math.isnan(never["lock_s"]) and math.isnan(never["first_over_s"])
+    assert math.isnan(never["gradient_first_over"])
 
 
 @pytest.mark.medium
@@ -77,3 +82,10 @@ def test_the_page_of_a_certificates_failing_worlds(
     assert (folder / "anatomy" / failing[0].split(",")[0] / "results.nc").is_file()
     assert anatomy_script.main([str(tmp_path / "nothing")]) == 2
     assert "no such file; expected a plumecosim certify folder" in capsys.readouterr().err
+
+
+def test_its_docstring_example_holds(anatomy_script) -> None:
+    import doctest
+
+    result = doctest.testmod(anatomy_script)
+    assert result.attempted and not result.failed
