@@ -12,7 +12,6 @@ The page says how long its runs took on the workers. The run folders stay in ``r
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import math
 import sys
@@ -20,18 +19,16 @@ from collections.abc import Callable
 from datetime import date
 from pathlib import Path
 
-from plumecosim.schema import ConfigError
 from plumecosim.studies.ablation import (
     OFFSET_KEYS,
     SCALE_KEYS,
     SUMMARY_HEADER,
+    command,
     run_minutes,
-    run_variants,
     summary_rows,
     with_values,
 )
-from plumecosim.studies.search import print_progress
-from plumecosim.studies.space import Point, load_space
+from plumecosim.studies.space import Point
 
 ROOT = Path(__file__).resolve().parent.parent
 SOURCE = "scripts/sensing_ablation.py"
@@ -142,27 +139,23 @@ def _page(space, sets: list[str], runs: int, results: dict[str, list]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _worlds(points: list[Point]) -> dict[str, list[Point]]:
+    return {name: [change(p) if change else p for p in points] for name, change in VARIANTS.items()}
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--space", default=str(ROOT / "spaces" / "wide.toml"))
-    parser.add_argument("--runs", type=int, default=40)
-    parser.add_argument("--set", dest="sets", action="append", default=None, metavar="KEY=VALUE")
-    parser.add_argument("--out", default=str(ROOT / "runs" / "sensing_ablation"))
-    parser.add_argument("--page", default=str(ROOT / "docs" / "sensing.md"))
-    parser.add_argument("--workers", type=int, default=None)
-    args = parser.parse_args(argv)
-    sets = args.sets if args.sets is not None else ["controller=integrity"]
-    try:
-        space = load_space(args.space, sets)
-    except ConfigError as error:
-        print(f"sensing_ablation: error: {error}", file=sys.stderr)
-        return 2
-    points = [space.decode(u) for u in space.sample(args.runs)]
-    worlds = {name: [change(p) if change else p for p in points] for name, change in VARIANTS.items()}
-    results = run_variants(space, worlds, Path(args.out), args.workers)
-    Path(args.page).write_text(_page(space, sets, args.runs, results))
-    print_progress(f"wrote {args.page}")
-    return 0
+    return command(
+        argv,
+        name="sensing_ablation",
+        description=__doc__.splitlines()[0],
+        defaults={
+            "space": ROOT / "spaces" / "wide.toml",
+            "out": ROOT / "runs" / "sensing_ablation",
+            "page": ROOT / "docs" / "sensing.md",
+        },
+        worlds=_worlds,
+        page=_page,
+    )
 
 
 if __name__ == "__main__":

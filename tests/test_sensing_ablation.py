@@ -81,3 +81,11 @@ def test_the_page_names_the_worlds_ideal_sensing_does_not_save(ablation) -> None
     assert "| ideal sensing | 1 of 3 |" in page and "| no noise | 3 of 3 |" in page
     rows = [line for line in page.splitlines() if line.startswith("| 2 |")]
     assert len(rows) == 1 and rows[0].endswith("| -inf | 0.10 | 0.10 | 0.10 | -inf |")
+
+
+def test_a_bad_override_is_one_line_and_status_2(ablation, tmp_path, capsys) -> None:
+    status = ablation.main(["--set", "controller.no_such_parameter=1", "--out", str(tmp_path)])
+    err = capsys.readouterr().err.strip()
+    assert status == 2 and len(err.splitlines()) == 1
+    assert err.startswith("sensing_ablation: error: ") and "no_such_parameter" in err
+    assert not list(tmp_path.iterdir())

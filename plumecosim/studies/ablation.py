@@ -4,15 +4,18 @@ at a time, and the certificate of each variant (``scripts/calibration_ablation.p
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import math
+import sys
+from collections.abc import Callable
 from pathlib import Path
 
 from plumecosim.physics import usv
-from plumecosim.schema import Override
+from plumecosim.schema import ConfigError, Override
 from plumecosim.studies.execution import dask_client
 from plumecosim.studies.search import Evaluation, Evaluator, clopper_pearson, print_progress
-from plumecosim.studies.space import Point, Space
+from plumecosim.studies.space import Point, Space, load_space
 
 #: the drawn values' names of the fluorometers' scale errors (a space's ``[calibration]`` table)
 SCALE_KEYS = tuple(f"sensor.cal_scale_error[{i}]" for i in range(1, usv.N_SENSORS + 1))
@@ -77,3 +80,37 @@ def with_values(point: Point, values: dict[str, float], source: str) -> Point:
     """``point`` with the drawn ``values`` replaced: in its values, and as overrides after its own."""
     extra = tuple(Override(key, value, source) for key, value in values.items())
     return dataclasses.replace(point, values=dict(point.values) | values, overrides=point.overrides + extra)
+
+
+def command(
+    argv: list[str] | None,
+    *,
+    name: str,
+    description: str,
+    defaults: dict[str, Path],
+    worlds: Callable[[list[Point]], dict[str, list[Point]]],
+    page: Callable[[Space, list[str], int, dict[str, list[Evaluation]]], str],
+) -> int:
+    """An ablation script's command line (``--space``, ``--runs``, ``--set``, ``--out``, ``--page``,
+    ``--workers``; ``defaults`` gives the paths of the first, the fourth and the fifth): the space's
+    first ``--runs`` worlds, ``worlds`` of them run (:func:`run_variants`), ``page`` of the results
+    written. A bad space file or override is one line on stderr and exit status 2."""
+    parser = argparse.ArgumentParser(prog=name, description=description)
+    parser.add_argument("--space", default=str(defaults["space"]))
+    parser.add_argument("--runs", type=int, default=40)
+    parser.add_argument("--set", dest="sets", action="append", default=None, metavar="KEY=VALUE")
+    parser.add_argument("--out", default=str(defaults["out"]))
+    parser.add_argument("--page", default=str(defaults["page"]))
+    parser.add_argument("--workers", type=int, default=None)
+    args = parser.parse_args(argv)
+    sets = args.sets if args.sets is not None else ["controller=integrity"]
+    try:
+        space = load_space(args.space, sets)
+    except ConfigError as error:
+        print(f"{name}: error: {error}", file=sys.stderr)
+        return 2
+    points = [space.decode(u) for u in space.sample(args.runs)]
+    results = run_variants(space, worlds(points), Path(args.out), args.workers)
+    Path(args.page).write_text(page(space, sets, args.runs, results))
+    print_progress(f"wrote {args.page}")
+    return 0
