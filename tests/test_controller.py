@@ -547,6 +547,14 @@ def test_vessel_patrols_at_v_d_when_the_tracking_gain_is_realisable() -> None:
     assert abs(np.mean(readings) - 50.0) < 3.5
 
 
+def _small_covariance() -> list[float]:
+    """The field filter's covariance 0.01 I, packed as in ``robust.STATE``."""
+    from plumecosim.physics import robust
+
+    n = robust.N_THETA
+    return [0.01 * (i == j) for i in range(n) for j in range(i, n)]
+
+
 @pytest.mark.parametrize(("variant", "radius_after"), [(2, 40.0), (3, 5.0)])
 def test_the_integrity_search_spiral_starts_again_at_its_largest_radius(variant: int, radius_after) -> None:
     """One search tick on the spiral's circle about the raft just below ``search_radius_max`` (40 m):
@@ -582,8 +590,8 @@ def _spin_tick(**entries: float | list[float]) -> dict[str, np.ndarray]:
     layout, layout_integrity = robust.STATE, robust.INTEGRITY
     state = np.zeros(robust.STATE_SIZE)
     state[layout["started"]], state[layout["mode"]] = 1, robust.MODE_TRACK
-    state[layout["theta"]] = [c0, *g, 0, 0, 0, 0, 0]
-    state[layout["covariance"]] = [0.01 * (i == j) for i in range(8) for j in range(i, 8)]
+    state[layout["theta"]] = [c0, *g] + [0] * (robust.N_THETA - 3)
+    state[layout["covariance"]] = _small_covariance()
     state[layout["centroid"]] = z
     sx, sy = z[0] + np.array([0.9, 0.0, -0.9, 0.0]), z[1] + np.array([0.0, 0.6, 0.0, -0.6])
     integrity = np.zeros(robust.INTEGRITY_SIZE)
@@ -638,8 +646,8 @@ def _search_speed(distance: float, mode: int) -> float:
     layout = robust.STATE
     state = np.zeros(robust.STATE_SIZE)
     state[layout["started"]], state[layout["mode"]] = 1, mode
-    state[layout["theta"]] = [c0 - g * distance, g, 0, 0, 0, 0, 0, 0]
-    state[layout["covariance"]] = [0.01 * (i == j) for i in range(8) for j in range(i, 8)]
+    state[layout["theta"]] = [c0 - g * distance, g] + [0] * (robust.N_THETA - 2)
+    state[layout["covariance"]] = _small_covariance()
     state[layout["centroid"]] = z
     state[layout["circle"]] = [z[0] - 30.0, z[1], 30.0]
     period, lag = law.PARAMETERS["control_period"][0], law.PARAMETERS["propeller_time_constant"][0]
@@ -706,8 +714,8 @@ def _calibration_turn(
     c0, g, z = 50.0, np.array([3.0, 1.0]), np.array([10.0, 0.0])
     state = np.zeros(robust.STATE_SIZE)
     state[robust.STATE["started"]], state[robust.STATE["mode"]] = 1, robust.MODE_TRACK
-    state[robust.STATE["theta"]] = [c0, *g, 0, 0, 0, 0, 0]
-    state[robust.STATE["covariance"]] = [0.01 * (i == j) for i in range(8) for j in range(i, 8)]
+    state[robust.STATE["theta"]] = [c0, *g] + [0] * (robust.N_THETA - 3)
+    state[robust.STATE["covariance"]] = _small_covariance()
     state[robust.STATE["centroid"]] = z
     integrity = np.zeros(robust.INTEGRITY_SIZE)
     integrity[robust.INTEGRITY["noise"]] = 0.5

@@ -531,7 +531,7 @@ def test_a_full_disk_under_the_plume_field_is_the_plumes_one_line_error(tmp_path
 
 
 # -- a full disk, on a real (small) file system -----------------------------------------------------
-# Case 1 (60 s, 1201 records) writes results.nc 3.93 MB, results.csv 3.04 MB, five figures 0.96 MB,
+# Case 1 (60 s, 1201 records) writes results.nc 4.59 MB, results.csv 3.26 MB, five figures 0.96 MB,
 # metrics.json 1.2 KB, and 0.82 MB a field frame twice while it runs (plume_field.bin, plume_field.nc;
 # 61 frames, 50 MB each). The sizes below are tmpfs sizes (MiB) chosen from these.
 
@@ -600,7 +600,7 @@ def test_a_40_mb_disk_stops_the_field_and_keeps_every_result(tmp_path):
 
 
 def test_a_full_disk_under_results_csv_keeps_results_nc_whole_and_the_csv_to_a_whole_row(tmp_path):
-    """A 6 MiB disk: results.nc (3.9 MB) is written first and whole; results.csv meets the full disk
+    """A 6 MiB disk: results.nc (4.6 MB) is written first and whole; results.csv meets the full disk
     (it never takes the room the rest of results.nc needs) and is cut back to its last whole row.
     Failed on the old code: results.csv was written first, cut mid-number, and results.nc was left
     with the records before."""
@@ -622,12 +622,12 @@ def test_a_full_disk_under_results_csv_keeps_results_nc_whole_and_the_csv_to_a_w
 
 
 def test_a_full_disk_under_the_figures_keeps_the_results_and_writes_the_metrics(tmp_path):
-    """A 8.5 MiB disk: the results (7 MB) and the field's first frame fit, the figures (0.96 MB) do not
-    (with the compact plume_field.nc this happens from 8 MiB, the CSV cut at 7.5 MiB, all fits at
-    9 MiB: the disk sits in the middle). One line, exit 1; the figures cut short are removed,
+    """A 9.2 MiB disk: the results (7.9 MB) and the field's first frame fit, the figures (0.96 MB) do
+    not (measured: this happens from 8.75 MiB, the CSV cut at 8.5 MiB, all fits at 9.75 MiB: the disk
+    sits in the middle). One line, exit 1; the figures cut short are removed,
     metrics.json (for which room was kept from the start) says failed and why. Failed on the old
     code: an internal error (WorkerError)."""
-    code, err, out = _run_on_a_small_disk(tmp_path, "8500k")
+    code, err, out = _run_on_a_small_disk(tmp_path, "9200k")
     last = err.strip().splitlines()[-1]
     assert code == 1 and "Traceback" not in err, err
     assert re.match(

@@ -141,6 +141,19 @@ PARAMETERS: dict[str, tuple[float, str, str]] = {
         "ppb",
         "robust: field filter, random walk of each calibration contrast between the sensors over one second",
     ),
+    "kf_side_prior": (
+        0.0,
+        "ppb",
+        "integrity: field filter, prior standard deviation of the port-starboard calibration contrast "
+        "(half the offset of unit 2 against unit 4, the side pair of the default diamond); 0 (the "
+        "default): not estimated (the robust variant never estimates it)",
+    ),
+    "kf_walk_side": (
+        0.01,
+        "ppb",
+        "integrity: field filter, random walk of that contrast over one second (none while "
+        "kf_side_prior is 0)",
+    ),
     "kf_restart": (
         100.0,
         "1",
@@ -453,6 +466,8 @@ PARAMETER_LIMITS: dict[str, str | tuple[tuple[int, str], ...]] = {
     "kf_walk_grad": "positive",
     "kf_walk_hessian": "positive",
     "kf_walk_contrast": "positive",
+    "kf_side_prior": "nonnegative",
+    "kf_walk_side": "nonnegative",
     "kf_hessian_time": "positive",
     "kf_restart": "positive",
     "k_course": "nonnegative",

@@ -49,8 +49,8 @@ MODE_TRACK, MODE_SEARCH, MODE_INVALID, MODE_REACQUIRE = law.MODE_TRACK, law.MODE
 #: The robust tick's state vector: name -> slice. ``started`` is 0 before the first tick.
 _LAYOUT = (
     ("started", 1),
-    ("theta", 8),  # c, grad_x, grad_y, H_xx, H_xy, H_yy at the previous centroid; 2 sensor contrasts
-    ("covariance", 36),  # P, upper triangle row by row
+    ("theta", 9),  # c, grad_x, grad_y, H_xx, H_xy, H_yy at the previous centroid; 3 sensor contrasts
+    ("covariance", 45),  # P, upper triangle row by row
     ("centroid", 2),  # sensor centroid of the previous tick
     ("mode", 1),
     ("timer", 1),  # s: how long the condition that would change the mode has held
@@ -75,8 +75,8 @@ for _name, _size in _LAYOUT:
 STATE_SIZE = _at
 #: The integrity tick's own state vector (``law_variant`` 3, :func:`integrity_tick`): name -> slice.
 _INTEGRITY_LAYOUT = (
-    ("bank_theta", 4 * 8),  # the four filters blind to one reading each: theta of filter j at 8 j
-    ("bank_covariance", 4 * 36),  # their covariances, packed as in STATE, filter j at 36 j
+    ("bank_theta", 4 * 9),  # the four filters blind to one reading each: theta of filter j at 9 j
+    ("bank_covariance", 4 * 45),  # their covariances, packed as in STATE, filter j at 45 j
     ("blind", 4),  # windowed squared residual of reading j against filter j, over its variance
     ("own", 4),  # windowed NIS per degree of freedom of filter j (its three readings)
     ("consistency", 1),  # windowed NIS per degree of freedom of the main filter
@@ -126,7 +126,7 @@ PRIOR_STD = (5.0, 5.0, 2.0, 1.0)  # ppb, ppb/m, ppb/m2, ppb
 #: both pass the same water). The other contrasts (port against starboard, the fore-aft pair against
 #: the side pair) cannot be told from the gradient across the track and the curvature in a steady
 #: patrol, and the mean offset not from the field at all (``models/controller/readme.md``).
-CONTRASTS = ((1.0, 1.0), (0.0, -1.0), (-1.0, 1.0), (0.0, -1.0))
+CONTRASTS = ((1.0, 1.0, 0.0), (0.0, -1.0, 1.0), (-1.0, 1.0, 0.0), (0.0, -1.0, -1.0))
 #: The spin trap's hull-fixed gradient is solved for only when the headings it was seen at spread:
 #: the length of their mean unit vector at most this (a uniform half turn gives 2/pi, a full one 0).
 SPIN_SPREAD = 0.7
@@ -135,12 +135,13 @@ SHAFT_PRIOR = 1e-3
 #: The state's entries that are discrete (mode, timers): verify holds them when it linearises.
 DISCRETE = ("started", "mode", "timer", "arc_time")
 
-_N_THETA = 8
-_TRIANGLE = [(i, j) for i in range(_N_THETA) for j in range(i, _N_THETA)]
+#: The field filter's unknowns: the local quadratic (6) and the calibration contrasts.
+N_THETA = 6 + len(CONTRASTS[0])
+_TRIANGLE = [(i, j) for i in range(N_THETA) for j in range(i, N_THETA)]
 
 
 def _unpack_covariance(flat: ca.SX) -> ca.SX:
-    matrix = ca.SX.zeros(_N_THETA, _N_THETA)
+    matrix = ca.SX.zeros(N_THETA, N_THETA)
     for k, (i, j) in enumerate(_TRIANGLE):
         matrix[i, j] = flat[k]
         matrix[j, i] = flat[k]
@@ -149,7 +150,7 @@ def _unpack_covariance(flat: ca.SX) -> ca.SX:
 
 def covariance_matrix(flat) -> np.ndarray:
     """The field filter's covariance (``N x N``) from its packed upper triangle (as in :data:`STATE`)."""
-    matrix = np.zeros((_N_THETA, _N_THETA))
+    matrix = np.zeros((N_THETA, N_THETA))
     for k, (i, j) in enumerate(_TRIANGLE):
         matrix[i, j] = matrix[j, i] = flat[k]
     return matrix
@@ -204,7 +205,7 @@ def transition(delta: ca.SX, period: ca.SX, diffusivity: ca.SX, hessian_time: ca
         ca.horzcat(0, 0, 0, 0, a, 0),
         ca.horzcat(0, 0, 0, 0, 0, a),
     )
-    return ca.diagcat(field, ca.DM.eye(_N_THETA - 6))
+    return ca.diagcat(field, ca.DM.eye(N_THETA - 6))
 
 
 def process_noise(period: ca.SX, p: ca.SX) -> ca.SX:
@@ -215,7 +216,9 @@ def process_noise(period: ca.SX, p: ca.SX) -> ca.SX:
         par["kf_walk_grad"],
         par["kf_walk_grad"],
         *([par["kf_walk_hessian"]] * 3),
-        *([par["kf_walk_contrast"]] * (_N_THETA - 6)),
+        par["kf_walk_contrast"],
+        par["kf_walk_contrast"],
+        ca.if_else(par["kf_side_prior"] > 0, par["kf_walk_side"], 0),
     )
     return ca.diag(walk**2 * period)
 
@@ -243,7 +246,7 @@ def field_filter(masked: bool = False) -> ca.Function:
     noise^2)`` (also for a reading not used: what the filter predicts for it), and ``innovation[4]``,
     the readings minus their prediction.
     """
-    theta, flat = ca.SX.sym("theta", _N_THETA), ca.SX.sym("covariance", len(_TRIANGLE))
+    theta, flat = ca.SX.sym("theta", N_THETA), ca.SX.sym("covariance", len(_TRIANGLE))
     centroid_old, c = ca.SX.sym("centroid_old", 2), ca.SX.sym("c", 4)
     sx, sy, current = ca.SX.sym("sensor_x", 4), ca.SX.sym("sensor_y", 4), ca.SX.sym("current", 2)
     p, first = ca.SX.sym("p", len(law.PARAMETER_NAMES)), ca.SX.sym("first")
@@ -275,10 +278,16 @@ def field_filter(masked: bool = False) -> ca.Function:
         innovation = use * innovation
     consistency = ca.dot(innovation, ca.solve(rows @ covariance @ rows.T + noise, innovation))
     prior = ca.vertcat(
-        PRIOR_STD[0], PRIOR_STD[1], PRIOR_STD[1], *([PRIOR_STD[2]] * 3), *([PRIOR_STD[3]] * (_N_THETA - 6))
+        PRIOR_STD[0],
+        PRIOR_STD[1],
+        PRIOR_STD[1],
+        *([PRIOR_STD[2]] * 3),
+        PRIOR_STD[3],
+        PRIOR_STD[3],
+        par["kf_side_prior"],
     )
     plane = rows[:, 0:3]
-    start = ca.vertcat(ca.solve(plane.T @ plane, plane.T @ c), ca.DM.zeros(_N_THETA - 3, 1))
+    start = ca.vertcat(ca.solve(plane.T @ plane, plane.T @ c), ca.DM.zeros(N_THETA - 3, 1))
     restart = ca.logic_or(first > 0.5, consistency > par["kf_restart"])
     predicted = ca.if_else(restart, start, predicted)
     covariance = ca.if_else(restart, ca.diag(prior**2), covariance)
@@ -287,7 +296,7 @@ def field_filter(masked: bool = False) -> ca.Function:
         innovation = use * innovation
     gain = ca.solve(rows @ covariance @ rows.T + noise, rows @ covariance).T
     theta_next = predicted + gain @ innovation
-    reduce = ca.DM.eye(_N_THETA) - gain @ rows
+    reduce = ca.DM.eye(N_THETA) - gain @ rows
     covariance_next = reduce @ covariance @ reduce.T + gain @ noise @ gain.T
     names_in = ["theta", "covariance", "centroid_old", "c", "sensor_x", "sensor_y", "current", "p", "first"]
     names_out = ["theta_next", "covariance_next", "centroid", "restarted"]
@@ -770,6 +779,29 @@ def _calibration_turn(
     }
 
 
+def _replaced(p: ca.SX, values: dict[str, ca.SX]) -> ca.SX:
+    """The parameter vector ``p`` with the parameters named in ``values`` replaced."""
+    return ca.vertcat(*[values.get(name, p[i]) for i, name in enumerate(law.PARAMETER_NAMES)])
+
+
+def robust_filter(p: ca.SX) -> ca.SX:
+    """The parameters of the robust tick's field filter: ``p`` with the port-starboard contrast's prior
+    and walk 0 (the robust variant does not estimate it; the integrity variant does)."""
+    return _replaced(p, {"kf_side_prior": 0, "kf_walk_side": 0})
+
+
+def side_contrast_labels() -> frozenset[str]:
+    """The entries of :data:`STATE` and :data:`INTEGRITY` (``name[i]``) that hold the port-starboard
+    contrast and its covariances, in the main filter and the bank."""
+    side = N_THETA - 1
+    entries = [k for k, (i, j) in enumerate(_TRIANGLE) if side in (i, j)]
+    return frozenset(
+        [f"theta[{side}]", *(f"covariance[{k}]" for k in entries)]
+        + [f"bank_theta[{N_THETA * j + side}]" for j in range(4)]
+        + [f"bank_covariance[{len(_TRIANGLE) * j + k}]" for j in range(4) for k in entries]
+    )
+
+
 def _select(onehot: ca.SX, values: list[ca.SX]) -> ca.SX:
     """``values[j]`` where ``onehot[j]`` is 1 (zero where it is all 0)."""
     return sum(onehot[j] * values[j] for j in range(len(values)))
@@ -788,11 +820,9 @@ def _integrity_filters(istate: ca.SX, old: dict, c, sx, sy, current, p: ca.SX, f
     # fixed time 3 ppb of noise shrank the curvature, the course's feed-forward fell short and the
     # patrol kept 0.4 m outside the curve (tests/test_integrity_controller.py)
     memory = par["kf_hessian_time"] * ca.fmax(1, noise / ca.fmax(par["kf_noise"], 1e-9))
-    p = ca.vertcat(
-        *[memory if name == "kf_hessian_time" else p[i] for i, name in enumerate(law.PARAMETER_NAMES)]
-    )
+    p = _replaced(p, {"kf_hessian_time": memory})
     masked = field_filter(masked=True)
-    nt, nc = _N_THETA, len(_TRIANGLE)
+    nt, nc = N_THETA, len(_TRIANGLE)
     bank_old, bank_theta, bank_cov, blind, own = [], [], [], [], []
     for j in range(4):
         use = ca.DM.ones(4, 1)
@@ -1040,7 +1070,7 @@ def _tick(integrity: bool) -> ca.Function:
         "lookahead": par["lookahead"] * rho / gain,
         "propeller_time_constant": tau_shaft,
     }
-    p = ca.vertcat(*[scheduled.get(name, p[i]) for i, name in enumerate(law.PARAMETER_NAMES)])
+    p = _replaced(p, scheduled)
     par = law.unpack(p)
 
     # 1. the field filter
@@ -1057,7 +1087,7 @@ def _tick(integrity: bool) -> ca.Function:
         )
     else:
         theta, flat, centroid, restarted = field_filter()(
-            old["theta"], old["covariance"], old["centroid"], c, sx, sy, current, p, first
+            old["theta"], old["covariance"], old["centroid"], c, sx, sy, current, robust_filter(p), first
         )
     # 2. the estimated curve: the level error at the centroid (of the mean reading, which the
     # footprint term makes of the centroid's value), the gradient there, its reliability, and the
@@ -1252,9 +1282,7 @@ def _tick(integrity: bool) -> ca.Function:
         # ticks with a command at n_max near saturation_target: the noise the estimate passes on to
         # the commands needs room that a steady turn does not (the patrol slows as it needs)
         margin = par["thrust_margin"] + istate[INTEGRITY["headroom"]]
-        speed_p = ca.vertcat(
-            *[margin if name == "thrust_margin" else p[i] for i, name in enumerate(law.PARAMETER_NAMES)]
-        )
+        speed_p = _replaced(p, {"thrust_margin": margin})
     feasible = feasible_speed(path_curvature, -ca.dot(current, velocity) / wanted, speed_p)
     scale = ca.fmin(1, ca.fmax(feasible, par["speed_min"]) / wanted)
     if integrity:
@@ -1381,7 +1409,7 @@ def _tick(integrity: bool) -> ca.Function:
         headroom = ca.if_else(first, 0, istate[INTEGRITY["headroom"]]) + step
         headroom = ca.fmin(ca.fmax(headroom, 0), ca.fmax(0.6 - par["thrust_margin"], 0))
         bank = check["next"]["bank_theta"]
-        bank = ca.vertcat(*[measured(bank[j * _N_THETA : (j + 1) * _N_THETA]) for j in range(4)])
+        bank = ca.vertcat(*[measured(bank[j * N_THETA : (j + 1) * N_THETA]) for j in range(4)])
         values = {
             **check["next"],
             "bank_theta": bank,

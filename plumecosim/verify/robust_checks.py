@@ -209,6 +209,10 @@ def sampled_loop(config: VerifyConfig, plume, points: np.ndarray) -> dict[str, A
     }
 
 
+#: The names of the field filter's calibration contrasts (``robust.CONTRASTS``' columns) in check 4.
+CONTRAST_NAMES = ("contrast 1-3", "contrast pairs", "contrast port-starboard")
+
+
 def observability(
     config: VerifyConfig, loop: RobustLoop, patrol, noise_std: float, window_s: float = 3.0
 ) -> dict[str, Any]:
@@ -219,7 +223,7 @@ def observability(
     to the null space. Noise gains: the estimates' standard deviation from ``noise_std`` per reading,
     propagated along the lap through the filter's own gains (the error recursion
     ``S <- (I - K H) F S F^T (I - K H)^T + K R K^T``, started at zero, after two laps)."""
-    p = loop.p
+    p = loop.p if loop.layout.integrity else np.asarray(robust.robust_filter(ca.DM(loop.p))).ravel()
     par = {
         n: parameter(p, n)
         for n in ("control_period", "kf_advection", "kf_diffusion", "k", "kf_hessian_time", "kf_noise")
@@ -243,7 +247,8 @@ def observability(
 
     current = np.asarray(loop.plume.current, float)
     n_window = max(2, int(round(window_s / period)))
-    blocks, product = [], np.eye(8)
+    n = robust.N_THETA
+    blocks, product = [], np.eye(n)
     for k in range(n_window):
         rows, centre = rows_at(states[k])
         blocks.append(rows @ product)
@@ -251,20 +256,17 @@ def observability(
         product = (
             np.asarray(transition(centre_next - centre - par["kf_advection"] * current * period)) @ product
         )
-    observability_matrix = np.vstack(blocks)
+    # the unknowns are those the filter estimates: the port-starboard contrast only with a prior
+    unknowns = n if parameter(p, "kf_side_prior") > 0 else n - 1
+    observability_matrix = np.vstack(blocks)[:, :unknowns]
     _, sing, vt = np.linalg.svd(observability_matrix)
     rank = int(np.sum(sing > 1e-9 * sing[0]))
     null = vt[rank:].T
+    unit = np.eye(unknowns)
     functionals = {
-        "c": [1, 0, 0, 0, 0, 0, 0, 0],
-        "grad_x": [0, 1, 0, 0, 0, 0, 0, 0],
-        "grad_y": [0, 0, 1, 0, 0, 0, 0, 0],
-        "H11": [0, 0, 0, 1, 0, 0, 0, 0],
-        "H12": [0, 0, 0, 0, 1, 0, 0, 0],
-        "H22": [0, 0, 0, 0, 0, 1, 0, 0],
-        "lap": [0, 0, 0, 1, 0, 1, 0, 0],
-        "contrast 1-3": [0, 0, 0, 0, 0, 0, 1, 0],
-        "contrast pairs": [0, 0, 0, 0, 0, 0, 0, 1],
+        **{name: unit[i] for i, name in enumerate(("c", "grad_x", "grad_y", "H11", "H12", "H22"))},
+        "lap": unit[3] + unit[5],
+        **{name: unit[6 + i] for i, name in enumerate(CONTRAST_NAMES[: unknowns - 6])},
     }
     determined = {
         n: bool(null.shape[1] == 0 or np.linalg.norm(null.T @ np.asarray(f, float)) < 1e-6)
@@ -277,7 +279,7 @@ def observability(
     )
     noise, actual = par["kf_noise"] ** 2 * np.eye(4), noise_std**2 * np.eye(4)
     process = np.asarray(robust.process_noise(ca.DM(period), ca.DM(p)))
-    spread = np.zeros((8, 8))
+    spread = np.zeros((n, n))
     for _ in range(2):
         for k in range(len(states) - 1):
             _, centre = rows_all[k]
@@ -285,7 +287,7 @@ def observability(
             f = np.asarray(transition(centre_next - centre - par["kf_advection"] * current * period))
             predicted = f @ robust.covariance_matrix(states[k][cov_slice]) @ f.T + process
             gain = np.linalg.solve(rows_next @ predicted @ rows_next.T + noise, rows_next @ predicted).T
-            reduce = np.eye(8) - gain @ rows_next
+            reduce = np.eye(n) - gain @ rows_next
             spread = reduce @ f @ spread @ f.T @ reduce.T + gain @ actual @ gain.T
     std = np.sqrt(np.maximum(np.diag(spread), 0))
     lap_std = math.sqrt(max(spread[3, 3] + spread[5, 5] + 2 * spread[3, 5], 0))
@@ -293,7 +295,7 @@ def observability(
     return {
         "window_s": window_s,
         "rank": rank,
-        "unknowns": 8,
+        "unknowns": unknowns,
         "observable": determined,
         "noise_std_ppb": noise_std,
         "estimate_std": {

@@ -46,8 +46,10 @@ INTEGRITY = slice(CONTROLLER.stop, CONTROLLER.stop + robust.INTEGRITY_SIZE)
 #: States held by design in tracking (the search circle, the mode and its timers; the integrity
 #: variant's isolation, its candidates and timers, the noise estimate at its floor, the headroom at
 #: zero in a noise-free patrol, and its calibration turn's phase, timers, sums and measured contrast,
-#: which change only in the turn) and the identified shaft lag (the estimate of a constant: neutral
-#: where the patrol does not excite the shafts): not judged.
+#: which change only in the turn), the identified shaft lag (the estimate of a constant: neutral
+#: where the patrol does not excite the shafts) and the port-starboard contrast with its covariances
+#: (:func:`plumecosim.physics.robust.side_contrast_labels`: a steady patrol cannot tell it from the
+#: gradient across the track, so it is neutral there): not judged.
 HELD: tuple[str, ...] = (
     "started",
     "mode",
@@ -302,7 +304,8 @@ class RobustLoop:
         participation = np.abs(right * np.linalg.pinv(right).T)
         every = self.layout.labels
         labels = [every[i] for i in kept]
-        held = np.array([any(label.startswith(h + "[") for h in HELD) for label in labels])
+        side = robust.side_contrast_labels()
+        held = np.array([label in side or any(label.startswith(h + "[") for h in HELD) for label in labels])
         position = np.array([label in ("x", "y", "psi") for label in labels])
         judged = participation[held].sum(axis=0) < 0.5 * participation.sum(axis=0)
         phase = int(

@@ -1,0 +1,107 @@
+"""The integrity filter's port-starboard contrast (``controller.kf_side_prior`` > 0): half the offset of
+fluorometer 2 against fluorometer 4, the filter's last unknown (``robust.CONTRASTS``' third column).
+A hull that turns against the gradient tells it from the gradient across the track; one that keeps
+its heading cannot; with the default prior 0 it is not estimated at all."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from plumecosim.physics import controller as law
+from plumecosim.physics import robust
+
+GRADIENT = np.array([3.0, 1.0])  # ppb/m, a linear field 50 + GRADIENT . x
+CONTRAST = 1.5  # ppb: unit 2 reads this much high, unit 4 this much low
+OFFSETS = (np.array([0.9, 0.0, -0.9, 0.0]), np.array([0.0, 0.6, 0.0, -0.6]))  # the diamond, body frame
+
+
+def _filter(turning: bool, side_prior: float, ticks: int = 600) -> tuple[np.ndarray, np.ndarray]:
+    """The field filter over ``ticks`` noise-free ticks of 0.1 s: the hull going round a circle of 5 m
+    radius at 1 m/s (``turning``, its heading following the tangent) or east along a straight line;
+    the filter's last theta and covariance."""
+    p = law.parameter_vector({"law_variant": 3, "kf_side_prior": side_prior})
+    period = law.PARAMETERS["control_period"][0]
+    step = robust.field_filter()
+    theta, covariance = np.zeros(robust.N_THETA), np.zeros(robust.N_THETA * (robust.N_THETA + 1) // 2)
+    centroid = np.zeros(2)
+    for k in range(ticks):
+        t = k * period
+        if turning:
+            angle = t / 5.0
+            centre, psi = 5.0 * np.array([math.cos(angle), math.sin(angle)]), angle + math.pi / 2
+        else:
+            centre, psi = np.array([t, 0.0]), 0.0
+        cos, sin = math.cos(psi), math.sin(psi)
+        sx = centre[0] + cos * OFFSETS[0] - sin * OFFSETS[1]
+        sy = centre[1] + sin * OFFSETS[0] + cos * OFFSETS[1]
+        c = 50.0 + GRADIENT[0] * sx + GRADIENT[1] * sy + CONTRAST * np.array([0.0, 1.0, 0.0, -1.0])
+        out = step(theta, covariance, centroid, c, sx, sy, [0.0, 0.0], p, float(k == 0))
+        theta, covariance = np.asarray(out[0]).ravel(), np.asarray(out[1]).ravel()
+        centroid = np.asarray(out[2]).ravel()
+    return theta, robust.covariance_matrix(covariance)
+
+
+def test_a_turning_hull_tells_the_contrast_from_the_gradient() -> None:
+    """Going round the circle for 60 s (a turn of 2 pi takes 31 s) the contrast comes within 0.1 ppb
+    and the gradient within 0.1 ppb/m (measured: 0.035 ppb, 0.048 ppb/m), the contrast's standard
+    deviation below 0.5 ppb (measured 0.33; the prior's 3); the filter without it, on the same
+    path, has the gradient more than 1 ppb/m off (measured 2.4)."""
+    theta, covariance = _filter(turning=True, side_prior=3.0)
+    assert theta[-1] == pytest.approx(CONTRAST, abs=0.1)
+    assert np.abs(theta[1:3] - GRADIENT).max() <= 0.1
+    assert math.sqrt(covariance[-1, -1]) < 0.5
+    without, _ = _filter(turning=True, side_prior=0.0)
+    assert np.abs(without[1:3] - GRADIENT).max() > 1.0
+
+
+def test_a_steady_heading_cannot_tell_it() -> None:
+    """Along the straight line the contrast and the gradient across the track trade against each
+    other: the contrast's standard deviation stays above 1 ppb (measured 2.1, of the prior's 3), and
+    the gradient across the track (y) is more than 0.5 ppb/m off (measured 2.5: the contrast's 1.5 ppb
+    over the side pair's 0.6 m)."""
+    theta, covariance = _filter(turning=False, side_prior=3.0)
+    assert math.sqrt(covariance[-1, -1]) > 1.0
+    assert abs(theta[2] - GRADIENT[1]) > 0.5
+
+
+@pytest.mark.parametrize("turning", [True, False])
+def test_with_the_default_prior_the_contrast_is_not_estimated(turning: bool) -> None:
+    """``kf_side_prior`` 0 (the default): the contrast, its variance and covariances stay exactly 0, so
+    the filter is the one without that column; the contrast then reads as gradient across the hull."""
+    theta, covariance = _filter(turning=turning, side_prior=0.0)
+    assert theta[-1] == 0.0
+    assert not covariance[-1].any()
+
+
+def test_the_robust_tick_never_estimates_it() -> None:
+    """``robust.robust_filter``: the robust variant's filter parameters have the contrast's prior and
+    walk 0 whatever the controller's parameters say."""
+    import casadi as ca
+
+    p = law.parameter_vector({"law_variant": 2, "kf_side_prior": 3.0, "kf_walk_side": 0.1})
+    robust_p = np.asarray(robust.robust_filter(ca.DM(p))).ravel()
+    for name in ("kf_side_prior", "kf_walk_side"):
+        assert robust_p[law.PARAMETER_NAMES.index(name)] == 0.0
+
+
+@pytest.mark.medium
+@pytest.mark.parametrize("prior", [0.0, 3.0])
+def test_verify_check_4_counts_the_contrast_only_where_the_filter_estimates_it(prior: float) -> None:
+    """Check 4's unknowns are the filter's: 8 with the default prior (the report as before), 9 with a
+    prior, the contrast then one of the entries judged determined or not on Case 1's patrol."""
+    from plumecosim.physics.plume_exact import plume_from_dict
+    from plumecosim.verify import robust_checks
+    from plumecosim.verify.config import load_config
+
+    scenario = Path(__file__).resolve().parents[1] / "scenarios" / "paper_case1.toml"
+    config = load_config(scenario, ["controller=integrity", f"controller.kf_side_prior={prior}"])
+    plume = plume_from_dict(config.plume)
+    vessel = robust_checks.vessel_loop(config, plume, config.vessel)
+    result = robust_checks.observability(config, vessel["_loop"], vessel["_patrol"], config.noise_std)
+    assert result["unknowns"] == (9 if prior else 8)
+    assert ("contrast port-starboard" in result["observable"]) == bool(prior)
+    assert result["observable"]["grad_x"] and result["observable"]["grad_y"]
