@@ -121,11 +121,13 @@ GROSS_RESIDUAL = 0.5 * WINDOW_CLIP
 #: The prior standard deviations of the field filter at its first tick (c, gradient, Hessian,
 #: sensor contrasts).
 PRIOR_STD = (5.0, 5.0, 2.0, 1.0)  # ppb, ppb/m, ppb/m2, ppb
-#: The calibration contrast the filter estimates: half the offset of unit 1 against unit 3 (for the
-#: default diamond the bow against the stern, which the vessel's forward motion makes observable:
-#: both pass the same water). The other contrasts (port against starboard, the fore-aft pair against
-#: the side pair) cannot be told from the gradient across the track and the curvature in a steady
-#: patrol, and the mean offset not from the field at all (``models/controller/readme.md``).
+#: The calibration contrasts the filter estimates, one column each: half the offset of unit 1 against
+#: unit 3 (for the default diamond the bow against the stern, which the vessel's forward motion makes
+#: observable: both pass the same water); the fore-aft pair against the side pair; and half the offset
+#: of unit 2 against unit 4 (port against starboard: only with ``kf_side_prior`` > 0, the integrity
+#: variant's): on a steady heading it trades against the gradient across the track
+#: (``tests/test_side_contrast.py``); the mean offset cannot be told from the field at all
+#: (``models/controller/readme.md``).
 CONTRASTS = ((1.0, 1.0, 0.0), (0.0, -1.0, 1.0), (-1.0, 1.0, 0.0), (0.0, -1.0, -1.0))
 #: The spin trap's hull-fixed gradient is solved for only when the headings it was seen at spread:
 #: the length of their mean unit vector at most this (a uniform half turn gives 2/pi, a full one 0).
@@ -226,16 +228,16 @@ def process_noise(period: ca.SX, p: ca.SX) -> ca.SX:
 def field_filter(masked: bool = False) -> ca.Function:
     """One tick of the Kalman filter on the local quadratic field model.
 
-    ``(theta[7], covariance[28], centroid_old[2], c[4], sensor_x[4], sensor_y[4], current[2], p, first)
-    -> (theta_next[7], covariance_next[28], centroid[2], restarted)``: predict from the old centroid
-    to the new one over ``control_period`` (:func:`transition`, :func:`process_noise`), then update
-    with the four readings at their positions (noise ``kf_noise`` each; Joseph form, so ``P`` stays
-    symmetric positive definite). The filter restarts from its prior (``restarted`` = 1) when
-    ``first`` > 0.5 or the normalised innovation squared of the prediction (chi-squared with 4 degrees
-    of freedom when the model holds) exceeds ``kf_restart``: a prediction the readings
-    contradict that much (the sensors' start transient, a fault, a jump of the plume) is dropped
-    rather than averaged in; the prior is ``c`` the mean reading, the gradient of the plane through the
-    four readings, Hessian and contrast zero, standard deviations :data:`PRIOR_STD`.
+    ``(theta[N_THETA], covariance[N_THETA (N_THETA + 1) / 2], centroid_old[2], c[4], sensor_x[4], sensor_y[4],
+    current[2], p, first) -> (theta_next, covariance_next, centroid[2], restarted)``: predict from the old
+    centroid to the new one over ``control_period`` (:func:`transition`, :func:`process_noise`), then update
+    with the four readings at their positions (noise ``kf_noise`` each; Joseph form, so ``P`` stays symmetric
+    positive definite). The filter restarts from its prior (``restarted`` = 1) when ``first`` > 0.5 or the
+    normalised innovation squared of the prediction (chi-squared with 4 degrees of freedom when the model
+    holds) exceeds ``kf_restart``: a prediction the readings contradict that much (the sensors' start
+    transient, a fault, a jump of the plume) is dropped rather than averaged in; the prior is ``c`` the mean
+    reading, the gradient of the plane through the four readings, Hessian and contrasts zero, standard
+    deviations :data:`PRIOR_STD` (the port-starboard contrast's ``kf_side_prior``).
 
     ``masked`` (the integrity variant, ``law_variant`` 3): two more inputs, ``use[4]`` (1: the reading
     is fused, 0: its row is dropped from the update, the restart's plane and mean) and ``noise`` (the
