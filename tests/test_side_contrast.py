@@ -90,9 +90,13 @@ def test_the_robust_tick_never_estimates_it() -> None:
 
 @pytest.mark.medium
 @pytest.mark.parametrize("prior", [0.0, 3.0])
-def test_verify_check_4_counts_the_contrast_only_where_the_filter_estimates_it(prior: float) -> None:
+def test_verify_counts_the_contrast_where_it_is_estimated_and_finds_its_patrol_unstable(prior: float) -> None:
     """Check 4's unknowns are the filter's: 8 with the default prior (the report as before), 9 with a
-    prior, the contrast then one of the entries judged determined or not on Case 1's patrol."""
+    prior, the contrast then one of the entries judged determined or not on Case 1's patrol. Check 5
+    holds the contrast's own entries (``robust.side_contrast_labels``: not judged), and with a prior
+    finds the patrol unstable: the largest judged Floquet multiplier is a gradient entry's, measured
+    1.48 per lap (the bound 1.2; without the contrast 1.000, the fault bank's neutral contrast 1-3),
+    as the runs with it lose the curve in noise (CHANGELOG.md)."""
     from plumecosim.physics.plume_exact import plume_from_dict
     from plumecosim.verify import robust_checks
     from plumecosim.verify.config import load_config
@@ -105,3 +109,11 @@ def test_verify_check_4_counts_the_contrast_only_where_the_filter_estimates_it(p
     assert result["unknowns"] == (9 if prior else 8)
     assert ("contrast port-starboard" in result["observable"]) == bool(prior)
     assert result["observable"]["grad_x"] and result["observable"]["grad_y"]
+    side = robust.side_contrast_labels()
+    assert all(m["verdict"] == "held (not judged)" for m in vessel["modes"] if m["mode"] in side)
+    judged = [m for m in vessel["modes"] if m["verdict"] != "held (not judged)"]
+    largest = max(judged, key=lambda m: m["abs"])
+    if prior:
+        assert largest["abs"] > 1.2 and largest["mode"] in ("theta[1]", "theta[2]"), largest
+    else:
+        assert largest["abs"] == pytest.approx(1.0, abs=1e-6), largest
