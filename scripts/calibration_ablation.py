@@ -26,6 +26,7 @@ from plumecosim.studies.ablation import (
     SUMMARY_HEADER,
     command,
     generated_line,
+    side_contrast,
     summary_rows,
     with_values,
 )
@@ -140,14 +141,14 @@ def _page(space, sets: list[str], runs: int, results: dict[str, list]) -> str:
             f"| {evaluation.index} | {point.fault_class()} | {c0:.1f} | "
             f"{float(point.values.get('sensor.noise_std', math.nan)):.2f} | "
             + ", ".join(f"{100 * e:+.1f}" for e in errors)
-            + f" | {(errors[1] - errors[3]) / 2 * c0:+.2f} | {_floor_cell(evaluation.calibration_floor)} | "
+            + f" | {side_contrast(point):+.2f} | {_floor_cell(evaluation.calibration_floor)} | "
             + " | ".join(cells)
             + " |"
         )
     return "\n".join(lines) + "\n"
 
 
-def _worlds(points: list[Point]) -> dict[str, list[Point]]:
+def _worlds(_space, points: list[Point]) -> dict[str, list[Point]]:
     return {name: [changed(p, change) for p in points] for name, change in VARIANTS.items()}
 
 

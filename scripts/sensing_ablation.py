@@ -135,7 +135,7 @@ def _page(space, sets: list[str], runs: int, results: dict[str, list]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _worlds(points: list[Point]) -> dict[str, list[Point]]:
+def _worlds(_space, points: list[Point]) -> dict[str, list[Point]]:
     return {name: [change(p) if change else p for p in points] for name, change in VARIANTS.items()}
 
 

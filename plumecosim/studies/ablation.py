@@ -30,6 +30,14 @@ SUMMARY_HEADER = (
 )
 
 
+def side_contrast(point: Point) -> float:
+    """ppb: the port-starboard contrast of ``point``'s scale errors at its level, ``(s2 - s4)/2 c0``
+    (fluorometer 2 is port, 4 starboard): the two readings differ by twice it, as a gradient across
+    the hull would."""
+    errors = [float(point.values.get(key, 0.0)) for key in SCALE_KEYS]
+    return (errors[1] - errors[3]) / 2 * float(point.values.get("controller.c0", math.nan))
+
+
 def folder_name(variant: str) -> str:
     """The variant's run folder: its name with spaces, hyphens and commas made underscores."""
     return variant.replace(", ", "_").replace(" ", "_").replace("-", "_")
@@ -100,12 +108,12 @@ def command(
     description: str,
     root: Path,
     page_name: str,
-    worlds: Callable[[list[Point]], dict[str, list[Point]]],
+    worlds: Callable[[Space, list[Point]], dict[str, list[Point]]],
     page: Callable[[Space, list[str], int, dict[str, list[Evaluation]]], str],
 ) -> int:
     """An ablation script's command line (``--space``, default ``root/spaces/wide.toml``; ``--runs``;
     ``--set``; ``--out``, default ``root/runs/<name>``; ``--page``, default ``root/docs/<page_name>``;
-    ``--workers``): the space's first ``--runs`` worlds, ``worlds`` of them run
+    ``--workers``): the space's first ``--runs`` worlds, ``worlds`` of the space and them run
     (:func:`run_variants`), ``page`` of the results written. A bad space file or override is one
     line on stderr and exit status 2."""
     parser = argparse.ArgumentParser(prog=name, description=description)
@@ -123,7 +131,7 @@ def command(
         print(f"{name}: error: {error}", file=sys.stderr)
         return 2
     points = [space.decode(u) for u in space.sample(args.runs)]
-    results = run_variants(space, worlds(points), Path(args.out), args.workers)
+    results = run_variants(space, worlds(space, points), Path(args.out), args.workers)
     Path(args.page).write_text(page(space, sets, args.runs, results))
     print_progress(f"wrote {args.page}")
     return 0
