@@ -94,9 +94,10 @@ def test_verify_counts_the_contrast_where_it_is_estimated_and_finds_its_patrol_u
     """Check 4's unknowns are the filter's: 8 with the default prior (the report as before), 9 with a
     prior, the contrast then one of the entries judged determined or not on Case 1's patrol. Check 5
     holds the contrast's own entries (``robust.side_contrast_labels``: not judged), and with a prior
-    finds the patrol unstable: the largest judged Floquet multiplier is a gradient entry's, measured
-    1.48 per lap (the bound 1.2; without the contrast 1.000, the fault bank's neutral contrast 1-3),
-    as the runs with it lose the curve in noise (CHANGELOG.md)."""
+    finds the patrol unstable: the largest judged Floquet multiplier is measured 1.093 per lap, the
+    course integral's (the bound 1.05; without the contrast 1.000, the fault bank's neutral contrast
+    1-3; 1.48, a gradient entry's, while the modes' test counted the contrast's share of the
+    gradient's uncertainty: CHANGELOG.md)."""
     from plumecosim.physics.plume_exact import plume_from_dict
     from plumecosim.verify import robust_checks
     from plumecosim.verify.config import load_config
@@ -114,6 +115,80 @@ def test_verify_counts_the_contrast_where_it_is_estimated_and_finds_its_patrol_u
     judged = [m for m in vessel["modes"] if m["verdict"] != "held (not judged)"]
     largest = max(judged, key=lambda m: m["abs"])
     if prior:
-        assert largest["abs"] > 1.2 and largest["mode"] in ("theta[1]", "theta[2]"), largest
+        assert largest["abs"] > 1.05, largest
     else:
         assert largest["abs"] == pytest.approx(1.0, abs=1e-6), largest
+
+
+def _symbolic(function, *sizes: int):
+    """``function`` of SX arguments of ``sizes`` as a numeric function (its outputs as arrays)."""
+    import casadi as ca
+
+    symbols = [ca.SX.sym(f"a{i}", n) for i, n in enumerate(sizes)]
+    wrapped = ca.Function("f", symbols, list(function(*symbols)))
+    return lambda *values: [np.asarray(v).ravel() for v in wrapped(*values)]
+
+
+def _covariance(seed: int) -> np.ndarray:
+    """A random positive definite covariance of the filter's size."""
+    a = np.random.default_rng(seed).normal(size=(robust.N_THETA, robust.N_THETA))
+    return a @ a.T + 0.1 * np.eye(robust.N_THETA)
+
+
+def _packed(matrix: np.ndarray) -> np.ndarray:
+    return np.array([matrix[i, j] for i in range(robust.N_THETA) for j in range(i, robust.N_THETA)])
+
+
+def test_the_modes_gradient_uncertainty_is_conditional_on_the_contrast() -> None:
+    """``_reliability(given_side=True)``: the largest standard deviation of the gradient's estimate
+    given the contrast, the square root of the largest eigenvalue of the Schur complement
+    ``P_gg - P_gs P_ss^-1 P_sg``; without it, of ``P_gg``."""
+    cov = _covariance(1)
+    grad = np.array([3.0, -1.0])
+    side = robust.N_THETA - 1
+    g = slice(1, 3)
+    schur = cov[g, g] - np.outer(cov[g, side], cov[side, g]) / cov[side, side]
+    for given, block in ((True, schur), (False, cov[g, g])):
+        norm, sigma = _symbolic(
+            lambda f, x, given=given: robust._reliability(f, x, given), len(_packed(cov)), 2
+        )(_packed(cov), grad)
+        assert norm[0] == pytest.approx(math.hypot(*grad))
+        assert sigma[0] == pytest.approx(math.sqrt(np.linalg.eigvalsh(block).max()), rel=1e-12)
+
+
+def test_a_filter_blind_to_a_side_unit_takes_the_main_filters_contrast() -> None:
+    """``_seeded_side``: the contrast and its variance the main filter's, uncorrelated with the bank
+    filter's other entries, which stay as they were."""
+    bank, main = _covariance(2), _covariance(3)
+    theta, main_theta = np.arange(robust.N_THETA, dtype=float), -np.arange(robust.N_THETA, dtype=float) - 1
+    n = len(_packed(bank))
+    seeded_theta, flat = _symbolic(robust._seeded_side, robust.N_THETA, n, robust.N_THETA, n)(
+        theta, _packed(bank), main_theta, _packed(main)
+    )
+    seeded = robust.covariance_matrix(flat)
+    side = robust.N_THETA - 1
+    assert seeded_theta[side] == main_theta[side] and (seeded_theta[:side] == theta[:side]).all()
+    assert seeded[side, side] == pytest.approx(main[side, side])
+    assert not seeded[side, :side].any()
+    assert seeded[:side, :side] == pytest.approx(bank[:side, :side])
+
+
+@pytest.mark.medium
+def test_with_the_contrast_untold_noise_still_lets_it_lock_and_track(tmp_path: Path) -> None:
+    """Case 1 with 3 ppb of noise the filter is not told and ``kf_side_prior`` 3: the vessel takes up
+    the curve and tracks it, mean distance <= 0.8 m (the default's bound in
+    tests/test_integrity_controller.py) and a propeller at its limit <= 10 % (measured 0.43 m and
+    6.4 %; 1.58 m and 43 % while the modes' test counted the contrast's share of the gradient's
+    uncertainty, which kept the vessel searching for 35 s)."""
+    from plumecosim.mission.scenario import run_scenario
+
+    root = Path(__file__).resolve().parents[1]
+    metrics = run_scenario(
+        root / "scenarios" / "paper_case1.toml",
+        tmp_path,
+        ["controller=integrity", "sensor.noise_std=3.0", "controller.kf_side_prior=3"],
+        keep=(),
+    )
+    assert metrics["status"] == "ok", metrics
+    assert metrics["mean_distance_to_curve_m"] <= 0.8
+    assert metrics["thruster_saturation_fraction"] <= 0.10

@@ -524,9 +524,14 @@ def vessel_command() -> ca.Function:
     )
 
 
-def _reliability(flat: ca.SX, grad: ca.SX) -> tuple[ca.SX, ca.SX]:
-    """``(|grad|, sigma)``: the gradient's norm and the largest standard deviation of its estimate."""
+def _reliability(flat: ca.SX, grad: ca.SX, given_side: bool = False) -> tuple[ca.SX, ca.SX]:
+    """``(|grad|, sigma)``: the gradient's norm and the largest standard deviation of its estimate
+    (``given_side``: conditional on the port-starboard contrast, as if it were known)."""
     cov = _unpack_covariance(flat)
+    if given_side:
+        side = N_THETA - 1
+        cross = cov[1:3, side]
+        cov[1:3, 1:3] = cov[1:3, 1:3] - cross @ cross.T / ca.fmax(cov[side, side], 1e-12)
     a, b, d = cov[1, 1], cov[1, 2], cov[2, 2]
     largest = 0.5 * (a + d) + ca.sqrt(0.25 * (a - d) ** 2 + b**2)
     return ca.norm_2(grad), ca.sqrt(ca.fmax(largest, 0))
@@ -804,6 +809,21 @@ def side_contrast_labels() -> frozenset[str]:
     )
 
 
+#: the fluorometers (0-based) of the port-starboard pair, whose contrast is the filter's last entry
+SIDE_UNITS = (1, 3)
+
+
+def _seeded_side(theta: ca.SX, flat: ca.SX, main_theta: ca.SX, main_flat: ca.SX) -> tuple[ca.SX, ca.SX]:
+    """``(theta, flat)`` with the port-starboard contrast and its variance those of the main filter
+    (``main_theta``, ``main_flat``), uncorrelated with the rest."""
+    side = N_THETA - 1
+    cov = _unpack_covariance(flat)
+    for k in range(N_THETA):
+        cov[side, k] = cov[k, side] = 0
+    cov[side, side] = _unpack_covariance(main_flat)[side, side]
+    return ca.vertcat(theta[:side], main_theta[side]), _pack_covariance(cov)
+
+
 def _select(onehot: ca.SX, values: list[ca.SX]) -> ca.SX:
     """``values[j]`` where ``onehot[j]`` is 1 (zero where it is all 0)."""
     return sum(onehot[j] * values[j] for j in range(len(values)))
@@ -831,6 +851,10 @@ def _integrity_filters(istate: ca.SX, old: dict, c, sx, sy, current, p: ca.SX, f
         use[j] = 0
         theta_j, cov_j = io["bank_theta"][j * nt : (j + 1) * nt], io["bank_covariance"][j * nc : (j + 1) * nc]
         bank_old.append((theta_j, cov_j))
+        if j in SIDE_UNITS:
+            # blind to one of the side pair, a filter cannot tell the contrast from the other's offset:
+            # it takes the main filter's, with its variance
+            theta_j, cov_j = _seeded_side(theta_j, cov_j, old["theta"], old["covariance"])
         theta_j, cov_j, _, _, nis_j, residual_j, _, _ = masked(
             theta_j, cov_j, old["centroid"], c, sx, sy, current, p, first, use, noise
         )
@@ -1159,8 +1183,12 @@ def _tick(integrity: bool) -> ca.Function:
     # that is the level curve's through the centroid; the tracked curve, centroid_distance along
     # -normal, is its parallel curve: curvature k / (1 + k distance)
     curvature = law.clip(local_curvature / ca.fmax(1 + local_curvature * centroid_distance, 0.2), bend_limit)
-    good = ca.logic_and(gn >= par["grad_on"], sigma <= par["grad_rel_on"] * gn)
-    bad = ca.logic_or(gn < par["grad_off"], sigma > par["grad_rel_off"] * gn)
+    # (the modes' test takes the port-starboard contrast as known: on a steady heading it trades with
+    # the gradient across the track, and with a wide prior the curve would never be taken up; the
+    # reported mode's bound below counts its share)
+    _, sigma_given = _reliability(flat, theta[1:3], given_side=True)
+    good = ca.logic_and(gn >= par["grad_on"], sigma_given <= par["grad_rel_on"] * gn)
+    bad = ca.logic_or(gn < par["grad_off"], sigma_given > par["grad_rel_off"] * gn)
     # 3. modes with hysteresis: the condition that would change the mode must hold for a while
     mode = ca.if_else(first, MODE_SEARCH, old["mode"])
     tracking = mode == MODE_TRACK
