@@ -192,3 +192,43 @@ def test_with_the_contrast_untold_noise_still_lets_it_lock_and_track(tmp_path: P
     assert metrics["status"] == "ok", metrics
     assert metrics["mean_distance_to_curve_m"] <= 0.8
     assert metrics["thruster_saturation_fraction"] <= 0.10
+
+
+def test_in_the_tick_the_filters_blind_to_a_side_unit_take_the_main_filters_contrast() -> None:
+    """One integrity tick tracking on a linear field whose readings carry a contrast of 1.2 ppb, the
+    main filter's estimate (variance 0.25), the bank's filters' 0 (variance 0): the filters blind to
+    fluorometer 2 or 4 end the tick with the main filter's contrast and about its variance; those
+    blind to 1 or 3 keep their own (moved only by the contrast's walk over the tick)."""
+    c0, g, z, contrast = 50.0, np.array([4.0, 0.0]), np.array([10.0, 0.0]), 1.2
+    side, n = robust.N_THETA - 1, robust.N_THETA
+    small = np.diag([0.01] * side + [0.0])
+    main = small.copy()
+    main[side, side] = 0.25
+    theta = np.array([c0, *g] + [0.0] * (n - 3))
+    state = np.zeros(robust.STATE_SIZE)
+    state[robust.STATE["started"]], state[robust.STATE["mode"]] = 1, robust.MODE_TRACK
+    state[robust.STATE["theta"]] = np.r_[theta[:side], contrast]
+    state[robust.STATE["covariance"]] = _packed(main)
+    state[robust.STATE["centroid"]] = z
+    integrity = np.zeros(robust.INTEGRITY_SIZE)
+    integrity[robust.INTEGRITY["noise"]] = 0.5
+    integrity[robust.INTEGRITY["bank_theta"]] = np.tile(theta, 4)
+    integrity[robust.INTEGRITY["bank_covariance"]] = np.tile(_packed(small), 4)
+    integrity[robust.INTEGRITY["own"]] = 1.0
+    integrity[robust.INTEGRITY["consistency"]] = 1.0
+    sx, sy = z[0] + np.array([0.9, 0.0, -0.9, 0.0]), z[1] + np.array([0.0, 0.6, 0.0, -0.6])
+    c = c0 + g[0] * (sx - z[0]) + contrast * np.array([0.0, 1.0, 0.0, -1.0])
+    p = law.parameter_vector({"law_variant": 3, "kf_side_prior": 3.0})
+    tick = robust.integrity_tick()
+    out = tick(c, sx, sy, [z[0], z[1], 0.0], [1.0, 0.0, 0.0], [10, 10], [0, 0], state, integrity, p)
+    following = np.asarray(out[tick.name_out().index("integrity_next")]).ravel()
+    bank_theta = following[robust.INTEGRITY["bank_theta"]].reshape(4, n)
+    bank_flat = following[robust.INTEGRITY["bank_covariance"]].reshape(4, -1)
+    for j in range(4):
+        variance = robust.covariance_matrix(bank_flat[j])[side, side]
+        if j in (1, 3):
+            assert bank_theta[j, side] == pytest.approx(contrast, abs=0.05)
+            assert 0.1 < variance <= 0.25 + 1e-3
+        else:
+            # (only the contrast's walk over the tick, kf_walk_side^2 * 0.1 s = 1e-5 ppb^2, lets it move)
+            assert bank_theta[j, side] == pytest.approx(0.0, abs=1e-3) and variance <= 2e-5
