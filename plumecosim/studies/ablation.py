@@ -1,6 +1,6 @@
 """Ablations of a space: its first worlds run again with one part of each world changed, one variant
 at a time, and the certificate of each variant (``scripts/calibration_ablation.py``,
-``scripts/sensing_ablation.py``)."""
+``scripts/sensing_ablation.py``, ``scripts/direction_ablation.py``)."""
 
 from __future__ import annotations
 
