@@ -139,6 +139,10 @@ DISCRETE = ("started", "mode", "timer", "arc_time")
 
 #: The field filter's unknowns: the local quadratic (6) and the calibration contrasts.
 N_THETA = 6 + len(CONTRASTS[0])
+#: The port-starboard contrast's entry in theta (the last column of :data:`CONTRASTS`), and the
+#: fluorometers (0-based) it offsets.
+SIDE = N_THETA - 1
+SIDE_UNITS = tuple(i for i, row in enumerate(CONTRASTS) if row[-1])
 _TRIANGLE = [(i, j) for i in range(N_THETA) for j in range(i, N_THETA)]
 
 
@@ -529,9 +533,8 @@ def _reliability(flat: ca.SX, grad: ca.SX, given_side: bool = False) -> tuple[ca
     (``given_side``: conditional on the port-starboard contrast, as if it were known)."""
     cov = _unpack_covariance(flat)
     if given_side:
-        side = N_THETA - 1
-        cross = cov[1:3, side]
-        cov[1:3, 1:3] = cov[1:3, 1:3] - cross @ cross.T / ca.fmax(cov[side, side], 1e-12)
+        cross = cov[1:3, SIDE]
+        cov[1:3, 1:3] = cov[1:3, 1:3] - cross @ cross.T / ca.fmax(cov[SIDE, SIDE], 1e-12)
     a, b, d = cov[1, 1], cov[1, 2], cov[2, 2]
     largest = 0.5 * (a + d) + ca.sqrt(0.25 * (a - d) ** 2 + b**2)
     return ca.norm_2(grad), ca.sqrt(ca.fmax(largest, 0))
@@ -800,28 +803,22 @@ def robust_filter(p: ca.SX) -> ca.SX:
 def side_contrast_labels() -> frozenset[str]:
     """The entries of :data:`STATE` and :data:`INTEGRITY` (``name[i]``) that hold the port-starboard
     contrast and its covariances, in the main filter and the bank."""
-    side = N_THETA - 1
-    entries = [k for k, (i, j) in enumerate(_TRIANGLE) if side in (i, j)]
+    entries = [k for k, (i, j) in enumerate(_TRIANGLE) if SIDE in (i, j)]
     return frozenset(
-        [f"theta[{side}]", *(f"covariance[{k}]" for k in entries)]
-        + [f"bank_theta[{N_THETA * j + side}]" for j in range(4)]
+        [f"theta[{SIDE}]", *(f"covariance[{k}]" for k in entries)]
+        + [f"bank_theta[{N_THETA * j + SIDE}]" for j in range(4)]
         + [f"bank_covariance[{len(_TRIANGLE) * j + k}]" for j in range(4) for k in entries]
     )
-
-
-#: the fluorometers (0-based) of the port-starboard pair, whose contrast is the filter's last entry
-SIDE_UNITS = (1, 3)
 
 
 def _seeded_side(theta: ca.SX, flat: ca.SX, main_theta: ca.SX, main_flat: ca.SX) -> tuple[ca.SX, ca.SX]:
     """``(theta, flat)`` with the port-starboard contrast and its variance those of the main filter
     (``main_theta``, ``main_flat``), uncorrelated with the rest."""
-    side = N_THETA - 1
     cov = _unpack_covariance(flat)
     for k in range(N_THETA):
-        cov[side, k] = cov[k, side] = 0
-    cov[side, side] = _unpack_covariance(main_flat)[side, side]
-    return ca.vertcat(theta[:side], main_theta[side]), _pack_covariance(cov)
+        cov[SIDE, k] = cov[k, SIDE] = 0
+    cov[SIDE, SIDE] = _unpack_covariance(main_flat)[SIDE, SIDE]
+    return ca.vertcat(theta[:SIDE], main_theta[SIDE]), _pack_covariance(cov)
 
 
 def _select(onehot: ca.SX, values: list[ca.SX]) -> ca.SX:
