@@ -277,13 +277,13 @@ def test_integrity_follows_a_curve_tighter_than_its_search_circle(
     5 m search circle's) and than the hull turns at v_d. The integrity tick limits the curvature only
     at the hull's turn at its least speed (turn_rate_max / speed_min) and slows down as the curve
     needs: after lock the distance has mean <= 0.3 m and max <= 1.0 m (measured over the scenario's
-    seed and seeds 11-15: 0.125-0.148 / 0.534-0.560 m; with the 5 m limit 0.43 / 0.75 m) and the
-    spec holds. A propeller is at its limit 8.7-12.9 % of the metrics window over those six runs
-    (the issue asks 10 %): asserted below 15 %, 2 points above the largest."""
+    seed and seeds 11-15: 0.130-0.196 / 0.517-0.546 m; with the 5 m limit 0.43 / 0.75 m) and the
+    spec holds. A propeller is at its limit 2.0-8.7 % of the metrics window over those six runs:
+    asserted at most 10 %, the issue's row, 1.3 points above the largest."""
     metrics, s = _run(scenario_run, tmp_path, "paper_case1", "controller.c0=90")
     after = np.abs(s["plume_level_distance"][s["time"] >= _lock(s)])
     assert after.mean() <= 0.3 and after.max() <= 1.0
-    assert metrics["thruster_saturation_fraction"] <= 0.15
+    assert metrics["thruster_saturation_fraction"] <= 0.10
     assert metrics["spec"]["holds"], metrics["spec"]
 
 
