@@ -268,7 +268,13 @@ def integrity_block(r: dict[str, dict]) -> str:
         start,
         f"`plumecosim verify scenarios/paper_case1.toml --set controller=integrity`: "
         f"{', '.join(v['failed']) or 'no check'} {'fails' if len(v['failed']) == 1 else 'fail'}. "
-        "Check 5: the noise-free patrol's largest judged Floquet multiplier "
+        + (
+            "Check 5: the noise-free patrol's "
+            if vessel["patrol_closes"]
+            else "Check 5: the noise-free patrol does not close (its last two laps' ends differ by up to "
+            f"{vessel['patrol_lap_change']:.3g} in m, rad or m/s); its last lap's "
+        )
+        + "largest judged Floquet multiplier "
         f"{vessel['spectral_radius_per_lap']:.3f} per lap ({vessel['modes'][0]['mode']}); "
         "it isolates fluorometer(s) "
         f"{', '.join(map(str, vessel['patrol_isolated'])) or 'none'} without a fault. Check 7: "

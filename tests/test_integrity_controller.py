@@ -13,6 +13,7 @@ import pytest
 
 from plumecosim.mission.scenario import run_scenario
 from plumecosim.mission.spec import load_spec
+from plumecosim.physics import robust
 from plumecosim.runtime.events import Event
 from plumecosim.runtime.results import open_results
 
@@ -168,6 +169,37 @@ def test_integrity_estimates_the_noise_it_is_not_told(tmp_path: Path, fmus: Path
         scenario_run, tmp_path / "robust", "paper_case1", "sensor.noise_std=3.0", controller="robust"
     )
     assert robust["mean_distance_to_curve_m"] >= 2.0
+
+
+IDEAL_SENSING = (
+    "sensor.noise_std=0",
+    "plume.vessel_mixing=false",
+    *(f"sensor.cal_{kind}_error[{i}]=0" for kind in ("scale", "offset") for i in range(1, 5)),
+)
+
+
+@pytest.mark.medium
+def test_a_noise_free_reading_riding_the_curve_is_seldom_flat(scenario_run) -> None:
+    """Case 1 for 600 s with ideal sensing (no noise, calibration errors or stirring): fluorometer 2
+    rides the level curve, and its windowed change per tick is below flat_ratio of the other three's
+    on 632-654 of the 12001 samples (measured with the scenario's seeds and noise seeds 11-14), as a
+    stuck reading's is, and it was isolated as stuck once a lap (24 % of the run). It changes as much
+    as the field is expected to change along its path, so the flat test now holds on 2-16 samples of
+    a run (same five runs; asserted at most 40). What is left: fluorometer 4 flat for up to 0.6 s near
+    30 s, isolated for 3-4 s, where the noise estimate (there the field model's misfit, 0.053 ppb)
+    is above noise_min and its variance counts in the change expected."""
+    _, folder = scenario_run(
+        "paper_case1", "controller=integrity", "experiment.stop=600", "scenario.domain=auto", *IDEAL_SENSING
+    )
+    with open_results(folder / "results.nc") as results:
+        state = np.asarray(results["controller_integrity_state"].values)
+        ratio = float(results["controller_flat_ratio"])
+    change, expected = state[:, robust.INTEGRITY["flat"]], state[:, robust.INTEGRITY["flat_expected"]]
+    least = np.stack([np.delete(change, j, axis=1).min(axis=1) for j in range(4)], axis=1)
+    below_others = (change < ratio * least) & (least > 0)
+    flat = below_others & (change < ratio * expected)
+    assert below_others[:, 1].sum() >= 500
+    assert flat.sum() <= 40
 
 
 @pytest.mark.parametrize("name", ["paper_case1", "dead_from_start"])

@@ -90,14 +90,20 @@ def test_the_robust_tick_never_estimates_it() -> None:
 
 @pytest.mark.medium
 @pytest.mark.parametrize("prior", [0.0, 3.0])
-def test_verify_counts_the_contrast_where_it_is_estimated_and_finds_its_patrol_unstable(prior: float) -> None:
+def test_verify_counts_the_contrast_where_it_is_estimated_and_its_patrol_closes_only_with_it(
+    prior: float,
+) -> None:
     """Check 4's unknowns are the filter's: 8 with the default prior (the report as before), 9 with a
     prior, the contrast then one of the entries judged determined or not on Case 1's patrol. Check 5
-    holds the contrast's own entries (``robust.side_contrast_labels``: not judged), and with a prior
-    finds the patrol unstable: the largest judged Floquet multiplier is measured 1.093 per lap, the
-    course integral's (the bound 1.05; without the contrast 1.000, the fault bank's neutral contrast
-    1-3; 1.48, a gradient entry's, while the modes' test counted the contrast's share of the
-    gradient's uncertainty: CHANGELOG.md)."""
+    holds the contrast's own entries (``robust.side_contrast_labels``: not judged) on a patrol that
+    closes (on one that does not, the lap's many neutral multipliers share their eigenvectors, and
+    what names each is arbitrary). Without the
+    contrast the noise-free patrol does not close: the filters blind to fluorometer 2 or 4, the side
+    units, drift from its readings (their windowed residuals pass fault_threshold), and 2 and 4 are
+    isolated in turn (measured: 224 and 123 of 414 ticks), so check 5 says the lap does not repeat.
+    With the contrast it closes and isolates nothing; its largest judged multiplier is the bank's
+    neutral 1.000 per lap (before the flat test compared a reading with the change expected of it too,
+    a false isolation of fluorometer 4 in 39 of 373 ticks made it 1.093, the course integral's)."""
     from plumecosim.physics.plume_exact import plume_from_dict
     from plumecosim.verify import robust_checks
     from plumecosim.verify.config import load_config
@@ -110,14 +116,16 @@ def test_verify_counts_the_contrast_where_it_is_estimated_and_finds_its_patrol_u
     assert result["unknowns"] == (9 if prior else 8)
     assert ("contrast port-starboard" in result["observable"]) == bool(prior)
     assert result["observable"]["grad_x"] and result["observable"]["grad_y"]
-    side = robust.side_contrast_labels()
-    assert all(m["verdict"] == "held (not judged)" for m in vessel["modes"] if m["mode"] in side)
-    judged = [m for m in vessel["modes"] if m["verdict"] != "held (not judged)"]
-    largest = max(judged, key=lambda m: m["abs"])
+    assert vessel["patrol_closes"] == bool(prior)
+    side_units = [j + 1 for j in robust.SIDE_UNITS]
+    assert vessel["patrol_isolated"] == ([] if prior else side_units)
     if prior:
-        assert largest["abs"] > 1.05, largest
+        side = robust.side_contrast_labels()
+        assert all(m["verdict"] == "held (not judged)" for m in vessel["modes"] if m["mode"] in side)
+        judged = [m for m in vessel["modes"] if m["verdict"] in ("stable", "unstable")]
+        assert max(m["abs"] for m in judged) == pytest.approx(1.0, abs=1e-6)
     else:
-        assert largest["abs"] == pytest.approx(1.0, abs=1e-6), largest
+        assert not vessel["passed"]
 
 
 def _symbolic(function, *sizes: int):

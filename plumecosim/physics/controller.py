@@ -321,7 +321,8 @@ PARAMETERS: dict[str, tuple[float, str, str]] = {
         0.05,
         "1",
         "integrity: a reading is stuck when its windowed squared change per tick is below this share of "
-        "the least of the other three's",
+        "the least of the other three's and of the change expected of it (the field's along its path and "
+        "the noise's, each beyond noise_min)",
     ),
     "recover_threshold": (
         6.0,

@@ -88,6 +88,8 @@ _INTEGRITY_LAYOUT = (
     ("noise", 1),  # ppb: the readings' noise the filters use (0 before the first tick)
     ("previous", 4),  # the readings of the previous tick (ppb)
     ("flat", 4),  # windowed squared change of each reading from one tick to the next (ppb^2)
+    ("flat_expected", 4),  # windowed squared change expected of it: the field's along its path and
+    # the noise's, each less noise_min^2 (ppb^2)
     ("headroom", 1),  # share of the outer propeller's thrust kept free beyond thrust_margin
     ("spin_turn", 1),  # rad the hull has turned (either way) since its surge fell below spin_speed
     ("spin_gradient", 2),  # the (corrected) gradient estimate summed over that time (ppb/m.s) ...
@@ -826,7 +828,9 @@ def _select(onehot: ca.SX, values: list[ca.SX]) -> ca.SX:
     return sum(onehot[j] * values[j] for j in range(len(values)))
 
 
-def _integrity_filters(istate: ca.SX, old: dict, c, sx, sy, current, p: ca.SX, first: ca.SX) -> dict:
+def _integrity_filters(
+    istate: ca.SX, old: dict, c, sx, sy, current, pose, speed, p: ca.SX, first: ca.SX
+) -> dict:
     """The integrity tick's filters (:func:`integrity_tick`): the bank blind to one reading each, the
     isolation logic and the main filter with the isolated reading's row dropped."""
     par = law.unpack(p)
@@ -864,15 +868,38 @@ def _integrity_filters(istate: ca.SX, old: dict, c, sx, sy, current, p: ca.SX, f
     blind, own = ca.fmin(ca.vertcat(*blind), WINDOW_CLIP), ca.fmin(ca.vertcat(*own), WINDOW_CLIP)
     blind_w = ca.if_else(first, ca.DM.zeros(4, 1), io["blind"] + smooth * (blind - io["blind"]))
     own_w = ca.if_else(first, ca.DM.ones(4, 1), io["own"] + smooth * (own - io["own"]))
-    # a reading that does not change while the others do is stuck (flat: its windowed squared change
-    # from tick to tick below flat_ratio times the least of the others')
+    # a reading that does not change while the others do and the field is predicted to change along
+    # its path is stuck (flat: its windowed squared change from tick to tick below flat_ratio times the
+    # least of the others', and times the change expected of it, windowed: the main filter's gradient at
+    # the sensor along the sensor's motion through the water over the tick, squared, plus twice the
+    # noise's variance, each beyond noise_min^2). Against the others alone, a noise-free reading riding
+    # the level curve was stuck: once a lap on Case 1 without noise, calibration errors or stirring
+    # (24 % of 600 s). Without the noise's share a frozen reading was found 5 s later (check 8)
     change = ca.if_else(first, ca.DM.zeros(4, 1), (c - io["previous"]) ** 2)
     flat_w = ca.if_else(first, ca.DM.zeros(4, 1), io["flat"] + smooth * (change - io["flat"]))
+    heading = ca.vertcat(ca.cos(pose[2]), ca.sin(pose[2]))
+    ground = speed[0] * heading + speed[1] * ca.vertcat(-heading[1], heading[0])
+    hessian = ca.vertcat(
+        ca.horzcat(old["theta"][3], old["theta"][4]), ca.horzcat(old["theta"][4], old["theta"][5])
+    )
+    floor = par["noise_min"] ** 2
+    evidence = []
+    for j in range(4):
+        at = ca.vertcat(sx[j], sy[j])
+        offset = at - pose[0:2]
+        moving = ground + speed[2] * ca.vertcat(-offset[1], offset[0]) - par["kf_advection"] * current
+        field_change = period * ca.dot(old["theta"][1:3] + hessian @ (at - old["centroid"]), moving)
+        evidence.append(ca.fmax(field_change**2 - floor, 0) + 2 * ca.fmax(noise**2 - floor, 0))
+    evidence = ca.vertcat(*evidence)
+    expected_w = ca.if_else(
+        first, ca.DM.zeros(4, 1), io["flat_expected"] + smooth * (evidence - io["flat_expected"])
+    )
     flat = []
     for j in range(4):
         others = [flat_w[k] for k in range(4) if k != j]
         least = ca.fmin(ca.fmin(others[0], others[1]), others[2])
-        flat.append(ca.logic_and(flat_w[j] < par["flat_ratio"] * least, least > 0))
+        below = ca.logic_and(flat_w[j] < par["flat_ratio"] * least, least > 0)
+        flat.append(ca.logic_and(below, flat_w[j] < par["flat_ratio"] * expected_w[j]))
     flat = ca.vertcat(*flat)
     # fault candidates: the other three agree with each other and not with reading j (its residual
     # against the filter blind to it); or every filter that fuses reading j disagrees with the
@@ -978,6 +1005,7 @@ def _integrity_filters(istate: ca.SX, old: dict, c, sx, sy, current, p: ca.SX, f
             "noise": noise_next,
             "previous": c,
             "flat": flat_w,
+            "flat_expected": expected_w,
         },
     }
 
@@ -1101,7 +1129,7 @@ def _tick(integrity: bool) -> ca.Function:
         istate = ca.if_else(law.is_finite(istate), istate, 0)
         # the readings without the contrast the calibration turn measured (none before it)
         c = calibrated(c, ca.if_else(first, 0, istate[INTEGRITY["calibration_contrast"]]))
-        check = _integrity_filters(istate, old, c, sx, sy, current, p, first)
+        check = _integrity_filters(istate, old, c, sx, sy, current, pose, speed, p, first)
         theta, flat, centroid, restarted = (
             check["theta"],
             check["flat"],

@@ -297,6 +297,13 @@ def _robust_markdown(results: dict[str, Any], verdict: dict[bool, str]) -> list[
         f"gains is {_at_one(vessel):.3g} rad/s (weave beyond {vessel['weave_tolerance_rad_s']} rad/s); "
         f"the gains' factor up to {edge_text} does not weave"
         + (
+            f"; the patrol does not close: its last two laps' ends differ by up to "
+            f"{vessel['patrol_lap_change']:.3g} (m, rad or m/s; the multipliers are of a lap that "
+            "does not repeat)"
+            if not vessel["patrol_closes"]
+            else ""
+        )
+        + (
             f"; the noise-free patrol isolates fluorometer(s) {vessel['patrol_isolated']} (false isolations)"
             if vessel.get("patrol_isolated")
             else ""

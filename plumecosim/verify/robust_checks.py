@@ -394,14 +394,18 @@ def vessel_loop(config: VerifyConfig, plume, vessel: dict | None) -> dict[str, A
     :data:`SCAN_FACTORS`, refined between the last factor that does not weave and the first that does
     (:data:`REFINE_ROUNDS` rounds of :data:`REFINE`): ``gain_factor_edge`` is the largest factor found
     not to weave (None when the configured gains weave, inf when none of the scanned factors does).
-    Passed when the patrol's multipliers are inside the unit circle, the configured gains do not
-    weave and (the integrity variant) the noise-free patrol isolates no fluorometer
-    (``patrol_isolated``)."""
+    Passed when the patrol closes (``patrol_closes``: its last two laps end within the patrol's
+    tolerance or a tick's travel of each other, so that its Floquet multipliers are those of a periodic
+    lap), its multipliers are inside the unit circle, the configured gains do not weave and (the
+    integrity variant) the noise-free patrol isolates no fluorometer (``patrol_isolated``)."""
     loop = RobustLoop(config, plume, vessel)
     patrol = loop.patrol()
     modes = loop.floquet(patrol)
     distance = loop.distance_to_curve(patrol.states[:, 0:2])
     isolated = _isolated(patrol.states) if loop.layout.integrity else []
+    speed = float(np.mean(np.hypot(patrol.states[:, 3], patrol.states[:, 4])))
+    # a lap is cut on the tick grid: two laps of one periodic patrol may end a tick's travel apart
+    closes = bool(patrol.converged or patrol.lap_change <= speed * loop.period)
     scan = weave_scan(config, vessel, SCAN_FACTORS)
     at_one = scan["weaves"][scan["gain_factor"].index(1.0)]
     for _ in range(REFINE_ROUNDS):
@@ -422,17 +426,19 @@ def vessel_loop(config: VerifyConfig, plume, vessel: dict | None) -> dict[str, A
     return {
         "lap_s": patrol.lap_time,
         "patrol_converged": patrol.converged,
+        "patrol_lap_change": patrol.lap_change,
+        "patrol_closes": closes,
         "spectral_radius_per_lap": modes.radius,
         "slowest_rate_per_s": modes.rate,
         "modes": modes.rows(10),
         "patrol_distance_mean_m": float(distance.mean()),
         "patrol_distance_max_m": float(distance.max()),
-        "patrol_speed_m_s": float(np.mean(np.hypot(patrol.states[:, 3], patrol.states[:, 4]))),
+        "patrol_speed_m_s": speed,
         "weave_scan": scan,
         "weave_tolerance_rad_s": WEAVE_TOL,
         "weaves_at_configured_gains": bool(at_one),
         "gain_factor_edge": edge,
-        "passed": bool(modes.radius < 1 and not at_one and not isolated),
+        "passed": bool(closes and modes.radius < 1 and not at_one and not isolated),
         **({"patrol_isolated": isolated} if loop.layout.integrity else {}),
         "_patrol": patrol,
         "_loop": loop,
