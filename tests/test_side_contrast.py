@@ -94,16 +94,17 @@ def test_verify_counts_the_contrast_where_it_is_estimated_and_its_patrol_closes_
     prior: float,
 ) -> None:
     """Check 4's unknowns are the filter's: 8 with the default prior (the report as before), 9 with a
-    prior, the contrast then one of the entries judged determined or not on Case 1's patrol. Check 5
-    holds the contrast's own entries (``robust.side_contrast_labels``: not judged) on a patrol that
-    closes (on one that does not, the lap's many neutral multipliers share their eigenvectors, and
-    what names each is arbitrary). Without the
-    contrast the noise-free patrol does not close: the filters blind to fluorometer 2 or 4, the side
-    units, drift from its readings (their windowed residuals pass fault_threshold), and 2 and 4 are
-    isolated in turn (measured: 224 and 123 of 414 ticks), so check 5 says the lap does not repeat.
-    With the contrast it closes and isolates nothing; its largest judged multiplier is the bank's
-    neutral 1.000 per lap (before the flat test compared a reading with the change expected of it too,
-    a false isolation of fluorometer 4 in 39 of 373 ticks made it 1.093, the course integral's)."""
+    prior, the contrast then one of the entries judged determined or not on Case 1's patrol.
+
+    Without the contrast the noise-free patrol does not close: the filters blind to fluorometer 2 or
+    4, the side units, drift from its readings (their windowed residuals pass fault_threshold), and 2
+    and 4 are isolated in turn (measured: 224 and 123 of 414 ticks), so check 5 says the lap does not
+    repeat. With the contrast it closes and isolates nothing; check 5 holds the contrast's own entries
+    (``robust.side_contrast_labels``: not judged), and its largest judged multiplier is the bank's
+    neutral 1.000 per lap (to 1e-9: check 5 reports it so, and fails on it). Before the flat test
+    compared a reading with the change expected of it too, a false isolation of fluorometer 4 in 39
+    of 373 ticks made it 1.093, the course integral's. (On a lap that does not close the many neutral
+    multipliers share their eigenvectors and what names each is arbitrary: not asserted there.)"""
     from plumecosim.physics.plume_exact import plume_from_dict
     from plumecosim.verify import robust_checks
     from plumecosim.verify.config import load_config
@@ -122,8 +123,9 @@ def test_verify_counts_the_contrast_where_it_is_estimated_and_its_patrol_closes_
     if prior:
         side = robust.side_contrast_labels()
         assert all(m["verdict"] == "held (not judged)" for m in vessel["modes"] if m["mode"] in side)
-        judged = [m for m in vessel["modes"] if m["verdict"] in ("stable", "unstable")]
-        assert max(m["abs"] for m in judged) == pytest.approx(1.0, abs=1e-6)
+        judged = [m for m in vessel["modes"] if m["verdict"] in ("stable", "neutral", "unstable")]
+        largest = max(judged, key=lambda m: m["abs"])
+        assert largest["verdict"] == "neutral", largest
     else:
         assert not vessel["passed"]
 

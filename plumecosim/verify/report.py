@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from plumecosim.verify.coverage import markdown_lines
-from plumecosim.verify.loops import FREE_MODE
+from plumecosim.verify.loops import FREE_MODE, NEUTRAL
 
 #: The vessel-aware variants' names: each has its own section (at most one is in a report).
 VESSEL = ("robust", "integrity")
@@ -292,7 +292,12 @@ def _robust_markdown(results: dict[str, Any], verdict: dict[bool, str]) -> list[
         f"{vessel['patrol_distance_mean_m']:.3g} m mean / "
         f"{vessel['patrol_distance_max_m']:.3g} m max from the "
         f"curve): largest judged Floquet multiplier {vessel['spectral_radius_per_lap']:.3g} per lap "
-        f"(slowest rate {vessel['slowest_rate_per_s']:.3g} 1/s); under the scenario's conditions "
+        + (
+            "(neutral: a direction the patrol's readings do not correct) "
+            if abs(vessel["spectral_radius_per_lap"] - 1) <= NEUTRAL
+            else ""
+        )
+        + f"(slowest rate {vessel['slowest_rate_per_s']:.3g} 1/s); under the scenario's conditions "
         f"({len(vessel['weave_scan']['seeds'])} noise seeds) the yaw-rate oscillation at the configured "
         f"gains is {_at_one(vessel):.3g} rad/s (weave beyond {vessel['weave_tolerance_rad_s']} rad/s); "
         f"the gains' factor up to {edge_text} does not weave"

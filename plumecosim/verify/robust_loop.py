@@ -37,6 +37,7 @@ from plumecosim.physics import controller as law
 from plumecosim.physics import robust, usv
 from plumecosim.verify.compiled import compiled
 from plumecosim.verify.config import VerifyConfig, parameter
+from plumecosim.verify.loops import discrete_verdict
 
 N_VESSEL, N_READINGS = len(usv.STATE_NAMES), 4
 CONTROLLER = slice(N_VESSEL + N_READINGS, N_VESSEL + N_READINGS + robust.STATE_SIZE)
@@ -355,7 +356,7 @@ class FloquetModes:
                 "arg": float(np.angle(value)),
                 "verdict": ("phase (not judged)" if k == self.phase else "held (not judged)")
                 if not self.judged[k]
-                else ("stable" if abs(value) < 1 else "unstable"),
+                else discrete_verdict(value),
             }
             for k, (value, name) in enumerate(zip(self.values[:count], self.names[:count], strict=True))
         ]
