@@ -874,7 +874,7 @@ def _integrity_filters(
     # the sensor along the sensor's motion through the water over the tick, squared, plus twice the
     # noise's variance, each beyond noise_min^2). Against the others alone, a noise-free reading riding
     # the level curve was stuck: once a lap on Case 1 without noise, calibration errors or stirring
-    # (24 % of 600 s). Without the noise's share a frozen reading was found 5 s later (check 8)
+    # (24 % of 600 s). Without the noise's share a frozen reading was isolated in 9.75 s, not 3.75 s (check 8)
     change = ca.if_else(first, ca.DM.zeros(4, 1), (c - io["previous"]) ** 2)
     flat_w = ca.if_else(first, ca.DM.zeros(4, 1), io["flat"] + smooth * (change - io["flat"]))
     heading = ca.vertcat(ca.cos(pose[2]), ca.sin(pose[2]))
