@@ -879,16 +879,14 @@ def _integrity_filters(
     flat_w = ca.if_else(first, ca.DM.zeros(4, 1), io["flat"] + smooth * (change - io["flat"]))
     heading = ca.vertcat(ca.cos(pose[2]), ca.sin(pose[2]))
     ground = speed[0] * heading + speed[1] * ca.vertcat(-heading[1], heading[0])
-    hessian = ca.vertcat(
-        ca.horzcat(old["theta"][3], old["theta"][4]), ca.horzcat(old["theta"][4], old["theta"][5])
-    )
     floor = par["noise_min"] ** 2
     evidence = []
     for j in range(4):
         at = ca.vertcat(sx[j], sy[j])
         offset = at - pose[0:2]
         moving = ground + speed[2] * ca.vertcat(-offset[1], offset[0]) - par["kf_advection"] * current
-        field_change = period * ca.dot(old["theta"][1:3] + hessian @ (at - old["centroid"]), moving)
+        _, gradient_at, _ = local_field(old["theta"], old["centroid"], at)
+        field_change = period * ca.dot(gradient_at, moving)
         evidence.append(ca.fmax(field_change**2 - floor, 0) + 2 * ca.fmax(noise**2 - floor, 0))
     evidence = ca.vertcat(*evidence)
     expected_w = ca.if_else(
