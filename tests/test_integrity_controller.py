@@ -155,14 +155,17 @@ def test_integrity_takes_a_sensor_back_when_it_recovers(tmp_path: Path, fmus: Pa
 
 
 def test_integrity_estimates_the_noise_it_is_not_told(tmp_path: Path, fmus: Path, scenario_run) -> None:
-    """3 ppb of noise per reading (6x Case 1's), the filter told 0.5 (``kf_noise``): from 30 s the
-    noise estimate is within 2.4-3.6 ppb, the vessel stays near the curve (mean <= 0.8 m after 20 s)
-    and honest_track holds; the robust variant, with the fixed 0.5 ppb, loses the curve (mean >= 2 m)."""
+    """3 ppb of noise per reading (6x Case 1's), the filter told 0.5 (``kf_noise``): from 5 s the
+    noise estimate is within 2.4-3.6 ppb (its running mean until ``noise_window``'s worth of readings;
+    measured 2.68-3.19 ppb from 5 s over this seed and noise seeds 11-15, 2.4 ppb first reached at
+    0.6-1.1 s; with the window alone 1.47 ppb at 5 s and 2.4 ppb at 10.6-14.4 s), the vessel stays
+    near the curve (mean <= 0.8 m after 20 s) and honest_track holds; the robust variant, with the
+    fixed 0.5 ppb, loses the curve (mean >= 2 m)."""
     metrics, _ = _run(scenario_run, tmp_path / "integrity", "paper_case1", "sensor.noise_std=3.0")
     _, folder = scenario_run("paper_case1", "controller=integrity", "sensor.noise_std=3.0")  # that run
     with open_results(folder / "results.nc") as results:
         time, noise = results["time"].values, results["controller_noise_estimate"].values
-    assert 2.4 <= noise[time >= 30.0].min() and noise[time >= 30.0].max() <= 3.6
+    assert 2.4 <= noise[time >= 5.0].min() and noise[time >= 5.0].max() <= 3.6
     assert metrics["mean_distance_to_curve_m"] <= 0.8
     assert metrics["spec"]["requirements"]["honest_track"]["holds"], metrics["spec"]
     robust, _ = _run(

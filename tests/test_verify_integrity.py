@@ -58,7 +58,7 @@ def test_the_scenario_loop_fails_the_fluorometers_as_the_cosimulation(fmus: Path
     the feature ``sensor_faults`` (no other events) and the scenario loop's own faults, which its
     checks 5, 7 and 8 then include; the loop isolates the same sensor at the same time as the
     co-simulation of the five FMUs (30.2 s both) and its path stays within 0.3 m of the run's
-    (measured 0.18 m: the exact field against the PDE's cells)."""
+    (measured 0.23 m: the exact field against the PDE's cells)."""
     config = load_config(SCENARIOS / "sensor_faults_case1.toml", ["controller=integrity"])
     assert config.features["sensor_faults"]["count"] == 3 and "events" not in config.features
     assert [f["target"] for f in config.run["faults"]] == [f"sensor.c_meas[{j}]" for j in (2, 3, 4)]

@@ -86,6 +86,8 @@ _INTEGRITY_LAYOUT = (
     ("recover_time", 1),  # s the isolated reading has agreed with its blind filter
     ("honest_time", 1),  # s the conditions of the reported track have held
     ("noise", 1),  # ppb: the readings' noise the filters use (0 before the first tick)
+    ("noise_weight", 1),  # the information its estimate has summed: readings, each weighted by
+    # (noise^2 / (noise^2 + h P h^T))^2, the share of its innovation's variance the noise is
     ("previous", 4),  # the readings of the previous tick (ppb)
     ("flat", 4),  # windowed squared change of each reading from one tick to the next (ppb^2)
     ("flat_expected", 4),  # windowed squared change expected of it: the field's along its path and
@@ -114,6 +116,8 @@ for _name, _size in _INTEGRITY_LAYOUT:
     _at += _size
 INTEGRITY_SIZE = _at
 MODE_APPROACH, MODE_DEGRADED, MODE_CALIBRATE = 4, 5, 6
+#: How many readings' worth of information the told noise (kf_noise) starts the noise estimate with.
+NOISE_PRIOR_READINGS = 8.0
 #: The most one tick's normalised statistic counts in the integrity tick's windows.
 WINDOW_CLIP = 100.0
 #: An isolated reading whose windowed residual against the filter blind to it is at least this is
@@ -967,7 +971,17 @@ def _integrity_filters(
     # isolated moves it little), averaged over noise_window, at least noise_min
     clipped = ca.fmin(raw**2 - spread, 9 * (noise**2 + spread))
     excess = ca.dot(use, clipped) / ca.fmax(dof, 1)
-    adapt = ca.if_else(par["noise_window"] > 0, -ca.expm1(-period / ca.fmax(par["noise_window"], 1e-9)), 0)
+    # until noise_window's worth of readings has come in, the running mean of the excess so far, each
+    # reading weighted by the share of its innovation's variance the noise is, squared (a reading the
+    # prior's spread swamps says little about the noise), after NOISE_PRIOR_READINGS readings' worth at
+    # kf_noise: with the exponential window alone, 3 ppb of noise the filters were told was 0.5 took
+    # 20 s to be estimated (2.7 ppb) and the vessel went 4.6 m off in Case 1's first 20 s
+    # (none from the first tick, whose filter starts on its readings)
+    weight = ca.if_else(first, 0, ca.sum1(use * (noise**2 / (noise**2 + spread)) ** 2))
+    information = ca.if_else(first, 0, io["noise_weight"]) + weight
+    window = -ca.expm1(-period / ca.fmax(par["noise_window"], 1e-9))
+    running = weight / (NOISE_PRIOR_READINGS + information)
+    adapt = ca.if_else(par["noise_window"] > 0, ca.fmax(window, running), 0)
     # (at most noise_max: beyond it the innovations are the field model's misfit, which a larger
     # noise would only hide from the consistency test)
     noise_next = ca.sqrt(
@@ -1001,6 +1015,7 @@ def _integrity_filters(
             "candidate_time": candidate_time,
             "recover_time": recover_time,
             "noise": noise_next,
+            "noise_weight": information,
             "previous": c,
             "flat": flat_w,
             "flat_expected": expected_w,
