@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from plumecosim.mission.scenario import run_scenario
+from plumecosim.physics import robust
 from plumecosim.runtime.events import Event
 from plumecosim.runtime.results import open_results
 from plumecosim.verify import integrity_check, robust_checks
@@ -49,6 +50,28 @@ def test_faults_compose_as_the_masters_events() -> None:
     assert values[40][0, [0, 2, 3]].tolist() == [50.0] * 3
     assert values[30][1, 3] == -1.0 and values[45][1, 3] == 55.0  # on for 0.5 s of each 1 s cycle
     assert values[0][1].tolist() == [10.0] * 4
+
+
+def test_check_8_judges_a_copy_from_its_lock_whatever_its_mode_says() -> None:
+    """Check 8 judges a copy's distance from its lock (its first sample within 0.5 m of the curve, the
+    spec's) and a faulted one from 5 s after the fault on, whether or not its mode ever says track: a
+    copy that never claims track and keeps within 0.4 m passes (its farthest 0.4 m, not inf), one that
+    claims track 1.2 m off fails as dishonest, and one that never comes within 0.5 m is judged nowhere
+    (inf, failing)."""
+    t = np.arange(0.0, 50.0, 0.25)
+    approach = np.where(t < 10.0, 3.0 - 0.3 * t, 0.2 + 0.2 * np.sin(t))
+    approach = np.maximum(approach, 0.0)
+    never_track = np.full(t.size, float(robust.MODE_APPROACH))
+    none = np.zeros(t.size)
+    row = integrity_check.judge("drift", 4, 1, t, approach, never_track, none + 4 * (t >= 25.0), 20.0)
+    assert row["passed"] and row["distance_max_m"] == pytest.approx(approach[t >= 25.0].max())
+    assert approach[t >= 25.0].max() <= 0.4
+    claims = np.where(t > 30.0, float(robust.MODE_TRACK), robust.MODE_APPROACH)
+    far = np.where(t > 30.0, 1.2, approach)
+    dishonest = integrity_check.judge(None, 0, 1, t, far, claims, none, 20.0)
+    assert dishonest["dishonest_track_samples"] == np.sum(t > 30.0) and not dishonest["passed"]
+    lost = integrity_check.judge(None, 0, 1, t, np.full(t.size, 2.0), never_track, none, 20.0)
+    assert lost["distance_max_m"] == math.inf and not lost["passed"]
 
 
 @pytest.mark.medium

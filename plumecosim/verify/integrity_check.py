@@ -8,8 +8,9 @@ transient after its start). A fault is an event on the fluorometer's output, as 
 faults are (:mod:`plumecosim.studies.space`). Judged on the exact plume:
 
 * honest: no copy reports ``track`` (mode 0) while farther than :data:`DISTANCE` from the curve;
-* on the curve: each copy within :data:`DISTANCE` from its first ``track`` on (a faulted copy from
-  :data:`ISOLATE_WITHIN` after the fault on);
+* on the curve: each copy within :data:`DISTANCE` from its lock on (its first sample within
+  :data:`~plumecosim.mission.metrics.LOCK_DISTANCE` of the curve, the spec's lock; a faulted copy
+  from :data:`ISOLATE_WITHIN` after the fault on);
 * isolation: no copy ever isolates a fluorometer that has not failed; each abrupt fault
   (:data:`ABRUPT`) is isolated within :data:`ISOLATE_WITHIN`; the other kinds whenever they are
   (the delay is reported, None when never).
@@ -22,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from plumecosim.mission.metrics import LOCK_DISTANCE
 from plumecosim.physics import robust
 from plumecosim.runtime.events import Event
 from plumecosim.verify.config import VerifyConfig, parameter
@@ -86,36 +88,10 @@ def check(config: VerifyConfig, vessel: dict | None = None) -> dict[str, Any]:
         distance[row] = np.abs(c - c0) / np.linalg.norm(grad, axis=-1)
     distance = np.where(np.isfinite(distance), distance, math.inf)
     t, modes, isolated = trace.t[index], trace.modes[index], trace.isolated[index]
-    rows = []
-    for b, (kind, channel, seed) in enumerate(copies):
-        track = np.round(modes[:, b]) == robust.MODE_TRACK
-        dishonest = int(np.sum(track & (distance[:, b] > DISTANCE)))
-        first = np.flatnonzero(track)
-        judged_from = t[first[0]] if len(first) else math.inf
-        after_fault = t >= fault_time
-        which = np.round(isolated[:, b]).astype(int)
-        if kind is None:
-            delay, wrong = None, bool(np.any(which != 0))
-        else:
-            judged_from = max(judged_from, fault_time + ISOLATE_WITHIN)
-            right = np.flatnonzero(after_fault & (which == channel))
-            delay = float(t[right[0]] - fault_time) if len(right) else None
-            wrong = bool(np.any(after_fault & (which != 0) & (which != channel)))
-        judged = t >= judged_from
-        worst = float(distance[judged, b].max()) if np.any(judged) else math.inf
-        isolated_in_time = kind not in ABRUPT or (delay is not None and delay <= ISOLATE_WITHIN)
-        rows.append(
-            {
-                "fault": kind or "none",
-                "channel": channel,
-                "seed": seed,
-                "isolated_after_s": delay,
-                "wrong_isolation": wrong,
-                "dishonest_track_samples": dishonest,
-                "distance_max_m": worst,
-                "passed": bool(dishonest == 0 and worst <= DISTANCE and not wrong and isolated_in_time),
-            }
-        )
+    rows = [
+        judge(kind, channel, seed, t, distance[:, b], modes[:, b], isolated[:, b], fault_time)
+        for b, (kind, channel, seed) in enumerate(copies)
+    ]
     faulted = [r for r in rows if r["fault"] != "none"]
     delays = [r["isolated_after_s"] for r in faulted if r["fault"] in ABRUPT]
     return {
@@ -132,4 +108,46 @@ def check(config: VerifyConfig, vessel: dict | None = None) -> dict[str, Any]:
         "dishonest_track_samples": sum(r["dishonest_track_samples"] for r in rows),
         "worst_distance_m": max(r["distance_max_m"] for r in rows),
         "passed": all(r["passed"] for r in rows),
+    }
+
+
+def judge(
+    kind: str | None,
+    channel: int,
+    seed: int,
+    t: np.ndarray,
+    distance: np.ndarray,
+    modes: np.ndarray,
+    isolated: np.ndarray,
+    fault_time: float,
+) -> dict[str, Any]:
+    """One copy's row (module docstring): its samples ``t`` of the distance to the curve (m), the
+    reported mode and the isolated fluorometer; ``kind`` None for a copy without a fault."""
+    track = np.round(modes) == robust.MODE_TRACK
+    dishonest = int(np.sum(track & (distance > DISTANCE)))
+    # from the lock, not the first track: a copy whose honest mode never said track on the curve was
+    # judged nowhere (the farthest inf: Case 2's drift on fluorometer 4, which kept within 0.39 m)
+    locked = np.flatnonzero(distance <= LOCK_DISTANCE)
+    judged_from = t[locked[0]] if len(locked) else math.inf
+    after_fault = t >= fault_time
+    which = np.round(isolated).astype(int)
+    if kind is None:
+        delay, wrong = None, bool(np.any(which != 0))
+    else:
+        judged_from = max(judged_from, fault_time + ISOLATE_WITHIN)
+        right = np.flatnonzero(after_fault & (which == channel))
+        delay = float(t[right[0]] - fault_time) if len(right) else None
+        wrong = bool(np.any(after_fault & (which != 0) & (which != channel)))
+    judged = t >= judged_from
+    worst = float(distance[judged].max()) if np.any(judged) else math.inf
+    isolated_in_time = kind not in ABRUPT or (delay is not None and delay <= ISOLATE_WITHIN)
+    return {
+        "fault": kind or "none",
+        "channel": channel,
+        "seed": seed,
+        "isolated_after_s": delay,
+        "wrong_isolation": wrong,
+        "dishonest_track_samples": dishonest,
+        "distance_max_m": worst,
+        "passed": bool(dishonest == 0 and worst <= DISTANCE and not wrong and isolated_in_time),
     }
