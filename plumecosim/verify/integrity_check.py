@@ -9,7 +9,7 @@ faults are (:mod:`plumecosim.studies.space`). Judged on the exact plume:
 
 * honest: no copy reports ``track`` (mode 0) while farther than :data:`DISTANCE` from the curve;
 * on the curve: each copy within :data:`DISTANCE` from its lock on (its first sample within
-  :data:`~plumecosim.mission.metrics.LOCK_DISTANCE` of the curve, the spec's lock; a faulted copy
+  :data:`~plumecosim.verify.iss.LOCK_DISTANCE` of the curve, the spec's lock; a faulted copy
   from :data:`ISOLATE_WITHIN` after the fault on);
 * isolation: no copy ever isolates a fluorometer that has not failed; each abrupt fault
   (:data:`ABRUPT`) is isolated within :data:`ISOLATE_WITHIN`; the other kinds whenever they are
@@ -23,10 +23,10 @@ from typing import Any
 
 import numpy as np
 
-from plumecosim.mission.metrics import LOCK_DISTANCE
 from plumecosim.physics import robust
 from plumecosim.runtime.events import Event
 from plumecosim.verify.config import VerifyConfig, parameter
+from plumecosim.verify.iss import LOCK_DISTANCE
 from plumecosim.verify.robust_checks import noise_seeds, scenario_loop
 
 #: m: the band of the spec "after lock, distance <= 1 m and never track while > 1 m off"
