@@ -181,3 +181,28 @@ def test_the_plume_level_is_the_controllers_c0(fmus, tmp_path, case, overrides, 
 
     system = prepare_scenario(SCENARIOS / f"{case}.toml", tmp_path / "f.bin", overrides)
     assert float(system.parameter("plume", "level")) == level
+
+
+def test_a_file_that_adds_events_to_a_scenario_runs_as_that_scenario(fmus, tmp_path) -> None:
+    """A file of ``base = "paper_case1.toml"`` and ``[[events]]`` alone is a scenario (its base's
+    ``[scenario]``): ``plumecosim run`` gives its metrics and the plume's distance to the 50 ppb
+    curve, as for ``scenarios/sensor_faults_case1.toml``; a file whose chain of bases holds no
+    ``[scenario]`` (or loops) is not one."""
+    from plumecosim.mission.scenario_file import is_scenario
+
+    derived = tmp_path / "drift.toml"
+    derived.write_text(
+        f'base = "{SCENARIOS / "paper_case1.toml"}"\n[experiment]\nstop = 5.0\n'
+        '[[events]]\ntime = 2.0\ntarget = "sensor.c_meas[3]"\naction = "offset"\nrate = 0.5\n'
+    )
+    assert is_scenario(derived)
+    assert main(["run", str(derived), "--out", str(tmp_path / "run"), "-q"]) == 0
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert metrics["status"] == "ok"
+    with open_results(tmp_path / "run" / "results.nc") as results:
+        assert float(results["plume_level"]) == 50.0
+        assert np.abs(results["plume_level_distance"].values).max() > 1.0
+    plain, loop = tmp_path / "plain.toml", tmp_path / "loop.toml"
+    plain.write_text("[experiment]\nstart = 0.0\nstop = 1.0\nstep = 0.1\n")
+    loop.write_text('base = "loop.toml"\n')
+    assert not is_scenario(plain) and not is_scenario(loop)
