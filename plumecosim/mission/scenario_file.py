@@ -15,24 +15,15 @@ def default_out_dir(scenario: Path) -> Path:
 
 
 def is_scenario(path: str | Path) -> bool:
-    """True if the system file, or a file it builds on (``base = ...``, as the system's loader
-    follows it), has a ``[scenario]`` table: a file that adds only ``[[events]]`` to a scenario is one
-    (it ran as a plain system: no metrics, and the plume's level curve at 0 ppb)."""
-    import tomllib
+    """True if the system file, or a file it builds on (``base = ...``), has a ``[scenario]`` table:
+    a file that adds only ``[[events]]`` to a scenario is one (it ran as a plain system: no metrics,
+    and the plume's level curve at 0 ppb)."""
+    from plumecosim.runtime.system import SystemFileError, read_system_data
 
-    path, seen = Path(path), set()
-    while path.resolve() not in seen:  # a cycle: load_system reports it
-        seen.add(path.resolve())
-        try:
-            data = tomllib.loads(path.read_text())
-        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
-            return False  # load_system reports what is wrong with the file
-        if "scenario" in data:
-            return True
-        if not isinstance(data.get("base"), str):
-            return False
-        path = path.parent / data["base"]
-    return False
+    try:
+        return "scenario" in read_system_data(path)
+    except SystemFileError:
+        return False  # load_system reports what is wrong with the file
 
 
 def recorded_settings(system_text: str) -> dict:

@@ -365,6 +365,17 @@ def _own_text(path: Path, text: str) -> str:
     return text.rpartition(f"\n# {path}\n")[2] if text.startswith("# base: ") else text
 
 
+def read_system_data(path: str | Path) -> dict[str, Any]:
+    """The data of a system file with its chain of ``base`` files merged in, unchecked.
+
+    Raises
+    ------
+    SystemFileError
+        If a file of the chain cannot be read or the chain is wrong.
+    """
+    return _read_with_base(Path(path))[1]
+
+
 def load_system(path: str | Path) -> System:
     """Read and check a system file.
 
