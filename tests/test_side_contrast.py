@@ -96,10 +96,12 @@ def test_verify_counts_the_contrast_where_it_is_estimated_and_its_patrol_closes_
     """Check 4's unknowns are the filter's: 8 with the default prior (the report as before), 9 with a
     prior, the contrast then one of the entries judged determined or not on Case 1's patrol.
 
-    Without the contrast the noise-free patrol does not close: the filters blind to fluorometer 2 or
-    4, the side units, drift from its readings (their windowed residuals pass fault_threshold), and 2
-    and 4 are isolated in turn (measured: 224 and 123 of 414 ticks), so check 5 says the lap does not
-    repeat. With the contrast it closes and isolates nothing; check 5 holds the contrast's own entries
+    Without the contrast the noise-free patrol does not close: the filters blind to a side unit (2
+    or 4) drift from its readings (their windowed residuals pass fault_threshold), and a side unit is
+    falsely isolated (measured: 2 in 362 of 368 ticks, the lap's ends 0.37 apart; 2 and 4 in turn, 224
+    and 123 of 414 ticks, 2.7 apart, before a new candidate by its residual had to have the bank's
+    most consistent blind filter), so check 5 says the lap does not repeat. With the contrast it
+    closes and isolates nothing; check 5 holds the contrast's own entries
     (``robust.side_contrast_labels``: not judged), and its largest judged multiplier is the bank's
     neutral 1.000 per lap (to 1e-9: check 5 reports it so, and fails on it). Before the flat test
     compared a reading with the change expected of it too, a false isolation of fluorometer 4 in 39
@@ -119,7 +121,10 @@ def test_verify_counts_the_contrast_where_it_is_estimated_and_its_patrol_closes_
     assert result["observable"]["grad_x"] and result["observable"]["grad_y"]
     assert vessel["patrol_closes"] == bool(prior)
     side_units = [j + 1 for j in robust.SIDE_UNITS]
-    assert vessel["patrol_isolated"] == ([] if prior else side_units)
+    if prior:
+        assert vessel["patrol_isolated"] == []
+    else:
+        assert vessel["patrol_isolated"] and set(vessel["patrol_isolated"]) <= set(side_units)
     if prior:
         side = robust.side_contrast_labels()
         assert all(m["verdict"] == "held (not judged)" for m in vessel["modes"] if m["mode"] in side)

@@ -917,11 +917,20 @@ def _integrity_filters(
         ca.logic_and(agree, own_others > par["isolation_ratio"] * own_w), own_others > 1.3
     )
     candidate = ca.logic_or(ca.logic_or(residual_test, bank_test), flat)
+    # a new candidate by its residual only where its blind filter agrees best with its readings: the
+    # filters that fuse a drifting reading tilt their fields by it and mispredict their own reading, at
+    # times worse than the filter blind to the drifting one mispredicts it (0.5 ppb/s on fluorometer 1
+    # or 3, the paper cases on six noise seeds: another isolated first in 18 of 24 runs, now none); the
+    # isolated reading stays one on its residual alone (the filters that fuse a dead reading fit it in
+    # time, and their own consistency passes its blind filter's)
+    most_consistent = own_w <= ca.mmin(own_w)
+    residual_test = ca.logic_and(residual_test, most_consistent)
+    fresh = ca.logic_or(ca.logic_or(residual_test, bank_test), flat)
     # the best: a flat one first, then the one whose blind filter agrees best with its readings
     rank = own_w - 1e6 * flat
     best, best_rank = ca.DM(0), ca.DM(ca.inf)
     for j in range(4):
-        better = ca.logic_and(candidate[j], rank[j] < best_rank)
+        better = ca.logic_and(fresh[j], rank[j] < best_rank)
         best, best_rank = ca.if_else(better, j + 1, best), ca.if_else(better, rank[j], best_rank)
     isolated = ca.if_else(first, 0, io["isolated"])
     onehot = ca.vertcat(*[isolated == j + 1 for j in range(4)])
@@ -1064,7 +1073,8 @@ def integrity_tick() -> ca.Function:
       of reading ``j`` against filter ``j``'s prediction over its variance, and ``own_j``, filter
       ``j``'s windowed normalised innovation squared per degree of freedom (its three readings).
       Reading ``j`` is a fault candidate when ``blind_j > fault_threshold`` and ``own_j <=
-      consistent_threshold``: the other three agree with each other and not with it. The candidate
+      consistent_threshold``: the other three agree with each other and not with it (a new one only
+      while filter ``j`` is the bank's most consistent, the least ``own_j``). The candidate
       whose blind filter agrees best with its readings (the least ``own_j``; a flat reading first)
       that stays the best for ``isolate_time`` is isolated: the main filter takes filter ``j``'s
       state (which never saw it) and drops its row; it is taken back when ``blind_j <
