@@ -142,20 +142,21 @@ def test_integrity_isolates_a_slow_drift_later(tmp_path: Path, fmus: Path, scena
     assert metrics["spec"]["requirements"]["honest_track"]["holds"], metrics["spec"]
 
 
-@pytest.mark.parametrize("seed", [11, 12, 13, 14, 15])
+@pytest.mark.parametrize("seed", [None, 11, 12, 13, 14, 15])
 @pytest.mark.parametrize("sensor", [1, 3])
+@pytest.mark.parametrize("case", ["paper_case1", "paper_case2"])
 def test_a_drift_on_the_fore_aft_pair_isolates_the_drifting_unit(
-    tmp_path: Path, fmus: Path, scenario_run, sensor: int, seed: int
+    tmp_path: Path, fmus: Path, scenario_run, case: str, sensor: int, seed: int | None
 ) -> None:
-    """0.5 ppb/s on fluorometer 1 or 3 (the bow and the stern) from 30 s, Case 1 on noise seeds 11-15:
-    the first fluorometer isolated is the drifting one, within 16 s (measured 5.2-14.6 s over these
-    ten runs and the scenario's seed; the bound 1.4 s above the slowest), and honest_track holds.
-    Before a new candidate by its residual had to have the bank's most consistent blind filter, a
-    side unit (2 or 4) was isolated first in 7 of these ten runs: the filters that fuse the drifting
-    reading tilt their fields by it and mispredict their own reading more than the filter blind to
-    it mispredicts the drifting one."""
+    """0.5 ppb/s on fluorometer 1 or 3 (the bow and the stern) from 30 s, the paper cases on the
+    scenario's noise seed and seeds 11-15: the first fluorometer isolated is the drifting one, within
+    16 s (measured 5.2-14.6 s over these 24 runs; the bound 1.4 s above the slowest), and
+    honest_track holds. Before a new candidate by its residual had to have the bank's most consistent
+    blind filter, another unit was isolated first in 18 of these 24 runs (and honest_track failed in
+    4): the filters that fuse the drifting reading tilt their fields by it and mispredict their own
+    reading more than the filter blind to it mispredicts the drifting one."""
     events = (Event(30.0, f"sensor.c_meas[{sensor}]", "offset", rate=0.5),)
-    metrics, s = _run(scenario_run, tmp_path, "paper_case1", events=events, seed=seed)
+    metrics, s = _run(scenario_run, tmp_path, case, events=events, seed=seed)
     time, isolated = s["time"], s["controller_isolated_sensor"]
     first = np.nonzero((time >= 30.0) & (isolated > 0))[0]
     assert first.size, "never isolated"

@@ -923,9 +923,8 @@ def _integrity_filters(
     # or 3, the paper cases on six noise seeds: another isolated first in 18 of 24 runs, now none); the
     # isolated reading stays one on its residual alone (the filters that fuse a dead reading fit it in
     # time, and their own consistency passes its blind filter's)
-    most_consistent = own_w <= ca.mmin(own_w)
-    residual_test = ca.logic_and(residual_test, most_consistent)
-    fresh = ca.logic_or(ca.logic_or(residual_test, bank_test), flat)
+    fresh_residual = ca.logic_and(residual_test, own_w <= ca.mmin(own_w))
+    fresh = ca.logic_or(ca.logic_or(fresh_residual, bank_test), flat)
     # the best: a flat one first, then the one whose blind filter agrees best with its readings
     rank = own_w - 1e6 * flat
     best, best_rank = ca.DM(0), ca.DM(ca.inf)
@@ -938,7 +937,7 @@ def _integrity_filters(
     held = ca.logic_and(best > 0.5, best == io["candidate"])
     candidate_time = ca.if_else(best > 0.5, ca.if_else(held, io["candidate_time"] + period, period), 0)
     # the bank's agreement alone is weaker evidence than a residual or a flat reading: held longer
-    chosen_strong = ca.dot(ca.vertcat(*[best == j + 1 for j in range(4)]), ca.logic_or(residual_test, flat))
+    chosen_strong = ca.dot(ca.vertcat(*[best == j + 1 for j in range(4)]), ca.logic_or(fresh_residual, flat))
     needed = ca.if_else(chosen_strong, par["isolate_time"], par["bank_time"])
     # another reading replaces the isolated one only when the isolated one is no longer a candidate
     # and the filter blind to the other agrees better with its readings
