@@ -410,8 +410,10 @@ def test_faults_are_flagged_and_the_raw_log_replays_exactly(emulator_built, tmp_
             while (t := proxy.elapsed()) < 6.6:
                 states.setdefault(_phase(t), set()).add(link.latest().state)
                 time.sleep(0.02)
-            counters = link.counters()
             injected = dict(proxy.injected)
+        # (after the link has stopped: a snapshot while its reader still ran missed a line logged
+        # after it, and the replay counted 44 lines against 43)
+        counters = link.counters()
         proxy.stop()
     assert injected["corrupt"] >= 2 and injected["truncate"] >= 2 and injected["garble"] >= 2
     assert counters.checksum_errors >= 2  # corrupt, and garble within the body
